@@ -1,0 +1,172 @@
+"""Motion validation: is a joint-space segment, or a simulated roll-out, collision-free?
+
+Two methods, chosen with :class:`MotionCheckSettings.method`:
+
+``"certified"`` (default) — conservative advancement. At a state with clearance c (the smaller of
+the scene and self signed distances) no point of the arm can have moved more than
+Σ_i reach_i·|Δq_i| after a joint move Δq (``Robot.reach`` bounds the distance of every body point
+from each joint's origin), and no box more than v_max·Δt. So the next checked state may be as far
+as the clearance allows; the check cannot miss a collision between two checked states. A state
+whose clearance is below ``contact_tolerance`` counts as a collision (otherwise the steps would
+shrink without end near contact).
+
+``"discrete"`` — the classical resolution check (what the paper and OMPL's
+``DiscreteMotionValidator`` do): states every ``resolution`` radians (Euclidean in joint space)
+are checked, the end state included. It can miss thin obstacles between two checked states.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.world import CollisionWorld
+
+METHODS = ("certified", "discrete")
+
+
+@dataclass(frozen=True)
+class MotionCheckSettings:
+    """How motions are validated.
+
+    Attributes:
+        method: ``"certified"`` or ``"discrete"`` (see the module docstring).
+        resolution: joint-space step of the discrete check [rad].
+        contact_tolerance: clearance below which the certified check reports a collision [m].
+        margin: extra clearance required from scene obstacles [m] (0: contact is a collision).
+    """
+
+    method: str = "certified"
+    resolution: float = 0.03
+    contact_tolerance: float = 1e-3
+    margin: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise InvalidInputError(
+                f"motion check method '{self.method}' is unknown; choose one of: "
+                f"{', '.join(METHODS)}"
+            )
+        if not (math.isfinite(self.resolution) and self.resolution > 0):
+            raise InvalidInputError(f"resolution must be > 0 rad, got {self.resolution}")
+        if not (math.isfinite(self.contact_tolerance) and self.contact_tolerance > 0):
+            raise InvalidInputError(
+                f"contact_tolerance must be > 0 m, got {self.contact_tolerance}"
+            )
+        if not (math.isfinite(self.margin) and self.margin >= 0):
+            raise InvalidInputError(f"margin must be >= 0 m, got {self.margin}")
+
+
+class MotionValidator:
+    """Checks states, segments and roll-outs of one robot in one scene.
+
+    Args:
+        world: the robot and scene.
+        settings: the method and its tolerances.
+
+    Attributes:
+        checks: number of state checks performed so far (a machine-independent effort count).
+    """
+
+    def __init__(self, world: CollisionWorld, settings: MotionCheckSettings | None = None):
+        self.world = world
+        self.settings = settings or MotionCheckSettings()
+        self._reach = world.robot.reach
+        self._v_max = float(world.scene.max_speed) if len(world.scene.boxes) else 0.0
+        self.checks = 0
+
+    def state_valid(self, q: np.ndarray, t: float | None = None) -> bool:
+        """Whether (n,) q is collision-free (scene margin included) and self-collision-free."""
+        self.checks += 1
+        return not self.world.in_collision(q, t, margin=self.settings.margin)
+
+    def segment_valid(self, q0: np.ndarray, q1: np.ndarray, t0: float = 0.0,
+                      t1: float | None = None) -> bool:
+        """Whether the straight joint-space motion q0 → q1 (times t0 → t1 [s]) is free.
+
+        q0 is assumed already valid (it is the tree node or the previous roll-out state); q1 is
+        checked. ``t1`` defaults to ``t0`` (static motion, e.g. a planner's straight-line edge).
+        """
+        t1 = t0 if t1 is None else t1
+        if self.settings.method == "discrete":
+            return self._segment_discrete(q0, q1, t0, t1)
+        return self._segment_certified(q0, q1, t0, t1)
+
+    def _segment_discrete(self, q0, q1, t0, t1) -> bool:
+        dq = q1 - q0
+        n = max(1, math.ceil(float(np.linalg.norm(dq)) / self.settings.resolution))
+        # the end state first: most failures are found there (as OMPL does)
+        if not self.state_valid(q1, t1):
+            return False
+        for k in range(1, n):
+            s = k / n
+            if not self.state_valid(q0 + s * dq, t0 + s * (t1 - t0)):
+                return False
+        return True
+
+    def _segment_certified(self, q0, q1, t0, t1) -> bool:
+        dq = q1 - q0
+        # bound on how far any robot point moves, plus how far any box moves, per unit s ∈ [0,1]
+        sweep = float(self._reach @ np.abs(dq)) + self._v_max * abs(t1 - t0)
+        tol = self.settings.contact_tolerance
+        margin = self.settings.margin
+        s = 0.0
+        while True:
+            q = q0 + s * dq
+            t = t0 + s * (t1 - t0)
+            self.checks += 1
+            c = self._clearance(q, t, margin)
+            if c < tol:
+                return False
+            if s >= 1.0:
+                return True
+            if sweep <= 0.0:
+                s = 1.0
+                continue
+            s = min(1.0, s + c / sweep)
+
+    def _clearance(self, q: np.ndarray, t: float, margin: float) -> float:
+        """min(scene distance − margin, self distance): the certified free radius [m]."""
+        w = self.world
+        if margin == 0.0:
+            return w.min_distance(q, t)
+        return min(w.distance(q, t) - margin, w.self_distance(q))
+
+    def path_valid(self, states: np.ndarray, times: np.ndarray | None = None) -> int:
+        """Check a polyline of (T, n) states (times (T,) [s]); return the index of the last
+        state reached safely (T − 1 when the whole path is free, 0 if the first move fails).
+
+        ``states[0]`` is assumed valid. Used for roll-outs: between two simulation steps the
+        joint motion is exactly linear (the control is held constant), so each step is a
+        segment.
+        """
+        states = np.asarray(states, dtype=float)
+        if times is None:
+            times = np.zeros(len(states))
+        for k in range(1, len(states)):
+            if not self.segment_valid(states[k - 1], states[k], float(times[k - 1]),
+                                      float(times[k])):
+                return k - 1
+        return len(states) - 1
+
+
+def dense_recheck(world: CollisionWorld, states: np.ndarray, times: np.ndarray | None = None,
+                  step: float = 0.005) -> bool:
+    """Independent re-check of a path: every state and interpolated states ≤ ``step`` rad apart
+    must be free (exact coal collision test, scene and self). Used to audit planner output."""
+    states = np.asarray(states, dtype=float)
+    times = np.zeros(len(states)) if times is None else np.asarray(times, dtype=float)
+    if world.in_collision(states[0], float(times[0])):
+        return False
+    for k in range(1, len(states)):
+        dq = states[k] - states[k - 1]
+        n = max(1, math.ceil(float(np.linalg.norm(dq)) / step))
+        for j in range(1, n + 1):
+            s = j / n
+            t = float(times[k - 1] + s * (times[k] - times[k - 1]))
+            if world.in_collision(states[k - 1] + s * dq, t):
+                return False
+    return True
