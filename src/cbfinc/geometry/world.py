@@ -7,9 +7,9 @@ Why it is fast: an all-pairs coal call for the Panda (17 bodies × 9 obstacles) 
 of it on pairs that are far apart. Each body has a bounding sphere (see
 :class:`cbfinc.robots.robot.CollisionBody`); the signed distance from that sphere to a box or the
 floor is a *lower bound* on the body's signed distance (a convex body inside a sphere is never
-closer, nor deeper, than the sphere). Pairs are evaluated exactly in increasing order of their bound,
-and the search stops as soon as the next bound exceeds the best exact distance found. The answer is
-therefore identical to the all-pairs minimum (tests check this on random configurations).
+closer, nor deeper, than the sphere). Pairs are evaluated exactly in increasing order of their
+bound, and the search stops as soon as the next bound exceeds the best exact distance found. The
+answer is therefore identical to the all-pairs minimum (tests check this on random configurations).
 """
 
 from __future__ import annotations
@@ -279,8 +279,8 @@ class CollisionWorld:
         normal = -np.array(res.normal)  # coal's normal points from the robot to the obstacle
         grad = None
         if gradient:
-            J = self.robot.point_jacobian_from_data(self._data, int(self._body_joint[body]), p_robot)
-            grad = normal @ J
+            joint = int(self._body_joint[body])
+            grad = normal @ self.robot.point_jacobian_from_data(self._data, joint, p_robot)
         return Clearance(
             distance=float(d),
             body=int(body),

@@ -1,9 +1,9 @@
 """A robot arm: kinematics from pinocchio, collision geometry as coal convex shapes.
 
-One loader (:meth:`Robot.from_urdf`) builds every robot: the Panda, the Magician and any URDF (+ SRDF)
-a user passes. Mesh collision geometry is replaced by its convex hull (coal's ``buildConvexHull``):
-raw meshes give wrong penetration depths and are ~40x slower; primitives (box, cylinder, sphere,
-capsule) are kept as they are, since coal handles them exactly.
+One loader (:meth:`Robot.from_urdf`) builds every robot: the Panda, the Magician and any URDF
+(+ SRDF) a user passes. Mesh collision geometry is replaced by its convex hull (coal's
+``buildConvexHull``): raw meshes give wrong penetration depths and are ~40x slower;
+primitives (box, cylinder, sphere, capsule) are kept as they are, since coal handles them exactly.
 
 Each collision geometry carries a bounding sphere in its parent joint's frame. The geometry module
 uses those spheres to cull far pairs before calling coal; the bound is exact (a convex body inside a
@@ -82,7 +82,7 @@ def _convexify(geometry: coal.CollisionGeometry) -> coal.CollisionGeometry:
 
 
 def _bounding_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """A sphere enclosing ``points`` (P, 3): centre of their bounding box, radius to the farthest."""
+    """A sphere enclosing (P, 3) ``points``: bounding-box centre, radius to the farthest."""
     center = 0.5 * (points.min(axis=0) + points.max(axis=0))
     radius = float(np.max(np.linalg.norm(points - center, axis=1)))
     return center, radius
