@@ -1,0 +1,276 @@
+"""Scene files: the versioned JSON format ``cbfinc.scene`` (documented in docs/formats.md).
+
+Example (version 1)::
+
+    {
+      "format": "cbfinc.scene",
+      "version": 1,
+      "floor": true,
+      "boxes": [
+        {"center": [0.3, -0.2, 0.5], "half_extents": [0.05, 0.05, 0.1],
+         "quat_wxyz": [1.0, 0.0, 0.0, 0.0], "velocity": [0.0, 0.0, 0.0]}
+      ]
+    }
+
+Lengths are in metres, velocities in m/s; ``quat_wxyz`` is the world-from-box rotation, scalar
+first. Floats are written with ``repr`` precision, so save -> load gives back an equal scene, bit
+for bit. Reading is strict: anything malformed or physically meaningless raises
+:class:`~cbfinc.errors.FileFormatError` whose message starts with the path of the offending field,
+e.g. ``boxes[2].half_extents[1]: must be > 0, got -0.1``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import secrets
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
+from cbfinc.scene.box import ROTATION_TOLERANCE, Box
+from cbfinc.scene.scene import Scene
+
+FORMAT_NAME = "cbfinc.scene"
+FORMAT_VERSION = 1
+SUPPORTED_VERSIONS = (1,)
+
+_TOP_REQUIRED = ("format", "version", "floor", "boxes")
+_BOX_REQUIRED = ("center", "half_extents", "quat_wxyz")
+_BOX_OPTIONAL = ("velocity",)
+
+
+# ------------------------------------------------------------------------------------ writing
+
+
+def scene_to_dict(scene: Scene) -> dict[str, Any]:
+    """The JSON-ready ``cbfinc.scene`` v1 dictionary of ``scene`` (plain lists, floats, bools).
+
+    Every box is written with its velocity, even when zero, so files are explicit.
+    """
+    if not isinstance(scene, Scene):
+        raise InvalidInputError(f"scene: must be a Scene, got {type(scene).__name__}")
+    return {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "floor": scene.floor,
+        "boxes": [
+            {
+                "center": b.center.tolist(),
+                "half_extents": b.half_extents.tolist(),
+                "quat_wxyz": b.quat_wxyz.tolist(),
+                "velocity": b.velocity.tolist(),
+            }
+            for b in scene.boxes
+        ],
+    }
+
+
+def _dumps(data: dict[str, Any]) -> str:
+    """Serialise a scene dictionary with one box per line (readable diffs, compact files).
+
+    ``json`` writes floats with ``float.__repr__``, the shortest string that reads back to the
+    same double, which is what makes the round trip exact.
+    """
+    head = [f"  {json.dumps(k)}: {json.dumps(data[k], allow_nan=False)}" for k in _TOP_REQUIRED[:3]]
+    boxes = [f"    {json.dumps(b, allow_nan=False)}" for b in data["boxes"]]
+    body = '  "boxes": [\n' + ",\n".join(boxes) + "\n  ]" if boxes else '  "boxes": []'
+    return "{\n" + ",\n".join([*head, body]) + "\n}\n"
+
+
+def save_scene(scene: Scene, path: str | os.PathLike[str]) -> None:
+    """Write ``scene`` to ``path`` as a ``cbfinc.scene`` v1 JSON file, atomically.
+
+    The text goes to a temporary file in the same folder, is flushed to disk, then renamed over
+    ``path`` with :func:`os.replace`: readers see either the old file or the complete new one,
+    never a half-written file, and the temporary file is removed if anything fails.
+
+    Raises:
+        InvalidInputError: ``scene`` is not a :class:`Scene`.
+        CbfincError: the file could not be written (missing folder, permissions...).
+    """
+    text = _dumps(scene_to_dict(scene))
+    target = Path(path)
+    folder = target.parent
+    tmp: Path | None = None
+    try:
+        # O_EXCL with a random name instead of tempfile.mkstemp: mkstemp creates mode 0600 files,
+        # whereas os.open honours the user's umask like an ordinary write would.
+        while tmp is None:
+            candidate = folder / f".{target.name}.{secrets.token_hex(6)}.tmp"
+            try:
+                fd = os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            except FileExistsError:
+                continue
+            tmp = candidate
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+        tmp = None
+    except OSError as e:
+        raise CbfincError(f"{target}: cannot write scene file: {e.strerror or e}") from e
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+
+
+# ------------------------------------------------------------------------------------ reading
+
+
+def _fail(field: str, message: str) -> FileFormatError:
+    return FileFormatError(f"{field}: {message}")
+
+
+def _kind(value: Any) -> str:
+    """The JSON name of a parsed value's type, for error messages."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, int | float):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, Mapping):
+        return "an object"
+    return type(value).__name__
+
+
+def _number(value: Any, field: str) -> float:
+    # bool is an int subclass in Python, but `true` is not a number in a scene file.
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _fail(field, f"must be a number, got {_kind(value)} {json.dumps(value, default=str)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        x = math.inf
+    if not math.isfinite(x):
+        raise _fail(field, f"must be finite, got {x}")
+    return x
+
+
+def _vector(value: Any, field: str, size: int) -> list[float]:
+    if not isinstance(value, list):
+        raise _fail(field, f"must be an array of {size} numbers, got {_kind(value)}")
+    if len(value) != size:
+        raise _fail(field, f"must have {size} entries, got {len(value)}")
+    return [_number(x, f"{field}[{i}]") for i, x in enumerate(value)]
+
+
+def _check_keys(obj: Mapping[str, Any], field: str, required: tuple[str, ...],
+                optional: tuple[str, ...] = ()) -> None:
+    allowed = required + optional
+    for key in obj:
+        if key not in allowed:
+            raise _fail(field, f"unknown key {key!r} (allowed: {', '.join(allowed)})")
+    for key in required:
+        if key not in obj:
+            raise _fail(f"{field}.{key}" if field != "<root>" else key, "missing required field")
+
+
+def _box_from_dict(obj: Any, field: str) -> Box:
+    if not isinstance(obj, Mapping):
+        raise _fail(field, f"must be an object, got {_kind(obj)}")
+    _check_keys(obj, field, _BOX_REQUIRED, _BOX_OPTIONAL)
+    center = _vector(obj["center"], f"{field}.center", 3)
+    half = _vector(obj["half_extents"], f"{field}.half_extents", 3)
+    for i, h in enumerate(half):
+        if not h > 0.0:
+            raise _fail(f"{field}.half_extents[{i}]", f"must be > 0, got {h!r}")
+    quat = _vector(obj["quat_wxyz"], f"{field}.quat_wxyz", 4)
+    norm = float(np.linalg.norm(quat))
+    if norm == 0.0:
+        raise _fail(f"{field}.quat_wxyz", "must be a unit quaternion, got the zero quaternion")
+    if abs(norm - 1.0) > ROTATION_TOLERANCE:
+        raise _fail(
+            f"{field}.quat_wxyz",
+            f"must be a unit quaternion (norm within {ROTATION_TOLERANCE:g} of 1), "
+            f"got norm {norm!r}",
+        )
+    velocity = _vector(obj["velocity"], f"{field}.velocity", 3) if "velocity" in obj else [0.0] * 3
+    try:
+        return Box.from_quat(center, half, quat, velocity)
+    except InvalidInputError as e:  # unreachable after the checks above; kept as a safety net
+        raise _fail(field, str(e)) from e
+
+
+def scene_from_dict(data: Any) -> Scene:
+    """Build a :class:`Scene` from a parsed ``cbfinc.scene`` dictionary, validating every field.
+
+    Quaternions within 1e-6 of unit norm are normalised; ``velocity`` defaults to zero.
+
+    Raises:
+        FileFormatError: naming the offending field path, e.g. ``boxes[0].center[2]``.
+    """
+    if not isinstance(data, Mapping):
+        raise _fail("<root>", f"must be a JSON object, got {_kind(data)}")
+    # Identify the format and version before anything else, so that a file of another kind or a
+    # newer version is reported as such rather than as a list of unknown keys.
+    if "format" not in data:
+        raise _fail("format", f"missing required field (expected {FORMAT_NAME!r})")
+    if data["format"] != FORMAT_NAME:
+        raise _fail("format", f"must be {FORMAT_NAME!r}, got {json.dumps(data['format'])}")
+    if "version" not in data:
+        raise _fail("version", "missing required field")
+    version = data["version"]
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise _fail("version", f"must be an integer, got {_kind(version)} {json.dumps(version)}")
+    if version not in SUPPORTED_VERSIONS:
+        supported = ", ".join(map(str, SUPPORTED_VERSIONS))
+        raise _fail("version", f"unsupported version {version} (supported: {supported})")
+    _check_keys(data, "<root>", _TOP_REQUIRED)
+    floor = data["floor"]
+    if not isinstance(floor, bool):
+        raise _fail("floor", f"must be true or false, got {_kind(floor)}")
+    boxes = data["boxes"]
+    if not isinstance(boxes, list):
+        raise _fail("boxes", f"must be an array, got {_kind(boxes)}")
+    return Scene(tuple(_box_from_dict(b, f"boxes[{i}]") for i, b in enumerate(boxes)), floor)
+
+
+def _reject_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            # json would silently keep the last value; a duplicated field is a broken file.
+            raise FileFormatError(f"duplicate key {key!r} in a JSON object")
+        out[key] = value
+    return out
+
+
+def load_scene(path: str | os.PathLike[str]) -> Scene:
+    """Read a ``cbfinc.scene`` JSON file (any supported version).
+
+    Raises:
+        FileFormatError: the file cannot be read, is not UTF-8 JSON, or breaks the format; the
+            message is ``"<path>: <field path>: <problem>"``.
+    """
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except OSError as e:
+        raise FileFormatError(f"{p}: cannot read scene file: {e.strerror or e}") from e
+    except UnicodeDecodeError as e:
+        raise FileFormatError(f"{p}: not a UTF-8 text file ({e.reason} at byte {e.start})") from e
+    try:
+        data = json.loads(text, object_pairs_hook=_reject_duplicate_keys)
+    except json.JSONDecodeError as e:
+        raise FileFormatError(
+            f"{p}: not valid JSON ({e.msg} at line {e.lineno}, column {e.colno})"
+        ) from e
+    except FileFormatError as e:
+        raise FileFormatError(f"{p}: {e}") from e
+    except RecursionError as e:
+        raise FileFormatError(f"{p}: not valid JSON (nested too deeply)") from e
+    try:
+        return scene_from_dict(data)
+    except FileFormatError as e:
+        raise FileFormatError(f"{p}: {e}") from e

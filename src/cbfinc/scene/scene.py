@@ -1,0 +1,93 @@
+"""A scene: a set of cuboid obstacles, optionally above a floor plane.
+
+The floor, when present, is the plane z = 0 of the world frame; free space is z >= 0. The robot base
+sits at the world origin (see :mod:`cbfinc.scene.generate`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from cbfinc.errors import InvalidInputError
+from cbfinc.scene.box import Box, FloatArray, _check_time
+
+
+def _stack(arrays: list[FloatArray], shape: tuple[int, ...]) -> FloatArray:
+    """Read-only stack of ``arrays`` (each of ``shape``); (0, *shape) when there are none."""
+    out = np.stack(arrays) if arrays else np.zeros((0, *shape), dtype=np.float64)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True)
+class Scene:
+    """An immutable set of box obstacles.
+
+    Attributes:
+        boxes: the obstacles, in a fixed order (any iterable of :class:`Box` is accepted and
+            stored as a tuple).
+        floor: whether the floor plane z = 0 is an obstacle too.
+
+    Equality and hashing compare the boxes exactly, in order, and the floor flag.
+    """
+
+    boxes: tuple[Box, ...] = ()
+    floor: bool = True
+
+    def __post_init__(self) -> None:
+        boxes = self.boxes
+        if isinstance(boxes, Box) or not isinstance(boxes, Iterable):
+            raise InvalidInputError(f"boxes: must be a sequence of Box, got {type(boxes).__name__}")
+        boxes = tuple(boxes)
+        for i, b in enumerate(boxes):
+            if not isinstance(b, Box):
+                raise InvalidInputError(f"boxes[{i}]: must be a Box, got {type(b).__name__}")
+        if not isinstance(self.floor, bool | np.bool_):
+            raise InvalidInputError(f"floor: must be a bool, got {self.floor!r}")
+        object.__setattr__(self, "boxes", boxes)
+        object.__setattr__(self, "floor", bool(self.floor))
+
+    def __len__(self) -> int:
+        """Number of boxes (the floor is not counted)."""
+        return len(self.boxes)
+
+    def at(self, t: float) -> Scene:
+        """The scene at time ``t`` [s]: every box advanced by its own velocity."""
+        tf = _check_time(t)
+        return Scene(tuple(b.at(tf) for b in self.boxes), self.floor)
+
+    @property
+    def is_static(self) -> bool:
+        """True when no box moves."""
+        return not any(b.is_moving for b in self.boxes)
+
+    @property
+    def max_speed(self) -> float:
+        """Largest box speed [m/s]; 0.0 for a static or empty scene."""
+        return max((b.speed for b in self.boxes), default=0.0)
+
+    # The stacked arrays are computed once per (immutable) scene; cached_property writes to the
+    # instance __dict__ directly, which a frozen dataclass permits.
+    @cached_property
+    def centers(self) -> FloatArray:
+        """(k, 3) box centres in the world frame [m], read-only."""
+        return _stack([b.center for b in self.boxes], (3,))
+
+    @cached_property
+    def half_extents(self) -> FloatArray:
+        """(k, 3) box half-extents along each box's own axes [m], read-only."""
+        return _stack([b.half_extents for b in self.boxes], (3,))
+
+    @cached_property
+    def rotations(self) -> FloatArray:
+        """(k, 3, 3) world-from-box rotation matrices, read-only."""
+        return _stack([b.rotation for b in self.boxes], (3, 3))
+
+    @cached_property
+    def velocities(self) -> FloatArray:
+        """(k, 3) box velocities in the world frame [m/s], read-only."""
+        return _stack([b.velocity for b in self.boxes], (3,))
