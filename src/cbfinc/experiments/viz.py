@@ -1,0 +1,109 @@
+"""Pictures of plans: the arm's path among the boxes, and the clearance along the path.
+
+matplotlib only, with the non-interactive Agg backend (no screen needed). Figures are written
+atomically (temporary file, then rename), so a failed run never leaves a half-written PNG.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+
+from cbfinc.robots.robot import Robot  # noqa: E402
+
+# the six faces of a box, as indices into Box.corners() (ordered by sign pattern x, y, z)
+_FACES = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
+
+
+def save_figure(fig: plt.Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
+    """Write ``fig`` to ``path`` (PNG) atomically and close it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def _skeleton(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """(J, 3) world positions of the joint origins plus the last body's far point."""
+    H = robot.joint_poses(q)
+    pts = [H[j][:3, 3] for j in range(H.shape[0])]
+    last = robot.bodies[-1]
+    tip_local = last.points[np.argmax(np.linalg.norm(last.points, axis=1))]
+    pts.append(H[last.joint][:3, :3] @ tip_local + H[last.joint][:3, 3])
+    return np.array(pts)
+
+
+def plot_path(robot: Robot, scene, states: np.ndarray, *, title: str = "",
+              n_ghosts: int = 6, ax=None) -> plt.Figure:
+    """3-D picture of boxes, the arm at ``n_ghosts`` poses along (T, n) ``states``, and the
+    tool-tip trace. Start pose in green, goal pose in red."""
+    fig = None
+    if ax is None:
+        fig = plt.figure(figsize=(6.4, 5.6))
+        ax = fig.add_subplot(projection="3d")
+    for k, box in enumerate(scene.boxes):
+        c = box.corners()
+        faces = [[c[i] for i in f] for f in _FACES]
+        ax.add_collection3d(Poly3DCollection(faces, facecolor="tab:gray", edgecolor="k",
+                                             linewidths=0.3, alpha=0.25))
+        ax.text(*box.center, str(k), fontsize=7, color="dimgray")
+    idx = np.unique(np.linspace(0, len(states) - 1, max(2, n_ghosts)).round().astype(int))
+    for rank, i in enumerate(idx):
+        sk = _skeleton(robot, states[i])
+        frac = rank / max(1, len(idx) - 1)
+        color = plt.cm.RdYlGn_r(frac) if 0 < rank < len(idx) - 1 else (
+            "tab:green" if rank == 0 else "tab:red")
+        ax.plot(sk[:, 0], sk[:, 1], sk[:, 2], "-o", color=color, lw=2.0, ms=2.5,
+                alpha=0.9 if rank in (0, len(idx) - 1) else 0.5)
+    tips = np.array([_skeleton(robot, q)[-1] for q in states])
+    ax.plot(tips[:, 0], tips[:, 1], tips[:, 2], "--", color="tab:blue", lw=1.0,
+            label="tool tip")
+    lim = 0.9 if robot.n_dof > 4 else 0.8
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_zlim(0, 1.2)
+    ax.set_box_aspect((2 * lim, 2 * lim, 1.2))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.legend(loc="upper left", fontsize=7)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return fig if fig is not None else ax.figure
+
+
+def plot_clearance(times: np.ndarray, clearances: dict[str, np.ndarray], *,
+                   safe_margin: float = 0.02, title: str = "") -> plt.Figure:
+    """Minimum signed distance along paths (the paper's Fig. 7 right): one curve per entry of
+    ``clearances`` (label → (T,) distances [m]) against (T,) ``times`` [s] (or a dict of times
+    keyed the same way)."""
+    fig, ax = plt.subplots(figsize=(6.0, 3.0))
+    for label, d in clearances.items():
+        t = times[label] if isinstance(times, dict) else times
+        ax.plot(t, d, lw=1.5, label=label)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.axhline(safe_margin, color="tab:red", lw=0.8, ls="--", label=f"{safe_margin} m margin")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("min signed distance [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig
