@@ -1,0 +1,393 @@
+"""Exact CBF-QP safety filter for q̇ = u with a box on u.
+
+The controller of the paper (eq. "qp"), relaxed with a penalised slack so it always has a
+solution::
+
+    min_{u, r}  ‖u - u_nom‖² + p r
+    s.t.        a·u + b <= r,   r >= 0,   -u_max <= u <= u_max
+
+with a = L_g h = dh/dq (n,) and b = L_f h + α h. One linear constraint plus a box is solved
+exactly, without a generic QP solver, from the KKT conditions. With λ the multiplier of the
+linear constraint, stationarity in r gives p - λ - μ = 0 with μ >= 0 (multiplier of r >= 0), so
+λ ∈ [0, p]; stationarity in u with the box gives
+
+    u(λ) = clip(u_nom - λ a / 2, -u_max, u_max).
+
+g(λ) = a·u(λ) + b is continuous, piecewise linear and non-increasing in λ (each term
+a_i clip(u_nom_i - λ a_i / 2) is). Complementarity then leaves three cases:
+
+* g(0) <= 0: the nominal (clipped) command already satisfies the constraint; λ = 0, r = 0.
+* g(p) > 0: even the most aggressive correction allowed by the penalty cannot meet it; λ = p and
+  the slack is r = g(p) > 0 (μ = 0).
+* otherwise the root g(λ*) = 0 in (0, p] is found exactly: g is linear between the breakpoints
+  λ = 2 (u_nom_i ∓ u_max_i) / a_i where a component enters or leaves the box. The single-instance
+  solver walks the sorted breakpoints tracking g and its slope; the batch solver evaluates g at
+  all sorted breakpoints at once and interpolates on the bracketing piece. Both are exact up to
+  round-off, and the two independent implementations cross-check each other in the tests.
+
+At n = 7 the solve itself takes ~2 µs (inactive) to ~7 µs (root search), ~5-11 µs through the
+validating public function (benchmarks/bench_qp.py), against ~0.8 ms for SciPy's SLSQP; that
+matters because the planner's inner loop filters every control step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cbfinc.control._validation import bound_vector, finite_float, float_array, positive_float
+from cbfinc.control.barrier import Barrier
+from cbfinc.control.controller import ControlStep
+from cbfinc.control.lqr import LqrController
+from cbfinc.errors import InvalidInputError
+
+# Batched root finding materialises a (rows, 2n + 2, n) array; chunk so memory stays bounded
+# (4096 rows x 16 x 7 doubles ≈ 3.7 MB at n = 7).
+_BATCH_CHUNK = 4096
+
+
+@dataclass(frozen=True)
+class QpSolution:
+    """Solution of one CBF-QP.
+
+    Attributes:
+        u: (n,) optimal command [rad/s].
+        slack: optimal relaxation r >= 0 (> 0 only when a·u + b <= 0 is unattainable at the
+            price p, i.e. λ = p).
+        active: True when the linear constraint binds (λ > 0).
+        multiplier: λ ∈ [0, p], the KKT multiplier of a·u + b <= r.
+    """
+
+    u: np.ndarray
+    slack: float
+    active: bool
+    multiplier: float
+
+
+@dataclass(frozen=True)
+class QpBatchSolution:
+    """Solutions of N independent CBF-QPs (row k solves instance k).
+
+    Attributes:
+        u: (N, n) optimal commands [rad/s].
+        slack: (N,) optimal relaxations r >= 0.
+        active: (N,) bool, linear constraint binds (λ > 0).
+        multiplier: (N,) λ ∈ [0, p].
+    """
+
+    u: np.ndarray
+    slack: np.ndarray
+    active: np.ndarray
+    multiplier: np.ndarray
+
+
+def _solve_unchecked(
+    u_nom: np.ndarray,
+    a: np.ndarray,
+    b: float,
+    u_max: np.ndarray,
+    neg_u_max: np.ndarray,
+    penalty: float,
+) -> QpSolution:
+    # Hot path: inputs are finite float64 (n,) arrays, u_max > 0, penalty > 0.
+    u0 = np.minimum(np.maximum(u_nom, neg_u_max), u_max)
+    g0 = float(a @ u0) + b
+    if g0 <= 0.0:
+        return QpSolution(u0, 0.0, False, 0.0)
+    lam_star = _root_walk(u_nom.tolist(), a.tolist(), u_max.tolist(), g0, penalty)
+    if lam_star is None:
+        # g(p) > 0: the slack is cheaper than meeting the constraint. Recompute g(p) from u
+        # directly (not from the walk's running sum) so slack and u agree to round-off.
+        up = np.minimum(np.maximum(u_nom - (0.5 * penalty) * a, neg_u_max), u_max)
+        return QpSolution(up, max(float(a @ up) + b, 0.0), True, penalty)
+    u = np.minimum(np.maximum(u_nom - (0.5 * lam_star) * a, neg_u_max), u_max)
+    return QpSolution(u, 0.0, True, lam_star)
+
+
+def _root_walk(
+    un: list[float], al: list[float], um: list[float], g0: float, p: float
+) -> float | None:
+    """Root of g on (0, p] by walking the sorted breakpoints; None when g(p) > 0.
+
+    Written on Python floats because at n ~ 7 each NumPy call costs more than the whole loop.
+    Component i is unclipped for λ in (L_i, H_i), the two λ where u_nom_i - λ a_i / 2 = ±u_max_i,
+    and there contributes slope -a_i² / 2 to g; elsewhere it is constant. So g is tracked exactly
+    piece by piece from g(0) = g0 > 0 until it crosses zero.
+    """
+    slope = 0.0  # -dg/dλ on the current piece
+    events: list[tuple[float, float]] = []
+    for un_i, a_i, um_i in zip(un, al, um, strict=True):
+        if a_i == 0.0:
+            continue  # never moves with λ
+        half = 0.5 * a_i
+        w = a_i * half
+        if a_i > 0.0:
+            lo, hi = (un_i - um_i) / half, (un_i + um_i) / half
+        else:
+            lo, hi = (un_i + um_i) / half, (un_i - um_i) / half
+        if hi <= 0.0 or lo >= p:
+            continue  # clipped on all of (0, p)
+        if lo <= 0.0:
+            slope += w
+        else:
+            events.append((lo, w))
+        if hi < p:
+            events.append((hi, -w))
+    events.sort()
+    lam, g = 0.0, g0
+    for x, dw in events:
+        g_next = g - slope * (x - lam)
+        if g_next <= 0.0:
+            # g_next <= 0 < g implies slope > 0; min() guards round-off past the node.
+            return min(lam + g / slope, x)
+        lam, g = x, g_next
+        slope += dw
+    g_end = g - slope * (p - lam)
+    if g_end > 0.0:
+        return None
+    return min(lam + g / slope, p)
+
+
+def solve_cbf_qp(u_nom: Any, a: Any, b: float, u_max: Any, penalty: float) -> QpSolution:
+    """Solve min ‖u - u_nom‖² + p r s.t. a·u + b <= r, r >= 0, |u| <= u_max exactly.
+
+    Args:
+        u_nom: (n,) nominal command [rad/s] (may lie outside the box).
+        a: (n,) constraint gradient, L_g h = dh/dq [1/rad]; a = 0 is allowed.
+        b: constraint offset L_f h + α h [1/s].
+        u_max: (n,) box bound [rad/s], entries > 0 (a scalar is broadcast).
+        penalty: slack price p > 0.
+
+    Returns:
+        The :class:`QpSolution` (u, slack r, active, multiplier λ).
+    """
+    fast = _fast_inputs(u_nom, a, b, u_max, penalty)
+    if fast is None:
+        # Unusual input (wrong type or shape, scalar u_max, non-finite, overflow): the full
+        # checks either raise an error naming the field or return the converted values.
+        u_arr = float_array(u_nom, "u_nom", 1)
+        n = u_arr.shape[0]
+        if n == 0:
+            raise InvalidInputError("u_nom must not be empty")
+        a_arr = float_array(a, "a", 1, n)
+        bound = bound_vector(u_max, "u_max", n)
+        fast = (u_arr, a_arr, finite_float(b, "b"), bound, positive_float(penalty, "penalty"))
+    u_arr, a_arr, b_f, bound, p = fast
+    return _solve_unchecked(u_arr, a_arr, b_f, bound, -bound, p)
+
+
+def _fast_inputs(
+    u_nom: Any, a: Any, b: Any, u_max: Any, penalty: Any
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float] | None:
+    # Cheap acceptance test for the common, valid call (float64 (n,) arrays, float scalars);
+    # None sends the call through the full, message-producing checks. Full validation costs
+    # ~6 µs at n = 7, as much as the solve itself.
+    if type(b) is not float or type(penalty) is not float:
+        return None
+    if not (math.isfinite(b) and math.isfinite(penalty) and penalty > 0.0):
+        return None
+    try:
+        u_arr = np.asarray(u_nom, dtype=np.float64)
+        a_arr = np.asarray(a, dtype=np.float64)
+        bound = np.asarray(u_max, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if u_arr.ndim != 1 or u_arr.shape[0] == 0:
+        return None
+    if a_arr.shape != u_arr.shape or bound.shape != u_arr.shape:
+        return None
+    # A sum of squares is finite iff every entry is (nan propagates, inf² = inf, and no inf - inf
+    # can occur, so no floating-point warning either); only an overflow of entries > 1e154
+    # gives a false alarm, and the full checks then accept them.
+    v = np.concatenate((u_arr, a_arr, bound))
+    # min() over a Python list is ~3x cheaper than ndarray.min() at n ~ 7 (nan is caught above).
+    if not math.isfinite(float(v @ v)) or not min(bound.tolist()) > 0.0:
+        return None
+    return u_arr, a_arr, b, bound, penalty
+
+
+def _solve_batch_chunk(
+    U: np.ndarray, A: np.ndarray, b: np.ndarray, u_max: np.ndarray, p: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    # Same case analysis as _solve_unchecked, applied row-wise with masks.
+    N, n = U.shape
+    lo = -u_max
+    half_A = 0.5 * A
+    u0 = np.minimum(np.maximum(U, lo), u_max)
+    g0 = np.einsum("ij,ij->i", A, u0) + b
+    up = np.minimum(np.maximum(U - p * half_A, lo), u_max)
+    gp = np.einsum("ij,ij->i", A, up) + b
+    inactive = g0 <= 0.0
+    saturated = ~inactive & (gp > 0.0)
+    root = ~inactive & ~saturated
+
+    u = np.where(inactive[:, None], u0, up)
+    slack = np.where(saturated, gp, 0.0)
+    lam_out = np.where(inactive, 0.0, p)
+
+    if np.any(root):
+        Ur, Ar, hAr, br = U[root], A[root], half_A[root], b[root]
+        m = Ur.shape[0]
+        den = np.where(Ar != 0.0, hAr, np.inf)
+        lam = np.empty((m, 2 * n + 2))
+        lam[:, 0] = 0.0
+        lam[:, -1] = p
+        lam[:, 1 : n + 1] = (Ur - u_max) / den
+        lam[:, n + 1 : -1] = (Ur + u_max) / den
+        inner = lam[:, 1:-1]
+        np.minimum(np.maximum(inner, 0.0, out=inner), p, out=inner)
+        inner.sort(axis=1)
+        V = np.minimum(np.maximum(Ur[:, None, :] - lam[:, :, None] * hAr[:, None, :], lo), u_max)
+        G = np.einsum("kjn,kn->kj", V, Ar) + br[:, None]
+        G[:, 0] = g0[root]
+        G[:, -1] = gp[root]
+        k = np.argmax(G <= 0.0, axis=1)
+        rows = np.arange(m)
+        lam_lo, lam_hi = lam[rows, k - 1], lam[rows, k]
+        g_lo, g_hi = G[rows, k - 1], G[rows, k]
+        lam_star = lam_lo + g_lo * (lam_hi - lam_lo) / (g_lo - g_hi)
+        u[root] = np.minimum(np.maximum(Ur - lam_star[:, None] * hAr, lo), u_max)
+        lam_out[root] = lam_star
+    return u, slack, ~inactive, lam_out
+
+
+def solve_cbf_qp_batch(U_nom: Any, A: Any, b: Any, u_max: Any, penalty: float) -> QpBatchSolution:
+    """Solve N independent CBF-QPs (same box and penalty) with vectorised NumPy.
+
+    Args:
+        U_nom: (N, n) nominal commands [rad/s].
+        A: (N, n) constraint gradients [1/rad].
+        b: (N,) constraint offsets [1/s].
+        u_max: (n,) box bound [rad/s], entries > 0 (a scalar is broadcast).
+        penalty: slack price p > 0.
+
+    Returns:
+        :class:`QpBatchSolution`; row k equals ``solve_cbf_qp(U_nom[k], A[k], b[k], ...)`` up to
+        round-off.
+    """
+    U = float_array(U_nom, "U_nom", 2)
+    N, n = U.shape
+    A_arr = float_array(A, "A", 2, n)
+    if A_arr.shape[0] != N:
+        raise InvalidInputError(f"A must have shape ({N}, {n}), got {A_arr.shape}")
+    b_arr = float_array(b, "b", 1, N)
+    bound = bound_vector(u_max, "u_max", n)
+    p = positive_float(penalty, "penalty")
+    u = np.empty((N, n))
+    slack = np.empty(N)
+    active = np.empty(N, dtype=bool)
+    lam = np.empty(N)
+    for s in range(0, N, _BATCH_CHUNK):
+        e = min(s + _BATCH_CHUNK, N)
+        u[s:e], slack[s:e], active[s:e], lam[s:e] = _solve_batch_chunk(
+            U[s:e], A_arr[s:e], b_arr[s:e], bound, p
+        )
+    return QpBatchSolution(u=u, slack=slack, active=active, multiplier=lam)
+
+
+@dataclass(frozen=True)
+class CbfQpSettings:
+    """Parameters of the CBF-QP controller.
+
+    Attributes:
+        alpha: class-K gain α > 0 in L_f h + L_g h u + α h <= 0 [1/s] (0.1 for planning).
+        penalty: slack price p > 0 (5000 for the state-based CBF).
+    """
+
+    alpha: float = 0.1
+    penalty: float = 5000.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "alpha", positive_float(self.alpha, "alpha"))
+        object.__setattr__(self, "penalty", positive_float(self.penalty, "penalty"))
+
+
+class CbfQpFilter:
+    """CBF-QP controller: the nominal LQR command minimally modified to keep h decreasing.
+
+    Works with any :class:`~cbfinc.control.barrier.Barrier` through its protocol only
+    (``value_and_grad`` and the optional ``lie_f``). Satisfies
+    :class:`~cbfinc.control.controller.Controller`.
+
+    Args:
+        barrier: the barrier h(q, o) (h < 0 safe).
+        nominal: reference controller; its ``u_max`` defines the box and n.
+        settings: α and the slack penalty.
+    """
+
+    def __init__(
+        self,
+        barrier: Barrier,
+        nominal: LqrController,
+        settings: CbfQpSettings | None = None,
+    ) -> None:
+        if not callable(getattr(barrier, "value_and_grad", None)):
+            raise InvalidInputError("barrier must provide value_and_grad(q, obs)")
+        if not isinstance(nominal, LqrController):
+            raise InvalidInputError(
+                f"nominal must be an LqrController, got {type(nominal).__name__}"
+            )
+        if settings is None:
+            settings = CbfQpSettings()
+        elif not isinstance(settings, CbfQpSettings):
+            raise InvalidInputError(
+                f"settings must be a CbfQpSettings, got {type(settings).__name__}"
+            )
+        self.barrier = barrier
+        self.nominal = nominal
+        self.settings = settings
+        # Resolved once: getattr per step would cost ~0.1 µs for nothing.
+        self._lie_f = getattr(barrier, "lie_f", None)
+        self._u_max = nominal.u_max
+        self._neg_u_max = -nominal.u_max
+
+    def step(self, q: Any, obs: Any, q_goal: Any, t: float = 0.0) -> ControlStep:
+        """Filtered command at state q.
+
+        Args:
+            q: (n,) joint angles [rad].
+            obs: observation passed to the barrier (may be None for analytic barriers).
+            q_goal: (n,) goal joint angles [rad] for the nominal LQR.
+            t: time [s], passed to ``barrier.lie_f``.
+
+        Returns:
+            :class:`ControlStep` with u satisfying a·u + α h <= slack (a = dh/dq) and the box.
+        """
+        n = self.nominal.n
+        q_arr = float_array(q, "q", 1, n)
+        goal = float_array(q_goal, "q_goal", 1, n)
+        time_s = finite_float(t, "t")
+
+        t0 = time.perf_counter()
+        h_raw, grad_raw = self.barrier.value_and_grad(q_arr, obs)
+        lie_f = 0.0 if self._lie_f is None else float(self._lie_f(q_arr, obs, time_s))
+        t1 = time.perf_counter()
+        u_nom = self.nominal._command(q_arr, goal)
+        t2 = time.perf_counter()
+
+        h = float(h_raw)
+        grad = np.asarray(grad_raw, dtype=np.float64)
+        if grad.shape != (n,):
+            raise InvalidInputError(f"barrier gradient must have shape ({n},), got {grad.shape}")
+        if not math.isfinite(h + lie_f + float(grad.sum())):
+            raise InvalidInputError(
+                f"barrier returned a non-finite value (h={h!r}, lie_f={lie_f!r}) or gradient"
+            )
+        b = lie_f + self.settings.alpha * h
+        t3 = time.perf_counter()
+        sol = _solve_unchecked(u_nom, grad, b, self._u_max, self._neg_u_max, self.settings.penalty)
+        t4 = time.perf_counter()
+        return ControlStep(
+            u=sol.u,
+            u_nominal=u_nom,
+            h=h,
+            slack=sol.slack,
+            # λ = 0 returns clip(u_nom) = u_nom (the LQR output is clipped already); λ > 0 can
+            # still leave u unchanged when every joint the constraint uses is saturated.
+            active=sol.active and bool(np.any(sol.u != u_nom)),
+            timings={"barrier": t1 - t0, "nominal": t2 - t1, "qp": t4 - t3},
+        )

@@ -1,0 +1,50 @@
+"""What every controller returns, and the interface a planner rolls out.
+
+A planner's steer function only needs ``step(q, obs, q_goal, t)``; the nominal LQR and the
+CBF-QP filter both implement it, so the same rollout code can run either (the paper's RRT
+baseline steers with LQR, CBF-INC-RRT with the CBF-QP controller).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """One control decision.
+
+    Attributes:
+        u: (n,) command applied [rad/s], inside the box |u_i| <= u_max_i.
+        u_nominal: (n,) nominal (reference) command before filtering [rad/s].
+        h: barrier value at the state (h < 0 safe; nan when no barrier was evaluated).
+        slack: relaxation r >= 0 of the CBF constraint (0 when it could be met exactly).
+        active: True when the safety filter changed the command (u != u_nominal).
+        timings: wall-clock time spent per stage [s]; keys 'barrier', 'nominal', 'qp'.
+    """
+
+    u: np.ndarray
+    u_nominal: np.ndarray
+    h: float
+    slack: float
+    active: bool
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """Anything that maps (state, observation, goal, time) to a :class:`ControlStep`."""
+
+    def step(self, q: np.ndarray, obs: Any, q_goal: np.ndarray, t: float = 0.0) -> ControlStep:
+        """Compute the command.
+
+        Args:
+            q: (n,) joint angles [rad].
+            obs: observation of the environment (format set by the barrier; may be None).
+            q_goal: (n,) goal joint angles [rad].
+            t: time [s], used only by time-varying barriers.
+        """
+        ...

@@ -1,0 +1,148 @@
+"""Nominal controller: discrete-time LQR for the single integrator q̇ = u.
+
+With the zero-order hold the discrete model is q_{k+1} = q_k + dt u_k, i.e. A = I, B = dt I.
+For Q = q_weight I and R = r_weight I the Riccati solution is a multiple of I, so the gain is
+K = k I (k ≈ 0.98 at dt = 1/30 s, Q = R = I); the command is u = clip(-K (q - q_goal)).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from cbfinc.control._validation import bound_vector, float_array, positive_float, positive_int
+from cbfinc.control.controller import ControlStep
+from cbfinc.errors import InvalidInputError
+
+
+def lqr_gain(dt: float, q_weight: float = 1.0, r_weight: float = 1.0, n: int = 1) -> np.ndarray:
+    """Discrete LQR gain for A = I, B = dt I, Q = q_weight I, R = r_weight I.
+
+    Args:
+        dt: control step [s], > 0.
+        q_weight: state cost weight (> 0) [1/rad^2].
+        r_weight: control cost weight (> 0) [s^2/rad^2].
+        n: number of joints (>= 1).
+
+    Returns:
+        (n, n) gain K such that u = -K (q - q_goal) [1/s].
+    """
+    step = positive_float(dt, "dt")
+    qw = positive_float(q_weight, "q_weight")
+    rw = positive_float(r_weight, "r_weight")
+    dim = positive_int(n, "n")
+    eye = np.eye(dim)
+    A, B, Q, R = eye, step * eye, qw * eye, rw * eye
+    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    # K = (R + B^T P B)^{-1} B^T P A; solve rather than invert for conditioning.
+    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+
+
+class LqrController:
+    """Saturated LQR toward a goal configuration; also a :class:`Controller`.
+
+    Args:
+        u_max: (n,) joint velocity bounds [rad/s], entries > 0.
+        control_dt: control step [s] used to discretise the dynamics.
+        q_weight: state cost weight (> 0).
+        r_weight: control cost weight (> 0).
+    """
+
+    def __init__(
+        self,
+        u_max: Any,
+        control_dt: float = 1.0 / 30.0,
+        q_weight: float = 1.0,
+        r_weight: float = 1.0,
+    ) -> None:
+        bound = bound_vector(u_max, "u_max").copy()
+        bound.flags.writeable = False
+        self._u_max = bound
+        self._neg_u_max = -bound
+        self.control_dt = positive_float(control_dt, "control_dt")
+        self.q_weight = positive_float(q_weight, "q_weight")
+        self.r_weight = positive_float(r_weight, "r_weight")
+        gain = lqr_gain(self.control_dt, self.q_weight, self.r_weight, bound.shape[0])
+        gain.flags.writeable = False
+        self._gain = gain
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self._u_max.shape[0]
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """(n,) joint velocity bounds [rad/s] (read-only)."""
+        return self._u_max
+
+    @property
+    def gain(self) -> np.ndarray:
+        """(n, n) LQR gain K [1/s] (read-only)."""
+        return self._gain
+
+    def _command(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+        # Unchecked hot path for callers (the CBF filter) that validated q and q_goal already.
+        # Row-vector form so the same expression serves (n,) and (N, n) inputs.
+        u = (q_goal - q) @ self._gain.T
+        return np.minimum(np.maximum(u, self._neg_u_max), self._u_max)
+
+    def command(self, q: Any, q_goal: Any) -> np.ndarray:
+        """Saturated LQR command.
+
+        Args:
+            q: (n,) joint angles [rad].
+            q_goal: (n,) goal joint angles [rad].
+
+        Returns:
+            (n,) joint velocities [rad/s] with |u_i| <= u_max_i.
+        """
+        q_arr = float_array(q, "q", 1, self.n)
+        goal = float_array(q_goal, "q_goal", 1, self.n)
+        return self._command(q_arr, goal)
+
+    def command_batch(self, Q: Any, q_goal: Any) -> np.ndarray:
+        """Saturated LQR commands for many states at once.
+
+        Args:
+            Q: (N, n) joint angles [rad].
+            q_goal: (n,) goal shared by all rows, or (N, n) one goal per row [rad].
+
+        Returns:
+            (N, n) joint velocities [rad/s].
+        """
+        Q_arr = float_array(Q, "Q", 2, self.n)
+        goal = np.asarray(q_goal, dtype=np.float64)
+        if goal.ndim == 2:
+            goal = float_array(goal, "q_goal", 2, self.n)
+            if goal.shape[0] != Q_arr.shape[0]:
+                raise InvalidInputError(
+                    f"q_goal has {goal.shape[0]} rows but Q has {Q_arr.shape[0]}"
+                )
+        else:
+            goal = float_array(goal, "q_goal", 1, self.n)
+        return self._command(Q_arr, goal)
+
+    def step(self, q: Any, obs: Any, q_goal: Any, t: float = 0.0) -> ControlStep:
+        """Controller-protocol step: the plain LQR command, no barrier (h = nan).
+
+        Args:
+            q: (n,) joint angles [rad].
+            obs: ignored (accepted so LQR and CBF-QP are interchangeable in a rollout).
+            q_goal: (n,) goal joint angles [rad].
+            t: ignored [s].
+        """
+        start = time.perf_counter()
+        u = self.command(q, q_goal)
+        elapsed = time.perf_counter() - start
+        return ControlStep(
+            u=u,
+            u_nominal=u.copy(),
+            h=float("nan"),
+            slack=0.0,
+            active=False,
+            timings={"barrier": 0.0, "nominal": elapsed, "qp": 0.0},
+        )
