@@ -24,11 +24,16 @@ BASE, LINK1, LINK2, LINK3, LINK4 = LINK_NAMES
 
 # Pairs that must remain checked after the SRDF filter (they can collide within the limits).
 ENABLED_PAIRS = {
-    frozenset((BASE, LINK3)),
     frozenset((BASE, LINK4)),
     frozenset((LINK1, LINK3)),
-    frozenset((LINK1, LINK4)),
-    frozenset((LINK2, LINK4)),
+}
+
+# Pairs disabled as "Never", with the unscaled lower bound on their distance proved in the SRDF.
+NEVER_PAIRS = {
+    frozenset((BASE, LINK2)): 0.138 - math.hypot(0.01, 0.02) - 0.058,
+    frozenset((BASE, LINK3)): 0.135 - math.hypot(0.01, 0.02) - 0.079 * math.sqrt(2.0),
+    frozenset((LINK1, LINK4)): 0.147 - 0.015 - math.hypot(0.1, 0.08),
+    frozenset((LINK2, LINK4)): 0.147 - 0.015 - math.hypot(0.01, 0.02),
 }
 
 
@@ -105,19 +110,44 @@ def test_wrist_at_zero_configuration() -> None:
 
 
 def test_joint_conventions() -> None:
-    """q2 tilts the rear arm forward, q3 tilts the forearm down, q1 yaws about z (unscaled)."""
+    """q2 tilts the rear arm forward, q3 raises the forearm, q1 yaws about z (unscaled)."""
     model, data, _, _ = _load(1.0)
     # q2 = pi/2: rear arm horizontal forward, forearm (q3 = 0) then points straight down.
     np.testing.assert_allclose(
         _wrist(model, data, [0, math.pi / 2, 0, 0]), [0.135, 0, 0.138 - 0.147], atol=1e-12
     )
-    # q3 = pi/2 at q2 = 0: forearm points straight down from the elbow.
+    # q3 = pi/2 at q2 = 0: forearm points straight up from the elbow.
     np.testing.assert_allclose(
-        _wrist(model, data, [0, 0, math.pi / 2, 0]), [0, 0, 0.273 - 0.147], atol=1e-12
+        _wrist(model, data, [0, 0, math.pi / 2, 0]), [0, 0, 0.273 + 0.147], atol=1e-12
+    )
+    # q2 = q3 = pi/2: rear arm and forearm both horizontal forward, at shoulder height.
+    np.testing.assert_allclose(
+        _wrist(model, data, [0, math.pi / 2, math.pi / 2, 0]), [0.282, 0, 0.138], atol=1e-12
+    )
+    # q2 = q3: the forearm stays horizontal, as with the real parallelogram.
+    np.testing.assert_allclose(
+        _wrist(model, data, [0, 0.6, 0.6, 0]),
+        [0.135 * math.sin(0.6) + 0.147, 0, 0.138 + 0.135 * math.cos(0.6)],
+        atol=1e-12,
     )
     np.testing.assert_allclose(
         _wrist(model, data, [math.pi / 2, 0, 0, 0]), [0, 0.147, 0.273], atol=1e-12
     )
+    # Forearm (joint-3 frame x axis) tilts down from the horizontal by q2 - q3; the end-effector
+    # axis (wrist frame z) is vertical exactly when q2 = q3.
+    for q2, q3 in [(0.0, 0.0), (1.2, 0.3), (0.2, 1.5), (math.pi / 2, 0.0), (0.0, math.pi / 2)]:
+        _wrist(model, data, [0.0, q2, q3, 0.0])
+        tilt = q2 - q3
+        np.testing.assert_allclose(
+            data.oMi[model.getJointId("magician_joint3")].rotation[:, 0],
+            [math.cos(tilt), 0.0, -math.sin(tilt)],
+            atol=1e-12,
+        )
+        np.testing.assert_allclose(
+            data.oMi[model.getJointId("magician_joint4")].rotation[:, 2],
+            [math.sin(tilt), 0.0, math.cos(tilt)],
+            atol=1e-12,
+        )
     # Joint 4 only spins the end effector about the wrist axis.
     np.testing.assert_allclose(
         _wrist(model, data, [0.3, 0.4, 0.5, 2.0]),
@@ -156,22 +186,23 @@ def test_no_self_collision_at_zero() -> None:
     assert not pin.computeCollisions(model, data, geom, gdata, np.zeros(4), True)
 
 
-def test_end_effector_folds_into_base() -> None:
-    """Rear arm forward-horizontal, elbow bent back: the hand and forearm enter the base."""
+def test_end_effector_tilts_into_base() -> None:
+    """Rear arm near horizontal, forearm hanging down: the tilted hand enters the base corner."""
     model, data, geom, gdata = _load()
-    q = np.array([0.0, math.pi / 2, math.pi / 6, 0.0])
+    q = np.array([math.pi / 4, 1.45, 0.0, 0.5])
     assert np.all(q >= model.lowerPositionLimit) and np.all(q <= model.upperPositionLimit)
-    hits = _colliding(model, data, geom, gdata, q)
-    assert frozenset((BASE, LINK4)) in hits
-    assert frozenset((BASE, LINK3)) in hits
+    assert frozenset((BASE, LINK4)) in _colliding(model, data, geom, gdata, q)
+    # The same arm pose along the base's side (q1 = 0) clears it: the base is a square.
+    assert _colliding(model, data, geom, gdata, [0.0, 1.45, 0.0, 0.5]) == set()
 
 
 @pytest.mark.parametrize(
     ("q", "pair"),
     [
-        ([0.0, 0.0, math.pi / 2, 0.0], frozenset((LINK1, LINK3))),
-        ([0.0, 0.0, math.pi / 2, 0.0], frozenset((LINK1, LINK4))),
-        ([0.7, 1.0, math.pi / 2, 0.3], frozenset((LINK2, LINK4))),
+        ([math.pi / 4, 1.45, 0.0, 0.5], frozenset((BASE, LINK4))),
+        ([0.0, math.pi / 2, 0.0, 0.0], frozenset((BASE, LINK4))),
+        ([0.7, 1.04, 0.41, 0.3], frozenset((LINK1, LINK3))),
+        ([0.0, 1.05, 0.4, 0.0], frozenset((LINK1, LINK3))),
     ],
 )
 def test_kept_pairs_can_collide(q: list[float], pair: frozenset[str]) -> None:
@@ -179,22 +210,46 @@ def test_kept_pairs_can_collide(q: list[float], pair: frozenset[str]) -> None:
     assert pair in _colliding(model, data, geom, gdata, q)
 
 
-def test_disabled_never_pair_stays_apart() -> None:
-    """Base vs rear arm: sampled and corner configurations keep >= 0.0576*s clearance."""
+@pytest.mark.parametrize(
+    "q",
+    [
+        [0.0, 0.0, math.pi / 2, 0.0],  # old witness of link1 / link3 and link1 / link4
+        [0.7, 1.0, math.pi / 2, 0.3],  # old witness of link2 / link4
+        [0.0, math.pi / 2, math.pi / 6, 0.0],  # old witness of base / link3 and base / link4
+    ],
+)
+def test_arm_no_longer_folds_onto_itself(q: list[float]) -> None:
+    """Configurations that folded the forearm back under the opposite elbow sign are free."""
+    model, data, geom, gdata = _load()
+    assert _colliding(model, data, geom, gdata, q) == set()
+
+
+@pytest.mark.parametrize("pair", sorted(NEVER_PAIRS, key=sorted), ids=lambda p: "/".join(sorted(p)))
+def test_disabled_never_pairs_stay_apart(pair: frozenset[str]) -> None:
+    """Each "Never" pair keeps its proved clearance on corner, near-worst and sampled q."""
     s = 2.0
     model, data, geom, gdata = _load(s, srdf=False)
-    k = _pair_links(geom).index(frozenset((BASE, LINK2)))
+    k = _pair_links(geom).index(pair)
     rng = np.random.default_rng(0)
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     corners = [
         np.array([a, b, c, 0.0])
         for a in (lo[0], 0.0, math.pi / 4, hi[0])
-        for b in (lo[1], hi[1])
-        for c in (lo[2], hi[2])
+        for b in (lo[1], 1.2, hi[1])
+        for c in (lo[2], math.atan(0.5), hi[2])
     ]
-    for q in [*corners, *rng.uniform(lo, hi, (300, 4))]:
+    for q in [*corners, *rng.uniform(lo, hi, (200, 4))]:
         pin.computeDistances(model, data, geom, gdata, q)
-        assert gdata.distanceResults[k].min_distance >= 0.0576 * s - 1e-9
+        assert gdata.distanceResults[k].min_distance >= NEVER_PAIRS[pair] * s - 1e-9
+
+
+def test_self_collision_fraction_is_small() -> None:
+    """About 5.4 % of uniform samples collide (89.5 % with the opposite elbow sign)."""
+    model, data, geom, gdata = _load()
+    rng = np.random.default_rng(0)
+    qs = rng.uniform(model.lowerPositionLimit, model.upperPositionLimit, (4000, 4))
+    hits = sum(pin.computeCollisions(model, data, geom, gdata, q, True) for q in qs)
+    assert 0.03 < hits / len(qs) < 0.08
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, -math.inf, "2", None, True])

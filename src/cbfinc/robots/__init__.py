@@ -1,1 +1,59 @@
+"""Robot arms: the generic URDF loader and the two benchmark robots.
 
+:func:`load_robot` picks a robot by name (``"panda"`` or ``"magician"``) or loads a user's
+``.urdf`` file (with an optional SRDF of pairs never checked for self-collision).
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from cbfinc.errors import InvalidInputError
+from cbfinc.robots.magician import magician
+from cbfinc.robots.panda import panda
+from cbfinc.robots.robot import CollisionBody, Robot
+
+__all__ = ["ROBOT_NAMES", "CollisionBody", "Robot", "load_robot", "magician", "panda"]
+
+_FACTORIES: dict[str, Callable[..., Robot]] = {"magician": magician, "panda": panda}
+
+ROBOT_NAMES: tuple[str, ...] = tuple(sorted(_FACTORIES))
+"""Names accepted by :func:`load_robot`, sorted."""
+
+
+def load_robot(name: str | os.PathLike, /, **kwargs) -> Robot:
+    """A robot by name, or from a user's URDF file.
+
+    Args:
+        name: one of :data:`ROBOT_NAMES` (case-insensitive), or the path of a ``.urdf`` file
+            (positional only, so that ``name=`` can name a robot loaded from a URDF).
+        **kwargs: passed to the factory (e.g. ``scale=`` for the Magician), or for a URDF path
+            to :meth:`Robot.from_urdf` (``srdf=``, ``name=``, ``locked_joints=``,
+            ``floor_exempt_links=``, ``u_max=``, ``package_dirs=``).
+
+    Raises:
+        InvalidInputError: ``name`` is neither a known robot nor a ``.urdf`` path, or the
+            factory rejects ``kwargs``.
+        RobotModelError: the URDF (or SRDF) file is missing or cannot be loaded.
+    """
+    if isinstance(name, os.PathLike) or (isinstance(name, str) and name.lower().endswith(".urdf")):
+        kwargs = dict(kwargs)
+        srdf = kwargs.pop("srdf", None)
+        return Robot.from_urdf(Path(name), srdf, **kwargs)
+    key = name.lower() if isinstance(name, str) else None
+    if key not in _FACTORIES:
+        raise InvalidInputError(
+            f"unknown robot {name!r}; choose one of: {', '.join(ROBOT_NAMES)} "
+            "(or give the path of a .urdf file)"
+        )
+    factory = _FACTORIES[key]
+    params = inspect.signature(factory).parameters
+    unknown = sorted(set(kwargs) - set(params))
+    if unknown:
+        raise InvalidInputError(
+            f"robot '{key}' takes no option(s) {unknown}; options: {sorted(params) or 'none'}"
+        )
+    return factory(**kwargs)

@@ -11,14 +11,23 @@ Kinematics of the unscaled arm (all lengths in metres, angles in radians):
 * ``magician_joint1`` base yaw about z, 0.024 above the base origin, limits [-pi, pi];
 * ``magician_joint2`` shoulder pitch about y, 0.114 above joint 1, limits [0, pi/2]; at q2 = 0
   the rear arm points straight up (+z), positive q2 tilts it forward (+x);
-* ``magician_joint3`` elbow pitch about y, 0.135 along the rear arm, limits [0, pi/2]; at
+* ``magician_joint3`` elbow pitch about -y, 0.135 along the rear arm, limits [0, pi/2]; at
   q3 = 0 the forearm is perpendicular to the rear arm (horizontal, +x, when q2 = 0), positive q3
-  tilts it downward (towards the rear arm);
+  RAISES it away from the rear arm. The forearm's downward tilt from the horizontal is therefore
+  q2 - q3, in [-pi/2, pi/2], and the elbow's inner angle is pi/2 + q3 >= pi/2: the arm never
+  folds onto itself, as the real robot's parallelogram guarantees. (The CBF-INC-RRT authors do
+  not record the sign of the elbow angle; the opposite sign, tilt q2 + q3, leaves ~90 % of the
+  joint-limit box in self-collision.)
 * ``magician_joint4`` end-effector rotation about the wrist frame's z axis, 0.147 along the
   forearm, limits [-pi, pi]. In the real robot the parallelogram keeps this axis vertical; in
-  the serial model it tilts with q2 + q3.
+  the serial model it tilts with q2 - q3 (vertical when q2 = q3).
 
 At q = 0 the wrist (origin of joint 4) is at (0.147, 0, 0.024 + 0.114 + 0.135) * scale.
+
+Self-collision: of 20,000 configurations drawn uniformly in the joint-limit box
+(``numpy.random.default_rng(0)``), checking only the pairs the SRDF leaves enabled, 5.39 % are in
+self-collision (1,078; any scale, since the geometry scales uniformly). With the opposite elbow
+sign it was 89.5 %.
 
 Every length (joint origins, shape sizes, shape origins) is multiplied by ``scale``; angles and
 masses are not (inertias follow from the scaled shapes). Collision shapes are primitives only
@@ -170,10 +179,17 @@ def _joints() -> list[tuple[str, str, str, tuple[float, float, float], float, fl
     ]  # fmt: skip
 
 
+# Joint 3 turns about -y, so that positive q3 RAISES the forearm relative to the perpendicular to
+# the rear arm: the forearm's absolute downward tilt from the horizontal is q2 - q3, in
+# [-pi/2, pi/2]. The CBF-INC-RRT authors model the parallelogram linkage as independent serial
+# joints and do not record the sign of the elbow angle. With the other sign (+y, tilt q2 + q3 in
+# [0, pi]) the forearm folds back onto the rear arm and the shoulder, and ~90 % of the joint-limit
+# box is in self-collision, which the real robot's parallelogram never allows; this choice keeps
+# the free space realistic (the elbow is always open by pi/2 + q3 >= pi/2).
 _JOINT_AXES = {
     "magician_joint1": "0 0 1",
     "magician_joint2": "0 1 0",
-    "magician_joint3": "0 1 0",
+    "magician_joint3": "0 -1 0",
     "magician_joint4": "0 0 1",
 }
 
@@ -294,34 +310,53 @@ _DISABLED_PAIRS: tuple[tuple[str, str, str], ...] = (
     ("magician_link2", "magician_link3", "Adjacent"),
     ("magician_link3", "magician_link4", "Adjacent"),
     ("magician_base", "magician_link2", "Never"),
+    ("magician_base", "magician_link3", "Never"),
+    ("magician_link1", "magician_link4", "Never"),
+    ("magician_link2", "magician_link4", "Never"),
 )
 
 _SRDF_COMMENT = """\
   <!-- Adjacent links share a joint and their boxes overlap by construction: never checked.
 
-       base / link2 (rear arm) can never collide: the rear arm box starts at the shoulder,
-       0.138*scale above the floor, and is at most sqrt(0.01^2 + 0.02^2)*scale = 0.0224*scale
-       long below it (overlap along the arm, half cross-section across it), whatever q1 and
-       q2 in [0, pi/2]; its lowest point is therefore >= 0.1156*scale, above the base top at
-       0.058*scale.
+       "Never" pairs cannot touch anywhere in the joint limits (lengths below are unscaled: the
+       arguments hold at every scale). Work in the arm plane (x-z of link 1, which turns with
+       q1) from the shoulder S (joint 2): a = rear-arm direction, d = forearm direction,
+       e = end-effector direction (-z of the wrist frame). With joint 3 about -y,
+       a.d = sin q3 >= 0, a.e = -cos q3, d.e = 0, so the elbow is always open (>= pi/2).
+       * base / link2 (rear arm): the rear arm box starts at the shoulder, 0.138 above the
+         floor, and is at most sqrt(0.01^2 + 0.02^2) = 0.0224 long below it (overlap along the
+         arm, half cross-section across it), whatever q1 and q2 in [0, pi/2]; its lowest point
+         is therefore >= 0.1156, above the base top at 0.058.
+       * base / link3 (forearm): every forearm point p has (p - S).a >= 0.135 - 0.0224 =
+         0.1126 (elbow at 0.135 along a, box reaching back 0.01 along d and 0.02 across); every
+         base point has (p - S).a <= 0.079*sqrt(2)*sin q2 - 0.08*cos q2 <= 0.1117 (base
+         corner radius; base top 0.08 below S). Gap >= 0.0009.
+       * link1 / link4 (end effector): along d, every end-effector point lies >= 0.135*sin q3 +
+         0.147 - 0.015 >= 0.132 from S (wrist 0.147 along d, cylinder radius 0.015, axis along
+         e which is normal to d); the link-1 box (x in [-0.1, 0.1], z in [-0.08, 0.06] about S,
+         d = (cos(q2 - q3), -sin(q2 - q3)) with q2 - q3 in [-pi/2, pi/2]) reaches at most
+         sqrt(0.1^2 + 0.08^2) = 0.1281 along d. Gap >= 0.0039.
+       * link2 / link4: along d from the elbow, the rear arm box reaches at most
+         0.01*sin q3 + 0.02*cos q3 <= 0.0224, the end effector starts at 0.147 - 0.015 = 0.132.
+         Gap >= 0.1096.
 
        Pairs kept because they can collide within the joint limits (witness configurations,
        q = (q1, q2, q3, q4) in rad):
-       * base / link3 (forearm) and base / link4 (end effector): q2 = pi/2, q3 = pi/6 puts the
-         wrist at 0.0615*scale forward and 0.0107*scale above the floor, inside the base box;
-       * link1 / link3 and link1 / link4: q2 = 0, q3 = pi/2 folds the forearm straight down
-         onto the shoulder body, the wrist ends 0.012*scale below the shoulder axis;
-       * link2 / link4: q3 = pi/2 folds the forearm back onto the rear arm (a serial-model
-         artefact of the relative elbow angle), the end effector then lies across the rear
-         arm near the shoulder. -->"""
+       * base / link4: q = (pi/4, 1.45, 0, 0.5), rear arm near horizontal and forearm hanging
+         down, tilts the end effector back towards the base; its end lies inside the base box
+         near the corner, 0.0184*scale deep;
+       * link1 / link3: q = (0.7, 1.04, 0.41, 0.3) brings the elbow next to the top front edge
+         of the shoulder body, which the forearm box (reaching 0.01 behind the elbow, 0.02
+         across) clips by 0.0034*scale. -->"""
 
 
 def magician_srdf() -> str:
     """SRDF text of the Magician: the collision pairs to skip in self-collision checks.
 
-    Disables the four adjacent pairs and base / rear arm, which cannot touch within the joint
-    limits at any scale. Every other pair (base, link 1 and rear arm against forearm or end
-    effector) can collide and stays enabled. The SRDF is independent of the scale.
+    Disables the four adjacent pairs and the four pairs that cannot touch within the joint
+    limits at any scale (base / rear arm, base / forearm, link 1 / end effector, rear arm / end
+    effector). The two pairs that can collide, base / end effector and link 1 / forearm, stay
+    enabled. The SRDF is independent of the scale.
 
     Returns:
         The SRDF XML document as a string.

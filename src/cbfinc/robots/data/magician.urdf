@@ -96,7 +96,7 @@
     <parent link="magician_link2"/>
     <child link="magician_link3"/>
     <origin xyz="0 0 0.27" rpy="0 0 0"/>
-    <axis xyz="0 1 0"/>
+    <axis xyz="0 -1 0"/>
     <limit lower="0.0" upper="1.5707963267948966" effort="10" velocity="3.15"/>
   </joint>
   <joint name="magician_joint4" type="revolute">

@@ -1,0 +1,36 @@
+"""The Dobot Magician, built from the generated serial model (:mod:`.magician_description`)."""
+
+from __future__ import annotations
+
+from cbfinc.robots.magician_description import (
+    DEFAULT_SCALE,
+    JOINT_NAMES,
+    VELOCITY_LIMIT,
+    magician_srdf,
+    magician_urdf,
+)
+from cbfinc.robots.robot import Robot
+
+__all__ = ["magician"]
+
+
+def magician(scale: float = DEFAULT_SCALE) -> Robot:
+    """The 4-DoF serial Magician model, every length multiplied by ``scale``.
+
+    The floor is not checked against the base (``magician_base``) and the yaw body
+    (``magician_link1``), which sit on it. Every joint's velocity bound is 3.15 rad/s.
+
+    Args:
+        scale: uniform scale factor (finite, > 0); 2.0, the default, matches the CBF-INC-RRT
+            benchmark workspace, 1.0 is the real robot.
+
+    Raises:
+        InvalidInputError: ``scale`` is not a finite real number > 0.
+    """
+    return Robot.from_urdf_string(
+        magician_urdf(scale),
+        magician_srdf(),
+        name="magician",
+        floor_exempt_links=("magician_base", "magician_link1"),
+        u_max=(VELOCITY_LIMIT,) * len(JOINT_NAMES),
+    )
