@@ -147,7 +147,7 @@ class CollisionWorld:
         self._body_center = np.array([b.sphere_center for b in robot.bodies])
         self._body_radius = np.array([b.sphere_radius for b in robot.bodies])
         self._body_center_h = np.vstack([self._body_center.T, np.ones(n_bodies)])  # (4, B)
-        self._center_rows = 3 * self._body_joint[None, :] + np.arange(3)[:, None]  # (3, B)
+        self._center_rows = 4 * self._body_joint[None, :] + np.arange(3)[:, None]  # (3, B)
         self._center_cols = np.broadcast_to(np.arange(n_bodies), (3, n_bodies))
         self._floor_ok = np.ones(n_bodies, dtype=bool)
         self._floor_ok[list(robot.floor_exempt)] = False
@@ -199,9 +199,10 @@ class CollisionWorld:
             pin.forwardKinematics(self._model, self._data, q)
         pin.updateGeometryPlacements(self._model, self._data, self._gm, self._gd)
         # reading pinocchio's SE3 objects costs ~0.75 µs each: read each joint once
-        H = np.array([M.homogeneous for M in self._data.oMi.tolist()])
+        # (4·J, 4) stacked joint poses; concatenate is the cheapest way to stack them
+        H = np.concatenate([M.homogeneous for M in self._data.oMi.tolist()])
         # every body centre through every joint pose in one product, then pick each body's own
-        all_c = H[:, :3, :].reshape(-1, 4) @ self._body_center_h
+        all_c = H @ self._body_center_h
         return all_c[self._center_rows, self._center_cols].T
 
     def _scene_bounds(self, centers: np.ndarray) -> np.ndarray:
