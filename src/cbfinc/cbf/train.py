@@ -1,0 +1,284 @@
+"""Offline training of the state CBF (sCBF-INF) on a :class:`~cbfinc.cbf.dataset.CbfDataset`."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from cbfinc.cbf._atomic import atomic_output
+from cbfinc.cbf.dataset import CbfDataset
+from cbfinc.cbf.loss import (
+    SATISFACTION_KEYS,
+    CbfBatch,
+    CbfLossSettings,
+    cbf_loss,
+    check_u_max,
+    evaluate_cbf,
+)
+from cbfinc.cbf.networks import DEFAULT_HIDDEN, StateCbfNet
+from cbfinc.errors import InvalidInputError
+
+TERMS = ("total", "safe", "unsafe", "descent")
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Settings of :func:`train_state_cbf` (defaults: the authors' state-model setup).
+
+    Attributes:
+        epochs: passes over the training split.
+        batch_size: samples per Adam step.
+        lr: Adam learning rate.
+        val_fraction: fraction of the scenes held out for validation, in (0, 1).
+        seed: seeds the weight initialisation, the split and the shuffling.
+        loss: the loss settings (margins, weights, ``u_max_scale``, Lie-derivative mode).
+        hidden: hidden layer widths of the MLP.
+        num_threads: torch CPU threads during training (restored afterwards). Results are
+            reproducible for a fixed thread count.
+    """
+
+    epochs: int = 100
+    batch_size: int = 256
+    lr: float = 5e-4
+    val_fraction: float = 0.1
+    seed: int = 0
+    loss: CbfLossSettings = field(default_factory=CbfLossSettings)
+    hidden: tuple[int, ...] = DEFAULT_HIDDEN
+    num_threads: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "num_threads"):
+            value = getattr(self, name)
+            if not _is_int(value) or value < 1:
+                raise InvalidInputError(f"{name}: expected an int >= 1, got {value!r}")
+        if not isinstance(self.lr, int | float) or not (math.isfinite(self.lr) and self.lr > 0):
+            raise InvalidInputError(f"lr: expected a finite float > 0, got {self.lr!r}")
+        if not isinstance(self.val_fraction, int | float) or not 0 < self.val_fraction < 1:
+            raise InvalidInputError(
+                f"val_fraction: expected a float in (0, 1), got {self.val_fraction!r}"
+            )
+        if not _is_int(self.seed):
+            raise InvalidInputError(f"seed: expected an int, got {self.seed!r}")
+        if not isinstance(self.loss, CbfLossSettings):
+            raise InvalidInputError("loss: expected a CbfLossSettings")
+        hidden = tuple(self.hidden) if isinstance(self.hidden, Sequence) else ()
+        if not hidden or not all(_is_int(w) and w >= 1 for w in hidden):
+            raise InvalidInputError(f"hidden: expected positive layer widths, got {self.hidden!r}")
+        object.__setattr__(self, "hidden", hidden)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form (for checkpoints and logs)."""
+        out = dataclasses.asdict(self)
+        out["hidden"] = list(self.hidden)
+        out["loss"]["weights"] = list(self.loss.weights)
+        return out
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """The outcome of a training run.
+
+    Attributes:
+        model: the network with the best validation weights (lowest total validation loss).
+        history: one dict per epoch: ``epoch`` (1-based); ``train_<term>`` (mean over the
+            epoch's mini-batches, weighted by batch size) and ``val_<term>`` (full validation
+            split, after the epoch) for term in total/safe/unsafe/descent; ``val_sat_<key>``
+            for the six rates of :func:`~cbfinc.cbf.loss.satisfaction_rates`; ``seconds``
+            (wall time of the epoch, validation included).
+        wall_time: total wall time [s].
+        best_epoch: the epoch whose weights ``model`` holds.
+        n_train, n_val: samples in the training and validation splits.
+    """
+
+    model: StateCbfNet
+    history: list[dict[str, float]]
+    wall_time: float
+    best_epoch: int
+    n_train: int
+    n_val: int
+
+    def summary(self) -> dict[str, Any]:
+        """Plain-JSON facts of the run (the ``train_info`` of a checkpoint)."""
+        best = self.history[self.best_epoch - 1]
+        return {
+            "best_epoch": self.best_epoch,
+            "epochs_run": len(self.history),
+            "wall_time": self.wall_time,
+            "n_train": self.n_train,
+            "n_val": self.n_val,
+            "best": {k: v for k, v in best.items() if k != "seconds"},
+        }
+
+
+def train_state_cbf(
+    dataset: CbfDataset,
+    robot_name: str,
+    q_lower: Sequence[float] | np.ndarray,
+    q_upper: Sequence[float] | np.ndarray,
+    u_max: Sequence[float] | np.ndarray,
+    settings: TrainSettings | None = None,
+    log_dir: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+) -> TrainResult:
+    """Train an sCBF-INF network with Adam on the loss of paper Eq. 2.
+
+    The dataset is split by scene (:meth:`CbfDataset.split`), so the validation numbers are on
+    unseen scenes. The same seed, data, settings and thread count give identical weights on CPU.
+
+    Args:
+        dataset: labelled samples of robot ``robot_name``.
+        robot_name: must equal ``dataset.meta["robot"]`` (guards against mixing robots).
+        q_lower, q_upper: (n,) joint limits [rad], for the network's input normalisation.
+        u_max: (n,) velocity bounds [rad/s]; the loss scales them by ``loss.u_max_scale``.
+        settings: training settings (defaults: :class:`TrainSettings`).
+        log_dir: if given, ``history.csv`` (rewritten after every epoch) and
+            ``learning_curves.png`` (at the end) are written there.
+        progress: show a tqdm bar over epochs.
+    Returns:
+        The best-on-validation model and the per-epoch history.
+    Raises:
+        InvalidInputError: a robot-name mismatch, bad limits or bounds, or a ``numeric`` loss
+            on a dataset without ``obs_perturbed``.
+    """
+    settings = TrainSettings() if settings is None else settings
+    if not isinstance(dataset, CbfDataset):
+        raise InvalidInputError("dataset: expected a CbfDataset")
+    if dataset.meta["robot"] != robot_name:
+        raise InvalidInputError(
+            f"robot_name: the dataset was collected for robot '{dataset.meta['robot']}', "
+            f"not '{robot_name}'"
+        )
+    n = dataset.n_dof
+    u_max = check_u_max(u_max, n)
+    if settings.loss.lie_mode == "numeric" and dataset.obs_perturbed is None:
+        raise InvalidInputError("loss.lie_mode: 'numeric' needs the dataset array 'obs_perturbed'")
+    log_path = None if log_dir is None else Path(log_dir)
+    if log_path is not None:
+        log_path.mkdir(parents=True, exist_ok=True)
+
+    rng = np.random.default_rng(settings.seed)
+    train_data, val_data = dataset.split(settings.val_fraction, rng)
+    train_batch = CbfBatch.from_dataset(train_data)
+    val_batch = CbfBatch.from_dataset(val_data)
+
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(settings.num_threads)
+    try:
+        # Seed only the initialisation, without disturbing the caller's global torch RNG;
+        # the shuffling below draws from the numpy generator.
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(settings.seed)
+            model = StateCbfNet(n, settings.hidden, q_lower=q_lower, q_upper=q_upper)
+        optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr)
+        history: list[dict[str, float]] = []
+        best_loss = math.inf
+        best_state: dict[str, torch.Tensor] = {}
+        best_epoch = 0
+        start = time.perf_counter()
+        bar = tqdm(
+            range(1, settings.epochs + 1), desc="train sCBF", unit="epoch", disable=not progress
+        )
+        for epoch in bar:
+            t0 = time.perf_counter()
+            model.train()
+            sums = dict.fromkeys(TERMS, 0.0)
+            order = torch.from_numpy(rng.permutation(len(train_batch)))
+            for index in torch.split(order, settings.batch_size):
+                terms = cbf_loss(model, train_batch.take(index), u_max, settings.loss)
+                optimizer.zero_grad(set_to_none=True)
+                terms.total.backward()
+                optimizer.step()
+                for term in TERMS:
+                    sums[term] += getattr(terms, term).item() * len(index)
+            model.eval()
+            val_terms, rates = evaluate_cbf(model, val_batch, u_max, settings.loss)
+            row: dict[str, float] = {"epoch": epoch}
+            row.update({f"train_{t}": sums[t] / len(train_batch) for t in TERMS})
+            row.update({f"val_{t}": float(getattr(val_terms, t)) for t in TERMS})
+            row.update({f"val_sat_{k}": rates[k] for k in SATISFACTION_KEYS})
+            row["seconds"] = time.perf_counter() - t0
+            history.append(row)
+            if row["val_total"] < best_loss:
+                best_loss = row["val_total"]
+                best_epoch = epoch
+                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            bar.set_postfix(
+                val=f"{row['val_total']:.4f}",
+                sat=f"{min(rates['safe'], rates['unsafe'], rates['descent']):.3f}",
+            )
+            if log_path is not None:
+                _write_history(log_path / "history.csv", history)
+        wall_time = time.perf_counter() - start
+    finally:
+        torch.set_num_threads(previous_threads)
+    if best_state:
+        model.load_state_dict(best_state)
+    model.eval()
+    if log_path is not None:
+        _plot_learning_curves(log_path / "learning_curves.png", history)
+    return TrainResult(
+        model=model,
+        history=history,
+        wall_time=wall_time,
+        best_epoch=best_epoch or len(history),
+        n_train=len(train_batch),
+        n_val=len(val_batch),
+    )
+
+
+def _write_history(path: Path, history: list[dict[str, float]]) -> None:
+    with atomic_output(path, text=True) as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(history[0]))
+        writer.writeheader()
+        writer.writerows(history)
+
+
+def _plot_learning_curves(path: Path, history: list[dict[str, float]]) -> None:
+    # matplotlib only when a log is asked for; Figure without pyplot renders with Agg and
+    # leaves the caller's pyplot backend alone.
+    from matplotlib.figure import Figure
+
+    epochs = [row["epoch"] for row in history]
+    fig = Figure(figsize=(11, 4), layout="constrained")
+    ax_loss, ax_rate = fig.subplots(1, 2)
+    for term, colour in zip(TERMS, ("k", "tab:green", "tab:red", "tab:blue"), strict=True):
+        ax_loss.plot(
+            epochs, [r[f"train_{term}"] for r in history], "--", color=colour, label=f"train {term}"
+        )
+        ax_loss.plot(epochs, [r[f"val_{term}"] for r in history], color=colour, label=f"val {term}")
+    ax_loss.set_yscale("symlog", linthresh=1e-3)
+    ax_loss.set_xlabel("epoch")
+    ax_loss.set_ylabel("loss (weighted terms)")
+    ax_loss.legend(fontsize="small", ncol=2)
+    for key, colour in zip(
+        ("safe", "unsafe", "descent"), ("tab:green", "tab:red", "tab:blue"), strict=True
+    ):
+        ax_rate.plot(epochs, [r[f"val_sat_{key}"] for r in history], color=colour, label=key)
+        ax_rate.plot(
+            epochs,
+            [r[f"val_sat_{key}_margin"] for r in history],
+            ":",
+            color=colour,
+            label=f"{key} (margin)",
+        )
+    ax_rate.set_xlabel("epoch")
+    ax_rate.set_ylabel("validation satisfaction rate")
+    ax_rate.set_ylim(0, 1.02)
+    ax_rate.legend(fontsize="small")
+    with atomic_output(path) as fh:
+        fig.savefig(fh, format="png", dpi=110)
