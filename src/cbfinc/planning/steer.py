@@ -1,0 +1,458 @@
+"""Steer functions: how a tree planner grows an edge from a node toward a sampled configuration.
+
+The planner knows nothing about control; it calls :meth:`Steer.extend` and gets an :class:`Edge`
+back. Two steers:
+
+* :class:`StraightLineSteer` - vanilla RRT as OMPL runs it: move toward the sample by at most
+  ``range`` rad, check the straight segment, and keep it whole or not at all.
+* :class:`ControllerSteer` - the paper's steer: roll a controller (the nominal LQR, or a
+  CBF-QP filter over it) out toward the sample in simulation, checking every simulation step,
+  and keep the motion up to the last safe state. The authors' numbers are the defaults:
+  segments of 30 simulation steps (0.25 s at 120 Hz), 6 segments toward the goal sample, 4
+  toward a random one, a segment ending early on collision or when stuck.
+
+Time: every edge carries absolute scene times, so the same code plans among moving boxes. A
+roll-out advances time by ``sim_dt`` per step. A straight-line edge is given the shortest
+duration the velocity bounds allow, max_i |Δq_i| / u_max_i, so a straight-line path is also an
+executable, time-stamped trajectory (and a moving scene is checked at the right times).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from cbfinc.control.controller import Controller
+from cbfinc.control.dynamics import SimulationSettings
+from cbfinc.control.lqr import LqrController
+from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.motion import MotionValidator
+from cbfinc.robots.robot import Robot
+
+#: Fraction of the joint box's diagonal used as the straight-line range when none is given
+#: (OMPL's RRT default: 0.2 × the state space's maximum extent).
+DEFAULT_RANGE_FRACTION = 0.2
+
+#: Signature of an observation hook: (q (n,) [rad], t [s]) -> observation for the controller.
+ObserveFn = Callable[[np.ndarray, float], Any]
+
+
+# ---------------------------------------------------------------------------- small checks
+def _real(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise InvalidInputError(f"{name}: must be a real number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise InvalidInputError(f"{name}: must be finite, got {out!r}")
+    return out
+
+
+def _positive(value: Any, name: str) -> float:
+    out = _real(value, name)
+    if out <= 0.0:
+        raise InvalidInputError(f"{name}: must be > 0, got {out!r}")
+    return out
+
+
+def _count(value: Any, name: str, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise InvalidInputError(f"{name}: must be an integer, got {value!r}")
+    if value < minimum:
+        raise InvalidInputError(f"{name}: must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def _vector(value: Any, name: str, n: int) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: must be {n} numbers, got {value!r}") from None
+    if arr.shape != (n,):
+        raise InvalidInputError(f"{name}: must have shape ({n},), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"{name}: must be finite, got {arr.tolist()}")
+    return arr
+
+
+# ---------------------------------------------------------------------------- the edge
+@dataclass(frozen=True, eq=False)
+class Edge:
+    """The motion a steer produced from a tree node.
+
+    Attributes:
+        states: (T, n) joint angles [rad]; ``states[0]`` is the start node. T == 1 means no
+            motion was kept (the first step already failed, or the target was the start).
+        controls: (T − 1, n) joint velocities [rad/s], one per *simulation step*: ``controls[k]``
+            is the command held from ``states[k]`` to ``states[k + 1]`` (with the zero-order
+            hold it repeats for the ``substeps`` sim steps of one control step). For a
+            straight-line edge, the constant velocity of the segment.
+        times: (T,) absolute scene times of the states [s], non-decreasing.
+        reached: the last state is within the steer's tolerance of the target.
+        collided: the motion was cut by a collision (or a joint limit): the last state is the
+            last safe one (for a straight-line edge: the start, as OMPL keeps no partial edge).
+        online_time: seconds spent in observation and controller calls [s] (the paper's
+            "online time"; 0 for a straight line).
+        steps: simulation steps integrated and kept (T − 1 for a roll-out; 0 for a straight
+            line, which is not simulated).
+        stuck: the roll-out ended because it stopped moving (see :class:`ControllerSteer`).
+        breaks: indices into ``states`` where segments end, increasing, the last one T − 1
+            (empty when T == 1). A planner may put a tree node at each of them.
+    """
+
+    states: np.ndarray
+    controls: np.ndarray
+    times: np.ndarray
+    reached: bool
+    collided: bool
+    online_time: float = 0.0
+    steps: int = 0
+    stuck: bool = False
+    breaks: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        states = np.asarray(self.states, dtype=np.float64)
+        times = np.asarray(self.times, dtype=np.float64)
+        if states.ndim != 2 or len(states) < 1:
+            raise InvalidInputError(f"Edge.states: must be (T, n) with T >= 1, got {states.shape}")
+        T, n = states.shape
+        controls = np.asarray(self.controls, dtype=np.float64)
+        if times.shape != (T,):
+            raise InvalidInputError(f"Edge.times: must have shape ({T},), got {times.shape}")
+        if controls.shape != (T - 1, n):
+            raise InvalidInputError(
+                f"Edge.controls: must have shape ({T - 1}, {n}), got {controls.shape}"
+            )
+        breaks = self.breaks
+        if breaks is None:
+            breaks = (T - 1,) if T > 1 else ()
+        breaks = tuple(int(b) for b in breaks)
+        if T > 1 and (
+            not breaks or breaks[-1] != T - 1 or breaks[0] < 1
+            or any(b >= c for b, c in zip(breaks, breaks[1:], strict=False))
+        ):
+            raise InvalidInputError(
+                f"Edge.breaks: must increase from >= 1 to T − 1 = {T - 1}, got {breaks}"
+            )
+        if T == 1 and breaks:
+            raise InvalidInputError(f"Edge.breaks: must be empty when T == 1, got {breaks}")
+        for name, arr in (("states", states), ("controls", controls), ("times", times)):
+            arr = arr.copy() if arr.flags.writeable else arr
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "breaks", breaks)
+        object.__setattr__(self, "reached", bool(self.reached))
+        object.__setattr__(self, "collided", bool(self.collided))
+        object.__setattr__(self, "stuck", bool(self.stuck))
+        object.__setattr__(self, "online_time", float(self.online_time))
+        object.__setattr__(self, "steps", int(self.steps))
+
+    @property
+    def moved(self) -> bool:
+        """Whether the edge kept any motion (T > 1)."""
+        return len(self.states) > 1
+
+    @property
+    def end(self) -> np.ndarray:
+        """(n,) last state [rad]."""
+        return self.states[-1]
+
+    @property
+    def end_time(self) -> float:
+        """Time of the last state [s]."""
+        return float(self.times[-1])
+
+    @classmethod
+    def stay(cls, q: np.ndarray, t: float, *, collided: bool, reached: bool = False,
+             online_time: float = 0.0) -> Edge:
+        """An edge that kept no motion: only the start state ``q`` (n,) at time ``t`` [s]."""
+        q = np.asarray(q, dtype=np.float64)
+        return cls(q[None, :], np.zeros((0, len(q))), np.array([t]), reached, collided,
+                   online_time)
+
+
+# ---------------------------------------------------------------------------- the protocol
+@runtime_checkable
+class Steer(Protocol):
+    """Grows one edge from a tree node toward a target configuration."""
+
+    def extend(self, q_from: np.ndarray, t_from: float, target: np.ndarray,
+               validator: MotionValidator, rng: np.random.Generator, is_goal: bool = False
+               ) -> Edge:
+        """Extend from ``q_from`` toward ``target``.
+
+        Args:
+            q_from: (n,) start joint angles [rad] (a tree node, assumed valid).
+            t_from: scene time at ``q_from`` [s].
+            target: (n,) the sampled configuration [rad].
+            validator: checks states and motions; carries the world (robot + scene).
+            rng: randomness for steers that need it (the two steers here are deterministic).
+            is_goal: whether ``target`` is the goal sample (a roll-out then gets more time).
+
+        Returns:
+            The :class:`Edge`, whose ``states[0]`` is ``q_from``.
+        """
+        ...
+
+
+# ---------------------------------------------------------------------------- straight line
+def default_range(robot: Robot) -> float:
+    """OMPL's default RRT range for ``robot``: 0.2 × the joint box's diagonal [rad]."""
+    return DEFAULT_RANGE_FRACTION * float(np.linalg.norm(robot.upper - robot.lower))
+
+
+class StraightLineSteer:
+    """Vanilla RRT's steer, as OMPL's ``RRT`` does it.
+
+    Move from ``q_from`` toward ``target`` by at most ``range`` rad (Euclidean in joint space),
+    check the straight segment with ``validator.segment_valid`` (certified or discrete, as the
+    validator is set) and keep it whole or not at all: on failure the edge holds only the start
+    state (``collided=True``), exactly as OMPL's RRT discards the motion.
+
+    Args:
+        range: the largest step [rad], > 0; None: :func:`default_range` of the robot (0.2 × the
+            joint box's diagonal, OMPL's default).
+    """
+
+    def __init__(self, range: float | None = None) -> None:  # "range": OMPL's name
+        self.range = None if range is None else _positive(range, "range")
+
+    def __repr__(self) -> str:
+        return f"StraightLineSteer(range={self.range!r})"
+
+    def extend(self, q_from: np.ndarray, t_from: float, target: np.ndarray,
+               validator: MotionValidator, rng: np.random.Generator, is_goal: bool = False
+               ) -> Edge:
+        """One straight-line extension; see :class:`Steer` for the arguments."""
+        robot = validator.world.robot
+        n = robot.n_dof
+        q0 = _vector(q_from, "q_from", n)
+        goal = _vector(target, "target", n)
+        t0 = _real(t_from, "t_from")
+        step = self.range if self.range is not None else default_range(robot)
+        d = goal - q0
+        dist = float(np.linalg.norm(d))
+        if dist == 0.0:
+            return Edge.stay(q0, t0, collided=False, reached=True)
+        reached = dist <= step
+        q1 = goal.copy() if reached else q0 + d * (step / dist)
+        # the fastest motion the velocity box allows: the slowest joint sets the duration
+        dq = q1 - q0
+        duration = float(np.max(np.abs(dq) / robot.u_max))
+        t1 = t0 + duration
+        if not robot.within_limits(q1) or not validator.segment_valid(q0, q1, t0, t1):
+            return Edge.stay(q0, t0, collided=True)
+        return Edge(
+            states=np.stack([q0, q1]),
+            controls=(dq / duration)[None, :],
+            times=np.array([t0, t1]),
+            reached=reached,
+            collided=False,
+        )
+
+
+# ---------------------------------------------------------------------------- roll-out
+class ControllerSteer:
+    """The paper's steer: roll a controller out toward the target, in simulation.
+
+    The roll-out integrates q̇ = u at ``sim.sim_dt`` and recomputes the command every
+    ``sim.control_dt`` (zero-order hold: 4 sim steps at the defaults), continuously across
+    segments. It lasts up to ``segments_goal`` (goal sample) or ``segments_random`` (random
+    sample) segments of ``segment_steps`` sim steps, and ends early:
+
+    * on collision: at the first simulation step whose motion the validator rejects (or that
+      leaves the joint limits); the edge keeps the states up to the last safe one;
+    * when stuck: the net joint-space displacement over the last ``stuck_window`` sim steps is
+      below ``stuck_tol`` rad (displacement rather than path length, so that a chattering
+      filter also counts as stuck). The next segment would start from the same state toward
+      the same target, so a deterministic controller would stay stuck: the roll-out stops;
+    * when reached: the state is within ``goal_tolerance`` rad of the target.
+
+    Every simulation step is checked: each zero-order-hold piece (one control step, motion
+    exactly linear in q and t) is first validated as one segment, and only when that fails are
+    its simulation steps checked one by one (``validator.path_valid``) to find the last safe
+    one. With the certified validator this is exact and about 4× cheaper than checking each
+    step; with the discrete validator (which can miss what lies between its checked states) the
+    pieces are always checked step by step, so every simulated state is checked. Set
+    ``coarse_check=False`` to check step by step always.
+
+    Args:
+        controller: any :class:`~cbfinc.control.Controller`; None: the nominal LQR for the
+            validator's robot (built on first use, ``control_dt = sim.control_dt``).
+        sim: simulation and control steps.
+        segment_steps: sim steps per segment (30 = 0.25 s at 120 Hz).
+        segments_goal: segments when the target is the goal sample.
+        segments_random: segments when the target is a random sample.
+        stuck_window: sim steps over which stuck motion is measured.
+        stuck_tol: displacement below which the roll-out is stuck [rad].
+        goal_tolerance: distance to the target at which the roll-out has reached it [rad].
+            The default (0.05) is below the planner's 0.2 rad goal radius so that a goal
+            roll-out goes on through the goal region instead of stopping on its rim.
+        observe: hook ``observe(q, t) -> obs`` called at every control step for learned
+            controllers (a point cloud, LiDAR hits...); None passes ``obs=None`` (LQR).
+        coarse_check: validate each control step as one segment first (see above).
+
+    Online time: observation calls plus, per controller call, the sum of the
+    ``ControlStep.timings`` it reports (the wall time of the call when it reports none).
+    """
+
+    def __init__(
+        self,
+        controller: Controller | None = None,
+        sim: SimulationSettings | None = None,
+        *,
+        segment_steps: int = 30,
+        segments_goal: int = 6,
+        segments_random: int = 4,
+        stuck_window: int = 9,
+        stuck_tol: float = 1e-3,
+        goal_tolerance: float = 0.05,
+        observe: ObserveFn | None = None,
+        coarse_check: bool = True,
+    ) -> None:
+        if controller is not None and not callable(getattr(controller, "step", None)):
+            raise InvalidInputError(
+                f"controller: must have a step(q, obs, q_goal, t) method, got "
+                f"{type(controller).__name__}"
+            )
+        if sim is None:
+            sim = SimulationSettings()
+        if not isinstance(sim, SimulationSettings):
+            raise InvalidInputError(f"sim: must be SimulationSettings, got {type(sim).__name__}")
+        if observe is not None and not callable(observe):
+            raise InvalidInputError(f"observe: must be callable or None, got {observe!r}")
+        self.controller = controller
+        self.sim = sim
+        self.segment_steps = _count(segment_steps, "segment_steps")
+        self.segments_goal = _count(segments_goal, "segments_goal")
+        self.segments_random = _count(segments_random, "segments_random")
+        self.stuck_window = _count(stuck_window, "stuck_window")
+        self.stuck_tol = _real(stuck_tol, "stuck_tol")
+        if self.stuck_tol < 0:
+            raise InvalidInputError(f"stuck_tol: must be >= 0 rad, got {self.stuck_tol}")
+        self.goal_tolerance = _real(goal_tolerance, "goal_tolerance")
+        if self.goal_tolerance < 0:
+            raise InvalidInputError(
+                f"goal_tolerance: must be >= 0 rad, got {self.goal_tolerance}"
+            )
+        self.observe = observe
+        self.coarse_check = bool(coarse_check)
+        self._lqr: tuple[Robot, LqrController] | None = None
+
+    def __repr__(self) -> str:
+        name = "LQR" if self.controller is None else type(self.controller).__name__
+        return (
+            f"ControllerSteer({name}, segment_steps={self.segment_steps}, "
+            f"segments_goal={self.segments_goal}, segments_random={self.segments_random})"
+        )
+
+    def _controller_for(self, robot: Robot) -> Controller:
+        if self.controller is not None:
+            return self.controller
+        if self._lqr is None or self._lqr[0] is not robot:
+            self._lqr = (robot, LqrController(robot.u_max, control_dt=self.sim.control_dt))
+        return self._lqr[1]
+
+    def extend(self, q_from: np.ndarray, t_from: float, target: np.ndarray,
+               validator: MotionValidator, rng: np.random.Generator, is_goal: bool = False
+               ) -> Edge:
+        """Roll the controller out from ``q_from`` toward ``target``; see :class:`Steer`."""
+        robot = validator.world.robot
+        n = robot.n_dof
+        q0 = _vector(q_from, "q_from", n)
+        goal = _vector(target, "target", n)
+        t0 = _real(t_from, "t_from")
+        controller = self._controller_for(robot)
+        observe = self.observe
+        dt = self.sim.sim_dt
+        sub = self.sim.substeps
+        n_seg = self.segments_goal if is_goal else self.segments_random
+        total = n_seg * self.segment_steps
+        window, stuck_tol, tol = self.stuck_window, self.stuck_tol, self.goal_tolerance
+        lower, upper = robot.lower, robot.upper
+        coarse = self.coarse_check and validator.settings.method == "certified"
+
+        states = np.empty((total + 1, n))
+        controls = np.empty((total, n))
+        states[0] = q0
+        # times from the integer step count, not by accumulation, so they do not drift
+        times = t0 + dt * np.arange(total + 1)
+        online = 0.0
+        k = 0
+        collided = stuck = False
+        if float(np.linalg.norm(q0 - goal)) <= tol:
+            return Edge.stay(q0, t0, collided=False, reached=True)
+        while k < total:
+            q, t = states[k], float(times[k])
+            c0 = time.perf_counter()
+            obs = observe(q, t) if observe is not None else None
+            c1 = time.perf_counter()
+            cs = controller.step(q, obs, goal, t)
+            c2 = time.perf_counter()
+            online += (c1 - c0) + (sum(cs.timings.values()) if cs.timings else c2 - c1)
+            u = np.asarray(cs.u, dtype=np.float64)
+            m = min(sub, total - k)
+            # q̇ = u with u held: the states are exact, q + i·dt·u (as control.integrate)
+            states[k + 1 : k + m + 1] = q + (dt * np.arange(1, m + 1))[:, None] * u
+            controls[k : k + m] = u
+            piece, ptimes = states[k : k + m + 1], times[k : k + m + 1]
+
+            # last safe index in the piece: joint limits first, then the validator
+            outside = np.flatnonzero(np.any((piece[1:] < lower) | (piece[1:] > upper), axis=1))
+            last = m if len(outside) == 0 else int(outside[0])
+            if last > 0:
+                if coarse and validator.segment_valid(piece[0], piece[last], float(ptimes[0]),
+                                                      float(ptimes[last])):
+                    safe = last
+                else:
+                    safe = validator.path_valid(piece[: last + 1], ptimes[: last + 1])
+            else:
+                safe = 0
+            hit = safe < m
+
+            # the first reached / stuck step among the safe ones ends the roll-out there
+            end = safe
+            idx = np.arange(k + 1, k + safe + 1)
+            if len(idx):
+                near = np.linalg.norm(states[idx] - goal, axis=1) <= tol
+                old = idx[idx >= window]
+                if len(old):
+                    disp = np.linalg.norm(states[old] - states[old - window], axis=1)
+                    slow = np.zeros(len(idx), dtype=bool)
+                    slow[len(idx) - len(old):] = disp < stuck_tol
+                else:
+                    slow = np.zeros(len(idx), dtype=bool)
+                event = np.flatnonzero(near | slow)
+                if len(event):
+                    e = int(event[0])
+                    end = e + 1
+                    stuck = bool(slow[e] and not near[e])
+                    hit = False
+                    k += end
+                    break
+            k += end
+            if hit:
+                collided = True
+                break
+
+        T = k + 1
+        final = states[k]
+        if T == 1:
+            return Edge.stay(q0, t0, collided=collided, online_time=online)
+        breaks = [s * self.segment_steps for s in range(1, n_seg + 1) if s * self.segment_steps < k]
+        breaks.append(k)
+        return Edge(
+            states=states[:T],
+            controls=controls[: T - 1],
+            times=times[:T],
+            reached=float(np.linalg.norm(final - goal)) <= tol,
+            collided=collided,
+            online_time=online,
+            steps=k,
+            stuck=stuck,
+            breaks=tuple(breaks),
+        )

@@ -1,0 +1,269 @@
+"""Time-stamped joint-space trajectories: the output of every planner, and their file formats.
+
+A :class:`Trajectory` is a polyline in joint space with a time stamp per state. Between two
+states the motion is linear in time (exact for the single integrator q̇ = u under a zero-order
+hold, and for a planner's straight-line edges).
+
+Files (both written atomically: a temporary file in the same folder, then a rename, so a reader
+never sees half a file):
+
+* CSV: a header ``t,q1,...,qn`` then one row per state; floats written with ``repr`` precision,
+  so a round trip is exact.
+* JSON: ``{"format": "cbfinc.trajectory", "version": 1, "times": [...], "states": [[...], ...]}``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cbfinc.errors import FileFormatError, InvalidInputError
+
+FORMAT_NAME = "cbfinc.trajectory"
+FORMAT_VERSION = 1
+
+
+def _atomic_write(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary sibling file and an atomic rename."""
+    target = Path(path)
+    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A time-stamped joint-space path.
+
+    Attributes:
+        times: (T,) time stamps [s], non-decreasing (absolute scene times for a planner path).
+        states: (T, n) joint angles [rad], one row per time stamp.
+
+    Both arrays are read-only float64 copies. Use :meth:`equals` to compare two trajectories
+    (``==`` is identity, since element-wise array equality has no single truth value).
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+
+    def __post_init__(self) -> None:
+        try:
+            times = np.array(self.times, dtype=np.float64, copy=True)
+            states = np.array(self.states, dtype=np.float64, copy=True)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"trajectory: times and states must be numbers: {exc}"
+                                    ) from None
+        if times.ndim != 1 or len(times) < 1:
+            raise InvalidInputError(
+                f"times: must have shape (T,) with T >= 1, got shape {times.shape}"
+            )
+        if states.ndim != 2 or states.shape[0] != len(times) or states.shape[1] < 1:
+            raise InvalidInputError(
+                f"states: must have shape ({len(times)}, n) to match times, got shape "
+                f"{states.shape}"
+            )
+        if not np.all(np.isfinite(times)):
+            raise InvalidInputError("times: must be finite")
+        if not np.all(np.isfinite(states)):
+            raise InvalidInputError("states: must be finite")
+        if np.any(np.diff(times) < 0.0):
+            k = int(np.flatnonzero(np.diff(times) < 0.0)[0])
+            raise InvalidInputError(
+                f"times: must be non-decreasing, got times[{k}] = {times[k]!r} > "
+                f"times[{k + 1}] = {times[k + 1]!r}"
+            )
+        times.flags.writeable = False
+        states.flags.writeable = False
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "states", states)
+
+    # ------------------------------------------------------------------ queries
+    def __len__(self) -> int:
+        """Number of states T."""
+        return len(self.times)
+
+    @property
+    def n_dof(self) -> int:
+        """Number of joints n."""
+        return self.states.shape[1]
+
+    @property
+    def duration(self) -> float:
+        """times[-1] − times[0] [s]."""
+        return float(self.times[-1] - self.times[0])
+
+    @property
+    def length(self) -> float:
+        """Euclidean joint-space length of the polyline [rad]."""
+        if len(self) < 2:
+            return 0.0
+        return float(np.sum(np.linalg.norm(np.diff(self.states, axis=0), axis=1)))
+
+    def equals(self, other: object) -> bool:
+        """Whether ``other`` is a Trajectory with exactly the same times and states."""
+        return (
+            isinstance(other, Trajectory)
+            and np.array_equal(self.times, other.times)
+            and np.array_equal(self.states, other.states)
+        )
+
+    def at(self, t: float | np.ndarray) -> np.ndarray:
+        """States at time(s) ``t`` [s] by linear interpolation, clamped to the end states.
+
+        Args:
+            t: a time or an (M,) array of times [s].
+
+        Returns:
+            (n,) or (M, n) joint angles [rad].
+        """
+        tq = np.asarray(t, dtype=np.float64)
+        if not np.all(np.isfinite(tq)):
+            raise InvalidInputError("t: must be finite")
+        flat = np.atleast_1d(tq)
+        if len(self) == 1:
+            out = np.repeat(self.states, len(flat), axis=0)
+        else:
+            # np.interp needs increasing x; repeated time stamps (zero-duration steps) are
+            # allowed in a trajectory, and interp then takes the later state, which is fine.
+            out = np.column_stack(
+                [np.interp(flat, self.times, self.states[:, j]) for j in range(self.n_dof)]
+            )
+        return out[0] if tq.ndim == 0 else out
+
+    def resample(self, dt: float = 1.0 / 30.0) -> Trajectory:
+        """The trajectory at a fixed rate: times t0, t0 + dt, ... and the final time.
+
+        Linear interpolation between stored states. The final state is always kept (its time
+        is appended when it does not fall on the grid), so the resampled path ends where this
+        one does. Note: states between two grid points are not re-checked; a coarse ``dt`` can
+        cut corners that the original path went around (only a dense re-check certifies it).
+
+        Args:
+            dt: sampling period [s], > 0 (default: the 30 Hz control rate).
+        """
+        if isinstance(dt, bool) or not isinstance(dt, int | float | np.integer | np.floating):
+            raise InvalidInputError(f"dt: must be a real number, got {type(dt).__name__}")
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidInputError(f"dt: must be finite and > 0 s, got {dt!r}")
+        t0, t1 = float(self.times[0]), float(self.times[-1])
+        count = int(math.floor((t1 - t0) / dt + 1e-9)) + 1
+        grid = t0 + dt * np.arange(count)
+        grid = grid[grid <= t1]
+        if t1 - grid[-1] > 1e-9 * max(1.0, abs(t1)):
+            grid = np.append(grid, t1)
+        else:
+            grid[-1] = t1
+        states = self.at(grid)
+        states[-1] = self.states[-1]
+        return Trajectory(grid, states)
+
+    # ------------------------------------------------------------------ CSV
+    def to_csv(self, path: str | os.PathLike) -> None:
+        """Write the trajectory as CSV (header ``t,q1,...,qn``), atomically, exact floats."""
+        buf = io.StringIO()
+        writer = csv.writer(buf, lineterminator="\n")
+        writer.writerow(["t", *(f"q{j + 1}" for j in range(self.n_dof))])
+        for t, q in zip(self.times.tolist(), self.states.tolist(), strict=True):
+            writer.writerow([repr(t), *(repr(v) for v in q)])
+        _atomic_write(path, buf.getvalue())
+
+    @classmethod
+    def from_csv(cls, path: str | os.PathLike) -> Trajectory:
+        """Read a CSV written by :meth:`to_csv`; raise FileFormatError naming the problem."""
+        p = Path(path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise FileFormatError(f"{p}: cannot read trajectory: {exc}") from None
+        rows = [r for r in csv.reader(io.StringIO(text)) if r]
+        if not rows:
+            raise FileFormatError(f"{p}: empty file; expected a header 't,q1,...,qn'")
+        header = [h.strip() for h in rows[0]]
+        n = len(header) - 1
+        expected = ["t", *(f"q{j + 1}" for j in range(n))]
+        if n < 1 or header != expected:
+            raise FileFormatError(
+                f"{p}: header must be 't,q1,...,qn', got {','.join(header)!r}"
+            )
+        if len(rows) < 2:
+            raise FileFormatError(f"{p}: no data rows after the header")
+        data = np.empty((len(rows) - 1, n + 1))
+        for i, row in enumerate(rows[1:], start=2):
+            if len(row) != n + 1:
+                raise FileFormatError(f"{p}: line {i}: expected {n + 1} values, got {len(row)}")
+            try:
+                data[i - 2] = [float(v) for v in row]
+            except ValueError:
+                raise FileFormatError(f"{p}: line {i}: values must be numbers, got {row}"
+                                      ) from None
+        try:
+            return cls(data[:, 0], data[:, 1:])
+        except InvalidInputError as exc:
+            raise FileFormatError(f"{p}: {exc}") from None
+
+    # ------------------------------------------------------------------ JSON
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-ready ``cbfinc.trajectory`` v1 dictionary."""
+        return {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "times": self.times.tolist(),
+            "states": self.states.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "trajectory") -> Trajectory:
+        """Build from a ``cbfinc.trajectory`` v1 dictionary; FileFormatError names ``source``."""
+        if not isinstance(data, dict):
+            raise FileFormatError(f"{source}: top level must be a JSON object")
+        if data.get("format") != FORMAT_NAME:
+            raise FileFormatError(
+                f"{source}: format: must be {FORMAT_NAME!r}, got {data.get('format')!r}"
+            )
+        if data.get("version") != FORMAT_VERSION:
+            raise FileFormatError(
+                f"{source}: version: only {FORMAT_VERSION} is supported, got "
+                f"{data.get('version')!r}"
+            )
+        unknown = set(data) - {"format", "version", "times", "states"}
+        if unknown:
+            raise FileFormatError(f"{source}: unknown keys {sorted(unknown)}")
+        for key in ("times", "states"):
+            if key not in data:
+                raise FileFormatError(f"{source}: missing key {key!r}")
+        try:
+            return cls(data["times"], data["states"])
+        except InvalidInputError as exc:
+            raise FileFormatError(f"{source}: {exc}") from None
+
+    def to_json(self, path: str | os.PathLike) -> None:
+        """Write the trajectory as ``cbfinc.trajectory`` v1 JSON, atomically, exact floats."""
+        _atomic_write(path, json.dumps(self.to_dict(), allow_nan=False) + "\n")
+
+    @classmethod
+    def from_json(cls, path: str | os.PathLike) -> Trajectory:
+        """Read a file written by :meth:`to_json`; raise FileFormatError naming the problem."""
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise FileFormatError(f"{p}: cannot read trajectory: {exc}") from None
+        except json.JSONDecodeError as exc:
+            raise FileFormatError(f"{p}: not valid JSON: {exc}") from None
+        return cls.from_dict(data, str(p))
