@@ -1,0 +1,240 @@
+"""BIT* (OMPL 2.x) as the expert planner that grades planning problems.
+
+:func:`solve_bitstar` runs OMPL's ``BITstar`` in joint space with a Python validity checker
+(joint limits + exact coal collision test, no margin) and stops at the first solution.
+
+Effort measure: the number of validity-checker calls until the first solution (``checks``). It
+is a count, not a time, so it does not depend on the machine, its load, or the speed of the
+collision library: the same problem with the same seed gives the same count anywhere (tests
+check this). OMPL's random numbers are seeded from ``settings.seed`` right before the planner is
+built, so a solve does not depend on anything run before it in the same process.
+
+Termination: a :class:`ompl.base.PlannerTerminationCondition` wrapping a Python callable that
+ends the solve once ``max_checks`` validity checks have been made or ``time_limit`` seconds
+have passed. The time limit is a safety net only: a solve it ends is not reproducible, and the
+result says so (``stopped_by == "time_limit"``).
+
+Edges are checked by OMPL's discrete motion validator every ``resolution`` radians (OMPL takes
+this as a fraction of the space's maximum extent; the conversion is done here). A discrete check
+can miss a thin obstacle between two checked states, so every returned path is re-checked
+densely (:func:`cbfinc.geometry.dense_recheck`, ``dense_step`` rad) and the verdict is reported
+as ``ExpertResult.dense_valid``; it is never hidden.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from cbfinc.errors import InvalidInputError, PlanningError
+from cbfinc.geometry.motion import dense_recheck
+from cbfinc.geometry.world import CollisionWorld
+from cbfinc.robots.robot import Robot
+
+#: Values of :attr:`ExpertResult.stopped_by`.
+STOP_REASONS = ("solution", "check_budget", "time_limit", "exhausted")
+
+
+def _import_ompl():
+    """Import OMPL's Python modules, with OMPL's own log lowered to warnings.
+
+    nanobind prints a "leaked instances" report when the interpreter exits after OMPL was used;
+    it is harmless and the bindings offer no switch for it (the command-line entry points exit
+    with ``os._exit`` after flushing their output to keep it away from users).
+    """
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    global _QUIETED
+    if not _QUIETED:
+        ou.setLogLevel(ou.LOG_WARN)
+        _QUIETED = True
+    return ob, og, ou
+
+
+_QUIETED = False
+
+
+@dataclass(frozen=True)
+class BitStarSettings:
+    """Settings of the BIT* expert.
+
+    Attributes:
+        samples_per_batch: BIT* batch size (samples per batch).
+        resolution: edge-check resolution [rad] (Euclidean joint-space step between checked
+            states); converted to OMPL's fraction of the maximum extent.
+        max_checks: validity-check budget; the solve stops unsuccessfully beyond it.
+        time_limit: wall-clock safety limit [s].
+        seed: seed of OMPL's random numbers; OMPL is given ``seed + 1`` (it rejects 0).
+        dense_step: joint-space step of the dense re-check of the returned path [rad].
+    """
+
+    samples_per_batch: int = 50
+    resolution: float = 0.03
+    max_checks: int = 20000
+    time_limit: float = 10.0
+    seed: int = 0
+    dense_step: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in ("samples_per_batch", "max_checks", "seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer):
+                raise InvalidInputError(f"{name}: must be an integer, got {v!r}")
+        if self.samples_per_batch < 1:
+            raise InvalidInputError(
+                f"samples_per_batch: must be >= 1, got {self.samples_per_batch}"
+            )
+        if self.max_checks < 1:
+            raise InvalidInputError(f"max_checks: must be >= 1, got {self.max_checks}")
+        if not 0 <= self.seed < 2**31 - 1:
+            raise InvalidInputError(f"seed: must be in [0, 2^31 - 1), got {self.seed}")
+        for name in ("resolution", "time_limit", "dense_step"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise InvalidInputError(f"{name}: must be a finite number > 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class ExpertResult:
+    """Outcome of one BIT* solve.
+
+    Attributes:
+        success: whether an exact solution was found within the budget.
+        path: (K, n) waypoints from start to goal [rad], or None.
+        checks: validity-checker calls until the first solution (or until the solve stopped).
+        wall_time: seconds spent in the solve [s] (machine-dependent; for information only).
+        path_length: Euclidean joint-space length of ``path`` [rad] (nan without a path).
+        dense_valid: whether every segment of ``path`` passes the dense re-check (None without
+            a path).
+        stopped_by: one of :data:`STOP_REASONS`.
+        vertices: number of vertices in BIT*'s planner data at the end.
+    """
+
+    success: bool
+    path: np.ndarray | None
+    checks: int
+    wall_time: float
+    path_length: float
+    dense_valid: bool | None
+    stopped_by: str
+    vertices: int
+
+
+def path_length(path: np.ndarray) -> float:
+    """Euclidean joint-space length of a (K, n) polyline [rad]."""
+    path = np.asarray(path, dtype=float)
+    if len(path) < 2:
+        return 0.0
+    return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+
+
+def solve_bitstar(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np.ndarray,
+                  settings: BitStarSettings | None = None) -> ExpertResult:
+    """Plan from ``start`` to ``goal`` with BIT*, stopping at the first solution.
+
+    Args:
+        robot: the robot (limits, number of joints).
+        world: the robot in its scene; validity is ``not world.in_collision(q)`` within limits.
+        start, goal: (n,) configurations [rad].
+        settings: planner settings (defaults: :class:`BitStarSettings`).
+
+    Returns:
+        The :class:`ExpertResult`; ``success`` is False (not an exception) when the budget ends
+        the solve first.
+
+    Raises:
+        InvalidInputError: a malformed start or goal.
+        PlanningError: start or goal outside the joint limits or in collision.
+    """
+    settings = settings or BitStarSettings()
+    n = robot.n_dof
+    q_start = robot.check_configuration(start, "start")
+    q_goal = robot.check_configuration(goal, "goal")
+    for what, q in (("start", q_start), ("goal", q_goal)):
+        if not robot.within_limits(q):
+            raise PlanningError(f"{what}: outside the joint limits of robot '{robot.name}'")
+        if world.in_collision(q):
+            raise PlanningError(f"{what}: in collision (scene or self)")
+
+    ob, og, ou = _import_ompl()
+    # Seed first: RNGs created from here on (space sampler, BIT*'s samplers) draw their seeds
+    # from this one. OMPL logs an error when seeds were generated before in the process, but
+    # it still reseeds its seed generator, so later RNGs are deterministic; silence the message.
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)
+    ou.RNG.setSeed(int(settings.seed) + 1)
+    ou.setLogLevel(level)
+
+    space = ob.RealVectorStateSpace(n)
+    bounds = ob.RealVectorBounds(n)
+    for i in range(n):
+        bounds.setLow(i, float(robot.lower[i]))
+        bounds.setHigh(i, float(robot.upper[i]))
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+
+    lower, upper = robot.lower, robot.upper
+    counter = [0]
+
+    def is_valid(state) -> bool:
+        counter[0] += 1
+        q = np.fromiter((state[i] for i in range(n)), dtype=float, count=n)
+        if np.any(q < lower) or np.any(q > upper):
+            return False
+        return not world.in_collision(q)
+
+    si.setStateValidityChecker(is_valid)
+    si.setStateValidityCheckingResolution(settings.resolution / si.getMaximumExtent())
+    si.setup()
+
+    pdef = ob.ProblemDefinition(si)
+    s = si.allocState()
+    s[0:n] = [float(v) for v in q_start]
+    g = si.allocState()
+    g[0:n] = [float(v) for v in q_goal]
+    pdef.setStartAndGoalStates(s, g)
+
+    planner = og.BITstar(si)
+    planner.setSamplesPerBatch(int(settings.samples_per_batch))
+    planner.setStopOnSolnImprovement(True)
+    planner.setProblemDefinition(pdef)
+    planner.setup()
+
+    t0 = time.perf_counter()
+    deadline = t0 + settings.time_limit
+    reason = ["exhausted"]
+
+    def should_stop() -> bool:
+        if counter[0] >= settings.max_checks:
+            reason[0] = "check_budget"
+            return True
+        if time.perf_counter() > deadline:
+            reason[0] = "time_limit"
+            return True
+        return False
+
+    ptc = ob.PlannerTerminationCondition(should_stop)
+    planner.solve(ptc)
+    wall = time.perf_counter() - t0
+    checks = counter[0]
+
+    pd = ob.PlannerData(si)
+    planner.getPlannerData(pd)
+    vertices = int(pd.numVertices())
+
+    if not pdef.hasExactSolution():
+        return ExpertResult(False, None, checks, wall, math.nan, None, reason[0], vertices)
+
+    sol = pdef.getSolutionPath()
+    path = np.array(
+        [[sol.getState(k)[i] for i in range(n)] for k in range(sol.getStateCount())],
+        dtype=float,
+    )
+    dense = bool(dense_recheck(world, path, step=settings.dense_step))
+    return ExpertResult(True, path, checks, wall, path_length(path), dense, "solution",
+                        vertices)

@@ -1,0 +1,416 @@
+"""Planning problems and problem sets, and the ``cbfinc.problems`` v1 file format.
+
+A :class:`Problem` is a robot name, a static scene, a start and a goal, graded by the BIT* expert
+(``effort``: validity checks until BIT*'s first solution, see :mod:`cbfinc.planning.bitstar`).
+A :class:`ProblemSet` is a list of problems of one robot and one difficulty, plus metadata.
+
+File format (docs/formats.md, "Problem sets (cbfinc.problems v1)"): one compressed ``.npz`` per
+set, written atomically by :func:`save_problem_set`, read with ``allow_pickle=False`` and fully
+validated by :func:`load_problem_set`. :func:`shipped_problem_set` loads the sets shipped as
+package data (``cbfinc/data/problems/{robot}_{difficulty}.npz``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.scene.box import Box
+from cbfinc.scene.scene import Scene
+
+FORMAT = "cbfinc.problems"
+VERSION = 1
+DIFFICULTIES = ("easy", "hard")
+
+#: Arrays of a v1 file: name -> (dtype kind, shape with "P", "n", "K" symbols).
+ARRAYS: dict[str, tuple[str, tuple[str | int, ...]]] = {
+    "problem_id": ("U", ("P",)),
+    "start": ("f", ("P", "n")),
+    "goal": ("f", ("P", "n")),
+    "effort": ("i", ("P",)),
+    "seed": ("i", ("P",)),
+    "box_center": ("f", ("P", "K", 3)),
+    "box_half": ("f", ("P", "K", 3)),
+    "box_quat_wxyz": ("f", ("P", "K", 4)),
+    "box_velocity": ("f", ("P", "K", 3)),
+    "meta": ("U", ()),
+}
+
+_QUAT_TOL = 1e-6
+
+
+def _readonly_vector(value: Any, name: str) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    if arr.ndim != 1 or arr.size == 0:
+        raise InvalidInputError(f"{name}: must be a non-empty 1-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"{name}: must be finite, got {arr.tolist()}")
+    arr.flags.writeable = False
+    return arr
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One planning problem, graded by the BIT* expert.
+
+    Attributes:
+        robot: robot name (``"panda"``, ``"magician"``), as accepted by
+            :func:`cbfinc.robots.load_robot`.
+        scene: the static scene.
+        start, goal: (n,) configurations [rad], read-only.
+        problem_id: unique name within a set (e.g. ``panda-hard-000123``).
+        effort: BIT* validity checks until its first solution (>= 0).
+        difficulty: ``"easy"`` or ``"hard"``.
+        seed: the seed every random draw of this problem came from.
+    """
+
+    robot: str
+    scene: Scene
+    start: np.ndarray
+    goal: np.ndarray
+    problem_id: str
+    effort: int
+    difficulty: str
+    seed: int
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.robot, str) or not self.robot:
+            raise InvalidInputError(f"robot: must be a non-empty string, got {self.robot!r}")
+        if not isinstance(self.scene, Scene):
+            raise InvalidInputError(f"scene: must be a Scene, got {type(self.scene).__name__}")
+        start = _readonly_vector(self.start, "start")
+        goal = _readonly_vector(self.goal, "goal")
+        if start.shape != goal.shape:
+            raise InvalidInputError(
+                f"goal: shape {goal.shape} differs from the start's {start.shape}"
+            )
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "goal", goal)
+        if not isinstance(self.problem_id, str) or not self.problem_id:
+            raise InvalidInputError(
+                f"problem_id: must be a non-empty string, got {self.problem_id!r}"
+            )
+        for name in ("effort", "seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 0:
+                raise InvalidInputError(f"{name}: must be an integer >= 0, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        if self.difficulty not in DIFFICULTIES:
+            raise InvalidInputError(
+                f"difficulty: must be one of {', '.join(DIFFICULTIES)}, got {self.difficulty!r}"
+            )
+
+    @property
+    def n_dof(self) -> int:
+        """Number of joints n."""
+        return int(self.start.shape[0])
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Problem):
+            return NotImplemented
+        return (
+            self.robot == other.robot
+            and self.scene == other.scene
+            and np.array_equal(self.start, other.start)
+            and np.array_equal(self.goal, other.goal)
+            and self.problem_id == other.problem_id
+            and self.effort == other.effort
+            and self.difficulty == other.difficulty
+            and self.seed == other.seed
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.robot, self.problem_id, self.seed, self.start.tobytes()))
+
+
+@dataclass(frozen=True)
+class ProblemSet:
+    """Problems of one robot and one difficulty, with the metadata of how they were made.
+
+    Attributes:
+        problems: the problems, in order (stored as a tuple).
+        meta: JSON-compatible metadata (thresholds, generator settings, counts, command...).
+    """
+
+    problems: tuple[Problem, ...]
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        problems = tuple(self.problems)
+        for i, p in enumerate(problems):
+            if not isinstance(p, Problem):
+                raise InvalidInputError(f"problems[{i}]: must be a Problem, got {type(p).__name__}")
+        if problems:
+            first = problems[0]
+            for i, p in enumerate(problems):
+                if p.robot != first.robot:
+                    raise InvalidInputError(
+                        f"problems[{i}].robot: {p.robot!r} differs from {first.robot!r}"
+                    )
+                if p.difficulty != first.difficulty:
+                    raise InvalidInputError(
+                        f"problems[{i}].difficulty: {p.difficulty!r} differs from "
+                        f"{first.difficulty!r}"
+                    )
+                if p.n_dof != first.n_dof:
+                    raise InvalidInputError(
+                        f"problems[{i}].start: {p.n_dof} joints, the set has {first.n_dof}"
+                    )
+            ids = [p.problem_id for p in problems]
+            if len(set(ids)) != len(ids):
+                raise InvalidInputError("problems: problem_id values must be unique")
+        if not isinstance(self.meta, Mapping):
+            raise InvalidInputError(f"meta: must be a mapping, got {type(self.meta).__name__}")
+        try:
+            meta = json.loads(json.dumps(dict(self.meta)))
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"meta: must be JSON-serialisable ({exc})") from None
+        object.__setattr__(self, "problems", problems)
+        object.__setattr__(self, "meta", meta)
+
+    def __len__(self) -> int:
+        return len(self.problems)
+
+    def __iter__(self) -> Iterator[Problem]:
+        return iter(self.problems)
+
+    def __getitem__(self, i: int) -> Problem:
+        return self.problems[i]
+
+    @property
+    def robot(self) -> str | None:
+        """The robot name (from the problems, else the metadata)."""
+        return self.problems[0].robot if self.problems else self.meta.get("robot")
+
+    @property
+    def difficulty(self) -> str | None:
+        """``"easy"`` or ``"hard"`` (from the problems, else the metadata)."""
+        return self.problems[0].difficulty if self.problems else self.meta.get("difficulty")
+
+
+# ---------------------------------------------------------------------------------------- write
+def _to_arrays(ps: ProblemSet) -> dict[str, np.ndarray]:
+    if not ps.problems:
+        raise InvalidInputError("problems: a problem set file needs at least one problem")
+    P = len(ps.problems)
+    K = len(ps.problems[0].scene.boxes)
+    floor = ps.problems[0].scene.floor
+    for i, p in enumerate(ps.problems):
+        if len(p.scene.boxes) != K:
+            raise InvalidInputError(
+                f"problems[{i}].scene: {len(p.scene.boxes)} boxes; every scene of a set file "
+                f"must have the same number of boxes ({K})"
+            )
+        if p.scene.floor != floor:
+            raise InvalidInputError(
+                f"problems[{i}].scene.floor: every scene of a set file must have floor={floor}"
+            )
+    quat = np.zeros((P, K, 4))
+    for i, p in enumerate(ps.problems):
+        for k, b in enumerate(p.scene.boxes):
+            quat[i, k] = b.quat_wxyz
+    meta = dict(ps.meta)
+    meta.update(format=FORMAT, version=VERSION, robot=ps.robot, difficulty=ps.difficulty,
+                n_dof=ps.problems[0].n_dof, floor=floor)
+    return {
+        "problem_id": np.array([p.problem_id for p in ps.problems], dtype=str),
+        "start": np.stack([p.start for p in ps.problems]).astype(np.float64),
+        "goal": np.stack([p.goal for p in ps.problems]).astype(np.float64),
+        "effort": np.array([p.effort for p in ps.problems], dtype=np.int64),
+        "seed": np.array([p.seed for p in ps.problems], dtype=np.int64),
+        "box_center": np.array([p.scene.centers for p in ps.problems], dtype=np.float64)
+        .reshape(P, K, 3),
+        "box_half": np.array([p.scene.half_extents for p in ps.problems], dtype=np.float64)
+        .reshape(P, K, 3),
+        "box_quat_wxyz": quat,
+        "box_velocity": np.array([p.scene.velocities for p in ps.problems], dtype=np.float64)
+        .reshape(P, K, 3),
+        "meta": np.array(json.dumps(meta, sort_keys=True)),
+    }
+
+
+def save_problem_set(ps: ProblemSet, path: str | os.PathLike[str]) -> Path:
+    """Write ``ps`` to ``path`` (a ``.npz``) atomically; return the path.
+
+    Every scene must hold the same number of boxes and the same floor flag. The metadata keys
+    ``format``, ``version``, ``robot``, ``difficulty``, ``n_dof`` and ``floor`` are set here.
+    """
+    arrays = _to_arrays(ps)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+# ----------------------------------------------------------------------------------------- read
+def _fail(path: Any, what: str, message: str) -> FileFormatError:
+    return FileFormatError(f"{path}: {what}: {message}")
+
+
+def _check_array(path: Any, name: str, arr: np.ndarray, dims: dict[str, tuple[int, str]]
+                 ) -> None:
+    """Check dtype kind, shape (sizes shared through ``dims``: symbol -> (size, first array))
+    and finiteness of one array."""
+    kind, shape = ARRAYS[name]
+    if kind == "i":
+        ok = arr.dtype.kind in "iu"
+    elif kind == "f":
+        ok = arr.dtype.kind == "f"
+    else:
+        ok = arr.dtype.kind == "U"
+    if not ok:
+        raise _fail(path, f"array '{name}'", f"wrong dtype {arr.dtype} (expected kind '{kind}')")
+    if arr.ndim != len(shape):
+        raise _fail(path, f"array '{name}'",
+                    f"shape {arr.shape} has {arr.ndim} dimensions, expected {len(shape)} "
+                    f"({', '.join(map(str, shape)) or 'a scalar'})")
+    for axis, (size, sym) in enumerate(zip(arr.shape, shape, strict=True)):
+        if isinstance(sym, int):
+            expected, source = sym, ""
+        elif sym in dims:
+            expected, other = dims[sym]
+            source = f" (as in array '{other}')"
+        else:
+            dims[sym] = (size, name)
+            continue
+        if size != expected:
+            raise _fail(path, f"array '{name}'",
+                        f"shape {arr.shape}: axis {axis} ({sym}) is {size}, expected "
+                        f"{expected}{source}")
+    if kind == "f" and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0].tolist()
+        raise _fail(path, f"array '{name}'", f"holds a non-finite value at index {bad}")
+
+
+def _parse_meta(path: Any, raw: np.ndarray) -> dict[str, Any]:
+    try:
+        meta = json.loads(str(raw[()]))
+    except ValueError as exc:
+        raise _fail(path, "array 'meta'", f"is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise _fail(path, "array 'meta'", "must hold a JSON object")
+    if meta.get("format") != FORMAT:
+        raise _fail(path, "meta.format", f"must be {FORMAT!r}, got {meta.get('format')!r}")
+    if meta.get("version") != VERSION:
+        raise _fail(path, "meta.version",
+                    f"version {meta.get('version')!r} is not supported (this reader: {VERSION})")
+    if not isinstance(meta.get("robot"), str) or not meta["robot"]:
+        raise _fail(path, "meta.robot", f"must be a non-empty string, got {meta.get('robot')!r}")
+    if meta.get("difficulty") not in DIFFICULTIES:
+        raise _fail(path, "meta.difficulty",
+                    f"must be one of {', '.join(DIFFICULTIES)}, got {meta.get('difficulty')!r}")
+    if not isinstance(meta.get("floor"), bool):
+        raise _fail(path, "meta.floor", f"must be true or false, got {meta.get('floor')!r}")
+    return meta
+
+
+def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray]) -> ProblemSet:
+    missing = [name for name in ARRAYS if name not in arrays]
+    if missing:
+        raise _fail(path, f"array '{missing[0]}'", "is missing")
+    unknown = sorted(set(arrays) - set(ARRAYS))
+    if unknown:
+        raise _fail(path, f"array '{unknown[0]}'", "is not part of the format")
+    shared: dict[str, tuple[int, str]] = {}
+    for name in ARRAYS:
+        _check_array(path, name, arrays[name], shared)
+    dims = {sym: size for sym, (size, _) in shared.items()}
+    meta = _parse_meta(path, arrays["meta"])
+    if meta.get("n_dof") is not None and meta["n_dof"] != dims["n"]:
+        raise _fail(path, "array 'start'", f"has {dims['n']} joints, meta.n_dof is {meta['n_dof']}")
+    if dims["P"] == 0:
+        raise _fail(path, "array 'start'", "holds no problems")
+    for name in ("effort", "seed"):
+        if np.any(arrays[name] < 0):
+            raise _fail(path, f"array '{name}'", "holds a negative value")
+    if np.any(arrays["box_half"] <= 0):
+        raise _fail(path, "array 'box_half'", "holds a half-extent <= 0")
+    qn = np.linalg.norm(arrays["box_quat_wxyz"], axis=-1)
+    if np.any(np.abs(qn - 1.0) > _QUAT_TOL):
+        raise _fail(path, "array 'box_quat_wxyz'", "holds a quaternion that is not of unit norm")
+    ids = arrays["problem_id"].tolist()
+    if len(set(ids)) != len(ids) or any(not s for s in ids):
+        raise _fail(path, "array 'problem_id'", "values must be unique and non-empty")
+
+    robot, difficulty, floor = meta["robot"], meta["difficulty"], meta["floor"]
+    problems = []
+    for i in range(dims["P"]):
+        boxes = tuple(
+            Box.from_quat(arrays["box_center"][i, k], arrays["box_half"][i, k],
+                          arrays["box_quat_wxyz"][i, k], arrays["box_velocity"][i, k])
+            for k in range(dims["K"])
+        )
+        problems.append(Problem(
+            robot=robot, scene=Scene(boxes, floor=floor), start=arrays["start"][i],
+            goal=arrays["goal"][i], problem_id=str(ids[i]), effort=int(arrays["effort"][i]),
+            difficulty=difficulty, seed=int(arrays["seed"][i]),
+        ))
+    return ProblemSet(tuple(problems), meta)
+
+
+def load_problem_set(path: str | os.PathLike[str]) -> ProblemSet:
+    """Read and validate a ``cbfinc.problems`` v1 file.
+
+    Raises:
+        FileFormatError: the file is missing, not an ``.npz``, or breaks a rule of the format;
+            the message names the file and the offending array or metadata field.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in data.files}
+    except FileNotFoundError:
+        raise FileFormatError(f"{path}: no such file") from None
+    except (OSError, ValueError, EOFError) as exc:
+        raise FileFormatError(f"{path}: not a readable .npz file ({exc})") from None
+    except Exception as exc:  # zipfile.BadZipFile and friends
+        raise FileFormatError(f"{path}: not a readable .npz file ({exc})") from None
+    return _from_arrays(path, arrays)
+
+
+def shipped_problem_set_path(robot: str, difficulty: str) -> resources.abc.Traversable:
+    """Where the shipped set of ``robot`` and ``difficulty`` lives in the package data."""
+    if difficulty not in DIFFICULTIES:
+        raise InvalidInputError(
+            f"difficulty: must be one of {', '.join(DIFFICULTIES)}, got {difficulty!r}"
+        )
+    if not isinstance(robot, str) or not robot.isidentifier():
+        raise InvalidInputError(f"robot: must be a robot name, got {robot!r}")
+    return resources.files("cbfinc") / "data" / "problems" / f"{robot}_{difficulty}.npz"
+
+
+def shipped_problem_set(robot: str, difficulty: str) -> ProblemSet:
+    """The problem set shipped with cbfinc for ``robot`` (``"panda"``, ``"magician"``) and
+    ``difficulty`` (``"easy"``, ``"hard"``).
+
+    Raises:
+        InvalidInputError: an unknown difficulty.
+        FileFormatError: no such set is shipped, or it is malformed.
+    """
+    ref = shipped_problem_set_path(robot, difficulty)
+    if not ref.is_file():
+        raise FileFormatError(
+            f"no shipped problem set for robot {robot!r}, difficulty {difficulty!r} "
+            f"({ref}); generate it with: python -m cbfinc.experiments.problem_sets "
+            f"--robot {robot} --out src/cbfinc/data/problems"
+        )
+    with resources.as_file(ref) as p:
+        return load_problem_set(p)
