@@ -409,15 +409,14 @@ def test_self_clearance_gradient_matches_finite_differences(robot: Robot) -> Non
 
 
 # Magician configuration 9.9 mm from one box, the closest pair being the round cylinder of
-# link 4: GJK at tolerance 1e-6 puts the witness ~1e-3 off on the curved surface.
+# link 4: GJK at coal's default tolerance 1e-6 put the witness ~1e-3 off on the curved surface
+# (a regression test for the 1e-9 tolerance CollisionWorld now sets).
 _CYL_Q = [-0.14599882818819054, 0.2542214603844565, 0.3962577049880404, 2.592523673428526]
 _CYL_BOX = Box.from_quat([0.4671594941999323, 0.04845357194189359, 0.5476248801381257],
                          [0.08656679825144795, 0.05933112944205679, 0.17637901096666403],
                          [0.982825586189127, 0.0, 0.0, 0.1845368991069235])
 
 
-@pytest.mark.xfail(strict=True, reason="gradients on curved primitives are only ~1e-3 "
-                   "accurate at coal's GJK tolerance of 1e-6 (reported; 1e-9 gives ~4e-5)")
 def test_cylinder_gradient_accuracy() -> None:
     if _magician is None:
         pytest.skip("no Magician")
@@ -429,7 +428,8 @@ def test_cylinder_gradient_accuracy() -> None:
     assert isinstance(robot.bodies[c.body].shape, coal.Cylinder)
     assert c.distance == pytest.approx(0.009868, abs=1e-5)
     fd = _fd(lambda x: float(coal_scene_matrix(robot, scene, x).min()), q)
-    assert c.grad_q == pytest.approx(fd, abs=1e-5)
+    # GJK on a curved surface converges to ~4e-5 in the witness at tolerance 1e-9
+    assert c.grad_q == pytest.approx(fd, abs=1e-4)
 
 
 def test_gradient_flag_and_batched_forms(robot: Robot) -> None:
@@ -457,9 +457,6 @@ _HISTORY_Q = [2.5060456704784415, 1.5139525773959437, 1.739495906067106, -1.8826
               2.0760226700101145, 1.7057833502216488, -2.166182598356821]
 
 
-@pytest.mark.xfail(strict=True, reason="distances depend on call history by up to ~1e-6 m: "
-                   "coal warm-starts GJK from each pair's last query and stops at a relative "
-                   "tolerance of 1e-6 (reported; a gjk_tolerance of 1e-9 removes it)")
 def test_distance_is_a_function_of_q() -> None:
     world = CollisionWorld(panda(), Scene((), floor=False))
     q = np.array(_HISTORY_Q)
@@ -494,8 +491,6 @@ _MISS_Q = [1.9253059384791804, 1.0027629798947426, 0.45581798631557674, 2.645808
 _MISS_GUESS = [-1.07194357e-01, 7.10278662e-19, -2.74268611e-03]
 
 
-@pytest.mark.xfail(strict=True, reason="coal's boolean GJK (enable_contact=False) with this "
-                   "cached guess reports no collision for a 4 mm overlap (reported; not fixed)")
 def test_in_self_collision_with_stale_gjk_guess() -> None:
     if _magician is None:
         pytest.skip("no Magician")
@@ -652,8 +647,6 @@ _REVOLUTE_PRISMATIC_URDF = """<robot name="rp">
 </robot>"""
 
 
-@pytest.mark.xfail(strict=True, reason="Robot._reach_bound ignores the travel of prismatic "
-                   "joints downstream of a revolute joint (reported; not fixed here)")
 def test_reach_bound_with_prismatic_joint_downstream() -> None:
     r = Robot.from_urdf_string(_REVOLUTE_PRISMATIC_URDF)
     q0, q1 = np.array([0.0, 1.0]), np.array([0.5, 1.0])

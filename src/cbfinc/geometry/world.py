@@ -40,8 +40,9 @@ class Clearance:
         is_self: True for a robot-robot pair.
         p_robot: (3,) witness point on the robot body, world frame [m].
         p_other: (3,) witness point on the obstacle (or the other body), world frame [m].
-        normal: (3,) unit vector from ``p_other`` towards ``p_robot`` (the direction in which
-            moving the robot point increases the distance).
+        normal: (3,) unit vector along which moving the robot point increases the distance;
+            ``p_robot − p_other = distance · normal`` (so it points from ``p_other`` to
+            ``p_robot`` when separated, and the other way when penetrating).
         grad_q: (n,) gradient of ``distance`` with respect to q [m/rad]: nᵀ J(p_robot), minus
             nᵀ J(p_other) for a self pair; None when not requested.
     """
@@ -140,9 +141,14 @@ class CollisionWorld:
             gm.addCollisionPair(pin.CollisionPair(int(a), int(b)))
         self._gm = gm
         self._gd = pin.GeometryData(gm)
+        # A tight GJK tolerance: with coal's default (1e-6 relative) and pinocchio's warm start
+        # from the previous query, distances depended on call history by ~1e-6 m and one
+        # stale guess hid a 4 mm self-overlap; 1e-9 fixes both at no measurable cost.
         for req in self._gd.distanceRequests:
             req.enable_signed_distance = True
-            req.enable_nearest_points = True
+            req.gjk_tolerance = 1e-9
+        for req in self._gd.collisionRequests:
+            req.gjk_tolerance = 1e-9
         self._body_joint = np.array([b.joint for b in robot.bodies], dtype=int)
         self._body_center = np.array([b.sphere_center for b in robot.bodies])
         self._body_radius = np.array([b.sphere_radius for b in robot.bodies])
@@ -243,15 +249,25 @@ class CollisionWorld:
         Stops early once the best distance falls below ``stop_below`` (collision checks need
         only a yes/no).
         """
-        best, best_slot, best_res = np.inf, -1, None
-        order = np.argsort(bounds).tolist()
-        bl = bounds.tolist()
-        ids = pair_ids.tolist()
         gm, gd = self._gm, self._gd
-        for slot in order:
-            if bl[slot] >= best:
+        # Evaluate the pair with the smallest bound first; only pairs whose bound is below the
+        # distance found can matter, and there are usually a handful of them, so only those are
+        # sorted (sorting and listing all ~150 bounds costs more than the coal calls).
+        first = int(bounds.argmin())
+        best_res = pin.computeDistance(gm, gd, int(pair_ids[first]))
+        best, best_slot = best_res.min_distance, first
+        if best < stop_below:
+            return best, best_slot, best_res
+        cand = np.flatnonzero(bounds < best)
+        if len(cand) > 1:
+            cand = cand[np.argsort(bounds[cand])]
+        for slot, pid, bound in zip(cand.tolist(), pair_ids[cand].tolist(),
+                                    bounds[cand].tolist(), strict=True):
+            if bound >= best:
                 break
-            res = pin.computeDistance(gm, gd, ids[slot])
+            if slot == first:
+                continue
+            res = pin.computeDistance(gm, gd, pid)
             d = res.min_distance
             if d < best:
                 best, best_slot, best_res = d, slot, res
@@ -278,10 +294,8 @@ class CollisionWorld:
         p_robot = np.array(res.getNearestPoint1())
         p_other = np.array(res.getNearestPoint2())
         normal = -np.array(res.normal)  # coal's normal points from the robot to the obstacle
-        grad = None
-        if gradient:
-            joint = int(self._body_joint[body])
-            grad = normal @ self.robot.point_jacobian_from_data(self._data, joint, p_robot)
+        grad = self._normal_gradient(int(self._body_joint[body]), p_robot, normal) if gradient \
+            else None
         return Clearance(
             distance=float(d),
             body=int(body),
@@ -293,6 +307,21 @@ class CollisionWorld:
             normal=normal,
             grad_q=grad,
         )
+
+    def _normal_gradient(self, joint: int, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """nᵀ J_p (n,) for a point on ``joint`` after ``computeJointJacobians`` ran.
+
+        With v_p = v_j + ω × r (r = p − o_j): n·v_p = n·v_j + (r × n)·ω, so the gradient is
+        one product of the 6-vector [n; r × n] with the joint's 6×n world-aligned Jacobian.
+        """
+        if joint == 0:
+            return np.zeros(self.robot.n_dof)
+        J = pin.getJointJacobian(self._model, self._data, joint, pin.LOCAL_WORLD_ALIGNED)
+        r = point - self._data.oMi[joint].translation
+        r0, r1, r2 = r.tolist()
+        n0, n1, n2 = normal.tolist()
+        w = np.array([n0, n1, n2, r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0])
+        return w @ J
 
     def _self_bounds(self, centers: np.ndarray) -> np.ndarray:
         diff = centers[self._self_a] - centers[self._self_b]
@@ -316,9 +345,8 @@ class CollisionWorld:
         normal = -np.array(res.normal)
         grad = None
         if gradient:
-            Ja = self.robot.point_jacobian_from_data(self._data, int(self._body_joint[a]), pa)
-            Jb = self.robot.point_jacobian_from_data(self._data, int(self._body_joint[b]), pb)
-            grad = normal @ (Ja - Jb)
+            grad = (self._normal_gradient(int(self._body_joint[a]), pa, normal)
+                    - self._normal_gradient(int(self._body_joint[b]), pb, normal))
         return Clearance(float(d), a, self.robot.bodies[a].link, b, True, pa, pb, normal, grad)
 
     def min_distance(self, q: np.ndarray, t: float | None = None) -> float:

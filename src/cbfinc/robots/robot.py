@@ -323,6 +323,11 @@ class Robot:
             own[b.joint] = max(own[b.joint], float(np.max(np.linalg.norm(b.points, axis=1))))
         offset = np.array([np.linalg.norm(model.jointPlacements[j].translation)
                            for j in range(model.njoints)])
+        # a prismatic joint downstream lengthens the lever arm by up to its largest travel
+        for j in range(1, model.njoints):
+            if _is_prismatic(model.joints[j].shortname()):
+                i = model.joints[j].idx_q
+                offset[j] += max(abs(self.lower[i]), abs(self.upper[i]))
         for j in range(1, model.njoints):
             idx = model.joints[j].idx_q
             if _is_prismatic(model.joints[j].shortname()):
