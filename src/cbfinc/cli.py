@@ -14,11 +14,256 @@ from pathlib import Path
 
 from cbfinc.errors import CbfincError, InvalidInputError
 
-MODELS_DIR = Path(__file__).parent / "models"
-
 
 def _default_model_path(robot: str) -> Path:
-    return MODELS_DIR / f"{robot}_scbf.pt"
+    from cbfinc.experiments.methods import default_model_path
+
+    return default_model_path(robot)
+
+
+def _parse_q(text: str, what: str) -> list[float]:
+    try:
+        return [float(x) for x in text.replace(",", " ").split()]
+    except ValueError:
+        raise InvalidInputError(
+            f"{what}: expected joint values separated by commas, got {text!r}"
+        ) from None
+
+
+# ---------------------------------------------------------------------------- plan / demo
+def _resolve_problem(args: argparse.Namespace):
+    """(robot, scene, start, goal, label) from --problem or --scene/--start/--goal."""
+    from cbfinc.planning.problem import DIFFICULTIES, shipped_problem_set
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import load_scene
+
+    robot = load_robot(args.robot)
+    if args.problem:
+        if args.scene or args.start or args.goal:
+            raise InvalidInputError("give either --problem or --scene/--start/--goal, not both")
+        diff, _, idx = args.problem.partition(":")
+        if diff not in DIFFICULTIES or not idx.isdigit():
+            raise InvalidInputError(
+                f"--problem: expected easy:N or hard:N (N a problem index), got {args.problem!r}"
+            )
+        ps = shipped_problem_set(robot.name, diff)
+        i = int(idx)
+        if i >= len(ps):
+            raise InvalidInputError(
+                f"--problem: index {i} out of range: the {robot.name} {diff} set has "
+                f"{len(ps)} problems (0..{len(ps) - 1})"
+            )
+        pr = ps[i]
+        return robot, pr.scene, pr.start, pr.goal, pr.problem_id
+    if not (args.scene and args.start and args.goal):
+        raise InvalidInputError("give --problem easy:N|hard:N, or all of --scene, --start, --goal")
+    scene = load_scene(args.scene)
+    start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
+    goal = robot.check_configuration(_parse_q(args.goal, "--goal"), "--goal")
+    return robot, scene, start, goal, Path(args.scene).stem
+
+
+def run_planner(method: str, robot, scene, start, goal, *, seed: int = 0,
+                max_nodes: int | None = None, validator: str = "certified",
+                model_path: str | None = None):
+    """Plan with one method; returns (PlanResult-like summary dict, Trajectory | None, world)."""
+    import numpy as np
+
+    from cbfinc.experiments.methods import METHODS, make_steer, make_validator
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.planning import RrtSettings, Trajectory, plan_rrt
+    from cbfinc.planning.rrt import describe_collision
+
+    if method not in METHODS:
+        raise InvalidInputError(f"unknown planner '{method}'; choose one of: {', '.join(METHODS)}")
+    world = CollisionWorld(robot, scene)
+    if method == "bitstar":
+        from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
+
+        for q, what in ((start, "start"), (goal, "goal")):
+            if not robot.within_limits(np.asarray(q)):
+                raise InvalidInputError(f"{what} configuration is outside the joint limits")
+            why = describe_collision(world, np.asarray(q))
+            if why:
+                from cbfinc.errors import PlanningError
+
+                raise PlanningError(f"{what} configuration is in collision ({why})")
+        res = solve_bitstar(robot, world, np.asarray(start), np.asarray(goal),
+                            BitStarSettings(seed=seed))
+        traj = None
+        if res.success:
+            # time the waypoints at the velocity bounds (each segment as fast as allowed)
+            path = res.path
+            dt = np.max(np.abs(np.diff(path, axis=0)) / robot.u_max, axis=1)
+            traj = Trajectory(np.concatenate([[0.0], np.cumsum(dt)]), path)
+        summary = {"success": res.success, "explored_nodes": None, "tree_size": res.vertices,
+                   "collision_checks": res.checks, "planning_time": res.wall_time,
+                   "online_time": 0.0, "wall_time": res.wall_time}
+        return summary, traj, world
+    settings = RrtSettings.for_robot(robot)
+    if max_nodes is not None:
+        settings = RrtSettings.for_robot(robot, max_explored=max_nodes)
+    steer = make_steer(method, robot, world, model_path=model_path)
+    val = make_validator(world, validator)
+    res = plan_rrt(robot, val, start, goal, steer, settings, np.random.default_rng(seed))
+    summary = {"success": res.success, "explored_nodes": res.explored_nodes,
+               "tree_size": res.tree_size, "collision_checks": res.collision_checks,
+               "planning_time": res.planning_time, "online_time": res.online_time,
+               "wall_time": res.wall_time, "stop_reason": res.stop_reason}
+    return summary, res.path, world
+
+
+def _write_plan_outputs(out_dir: Path, robot, scene, world, traj, summary: dict, title: str):
+    """trajectory.csv/.json (30 Hz), path.png, clearance.png and summary.json in out_dir."""
+    import json
+    import os
+    import tempfile
+
+    import numpy as np
+
+    from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if traj is not None:
+        traj30 = traj.resample(1 / 30)
+        traj30.to_csv(out_dir / "trajectory.csv")
+        traj30.to_json(out_dir / "trajectory.json")
+        d = np.array([world.distance(q, t) for q, t in zip(traj30.states, traj30.times,
+                                                          strict=True)])
+        summary = {**summary, "min_clearance_m": float(d.min()),
+                   "duration_s": float(traj30.duration)}
+        save_figure(plot_path(robot, scene, traj30.states, title=title), out_dir / "path.png")
+        save_figure(plot_clearance(traj30.times, {"path": d}, title=title),
+                    out_dir / "clearance.png")
+    fd, tmp = tempfile.mkstemp(dir=out_dir, suffix=".json")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(summary, fh, indent=2)
+    os.replace(tmp, out_dir / "summary.json")
+    return summary
+
+
+def _summary_line(method: str, s: dict) -> str:
+    nodes = "-" if s.get("explored_nodes") is None else s["explored_nodes"]
+    clear = f", min clearance {s['min_clearance_m'] * 1000:.1f} mm" if "min_clearance_m" in s \
+        else ""
+    return (f"{method:9s} {'solved' if s['success'] else 'FAILED':6s}  explored {nodes}, "
+            f"{s['collision_checks']} checks, planning {s['planning_time']:.2f} s, "
+            f"online {s['online_time'] * 1000:.1f} ms{clear}")
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    robot, scene, start, goal, label = _resolve_problem(args)
+    summary, traj, world = run_planner(args.planner, robot, scene, start, goal, seed=args.seed,
+                                       max_nodes=args.max_nodes, validator=args.validator,
+                                       model_path=args.model)
+    out = Path(args.out_dir)
+    summary = _write_plan_outputs(out, robot, scene, world, traj, summary,
+                                  f"{robot.name} {label}: {args.planner}")
+    print(_summary_line(args.planner, summary))
+    print(f"outputs in {out}/" + (" (no path: nothing but summary.json)" if traj is None else ""))
+    return 0 if summary["success"] else 1
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+
+    args.scene = args.start = args.goal = None
+    robot, scene, start, goal, label = _resolve_problem(args)
+    out = Path(args.out_dir)
+    methods = ["rrt", "scbf-rrt"]
+    trajs, clear = {}, {}
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(12, 5.5))
+    for k, method in enumerate(methods):
+        summary, traj, world = run_planner(method, robot, scene, start, goal, seed=args.seed)
+        summary = _write_plan_outputs(out / method, robot, scene, world, traj, summary,
+                                      f"{robot.name} {label}: {method}")
+        print(_summary_line(method, summary))
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        if traj is not None:
+            t30 = traj.resample(1 / 30)
+            trajs[method] = t30
+            clear[method] = [world.distance(q) for q in t30.states]
+            plot_path(robot, scene, t30.states, ax=ax,
+                      title=f"{method}: solved, {summary['explored_nodes']} explored")
+        else:
+            ax.set_title(f"{method}: not solved in {summary['explored_nodes']} explorations")
+    save_figure(fig, out / "comparison.png")
+    if clear:
+        import numpy as np
+
+        save_figure(plot_clearance({m: t.times for m, t in trajs.items()},
+                                   {m: np.array(c) for m, c in clear.items()},
+                                   title=f"{robot.name} {label}"),
+                    out / "clearance.png")
+    print(f"outputs in {out}/ (comparison.png, clearance.png, one folder per method)")
+    return 0
+
+
+# ---------------------------------------------------------------------------- problems
+def _cmd_problems_generate(args: argparse.Namespace) -> int:
+    from cbfinc.experiments import problem_sets
+
+    argv = ["--robot", args.robot, "--n-easy", str(args.n_easy), "--n-hard", str(args.n_hard),
+            "--workers", str(args.workers), "--out", args.out, "--seed", str(args.seed)]
+    return int(problem_sets.main(argv) or 0)
+
+
+def _cmd_problems_show(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from cbfinc.planning.problem import load_problem_set, shipped_problem_set
+
+    ps = load_problem_set(args.file) if args.file else shipped_problem_set(args.robot,
+                                                                           args.difficulty)
+    if args.index is None:
+        eff = np.array([p.effort for p in ps])
+        meta = ps.meta
+        print(f"{len(ps)} {ps.robot} {ps.difficulty} problems; BIT* effort (validity checks to "
+              f"first solution): median {np.median(eff):.0f}, range {eff.min()}..{eff.max()}; "
+              f"thresholds {meta.get('effort_thresholds')}; made by: {meta.get('command')}")
+        return 0
+    if not 0 <= args.index < len(ps):
+        raise InvalidInputError(f"--index: must be in 0..{len(ps) - 1}, got {args.index}")
+    p = ps[args.index]
+    print(f"{p.problem_id}: effort {p.effort} ({p.difficulty}), seed {p.seed}, "
+          f"{len(p.scene.boxes)} boxes")
+    print("start " + ",".join(f"{x:.4f}" for x in p.start))
+    print("goal  " + ",".join(f"{x:.4f}" for x in p.goal))
+    if args.scene_out:
+        from cbfinc.scene import save_scene
+
+        save_scene(p.scene, args.scene_out)
+        print(f"scene written to {args.scene_out}")
+    return 0
+
+
+def _cmd_problems_grade(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from cbfinc.experiments.problem_sets import DEFAULT_MAX_CHECKS, DEFAULT_THRESHOLDS
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import load_scene
+
+    robot = load_robot(args.robot)
+    scene = load_scene(args.scene)
+    start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
+    goal = robot.check_configuration(_parse_q(args.goal, "--goal"), "--goal")
+    world = CollisionWorld(robot, scene)
+    res = solve_bitstar(robot, world, np.asarray(start), np.asarray(goal),
+                        BitStarSettings(seed=args.seed,
+                                        max_checks=DEFAULT_MAX_CHECKS.get(robot.name, 20000)))
+    e1, e2 = DEFAULT_THRESHOLDS.get(robot.name, (None, None))
+    if not res.success:
+        print(f"BIT* found no solution within {res.checks} checks: not a valid problem")
+        return 1
+    kind = "easy" if e1 is not None and res.checks < e1 else (
+        "hard" if e2 is not None and res.checks <= e2 else "beyond the hard band")
+    print(f"effort {res.checks} BIT* checks -> {kind} (easy < {e1} <= hard <= {e2})")
+    return 0
 
 
 # ---------------------------------------------------------------------------- collect / train
@@ -109,6 +354,56 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=_cmd_train)
+
+    def add_problem_args(sp):
+        sp.add_argument("--robot", default="panda", help="panda (default) or magician")
+        sp.add_argument("--problem", default=None,
+                        help="a shipped problem: easy:N or hard:N")
+        sp.add_argument("--seed", type=int, default=0)
+        sp.add_argument("--out-dir", default="out/plan")
+
+    pl = sub.add_parser("plan", help="plan one problem; write trajectory, picture, clearance")
+    add_problem_args(pl)
+    pl.add_argument("--scene", default=None, help="scene JSON file (cbfinc.scene v1)")
+    pl.add_argument("--start", default=None, help="start joint values, comma-separated [rad]")
+    pl.add_argument("--goal", default=None, help="goal joint values, comma-separated [rad]")
+    pl.add_argument("--planner", default="rrt",
+                    help="rrt (LQR steer), rrt-line (straight line), scbf-rrt, bitstar")
+    pl.add_argument("--max-nodes", type=int, default=None,
+                    help="exploration limit (default: 500 Panda, 200 Magician)")
+    pl.add_argument("--validator", default="certified", help="certified (default) or discrete")
+    pl.add_argument("--model", default=None, help="sCBF checkpoint (default: the shipped one)")
+    pl.set_defaults(func=_cmd_plan)
+
+    de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")
+    add_problem_args(de)
+    de.set_defaults(func=_cmd_demo, problem="hard:0", out_dir="out/demo")
+
+    pr = sub.add_parser("problems", help="generate, grade or show problem sets")
+    psub = pr.add_subparsers(dest="problems_command", metavar="ACTION")
+    psub.required = True
+    g = psub.add_parser("generate", help="generate and grade the easy/hard sets of a robot")
+    g.add_argument("--robot", required=True)
+    g.add_argument("--n-easy", type=int, default=1000)
+    g.add_argument("--n-hard", type=int, default=1000)
+    g.add_argument("--workers", type=int, default=2)
+    g.add_argument("--out", default="src/cbfinc/data/problems")
+    g.add_argument("--seed", type=int, default=0)
+    g.set_defaults(func=_cmd_problems_generate)
+    sh = psub.add_parser("show", help="summarise a problem set, or print one problem")
+    sh.add_argument("--robot", default="panda")
+    sh.add_argument("--difficulty", default="hard", choices=("easy", "hard"))
+    sh.add_argument("--file", default=None, help="a problem-set .npz instead of a shipped one")
+    sh.add_argument("--index", type=int, default=None)
+    sh.add_argument("--scene-out", default=None, help="write the problem's scene JSON here")
+    sh.set_defaults(func=_cmd_problems_show)
+    gr = psub.add_parser("grade", help="grade a problem by BIT* effort")
+    gr.add_argument("--robot", required=True)
+    gr.add_argument("--scene", required=True)
+    gr.add_argument("--start", required=True)
+    gr.add_argument("--goal", required=True)
+    gr.add_argument("--seed", type=int, default=0)
+    gr.set_defaults(func=_cmd_problems_grade)
     return p
 
 
