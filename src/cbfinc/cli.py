@@ -304,7 +304,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     settings = TrainSettings(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                              seed=args.seed, num_threads=args.threads)
     out = Path(args.out) if args.out else _default_model_path(robot.name)
-    log_dir = Path(args.log_dir) if args.log_dir else out.with_suffix("")
+    log_dir = Path(args.log_dir) if args.log_dir else Path("runs") / "train" / robot.name
     result = train_state_cbf(ds, robot.name, robot.lower, robot.upper, robot.u_max, settings,
                              log_dir=log_dir, progress=not args.quiet)
     save_checkpoint(out, result.model, robot_name=robot.name, n_dof=robot.n_dof,
@@ -346,7 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--data", required=True, help="dataset .npz from `cbfinc collect`")
     t.add_argument("--out", default=None,
                    help="checkpoint path (default: the shipped model path of the robot)")
-    t.add_argument("--log-dir", default=None, help="history.csv + learning_curves.png")
+    t.add_argument("--log-dir", default=None,
+                   help="where history.csv + learning_curves.png go (default runs/train/ROBOT)")
     t.add_argument("--epochs", type=int, default=100)
     t.add_argument("--batch-size", type=int, default=256)
     t.add_argument("--lr", type=float, default=5e-4)
