@@ -1,0 +1,110 @@
+"""The command line: outputs of `cbfinc plan`, and one clear line for every kind of bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cbfinc.cli import main
+from cbfinc.geometry import CollisionWorld, dense_recheck
+from cbfinc.planning import Trajectory
+from cbfinc.robots import load_robot
+from cbfinc.scene import Box, Scene, save_scene
+
+PANDA_START = "0,-0.6,0,-2.2,0,1.6,0.8"
+PANDA_GOAL = "1.2,-0.4,0,-2.0,0,1.6,0.8"
+
+
+@pytest.fixture(scope="module")
+def scene_file(tmp_path_factory) -> Path:
+    """One box beside the arm, clear of both the start and the goal."""
+    path = tmp_path_factory.mktemp("scene") / "one_box.json"
+    save_scene(Scene((Box([0.45, 0.45, 0.9], [0.05, 0.05, 0.05]),)), path)
+    return path
+
+
+def _error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err  # exactly one line, no traceback
+    assert err[0].startswith("cbfinc: error: ")
+    return err[0]
+
+
+def test_plan_writes_trajectory_picture_and_clearance(scene_file, tmp_path, capsys) -> None:
+    out = tmp_path / "plan"
+    code = main(["plan", "--robot", "panda", "--scene", str(scene_file), "--start", PANDA_START,
+                 "--goal", PANDA_GOAL, "--planner", "rrt-line", "--out-dir", str(out)])
+    assert code == 0, capsys.readouterr()
+    for name in ("trajectory.csv", "trajectory.json", "path.png", "clearance.png",
+                 "summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] is True
+    traj = Trajectory.from_csv(out / "trajectory.csv")
+    robot = load_robot("panda")
+    from cbfinc.scene import load_scene
+
+    world = CollisionWorld(robot, load_scene(scene_file))
+    assert np.allclose(traj.states[0], [float(x) for x in PANDA_START.split(",")])
+    assert np.linalg.norm(traj.states[-1] - [float(x) for x in PANDA_GOAL.split(",")]) <= 0.2
+    assert dense_recheck(world, traj.states, traj.times, step=0.005)
+    # the reported clearance is the true minimum along the written path
+    assert summary["min_clearance_m"] == pytest.approx(
+        min(world.distance(q) for q in traj.states), abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["plan", "--robot", "ur5", "--problem", "easy:0"], "unknown robot 'ur5'"),
+        (["plan", "--robot", "panda", "--problem", "medium:1"], "expected easy:N or hard:N"),
+        (["plan", "--robot", "panda", "--problem", "easy:99999"], "out of range"),
+        (["plan", "--robot", "panda", "--scene", "/nonexistent.json", "--start", PANDA_START,
+          "--goal", PANDA_GOAL], "/nonexistent.json"),
+        (["plan", "--robot", "panda", "--problem", "easy:0", "--planner", "magic"],
+         "unknown planner 'magic'"),
+    ],
+)
+def test_bad_input_gives_one_line(argv, needle, capsys) -> None:
+    assert main(argv) == 2
+    assert needle in _error_line(capsys)
+
+
+def test_wrong_dimension_out_of_limits_and_collision(scene_file, capsys, tmp_path) -> None:
+    base = ["plan", "--robot", "panda", "--scene", str(scene_file), "--out-dir", str(tmp_path)]
+    assert main([*base, "--start", "0,0,0", "--goal", PANDA_GOAL]) == 2
+    assert "needs 7 joint values" in _error_line(capsys)
+    assert main([*base, "--start", "0,0,0,0,0,0,0", "--goal", PANDA_GOAL]) == 2
+    assert "limits" in _error_line(capsys)  # q4 = 0 is above the Panda's -0.0698 limit
+    assert main([*base, "--start", "0,-0.6,0,-2.2,0,1.6,0.8", "--goal", "0,1.7,0,-0.1,0,0,0"]
+                ) == 2
+    assert "in collision" in _error_line(capsys)
+    assert main([*base, "--start", "a,b", "--goal", PANDA_GOAL]) == 2
+    assert "comma" in _error_line(capsys)
+    assert not (tmp_path / "trajectory.csv").exists()  # nothing half-written on failure
+
+
+def test_unreadable_scene_file(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert main(["plan", "--robot", "panda", "--scene", str(bad), "--start", PANDA_START,
+                 "--goal", PANDA_GOAL]) == 2
+    assert "bad.json" in _error_line(capsys)
+
+
+def test_train_refuses_data_of_another_robot(tmp_path, capsys) -> None:
+    from cbfinc.cbf.dataset import CbfDataset
+
+    ds = CbfDataset(q=np.zeros((4, 4)), obs=np.full((4, 1), 0.1), obs_grad=np.zeros((4, 4)),
+                    label=np.zeros(4, dtype=np.int8), scene_id=np.arange(4),
+                    source=np.zeros(4, dtype=np.int8),
+                    meta={"robot": "magician", "n_dof": 4, "safe_clearance": 0.05,
+                          "fd_step": None, "seed": 0})
+    path = ds.save(tmp_path / "m.npz")
+    assert main(["train", "--robot", "panda", "--data", str(path), "--out",
+                 str(tmp_path / "x.pt")]) == 2
+    assert "collected for robot 'magician'" in _error_line(capsys)
+    assert not (tmp_path / "x.pt").exists()
