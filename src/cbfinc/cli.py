@@ -317,6 +317,52 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_table1(args: argparse.Namespace) -> int:
+    import time
+
+    from cbfinc.experiments.table1 import (
+        Table1Settings,
+        format_markdown,
+        read_rows,
+        run_table1,
+        summarise,
+        write_report,
+    )
+
+    def names(text: str) -> tuple[str, ...]:
+        return tuple(x.strip() for x in text.split(",") if x.strip())
+
+    def ints(text: str, what: str) -> tuple[int, ...]:
+        try:
+            return tuple(int(x) for x in names(text))
+        except ValueError:
+            raise InvalidInputError(
+                f"{what}: expected integers separated by commas, got {text!r}"
+            ) from None
+
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    if args.report_only:
+        rows = read_rows(out / "rows.jsonl")
+        if not rows:
+            raise InvalidInputError(f"--report-only: no rows in {out / 'rows.jsonl'}")
+    else:
+        settings = Table1Settings(
+            robots=names(args.robots), difficulties=names(args.difficulties),
+            methods=names(args.methods), seeds=ints(args.seeds, "--seeds"), limit=args.limit,
+            validator=args.validator, workers=args.workers, problem_dir=args.problem_dir,
+        )
+        run = run_table1(settings, out, progress=not args.quiet)
+        rows = run.rows
+        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
+              f"(problems per set: {run.set_sizes}); rows in {run.path}")
+    paths = write_report(rows, out)
+    print(format_markdown(summarise(rows), rows), end="")
+    print(f"report: {paths['md']}, {paths['csv']}, {paths['png']} "
+          f"({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
 # ---------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -405,6 +451,28 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--goal", required=True)
     gr.add_argument("--seed", type=int, default=0)
     gr.set_defaults(func=_cmd_problems_grade)
+
+    be = sub.add_parser("bench", help="benchmarks of the paper (Table I)")
+    bsub = be.add_subparsers(dest="bench_command", metavar="BENCH")
+    bsub.required = True
+    t1 = bsub.add_parser("table1", help="Table I: RRT vs sCBF-INC-RRT on the easy/hard sets "
+                         "(parallel, resumable; rows.jsonl + table1.md/.csv/.png)")
+    t1.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
+    t1.add_argument("--difficulties", default="easy,hard", help="comma-separated: easy,hard")
+    t1.add_argument("--methods", default="rrt,scbf-rrt",
+                    help="comma-separated: rrt, rrt-line, scbf-rrt")
+    t1.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
+    t1.add_argument("--limit", type=int, default=None,
+                    help="only the first N problems of each set (default: all)")
+    t1.add_argument("--validator", default="discrete", help="discrete (default) or certified")
+    t1.add_argument("--workers", type=int, default=2)
+    t1.add_argument("--problem-dir", default=None,
+                    help="folder of {robot}_{difficulty}.npz sets (default: the shipped ones)")
+    t1.add_argument("--out", default="runs/table1", help="folder of rows.jsonl and the report")
+    t1.add_argument("--report-only", action="store_true",
+                    help="only rebuild the report from OUT/rows.jsonl")
+    t1.add_argument("--quiet", action="store_true", help="no progress bar")
+    t1.set_defaults(func=_cmd_bench_table1)
     return p
 
 
