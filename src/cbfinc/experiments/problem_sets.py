@@ -378,10 +378,12 @@ def _default_checkpoint(robot: str) -> Path:
 
 def grade_range(settings: GenerationSettings, indices: Sequence[int], base_seed: int,
                 checkpoint: Path, workers: int = 1, progress: bool = True,
-                stop=None, desc: str = "candidates") -> dict[int, dict[str, Any]]:
+                stop=None, desc: str = "candidates", known_total: bool = True
+                ) -> dict[int, dict[str, Any]]:
     """Grade ``indices`` (skipping those already in ``checkpoint``), appending each record.
 
-    ``stop(records)`` is called after each block; when it returns True grading ends early.
+    ``stop(records, bar)`` is called after each block; when it returns True grading ends
+    early (``known_total=False`` hides the bar's meaningless total and ETA in that case).
     Returns all checkpoint records (old and new) by index.
     """
     from tqdm import tqdm
@@ -389,7 +391,8 @@ def grade_range(settings: GenerationSettings, indices: Sequence[int], base_seed:
     records = read_checkpoint(checkpoint, settings, base_seed)
     todo = [i for i in indices if i not in records]
     fh = _open_checkpoint(checkpoint, settings, base_seed)
-    bar = tqdm(total=len(todo), desc=desc, disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=len(todo) if known_total else None, desc=desc, disable=not progress,
+               dynamic_ncols=True)
     block = max(16, 8 * workers)
     pool = None
     try:
@@ -491,7 +494,7 @@ def generate_problem_sets(
     cutoff, _ = _select(records, thresholds, n_easy, n_hard)
     if cutoff is None:
         records = grade_range(settings, range(max_candidates), seed, ckpt, workers, progress,
-                              stop=done, desc=f"{robot} candidates")
+                              stop=done, desc=f"{robot} candidates", known_total=False)
         cutoff, _ = _select(records, thresholds, n_easy, n_hard)
     if cutoff is None:
         raise InvalidInputError(
