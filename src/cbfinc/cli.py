@@ -8,6 +8,7 @@ that need them, so ``cbfinc --help`` is instant.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -188,7 +189,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             plot_path(robot, scene, t30.states, ax=ax,
                       title=f"{method}: solved, {summary['explored_nodes']} explored")
         else:
-            ax.set_title(f"{method}: not solved in {summary['explored_nodes']} explorations")
+            import numpy as np
+
+            plot_path(robot, scene, np.array([start, goal]), ax=ax, n_ghosts=2,
+                      title=f"{method}: not solved in {summary['explored_nodes']} explorations "
+                            "(start green, goal red)")
     save_figure(fig, out / "comparison.png")
     if clear:
         import numpy as np
@@ -489,5 +494,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> None:
+    """Entry point of the ``cbfinc`` script.
+
+    OMPL's nanobind bindings print a long "leaked instances" report at interpreter exit (harmless);
+    when OMPL was used, exit right after flushing so users see only cbfinc's own output.
+    """
+    code = main()
+    if "ompl" in sys.modules:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -35,7 +35,12 @@ def default_model_path(robot_name: str) -> Path:
 
 @dataclass(frozen=True)
 class CbfSteerSettings:
-    """The CBF-QP of sCBF-INC-RRT (FACTS.md: α = 0.1 for planning, p = 5000 state-based).
+    """The CBF-QP of sCBF-INC-RRT.
+
+    The authors planned with α = 0.1 (p = 5000). We use α = 1.0: chosen on tuning problem sets
+    drawn from seeds disjoint from the shipped test sets (``runs/tuning``; see docs/results.md),
+    where α = 0.1 made the filter slow the arm to a crawl far from obstacles (the learned h is
+    steep: it goes from −0.1 to +0.1 across the 5 cm boundary band) and roll-outs ended "stuck".
 
     Attributes:
         alpha: class-K gain α of the constraint L_g h·u + α h ≤ r.
@@ -44,7 +49,7 @@ class CbfSteerSettings:
             variant (the CBF only rejects unsafe LQR actions); None: never.
     """
 
-    alpha: float = 0.1
+    alpha: float = 1.0
     penalty: float = 5000.0
     complete_after: int | None = None
 

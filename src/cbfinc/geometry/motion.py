@@ -8,7 +8,9 @@ the scene and self signed distances) no point of the arm can have moved more tha
 from each joint's origin), and no box more than v_max·Δt. So the next checked state may be as far
 as the clearance allows; the check cannot miss a collision between two checked states. A state
 whose clearance is below ``contact_tolerance`` counts as a collision (otherwise the steps would
-shrink without end near contact).
+shrink without end near contact). When the clearance at a checked state exceeds the sweep of the
+rest of the segment by at least ``contact_tolerance``, the rest, end state included, is certified
+at once: far from obstacles a whole segment costs one query.
 
 ``"discrete"`` — the classical resolution check (what the paper and OMPL's
 ``DiscreteMotionValidator`` do): states every ``resolution`` radians (Euclidean in joint space)
@@ -121,11 +123,10 @@ class MotionValidator:
             c = self._clearance(q, t, margin)
             if c < tol:
                 return False
-            if s >= 1.0:
+            # every remaining state keeps a clearance >= c - (1 - s)·sweep: when that is still
+            # >= tol the rest of the segment, end state included, is certified without a check
+            if s >= 1.0 or c - (1.0 - s) * sweep >= tol:
                 return True
-            if sweep <= 0.0:
-                s = 1.0
-                continue
             s = min(1.0, s + c / sweep)
 
     def _clearance(self, q: np.ndarray, t: float, margin: float) -> float:
