@@ -17,19 +17,25 @@ Compared, on the same configurations:
 * pybullet's ``getClosestPoints`` over all link/box pairs (same URDF, boxes and floor), if
   pybullet is installed (optional; not a project dependency);
 * two settings changes (not the shipped code): GJK tolerance 1e-9 instead of 1e-6, and the
-  boolean test without GJK warm start (see tests/test_geometry.py for why).
+  boolean test without GJK warm start (see tests/test_geometry.py for why);
+* the pure-NumPy fallback of the bound kernels (what runs when numba is not installed);
+* with ``--baseline REV``: ``distance``, ``clearance`` and ``in_collision`` of the
+  ``CollisionWorld`` in ``src/cbfinc/geometry/world.py`` at git revision REV (loaded from
+  ``git show``), timed in the same run, scene by scene in turn with the others, and checked to
+  give the same answers.
 
 It also counts the exact coal pair calls per query (a separate, untimed pass) and times the
 stages of ``clearance`` by replaying them step by step.
 
-Run: ``.venv/bin/python benchmarks/bench_geometry.py`` (about 2-3 minutes on 2 cores). Writes
-``benchmarks/results/geometry.csv`` and prints Markdown tables.
+Run: ``.venv/bin/python benchmarks/bench_geometry.py [--baseline REV]`` (about 30-60 s on 2
+cores). Writes ``benchmarks/results/geometry.csv`` and prints Markdown tables.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import importlib.util
 import os
 import platform
 import subprocess
@@ -44,7 +50,7 @@ import numpy as np
 import pinocchio as pin
 
 import cbfinc.geometry.world as world_module
-from cbfinc.geometry import CollisionWorld
+from cbfinc.geometry import CollisionWorld, _kernels
 from cbfinc.robots.panda import panda, panda_description_dir
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Scene, test_scene
@@ -63,6 +69,8 @@ MAX_DRAWS = 4000  # uniform draws per scene when looking for free configurations
 WARMUP = 5
 #: (wall, CPU) ns that the timing itself adds to an empty call; set by calibrate_clocks()
 CLOCK_OVERHEAD_NS = (0, 0)
+#: (revision, module) of the baseline world for --baseline; None: no baseline rows
+BASELINE: tuple[str, object] | None = None
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -80,6 +88,19 @@ def calibrate_clocks() -> tuple[int, int]:
         walls.append(t1 - t0)
         cpus.append(c1 - c0)
     return int(np.median(walls)), int(np.median(cpus))
+
+
+def load_baseline(rev: str) -> object:
+    """The module ``src/cbfinc/geometry/world.py`` as of git revision ``rev``."""
+    text = subprocess.run(["git", "show", f"{rev}:src/cbfinc/geometry/world.py"], cwd=ROOT,
+                          capture_output=True, text=True, check=True).stdout
+    path = Path(tempfile.mkdtemp(prefix="bench_geometry_base_")) / "world_baseline.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("cbfinc_world_baseline", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
 
 
 def git_revision() -> str:
@@ -295,11 +316,11 @@ def pybullet_setup(robot: Robot) -> tuple[str, dict[str, float]] | None:
 STAGES = (
     "kinematics + Jacobians (pin.computeJointJacobians)",
     "geometry placements (pin.updateGeometryPlacements)",
-    "read joint poses + sphere centres (rest of _place)",
-    "sphere bounds (_scene_bounds)",
+    "rest of _place (joint poses: a view, no copy)",
+    "sphere bounds + sorted candidates (kernel _k_scene)",
     "exact coal calls (pin.computeDistance)",
-    "pair search loop in Python (_best_pair minus coal)",
-    "point Jacobian (point_jacobian_from_data)",
+    "pair search loop in Python (_search minus coal)",
+    "gradient (_normal_gradient, incl. pin.getJointJacobian)",
     "witness points, normal, result object (rest of clearance)",
 )
 
@@ -345,14 +366,14 @@ def profile_clearance(case: Case, kind: str = "free") -> tuple[np.ndarray, np.nd
 
         return f
 
-    robot = case.robot
     world_module.pin = timer
-    robot.point_jacobian_from_data = wrap(robot.point_jacobian_from_data, "jac")
     try:
         for w, Q in zip(case.worlds, case.configs[kind], strict=True):
+            kernel = w._k_scene
             w._place = wrap(w._place, "place")
-            w._scene_bounds = wrap(w._scene_bounds, "bounds")
-            w._best_pair = wrap(w._best_pair, "search")
+            w._k_scene = wrap(kernel, "bounds")
+            w._search = wrap(w._search, "search")
+            w._normal_gradient = wrap(w._normal_gradient, "grad")
             try:
                 for q in Q[:WARMUP]:
                     w.clearance(q)
@@ -366,21 +387,60 @@ def profile_clearance(case: Case, kind: str = "free") -> tuple[np.ndarray, np.nd
                     plc = timer.ns.get("updateGeometryPlacements", 0)
                     coal_ns = timer.ns.get("computeDistance", 0)
                     place, bounds = spent.get("place", 0), spent.get("bounds", 0)
-                    search, jac = spent.get("search", 0), spent.get("jac", 0)
+                    search, grad = spent.get("search", 0), spent.get("grad", 0)
                     rows.append([kin, plc, place - kin - plc, bounds, coal_ns, search - coal_ns,
-                                 jac, total - place - bounds - search - jac])
+                                 grad, total - place - bounds - search - grad])
                     totals.append(total)
             finally:
-                for name in ("_place", "_scene_bounds", "_best_pair"):
+                for name in ("_place", "_search", "_normal_gradient"):
                     del w.__dict__[name]
+                w._k_scene = kernel
     finally:
         world_module.pin = pin
-        del robot.__dict__["point_jacobian_from_data"]
     a = np.array(rows, dtype=float) / 1e3
     return np.median(a, axis=0), np.mean(a, axis=0), float(np.median(totals)) / 1e3
 
 
 # ----------------------------------------------------------------------------- main
+
+
+def compare_with_baseline(case: Case, kind: str, base: object) -> tuple[int, int, float]:
+    """(identical answers, answers, max |difference|) of the world and the baseline world.
+
+    A fresh pair of worlds per scene answers the same queries in the same order (``clearance``,
+    ``self_clearance``, ``in_collision``, ``in_collision`` with a 2 cm margin, ``min_distance``
+    per configuration), so that pinocchio's GJK warm starts stay in step; an answer counts as
+    identical when every field (distance, body, obstacle, witness points, normal, gradient; the
+    boolean) is bitwise equal. The difference is the largest over those numbers.
+    """
+    same = total = 0
+    worst = 0.0
+    for scene, Q in zip(case.scenes, case.configs[kind], strict=True):
+        new, old = CollisionWorld(case.robot, scene), base.CollisionWorld(case.robot, scene)
+        for q in Q:
+            for query in ("clearance", "self_clearance", "in_collision", "in_collision 0.02",
+                          "min_distance"):
+                if query.startswith("in_collision"):
+                    margin = float(query.split()[1]) if " " in query else 0.0
+                    a, b = new.in_collision(q, margin=margin), old.in_collision(q, margin=margin)
+                    fields_a, fields_b = [float(a)], [float(b)]
+                elif query == "min_distance":
+                    fields_a, fields_b = [new.min_distance(q)], [old.min_distance(q)]
+                else:
+                    a, b = getattr(new, query)(q), getattr(old, query)(q)
+                    if a is None and b is None:
+                        continue
+                    names = ("distance", "body", "obstacle", "p_robot", "p_other", "normal",
+                             "grad_q")
+                    fields_a = [np.asarray(getattr(a, f), dtype=float) for f in names]
+                    fields_b = [np.asarray(getattr(b, f), dtype=float) for f in names]
+                total += 1
+                diff = max(float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
+                           for x, y in zip(fields_a, fields_b, strict=True))
+                same += all(np.array_equal(x, y) for x, y in zip(fields_a, fields_b,
+                                                                   strict=True))
+                worst = max(worst, diff)
+    return same, total, worst
 
 
 def settings_variant(w: CollisionWorld, variant: str) -> CollisionWorld:
@@ -392,13 +452,15 @@ def settings_variant(w: CollisionWorld, variant: str) -> CollisionWorld:
     elif variant == "nowarm":
         for r in v._gd.collisionRequests:
             r.enable_cached_gjk_guess = False
+    elif variant == "numpy":
+        v._use_kernels(_kernels.NUMPY)
     return v
 
 
 def run_robot(case: Case, rows: list[dict], rev: str, bullet) -> dict:
     robot = case.robot
     name = robot.name
-    extra: dict = {"agreement": {}, "stages": None, "free_counts": None}
+    extra: dict = {"agreement": {}, "stages": None, "free_counts": None, "baseline": {}}
     extra["free_counts"] = [len(Q) for Q in case.configs["free"]]
 
     def add(bench: str, kind: str, us: np.ndarray, cpu_us: np.ndarray,
@@ -431,6 +493,17 @@ def run_robot(case: Case, rows: list[dict], rev: str, bullet) -> dict:
         benches["distance [gjk_tolerance 1e-9]"] = lambda i, v=tol_worlds: v[i].distance
         benches["clearance [gjk_tolerance 1e-9]"] = lambda i, v=tol_worlds: v[i].clearance
         benches["in_collision [no GJK warm start]"] = lambda i, v=nowarm: v[i].in_collision
+        numpy_worlds = [settings_variant(w, "numpy") for w in W]
+        for method in ("clearance", "in_collision"):
+            benches[f"{method} [NumPy fallback kernels]"] = (
+                lambda i, m=method, v=numpy_worlds: getattr(v[i], m))
+        base_worlds = []
+        if BASELINE is not None:
+            base_rev, base = BASELINE
+            base_worlds = [base.CollisionWorld(w.robot, w.scene) for w in W]
+            for method in ("distance", "clearance", "in_collision"):
+                benches[f"{method} [baseline {base_rev}]"] = (
+                    lambda i, m=method, v=base_worlds: getattr(v[i], m))
         batched = ("distance_batch", "clearance_batch", "in_collision_batch")
         times: dict[str, list[float]] = {k: [] for k in [*benches, *batched, "pybullet"]}
         cpu: dict[str, list[float]] = {k: [] for k in times}
@@ -505,6 +578,8 @@ def run_robot(case: Case, rows: list[dict], rev: str, bullet) -> dict:
                 d = W[i].distance(q)
                 diffs_pin.append(abs(fpin(q) - d))
                 diffs_all.append(abs(W[i].distance_all_pairs(q) - d))
+        if BASELINE is not None:
+            extra["baseline"][kind] = compare_with_baseline(case, kind, BASELINE[1])
         if diffs_pin:
             extra["agreement"][(kind, "pin.computeDistances")] = (np.max(diffs_pin),
                                                                   np.median(diffs_pin))
@@ -565,6 +640,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true",
                         help="4 scenes x 20 configurations, for trying the script out "
                         "(writes the CSV too)")
+    parser.add_argument("--baseline", metavar="REV",
+                        help="also time distance/clearance/in_collision of world.py at git "
+                        "revision REV, in the same run")
     args = parser.parse_args()
     if args.quick:
         global N_SCENES, PER_SCENE
@@ -586,7 +664,11 @@ def main() -> None:
         except ImportError:
             print("pybullet not installed: comparison skipped")
 
-    global CLOCK_OVERHEAD_NS
+    global CLOCK_OVERHEAD_NS, BASELINE
+    if args.baseline:
+        BASELINE = (args.baseline, load_baseline(args.baseline))
+        print(f"baseline: world.py at {args.baseline}")
+    print(f"bound kernels: {'numba' if _kernels.USE_NUMBA else 'NumPy fallback'}")
     CLOCK_OVERHEAD_NS = calibrate_clocks()
     print(f"timer overhead subtracted: wall {CLOCK_OVERHEAD_NS[0]} ns, thread CPU "
           f"{CLOCK_OVERHEAD_NS[1]} ns")
@@ -649,6 +731,9 @@ def main() -> None:
                       f"max over all {val['all_max']:.2e}")
             else:
                 print(f"  {key[0]} {key[1]}: max {val[0]:.2e}, median {val[1]:.2e}")
+        for kind, (same, total, worst) in extra["baseline"].items():
+            print(f"  {kind} baseline {BASELINE[0]}, same queries in lockstep: {same}/{total} "
+                  f"answers bitwise identical, max |difference| {worst:.2e}")
         med, mean, wrapped = extra["stages"]
         total = get[("clearance", "free")]["median_us"]
         print(f"\nclearance stages, free configurations (clearance median {total:.1f} µs "

@@ -10,10 +10,17 @@ floor is a *lower bound* on the body's signed distance (a convex body inside a s
 closer, nor deeper, than the sphere). Pairs are evaluated exactly in increasing order of their
 bound, and the search stops as soon as the next bound exceeds the best exact distance found. The
 answer is therefore identical to the all-pairs minimum (tests check this on random configurations).
+
+The sphere centres, the bounds and the ordered candidate pairs of each query come from one fused
+kernel (:mod:`cbfinc.geometry._kernels`, numba; pure NumPy if numba is missing), which reads the
+joint poses in place from pinocchio's ``data.oMi`` (see :func:`_joint_pose_view`); only the
+kinematics and the exact coal calls go through the Python bindings.
 """
 
 from __future__ import annotations
 
+import copy
+import math
 from dataclasses import dataclass
 
 import coal
@@ -21,10 +28,52 @@ import numpy as np
 import pinocchio as pin
 
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry import _kernels
 from cbfinc.robots.robot import Robot
 
 #: ``Clearance.obstacle`` value for the floor.
 FLOOR = -1
+
+_INF = math.inf
+#: size of pinocchio's SE3 (3x3 rotation stored column by column, then the translation)
+_SE3_DOUBLES = 12
+
+
+def _joint_pose_view(data: pin.Data, n_joints: int) -> np.ndarray | None:
+    """A read-only (J, 12) NumPy view of ``data.oMi`` in place, or None if its layout differs.
+
+    pinocchio keeps the joint poses in one ``std::vector<SE3>``, sized when the data is created;
+    each SE3 is a column-major 3x3 rotation followed by the translation, and the bindings'
+    ``rotation``/``translation`` arrays point into that memory. One view over the vector
+    therefore always shows the current poses without any copy (reading the SE3 objects through
+    the bindings costs ~0.75 µs per joint). The layout is checked here, address by address,
+    and :class:`CollisionWorld` also compares the view with the poses after two kinematics
+    calls; on any mismatch it copies the poses on every query instead. The view is only valid
+    while ``data`` lives and must not be written to.
+    """
+    try:
+        oMi = data.oMi
+        if len(oMi) != n_joints or n_joints == 0:
+            return None
+        R0 = oMi[0].rotation
+        base = R0.__array_interface__["data"][0]
+        stride = (oMi[1].rotation.__array_interface__["data"][0] - base) if n_joints > 1 \
+            else 8 * _SE3_DOUBLES
+        if stride < 8 * _SE3_DOUBLES or stride % 8:
+            return None
+        for j in range(n_joints):
+            M = oMi[j]
+            R, t = M.rotation, M.translation
+            if (R.dtype != np.float64 or t.dtype != np.float64 or R.strides != (8, 24)
+                    or t.strides != (8,)
+                    or R.__array_interface__["data"][0] != base + stride * j
+                    or t.__array_interface__["data"][0] != base + stride * j + 72):
+                return None
+        view = np.lib.stride_tricks.as_strided(R0, shape=(n_joints, _SE3_DOUBLES),
+                                               strides=(stride, 8), writeable=False)
+    except Exception:  # pragma: no cover - an unexpected binding: copy the poses instead
+        return None
+    return view
 
 
 @dataclass(frozen=True)
@@ -56,6 +105,24 @@ class Clearance:
     p_other: np.ndarray
     normal: np.ndarray
     grad_q: np.ndarray | None
+
+
+_new_object = object.__new__
+_set_attribute = object.__setattr__
+
+
+def _clearance(distance: float, body: int, link: str, obstacle: int, is_self: bool,
+               p_robot: np.ndarray, p_other: np.ndarray, normal: np.ndarray,
+               grad_q: np.ndarray | None) -> Clearance:
+    """``Clearance(...)`` for the hot paths, in ~0.6 µs instead of ~2 µs: a frozen dataclass's
+    generated ``__init__`` sets its nine fields one ``object.__setattr__`` at a time; this sets
+    the instance dictionary at once. The result is an ordinary (still frozen) instance."""
+    c = _new_object(Clearance)
+    _set_attribute(c, "__dict__", {
+        "distance": distance, "body": body, "link": link, "obstacle": obstacle,
+        "is_self": is_self, "p_robot": p_robot, "p_other": p_other, "normal": normal,
+        "grad_q": grad_q})
+    return c
 
 
 @dataclass(frozen=True)
@@ -149,33 +216,101 @@ class CollisionWorld:
             req.gjk_tolerance = 1e-9
         for req in self._gd.collisionRequests:
             req.gjk_tolerance = 1e-9
-        self._body_joint = np.array([b.joint for b in robot.bodies], dtype=int)
-        self._body_center = np.array([b.sphere_center for b in robot.bodies])
-        self._body_radius = np.array([b.sphere_radius for b in robot.bodies])
-        self._body_center_h = np.vstack([self._body_center.T, np.ones(n_bodies)])  # (4, B)
-        self._center_rows = 4 * self._body_joint[None, :] + np.arange(3)[:, None]  # (3, B)
-        self._center_cols = np.broadcast_to(np.arange(n_bodies), (3, n_bodies))
+        self._body_joint = np.array([b.joint for b in robot.bodies], dtype=np.int64)
+        self._body_joint_list = self._body_joint.tolist()
+        self._body_center = np.array([b.sphere_center for b in robot.bodies], dtype=float)
+        self._body_radius = np.array([b.sphere_radius for b in robot.bodies], dtype=float)
         self._floor_ok = np.ones(n_bodies, dtype=bool)
         self._floor_ok[list(robot.floor_exempt)] = False
+        # kernel constants (see cbfinc.geometry._kernels): per body [centre, radius, 0 or inf]
+        self._body_f = np.ascontiguousarray(np.column_stack(
+            [self._body_center, self._body_radius, np.where(self._floor_ok, 0.0, np.inf)]))
         self._self_a = robot.self_pairs[:, 0].copy()
         self._self_b = robot.self_pairs[:, 1].copy()
+        self._self_ab = np.ascontiguousarray(robot.self_pairs, dtype=np.int64).reshape(-1, 2)
         self._self_rsum = self._body_radius[self._self_a] + self._body_radius[self._self_b]
+        self._self_pid = self._self_pair_index.astype(np.int64)
         self._pairs_flat = self._scene_pair.ravel()
+        self._scene_pid = self._pairs_flat.astype(np.int64)
+        self._no_pid = np.empty(0, dtype=np.int64)
         self._n_cols = n_cols
-        # stacked rotations (3, 3K): centres @ stack gives box-frame coordinates for all boxes
-        # component-major: column a*K + k is axis a of box k
-        self._box_rot_stack = self._box_rot.transpose(1, 2, 0).reshape(3, -1)
-        self._floor_inf = np.where(self._floor_ok, 0.0, np.inf)
-        self._body_radius_col = self._body_radius[:, None]
-        self._box_half_flat = self._box_half.T.ravel()
+        # per box: rotation (row by row), centre in the box frame (set by _update_box_offsets),
+        # half extents
+        self._box_f = np.zeros((self._n_boxes, 15))
+        self._box_f[:, 0:9] = self._box_rot.reshape(-1, 9)
+        self._box_f[:, 12:15] = self._box_half
+        # preallocated kernel outputs
+        n_slots = n_bodies * n_cols
+        self._lb = np.empty(n_slots)
+        self._cand_pid = np.empty(n_slots, dtype=np.int64)
+        self._cand_lb = np.empty(n_slots)
+        n_self = len(self._self_pid)
+        self._self_lb = np.empty(n_self)
+        self._self_cand_pid = np.empty(n_self, dtype=np.int64)
+        self._self_cand_lb = np.empty(n_self)
+        self._hit_pid = np.empty(n_slots + n_self, dtype=np.int64)
+        # pair id -> (robot body, obstacle or other body) of the Clearance it would give
+        n_pairs = len(gm.collisionPairs)
+        self._pid_body = [0] * n_pairs
+        self._pid_other = [0] * n_pairs
+        for i in range(n_bodies):
+            for k in range(n_cols):
+                pid = int(self._scene_pair[i, k])
+                if pid >= 0:
+                    self._pid_body[pid] = i
+                    self._pid_other[pid] = FLOOR if k == self._n_boxes else k
+        for pid, a, b in zip(self._self_pid.tolist(), self._self_a.tolist(),
+                             self._self_b.tolist(), strict=True):
+            self._pid_body[pid], self._pid_other[pid] = a, b
+        self._links = [b.link for b in robot.bodies]
+        self._n_dof = robot.n_dof
+        self._use_kernels(_kernels.KERNELS)
+        self._P = self._checked_pose_view()
         self._t = None
         self._box_c = self._box_c0.copy()
         self._update_box_offsets()
         self.set_time(t)
 
+    def _use_kernels(self, kernels) -> None:
+        """Bind the bound-and-candidate kernels (``_kernels.NUMBA`` or ``_kernels.NUMPY``)."""
+        self._k_scene = kernels.scene_candidates
+        self._k_self = kernels.self_candidates
+        self._k_hit = kernels.hit_candidates
+
+    def _checked_pose_view(self) -> np.ndarray | None:
+        """:func:`_joint_pose_view` of this world's data, if it matches the copied poses after
+        kinematics at two configurations; None (copy the poses on every query) otherwise."""
+        view = _joint_pose_view(self._data, self._model.njoints)
+        if view is None:
+            return None
+        q0 = pin.neutral(self._model)
+        for q in (q0, pin.integrate(self._model, q0, np.full(self._model.nv, 0.3))):
+            pin.forwardKinematics(self._model, self._data, q)
+            if not np.array_equal(view, self._copy_poses()):
+                return None
+        return view
+
+    def _copy_poses(self) -> np.ndarray:
+        """(J, 12) joint poses copied from ``data.oMi`` (rotation column by column, then the
+        translation): the layout of :func:`_joint_pose_view`, without relying on memory."""
+        H = np.concatenate([M.homogeneous[:3] for M in self._data.oMi.tolist()])  # (3J, 4)
+        P = np.ascontiguousarray(H.reshape(-1, 3, 4).transpose(0, 2, 1).reshape(-1, 12))
+        P.flags.writeable = False  # one array type for the kernels, view or copy
+        return P
+
+    def __deepcopy__(self, memo: dict) -> CollisionWorld:
+        # the pose view points into this world's pinocchio data: remake it on the copy's
+        new = type(self).__new__(type(self))
+        memo[id(self)] = new
+        for key, value in self.__dict__.items():
+            if key != "_P":
+                new.__dict__[key] = copy.deepcopy(value, memo)
+        new._P = new._checked_pose_view()
+        return new
+
     def _update_box_offsets(self) -> None:
-        """Box centres in their own frames, (3K,): subtracted after the stacked rotation."""
-        self._box_offset = np.einsum("ki,kij->kj", self._box_c, self._box_rot).T.ravel()
+        """Box centres in their own frames (``centre @ R``), into the kernels' box constants."""
+        self._box_f[:, 9:12] = np.einsum("ki,kij->kj", self._box_c, self._box_rot)
 
     # ------------------------------------------------------------------ state
     @property
@@ -195,182 +330,182 @@ class CollisionWorld:
         for k, gid in enumerate(self._box_geom):
             self._gm.geometryObjects[gid].placement = pin.SE3(self._box_rot[k], self._box_c[k])
 
-    def _place(self, q: np.ndarray, t: float | None, jacobians: bool) -> np.ndarray:
-        """Run kinematics for q, place the geometry, return (B, 3) world sphere centres."""
+    def _place(self, q: np.ndarray, t: float | None, jacobians: bool,
+               geometry: bool = True) -> np.ndarray:
+        """Run kinematics for q (and place the geometry); return the (J, 12) joint poses."""
         if t is not None and t != self._t:
             self.set_time(t)
         if jacobians:
             pin.computeJointJacobians(self._model, self._data, q)
         else:
             pin.forwardKinematics(self._model, self._data, q)
-        pin.updateGeometryPlacements(self._model, self._data, self._gm, self._gd)
-        # reading pinocchio's SE3 objects costs ~0.75 µs each: read each joint once
-        # (4·J, 4) stacked joint poses; concatenate is the cheapest way to stack them
-        H = np.concatenate([M.homogeneous for M in self._data.oMi.tolist()])
-        # every body centre through every joint pose in one product, then pick each body's own
-        all_c = H @ self._body_center_h
-        return all_c[self._center_rows, self._center_cols].T
+        if geometry:
+            pin.updateGeometryPlacements(self._model, self._data, self._gm, self._gd)
+        P = self._P
+        return self._copy_poses() if P is None else P
 
-    def _scene_bounds(self, centers: np.ndarray) -> np.ndarray:
-        """(B * n_cols,) lower bounds on every body-obstacle signed distance (inf: not a pair).
+    def _scene_candidates(self, P: np.ndarray) -> tuple[int, float]:
+        """Scene bounds into ``_lb`` and the pairs with bound <= T, sorted, into
+        ``_cand_pid``/``_cand_lb``; returns (their number, T)."""
+        return self._k_scene(P, self._body_f, self._body_joint, self._box_f, self._scene_pid,
+                             self._lb, self._cand_pid, self._cand_lb)
 
-        The bound of a body and a box is the signed distance from the body's bounding sphere to
-        the box: (point-to-box signed distance of the centre) − radius. All boxes are handled by
-        one matrix product with the stacked box rotations, laid out component-major ([x of every
-        box | y ... | z ...]) so that the per-axis work is on slices: at this size the fixed cost
-        of each NumPy call, not the arithmetic, dominates, and reductions are the dearest calls.
-        """
-        K = self._n_boxes
-        if K:
-            e = np.abs(centers @ self._box_rot_stack - self._box_offset)
-            e -= self._box_half_flat
-            ex, ey, ez = e[:, :K], e[:, K : 2 * K], e[:, 2 * K :]
-            p = np.maximum(e, 0.0)
-            p *= p
-            box_lb = np.sqrt(p[:, :K] + p[:, K : 2 * K] + p[:, 2 * K :])
-            box_lb += np.minimum(np.maximum(np.maximum(ex, ey), ez), 0.0)
-            if self._has_floor:
-                lb = np.concatenate((box_lb, self._floor_mask_z(centers)), axis=1)
-            else:
-                lb = box_lb
-        else:
-            lb = self._floor_mask_z(centers)
-        lb -= self._body_radius_col
-        return lb.ravel()
-
-    def _floor_mask_z(self, centers: np.ndarray) -> np.ndarray:
-        """(B, 1) centre heights (the sphere-floor bound before the radius), inf where exempt."""
-        return (centers[:, 2] + self._floor_inf)[:, None]
+    def _self_candidates(self, P: np.ndarray) -> tuple[int, float]:
+        """As :meth:`_scene_candidates` for the self pairs (``_self_lb``, ``_self_cand_*``)."""
+        return self._k_self(P, self._body_f, self._body_joint, self._self_ab, self._self_rsum,
+                            self._self_pid, self._self_lb, self._self_cand_pid,
+                            self._self_cand_lb)
 
     # ------------------------------------------------------------------ exact search
-    def _best_pair(self, bounds: np.ndarray, pair_ids: np.ndarray, stop_below: float = -np.inf):
-        """Exact minimum over pairs visited in increasing bound order; (distance, slot, result).
+    def _search(self, n: int, T: float, lb: np.ndarray, pids: np.ndarray, cand_pid: np.ndarray,
+                cand_lb: np.ndarray):
+        """Exact minimum over pairs visited in increasing bound order; (distance, pair id,
+        coal result), or (inf, -1, None) if no pair has a finite bound.
 
-        Stops early once the best distance falls below ``stop_below`` (collision checks need
-        only a yes/no).
+        ``lb``: every pair's bound, ``pids``: their pair ids; ``cand_pid[:n]``/``cand_lb[:n]``:
+        the pairs with bound <= T sorted by (bound, slot), from a kernel. Only pairs whose bound
+        is below the best distance found can matter, so the search stops at the first bound >=
+        best. T is an upper bound on the minimum, so the list is complete unless coal's best
+        distance ends above T (within GJK's tolerance); then the pairs with T < bound < best
+        follow, in the order a full sort would have visited them.
         """
         gm, gd = self._gm, self._gd
-        # Evaluate the pair with the smallest bound first; only pairs whose bound is below the
-        # distance found can matter, and there are usually a handful of them, so only those are
-        # sorted (sorting and listing all ~150 bounds costs more than the coal calls).
-        first = int(bounds.argmin())
-        best_res = pin.computeDistance(gm, gd, int(pair_ids[first]))
-        best, best_slot = best_res.min_distance, first
-        if best < stop_below:
-            return best, best_slot, best_res
-        cand = np.flatnonzero(bounds < best)
-        if len(cand) > 1:
-            cand = cand[np.argsort(bounds[cand])]
-        for slot, pid, bound in zip(cand.tolist(), pair_ids[cand].tolist(),
-                                    bounds[cand].tolist(), strict=True):
+        compute = pin.computeDistance
+        best, best_pid, best_res = _INF, -1, None
+        for pid, bound in zip(cand_pid[:n].tolist(), cand_lb[:n].tolist(), strict=True):
             if bound >= best:
-                break
-            if slot == first:
-                continue
-            res = pin.computeDistance(gm, gd, pid)
+                return best, best_pid, best_res
+            res = compute(gm, gd, pid)
             d = res.min_distance
             if d < best:
-                best, best_slot, best_res = d, slot, res
-                if best < stop_below:
+                best, best_pid, best_res = d, pid, res
+        if best > T:
+            rest = np.flatnonzero((lb > T) & (lb < best))
+            rest = rest[np.argsort(lb[rest], kind="stable")]
+            for pid, bound in zip(pids[rest].tolist(), lb[rest].tolist(), strict=True):
+                if bound >= best:
                     break
-        return best, best_slot, best_res
+                res = compute(gm, gd, pid)
+                d = res.min_distance
+                if d < best:
+                    best, best_pid, best_res = d, pid, res
+        return best, best_pid, best_res
 
     def distance(self, q: np.ndarray, t: float | None = None) -> float:
         """Minimum signed distance [m] from the robot at (n,) q to the scene (boxes + floor)."""
         if self._n_cols == 0:
-            return np.inf
-        bounds = self._scene_bounds(self._place(q, t, jacobians=False))
-        return self._best_pair(bounds, self._pairs_flat)[0]
+            return _INF
+        P = self._place(q, t, False)
+        n, T = self._k_scene(P, self._body_f, self._body_joint, self._box_f, self._scene_pid,
+                             self._lb, self._cand_pid, self._cand_lb)
+        return self._search(n, T, self._lb, self._scene_pid, self._cand_pid, self._cand_lb)[0]
 
     def clearance(self, q: np.ndarray, t: float | None = None, *, gradient: bool = True
                   ) -> Clearance:
         """The closest robot-scene pair at (n,) q, with witness points, normal and ∂d/∂q."""
         if self._n_cols == 0:
             raise InvalidInputError("the scene has no obstacles and no floor: no clearance")
-        centers = self._place(q, t, jacobians=gradient)
-        bounds = self._scene_bounds(centers)
-        d, slot, res = self._best_pair(bounds, self._pairs_flat)
-        body, col = divmod(slot, self._n_cols)
-        p_robot = np.array(res.getNearestPoint1())
-        p_other = np.array(res.getNearestPoint2())
-        normal = -np.array(res.normal)  # coal's normal points from the robot to the obstacle
-        grad = self._normal_gradient(int(self._body_joint[body]), p_robot, normal) if gradient \
-            else None
-        return Clearance(
-            distance=float(d),
-            body=int(body),
-            link=self.robot.bodies[body].link,
-            obstacle=FLOOR if col == self._n_boxes else int(col),
-            is_self=False,
-            p_robot=p_robot,
-            p_other=p_other,
-            normal=normal,
-            grad_q=grad,
-        )
+        P = self._place(q, t, gradient)
+        n, T = self._k_scene(P, self._body_f, self._body_joint, self._box_f, self._scene_pid,
+                             self._lb, self._cand_pid, self._cand_lb)
+        d, pid, res = self._search(n, T, self._lb, self._scene_pid, self._cand_pid,
+                                   self._cand_lb)
+        if res is None:
+            raise InvalidInputError("no robot body is checked against any obstacle")
+        body = self._pid_body[pid]
+        # getNearestPoint1/2 return fresh arrays; ``normal`` is a view into the result, which
+        # the next query of this pair overwrites: negating it copies it. coal's normal points
+        # from the robot to the obstacle.
+        p_robot = res.getNearestPoint1()
+        normal = -res.normal
+        grad = self._normal_gradient(self._body_joint_list[body], p_robot, normal, P) \
+            if gradient else None
+        return _clearance(d, body, self._links[body], self._pid_other[pid], False, p_robot,
+                          res.getNearestPoint2(), normal, grad)
 
-    def _normal_gradient(self, joint: int, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
-        """nᵀ J_p (n,) for a point on ``joint`` after ``computeJointJacobians`` ran.
+    def _normal_gradient(self, joint: int, point: np.ndarray, normal: np.ndarray,
+                         P: np.ndarray) -> np.ndarray:
+        """nᵀ J_p (n,) for a point on ``joint`` after ``computeJointJacobians`` ran; ``P``: the
+        (J, 12) joint poses.
 
         With v_p = v_j + ω × r (r = p − o_j): n·v_p = n·v_j + (r × n)·ω, so the gradient is
         one product of the 6-vector [n; r × n] with the joint's 6×n world-aligned Jacobian.
         """
         if joint == 0:
-            return np.zeros(self.robot.n_dof)
+            return np.zeros(self._n_dof)
         J = pin.getJointJacobian(self._model, self._data, joint, pin.LOCAL_WORLD_ALIGNED)
-        r = point - self._data.oMi[joint].translation
-        r0, r1, r2 = r.tolist()
+        p0, p1, p2 = point.tolist()
+        o0, o1, o2 = P[joint, 9:12].tolist()
+        r0, r1, r2 = p0 - o0, p1 - o1, p2 - o2
         n0, n1, n2 = normal.tolist()
         w = np.array([n0, n1, n2, r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0])
         return w @ J
 
-    def _self_bounds(self, centers: np.ndarray) -> np.ndarray:
-        diff = centers[self._self_a] - centers[self._self_b]
-        return np.sqrt(np.einsum("pi,pi->p", diff, diff)) - self._self_rsum
-
     def self_distance(self, q: np.ndarray) -> float:
         """Minimum signed distance [m] between robot bodies that may collide (inf if none)."""
-        if len(self._self_a) == 0:
-            return np.inf
-        centers = self._place(q, None, jacobians=False)
-        return self._best_pair(self._self_bounds(centers), self._self_pair_index)[0]
+        if len(self._self_pid) == 0:
+            return _INF
+        P = self._place(q, None, False)
+        n, T = self._self_candidates(P)
+        return self._search(n, T, self._self_lb, self._self_pid, self._self_cand_pid,
+                            self._self_cand_lb)[0]
 
     def self_clearance(self, q: np.ndarray, *, gradient: bool = True) -> Clearance | None:
         """The closest pair of robot bodies at (n,) q; None if the robot has no self pairs."""
-        if len(self._self_a) == 0:
+        if len(self._self_pid) == 0:
             return None
-        centers = self._place(q, None, jacobians=gradient)
-        d, slot, res = self._best_pair(self._self_bounds(centers), self._self_pair_index)
-        a, b = int(self._self_a[slot]), int(self._self_b[slot])
-        pa, pb = np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
-        normal = -np.array(res.normal)
+        P = self._place(q, None, gradient)
+        n, T = self._self_candidates(P)
+        d, pid, res = self._search(n, T, self._self_lb, self._self_pid, self._self_cand_pid,
+                                   self._self_cand_lb)
+        a, b = self._pid_body[pid], self._pid_other[pid]
+        pa, pb = res.getNearestPoint1(), res.getNearestPoint2()
+        normal = -res.normal
         grad = None
         if gradient:
-            grad = (self._normal_gradient(int(self._body_joint[a]), pa, normal)
-                    - self._normal_gradient(int(self._body_joint[b]), pb, normal))
-        return Clearance(float(d), a, self.robot.bodies[a].link, b, True, pa, pb, normal, grad)
+            grad = (self._normal_gradient(self._body_joint_list[a], pa, normal, P)
+                    - self._normal_gradient(self._body_joint_list[b], pb, normal, P))
+        return _clearance(d, a, self._links[a], b, True, pa, pb, normal, grad)
 
     def min_distance(self, q: np.ndarray, t: float | None = None) -> float:
         """min(scene distance, self distance) [m]: the clearance that certifies motion."""
-        centers = self._place(q, t, jacobians=False)
-        best = np.inf
+        P = self._place(q, t, False)
+        best = _INF
         if self._n_cols:
-            best = self._best_pair(self._scene_bounds(centers), self._pairs_flat)[0]
-        if len(self._self_a):
-            sb = self._self_bounds(centers)
-            best = min(best, self._best_pair(sb, self._self_pair_index)[0])
+            n, T = self._scene_candidates(P)
+            best = self._search(n, T, self._lb, self._scene_pid, self._cand_pid,
+                                self._cand_lb)[0]
+        if len(self._self_pid):
+            n, T = self._self_candidates(P)
+            best = min(best, self._search(n, T, self._self_lb, self._self_pid,
+                                          self._self_cand_pid, self._self_cand_lb)[0])
         return best
 
     # ------------------------------------------------------------------ boolean checks
-    def _any_hit(self, bounds: np.ndarray, pair_ids: np.ndarray, margin: float) -> bool:
-        """Whether any pair has distance < margin (margin 0: coal's exact collision test)."""
-        for slot in np.flatnonzero(bounds < margin):
-            pid = int(pair_ids[slot])
-            if margin == 0.0:
-                if pin.computeCollision(self._gm, self._gd, pid):
+    def _any_hit(self, P: np.ndarray, margin: float, scene: bool, self_pairs: bool) -> bool:
+        """Whether a scene pair (if ``scene``) has distance < margin or a self pair (if
+        ``self_pairs``) is in contact, after the kinematics (not the geometry placements) for
+        the query ran. Pairs are tried in slot order, scene first; margin 0: coal's exact
+        collision test."""
+        n, n_all = self._k_hit(P, self._body_f, self._body_joint, self._box_f,
+                               self._scene_pid if scene else self._no_pid, margin, self._self_ab,
+                               self._self_rsum, self._self_pid, self_pairs, self._hit_pid)
+        if n_all == 0:
+            return False  # no bound is small enough: the geometry need not even be placed
+        gm, gd = self._gm, self._gd
+        pin.updateGeometryPlacements(self._model, self._data, gm, gd)
+        pids = self._hit_pid[:n_all].tolist()
+        collide = pin.computeCollision
+        if margin == 0.0:
+            for pid in pids[:n]:
+                if collide(gm, gd, pid):
                     return True
-            elif pin.computeDistance(self._gm, self._gd, pid).min_distance < margin:
-                return True
-        return False
+        else:
+            compute = pin.computeDistance
+            for pid in pids[:n]:
+                if compute(gm, gd, pid).min_distance < margin:
+                    return True
+        return any(collide(gm, gd, pid) for pid in pids[n:])
 
     def in_collision(self, q: np.ndarray, t: float | None = None, *, margin: float = 0.0,
                      self_collision: bool = True) -> bool:
@@ -378,21 +513,15 @@ class CollisionWorld:
 
         ``margin`` applies to the scene only; self-collision means actual contact.
         """
-        centers = self._place(q, t, jacobians=False)
-        if self._n_cols and self._any_hit(self._scene_bounds(centers), self._pairs_flat, margin):
-            return True
-        return bool(
-            self_collision
-            and len(self._self_a)
-            and self._any_hit(self._self_bounds(centers), self._self_pair_index, 0.0)
-        )
+        P = self._place(q, t, False, geometry=False)
+        return self._any_hit(P, float(margin), self._n_cols > 0, bool(self_collision))
 
     def in_self_collision(self, q: np.ndarray) -> bool:
         """Whether two robot bodies that may collide are in contact at (n,) q."""
-        if len(self._self_a) == 0:
+        if len(self._self_pid) == 0:
             return False
-        centers = self._place(q, None, jacobians=False)
-        return self._any_hit(self._self_bounds(centers), self._self_pair_index, 0.0)
+        P = self._place(q, None, False, geometry=False)
+        return self._any_hit(P, 0.0, False, True)
 
     # ------------------------------------------------------------------ batched forms
     def clearance_batch(self, Q: np.ndarray, t: float | None = None) -> ClearanceBatch:
