@@ -380,3 +380,19 @@ def test_fast_clearance_constructor() -> None:
         fast.distance = 1.0  # type: ignore[misc]
     assert dataclasses.replace(fast, distance=0.5).distance == 0.5
     assert repr(fast) == repr(slow)
+
+
+def test_min_distance_reuses_the_last_scene_distance_exactly() -> None:
+    """The one-entry memo (last observed scene distance) never changes an answer."""
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import test_scene
+
+    robot = load_robot("panda")
+    rng = np.random.default_rng(7)
+    world = CollisionWorld(robot, test_scene(rng))
+    fresh = CollisionWorld(robot, world.scene)
+    for q in robot.sample_uniform(rng, 40):
+        world.clearance(q)  # the observation a controller makes first
+        assert world.min_distance(q) == pytest.approx(fresh.min_distance(q), abs=1e-9)
+        q2 = q + 1e-3  # a different state must not hit the memo
+        assert world.min_distance(q2) == pytest.approx(fresh.min_distance(q2), abs=1e-9)

@@ -147,6 +147,17 @@ class MotionValidator:
         states = np.asarray(states, dtype=float)
         if times is None:
             times = np.zeros(len(states))
+        if self.settings.method == "discrete" and len(states) > 1:
+            # simulation steps are shorter than the resolution: each is one state check, and
+            # doing them directly saves the per-segment bookkeeping (the planner's inner loop)
+            steps = np.abs(np.diff(states, axis=0)).max(axis=1)
+            if steps.max() * math.sqrt(states.shape[1]) <= self.settings.resolution:
+                in_collision, margin = self.world.in_collision, self.settings.margin
+                for k in range(1, len(states)):
+                    self.checks += 1
+                    if in_collision(states[k], float(times[k]), margin=margin):
+                        return k - 1
+                return len(states) - 1
         for k in range(1, len(states)):
             if not self.segment_valid(states[k - 1], states[k], float(times[k - 1]),
                                       float(times[k])):

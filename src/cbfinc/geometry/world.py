@@ -142,6 +142,21 @@ class ClearanceBatch:
     obstacle: np.ndarray
 
 
+_WARM = {"done": False}
+
+
+def _warm_up_once(world: CollisionWorld) -> None:
+    """Compile (or load from numba's disk cache) every kernel in the first world of a process,
+    so that the first query of a timed run does not pay the 0.3-4 s of JIT work."""
+    if _WARM["done"]:
+        return
+    _WARM["done"] = True
+    q = np.clip(np.zeros(world.robot.n_dof), world.robot.lower, world.robot.upper)
+    world.min_distance(q)
+    world.in_collision(q)
+    world._memo = None
+
+
 class CollisionWorld:
     """A robot and a scene, ready for many distance and collision queries.
 
@@ -267,9 +282,11 @@ class CollisionWorld:
         self._use_kernels(_kernels.KERNELS)
         self._P = self._checked_pose_view()
         self._t = None
+        self._memo: tuple[bytes, float | None, float] | None = None
         self._box_c = self._box_c0.copy()
         self._update_box_offsets()
         self.set_time(t)
+        _warm_up_once(self)
 
     def _use_kernels(self, kernels) -> None:
         """Bind the bound-and-candidate kernels (``_kernels.NUMBA`` or ``_kernels.NUMPY``)."""
@@ -398,7 +415,21 @@ class CollisionWorld:
         P = self._place(q, t, False)
         n, T = self._k_scene(P, self._body_f, self._body_joint, self._box_f, self._scene_pid,
                              self._lb, self._cand_pid, self._cand_lb)
-        return self._search(n, T, self._lb, self._scene_pid, self._cand_pid, self._cand_lb)[0]
+        d = self._search(n, T, self._lb, self._scene_pid, self._cand_pid, self._cand_lb)[0]
+        self._remember_scene_distance(q, d)
+        return d
+
+    def _remember_scene_distance(self, q: np.ndarray, d: float) -> None:
+        """Keep the last scene distance: a motion check of the state a controller has just
+        observed (the usual order in a roll-out) then needs only the self distance."""
+        self._memo = (q.tobytes(), self._t, d)
+
+    def _recalled_scene_distance(self, q: np.ndarray, t: float | None) -> float | None:
+        memo = self._memo
+        if memo is not None and (t is None or t == memo[1]) and memo[1] == self._t \
+                and memo[0] == q.tobytes():
+            return memo[2]
+        return None
 
     def clearance(self, q: np.ndarray, t: float | None = None, *, gradient: bool = True
                   ) -> Clearance:
@@ -420,6 +451,7 @@ class CollisionWorld:
         normal = -res.normal
         grad = self._normal_gradient(self._body_joint_list[body], p_robot, normal, P) \
             if gradient else None
+        self._remember_scene_distance(q, d)
         return _clearance(d, body, self._links[body], self._pid_other[pid], False, p_robot,
                           res.getNearestPoint2(), normal, grad)
 
@@ -469,12 +501,16 @@ class CollisionWorld:
 
     def min_distance(self, q: np.ndarray, t: float | None = None) -> float:
         """min(scene distance, self distance) [m]: the clearance that certifies motion."""
+        recalled = self._recalled_scene_distance(q, t)
         P = self._place(q, t, False)
         best = _INF
-        if self._n_cols:
+        if recalled is not None:
+            best = recalled
+        elif self._n_cols:
             n, T = self._scene_candidates(P)
             best = self._search(n, T, self._lb, self._scene_pid, self._cand_pid,
                                 self._cand_lb)[0]
+            self._remember_scene_distance(q, best)
         if len(self._self_pid):
             n, T = self._self_candidates(P)
             best = min(best, self._search(n, T, self._self_lb, self._self_pid,
