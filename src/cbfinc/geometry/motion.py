@@ -19,6 +19,8 @@ are checked, the end state included. It can miss thin obstacles between two chec
 
 from __future__ import annotations
 
+import collections
+import functools
 import math
 from dataclasses import dataclass
 
@@ -103,9 +105,17 @@ class MotionValidator:
         # the end state first: most failures are found there (as OMPL does)
         if not self.state_valid(q1, t1):
             return False
-        for k in range(1, n):
-            s = k / n
-            if not self.state_valid(q0 + s * dq, t0 + s * (t1 - t0)):
+        if n == 1:
+            return True
+        # then the inner states in OMPL's bisection order (midpoint of the largest unchecked
+        # interval first): the same states and verdict as in order, found with fewer checks
+        s = _bisection_order(n)
+        states = q0 + s[:, None] * dq
+        times = (t0 + s * (t1 - t0)).tolist()
+        in_collision, margin = self.world.in_collision, self.settings.margin
+        for k in range(len(times)):
+            self.checks += 1
+            if in_collision(states[k], times[k], margin=margin):
                 return False
         return True
 
@@ -163,6 +173,24 @@ class MotionValidator:
                                       float(times[k])):
                 return k - 1
         return len(states) - 1
+
+
+@functools.lru_cache(maxsize=256)
+def _bisection_order(n: int) -> np.ndarray:
+    """Fractions k/n, k = 1..n-1, in OMPL's DiscreteMotionValidator order (breadth-first
+    midpoints), as a read-only array."""
+    order, queue = [], collections.deque([(1, n - 1)])
+    while queue:
+        a, b = queue.popleft()
+        mid = (a + b) // 2
+        order.append(mid)
+        if a < mid:
+            queue.append((a, mid - 1))
+        if mid < b:
+            queue.append((mid + 1, b))
+    out = np.array(order, dtype=float) / n
+    out.flags.writeable = False
+    return out
 
 
 def dense_recheck(world: CollisionWorld, states: np.ndarray, times: np.ndarray | None = None,
