@@ -66,6 +66,11 @@ def test_plan_writes_trajectory_picture_and_clearance(scene_file, tmp_path, caps
           "--goal", PANDA_GOAL], "/nonexistent.json"),
         (["plan", "--robot", "panda", "--problem", "easy:0", "--planner", "magic"],
          "unknown planner 'magic'"),
+        (["plan", "--robot", "panda", "--problem", "easy:0", "--planner", "scbf-rrt", "--model",
+          str(Path(__file__).parents[1] / "src/cbfinc/models/magician_scbf.pt")],
+         "trained for robot 'magician', not 'panda'"),
+        (["plan", "--robot", "panda", "--problem", "easy:0", "--planner", "scbf-rrt", "--model",
+          __file__], "test_cli.py"),
     ],
 )
 def test_bad_input_gives_one_line(argv, needle, capsys) -> None:
