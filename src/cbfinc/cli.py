@@ -234,8 +234,8 @@ def _cmd_problems_show(args: argparse.Namespace) -> int:
     p = ps[args.index]
     print(f"{p.problem_id}: effort {p.effort} ({p.difficulty}), seed {p.seed}, "
           f"{len(p.scene.boxes)} boxes")
-    print("start " + ",".join(f"{x:.4f}" for x in p.start))
-    print("goal  " + ",".join(f"{x:.4f}" for x in p.goal))
+    print("start " + ",".join(repr(float(x)) for x in p.start))
+    print("goal  " + ",".join(repr(float(x)) for x in p.goal))
     if args.scene_out:
         from cbfinc.scene import save_scene
 
@@ -481,9 +481,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _join_negative_values(argv: Sequence[str]) -> list[str]:
+    """``--start -0.1,0.2`` → ``--start=-0.1,0.2``: argparse would take ``-0.1,...`` for an
+    option, and joint values often start with a minus sign."""
+    out, it = [], iter(argv)
+    for tok in it:
+        if tok in ("--start", "--goal"):
+            nxt = next(it, None)
+            out.append(tok if nxt is None else f"{tok}={nxt}")
+        else:
+            out.append(tok)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         return int(args.func(args) or 0)
     except CbfincError as exc:
