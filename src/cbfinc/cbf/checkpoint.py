@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from cbfinc._checks import parse_json_meta
 from cbfinc.cbf._atomic import atomic_output
 from cbfinc.cbf.networks import StateCbfNet
 from cbfinc.cbf.numpy_mlp import NumpyStateCbf
@@ -160,21 +161,9 @@ def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = N
 def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
     if not isinstance(raw, str):
         raise FileFormatError(f"checkpoint {path}: 'meta' must be a JSON string")
-    try:
-        meta = json.loads(raw)
-    except json.JSONDecodeError as exc:
-        raise FileFormatError(f"checkpoint {path}: 'meta' is not valid JSON ({exc})") from exc
-    if not isinstance(meta, dict):
-        raise FileFormatError(f"checkpoint {path}: 'meta' must hold a JSON object")
-    if meta.get("format") != FORMAT:
-        raise FileFormatError(
-            f"checkpoint {path}: meta 'format' is {meta.get('format')!r}, expected {FORMAT!r}"
-        )
-    if meta.get("version") != VERSION:
-        raise FileFormatError(
-            f"checkpoint {path}: meta 'version' is {meta.get('version')!r}, "
-            f"this cbfinc reads version {VERSION}"
-        )
+    meta = parse_json_meta(
+        raw, where=f"checkpoint {path}", label="'meta'", fmt=FORMAT, version=VERSION
+    )
     if meta.get("kind") != KIND_STATE:
         raise FileFormatError(
             f"checkpoint {path}: meta 'kind' is {meta.get('kind')!r}, only {KIND_STATE!r} "

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from cbfinc._checks import parse_json_meta
 from cbfinc.cbf._atomic import atomic_output
 from cbfinc.errors import FileFormatError, InvalidInputError
 
@@ -326,24 +327,14 @@ def _as_dtype(name: str, value: Any) -> np.ndarray:
 def _parse_meta(raw: np.ndarray, path: Path) -> dict[str, Any]:
     if raw.ndim != 0 or raw.dtype.kind != "U":
         raise FileFormatError(f"dataset file {path}: array 'meta' must be a 0-d unicode string")
-    try:
-        meta = json.loads(str(raw[()]))
-    except json.JSONDecodeError as exc:
-        raise FileFormatError(
-            f"dataset file {path}: array 'meta' is not valid JSON: {exc}"
-        ) from exc
-    if not isinstance(meta, dict):
-        raise FileFormatError(f"dataset file {path}: array 'meta' must hold a JSON object")
-    if meta.get("format") != FORMAT:
-        raise FileFormatError(
-            f"dataset file {path}: meta 'format' is {meta.get('format')!r}, expected {FORMAT!r}"
-        )
-    if meta.get("version") != VERSION:
-        raise FileFormatError(
-            f"dataset file {path}: meta 'version' is {meta.get('version')!r}, "
-            f"this cbfinc reads version {VERSION}"
-        )
-    return meta
+    return parse_json_meta(
+        str(raw[()]),
+        where=f"dataset file {path}",
+        label="array 'meta'",
+        fmt=FORMAT,
+        version=VERSION,
+        error_detail=": {exc}",
+    )
 
 
 def _is_int(x: Any) -> bool:

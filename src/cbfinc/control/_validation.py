@@ -12,15 +12,20 @@ from typing import Any
 
 import numpy as np
 
+from cbfinc._checks import is_integer, is_real_number
 from cbfinc.errors import InvalidInputError
+
+
+def _as_float(value: Any, name: str) -> float:
+    """Return a real scalar ``value`` as a float (maybe inf or nan), else raise naming ``name``."""
+    if not is_real_number(value):
+        raise InvalidInputError(f"{name} must be a real number, got {type(value).__name__}")
+    return float(value)
 
 
 def positive_float(value: Any, name: str) -> float:
     """Return ``value`` as a finite float > 0, else raise naming ``name``."""
-    # bool is an int subclass; True as a time step is always a bug.
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise InvalidInputError(f"{name} must be a real number, got {type(value).__name__}")
-    out = float(value)
+    out = _as_float(value, name)
     if not math.isfinite(out) or out <= 0.0:
         raise InvalidInputError(f"{name} must be finite and > 0, got {out!r}")
     return out
@@ -28,9 +33,7 @@ def positive_float(value: Any, name: str) -> float:
 
 def finite_float(value: Any, name: str) -> float:
     """Return ``value`` as a finite float, else raise naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise InvalidInputError(f"{name} must be a real number, got {type(value).__name__}")
-    out = float(value)
+    out = _as_float(value, name)
     if not math.isfinite(out):
         raise InvalidInputError(f"{name} must be finite, got {out!r}")
     return out
@@ -38,7 +41,7 @@ def finite_float(value: Any, name: str) -> float:
 
 def positive_int(value: Any, name: str) -> int:
     """Return ``value`` as an int >= 1, else raise naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+    if not is_integer(value):
         raise InvalidInputError(f"{name} must be an integer, got {type(value).__name__}")
     if value < 1:
         raise InvalidInputError(f"{name} must be >= 1, got {value}")

@@ -19,7 +19,6 @@ executable, time-stamped trajectory (and a moving scene is checked at the right 
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -27,6 +26,10 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from cbfinc._checks import count as _count
+from cbfinc._checks import positive as _positive
+from cbfinc._checks import real as _real
+from cbfinc._checks import vector as _vector
 from cbfinc.control.controller import Controller
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.control.lqr import LqrController
@@ -40,43 +43,6 @@ DEFAULT_RANGE_FRACTION = 0.2
 
 #: Signature of an observation hook: (q (n,) [rad], t [s]) -> observation for the controller.
 ObserveFn = Callable[[np.ndarray, float], Any]
-
-
-# ---------------------------------------------------------------------------- small checks
-def _real(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise InvalidInputError(f"{name}: must be a real number, got {value!r}")
-    out = float(value)
-    if not math.isfinite(out):
-        raise InvalidInputError(f"{name}: must be finite, got {out!r}")
-    return out
-
-
-def _positive(value: Any, name: str) -> float:
-    out = _real(value, name)
-    if out <= 0.0:
-        raise InvalidInputError(f"{name}: must be > 0, got {out!r}")
-    return out
-
-
-def _count(value: Any, name: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise InvalidInputError(f"{name}: must be an integer, got {value!r}")
-    if value < minimum:
-        raise InvalidInputError(f"{name}: must be >= {minimum}, got {value}")
-    return int(value)
-
-
-def _vector(value: Any, name: str, n: int) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: must be {n} numbers, got {value!r}") from None
-    if arr.shape != (n,):
-        raise InvalidInputError(f"{name}: must have shape ({n},), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(f"{name}: must be finite, got {arr.tolist()}")
-    return arr
 
 
 # ---------------------------------------------------------------------------- the edge

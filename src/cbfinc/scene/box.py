@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from cbfinc._checks import real
 from cbfinc.errors import InvalidInputError
 
 FloatArray = NDArray[np.float64]
@@ -183,12 +184,7 @@ def _check_points(points: Any) -> FloatArray:
 
 
 def _check_time(t: Any) -> float:
-    if isinstance(t, bool) or not isinstance(t, int | float | np.integer | np.floating):
-        raise InvalidInputError(f"t: must be a real number [s], got {t!r}")
-    tf = float(t)
-    if not math.isfinite(tf):
-        raise InvalidInputError(f"t: must be finite [s], got {tf}")
-    return tf
+    return real(t, "t", unit=" [s]")
 
 
 @dataclass(frozen=True, eq=False)

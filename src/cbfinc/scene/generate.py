@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from cbfinc._checks import real
 from cbfinc.errors import InvalidInputError
 from cbfinc.scene.box import Box, FloatArray
 from cbfinc.scene.scene import Scene
@@ -71,11 +72,7 @@ def _check_count(value: Any, name: str, minimum: int) -> int:
 def _check_real(
     value: Any, name: str, *, minimum: float | None = None, strict: bool = False
 ) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise InvalidInputError(f"{name}: must be a real number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise InvalidInputError(f"{name}: must be finite, got {x}")
+    x = real(value, name)
     if minimum is not None and (x <= minimum if strict else x < minimum):
         raise InvalidInputError(f"{name}: must be {'>' if strict else '>='} {minimum}, got {x!r}")
     return x
