@@ -113,3 +113,30 @@ def test_train_refuses_data_of_another_robot(tmp_path, capsys) -> None:
                  str(tmp_path / "x.pt")]) == 2
     assert "collected for robot 'magician'" in _error_line(capsys)
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_seed_outdir_and_ignored_options_give_one_line(scene_file, tmp_path, capsys) -> None:
+    base = ["plan", "--robot", "panda", "--scene", str(scene_file), "--start", PANDA_START,
+            "--goal", PANDA_GOAL]
+    assert main([*base, "--seed", "-1"]) == 2
+    assert "--seed" in _error_line(capsys)
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    assert main([*base, "--out-dir", str(blocker / "sub")]) == 2
+    assert "output folder" in _error_line(capsys)
+    assert main([*base, "--planner", "rrt-line", "--model", "x.pt"]) == 2
+    assert "--model has no effect" in _error_line(capsys)
+
+
+def test_a_failed_plan_leaves_no_previous_path_behind(scene_file, tmp_path, capsys) -> None:
+    out = tmp_path / "p"
+    ok = ["plan", "--robot", "panda", "--scene", str(scene_file), "--start", PANDA_START,
+          "--goal", PANDA_GOAL, "--planner", "rrt-line", "--out-dir", str(out)]
+    assert main(ok) == 0
+    assert (out / "trajectory.csv").exists()
+    # one exploration toward a far goal cannot reach it: the plan fails
+    far = "-2.5,-0.6,0,-2.2,0,1.6,0.8"
+    assert main([*ok[:8], far, *ok[9:], "--max-nodes", "1"]) == 1
+    assert not (out / "trajectory.csv").exists() and not (out / "path.png").exists()
+    assert json.loads((out / "summary.json").read_text())["success"] is False
+    assert oct((out / "summary.json").stat().st_mode & 0o777) == "0o644"

@@ -396,3 +396,17 @@ def test_min_distance_reuses_the_last_scene_distance_exactly() -> None:
         assert world.min_distance(q) == pytest.approx(fresh.min_distance(q), abs=1e-9)
         q2 = q + 1e-3  # a different state must not hit the memo
         assert world.min_distance(q2) == pytest.approx(fresh.min_distance(q2), abs=1e-9)
+
+
+def test_public_queries_accept_lists_and_name_a_wrong_length() -> None:
+    from cbfinc.errors import InvalidInputError
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import test_scene
+
+    robot = load_robot("panda")
+    world = CollisionWorld(robot, test_scene(np.random.default_rng(1)))
+    q = [0.0, -0.6, 0.0, -2.2, 0.0, 1.6, 0.8]
+    assert world.min_distance(q) == pytest.approx(world.min_distance(np.array(q)), abs=1e-9)
+    assert world.distance(q) == pytest.approx(world.distance(np.array(q)), abs=1e-9)
+    with pytest.raises(InvalidInputError, match="needs 7 joint values"):
+        world.clearance([0.0, 1.0])

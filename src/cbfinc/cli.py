@@ -81,6 +81,12 @@ def run_planner(method: str, robot, scene, start, goal, *, seed: int = 0,
     if method == "bitstar":
         from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
 
+        if not scene.is_static:
+            raise InvalidInputError(
+                "planner 'bitstar' plans in a static scene only; this scene has moving boxes "
+                "(use rrt, rrt-line or scbf-rrt)"
+            )
+
         for q, what in ((start, "start"), (goal, "goal")):
             if not robot.within_limits(np.asarray(q)):
                 raise InvalidInputError(f"{what} configuration is outside the joint limits")
@@ -92,12 +98,15 @@ def run_planner(method: str, robot, scene, start, goal, *, seed: int = 0,
         res = solve_bitstar(robot, world, np.asarray(start), np.asarray(goal),
                             BitStarSettings(seed=seed))
         traj = None
-        if res.success:
+        # a path that fails the dense re-check (BIT*'s 0.03 rad edge resolution stepped over a
+        # thin contact) is not a solution
+        if res.success and res.dense_valid:
             # time the waypoints at the velocity bounds (each segment as fast as allowed)
             path = res.path
             dt = np.max(np.abs(np.diff(path, axis=0)) / robot.u_max, axis=1)
             traj = Trajectory(np.concatenate([[0.0], np.cumsum(dt)]), path)
-        summary = {"success": res.success, "explored_nodes": None, "tree_size": res.vertices,
+        summary = {"success": bool(res.success and res.dense_valid), "explored_nodes": None,
+                   "dense_valid": res.dense_valid, "tree_size": res.vertices,
                    "collision_checks": res.checks, "planning_time": res.wall_time,
                    "online_time": 0.0, "wall_time": res.wall_time}
         return summary, traj, world
@@ -124,9 +133,12 @@ def _write_plan_outputs(out_dir: Path, robot, scene, world, traj, summary: dict,
 
     from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    _prepare_out_dir(out_dir)
+    for stale in ("trajectory.csv", "trajectory.json", "path.png", "clearance.png"):
+        (out_dir / stale).unlink(missing_ok=True)  # never leave a previous run's path behind
     if traj is not None:
-        traj30 = traj.resample(1 / 30)
+        # the control rate plus every corner of the validated path: exactly the checked path
+        traj30 = traj.resample(1 / 30, keep_corners=True)
         traj30.to_csv(out_dir / "trajectory.csv")
         traj30.to_json(out_dir / "trajectory.json")
         d = np.array([world.distance(q, t) for q, t in zip(traj30.states, traj30.times,
@@ -139,8 +151,20 @@ def _write_plan_outputs(out_dir: Path, robot, scene, world, traj, summary: dict,
     fd, tmp = tempfile.mkstemp(dir=out_dir, suffix=".json")
     with os.fdopen(fd, "w") as fh:
         json.dump(summary, fh, indent=2)
+    os.chmod(tmp, 0o644)  # mkstemp creates 0600
     os.replace(tmp, out_dir / "summary.json")
     return summary
+
+
+def _prepare_out_dir(out_dir: Path) -> None:
+    """Create the output folder (before any work), or fail with one line."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError(f"cannot create the output folder {out_dir}: {exc.strerror}"
+                                ) from None
+    if not os.access(out_dir, os.W_OK):
+        raise InvalidInputError(f"the output folder {out_dir} is not writable")
 
 
 def _summary_line(method: str, s: dict) -> str:
@@ -152,7 +176,26 @@ def _summary_line(method: str, s: dict) -> str:
             f"online {s['online_time'] * 1000:.1f} ms{clear}")
 
 
+def _check_seed(seed: int) -> None:
+    if seed < 0:
+        raise InvalidInputError(f"--seed: must be an integer >= 0, got {seed}")
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
+    _check_seed(args.seed)
+    ignored = []
+    if args.planner == "bitstar":
+        ignored = [f for f, v in (("--max-nodes", args.max_nodes), ("--model", args.model))
+                   if v is not None]
+        if args.validator != "certified":
+            ignored.append("--validator")
+    elif args.planner != "scbf-rrt" and args.model is not None:
+        ignored = ["--model"]
+    if ignored:
+        raise InvalidInputError(
+            f"{', '.join(ignored)} has no effect with --planner {args.planner}; leave it out"
+        )
+    _prepare_out_dir(Path(args.out_dir))
     robot, scene, start, goal, label = _resolve_problem(args)
     summary, traj, world = run_planner(args.planner, robot, scene, start, goal, seed=args.seed,
                                        max_nodes=args.max_nodes, validator=args.validator,
@@ -168,9 +211,11 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
 
+    _check_seed(args.seed)
     args.scene = args.start = args.goal = None
-    robot, scene, start, goal, label = _resolve_problem(args)
     out = Path(args.out_dir)
+    _prepare_out_dir(out)
+    robot, scene, start, goal, label = _resolve_problem(args)
     methods = ["rrt", "scbf-rrt"]
     trajs, clear = {}, {}
     import matplotlib.pyplot as plt
@@ -183,7 +228,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print(_summary_line(method, summary))
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
         if traj is not None:
-            t30 = traj.resample(1 / 30)
+            t30 = traj.resample(1 / 30, keep_corners=True)
             trajs[method] = t30
             clear[method] = [world.distance(q) for q in t30.states]
             plot_path(robot, scene, t30.states, ax=ax,
@@ -264,6 +309,10 @@ def _cmd_problems_grade(args: argparse.Namespace) -> int:
     e1, e2 = DEFAULT_THRESHOLDS.get(robot.name, (None, None))
     if not res.success:
         print(f"BIT* found no solution within {res.checks} checks: not a valid problem")
+        return 1
+    if not res.dense_valid:
+        print("BIT*'s path fails the 0.005 rad dense re-check: not a valid problem "
+              "(the shipped sets drop such candidates)")
         return 1
     kind = "easy" if e1 is not None and res.checks < e1 else (
         "hard" if e2 is not None and res.checks <= e2 else "beyond the hard band")
@@ -454,7 +503,9 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--scene", required=True)
     gr.add_argument("--start", required=True)
     gr.add_argument("--goal", required=True)
-    gr.add_argument("--seed", type=int, default=0)
+    gr.add_argument("--seed", type=int, default=0,
+                    help="BIT*'s seed; a shipped problem's effort is reproduced with the seed "
+                         "`problems show --index N` prints")
     gr.set_defaults(func=_cmd_problems_grade)
 
     be = sub.add_parser("bench", help="benchmarks of the paper (Table I)")
@@ -501,6 +552,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except CbfincError as exc:
         print(f"cbfinc: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file or folder the user named could not be read or written
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"cbfinc: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("cbfinc: interrupted", file=sys.stderr)

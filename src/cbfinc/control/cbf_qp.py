@@ -358,9 +358,16 @@ class CbfQpFilter:
             :class:`ControlStep` with u satisfying a·u + α h <= slack (a = dh/dq) and the box.
         """
         n = self.nominal.n
-        q_arr = float_array(q, "q", 1, n)
-        goal = float_array(q_goal, "q_goal", 1, n)
-        time_s = finite_float(t, "t")
+        # fast path for the planner's inner loop (already-validated float64 vectors); anything
+        # else goes through the validating conversions, which name the bad argument
+        if (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (n,)
+                and type(q_goal) is np.ndarray and q_goal.dtype == np.float64
+                and q_goal.shape == (n,) and type(t) is float and math.isfinite(t)):
+            q_arr, goal, time_s = q, q_goal, t
+        else:
+            q_arr = float_array(q, "q", 1, n)
+            goal = float_array(q_goal, "q_goal", 1, n)
+            time_s = finite_float(t, "t")
 
         t0 = time.perf_counter()
         h_raw, grad_raw = self.barrier.value_and_grad(q_arr, obs)

@@ -151,10 +151,11 @@ def _warm_up_once(world: CollisionWorld) -> None:
     if _WARM["done"]:
         return
     _WARM["done"] = True
+    # on a copy: the user's world keeps a call history that does not depend on being first
+    scratch = copy.deepcopy(world)
     q = np.clip(np.zeros(world.robot.n_dof), world.robot.lower, world.robot.upper)
-    world.min_distance(q)
-    world.in_collision(q)
-    world._memo = None
+    scratch.min_distance(q)
+    scratch.in_collision(q)
 
 
 class CollisionWorld:
@@ -347,6 +348,22 @@ class CollisionWorld:
         for k, gid in enumerate(self._box_geom):
             self._gm.geometryObjects[gid].placement = pin.SE3(self._box_rot[k], self._box_c[k])
 
+    def _checked_q(self, q) -> np.ndarray:
+        """q as a float64 (n,) array (a no-op for the planner's own arrays), else one clear
+        InvalidInputError: pinocchio's own error would be a C++ message."""
+        if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self._n_dof,):
+            return q
+        try:
+            arr = np.asarray(q, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"q: must be {self._n_dof} numbers, got {q!r}") from None
+        if arr.shape != (self._n_dof,):
+            raise InvalidInputError(
+                f"q: robot '{self.robot.name}' needs {self._n_dof} joint values, got shape "
+                f"{arr.shape}"
+            )
+        return arr
+
     def _place(self, q: np.ndarray, t: float | None, jacobians: bool,
                geometry: bool = True) -> np.ndarray:
         """Run kinematics for q (and place the geometry); return the (J, 12) joint poses."""
@@ -410,6 +427,7 @@ class CollisionWorld:
 
     def distance(self, q: np.ndarray, t: float | None = None) -> float:
         """Minimum signed distance [m] from the robot at (n,) q to the scene (boxes + floor)."""
+        q = self._checked_q(q)
         if self._n_cols == 0:
             return _INF
         P = self._place(q, t, False)
@@ -434,6 +452,7 @@ class CollisionWorld:
     def clearance(self, q: np.ndarray, t: float | None = None, *, gradient: bool = True
                   ) -> Clearance:
         """The closest robot-scene pair at (n,) q, with witness points, normal and ∂d/∂q."""
+        q = self._checked_q(q)
         if self._n_cols == 0:
             raise InvalidInputError("the scene has no obstacles and no floor: no clearance")
         P = self._place(q, t, gradient)
@@ -475,6 +494,7 @@ class CollisionWorld:
 
     def self_distance(self, q: np.ndarray) -> float:
         """Minimum signed distance [m] between robot bodies that may collide (inf if none)."""
+        q = self._checked_q(q)
         if len(self._self_pid) == 0:
             return _INF
         P = self._place(q, None, False)
@@ -484,6 +504,7 @@ class CollisionWorld:
 
     def self_clearance(self, q: np.ndarray, *, gradient: bool = True) -> Clearance | None:
         """The closest pair of robot bodies at (n,) q; None if the robot has no self pairs."""
+        q = self._checked_q(q)
         if len(self._self_pid) == 0:
             return None
         P = self._place(q, None, gradient)
@@ -501,6 +522,7 @@ class CollisionWorld:
 
     def min_distance(self, q: np.ndarray, t: float | None = None) -> float:
         """min(scene distance, self distance) [m]: the clearance that certifies motion."""
+        q = self._checked_q(q)
         recalled = self._recalled_scene_distance(q, t)
         P = self._place(q, t, False)
         best = _INF
@@ -549,11 +571,13 @@ class CollisionWorld:
 
         ``margin`` applies to the scene only; self-collision means actual contact.
         """
+        q = self._checked_q(q)
         P = self._place(q, t, False, geometry=False)
         return self._any_hit(P, float(margin), self._n_cols > 0, bool(self_collision))
 
     def in_self_collision(self, q: np.ndarray) -> bool:
         """Whether two robot bodies that may collide are in contact at (n,) q."""
+        q = self._checked_q(q)
         if len(self._self_pid) == 0:
             return False
         P = self._place(q, None, False, geometry=False)

@@ -262,8 +262,8 @@ class ControllerSteer:
             controllers (a point cloud, LiDAR hits...); None passes ``obs=None`` (LQR).
         coarse_check: validate each control step as one segment first (see above).
 
-    Online time: observation calls plus, per controller call, the sum of the
-    ``ControlStep.timings`` it reports (the wall time of the call when it reports none).
+    Online time: the wall time of the observation and controller calls (network, Lie
+    derivative, nominal, QP and their bookkeeping), as the paper defines it.
     """
 
     def __init__(
@@ -356,10 +356,11 @@ class ControllerSteer:
             q, t = states[k], float(times[k])
             c0 = time.perf_counter()
             obs = observe(q, t) if observe is not None else None
-            c1 = time.perf_counter()
             cs = controller.step(q, obs, goal, t)
             c2 = time.perf_counter()
-            online += (c1 - c0) + (sum(cs.timings.values()) if cs.timings else c2 - c1)
+            # online time = the whole observation and controller calls (network, Lie
+            # derivative, nominal, QP and their bookkeeping), as the paper defines it
+            online += c2 - c0
             u = np.asarray(cs.u, dtype=np.float64)
             m = min(sub, total - k)
             # q̇ = u with u held: the states are exact, q + i·dt·u (as control.integrate)
@@ -407,7 +408,9 @@ class ControllerSteer:
 
         T = k + 1
         final = states[k]
-        if T == 1:
+        # an edge that never left its start (a vetoed or fully blocked command) adds no node:
+        # its states would only fill the tree with copies of q_from
+        if T == 1 or float(np.max(np.abs(states[1:T] - q0))) <= stuck_tol:
             return Edge.stay(q0, t0, collided=collided, online_time=online)
         breaks = [s * self.segment_steps for s in range(1, n_seg + 1) if s * self.segment_steps < k]
         breaks.append(k)

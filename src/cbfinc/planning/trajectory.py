@@ -146,16 +146,18 @@ class Trajectory:
             )
         return out[0] if tq.ndim == 0 else out
 
-    def resample(self, dt: float = 1.0 / 30.0) -> Trajectory:
+    def resample(self, dt: float = 1.0 / 30.0, *, keep_corners: bool = False) -> Trajectory:
         """The trajectory at a fixed rate: times t0, t0 + dt, ... and the final time.
 
         Linear interpolation between stored states. The final state is always kept (its time
         is appended when it does not fall on the grid), so the resampled path ends where this
-        one does. Note: states between two grid points are not re-checked; a coarse ``dt`` can
-        cut corners that the original path went around (only a dense re-check certifies it).
+        one does. Without ``keep_corners``, a coarse ``dt`` can cut corners that the original
+        path went around; with it, the stored states where the velocity changes are kept too,
+        so the result is the same piecewise-linear path (the one the planner validated).
 
         Args:
             dt: sampling period [s], > 0 (default: the 30 Hz control rate).
+            keep_corners: also keep every stored state where the velocity changes.
         """
         if isinstance(dt, bool) or not isinstance(dt, int | float | np.integer | np.floating):
             raise InvalidInputError(f"dt: must be a real number, got {type(dt).__name__}")
@@ -169,6 +171,15 @@ class Trajectory:
             grid = np.append(grid, t1)
         else:
             grid[-1] = t1
+        if keep_corners and len(self.times) > 2:
+            # the stored states where the velocity changes: with them the resampled path is the
+            # stored piecewise-linear path exactly (no corner is cut between grid points)
+            dtimes = np.diff(self.times)
+            moving = dtimes > 0
+            vel = np.zeros_like(self.states[1:])
+            vel[moving] = np.diff(self.states, axis=0)[moving] / dtimes[moving, None]
+            turn = np.flatnonzero(np.any(np.abs(np.diff(vel, axis=0)) > 1e-9, axis=1)) + 1
+            grid = np.union1d(grid, self.times[turn])
         states = self.at(grid)
         states[-1] = self.states[-1]
         return Trajectory(grid, states)
