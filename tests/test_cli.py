@@ -140,3 +140,13 @@ def test_a_failed_plan_leaves_no_previous_path_behind(scene_file, tmp_path, caps
     assert not (out / "trajectory.csv").exists() and not (out / "path.png").exists()
     assert json.loads((out / "summary.json").read_text())["success"] is False
     assert oct((out / "summary.json").stat().st_mode & 0o777) == "0o644"
+
+
+def test_collect_refuses_shards_of_other_settings(tmp_path, capsys) -> None:
+    out = tmp_path / "d.npz"
+    base = ["collect", "--robot", "magician", "--out", str(out), "--scenes", "1",
+            "--samples-per-scene", "4", "--rollouts-per-scene", "0", "--workers", "1", "--quiet"]
+    assert main(base) == 0
+    capsys.readouterr()
+    assert main([*base[:-1], "--seed", "7", "--quiet"]) == 2
+    assert "another collection" in _error_line(capsys)

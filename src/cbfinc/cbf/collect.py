@@ -209,6 +209,28 @@ def _worker_robot(name: str) -> Robot:
     return _ROBOT_CACHE[name]
 
 
+def _check_manifest(shard_dir: Path, robot_name: str, settings: CollectSettings) -> None:
+    """Shards are only reused by a run with the same robot and settings (resuming); any other
+    run is refused, so a dataset never mixes samples of different settings."""
+    import json
+
+    manifest = shard_dir / "manifest.json"
+    want = {"robot": robot_name, "settings": asdict(settings)}
+    if manifest.exists():
+        have = json.loads(manifest.read_text())
+        if have != want:
+            raise InvalidInputError(
+                f"{shard_dir} holds shards of another collection (robot {have.get('robot')!r}, "
+                f"settings {have.get('settings')}); use another --out or delete that folder"
+            )
+        return
+    if any(shard_dir.glob("scene_*.npz")):
+        raise InvalidInputError(
+            f"{shard_dir} holds shards without a manifest; use another --out or delete it"
+        )
+    manifest.write_text(json.dumps(want, indent=1))
+
+
 def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | os.PathLike,
                     *, workers: int = 2, progress: bool = True) -> CbfDataset:
     """Collect, merge and save a dataset; resumable through ``<out_path>.shards/``.
@@ -231,6 +253,7 @@ def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | 
     out_path = Path(out_path)
     shard_dir = out_path.with_name(out_path.name + ".shards")
     shard_dir.mkdir(parents=True, exist_ok=True)
+    _check_manifest(shard_dir, robot_name, settings)
     todo = [i for i in range(settings.n_scenes) if not _shard_path(shard_dir, i).exists()]
     jobs = [(robot_name, i, settings, str(shard_dir)) for i in todo]
     bar = tqdm(total=settings.n_scenes, initial=settings.n_scenes - len(todo), unit="scene",

@@ -10,8 +10,10 @@ name                 dtype/shape  meaning
 ``obs``              float32 N×1  minimum signed distance d of the robot to the scene [m]
 ``obs_grad``         float32 N×n  exact observation gradient ∂d/∂q [m/rad]
 ``label``            int8 N       ``SAFE`` (0), ``UNSAFE`` (1) or ``BOUNDARY`` (2)
-``scene_id``         int32 N      scene the sample was drawn in (a global id: equal ids are
-                                  the same scene, also across concatenated datasets)
+``scene_id``         int32 N      index of the training scene the sample was drawn in, within
+                                  its collection run (``cbfinc collect``: 0..n_scenes-1 for
+                                  ``training_scene(default_rng([seed, i]))``); equal ids are
+                                  the same scene only within one run
 ``source``           int8 N       ``SOURCE_UNIFORM`` (0) or ``SOURCE_ROLLOUT`` (1, LQR roll-out)
 ``obs_perturbed``    float32 N×n  optional: d(q + δ e_i) for each joint i [m], δ = ``fd_step``
 ``meta``             0-d unicode  JSON object, see below
