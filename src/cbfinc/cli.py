@@ -126,11 +126,10 @@ def run_planner(method: str, robot, scene, start, goal, *, seed: int = 0,
 def _write_plan_outputs(out_dir: Path, robot, scene, world, traj, summary: dict, title: str):
     """trajectory.csv/.json (30 Hz), path.png, clearance.png and summary.json in out_dir."""
     import json
-    import os
-    import tempfile
 
     import numpy as np
 
+    from cbfinc._atomic import atomic_output
     from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
 
     _prepare_out_dir(out_dir)
@@ -148,11 +147,8 @@ def _write_plan_outputs(out_dir: Path, robot, scene, world, traj, summary: dict,
         save_figure(plot_path(robot, scene, traj30.states, title=title), out_dir / "path.png")
         save_figure(plot_clearance(traj30.times, {"path": d}, title=title),
                     out_dir / "clearance.png")
-    fd, tmp = tempfile.mkstemp(dir=out_dir, suffix=".json")
-    with os.fdopen(fd, "w") as fh:
+    with atomic_output(out_dir / "summary.json", text=True) as fh:
         json.dump(summary, fh, indent=2)
-    os.chmod(tmp, 0o644)  # mkstemp creates 0600
-    os.replace(tmp, out_dir / "summary.json")
     return summary
 
 

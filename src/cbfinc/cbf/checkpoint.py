@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from cbfinc._atomic import atomic_output
 from cbfinc._checks import parse_json_meta
-from cbfinc.cbf._atomic import atomic_output
 from cbfinc.cbf.networks import StateCbfNet
 from cbfinc.cbf.numpy_mlp import NumpyStateCbf
 from cbfinc.errors import FileFormatError, InvalidInputError

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cbfinc._atomic import atomic_output
 from cbfinc.cbf.dataset import (
     BOUNDARY,
     SAFE,
@@ -193,10 +194,8 @@ def _worker(args: tuple[str, int, CollectSettings, str]) -> int:
     robot_name, i, settings, shard_dir = args
     robot = _worker_robot(robot_name)
     arrays = _collect_scene(robot, i, settings)
-    path = _shard_path(Path(shard_dir), i)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    with atomic_output(_shard_path(Path(shard_dir), i)) as fh:
+        np.savez(fh, **arrays)
     return i
 
 

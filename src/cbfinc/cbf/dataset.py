@@ -42,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from cbfinc._atomic import atomic_output
 from cbfinc._checks import parse_json_meta
-from cbfinc.cbf._atomic import atomic_output
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 SAFE = 0

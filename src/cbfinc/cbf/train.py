@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from cbfinc.cbf._atomic import atomic_output
+from cbfinc._atomic import atomic_output
 from cbfinc.cbf.dataset import CbfDataset
 from cbfinc.cbf.loss import (
     SATISFACTION_KEYS,

@@ -32,7 +32,6 @@ import math
 import multiprocessing as mp
 import os
 import subprocess
-import tempfile
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -42,6 +41,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from cbfinc._atomic import atomic_output
 from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
 from cbfinc.planning.problem import DIFFICULTIES, Problem, ProblemSet
 
@@ -787,18 +787,8 @@ def plot_table1(summary: Table1Summary):
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_output(path, text=True) as fh:
+        fh.write(text)
 
 
 def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike

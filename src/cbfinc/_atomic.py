@@ -1,4 +1,4 @@
-"""Atomic file output shared by the dataset, checkpoint and training-log writers."""
+"""Atomic file output: a file is replaced only once its new content is complete."""
 
 from __future__ import annotations
 
