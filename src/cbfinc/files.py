@@ -1,0 +1,444 @@
+"""Every file cbfinc reads or writes goes through here: one set of rules for all formats.
+
+Writes are atomic: the content goes to a hidden temporary file in the target's folder (same file
+system), is flushed and fsynced, and then replaces the target with :func:`os.replace`. A reader
+sees either the old file or the complete new one, never a half-written file; a failed write
+leaves the target as it was. The new file gets the mode of a normal file (0666 less the umask;
+:func:`tempfile.mkstemp` would give 0600). A target that exists and is not a regular file (a
+device such as ``/dev/null``, a FIFO, a folder) is refused: replacing it would destroy it.
+
+Reads check the file kind before opening (a FIFO would block, ``/dev/zero`` would never end)
+and cap the bytes read. JSON is decoded with one decoder that turns every way a text can fail
+(bad syntax, nesting too deep, integers beyond Python's digit limit, NaN where the format
+forbids it, duplicate keys) into a one-line :class:`~cbfinc.errors.FileFormatError` naming the
+file. ``.npz`` archives are read member by member after checking each array header, so a
+corrupt stream or a huge declared shape is refused before any allocation.
+
+Append-only JSONL logs (Table I rows, problem-set checkpoints) are written one fsynced line at
+a time; a run killed mid-line leaves a torn last line, which readers ignore and appenders cut
+before writing, so a resumed run neither loses nor duplicates a record.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import secrets
+import stat
+import zipfile
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from cbfinc.errors import FileFormatError, InvalidInputError
+
+#: Largest JSON file read [bytes]. Scenes, checkpoint metadata and manifests are far smaller.
+MAX_JSON_BYTES = 64 * 2**20
+#: Largest JSONL log read [bytes] (a full Table I run is ~20 MB).
+MAX_JSONL_BYTES = 1024 * 2**20
+#: Largest ``.npz`` archive, and the largest total of its uncompressed arrays [bytes].
+MAX_NPZ_BYTES = 4 * 2**30
+#: Deepest nesting of arrays/objects accepted in JSON (the formats need fewer than 8 levels).
+MAX_JSON_DEPTH = 32
+
+PathLike = str | os.PathLike[str]
+
+
+# ------------------------------------------------------------------------------ paths
+def as_path(value: Any, name: str) -> Path:
+    """``value`` as a :class:`Path`, refusing an empty or non-path value.
+
+    An empty string is not "the current folder": ``--out ''`` must never fall back to a default
+    (it once overwrote a shipped model).
+    """
+    if isinstance(value, Path):
+        text = str(value)
+    elif isinstance(value, str | os.PathLike):
+        text = os.fspath(value)
+        if not isinstance(text, str):
+            raise InvalidInputError(f"{name}: must be a text path, got {value!r}")
+    else:
+        raise InvalidInputError(f"{name}: must be a path, got {type(value).__name__}")
+    if not text.strip():
+        raise InvalidInputError(f"{name}: must be a non-empty path, got {text!r}")
+    if "\x00" in text:
+        raise InvalidInputError(f"{name}: must not contain a NUL character, got {text!r}")
+    return Path(text)
+
+
+def _kind(mode: int) -> str:
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
+def check_writable_target(path: PathLike, name: str = "output") -> Path:
+    """Return ``path`` if it is absent or a regular file, else raise (never replace a device)."""
+    p = as_path(path, name)
+    try:
+        mode = os.stat(p).st_mode
+    except FileNotFoundError:
+        return p
+    except OSError as exc:
+        raise InvalidInputError(f"{name}: cannot inspect {p} ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        raise InvalidInputError(
+            f"{name}: must be a regular file or a new path, got {p}, which is {_kind(mode)}"
+        )
+    return p
+
+
+# ------------------------------------------------------------------------------ writing
+@contextmanager
+def atomic_output(path: PathLike, *, text: bool = False, name: str = "output"
+                  ) -> Iterator[IO[Any]]:
+    """Yield a file handle whose content replaces ``path`` only if the block succeeds.
+
+    Args:
+        path: the target file; its parent folders are created.
+        text: open in text mode (UTF-8, no newline translation) instead of binary.
+        name: how the target is named in error messages.
+
+    Raises:
+        InvalidInputError: ``path`` exists and is not a regular file, or is empty.
+    """
+    target = check_writable_target(path, name)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    # O_EXCL on a fresh random name: never follows or clobbers anything already there
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with (os.fdopen(fd, "w", encoding="utf-8", newline="") if text
+              else os.fdopen(fd, "wb")) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        # checked again: the target may have become something else while we wrote
+        check_writable_target(target, name)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: PathLike, text: str, *, name: str = "output") -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; return the path."""
+    with atomic_output(path, text=True, name=name) as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def write_bytes(path: PathLike, data: bytes, *, name: str = "output") -> Path:
+    """Write ``data`` to ``path`` atomically; return the path."""
+    with atomic_output(path, name=name) as fh:
+        fh.write(data)
+    return Path(path)
+
+
+def write_json(path: PathLike, obj: Any, *, name: str = "output", indent: int | None = 1
+               ) -> Path:
+    """Write ``obj`` as strict JSON (no NaN or Infinity) plus a newline, atomically."""
+    return write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n", name=name)
+
+
+def save_figure(fig: Any, path: PathLike, *, dpi: int = 120) -> Path:
+    """Write a matplotlib figure to ``path`` (PNG) atomically and close it."""
+    import matplotlib.pyplot as plt  # plotting stays out of the import of this module
+
+    try:
+        with atomic_output(path, name="figure") as fh:
+            fig.savefig(fh, format="png", dpi=dpi, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
+# ------------------------------------------------------------------------------ reading
+def _open_regular(path: PathLike, what: str) -> tuple[Path, int]:
+    """Check that ``path`` names a regular file; return it and its size [bytes]."""
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise FileFormatError(f"{what} {p}: no such file") from None
+    except OSError as exc:
+        raise FileFormatError(f"{what} {p}: cannot be read ({exc.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise FileFormatError(f"{what} {p}: must be a regular file, it is {_kind(st.st_mode)}")
+    return p, st.st_size
+
+
+def read_bytes(path: PathLike, what: str, *, max_bytes: int = MAX_JSON_BYTES) -> bytes:
+    """The content of the regular file ``path``, at most ``max_bytes`` long.
+
+    Args:
+        what: how the file is named in messages (``"scene"``, ``"checkpoint"``...).
+
+    Raises:
+        FileFormatError: missing, not a regular file, unreadable or larger than the cap.
+    """
+    p, size = _open_regular(path, what)
+    if size > max_bytes:
+        raise FileFormatError(f"{what} {p}: {size} bytes is over the limit of {max_bytes}")
+    try:
+        with open(p, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise FileFormatError(f"{what} {p}: cannot be read ({exc.strerror})") from None
+    if len(data) > max_bytes:  # grew while we read it
+        raise FileFormatError(f"{what} {p}: over the limit of {max_bytes} bytes")
+    return data
+
+
+def decode_text(data: bytes, where: str) -> str:
+    """``data`` decoded as UTF-8, else a FileFormatError naming the first bad byte."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise FileFormatError(f"{where}: not UTF-8 text (bad byte at offset {exc.start})") from None
+
+
+def read_text(path: PathLike, what: str, *, max_bytes: int = MAX_JSON_BYTES) -> str:
+    """The content of the regular file ``path`` as UTF-8 text (see :func:`read_bytes`)."""
+    return decode_text(read_bytes(path, what, max_bytes=max_bytes), f"{what} {path}")
+
+
+# ------------------------------------------------------------------------------ JSON
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not allowed")
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def _depth_ok(obj: Any, limit: int) -> bool:
+    """Whether ``obj`` nests at most ``limit`` containers deep (iterative: no recursion)."""
+    stack = [(obj, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict):
+            children = item.values()
+        elif isinstance(item, list):
+            children = item
+        else:
+            continue
+        if depth > limit:
+            return False
+        stack.extend((child, depth + 1) for child in children)
+    return True
+
+
+def loads_json(text: str | bytes, where: str, *, allow_nan: bool = False,
+               max_depth: int = MAX_JSON_DEPTH) -> Any:
+    """Decode JSON strictly; every failure is one FileFormatError line starting with ``where``.
+
+    Refused: invalid syntax, duplicate object keys, ``NaN``/``Infinity`` (unless
+    ``allow_nan``), integers longer than Python's digit limit, and nesting deeper than
+    ``max_depth``.
+    """
+    if isinstance(text, bytes):
+        text = decode_text(text, where)
+    try:
+        obj = json.loads(
+            text,
+            object_pairs_hook=_no_duplicates,
+            parse_constant=None if allow_nan else _reject_constant,
+        )
+    except RecursionError:
+        raise FileFormatError(f"{where}: JSON nested too deeply") from None
+    except json.JSONDecodeError as exc:
+        raise FileFormatError(
+            f"{where}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
+        ) from None
+    except ValueError as exc:  # the digit limit, a rejected constant, a duplicate key
+        raise FileFormatError(f"{where}: not valid JSON ({str(exc).splitlines()[0]})") from None
+    if not _depth_ok(obj, max_depth):
+        raise FileFormatError(f"{where}: JSON nested deeper than {max_depth} levels")
+    return obj
+
+
+def read_json(path: PathLike, what: str, *, max_bytes: int = MAX_JSON_BYTES) -> Any:
+    """Read and strictly decode the JSON file ``path`` (see :func:`loads_json`)."""
+    return loads_json(read_bytes(path, what, max_bytes=max_bytes), f"{what} {path}")
+
+
+def parse_json_meta(text: str | bytes, *, where: str, fmt: str, version: int) -> dict[str, Any]:
+    """Decode a file's JSON metadata object and check its ``format`` and ``version`` fields.
+
+    ``version`` must be exactly that integer: ``true`` and ``1.0`` equal 1 in Python but are
+    not versions.
+
+    Raises:
+        FileFormatError: invalid JSON, not an object, or the wrong format or version.
+    """
+    meta = loads_json(text, where)
+    if not isinstance(meta, dict):
+        raise FileFormatError(f"{where}: metadata must be a JSON object, got {type(meta).__name__}")
+    check_format(meta, where=where, fmt=fmt, version=version)
+    return meta
+
+
+def check_format(meta: dict[str, Any], *, where: str, fmt: str, version: int) -> None:
+    """Check ``meta["format"] == fmt`` and ``meta["version"]`` is the integer ``version``."""
+    if meta.get("format") != fmt:
+        raise FileFormatError(f"{where}: format: must be {fmt!r}, got {meta.get('format')!r}")
+    v = meta.get("version")
+    if type(v) is not int or v != version:
+        raise FileFormatError(
+            f"{where}: version: must be the integer {version} (this cbfinc reads version "
+            f"{version}), got {v!r}"
+        )
+
+
+def finite_number(value: Any) -> bool:
+    """Whether a decoded JSON value is a finite int or float (bool excluded)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    return math.isfinite(value)
+
+
+# ------------------------------------------------------------------------------ JSONL logs
+def read_jsonl(path: PathLike, what: str, *, max_bytes: int = MAX_JSONL_BYTES
+               ) -> list[tuple[int, Any]]:
+    """The complete lines of a JSONL log as ``(line number, decoded value)``.
+
+    A missing file is an empty log. The piece after the last newline is a write cut short
+    (or nothing) and is ignored; blank lines are skipped. A complete line that is not valid
+    JSON is an error: it is damage, not an interrupted write.
+    """
+    p = Path(path)
+    if not os.path.lexists(p):
+        return []
+    data = read_bytes(p, what, max_bytes=max_bytes)
+    lines = data.split(b"\n")[:-1]
+    out = []
+    for lineno, raw in enumerate(lines, start=1):
+        if raw.strip():
+            out.append((lineno, loads_json(raw, f"{what} {p}: line {lineno}")))
+    return out
+
+
+class JsonlAppender:
+    """Append JSON records to a log, one fsynced line each; cut a torn last line first.
+
+    Use as a context manager: ``with JsonlAppender(path) as log: log.append(row)``.
+    """
+
+    def __init__(self, path: PathLike, *, name: str = "log") -> None:
+        self.path = check_writable_target(path, name)
+        self._fh: IO[str] | None = None
+
+    def __enter__(self) -> JsonlAppender:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.exists():
+            with open(self.path, "rb+") as fh:
+                data = fh.read()
+                if data and not data.endswith(b"\n"):
+                    fh.truncate(data.rfind(b"\n") + 1)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+        self._fh = open(self.path, "a", encoding="utf-8", newline="")  # noqa: SIM115
+        return self
+
+    @property
+    def empty(self) -> bool:
+        """Whether the log holds no complete line yet."""
+        return self.path.stat().st_size == 0
+
+    def append(self, record: Any) -> None:
+        """Write ``record`` as one strict-JSON line, then flush and fsync it."""
+        if self._fh is None:
+            raise RuntimeError("JsonlAppender.append outside its 'with' block")
+        self._fh.write(json.dumps(record, allow_nan=False, separators=(",", ":")) + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def __exit__(self, *exc: object) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+# ------------------------------------------------------------------------------ .npz archives
+def read_npz(path: PathLike, what: str, *, max_bytes: int = MAX_NPZ_BYTES
+             ) -> dict[str, np.ndarray]:
+    """All arrays of a ``.npz`` archive, read without pickle and checked before allocation.
+
+    Each member's ``.npy`` header is read first: an object dtype, or a declared shape whose data
+    would not fit in the member's stored size, is refused before the array is allocated; so is an
+    archive whose arrays would total more than ``max_bytes``.
+
+    Raises:
+        FileFormatError: missing, not a regular file, not a zip archive, a corrupt member, a
+            member that is not an ``.npy`` array, or over the limits. The message names the file.
+    """
+    p, size = _open_regular(path, what)
+    where = f"{what} {p}"
+    if size > max_bytes:
+        raise FileFormatError(f"{where}: {size} bytes is over the limit of {max_bytes}")
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with zipfile.ZipFile(p) as zf:
+            infos = zf.infolist()
+            if sum(i.file_size for i in infos) > max_bytes:
+                raise FileFormatError(f"{where}: its arrays total over {max_bytes} bytes")
+            for info in infos:
+                name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+                if name in arrays:
+                    raise FileFormatError(f"{where}: array '{name}' is stored twice")
+                with zf.open(info) as fh:
+                    arrays[name] = _read_npy_member(fh, info.file_size, f"{where}: array '{name}'")
+    except FileFormatError:
+        raise
+    except zipfile.BadZipFile as exc:
+        raise FileFormatError(f"{where}: not a readable .npz archive ({exc})") from None
+    except (OSError, EOFError, zlib.error, ValueError, NotImplementedError) as exc:
+        raise FileFormatError(f"{where}: corrupt archive ({exc})") from None
+    return arrays
+
+
+def _read_npy_member(fh: IO[bytes], stored: int, where: str) -> np.ndarray:
+    fmt = np.lib.format
+    try:
+        major, _minor = fmt.read_magic(fh)
+        if major == 1:
+            shape, fortran, dtype = fmt.read_array_header_1_0(fh)
+        elif major in (2, 3):
+            shape, fortran, dtype = fmt.read_array_header_2_0(fh)
+        else:
+            raise ValueError(f"unsupported .npy version {major}")
+    except Exception as exc:  # numpy parses the header with ast/tokenize: many error types
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise FileFormatError(f"{where}: not an .npy array ({first})") from None
+    if dtype.hasobject:
+        raise FileFormatError(f"{where}: holds Python objects, which cbfinc never reads")
+    n_items = math.prod(shape)
+    if n_items * dtype.itemsize > stored:
+        raise FileFormatError(
+            f"{where}: declared shape {shape} needs {n_items * dtype.itemsize} bytes, "
+            f"the archive stores {stored}"
+        )
+    data = fh.read(n_items * dtype.itemsize)
+    if len(data) != n_items * dtype.itemsize:
+        raise FileFormatError(f"{where}: truncated data")
+    arr = np.frombuffer(data, dtype=dtype)
+    if fortran:
+        return arr.reshape(shape[::-1]).transpose().copy()
+    return arr.reshape(shape).copy()
