@@ -22,7 +22,8 @@ import pinocchio as pin
 import pytest
 
 from cbfinc.geometry import _kernels
-from cbfinc.geometry.world import Clearance, CollisionWorld, _clearance
+from cbfinc.geometry.clearance import Clearance, _clearance
+from cbfinc.geometry.world import CollisionWorld
 from cbfinc.robots.panda import panda
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Scene, test_scene

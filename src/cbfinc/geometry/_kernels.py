@@ -42,8 +42,10 @@ installed (:data:`USE_NUMBA`), and tests compare the two.
 
 from __future__ import annotations
 
+import copy
 import math
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -297,3 +299,19 @@ else:  # pragma: no cover
 
 #: The kernels a new :class:`~cbfinc.geometry.world.CollisionWorld` uses.
 KERNELS = NUMBA if USE_NUMBA else NUMPY
+
+
+_WARM = {"done": False}
+
+
+def warm_up_once(world: Any) -> None:
+    """Compile (or load from numba's disk cache) every kernel in the first world of a process,
+    so that the first query of a timed run does not pay the 0.3-4 s of JIT work."""
+    if _WARM["done"]:
+        return
+    _WARM["done"] = True
+    # on a copy: the user's world keeps a call history that does not depend on being first
+    scratch = copy.deepcopy(world)
+    q = np.clip(np.zeros(world.robot.n_dof), world.robot.lower, world.robot.upper)
+    scratch.min_distance(q)
+    scratch.in_collision(q)

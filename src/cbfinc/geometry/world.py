@@ -11,17 +11,14 @@ closer, nor deeper, than the sphere). Pairs are evaluated exactly in increasing 
 bound, and the search stops as soon as the next bound exceeds the best exact distance found. The
 answer is therefore identical to the all-pairs minimum (tests check this on random configurations).
 
-The sphere centres, the bounds and the ordered candidate pairs of each query come from one fused
-kernel (:mod:`cbfinc.geometry._kernels`, numba; pure NumPy if numba is missing), which reads the
-joint poses in place from pinocchio's ``data.oMi`` (see :func:`_joint_pose_view`); only the
-kinematics and the exact coal calls go through the Python bindings.
+Centres, bounds and ordered candidate pairs come from one fused kernel (:mod:`._kernels`) that
+reads the joint poses in place (:mod:`._poses`); only kinematics and coal calls cross the bindings.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass
 
 import coal
 import numpy as np
@@ -29,133 +26,11 @@ import pinocchio as pin
 
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import _kernels
+from cbfinc.geometry._poses import joint_pose_view
+from cbfinc.geometry.clearance import FLOOR, Clearance, ClearanceBatch, _clearance
 from cbfinc.robots.robot import Robot
 
-#: ``Clearance.obstacle`` value for the floor.
-FLOOR = -1
-
 _INF = math.inf
-#: size of pinocchio's SE3 (3x3 rotation stored column by column, then the translation)
-_SE3_DOUBLES = 12
-
-
-def _joint_pose_view(data: pin.Data, n_joints: int) -> np.ndarray | None:
-    """A read-only (J, 12) NumPy view of ``data.oMi`` in place, or None if its layout differs.
-
-    pinocchio keeps the joint poses in one ``std::vector<SE3>``, sized when the data is created;
-    each SE3 is a column-major 3x3 rotation followed by the translation, and the bindings'
-    ``rotation``/``translation`` arrays point into that memory. One view over the vector
-    therefore always shows the current poses without any copy (reading the SE3 objects through
-    the bindings costs ~0.75 µs per joint). The layout is checked here, address by address,
-    and :class:`CollisionWorld` also compares the view with the poses after two kinematics
-    calls; on any mismatch it copies the poses on every query instead. The view is only valid
-    while ``data`` lives and must not be written to.
-    """
-    try:
-        oMi = data.oMi
-        if len(oMi) != n_joints or n_joints == 0:
-            return None
-        R0 = oMi[0].rotation
-        base = R0.__array_interface__["data"][0]
-        stride = (oMi[1].rotation.__array_interface__["data"][0] - base) if n_joints > 1 \
-            else 8 * _SE3_DOUBLES
-        if stride < 8 * _SE3_DOUBLES or stride % 8:
-            return None
-        for j in range(n_joints):
-            M = oMi[j]
-            R, t = M.rotation, M.translation
-            if (R.dtype != np.float64 or t.dtype != np.float64 or R.strides != (8, 24)
-                    or t.strides != (8,)
-                    or R.__array_interface__["data"][0] != base + stride * j
-                    or t.__array_interface__["data"][0] != base + stride * j + 72):
-                return None
-        view = np.lib.stride_tricks.as_strided(R0, shape=(n_joints, _SE3_DOUBLES),
-                                               strides=(stride, 8), writeable=False)
-    except Exception:  # pragma: no cover - an unexpected binding: copy the poses instead
-        return None
-    return view
-
-
-@dataclass(frozen=True)
-class Clearance:
-    """The closest pair between the robot and the scene (or between two robot bodies).
-
-    Attributes:
-        distance: signed distance [m]; negative when penetrating.
-        body: index of the robot body (into ``robot.bodies``) holding the witness ``p_robot``.
-        link: that body's link name.
-        obstacle: box index in the scene, :data:`FLOOR` for the floor; for a self pair, the
-            index of the other robot body.
-        is_self: True for a robot-robot pair.
-        p_robot: (3,) witness point on the robot body, world frame [m].
-        p_other: (3,) witness point on the obstacle (or the other body), world frame [m].
-        normal: (3,) unit vector along which moving the robot point increases the distance;
-            ``p_robot − p_other = distance · normal`` (so it points from ``p_other`` to
-            ``p_robot`` when separated, and the other way when penetrating).
-        grad_q: (n,) gradient of ``distance`` with respect to q [m/rad]: nᵀ J(p_robot), minus
-            nᵀ J(p_other) for a self pair; None when not requested.
-    """
-
-    distance: float
-    body: int
-    link: str
-    obstacle: int
-    is_self: bool
-    p_robot: np.ndarray
-    p_other: np.ndarray
-    normal: np.ndarray
-    grad_q: np.ndarray | None
-
-
-_new_object = object.__new__
-_set_attribute = object.__setattr__
-
-
-def _clearance(distance: float, body: int, link: str, obstacle: int, is_self: bool,
-               p_robot: np.ndarray, p_other: np.ndarray, normal: np.ndarray,
-               grad_q: np.ndarray | None) -> Clearance:
-    """``Clearance(...)`` for the hot paths, in ~0.6 µs instead of ~2 µs: a frozen dataclass's
-    generated ``__init__`` sets its nine fields one ``object.__setattr__`` at a time; this sets
-    the instance dictionary at once. The result is an ordinary (still frozen) instance."""
-    c = _new_object(Clearance)
-    _set_attribute(c, "__dict__", {
-        "distance": distance, "body": body, "link": link, "obstacle": obstacle,
-        "is_self": is_self, "p_robot": p_robot, "p_other": p_other, "normal": normal,
-        "grad_q": grad_q})
-    return c
-
-
-@dataclass(frozen=True)
-class ClearanceBatch:
-    """Scene clearances of N configurations (see :meth:`CollisionWorld.clearance_batch`).
-
-    Attributes:
-        distance: (N,) signed distances [m].
-        grad_q: (N, n) gradients [m/rad].
-        body: (N,) robot body index of each witness.
-        obstacle: (N,) obstacle index (:data:`FLOOR` for the floor).
-    """
-
-    distance: np.ndarray
-    grad_q: np.ndarray
-    body: np.ndarray
-    obstacle: np.ndarray
-
-
-_WARM = {"done": False}
-
-
-def _warm_up_once(world: CollisionWorld) -> None:
-    """Compile (or load from numba's disk cache) every kernel in the first world of a process,
-    so that the first query of a timed run does not pay the 0.3-4 s of JIT work."""
-    if _WARM["done"]:
-        return
-    _WARM["done"] = True
-    # on a copy: the user's world keeps a call history that does not depend on being first
-    scratch = copy.deepcopy(world)
-    q = np.clip(np.zeros(world.robot.n_dof), world.robot.lower, world.robot.upper)
-    scratch.min_distance(q)
-    scratch.in_collision(q)
 
 
 class CollisionWorld:
@@ -287,7 +162,7 @@ class CollisionWorld:
         self._box_c = self._box_c0.copy()
         self._update_box_offsets()
         self.set_time(t)
-        _warm_up_once(self)
+        _kernels.warm_up_once(self)
 
     def _use_kernels(self, kernels) -> None:
         """Bind the bound-and-candidate kernels (``_kernels.NUMBA`` or ``_kernels.NUMPY``)."""
@@ -296,9 +171,9 @@ class CollisionWorld:
         self._k_hit = kernels.hit_candidates
 
     def _checked_pose_view(self) -> np.ndarray | None:
-        """:func:`_joint_pose_view` of this world's data, if it matches the copied poses after
+        """:func:`joint_pose_view` of this world's data, if it matches the copied poses after
         kinematics at two configurations; None (copy the poses on every query) otherwise."""
-        view = _joint_pose_view(self._data, self._model.njoints)
+        view = joint_pose_view(self._data, self._model.njoints)
         if view is None:
             return None
         q0 = pin.neutral(self._model)
@@ -310,7 +185,7 @@ class CollisionWorld:
 
     def _copy_poses(self) -> np.ndarray:
         """(J, 12) joint poses copied from ``data.oMi`` (rotation column by column, then the
-        translation): the layout of :func:`_joint_pose_view`, without relying on memory."""
+        translation): the layout of :func:`joint_pose_view`, without relying on memory."""
         H = np.concatenate([M.homogeneous[:3] for M in self._data.oMi.tolist()])  # (3J, 4)
         P = np.ascontiguousarray(H.reshape(-1, 3, 4).transpose(0, 2, 1).reshape(-1, 12))
         P.flags.writeable = False  # one array type for the kernels, view or copy
