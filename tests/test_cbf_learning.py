@@ -38,7 +38,6 @@ from cbfinc.cbf.loss import (
     cbf_loss,
     descent_value,
     evaluate_cbf,
-    satisfaction_rates,
 )
 from cbfinc.cbf.networks import StateCbfNet
 from cbfinc.cbf.train import TrainSettings, train_state_cbf
@@ -598,19 +597,19 @@ def test_loss_vanishes_when_conditions_hold_with_margin(small_data: CbfDataset) 
     for mode in ("exact", "numeric"):
         terms = cbf_loss(good, batch, U_MAX, CbfLossSettings(lie_mode=mode))
         assert terms.total.item() == 0.0, mode
-        rates = satisfaction_rates(good, small_data, U_MAX, CbfLossSettings(lie_mode=mode))
+        rates = evaluate_cbf(good, small_data, U_MAX, CbfLossSettings(lie_mode=mode))[1]
         assert all(rate == 1.0 for rate in rates.values()), rates
     bad = BarrierOfDistance(-4.0)  # the opposite sign violates everything
     terms = cbf_loss(bad, batch, U_MAX)
     assert terms.safe.item() > 0 and terms.unsafe.item() > 0 and terms.descent.item() > 0
-    rates = satisfaction_rates(bad, small_data, U_MAX)
+    rates = evaluate_cbf(bad, small_data, U_MAX)[1]
     assert rates["safe"] == 0.0 and rates["unsafe"] == 0.0 and rates["descent"] < 1.0
 
 
 def test_satisfaction_definitions_at_the_boundary() -> None:
     """h = 0 exactly: h ≤ 0 counts as safe, h > 0 is needed for unsafe, margins are strict."""
     batch = _batch([SAFE, UNSAFE, BOUNDARY])
-    rates = satisfaction_rates(LinearBarrier(np.zeros(2), 0.0), batch, U_MAX)
+    rates = evaluate_cbf(LinearBarrier(np.zeros(2), 0.0), batch, U_MAX)[1]
     assert rates == {
         "safe": 1.0,
         "unsafe": 0.0,
@@ -619,7 +618,7 @@ def test_satisfaction_definitions_at_the_boundary() -> None:
         "unsafe_margin": 0.0,
         "descent_margin": 0.0,
     }
-    only_safe = satisfaction_rates(LinearBarrier(np.zeros(2), -1.0), _batch([SAFE]), U_MAX)
+    only_safe = evaluate_cbf(LinearBarrier(np.zeros(2), -1.0), _batch([SAFE]), U_MAX)[1]
     assert math.isnan(only_safe["unsafe"]) and only_safe["safe_margin"] == 1.0
 
 
@@ -674,7 +673,7 @@ def test_tiny_training_satisfies_the_cbf_conditions(tiny_data, tiny_run) -> None
     assert best["val_total"] == min(row["val_total"] for row in result.history)
     # Recompute on the validation scenes with the returned model (the split is seeded).
     _, val = tiny_data.split(TINY.val_fraction, np.random.default_rng(TINY.seed))
-    rates = satisfaction_rates(result.model, val, U_MAX, TINY.loss)
+    rates = evaluate_cbf(result.model, val, U_MAX, TINY.loss)[1]
     for key in ("safe", "unsafe", "descent"):
         assert rates[key] > 0.95, rates
         assert rates[key] == best[f"val_sat_{key}"]
@@ -845,6 +844,6 @@ def test_evaluate_matches_loss_and_rates_in_chunks(small_data: CbfDataset) -> No
     reference = cbf_loss(net, CbfBatch.from_dataset(small_data), U_MAX, create_graph=False)
     for name in ("total", "safe", "unsafe", "descent"):
         assert getattr(terms, name).item() == pytest.approx(getattr(reference, name).item())
-    assert rates == satisfaction_rates(net, small_data, U_MAX)
+    assert rates == evaluate_cbf(net, small_data, U_MAX)[1]
     with pytest.raises(InvalidInputError, match="chunk_size"):
         evaluate_cbf(net, small_data, U_MAX, chunk_size=0)

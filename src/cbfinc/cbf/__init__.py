@@ -31,7 +31,6 @@ _LAZY = {
     "barrier_and_lie": "loss",
     "cbf_loss": "loss",
     "evaluate_cbf": "loss",
-    "satisfaction_rates": "loss",
     "TrainResult": "train",
     "TrainSettings": "train",
     "train_state_cbf": "train",
@@ -56,7 +55,6 @@ __all__ = [
     "barrier_and_lie",
     "cbf_loss",
     "evaluate_cbf",
-    "satisfaction_rates",
     "TrainResult",
     "TrainSettings",
     "train_state_cbf",
@@ -74,7 +72,6 @@ if TYPE_CHECKING:
         barrier_and_lie,
         cbf_loss,
         evaluate_cbf,
-        satisfaction_rates,
     )
     from cbfinc.cbf.networks import StateCbfNet
     from cbfinc.cbf.train import TrainResult, TrainSettings, train_state_cbf

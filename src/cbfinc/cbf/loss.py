@@ -276,15 +276,19 @@ SATISFACTION_KEYS = (
 )
 
 
-def satisfaction_rates(
+def evaluate_cbf(
     net: BarrierNet,
     data: CbfDataset | CbfBatch,
     u_max: Sequence[float] | np.ndarray | torch.Tensor,
     settings: CbfLossSettings | None = None,
     *,
     chunk_size: int = 8192,
-) -> dict[str, float]:
-    """Empirical satisfaction rates of the CBF conditions (paper Eq. 1, Fig. 4 right).
+) -> tuple[LossTerms, dict[str, float]]:
+    """The loss (detached) and the satisfaction rates of ``data`` from one pass of the network.
+
+    The loss equals ``cbf_loss(..., create_graph=False)``; validation needs both, and h and
+    dh/dq are computed once for them. The rates are the empirical satisfaction of the CBF
+    conditions (paper Eq. 1, Fig. 4 right):
 
     With D(q) = inf_u L_g h · u + α_h h = −Σ_i u_box,i |dh/dq_i| + α_h h (L_f h = 0) and
     u_box = ``settings.u_max_scale · u_max`` (the box the network was trained for):
@@ -306,23 +310,7 @@ def satisfaction_rates(
         settings: margins and mode (defaults: the paper's).
         chunk_size: samples per evaluation pass (bounds memory).
     Returns:
-        The six rates in [0, 1] (or NaN), keyed as above.
-    """
-    return evaluate_cbf(net, data, u_max, settings, chunk_size=chunk_size)[1]
-
-
-def evaluate_cbf(
-    net: BarrierNet,
-    data: CbfDataset | CbfBatch,
-    u_max: Sequence[float] | np.ndarray | torch.Tensor,
-    settings: CbfLossSettings | None = None,
-    *,
-    chunk_size: int = 8192,
-) -> tuple[LossTerms, dict[str, float]]:
-    """The loss (detached) and the satisfaction rates of ``data`` from one pass of the network.
-
-    Equal to ``cbf_loss(..., create_graph=False)`` and :func:`satisfaction_rates` on the same
-    arguments; validation needs both, and h and dh/dq are computed once for them.
+        (loss terms, the six rates in [0, 1] or NaN keyed as above).
     """
     settings = CbfLossSettings() if settings is None else settings
     batch = CbfBatch.from_dataset(data) if isinstance(data, CbfDataset) else data

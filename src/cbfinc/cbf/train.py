@@ -98,7 +98,7 @@ class TrainResult:
         history: one dict per epoch: ``epoch`` (1-based); ``train_<term>`` (mean over the
             epoch's mini-batches, weighted by batch size) and ``val_<term>`` (full validation
             split, after the epoch) for term in total/safe/unsafe/descent; ``val_sat_<key>``
-            for the six rates of :func:`~cbfinc.cbf.loss.satisfaction_rates`; ``seconds``
+            for the six rates of :func:`~cbfinc.cbf.loss.evaluate_cbf`; ``seconds``
             (wall time of the epoch, validation included).
         wall_time: total wall time [s].
         best_epoch: the epoch whose weights ``model`` holds.

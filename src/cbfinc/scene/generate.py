@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cbfinc._checks import real
+from cbfinc._checks import count, real, vector
 from cbfinc.errors import InvalidInputError
 from cbfinc.scene.box import Box, FloatArray
 from cbfinc.scene.scene import Scene
@@ -63,12 +63,6 @@ def _check_rng(rng: Any) -> np.random.Generator:
     return rng
 
 
-def _check_count(value: Any, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise InvalidInputError(f"{name}: must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def _check_real(
     value: Any, name: str, *, minimum: float | None = None, strict: bool = False
 ) -> float:
@@ -78,22 +72,9 @@ def _check_real(
     return x
 
 
-def _check_vec(value: Any, name: str, size: int) -> FloatArray:
-    try:
-        a = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise InvalidInputError(f"{name}: must be {size} numbers, got {value!r}") from e
-    if a.shape != (size,):
-        raise InvalidInputError(f"{name}: must have shape ({size},), got shape {a.shape}")
-    for i, x in enumerate(a):
-        if not math.isfinite(x):
-            raise InvalidInputError(f"{name}[{i}]: must be finite, got {x}")
-    return a
-
-
 def _check_center_range(low: Any, high: Any) -> tuple[FloatArray, FloatArray]:
-    lo = _check_vec(low, "center_low", 3)
-    hi = _check_vec(high, "center_high", 3)
+    lo = vector(low, "center_low", 3)
+    hi = vector(high, "center_high", 3)
     for i in range(3):
         if lo[i] > hi[i]:
             raise InvalidInputError(
@@ -103,7 +84,7 @@ def _check_center_range(low: Any, high: Any) -> tuple[FloatArray, FloatArray]:
 
 
 def _check_extent_range(value: Any) -> tuple[float, float]:
-    r = _check_vec(value, "half_extent_range", 2)
+    r = vector(value, "half_extent_range", 2)
     if not r[0] > 0.0:
         raise InvalidInputError(f"half_extent_range[0]: must be > 0 [m], got {r[0]!r}")
     if r[1] < r[0]:
@@ -204,7 +185,7 @@ def training_scene(
     Draw order per box: centre (3 uniforms), yaw. No base-clearance rejection (as in the paper).
     """
     rng = _check_rng(rng)
-    n = _check_count(n_boxes, "n_boxes", 0)
+    n = count(n_boxes, "n_boxes", 0)
     half = Box._check_half_extents(half_extents)
     lo, hi = _check_center_range(center_low, center_high)
     boxes = []
@@ -225,7 +206,6 @@ def _sample_test_boxes(
     base_clearance: Any,
     base_clearance_height: Any,
     max_attempts: Any,
-    caller: str,
 ) -> list[Box]:
     """``n`` static boxes of the test-scene distribution (see the module docstring)."""
     h_lo, h_hi = _check_extent_range(half_extent_range)
@@ -233,7 +213,7 @@ def _sample_test_boxes(
     lo, hi = _check_center_range(center_low, center_high)
     clearance = _check_real(base_clearance, "base_clearance", minimum=0.0)
     height = _check_real(base_clearance_height, "base_clearance_height")
-    attempts = _check_count(max_attempts, "max_attempts", 1)
+    attempts = count(max_attempts, "max_attempts", 1)
 
     boxes: list[Box] = []
     for i in range(n):
@@ -254,7 +234,7 @@ def _sample_test_boxes(
                 break
         else:
             raise InvalidInputError(
-                f"{caller}: box {i} still crowded the robot base after max_attempts = {attempts} "
+                f"test_scene: box {i} still crowded the robot base after max_attempts = {attempts} "
                 "draws; widen center_low/center_high or reduce base_clearance / "
                 "base_clearance_height"
             )
@@ -296,10 +276,10 @@ def test_scene(
     yaw.
     """
     rng = _check_rng(rng)
-    n = _check_count(n_boxes, "n_boxes", 0)
+    n = count(n_boxes, "n_boxes", 0)
     boxes = _sample_test_boxes(
         rng, n, half_extent_range, thin_half_extent, center_low, center_high,
-        base_clearance, base_clearance_height, max_attempts, "test_scene",
+        base_clearance, base_clearance_height, max_attempts,
     )
     return Scene(tuple(boxes), floor=floor)
 
@@ -314,29 +294,20 @@ def controller_scene(
     *,
     n_boxes: int = 6,
     speed: float = 0.03,
-    half_extent_range: tuple[float, float] = (0.05, 0.25),
-    thin_half_extent: float = 0.05,
-    center_low: ArrayLike = DEFAULT_CENTER_LOW,
-    center_high: ArrayLike = DEFAULT_CENTER_HIGH,
-    base_clearance: float = 0.1,
-    base_clearance_height: float = 0.3,
-    max_attempts: int = 1000,
-    floor: bool = True,
+    **distribution: Any,
 ) -> Scene:
     """A random scene for controller-only experiments, static or with moving boxes.
 
-    The boxes follow the :func:`test_scene` distribution (same arguments, base clearance checked at
-    t = 0 only). With ``moving=True``, box i gets velocity ``speed`` [m/s] along the positive world
-    axis i mod 3 (x, y, z). ``moving`` draws nothing extra from ``rng``, so the static and moving
-    scenes from equal generator states hold the same boxes at t = 0.
+    The boxes follow the :func:`test_scene` distribution; ``distribution`` takes the same
+    keyword arguments as :func:`test_scene` (``half_extent_range``, ``center_low``,
+    ``base_clearance``, ``floor``...; the base clearance is checked at t = 0 only). With
+    ``moving=True``, box i gets velocity ``speed`` [m/s] along the positive world axis i mod 3
+    (x, y, z). ``moving`` draws nothing extra from ``rng``, so the static and moving scenes from
+    equal generator states hold the same boxes at t = 0.
     """
-    rng = _check_rng(rng)
-    n = _check_count(n_boxes, "n_boxes", 0)
     v = _check_real(speed, "speed", minimum=0.0)
-    boxes = _sample_test_boxes(
-        rng, n, half_extent_range, thin_half_extent, center_low, center_high,
-        base_clearance, base_clearance_height, max_attempts, "controller_scene",
-    )
+    static = test_scene(rng, n_boxes=n_boxes, **distribution)
+    boxes = list(static.boxes)
     if moving:
         moved = []
         for i, b in enumerate(boxes):
@@ -344,4 +315,4 @@ def controller_scene(
             velocity[i % 3] = v
             moved.append(Box.from_quat(b.center, b.half_extents, b.quat_wxyz, velocity))
         boxes = moved
-    return Scene(tuple(boxes), floor=floor)
+    return Scene(tuple(boxes), floor=static.floor)
