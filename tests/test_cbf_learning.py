@@ -472,7 +472,7 @@ def test_network_and_numpy_model_reject_bad_input() -> None:
     with pytest.raises(InvalidInputError, match="linears.2.weight"):
         NumpyStateCbf({**state, "linears.2.weight": np.zeros((48, 5))})
     fast = NumpyStateCbf(state)
-    with pytest.raises(InvalidInputError, match="expected shape"):
+    with pytest.raises(InvalidInputError, match="must have shape"):
         fast.value_and_grad(np.zeros(3), 0.0, np.zeros(3))
 
 

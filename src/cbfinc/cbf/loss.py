@@ -64,21 +64,21 @@ class CbfLossSettings:
         for name in ("margin", "eps"):
             value = getattr(self, name)
             if not _is_real(value) or value < 0:
-                raise InvalidInputError(f"{name}: expected a finite float >= 0, got {value!r}")
+                raise InvalidInputError(f"{name}: must be a finite number >= 0, got {value!r}")
         for name in ("alpha_h", "u_max_scale"):
             value = getattr(self, name)
             if not _is_real(value) or value <= 0:
-                raise InvalidInputError(f"{name}: expected a finite float > 0, got {value!r}")
+                raise InvalidInputError(f"{name}: must be a finite number > 0, got {value!r}")
         weights = tuple(self.weights) if isinstance(self.weights, Sequence) else ()
         if len(weights) != 3 or not all(_is_real(w) and w >= 0 for w in weights):
             raise InvalidInputError(
-                f"weights: expected three finite floats >= 0 (alpha1, alpha2, alpha3), "
+                f"weights: must be three finite numbers >= 0 (alpha1, alpha2, alpha3), "
                 f"got {self.weights!r}"
             )
         object.__setattr__(self, "weights", tuple(float(w) for w in weights))
         if self.lie_mode not in LIE_MODES:
             raise InvalidInputError(
-                f"lie_mode: expected one of {', '.join(LIE_MODES)}, got {self.lie_mode!r}"
+                f"lie_mode: must be one of {', '.join(LIE_MODES)}, got {self.lie_mode!r}"
             )
 
 
@@ -157,10 +157,10 @@ def check_u_max(u_max: Sequence[float] | np.ndarray | torch.Tensor, n_dof: int) 
     try:
         arr = np.asarray(u_max, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"u_max: not a numeric array ({exc})") from exc
+        raise InvalidInputError(f"u_max: must be numbers, got {u_max!r}") from exc
     if arr.shape != (n_dof,) or not np.all(np.isfinite(arr)) or not np.all(arr > 0):
         raise InvalidInputError(
-            f"u_max: expected ({n_dof},) finite velocity bounds > 0 [rad/s], got {arr.tolist()!r}"
+            f"u_max: must be ({n_dof},) finite velocity bounds > 0 [rad/s], got {arr.tolist()!r}"
         )
     return arr
 
@@ -207,7 +207,7 @@ def barrier_and_lie(
         if not create_graph:
             h, dh_dq = h.detach(), dh_dq.detach()
         return h, dh_dq
-    raise InvalidInputError(f"lie_mode: expected one of {', '.join(LIE_MODES)}, got {lie_mode!r}")
+    raise InvalidInputError(f"lie_mode: must be one of {', '.join(LIE_MODES)}, got {lie_mode!r}")
 
 
 def descent_value(h: torch.Tensor, dh_dq: torch.Tensor, u_box: torch.Tensor, alpha_h: float):
@@ -240,7 +240,9 @@ def cbf_loss(
     """
     settings = CbfLossSettings() if settings is None else settings
     if len(batch) == 0:
-        raise InvalidInputError("batch: the loss of an empty batch is undefined")
+        raise InvalidInputError(
+            "batch: must hold at least one sample (the loss of an empty batch is undefined), got 0"
+        )
     u_box = _u_box(u_max, settings, batch.q)
     h, dh_dq = barrier_and_lie(net, batch, settings.lie_mode, create_graph=create_graph)
     return _terms(h, descent_value(h, dh_dq, u_box, settings.alpha_h), batch.label, settings)
@@ -315,9 +317,9 @@ def evaluate_cbf(
     settings = CbfLossSettings() if settings is None else settings
     batch = CbfBatch.from_dataset(data) if isinstance(data, CbfDataset) else data
     if len(batch) == 0:
-        raise InvalidInputError("data: no samples to evaluate")
+        raise InvalidInputError("data: must hold at least one sample, got 0")
     if not (_is_real(chunk_size) and int(chunk_size) == chunk_size and chunk_size >= 1):
-        raise InvalidInputError(f"chunk_size: expected an int >= 1, got {chunk_size!r}")
+        raise InvalidInputError(f"chunk_size: must be an integer >= 1, got {chunk_size!r}")
     u_box = _u_box(u_max, settings, batch.q)
     hs, ds = [], []
     for start in range(0, len(batch), int(chunk_size)):

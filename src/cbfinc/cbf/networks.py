@@ -18,9 +18,9 @@ def _limits(value: Sequence[float] | np.ndarray | None, default: float, name: st
         return np.full(n, default, dtype=np.float64)
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (n,):
-        raise InvalidInputError(f"{name}: expected shape ({n},), got {arr.shape}")
+        raise InvalidInputError(f"{name}: must have shape ({n},), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(f"{name}: joint limits must be finite [rad]")
+        raise InvalidInputError(f"{name}: must be finite joint limits [rad], got {arr.tolist()}")
     return arr
 
 
@@ -54,16 +54,19 @@ class StateCbfNet(nn.Module):
     ) -> None:
         super().__init__()
         if not isinstance(n_dof, int) or isinstance(n_dof, bool) or n_dof < 1:
-            raise InvalidInputError(f"n_dof: expected a positive int, got {n_dof!r}")
+            raise InvalidInputError(f"n_dof: must be an integer >= 1, got {n_dof!r}")
         hidden = tuple(hidden)
         if not hidden or not all(
             isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in hidden
         ):
-            raise InvalidInputError(f"hidden: expected positive layer widths, got {hidden!r}")
+            raise InvalidInputError(f"hidden: must be layer widths >= 1, got {hidden!r}")
         lower = _limits(q_lower, -1.0, "q_lower", n_dof)
         upper = _limits(q_upper, 1.0, "q_upper", n_dof)
         if not np.all(upper > lower):
-            raise InvalidInputError("q_upper: every upper joint limit must exceed the lower one")
+            raise InvalidInputError(
+                f"q_upper: must exceed q_lower joint by joint, got {upper.tolist()} vs "
+                f"{lower.tolist()}"
+            )
         self.n_dof = n_dof
         self.hidden = hidden
         self.register_buffer("q_lower", torch.as_tensor(lower, dtype=torch.float32))
@@ -83,11 +86,11 @@ class StateCbfNet(nn.Module):
             (B,) barrier values h.
         """
         if q.ndim != 2 or q.shape[1] != self.n_dof:
-            raise InvalidInputError(f"q: expected shape (B, {self.n_dof}), got {tuple(q.shape)}")
+            raise InvalidInputError(f"q: must have shape (B, {self.n_dof}), got {tuple(q.shape)}")
         if d.ndim == 1:
             d = d.unsqueeze(1)
         if d.shape != (q.shape[0], 1):
-            raise InvalidInputError(f"d: expected shape ({q.shape[0]}, 1), got {tuple(d.shape)}")
+            raise InvalidInputError(f"d: must have shape ({q.shape[0]}, 1), got {tuple(d.shape)}")
         centre = 0.5 * (self.q_upper + self.q_lower)
         half_range = 0.5 * (self.q_upper - self.q_lower)
         x = torch.cat(((q - centre) / half_range, d), dim=1)

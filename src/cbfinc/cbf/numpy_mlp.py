@@ -37,7 +37,9 @@ class NumpyStateCbf:
             try:
                 arrays[key] = np.asarray(value, dtype=np.float64)
             except (TypeError, ValueError) as exc:
-                raise InvalidInputError(f"state_dict['{key}']: not a numeric array") from exc
+                raise InvalidInputError(
+                    f"state_dict['{key}']: must be a numeric array, got {type(value).__name__}"
+                ) from exc
         weights: dict[int, np.ndarray] = {}
         biases: dict[int, np.ndarray] = {}
         for key, arr in arrays.items():
@@ -46,40 +48,53 @@ class NumpyStateCbf:
                 target = weights if match.group(2) == "weight" else biases
                 target[int(match.group(1))] = arr
             elif key not in ("q_lower", "q_upper"):
-                raise InvalidInputError(f"state_dict: unexpected key '{key}'")
+                raise InvalidInputError(
+                    "state_dict: must hold only linears.N.weight/bias and q_lower/q_upper, got "
+                    f"unexpected key '{key}'"
+                )
         if (
             not weights
             or sorted(weights) != list(range(len(weights)))
             or (sorted(biases) != sorted(weights))
         ):
             raise InvalidInputError(
-                "state_dict: expected keys linears.0.weight/bias ... linears.L.weight/bias"
+                "state_dict: must hold linears.0.weight/bias ... linears.L.weight/bias, "
+                f"got {sorted(arrays)}"
             )
         layers = [(weights[i], biases[i]) for i in range(len(weights))]
         if len(layers) < 2:
-            raise InvalidInputError("state_dict: need at least one hidden layer")
+            raise InvalidInputError(
+                "state_dict: must describe at least one hidden layer, got none"
+            )
         width = layers[0][0].shape[1] if layers[0][0].ndim == 2 else -1
         for i, (w, b) in enumerate(layers):
             if w.ndim != 2 or w.shape[1] != width or b.shape != (w.shape[0],):
                 raise InvalidInputError(
-                    f"state_dict['linears.{i}.weight']: shape {w.shape} (bias {b.shape}) does not "
-                    f"follow a layer of width {width}"
+                    f"state_dict['linears.{i}.weight']: must follow a layer of width {width}, got "
+                    f"shape {w.shape} (bias {b.shape})"
                 )
             width = w.shape[0]
         if width != 1:
-            raise InvalidInputError("state_dict: the last layer must have one output (h)")
+            raise InvalidInputError(
+                f"state_dict: the last layer must have one output (h), got {width}"
+            )
         n = layers[0][0].shape[1] - 1
         if n < 1:
-            raise InvalidInputError("state_dict['linears.0.weight']: needs n_dof + 1 >= 2 inputs")
+            raise InvalidInputError(
+                f"state_dict['linears.0.weight']: must have n_dof + 1 >= 2 inputs, got {n + 1}"
+            )
         lower = arrays.get("q_lower", np.full(n, -1.0))
         upper = arrays.get("q_upper", np.full(n, 1.0))
         if lower.shape != (n,) or upper.shape != (n,) or not np.all(upper > lower):
             raise InvalidInputError(
-                f"state_dict['q_lower'/'q_upper']: expected ({n},) limits with upper > lower"
+                f"state_dict['q_lower'/'q_upper']: must be ({n},) limits with upper > lower, got "
+                f"shapes {lower.shape} and {upper.shape}"
             )
         for key, arr in arrays.items():
             if not np.all(np.isfinite(arr)):
-                raise InvalidInputError(f"state_dict['{key}']: holds non-finite values")
+                raise InvalidInputError(
+                    f"state_dict['{key}']: must be finite, got non-finite values"
+                )
 
         # Fold x_q = (q - centre) / half into layer 1: W1q x_q + b1 = (W1q / half) q + b1'.
         centre = 0.5 * (upper + lower)
@@ -127,7 +142,7 @@ class NumpyStateCbf:
         n = self._n
         if q.shape != (n,) or d_grad.shape != (n,):
             raise InvalidInputError(
-                f"q, d_grad: expected shape ({n},), got {q.shape} and {d_grad.shape}"
+                f"q, d_grad: must have shape ({n},), got {q.shape} and {d_grad.shape}"
             )
         x = self._x
         x[:n] = q
@@ -160,9 +175,9 @@ class NumpyStateCbf:
         Q = np.asarray(Q, dtype=np.float64)
         D = np.asarray(D, dtype=np.float64)
         if Q.ndim != 2 or Q.shape[1] != self._n:
-            raise InvalidInputError(f"Q: expected shape (N, {self._n}), got {Q.shape}")
+            raise InvalidInputError(f"Q: must have shape (N, {self._n}), got {Q.shape}")
         if D.shape not in ((Q.shape[0],), (Q.shape[0], 1)):
-            raise InvalidInputError(f"D: expected shape ({Q.shape[0]},), got {D.shape}")
+            raise InvalidInputError(f"D: must have shape ({Q.shape[0]},), got {D.shape}")
         X = np.empty((Q.shape[0], self._n + 1))
         X[:, : self._n] = Q
         X[:, self._n] = D.reshape(-1)
