@@ -214,7 +214,9 @@ def test_load_robot_by_name(panda_robot: Robot) -> None:
 
 def test_unknown_robot_name_lists_the_valid_ones() -> None:
     with pytest.raises(
-        InvalidInputError, match=r"unknown robot 'ur5'; choose one of: magician, panda"
+        InvalidInputError,
+        match=r"robot: must be one of magician, panda or the path of a \.urdf file, got unknown "
+        r"robot 'ur5'",
     ):
         load_robot("ur5")
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cbfinc._checks import positive, real
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.world import CollisionWorld
 
@@ -51,17 +52,12 @@ class MotionCheckSettings:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise InvalidInputError(
-                f"motion check method '{self.method}' is unknown; choose one of: "
-                f"{', '.join(METHODS)}"
+                f"method: must be one of {', '.join(METHODS)}, got {self.method!r}"
             )
-        if not (math.isfinite(self.resolution) and self.resolution > 0):
-            raise InvalidInputError(f"resolution must be > 0 rad, got {self.resolution}")
-        if not (math.isfinite(self.contact_tolerance) and self.contact_tolerance > 0):
-            raise InvalidInputError(
-                f"contact_tolerance must be > 0 m, got {self.contact_tolerance}"
-            )
-        if not (math.isfinite(self.margin) and self.margin >= 0):
-            raise InvalidInputError(f"margin must be >= 0 m, got {self.margin}")
+        positive(self.resolution, "resolution")
+        positive(self.contact_tolerance, "contact_tolerance")
+        if real(self.margin, "margin") < 0:
+            raise InvalidInputError(f"margin: must be >= 0 [m], got {self.margin!r}")
 
 
 class MotionValidator:

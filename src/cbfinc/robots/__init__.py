@@ -46,14 +46,14 @@ def load_robot(name: str | os.PathLike, /, **kwargs) -> Robot:
     key = name.lower() if isinstance(name, str) else None
     if key not in _FACTORIES:
         raise InvalidInputError(
-            f"unknown robot {name!r}; choose one of: {', '.join(ROBOT_NAMES)} "
-            "(or give the path of a .urdf file)"
+            f"robot: must be one of {', '.join(ROBOT_NAMES)} or the path of a .urdf file, "
+            f"got unknown robot {name!r}"
         )
     factory = _FACTORIES[key]
     params = inspect.signature(factory).parameters
     unknown = sorted(set(kwargs) - set(params))
     if unknown:
         raise InvalidInputError(
-            f"robot '{key}' takes no option(s) {unknown}; options: {sorted(params) or 'none'}"
+            f"options: robot '{key}' takes only {sorted(params) or 'none'}, got {unknown}"
         )
     return factory(**kwargs)
