@@ -12,6 +12,7 @@ import pytest
 from cbfinc import cli
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.experiments import methods, table1
+from cbfinc.experiments.executor import ExecutorSettings
 from cbfinc.experiments.table1 import (
     ROW_FORMAT,
     Table1Settings,
@@ -26,6 +27,9 @@ from cbfinc.geometry import CollisionWorld
 from cbfinc.planning.problem import Problem, ProblemSet, save_problem_set
 from cbfinc.robots import load_robot
 from cbfinc.scene import test_scene
+
+SERIAL = ExecutorSettings(workers=1)
+POOL = ExecutorSettings(workers=2)
 
 
 def _safe_q(robot, world, rng):
@@ -60,7 +64,7 @@ def problem_dir(tmp_path_factory) -> Path:
 
 def _settings(problem_dir: Path, **kw) -> Table1Settings:
     base = dict(robots=("magician",), difficulties=("easy",), methods=("rrt", "rrt-line"),
-                seeds=(0,), limit=2, workers=1, problem_dir=str(problem_dir))
+                seeds=(0,), limit=2, problem_dir=str(problem_dir))
     base.update(kw)
     return Table1Settings(**base)
 
@@ -71,7 +75,7 @@ def _lines(path: Path) -> list[str]:
 
 def test_run_writes_rows_resumes_and_repairs(problem_dir, tmp_path):
     out = tmp_path / "t1"
-    run = run_table1(_settings(problem_dir), out, progress=False)
+    run = run_table1(_settings(problem_dir), out, progress=False, executor=SERIAL)
     assert (run.n_trials, run.n_new, run.n_skipped) == (4, 4, 0)
     rows_path = out / "rows.jsonl"
     lines = _lines(rows_path)
@@ -91,14 +95,14 @@ def test_run_writes_rows_resumes_and_repairs(problem_dir, tmp_path):
             assert k in r
 
     # rerun: nothing new, nothing duplicated
-    again = run_table1(_settings(problem_dir), out, progress=False)
+    again = run_table1(_settings(problem_dir), out, progress=False, executor=SERIAL)
     assert (again.n_new, again.n_skipped) == (0, 4)
     assert _lines(rows_path) == lines
 
     # a torn last line (the write of row 4 cut short) is ignored, then repaired
     rows_path.write_text("\n".join(lines[:3]) + "\n" + lines[3][: len(lines[3]) // 2])
     assert len(read_rows(rows_path)) == 3
-    fixed = run_table1(_settings(problem_dir), out, progress=False)
+    fixed = run_table1(_settings(problem_dir), out, progress=False, executor=SERIAL)
     assert fixed.n_new == 1
     new_lines = _lines(rows_path)
     assert len(new_lines) == 4 and new_lines[:3] == lines[:3]
@@ -107,17 +111,18 @@ def test_run_writes_rows_resumes_and_repairs(problem_dir, tmp_path):
         assert redone[k] == rows[3][k], k  # same random stream: the same plan
 
     # more problems: only the new trials run, in index order
-    more = run_table1(_settings(problem_dir, limit=5), out, progress=False)
+    more = run_table1(_settings(problem_dir, limit=5), out, progress=False, executor=SERIAL)
     assert (more.n_trials, more.n_new) == (6, 2)
     assert [json.loads(x)["index"] for x in _lines(rows_path)[4:]] == [2, 2]
 
 
 def test_resume_refuses_other_validator_and_corrupt_file(problem_dir, tmp_path):
     out = tmp_path / "t1"
-    run_table1(_settings(problem_dir, limit=1, methods=("rrt-line",)), out, progress=False)
+    run_table1(_settings(problem_dir, limit=1, methods=("rrt-line",)), out, progress=False,
+               executor=SERIAL)
     with pytest.raises(FileFormatError, match="validator 'discrete'"):
         run_table1(_settings(problem_dir, limit=1, methods=("rrt-line",),
-                             validator="certified"), out, progress=False)
+                             validator="certified"), out, progress=False, executor=SERIAL)
     path = out / "rows.jsonl"
     path.write_text("{not json\n" + path.read_text())
     with pytest.raises(FileFormatError, match="line 1: not valid JSON"):
@@ -126,9 +131,9 @@ def test_resume_refuses_other_validator_and_corrupt_file(problem_dir, tmp_path):
 
 def test_spawn_pool_matches_serial(problem_dir, tmp_path):
     s1 = run_table1(_settings(problem_dir, methods=("rrt-line",), seeds=(0, 1)),
-                    tmp_path / "serial", progress=False)
-    s2 = run_table1(_settings(problem_dir, methods=("rrt-line",), seeds=(0, 1), workers=2),
-                    tmp_path / "pool", progress=False)
+                    tmp_path / "serial", progress=False, executor=SERIAL)
+    s2 = run_table1(_settings(problem_dir, methods=("rrt-line",), seeds=(0, 1)),
+                    tmp_path / "pool", progress=False, executor=POOL)
     assert s2.n_new == 4
 
     def key(rows):
@@ -222,7 +227,6 @@ def test_report_files(tmp_path):
     ({"limit": 0}, "limit: must be None or an integer >= 1"),
     ({"seeds": (-1,)}, "seeds: each must be an integer >= 0"),
     ({"validator": "exact"}, "validator: unknown value"),
-    ({"workers": 0}, "workers: must be an integer >= 1"),
 ])
 def test_settings_errors(kw, match):
     with pytest.raises(InvalidInputError, match=match):
@@ -233,7 +237,7 @@ def test_missing_model(problem_dir, tmp_path, monkeypatch):
     monkeypatch.setattr(methods, "MODELS_DIR", tmp_path / "no-models")
     with pytest.raises(InvalidInputError, match="needs the sCBF model of robot 'magician'"):
         run_table1(_settings(problem_dir, methods=("rrt", "scbf-rrt")), tmp_path / "o",
-                   progress=False)
+                   progress=False, executor=SERIAL)
 
 
 def test_cli(problem_dir, tmp_path, capsys):

@@ -316,6 +316,24 @@ def _cmd_problems_grade(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------- long runs
+def _add_executor_args(sp: argparse.ArgumentParser) -> None:
+    """--executor, --address and --workers of the commands that run on the executor."""
+    sp.add_argument("--executor", default="local", choices=("local", "ray"),
+                    help="local: a process pool on this machine (default); ray: Ray actors "
+                         "(needs pip install 'cbfinc[ray]')")
+    sp.add_argument("--address", default=None,
+                    help="Ray cluster to join (with --executor ray; default: start a local one)")
+    sp.add_argument("--workers", type=int, default=2,
+                    help="worker processes or Ray actors (default 2; local 1: in this process)")
+
+
+def _executor_settings(args: argparse.Namespace):
+    from cbfinc.experiments.executor import ExecutorSettings
+
+    return ExecutorSettings(backend=args.executor, workers=args.workers, address=args.address)
+
+
 # ---------------------------------------------------------------------------- collect / train
 def _cmd_collect(args: argparse.Namespace) -> int:
     from cbfinc.cbf.collect import CollectSettings, collect_dataset
@@ -400,9 +418,10 @@ def _cmd_bench_table1(args: argparse.Namespace) -> int:
         settings = Table1Settings(
             robots=names(args.robots), difficulties=names(args.difficulties),
             methods=names(args.methods), seeds=ints(args.seeds, "--seeds"), limit=args.limit,
-            validator=args.validator, workers=args.workers, problem_dir=args.problem_dir,
+            validator=args.validator, problem_dir=args.problem_dir,
         )
-        run = run_table1(settings, out, progress=not args.quiet)
+        executor = _executor_settings(args)
+        run = run_table1(settings, out, progress=not args.quiet, executor=executor)
         rows = run.rows
         print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
               f"(problems per set: {run.set_sizes}); rows in {run.path}")
@@ -517,7 +536,7 @@ def build_parser() -> argparse.ArgumentParser:
     t1.add_argument("--limit", type=int, default=None,
                     help="only the first N problems of each set (default: all)")
     t1.add_argument("--validator", default="discrete", help="discrete (default) or certified")
-    t1.add_argument("--workers", type=int, default=2)
+    _add_executor_args(t1)
     t1.add_argument("--problem-dir", default=None,
                     help="folder of {robot}_{difficulty}.npz sets (default: the shipped ones)")
     t1.add_argument("--out", default="runs/table1", help="folder of rows.jsonl and the report")

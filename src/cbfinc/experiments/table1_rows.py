@@ -1,0 +1,152 @@
+"""Table I rows (``cbfinc.table1_row`` v1): the trial key, reading and validating ``rows.jsonl``.
+
+One row per finished trial, one JSON object per line (see docs/formats.md). :func:`read_rows`
+checks every field a report or a resume uses and refuses a bad complete line with
+``<file>: line N: <field>: must be …, got …``; a torn last line (a write cut short) is ignored.
+Rows are returned sorted by trial key (:func:`row_order`), so what a run leaves never depends
+on the order its trials finished in.
+"""
+
+from __future__ import annotations
+
+import gzip
+import os
+import zlib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from cbfinc import files
+from cbfinc.errors import FileFormatError
+from cbfinc.planning.problem import DIFFICULTIES
+
+#: Methods a Table I run accepts (``bitstar`` has no exploration count and is left out).
+TABLE1_METHODS = ("rrt", "rrt-line", "scbf-rrt")
+VALIDATORS = ("discrete", "certified")
+ROWS_FILE = "rows.jsonl"
+ROW_FORMAT = "cbfinc.table1_row"
+ROW_VERSION = 1
+#: Row fields measured on the clock: they differ between two runs of the same trial, so they are
+#: left out whenever rows of two runs are compared.
+TIMING_FIELDS = ("planning_time", "online_time", "wall_time", "finished_utc")
+
+
+class Trial(NamedTuple):
+    """One planning query of the table; also the key of its row."""
+
+    robot: str
+    difficulty: str
+    index: int
+    method: str
+    seed: int
+
+
+def trial_key(row: Mapping[str, Any]) -> Trial:
+    """The :class:`Trial` a (validated) row belongs to."""
+    return Trial(str(row["robot"]), str(row["difficulty"]), int(row["index"]),
+                 str(row["method"]), int(row["seed"]))
+
+
+def row_order(trial: Trial) -> tuple:
+    """Sort key of a trial: problem index, seed, robot, difficulty, method (the order in which
+    :func:`~cbfinc.experiments.table1_trials.order_trials` runs them)."""
+    return (trial.index, trial.seed, trial.robot, trial.difficulty, trial.method)
+
+
+# ------------------------------------------------------------------------------ validation
+def _bad(where: str, name: str, must: str, value: Any) -> FileFormatError:
+    return FileFormatError(f"{where}: {name}: must be {must}, got {value!r}")
+
+
+def _int(row: Mapping[str, Any], name: str, where: str, low: int) -> None:
+    v = row.get(name)
+    if isinstance(v, bool) or not isinstance(v, int) or v < low:
+        raise _bad(where, name, f"an integer >= {low}", v)
+
+
+def _time(row: Mapping[str, Any], name: str, where: str, *, optional: bool = False) -> None:
+    v = row.get(name)
+    if optional and v is None:
+        return
+    if not files.finite_number(v) or v < 0:
+        raise _bad(where, name, "a finite number >= 0" + (" or null" if optional else ""), v)
+
+
+def _choice(row: Mapping[str, Any], name: str, where: str, choices: Iterable[str]) -> None:
+    v = row.get(name)
+    choices = tuple(choices)
+    if v not in choices or not isinstance(v, str):
+        raise _bad(where, name, f"one of {', '.join(choices)}", v)
+
+
+def _text(row: Mapping[str, Any], name: str, where: str, *, optional: bool) -> None:
+    v = row.get(name)
+    if not (isinstance(v, str) and v) and not (optional and v is None):
+        raise _bad(where, name, "a non-empty string" + (" or null" if optional else ""), v)
+
+
+def check_row(row: Any, where: str) -> None:
+    """Check one decoded row: every field a report or a resume reads.
+
+    Raises:
+        FileFormatError: ``<where>: <field>: must be …, got …`` for the first bad field.
+    """
+    from cbfinc.robots import ROBOT_NAMES
+
+    if not isinstance(row, dict):
+        raise _bad(where, "row", f"a {ROW_FORMAT} JSON object", type(row).__name__)
+    if row.get("format") != ROW_FORMAT:
+        raise _bad(where, "format", repr(ROW_FORMAT), row.get("format"))
+    v = row.get("version")
+    if type(v) is not int or v != ROW_VERSION:
+        raise _bad(where, "version", f"the integer {ROW_VERSION}", v)
+    _choice(row, "robot", where, ROBOT_NAMES)
+    _choice(row, "difficulty", where, DIFFICULTIES)
+    _int(row, "index", where, 0)
+    _choice(row, "method", where, TABLE1_METHODS)
+    _int(row, "seed", where, 0)
+    if not isinstance(row.get("success"), bool):
+        raise _bad(where, "success", "true or false", row.get("success"))
+    _int(row, "explored_nodes", where, 0)
+    for name in ("planning_time", "online_time", "wall_time"):
+        _time(row, name, where)
+    _time(row, "path_duration", where, optional=True)
+    if (row["path_duration"] is not None) != row["success"]:
+        raise _bad(where, "path_duration", "a duration exactly when success is true",
+                   row["path_duration"])
+    _int(row, "max_explored", where, 1)
+    _choice(row, "validator", where, VALIDATORS)
+    _text(row, "problem_id", where, optional=False)
+    _text(row, "problem_hash", where, optional=False)
+    _text(row, "model_hash", where, optional=True)
+    _text(row, "git_rev", where, optional=True)
+
+
+def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """The validated rows of a ``rows.jsonl`` file (or ``.jsonl.gz``), sorted by trial.
+
+    A missing file has no rows. A last line without its newline (a write cut short) is ignored;
+    a duplicated trial keeps its first row.
+
+    Raises:
+        FileFormatError: a complete line is not valid JSON or not a valid row
+            (``<path>: line N: <field>: must be …, got …``).
+    """
+    p = Path(path)
+    what = "rows file"
+    if p.suffix == ".gz":
+        data = files.read_bytes(p, what, max_bytes=files.MAX_JSONL_BYTES)
+        try:
+            raw = gzip.decompress(data)
+        except (OSError, EOFError, zlib.error) as exc:
+            raise FileFormatError(f"{what} {p}: not a readable gzip file ({exc})") from None
+        lines = [(n, files.loads_json(x, f"{what} {p}: line {n}"))
+                 for n, x in enumerate(raw.split(b"\n")[:-1], start=1) if x.strip()]
+    else:
+        lines = files.read_jsonl(p, what)
+    rows: dict[Trial, dict[str, Any]] = {}
+    for lineno, row in lines:
+        check_row(row, f"{what} {p}: line {lineno}")
+        rows.setdefault(trial_key(row), row)
+    return [rows[k] for k in sorted(rows, key=row_order)]
+

@@ -1,0 +1,414 @@
+"""Table I trials: settings, the trial list, one trial, and the resumable run (rows.jsonl).
+
+A *trial* is one (robot, difficulty, problem index, method, seed). :func:`run_table1` runs every
+trial of a :class:`Table1Settings` on the executor (:mod:`cbfinc.experiments.executor`: a local
+spawn pool or Ray) and appends each finished trial as one fsynced JSON line to
+``<out>/rows.jsonl``. A rerun skips the trials already in the file and cuts a torn last line, so
+an interrupted run resumes without losing or duplicating a row; at the end the file is rewritten
+sorted by trial, so it does not depend on the backend, the workers or the completion order. The
+folder is locked (``<out>/cbfinc.lock``) while a run writes there. Trials run problem index
+first (then seed, robot, difficulty, method), so a run stopped early holds the same first
+problems for every method.
+
+Every trial draws from ``numpy.random.default_rng([seed, index])``: both methods face the same
+random stream on a problem. The exploration limit is the authors' (Magician 200, Panda 500,
+:meth:`cbfinc.planning.RrtSettings.for_robot`), and every edge is validated by the same
+validator (``discrete`` by default: every simulation step is checked, as in the paper).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cbfinc import files
+from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
+from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
+from cbfinc.experiments.output_lock import folder_lock
+from cbfinc.experiments.table1_rows import (
+    ROW_FORMAT,
+    ROW_VERSION,
+    ROWS_FILE,
+    TABLE1_METHODS,
+    VALIDATORS,
+    Trial,
+    read_rows,
+    row_order,
+    trial_key,
+)
+from cbfinc.planning.problem import DIFFICULTIES, Problem, ProblemSet
+
+
+# ---------------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class Table1Settings:
+    """What a Table I run covers.
+
+    Attributes:
+        robots: robot names (``"magician"``, ``"panda"``).
+        difficulties: ``"easy"`` and/or ``"hard"``.
+        methods: names from :data:`TABLE1_METHODS`.
+        seeds: planner seeds (integers >= 0); the paper averages over 3.
+        limit: only the first ``limit`` problems of each set (None: all).
+        validator: edge validator, ``"discrete"`` (every simulation step, the paper's) or
+            ``"certified"``.
+        problem_dir: folder holding ``{robot}_{difficulty}.npz`` problem sets to use instead
+            of the shipped ones (None: the shipped sets).
+    """
+
+    robots: tuple[str, ...] = ("magician", "panda")
+    difficulties: tuple[str, ...] = ("easy", "hard")
+    methods: tuple[str, ...] = ("rrt", "scbf-rrt")
+    seeds: tuple[int, ...] = (0, 1, 2)
+    limit: int | None = None
+    validator: str = "discrete"
+    problem_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        from cbfinc.robots import ROBOT_NAMES
+
+        def names(field_name: str, choices: Sequence[str]) -> tuple[str, ...]:
+            value = getattr(self, field_name)
+            items = (value,) if isinstance(value, str) else tuple(value)
+            if not items:
+                raise InvalidInputError(f"{field_name}: give at least one")
+            for item in items:
+                if item not in choices:
+                    raise InvalidInputError(
+                        f"{field_name}: unknown value {item!r}; choose from {', '.join(choices)}"
+                    )
+            if len(set(items)) != len(items):
+                raise InvalidInputError(f"{field_name}: values must be unique, got {list(items)}")
+            return items
+
+        object.__setattr__(self, "robots", names("robots", ROBOT_NAMES))
+        object.__setattr__(self, "difficulties", names("difficulties", DIFFICULTIES))
+        object.__setattr__(self, "methods", names("methods", TABLE1_METHODS))
+        seeds = (self.seeds,) if isinstance(self.seeds, int) else tuple(self.seeds)
+        if not seeds:
+            raise InvalidInputError("seeds: give at least one")
+        for s in seeds:
+            if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0:
+                raise InvalidInputError(f"seeds: each must be an integer >= 0, got {s!r}")
+        if len(set(seeds)) != len(seeds):
+            raise InvalidInputError(f"seeds: values must be unique, got {list(seeds)}")
+        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        lim = self.limit
+        if lim is not None and (isinstance(lim, bool) or not isinstance(lim, int | np.integer)
+                                or lim < 1):
+            raise InvalidInputError(f"limit: must be None or an integer >= 1, got {lim!r}")
+        if self.validator not in VALIDATORS:
+            raise InvalidInputError(
+                f"validator: unknown value {self.validator!r}; choose from {', '.join(VALIDATORS)}"
+            )
+        if self.problem_dir is not None and not Path(self.problem_dir).is_dir():
+            raise InvalidInputError(f"problem_dir: no such folder: {self.problem_dir}")
+
+
+
+def order_trials(settings: Table1Settings, set_sizes: Mapping[tuple[str, str], int]
+                 ) -> list[Trial]:
+    """All trials, interleaved so that any prefix is balanced.
+
+    Problem index is the outer loop, then seed, robot, difficulty and method: a run stopped
+    early has finished (nearly) the same first problems of every set, for every method and
+    seed. ``set_sizes`` gives the problems used per (robot, difficulty) (already limited).
+    """
+    n_max = max(set_sizes.values(), default=0)
+    trials = []
+    for index in range(n_max):
+        for seed in settings.seeds:
+            for robot in settings.robots:
+                for difficulty in settings.difficulties:
+                    if index >= set_sizes.get((robot, difficulty), 0):
+                        continue
+                    for method in settings.methods:
+                        trials.append(Trial(robot, difficulty, index, method, seed))
+    return trials
+
+
+# ---------------------------------------------------------------------------------- inputs
+def load_table1_problem_set(robot: str, difficulty: str, problem_dir: str | None = None
+                            ) -> ProblemSet:
+    """The problem set of ``robot`` and ``difficulty``: shipped, or ``problem_dir``'s
+    ``{robot}_{difficulty}.npz``.
+
+    Raises:
+        FileFormatError: the set is missing or malformed, or holds another robot/difficulty.
+    """
+    from cbfinc.planning.problem import load_problem_set, shipped_problem_set
+
+    if problem_dir is None:
+        ps = shipped_problem_set(robot, difficulty)
+        where = f"the shipped {robot} {difficulty} set"
+    else:
+        path = Path(problem_dir) / f"{robot}_{difficulty}.npz"
+        ps = load_problem_set(path)
+        where = str(path)
+    if ps.robot != robot or ps.difficulty != difficulty:
+        raise FileFormatError(
+            f"{where}: holds {ps.robot} {ps.difficulty} problems, expected {robot} {difficulty}"
+        )
+    return ps
+
+
+def problem_hash(problem: Problem) -> str:
+    """A short fingerprint of a problem's start, goal and scene (to catch a changed set)."""
+    h = hashlib.sha1()
+    h.update(problem.start.tobytes())
+    h.update(problem.goal.tobytes())
+    for b in problem.scene.boxes:
+        h.update(np.asarray(b.center, dtype=float).tobytes())
+        h.update(np.asarray(b.half_extents, dtype=float).tobytes())
+        h.update(np.asarray(b.quat_wxyz, dtype=float).tobytes())
+    h.update(b"floor" if problem.scene.floor else b"nofloor")
+    return h.hexdigest()[:16]
+
+
+def file_hash(path: str | os.PathLike) -> str:
+    """First 16 hex digits of a file's SHA-256."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def git_revision() -> str | None:
+    """The source tree's commit (12 digits, ``+dirty`` if tracked files differ), or None."""
+    here = Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here,
+                             capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, capture_output=True, text=True, timeout=10,
+                               check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return rev + ("+dirty" if dirty else "") if rev else None
+
+
+def check_models(settings: Table1Settings) -> dict[str, str]:
+    """Hashes of the sCBF models the run needs, by robot ({} without ``scbf-rrt``).
+
+    Raises:
+        InvalidInputError: a robot's shipped model file is missing.
+    """
+    from cbfinc.experiments.methods import default_model_path
+
+    if "scbf-rrt" not in settings.methods:
+        return {}
+    hashes = {}
+    for robot in settings.robots:
+        path = default_model_path(robot)
+        if not path.is_file():
+            raise InvalidInputError(
+                f"method scbf-rrt needs the sCBF model of robot '{robot}', but {path} does "
+                f"not exist (train it with `cbfinc train --robot {robot} ...`)"
+            )
+        hashes[robot] = file_hash(path)
+    return hashes
+
+
+# ---------------------------------------------------------------------------------- one trial
+def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discrete",
+              cbf_model=None, model_hash: str | None = None, git_rev: str | None = None,
+              problem_digest: str | None = None) -> dict[str, Any]:
+    """Plan ``problem`` with ``trial.method`` and return the trial's JSON-compatible row.
+
+    Args:
+        trial: the trial (its ``index`` and ``seed`` make the random stream:
+            ``numpy.random.default_rng([seed, index])``, the same for every method).
+        problem: problem ``trial.index`` of the ``trial.robot`` / ``trial.difficulty`` set.
+        robot: the loaded :class:`cbfinc.robots.Robot`.
+        validator: ``"discrete"`` or ``"certified"``.
+        cbf_model: the loaded sCBF model for ``scbf-rrt`` (None: load the shipped one).
+        model_hash, git_rev, problem_digest: recorded in the row as they are.
+    Returns:
+        robot, difficulty, problem_id, index, method, seed, rng_seed, success, explored_nodes,
+        tree_size, planning_time, online_time, wall_time [s], collision_checks, stop_reason,
+        goal_distance [rad], path_duration [s] (None on failure), max_explored, validator,
+        problem_hash, model_hash, git_rev, finished_utc.
+    """
+    from cbfinc.experiments.methods import make_steer, make_validator
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.planning import RrtSettings, plan_rrt
+
+    world = CollisionWorld(robot, problem.scene)
+    steer = make_steer(trial.method, robot, world, cbf_model=cbf_model)
+    settings = RrtSettings.for_robot(robot)
+    rng_seed = [int(trial.seed), int(trial.index)]
+    res = plan_rrt(robot, make_validator(world, validator), problem.start, problem.goal, steer,
+                   settings, np.random.default_rng(rng_seed))
+    return {
+        "format": ROW_FORMAT, "version": ROW_VERSION,
+        "robot": trial.robot, "difficulty": trial.difficulty, "problem_id": problem.problem_id,
+        "index": int(trial.index), "method": trial.method, "seed": int(trial.seed),
+        "rng_seed": rng_seed,
+        "success": bool(res.success), "explored_nodes": int(res.explored_nodes),
+        "tree_size": int(res.tree_size), "planning_time": float(res.planning_time),
+        "online_time": float(res.online_time), "wall_time": float(res.wall_time),
+        "collision_checks": int(res.collision_checks), "stop_reason": res.stop_reason,
+        "goal_distance": float(res.goal_distance),
+        "path_duration": float(res.path.duration) if res.path is not None else None,
+        "max_explored": int(settings.max_explored), "validator": validator,
+        "problem_hash": problem_digest or problem_hash(problem),
+        "model_hash": model_hash if trial.method == "scbf-rrt" else None,
+        "git_rev": git_rev,
+        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+
+
+# Per-process cache of robots, problem sets and models (filled lazily by _run_cached).
+_CACHE: dict[str, Any] = {}
+
+
+def _init_worker(problem_dir: str | None, validator: str, git_rev: str | None,
+                 model_hashes: dict[str, str]) -> None:
+    _CACHE.clear()
+    _CACHE.update(problem_dir=problem_dir, validator=validator, git_rev=git_rev,
+                  model_hashes=model_hashes, robots={}, sets={}, models={}, digests={})
+
+
+def _run_cached(trial: Trial) -> dict[str, Any]:
+    from cbfinc.robots import load_robot
+
+    c = _CACHE
+    try:
+        if trial.robot not in c["robots"]:
+            c["robots"][trial.robot] = load_robot(trial.robot)
+        set_key = (trial.robot, trial.difficulty)
+        if set_key not in c["sets"]:
+            c["sets"][set_key] = load_table1_problem_set(trial.robot, trial.difficulty,
+                                                         c["problem_dir"])
+        model = None
+        if trial.method == "scbf-rrt":
+            if trial.robot not in c["models"]:
+                from cbfinc.experiments.methods import load_cbf_model
+
+                c["models"][trial.robot] = load_cbf_model(trial.robot)
+            model = c["models"][trial.robot]
+        problem = c["sets"][set_key][trial.index]
+        digest_key = (*set_key, trial.index)
+        if digest_key not in c["digests"]:
+            c["digests"][digest_key] = problem_hash(problem)
+        return run_trial(trial, problem, c["robots"][trial.robot], validator=c["validator"],
+                         cbf_model=model, model_hash=c["model_hashes"].get(trial.robot),
+                         git_rev=c["git_rev"], problem_digest=c["digests"][digest_key])
+    except CbfincError as exc:
+        raise type(exc)(f"trial {trial.robot}/{trial.difficulty}#{trial.index} "
+                        f"{trial.method} seed {trial.seed}: {exc}") from None
+
+
+
+def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]], settings: Table1Settings,
+                  sets: Mapping[tuple[str, str], ProblemSet],
+                  model_hashes: Mapping[str, str]) -> None:
+    """Refuse to mix rows of another validator, problem set or model into one file."""
+    digests: dict[tuple[str, str, int], str] = {}
+    for row in rows:
+        what = (f"{path}: the row of {row['robot']}/{row['difficulty']}#{row['index']} "
+                f"{row['method']} seed {row['seed']}")
+        hint = "; use another --out folder"
+        if row.get("validator") != settings.validator:
+            raise FileFormatError(f"{what} used validator {row.get('validator')!r}, this run "
+                                  f"uses {settings.validator!r}{hint}")
+        ps = sets.get((row["robot"], row["difficulty"]))
+        if ps is not None and row["index"] < len(ps):
+            p = ps[row["index"]]
+            dkey = (row["robot"], row["difficulty"], int(row["index"]))
+            if dkey not in digests:
+                digests[dkey] = problem_hash(p)
+            if row.get("problem_id") != p.problem_id or row.get("problem_hash") != digests[dkey]:
+                raise FileFormatError(f"{what} is of another problem ({row.get('problem_id')}) "
+                                      f"than this run's {p.problem_id}{hint}")
+        if row["method"] == "scbf-rrt" and row["robot"] in model_hashes \
+                and row.get("model_hash") != model_hashes[row["robot"]]:
+            raise FileFormatError(f"{what} used another sCBF model (hash "
+                                  f"{row.get('model_hash')}, now {model_hashes[row['robot']]})"
+                                  f"{hint}")
+
+
+@dataclass(frozen=True)
+class Table1Run:
+    """What :func:`run_table1` did.
+
+    Attributes:
+        rows: every row of ``rows.jsonl`` after the run (old and new), sorted by trial;
+        n_trials: trials of the settings; n_skipped: of those, already in the file;
+        n_new: rows added now; wall_time: [s]; path: the rows file;
+        set_sizes: problems used per ``{robot}_{difficulty}`` set.
+    """
+
+    rows: list[dict[str, Any]]
+    n_trials: int
+    n_skipped: int
+    n_new: int
+    wall_time: float
+    path: Path
+    set_sizes: dict[str, int] = field(default_factory=dict)
+
+
+def run_table1(settings: Table1Settings, out_dir: str | os.PathLike, progress: bool = True,
+               executor: ExecutorSettings | None = None) -> Table1Run:
+    """Run every trial of ``settings`` not yet in ``out_dir/rows.jsonl``, appending its row.
+
+    Args:
+        settings: what the table covers.
+        out_dir: the output folder (``rows.jsonl``; locked while the run writes there).
+        progress: show a progress bar.
+        executor: backend and workers (default: a local pool of 2).
+
+    Raises:
+        OutputLockedError: another live run is writing into ``out_dir``.
+        InvalidInputError: a needed sCBF model is missing.
+        FileFormatError: a problem set is missing or malformed, or the rows file holds a bad
+            row or rows of another validator, problem or model.
+    """
+    t0 = time.perf_counter()
+    out = files.as_path(out_dir, "out")
+    path = out / ROWS_FILE
+    model_hashes = check_models(settings)
+    sets = {(r, d): load_table1_problem_set(r, d, settings.problem_dir)
+            for r in settings.robots for d in settings.difficulties}
+    sizes = {k: len(ps) if settings.limit is None else min(len(ps), int(settings.limit))
+             for k, ps in sets.items()}
+    trials = order_trials(settings, sizes)
+    # workers may run elsewhere (Ray) or in another folder: give them an absolute path
+    problem_dir = None if settings.problem_dir is None else str(Path(settings.problem_dir)
+                                                                  .resolve())
+    job = Job(_run_cached, _init_worker,
+              (problem_dir, settings.validator, git_revision(), dict(model_hashes)),
+              desc="table1 trials")
+    with folder_lock(out):
+        rows = read_rows(path)
+        _check_resume(path, rows, settings, sets, model_hashes)
+        done = {trial_key(r) for r in rows}
+        todo = [t for t in trials if t not in done]
+        with files.JsonlAppender(path, name="rows file") as log:
+            def sink(_trial: Trial, row: dict[str, Any]) -> None:
+                log.append(row)
+                rows.append(row)
+
+            n_new = run_job(job, todo, sink, executor, progress=progress, total=len(trials),
+                            initial=len(trials) - len(todo))
+        rows.sort(key=lambda r: row_order(trial_key(r)))
+        if n_new:
+            # the log is in completion order; store it sorted so that it does not depend on
+            # the backend or the workers (atomic: a kill here leaves the unsorted log)
+            files.write_text(path, "".join(json.dumps(r, allow_nan=False,
+                                                      separators=(",", ":")) + "\n"
+                                           for r in rows), name="rows file")
+    return Table1Run(rows=rows, n_trials=len(trials), n_skipped=len(trials) - len(todo),
+                     n_new=n_new, wall_time=time.perf_counter() - t0, path=path,
+                     set_sizes={f"{r}_{d}": n for (r, d), n in sizes.items()})
