@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from cbfinc.errors import FileFormatError, InvalidInputError, PlanningError
+from cbfinc.experiments.executor import ExecutorSettings
 from cbfinc.experiments.problem_sets import (
     GenerationSettings,
     Thresholds,
@@ -29,6 +30,7 @@ from cbfinc.planning.problem import (
 from cbfinc.robots import load_robot
 from cbfinc.scene import Box, Scene, test_scene
 
+SERIAL = ExecutorSettings(workers=1)
 Q_A = np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
 Q_B = np.array([1.2, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
 
@@ -184,7 +186,7 @@ def _tiny(tmp_path: Path, name: str, checkpoint: Path):
     settings = GenerationSettings(
         "magician", max_sample_attempts=50, bitstar=BitStarSettings(max_checks=600))
     out = generate_problem_sets(
-        "magician", n_easy=3, n_hard=1, workers=1, out_dir=tmp_path / name, seed=100,
+        "magician", n_easy=3, n_hard=1, executor=SERIAL, out_dir=tmp_path / name, seed=100,
         thresholds=Thresholds(60, 600), settings=settings, checkpoint=checkpoint,
         figure=tmp_path / name / "fig.png", progress=False,
     )
@@ -227,7 +229,7 @@ def test_generation_deterministic_and_resumable(tmp_path):
     # a checkpoint from other settings is refused
     with pytest.raises(FileFormatError, match="settings"):
         generate_problem_sets(
-            "magician", n_easy=3, n_hard=1, workers=1, out_dir=tmp_path / "c", seed=100,
+            "magician", n_easy=3, n_hard=1, executor=SERIAL, out_dir=tmp_path / "c", seed=100,
             thresholds=Thresholds(60, 600), checkpoint=ck_a, figure="", progress=False,
             settings=GenerationSettings("magician", bitstar=BitStarSettings(max_checks=2000)))
 
@@ -260,8 +262,9 @@ def test_shipped_sets(robot, difficulty):
 def test_pool_grading_matches_in_process(tmp_path):
     settings = GenerationSettings(
         "magician", max_sample_attempts=50, bitstar=BitStarSettings(max_checks=600))
-    one = grade_range(settings, range(6), 7, tmp_path / "one.jsonl", workers=1, progress=False)
-    two = grade_range(settings, range(6), 7, tmp_path / "two.jsonl", workers=2, progress=False)
+    one = grade_range(settings, range(6), 7, tmp_path / "one.jsonl", SERIAL, progress=False)
+    two = grade_range(settings, range(6), 7, tmp_path / "two.jsonl", ExecutorSettings(workers=2),
+                      progress=False)
     assert sorted(one) == sorted(two) == list(range(6))
     for i in range(6):
         assert _strip_times(one[i]) == _strip_times(two[i])

@@ -252,7 +252,10 @@ def _cmd_problems_generate(args: argparse.Namespace) -> int:
     from cbfinc.experiments import problem_sets
 
     argv = ["--robot", args.robot, "--n-easy", str(args.n_easy), "--n-hard", str(args.n_hard),
-            "--workers", str(args.workers), "--out", args.out, "--seed", str(args.seed)]
+            "--workers", str(args.workers), "--executor", args.executor, "--out", args.out,
+            "--seed", str(args.seed)]
+    if args.address is not None:
+        argv += ["--address", args.address]
     return int(problem_sets.main(argv) or 0)
 
 
@@ -502,7 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--robot", required=True)
     g.add_argument("--n-easy", type=int, default=1000)
     g.add_argument("--n-hard", type=int, default=1000)
-    g.add_argument("--workers", type=int, default=2)
+    _add_executor_args(g)
     g.add_argument("--out", default="src/cbfinc/data/problems")
     g.add_argument("--seed", type=int, default=0)
     g.set_defaults(func=_cmd_problems_generate)

@@ -9,15 +9,17 @@ depends only on its index, never on the process that graded it or on what ran be
 generation can run in parallel and resume after an interruption.
 
 Classes (thresholds ``E1 = easy_below``, ``E2 = hard_max``, per robot, in
-:data:`DEFAULT_THRESHOLDS`):
+:data:`DEFAULT_THRESHOLDS`; both live in :mod:`.problem_candidates` with the checkpoint format):
 
 * ``easy``: solved, dense-valid path, effort < E1;
 * ``hard``: solved, dense-valid path, E1 <= effort <= E2;
 * dropped: effort > E2 (``too_hard``), unsolved within the budget, a BIT* path that the dense
   re-check rejects (``dense_invalid``), or no safe start / goal found in the scene.
 
-Every graded candidate is appended to a JSONL checkpoint as soon as it is done; a rerun reads it
-and grades only the missing indices. The generation stops once the lowest indices hold both
+Candidates are graded on the executor (:mod:`.executor`: a local spawn pool or Ray). Every
+graded candidate is appended to a JSONL checkpoint as soon as it is done (the checkpoint is locked
+while a run writes it: ``<checkpoint>.lock``); a rerun reads it and grades only the missing
+indices. The generation stops once the lowest indices hold both
 quotas: the sets are the first ``n_easy`` easy and first ``n_hard`` hard candidates by index, so
 the result does not depend on timing or on the number of workers.
 
@@ -33,7 +35,6 @@ import argparse
 import dataclasses
 import json
 import math
-import multiprocessing as mp
 import os
 import shlex
 import sys
@@ -46,26 +47,26 @@ from typing import Any
 
 import numpy as np
 
-from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
+from cbfinc import files
+from cbfinc.errors import CbfincError, InvalidInputError
+from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
+from cbfinc.experiments.output_lock import OutputLock
+from cbfinc.experiments.problem_candidates import (
+    DEFAULT_THRESHOLDS,
+    WHAT,
+    Thresholds,
+    checkpoint_header,
+    effort_summary,
+    plot_effort,
+    read_checkpoint,
+)
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
 from cbfinc.planning.problem import Problem, ProblemSet, save_problem_set
 from cbfinc.scene import scene_from_dict, scene_to_dict, test_scene
 
-CHECKPOINT_FORMAT = "cbfinc.problem_candidates"
-
-#: Per-robot effort thresholds (E1, E2): easy = effort < E1, hard = E1 <= effort <= E2.
-#: E1 is about the 55th percentile of the solved candidates' effort in a pilot (the first 150
-#: Panda / 1000 Magician candidates of seed 0), E2 the check budget; see docs/problems.md.
-DEFAULT_THRESHOLDS: dict[str, tuple[int, int]] = {
-    "panda": (600, 6000),
-    "magician": (150, 3000),
-}
-
 #: Per-robot BIT* check budget used for generation (must be >= E2).
 DEFAULT_MAX_CHECKS: dict[str, int] = {"panda": 6000, "magician": 3000}
-
-STATUSES = ("solved", "unsolved", "dense_invalid", "no_safe_start", "no_safe_goal")
 
 
 @dataclass(frozen=True)
@@ -112,38 +113,6 @@ class GenerationSettings:
         return d
 
 
-@dataclass(frozen=True)
-class Thresholds:
-    """Effort thresholds of the easy / hard split.
-
-    Attributes:
-        easy_below: E1; easy = effort < E1.
-        hard_max: E2; hard = E1 <= effort <= E2; above E2 the candidate is dropped.
-    """
-
-    easy_below: int
-    hard_max: int
-
-    def __post_init__(self) -> None:
-        for name in ("easy_below", "hard_max"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
-                raise InvalidInputError(f"{name}: must be an integer >= 1, got {v!r}")
-        if self.hard_max < self.easy_below:
-            raise InvalidInputError(
-                f"hard_max: must be >= easy_below ({self.easy_below}), got {self.hard_max}"
-            )
-
-    def classify(self, record: dict[str, Any]) -> str:
-        """``easy``, ``hard``, ``too_hard`` or the record's failure status."""
-        if record["status"] != "solved":
-            return record["status"]
-        e = record["effort"]
-        if e < self.easy_below:
-            return "easy"
-        return "hard" if e <= self.hard_max else "too_hard"
-
-
 # ------------------------------------------------------------------------------------ grading
 def _load_robot(name: str):
     from cbfinc.robots import load_robot
@@ -169,10 +138,11 @@ def grade_candidate(robot, settings: GenerationSettings, index: int, base_seed: 
                     ) -> dict[str, Any]:
     """Draw and grade candidate ``index``; return its JSON-compatible record.
 
-    Record keys: ``index``, ``seed``, ``status`` (one of :data:`STATUSES`), ``effort`` (BIT*
-    checks to the first solution, None unless solved), ``checks`` (checks made), ``stopped_by``,
-    ``path_length`` [rad], ``waypoints``, ``bitstar_time_s``, ``time_s`` (whole candidate [s]),
-    ``start``, ``goal`` ((n,) lists or None) and ``scene`` (``cbfinc.scene`` v1 dict).
+    Record keys: ``index``, ``seed``, ``status`` (one of
+    :data:`.problem_candidates.STATUSES`), ``effort`` (BIT* checks to the first solution, None
+    unless solved), ``checks`` (checks made), ``stopped_by``, ``path_length`` [rad],
+    ``waypoints``, ``bitstar_time_s``, ``time_s`` (whole candidate [s]), ``start``, ``goal``
+    ((n,) lists or None) and ``scene`` (``cbfinc.scene`` v1 dict).
     """
     t0 = time.perf_counter()
     seed = int(base_seed) + int(index)
@@ -209,105 +179,47 @@ def grade_candidate(robot, settings: GenerationSettings, index: int, base_seed: 
     return rec
 
 
+# Per-worker robot and settings (set by _init_worker, read by _grade_in_worker).
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(settings: GenerationSettings) -> None:
-    _WORKER["robot"] = _load_robot(settings.robot)
-    _WORKER["settings"] = settings
+def _init_worker(settings: GenerationSettings, base_seed: int) -> None:
+    _WORKER.update(robot=_load_robot(settings.robot), settings=settings, base_seed=base_seed)
 
 
-def _grade_in_worker(args: tuple[int, int]) -> dict[str, Any]:
-    index, base_seed = args
-    return grade_candidate(_WORKER["robot"], _WORKER["settings"], index, base_seed)
-
-
-# --------------------------------------------------------------------------------- checkpoint
-def _checkpoint_header(settings: GenerationSettings, base_seed: int) -> dict[str, Any]:
-    return {"format": CHECKPOINT_FORMAT, "version": 1, "base_seed": int(base_seed),
-            "settings": settings.to_dict()}
-
-
-def read_checkpoint(path: Path, settings: GenerationSettings | None = None,
-                    base_seed: int | None = None) -> dict[int, dict[str, Any]]:
-    """Records of a JSONL checkpoint by index (a torn last line is ignored; duplicates keep the
-    first). With ``settings`` and ``base_seed`` the header must match them.
-
-    Raises:
-        FileFormatError: not a checkpoint, or one made with other settings or another seed.
-    """
-    records: dict[int, dict[str, Any]] = {}
-    if not path.exists():
-        return records
-    with open(path, encoding="utf-8") as fh:
-        lines = fh.read().split("\n")
-    if not lines or not lines[0].strip():
-        return records
-    try:
-        header = json.loads(lines[0])
-    except ValueError:
-        raise FileFormatError(f"{path}: line 1: not a JSON checkpoint header") from None
-    if not isinstance(header, dict) or header.get("format") != CHECKPOINT_FORMAT:
-        raise FileFormatError(f"{path}: line 1: format must be {CHECKPOINT_FORMAT!r}")
-    if settings is not None and base_seed is not None:
-        expected = json.loads(json.dumps(_checkpoint_header(settings, base_seed)))
-        for key in ("base_seed", "settings"):
-            if header.get(key) != expected[key]:
-                raise FileFormatError(
-                    f"{path}: header field '{key}' differs from this run's ({header.get(key)} "
-                    f"vs {expected[key]}); use another --checkpoint or the same settings"
-                )
-    for lineno, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except ValueError:
-            if lineno == len(lines) or lineno == len(lines) - 1:
-                continue  # torn last line of an interrupted run
-            raise FileFormatError(f"{path}: line {lineno}: not valid JSON") from None
-        idx = rec.get("index") if isinstance(rec, dict) else None
-        if not isinstance(idx, int) or rec.get("status") not in STATUSES:
-            raise FileFormatError(f"{path}: line {lineno}: not a candidate record")
-        records.setdefault(idx, rec)
-    return records
-
-
-def _open_checkpoint(path: Path, settings: GenerationSettings, base_seed: int):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fresh = not path.exists() or path.stat().st_size == 0
-    if not fresh:
-        with open(path, "rb+") as fh:  # drop a torn last line before appending
-            data = fh.read()
-            if data and not data.endswith(b"\n"):
-                cut = data.rfind(b"\n") + 1
-                fh.truncate(cut)
-    fh = open(path, "a", encoding="utf-8")  # noqa: SIM115 - closed by the caller
-    if fresh:
-        fh.write(json.dumps(_checkpoint_header(settings, base_seed)) + "\n")
-        fh.flush()
-    return fh
+def _grade_in_worker(index: int) -> dict[str, Any]:
+    return grade_candidate(_WORKER["robot"], _WORKER["settings"], index, _WORKER["base_seed"])
 
 
 # --------------------------------------------------------------------------------- selection
-def _select(records: dict[int, dict[str, Any]], thresholds: Thresholds, n_easy: int,
-            n_hard: int) -> tuple[int | None, dict[str, list[int]]]:
-    """(cutoff, indices by class) over the contiguous prefix of graded indices.
+class _Prefix:
+    """Classes of the contiguous prefix of graded indices, extended as records arrive.
 
-    cutoff is the smallest m such that indices [0, m) are all graded and hold n_easy easy and
-    n_hard hard candidates (None when not reached yet); classes list indices below it.
+    ``cutoff`` is the smallest m such that indices [0, m) are all graded and hold n_easy easy
+    and n_hard hard candidates (None until reached); ``by_class`` lists the indices below it.
+    Extending is incremental, so checking the quotas after every record costs O(1) on average.
     """
-    by_class: dict[str, list[int]] = {}
-    i = 0
-    cutoff = None
-    while i in records:
-        c = thresholds.classify(records[i])
-        by_class.setdefault(c, []).append(i)
-        i += 1
-        if len(by_class.get("easy", [])) >= n_easy and len(by_class.get("hard", [])) >= n_hard:
-            cutoff = i
-            break
-    return cutoff, by_class
+
+    def __init__(self, thresholds: Thresholds, n_easy: int, n_hard: int) -> None:
+        self.thresholds, self.n_easy, self.n_hard = thresholds, n_easy, n_hard
+        self.next = 0
+        self.cutoff: int | None = None
+        self.by_class: dict[str, list[int]] = {}
+
+    def extend(self, records: dict[int, dict[str, Any]]) -> bool:
+        """Take in the newly contiguous records; return whether the quotas are reached."""
+        while self.cutoff is None and self.next in records:
+            c = self.thresholds.classify(records[self.next])
+            self.by_class.setdefault(c, []).append(self.next)
+            self.next += 1
+            if (len(self.by_class.get("easy", [])) >= self.n_easy
+                    and len(self.by_class.get("hard", [])) >= self.n_hard):
+                self.cutoff = self.next
+        return self.cutoff is not None
+
+    def counts(self) -> dict[str, int]:
+        """Easy and hard candidates found so far (for the progress bar)."""
+        return {k: len(self.by_class.get(k, [])) for k in ("easy", "hard")}
 
 
 def _to_problem(rec: dict[str, Any], robot: str, difficulty: str) -> Problem:
@@ -318,109 +230,58 @@ def _to_problem(rec: dict[str, Any], robot: str, difficulty: str) -> Problem:
     )
 
 
-def effort_summary(records: Iterable[dict[str, Any]]) -> dict[str, Any]:
-    """Counts by status and quantiles of the effort of solved candidates."""
-    recs = list(records)
-    counts: dict[str, int] = {}
-    for r in recs:
-        counts[r["status"]] = counts.get(r["status"], 0) + 1
-    eff = np.array([r["effort"] for r in recs if r["status"] == "solved"], dtype=float)
-    qs = (0.1, 0.25, 0.5, 0.75, 0.9, 0.95)
-    out: dict[str, Any] = {"candidates": len(recs), "by_status": counts}
-    if len(eff):
-        out["effort_quantiles"] = {str(q): float(np.quantile(eff, q)) for q in qs}
-        out["effort_min"] = int(eff.min())
-        out["effort_max"] = int(eff.max())
-    out["mean_time_s"] = float(np.mean([r["time_s"] for r in recs])) if recs else None
-    return out
-
-
-# ---------------------------------------------------------------------------------- the plot
-def plot_effort(records: Iterable[dict[str, Any]], thresholds: Thresholds, robot: str,
-                path: str | os.PathLike[str], counts: dict[str, int] | None = None) -> Path:
-    """Histogram of log10(effort) of the solved candidates with the E1 / E2 cut lines."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    eff = np.array([r["effort"] for r in records if r["status"] == "solved"], dtype=float)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    if len(eff):
-        lo, hi = np.log10(max(eff.min(), 1.0)), np.log10(eff.max())
-        bins = np.linspace(lo, hi + 1e-9, 50)
-        ax.hist(np.log10(eff), bins=bins, color="0.6", edgecolor="0.3")
-    e1, e2 = np.log10(thresholds.easy_below), np.log10(thresholds.hard_max)
-    ax.axvline(e1, color="tab:blue", ls="--", label=f"E1 = {thresholds.easy_below}")
-    ax.axvline(e2, color="tab:red", ls="--", label=f"E2 = {thresholds.hard_max}")
-    c = counts or {}
-    n_easy = c.get("easy", int(np.sum(eff < thresholds.easy_below)))
-    n_hard = c.get("hard", int(np.sum((eff >= thresholds.easy_below)
-                                      & (eff <= thresholds.hard_max))))
-    n_too = c.get("too_hard", int(np.sum(eff > thresholds.hard_max)))
-    ax.set_title(f"{robot}: BIT* effort of {len(eff)} solved candidates "
-                 f"(easy {n_easy}, hard {n_hard}, above E2 {n_too})", fontsize=10)
-    ax.set_xlabel("log10(validity checks to first solution)")
-    ax.set_ylabel("candidates")
-    ax.legend()
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 # ------------------------------------------------------------------------------- generation
 def _default_checkpoint(robot: str) -> Path:
     return Path("runs") / "problems" / f"{robot}_candidates.jsonl"
 
 
-def grade_range(settings: GenerationSettings, indices: Sequence[int], base_seed: int,
-                checkpoint: Path, workers: int = 1, progress: bool = True,
-                stop=None, desc: str = "candidates", known_total: bool = True
-                ) -> dict[int, dict[str, Any]]:
+def _checkpoint_lock(checkpoint: Path) -> OutputLock:
+    return OutputLock(checkpoint.with_name(checkpoint.name + ".lock"))
+
+
+def grade_range(settings: GenerationSettings, indices: Iterable[int], base_seed: int,
+                checkpoint: Path, executor: ExecutorSettings | None = None,
+                progress: bool = True, desc: str = "candidates") -> dict[int, dict[str, Any]]:
     """Grade ``indices`` (skipping those already in ``checkpoint``), appending each record.
 
-    ``stop(records, bar)`` is called after each block; when it returns True grading ends
-    early (``known_total=False`` hides the bar's meaningless total and ETA in that case).
-    Returns all checkpoint records (old and new) by index.
+    The checkpoint is locked (``<checkpoint>.lock``) meanwhile. Returns all checkpoint
+    records (old and new) by index.
     """
-    from tqdm import tqdm
+    with _checkpoint_lock(checkpoint):
+        return _grade(settings, list(indices), base_seed, checkpoint, executor, progress, desc)
 
-    records = read_checkpoint(checkpoint, settings, base_seed)
-    todo = [i for i in indices if i not in records]
-    fh = _open_checkpoint(checkpoint, settings, base_seed)
-    bar = tqdm(total=len(todo) if known_total else None, desc=desc, disable=not progress,
-               dynamic_ncols=True)
-    block = max(16, 8 * workers)
-    pool = None
-    try:
-        if workers > 1:
-            pool = mp.get_context("spawn").Pool(workers, initializer=_init_worker,
-                                                initargs=(settings,))
-        else:
-            _init_worker(settings)
-        for b0 in range(0, len(todo), block):
-            chunk = todo[b0:b0 + block]
-            if pool is None:
-                results: Iterable[dict[str, Any]] = (
-                    _grade_in_worker((i, base_seed)) for i in chunk)
-            else:
-                results = pool.imap_unordered(_grade_in_worker, [(i, base_seed) for i in chunk])
-            for rec in results:
-                fh.write(json.dumps(rec) + "\n")
-                fh.flush()
-                records[rec["index"]] = rec
-                bar.update(1)
-            if stop is not None and stop(records, bar):
-                break
-    finally:
-        bar.close()
-        fh.close()
-        if pool is not None:
-            pool.terminate()
-            pool.join()
+
+def _grade(settings: GenerationSettings, indices: Iterable[int], base_seed: int,
+           checkpoint: Path, executor: ExecutorSettings | None, progress: bool, desc: str,
+           prefix: _Prefix | None = None) -> dict[int, dict[str, Any]]:
+    """:func:`grade_range` without the lock; with ``prefix``, grading stops at its cutoff
+    (``indices`` may then be endless and the bar shows no total)."""
+    settings_dict = settings.to_dict()
+    records = read_checkpoint(checkpoint, settings_dict, base_seed)
+    if prefix is None:
+        todo: Iterable[int] = [i for i in indices if i not in records]
+        total: int | None = len(todo)  # type: ignore[arg-type]
+    else:
+        todo = (i for i in indices if i not in records)
+        total = None
+    job = Job(_grade_in_worker, _init_worker, (settings, base_seed), desc=desc)
+    with files.JsonlAppender(checkpoint, name=WHAT) as log:
+        if log.empty:
+            log.append(checkpoint_header(settings_dict, base_seed))
+
+        def sink(index: int, rec: dict[str, Any]) -> None:
+            log.append(rec)
+            records[index] = rec
+
+        n_new = run_job(job, todo, sink, executor, progress=progress, total=total,
+                        stop=None if prefix is None else lambda: prefix.extend(records),
+                        postfix=None if prefix is None else prefix.counts)
+    if n_new:
+        # stored by index, not in completion order (atomic: a kill here keeps the old log)
+        lines = [checkpoint_header(settings_dict, base_seed)] + [records[i]
+                                                                  for i in sorted(records)]
+        files.write_text(checkpoint, "".join(json.dumps(x, allow_nan=False) + "\n"
+                                             for x in lines), name=WHAT)
     return records
 
 
@@ -428,10 +289,10 @@ def generate_problem_sets(
     robot: str,
     n_easy: int = 1000,
     n_hard: int = 1000,
-    workers: int = 2,
+    *,
     out_dir: str | os.PathLike[str] = "src/cbfinc/data/problems",
     seed: int = 0,
-    *,
+    executor: ExecutorSettings | None = None,
     thresholds: Thresholds | None = None,
     settings: GenerationSettings | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
@@ -445,13 +306,14 @@ def generate_problem_sets(
     Args:
         robot: robot name.
         n_easy, n_hard: quotas (the first ones by candidate index are kept).
-        workers: processes grading candidates (1: in this process; more: a spawn pool).
         out_dir: where ``{robot}_easy.npz`` and ``{robot}_hard.npz`` are written.
         seed: base seed; candidate i uses ``seed + i``.
+        executor: backend and workers grading the candidates (default: a local pool of 2).
         thresholds: the split (default :data:`DEFAULT_THRESHOLDS` of the robot).
         settings: candidate settings (default: ``GenerationSettings(robot)`` with the robot's
             :data:`DEFAULT_MAX_CHECKS`).
-        checkpoint: the JSONL checkpoint (default ``runs/problems/{robot}_candidates.jsonl``).
+        checkpoint: the JSONL checkpoint (default ``runs/problems/{robot}_candidates.jsonl``;
+            locked while the run lasts: ``<checkpoint>.lock``).
         max_candidates: give up (InvalidInputError) if the quotas are not met by then.
         figure: effort histogram path (default ``docs/figures/problem_effort_{robot}.png``;
             pass ``""`` for none).
@@ -461,9 +323,10 @@ def generate_problem_sets(
     Returns:
         ``{"easy": ProblemSet, "hard": ProblemSet}``.
     """
-    for name, v in (("n_easy", n_easy), ("n_hard", n_hard), ("workers", workers),
-                    ("seed", seed), ("max_candidates", max_candidates)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "workers" else 0):
+    executor = executor or ExecutorSettings()
+    for name, v in (("n_easy", n_easy), ("n_hard", n_hard), ("seed", seed),
+                    ("max_candidates", max_candidates)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise InvalidInputError(f"{name}: must be a non-negative integer, got {v!r}")
     if thresholds is None:
         if robot not in DEFAULT_THRESHOLDS:
@@ -483,26 +346,31 @@ def generate_problem_sets(
             f"({thresholds.hard_max}); hard problems could never be found"
         )
     ckpt = Path(checkpoint) if checkpoint is not None else _default_checkpoint(robot)
+    with _checkpoint_lock(ckpt):
+        return _generate(robot, n_easy, n_hard, out_dir, seed, executor, thresholds, settings,
+                         ckpt, max_candidates, figure, progress, command)
+
+
+def _generate(robot: str, n_easy: int, n_hard: int, out_dir: str | os.PathLike[str],
+              seed: int, executor: ExecutorSettings, thresholds: Thresholds,
+              settings: GenerationSettings, ckpt: Path, max_candidates: int,
+              figure: str | os.PathLike[str] | None, progress: bool, command: str | None
+              ) -> dict[str, ProblemSet]:
+    """:func:`generate_problem_sets` once its arguments are checked and the checkpoint locked."""
     t0 = time.perf_counter()
-
-    def done(records, bar) -> bool:
-        cutoff, by_class = _select(records, thresholds, n_easy, n_hard)
-        bar.set_postfix(easy=len(by_class.get("easy", [])), hard=len(by_class.get("hard", [])))
-        return cutoff is not None
-
-    records = read_checkpoint(ckpt, settings, seed)
-    cutoff, _ = _select(records, thresholds, n_easy, n_hard)
-    if cutoff is None:
-        records = grade_range(settings, range(max_candidates), seed, ckpt, workers, progress,
-                              stop=done, desc=f"{robot} candidates", known_total=False)
-        cutoff, _ = _select(records, thresholds, n_easy, n_hard)
+    prefix = _Prefix(thresholds, n_easy, n_hard)
+    records = read_checkpoint(ckpt, settings.to_dict(), seed)
+    if not prefix.extend(records):
+        records = _grade(settings, range(max_candidates), seed, ckpt, executor, progress,
+                         f"{robot} candidates", prefix)
+        prefix.extend(records)
+    cutoff, by_class = prefix.cutoff, prefix.by_class
     if cutoff is None:
         raise InvalidInputError(
             f"max_candidates: {max_candidates} candidates did not give {n_easy} easy and "
             f"{n_hard} hard problems; widen the thresholds or raise max_candidates"
         )
     wall = time.perf_counter() - t0
-    cutoff, by_class = _select(records, thresholds, n_easy, n_hard)
     graded = [records[i] for i in range(cutoff)]
     counts = {k: len(v) for k, v in sorted(by_class.items())}
     meta_common = {
@@ -515,7 +383,8 @@ def generate_problem_sets(
         "candidates": {"graded": cutoff, **counts},
         "wall_time_s": round(wall, 3),
         "candidate_time_s": round(float(sum(r["time_s"] for r in graded)), 3),
-        "workers": workers,
+        "workers": executor.workers,
+        "executor": executor.backend,
         "command": command or "python -m cbfinc.experiments.problem_sets " + shlex.join(
             ["--robot", robot, "--seed", str(seed), "--n-easy", str(n_easy),
              "--n-hard", str(n_hard)]),
@@ -533,7 +402,7 @@ def generate_problem_sets(
     if figure is None:
         figure = Path("docs") / "figures" / f"problem_effort_{robot}.png"
     if figure:
-        plot_effort(graded, thresholds, robot, figure, counts)
+        plot_effort(graded, thresholds.easy_below, thresholds.hard_max, robot, figure, counts)
     return out
 
 
@@ -546,7 +415,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", required=True, help="robot name (panda, magician)")
     p.add_argument("--n-easy", type=int, default=1000, help="easy problems (default 1000)")
     p.add_argument("--n-hard", type=int, default=1000, help="hard problems (default 1000)")
-    p.add_argument("--workers", type=int, default=2, help="grading processes (default 2)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="grading processes or Ray actors (default 2)")
+    p.add_argument("--executor", default="local", choices=("local", "ray"),
+                   help="local process pool (default) or Ray (pip install 'cbfinc[ray]')")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster to join (with --executor ray; default: a local one)")
     p.add_argument("--out", default="src/cbfinc/data/problems", help="output folder")
     p.add_argument("--seed", type=int, default=0, help="base seed; candidate i uses seed + i")
     p.add_argument("--easy-below", type=int, default=None, help="E1 (default: per robot)")
@@ -579,9 +453,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = GenerationSettings(
             robot, bitstar=BitStarSettings(max_checks=mc, time_limit=args.time_limit))
         ckpt = Path(args.checkpoint) if args.checkpoint else _default_checkpoint(robot)
+        executor = ExecutorSettings(backend=args.executor, workers=args.workers,
+                                    address=args.address)
         if args.pilot:
             t0 = time.perf_counter()
-            records = grade_range(settings, range(args.pilot), args.seed, ckpt, args.workers,
+            records = grade_range(settings, range(args.pilot), args.seed, ckpt, executor,
                                   not args.no_progress, desc=f"{robot} pilot")
             recs = [records[i] for i in range(args.pilot)]
             summary = effort_summary(recs)
@@ -593,13 +469,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(json.dumps(summary, indent=2))
             if args.figure != "":
                 fig = args.figure or f"docs/figures/problem_effort_{robot}_pilot.png"
-                plot_effort(recs, thresholds, robot, fig)
+                plot_effort(recs, thresholds.easy_below, thresholds.hard_max, robot, fig)
             return 0
         command = "python -m cbfinc.experiments.problem_sets " + shlex.join(
             sys.argv[1:] if argv is None else list(argv))
         sets = generate_problem_sets(
-            robot, args.n_easy, args.n_hard, args.workers, args.out, args.seed,
-            thresholds=thresholds, settings=settings, checkpoint=ckpt,
+            robot, args.n_easy, args.n_hard, out_dir=args.out, seed=args.seed,
+            executor=executor, thresholds=thresholds, settings=settings, checkpoint=ckpt,
             figure=args.figure, progress=not args.no_progress, command=command,
         )
         meta = sets["easy"].meta
