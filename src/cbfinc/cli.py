@@ -350,7 +350,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         fd_step=args.fd_step,
         seed=args.seed,
     )
-    ds = collect_dataset(args.robot, settings, args.out, workers=args.workers,
+    ds = collect_dataset(args.robot, settings, args.out, executor=_executor_settings(args),
                          progress=not args.quiet)
     counts = ds.class_counts()
     total = sum(counts.values())
@@ -455,7 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--fd-step", type=float, default=None,
                    help="also store d(q + δe_i) for the numeric Lie derivative [rad]")
     c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--workers", type=int, default=2)
+    _add_executor_args(c)
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=_cmd_collect)
 

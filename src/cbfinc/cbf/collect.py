@@ -12,23 +12,25 @@ Each sample carries q, the observation d(q) (minimum signed distance to the scen
 its exact gradient ∂d/∂q = nᵀJ, and the label: UNSAFE for penetration or self-collision, SAFE
 for no self-collision and d ≥ ``safe_clearance`` (r_thres), BOUNDARY otherwise.
 
-Collection is parallel over scenes (one process per worker), and resumable: every scene is
-written to its own shard file as soon as it is done, and a rerun skips finished shards.
-Scene i's randomness comes from ``np.random.default_rng([seed, i])`` only, so the result does not
-depend on the number of workers or on interruptions.
+Collection runs on the executor (:mod:`cbfinc.experiments.executor`: a local spawn pool or Ray),
+one task per scene, and is resumable: every scene is written to its own shard file as soon as it
+is done, and a rerun skips finished shards. Scene i's randomness comes from
+``np.random.default_rng([seed, i])`` only, so the result does not depend on the backend, the
+number of workers or on interruptions.
 """
 
 from __future__ import annotations
 
+import json
 import math
-import multiprocessing as mp
 import os
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from cbfinc._atomic import atomic_output
+from cbfinc import files
 from cbfinc.cbf.dataset import (
     BOUNDARY,
     SAFE,
@@ -39,7 +41,9 @@ from cbfinc.cbf.dataset import (
 )
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.control.lqr import LqrController
-from cbfinc.errors import InvalidInputError
+from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
+from cbfinc.experiments.output_lock import folder_lock
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.robots import load_robot
 from cbfinc.robots.robot import Robot
@@ -186,104 +190,140 @@ def _collect_scene(robot: Robot, scene_index: int, settings: CollectSettings) ->
     return out
 
 
+# ------------------------------------------------------------------------------ shards
+#: Arrays of every shard (plus ``obs_perturbed`` when ``fd_step`` is set).
+SHARD_ARRAYS = ("q", "obs", "obs_grad", "label", "source", "scene_id")
+MANIFEST = "manifest.json"
+
+
 def _shard_path(shard_dir: Path, i: int) -> Path:
     return shard_dir / f"scene_{i:05d}.npz"
 
 
-def _worker(args: tuple[str, int, CollectSettings, str]) -> int:
-    robot_name, i, settings, shard_dir = args
-    robot = _worker_robot(robot_name)
-    arrays = _collect_scene(robot, i, settings)
-    with atomic_output(_shard_path(Path(shard_dir), i)) as fh:
+# Per-worker robot and settings (set by _init_collect, read by _collect_one).
+_WORKER: dict[str, object] = {}
+
+
+def _init_collect(robot_name: str, settings: CollectSettings) -> None:
+    _WORKER.update(robot=load_robot(robot_name), settings=settings)
+
+
+def _collect_one(i: int) -> dict:
+    """Scene ``i``'s arrays (run by a worker; the driver writes the shard)."""
+    return _collect_scene(_WORKER["robot"], i, _WORKER["settings"])  # type: ignore[arg-type]
+
+
+def _save_shard(path: Path, arrays: dict) -> None:
+    with files.atomic_output(path, name="collect shard") as fh:
         np.savez(fh, **arrays)
-    return i
 
 
-_ROBOT_CACHE: dict[str, Robot] = {}
-
-
-def _worker_robot(name: str) -> Robot:
-    if name not in _ROBOT_CACHE:
-        _ROBOT_CACHE[name] = load_robot(name)
-    return _ROBOT_CACHE[name]
+def _read_shard(path: Path, i: int, settings: CollectSettings) -> dict | None:
+    """Shard ``i``'s arrays, or None (with a warning) if it is damaged: then the scene is
+    collected again. Shards are written atomically, so damage means the file was changed
+    after the run wrote it (a copy cut short, a bad disk); redoing a scene is cheap and its
+    samples depend on (seed, i) only."""
+    want = SHARD_ARRAYS + (("obs_perturbed",) if settings.fd_step is not None else ())
+    try:
+        arrays = files.read_npz(path, "collect shard")
+        if sorted(arrays) != sorted(want):
+            raise FileFormatError(f"collect shard {path}: holds arrays {sorted(arrays)}, "
+                                  f"expected {sorted(want)}")
+        if len({len(a) for a in arrays.values()}) != 1 \
+                or not np.all(arrays["scene_id"] == i):
+            raise FileFormatError(f"collect shard {path}: arrays of different lengths or "
+                                  f"another scene's samples")
+    except FileFormatError as exc:
+        warnings.warn(f"{exc}; collecting scene {i} again", stacklevel=3)
+        return None
+    return arrays
 
 
 def _check_manifest(shard_dir: Path, robot_name: str, settings: CollectSettings) -> None:
     """Shards are only reused by a run with the same robot and settings (resuming); any other
     run is refused, so a dataset never mixes samples of different settings."""
-    import json
-
-    manifest = shard_dir / "manifest.json"
+    manifest = shard_dir / MANIFEST
     want = {"robot": robot_name, "settings": asdict(settings)}
     if manifest.exists():
-        have = json.loads(manifest.read_text())
-        if have != want:
+        have = files.read_json(manifest, "collect manifest")
+        if have != json.loads(json.dumps(want)):
+            robot = have.get("robot") if isinstance(have, dict) else None
+            settings_had = have.get("settings") if isinstance(have, dict) else have
             raise InvalidInputError(
-                f"{shard_dir} holds shards of another collection (robot {have.get('robot')!r}, "
-                f"settings {have.get('settings')}); use another --out or delete that folder"
+                f"{shard_dir} holds shards of another collection (robot {robot!r}, "
+                f"settings {settings_had}); use another --out or delete that folder"
             )
         return
     if any(shard_dir.glob("scene_*.npz")):
         raise InvalidInputError(
             f"{shard_dir} holds shards without a manifest; use another --out or delete it"
         )
-    manifest.write_text(json.dumps(want, indent=1))
+    files.write_json(manifest, want, name="collect manifest")
 
 
 def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | os.PathLike,
-                    *, workers: int = 2, progress: bool = True) -> CbfDataset:
+                    *, executor: ExecutorSettings | None = None,
+                    progress: bool = True) -> CbfDataset:
     """Collect, merge and save a dataset; resumable through ``<out_path>.shards/``.
+
+    Every scene is one task of the executor; its arrays come back to this process, which
+    writes them atomically as ``scene_NNNNN.npz``. A rerun skips the scenes whose shard reads
+    back complete (a damaged one is collected again), and the merge concatenates the scenes in
+    index order, so the dataset does not depend on the backend, the workers or interruptions.
+    The shard folder is locked (``cbfinc.lock``) while the run writes there.
 
     Args:
         robot_name: a registered robot (``panda``, ``magician``).
         settings: what to collect.
         out_path: the ``.npz`` dataset file to write (format ``cbfinc.cbfdata`` v1).
-        workers: processes to use (1: in this process).
+        executor: backend and workers (default: a local pool of 2).
         progress: show a progress bar.
 
     Returns:
         The merged dataset (also written to ``out_path``).
-    """
-    from tqdm import tqdm
 
-    if not (isinstance(workers, int) and workers >= 1):
-        raise InvalidInputError(f"workers must be a positive integer, got {workers!r}")
+    Raises:
+        OutputLockedError: another live run is writing into the shard folder.
+        InvalidInputError: the shard folder holds another collection.
+    """
     robot = load_robot(robot_name)
-    out_path = Path(out_path)
+    out_path = files.as_path(out_path, "out")
     shard_dir = out_path.with_name(out_path.name + ".shards")
     shard_dir.mkdir(parents=True, exist_ok=True)
-    _check_manifest(shard_dir, robot_name, settings)
-    todo = [i for i in range(settings.n_scenes) if not _shard_path(shard_dir, i).exists()]
-    jobs = [(robot_name, i, settings, str(shard_dir)) for i in todo]
-    bar = tqdm(total=settings.n_scenes, initial=settings.n_scenes - len(todo), unit="scene",
-               desc=f"collect {robot_name}", disable=not progress)
-    if workers == 1:
-        for job in jobs:
-            _worker(job)
-            bar.update()
-    else:
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for _ in pool.imap_unordered(_worker, jobs):
-                bar.update()
-    bar.close()
+    with folder_lock(shard_dir):
+        _check_manifest(shard_dir, robot_name, settings)
+        parts: dict[int, dict] = {}
+        for i in range(settings.n_scenes):
+            path = _shard_path(shard_dir, i)
+            if path.exists():
+                arrays = _read_shard(path, i, settings)
+                if arrays is not None:
+                    parts[i] = arrays
+        todo = [i for i in range(settings.n_scenes) if i not in parts]
 
-    parts = []
-    for i in range(settings.n_scenes):
-        with np.load(_shard_path(shard_dir, i), allow_pickle=False) as z:
-            parts.append({k: z[k] for k in z.files})
-    merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    meta = {
-        "robot": robot.name,
-        "n_dof": robot.n_dof,
-        "safe_clearance": settings.safe_clearance,
-        "fd_step": settings.fd_step,
-        "seed": settings.seed,
-        "collect_settings": asdict(settings),
-    }
-    ds = CbfDataset(
-        q=merged["q"], obs=merged["obs"], obs_grad=merged["obs_grad"], label=merged["label"],
-        scene_id=merged["scene_id"], source=merged["source"], meta=meta,
-        obs_perturbed=merged.get("obs_perturbed"),
-    )
-    ds.save(out_path)
+        def sink(i: int, arrays: dict) -> None:
+            _save_shard(_shard_path(shard_dir, i), arrays)
+            parts[i] = arrays
+
+        job = Job(_collect_one, _init_collect, (robot_name, settings),
+                  desc=f"collect {robot_name}")
+        run_job(job, todo, sink, executor, progress=progress, total=settings.n_scenes,
+                initial=len(parts))
+
+        ordered = [parts[i] for i in range(settings.n_scenes)]
+        merged = {k: np.concatenate([p[k] for p in ordered]) for k in ordered[0]}
+        meta = {
+            "robot": robot.name,
+            "n_dof": robot.n_dof,
+            "safe_clearance": settings.safe_clearance,
+            "fd_step": settings.fd_step,
+            "seed": settings.seed,
+            "collect_settings": asdict(settings),
+        }
+        ds = CbfDataset(
+            q=merged["q"], obs=merged["obs"], obs_grad=merged["obs_grad"], label=merged["label"],
+            scene_id=merged["scene_id"], source=merged["source"], meta=meta,
+            obs_perturbed=merged.get("obs_perturbed"),
+        )
+        ds.save(out_path)
     return ds
