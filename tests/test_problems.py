@@ -268,3 +268,39 @@ def test_pool_grading_matches_in_process(tmp_path):
     assert sorted(one) == sorted(two) == list(range(6))
     for i in range(6):
         assert _strip_times(one[i]) == _strip_times(two[i])
+
+
+@pytest.fixture(scope="module")
+def graded(tmp_path_factory) -> tuple[str, dict]:
+    """The checkpoint text and records of a tiny generation (3 easy + 1 hard Magician)."""
+    d = tmp_path_factory.mktemp("graded")
+    _tiny(d, "sets", d / "ck.jsonl")
+    return (d / "ck.jsonl").read_text(), read_checkpoint(d / "ck.jsonl")
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("index", -1, "index: must be an integer >= 0, got -1"),
+    ("index", "3", "index: must be an integer >= 0, got '3'"),
+    ("seed", 5, "seed: must be base_seed + index"),
+    ("status", "maybe", "status: must be one of solved, unsolved"),
+    ("effort", None, "effort: must be an integer >= 0 when status is solved, got None"),
+    ("checks", -2, "checks: must be an integer >= 0, got -2"),
+    ("time_s", -1.0, "time_s: must be a finite number >= 0 [s], got -1.0"),
+    ("start", [0.0, "x"], "start: must be a non-empty list of finite numbers"),
+    ("goal", [0.0], "goal: must be 4 joint values like start"),
+    ("scene", {"format": "cbfinc.scene"}, "scene."),
+])
+def test_checkpoint_reader_refuses_a_bad_field(graded, tmp_path, field, value, match):
+    text, recs = graded
+    solved = [r for r in recs.values() if r["status"] == "solved"]
+    assert solved
+    bad = dict(solved[0], **{field: value})
+    ck = tmp_path / "ck.jsonl"
+    ck.write_text(text + json.dumps(bad) + "\n")
+    with pytest.raises(FileFormatError) as info:
+        read_checkpoint(ck)
+    msg = str(info.value)
+    assert "\n" not in msg and f"{ck}: line {len(recs) + 2}: " in msg and match in msg
+    # a torn last line is an interrupted write: ignored
+    ck.write_text(ck.read_text()[:-1])
+    assert read_checkpoint(ck) == recs

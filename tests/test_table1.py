@@ -259,3 +259,58 @@ def test_cli(problem_dir, tmp_path, capsys):
         assert err.count("\n") == 0 and msg in err
     assert cli.main(["bench", "table1", "--report-only", "--out", str(tmp_path / "none")]) == 2
     assert "no rows in" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------ row validation
+def _good_row() -> dict:
+    r = _row("magician", "easy", 0, "rrt", 0, True, 10, 1.0)
+    r.update(version=1, problem_hash="abcd", model_hash=None)
+    return r
+
+
+@pytest.mark.parametrize("text, match", [
+    ('"index": Infinity', "line 2: not valid JSON (Infinity is not allowed)"),
+    ('"index": -1', "line 2: index: must be an integer >= 0, got -1"),
+    ('"index": 1.5', "line 2: index: must be an integer >= 0, got 1.5"),
+    ('"success": "yes"', "line 2: success: must be true or false, got 'yes'"),
+    (None, "line 2: success: must be true or false, got None"),
+    ('"robot": 5', "line 2: robot: must be one of magician, panda, got 5"),
+    ('"difficulty": "medium"', "line 2: difficulty: must be one of easy, hard, got 'medium'"),
+    ('"method": "bitstar"', "line 2: method: must be one of rrt, rrt-line, scbf-rrt"),
+    ('"planning_time": NaN', "line 2: not valid JSON (NaN is not allowed)"),
+    ('"planning_time": 1e400', "line 2: planning_time: must be a finite number >= 0, got inf"),
+    ('"wall_time": -0.5', "line 2: wall_time: must be a finite number >= 0, got -0.5"),
+    ('"explored_nodes": true', "line 2: explored_nodes: must be an integer >= 0, got True"),
+    ('"path_duration": null', "line 2: path_duration: must be a duration exactly when success"),
+    ('"validator": "exact"', "line 2: validator: must be one of discrete, certified"),
+    ('"version": 2', "line 2: version: must be the integer 1, got 2"),
+    ('"format": "other"', "line 2: format: must be 'cbfinc.table1_row', got 'other'"),
+])
+def test_read_rows_refuses_a_bad_field(tmp_path, text, match):
+    good = _good_row()
+    bad = dict(good, index=1)
+    if text is None:
+        del bad["success"]
+        line = json.dumps(bad)
+    else:
+        key = text.split(":")[0].strip('"')
+        bad[key] = "@@"
+        line = json.dumps(bad).replace('"@@"', text.split(": ", 1)[1])
+    path = tmp_path / "rows.jsonl"
+    path.write_text(json.dumps(good) + "\n" + line + "\n")
+    with pytest.raises(FileFormatError) as info:
+        read_rows(path)
+    msg = str(info.value)
+    assert "\n" not in msg and str(path) in msg and match in msg
+    # the same line, torn (no newline): an interrupted write, ignored
+    path.write_text(json.dumps(good) + "\n" + line)
+    assert read_rows(path) == [good]
+
+
+def test_shipped_rows_reproduce_the_shipped_report(tmp_path):
+    docs = Path(__file__).parents[1] / "docs"
+    rows = read_rows(docs / "table1_rows.jsonl.gz")
+    assert len(rows) == 24000
+    paths = write_report(rows, tmp_path)
+    assert paths["md"].read_text() == (docs / "table1.md").read_text()
+    assert paths["csv"].read_text() == (docs / "table1.csv").read_text()
