@@ -362,3 +362,16 @@ def test_collect_redoes_a_damaged_shard_and_refuses_a_damaged_manifest(collect_r
     with pytest.raises(InvalidInputError, match="holds shards of another collection"):
         collect_dataset("magician", TINY, out, executor=SERIAL, progress=False)
     assert issubclass(OutputLockedError, CbfincError)
+
+
+def test_cli_executor_options_are_checked(tmp_path, capsys):
+    for argv in (["collect", "--robot", "magician", "--out", str(tmp_path / "d.npz"),
+                  "--address", "HOST:6379", "--quiet"],
+                 ["bench", "table1", "--out", str(tmp_path / "t"), "--workers", "0"],
+                 ["problems", "generate", "--robot", "magician", "--workers", "0",
+                  "--out", str(tmp_path / "p")]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and ("address: only used by the ray executor" in err
+                                         or "workers: must be an integer >= 1" in err), err
+    assert not any(tmp_path.iterdir())  # refused before anything was written
