@@ -12,6 +12,7 @@ import pytest
 from cbfinc import cli
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.experiments import methods, table1
+from cbfinc.experiments.executor import ExecutorSettings
 from cbfinc.experiments.table1 import (
     ROW_FORMAT,
     Table1Settings,
@@ -26,6 +27,9 @@ from cbfinc.geometry import CollisionWorld
 from cbfinc.planning.problem import Problem, ProblemSet, save_problem_set
 from cbfinc.robots import load_robot
 from cbfinc.scene import test_scene
+
+SERIAL = ExecutorSettings(workers=1)
+POOL = ExecutorSettings(workers=2)
 
 
 def _safe_q(robot, world, rng):
@@ -60,7 +64,7 @@ def problem_dir(tmp_path_factory) -> Path:
 
 def _settings(problem_dir: Path, **kw) -> Table1Settings:
     base = dict(robots=("magician",), difficulties=("easy",), methods=("rrt", "rrt-line"),
-                seeds=(0,), limit=2, workers=1, problem_dir=str(problem_dir))
+                seeds=(0,), limit=2, problem_dir=str(problem_dir))
     base.update(kw)
     return Table1Settings(**base)
 
@@ -71,7 +75,7 @@ def _lines(path: Path) -> list[str]:
 
 def test_run_writes_rows_resumes_and_repairs(problem_dir, tmp_path):
     out = tmp_path / "t1"
-    run = run_table1(_settings(problem_dir), out, progress=False)
+    run = run_table1(_settings(problem_dir), out, progress=False, executor=SERIAL)
     assert (run.n_trials, run.n_new, run.n_skipped) == (4, 4, 0)
     rows_path = out / "rows.jsonl"
     lines = _lines(rows_path)
@@ -91,14 +95,14 @@ def test_run_writes_rows_resumes_and_repairs(problem_dir, tmp_path):
             assert k in r
 
     # rerun: nothing new, nothing duplicated
-    again = run_table1(_settings(problem_dir), out, progress=False)
+    again = run_table1(_settings(problem_dir), out, progress=False, executor=SERIAL)
     assert (again.n_new, again.n_skipped) == (0, 4)
     assert _lines(rows_path) == lines
 
     # a torn last line (the write of row 4 cut short) is ignored, then repaired
     rows_path.write_text("\n".join(lines[:3]) + "\n" + lines[3][: len(lines[3]) // 2])
     assert len(read_rows(rows_path)) == 3
-    fixed = run_table1(_settings(problem_dir), out, progress=False)
+    fixed = run_table1(_settings(problem_dir), out, progress=False, executor=SERIAL)
     assert fixed.n_new == 1
     new_lines = _lines(rows_path)
     assert len(new_lines) == 4 and new_lines[:3] == lines[:3]
@@ -107,17 +111,18 @@ def test_run_writes_rows_resumes_and_repairs(problem_dir, tmp_path):
         assert redone[k] == rows[3][k], k  # same random stream: the same plan
 
     # more problems: only the new trials run, in index order
-    more = run_table1(_settings(problem_dir, limit=5), out, progress=False)
+    more = run_table1(_settings(problem_dir, limit=5), out, progress=False, executor=SERIAL)
     assert (more.n_trials, more.n_new) == (6, 2)
     assert [json.loads(x)["index"] for x in _lines(rows_path)[4:]] == [2, 2]
 
 
 def test_resume_refuses_other_validator_and_corrupt_file(problem_dir, tmp_path):
     out = tmp_path / "t1"
-    run_table1(_settings(problem_dir, limit=1, methods=("rrt-line",)), out, progress=False)
+    run_table1(_settings(problem_dir, limit=1, methods=("rrt-line",)), out, progress=False,
+               executor=SERIAL)
     with pytest.raises(FileFormatError, match="validator 'discrete'"):
         run_table1(_settings(problem_dir, limit=1, methods=("rrt-line",),
-                             validator="certified"), out, progress=False)
+                             validator="certified"), out, progress=False, executor=SERIAL)
     path = out / "rows.jsonl"
     path.write_text("{not json\n" + path.read_text())
     with pytest.raises(FileFormatError, match="line 1: not valid JSON"):
@@ -126,9 +131,9 @@ def test_resume_refuses_other_validator_and_corrupt_file(problem_dir, tmp_path):
 
 def test_spawn_pool_matches_serial(problem_dir, tmp_path):
     s1 = run_table1(_settings(problem_dir, methods=("rrt-line",), seeds=(0, 1)),
-                    tmp_path / "serial", progress=False)
-    s2 = run_table1(_settings(problem_dir, methods=("rrt-line",), seeds=(0, 1), workers=2),
-                    tmp_path / "pool", progress=False)
+                    tmp_path / "serial", progress=False, executor=SERIAL)
+    s2 = run_table1(_settings(problem_dir, methods=("rrt-line",), seeds=(0, 1)),
+                    tmp_path / "pool", progress=False, executor=POOL)
     assert s2.n_new == 4
 
     def key(rows):
@@ -222,7 +227,6 @@ def test_report_files(tmp_path):
     ({"limit": 0}, "limit: must be None or an integer >= 1"),
     ({"seeds": (-1,)}, "seeds: each must be an integer >= 0"),
     ({"validator": "exact"}, "validator: unknown value"),
-    ({"workers": 0}, "workers: must be an integer >= 1"),
 ])
 def test_settings_errors(kw, match):
     with pytest.raises(InvalidInputError, match=match):
@@ -233,7 +237,7 @@ def test_missing_model(problem_dir, tmp_path, monkeypatch):
     monkeypatch.setattr(methods, "MODELS_DIR", tmp_path / "no-models")
     with pytest.raises(InvalidInputError, match="needs the sCBF model of robot 'magician'"):
         run_table1(_settings(problem_dir, methods=("rrt", "scbf-rrt")), tmp_path / "o",
-                   progress=False)
+                   progress=False, executor=SERIAL)
 
 
 def test_cli(problem_dir, tmp_path, capsys):
@@ -255,3 +259,58 @@ def test_cli(problem_dir, tmp_path, capsys):
         assert err.count("\n") == 0 and msg in err
     assert cli.main(["bench", "table1", "--report-only", "--out", str(tmp_path / "none")]) == 2
     assert "no rows in" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------ row validation
+def _good_row() -> dict:
+    r = _row("magician", "easy", 0, "rrt", 0, True, 10, 1.0)
+    r.update(version=1, problem_hash="abcd", model_hash=None)
+    return r
+
+
+@pytest.mark.parametrize("text, match", [
+    ('"index": Infinity', "line 2: not valid JSON (Infinity is not allowed)"),
+    ('"index": -1', "line 2: index: must be an integer >= 0, got -1"),
+    ('"index": 1.5', "line 2: index: must be an integer >= 0, got 1.5"),
+    ('"success": "yes"', "line 2: success: must be true or false, got 'yes'"),
+    (None, "line 2: success: must be true or false, got None"),
+    ('"robot": 5', "line 2: robot: must be one of magician, panda, got 5"),
+    ('"difficulty": "medium"', "line 2: difficulty: must be one of easy, hard, got 'medium'"),
+    ('"method": "bitstar"', "line 2: method: must be one of rrt, rrt-line, scbf-rrt"),
+    ('"planning_time": NaN', "line 2: not valid JSON (NaN is not allowed)"),
+    ('"planning_time": 1e400', "line 2: planning_time: must be a finite number >= 0, got inf"),
+    ('"wall_time": -0.5', "line 2: wall_time: must be a finite number >= 0, got -0.5"),
+    ('"explored_nodes": true', "line 2: explored_nodes: must be an integer >= 0, got True"),
+    ('"path_duration": null', "line 2: path_duration: must be a duration exactly when success"),
+    ('"validator": "exact"', "line 2: validator: must be one of discrete, certified"),
+    ('"version": 2', "line 2: version: must be the integer 1, got 2"),
+    ('"format": "other"', "line 2: format: must be 'cbfinc.table1_row', got 'other'"),
+])
+def test_read_rows_refuses_a_bad_field(tmp_path, text, match):
+    good = _good_row()
+    bad = dict(good, index=1)
+    if text is None:
+        del bad["success"]
+        line = json.dumps(bad)
+    else:
+        key = text.split(":")[0].strip('"')
+        bad[key] = "@@"
+        line = json.dumps(bad).replace('"@@"', text.split(": ", 1)[1])
+    path = tmp_path / "rows.jsonl"
+    path.write_text(json.dumps(good) + "\n" + line + "\n")
+    with pytest.raises(FileFormatError) as info:
+        read_rows(path)
+    msg = str(info.value)
+    assert "\n" not in msg and str(path) in msg and match in msg
+    # the same line, torn (no newline): an interrupted write, ignored
+    path.write_text(json.dumps(good) + "\n" + line)
+    assert read_rows(path) == [good]
+
+
+def test_shipped_rows_reproduce_the_shipped_report(tmp_path):
+    docs = Path(__file__).parents[1] / "docs"
+    rows = read_rows(docs / "table1_rows.jsonl.gz")
+    assert len(rows) == 24000
+    paths = write_report(rows, tmp_path)
+    assert paths["md"].read_text() == (docs / "table1.md").read_text()
+    assert paths["csv"].read_text() == (docs / "table1.csv").read_text()
