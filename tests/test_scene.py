@@ -444,6 +444,9 @@ class TestGenerators:
 finite = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
 positive = st.floats(1e-4, 5.0, allow_nan=False, allow_infinity=False)
 vec3 = st.tuples(finite, finite, finite)
+# components within ±5 m/s keep the speed under the 10 m/s limit
+slow = st.floats(-5.0, 5.0, allow_nan=False, allow_infinity=False)
+velocities = st.tuples(slow, slow, slow)
 quat = (
     st.tuples(finite, finite, finite, finite)
     .filter(lambda q: np.linalg.norm(q) > 1e-3)
@@ -456,7 +459,7 @@ def boxes(draw: st.DrawFn) -> Box:
     center = draw(vec3)
     half = draw(st.tuples(positive, positive, positive))
     q = draw(quat)
-    vel = draw(st.one_of(st.just((0.0, 0.0, 0.0)), vec3))
+    vel = draw(st.one_of(st.just((0.0, 0.0, 0.0)), velocities))
     if draw(st.booleans()):
         return Box.from_quat(center, half, q, vel)
     # Built from a rotation matrix, which the file stores as a quaternion.
@@ -596,7 +599,7 @@ def test_rejections_name_the_field(mutate: Any, message: str, tmp_path: Path) ->
         (b"{not json", "not valid JSON"),
         (b"", "not valid JSON"),
         (b"[1, 2]", "<root>: must be a JSON object"),
-        (b"\xff\xfe\x00", "not a UTF-8 text file"),
+        (b"\xff\xfe\x00", "not UTF-8 text"),
         (b'{"format": "cbfinc.scene", "format": "cbfinc.scene"}', "duplicate key 'format'"),
         (b'{"format": "cbfinc.scene", "version": 1, "floor": true, "boxes": [{"center": '
          b'[NaN, 0, 0], "half_extents": [1, 1, 1], "quat_wxyz": [1, 0, 0, 0]}]}',
@@ -614,7 +617,7 @@ def test_rejects_bad_files(content: bytes, message: str, tmp_path: Path) -> None
 
 
 def test_missing_file(tmp_path: Path) -> None:
-    with pytest.raises(FileFormatError, match="cannot read scene file"):
+    with pytest.raises(FileFormatError, match="no such file"):
         load_scene(tmp_path / "nope.json")
 
 
@@ -639,10 +642,16 @@ def test_save_is_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None
 
 
 def test_save_errors(tmp_path: Path) -> None:
-    with pytest.raises(CbfincError, match="cannot write scene file"):
-        save_scene(Scene(()), tmp_path / "missing" / "scene.json")
+    save_scene(Scene(()), tmp_path / "new" / "scene.json")  # folders are created
+    assert load_scene(tmp_path / "new" / "scene.json") == Scene(())
+    (tmp_path / "new" / "scene.json").unlink()
+    (tmp_path / "new").rmdir()
     with pytest.raises(InvalidInputError, match="^scene"):
         save_scene("not a scene", tmp_path / "x.json")  # type: ignore[arg-type]
+    with pytest.raises(InvalidInputError, match="scene: must be a regular file"):
+        save_scene(Scene(()), tmp_path)
+    with pytest.raises(InvalidInputError, match="scene: must be a non-empty path"):
+        save_scene(Scene(()), "")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -655,3 +664,64 @@ def test_documented_example_loads() -> None:
     assert len(s) == 2 and s.floor
     np.testing.assert_allclose(s.boxes[1].rotation, yaw_matrix(math.pi / 4), atol=1e-15)
     np.testing.assert_array_equal(s.boxes[1].velocity, [0.0, 0.03, 0.0])
+
+
+# --------------------------------------------------------------------------------------- limits
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"center": [0.0, 100.5, 0.0]}, "center[1]: must be in [-100, 100] m, got 100.5"),
+        ({"center": [-1e10, 0.0, 0.0]}, "center[0]: must be in [-100, 100] m"),
+        ({"half_extents": [0.1, 0.1, 150.0]}, "half_extents[2]: must be <= 100 m, got 150.0"),
+        ({"velocity": [1e10, 0.0, 0.0]}, "velocity: must have a speed <= 10 m/s, got 1e+10"),
+        ({"velocity": [6.0, 6.0, 6.0]}, "velocity: must have a speed <= 10 m/s"),
+    ],
+)
+def test_box_limits(kwargs: dict[str, Any], message: str) -> None:
+    args = {"center": [0.0, 0.0, 0.5], "half_extents": [0.1, 0.1, 0.1],
+            "velocity": [0.0, 0.0, 0.0], **kwargs}
+    for build in (lambda: Box(args["center"], args["half_extents"], velocity=args["velocity"]),
+                  lambda: Box.from_quat(args["center"], args["half_extents"],
+                                        velocity=args["velocity"])):
+        with pytest.raises(InvalidInputError) as info:
+            build()
+        assert str(info.value).startswith(message), str(info.value)
+    # the limits themselves are accepted, and a moving box may leave the workspace later
+    edge = Box([100.0, -100.0, 0.0], [100.0, 100.0, 100.0], velocity=[10.0, 0.0, 0.0])
+    assert edge.at(100.0).center[0] == 1100.0
+
+
+def test_scene_box_count_limit(tmp_path: Path) -> None:
+    box = Box([0.5, 0.0, 0.5], [0.05, 0.05, 0.05])
+    assert len(Scene((box,) * 256)) == 256
+    with pytest.raises(InvalidInputError, match=r"^boxes: must hold at most 256 boxes, got 257$"):
+        Scene((box,) * 257)
+    d = scene_to_dict(Scene((box,)))
+    d["boxes"] = d["boxes"] * 20_000
+    path = tmp_path / "many.json"
+    path.write_text(json.dumps(d))
+    with pytest.raises(FileFormatError, match=f"^{re.escape(str(path))}: boxes: must hold at "
+                                              "most 256 boxes, got 20000$"):
+        load_scene(path)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (_set("boxes/1/velocity", [1e10, 0, 0]), "boxes[1].velocity: must have a speed <= 10"),
+        (_set("boxes/0/center/2", 1e5), "boxes[0].center[2]: must be in [-100, 100] m"),
+        (_set("boxes/2/half_extents/0", 101), "boxes[2].half_extents[0]: must be <= 100 m"),
+    ],
+)
+def test_scene_file_limits_name_the_field(mutate: Any, message: str) -> None:
+    with pytest.raises(FileFormatError) as info:
+        scene_from_dict(mutate(valid_dict()))
+    assert str(info.value).startswith(message), str(info.value)
+
+
+def test_generators_stay_within_the_limits() -> None:
+    for seed in range(20):
+        for s in (training_scene(rng(seed)), test_scene(rng(seed)),
+                  controller_scene(rng(seed), moving=True)):
+            assert len(s) <= 256 and s.max_speed <= 10.0
+            assert np.all(np.abs(s.centers) <= 100.0) and np.all(s.half_extents <= 100.0)

@@ -32,6 +32,16 @@ FloatArray = NDArray[np.float64]
 #: a quaternion.
 ROTATION_TOLERANCE = 1e-6
 
+# Limits of a box as given (docs/formats.md, "Limits"). The arms reach about 1 m; beyond these
+# values a box is a typo or an attack, and 1e10 m/s boxes make the certified motion validator
+# subdivide forever. A moving box's later positions (Box.at) may leave the workspace.
+#: Largest |coordinate| of a box centre [m].
+MAX_COORDINATE = 100.0
+#: Largest half-extent [m].
+MAX_HALF_EXTENT = 100.0
+#: Largest box speed (norm of the velocity) [m/s].
+MAX_SPEED = 10.0
+
 # A quaternion whose norm is this close to 1 is kept as given (not renormalised): dividing by a norm
 # that is 1 up to rounding could flip last bits and break the exact file round trip, while the
 # scale-invariant matrix formula below is unaffected by such a tiny error anyway.
@@ -95,6 +105,27 @@ def _as_float_array(value: Any, name: str, shape: tuple[int, ...]) -> FloatArray
         idx = "".join(f"[{i}]" for i in bad[0])
         raise InvalidInputError(f"{name}{idx}: must be finite, got {a[tuple(bad[0])]}")
     return a
+
+
+def _check_center(value: Any) -> FloatArray:
+    c = _as_float_array(value, "center", (3,))
+    for i, x in enumerate(c):
+        if abs(x) > MAX_COORDINATE:
+            raise InvalidInputError(
+                f"center[{i}]: must be in [-{MAX_COORDINATE:g}, {MAX_COORDINATE:g}] m, "
+                f"got {float(x)!r}"
+            )
+    return c
+
+
+def _check_velocity(value: Any) -> FloatArray:
+    v = _as_float_array(value, "velocity", (3,))
+    speed = float(np.linalg.norm(v))
+    if speed > MAX_SPEED:
+        raise InvalidInputError(
+            f"velocity: must have a speed <= {MAX_SPEED:g} m/s, got {speed:g} m/s"
+        )
+    return v
 
 
 def _check_quat(value: Any, name: str) -> FloatArray:
@@ -192,12 +223,15 @@ class Box:
     """A solid oriented cuboid obstacle moving at constant velocity.
 
     Attributes:
-        center: (3,) box centre in the world frame [m].
-        half_extents: (3,) half side lengths along the box's own x, y, z axes [m], all > 0.
+        center: (3,) box centre in the world frame [m], each coordinate within
+            ±:data:`MAX_COORDINATE`.
+        half_extents: (3,) half side lengths along the box's own x, y, z axes [m], all in
+            (0, :data:`MAX_HALF_EXTENT`].
         rotation: (3, 3) world-from-box rotation: column j is the box's j-th axis in world
             coordinates, so ``world = center + rotation @ local``. Canonicalised through its unit
             quaternion (see the module docstring). Default: identity (axis-aligned).
-        velocity: (3,) constant linear velocity of the centre in the world frame [m/s].
+        velocity: (3,) constant linear velocity of the centre in the world frame [m/s], of norm
+            at most :data:`MAX_SPEED`.
             Default: zero (static).
 
     All arrays are float64 copies of the inputs and are read-only, so a box is truly immutable.
@@ -212,10 +246,10 @@ class Box:
     _quat: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        center = _as_float_array(self.center, "center", (3,))
+        center = _check_center(self.center)
         half = self._check_half_extents(self.half_extents)
         R = _check_rotation(self.rotation, "rotation")
-        velocity = _as_float_array(self.velocity, "velocity", (3,))
+        velocity = _check_velocity(self.velocity)
         q = _known_quat(self.rotation)
         if q is None:
             q = _matrix_to_quat(R)
@@ -228,6 +262,10 @@ class Box:
         for i, h in enumerate(half):
             if not h > 0.0:
                 raise InvalidInputError(f"half_extents[{i}]: must be > 0 [m], got {h!r}")
+            if h > MAX_HALF_EXTENT:
+                raise InvalidInputError(
+                    f"half_extents[{i}]: must be <= {MAX_HALF_EXTENT:g} m, got {float(h)!r}"
+                )
         return half
 
     def _set(
@@ -261,19 +299,20 @@ class Box:
         """Build a box from a world-from-box unit quaternion.
 
         Args:
-            center: (3,) box centre in the world frame [m].
-            half_extents: (3,) half side lengths along the box axes [m], all > 0.
+            center: (3,) box centre in the world frame [m], within ±:data:`MAX_COORDINATE`.
+            half_extents: (3,) half side lengths along the box axes [m], in
+                (0, :data:`MAX_HALF_EXTENT`].
             quat_wxyz: (4,) world-from-box rotation as a quaternion, scalar first (w, x, y, z).
                 Its norm must be within 1e-6 of 1; small errors are normalised away.
-            velocity: (3,) constant velocity of the centre [m/s].
+            velocity: (3,) constant velocity of the centre [m/s], speed <= :data:`MAX_SPEED`.
 
         Raises:
             InvalidInputError: naming the offending argument.
         """
-        c = _as_float_array(center, "center", (3,))
+        c = _check_center(center)
         half = cls._check_half_extents(half_extents)
         q = _check_quat(quat_wxyz, "quat_wxyz")
-        v = _as_float_array(velocity, "velocity", (3,))
+        v = _check_velocity(velocity)
         return cls._from_valid(c, half, _quat_to_matrix(q), v, q)
 
     @property
@@ -305,7 +344,8 @@ class Box:
     def at(self, t: float) -> Box:
         """This box at time ``t`` [s]: centre advanced by ``velocity * t``, all else unchanged.
 
-        ``t`` may be negative (the box's past position).
+        ``t`` may be negative (the box's past position). The centre may leave the workspace
+        limit (only a box as given is held to it).
         """
         tf = _check_time(t)
         c = self.center + self.velocity * tf

@@ -14,9 +14,12 @@ Example (version 1)::
 
 Lengths are in metres, velocities in m/s; ``quat_wxyz`` is the world-from-box rotation, scalar
 first. Floats are written with ``repr`` precision, so save -> load gives back an equal scene, bit
-for bit. Reading is strict: anything malformed or physically meaningless raises
+for bit. Reading is strict: anything malformed, physically meaningless or beyond the scene limits
+(:data:`~cbfinc.scene.scene.MAX_BOXES` boxes, :data:`~cbfinc.scene.box.MAX_COORDINATE`,
+:data:`~cbfinc.scene.box.MAX_HALF_EXTENT`, :data:`~cbfinc.scene.box.MAX_SPEED`) raises
 :class:`~cbfinc.errors.FileFormatError` whose message starts with the path of the offending field,
-e.g. ``boxes[2].half_extents[1]: must be > 0, got -0.1``.
+e.g. ``boxes[2].half_extents[1]: must be > 0, got -0.1``. Files are read and written through
+:mod:`cbfinc.files`.
 """
 
 from __future__ import annotations
@@ -24,16 +27,16 @@ from __future__ import annotations
 import json
 import math
 import os
-import secrets
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cbfinc import files
 from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
 from cbfinc.scene.box import ROTATION_TOLERANCE, Box
-from cbfinc.scene.scene import Scene
+from cbfinc.scene.scene import MAX_BOXES, Scene
 
 FORMAT_NAME = "cbfinc.scene"
 FORMAT_VERSION = 1
@@ -85,39 +88,20 @@ def _dumps(data: dict[str, Any]) -> str:
 def save_scene(scene: Scene, path: str | os.PathLike[str]) -> None:
     """Write ``scene`` to ``path`` as a ``cbfinc.scene`` v1 JSON file, atomically.
 
-    The text goes to a temporary file in the same folder, is flushed to disk, then renamed over
-    ``path`` with :func:`os.replace`: readers see either the old file or the complete new one,
-    never a half-written file, and the temporary file is removed if anything fails.
+    Goes through :func:`cbfinc.files.write_text`: readers see either the old file or the
+    complete new one, parent folders are created, and a target that is not a regular file (a
+    device, a FIFO, a folder) is refused rather than replaced.
 
     Raises:
-        InvalidInputError: ``scene`` is not a :class:`Scene`.
-        CbfincError: the file could not be written (missing folder, permissions...).
+        InvalidInputError: ``scene`` is not a :class:`Scene`, or ``path`` is not a writable
+            target.
+        CbfincError: the file could not be written (permissions, disk full...).
     """
     text = _dumps(scene_to_dict(scene))
-    target = Path(path)
-    folder = target.parent
-    tmp: Path | None = None
     try:
-        # O_EXCL with a random name instead of tempfile.mkstemp: mkstemp creates mode 0600 files,
-        # whereas os.open honours the user's umask like an ordinary write would.
-        while tmp is None:
-            candidate = folder / f".{target.name}.{secrets.token_hex(6)}.tmp"
-            try:
-                fd = os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            except FileExistsError:
-                continue
-            tmp = candidate
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
-        tmp = None
+        files.write_text(path, text, name="scene")
     except OSError as e:
-        raise CbfincError(f"{target}: cannot write scene file: {e.strerror or e}") from e
-    finally:
-        if tmp is not None:
-            tmp.unlink(missing_ok=True)
+        raise CbfincError(f"{path}: cannot write scene file: {e.strerror or e}") from e
 
 
 # ------------------------------------------------------------------------------------ reading
@@ -198,8 +182,8 @@ def _box_from_dict(obj: Any, field: str) -> Box:
     velocity = _vector(obj["velocity"], f"{field}.velocity", 3) if "velocity" in obj else [0.0] * 3
     try:
         return Box.from_quat(center, half, quat, velocity)
-    except InvalidInputError as e:  # unreachable after the checks above; kept as a safety net
-        raise _fail(field, str(e)) from e
+    except InvalidInputError as e:  # the workspace limits; Box names the member
+        raise FileFormatError(f"{field}.{e}") from e
 
 
 def scene_from_dict(data: Any) -> Scene:
@@ -233,43 +217,25 @@ def scene_from_dict(data: Any) -> Scene:
     boxes = data["boxes"]
     if not isinstance(boxes, list):
         raise _fail("boxes", f"must be an array, got {_kind(boxes)}")
+    if len(boxes) > MAX_BOXES:  # before building any: a huge scene is refused at once
+        raise _fail("boxes", f"must hold at most {MAX_BOXES} boxes, got {len(boxes)}")
     return Scene(tuple(_box_from_dict(b, f"boxes[{i}]") for i, b in enumerate(boxes)), floor)
-
-
-def _reject_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            # json would silently keep the last value; a duplicated field is a broken file.
-            raise FileFormatError(f"duplicate key {key!r} in a JSON object")
-        out[key] = value
-    return out
 
 
 def load_scene(path: str | os.PathLike[str]) -> Scene:
     """Read a ``cbfinc.scene`` JSON file (any supported version).
+
+    The file must be a regular file of at most :data:`cbfinc.files.MAX_JSON_BYTES` (a FIFO or
+    ``/dev/zero`` is refused before it is opened); JSON is decoded strictly (no duplicate key,
+    no nesting beyond :data:`cbfinc.files.MAX_JSON_DEPTH`, no integer beyond Python's digit
+    limit). ``NaN``/``Infinity`` tokens are parsed, so that the field holding one is named.
 
     Raises:
         FileFormatError: the file cannot be read, is not UTF-8 JSON, or breaks the format; the
             message is ``"<path>: <field path>: <problem>"``.
     """
     p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except OSError as e:
-        raise FileFormatError(f"{p}: cannot read scene file: {e.strerror or e}") from e
-    except UnicodeDecodeError as e:
-        raise FileFormatError(f"{p}: not a UTF-8 text file ({e.reason} at byte {e.start})") from e
-    try:
-        data = json.loads(text, object_pairs_hook=_reject_duplicate_keys)
-    except json.JSONDecodeError as e:
-        raise FileFormatError(
-            f"{p}: not valid JSON ({e.msg} at line {e.lineno}, column {e.colno})"
-        ) from e
-    except FileFormatError as e:
-        raise FileFormatError(f"{p}: {e}") from e
-    except RecursionError as e:
-        raise FileFormatError(f"{p}: not valid JSON (nested too deeply)") from e
+    data = files.loads_json(files.read_bytes(p, "scene"), str(p), allow_nan=True)
     try:
         return scene_from_dict(data)
     except FileFormatError as e:

@@ -15,6 +15,10 @@ import numpy as np
 from cbfinc.errors import InvalidInputError
 from cbfinc.scene.box import Box, FloatArray, _check_time
 
+#: Most boxes in a scene. CollisionWorld construction grows faster than linearly with the box
+#: count (7.9 s at 2000 boxes, >900 s at 20,000); the paper's scenes have at most 8.
+MAX_BOXES = 256
+
 
 def _stack(arrays: list[FloatArray], shape: tuple[int, ...]) -> FloatArray:
     """Read-only stack of ``arrays`` (each of ``shape``); (0, *shape) when there are none."""
@@ -29,7 +33,8 @@ class Scene:
 
     Attributes:
         boxes: the obstacles, in a fixed order (any iterable of :class:`Box` is accepted and
-            stored as a tuple).
+            stored as a tuple), at most :data:`MAX_BOXES` (the limits on centres, sizes and
+            speeds apply when a :class:`Box` is built).
         floor: whether the floor plane z = 0 is an obstacle too.
 
     Equality and hashing compare the boxes exactly, in order, and the floor flag.
@@ -43,6 +48,10 @@ class Scene:
         if isinstance(boxes, Box) or not isinstance(boxes, Iterable):
             raise InvalidInputError(f"boxes: must be a sequence of Box, got {type(boxes).__name__}")
         boxes = tuple(boxes)
+        if len(boxes) > MAX_BOXES:
+            raise InvalidInputError(
+                f"boxes: must hold at most {MAX_BOXES} boxes, got {len(boxes)}"
+            )
         for i, b in enumerate(boxes):
             if not isinstance(b, Box):
                 raise InvalidInputError(f"boxes[{i}]: must be a Box, got {type(b).__name__}")
