@@ -499,7 +499,7 @@ def test_trajectory_files_round_trip(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps({**data, "version": 2}))
     with pytest.raises(FileFormatError, match="version"):
         Trajectory.from_json(tmp_path / "bad.json")
-    with pytest.raises(FileFormatError, match="cannot read"):
+    with pytest.raises(FileFormatError, match="no such file"):
         Trajectory.from_json(tmp_path / "missing.json")
 
 

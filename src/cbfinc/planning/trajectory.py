@@ -4,47 +4,35 @@ A :class:`Trajectory` is a polyline in joint space with a time stamp per state. 
 states the motion is linear in time (exact for the single integrator q̇ = u under a zero-order
 hold, and for a planner's straight-line edges).
 
-Files (both written atomically: a temporary file in the same folder, then a rename, so a reader
-never sees half a file):
+Files (written and read through :mod:`cbfinc.files`: atomic writes that refuse special
+targets, reads of regular files of at most :data:`cbfinc.files.MAX_JSON_BYTES`):
 
-* CSV: a header ``t,q1,...,qn`` then one row per state; floats written with ``repr`` precision,
-  so a round trip is exact.
-* JSON: ``{"format": "cbfinc.trajectory", "version": 1, "times": [...], "states": [[...], ...]}``.
+* CSV: a header ``t,q1,...,qn`` then one row per state of plain comma-separated numbers (no
+  quoting); floats written with ``repr`` precision, so a round trip is exact.
+* JSON: ``{"format": "cbfinc.trajectory", "version": 1, "times": [...], "states": [[...], ...]}``,
+  decoded strictly (:func:`cbfinc.files.loads_json`).
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import os
-import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cbfinc import files
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 FORMAT_NAME = "cbfinc.trajectory"
 FORMAT_VERSION = 1
 
 
-def _atomic_write(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary sibling file and an atomic rename."""
-    target = Path(path)
-    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+#: Longest number accepted in a CSV field [characters]; ``repr`` of a double is at most 24.
+MAX_NUMBER_CHARS = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,42 +175,50 @@ class Trajectory:
     # ------------------------------------------------------------------ CSV
     def to_csv(self, path: str | os.PathLike) -> None:
         """Write the trajectory as CSV (header ``t,q1,...,qn``), atomically, exact floats."""
-        buf = io.StringIO()
-        writer = csv.writer(buf, lineterminator="\n")
-        writer.writerow(["t", *(f"q{j + 1}" for j in range(self.n_dof))])
+        lines = [",".join(["t", *(f"q{j + 1}" for j in range(self.n_dof))])]
         for t, q in zip(self.times.tolist(), self.states.tolist(), strict=True):
-            writer.writerow([repr(t), *(repr(v) for v in q)])
-        _atomic_write(path, buf.getvalue())
+            lines.append(",".join([repr(t), *(repr(v) for v in q)]))
+        files.write_text(path, "\n".join(lines) + "\n", name="trajectory")
 
     @classmethod
     def from_csv(cls, path: str | os.PathLike) -> Trajectory:
-        """Read a CSV written by :meth:`to_csv`; raise FileFormatError naming the problem."""
+        """Read a CSV written by :meth:`to_csv`; raise FileFormatError naming the problem.
+
+        Each data line holds n + 1 plain numbers of at most :data:`MAX_NUMBER_CHARS`
+        characters; blank lines are skipped and a trailing carriage return is ignored.
+        """
         p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise FileFormatError(f"{p}: cannot read trajectory: {exc}") from None
-        rows = [r for r in csv.reader(io.StringIO(text)) if r]
+        text = files.read_text(p, "trajectory")
+        rows = [(i, line.rstrip("\r")) for i, line in enumerate(text.split("\n"), start=1)
+                if line.strip()]
         if not rows:
             raise FileFormatError(f"{p}: empty file; expected a header 't,q1,...,qn'")
-        header = [h.strip() for h in rows[0]]
+        header = [h.strip() for h in rows[0][1].split(",")]
         n = len(header) - 1
         expected = ["t", *(f"q{j + 1}" for j in range(n))]
         if n < 1 or header != expected:
-            raise FileFormatError(
-                f"{p}: header must be 't,q1,...,qn', got {','.join(header)!r}"
-            )
+            shown = ",".join(header)
+            shown = shown if len(shown) <= 80 else shown[:80] + "..."
+            raise FileFormatError(f"{p}: header must be 't,q1,...,qn', got {shown!r}")
         if len(rows) < 2:
             raise FileFormatError(f"{p}: no data rows after the header")
         data = np.empty((len(rows) - 1, n + 1))
-        for i, row in enumerate(rows[1:], start=2):
-            if len(row) != n + 1:
-                raise FileFormatError(f"{p}: line {i}: expected {n + 1} values, got {len(row)}")
-            try:
-                data[i - 2] = [float(v) for v in row]
-            except ValueError:
-                raise FileFormatError(f"{p}: line {i}: values must be numbers, got {row}"
-                                      ) from None
+        for k, (i, line) in enumerate(rows[1:]):
+            fields = line.split(",")
+            if len(fields) != n + 1:
+                raise FileFormatError(f"{p}: line {i}: expected {n + 1} values, got {len(fields)}")
+            for j, v in enumerate(fields):
+                if len(v) > MAX_NUMBER_CHARS:
+                    raise FileFormatError(
+                        f"{p}: line {i}: value {j + 1} has {len(v)} characters, a number has "
+                        f"at most {MAX_NUMBER_CHARS}"
+                    )
+                try:
+                    data[k, j] = float(v)
+                except ValueError:
+                    raise FileFormatError(
+                        f"{p}: line {i}: values must be numbers, got {v!r}"
+                    ) from None
         try:
             return cls(data[:, 0], data[:, 1:])
         except InvalidInputError as exc:
@@ -243,15 +239,7 @@ class Trajectory:
         """Build from a ``cbfinc.trajectory`` v1 dictionary; FileFormatError names ``source``."""
         if not isinstance(data, dict):
             raise FileFormatError(f"{source}: top level must be a JSON object")
-        if data.get("format") != FORMAT_NAME:
-            raise FileFormatError(
-                f"{source}: format: must be {FORMAT_NAME!r}, got {data.get('format')!r}"
-            )
-        if data.get("version") != FORMAT_VERSION:
-            raise FileFormatError(
-                f"{source}: version: only {FORMAT_VERSION} is supported, got "
-                f"{data.get('version')!r}"
-            )
+        files.check_format(data, where=source, fmt=FORMAT_NAME, version=FORMAT_VERSION)
         unknown = set(data) - {"format", "version", "times", "states"}
         if unknown:
             raise FileFormatError(f"{source}: unknown keys {sorted(unknown)}")
@@ -265,16 +253,11 @@ class Trajectory:
 
     def to_json(self, path: str | os.PathLike) -> None:
         """Write the trajectory as ``cbfinc.trajectory`` v1 JSON, atomically, exact floats."""
-        _atomic_write(path, json.dumps(self.to_dict(), allow_nan=False) + "\n")
+        files.write_text(path, json.dumps(self.to_dict(), allow_nan=False) + "\n",
+                         name="trajectory")
 
     @classmethod
     def from_json(cls, path: str | os.PathLike) -> Trajectory:
         """Read a file written by :meth:`to_json`; raise FileFormatError naming the problem."""
         p = Path(path)
-        try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise FileFormatError(f"{p}: cannot read trajectory: {exc}") from None
-        except json.JSONDecodeError as exc:
-            raise FileFormatError(f"{p}: not valid JSON: {exc}") from None
-        return cls.from_dict(data, str(p))
+        return cls.from_dict(files.loads_json(files.read_bytes(p, "trajectory"), str(p)), str(p))
