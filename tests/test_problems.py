@@ -140,11 +140,16 @@ def _write(path: Path, arrays: dict[str, np.ndarray]) -> Path:
     (lambda a: a["box_half"].__setitem__((0, 0, 0), -1.0), "array 'box_half'"),
     (lambda a: a.update(effort=a["effort"].astype(float)), "array 'effort'"),
     (lambda a: a.update(extra=np.zeros(3)), "array 'extra'"),
+    (lambda a: a["box_velocity"].__setitem__((1, 2), [1e10, 0, 0]),
+     r"array 'box_velocity': speeds must be <= 10 m/s, got 1e\+10 at index \[1, 2\]"),
+    (lambda a: a["box_center"].__setitem__((0, 3, 1), -1e3),
+     r"array 'box_center': coordinates must be in \[-100, 100\] m, got -1000 at index"),
+    (lambda a: a["box_half"].__setitem__((2, 0, 0), 500.0), "half-extents must be <= 100 m"),
     (lambda a: a.update(meta=np.array("{not json")), "array 'meta'"),
     (lambda a: a.update(meta=np.array(json.dumps({**json.loads(str(a["meta"])),
-                                                   "format": "other"}))), "meta.format"),
+                                                   "format": "other"}))), "array 'meta': format"),
     (lambda a: a.update(meta=np.array(json.dumps({**json.loads(str(a["meta"])),
-                                                   "version": 2}))), "meta.version"),
+                                                   "version": 2}))), "array 'meta': version"),
 ])
 def test_problem_set_validation(tmp_path, mutate, match):
     good = save_problem_set(_small_set(), tmp_path / "good.npz")

@@ -5,16 +5,16 @@ A :class:`Problem` is a robot name, a static scene, a start and a goal, graded b
 A :class:`ProblemSet` is a list of problems of one robot and one difficulty, plus metadata.
 
 File format (docs/formats.md, "Problem sets (cbfinc.problems v1)"): one compressed ``.npz`` per
-set, written atomically by :func:`save_problem_set`, read with ``allow_pickle=False`` and fully
-validated by :func:`load_problem_set`. :func:`shipped_problem_set` loads the sets shipped as
-package data (``cbfinc/data/problems/{robot}_{difficulty}.npz``).
+set, written atomically by :func:`save_problem_set`, read without pickle by
+:func:`cbfinc.files.read_npz` (array headers checked before any allocation) and fully validated
+by :func:`load_problem_set`, scene limits included. :func:`shipped_problem_set` loads the sets
+shipped as package data (``cbfinc/data/problems/{robot}_{difficulty}.npz``).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -23,9 +23,11 @@ from typing import Any
 
 import numpy as np
 
+from cbfinc import files
+from cbfinc._checks import is_integer
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.scene.box import Box
-from cbfinc.scene.scene import Scene
+from cbfinc.scene.box import MAX_COORDINATE, MAX_HALF_EXTENT, MAX_SPEED, Box
+from cbfinc.scene.scene import MAX_BOXES, Scene
 
 FORMAT = "cbfinc.problems"
 VERSION = 1
@@ -243,25 +245,12 @@ def save_problem_set(ps: ProblemSet, path: str | os.PathLike[str]) -> Path:
 
     Every scene must hold the same number of boxes and the same floor flag. The metadata keys
     ``format``, ``version``, ``robot``, ``difficulty``, ``n_dof`` and ``floor`` are set here.
+    A target that exists and is not a regular file is refused (:func:`cbfinc.files.atomic_output`).
     """
     arrays = _to_arrays(ps)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)  # mkstemp creates 0600; give the file the usual permissions
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    with files.atomic_output(path, name="problem set") as fh:
+        np.savez_compressed(fh, **arrays)
+    return Path(path)
 
 
 # ----------------------------------------------------------------------------------------- read
@@ -305,17 +294,8 @@ def _check_array(path: Any, name: str, arr: np.ndarray, dims: dict[str, tuple[in
 
 
 def _parse_meta(path: Any, raw: np.ndarray) -> dict[str, Any]:
-    try:
-        meta = json.loads(str(raw[()]))
-    except ValueError as exc:
-        raise _fail(path, "array 'meta'", f"is not valid JSON ({exc})") from None
-    if not isinstance(meta, dict):
-        raise _fail(path, "array 'meta'", "must hold a JSON object")
-    if meta.get("format") != FORMAT:
-        raise _fail(path, "meta.format", f"must be {FORMAT!r}, got {meta.get('format')!r}")
-    if meta.get("version") != VERSION:
-        raise _fail(path, "meta.version",
-                    f"version {meta.get('version')!r} is not supported (this reader: {VERSION})")
+    meta = files.parse_json_meta(str(raw[()]), where=f"{path}: array 'meta'", fmt=FORMAT,
+                                 version=VERSION)
     if not isinstance(meta.get("robot"), str) or not meta["robot"]:
         raise _fail(path, "meta.robot", f"must be a non-empty string, got {meta.get('robot')!r}")
     if meta.get("difficulty") not in DIFFICULTIES:
@@ -338,7 +318,8 @@ def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray]) -> ProblemSet:
         _check_array(path, name, arrays[name], shared)
     dims = {sym: size for sym, (size, _) in shared.items()}
     meta = _parse_meta(path, arrays["meta"])
-    if meta.get("n_dof") is not None and meta["n_dof"] != dims["n"]:
+    if meta.get("n_dof") is not None and (not is_integer(meta["n_dof"])
+                                          or meta["n_dof"] != dims["n"]):
         raise _fail(path, "array 'start'", f"has {dims['n']} joints, meta.n_dof is {meta['n_dof']}")
     if dims["P"] == 0:
         raise _fail(path, "array 'start'", "holds no problems")
@@ -347,6 +328,7 @@ def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray]) -> ProblemSet:
             raise _fail(path, f"array '{name}'", "holds a negative value")
     if np.any(arrays["box_half"] <= 0):
         raise _fail(path, "array 'box_half'", "holds a half-extent <= 0")
+    _check_scene_limits(path, arrays, dims["K"])
     qn = np.linalg.norm(arrays["box_quat_wxyz"], axis=-1)
     if np.any(np.abs(qn - 1.0) > _QUAT_TOL):
         raise _fail(path, "array 'box_quat_wxyz'", "holds a quaternion that is not of unit norm")
@@ -370,23 +352,36 @@ def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray]) -> ProblemSet:
     return ProblemSet(tuple(problems), meta)
 
 
+def _check_scene_limits(path: Any, arrays: Mapping[str, np.ndarray], n_boxes: int) -> None:
+    """The scene limits of :class:`Box` and :class:`Scene`, on whole arrays (one message)."""
+    if n_boxes > MAX_BOXES:
+        raise _fail(path, "array 'box_center'",
+                    f"must hold at most {MAX_BOXES} boxes per scene, got {n_boxes}")
+    speed = np.linalg.norm(arrays["box_velocity"], axis=-1)
+    checks = [  # (array, the value held to the limit, the limit, the rule)
+        ("box_center", arrays["box_center"], np.abs(arrays["box_center"]), MAX_COORDINATE,
+         f"coordinates must be in [-{MAX_COORDINATE:g}, {MAX_COORDINATE:g}] m"),
+        ("box_half", arrays["box_half"], arrays["box_half"], MAX_HALF_EXTENT,
+         f"half-extents must be <= {MAX_HALF_EXTENT:g} m"),
+        ("box_velocity", speed, speed, MAX_SPEED, f"speeds must be <= {MAX_SPEED:g} m/s"),
+    ]
+    for name, values, measure, limit, rule in checks:
+        over = np.argwhere(measure > limit)
+        if over.size:
+            index = tuple(over[0].tolist())
+            raise _fail(path, f"array '{name}'",
+                        f"{rule}, got {float(values[index]):g} at index {list(index)}")
+
+
 def load_problem_set(path: str | os.PathLike[str]) -> ProblemSet:
     """Read and validate a ``cbfinc.problems`` v1 file.
 
     Raises:
-        FileFormatError: the file is missing, not an ``.npz``, or breaks a rule of the format;
-            the message names the file and the offending array or metadata field.
+        FileFormatError: the file is missing, not a regular file, not an ``.npz``, over the
+            size limits, or breaks a rule of the format; the message names the file and the
+            offending array or metadata field.
     """
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
-    except FileNotFoundError:
-        raise FileFormatError(f"{path}: no such file") from None
-    except (OSError, ValueError, EOFError) as exc:
-        raise FileFormatError(f"{path}: not a readable .npz file ({exc})") from None
-    except Exception as exc:  # zipfile.BadZipFile and friends
-        raise FileFormatError(f"{path}: not a readable .npz file ({exc})") from None
-    return _from_arrays(path, arrays)
+    return _from_arrays(path, files.read_npz(path, "problem set"))
 
 
 def shipped_problem_set_path(robot: str, difficulty: str) -> resources.abc.Traversable:
