@@ -289,14 +289,16 @@ LOAD_FAILURES = [
     ("meta-not-object", lambda a, d: a.update(meta=np.array("[1, 2]")), "'meta'"),
     ("meta-1d", lambda a, d: a.update(meta=np.array(["{}"])), "'meta'"),
     ("meta-bytes", lambda a, d: a.update(meta=np.array(b"{}")), "'meta'"),
-    ("format", lambda a, d: a.update(meta=_meta_with(d, format="other")), "'format'"),
-    ("version", lambda a, d: a.update(meta=_meta_with(d, version=2)), "'version'"),
-    ("no-robot", lambda a, d: a.update(meta=_meta_with(d, robot=_DELETE)), "'robot'"),
-    ("n-dof", lambda a, d: a.update(meta=_meta_with(d, n_dof=3)), "'n_dof'"),
-    ("clearance", lambda a, d: a.update(meta=_meta_with(d, safe_clearance=-1)), "'safe_clearance'"),
-    ("seed", lambda a, d: a.update(meta=_meta_with(d, seed="x")), "'seed'"),
-    ("fd-null", lambda a, d: a.update(meta=_meta_with(d, fd_step=None)), "'fd_step'"),
-    ("fd-without-array", _drop("obs_perturbed"), "'fd_step'"),
+    ("format", lambda a, d: a.update(meta=_meta_with(d, format="other")), "format:"),
+    ("version", lambda a, d: a.update(meta=_meta_with(d, version=2)), "version:"),
+    ("no-robot", lambda a, d: a.update(meta=_meta_with(d, robot=_DELETE)), "meta.robot"),
+    ("n-dof", lambda a, d: a.update(meta=_meta_with(d, n_dof=3)), "meta.n_dof"),
+    ("clearance", lambda a, d: a.update(meta=_meta_with(d, safe_clearance=-1)),
+     "meta.safe_clearance"),
+    ("seed", lambda a, d: a.update(meta=_meta_with(d, seed="x")), "meta.seed"),
+    ("seed-negative", lambda a, d: a.update(meta=_meta_with(d, seed=-1)), "meta.seed"),
+    ("fd-null", lambda a, d: a.update(meta=_meta_with(d, fd_step=None)), "meta.fd_step"),
+    ("fd-without-array", _drop("obs_perturbed"), "meta.fd_step"),
 ]
 
 
@@ -324,13 +326,13 @@ def test_dataset_load_rejects(tmp_path: Path, small_data: CbfDataset, mutate, fr
 def test_dataset_load_rejects_pickled_objects_and_garbage(tmp_path: Path) -> None:
     pickled = tmp_path / "obj.npz"
     np.savez(pickled, q=np.array([{"a": 1}], dtype=object))
-    with pytest.raises(FileFormatError, match="not a readable .npz"):
+    with pytest.raises(FileFormatError, match="Python objects"):
         CbfDataset.load(pickled)
     garbage = tmp_path / "garbage.npz"
     garbage.write_bytes(b"definitely not a zip file")
     with pytest.raises(FileFormatError, match="not a readable .npz"):
         CbfDataset.load(garbage)
-    with pytest.raises(FileFormatError, match="not found"):
+    with pytest.raises(FileFormatError, match="no such file"):
         CbfDataset.load(tmp_path / "missing.npz")
 
 
@@ -351,8 +353,10 @@ def test_dataset_constructor_validates() -> None:
         CbfDataset(**{**base, "label": [0.0, 1.0]})  # floats are not labels
     with pytest.raises(InvalidInputError, match="scene_id"):
         CbfDataset(**{**base, "scene_id": [0, 2**40]})
-    with pytest.raises(InvalidInputError, match="'seed'"):
+    with pytest.raises(InvalidInputError, match="meta.seed"):
         CbfDataset(**{**base, "meta": {**base["meta"], "seed": 1.5}})
+    with pytest.raises(InvalidInputError, match="meta.version"):
+        CbfDataset(**{**base, "meta": {**base["meta"], "version": True}})
     with pytest.raises(InvalidInputError, match="no samples"):
         CbfDataset(**{**base, **{k: np.asarray(v)[:0] for k, v in base.items() if k != "meta"}})
 
@@ -769,7 +773,7 @@ def test_checkpoint_round_trip(tmp_path: Path) -> None:
     assert sorted(p.name for p in path.parent.iterdir()) == ["m.pt"]
     loaded = load_checkpoint(path, expected_robot="magician")
     meta = loaded.meta
-    assert (meta["format"], meta["version"], meta["kind"]) == ("cbfinc.cbfmodel", 1, "state")
+    assert (meta["format"], meta["version"], meta["kind"]) == ("cbfinc.cbfmodel", 2, "state")
     assert meta["robot"] == "magician" and meta["n_dof"] == 4 and meta["hidden"] == [48, 48, 48]
     np.testing.assert_allclose(meta["q_lower"], lower, rtol=1e-6)
     assert meta["settings"]["loss"]["weights"] == [20.0, 20.0, 2.0]
@@ -791,7 +795,7 @@ def test_checkpoint_errors(tmp_path: Path) -> None:
     with pytest.raises(InvalidInputError) as info:
         load_checkpoint(path, expected_robot="panda")
     assert str(info.value) == f"checkpoint {path} was trained for robot 'magician', not 'panda'"
-    with pytest.raises(FileFormatError, match="not found"):
+    with pytest.raises(FileFormatError, match="no such file"):
         load_checkpoint(tmp_path / "missing.pt")
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"\x00garbage" * 10)
@@ -807,12 +811,12 @@ def test_checkpoint_errors(tmp_path: Path) -> None:
         load_checkpoint(foreign)
     unsafe = tmp_path / "pickled.pt"
     torch.save({"state_dict": {}, "meta": Path("x")}, unsafe)  # not loadable weights-only
-    with pytest.raises(FileFormatError, match="not a readable"):
+    with pytest.raises(FileFormatError, match="refused: it pickles a reference to pathlib"):
         load_checkpoint(unsafe)
     payload = torch.load(path, weights_only=True)
     for change, fragment in [
-        ({"format": "other"}, "'format'"),
-        ({"version": 9}, "'version'"),
+        ({"format": "other"}, "format:"),
+        ({"version": 9}, "version:"),
         ({"kind": "lidar"}, "'kind'"),
         ({"hidden": [48, 48]}, "weights"),
         ({"q_lower": [-2.0] * 4}, "q_lower"),

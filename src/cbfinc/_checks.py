@@ -1,19 +1,18 @@
-"""Private checks shared across cbfinc's modules: scalar/vector validators and metadata parsing.
+"""Private checks shared across cbfinc's modules: scalar, vector and range validators.
 
-The scalar and vector validators raise :class:`~cbfinc.errors.InvalidInputError` with a message
-of the form ``"<name>: must be ..., got <value>"``; :func:`parse_json_meta` raises
-:class:`~cbfinc.errors.FileFormatError` naming the file. Nothing here is public API.
+The validators raise :class:`~cbfinc.errors.InvalidInputError` with a message of the form
+``"<name>: must be ..., got <value>"``. File metadata is checked by :mod:`cbfinc.files`
+(``parse_json_meta``, ``check_format``). Nothing here is public API.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from typing import Any
 
 import numpy as np
 
-from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.errors import InvalidInputError
 
 
 # ---------------------------------------------------------------------------- type predicates
@@ -76,44 +75,30 @@ def vector(value: Any, name: str, n: int) -> np.ndarray:
     return arr
 
 
-# ---------------------------------------------------------------------------- file metadata
-def parse_json_meta(
-    text: str,
-    *,
-    where: str,
-    label: str,
-    fmt: str,
-    version: int,
-    error_detail: str = " ({exc})",
-) -> dict[str, Any]:
-    """Decode a file's JSON metadata object and check its ``format`` and ``version`` fields.
+# ---------------------------------------------------------------------------- ranges
+#: Largest seed accepted by cbfinc's settings: fits the int64 seed arrays of the file formats and
+#: :func:`torch.manual_seed`; :func:`numpy.random.default_rng` refuses negative seeds.
+MAX_SEED = 2**63 - 1
 
-    Args:
-        text: the JSON text.
-        where: message prefix naming the file, e.g. ``"checkpoint /a/m.pt"``.
-        label: how the metadata is named in messages, e.g. ``"'meta'"``.
-        fmt: the required value of ``meta["format"]``.
-        version: the required value of ``meta["version"]``.
-        error_detail: appended to "... is not valid JSON"; ``{exc}`` is the decoder's error.
 
-    Raises:
-        FileFormatError: invalid JSON, not an object, or the wrong format or version.
+def seed(value: Any, name: str = "seed") -> int:
+    """Return ``value`` as an int in [0, :data:`MAX_SEED`], else raise naming ``name``."""
+    if not is_integer(value) or not 0 <= value <= MAX_SEED:
+        raise InvalidInputError(f"{name}: must be an integer in [0, 2**63 - 1], got {value!r}")
+    return int(value)
+
+
+def in_range(value: Any, name: str, low: float, high: float, *, low_open: bool = False,
+             suffix: str = "") -> float:
+    """Return ``value`` as a finite float in [low, high] ((low, high] if ``low_open``).
+
+    ``suffix`` (e.g. ``" rad"``) follows the interval in the message:
+    ``"fd_step: must be in (0, 0.1] rad, got 1e+300"``.
     """
-    try:
-        meta = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise FileFormatError(
-            f"{where}: {label} is not valid JSON" + error_detail.format(exc=exc)
-        ) from exc
-    if not isinstance(meta, dict):
-        raise FileFormatError(f"{where}: {label} must hold a JSON object")
-    if meta.get("format") != fmt:
-        raise FileFormatError(
-            f"{where}: meta 'format' is {meta.get('format')!r}, expected {fmt!r}"
+    x = real(value, name)
+    if not ((low < x if low_open else low <= x) and x <= high):
+        bracket = "(" if low_open else "["
+        raise InvalidInputError(
+            f"{name}: must be in {bracket}{low:g}, {high:g}]{suffix}, got {x!r}"
         )
-    if meta.get("version") != version:
-        raise FileFormatError(
-            f"{where}: meta 'version' is {meta.get('version')!r}, "
-            f"this cbfinc reads version {version}"
-        )
-    return meta
+    return x

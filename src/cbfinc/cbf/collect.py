@@ -20,7 +20,6 @@ depend on the number of workers or on interruptions.
 
 from __future__ import annotations
 
-import math
 import multiprocessing as mp
 import os
 from dataclasses import asdict, dataclass
@@ -28,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cbfinc._atomic import atomic_output
+from cbfinc._checks import count, in_range, positive
+from cbfinc._checks import seed as check_seed
 from cbfinc.cbf.dataset import (
     BOUNDARY,
     SAFE,
@@ -40,10 +40,16 @@ from cbfinc.cbf.dataset import (
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.control.lqr import LqrController
 from cbfinc.errors import InvalidInputError
+from cbfinc.files import atomic_output
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.robots import load_robot
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import training_scene
+
+#: Largest ``action_noise`` (fraction of u_max).
+MAX_ACTION_NOISE = 1.0
+#: Largest ``fd_step`` [rad].
+MAX_FD_STEP = 0.1
 
 
 @dataclass(frozen=True)
@@ -56,11 +62,13 @@ class CollectSettings:
         safe_fraction: target fraction of SAFE among the uniform samples.
         rollouts_per_scene: LQR roll-outs per scene.
         rollout_steps: control steps per roll-out (at ``control_dt``).
-        action_noise: uniform noise on the LQR command, as a fraction of u_max.
-        safe_clearance: r_thres [m] that separates SAFE from BOUNDARY.
-        fd_step: if set, also store d(q + δ e_i) for the paper's numeric Lie derivative [rad].
+        action_noise: uniform noise on the LQR command, as a fraction of u_max, in [0, 1]
+            (beyond 1 the noise alone would exceed the velocity bound).
+        safe_clearance: r_thres [m] that separates SAFE from BOUNDARY, > 0.
+        fd_step: if set, also store d(q + δ e_i) for the paper's numeric Lie derivative [rad],
+            in (0, 0.1] (a finite difference over more than 0.1 rad is no derivative).
         max_draws_factor: give up balancing after this many draws per kept sample.
-        seed: base seed.
+        seed: base seed, in [0, 2**63 - 1].
     """
 
     n_scenes: int = 100
@@ -76,21 +84,16 @@ class CollectSettings:
 
     def __post_init__(self) -> None:
         for name in ("n_scenes", "samples_per_scene", "rollout_steps", "max_draws_factor"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v > 0):
-                raise InvalidInputError(f"{name} must be a positive integer, got {v!r}")
-        if not (isinstance(self.rollouts_per_scene, int) and self.rollouts_per_scene >= 0):
-            raise InvalidInputError(
-                f"rollouts_per_scene must be an integer >= 0, got {self.rollouts_per_scene!r}"
-            )
-        if not 0.0 <= self.safe_fraction <= 1.0:
-            raise InvalidInputError(f"safe_fraction must be in [0, 1], got {self.safe_fraction}")
-        if not (math.isfinite(self.action_noise) and self.action_noise >= 0):
-            raise InvalidInputError(f"action_noise must be >= 0, got {self.action_noise}")
-        if not (math.isfinite(self.safe_clearance) and self.safe_clearance > 0):
-            raise InvalidInputError(f"safe_clearance must be > 0 m, got {self.safe_clearance}")
-        if self.fd_step is not None and not (math.isfinite(self.fd_step) and self.fd_step > 0):
-            raise InvalidInputError(f"fd_step must be > 0 rad or None, got {self.fd_step}")
+            count(getattr(self, name), name)
+        count(self.rollouts_per_scene, "rollouts_per_scene", minimum=0)
+        in_range(self.safe_fraction, "safe_fraction", 0.0, 1.0)
+        in_range(self.action_noise, "action_noise", 0.0, MAX_ACTION_NOISE,
+                 suffix=" (a fraction of u_max)")
+        positive(self.safe_clearance, "safe_clearance")
+        if self.fd_step is not None:
+            in_range(self.fd_step, "fd_step", 0.0, MAX_FD_STEP, low_open=True,
+                     suffix=" rad or None")
+        check_seed(self.seed)
 
 
 def label_of(distance: float, self_collision: bool, safe_clearance: float) -> int:

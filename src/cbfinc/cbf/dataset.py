@@ -1,7 +1,8 @@
 """Training data for the state-based CBF (sCBF-INF): one ``.npz`` file per dataset.
 
-File format ``cbfinc.cbfdata`` version 1, written with :func:`numpy.savez` and read with
-``allow_pickle=False`` (so a file can never execute code). It holds exactly these arrays:
+File format ``cbfinc.cbfdata`` version 1, written atomically with :func:`numpy.savez` and read
+with :func:`cbfinc.files.read_npz` (no pickle, so a file can never execute code; array headers
+are checked before any allocation). It holds exactly these arrays:
 
 ===================  ===========  ===========================================================
 name                 dtype/shape  meaning
@@ -20,8 +21,8 @@ name                 dtype/shape  meaning
 ===================  ===========  ===========================================================
 
 ``meta`` holds ``{"format": "cbfinc.cbfdata", "version": 1, "robot": str, "n_dof": int,
-"safe_clearance": float [m], "fd_step": float [rad] | null, "seed": int, ...}``; further keys are
-free-form JSON (collection settings, git revision...).
+"safe_clearance": float [m], "fd_step": float [rad] | null, "seed": int in [0, 2**63 - 1], ...}``;
+further keys are free-form JSON (collection settings, git revision...).
 
 Labels follow the paper's partition of the state-observation space: unsafe means penetration
 (d < 0) or self-collision; safe means no self-collision and d ≥ ``safe_clearance`` (r_thres);
@@ -34,7 +35,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,8 +42,9 @@ from typing import Any
 
 import numpy as np
 
-from cbfinc._atomic import atomic_output
-from cbfinc._checks import parse_json_meta
+from cbfinc import files
+from cbfinc._checks import is_integer, is_real_number
+from cbfinc._checks import seed as check_seed
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 SAFE = 0
@@ -240,14 +241,15 @@ class CbfDataset:
         """Write the dataset to ``path`` (exactly that name) atomically; return the path.
 
         The file is written to a temporary file in the same directory and renamed over
-        ``path``, so a reader never sees a partial file and a failed write leaves none.
+        ``path``, so a reader never sees a partial file and a failed write leaves none; a
+        target that is not a regular file is refused (:func:`cbfinc.files.atomic_output`).
         """
         path = Path(path)
         arrays: dict[str, np.ndarray] = {name: getattr(self, name) for name in _REQUIRED_ARRAYS}
         if self.obs_perturbed is not None:
             arrays["obs_perturbed"] = self.obs_perturbed
         arrays["meta"] = np.array(json.dumps(self.meta, sort_keys=True))
-        with atomic_output(path) as fh:
+        with files.atomic_output(path, name="dataset") as fh:
             np.savez(fh, **arrays)  # type: ignore[arg-type]
         return path
 
@@ -256,22 +258,14 @@ class CbfDataset:
         """Read and validate a dataset file.
 
         Raises:
-            FileFormatError: the file is missing or unreadable, an array is missing, unexpected,
-                of the wrong dtype or shape, holds non-finite values or invalid labels, or the
-                metadata is not a ``cbfinc.cbfdata`` version 1 object. The message names the
-                file and the array.
+            FileFormatError: the file is missing, not a regular file, over the size limits or
+                unreadable, an array is missing, unexpected, of the wrong dtype or shape, holds
+                non-finite values or invalid labels, or the metadata is not a
+                ``cbfinc.cbfdata`` version 1 object. The message names the file and the array.
         """
         path = Path(path)
-        if not path.is_file():
-            raise FileFormatError(f"dataset file {path} not found")
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                names = set(npz.files)
-                raw = {name: npz[name] for name in names}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise FileFormatError(
-                f"dataset file {path} is not a readable .npz file: {exc}"
-            ) from exc
+        raw = files.read_npz(path, "dataset file")
+        names = set(raw)
         if "meta" not in raw:
             raise FileFormatError(f"dataset file {path}: missing array 'meta'")
         missing = [n for n in _REQUIRED_ARRAYS if n not in names]
@@ -329,54 +323,44 @@ def _as_dtype(name: str, value: Any) -> np.ndarray:
 def _parse_meta(raw: np.ndarray, path: Path) -> dict[str, Any]:
     if raw.ndim != 0 or raw.dtype.kind != "U":
         raise FileFormatError(f"dataset file {path}: array 'meta' must be a 0-d unicode string")
-    return parse_json_meta(
-        str(raw[()]),
-        where=f"dataset file {path}",
-        label="array 'meta'",
-        fmt=FORMAT,
-        version=VERSION,
-        error_detail=": {exc}",
-    )
+    return files.parse_json_meta(str(raw[()]), where=f"dataset file {path}: array 'meta'",
+                                 fmt=FORMAT, version=VERSION)
 
 
-def _is_int(x: Any) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-def _is_real(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+def _is_finite_real(x: Any) -> bool:
+    return is_real_number(x) and math.isfinite(x)
 
 
 def _validated_meta(meta: Mapping[str, Any]) -> dict[str, Any]:
     if not isinstance(meta, Mapping):
-        raise InvalidInputError("meta: expected a dict")
+        raise InvalidInputError(f"meta: must be a dict, got {type(meta).__name__}")
     out = dict(meta)
     if out.setdefault("format", FORMAT) != FORMAT:
-        raise InvalidInputError(f"meta 'format': expected {FORMAT!r}, got {out['format']!r}")
-    if out.setdefault("version", VERSION) != VERSION:
-        raise InvalidInputError(f"meta 'version': expected {VERSION}, got {out['version']!r}")
+        raise InvalidInputError(f"meta.format: must be {FORMAT!r}, got {out['format']!r}")
+    version = out.setdefault("version", VERSION)
+    if type(version) is not int or version != VERSION:  # true and 1.0 are not versions
+        raise InvalidInputError(f"meta.version: must be the integer {VERSION}, got {version!r}")
     for key in _REQUIRED_META:
         if key not in out:
             raise InvalidInputError(
-                f"meta '{key}': missing (required: {', '.join(_REQUIRED_META)})"
+                f"meta.{key}: missing (required: {', '.join(_REQUIRED_META)})"
             )
     if not isinstance(out["robot"], str) or not out["robot"]:
-        raise InvalidInputError(f"meta 'robot': expected a non-empty string, got {out['robot']!r}")
-    if not _is_int(out["n_dof"]) or out["n_dof"] < 1:
-        raise InvalidInputError(f"meta 'n_dof': expected a positive int, got {out['n_dof']!r}")
-    if not _is_real(out["safe_clearance"]) or out["safe_clearance"] < 0:
+        raise InvalidInputError(f"meta.robot: must be a non-empty string, got {out['robot']!r}")
+    if not is_integer(out["n_dof"]) or out["n_dof"] < 1:
+        raise InvalidInputError(f"meta.n_dof: must be an integer >= 1, got {out['n_dof']!r}")
+    if not _is_finite_real(out["safe_clearance"]) or out["safe_clearance"] < 0:
         raise InvalidInputError(
-            f"meta 'safe_clearance': expected a finite float >= 0 [m], "
+            f"meta.safe_clearance: must be a finite number >= 0 [m], "
             f"got {out['safe_clearance']!r}"
         )
     out["safe_clearance"] = float(out["safe_clearance"])
     fd = out["fd_step"]
     if fd is not None:
-        if not _is_real(fd) or fd <= 0:
-            raise InvalidInputError(f"meta 'fd_step': expected null or a float > 0, got {fd!r}")
+        if not _is_finite_real(fd) or fd <= 0:
+            raise InvalidInputError(f"meta.fd_step: must be null or a number > 0 [rad], got {fd!r}")
         out["fd_step"] = float(fd)
-    if not _is_int(out["seed"]):
-        raise InvalidInputError(f"meta 'seed': expected an int, got {out['seed']!r}")
+    out["seed"] = check_seed(out["seed"], "meta.seed")
     try:
         json.dumps(out)
     except (TypeError, ValueError) as exc:
@@ -393,7 +377,8 @@ def _validate(ds: CbfDataset) -> None:
     if n_samples < 1:
         raise InvalidInputError("q: the dataset holds no samples")
     if ds.meta["n_dof"] != n_dof:
-        raise InvalidInputError(f"meta 'n_dof' is {ds.meta['n_dof']}, but q has {n_dof} columns")
+        raise InvalidInputError(f"meta.n_dof: must equal the {n_dof} columns of q, got "
+                                f"{ds.meta['n_dof']}")
     expected = {
         "obs": (n_samples, 1),
         "obs_grad": (n_samples, n_dof),
@@ -422,7 +407,7 @@ def _validate(ds: CbfDataset) -> None:
         )
     if (ds.obs_perturbed is None) != (ds.meta["fd_step"] is None):
         raise InvalidInputError(
-            "meta 'fd_step': must be a float exactly when 'obs_perturbed' is present "
+            "meta.fd_step: must be a number exactly when 'obs_perturbed' is present "
             f"(fd_step={ds.meta['fd_step']!r}, obs_perturbed "
             f"{'absent' if ds.obs_perturbed is None else 'present'})"
         )

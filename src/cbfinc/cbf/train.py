@@ -16,7 +16,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from cbfinc._atomic import atomic_output
+from cbfinc._checks import count, in_range, is_integer, real
+from cbfinc._checks import seed as check_seed
 from cbfinc.cbf.dataset import CbfDataset
 from cbfinc.cbf.loss import (
     SATISFACTION_KEYS,
@@ -28,12 +29,12 @@ from cbfinc.cbf.loss import (
 )
 from cbfinc.cbf.networks import DEFAULT_HIDDEN, StateCbfNet
 from cbfinc.errors import InvalidInputError
+from cbfinc.files import atomic_output
 
 TERMS = ("total", "safe", "unsafe", "descent")
-
-
-def _is_int(x: object) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
+#: Range of the Adam learning rate: below 1e-8 nothing moves in float32, above 1 Adam's steps
+#: are larger than the inputs' normalised range.
+LR_RANGE = (1e-8, 1.0)
 
 
 @dataclass(frozen=True)
@@ -43,9 +44,10 @@ class TrainSettings:
     Attributes:
         epochs: passes over the training split.
         batch_size: samples per Adam step.
-        lr: Adam learning rate.
+        lr: Adam learning rate, in [1e-8, 1] (:data:`LR_RANGE`).
         val_fraction: fraction of the scenes held out for validation, in (0, 1).
-        seed: seeds the weight initialisation, the split and the shuffling.
+        seed: seeds the weight initialisation, the split and the shuffling; in
+            [0, 2**63 - 1].
         loss: the loss settings (margins, weights, ``u_max_scale``, Lie-derivative mode).
         hidden: hidden layer widths of the MLP.
         num_threads: torch CPU threads during training (restored afterwards). Results are
@@ -63,22 +65,21 @@ class TrainSettings:
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "num_threads"):
-            value = getattr(self, name)
-            if not _is_int(value) or value < 1:
-                raise InvalidInputError(f"{name}: expected an int >= 1, got {value!r}")
-        if not isinstance(self.lr, int | float) or not (math.isfinite(self.lr) and self.lr > 0):
-            raise InvalidInputError(f"lr: expected a finite float > 0, got {self.lr!r}")
-        if not isinstance(self.val_fraction, int | float) or not 0 < self.val_fraction < 1:
-            raise InvalidInputError(
-                f"val_fraction: expected a float in (0, 1), got {self.val_fraction!r}"
-            )
-        if not _is_int(self.seed):
-            raise InvalidInputError(f"seed: expected an int, got {self.seed!r}")
+            count(getattr(self, name), name)
+        in_range(self.lr, "lr", *LR_RANGE)
+        val = real(self.val_fraction, "val_fraction")
+        if not 0.0 < val < 1.0:
+            raise InvalidInputError(f"val_fraction: must be in (0, 1), got {val!r}")
+        check_seed(self.seed)
         if not isinstance(self.loss, CbfLossSettings):
-            raise InvalidInputError("loss: expected a CbfLossSettings")
+            raise InvalidInputError(
+                f"loss: must be a CbfLossSettings, got {type(self.loss).__name__}"
+            )
         hidden = tuple(self.hidden) if isinstance(self.hidden, Sequence) else ()
-        if not hidden or not all(_is_int(w) and w >= 1 for w in hidden):
-            raise InvalidInputError(f"hidden: expected positive layer widths, got {self.hidden!r}")
+        if not hidden or not all(is_integer(w) and w >= 1 for w in hidden):
+            raise InvalidInputError(
+                f"hidden: must be positive layer widths, got {self.hidden!r}"
+            )
         object.__setattr__(self, "hidden", hidden)
 
     def to_dict(self) -> dict[str, Any]:
@@ -242,7 +243,7 @@ def train_state_cbf(
 
 
 def _write_history(path: Path, history: list[dict[str, float]]) -> None:
-    with atomic_output(path, text=True) as fh:
+    with atomic_output(path, text=True, name="training history") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(history[0]))
         writer.writeheader()
         writer.writerows(history)
@@ -280,5 +281,5 @@ def _plot_learning_curves(path: Path, history: list[dict[str, float]]) -> None:
     ax_rate.set_ylabel("validation satisfaction rate")
     ax_rate.set_ylim(0, 1.02)
     ax_rate.legend(fontsize="small")
-    with atomic_output(path) as fh:
+    with atomic_output(path, name="learning curves") as fh:
         fig.savefig(fh, format="png", dpi=110)
