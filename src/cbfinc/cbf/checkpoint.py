@@ -1,4 +1,4 @@
-"""Checkpoints of a trained state CBF: ``cbfinc.cbfmodel`` version 1.
+"""Checkpoints of a trained state CBF: ``cbfinc.cbfmodel`` version 2.
 
 A checkpoint is a torch file holding only tensors and plain Python types, so it loads with
 ``torch.load(weights_only=True)`` (no arbitrary code runs on load)::
@@ -6,16 +6,23 @@ A checkpoint is a torch file holding only tensors and plain Python types, so it 
     {"state_dict": {name: tensor, ...},   # StateCbfNet.state_dict()
      "meta": "<JSON>"}                     # see below
 
-``meta`` = ``{"format": "cbfinc.cbfmodel", "version": 1, "kind": "state", "robot": str,
+``meta`` = ``{"format": "cbfinc.cbfmodel", "version": 2, "kind": "state", "robot": str,
 "n_dof": int, "hidden": [int, ...], "q_lower": [rad, ...], "q_upper": [rad, ...],
-"settings": {...}, "train": {...}}``; ``settings`` and ``train`` are the caller's JSON
-(training settings, validation rates, dataset facts).
+"tensors_sha256": str, "settings": {...}, "train": {...}}``; ``settings`` and ``train`` are the
+caller's JSON (training settings, validation rates, dataset facts). ``tensors_sha256`` is
+:func:`tensors_sha256` of the state dict: torch's zip container has no checksum that its reader
+verifies, so without it most single-bit flips in a file would load as silently different
+weights. Version 1 (no checksum) is no longer read; docs/formats.md describes both.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import os
+import pickle
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,15 +31,36 @@ from typing import Any
 import numpy as np
 import torch
 
-from cbfinc._atomic import atomic_output
-from cbfinc._checks import parse_json_meta
+from cbfinc import files
 from cbfinc.cbf.networks import StateCbfNet
 from cbfinc.cbf.numpy_mlp import NumpyStateCbf
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 FORMAT = "cbfinc.cbfmodel"
-VERSION = 1
+VERSION = 2
 KIND_STATE = "state"
+#: Largest checkpoint read [bytes] (the shipped models are 25 kB).
+MAX_CHECKPOINT_BYTES = 64 * 2**20
+#: Largest difference [rad] between a checkpoint's joint limits (stored in float32) and the
+#: robot's; float32 rounding of a limit below 2^5 rad is under 1e-6.
+LIMIT_TOLERANCE = 1e-6
+
+
+def tensors_sha256(state: Mapping[str, torch.Tensor]) -> str:
+    """The SHA-256 digest (64 hex digits) of a state dict's tensors, independent of dict order.
+
+    For each tensor, in increasing order of name (Python string order), the hash is fed the
+    UTF-8 line ``json.dumps([name, dtype, shape]) + "\\n"`` (e.g.
+    ``["linears.0.weight", "float32", [48, 8]]``, dtype as NumPy names it), then the values as
+    raw little-endian bytes in C order.
+    """
+    digest = hashlib.sha256()
+    for name in sorted(state):
+        arr = state[name].detach().cpu().contiguous().numpy()
+        arr = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
+        digest.update((json.dumps([name, arr.dtype.name, list(arr.shape)]) + "\n").encode())
+        digest.update(arr.tobytes())
+    return digest.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -62,7 +90,8 @@ def save_checkpoint(
     """Write ``model`` and its metadata to ``path`` atomically; return the path.
 
     Args:
-        path: the output file (conventionally ``*.pt``); parent folders are created.
+        path: the output file (conventionally ``*.pt``); parent folders are created; an existing
+            target that is not a regular file is refused.
         model: the trained network.
         robot_name: the robot it was trained for.
         n_dof: joints; must match the model (a cheap guard against saving the wrong model).
@@ -78,6 +107,7 @@ def save_checkpoint(
         raise InvalidInputError(f"robot_name: expected a non-empty string, got {robot_name!r}")
     if n_dof != model.n_dof:
         raise InvalidInputError(f"n_dof: is {n_dof!r}, but the model has {model.n_dof} joints")
+    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     meta = {
         "format": FORMAT,
         "version": VERSION,
@@ -87,6 +117,7 @@ def save_checkpoint(
         "hidden": list(model.hidden),
         "q_lower": model.q_lower.tolist(),
         "q_upper": model.q_upper.tolist(),
+        "tensors_sha256": tensors_sha256(state),
         "settings": dict(settings_dict),
         "train": dict(train_info),
     }
@@ -94,38 +125,40 @@ def save_checkpoint(
         meta_json = json.dumps(meta, sort_keys=True, allow_nan=True)
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(f"settings_dict/train_info: not plain JSON ({exc})") from exc
-    payload = {
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-        "meta": meta_json,
-    }
-    path = Path(path)
-    with atomic_output(path) as fh:
-        torch.save(payload, fh)
-    return path
+    with files.atomic_output(path, name="checkpoint") as fh:
+        torch.save({"state_dict": state, "meta": meta_json}, fh)
+    return Path(path)
 
 
-def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = None) -> LoadedCbf:
-    """Read a checkpoint written by :func:`save_checkpoint`.
+def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = None, *,
+                    robot: Any = None) -> LoadedCbf:
+    """Read a checkpoint written by :func:`save_checkpoint` and verify its tensor checksum.
 
     Args:
-        path: the checkpoint file.
-        expected_robot: if given, the robot the caller will use it with.
+        path: the checkpoint file (a regular file of at most :data:`MAX_CHECKPOINT_BYTES`).
+        expected_robot: if given, the name of the robot the caller will use it with.
+        robot: if given, the :class:`~cbfinc.robots.robot.Robot` the caller will use it with:
+            its name, joint count and joint limits (within :data:`LIMIT_TOLERANCE`) must be
+            the checkpoint's. Prefer it to ``expected_robot`` where a robot is at hand.
     Raises:
-        FileFormatError: the file is missing, not a torch file, holds anything but tensors and
-            plain types, or is not a ``cbfinc.cbfmodel`` version 1 state checkpoint.
-        InvalidInputError: it was trained for a robot other than ``expected_robot``.
+        FileFormatError: the file is missing, not a regular file, too large, not a torch file,
+            holds anything but tensors and plain types, is not a ``cbfinc.cbfmodel`` version 2
+            state checkpoint, or its tensors do not match their checksum.
+        InvalidInputError: it was trained for another robot, joint count or joint limits.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileFormatError(f"checkpoint {path} not found")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for foreign or damaged files
-        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        raise FileFormatError(
-            f"checkpoint {path} is not a readable cbfinc torch file "
-            f"({type(exc).__name__}: {first_line[:200]})"
-        ) from exc
+    if robot is not None:
+        from cbfinc.robots.robot import Robot
+
+        if not isinstance(robot, Robot):
+            raise InvalidInputError(f"robot: must be a Robot, got {type(robot).__name__}")
+        if expected_robot is not None and expected_robot != robot.name:
+            raise InvalidInputError(
+                f"expected_robot: must match robot.name {robot.name!r}, got {expected_robot!r}"
+            )
+        expected_robot = robot.name
+    data = files.read_bytes(path, "checkpoint", max_bytes=MAX_CHECKPOINT_BYTES)
+    payload = _torch_load(data, path)
     if not isinstance(payload, dict) or set(payload) != {"state_dict", "meta"}:
         raise FileFormatError(
             f"checkpoint {path} is not a cbfinc checkpoint (expected keys 'state_dict', 'meta')"
@@ -136,8 +169,20 @@ def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = N
             f"checkpoint {path} was trained for robot '{meta['robot']}', not '{expected_robot}'"
         )
     state = payload["state_dict"]
-    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+    if not isinstance(state, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+    ):
         raise FileFormatError(f"checkpoint {path}: 'state_dict' must map names to tensors")
+    try:
+        digest = tensors_sha256(state)
+    except (TypeError, RuntimeError) as exc:  # a dtype NumPy cannot view: not one we write
+        raise FileFormatError(f"checkpoint {path}: unsupported tensor ({exc})") from None
+    if digest != meta["tensors_sha256"]:
+        raise FileFormatError(
+            f"checkpoint {path}: the tensors do not match their checksum (a damaged or edited "
+            f"file): tensors_sha256 is {meta['tensors_sha256'][:12]}..., the tensors hash to "
+            f"{digest[:12]}..."
+        )
     try:
         model = StateCbfNet(
             meta["n_dof"], meta["hidden"], q_lower=meta["q_lower"], q_upper=meta["q_upper"]
@@ -153,17 +198,74 @@ def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = N
     for key in ("q_lower", "q_upper"):
         if not np.array_equal(getattr(model, key).numpy(), np.asarray(meta[key], np.float32)):
             raise FileFormatError(f"checkpoint {path}: meta '{key}' disagrees with the weights")
+    if robot is not None:
+        _check_robot(meta, robot, path)
     model.eval()
     numpy_model = NumpyStateCbf({k: v.numpy() for k, v in model.state_dict().items()})
     return LoadedCbf(meta=meta, torch_model=model, numpy_model=numpy_model)
 
 
+def _torch_load(data: bytes, path: Path) -> Any:
+    """``torch.load`` of ``data`` with ``weights_only=True``; every failure is one clean line.
+
+    torch's own message for a file that pickles objects advises loading it with
+    ``weights_only=False``, i.e. running the file's code; that advice is never passed on.
+    """
+    try:
+        return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"GLOBAL ([\w.]+)", str(exc))
+        if found:
+            raise FileFormatError(
+                f"checkpoint {path}: refused: it pickles a reference to {found.group(1)}; a "
+                "cbfinc checkpoint holds only tensors and plain types, and nothing in this file "
+                "was run"
+            ) from None
+        reason = re.search(r"WeightsUnpickler error:\s*([^\n]+)", str(exc))
+        detail = reason.group(1).strip()[:200] if reason else ""
+        if not detail or re.search(r"weights.only", detail, re.IGNORECASE):
+            detail = "unreadable pickle"
+        raise FileFormatError(
+            f"checkpoint {path} is not a readable cbfinc torch file (damaged: {detail})"
+        ) from None
+    except Exception as exc:  # torch raises many types for foreign or damaged files
+        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        if re.search(r"weights.only", first_line, re.IGNORECASE):
+            first_line = ""
+        detail = f"{type(exc).__name__}: {first_line[:200]}" if first_line else type(exc).__name__
+        raise FileFormatError(
+            f"checkpoint {path} is not a readable cbfinc torch file ({detail})"
+        ) from None
+
+
+def _check_robot(meta: dict[str, Any], robot: Any, path: Path) -> None:
+    """Refuse a checkpoint whose joint count or joint limits are not ``robot``'s."""
+    if meta["n_dof"] != robot.n_dof:
+        raise InvalidInputError(
+            f"checkpoint {path}: n_dof: must be {robot.n_dof} (the joints of robot "
+            f"'{robot.name}'), got {meta['n_dof']}"
+        )
+    for key, limits in (("q_lower", robot.lower), ("q_upper", robot.upper)):
+        stored = np.asarray(meta[key], dtype=np.float64)
+        off = np.flatnonzero(np.abs(stored - limits) > LIMIT_TOLERANCE)
+        if off.size:
+            i = int(off[0])
+            raise InvalidInputError(
+                f"checkpoint {path}: {key}[{i}]: must be robot '{robot.name}''s joint limit "
+                f"{limits[i]:.9g} rad (within {LIMIT_TOLERANCE:g}), got {stored[i]:.9g}; the "
+                "model was trained for other joint limits"
+            )
+
+
 def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
     if not isinstance(raw, str):
         raise FileFormatError(f"checkpoint {path}: 'meta' must be a JSON string")
-    meta = parse_json_meta(
-        raw, where=f"checkpoint {path}", label="'meta'", fmt=FORMAT, version=VERSION
-    )
+    where = f"checkpoint {path}: 'meta'"
+    # NaN is allowed: the training summary may hold a NaN loss, and save writes it as such
+    meta = files.loads_json(raw, where, allow_nan=True)
+    if not isinstance(meta, dict):
+        raise FileFormatError(f"{where}: must be a JSON object, got {type(meta).__name__}")
+    files.check_format(meta, where=where, fmt=FORMAT, version=VERSION)
     if meta.get("kind") != KIND_STATE:
         raise FileFormatError(
             f"checkpoint {path}: meta 'kind' is {meta.get('kind')!r}, only {KIND_STATE!r} "
@@ -175,9 +277,15 @@ def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
         ("hidden", list),
         ("q_lower", list),
         ("q_upper", list),
+        ("tensors_sha256", str),
     ):
         if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
             raise FileFormatError(
                 f"checkpoint {path}: meta '{key}' missing or not a {kind.__name__}"
             )
+    if not re.fullmatch(r"[0-9a-f]{64}", meta["tensors_sha256"]):
+        raise FileFormatError(
+            f"checkpoint {path}: meta 'tensors_sha256': must be 64 lowercase hex digits, "
+            f"got {meta['tensors_sha256'][:80]!r}"
+        )
     return meta

@@ -54,12 +54,16 @@ class CbfSteerSettings:
     complete_after: int | None = None
 
 
-def load_cbf_model(robot_name: str, model_path: str | os.PathLike | None = None):
-    """The NumPy form of a trained sCBF-INF (torch is needed to read the checkpoint)."""
+def load_cbf_model(robot_name: str, model_path: str | os.PathLike | None = None, *,
+                   robot: Robot | None = None):
+    """The NumPy form of a trained sCBF-INF (torch is needed to read the checkpoint).
+
+    With ``robot``, the checkpoint's joint count and limits must be that robot's too.
+    """
     from cbfinc.cbf.checkpoint import load_checkpoint
 
     path = Path(model_path) if model_path is not None else default_model_path(robot_name)
-    return load_checkpoint(path, expected_robot=robot_name).numpy_model
+    return load_checkpoint(path, expected_robot=robot_name, robot=robot).numpy_model
 
 
 def make_validator(world: CollisionWorld, method: str = "certified",
@@ -84,7 +88,8 @@ def make_steer(name: str, robot: Robot, world: CollisionWorld, *,
         from cbfinc.geometry.observation import SignedDistanceObservation
 
         cfg = cbf_settings or CbfSteerSettings()
-        model = cbf_model if cbf_model is not None else load_cbf_model(robot.name, model_path)
+        model = cbf_model if cbf_model is not None else load_cbf_model(robot.name, model_path,
+                                                                        robot=robot)
         if model.n_dof != robot.n_dof:
             raise InvalidInputError(
                 f"the CBF model has {model.n_dof} joints but robot '{robot.name}' has "
