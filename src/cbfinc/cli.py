@@ -129,8 +129,8 @@ def _write_plan_outputs(out_dir: Path, robot, scene, world, traj, summary: dict,
 
     import numpy as np
 
-    from cbfinc._atomic import atomic_output
     from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+    from cbfinc.files import atomic_output
 
     _prepare_out_dir(out_dir)
     for stale in ("trajectory.csv", "trajectory.json", "path.png", "clearance.png"):

@@ -41,8 +41,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from cbfinc._atomic import atomic_output
 from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
+from cbfinc.files import atomic_output
 from cbfinc.planning.problem import DIFFICULTIES, Problem, ProblemSet
 
 #: Methods a Table I run accepts (``bitstar`` has no exploration count and is left out).

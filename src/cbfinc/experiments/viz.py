@@ -1,13 +1,11 @@
 """Pictures of plans: the arm's path among the boxes, and the clearance along the path.
 
 matplotlib only, with the non-interactive Agg backend (no screen needed). Figures are written
-atomically (temporary file, then rename), so a failed run never leaves a half-written PNG.
+by :func:`cbfinc.files.save_figure`: atomically (temporary file, then rename), so a failed run
+never leaves a half-written PNG, and never over a device, FIFO or folder.
 """
 
 from __future__ import annotations
-
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -16,22 +14,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-from cbfinc._atomic import atomic_output  # noqa: E402
+from cbfinc.files import save_figure  # noqa: E402
 from cbfinc.robots.robot import Robot  # noqa: E402
+
+#: ``save_figure`` (atomic PNG write that refuses special targets, then close) lives in
+#: :mod:`cbfinc.files`; the plotting callers import it from here with the plots.
+__all__ = ["plot_clearance", "plot_path", "save_figure"]
 
 # the six faces of a box, as indices into Box.corners() (ordered by sign pattern x, y, z)
 _FACES = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
-
-
-def save_figure(fig: plt.Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
-    """Write ``fig`` to ``path`` (PNG) atomically and close it."""
-    path = Path(path)
-    try:
-        with atomic_output(path) as fh:
-            fig.savefig(fh, format="png", dpi=dpi, bbox_inches="tight")
-    finally:
-        plt.close(fig)
-    return path
 
 
 def _skeleton(robot: Robot, q: np.ndarray) -> np.ndarray:
