@@ -333,3 +333,13 @@ def test_cli_scene_out_refuses_a_fifo(tmp_path, capsys):
     assert code != 0
     assert stat.S_ISFIFO(fifo.stat().st_mode)
     assert "FIFO" in capsys.readouterr().err
+
+
+def test_writers_never_write_what_readers_refuse():
+    # NaN metadata would be written as a bare NaN token, which the strict readers refuse
+    with pytest.raises(InvalidInputError, match="meta: must be strict JSON"):
+        ProblemSet(_problem_set().problems, {"wall_time_s": float("nan")})
+    data = _dataset()
+    with pytest.raises(InvalidInputError, match="meta: must be strict JSON"):
+        CbfDataset(data.q, data.obs, data.obs_grad, data.label, data.scene_id, data.source,
+                   meta={**data.meta, "extra": float("inf")})

@@ -251,9 +251,9 @@ def _check_robot(meta: dict[str, Any], robot: Any, path: Path) -> None:
         if off.size:
             i = int(off[0])
             raise InvalidInputError(
-                f"checkpoint {path}: {key}[{i}]: must be robot '{robot.name}''s joint limit "
-                f"{limits[i]:.9g} rad (within {LIMIT_TOLERANCE:g}), got {stored[i]:.9g}; the "
-                "model was trained for other joint limits"
+                f"checkpoint {path}: {key}[{i}]: must be the joint limit of robot "
+                f"'{robot.name}', {limits[i]:.9g} rad (within {LIMIT_TOLERANCE:g}), got "
+                f"{stored[i]:.9g}; the model was trained for other joint limits"
             )
 
 

@@ -362,9 +362,9 @@ def _validated_meta(meta: Mapping[str, Any]) -> dict[str, Any]:
         out["fd_step"] = float(fd)
     out["seed"] = check_seed(out["seed"], "meta.seed")
     try:
-        json.dumps(out)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"meta: not JSON-serialisable ({exc})") from exc
+        json.dumps(out, allow_nan=False)  # the file reader refuses NaN: never write one
+    except (TypeError, ValueError, RecursionError) as exc:
+        raise InvalidInputError(f"meta: must be strict JSON ({exc})") from None
     return out
 
 

@@ -173,9 +173,10 @@ class ProblemSet:
         if not isinstance(self.meta, Mapping):
             raise InvalidInputError(f"meta: must be a mapping, got {type(self.meta).__name__}")
         try:
-            meta = json.loads(json.dumps(dict(self.meta)))
-        except (TypeError, ValueError) as exc:
-            raise InvalidInputError(f"meta: must be JSON-serialisable ({exc})") from None
+            # strict JSON (no NaN): the file reader refuses what the writer must not write
+            meta = json.loads(json.dumps(dict(self.meta), allow_nan=False))
+        except (TypeError, ValueError, RecursionError) as exc:
+            raise InvalidInputError(f"meta: must be strict JSON ({exc})") from None
         object.__setattr__(self, "problems", problems)
         object.__setattr__(self, "meta", meta)
 
