@@ -298,6 +298,8 @@ LOAD_FAILURES = [
     ("seed", lambda a, d: a.update(meta=_meta_with(d, seed="x")), "meta.seed"),
     ("seed-negative", lambda a, d: a.update(meta=_meta_with(d, seed=-1)), "meta.seed"),
     ("fd-null", lambda a, d: a.update(meta=_meta_with(d, fd_step=None)), "meta.fd_step"),
+    ("fd-huge", lambda a, d: a.update(meta=_meta_with(d, fd_step=1e300)),
+     "meta.fd_step: must be in (0, 0.1] rad or null, got 1e+300"),
     ("fd-without-array", _drop("obs_perturbed"), "meta.fd_step"),
 ]
 

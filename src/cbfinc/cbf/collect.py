@@ -31,6 +31,7 @@ from cbfinc._checks import count, in_range, positive
 from cbfinc._checks import seed as check_seed
 from cbfinc.cbf.dataset import (
     BOUNDARY,
+    MAX_FD_STEP,
     SAFE,
     SOURCE_ROLLOUT,
     SOURCE_UNIFORM,
@@ -48,8 +49,6 @@ from cbfinc.scene import training_scene
 
 #: Largest ``action_noise`` (fraction of u_max).
 MAX_ACTION_NOISE = 1.0
-#: Largest ``fd_step`` [rad].
-MAX_FD_STEP = 0.1
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,8 @@ name                 dtype/shape  meaning
 ===================  ===========  ===========================================================
 
 ``meta`` holds ``{"format": "cbfinc.cbfdata", "version": 1, "robot": str, "n_dof": int,
-"safe_clearance": float [m], "fd_step": float [rad] | null, "seed": int in [0, 2**63 - 1], ...}``;
-further keys are free-form JSON (collection settings, git revision...).
+"safe_clearance": float [m], "fd_step": float in (0, 0.1] [rad] | null, "seed": int in
+[0, 2**63 - 1], ...}``; further keys are free-form JSON (collection settings, git revision...).
 
 Labels follow the paper's partition of the state-observation space: unsafe means penetration
 (d < 0) or self-collision; safe means no self-collision and d ≥ ``safe_clearance`` (r_thres);
@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
-from cbfinc._checks import is_integer, is_real_number
+from cbfinc._checks import in_range, is_integer, is_real_number
 from cbfinc._checks import seed as check_seed
 from cbfinc.errors import FileFormatError, InvalidInputError
 
@@ -57,6 +57,9 @@ SOURCE_ROLLOUT = 1
 
 FORMAT = "cbfinc.cbfdata"
 VERSION = 1
+#: Largest finite-difference step ``fd_step`` [rad]: over more than 0.1 rad a difference
+#: quotient of the distance is no longer a derivative.
+MAX_FD_STEP = 0.1
 
 # Tolerance [m] when checking labels against distances: distances are computed in float64 and
 # stored in float32, and the collision query that labels a sample may disagree with the
@@ -355,11 +358,9 @@ def _validated_meta(meta: Mapping[str, Any]) -> dict[str, Any]:
             f"got {out['safe_clearance']!r}"
         )
     out["safe_clearance"] = float(out["safe_clearance"])
-    fd = out["fd_step"]
-    if fd is not None:
-        if not _is_finite_real(fd) or fd <= 0:
-            raise InvalidInputError(f"meta.fd_step: must be null or a number > 0 [rad], got {fd!r}")
-        out["fd_step"] = float(fd)
+    if out["fd_step"] is not None:
+        out["fd_step"] = in_range(out["fd_step"], "meta.fd_step", 0.0, MAX_FD_STEP,
+                                  low_open=True, suffix=" rad or null")
     out["seed"] = check_seed(out["seed"], "meta.seed")
     try:
         json.dumps(out, allow_nan=False)  # the file reader refuses NaN: never write one
