@@ -296,7 +296,8 @@ def _run_cached(trial: Trial) -> dict[str, Any]:
             if trial.robot not in c["models"]:
                 from cbfinc.experiments.methods import load_cbf_model
 
-                c["models"][trial.robot] = load_cbf_model(trial.robot)
+                c["models"][trial.robot] = load_cbf_model(trial.robot,
+                                                          robot=c["robots"][trial.robot])
             model = c["models"][trial.robot]
         problem = c["sets"][set_key][trial.index]
         digest_key = (*set_key, trial.index)
