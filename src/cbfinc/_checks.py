@@ -117,3 +117,39 @@ def parse_json_meta(
             f"this cbfinc reads version {version}"
         )
     return meta
+
+
+# ---------------------------------------------------------------------------- arrays
+def array(value: Any, name: str, ndim: int, n: int | None = None) -> np.ndarray:
+    """Return ``value`` as a finite float64 array of ``ndim`` dims, last dim ``n`` if given.
+
+    Not copied if it already is one. Finiteness is tested by one sum (~2x cheaper than
+    ``isfinite().all()``; nan/inf propagate), re-checked exactly only when the sum overflows.
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: must be a numeric array, got {value!r}") from None
+    if arr.ndim != ndim:
+        raise InvalidInputError(f"{name}: must have {ndim} dimension(s), got shape {arr.shape}")
+    if n is not None and arr.shape[-1] != n:
+        raise InvalidInputError(f"{name}: must have last dimension {n}, got shape {arr.shape}")
+    if not math.isfinite(float(arr.sum())) and not np.isfinite(arr).all():
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise InvalidInputError(f"{name}: must be finite, got {bad} non-finite entries")
+    return arr
+
+
+def bounds(value: Any, name: str, n: int | None = None) -> np.ndarray:
+    """Return a per-joint bound as a finite, non-empty (n,) float64 array of entries > 0.
+
+    A scalar is broadcast to ``n`` entries when ``n`` is given.
+    """
+    if n is not None and is_real_number(value):
+        value = np.full(n, float(value))
+    arr = array(value, name, 1, n)
+    if arr.size == 0:
+        raise InvalidInputError(f"{name}: must not be empty, got shape {arr.shape}")
+    if not arr.min() > 0.0:
+        raise InvalidInputError(f"{name}: must have entries > 0, got min {float(arr.min())!r}")
+    return arr
