@@ -1,0 +1,150 @@
+"""The one roll-out of q̇ = u: zero-order hold at the control step, integrated at the sim step.
+
+A controller recomputes its command every ``control_dt`` (1/30 s) and holds it while the
+simulator advances ``substeps`` steps of ``sim_dt`` (1/120 s). With u held, forward Euler is
+exact, so the states of one held piece are computed as ``q_k + i·sim_dt·u`` (i = 1..substeps)
+rather than by repeated addition: no round-off accumulates within a piece.
+
+:class:`ZohRollout` owns the buffers and integrates one piece per :meth:`ZohRollout.hold`; in
+between, the caller computes the next command at :attr:`ZohRollout.state`, may inspect every
+sim step of the new piece, and may stop early (the planner's steer keeps the buffers' states up
+to the first unsafe sim step). Joint limits are handled as the caller needs: saturated (a joint
+stop; data collection) or reported (the steer ends its edge before them).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+
+from cbfinc._checks import array, count, real, vector
+from cbfinc.control.dynamics import SimulationSettings
+from cbfinc.errors import InvalidInputError
+
+#: What :class:`ZohRollout` does at the joint limits: ``"clip"`` saturates each state at the
+#: limits (a joint stop); ``"stop"`` leaves the states alone and keeps only the sim steps of a
+#: piece before the first one outside the limits.
+AtLimit = Literal["clip", "stop"]
+
+
+class ZohPiece(NamedTuple):
+    """One held command, as integrated by :meth:`ZohRollout.hold`.
+
+    Attributes:
+        start: buffer index of the state the command was computed at.
+        steps: sim steps integrated: ``substeps``, or fewer at the end of the horizon. The
+            piece's states are ``states[start : start + steps + 1]``.
+        inside: leading sim steps of the piece within the joint limits (== ``steps`` without
+            limits or with ``at_limit="clip"``); the roll-out keeps only these.
+    """
+
+    start: int
+    steps: int
+    inside: int
+
+
+class ZohRollout:
+    """A roll-out of q̇ = u under zero-order hold, grown one control step at a time.
+
+    Args:
+        q0: (n,) start joint angles [rad].
+        sim: the sim and control steps.
+        max_steps: horizon in sim steps, >= 1.
+        t0: scene time of ``q0`` [s].
+        limits: (lower, upper) joint limits, (n,) each [rad], or None for none.
+        at_limit: see :data:`AtLimit`.
+
+    Attributes:
+        states: (max_steps + 1, n) joint angles [rad]; ``states[: steps + 1]`` are kept.
+        controls: (max_steps, n) commands [rad/s]; ``controls[k]`` is held from ``states[k]`` to
+            ``states[k + 1]`` (repeated for the sim steps of one control step).
+        times: (max_steps + 1,) scene times ``t0 + k·sim_dt`` [s], from the integer step count
+            so they do not drift.
+        steps: sim steps kept so far.
+    """
+
+    def __init__(self, q0: Any, sim: SimulationSettings, max_steps: int, *, t0: float = 0.0,
+                 limits: tuple[Any, Any] | None = None, at_limit: AtLimit = "stop") -> None:
+        if not isinstance(sim, SimulationSettings):
+            raise InvalidInputError(f"sim: must be SimulationSettings, got {type(sim).__name__}")
+        q = array(q0, "q0", 1)
+        n = q.shape[0]
+        if n == 0:
+            raise InvalidInputError(f"q0: must not be empty, got shape {q.shape}")
+        total = count(max_steps, "max_steps")
+        start_time = real(t0, "t0")
+        if at_limit not in ("clip", "stop"):
+            raise InvalidInputError(f"at_limit: must be 'clip' or 'stop', got {at_limit!r}")
+        if limits is None:
+            self._limits = None
+        else:
+            if not (isinstance(limits, tuple) and len(limits) == 2):
+                raise InvalidInputError(f"limits: must be a (lower, upper) pair, got {limits!r}")
+            lower, upper = vector(limits[0], "limits[0]", n), vector(limits[1], "limits[1]", n)
+            if np.any(lower > upper):
+                raise InvalidInputError(
+                    f"limits: must have lower <= upper, got {lower.tolist()} > {upper.tolist()}"
+                )
+            self._limits = (lower, upper)
+        self._clip = at_limit == "clip"
+        self._n = n
+        self._max = total
+        self._sub = sim.substeps
+        dt = sim.sim_dt
+        # the offsets i·dt of one piece, (substeps, 1); the same products for every piece
+        self._offsets = (dt * np.arange(1, self._sub + 1, dtype=np.float64))[:, None]
+        self.states = np.empty((total + 1, n))
+        self.controls = np.empty((total, n))
+        self.times = start_time + dt * np.arange(total + 1)
+        self.states[0] = q
+        self.steps = 0
+
+    @property
+    def state(self) -> np.ndarray:
+        """(n,) the last kept state [rad] (a view into :attr:`states`)."""
+        return self.states[self.steps]
+
+    @property
+    def done(self) -> bool:
+        """Whether the horizon is used up."""
+        return self.steps >= self._max
+
+    def hold(self, u: Any) -> ZohPiece:
+        """Hold ``u`` from :attr:`state` for one control step (or to the end of the horizon).
+
+        Args:
+            u: (n,) joint velocities [rad/s], finite.
+
+        Returns:
+            The :class:`ZohPiece`; :attr:`steps` grows by its ``inside``.
+        """
+        u_arr = np.asarray(u, dtype=np.float64)
+        if u_arr.shape != (self._n,):
+            raise InvalidInputError(f"u: must have shape ({self._n},), got shape {u_arr.shape}")
+        # u·u is finite iff every entry is (only entries > 1e154 overflow, and those are no
+        # joint velocity either)
+        if not math.isfinite(float(u_arr @ u_arr)):
+            raise InvalidInputError(f"u: must be finite, got {u_arr.tolist()}")
+        k = self.steps
+        if k >= self._max:
+            raise InvalidInputError(
+                f"hold: must not be called past the horizon of {self._max} sim steps, "
+                f"got a call at step {k}"
+            )
+        m = min(self._sub, self._max - k)
+        piece = self.states[k + 1 : k + m + 1]
+        np.add(self.states[k], self._offsets[:m] * u_arr, out=piece)
+        self.controls[k : k + m] = u_arr
+        inside = m
+        if self._limits is not None:
+            lower, upper = self._limits
+            if self._clip:
+                np.clip(piece, lower, upper, out=piece)
+            else:
+                out = np.flatnonzero(np.any((piece < lower) | (piece > upper), axis=1))
+                if len(out):
+                    inside = int(out[0])
+        self.steps = k + inside
+        return ZohPiece(k, m, inside)
