@@ -6,7 +6,9 @@ In each seeded training scene (4 fixed-size boxes) we gather
      unsafe/boundary, as the authors did) so that both hinge terms of the loss see data, and
 (ii) roll-outs of the LQR nominal controller from boundary starts towards random safe goals,
      with uniform action noise of ±``action_noise``·u_max (the authors' state-model roll-outs lost
-     this noise: a defect we do not copy), recorded at the control rate.
+     this noise: a defect we do not copy), simulated at the sim rate with the command held for
+     each control step (:class:`~cbfinc.control.rollout.ZohRollout`), recorded at the control
+     rate.
 
 Each sample carries q, the observation d(q) (minimum signed distance to the scene, floor included),
 its exact gradient ∂d/∂q = nᵀJ, and the label: UNSAFE for penetration or self-collision, SAFE
@@ -37,8 +39,9 @@ from cbfinc.cbf.dataset import (
     UNSAFE,
     CbfDataset,
 )
-from cbfinc.control.dynamics import SimulationSettings
+from cbfinc.control.dynamics import SimulationSettings, clip_control
 from cbfinc.control.lqr import LqrController
+from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.robots import load_robot
@@ -160,16 +163,19 @@ def _collect_scene(robot: Robot, scene_index: int, settings: CollectSettings) ->
     for _ in range(settings.rollouts_per_scene):
         if not boundary_pool or not safe_pool:
             break
-        q = boundary_pool[int(rng.integers(len(boundary_pool)))].copy()
+        start = boundary_pool[int(rng.integers(len(boundary_pool)))]
         goal = safe_pool[int(rng.integers(len(safe_pool)))]
+        # the simulator's joint stops saturate the joints at their limits
+        rollout = ZohRollout(start, sim, settings.rollout_steps * sim.substeps,
+                             limits=(robot.lower, robot.upper), at_limit="clip")
         for _step in range(settings.rollout_steps):
+            q = rollout.state.copy()
             d, grad, label = sampler.observe(q)
-            sampler.add(q.copy(), d, grad, label, SOURCE_ROLLOUT)
+            sampler.add(q, d, grad, label, SOURCE_ROLLOUT)
             if label == UNSAFE:
                 break  # the roll-out ends at the first collision, as a simulator would
             noise = rng.uniform(-1.0, 1.0, robot.n_dof) * settings.action_noise * robot.u_max
-            u = np.clip(lqr.command(q, goal) + noise, -robot.u_max, robot.u_max)
-            q = np.clip(q + u * sim.control_dt, robot.lower, robot.upper)
+            rollout.hold(clip_control(lqr.command(q, goal) + noise, robot.u_max))
 
     r = sampler.rows
     n = robot.n_dof

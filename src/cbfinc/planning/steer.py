@@ -33,6 +33,7 @@ from cbfinc._checks import vector as _vector
 from cbfinc.control.controller import Controller
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.control.lqr import LqrController
+from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionValidator
 from cbfinc.robots.robot import Robot
@@ -334,25 +335,21 @@ class ControllerSteer:
         t0 = _real(t_from, "t_from")
         controller = self._controller_for(robot)
         observe = self.observe
-        dt = self.sim.sim_dt
-        sub = self.sim.substeps
         n_seg = self.segments_goal if is_goal else self.segments_random
         total = n_seg * self.segment_steps
         window, stuck_tol, tol = self.stuck_window, self.stuck_tol, self.goal_tolerance
-        lower, upper = robot.lower, robot.upper
         coarse = self.coarse_check and validator.settings.method == "certified"
 
-        states = np.empty((total + 1, n))
-        controls = np.empty((total, n))
-        states[0] = q0
-        # times from the integer step count, not by accumulation, so they do not drift
-        times = t0 + dt * np.arange(total + 1)
+        if float(np.linalg.norm(q0 - goal)) <= tol:
+            return Edge.stay(q0, t0, collided=False, reached=True)
+        # q̇ = u under zero-order hold; a piece keeps only its steps inside the joint limits
+        rollout = ZohRollout(q0, self.sim, total, t0=t0, limits=(robot.lower, robot.upper),
+                             at_limit="stop")
+        states, controls, times = rollout.states, rollout.controls, rollout.times
         online = 0.0
         k = 0
         collided = stuck = False
-        if float(np.linalg.norm(q0 - goal)) <= tol:
-            return Edge.stay(q0, t0, collided=False, reached=True)
-        while k < total:
+        while not rollout.done:
             q, t = states[k], float(times[k])
             c0 = time.perf_counter()
             obs = observe(q, t) if observe is not None else None
@@ -361,16 +358,10 @@ class ControllerSteer:
             # online time = the whole observation and controller calls (network, Lie
             # derivative, nominal, QP and their bookkeeping), as the paper defines it
             online += c2 - c0
-            u = np.asarray(cs.u, dtype=np.float64)
-            m = min(sub, total - k)
-            # q̇ = u with u held: the states are exact, q + i·dt·u (as control.integrate)
-            states[k + 1 : k + m + 1] = q + (dt * np.arange(1, m + 1))[:, None] * u
-            controls[k : k + m] = u
+            _, m, last = rollout.hold(cs.u)
             piece, ptimes = states[k : k + m + 1], times[k : k + m + 1]
 
-            # last safe index in the piece: joint limits first, then the validator
-            outside = np.flatnonzero(np.any((piece[1:] < lower) | (piece[1:] > upper), axis=1))
-            last = m if len(outside) == 0 else int(outside[0])
+            # last safe index in the piece: joint limits first (``last``), then the validator
             if last > 0:
                 if coarse and validator.segment_valid(piece[0], piece[last], float(ptimes[0]),
                                                       float(ptimes[last])):
