@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from cbfinc.cbf.barrier import StateCbfBarrier
-from cbfinc.control import LqrController
-from cbfinc.control.cbf_reject import CbfRejectController
+from cbfinc.control import CbfQpSettings, CbfRejectController, LqrController
 from cbfinc.experiments.methods import CbfSteerSettings, load_cbf_model, make_steer, make_validator
 from cbfinc.geometry import CollisionWorld, dense_recheck
 from cbfinc.planning import RrtSettings, plan_rrt
@@ -62,7 +61,7 @@ def test_reject_controller_vetoes_only_unsafe_commands() -> None:
             return float(q[0] - 1.0), np.array([1.0, 0.0])
 
     lqr = LqrController(np.array([1.0, 1.0]))
-    ctrl = CbfRejectController(Linear(), lqr, alpha=1.0)
+    ctrl = CbfRejectController(Linear(), lqr, CbfQpSettings(alpha=1.0))
     toward = ctrl.step(np.array([0.99, 0.0]), None, np.array([3.0, 0.0]))
     assert toward.active and np.all(toward.u == 0.0)  # LQR pushes into h > 0: vetoed
     away = ctrl.step(np.array([0.5, 0.0]), None, np.array([0.0, 0.0]))

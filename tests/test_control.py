@@ -1,4 +1,7 @@
-"""Tests for cbfinc.control: dynamics, LQR, the exact CBF-QP and the safety filter."""
+"""Tests for cbfinc.control: time steps, LQR, the exact CBF-QP, the CBF condition and filters.
+
+The roll-out (cbfinc.control.rollout) is tested in tests/test_rollout.py.
+"""
 
 from __future__ import annotations
 
@@ -20,9 +23,9 @@ from cbfinc.control import (
     LqrController,
     SimulationSettings,
     SphereBarrier,
+    ZohRollout,
     barrier_lie_f,
     clip_control,
-    integrate,
     lqr_gain,
     solve_cbf_qp,
     solve_cbf_qp_batch,
@@ -62,28 +65,13 @@ def test_simulation_settings_frozen() -> None:
         s.sim_dt = 0.5  # type: ignore[misc]
 
 
-def test_integrate_exact() -> None:
-    q0 = np.array([0.1, -0.2, 0.3])
-    u = np.array([1.0, -0.5, 0.0])
-    traj = integrate(q0, u, 1 / 120, 4)
-    assert traj.shape == (4, 3)
-    expected = q0 + np.arange(1, 5)[:, None] * (u / 120)
-    np.testing.assert_allclose(traj, expected, rtol=0, atol=1e-15)
-    # The last state equals one step of the control period: q + control_dt u.
-    np.testing.assert_allclose(traj[-1], q0 + u / 30, rtol=0, atol=1e-15)
-
-
-def test_integrate_and_clip_reject_bad_input() -> None:
-    with pytest.raises(InvalidInputError, match="u"):
-        integrate(np.zeros(3), np.zeros(2), 0.01, 3)
-    with pytest.raises(InvalidInputError, match="n_steps"):
-        integrate(np.zeros(3), np.zeros(3), 0.01, 0)
-    with pytest.raises(InvalidInputError, match="dt"):
-        integrate(np.zeros(3), np.zeros(3), -0.01, 1)
-    with pytest.raises(InvalidInputError, match="q"):
-        integrate([np.nan, 0.0], np.zeros(2), 0.01, 1)
-    with pytest.raises(InvalidInputError, match="u_max"):
+def test_clip_control_rejects_bad_input() -> None:
+    with pytest.raises(InvalidInputError, match=r"u_max: must have entries > 0, got min 0\.0"):
         clip_control(np.zeros(2), [1.0, 0.0])
+    with pytest.raises(InvalidInputError, match=r"u: must have shape \(n,\) or \(N, n\)"):
+        clip_control(np.zeros((1, 1, 2)), [1.0, 1.0])
+    with pytest.raises(InvalidInputError, match="u: must be finite"):
+        clip_control([np.nan, 0.0], [1.0, 1.0])
 
 
 def test_clip_control() -> None:
@@ -425,14 +413,11 @@ def test_filter_rejects_bad_barrier_output() -> None:
 
 def _rollout(controller: Controller, q0: np.ndarray, goal: np.ndarray, seconds: float):  # type: ignore[no-untyped-def]
     sim = SimulationSettings()
-    q = q0.copy()
-    states = [q]
-    for k in range(round(seconds / sim.control_dt)):
-        step = controller.step(q, None, goal, k * sim.control_dt)
-        traj = integrate(q, step.u, sim.sim_dt, sim.substeps)
-        states.extend(traj)
-        q = traj[-1]
-    return np.array(states)
+    rollout = ZohRollout(q0, sim, round(seconds / sim.sim_dt))
+    while not rollout.done:
+        k = rollout.steps
+        rollout.hold(controller.step(rollout.state, None, goal, float(rollout.times[k])).u)
+    return rollout.states
 
 
 def test_closed_loop_point_robot_avoids_sphere() -> None:
@@ -454,3 +439,4 @@ def test_closed_loop_point_robot_avoids_sphere() -> None:
         assert dist.min() > radius  # never enters
         assert dist.min() > radius + margin - 1e-3  # and keeps the margin up to ZOH error
     assert np.linalg.norm(states[-1] - goal) < 0.05  # slides around and still reaches the goal
+

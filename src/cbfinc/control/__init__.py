@@ -1,32 +1,44 @@
-"""Control layer: q̇ = u dynamics, nominal LQR, barrier interface and the exact CBF-QP filter."""
+"""Control layer: q̇ = u roll-out, nominal LQR, barrier interface, CBF condition and CBF-QP filter.
+
+Modules: ``dynamics`` (time steps, command box), ``rollout`` (the one zero-order-hold roll-out),
+``lqr`` (nominal), ``barrier`` (the barrier protocol), ``cbf_constraint`` (the CBF condition),
+``qp_solver`` (exact CBF-QP solvers), ``cbf_filter`` (the CBF-QP controller and α's settings),
+``cbf_reject`` (the completeness variant's veto controller), ``controller`` (the protocols).
+"""
 
 from cbfinc.control.barrier import Barrier, SphereBarrier, barrier_lie_f
-from cbfinc.control.cbf_qp import (
-    CbfQpFilter,
-    CbfQpSettings,
+from cbfinc.control.cbf_constraint import CbfConstraint
+from cbfinc.control.cbf_filter import CbfQpFilter, CbfQpSettings
+from cbfinc.control.cbf_reject import CbfRejectController
+from cbfinc.control.controller import Controller, ControlStep, Nominal
+from cbfinc.control.dynamics import SimulationSettings, clip_control
+from cbfinc.control.lqr import LqrController, lqr_gain
+from cbfinc.control.qp_solver import (
     QpBatchSolution,
     QpSolution,
     solve_cbf_qp,
     solve_cbf_qp_batch,
 )
-from cbfinc.control.controller import Controller, ControlStep
-from cbfinc.control.dynamics import SimulationSettings, clip_control, integrate
-from cbfinc.control.lqr import LqrController, lqr_gain
+from cbfinc.control.rollout import ZohPiece, ZohRollout
 
 __all__ = [
     "Barrier",
+    "CbfConstraint",
     "CbfQpFilter",
     "CbfQpSettings",
+    "CbfRejectController",
     "ControlStep",
     "Controller",
     "LqrController",
+    "Nominal",
     "QpBatchSolution",
     "QpSolution",
     "SimulationSettings",
     "SphereBarrier",
+    "ZohPiece",
+    "ZohRollout",
     "barrier_lie_f",
     "clip_control",
-    "integrate",
     "lqr_gain",
     "solve_cbf_qp",
     "solve_cbf_qp_batch",

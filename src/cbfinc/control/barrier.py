@@ -12,7 +12,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from cbfinc.control._validation import finite_float, float_array
+from cbfinc._checks import array, real
 from cbfinc.errors import InvalidInputError
 
 
@@ -70,17 +70,17 @@ class SphereBarrier:
     """
 
     def __init__(self, center: Any, radius: float, margin: float = 0.0) -> None:
-        c = float_array(center, "center", 1).copy()
+        c = array(center, "center", 1).copy()
         if c.size == 0:
-            raise InvalidInputError("center must not be empty")
+            raise InvalidInputError(f"center: must not be empty, got shape {c.shape}")
         c.flags.writeable = False
         self.center = c
-        self.radius = finite_float(radius, "radius")
-        self.margin = finite_float(margin, "margin")
+        self.radius = real(radius, "radius")
+        self.margin = real(margin, "margin")
         if self.radius < 0.0:
-            raise InvalidInputError(f"radius must be >= 0, got {self.radius!r}")
+            raise InvalidInputError(f"radius: must be >= 0, got {self.radius!r}")
         if self.margin < 0.0:
-            raise InvalidInputError(f"margin must be >= 0, got {self.margin!r}")
+            raise InvalidInputError(f"margin: must be >= 0, got {self.margin!r}")
 
     def value_and_grad(self, q: np.ndarray, obs: Any = None) -> tuple[float, np.ndarray]:
         """h and dh/dq at q.
@@ -95,7 +95,9 @@ class SphereBarrier:
         """
         q_arr = np.asarray(q, dtype=np.float64)
         if q_arr.shape != self.center.shape:
-            raise InvalidInputError(f"q must have shape {self.center.shape}, got {q_arr.shape}")
+            raise InvalidInputError(
+                f"q: must have shape {self.center.shape}, got shape {q_arr.shape}"
+            )
         d = q_arr - self.center
         dist = float(np.sqrt(d @ d))
         h = self.margin - (dist - self.radius)

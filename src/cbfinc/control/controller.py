@@ -1,8 +1,9 @@
-"""What every controller returns, and the interface a planner rolls out.
+"""What every controller returns, the interface a planner rolls out, and the nominal interface.
 
 A planner's steer function only needs ``step(q, obs, q_goal, t)``; the nominal LQR and the
 CBF-QP filter both implement it, so the same rollout code can run either (the paper's RRT
-baseline steers with LQR, CBF-INC-RRT with the CBF-QP controller).
+baseline steers with LQR, CBF-INC-RRT with the CBF-QP controller). The CBF controllers correct
+or veto the command of any :class:`Nominal`.
 """
 
 from __future__ import annotations
@@ -47,4 +48,20 @@ class Controller(Protocol):
             q_goal: (n,) goal joint angles [rad].
             t: time [s], used only by time-varying barriers.
         """
+        ...
+
+
+@runtime_checkable
+class Nominal(Protocol):
+    """A reference controller toward a goal, as the CBF controllers consume it.
+
+    Attributes:
+        u_max: (n,) joint velocity bounds [rad/s], entries > 0: the box of the CBF-QP, and n.
+    """
+
+    @property
+    def u_max(self) -> np.ndarray: ...
+
+    def command(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
+        """The (n,) command [rad/s] at (n,) joint angles ``q`` toward (n,) ``q_goal`` [rad]."""
         ...

@@ -1,8 +1,9 @@
-"""Single-integrator joint dynamics q̇ = u with a zero-order-hold controller.
+"""Single-integrator joint dynamics q̇ = u with a zero-order-hold controller: the time steps.
 
 The paper controls joint velocities directly (q̇ = u, |u_i| <= u_max_i). The simulator advances in
 ``sim_dt`` steps while the controller recomputes its command every ``control_dt``; in between the
 command is held constant (zero-order hold), so one control step spans ``substeps`` sim steps.
+The roll-out itself is :class:`cbfinc.control.rollout.ZohRollout`.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from cbfinc.control._validation import bound_vector, float_array, positive_float, positive_int
+from cbfinc._checks import array, bounds, positive
 from cbfinc.errors import InvalidInputError
 
 # Tolerance [s] on control_dt being an integer multiple of sim_dt: 1/30 is not exactly 4 * 1/120
@@ -33,13 +34,13 @@ class SimulationSettings:
     control_dt: float = 1.0 / 30.0
 
     def __post_init__(self) -> None:
-        sim_dt = positive_float(self.sim_dt, "sim_dt")
-        control_dt = positive_float(self.control_dt, "control_dt")
+        sim_dt = positive(self.sim_dt, "sim_dt")
+        control_dt = positive(self.control_dt, "control_dt")
         k = round(control_dt / sim_dt)
         if k < 1 or abs(control_dt - k * sim_dt) > _MULTIPLE_TOL:
             raise InvalidInputError(
-                f"control_dt ({control_dt!r} s) must be an integer multiple of sim_dt "
-                f"({sim_dt!r} s) within {_MULTIPLE_TOL:g} s"
+                f"control_dt: must be an integer multiple of sim_dt ({sim_dt!r} s) within "
+                f"{_MULTIPLE_TOL:g} s, got {control_dt!r} s"
             )
         # Store the coerced floats so e.g. numpy scalars do not leak into the settings.
         object.__setattr__(self, "sim_dt", sim_dt)
@@ -63,29 +64,8 @@ def clip_control(u: Any, u_max: Any) -> np.ndarray:
     """
     u_arr = np.asarray(u, dtype=np.float64)
     if u_arr.ndim not in (1, 2):
-        raise InvalidInputError(f"u must have shape (n,) or (N, n), got {u_arr.shape}")
-    u_arr = float_array(u_arr, "u", u_arr.ndim)
-    bound = bound_vector(u_max, "u_max", u_arr.shape[-1])
+        raise InvalidInputError(f"u: must have shape (n,) or (N, n), got shape {u_arr.shape}")
+    u_arr = array(u_arr, "u", u_arr.ndim)
+    bound = bounds(u_max, "u_max", u_arr.shape[-1])
     return np.minimum(np.maximum(u_arr, -bound), bound)
 
-
-def integrate(q: Any, u: Any, dt: float, n_steps: int) -> np.ndarray:
-    """Integrate q̇ = u for ``n_steps`` steps of ``dt`` with ``u`` held constant.
-
-    Because u is constant over the interval, forward Euler is exact; the states are computed as
-    ``q + (k + 1) dt u`` rather than by repeated addition so round-off does not accumulate.
-
-    Args:
-        q: (n,) initial joint angles [rad].
-        u: (n,) joint velocities [rad/s] held during all steps.
-        dt: step [s], > 0.
-        n_steps: number of steps, >= 1.
-
-    Returns:
-        (n_steps, n) joint angles [rad] after each step (the initial state is not included).
-    """
-    q_arr = float_array(q, "q", 1)
-    u_arr = float_array(u, "u", 1, q_arr.shape[0])
-    step = positive_float(dt, "dt")
-    count = positive_int(n_steps, "n_steps")
-    return q_arr + (step * np.arange(1, count + 1, dtype=np.float64))[:, None] * u_arr

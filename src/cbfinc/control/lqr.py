@@ -7,13 +7,14 @@ K = k I (k ≈ 0.98 at dt = 1/30 s, Q = R = I); the command is u = clip(-K (q - 
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
 import numpy as np
 import scipy.linalg
 
-from cbfinc.control._validation import bound_vector, float_array, positive_float, positive_int
+from cbfinc._checks import array, bounds, count, positive
 from cbfinc.control.controller import ControlStep
 from cbfinc.errors import InvalidInputError
 
@@ -30,10 +31,10 @@ def lqr_gain(dt: float, q_weight: float = 1.0, r_weight: float = 1.0, n: int = 1
     Returns:
         (n, n) gain K such that u = -K (q - q_goal) [1/s].
     """
-    step = positive_float(dt, "dt")
-    qw = positive_float(q_weight, "q_weight")
-    rw = positive_float(r_weight, "r_weight")
-    dim = positive_int(n, "n")
+    step = positive(dt, "dt")
+    qw = positive(q_weight, "q_weight")
+    rw = positive(r_weight, "r_weight")
+    dim = count(n, "n")
     eye = np.eye(dim)
     A, B, Q, R = eye, step * eye, qw * eye, rw * eye
     P = scipy.linalg.solve_discrete_are(A, B, Q, R)
@@ -42,7 +43,7 @@ def lqr_gain(dt: float, q_weight: float = 1.0, r_weight: float = 1.0, n: int = 1
 
 
 class LqrController:
-    """Saturated LQR toward a goal configuration; also a :class:`Controller`.
+    """Saturated LQR toward a goal configuration; a :class:`Controller` and a :class:`Nominal`.
 
     Args:
         u_max: (n,) joint velocity bounds [rad/s], entries > 0.
@@ -58,13 +59,13 @@ class LqrController:
         q_weight: float = 1.0,
         r_weight: float = 1.0,
     ) -> None:
-        bound = bound_vector(u_max, "u_max").copy()
+        bound = bounds(u_max, "u_max").copy()
         bound.flags.writeable = False
         self._u_max = bound
         self._neg_u_max = -bound
-        self.control_dt = positive_float(control_dt, "control_dt")
-        self.q_weight = positive_float(q_weight, "q_weight")
-        self.r_weight = positive_float(r_weight, "r_weight")
+        self.control_dt = positive(control_dt, "control_dt")
+        self.q_weight = positive(q_weight, "q_weight")
+        self.r_weight = positive(r_weight, "r_weight")
         gain = lqr_gain(self.control_dt, self.q_weight, self.r_weight, bound.shape[0])
         gain.flags.writeable = False
         self._gain = gain
@@ -85,8 +86,8 @@ class LqrController:
         return self._gain
 
     def _command(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
-        # Unchecked hot path for callers (the CBF filter) that validated q and q_goal already.
-        # Row-vector form so the same expression serves (n,) and (N, n) inputs.
+        # Unchecked: q and q_goal are finite float64 arrays of matching shapes. Row-vector form
+        # so the same expression serves (n,) and (N, n) inputs.
         u = (q_goal - q) @ self._gain.T
         return np.minimum(np.maximum(u, self._neg_u_max), self._u_max)
 
@@ -100,8 +101,17 @@ class LqrController:
         Returns:
             (n,) joint velocities [rad/s] with |u_i| <= u_max_i.
         """
-        q_arr = float_array(q, "q", 1, self.n)
-        goal = float_array(q_goal, "q_goal", 1, self.n)
+        n = self._u_max.shape[0]
+        # fast path for the CBF filter's inner loop: float64 (n,) arrays whose difference is
+        # finite (nan and inf propagate into d·d) skip the conversions, which cost ~2 µs
+        if (type(q) is np.ndarray and type(q_goal) is np.ndarray and q.dtype == np.float64
+                and q_goal.dtype == np.float64 and q.shape == (n,) and q_goal.shape == (n,)):
+            d = q_goal - q
+            if math.isfinite(float(d @ d)):
+                u = d @ self._gain.T
+                return np.minimum(np.maximum(u, self._neg_u_max), self._u_max)
+        q_arr = array(q, "q", 1, n)
+        goal = array(q_goal, "q_goal", 1, n)
         return self._command(q_arr, goal)
 
     def command_batch(self, Q: Any, q_goal: Any) -> np.ndarray:
@@ -114,16 +124,16 @@ class LqrController:
         Returns:
             (N, n) joint velocities [rad/s].
         """
-        Q_arr = float_array(Q, "Q", 2, self.n)
+        Q_arr = array(Q, "Q", 2, self.n)
         goal = np.asarray(q_goal, dtype=np.float64)
         if goal.ndim == 2:
-            goal = float_array(goal, "q_goal", 2, self.n)
+            goal = array(goal, "q_goal", 2, self.n)
             if goal.shape[0] != Q_arr.shape[0]:
                 raise InvalidInputError(
-                    f"q_goal has {goal.shape[0]} rows but Q has {Q_arr.shape[0]}"
+                    f"q_goal: must have {Q_arr.shape[0]} rows like Q, got {goal.shape[0]}"
                 )
         else:
-            goal = float_array(goal, "q_goal", 1, self.n)
+            goal = array(goal, "q_goal", 1, self.n)
         return self._command(Q_arr, goal)
 
     def step(self, q: Any, obs: Any, q_goal: Any, t: float = 0.0) -> ControlStep:

@@ -19,6 +19,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from cbfinc.control.cbf_filter import CbfQpSettings
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
 from cbfinc.geometry.world import CollisionWorld
@@ -35,7 +36,7 @@ def default_model_path(robot_name: str) -> Path:
 
 @dataclass(frozen=True)
 class CbfSteerSettings:
-    """The CBF-QP of sCBF-INC-RRT.
+    """The CBF controllers of sCBF-INC-RRT.
 
     The authors planned with α = 0.1 (p = 5000). We use α = 1.0: chosen on tuning problem sets
     drawn from seeds disjoint from the shipped test sets (``runs/tuning``; see docs/results.md),
@@ -43,15 +44,18 @@ class CbfSteerSettings:
     steep: it goes from −0.1 to +0.1 across the 5 cm boundary band) and roll-outs ended "stuck".
 
     Attributes:
-        alpha: class-K gain α of the constraint L_g h·u + α h ≤ r.
-        penalty: slack price p.
+        cbf: α and the slack price p of the CBF-QP filter; the reject controller of the
+            completeness variant uses the same α.
         complete_after: after this many extensions, switch to the paper's "completeness"
             variant (the CBF only rejects unsafe LQR actions); None: never.
     """
 
-    alpha: float = 1.0
-    penalty: float = 5000.0
+    cbf: CbfQpSettings = CbfQpSettings(alpha=1.0, penalty=5000.0)
     complete_after: int | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.cbf, CbfQpSettings):
+            raise InvalidInputError(f"cbf: must be a CbfQpSettings, got {type(self.cbf).__name__}")
 
 
 def load_cbf_model(robot_name: str, model_path: str | os.PathLike | None = None):
@@ -72,7 +76,7 @@ def make_steer(name: str, robot: Robot, world: CollisionWorld, *,
                model_path: str | os.PathLike | None = None, cbf_model=None,
                cbf_settings: CbfSteerSettings | None = None, line_range: float | None = None):
     """The steer of method ``name`` (see the module table; ``bitstar`` has none)."""
-    from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController
+    from cbfinc.control import CbfQpFilter, LqrController
     from cbfinc.planning import ControllerSteer, StraightLineSteer
 
     if name == "rrt":
@@ -91,8 +95,7 @@ def make_steer(name: str, robot: Robot, world: CollisionWorld, *,
                 f"{robot.n_dof}"
             )
         lqr = LqrController(robot.u_max)
-        qp = CbfQpFilter(StateCbfBarrier(model), lqr,
-                         CbfQpSettings(alpha=cfg.alpha, penalty=cfg.penalty))
+        qp = CbfQpFilter(StateCbfBarrier(model), lqr, cfg.cbf)
         obs = SignedDistanceObservation(world)
         steer = ControllerSteer(qp, observe=obs.observe)
         if cfg.complete_after is None:
@@ -100,7 +103,7 @@ def make_steer(name: str, robot: Robot, world: CollisionWorld, *,
         from cbfinc.control.cbf_reject import CbfRejectController
         from cbfinc.planning.switching import SwitchingSteer
 
-        reject = ControllerSteer(CbfRejectController(StateCbfBarrier(model), lqr, cfg.alpha),
+        reject = ControllerSteer(CbfRejectController(StateCbfBarrier(model), lqr, cfg.cbf),
                                  observe=obs.observe)
         return SwitchingSteer(steer, reject, switch_after=cfg.complete_after)
     raise InvalidInputError(

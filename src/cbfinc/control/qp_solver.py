@@ -1,4 +1,4 @@
-"""Exact CBF-QP safety filter for q̇ = u with a box on u.
+"""Exact solvers of the CBF-QP for q̇ = u with a box on u (the filter is control/cbf_filter.py).
 
 The controller of the paper (eq. "qp"), relaxed with a penalised slack so it always has a
 solution::
@@ -33,16 +33,12 @@ matters because the planner's inner loop filters every control step.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from cbfinc.control._validation import bound_vector, finite_float, float_array, positive_float
-from cbfinc.control.barrier import Barrier
-from cbfinc.control.controller import ControlStep
-from cbfinc.control.lqr import LqrController
+from cbfinc._checks import array, bounds, positive, real
 from cbfinc.errors import InvalidInputError
 
 # Batched root finding materialises a (rows, 2n + 2, n) array; chunk so memory stays bounded
@@ -85,7 +81,7 @@ class QpBatchSolution:
     multiplier: np.ndarray
 
 
-def _solve_unchecked(
+def solve_cbf_qp_unchecked(
     u_nom: np.ndarray,
     a: np.ndarray,
     b: float,
@@ -93,7 +89,11 @@ def _solve_unchecked(
     neg_u_max: np.ndarray,
     penalty: float,
 ) -> QpSolution:
-    # Hot path: inputs are finite float64 (n,) arrays, u_max > 0, penalty > 0.
+    """:func:`solve_cbf_qp` without input checks, for callers that validated already.
+
+    The hot path of the filter: ``u_nom``, ``a``, ``u_max`` finite float64 (n,) arrays,
+    ``neg_u_max == -u_max``, ``u_max > 0``, ``b`` finite and ``penalty > 0``.
+    """
     u0 = np.minimum(np.maximum(u_nom, neg_u_max), u_max)
     g0 = float(a @ u0) + b
     if g0 <= 0.0:
@@ -169,15 +169,15 @@ def solve_cbf_qp(u_nom: Any, a: Any, b: float, u_max: Any, penalty: float) -> Qp
     if fast is None:
         # Unusual input (wrong type or shape, scalar u_max, non-finite, overflow): the full
         # checks either raise an error naming the field or return the converted values.
-        u_arr = float_array(u_nom, "u_nom", 1)
+        u_arr = array(u_nom, "u_nom", 1)
         n = u_arr.shape[0]
         if n == 0:
-            raise InvalidInputError("u_nom must not be empty")
-        a_arr = float_array(a, "a", 1, n)
-        bound = bound_vector(u_max, "u_max", n)
-        fast = (u_arr, a_arr, finite_float(b, "b"), bound, positive_float(penalty, "penalty"))
+            raise InvalidInputError(f"u_nom: must not be empty, got shape {u_arr.shape}")
+        a_arr = array(a, "a", 1, n)
+        bound = bounds(u_max, "u_max", n)
+        fast = (u_arr, a_arr, real(b, "b"), bound, positive(penalty, "penalty"))
     u_arr, a_arr, b_f, bound, p = fast
-    return _solve_unchecked(u_arr, a_arr, b_f, bound, -bound, p)
+    return solve_cbf_qp_unchecked(u_arr, a_arr, b_f, bound, -bound, p)
 
 
 def _fast_inputs(
@@ -213,7 +213,7 @@ def _fast_inputs(
 def _solve_batch_chunk(
     U: np.ndarray, A: np.ndarray, b: np.ndarray, u_max: np.ndarray, p: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    # Same case analysis as _solve_unchecked, applied row-wise with masks.
+    # Same case analysis as solve_cbf_qp_unchecked, applied row-wise with masks.
     N, n = U.shape
     lo = -u_max
     half_A = 0.5 * A
@@ -269,14 +269,14 @@ def solve_cbf_qp_batch(U_nom: Any, A: Any, b: Any, u_max: Any, penalty: float) -
         :class:`QpBatchSolution`; row k equals ``solve_cbf_qp(U_nom[k], A[k], b[k], ...)`` up to
         round-off.
     """
-    U = float_array(U_nom, "U_nom", 2)
+    U = array(U_nom, "U_nom", 2)
     N, n = U.shape
-    A_arr = float_array(A, "A", 2, n)
+    A_arr = array(A, "A", 2, n)
     if A_arr.shape[0] != N:
-        raise InvalidInputError(f"A must have shape ({N}, {n}), got {A_arr.shape}")
-    b_arr = float_array(b, "b", 1, N)
-    bound = bound_vector(u_max, "u_max", n)
-    p = positive_float(penalty, "penalty")
+        raise InvalidInputError(f"A: must have shape ({N}, {n}), got shape {A_arr.shape}")
+    b_arr = array(b, "b", 1, N)
+    bound = bounds(u_max, "u_max", n)
+    p = positive(penalty, "penalty")
     u = np.empty((N, n))
     slack = np.empty(N)
     active = np.empty(N, dtype=bool)
@@ -288,113 +288,3 @@ def solve_cbf_qp_batch(U_nom: Any, A: Any, b: Any, u_max: Any, penalty: float) -
         )
     return QpBatchSolution(u=u, slack=slack, active=active, multiplier=lam)
 
-
-@dataclass(frozen=True)
-class CbfQpSettings:
-    """Parameters of the CBF-QP controller.
-
-    Attributes:
-        alpha: class-K gain α > 0 in L_f h + L_g h u + α h <= 0 [1/s] (0.1 for planning).
-        penalty: slack price p > 0 (5000 for the state-based CBF).
-    """
-
-    alpha: float = 0.1
-    penalty: float = 5000.0
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "alpha", positive_float(self.alpha, "alpha"))
-        object.__setattr__(self, "penalty", positive_float(self.penalty, "penalty"))
-
-
-class CbfQpFilter:
-    """CBF-QP controller: the nominal LQR command minimally modified to keep h decreasing.
-
-    Works with any :class:`~cbfinc.control.barrier.Barrier` through its protocol only
-    (``value_and_grad`` and the optional ``lie_f``). Satisfies
-    :class:`~cbfinc.control.controller.Controller`.
-
-    Args:
-        barrier: the barrier h(q, o) (h < 0 safe).
-        nominal: reference controller; its ``u_max`` defines the box and n.
-        settings: α and the slack penalty.
-    """
-
-    def __init__(
-        self,
-        barrier: Barrier,
-        nominal: LqrController,
-        settings: CbfQpSettings | None = None,
-    ) -> None:
-        if not callable(getattr(barrier, "value_and_grad", None)):
-            raise InvalidInputError("barrier must provide value_and_grad(q, obs)")
-        if not isinstance(nominal, LqrController):
-            raise InvalidInputError(
-                f"nominal must be an LqrController, got {type(nominal).__name__}"
-            )
-        if settings is None:
-            settings = CbfQpSettings()
-        elif not isinstance(settings, CbfQpSettings):
-            raise InvalidInputError(
-                f"settings must be a CbfQpSettings, got {type(settings).__name__}"
-            )
-        self.barrier = barrier
-        self.nominal = nominal
-        self.settings = settings
-        # Resolved once: getattr per step would cost ~0.1 µs for nothing.
-        self._lie_f = getattr(barrier, "lie_f", None)
-        self._u_max = nominal.u_max
-        self._neg_u_max = -nominal.u_max
-
-    def step(self, q: Any, obs: Any, q_goal: Any, t: float = 0.0) -> ControlStep:
-        """Filtered command at state q.
-
-        Args:
-            q: (n,) joint angles [rad].
-            obs: observation passed to the barrier (may be None for analytic barriers).
-            q_goal: (n,) goal joint angles [rad] for the nominal LQR.
-            t: time [s], passed to ``barrier.lie_f``.
-
-        Returns:
-            :class:`ControlStep` with u satisfying a·u + α h <= slack (a = dh/dq) and the box.
-        """
-        n = self.nominal.n
-        # fast path for the planner's inner loop (already-validated float64 vectors); anything
-        # else goes through the validating conversions, which name the bad argument
-        if (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (n,)
-                and type(q_goal) is np.ndarray and q_goal.dtype == np.float64
-                and q_goal.shape == (n,) and type(t) is float and math.isfinite(t)):
-            q_arr, goal, time_s = q, q_goal, t
-        else:
-            q_arr = float_array(q, "q", 1, n)
-            goal = float_array(q_goal, "q_goal", 1, n)
-            time_s = finite_float(t, "t")
-
-        t0 = time.perf_counter()
-        h_raw, grad_raw = self.barrier.value_and_grad(q_arr, obs)
-        lie_f = 0.0 if self._lie_f is None else float(self._lie_f(q_arr, obs, time_s))
-        t1 = time.perf_counter()
-        u_nom = self.nominal._command(q_arr, goal)
-        t2 = time.perf_counter()
-
-        h = float(h_raw)
-        grad = np.asarray(grad_raw, dtype=np.float64)
-        if grad.shape != (n,):
-            raise InvalidInputError(f"barrier gradient must have shape ({n},), got {grad.shape}")
-        if not math.isfinite(h + lie_f + float(grad.sum())):
-            raise InvalidInputError(
-                f"barrier returned a non-finite value (h={h!r}, lie_f={lie_f!r}) or gradient"
-            )
-        b = lie_f + self.settings.alpha * h
-        t3 = time.perf_counter()
-        sol = _solve_unchecked(u_nom, grad, b, self._u_max, self._neg_u_max, self.settings.penalty)
-        t4 = time.perf_counter()
-        return ControlStep(
-            u=sol.u,
-            u_nominal=u_nom,
-            h=h,
-            slack=sol.slack,
-            # λ = 0 returns clip(u_nom) = u_nom (the LQR output is clipped already); λ > 0 can
-            # still leave u unchanged when every joint the constraint uses is saturated.
-            active=sol.active and bool(np.any(sol.u != u_nom)),
-            timings={"barrier": t1 - t0, "nominal": t2 - t1, "qp": t4 - t3},
-        )

@@ -1,0 +1,148 @@
+"""The CBF-QP safety filter: any nominal command, minimally changed to meet the CBF condition.
+
+Each control step evaluates the barrier, forms :class:`~cbfinc.control.cbf_constraint.
+CbfConstraint` and solves the relaxed QP exactly (control/qp_solver.py). :class:`CbfQpSettings`
+is the one place α and the slack price are set, for this filter and for the reject controller.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cbfinc._checks import array, bounds, positive, real
+from cbfinc.control.barrier import Barrier
+from cbfinc.control.cbf_constraint import CbfConstraint
+from cbfinc.control.controller import ControlStep, Nominal
+from cbfinc.control.qp_solver import solve_cbf_qp_unchecked
+from cbfinc.errors import InvalidInputError
+
+
+@dataclass(frozen=True)
+class CbfQpSettings:
+    """Parameters of the CBF controllers (the CBF-QP filter and the reject controller).
+
+    Attributes:
+        alpha: class-K gain α > 0 in L_f h + L_g h·u + α h <= 0 [1/s]. The default is the
+            paper's 0.1; the shipped learned steer uses 1.0 (``CbfSteerSettings``).
+        penalty: slack price p > 0 of the QP's relaxation (5000 for the state-based CBF);
+            the reject controller has no slack and ignores it.
+    """
+
+    alpha: float = 0.1
+    penalty: float = 5000.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "alpha", positive(self.alpha, "alpha"))
+        object.__setattr__(self, "penalty", positive(self.penalty, "penalty"))
+
+
+def check_cbf_parts(barrier: Any, nominal: Any, settings: Any) -> tuple[CbfQpSettings, np.ndarray]:
+    """Check the parts of a CBF controller; returns the settings and a read-only (n,) u_max.
+
+    Args:
+        barrier: must have ``value_and_grad(q, obs)``.
+        nominal: must be a :class:`~cbfinc.control.controller.Nominal` with a valid ``u_max``.
+        settings: a :class:`CbfQpSettings`, or None for the defaults.
+    """
+    if not callable(getattr(barrier, "value_and_grad", None)):
+        raise InvalidInputError(
+            f"barrier: must provide value_and_grad(q, obs), got {type(barrier).__name__}"
+        )
+    if not isinstance(nominal, Nominal):
+        raise InvalidInputError(
+            f"nominal: must provide u_max and command(q, q_goal), got {type(nominal).__name__}"
+        )
+    if settings is None:
+        settings = CbfQpSettings()
+    elif not isinstance(settings, CbfQpSettings):
+        raise InvalidInputError(f"settings: must be a CbfQpSettings, got {type(settings).__name__}")
+    u_max = bounds(nominal.u_max, "nominal.u_max").copy()
+    u_max.flags.writeable = False
+    return settings, u_max
+
+
+class CbfQpFilter:
+    """CBF-QP controller: the nominal command minimally modified to keep h decreasing.
+
+    Works with any :class:`~cbfinc.control.barrier.Barrier` through its protocol only
+    (``value_and_grad`` and the optional ``lie_f``) and any
+    :class:`~cbfinc.control.controller.Nominal` (the LQR in the planner). Satisfies
+    :class:`~cbfinc.control.controller.Controller`.
+
+    Args:
+        barrier: the barrier h(q, o) (h < 0 safe).
+        nominal: reference controller; its ``u_max`` defines the box and n.
+        settings: α and the slack penalty.
+    """
+
+    def __init__(
+        self,
+        barrier: Barrier,
+        nominal: Nominal,
+        settings: CbfQpSettings | None = None,
+    ) -> None:
+        self.settings, self._u_max = check_cbf_parts(barrier, nominal, settings)
+        self.barrier = barrier
+        self.nominal = nominal
+        self._n = self._u_max.shape[0]
+        # Resolved once: getattr per step would cost ~0.1 µs for nothing.
+        self._lie_f = getattr(barrier, "lie_f", None)
+        self._neg_u_max = -self._u_max
+
+    def step(self, q: Any, obs: Any, q_goal: Any, t: float = 0.0) -> ControlStep:
+        """Filtered command at state q.
+
+        Args:
+            q: (n,) joint angles [rad].
+            obs: observation passed to the barrier (may be None for analytic barriers).
+            q_goal: (n,) goal joint angles [rad] for the nominal.
+            t: time [s], passed to ``barrier.lie_f``.
+
+        Returns:
+            :class:`ControlStep` with u satisfying a·u + b <= slack (the
+            :class:`~cbfinc.control.cbf_constraint.CbfConstraint`) and the box.
+        """
+        n = self._n
+        # fast path for the planner's inner loop (already-validated float64 vectors); anything
+        # else goes through the validating conversions, which name the bad argument
+        if (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (n,)
+                and type(q_goal) is np.ndarray and q_goal.dtype == np.float64
+                and q_goal.shape == (n,) and type(t) is float and math.isfinite(t)):
+            q_arr, goal, time_s = q, q_goal, t
+        else:
+            q_arr = array(q, "q", 1, n)
+            goal = array(q_goal, "q_goal", 1, n)
+            time_s = real(t, "t")
+
+        t0 = time.perf_counter()
+        h_raw, grad_raw = self.barrier.value_and_grad(q_arr, obs)
+        lie_f = 0.0 if self._lie_f is None else float(self._lie_f(q_arr, obs, time_s))
+        t1 = time.perf_counter()
+        u_nom = self.nominal.command(q_arr, goal)
+        t2 = time.perf_counter()
+
+        # the unchecked solver needs a finite float64 (n,) nominal command
+        if (type(u_nom) is not np.ndarray or u_nom.dtype != np.float64 or u_nom.shape != (n,)
+                or not math.isfinite(float(u_nom @ u_nom))):
+            u_nom = array(u_nom, "nominal command", 1, n)
+        con = CbfConstraint.of(h_raw, grad_raw, lie_f, self.settings.alpha, n)
+        t3 = time.perf_counter()
+        sol = solve_cbf_qp_unchecked(u_nom, con.a, con.b, self._u_max, self._neg_u_max,
+                                     self.settings.penalty)
+        t4 = time.perf_counter()
+        return ControlStep(
+            u=sol.u,
+            u_nominal=u_nom,
+            h=con.h,
+            slack=sol.slack,
+            # λ = 0 returns clip(u_nom), the nominal itself when it is inside the box (the LQR
+            # clips its output); λ > 0 can still leave u unchanged when every joint the
+            # constraint uses is saturated.
+            active=sol.active and bool(np.any(sol.u != u_nom)),
+            timings={"barrier": t1 - t0, "nominal": t2 - t1, "qp": t4 - t3},
+        )
