@@ -27,15 +27,6 @@ from cbfinc.robots.panda import panda
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Box, Scene, controller_scene, test_scene, training_scene
 
-try:  # the Magician is added by a colleague; test it whenever it is there
-    from cbfinc.robots import magician as _magician
-except ImportError:  # pragma: no cover - depends on the tree
-    _magician = None
-
-FACTORIES: dict[str, Callable[[], Robot] | None] = {"panda": panda, "magician": _magician}
-ROBOT_NAMES = list(FACTORIES)
-_CACHE: dict[str, Robot] = {}
-
 #: Agreement between two evaluations of one pair. coal's GJK stops at a relative tolerance of
 #: 1e-6 and pinocchio warm-starts it from the pair's previous query, so the same pair can answer
 #: differently, by up to ~1e-6 m, depending on call history (see
@@ -46,14 +37,6 @@ TOL = 2e-6
 pytestmark = pytest.mark.filterwarnings("ignore:enable_nearest_points:DeprecationWarning")
 
 
-@pytest.fixture(scope="module", params=ROBOT_NAMES)
-def robot(request: pytest.FixtureRequest) -> Robot:
-    factory = FACTORIES[request.param]
-    if factory is None:
-        pytest.skip(f"cbfinc.robots.{request.param} is not available yet")
-    if request.param not in _CACHE:
-        _CACHE[request.param] = factory()
-    return _CACHE[request.param]
 
 
 # ----------------------------------------------------------------------------- references
@@ -417,10 +400,8 @@ _CYL_BOX = Box.from_quat([0.4671594941999323, 0.04845357194189359, 0.54762488013
                          [0.982825586189127, 0.0, 0.0, 0.1845368991069235])
 
 
-def test_cylinder_gradient_accuracy() -> None:
-    if _magician is None:
-        pytest.skip("no Magician")
-    robot = _CACHE.get("magician") or _magician()
+def test_cylinder_gradient_accuracy(magician_robot: Robot) -> None:
+    robot = magician_robot
     scene = Scene((_CYL_BOX,), floor=False)
     world = CollisionWorld(robot, scene)
     q = np.array(_CYL_Q)
@@ -491,10 +472,8 @@ _MISS_Q = [1.9253059384791804, 1.0027629798947426, 0.45581798631557674, 2.645808
 _MISS_GUESS = [-1.07194357e-01, 7.10278662e-19, -2.74268611e-03]
 
 
-def test_in_self_collision_with_stale_gjk_guess() -> None:
-    if _magician is None:
-        pytest.skip("no Magician")
-    robot = _CACHE.get("magician") or _magician()
+def test_in_self_collision_with_stale_gjk_guess(magician_robot: Robot) -> None:
+    robot = magician_robot
     world = CollisionWorld(robot, Scene((), floor=False))
     q = np.array(_MISS_Q)
     assert world.self_distance(q) < -4e-3

@@ -15,7 +15,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -28,25 +27,9 @@ from cbfinc.robots.panda import panda
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Scene, test_scene
 
-try:  # the Magician may not be in the tree
-    from cbfinc.robots import magician as _magician
-except ImportError:  # pragma: no cover - depends on the tree
-    _magician = None
-
-FACTORIES: dict[str, Callable[[], Robot] | None] = {"panda": panda, "magician": _magician}
-_CACHE: dict[str, Robot] = {}
-
 needs_numba = pytest.mark.skipif(not _kernels.USE_NUMBA, reason="numba is not installed")
 
 
-@pytest.fixture(scope="module", params=list(FACTORIES))
-def robot(request: pytest.FixtureRequest) -> Robot:
-    factory = FACTORIES[request.param]
-    if factory is None:
-        pytest.skip(f"cbfinc.robots.{request.param} is not available")
-    if request.param not in _CACHE:
-        _CACHE[request.param] = factory()
-    return _CACHE[request.param]
 
 
 # ----------------------------------------------------------------------------- random inputs

@@ -36,23 +36,18 @@ Q_B = np.array([1.2, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0])
 
 
 @pytest.fixture(scope="module")
-def panda():
-    return load_robot("panda")
-
-
-@pytest.fixture(scope="module")
-def one_box(panda):
+def one_box(panda_robot):
     """A scene with one box where the hand passes halfway from Q_A to Q_B."""
     q_mid = 0.5 * (Q_A + Q_B)
-    hand = panda.link_poses(q_mid)["panda_hand"][:3, 3]
+    hand = panda_robot.link_poses(q_mid)["panda_hand"][:3, 3]
     scene = Scene((Box(hand, [0.06, 0.06, 0.06]),), floor=True)
-    return scene, CollisionWorld(panda, scene)
+    return scene, CollisionWorld(panda_robot, scene)
 
 
 # ------------------------------------------------------------------------------------ BIT*
-def test_bitstar_trivial(panda):
-    world = CollisionWorld(panda, Scene((), floor=True))
-    res = solve_bitstar(panda, world, Q_A, Q_B, BitStarSettings(seed=3))
+def test_bitstar_trivial(panda_robot):
+    world = CollisionWorld(panda_robot, Scene((), floor=True))
+    res = solve_bitstar(panda_robot, world, Q_A, Q_B, BitStarSettings(seed=3))
     assert res.success and res.stopped_by == "solution" and res.dense_valid
     assert res.path.shape[1] == 7
     np.testing.assert_allclose(res.path[0], Q_A)
@@ -61,13 +56,13 @@ def test_bitstar_trivial(panda):
     assert 0 < res.checks < 200
 
 
-def test_bitstar_one_box_and_determinism(panda, one_box):
+def test_bitstar_one_box_and_determinism(panda_robot, one_box):
     scene, world = one_box
     assert world.in_collision(0.5 * (Q_A + Q_B))
     assert not world.in_collision(Q_A) and not world.in_collision(Q_B)
     settings = BitStarSettings(seed=11, max_checks=20000)
-    a = solve_bitstar(panda, world, Q_A, Q_B, settings)
-    b = solve_bitstar(panda, world, Q_A, Q_B, settings)
+    a = solve_bitstar(panda_robot, world, Q_A, Q_B, settings)
+    b = solve_bitstar(panda_robot, world, Q_A, Q_B, settings)
     assert a.success and a.dense_valid
     assert len(a.path) > 2 and a.path_length > 1.2
     assert all(not world.in_collision(q) for q in a.path)
@@ -75,22 +70,22 @@ def test_bitstar_one_box_and_determinism(panda, one_box):
     assert a.checks == b.checks and np.array_equal(a.path, b.path)
 
 
-def test_bitstar_budget_stops_cleanly(panda, one_box):
+def test_bitstar_budget_stops_cleanly(panda_robot, one_box):
     _, world = one_box
-    res = solve_bitstar(panda, world, Q_A, Q_B, BitStarSettings(max_checks=20))
+    res = solve_bitstar(panda_robot, world, Q_A, Q_B, BitStarSettings(max_checks=20))
     assert not res.success and res.path is None and res.dense_valid is None
     assert res.stopped_by == "check_budget" and res.checks >= 20
     assert np.isnan(res.path_length)
 
 
-def test_bitstar_rejects_bad_input(panda, one_box):
+def test_bitstar_rejects_bad_input(panda_robot, one_box):
     _, world = one_box
     with pytest.raises(PlanningError, match="start"):
-        solve_bitstar(panda, world, 0.5 * (Q_A + Q_B), Q_B)
+        solve_bitstar(panda_robot, world, 0.5 * (Q_A + Q_B), Q_B)
     with pytest.raises(PlanningError, match="goal"):
-        solve_bitstar(panda, world, Q_A, Q_B + 10.0)
+        solve_bitstar(panda_robot, world, Q_A, Q_B + 10.0)
     with pytest.raises(InvalidInputError, match="start"):
-        solve_bitstar(panda, world, Q_A[:3], Q_B)
+        solve_bitstar(panda_robot, world, Q_A[:3], Q_B)
     with pytest.raises(InvalidInputError, match="max_checks"):
         BitStarSettings(max_checks=0)
     with pytest.raises(InvalidInputError, match="resolution"):

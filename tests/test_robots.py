@@ -16,8 +16,6 @@ from cbfinc.robots import (
     CollisionBody,
     Robot,
     load_robot,
-    magician,
-    panda,
 )
 from cbfinc.robots.magician_description import (
     DEFAULT_SRDF_PATH,
@@ -30,21 +28,6 @@ from cbfinc.robots.panda import panda_description_dir
 PANDA_LOWER = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
 PANDA_UPPER = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
 PANDA_U_MAX = [2.175] * 4 + [2.61] * 3
-
-
-@pytest.fixture(scope="module")
-def panda_robot() -> Robot:
-    return panda()
-
-
-@pytest.fixture(scope="module")
-def magician_robot() -> Robot:
-    return magician()
-
-
-@pytest.fixture(params=["panda", "magician"])
-def robot(request, panda_robot: Robot, magician_robot: Robot) -> Robot:
-    return {"panda": panda_robot, "magician": magician_robot}[request.param]
 
 
 def _link_pairs(robot: Robot) -> set[frozenset[str]]:
