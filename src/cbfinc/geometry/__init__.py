@@ -4,8 +4,11 @@
   ∂d/∂q), ``self_clearance``, ``in_collision`` and batched forms.
 * :class:`MotionValidator` - certified (conservative advancement) or discrete segment checks.
 * :func:`dense_recheck` - an independent fine-step audit of a path.
+* :func:`describe_collision` - why a configuration is unsafe, in one phrase;
+  :func:`path_clearance` - a path's clearance at its states and a certified bound between them.
 """
 
+from cbfinc.geometry.collision_report import PathClearance, describe_collision, path_clearance
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator, dense_recheck
 from cbfinc.geometry.world import FLOOR, Clearance, ClearanceBatch, CollisionWorld
 
@@ -16,5 +19,8 @@ __all__ = [
     "CollisionWorld",
     "MotionCheckSettings",
     "MotionValidator",
+    "PathClearance",
     "dense_recheck",
+    "describe_collision",
+    "path_clearance",
 ]
