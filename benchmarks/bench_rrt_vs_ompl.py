@@ -120,7 +120,7 @@ def run_ours(robot, world, problem, seed, args, validator_cls=MotionValidator):
     steer = StraightLineSteer(range=args.range)
     settings = RrtSettings(goal_bias=args.goal_bias, max_explored=10**9,
                            goal_tolerance=args.goal_tolerance, goal_margin=0.0,
-                           time_limit=args.time_limit)
+                           time_limit=args.time_limit, goal_criterion="region")
     res = plan_rrt(robot, validator, problem.start, problem.goal, steer, settings, rng)
     wall = time.perf_counter() - t0
     states = times = None

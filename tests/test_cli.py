@@ -49,11 +49,18 @@ def test_plan_writes_trajectory_picture_and_clearance(scene_file, tmp_path, caps
 
     world = CollisionWorld(robot, load_scene(scene_file))
     assert np.allclose(traj.states[0], [float(x) for x in PANDA_START.split(",")])
-    assert np.linalg.norm(traj.states[-1] - [float(x) for x in PANDA_GOAL.split(",")]) <= 0.2
+    # the plan ends exactly at the goal it was asked for
+    np.testing.assert_array_equal(traj.states[-1], [float(x) for x in PANDA_GOAL.split(",")])
+    assert summary["goal_criterion"] == "exact" and summary["exact_goal_reached"] is True
+    assert summary["goal_distance_rad"] == 0.0 and summary["stop_reason"] == "solved"
     assert dense_recheck(world, traj.states, traj.times, step=0.005)
-    # the reported clearance is the true minimum along the written path
-    assert summary["min_clearance_m"] == pytest.approx(
-        min(world.distance(q) for q in traj.states), abs=1e-9)
+    # two clearances: the minimum at the written states, and a certified bound between them
+    at_states = min(world.distance(q) for q in traj.states)
+    assert summary["min_clearance_waypoints_m"] == pytest.approx(at_states, abs=1e-9)
+    dense = min(world.distance(q) for q in traj.resample(0.002).states)
+    assert dense - 1e-4 - 1e-6 <= summary["min_clearance_lower_bound_m"] <= dense + 1e-9
+    line = capsys.readouterr().out.splitlines()[0]
+    assert "min clearance >= " in line and "mm at the waypoints" in line
 
 
 @pytest.mark.parametrize(
@@ -65,7 +72,15 @@ def test_plan_writes_trajectory_picture_and_clearance(scene_file, tmp_path, caps
         (["plan", "--robot", "panda", "--scene", "/nonexistent.json", "--start", PANDA_START,
           "--goal", PANDA_GOAL], "/nonexistent.json"),
         (["plan", "--robot", "panda", "--problem", "easy:0", "--planner", "magic"],
-         "unknown planner 'magic'"),
+         "--planner: must be one of rrt, rrt-line, scbf-rrt, bitstar, got 'magic'"),
+        (["plan", "--robot", "panda", "--problem", "easy:0", "--max-nodes", "100001"],
+         "--max-nodes: must be an integer in 1..100000, got 100001"),
+        (["plan", "--robot", "panda", "--problem", "easy:0", "--max-nodes", "0"],
+         "--max-nodes: must be an integer in 1..100000, got 0"),
+        (["plan", "--robot", "panda", "--problem", "easy:0", "--time-limit", "0"],
+         "--time-limit: must be a number of seconds > 0, got 0.0"),
+        (["plan", "--robot", "panda", "--problem", "easy:0", "--time-limit", "nan"],
+         "--time-limit: must be a number of seconds > 0, got nan"),
         (["plan", "--robot", "panda", "--problem", "easy:0", "--planner", "scbf-rrt", "--model",
           str(Path(__file__).parents[1] / "src/cbfinc/models/magician_scbf.pt")],
          "trained for robot 'magician', not 'panda'"),
@@ -150,3 +165,27 @@ def test_collect_refuses_shards_of_other_settings(tmp_path, capsys) -> None:
     capsys.readouterr()
     assert main([*base[:-1], "--seed", "7", "--quiet"]) == 2
     assert "another collection" in _error_line(capsys)
+
+
+def test_output_folder_is_replaced_whole(scene_file, tmp_path, capsys, monkeypatch) -> None:
+    out = tmp_path / "p"
+    ok = ["plan", "--robot", "panda", "--scene", str(scene_file), "--start", PANDA_START,
+          "--goal", PANDA_GOAL, "--planner", "rrt-line", "--out-dir", str(out)]
+    assert main(ok) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert {"trajectory.csv", "summary.json"} <= set(before)
+    # a failure in the middle of writing (after the CSV, before the JSON and the summary)
+    # leaves the previous folder exactly as it was, and no temporary folder behind
+    def broken(self, path):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(Trajectory, "to_json", broken)
+    assert main([*ok, "--seed", "3"]) == 2
+    assert "No space left on device" in _error_line(capsys)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p"]
+    monkeypatch.undo()
+    # a run that completes replaces the folder, again without leftovers
+    assert main([*ok, "--seed", "3", "--time-limit", "30"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p"]
+    assert json.loads((out / "summary.json").read_text())["success"] is True

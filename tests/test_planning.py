@@ -30,6 +30,7 @@ from cbfinc.planning import (
     Trajectory,
     default_range,
     plan_rrt,
+    segment_duration,
 )
 from cbfinc.robots import magician, panda
 from cbfinc.scene import Box, Scene, test_scene
@@ -69,16 +70,33 @@ def validator(world, method="certified"):
 
 
 def check_path(result: PlanResult, world, start, goal, settings: RrtSettings) -> None:
-    """A successful result: a time-stamped path from start into the safe goal region."""
-    assert result.success and result.stop_reason == "solved"
+    """A successful result: a time-stamped path from start to the goal (``"exact"``) or into
+    the safe goal region (``"region"``), within the velocity bounds."""
+    assert result.success and result.stop_reason == "solved" and result.region_reached
+    assert result.goal_criterion == settings.goal_criterion
     path = result.path
     assert isinstance(path, Trajectory)
     np.testing.assert_array_equal(path.states[0], start)
-    assert np.linalg.norm(path.states[-1] - goal) <= settings.goal_tolerance
-    assert result.goal_distance == pytest.approx(np.linalg.norm(path.states[-1] - goal))
-    assert not world.in_collision(path.states[-1], float(path.times[-1]),
-                                  margin=settings.goal_margin)
-    assert np.all(np.diff(path.times) > 0)
+    end = path.states[-1]
+    assert result.goal_distance == pytest.approx(np.linalg.norm(end - goal), abs=0)
+    if settings.goal_criterion == "exact":
+        np.testing.assert_array_equal(end, goal)
+        assert result.goal_distance == 0.0 and result.exact_goal_reached
+        if result.join_attempts:
+            # the join starts at a node of the goal region that is safe at the goal margin
+            before = path.states[-2]
+            assert np.linalg.norm(before - goal) <= settings.goal_tolerance
+            assert not world.in_collision(before, float(path.times[-2]),
+                                          margin=settings.goal_margin)
+    else:
+        assert np.linalg.norm(end - goal) <= settings.goal_tolerance
+        assert not world.in_collision(end, float(path.times[-1]), margin=settings.goal_margin)
+        assert result.join_attempts == 0
+    dt = np.diff(path.times)
+    assert np.all(dt > 0)
+    # every motion stays within the velocity bounds (straight edges and the join at them)
+    speed = np.abs(np.diff(path.states, axis=0)) / dt[:, None]
+    assert np.all(speed <= world.robot.u_max * (1 + 1e-9))
     assert np.all(world.robot.lower <= path.states) and np.all(path.states <= world.robot.upper)
     assert dense_recheck(world, path.states, path.times, step=0.005)
     assert result.planning_time == pytest.approx(result.wall_time - result.online_time)
@@ -125,8 +143,12 @@ def test_lqr_rrt_solves_magician_box_scene(mag_box, method):
             solved += 1
             check_path(res, mag_box, MAG_A, MAG_B, settings)
             assert res.online_time > 0.0
-            # a roll-out path is at the simulation rate
-            np.testing.assert_allclose(np.diff(res.path.times), 1 / 120, rtol=1e-9)
+            # a roll-out path is at the simulation rate, then the join at the velocity bounds
+            dt = np.diff(res.path.times)
+            np.testing.assert_allclose(dt[:-1], 1 / 120, rtol=1e-9)
+            assert res.join_attempts >= 1
+            assert dt[-1] == pytest.approx(segment_duration(res.path.states[-2], MAG_B,
+                                                            mag_box.robot.u_max), rel=1e-12)
         else:
             assert res.explored_nodes == settings.max_explored
     assert solved >= 3
@@ -143,10 +165,19 @@ def test_empty_scene_panda(panda_robot, steer):
 
 
 def test_start_already_in_goal_region(mag_box):
-    res = plan_rrt(mag_box.robot, mag_box, MAG_A, MAG_A + 0.05, StraightLineSteer(), None,
-                   np.random.default_rng(0))
-    assert res.success and res.explored_nodes == 0 and res.tree_size == 1
-    assert len(res.path) == 1
+    goal = MAG_A + 0.05
+    region = plan_rrt(mag_box.robot, mag_box, MAG_A, goal, StraightLineSteer(),
+                      RrtSettings(goal_criterion="region"), np.random.default_rng(0))
+    assert region.success and region.explored_nodes == 0 and region.tree_size == 1
+    assert len(region.path) == 1 and region.join_attempts == 0
+    assert region.goal_distance == pytest.approx(0.1) and not region.exact_goal_reached
+    # the default finishes with the join from the start itself
+    exact = plan_rrt(mag_box.robot, mag_box, MAG_A, goal, StraightLineSteer(), None,
+                     np.random.default_rng(0))
+    assert exact.success and exact.explored_nodes == 0 and exact.tree_size == 2
+    assert exact.join_attempts == 1 and exact.exact_goal_reached
+    np.testing.assert_array_equal(exact.path.states, [MAG_A, goal])
+    assert exact.path.duration == pytest.approx(0.05 / mag_box.robot.u_max.min())
 
 
 def test_moving_box_times_and_recheck(mag_robot):
@@ -190,27 +221,27 @@ def test_endpoint_errors(panda_robot, panda_box):
 
     in_box = PANDA_B.copy()
     in_box[0] = 0.0  # the straight-ahead pose goes through the box
-    with pytest.raises(PlanningError, match=r"goal configuration is in collision \(distance "
-                                            r"-\d\.\d+ m between link panda_\w+ and box 0\)"):
+    with pytest.raises(PlanningError, match=r"^goal: must not be in collision, got distance "
+                                            r"-\d\.\d+ m between link panda_\w+ and box 0$"):
         plan(PANDA_A, in_box)
-    with pytest.raises(PlanningError, match=r"start configuration is in collision .*box 0"):
+    with pytest.raises(PlanningError, match=r"start: must not be in collision, got .*box 0"):
         plan(in_box, PANDA_A)
     empty = CollisionWorld(panda_robot, Scene())
     floor_hit = np.array([0.0, 1.7, 0.0, -0.1, 0.0, 1.8, 0.0])
-    with pytest.raises(PlanningError, match=r"start configuration is in collision .*the floor"):
+    with pytest.raises(PlanningError, match=r"start: must not be in collision, got .*the floor"):
         plan(floor_hit, PANDA_A, empty)
     self_hit = np.array([0.0, 0.0, 0.0, -3.0, 0.0, 0.5, 0.0])
-    with pytest.raises(PlanningError, match=r"goal configuration is in collision \(self-collision "
+    with pytest.raises(PlanningError, match=r"goal: must not be in collision, got self-collision "
                                             r"between links panda_link1 and panda_hand, "
-                                            r"distance -0\.\d+ m\)"):
+                                            r"distance -0\.\d+ m$"):
         plan(PANDA_A, self_hit, empty)
     outside = PANDA_A.copy()
     outside[1] = 2.0
     with pytest.raises(PlanningError,
-                       match=r"start configuration is outside the joint limits: q\[1\] "
-                             r"\(panda_joint2\) = 2\.0000 not in \[-1\.7628, 1\.7628\]"):
+                       match=r"^start: must be within the joint limits, got q\[1\] "
+                             r"\(panda_joint2\) = 2\.0000 outside \[-1\.7628, 1\.7628\]$"):
         plan(outside, PANDA_B)
-    with pytest.raises(PlanningError, match=r"goal configuration is outside the joint limits"):
+    with pytest.raises(PlanningError, match=r"goal: must be within the joint limits"):
         plan(PANDA_A, outside)
     with pytest.raises(InvalidInputError, match=r"start: robot 'panda' needs 7 joint values"):
         plan(PANDA_A[:6], PANDA_B)
@@ -243,6 +274,8 @@ def test_argument_errors(mag_robot, mag_box, panda_robot):
         ({"goal_margin": -0.1}, "goal_margin"),
         ({"time_limit": 0.0}, "time_limit"),
         ({"segment_nodes": 1}, "segment_nodes"),
+        ({"goal_criterion": "near"}, "goal_criterion: must be one of exact, region"),
+        ({"goal_bias": True}, "goal_bias"),
     ]:
         with pytest.raises(InvalidInputError, match=field):
             RrtSettings(**kwargs)

@@ -51,12 +51,13 @@ def one_box(panda):
 def test_bitstar_trivial(panda):
     world = CollisionWorld(panda, Scene((), floor=True))
     res = solve_bitstar(panda, world, Q_A, Q_B, BitStarSettings(seed=3))
-    assert res.success and res.stopped_by == "solution" and res.dense_valid
-    assert res.path.shape[1] == 7
-    np.testing.assert_allclose(res.path[0], Q_A)
-    np.testing.assert_allclose(res.path[-1], Q_B)
-    assert res.path_length == pytest.approx(1.2, abs=1e-9)  # the straight line
-    assert 0 < res.checks < 200
+    assert res.success and res.stop_reason == "solved" and res.dense_valid
+    assert res.path.n_dof == 7
+    np.testing.assert_allclose(res.path.states[0], Q_A)
+    np.testing.assert_array_equal(res.path.states[-1], Q_B)  # exactly the goal
+    assert res.goal_distance == 0.0 and res.explored_nodes is None
+    assert res.path.length == pytest.approx(1.2, abs=1e-9)  # the straight line
+    assert 0 < res.collision_checks < 200
 
 
 def test_bitstar_one_box_and_determinism(panda, one_box):
@@ -67,25 +68,28 @@ def test_bitstar_one_box_and_determinism(panda, one_box):
     a = solve_bitstar(panda, world, Q_A, Q_B, settings)
     b = solve_bitstar(panda, world, Q_A, Q_B, settings)
     assert a.success and a.dense_valid
-    assert len(a.path) > 2 and a.path_length > 1.2
-    assert all(not world.in_collision(q) for q in a.path)
-    assert dense_recheck(world, a.path, step=0.005)
-    assert a.checks == b.checks and np.array_equal(a.path, b.path)
+    assert len(a.path) > 2 and a.path.length > 1.2
+    assert all(not world.in_collision(q) for q in a.path.states)
+    assert dense_recheck(world, a.path.states, step=0.005)
+    assert a.collision_checks == b.collision_checks and a.path.equals(b.path)
+    # timed at the velocity bounds: the slowest joint of each segment at its bound
+    speed = np.abs(np.diff(a.path.states, axis=0)) / np.diff(a.path.times)[:, None]
+    np.testing.assert_allclose(np.max(speed / panda.u_max, axis=1), 1.0, rtol=1e-9)
 
 
 def test_bitstar_budget_stops_cleanly(panda, one_box):
     _, world = one_box
     res = solve_bitstar(panda, world, Q_A, Q_B, BitStarSettings(max_checks=20))
     assert not res.success and res.path is None and res.dense_valid is None
-    assert res.stopped_by == "check_budget" and res.checks >= 20
-    assert np.isnan(res.path_length)
+    assert res.stop_reason == "check_budget" and res.collision_checks >= 20
+    assert np.isnan(res.goal_distance)
 
 
 def test_bitstar_rejects_bad_input(panda, one_box):
     _, world = one_box
-    with pytest.raises(PlanningError, match="start"):
+    with pytest.raises(PlanningError, match="^start: must not be in collision, got distance"):
         solve_bitstar(panda, world, 0.5 * (Q_A + Q_B), Q_B)
-    with pytest.raises(PlanningError, match="goal"):
+    with pytest.raises(PlanningError, match="^goal: must be within the joint limits"):
         solve_bitstar(panda, world, Q_A, Q_B + 10.0)
     with pytest.raises(InvalidInputError, match="start"):
         solve_bitstar(panda, world, Q_A[:3], Q_B)

@@ -1,21 +1,29 @@
-"""Every success the planners report on shipped problems passes an independent dense re-check."""
+"""Every plan solved on shipped problems ends exactly at the requested goal and passes an
+independent dense re-check (0.005 rad steps, exact collision test), for every planner."""
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 import pytest
 
-from cbfinc.experiments.methods import make_steer, make_validator
+from cbfinc.experiments.methods import METHODS, load_cbf_model, plan_method
 from cbfinc.geometry import CollisionWorld, dense_recheck
-from cbfinc.planning import RrtSettings, plan_rrt
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.robots import load_robot
 
 
+@functools.cache
+def _model(robot_name: str):
+    return load_cbf_model(robot_name)
+
+
 @pytest.mark.parametrize("robot_name", ["panda", "magician"])
-@pytest.mark.parametrize("method", ["rrt", "rrt-line"])
-def test_successes_on_shipped_problems_are_collision_free(robot_name, method) -> None:
+@pytest.mark.parametrize("method", METHODS)
+def test_solved_plans_end_at_the_goal_and_are_collision_free(robot_name, method) -> None:
     robot = load_robot(robot_name)
+    cbf_model = _model(robot_name) if method == "scbf-rrt" else None
     solved = 0
     for difficulty in ("easy", "hard"):
         ps = shipped_problem_set(robot_name, difficulty)
@@ -23,13 +31,22 @@ def test_successes_on_shipped_problems_are_collision_free(robot_name, method) ->
         for i in np.linspace(0, len(ps) - 1, 3).astype(int):
             p = ps[int(i)]
             world = CollisionWorld(robot, p.scene)
-            res = plan_rrt(robot, make_validator(world, "certified"), p.start, p.goal,
-                           make_steer(method, robot, world), RrtSettings.for_robot(robot),
-                           np.random.default_rng(int(i)))
-            if res.success:
-                solved += 1
-                assert dense_recheck(world, res.path.states, res.path.times, step=0.005), (
-                    p.problem_id)
-                assert np.linalg.norm(res.path.states[-1] - p.goal) <= 0.2
-                assert np.array_equal(res.path.states[0], p.start)
+            res = plan_method(method, robot, world, p.start, p.goal, seed=int(i),
+                              cbf_model=cbf_model)
+            if not res.success:
+                continue
+            assert res.goal_criterion == "exact" and res.stop_reason == "solved"
+            states = res.path.states
+            assert np.max(np.abs(states[-1] - p.goal)) <= 1e-9, p.problem_id
+            assert res.goal_distance <= 1e-9 and res.exact_goal_reached
+            assert np.array_equal(states[0], p.start)
+            dense = dense_recheck(world, states, res.path.times, step=0.005)
+            if method == "bitstar":
+                # BIT* checks its edges at a 0.03 rad resolution and reports the re-check's
+                # verdict; a path that fails it is no solution (`cbfinc plan` says FAILED)
+                assert res.dense_valid == dense, p.problem_id
+                if not dense:
+                    continue
+            assert dense, p.problem_id
+            solved += 1
     assert solved >= 2

@@ -117,3 +117,11 @@ def parse_json_meta(
             f"this cbfinc reads version {version}"
         )
     return meta
+
+
+# ---------------------------------------------------------------------------- choices
+def choice(value: Any, name: str, options: tuple[str, ...]) -> str:
+    """Return ``value`` if it is one of the strings ``options``, else raise naming ``name``."""
+    if not isinstance(value, str) or value not in options:
+        raise InvalidInputError(f"{name}: must be one of {', '.join(options)}, got {value!r}")
+    return value

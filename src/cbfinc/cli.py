@@ -64,112 +64,33 @@ def _resolve_problem(args: argparse.Namespace):
     return robot, scene, start, goal, Path(args.scene).stem
 
 
-def run_planner(method: str, robot, scene, start, goal, *, seed: int = 0,
-                max_nodes: int | None = None, validator: str = "certified",
-                model_path: str | None = None):
-    """Plan with one method; returns (PlanResult-like summary dict, Trajectory | None, world)."""
-    import numpy as np
+#: Upper bound of --max-nodes. A roll-out exploration keeps up to 180 simulated states in the
+#: tree (about 10 kB for the Panda), so 10^5 explorations stay near 1 GB; the Python API
+#: (``RrtSettings.max_explored``) has no such bound.
+MAX_NODES = 100_000
 
-    from cbfinc.experiments.methods import METHODS, make_steer, make_validator
+
+def run_planner(method: str, robot, scene, start, goal, *, seed: int = 0,
+                max_nodes: int | None = None, time_limit: float | None = None,
+                validator: str = "certified", model_path: str | None = None):
+    """Plan with one method, finishing at the exact goal.
+
+    Returns (summary dict, Trajectory | None, world); the summary is
+    :meth:`PlanResult.summary` with ``success`` false for a BIT* path that fails its dense
+    re-check (such a path is not a solution, and no trajectory is returned for it).
+    """
+    from cbfinc.experiments.methods import METHODS, plan_method
     from cbfinc.geometry import CollisionWorld
-    from cbfinc.planning import RrtSettings, Trajectory, plan_rrt
-    from cbfinc.planning.rrt import describe_collision
 
     if method not in METHODS:
-        raise InvalidInputError(f"unknown planner '{method}'; choose one of: {', '.join(METHODS)}")
+        raise InvalidInputError(f"--planner: must be one of {', '.join(METHODS)}, got {method!r}")
     world = CollisionWorld(robot, scene)
-    if method == "bitstar":
-        from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
-
-        if not scene.is_static:
-            raise InvalidInputError(
-                "planner 'bitstar' plans in a static scene only; this scene has moving boxes "
-                "(use rrt, rrt-line or scbf-rrt)"
-            )
-
-        for q, what in ((start, "start"), (goal, "goal")):
-            if not robot.within_limits(np.asarray(q)):
-                raise InvalidInputError(f"{what} configuration is outside the joint limits")
-            why = describe_collision(world, np.asarray(q))
-            if why:
-                from cbfinc.errors import PlanningError
-
-                raise PlanningError(f"{what} configuration is in collision ({why})")
-        res = solve_bitstar(robot, world, np.asarray(start), np.asarray(goal),
-                            BitStarSettings(seed=seed))
-        traj = None
-        # a path that fails the dense re-check (BIT*'s 0.03 rad edge resolution stepped over a
-        # thin contact) is not a solution
-        if res.success and res.dense_valid:
-            # time the waypoints at the velocity bounds (each segment as fast as allowed)
-            path = res.path
-            dt = np.max(np.abs(np.diff(path, axis=0)) / robot.u_max, axis=1)
-            traj = Trajectory(np.concatenate([[0.0], np.cumsum(dt)]), path)
-        summary = {"success": bool(res.success and res.dense_valid), "explored_nodes": None,
-                   "dense_valid": res.dense_valid, "tree_size": res.vertices,
-                   "collision_checks": res.checks, "planning_time": res.wall_time,
-                   "online_time": 0.0, "wall_time": res.wall_time}
-        return summary, traj, world
-    settings = RrtSettings.for_robot(robot)
-    if max_nodes is not None:
-        settings = RrtSettings.for_robot(robot, max_explored=max_nodes)
-    steer = make_steer(method, robot, world, model_path=model_path)
-    val = make_validator(world, validator)
-    res = plan_rrt(robot, val, start, goal, steer, settings, np.random.default_rng(seed))
-    summary = {"success": res.success, "explored_nodes": res.explored_nodes,
-               "tree_size": res.tree_size, "collision_checks": res.collision_checks,
-               "planning_time": res.planning_time, "online_time": res.online_time,
-               "wall_time": res.wall_time, "stop_reason": res.stop_reason}
-    return summary, res.path, world
-
-
-def _write_plan_outputs(out_dir: Path, robot, scene, world, traj, summary: dict, title: str):
-    """trajectory.csv/.json (30 Hz), path.png, clearance.png and summary.json in out_dir."""
-    import json
-
-    import numpy as np
-
-    from cbfinc._atomic import atomic_output
-    from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
-
-    _prepare_out_dir(out_dir)
-    for stale in ("trajectory.csv", "trajectory.json", "path.png", "clearance.png"):
-        (out_dir / stale).unlink(missing_ok=True)  # never leave a previous run's path behind
-    if traj is not None:
-        # the control rate plus every corner of the validated path: exactly the checked path
-        traj30 = traj.resample(1 / 30, keep_corners=True)
-        traj30.to_csv(out_dir / "trajectory.csv")
-        traj30.to_json(out_dir / "trajectory.json")
-        d = np.array([world.distance(q, t) for q, t in zip(traj30.states, traj30.times,
-                                                          strict=True)])
-        summary = {**summary, "min_clearance_m": float(d.min()),
-                   "duration_s": float(traj30.duration)}
-        save_figure(plot_path(robot, scene, traj30.states, title=title), out_dir / "path.png")
-        save_figure(plot_clearance(traj30.times, {"path": d}, title=title),
-                    out_dir / "clearance.png")
-    with atomic_output(out_dir / "summary.json", text=True) as fh:
-        json.dump(summary, fh, indent=2)
-    return summary
-
-
-def _prepare_out_dir(out_dir: Path) -> None:
-    """Create the output folder (before any work), or fail with one line."""
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidInputError(f"cannot create the output folder {out_dir}: {exc.strerror}"
-                                ) from None
-    if not os.access(out_dir, os.W_OK):
-        raise InvalidInputError(f"the output folder {out_dir} is not writable")
-
-
-def _summary_line(method: str, s: dict) -> str:
-    nodes = "-" if s.get("explored_nodes") is None else s["explored_nodes"]
-    clear = f", min clearance {s['min_clearance_m'] * 1000:.1f} mm" if "min_clearance_m" in s \
-        else ""
-    return (f"{method:9s} {'solved' if s['success'] else 'FAILED':6s}  explored {nodes}, "
-            f"{s['collision_checks']} checks, planning {s['planning_time']:.2f} s, "
-            f"online {s['online_time'] * 1000:.1f} ms{clear}")
+    res = plan_method(method, robot, world, start, goal, seed=seed, max_explored=max_nodes,
+                      time_limit=time_limit, validator=validator, model_path=model_path)
+    summary = res.summary()
+    ok = res.success and res.dense_valid is not False
+    summary["success"] = ok
+    return summary, res.path if ok else None, world
 
 
 def _check_seed(seed: int) -> None:
@@ -177,8 +98,27 @@ def _check_seed(seed: int) -> None:
         raise InvalidInputError(f"--seed: must be an integer >= 0, got {seed}")
 
 
+def _check_limits(args: argparse.Namespace) -> None:
+    import math
+
+    n = args.max_nodes
+    if n is not None and not 1 <= n <= MAX_NODES:
+        raise InvalidInputError(f"--max-nodes: must be an integer in 1..{MAX_NODES}, got {n}")
+    tl = args.time_limit
+    if tl is not None and not (math.isfinite(tl) and tl > 0):
+        raise InvalidInputError(f"--time-limit: must be a number of seconds > 0, got {tl}")
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
+    from cbfinc.experiments.plan_report import (
+        prepare_out_dir,
+        replaced_folder,
+        summary_line,
+        write_plan_outputs,
+    )
+
     _check_seed(args.seed)
+    _check_limits(args)
     ignored = []
     if args.planner == "bitstar":
         ignored = [f for f, v in (("--max-nodes", args.max_nodes), ("--model", args.model))
@@ -191,58 +131,64 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         raise InvalidInputError(
             f"{', '.join(ignored)} has no effect with --planner {args.planner}; leave it out"
         )
-    _prepare_out_dir(Path(args.out_dir))
+    out = Path(args.out_dir)
+    prepare_out_dir(out)
     robot, scene, start, goal, label = _resolve_problem(args)
     summary, traj, world = run_planner(args.planner, robot, scene, start, goal, seed=args.seed,
-                                       max_nodes=args.max_nodes, validator=args.validator,
-                                       model_path=args.model)
-    out = Path(args.out_dir)
-    summary = _write_plan_outputs(out, robot, scene, world, traj, summary,
-                                  f"{robot.name} {label}: {args.planner}")
-    print(_summary_line(args.planner, summary))
+                                       max_nodes=args.max_nodes, time_limit=args.time_limit,
+                                       validator=args.validator, model_path=args.model)
+    with replaced_folder(out) as tmp:
+        summary = write_plan_outputs(tmp, robot, scene, world, traj, summary,
+                                     f"{robot.name} {label}: {args.planner}")
+    print(summary_line(args.planner, summary))
     print(f"outputs in {out}/" + (" (no path: nothing but summary.json)" if traj is None else ""))
     return 0 if summary["success"] else 1
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from cbfinc.experiments.plan_report import (
+        prepare_out_dir,
+        replaced_folder,
+        summary_line,
+        write_plan_outputs,
+    )
     from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
 
     _check_seed(args.seed)
     args.scene = args.start = args.goal = None
     out = Path(args.out_dir)
-    _prepare_out_dir(out)
+    prepare_out_dir(out)
     robot, scene, start, goal, label = _resolve_problem(args)
     methods = ["rrt", "scbf-rrt"]
     trajs, clear = {}, {}
-    import matplotlib.pyplot as plt
-
     fig = plt.figure(figsize=(12, 5.5))
-    for k, method in enumerate(methods):
-        summary, traj, world = run_planner(method, robot, scene, start, goal, seed=args.seed)
-        summary = _write_plan_outputs(out / method, robot, scene, world, traj, summary,
-                                      f"{robot.name} {label}: {method}")
-        print(_summary_line(method, summary))
-        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
-        if traj is not None:
-            t30 = traj.resample(1 / 30, keep_corners=True)
-            trajs[method] = t30
-            clear[method] = [world.distance(q) for q in t30.states]
-            plot_path(robot, scene, t30.states, ax=ax,
-                      title=f"{method}: solved, {summary['explored_nodes']} explored")
-        else:
-            import numpy as np
-
-            plot_path(robot, scene, np.array([start, goal]), ax=ax, n_ghosts=2,
-                      title=f"{method}: not solved in {summary['explored_nodes']} explorations "
-                            "(start green, goal red)")
-    save_figure(fig, out / "comparison.png")
-    if clear:
-        import numpy as np
-
-        save_figure(plot_clearance({m: t.times for m, t in trajs.items()},
-                                   {m: np.array(c) for m, c in clear.items()},
-                                   title=f"{robot.name} {label}"),
-                    out / "clearance.png")
+    with replaced_folder(out) as tmp:
+        for k, method in enumerate(methods):
+            summary, traj, world = run_planner(method, robot, scene, start, goal, seed=args.seed)
+            summary = write_plan_outputs(tmp / method, robot, scene, world, traj, summary,
+                                         f"{robot.name} {label}: {method}")
+            print(summary_line(method, summary))
+            ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+            if traj is not None:
+                t30 = traj.resample(1 / 30, keep_corners=True)
+                trajs[method] = t30
+                clear[method] = [world.distance(q, t) for q, t in zip(t30.states, t30.times,
+                                                                      strict=True)]
+                plot_path(robot, scene, t30.states, ax=ax,
+                          title=f"{method}: solved, {summary['explored_nodes']} explored")
+            else:
+                plot_path(robot, scene, np.array([start, goal]), ax=ax, n_ghosts=2,
+                          title=f"{method}: not solved in {summary['explored_nodes']} "
+                                "explorations (start green, goal red)")
+        save_figure(fig, tmp / "comparison.png")
+        if clear:
+            save_figure(plot_clearance({m: t.times for m, t in trajs.items()},
+                                       {m: np.array(c) for m, c in clear.items()},
+                                       title=f"{robot.name} {label}"),
+                        tmp / "clearance.png")
     print(f"outputs in {out}/ (comparison.png, clearance.png, one folder per method)")
     return 0
 
@@ -459,7 +405,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--seed", type=int, default=0)
         sp.add_argument("--out-dir", default="out/plan")
 
-    pl = sub.add_parser("plan", help="plan one problem; write trajectory, picture, clearance")
+    pl = sub.add_parser("plan", help="plan one problem to its exact goal; write trajectory, "
+                        "picture, clearance")
     add_problem_args(pl)
     pl.add_argument("--scene", default=None, help="scene JSON file (cbfinc.scene v1)")
     pl.add_argument("--start", default=None, help="start joint values, comma-separated [rad]")
@@ -467,7 +414,11 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--planner", default="rrt",
                     help="rrt (LQR steer), rrt-line (straight line), scbf-rrt, bitstar")
     pl.add_argument("--max-nodes", type=int, default=None,
-                    help="exploration limit (default: 500 Panda, 200 Magician)")
+                    help=f"exploration limit, at most {MAX_NODES} (default: 500 Panda, "
+                         "200 Magician)")
+    pl.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                    help="wall-clock limit of the search (default: none; BIT* 10 s); a limit "
+                         "makes the result depend on the machine")
     pl.add_argument("--validator", default="certified", help="certified (default) or discrete")
     pl.add_argument("--model", default=None, help="sCBF checkpoint (default: the shipped one)")
     pl.set_defaults(func=_cmd_plan)

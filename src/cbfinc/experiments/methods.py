@@ -10,7 +10,8 @@ name           what it is
 =============  ===========================================================================
 
 Every method validates every edge with the same :class:`MotionValidator`: the learned CBF is
-not trusted as a proof of safety.
+not trusted as a proof of safety. :func:`plan_method` runs one method on one problem and returns
+the :class:`~cbfinc.planning.result.PlanResult` every planner shares.
 """
 
 from __future__ import annotations
@@ -19,9 +20,13 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from cbfinc._checks import choice as _choice
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
 from cbfinc.geometry.world import CollisionWorld
+from cbfinc.planning.result import PlanResult
 from cbfinc.robots.robot import Robot
 
 METHODS = ("rrt", "rrt-line", "scbf-rrt", "bitstar")
@@ -103,6 +108,50 @@ def make_steer(name: str, robot: Robot, world: CollisionWorld, *,
         reject = ControllerSteer(CbfRejectController(StateCbfBarrier(model), lqr, cfg.alpha),
                                  observe=obs.observe)
         return SwitchingSteer(steer, reject, switch_after=cfg.complete_after)
-    raise InvalidInputError(
-        f"unknown method '{name}'; choose one of: {', '.join(m for m in METHODS)}"
-    )
+    raise InvalidInputError(f"method: must be one of rrt, rrt-line, scbf-rrt, got {name!r}")
+
+
+def plan_method(method: str, robot: Robot, world: CollisionWorld, start: np.ndarray,
+                goal: np.ndarray, *, seed: int = 0, max_explored: int | None = None,
+                time_limit: float | None = None, validator: str = "certified",
+                goal_criterion: str = "exact", model_path: str | os.PathLike | None = None,
+                cbf_model=None) -> PlanResult:
+    """Plan from (n,) ``start`` to (n,) ``goal`` [rad] in ``world`` with method ``method``.
+
+    Args:
+        method: one of :data:`METHODS`.
+        robot: the robot; world: it in its scene.
+        seed: RRT's random stream (``numpy.random.default_rng(seed)``) or BIT*'s seed.
+        max_explored: RRT's exploration limit (None: the authors' limit for the robot); must
+            be None for ``bitstar``.
+        time_limit: wall-clock limit [s] (None: RRT has none, BIT* its 10 s safety limit).
+        validator: ``"certified"`` or ``"discrete"`` motion checks (RRT methods).
+        goal_criterion: ``"exact"`` or ``"region"`` (RRT; BIT* always ends at the goal).
+        model_path, cbf_model: the sCBF model of ``scbf-rrt`` (see :func:`make_steer`).
+
+    Raises:
+        InvalidInputError: an unknown method, bitstar in a moving scene or with max_explored.
+        PlanningError: start or goal outside the limits or in collision.
+    """
+    from cbfinc.planning import RrtSettings, plan_rrt
+
+    _choice(method, "method", METHODS)
+    if method == "bitstar":
+        from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
+
+        if not world.scene.is_static:
+            raise InvalidInputError(
+                "method: 'bitstar' plans in a static scene only, got a scene with moving boxes "
+                "(use rrt, rrt-line or scbf-rrt)"
+            )
+        if max_explored is not None:
+            raise InvalidInputError(f"max_explored: must be None for bitstar, got {max_explored}")
+        extra = {} if time_limit is None else {"time_limit": time_limit}
+        return solve_bitstar(robot, world, start, goal, BitStarSettings(seed=seed, **extra))
+    overrides = {"goal_criterion": goal_criterion, "time_limit": time_limit}
+    if max_explored is not None:
+        overrides["max_explored"] = max_explored
+    settings = RrtSettings.for_robot(robot, **overrides)
+    steer = make_steer(method, robot, world, model_path=model_path, cbf_model=cbf_model)
+    return plan_rrt(robot, make_validator(world, validator), start, goal, steer, settings,
+                    np.random.default_rng(seed))

@@ -197,14 +197,14 @@ def grade_candidate(robot, settings: GenerationSettings, index: int, base_seed: 
             rec["goal"] = goal.tolist()
             bs = dataclasses.replace(settings.bitstar, seed=seed % (2**31 - 2))
             res = solve_bitstar(robot, world, start, goal, bs)
-            rec.update(checks=res.checks, stopped_by=res.stopped_by,
+            rec.update(checks=res.collision_checks, stopped_by=res.stop_reason,
                        bitstar_time_s=round(res.wall_time, 6))
             if not res.success:
                 rec["status"] = "unsolved"
             else:
-                rec.update(path_length=res.path_length, waypoints=len(res.path))
+                rec.update(path_length=res.path.length, waypoints=len(res.path))
                 rec["status"] = "solved" if res.dense_valid else "dense_invalid"
-                rec["effort"] = res.checks
+                rec["effort"] = res.collision_checks
     rec["time_s"] = round(time.perf_counter() - t0, 6)
     return rec
 

@@ -285,7 +285,8 @@ def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discre
 
     world = CollisionWorld(robot, problem.scene)
     steer = make_steer(trial.method, robot, world, cbf_model=cbf_model)
-    settings = RrtSettings.for_robot(robot)
+    # the paper's success test (a node in the goal region), for comparability with its Table I
+    settings = RrtSettings.for_robot(robot, goal_criterion="region")
     rng_seed = [int(trial.seed), int(trial.index)]
     res = plan_rrt(robot, make_validator(world, validator), problem.start, problem.goal, steer,
                    settings, np.random.default_rng(rng_seed))
@@ -695,7 +696,9 @@ def format_markdown(summary: Table1Summary, rows: Sequence[Mapping[str, Any]] = 
         "Means over seeds, then over problems; only problems where every method x seed "
         "finished are counted (paired). Explored nodes: extension attempts, failures count "
         "their whole budget. Times: mean per-trial time x 100 (the paper's \"summed over 100 "
-        "testing cases\"), machine-dependent. Paper values in parentheses.",
+        "testing cases\"), machine-dependent. Paper values in parentheses. Success is the "
+        "paper's test: a node within 0.2 rad of the goal and safe at 2 cm (`cbfinc plan` "
+        "finishes at the exact goal instead).",
         "",
         "| robot | difficulty | method | problems x seeds | SR % (paper) | explored nodes "
         "(paper) | planning s / 100 (paper) | online s / 100 | mean path duration s |",

@@ -1,19 +1,18 @@
-"""Planning: RRT with a pluggable steer function, and time-stamped trajectories.
+"""Planning: RRT with a pluggable steer function, BIT*, one result type, trajectories.
 
 * :class:`Steer` (protocol), :class:`Edge`, :class:`StraightLineSteer` (OMPL-style vanilla RRT
   step), :class:`ControllerSteer` (the paper's controller roll-out, LQR by default).
-* :func:`plan_rrt`, :class:`RrtSettings`, :class:`PlanResult`.
-* :class:`Trajectory` - times (T,) and states (T, n), resampling, CSV / JSON files.
+* :func:`plan_rrt`, :class:`RrtSettings`; BIT* in :mod:`cbfinc.planning.bitstar` (imports
+  OMPL).
+* :class:`PlanResult` (every planner's result), :data:`STOP_REASONS`, :data:`GOAL_CRITERIA`.
+* :func:`check_endpoint` - the start/goal check every planner and the CLI use.
+* :class:`Trajectory` - times (T,) and states (T, n), resampling, CSV / JSON files;
+  :func:`segment_duration`, :func:`timed_polyline` - straight motions at the velocity bounds.
 """
 
-from cbfinc.planning.rrt import (
-    MAX_EXPLORED,
-    STOP_REASONS,
-    PlanResult,
-    RrtSettings,
-    describe_collision,
-    plan_rrt,
-)
+from cbfinc.planning.endpoints import check_endpoint
+from cbfinc.planning.result import GOAL_CRITERIA, STOP_REASONS, PlanResult
+from cbfinc.planning.rrt import MAX_EXPLORED, RrtSettings, plan_rrt
 from cbfinc.planning.steer import (
     ControllerSteer,
     Edge,
@@ -21,9 +20,10 @@ from cbfinc.planning.steer import (
     StraightLineSteer,
     default_range,
 )
-from cbfinc.planning.trajectory import Trajectory
+from cbfinc.planning.trajectory import Trajectory, segment_duration, timed_polyline
 
 __all__ = [
+    "GOAL_CRITERIA",
     "MAX_EXPLORED",
     "STOP_REASONS",
     "ControllerSteer",
@@ -33,7 +33,9 @@ __all__ = [
     "Steer",
     "StraightLineSteer",
     "Trajectory",
+    "check_endpoint",
     "default_range",
-    "describe_collision",
     "plan_rrt",
+    "segment_duration",
+    "timed_polyline",
 ]

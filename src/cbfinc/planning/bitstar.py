@@ -12,13 +12,17 @@ built, so a solve does not depend on anything run before it in the same process.
 Termination: a :class:`ompl.base.PlannerTerminationCondition` wrapping a Python callable that
 ends the solve once ``max_checks`` validity checks have been made or ``time_limit`` seconds
 have passed. The time limit is a safety net only: a solve it ends is not reproducible, and the
-result says so (``stopped_by == "time_limit"``).
+result says so (``stop_reason == "time_limit"``).
+
+The result is the :class:`~cbfinc.planning.result.PlanResult` every planner returns: the path
+ends exactly at the goal (BIT*'s goal is one state), its waypoints timed at the velocity bounds
+(:func:`~cbfinc.planning.trajectory.timed_polyline`); ``collision_checks`` is the effort count.
 
 Edges are checked by OMPL's discrete motion validator every ``resolution`` radians (OMPL takes
 this as a fraction of the space's maximum extent; the conversion is done here). A discrete check
 can miss a thin obstacle between two checked states, so every returned path is re-checked
 densely (:func:`cbfinc.geometry.dense_recheck`, ``dense_step`` rad) and the verdict is reported
-as ``ExpertResult.dense_valid``; it is never hidden.
+as ``PlanResult.dense_valid``; it is never hidden.
 """
 
 from __future__ import annotations
@@ -29,13 +33,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbfinc.errors import InvalidInputError, PlanningError
+from cbfinc._checks import count as _count
+from cbfinc._checks import positive as _positive
+from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import dense_recheck
 from cbfinc.geometry.world import CollisionWorld
+from cbfinc.planning.endpoints import check_endpoint
+from cbfinc.planning.result import PlanResult
+from cbfinc.planning.trajectory import timed_polyline
 from cbfinc.robots.robot import Robot
-
-#: Values of :attr:`ExpertResult.stopped_by`.
-STOP_REASONS = ("solution", "check_budget", "time_limit", "exhausted")
 
 
 def _import_ompl():
@@ -81,60 +87,16 @@ class BitStarSettings:
     dense_step: float = 0.005
 
     def __post_init__(self) -> None:
-        for name in ("samples_per_batch", "max_checks", "seed"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | np.integer):
-                raise InvalidInputError(f"{name}: must be an integer, got {v!r}")
-        if self.samples_per_batch < 1:
-            raise InvalidInputError(
-                f"samples_per_batch: must be >= 1, got {self.samples_per_batch}"
-            )
-        if self.max_checks < 1:
-            raise InvalidInputError(f"max_checks: must be >= 1, got {self.max_checks}")
-        if not 0 <= self.seed < 2**31 - 1:
+        _count(self.samples_per_batch, "samples_per_batch")
+        _count(self.max_checks, "max_checks")
+        if _count(self.seed, "seed", minimum=0) >= 2**31 - 1:
             raise InvalidInputError(f"seed: must be in [0, 2^31 - 1), got {self.seed}")
         for name in ("resolution", "time_limit", "dense_step"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise InvalidInputError(f"{name}: must be a finite number > 0, got {v!r}")
-
-
-@dataclass(frozen=True)
-class ExpertResult:
-    """Outcome of one BIT* solve.
-
-    Attributes:
-        success: whether an exact solution was found within the budget.
-        path: (K, n) waypoints from start to goal [rad], or None.
-        checks: validity-checker calls until the first solution (or until the solve stopped).
-        wall_time: seconds spent in the solve [s] (machine-dependent; for information only).
-        path_length: Euclidean joint-space length of ``path`` [rad] (nan without a path).
-        dense_valid: whether every segment of ``path`` passes the dense re-check (None without
-            a path).
-        stopped_by: one of :data:`STOP_REASONS`.
-        vertices: number of vertices in BIT*'s planner data at the end.
-    """
-
-    success: bool
-    path: np.ndarray | None
-    checks: int
-    wall_time: float
-    path_length: float
-    dense_valid: bool | None
-    stopped_by: str
-    vertices: int
-
-
-def path_length(path: np.ndarray) -> float:
-    """Euclidean joint-space length of a (K, n) polyline [rad]."""
-    path = np.asarray(path, dtype=float)
-    if len(path) < 2:
-        return 0.0
-    return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+            _positive(getattr(self, name), name)
 
 
 def solve_bitstar(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np.ndarray,
-                  settings: BitStarSettings | None = None) -> ExpertResult:
+                  settings: BitStarSettings | None = None) -> PlanResult:
     """Plan from ``start`` to ``goal`` with BIT*, stopping at the first solution.
 
     Args:
@@ -144,8 +106,9 @@ def solve_bitstar(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: 
         settings: planner settings (defaults: :class:`BitStarSettings`).
 
     Returns:
-        The :class:`ExpertResult`; ``success`` is False (not an exception) when the budget ends
-        the solve first.
+        The :class:`PlanResult`; ``success`` is False (not an exception) when the budget ends
+        the solve first. ``explored_nodes`` is None, ``tree_size`` the planner data's vertices,
+        ``goal_distance`` 0.0 on success and nan otherwise.
 
     Raises:
         InvalidInputError: a malformed start or goal.
@@ -153,13 +116,8 @@ def solve_bitstar(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: 
     """
     settings = settings or BitStarSettings()
     n = robot.n_dof
-    q_start = robot.check_configuration(start, "start")
-    q_goal = robot.check_configuration(goal, "goal")
-    for what, q in (("start", q_start), ("goal", q_goal)):
-        if not robot.within_limits(q):
-            raise PlanningError(f"{what}: outside the joint limits of robot '{robot.name}'")
-        if world.in_collision(q):
-            raise PlanningError(f"{what}: in collision (scene or self)")
+    q_start = check_endpoint(robot, world, start, "start")
+    q_goal = check_endpoint(robot, world, goal, "goal")
 
     ob, og, ou = _import_ompl()
     # Seed first: RNGs created from here on (space sampler, BIT*'s samplers) draw their seeds
@@ -227,14 +185,20 @@ def solve_bitstar(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: 
     planner.getPlannerData(pd)
     vertices = int(pd.numVertices())
 
-    if not pdef.hasExactSolution():
-        return ExpertResult(False, None, checks, wall, math.nan, None, reason[0], vertices)
-
-    sol = pdef.getSolutionPath()
-    path = np.array(
-        [[sol.getState(k)[i] for i in range(n)] for k in range(sol.getStateCount())],
-        dtype=float,
+    found = bool(pdef.hasExactSolution())
+    traj, dense = None, None
+    if found:
+        sol = pdef.getSolutionPath()
+        path = np.array(
+            [[sol.getState(k)[i] for i in range(n)] for k in range(sol.getStateCount())],
+            dtype=float,
+        )
+        traj = timed_polyline(path, robot.u_max)
+        dense = bool(dense_recheck(world, path, step=settings.dense_step))
+    return PlanResult(
+        success=found, path=traj, explored_nodes=None, tree_size=vertices,
+        planning_time=wall, online_time=0.0, wall_time=wall, collision_checks=checks,
+        stop_reason="solved" if found else reason[0],
+        goal_distance=float(np.linalg.norm(traj.states[-1] - q_goal)) if found else math.nan,
+        goal_criterion="exact", region_reached=found, join_attempts=0, dense_valid=dense,
     )
-    dense = bool(dense_recheck(world, path, step=settings.dense_step))
-    return ExpertResult(True, path, checks, wall, path_length(path), dense, "solution",
-                        vertices)

@@ -5,45 +5,57 @@ sample a target (the goal with probability ``goal_bias``, else uniform in the jo
 find the nearest tree node (Euclidean in joint space), and ask the steer for an edge toward the
 target. Whatever motion the edge kept becomes new tree nodes: one at every segment end of a
 roll-out (``segment_nodes=True``, so later extensions can branch from the middle of a long
-edge), or only at its last state. The search stops as soon as a new node is within
+edge), or only at its last state.
+
+Reaching and finishing. A new node *reaches the goal region* when it is within
 ``goal_tolerance`` rad of the goal and safe at ``goal_margin`` m (scene clearance >= margin and
-no self-collision), after ``max_explored`` attempts, or after ``time_limit`` seconds.
+no self-collision): the paper's success test. Under ``goal_criterion="region"`` (Table I) the
+search stops there. Under ``"exact"`` (the default) the planner then tries to *finish*: a
+straight joint-space join from that node to the exact goal, timed at the velocity bounds
+(:func:`~cbfinc.planning.trajectory.segment_duration`) and checked by the same validator as
+every edge. A straight join rather than the steer's own motion, because the LQR roll-out only
+converges to its target asymptotically and never ends on it. If the join is blocked the node
+stays in the tree as an ordinary node and the search goes on; every later goal-region node gets
+its own join attempt (``PlanResult.join_attempts`` counts them). The search also stops after
+``max_explored`` attempts or ``time_limit`` seconds.
 
 The tree lives in preallocated NumPy arrays (states, parent, time) that double when full, so
 the nearest-neighbour query is one vectorised argmin. Each node also keeps the states of the
 edge piece that leads to it, so the solution is the concatenation of those pieces: a
-time-stamped trajectory at the roll-out's simulation rate.
+time-stamped trajectory at the roll-out's simulation rate, then the join.
 
 Times: a node's time is the scene time at which the roll-out reached it (the root is at
-``t_start``). Straight-line edges advance time by their shortest duration under the velocity
-bounds (see :mod:`cbfinc.planning.steer`). In a moving scene every check is made at that time.
+``t_start``). Straight-line edges and the join advance time by their shortest duration under the
+velocity bounds. In a moving scene every check is made at that time.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from cbfinc.errors import InvalidInputError, PlanningError
+from cbfinc._checks import choice as _choice
+from cbfinc._checks import count as _count
+from cbfinc._checks import positive as _positive
+from cbfinc._checks import real as _real
+from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionValidator
-from cbfinc.geometry.world import FLOOR, CollisionWorld
+from cbfinc.geometry.world import CollisionWorld
+from cbfinc.planning.endpoints import check_endpoint
+from cbfinc.planning.result import GOAL_CRITERIA, PlanResult
 from cbfinc.planning.steer import Edge, Steer
-from cbfinc.planning.trajectory import Trajectory
+from cbfinc.planning.trajectory import Trajectory, segment_duration
 from cbfinc.robots.robot import Robot
 
 #: The authors' exploration limits per robot (Magician 200, Panda 500).
 MAX_EXPLORED = {"magician": 200, "panda": 500}
 
-#: Values of :attr:`PlanResult.stop_reason`.
-STOP_REASONS = ("solved", "max_explored", "time_limit")
-
 
 @dataclass(frozen=True)
 class RrtSettings:
-    """Settings of :func:`plan_rrt` (defaults: the authors' setup).
+    """Settings of :func:`plan_rrt` (defaults: the authors' setup, finishing at the exact goal).
 
     Attributes:
         goal_bias: probability of sampling the goal instead of a uniform configuration.
@@ -55,6 +67,9 @@ class RrtSettings:
             machine; the exploration count is the reproducible limit.
         segment_nodes: add a tree node at every segment end of an edge (True) or only at its
             last state (False).
+        goal_criterion: ``"exact"`` (finish with a validated join to the goal) or ``"region"``
+            (the paper's benchmark test: stop at the first goal-region node); see
+            :mod:`cbfinc.planning.result`.
     """
 
     goal_bias: float = 0.2
@@ -63,27 +78,21 @@ class RrtSettings:
     goal_margin: float = 0.02
     time_limit: float | None = None
     segment_nodes: bool = True
+    goal_criterion: str = "exact"
 
     def __post_init__(self) -> None:
-        gb = self.goal_bias
-        if isinstance(gb, bool) or not isinstance(gb, int | float) or not 0.0 <= gb <= 1.0:
-            raise InvalidInputError(f"goal_bias: must be a number in [0, 1], got {gb!r}")
-        me = self.max_explored
-        if isinstance(me, bool) or not isinstance(me, int | np.integer) or me < 1:
-            raise InvalidInputError(f"max_explored: must be an integer >= 1, got {me!r}")
-        for name, low_ok in (("goal_tolerance", False), ("goal_margin", True)):
-            v = getattr(self, name)
-            if (isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
-                    or v < 0 or (v == 0 and not low_ok)):
-                bound = ">= 0" if low_ok else "> 0"
-                raise InvalidInputError(f"{name}: must be a finite number {bound}, got {v!r}")
-        tl = self.time_limit
-        if tl is not None and (isinstance(tl, bool) or not isinstance(tl, int | float)
-                               or not math.isfinite(tl) or tl <= 0):
-            raise InvalidInputError(f"time_limit: must be None or a number > 0 s, got {tl!r}")
+        gb = _real(self.goal_bias, "goal_bias")
+        if not 0.0 <= gb <= 1.0:
+            raise InvalidInputError(f"goal_bias: must be in [0, 1], got {gb!r}")
+        object.__setattr__(self, "max_explored", _count(self.max_explored, "max_explored"))
+        _positive(self.goal_tolerance, "goal_tolerance")
+        if _real(self.goal_margin, "goal_margin", " [m]") < 0:
+            raise InvalidInputError(f"goal_margin: must be >= 0 m, got {self.goal_margin!r}")
+        if self.time_limit is not None:
+            _positive(self.time_limit, "time_limit")
         if not isinstance(self.segment_nodes, bool):
             raise InvalidInputError(f"segment_nodes: must be a bool, got {self.segment_nodes!r}")
-        object.__setattr__(self, "max_explored", int(me))
+        _choice(self.goal_criterion, "goal_criterion", GOAL_CRITERIA)
 
     @classmethod
     def for_robot(cls, robot: Robot | str, **overrides) -> RrtSettings:
@@ -94,38 +103,6 @@ class RrtSettings:
         name = robot if isinstance(robot, str) else robot.name
         overrides.setdefault("max_explored", MAX_EXPLORED.get(name, cls.max_explored))
         return cls(**overrides)
-
-
-@dataclass(frozen=True)
-class PlanResult:
-    """Outcome of one planning query.
-
-    Attributes:
-        success: a node reached the goal region safely.
-        path: the time-stamped trajectory from the start to that node (the concatenation of
-            the tree edges), or None.
-        explored_nodes: extension attempts made, successful or not.
-        tree_size: nodes in the tree at the end, the root included.
-        planning_time: wall_time − online_time [s].
-        online_time: time in observation and controller calls, summed over edges [s].
-        wall_time: total wall-clock time of the query [s].
-        collision_checks: state checks made: the validator's ``checks`` counter over the
-            query, plus one per goal-region safety test.
-        stop_reason: one of :data:`STOP_REASONS`.
-        goal_distance: distance to the goal of the path's end (success) or of the tree's
-            closest node (failure) [rad].
-    """
-
-    success: bool
-    path: Trajectory | None
-    explored_nodes: int
-    tree_size: int
-    planning_time: float
-    online_time: float
-    wall_time: float
-    collision_checks: int
-    stop_reason: str
-    goal_distance: float
 
 
 class _Tree:
@@ -179,45 +156,6 @@ class _Tree:
         return Trajectory(np.concatenate(times), np.concatenate(states))
 
 
-def describe_collision(world: CollisionWorld, q: np.ndarray, t: float = 0.0,
-                       margin: float = 0.0) -> str | None:
-    """Why (n,) ``q`` is not safe at ``margin`` [m] at time ``t`` [s], or None when it is.
-
-    Returns a phrase such as ``"distance -0.030 m between link panda_link5 and box 2"`` or
-    ``"self-collision between links panda_link2 and panda_link6, distance -0.004 m"``.
-    """
-    scene = world.scene
-    if len(scene.boxes) or scene.floor:
-        c = world.clearance(q, t, gradient=False)
-        if c.distance < margin:
-            what = "the floor" if c.obstacle == FLOOR else f"box {c.obstacle}"
-            extra = f", below the margin {margin:g} m" if margin > 0 else ""
-            return f"distance {c.distance:.3f} m between link {c.link} and {what}{extra}"
-    s = world.self_clearance(q, gradient=False)
-    if s is not None and world.in_self_collision(q):
-        other = world.robot.bodies[s.obstacle].link
-        return f"self-collision between links {s.link} and {other}, distance {s.distance:.3f} m"
-    return None
-
-
-def _check_endpoint(robot: Robot, world: CollisionWorld, q, what: str, t: float,
-                    margin: float, check_collision: bool) -> np.ndarray:
-    q = robot.check_configuration(q, what)
-    if not robot.within_limits(q):
-        bad = np.flatnonzero((q < robot.lower - 1e-9) | (q > robot.upper + 1e-9))
-        parts = [
-            f"q[{i}] ({robot.joint_names[i]}) = {q[i]:.4f} not in "
-            f"[{robot.lower[i]:.4f}, {robot.upper[i]:.4f}]"
-            for i in bad
-        ]
-        raise PlanningError(f"{what} configuration is outside the joint limits: "
-                            + "; ".join(parts))
-    if check_collision and world.in_collision(q, t, margin=margin):
-        why = describe_collision(world, q, t, margin) or "closer than the motion margin"
-        raise PlanningError(f"{what} configuration is in collision ({why})")
-    return q
-
-
 def plan_rrt(
     robot: Robot,
     world_or_validator: CollisionWorld | MotionValidator,
@@ -229,7 +167,11 @@ def plan_rrt(
     *,
     t_start: float = 0.0,
 ) -> PlanResult:
-    """Plan from ``start`` to the goal region around ``goal`` with RRT and ``steer``.
+    """Plan from ``start`` to ``goal`` with RRT and ``steer``.
+
+    Under ``settings.goal_criterion == "exact"`` a solved plan's trajectory ends exactly at
+    ``goal``; under ``"region"`` it ends at the first node of the goal region (see the module
+    docstring).
 
     Args:
         robot: the robot (limits, joint count); must be the validator's robot.
@@ -244,7 +186,9 @@ def plan_rrt(
         t_start: scene time at the start [s].
 
     Returns:
-        The :class:`PlanResult`; failing to find a path is a result (``success=False``).
+        The :class:`PlanResult`; failing to find a path is a result (``success=False``,
+        ``stop_reason`` saying which limit ended the search, ``region_reached`` whether a goal
+        join was blocked rather than the region never reached).
 
     Raises:
         InvalidInputError: start or goal of the wrong shape or not finite; bad arguments.
@@ -278,32 +222,46 @@ def plan_rrt(
             f"robot: '{robot.name}' ({robot.n_dof} joints) is not the world's robot "
             f"'{world.robot.name}' ({world.robot.n_dof} joints)"
         )
-    t0 = float(t_start)
-    if not math.isfinite(t0):
-        raise InvalidInputError(f"t_start: must be finite, got {t_start!r}")
+    t0 = _real(t_start, "t_start", " [s]")
     margin = validator.settings.margin
-    q_start = _check_endpoint(robot, world, start, "start", t0, margin, True)
-    q_goal = _check_endpoint(robot, world, goal, "goal", t0, margin, world.scene.is_static)
+    q_start = check_endpoint(robot, world, start, "start", t=t0, margin=margin)
+    q_goal = check_endpoint(robot, world, goal, "goal", t=t0, margin=margin,
+                            check_collision=world.scene.is_static)
 
     checks0 = validator.checks
     goal_tests = 0
     tol, goal_margin = settings.goal_tolerance, settings.goal_margin
-    lower, upper = robot.lower, robot.upper
-
-    def at_goal(q: np.ndarray, t: float) -> bool:
-        nonlocal goal_tests
-        if float(np.linalg.norm(q - q_goal)) > tol:
-            return False
-        goal_tests += 1
-        return not world.in_collision(q, t, margin=goal_margin)
-
+    exact = settings.goal_criterion == "exact"
+    lower, upper, u_max = robot.lower, robot.upper, robot.u_max
     tree = _Tree(q_start, t0)
+    region_reached = False
+    join_attempts = 0
+
+    def finish(node: int) -> int:
+        """The goal node reached from new tree node ``node``, or -1 (keep searching)."""
+        nonlocal goal_tests, region_reached, join_attempts
+        q, t = tree.states[node], float(tree.time[node])
+        if float(np.linalg.norm(q - q_goal)) > tol:
+            return -1
+        goal_tests += 1
+        if world.in_collision(q, t, margin=goal_margin):
+            return -1
+        region_reached = True
+        if not exact or np.array_equal(q, q_goal):
+            return node
+        # the join: the straight segment to the exact goal at the velocity bounds, checked by
+        # the validator like every edge (the segment stays in the joint box, which is convex)
+        join_attempts += 1
+        t_goal = t + segment_duration(q, q_goal, u_max)
+        if not validator.segment_valid(q, q_goal, t, t_goal):
+            return -1  # reached but blocked: an ordinary node from here on
+        return tree.add(q_goal, t_goal, node, q_goal[None, :].copy(), np.array([t_goal]))
+
     online = 0.0
     explored = 0
-    solved = at_goal(q_start, t0)
-    goal_node = 0 if solved else -1
-    reason = "solved" if solved else "max_explored"
-    while not solved and explored < settings.max_explored:
+    goal_node = finish(0)
+    reason = "solved" if goal_node >= 0 else "max_explored"
+    while goal_node < 0 and explored < settings.max_explored:
         if settings.time_limit is not None and time.perf_counter() - wall0 >= settings.time_limit:
             reason = "time_limit"
             break
@@ -323,10 +281,12 @@ def plan_rrt(
             parent = tree.add(q_b, t_b, parent, edge.states[prev + 1 : b + 1],
                               edge.times[prev + 1 : b + 1])
             prev = b
-            if at_goal(q_b, t_b):
-                solved, goal_node, reason = True, parent, "solved"
+            goal_node = finish(parent)
+            if goal_node >= 0:
+                reason = "solved"
                 break
 
+    solved = goal_node >= 0
     path = tree.path_to(goal_node) if solved else None
     if solved:
         goal_distance = float(np.linalg.norm(tree.states[goal_node] - q_goal))
@@ -344,4 +304,7 @@ def plan_rrt(
         collision_checks=validator.checks - checks0 + goal_tests,
         stop_reason=reason,
         goal_distance=goal_distance,
+        goal_criterion=settings.goal_criterion,
+        region_reached=region_reached,
+        join_attempts=join_attempts,
     )

@@ -13,7 +13,8 @@ back. Two steers:
 
 Time: every edge carries absolute scene times, so the same code plans among moving boxes. A
 roll-out advances time by ``sim_dt`` per step. A straight-line edge is given the shortest
-duration the velocity bounds allow, max_i |Δq_i| / u_max_i, so a straight-line path is also an
+duration the velocity bounds allow, max_i |Δq_i| / u_max_i
+(:func:`cbfinc.planning.trajectory.segment_duration`), so a straight-line path is also an
 executable, time-stamped trajectory (and a moving scene is checked at the right times).
 """
 
@@ -35,6 +36,7 @@ from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.control.lqr import LqrController
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionValidator
+from cbfinc.planning.trajectory import segment_duration
 from cbfinc.robots.robot import Robot
 
 #: Fraction of the joint box's diagonal used as the straight-line range when none is given
@@ -208,7 +210,7 @@ class StraightLineSteer:
         q1 = goal.copy() if reached else q0 + d * (step / dist)
         # the fastest motion the velocity box allows: the slowest joint sets the duration
         dq = q1 - q0
-        duration = float(np.max(np.abs(dq) / robot.u_max))
+        duration = segment_duration(q0, q1, robot.u_max)
         t1 = t0 + duration
         if not robot.within_limits(q1) or not validator.segment_valid(q0, q1, t0, t1):
             return Edge.stay(q0, t0, collided=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cbfinc.errors import InvalidInputError
+from cbfinc._checks import count as _count
 from cbfinc.geometry.motion import MotionValidator
 from cbfinc.planning.steer import Edge, Steer
 
@@ -18,9 +18,8 @@ class SwitchingSteer:
     """
 
     def __init__(self, first: Steer, then: Steer, switch_after: int) -> None:
-        if not (isinstance(switch_after, int) and switch_after >= 0):
-            raise InvalidInputError(f"switch_after must be an integer >= 0, got {switch_after!r}")
-        self.first, self.then, self.switch_after = first, then, switch_after
+        self.first, self.then = first, then
+        self.switch_after = _count(switch_after, "switch_after", minimum=0)
         self.calls = 0
 
     def reset(self) -> None:

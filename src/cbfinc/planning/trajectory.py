@@ -278,3 +278,23 @@ class Trajectory:
         except json.JSONDecodeError as exc:
             raise FileFormatError(f"{p}: not valid JSON: {exc}") from None
         return cls.from_dict(data, str(p))
+
+
+# ---------------------------------------------------------------------------- timing
+def segment_duration(q0: np.ndarray, q1: np.ndarray, u_max: np.ndarray) -> float:
+    """Shortest duration [s] of the straight motion (n,) q0 → q1 [rad] under |q̇_i| ≤ u_max_i.
+
+    The slowest joint sets it: max_i |Δq_i| / u_max_i, with (n,) ``u_max`` [rad/s] > 0. Every
+    straight joint-space motion cbfinc plans (a straight-line edge, a goal join, BIT*'s
+    waypoints) is timed this way, so its velocity stays within the bounds.
+    """
+    return float(np.max(np.abs(np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float))
+                        / u_max))
+
+
+def timed_polyline(states: np.ndarray, u_max: np.ndarray, t0: float = 0.0) -> Trajectory:
+    """(K, n) waypoints [rad] as a :class:`Trajectory` from time ``t0`` [s], each segment
+    timed with :func:`segment_duration` under the (n,) velocity bounds ``u_max`` [rad/s]."""
+    states = np.asarray(states, dtype=float)
+    dt = [segment_duration(a, b, u_max) for a, b in zip(states[:-1], states[1:], strict=True)]
+    return Trajectory(t0 + np.concatenate([[0.0], np.cumsum(dt)]), states)

@@ -1,0 +1,113 @@
+"""The one result type of every planner (RRT with any steer, BIT*), and its stop reasons.
+
+Goal criteria (:data:`GOAL_CRITERIA`), chosen per RRT query with ``RrtSettings.goal_criterion``:
+
+* ``"exact"`` (the default, what ``cbfinc plan`` and ``cbfinc demo`` use): a plan is finished
+  only when its trajectory ends exactly at the requested goal. Reaching the paper's goal region
+  is the trigger to try a validated straight join to the goal; a blocked join does not end the
+  search.
+* ``"region"`` (the paper's benchmark criterion, what Table I uses for comparability): a node
+  within r_goal = 0.2 rad of the goal and safe at 2 cm counts as success; the trajectory ends at
+  that node, up to 0.2 rad from the goal.
+
+BIT* always ends exactly at the goal (its goal is a single state).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from cbfinc._checks import choice as _choice
+from cbfinc.planning.trajectory import Trajectory
+
+#: Values of :attr:`PlanResult.stop_reason`:
+#:
+#: * ``"solved"`` - a solution under the query's goal criterion was found;
+#: * ``"max_explored"`` - RRT's exploration limit was used up;
+#: * ``"time_limit"`` - the wall-clock limit passed (the result then depends on the machine);
+#: * ``"check_budget"`` - BIT*'s validity-check budget was used up;
+#: * ``"exhausted"`` - the planner ended on its own without a solution (BIT*).
+STOP_REASONS = ("solved", "max_explored", "time_limit", "check_budget", "exhausted")
+
+#: Values of :attr:`PlanResult.goal_criterion` (see the module docstring).
+GOAL_CRITERIA = ("exact", "region")
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Outcome of one planning query, for every planner.
+
+    Attributes:
+        success: a solution under ``goal_criterion`` was found (BIT*: a path, whatever its
+            dense re-check says; see ``dense_valid``).
+        path: the time-stamped trajectory from the start (RRT: the concatenation of the tree
+            edges, then the goal join; BIT*: its waypoints timed at the velocity bounds), or
+            None without a solution.
+        explored_nodes: RRT's extension attempts, successful or not; None for BIT*.
+        tree_size: nodes in the tree at the end, root (and goal node) included; BIT*: the
+            vertices of its planner data.
+        planning_time: wall_time − online_time [s].
+        online_time: time in observation and controller calls, summed over edges [s].
+        wall_time: total wall-clock time of the query [s].
+        collision_checks: state checks made (RRT: the validator's ``checks`` counter over the
+            query, plus one per goal-region safety test; BIT*: its validity-checker calls, the
+            problem sets' effort measure).
+        stop_reason: one of :data:`STOP_REASONS`.
+        goal_distance: the final goal error [rad]: the distance from the path's end to the goal
+            on success (0.0 for a plan finished at the exact goal), else the distance of the
+            tree's closest node (nan for BIT*, which does not report its tree).
+        goal_criterion: one of :data:`GOAL_CRITERIA`: what ``success`` required.
+        region_reached: a node met the paper's benchmark test (within the goal tolerance and
+            safe at the goal margin), whether or not the plan was finished.
+        join_attempts: goal-region nodes from which a join to the exact goal was tried (0 under
+            ``"region"``); more than 1 on success means the first joins were blocked and the
+            search went on.
+        dense_valid: the dense re-check verdict of the path (BIT*, whose edges are checked at a
+            resolution only); None where none was run (RRT paths pass the same validator as
+            every edge).
+    """
+
+    success: bool
+    path: Trajectory | None
+    explored_nodes: int | None
+    tree_size: int
+    planning_time: float
+    online_time: float
+    wall_time: float
+    collision_checks: int
+    stop_reason: str
+    goal_distance: float
+    goal_criterion: str
+    region_reached: bool
+    join_attempts: int
+    dense_valid: bool | None = None
+
+    def __post_init__(self) -> None:
+        _choice(self.stop_reason, "stop_reason", STOP_REASONS)
+        _choice(self.goal_criterion, "goal_criterion", GOAL_CRITERIA)
+
+    @property
+    def exact_goal_reached(self) -> bool:
+        """Whether the path ends exactly at the requested goal (always so for a finished
+        ``"exact"`` plan; under ``"region"`` only when the reaching node is the goal itself)."""
+        return self.path is not None and self.goal_distance == 0.0
+
+    def summary(self) -> dict[str, object]:
+        """The JSON-compatible numbers of the result (no path; nan written as None)."""
+
+        def num(x: float) -> float | None:
+            return None if math.isnan(x) else float(x)
+
+        return {
+            "success": bool(self.success), "stop_reason": self.stop_reason,
+            "goal_criterion": self.goal_criterion,
+            "region_reached": bool(self.region_reached),
+            "exact_goal_reached": self.exact_goal_reached,
+            "goal_distance_rad": num(self.goal_distance),
+            "join_attempts": int(self.join_attempts),
+            "explored_nodes": self.explored_nodes, "tree_size": int(self.tree_size),
+            "collision_checks": int(self.collision_checks),
+            "planning_time": float(self.planning_time), "online_time": float(self.online_time),
+            "wall_time": float(self.wall_time), "dense_valid": self.dense_valid,
+        }
