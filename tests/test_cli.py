@@ -189,3 +189,22 @@ def test_output_folder_is_replaced_whole(scene_file, tmp_path, capsys, monkeypat
     assert main([*ok, "--seed", "3", "--time-limit", "30"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p"]
     assert json.loads((out / "summary.json").read_text())["success"] is True
+
+
+def test_demo_ends_at_the_goal_and_replaces_its_folder(tmp_path, capsys) -> None:
+    from cbfinc.planning.problem import shipped_problem_set
+
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "stale.txt").write_text("from an older run")
+    assert main(["demo", "--robot", "magician", "--problem", "easy:0", "--out-dir",
+                 str(out)]) == 0
+    assert not (out / "stale.txt").exists()  # the folder was replaced whole
+    assert (out / "comparison.png").stat().st_size > 0
+    goal = shipped_problem_set("magician", "easy")[0].goal
+    for method in ("rrt", "scbf-rrt"):
+        summary = json.loads((out / method / "summary.json").read_text())
+        assert summary["goal_criterion"] == "exact" and summary["success"] is True
+        traj = Trajectory.from_csv(out / method / "trajectory.csv")
+        np.testing.assert_array_equal(traj.states[-1], goal)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]
