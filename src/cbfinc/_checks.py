@@ -138,3 +138,11 @@ def bounds(value: Any, name: str, n: int | None = None) -> np.ndarray:
     if not arr.min() > 0.0:
         raise InvalidInputError(f"{name}: must have entries > 0, got min {float(arr.min())!r}")
     return arr
+
+
+# ---------------------------------------------------------------------------- choices
+def choice(value: Any, name: str, options: tuple[str, ...]) -> str:
+    """Return ``value`` if it is one of the strings ``options``, else raise naming ``name``."""
+    if not isinstance(value, str) or value not in options:
+        raise InvalidInputError(f"{name}: must be one of {', '.join(options)}, got {value!r}")
+    return value

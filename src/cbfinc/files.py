@@ -25,6 +25,7 @@ import json
 import math
 import os
 import secrets
+import shutil
 import stat
 import zipfile
 import zlib
@@ -162,6 +163,43 @@ def save_figure(fig: Any, path: PathLike, *, dpi: int = 120) -> Path:
     finally:
         plt.close(fig)
     return Path(path)
+
+
+@contextmanager
+def replaced_folder(out_dir: Path) -> Iterator[Path]:
+    """Yield an empty temporary sibling of ``out_dir``; when the block succeeds it becomes
+    ``out_dir``.
+
+    The swap is two renames on one file system: the old folder aside (to a hidden sibling),
+    the new one in, then the old one deleted. A kill before the first rename leaves the old
+    folder as it was; between the two (a moment) the complete old folder is in the hidden
+    sibling ``.<name>.old-*``; after the second, the new folder is in place. On an exception
+    in the block the temporary folder is deleted and ``out_dir`` is untouched.
+    """
+    tag = f"{os.getpid()}-{secrets.token_hex(4)}"
+    tmp = out_dir.with_name(f".{out_dir.name}.new-{tag}")
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = out_dir.with_name(f".{out_dir.name}.old-{tag}")
+    had_old = out_dir.exists() or out_dir.is_symlink()
+    if had_old:
+        os.rename(out_dir, old)
+    try:
+        os.rename(tmp, out_dir)
+    except BaseException:
+        if had_old:
+            os.rename(old, out_dir)  # put the old folder back before reporting the error
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if had_old:
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old)
+        else:
+            old.unlink()
 
 
 # ------------------------------------------------------------------------------ reading

@@ -221,7 +221,9 @@ def format_markdown(summary: Table1Summary, rows: Sequence[Mapping[str, Any]] = 
         "Means over seeds, then over problems; only problems where every method x seed "
         "finished are counted (paired). Explored nodes: extension attempts, failures count "
         "their whole budget. Times: mean per-trial time x 100 (the paper's \"summed over 100 "
-        "testing cases\"), machine-dependent. Paper values in parentheses.",
+        "testing cases\"), machine-dependent. Paper values in parentheses. Success is the "
+        "paper's test: a node within 0.2 rad of the goal and safe at 2 cm (`cbfinc plan` "
+        "finishes at the exact goal instead).",
         "",
         "| robot | difficulty | method | problems x seeds | SR % (paper) | explored nodes "
         "(paper) | planning s / 100 (paper) | online s / 100 | mean path duration s |",

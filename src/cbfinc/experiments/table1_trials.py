@@ -246,7 +246,8 @@ def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discre
 
     world = CollisionWorld(robot, problem.scene)
     steer = make_steer(trial.method, robot, world, cbf_model=cbf_model)
-    settings = RrtSettings.for_robot(robot)
+    # the paper's success test (a node in the goal region), for comparability with its Table I
+    settings = RrtSettings.for_robot(robot, goal_criterion="region")
     rng_seed = [int(trial.seed), int(trial.index)]
     res = plan_rrt(robot, make_validator(world, validator), problem.start, problem.goal, steer,
                    settings, np.random.default_rng(rng_seed))

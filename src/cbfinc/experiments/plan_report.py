@@ -1,0 +1,100 @@
+"""What `cbfinc plan` and `cbfinc demo` write: a whole output folder, replaced at once.
+
+The folder is written through :func:`cbfinc.files.replaced_folder` (a temporary sibling swapped
+in whole, so a kill leaves the old folder or the new one complete, never a mix).
+
+* :func:`write_plan_outputs` - trajectory.csv/.json (30 Hz plus corners), path.png,
+  clearance.png and summary.json of one plan.
+* :func:`summary_line` - the one line the commands print per plan.
+
+Clearance keys of summary.json: ``min_clearance_waypoints_m`` is the minimum scene distance over
+the written trajectory's states; ``min_clearance_lower_bound_m`` is a certified lower bound on
+the minimum over the continuous path between them (:func:`cbfinc.geometry.path_clearance`;
+the true minimum is at most 0.1 mm above it).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cbfinc import files
+from cbfinc.errors import InvalidInputError
+
+#: Precision of the certified clearance bound [m].
+CLEARANCE_TOL = 1e-4
+
+
+def prepare_out_dir(out_dir: Path) -> None:
+    """Check, before any work, that ``out_dir`` can be (re)placed: its parent is created and
+    writable, and ``out_dir`` is a folder if it exists. Raises InvalidInputError (one line)."""
+    parent = out_dir.absolute().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError(f"cannot create the output folder {out_dir}: {exc.strerror}"
+                                ) from None
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InvalidInputError(f"the output folder {out_dir} is a file, not a folder")
+    if not os.access(parent, os.W_OK):
+        raise InvalidInputError(f"the output folder {out_dir} cannot be replaced: its parent "
+                                f"{parent} is not writable")
+
+
+def write_plan_outputs(out_dir: Path, robot, scene, world, traj, summary: dict[str, Any],
+                       title: str) -> dict[str, Any]:
+    """Write one plan's files into the folder ``out_dir`` (created) and return the summary
+    with the trajectory's clearance and duration added.
+
+    Args:
+        out_dir: the folder (normally a fresh one from :func:`cbfinc.files.replaced_folder`).
+        robot, scene, world: the problem (world = the robot in the scene).
+        traj: the planned :class:`~cbfinc.planning.Trajectory`, or None (only summary.json is
+            written).
+        summary: the JSON-compatible numbers of the plan.
+        title: the figures' title.
+    """
+    from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+    from cbfinc.geometry import path_clearance
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if traj is not None:
+        # the control rate plus every corner of the validated path: exactly the checked path
+        traj30 = traj.resample(1 / 30, keep_corners=True)
+        traj30.to_csv(out_dir / "trajectory.csv")
+        traj30.to_json(out_dir / "trajectory.json")
+        clear = path_clearance(world, traj30.states, traj30.times, tol=CLEARANCE_TOL)
+        d = np.array([world.distance(q, t) for q, t in zip(traj30.states, traj30.times,
+                                                          strict=True)])
+        summary = {**summary, "min_clearance_waypoints_m": clear.at_states,
+                   "min_clearance_lower_bound_m": clear.lower_bound,
+                   "duration_s": float(traj30.duration)}
+        save_figure(plot_path(robot, scene, traj30.states, title=title), out_dir / "path.png")
+        save_figure(plot_clearance(traj30.times, {"path": d}, title=title),
+                    out_dir / "clearance.png")
+    files.write_json(out_dir / "summary.json", summary, indent=2)
+    return summary
+
+
+def summary_line(method: str, s: dict[str, Any]) -> str:
+    """One line: verdict, effort, times, the clearance bound, and why an unsolved plan ended."""
+    nodes = "-" if s.get("explored_nodes") is None else s["explored_nodes"]
+    line = (f"{method:9s} {'solved' if s['success'] else 'FAILED':6s}  explored {nodes}, "
+            f"{s['collision_checks']} checks, planning {s['planning_time']:.2f} s, "
+            f"online {s['online_time'] * 1000:.1f} ms")
+    if "min_clearance_lower_bound_m" in s:
+        line += (f", min clearance >= {s['min_clearance_lower_bound_m'] * 1000:.1f} mm "
+                 f"({s['min_clearance_waypoints_m'] * 1000:.1f} mm at the waypoints)")
+    if not s["success"]:
+        why = s.get("stop_reason", "")
+        if s.get("dense_valid") is False:
+            why = "the path fails the 0.005 rad dense re-check"
+        elif s.get("region_reached") and s.get("join_attempts"):
+            why += (f"; reached the goal region, but all {s['join_attempts']} joins to the "
+                    "exact goal were blocked")
+        if why:
+            line += f" [{why}]"
+    return line
