@@ -174,6 +174,15 @@ def default_range(robot: Robot) -> float:
     return DEFAULT_RANGE_FRACTION * float(np.linalg.norm(robot.upper - robot.lower))
 
 
+def _extension_inputs(validator: MotionValidator, q_from: Any, t_from: Any, target: Any
+                      ) -> tuple[Robot, np.ndarray, np.ndarray, float]:
+    """The checked arguments of :meth:`Steer.extend`: (robot, (n,) q_from, (n,) target, t_from)."""
+    robot = validator.world.robot
+    n = robot.n_dof
+    return (robot, _vector(q_from, "q_from", n), _vector(target, "target", n),
+            _real(t_from, "t_from"))
+
+
 class StraightLineSteer:
     """Vanilla RRT's steer, as OMPL's ``RRT`` does it.
 
@@ -197,11 +206,7 @@ class StraightLineSteer:
                validator: MotionValidator, rng: np.random.Generator, is_goal: bool = False
                ) -> Edge:
         """One straight-line extension; see :class:`Steer` for the arguments."""
-        robot = validator.world.robot
-        n = robot.n_dof
-        q0 = _vector(q_from, "q_from", n)
-        goal = _vector(target, "target", n)
-        t0 = _real(t_from, "t_from")
+        robot, q0, goal, t0 = _extension_inputs(validator, q_from, t_from, target)
         step = self.range if self.range is not None else default_range(robot)
         d = goal - q0
         dist = float(np.linalg.norm(d))
@@ -330,11 +335,7 @@ class ControllerSteer:
                validator: MotionValidator, rng: np.random.Generator, is_goal: bool = False
                ) -> Edge:
         """Roll the controller out from ``q_from`` toward ``target``; see :class:`Steer`."""
-        robot = validator.world.robot
-        n = robot.n_dof
-        q0 = _vector(q_from, "q_from", n)
-        goal = _vector(target, "target", n)
-        t0 = _real(t_from, "t_from")
+        robot, q0, goal, t0 = _extension_inputs(validator, q_from, t_from, target)
         controller = self._controller_for(robot)
         observe = self.observe
         n_seg = self.segments_goal if is_goal else self.segments_random
