@@ -146,3 +146,21 @@ def choice(value: Any, name: str, options: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in options:
         raise InvalidInputError(f"{name}: must be one of {', '.join(options)}, got {value!r}")
     return value
+
+
+def rng(value: Any, name: str = "rng") -> np.random.Generator:
+    """Return ``value`` if it is a NumPy Generator (every random choice flows from one)."""
+    if not isinstance(value, np.random.Generator):
+        raise InvalidInputError(
+            f"{name}: must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed)), "
+            f"got {type(value).__name__}"
+        )
+    return value
+
+
+def nonnegative(value: Any, name: str) -> float:
+    """Return ``value`` as a finite float >= 0, else raise naming ``name``."""
+    out = real(value, name)
+    if out < 0.0:
+        raise InvalidInputError(f"{name}: must be >= 0, got {out!r}")
+    return out

@@ -40,6 +40,7 @@ from cbfinc._checks import choice as _choice
 from cbfinc._checks import count as _count
 from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
+from cbfinc._checks import rng as check_rng
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionValidator
 from cbfinc.geometry.world import CollisionWorld
@@ -200,10 +201,7 @@ def plan_rrt(
     settings = RrtSettings() if settings is None else settings
     if not isinstance(settings, RrtSettings):
         raise InvalidInputError(f"settings: must be RrtSettings, got {type(settings).__name__}")
-    if not isinstance(rng, np.random.Generator):
-        raise InvalidInputError(
-            f"rng: must be a numpy.random.Generator, got {type(rng).__name__}"
-        )
+    check_rng(rng)
     if not callable(getattr(steer, "extend", None)):
         raise InvalidInputError(f"steer: must have an extend() method, got {type(steer).__name__}")
     if isinstance(world_or_validator, MotionValidator):

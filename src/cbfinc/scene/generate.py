@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cbfinc._checks import count, real, vector
+from cbfinc._checks import count, nonnegative, positive, real, vector
+from cbfinc._checks import rng as check_rng
 from cbfinc.errors import InvalidInputError
 from cbfinc.scene.box import Box, FloatArray
 from cbfinc.scene.scene import Scene
@@ -52,24 +53,6 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- validation helpers
-
-
-def _check_rng(rng: Any) -> np.random.Generator:
-    if not isinstance(rng, np.random.Generator):
-        raise InvalidInputError(
-            "rng: must be a numpy.random.Generator (e.g. numpy.random.default_rng(seed)), "
-            f"got {type(rng).__name__}"
-        )
-    return rng
-
-
-def _check_real(
-    value: Any, name: str, *, minimum: float | None = None, strict: bool = False
-) -> float:
-    x = real(value, name)
-    if minimum is not None and (x <= minimum if strict else x < minimum):
-        raise InvalidInputError(f"{name}: must be {'>' if strict else '>='} {minimum}, got {x!r}")
-    return x
 
 
 def _check_center_range(low: Any, high: Any) -> tuple[FloatArray, FloatArray]:
@@ -184,7 +167,7 @@ def training_scene(
 
     Draw order per box: centre (3 uniforms), yaw. No base-clearance rejection (as in the paper).
     """
-    rng = _check_rng(rng)
+    rng = check_rng(rng)
     n = count(n_boxes, "n_boxes", 0)
     half = Box._check_half_extents(half_extents)
     lo, hi = _check_center_range(center_low, center_high)
@@ -209,10 +192,10 @@ def _sample_test_boxes(
 ) -> list[Box]:
     """``n`` static boxes of the test-scene distribution (see the module docstring)."""
     h_lo, h_hi = _check_extent_range(half_extent_range)
-    thin = _check_real(thin_half_extent, "thin_half_extent", minimum=0.0, strict=True)
+    thin = positive(thin_half_extent, "thin_half_extent")
     lo, hi = _check_center_range(center_low, center_high)
-    clearance = _check_real(base_clearance, "base_clearance", minimum=0.0)
-    height = _check_real(base_clearance_height, "base_clearance_height")
+    clearance = nonnegative(base_clearance, "base_clearance")
+    height = real(base_clearance_height, "base_clearance_height")
     attempts = count(max_attempts, "max_attempts", 1)
 
     boxes: list[Box] = []
@@ -275,7 +258,7 @@ def test_scene(
     Draw order per attempt: kind, 3 half-extents, the forced axis (pad) or axes (stick), centre,
     yaw.
     """
-    rng = _check_rng(rng)
+    rng = check_rng(rng)
     n = count(n_boxes, "n_boxes", 0)
     boxes = _sample_test_boxes(
         rng, n, half_extent_range, thin_half_extent, center_low, center_high,
@@ -305,7 +288,7 @@ def controller_scene(
     (x, y, z). ``moving`` draws nothing extra from ``rng``, so the static and moving scenes from
     equal generator states hold the same boxes at t = 0.
     """
-    v = _check_real(speed, "speed", minimum=0.0)
+    v = nonnegative(speed, "speed")
     static = test_scene(rng, n_boxes=n_boxes, **distribution)
     boxes = list(static.boxes)
     if moving:
