@@ -150,3 +150,221 @@ def test_collect_refuses_shards_of_other_settings(tmp_path, capsys) -> None:
     capsys.readouterr()
     assert main([*base[:-1], "--seed", "7", "--quiet"]) == 2
     assert "another collection" in _error_line(capsys)
+
+
+# ---------------------------------------------------------------------------- exit codes
+def _tiny_dataset(path: Path) -> Path:
+    """Magician samples from two scenes: enough for `cbfinc train --epochs 1`."""
+    from cbfinc.cbf.collect import CollectSettings, collect_dataset
+
+    collect_dataset("magician", CollectSettings(n_scenes=2, samples_per_scene=6,
+                                                rollouts_per_scene=0), path, workers=1,
+                    progress=False)
+    return path
+
+
+def test_exit_0_success_and_1_not_solved(scene_file, tmp_path, capsys) -> None:
+    base = ["plan", "--robot", "panda", "--scene", str(scene_file), "--start", PANDA_START,
+            "--planner", "rrt-line", "--out-dir", str(tmp_path)]
+    assert main([*base, "--goal", PANDA_GOAL]) == 0
+    assert main([*base, "--goal", "-2.5,-0.6,0,-2.2,0,1.6,0.8", "--max-nodes", "1"]) == 1
+    assert capsys.readouterr().err == ""
+
+
+def test_exit_2_bad_input_and_usage_errors_are_one_line(capsys) -> None:
+    assert main(["problems", "show", "--index", "-1"]) == 2  # a CbfincError
+    assert "--index: must be in 0.." in _error_line(capsys)
+    assert main(["plan", "--no-such-option"]) == 2  # argparse's own error, also one line
+    assert "unrecognized arguments: --no-such-option" in _error_line(capsys)
+    assert main(["collect", "--robot", "panda"]) == 2
+    assert "required: --out" in _error_line(capsys)
+    assert main(["--help"]) == 0
+
+
+def _boom(args) -> int:
+    raise RuntimeError("a bug\nwith a second line")
+
+
+def test_exit_3_internal_error_one_line_traceback_only_with_debug(monkeypatch, capsys) -> None:
+    import cbfinc.cli as cli
+
+    monkeypatch.setattr(cli, "_cmd_problems_show", _boom)
+    assert main(["problems", "show"]) == 3
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["cbfinc: internal error: RuntimeError: a bug "
+                   "(run with --debug for the traceback)"]
+    assert main(["--debug", "problems", "show"]) == 3
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and "in _boom" in err
+    assert err.splitlines()[-1].startswith("cbfinc: internal error: RuntimeError: a bug")
+
+
+def test_exit_130_interrupted(monkeypatch, capsys) -> None:
+    import cbfinc.cli as cli
+
+    def interrupted(args) -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_cmd_problems_show", interrupted)
+    assert main(["problems", "show"]) == 130
+    assert capsys.readouterr().err == "cbfinc: interrupted\n"
+
+
+def test_console_script_exits_with_the_codes(tmp_path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    # this checkout's cbfinc, whatever the cwd
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+
+    def run(*argv: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "cbfinc.cli", *argv], capture_output=True,
+                              text=True, cwd=tmp_path, timeout=120, env=env)
+
+    ok = run("problems", "show", "--robot", "magician", "--index", "0")
+    assert ok.returncode == 0 and ok.stderr == "", ok.stderr
+    bad = run("problems", "show", "--index", "x")
+    assert bad.returncode == 2
+    assert bad.stderr.startswith("cbfinc: error: argument --index:")
+    assert bad.stderr.count("\n") == 1
+
+
+# ---------------------------------------------------------------------------- arguments
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train", "--robot", "panda", "--data", "d.npz", "--out", ""],
+        ["train", "--robot", "panda", "--data", "d.npz", "--log-dir", ""],
+        ["train", "--robot", "panda", "--data", ""],
+        ["collect", "--robot", "panda", "--out", ""],
+        ["plan", "--problem", "easy:0", "--out-dir", ""],
+        ["plan", "--scene", "", "--start", "0", "--goal", "0"],
+        ["plan", "--problem", "easy:0", "--planner", "scbf-rrt", "--model", ""],
+        ["demo", "--out-dir", " "],
+        ["problems", "show", "--index", "0", "--scene-out", ""],
+        ["problems", "show", "--file", ""],
+        ["problems", "grade", "--robot", "panda", "--scene", "", "--start", "0", "--goal", "0"],
+        ["problems", "generate", "--robot", "panda", "--out", ""],
+        ["bench", "table1", "--report-only", "--out", ""],
+        ["bench", "table1", "--problem-dir", ""],
+    ],
+)
+def test_an_empty_path_is_an_error_not_the_default(argv, tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    assert "must be a non-empty path" in _error_line(capsys)
+    assert list(tmp_path.iterdir()) == []  # nothing written anywhere
+
+
+def _package_models() -> dict[str, bytes]:
+    models = Path(__file__).parents[1] / "src/cbfinc/models"
+    return {p.name: p.read_bytes() for p in sorted(models.iterdir())}
+
+
+def test_train_without_out_writes_under_runs_not_into_the_package(tmp_path, monkeypatch,
+                                                                  capsys) -> None:
+    data = _tiny_dataset(tmp_path / "d.npz")
+    before = _package_models()
+    monkeypatch.chdir(tmp_path)
+    argv = ["train", "--robot", "magician", "--data", str(data), "--epochs", "1", "--threads",
+            "1", "--quiet"]
+    assert main(argv) == 0, capsys.readouterr().err
+    assert (tmp_path / "runs/train/magician/magician_scbf.pt").stat().st_size > 0
+    assert _package_models() == before
+    # the empty --out that once overwrote the shipped model
+    assert main([*argv, "--out", ""]) == 2
+    assert "--out: must be a non-empty path" in _error_line(capsys)
+    assert _package_models() == before
+
+
+def test_train_refuses_an_output_that_is_not_a_file_before_training(tmp_path, capsys) -> None:
+    data = _tiny_dataset(tmp_path / "d.npz")
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    assert main(["train", "--robot", "magician", "--data", str(data), "--epochs", "1",
+                 "--out", str(folder), "--log-dir", str(tmp_path / "logs"), "--quiet"]) == 2
+    assert "--out: must be a regular file or a new path" in _error_line(capsys)
+    assert folder.is_dir() and not any(folder.iterdir())
+
+
+@pytest.mark.parametrize(
+    "problem",
+    ["hard:²", "hard:٣", "hard:" + "9" * 5000, "hard:1234567890", "easy:-1", "easy:1e3",
+     "easy: 1", "easy:0 ", "", "easy", ":0", "HARD:0"],
+)
+def test_problem_ids_take_ascii_digits_only(problem, capsys) -> None:
+    assert main(["plan", "--problem", problem]) == 2
+    line = _error_line(capsys)
+    assert "--problem: expected easy:N or hard:N" in line
+    assert len(line) < 300  # a 5000-digit id is not echoed whole
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "needle"),
+    [
+        ("--seed", "٣", "at most 18 ASCII digits"),
+        ("--seed", "1_000", "at most 18 ASCII digits"),
+        ("--seed", "1.5", "at most 18 ASCII digits"),
+        ("--seed", "9" * 5000, "at most 18 ASCII digits"),
+        ("--seed", str(2**64), "at most 18 ASCII digits"),
+        ("--seed", "", "at most 18 ASCII digits"),
+        ("--seed", "-1", "--seed: must be an integer in [0, 2147483646]"),
+        ("--seed", "2147483647", "--seed: must be an integer in [0, 2147483646]"),
+        ("--max-nodes", "nan", "at most 18 ASCII digits"),
+    ],
+)
+def test_integer_options_give_one_line(option, value, needle, scene_file, capsys) -> None:
+    argv = ["plan", "--robot", "panda", "--scene", str(scene_file), "--start", PANDA_START,
+            "--goal", PANDA_GOAL, option, value]
+    assert main(argv) == 2
+    line = _error_line(capsys)
+    assert needle in line
+    assert len(line) < 300
+
+
+@pytest.mark.parametrize("value", ["nan", "NaN", "inf", "-Infinity", "1e999", "0x1p3", "1_0",
+                                   "٣", "", " 1"])
+def test_float_options_refuse_non_finite_and_non_ascii(value, tmp_path, capsys) -> None:
+    argv = ["collect", "--robot", "magician", "--out", str(tmp_path / "d.npz"),
+            f"--action-noise={value}"]
+    assert main(argv) == 2
+    assert "--action-noise: must be a finite decimal number" in _error_line(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "257", "99999999999"])
+def test_worker_and_thread_counts_are_bounded(value, tmp_path, capsys) -> None:
+    assert main(["collect", "--robot", "magician", "--out", str(tmp_path / "d.npz"),
+                 "--workers", value]) == 2
+    assert "--workers: must be an integer in [1, 256]" in _error_line(capsys)
+    assert main(["train", "--robot", "magician", "--data", "d.npz", "--threads", value]) == 2
+    assert "--threads: must be an integer in [1, 256]" in _error_line(capsys)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["train", "--robot", "magician", "--data", "d.npz", "--lr", "-1"], "lr"),
+        (["train", "--robot", "magician", "--data", "d.npz", "--epochs", "0"], "epochs"),
+        (["collect", "--robot", "magician", "--out", "d.npz", "--scenes", "0"], "n_scenes"),
+        (["collect", "--robot", "magician", "--out", "d.npz", "--action-noise", "-1"],
+         "action_noise"),
+        (["collect", "--robot", "magician", "--out", "d.npz", "--fd-step", "0"], "fd_step"),
+    ],
+)
+def test_settings_errors_reach_the_user_as_one_line(argv, needle, tmp_path, monkeypatch,
+                                                     capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    assert needle in _error_line(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("value", ["1,nan,0,0", "1,inf,0,0", "1,1e999,0,0", "1,,0,0",
+                                   "1,٣,0,0", "1,0x1,0,0", ",".join(["0"] * 100)])
+def test_joint_values_are_finite_ascii_numbers(value, scene_file, capsys) -> None:
+    assert main(["problems", "grade", "--robot", "magician", "--scene", str(scene_file),
+                 "--start", value, "--goal", "0,0.3,0.2,0"]) == 2
+    line = _error_line(capsys)
+    assert "--start: expected" in line and len(line) < 300

@@ -1,34 +1,101 @@
 """The ``cbfinc`` command line: parse, call the library, print.
 
-Every error a user can cause ends in one line on stderr and exit status 2; nothing here prints a
-traceback for bad input. Heavy imports (torch, OMPL, matplotlib) happen inside the subcommands
-that need them, so ``cbfinc --help`` is instant.
+Exit status (docs/formats.md, "Exit codes"): 0 success, 1 a plan or grading that found no path,
+2 bad input (one line ``cbfinc: error: ...`` on stderr, usage errors included), 3 an internal
+error (one line; the traceback only with ``--debug``), 130 interrupted. Heavy imports (torch,
+OMPL, matplotlib) happen inside the subcommands that need them, so ``cbfinc --help`` is instant.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import re
 import sys
-from collections.abc import Sequence
+import traceback
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from cbfinc.errors import CbfincError, InvalidInputError
+from cbfinc.files import as_path, check_writable_target
+
+EXIT_OK = 0
+EXIT_NOT_SOLVED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
+
+#: Longest message printed [characters]: a hostile value echoed back stays one readable line.
+_MAX_MESSAGE = 1000
+#: Most digits of an integer option: every accepted value fits in an int64 and far below
+#: Python's 4300-digit conversion limit.
+_MAX_INT_DIGITS = 18
+#: Most processes or threads one option may ask for: such options act before any settings
+#: class sees them, and a huge count would exhaust the machine.
+_MAX_WORKERS = 256
+#: Seeds of the planners (BIT* through OMPL takes seeds below 2^31 - 1).
+_MAX_SEED = 2**31 - 2
+
+_INT_RE = re.compile(rf"[+-]?[0-9]{{1,{_MAX_INT_DIGITS}}}")
+# ASCII only: float() also takes "nan", "1_0" and Unicode digits such as "٣"
+_FLOAT_RE = re.compile(
+    r"[+-]?(?:[0-9]{1,40}(?:\.[0-9]{0,40})?|\.[0-9]{1,40})(?:[eE][+-]?[0-9]{1,4})?"
+)
+_PROBLEM_RE = re.compile(r"(easy|hard):([0-9]{1,9})")
 
 
-def _default_model_path(robot: str) -> Path:
-    from cbfinc.experiments.methods import default_model_path
+def _shown(text: str, limit: int = 40) -> str:
+    """``repr(text)``, cut to ``limit`` characters: a 5000-digit value is not echoed whole."""
+    return repr(text) if len(text) <= limit else f"{text[:limit]!r}... ({len(text)} characters)"
 
-    return default_model_path(robot)
+
+def _int_arg(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type=``: a plain ASCII integer (optionally in [lo, hi]), else one line."""
+
+    def parse(text: str) -> int:
+        if not _INT_RE.fullmatch(text):
+            raise argparse.ArgumentTypeError(
+                f"must be an integer of at most {_MAX_INT_DIGITS} ASCII digits, got {_shown(text)}"
+            )
+        value = int(text)
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            span = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {value}")
+        return value
+
+    return parse
+
+
+def _float_arg(text: str) -> float:
+    """An argparse ``type=``: a finite decimal number; ``nan``, ``inf`` and ``1e999`` refused."""
+    value = float(text) if _FLOAT_RE.fullmatch(text) else math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite decimal number, got {_shown(text)}")
+    return value
+
+
+def _path_arg(text: str) -> str:
+    """An argparse ``type=`` for a file or folder: never empty (``--out ''`` once meant "the
+    default" and overwrote a shipped model)."""
+    try:
+        as_path(text, "path")
+    except InvalidInputError as exc:
+        raise argparse.ArgumentTypeError(str(exc).partition(": ")[2]) from None
+    return text
 
 
 def _parse_q(text: str, what: str) -> list[float]:
-    try:
-        return [float(x) for x in text.replace(",", " ").split()]
-    except ValueError:
-        raise InvalidInputError(
-            f"{what}: expected joint values separated by commas, got {text!r}"
-        ) from None
+    """Joint values separated by commas and/or spaces; each a finite ASCII decimal number."""
+    tokens = re.split(r"\s*,\s*|\s+", text.strip())
+    if len(tokens) > 64:  # no robot has that many joints; refuse before converting them all
+        raise InvalidInputError(f"{what}: expected joint values, got {len(tokens)} of them")
+    for tok in tokens:
+        if not _FLOAT_RE.fullmatch(tok) or not math.isfinite(float(tok)):
+            raise InvalidInputError(
+                f"{what}: expected finite joint values separated by commas, got {_shown(text)}"
+            )
+    return [float(tok) for tok in tokens]
 
 
 # ---------------------------------------------------------------------------- plan / demo
@@ -39,16 +106,19 @@ def _resolve_problem(args: argparse.Namespace):
     from cbfinc.scene import load_scene
 
     robot = load_robot(args.robot)
-    if args.problem:
-        if args.scene or args.start or args.goal:
+    given = [x is not None for x in (args.scene, args.start, args.goal)]
+    if args.problem is not None:  # '' is a bad id, not "no problem given"
+        if any(given):
             raise InvalidInputError("give either --problem or --scene/--start/--goal, not both")
-        diff, _, idx = args.problem.partition(":")
-        if diff not in DIFFICULTIES or not idx.isdigit():
+        # ASCII digits only: str.isdigit() accepts '²', which int() refuses
+        m = _PROBLEM_RE.fullmatch(args.problem)
+        if m is None or m.group(1) not in DIFFICULTIES:
             raise InvalidInputError(
-                f"--problem: expected easy:N or hard:N (N a problem index), got {args.problem!r}"
+                "--problem: expected easy:N or hard:N (N a problem index of at most 9 digits), "
+                f"got {_shown(args.problem)}"
             )
+        diff, i = m.group(1), int(m.group(2))
         ps = shipped_problem_set(robot.name, diff)
-        i = int(idx)
         if i >= len(ps):
             raise InvalidInputError(
                 f"--problem: index {i} out of range: the {robot.name} {diff} set has "
@@ -56,7 +126,7 @@ def _resolve_problem(args: argparse.Namespace):
             )
         pr = ps[i]
         return robot, pr.scene, pr.start, pr.goal, pr.problem_id
-    if not (args.scene and args.start and args.goal):
+    if not all(given):
         raise InvalidInputError("give --problem easy:N|hard:N, or all of --scene, --start, --goal")
     scene = load_scene(args.scene)
     start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
@@ -173,8 +243,9 @@ def _summary_line(method: str, s: dict) -> str:
 
 
 def _check_seed(seed: int) -> None:
-    if seed < 0:
-        raise InvalidInputError(f"--seed: must be an integer >= 0, got {seed}")
+    """A planner seed: every planner (BIT* included, through OMPL) takes the same range."""
+    if not 0 <= seed <= _MAX_SEED:
+        raise InvalidInputError(f"--seed: must be an integer in [0, {_MAX_SEED}], got {seed}")
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
@@ -294,6 +365,7 @@ def _cmd_problems_grade(args: argparse.Namespace) -> int:
     from cbfinc.robots import load_robot
     from cbfinc.scene import load_scene
 
+    _check_seed(args.seed)
     robot = load_robot(args.robot)
     scene = load_scene(args.scene)
     start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
@@ -345,16 +417,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from cbfinc.robots import load_robot
 
     robot = load_robot(args.robot)
+    settings = TrainSettings(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                             seed=args.seed, num_threads=args.threads)
+    # Defaults stay under runs/: the shipped model is replaced only by naming it in --out.
+    default_dir = Path("runs") / "train" / robot.name
+    out = Path(args.out) if args.out is not None else default_dir / f"{robot.name}_scbf.pt"
+    log_dir = Path(args.log_dir) if args.log_dir is not None else default_dir
+    check_writable_target(out, "--out")  # refused before the training, not after it
     ds = CbfDataset.load(args.data)
     if ds.meta.get("robot") != robot.name:
         raise InvalidInputError(
             f"dataset {args.data} was collected for robot '{ds.meta.get('robot')}', "
             f"not '{robot.name}'"
         )
-    settings = TrainSettings(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                             seed=args.seed, num_threads=args.threads)
-    out = Path(args.out) if args.out else _default_model_path(robot.name)
-    log_dir = Path(args.log_dir) if args.log_dir else Path("runs") / "train" / robot.name
+    _prepare_out_dir(log_dir)  # created only once the input is known to be good
     result = train_state_cbf(ds, robot.name, robot.lower, robot.upper, robot.u_max, settings,
                              log_dir=log_dir, progress=not args.quiet)
     save_checkpoint(out, result.model, robot_name=robot.name, n_dof=robot.n_dof,
@@ -414,41 +490,59 @@ def _cmd_bench_table1(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------- parser
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a usage error as one line like every other bad input (exit status 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        text = _one_line(f"{message} (see '{self.prog} --help')")
+        self.exit(EXIT_BAD_INPUT, f"cbfinc: error: {text}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    """The parser of every command (its subparsers are :class:`_Parser` too)."""
+    p = _Parser(
         prog="cbfinc",
         description="CBF-INC-RRT: motion planning for robot arms with a learned CBF steer.",
+        epilog="Exit status: 0 success, 1 no path found, 2 bad input, 3 internal error, "
+               "130 interrupted.",
     )
+    p.add_argument("--debug", action="store_true",
+                   help="on an internal error, print its traceback")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    integer = _int_arg()  # ranges are checked by the settings each value goes to
+    n_workers = _int_arg(1, _MAX_WORKERS)  # used before any settings class sees it
 
     c = sub.add_parser("collect", help="collect sCBF-INF training data (uniform + LQR roll-outs)")
     c.add_argument("--robot", required=True, help="panda or magician")
-    c.add_argument("--out", required=True, help="output dataset (.npz, cbfinc.cbfdata v1)")
-    c.add_argument("--scenes", type=int, default=100)
-    c.add_argument("--samples-per-scene", type=int, default=750)
-    c.add_argument("--rollouts-per-scene", type=int, default=8)
-    c.add_argument("--rollout-steps", type=int, default=60)
-    c.add_argument("--action-noise", type=float, default=0.3, help="fraction of u_max")
-    c.add_argument("--fd-step", type=float, default=None,
+    c.add_argument("--out", required=True, type=_path_arg,
+                   help="output dataset (.npz, cbfinc.cbfdata v1)")
+    c.add_argument("--scenes", type=integer, default=100)
+    c.add_argument("--samples-per-scene", type=integer, default=750)
+    c.add_argument("--rollouts-per-scene", type=integer, default=8)
+    c.add_argument("--rollout-steps", type=integer, default=60)
+    c.add_argument("--action-noise", type=_float_arg, default=0.3, help="fraction of u_max")
+    c.add_argument("--fd-step", type=_float_arg, default=None,
                    help="also store d(q + δe_i) for the numeric Lie derivative [rad]")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--seed", type=integer, default=0)
+    c.add_argument("--workers", type=n_workers, default=2)
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=_cmd_collect)
 
     t = sub.add_parser("train", help="train sCBF-INF on a collected dataset")
     t.add_argument("--robot", required=True)
-    t.add_argument("--data", required=True, help="dataset .npz from `cbfinc collect`")
-    t.add_argument("--out", default=None,
-                   help="checkpoint path (default: the shipped model path of the robot)")
-    t.add_argument("--log-dir", default=None,
+    t.add_argument("--data", required=True, type=_path_arg,
+                   help="dataset .npz from `cbfinc collect`")
+    t.add_argument("--out", default=None, type=_path_arg,
+                   help="checkpoint path (default: runs/train/ROBOT/ROBOT_scbf.pt; the "
+                        "shipped model is replaced only when named here)")
+    t.add_argument("--log-dir", default=None, type=_path_arg,
                    help="where history.csv + learning_curves.png go (default runs/train/ROBOT)")
-    t.add_argument("--epochs", type=int, default=100)
-    t.add_argument("--batch-size", type=int, default=256)
-    t.add_argument("--lr", type=float, default=5e-4)
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--epochs", type=integer, default=100)
+    t.add_argument("--batch-size", type=integer, default=256)
+    t.add_argument("--lr", type=_float_arg, default=5e-4)
+    t.add_argument("--seed", type=integer, default=0)
+    t.add_argument("--threads", type=n_workers, default=2)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=_cmd_train)
 
@@ -456,20 +550,22 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--robot", default="panda", help="panda (default) or magician")
         sp.add_argument("--problem", default=None,
                         help="a shipped problem: easy:N or hard:N")
-        sp.add_argument("--seed", type=int, default=0)
-        sp.add_argument("--out-dir", default="out/plan")
+        sp.add_argument("--seed", type=integer, default=0)
+        sp.add_argument("--out-dir", default="out/plan", type=_path_arg)
 
     pl = sub.add_parser("plan", help="plan one problem; write trajectory, picture, clearance")
     add_problem_args(pl)
-    pl.add_argument("--scene", default=None, help="scene JSON file (cbfinc.scene v1)")
+    pl.add_argument("--scene", default=None, type=_path_arg,
+                    help="scene JSON file (cbfinc.scene v1)")
     pl.add_argument("--start", default=None, help="start joint values, comma-separated [rad]")
     pl.add_argument("--goal", default=None, help="goal joint values, comma-separated [rad]")
     pl.add_argument("--planner", default="rrt",
                     help="rrt (LQR steer), rrt-line (straight line), scbf-rrt, bitstar")
-    pl.add_argument("--max-nodes", type=int, default=None,
+    pl.add_argument("--max-nodes", type=integer, default=None,
                     help="exploration limit (default: 500 Panda, 200 Magician)")
     pl.add_argument("--validator", default="certified", help="certified (default) or discrete")
-    pl.add_argument("--model", default=None, help="sCBF checkpoint (default: the shipped one)")
+    pl.add_argument("--model", default=None, type=_path_arg,
+                    help="sCBF checkpoint (default: the shipped one)")
     pl.set_defaults(func=_cmd_plan)
 
     de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")
@@ -481,25 +577,29 @@ def build_parser() -> argparse.ArgumentParser:
     psub.required = True
     g = psub.add_parser("generate", help="generate and grade the easy/hard sets of a robot")
     g.add_argument("--robot", required=True)
-    g.add_argument("--n-easy", type=int, default=1000)
-    g.add_argument("--n-hard", type=int, default=1000)
-    g.add_argument("--workers", type=int, default=2)
-    g.add_argument("--out", default="src/cbfinc/data/problems")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--n-easy", type=integer, default=1000)
+    g.add_argument("--n-hard", type=integer, default=1000)
+    g.add_argument("--workers", type=n_workers, default=2)
+    g.add_argument("--out", default="runs/problems", type=_path_arg,
+                   help="output folder (default runs/problems; the shipped sets are "
+                        "replaced only when named here: src/cbfinc/data/problems)")
+    g.add_argument("--seed", type=integer, default=0)
     g.set_defaults(func=_cmd_problems_generate)
     sh = psub.add_parser("show", help="summarise a problem set, or print one problem")
     sh.add_argument("--robot", default="panda")
     sh.add_argument("--difficulty", default="hard", choices=("easy", "hard"))
-    sh.add_argument("--file", default=None, help="a problem-set .npz instead of a shipped one")
-    sh.add_argument("--index", type=int, default=None)
-    sh.add_argument("--scene-out", default=None, help="write the problem's scene JSON here")
+    sh.add_argument("--file", default=None, type=_path_arg,
+                    help="a problem-set .npz instead of a shipped one")
+    sh.add_argument("--index", type=integer, default=None)
+    sh.add_argument("--scene-out", default=None, type=_path_arg,
+                    help="write the problem's scene JSON here")
     sh.set_defaults(func=_cmd_problems_show)
     gr = psub.add_parser("grade", help="grade a problem by BIT* effort")
     gr.add_argument("--robot", required=True)
-    gr.add_argument("--scene", required=True)
+    gr.add_argument("--scene", required=True, type=_path_arg)
     gr.add_argument("--start", required=True)
     gr.add_argument("--goal", required=True)
-    gr.add_argument("--seed", type=int, default=0,
+    gr.add_argument("--seed", type=integer, default=0,
                     help="BIT*'s seed; a shipped problem's effort is reproduced with the seed "
                          "`problems show --index N` prints")
     gr.set_defaults(func=_cmd_problems_grade)
@@ -514,13 +614,14 @@ def build_parser() -> argparse.ArgumentParser:
     t1.add_argument("--methods", default="rrt,scbf-rrt",
                     help="comma-separated: rrt, rrt-line, scbf-rrt")
     t1.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
-    t1.add_argument("--limit", type=int, default=None,
+    t1.add_argument("--limit", type=integer, default=None,
                     help="only the first N problems of each set (default: all)")
     t1.add_argument("--validator", default="discrete", help="discrete (default) or certified")
-    t1.add_argument("--workers", type=int, default=2)
-    t1.add_argument("--problem-dir", default=None,
+    t1.add_argument("--workers", type=n_workers, default=2)
+    t1.add_argument("--problem-dir", default=None, type=_path_arg,
                     help="folder of {robot}_{difficulty}.npz sets (default: the shipped ones)")
-    t1.add_argument("--out", default="runs/table1", help="folder of rows.jsonl and the report")
+    t1.add_argument("--out", default="runs/table1", type=_path_arg,
+                    help="folder of rows.jsonl and the report")
     t1.add_argument("--report-only", action="store_true",
                     help="only rebuild the report from OUT/rows.jsonl")
     t1.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -541,21 +642,47 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def _one_line(text: str) -> str:
+    """``text`` on one line of at most :data:`_MAX_MESSAGE` characters."""
+    text = " ".join(text.split("\n")).strip()
+    return text if len(text) <= _MAX_MESSAGE else text[:_MAX_MESSAGE] + "..."
+
+
+def _error(text: str) -> int:
+    print(f"cbfinc: error: {_one_line(text)}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; return its exit status (never raises, but for SystemExit's code).
+
+    0 success, 1 not solved, 2 bad input (one line on stderr), 3 internal error (one line; the
+    traceback with ``--debug``), 130 interrupted.
+    """
     parser = build_parser()
-    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
-        return int(args.func(args) or 0)
+        args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
+    except SystemExit as exc:  # --help (0) or a usage error, already printed as one line
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    try:
+        return int(args.func(args) or EXIT_OK)
     except CbfincError as exc:
-        print(f"cbfinc: error: {exc}", file=sys.stderr)
-        return 2
+        return _error(str(exc) or type(exc).__name__)
     except OSError as exc:  # a file or folder the user named could not be read or written
         where = f" ({exc.filename})" if exc.filename else ""
-        print(f"cbfinc: error: {exc.strerror or exc}{where}", file=sys.stderr)
-        return 2
+        return _error(f"{exc.strerror or exc}{where}")
     except KeyboardInterrupt:
         print("cbfinc: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except SystemExit as exc:  # a wrapped module's own argument parser gave up
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    except Exception as exc:  # a bug, not the user's input: say so, keep the trace for --debug
+        if args.debug:
+            traceback.print_exc()
+        message = str(exc).strip().split("\n")[0] if str(exc).strip() else "(no message)"
+        print(_one_line(f"cbfinc: internal error: {type(exc).__name__}: {message}")
+              + " (run with --debug for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 def console_main() -> None:
