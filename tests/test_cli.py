@@ -26,6 +26,13 @@ def scene_file(tmp_path_factory) -> Path:
     return path
 
 
+@pytest.fixture(autouse=True)
+def _in_scratch_folder(tmp_path, monkeypatch) -> None:
+    """Commands run in a scratch folder: a default output (out/plan, runs/...) never lands in
+    the checkout."""
+    monkeypatch.chdir(tmp_path)
+
+
 def _error_line(capsys) -> str:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err  # exactly one line, no traceback

@@ -1,0 +1,412 @@
+"""Seed files and hostile variants of them, for tests/test_fuzz.py.
+
+Every seed file is made here with cbfinc's own writers, so a variant differs from a valid file
+by exactly the mutation it names. Every random choice comes from a ``random.Random`` seeded by
+the caller. A variant is a :class:`Variant`: a description (the reproduction), the files to lay
+down (bytes, or a special kind: FIFO, folder, symlink, sparse giant) and whether a correct reader
+*must* refuse it (``must_refuse``) or may also accept it (a bit flip inside a number can give
+another valid file).
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import json
+import random
+import warnings
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+MAGICIAN_START = "0,0.3,0.2,0"
+MAGICIAN_GOAL = "1.5,0.6,0.4,0"
+#: The collect settings of the seed dataset (and of its manifest).
+COLLECT = {"n_scenes": 2, "samples_per_scene": 6, "rollouts_per_scene": 1, "rollout_steps": 3,
+           "fd_step": 0.01}
+
+# special file kinds a Variant can ask for, beside plain bytes
+FIFO, FOLDER, MISSING = "fifo", "folder", "missing"
+DEV_ZERO, DEV_NULL = "link:/dev/zero", "link:/dev/null"
+SPARSE_GIANT = "sparse:5368709120"  # 5 GiB of holes: over every reader's size cap, no disk used
+
+
+@dataclass
+class Variant:
+    """One hostile version of a seed file."""
+
+    what: str
+    content: bytes | str  # str: written as UTF-8
+    must_refuse: bool = True
+    special: str | None = None  # FIFO, FOLDER, MISSING, DEV_ZERO, ...: instead of content
+
+
+# ---------------------------------------------------------------------------- seed files
+def build_seeds(root: Path) -> dict[str, Path]:
+    """Write one valid file of every format under ``root``; return them by format name."""
+    import torch
+
+    from cbfinc.cbf.checkpoint import save_checkpoint
+    from cbfinc.cbf.collect import CollectSettings, collect_dataset
+    from cbfinc.cbf.networks import StateCbfNet
+    from cbfinc.cbf.train import TrainSettings
+    from cbfinc.experiments.problem_sets import GenerationSettings, grade_range
+    from cbfinc.planning import Trajectory
+    from cbfinc.planning.problem import ProblemSet, save_problem_set, shipped_problem_set
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import Box, Scene, save_scene
+
+    root.mkdir(parents=True, exist_ok=True)
+    s = {name: root / file for name, file in (
+        ("scene", "scene.json"), ("problems", "problems.npz"), ("dataset", "data.npz"),
+        ("checkpoint", "model.pt"), ("traj_csv", "traj.csv"), ("traj_json", "traj.json"),
+        ("rows", "rows.jsonl"), ("candidates", "candidates.jsonl"))}
+    turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # exercises quat_wxyz
+    save_scene(Scene((Box([-0.4, -0.4, 0.1], [0.05, 0.05, 0.1]),
+                      Box([-0.5, 0.3, 0.1], [0.04, 0.06, 0.08], rotation=turn))), s["scene"])
+    shipped = shipped_problem_set("magician", "easy")
+    save_problem_set(ProblemSet(shipped.problems[:3], shipped.meta), s["problems"])
+    collect_dataset("magician", CollectSettings(**COLLECT), s["dataset"], workers=1,
+                    progress=False)
+    s["manifest"] = root / "data.npz.shards" / "manifest.json"
+    robot = load_robot("magician")
+    torch.manual_seed(0)
+    net = StateCbfNet(4, (8, 8), q_lower=robot.lower, q_upper=robot.upper)
+    save_checkpoint(s["checkpoint"], net, robot_name="magician", n_dof=4,
+                    settings_dict=TrainSettings().to_dict(), train_info={"best_epoch": 1})
+    traj = Trajectory(np.linspace(0.0, 1.5, 4),
+                      np.linspace([0, 0.3, 0.2, 0], [1.5, 0.6, 0.4, 0], 4))
+    traj.to_csv(s["traj_csv"])
+    traj.to_json(s["traj_json"])
+    with gzip.open(REPO / "docs" / "table1_rows.jsonl.gz", "rt") as fh:
+        rows = [line for line in fh if '"difficulty": "easy"' in line
+                and '"robot": "magician"' in line and '"index": 0,' in line]
+    s["rows"].write_text("".join(rows))  # one problem, every method x seed: a full report
+    grade_range(GenerationSettings(robot="magician"), [0, 1], 0, s["candidates"], workers=1,
+                progress=False)
+    return s
+
+
+# ---------------------------------------------------------------------------- hostile values
+#: Raw JSON texts that no strict reader may take: json.dumps cannot write them.
+RAW_REFUSED = {
+    "NaN": "NaN", "Infinity": "Infinity", "-Infinity": "-Infinity",
+    "1e400 (inf once read)": "1e400", "a 5000-digit integer": "9" * 5000,
+    "nesting 100000 deep": "[" * 100000 + "]" * 100000,
+}
+#: Values of every JSON type, and edge values of each.
+TYPED_VALUES: list[tuple[str, Any]] = [
+    ("true", True), ("false", False), ("null", None), ("0", 0), ("-1", -1), ("1.5", 1.5),
+    ("1.0", 1.0), ("2**64", 2**64), ("-2**63-1", -2**63 - 1), ("1e308", 1e308), ('"x"', "x"),
+    ('""', ""), ('"1"', "1"), ("[]", []), ("{}", {}), ("[[]]", [[]]),
+]
+#: Big values, given to top-level fields only (thousands of variants stay small in memory).
+BIG_VALUES: list[tuple[str, Any]] = [("a 1 MB string", "x" * 2**20),
+                                     ("100000 zeros", [0] * 100000)]
+
+
+def _json_class(v: Any) -> str:
+    if isinstance(v, bool):
+        return "bool"
+    if isinstance(v, int):
+        return "int"
+    if isinstance(v, float):
+        return "int" if v.is_integer() and abs(v) < 2**53 else "float"
+    return {str: "str", list: "list", dict: "dict", type(None): "null"}[type(v)]
+
+
+def _wrong_type(seed_value: Any, value: Any) -> bool:
+    """Whether ``value`` cannot stand where the format has ``seed_value``'s type."""
+    have, want = _json_class(value), _json_class(seed_value)
+    if want == "float":  # an integer is a number too
+        return have not in ("float", "int")
+    if want == "int" and isinstance(value, float):
+        return not value.is_integer()  # 4.0 for 4 is arguable; 1.5 is not
+    return have != want
+
+
+def _paths(obj: Any, prefix: tuple = ()) -> list[tuple]:
+    """Paths to every dict entry and to the first and last item of every list."""
+    out = []
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out.append((*prefix, k))
+            out.extend(_paths(v, (*prefix, k)))
+    elif isinstance(obj, list) and obj:
+        for i in sorted({0, len(obj) - 1}):
+            out.append((*prefix, i))
+            out.extend(_paths(obj[i], (*prefix, i)))
+    return out
+
+
+def _get(obj: Any, path: tuple) -> Any:
+    for k in path:
+        obj = obj[k]
+    return obj
+
+
+def _dumps_with(obj: Any, path: tuple, raw: str | None, value: Any = None, *,
+                delete: bool = False, extra_key: bool = False) -> str:
+    """``obj`` as JSON with the node at ``path`` replaced by ``value`` (or the raw text
+    ``raw``), deleted, or given an extra key."""
+    import copy
+
+    doc = copy.deepcopy(obj)
+    parent = _get(doc, path[:-1]) if path else None
+    marker = "\x00RAW\x00"
+    if delete:
+        del parent[path[-1]]
+    elif extra_key:
+        target = _get(doc, path)
+        target["unexpected_key"] = 1
+    elif path:
+        parent[path[-1]] = marker if raw is not None else value
+    else:
+        doc = marker if raw is not None else value
+    text = json.dumps(doc)
+    return text.replace(json.dumps(marker), raw) if raw is not None else text
+
+
+def json_variants(doc: Any, checked: set[str] | None, rng: random.Random) -> list[Variant]:
+    """Field-level variants of a JSON document: every field given every hostile value.
+
+    Args:
+        doc: the decoded seed document.
+        checked: top-level fields a reader validates (type changes must be refused); None:
+            every field is checked (a strict format such as the scene).
+    """
+    out = []
+    for path in [(), *_paths(doc)]:
+        name = "".join(f"[{k!r}]" for k in path) or "the document"
+        field_checked = checked is None or (bool(path) and path[0] in checked) or not path
+        seed_value = _get(doc, path)
+        for label, raw in RAW_REFUSED.items():
+            out.append(Variant(f"{name} = {label}", _dumps_with(doc, path, raw)))
+        for label, value in TYPED_VALUES + (BIG_VALUES if len(path) <= 1 else []):
+            if value == seed_value and type(value) is type(seed_value):
+                continue
+            refuse = field_checked and _wrong_type(seed_value, value)
+            out.append(Variant(f"{name} = {label}", _dumps_with(doc, path, None, value),
+                               must_refuse=refuse))
+        if path and isinstance(path[-1], str):
+            out.append(Variant(f"{name} deleted", _dumps_with(doc, path, None, delete=True),
+                               must_refuse=field_checked))
+        if isinstance(seed_value, dict):
+            out.append(Variant(f"{name} with an extra key",
+                               _dumps_with(doc, path, None, extra_key=True), must_refuse=False))
+    if isinstance(doc, dict) and doc:
+        key = next(iter(doc))
+        text = json.dumps(doc)
+        dup = text[:-1] + f", {json.dumps(key)}: {json.dumps(doc[key])}}}"
+        out.append(Variant(f"key {key!r} twice", dup))
+    rng.shuffle(out)
+    return out
+
+
+# ---------------------------------------------------------------------------- byte mutations
+def byte_variants(data: bytes, rng: random.Random, n: int, *, text: bool) -> list[Variant]:
+    """``n`` random byte-level damages of ``data``; none must be refused but the plain ones
+    (empty file, non-UTF-8 text), since a flipped digit can leave a valid file."""
+    out = [Variant("empty file", b""),
+           Variant("a NUL byte file", b"\x00"),
+           Variant("cut to its first byte", data[:1])]
+    if text:
+        out.append(Variant("non-UTF-8 byte inserted at 0", b"\xff" + data))
+        out.append(Variant("a UTF-8 BOM in front", b"\xef\xbb\xbf" + data, must_refuse=False))
+    for _ in range(n):
+        op = rng.choice(("truncate", "flip", "insert", "delete", "duplicate", "garbage"))
+        at = rng.randrange(len(data))
+        if op == "truncate":
+            new = data[:at]
+        elif op == "flip":
+            bit = rng.randrange(8)
+            new = data[:at] + bytes([data[at] ^ (1 << bit)]) + data[at + 1:]
+            op = f"flip bit {bit} of byte"
+        elif op == "insert":
+            chunk = bytes(rng.randrange(256) for _ in range(rng.randint(1, 16)))
+            new = data[:at] + chunk + data[at:]
+            op = f"insert {chunk.hex()} at"
+        elif op == "delete":
+            k = rng.randint(1, 64)
+            new = data[:at] + data[at + k:]
+            op = f"delete {k} bytes at"
+        elif op == "duplicate":
+            k = rng.randint(1, 256)
+            new = data[:at] + data[at:at + k] * 2 + data[at + k:]
+            op = f"duplicate {k} bytes at"
+        else:
+            k = rng.randint(1, 32)
+            new = data[:at] + bytes(rng.randrange(256) for _ in range(k)) + data[at + k:]
+            op = f"overwrite {k} random bytes at"
+        out.append(Variant(f"{op} {at}", new, must_refuse=False))
+    return out
+
+
+def special_variants(*, missing_ok: bool = False, empty_ok: bool = False) -> list[Variant]:
+    """The path is no regular file: a FIFO (would block), a folder, a device, a giant."""
+    return [
+        Variant("a FIFO", b"", special=FIFO), Variant("a folder", b"", special=FOLDER),
+        Variant("a symlink to /dev/zero", b"", special=DEV_ZERO),
+        Variant("a symlink to /dev/null", b"", must_refuse=not empty_ok, special=DEV_NULL),
+        Variant("a sparse 5 GiB file", b"", special=SPARSE_GIANT),
+        Variant("no such file", b"", must_refuse=not missing_ok, special=MISSING),
+    ]
+
+
+# ---------------------------------------------------------------------------- .npz and .pt
+def _npz_bytes(arrays: dict[str, Any], members: list[tuple[str, bytes]] | None = None) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    if members:
+        with zipfile.ZipFile(buf, "a") as zf, warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a duplicate member name is the point
+            for name, raw in members:
+                zf.writestr(name, raw)
+    return buf.getvalue()
+
+
+def _npy_claiming(shape: tuple[int, ...]) -> bytes:
+    """An .npy member whose header declares ``shape`` but that holds 8 bytes of data."""
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        buf, {"descr": "<f8", "fortran_order": False, "shape": shape})
+    return buf.getvalue() + b"\x00" * 8
+
+
+def npz_variants(path: Path, checked_meta: set[str] | None, rng: random.Random,
+                 *, required: set[str]) -> list[Variant]:
+    """Array-level variants of a .npz (each array dropped, retyped, reshaped, given NaN...),
+    then field-level variants of its JSON ``meta`` array."""
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    out = []
+
+    def vary(what: str, must_refuse: bool = True, members=None, **changes: Any) -> None:
+        new = {k: v for k, v in {**arrays, **changes}.items() if v is not None}
+        out.append(Variant(what, _npz_bytes(new, members), must_refuse=must_refuse))
+
+    for name, arr in arrays.items():
+        if name == "meta":
+            continue
+        vary(f"array {name!r} dropped", must_refuse=name in required, **{name: None})
+        vary(f"array {name!r} as text", **{name: arr.astype(str)})
+        vary(f"array {name!r} as Python objects (pickle)",
+             **{name: np.array(list(arr.reshape(-1)) + [None], dtype=object)})
+        vary(f"array {name!r} with one more axis", **{name: arr[..., None]})
+        vary(f"array {name!r} emptied", must_refuse=False, **{name: arr[:0]})
+        vary(f"array {name!r} one row short", must_refuse=len(arr) > 0 and name in required,
+             **{name: arr[:-1]})
+        if arr.dtype.kind == "f":
+            for bad in (np.nan, np.inf, -np.inf):
+                new = arr.copy()
+                new.reshape(-1)[rng.randrange(new.size)] = bad
+                vary(f"array {name!r} with {bad} at one entry", **{name: new})
+            vary(f"array {name!r} as float32", must_refuse=False, **{name: arr.astype(np.float32)})
+        if arr.dtype.kind in "iu":
+            vary(f"array {name!r} as float", **{name: arr.astype(float) + 0.5})
+            vary(f"array {name!r} as uint64 2**64-1",
+                 **{name: np.full(arr.shape, 2**64 - 1, dtype=np.uint64)})
+        out.append(Variant(f"array {name!r} declaring shape (10**12,)", _npz_bytes(
+            {k: v for k, v in arrays.items() if k != name}, [(f"{name}.npy",
+                                                               _npy_claiming((10**12,)))])))
+    first = next(iter(arrays))
+    out.append(Variant(f"array {first!r} stored twice",
+                       _npz_bytes(arrays, [(f"{first}.npy", _npy_claiming((1,)))])))
+    vary("an extra array", must_refuse=False, extra_array=np.zeros(3))
+    if "meta" in arrays:
+        meta = json.loads(str(arrays["meta"]))
+        vary("meta as an integer array", meta=np.arange(3))
+        for v in json_variants(meta, checked_meta, rng):
+            vary(f"meta{v.what.removeprefix('the document')}", must_refuse=v.must_refuse,
+                 meta=np.array(v.content))
+    rng.shuffle(out)
+    return out
+
+
+def checkpoint_variants(path: Path, rng: random.Random) -> list[Variant]:
+    """Payload-level variants of a checkpoint: meta fields, tensors dropped or reshaped."""
+    import torch
+
+    payload = torch.load(path, weights_only=True)
+    out = []
+
+    def save(what: str, obj: Any, must_refuse: bool = True) -> None:
+        buf = io.BytesIO()
+        torch.save(obj, buf)
+        out.append(Variant(what, buf.getvalue(), must_refuse=must_refuse))
+
+    meta = json.loads(payload["meta"])
+    checked = {"format", "version", "kind", "robot", "n_dof", "hidden", "q_lower", "q_upper"}
+    for v in json_variants(meta, checked, rng):
+        save(f"meta{v.what.removeprefix('the document')}", {**payload, "meta": v.content},
+             v.must_refuse)
+    save("meta as a dict, not a JSON string", {**payload, "meta": meta})
+    save("payload without 'meta'", {"state_dict": payload["state_dict"]})
+    save("payload with an extra key", {**payload, "x": 1})
+    save("payload is a list", [payload["state_dict"]])
+    for name, t in payload["state_dict"].items():
+        sd = dict(payload["state_dict"])
+        save(f"tensor {name!r} dropped", {**payload, "state_dict": {
+            k: v for k, v in sd.items() if k != name}})
+        save(f"tensor {name!r} with one more row",
+             {**payload, "state_dict": {**sd, name: torch.cat([t, t[:1]]) if t.ndim else t[None]}})
+        save(f"tensor {name!r} as an int", {**payload, "state_dict": {**sd, name: 3}})
+        save(f"tensor {name!r} full of NaN", {**payload, "state_dict": {
+            **sd, name: torch.full_like(t, float("nan"))}}, must_refuse=False)
+    rng.shuffle(out)
+    return out
+
+
+# ---------------------------------------------------------------------------- text formats
+def csv_variants(data: bytes, rng: random.Random) -> list[Variant]:
+    """Cell- and line-level variants of a trajectory CSV."""
+    lines = data.decode().splitlines()
+    out = [Variant("header only", lines[0] + "\n"),
+           Variant("header dropped", "\n".join(lines[1:]) + "\n"),
+           Variant("header renamed", "\n".join(["x," + lines[0][2:], *lines[1:]]) + "\n"),
+           Variant("a row repeated (time not increasing)",
+                   "\n".join([*lines, lines[-1]]) + "\n", must_refuse=False),
+           Variant("rows reversed (time decreasing)", "\n".join([lines[0], *lines[:0:-1]]) + "\n"),
+           Variant("a row with one more cell", "\n".join([*lines[:2], lines[2] + ",0", *lines[3:]])
+                   + "\n"),
+           Variant("a row with one cell less", "\n".join(
+               [*lines[:2], lines[2].rsplit(",", 1)[0], *lines[3:]]) + "\n"),
+           Variant("CRLF line ends", "\r\n".join(lines) + "\r\n", must_refuse=False),
+           Variant("a 1 MB line", "\n".join([*lines, "0," * 2**19 + "0"]) + "\n")]
+    # float() takes "١" (an Arabic-Indic one): lenient, not wrong
+    for cell, refuse in (("nan", True), ("inf", True), ("-inf", True), ("", True), ("x", True),
+                         ("1e400", True), ("9" * 5000, True), ("0x10", True), ("١", False),
+                         ("True", True), ("1_0", False)):
+        row, col = rng.randrange(1, len(lines)), rng.randrange(len(lines[1].split(",")))
+        cells = lines[row].split(",")
+        cells[col] = cell
+        new = [*lines[:row], ",".join(cells), *lines[row + 1:]]
+        out.append(Variant(f"row {row} cell {col} = {cell[:20]!r}", "\n".join(new) + "\n",
+                           must_refuse=refuse))
+    rng.shuffle(out)
+    return out
+
+
+def jsonl_variants(data: bytes, checked: set[str], rng: random.Random, *,
+                   header_checked: set[str] | None = None) -> list[Variant]:
+    """Line-level and field-level variants of a JSONL log (the first line's fields)."""
+    lines = data.decode().splitlines()
+    out = [Variant("a torn last line", "\n".join(lines) + "\n" + lines[-1][:10],
+                   must_refuse=False),
+           Variant("a line that is not JSON", "\n".join([lines[0], "{oops", *lines[1:]]) + "\n"),
+           Variant("a line that is a list", "\n".join([lines[0], "[1, 2]", *lines[1:]]) + "\n"),
+           Variant("a blank line", "\n".join([lines[0], "", *lines[1:]]) + "\n",
+                   must_refuse=False),
+           Variant("every line twice", "\n".join(lines + lines) + "\n", must_refuse=False)]
+    for which, fields in ((0, header_checked if header_checked is not None else checked),
+                          (len(lines) - 1, checked)):
+        for v in json_variants(json.loads(lines[which]), fields, rng):
+            new = [*lines[:which], v.content, *lines[which + 1:]]
+            out.append(Variant(f"line {which + 1}: {v.what}", "\n".join(new) + "\n",
+                               must_refuse=v.must_refuse))
+    rng.shuffle(out)
+    return out

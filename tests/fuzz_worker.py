@@ -1,0 +1,131 @@
+"""The child process of tests/test_fuzz.py: runs one fuzz case per JSON line it reads.
+
+A case runs here, not in pytest's process, so that a hang can be ended by killing this process
+(a FIFO opened for reading blocks in the kernel, where no Python timeout reaches) and an
+allocation gone wild hits this process's memory limit instead of the machine's. Cases run
+in-process here (no interpreter start per case), with file descriptors 1 and 2 captured, so
+output written by C code is seen too. Protocol: after the imports the worker prints
+``{"ready": true}``; then for each case line ``{"id", "kind", ...}`` it answers one line
+``{"id", "status", ...}`` on the descriptor that was stdout when it started.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+#: Address-space limit of the worker [bytes]: ~1 GiB is used after the imports; a reader that
+#: reads /dev/zero to its end or believes a huge declared length fails here with MemoryError.
+MEMORY_LIMIT = 4 * 2**30
+
+
+def _readers() -> dict[str, Any]:
+    """The library readers under test, by the name the cases use."""
+    from cbfinc.cbf.checkpoint import load_checkpoint
+    from cbfinc.cbf.collect import CollectSettings, collect_dataset
+    from cbfinc.cbf.dataset import CbfDataset
+    from cbfinc.experiments.problem_sets import read_checkpoint
+    from cbfinc.experiments.table1 import read_rows
+    from cbfinc.planning.problem import load_problem_set
+    from cbfinc.planning.trajectory import Trajectory
+    from cbfinc.scene import load_scene
+
+    def collect_with_manifest(out: str, settings: dict[str, Any]) -> None:
+        # the manifest under test sits in <out>.shards/; collect reads it before any work
+        collect_dataset("magician", CollectSettings(**settings), out, workers=1,
+                        progress=False)
+
+    return {
+        "load_scene": load_scene,
+        "load_problem_set": load_problem_set,
+        "CbfDataset.load": CbfDataset.load,
+        "load_checkpoint": load_checkpoint,
+        "Trajectory.from_csv": Trajectory.from_csv,
+        "Trajectory.from_json": Trajectory.from_json,
+        "read_rows": read_rows,
+        "read_checkpoint": lambda path: read_checkpoint(Path(path)),
+        "collect_manifest": collect_with_manifest,
+        # for the harness's own test: a case that hangs, and one that kills the worker
+        "_sleep": time.sleep,
+        "_exit": os._exit,
+    }
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc)
+    return (text.splitlines()[0] if text.strip() else "")[:300]
+
+
+def _where(exc: BaseException) -> str:
+    """``file:line in function`` of the innermost frame inside cbfinc (else the innermost)."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    ours = [f for f in frames if "/cbfinc/" in f.filename] or frames
+    if not ours:
+        return ""
+    f = ours[-1]
+    return f"{f.filename.rsplit('/src/', 1)[-1]}:{f.lineno} in {f.name}"
+
+
+def run_case(case: dict[str, Any], readers: dict[str, Any]) -> dict[str, Any]:
+    """Run one case with fds 1 and 2 captured; report how it ended."""
+    from cbfinc.cli import main
+    from cbfinc.errors import CbfincError
+
+    out: dict[str, Any] = {"id": case["id"]}
+    with tempfile.TemporaryFile() as cap_out, tempfile.TemporaryFile() as cap_err:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = os.dup(1), os.dup(2)
+        os.dup2(cap_out.fileno(), 1)
+        os.dup2(cap_err.fileno(), 2)
+        try:
+            if case["kind"] == "cli":
+                os.chdir(case["cwd"])
+                out.update(status="exit", code=main(case["argv"]))
+            else:
+                readers[case["reader"]](*case["args"])
+                out["status"] = "ok"
+        except CbfincError as exc:
+            out.update(status="cbfinc_error", type=type(exc).__name__, message=str(exc)[:2000])
+        except BaseException as exc:  # noqa: BLE001 - everything else is what we look for
+            out.update(status="exception", type=type(exc).__name__, message=_first_line(exc),
+                       where=_where(exc))
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+        for name, fh in (("stdout", cap_out), ("stderr", cap_err)):
+            fh.seek(0)
+            out[name] = fh.read(20000).decode("utf-8", "replace")
+    return out
+
+
+def serve() -> None:
+    """Answer case lines from stdin until it closes."""
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    proto = os.fdopen(os.dup(1), "w", buffering=1)
+    readers = _readers()
+    import cbfinc.cli  # noqa: F401 - imported before "ready", not during the first case
+
+    proto.write(json.dumps({"ready": True}) + "\n")
+    for line in sys.stdin:
+        result = run_case(json.loads(line), readers)
+        proto.write(json.dumps(result) + "\n")
+    proto.close()
+
+
+if __name__ == "__main__":
+    serve()
+    sys.stdout.flush()
+    os._exit(0)  # skip OMPL's leak report at interpreter exit
