@@ -114,8 +114,8 @@ def _json_class(v: Any) -> str:
         return "bool"
     if isinstance(v, int):
         return "int"
-    if isinstance(v, float):
-        return "int" if v.is_integer() and abs(v) < 2**53 else "float"
+    if isinstance(v, float):  # 0.0 is a float field's value, not an integer
+        return "float"
     return {str: "str", list: "list", dict: "dict", type(None): "null"}[type(v)]
 
 
