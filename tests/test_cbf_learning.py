@@ -30,7 +30,7 @@ from cbfinc.cbf import (
     CbfDataset,
     NumpyStateCbf,
 )
-from cbfinc.cbf.checkpoint import load_checkpoint, save_checkpoint
+from cbfinc.cbf.checkpoint import load_checkpoint, meta_sha256, save_checkpoint
 from cbfinc.cbf.loss import (
     CbfBatch,
     CbfLossSettings,
@@ -823,10 +823,16 @@ def test_checkpoint_errors(tmp_path: Path) -> None:
         ({"q_lower": [-2.0] * 4}, "q_lower"),
     ]:
         meta = {**json.loads(payload["meta"]), **change}
+        meta["meta_sha256"] = meta_sha256(meta)  # re-signed: the checks behind the checksum
         bad = tmp_path / "bad.pt"
         torch.save({"state_dict": payload["state_dict"], "meta": json.dumps(meta)}, bad)
         with pytest.raises(FileFormatError, match=fragment):
             load_checkpoint(bad)
+    # an edit that is not re-signed, even of a field nothing else checks, is refused
+    meta = {**json.loads(payload["meta"]), "train": {"best_epoch": float("nan")}}
+    torch.save({"state_dict": payload["state_dict"], "meta": json.dumps(meta)}, bad)
+    with pytest.raises(FileFormatError, match="metadata does not match its checksum"):
+        load_checkpoint(bad)
     with pytest.raises(InvalidInputError, match="n_dof"):
         save_checkpoint(
             tmp_path / "n.pt", model, robot_name="r", n_dof=7, settings_dict={}, train_info={}

@@ -373,5 +373,6 @@ def test_cli_executor_options_are_checked(tmp_path, capsys):
         assert cli.main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and ("address: only used by the ray executor" in err
-                                         or "workers: must be an integer >= 1" in err), err
+                                         or "--workers: must be an integer in [1, 256], got 0"
+                                         in err), err
     assert not any(tmp_path.iterdir())  # refused before anything was written

@@ -264,7 +264,9 @@ def test_cli(problem_dir, tmp_path, capsys):
 # ------------------------------------------------------------------------------ row validation
 def _good_row() -> dict:
     r = _row("magician", "easy", 0, "rrt", 0, True, 10, 1.0)
-    r.update(version=1, problem_hash="abcd", model_hash=None)
+    r.update(version=1, problem_hash="abcd", model_hash=None, rng_seed=[0, 0], tree_size=11,
+             collision_checks=300, goal_distance=0.1, stop_reason="solved",
+             finished_utc="2026-12-16T15:00:00+00:00")
     return r
 
 
@@ -285,6 +287,10 @@ def _good_row() -> dict:
     ('"validator": "exact"', "line 2: validator: must be one of discrete, certified"),
     ('"version": 2', "line 2: version: must be the integer 1, got 2"),
     ('"format": "other"', "line 2: format: must be 'cbfinc.table1_row', got 'other'"),
+    ('"stop_reason": 1e400', "line 2: stop_reason: must be one of solved, max_explored"),
+    ('"goal_distance": -1', "line 2: goal_distance: must be a finite number >= 0, got -1"),
+    ('"rng_seed": [0, true]', "line 2: rng_seed: must be a non-empty list of integers >= 0"),
+    ('"tree_size": 0', "line 2: tree_size: must be an integer >= 1, got 0"),
 ])
 def test_read_rows_refuses_a_bad_field(tmp_path, text, match):
     good = _good_row()

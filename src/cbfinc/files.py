@@ -100,6 +100,20 @@ def check_writable_target(path: PathLike, name: str = "output") -> Path:
     return p
 
 
+def ensure_folder(path: PathLike, name: str = "output folder") -> Path:
+    """Create the folder ``path`` (and its parents) if needed; one-line error if impossible."""
+    p = as_path(path, name)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise InvalidInputError(f"{name}: must be a folder, got {p}, which is a file") from None
+    except OSError as exc:
+        raise InvalidInputError(f"{name}: cannot create {p} ({exc.strerror})") from None
+    if not os.access(p, os.W_OK):
+        raise InvalidInputError(f"{name}: must be writable, got {p}")
+    return p
+
+
 # ------------------------------------------------------------------------------ writing
 @contextmanager
 def atomic_output(path: PathLike, *, text: bool = False, name: str = "output"
@@ -206,6 +220,8 @@ def replaced_folder(out_dir: Path) -> Iterator[Path]:
 def _open_regular(path: PathLike, what: str) -> tuple[Path, int]:
     """Check that ``path`` names a regular file; return it and its size [bytes]."""
     p = Path(path)
+    if "\x00" in str(p):
+        raise FileFormatError(f"{what} {str(p)!r}: a path must not contain a NUL character")
     try:
         st = os.stat(p)
     except FileNotFoundError:
@@ -362,6 +378,8 @@ def read_jsonl(path: PathLike, what: str, *, max_bytes: int = MAX_JSONL_BYTES
     JSON is an error: it is damage, not an interrupted write.
     """
     p = Path(path)
+    if "\x00" in str(p):
+        raise FileFormatError(f"{what} {str(p)!r}: a path must not contain a NUL character")
     if not os.path.lexists(p):
         return []
     data = read_bytes(p, what, max_bytes=max_bytes)

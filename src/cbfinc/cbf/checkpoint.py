@@ -8,11 +8,13 @@ A checkpoint is a torch file holding only tensors and plain Python types, so it 
 
 ``meta`` = ``{"format": "cbfinc.cbfmodel", "version": 2, "kind": "state", "robot": str,
 "n_dof": int, "hidden": [int, ...], "q_lower": [rad, ...], "q_upper": [rad, ...],
-"tensors_sha256": str, "settings": {...}, "train": {...}}``; ``settings`` and ``train`` are the
-caller's JSON (training settings, validation rates, dataset facts). ``tensors_sha256`` is
-:func:`tensors_sha256` of the state dict: torch's zip container has no checksum that its reader
-verifies, so without it most single-bit flips in a file would load as silently different
-weights. Version 1 (no checksum) is no longer read; docs/formats.md describes both.
+"tensors_sha256": str, "settings": {...}, "train": {...}, "meta_sha256": str}``; ``settings``
+and ``train`` are the caller's JSON (training settings, validation rates, dataset facts).
+``tensors_sha256`` is :func:`tensors_sha256` of the state dict: torch's zip container has no
+checksum that its reader verifies, so without it most single-bit flips in a file would load as
+silently different weights. ``meta_sha256`` (:func:`meta_sha256`) covers the rest of the
+metadata the same way, so an edited or damaged record of the settings is refused too.
+Version 1 (no checksum) is no longer read; docs/formats.md describes both.
 """
 
 from __future__ import annotations
@@ -44,6 +46,18 @@ MAX_CHECKPOINT_BYTES = 64 * 2**20
 #: Largest difference [rad] between a checkpoint's joint limits (stored in float32) and the
 #: robot's; float32 rounding of a limit below 2^5 rad is under 1e-6.
 LIMIT_TOLERANCE = 1e-6
+
+
+def meta_sha256(meta: Mapping[str, Any]) -> str:
+    """The SHA-256 digest (64 hex digits) of the metadata without its ``meta_sha256`` field.
+
+    The hash is fed the canonical JSON text: keys sorted, separators ``(",", ":")``, NaN as
+    ``NaN`` (a training summary may hold one); JSON round-trips Python floats exactly, so the
+    digest of a decoded copy equals the digest written.
+    """
+    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
+    text = json.dumps(body, sort_keys=True, allow_nan=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def tensors_sha256(state: Mapping[str, torch.Tensor]) -> str:
@@ -122,6 +136,7 @@ def save_checkpoint(
         "train": dict(train_info),
     }
     try:
+        meta["meta_sha256"] = meta_sha256(meta)
         meta_json = json.dumps(meta, sort_keys=True, allow_nan=True)
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(f"settings_dict/train_info: not plain JSON ({exc})") from exc
@@ -278,14 +293,21 @@ def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
         ("q_lower", list),
         ("q_upper", list),
         ("tensors_sha256", str),
+        ("meta_sha256", str),
     ):
         if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
             raise FileFormatError(
                 f"checkpoint {path}: meta '{key}' missing or not a {kind.__name__}"
             )
-    if not re.fullmatch(r"[0-9a-f]{64}", meta["tensors_sha256"]):
+    for key in ("tensors_sha256", "meta_sha256"):
+        if not re.fullmatch(r"[0-9a-f]{64}", meta[key]):
+            raise FileFormatError(
+                f"checkpoint {path}: meta '{key}': must be 64 lowercase hex digits, "
+                f"got {meta[key][:80]!r}"
+            )
+    if meta_sha256(meta) != meta["meta_sha256"]:
         raise FileFormatError(
-            f"checkpoint {path}: meta 'tensors_sha256': must be 64 lowercase hex digits, "
-            f"got {meta['tensors_sha256'][:80]!r}"
+            f"checkpoint {path}: the metadata does not match its checksum (a damaged or edited "
+            "file)"
         )
     return meta

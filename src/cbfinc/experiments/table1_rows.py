@@ -19,6 +19,7 @@ from typing import Any, NamedTuple
 from cbfinc import files
 from cbfinc.errors import FileFormatError
 from cbfinc.planning.problem import DIFFICULTIES
+from cbfinc.planning.result import STOP_REASONS
 
 #: Methods a Table I run accepts (``bitstar`` has no exploration count and is left out).
 TABLE1_METHODS = ("rrt", "rrt-line", "scbf-rrt")
@@ -120,6 +121,16 @@ def check_row(row: Any, where: str) -> None:
     _text(row, "problem_hash", where, optional=False)
     _text(row, "model_hash", where, optional=True)
     _text(row, "git_rev", where, optional=True)
+    # the rest of what a trial records: checked so that no damaged row passes unnoticed
+    _choice(row, "stop_reason", where, STOP_REASONS)
+    _int(row, "tree_size", where, 1)
+    _int(row, "collision_checks", where, 0)
+    _time(row, "goal_distance", where)  # [rad], not a time, but the same rule: finite, >= 0
+    rng_seed = row.get("rng_seed")
+    if (not isinstance(rng_seed, list) or not rng_seed
+            or any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in rng_seed)):
+        raise _bad(where, "rng_seed", "a non-empty list of integers >= 0", rng_seed)
+    _text(row, "finished_utc", where, optional=False)
 
 
 def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:

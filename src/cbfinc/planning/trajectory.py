@@ -246,6 +246,8 @@ class Trajectory:
         for key in ("times", "states"):
             if key not in data:
                 raise FileFormatError(f"{source}: missing key {key!r}")
+        _json_numbers(data["times"], f"{source}: times", depth=1)
+        _json_numbers(data["states"], f"{source}: states", depth=2)
         try:
             return cls(data["times"], data["states"])
         except InvalidInputError as exc:
@@ -261,6 +263,22 @@ class Trajectory:
         """Read a file written by :meth:`to_json`; raise FileFormatError naming the problem."""
         p = Path(path)
         return cls.from_dict(files.loads_json(files.read_bytes(p, "trajectory"), str(p)), str(p))
+
+
+def _json_numbers(value: Any, where: str, depth: int) -> None:
+    """Check that decoded JSON ``value`` is a list (of lists, ``depth`` deep) of numbers.
+
+    NumPy would turn ``"1"`` and ``true`` into 1.0: a file holding them is malformed, not a
+    trajectory.
+    """
+    rows = [value]
+    for level in range(depth):
+        if not all(isinstance(r, list) for r in rows):
+            raise FileFormatError(f"{where}: must be {'lists of ' * (depth - level)}numbers")
+        rows = [x for r in rows for x in r]
+    bad = next((x for x in rows if isinstance(x, bool) or not isinstance(x, int | float)), None)
+    if bad is not None:
+        raise FileFormatError(f"{where}: must hold only numbers, got {bad!r}")
 
 
 # ---------------------------------------------------------------------------- timing
