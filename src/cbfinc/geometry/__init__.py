@@ -4,9 +4,17 @@
   ∂d/∂q), ``self_clearance``, ``in_collision`` and batched forms.
 * :class:`MotionValidator` - certified (conservative advancement) or discrete segment checks.
 * :func:`dense_recheck` - an independent fine-step audit of a path.
+* Observations (``observe(q, t)``, declared by an :class:`ObservationSpec`):
+  :class:`SignedDistanceObservation`; :class:`FullCloudObservation` (area-weighted box surface
+  points) and :class:`LidarObservation` (two arm-mounted LiDARs), both returning
+  :class:`LinkClouds` (every link's cloud in its frame, with the exact derivative in q).
 """
 
+from cbfinc.geometry.lidar import LidarObservation, LidarSettings
+from cbfinc.geometry.link_frames import LinkCloudBatch, LinkClouds, LinkCloudSettings
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator, dense_recheck
+from cbfinc.geometry.observation import Observation, ObservationSpec, SignedDistanceObservation
+from cbfinc.geometry.point_cloud import FullCloudObservation, PointCloud, sample_surfaces
 from cbfinc.geometry.world import FLOOR, Clearance, ClearanceBatch, CollisionWorld
 
 __all__ = [
@@ -14,7 +22,18 @@ __all__ = [
     "Clearance",
     "ClearanceBatch",
     "CollisionWorld",
+    "FullCloudObservation",
+    "LidarObservation",
+    "LidarSettings",
+    "LinkCloudBatch",
+    "LinkCloudSettings",
+    "LinkClouds",
     "MotionCheckSettings",
     "MotionValidator",
+    "Observation",
+    "ObservationSpec",
+    "PointCloud",
+    "SignedDistanceObservation",
     "dense_recheck",
+    "sample_surfaces",
 ]

@@ -1,23 +1,48 @@
 """Observation models o(q, E): what a controller sees of the scene.
 
-An observation model has ``observe(q, t) -> o``. The state-based CBF (sCBF-INF) observes the
-minimum signed distance d(q) to the scene together with its exact gradient ∂d/∂q = nᵀJ, i.e. a
-:class:`~cbfinc.geometry.world.Clearance`. The point-cloud observations of the LiDAR variant will
-implement the same protocol.
+An observation model has ``observe(q, t) -> o`` and declares what ``o`` is in ``spec`` (an
+:class:`ObservationSpec`), so that a network and the data collection can be built from the model
+alone. The state-based CBF (sCBF-INF) observes the minimum signed distance d(q) to the scene
+together with its exact gradient ∂d/∂q = nᵀJ, i.e. a :class:`~cbfinc.geometry.world.Clearance`.
+The point-cloud observations (:class:`~cbfinc.geometry.point_cloud.FullCloudObservation`,
+:class:`~cbfinc.geometry.lidar.LidarObservation`) return a
+:class:`~cbfinc.geometry.link_frames.LinkClouds`: every link's cloud in that link's frame.
 """
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
 from cbfinc.geometry.world import Clearance, CollisionWorld
 
+#: The kinds of observation, with the type ``observe`` returns for each.
+ObservationKind = Literal["signed_distance", "link_clouds"]
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """What an observation model's ``observe`` returns, known before any call.
+
+    Attributes:
+        kind: ``"signed_distance"`` (a :class:`~cbfinc.geometry.world.Clearance`; the network
+            input is the scalar d) or ``"link_clouds"`` (a
+            :class:`~cbfinc.geometry.link_frames.LinkClouds`).
+        shape: shape of the network's observation input: ``()`` for d; ``(L, M, 6)`` for link
+            clouds (L links, M points per link including the floor point, [p', n']).
+    """
+
+    kind: ObservationKind
+    shape: tuple[int, ...]
+
 
 @runtime_checkable
 class Observation(Protocol):
     """An observation model: ``observe(q, t)`` returns the observation at (n,) q, time t [s]."""
+
+    spec: ObservationSpec
 
     def observe(self, q: np.ndarray, t: float = 0.0) -> Any: ...
 
@@ -28,6 +53,8 @@ class SignedDistanceObservation:
     Args:
         world: the robot and scene (moving boxes are placed at time t).
     """
+
+    spec = ObservationSpec(kind="signed_distance", shape=())
 
     def __init__(self, world: CollisionWorld) -> None:
         self.world = world

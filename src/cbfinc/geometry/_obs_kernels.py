@@ -1,0 +1,320 @@
+"""Kernels of the point-cloud observations: exact ray casting, and the per-link transform.
+
+Each has a NumPy version and a numba one that compute the same numbers (to rounding: sums are
+taken in another order); :data:`CAST` and :data:`TRANSFORM` are the numba ones when numba is
+installed. At this size (1024 rays × 8 boxes; 7 links × 1024 points) NumPy's temporaries and
+strided copies, not the arithmetic, dominated: 2.4 ms and 0.2 ms against ~0.1 ms and ~0.02 ms.
+
+**Ray casting.** Rays come in groups that share an origin (a sensor): ``origins`` (S, 3),
+``starts`` (S + 1,) with group s the rays ``starts[s]:starts[s + 1]``, unit ``directions`` (R, 3),
+all in the world frame. Every ray is tested against every box with the slab method in the box's
+own frame (``box_rot`` (K, 3, 3) world-from-box, ``box_center`` (K, 3), ``box_half`` (K, 3) [m]),
+and against the floor half-space z <= 0 when ``floor``; the nearest surface crossing at a distance
+t in [0, ``max_range``] is kept (ties: the lower box index, boxes before the floor). The numba
+version skips, per group, the boxes farther than the range from the origin (exact: no ray of the
+group can reach them). Conventions (docs/design.md, "Observations"):
+
+* Boxes and the floor are closed solids: a ray that touches an edge or runs along a face hits it.
+  On a tie between two axes' slabs the lower axis gives the normal.
+* A ray that starts inside a box (the sensor penetrates it) reports where it leaves the box, with
+  that face's outward normal (pointing along the ray); one that starts below the floor reports
+  where it comes up through z = 0, if it does. A ray that starts on a surface hits at t = 0.
+
+Outputs: ``t`` (R,) hit distance (inf: no hit), ``normal`` (R, 3) outward unit normal of the face
+hit (0 where none), ``obstacle`` (R,) box index, :data:`~cbfinc.geometry.clearance.FLOOR` (-1) for
+the floor, :data:`NO_OBSTACLE` (-2) for no hit.
+
+**Padding** (``pad``): one slot per ray, in ray order: a hit's point and normal (``valid``);
+a missed ray's slot copies the (k mod H)-th of the H hits (in ray order) for the k-th miss; with
+no hit at all, each slot is its ray's end point at ``max_range`` with normal −d (obstacle -2).
+
+**Transform.** ``points``, ``normals`` (N, 3); ``idx`` (L, K) slots per link, or shape (0, 0) for
+every slot; link frames ``R`` (L, 3, 3), ``o`` (L, 3); ``floor``: append the floor point. Output
+(L, M, 6): [p', n'] = [(p − o) R, n R] (row vectors, i.e. Rᵀ(p − o), Rᵀn), M = K or N, + 1 with
+the floor point [−o_z R[2], R[2]] (the foot of the origin on z = 0, normal +z, in the link frame).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cbfinc.geometry.clearance import FLOOR
+
+try:
+    from numba import njit
+
+    #: True when the numba kernels are in use; False: the NumPy versions.
+    USE_NUMBA = True
+except ImportError:  # pragma: no cover - numba is a dependency; the fallback is for odd installs
+    USE_NUMBA = False
+
+#: Obstacle index of a ray that hit nothing within range, and of a sentinel point.
+NO_OBSTACLE = -2
+
+_INF = math.inf
+
+#: ``idx`` meaning "every slot"
+EVERY = np.zeros((0, 0), dtype=np.int64)
+
+
+def cast_numpy(origins: np.ndarray, starts: np.ndarray, directions: np.ndarray,
+               box_rot: np.ndarray, box_center: np.ndarray, box_half: np.ndarray, floor: bool,
+               max_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vectorised over (rays, boxes, axes); see the module docstring."""
+    n_rays = len(directions)
+    ray_origin = np.repeat(origins, np.diff(starts), axis=0)
+    t_best = np.full(n_rays, _INF)
+    normal = np.zeros((n_rays, 3))
+    obstacle = np.full(n_rays, NO_OBSTACLE, dtype=np.int64)
+    if len(box_rot):
+        # box-frame rays (row vectors): o_b = (o - c) R, d_b = d R, shape (R, K, 3)
+        ob = np.einsum("rki,kij->rkj", ray_origin[:, None, :] - box_center[None], box_rot)
+        db = np.einsum("ri,kij->rkj", directions, box_rot)
+        h = box_half[None]
+        zero = db == 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1 = (-h - ob) / db
+            t2 = (h - ob) / db
+        # a ray parallel to a slab is inside it for every t, or for none
+        inside = np.abs(ob) <= h
+        lo = np.where(zero, np.where(inside, -_INF, _INF), np.minimum(t1, t2))
+        hi = np.where(zero, np.where(inside, _INF, -_INF), np.maximum(t1, t2))
+        ax_near = np.argmax(lo, axis=2)
+        ax_far = np.argmin(hi, axis=2)
+        t_near = np.take_along_axis(lo, ax_near[..., None], 2)[..., 0]
+        t_far = np.take_along_axis(hi, ax_far[..., None], 2)[..., 0]
+        entering = t_near >= 0.0
+        t_hit = np.where(entering, t_near, t_far)
+        hit = (t_near <= t_far) & (t_far >= 0.0) & (t_hit <= max_range)
+        t_hit = np.where(hit, t_hit, _INF)
+        rows = np.arange(n_rays)
+        k_best = np.argmin(t_hit, axis=1)
+        t_best = t_hit[rows, k_best]
+        got = np.isfinite(t_best)
+        ax = np.where(entering, ax_near, ax_far)[rows, k_best]
+        s = np.sign(db[rows, k_best, ax])
+        # entering through the face on the -d side (outward normal -sign(d) e_a), leaving through
+        # the one on the +d side (+sign(d) e_a); in the world, column a of R
+        sign = np.where(entering[rows, k_best], -s, s)
+        normal = box_rot[k_best, :, ax] * sign[:, None]
+        normal[~got] = 0.0
+        obstacle = np.where(got, k_best, NO_OBSTACLE).astype(np.int64)
+    if floor:
+        dz = directions[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tf = -ray_origin[:, 2] / dz
+        ok = (dz != 0.0) & (tf >= 0.0) & (tf <= max_range) & (tf < t_best)
+        t_best = np.where(ok, tf, t_best)
+        normal[ok] = (0.0, 0.0, 1.0)
+        obstacle[ok] = FLOOR
+    return t_best, normal, obstacle
+
+
+def pad_numpy(origins: np.ndarray, starts: np.ndarray, directions: np.ndarray, t: np.ndarray,
+              normals: np.ndarray, obstacle: np.ndarray, max_range: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Fixed-size cloud of a cast: (R, 3) points, (R, 3) normals, (R,) valid, (R,) obstacle."""
+    ray_origin = np.repeat(origins, np.diff(starts), axis=0)
+    hit = np.isfinite(t)
+    if not hit.any():
+        return (ray_origin + max_range * directions, -directions, hit,
+                np.full(len(t), NO_OBSTACLE, dtype=np.int64))
+    points = ray_origin + np.where(hit, t, 0.0)[:, None] * directions
+    hits = np.flatnonzero(hit)
+    misses = np.flatnonzero(~hit)
+    src = np.arange(len(t))
+    src[misses] = hits[np.arange(len(misses)) % len(hits)]
+    return points[src], normals[src], hit, obstacle[src]
+
+
+def transform_numpy(points: np.ndarray, normals: np.ndarray, idx: np.ndarray, R: np.ndarray,
+                    o: np.ndarray, floor: bool) -> np.ndarray:
+    """(L, M, 6) link-frame features; see the module docstring."""
+    if idx.size:
+        P, N = points[idx], normals[idx]
+    else:
+        P, N = points[None], normals[None]
+    p_loc = P @ R - np.einsum("li,lij->lj", o, R)[:, None]
+    feats = np.concatenate([p_loc, N @ R], axis=2)
+    if floor:
+        nf = R[:, 2, :]
+        foot = np.concatenate([-o[:, 2:3] * nf, nf], axis=1)[:, None]
+        feats = np.concatenate([feats, foot], axis=1)
+    return feats
+
+
+if USE_NUMBA:
+
+    @njit(cache=True, nogil=True)
+    def _cast_numba(origins, starts, directions, box_rot, box_center, box_half, floor,
+                    max_range, t_out, n_out, obst_out):
+        n_boxes = box_rot.shape[0]
+        ob = np.empty((n_boxes, 3))
+        near = np.empty(n_boxes, dtype=np.bool_)
+        db = np.empty(3)
+        for s in range(origins.shape[0]):
+            # the origin in every box frame, and which boxes are within range of it
+            for k in range(n_boxes):
+                dist2 = 0.0
+                for a in range(3):
+                    x = ((origins[s, 0] - box_center[k, 0]) * box_rot[k, 0, a]
+                         + (origins[s, 1] - box_center[k, 1]) * box_rot[k, 1, a]
+                         + (origins[s, 2] - box_center[k, 2]) * box_rot[k, 2, a])
+                    ob[k, a] = x
+                    e = abs(x) - box_half[k, a]
+                    if e > 0.0:
+                        dist2 += e * e
+                near[k] = dist2 <= max_range * max_range
+            oz = origins[s, 2]
+            for r in range(starts[s], starts[s + 1]):
+                best = _INF
+                nx = 0.0
+                ny = 0.0
+                nz = 0.0
+                obst = NO_OBSTACLE
+                for k in range(n_boxes):
+                    if not near[k]:
+                        continue
+                    for a in range(3):
+                        db[a] = (directions[r, 0] * box_rot[k, 0, a]
+                                 + directions[r, 1] * box_rot[k, 1, a]
+                                 + directions[r, 2] * box_rot[k, 2, a])
+                    t_near = -_INF
+                    t_far = _INF
+                    a_near = 0
+                    a_far = 0
+                    empty = False
+                    for a in range(3):
+                        h = box_half[k, a]
+                        if db[a] == 0.0:
+                            if abs(ob[k, a]) > h:
+                                empty = True
+                                break
+                            continue
+                        t1 = (-h - ob[k, a]) / db[a]
+                        t2 = (h - ob[k, a]) / db[a]
+                        if t1 > t2:
+                            t1, t2 = t2, t1
+                        if t1 > t_near:
+                            t_near = t1
+                            a_near = a
+                        if t2 < t_far:
+                            t_far = t2
+                            a_far = a
+                    if empty or t_near > t_far or t_far < 0.0:
+                        continue
+                    if t_near >= 0.0:
+                        t_hit = t_near
+                        a = a_near
+                        sign = -1.0 if db[a] > 0.0 else 1.0
+                    else:
+                        t_hit = t_far
+                        a = a_far
+                        sign = 1.0 if db[a] > 0.0 else -1.0
+                    if t_hit <= max_range and t_hit < best:
+                        best = t_hit
+                        nx = sign * box_rot[k, 0, a]
+                        ny = sign * box_rot[k, 1, a]
+                        nz = sign * box_rot[k, 2, a]
+                        obst = k
+                if floor and directions[r, 2] != 0.0:
+                    tf = -oz / directions[r, 2]
+                    if tf >= 0.0 and tf <= max_range and tf < best:
+                        best = tf
+                        nx = 0.0
+                        ny = 0.0
+                        nz = 1.0
+                        obst = FLOOR
+                t_out[r] = best
+                n_out[r, 0] = nx
+                n_out[r, 1] = ny
+                n_out[r, 2] = nz
+                obst_out[r] = obst
+
+    def cast_numba(origins: np.ndarray, starts: np.ndarray, directions: np.ndarray,
+                   box_rot: np.ndarray, box_center: np.ndarray, box_half: np.ndarray,
+                   floor: bool, max_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :func:`cast_numpy`: one compiled loop over groups, rays and boxes."""
+        n_rays = len(directions)
+        t = np.empty(n_rays)
+        normal = np.empty((n_rays, 3))
+        obstacle = np.empty(n_rays, dtype=np.int64)
+        _cast_numba(origins, starts, directions, box_rot, box_center, box_half, bool(floor),
+                    float(max_range), t, normal, obstacle)
+        return t, normal, obstacle
+
+    @njit(cache=True, nogil=True)
+    def pad_numba(origins, starts, directions, t, normals, obstacle, max_range):
+        """As :func:`pad_numpy`, in two passes over the rays."""
+        n_rays = t.shape[0]
+        points = np.empty((n_rays, 3))
+        normals_out = np.empty((n_rays, 3))
+        valid = np.empty(n_rays, dtype=np.bool_)
+        obstacle_out = np.empty(n_rays, dtype=np.int64)
+        hits = np.empty(n_rays, dtype=np.int64)
+        n_hits = 0
+        for s in range(origins.shape[0]):
+            for r in range(starts[s], starts[s + 1]):
+                hit = t[r] < _INF
+                valid[r] = hit
+                d = t[r] if hit else max_range
+                for a in range(3):
+                    points[r, a] = origins[s, a] + d * directions[r, a]
+                    normals_out[r, a] = normals[r, a] if hit else -directions[r, a]
+                obstacle_out[r] = obstacle[r] if hit else NO_OBSTACLE
+                if hit:
+                    hits[n_hits] = r
+                    n_hits += 1
+        if n_hits:
+            k = 0
+            for r in range(n_rays):
+                if not valid[r]:
+                    src = hits[k % n_hits]
+                    k += 1
+                    for a in range(3):
+                        points[r, a] = points[src, a]
+                        normals_out[r, a] = normals_out[src, a]
+                    obstacle_out[r] = obstacle_out[src]
+        return points, normals_out, valid, obstacle_out
+
+    @njit(cache=True, nogil=True)
+    def _transform_numba(points, normals, idx, R, o, floor, out):
+        L = R.shape[0]
+        every = idx.shape[1] == 0
+        m_pts = points.shape[0] if every else idx.shape[1]
+        for li in range(L):
+            ox, oy, oz = o[li, 0], o[li, 1], o[li, 2]
+            for m in range(m_pts):
+                i = m if every else idx[li, m]
+                px = points[i, 0] - ox
+                py = points[i, 1] - oy
+                pz = points[i, 2] - oz
+                nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+                for a in range(3):
+                    out[li, m, a] = px * R[li, 0, a] + py * R[li, 1, a] + pz * R[li, 2, a]
+                    out[li, m, 3 + a] = nx * R[li, 0, a] + ny * R[li, 1, a] + nz * R[li, 2, a]
+            if floor:
+                for a in range(3):
+                    out[li, m_pts, a] = -oz * R[li, 2, a]
+                    out[li, m_pts, 3 + a] = R[li, 2, a]
+
+    def transform_numba(points: np.ndarray, normals: np.ndarray, idx: np.ndarray, R: np.ndarray,
+                        o: np.ndarray, floor: bool) -> np.ndarray:
+        """As :func:`transform_numpy`: one compiled loop writing the output in place."""
+        m = idx.shape[1] if idx.size else len(points)
+        out = np.empty((len(R), m + int(floor), 6))
+        _transform_numba(points, normals, idx if idx.size else EVERY, R, o, bool(floor), out)
+        return out
+
+    #: The ray caster of the LiDAR.
+    CAST = cast_numba
+    #: The padding of a cast into a fixed-size cloud.
+    PAD = pad_numba
+    #: The per-link transform of the observations.
+    TRANSFORM = transform_numba
+else:  # pragma: no cover
+    CAST = cast_numpy
+    PAD = pad_numpy
+    TRANSFORM = transform_numpy

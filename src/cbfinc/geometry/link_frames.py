@@ -1,0 +1,292 @@
+"""Every link's view of a point cloud: p' = Rᵀ(p − o), n' = Rᵀn, and its exact derivative in q.
+
+The links are the frames of the robot's actuated joints (pinocchio joints 1..n: 7 for the Panda,
+4 for the Magician, as the authors' "every revolute joint's link"); a body fixed to the last joint
+(the Panda's hand and fingers) belongs to the last link. R, o are the joint frame's world rotation
+and origin.
+
+Per link, the cloud is either every slot of the observation (``"all"``), K slots drawn uniformly
+with replacement (``"uniform"``, the authors' choice), or the K slots nearest the link
+(``"nearest"``: smallest distance to the bounding spheres of the link's collision bodies). When
+the scene has a floor, the floor point nearest the link's origin is appended to each link's cloud:
+p_f = (o_x, o_y, 0), n = +z, i.e. p' = −o_z·n' with n' = Rᵀe_z. A plane is fixed by one point and
+its normal, so this single point gives each link the floor exactly.
+
+Derivatives (``LinkClouds.pullback``, ``LinkClouds.feature_jacobian``). With pinocchio's LOCAL
+joint Jacobian J = [v; ω] (the origin's velocity v = Rᵀȯ and the angular velocity ω = Rᵀω_world,
+both in the link frame), a point fixed in the world has
+
+    ∂p'/∂q_j = −ω_j × p' − v_j,        ∂n'/∂q_j = −ω_j × n',
+
+and the floor point, which slides with the link along the floor, has ∂p'/∂q_j = −ω_j × p' −
+n'(n'·v_j) (only the origin's motion normal to the floor moves it). Cloud points are held fixed
+in the world: exact for the full cloud; for LiDAR hits it is the authors' convention (the hits
+are samples of surfaces that do not move with q; docs/design.md, "Observations").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+import pinocchio as pin
+
+from cbfinc._checks import count
+from cbfinc.errors import InvalidInputError
+from cbfinc.geometry import _obs_kernels
+from cbfinc.robots.robot import Robot
+
+if TYPE_CHECKING:
+    from cbfinc.geometry.point_cloud import PointCloud
+
+#: Per-link selection rules (see the module docstring).
+SELECTIONS = ("all", "uniform", "nearest")
+
+#: Features per point: p' (3) then n' (3).
+POINT_FEATURES = 6
+
+
+@dataclass(frozen=True)
+class LinkCloudSettings:
+    """How each link's cloud is formed from the observation's N slots.
+
+    Attributes:
+        selection: ``"all"`` (every slot), ``"uniform"`` (``points_per_link`` slots drawn with
+            replacement, fresh at every call) or ``"nearest"`` (the ``points_per_link`` slots
+            nearest the link). Slots marked invalid (LiDAR padding) are never drawn unless the
+            cloud has no valid slot at all.
+        points_per_link: K; required by ``"uniform"`` and ``"nearest"``, None for ``"all"``.
+        floor_point: append the floor point nearest each link when the scene has a floor.
+    """
+
+    selection: Literal["all", "uniform", "nearest"] = "all"
+    points_per_link: int | None = None
+    floor_point: bool = True
+
+    def __post_init__(self) -> None:
+        if self.selection not in SELECTIONS:
+            raise InvalidInputError(
+                f"selection: must be one of {', '.join(SELECTIONS)}, got {self.selection!r}"
+            )
+        if self.selection == "all":
+            if self.points_per_link is not None:
+                raise InvalidInputError(
+                    "points_per_link: must be None with selection 'all' (every slot is used), "
+                    f"got {self.points_per_link!r}"
+                )
+        else:
+            count(self.points_per_link, "points_per_link")
+        if not isinstance(self.floor_point, bool):
+            raise InvalidInputError(f"floor_point: must be a bool, got {self.floor_point!r}")
+
+
+def _skew(x: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices [x]× of (..., 3) vectors."""
+    S = np.zeros((*x.shape[:-1], 3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -x[..., 2], x[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = x[..., 2], -x[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -x[..., 1], x[..., 0]
+    return S
+
+
+@dataclass(frozen=True)
+class LinkClouds:
+    """The observation in every link's frame, with what the exact Lie derivative needs.
+
+    Attributes:
+        features: (L, M, 6) per link and point, [p' (m), n' (unit)] in the link frame; with a
+            floor point, it is the last point of every link.
+        rotations: (L, 3, 3) world-from-link rotations R.
+        origins: (L, 3) link origins o in the world [m].
+        jacobians: (L, 6, n) LOCAL joint Jacobians [v; ω] of the link frames [m/rad, 1].
+        floor_slot: whether ``features[:, -1]`` is the floor point.
+        indices: (L, K) cloud slots each link took, or None when every link took all N.
+        cloud: the world cloud the features came from.
+    """
+
+    features: np.ndarray
+    rotations: np.ndarray
+    origins: np.ndarray
+    jacobians: np.ndarray
+    floor_slot: bool
+    indices: np.ndarray | None
+    cloud: PointCloud
+
+    @property
+    def n_links(self) -> int:
+        return len(self.features)
+
+    def with_one_hot(self) -> np.ndarray:
+        """(L, M, 6 + L): the features with the one-hot link index appended (the paper's input)."""
+        L, M, _ = self.features.shape
+        hot = np.broadcast_to(np.eye(L)[:, None, :], (L, M, L))
+        return np.concatenate([self.features, hot], axis=2)
+
+    def pullback(self, grad: np.ndarray) -> np.ndarray:
+        """(n,) ∂h/∂q through the transforms, from (L, M, 6) ``grad`` = ∂h/∂features.
+
+        Cloud points held fixed in the world, the floor point sliding (module docstring); the
+        direct dependence of h on q (the head's q input) is not included.
+        """
+        grad = np.asarray(grad, dtype=float)
+        if grad.shape != self.features.shape:
+            raise InvalidInputError(
+                f"grad: must have shape {self.features.shape}, got shape {grad.shape}"
+            )
+        p, nrm = self.features[..., :3], self.features[..., 3:]
+        gp, gn = grad[..., :3], grad[..., 3:]
+        # g·(−ω × x) = −ω·(x × g) and g·(−v) summed over points: one (3,) vector each per link
+        a = gp.sum(axis=1)
+        if self.floor_slot:
+            nf = nrm[:, -1]
+            a += np.einsum("li,li->l", gp[:, -1], nf)[:, None] * nf - gp[:, -1]
+        b = (np.cross(p, gp) + np.cross(nrm, gn)).sum(axis=1)
+        J = self.jacobians
+        return -(np.einsum("li,lij->j", a, J[:, :3]) + np.einsum("li,lij->j", b, J[:, 3:]))
+
+    def feature_jacobian(self) -> np.ndarray:
+        """(L, M, 6, n) ∂features/∂q, dense (tests, small clouds; ``pullback`` is cheaper)."""
+        p, nrm = self.features[..., :3], self.features[..., 3:]
+        V, W = self.jacobians[:, None, :3], self.jacobians[:, None, 3:]
+        # −ω × x = [x]× ω
+        dp = _skew(p) @ W - V
+        if self.floor_slot:
+            nf = nrm[:, -1]
+            dp[:, -1] += V[:, 0] - np.einsum("li,lk,lkj->lij", nf, nf, V[:, 0])
+        dn = _skew(nrm) @ W
+        return np.concatenate([dp, dn], axis=2)
+
+
+@dataclass(frozen=True)
+class LinkCloudBatch:
+    """:class:`LinkClouds` of B configurations in one cloud, stacked along a leading axis.
+
+    Attributes:
+        features: (B, L, M, 6); rotations: (B, L, 3, 3); origins: (B, L, 3);
+        jacobians: (B, L, 6, n); floor_slot: as :class:`LinkClouds`; cloud: the world cloud.
+    """
+
+    features: np.ndarray
+    rotations: np.ndarray
+    origins: np.ndarray
+    jacobians: np.ndarray
+    floor_slot: bool
+    cloud: PointCloud
+
+
+class LinkCloudBuilder:
+    """Forms :class:`LinkClouds` of a robot; holds its own pinocchio data (not thread-safe).
+
+    Args:
+        robot: the robot.
+        settings: the per-link selection.
+        floor: whether the scene has a floor (a floor point is added when settings allow).
+        rng: the generator of ``"uniform"`` draws.
+    """
+
+    def __init__(self, robot: Robot, settings: LinkCloudSettings, *, floor: bool,
+                 rng: np.random.Generator) -> None:
+        self.robot = robot
+        self.settings = settings
+        self.rng = rng
+        self.floor = bool(floor) and settings.floor_point
+        self._model = robot.model
+        self._data = robot.model.createData()
+        self.joints = tuple(range(1, robot.model.njoints))
+        # bounding spheres of each link's bodies (the frame origin for a link with none), sorted
+        # by link so that a reduceat takes the minimum per link
+        centres, radii, starts = [], [], []
+        for j in self.joints:
+            starts.append(len(centres))
+            mine = [b for b in robot.bodies if b.joint == j]
+            centres += [b.sphere_center for b in mine] or [np.zeros(3)]
+            radii += [b.sphere_radius for b in mine] or [0.0]
+        self._sphere_c = np.array(centres)
+        self._sphere_r = np.array(radii)
+        self._sphere_link = np.repeat(np.arange(len(self.joints)),
+                                      np.diff([*starts, len(centres)]))
+        self._sphere_start = np.array(starts)
+
+    def output_shape(self, n_slots: int) -> tuple[int, int, int]:
+        """(L, M, 6) of the features for a cloud of ``n_slots`` slots."""
+        k = n_slots if self.settings.selection == "all" else self.settings.points_per_link
+        return (len(self.joints), k + int(self.floor), POINT_FEATURES)
+
+    def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(L, 3, 3) rotations, (L, 3) origins and (L, 6, n) LOCAL Jacobians at (n,) ``q``."""
+        model, data = self._model, self._data
+        pin.computeJointJacobians(model, data, q)
+        R = np.empty((len(self.joints), 3, 3))
+        o = np.empty((len(self.joints), 3))
+        J = np.empty((len(self.joints), 6, model.nv))
+        for i, j in enumerate(self.joints):
+            M = data.oMi[j]
+            R[i] = M.rotation
+            o[i] = M.translation
+            J[i] = pin.getJointJacobian(model, data, j, pin.LOCAL)
+        return R, o, J
+
+    def select(self, R: np.ndarray, o: np.ndarray, cloud: PointCloud) -> np.ndarray | None:
+        """(L, K) slots per link, or None for ``"all"``."""
+        s = self.settings
+        if s.selection == "all":
+            return None
+        K = s.points_per_link
+        L = len(self.joints)
+        cand = np.flatnonzero(cloud.valid)
+        if not len(cand):
+            cand = np.arange(len(cloud))
+        if s.selection == "uniform":
+            return cand[self.rng.integers(0, len(cand), size=(L, K))]
+        # distance of every candidate to every sphere, minimum per link: (L, C)
+        centres = np.einsum("sij,sj->si", R[self._sphere_link], self._sphere_c) \
+            + o[self._sphere_link]
+        P = cloud.points[cand]
+        d = np.linalg.norm(P[None] - centres[:, None], axis=2) - self._sphere_r[:, None]
+        d = np.minimum.reduceat(d, self._sphere_start, axis=0)
+        if len(cand) > K:
+            near = np.argpartition(d, K - 1, axis=1)[:, :K]
+        else:
+            # fewer candidates than K: all of them, repeated in order of distance
+            near = np.argsort(d, axis=1, kind="stable")[:, np.arange(K) % len(cand)]
+        return cand[near]
+
+    def transform(self, R: np.ndarray, o: np.ndarray, cloud: PointCloud,
+                  indices: np.ndarray | None) -> np.ndarray:
+        """(L, M, 6) features of ``cloud`` in the frames (R, o) (module docstring)."""
+        idx = _obs_kernels.EVERY if indices is None else indices
+        return _obs_kernels.TRANSFORM(cloud.points, cloud.normals, idx, R, o, self.floor)
+
+    def build(self, q: np.ndarray, cloud: PointCloud) -> LinkClouds:
+        """The :class:`LinkClouds` of ``cloud`` at (n,) configuration ``q``."""
+        R, o, J = self.frames(q)
+        idx = self.select(R, o, cloud)
+        return LinkClouds(features=self.transform(R, o, cloud, idx), rotations=R, origins=o,
+                          jacobians=J, floor_slot=self.floor, indices=idx, cloud=cloud)
+
+    def build_batch(self, Q: np.ndarray, cloud: PointCloud) -> LinkCloudBatch:
+        """:class:`LinkCloudBatch` of ``cloud`` at (B, n) configurations ``Q``.
+
+        Memory: B·L·M·6 doubles (the Panda with M = 1025: 344 kB per configuration).
+        """
+        Q = np.asarray(Q, dtype=float)
+        n = self.robot.n_dof
+        if Q.ndim != 2 or Q.shape[1] != n or not np.all(np.isfinite(Q)):
+            raise InvalidInputError(
+                f"Q: must be a finite (B, {n}) array of configurations, got shape {Q.shape}"
+            )
+        items = [self.build(q, cloud) for q in Q]
+        L, M, F = self.output_shape(len(cloud))
+        if not items:
+            return LinkCloudBatch(features=np.zeros((0, L, M, F)),
+                                  rotations=np.zeros((0, L, 3, 3)), origins=np.zeros((0, L, 3)),
+                                  jacobians=np.zeros((0, L, 6, n)), floor_slot=self.floor,
+                                  cloud=cloud)
+        return LinkCloudBatch(
+            features=np.stack([c.features for c in items]),
+            rotations=np.stack([c.rotations for c in items]),
+            origins=np.stack([c.origins for c in items]),
+            jacobians=np.stack([c.jacobians for c in items]),
+            floor_slot=self.floor, cloud=cloud,
+        )

@@ -1,0 +1,542 @@
+"""Tests of the point-cloud observations: surface samples, LiDAR ray casting, link frames.
+
+* Ray casting (both kernels): analytic cases on axis-aligned and rotated boxes (entry, inside,
+  grazing a face and an edge, miss, range), the floor, the nearest of several obstacles, and the
+  numba kernel against the NumPy one on random rays; padding rules and zero hits.
+* Surface samples: every point on its box's surface with an outward normal, area weighting
+  (chi-square on face counts), determinism, moving boxes carrying their points.
+* Link frames: back-transform, floor point, the exact derivative against finite differences on
+  both robots (full cloud and LiDAR hits held fixed), selections, specs and batches.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cbfinc.errors import InvalidInputError
+from cbfinc.geometry import (
+    FLOOR,
+    FullCloudObservation,
+    LidarObservation,
+    LidarSettings,
+    LinkCloudSettings,
+    Observation,
+    SignedDistanceObservation,
+    sample_surfaces,
+)
+from cbfinc.geometry import _obs_kernels as kern
+from cbfinc.geometry.point_cloud import fibonacci_sphere
+from cbfinc.robots import load_robot
+from cbfinc.scene import Box, Scene
+
+CASTS = [kern.cast_numpy] + ([kern.cast_numba] if kern.USE_NUMBA else [])
+PADS = [kern.pad_numpy] + ([kern.pad_numba] if kern.USE_NUMBA else [])
+TRANSFORMS = [kern.transform_numpy] + ([kern.transform_numba] if kern.USE_NUMBA else [])
+
+
+@pytest.fixture(scope="module")
+def robots():
+    return {name: load_robot(name) for name in ("panda", "magician")}
+
+
+def _rot(axis, angle):
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    S = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + math.sin(angle) * S + (1 - math.cos(angle)) * S @ S
+
+
+def _cast(kernel, origins, dirs, boxes, floor=False, max_range=1.0):
+    """Each ray its own group; boxes: list of Box."""
+    origins = np.atleast_2d(np.asarray(origins, dtype=float))
+    dirs = np.atleast_2d(np.asarray(dirs, dtype=float))
+    dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    rot = np.array([b.rotation for b in boxes]).reshape(-1, 3, 3)
+    cen = np.array([b.center for b in boxes]).reshape(-1, 3)
+    half = np.array([b.half_extents for b in boxes]).reshape(-1, 3)
+    starts = np.arange(len(origins) + 1, dtype=np.int64)
+    return kernel(origins, starts, np.ascontiguousarray(dirs), rot, cen, half, floor, max_range)
+
+
+# dyadic sizes: face planes are exact in floating point (grazing tests)
+AXIS_BOX = Box(center=(0.0, 0.0, 0.5), half_extents=(0.125, 0.25, 0.25))
+TILTED = Box(center=(0.3, -0.2, 0.6), half_extents=(0.1, 0.15, 0.05),
+             rotation=_rot((1.0, 2.0, 0.5), 0.7))
+
+
+# ----------------------------------------------------------------------------- ray casting
+@pytest.mark.parametrize("kernel", CASTS)
+def test_ray_enters_axis_aligned_box_through_the_near_face(kernel):
+    t, n, ob = _cast(kernel, [(-0.5, 0.05, 0.6), (0.0, 0.0, 1.5)], [(1, 0, 0), (0, 0, -1)],
+                     [AXIS_BOX])
+    np.testing.assert_allclose(t, [0.375, 0.75], atol=1e-15)
+    np.testing.assert_allclose(n, [(-1, 0, 0), (0, 0, 1)], atol=1e-15)
+    assert ob.tolist() == [0, 0]
+
+
+@pytest.mark.parametrize("kernel", CASTS)
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_ray_hits_rotated_box_face_with_its_outward_normal(kernel, axis):
+    R, c, h = TILTED.rotation, TILTED.center, TILTED.half_extents
+    # from 0.4 m out along −axis, offset inside the face, towards +axis
+    other = [a for a in range(3) if a != axis]
+    offset = 0.5 * h[other[0]] * R[:, other[0]] - 0.3 * h[other[1]] * R[:, other[1]]
+    origin = c - 0.4 * R[:, axis] + offset
+    t, n, ob = _cast(kernel, [origin], [R[:, axis]], [TILTED])
+    np.testing.assert_allclose(t, [0.4 - h[axis]], atol=1e-12)
+    np.testing.assert_allclose(n[0], -R[:, axis], atol=1e-12)
+    hit = origin + t[0] * R[:, axis]
+    assert abs(TILTED.signed_distance(hit[None])[0]) < 1e-12
+
+
+@pytest.mark.parametrize("kernel", CASTS)
+def test_ray_starting_inside_reports_the_exit_face(kernel):
+    R, c, h = TILTED.rotation, TILTED.center, TILTED.half_extents
+    t, n, ob = _cast(kernel, [c, c], [R[:, 1], -R[:, 2]], [TILTED])
+    np.testing.assert_allclose(t, [h[1], h[2]], atol=1e-12)
+    np.testing.assert_allclose(n, [R[:, 1], -R[:, 2]], atol=1e-12)
+    assert ob.tolist() == [0, 0]
+
+
+@pytest.mark.parametrize("kernel", CASTS)
+def test_grazing_rays_touch_a_face_and_an_edge_and_miss_just_outside(kernel):
+    origins = [(-0.5, 0.25, 0.5),          # in the plane y = +h_y: runs along that face
+               (-0.5, 0.25, 0.75),         # through the edge y = +h_y, z = top
+               (-0.5, 0.25 + 1e-9, 0.5)]   # 1 nm outside the face plane
+    t, n, ob = _cast(kernel, origins, [(1, 0, 0)] * 3, [AXIS_BOX])
+    np.testing.assert_allclose(t[:2], [0.375, 0.375], atol=1e-15)
+    np.testing.assert_allclose(n[:2], [(-1, 0, 0), (-1, 0, 0)], atol=1e-15)
+    assert ob.tolist() == [0, 0, kern.NO_OBSTACLE]
+    assert t[2] == math.inf and not n[2].any()
+
+
+@pytest.mark.parametrize("kernel", CASTS)
+def test_miss_and_range(kernel):
+    far = Box(center=(1.3, 0.0, 0.5), half_extents=(0.1, 0.1, 0.1))
+    origins = [(-0.5, 0.0, 0.5), (0.0, 0.0, 0.5), (0.0, 0.0, 0.5)]
+    dirs = [(-1, 0, 0), (1, 0, 0), (1, 0, 0)]
+    # ray 0 points away from the box; 1 and 2 reach the far box at 1.2 m (range 1 m / 1.2 m)
+    t, _, ob = _cast(kernel, origins[:2], dirs[:2], [far])
+    assert ob.tolist() == [kern.NO_OBSTACLE, kern.NO_OBSTACLE] and np.all(np.isinf(t))
+    t, _, ob = _cast(kernel, origins[2:], dirs[2:], [far], max_range=1.2 + 1e-12)
+    np.testing.assert_allclose(t, [1.2], atol=1e-12)
+    assert ob.tolist() == [0]
+
+
+@pytest.mark.parametrize("kernel", CASTS)
+def test_floor_hits_and_misses(kernel):
+    origins = [(0, 0, 0.5), (0, 0, 0.5), (0, 0, 0.5), (0, 0, -0.1), (0, 0, 1.5), (0, 0, 0.5)]
+    dirs = [(0, 0, -1), (1, 0, -1), (0, 0, 1), (0, 0, 1), (0, 0, -1), (1, 0, 0)]
+    t, n, ob = _cast(kernel, origins, dirs, [], floor=True)
+    np.testing.assert_allclose(t[:2], [0.5, 0.5 * math.sqrt(2)], atol=1e-15)
+    np.testing.assert_allclose(t[3], 0.1, atol=1e-15)   # from below: where it comes up
+    none = kern.NO_OBSTACLE
+    assert ob.tolist() == [FLOOR, FLOOR, none, FLOOR, none, none]
+    np.testing.assert_allclose(n[[0, 1, 3]], [(0, 0, 1)] * 3)
+    # without the floor flag nothing is hit
+    _, _, ob = _cast(kernel, origins, dirs, [], floor=False)
+    assert set(ob.tolist()) == {kern.NO_OBSTACLE}
+
+
+@pytest.mark.parametrize("kernel", CASTS)
+def test_nearest_obstacle_wins(kernel):
+    low = Box(center=(0, 0, 0.2), half_extents=(0.1, 0.1, 0.05))
+    high = Box(center=(0, 0, 0.6), half_extents=(0.1, 0.1, 0.05))
+    t, n, ob = _cast(kernel, [(0, 0, 0.9), (0.5, 0, 0.9)], [(0, 0, -1), (0, 0, -1)],
+                     [low, high], floor=True)
+    np.testing.assert_allclose(t, [0.25, 0.9], atol=1e-15)
+    assert ob.tolist() == [1, FLOOR]
+    np.testing.assert_allclose(n, [(0, 0, 1), (0, 0, 1)])
+
+
+@pytest.mark.skipif(not kern.USE_NUMBA, reason="numba is not installed")
+def test_numba_cast_agrees_with_numpy_on_random_rays():
+    rng = np.random.default_rng(3)
+    boxes = [Box(center=rng.uniform(-0.6, 0.6, 3) + (0, 0, 0.6),
+                 half_extents=rng.uniform(0.03, 0.2, 3),
+                 rotation=_rot(rng.normal(size=3), rng.uniform(0, np.pi))) for _ in range(8)]
+    rot = np.array([b.rotation for b in boxes])
+    cen = np.array([b.center for b in boxes])
+    half = np.array([b.half_extents for b in boxes])
+    origins = rng.uniform(-0.5, 0.5, (3, 3)) + (0, 0, 0.5)
+    origins[0] = boxes[2].center  # one sensor inside a box
+    starts = np.array([0, 400, 700, 1000], dtype=np.int64)
+    dirs = fibonacci_sphere(1000) @ _rot((0.3, 1, 0), 0.4).T
+    a = kern.cast_numpy(origins, starts, dirs, rot, cen, half, True, 0.8)
+    b = kern.cast_numba(origins, starts, dirs, rot, cen, half, True, 0.8)
+    hit = np.isfinite(a[0])
+    assert 100 < hit.sum() < 1000
+    assert np.array_equal(a[2], b[2]) and np.array_equal(hit, np.isfinite(b[0]))
+    np.testing.assert_allclose(a[0][hit], b[0][hit], atol=1e-12)
+    np.testing.assert_allclose(a[1], b[1], atol=1e-12)
+
+
+@pytest.mark.parametrize("pad", PADS)
+def test_padding_copies_hits_cyclically_and_zero_hits_give_range_sentinels(pad):
+    origins = np.array([(0.0, 0.0, 1.0), (1.0, 0.0, 1.0)])
+    starts = np.array([0, 3, 5], dtype=np.int64)
+    dirs = fibonacci_sphere(5)
+    normals = np.tile((0.0, 0.0, 1.0), (5, 1))
+    t = np.array([np.inf, 0.5, np.inf, 0.25, np.inf])
+    obst = np.array([kern.NO_OBSTACLE, 3, kern.NO_OBSTACLE, FLOOR, kern.NO_OBSTACLE])
+    normals[[0, 2, 4]] = 0.0
+    P, N, valid, ob = pad(origins, starts, dirs, t, normals, obst, 1.0)
+    assert valid.tolist() == [False, True, False, True, False]
+    hit1, hit3 = origins[0] + 0.5 * dirs[1], origins[1] + 0.25 * dirs[3]
+    # misses 0, 2, 4 copy hits 1, 3, 1 (in ray order, cyclically)
+    np.testing.assert_allclose(P, [hit1, hit1, hit3, hit3, hit1], atol=1e-15)
+    assert ob.tolist() == [3, 3, FLOOR, FLOOR, 3]
+    np.testing.assert_allclose(N, np.tile((0, 0, 1.0), (5, 1)))
+    P, N, valid, ob = pad(origins, starts, dirs, np.full(5, np.inf), normals * 0, obst * 0 - 2,
+                          1.0)
+    assert not valid.any() and set(ob.tolist()) == {kern.NO_OBSTACLE}
+    ray_origin = origins[[0, 0, 0, 1, 1]]
+    np.testing.assert_allclose(P, ray_origin + dirs, atol=1e-15)
+    np.testing.assert_allclose(N, -dirs)
+
+
+# ----------------------------------------------------------------------------- surface samples
+def test_samples_lie_on_their_box_surface_with_outward_normals():
+    scene = Scene((AXIS_BOX, TILTED))
+    obs = FullCloudObservation(load_robot("magician"), scene, n_points=2000, seed=5)
+    cloud = obs.cloud()
+    for k, box in enumerate(scene.boxes):
+        mine = cloud.obstacle == k
+        assert mine.sum() > 100
+        p, n = cloud.points[mine], cloud.normals[mine]
+        assert np.max(np.abs(box.signed_distance(p))) < 1e-9
+        np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-12)
+        # outward: a step along n leaves the box by that step, a step against it goes in
+        np.testing.assert_allclose(box.signed_distance(p + 1e-3 * n), 1e-3, atol=1e-9)
+        assert np.all(box.signed_distance(p - 1e-3 * n) < 0)
+
+
+def test_sampling_is_by_area_chi_square():
+    long_box = Box(center=(0, 0, 0.5), half_extents=(0.5, 0.05, 0.02))
+    small = Box(center=(0.5, 0, 0.5), half_extents=(0.05, 0.05, 0.05))
+    scene = Scene((long_box, small))
+    n = 20000
+    s = sample_surfaces(scene, n, np.random.default_rng(11))
+    # the face of each point: its axis (|local| = h) and side
+    h = np.asarray(scene.half_extents)[s.box]
+    axis = np.argmax(np.abs(s.local_points) / h, axis=1)
+    side = (s.local_normals[np.arange(n), axis] > 0).astype(int)
+    face = 6 * s.box + 2 * axis + side
+    counts = np.bincount(face, minlength=12)
+    hh = np.asarray(scene.half_extents)
+    area = np.repeat(4 * np.column_stack([hh[:, 1] * hh[:, 2], hh[:, 0] * hh[:, 2],
+                                          hh[:, 0] * hh[:, 1]]), 2, axis=1).ravel()
+    expected = n * area / area.sum()
+    chi2 = float(np.sum((counts - expected) ** 2 / expected))
+    assert chi2 < 31.26  # 99.9 % quantile of chi-square with 11 degrees of freedom
+    # a face-uniform sampler (the authors') would put n/12 on every face: far off
+    chi2_uniform = float(np.sum((n / 12 - expected) ** 2 / expected))
+    assert chi2_uniform > 1000
+
+
+def test_same_seed_same_cloud_other_seed_other_cloud():
+    scene = Scene((AXIS_BOX, TILTED))
+    robot = load_robot("magician")
+    a = FullCloudObservation(robot, scene, n_points=64, seed=1).cloud()
+    b = FullCloudObservation(robot, scene, n_points=64, seed=1).cloud()
+    c = FullCloudObservation(robot, scene, n_points=64, seed=2).cloud()
+    assert np.array_equal(a.points, b.points) and np.array_equal(a.normals, b.normals)
+    assert not np.allclose(a.points, c.points)
+
+
+def test_moving_boxes_carry_their_points():
+    moving = Box(center=(0.3, 0.1, 0.4), half_extents=(0.1, 0.05, 0.08),
+                 rotation=_rot((0, 0, 1), 0.5), velocity=(0.03, -0.02, 0.01))
+    scene = Scene((AXIS_BOX, moving))
+    obs = FullCloudObservation(load_robot("magician"), scene, n_points=500, seed=0)
+    c0, c5 = obs.cloud(0.0), obs.cloud(5.0)
+    on_moving = c0.obstacle == 1
+    np.testing.assert_allclose(c5.points[~on_moving], c0.points[~on_moving])
+    np.testing.assert_allclose(c5.points[on_moving] - c0.points[on_moving],
+                               np.tile(5.0 * np.asarray(moving.velocity), (on_moving.sum(), 1)),
+                               atol=1e-12)
+    assert np.max(np.abs(moving.at(5.0).signed_distance(c5.points[on_moving]))) < 1e-9
+    np.testing.assert_array_equal(c5.normals, c0.normals)
+    # the box pose at t applied to the stored local samples
+    s = obs.samples
+    R = moving.rotation
+    local = s.local_points[s.box == 1]
+    np.testing.assert_allclose(c5.points[on_moving], local @ R.T + moving.at(5.0).center,
+                               atol=1e-12)
+
+
+def test_empty_scene_gives_an_empty_flagged_cloud(robots):
+    obs = FullCloudObservation(robots["panda"], Scene((), floor=True), n_points=32)
+    lc = obs.observe(np.zeros(7))
+    assert lc.cloud.is_empty and lc.features.shape == (7, 33, 6)
+    np.testing.assert_allclose(np.linalg.norm(lc.cloud.points, axis=1), 2.0)
+    with pytest.raises(InvalidInputError, match="scene: must hold at least one box"):
+        sample_surfaces(Scene(()), 10, np.random.default_rng(0))
+
+
+# ----------------------------------------------------------------------------- link frames
+def _scene_with_floor():
+    return Scene((Box(center=(0.4, 0.1, 0.3), half_extents=(0.1, 0.2, 0.15),
+                      rotation=_rot((0, 0, 1), 0.4)),
+                  Box(center=(-0.2, 0.4, 0.6), half_extents=(0.05, 0.05, 0.1))), floor=True)
+
+
+def _fd_features(obs, q, lc, delta=1e-6):
+    """(L, M, 6, n) central differences of the transform, the world cloud held fixed."""
+    cols = []
+    for j in range(len(q)):
+        e = np.zeros(len(q))
+        e[j] = delta
+        F = []
+        for qq in (q + e, q - e):
+            R, o, _ = obs.links.frames(qq)
+            F.append(obs.links.transform(R, o, lc.cloud, lc.indices))
+        cols.append((F[0] - F[1]) / (2 * delta))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("name", ["panda", "magician"])
+def test_features_transform_back_to_the_world_cloud(robots, name):
+    robot = robots[name]
+    obs = FullCloudObservation(robot, _scene_with_floor(), n_points=300, seed=2)
+    q = robot.sample_uniform(np.random.default_rng(0))
+    lc = obs.observe(q)
+    assert lc.features.shape == (robot.n_dof, 301, 6) == obs.spec.shape
+    R, o = lc.rotations, lc.origins
+    p_back = np.einsum("lij,lmj->lmi", R, lc.features[:, :-1, :3]) + o[:, None]
+    n_back = np.einsum("lij,lmj->lmi", R, lc.features[:, :-1, 3:])
+    for li in range(robot.n_dof):
+        np.testing.assert_allclose(p_back[li], lc.cloud.points, atol=1e-12)
+        np.testing.assert_allclose(n_back[li], lc.cloud.normals, atol=1e-12)
+    # the floor point: the foot of each link origin on z = 0, normal +z
+    foot = np.einsum("lij,lj->li", R, lc.features[:, -1, :3]) + o
+    np.testing.assert_allclose(foot, np.column_stack([o[:, :2], np.zeros(len(o))]), atol=1e-12)
+    np.testing.assert_allclose(np.einsum("lij,lj->li", R, lc.features[:, -1, 3:]),
+                               np.tile((0, 0, 1.0), (len(o), 1)), atol=1e-12)
+    # the link frames are the joint frames of pinocchio
+    H = robot.joint_poses(q)
+    np.testing.assert_allclose(R, H[1:, :3, :3], atol=1e-12)
+    np.testing.assert_allclose(o, H[1:, :3, 3], atol=1e-12)
+
+
+@pytest.mark.parametrize("transform", TRANSFORMS)
+def test_transform_kernels_agree_with_a_plain_formula(transform):
+    rng = np.random.default_rng(4)
+    P, N = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    R = np.stack([_rot(rng.normal(size=3), rng.uniform(0, 3)) for _ in range(3)])
+    o = rng.normal(size=(3, 3))
+    idx = rng.integers(0, 50, size=(3, 20))
+    for ind, floor in ((kern.EVERY, True), (idx, False)):
+        F = transform(P, N, ind, R, o, floor)
+        for li in range(3):
+            rows = np.arange(50) if ind is kern.EVERY else idx[li]
+            np.testing.assert_allclose(F[li, :len(rows), :3], (P[rows] - o[li]) @ R[li],
+                                       atol=1e-13)
+            np.testing.assert_allclose(F[li, :len(rows), 3:], N[rows] @ R[li], atol=1e-13)
+        assert F.shape[1] == (51 if floor else 20)
+
+
+@pytest.mark.parametrize("name", ["panda", "magician"])
+@pytest.mark.parametrize("selection", ["all", "nearest"])
+def test_feature_jacobian_matches_finite_differences(robots, name, selection):
+    robot = robots[name]
+    settings = LinkCloudSettings() if selection == "all" else \
+        LinkCloudSettings(selection="nearest", points_per_link=40)
+    obs = FullCloudObservation(robot, _scene_with_floor(), n_points=200, seed=3,
+                               link_settings=settings)
+    rng = np.random.default_rng(1)
+    for _ in range(2):
+        q = robot.sample_uniform(rng)
+        lc = obs.observe(q)
+        FJ = lc.feature_jacobian()
+        assert FJ.shape == (*lc.features.shape, robot.n_dof)
+        np.testing.assert_allclose(FJ, _fd_features(obs, q, lc), atol=2e-7)
+        # the chain rule through the transforms equals the dense Jacobian contracted
+        g = rng.normal(size=lc.features.shape)
+        np.testing.assert_allclose(lc.pullback(g), np.einsum("lmf,lmfj->j", g, FJ), atol=1e-9)
+    # the floor point's derivative is not that of a point held fixed: it slides with the link
+    # (the finite differences above recompute the foot, so they check the sliding formula)
+    J = lc.jacobians
+    held = _skew_stack(lc.features[:, -1, :3]) @ J[:, 3:] - J[:, :3]
+    assert np.max(np.abs(FJ[:, -1, :3] - held)) > 1e-2
+
+
+def _skew_stack(x):
+    """(..., 3, 3) [x]× of (..., 3)."""
+    S = np.zeros((*x.shape[:-1], 3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -x[..., 2], x[..., 1], -x[..., 0]
+    return S - np.swapaxes(S, -1, -2)
+
+
+# ----------------------------------------------------------------------------- LiDAR
+@pytest.mark.parametrize(("name", "joints"), [("panda", (7, 4)), ("magician", (4, 3))])
+def test_sensors_sit_on_the_last_and_middle_links_with_rays_fixed_in_their_frames(
+        robots, name, joints):
+    robot = robots[name]
+    obs = LidarObservation(robot, _scene_with_floor())
+    assert obs.sensor_joints == joints and obs.rays_per_sensor == (512, 512)
+    rng = np.random.default_rng(7)
+    for _ in range(2):
+        q = robot.sample_uniform(rng)
+        R, o, _ = obs.links.frames(q)
+        origins, dirs = obs.rays(R, o)
+        H = robot.joint_poses(q)
+        np.testing.assert_allclose(origins, H[list(joints), :3, 3], atol=1e-12)
+        for s, j in enumerate(joints):
+            local = dirs[obs.ray_sensor == s] @ H[j, :3, :3]
+            np.testing.assert_allclose(local, obs.local_directions[s], atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["panda", "magician"])
+def test_lidar_hits_lie_on_the_obstacles_within_range(robots, name):
+    robot = robots[name]
+    scene = _scene_with_floor()
+    obs = LidarObservation(robot, scene, LidarSettings(max_range=1.0))
+    q = robot.sample_uniform(np.random.default_rng(2))
+    lc = obs.observe(q)
+    c = lc.cloud
+    assert c.n_valid > 50 and len(c) == 1024
+    origins, _ = obs.rays(lc.rotations, lc.origins)
+    dist = np.linalg.norm(c.points - origins[obs.ray_sensor], axis=1)
+    assert np.all(dist[c.valid] <= 1.0 + 1e-12)
+    for k, box in enumerate(scene.boxes):
+        on = c.valid & (c.obstacle == k)
+        assert np.max(np.abs(box.signed_distance(c.points[on])), initial=0.0) < 1e-9
+        inside_step = box.signed_distance(c.points[on] - 1e-4 * c.normals[on])
+        assert np.all(inside_step < 0)
+    fl = c.valid & (c.obstacle == FLOOR)
+    assert fl.any() and np.max(np.abs(c.points[fl, 2])) < 1e-12
+    assert set(np.unique(c.obstacle[c.valid]).tolist()) <= {FLOOR, 0, 1}
+
+
+def test_lidar_sees_moving_boxes_where_they_are(robots):
+    robot = robots["panda"]
+    box = Box(center=(0.3, 0.0, 0.9), half_extents=(0.1, 0.1, 0.1), velocity=(0.0, 0.0, -0.05))
+    scene = Scene((box,), floor=False)
+    obs = LidarObservation(robot, scene)
+    q = np.zeros(7)
+    for t in (0.0, 4.0):
+        c = obs.observe(q, t).cloud
+        on = c.valid & (c.obstacle == 0)
+        assert on.any()
+        assert np.max(np.abs(box.at(t).signed_distance(c.points[on]))) < 1e-9
+
+
+@pytest.mark.parametrize("selection", ["all", "uniform", "nearest"])
+def test_zero_hits_give_range_sentinels_and_a_finite_observation(robots, selection):
+    robot = robots["panda"]
+    settings = LinkCloudSettings() if selection == "all" else \
+        LinkCloudSettings(selection=selection, points_per_link=16)
+    obs = LidarObservation(robot, Scene((), floor=False), link_settings=settings)
+    lc = obs.observe(np.zeros(7))
+    c = lc.cloud
+    assert c.is_empty and c.n_valid == 0 and set(c.obstacle.tolist()) == {kern.NO_OBSTACLE}
+    origins, dirs = obs.rays(lc.rotations, lc.origins)
+    np.testing.assert_allclose(c.points, origins[obs.ray_sensor] + dirs, atol=1e-12)
+    np.testing.assert_allclose(c.normals, -dirs)
+    assert lc.features.shape == obs.spec.shape and np.all(np.isfinite(lc.features))
+    assert np.all(np.isfinite(lc.pullback(np.ones(lc.features.shape))))
+
+
+@pytest.mark.parametrize("name", ["panda", "magician"])
+def test_lidar_derivative_holds_the_hits_fixed_in_the_world(robots, name):
+    robot = robots[name]
+    obs = LidarObservation(robot, _scene_with_floor(), LidarSettings(n_rays=128),
+                           link_settings=LinkCloudSettings(selection="nearest",
+                                                           points_per_link=32))
+    q = robot.sample_uniform(np.random.default_rng(9))
+    lc = obs.observe(q)
+    assert lc.cloud.n_valid > 0
+    np.testing.assert_allclose(lc.feature_jacobian(), _fd_features(obs, q, lc), atol=2e-7)
+
+
+# ----------------------------------------------------------------------------- selections, specs
+def test_nearest_selection_takes_the_points_closest_to_each_link(robots):
+    robot = robots["panda"]
+    K_pts = 50
+    obs = FullCloudObservation(robot, _scene_with_floor(), n_points=400, seed=1,
+                               link_settings=LinkCloudSettings(selection="nearest",
+                                                               points_per_link=K_pts))
+    q = robot.sample_uniform(np.random.default_rng(3))
+    lc = obs.observe(q)
+    assert lc.indices.shape == (7, K_pts) and lc.features.shape == (7, K_pts + 1, 6)
+    H = robot.joint_poses(q)
+    P = lc.cloud.points
+    for li, j in enumerate(range(1, 8)):
+        d = np.full(len(P), np.inf)
+        for b in robot.bodies:
+            if b.joint == j:
+                c = H[j, :3, :3] @ b.sphere_center + H[j, :3, 3]
+                d = np.minimum(d, np.linalg.norm(P - c, axis=1) - b.sphere_radius)
+        chosen = np.zeros(len(P), dtype=bool)
+        chosen[lc.indices[li]] = True
+        assert chosen.sum() == K_pts
+        assert d[chosen].max() <= d[~chosen].min() + 1e-12
+
+
+def test_uniform_selection_draws_only_real_hits_and_is_seeded(robots):
+    robot = robots["panda"]
+    settings = LinkCloudSettings(selection="uniform", points_per_link=64)
+    q = np.array([0.0, 0.3, 0.0, -1.5, 0.0, 1.8, 0.7])
+    runs = [LidarObservation(robot, _scene_with_floor(), link_settings=settings, seed=s)
+            .observe(q) for s in (4, 4, 5)]
+    assert np.all(runs[0].cloud.valid[runs[0].indices])
+    assert np.array_equal(runs[0].indices, runs[1].indices)
+    assert not np.array_equal(runs[0].indices, runs[2].indices)
+
+
+def test_settings_are_validated():
+    with pytest.raises(InvalidInputError, match="selection: must be one of all, uniform"):
+        LinkCloudSettings(selection="random")
+    with pytest.raises(InvalidInputError, match="points_per_link: must be None"):
+        LinkCloudSettings(points_per_link=5)
+    with pytest.raises(InvalidInputError, match="points_per_link: must be an integer"):
+        LinkCloudSettings(selection="nearest")
+    with pytest.raises(InvalidInputError, match="n_rays: must be >= 1"):
+        LidarSettings(n_rays=0)
+    with pytest.raises(InvalidInputError, match="max_range: must be > 0"):
+        LidarSettings(max_range=-1.0)
+    with pytest.raises(InvalidInputError, match=r"sensor_joints: must be joint indices in \[1,"):
+        LidarObservation(load_robot("magician"), Scene(()), LidarSettings(sensor_joints=(5,)))
+
+
+def test_specs_declare_the_observation_and_one_hot(robots):
+    robot = robots["magician"]
+    scene = _scene_with_floor()
+    from cbfinc.geometry import CollisionWorld
+
+    sd = SignedDistanceObservation(CollisionWorld(robot, scene))
+    assert sd.spec.kind == "signed_distance" and sd.spec.shape == ()
+    full = FullCloudObservation(robot, scene, n_points=100)
+    lidar = LidarObservation(robot, Scene(scene.boxes, floor=False), LidarSettings(n_rays=99))
+    assert full.spec.shape == (4, 101, 6) and lidar.spec.shape == (4, 99, 6)
+    q = np.zeros(4)
+    for obs in (sd, full, lidar):
+        assert isinstance(obs, Observation)
+    for obs in (full, lidar):
+        lc = obs.observe(q)
+        assert obs.spec.kind == "link_clouds" and lc.features.shape == obs.spec.shape
+        x = lc.with_one_hot()
+        assert x.shape == (*obs.spec.shape[:2], 6 + 4)
+        np.testing.assert_array_equal(x[:, :, :6], lc.features)
+        np.testing.assert_array_equal(x[2, :, 6:], np.tile([0, 0, 1, 0], (x.shape[1], 1)))
+    assert lidar.rays_per_sensor == (50, 49)
+
+
+def test_batches_equal_single_observations(robots):
+    robot = robots["panda"]
+    obs = FullCloudObservation(robot, _scene_with_floor(), n_points=128, seed=0)
+    Q = robot.sample_uniform(np.random.default_rng(5), size=4)
+    batch = obs.observe_batch(Q)
+    assert batch.features.shape == (4, 7, 129, 6) and batch.jacobians.shape == (4, 7, 6, 7)
+    for b, q in enumerate(Q):
+        single = obs.observe(q)
+        np.testing.assert_array_equal(batch.features[b], single.features)
+        np.testing.assert_array_equal(batch.jacobians[b], single.jacobians)
+    with pytest.raises(InvalidInputError, match=r"Q: must be a finite \(B, 7\) array"):
+        obs.observe_batch(np.zeros((2, 6)))
+    lid = LidarObservation(robot, _scene_with_floor(), LidarSettings(n_rays=64))
+    for lc, q in zip(lid.observe_batch(Q[:2]), Q[:2], strict=True):
+        np.testing.assert_array_equal(lc.features, lid.observe(q).features)
