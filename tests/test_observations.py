@@ -35,6 +35,8 @@ from cbfinc.scene import Box, Scene
 CASTS = [kern.cast_numpy] + ([kern.cast_numba] if kern.USE_NUMBA else [])
 PADS = [kern.pad_numpy] + ([kern.pad_numba] if kern.USE_NUMBA else [])
 TRANSFORMS = [kern.transform_numpy] + ([kern.transform_numba] if kern.USE_NUMBA else [])
+PULLBACKS = [kern.pullback_numpy] + ([kern.pullback_numba] if kern.USE_NUMBA else [])
+DISTANCES = [kern.link_distance_numpy] + ([kern.link_distance_numba] if kern.USE_NUMBA else [])
 
 
 @pytest.fixture(scope="module")
@@ -355,7 +357,11 @@ def test_feature_jacobian_matches_finite_differences(robots, name, selection):
         np.testing.assert_allclose(FJ, _fd_features(obs, q, lc), atol=2e-7)
         # the chain rule through the transforms equals the dense Jacobian contracted
         g = rng.normal(size=lc.features.shape)
-        np.testing.assert_allclose(lc.pullback(g), np.einsum("lmf,lmfj->j", g, FJ), atol=1e-9)
+        dense = np.einsum("lmf,lmfj->j", g, FJ)
+        np.testing.assert_allclose(lc.pullback(g), dense, atol=1e-9)
+        for pullback in PULLBACKS:
+            np.testing.assert_allclose(pullback(lc.features, g, lc.jacobians, True), dense,
+                                       atol=1e-9)
     # the floor point's derivative is not that of a point held fixed: it slides with the link
     # (the finite differences above recompute the foot, so they check the sliding formula)
     J = lc.jacobians
@@ -474,6 +480,21 @@ def test_nearest_selection_takes_the_points_closest_to_each_link(robots):
         chosen[lc.indices[li]] = True
         assert chosen.sum() == K_pts
         assert d[chosen].max() <= d[~chosen].min() + 1e-12
+
+
+@pytest.mark.parametrize("distance", DISTANCES)
+def test_link_distance_kernels_take_the_nearest_sphere(distance):
+    rng = np.random.default_rng(8)
+    P = rng.normal(size=(30, 3))
+    cand = np.array([0, 5, 7, 29], dtype=np.int64)
+    R = np.stack([_rot(rng.normal(size=3), 1.0), np.eye(3)])
+    o = rng.normal(size=(2, 3))
+    sc, sr = rng.normal(size=(3, 3)), np.array([0.1, 0.2, 0.05])
+    d = distance(P, cand, R, o, sc, sr, np.array([0, 2, 3], dtype=np.int64))
+    for li, spheres in enumerate(([0, 1], [2])):
+        ref = np.min([np.linalg.norm(P[cand] - (R[li] @ sc[s] + o[li]), axis=1) - sr[s]
+                      for s in spheres], axis=0)
+        np.testing.assert_allclose(d[li], ref, atol=1e-13)
 
 
 def test_uniform_selection_draws_only_real_hits_and_is_seeded(robots):

@@ -1,9 +1,10 @@
-"""Kernels of the point-cloud observations: exact ray casting, and the per-link transform.
+"""Kernels of the point-cloud observations: ray casting, padding, per-link transform and distance.
 
 Each has a NumPy version and a numba one that compute the same numbers (to rounding: sums are
-taken in another order); :data:`CAST` and :data:`TRANSFORM` are the numba ones when numba is
-installed. At this size (1024 rays × 8 boxes; 7 links × 1024 points) NumPy's temporaries and
-strided copies, not the arithmetic, dominated: 2.4 ms and 0.2 ms against ~0.1 ms and ~0.02 ms.
+taken in another order); :data:`CAST`, :data:`PAD`, :data:`TRANSFORM`, :data:`LINK_DISTANCE` and
+:data:`PULLBACK` are the numba ones when numba is installed. At this size (1024 rays × 8 boxes,
+7 links × 1024 points) NumPy's temporaries and strided copies, not the arithmetic, dominated
+(docs/performance.md, "Observations").
 
 **Ray casting.** Rays come in groups that share an origin (a sensor): ``origins`` (S, 3),
 ``starts`` (S + 1,) with group s the rays ``starts[s]:starts[s + 1]``, unit ``directions`` (R, 3),
@@ -143,6 +144,40 @@ def transform_numpy(points: np.ndarray, normals: np.ndarray, idx: np.ndarray, R:
         foot = np.concatenate([-o[:, 2:3] * nf, nf], axis=1)[:, None]
         feats = np.concatenate([feats, foot], axis=1)
     return feats
+
+
+def link_distance_numpy(points: np.ndarray, cand: np.ndarray, R: np.ndarray, o: np.ndarray,
+                        sphere_c: np.ndarray, sphere_r: np.ndarray, sphere_start: np.ndarray
+                        ) -> np.ndarray:
+    """(L, C) distance of the candidate points to each link: the smallest distance to the
+    bounding spheres of its bodies, link l's spheres being ``sphere_start[l]:sphere_start[l+1]``
+    (centres in the link frame, radii)."""
+    link = np.repeat(np.arange(len(R)), np.diff(sphere_start))
+    centres = np.einsum("sij,sj->si", R[link], sphere_c) + o[link]
+    d = np.linalg.norm(points[cand][None] - centres[:, None], axis=2) - sphere_r[:, None]
+    return np.minimum.reduceat(d, sphere_start[:-1], axis=0)
+
+
+def pullback_numpy(features: np.ndarray, grad: np.ndarray, J: np.ndarray, floor: bool
+                   ) -> np.ndarray:
+    """(n,) ∂h/∂q from (L, M, 6) ``grad`` = ∂h/∂features, through the link-frame transforms.
+
+    ``features`` (L, M, 6) [p', n'], ``J`` (L, 6, n) LOCAL link Jacobians [v; ω]; with ``floor``
+    the last point of each link is the floor point. Since g·(−ω × x) = −ω·(x × g), each link needs
+    two sums over its points: a = Σ g_p (the floor point: its component along n') and
+    b = Σ (p' × g_p + n' × g_n); then ∂h/∂q = −Σ_l (J_vᵀ a + J_ωᵀ b) (link_frames docstring).
+    """
+    p, nrm = features[..., :3], features[..., 3:]
+    gp, gn = grad[..., :3], grad[..., 3:]
+    a = gp.sum(axis=1)
+    if floor:
+        nf = nrm[:, -1]
+        a += np.einsum("li,li->l", gp[:, -1], nf)[:, None] * nf - gp[:, -1]
+    # Σ_m x_m × g_m from the (L, 3, 3) sums of outer products (np.cross is ~10x slower)
+    M = np.swapaxes(p, 1, 2) @ gp + np.swapaxes(nrm, 1, 2) @ gn
+    b = np.stack([M[:, 1, 2] - M[:, 2, 1], M[:, 2, 0] - M[:, 0, 2],
+                  M[:, 0, 1] - M[:, 1, 0]], axis=1)
+    return -(np.einsum("li,lij->j", a, J[:, :3]) + np.einsum("li,lij->j", b, J[:, 3:]))
 
 
 if USE_NUMBA:
@@ -308,13 +343,74 @@ if USE_NUMBA:
         _transform_numba(points, normals, idx if idx.size else EVERY, R, o, bool(floor), out)
         return out
 
+    @njit(cache=True, nogil=True)
+    def link_distance_numba(points, cand, R, o, sphere_c, sphere_r, sphere_start):
+        """As :func:`link_distance_numpy`."""
+        L = R.shape[0]
+        out = np.empty((L, cand.shape[0]))
+        for li in range(L):
+            out[li, :] = _INF
+            for s in range(sphere_start[li], sphere_start[li + 1]):
+                cx = (R[li, 0, 0] * sphere_c[s, 0] + R[li, 0, 1] * sphere_c[s, 1]
+                      + R[li, 0, 2] * sphere_c[s, 2] + o[li, 0])
+                cy = (R[li, 1, 0] * sphere_c[s, 0] + R[li, 1, 1] * sphere_c[s, 1]
+                      + R[li, 1, 2] * sphere_c[s, 2] + o[li, 1])
+                cz = (R[li, 2, 0] * sphere_c[s, 0] + R[li, 2, 1] * sphere_c[s, 1]
+                      + R[li, 2, 2] * sphere_c[s, 2] + o[li, 2])
+                for m in range(cand.shape[0]):
+                    i = cand[m]
+                    dx = points[i, 0] - cx
+                    dy = points[i, 1] - cy
+                    dz = points[i, 2] - cz
+                    d = math.sqrt(dx * dx + dy * dy + dz * dz) - sphere_r[s]
+                    if d < out[li, m]:
+                        out[li, m] = d
+        return out
+
+    @njit(cache=True, nogil=True)
+    def pullback_numba(features, grad, J, floor):
+        """As :func:`pullback_numpy`: one pass over the points."""
+        L, M = features.shape[0], features.shape[1]
+        n = J.shape[2]
+        out = np.zeros(n)
+        a = np.empty(3)
+        b = np.empty(3)
+        for li in range(L):
+            a[:] = 0.0
+            b[:] = 0.0
+            for m in range(M):
+                f = features[li, m]
+                g = grad[li, m]
+                if floor and m == M - 1:
+                    s = g[0] * f[3] + g[1] * f[4] + g[2] * f[5]
+                    a[0] += s * f[3]
+                    a[1] += s * f[4]
+                    a[2] += s * f[5]
+                else:
+                    a[0] += g[0]
+                    a[1] += g[1]
+                    a[2] += g[2]
+                b[0] += f[1] * g[2] - f[2] * g[1] + f[4] * g[5] - f[5] * g[4]
+                b[1] += f[2] * g[0] - f[0] * g[2] + f[5] * g[3] - f[3] * g[5]
+                b[2] += f[0] * g[1] - f[1] * g[0] + f[3] * g[4] - f[4] * g[3]
+            for j in range(n):
+                out[j] -= (a[0] * J[li, 0, j] + a[1] * J[li, 1, j] + a[2] * J[li, 2, j]
+                           + b[0] * J[li, 3, j] + b[1] * J[li, 4, j] + b[2] * J[li, 5, j])
+        return out
+
     #: The ray caster of the LiDAR.
     CAST = cast_numba
     #: The padding of a cast into a fixed-size cloud.
     PAD = pad_numba
     #: The per-link transform of the observations.
     TRANSFORM = transform_numba
+    #: The point-to-link distances of the "nearest" selection.
+    LINK_DISTANCE = link_distance_numba
+    #: The chain rule of :meth:`~cbfinc.geometry.link_frames.LinkClouds.pullback`.
+    PULLBACK = pullback_numba
 else:  # pragma: no cover
     CAST = cast_numpy
     PAD = pad_numpy
     TRANSFORM = transform_numpy
+    LINK_DISTANCE = link_distance_numpy
+    PULLBACK = pullback_numpy

@@ -134,16 +134,7 @@ class LinkClouds:
             raise InvalidInputError(
                 f"grad: must have shape {self.features.shape}, got shape {grad.shape}"
             )
-        p, nrm = self.features[..., :3], self.features[..., 3:]
-        gp, gn = grad[..., :3], grad[..., 3:]
-        # g·(−ω × x) = −ω·(x × g) and g·(−v) summed over points: one (3,) vector each per link
-        a = gp.sum(axis=1)
-        if self.floor_slot:
-            nf = nrm[:, -1]
-            a += np.einsum("li,li->l", gp[:, -1], nf)[:, None] * nf - gp[:, -1]
-        b = (np.cross(p, gp) + np.cross(nrm, gn)).sum(axis=1)
-        J = self.jacobians
-        return -(np.einsum("li,lij->j", a, J[:, :3]) + np.einsum("li,lij->j", b, J[:, 3:]))
+        return _obs_kernels.PULLBACK(self.features, grad, self.jacobians, self.floor_slot)
 
     def feature_jacobian(self) -> np.ndarray:
         """(L, M, 6, n) ∂features/∂q, dense (tests, small clouds; ``pullback`` is cheaper)."""
@@ -194,8 +185,8 @@ class LinkCloudBuilder:
         self._model = robot.model
         self._data = robot.model.createData()
         self.joints = tuple(range(1, robot.model.njoints))
-        # bounding spheres of each link's bodies (the frame origin for a link with none), sorted
-        # by link so that a reduceat takes the minimum per link
+        # bounding spheres of each link's bodies (the frame origin for a link with none): link l
+        # has spheres _sphere_start[l]:_sphere_start[l + 1]
         centres, radii, starts = [], [], []
         for j in self.joints:
             starts.append(len(centres))
@@ -204,9 +195,7 @@ class LinkCloudBuilder:
             radii += [b.sphere_radius for b in mine] or [0.0]
         self._sphere_c = np.array(centres)
         self._sphere_r = np.array(radii)
-        self._sphere_link = np.repeat(np.arange(len(self.joints)),
-                                      np.diff([*starts, len(centres)]))
-        self._sphere_start = np.array(starts)
+        self._sphere_start = np.array([*starts, len(centres)], dtype=np.int64)
 
     def output_shape(self, n_slots: int) -> tuple[int, int, int]:
         """(L, M, 6) of the features for a cloud of ``n_slots`` slots."""
@@ -239,12 +228,8 @@ class LinkCloudBuilder:
             cand = np.arange(len(cloud))
         if s.selection == "uniform":
             return cand[self.rng.integers(0, len(cand), size=(L, K))]
-        # distance of every candidate to every sphere, minimum per link: (L, C)
-        centres = np.einsum("sij,sj->si", R[self._sphere_link], self._sphere_c) \
-            + o[self._sphere_link]
-        P = cloud.points[cand]
-        d = np.linalg.norm(P[None] - centres[:, None], axis=2) - self._sphere_r[:, None]
-        d = np.minimum.reduceat(d, self._sphere_start, axis=0)
+        d = _obs_kernels.LINK_DISTANCE(cloud.points, cand, R, o, self._sphere_c, self._sphere_r,
+                                       self._sphere_start)
         if len(cand) > K:
             near = np.argpartition(d, K - 1, axis=1)[:, :K]
         else:
