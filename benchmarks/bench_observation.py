@@ -6,8 +6,8 @@ Scenes are the shipped hard problems (8 boxes + floor); per scene, collision-fre
 configurations, ``--n`` in total. Per configuration every stage is timed on its own
 (``time.perf_counter``), the stages interleaved so that load changes hit all of them alike:
 
-* LiDAR (1024 rays, 1 m): ``frames`` (kinematics + the 7 link Jacobians), ``rays`` (sensor
-  directions to the world), ``cast`` (the numba kernel: all rays against 8 boxes + floor), ``pad``
+* LiDAR (1024 rays, 1 m): ``frames`` (kinematics + the 7 link Jacobians), ``cast`` (the numba
+  kernel: rays to the world, all of them against 8 boxes + floor), ``pad``
   (fixed-size cloud), ``transform`` (every link's view of all 1024 slots + the floor point),
   ``nearest`` (selection of the K nearest slots per link), and whole ``observe`` calls with every
   slot per link and with the K nearest; ``cast_numpy`` (the NumPy fallback) on every 10th
@@ -92,11 +92,13 @@ def main() -> None:
         lidar, lidar_k, full, full_k = obs_by_scene[id(scene)]
         links = lidar.links
         R, o, _ = _timed(stages, "lidar: frames", links.frames, q)
-        origins, dirs = _timed(stages, "lidar: rays", lidar.rays, R, o)
-        args_cast = (origins, lidar._starts, dirs, lidar._box_rot, lidar._box_c0,
-                     lidar._box_half, scene.floor, lidar.settings.max_range)
-        t, n, ob = _timed(stages, "lidar: cast (1024 rays, 8 boxes + floor)", kern.CAST,
-                          *args_cast)
+        sensors = lidar.sensor_joints
+        origins = o[[j - 1 for j in sensors]]
+        args_cast = (origins, R[[j - 1 for j in sensors]], lidar._starts, lidar._local_dirs,
+                     lidar._box_rot, lidar._box_c0, lidar._box_half, scene.floor,
+                     lidar.settings.max_range)
+        t, n, ob, dirs = _timed(stages, "lidar: cast (1024 rays, 8 boxes + floor)", kern.CAST,
+                                *args_cast)
         if i % 10 == 0:
             _timed(stages, "lidar: cast, NumPy fallback (every 10th)", kern.cast_numpy,
                    *args_cast)

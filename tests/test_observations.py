@@ -59,7 +59,11 @@ def _cast(kernel, origins, dirs, boxes, floor=False, max_range=1.0):
     cen = np.array([b.center for b in boxes]).reshape(-1, 3)
     half = np.array([b.half_extents for b in boxes]).reshape(-1, 3)
     starts = np.arange(len(origins) + 1, dtype=np.int64)
-    return kernel(origins, starts, np.ascontiguousarray(dirs), rot, cen, half, floor, max_range)
+    eye = np.tile(np.eye(3), (len(origins), 1, 1))
+    t, n, ob, d = kernel(origins, eye, starts, np.ascontiguousarray(dirs), rot, cen, half, floor,
+                         max_range)
+    np.testing.assert_allclose(d, dirs, atol=1e-15)
+    return t, n, ob
 
 
 # dyadic sizes: face planes are exact in floating point (grazing tests)
@@ -164,15 +168,18 @@ def test_numba_cast_agrees_with_numpy_on_random_rays():
     half = np.array([b.half_extents for b in boxes])
     origins = rng.uniform(-0.5, 0.5, (3, 3)) + (0, 0, 0.5)
     origins[0] = boxes[2].center  # one sensor inside a box
+    rotations = np.stack([_rot(rng.normal(size=3), rng.uniform(0, 3)) for _ in range(3)])
     starts = np.array([0, 400, 700, 1000], dtype=np.int64)
-    dirs = fibonacci_sphere(1000) @ _rot((0.3, 1, 0), 0.4).T
-    a = kern.cast_numpy(origins, starts, dirs, rot, cen, half, True, 0.8)
-    b = kern.cast_numba(origins, starts, dirs, rot, cen, half, True, 0.8)
+    local = fibonacci_sphere(1000)
+    a = kern.cast_numpy(origins, rotations, starts, local, rot, cen, half, True, 0.8)
+    b = kern.cast_numba(origins, rotations, starts, local, rot, cen, half, True, 0.8)
     hit = np.isfinite(a[0])
-    assert 100 < hit.sum() < 1000
+    assert 100 < hit.sum() < 1000 and len(set(a[2][hit].tolist())) >= 5
     assert np.array_equal(a[2], b[2]) and np.array_equal(hit, np.isfinite(b[0]))
     np.testing.assert_allclose(a[0][hit], b[0][hit], atol=1e-12)
     np.testing.assert_allclose(a[1], b[1], atol=1e-12)
+    np.testing.assert_allclose(a[3], b[3], atol=1e-15)
+    np.testing.assert_allclose(b[3][400:700], local[400:700] @ rotations[1].T, atol=1e-15)
 
 
 @pytest.mark.parametrize("pad", PADS)

@@ -6,14 +6,15 @@ taken in another order); :data:`CAST`, :data:`PAD`, :data:`TRANSFORM`, :data:`LI
 7 links × 1024 points) NumPy's temporaries and strided copies, not the arithmetic, dominated
 (docs/performance.md, "Observations").
 
-**Ray casting.** Rays come in groups that share an origin (a sensor): ``origins`` (S, 3),
-``starts`` (S + 1,) with group s the rays ``starts[s]:starts[s + 1]``, unit ``directions`` (R, 3),
-all in the world frame. Every ray is tested against every box with the slab method in the box's
-own frame (``box_rot`` (K, 3, 3) world-from-box, ``box_center`` (K, 3), ``box_half`` (K, 3) [m]),
-and against the floor half-space z <= 0 when ``floor``; the nearest surface crossing at a distance
-t in [0, ``max_range``] is kept (ties: the lower box index, boxes before the floor). The numba
-version skips, per group, the boxes farther than the range from the origin (exact: no ray of the
-group can reach them). Conventions (docs/design.md, "Observations"):
+**Ray casting.** Rays come in groups that share an origin and a frame (a sensor): ``origins``
+(S, 3) and ``rotations`` (S, 3, 3) world-from-sensor, ``starts`` (S + 1,) with group s the rays
+``starts[s]:starts[s + 1]``, unit ``local_dirs`` (R, 3) in their sensor's frame. Every ray is
+tested against every box with the slab method in the box's own frame (``box_rot`` (K, 3, 3)
+world-from-box, ``box_center`` (K, 3), ``box_half`` (K, 3) [m]), and against the floor half-space
+z <= 0 when ``floor``; the nearest surface crossing at a distance t in [0, ``max_range``] is kept
+(ties: the lower box index, boxes before the floor). The numba version skips, per group, the boxes
+farther than the range from the origin, and per ray the boxes whose circumscribed sphere it misses
+(both exact: such a ray cannot hit the box). Conventions (docs/design.md, "Observations"):
 
 * Boxes and the floor are closed solids: a ray that touches an edge or runs along a face hits it.
   On a tie between two axes' slabs the lower axis gives the normal.
@@ -23,7 +24,7 @@ group can reach them). Conventions (docs/design.md, "Observations"):
 
 Outputs: ``t`` (R,) hit distance (inf: no hit), ``normal`` (R, 3) outward unit normal of the face
 hit (0 where none), ``obstacle`` (R,) box index, :data:`~cbfinc.geometry.clearance.FLOOR` (-1) for
-the floor, :data:`NO_OBSTACLE` (-2) for no hit.
+the floor, :data:`NO_OBSTACLE` (-2) for no hit, and the world ray directions (R, 3).
 
 **Padding** (``pad``): one slot per ray, in ray order: a hit's point and normal (``valid``);
 a missed ray's slot copies the (k mod H)-th of the H hits (in ray order) for the k-th miss; with
@@ -60,12 +61,15 @@ _INF = math.inf
 EVERY = np.zeros((0, 0), dtype=np.int64)
 
 
-def cast_numpy(origins: np.ndarray, starts: np.ndarray, directions: np.ndarray,
-               box_rot: np.ndarray, box_center: np.ndarray, box_half: np.ndarray, floor: bool,
-               max_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def cast_numpy(origins: np.ndarray, rotations: np.ndarray, starts: np.ndarray,
+               local_dirs: np.ndarray, box_rot: np.ndarray, box_center: np.ndarray,
+               box_half: np.ndarray, floor: bool, max_range: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Vectorised over (rays, boxes, axes); see the module docstring."""
-    n_rays = len(directions)
-    ray_origin = np.repeat(origins, np.diff(starts), axis=0)
+    n_rays = len(local_dirs)
+    counts = np.diff(starts)
+    ray_origin = np.repeat(origins, counts, axis=0)
+    directions = np.einsum("rij,rj->ri", np.repeat(rotations, counts, axis=0), local_dirs)
     t_best = np.full(n_rays, _INF)
     normal = np.zeros((n_rays, 3))
     obstacle = np.full(n_rays, NO_OBSTACLE, dtype=np.int64)
@@ -110,7 +114,7 @@ def cast_numpy(origins: np.ndarray, starts: np.ndarray, directions: np.ndarray,
         t_best = np.where(ok, tf, t_best)
         normal[ok] = (0.0, 0.0, 1.0)
         obstacle[ok] = FLOOR
-    return t_best, normal, obstacle
+    return t_best, normal, obstacle, directions
 
 
 def pad_numpy(origins: np.ndarray, starts: np.ndarray, directions: np.ndarray, t: np.ndarray,
@@ -183,12 +187,16 @@ def pullback_numpy(features: np.ndarray, grad: np.ndarray, J: np.ndarray, floor:
 if USE_NUMBA:
 
     @njit(cache=True, nogil=True)
-    def _cast_numba(origins, starts, directions, box_rot, box_center, box_half, floor,
-                    max_range, t_out, n_out, obst_out):
+    def _cast_numba(origins, rotations, starts, local_dirs, box_rot, box_center, box_half,
+                    floor, max_range, t_out, n_out, obst_out, d_out):
         n_boxes = box_rot.shape[0]
         ob = np.empty((n_boxes, 3))
+        oc = np.empty((n_boxes, 3))
+        oc2 = np.empty(n_boxes)
+        r2 = np.empty(n_boxes)
         near = np.empty(n_boxes, dtype=np.bool_)
         db = np.empty(3)
+        d = np.empty(3)
         for s in range(origins.shape[0]):
             # the origin in every box frame, and which boxes are within range of it
             for k in range(n_boxes):
@@ -198,12 +206,22 @@ if USE_NUMBA:
                          + (origins[s, 1] - box_center[k, 1]) * box_rot[k, 1, a]
                          + (origins[s, 2] - box_center[k, 2]) * box_rot[k, 2, a])
                     ob[k, a] = x
+                    oc[k, a] = box_center[k, a] - origins[s, a]
                     e = abs(x) - box_half[k, a]
                     if e > 0.0:
                         dist2 += e * e
                 near[k] = dist2 <= max_range * max_range
+                oc2[k] = oc[k, 0] ** 2 + oc[k, 1] ** 2 + oc[k, 2] ** 2
+                # the box's circumscribed sphere, padded so that rounding never culls a hit
+                r2[k] = (box_half[k, 0] ** 2 + box_half[k, 1] ** 2 + box_half[k, 2] ** 2) \
+                    * (1.0 + 1e-9) + 1e-12
             oz = origins[s, 2]
             for r in range(starts[s], starts[s + 1]):
+                for a in range(3):
+                    d[a] = (rotations[s, a, 0] * local_dirs[r, 0]
+                            + rotations[s, a, 1] * local_dirs[r, 1]
+                            + rotations[s, a, 2] * local_dirs[r, 2])
+                    d_out[r, a] = d[a]
                 best = _INF
                 nx = 0.0
                 ny = 0.0
@@ -212,10 +230,15 @@ if USE_NUMBA:
                 for k in range(n_boxes):
                     if not near[k]:
                         continue
+                    if oc2[k] > r2[k]:
+                        # origin outside the sphere: skip rays that miss it (a cheap test
+                        # that spares most rays the slab test)
+                        tc = d[0] * oc[k, 0] + d[1] * oc[k, 1] + d[2] * oc[k, 2]
+                        if tc < 0.0 or oc2[k] - tc * tc > r2[k]:
+                            continue
                     for a in range(3):
-                        db[a] = (directions[r, 0] * box_rot[k, 0, a]
-                                 + directions[r, 1] * box_rot[k, 1, a]
-                                 + directions[r, 2] * box_rot[k, 2, a])
+                        db[a] = (d[0] * box_rot[k, 0, a] + d[1] * box_rot[k, 1, a]
+                                 + d[2] * box_rot[k, 2, a])
                     t_near = -_INF
                     t_far = _INF
                     a_near = 0
@@ -254,8 +277,8 @@ if USE_NUMBA:
                         ny = sign * box_rot[k, 1, a]
                         nz = sign * box_rot[k, 2, a]
                         obst = k
-                if floor and directions[r, 2] != 0.0:
-                    tf = -oz / directions[r, 2]
+                if floor and d[2] != 0.0:
+                    tf = -oz / d[2]
                     if tf >= 0.0 and tf <= max_range and tf < best:
                         best = tf
                         nx = 0.0
@@ -268,17 +291,19 @@ if USE_NUMBA:
                 n_out[r, 2] = nz
                 obst_out[r] = obst
 
-    def cast_numba(origins: np.ndarray, starts: np.ndarray, directions: np.ndarray,
-                   box_rot: np.ndarray, box_center: np.ndarray, box_half: np.ndarray,
-                   floor: bool, max_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def cast_numba(origins: np.ndarray, rotations: np.ndarray, starts: np.ndarray,
+                   local_dirs: np.ndarray, box_rot: np.ndarray, box_center: np.ndarray,
+                   box_half: np.ndarray, floor: bool, max_range: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """As :func:`cast_numpy`: one compiled loop over groups, rays and boxes."""
-        n_rays = len(directions)
+        n_rays = len(local_dirs)
         t = np.empty(n_rays)
         normal = np.empty((n_rays, 3))
         obstacle = np.empty(n_rays, dtype=np.int64)
-        _cast_numba(origins, starts, directions, box_rot, box_center, box_half, bool(floor),
-                    float(max_range), t, normal, obstacle)
-        return t, normal, obstacle
+        dirs = np.empty((n_rays, 3))
+        _cast_numba(origins, rotations, starts, local_dirs, box_rot, box_center, box_half,
+                    bool(floor), float(max_range), t, normal, obstacle, dirs)
+        return t, normal, obstacle, dirs
 
     @njit(cache=True, nogil=True)
     def pad_numba(origins, starts, directions, t, normals, obstacle, max_range):

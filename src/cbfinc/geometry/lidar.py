@@ -102,6 +102,8 @@ class LidarObservation:
         #: per sensor, (r_s, 3) unit directions in the sensor frame
         self.local_directions = tuple(fibonacci_sphere(r) for r in self.rays_per_sensor)
         self._starts = np.concatenate([[0], np.cumsum(self.rays_per_sensor)]).astype(np.int64)
+        self._local_dirs = np.concatenate(self.local_directions)
+        self._sensor_link = np.array(joints, dtype=np.int64) - 1
         #: (R,) index of the sensor that casts each ray (and fills each slot)
         self.ray_sensor = np.repeat(np.arange(len(joints)), self.rays_per_sensor)
         self._box_rot = np.ascontiguousarray(scene.rotations, dtype=float).reshape(-1, 3, 3)
@@ -116,17 +118,16 @@ class LidarObservation:
     def rays(self, R: np.ndarray, o: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(S, 3) sensor origins and (R, 3) world unit ray directions, sensor after sensor,
         given the link frames (L, 3, 3), (L, 3)."""
-        origins = np.array([o[j - 1] for j in self.sensor_joints])
         dirs = np.concatenate([d @ R[j - 1].T for j, d in
                                zip(self.sensor_joints, self.local_directions, strict=True)])
-        return origins, dirs
+        return o[self._sensor_link], dirs
 
     def _cast(self, R: np.ndarray, o: np.ndarray, t: float) -> PointCloud:
-        origins, dirs = self.rays(R, o)
+        origins = o[self._sensor_link]
         centres = self._box_c0 + self._box_vel * t if t != 0.0 else self._box_c0
-        th, normals, obstacle = _obs_kernels.CAST(origins, self._starts, dirs, self._box_rot,
-                                                  centres, self._box_half, self.scene.floor,
-                                                  self.settings.max_range)
+        th, normals, obstacle, dirs = _obs_kernels.CAST(
+            origins, R[self._sensor_link], self._starts, self._local_dirs, self._box_rot,
+            centres, self._box_half, self.scene.floor, self.settings.max_range)
         points, normals, valid, obstacle = _obs_kernels.PAD(
             origins, self._starts, dirs, th, normals, obstacle, self.settings.max_range)
         return PointCloud(points=points, normals=normals, valid=valid, obstacle=obstacle)
