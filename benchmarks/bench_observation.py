@@ -1,6 +1,6 @@
 """Cost of the point-cloud observations per configuration, stage by stage.
 
-Run: .venv/bin/python benchmarks/bench_observation.py [--robot panda] [--n 1000] [--k 256]
+Run: .venv/bin/python benchmarks/bench_observation.py [--robots panda magician] [--n 1000] [--k 256]
 
 Scenes are the shipped hard problems (8 boxes + floor); per scene, collision-free uniform
 configurations, ``--n`` in total. Per configuration every stage is timed on its own
@@ -13,11 +13,11 @@ configurations, ``--n`` in total. Per configuration every stage is timed on its 
   slot per link and with the K nearest; ``cast_numpy`` (the NumPy fallback) on every 10th
   configuration, as a reference;
 * full cloud (1024 points): ``observe`` with every point per link, and with the K nearest;
-* derivative: ``pullback`` (∂h/∂q from a (7, 1025, 6) gradient, the network's need) and the dense
-  ``feature_jacobian`` (7, 1025, 6, 7) for comparison.
+* derivative: ``pullback`` (∂h/∂q from an (L, 1025, 6) gradient, the network's need) and the
+  dense ``feature_jacobian`` (L, 1025, 6, n) for comparison.
 
-Prints a Markdown table of medians and means in µs (with the load average) and writes one row per
-stage to benchmarks/results/observation.csv.
+Prints a Markdown table of medians and means in µs per robot (with the load average) and writes one
+row per robot and stage to benchmarks/results/observation.csv.
 """
 
 from __future__ import annotations
@@ -66,18 +66,13 @@ def _timed(stages, name, f, *args):
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--robot", default="panda")
-    ap.add_argument("--n", type=int, default=1000)
-    ap.add_argument("--k", type=int, default=256, help="points per link of the 'nearest' rows")
-    ap.add_argument("--scenes", type=int, default=50)
-    args = ap.parse_args()
-    robot = load_robot(args.robot)
-    problems = list(shipped_problem_set(robot.name, "hard"))[: args.scenes]
+def run(robot, n: int, k: int, n_scenes: int) -> dict[str, list[float]]:
+    """Per-stage timings [s] of ``n`` configurations of ``robot`` (module docstring)."""
+    problems = list(shipped_problem_set(robot.name, "hard"))[:n_scenes]
     rng = np.random.default_rng(0)
-    cases = _configs(robot, problems, args.n, rng)
-    nearest = LinkCloudSettings(selection="nearest", points_per_link=args.k)
+    cases = _configs(robot, problems, n, rng)
+    nearest = LinkCloudSettings(selection="nearest", points_per_link=k)
+    L = robot.n_dof
     obs_by_scene = {}
     stages: dict[str, list[float]] = defaultdict(list)
     for i, (scene, q) in enumerate(cases):
@@ -97,46 +92,63 @@ def main() -> None:
         args_cast = (origins, R[[j - 1 for j in sensors]], lidar._starts, lidar._local_dirs,
                      lidar._box_rot, lidar._box_c0, lidar._box_half, scene.floor,
                      lidar.settings.max_range)
-        t, n, ob, dirs = _timed(stages, "lidar: cast (1024 rays, 8 boxes + floor)", kern.CAST,
-                                *args_cast)
+        t, nrm, ob, dirs = _timed(stages, f"lidar: cast (1024 rays, {len(scene)} boxes + floor)",
+                                  kern.CAST, *args_cast)
         if i % 10 == 0:
             _timed(stages, "lidar: cast, NumPy fallback (every 10th)", kern.cast_numpy,
                    *args_cast)
-        _timed(stages, "lidar: pad", kern.PAD, origins, lidar._starts, dirs, t, n, ob,
+        _timed(stages, "lidar: pad", kern.PAD, origins, lidar._starts, dirs, t, nrm, ob,
                lidar.settings.max_range)
         cloud = lidar._cast(R, o, 0.0)
-        _timed(stages, "lidar: transform (7 x 1025 points)", links.transform, R, o, cloud,
+        _timed(stages, f"lidar: transform ({L} x 1025 points)", links.transform, R, o, cloud,
                None)
-        _timed(stages, f"lidar: nearest selection (K = {args.k})", lidar_k.links.select, R, o,
+        _timed(stages, f"lidar: nearest selection (K = {k})", lidar_k.links.select, R, o,
                cloud)
         _timed(stages, "lidar: observe, all slots per link", lidar.observe, q)
-        _timed(stages, f"lidar: observe, {args.k} nearest per link", lidar_k.observe, q)
+        _timed(stages, f"lidar: observe, {k} nearest per link", lidar_k.observe, q)
         lc = _timed(stages, "full: observe, all 1024 points per link", full.observe, q)
-        _timed(stages, f"full: observe, {args.k} nearest per link", full_k.observe, q)
+        _timed(stages, f"full: observe, {k} nearest per link", full_k.observe, q)
         g = rng.normal(size=lc.features.shape)
-        _timed(stages, "derivative: pullback dh/dq (7 x 1025 x 6)", lc.pullback, g)
+        _timed(stages, f"derivative: pullback dh/dq ({L} x 1025 x 6)", lc.pullback, g)
         if i % 10 == 0:
             _timed(stages, "derivative: dense feature_jacobian (every 10th)",
                    lc.feature_jacobian)
+    return stages
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--robots", nargs="+", default=["panda", "magician"])
+    ap.add_argument("--n", type=int, default=1000)
+    ap.add_argument("--k", type=int, default=256, help="points per link of the 'nearest' rows")
+    ap.add_argument("--scenes", type=int, default=50)
+    args = ap.parse_args()
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                          text=True).stdout.strip()
-    load = os.getloadavg()
     os.makedirs("benchmarks/results", exist_ok=True)
     path = "benchmarks/results/observation.csv"
+    rows = []
+    for name in args.robots:
+        robot = load_robot(name)
+        stages = run(robot, args.n, args.k, args.scenes)
+        load = os.getloadavg()
+        n_cfg = max(len(v) for v in stages.values())
+        print(f"\n| stage ({robot.name}, {n_cfg} configurations) | median µs | mean µs | n |")
+        print("|---|---:|---:|---:|")
+        for key, v in stages.items():
+            med, mean = np.median(v) * 1e6, np.mean(v) * 1e6
+            print(f"| {key} | {med:.1f} | {mean:.1f} | {len(v)} |")
+            rows.append([robot.name, key, f"{med:.1f}", f"{mean:.1f}", len(v), rev,
+                         f"{load[0]:.2f}"])
+        cast = [v for key, v in stages.items() if key.startswith("lidar: cast (")][0]
+        ratio = np.median(stages["lidar: cast, NumPy fallback (every 10th)"]) / np.median(cast)
+        print(f"\nNumPy cast / numba cast (medians, same run): {ratio:.1f}x; load average "
+              f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["robot", "stage", "median_us", "mean_us", "n", "git", "load_avg"])
-        for k, v in stages.items():
-            w.writerow([robot.name, k, f"{np.median(v) * 1e6:.1f}", f"{np.mean(v) * 1e6:.1f}",
-                        len(v), rev, f"{load[0]:.2f}"])
-    print(f"| stage ({robot.name}, {len(cases)} configurations) | median µs | mean µs | n |")
-    print("|---|---:|---:|---:|")
-    for k, v in stages.items():
-        print(f"| {k} | {np.median(v) * 1e6:.1f} | {np.mean(v) * 1e6:.1f} | {len(v)} |")
-    ratio = np.median(stages["lidar: cast, NumPy fallback (every 10th)"]) / np.median(
-        stages["lidar: cast (1024 rays, 8 boxes + floor)"])
-    print(f"\nNumPy cast / numba cast (medians, same run): {ratio:.1f}x")
-    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; git {rev}; rows in {path}")
+        w.writerows(rows)
+    print(f"git {rev}; rows in {path}")
 
 
 if __name__ == "__main__":
