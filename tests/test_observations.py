@@ -261,6 +261,8 @@ def test_moving_boxes_carry_their_points():
     scene = Scene((AXIS_BOX, moving))
     obs = FullCloudObservation(load_robot("magician"), scene, n_points=500, seed=0)
     c0, c5 = obs.cloud(0.0), obs.cloud(5.0)
+    with pytest.raises(ValueError):
+        c0.points[0, 0] = 1.0  # the static template is read-only
     on_moving = c0.obstacle == 1
     np.testing.assert_allclose(c5.points[~on_moving], c0.points[~on_moving])
     np.testing.assert_allclose(c5.points[on_moving] - c0.points[on_moving],
@@ -432,6 +434,7 @@ def test_lidar_sees_moving_boxes_where_they_are(robots):
     q = np.zeros(7)
     for t in (0.0, 4.0):
         c = obs.observe(q, t).cloud
+        np.testing.assert_array_equal(c.points, obs.cloud(q, t).points)
         on = c.valid & (c.obstacle == 0)
         assert on.any()
         assert np.max(np.abs(box.at(t).signed_distance(c.points[on]))) < 1e-9
@@ -566,5 +569,7 @@ def test_batches_equal_single_observations(robots):
     with pytest.raises(InvalidInputError, match=r"Q: must be a finite \(B, 7\) array"):
         obs.observe_batch(np.zeros((2, 6)))
     lid = LidarObservation(robot, _scene_with_floor(), LidarSettings(n_rays=64))
+    with pytest.raises(InvalidInputError, match=r"Q: must be a \(B, 7\) array"):
+        lid.observe_batch(np.zeros(7))
     for lc, q in zip(lid.observe_batch(Q[:2]), Q[:2], strict=True):
         np.testing.assert_array_equal(lc.features, lid.observe(q).features)

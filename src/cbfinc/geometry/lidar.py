@@ -154,4 +154,10 @@ class LidarObservation:
 
     def observe_batch(self, Q: np.ndarray, t: float = 0.0) -> list[LinkClouds]:
         """:meth:`observe` at each row of (B, n) ``Q`` (each has its own cloud)."""
-        return [self.observe(q, t) for q in np.asarray(Q, dtype=float)]
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim != 2:
+            raise InvalidInputError(
+                f"Q: must be a (B, {self.robot.n_dof}) array of configurations, got shape "
+                f"{Q.shape}"
+            )
+        return [self.observe(q, t) for q in Q]

@@ -20,7 +20,12 @@ import numpy as np
 from cbfinc._checks import count, positive, real
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry._obs_kernels import NO_OBSTACLE
-from cbfinc.geometry.link_frames import LinkCloudBuilder, LinkCloudSettings
+from cbfinc.geometry.link_frames import (
+    LinkCloudBatch,
+    LinkCloudBuilder,
+    LinkClouds,
+    LinkCloudSettings,
+)
 from cbfinc.geometry.observation import ObservationSpec
 from cbfinc.robots.robot import Robot
 from cbfinc.scene.scene import Scene
@@ -170,6 +175,10 @@ class FullCloudObservation:
             self._points0 = self._template.points
             self._velocity = np.zeros((self.n_points, 3))
             self.samples = None
+        # the template is handed out as it is (static scenes): nobody may write to it
+        for a in (self._template.points, self._template.normals, self._template.valid,
+                  self._template.obstacle):
+            a.flags.writeable = False
         self._moving = bool(np.any(self._velocity != 0.0))
         self.links = LinkCloudBuilder(robot, link_settings or LinkCloudSettings(),
                                        floor=scene.floor, rng=rng)
@@ -185,7 +194,7 @@ class FullCloudObservation:
                           normals=self._template.normals, valid=self._template.valid,
                           obstacle=self._template.obstacle)
 
-    def observe(self, q: np.ndarray, t: float = 0.0):
+    def observe(self, q: np.ndarray, t: float = 0.0) -> LinkClouds:
         """The cloud at time ``t`` in every link's frame at configuration (n,) ``q``.
 
         Returns:
@@ -194,7 +203,7 @@ class FullCloudObservation:
         q = self.robot.check_configuration(q)
         return self.links.build(q, self.cloud(t))
 
-    def observe_batch(self, Q: np.ndarray, t: float = 0.0):
+    def observe_batch(self, Q: np.ndarray, t: float = 0.0) -> LinkCloudBatch:
         """As :meth:`observe` for (B, n) configurations in one scene at one time.
 
         Returns:
