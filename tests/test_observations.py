@@ -1,12 +1,14 @@
-"""Tests of the point-cloud observations: surface samples, LiDAR ray casting, link frames.
+"""Tests of the point-cloud observations: LiDAR ray casting, surface samples, LiDAR, specs.
 
 * Ray casting (both kernels): analytic cases on axis-aligned and rotated boxes (entry, inside,
   grazing a face and an edge, miss, range), the floor, the nearest of several obstacles, and the
   numba kernel against the NumPy one on random rays; padding rules and zero hits.
 * Surface samples: every point on its box's surface with an outward normal, area weighting
   (chi-square on face counts), determinism, moving boxes carrying their points.
-* Link frames: back-transform, floor point, the exact derivative against finite differences on
-  both robots (full cloud and LiDAR hits held fixed), selections, specs and batches.
+* LiDAR: sensor mounting and ray frames, hits on the obstacles, moving boxes, zero hits, the
+  derivative with the hits held fixed; settings and the declared specs.
+
+The link frames (transform, derivative, selections, batches) are in tests/test_link_frames.py.
 """
 
 from __future__ import annotations
@@ -15,10 +17,12 @@ import math
 
 import numpy as np
 import pytest
+from observation_helpers import fd_features, rot, scene_with_floor
 
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import (
     FLOOR,
+    CollisionWorld,
     FullCloudObservation,
     LidarObservation,
     LidarSettings,
@@ -34,9 +38,6 @@ from cbfinc.scene import Box, Scene
 
 CASTS = [kern.cast_numpy] + ([kern.cast_numba] if kern.USE_NUMBA else [])
 PADS = [kern.pad_numpy] + ([kern.pad_numba] if kern.USE_NUMBA else [])
-TRANSFORMS = [kern.transform_numpy] + ([kern.transform_numba] if kern.USE_NUMBA else [])
-PULLBACKS = [kern.pullback_numpy] + ([kern.pullback_numba] if kern.USE_NUMBA else [])
-DISTANCES = [kern.link_distance_numpy] + ([kern.link_distance_numba] if kern.USE_NUMBA else [])
 
 
 @pytest.fixture(scope="module")
@@ -44,24 +45,18 @@ def robots():
     return {name: load_robot(name) for name in ("panda", "magician")}
 
 
-def _rot(axis, angle):
-    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    S = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + math.sin(angle) * S + (1 - math.cos(angle)) * S @ S
-
-
 def _cast(kernel, origins, dirs, boxes, floor=False, max_range=1.0):
     """Each ray its own group; boxes: list of Box."""
     origins = np.atleast_2d(np.asarray(origins, dtype=float))
     dirs = np.atleast_2d(np.asarray(dirs, dtype=float))
     dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-    rot = np.array([b.rotation for b in boxes]).reshape(-1, 3, 3)
+    box_rot = np.array([b.rotation for b in boxes]).reshape(-1, 3, 3)
     cen = np.array([b.center for b in boxes]).reshape(-1, 3)
     half = np.array([b.half_extents for b in boxes]).reshape(-1, 3)
     starts = np.arange(len(origins) + 1, dtype=np.int64)
     eye = np.tile(np.eye(3), (len(origins), 1, 1))
-    t, n, ob, d = kernel(origins, eye, starts, np.ascontiguousarray(dirs), rot, cen, half, floor,
-                         max_range)
+    t, n, ob, d = kernel(origins, eye, starts, np.ascontiguousarray(dirs), box_rot, cen, half,
+                         floor, max_range)
     np.testing.assert_allclose(d, dirs, atol=1e-15)
     return t, n, ob
 
@@ -69,7 +64,7 @@ def _cast(kernel, origins, dirs, boxes, floor=False, max_range=1.0):
 # dyadic sizes: face planes are exact in floating point (grazing tests)
 AXIS_BOX = Box(center=(0.0, 0.0, 0.5), half_extents=(0.125, 0.25, 0.25))
 TILTED = Box(center=(0.3, -0.2, 0.6), half_extents=(0.1, 0.15, 0.05),
-             rotation=_rot((1.0, 2.0, 0.5), 0.7))
+             rotation=rot((1.0, 2.0, 0.5), 0.7))
 
 
 # ----------------------------------------------------------------------------- ray casting
@@ -162,17 +157,17 @@ def test_numba_cast_agrees_with_numpy_on_random_rays():
     rng = np.random.default_rng(3)
     boxes = [Box(center=rng.uniform(-0.6, 0.6, 3) + (0, 0, 0.6),
                  half_extents=rng.uniform(0.03, 0.2, 3),
-                 rotation=_rot(rng.normal(size=3), rng.uniform(0, np.pi))) for _ in range(8)]
-    rot = np.array([b.rotation for b in boxes])
+                 rotation=rot(rng.normal(size=3), rng.uniform(0, np.pi))) for _ in range(8)]
+    box_rot = np.array([b.rotation for b in boxes])
     cen = np.array([b.center for b in boxes])
     half = np.array([b.half_extents for b in boxes])
     origins = rng.uniform(-0.5, 0.5, (3, 3)) + (0, 0, 0.5)
     origins[0] = boxes[2].center  # one sensor inside a box
-    rotations = np.stack([_rot(rng.normal(size=3), rng.uniform(0, 3)) for _ in range(3)])
+    rotations = np.stack([rot(rng.normal(size=3), rng.uniform(0, 3)) for _ in range(3)])
     starts = np.array([0, 400, 700, 1000], dtype=np.int64)
     local = fibonacci_sphere(1000)
-    a = kern.cast_numpy(origins, rotations, starts, local, rot, cen, half, True, 0.8)
-    b = kern.cast_numba(origins, rotations, starts, local, rot, cen, half, True, 0.8)
+    a = kern.cast_numpy(origins, rotations, starts, local, box_rot, cen, half, True, 0.8)
+    b = kern.cast_numba(origins, rotations, starts, local, box_rot, cen, half, True, 0.8)
     hit = np.isfinite(a[0])
     assert 100 < hit.sum() < 1000 and len(set(a[2][hit].tolist())) >= 5
     assert np.array_equal(a[2], b[2]) and np.array_equal(hit, np.isfinite(b[0]))
@@ -257,7 +252,7 @@ def test_same_seed_same_cloud_other_seed_other_cloud():
 
 def test_moving_boxes_carry_their_points():
     moving = Box(center=(0.3, 0.1, 0.4), half_extents=(0.1, 0.05, 0.08),
-                 rotation=_rot((0, 0, 1), 0.5), velocity=(0.03, -0.02, 0.01))
+                 rotation=rot((0, 0, 1), 0.5), velocity=(0.03, -0.02, 0.01))
     scene = Scene((AXIS_BOX, moving))
     obs = FullCloudObservation(load_robot("magician"), scene, n_points=500, seed=0)
     c0, c5 = obs.cloud(0.0), obs.cloud(5.0)
@@ -287,110 +282,12 @@ def test_empty_scene_gives_an_empty_flagged_cloud(robots):
         sample_surfaces(Scene(()), 10, np.random.default_rng(0))
 
 
-# ----------------------------------------------------------------------------- link frames
-def _scene_with_floor():
-    return Scene((Box(center=(0.4, 0.1, 0.3), half_extents=(0.1, 0.2, 0.15),
-                      rotation=_rot((0, 0, 1), 0.4)),
-                  Box(center=(-0.2, 0.4, 0.6), half_extents=(0.05, 0.05, 0.1))), floor=True)
-
-
-def _fd_features(obs, q, lc, delta=1e-6):
-    """(L, M, 6, n) central differences of the transform, the world cloud held fixed."""
-    cols = []
-    for j in range(len(q)):
-        e = np.zeros(len(q))
-        e[j] = delta
-        F = []
-        for qq in (q + e, q - e):
-            R, o, _ = obs.links.frames(qq)
-            F.append(obs.links.transform(R, o, lc.cloud, lc.indices))
-        cols.append((F[0] - F[1]) / (2 * delta))
-    return np.stack(cols, axis=-1)
-
-
-@pytest.mark.parametrize("name", ["panda", "magician"])
-def test_features_transform_back_to_the_world_cloud(robots, name):
-    robot = robots[name]
-    obs = FullCloudObservation(robot, _scene_with_floor(), n_points=300, seed=2)
-    q = robot.sample_uniform(np.random.default_rng(0))
-    lc = obs.observe(q)
-    assert lc.features.shape == (robot.n_dof, 301, 6) == obs.spec.shape
-    R, o = lc.rotations, lc.origins
-    p_back = np.einsum("lij,lmj->lmi", R, lc.features[:, :-1, :3]) + o[:, None]
-    n_back = np.einsum("lij,lmj->lmi", R, lc.features[:, :-1, 3:])
-    for li in range(robot.n_dof):
-        np.testing.assert_allclose(p_back[li], lc.cloud.points, atol=1e-12)
-        np.testing.assert_allclose(n_back[li], lc.cloud.normals, atol=1e-12)
-    # the floor point: the foot of each link origin on z = 0, normal +z
-    foot = np.einsum("lij,lj->li", R, lc.features[:, -1, :3]) + o
-    np.testing.assert_allclose(foot, np.column_stack([o[:, :2], np.zeros(len(o))]), atol=1e-12)
-    np.testing.assert_allclose(np.einsum("lij,lj->li", R, lc.features[:, -1, 3:]),
-                               np.tile((0, 0, 1.0), (len(o), 1)), atol=1e-12)
-    # the link frames are the joint frames of pinocchio
-    H = robot.joint_poses(q)
-    np.testing.assert_allclose(R, H[1:, :3, :3], atol=1e-12)
-    np.testing.assert_allclose(o, H[1:, :3, 3], atol=1e-12)
-
-
-@pytest.mark.parametrize("transform", TRANSFORMS)
-def test_transform_kernels_agree_with_a_plain_formula(transform):
-    rng = np.random.default_rng(4)
-    P, N = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
-    R = np.stack([_rot(rng.normal(size=3), rng.uniform(0, 3)) for _ in range(3)])
-    o = rng.normal(size=(3, 3))
-    idx = rng.integers(0, 50, size=(3, 20))
-    for ind, floor in ((kern.EVERY, True), (idx, False)):
-        F = transform(P, N, ind, R, o, floor)
-        for li in range(3):
-            rows = np.arange(50) if ind is kern.EVERY else idx[li]
-            np.testing.assert_allclose(F[li, :len(rows), :3], (P[rows] - o[li]) @ R[li],
-                                       atol=1e-13)
-            np.testing.assert_allclose(F[li, :len(rows), 3:], N[rows] @ R[li], atol=1e-13)
-        assert F.shape[1] == (51 if floor else 20)
-
-
-@pytest.mark.parametrize("name", ["panda", "magician"])
-@pytest.mark.parametrize("selection", ["all", "nearest"])
-def test_feature_jacobian_matches_finite_differences(robots, name, selection):
-    robot = robots[name]
-    settings = LinkCloudSettings() if selection == "all" else \
-        LinkCloudSettings(selection="nearest", points_per_link=40)
-    obs = FullCloudObservation(robot, _scene_with_floor(), n_points=200, seed=3,
-                               link_settings=settings)
-    rng = np.random.default_rng(1)
-    for _ in range(2):
-        q = robot.sample_uniform(rng)
-        lc = obs.observe(q)
-        FJ = lc.feature_jacobian()
-        assert FJ.shape == (*lc.features.shape, robot.n_dof)
-        np.testing.assert_allclose(FJ, _fd_features(obs, q, lc), atol=2e-7)
-        # the chain rule through the transforms equals the dense Jacobian contracted
-        g = rng.normal(size=lc.features.shape)
-        dense = np.einsum("lmf,lmfj->j", g, FJ)
-        np.testing.assert_allclose(lc.pullback(g), dense, atol=1e-9)
-        for pullback in PULLBACKS:
-            np.testing.assert_allclose(pullback(lc.features, g, lc.jacobians, True), dense,
-                                       atol=1e-9)
-    # the floor point's derivative is not that of a point held fixed: it slides with the link
-    # (the finite differences above recompute the foot, so they check the sliding formula)
-    J = lc.jacobians
-    held = _skew_stack(lc.features[:, -1, :3]) @ J[:, 3:] - J[:, :3]
-    assert np.max(np.abs(FJ[:, -1, :3] - held)) > 1e-2
-
-
-def _skew_stack(x):
-    """(..., 3, 3) [x]× of (..., 3)."""
-    S = np.zeros((*x.shape[:-1], 3, 3))
-    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -x[..., 2], x[..., 1], -x[..., 0]
-    return S - np.swapaxes(S, -1, -2)
-
-
 # ----------------------------------------------------------------------------- LiDAR
 @pytest.mark.parametrize(("name", "joints"), [("panda", (7, 4)), ("magician", (4, 3))])
 def test_sensors_sit_on_the_last_and_middle_links_with_rays_fixed_in_their_frames(
         robots, name, joints):
     robot = robots[name]
-    obs = LidarObservation(robot, _scene_with_floor())
+    obs = LidarObservation(robot, scene_with_floor())
     assert obs.sensor_joints == joints and obs.rays_per_sensor == (512, 512)
     rng = np.random.default_rng(7)
     for _ in range(2):
@@ -407,7 +304,7 @@ def test_sensors_sit_on_the_last_and_middle_links_with_rays_fixed_in_their_frame
 @pytest.mark.parametrize("name", ["panda", "magician"])
 def test_lidar_hits_lie_on_the_obstacles_within_range(robots, name):
     robot = robots[name]
-    scene = _scene_with_floor()
+    scene = scene_with_floor()
     obs = LidarObservation(robot, scene, LidarSettings(max_range=1.0))
     q = robot.sample_uniform(np.random.default_rng(2))
     lc = obs.observe(q)
@@ -459,63 +356,13 @@ def test_zero_hits_give_range_sentinels_and_a_finite_observation(robots, selecti
 @pytest.mark.parametrize("name", ["panda", "magician"])
 def test_lidar_derivative_holds_the_hits_fixed_in_the_world(robots, name):
     robot = robots[name]
-    obs = LidarObservation(robot, _scene_with_floor(), LidarSettings(n_rays=128),
+    obs = LidarObservation(robot, scene_with_floor(), LidarSettings(n_rays=128),
                            link_settings=LinkCloudSettings(selection="nearest",
                                                            points_per_link=32))
     q = robot.sample_uniform(np.random.default_rng(9))
     lc = obs.observe(q)
     assert lc.cloud.n_valid > 0
-    np.testing.assert_allclose(lc.feature_jacobian(), _fd_features(obs, q, lc), atol=2e-7)
-
-
-# ----------------------------------------------------------------------------- selections, specs
-def test_nearest_selection_takes_the_points_closest_to_each_link(robots):
-    robot = robots["panda"]
-    K_pts = 50
-    obs = FullCloudObservation(robot, _scene_with_floor(), n_points=400, seed=1,
-                               link_settings=LinkCloudSettings(selection="nearest",
-                                                               points_per_link=K_pts))
-    q = robot.sample_uniform(np.random.default_rng(3))
-    lc = obs.observe(q)
-    assert lc.indices.shape == (7, K_pts) and lc.features.shape == (7, K_pts + 1, 6)
-    H = robot.joint_poses(q)
-    P = lc.cloud.points
-    for li, j in enumerate(range(1, 8)):
-        d = np.full(len(P), np.inf)
-        for b in robot.bodies:
-            if b.joint == j:
-                c = H[j, :3, :3] @ b.sphere_center + H[j, :3, 3]
-                d = np.minimum(d, np.linalg.norm(P - c, axis=1) - b.sphere_radius)
-        chosen = np.zeros(len(P), dtype=bool)
-        chosen[lc.indices[li]] = True
-        assert chosen.sum() == K_pts
-        assert d[chosen].max() <= d[~chosen].min() + 1e-12
-
-
-@pytest.mark.parametrize("distance", DISTANCES)
-def test_link_distance_kernels_take_the_nearest_sphere(distance):
-    rng = np.random.default_rng(8)
-    P = rng.normal(size=(30, 3))
-    cand = np.array([0, 5, 7, 29], dtype=np.int64)
-    R = np.stack([_rot(rng.normal(size=3), 1.0), np.eye(3)])
-    o = rng.normal(size=(2, 3))
-    sc, sr = rng.normal(size=(3, 3)), np.array([0.1, 0.2, 0.05])
-    d = distance(P, cand, R, o, sc, sr, np.array([0, 2, 3], dtype=np.int64))
-    for li, spheres in enumerate(([0, 1], [2])):
-        ref = np.min([np.linalg.norm(P[cand] - (R[li] @ sc[s] + o[li]), axis=1) - sr[s]
-                      for s in spheres], axis=0)
-        np.testing.assert_allclose(d[li], ref, atol=1e-13)
-
-
-def test_uniform_selection_draws_only_real_hits_and_is_seeded(robots):
-    robot = robots["panda"]
-    settings = LinkCloudSettings(selection="uniform", points_per_link=64)
-    q = np.array([0.0, 0.3, 0.0, -1.5, 0.0, 1.8, 0.7])
-    runs = [LidarObservation(robot, _scene_with_floor(), link_settings=settings, seed=s)
-            .observe(q) for s in (4, 4, 5)]
-    assert np.all(runs[0].cloud.valid[runs[0].indices])
-    assert np.array_equal(runs[0].indices, runs[1].indices)
-    assert not np.array_equal(runs[0].indices, runs[2].indices)
+    np.testing.assert_allclose(lc.feature_jacobian(), fd_features(obs, q, lc), atol=2e-7)
 
 
 def test_settings_are_validated():
@@ -535,9 +382,7 @@ def test_settings_are_validated():
 
 def test_specs_declare_the_observation_and_one_hot(robots):
     robot = robots["magician"]
-    scene = _scene_with_floor()
-    from cbfinc.geometry import CollisionWorld
-
+    scene = scene_with_floor()
     sd = SignedDistanceObservation(CollisionWorld(robot, scene))
     assert sd.spec.kind == "signed_distance" and sd.spec.shape == ()
     full = FullCloudObservation(robot, scene, n_points=100)
@@ -554,22 +399,3 @@ def test_specs_declare_the_observation_and_one_hot(robots):
         np.testing.assert_array_equal(x[:, :, :6], lc.features)
         np.testing.assert_array_equal(x[2, :, 6:], np.tile([0, 0, 1, 0], (x.shape[1], 1)))
     assert lidar.rays_per_sensor == (50, 49)
-
-
-def test_batches_equal_single_observations(robots):
-    robot = robots["panda"]
-    obs = FullCloudObservation(robot, _scene_with_floor(), n_points=128, seed=0)
-    Q = robot.sample_uniform(np.random.default_rng(5), size=4)
-    batch = obs.observe_batch(Q)
-    assert batch.features.shape == (4, 7, 129, 6) and batch.jacobians.shape == (4, 7, 6, 7)
-    for b, q in enumerate(Q):
-        single = obs.observe(q)
-        np.testing.assert_array_equal(batch.features[b], single.features)
-        np.testing.assert_array_equal(batch.jacobians[b], single.jacobians)
-    with pytest.raises(InvalidInputError, match=r"Q: must be a finite \(B, 7\) array"):
-        obs.observe_batch(np.zeros((2, 6)))
-    lid = LidarObservation(robot, _scene_with_floor(), LidarSettings(n_rays=64))
-    with pytest.raises(InvalidInputError, match=r"Q: must be a \(B, 7\) array"):
-        lid.observe_batch(np.zeros(7))
-    for lc, q in zip(lid.observe_batch(Q[:2]), Q[:2], strict=True):
-        np.testing.assert_array_equal(lc.features, lid.observe(q).features)
