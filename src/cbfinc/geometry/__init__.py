@@ -6,10 +6,18 @@
 * :func:`dense_recheck` - an independent fine-step audit of a path.
 * :func:`describe_collision` - why a configuration is unsafe, in one phrase;
   :func:`path_clearance` - a path's clearance at its states and a certified bound between them.
+* Observations (``observe(q, t)``, declared by an :class:`ObservationSpec`):
+  :class:`SignedDistanceObservation`; :class:`FullCloudObservation` (area-weighted box surface
+  points) and :class:`LidarObservation` (two arm-mounted LiDARs), both returning
+  :class:`LinkClouds` (every link's cloud in its frame, with the exact derivative in q).
 """
 
 from cbfinc.geometry.collision_report import PathClearance, describe_collision, path_clearance
+from cbfinc.geometry.lidar import LidarObservation, LidarSettings
+from cbfinc.geometry.link_frames import LinkCloudBatch, LinkClouds, LinkCloudSettings
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator, dense_recheck
+from cbfinc.geometry.observation import Observation, ObservationSpec, SignedDistanceObservation
+from cbfinc.geometry.point_cloud import FullCloudObservation, PointCloud, sample_surfaces
 from cbfinc.geometry.world import FLOOR, Clearance, ClearanceBatch, CollisionWorld
 
 __all__ = [
@@ -17,10 +25,21 @@ __all__ = [
     "Clearance",
     "ClearanceBatch",
     "CollisionWorld",
+    "FullCloudObservation",
+    "LidarObservation",
+    "LidarSettings",
+    "LinkCloudBatch",
+    "LinkCloudSettings",
+    "LinkClouds",
     "MotionCheckSettings",
     "MotionValidator",
-    "PathClearance",
     "dense_recheck",
     "describe_collision",
+    "Observation",
+    "ObservationSpec",
     "path_clearance",
+    "PathClearance",
+    "PointCloud",
+    "sample_surfaces",
+    "SignedDistanceObservation",
 ]
