@@ -172,13 +172,16 @@ def _dumps_with(obj: Any, path: tuple, raw: str | None, value: Any = None, *,
     return text.replace(json.dumps(marker), raw) if raw is not None else text
 
 
-def json_variants(doc: Any, checked: set[str] | None, rng: random.Random) -> list[Variant]:
+def json_variants(doc: Any, checked: set[str] | None, rng: random.Random, *,
+                  optional: frozenset[str] = frozenset()) -> list[Variant]:
     """Field-level variants of a JSON document: every field given every hostile value.
 
     Args:
         doc: the decoded seed document.
         checked: top-level fields a reader validates (type changes must be refused); None:
             every field is checked (a strict format such as the scene).
+        optional: names of fields the format documents as optional (anywhere in the
+            document): deleting one need not be refused.
     """
     out = []
     for path in [(), *_paths(doc)]:
@@ -195,7 +198,7 @@ def json_variants(doc: Any, checked: set[str] | None, rng: random.Random) -> lis
                                must_refuse=refuse))
         if path and isinstance(path[-1], str):
             out.append(Variant(f"{name} deleted", _dumps_with(doc, path, None, delete=True),
-                               must_refuse=field_checked))
+                               must_refuse=field_checked and path[-1] not in optional))
         if isinstance(seed_value, dict):
             out.append(Variant(f"{name} with an extra key",
                                _dumps_with(doc, path, None, extra_key=True), must_refuse=False))
@@ -209,10 +212,12 @@ def json_variants(doc: Any, checked: set[str] | None, rng: random.Random) -> lis
 
 
 # ---------------------------------------------------------------------------- byte mutations
-def byte_variants(data: bytes, rng: random.Random, n: int, *, text: bool) -> list[Variant]:
+def byte_variants(data: bytes, rng: random.Random, n: int, *, text: bool,
+                  empty_ok: bool = False) -> list[Variant]:
     """``n`` random byte-level damages of ``data``; none must be refused but the plain ones
-    (empty file, non-UTF-8 text), since a flipped digit can leave a valid file."""
-    out = [Variant("empty file", b""),
+    (empty file, non-UTF-8 text), since a flipped digit can leave a valid file. ``empty_ok``:
+    an empty file is a valid (empty) document, as an append-only log is."""
+    out = [Variant("empty file", b"", must_refuse=not empty_ok),
            Variant("a NUL byte file", b"\x00"),
            Variant("cut to its first byte", data[:1])]
     if text:

@@ -254,7 +254,7 @@ def _boom(args) -> int:
 def test_exit_3_internal_error_one_line_traceback_only_with_debug(monkeypatch, capsys) -> None:
     import cbfinc.cli as cli
 
-    monkeypatch.setattr(cli, "_cmd_problems_show", _boom)
+    monkeypatch.setattr(cli.problems, "_cmd_problems_show", _boom)
     assert main(["problems", "show"]) == 3
     err = capsys.readouterr().err.splitlines()
     assert err == ["cbfinc: internal error: RuntimeError: a bug "
@@ -271,7 +271,7 @@ def test_exit_130_interrupted(monkeypatch, capsys) -> None:
     def interrupted(args) -> int:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "_cmd_problems_show", interrupted)
+    monkeypatch.setattr(cli.problems, "_cmd_problems_show", interrupted)
     assert main(["problems", "show"]) == 130
     assert capsys.readouterr().err == "cbfinc: interrupted\n"
 

@@ -62,8 +62,10 @@ class Case:
 
 # ---------------------------------------------------------------------------- the cases
 READERS = {  # reader -> (seed, file name, variants(seed path, rng))
+    # a box's velocity is optional in the scene format (static by default, docs/formats.md)
     "load_scene": ("scene", "scene.json", lambda p, r: fc.json_variants(
-        json.loads(p.read_text()), None, r) + fc.byte_variants(p.read_bytes(), r, 60, text=True)
+        json.loads(p.read_text()), None, r, optional=frozenset({"velocity"}))
+        + fc.byte_variants(p.read_bytes(), r, 60, text=True)
         + fc.special_variants()),
     "load_problem_set": ("problems", "problems.npz", lambda p, r: fc.npz_variants(
         p, {"format", "version", "robot", "difficulty", "n_dof", "floor"}, r,
@@ -86,12 +88,12 @@ READERS = {  # reader -> (seed, file name, variants(seed path, rng))
     "read_rows": ("rows", "rows.jsonl", lambda p, r: fc.jsonl_variants(p.read_bytes(), {
         "format", "version", "robot", "difficulty", "index", "method", "seed", "success",
         "explored_nodes", "planning_time", "online_time", "collision_checks"}, r)
-        + fc.byte_variants(p.read_bytes(), r, 60, text=True)
+        + fc.byte_variants(p.read_bytes(), r, 60, text=True, empty_ok=True)
         + fc.special_variants(missing_ok=True, empty_ok=True)),
     "read_checkpoint": ("candidates", "candidates.jsonl", lambda p, r: fc.jsonl_variants(
         p.read_bytes(), {"index", "status", "seed", "effort"}, r,
         header_checked={"format", "version", "base_seed"})
-        + fc.byte_variants(p.read_bytes(), r, 60, text=True)
+        + fc.byte_variants(p.read_bytes(), r, 60, text=True, empty_ok=True)
         + fc.special_variants(missing_ok=True, empty_ok=True)),
     "collect_manifest": ("manifest", "d.npz.shards/manifest.json", lambda p, r: fc.json_variants(
         json.loads(p.read_text()), None, r) + fc.byte_variants(p.read_bytes(), r, 60, text=True)

@@ -124,7 +124,17 @@ def check_record(rec: Any, where: str, base_seed: int) -> None:
         if len(rec["goal"]) != len(rec["start"]):
             raise _bad(where, "goal", f"{len(rec['start'])} joint values like start",
                        rec["goal"])
-    if status == "solved":
+    # what BIT* reported: null until a candidate is graded, checked once it is set
+    if rec.get("waypoints") is not None and not _is_int(rec["waypoints"], 1):
+        raise _bad(where, "waypoints", "an integer >= 1 or null", rec["waypoints"])
+    for name in ("path_length", "bitstar_time_s"):
+        v = rec.get(name)
+        if v is not None and (not files.finite_number(v) or v < 0):
+            raise _bad(where, name, "a finite number >= 0 or null", v)
+    v = rec.get("stopped_by")
+    if v is not None and not (isinstance(v, str) and v):
+        raise _bad(where, "stopped_by", "a stop reason (a non-empty string) or null", v)
+    if status == "solved" or rec.get("scene") is not None:  # required when solved
         if not isinstance(rec.get("scene"), dict):
             raise _bad(where, "scene", "a cbfinc.scene object", rec.get("scene"))
         try:

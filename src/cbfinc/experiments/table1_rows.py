@@ -112,6 +112,8 @@ def check_row(row: Any, where: str) -> None:
     for name in ("planning_time", "online_time", "wall_time"):
         _time(row, name, where)
     _time(row, "path_duration", where, optional=True)
+    if "path_duration" not in row:
+        raise _bad(where, "path_duration", "present (a duration or null)", "nothing")
     if (row["path_duration"] is not None) != row["success"]:
         raise _bad(where, "path_duration", "a duration exactly when success is true",
                    row["path_duration"])

@@ -319,9 +319,9 @@ def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray]) -> ProblemSet:
         _check_array(path, name, arrays[name], shared)
     dims = {sym: size for sym, (size, _) in shared.items()}
     meta = _parse_meta(path, arrays["meta"])
-    if meta.get("n_dof") is not None and (not is_integer(meta["n_dof"])
-                                          or meta["n_dof"] != dims["n"]):
-        raise _fail(path, "array 'start'", f"has {dims['n']} joints, meta.n_dof is {meta['n_dof']}")
+    if not is_integer(meta.get("n_dof")) or meta["n_dof"] != dims["n"]:
+        raise _fail(path, "meta.n_dof", f"must be the arrays' joint count {dims['n']}, got "
+                                        f"{meta.get('n_dof')!r}")
     if dims["P"] == 0:
         raise _fail(path, "array 'start'", "holds no problems")
     for name in ("effort", "seed"):

@@ -1,0 +1,25 @@
+"""The ``cbfinc`` command line: parse, call the library, print.
+
+Exit status (docs/formats.md, "Exit codes"): 0 success, 1 a plan or grading that found no path,
+2 bad input (one line ``cbfinc: error: ...`` on stderr, usage errors included), 3 an internal
+error (one line; the traceback only with ``--debug``), 130 interrupted. Heavy imports (torch,
+OMPL, matplotlib) happen inside the subcommands that need them, so ``cbfinc --help`` is instant.
+
+Modules: :mod:`.app` (parser, entry point), :mod:`.plan` (plan, demo), :mod:`.problems`,
+:mod:`.runs` (collect, train, bench), :mod:`._args` (exit statuses, typed arguments).
+"""
+
+from cbfinc.cli._args import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_NOT_SOLVED,
+    EXIT_OK,
+)
+from cbfinc.cli.app import build_parser, console_main, main
+from cbfinc.cli.plan import run_planner
+
+__all__ = [
+    "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_NOT_SOLVED", "EXIT_OK",
+    "build_parser", "console_main", "main", "run_planner",
+]

@@ -1,0 +1,238 @@
+"""The ``cbfinc`` parser and entry point: parse, dispatch to a command module, map errors to
+exit statuses."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import traceback
+from collections.abc import Sequence
+
+from cbfinc.cli import plan, problems, runs
+from cbfinc.cli._args import (
+    _MAX_MESSAGE,
+    _MAX_WORKERS,
+    EXIT_BAD_INPUT,
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    _float_arg,
+    _int_arg,
+    _path_arg,
+)
+from cbfinc.errors import CbfincError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a usage error as one line like every other bad input (exit status 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        text = _one_line(f"{message} (see '{self.prog} --help')")
+        self.exit(EXIT_BAD_INPUT, f"cbfinc: error: {text}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every command (its subparsers are :class:`_Parser` too)."""
+    p = _Parser(
+        prog="cbfinc",
+        description="CBF-INC-RRT: motion planning for robot arms with a learned CBF steer.",
+        epilog="Exit status: 0 success, 1 no path found, 2 bad input, 3 internal error, "
+               "130 interrupted.",
+    )
+    p.add_argument("--debug", action="store_true",
+                   help="on an internal error, print its traceback")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    integer = _int_arg()  # ranges are checked by the settings each value goes to
+    n_workers = _int_arg(1, _MAX_WORKERS)  # used before any settings class sees it
+
+    c = sub.add_parser("collect", help="collect sCBF-INF training data (uniform + LQR roll-outs)")
+    c.add_argument("--robot", required=True, help="panda or magician")
+    c.add_argument("--out", required=True, type=_path_arg,
+                   help="output dataset (.npz, cbfinc.cbfdata v1)")
+    c.add_argument("--scenes", type=integer, default=100)
+    c.add_argument("--samples-per-scene", type=integer, default=750)
+    c.add_argument("--rollouts-per-scene", type=integer, default=8)
+    c.add_argument("--rollout-steps", type=integer, default=60)
+    c.add_argument("--action-noise", type=_float_arg, default=0.3, help="fraction of u_max")
+    c.add_argument("--fd-step", type=_float_arg, default=None,
+                   help="also store d(q + δe_i) for the numeric Lie derivative [rad]")
+    c.add_argument("--seed", type=integer, default=0)
+    runs._add_executor_args(c)
+    c.add_argument("--quiet", action="store_true")
+    c.set_defaults(func=runs._cmd_collect)
+
+    t = sub.add_parser("train", help="train sCBF-INF on a collected dataset")
+    t.add_argument("--robot", required=True)
+    t.add_argument("--data", required=True, type=_path_arg,
+                   help="dataset .npz from `cbfinc collect`")
+    t.add_argument("--out", default=None, type=_path_arg,
+                   help="checkpoint path (default: runs/train/ROBOT/ROBOT_scbf.pt; the "
+                        "shipped model is replaced only when named here)")
+    t.add_argument("--log-dir", default=None, type=_path_arg,
+                   help="where history.csv + learning_curves.png go (default runs/train/ROBOT)")
+    t.add_argument("--epochs", type=integer, default=100)
+    t.add_argument("--batch-size", type=integer, default=256)
+    t.add_argument("--lr", type=_float_arg, default=5e-4)
+    t.add_argument("--seed", type=integer, default=0)
+    t.add_argument("--threads", type=n_workers, default=2)
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=runs._cmd_train)
+
+    def add_problem_args(sp):
+        sp.add_argument("--robot", default="panda", help="panda (default) or magician")
+        sp.add_argument("--problem", default=None,
+                        help="a shipped problem: easy:N or hard:N")
+        sp.add_argument("--seed", type=integer, default=0)
+        sp.add_argument("--out-dir", default="out/plan", type=_path_arg)
+
+    pl = sub.add_parser("plan", help="plan one problem to its exact goal; write trajectory, "
+                        "picture, clearance")
+    add_problem_args(pl)
+    pl.add_argument("--scene", default=None, type=_path_arg,
+                    help="scene JSON file (cbfinc.scene v1)")
+    pl.add_argument("--start", default=None, help="start joint values, comma-separated [rad]")
+    pl.add_argument("--goal", default=None, help="goal joint values, comma-separated [rad]")
+    pl.add_argument("--planner", default="rrt",
+                    help="rrt (LQR steer), rrt-line (straight line), scbf-rrt, bitstar")
+    pl.add_argument("--max-nodes", type=integer, default=None,
+                    help=f"exploration limit, at most {plan.MAX_NODES} (default: 500 Panda, "
+                         "200 Magician)")
+    pl.add_argument("--time-limit", type=_float_arg, default=None, metavar="SECONDS",
+                    help="wall-clock limit of the search (default: none; BIT* 10 s); a limit "
+                         "makes the result depend on the machine")
+    pl.add_argument("--validator", default="certified", help="certified (default) or discrete")
+    pl.add_argument("--model", default=None, type=_path_arg,
+                    help="sCBF checkpoint (default: the shipped one)")
+    pl.set_defaults(func=plan._cmd_plan)
+
+    de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")
+    add_problem_args(de)
+    de.set_defaults(func=plan._cmd_demo, problem="hard:0", out_dir="out/demo")
+
+    pr = sub.add_parser("problems", help="generate, grade or show problem sets")
+    psub = pr.add_subparsers(dest="problems_command", metavar="ACTION")
+    psub.required = True
+    g = psub.add_parser("generate", help="generate and grade the easy/hard sets of a robot")
+    g.add_argument("--robot", required=True)
+    g.add_argument("--n-easy", type=integer, default=1000)
+    g.add_argument("--n-hard", type=integer, default=1000)
+    runs._add_executor_args(g)
+    g.add_argument("--out", default="runs/problems", type=_path_arg,
+                   help="output folder (default runs/problems; the shipped sets are "
+                        "replaced only when named here: src/cbfinc/data/problems)")
+    g.add_argument("--seed", type=integer, default=0)
+    g.set_defaults(func=problems._cmd_problems_generate)
+    sh = psub.add_parser("show", help="summarise a problem set, or print one problem")
+    sh.add_argument("--robot", default="panda")
+    sh.add_argument("--difficulty", default="hard", choices=("easy", "hard"))
+    sh.add_argument("--file", default=None, type=_path_arg,
+                    help="a problem-set .npz instead of a shipped one")
+    sh.add_argument("--index", type=integer, default=None)
+    sh.add_argument("--scene-out", default=None, type=_path_arg,
+                    help="write the problem's scene JSON here")
+    sh.set_defaults(func=problems._cmd_problems_show)
+    gr = psub.add_parser("grade", help="grade a problem by BIT* effort")
+    gr.add_argument("--robot", required=True)
+    gr.add_argument("--scene", required=True, type=_path_arg)
+    gr.add_argument("--start", required=True)
+    gr.add_argument("--goal", required=True)
+    gr.add_argument("--seed", type=integer, default=0,
+                    help="BIT*'s seed; a shipped problem's effort is reproduced with the seed "
+                         "`problems show --index N` prints")
+    gr.set_defaults(func=problems._cmd_problems_grade)
+
+    be = sub.add_parser("bench", help="benchmarks of the paper (Table I)")
+    bsub = be.add_subparsers(dest="bench_command", metavar="BENCH")
+    bsub.required = True
+    t1 = bsub.add_parser("table1", help="Table I: RRT vs sCBF-INC-RRT on the easy/hard sets "
+                         "(parallel, resumable; rows.jsonl + table1.md/.csv/.png)")
+    t1.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
+    t1.add_argument("--difficulties", default="easy,hard", help="comma-separated: easy,hard")
+    t1.add_argument("--methods", default="rrt,scbf-rrt",
+                    help="comma-separated: rrt, rrt-line, scbf-rrt")
+    t1.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
+    t1.add_argument("--limit", type=integer, default=None,
+                    help="only the first N problems of each set (default: all)")
+    t1.add_argument("--validator", default="discrete", help="discrete (default) or certified")
+    runs._add_executor_args(t1)
+    t1.add_argument("--problem-dir", default=None, type=_path_arg,
+                    help="folder of {robot}_{difficulty}.npz sets (default: the shipped ones)")
+    t1.add_argument("--out", default="runs/table1", type=_path_arg,
+                    help="folder of rows.jsonl and the report")
+    t1.add_argument("--report-only", action="store_true",
+                    help="only rebuild the report from OUT/rows.jsonl")
+    t1.add_argument("--quiet", action="store_true", help="no progress bar")
+    t1.set_defaults(func=runs._cmd_bench_table1)
+    return p
+
+
+def _join_negative_values(argv: Sequence[str]) -> list[str]:
+    """``--start -0.1,0.2`` → ``--start=-0.1,0.2``: argparse would take ``-0.1,...`` for an
+    option, and joint values often start with a minus sign."""
+    out, it = [], iter(argv)
+    for tok in it:
+        if tok in ("--start", "--goal"):
+            nxt = next(it, None)
+            out.append(tok if nxt is None else f"{tok}={nxt}")
+        else:
+            out.append(tok)
+    return out
+
+
+def _one_line(text: str) -> str:
+    """``text`` on one line of at most :data:`_MAX_MESSAGE` characters."""
+    text = " ".join(text.split("\n")).strip()
+    return text if len(text) <= _MAX_MESSAGE else text[:_MAX_MESSAGE] + "..."
+
+
+def _error(text: str) -> int:
+    print(f"cbfinc: error: {_one_line(text)}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; return its exit status (never raises, but for SystemExit's code).
+
+    0 success, 1 not solved, 2 bad input (one line on stderr), 3 internal error (one line; the
+    traceback with ``--debug``), 130 interrupted.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
+    except SystemExit as exc:  # --help (0) or a usage error, already printed as one line
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    try:
+        return int(args.func(args) or EXIT_OK)
+    except CbfincError as exc:
+        return _error(str(exc) or type(exc).__name__)
+    except OSError as exc:  # a file or folder the user named could not be read or written
+        where = f" ({exc.filename})" if exc.filename else ""
+        return _error(f"{exc.strerror or exc}{where}")
+    except KeyboardInterrupt:
+        print("cbfinc: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except SystemExit as exc:  # a wrapped module's own argument parser gave up
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    except Exception as exc:  # a bug, not the user's input: say so, keep the trace for --debug
+        if args.debug:
+            traceback.print_exc()
+        message = str(exc).strip().split("\n")[0] if str(exc).strip() else "(no message)"
+        print(_one_line(f"cbfinc: internal error: {type(exc).__name__}: {message}")
+              + " (run with --debug for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def console_main() -> None:
+    """Entry point of the ``cbfinc`` script.
+
+    OMPL's nanobind bindings print a long "leaked instances" report at interpreter exit (harmless);
+    when OMPL was used, exit right after flushing so users see only cbfinc's own output.
+    """
+    code = main()
+    if "ompl" in sys.modules:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)

@@ -1,0 +1,161 @@
+"""``cbfinc plan`` and ``cbfinc demo``: one planning problem, its files and its summary line."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from cbfinc.cli._args import _PROBLEM_RE, _check_seed, _parse_q, _shown
+from cbfinc.errors import InvalidInputError
+
+
+def _resolve_problem(args: argparse.Namespace):
+    """(robot, scene, start, goal, label) from --problem or --scene/--start/--goal."""
+    from cbfinc.planning.problem import DIFFICULTIES, shipped_problem_set
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import load_scene
+
+    robot = load_robot(args.robot)
+    given = [x is not None for x in (args.scene, args.start, args.goal)]
+    if args.problem is not None:  # '' is a bad id, not "no problem given"
+        if any(given):
+            raise InvalidInputError("give either --problem or --scene/--start/--goal, not both")
+        # ASCII digits only: str.isdigit() accepts '²', which int() refuses
+        m = _PROBLEM_RE.fullmatch(args.problem)
+        if m is None or m.group(1) not in DIFFICULTIES:
+            raise InvalidInputError(
+                "--problem: expected easy:N or hard:N (N a problem index of at most 9 digits), "
+                f"got {_shown(args.problem)}"
+            )
+        diff, i = m.group(1), int(m.group(2))
+        ps = shipped_problem_set(robot.name, diff)
+        if i >= len(ps):
+            raise InvalidInputError(
+                f"--problem: index {i} out of range: the {robot.name} {diff} set has "
+                f"{len(ps)} problems (0..{len(ps) - 1})"
+            )
+        pr = ps[i]
+        return robot, pr.scene, pr.start, pr.goal, pr.problem_id
+    if not all(given):
+        raise InvalidInputError("give --problem easy:N|hard:N, or all of --scene, --start, --goal")
+    scene = load_scene(args.scene)
+    start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
+    goal = robot.check_configuration(_parse_q(args.goal, "--goal"), "--goal")
+    return robot, scene, start, goal, Path(args.scene).stem
+
+
+#: Upper bound of --max-nodes. A roll-out exploration keeps up to 180 simulated states in the
+#: tree (about 10 kB for the Panda), so 10^5 explorations stay near 1 GB; the Python API
+#: (``RrtSettings.max_explored``) has no such bound.
+MAX_NODES = 100_000
+
+
+def run_planner(method: str, robot, scene, start, goal, *, seed: int = 0,
+                max_nodes: int | None = None, time_limit: float | None = None,
+                validator: str = "certified", model_path: str | None = None):
+    """Plan with one method, finishing at the exact goal.
+
+    Returns (summary dict, Trajectory | None, world); the summary is
+    :meth:`PlanResult.summary` with ``success`` false for a BIT* path that fails its dense
+    re-check (such a path is not a solution, and no trajectory is returned for it).
+    """
+    from cbfinc.experiments.methods import METHODS, plan_method
+    from cbfinc.geometry import CollisionWorld
+
+    if method not in METHODS:
+        raise InvalidInputError(f"--planner: must be one of {', '.join(METHODS)}, got {method!r}")
+    world = CollisionWorld(robot, scene)
+    res = plan_method(method, robot, world, start, goal, seed=seed, max_explored=max_nodes,
+                      time_limit=time_limit, validator=validator, model_path=model_path)
+    summary = res.summary()
+    ok = res.success and res.dense_valid is not False
+    summary["success"] = ok
+    return summary, res.path if ok else None, world
+
+
+
+def _check_limits(args: argparse.Namespace) -> None:
+
+    n = args.max_nodes
+    if n is not None and not 1 <= n <= MAX_NODES:
+        raise InvalidInputError(f"--max-nodes: must be an integer in 1..{MAX_NODES}, got {n}")
+    tl = args.time_limit
+    if tl is not None and not (math.isfinite(tl) and tl > 0):
+        raise InvalidInputError(f"--time-limit: must be a number of seconds > 0, got {tl}")
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from cbfinc.experiments.plan_report import prepare_out_dir, summary_line, write_plan_outputs
+    from cbfinc.files import replaced_folder
+
+    _check_seed(args.seed)
+    _check_limits(args)
+    ignored = []
+    if args.planner == "bitstar":
+        ignored = [f for f, v in (("--max-nodes", args.max_nodes), ("--model", args.model))
+                   if v is not None]
+        if args.validator != "certified":
+            ignored.append("--validator")
+    elif args.planner != "scbf-rrt" and args.model is not None:
+        ignored = ["--model"]
+    if ignored:
+        raise InvalidInputError(
+            f"{', '.join(ignored)} has no effect with --planner {args.planner}; leave it out"
+        )
+    out = Path(args.out_dir)
+    prepare_out_dir(out)
+    robot, scene, start, goal, label = _resolve_problem(args)
+    summary, traj, world = run_planner(args.planner, robot, scene, start, goal, seed=args.seed,
+                                       max_nodes=args.max_nodes, time_limit=args.time_limit,
+                                       validator=args.validator, model_path=args.model)
+    with replaced_folder(out) as tmp:
+        summary = write_plan_outputs(tmp, robot, scene, world, traj, summary,
+                                     f"{robot.name} {label}: {args.planner}")
+    print(summary_line(args.planner, summary))
+    print(f"outputs in {out}/" + (" (no path: nothing but summary.json)" if traj is None else ""))
+    return 0 if summary["success"] else 1
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from cbfinc.experiments.plan_report import prepare_out_dir, summary_line, write_plan_outputs
+    from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+    from cbfinc.files import replaced_folder
+
+    _check_seed(args.seed)
+    args.scene = args.start = args.goal = None
+    out = Path(args.out_dir)
+    prepare_out_dir(out)
+    robot, scene, start, goal, label = _resolve_problem(args)
+    methods = ["rrt", "scbf-rrt"]
+    trajs, clear = {}, {}
+    fig = plt.figure(figsize=(12, 5.5))
+    with replaced_folder(out) as tmp:
+        for k, method in enumerate(methods):
+            summary, traj, world = run_planner(method, robot, scene, start, goal, seed=args.seed)
+            summary = write_plan_outputs(tmp / method, robot, scene, world, traj, summary,
+                                         f"{robot.name} {label}: {method}")
+            print(summary_line(method, summary))
+            ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+            if traj is not None:
+                t30 = traj.resample(1 / 30, keep_corners=True)
+                trajs[method] = t30
+                clear[method] = [world.distance(q, t) for q, t in zip(t30.states, t30.times,
+                                                                      strict=True)]
+                plot_path(robot, scene, t30.states, ax=ax,
+                          title=f"{method}: solved, {summary['explored_nodes']} explored")
+            else:
+                plot_path(robot, scene, np.array([start, goal]), ax=ax, n_ghosts=2,
+                          title=f"{method}: not solved in {summary['explored_nodes']} "
+                                "explorations (start green, goal red)")
+        save_figure(fig, tmp / "comparison.png")
+        if clear:
+            save_figure(plot_clearance({m: t.times for m, t in trajs.items()},
+                                       {m: np.array(c) for m, c in clear.items()},
+                                       title=f"{robot.name} {label}"),
+                        tmp / "clearance.png")
+    print(f"outputs in {out}/ (comparison.png, clearance.png, one folder per method)")
+    return 0

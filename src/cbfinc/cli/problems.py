@@ -1,0 +1,80 @@
+"""``cbfinc problems generate|show|grade``: the shipped problem sets and the user's own."""
+
+from __future__ import annotations
+
+import argparse
+
+from cbfinc.cli._args import _check_seed, _parse_q
+from cbfinc.errors import InvalidInputError
+
+
+def _cmd_problems_generate(args: argparse.Namespace) -> int:
+    from cbfinc.experiments import problem_sets
+
+    argv = ["--robot", args.robot, "--n-easy", str(args.n_easy), "--n-hard", str(args.n_hard),
+            "--workers", str(args.workers), "--executor", args.executor, "--out", args.out,
+            "--seed", str(args.seed)]
+    if args.address is not None:
+        argv += ["--address", args.address]
+    return int(problem_sets.main(argv) or 0)
+
+
+def _cmd_problems_show(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from cbfinc.planning.problem import load_problem_set, shipped_problem_set
+
+    ps = load_problem_set(args.file) if args.file else shipped_problem_set(args.robot,
+                                                                           args.difficulty)
+    if args.index is None:
+        eff = np.array([p.effort for p in ps])
+        meta = ps.meta
+        print(f"{len(ps)} {ps.robot} {ps.difficulty} problems; BIT* effort (validity checks to "
+              f"first solution): median {np.median(eff):.0f}, range {eff.min()}..{eff.max()}; "
+              f"thresholds {meta.get('effort_thresholds')}; made by: {meta.get('command')}")
+        return 0
+    if not 0 <= args.index < len(ps):
+        raise InvalidInputError(f"--index: must be in 0..{len(ps) - 1}, got {args.index}")
+    p = ps[args.index]
+    print(f"{p.problem_id}: effort {p.effort} ({p.difficulty}), seed {p.seed}, "
+          f"{len(p.scene.boxes)} boxes")
+    print("start " + ",".join(repr(float(x)) for x in p.start))
+    print("goal  " + ",".join(repr(float(x)) for x in p.goal))
+    if args.scene_out:
+        from cbfinc.scene import save_scene
+
+        save_scene(p.scene, args.scene_out)
+        print(f"scene written to {args.scene_out}")
+    return 0
+
+
+def _cmd_problems_grade(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from cbfinc.experiments.problem_sets import DEFAULT_MAX_CHECKS, DEFAULT_THRESHOLDS
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import load_scene
+
+    _check_seed(args.seed)
+    robot = load_robot(args.robot)
+    scene = load_scene(args.scene)
+    start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
+    goal = robot.check_configuration(_parse_q(args.goal, "--goal"), "--goal")
+    world = CollisionWorld(robot, scene)
+    res = solve_bitstar(robot, world, np.asarray(start), np.asarray(goal),
+                        BitStarSettings(seed=args.seed,
+                                        max_checks=DEFAULT_MAX_CHECKS.get(robot.name, 20000)))
+    e1, e2 = DEFAULT_THRESHOLDS.get(robot.name, (None, None))
+    if not res.success:
+        print(f"BIT* found no solution within {res.collision_checks} checks: not a valid problem")
+        return 1
+    if not res.dense_valid:
+        print("BIT*'s path fails the 0.005 rad dense re-check: not a valid problem "
+              "(the shipped sets drop such candidates)")
+        return 1
+    kind = "easy" if e1 is not None and res.collision_checks < e1 else (
+        "hard" if e2 is not None and res.collision_checks <= e2 else "beyond the hard band")
+    print(f"effort {res.collision_checks} BIT* checks -> {kind} (easy < {e1} <= hard <= {e2})")
+    return 0
