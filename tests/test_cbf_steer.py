@@ -7,8 +7,9 @@ import pytest
 
 from cbfinc.cbf.barrier import StateCbfBarrier
 from cbfinc.control import CbfQpSettings, CbfRejectController, LqrController
-from cbfinc.experiments.methods import CbfSteerSettings, load_cbf_model, make_steer, make_validator
 from cbfinc.geometry import CollisionWorld, dense_recheck
+from cbfinc.methods import CbfSteerSettings, load_cbf_model, make_steer
+from cbfinc.methods.planner import make_validator
 from cbfinc.planning import RrtSettings, plan_rrt
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.planning.switching import SwitchingSteer
@@ -18,7 +19,7 @@ from cbfinc.robots import load_robot
 @pytest.fixture(scope="module", params=["panda", "magician"])
 def setup(request):
     robot = load_robot(request.param)
-    model = load_cbf_model(robot.name)
+    model = load_cbf_model(robot)
     problem = shipped_problem_set(robot.name, "easy")[0]
     return robot, model, problem
 
@@ -94,8 +95,8 @@ def test_scbf_rrt_paths_pass_the_dense_recheck(setup, complete_after) -> None:
     solved = 0
     for p in list(shipped_problem_set(robot.name, "easy"))[:3]:
         world = CollisionWorld(robot, p.scene)
-        steer = make_steer("scbf-rrt", robot, world, cbf_model=model,
-                           cbf_settings=CbfSteerSettings(complete_after=complete_after))
+        steer = make_steer("scbf-rrt", robot, world, artefacts={"scbf_model": model},
+                           settings=CbfSteerSettings(complete_after=complete_after))
         res = plan_rrt(robot, make_validator(world), p.start, p.goal, steer,
                        RrtSettings.for_robot(robot), np.random.default_rng(0))
         assert res.online_time > 0.0

@@ -21,7 +21,7 @@ from cbfinc.cbf.collect import CollectSettings
 from cbfinc.cbf.networks import StateCbfNet
 from cbfinc.cbf.train import TrainSettings
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.experiments.methods import default_model_path
+from cbfinc.methods import get_profile
 from cbfinc.robots import load_robot
 
 # SHA-256 (tensors_sha256) of the tensors of the shipped v1 checkpoints, computed from the v1
@@ -112,7 +112,8 @@ def test_single_bit_flips_are_refused_or_harmless(tmp_path):
 
 @pytest.mark.parametrize("robot", ["panda", "magician"])
 def test_shipped_models_are_v2_with_the_v1_weights(robot):
-    loaded = load_checkpoint(default_model_path(robot), robot=load_robot(robot))
+    loaded = load_checkpoint(get_profile(robot).model_path("scbf_model"),
+                             robot=load_robot(robot))
     assert loaded.meta["version"] == 2
     assert loaded.meta["tensors_sha256"] == V1_TENSOR_DIGESTS[robot]
     assert tensors_sha256(loaded.torch_model.state_dict()) == V1_TENSOR_DIGESTS[robot]

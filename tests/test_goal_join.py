@@ -127,20 +127,20 @@ def test_timing_helpers_and_result_checks():
         PlanResult(stop_reason="solved", **{**fields, "goal_criterion": "near"})
 
 
-def test_plan_method_argument_errors(mag_box):
-    from cbfinc.experiments.methods import plan_method
+def test_plan_argument_errors(mag_box):
+    from cbfinc import plan
 
     robot = mag_box.robot
     with pytest.raises(InvalidInputError, match="method: must be one of"):
-        plan_method("rrt-connect", robot, mag_box, MAG_A, MAG_B)
+        plan(robot, mag_box, MAG_A, MAG_B, method="rrt-connect")
     with pytest.raises(InvalidInputError, match="max_explored: must be None for bitstar"):
-        plan_method("bitstar", robot, mag_box, MAG_A, MAG_B, max_explored=10)
+        plan(robot, mag_box, MAG_A, MAG_B, method="bitstar", max_explored=10)
     moving = CollisionWorld(robot, Scene((Box([0.45, 0.0, 0.5], [0.06, 0.06, 0.1],
                                               velocity=[0.0, 0.1, 0.0]),)))
     with pytest.raises(InvalidInputError, match="static scene only"):
-        plan_method("bitstar", robot, moving, MAG_A, MAG_B)
+        plan(robot, moving, MAG_A, MAG_B, method="bitstar")
     with pytest.raises(InvalidInputError, match="goal_criterion"):
-        plan_method("rrt", robot, mag_box, MAG_A, MAG_B, goal_criterion="near")
-    res = plan_method("rrt-line", robot, mag_box, MAG_A, MAG_B, goal_criterion="region",
-                      time_limit=30.0)
+        plan(robot, mag_box, MAG_A, MAG_B, method="rrt", goal_criterion="near")
+    res = plan(robot, mag_box, MAG_A, MAG_B, method="rrt-line", goal_criterion="region",
+               time_limit=30.0)
     assert res.success and res.goal_criterion == "region" and res.join_attempts == 0

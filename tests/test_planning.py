@@ -19,8 +19,8 @@ import pytest
 from cbfinc.control import ControlStep, LqrController, SimulationSettings
 from cbfinc.errors import FileFormatError, InvalidInputError, PlanningError
 from cbfinc.geometry import CollisionWorld, MotionCheckSettings, MotionValidator, dense_recheck
+from cbfinc.methods import get_profile
 from cbfinc.planning import (
-    MAX_EXPLORED,
     ControllerSteer,
     Edge,
     PlanResult,
@@ -134,7 +134,7 @@ def test_straight_line_rrt_solves_box_scenes(panda_box, mag_box, method):
 @pytest.mark.parametrize("method", METHODS)
 def test_lqr_rrt_solves_magician_box_scene(mag_box, method):
     settings = RrtSettings.for_robot("magician")
-    assert settings.max_explored == MAX_EXPLORED["magician"] == 200
+    assert settings.max_explored == get_profile("magician").max_explored == 200
     solved = 0
     for seed in range(5):
         res = plan_rrt(mag_box.robot, validator(mag_box, method), MAG_A, MAG_B,

@@ -8,22 +8,23 @@ import functools
 import numpy as np
 import pytest
 
-from cbfinc.experiments.methods import METHODS, load_cbf_model, plan_method
+from cbfinc import plan
 from cbfinc.geometry import CollisionWorld, dense_recheck
+from cbfinc.methods import METHODS, get_method, load_artefacts
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.robots import load_robot
 
 
 @functools.cache
-def _model(robot_name: str):
-    return load_cbf_model(robot_name)
+def _artefacts(robot_name: str, method: str):
+    return load_artefacts(get_method(method), load_robot(robot_name))
 
 
 @pytest.mark.parametrize("robot_name", ["panda", "magician"])
 @pytest.mark.parametrize("method", METHODS)
 def test_solved_plans_end_at_the_goal_and_are_collision_free(robot_name, method) -> None:
     robot = load_robot(robot_name)
-    cbf_model = _model(robot_name) if method == "scbf-rrt" else None
+    artefacts = _artefacts(robot_name, method)
     solved = 0
     for difficulty in ("easy", "hard"):
         ps = shipped_problem_set(robot_name, difficulty)
@@ -31,8 +32,8 @@ def test_solved_plans_end_at_the_goal_and_are_collision_free(robot_name, method)
         for i in np.linspace(0, len(ps) - 1, 3).astype(int):
             p = ps[int(i)]
             world = CollisionWorld(robot, p.scene)
-            res = plan_method(method, robot, world, p.start, p.goal, seed=int(i),
-                              cbf_model=cbf_model)
+            res = plan(robot, world, p.start, p.goal, method=method, seed=int(i),
+                       artefacts=artefacts)
             if not res.success:
                 continue
             assert res.goal_criterion == "exact" and res.stop_reason == "solved"

@@ -11,7 +11,7 @@ import pytest
 
 from cbfinc import cli
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.experiments import methods, table1
+from cbfinc.experiments import table1
 from cbfinc.experiments.executor import ExecutorSettings
 from cbfinc.experiments.table1 import (
     ROW_FORMAT,
@@ -24,6 +24,7 @@ from cbfinc.experiments.table1 import (
     write_report,
 )
 from cbfinc.geometry import CollisionWorld
+from cbfinc.methods import profiles
 from cbfinc.planning.problem import Problem, ProblemSet, save_problem_set
 from cbfinc.robots import load_robot
 from cbfinc.scene import test_scene
@@ -234,7 +235,7 @@ def test_settings_errors(kw, match):
 
 
 def test_missing_model(problem_dir, tmp_path, monkeypatch):
-    monkeypatch.setattr(methods, "MODELS_DIR", tmp_path / "no-models")
+    monkeypatch.setattr(profiles, "MODELS_DIR", tmp_path / "no-models")
     with pytest.raises(InvalidInputError, match="needs the sCBF model of robot 'magician'"):
         run_table1(_settings(problem_dir, methods=("rrt", "scbf-rrt")), tmp_path / "o",
                    progress=False, executor=SERIAL)

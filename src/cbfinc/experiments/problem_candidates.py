@@ -27,15 +27,6 @@ CHECKPOINT_VERSION = 1
 STATUSES = ("solved", "unsolved", "dense_invalid", "no_safe_start", "no_safe_goal")
 WHAT = "candidate checkpoint"
 
-#: Per-robot effort thresholds (E1, E2): easy = effort < E1, hard = E1 <= effort <= E2.
-#: E1 is about the 55th percentile of the solved candidates' effort in a pilot (the first 150
-#: Panda / 1000 Magician candidates of seed 0), E2 the check budget; see docs/problems.md.
-DEFAULT_THRESHOLDS: dict[str, tuple[int, int]] = {
-    "panda": (600, 6000),
-    "magician": (150, 3000),
-}
-
-
 @dataclass(frozen=True)
 class Thresholds:
     """Effort thresholds of the easy / hard split.

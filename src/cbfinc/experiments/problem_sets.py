@@ -9,7 +9,8 @@ depends only on its index, never on the process that graded it or on what ran be
 generation can run in parallel and resume after an interruption.
 
 Classes (thresholds ``E1 = easy_below``, ``E2 = hard_max``, per robot, in
-:data:`DEFAULT_THRESHOLDS`; both live in :mod:`.problem_candidates` with the checkpoint format):
+:attr:`~cbfinc.methods.RobotProfile.effort_thresholds`; :class:`Thresholds` lives in
+:mod:`.problem_candidates` with the checkpoint format):
 
 * ``easy``: solved, dense-valid path, effort < E1;
 * ``hard``: solved, dense-valid path, E1 <= effort <= E2;
@@ -52,7 +53,6 @@ from cbfinc.errors import CbfincError, InvalidInputError
 from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
 from cbfinc.experiments.output_lock import OutputLock
 from cbfinc.experiments.problem_candidates import (
-    DEFAULT_THRESHOLDS,
     WHAT,
     Thresholds,
     checkpoint_header,
@@ -61,12 +61,10 @@ from cbfinc.experiments.problem_candidates import (
     read_checkpoint,
 )
 from cbfinc.geometry.world import CollisionWorld
+from cbfinc.methods.profiles import PROFILES
 from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
 from cbfinc.planning.problem import Problem, ProblemSet, save_problem_set
 from cbfinc.scene import scene_from_dict, scene_to_dict, test_scene
-
-#: Per-robot BIT* check budget used for generation (must be >= E2).
-DEFAULT_MAX_CHECKS: dict[str, int] = {"panda": 6000, "magician": 3000}
 
 
 @dataclass(frozen=True)
@@ -285,6 +283,12 @@ def _grade(settings: GenerationSettings, indices: Iterable[int], base_seed: int,
     return records
 
 
+def _max_checks(robot: str) -> int:
+    """BIT*'s check budget when grading ``robot``'s candidates (its profile's, else BIT*'s)."""
+    profile = PROFILES.get(robot)
+    return BitStarSettings().max_checks if profile is None else profile.bitstar_max_checks
+
+
 def generate_problem_sets(
     robot: str,
     n_easy: int = 1000,
@@ -309,7 +313,7 @@ def generate_problem_sets(
         out_dir: where ``{robot}_easy.npz`` and ``{robot}_hard.npz`` are written.
         seed: base seed; candidate i uses ``seed + i``.
         executor: backend and workers grading the candidates (default: a local pool of 2).
-        thresholds: the split (default :data:`DEFAULT_THRESHOLDS` of the robot).
+        thresholds: the split (default: the robot profile's ``effort_thresholds``).
         settings: candidate settings (default: ``GenerationSettings(robot)`` with the robot's
             :data:`DEFAULT_MAX_CHECKS`).
         checkpoint: the JSONL checkpoint (default ``runs/problems/{robot}_candidates.jsonl``;
@@ -329,15 +333,15 @@ def generate_problem_sets(
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise InvalidInputError(f"{name}: must be a non-negative integer, got {v!r}")
     if thresholds is None:
-        if robot not in DEFAULT_THRESHOLDS:
+        if robot not in PROFILES:
             raise InvalidInputError(
                 f"thresholds: no default for robot {robot!r}; pass Thresholds(E1, E2) "
-                f"(defaults exist for {', '.join(sorted(DEFAULT_THRESHOLDS))})"
+                f"(defaults exist for {', '.join(sorted(PROFILES))})"
             )
-        thresholds = Thresholds(*DEFAULT_THRESHOLDS[robot])
+        thresholds = Thresholds(*PROFILES[robot].effort_thresholds)
     if settings is None:
-        mc = DEFAULT_MAX_CHECKS.get(robot, BitStarSettings().max_checks)
-        settings = GenerationSettings(robot, bitstar=BitStarSettings(max_checks=mc))
+        settings = GenerationSettings(robot,
+                                      bitstar=BitStarSettings(max_checks=_max_checks(robot)))
     if settings.robot != robot:
         raise InvalidInputError(f"settings.robot: {settings.robot!r} differs from {robot!r}")
     if settings.bitstar.max_checks < thresholds.hard_max:
@@ -443,13 +447,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         robot = args.robot
-        e1d, e2d = DEFAULT_THRESHOLDS.get(robot, (None, None))
+        e1d, e2d = PROFILES[robot].effort_thresholds if robot in PROFILES else (None, None)
         e1 = args.easy_below if args.easy_below is not None else e1d
         e2 = args.hard_max if args.hard_max is not None else e2d
         if e1 is None or e2 is None:
             raise InvalidInputError(f"--easy-below/--hard-max: no defaults for robot {robot!r}")
         thresholds = Thresholds(e1, e2)
-        mc = args.max_checks or DEFAULT_MAX_CHECKS.get(robot, BitStarSettings().max_checks)
+        mc = args.max_checks or _max_checks(robot)
         settings = GenerationSettings(
             robot, bitstar=BitStarSettings(max_checks=mc, time_limit=args.time_limit))
         ckpt = Path(args.checkpoint) if args.checkpoint else _default_checkpoint(robot)

@@ -21,7 +21,6 @@ from cbfinc.experiments.table1_report import (
 from cbfinc.experiments.table1_rows import (
     ROW_FORMAT,
     ROWS_FILE,
-    TABLE1_METHODS,
     TIMING_FIELDS,
     VALIDATORS,
     Trial,
@@ -39,6 +38,7 @@ from cbfinc.experiments.table1_trials import (
     run_table1,
     run_trial,
 )
+from cbfinc.methods import TABLE1_METHODS
 
 __all__ = [
     "PAPER_TABLE1", "ROWS_FILE", "ROW_FORMAT", "TABLE1_METHODS", "TIMING_FIELDS", "VALIDATORS",

@@ -26,7 +26,8 @@ import numpy as np
 
 from cbfinc import files
 from cbfinc.errors import InvalidInputError
-from cbfinc.experiments.table1_rows import TABLE1_METHODS, Trial, trial_key
+from cbfinc.experiments.table1_rows import Trial, trial_key
+from cbfinc.methods import PROFILES, TABLE1_METHODS, get_method
 from cbfinc.planning.problem import DIFFICULTIES
 
 #: The paper's Table I, state-based: (robot, difficulty, method) -> (SR %, explored nodes,
@@ -42,8 +43,6 @@ PAPER_TABLE1: dict[tuple[str, str, str], tuple[float, float, float]] = {
     ("panda", "hard", "scbf-rrt"): (76.1, 162.5, 345.8),
 }
 
-_ROBOT_ORDER = ("magician", "panda")
-_METHOD_LABEL = {"rrt": "RRT", "rrt-line": "RRT (line)", "scbf-rrt": "sCBF-INC-RRT"}
 
 
 # ---------------------------------------------------------------------------------- summary
@@ -135,7 +134,7 @@ def summarise(rows: Iterable[Mapping[str, Any]], *, baseline: str = "rrt",
         key = trial_key(row)
         groups.setdefault((key.robot, key.difficulty), {}).setdefault(key, row)
     cells, comps = [], []
-    robots = _ordered({r for r, _ in groups}, _ROBOT_ORDER)
+    robots = _ordered({r for r, _ in groups}, tuple(PROFILES))
     for robot in robots:
         for difficulty in _ordered({d for r, d in groups if r == robot}, DIFFICULTIES):
             g = groups[(robot, difficulty)]
@@ -231,7 +230,7 @@ def format_markdown(summary: Table1Summary, rows: Sequence[Mapping[str, Any]] = 
     ]
     for c in summary.cells:
         lines.append(
-            f"| {c.robot} | {c.difficulty} | {_METHOD_LABEL.get(c.method, c.method)} | "
+            f"| {c.robot} | {c.difficulty} | {get_method(c.method).label} | "
             f"{c.n_problems} x {c.n_seeds} | {_fmt(c.sr)} ({_fmt(c.paper_sr)}) | "
             f"{_fmt(c.explored_nodes)} ({_fmt(c.paper_explored_nodes)}) | "
             f"{_fmt(c.planning_time_100)} ({_fmt(c.paper_planning_time_100)}) | "
@@ -296,7 +295,7 @@ def plot_table1(summary: Table1Summary):
                 paper.append(getattr(c, paper_attr) if c and getattr(c, paper_attr) is not None
                              else np.nan)
             xs = x - 0.4 + width * (j + 0.5)
-            ax.bar(xs, vals, width * 0.9, label=f"{_METHOD_LABEL.get(m, m)} (ours)",
+            ax.bar(xs, vals, width * 0.9, label=f"{get_method(m).label} (ours)",
                    color=f"C{j}")
             if not np.all(np.isnan(paper)):
                 ax.plot(xs, paper, "k_", markersize=18, markeredgewidth=2.5,

@@ -18,11 +18,10 @@ from typing import Any, NamedTuple
 
 from cbfinc import files
 from cbfinc.errors import FileFormatError
+from cbfinc.methods import TABLE1_METHODS
 from cbfinc.planning.problem import DIFFICULTIES
 from cbfinc.planning.result import STOP_REASONS
 
-#: Methods a Table I run accepts (``bitstar`` has no exploration count and is left out).
-TABLE1_METHODS = ("rrt", "rrt-line", "scbf-rrt")
 VALIDATORS = ("discrete", "certified")
 ROWS_FILE = "rows.jsonl"
 ROW_FORMAT = "cbfinc.table1_row"

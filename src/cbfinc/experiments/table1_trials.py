@@ -11,8 +11,8 @@ first (then seed, robot, difficulty, method), so a run stopped early holds the s
 problems for every method.
 
 Every trial draws from ``numpy.random.default_rng([seed, index])``: both methods face the same
-random stream on a problem. The exploration limit is the authors' (Magician 200, Panda 500,
-:meth:`cbfinc.planning.RrtSettings.for_robot`), and every edge is validated by the same
+random stream on a problem. The exploration limit is the robot profile's (the authors':
+Magician 200, Panda 500, :mod:`cbfinc.methods.profiles`), and every edge is validated by the same
 validator (``discrete`` by default: every simulation step is checked, as in the paper).
 """
 
@@ -39,13 +39,20 @@ from cbfinc.experiments.table1_rows import (
     ROW_FORMAT,
     ROW_VERSION,
     ROWS_FILE,
-    TABLE1_METHODS,
     VALIDATORS,
     Trial,
     read_rows,
     row_order,
     trial_key,
 )
+from cbfinc.methods import (
+    TABLE1_METHODS,
+    get_method,
+    get_profile,
+    load_artefacts,
+    shipped_artefact,
+)
+from cbfinc.methods.planner import plan
 from cbfinc.planning.problem import DIFFICULTIES, Problem, ProblemSet
 
 
@@ -146,10 +153,10 @@ def load_table1_problem_set(robot: str, difficulty: str, problem_dir: str | None
     Raises:
         FileFormatError: the set is missing or malformed, or holds another robot/difficulty.
     """
-    from cbfinc.planning.problem import load_problem_set, shipped_problem_set
+    from cbfinc.planning.problem import load_problem_set
 
     if problem_dir is None:
-        ps = shipped_problem_set(robot, difficulty)
+        ps = get_profile(robot).problem_set(difficulty)
         where = f"the shipped {robot} {difficulty} set"
     else:
         path = Path(problem_dir) / f"{robot}_{difficulty}.npz"
@@ -198,32 +205,26 @@ def git_revision() -> str | None:
     return rev + ("+dirty" if dirty else "") if rev else None
 
 
-def check_models(settings: Table1Settings) -> dict[str, str]:
-    """Hashes of the sCBF models the run needs, by robot ({} without ``scbf-rrt``).
+def check_models(settings: Table1Settings) -> dict[tuple[str, str], str]:
+    """The model hashes of the run by (robot, method), for the methods that need trained
+    artefacts: each file's :func:`file_hash`, joined by ``+`` when a method needs several.
 
     Raises:
-        InvalidInputError: a robot's shipped model file is missing.
+        InvalidInputError: a robot's shipped artefact file is missing.
     """
-    from cbfinc.experiments.methods import default_model_path
-
-    if "scbf-rrt" not in settings.methods:
-        return {}
     hashes = {}
-    for robot in settings.robots:
-        path = default_model_path(robot)
-        if not path.is_file():
-            raise InvalidInputError(
-                f"method scbf-rrt needs the sCBF model of robot '{robot}', but {path} does "
-                f"not exist (train it with `cbfinc train --robot {robot} ...`)"
-            )
-        hashes[robot] = file_hash(path)
+    for name in settings.methods:
+        method = get_method(name)
+        for robot in settings.robots if method.artefacts else ():
+            hashes[(robot, name)] = "+".join(file_hash(shipped_artefact(method, a, robot))
+                                             for a in method.artefacts)
     return hashes
 
 
 # ---------------------------------------------------------------------------------- one trial
 def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discrete",
-              cbf_model=None, model_hash: str | None = None, git_rev: str | None = None,
-              problem_digest: str | None = None) -> dict[str, Any]:
+              artefacts: Mapping[str, Any] | None = None, model_hash: str | None = None,
+              git_rev: str | None = None, problem_digest: str | None = None) -> dict[str, Any]:
     """Plan ``problem`` with ``trial.method`` and return the trial's JSON-compatible row.
 
     Args:
@@ -232,25 +233,19 @@ def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discre
         problem: problem ``trial.index`` of the ``trial.robot`` / ``trial.difficulty`` set.
         robot: the loaded :class:`cbfinc.robots.Robot`.
         validator: ``"discrete"`` or ``"certified"``.
-        cbf_model: the loaded sCBF model for ``scbf-rrt`` (None: load the shipped one).
-        model_hash, git_rev, problem_digest: recorded in the row as they are.
+        artefacts: the method's loaded artefacts by name (None: load the shipped ones).
+        model_hash, git_rev, problem_digest: recorded in the row as they are (model_hash only
+            for a method that uses artefacts).
     Returns:
         robot, difficulty, problem_id, index, method, seed, rng_seed, success, explored_nodes,
         tree_size, planning_time, online_time, wall_time [s], collision_checks, stop_reason,
         goal_distance [rad], path_duration [s] (None on failure), max_explored, validator,
         problem_hash, model_hash, git_rev, finished_utc.
     """
-    from cbfinc.experiments.methods import make_steer, make_validator
-    from cbfinc.geometry import CollisionWorld
-    from cbfinc.planning import RrtSettings, plan_rrt
-
-    world = CollisionWorld(robot, problem.scene)
-    steer = make_steer(trial.method, robot, world, cbf_model=cbf_model)
-    # the paper's success test (a node in the goal region), for comparability with its Table I
-    settings = RrtSettings.for_robot(robot, goal_criterion="region")
     rng_seed = [int(trial.seed), int(trial.index)]
-    res = plan_rrt(robot, make_validator(world, validator), problem.start, problem.goal, steer,
-                   settings, np.random.default_rng(rng_seed))
+    # the paper's success test (a node in the goal region), for comparability with its Table I
+    res = plan(robot, problem.scene, problem.start, problem.goal, method=trial.method,
+               seed=rng_seed, validator=validator, goal_criterion="region", artefacts=artefacts)
     return {
         "format": ROW_FORMAT, "version": ROW_VERSION,
         "robot": trial.robot, "difficulty": trial.difficulty, "problem_id": problem.problem_id,
@@ -262,23 +257,23 @@ def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discre
         "collision_checks": int(res.collision_checks), "stop_reason": res.stop_reason,
         "goal_distance": float(res.goal_distance),
         "path_duration": float(res.path.duration) if res.path is not None else None,
-        "max_explored": int(settings.max_explored), "validator": validator,
+        "max_explored": get_profile(robot).max_explored, "validator": validator,
         "problem_hash": problem_digest or problem_hash(problem),
-        "model_hash": model_hash if trial.method == "scbf-rrt" else None,
+        "model_hash": model_hash if get_method(trial.method).artefacts else None,
         "git_rev": git_rev,
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
 
 
-# Per-process cache of robots, problem sets and models (filled lazily by _run_cached).
+# Per-process cache of robots, problem sets and artefacts (filled lazily by _run_cached).
 _CACHE: dict[str, Any] = {}
 
 
 def _init_worker(problem_dir: str | None, validator: str, git_rev: str | None,
-                 model_hashes: dict[str, str]) -> None:
+                 model_hashes: dict[tuple[str, str], str]) -> None:
     _CACHE.clear()
     _CACHE.update(problem_dir=problem_dir, validator=validator, git_rev=git_rev,
-                  model_hashes=model_hashes, robots={}, sets={}, models={}, digests={})
+                  model_hashes=model_hashes, robots={}, sets={}, artefacts={}, digests={})
 
 
 def _run_cached(trial: Trial) -> dict[str, Any]:
@@ -292,20 +287,17 @@ def _run_cached(trial: Trial) -> dict[str, Any]:
         if set_key not in c["sets"]:
             c["sets"][set_key] = load_table1_problem_set(trial.robot, trial.difficulty,
                                                          c["problem_dir"])
-        model = None
-        if trial.method == "scbf-rrt":
-            if trial.robot not in c["models"]:
-                from cbfinc.experiments.methods import load_cbf_model
-
-                c["models"][trial.robot] = load_cbf_model(trial.robot,
-                                                          robot=c["robots"][trial.robot])
-            model = c["models"][trial.robot]
+        art_key = (trial.robot, trial.method)
+        if art_key not in c["artefacts"]:
+            c["artefacts"][art_key] = load_artefacts(get_method(trial.method),
+                                                     c["robots"][trial.robot])
         problem = c["sets"][set_key][trial.index]
         digest_key = (*set_key, trial.index)
         if digest_key not in c["digests"]:
             c["digests"][digest_key] = problem_hash(problem)
         return run_trial(trial, problem, c["robots"][trial.robot], validator=c["validator"],
-                         cbf_model=model, model_hash=c["model_hashes"].get(trial.robot),
+                         artefacts=c["artefacts"][art_key],
+                         model_hash=c["model_hashes"].get(art_key),
                          git_rev=c["git_rev"], problem_digest=c["digests"][digest_key])
     except CbfincError as exc:
         raise type(exc)(f"trial {trial.robot}/{trial.difficulty}#{trial.index} "
@@ -315,7 +307,7 @@ def _run_cached(trial: Trial) -> dict[str, Any]:
 
 def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]], settings: Table1Settings,
                   sets: Mapping[tuple[str, str], ProblemSet],
-                  model_hashes: Mapping[str, str]) -> None:
+                  model_hashes: Mapping[tuple[str, str], str]) -> None:
     """Refuse to mix rows of another validator, problem set or model into one file."""
     digests: dict[tuple[str, str, int], str] = {}
     for row in rows:
@@ -334,11 +326,10 @@ def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]], settings: Table
             if row.get("problem_id") != p.problem_id or row.get("problem_hash") != digests[dkey]:
                 raise FileFormatError(f"{what} is of another problem ({row.get('problem_id')}) "
                                       f"than this run's {p.problem_id}{hint}")
-        if row["method"] == "scbf-rrt" and row["robot"] in model_hashes \
-                and row.get("model_hash") != model_hashes[row["robot"]]:
-            raise FileFormatError(f"{what} used another sCBF model (hash "
-                                  f"{row.get('model_hash')}, now {model_hashes[row['robot']]})"
-                                  f"{hint}")
+        now = model_hashes.get((row["robot"], row["method"]))
+        if now is not None and row.get("model_hash") != now:
+            raise FileFormatError(f"{what} used another model (hash {row.get('model_hash')}, "
+                                  f"now {now}){hint}")
 
 
 @dataclass(frozen=True)
@@ -373,7 +364,7 @@ def run_table1(settings: Table1Settings, out_dir: str | os.PathLike, progress: b
 
     Raises:
         OutputLockedError: another live run is writing into ``out_dir``.
-        InvalidInputError: a needed sCBF model is missing.
+        InvalidInputError: a needed model (a method's artefact) is missing.
         FileFormatError: a problem set is missing or malformed, or the rows file holds a bad
             row or rows of another validator, problem or model.
     """

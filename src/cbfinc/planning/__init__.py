@@ -12,7 +12,7 @@
 
 from cbfinc.planning.endpoints import check_endpoint
 from cbfinc.planning.result import GOAL_CRITERIA, STOP_REASONS, PlanResult
-from cbfinc.planning.rrt import MAX_EXPLORED, RrtSettings, plan_rrt
+from cbfinc.planning.rrt import RrtSettings, plan_rrt
 from cbfinc.planning.steer import (
     ControllerSteer,
     Edge,
@@ -24,7 +24,6 @@ from cbfinc.planning.trajectory import Trajectory, segment_duration, timed_polyl
 
 __all__ = [
     "GOAL_CRITERIA",
-    "MAX_EXPLORED",
     "STOP_REASONS",
     "ControllerSteer",
     "Edge",

@@ -50,9 +50,6 @@ from cbfinc.planning.steer import Edge, Steer
 from cbfinc.planning.trajectory import Trajectory, segment_duration
 from cbfinc.robots.robot import Robot
 
-#: The authors' exploration limits per robot (Magician 200, Panda 500).
-MAX_EXPLORED = {"magician": 200, "panda": 500}
-
 
 @dataclass(frozen=True)
 class RrtSettings:
@@ -97,12 +94,17 @@ class RrtSettings:
 
     @classmethod
     def for_robot(cls, robot: Robot | str, **overrides) -> RrtSettings:
-        """Defaults with the authors' exploration limit for ``robot`` (name or Robot).
+        """Defaults with the exploration limit of ``robot``'s profile (name or Robot; the
+        authors' limits, :mod:`cbfinc.methods.profiles`).
 
-        Unknown robots keep the default of 500; ``overrides`` are passed to the constructor.
+        Robots without a profile keep the default of 500; ``overrides`` are passed to the
+        constructor.
         """
-        name = robot if isinstance(robot, str) else robot.name
-        overrides.setdefault("max_explored", MAX_EXPLORED.get(name, cls.max_explored))
+        from cbfinc.methods.profiles import PROFILES
+
+        profile = PROFILES.get(robot if isinstance(robot, str) else robot.name)
+        overrides.setdefault("max_explored",
+                             cls.max_explored if profile is None else profile.max_explored)
         return cls(**overrides)
 
 

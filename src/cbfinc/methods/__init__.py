@@ -1,0 +1,38 @@
+"""Planning methods: the registry, the robot profiles and :func:`plan`, the one planning call.
+
+=============  ===========================================================================
+name           what it is
+=============  ===========================================================================
+``rrt``        vanilla RRT as the authors ran it: the nominal LQR rolled out toward the sample
+``rrt-line``   OMPL-style RRT: straight-line extension of at most ``range`` rad
+``scbf-rrt``   sCBF-INC-RRT: the LQR filtered by the learned sCBF-INF CBF-QP, rolled out
+``bitstar``    the BIT* expert (OMPL), for reference
+=============  ===========================================================================
+
+* :data:`METHODS`, :func:`get_method`, :data:`TABLE1_METHODS`, :func:`load_artefacts`,
+  :func:`shipped_artefact`, :func:`make_steer`, :func:`make_controller`;
+  :class:`Method`, :class:`Artefact` (:mod:`.method`);
+* :data:`PROFILES`, :func:`get_profile`, :class:`RobotProfile` (:mod:`.profiles`);
+* ``cbfinc.plan`` and :func:`~.planner.make_validator` in :mod:`.planner` (not imported here:
+  the registry alone is cheap to import, for the CLI's ``--help``);
+* :class:`CbfSteerSettings`, :func:`load_cbf_model` (:mod:`.scbf`).
+"""
+
+from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.profiles import PROFILES, RobotProfile, get_profile
+from cbfinc.methods.registry import (
+    METHODS,
+    TABLE1_METHODS,
+    get_method,
+    load_artefacts,
+    make_controller,
+    make_steer,
+    shipped_artefact,
+)
+from cbfinc.methods.scbf import CbfSteerSettings, load_cbf_model
+
+__all__ = [
+    "METHODS", "PROFILES", "TABLE1_METHODS", "Artefact", "CbfSteerSettings", "Method",
+    "RobotProfile", "get_method", "get_profile", "load_artefacts", "load_cbf_model",
+    "make_controller", "make_steer", "shipped_artefact",
+]

@@ -1,0 +1,120 @@
+"""The record of a planning method (:class:`Method`) and of a trained file it needs
+(:class:`Artefact`).
+
+A method is data: its name, its label in tables, and the functions that build its steer (RRT
+methods) or solve a problem outright (experts). :mod:`cbfinc.methods.registry` lists them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+from cbfinc.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from cbfinc.control.controller import Controller
+    from cbfinc.geometry.observation import Observation
+    from cbfinc.geometry.world import CollisionWorld
+    from cbfinc.planning.result import PlanResult
+    from cbfinc.planning.steer import Steer
+    from cbfinc.robots.robot import Robot
+
+#: ``"rrt-steer"``: plans with :func:`cbfinc.planning.plan_rrt` and the method's steer;
+#: ``"expert"``: solves a problem by itself (BIT*), with no exploration count.
+MethodKind = Literal["rrt-steer", "expert"]
+METHOD_KINDS: tuple[str, ...] = ("rrt-steer", "expert")
+
+#: ``build_steer(robot, world, artefacts, settings, observation) -> Steer``: artefacts are the
+#: loaded artefacts by name, settings the method's settings object (None: its defaults),
+#: observation the observation model (None: the method's own, :attr:`Method.observation`).
+SteerBuilder = Callable[["Robot", "CollisionWorld", Mapping[str, Any], Any,
+                         "Observation | None"], "Steer"]
+#: ``build_controller(robot, artefacts, settings) -> Controller``: the stand-alone controller
+#: the steer rolls out (it takes the observation at every step, so it needs no world).
+ControllerBuilder = Callable[["Robot", Mapping[str, Any], Any], "Controller"]
+#: ``solve(robot, world, start, goal, seed, time_limit) -> PlanResult`` of an expert.
+ExpertSolver = Callable[["Robot", "CollisionWorld", "np.ndarray", "np.ndarray", int,
+                         "float | None"], "PlanResult"]
+
+
+@dataclass(frozen=True)
+class Artefact:
+    """A trained file a method needs, shipped per robot (see :class:`RobotProfile.models`).
+
+    Attributes:
+        name: its key in :attr:`RobotProfile.models` and in the ``artefacts`` mappings.
+        what: what it is, for messages ("sCBF-INF checkpoint").
+        load: ``load(robot, path) -> object`` (e.g. the NumPy network); checks the file is the
+            robot's.
+        hint: how to make a missing one; ``{robot}`` is replaced by the robot name.
+    """
+
+    name: str
+    what: str
+    load: Callable[[Robot, Path], Any]
+    hint: str
+
+
+@dataclass(frozen=True)
+class Method:
+    """One planning method.
+
+    Attributes:
+        name: its name on the command line and in result rows (``"scbf-rrt"``).
+        label: its name in tables and plots (``"sCBF-INC-RRT"``).
+        kind: see :data:`MethodKind`.
+        summary: one line for ``--help``.
+        build_steer: the steer of an ``"rrt-steer"`` method (see :data:`SteerBuilder`).
+        build_controller: its stand-alone controller (see :data:`ControllerBuilder`), or None
+            (a straight-line steer, an expert).
+        observation: ``observation(world) -> Observation``, the observation model the
+            controller expects, or None (it observes nothing).
+        solve: the solver of an ``"expert"`` (see :data:`ExpertSolver`).
+        artefacts: trained files it needs, loaded for it by
+            :func:`cbfinc.methods.load_artefacts`.
+        settings_type: the type of its settings object, or None (it takes none).
+        in_table1: whether ``cbfinc bench table1`` runs it (``"rrt-steer"`` methods only).
+    """
+
+    name: str
+    label: str
+    kind: MethodKind
+    summary: str
+    build_steer: SteerBuilder | None = None
+    build_controller: ControllerBuilder | None = None
+    observation: Callable[[CollisionWorld], Observation] | None = None
+    solve: ExpertSolver | None = None
+    artefacts: tuple[Artefact, ...] = ()
+    settings_type: type | None = None
+    in_table1: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind not in METHOD_KINDS:
+            raise InvalidInputError(
+                f"kind: must be one of {', '.join(METHOD_KINDS)}, got {self.kind!r}")
+        rrt = self.kind == "rrt-steer"
+        if (self.build_steer is None) == rrt or (self.solve is None) != rrt:
+            raise InvalidInputError(f"method {self.name}: an rrt-steer method needs build_steer "
+                                    "and no solve, an expert solve and no build_steer")
+        if self.in_table1 and not rrt:
+            raise InvalidInputError(f"in_table1: must be False for expert {self.name}, got True")
+
+    @property
+    def artefact_names(self) -> tuple[str, ...]:
+        """The names of :attr:`artefacts`."""
+        return tuple(a.name for a in self.artefacts)
+
+    def check_settings(self, settings: Any) -> None:
+        """Refuse a settings object that is not None or a :attr:`settings_type`."""
+        if settings is None:
+            return
+        if self.settings_type is None or not isinstance(settings, self.settings_type):
+            must = ("None" if self.settings_type is None
+                    else f"None or a {self.settings_type.__name__}")
+            raise InvalidInputError(f"settings: must be {must} for method {self.name}, got "
+                                    f"{type(settings).__name__}")

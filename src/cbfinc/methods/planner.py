@@ -1,0 +1,82 @@
+"""``cbfinc.plan``: the one way to plan a problem with a method of the registry."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
+from cbfinc.geometry.world import CollisionWorld
+from cbfinc.methods.registry import get_method, load_artefacts, make_steer
+from cbfinc.planning.result import PlanResult
+from cbfinc.planning.rrt import RrtSettings, plan_rrt
+from cbfinc.robots import load_robot
+from cbfinc.robots.robot import Robot
+from cbfinc.scene import Scene
+
+
+def make_validator(world: CollisionWorld, method: str = "certified",
+                   resolution: float = 0.03) -> MotionValidator:
+    """The motion validator every method of a comparison shares (``method``: ``"certified"``
+    or ``"discrete"``; ``resolution`` [rad] of the discrete checks)."""
+    return MotionValidator(world, MotionCheckSettings(method=method, resolution=resolution))
+
+
+def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.ndarray,
+         goal: np.ndarray, *, method: str = "rrt", seed: int | Sequence[int] = 0,
+         max_explored: int | None = None, time_limit: float | None = None,
+         validator: str = "certified", model_path: str | os.PathLike | None = None,
+         goal_criterion: str = "exact", artefacts: Mapping[str, Any] | None = None,
+         settings: Any = None) -> PlanResult:
+    """Plan from (n,) ``start`` to (n,) ``goal`` [rad] with the registry's method ``method``.
+
+    Every RRT method validates every edge with the same :class:`MotionValidator`: a learned
+    CBF is not trusted as a proof of safety.
+
+    Args:
+        robot: a :class:`~cbfinc.robots.Robot` or a robot name.
+        scene_or_world: the scene, or the robot's :class:`CollisionWorld` in it.
+        method: a name of :data:`cbfinc.methods.METHODS` (``rrt``, ``rrt-line``,
+            ``scbf-rrt``, ``bitstar``).
+        seed: RRT's random stream (``numpy.random.default_rng(seed)``: an integer or a list of
+            them) or BIT*'s seed (an integer).
+        max_explored: RRT's exploration limit (None: the robot profile's); None for experts.
+        time_limit: wall-clock limit [s] (None: RRT has none, BIT* its 10 s safety limit).
+        validator: ``"certified"`` or ``"discrete"`` motion checks (RRT methods).
+        model_path: the file of the method's one artefact instead of the shipped one.
+        goal_criterion: ``"exact"`` or ``"region"`` (RRT; an expert always ends at the goal).
+        artefacts: the method's artefacts, already loaded, by name (to load them once for many
+            plans); None: load them (see :func:`cbfinc.methods.load_artefacts`).
+        settings: the method's settings object (e.g. a ``CbfSteerSettings``); None: defaults.
+
+    Raises:
+        InvalidInputError: an unknown method, arguments the method does not take, an expert in
+            a moving scene.
+        PlanningError: start or goal outside the limits or in collision.
+    """
+    m = get_method(method)
+    robot = load_robot(robot) if isinstance(robot, str) else robot
+    world = (scene_or_world if isinstance(scene_or_world, CollisionWorld)
+             else CollisionWorld(robot, scene_or_world))
+    m.check_settings(settings)  # an expert takes none: refuse rather than ignore them
+    if model_path is not None and len(m.artefacts) != 1:
+        raise InvalidInputError(f"model_path: must be None for method {m.name} (it uses "
+                                f"{len(m.artefacts)} model files), got {str(model_path)!r}")
+    if m.kind == "expert":
+        if max_explored is not None:
+            raise InvalidInputError(f"max_explored: must be None for {m.name}, got {max_explored}")
+        return m.solve(robot, world, start, goal, seed, time_limit)
+    overrides: dict[str, Any] = {"goal_criterion": goal_criterion, "time_limit": time_limit}
+    if max_explored is not None:
+        overrides["max_explored"] = max_explored
+    rrt_settings = RrtSettings.for_robot(robot, **overrides)
+    if artefacts is None:
+        paths = {} if model_path is None else {m.artefact_names[0]: model_path}
+        artefacts = load_artefacts(m, robot, paths)
+    steer = make_steer(m.name, robot, world, artefacts=artefacts, settings=settings)
+    return plan_rrt(robot, make_validator(world, validator), start, goal, steer, rrt_settings,
+                    np.random.default_rng(seed))

@@ -1,0 +1,120 @@
+"""``scbf-rrt``: sCBF-INC-RRT, the nominal LQR filtered by the learned sCBF-INF CBF-QP and
+rolled out toward the sample (every edge is still validated: the learned CBF is not trusted as
+a proof of safety)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from cbfinc.errors import InvalidInputError
+from cbfinc.methods.method import Artefact, Method
+
+if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no control code at import
+    from cbfinc.control.cbf_filter import CbfQpSettings
+    from cbfinc.robots.robot import Robot
+
+
+def _tuned_cbf() -> CbfQpSettings:
+    from cbfinc.control.cbf_filter import CbfQpSettings
+
+    return CbfQpSettings(alpha=1.0, penalty=5000.0)
+
+
+@dataclass(frozen=True)
+class CbfSteerSettings:
+    """The CBF controllers of sCBF-INC-RRT.
+
+    The authors planned with α = 0.1 (p = 5000). We use α = 1.0: chosen on tuning problem sets
+    drawn from seeds disjoint from the shipped test sets (``runs/tuning``; see docs/results.md),
+    where α = 0.1 made the filter slow the arm to a crawl far from obstacles (the learned h is
+    steep: it goes from −0.1 to +0.1 across the 5 cm boundary band) and roll-outs ended "stuck".
+
+    Attributes:
+        cbf: α and the slack price p of the CBF-QP filter; the reject controller of the
+            completeness variant uses the same α.
+        complete_after: after this many extensions, switch to the paper's "completeness"
+            variant (the CBF only rejects unsafe LQR actions); None: never.
+    """
+
+    cbf: CbfQpSettings = field(default_factory=_tuned_cbf)
+    complete_after: int | None = None
+
+    def __post_init__(self) -> None:
+        from cbfinc.control.cbf_filter import CbfQpSettings
+
+        if not isinstance(self.cbf, CbfQpSettings):
+            raise InvalidInputError(f"cbf: must be a CbfQpSettings, got {type(self.cbf).__name__}")
+
+
+def load_cbf_model(robot: Robot, model_path: str | os.PathLike | None = None):
+    """The NumPy form of a trained sCBF-INF (torch is needed to read the checkpoint).
+
+    Args:
+        robot: the checkpoint's robot name, joint count and limits must be this robot's.
+        model_path: the checkpoint (None: the robot's shipped one, see
+            :class:`~cbfinc.methods.profiles.RobotProfile`).
+    """
+    from cbfinc.cbf.checkpoint import load_checkpoint
+    from cbfinc.methods.profiles import get_profile
+
+    path = (Path(model_path) if model_path is not None
+            else get_profile(robot).model_path(SCBF_MODEL.name))
+    return load_checkpoint(path, expected_robot=robot.name, robot=robot).numpy_model
+
+
+SCBF_MODEL = Artefact(
+    name="scbf_model", what="sCBF model", load=load_cbf_model,
+    hint="train it with `cbfinc train --robot {robot} ...`",
+)
+
+
+def _model(robot: Robot, artefacts):
+    model = artefacts[SCBF_MODEL.name]
+    if model.n_dof != robot.n_dof:
+        raise InvalidInputError(
+            f"the CBF model has {model.n_dof} joints but robot '{robot.name}' has {robot.n_dof}"
+        )
+    return model
+
+
+def _filter(robot, artefacts, settings):
+    from cbfinc.cbf.barrier import StateCbfBarrier
+    from cbfinc.control import CbfQpFilter, LqrController
+
+    cfg = settings or CbfSteerSettings()
+    return CbfQpFilter(StateCbfBarrier(_model(robot, artefacts)), LqrController(robot.u_max),
+                       cfg.cbf)
+
+
+def _observation(world):
+    from cbfinc.geometry.observation import SignedDistanceObservation
+
+    return SignedDistanceObservation(world)
+
+
+def _steer(robot, world, artefacts, settings, observation):
+    from cbfinc.planning import ControllerSteer
+
+    cfg = settings or CbfSteerSettings()
+    obs = observation if observation is not None else _observation(world)
+    qp = _filter(robot, artefacts, cfg)
+    steer = ControllerSteer(qp, observe=obs.observe)
+    if cfg.complete_after is None:
+        return steer
+    from cbfinc.control.cbf_reject import CbfRejectController
+    from cbfinc.planning.switching import SwitchingSteer
+
+    reject = ControllerSteer(CbfRejectController(qp.barrier, qp.nominal, cfg.cbf),
+                             observe=obs.observe)
+    return SwitchingSteer(steer, reject, switch_after=cfg.complete_after)
+
+
+SCBF_RRT = Method(
+    name="scbf-rrt", label="sCBF-INC-RRT", kind="rrt-steer",
+    summary="sCBF-INC-RRT: the LQR filtered by the learned sCBF-INF CBF-QP",
+    build_steer=_steer, build_controller=_filter, observation=_observation,
+    artefacts=(SCBF_MODEL,), settings_type=CbfSteerSettings, in_table1=True,
+)

@@ -1,0 +1,108 @@
+"""The method registry, the robot profiles and ``cbfinc.plan``'s argument checks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+import cbfinc
+from cbfinc.cli import main
+from cbfinc.control import CbfQpFilter, LqrController
+from cbfinc.errors import InvalidInputError
+from cbfinc.methods import (
+    METHODS,
+    PROFILES,
+    TABLE1_METHODS,
+    CbfSteerSettings,
+    Method,
+    get_method,
+    get_profile,
+    load_artefacts,
+    make_controller,
+    make_steer,
+)
+from cbfinc.planning import RrtSettings
+
+
+def test_names_labels_and_table1_come_from_the_records():
+    assert list(METHODS) == ["rrt", "rrt-line", "scbf-rrt", "bitstar"]
+    assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt")
+    assert [get_method(n).label for n in METHODS] == ["RRT", "RRT (line)", "sCBF-INC-RRT",
+                                                      "BIT*"]
+    assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
+    assert all(not get_method(n).artefacts for n in ("rrt", "rrt-line", "bitstar"))
+
+
+def test_unknown_method_lists_the_valid_ones():
+    with pytest.raises(InvalidInputError,
+                       match="method: must be one of rrt, rrt-line, scbf-rrt, bitstar, got 'x'"):
+        get_method("x")
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"kind": "expert", "build_steer": lambda *a: None}, "an rrt-steer method needs"),
+    ({"kind": "rrt-steer"}, "an rrt-steer method needs"),
+    ({"kind": "expert", "solve": lambda *a: None, "in_table1": True}, "in_table1: must be False"),
+    ({"kind": "planner", "solve": lambda *a: None}, "kind: must be one of rrt-steer, expert"),
+])
+def test_inconsistent_records_are_refused(kw, match):
+    with pytest.raises(InvalidInputError, match=match):
+        Method(name="m", label="M", summary="s", **kw)
+
+
+def test_profiles_hold_the_robot_numbers():
+    assert {n: p.max_explored for n, p in PROFILES.items()} == {"magician": 200, "panda": 500}
+    assert get_profile("panda").effort_thresholds == (600, 6000)
+    assert get_profile("magician").model_path("scbf_model").name == "magician_scbf.pt"
+    assert RrtSettings.for_robot("panda").max_explored == 500
+    assert RrtSettings.for_robot("ur5").max_explored == RrtSettings.max_explored
+    with pytest.raises(InvalidInputError, match="robot: must be one of magician, panda"):
+        get_profile("ur5")
+    with pytest.raises(InvalidInputError, match="artefact: must be one of scbf_model"):
+        get_profile("panda").model_path("pointnet")
+    assert len(get_profile("magician").problem_set("easy")) > 0
+
+
+def test_controllers_and_steers_are_built_by_name(magician_robot):
+    qp = make_controller("scbf-rrt", magician_robot)
+    assert isinstance(qp, CbfQpFilter) and qp.settings.alpha == 1.0  # the tuned α, not 0.1
+    assert isinstance(make_controller("rrt", magician_robot), LqrController)
+    with pytest.raises(InvalidInputError, match="must be one with a controller"):
+        make_controller("rrt-line", magician_robot)
+    with pytest.raises(InvalidInputError, match="must be an RRT method"):
+        make_controller("bitstar", magician_robot)
+    with pytest.raises(InvalidInputError, match="settings: must be None for method rrt"):
+        make_steer("rrt", magician_robot, None, settings=CbfSteerSettings())
+    with pytest.raises(InvalidInputError, match="artefacts: method rrt uses none"):
+        load_artefacts(get_method("rrt"), magician_robot, {"scbf_model": "m.pt"})
+
+
+def test_plan_refuses_what_a_method_would_ignore(magician_robot):
+    p = get_profile("magician").problem_set("easy")[0]
+    with pytest.raises(InvalidInputError, match="model_path: must be None for method rrt"):
+        cbfinc.plan(magician_robot, p.scene, p.start, p.goal, model_path="m.pt")
+    with pytest.raises(InvalidInputError, match="settings: must be None for method bitstar"):
+        cbfinc.plan(magician_robot, p.scene, p.start, p.goal, method="bitstar",
+                    settings=CbfSteerSettings())
+    res = cbfinc.plan("magician", p.scene, p.start, p.goal, method="rrt-line", seed=[0, 1],
+                      max_explored=50)
+    assert res.explored_nodes <= 50
+
+
+def test_cli_help_lists_the_registry(capsys):
+    assert main(["plan", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for m in METHODS.values():
+        assert f"{m.name}: {m.summary}" in text
+
+
+def test_the_registry_imports_no_planning_code():
+    # the CLI builds its help from the registry: it must stay cheap to import
+    code = ("import sys, cbfinc.methods; "
+            "print(sorted(m for m in sys.modules if m.startswith(('cbfinc.control', "
+            "'cbfinc.planning', 'cbfinc.geometry', 'torch'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
