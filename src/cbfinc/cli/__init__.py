@@ -17,9 +17,8 @@ from cbfinc.cli._args import (
     EXIT_OK,
 )
 from cbfinc.cli.app import build_parser, console_main, main
-from cbfinc.cli.plan import run_planner
 
 __all__ = [
     "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_NOT_SOLVED", "EXIT_OK",
-    "build_parser", "console_main", "main", "run_planner",
+    "build_parser", "console_main", "main",
 ]

@@ -22,6 +22,7 @@ from cbfinc.cli._args import (
     _path_arg,
 )
 from cbfinc.errors import CbfincError
+from cbfinc.methods import METHODS, PROFILES, TABLE1_METHODS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -95,16 +96,18 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--start", default=None, help="start joint values, comma-separated [rad]")
     pl.add_argument("--goal", default=None, help="goal joint values, comma-separated [rad]")
     pl.add_argument("--planner", default="rrt",
-                    help="rrt (LQR steer), rrt-line (straight line), scbf-rrt, bitstar")
+                    help="; ".join(f"{m.name}: {m.summary}" for m in METHODS.values())
+                    + " (default rrt)")
+    limits = ", ".join(f"{p.max_explored} {p.robot}" for p in PROFILES.values())
     pl.add_argument("--max-nodes", type=integer, default=None,
-                    help=f"exploration limit, at most {plan.MAX_NODES} (default: 500 Panda, "
-                         "200 Magician)")
+                    help=f"exploration limit, at most {plan.MAX_NODES} (default: {limits})")
     pl.add_argument("--time-limit", type=_float_arg, default=None, metavar="SECONDS",
                     help="wall-clock limit of the search (default: none; BIT* 10 s); a limit "
                          "makes the result depend on the machine")
     pl.add_argument("--validator", default="certified", help="certified (default) or discrete")
+    with_model = ", ".join(m.name for m in METHODS.values() if len(m.artefacts) == 1)
     pl.add_argument("--model", default=None, type=_path_arg,
-                    help="sCBF checkpoint (default: the shipped one)")
+                    help=f"the model file of {with_model} (default: the shipped one)")
     pl.set_defaults(func=plan._cmd_plan)
 
     de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")
@@ -151,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     t1.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
     t1.add_argument("--difficulties", default="easy,hard", help="comma-separated: easy,hard")
     t1.add_argument("--methods", default="rrt,scbf-rrt",
-                    help="comma-separated: rrt, rrt-line, scbf-rrt")
+                    help=f"comma-separated: {', '.join(TABLE1_METHODS)}")
     t1.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
     t1.add_argument("--limit", type=integer, default=None,
                     help="only the first N problems of each set (default: all)")

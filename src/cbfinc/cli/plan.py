@@ -51,32 +51,25 @@ def _resolve_problem(args: argparse.Namespace):
 MAX_NODES = 100_000
 
 
-def run_planner(method: str, robot, scene, start, goal, *, seed: int = 0,
-                max_nodes: int | None = None, time_limit: float | None = None,
-                validator: str = "certified", model_path: str | None = None):
-    """Plan with one method, finishing at the exact goal.
+def _plan(method: str, robot, scene, start, goal, **options):
+    """Plan with :func:`cbfinc.plan` to the exact goal; ``options`` are its keywords.
 
     Returns (summary dict, Trajectory | None, world); the summary is
-    :meth:`PlanResult.summary` with ``success`` false for a BIT* path that fails its dense
-    re-check (such a path is not a solution, and no trajectory is returned for it).
+    :meth:`PlanResult.summary` with ``success`` false for an expert's path that fails its
+    dense re-check (such a path is not a solution, and no trajectory is returned for it).
     """
-    from cbfinc.experiments.methods import METHODS, plan_method
     from cbfinc.geometry import CollisionWorld
+    from cbfinc.methods.planner import plan
 
-    if method not in METHODS:
-        raise InvalidInputError(f"--planner: must be one of {', '.join(METHODS)}, got {method!r}")
     world = CollisionWorld(robot, scene)
-    res = plan_method(method, robot, world, start, goal, seed=seed, max_explored=max_nodes,
-                      time_limit=time_limit, validator=validator, model_path=model_path)
+    res = plan(robot, world, start, goal, method=method, **options)
     summary = res.summary()
     ok = res.success and res.dense_valid is not False
     summary["success"] = ok
     return summary, res.path if ok else None, world
 
 
-
 def _check_limits(args: argparse.Namespace) -> None:
-
     n = args.max_nodes
     if n is not None and not 1 <= n <= MAX_NODES:
         raise InvalidInputError(f"--max-nodes: must be an integer in 1..{MAX_NODES}, got {n}")
@@ -88,17 +81,20 @@ def _check_limits(args: argparse.Namespace) -> None:
 def _cmd_plan(args: argparse.Namespace) -> int:
     from cbfinc.experiments.plan_report import prepare_out_dir, summary_line, write_plan_outputs
     from cbfinc.files import replaced_folder
+    from cbfinc.methods import METHODS
 
     _check_seed(args.seed)
     _check_limits(args)
-    ignored = []
-    if args.planner == "bitstar":
-        ignored = [f for f, v in (("--max-nodes", args.max_nodes), ("--model", args.model))
-                   if v is not None]
-        if args.validator != "certified":
-            ignored.append("--validator")
-    elif args.planner != "scbf-rrt" and args.model is not None:
-        ignored = ["--model"]
+    method = METHODS.get(args.planner)
+    if method is None:
+        raise InvalidInputError(f"--planner: must be one of {', '.join(METHODS)}, got "
+                                f"{_shown(args.planner)}")
+    # refuse what the method would silently ignore: an option given is an option meant
+    rrt = method.kind == "rrt-steer"
+    ignored = [flag for flag, given, used in (
+        ("--max-nodes", args.max_nodes is not None, rrt),
+        ("--model", args.model is not None, len(method.artefacts) == 1),
+        ("--validator", args.validator != "certified", rrt)) if given and not used]
     if ignored:
         raise InvalidInputError(
             f"{', '.join(ignored)} has no effect with --planner {args.planner}; leave it out"
@@ -106,9 +102,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     out = Path(args.out_dir)
     prepare_out_dir(out)
     robot, scene, start, goal, label = _resolve_problem(args)
-    summary, traj, world = run_planner(args.planner, robot, scene, start, goal, seed=args.seed,
-                                       max_nodes=args.max_nodes, time_limit=args.time_limit,
-                                       validator=args.validator, model_path=args.model)
+    summary, traj, world = _plan(args.planner, robot, scene, start, goal, seed=args.seed,
+                                 max_explored=args.max_nodes, time_limit=args.time_limit,
+                                 validator=args.validator, model_path=args.model)
     with replaced_folder(out) as tmp:
         summary = write_plan_outputs(tmp, robot, scene, world, traj, summary,
                                      f"{robot.name} {label}: {args.planner}")
@@ -135,7 +131,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     fig = plt.figure(figsize=(12, 5.5))
     with replaced_folder(out) as tmp:
         for k, method in enumerate(methods):
-            summary, traj, world = run_planner(method, robot, scene, start, goal, seed=args.seed)
+            summary, traj, world = _plan(method, robot, scene, start, goal, seed=args.seed)
             summary = write_plan_outputs(tmp / method, robot, scene, world, traj, summary,
                                          f"{robot.name} {label}: {method}")
             print(summary_line(method, summary))

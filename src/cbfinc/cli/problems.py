@@ -51,8 +51,8 @@ def _cmd_problems_show(args: argparse.Namespace) -> int:
 def _cmd_problems_grade(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from cbfinc.experiments.problem_sets import DEFAULT_MAX_CHECKS, DEFAULT_THRESHOLDS
     from cbfinc.geometry import CollisionWorld
+    from cbfinc.methods.profiles import PROFILES
     from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
     from cbfinc.robots import load_robot
     from cbfinc.scene import load_scene
@@ -63,10 +63,11 @@ def _cmd_problems_grade(args: argparse.Namespace) -> int:
     start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
     goal = robot.check_configuration(_parse_q(args.goal, "--goal"), "--goal")
     world = CollisionWorld(robot, scene)
+    profile = PROFILES.get(robot.name)  # a URDF robot has none: BIT*'s default budget
+    budget = {} if profile is None else {"max_checks": profile.bitstar_max_checks}
     res = solve_bitstar(robot, world, np.asarray(start), np.asarray(goal),
-                        BitStarSettings(seed=args.seed,
-                                        max_checks=DEFAULT_MAX_CHECKS.get(robot.name, 20000)))
-    e1, e2 = DEFAULT_THRESHOLDS.get(robot.name, (None, None))
+                        BitStarSettings(seed=args.seed, **budget))
+    e1, e2 = (None, None) if profile is None else profile.effort_thresholds
     if not res.success:
         print(f"BIT* found no solution within {res.collision_checks} checks: not a valid problem")
         return 1
