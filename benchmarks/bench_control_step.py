@@ -19,11 +19,8 @@ import time
 
 import numpy as np
 
-from cbfinc.cbf.barrier import StateCbfBarrier
-from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController
-from cbfinc.experiments.methods import default_model_path
 from cbfinc.geometry import CollisionWorld
-from cbfinc.geometry.observation import SignedDistanceObservation
+from cbfinc.methods import get_method, get_profile, make_controller
 from cbfinc.robots import load_robot
 from cbfinc.scene import test_scene
 
@@ -31,20 +28,24 @@ from cbfinc.scene import test_scene
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--robot", default="panda")
+    ap.add_argument("--method", default="scbf-rrt", help="a method whose controller observes")
     ap.add_argument("--n", type=int, default=3000)
     args = ap.parse_args()
     from cbfinc.cbf.checkpoint import load_checkpoint
 
     robot = load_robot(args.robot)
-    loaded = load_checkpoint(default_model_path(robot.name), expected_robot=robot.name)
-    barrier = StateCbfBarrier(loaded.numpy_model)
-    lqr = LqrController(robot.u_max)
-    qp = CbfQpFilter(barrier, lqr, CbfQpSettings())
+    method = get_method(args.method)
+    # the torch form of the same checkpoint is the reference below
+    loaded = load_checkpoint(get_profile(robot).model_path("scbf_model"),
+                             expected_robot=robot.name)
+    # the planner's own controller (its α, its barrier), built by the registry
+    qp = make_controller(method.name, robot, artefacts={"scbf_model": loaded.numpy_model})
+    barrier = qp.barrier
     rng = np.random.default_rng(0)
     cases = []
     while len(cases) < args.n:
         world = CollisionWorld(robot, test_scene(rng))
-        obs = SignedDistanceObservation(world)
+        obs = method.observation(world)
         for q in robot.sample_uniform(rng, 200):
             if not world.in_collision(q):
                 cases.append((obs, q, robot.sample_uniform(rng)))

@@ -3,7 +3,7 @@
 Run: PYTHONPATH=src .venv/bin/python benchmarks/measure_goal_join.py [--n 100] [--workers 2]
 
 Plans the first N shipped hard problems of each robot with rrt, rrt-line and scbf-rrt as
-``cbfinc plan`` does (``plan_method``: exact goal criterion, certified validator, the authors'
+``cbfinc plan`` does (``cbfinc.plan``: exact goal criterion, certified validator, the authors'
 exploration limits, seed 0). Per plan it records whether a node reached the paper's goal region
 (``region_reached``: the run under the paper's criterion would have succeeded, since the two
 runs are identical up to that node) and how many goal-region nodes tried a join to the exact goal
@@ -21,30 +21,31 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-METHODS = ("rrt", "rrt-line", "scbf-rrt")
-ROBOTS = ("magician", "panda")
+from cbfinc.methods import PROFILES, TABLE1_METHODS
+
+ROBOTS = tuple(PROFILES)
 OUT = Path(__file__).resolve().parent / "results" / "goal_join.csv"
 
 
 @functools.cache
-def _model(robot_name: str):
-    from cbfinc.experiments.methods import load_cbf_model
+def _artefacts(robot_name: str, method: str) -> dict:
+    from cbfinc.methods import get_method, load_artefacts
+    from cbfinc.robots import load_robot
 
-    return load_cbf_model(robot_name)  # once per worker process, not per plan
+    # once per worker process, not per plan
+    return load_artefacts(get_method(method), load_robot(robot_name))
 
 
 def _plan(job: tuple[str, str, int]) -> dict:
-    from cbfinc.experiments.methods import plan_method
-    from cbfinc.geometry import CollisionWorld
+    from cbfinc import plan
     from cbfinc.planning.problem import shipped_problem_set
     from cbfinc.robots import load_robot
 
     robot_name, method, index = job
     robot = load_robot(robot_name)
     p = shipped_problem_set(robot_name, "hard")[index]
-    model = _model(robot_name) if method == "scbf-rrt" else None
-    res = plan_method(method, robot, CollisionWorld(robot, p.scene), p.start, p.goal, seed=0,
-                      cbf_model=model)
+    res = plan(robot, p.scene, p.start, p.goal, method=method, seed=0,
+               artefacts=_artefacts(robot_name, method))
     return {"robot": robot_name, "method": method, "problem_id": p.problem_id,
             "success": res.success, "region_reached": res.region_reached,
             "join_attempts": res.join_attempts, "explored_nodes": res.explored_nodes,
@@ -57,7 +58,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=100, help="hard problems per robot")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    jobs = [(r, m, i) for r in ROBOTS for m in METHODS for i in range(args.n)]
+    jobs = [(r, m, i) for r in ROBOTS for m in TABLE1_METHODS for i in range(args.n)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as ex:
         rows = list(ex.map(_plan, jobs, chunksize=4))
@@ -72,7 +73,7 @@ def main() -> None:
           "blocked |")
     print("|---|---|---|---|---|---|---|")
     for r in ROBOTS:
-        for m in METHODS:
+        for m in TABLE1_METHODS:
             sel = [x for x in rows if x["robot"] == r and x["method"] == m]
             solved = [x for x in sel if x["success"]]
             more = [x for x in solved if x["join_attempts"] > 1]
