@@ -3,7 +3,8 @@
 Modules: ``dynamics`` (time steps, command box), ``rollout`` (the one zero-order-hold roll-out),
 ``lqr`` (nominal), ``barrier`` (the barrier protocol), ``cbf_constraint`` (the CBF condition),
 ``qp_solver`` (exact CBF-QP solvers), ``cbf_filter`` (the CBF-QP controller and α's settings),
-``cbf_reject`` (the completeness variant's veto controller), ``controller`` (the protocols).
+``cbf_reject`` (the completeness variant's veto controller), ``hcbf`` (the hand-crafted CBF
+baseline: one constraint per link-box pair), ``controller`` (the protocols).
 """
 
 from cbfinc.control.barrier import Barrier, SphereBarrier, barrier_lie_f
@@ -12,6 +13,14 @@ from cbfinc.control.cbf_filter import CbfQpFilter, CbfQpSettings
 from cbfinc.control.cbf_reject import CbfRejectController
 from cbfinc.control.controller import Controller, ControlStep, Nominal
 from cbfinc.control.dynamics import SimulationSettings, clip_control
+from cbfinc.control.hcbf import (
+    HandCraftedCbf,
+    HandCraftedCbfController,
+    HcbfSettings,
+    HcbfStepInfo,
+    hcbf_controller,
+    solve_multi_cbf_qp,
+)
 from cbfinc.control.lqr import LqrController, lqr_gain
 from cbfinc.control.qp_solver import (
     QpBatchSolution,
@@ -29,6 +38,10 @@ __all__ = [
     "CbfRejectController",
     "ControlStep",
     "Controller",
+    "HandCraftedCbf",
+    "HandCraftedCbfController",
+    "HcbfSettings",
+    "HcbfStepInfo",
     "LqrController",
     "Nominal",
     "QpBatchSolution",
@@ -39,7 +52,9 @@ __all__ = [
     "ZohRollout",
     "barrier_lie_f",
     "clip_control",
+    "hcbf_controller",
     "lqr_gain",
     "solve_cbf_qp",
     "solve_cbf_qp_batch",
+    "solve_multi_cbf_qp",
 ]
