@@ -13,6 +13,7 @@ of every ellipsoid against every box and the floor, with the exact ∂α/∂q (s
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -34,6 +35,11 @@ PANDA_HCBF_LINKS: Mapping[str, tuple[str, ...]] = {
     "link7": ("panda_link7",),
     "hand": ("panda_hand", "panda_leftfinger", "panda_rightfinger"),
 }
+
+
+# The default fit per robot object: fitting takes ~2 s and every controller built for a new scene
+# needs the same shapes.
+_DEFAULT_FITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 @dataclass(frozen=True)
@@ -64,7 +70,8 @@ class LinkEllipsoid:
 
 def fit_link_ellipsoids(robot: Robot, groups: Mapping[str, Sequence[str]] | None = None
                         ) -> tuple[LinkEllipsoid, ...]:
-    """One bounding ellipsoid per group of links (default: :data:`PANDA_HCBF_LINKS`).
+    """One bounding ellipsoid per group of links (default: :data:`PANDA_HCBF_LINKS`, fitted
+    once per robot object and reused).
 
     Args:
         robot: the robot; its collision bodies' hull points are the data.
@@ -73,7 +80,10 @@ def fit_link_ellipsoids(robot: Robot, groups: Mapping[str, Sequence[str]] | None
     Raises:
         InvalidInputError: a link is not a collision link of ``robot``, or a group spans joints.
     """
-    groups = PANDA_HCBF_LINKS if groups is None else groups
+    if groups is None:
+        if robot not in _DEFAULT_FITS:
+            _DEFAULT_FITS[robot] = fit_link_ellipsoids(robot, PANDA_HCBF_LINKS)
+        return _DEFAULT_FITS[robot]
     exempt = {robot.bodies[i].link for i in robot.floor_exempt}
     out = []
     for name, links in groups.items():

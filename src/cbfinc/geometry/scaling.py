@@ -58,7 +58,7 @@ def _jit(func):
 _FEAS_TOL = 1e-12
 
 
-def fit_ellipsoid(points: np.ndarray, tol: float = 1e-7, max_iter: int = 100_000
+def fit_ellipsoid(points: np.ndarray, tol: float = 1e-4, max_iter: int = 100_000
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Minimum-volume ellipsoid enclosing ``points`` (Khachiyan's algorithm), made exact.
 
@@ -66,6 +66,8 @@ def fit_ellipsoid(points: np.ndarray, tol: float = 1e-7, max_iter: int = 100_000
     ellipsoid; stopped at relative step ``tol`` it may leave points marginally outside, so the
     result is scaled up by the largest (x − c)ᵀA(x − c) over the points: every point is then
     inside (value <= 1 up to rounding). Deterministic (no randomness, fixed iteration order).
+    The default ``tol`` = 1e-4 takes ~0.3 s per Panda link; on those links the volume is within
+    0.03% of the one at 1e-7 (which takes ~3 s), so the tighter fit is not worth its time.
 
     Args:
         points: (P, 3) points [m], P >= 4, not all on one plane.
