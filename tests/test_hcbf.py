@@ -20,14 +20,13 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.link_ellipsoids import PANDA_HCBF_LINKS, fit_link_ellipsoids
 from cbfinc.geometry.scaling import box_scaling, fit_ellipsoid, floor_scaling
 from cbfinc.planning.problem import shipped_problem_set
-from cbfinc.robots import load_robot
 from cbfinc.scene.box import Box
 from cbfinc.scene.scene import Scene
 
 
 @pytest.fixture(scope="module")
-def panda():
-    return load_robot("panda")
+def panda(panda_robot):
+    return panda_robot
 
 
 @pytest.fixture(scope="module")
