@@ -59,7 +59,7 @@ def test_limits_clip_or_stop() -> None:
         ({"q0": [np.nan, 0.0]}, "q0: must be finite"),
         ({"q0": []}, "q0: must not be empty"),
         ({"max_steps": 0}, "max_steps: must be >= 1"),
-        ({"sim": 0.01}, "sim: must be SimulationSettings"),
+        ({"sim": 0.01}, "sim: must be a SimulationSettings"),
         ({"t0": float("inf")}, "t0: must be finite"),
         ({"at_limit": "bounce"}, "at_limit: must be 'clip' or 'stop'"),
         ({"limits": np.ones(2)}, r"limits: must be a \(lower, upper\) pair"),

@@ -164,3 +164,13 @@ def nonnegative(value: Any, name: str) -> float:
     if out < 0.0:
         raise InvalidInputError(f"{name}: must be >= 0, got {out!r}")
     return out
+
+
+def instance(value: Any, cls: type, name: str, default: Any = None) -> Any:
+    """Return ``value`` if it is a ``cls`` (``default()`` if it is None and ``default`` is
+    given), else raise naming ``name`` and the type it got."""
+    if value is None and default is not None:
+        return default()
+    if not isinstance(value, cls):
+        raise InvalidInputError(f"{name}: must be a {cls.__name__}, got {type(value).__name__}")
+    return value

@@ -34,7 +34,7 @@ from typing import Any
 import daqp
 import numpy as np
 
-from cbfinc._checks import array, positive, real
+from cbfinc._checks import array, instance, positive, real
 from cbfinc.control.controller import ControlStep, Nominal
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.link_ellipsoids import EllipsoidScalings, LinkEllipsoid, ScalingEvaluation
@@ -191,11 +191,7 @@ class HandCraftedCbfController:
                 f"nominal: must provide u_max and command(q, q_goal), got "
                 f"{type(nominal).__name__}"
             )
-        if settings is None:
-            settings = HcbfSettings()
-        elif not isinstance(settings, HcbfSettings):
-            raise InvalidInputError(f"settings: must be an HcbfSettings, got "
-                                    f"{type(settings).__name__}")
+        settings = instance(settings, HcbfSettings, "settings", default=HcbfSettings)
         self.barrier = barrier
         self.nominal = nominal
         self.settings = settings

@@ -28,6 +28,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from cbfinc._checks import count as _count
+from cbfinc._checks import instance
 from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
 from cbfinc._checks import vector as _vector
@@ -293,10 +294,7 @@ class ControllerSteer:
                 f"controller: must have a step(q, obs, q_goal, t) method, got "
                 f"{type(controller).__name__}"
             )
-        if sim is None:
-            sim = SimulationSettings()
-        if not isinstance(sim, SimulationSettings):
-            raise InvalidInputError(f"sim: must be SimulationSettings, got {type(sim).__name__}")
+        sim = instance(sim, SimulationSettings, "sim", default=SimulationSettings)
         if observe is not None and not callable(observe):
             raise InvalidInputError(f"observe: must be callable or None, got {observe!r}")
         self.controller = controller
