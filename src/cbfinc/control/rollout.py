@@ -19,7 +19,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from cbfinc._checks import array, count, real, vector
+from cbfinc._checks import array, count, instance, real, vector
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.errors import InvalidInputError
 
@@ -67,8 +67,7 @@ class ZohRollout:
 
     def __init__(self, q0: Any, sim: SimulationSettings, max_steps: int, *, t0: float = 0.0,
                  limits: tuple[Any, Any] | None = None, at_limit: AtLimit = "stop") -> None:
-        if not isinstance(sim, SimulationSettings):
-            raise InvalidInputError(f"sim: must be SimulationSettings, got {type(sim).__name__}")
+        instance(sim, SimulationSettings, "sim")
         q = array(q0, "q0", 1)
         n = q.shape[0]
         if n == 0:
