@@ -27,17 +27,19 @@ from cbfinc.planning import RrtSettings
 
 
 def test_names_labels_and_table1_come_from_the_records():
-    assert list(METHODS) == ["rrt", "rrt-line", "scbf-rrt", "bitstar"]
-    assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt")
+    assert list(METHODS) == ["rrt", "rrt-line", "scbf-rrt", "hcbf-rrt", "bitstar"]
+    assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "hcbf-rrt")
     assert [get_method(n).label for n in METHODS] == ["RRT", "RRT (line)", "sCBF-INC-RRT",
-                                                      "BIT*"]
+                                                      "hCBF-steer", "BIT*"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
-    assert all(not get_method(n).artefacts for n in ("rrt", "rrt-line", "bitstar"))
+    assert all(not get_method(n).artefacts for n in ("rrt", "rrt-line", "hcbf-rrt", "bitstar"))
+    assert [n for n in METHODS if not METHODS[n].supports("magician")] == ["hcbf-rrt"]
 
 
 def test_unknown_method_lists_the_valid_ones():
     with pytest.raises(InvalidInputError,
-                       match="method: must be one of rrt, rrt-line, scbf-rrt, bitstar, got 'x'"):
+                       match="method: must be one of rrt, rrt-line, scbf-rrt, hcbf-rrt, bitstar, "
+                             "got 'x'"):
         get_method("x")
 
 
@@ -106,3 +108,31 @@ def test_the_registry_imports_no_planning_code():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_hcbf_rrt_plans_a_shipped_panda_problem_and_refuses_other_robots():
+    import numpy as np
+
+    import cbfinc
+    from cbfinc.geometry import CollisionWorld, dense_recheck
+    from cbfinc.methods import get_method
+    from cbfinc.planning.problem import shipped_problem_set
+    from cbfinc.robots import load_robot
+
+    panda = load_robot("panda")
+    problem = shipped_problem_set("panda", "hard")[1]
+    res = cbfinc.plan(panda, problem.scene, problem.start, problem.goal, method="hcbf-rrt")
+    assert res.success and res.exact_goal_reached
+    np.testing.assert_allclose(res.path.states[-1], problem.goal, atol=1e-9)
+    world = CollisionWorld(panda, problem.scene)
+    assert dense_recheck(world, res.path.states, res.path.times, step=0.005)
+    # the stand-alone controller, given the scene as its observation, stays within |u| <= u_max
+    controller = get_method("hcbf-rrt").build_controller(panda, {}, None)
+    rng = np.random.default_rng(4)
+    for q in panda.sample_uniform(rng, 20):
+        u = controller.step(q, problem.scene, problem.goal).u
+        assert np.all(np.abs(u) <= panda.u_max + 1e-12)
+    with pytest.raises(InvalidInputError,
+                       match="robot: method hcbf-rrt must be used with panda, got 'magician'"):
+        cbfinc.plan(load_robot("magician"), problem.scene, np.zeros(4), np.zeros(4),
+                    method="hcbf-rrt")

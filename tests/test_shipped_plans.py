@@ -20,8 +20,8 @@ def _artefacts(robot_name: str, method: str):
     return load_artefacts(get_method(method), load_robot(robot_name))
 
 
-@pytest.mark.parametrize("robot_name", ["panda", "magician"])
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize(("robot_name", "method"), [
+    (r, m) for m in METHODS for r in ("panda", "magician") if METHODS[m].supports(r)])
 def test_solved_plans_end_at_the_goal_and_are_collision_free(robot_name, method) -> None:
     robot = load_robot(robot_name)
     artefacts = _artefacts(robot_name, method)

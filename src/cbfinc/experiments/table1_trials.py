@@ -101,6 +101,9 @@ class Table1Settings:
         object.__setattr__(self, "robots", names("robots", ROBOT_NAMES))
         object.__setattr__(self, "difficulties", names("difficulties", DIFFICULTIES))
         object.__setattr__(self, "methods", names("methods", TABLE1_METHODS))
+        for m in self.methods:
+            for r in self.robots:
+                get_method(m).check_robot(r)  # e.g. hcbf-rrt: the Panda only
         seeds = (self.seeds,) if isinstance(self.seeds, int) else tuple(self.seeds)
         if not seeds:
             raise InvalidInputError("seeds: give at least one")

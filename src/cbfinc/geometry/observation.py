@@ -61,3 +61,21 @@ class SignedDistanceObservation:
 
     def observe(self, q: np.ndarray, t: float = 0.0) -> Clearance:
         return self.world.clearance(q, t)
+
+
+class SceneObservation:
+    """o(q, t) = the scene itself at time t: full knowledge of the boxes (and the floor), as a
+    hand-crafted barrier that computes its own geometry needs (the hCBF baseline).
+
+    Args:
+        world: the robot and scene (moving boxes are placed at time t).
+    """
+
+    spec = ObservationSpec(kind="scene", shape=())
+
+    def __init__(self, world: CollisionWorld) -> None:
+        self.world = world
+
+    def observe(self, q: np.ndarray, t: float = 0.0) -> Any:
+        scene = self.world.scene
+        return scene if scene.is_static else scene.at(t)

@@ -79,6 +79,7 @@ class Method:
             :func:`cbfinc.methods.load_artefacts`.
         settings_type: the type of its settings object, or None (it takes none).
         in_table1: whether ``cbfinc bench table1`` runs it (``"rrt-steer"`` methods only).
+        robots: the robots it is defined for (None: any robot).
     """
 
     name: str
@@ -92,6 +93,7 @@ class Method:
     artefacts: tuple[Artefact, ...] = ()
     settings_type: type | None = None
     in_table1: bool = False
+    robots: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in METHOD_KINDS:
@@ -108,6 +110,18 @@ class Method:
     def artefact_names(self) -> tuple[str, ...]:
         """The names of :attr:`artefacts`."""
         return tuple(a.name for a in self.artefacts)
+
+    def supports(self, robot_name: str) -> bool:
+        """Whether the method is defined for the robot called ``robot_name``."""
+        return self.robots is None or robot_name in self.robots
+
+    def check_robot(self, robot_name: str) -> None:
+        """Refuse a robot the method is not defined for."""
+        if not self.supports(robot_name):
+            raise InvalidInputError(
+                f"robot: method {self.name} must be used with {', '.join(self.robots or ())}, "
+                f"got '{robot_name}'"
+            )
 
     def check_settings(self, settings: Any) -> None:
         """Refuse a settings object that is not None or a :attr:`settings_type`."""

@@ -60,6 +60,7 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
     """
     m = get_method(method)
     robot = load_robot(robot) if isinstance(robot, str) else robot
+    m.check_robot(robot.name)
     world = (scene_or_world if isinstance(scene_or_world, CollisionWorld)
              else CollisionWorld(robot, scene_or_world))
     m.check_settings(settings)  # an expert takes none: refuse rather than ignore them

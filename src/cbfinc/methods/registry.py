@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 from cbfinc._checks import choice as _choice
 from cbfinc.errors import InvalidInputError
 from cbfinc.methods.bitstar import BITSTAR
+from cbfinc.methods.hcbf import HCBF_RRT
 from cbfinc.methods.method import Artefact, Method
 from cbfinc.methods.profiles import get_profile
 from cbfinc.methods.rrt import RRT, RRT_LINE
@@ -29,7 +30,7 @@ if TYPE_CHECKING:
 
 #: Every method by name, in the order commands list them.
 METHODS: Mapping[str, Method] = MappingProxyType(
-    {m.name: m for m in (RRT, RRT_LINE, SCBF_RRT, BITSTAR)})
+    {m.name: m for m in (RRT, RRT_LINE, SCBF_RRT, HCBF_RRT, BITSTAR)})
 #: The methods of ``cbfinc bench table1`` (also the ``method`` values a Table I row may hold).
 TABLE1_METHODS: tuple[str, ...] = tuple(n for n, m in METHODS.items() if m.in_table1)
 
