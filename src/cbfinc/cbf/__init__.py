@@ -1,9 +1,11 @@
-"""The learned control barrier function (sCBF-INF): data, network, loss, training, checkpoints.
+"""The learned control barrier functions (sCBF-INF, oCBF-INF): data, networks, loss, training,
+checkpoints.
 
 Importing this package does not import torch. The dataset format, the label constants and the
-NumPy evaluator (:class:`NumpyStateCbf`, the planner's path) work without it; the names that
-need torch (network, loss, training, checkpoints) are loaded on first access, e.g.
-``from cbfinc.cbf import train_state_cbf`` or ``from cbfinc.cbf.train import train_state_cbf``.
+NumPy evaluators (:class:`NumpyStateCbf`, :class:`NumpyPointCloudCbf`: the planner's path) work
+without it; the names that need torch (networks, loss, training, checkpoints) are loaded on first
+access, e.g. ``from cbfinc.cbf import train_state_cbf`` or
+``from cbfinc.cbf.train import train_state_cbf``.
 """
 
 from __future__ import annotations
@@ -21,10 +23,12 @@ from cbfinc.cbf.dataset import (
     CbfDataset,
 )
 from cbfinc.cbf.numpy_mlp import NumpyStateCbf
+from cbfinc.cbf.numpy_pointnet import LinkClouds, NumpyPointCloudCbf
 
 # Names that need torch, and the module that defines each.
 _LAZY = {
     "StateCbfNet": "networks",
+    "PointCloudCbfNet": "pointnet",
     "CbfBatch": "loss",
     "CbfLossSettings": "loss",
     "LossTerms": "loss",
@@ -48,7 +52,10 @@ __all__ = [
     "UNSAFE",
     "CbfDataset",
     "NumpyStateCbf",
+    "LinkClouds",
+    "NumpyPointCloudCbf",
     "StateCbfNet",
+    "PointCloudCbfNet",
     "CbfBatch",
     "CbfLossSettings",
     "LossTerms",
@@ -74,6 +81,7 @@ if TYPE_CHECKING:
         evaluate_cbf,
     )
     from cbfinc.cbf.networks import StateCbfNet
+    from cbfinc.cbf.pointnet import PointCloudCbfNet
     from cbfinc.cbf.train import TrainResult, TrainSettings, train_state_cbf
 
 

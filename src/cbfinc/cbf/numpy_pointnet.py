@@ -1,0 +1,477 @@
+"""The point-cloud CBF (oCBF-INF) evaluated in NumPy, with its exact Lie derivative (no torch).
+
+The same network as :class:`~cbfinc.cbf.pointnet.PointCloudCbfNet`, built from its state dict,
+with a hand-written backward pass. Two facts make the backward pass cheap:
+
+* the max-pool passes gradient only to the selected point of each (link, channel): at most
+  L·C of the L·K points; the backward pass through the per-point MLP runs on those M columns
+  only and never builds a dense (L, K, C) gradient;
+* the observation is a rigid transform of fixed world points, so the whole chain
+  ∂h/∂local · ∂local/∂q collapses into one wrench per link (see :func:`lie_derivative`).
+
+The per-point MLP runs in the transposed layout (channels × points), so that the max-pool's
+argmax is over contiguous memory (~5× faster than along a strided axis here).
+
+**Gradient contract with the observation.** The observation provides, for each link ℓ, the
+points ``local[ℓ]`` (K, 6) = (p', n') with p' = Rᵀ(p − o), n' = Rᵀn, and the link frame's body
+Jacobian ``J_ℓ`` (6, n) with rows [v'; ω']: v' = Rᵀ ∂o/∂q and ω' = Rᵀ ω (the frame origin's
+velocity and the angular velocity, both expressed in the link frame; pinocchio's
+``getFrameJacobian(..., LOCAL)`` / ``getJointJacobian(..., LOCAL)``). With the world points (p, n)
+held fixed (the paper's assumption: the scene changes slowly between control steps),
+dR/dq_j = [ω_j]× R gives::
+
+    ∂p'/∂q_j = −ω'_j × p' − v'_j        ∂n'/∂q_j = −ω'_j × n'
+
+so, with g_p = ∂h/∂p', g_n = ∂h/∂n' and a·(b × c) = b·(c × a),
+
+    dh/dq = ∂h/∂q − Σ_ℓ J_ℓᵀ w_ℓ,    w_ℓ = [Σ_k g_p,k ;  Σ_k (p'_k × g_p,k + n'_k × g_n,k)]  (6,)
+
+Cost: O(M) cross products and one (6L)·n product, against the (L, K, 6, n) tensor a generic
+∂local/∂q would need.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cbfinc import _checks
+from cbfinc.errors import InvalidInputError
+
+#: The paper's finite-difference step for the numeric Lie derivative [rad].
+FD_STEP = 1.0 / 60.0
+LIE_MODES = ("exact", "numeric")
+DTYPES = ("float64", "float32")
+POINT_DIM = 6
+_PARTS = ("point", "link", "combine", "head")
+_LINEAR_KEY = re.compile(r"^(point|link|combine|head)\.(\d+)\.(weight|bias)$")
+_OTHER_KEYS = ("empty_feature", "q_lower", "q_upper", "negative_slope")
+
+
+@dataclass(frozen=True)
+class LinkClouds:
+    """One observation in link frames, as the network and its Lie derivative consume it.
+
+    Attributes:
+        local: (L, K, 6) points (p' [m], n') in each link's frame.
+        body_jacobians: (L, 6, n) body Jacobian of each link frame, rows [v' [m/rad];
+            ω' [1/rad]] in that frame (module docstring); None if only values are needed
+            (the numeric Lie derivative).
+        mask: (L, K) bool, True for real points, False for padding; None = all real.
+    """
+
+    local: np.ndarray
+    body_jacobians: np.ndarray | None = None
+    mask: np.ndarray | None = None
+
+
+def _point_wrenches(points: np.ndarray, grads: np.ndarray) -> np.ndarray:
+    """(M, 6) rows [g_p; p' × g_p + n' × g_n] for (M, 6) points and their gradients."""
+    out = np.empty((points.shape[0], 6), dtype=np.result_type(points, grads))
+    out[:, :3] = grads[:, :3]
+    out[:, 3:] = np.cross(points[:, :3], grads[:, :3]) + np.cross(points[:, 3:], grads[:, 3:])
+    return out
+
+
+def _check_jacobians(body_jacobians: Any, n_links: int, n: int) -> np.ndarray:
+    jac = _checks.array(body_jacobians, "body_jacobians", 3, n)
+    if jac.shape[:2] != (n_links, 6):
+        raise InvalidInputError(
+            f"body_jacobians: must have shape ({n_links}, 6, {n}), got {jac.shape}"
+        )
+    return jac
+
+
+def lie_derivative(local: np.ndarray, dh_dq_direct: np.ndarray, dh_dlocal: np.ndarray,
+                   body_jacobians: np.ndarray) -> np.ndarray:
+    """Total dh/dq of h(q, local(q)) for fixed world points (module docstring: the formula).
+
+    Args:
+        local: (L, K, 6) points in link frames.
+        dh_dq_direct: (n,) ∂h/∂q at fixed ``local`` [1/rad].
+        dh_dlocal: (L, K, 6) ∂h/∂local.
+        body_jacobians: (L, 6, n) link body Jacobians, rows [v'; ω'] in the link frame.
+    Returns:
+        (n,) dh/dq [1/rad].
+    """
+    dq = _checks.array(dh_dq_direct, "dh_dq_direct", 1)
+    loc = _checks.array(local, "local", 3, POINT_DIM)
+    grad = _checks.array(dh_dlocal, "dh_dlocal", 3, POINT_DIM)
+    if grad.shape != loc.shape:
+        raise InvalidInputError(f"dh_dlocal: must have shape {loc.shape}, got {grad.shape}")
+    L = loc.shape[0]
+    jac = _check_jacobians(body_jacobians, L, dq.shape[0])
+    wrench = _point_wrenches(loc.reshape(-1, 6), grad.reshape(-1, 6)).reshape(L, -1, 6).sum(1)
+    return dq - wrench.reshape(-1) @ jac.reshape(6 * L, -1)
+
+
+def _leaky(x: np.ndarray, slope: float) -> np.ndarray:
+    return np.maximum(x, slope * x, out=x)
+
+
+def _parse(state_dict: Mapping[str, Any]) -> tuple[dict[str, list], dict[str, np.ndarray]]:
+    """Split a state dict into the four layer stacks and the other arrays, checking keys."""
+    arrays: dict[str, np.ndarray] = {}
+    for key, value in state_dict.items():
+        try:
+            arrays[key] = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(
+                f"state_dict['{key}']: must be a numeric array, got {type(value).__name__}"
+            ) from exc
+        if not np.all(np.isfinite(arrays[key])):
+            raise InvalidInputError(f"state_dict['{key}']: must be finite, got non-finite values")
+    found: dict[str, dict[int, dict[str, np.ndarray]]] = {p: {} for p in _PARTS}
+    other = {}
+    for key, arr in arrays.items():
+        match = _LINEAR_KEY.match(key)
+        if match is not None:
+            found[match.group(1)].setdefault(int(match.group(2)), {})[match.group(3)] = arr
+        elif key in _OTHER_KEYS:
+            other[key] = arr
+        else:
+            raise InvalidInputError(
+                "state_dict: must hold only point/link/combine/head.N.weight/bias and "
+                f"{', '.join(_OTHER_KEYS)}, got unexpected key '{key}'"
+            )
+    stacks: dict[str, list] = {}
+    for part, layers in found.items():
+        if not layers or sorted(layers) != list(range(len(layers))) or any(
+            set(layer) != {"weight", "bias"} for layer in layers.values()
+        ):
+            raise InvalidInputError(
+                f"state_dict: must hold {part}.0.weight/bias ... {part}.N.weight/bias, got "
+                f"{sorted(k for k in arrays if k.startswith(part + '.'))}"
+            )
+        stacks[part] = [(layers[i]["weight"], layers[i]["bias"]) for i in range(len(layers))]
+    missing = [k for k in ("empty_feature", "negative_slope") if k not in other]
+    if missing:
+        raise InvalidInputError(f"state_dict: must hold {', '.join(missing)}, got none")
+    return stacks, other
+
+
+def _check_chain(layers: list, width: int, part: str) -> int:
+    """Check that each layer of ``part`` takes ``width`` inputs; return the output width."""
+    for i, (w, b) in enumerate(layers):
+        if w.ndim != 2 or w.shape[1] != width or b.shape != (w.shape[0],):
+            raise InvalidInputError(
+                f"state_dict['{part}.{i}.weight']: must take {width} inputs, got shape "
+                f"{w.shape} (bias {b.shape})"
+            )
+        width = w.shape[0]
+    return width
+
+
+class NumpyPointCloudCbf:
+    """h(q, local), ∂h/∂q and ∂h/∂local of a :class:`PointCloudCbfNet`, from plain arrays.
+
+    Args:
+        state_dict: ``PointCloudCbfNet.state_dict()`` with values convertible to NumPy arrays
+            (torch CPU tensors are).
+        dtype: ``"float64"`` (default; equal to the torch model in float64 to ~1e-12) or
+            ``"float32"`` (~3× faster point MLP on this CPU, relative error ~1e-6); outputs are
+            float64 either way.
+
+    The joint-limit normalisation is folded into the head's first layer and the one-hot link
+    columns into a per-link bias of the per-point MLP's first layer. Thread-safe (no state is
+    written after construction).
+    """
+
+    def __init__(self, state_dict: Mapping[str, Any], *, dtype: str = "float64") -> None:
+        dt = np.dtype(_checks.choice(dtype, "dtype", DTYPES))
+        stacks, other = _parse(state_dict)
+        w0 = stacks["point"][0][0]
+        if w0.ndim != 2 or w0.shape[1] <= POINT_DIM:
+            raise InvalidInputError(
+                f"state_dict['point.0.weight']: must have 6 + n_links inputs, got shape "
+                f"{w0.shape}"
+            )
+        L = w0.shape[1] - POINT_DIM
+        C = _check_chain(stacks["point"], POINT_DIM + L, "point")
+        F = _check_chain(stacks["link"], C, "link")
+        D = _check_chain(stacks["combine"], L * F, "combine")
+        head_in = stacks["head"][0][0].shape[1] if stacks["head"][0][0].ndim == 2 else 0
+        n = head_in - D
+        if n < 1:
+            raise InvalidInputError(
+                f"state_dict['head.0.weight']: must have n_dof + {D} inputs (n_dof >= 1), got "
+                f"{head_in}"
+            )
+        if _check_chain(stacks["head"], n + D, "head") != 1:
+            raise InvalidInputError("state_dict: the last head layer must have one output (h)")
+        empty = other["empty_feature"]
+        if empty.shape != (C,):
+            raise InvalidInputError(
+                f"state_dict['empty_feature']: must have shape ({C},), got {empty.shape}"
+            )
+        slope = other["negative_slope"]
+        if slope.shape != () or not 0.0 < float(slope) <= 1.0:
+            raise InvalidInputError(
+                f"state_dict['negative_slope']: must be a scalar in (0, 1], got {slope!r}"
+            )
+        lower = other.get("q_lower", np.full(n, -1.0))
+        upper = other.get("q_upper", np.full(n, 1.0))
+        if lower.shape != (n,) or upper.shape != (n,) or not np.all(upper > lower):
+            raise InvalidInputError(
+                f"state_dict['q_lower'/'q_upper']: must be ({n},) limits with upper > lower, "
+                f"got shapes {lower.shape} and {upper.shape}"
+            )
+        self._n, self._L, self._C = n, L, C
+        self._slope = float(slope)
+        self._dtype = dt
+        self._sizes = {part: tuple(w.shape[0] for w, _ in stacks[part]) for part in _PARTS}
+        self._sizes["head"] = self._sizes["head"][:-1]
+
+        def cast(a: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(a, dtype=dt)
+
+        point = stacks["point"]
+        self._w_geo = cast(point[0][0][:, :POINT_DIM])  # (H1, 6)
+        self._link_bias = cast((point[0][0][:, POINT_DIM:] + point[0][1][:, None])[:, :, None])
+        self._point = tuple((cast(w), cast(b[:, None])) for w, b in point[1:])
+        # Backward: W_geoᵀ, then W2ᵀ … W_lastᵀ.
+        self._point_t = (cast(self._w_geo.T), *(cast(w.T) for w, _ in point[1:]))
+        self._empty = cast(empty)
+        # Row-major stacks (x @ Wᵀ + b) for the link, combine and head MLPs.
+        self._link = tuple((cast(w.T), cast(b)) for w, b in stacks["link"])
+        self._combine = tuple((cast(w.T), cast(b)) for w, b in stacks["combine"])
+        # Fold x_q = (q − centre) / half into head layer 1: W_q x_q + b = (W_q / half) q + b'.
+        centre, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
+        w1, b1 = stacks["head"][0]
+        w1 = w1.copy()
+        w1[:, :n] /= half
+        b1 = b1 - w1[:, :n] @ centre
+        self._head = tuple((cast(w.T), cast(b)) for w, b in [(w1, b1), *stacks["head"][1:]])
+
+    @property
+    def n_dof(self) -> int:
+        """Number of joints n."""
+        return self._n
+
+    @property
+    def n_links(self) -> int:
+        """Number of link frames L."""
+        return self._L
+
+    @property
+    def sizes(self) -> dict[str, tuple[int, ...]]:
+        """Layer widths: point, link, combine (outputs of each layer) and head (hidden)."""
+        return dict(self._sizes)
+
+    @property
+    def dtype(self) -> str:
+        """The compute dtype name."""
+        return self._dtype.name
+
+    # ------------------------------------------------------------------ checks
+    def _check_local(self, local: Any, mask: Any, batch: int | None) -> tuple[np.ndarray, Any]:
+        ndim = 3 if batch is None else 4
+        loc = _checks.array(local, "local", ndim, POINT_DIM)
+        lead = loc.shape[:-2]
+        want = (self._L,) if batch is None else (batch, self._L)
+        if lead != want or loc.shape[-2] < 1:
+            shape = ", ".join(str(s) for s in want)
+            raise InvalidInputError(
+                f"local: must have shape ({shape}, K, 6) with K >= 1, got {loc.shape}"
+            )
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.dtype != np.bool_ or mask.shape != loc.shape[:-1]:
+                raise InvalidInputError(
+                    f"mask: must be a bool array of shape {loc.shape[:-1]}, got {mask.dtype} "
+                    f"{mask.shape}"
+                )
+        return loc, mask
+
+    # ------------------------------------------------------------------ forward
+    def _points(self, local: np.ndarray, mask: np.ndarray | None
+                ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray | None]:
+        """Per-point MLP and max-pool over (B, L, K, 6) points.
+
+        Returns the hidden activations (each (H, B·L·K)), the argmax (C, B, L) over K, the
+        pooled pre-activations (C, B, L), and the (B, L) empty-link flags (None if no mask).
+        """
+        B, L, K, _ = local.shape
+        s = self._slope
+        x = np.ascontiguousarray(local.reshape(-1, POINT_DIM).T, dtype=self._dtype)
+        z = self._w_geo @ x
+        z.reshape(-1, B, L, K)[...] += self._link_bias[:, None]
+        acts = []
+        for w, b in self._point:
+            acts.append(_leaky(z, s))
+            z = w @ acts[-1]
+            z += b
+        z = z.reshape(-1, B, L, K)  # the last layer's pre-activations
+        empty = None
+        if mask is not None:
+            z[:, ~mask] = -np.inf
+            empty = ~mask.any(axis=-1)
+        idx = z.argmax(axis=3)
+        pre = np.take_along_axis(z, idx[..., None], axis=3)[..., 0]
+        return acts, idx, pre, empty
+
+    def _pooled(self, pre: np.ndarray, empty: np.ndarray | None) -> np.ndarray:
+        """(B, L, C) link features after the activation, empty links replaced."""
+        pooled = _leaky(np.ascontiguousarray(np.moveaxis(pre, 0, -1)), self._slope)
+        if empty is not None and empty.any():
+            pooled[empty] = self._empty
+        return pooled
+
+    @staticmethod
+    def _mlp(x: np.ndarray, layers: tuple, slope: float, keep: list | None,
+             last_linear: bool = False) -> np.ndarray:
+        for i, (w_t, b) in enumerate(layers):
+            x = x @ w_t
+            x += b
+            if not (last_linear and i == len(layers) - 1):
+                x = _leaky(x, slope)
+            if keep is not None:
+                keep.append(x)
+        return x
+
+    def _rest(self, q: np.ndarray, pooled: np.ndarray, keep: list | None) -> np.ndarray:
+        """Link MLP, concatenation, combine MLP and head: (B, n), (B, L, C) → (B,) h."""
+        s, B = self._slope, q.shape[0]
+        x = self._mlp(pooled.reshape(B * self._L, -1), self._link, s, keep)
+        x = self._mlp(x.reshape(B, -1), self._combine, s, keep)
+        x = np.concatenate((q.astype(self._dtype), x), axis=1)
+        return self._mlp(x, self._head, s, keep, last_linear=True)[:, 0]
+
+    def value_batch(self, Q: Any, local: Any, mask: Any = None) -> np.ndarray:
+        """h for a batch.
+
+        Args:
+            Q: (B, n) configurations [rad].
+            local: (B, L, K, 6) points in link frames.
+            mask: optional (B, L, K) bool, True for real points.
+        Returns:
+            (B,) float64 barrier values.
+        """
+        Q = _checks.array(Q, "Q", 2, self._n)
+        loc, mask = self._check_local(local, mask, Q.shape[0])
+        _, _, pre, empty = self._points(loc, mask)
+        return self._rest(Q, self._pooled(pre, empty), None).astype(np.float64)
+
+    # ------------------------------------------------------------------ backward
+    def _backward(self, keep: list, acts: list, idx: np.ndarray, pre: np.ndarray,
+                  empty: np.ndarray | None, K: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """∂h/∂q and the gradient of the selected points: (n,), (M,) flat indices, (M, 6)."""
+        s, n, L = self._slope, self._n, self._L
+
+        def dact(a: np.ndarray) -> np.ndarray:
+            return np.where(a > 0, 1.0, s).astype(self._dtype)
+
+        # keep[i] = the output of layers[i] (after its activation, except for h itself).
+        layers = (*self._link, *self._combine, *self._head)
+        n_link, n_comb = len(self._link), len(self._combine)
+        g = np.ones((1, 1), dtype=self._dtype)
+        for i in range(len(layers) - 1, -1, -1):
+            if i != len(layers) - 1:
+                g = g * dact(keep[i])
+            g = g @ layers[i][0].T  # gradient with respect to the layer's input
+            if i == n_link + n_comb:  # head input [q, feature]
+                dq = g[0, :n].astype(np.float64)
+                g = g[:, n:]
+            elif i == n_link:  # combine input: the L link features, concatenated
+                g = g.reshape(L, -1)
+        # g: (L, C) ∂h/∂pooled; through the activation to the pooled pre-activations.
+        g = g * dact(pre[:, 0].T)
+        if empty is not None:
+            g[empty[0]] = 0.0
+        cols = idx[:, 0] + np.arange(L) * K  # (C, L) selected columns of the L·K points
+        selected = np.zeros(L * K, dtype=bool)
+        selected[cols] = True
+        rows = np.flatnonzero(selected)
+        where = np.empty(L * K, dtype=np.intp)
+        where[rows] = np.arange(rows.size)
+        grad = np.zeros((self._C, rows.size), dtype=self._dtype)
+        grad[np.arange(self._C)[:, None], where[cols]] = g.T
+        for w_t, a in zip(reversed(self._point_t[1:]), reversed(acts), strict=True):
+            grad = w_t @ grad
+            grad *= dact(a[:, rows])
+        grad = self._point_t[0] @ grad  # (6, M)
+        return dq, rows, grad.T.astype(np.float64)
+
+    def _evaluate(self, q: Any, local: Any, mask: Any
+                  ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        q = _checks.array(q, "q", 1, self._n)
+        loc, mask = self._check_local(local, mask, None)
+        K = loc.shape[1]
+        m = None if mask is None else mask[None]
+        acts, idx, pre, empty = self._points(loc[None], m)
+        keep: list = []
+        h = float(self._rest(q[None], self._pooled(pre, empty), keep)[0])
+        dq, rows, grad = self._backward(keep, acts, idx, pre, empty, K)
+        return h, dq, rows, grad, loc
+
+    def value_and_grads(self, q: Any, local: Any, mask: Any = None
+                        ) -> tuple[float, np.ndarray, np.ndarray]:
+        """h and its partial derivatives at one configuration.
+
+        Args:
+            q: (n,) configuration [rad].
+            local: (L, K, 6) points (p' [m], n') in link frames.
+            mask: optional (L, K) bool, True for real points, False for padding; a link with
+                no real point uses the learned ``empty_feature`` and gets zero gradient.
+        Returns:
+            (h, ∂h/∂q (n,) [1/rad] at fixed ``local``, ∂h/∂local (L, K, 6)), float64. Only the
+            max-pool's selected points have non-zero ∂h/∂local; at a tie the first tied point
+            is selected. At a LeakyReLU kink the slope of the negative side is used.
+        """
+        h, dq, rows, grad, loc = self._evaluate(q, local, mask)
+        dlocal = np.zeros((loc.shape[0] * loc.shape[1], POINT_DIM))
+        dlocal[rows] = grad
+        return h, dq, dlocal.reshape(loc.shape)
+
+    def value_and_lie(self, q: Any, clouds: LinkClouds, *, lie_mode: str = "exact",
+                      observe: Callable[[np.ndarray], LinkClouds] | None = None,
+                      fd_step: float = FD_STEP) -> tuple[float, np.ndarray]:
+        """h and the total derivative dh/dq of h(q, local(q)) at one configuration.
+
+        Args:
+            q: (n,) configuration [rad].
+            clouds: the observation at q; ``body_jacobians`` is needed for ``"exact"``.
+            lie_mode: ``"exact"`` (the wrench formula of the module docstring, default) or
+                ``"numeric"``: the paper's one-sided difference
+                [h(q + δe_i, o(q + δe_i)) − h(q, o(q))] / δ, observed by ``observe`` with the
+                world points fixed. (The authors' code divided this difference by 2δ, which
+                halves the gradient; this is the undivided, correct one.)
+            observe: for ``"numeric"``: q (n,) → :class:`LinkClouds` at q.
+            fd_step: δ [rad] of ``"numeric"`` (default 1/60, the authors').
+        Returns:
+            (h, dh/dq (n,) [1/rad]).
+        """
+        _checks.choice(lie_mode, "lie_mode", LIE_MODES)
+        if lie_mode == "numeric":
+            if observe is None:
+                raise InvalidInputError("observe: must be given for lie_mode 'numeric', got None")
+            return self._numeric(q, clouds, observe, _checks.positive(fd_step, "fd_step"))
+        if clouds.body_jacobians is None:
+            raise InvalidInputError(
+                "clouds.body_jacobians: must be given for lie_mode 'exact', got None"
+            )
+        h, dq, rows, grad, loc = self._evaluate(q, clouds.local, clouds.mask)
+        L, K = loc.shape[:2]
+        jac = _check_jacobians(clouds.body_jacobians, L, self._n)
+        wrenches = _point_wrenches(loc.reshape(-1, POINT_DIM)[rows], grad)
+        per_link = (rows // K == np.arange(L)[:, None]).astype(np.float64) @ wrenches
+        return h, dq - per_link.reshape(-1) @ jac.reshape(6 * L, -1)
+
+    def _numeric(self, q: Any, clouds: LinkClouds,
+                 observe: Callable[[np.ndarray], LinkClouds], step: float
+                 ) -> tuple[float, np.ndarray]:
+        q = _checks.array(q, "q", 1, self._n)
+        Q = np.vstack((q, q + step * np.eye(self._n)))
+        obs = [clouds, *(observe(qi) for qi in Q[1:])]
+        local = np.stack([np.asarray(o.local, dtype=np.float64) for o in obs])
+        mask = None
+        if any(o.mask is not None for o in obs):
+            mask = np.stack([np.ones(local.shape[1:3], dtype=bool) if o.mask is None
+                             else np.asarray(o.mask) for o in obs])
+        h = self.value_batch(Q, local, mask)
+        return float(h[0]), (h[1:] - h[0]) / step

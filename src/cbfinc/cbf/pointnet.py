@@ -1,0 +1,247 @@
+"""The observation-based CBF network of the paper (oCBF-INF): a PointNet per robot link.
+
+Input, per configuration: q (n,) [rad] and, for each of the L links, K points of the scene in
+that link's frame, ``local[ℓ, k] = (p', n')`` with p' = Rᵀ(p − o) [m] and n' = Rᵀn (unit), where
+(R, o) is the link's world pose. An optional boolean mask (L, K) marks real points (True) and
+padding (False), for observations of fixed size such as a LiDAR's.
+
+Architecture (every Linear but the last is followed by LeakyReLU with ``negative_slope``)::
+
+    per point   [p', n', onehot(ℓ)] (6 + L) → point_hidden …  → C      (weights shared by links)
+    per link    masked max over the K points → (C,);  empty link → learned ``empty_feature``
+                → link_hidden … → F                                    (weights shared by links)
+    combine     concatenate the L link features (L·F,) → combine_hidden … → feature (D,)
+    head        [(q − centre)/half_range, feature] (n + D) → head_hidden … → 1 = h
+
+Concatenation (not a sum or max) keeps which link sees what: the head must tell a point near the
+hand from one near the base. The one-hot index is part of the first layer's input, as in the
+paper; its columns act as a per-link bias, so the network never materialises the (L, K, 6 + L)
+tensor. Max-pooling is over pre-activations and the activation is monotone, so pooling before or
+after it is the same function (the NumPy copy uses this).
+
+h < 0 is safe, h > 0 unsafe. The planner evaluates the same weights in NumPy
+(:mod:`cbfinc.cbf.numpy_pointnet`); this module is the training-side model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from cbfinc import _checks
+from cbfinc.cbf.networks import _limits
+from cbfinc.errors import InvalidInputError
+
+#: Defaults chosen by speed on the 2-core machine (docs/performance.md, "oCBF network").
+DEFAULT_POINT_HIDDEN = (32, 64, 128)
+DEFAULT_LINK_HIDDEN = (64, 32)
+DEFAULT_COMBINE_HIDDEN = (128, 32)
+DEFAULT_HEAD_HIDDEN = (48, 48, 48)
+#: The authors' sizes (FACTS.md, "Networks and training"), for comparison.
+AUTHORS_SIZES = {
+    "point_hidden": (64, 128, 512),
+    "link_hidden": (256, 64),
+    "combine_hidden": (256, 32),
+    "head_hidden": (48, 48, 48),
+}
+#: Width of a point's geometric input: p' (3) and n' (3).
+POINT_DIM = 6
+
+
+def _widths(value: Sequence[int], name: str) -> tuple[int, ...]:
+    widths = tuple(value)
+    if not widths or not all(_checks.is_integer(w) and w >= 1 for w in widths):
+        raise InvalidInputError(f"{name}: must be one or more layer widths >= 1, got {widths!r}")
+    return tuple(int(w) for w in widths)
+
+
+def _mlp(widths: Sequence[int]) -> nn.ModuleList:
+    return nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:], strict=True))
+
+
+class PointCloudCbfNet(nn.Module):
+    """h(q, local): the oCBF-INF PointNet barrier (module docstring for the architecture).
+
+    Args:
+        n_dof: number of joints n.
+        n_links: number of link frames L (every revolute joint's link: 7 Panda, 4 Magician).
+        point_hidden: widths of the shared per-point MLP; the last is the pooled channel count C.
+        link_hidden: widths of the shared per-link MLP; the last is the link feature F.
+        combine_hidden: widths of the MLP on the concatenated link features; the last is D.
+        head_hidden: hidden widths of the head on [normalised q, feature].
+        negative_slope: LeakyReLU slope (> 0 keeps every unit's gradient alive, which the
+            descent term of the loss and the QP both need).
+        q_lower, q_upper: (n,) joint limits [rad] for the q normalisation; default ±1.
+        seed: if an int, the weights are initialised from ``torch.manual_seed(seed)`` inside a
+            forked RNG (the global torch RNG is untouched); None uses the global RNG.
+
+    State dict: ``point.i``, ``link.i``, ``combine.i``, ``head.i`` (``.weight`` (out, in),
+    ``.bias`` (out,)), ``empty_feature`` (C,), and buffers ``q_lower``, ``q_upper`` (n,),
+    ``negative_slope`` () — everything :class:`~cbfinc.cbf.numpy_pointnet.NumpyPointCloudCbf`
+    needs. ``empty_feature`` starts at 0 and is learned only from data with empty links.
+    """
+
+    def __init__(
+        self,
+        n_dof: int,
+        n_links: int,
+        *,
+        point_hidden: Sequence[int] = DEFAULT_POINT_HIDDEN,
+        link_hidden: Sequence[int] = DEFAULT_LINK_HIDDEN,
+        combine_hidden: Sequence[int] = DEFAULT_COMBINE_HIDDEN,
+        head_hidden: Sequence[int] = DEFAULT_HEAD_HIDDEN,
+        negative_slope: float = 0.1,
+        q_lower: Sequence[float] | np.ndarray | None = None,
+        q_upper: Sequence[float] | np.ndarray | None = None,
+        seed: int | None = None,
+    ) -> None:
+        super().__init__()
+        n_dof = _checks.count(n_dof, "n_dof")
+        n_links = _checks.count(n_links, "n_links")
+        sizes = {
+            "point_hidden": _widths(point_hidden, "point_hidden"),
+            "link_hidden": _widths(link_hidden, "link_hidden"),
+            "combine_hidden": _widths(combine_hidden, "combine_hidden"),
+            "head_hidden": _widths(head_hidden, "head_hidden"),
+        }
+        slope = _checks.in_range(negative_slope, "negative_slope", 0.0, 1.0, low_open=True)
+        lower = _limits(q_lower, -1.0, "q_lower", n_dof)
+        upper = _limits(q_upper, 1.0, "q_upper", n_dof)
+        if not np.all(upper > lower):
+            raise InvalidInputError(
+                f"q_upper: must exceed q_lower joint by joint, got {upper.tolist()} vs "
+                f"{lower.tolist()}"
+            )
+        if seed is not None:
+            seed = _checks.seed(seed)
+        self.n_dof = n_dof
+        self.n_links = n_links
+        self.sizes = sizes
+        self.register_buffer("q_lower", torch.as_tensor(lower, dtype=torch.float32))
+        self.register_buffer("q_upper", torch.as_tensor(upper, dtype=torch.float32))
+        self.register_buffer("negative_slope", torch.tensor(slope, dtype=torch.float32))
+        with torch.random.fork_rng(devices=[], enabled=seed is not None):
+            if seed is not None:
+                torch.manual_seed(seed)
+            ph, lh = sizes["point_hidden"], sizes["link_hidden"]
+            ch, hh = sizes["combine_hidden"], sizes["head_hidden"]
+            self.point = _mlp((POINT_DIM + n_links, *ph))
+            self.link = _mlp((ph[-1], *lh))
+            self.combine = _mlp((n_links * lh[-1], *ch))
+            self.head = _mlp((n_dof + ch[-1], *hh, 1))
+        self.empty_feature = nn.Parameter(torch.zeros(ph[-1]))
+
+    def _act(self, x: torch.Tensor) -> torch.Tensor:
+        return nn.functional.leaky_relu(x, float(self.negative_slope))
+
+    def _check(self, q: torch.Tensor, local: torch.Tensor,
+               mask: torch.Tensor | None) -> None:
+        n, L = self.n_dof, self.n_links
+        if q.ndim != 2 or q.shape[1] != n:
+            raise InvalidInputError(f"q: must have shape (B, {n}), got {tuple(q.shape)}")
+        B = q.shape[0]
+        if local.ndim != 4 or local.shape[:2] != (B, L) or local.shape[3] != POINT_DIM \
+                or local.shape[2] < 1:
+            raise InvalidInputError(
+                f"local: must have shape ({B}, {L}, K, {POINT_DIM}) with K >= 1, got "
+                f"{tuple(local.shape)}"
+            )
+        if mask is not None and (mask.dtype != torch.bool or mask.shape != local.shape[:3]):
+            raise InvalidInputError(
+                f"mask: must be a bool tensor of shape {tuple(local.shape[:3])}, got "
+                f"{mask.dtype} {tuple(mask.shape)}"
+            )
+
+    def forward(self, q: torch.Tensor, local: torch.Tensor,
+                mask: torch.Tensor | None = None) -> torch.Tensor:
+        """h for a batch.
+
+        Args:
+            q: (B, n) configurations [rad].
+            local: (B, L, K, 6) points (p' [m], n') in each link's frame.
+            mask: optional (B, L, K) bool, True for real points, False for padding. A link
+                with no real point gets ``empty_feature`` as its pooled feature (finite, and no
+                gradient flows to its points).
+        Returns:
+            (B,) barrier values h.
+        """
+        self._check(q, local, mask)
+        first = self.point[0]
+        w_geo = first.weight[:, :POINT_DIM]
+        # The one-hot columns of the first layer plus its bias: one bias row per link (L, H1).
+        link_bias = first.weight[:, POINT_DIM:].T + first.bias
+        z = local @ w_geo.T + link_bias[None, :, None, :]
+        for layer in self.point[1:]:
+            z = layer(self._act(z))
+        # z: (B, L, K, C) pre-activations of the last per-point layer
+        if mask is not None:
+            z = z.masked_fill(~mask[..., None], float("-inf"))
+        pooled = self._act(z.max(dim=2).values)  # max routes gradient to one point per channel
+        if mask is not None:
+            empty = ~mask.any(dim=2)  # (B, L)
+            pooled = torch.where(empty[..., None], self.empty_feature.to(pooled.dtype), pooled)
+        x = pooled
+        for layer in self.link:
+            x = self._act(layer(x))
+        x = x.flatten(1)  # concatenation over links, link-major
+        for layer in self.combine:
+            x = self._act(layer(x))
+        centre = 0.5 * (self.q_upper + self.q_lower)
+        half_range = 0.5 * (self.q_upper - self.q_lower)
+        x = torch.cat(((q - centre.to(q.dtype)) / half_range.to(q.dtype), x), dim=1)
+        for layer in self.head[:-1]:
+            x = self._act(layer(x))
+        return self.head[-1](x).squeeze(1)
+
+    def value_and_grads(
+        self, q: torch.Tensor, local: torch.Tensor, mask: torch.Tensor | None = None, *,
+        create_graph: bool = False,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """h with its partial derivatives, by autograd.
+
+        Args:
+            q, local, mask: as in :meth:`forward`.
+            create_graph: keep the graph of the gradients (training on a loss that contains
+                them, e.g. the descent term through :func:`lie_derivative`).
+        Returns:
+            (h (B,), ∂h/∂q (B, n) [1/rad] at fixed ``local``, ∂h/∂local (B, L, K, 6)).
+            Masked points get zero gradient; at a tie in the max-pool the gradient goes to one
+            of the tied points.
+        """
+        with torch.enable_grad():
+            if not q.requires_grad:
+                q = q.detach().requires_grad_(True)
+            if not local.requires_grad:
+                local = local.detach().requires_grad_(True)
+            h = self.forward(q, local, mask)
+            # Samples are independent, so the gradient of the sum is each sample's gradient.
+            dq, dlocal = torch.autograd.grad(h.sum(), (q, local), create_graph=create_graph)
+        return h, dq, dlocal
+
+
+def lie_derivative(local: torch.Tensor, dh_dq: torch.Tensor, dh_dlocal: torch.Tensor,
+                   body_jacobians: torch.Tensor) -> torch.Tensor:
+    """Total dh/dq with the world points held fixed, batched (torch twin of the NumPy one).
+
+    dh/dq = ∂h/∂q − Σ_ℓ J_ℓᵀ w_ℓ, with the link wrench w_ℓ = [Σ_k g_p; Σ_k (p' × g_p + n' × g_n)]
+    (g_p, g_n = ∂h/∂p', ∂h/∂n'); see :func:`cbfinc.cbf.numpy_pointnet.lie_derivative`.
+
+    Args:
+        local: (B, L, K, 6) points in link frames.
+        dh_dq: (B, n) direct partial ∂h/∂q.
+        dh_dlocal: (B, L, K, 6) ∂h/∂local.
+        body_jacobians: (B, L, 6, n) each link frame's body Jacobian, rows [v'; ω'] (the
+            origin's velocity and the angular velocity, both in the link frame: pinocchio's
+            ``LOCAL`` convention).
+    Returns:
+        (B, n) dh/dq [1/rad].
+    """
+    p, nrm = local[..., :3], local[..., 3:]
+    gp, gn = dh_dlocal[..., :3], dh_dlocal[..., 3:]
+    force = gp.sum(dim=2)
+    torque = (torch.linalg.cross(p, gp) + torch.linalg.cross(nrm, gn)).sum(dim=2)
+    wrench = torch.cat((force, torque), dim=-1)  # (B, L, 6)
+    return dh_dq - torch.einsum("bli,blij->bj", wrench, body_jacobians)
