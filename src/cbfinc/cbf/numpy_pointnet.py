@@ -69,12 +69,25 @@ class LinkClouds:
     mask: np.ndarray | None = None
 
 
-def _point_wrenches(points: np.ndarray, grads: np.ndarray) -> np.ndarray:
-    """(M, 6) rows [g_p; p' × g_p + n' × g_n] for (M, 6) points and their gradients."""
-    out = np.empty((points.shape[0], 6), dtype=np.result_type(points, grads))
-    out[:, :3] = grads[:, :3]
-    out[:, 3:] = np.cross(points[:, :3], grads[:, :3]) + np.cross(points[:, 3:], grads[:, 3:])
-    return out
+# Column indices for both cross products at once: (x × g)_i = x_I g_J − x_J g_I, for x = p'
+# (columns 0–2) and n' (3–5). Gathers beat np.cross (~20 µs of overhead a call) 2–3×.
+_CROSS_I = np.array([1, 2, 0, 4, 5, 3])
+_CROSS_J = np.array([2, 0, 1, 5, 3, 4])
+
+
+def _link_wrenches(points: np.ndarray, grads: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """(L, 6) wrenches [Σ g_p; Σ (p' × g_p + n' × g_n)] per link.
+
+    Args:
+        points, grads: (M, 6) points and their gradients, grouped by link (link ℓ's rows are
+            ``starts[ℓ]`` up to ``starts[ℓ + 1]``; every link has at least one row).
+        starts: (L,) first row of each link.
+    """
+    cross = points[:, _CROSS_I] * grads[:, _CROSS_J] - points[:, _CROSS_J] * grads[:, _CROSS_I]
+    rows = np.empty((points.shape[0], 6), dtype=cross.dtype)
+    rows[:, :3] = grads[:, :3]
+    rows[:, 3:] = cross[:, :3] + cross[:, 3:]
+    return np.add.reduceat(rows, starts, axis=0)
 
 
 def _check_jacobians(body_jacobians: Any, n_links: int, n: int) -> np.ndarray:
@@ -105,12 +118,22 @@ def lie_derivative(local: np.ndarray, dh_dq_direct: np.ndarray, dh_dlocal: np.nd
         raise InvalidInputError(f"dh_dlocal: must have shape {loc.shape}, got {grad.shape}")
     L = loc.shape[0]
     jac = _check_jacobians(body_jacobians, L, dq.shape[0])
-    wrench = _point_wrenches(loc.reshape(-1, 6), grad.reshape(-1, 6)).reshape(L, -1, 6).sum(1)
+    K = loc.shape[1]
+    wrench = _link_wrenches(loc.reshape(-1, 6), grad.reshape(-1, 6), np.arange(L) * K)
     return dq - wrench.reshape(-1) @ jac.reshape(6 * L, -1)
 
 
 def _leaky(x: np.ndarray, slope: float) -> np.ndarray:
     return np.maximum(x, slope * x, out=x)
+
+
+def _dleaky(g: np.ndarray, a: np.ndarray, coef: tuple) -> np.ndarray:
+    """g · leaky'(z) in place, from a = leaky(z) (same sign as z); coef = (1 − slope, slope).
+
+    Branch-free arithmetic: np.where or a masked multiply is 4–8× slower on random signs.
+    """
+    g *= (a > 0) * coef[0] + coef[1]
+    return g
 
 
 def _parse(state_dict: Mapping[str, Any]) -> tuple[dict[str, list], dict[str, np.ndarray]]:
@@ -222,6 +245,7 @@ class NumpyPointCloudCbf:
             )
         self._n, self._L, self._C = n, L, C
         self._slope = float(slope)
+        self._dslope = (dt.type(1.0 - float(slope)), dt.type(float(slope)))
         self._dtype = dt
         self._sizes = {part: tuple(w.shape[0] for w, _ in stacks[part]) for part in _PARTS}
         self._sizes["head"] = self._sizes["head"][:-1]
@@ -361,18 +385,14 @@ class NumpyPointCloudCbf:
                   empty: np.ndarray | None, K: int
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """∂h/∂q and the gradient of the selected points: (n,), (M,) flat indices, (M, 6)."""
-        s, n, L = self._slope, self._n, self._L
-
-        def dact(a: np.ndarray) -> np.ndarray:
-            return np.where(a > 0, 1.0, s).astype(self._dtype)
-
+        s, n, L = self._dslope, self._n, self._L
         # keep[i] = the output of layers[i] (after its activation, except for h itself).
         layers = (*self._link, *self._combine, *self._head)
         n_link, n_comb = len(self._link), len(self._combine)
         g = np.ones((1, 1), dtype=self._dtype)
         for i in range(len(layers) - 1, -1, -1):
             if i != len(layers) - 1:
-                g = g * dact(keep[i])
+                g = _dleaky(g, keep[i], s)
             g = g @ layers[i][0].T  # gradient with respect to the layer's input
             if i == n_link + n_comb:  # head input [q, feature]
                 dq = g[0, :n].astype(np.float64)
@@ -380,7 +400,7 @@ class NumpyPointCloudCbf:
             elif i == n_link:  # combine input: the L link features, concatenated
                 g = g.reshape(L, -1)
         # g: (L, C) ∂h/∂pooled; through the activation to the pooled pre-activations.
-        g = g * dact(pre[:, 0].T)
+        g = _dleaky(g, pre[:, 0].T, s)
         if empty is not None:
             g[empty[0]] = 0.0
         cols = idx[:, 0] + np.arange(L) * K  # (C, L) selected columns of the L·K points
@@ -392,8 +412,7 @@ class NumpyPointCloudCbf:
         grad = np.zeros((self._C, rows.size), dtype=self._dtype)
         grad[np.arange(self._C)[:, None], where[cols]] = g.T
         for w_t, a in zip(reversed(self._point_t[1:]), reversed(acts), strict=True):
-            grad = w_t @ grad
-            grad *= dact(a[:, rows])
+            grad = _dleaky(w_t @ grad, a[:, rows], s)
         grad = self._point_t[0] @ grad  # (6, M)
         return dq, rows, grad.T.astype(np.float64)
 
@@ -458,9 +477,10 @@ class NumpyPointCloudCbf:
         h, dq, rows, grad, loc = self._evaluate(q, clouds.local, clouds.mask)
         L, K = loc.shape[:2]
         jac = _check_jacobians(clouds.body_jacobians, L, self._n)
-        wrenches = _point_wrenches(loc.reshape(-1, POINT_DIM)[rows], grad)
-        per_link = (rows // K == np.arange(L)[:, None]).astype(np.float64) @ wrenches
-        return h, dq - per_link.reshape(-1) @ jac.reshape(6 * L, -1)
+        # rows is sorted and holds ≥ 1 point of every link (the argmax of each channel).
+        starts = np.searchsorted(rows, np.arange(L) * K)
+        wrench = _link_wrenches(loc.reshape(-1, POINT_DIM)[rows], grad, starts)
+        return h, dq - wrench.reshape(-1) @ jac.reshape(6 * L, -1)
 
     def _numeric(self, q: Any, clouds: LinkClouds,
                  observe: Callable[[np.ndarray], LinkClouds], step: float
