@@ -1,20 +1,22 @@
 """oCBF-INF network speed: NumPy value + exact Lie derivative at batch 1, torch for reference.
 
-Run: .venv/bin/python benchmarks/bench_pointnet.py [--calls 200] [--train] [--threads 1]
+Run: .venv/bin/python benchmarks/bench_pointnet.py [--calls 200] [--train]
 
 Three parts, one CSV (benchmarks/results/pointnet.csv, one row per measurement):
 
-* ``network``: for the Panda (L = n = 7) and the Magician (L = n = 4), our default sizes and the
-  authors', K ∈ {64, 128, 256, 1024} points per link: NumPy ``value_and_lie`` (value, ∂h/∂q,
-  ∂h/∂local through the max-pool, wrench × body Jacobian) in float64 and float32, against torch
-  (float32, forward + autograd of ∂h/∂q and ∂h/∂local) in the same run. Inputs are random
-  points (uniform in ±1 m, unit normals) and random Jacobians; weights are a seeded random init.
-* ``control_step`` (Panda, default sizes): one oCBF control step with a bench-local stand-in
-  observation (pinocchio FK + LOCAL joint Jacobians, K of 1024 fixed world points per link,
-  transformed into each joint frame; the real observation lives in geometry/ on another branch),
-  then the CBF-QP filter (network + exact Lie derivative + LQR + exact QP).
-* ``train_step`` (``--train``, Panda, K = 256, batch 128): one Adam step of torch on a loss with
-  the hinge terms and the descent term through the exact Lie derivative (double backward).
+* ``network``: for the Panda (L = n = 7) and the Magician (L = n = 4), our default sizes, a
+  wider per-point MLP and the authors', K ∈ {64, 128, 256, 1024} points per link: NumPy
+  ``value_and_lie`` (value, ∂h/∂q, ∂h/∂local through the max-pool, wrench × body Jacobian) in
+  float64 and float32, against torch (float32, forward + autograd of ∂h/∂q and ∂h/∂local) in the
+  same run. Inputs are random points (uniform in ±1 m, unit normals) and random Jacobians;
+  weights are a seeded random init.
+* ``control_step`` (Panda, default and medium sizes): one oCBF control step with a bench-local
+  stand-in observation (pinocchio FK + LOCAL joint Jacobians, K of 1024 fixed world points per
+  link, transformed into each joint frame; the real observation lives in geometry/ on another
+  branch), then the CBF-QP filter (network + exact Lie derivative + LQR + exact QP).
+* ``train_step`` (``--train``, Panda, K ∈ {128, 256}, batch 128, 2 torch threads: the training
+  budget is 2 cores): one Adam step on a loss with the hinge terms and the descent term through
+  the exact Lie derivative (double backward).
 
 Medians over ``--calls`` calls; the 1-minute load average is recorded beside each row.
 """
@@ -23,12 +25,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
-# Batch-1 inference is single-threaded in the planner's workers; pin BLAS before NumPy loads.
-_threads = sys.argv[sys.argv.index("--threads") + 1] if "--threads" in sys.argv else "1"
-os.environ.setdefault("OPENBLAS_NUM_THREADS", _threads)
-os.environ.setdefault("OMP_NUM_THREADS", _threads)
+# Batch-1 inference is single-threaded in the planner's workers; pin NumPy's BLAS before it
+# loads (torch's own thread count is set per part below).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import csv  # noqa: E402
 import subprocess  # noqa: E402
@@ -43,10 +43,10 @@ from cbfinc.cbf.pointnet import AUTHORS_SIZES, PointCloudCbfNet, lie_derivative 
 from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController  # noqa: E402
 from cbfinc.robots import load_robot  # noqa: E402
 
-#: "ours" = the constructor's defaults; "small" = a cheaper candidate; "authors" = FACTS.md.
+#: "default" = the constructor's defaults; "medium" = a wider per-point MLP; "authors" = FACTS.md.
 SIZES = {
-    "ours": {},
-    "small": {"point_hidden": (32, 32, 64), "link_hidden": (32, 32), "combine_hidden": (64, 32)},
+    "default": {},
+    "medium": {"point_hidden": (32, 64, 128)},
     "authors": AUTHORS_SIZES,
 }
 ROBOTS = {"panda": 7, "magician": 4}
@@ -89,14 +89,14 @@ def bench_network(calls: int, rows: list) -> None:
                         q, c = cases[i % 16]
                         model.value_and_lie(q, c)
                     rows.append(("network", robot, size_name, K, engine, 1,
-                                 *median_us(call, calls)))
+                                 *median_us(call, calls), 1))
                 tcases = [(torch.tensor(q[None], dtype=torch.float32),
                            torch.tensor(c.local[None], dtype=torch.float32)) for q, c in cases]
 
                 def tcall(i, net=net, tcases=tcases):
                     net.value_and_grads(*tcases[i % 16])
                 rows.append(("network", robot, size_name, K, "torch_float32", 1,
-                             *median_us(tcall, calls)))
+                             *median_us(tcall, calls), 1))
                 print(rows[-3:], flush=True)
 
 
@@ -135,38 +135,42 @@ def bench_control_step(calls: int, rows: list) -> None:
     robot = load_robot("panda")
     rng = np.random.default_rng(1)
     world = random_local(rng, (1024,)) * [0.5, 0.5, 0.5, 1, 1, 1] + [0, 0, 0.5, 0, 0, 0]
-    net = PointCloudCbfNet(7, 7, q_lower=robot.lower, q_upper=robot.upper, seed=0)
-    sd = {k: v.detach().numpy() for k, v in net.state_dict().items()}
     qs = robot.sample_uniform(rng, 64)
     goal = robot.sample_uniform(rng)
     for K in (64, 128, 256):
         obs = StandInObservation(robot, world, K, rng)
-        for dtype in ("float64", "float32"):
-            qp = CbfQpFilter(_Barrier(NumpyPointCloudCbf(sd, dtype=dtype)),
-                             LqrController(robot.u_max), CbfQpSettings())
-            rows.append(("observe_standin", "panda", "ours", K, dtype, 1,
-                         *median_us(lambda i, obs=obs: obs.observe(qs[i % 64]), calls)))
+        rows.append(("observe_standin", "panda", "-", K, "float64", 1,
+                     *median_us(lambda i, obs=obs: obs.observe(qs[i % 64]), calls), 1))
+        for size_name in ("default", "medium"):
+            net = PointCloudCbfNet(7, 7, **SIZES[size_name], q_lower=robot.lower,
+                                   q_upper=robot.upper, seed=0)
+            sd = {k: v.detach().numpy() for k, v in net.state_dict().items()}
+            for dtype in ("float64", "float32"):
+                qp = CbfQpFilter(_Barrier(NumpyPointCloudCbf(sd, dtype=dtype)),
+                                 LqrController(robot.u_max), CbfQpSettings())
 
-            def step(i, obs=obs, qp=qp):
-                q = qs[i % 64]
-                qp.step(q, obs.observe(q), goal)
-            rows.append(("control_step", "panda", "ours", K, dtype, 1, *median_us(step, calls)))
-            print(rows[-2:], flush=True)
+                def step(i, obs=obs, qp=qp):
+                    q = qs[i % 64]
+                    qp.step(q, obs.observe(q), goal)
+                rows.append(("control_step", "panda", size_name, K, f"numpy_{dtype}", 1,
+                             *median_us(step, calls), 1))
+                print(rows[-1], flush=True)
 
 
-def bench_train(rows: list, batch: int = 128, K: int = 256) -> None:
+def bench_train(rows: list, batch: int = 128) -> None:
+    torch.set_num_threads(2)
     rng = np.random.default_rng(2)
     n = 7
     q = torch.tensor(rng.uniform(-1, 1, (batch, n)), dtype=torch.float32)
-    local = torch.tensor(random_local(rng, (batch, n, K)), dtype=torch.float32)
     jac = torch.tensor(rng.standard_normal((batch, n, 6, n)), dtype=torch.float32)
     labels = torch.tensor(rng.integers(0, 2, batch), dtype=torch.bool)
     u_max = torch.full((n,), 0.5 * 2.175)
-    for size_name, sizes in SIZES.items():
+    for K, (size_name, sizes) in ((K, item) for K in (128, 256) for item in SIZES.items()):
+        local = torch.tensor(random_local(rng, (batch, n, K)), dtype=torch.float32)
         net = PointCloudCbfNet(n, n, **sizes, seed=0)
         opt = torch.optim.Adam(net.parameters(), lr=5e-4)
 
-        def train_step(_i, net=net, opt=opt):
+        def train_step(_i, net=net, opt=opt, local=local):
             h, dq, dl = net.value_and_grads(q, local, create_graph=True)
             lie = lie_derivative(local, dq, dl, jac)
             loss = (20 * torch.relu(0.1 + h[labels]).mean() + 20 * torch.relu(0.1 - h[~labels])
@@ -176,7 +180,7 @@ def bench_train(rows: list, batch: int = 128, K: int = 256) -> None:
             opt.step()
         steps = 3 if size_name == "authors" else 10
         rows.append(("train_step", "panda", size_name, K, "torch_float32", batch,
-                     *median_us(train_step, steps)))
+                     *median_us(train_step, steps), 2))
         print(rows[-1], flush=True)
 
 
@@ -184,9 +188,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--calls", type=int, default=200)
     ap.add_argument("--train", action="store_true")
-    ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(1)
     rows: list = []
     bench_network(args.calls, rows)
     bench_control_step(args.calls, rows)
@@ -201,8 +204,7 @@ def main() -> None:
         w.writerow(["bench", "robot", "sizes", "K", "engine", "batch", "median_us", "mean_us",
                     "calls", "threads", "git", "load_avg"])
         for r in rows:
-            w.writerow([*r[:6], f"{r[6]:.1f}", f"{r[7]:.1f}", r[8], args.threads, rev,
-                        f"{r[9]:.2f}"])
+            w.writerow([*r[:6], f"{r[6]:.1f}", f"{r[7]:.1f}", r[8], r[10], rev, f"{r[9]:.2f}"])
     print(f"rows in {path}; load average {os.getloadavg()}")
 
 

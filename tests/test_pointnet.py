@@ -201,13 +201,17 @@ class Chain:
         return LinkClouds(local, jac)
 
 
-@pytest.mark.parametrize("n", [4, 7])
-def test_exact_lie_derivative_matches_central_differences(n) -> None:
+@pytest.mark.parametrize(("n", "masked"), [(4, False), (7, False), (7, True)])
+def test_exact_lie_derivative_matches_central_differences(n, masked) -> None:
     chain, model = Chain(n, seed=n), numpy_of(make_net(n, n, seed=10 + n))
     rng = np.random.default_rng(n)
+    mask = None
+    if masked:  # LiDAR-like: padding, and one link that sees nothing
+        mask = rng.random((n, 40)) > 0.5
+        mask[1] = False
 
     def h_of(q):
-        return model.value_and_grads(q, chain.observe(q).local)[0]
+        return model.value_and_grads(q, chain.observe(q).local, mask)[0]
 
     # The composite is piecewise smooth (LeakyReLU kinks, max-pool switches). With a step of
     # 1e-6 rad a kink lies inside [q − δ, q + δ] with probability ~1e-4 per configuration; the
@@ -216,12 +220,13 @@ def test_exact_lie_derivative_matches_central_differences(n) -> None:
     step = 1e-6
     for _ in range(4):
         q = rng.uniform(-2, 2, n)
-        clouds = chain.observe(q)
+        observed = chain.observe(q)
+        clouds = LinkClouds(observed.local, observed.body_jacobians, mask)
         h, total = model.value_and_lie(q, clouds)
         fd = np.array([(h_of(q + step * e) - h_of(q - step * e)) / (2 * step)
                        for e in np.eye(n)])
         assert rel_err(total, fd) <= 1e-7
-        _, dq, dl = model.value_and_grads(q, clouds.local)
+        _, dq, dl = model.value_and_grads(q, clouds.local, mask)
         assert rel_err(lie_derivative(clouds.local, dq, dl, clouds.body_jacobians), total) <= 1e-12
         assert rel_err(total, dq) > 1e-3  # the observation's share is not negligible
         t_total = torch_lie_derivative(torch.tensor(clouds.local[None]), torch.tensor(dq[None]),

@@ -35,8 +35,10 @@ from cbfinc import _checks
 from cbfinc.cbf.networks import _limits
 from cbfinc.errors import InvalidInputError
 
-#: Defaults chosen by speed on the 2-core machine (docs/performance.md, "oCBF network").
-DEFAULT_POINT_HIDDEN = (32, 64, 128)
+#: Defaults chosen by speed on the 2-core machine (docs/performance.md, "oCBF network"): the
+#: per-point MLP runs on every one of the L·K points and dominates both inference and training,
+#: so it is kept narrow; the per-link and later MLPs run L times or once and cost little.
+DEFAULT_POINT_HIDDEN = (32, 32, 64)
 DEFAULT_LINK_HIDDEN = (64, 32)
 DEFAULT_COMBINE_HIDDEN = (128, 32)
 DEFAULT_HEAD_HIDDEN = (48, 48, 48)
