@@ -1,6 +1,7 @@
 """oCBF-INF network speed: NumPy value + exact Lie derivative at batch 1, torch for reference.
 
-Run: .venv/bin/python benchmarks/bench_pointnet.py [--calls 200] [--train]
+Run: .venv/bin/python benchmarks/bench_pointnet.py [--calls 200]
+     [--parts network,control_step,train_step] [--train-threads 1]
 
 Three parts, one CSV (benchmarks/results/pointnet.csv, one row per measurement):
 
@@ -14,11 +15,12 @@ Three parts, one CSV (benchmarks/results/pointnet.csv, one row per measurement):
   stand-in observation (pinocchio FK + LOCAL joint Jacobians, K of 1024 fixed world points per
   link, transformed into each joint frame; the real observation lives in geometry/ on another
   branch), then the CBF-QP filter (network + exact Lie derivative + LQR + exact QP).
-* ``train_step`` (``--train``, Panda, K ∈ {128, 256}, batch 128, 2 torch threads: the training
-  budget is 2 cores): one Adam step on a loss with the hinge terms and the descent term through
-  the exact Lie derivative (double backward).
+* ``train_step`` (in ``--parts``; Panda, K ∈ {128, 256}, batch 128, ``--train-threads`` torch
+  threads, min(calls, 10) steps): one Adam step on a loss with the hinge terms and the descent
+  term through the exact Lie derivative (double backward).
 
-Medians over ``--calls`` calls; the 1-minute load average is recorded beside each row.
+Medians (and means, minima) over ``--calls`` calls; the 1-minute load average is recorded beside
+each row. Rows of the parts not run keep their previous values in the CSV.
 """
 
 from __future__ import annotations
@@ -59,17 +61,17 @@ def random_local(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray
                            nrm / np.linalg.norm(nrm, axis=-1, keepdims=True)), axis=-1)
 
 
-def median_us(fn, calls: int) -> tuple[float, float, int, float]:
-    """(median µs, mean µs, calls, 1-minute load average) of ``fn(i)`` after 5 warm-up calls."""
-    for i in range(5):
+def median_us(fn, calls: int, warmup: int = 5) -> tuple[float, float, float, int, float]:
+    """(median, mean, min [µs], calls, 1-minute load average) of ``fn(i)`` after warm-up calls."""
+    for i in range(warmup):
         fn(i)
     times = []
     for i in range(calls):
         t0 = time.perf_counter()
         fn(i)
         times.append(time.perf_counter() - t0)
-    return (float(np.median(times) * 1e6), float(np.mean(times) * 1e6), calls,
-            os.getloadavg()[0])
+    return (float(np.median(times) * 1e6), float(np.mean(times) * 1e6),
+            float(np.min(times) * 1e6), calls, os.getloadavg()[0])
 
 
 def bench_network(calls: int, rows: list) -> None:
@@ -157,8 +159,7 @@ def bench_control_step(calls: int, rows: list) -> None:
                 print(rows[-1], flush=True)
 
 
-def bench_train(rows: list, batch: int = 128) -> None:
-    torch.set_num_threads(2)
+def bench_train(rows: list, steps: int, threads: int, batch: int = 128) -> None:
     rng = np.random.default_rng(2)
     n = 7
     q = torch.tensor(rng.uniform(-1, 1, (batch, n)), dtype=torch.float32)
@@ -178,33 +179,51 @@ def bench_train(rows: list, batch: int = 128) -> None:
             opt.zero_grad()
             loss.backward()
             opt.step()
-        steps = 3 if size_name == "authors" else 10
         rows.append(("train_step", "panda", size_name, K, "torch_float32", batch,
-                     *median_us(train_step, steps), 2))
+                     *median_us(train_step, steps, warmup=2), threads))
         print(rows[-1], flush=True)
+
+
+PARTS = {"network": bench_network, "control_step": bench_control_step, "train_step": bench_train}
+HEADER = ["bench", "robot", "sizes", "K", "engine", "batch", "median_us", "mean_us", "min_us",
+          "calls", "threads", "git", "load_avg"]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--calls", type=int, default=200)
-    ap.add_argument("--train", action="store_true")
+    ap.add_argument("--calls", type=int, default=200, help="timed calls per row (train: steps)")
+    ap.add_argument("--parts", default="network,control_step",
+                    help=f"comma-separated subset of {','.join(PARTS)}")
+    ap.add_argument("--train-threads", type=int, default=1)
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    parts = args.parts.split(",")
+    unknown = sorted(set(parts) - set(PARTS))
+    if unknown:
+        ap.error(f"unknown parts {unknown}; choose from {', '.join(PARTS)}")
     rows: list = []
-    bench_network(args.calls, rows)
-    bench_control_step(args.calls, rows)
-    if args.train:
-        bench_train(rows)
+    for part in parts:
+        torch.set_num_threads(args.train_threads if part == "train_step" else 1)
+        if part == "train_step":
+            bench_train(rows, min(args.calls, 10), args.train_threads)
+        else:
+            PARTS[part](args.calls, rows)
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                          text=True).stdout.strip()
     os.makedirs("benchmarks/results", exist_ok=True)
     path = "benchmarks/results/pointnet.csv"
+    kept = []  # rows of the parts not rerun this time stay in the file
+    if os.path.exists(path):
+        with open(path, newline="") as fh:
+            old = list(csv.reader(fh))
+        if old and old[0] == HEADER:
+            kept = [r for r in old[1:] if r[0] not in parts]
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["bench", "robot", "sizes", "K", "engine", "batch", "median_us", "mean_us",
-                    "calls", "threads", "git", "load_avg"])
+        w.writerow(HEADER)
+        w.writerows(kept)
         for r in rows:
-            w.writerow([*r[:6], f"{r[6]:.1f}", f"{r[7]:.1f}", r[8], r[10], rev, f"{r[9]:.2f}"])
+            w.writerow([*r[:6], *(f"{x:.1f}" for x in r[6:9]), r[9], r[11], rev,
+                        f"{r[10]:.2f}"])
     print(f"rows in {path}; load average {os.getloadavg()}")
 
 
