@@ -196,8 +196,8 @@ class NumpyPointCloudCbf:
         state_dict: ``PointCloudCbfNet.state_dict()`` with values convertible to NumPy arrays
             (torch CPU tensors are).
         dtype: ``"float64"`` (default; equal to the torch model in float64 to ~1e-12) or
-            ``"float32"`` (~3× faster point MLP on this CPU, relative error ~1e-6); outputs are
-            float64 either way.
+            ``"float32"`` (the planner's: 1.3–2.9× faster here, relative error of h and dh/dq
+            ≤ 1e-6 measured; docs/performance.md); outputs are float64 either way.
 
     The joint-limit normalisation is folded into the head's first layer and the one-hot link
     columns into a per-link bias of the per-point MLP's first layer. Thread-safe (no state is
