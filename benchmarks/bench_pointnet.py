@@ -41,6 +41,7 @@ import pinocchio as pin  # noqa: E402
 import torch  # noqa: E402
 
 from cbfinc.cbf.numpy_pointnet import LinkClouds, NumpyPointCloudCbf  # noqa: E402
+from cbfinc.cbf.pointcloud_barrier import PointCloudCbfBarrier  # noqa: E402
 from cbfinc.cbf.pointnet import AUTHORS_SIZES, PointCloudCbfNet, lie_derivative  # noqa: E402
 from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController  # noqa: E402
 from cbfinc.robots import load_robot  # noqa: E402
@@ -125,14 +126,6 @@ class StandInObservation:
         return LinkClouds(local, jac)
 
 
-class _Barrier:
-    def __init__(self, model: NumpyPointCloudCbf) -> None:
-        self.model = model
-
-    def value_and_grad(self, q, obs):
-        return self.model.value_and_lie(q, obs)
-
-
 def bench_control_step(calls: int, rows: list) -> None:
     robot = load_robot("panda")
     rng = np.random.default_rng(1)
@@ -148,7 +141,7 @@ def bench_control_step(calls: int, rows: list) -> None:
                                    q_upper=robot.upper, seed=0)
             sd = {k: v.detach().numpy() for k, v in net.state_dict().items()}
             for dtype in ("float64", "float32"):
-                qp = CbfQpFilter(_Barrier(NumpyPointCloudCbf(sd, dtype=dtype)),
+                qp = CbfQpFilter(PointCloudCbfBarrier(NumpyPointCloudCbf(sd, dtype=dtype)),
                                  LqrController(robot.u_max), CbfQpSettings())
 
                 def step(i, obs=obs, qp=qp):

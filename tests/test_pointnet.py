@@ -308,3 +308,32 @@ def test_numpy_module_imports_without_torch() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60, check=True)
     assert out.stdout.strip() == "ok"
+
+
+# ============================================================================ as a barrier
+def test_barrier_in_the_cbf_qp_filter() -> None:
+    from cbfinc.cbf.pointcloud_barrier import PointCloudCbfBarrier
+    from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController
+
+    n = 4
+    chain, model = Chain(n, seed=30), numpy_of(make_net(n, n, seed=31), "float32")
+    q = np.random.default_rng(7).uniform(-2, 2, n)
+    clouds = chain.observe(q)
+    exact = PointCloudCbfBarrier(model)
+    h, grad = exact.value_and_grad(q, clouds)
+    h_ref, grad_ref = model.value_and_lie(q, clouds)
+    assert h == h_ref and np.array_equal(grad, grad_ref)
+    numeric = PointCloudCbfBarrier(model, lie_mode="numeric", observe=chain.observe)
+    assert rel_err(numeric.value_and_grad(q, clouds)[1], model.value_and_lie(
+        q, clouds, lie_mode="numeric", observe=chain.observe)[1]) <= 1e-12
+    settings = CbfQpSettings(alpha=1.0, penalty=1e6)
+    step = CbfQpFilter(exact, LqrController(np.full(n, 3.0)), settings).step(q, clouds, -q)
+    # the filtered command satisfies the CBF condition up to the slack
+    assert grad @ step.u + settings.alpha * h <= step.slack + 1e-9
+    for bad in (lambda: PointCloudCbfBarrier(model, lie_mode="numeric"),
+                lambda: PointCloudCbfBarrier(model, lie_mode="fd"),
+                lambda: PointCloudCbfBarrier(object()),
+                lambda: PointCloudCbfBarrier(model, fd_step=0.0),
+                lambda: exact.value_and_grad(q, clouds.local)):
+        with pytest.raises(InvalidInputError):
+            bad()
