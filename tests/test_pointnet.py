@@ -138,13 +138,30 @@ def test_fully_masked_link_uses_the_empty_feature() -> None:
     other = local.copy()
     other[2] = random_local(rng, 1, 12)[0]
     assert model.value_and_grads(q, other, mask)[0] == h
-    assert torch_grads(net, q, local, mask)[0] == pytest.approx(h, rel=1e-12)
+    ht, dqt, dlt = torch_grads(net, q, local, mask)
+    assert ht == pytest.approx(h, rel=1e-12) and rel_err(dq, dqt) <= 1e-9 and not dlt[2].any()
     # the value is the one with link 2's pooled feature set to empty_feature
     sd = {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
     sd["empty_feature"] += 1.0
     assert NumpyPointCloudCbf(sd).value_and_grads(q, local, mask)[0] != pytest.approx(h)
     everything = np.zeros((4, 12), dtype=bool)
     assert np.isfinite(model.value_and_grads(q, local, everything)[0])
+
+
+def test_training_through_masks_and_the_lie_derivative_is_finite() -> None:
+    """Double backward (loss on dh/dq) through padding and empty links: no inf·0 = nan."""
+    net = PointCloudCbfNet(4, 4, seed=0)
+    gen = torch.Generator().manual_seed(0)
+    q, local = torch.randn(8, 4, generator=gen), torch.randn(8, 4, 16, 6, generator=gen)
+    jac = torch.randn(8, 4, 6, 4, generator=gen)
+    mask = torch.rand(8, 4, 16, generator=gen) > 0.5
+    mask[0, 1] = False
+    mask[3] = False  # a sample that sees nothing at all
+    h, dq, dl = net.value_and_grads(q, local, mask, create_graph=True)
+    lie = torch_lie_derivative(local, dq, dl, jac)
+    (h.relu() + (lie.abs().sum(1) + h).relu()).mean().backward()
+    assert all(torch.isfinite(p.grad).all() for p in net.parameters())
+    assert net.empty_feature.grad.abs().sum() > 0  # "nothing seen" is learned from such data
 
 
 def test_permutation_invariance_within_a_link() -> None:
