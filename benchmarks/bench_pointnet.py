@@ -40,7 +40,8 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 import torch  # noqa: E402
 
-from cbfinc.cbf.numpy_pointnet import LinkClouds, NumpyPointCloudCbf  # noqa: E402
+from cbfinc.cbf.link_clouds import LinkClouds  # noqa: E402
+from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf  # noqa: E402
 from cbfinc.cbf.pointcloud_barrier import PointCloudCbfBarrier  # noqa: E402
 from cbfinc.cbf.pointnet import AUTHORS_SIZES, PointCloudCbfNet, lie_derivative  # noqa: E402
 from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController  # noqa: E402

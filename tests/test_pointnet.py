@@ -15,12 +15,8 @@ import numpy as np
 import pytest
 import torch
 
-from cbfinc.cbf.numpy_pointnet import (
-    FD_STEP,
-    LinkClouds,
-    NumpyPointCloudCbf,
-    lie_derivative,
-)
+from cbfinc.cbf.link_clouds import FD_STEP, LinkClouds, lie_derivative
+from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf
 from cbfinc.cbf.pointnet import AUTHORS_SIZES, PointCloudCbfNet
 from cbfinc.cbf.pointnet import lie_derivative as torch_lie_derivative
 from cbfinc.errors import InvalidInputError

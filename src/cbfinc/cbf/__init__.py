@@ -22,8 +22,9 @@ from cbfinc.cbf.dataset import (
     UNSAFE,
     CbfDataset,
 )
+from cbfinc.cbf.link_clouds import LinkClouds
 from cbfinc.cbf.numpy_mlp import NumpyStateCbf
-from cbfinc.cbf.numpy_pointnet import LinkClouds, NumpyPointCloudCbf
+from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf
 
 # Names that need torch, and the module that defines each.
 _LAZY = {

@@ -7,120 +7,39 @@ with a hand-written backward pass. Two facts make the backward pass cheap:
   L·C of the L·K points; the backward pass through the per-point MLP runs on those M columns
   only and never builds a dense (L, K, C) gradient;
 * the observation is a rigid transform of fixed world points, so the whole chain
-  ∂h/∂local · ∂local/∂q collapses into one wrench per link (see :func:`lie_derivative`).
+  ∂h/∂local · ∂local/∂q collapses into one wrench per link
+  (:func:`~cbfinc.cbf.link_clouds.lie_derivative`).
 
 The per-point MLP runs in the transposed layout (channels × points), so that the max-pool's
-argmax is over contiguous memory (~5× faster than along a strided axis here).
+argmax is over contiguous memory (3–7× faster than along a strided axis on this machine).
 
-**Gradient contract with the observation.** The observation provides, for each link ℓ, the
-points ``local[ℓ]`` (K, 6) = (p', n') with p' = Rᵀ(p − o), n' = Rᵀn, and the link frame's body
-Jacobian ``J_ℓ`` (6, n) with rows [v'; ω']: v' = Rᵀ ∂o/∂q and ω' = Rᵀ ω (the frame origin's
-velocity and the angular velocity, both expressed in the link frame; pinocchio's
-``getFrameJacobian(..., LOCAL)`` / ``getJointJacobian(..., LOCAL)``). With the world points (p, n)
-held fixed (the paper's assumption: the scene changes slowly between control steps),
-dR/dq_j = [ω_j]× R gives::
-
-    ∂p'/∂q_j = −ω'_j × p' − v'_j        ∂n'/∂q_j = −ω'_j × n'
-
-so, with g_p = ∂h/∂p', g_n = ∂h/∂n' and a·(b × c) = b·(c × a),
-
-    dh/dq = ∂h/∂q − Σ_ℓ J_ℓᵀ w_ℓ,    w_ℓ = [Σ_k g_p,k ;  Σ_k (p'_k × g_p,k + n'_k × g_n,k)]  (6,)
-
-Cost: O(M) cross products and one (6L)·n product, against the (L, K, 6, n) tensor a generic
-∂local/∂q would need.
+The gradient contract with the observation (link frames, body Jacobians, the wrench formula) is
+in :mod:`cbfinc.cbf.link_clouds`.
 """
 
 from __future__ import annotations
 
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from cbfinc import _checks
+from cbfinc.cbf.link_clouds import (
+    FD_STEP,
+    LIE_MODES,
+    POINT_DIM,
+    LinkClouds,
+    check_jacobians,
+    link_wrenches,
+)
 from cbfinc.errors import InvalidInputError
 
-#: The paper's finite-difference step for the numeric Lie derivative [rad].
-FD_STEP = 1.0 / 60.0
-LIE_MODES = ("exact", "numeric")
 DTYPES = ("float64", "float32")
-POINT_DIM = 6
 _PARTS = ("point", "link", "combine", "head")
 _LINEAR_KEY = re.compile(r"^(point|link|combine|head)\.(\d+)\.(weight|bias)$")
 _OTHER_KEYS = ("empty_feature", "q_lower", "q_upper", "negative_slope")
-
-
-@dataclass(frozen=True)
-class LinkClouds:
-    """One observation in link frames, as the network and its Lie derivative consume it.
-
-    Attributes:
-        local: (L, K, 6) points (p' [m], n') in each link's frame.
-        body_jacobians: (L, 6, n) body Jacobian of each link frame, rows [v' [m/rad];
-            ω' [1/rad]] in that frame (module docstring); None if only values are needed
-            (the numeric Lie derivative).
-        mask: (L, K) bool, True for real points, False for padding; None = all real.
-    """
-
-    local: np.ndarray
-    body_jacobians: np.ndarray | None = None
-    mask: np.ndarray | None = None
-
-
-# Column indices for both cross products at once: (x × g)_i = x_I g_J − x_J g_I, for x = p'
-# (columns 0–2) and n' (3–5). Gathers beat np.cross (~20 µs of overhead a call) 2–3×.
-_CROSS_I = np.array([1, 2, 0, 4, 5, 3])
-_CROSS_J = np.array([2, 0, 1, 5, 3, 4])
-
-
-def _link_wrenches(points: np.ndarray, grads: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """(L, 6) wrenches [Σ g_p; Σ (p' × g_p + n' × g_n)] per link.
-
-    Args:
-        points, grads: (M, 6) points and their gradients, grouped by link (link ℓ's rows are
-            ``starts[ℓ]`` up to ``starts[ℓ + 1]``; every link has at least one row).
-        starts: (L,) first row of each link.
-    """
-    cross = points[:, _CROSS_I] * grads[:, _CROSS_J] - points[:, _CROSS_J] * grads[:, _CROSS_I]
-    rows = np.empty((points.shape[0], 6), dtype=cross.dtype)
-    rows[:, :3] = grads[:, :3]
-    rows[:, 3:] = cross[:, :3] + cross[:, 3:]
-    return np.add.reduceat(rows, starts, axis=0)
-
-
-def _check_jacobians(body_jacobians: Any, n_links: int, n: int) -> np.ndarray:
-    jac = _checks.array(body_jacobians, "body_jacobians", 3, n)
-    if jac.shape[:2] != (n_links, 6):
-        raise InvalidInputError(
-            f"body_jacobians: must have shape ({n_links}, 6, {n}), got {jac.shape}"
-        )
-    return jac
-
-
-def lie_derivative(local: np.ndarray, dh_dq_direct: np.ndarray, dh_dlocal: np.ndarray,
-                   body_jacobians: np.ndarray) -> np.ndarray:
-    """Total dh/dq of h(q, local(q)) for fixed world points (module docstring: the formula).
-
-    Args:
-        local: (L, K, 6) points in link frames.
-        dh_dq_direct: (n,) ∂h/∂q at fixed ``local`` [1/rad].
-        dh_dlocal: (L, K, 6) ∂h/∂local.
-        body_jacobians: (L, 6, n) link body Jacobians, rows [v'; ω'] in the link frame.
-    Returns:
-        (n,) dh/dq [1/rad].
-    """
-    dq = _checks.array(dh_dq_direct, "dh_dq_direct", 1)
-    loc = _checks.array(local, "local", 3, POINT_DIM)
-    grad = _checks.array(dh_dlocal, "dh_dlocal", 3, POINT_DIM)
-    if grad.shape != loc.shape:
-        raise InvalidInputError(f"dh_dlocal: must have shape {loc.shape}, got {grad.shape}")
-    L = loc.shape[0]
-    jac = _check_jacobians(body_jacobians, L, dq.shape[0])
-    K = loc.shape[1]
-    wrench = _link_wrenches(loc.reshape(-1, 6), grad.reshape(-1, 6), np.arange(L) * K)
-    return dq - wrench.reshape(-1) @ jac.reshape(6 * L, -1)
 
 
 def _leaky(x: np.ndarray, slope: float) -> np.ndarray:
@@ -476,10 +395,10 @@ class NumpyPointCloudCbf:
             )
         h, dq, rows, grad, loc = self._evaluate(q, clouds.local, clouds.mask)
         L, K = loc.shape[:2]
-        jac = _check_jacobians(clouds.body_jacobians, L, self._n)
+        jac = check_jacobians(clouds.body_jacobians, L, self._n)
         # rows is sorted and holds ≥ 1 point of every link (the argmax of each channel).
         starts = np.searchsorted(rows, np.arange(L) * K)
-        wrench = _link_wrenches(loc.reshape(-1, POINT_DIM)[rows], grad, starts)
+        wrench = link_wrenches(loc.reshape(-1, POINT_DIM)[rows], grad, starts)
         return h, dq - wrench.reshape(-1) @ jac.reshape(6 * L, -1)
 
     def _numeric(self, q: Any, clouds: LinkClouds,

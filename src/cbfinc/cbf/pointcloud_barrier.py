@@ -1,7 +1,7 @@
 """The learned point-cloud CBF (oCBF-INF) as a :class:`~cbfinc.control.barrier.Barrier` (no torch).
 
 h(q, o) is evaluated with :class:`~cbfinc.cbf.numpy_pointnet.NumpyPointCloudCbf`, where the
-observation o is a :class:`~cbfinc.cbf.numpy_pointnet.LinkClouds` (points in link frames, body
+observation o is a :class:`~cbfinc.cbf.link_clouds.LinkClouds` (points in link frames, body
 Jacobians, optional mask). The exact Lie derivative (link wrenches × body Jacobians, world points
 fixed) is the default; the paper's one-sided finite difference is ``lie_mode="numeric"`` and
 needs the observation function, to observe o(q + δe_i) (n extra observations and a batched
@@ -15,7 +15,8 @@ from collections.abc import Callable
 import numpy as np
 
 from cbfinc import _checks
-from cbfinc.cbf.numpy_pointnet import FD_STEP, LIE_MODES, LinkClouds, NumpyPointCloudCbf
+from cbfinc.cbf.link_clouds import FD_STEP, LIE_MODES, LinkClouds
+from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf
 from cbfinc.errors import InvalidInputError
 
 
@@ -49,7 +50,10 @@ class PointCloudCbfBarrier:
 
     def value_and_grad(self, q: np.ndarray, obs: LinkClouds) -> tuple[float, np.ndarray]:
         """(h, dh/dq) at (n,) q [rad] with observation ``obs`` (h < 0 safe); dh/dq (n,) [1/rad]."""
-        if not isinstance(obs, LinkClouds):
-            raise InvalidInputError(f"obs: must be a LinkClouds, got {type(obs).__name__}")
+        if not hasattr(obs, "local"):  # structural: any LinkClouds-like object
+            raise InvalidInputError(
+                f"obs: must be a LinkClouds (local, body_jacobians, mask), got "
+                f"{type(obs).__name__}"
+            )
         return self.model.value_and_lie(q, obs, lie_mode=self.lie_mode, observe=self.observe,
                                         fd_step=self.fd_step)

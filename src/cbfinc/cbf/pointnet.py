@@ -229,7 +229,7 @@ def lie_derivative(local: torch.Tensor, dh_dq: torch.Tensor, dh_dlocal: torch.Te
     """Total dh/dq with the world points held fixed, batched (torch twin of the NumPy one).
 
     dh/dq = ∂h/∂q − Σ_ℓ J_ℓᵀ w_ℓ, with the link wrench w_ℓ = [Σ_k g_p; Σ_k (p' × g_p + n' × g_n)]
-    (g_p, g_n = ∂h/∂p', ∂h/∂n'); see :func:`cbfinc.cbf.numpy_pointnet.lie_derivative`.
+    (g_p, g_n = ∂h/∂p', ∂h/∂n'); see :mod:`cbfinc.cbf.link_clouds` for the contract.
 
     Args:
         local: (B, L, K, 6) points in link frames.
