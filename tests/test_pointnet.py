@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -336,6 +337,9 @@ def test_barrier_in_the_cbf_qp_filter() -> None:
     h, grad = exact.value_and_grad(q, clouds)
     h_ref, grad_ref = model.value_and_lie(q, clouds)
     assert h == h_ref and np.array_equal(grad, grad_ref)
+    # structural: an observation module's own type with the same three attributes works
+    own = SimpleNamespace(local=clouds.local, body_jacobians=clouds.body_jacobians, mask=None)
+    assert np.array_equal(exact.value_and_grad(q, own)[1], grad)
     numeric = PointCloudCbfBarrier(model, lie_mode="numeric", observe=chain.observe)
     assert rel_err(numeric.value_and_grad(q, clouds)[1], model.value_and_lie(
         q, clouds, lie_mode="numeric", observe=chain.observe)[1]) <= 1e-12
