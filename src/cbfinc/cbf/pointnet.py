@@ -32,6 +32,7 @@ import torch
 from torch import nn
 
 from cbfinc import _checks
+from cbfinc.cbf.link_clouds import POINT_DIM
 from cbfinc.cbf.networks import _limits
 from cbfinc.errors import InvalidInputError
 
@@ -49,8 +50,6 @@ AUTHORS_SIZES = {
     "combine_hidden": (256, 32),
     "head_hidden": (48, 48, 48),
 }
-#: Width of a point's geometric input: p' (3) and n' (3).
-POINT_DIM = 6
 
 
 def _widths(value: Sequence[int], name: str) -> tuple[int, ...]:
