@@ -24,6 +24,21 @@ def _limits(value: Sequence[float] | np.ndarray | None, default: float, name: st
     return arr
 
 
+def joint_limits(q_lower: Sequence[float] | np.ndarray | None,
+                 q_upper: Sequence[float] | np.ndarray | None, n: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The (n,) joint limits [rad] a network normalises q with (default ±1: no normalisation);
+    finite, upper above lower joint by joint."""
+    lower = _limits(q_lower, -1.0, "q_lower", n)
+    upper = _limits(q_upper, 1.0, "q_upper", n)
+    if not np.all(upper > lower):
+        raise InvalidInputError(
+            f"q_upper: must exceed q_lower joint by joint, got {upper.tolist()} vs "
+            f"{lower.tolist()}"
+        )
+    return lower, upper
+
+
 class StateCbfNet(nn.Module):
     """h(q, d): (n+1) → hidden… → 1 ReLU MLP; h < 0 is safe, h > 0 unsafe.
 
@@ -60,13 +75,7 @@ class StateCbfNet(nn.Module):
             isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in hidden
         ):
             raise InvalidInputError(f"hidden: must be layer widths >= 1, got {hidden!r}")
-        lower = _limits(q_lower, -1.0, "q_lower", n_dof)
-        upper = _limits(q_upper, 1.0, "q_upper", n_dof)
-        if not np.all(upper > lower):
-            raise InvalidInputError(
-                f"q_upper: must exceed q_lower joint by joint, got {upper.tolist()} vs "
-                f"{lower.tolist()}"
-            )
+        lower, upper = joint_limits(q_lower, q_upper, n_dof)
         self.n_dof = n_dof
         self.hidden = hidden
         self.register_buffer("q_lower", torch.as_tensor(lower, dtype=torch.float32))

@@ -19,6 +19,46 @@ from cbfinc.errors import InvalidInputError
 _LINEAR_KEY = re.compile(r"^linears\.(\d+)\.(weight|bias)$")
 
 
+def check_chain(layers: list, width: int, part: str) -> int:
+    """Check that each (weight, bias) layer of ``part`` takes ``width`` inputs, the first
+    ``width`` and each next one the previous one's outputs; return the last output width."""
+    for i, (w, b) in enumerate(layers):
+        if w.ndim != 2 or w.shape[1] != width or b.shape != (w.shape[0],):
+            raise InvalidInputError(
+                f"state_dict['{part}.{i}.weight']: must take {width} inputs, got shape "
+                f"{w.shape} (bias {b.shape})"
+            )
+        width = w.shape[0]
+    return width
+
+
+def state_dict_arrays(state_dict: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """Every value of a state dict as a finite float64 array (torch CPU tensors convert too)."""
+    arrays: dict[str, np.ndarray] = {}
+    for key, value in state_dict.items():
+        try:
+            arrays[key] = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(
+                f"state_dict['{key}']: must be a numeric array, got {type(value).__name__}"
+            ) from exc
+        if not np.all(np.isfinite(arrays[key])):
+            raise InvalidInputError(f"state_dict['{key}']: must be finite, got non-finite values")
+    return arrays
+
+
+def state_dict_limits(arrays: Mapping[str, np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (n,) ``q_lower``/``q_upper`` buffers of a state dict (default ±1), upper > lower."""
+    lower = arrays.get("q_lower", np.full(n, -1.0))
+    upper = arrays.get("q_upper", np.full(n, 1.0))
+    if lower.shape != (n,) or upper.shape != (n,) or not np.all(upper > lower):
+        raise InvalidInputError(
+            f"state_dict['q_lower'/'q_upper']: must be ({n},) limits with upper > lower, got "
+            f"shapes {lower.shape} and {upper.shape}"
+        )
+    return lower, upper
+
+
 class NumpyStateCbf:
     """h(q, d) and its total derivative dh/dq for a ReLU MLP given as plain arrays.
 
@@ -32,14 +72,7 @@ class NumpyStateCbf:
     """
 
     def __init__(self, state_dict: Mapping[str, Any]) -> None:
-        arrays = {}
-        for key, value in state_dict.items():
-            try:
-                arrays[key] = np.asarray(value, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise InvalidInputError(
-                    f"state_dict['{key}']: must be a numeric array, got {type(value).__name__}"
-                ) from exc
+        arrays = state_dict_arrays(state_dict)
         weights: dict[int, np.ndarray] = {}
         biases: dict[int, np.ndarray] = {}
         for key, arr in arrays.items():
@@ -66,14 +99,8 @@ class NumpyStateCbf:
             raise InvalidInputError(
                 "state_dict: must describe at least one hidden layer, got none"
             )
-        width = layers[0][0].shape[1] if layers[0][0].ndim == 2 else -1
-        for i, (w, b) in enumerate(layers):
-            if w.ndim != 2 or w.shape[1] != width or b.shape != (w.shape[0],):
-                raise InvalidInputError(
-                    f"state_dict['linears.{i}.weight']: must follow a layer of width {width}, got "
-                    f"shape {w.shape} (bias {b.shape})"
-                )
-            width = w.shape[0]
+        width = check_chain(layers, layers[0][0].shape[1] if layers[0][0].ndim == 2 else -1,
+                            "linears")
         if width != 1:
             raise InvalidInputError(
                 f"state_dict: the last layer must have one output (h), got {width}"
@@ -83,18 +110,7 @@ class NumpyStateCbf:
             raise InvalidInputError(
                 f"state_dict['linears.0.weight']: must have n_dof + 1 >= 2 inputs, got {n + 1}"
             )
-        lower = arrays.get("q_lower", np.full(n, -1.0))
-        upper = arrays.get("q_upper", np.full(n, 1.0))
-        if lower.shape != (n,) or upper.shape != (n,) or not np.all(upper > lower):
-            raise InvalidInputError(
-                f"state_dict['q_lower'/'q_upper']: must be ({n},) limits with upper > lower, got "
-                f"shapes {lower.shape} and {upper.shape}"
-            )
-        for key, arr in arrays.items():
-            if not np.all(np.isfinite(arr)):
-                raise InvalidInputError(
-                    f"state_dict['{key}']: must be finite, got non-finite values"
-                )
+        lower, upper = state_dict_limits(arrays, n)
 
         # Fold x_q = (q - centre) / half into layer 1: W1q x_q + b1 = (W1q / half) q + b1'.
         centre = 0.5 * (upper + lower)

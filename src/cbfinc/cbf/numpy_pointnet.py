@@ -34,6 +34,8 @@ from cbfinc.cbf.link_clouds import (
     check_jacobians,
     link_wrenches,
 )
+from cbfinc.cbf.numpy_mlp import check_chain as _check_chain
+from cbfinc.cbf.numpy_mlp import state_dict_arrays, state_dict_limits
 from cbfinc.errors import InvalidInputError
 
 DTYPES = ("float64", "float32")
@@ -57,16 +59,7 @@ def _dleaky(g: np.ndarray, a: np.ndarray, coef: tuple) -> np.ndarray:
 
 def _parse(state_dict: Mapping[str, Any]) -> tuple[dict[str, list], dict[str, np.ndarray]]:
     """Split a state dict into the four layer stacks and the other arrays, checking keys."""
-    arrays: dict[str, np.ndarray] = {}
-    for key, value in state_dict.items():
-        try:
-            arrays[key] = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InvalidInputError(
-                f"state_dict['{key}']: must be a numeric array, got {type(value).__name__}"
-            ) from exc
-        if not np.all(np.isfinite(arrays[key])):
-            raise InvalidInputError(f"state_dict['{key}']: must be finite, got non-finite values")
+    arrays = state_dict_arrays(state_dict)
     found: dict[str, dict[int, dict[str, np.ndarray]]] = {p: {} for p in _PARTS}
     other = {}
     for key, arr in arrays.items():
@@ -94,18 +87,6 @@ def _parse(state_dict: Mapping[str, Any]) -> tuple[dict[str, list], dict[str, np
     if missing:
         raise InvalidInputError(f"state_dict: must hold {', '.join(missing)}, got none")
     return stacks, other
-
-
-def _check_chain(layers: list, width: int, part: str) -> int:
-    """Check that each layer of ``part`` takes ``width`` inputs; return the output width."""
-    for i, (w, b) in enumerate(layers):
-        if w.ndim != 2 or w.shape[1] != width or b.shape != (w.shape[0],):
-            raise InvalidInputError(
-                f"state_dict['{part}.{i}.weight']: must take {width} inputs, got shape "
-                f"{w.shape} (bias {b.shape})"
-            )
-        width = w.shape[0]
-    return width
 
 
 class NumpyPointCloudCbf:
@@ -155,13 +136,7 @@ class NumpyPointCloudCbf:
             raise InvalidInputError(
                 f"state_dict['negative_slope']: must be a scalar in (0, 1], got {slope!r}"
             )
-        lower = other.get("q_lower", np.full(n, -1.0))
-        upper = other.get("q_upper", np.full(n, 1.0))
-        if lower.shape != (n,) or upper.shape != (n,) or not np.all(upper > lower):
-            raise InvalidInputError(
-                f"state_dict['q_lower'/'q_upper']: must be ({n},) limits with upper > lower, "
-                f"got shapes {lower.shape} and {upper.shape}"
-            )
+        lower, upper = state_dict_limits(other, n)
         self._n, self._L, self._C = n, L, C
         self._slope = float(slope)
         self._dslope = (dt.type(1.0 - float(slope)), dt.type(float(slope)))

@@ -33,7 +33,7 @@ from torch import nn
 
 from cbfinc import _checks
 from cbfinc.cbf.link_clouds import POINT_DIM
-from cbfinc.cbf.networks import _limits
+from cbfinc.cbf.networks import joint_limits
 from cbfinc.errors import InvalidInputError
 
 #: Defaults chosen by speed on the 2-core machine (docs/performance.md, "oCBF network"): the
@@ -109,13 +109,7 @@ class PointCloudCbfNet(nn.Module):
             "head_hidden": _widths(head_hidden, "head_hidden"),
         }
         slope = _checks.in_range(negative_slope, "negative_slope", 0.0, 1.0, low_open=True)
-        lower = _limits(q_lower, -1.0, "q_lower", n_dof)
-        upper = _limits(q_upper, 1.0, "q_upper", n_dof)
-        if not np.all(upper > lower):
-            raise InvalidInputError(
-                f"q_upper: must exceed q_lower joint by joint, got {upper.tolist()} vs "
-                f"{lower.tolist()}"
-            )
+        lower, upper = joint_limits(q_lower, q_upper, n_dof)
         if seed is not None:
             seed = _checks.seed(seed)
         self.n_dof = n_dof

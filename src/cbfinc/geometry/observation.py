@@ -47,34 +47,28 @@ class Observation(Protocol):
     def observe(self, q: np.ndarray, t: float = 0.0) -> Any: ...
 
 
-class SignedDistanceObservation:
-    """o(q) = the closest robot-scene pair: distance d [m] and ∂d/∂q (n,) [m/rad].
-
-    Args:
-        world: the robot and scene (moving boxes are placed at time t).
-    """
-
-    spec = ObservationSpec(kind="signed_distance", shape=())
+class _WorldObservation:
+    """An observation computed from a :class:`CollisionWorld` (the robot and the scene; moving
+    boxes are placed at time t)."""
 
     def __init__(self, world: CollisionWorld) -> None:
         self.world = world
+
+
+class SignedDistanceObservation(_WorldObservation):
+    """o(q) = the closest robot-scene pair: distance d [m] and ∂d/∂q (n,) [m/rad]."""
+
+    spec = ObservationSpec(kind="signed_distance", shape=())
 
     def observe(self, q: np.ndarray, t: float = 0.0) -> Clearance:
         return self.world.clearance(q, t)
 
 
-class SceneObservation:
+class SceneObservation(_WorldObservation):
     """o(q, t) = the scene itself at time t: full knowledge of the boxes (and the floor), as a
-    hand-crafted barrier that computes its own geometry needs (the hCBF baseline).
-
-    Args:
-        world: the robot and scene (moving boxes are placed at time t).
-    """
+    hand-crafted barrier that computes its own geometry needs (the hCBF baseline)."""
 
     spec = ObservationSpec(kind="scene", shape=())
-
-    def __init__(self, world: CollisionWorld) -> None:
-        self.world = world
 
     def observe(self, q: np.ndarray, t: float = 0.0) -> Any:
         scene = self.world.scene
