@@ -41,6 +41,8 @@ PAPER_TABLE1: dict[tuple[str, str, str], tuple[float, float, float]] = {
     ("panda", "easy", "scbf-rrt"): (92.0, 67.5, 160.5),
     ("panda", "hard", "rrt"): (62.8, 252.5, 278.6),
     ("panda", "hard", "scbf-rrt"): (76.1, 162.5, 345.8),
+    ("panda", "easy", "hcbf-rrt"): (39.2, 134.1, 472.6),
+    ("panda", "hard", "hcbf-rrt"): (26.3, 160.5, 525.3),
 }
 
 
