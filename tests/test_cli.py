@@ -74,7 +74,7 @@ def test_plan_writes_trajectory_picture_and_clearance(scene_file, tmp_path, caps
     ("argv", "needle"),
     [
         (["plan", "--robot", "ur5", "--problem", "easy:0"], "unknown robot 'ur5'"),
-        (["plan", "--robot", "panda", "--problem", "medium:1"], "expected easy:N or hard:N"),
+        (["plan", "--robot", "panda", "--problem", "medium:1"], "must be easy:N or hard:N"),
         (["plan", "--robot", "panda", "--problem", "easy:99999"], "out of range"),
         (["plan", "--robot", "panda", "--scene", "/nonexistent.json", "--start", PANDA_START,
           "--goal", PANDA_GOAL], "/nonexistent.json"),
@@ -362,7 +362,7 @@ def test_train_refuses_an_output_that_is_not_a_file_before_training(tmp_path, ca
 def test_problem_ids_take_ascii_digits_only(problem, capsys) -> None:
     assert main(["plan", "--problem", problem]) == 2
     line = _error_line(capsys)
-    assert "--problem: expected easy:N or hard:N" in line
+    assert "--problem: must be easy:N or hard:N" in line
     assert len(line) < 300  # a 5000-digit id is not echoed whole
 
 
@@ -433,4 +433,4 @@ def test_joint_values_are_finite_ascii_numbers(value, scene_file, capsys) -> Non
     assert main(["problems", "grade", "--robot", "magician", "--scene", str(scene_file),
                  "--start", value, "--goal", "0,0.3,0.2,0"]) == 2
     line = _error_line(capsys)
-    assert "--start: expected" in line and len(line) < 300
+    assert "--start: must be" in line and len(line) < 300

@@ -254,7 +254,7 @@ def test_cli(problem_dir, tmp_path, capsys):
     capsys.readouterr()
     for bad, msg in ((["--robots", "ur5"], "robots: unknown value 'ur5'"),
                      (["--limit", "0"], "limit: must be None"),
-                     (["--seeds", "a,b"], "--seeds: expected integers")):
+                     (["--seeds", "a,b"], "--seeds: must be integers")):
         assert cli.main(["bench", "table1", *bad, "--out", str(out)]) == 2
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and msg in err

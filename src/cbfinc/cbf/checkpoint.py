@@ -116,9 +116,9 @@ def save_checkpoint(
             metadata that is not plain JSON.
     """
     if not isinstance(model, StateCbfNet):
-        raise InvalidInputError("model: expected a StateCbfNet")
+        raise InvalidInputError(f"model: must be a StateCbfNet, got {type(model).__name__}")
     if not isinstance(robot_name, str) or not robot_name:
-        raise InvalidInputError(f"robot_name: expected a non-empty string, got {robot_name!r}")
+        raise InvalidInputError(f"robot_name: must be a non-empty string, got {robot_name!r}")
     if n_dof != model.n_dof:
         raise InvalidInputError(f"n_dof: is {n_dof!r}, but the model has {model.n_dof} joints")
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}

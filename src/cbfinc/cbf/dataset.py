@@ -151,7 +151,10 @@ class CbfDataset:
                     f"index: boolean mask must have shape ({self.n_samples},), got {index.shape}"
                 )
         elif not np.issubdtype(index.dtype, np.integer) or index.ndim != 1:
-            raise InvalidInputError("index: expected a 1-D integer array or a boolean mask")
+            raise InvalidInputError(
+                f"index: must be a 1-D integer array or a boolean mask, got dtype {index.dtype} "
+                f"and shape {index.shape}"
+            )
         pert = None if self.obs_perturbed is None else self.obs_perturbed[index]
         return CbfDataset(
             q=self.q[index],
@@ -208,7 +211,9 @@ class CbfDataset:
         first = parts[0]
         for i, part in enumerate(parts[1:], start=1):
             if not isinstance(part, CbfDataset):
-                raise InvalidInputError(f"datasets[{i}]: expected a CbfDataset")
+                raise InvalidInputError(
+                    f"datasets[{i}]: must be a CbfDataset, got {type(part).__name__}"
+                )
             for key in ("robot", "n_dof", "safe_clearance", "fd_step"):
                 if part.meta[key] != first.meta[key]:
                     raise InvalidInputError(
@@ -313,10 +318,10 @@ def _as_dtype(name: str, value: Any) -> np.ndarray:
         return arr
     if target.kind == "f":
         if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
-            raise InvalidInputError(f"{name}: expected real numbers, got dtype {arr.dtype}")
+            raise InvalidInputError(f"{name}: must be real numbers, got dtype {arr.dtype}")
         return arr.astype(target)
     if not np.issubdtype(arr.dtype, np.integer):
-        raise InvalidInputError(f"{name}: expected integers, got dtype {arr.dtype}")
+        raise InvalidInputError(f"{name}: must be integers, got dtype {arr.dtype}")
     info = np.iinfo(target)
     if arr.size and (arr.min() < info.min or arr.max() > info.max):
         raise InvalidInputError(f"{name}: values out of the {target} range")
@@ -373,7 +378,7 @@ def _validate(ds: CbfDataset) -> None:
     """Check shapes, values and their agreement with the metadata (InvalidInputError)."""
     q = ds.q
     if q.ndim != 2 or q.shape[1] < 1:
-        raise InvalidInputError(f"q: expected shape (N, n), got {q.shape}")
+        raise InvalidInputError(f"q: must have shape (N, n), got {q.shape}")
     n_samples, n_dof = q.shape
     if n_samples < 1:
         raise InvalidInputError("q: the dataset holds no samples")
@@ -391,7 +396,7 @@ def _validate(ds: CbfDataset) -> None:
     for name, shape in expected.items():
         arr = getattr(ds, name)
         if arr is not None and arr.shape != shape:
-            raise InvalidInputError(f"{name}: expected shape {shape}, got {arr.shape}")
+            raise InvalidInputError(f"{name}: must have shape {shape}, got {arr.shape}")
     for name in ("q", "obs", "obs_grad", "obs_perturbed"):
         arr = getattr(ds, name)
         if arr is not None and not np.all(np.isfinite(arr)):

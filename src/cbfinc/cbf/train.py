@@ -158,7 +158,7 @@ def train_state_cbf(
     """
     settings = TrainSettings() if settings is None else settings
     if not isinstance(dataset, CbfDataset):
-        raise InvalidInputError("dataset: expected a CbfDataset")
+        raise InvalidInputError(f"dataset: must be a CbfDataset, got {type(dataset).__name__}")
     if dataset.meta["robot"] != robot_name:
         raise InvalidInputError(
             f"robot_name: the dataset was collected for robot '{dataset.meta['robot']}', "

@@ -90,11 +90,13 @@ def _parse_q(text: str, what: str) -> list[float]:
     """Joint values separated by commas and/or spaces; each a finite ASCII decimal number."""
     tokens = re.split(r"\s*,\s*|\s+", text.strip())
     if len(tokens) > 64:  # no robot has that many joints; refuse before converting them all
-        raise InvalidInputError(f"{what}: expected joint values, got {len(tokens)} of them")
+        raise InvalidInputError(
+            f"{what}: must be at most 64 joint values, got {len(tokens)} of them"
+        )
     for tok in tokens:
         if not _FLOAT_RE.fullmatch(tok) or not math.isfinite(float(tok)):
             raise InvalidInputError(
-                f"{what}: expected finite joint values separated by commas, got {_shown(text)}"
+                f"{what}: must be finite joint values separated by commas, got {_shown(text)}"
             )
     return [float(tok) for tok in tokens]
 

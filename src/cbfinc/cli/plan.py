@@ -25,8 +25,8 @@ def _resolve_problem(args: argparse.Namespace):
         m = _PROBLEM_RE.fullmatch(args.problem)
         if m is None or m.group(1) not in DIFFICULTIES:
             raise InvalidInputError(
-                "--problem: expected easy:N or hard:N (N a problem index of at most 9 digits), "
-                f"got {_shown(args.problem)}"
+                "--problem: must be easy:N or hard:N (N a problem index of at most 9 ASCII "
+                f"digits), got {_shown(args.problem)}"
             )
         diff, i = m.group(1), int(m.group(2))
         ps = shipped_problem_set(robot.name, diff)

@@ -102,7 +102,7 @@ def _cmd_bench_table1(args: argparse.Namespace) -> int:
             return tuple(int(x) for x in names(text))
         except ValueError:
             raise InvalidInputError(
-                f"{what}: expected integers separated by commas, got {text!r}"
+                f"{what}: must be integers separated by commas, got {text!r}"
             ) from None
 
     out = Path(args.out)
