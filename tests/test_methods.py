@@ -5,12 +5,14 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import cbfinc
 from cbfinc.cli import main
 from cbfinc.control import CbfQpFilter, LqrController
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.world import CollisionWorld
 from cbfinc.methods import (
     METHODS,
     PROFILES,
@@ -21,9 +23,11 @@ from cbfinc.methods import (
     get_profile,
     load_artefacts,
     make_controller,
+    make_observation,
     make_steer,
 )
 from cbfinc.planning import RrtSettings
+from cbfinc.scene import Box, Scene
 
 
 def test_names_labels_and_table1_come_from_the_records():
@@ -79,6 +83,17 @@ def test_controllers_and_steers_are_built_by_name(magician_robot):
         make_steer("rrt", magician_robot, None, settings=CbfSteerSettings())
     with pytest.raises(InvalidInputError, match="artefacts: method rrt uses none"):
         load_artefacts(get_method("rrt"), magician_robot, {"scbf_model": "m.pt"})
+
+
+def test_observation_models_are_built_by_name(magician_robot):
+    world = CollisionWorld(magician_robot, Scene((Box(np.array([0.3, 0.0, 0.1]),
+                                                          np.array([0.05, 0.05, 0.1])),)))
+    obs = make_observation("scbf-rrt", world)
+    q = magician_robot.sample_uniform(np.random.default_rng(0))
+    assert obs.spec.kind == "signed_distance"
+    assert obs.observe(q).distance == pytest.approx(world.clearance(q).distance)
+    with pytest.raises(InvalidInputError, match="must be one that observes the scene"):
+        make_observation("rrt-line", world)
 
 
 def test_plan_refuses_what_a_method_would_ignore(magician_robot):

@@ -10,7 +10,7 @@ name           what it is
 =============  ===========================================================================
 
 * :data:`METHODS`, :func:`get_method`, :data:`TABLE1_METHODS`, :func:`load_artefacts`,
-  :func:`shipped_artefact`, :func:`make_steer`, :func:`make_controller`;
+  :func:`shipped_artefact`, :func:`make_steer`, :func:`make_controller`, :func:`make_observation`;
   :class:`Method`, :class:`Artefact` (:mod:`.method`);
 * :data:`PROFILES`, :func:`get_profile`, :class:`RobotProfile` (:mod:`.profiles`);
 * ``cbfinc.plan`` and :func:`~.planner.make_validator` in :mod:`.planner` (not imported here:
@@ -26,6 +26,7 @@ from cbfinc.methods.registry import (
     get_method,
     load_artefacts,
     make_controller,
+    make_observation,
     make_steer,
     shipped_artefact,
 )
@@ -34,5 +35,5 @@ from cbfinc.methods.scbf import CbfSteerSettings, load_cbf_model
 __all__ = [
     "METHODS", "PROFILES", "TABLE1_METHODS", "Artefact", "CbfSteerSettings", "Method",
     "RobotProfile", "get_method", "get_profile", "load_artefacts", "load_cbf_model",
-    "make_controller", "make_steer", "shipped_artefact",
+    "make_controller", "make_observation", "make_steer", "shipped_artefact",
 ]

@@ -42,7 +42,7 @@ def _controller(robot, artefacts, settings, scene=None):
     return HandCraftedCbfController(barrier, LqrController(robot.u_max), qp)
 
 
-def _observation(world):
+def _observation(world, settings=None):
     from cbfinc.geometry.observation import SceneObservation
 
     return SceneObservation(world)
@@ -51,7 +51,7 @@ def _observation(world):
 def _steer(robot, world, artefacts, settings, observation):
     from cbfinc.planning import ControllerSteer
 
-    obs = observation if observation is not None else _observation(world)
+    obs = observation if observation is not None else _observation(world, settings)
     return ControllerSteer(_controller(robot, artefacts, settings, world.scene),
                            observe=obs.observe)
 

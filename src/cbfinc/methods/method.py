@@ -72,8 +72,9 @@ class Method:
         build_steer: the steer of an ``"rrt-steer"`` method (see :data:`SteerBuilder`).
         build_controller: its stand-alone controller (see :data:`ControllerBuilder`), or None
             (a straight-line steer, an expert).
-        observation: ``observation(world) -> Observation``, the observation model the
-            controller expects, or None (it observes nothing).
+        observation: ``observation(world, settings) -> Observation``, the observation model
+            the controller expects (settings: the method's settings object or None), or None
+            (it observes nothing).
         solve: the solver of an ``"expert"`` (see :data:`ExpertSolver`).
         artefacts: trained files it needs, loaded for it by
             :func:`cbfinc.methods.load_artefacts`.
@@ -88,7 +89,7 @@ class Method:
     summary: str
     build_steer: SteerBuilder | None = None
     build_controller: ControllerBuilder | None = None
-    observation: Callable[[CollisionWorld], Observation] | None = None
+    observation: Callable[[CollisionWorld, Any], Observation] | None = None
     solve: ExpertSolver | None = None
     artefacts: tuple[Artefact, ...] = ()
     settings_type: type | None = None

@@ -118,6 +118,21 @@ def make_controller(name: str, robot: Robot, *, artefacts: Mapping[str, Any] | N
     return method.build_controller(robot, artefacts, settings)
 
 
+def make_observation(name: str, world: CollisionWorld, *, settings: Any = None) -> Observation:
+    """The observation model the controller of RRT method ``name`` consumes, in ``world``.
+
+    Raises:
+        InvalidInputError: an unknown method, one that observes nothing, or bad settings.
+    """
+    method = _rrt_method(name)
+    if method.observation is None:
+        with_one = ", ".join(n for n, m in METHODS.items() if m.observation is not None)
+        raise InvalidInputError(f"method: must be one that observes the scene ({with_one}), "
+                                f"got {name!r}")
+    method.check_settings(settings)
+    return method.observation(world, settings)
+
+
 def _rrt_method(name: str) -> Method:
     method = get_method(name)
     if method.kind != "rrt-steer":

@@ -89,7 +89,7 @@ def _filter(robot, artefacts, settings):
                        cfg.cbf)
 
 
-def _observation(world):
+def _observation(world, settings=None):
     from cbfinc.geometry.observation import SignedDistanceObservation
 
     return SignedDistanceObservation(world)
@@ -99,7 +99,7 @@ def _steer(robot, world, artefacts, settings, observation):
     from cbfinc.planning import ControllerSteer
 
     cfg = settings or CbfSteerSettings()
-    obs = observation if observation is not None else _observation(world)
+    obs = observation if observation is not None else _observation(world, settings)
     qp = _filter(robot, artefacts, cfg)
     steer = ControllerSteer(qp, observe=obs.observe)
     if cfg.complete_after is None:
