@@ -1,26 +1,27 @@
 """oCBF-INF network: torch PointNet vs its NumPy copy, masks, invariances, exact Lie derivative.
 
-The Lie-derivative tests use a synthetic serial chain (random fixed offsets, revolute joints about
-each frame's z) whose link poses and body Jacobians are written out here independently of the
-library, with world points held fixed, so the composite h(q) = net(q, transform(q, points)) can
-be differentiated by finite differences.
+The Lie-derivative tests run the barrier on the real robots' full observation (pinocchio link
+frames, world points fixed, the floor point sliding), so the composite h(q) = net(q, observe(q))
+can be differentiated by finite differences, in q and, for moving boxes, in t.
 """
 
 from __future__ import annotations
 
 import subprocess
 import sys
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
 
-from cbfinc.cbf.link_clouds import FD_STEP, LinkClouds, lie_derivative
 from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf
-from cbfinc.cbf.pointnet import AUTHORS_SIZES, PointCloudCbfNet
-from cbfinc.cbf.pointnet import lie_derivative as torch_lie_derivative
+from cbfinc.cbf.pointcloud_barrier import FD_STEP, PointCloudCbfBarrier
+from cbfinc.cbf.pointnet import AUTHORS_SIZES, PointCloudCbfNet, pullback
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.link_frames import LinkCloudSettings
+from cbfinc.geometry.point_cloud import FullCloudObservation
+from cbfinc.robots import load_robot
+from cbfinc.scene import Box, Scene
 
 torch.set_num_threads(1)
 
@@ -145,7 +146,7 @@ def test_fully_masked_link_uses_the_empty_feature() -> None:
     assert np.isfinite(model.value_and_grads(q, local, everything)[0])
 
 
-def test_training_through_masks_and_the_lie_derivative_is_finite() -> None:
+def test_training_through_masks_and_the_pullback_is_finite() -> None:
     """Double backward (loss on dh/dq) through padding and empty links: no inf·0 = nan."""
     net = PointCloudCbfNet(4, 4, seed=0)
     gen = torch.Generator().manual_seed(0)
@@ -155,7 +156,7 @@ def test_training_through_masks_and_the_lie_derivative_is_finite() -> None:
     mask[0, 1] = False
     mask[3] = False  # a sample that sees nothing at all
     h, dq, dl = net.value_and_grads(q, local, mask, create_graph=True)
-    lie = torch_lie_derivative(local, dq, dl, jac)
+    lie = dq + pullback(local, dl, jac, floor_slot=True)
     (h.relu() + (lie.abs().sum(1) + h).relu()).mean().backward()
     assert all(torch.isfinite(p.grad).all() for p in net.parameters())
     assert net.empty_feature.grad.abs().sum() > 0  # "nothing seen" is learned from such data
@@ -176,99 +177,93 @@ def test_permutation_invariance_within_a_link() -> None:
 
 
 # ============================================================================ Lie derivative
-def _rotation(rng) -> np.ndarray:
-    quat = rng.standard_normal(4)
-    w, x, y, z = quat / np.linalg.norm(quat)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+def _scene() -> Scene:
+    """Three boxes around both arms' workspaces and the floor."""
+    return Scene((Box(np.array([0.35, 0.0, 0.25]), np.array([0.05, 0.08, 0.1])),
+                  Box(np.array([0.0, 0.4, 0.5]), np.array([0.1, 0.05, 0.05])),
+                  Box(np.array([-0.3, -0.3, 0.3]), np.array([0.05, 0.05, 0.2]),
+                      velocity=np.array([0.03, -0.01, 0.02]))))
 
 
-class Chain:
-    """n revolute joints about each frame's z after a random fixed offset; link ℓ = frame ℓ."""
-
-    def __init__(self, n: int, seed: int) -> None:
-        rng = np.random.default_rng(seed)
-        self.n = n
-        self.offsets = [(_rotation(rng), rng.uniform(-0.3, 0.3, 3)) for _ in range(n)]
-        self.world = random_local(rng, 1, 40)[0] * [0.8, 0.8, 0.8, 1, 1, 1]  # fixed (p, n)
-
-    def poses(self, q):
-        R, o, out = np.eye(3), np.zeros(3), []
-        for (Rf, tf), qj in zip(self.offsets, q, strict=True):
-            c, s = np.cos(qj), np.sin(qj)
-            o = o + R @ tf
-            R = R @ Rf @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-            out.append((R, o))
-        return out
-
-    def observe(self, q) -> LinkClouds:
-        poses = self.poses(q)
-        p, nrm = self.world[:, :3], self.world[:, 3:]
-        local = np.stack([np.hstack(((p - o) @ R, nrm @ R)) for R, o in poses])
-        jac = np.zeros((self.n, 6, self.n))
-        for ell, (R, o) in enumerate(poses):
-            for j in range(ell + 1):
-                axis, origin = poses[j][0][:, 2], poses[j][1]
-                jac[ell, :3, j] = R.T @ np.cross(axis, o - origin)  # v' = Rᵀ ∂o/∂q_j
-                jac[ell, 3:, j] = R.T @ axis  # ω' = Rᵀ ω_j
-        return LinkClouds(local, jac)
+def _observation(robot, scene=None):
+    # "all" slots: no selection can switch between the configurations of a finite difference
+    return FullCloudObservation(robot, scene or _scene(), n_points=40, seed=3,
+                                link_settings=LinkCloudSettings(selection="all"))
 
 
-@pytest.mark.parametrize(("n", "masked"), [(4, False), (7, False), (7, True)])
-def test_exact_lie_derivative_matches_central_differences(n, masked) -> None:
-    chain, model = Chain(n, seed=n), numpy_of(make_net(n, n, seed=10 + n))
-    rng = np.random.default_rng(n)
-    mask = None
-    if masked:  # LiDAR-like: padding, and one link that sees nothing
-        mask = rng.random((n, 40)) > 0.5
-        mask[1] = False
+@pytest.mark.parametrize("robot_name", ["magician", "panda"])
+def test_exact_lie_derivative_matches_central_differences(robot_name, request) -> None:
+    """dh/dq of the barrier = d/dq of net(q, observe(q)) through the real link frames, the
+    sliding floor point included; torch's pullback equals the NumPy one."""
+    robot = request.getfixturevalue(f"{robot_name}_robot")
+    n, L = robot.n_dof, robot.model.njoints - 1
+    obs, model = _observation(robot), numpy_of(make_net(n, L, seed=10 + n))
+    barrier = PointCloudCbfBarrier(model)
 
     def h_of(q):
-        return model.value_and_grads(q, chain.observe(q).local, mask)[0]
+        return model.value_and_grads(q, obs.observe(q).features)[0]
 
     # The composite is piecewise smooth (LeakyReLU kinks, max-pool switches). With a step of
     # 1e-6 rad a kink lies inside [q − δ, q + δ] with probability ~1e-4 per configuration; the
-    # seeds are fixed, so this is deterministic. Away from kinks the central difference is exact
-    # to ~δ²·h''' + 1e-16/δ ≈ 1e-10.
-    step = 1e-6
-    for _ in range(4):
-        q = rng.uniform(-2, 2, n)
-        observed = chain.observe(q)
-        clouds = LinkClouds(observed.local, observed.body_jacobians, mask)
-        h, total = model.value_and_lie(q, clouds)
+    # seeds are fixed, so this is deterministic.
+    step, rng = 1e-6, np.random.default_rng(n)
+    for _ in range(3):
+        q = robot.sample_uniform(rng)
+        clouds = obs.observe(q)
+        h, total = barrier.value_and_grad(q, clouds)
         fd = np.array([(h_of(q + step * e) - h_of(q - step * e)) / (2 * step)
                        for e in np.eye(n)])
-        assert rel_err(total, fd) <= 1e-7
-        _, dq, dl = model.value_and_grads(q, clouds.local, mask)
-        assert rel_err(lie_derivative(clouds.local, dq, dl, clouds.body_jacobians), total) <= 1e-12
+        assert rel_err(total, fd) <= 1e-6
+        _, dq, dl = model.value_and_grads(q, clouds.features)
         assert rel_err(total, dq) > 1e-3  # the observation's share is not negligible
-        t_total = torch_lie_derivative(torch.tensor(clouds.local[None]), torch.tensor(dq[None]),
-                                       torch.tensor(dl[None]),
-                                       torch.tensor(clouds.body_jacobians[None]))
-        assert rel_err(t_total.numpy()[0], total) <= 1e-12
+        t_pull = pullback(torch.tensor(clouds.features[None]), torch.tensor(dl[None]),
+                          torch.tensor(clouds.jacobians[None]), clouds.floor_slot)
+        assert rel_err(dq + t_pull.numpy()[0], total) <= 1e-12
 
 
-def test_numeric_mode_is_one_sided_and_first_order() -> None:
-    n = 4
-    chain, model = Chain(n, seed=20), numpy_of(make_net(n, n, seed=21))
-    q = np.random.default_rng(6).uniform(-2, 2, n)
-    clouds = chain.observe(q)
-    h, exact = model.value_and_lie(q, clouds)
+def test_numeric_mode_is_one_sided_and_first_order(magician_robot) -> None:
+    robot = magician_robot
+    obs, model = _observation(robot), numpy_of(make_net(4, 4, seed=21))
+    q = robot.sample_uniform(np.random.default_rng(6))
+    clouds = obs.observe(q)
+    h, exact = PointCloudCbfBarrier(model).value_and_grad(q, clouds)
     errors = []
     for step in (1e-3, 1e-4, 1e-5):
-        hn, numeric = model.value_and_lie(q, clouds, lie_mode="numeric", observe=chain.observe,
-                                          fd_step=step)
+        numeric = PointCloudCbfBarrier(model, lie_mode="numeric", links=obs.links, fd_step=step)
+        hn, grad = numeric.value_and_grad(q, clouds)
         assert hn == pytest.approx(h, rel=1e-12)
-        errors.append(np.max(np.abs(numeric - exact)))
+        errors.append(np.max(np.abs(grad - exact)))
     # forward difference: error ≈ δ/2 · |h''|, so about 10× smaller per decade of δ
     assert errors[0] > 3 * errors[1] > 9 * errors[2]
     assert errors[2] <= 1e-3 * max(1.0, np.max(np.abs(exact)))
     # the default δ is the paper's 1/60 rad, and the difference is divided by δ (not 2δ)
-    _, default = model.value_and_lie(q, clouds, lie_mode="numeric", observe=chain.observe)
-    manual = [(model.value_and_grads(q + FD_STEP * e, chain.observe(q + FD_STEP * e).local)[0]
-               - h) / FD_STEP for e in np.eye(n)]
-    assert FD_STEP == 1.0 / 60.0 and rel_err(default, manual) <= 1e-12
+    _, default = PointCloudCbfBarrier(model, lie_mode="numeric",
+                                      links=obs.links).value_and_grad(q, clouds)
+    manual = [(h_of_q - h) / FD_STEP for h_of_q in
+              (model.value_and_grads(q + FD_STEP * e, obs.observe(q + FD_STEP * e).features)[0]
+               for e in np.eye(4))]
+    assert FD_STEP == 1.0 / 60.0 and rel_err(default, manual) <= 1e-6
+
+
+def test_velocity_term_is_the_time_derivative_of_h(magician_robot) -> None:
+    """lie_f = ∂h/∂t of h(q, observe(q, t)) for moving boxes; 0 when disabled or static."""
+    robot = magician_robot
+    obs, model = _observation(robot), numpy_of(make_net(4, 4, seed=22))
+    barrier = PointCloudCbfBarrier(model)
+    rng, step = np.random.default_rng(8), 1e-5
+    for _ in range(3):
+        q, t = robot.sample_uniform(rng), float(rng.uniform(0, 2))
+        clouds = obs.observe(q, t)
+        barrier.value_and_grad(q, clouds)
+        drift = barrier.lie_f(q, clouds, t)
+        fd = (model.value_and_grads(q, obs.observe(q, t + step).features)[0]
+              - model.value_and_grads(q, obs.observe(q, t - step).features)[0]) / (2 * step)
+        assert drift == pytest.approx(fd, rel=1e-5, abs=1e-9) and drift != 0.0
+        # the cached gradient and a fresh evaluation agree
+        assert PointCloudCbfBarrier(model).lie_f(q, clouds, t) == pytest.approx(drift, rel=1e-12)
+    assert PointCloudCbfBarrier(model, velocity_term=False).lie_f(q, clouds, t) == 0.0
+    static = _observation(robot, Scene(_scene().boxes[:2]))
+    assert barrier.lie_f(q, static.observe(q), 0.0) == 0.0
 
 
 # ============================================================================ init, validation
@@ -295,10 +290,6 @@ def test_invalid_inputs_are_rejected() -> None:
         lambda: model.value_and_grads(q, np.zeros((2, 0, 6))),
         lambda: model.value_and_grads(q, local, np.ones((2, 5))),  # not bool
         lambda: model.value_and_grads(q, np.full((2, 5, 6), np.nan)),
-        lambda: model.value_and_lie(q, LinkClouds(local)),  # exact needs the Jacobians
-        lambda: model.value_and_lie(q, LinkClouds(local), lie_mode="numeric"),
-        lambda: model.value_and_lie(q, LinkClouds(local, np.zeros((2, 6, 3))), lie_mode="fd"),
-        lambda: model.value_and_lie(q, LinkClouds(local, np.zeros((2, 3, 3)))),
         lambda: model.value_batch(np.zeros((2, 3)), np.zeros((3, 2, 5, 6))),
         lambda: net(torch.zeros(1, 3), torch.zeros(1, 2, 5, 5)),
         lambda: net(torch.zeros(1, 3), torch.zeros(1, 2, 5, 6), torch.ones(1, 2, 5)),
@@ -317,7 +308,8 @@ def test_invalid_inputs_are_rejected() -> None:
 
 def test_numpy_module_imports_without_torch() -> None:
     code = ("import sys; sys.modules['torch'] = None\n"
-            "from cbfinc.cbf import NumpyPointCloudCbf, LinkClouds\n"
+            "from cbfinc.cbf import NumpyPointCloudCbf\n"
+            "from cbfinc.cbf.pointcloud_barrier import PointCloudCbfBarrier\n"
             "print('ok')\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60, check=True)
@@ -325,32 +317,31 @@ def test_numpy_module_imports_without_torch() -> None:
 
 
 # ============================================================================ as a barrier
-def test_barrier_in_the_cbf_qp_filter() -> None:
-    from cbfinc.cbf.pointcloud_barrier import PointCloudCbfBarrier
+def test_barrier_in_the_cbf_qp_filter(magician_robot) -> None:
     from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController
 
-    n = 4
-    chain, model = Chain(n, seed=30), numpy_of(make_net(n, n, seed=31), "float32")
-    q = np.random.default_rng(7).uniform(-2, 2, n)
-    clouds = chain.observe(q)
+    robot = magician_robot
+    obs, model = _observation(robot), numpy_of(make_net(4, 4, seed=31), "float32")
+    q = robot.sample_uniform(np.random.default_rng(7))
+    clouds = obs.observe(q)
     exact = PointCloudCbfBarrier(model)
     h, grad = exact.value_and_grad(q, clouds)
-    h_ref, grad_ref = model.value_and_lie(q, clouds)
-    assert h == h_ref and np.array_equal(grad, grad_ref)
-    # structural: an observation module's own type with the same three attributes works
-    own = SimpleNamespace(local=clouds.local, body_jacobians=clouds.body_jacobians, mask=None)
-    assert np.array_equal(exact.value_and_grad(q, own)[1], grad)
-    numeric = PointCloudCbfBarrier(model, lie_mode="numeric", observe=chain.observe)
-    assert rel_err(numeric.value_and_grad(q, clouds)[1], model.value_and_lie(
-        q, clouds, lie_mode="numeric", observe=chain.observe)[1]) <= 1e-12
+    h_ref, dq, dl = model.value_and_grads(q, clouds.features)
+    assert h == h_ref and np.array_equal(grad, dq + clouds.pullback(dl))
     settings = CbfQpSettings(alpha=1.0, penalty=1e6)
-    step = CbfQpFilter(exact, LqrController(np.full(n, 3.0)), settings).step(q, clouds, -q)
-    # the filtered command satisfies the CBF condition up to the slack
-    assert grad @ step.u + settings.alpha * h <= step.slack + 1e-9
+    step = CbfQpFilter(exact, LqrController(robot.u_max), settings).step(q, clouds, -q)
+    # the filtered command satisfies the CBF condition up to the slack; one box moves, so the
+    # condition holds the drift term ∂h/∂t too
+    drift = exact.lie_f(q, clouds, 0.0)
+    assert drift != 0.0
+    assert drift + grad @ step.u + settings.alpha * h <= step.slack + 1e-9
     for bad in (lambda: PointCloudCbfBarrier(model, lie_mode="numeric"),
                 lambda: PointCloudCbfBarrier(model, lie_mode="fd"),
                 lambda: PointCloudCbfBarrier(object()),
                 lambda: PointCloudCbfBarrier(model, fd_step=0.0),
-                lambda: exact.value_and_grad(q, clouds.local)):
+                lambda: PointCloudCbfBarrier(model, velocity_term=1),
+                lambda: exact.value_and_grad(q, clouds.features),
+                lambda: exact.value_and_grad(q, _observation(load_robot("panda")).observe(
+                    np.zeros(7)))):
         with pytest.raises(InvalidInputError):
             bad()

@@ -22,7 +22,6 @@ from cbfinc.cbf.dataset import (
     UNSAFE,
     CbfDataset,
 )
-from cbfinc.cbf.link_clouds import LinkClouds
 from cbfinc.cbf.numpy_mlp import NumpyStateCbf
 from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf
 
@@ -53,7 +52,6 @@ __all__ = [
     "UNSAFE",
     "CbfDataset",
     "NumpyStateCbf",
-    "LinkClouds",
     "NumpyPointCloudCbf",
     "StateCbfNet",
     "PointCloudCbfNet",

@@ -1,4 +1,4 @@
-"""Checkpoints of a trained state CBF: ``cbfinc.cbfmodel`` version 2.
+"""Checkpoints of a trained CBF (state or point cloud): ``cbfinc.cbfmodel`` version 2.
 
 A checkpoint is a torch file holding only tensors and plain Python types, so it loads with
 ``torch.load(weights_only=True)`` (no arbitrary code runs on load)::
@@ -6,10 +6,14 @@ A checkpoint is a torch file holding only tensors and plain Python types, so it 
     {"state_dict": {name: tensor, ...},   # StateCbfNet.state_dict()
      "meta": "<JSON>"}                     # see below
 
-``meta`` = ``{"format": "cbfinc.cbfmodel", "version": 2, "kind": "state", "robot": str,
-"n_dof": int, "hidden": [int, ...], "q_lower": [rad, ...], "q_upper": [rad, ...],
-"tensors_sha256": str, "settings": {...}, "train": {...}, "meta_sha256": str}``; ``settings``
-and ``train`` are the caller's JSON (training settings, validation rates, dataset facts).
+``meta`` = ``{"format": "cbfinc.cbfmodel", "version": 2, "kind": "state" | "pointcloud",
+"robot": str, "n_dof": int, "q_lower": [rad, ...], "q_upper": [rad, ...], "tensors_sha256": str,
+"settings": {...}, "train": {...}, "meta_sha256": str}`` plus what the kind's inputs class
+(:mod:`cbfinc.cbf.inputs`) records: ``"hidden": [int, ...]`` for ``"state"`` (as before kinds
+were added: the shipped sCBF files read unchanged), ``"n_links": int`` and ``"inputs": {...}``
+(:meth:`CloudInputs.to_meta`: cloud size, per-link selection, K, cloud seed, network sizes) for
+``"pointcloud"``. ``settings`` and ``train`` are the caller's JSON (training settings,
+validation rates, dataset facts).
 ``tensors_sha256`` is :func:`tensors_sha256` of the state dict: torch's zip container has no
 checksum that its reader verifies, so without it most single-bit flips in a file would load as
 silently different weights. ``meta_sha256`` (:func:`meta_sha256`) covers the rest of the
@@ -34,13 +38,11 @@ import numpy as np
 import torch
 
 from cbfinc import files
-from cbfinc.cbf.networks import StateCbfNet
-from cbfinc.cbf.numpy_mlp import NumpyStateCbf
+from cbfinc.cbf.inputs import INPUT_KINDS, CloudInputs, StateInputs, inputs_from_meta
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 FORMAT = "cbfinc.cbfmodel"
 VERSION = 2
-KIND_STATE = "state"
 #: Largest checkpoint read [bytes] (the shipped models are 25 kB).
 MAX_CHECKPOINT_BYTES = 64 * 2**20
 #: Largest difference [rad] between a checkpoint's joint limits (stored in float32) and the
@@ -83,23 +85,26 @@ class LoadedCbf:
 
     Attributes:
         meta: the checkpoint metadata (module docstring).
+        inputs: its observation kind and sizes (builds its barrier and observation model).
         torch_model: the network in eval mode (for batched or differentiable use).
         numpy_model: the same weights in NumPy (for the planner's inner loop).
     """
 
     meta: dict[str, Any]
-    torch_model: StateCbfNet
-    numpy_model: NumpyStateCbf
+    inputs: StateInputs | CloudInputs
+    torch_model: torch.nn.Module
+    numpy_model: Any
 
 
 def save_checkpoint(
     path: str | os.PathLike[str],
-    model: StateCbfNet,
+    model: torch.nn.Module,
     *,
     robot_name: str,
     n_dof: int,
     settings_dict: Mapping[str, Any],
     train_info: Mapping[str, Any],
+    inputs: StateInputs | CloudInputs | None = None,
 ) -> Path:
     """Write ``model`` and its metadata to ``path`` atomically; return the path.
 
@@ -111,24 +116,35 @@ def save_checkpoint(
         n_dof: joints; must match the model (a cheap guard against saving the wrong model).
         settings_dict: JSON-serialisable training settings (e.g. ``TrainSettings.to_dict()``).
         train_info: JSON-serialisable facts of the run (e.g. ``TrainResult.summary()``).
+        inputs: what the model consumes (``TrainResult.inputs``); None: the state inputs of a
+            ``StateCbfNet`` of ``model.hidden``.
     Raises:
-        InvalidInputError: wrong model type, ``n_dof`` mismatch, empty robot name, or
-            metadata that is not plain JSON.
+        InvalidInputError: a model that does not fit ``inputs``, ``n_dof`` mismatch, empty
+            robot name, or metadata that is not plain JSON.
     """
-    if not isinstance(model, StateCbfNet):
-        raise InvalidInputError(f"model: must be a StateCbfNet, got {type(model).__name__}")
+    if not isinstance(model, torch.nn.Module) or not _is_count(getattr(model, "n_dof", None)):
+        raise InvalidInputError(f"model: must be a cbfinc CBF network, got {type(model).__name__}")
     if not isinstance(robot_name, str) or not robot_name:
         raise InvalidInputError(f"robot_name: must be a non-empty string, got {robot_name!r}")
     if n_dof != model.n_dof:
         raise InvalidInputError(f"n_dof: is {n_dof!r}, but the model has {model.n_dof} joints")
+    if inputs is None:
+        inputs = StateInputs(tuple(getattr(model, "hidden", ())) or (0,))
+    # the network the inputs describe must be this one: the checkpoint is read back through them
+    fresh = inputs.network(n_dof, -np.ones(n_dof), np.ones(n_dof), getattr(model, "n_links", 0))
+    if type(model) is not type(fresh) or not _same_shapes(model, fresh):
+        raise InvalidInputError(
+            f"model: must be the {inputs.kind} network its inputs describe, got a "
+            f"{type(model).__name__} of other sizes"
+        )
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     meta = {
         "format": FORMAT,
         "version": VERSION,
-        "kind": KIND_STATE,
+        "kind": inputs.kind,
         "robot": robot_name,
         "n_dof": model.n_dof,
-        "hidden": list(model.hidden),
+        **_kind_meta(inputs, model),
         "q_lower": model.q_lower.tolist(),
         "q_upper": model.q_upper.tolist(),
         "tensors_sha256": tensors_sha256(state),
@@ -143,6 +159,22 @@ def save_checkpoint(
     with files.atomic_output(path, name="checkpoint") as fh:
         torch.save({"state_dict": state, "meta": meta_json}, fh)
     return Path(path)
+
+
+def _is_count(n: Any) -> bool:
+    return isinstance(n, int) and not isinstance(n, bool) and n >= 1
+
+
+def _same_shapes(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    sa, sb = a.state_dict(), b.state_dict()
+    return sa.keys() == sb.keys() and all(sa[k].shape == sb[k].shape for k in sa)
+
+
+def _kind_meta(inputs: StateInputs | CloudInputs, model: torch.nn.Module) -> dict[str, Any]:
+    """The kind-specific metadata keys (module docstring)."""
+    if inputs.kind == StateInputs.kind:
+        return inputs.to_meta()  # {"hidden": [...]} at the top level, as v2 always had
+    return {"n_links": int(model.n_links), "inputs": inputs.to_meta()}
 
 
 def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = None, *,
@@ -199,9 +231,9 @@ def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = N
             f"{digest[:12]}..."
         )
     try:
-        model = StateCbfNet(
-            meta["n_dof"], meta["hidden"], q_lower=meta["q_lower"], q_upper=meta["q_upper"]
-        )
+        inputs = inputs_from_meta(meta)
+        model = inputs.network(meta["n_dof"], meta["q_lower"], meta["q_upper"],
+                               meta.get("n_links", 0))
         model.load_state_dict(state, strict=True)
     except (InvalidInputError, RuntimeError, TypeError) as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -216,8 +248,8 @@ def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = N
     if robot is not None:
         _check_robot(meta, robot, path)
     model.eval()
-    numpy_model = NumpyStateCbf({k: v.numpy() for k, v in model.state_dict().items()})
-    return LoadedCbf(meta=meta, torch_model=model, numpy_model=numpy_model)
+    numpy_model = inputs.numpy_model({k: v.numpy() for k, v in model.state_dict().items()})
+    return LoadedCbf(meta=meta, inputs=inputs, torch_model=model, numpy_model=numpy_model)
 
 
 def _torch_load(data: bytes, path: Path) -> Any:
@@ -281,15 +313,17 @@ def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
     if not isinstance(meta, dict):
         raise FileFormatError(f"{where}: must be a JSON object, got {type(meta).__name__}")
     files.check_format(meta, where=where, fmt=FORMAT, version=VERSION)
-    if meta.get("kind") != KIND_STATE:
+    if meta.get("kind") not in INPUT_KINDS:
         raise FileFormatError(
-            f"checkpoint {path}: meta 'kind' is {meta.get('kind')!r}, only {KIND_STATE!r} "
-            "checkpoints are supported"
+            f"checkpoint {path}: meta 'kind' is {meta.get('kind')!r}, must be one of "
+            f"{', '.join(map(repr, INPUT_KINDS))}"
         )
+    kind_keys = ((("hidden", list),) if meta["kind"] == StateInputs.kind
+                 else (("n_links", int), ("inputs", dict)))
     for key, kind in (
         ("robot", str),
         ("n_dof", int),
-        ("hidden", list),
+        *kind_keys,
         ("q_lower", list),
         ("q_upper", list),
         ("tensors_sha256", str),

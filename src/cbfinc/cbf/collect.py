@@ -10,6 +10,9 @@ In each seeded training scene (4 fixed-size boxes) we gather
      each control step (:class:`~cbfinc.control.rollout.ZohRollout`), recorded at the control
      rate.
 
+The dataset's metadata holds every scene (``meta["scenes"]``), so that a point-cloud barrier's
+observation is rebuilt from (scene, q) when it is trained instead of being stored per sample.
+
 Each sample carries q, the observation d(q) (minimum signed distance to the scene, floor included),
 its exact gradient ∂d/∂q = nᵀJ, and the label: UNSAFE for penetration or self-collision, SAFE
 for no self-collision and d ≥ ``safe_clearance`` (r_thres), BOUNDARY otherwise.
@@ -52,7 +55,8 @@ from cbfinc.experiments.output_lock import folder_lock
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.robots import load_robot
 from cbfinc.robots.robot import Robot
-from cbfinc.scene import training_scene
+from cbfinc.scene import Scene, training_scene
+from cbfinc.scene.io import scene_to_dict
 
 #: Largest ``action_noise`` (fraction of u_max).
 MAX_ACTION_NOISE = 1.0
@@ -136,10 +140,15 @@ class _SceneSampler:
             r["pert"].append([self.world.distance(q + step * e) for e in np.eye(len(q))])
 
 
+def _scene_rng(scene_index: int, settings: CollectSettings) -> tuple[np.random.Generator, Scene]:
+    """Scene ``scene_index``'s generator and its training scene, the scene's first draws."""
+    rng = np.random.default_rng([settings.seed, scene_index])
+    return rng, training_scene(rng)
+
+
 def _collect_scene(robot: Robot, scene_index: int, settings: CollectSettings) -> dict:
     """All samples of one training scene, as a dict of arrays."""
-    rng = np.random.default_rng([settings.seed, scene_index])
-    scene = training_scene(rng)
+    rng, scene = _scene_rng(scene_index, settings)
     world = CollisionWorld(robot, scene)
     sampler = _SceneSampler(robot, world, settings)
 
@@ -327,6 +336,10 @@ def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | 
             "fd_step": settings.fd_step,
             "seed": settings.seed,
             "collect_settings": asdict(settings),
+            # the scenes themselves, so that observations other than d (point clouds) are
+            # rebuilt from (scene, q) at training time instead of being stored per sample
+            "scenes": {str(i): scene_to_dict(_scene_rng(i, settings)[1])
+                       for i in range(settings.n_scenes)},
         }
         ds = CbfDataset(
             q=merged["q"], obs=merged["obs"], obs_grad=merged["obs_grad"], label=merged["label"],

@@ -22,7 +22,11 @@ name                 dtype/shape  meaning
 
 ``meta`` holds ``{"format": "cbfinc.cbfdata", "version": 1, "robot": str, "n_dof": int,
 "safe_clearance": float [m], "fd_step": float in (0, 0.1] [rad] | null, "seed": int in
-[0, 2**63 - 1], ...}``; further keys are free-form JSON (collection settings, git revision...).
+[0, 2**63 - 1], ...}``; further keys are free-form JSON (collection settings, git revision...)
+except ``"scenes"``: when present (``cbfinc collect`` writes it) it maps every ``scene_id`` (as a
+decimal string) to its scene as a ``cbfinc.scene`` v1 object (docs/formats.md), so that
+observations other than d (the point clouds of oCBF-INF) can be rebuilt from (scene, q) at
+training time instead of being stored per sample: the dataset stays small.
 
 Labels follow the paper's partition of the state-observation space: unsafe means penetration
 (d < 0) or self-collision; safe means no self-collision and d ≥ ``safe_clearance`` (r_thres);
@@ -46,6 +50,8 @@ from cbfinc import files
 from cbfinc._checks import in_range, is_integer, is_real_number
 from cbfinc._checks import seed as check_seed
 from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.scene import Scene
+from cbfinc.scene.io import scene_from_dict
 
 SAFE = 0
 UNSAFE = 1
@@ -127,6 +133,14 @@ class CbfDataset:
     def n_dof(self) -> int:
         """Number of joints n."""
         return int(self.q.shape[1])
+
+    @property
+    def scenes(self) -> dict[int, Scene] | None:
+        """The scene of every ``scene_id`` (``meta["scenes"]``), or None when not recorded."""
+        raw = self.meta.get("scenes")
+        if raw is None:
+            return None
+        return {int(k): scene_from_dict(v) for k, v in raw.items()}
 
     @property
     def fd_step(self) -> float | None:
@@ -225,6 +239,21 @@ class CbfDataset:
                     f"datasets[{i}]: 'obs_perturbed' must be present in all parts or in none"
                 )
         meta = dict(first.meta)
+        has_scenes = ["scenes" in p.meta for p in parts]
+        if any(has_scenes):
+            if not all(has_scenes):
+                raise InvalidInputError(
+                    "datasets: meta 'scenes' must be present in all parts or in none"
+                )
+            merged: dict[str, Any] = {}
+            for i, part in enumerate(parts):
+                for key, scene in part.meta["scenes"].items():
+                    if merged.setdefault(key, scene) != scene:
+                        raise InvalidInputError(
+                            f"datasets[{i}]: scene_id {key} is another scene than in an earlier "
+                            "part; renumber the scenes before concatenating"
+                        )
+            meta["scenes"] = merged
         seeds = [p.meta["seed"] for p in parts]
         if len(set(seeds)) > 1:
             meta["seeds"] = seeds
@@ -367,6 +396,20 @@ def _validated_meta(meta: Mapping[str, Any]) -> dict[str, Any]:
         out["fd_step"] = in_range(out["fd_step"], "meta.fd_step", 0.0, MAX_FD_STEP,
                                   low_open=True, suffix=" rad or null")
     out["seed"] = check_seed(out["seed"], "meta.seed")
+    if "scenes" in out:
+        scenes = out["scenes"]
+        if not isinstance(scenes, Mapping) or not all(
+                isinstance(k, str) and k.isdigit() for k in scenes):
+            raise InvalidInputError(
+                "meta.scenes: must map scene ids (decimal strings) to scenes, got "
+                f"{type(scenes).__name__}"
+            )
+        for key, scene in scenes.items():
+            try:
+                scene_from_dict(scene)
+            except FileFormatError as exc:
+                raise InvalidInputError(f"meta.scenes[{key}]: {exc}") from None
+        out["scenes"] = dict(scenes)
     try:
         json.dumps(out, allow_nan=False)  # the file reader refuses NaN: never write one
     except (TypeError, ValueError, RecursionError) as exc:
@@ -417,6 +460,14 @@ def _validate(ds: CbfDataset) -> None:
             f"(fd_step={ds.meta['fd_step']!r}, obs_perturbed "
             f"{'absent' if ds.obs_perturbed is None else 'present'})"
         )
+    if "scenes" in ds.meta:
+        known = np.array(sorted(int(k) for k in ds.meta["scenes"]), dtype=np.int64)
+        missing = np.setdiff1d(np.unique(ds.scene_id), known)
+        if missing.size:
+            raise InvalidInputError(
+                f"meta.scenes: must hold every scene_id of the samples, scene {int(missing[0])} "
+                "is missing"
+            )
     d = ds.obs[:, 0]
     clearance = ds.meta["safe_clearance"]
     wrong_safe = (ds.label == SAFE) & (d < clearance - _LABEL_TOLERANCE)

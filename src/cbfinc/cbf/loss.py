@@ -27,13 +27,15 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from cbfinc.cbf.batches import LIE_MODES, CbfBatch, TrainingBatch
 from cbfinc.cbf.dataset import SAFE, UNSAFE, CbfDataset
 from cbfinc.errors import InvalidInputError
 
-LIE_MODES = ("exact", "numeric")
+__all__ = ["LIE_MODES", "CbfBatch", "CbfLossSettings", "LossTerms", "barrier_and_lie",
+           "cbf_loss", "descent_value", "evaluate_cbf"]
 
-# A barrier network: h = net(q (B, n), d (B, 1)) -> (B,).
-BarrierNet = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+# A barrier network: h = net(q (B, n), observation tensors) -> (B,).
+BarrierNet = Callable[..., torch.Tensor]
 
 
 def _is_real(x: object) -> bool:
@@ -83,57 +85,6 @@ class CbfLossSettings:
 
 
 @dataclass(frozen=True)
-class CbfBatch:
-    """Tensors of a set of samples, as the loss consumes them.
-
-    Attributes:
-        q: (B, n) configurations [rad].
-        d: (B, 1) signed distances [m].
-        d_grad: (B, n) ∂d/∂q [m/rad].
-        label: (B,) int64 labels (SAFE, UNSAFE, BOUNDARY).
-        d_perturbed: (B, n) d(q + δ e_i) [m], or None.
-        fd_step: δ [rad], or None.
-    """
-
-    q: torch.Tensor
-    d: torch.Tensor
-    d_grad: torch.Tensor
-    label: torch.Tensor
-    d_perturbed: torch.Tensor | None = None
-    fd_step: float | None = None
-
-    @classmethod
-    def from_dataset(cls, data: CbfDataset, dtype: torch.dtype = torch.float32) -> CbfBatch:
-        """All samples of ``data`` as tensors of ``dtype`` (labels as int64)."""
-
-        def tensor(a: np.ndarray) -> torch.Tensor:
-            return torch.as_tensor(np.asarray(a), dtype=dtype)
-
-        return cls(
-            q=tensor(data.q),
-            d=tensor(data.obs),
-            d_grad=tensor(data.obs_grad),
-            label=torch.as_tensor(data.label.astype(np.int64)),
-            d_perturbed=None if data.obs_perturbed is None else tensor(data.obs_perturbed),
-            fd_step=data.fd_step,
-        )
-
-    def __len__(self) -> int:
-        return int(self.q.shape[0])
-
-    def take(self, index: torch.Tensor) -> CbfBatch:
-        """The samples at ``index`` ((k,) int64 tensor)."""
-        return CbfBatch(
-            q=self.q[index],
-            d=self.d[index],
-            d_grad=self.d_grad[index],
-            label=self.label[index],
-            d_perturbed=None if self.d_perturbed is None else self.d_perturbed[index],
-            fd_step=self.fd_step,
-        )
-
-
-@dataclass(frozen=True)
 class LossTerms:
     """The loss of a batch: ``total = safe + unsafe + descent``, each term already weighted.
 
@@ -171,43 +122,25 @@ def _u_box(u_max: object, settings: CbfLossSettings, like: torch.Tensor) -> torc
 
 
 def barrier_and_lie(
-    net: BarrierNet, batch: CbfBatch, lie_mode: str = "exact", *, create_graph: bool = True
+    net: BarrierNet, batch: TrainingBatch, lie_mode: str = "exact", *, create_graph: bool = True
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """h and its total derivative dh/dq for a batch.
+    """h and its total derivative dh/dq for a batch (the batch knows its observation).
 
     Args:
-        net: the barrier network, ``net(q (B, n), d (B, 1)) -> (B,)``.
-        batch: the samples; ``"numeric"`` needs ``d_perturbed`` and ``fd_step``.
+        net: the barrier network of the batch's observation kind.
+        batch: the samples (:class:`~cbfinc.cbf.batches.CbfBatch`,
+            :class:`~cbfinc.cbf.batches.CloudBatch`).
         lie_mode: ``"exact"`` or ``"numeric"`` (module docstring).
         create_graph: keep the graph of dh/dq so that a loss built on it can be
             back-propagated to the network weights (training); False for evaluation.
     Returns:
         h (B,) and dh/dq (B, n) [1/rad].
     """
-    if lie_mode == "exact":
-        with torch.enable_grad():
-            q = batch.q.detach().requires_grad_(True)
-            d = batch.d.detach().requires_grad_(True)
-            h = net(q, d)
-            dh_dq, dh_dd = torch.autograd.grad(h.sum(), (q, d), create_graph=create_graph)
-        if not create_graph:
-            h = h.detach()
-        return h, dh_dq + dh_dd * batch.d_grad
-    if lie_mode == "numeric":
-        if batch.d_perturbed is None or batch.fd_step is None:
-            raise InvalidInputError(
-                "lie_mode: 'numeric' needs the dataset array 'obs_perturbed' and meta 'fd_step'"
-            )
-        b, n = batch.q.shape
-        step = batch.fd_step
-        h = net(batch.q, batch.d)
-        q_pert = batch.q.unsqueeze(1) + step * torch.eye(n, dtype=batch.q.dtype)  # (B, n, n)
-        h_pert = net(q_pert.reshape(b * n, n), batch.d_perturbed.reshape(b * n, 1)).reshape(b, n)
-        dh_dq = (h_pert - h.unsqueeze(1)) / step
-        if not create_graph:
-            h, dh_dq = h.detach(), dh_dq.detach()
-        return h, dh_dq
-    raise InvalidInputError(f"lie_mode: must be one of {', '.join(LIE_MODES)}, got {lie_mode!r}")
+    if lie_mode not in LIE_MODES:
+        raise InvalidInputError(
+            f"lie_mode: must be one of {', '.join(LIE_MODES)}, got {lie_mode!r}"
+        )
+    return batch.barrier_and_lie(net, lie_mode, create_graph=create_graph)
 
 
 def descent_value(h: torch.Tensor, dh_dq: torch.Tensor, u_box: torch.Tensor, alpha_h: float):

@@ -6,37 +6,29 @@ with a hand-written backward pass. Two facts make the backward pass cheap:
 * the max-pool passes gradient only to the selected point of each (link, channel): at most
   L·C of the L·K points; the backward pass through the per-point MLP runs on those M columns
   only and never builds a dense (L, K, C) gradient;
-* the observation is a rigid transform of fixed world points, so the whole chain
-  ∂h/∂local · ∂local/∂q collapses into one wrench per link
-  (:func:`~cbfinc.cbf.link_clouds.lie_derivative`).
+* the observation's derivative in q is applied by the observation itself
+  (:meth:`~cbfinc.geometry.link_frames.LinkClouds.pullback`: one wrench per link), so this
+  module returns only ∂h/∂q at fixed points and ∂h/∂local.
 
 The per-point MLP runs in the transposed layout (channels × points), so that the max-pool's
 argmax is over contiguous memory (3–7× faster than along a strided axis on this machine).
 
-The gradient contract with the observation (link frames, body Jacobians, the wrench formula) is
-in :mod:`cbfinc.cbf.link_clouds`.
+The barrier that combines the two is :class:`~cbfinc.cbf.pointcloud_barrier.PointCloudCbfBarrier`.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from cbfinc import _checks
-from cbfinc.cbf.link_clouds import (
-    FD_STEP,
-    LIE_MODES,
-    POINT_DIM,
-    LinkClouds,
-    check_jacobians,
-    link_wrenches,
-)
 from cbfinc.cbf.numpy_mlp import check_chain as _check_chain
 from cbfinc.cbf.numpy_mlp import state_dict_arrays, state_dict_limits
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.link_frames import POINT_FEATURES as POINT_DIM
 
 DTYPES = ("float64", "float32")
 _PARTS = ("point", "link", "combine", "head")
@@ -340,52 +332,3 @@ class NumpyPointCloudCbf:
         dlocal = np.zeros((loc.shape[0] * loc.shape[1], POINT_DIM))
         dlocal[rows] = grad
         return h, dq, dlocal.reshape(loc.shape)
-
-    def value_and_lie(self, q: Any, clouds: LinkClouds, *, lie_mode: str = "exact",
-                      observe: Callable[[np.ndarray], LinkClouds] | None = None,
-                      fd_step: float = FD_STEP) -> tuple[float, np.ndarray]:
-        """h and the total derivative dh/dq of h(q, local(q)) at one configuration.
-
-        Args:
-            q: (n,) configuration [rad].
-            clouds: the observation at q; ``body_jacobians`` is needed for ``"exact"``.
-            lie_mode: ``"exact"`` (the wrench formula of the module docstring, default) or
-                ``"numeric"``: the paper's one-sided difference
-                [h(q + δe_i, o(q + δe_i)) − h(q, o(q))] / δ, observed by ``observe`` with the
-                world points fixed. (The authors' code divided this difference by 2δ, which
-                halves the gradient; this is the undivided, correct one.)
-            observe: for ``"numeric"``: q (n,) → :class:`LinkClouds` at q.
-            fd_step: δ [rad] of ``"numeric"`` (default 1/60, the authors').
-        Returns:
-            (h, dh/dq (n,) [1/rad]).
-        """
-        _checks.choice(lie_mode, "lie_mode", LIE_MODES)
-        if lie_mode == "numeric":
-            if observe is None:
-                raise InvalidInputError("observe: must be given for lie_mode 'numeric', got None")
-            return self._numeric(q, clouds, observe, _checks.positive(fd_step, "fd_step"))
-        if clouds.body_jacobians is None:
-            raise InvalidInputError(
-                "clouds.body_jacobians: must be given for lie_mode 'exact', got None"
-            )
-        h, dq, rows, grad, loc = self._evaluate(q, clouds.local, clouds.mask)
-        L, K = loc.shape[:2]
-        jac = check_jacobians(clouds.body_jacobians, L, self._n)
-        # rows is sorted and holds ≥ 1 point of every link (the argmax of each channel).
-        starts = np.searchsorted(rows, np.arange(L) * K)
-        wrench = link_wrenches(loc.reshape(-1, POINT_DIM)[rows], grad, starts)
-        return h, dq - wrench.reshape(-1) @ jac.reshape(6 * L, -1)
-
-    def _numeric(self, q: Any, clouds: LinkClouds,
-                 observe: Callable[[np.ndarray], LinkClouds], step: float
-                 ) -> tuple[float, np.ndarray]:
-        q = _checks.array(q, "q", 1, self._n)
-        Q = np.vstack((q, q + step * np.eye(self._n)))
-        obs = [clouds, *(observe(qi) for qi in Q[1:])]
-        local = np.stack([np.asarray(o.local, dtype=np.float64) for o in obs])
-        mask = None
-        if any(o.mask is not None for o in obs):
-            mask = np.stack([np.ones(local.shape[1:3], dtype=bool) if o.mask is None
-                             else np.asarray(o.mask) for o in obs])
-        h = self.value_batch(Q, local, mask)
-        return float(h[0]), (h[1:] - h[0]) / step

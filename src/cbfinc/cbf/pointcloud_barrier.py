@@ -1,23 +1,41 @@
 """The learned point-cloud CBF (oCBF-INF) as a :class:`~cbfinc.control.barrier.Barrier` (no torch).
 
 h(q, o) is evaluated with :class:`~cbfinc.cbf.numpy_pointnet.NumpyPointCloudCbf`, where the
-observation o is a :class:`~cbfinc.cbf.link_clouds.LinkClouds` (points in link frames, body
-Jacobians, optional mask). The exact Lie derivative (link wrenches × body Jacobians, world points
-fixed) is the default; the paper's one-sided finite difference is ``lie_mode="numeric"`` and
-needs the observation function, to observe o(q + δe_i) (n extra observations and a batched
-network evaluation per step).
+observation o is a :class:`~cbfinc.geometry.link_frames.LinkClouds` (every link's points in its
+frame, the LOCAL joint Jacobians, the world cloud they came from). Its total derivative is
+
+    dh/dq = ∂h/∂q + ``LinkClouds.pullback``(∂h/∂features),
+
+exact for the full cloud, the floor point included (it slides with the link); LiDAR hits are held
+fixed in the world (docs/design.md, "Observations"). The paper's one-sided finite difference is
+``lie_mode="numeric"``: it rebuilds the link clouds of the same world cloud at q + δe_i (the
+world points held fixed, as the authors), so it needs the observation's
+:class:`~cbfinc.geometry.link_frames.LinkCloudBuilder`.
+
+**Moving obstacles** (:meth:`PointCloudCbfBarrier.lie_f`). When the cloud carries the world
+velocity of each point (the full observation of a scene with moving boxes), the CBF condition
+gains the drift term the paper drops (Sec. IV-A):
+
+    ∂h/∂t = Σ_ℓ Σ_k ∂h/∂p'_ℓk · R_ℓᵀ ṗ_k        (p' = Rᵀ(p − o); normals do not turn: boxes
+                                                  only translate)
+
+A LiDAR does not observe velocities: its clouds carry none and the term is 0 (docs/design.md).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from cbfinc import _checks
-from cbfinc.cbf.link_clouds import FD_STEP, LIE_MODES, LinkClouds
 from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.link_frames import LinkCloudBuilder, LinkClouds
+
+LIE_MODES = ("exact", "numeric")
+#: The paper's finite-difference step for the numeric Lie derivative [rad].
+FD_STEP = 1.0 / 60.0
 
 
 class PointCloudCbfBarrier:
@@ -27,33 +45,69 @@ class PointCloudCbfBarrier:
         model: the network in NumPy form (``dtype="float32"`` is the planner's choice).
         lie_mode: ``"exact"`` (default) or ``"numeric"`` ([h(q + δe_i, o(q + δe_i)) − h(q, o)] / δ;
             the authors' code divided by 2δ, halving it: not reproduced).
-        observe: required for ``"numeric"``: q (n,) → :class:`LinkClouds` at q.
+        links: the observation's :class:`LinkCloudBuilder` (``observation.links``); required
+            for ``"numeric"``.
         fd_step: δ of the numeric mode [rad] (default 1/60, the authors').
+        velocity_term: add ∂h/∂t from the points' velocities in moving scenes (module docstring).
     """
 
     def __init__(self, model: NumpyPointCloudCbf, *, lie_mode: str = "exact",
-                 observe: Callable[[np.ndarray], LinkClouds] | None = None,
-                 fd_step: float = FD_STEP) -> None:
+                 links: LinkCloudBuilder | None = None, fd_step: float = FD_STEP,
+                 velocity_term: bool = True) -> None:
         if not isinstance(model, NumpyPointCloudCbf):
             raise InvalidInputError(
                 f"model: must be a NumpyPointCloudCbf, got {type(model).__name__}"
             )
         self.lie_mode = _checks.choice(lie_mode, "lie_mode", LIE_MODES)
-        if lie_mode == "numeric" and not callable(observe):
+        if lie_mode == "numeric" and not isinstance(links, LinkCloudBuilder):
             raise InvalidInputError(
-                "observe: must be a callable q -> LinkClouds for lie_mode 'numeric', got "
-                f"{type(observe).__name__}"
+                "links: must be the observation's LinkCloudBuilder for lie_mode 'numeric', got "
+                f"{type(links).__name__}"
             )
+        if not isinstance(velocity_term, bool):
+            raise InvalidInputError(f"velocity_term: must be a bool, got {velocity_term!r}")
         self.model = model
-        self.observe = observe
+        self.links = links
         self.fd_step = _checks.positive(fd_step, "fd_step")
+        self.velocity_term = velocity_term
+        # ∂h/∂features of the last observation seen by value_and_grad, for lie_f
+        self._last: tuple[int, np.ndarray] | None = None
+
+    def _check(self, obs: Any) -> LinkClouds:
+        if not isinstance(obs, LinkClouds):
+            raise InvalidInputError(f"obs: must be a LinkClouds, got {type(obs).__name__}")
+        if obs.n_links != self.model.n_links:
+            raise InvalidInputError(
+                f"obs: must have the model's {self.model.n_links} links, got {obs.n_links}"
+            )
+        return obs
 
     def value_and_grad(self, q: np.ndarray, obs: LinkClouds) -> tuple[float, np.ndarray]:
         """(h, dh/dq) at (n,) q [rad] with observation ``obs`` (h < 0 safe); dh/dq (n,) [1/rad]."""
-        if not hasattr(obs, "local"):  # structural: any LinkClouds-like object
-            raise InvalidInputError(
-                f"obs: must be a LinkClouds (local, body_jacobians, mask), got "
-                f"{type(obs).__name__}"
-            )
-        return self.model.value_and_lie(q, obs, lie_mode=self.lie_mode, observe=self.observe,
-                                        fd_step=self.fd_step)
+        obs = self._check(obs)
+        h, dq, dfeat = self.model.value_and_grads(q, obs.features)
+        self._last = (id(obs), dfeat)
+        if self.lie_mode == "exact":
+            return h, dq + obs.pullback(dfeat)
+        step = self.fd_step
+        Q = np.asarray(q, dtype=float) + step * np.eye(len(dq))
+        feats = np.stack([self.links.build(qi, obs.cloud).features for qi in Q])
+        h_pert = self.model.value_batch(Q, feats)
+        return h, (h_pert - h) / step
+
+    def lie_f(self, q: np.ndarray, obs: LinkClouds, t: float) -> float:
+        """∂h/∂t [1/s] from the cloud's point velocities; 0 without them or when disabled."""
+        obs = self._check(obs)
+        velocity = obs.cloud.velocities
+        if not self.velocity_term or velocity is None:
+            return 0.0
+        if self._last is not None and self._last[0] == id(obs):
+            dfeat = self._last[1]
+        else:
+            dfeat = self.model.value_and_grads(q, obs.features)[2]
+        L, M = obs.features.shape[:2]
+        K = M - int(obs.floor_slot)  # the floor point does not move
+        slots = (np.broadcast_to(np.arange(K), (L, K)) if obs.indices is None
+                 else obs.indices)
+        v_local = np.einsum("lji,lkj->lki", obs.rotations, velocity[slots])  # Rᵀ ṗ
+        return float(np.einsum("lki,lki->", dfeat[:, :K, :3], v_local))

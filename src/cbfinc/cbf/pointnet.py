@@ -32,17 +32,16 @@ import torch
 from torch import nn
 
 from cbfinc import _checks
-from cbfinc.cbf.link_clouds import POINT_DIM
+from cbfinc.cbf.inputs import DEFAULT_CLOUD_SIZES
 from cbfinc.cbf.networks import joint_limits
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.link_frames import POINT_FEATURES as POINT_DIM
 
-#: Defaults chosen by speed on the 2-core machine (docs/performance.md, "oCBF network"): the
-#: per-point MLP runs on every one of the L·K points and dominates both inference and training,
-#: so it is kept narrow; the per-link and later MLPs run L times or once and cost little.
-DEFAULT_POINT_HIDDEN = (32, 32, 64)
-DEFAULT_LINK_HIDDEN = (64, 32)
-DEFAULT_COMBINE_HIDDEN = (128, 32)
-DEFAULT_HEAD_HIDDEN = (48, 48, 48)
+#: Defaults: :data:`cbfinc.cbf.inputs.DEFAULT_CLOUD_SIZES` (why these, there).
+DEFAULT_POINT_HIDDEN = DEFAULT_CLOUD_SIZES["point_hidden"]
+DEFAULT_LINK_HIDDEN = DEFAULT_CLOUD_SIZES["link_hidden"]
+DEFAULT_COMBINE_HIDDEN = DEFAULT_CLOUD_SIZES["combine_hidden"]
+DEFAULT_HEAD_HIDDEN = DEFAULT_CLOUD_SIZES["head_hidden"]
 #: The authors' sizes (FACTS.md, "Networks and training"), for comparison.
 AUTHORS_SIZES = {
     "point_hidden": (64, 128, 512),
@@ -200,7 +199,7 @@ class PointCloudCbfNet(nn.Module):
         Args:
             q, local, mask: as in :meth:`forward`.
             create_graph: keep the graph of the gradients (training on a loss that contains
-                them, e.g. the descent term through :func:`lie_derivative`).
+                them, e.g. the descent term through :func:`pullback`).
         Returns:
             (h (B,), ∂h/∂q (B, n) [1/rad] at fixed ``local``, ∂h/∂local (B, L, K, 6)).
             Masked points get zero gradient; at a tie in the max-pool the gradient goes to one
@@ -217,26 +216,32 @@ class PointCloudCbfNet(nn.Module):
         return h, dq, dlocal
 
 
-def lie_derivative(local: torch.Tensor, dh_dq: torch.Tensor, dh_dlocal: torch.Tensor,
-                   body_jacobians: torch.Tensor) -> torch.Tensor:
-    """Total dh/dq with the world points held fixed, batched (torch twin of the NumPy one).
+def pullback(features: torch.Tensor, grad: torch.Tensor, jacobians: torch.Tensor,
+             floor_slot: bool) -> torch.Tensor:
+    """(B, n) ∂h/∂q through the link-frame transforms, batched and differentiable.
 
-    dh/dq = ∂h/∂q − Σ_ℓ J_ℓᵀ w_ℓ, with the link wrench w_ℓ = [Σ_k g_p; Σ_k (p' × g_p + n' × g_n)]
-    (g_p, g_n = ∂h/∂p', ∂h/∂n'); see :mod:`cbfinc.cbf.link_clouds` for the contract.
+    The torch twin of :meth:`cbfinc.geometry.link_frames.LinkClouds.pullback` (same formula: cloud
+    points fixed in the world, the floor point, when ``floor_slot``, the last of every link,
+    sliding with the link): with g = ∂h/∂features,
+
+        dh/dq = −Σ_ℓ [a_ℓ; b_ℓ]ᵀ J_ℓ,   a_ℓ = Σ_k g_p,k  (floor: n'(n'·g_p)),
+                                        b_ℓ = Σ_k (p'_k × g_p,k + n'_k × g_n,k).
 
     Args:
-        local: (B, L, K, 6) points in link frames.
-        dh_dq: (B, n) direct partial ∂h/∂q.
-        dh_dlocal: (B, L, K, 6) ∂h/∂local.
-        body_jacobians: (B, L, 6, n) each link frame's body Jacobian, rows [v'; ω'] (the
-            origin's velocity and the angular velocity, both in the link frame: pinocchio's
-            ``LOCAL`` convention).
+        features: (B, L, M, 6) points (p' [m], n') in link frames.
+        grad: (B, L, M, 6) ∂h/∂features.
+        jacobians: (B, L, 6, n) LOCAL joint Jacobians [v; ω] of the link frames.
+        floor_slot: whether the last point of every link is the floor point.
     Returns:
-        (B, n) dh/dq [1/rad].
+        (B, n) [1/rad]; add the direct ∂h/∂q for the total derivative.
     """
-    p, nrm = local[..., :3], local[..., 3:]
-    gp, gn = dh_dlocal[..., :3], dh_dlocal[..., 3:]
-    force = gp.sum(dim=2)
-    torque = (torch.linalg.cross(p, gp) + torch.linalg.cross(nrm, gn)).sum(dim=2)
+    p, nrm = features[..., :3], features[..., 3:]
+    gp, gn = grad[..., :3], grad[..., 3:]
+    torque = (torch.linalg.cross(p, gp, dim=-1) + torch.linalg.cross(nrm, gn, dim=-1)).sum(dim=2)
+    if floor_slot:
+        nf, gf = nrm[:, :, -1], gp[:, :, -1]
+        force = gp[:, :, :-1].sum(dim=2) + nf * (nf * gf).sum(dim=-1, keepdim=True)
+    else:
+        force = gp.sum(dim=2)
     wrench = torch.cat((force, torque), dim=-1)  # (B, L, 6)
-    return dh_dq - torch.einsum("bli,blij->bj", wrench, body_jacobians)
+    return -torch.einsum("bli,blij->bj", wrench, jacobians)

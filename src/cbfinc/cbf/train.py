@@ -1,4 +1,6 @@
-"""Offline training of the state CBF (sCBF-INF) on a :class:`~cbfinc.cbf.dataset.CbfDataset`."""
+"""Offline training of a learned CBF (sCBF-INF or oCBF-INF) on a
+:class:`~cbfinc.cbf.dataset.CbfDataset`: one loop for every observation kind
+(:mod:`cbfinc.cbf.inputs`)."""
 
 from __future__ import annotations
 
@@ -7,10 +9,10 @@ import dataclasses
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -19,17 +21,20 @@ from tqdm import tqdm
 from cbfinc._checks import count, in_range, is_integer, real
 from cbfinc._checks import seed as check_seed
 from cbfinc.cbf.dataset import CbfDataset
+from cbfinc.cbf.inputs import BarrierInputs, StateInputs
 from cbfinc.cbf.loss import (
     SATISFACTION_KEYS,
-    CbfBatch,
     CbfLossSettings,
     cbf_loss,
     check_u_max,
     evaluate_cbf,
 )
-from cbfinc.cbf.networks import DEFAULT_HIDDEN, StateCbfNet
+from cbfinc.cbf.networks import DEFAULT_HIDDEN
 from cbfinc.errors import InvalidInputError
 from cbfinc.files import atomic_output
+
+if TYPE_CHECKING:
+    from cbfinc.robots.robot import Robot
 
 TERMS = ("total", "safe", "unsafe", "descent")
 #: Range of the Adam learning rate: below 1e-8 nothing moves in float32, above 1 Adam's steps
@@ -39,7 +44,8 @@ LR_RANGE = (1e-8, 1.0)
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """Settings of :func:`train_state_cbf` (defaults: the authors' state-model setup).
+    """Settings of :func:`train_cbf` and :func:`train_state_cbf` (defaults: the authors'
+    state-model setup).
 
     Attributes:
         epochs: passes over the training split.
@@ -49,7 +55,8 @@ class TrainSettings:
         seed: seeds the weight initialisation, the split and the shuffling; in
             [0, 2**63 - 1].
         loss: the loss settings (margins, weights, ``u_max_scale``, Lie-derivative mode).
-        hidden: hidden layer widths of the MLP.
+        hidden: hidden layer widths of the state MLP (:func:`train_state_cbf`; a point-cloud
+            network takes its sizes from its :class:`~cbfinc.cbf.inputs.CloudInputs`).
         num_threads: torch CPU threads during training (restored afterwards). Results are
             reproducible for a fixed thread count.
     """
@@ -96,6 +103,7 @@ class TrainResult:
 
     Attributes:
         model: the network with the best validation weights (lowest total validation loss).
+        inputs: the observation kind and sizes it was built from (for the checkpoint).
         history: one dict per epoch: ``epoch`` (1-based); ``train_<term>`` (mean over the
             epoch's mini-batches, weighted by batch size) and ``val_<term>`` (full validation
             split, after the epoch) for term in total/safe/unsafe/descent; ``val_sat_<key>``
@@ -106,7 +114,8 @@ class TrainResult:
         n_train, n_val: samples in the training and validation splits.
     """
 
-    model: StateCbfNet
+    model: torch.nn.Module
+    inputs: BarrierInputs
     history: list[dict[str, float]]
     wall_time: float
     best_epoch: int
@@ -136,10 +145,10 @@ def train_state_cbf(
     log_dir: str | os.PathLike[str] | None = None,
     progress: bool = True,
 ) -> TrainResult:
-    """Train an sCBF-INF network with Adam on the loss of paper Eq. 2.
+    """Train an sCBF-INF network (an MLP of ``settings.hidden``) with Adam on paper Eq. 2.
 
-    The dataset is split by scene (:meth:`CbfDataset.split`), so the validation numbers are on
-    unseen scenes. The same seed, data, settings and thread count give identical weights on CPU.
+    :func:`train_cbf` with :class:`~cbfinc.cbf.inputs.StateInputs`, for callers that hold the
+    joint limits and bounds rather than a :class:`~cbfinc.robots.robot.Robot`.
 
     Args:
         dataset: labelled samples of robot ``robot_name``.
@@ -157,6 +166,52 @@ def train_state_cbf(
             on a dataset without ``obs_perturbed``.
     """
     settings = TrainSettings() if settings is None else settings
+    _check_dataset(dataset, robot_name)
+    n = dataset.n_dof
+    u_max = check_u_max(u_max, n)
+    if settings.loss.lie_mode == "numeric" and dataset.obs_perturbed is None:
+        raise InvalidInputError("loss.lie_mode: 'numeric' needs the dataset array 'obs_perturbed'")
+    inputs = StateInputs(settings.hidden)
+    return _fit(dataset, inputs, lambda data: inputs.batch(data),
+                lambda: inputs.network(n, q_lower, q_upper), u_max, settings, log_dir,
+                progress, "train sCBF")
+
+
+def train_cbf(
+    dataset: CbfDataset,
+    robot: Robot,
+    inputs: BarrierInputs,
+    settings: TrainSettings | None = None,
+    log_dir: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+) -> TrainResult:
+    """Train the barrier network of ``inputs`` (any observation kind) on paper Eq. 2.
+
+    The dataset is split by scene (:meth:`CbfDataset.split`), so the validation numbers are on
+    unseen scenes; the observation of every sample is built by ``inputs`` (for point clouds:
+    rebuilt from its scene and q, once, before the first epoch). The same seed, data, settings
+    and thread count give identical weights on CPU.
+
+    Args:
+        dataset: labelled samples of ``robot``.
+        robot: the robot (name, joint limits for the input normalisation, velocity bounds).
+        inputs: the observation kind and network sizes (:mod:`cbfinc.cbf.inputs`);
+            ``settings.hidden`` is used only by :func:`train_state_cbf`.
+        settings, log_dir, progress: as :func:`train_state_cbf`.
+    """
+    settings = TrainSettings() if settings is None else settings
+    _check_dataset(dataset, robot.name)
+    if dataset.n_dof != robot.n_dof:
+        raise InvalidInputError(f"dataset: must have the robot's {robot.n_dof} joints, got "
+                                f"{dataset.n_dof}")
+    n_links = robot.model.njoints - 1
+    return _fit(dataset, inputs, lambda data: inputs.batch(data, robot, progress=progress),
+                lambda: inputs.network(robot.n_dof, robot.lower, robot.upper, n_links),
+                check_u_max(robot.u_max, robot.n_dof), settings, log_dir, progress,
+                f"train {inputs.kind} CBF")
+
+
+def _check_dataset(dataset: Any, robot_name: str) -> None:
     if not isinstance(dataset, CbfDataset):
         raise InvalidInputError(f"dataset: must be a CbfDataset, got {type(dataset).__name__}")
     if dataset.meta["robot"] != robot_name:
@@ -164,18 +219,21 @@ def train_state_cbf(
             f"robot_name: the dataset was collected for robot '{dataset.meta['robot']}', "
             f"not '{robot_name}'"
         )
-    n = dataset.n_dof
-    u_max = check_u_max(u_max, n)
-    if settings.loss.lie_mode == "numeric" and dataset.obs_perturbed is None:
-        raise InvalidInputError("loss.lie_mode: 'numeric' needs the dataset array 'obs_perturbed'")
+
+
+def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfDataset], Any],
+         make_model: Callable[[], torch.nn.Module], u_max: np.ndarray,
+         settings: TrainSettings, log_dir: str | os.PathLike[str] | None, progress: bool,
+         desc: str) -> TrainResult:
+    """The training loop shared by every observation kind."""
     log_path = None if log_dir is None else Path(log_dir)
     if log_path is not None:
         log_path.mkdir(parents=True, exist_ok=True)
 
     rng = np.random.default_rng(settings.seed)
     train_data, val_data = dataset.split(settings.val_fraction, rng)
-    train_batch = CbfBatch.from_dataset(train_data)
-    val_batch = CbfBatch.from_dataset(val_data)
+    train_batch = to_batch(train_data)
+    val_batch = to_batch(val_data)
 
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(settings.num_threads)
@@ -184,16 +242,14 @@ def train_state_cbf(
         # the shuffling below draws from the numpy generator.
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(settings.seed)
-            model = StateCbfNet(n, settings.hidden, q_lower=q_lower, q_upper=q_upper)
+            model = make_model()
         optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr)
         history: list[dict[str, float]] = []
         best_loss = math.inf
         best_state: dict[str, torch.Tensor] = {}
         best_epoch = 0
         start = time.perf_counter()
-        bar = tqdm(
-            range(1, settings.epochs + 1), desc="train sCBF", unit="epoch", disable=not progress
-        )
+        bar = tqdm(range(1, settings.epochs + 1), desc=desc, unit="epoch", disable=not progress)
         for epoch in bar:
             t0 = time.perf_counter()
             model.train()
@@ -234,6 +290,7 @@ def train_state_cbf(
         _plot_learning_curves(log_path / "learning_curves.png", history)
     return TrainResult(
         model=model,
+        inputs=inputs,
         history=history,
         wall_time=wall_time,
         best_epoch=best_epoch or len(history),

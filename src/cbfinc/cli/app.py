@@ -64,13 +64,22 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=runs._cmd_collect)
 
-    t = sub.add_parser("train", help="train sCBF-INF on a collected dataset")
+    t = sub.add_parser("train", help="train sCBF-INF (state) or oCBF-INF (point cloud) on a "
+                                     "collected dataset")
     t.add_argument("--robot", required=True)
     t.add_argument("--data", required=True, type=_path_arg,
                    help="dataset .npz from `cbfinc collect`")
     t.add_argument("--out", default=None, type=_path_arg,
-                   help="checkpoint path (default: runs/train/ROBOT/ROBOT_scbf.pt; the "
-                        "shipped model is replaced only when named here)")
+                   help="checkpoint path (default: runs/train/ROBOT/ROBOT_scbf.pt, or "
+                        "_ocbf.pt for point clouds; the shipped model is replaced only when "
+                        "named here)")
+    t.add_argument("--observation", choices=("state", "pointcloud"), default="state",
+                   help="state: sCBF-INF on d(q) (default); pointcloud: oCBF-INF on every "
+                        "link's point cloud, rebuilt from the dataset's scenes")
+    t.add_argument("--points-per-link", type=integer, default=None,
+                   help="pointcloud: K points per link (default 16)")
+    t.add_argument("--selection", choices=("nearest", "uniform"), default=None,
+                   help="pointcloud: the K points nearest each link (default) or uniform draws")
     t.add_argument("--log-dir", default=None, type=_path_arg,
                    help="where history.csv + learning_curves.png go (default runs/train/ROBOT)")
     t.add_argument("--epochs", type=integer, default=100)

@@ -52,15 +52,24 @@ def _cmd_collect(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from cbfinc.cbf.checkpoint import save_checkpoint
     from cbfinc.cbf.dataset import CbfDataset
-    from cbfinc.cbf.train import TrainSettings, train_state_cbf
+    from cbfinc.cbf.inputs import CloudInputs, StateInputs
+    from cbfinc.cbf.train import TrainSettings, train_cbf
     from cbfinc.robots import load_robot
 
     robot = load_robot(args.robot)
     settings = TrainSettings(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                              seed=args.seed, num_threads=args.threads)
+    cloud = args.observation == "pointcloud"
+    if not cloud and (args.points_per_link is not None or args.selection is not None):
+        raise InvalidInputError("--points-per-link/--selection: must be used with "
+                                "--observation pointcloud, got --observation state")
+    chosen = {k: v for k, v in (("points_per_link", args.points_per_link),
+                                 ("selection", args.selection)) if v is not None}
+    inputs = CloudInputs(**chosen) if cloud else StateInputs(settings.hidden)
     # Defaults stay under runs/: the shipped model is replaced only by naming it in --out.
     default_dir = Path("runs") / "train" / robot.name
-    out = Path(args.out) if args.out is not None else default_dir / f"{robot.name}_scbf.pt"
+    name = f"{robot.name}_{'ocbf' if cloud else 'scbf'}.pt"
+    out = Path(args.out) if args.out is not None else default_dir / name
     log_dir = Path(args.log_dir) if args.log_dir is not None else default_dir
     check_writable_target(out, "--out")  # refused before the training, not after it
     ds = CbfDataset.load(args.data)
@@ -70,10 +79,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
             f"not '{robot.name}'"
         )
     ensure_folder(log_dir, "--log-dir")  # created only once the input is known to be good
-    result = train_state_cbf(ds, robot.name, robot.lower, robot.upper, robot.u_max, settings,
-                             log_dir=log_dir, progress=not args.quiet)
+    result = train_cbf(ds, robot, inputs, settings, log_dir=log_dir, progress=not args.quiet)
     save_checkpoint(out, result.model, robot_name=robot.name, n_dof=robot.n_dof,
-                    settings_dict=settings.to_dict(), train_info=result.summary())
+                    settings_dict=settings.to_dict(), train_info=result.summary(),
+                    inputs=result.inputs)
     best = result.history[result.best_epoch - 1] if result.history else {}
     rates = ", ".join(f"{k} {100 * v:.2f} %" for k, v in best.items() if k.startswith("val_sat_")
                       and not k.endswith("_margin"))

@@ -42,12 +42,16 @@ class PointCloud:
             copy of a real one (LiDAR padding: ``obstacle`` >= -1) or, when nothing was seen at
             all, a sentinel far point (``obstacle`` = -2); see docs/design.md, "Observations".
         obstacle: (N,) index of the box the point lies on, -1 for the floor, -2 for a sentinel.
+        velocities: (N, 3) world velocity of each point [m/s] when the observation knows it (the
+            full observation of a scene with moving boxes), else None (static, or not observed:
+            a LiDAR sees positions only).
     """
 
     points: np.ndarray
     normals: np.ndarray
     valid: np.ndarray
     obstacle: np.ndarray
+    velocities: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.points)
@@ -165,19 +169,21 @@ class FullCloudObservation:
             # world pose at t = 0, and each point's (constant) velocity
             self._points0 = np.einsum("nij,nj->ni", R, s.local_points) + scene.centers[s.box]
             self._velocity = np.asarray(scene.velocities)[s.box]
+            moving = bool(np.any(self._velocity != 0.0))
             normals = np.einsum("nij,nj->ni", R, s.local_normals)
             self._template = PointCloud(points=self._points0, normals=normals,
                                         valid=np.ones(self.n_points, dtype=bool),
-                                        obstacle=s.box)
+                                        obstacle=s.box,
+                                        velocities=self._velocity if moving else None)
             self.samples: SurfaceSamples | None = s
         else:
             self._template = empty_cloud(self.n_points, np.zeros(3), empty_radius)
             self._points0 = self._template.points
             self._velocity = np.zeros((self.n_points, 3))
             self.samples = None
-        # the template is handed out as it is (static scenes): nobody may write to it
+        # the template is handed out as it is (static scenes, t = 0): nobody may write to it
         for a in (self._template.points, self._template.normals, self._template.valid,
-                  self._template.obstacle):
+                  self._template.obstacle, self._velocity):
             a.flags.writeable = False
         self._moving = bool(np.any(self._velocity != 0.0))
         self.links = LinkCloudBuilder(robot, link_settings or LinkCloudSettings(),
@@ -186,13 +192,14 @@ class FullCloudObservation:
                                     shape=self.links.output_shape(self.n_points))
 
     def cloud(self, t: float = 0.0) -> PointCloud:
-        """The world cloud at time ``t`` [s]: (N, 3) points and normals."""
+        """The world cloud at time ``t`` [s]: (N, 3) points and normals (and, in a scene with
+        moving boxes, the points' velocities)."""
         t = real(t, "t", " [s]")
         if not self._moving or t == 0.0:
             return self._template
         return PointCloud(points=self._points0 + self._velocity * t,
                           normals=self._template.normals, valid=self._template.valid,
-                          obstacle=self._template.obstacle)
+                          obstacle=self._template.obstacle, velocities=self._velocity)
 
     def observe(self, q: np.ndarray, t: float = 0.0) -> LinkClouds:
         """The cloud at time ``t`` in every link's frame at configuration (n,) ``q``.
