@@ -94,7 +94,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     ignored = [flag for flag, given, used in (
         ("--max-nodes", args.max_nodes is not None, rrt),
         ("--model", args.model is not None, len(method.artefacts) == 1),
-        ("--validator", args.validator != "certified", rrt)) if given and not used]
+        ("--validator", args.validator != "certified", rrt),
+        ("--observation", args.observation is not None, method.settings_type is not None
+         and hasattr(method.settings_type, "observation"))) if given and not used]
     if ignored:
         raise InvalidInputError(
             f"{', '.join(ignored)} has no effect with --planner {args.planner}; leave it out"
@@ -102,9 +104,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     out = Path(args.out_dir)
     prepare_out_dir(out)
     robot, scene, start, goal, label = _resolve_problem(args)
+    settings = (None if args.observation is None
+                else method.settings_type(observation=args.observation))
     summary, traj, world = _plan(args.planner, robot, scene, start, goal, seed=args.seed,
                                  max_explored=args.max_nodes, time_limit=args.time_limit,
-                                 validator=args.validator, model_path=args.model)
+                                 validator=args.validator, model_path=args.model,
+                                 settings=settings)
     with replaced_folder(out) as tmp:
         summary = write_plan_outputs(tmp, robot, scene, world, traj, summary,
                                      f"{robot.name} {label}: {args.planner}")

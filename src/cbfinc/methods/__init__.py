@@ -1,13 +1,16 @@
 """Planning methods: the registry, the robot profiles and :func:`plan`, the one planning call.
 
-=============  ===========================================================================
-name           what it is
-=============  ===========================================================================
-``rrt``        vanilla RRT as the authors ran it: the nominal LQR rolled out toward the sample
-``rrt-line``   OMPL-style RRT: straight-line extension of at most ``range`` rad
-``scbf-rrt``   sCBF-INC-RRT: the LQR filtered by the learned sCBF-INF CBF-QP, rolled out
-``bitstar``    the BIT* expert (OMPL), for reference
-=============  ===========================================================================
+==================  ======================================================================
+name                what it is
+==================  ======================================================================
+``rrt``             vanilla RRT as the authors ran it: the nominal LQR rolled out toward the sample
+``rrt-line``        OMPL-style RRT: straight-line extension of at most ``range`` rad
+``scbf-rrt``        sCBF-INC-RRT: the LQR filtered by the learned sCBF-INF CBF-QP, rolled out
+``ocbf-rrt``        oCBF-INC-RRT: the same with the point-cloud oCBF-INF (full observation)
+``ocbf-rrt-lidar``  oCBF-INC-RRT seeing the scene through two arm LiDARs
+``hcbf-rrt``        RRT steered by the hand-crafted CBF of the baselines (Panda)
+``bitstar``         the BIT* expert (OMPL), for reference
+==================  ======================================================================
 
 * :data:`METHODS`, :func:`get_method`, :data:`TABLE1_METHODS`, :func:`load_artefacts`,
   :func:`shipped_artefact`, :func:`make_steer`, :func:`make_controller`, :func:`make_observation`;
@@ -19,6 +22,7 @@ name           what it is
 """
 
 from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.ocbf import OcbfSteerSettings, load_ocbf_model
 from cbfinc.methods.profiles import PROFILES, RobotProfile, get_profile
 from cbfinc.methods.registry import (
     METHODS,
@@ -34,6 +38,7 @@ from cbfinc.methods.scbf import CbfSteerSettings, load_cbf_model
 
 __all__ = [
     "METHODS", "PROFILES", "TABLE1_METHODS", "Artefact", "CbfSteerSettings", "Method",
+    "OcbfSteerSettings", "load_ocbf_model",
     "RobotProfile", "get_method", "get_profile", "load_artefacts", "load_cbf_model",
     "make_controller", "make_observation", "make_steer", "shipped_artefact",
 ]

@@ -3,8 +3,10 @@
 =========  ===========  ================  ==================  =========================
 robot      max nodes    effort (E1, E2)   BIT* check budget   shipped models
 =========  ===========  ================  ==================  =========================
-magician   200          (150, 3000)       3000                ``magician_scbf.pt``
-panda      500          (600, 6000)       6000                ``panda_scbf.pt``
+magician   200          (150, 3000)       3000                ``magician_scbf.pt``,
+                                                          ``magician_ocbf.pt``
+panda      500          (600, 6000)       6000                ``panda_scbf.pt``,
+                                                          ``panda_ocbf.pt``
 =========  ===========  ================  ==================  =========================
 
 The node limits are the authors'. E1 is about the 55th percentile of the solved candidates'
@@ -65,9 +67,11 @@ class RobotProfile:
 
 PROFILES: Mapping[str, RobotProfile] = MappingProxyType({
     "magician": RobotProfile("magician", 200, (150, 3000), 3000,
-                             MappingProxyType({"scbf_model": "magician_scbf.pt"})),
+                             MappingProxyType({"scbf_model": "magician_scbf.pt",
+                                               "ocbf_model": "magician_ocbf.pt"})),
     "panda": RobotProfile("panda", 500, (600, 6000), 6000,
-                          MappingProxyType({"scbf_model": "panda_scbf.pt"})),
+                          MappingProxyType({"scbf_model": "panda_scbf.pt",
+                                            "ocbf_model": "panda_ocbf.pt"})),
 })
 
 

@@ -1,0 +1,153 @@
+"""``ocbf-rrt``: oCBF-INC-RRT, the nominal LQR filtered by the learned point-cloud CBF (oCBF-INF)
+and rolled out toward the sample; every edge is still validated by the motion validator.
+
+The controller sees the scene as a point cloud: the full observation (N box-surface points,
+default) or the two arm LiDARs (``observation="lidar"``), each link's cloud in that link's frame
+(:class:`~cbfinc.cbf.inputs.CloudInputs`: the K points nearest each link and the floor point,
+as the model was trained).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+from cbfinc import _checks
+from cbfinc.errors import InvalidInputError
+from cbfinc.methods.method import Artefact, Method
+
+if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no control code at import
+    from cbfinc.cbf.checkpoint import LoadedCbf
+    from cbfinc.control.cbf_filter import CbfQpSettings
+    from cbfinc.robots.robot import Robot
+
+OBSERVATIONS = ("full", "lidar")
+
+
+def _tuned_cbf() -> CbfQpSettings:
+    from cbfinc.control.cbf_filter import CbfQpSettings
+
+    return CbfQpSettings(alpha=1.0, penalty=5000.0)
+
+
+@dataclass(frozen=True)
+class OcbfSteerSettings:
+    """The CBF controller of oCBF-INC-RRT.
+
+    Attributes:
+        cbf: α and the slack price p of the CBF-QP (sCBF-INC-RRT's tuned α = 1.0, p = 5000).
+        observation: ``"full"`` (N area-weighted box-surface points, default) or ``"lidar"``
+            (two simulated LiDARs on the arm: a partial observation).
+        velocity_term: in scenes with moving boxes, add ∂h/∂o·ȯ to the CBF condition when the
+            observation knows the points' velocities (the full one does; a LiDAR does not, so
+            the term is 0 there whatever this says).
+        lie_mode: ``"exact"`` (default) or the paper's one-sided difference ``"numeric"``.
+    """
+
+    cbf: CbfQpSettings = field(default_factory=_tuned_cbf)
+    observation: Literal["full", "lidar"] = "full"
+    velocity_term: bool = True
+    lie_mode: Literal["exact", "numeric"] = "exact"
+
+    def __post_init__(self) -> None:
+        from cbfinc.control.cbf_filter import CbfQpSettings
+
+        if not isinstance(self.cbf, CbfQpSettings):
+            raise InvalidInputError(f"cbf: must be a CbfQpSettings, got {type(self.cbf).__name__}")
+        _checks.choice(self.observation, "observation", OBSERVATIONS)
+        _checks.choice(self.lie_mode, "lie_mode", ("exact", "numeric"))
+        if not isinstance(self.velocity_term, bool):
+            raise InvalidInputError(f"velocity_term: must be a bool, got {self.velocity_term!r}")
+
+
+def load_ocbf_model(robot: Robot, model_path: str | os.PathLike | None = None) -> LoadedCbf:
+    """A trained oCBF-INF checkpoint for ``robot`` (torch is needed to read it).
+
+    Args:
+        robot: the checkpoint's robot name, joint count and limits must be this robot's.
+        model_path: the checkpoint (None: the robot's shipped one).
+    Raises:
+        InvalidInputError: a checkpoint of another kind (a state model) or another robot.
+    """
+    from cbfinc.cbf.checkpoint import load_checkpoint
+    from cbfinc.cbf.inputs import CloudInputs
+    from cbfinc.methods.profiles import get_profile
+
+    path = (Path(model_path) if model_path is not None
+            else get_profile(robot).model_path(OCBF_MODEL.name))
+    loaded = load_checkpoint(path, expected_robot=robot.name, robot=robot)
+    if loaded.inputs.kind != CloudInputs.kind:
+        raise InvalidInputError(f"checkpoint {path}: must be a point-cloud (oCBF-INF) model, "
+                                f"got kind {loaded.inputs.kind!r}")
+    return loaded
+
+
+OCBF_MODEL = Artefact(
+    name="ocbf_model", what="oCBF model", load=load_ocbf_model,
+    hint="train it with `cbfinc train --robot {robot} --observation pointcloud ...`",
+)
+
+
+def _inputs(artefacts=None):
+    from cbfinc.cbf.inputs import CloudInputs
+
+    return CloudInputs() if artefacts is None else artefacts[OCBF_MODEL.name].inputs
+
+
+def _observation(world, settings=None, artefacts=None):
+    cfg = settings or OcbfSteerSettings()
+    return _inputs(artefacts).observation(world.robot, world, kind=cfg.observation)
+
+
+def _filter(robot, artefacts, settings, observation=None):
+    from cbfinc.control import CbfQpFilter, LqrController
+
+    cfg = settings or OcbfSteerSettings()
+    loaded = artefacts[OCBF_MODEL.name]
+    if loaded.numpy_model.n_dof != robot.n_dof:
+        raise InvalidInputError(f"the oCBF model has {loaded.numpy_model.n_dof} joints but "
+                                f"robot '{robot.name}' has {robot.n_dof}")
+    if cfg.lie_mode == "numeric" and observation is None:
+        raise InvalidInputError("lie_mode: 'numeric' needs the observation (plan with the "
+                                "method's steer), got a stand-alone controller")
+    barrier = loaded.inputs.barrier(loaded.numpy_model, observation, lie_mode=cfg.lie_mode,
+                                    velocity_term=cfg.velocity_term)
+    return CbfQpFilter(barrier, LqrController(robot.u_max), cfg.cbf)
+
+
+def _steer(robot, world, artefacts, settings, observation):
+    from cbfinc.planning import ControllerSteer
+
+    obs = observation if observation is not None else _observation(world, settings, artefacts)
+    return ControllerSteer(_filter(robot, artefacts, settings, obs), observe=obs.observe)
+
+
+def _with_observation(kind: str):
+    """The method's functions with ``kind`` as the default observation."""
+
+    def settings_or_default(settings):
+        return settings if settings is not None else OcbfSteerSettings(observation=kind)
+
+    return {
+        "build_steer": lambda r, w, a, s, o: _steer(r, w, a, settings_or_default(s), o),
+        "build_controller": lambda r, a, s: _filter(r, a, settings_or_default(s)),
+        "observation": lambda w, s=None: _observation(w, settings_or_default(s)),
+    }
+
+
+OCBF_RRT = Method(
+    name="ocbf-rrt", label="oCBF-INC-RRT", kind="rrt-steer",
+    summary="oCBF-INC-RRT: the LQR filtered by the learned point-cloud oCBF-INF CBF-QP (full "
+            "observation; `--observation lidar` for the arm's LiDARs)",
+    artefacts=(OCBF_MODEL,), settings_type=OcbfSteerSettings, in_table1=True,
+    **_with_observation("full"),
+)
+#: The same method seeing the scene through the two arm LiDARs, for result rows of its own.
+OCBF_RRT_LIDAR = Method(
+    name="ocbf-rrt-lidar", label="oCBF-INC-RRT (LiDAR)", kind="rrt-steer",
+    summary="oCBF-INC-RRT with the partial observation of two arm LiDARs",
+    artefacts=(OCBF_MODEL,), settings_type=OcbfSteerSettings, in_table1=True,
+    **_with_observation("lidar"),
+)
