@@ -9,7 +9,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from cbfinc.cli import plan, problems, runs
+from cbfinc.cli import plan, problems, runs, slices
 from cbfinc.cli._args import (
     _MAX_MESSAGE,
     _MAX_WORKERS,
@@ -146,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "`problems show --index N` prints")
     gr.set_defaults(func=problems._cmd_problems_grade)
 
-    be = sub.add_parser("bench", help="benchmarks of the paper (Table I)")
+    be = sub.add_parser("bench", help="benchmarks of the paper (Table I, barrier slices)")
     bsub = be.add_subparsers(dest="bench_command", metavar="BENCH")
     bsub.required = True
     t1 = bsub.add_parser("table1", help="Table I: RRT vs sCBF-INC-RRT on the easy/hard sets "
@@ -168,6 +168,33 @@ def build_parser() -> argparse.ArgumentParser:
                     help="only rebuild the report from OUT/rows.jsonl")
     t1.add_argument("--quiet", action="store_true", help="no progress bar")
     t1.set_defaults(func=runs._cmd_bench_table1)
+    sl = bsub.add_parser("slices", help="barrier slices (Fig. 5 left): h over two joints "
+                         "beside the true zero set of d (PNG + .npz + .json)")
+    sl.add_argument("--robot", default="panda", help="panda (default) or magician")
+    sl.add_argument("--problem", default=None,
+                    help="a shipped problem easy:N or hard:N whose scene and start are used "
+                         "(default hard:0)")
+    sl.add_argument("--scene", default=None, type=_path_arg,
+                    help="scene JSON file (cbfinc.scene v1) instead of --problem; needs --q")
+    sl.add_argument("--q", default=None,
+                    help="base configuration, comma-separated [rad] (default: the problem's "
+                         "start)")
+    sl.add_argument("--joints", default=None,
+                    help="the two swept joints I,J: 0-based indices into q or joint names "
+                         "(default: " + "; ".join(f"{r} {i},{j}" for r, (i, j)
+                                                 in slices.DEFAULT_JOINTS.items()) + ")")
+    sl.add_argument("--methods", default="scbf-rrt",
+                    help="comma-separated methods whose barrier h to slice, e.g. "
+                         "scbf-rrt,hcbf-rrt (default scbf-rrt)")
+    sl.add_argument("--resolution", type=integer, default=101,
+                    help="grid points per joint over its limits (default 101)")
+    sl.add_argument("--r-thres", type=_float_arg, default=0.05,
+                    help="distance [m] from which a cell counts as safe (default 0.05)")
+    sl.add_argument("--out", default="runs/slices", type=_path_arg,
+                    help="folder of NAME.png, NAME.npz and NAME.json (default runs/slices)")
+    sl.add_argument("--name", default=None, help="file stem (default slices_ROBOT)")
+    sl.add_argument("--quiet", action="store_true", help="no progress bar")
+    sl.set_defaults(func=slices._cmd_bench_slices)
     return p
 
 
@@ -176,7 +203,7 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
     option, and joint values often start with a minus sign."""
     out, it = [], iter(argv)
     for tok in it:
-        if tok in ("--start", "--goal"):
+        if tok in ("--start", "--goal", "--q"):
             nxt = next(it, None)
             out.append(tok if nxt is None else f"{tok}={nxt}")
         else:

@@ -1,0 +1,114 @@
+"""``cbfinc bench slices``: barrier slices (the paper's Fig. 5 left) around one configuration."""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+from cbfinc.cli._args import _INT_RE, _PROBLEM_RE, _parse_q, _shown
+from cbfinc.errors import InvalidInputError
+
+#: Default swept joints (0-based indices into q) per robot: the shoulder and elbow pitch,
+#: which move the arm toward and away from the boxes and the floor.
+DEFAULT_JOINTS = {"panda": (1, 3), "magician": (1, 2)}
+
+
+def _joints(text: str | None, robot) -> tuple[int, int]:
+    """--joints 'I,J' (0-based indices or joint names) as checked (i, j); None: the default."""
+    from cbfinc.experiments.barrier_slices import check_joints
+
+    if text is None:
+        if robot.name in DEFAULT_JOINTS:
+            return DEFAULT_JOINTS[robot.name]
+        return (0, 1)
+    tokens = [t for t in re.split(r"\s*,\s*", text.strip())]
+    if len(tokens) != 2 or not all(tokens):
+        raise InvalidInputError(f"--joints: must be two joints I,J (0-based indices or joint "
+                                f"names), got {_shown(text)}")
+    values = [int(t) if _INT_RE.fullmatch(t) else t for t in tokens]
+    try:
+        return check_joints(values, robot)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"--{exc}") from None
+
+
+def _base(args: argparse.Namespace, robot):
+    """(scene, q0, label) from --problem [--q] or --scene --q."""
+    from cbfinc.planning.problem import DIFFICULTIES, shipped_problem_set
+    from cbfinc.scene import load_scene
+
+    q = None if args.q is None else robot.check_configuration(_parse_q(args.q, "--q"), "--q")
+    if args.scene is not None:
+        if args.problem is not None:
+            raise InvalidInputError("give either --problem or --scene, not both")
+        if q is None:
+            raise InvalidInputError("--q: must be given with --scene (the base configuration)")
+        return load_scene(args.scene), q, Path(args.scene).stem
+    problem = args.problem if args.problem is not None else "hard:0"
+    m = _PROBLEM_RE.fullmatch(problem)
+    if m is None or m.group(1) not in DIFFICULTIES:
+        raise InvalidInputError("--problem: must be easy:N or hard:N (N a problem index of at "
+                                f"most 9 ASCII digits), got {_shown(problem)}")
+    ps = shipped_problem_set(robot.name, m.group(1))
+    i = int(m.group(2))
+    if i >= len(ps):
+        raise InvalidInputError(f"--problem: index {i} out of range: the {robot.name} "
+                                f"{m.group(1)} set has {len(ps)} problems (0..{len(ps) - 1})")
+    pr = ps[i]
+    label = f"{problem} ({pr.problem_id}) " + ("start" if q is None else "--q")
+    return pr.scene, (pr.start if q is None else q), label
+
+
+def _cmd_bench_slices(args: argparse.Namespace) -> int:
+    from cbfinc.experiments.barrier_slices import MAX_RESOLUTION, compute_slice, write_slice
+    from cbfinc.files import as_path, check_writable_target
+    from cbfinc.methods import get_method
+    from cbfinc.robots import load_robot
+
+    if not 2 <= args.resolution <= MAX_RESOLUTION:
+        raise InvalidInputError(f"--resolution: must be an integer in 2..{MAX_RESOLUTION}, got "
+                                f"{args.resolution}")
+    if not args.r_thres > 0:
+        raise InvalidInputError(f"--r-thres: must be > 0 [m], got {args.r_thres}")
+    methods = tuple(x.strip() for x in args.methods.split(","))
+    if not all(methods):
+        raise InvalidInputError(f"--methods: must be method names separated by commas, got "
+                                f"{_shown(args.methods)}")
+    for name in methods:
+        try:
+            get_method(name)
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"--methods: {str(exc).partition(': ')[2]}") from None
+    robot = load_robot(args.robot)
+    joints = _joints(args.joints, robot)
+    scene, q0, label = _base(args, robot)
+    if not robot.within_limits(q0):
+        raise InvalidInputError(f"--q: must lie within the joint limits of robot "
+                                f"'{robot.name}', got {q0.tolist()}")
+    stem = args.name if args.name is not None else f"slices_{robot.name}"
+    if not re.fullmatch(r"[A-Za-z0-9_.-]{1,100}", stem) or stem.startswith("."):
+        raise InvalidInputError(f"--name: must be a file stem of letters, digits, '_', '-', "
+                                f"'.', got {_shown(stem)}")
+    out = as_path(args.out, "--out")
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError(f"--out: must be a folder, got {out}, which is a file")
+    for ext in ("png", "npz", "json"):  # refused before the work, not after it
+        check_writable_target(out / f"{stem}.{ext}", "--out")
+
+    sl = compute_slice(robot, scene, q0, joints, resolution=args.resolution, methods=methods,
+                       r_thres=args.r_thres, scene_name=label, progress=not args.quiet)
+    for name, why in sl.skipped.items():
+        print(f"cbfinc: note: skipped {name}: {why}", file=sys.stderr)
+    paths = write_slice(sl, out, stem, title=f"{robot.name} {label}\nslice over "
+                        f"{sl.joint_names[0]} × {sl.joint_names[1]}, {args.resolution}² cells")
+    for key in sl.h:
+        ag = sl.agreement(key)
+        pct = {k: "n/a" if ag[k] is None else f"{100 * ag[k]:.2f} %"
+               for k in ("unsafe_recall", "safe_recall", "accuracy")}
+        print(f"{key}: unsafe cells with h >= 0 {pct['unsafe_recall']}, safe cells with h < 0 "
+              f"{pct['safe_recall']}, accuracy {pct['accuracy']}, unsafe predicted safe "
+              f"{100 * ag['false_safe']:.2f} % of cells ({sl.seconds[key]:.1f} s)")
+    print(f"wrote {paths['png']}, {paths['npz']}, {paths['json']}")
+    return 0
