@@ -21,9 +21,10 @@ Array layout: every map is (R_j, R_i): row a is joint j at ``y[a]``, column b is
 
 Speed: the observation is computed cell by cell (observation models take one q); h is evaluated
 a grid row at a time in one batch when the barrier allows it (a ``value_batch(Q, observations)``
-method, or the sCBF-INF MLP's batch path), else cell by cell. A 101 × 101 sCBF slice of the
-Panda takes about half a second on one core (the observation dominates); the hand-crafted
-barrier (every link ellipsoid against every box) takes ~4 ms a cell, ~40 s a slice.
+method, or the sCBF-INF MLP's batch path), else cell by cell. Measured on the project's 2-core
+machine, a 101 × 101 slice costs 0.2–0.3 s for the truth map and 0.2–0.3 s for sCBF (the
+observation dominates); the hand-crafted barrier (every link ellipsoid against every box and the
+floor, cell by cell) 3–5 s.
 """
 
 from __future__ import annotations
