@@ -1,4 +1,5 @@
-"""The long runs: ``cbfinc collect``, ``cbfinc train`` and ``cbfinc bench table1``."""
+"""The long runs: ``cbfinc collect``, ``cbfinc train``, ``cbfinc bench table1`` and
+``cbfinc bench controller``."""
 
 from __future__ import annotations
 
@@ -122,6 +123,56 @@ def _cmd_bench_table1(args: argparse.Namespace) -> int:
         rows = run.rows
         print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
               f"(problems per set: {run.set_sizes}); rows in {run.path}")
+    paths = write_report(rows, out)
+    print(format_markdown(summarise(rows), rows), end="")
+    print(f"report: {paths['md']}, {paths['csv']}, {paths['png']} "
+          f"({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def _cmd_bench_controller(args: argparse.Namespace) -> int:
+    import time
+
+    from cbfinc.experiments.controller_bench import (
+        ROWS_FILE,
+        ControllerBenchSettings,
+        EpisodeProtocol,
+        read_rows,
+        run_controller_bench,
+    )
+    from cbfinc.experiments.controller_report import format_markdown, summarise, write_report
+
+    def names(text: str) -> tuple[str, ...]:
+        return tuple(x.strip() for x in text.split(",") if x.strip())
+
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    if args.report_only:
+        rows = read_rows(out / ROWS_FILE)
+        if not rows:
+            raise InvalidInputError(f"--report-only: must find rows in {out / ROWS_FILE}, "
+                                    "got none")
+    else:
+        try:
+            seeds = tuple(int(x) for x in names(args.seeds))
+        except ValueError:
+            raise InvalidInputError(
+                f"--seeds: must be integers separated by commas, got {args.seeds!r}") from None
+        protocol = EpisodeProtocol(horizon=args.horizon, goal_tolerance=args.goal_tolerance,
+                                   collision_margin=args.margin, start_noise=args.start_noise,
+                                   action_noise=args.action_noise,
+                                   stop_at_collision=args.stop_at_collision)
+        settings = ControllerBenchSettings(
+            robots=names(args.robots), scenes=names(args.settings),
+            variants=None if args.methods is None else names(args.methods), seeds=seeds,
+            limit=args.limit, protocol=protocol, problem_dir=args.problem_dir,
+        )
+        run = run_controller_bench(settings, out, progress=not args.quiet,
+                                   executor=_executor_settings(args))
+        rows = run.rows
+        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
+              f"(variants {', '.join(settings.variants)}; problems per robot: "
+              f"{run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
     paths = write_report(rows, out)
     print(format_markdown(summarise(rows), rows), end="")
     print(f"report: {paths['md']}, {paths['csv']}, {paths['png']} "

@@ -1,0 +1,660 @@
+"""Controller-only evaluation (paper Fig. 6): roll a controller out alone, no planner.
+
+A *trial* is one (robot, setting, problem index, variant, seed): the variant's controller
+(:mod:`.controller_variants`) is rolled out from the problem's start toward its goal
+(:mod:`.controller_problems`) in the ``"static"`` or the ``"moving"`` scene (boxes at 0.03 m/s).
+
+The episode (:func:`run_episode`; :class:`EpisodeProtocol` holds its numbers):
+
+* q̇ = u under zero-order hold: a command every control step (1/30 s), integrated at the sim
+  step (1/120 s) by the one roll-out, :class:`~cbfinc.control.rollout.ZohRollout`, with the
+  joint stops saturating (``at_limit="clip"``, as in the data collection);
+* the controller gets ``obs = observation.observe(q, t)`` of its method (None for the LQR) at
+  every control step, the scene placed at the time t;
+* every *simulation* state is checked with the world at its time: unsafe when the scene
+  signed distance is below ``collision_margin`` (0: contact) or the robot self-collides;
+* the goal is reached when ``‖q − goal‖₂ <= goal_tolerance`` (0.2 rad, the planner's goal
+  radius) at a control step; the episode ends there, or after ``horizon`` control steps (600);
+* after a collision the roll-out goes on (the kinematic simulation has no contact): the
+  per-state safety rate, "the ratio of collision-free states along the entire trajectory"
+  (paper), is only informative that way. Goal-reaching and per-episode safety do not depend
+  on it (both look only up to the first collision); ``stop_at_collision=True`` ends the
+  episode at the first unsafe state instead.
+
+Seeds: a roll-out of these controllers is deterministic, so the seed makes the noise. Trial
+``seed`` perturbs the start by ``U(−start_noise, start_noise)`` per joint (0.02 rad; the
+perturbed start must be collision-free, else it is redrawn) from
+``default_rng([seed, index])``, the same in both settings and for every variant (paired), and
+optionally adds uniform action noise (``action_noise`` × u_max, default 0).
+
+Runs are resumable and parallel like Table I: each finished trial is one fsynced line of
+``<out>/rows.jsonl``; a rerun skips the trials the file holds, refuses rows of another
+protocol, problem or model, and the file is rewritten sorted at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from cbfinc import files
+from cbfinc._checks import count, nonnegative
+from cbfinc.control.dynamics import SimulationSettings, clip_control
+from cbfinc.control.rollout import ZohRollout
+from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
+from cbfinc.experiments.controller_problems import (
+    SCENE_SETTINGS,
+    ControllerProblem,
+    ControllerProblemSet,
+    load_shipped_controller_problems,
+)
+from cbfinc.experiments.controller_variants import (
+    VARIANT_NAMES,
+    check_variants,
+    default_variants,
+    get_variant,
+)
+from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
+from cbfinc.experiments.output_lock import folder_lock
+from cbfinc.experiments.table1_trials import file_hash, git_revision
+
+ROWS_FILE = "rows.jsonl"
+ROW_FORMAT = "cbfinc.controller_row"
+ROW_VERSION = 1
+#: Row fields measured on the clock (differ between two runs of the same trial).
+TIMING_FIELDS = ("online_time", "online_time_per_step", "wall_time", "finished_utc")
+
+
+# ---------------------------------------------------------------------------------- protocol
+@dataclass(frozen=True)
+class EpisodeProtocol:
+    """The numbers of one episode (stored in every row; a resume refuses another protocol).
+
+    Attributes:
+        horizon: control steps at most (600 = 20 s at 30 Hz).
+        goal_tolerance: ‖q − goal‖₂ at which the goal is reached [rad].
+        collision_margin: scene distance below which a state is unsafe [m] (0: contact).
+        start_noise: half-width of the uniform per-joint start perturbation [rad].
+        action_noise: half-width of the uniform per-joint action noise, as a fraction of u_max.
+        stop_at_collision: end the episode at the first unsafe state.
+        sim_dt, control_dt: the simulation and control steps [s].
+    """
+
+    horizon: int = 600
+    goal_tolerance: float = 0.2
+    collision_margin: float = 0.0
+    start_noise: float = 0.02
+    action_noise: float = 0.0
+    stop_at_collision: bool = False
+    sim_dt: float = 1.0 / 120.0
+    control_dt: float = 1.0 / 30.0
+
+    def __post_init__(self) -> None:
+        count(self.horizon, "horizon")
+        for name in ("goal_tolerance", "collision_margin", "start_noise", "action_noise"):
+            object.__setattr__(self, name, nonnegative(getattr(self, name), name))
+        if not isinstance(self.stop_at_collision, bool):
+            raise InvalidInputError(f"stop_at_collision: must be true or false, got "
+                                    f"{self.stop_at_collision!r}")
+        _ = self.sim  # checks the time steps
+
+    @property
+    def sim(self) -> SimulationSettings:
+        """The time steps as :class:`SimulationSettings`."""
+        return SimulationSettings(sim_dt=self.sim_dt, control_dt=self.control_dt)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-compatible form (the ``protocol`` of a row)."""
+        return asdict(self)
+
+
+# ---------------------------------------------------------------------------------- episode
+@dataclass(frozen=True)
+class Episode:
+    """What one roll-out did.
+
+    Attributes:
+        reached: the goal was reached (whether or not a collision came first).
+        success: reached with no unsafe state before (the paper's goal-reaching).
+        collided: some visited state was unsafe.
+        first_collision_step: sim step of the first unsafe state (None: none).
+        steps: control steps run; sim_steps: sim steps integrated.
+        n_states: sim states visited (sim_steps + 1, the start included); n_unsafe: unsafe ones.
+        min_clearance: smallest scene signed distance over the visited states [m].
+        final_goal_distance: ‖q − goal‖₂ at the end [rad].
+        online_time: wall time in observation and controller calls [s].
+        active_fraction: share of control steps where the filter changed the command.
+    """
+
+    reached: bool
+    success: bool
+    collided: bool
+    first_collision_step: int | None
+    steps: int
+    sim_steps: int
+    n_states: int
+    n_unsafe: int
+    min_clearance: float
+    final_goal_distance: float
+    online_time: float
+    active_fraction: float
+
+    @property
+    def safe_fraction(self) -> float:
+        """Per-state safety: the share of visited states that are safe."""
+        return 1.0 - self.n_unsafe / self.n_states
+
+
+def perturbed_start(world, start: np.ndarray, protocol: EpisodeProtocol,
+                    rng: np.random.Generator, attempts: int = 100) -> np.ndarray:
+    """``start`` + U(−start_noise, start_noise) per joint, inside the joint limits and
+    collision-free at t = 0; after ``attempts`` unsafe draws, ``start`` itself."""
+    robot = world.robot
+    if protocol.start_noise == 0:
+        return np.array(start, dtype=float)
+    for _ in range(attempts):
+        q = np.clip(start + rng.uniform(-protocol.start_noise, protocol.start_noise,
+                                        len(start)), robot.lower, robot.upper)
+        if not world.in_collision(q, 0.0, margin=protocol.collision_margin):
+            return q
+    return np.array(start, dtype=float)
+
+
+def run_episode(world, controller, observation, start: np.ndarray, goal: np.ndarray,
+                protocol: EpisodeProtocol, rng: np.random.Generator | None = None) -> Episode:
+    """Roll ``controller`` out from ``start`` toward ``goal`` in ``world`` (module docstring).
+
+    Args:
+        world: the :class:`~cbfinc.geometry.world.CollisionWorld` (moving boxes are placed at
+            each state's time).
+        controller: a :class:`~cbfinc.control.controller.Controller`.
+        observation: the controller's observation model (``observe(q, t)``) or None.
+        start, goal: (n,) joint angles [rad].
+        protocol: horizon, tolerance, margin, noise, time steps.
+        rng: draws the action noise (needed when ``protocol.action_noise > 0``).
+    """
+    robot = world.robot
+    sim = protocol.sim
+    goal = np.asarray(goal, dtype=float)
+    if protocol.action_noise > 0 and rng is None:
+        raise InvalidInputError("rng: must be a Generator when action_noise > 0, got None")
+    rollout = ZohRollout(start, sim, protocol.horizon * sim.substeps,
+                         limits=(robot.lower, robot.upper), at_limit="clip")
+    states, times = rollout.states, rollout.times
+    margin, tol = protocol.collision_margin, protocol.goal_tolerance
+    distance, self_hit = world.distance, world.in_self_collision
+
+    def check(k: int) -> tuple[float, bool]:
+        d = distance(states[k], float(times[k]))
+        return d, bool(d < margin or self_hit(states[k]))
+
+    min_d, bad = check(0)
+    first = 0 if bad else None
+    n_unsafe = int(bad)
+    online = 0.0
+    steps = active = 0
+    reached = False
+    while True:
+        k = rollout.steps
+        q, t = states[k], float(times[k])
+        if float(np.linalg.norm(q - goal)) <= tol:
+            reached = True
+            break
+        if steps >= protocol.horizon or (first is not None and protocol.stop_at_collision):
+            break
+        c0 = time.perf_counter()
+        obs = observation.observe(q, t) if observation is not None else None
+        cs = controller.step(q, obs, goal, t)
+        online += time.perf_counter() - c0
+        u = cs.u
+        if protocol.action_noise > 0:
+            u = clip_control(u + rng.uniform(-1.0, 1.0, len(u)) * protocol.action_noise
+                             * robot.u_max, robot.u_max)
+        piece = rollout.hold(u)
+        steps += 1
+        active += bool(cs.active)
+        for j in range(piece.start + 1, piece.start + piece.inside + 1):
+            d, bad = check(j)
+            min_d = min(min_d, d)
+            if bad:
+                n_unsafe += 1
+                if first is None:
+                    first = j
+                    if protocol.stop_at_collision:
+                        break
+    n_states = rollout.steps + 1
+    if first is not None and protocol.stop_at_collision:
+        n_states = first + 1  # the states after the first unsafe one were never "visited"
+    final = states[min(rollout.steps, n_states - 1)]
+    return Episode(
+        reached=reached, success=reached and first is None, collided=first is not None,
+        first_collision_step=first, steps=steps, sim_steps=n_states - 1, n_states=n_states,
+        n_unsafe=n_unsafe, min_clearance=float(min_d),
+        final_goal_distance=float(np.linalg.norm(final - goal)), online_time=online,
+        active_fraction=active / steps if steps else 0.0,
+    )
+
+
+# ---------------------------------------------------------------------------------- settings
+class ControllerTrial(NamedTuple):
+    """One roll-out of the benchmark; also the key of its row."""
+
+    robot: str
+    setting: str
+    index: int
+    variant: str
+    seed: int
+
+
+def trial_key(row: Mapping[str, Any]) -> ControllerTrial:
+    """The trial a (validated) row belongs to."""
+    return ControllerTrial(str(row["robot"]), str(row["setting"]), int(row["index"]),
+                           str(row["variant"]), int(row["seed"]))
+
+
+def row_order(trial: ControllerTrial) -> tuple:
+    """Sort key: problem index, seed, robot, setting, variant (the order trials run in)."""
+    return (trial.index, trial.seed, trial.robot, SCENE_SETTINGS.index(trial.setting)
+            if trial.setting in SCENE_SETTINGS else 99, trial.setting,
+            VARIANT_NAMES.index(trial.variant) if trial.variant in VARIANT_NAMES else 99,
+            trial.variant)
+
+
+def _names(value: Any, field_name: str, choices: Sequence[str]) -> tuple[str, ...]:
+    items = (value,) if isinstance(value, str) else tuple(value)
+    if not items:
+        raise InvalidInputError(f"{field_name}: must name at least one, got none")
+    for item in items:
+        if item not in choices:
+            raise InvalidInputError(f"{field_name}: must be one of {', '.join(choices)}, got "
+                                    f"{item!r}")
+    if len(set(items)) != len(items):
+        raise InvalidInputError(f"{field_name}: must not repeat a value, got {list(items)}")
+    return items
+
+
+@dataclass(frozen=True)
+class ControllerBenchSettings:
+    """What a controller-only run covers.
+
+    Attributes:
+        robots: robot names.
+        scenes: Fig. 6 settings, ``"static"`` and/or ``"moving"``.
+        variants: variant names (None: every variant this build can run, see
+            :func:`~.controller_variants.default_variants`); a variant is run only for the
+            robots its method supports and in its own ``scene_settings``.
+        seeds: trial seeds (integers >= 0); the paper averages over 3.
+        limit: only the first ``limit`` problems of each set (None: all).
+        protocol: the episode's numbers.
+        problem_dir: folder of ``{robot}.npz`` controller sets (None: the shipped ones).
+    """
+
+    robots: tuple[str, ...] = ("magician", "panda")
+    scenes: tuple[str, ...] = SCENE_SETTINGS
+    variants: tuple[str, ...] | None = None
+    seeds: tuple[int, ...] = (0, 1, 2)
+    limit: int | None = None
+    protocol: EpisodeProtocol = field(default_factory=EpisodeProtocol)
+    problem_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        from cbfinc.robots import ROBOT_NAMES
+
+        robots = _names(self.robots, "robots", ROBOT_NAMES)
+        object.__setattr__(self, "robots", robots)
+        object.__setattr__(self, "scenes", _names(self.scenes, "settings", SCENE_SETTINGS))
+        if self.variants is None:
+            variants = default_variants(robots)
+        else:
+            variants = check_variants(_names(self.variants, "methods", VARIANT_NAMES), robots)
+        object.__setattr__(self, "variants", variants)
+        seeds = (self.seeds,) if isinstance(self.seeds, int) else tuple(self.seeds)
+        if not seeds:
+            raise InvalidInputError("seeds: must name at least one, got none")
+        for s in seeds:
+            if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0:
+                raise InvalidInputError(f"seeds: each must be an integer >= 0, got {s!r}")
+        if len(set(seeds)) != len(seeds):
+            raise InvalidInputError(f"seeds: must not repeat a value, got {list(seeds)}")
+        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        lim = self.limit
+        if lim is not None and (isinstance(lim, bool) or not isinstance(lim, int | np.integer)
+                                or lim < 1):
+            raise InvalidInputError(f"limit: must be None or an integer >= 1, got {lim!r}")
+        if not isinstance(self.protocol, EpisodeProtocol):
+            raise InvalidInputError(f"protocol: must be an EpisodeProtocol, got "
+                                    f"{type(self.protocol).__name__}")
+        if self.problem_dir is not None and not Path(self.problem_dir).is_dir():
+            raise InvalidInputError(f"problem_dir: must be a folder, got {self.problem_dir!r}")
+
+
+def order_trials(settings: ControllerBenchSettings, set_sizes: Mapping[str, int]
+                 ) -> list[ControllerTrial]:
+    """All trials, problem index outermost (then seed, robot, setting, variant): a run
+    stopped early holds the same first problems for every variant and seed."""
+    trials = []
+    for index in range(max(set_sizes.values(), default=0)):
+        for seed in settings.seeds:
+            for robot in settings.robots:
+                if index >= set_sizes.get(robot, 0):
+                    continue
+                for setting in settings.scenes:
+                    for name in settings.variants:
+                        v = get_variant(name)
+                        if v.supports(robot) and setting in v.scene_settings:
+                            trials.append(ControllerTrial(robot, setting, index, name, seed))
+    return trials
+
+
+def problem_hash(problem: ControllerProblem) -> str:
+    """A short fingerprint of a problem's start, goal and boxes (to catch a changed set)."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for a in (problem.start, problem.goal, problem.scene.centers, problem.scene.half_extents):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    for b in problem.scene.boxes:
+        h.update(np.asarray(b.quat_wxyz, dtype=float).tobytes())
+    h.update(f"{problem.speed!r}{problem.scene.floor}".encode())
+    return h.hexdigest()[:16]
+
+
+def model_hashes(settings: ControllerBenchSettings) -> dict[tuple[str, str], str]:
+    """The hashes of the trained files each (robot, variant) uses (``+``-joined).
+
+    Raises:
+        InvalidInputError: a shipped file is missing.
+    """
+    from cbfinc.methods import get_method, shipped_artefact
+
+    out = {}
+    for name in settings.variants:
+        v = get_variant(name)
+        method = get_method(v.method)
+        for robot in settings.robots:
+            if method.artefacts and v.supports(robot):
+                out[(robot, name)] = "+".join(file_hash(shipped_artefact(method, a, robot))
+                                              for a in method.artefacts)
+    return out
+
+
+# ---------------------------------------------------------------------------------- one trial
+def run_trial(trial: ControllerTrial, problem: ControllerProblem, robot, protocol:
+              EpisodeProtocol, *, artefacts: Mapping[str, Any] | None = None,
+              model_hash: str | None = None, git_rev: str | None = None,
+              problem_digest: str | None = None) -> dict[str, Any]:
+    """Roll out ``trial`` on ``problem`` and return its JSON-compatible row (docs/formats.md,
+    "Controller-only rows")."""
+    from cbfinc.geometry.world import CollisionWorld
+    from cbfinc.methods import make_controller, make_observation
+
+    t0 = time.perf_counter()
+    variant = get_variant(trial.variant)
+    settings = variant.settings()
+    world = CollisionWorld(robot, problem.scene_at(trial.setting))
+    controller = make_controller(variant.method, robot, artefacts=artefacts, settings=settings)
+    method_observes = variant.method != "rrt"  # the plain LQR observes nothing
+    observation = (make_observation(variant.method, world, settings=settings)
+                   if method_observes else None)
+    rng_seed = [int(trial.seed), int(trial.index)]
+    rng = np.random.default_rng(rng_seed)
+    start = perturbed_start(world, problem.start, protocol, rng)
+    ep = run_episode(world, controller, observation, start, problem.goal, protocol, rng)
+    wall = time.perf_counter() - t0
+    makespan_steps = ep.steps if ep.success else None
+    return {
+        "format": ROW_FORMAT, "version": ROW_VERSION,
+        "robot": trial.robot, "setting": trial.setting, "index": int(trial.index),
+        "problem_id": problem.problem_id, "variant": trial.variant, "method": variant.method,
+        "seed": int(trial.seed), "rng_seed": rng_seed,
+        "success": ep.success, "reached": ep.reached, "collided": ep.collided,
+        "first_collision_step": ep.first_collision_step, "steps": ep.steps,
+        "sim_steps": ep.sim_steps, "n_states": ep.n_states, "n_unsafe": ep.n_unsafe,
+        "safe_fraction": ep.safe_fraction,
+        "makespan_steps": makespan_steps,
+        "makespan": makespan_steps * protocol.control_dt if ep.success else None,
+        "min_clearance": ep.min_clearance, "final_goal_distance": ep.final_goal_distance,
+        "start_offset": float(np.max(np.abs(start - problem.start))),
+        "active_fraction": ep.active_fraction,
+        "online_time": ep.online_time,
+        "online_time_per_step": ep.online_time / ep.steps if ep.steps else 0.0,
+        "wall_time": wall,
+        "protocol": protocol.to_dict(),
+        "problem_hash": problem_digest or problem_hash(problem),
+        "model_hash": model_hash, "git_rev": git_rev,
+        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+
+
+_CACHE: dict[str, Any] = {}
+
+
+def _init_worker(problem_dir: str | None, protocol: EpisodeProtocol, git_rev: str | None,
+                 hashes: dict[tuple[str, str], str]) -> None:
+    _CACHE.clear()
+    _CACHE.update(problem_dir=problem_dir, protocol=protocol, git_rev=git_rev, hashes=hashes,
+                  robots={}, sets={}, artefacts={}, digests={})
+
+
+def _run_cached(trial: ControllerTrial) -> dict[str, Any]:
+    from cbfinc.methods import get_method, load_artefacts
+    from cbfinc.robots import load_robot
+
+    c = _CACHE
+    try:
+        if trial.robot not in c["robots"]:
+            c["robots"][trial.robot] = load_robot(trial.robot)
+            c["sets"][trial.robot] = load_shipped_controller_problems(trial.robot,
+                                                                      c["problem_dir"])
+        robot = c["robots"][trial.robot]
+        variant = get_variant(trial.variant)
+        akey = (trial.robot, variant.method)
+        if akey not in c["artefacts"]:
+            c["artefacts"][akey] = load_artefacts(get_method(variant.method), robot)
+        problem = c["sets"][trial.robot][trial.index]
+        dkey = (trial.robot, trial.index)
+        if dkey not in c["digests"]:
+            c["digests"][dkey] = problem_hash(problem)
+        return run_trial(trial, problem, robot, c["protocol"], artefacts=c["artefacts"][akey],
+                         model_hash=c["hashes"].get((trial.robot, trial.variant)),
+                         git_rev=c["git_rev"], problem_digest=c["digests"][dkey])
+    except CbfincError as exc:
+        raise type(exc)(f"trial {trial.robot}/{trial.setting}#{trial.index} {trial.variant} "
+                        f"seed {trial.seed}: {exc}") from None
+
+
+# ---------------------------------------------------------------------------------- rows
+def _bad(where: str, name: str, must: str, value: Any) -> FileFormatError:
+    return FileFormatError(f"{where}: {name}: must be {must}, got {value!r}")
+
+
+def check_row(row: Any, where: str) -> None:
+    """Check one decoded row: every field a report or a resume reads.
+
+    Raises:
+        FileFormatError: ``<where>: <field>: must be …, got …`` for the first bad field.
+    """
+    from cbfinc.robots import ROBOT_NAMES
+
+    if not isinstance(row, dict):
+        raise _bad(where, "row", f"a {ROW_FORMAT} JSON object", type(row).__name__)
+    if row.get("format") != ROW_FORMAT:
+        raise _bad(where, "format", repr(ROW_FORMAT), row.get("format"))
+    if type(row.get("version")) is not int or row["version"] != ROW_VERSION:
+        raise _bad(where, "version", f"the integer {ROW_VERSION}", row.get("version"))
+    for name, choices in (("robot", ROBOT_NAMES), ("setting", SCENE_SETTINGS),
+                          ("variant", VARIANT_NAMES)):
+        if row.get(name) not in choices:
+            raise _bad(where, name, f"one of {', '.join(choices)}", row.get(name))
+
+    def integer(name: str, low: int, optional: bool = False) -> None:
+        v = row.get(name)
+        if optional and v is None:
+            return
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise _bad(where, name, f"an integer >= {low}" + (" or null" if optional else ""),
+                       v)
+
+    def number(name: str, low: float | None = 0.0, optional: bool = False) -> None:
+        v = row.get(name)
+        if optional and v is None:
+            return
+        if not files.finite_number(v) or (low is not None and v < low):
+            bound = "" if low is None else f" >= {low:g}"
+            raise _bad(where, name, f"a finite number{bound}" + (" or null" if optional
+                                                                 else ""), v)
+
+    for name in ("index", "seed", "steps", "sim_steps", "n_unsafe"):
+        integer(name, 0)
+    integer("n_states", 1)
+    integer("first_collision_step", 0, optional=True)
+    integer("makespan_steps", 0, optional=True)
+    for name in ("success", "reached", "collided"):
+        if not isinstance(row.get(name), bool):
+            raise _bad(where, name, "true or false", row.get(name))
+    for name in ("safe_fraction", "final_goal_distance", "active_fraction", "online_time",
+                 "online_time_per_step", "wall_time", "start_offset"):
+        number(name)
+    number("min_clearance", None)
+    number("makespan", optional=True)
+    if row["n_unsafe"] > row["n_states"]:
+        raise _bad(where, "n_unsafe", f"<= n_states ({row['n_states']})", row["n_unsafe"])
+    if row["success"] != (row["reached"] and not row["collided"]):
+        raise _bad(where, "success", "reached and not collided", row["success"])
+    if row["collided"] != (row["first_collision_step"] is not None):
+        raise _bad(where, "first_collision_step", "set exactly when collided",
+                   row["first_collision_step"])
+    for name in ("makespan", "makespan_steps"):
+        if (row[name] is not None) != row["success"]:
+            raise _bad(where, name, "a value exactly when success is true", row[name])
+    if not isinstance(row.get("protocol"), dict):
+        raise _bad(where, "protocol", "an object", row.get("protocol"))
+    for name, optional in (("problem_id", False), ("problem_hash", False),
+                           ("model_hash", True), ("git_rev", True), ("finished_utc", False)):
+        v = row.get(name)
+        if not (isinstance(v, str) and v) and not (optional and v is None):
+            raise _bad(where, name, "a non-empty string" + (" or null" if optional else ""), v)
+
+
+def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """The validated rows of a ``rows.jsonl`` (sorted by trial; a torn last line is ignored,
+    a repeated trial keeps its first row; a missing file has none).
+
+    Raises:
+        FileFormatError: a complete line that is not JSON or not a valid row.
+    """
+    p = Path(path)
+    rows: dict[ControllerTrial, dict[str, Any]] = {}
+    for lineno, row in files.read_jsonl(p, "rows file"):
+        check_row(row, f"rows file {p}: line {lineno}")
+        rows.setdefault(trial_key(row), row)
+    return [rows[k] for k in sorted(rows, key=row_order)]
+
+
+def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]],
+                  settings: ControllerBenchSettings, sets: Mapping[str, ControllerProblemSet],
+                  hashes: Mapping[tuple[str, str], str]) -> None:
+    """Refuse to mix rows of another protocol, problem or model into one file."""
+    protocol = settings.protocol.to_dict()
+    digests: dict[tuple[str, int], str] = {}
+    hint = "; use another --out folder"
+    for row in rows:
+        what = (f"{path}: the row of {row['robot']}/{row['setting']}#{row['index']} "
+                f"{row['variant']} seed {row['seed']}")
+        if row["protocol"] != protocol:
+            raise FileFormatError(f"{what} used protocol {json.dumps(row['protocol'])}, this "
+                                  f"run uses {json.dumps(protocol)}{hint}")
+        ps = sets.get(row["robot"])
+        if ps is not None and row["index"] < len(ps):
+            key = (row["robot"], int(row["index"]))
+            if key not in digests:
+                digests[key] = problem_hash(ps[row["index"]])
+            if row["problem_hash"] != digests[key]:
+                raise FileFormatError(f"{what} is of another problem set{hint}")
+        now = hashes.get((row["robot"], row["variant"]))
+        if now is not None and row.get("model_hash") != now:
+            raise FileFormatError(f"{what} used another model (hash {row.get('model_hash')}, "
+                                  f"now {now}){hint}")
+
+
+# ---------------------------------------------------------------------------------- the run
+@dataclass(frozen=True)
+class ControllerBenchRun:
+    """What :func:`run_controller_bench` did.
+
+    Attributes:
+        rows: every row of the file after the run (old and new), sorted by trial;
+        n_trials: trials of the settings; n_skipped: of those already in the file;
+        n_new: rows added now; wall_time: [s]; path: the rows file;
+        set_sizes: problems used per robot.
+    """
+
+    rows: list[dict[str, Any]]
+    n_trials: int
+    n_skipped: int
+    n_new: int
+    wall_time: float
+    path: Path
+    set_sizes: dict[str, int]
+
+
+def run_controller_bench(settings: ControllerBenchSettings, out_dir: str | os.PathLike,
+                         progress: bool = True, executor: ExecutorSettings | None = None
+                         ) -> ControllerBenchRun:
+    """Run every trial of ``settings`` not yet in ``out_dir/rows.jsonl``, appending its row.
+
+    Raises:
+        OutputLockedError: another live run writes into ``out_dir``.
+        InvalidInputError: no trial to run, or a needed model is missing.
+        FileFormatError: a problem set is missing or malformed, or the rows file holds a bad
+            row or rows of another protocol, problem or model.
+    """
+    t0 = time.perf_counter()
+    out = files.as_path(out_dir, "out")
+    path = out / ROWS_FILE
+    hashes = model_hashes(settings)
+    sets = {r: load_shipped_controller_problems(r, settings.problem_dir)
+            for r in settings.robots}
+    sizes = {r: len(ps) if settings.limit is None else min(len(ps), int(settings.limit))
+             for r, ps in sets.items()}
+    trials = order_trials(settings, sizes)
+    if not trials:
+        raise InvalidInputError(
+            f"methods: none of {', '.join(settings.variants) or 'the variants'} runs in "
+            f"setting {', '.join(settings.scenes)} for robot {', '.join(settings.robots)}")
+    problem_dir = None if settings.problem_dir is None else str(Path(settings.problem_dir)
+                                                                  .resolve())
+    job = Job(_run_cached, _init_worker,
+              (problem_dir, settings.protocol, git_revision(), dict(hashes)),
+              desc="controller trials")
+    with folder_lock(out):
+        rows = read_rows(path)
+        _check_resume(path, rows, settings, sets, hashes)
+        done = {trial_key(r) for r in rows}
+        todo = [t for t in trials if t not in done]
+        with files.JsonlAppender(path, name="rows file") as log:
+            def sink(_trial: ControllerTrial, row: dict[str, Any]) -> None:
+                log.append(row)
+                rows.append(row)
+
+            n_new = run_job(job, todo, sink, executor, progress=progress, total=len(trials),
+                            initial=len(trials) - len(todo))
+        rows.sort(key=lambda r: row_order(trial_key(r)))
+        if n_new:
+            # sorted, so the file does not depend on the backend or the completion order
+            # (atomic: a kill here leaves the unsorted but complete log)
+            files.write_text(path, "".join(json.dumps(r, allow_nan=False,
+                                                      separators=(",", ":")) + "\n"
+                                           for r in rows), name="rows file")
+    return ControllerBenchRun(rows=rows, n_trials=len(trials), n_skipped=len(trials) - len(todo),
+                              n_new=n_new, wall_time=time.perf_counter() - t0, path=path,
+                              set_sizes=sizes)
+

@@ -1,0 +1,149 @@
+"""The controller variants of ``cbfinc bench controller`` (Fig. 6), as data.
+
+A *variant* is a registered method's stand-alone controller (:func:`cbfinc.methods.make_controller`)
+with one settings object, and the observation model that method's controller consumes
+(:func:`cbfinc.methods.make_observation`; none for the plain LQR). Adding a variant is one
+entry in :data:`VARIANTS`.
+
+oCBF-INC (method ``ocbf-rrt``, :mod:`cbfinc.methods.ocbf`) is written here already but comes with
+the oCBF model: its settings class is imported lazily, so without that module the ``ocbf-*``
+variants are simply unavailable (left out of the default list, refused with one line when
+named) and work as soon as the module is merged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from importlib import import_module
+from typing import Any
+
+from cbfinc.errors import InvalidInputError
+from cbfinc.experiments.controller_problems import SCENE_SETTINGS
+from cbfinc.methods import METHODS
+
+#: The module and class holding oCBF-INC's settings (on another branch until merged).
+OCBF_MODULE = "cbfinc.methods.ocbf"
+OCBF_SETTINGS = "OcbfSteerSettings"
+OCBF_METHOD = "ocbf-rrt"
+
+
+@dataclass(frozen=True)
+class ControllerVariant:
+    """One controller of the benchmark.
+
+    Attributes:
+        name: its name on the command line and in rows (``"scbf"``).
+        method: the registered method whose controller and observation it uses.
+        label: its name in tables and figures.
+        make_settings: ``() -> settings object`` of the method (None: the method's defaults).
+        scene_settings: the Fig. 6 settings it is run in (``"static"``, ``"moving"``).
+        note: what it observes, for the report.
+    """
+
+    name: str
+    method: str
+    label: str
+    make_settings: Callable[[], Any] | None = None
+    scene_settings: tuple[str, ...] = SCENE_SETTINGS
+    note: str = ""
+
+    def unavailable_reason(self) -> str | None:
+        """Why this build cannot run the variant (one line), or None if it can."""
+        if self.method not in METHODS:
+            return (f"method {self.method} is not available in this cbfinc (variant "
+                    f"{self.name} needs it; it comes with the oCBF model and {OCBF_MODULE})")
+        try:
+            self.settings()
+        except InvalidInputError as exc:
+            return str(exc)
+        return None
+
+    def available(self) -> bool:
+        """Whether this build can run the variant."""
+        return self.unavailable_reason() is None
+
+    def supports(self, robot: str) -> bool:
+        """Whether the variant's method is defined for ``robot`` (hCBF: the Panda only)."""
+        return self.method in METHODS and METHODS[self.method].supports(robot)
+
+    def settings(self) -> Any:
+        """The method's settings object (None: its defaults)."""
+        return None if self.make_settings is None else self.make_settings()
+
+
+def _ocbf_settings(observation: str, velocity_term: bool) -> Callable[[], Any]:
+    """A factory of ``OcbfSteerSettings(observation=…, velocity_term=…)``, imported on call."""
+
+    def make() -> Any:
+        try:
+            module = import_module(OCBF_MODULE)
+        except ModuleNotFoundError:
+            raise InvalidInputError(
+                f"method {OCBF_METHOD} is not available in this cbfinc ({OCBF_MODULE} is "
+                f"missing; it comes with the oCBF model)") from None
+        return getattr(module, OCBF_SETTINGS)(observation=observation,
+                                              velocity_term=velocity_term)
+
+    return make
+
+
+#: Every variant, in the order tables list them.
+VARIANTS: tuple[ControllerVariant, ...] = (
+    ControllerVariant("lqr", "rrt", "LQR (no filter)",
+                      note="the nominal LQR alone; observes nothing"),
+    ControllerVariant("scbf", "scbf-rrt", "sCBF-INC",
+                      note="LQR + learned sCBF-QP on the exact clearance d(q, t)"),
+    ControllerVariant("hcbf", "hcbf-rrt", "hCBF",
+                      note="LQR + hand-crafted CBF-QP on the exact scene (Panda only)"),
+    # --- oCBF-INC: the three variants of Fig. 6; available once cbfinc.methods.ocbf exists --
+    ControllerVariant("ocbf-full", OCBF_METHOD, "oCBF-INC (full)",
+                      _ocbf_settings("full", True),
+                      note="LQR + learned oCBF-QP on 1024 surface points"),
+    ControllerVariant("ocbf-lidar", OCBF_METHOD, "oCBF-INC (LiDAR)",
+                      _ocbf_settings("lidar", True),
+                      note="LQR + learned oCBF-QP on two arm LiDARs, with the velocity term"),
+    ControllerVariant("ocbf-lidar-novel", OCBF_METHOD, "oCBF-INC (LiDAR, no vel.)",
+                      _ocbf_settings("lidar", False), scene_settings=("moving",),
+                      note="as ocbf-lidar without the velocity term (moving scenes only: "
+                           "in a static scene the term is zero)"),
+)
+VARIANT_NAMES: tuple[str, ...] = tuple(v.name for v in VARIANTS)
+_BY_NAME = {v.name: v for v in VARIANTS}
+
+
+def get_variant(name: str) -> ControllerVariant:
+    """The variant called ``name``.
+
+    Raises:
+        InvalidInputError: ``methods: must be one of lqr, …, got '…'``.
+    """
+    if name not in _BY_NAME:
+        raise InvalidInputError(f"methods: must be one of {', '.join(VARIANT_NAMES)}, got "
+                                f"{name!r}")
+    return _BY_NAME[name]
+
+
+def default_variants(robots: Sequence[str]) -> tuple[str, ...]:
+    """Every variant this build can run that supports at least one of ``robots``."""
+    return tuple(v.name for v in VARIANTS
+                 if v.available() and any(v.supports(r) for r in robots))
+
+
+def check_variants(names: Sequence[str], robots: Sequence[str]) -> tuple[str, ...]:
+    """``names`` checked: known, available in this build, each defined for one of ``robots``.
+
+    Raises:
+        InvalidInputError: an unknown or unavailable variant (one line), or one defined for
+            none of the robots.
+    """
+    for name in names:
+        v = get_variant(name)
+        why = v.unavailable_reason()
+        if why is not None:
+            raise InvalidInputError(why)
+        if not any(v.supports(r) for r in robots):
+            allowed = ", ".join(METHODS[v.method].robots or ())
+            raise InvalidInputError(f"methods: {name} must be used with robot {allowed}, got "
+                                    f"{', '.join(robots)}")
+    return tuple(names)
