@@ -35,6 +35,7 @@ protocol, problem or model, and the file is rewritten sorted at the end.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections.abc import Mapping, Sequence
@@ -421,7 +422,9 @@ def run_trial(trial: ControllerTrial, problem: ControllerProblem, robot, protoco
         "safe_fraction": ep.safe_fraction,
         "makespan_steps": makespan_steps,
         "makespan": makespan_steps * protocol.control_dt if ep.success else None,
-        "min_clearance": ep.min_clearance, "final_goal_distance": ep.final_goal_distance,
+        # null without obstacles (inf is no JSON number)
+        "min_clearance": ep.min_clearance if math.isfinite(ep.min_clearance) else None,
+        "final_goal_distance": ep.final_goal_distance,
         "start_offset": float(np.max(np.abs(start - problem.start))),
         "active_fraction": ep.active_fraction,
         "online_time": ep.online_time,
@@ -523,7 +526,7 @@ def check_row(row: Any, where: str) -> None:
     for name in ("safe_fraction", "final_goal_distance", "active_fraction", "online_time",
                  "online_time_per_step", "wall_time", "start_offset"):
         number(name)
-    number("min_clearance", None)
+    number("min_clearance", None, optional=True)
     number("makespan", optional=True)
     if row["n_unsafe"] > row["n_states"]:
         raise _bad(where, "n_unsafe", f"<= n_states ({row['n_states']})", row["n_unsafe"])

@@ -194,7 +194,9 @@ def summarise(rows: Iterable[Mapping[str, Any]]) -> ControllerSummary:
                     safety_state=sta, safety_state_ci=sta_ci, makespan_steps=makespan,
                     makespan_ci=mk_ci,
                     makespan_s=None if makespan is None else makespan * control_dt,
-                    min_clearance_median=float(np.median([r["min_clearance"] for r in flat])),
+                    min_clearance_median=float(np.median(
+                        [np.inf if r["min_clearance"] is None else r["min_clearance"]
+                         for r in flat])),
                     online_ms_per_step=1e3 * float(np.mean([r["online_time_per_step"]
                                                             for r in flat])),
                     active_pct=100.0 * float(np.mean([r["active_fraction"] for r in flat])),
