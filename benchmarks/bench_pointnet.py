@@ -1,4 +1,4 @@
-"""oCBF-INF network speed: NumPy value + exact Lie derivative at batch 1, torch for reference.
+"""oCBF-INF speed: the network with its exact Lie derivative, a whole control step, training.
 
 Run: .venv/bin/python benchmarks/bench_pointnet.py [--calls 200]
      [--parts network,control_step,train_step] [--train-threads 1]
@@ -6,16 +6,16 @@ Run: .venv/bin/python benchmarks/bench_pointnet.py [--calls 200]
 Three parts, one CSV (benchmarks/results/pointnet.csv, one row per measurement):
 
 * ``network``: for the Panda (L = n = 7) and the Magician (L = n = 4), our default sizes, a
-  wider per-point MLP and the authors', K ∈ {64, 128, 256, 1024} points per link: NumPy
-  ``value_and_lie`` (value, ∂h/∂q, ∂h/∂local through the max-pool, wrench × body Jacobian) in
-  float64 and float32, against torch (float32, forward + autograd of ∂h/∂q and ∂h/∂local) in the
-  same run. Inputs are random points (uniform in ±1 m, unit normals) and random Jacobians;
-  weights are a seeded random init.
-* ``control_step`` (Panda, default and medium sizes): one oCBF control step with a bench-local
-  stand-in observation (pinocchio FK + LOCAL joint Jacobians, K of 1024 fixed world points per
-  link, transformed into each joint frame; the real observation lives in geometry/ on another
-  branch), then the CBF-QP filter (network + exact Lie derivative + LQR + exact QP).
-* ``train_step`` (in ``--parts``; Panda, K ∈ {128, 256}, batch 128, ``--train-threads`` torch
+  wider per-point MLP and the authors', K ∈ {16, 32, 64, 128, 256, 1024} points per link plus
+  the floor point: NumPy ``value_and_grads`` (value, ∂h/∂q, ∂h/∂features through the max-pool)
+  and the pull-back to the exact dh/dq, in float64 and float32, against torch (float32, forward
+  + autograd of ∂h/∂q and ∂h/∂features) in the same run. Inputs are random points (uniform in
+  ±1 m, unit normals) and random Jacobians; weights are a seeded random init.
+* ``control_step`` (Panda, default sizes, K ∈ {16, 32, 64}): one oCBF control step with the real
+  observations (full cloud of 1024 points, nearest-K per link; the two LiDARs, 1024 rays), in a
+  hard problem's scene: observe, then the CBF-QP filter (network + exact Lie derivative, LQR,
+  exact QP), with each stage's median (``stage_*`` rows, from ``ControlStep.timings``).
+* ``train_step`` (in ``--parts``; Panda, K ∈ {16, 32, 128}, batch 128, ``--train-threads`` torch
   threads, min(calls, 10) steps): one Adam step on a loss with the hinge terms and the descent
   term through the exact Lie derivative (double backward).
 
@@ -37,14 +37,13 @@ import subprocess  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
 import torch  # noqa: E402
 
-from cbfinc.cbf.link_clouds import LinkClouds  # noqa: E402
 from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf  # noqa: E402
 from cbfinc.cbf.pointcloud_barrier import PointCloudCbfBarrier  # noqa: E402
-from cbfinc.cbf.pointnet import AUTHORS_SIZES, PointCloudCbfNet, lie_derivative  # noqa: E402
+from cbfinc.cbf.pointnet import AUTHORS_SIZES, PointCloudCbfNet, pullback  # noqa: E402
 from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController  # noqa: E402
+from cbfinc.geometry._obs_kernels import PULLBACK  # noqa: E402
 from cbfinc.robots import load_robot  # noqa: E402
 
 #: "default" = the constructor's defaults; "medium" = a wider per-point MLP; "authors" = FACTS.md.
@@ -54,7 +53,7 @@ SIZES = {
     "authors": AUTHORS_SIZES,
 }
 ROBOTS = {"panda": 7, "magician": 4}
-POINTS = (64, 128, 256, 1024)
+POINTS = (16, 32, 64, 128, 256, 1024)
 
 
 def random_local(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
@@ -85,17 +84,17 @@ def bench_network(calls: int, rows: list) -> None:
             models = {f"numpy_{d}": NumpyPointCloudCbf(sd, dtype=d)
                       for d in ("float64", "float32")}
             for K in POINTS:
-                cases = [(rng.uniform(-1, 1, n), LinkClouds(random_local(rng, (n, K)),
-                                                            rng.standard_normal((n, 6, n))))
-                         for _ in range(16)]
+                cases = [(rng.uniform(-1, 1, n), random_local(rng, (n, K + 1)),
+                          rng.standard_normal((n, 6, n))) for _ in range(16)]
                 for engine, model in models.items():
                     def call(i, model=model, cases=cases):
-                        q, c = cases[i % 16]
-                        model.value_and_lie(q, c)
+                        q, feats, jac = cases[i % 16]
+                        _, dq, dl = model.value_and_grads(q, feats)
+                        dq + PULLBACK(feats, dl, jac, True)  # exact dh/dq, floor point last
                     rows.append(("network", robot, size_name, K, engine, 1,
                                  *median_us(call, calls), 1))
                 tcases = [(torch.tensor(q[None], dtype=torch.float32),
-                           torch.tensor(c.local[None], dtype=torch.float32)) for q, c in cases]
+                           torch.tensor(f[None], dtype=torch.float32)) for q, f, _ in cases]
 
                 def tcall(i, net=net, tcases=tcases):
                     net.value_and_grads(*tcases[i % 16])
@@ -104,53 +103,49 @@ def bench_network(calls: int, rows: list) -> None:
                 print(rows[-3:], flush=True)
 
 
-class StandInObservation:
-    """K of N fixed world points per joint frame, with the frame's LOCAL (body) Jacobian."""
-
-    def __init__(self, robot, world: np.ndarray, K: int, rng: np.random.Generator) -> None:
-        self.model, self.data = robot.model, robot.model.createData()
-        self.n = robot.n_dof
-        self.world = world
-        self.pick = [rng.choice(len(world), K) for _ in range(self.n)]
-
-    def observe(self, q: np.ndarray) -> LinkClouds:
-        pin.computeJointJacobians(self.model, self.data, q)  # also runs forward kinematics
-        local = np.empty((self.n, len(self.pick[0]), 6))
-        jac = np.empty((self.n, 6, self.n))
-        for ell in range(self.n):
-            M = self.data.oMi[ell + 1]
-            R, o = M.rotation, M.translation
-            pts = self.world[self.pick[ell]]
-            local[ell, :, :3] = (pts[:, :3] - o) @ R
-            local[ell, :, 3:] = pts[:, 3:] @ R
-            jac[ell] = pin.getJointJacobian(self.model, self.data, ell + 1, pin.LOCAL)
-        return LinkClouds(local, jac)
-
-
 def bench_control_step(calls: int, rows: list) -> None:
+    """One Panda oCBF control step with the real observations, stage by stage (milliseconds).
+
+    Scene and configurations: the first hard Panda problem's scene (8 boxes + floor), random
+    collision-free configurations; the default network sizes with random seeded weights (the
+    cost does not depend on the weights' values)."""
+    from cbfinc.cbf.inputs import CloudInputs
+    from cbfinc.geometry.world import CollisionWorld
+    from cbfinc.methods import get_profile
+
     robot = load_robot("panda")
+    problem = get_profile("panda").problem_set("hard")[0]
+    world = CollisionWorld(robot, problem.scene)
     rng = np.random.default_rng(1)
-    world = random_local(rng, (1024,)) * [0.5, 0.5, 0.5, 1, 1, 1] + [0, 0, 0.5, 0, 0, 0]
-    qs = robot.sample_uniform(rng, 64)
-    goal = robot.sample_uniform(rng)
-    for K in (64, 128, 256):
-        obs = StandInObservation(robot, world, K, rng)
-        rows.append(("observe_standin", "panda", "-", K, "float64", 1,
-                     *median_us(lambda i, obs=obs: obs.observe(qs[i % 64]), calls), 1))
-        for size_name in ("default", "medium"):
-            net = PointCloudCbfNet(7, 7, **SIZES[size_name], q_lower=robot.lower,
-                                   q_upper=robot.upper, seed=0)
-            sd = {k: v.detach().numpy() for k, v in net.state_dict().items()}
+    qs = [q for q in robot.sample_uniform(rng, 400) if world.distance(q) > 0.0][:64]
+    goal = problem.goal
+    for K in (16, 32, 64):
+        inputs = CloudInputs(points_per_link=K)
+        net = inputs.network(7, robot.lower, robot.upper, 7)
+        sd = {k: v.detach().numpy() for k, v in net.state_dict().items()}
+        for kind in ("full", "lidar"):
+            obs = inputs.observation(robot, world, kind=kind)
+            rows.append((f"observe_{kind}", "panda", "default", K, "float64", 1,
+                         *median_us(lambda i, obs=obs: obs.observe(qs[i % len(qs)]), calls), 1))
             for dtype in ("float64", "float32"):
                 qp = CbfQpFilter(PointCloudCbfBarrier(NumpyPointCloudCbf(sd, dtype=dtype)),
                                  LqrController(robot.u_max), CbfQpSettings())
+                stages: dict[str, list[float]] = {"barrier": [], "nominal": [], "qp": []}
 
-                def step(i, obs=obs, qp=qp):
-                    q = qs[i % 64]
-                    qp.step(q, obs.observe(q), goal)
-                rows.append(("control_step", "panda", size_name, K, f"numpy_{dtype}", 1,
+                def step(i, obs=obs, qp=qp, stages=stages):
+                    q = qs[i % len(qs)]
+                    out = qp.step(q, obs.observe(q), goal)
+                    for key in stages:
+                        stages[key].append(out.timings[key])
+                rows.append((f"control_step_{kind}", "panda", "default", K, f"numpy_{dtype}", 1,
                              *median_us(step, calls), 1))
-                print(rows[-1], flush=True)
+                for key, values in stages.items():
+                    med = float(np.median(values[5:]) * 1e6)
+                    rows.append((f"stage_{key}_{kind}", "panda", "default", K, f"numpy_{dtype}",
+                                 1, med, float(np.mean(values[5:]) * 1e6),
+                                 float(np.min(values[5:]) * 1e6), len(values) - 5,
+                                 os.getloadavg()[0], 1))
+                print(rows[-4:], flush=True)
 
 
 def bench_train(rows: list, steps: int, threads: int, batch: int = 128) -> None:
@@ -160,14 +155,14 @@ def bench_train(rows: list, steps: int, threads: int, batch: int = 128) -> None:
     jac = torch.tensor(rng.standard_normal((batch, n, 6, n)), dtype=torch.float32)
     labels = torch.tensor(rng.integers(0, 2, batch), dtype=torch.bool)
     u_max = torch.full((n,), 0.5 * 2.175)
-    for K, (size_name, sizes) in ((K, item) for K in (128, 256) for item in SIZES.items()):
-        local = torch.tensor(random_local(rng, (batch, n, K)), dtype=torch.float32)
+    for K, (size_name, sizes) in ((K, item) for K in (16, 32, 128) for item in SIZES.items()):
+        local = torch.tensor(random_local(rng, (batch, n, K + 1)), dtype=torch.float32)
         net = PointCloudCbfNet(n, n, **sizes, seed=0)
         opt = torch.optim.Adam(net.parameters(), lr=5e-4)
 
         def train_step(_i, net=net, opt=opt, local=local):
             h, dq, dl = net.value_and_grads(q, local, create_graph=True)
-            lie = lie_derivative(local, dq, dl, jac)
+            lie = dq + pullback(local, dl, jac, floor_slot=True)
             loss = (20 * torch.relu(0.1 + h[labels]).mean() + 20 * torch.relu(0.1 - h[~labels])
                     .mean() + 2 * torch.relu(0.0 - (lie.abs() * u_max).sum(1) + h).mean())
             opt.zero_grad()

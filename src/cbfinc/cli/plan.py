@@ -110,6 +110,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
                                  max_explored=args.max_nodes, time_limit=args.time_limit,
                                  validator=args.validator, model_path=args.model,
                                  settings=settings)
+    summary = {"method": args.planner, "problem": label,
+               **({} if args.observation is None else {"observation": args.observation}),
+               **summary}
     with replaced_folder(out) as tmp:
         summary = write_plan_outputs(tmp, robot, scene, world, traj, summary,
                                      f"{robot.name} {label}: {args.planner}")
