@@ -4,8 +4,6 @@ report and the command line."""
 from __future__ import annotations
 
 import json
-import sys
-import types
 
 import numpy as np
 import pytest
@@ -146,22 +144,17 @@ def test_collisions_counted_per_state(magician_robot):
 
 
 # ------------------------------------------------------------------------------ variants
-def test_variants_ocbf_is_prepared_but_refused_without_its_module(monkeypatch):
+def test_variants_and_their_settings():
     assert {"ocbf-full", "ocbf-lidar", "ocbf-lidar-novel"} <= set(cv.VARIANT_NAMES)
-    assert cv.default_variants(["magician"]) == ("lqr", "scbf")
+    assert cv.default_variants(["magician"]) == ("lqr", "scbf", "ocbf-full", "ocbf-lidar",
+                                                 "ocbf-lidar-novel")
     assert "hcbf" in cv.default_variants(["panda"])
-    with pytest.raises(InvalidInputError, match="^method ocbf-rrt is not available"):
-        cv.check_variants(["ocbf-lidar"], ["panda"])
     with pytest.raises(InvalidInputError, match="methods: hcbf must be used with robot panda"):
         cv.check_variants(["hcbf"], ["magician"])
-    # once the module exists, the settings are built from it as the entries say
-    fake = types.ModuleType(cv.OCBF_MODULE)
-    fake.OcbfSteerSettings = lambda **kw: kw
-    monkeypatch.setitem(sys.modules, cv.OCBF_MODULE, fake)
-    assert cv.get_variant("ocbf-lidar-novel").settings() == {"observation": "lidar",
-                                                             "velocity_term": False}
-    assert cv.get_variant("ocbf-full").settings() == {"observation": "full",
-                                                      "velocity_term": True}
+    novel, full = cv.get_variant("ocbf-lidar-novel").settings(), cv.get_variant(
+        "ocbf-full").settings()
+    assert (novel.observation, novel.velocity_term) == ("lidar", False)
+    assert (full.observation, full.velocity_term) == ("full", True)
 
 
 # ------------------------------------------------------------------------------ the run
@@ -250,10 +243,9 @@ def test_cli(tmp_path, capsys):
                      (["--settings", "windy"], "settings: must be one of static, moving, got "
                                                "'windy'"),
                      (["--methods", "lqr,nope"], "methods: must be one of lqr"),
-                     (["--methods", "ocbf-full"], "method ocbf-rrt is not available"),
                      (["--methods", "hcbf", "--robots", "magician"], "must be used with robot"),
                      (["--methods", "ocbf-lidar-novel", "--settings", "static"],
-                      "method ocbf-rrt is not available"),
+                      "ocbf-lidar-novel"),
                      (["--limit", "0"], "limit: must be None"),
                      (["--horizon", "0"], "horizon: must be"),
                      (["--goal-tolerance", "-1"], "goal_tolerance: must be"),

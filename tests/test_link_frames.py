@@ -16,6 +16,7 @@ from observation_helpers import fd_features, rot, scene_with_floor, skew_stack
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import FullCloudObservation, LidarObservation, LidarSettings, LinkCloudSettings
 from cbfinc.geometry import _obs_kernels as kern
+from cbfinc.geometry.link_frames import covering_spheres
 from cbfinc.robots import load_robot
 
 TRANSFORMS = [kern.transform_numpy] + ([kern.transform_numba] if kern.USE_NUMBA else [])
@@ -114,12 +115,29 @@ def test_nearest_selection_takes_the_points_closest_to_each_link(robots):
         d = np.full(len(P), np.inf)
         for b in robot.bodies:
             if b.joint == j:
-                c = H[j, :3, :3] @ b.sphere_center + H[j, :3, 3]
-                d = np.minimum(d, np.linalg.norm(P - c, axis=1) - b.sphere_radius)
+                for c_j, r in zip(*covering_spheres(b.points), strict=True):
+                    c = H[j, :3, :3] @ c_j + H[j, :3, 3]
+                    d = np.minimum(d, np.linalg.norm(P - c, axis=1) - r)
         chosen = np.zeros(len(P), dtype=bool)
         chosen[lc.indices[li]] = True
         assert chosen.sum() == K_pts
         assert d[chosen].max() <= d[~chosen].min() + 1e-12
+
+
+def test_covering_spheres_cover_every_body(robots):
+    """Every hull vertex, and random points of the hull, lie in some covering sphere; long
+    bodies get several smaller spheres than their one bounding sphere."""
+    rng = np.random.default_rng(4)
+    for robot in robots.values():
+        for b in robot.bodies:
+            centres, radii = covering_spheres(b.points)
+            w = rng.dirichlet(np.ones(len(b.points)), size=200)
+            inside = np.vstack([b.points, w @ b.points])  # convex combinations: in the hull
+            gap = np.linalg.norm(inside[:, None] - centres[None], axis=2) - radii
+            assert np.all(gap.min(axis=1) <= 1e-9), b.name
+            assert radii.max() <= b.sphere_radius + 1e-9
+    upper_arm = next(b for b in robots["magician"].bodies if b.joint == 2)
+    assert len(covering_spheres(upper_arm.points)[1]) >= 4
 
 
 @pytest.mark.parametrize("distance", DISTANCES)

@@ -7,6 +7,7 @@ can be differentiated by finite differences, in q and, for moving boxes, in t.
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -249,7 +250,7 @@ def test_velocity_term_is_the_time_derivative_of_h(magician_robot) -> None:
     """lie_f = ∂h/∂t of h(q, observe(q, t)) for moving boxes; 0 when disabled or static."""
     robot = magician_robot
     obs, model = _observation(robot), numpy_of(make_net(4, 4, seed=22))
-    barrier = PointCloudCbfBarrier(model)
+    barrier = PointCloudCbfBarrier(model, velocity_term=True)
     rng, step = np.random.default_rng(8), 1e-5
     for _ in range(3):
         q, t = robot.sample_uniform(rng), float(rng.uniform(0, 2))
@@ -260,10 +261,36 @@ def test_velocity_term_is_the_time_derivative_of_h(magician_robot) -> None:
               - model.value_and_grads(q, obs.observe(q, t - step).features)[0]) / (2 * step)
         assert drift == pytest.approx(fd, rel=1e-5, abs=1e-9) and drift != 0.0
         # the cached gradient and a fresh evaluation agree
-        assert PointCloudCbfBarrier(model).lie_f(q, clouds, t) == pytest.approx(drift, rel=1e-12)
-    assert PointCloudCbfBarrier(model, velocity_term=False).lie_f(q, clouds, t) == 0.0
+        fresh = PointCloudCbfBarrier(model, velocity_term=True)
+        assert fresh.lie_f(q, clouds, t) == pytest.approx(drift, rel=1e-12)
+    assert PointCloudCbfBarrier(model).lie_f(q, clouds, t) == 0.0  # off by default
     static = _observation(robot, Scene(_scene().boxes[:2]))
     assert barrier.lie_f(q, static.observe(q), 0.0) == 0.0
+
+
+def test_velocity_term_is_estimated_when_the_cloud_has_no_velocities(magician_robot) -> None:
+    """Without point velocities (a LiDAR) the drift comes from consecutive observations along
+    the roll-out; on the full cloud, with its velocities hidden, it approaches the exact one."""
+    robot = magician_robot
+    obs, model = _observation(robot), numpy_of(make_net(4, 4, seed=23))
+    exact = PointCloudCbfBarrier(model, velocity_term=True)
+    rng = np.random.default_rng(9)
+    q0, qdot = robot.sample_uniform(rng), rng.uniform(-0.3, 0.3, 4)
+
+    def hidden(q, t):  # the cloud as a LiDAR would give it: no velocities
+        lc = obs.observe(q, t)
+        return dataclasses.replace(lc, cloud=dataclasses.replace(lc.cloud, velocities=None))
+
+    for dt in (1e-3, 1e-5):
+        estimated = PointCloudCbfBarrier(model, velocity_term=True)
+        t0, t1 = 0.5, 0.5 + dt
+        q1 = q0 + qdot * dt
+        assert estimated.lie_f(q0, hidden(q0, t0), t0) == 0.0  # first step: no history
+        est = estimated.lie_f(q1, hidden(q1, t1), t1)
+        ref = exact.lie_f(q1, obs.observe(q1, t1), t1)
+        assert est == pytest.approx(ref, rel=50 * dt / 1e-3 * 1e-2, abs=1e-7)
+    # a new roll-out (time going back) restarts the history
+    assert estimated.lie_f(q0, hidden(q0, 0.0), 0.0) == 0.0
 
 
 # ============================================================================ init, validation
@@ -324,7 +351,7 @@ def test_barrier_in_the_cbf_qp_filter(magician_robot) -> None:
     obs, model = _observation(robot), numpy_of(make_net(4, 4, seed=31), "float32")
     q = robot.sample_uniform(np.random.default_rng(7))
     clouds = obs.observe(q)
-    exact = PointCloudCbfBarrier(model)
+    exact = PointCloudCbfBarrier(model, velocity_term=True)
     h, grad = exact.value_and_grad(q, clouds)
     h_ref, dq, dl = model.value_and_grads(q, clouds.features)
     assert h == h_ref and np.array_equal(grad, dq + clouds.pullback(dl))

@@ -291,7 +291,7 @@ class CloudInputs:
 
         return NumpyPointCloudCbf(state_dict, dtype="float32")
 
-    def barrier(self, numpy_model, observation=None, *, lie_mode="exact", velocity_term=True,
+    def barrier(self, numpy_model, observation=None, *, lie_mode="exact", velocity_term=False,
                 **options):
         from cbfinc.cbf.pointcloud_barrier import PointCloudCbfBarrier
 

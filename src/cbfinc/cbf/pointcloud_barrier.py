@@ -19,7 +19,14 @@ gains the drift term the paper drops (Sec. IV-A):
     ∂h/∂t = Σ_ℓ Σ_k ∂h/∂p'_ℓk · R_ℓᵀ ṗ_k        (p' = Rᵀ(p − o); normals do not turn: boxes
                                                   only translate)
 
-A LiDAR does not observe velocities: its clouds carry none and the term is 0 (docs/design.md).
+A LiDAR does not observe velocities: its clouds carry none. The term is then *estimated* from
+consecutive observations (when ``velocity_term`` is on): over the last control period,
+Δh ≈ dh/dq·Δq + ∂h/∂t·Δt, so
+
+    ∂h/∂t ≈ [h_k − h_{k−1} − (dh/dq)_k · (q_k − q_{k−1})] / (t_k − t_{k−1}),
+
+from what the controller saw (h, q, t of the previous call); the first call of a roll-out (t not
+after the previous t) gives 0 (docs/design.md, "Moving obstacles").
 """
 
 from __future__ import annotations
@@ -48,12 +55,14 @@ class PointCloudCbfBarrier:
         links: the observation's :class:`LinkCloudBuilder` (``observation.links``); required
             for ``"numeric"``.
         fd_step: δ of the numeric mode [rad] (default 1/60, the authors').
-        velocity_term: add ∂h/∂t from the points' velocities in moving scenes (module docstring).
+        velocity_term: add ∂h/∂t to the CBF condition (module docstring): exact from the points'
+            velocities when the cloud has them, else estimated from consecutive observations.
+            Off by default: in a static scene the exact term is 0 and the estimate only noise.
     """
 
     def __init__(self, model: NumpyPointCloudCbf, *, lie_mode: str = "exact",
                  links: LinkCloudBuilder | None = None, fd_step: float = FD_STEP,
-                 velocity_term: bool = True) -> None:
+                 velocity_term: bool = False) -> None:
         if not isinstance(model, NumpyPointCloudCbf):
             raise InvalidInputError(
                 f"model: must be a NumpyPointCloudCbf, got {type(model).__name__}"
@@ -70,8 +79,10 @@ class PointCloudCbfBarrier:
         self.links = links
         self.fd_step = _checks.positive(fd_step, "fd_step")
         self.velocity_term = velocity_term
-        # ∂h/∂features of the last observation seen by value_and_grad, for lie_f
-        self._last: tuple[int, np.ndarray] | None = None
+        # (id(obs), h, dh/dq, ∂h/∂features) of the last value_and_grad, for lie_f
+        self._last: tuple[int, float, np.ndarray, np.ndarray] | None = None
+        # (t, q, h) of the previous lie_f call, for the estimated drift of a LiDAR cloud
+        self._previous: tuple[float, np.ndarray, float] | None = None
 
     def _check(self, obs: Any) -> LinkClouds:
         if not isinstance(obs, LinkClouds):
@@ -86,28 +97,38 @@ class PointCloudCbfBarrier:
         """(h, dh/dq) at (n,) q [rad] with observation ``obs`` (h < 0 safe); dh/dq (n,) [1/rad]."""
         obs = self._check(obs)
         h, dq, dfeat = self.model.value_and_grads(q, obs.features)
-        self._last = (id(obs), dfeat)
         if self.lie_mode == "exact":
-            return h, dq + obs.pullback(dfeat)
-        step = self.fd_step
-        Q = np.asarray(q, dtype=float) + step * np.eye(len(dq))
-        feats = np.stack([self.links.build(qi, obs.cloud).features for qi in Q])
-        h_pert = self.model.value_batch(Q, feats)
-        return h, (h_pert - h) / step
+            grad = dq + obs.pullback(dfeat)
+        else:
+            step = self.fd_step
+            Q = np.asarray(q, dtype=float) + step * np.eye(len(dq))
+            feats = np.stack([self.links.build(qi, obs.cloud).features for qi in Q])
+            grad = (self.model.value_batch(Q, feats) - h) / step
+        self._last = (id(obs), h, grad, dfeat)
+        return h, grad
 
     def lie_f(self, q: np.ndarray, obs: LinkClouds, t: float) -> float:
-        """∂h/∂t [1/s] from the cloud's point velocities; 0 without them or when disabled."""
+        """∂h/∂t [1/s]: exact from the cloud's point velocities, else estimated from the previous
+        call (module docstring); 0 when disabled."""
         obs = self._check(obs)
-        velocity = obs.cloud.velocities
-        if not self.velocity_term or velocity is None:
+        if not self.velocity_term:
             return 0.0
-        if self._last is not None and self._last[0] == id(obs):
-            dfeat = self._last[1]
-        else:
-            dfeat = self.model.value_and_grads(q, obs.features)[2]
+        if self._last is None or self._last[0] != id(obs):
+            self.value_and_grad(q, obs)
+        _, h, grad, dfeat = self._last  # type: ignore[misc]
+        velocity = obs.cloud.velocities
+        if velocity is None:
+            return self._estimated_drift(np.asarray(q, dtype=float), float(t), h, grad)
         L, M = obs.features.shape[:2]
         K = M - int(obs.floor_slot)  # the floor point does not move
         slots = (np.broadcast_to(np.arange(K), (L, K)) if obs.indices is None
                  else obs.indices)
         v_local = np.einsum("lji,lkj->lki", obs.rotations, velocity[slots])  # Rᵀ ṗ
         return float(np.einsum("lki,lki->", dfeat[:, :K, :3], v_local))
+
+    def _estimated_drift(self, q: np.ndarray, t: float, h: float, grad: np.ndarray) -> float:
+        previous, self._previous = self._previous, (t, q.copy(), h)
+        if previous is None or not t > previous[0]:
+            return 0.0  # a roll-out's first step: nothing to difference against
+        t0, q0, h0 = previous
+        return (h - h0 - float(grad @ (q - q0))) / (t - t0)

@@ -40,6 +40,7 @@ TERMS = ("total", "safe", "unsafe", "descent")
 #: Range of the Adam learning rate: below 1e-8 nothing moves in float32, above 1 Adam's steps
 #: are larger than the inputs' normalised range.
 LR_RANGE = (1e-8, 1.0)
+LR_SCHEDULES = ("constant", "cosine")
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,9 @@ class TrainSettings:
             network takes its sizes from its :class:`~cbfinc.cbf.inputs.CloudInputs`).
         num_threads: torch CPU threads during training (restored afterwards). Results are
             reproducible for a fixed thread count.
+        lr_schedule: ``"constant"`` (default, as the shipped sCBF models were trained) or
+            ``"cosine"`` (cosine decay from ``lr`` to ``lr / 50`` over the epochs: the point-cloud
+            barrier's validation rates swing from epoch to epoch at a constant rate).
     """
 
     epochs: int = 100
@@ -69,6 +73,7 @@ class TrainSettings:
     loss: CbfLossSettings = field(default_factory=CbfLossSettings)
     hidden: tuple[int, ...] = DEFAULT_HIDDEN
     num_threads: int = 2
+    lr_schedule: str = "constant"
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "num_threads"):
@@ -78,6 +83,9 @@ class TrainSettings:
         if not 0.0 < val < 1.0:
             raise InvalidInputError(f"val_fraction: must be in (0, 1), got {val!r}")
         check_seed(self.seed)
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise InvalidInputError(f"lr_schedule: must be one of {', '.join(LR_SCHEDULES)}, "
+                                    f"got {self.lr_schedule!r}")
         if not isinstance(self.loss, CbfLossSettings):
             raise InvalidInputError(
                 f"loss: must be a CbfLossSettings, got {type(self.loss).__name__}"
@@ -244,6 +252,9 @@ def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfData
             torch.manual_seed(settings.seed)
             model = make_model()
         optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr)
+        schedule = (torch.optim.lr_scheduler.CosineAnnealingLR(
+            optimizer, T_max=settings.epochs, eta_min=settings.lr / 50)
+            if settings.lr_schedule == "cosine" else None)
         history: list[dict[str, float]] = []
         best_loss = math.inf
         best_state: dict[str, torch.Tensor] = {}
@@ -262,6 +273,8 @@ def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfData
                 optimizer.step()
                 for term in TERMS:
                     sums[term] += getattr(terms, term).item() * len(index)
+            if schedule is not None:
+                schedule.step()
             model.eval()
             val_terms, rates = evaluate_cbf(model, val_batch, u_max, settings.loss)
             row: dict[str, float] = {"epoch": epoch}

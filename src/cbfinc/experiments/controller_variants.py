@@ -5,26 +5,20 @@ with one settings object, and the observation model that method's controller con
 (:func:`cbfinc.methods.make_observation`; none for the plain LQR). Adding a variant is one
 entry in :data:`VARIANTS`.
 
-oCBF-INC (method ``ocbf-rrt``, :mod:`cbfinc.methods.ocbf`) is written here already but comes with
-the oCBF model: its settings class is imported lazily, so without that module the ``ocbf-*``
-variants are simply unavailable (left out of the default list, refused with one line when
-named) and work as soon as the module is merged.
+oCBF-INC (method ``ocbf-rrt``, :mod:`cbfinc.methods.ocbf`) needs the robot's oCBF model; a
+variant whose method or settings cannot be built is refused with one line when named.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from importlib import import_module
 from typing import Any
 
 from cbfinc.errors import InvalidInputError
 from cbfinc.experiments.controller_problems import SCENE_SETTINGS
 from cbfinc.methods import METHODS
 
-#: The module and class holding oCBF-INC's settings (on another branch until merged).
-OCBF_MODULE = "cbfinc.methods.ocbf"
-OCBF_SETTINGS = "OcbfSteerSettings"
 OCBF_METHOD = "ocbf-rrt"
 
 
@@ -51,8 +45,7 @@ class ControllerVariant:
     def unavailable_reason(self) -> str | None:
         """Why this build cannot run the variant (one line), or None if it can."""
         if self.method not in METHODS:
-            return (f"method {self.method} is not available in this cbfinc (variant "
-                    f"{self.name} needs it; it comes with the oCBF model and {OCBF_MODULE})")
+            return f"method {self.method} is not available in this cbfinc (variant {self.name})"
         try:
             self.settings()
         except InvalidInputError as exc:
@@ -73,17 +66,12 @@ class ControllerVariant:
 
 
 def _ocbf_settings(observation: str, velocity_term: bool) -> Callable[[], Any]:
-    """A factory of ``OcbfSteerSettings(observation=…, velocity_term=…)``, imported on call."""
+    """A factory of ``OcbfSteerSettings(observation=…, velocity_term=…)``."""
 
     def make() -> Any:
-        try:
-            module = import_module(OCBF_MODULE)
-        except ModuleNotFoundError:
-            raise InvalidInputError(
-                f"method {OCBF_METHOD} is not available in this cbfinc ({OCBF_MODULE} is "
-                f"missing; it comes with the oCBF model)") from None
-        return getattr(module, OCBF_SETTINGS)(observation=observation,
-                                              velocity_term=velocity_term)
+        from cbfinc.methods.ocbf import OcbfSteerSettings
+
+        return OcbfSteerSettings(observation=observation, velocity_term=velocity_term)
 
     return make
 
@@ -96,13 +84,15 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       note="LQR + learned sCBF-QP on the exact clearance d(q, t)"),
     ControllerVariant("hcbf", "hcbf-rrt", "hCBF",
                       note="LQR + hand-crafted CBF-QP on the exact scene (Panda only)"),
-    # --- oCBF-INC: the three variants of Fig. 6; available once cbfinc.methods.ocbf exists --
+    # --- oCBF-INC: the variants of Fig. 6 (they need the shipped oCBF model) --------------
     ControllerVariant("ocbf-full", OCBF_METHOD, "oCBF-INC (full)",
                       _ocbf_settings("full", True),
-                      note="LQR + learned oCBF-QP on 1024 surface points"),
+                      note="LQR + learned oCBF-QP on 1024 surface points; moving boxes: with the "
+                           "exact velocity term from the points' velocities"),
     ControllerVariant("ocbf-lidar", OCBF_METHOD, "oCBF-INC (LiDAR)",
                       _ocbf_settings("lidar", True),
-                      note="LQR + learned oCBF-QP on two arm LiDARs, with the velocity term"),
+                      note="LQR + learned oCBF-QP on two arm LiDARs; moving boxes: with the "
+                           "velocity term estimated from consecutive observations"),
     ControllerVariant("ocbf-lidar-novel", OCBF_METHOD, "oCBF-INC (LiDAR, no vel.)",
                       _ocbf_settings("lidar", False), scene_settings=("moving",),
                       note="as ocbf-lidar without the velocity term (moving scenes only: "

@@ -7,7 +7,8 @@ and origin.
 
 Per link, the cloud is either every slot of the observation (``"all"``), K slots drawn uniformly
 with replacement (``"uniform"``, the authors' choice), or the K slots nearest the link
-(``"nearest"``: smallest distance to the bounding spheres of the link's collision bodies). When
+(``"nearest"``: smallest distance to spheres covering the link's collision bodies, see
+:func:`covering_spheres`). When
 the scene has a floor, the floor point nearest the link's origin is appended to each link's cloud:
 p_f = (o_x, o_y, 0), n = +z, i.e. p' = −o_z·n' with n' = Rᵀe_z. A plane is fixed by one point and
 its normal, so this single point gives each link the floor exactly.
@@ -79,6 +80,41 @@ class LinkCloudSettings:
             count(self.points_per_link, "points_per_link")
         if not isinstance(self.floor_point, bool):
             raise InvalidInputError(f"floor_point: must be a bool, got {self.floor_point!r}")
+
+
+#: Longest piece [m] of a body along its main axis in :func:`covering_spheres`, and most pieces.
+SPHERE_PIECE = 0.06
+MAX_SPHERES_PER_BODY = 12
+
+
+def covering_spheres(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(S, 3) centres and (S,) radii [m] of spheres that together cover the hull of ``points``.
+
+    The "nearest" selection ranks cloud points by their distance to the link, and one bounding
+    sphere per body is a poor proxy for a long link (the Magician's upper arm: 0.28 m radius;
+    the points nearest its centre need not be the ones nearest its surface). The body is cut
+    along its principal axis into pieces of at most :data:`SPHERE_PIECE` (at most
+    :data:`MAX_SPHERES_PER_BODY`); each piece's box (the piece's length × the body's full extent
+    across, in the principal frame) is enclosed by one sphere. The spheres cover the hull, since
+    every hull point lies in one piece's box.
+
+    Args:
+        points: (P, 3) points whose convex hull is the body (its hull vertices) [m].
+    """
+    pts = np.asarray(points, dtype=float)
+    mean = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - mean, full_matrices=False)
+    local = (pts - mean) @ vt.T  # principal frame: axis 0 is the longest
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    n = int(min(MAX_SPHERES_PER_BODY, max(1, np.ceil((hi[0] - lo[0]) / SPHERE_PIECE))))
+    edges = np.linspace(lo[0], hi[0], n + 1)
+    across = 0.5 * (hi[1:] - lo[1:])
+    centres = np.empty((n, 3))
+    centres[:, 0] = 0.5 * (edges[:-1] + edges[1:])
+    centres[:, 1:] = 0.5 * (hi[1:] + lo[1:])
+    half_len = 0.5 * (edges[1] - edges[0])
+    radius = float(np.sqrt(half_len ** 2 + across @ across))
+    return centres @ vt + mean, np.full(n, radius)
 
 
 def _skew(x: np.ndarray) -> np.ndarray:
@@ -185,14 +221,19 @@ class LinkCloudBuilder:
         self._model = robot.model
         self._data = robot.model.createData()
         self.joints = tuple(range(1, robot.model.njoints))
-        # bounding spheres of each link's bodies (the frame origin for a link with none): link l
+        # spheres covering each link's bodies (the frame origin for a link with none): link l
         # has spheres _sphere_start[l]:_sphere_start[l + 1]
         centres, radii, starts = [], [], []
         for j in self.joints:
             starts.append(len(centres))
-            mine = [b for b in robot.bodies if b.joint == j]
-            centres += [b.sphere_center for b in mine] or [np.zeros(3)]
-            radii += [b.sphere_radius for b in mine] or [0.0]
+            for b in robot.bodies:
+                if b.joint == j:
+                    c, r = covering_spheres(b.points)
+                    centres += list(c)
+                    radii += list(r)
+            if len(centres) == starts[-1]:
+                centres.append(np.zeros(3))
+                radii.append(0.0)
         self._sphere_c = np.array(centres)
         self._sphere_r = np.array(radii)
         self._sphere_start = np.array([*starts, len(centres)], dtype=np.int64)

@@ -40,15 +40,16 @@ class OcbfSteerSettings:
         cbf: α and the slack price p of the CBF-QP (sCBF-INC-RRT's tuned α = 1.0, p = 5000).
         observation: ``"full"`` (N area-weighted box-surface points, default) or ``"lidar"``
             (two simulated LiDARs on the arm: a partial observation).
-        velocity_term: in scenes with moving boxes, add ∂h/∂o·ȯ to the CBF condition when the
-            observation knows the points' velocities (the full one does; a LiDAR does not, so
-            the term is 0 there whatever this says).
+        velocity_term: add the drift ∂h/∂o·ȯ of moving boxes to the CBF condition: exact from
+            the points' velocities with the full observation, estimated from consecutive
+            observations with the LiDARs (:mod:`cbfinc.cbf.pointcloud_barrier`). Off by default:
+            the planner's scenes are static (exact term 0, estimate only noise).
         lie_mode: ``"exact"`` (default) or the paper's one-sided difference ``"numeric"``.
     """
 
     cbf: CbfQpSettings = field(default_factory=_tuned_cbf)
     observation: Literal["full", "lidar"] = "full"
-    velocity_term: bool = True
+    velocity_term: bool = False
     lie_mode: Literal["exact", "numeric"] = "exact"
 
     def __post_init__(self) -> None:
