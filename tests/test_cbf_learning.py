@@ -730,9 +730,23 @@ def test_training_rejects_bad_input(small_data: CbfDataset) -> None:
         ({"hidden": (48, 0)}, "hidden"),
         ({"batch_size": 2.5}, "batch_size"),
         ({"seed": None}, "seed"),
+        ({"lr_schedule": "step"}, "lr_schedule"),
     ]:
         with pytest.raises(InvalidInputError, match=field):
             TrainSettings(**kwargs)
+
+
+def test_cosine_schedule_decays_the_learning_rate(small_data: CbfDataset) -> None:
+    """Same seed and data: the cosine run equals the constant run in its first epoch (the rate
+    decays after it) and differs later."""
+    def run(schedule: str):
+        return train_state_cbf(small_data, ROBOT, Q_LOWER, Q_UPPER, U_MAX, TrainSettings(
+            epochs=3, batch_size=64, num_threads=1, val_fraction=0.25, lr_schedule=schedule),
+            progress=False).history
+
+    constant, cosine = run("constant"), run("cosine")
+    assert constant[0]["train_total"] == cosine[0]["train_total"]
+    assert constant[-1]["train_total"] != cosine[-1]["train_total"]
 
 
 def test_numeric_mode_trains(small_data: CbfDataset) -> None:
