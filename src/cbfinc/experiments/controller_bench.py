@@ -50,7 +50,7 @@ from cbfinc import files
 from cbfinc._checks import count, nonnegative
 from cbfinc.control.dynamics import SimulationSettings, clip_control
 from cbfinc.control.rollout import ZohRollout
-from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
+from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.experiments.controller_problems import (
     SCENE_SETTINGS,
     ControllerProblem,
@@ -63,9 +63,17 @@ from cbfinc.experiments.controller_variants import (
     default_variants,
     get_variant,
 )
-from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
-from cbfinc.experiments.output_lock import folder_lock
-from cbfinc.experiments.table1_trials import file_hash, git_revision
+from cbfinc.experiments.executor import ExecutorSettings, Job
+from cbfinc.experiments.provenance import artefacts_hash, git_revision
+from cbfinc.experiments.resumable import (
+    ResumableRun,
+    RowsFile,
+    WorkerCache,
+    absolute_folder,
+    run_resumable,
+    trial_errors,
+)
+from cbfinc.experiments.row_files import bad_field, check_row_header, checked_rows
 
 ROWS_FILE = "rows.jsonl"
 ROW_FORMAT = "cbfinc.controller_row"
@@ -374,7 +382,7 @@ def model_hashes(settings: ControllerBenchSettings) -> dict[tuple[str, str], str
     Raises:
         InvalidInputError: a shipped file is missing.
     """
-    from cbfinc.methods import get_method, shipped_artefact
+    from cbfinc.methods import get_method
 
     out = {}
     for name in settings.variants:
@@ -382,8 +390,7 @@ def model_hashes(settings: ControllerBenchSettings) -> dict[tuple[str, str], str
         method = get_method(v.method)
         for robot in settings.robots:
             if method.artefacts and v.supports(robot):
-                out[(robot, name)] = "+".join(file_hash(shipped_artefact(method, a, robot))
-                                              for a in method.artefacts)
+                out[(robot, name)] = artefacts_hash(method, robot)
     return out
 
 
@@ -437,48 +444,36 @@ def run_trial(trial: ControllerTrial, problem: ControllerProblem, robot, protoco
     }
 
 
-_CACHE: dict[str, Any] = {}
+# Per-process cache of robots, problem sets and artefacts (filled lazily by _run_cached).
+_CACHE = WorkerCache()
 
 
 def _init_worker(problem_dir: str | None, protocol: EpisodeProtocol, git_rev: str | None,
                  hashes: dict[tuple[str, str], str]) -> None:
-    _CACHE.clear()
-    _CACHE.update(problem_dir=problem_dir, protocol=protocol, git_rev=git_rev, hashes=hashes,
-                  robots={}, sets={}, artefacts={}, digests={})
+    _CACHE.reset(problem_dir=problem_dir, protocol=protocol, git_rev=git_rev, hashes=hashes)
 
 
 def _run_cached(trial: ControllerTrial) -> dict[str, Any]:
     from cbfinc.methods import get_method, load_artefacts
     from cbfinc.robots import load_robot
 
-    c = _CACHE
-    try:
-        if trial.robot not in c["robots"]:
-            c["robots"][trial.robot] = load_robot(trial.robot)
-            c["sets"][trial.robot] = load_shipped_controller_problems(trial.robot,
-                                                                      c["problem_dir"])
-        robot = c["robots"][trial.robot]
+    c, v = _CACHE, _CACHE.values
+    with trial_errors(f"{trial.robot}/{trial.setting}#{trial.index} {trial.variant} "
+                      f"seed {trial.seed}"):
+        robot = c.get("robots", trial.robot, lambda: load_robot(trial.robot))
+        problems = c.get("sets", trial.robot, lambda: load_shipped_controller_problems(
+            trial.robot, v["problem_dir"]))
         variant = get_variant(trial.variant)
-        akey = (trial.robot, variant.method)
-        if akey not in c["artefacts"]:
-            c["artefacts"][akey] = load_artefacts(get_method(variant.method), robot)
-        problem = c["sets"][trial.robot][trial.index]
-        dkey = (trial.robot, trial.index)
-        if dkey not in c["digests"]:
-            c["digests"][dkey] = problem_hash(problem)
-        return run_trial(trial, problem, robot, c["protocol"], artefacts=c["artefacts"][akey],
-                         model_hash=c["hashes"].get((trial.robot, trial.variant)),
-                         git_rev=c["git_rev"], problem_digest=c["digests"][dkey])
-    except CbfincError as exc:
-        raise type(exc)(f"trial {trial.robot}/{trial.setting}#{trial.index} {trial.variant} "
-                        f"seed {trial.seed}: {exc}") from None
+        artefacts = c.get("artefacts", (trial.robot, variant.method),
+                          lambda: load_artefacts(get_method(variant.method), robot))
+        problem = problems[trial.index]
+        digest = c.get("digests", (trial.robot, trial.index), lambda: problem_hash(problem))
+        return run_trial(trial, problem, robot, v["protocol"], artefacts=artefacts,
+                         model_hash=v["hashes"].get((trial.robot, trial.variant)),
+                         git_rev=v["git_rev"], problem_digest=digest)
 
 
 # ---------------------------------------------------------------------------------- rows
-def _bad(where: str, name: str, must: str, value: Any) -> FileFormatError:
-    return FileFormatError(f"{where}: {name}: must be {must}, got {value!r}")
-
-
 def check_row(row: Any, where: str) -> None:
     """Check one decoded row: every field a report or a resume reads.
 
@@ -487,24 +482,19 @@ def check_row(row: Any, where: str) -> None:
     """
     from cbfinc.robots import ROBOT_NAMES
 
-    if not isinstance(row, dict):
-        raise _bad(where, "row", f"a {ROW_FORMAT} JSON object", type(row).__name__)
-    if row.get("format") != ROW_FORMAT:
-        raise _bad(where, "format", repr(ROW_FORMAT), row.get("format"))
-    if type(row.get("version")) is not int or row["version"] != ROW_VERSION:
-        raise _bad(where, "version", f"the integer {ROW_VERSION}", row.get("version"))
+    check_row_header(row, where, ROW_FORMAT, ROW_VERSION)
     for name, choices in (("robot", ROBOT_NAMES), ("setting", SCENE_SETTINGS),
                           ("variant", VARIANT_NAMES)):
         if row.get(name) not in choices:
-            raise _bad(where, name, f"one of {', '.join(choices)}", row.get(name))
+            raise bad_field(where, name, f"one of {', '.join(choices)}", row.get(name))
 
     def integer(name: str, low: int, optional: bool = False) -> None:
         v = row.get(name)
         if optional and v is None:
             return
         if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise _bad(where, name, f"an integer >= {low}" + (" or null" if optional else ""),
-                       v)
+            raise bad_field(where, name,
+                            f"an integer >= {low}" + (" or null" if optional else ""), v)
 
     def number(name: str, low: float | None = 0.0, optional: bool = False) -> None:
         v = row.get(name)
@@ -512,8 +502,8 @@ def check_row(row: Any, where: str) -> None:
             return
         if not files.finite_number(v) or (low is not None and v < low):
             bound = "" if low is None else f" >= {low:g}"
-            raise _bad(where, name, f"a finite number{bound}" + (" or null" if optional
-                                                                 else ""), v)
+            raise bad_field(where, name,
+                            f"a finite number{bound}" + (" or null" if optional else ""), v)
 
     for name in ("index", "seed", "steps", "sim_steps", "n_unsafe"):
         integer(name, 0)
@@ -522,29 +512,30 @@ def check_row(row: Any, where: str) -> None:
     integer("makespan_steps", 0, optional=True)
     for name in ("success", "reached", "collided"):
         if not isinstance(row.get(name), bool):
-            raise _bad(where, name, "true or false", row.get(name))
+            raise bad_field(where, name, "true or false", row.get(name))
     for name in ("safe_fraction", "final_goal_distance", "active_fraction", "online_time",
                  "online_time_per_step", "wall_time", "start_offset"):
         number(name)
     number("min_clearance", None, optional=True)
     number("makespan", optional=True)
     if row["n_unsafe"] > row["n_states"]:
-        raise _bad(where, "n_unsafe", f"<= n_states ({row['n_states']})", row["n_unsafe"])
+        raise bad_field(where, "n_unsafe", f"<= n_states ({row['n_states']})", row["n_unsafe"])
     if row["success"] != (row["reached"] and not row["collided"]):
-        raise _bad(where, "success", "reached and not collided", row["success"])
+        raise bad_field(where, "success", "reached and not collided", row["success"])
     if row["collided"] != (row["first_collision_step"] is not None):
-        raise _bad(where, "first_collision_step", "set exactly when collided",
-                   row["first_collision_step"])
+        raise bad_field(where, "first_collision_step", "set exactly when collided",
+                        row["first_collision_step"])
     for name in ("makespan", "makespan_steps"):
         if (row[name] is not None) != row["success"]:
-            raise _bad(where, name, "a value exactly when success is true", row[name])
+            raise bad_field(where, name, "a value exactly when success is true", row[name])
     if not isinstance(row.get("protocol"), dict):
-        raise _bad(where, "protocol", "an object", row.get("protocol"))
+        raise bad_field(where, "protocol", "an object", row.get("protocol"))
     for name, optional in (("problem_id", False), ("problem_hash", False),
                            ("model_hash", True), ("git_rev", True), ("finished_utc", False)):
         v = row.get(name)
         if not (isinstance(v, str) and v) and not (optional and v is None):
-            raise _bad(where, name, "a non-empty string" + (" or null" if optional else ""), v)
+            raise bad_field(where, name,
+                            "a non-empty string" + (" or null" if optional else ""), v)
 
 
 def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
@@ -555,11 +546,8 @@ def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
         FileFormatError: a complete line that is not JSON or not a valid row.
     """
     p = Path(path)
-    rows: dict[ControllerTrial, dict[str, Any]] = {}
-    for lineno, row in files.read_jsonl(p, "rows file"):
-        check_row(row, f"rows file {p}: line {lineno}")
-        rows.setdefault(trial_key(row), row)
-    return [rows[k] for k in sorted(rows, key=row_order)]
+    return checked_rows(files.read_jsonl(p, "rows file"), f"rows file {p}", check_row,
+                        trial_key, row_order)
 
 
 def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]],
@@ -590,23 +578,13 @@ def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]],
 
 # ---------------------------------------------------------------------------------- the run
 @dataclass(frozen=True)
-class ControllerBenchRun:
-    """What :func:`run_controller_bench` did.
+class ControllerBenchRun(ResumableRun):
+    """What :func:`run_controller_bench` did (:class:`~.resumable.ResumableRun`); ``set_sizes``
+    are the problems used per robot."""
 
-    Attributes:
-        rows: every row of the file after the run (old and new), sorted by trial;
-        n_trials: trials of the settings; n_skipped: of those already in the file;
-        n_new: rows added now; wall_time: [s]; path: the rows file;
-        set_sizes: problems used per robot.
-    """
 
-    rows: list[dict[str, Any]]
-    n_trials: int
-    n_skipped: int
-    n_new: int
-    wall_time: float
-    path: Path
-    set_sizes: dict[str, int]
+#: The controller-only rows file: ``<out>/rows.jsonl``, one row per trial.
+CONTROLLER_ROWS = RowsFile(ROWS_FILE, read_rows, trial_key, row_order)
 
 
 def run_controller_bench(settings: ControllerBenchSettings, out_dir: str | os.PathLike,
@@ -622,7 +600,6 @@ def run_controller_bench(settings: ControllerBenchSettings, out_dir: str | os.Pa
     """
     t0 = time.perf_counter()
     out = files.as_path(out_dir, "out")
-    path = out / ROWS_FILE
     hashes = model_hashes(settings)
     sets = {r: load_shipped_controller_problems(r, settings.problem_dir)
             for r in settings.robots}
@@ -633,31 +610,12 @@ def run_controller_bench(settings: ControllerBenchSettings, out_dir: str | os.Pa
         raise InvalidInputError(
             f"methods: none of {', '.join(settings.variants) or 'the variants'} runs in "
             f"setting {', '.join(settings.scenes)} for robot {', '.join(settings.robots)}")
-    problem_dir = None if settings.problem_dir is None else str(Path(settings.problem_dir)
-                                                                  .resolve())
     job = Job(_run_cached, _init_worker,
-              (problem_dir, settings.protocol, git_revision(), dict(hashes)),
+              (absolute_folder(settings.problem_dir), settings.protocol, git_revision(),
+               dict(hashes)),
               desc="controller trials")
-    with folder_lock(out):
-        rows = read_rows(path)
-        _check_resume(path, rows, settings, sets, hashes)
-        done = {trial_key(r) for r in rows}
-        todo = [t for t in trials if t not in done]
-        with files.JsonlAppender(path, name="rows file") as log:
-            def sink(_trial: ControllerTrial, row: dict[str, Any]) -> None:
-                log.append(row)
-                rows.append(row)
-
-            n_new = run_job(job, todo, sink, executor, progress=progress, total=len(trials),
-                            initial=len(trials) - len(todo))
-        rows.sort(key=lambda r: row_order(trial_key(r)))
-        if n_new:
-            # sorted, so the file does not depend on the backend or the completion order
-            # (atomic: a kill here leaves the unsorted but complete log)
-            files.write_text(path, "".join(json.dumps(r, allow_nan=False,
-                                                      separators=(",", ":")) + "\n"
-                                           for r in rows), name="rows file")
-    return ControllerBenchRun(rows=rows, n_trials=len(trials), n_skipped=len(trials) - len(todo),
-                              n_new=n_new, wall_time=time.perf_counter() - t0, path=path,
-                              set_sizes=sizes)
-
+    return run_resumable(
+        job, trials, out, CONTROLLER_ROWS,
+        check_resume=lambda path, rows: _check_resume(path, rows, settings, sets, hashes),
+        executor=executor, progress=progress, started=t0, run_type=ControllerBenchRun,
+        set_sizes=sizes)

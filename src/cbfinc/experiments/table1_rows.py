@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 
 from cbfinc import files
 from cbfinc.errors import FileFormatError
+from cbfinc.experiments.row_files import bad_field, check_row_header, checked_rows
 from cbfinc.methods import TABLE1_METHODS
 from cbfinc.planning.problem import DIFFICULTIES
 from cbfinc.planning.result import STOP_REASONS
@@ -54,14 +55,10 @@ def row_order(trial: Trial) -> tuple:
 
 
 # ------------------------------------------------------------------------------ validation
-def _bad(where: str, name: str, must: str, value: Any) -> FileFormatError:
-    return FileFormatError(f"{where}: {name}: must be {must}, got {value!r}")
-
-
 def _int(row: Mapping[str, Any], name: str, where: str, low: int) -> None:
     v = row.get(name)
     if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise _bad(where, name, f"an integer >= {low}", v)
+        raise bad_field(where, name, f"an integer >= {low}", v)
 
 
 def _time(row: Mapping[str, Any], name: str, where: str, *, optional: bool = False) -> None:
@@ -69,20 +66,20 @@ def _time(row: Mapping[str, Any], name: str, where: str, *, optional: bool = Fal
     if optional and v is None:
         return
     if not files.finite_number(v) or v < 0:
-        raise _bad(where, name, "a finite number >= 0" + (" or null" if optional else ""), v)
+        raise bad_field(where, name, "a finite number >= 0" + (" or null" if optional else ""), v)
 
 
 def _choice(row: Mapping[str, Any], name: str, where: str, choices: Iterable[str]) -> None:
     v = row.get(name)
     choices = tuple(choices)
     if v not in choices or not isinstance(v, str):
-        raise _bad(where, name, f"one of {', '.join(choices)}", v)
+        raise bad_field(where, name, f"one of {', '.join(choices)}", v)
 
 
 def _text(row: Mapping[str, Any], name: str, where: str, *, optional: bool) -> None:
     v = row.get(name)
     if not (isinstance(v, str) and v) and not (optional and v is None):
-        raise _bad(where, name, "a non-empty string" + (" or null" if optional else ""), v)
+        raise bad_field(where, name, "a non-empty string" + (" or null" if optional else ""), v)
 
 
 def check_row(row: Any, where: str) -> None:
@@ -93,28 +90,22 @@ def check_row(row: Any, where: str) -> None:
     """
     from cbfinc.robots import ROBOT_NAMES
 
-    if not isinstance(row, dict):
-        raise _bad(where, "row", f"a {ROW_FORMAT} JSON object", type(row).__name__)
-    if row.get("format") != ROW_FORMAT:
-        raise _bad(where, "format", repr(ROW_FORMAT), row.get("format"))
-    v = row.get("version")
-    if type(v) is not int or v != ROW_VERSION:
-        raise _bad(where, "version", f"the integer {ROW_VERSION}", v)
+    check_row_header(row, where, ROW_FORMAT, ROW_VERSION)
     _choice(row, "robot", where, ROBOT_NAMES)
     _choice(row, "difficulty", where, DIFFICULTIES)
     _int(row, "index", where, 0)
     _choice(row, "method", where, TABLE1_METHODS)
     _int(row, "seed", where, 0)
     if not isinstance(row.get("success"), bool):
-        raise _bad(where, "success", "true or false", row.get("success"))
+        raise bad_field(where, "success", "true or false", row.get("success"))
     _int(row, "explored_nodes", where, 0)
     for name in ("planning_time", "online_time", "wall_time"):
         _time(row, name, where)
     _time(row, "path_duration", where, optional=True)
     if "path_duration" not in row:
-        raise _bad(where, "path_duration", "present (a duration or null)", "nothing")
+        raise bad_field(where, "path_duration", "present (a duration or null)", "nothing")
     if (row["path_duration"] is not None) != row["success"]:
-        raise _bad(where, "path_duration", "a duration exactly when success is true",
+        raise bad_field(where, "path_duration", "a duration exactly when success is true",
                    row["path_duration"])
     _int(row, "max_explored", where, 1)
     _choice(row, "validator", where, VALIDATORS)
@@ -130,7 +121,7 @@ def check_row(row: Any, where: str) -> None:
     rng_seed = row.get("rng_seed")
     if (not isinstance(rng_seed, list) or not rng_seed
             or any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in rng_seed)):
-        raise _bad(where, "rng_seed", "a non-empty list of integers >= 0", rng_seed)
+        raise bad_field(where, "rng_seed", "a non-empty list of integers >= 0", rng_seed)
     _text(row, "finished_utc", where, optional=False)
 
 
@@ -156,9 +147,5 @@ def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
                  for n, x in enumerate(raw.split(b"\n")[:-1], start=1) if x.strip()]
     else:
         lines = files.read_jsonl(p, what)
-    rows: dict[Trial, dict[str, Any]] = {}
-    for lineno, row in lines:
-        check_row(row, f"{what} {p}: line {lineno}")
-        rows.setdefault(trial_key(row), row)
-    return [rows[k] for k in sorted(rows, key=row_order)]
+    return checked_rows(lines, f"{what} {p}", check_row, trial_key, row_order)
 

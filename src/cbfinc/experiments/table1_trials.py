@@ -19,12 +19,10 @@ validator (``discrete`` by default: every simulation step is checked, as in the 
 from __future__ import annotations
 
 import hashlib
-import json
 import os
-import subprocess
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -32,9 +30,17 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
-from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
-from cbfinc.experiments.output_lock import folder_lock
+from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.experiments.executor import ExecutorSettings, Job
+from cbfinc.experiments.provenance import artefacts_hash, git_revision
+from cbfinc.experiments.resumable import (
+    ResumableRun,
+    RowsFile,
+    WorkerCache,
+    absolute_folder,
+    run_resumable,
+    trial_errors,
+)
 from cbfinc.experiments.table1_rows import (
     ROW_FORMAT,
     ROW_VERSION,
@@ -50,7 +56,6 @@ from cbfinc.methods import (
     get_method,
     get_profile,
     load_artefacts,
-    shipped_artefact,
 )
 from cbfinc.methods.planner import plan
 from cbfinc.planning.problem import DIFFICULTIES, Problem, ProblemSet
@@ -185,32 +190,10 @@ def problem_hash(problem: Problem) -> str:
     return h.hexdigest()[:16]
 
 
-def file_hash(path: str | os.PathLike) -> str:
-    """First 16 hex digits of a file's SHA-256."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:16]
-
-
-def git_revision() -> str | None:
-    """The source tree's commit (12 digits, ``+dirty`` if tracked files differ), or None."""
-    here = Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here,
-                             capture_output=True, text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=here, capture_output=True, text=True, timeout=10,
-                               check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return rev + ("+dirty" if dirty else "") if rev else None
-
-
 def check_models(settings: Table1Settings) -> dict[tuple[str, str], str]:
     """The model hashes of the run by (robot, method), for the methods that need trained
-    artefacts: each file's :func:`file_hash`, joined by ``+`` when a method needs several.
+    artefacts (:func:`~.provenance.artefacts_hash`: each file's hash, joined by ``+`` when a
+    method needs several).
 
     Raises:
         InvalidInputError: a robot's shipped artefact file is missing.
@@ -219,8 +202,7 @@ def check_models(settings: Table1Settings) -> dict[tuple[str, str], str]:
     for name in settings.methods:
         method = get_method(name)
         for robot in settings.robots if method.artefacts else ():
-            hashes[(robot, name)] = "+".join(file_hash(shipped_artefact(method, a, robot))
-                                             for a in method.artefacts)
+            hashes[(robot, name)] = artefacts_hash(method, robot)
     return hashes
 
 
@@ -269,43 +251,33 @@ def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discre
 
 
 # Per-process cache of robots, problem sets and artefacts (filled lazily by _run_cached).
-_CACHE: dict[str, Any] = {}
+_CACHE = WorkerCache()
 
 
 def _init_worker(problem_dir: str | None, validator: str, git_rev: str | None,
                  model_hashes: dict[tuple[str, str], str]) -> None:
-    _CACHE.clear()
-    _CACHE.update(problem_dir=problem_dir, validator=validator, git_rev=git_rev,
-                  model_hashes=model_hashes, robots={}, sets={}, artefacts={}, digests={})
+    _CACHE.reset(problem_dir=problem_dir, validator=validator, git_rev=git_rev,
+                 model_hashes=model_hashes)
 
 
 def _run_cached(trial: Trial) -> dict[str, Any]:
     from cbfinc.robots import load_robot
 
-    c = _CACHE
-    try:
-        if trial.robot not in c["robots"]:
-            c["robots"][trial.robot] = load_robot(trial.robot)
+    c, v = _CACHE, _CACHE.values
+    with trial_errors(f"{trial.robot}/{trial.difficulty}#{trial.index} {trial.method} "
+                      f"seed {trial.seed}"):
+        robot = c.get("robots", trial.robot, lambda: load_robot(trial.robot))
         set_key = (trial.robot, trial.difficulty)
-        if set_key not in c["sets"]:
-            c["sets"][set_key] = load_table1_problem_set(trial.robot, trial.difficulty,
-                                                         c["problem_dir"])
+        problems = c.get("sets", set_key, lambda: load_table1_problem_set(
+            trial.robot, trial.difficulty, v["problem_dir"]))
         art_key = (trial.robot, trial.method)
-        if art_key not in c["artefacts"]:
-            c["artefacts"][art_key] = load_artefacts(get_method(trial.method),
-                                                     c["robots"][trial.robot])
-        problem = c["sets"][set_key][trial.index]
-        digest_key = (*set_key, trial.index)
-        if digest_key not in c["digests"]:
-            c["digests"][digest_key] = problem_hash(problem)
-        return run_trial(trial, problem, c["robots"][trial.robot], validator=c["validator"],
-                         artefacts=c["artefacts"][art_key],
-                         model_hash=c["model_hashes"].get(art_key),
-                         git_rev=c["git_rev"], problem_digest=c["digests"][digest_key])
-    except CbfincError as exc:
-        raise type(exc)(f"trial {trial.robot}/{trial.difficulty}#{trial.index} "
-                        f"{trial.method} seed {trial.seed}: {exc}") from None
-
+        artefacts = c.get("artefacts", art_key,
+                          lambda: load_artefacts(get_method(trial.method), robot))
+        problem = problems[trial.index]
+        digest = c.get("digests", (*set_key, trial.index), lambda: problem_hash(problem))
+        return run_trial(trial, problem, robot, validator=v["validator"], artefacts=artefacts,
+                         model_hash=v["model_hashes"].get(art_key), git_rev=v["git_rev"],
+                         problem_digest=digest)
 
 
 def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]], settings: Table1Settings,
@@ -336,23 +308,13 @@ def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]], settings: Table
 
 
 @dataclass(frozen=True)
-class Table1Run:
-    """What :func:`run_table1` did.
+class Table1Run(ResumableRun):
+    """What :func:`run_table1` did (:class:`~.resumable.ResumableRun`): ``rows`` are those of
+    ``rows.jsonl``, ``set_sizes`` the problems used per ``{robot}_{difficulty}`` set."""
 
-    Attributes:
-        rows: every row of ``rows.jsonl`` after the run (old and new), sorted by trial;
-        n_trials: trials of the settings; n_skipped: of those, already in the file;
-        n_new: rows added now; wall_time: [s]; path: the rows file;
-        set_sizes: problems used per ``{robot}_{difficulty}`` set.
-    """
 
-    rows: list[dict[str, Any]]
-    n_trials: int
-    n_skipped: int
-    n_new: int
-    wall_time: float
-    path: Path
-    set_sizes: dict[str, int] = field(default_factory=dict)
+#: The Table I rows file: ``<out>/rows.jsonl``, one row per trial.
+TABLE1_ROWS = RowsFile(ROWS_FILE, read_rows, trial_key, row_order)
 
 
 def run_table1(settings: Table1Settings, out_dir: str | os.PathLike, progress: bool = True,
@@ -373,38 +335,18 @@ def run_table1(settings: Table1Settings, out_dir: str | os.PathLike, progress: b
     """
     t0 = time.perf_counter()
     out = files.as_path(out_dir, "out")
-    path = out / ROWS_FILE
     model_hashes = check_models(settings)
     sets = {(r, d): load_table1_problem_set(r, d, settings.problem_dir)
             for r in settings.robots for d in settings.difficulties}
     sizes = {k: len(ps) if settings.limit is None else min(len(ps), int(settings.limit))
              for k, ps in sets.items()}
     trials = order_trials(settings, sizes)
-    # workers may run elsewhere (Ray) or in another folder: give them an absolute path
-    problem_dir = None if settings.problem_dir is None else str(Path(settings.problem_dir)
-                                                                  .resolve())
     job = Job(_run_cached, _init_worker,
-              (problem_dir, settings.validator, git_revision(), dict(model_hashes)),
+              (absolute_folder(settings.problem_dir), settings.validator, git_revision(),
+               dict(model_hashes)),
               desc="table1 trials")
-    with folder_lock(out):
-        rows = read_rows(path)
-        _check_resume(path, rows, settings, sets, model_hashes)
-        done = {trial_key(r) for r in rows}
-        todo = [t for t in trials if t not in done]
-        with files.JsonlAppender(path, name="rows file") as log:
-            def sink(_trial: Trial, row: dict[str, Any]) -> None:
-                log.append(row)
-                rows.append(row)
-
-            n_new = run_job(job, todo, sink, executor, progress=progress, total=len(trials),
-                            initial=len(trials) - len(todo))
-        rows.sort(key=lambda r: row_order(trial_key(r)))
-        if n_new:
-            # the log is in completion order; store it sorted so that it does not depend on
-            # the backend or the workers (atomic: a kill here leaves the unsorted log)
-            files.write_text(path, "".join(json.dumps(r, allow_nan=False,
-                                                      separators=(",", ":")) + "\n"
-                                           for r in rows), name="rows file")
-    return Table1Run(rows=rows, n_trials=len(trials), n_skipped=len(trials) - len(todo),
-                     n_new=n_new, wall_time=time.perf_counter() - t0, path=path,
-                     set_sizes={f"{r}_{d}": n for (r, d), n in sizes.items()})
+    return run_resumable(
+        job, trials, out, TABLE1_ROWS,
+        check_resume=lambda path, rows: _check_resume(path, rows, settings, sets, model_hashes),
+        executor=executor, progress=progress, started=t0, run_type=Table1Run,
+        set_sizes={f"{r}_{d}": n for (r, d), n in sizes.items()})
