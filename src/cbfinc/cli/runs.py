@@ -4,11 +4,17 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 from cbfinc.cli._args import _MAX_WORKERS, _int_arg, _nonempty_arg
 from cbfinc.errors import InvalidInputError
 from cbfinc.files import check_writable_target, ensure_folder
+
+if TYPE_CHECKING:
+    from cbfinc.experiments.resumable import RowsFile
 
 
 def _add_executor_args(sp: argparse.ArgumentParser) -> None:
@@ -93,98 +99,101 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_bench_table1(args: argparse.Namespace) -> int:
+# ---------------------------------------------------------------------------- bench
+def _names(text: str) -> tuple[str, ...]:
+    """A comma list (``"rrt, scbf-rrt"``) as its non-blank items, stripped."""
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def _ints(text: str, what: str) -> tuple[int, ...]:
+    """A comma list of integers (``"0,1,2"``); ``what`` names the option in the error."""
+    try:
+        return tuple(int(x) for x in _names(text))
+    except ValueError:
+        raise InvalidInputError(
+            f"{what}: must be integers separated by commas, got {text!r}"
+        ) from None
+
+
+def _bench(args: argparse.Namespace, run: Callable[[Path], list[dict[str, Any]]],
+           rows_file: RowsFile, no_rows: str, report: ModuleType) -> int:
+    """What ``bench table1`` and ``bench controller`` share: the rows (with ``--report-only``
+    read from the output folder, else ``run(out)``, which runs the missing trials, prints what
+    it did and returns every row), then the report, printed and written to the folder.
+
+    Args:
+        args: the parsed command line (``out``, ``report_only``).
+        run: runs the benchmark into the output folder and returns its rows.
+        rows_file: the benchmark's rows file (its name and reader).
+        no_rows: the ``--report-only`` error when the file holds no rows; ``{}`` is its path.
+        report: the benchmark's report module (``summarise``, ``format_markdown``,
+            ``write_report``).
+    Returns:
+        The exit status, 0.
+    """
     import time
-
-    from cbfinc.experiments.table1 import (
-        Table1Settings,
-        format_markdown,
-        read_rows,
-        run_table1,
-        summarise,
-        write_report,
-    )
-
-    def names(text: str) -> tuple[str, ...]:
-        return tuple(x.strip() for x in text.split(",") if x.strip())
-
-    def ints(text: str, what: str) -> tuple[int, ...]:
-        try:
-            return tuple(int(x) for x in names(text))
-        except ValueError:
-            raise InvalidInputError(
-                f"{what}: must be integers separated by commas, got {text!r}"
-            ) from None
 
     out = Path(args.out)
     t0 = time.perf_counter()
     if args.report_only:
-        rows = read_rows(out / "rows.jsonl")
+        path = out / rows_file.name
+        rows = rows_file.read(path)
         if not rows:
-            raise InvalidInputError(f"--report-only: no rows in {out / 'rows.jsonl'}")
+            raise InvalidInputError(no_rows.format(path))
     else:
-        settings = Table1Settings(
-            robots=names(args.robots), difficulties=names(args.difficulties),
-            methods=names(args.methods), seeds=ints(args.seeds, "--seeds"), limit=args.limit,
-            validator=args.validator, problem_dir=args.problem_dir,
-        )
-        executor = _executor_settings(args)
-        run = run_table1(settings, out, progress=not args.quiet, executor=executor)
-        rows = run.rows
-        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
-              f"(problems per set: {run.set_sizes}); rows in {run.path}")
-    paths = write_report(rows, out)
-    print(format_markdown(summarise(rows), rows), end="")
+        rows = run(out)
+    paths = report.write_report(rows, out)
+    print(report.format_markdown(report.summarise(rows), rows), end="")
     print(f"report: {paths['md']}, {paths['csv']}, {paths['png']} "
           f"({time.perf_counter() - t0:.1f} s)")
     return 0
 
 
-def _cmd_bench_controller(args: argparse.Namespace) -> int:
-    import time
+def _cmd_bench_table1(args: argparse.Namespace) -> int:
+    from cbfinc.experiments import table1
+    from cbfinc.experiments.table1_trials import TABLE1_ROWS
 
+    def run_bench(out: Path) -> list[dict[str, Any]]:
+        settings = table1.Table1Settings(
+            robots=_names(args.robots), difficulties=_names(args.difficulties),
+            methods=_names(args.methods), seeds=_ints(args.seeds, "--seeds"), limit=args.limit,
+            validator=args.validator, problem_dir=args.problem_dir,
+        )
+        executor = _executor_settings(args)
+        run = table1.run_table1(settings, out, progress=not args.quiet, executor=executor)
+        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
+              f"(problems per set: {run.set_sizes}); rows in {run.path}")
+        return run.rows
+
+    return _bench(args, run_bench, TABLE1_ROWS, "--report-only: no rows in {}", table1)
+
+
+def _cmd_bench_controller(args: argparse.Namespace) -> int:
+    from cbfinc.experiments import controller_report
     from cbfinc.experiments.controller_bench import (
-        ROWS_FILE,
+        CONTROLLER_ROWS,
         ControllerBenchSettings,
         EpisodeProtocol,
-        read_rows,
         run_controller_bench,
     )
-    from cbfinc.experiments.controller_report import format_markdown, summarise, write_report
 
-    def names(text: str) -> tuple[str, ...]:
-        return tuple(x.strip() for x in text.split(",") if x.strip())
-
-    out = Path(args.out)
-    t0 = time.perf_counter()
-    if args.report_only:
-        rows = read_rows(out / ROWS_FILE)
-        if not rows:
-            raise InvalidInputError(f"--report-only: must find rows in {out / ROWS_FILE}, "
-                                    "got none")
-    else:
-        try:
-            seeds = tuple(int(x) for x in names(args.seeds))
-        except ValueError:
-            raise InvalidInputError(
-                f"--seeds: must be integers separated by commas, got {args.seeds!r}") from None
+    def run_bench(out: Path) -> list[dict[str, Any]]:
+        seeds = _ints(args.seeds, "--seeds")
         protocol = EpisodeProtocol(horizon=args.horizon, goal_tolerance=args.goal_tolerance,
                                    collision_margin=args.margin, start_noise=args.start_noise,
                                    action_noise=args.action_noise,
                                    stop_at_collision=args.stop_at_collision)
         settings = ControllerBenchSettings(
-            robots=names(args.robots), scenes=names(args.settings),
-            variants=None if args.methods is None else names(args.methods), seeds=seeds,
+            robots=_names(args.robots), scenes=_names(args.settings),
+            variants=None if args.methods is None else _names(args.methods), seeds=seeds,
             limit=args.limit, protocol=protocol, problem_dir=args.problem_dir,
         )
         run = run_controller_bench(settings, out, progress=not args.quiet,
                                    executor=_executor_settings(args))
-        rows = run.rows
         print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
               f"(variants {', '.join(settings.variants)}; problems per robot: "
               f"{run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
-    paths = write_report(rows, out)
-    print(format_markdown(summarise(rows), rows), end="")
-    print(f"report: {paths['md']}, {paths['csv']}, {paths['png']} "
-          f"({time.perf_counter() - t0:.1f} s)")
-    return 0
+        return run.rows
+
+    return _bench(args, run_bench, CONTROLLER_ROWS,
+                  "--report-only: must find rows in {}, got none", controller_report)
