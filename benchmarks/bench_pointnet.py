@@ -178,6 +178,11 @@ HEADER = ["bench", "robot", "sizes", "K", "engine", "batch", "median_us", "mean_
           "calls", "threads", "git", "load_avg"]
 
 
+def part_of(bench: str) -> str:
+    """The part that writes rows named ``bench`` (the control step writes several kinds)."""
+    return bench if bench in ("network", "train_step") else "control_step"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--calls", type=int, default=200, help="timed calls per row (train: steps)")
@@ -205,7 +210,7 @@ def main() -> None:
         with open(path, newline="") as fh:
             old = list(csv.reader(fh))
         if old and old[0] == HEADER:
-            kept = [r for r in old[1:] if r[0] not in parts]
+            kept = [r for r in old[1:] if part_of(r[0]) not in parts]
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(HEADER)

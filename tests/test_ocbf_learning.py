@@ -75,6 +75,17 @@ def test_datasets_record_their_scenes_and_clouds_are_rebuilt_from_them(tiny_data
                    meta={**meta, "scenes": {"0": tiny_data.meta["scenes"]["0"]}})
 
 
+def test_mixed_scene_family_draws_every_other_scene_like_the_test_scenes(tmp_path):
+    settings = CollectSettings(n_scenes=2, samples_per_scene=20, rollouts_per_scene=0,
+                               scene_family="mixed", seed=7)
+    ds = collect_dataset("magician", settings, tmp_path / "m.npz", progress=False)
+    scenes = ds.scenes
+    assert len(scenes[0]) == 4 and len(scenes[1]) == 6
+    assert len({tuple(b.half_extents) for b in scenes[0].boxes}) == 1  # the fixed-size boxes
+    with pytest.raises(InvalidInputError, match="scene_family"):
+        CollectSettings(scene_family="workcell")
+
+
 def test_training_learns_and_the_checkpoint_round_trips(tiny_model, tiny_data, magician_robot):
     path, result = tiny_model
     hist = result.history

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from cbfinc import files
-from cbfinc._checks import count, in_range, positive
+from cbfinc._checks import choice, count, in_range, positive
 from cbfinc._checks import seed as check_seed
 from cbfinc.cbf.dataset import (
     BOUNDARY,
@@ -55,7 +55,7 @@ from cbfinc.experiments.output_lock import folder_lock
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.robots import load_robot
 from cbfinc.robots.robot import Robot
-from cbfinc.scene import Scene, training_scene
+from cbfinc.scene import Scene, test_scene, training_scene
 from cbfinc.scene.io import scene_to_dict
 
 #: Largest ``action_noise`` (fraction of u_max).
@@ -79,6 +79,12 @@ class CollectSettings:
             in (0, 0.1] (a finite difference over more than 0.1 rad is no derivative).
         max_draws_factor: give up balancing after this many draws per kept sample.
         seed: base seed, in [0, 2**63 - 1].
+        scene_family: ``"training"`` (default: the paper's 4 fixed-size boxes in every scene) or
+            ``"mixed"`` (even scenes as ``"training"``, odd ones drawn like the test scenes:
+            6 boxes of random sizes, thin plates included). A barrier that sees the scene as
+            points learns the shapes it was shown; see docs/models.md. Use a ``seed`` other
+            than the problem sets' (the controller problems draw scene i from
+            ``default_rng([0, i])``, as collection does with seed 0).
     """
 
     n_scenes: int = 100
@@ -91,6 +97,7 @@ class CollectSettings:
     fd_step: float | None = None
     max_draws_factor: int = 20
     seed: int = 0
+    scene_family: str = "training"
 
     def __post_init__(self) -> None:
         for name in ("n_scenes", "samples_per_scene", "rollout_steps", "max_draws_factor"):
@@ -104,6 +111,13 @@ class CollectSettings:
             in_range(self.fd_step, "fd_step", 0.0, MAX_FD_STEP, low_open=True,
                      suffix=" rad or None")
         check_seed(self.seed)
+        choice(self.scene_family, "scene_family", SCENE_FAMILIES)
+
+
+#: The scene families of :class:`CollectSettings`.
+SCENE_FAMILIES = ("training", "mixed")
+#: Boxes of a test-like scene of the ``"mixed"`` family (the controller problems' count).
+MIXED_TEST_BOXES = 6
 
 
 def label_of(distance: float, self_collision: bool, safe_clearance: float) -> int:
@@ -143,6 +157,8 @@ class _SceneSampler:
 def _scene_rng(scene_index: int, settings: CollectSettings) -> tuple[np.random.Generator, Scene]:
     """Scene ``scene_index``'s generator and its training scene, the scene's first draws."""
     rng = np.random.default_rng([settings.seed, scene_index])
+    if settings.scene_family == "mixed" and scene_index % 2 == 1:
+        return rng, test_scene(rng, n_boxes=MIXED_TEST_BOXES)
     return rng, training_scene(rng)
 
 

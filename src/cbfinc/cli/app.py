@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--fd-step", type=_float_arg, default=None,
                    help="also store d(q + δe_i) for the numeric Lie derivative [rad]")
     c.add_argument("--seed", type=integer, default=0)
+    c.add_argument("--scene-family", choices=("training", "mixed"), default="training",
+                   help="training: the paper's 4 fixed-size boxes (default); mixed: every other "
+                        "scene drawn like the test scenes (6 boxes of random sizes)")
     runs._add_executor_args(c)
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=runs._cmd_collect)

@@ -46,6 +46,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         action_noise=args.action_noise,
         fd_step=args.fd_step,
         seed=args.seed,
+        scene_family=args.scene_family,
     )
     ds = collect_dataset(args.robot, settings, args.out, executor=_executor_settings(args),
                          progress=not args.quiet)
