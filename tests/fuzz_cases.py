@@ -64,7 +64,8 @@ def build_seeds(root: Path) -> dict[str, Path]:
     root.mkdir(parents=True, exist_ok=True)
     s = {name: root / file for name, file in (
         ("scene", "scene.json"), ("problems", "problems.npz"), ("dataset", "data.npz"),
-        ("checkpoint", "model.pt"), ("traj_csv", "traj.csv"), ("traj_json", "traj.json"),
+        ("checkpoint", "model.pt"), ("cloud_checkpoint", "cloud.pt"),
+        ("traj_csv", "traj.csv"), ("traj_json", "traj.json"),
         ("rows", "rows.jsonl"), ("candidates", "candidates.jsonl"))}
     turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # exercises quat_wxyz
     save_scene(Scene((Box([-0.4, -0.4, 0.1], [0.05, 0.05, 0.1]),
@@ -79,6 +80,15 @@ def build_seeds(root: Path) -> dict[str, Path]:
     net = StateCbfNet(4, (8, 8), q_lower=robot.lower, q_upper=robot.upper)
     save_checkpoint(s["checkpoint"], net, robot_name="magician", n_dof=4,
                     settings_dict=TrainSettings().to_dict(), train_info={"best_epoch": 1})
+    from cbfinc.cbf.inputs import CloudInputs
+
+    inputs = CloudInputs(points_per_link=4, sizes={
+        "point_hidden": (4, 4), "link_hidden": (4,), "combine_hidden": (4,),
+        "head_hidden": (4,)})
+    cloud_net = inputs.network(4, robot.lower, robot.upper, 4)
+    save_checkpoint(s["cloud_checkpoint"], cloud_net, robot_name="magician", n_dof=4,
+                    settings_dict=TrainSettings().to_dict(), train_info={"best_epoch": 1},
+                    inputs=inputs)
     traj = Trajectory(np.linspace(0.0, 1.5, 4),
                       np.linspace([0, 0.3, 0.2, 0], [1.5, 0.6, 0.4, 0], 4))
     traj.to_csv(s["traj_csv"])
@@ -333,8 +343,10 @@ def npz_variants(path: Path, checked_meta: set[str] | None, rng: random.Random,
     return out
 
 
-def checkpoint_variants(path: Path, rng: random.Random) -> list[Variant]:
-    """Payload-level variants of a checkpoint: meta fields, tensors dropped or reshaped."""
+def checkpoint_variants(path: Path, rng: random.Random,
+                        kind_keys: frozenset[str] = frozenset({"hidden"})) -> list[Variant]:
+    """Payload-level variants of a checkpoint: meta fields (``kind_keys``: the keys of its
+    kind, checked too), tensors dropped or reshaped."""
     import torch
 
     payload = torch.load(path, weights_only=True)
@@ -346,7 +358,7 @@ def checkpoint_variants(path: Path, rng: random.Random) -> list[Variant]:
         out.append(Variant(what, buf.getvalue(), must_refuse=must_refuse))
 
     meta = json.loads(payload["meta"])
-    checked = {"format", "version", "kind", "robot", "n_dof", "hidden", "q_lower", "q_upper"}
+    checked = {"format", "version", "kind", "robot", "n_dof", "q_lower", "q_upper", *kind_keys}
     for v in json_variants(meta, checked, rng):
         save(f"meta{v.what.removeprefix('the document')}", {**payload, "meta": v.content},
              v.must_refuse)

@@ -48,6 +48,7 @@ def _readers() -> dict[str, Any]:
         "load_problem_set": load_problem_set,
         "CbfDataset.load": CbfDataset.load,
         "load_checkpoint": load_checkpoint,
+        "load_checkpoint (point cloud)": load_checkpoint,
         "Trajectory.from_csv": Trajectory.from_csv,
         "Trajectory.from_json": Trajectory.from_json,
         "read_rows": read_rows,

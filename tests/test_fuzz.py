@@ -79,6 +79,10 @@ READERS = {  # reader -> (seed, file name, variants(seed path, rng))
     "load_checkpoint": ("checkpoint", "model.pt", lambda p, r: fc.checkpoint_variants(p, r)
                         + fc.byte_variants(p.read_bytes(), r, 60, text=False)
                         + fc.special_variants()),
+    "load_checkpoint (point cloud)": ("cloud_checkpoint", "cloud.pt", lambda p, r:
+                                      fc.checkpoint_variants(p, r, frozenset({"n_links",
+                                                                              "inputs"}))
+                                      + fc.byte_variants(p.read_bytes(), r, 30, text=False)),
     "Trajectory.from_csv": ("traj_csv", "traj.csv", lambda p, r: fc.csv_variants(
         p.read_bytes(), r) + fc.byte_variants(p.read_bytes(), r, 60, text=True)
         + fc.special_variants()),

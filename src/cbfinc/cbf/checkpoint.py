@@ -313,7 +313,7 @@ def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
     if not isinstance(meta, dict):
         raise FileFormatError(f"{where}: must be a JSON object, got {type(meta).__name__}")
     files.check_format(meta, where=where, fmt=FORMAT, version=VERSION)
-    if meta.get("kind") not in INPUT_KINDS:
+    if not isinstance(meta.get("kind"), str) or meta["kind"] not in INPUT_KINDS:
         raise FileFormatError(
             f"checkpoint {path}: meta 'kind' is {meta.get('kind')!r}, must be one of "
             f"{', '.join(map(repr, INPUT_KINDS))}"

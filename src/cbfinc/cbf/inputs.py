@@ -307,7 +307,7 @@ INPUT_KINDS: dict[str, Any] = {StateInputs.kind: StateInputs, CloudInputs.kind: 
 def inputs_from_meta(meta: dict[str, Any]) -> StateInputs | CloudInputs:
     """The :class:`BarrierInputs` a checkpoint's metadata describes (its ``kind``)."""
     kind = meta.get("kind")
-    cls = INPUT_KINDS.get(kind)  # type: ignore[arg-type]
+    cls = INPUT_KINDS.get(kind) if isinstance(kind, str) else None
     if cls is None:
         raise InvalidInputError(f"kind: must be one of {', '.join(INPUT_KINDS)}, got {kind!r}")
     return cls.from_meta(meta)

@@ -120,7 +120,8 @@ def _check_center(value: Any) -> FloatArray:
 
 def _check_velocity(value: Any) -> FloatArray:
     v = _as_float_array(value, "velocity", (3,))
-    speed = float(np.linalg.norm(v))
+    with np.errstate(over="ignore"):  # a 1e308 component: the speed is inf, refused below
+        speed = float(np.linalg.norm(v))
     if speed > MAX_SPEED:
         raise InvalidInputError(
             f"velocity: must have a speed <= {MAX_SPEED:g} m/s, got {speed:g} m/s"
@@ -131,7 +132,8 @@ def _check_velocity(value: Any) -> FloatArray:
 def _check_quat(value: Any, name: str) -> FloatArray:
     """Validate a (w, x, y, z) quaternion and return it as a unit (4,) float64 array."""
     q = _as_float_array(value, name, (4,))
-    norm = float(np.linalg.norm(q))
+    with np.errstate(over="ignore"):  # an overflowing norm is refused below
+        norm = float(np.linalg.norm(q))
     if norm == 0.0:
         raise InvalidInputError(f"{name}: must be a unit quaternion, got the zero quaternion")
     if abs(norm - 1.0) > ROTATION_TOLERANCE:
