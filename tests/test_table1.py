@@ -197,6 +197,15 @@ def test_summarise_hand_made_rows():
     assert (rrt.paper_sr, scbf.paper_explored_nodes) == (68.1, 54.6)
     (cmp_,) = s.comparisons
     assert cmp_.sr_diff == pytest.approx(25.0)
+    # every learned steer present is compared with RRT, in registry order
+    more = [*rows, *(_row("magician", "hard", i, "ocbf-rrt", s_, i == 0, 50, 1.0)
+                     for i in (0, 1) for s_ in (0, 1))]
+    comps = summarise(more).comparisons
+    assert [(c.candidate, c.baseline) for c in comps] == [("scbf-rrt", "rrt"),
+                                                          ("ocbf-rrt", "rrt")]
+    assert comps[1].sr_diff == pytest.approx(50.0 - 25.0)
+    assert [c.candidate for c in summarise(more, candidates=("ocbf-rrt",)).comparisons] \
+        == ["ocbf-rrt"]
     assert cmp_.nodes_change_pct == pytest.approx(100 * (103 / 152.5 - 1))
     assert cmp_.planning_time_ratio == pytest.approx(150 / 200)
     assert cmp_.paper_sr_diff == pytest.approx(16.5)

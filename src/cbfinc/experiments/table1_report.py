@@ -123,13 +123,13 @@ def _ordered(values: Iterable[str], order: Sequence[str]) -> list[str]:
 
 
 def summarise(rows: Iterable[Mapping[str, Any]], *, baseline: str = "rrt",
-              candidate: str = "scbf-rrt") -> Table1Summary:
+              candidates: Sequence[str] | None = None) -> Table1Summary:
     """Per robot x difficulty x method means, as the paper averages (seeds, then problems).
 
     Within a robot x difficulty, the methods and seeds are those its rows hold, and only the
     problems for which every method x seed has a row are included, so every method is
-    compared on the same problems. Comparisons ``candidate`` vs ``baseline`` are made where
-    both methods are present.
+    compared on the same problems. Each of ``candidates`` (default: every method of the rows
+    but ``baseline``, in registry order) is compared with ``baseline`` where both are present.
     """
     groups: dict[tuple[str, str], dict[Trial, Mapping[str, Any]]] = {}
     for row in rows:
@@ -171,7 +171,10 @@ def summarise(rows: Iterable[Mapping[str, Any]], *, baseline: str = "rrt",
                     paper_explored_nodes=paper[1] if paper else None,
                     paper_planning_time_100=paper[2] if paper else None,
                 ))
-            if baseline in by_method and candidate in by_method and baseline != candidate:
+            for candidate in (methods if candidates is None else candidates):
+                if baseline not in by_method or candidate not in by_method \
+                        or baseline == candidate:
+                    continue
                 b, c = by_method[baseline], by_method[candidate]
                 d = 100.0 * (c["success"] - b["success"])
                 half = 1.96 * float(d.std(ddof=1)) / math.sqrt(len(d)) if len(d) > 1 \
