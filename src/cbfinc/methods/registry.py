@@ -108,12 +108,7 @@ def make_controller(name: str, robot: Robot, *, artefacts: Mapping[str, Any] | N
     Raises:
         InvalidInputError: an unknown method, one without a controller, or bad settings.
     """
-    method = _rrt_method(name)
-    if method.build_controller is None:
-        with_one = ", ".join(n for n, m in METHODS.items() if m.build_controller is not None)
-        raise InvalidInputError(f"method: must be one with a controller ({with_one}), got "
-                                f"{name!r}")
-    method.check_settings(settings)
+    method = _rrt_method_with(name, "build_controller", "one with a controller", settings)
     if artefacts is None:
         artefacts = load_artefacts(method, robot)
     return method.build_controller(robot, artefacts, settings)
@@ -125,13 +120,18 @@ def make_observation(name: str, world: CollisionWorld, *, settings: Any = None) 
     Raises:
         InvalidInputError: an unknown method, one that observes nothing, or bad settings.
     """
-    method = _rrt_method(name)
-    if method.observation is None:
-        with_one = ", ".join(n for n, m in METHODS.items() if m.observation is not None)
-        raise InvalidInputError(f"method: must be one that observes the scene ({with_one}), "
-                                f"got {name!r}")
-    method.check_settings(settings)
+    method = _rrt_method_with(name, "observation", "one that observes the scene", settings)
     return method.observation(world, settings)
+
+
+def _rrt_method_with(name: str, field: str, what: str, settings: Any) -> Method:
+    """RRT method ``name``, refused unless it has ``field`` and ``settings`` fit it."""
+    method = _rrt_method(name)
+    if getattr(method, field) is None:
+        with_one = ", ".join(n for n, m in METHODS.items() if getattr(m, field) is not None)
+        raise InvalidInputError(f"method: must be {what} ({with_one}), got {name!r}")
+    method.check_settings(settings)
+    return method
 
 
 def _rrt_method(name: str) -> Method:
