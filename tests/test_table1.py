@@ -330,3 +330,23 @@ def test_shipped_rows_reproduce_the_shipped_report(tmp_path):
     paths = write_report(rows, tmp_path)
     assert paths["md"].read_text() == (docs / "table1.md").read_text()
     assert paths["csv"].read_text() == (docs / "table1.csv").read_text()
+
+
+@pytest.mark.parametrize(("value", "match"), [
+    (None, "seeds: must be integers >= 0, got None"), ([], "must name at least one"),
+    ([1, 1], "must not repeat a value"), ([-1], "each must be an integer >= 0"),
+    ([True], "each must be an integer >= 0")])
+def test_seed_list_refuses_bad_seeds_in_one_wording(value, match):
+    from cbfinc._checks import seed_list
+
+    with pytest.raises(InvalidInputError, match=match):
+        seed_list(value)
+
+
+def test_seed_list_and_optional_count_accept_good_values():
+    from cbfinc._checks import optional_count, seed_list
+
+    assert seed_list(3) == (3,) and seed_list([0, 2]) == (0, 2)
+    assert optional_count(None, "limit") is None and optional_count(5, "limit") == 5
+    with pytest.raises(InvalidInputError, match="limit: must be None or an integer >= 1"):
+        optional_count(0, "limit")

@@ -174,3 +174,26 @@ def instance(value: Any, cls: type, name: str, default: Any = None) -> Any:
     if not isinstance(value, cls):
         raise InvalidInputError(f"{name}: must be a {cls.__name__}, got {type(value).__name__}")
     return value
+
+
+def seed_list(value: Any, name: str = "seeds") -> tuple[int, ...]:
+    """One or more distinct integer seeds >= 0 (an int is one seed), as a tuple of ints."""
+    try:
+        seeds = (value,) if is_integer(value) else tuple(value)
+    except TypeError:
+        raise InvalidInputError(f"{name}: must be integers >= 0, got {value!r}") from None
+    if not seeds:
+        raise InvalidInputError(f"{name}: must name at least one, got none")
+    for s in seeds:
+        if not is_integer(s) or s < 0:
+            raise InvalidInputError(f"{name}: each must be an integer >= 0, got {s!r}")
+    if len(set(seeds)) != len(seeds):
+        raise InvalidInputError(f"{name}: must not repeat a value, got {list(seeds)}")
+    return tuple(int(s) for s in seeds)
+
+
+def optional_count(value: Any, name: str) -> int | None:
+    """None, or an integer >= 1."""
+    if value is not None and (not is_integer(value) or value < 1):
+        raise InvalidInputError(f"{name}: must be None or an integer >= 1, got {value!r}")
+    return None if value is None else int(value)

@@ -47,7 +47,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cbfinc import files
-from cbfinc._checks import count, nonnegative
+from cbfinc._checks import count, nonnegative, optional_count, seed_list
 from cbfinc.control.dynamics import SimulationSettings, clip_control
 from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import FileFormatError, InvalidInputError
@@ -325,19 +325,8 @@ class ControllerBenchSettings:
         else:
             variants = check_variants(_names(self.variants, "methods", VARIANT_NAMES), robots)
         object.__setattr__(self, "variants", variants)
-        seeds = (self.seeds,) if isinstance(self.seeds, int) else tuple(self.seeds)
-        if not seeds:
-            raise InvalidInputError("seeds: must name at least one, got none")
-        for s in seeds:
-            if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0:
-                raise InvalidInputError(f"seeds: each must be an integer >= 0, got {s!r}")
-        if len(set(seeds)) != len(seeds):
-            raise InvalidInputError(f"seeds: must not repeat a value, got {list(seeds)}")
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
-        lim = self.limit
-        if lim is not None and (isinstance(lim, bool) or not isinstance(lim, int | np.integer)
-                                or lim < 1):
-            raise InvalidInputError(f"limit: must be None or an integer >= 1, got {lim!r}")
+        object.__setattr__(self, "seeds", seed_list(self.seeds))
+        object.__setattr__(self, "limit", optional_count(self.limit, "limit"))
         if not isinstance(self.protocol, EpisodeProtocol):
             raise InvalidInputError(f"protocol: must be an EpisodeProtocol, got "
                                     f"{type(self.protocol).__name__}")

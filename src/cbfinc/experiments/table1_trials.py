@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
+from cbfinc._checks import optional_count, seed_list
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.experiments.executor import ExecutorSettings, Job
 from cbfinc.experiments.provenance import artefacts_hash, git_revision
@@ -109,19 +110,8 @@ class Table1Settings:
         for m in self.methods:
             for r in self.robots:
                 get_method(m).check_robot(r)  # e.g. hcbf-rrt: the Panda only
-        seeds = (self.seeds,) if isinstance(self.seeds, int) else tuple(self.seeds)
-        if not seeds:
-            raise InvalidInputError("seeds: give at least one")
-        for s in seeds:
-            if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0:
-                raise InvalidInputError(f"seeds: each must be an integer >= 0, got {s!r}")
-        if len(set(seeds)) != len(seeds):
-            raise InvalidInputError(f"seeds: values must be unique, got {list(seeds)}")
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
-        lim = self.limit
-        if lim is not None and (isinstance(lim, bool) or not isinstance(lim, int | np.integer)
-                                or lim < 1):
-            raise InvalidInputError(f"limit: must be None or an integer >= 1, got {lim!r}")
+        object.__setattr__(self, "seeds", seed_list(self.seeds))
+        object.__setattr__(self, "limit", optional_count(self.limit, "limit"))
         if self.validator not in VALIDATORS:
             raise InvalidInputError(
                 f"validator: unknown value {self.validator!r}; choose from {', '.join(VALIDATORS)}"
