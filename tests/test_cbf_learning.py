@@ -413,6 +413,31 @@ def test_split_by_scene() -> None:
         data.subset(data.scene_id == 0).split(0.5, np.random.default_rng(0))
 
 
+def test_unsafe_clearance_relabels_only_the_near_boundary_band() -> None:
+    data = disc_dataset(n_scenes=4, per_scene=50, seed=2)
+    d = data.obs[:, 0]
+    clearance = 0.5 * data.meta["safe_clearance"]
+    inflated = data.with_unsafe_clearance(clearance)
+    near = d < clearance
+    assert near.any() and (~near).any()
+    assert np.all(inflated.label[near] == UNSAFE)
+    np.testing.assert_array_equal(inflated.label[~near], data.label[~near])
+    assert inflated.meta["unsafe_clearance"] == clearance
+    assert data.with_unsafe_clearance(0.0) is data
+    with pytest.raises(InvalidInputError, match="unsafe_clearance"):
+        data.with_unsafe_clearance(2 * data.meta["safe_clearance"])
+    with pytest.raises(InvalidInputError, match="unsafe_clearance"):
+        TrainSettings(unsafe_clearance=-0.01)
+
+    def first_epoch(unsafe_clearance: float) -> dict[str, float]:
+        return train_state_cbf(data, ROBOT, Q_LOWER, Q_UPPER, U_MAX, TrainSettings(
+            epochs=1, batch_size=64, num_threads=1, val_fraction=0.25,
+            unsafe_clearance=unsafe_clearance), progress=False).history[0]
+
+    # More samples are unsafe: the unsafe term of the same initial network changes.
+    assert first_epoch(clearance)["train_unsafe"] != first_epoch(0.0)["train_unsafe"]
+
+
 # ============================================================================ networks
 @pytest.mark.parametrize("n_dof", [2, 7])
 def test_numpy_model_equals_torch(n_dof: int) -> None:

@@ -181,6 +181,26 @@ class CbfDataset:
             obs_perturbed=pert,
         )
 
+    def with_unsafe_clearance(self, clearance: float) -> CbfDataset:
+        """A copy in which every sample closer than ``clearance`` [m] to the scene is UNSAFE.
+
+        The paper labels only penetration (d < 0) unsafe. A barrier trained that way may cross
+        zero so close to contact that one control step jumps over its rising edge (the
+        point-cloud barrier sees the surfaces only at the cloud's spacing); labelling the first
+        ``clearance`` metres of the boundary band unsafe moves its zero set outwards. SAFE samples
+        keep their label when ``clearance`` ≤ ``meta["safe_clearance"]`` (enforced); 0 returns
+        ``self``. The choice is recorded in ``meta["unsafe_clearance"]``.
+        """
+        clearance = in_range(clearance, "unsafe_clearance", 0.0, self.meta["safe_clearance"])
+        if clearance == 0.0:
+            return self
+        label = self.label.copy()
+        label[self.obs[:, 0] < clearance] = UNSAFE
+        return CbfDataset(q=self.q, obs=self.obs, obs_grad=self.obs_grad, label=label,
+                          scene_id=self.scene_id, source=self.source,
+                          meta={**self.meta, "unsafe_clearance": clearance},
+                          obs_perturbed=self.obs_perturbed)
+
     def split(self, val_fraction: float, rng: np.random.Generator) -> tuple[CbfDataset, CbfDataset]:
         """Split by scene into (train, val) so that validation scenes are unseen in training.
 

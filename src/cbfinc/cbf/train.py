@@ -63,6 +63,10 @@ class TrainSettings:
         lr_schedule: ``"constant"`` (default, as the shipped sCBF models were trained) or
             ``"cosine"`` (cosine decay from ``lr`` to ``lr / 50`` over the epochs: the point-cloud
             barrier's validation rates swing from epoch to epoch at a constant rate).
+        unsafe_clearance: samples closer than this to the scene [m] are relabelled UNSAFE before
+            training (:meth:`~cbfinc.cbf.dataset.CbfDataset.with_unsafe_clearance`); 0 (default)
+            keeps the paper's labels. The validation rates are then measured against the same
+            relabelled samples.
     """
 
     epochs: int = 100
@@ -74,6 +78,7 @@ class TrainSettings:
     hidden: tuple[int, ...] = DEFAULT_HIDDEN
     num_threads: int = 2
     lr_schedule: str = "constant"
+    unsafe_clearance: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "num_threads"):
@@ -83,6 +88,7 @@ class TrainSettings:
         if not 0.0 < val < 1.0:
             raise InvalidInputError(f"val_fraction: must be in (0, 1), got {val!r}")
         check_seed(self.seed)
+        in_range(self.unsafe_clearance, "unsafe_clearance", 0.0, 1.0, suffix=" m")
         if self.lr_schedule not in LR_SCHEDULES:
             raise InvalidInputError(f"lr_schedule: must be one of {', '.join(LR_SCHEDULES)}, "
                                     f"got {self.lr_schedule!r}")
@@ -239,6 +245,7 @@ def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfData
         log_path.mkdir(parents=True, exist_ok=True)
 
     rng = np.random.default_rng(settings.seed)
+    dataset = dataset.with_unsafe_clearance(settings.unsafe_clearance)
     train_data, val_data = dataset.split(settings.val_fraction, rng)
     train_batch = to_batch(train_data)
     val_batch = to_batch(val_data)

@@ -91,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lr", type=_float_arg, default=5e-4)
     t.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
                    help="constant (default) or cosine decay to lr/50 over the epochs")
+    t.add_argument("--unsafe-clearance", type=_float_arg, default=0.0,
+                   help="label samples closer than this to the scene [m] unsafe (default 0: "
+                        "the paper's labels, penetration only)")
     t.add_argument("--seed", type=integer, default=0)
     t.add_argument("--threads", type=n_workers, default=2)
     t.add_argument("--quiet", action="store_true")

@@ -67,7 +67,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     settings = TrainSettings(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                              seed=args.seed, num_threads=args.threads,
-                             lr_schedule=args.lr_schedule)
+                             lr_schedule=args.lr_schedule,
+                             unsafe_clearance=args.unsafe_clearance)
     cloud = args.observation == "pointcloud"
     if not cloud and (args.points_per_link is not None or args.selection is not None):
         raise InvalidInputError("--points-per-link/--selection: must be used with "
