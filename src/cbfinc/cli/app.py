@@ -9,7 +9,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from cbfinc.cli import plan, problems, runs, slices
+from cbfinc.cli import imitation, plan, problems, runs, slices
 from cbfinc.cli._args import (
     _MAX_MESSAGE,
     _MAX_WORKERS,
@@ -251,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="only rebuild the report from OUT/rows.jsonl")
     bc.add_argument("--quiet", action="store_true", help="no progress bar")
     bc.set_defaults(func=runs._cmd_bench_controller)
+    imitation.add_parsers(sub)
     return p
 
 

@@ -43,6 +43,10 @@ PAPER_TABLE1: dict[tuple[str, str, str], tuple[float, float, float]] = {
     ("panda", "hard", "scbf-rrt"): (76.1, 162.5, 345.8),
     ("panda", "easy", "hcbf-rrt"): (39.2, 134.1, 472.6),
     ("panda", "hard", "hcbf-rrt"): (26.3, 160.5, 525.3),
+    ("magician", "easy", "sil-rrt"): (89.4, 43.0, 55.2),
+    ("magician", "hard", "sil-rrt"): (58.2, 99.6, 80.1),
+    ("panda", "easy", "sil-rrt"): (39.1, 324.9, 459.0),
+    ("panda", "hard", "sil-rrt"): (25.3, 400.5, 547.2),
 }
 
 

@@ -9,6 +9,7 @@ name                what it is
 ``ocbf-rrt``        oCBF-INC-RRT: the same with the point-cloud oCBF-INF (full observation)
 ``ocbf-rrt-lidar``  oCBF-INC-RRT seeing the scene through two arm LiDARs
 ``hcbf-rrt``        RRT steered by the hand-crafted CBF of the baselines (Panda)
+``sil-rrt``         sIL-steer: RRT steered by a policy cloned from BIT* paths
 ``bitstar``         the BIT* expert (OMPL), for reference
 ==================  ======================================================================
 

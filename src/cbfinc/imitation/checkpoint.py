@@ -1,0 +1,178 @@
+"""Checkpoints of a trained sIL policy: ``cbfinc.ilpolicy`` version 1.
+
+The same container as the CBF checkpoints (:mod:`cbfinc.cbf.checkpoint`): a torch file of
+tensors and plain types only, read with ``torch.load(weights_only=True)``::
+
+    {"state_dict": {name: tensor, ...},   # PolicyNet.state_dict()
+     "meta": "<JSON>"}
+
+``meta`` = ``{"format": "cbfinc.ilpolicy", "version": 1, "kind": "state", "robot": str,
+"n_dof": int, "hidden": [int, ...], "q_lower": [rad, ...], "q_upper": [rad, ...],
+"u_max": [rad/s, ...], "tensors_sha256": str, "settings": {...}, "train": {...},
+"meta_sha256": str}``; the two digests are :func:`~cbfinc.cbf.checkpoint.tensors_sha256` and
+:func:`~cbfinc.cbf.checkpoint.meta_sha256`, so a damaged or edited file is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from cbfinc import files
+from cbfinc.cbf.checkpoint import (
+    LIMIT_TOLERANCE,
+    MAX_CHECKPOINT_BYTES,
+    _torch_load,
+    meta_sha256,
+    tensors_sha256,
+)
+from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.imitation.network import PolicyNet
+from cbfinc.imitation.policy import NumpyPolicy
+
+FORMAT = "cbfinc.ilpolicy"
+VERSION = 1
+KIND = "state"
+_META_TYPES: tuple[tuple[str, type], ...] = (
+    ("robot", str), ("n_dof", int), ("hidden", list), ("q_lower", list), ("q_upper", list),
+    ("u_max", list), ("tensors_sha256", str), ("meta_sha256", str),
+)
+
+
+@dataclass(frozen=True)
+class LoadedPolicy:
+    """A policy checkpoint ready for use.
+
+    Attributes:
+        meta: the metadata (module docstring).
+        torch_model: the :class:`PolicyNet` in eval mode.
+        numpy_model: the same weights as a :class:`NumpyPolicy` (the planner's path).
+    """
+
+    meta: dict[str, Any]
+    torch_model: PolicyNet
+    numpy_model: NumpyPolicy
+
+
+def save_policy(path: str | os.PathLike[str], model: PolicyNet, *, robot_name: str,
+                settings_dict: Mapping[str, Any], train_info: Mapping[str, Any]) -> Path:
+    """Write ``model`` and its metadata to ``path`` atomically; return the path.
+
+    Raises:
+        InvalidInputError: not a :class:`PolicyNet`, an empty robot name, or metadata that is
+            not plain JSON.
+    """
+    if not isinstance(model, PolicyNet):
+        raise InvalidInputError(f"model: must be a PolicyNet, got {type(model).__name__}")
+    if not isinstance(robot_name, str) or not robot_name:
+        raise InvalidInputError(f"robot_name: must be a non-empty string, got {robot_name!r}")
+    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    meta = {
+        "format": FORMAT, "version": VERSION, "kind": KIND, "robot": robot_name,
+        "n_dof": model.n_dof, "hidden": list(model.hidden),
+        "q_lower": model.q_lower.tolist(), "q_upper": model.q_upper.tolist(),
+        "u_max": model.u_max.tolist(), "tensors_sha256": tensors_sha256(state),
+        "settings": dict(settings_dict), "train": dict(train_info),
+    }
+    try:
+        meta["meta_sha256"] = meta_sha256(meta)
+        meta_json = json.dumps(meta, sort_keys=True, allow_nan=True)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"settings_dict/train_info: not plain JSON ({exc})") from exc
+    with files.atomic_output(path, name="checkpoint") as fh:
+        torch.save({"state_dict": state, "meta": meta_json}, fh)
+    return Path(path)
+
+
+def load_policy(path: str | os.PathLike[str], *, robot: Any = None) -> LoadedPolicy:
+    """Read a checkpoint written by :func:`save_policy`, verifying both checksums.
+
+    Args:
+        path: the checkpoint file.
+        robot: if given, the :class:`~cbfinc.robots.robot.Robot` it will drive: its name,
+            joint count, joint limits and velocity bounds must be the checkpoint's.
+    Raises:
+        FileFormatError: unreadable, not a ``cbfinc.ilpolicy`` v1 file, pickled objects, or
+            weights or metadata that do not match their checksums or the described network.
+        InvalidInputError: it was trained for another robot.
+    """
+    path = Path(path)
+    payload = _torch_load(files.read_bytes(path, "checkpoint", max_bytes=MAX_CHECKPOINT_BYTES),
+                          path)
+    if not isinstance(payload, dict) or set(payload) != {"state_dict", "meta"}:
+        raise FileFormatError(f"checkpoint {path} is not a cbfinc checkpoint (expected keys "
+                              "'state_dict', 'meta')")
+    meta = _parse_meta(payload["meta"], path)
+    state = payload["state_dict"]
+    if not isinstance(state, dict) or not all(
+            isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()):
+        raise FileFormatError(f"checkpoint {path}: 'state_dict' must map names to tensors")
+    try:
+        digest = tensors_sha256(state)
+    except (TypeError, RuntimeError) as exc:
+        raise FileFormatError(f"checkpoint {path}: unsupported tensor ({exc})") from None
+    if digest != meta["tensors_sha256"]:
+        raise FileFormatError(f"checkpoint {path}: the tensors do not match their checksum (a "
+                              "damaged or edited file)")
+    try:
+        model = PolicyNet(meta["n_dof"], meta["hidden"], q_lower=meta["q_lower"],
+                          q_upper=meta["q_upper"], u_max=meta["u_max"])
+        model.load_state_dict(state, strict=True)
+    except (InvalidInputError, RuntimeError, TypeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise FileFormatError(f"checkpoint {path}: weights do not fit the described network "
+                              f"({first})") from None
+    for key in ("q_lower", "q_upper", "u_max"):
+        if not np.array_equal(getattr(model, key).numpy(), np.asarray(meta[key], np.float32)):
+            raise FileFormatError(f"checkpoint {path}: meta '{key}' disagrees with the weights")
+    if robot is not None:
+        _check_robot(meta, robot, path)
+    model.eval()
+    numpy_model = NumpyPolicy({k: v.numpy() for k, v in model.state_dict().items()})
+    return LoadedPolicy(meta=meta, torch_model=model, numpy_model=numpy_model)
+
+
+def _check_robot(meta: dict[str, Any], robot: Any, path: Path) -> None:
+    """Refuse a policy trained for another robot, joint count, limits or velocity bounds."""
+    if meta["robot"] != robot.name:
+        raise InvalidInputError(f"checkpoint {path} was trained for robot '{meta['robot']}', "
+                                f"not '{robot.name}'")
+    if meta["n_dof"] != robot.n_dof:
+        raise InvalidInputError(f"checkpoint {path}: n_dof: must be {robot.n_dof}, got "
+                                f"{meta['n_dof']}")
+    for key, want, rtol in (("q_lower", robot.lower, 0.0), ("q_upper", robot.upper, 0.0),
+                            ("u_max", robot.u_max, 1e-6)):
+        stored = np.asarray(meta[key], dtype=np.float64)
+        if not np.allclose(stored, want, rtol=rtol, atol=LIMIT_TOLERANCE):
+            raise InvalidInputError(f"checkpoint {path}: {key}: must be robot '{robot.name}''s "
+                                    f"{np.asarray(want).tolist()}, got {stored.tolist()}")
+
+
+def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
+    if not isinstance(raw, str):
+        raise FileFormatError(f"checkpoint {path}: 'meta' must be a JSON string")
+    where = f"checkpoint {path}: 'meta'"
+    meta = files.loads_json(raw, where, allow_nan=True)
+    if not isinstance(meta, dict):
+        raise FileFormatError(f"{where}: must be a JSON object, got {type(meta).__name__}")
+    files.check_format(meta, where=where, fmt=FORMAT, version=VERSION)
+    if meta.get("kind") != KIND:
+        raise FileFormatError(f"{where}: 'kind' must be {KIND!r}, got {meta.get('kind')!r}")
+    for key, kind in _META_TYPES:
+        if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
+            raise FileFormatError(f"{where}: '{key}' missing or not a {kind.__name__}")
+    for key in ("tensors_sha256", "meta_sha256"):
+        if not re.fullmatch(r"[0-9a-f]{64}", meta[key]):
+            raise FileFormatError(f"{where}: '{key}' must be 64 lowercase hex digits")
+    if meta_sha256(meta) != meta["meta_sha256"]:
+        raise FileFormatError(f"checkpoint {path}: the metadata does not match its checksum (a "
+                              "damaged or edited file)")
+    return meta

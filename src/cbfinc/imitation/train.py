@@ -1,0 +1,232 @@
+"""Behaviour cloning of the BIT* demonstrations: the sIL policy's training loop.
+
+Loss: the mean squared error of the normalised command, ``mean((π(o)/u_max − u/u_max)²)`` over
+the batch and the joints (every joint weighs the same whatever its bound). Adam, mini-batches,
+the train/validation split by scene (a scene's samples are all on one side, so the validation
+loss measures generalisation to unseen scenes, not to unseen states of a seen path).
+
+Stopping rule: train until the validation loss has not improved by more than ``min_delta``
+(relative) for ``patience`` epochs, or ``max_epochs``; the weights of the best validation epoch
+are returned. ``history.csv`` (one row per epoch: train and validation loss, seconds) and
+``learning_curves.png`` go to ``log_dir``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from cbfinc._checks import count, in_range
+from cbfinc._checks import seed as check_seed
+from cbfinc.cbf.networks import DEFAULT_HIDDEN
+from cbfinc.errors import InvalidInputError
+from cbfinc.files import atomic_output
+from cbfinc.imitation.demos import DemoDataset
+from cbfinc.imitation.network import PolicyNet
+
+if TYPE_CHECKING:
+    from cbfinc.robots.robot import Robot
+
+#: The reasons a training run ends.
+STOP_REASONS = ("patience", "max_epochs")
+
+
+@dataclass(frozen=True)
+class IlTrainSettings:
+    """Settings of :func:`train_policy`.
+
+    Attributes:
+        max_epochs: the most passes over the training split.
+        patience: epochs without a validation improvement before stopping.
+        min_delta: the relative validation improvement that counts, in [0, 1).
+        batch_size: samples per Adam step.
+        lr: Adam learning rate, in [1e-8, 1].
+        val_fraction: fraction of the scenes held out, in (0, 1).
+        hidden: hidden layer widths (the sCBF-INF's by default).
+        seed: seeds the initialisation, the split and the shuffling.
+        num_threads: torch CPU threads during training.
+    """
+
+    max_epochs: int = 200
+    patience: int = 15
+    min_delta: float = 1e-3
+    batch_size: int = 256
+    lr: float = 1e-3
+    val_fraction: float = 0.1
+    hidden: tuple[int, ...] = DEFAULT_HIDDEN
+    seed: int = 0
+    num_threads: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("max_epochs", "patience", "batch_size", "num_threads"):
+            count(getattr(self, name), name)
+        in_range(self.min_delta, "min_delta", 0.0, 1.0)
+        in_range(self.lr, "lr", 1e-8, 1.0)
+        in_range(self.val_fraction, "val_fraction", 0.0, 1.0, low_open=True)
+        if self.val_fraction >= 1.0:
+            raise InvalidInputError(f"val_fraction: must be below 1, got {self.val_fraction}")
+        check_seed(self.seed)
+
+
+@dataclass(frozen=True)
+class IlTrainResult:
+    """The outcome of :func:`train_policy`.
+
+    Attributes:
+        model: the network at its best validation epoch, in eval mode.
+        history: one dict per epoch (``epoch``, ``train_loss``, ``val_loss``, ``seconds``).
+        best_epoch: the epoch whose weights ``model`` holds (1-based).
+        stop_reason: one of :data:`STOP_REASONS`.
+        wall_time: training time [s].
+        n_train, n_val: samples in each split; ``n_val_scenes`` scenes held out.
+    """
+
+    model: PolicyNet
+    history: list[dict[str, float]]
+    best_epoch: int
+    stop_reason: str
+    wall_time: float
+    n_train: int
+    n_val: int
+    n_val_scenes: int
+
+    def summary(self) -> dict[str, Any]:
+        """Plain-JSON facts of the run (stored in the checkpoint)."""
+        best = self.history[self.best_epoch - 1]
+        return {"best_epoch": self.best_epoch, "epochs": len(self.history),
+                "stop_reason": self.stop_reason, "wall_time": self.wall_time,
+                "train_loss": best["train_loss"], "val_loss": best["val_loss"],
+                "n_train": self.n_train, "n_val": self.n_val, "n_val_scenes": self.n_val_scenes}
+
+
+def _tensors(ds: DemoDataset, rows: np.ndarray) -> tuple[torch.Tensor, ...]:
+    return tuple(torch.as_tensor(getattr(ds, k)[rows], dtype=torch.float32)
+                 for k in ("q", "q_goal", "obs", "obs_grad", "u"))
+
+
+def _loss(model: PolicyNet, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
+    q, q_goal, d, d_grad, u = batch
+    return torch.mean((model.normalised(q, q_goal, d, d_grad) - u / model.u_max) ** 2)
+
+
+def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings | None = None,
+                 *, log_dir: str | os.PathLike[str] | None = None,
+                 progress: bool = True) -> IlTrainResult:
+    """Fit a :class:`PolicyNet` to ``dataset`` (module docstring).
+
+    Raises:
+        InvalidInputError: the dataset is another robot's, or has too few scenes to split.
+    """
+    settings = settings or IlTrainSettings()
+    if dataset.meta.get("robot") != robot.name:
+        raise InvalidInputError(f"dataset: was made for robot '{dataset.meta.get('robot')}', "
+                                f"not '{robot.name}'")
+    rng = np.random.default_rng(settings.seed)
+    scenes = np.unique(dataset.scene_id)
+    n_val = max(1, round(settings.val_fraction * len(scenes)))
+    if len(scenes) < 2 or n_val >= len(scenes):
+        raise InvalidInputError(f"dataset: must hold at least 2 scenes to split by scene, got "
+                                f"{len(scenes)}")
+    val_scenes = rng.choice(scenes, n_val, replace=False)
+    is_val = np.isin(dataset.scene_id, val_scenes)
+    train = _tensors(dataset, np.flatnonzero(~is_val))
+    val = _tensors(dataset, np.flatnonzero(is_val))
+    log_path = None if log_dir is None else Path(log_dir)
+    if log_path is not None:
+        log_path.mkdir(parents=True, exist_ok=True)
+
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(settings.num_threads)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(settings.seed)
+            model = PolicyNet(robot.n_dof, settings.hidden, q_lower=robot.lower,
+                              q_upper=robot.upper, u_max=robot.u_max)
+        optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr)
+        history: list[dict[str, float]] = []
+        best_loss, best_epoch, stale = math.inf, 0, 0
+        best_state: dict[str, torch.Tensor] = {}
+        stop_reason = "max_epochs"
+        start = time.perf_counter()
+        bar = tqdm(range(1, settings.max_epochs + 1), desc=f"train-il {robot.name}",
+                   unit="epoch", disable=not progress)
+        for epoch in bar:
+            t0 = time.perf_counter()
+            model.train()
+            total = 0.0
+            order = torch.from_numpy(rng.permutation(len(train[0])))
+            for index in torch.split(order, settings.batch_size):
+                loss = _loss(model, tuple(t[index] for t in train))
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                total += loss.item() * len(index)
+            model.eval()
+            with torch.no_grad():
+                val_loss = _loss(model, val).item()
+            history.append({"epoch": epoch, "train_loss": total / len(train[0]),
+                            "val_loss": val_loss, "seconds": time.perf_counter() - t0})
+            if val_loss < best_loss * (1.0 - settings.min_delta):
+                best_loss, best_epoch, stale = val_loss, epoch, 0
+                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            else:
+                stale += 1
+            bar.set_postfix(val=f"{val_loss:.4f}", best=best_epoch)
+            if log_path is not None:
+                _write_history(log_path / "history.csv", history)
+            if stale >= settings.patience:
+                stop_reason = "patience"
+                break
+        wall_time = time.perf_counter() - start
+    finally:
+        torch.set_num_threads(previous_threads)
+    if best_state:  # else every validation loss was nan: keep the last weights
+        model.load_state_dict(best_state)
+    best_epoch = best_epoch or len(history)
+    model.eval()
+    if log_path is not None:
+        _plot_learning_curves(log_path / "learning_curves.png", history, best_epoch)
+    return IlTrainResult(model=model, history=history, best_epoch=best_epoch,
+                         stop_reason=stop_reason, wall_time=wall_time, n_train=len(train[0]),
+                         n_val=len(val[0]), n_val_scenes=n_val)
+
+
+def settings_dict(settings: IlTrainSettings) -> dict[str, Any]:
+    """``settings`` as plain JSON (for the checkpoint)."""
+    out = asdict(settings)
+    out["hidden"] = list(settings.hidden)
+    return out
+
+
+def _write_history(path: Path, history: list[dict[str, float]]) -> None:
+    with atomic_output(path, text=True, name="training history") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(history[0]))
+        writer.writeheader()
+        writer.writerows(history)
+
+
+def _plot_learning_curves(path: Path, history: list[dict[str, float]], best_epoch: int) -> None:
+    from matplotlib.figure import Figure
+
+    epochs = [row["epoch"] for row in history]
+    fig = Figure(figsize=(6, 4), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(epochs, [r["train_loss"] for r in history], "--", color="k", label="train")
+    ax.plot(epochs, [r["val_loss"] for r in history], color="tab:blue",
+            label="validation (held-out scenes)")
+    ax.axvline(best_epoch, color="tab:red", linestyle=":", label=f"best epoch {best_epoch}")
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE of u / u_max")
+    ax.legend(fontsize="small")
+    with atomic_output(path, name="learning curves") as fh:
+        fig.savefig(fh, format="png", dpi=110)
