@@ -50,10 +50,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--max-epochs", type=integer, default=200)
     t.add_argument("--patience", type=integer, default=15,
                    help="stop after this many epochs without a validation improvement")
-    t.add_argument("--batch-size", type=integer, default=256)
-    t.add_argument("--lr", type=_float_arg, default=1e-3)
+    t.add_argument("--batch-size", type=integer, default=2048)
+    t.add_argument("--lr", type=_float_arg, default=3e-3)
     t.add_argument("--seed", type=integer, default=0)
-    t.add_argument("--threads", type=_int_arg(1, 256), default=2)
+    t.add_argument("--threads", type=_int_arg(1, 256), default=1)
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_train_il)
 

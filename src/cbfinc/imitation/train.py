@@ -53,18 +53,19 @@ class IlTrainSettings:
         val_fraction: fraction of the scenes held out, in (0, 1).
         hidden: hidden layer widths (the sCBF-INF's by default).
         seed: seeds the initialisation, the split and the shuffling.
-        num_threads: torch CPU threads during training.
+        num_threads: torch CPU threads during training (one: see docs/design.md, "Behaviour
+            cloning (sIL)").
     """
 
     max_epochs: int = 200
     patience: int = 15
     min_delta: float = 1e-3
-    batch_size: int = 256
-    lr: float = 1e-3
+    batch_size: int = 2048
+    lr: float = 3e-3
     val_fraction: float = 0.1
     hidden: tuple[int, ...] = DEFAULT_HIDDEN
     seed: int = 0
-    num_threads: int = 2
+    num_threads: int = 1
 
     def __post_init__(self) -> None:
         for name in ("max_epochs", "patience", "batch_size", "num_threads"):
