@@ -26,7 +26,7 @@ from cbfinc.imitation.demos import (
 from cbfinc.imitation.network import PolicyNet
 from cbfinc.imitation.policy import NumpyPolicy, PolicyController
 from cbfinc.imitation.train import IlTrainSettings, train_policy
-from cbfinc.methods import get_method, make_controller, make_steer
+from cbfinc.methods import get_method, get_profile, make_controller, make_steer
 from cbfinc.planning import ControllerSteer
 from cbfinc.scene import Scene
 
@@ -248,3 +248,18 @@ def test_cli_makes_demos_and_trains_a_policy(magician_robot, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "wrote" in out and (tmp_path / "m" / "history.csv").is_file()
     load_policy(model, robot=magician_robot)
+
+
+@pytest.mark.parametrize("robot_name", ["panda", "magician"])
+def test_shipped_policies_load_and_match_their_torch_network(robot_name, request):
+    robot = request.getfixturevalue(f"{robot_name}_robot")
+    loaded = load_policy(get_profile(robot_name).model_path("sil_model"), robot=robot)
+    assert loaded.meta["train"]["stop_reason"] == "patience"
+    rng = np.random.default_rng(4)
+    m, n = 32, robot.n_dof
+    Q, G = robot.sample_uniform(rng, m), robot.sample_uniform(rng, m)
+    D, Dg = rng.uniform(0.0, 0.5, m), rng.normal(0, 0.3, (m, n))
+    with torch.no_grad():
+        want = loaded.torch_model(*(torch.as_tensor(x, dtype=torch.float32)
+                                    for x in (Q, G, D, Dg))).numpy()
+    assert np.allclose(loaded.numpy_model.command_batch(Q, G, D, Dg), want, atol=1e-5)
