@@ -158,7 +158,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
         best_state: dict[str, torch.Tensor] = {}
         stop_reason = "max_epochs"
         start = time.perf_counter()
-        bar = tqdm(range(1, settings.max_epochs + 1), desc=f"train-il {robot.name}",
+        bar = tqdm(range(1, settings.max_epochs + 1), desc=f"il train {robot.name}",
                    unit="epoch", disable=not progress)
         for epoch in bar:
             t0 = time.perf_counter()

@@ -28,7 +28,7 @@ def load_sil_model(robot: Robot, model_path: str | os.PathLike) -> NumpyPolicy:
 
 SIL_MODEL = Artefact(
     name="sil_model", what="sIL policy", load=load_sil_model,
-    hint="make it with `cbfinc demos --robot {robot} ...` then `cbfinc train-il --robot "
+    hint="make it with `cbfinc il demos --robot {robot} ...` then `cbfinc il train --robot "
          "{robot} ...`",
 )
 
