@@ -32,14 +32,15 @@ from cbfinc.scene import Box, Scene
 
 def test_names_labels_and_table1_come_from_the_records():
     assert list(METHODS) == ["rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
-                             "hcbf-rrt", "bitstar"]
+                             "hcbf-rrt", "srl-rrt", "sopt-rrt", "bitstar"]
     assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
-                              "hcbf-rrt")
+                              "hcbf-rrt", "srl-rrt", "sopt-rrt")
     assert [get_method(n).label for n in METHODS] == [
         "RRT", "RRT (line)", "sCBF-INC-RRT", "oCBF-INC-RRT", "oCBF-INC-RRT (LiDAR)",
-        "hCBF-steer", "BIT*"]
+        "hCBF-steer", "sRL", "sOpt", "BIT*"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
     assert get_method("ocbf-rrt-lidar").artefact_names == ("ocbf_model",)
+    assert get_method("sopt-rrt").artefact_names == ("srl_model",)
     assert all(not get_method(n).artefacts for n in ("rrt", "rrt-line", "hcbf-rrt", "bitstar"))
     assert [n for n in METHODS if not METHODS[n].supports("magician")] == ["hcbf-rrt"]
 
@@ -47,7 +48,7 @@ def test_names_labels_and_table1_come_from_the_records():
 def test_unknown_method_lists_the_valid_ones():
     with pytest.raises(InvalidInputError,
                        match="method: must be one of rrt, rrt-line, scbf-rrt, ocbf-rrt, "
-                             "ocbf-rrt-lidar, hcbf-rrt, bitstar, got 'x'"):
+                             "ocbf-rrt-lidar, hcbf-rrt, srl-rrt, sopt-rrt, bitstar, got 'x'"):
         get_method("x")
 
 

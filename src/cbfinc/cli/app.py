@@ -9,7 +9,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from cbfinc.cli import plan, problems, runs, slices
+from cbfinc.cli import plan, problems, runs, slices, train_rl
 from cbfinc.cli._args import (
     _MAX_MESSAGE,
     _MAX_WORKERS,
@@ -95,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=n_workers, default=2)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=runs._cmd_train)
+    train_rl.add_parser(sub)
 
     def add_problem_args(sp):
         sp.add_argument("--robot", default="panda", help="panda (default) or magician")

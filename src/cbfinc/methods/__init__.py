@@ -9,6 +9,8 @@ name                what it is
 ``ocbf-rrt``        oCBF-INC-RRT: the same with the point-cloud oCBF-INF (full observation)
 ``ocbf-rrt-lidar``  oCBF-INC-RRT seeing the scene through two arm LiDARs
 ``hcbf-rrt``        RRT steered by the hand-crafted CBF of the baselines (Panda)
+``srl-rrt``         RRT steered by the DDPG actor (sRL)
+``sopt-rrt``        RRT steered by the actor projected onto h = -d (sOpt, OptLayer)
 ``bitstar``         the BIT* expert (OMPL), for reference
 ==================  ======================================================================
 

@@ -4,9 +4,11 @@
 robot      max nodes    effort (E1, E2)   BIT* check budget   shipped models
 =========  ===========  ================  ==================  =========================
 magician   200          (150, 3000)       3000                ``magician_scbf.pt``,
-                                                          ``magician_ocbf.pt``
+                                                          ``magician_ocbf.pt``,
+                                                          ``magician_srl.pt``
 panda      500          (600, 6000)       6000                ``panda_scbf.pt``,
-                                                          ``panda_ocbf.pt``
+                                                          ``panda_ocbf.pt``,
+                                                          ``panda_srl.pt``
 =========  ===========  ================  ==================  =========================
 
 The node limits are the authors'. E1 is about the 55th percentile of the solved candidates'
@@ -68,10 +70,12 @@ class RobotProfile:
 PROFILES: Mapping[str, RobotProfile] = MappingProxyType({
     "magician": RobotProfile("magician", 200, (150, 3000), 3000,
                              MappingProxyType({"scbf_model": "magician_scbf.pt",
-                                               "ocbf_model": "magician_ocbf.pt"})),
+                                               "ocbf_model": "magician_ocbf.pt",
+                                               "srl_model": "magician_srl.pt"})),
     "panda": RobotProfile("panda", 500, (600, 6000), 6000,
                           MappingProxyType({"scbf_model": "panda_scbf.pt",
-                                            "ocbf_model": "panda_ocbf.pt"})),
+                                            "ocbf_model": "panda_ocbf.pt",
+                                            "srl_model": "panda_srl.pt"})),
 })
 
 

@@ -21,6 +21,7 @@ from cbfinc.methods.ocbf import OCBF_RRT, OCBF_RRT_LIDAR
 from cbfinc.methods.profiles import get_profile
 from cbfinc.methods.rrt import RRT, RRT_LINE
 from cbfinc.methods.scbf import SCBF_RRT
+from cbfinc.methods.srl import SOPT_RRT, SRL_RRT
 
 if TYPE_CHECKING:
     from cbfinc.control.controller import Controller
@@ -31,7 +32,8 @@ if TYPE_CHECKING:
 
 #: Every method by name, in the order commands list them.
 METHODS: Mapping[str, Method] = MappingProxyType(
-    {m.name: m for m in (RRT, RRT_LINE, SCBF_RRT, OCBF_RRT, OCBF_RRT_LIDAR, HCBF_RRT, BITSTAR)})
+    {m.name: m for m in (RRT, RRT_LINE, SCBF_RRT, OCBF_RRT, OCBF_RRT_LIDAR, HCBF_RRT,
+                             SRL_RRT, SOPT_RRT, BITSTAR)})
 #: The methods of ``cbfinc bench table1`` (also the ``method`` values a Table I row may hold).
 TABLE1_METHODS: tuple[str, ...] = tuple(n for n, m in METHODS.items() if m.in_table1)
 

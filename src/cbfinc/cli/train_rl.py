@@ -1,0 +1,56 @@
+"""``cbfinc train-rl``: train the sRL actor (DDPG on the reaching environment) for a robot.
+
+Needs the ``rl`` extra (stable-baselines3, gymnasium); the rest of the CLI does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
+from cbfinc.errors import InvalidInputError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``train-rl`` on the command subparsers."""
+    integer = _int_arg()
+    t = sub.add_parser("train-rl", help="train the sRL actor (DDPG, state observation) used by "
+                                        "srl-rrt and sopt-rrt")
+    t.add_argument("--robot", required=True)
+    t.add_argument("--out", required=True, type=_path_arg,
+                   help="actor checkpoint (.pt, cbfinc.rlactor); the best evaluation is kept")
+    t.add_argument("--log-dir", required=True, type=_path_arg,
+                   help="where curve.csv + curve.png go")
+    t.add_argument("--timesteps", type=integer, default=300_000,
+                   help="most environment (control) steps (default 300000)")
+    t.add_argument("--max-minutes", type=_float_arg, default=25.0,
+                   help="wall-time budget [min] (default 25)")
+    t.add_argument("--eval-every", type=integer, default=5000,
+                   help="environment steps between evaluations (default 5000)")
+    t.add_argument("--eval-episodes", type=integer, default=100)
+    t.add_argument("--patience", type=integer, default=5,
+                   help="evaluations without a 2-point success gain before stopping (default 5)")
+    t.add_argument("--seed", type=integer, default=0)
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=_cmd_train_rl)
+
+
+def _cmd_train_rl(args: argparse.Namespace) -> int:
+    try:
+        from cbfinc.rl.train import RlTrainSettings, train_ddpg
+    except ImportError as exc:
+        raise InvalidInputError(f"train-rl needs the rl extra (pip install 'cbfinc[rl]'): "
+                                f"{exc}") from None
+    from cbfinc.robots import load_robot
+
+    robot = load_robot(args.robot)
+    settings = RlTrainSettings(timesteps=args.timesteps, seed=args.seed,
+                               max_minutes=args.max_minutes, eval_every=args.eval_every,
+                               eval_episodes=args.eval_episodes, patience=args.patience)
+    result = train_ddpg(robot, settings, args.out, args.log_dir)
+    if not args.quiet:
+        print(json.dumps({"checkpoint": str(result.checkpoint), "timesteps": result.timesteps,
+                          "wall_s": round(result.wall_s, 1), "stopped_by": result.stopped_by,
+                          "best": result.best}))
+    return 0

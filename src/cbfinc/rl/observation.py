@@ -1,0 +1,81 @@
+"""The state observation of the RL baselines, as the actor's input vector.
+
+The policy sees [q, q_goal, d, ∂d/∂q] (the issue's state observation; the same exact clearance
+the sCBF consumes), each entry scaled into [-1, 1]:
+
+* q and q_goal: ``(q − centre) / half_range`` of the joint limits (as the CBF MLP normalises q);
+* d: ``tanh(d / DISTANCE_SCALE)``, steep near the obstacles and bounded far from them;
+* ∂d/∂q: divided joint by joint by ``robot.reach`` (a bound on |∂d/∂q_i| [m/rad]).
+
+The vector has 3n + 1 entries in the order q (n), q_goal (n), d (1), ∂d/∂q (n). No torch or
+gymnasium here: the planner's controllers use it in the inner loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cbfinc.errors import InvalidInputError
+
+#: d [m] at which tanh(d / DISTANCE_SCALE) reaches tanh(1) ≈ 0.76.
+DISTANCE_SCALE = 0.2
+
+
+class StateEncoding:
+    """Maps (q, q_goal, d, ∂d/∂q) to the actor's (3n + 1,) input.
+
+    Args:
+        lower, upper: (n,) joint limits [rad], upper > lower.
+        reach: (n,) per-joint bound on |∂d/∂q_i| [m/rad], > 0 (``Robot.reach``).
+    """
+
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, reach: np.ndarray) -> None:
+        lower = np.asarray(lower, dtype=np.float64)
+        upper = np.asarray(upper, dtype=np.float64)
+        reach = np.asarray(reach, dtype=np.float64)
+        n = lower.shape[0]
+        if lower.ndim != 1 or upper.shape != (n,) or reach.shape != (n,) or n == 0:
+            raise InvalidInputError(f"lower, upper, reach: must be (n,) arrays, got shapes "
+                                    f"{lower.shape}, {upper.shape}, {reach.shape}")
+        if not (np.all(upper > lower) and np.all(reach > 0) and np.all(np.isfinite(reach))):
+            raise InvalidInputError("lower, upper, reach: must have upper > lower and reach > 0")
+        self.n = n
+        self._centre = 0.5 * (upper + lower)
+        self._inv_half = 2.0 / (upper - lower)
+        self._inv_reach = 1.0 / reach
+        self._x = np.empty(3 * n + 1)
+
+    @classmethod
+    def of_robot(cls, robot) -> StateEncoding:
+        """The encoding of a :class:`~cbfinc.robots.robot.Robot`."""
+        return cls(robot.lower, robot.upper, robot.reach)
+
+    @property
+    def size(self) -> int:
+        """Length of the encoded vector, 3n + 1."""
+        return 3 * self.n + 1
+
+    def encode(self, q: np.ndarray, q_goal: np.ndarray, d: float, d_grad: np.ndarray
+               ) -> np.ndarray:
+        """The (3n + 1,) float64 input, clipped to [-1, 1] (a view of a reused buffer: copy it
+        to keep it).
+
+        Args:
+            q, q_goal: (n,) joint angles [rad].
+            d: signed distance to the scene [m].
+            d_grad: (n,) ∂d/∂q [m/rad].
+        """
+        n, x = self.n, self._x
+        if q.shape != (n,) or q_goal.shape != (n,) or np.shape(d_grad) != (n,):
+            raise InvalidInputError(f"q, q_goal, d_grad: must have shape ({n},), got "
+                                    f"{q.shape}, {q_goal.shape}, {np.shape(d_grad)}")
+        np.multiply(q - self._centre, self._inv_half, out=x[:n])
+        np.multiply(q_goal - self._centre, self._inv_half, out=x[n:2 * n])
+        x[2 * n] = math.tanh(float(d) / DISTANCE_SCALE)
+        np.multiply(d_grad, self._inv_reach, out=x[2 * n + 1:])
+        np.clip(x, -1.0, 1.0, out=x)
+        if not np.all(np.isfinite(x)):
+            raise InvalidInputError("observation: q, q_goal, d and ∂d/∂q must be finite")
+        return x

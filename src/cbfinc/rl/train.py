@@ -1,0 +1,296 @@
+"""DDPG training of the sRL actor (stable-baselines3) with a learning curve and a stopping rule.
+
+Stopping rule: every ``eval_every`` environment steps the current actor (its exported NumPy
+weights, exactly what ships) runs ``eval_episodes`` deterministic episodes of a fixed,
+seeded evaluation environment. The best evaluation so far (highest success rate, ties to the
+lower collision rate) is kept as the output checkpoint. Training stops at the first of: past
+``min_timesteps``, the success rate has not beaten the best by ``min_delta`` for ``patience``
+evaluations in a row (the curve has flattened), ``timesteps`` steps, or ``max_minutes`` of wall
+time (the budget).
+Which one stopped it is recorded in the checkpoint (``train.stopped_by``) and the curve files.
+
+Curves (``log_dir``): ``curve.csv`` with one row per evaluation (timesteps, wall_s, the
+training episodes since the last evaluation: count, mean return, success and collision rates;
+the evaluation: mean return, success and collision rates) and ``curve.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cbfinc import files
+from cbfinc._checks import count, in_range, positive
+from cbfinc._checks import seed as check_seed
+from cbfinc.errors import InvalidInputError
+from cbfinc.rl.actor import NumpyActor, save_actor
+from cbfinc.rl.env import ReachEnv, ReachEnvSettings
+from cbfinc.rl.observation import StateEncoding
+from cbfinc.robots.robot import Robot
+
+CURVE_FIELDS = ("timesteps", "wall_s", "train_episodes", "train_return", "train_success",
+                "train_collision", "eval_return", "eval_success", "eval_collision")
+#: Seed offset of the evaluation environment (disjoint from the training episodes' stream).
+EVAL_SEED_OFFSET = 1_000_003
+
+
+@dataclass(frozen=True)
+class RlTrainSettings:
+    """DDPG and the stopping rule (see the module docstring).
+
+    Attributes:
+        timesteps: most environment steps (control steps) to train.
+        seed: seeds the environment, the network initialisation and the exploration noise.
+        actor_hidden: the actor's hidden widths (comparable to the sCBF's 3×48 MLP).
+        critic_hidden: the critic's hidden widths (used in training only).
+        learning_rate: Adam step of actor and critic.
+        buffer_size: replay buffer transitions.
+        batch_size: minibatch size.
+        gamma: discount per control step.
+        tau: soft target update rate.
+        noise_sigma: std of the Gaussian exploration noise on the action in [-1, 1].
+        learning_starts: random-action steps before learning.
+        train_freq: environment steps between gradient steps (one each).
+        eval_every: environment steps between evaluations.
+        eval_episodes: episodes of one evaluation.
+        patience: evaluations without improvement before stopping.
+        min_delta: success-rate gain that counts as an improvement.
+        min_timesteps: steps before the plateau rule may stop training.
+        max_minutes: wall-time budget [min].
+        env: the environment's episode and reward.
+    """
+
+    timesteps: int = 300_000
+    seed: int = 0
+    actor_hidden: tuple[int, ...] = (64, 64, 64)
+    critic_hidden: tuple[int, ...] = (256, 256)
+    learning_rate: float = 1e-3
+    buffer_size: int = 300_000
+    batch_size: int = 128
+    gamma: float = 0.98
+    tau: float = 0.005
+    noise_sigma: float = 0.2
+    learning_starts: int = 2000
+    train_freq: int = 2
+    eval_every: int = 5000
+    eval_episodes: int = 100
+    patience: int = 5
+    min_delta: float = 0.02
+    min_timesteps: int = 50_000
+    max_minutes: float = 25.0
+    env: ReachEnvSettings = ReachEnvSettings()
+
+    def __post_init__(self) -> None:
+        count(self.timesteps, "timesteps")
+        check_seed(self.seed)
+        for name in ("actor_hidden", "critic_hidden"):
+            widths = tuple(getattr(self, name))
+            if not widths or not all(isinstance(w, int) and w >= 1 for w in widths):
+                raise InvalidInputError(f"{name}: must be layer widths >= 1, got {widths!r}")
+            object.__setattr__(self, name, widths)
+        positive(self.learning_rate, "learning_rate")
+        count(self.buffer_size, "buffer_size")
+        count(self.batch_size, "batch_size")
+        in_range(self.gamma, "gamma", 0.0, 1.0)
+        in_range(self.tau, "tau", 0.0, 1.0, low_open=True)
+        in_range(self.noise_sigma, "noise_sigma", 0.0, 1.0)
+        count(self.learning_starts, "learning_starts", 0)
+        count(self.train_freq, "train_freq")
+        count(self.eval_every, "eval_every")
+        count(self.eval_episodes, "eval_episodes")
+        count(self.patience, "patience")
+        in_range(self.min_delta, "min_delta", 0.0, 1.0)
+        count(self.min_timesteps, "min_timesteps", 0)
+        positive(self.max_minutes, "max_minutes")
+        if not isinstance(self.env, ReachEnvSettings):
+            raise InvalidInputError(f"env: must be a ReachEnvSettings, got {type(self.env)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as plain JSON."""
+        d = asdict(self)
+        d["actor_hidden"], d["critic_hidden"] = list(self.actor_hidden), list(self.critic_hidden)
+        return d
+
+
+def actor_state_dict(model: Any) -> dict[str, np.ndarray]:
+    """The ``linears.{i}`` weights of an sb3 DDPG/TD3 actor (``model.actor.mu``: Linear/ReLU
+    layers ending in Tanh), as float32 arrays."""
+    import torch
+
+    linears = [m for m in model.actor.mu if isinstance(m, torch.nn.Linear)]
+    out: dict[str, np.ndarray] = {}
+    for i, layer in enumerate(linears):
+        out[f"linears.{i}.weight"] = layer.weight.detach().cpu().numpy().copy()
+        out[f"linears.{i}.bias"] = layer.bias.detach().cpu().numpy().copy()
+    return out
+
+
+def evaluate_actor(actor: NumpyActor, env: ReachEnv, episodes: int, seed: int
+                   ) -> tuple[float, float, float]:
+    """(mean return, success rate, collision rate) of ``episodes`` deterministic episodes;
+    episode i is ``env.reset(seed=[seed, i])``-like (seed + i), so every call sees the same
+    episodes."""
+    returns, succ, coll = [], 0, 0
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        total, done = 0.0, False
+        while not done:
+            a = actor.forward(obs.astype(np.float64))
+            obs, r, term, trunc, info = env.step(a)
+            total += r
+            done = term or trunc
+        returns.append(total)
+        succ += info["is_success"]
+        coll += info["collided"]
+    return float(np.mean(returns)), succ / episodes, coll / episodes
+
+
+@dataclass(frozen=True)
+class RlTrainResult:
+    """What :func:`train_ddpg` did.
+
+    Attributes:
+        checkpoint: the written actor checkpoint (the best evaluation).
+        timesteps: environment steps trained.
+        wall_s: training wall time [s].
+        stopped_by: ``"plateau"``, ``"timesteps"`` or ``"time_budget"``.
+        best: the best evaluation row (``CURVE_FIELDS``).
+        curve: every evaluation row.
+    """
+
+    checkpoint: Path
+    timesteps: int
+    wall_s: float
+    stopped_by: str
+    best: dict[str, float]
+    curve: list[dict[str, float]]
+
+
+def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir: str | Path
+               ) -> RlTrainResult:
+    """Train the sRL actor for ``robot`` with DDPG; write the checkpoint ``out`` and the curve
+    into ``log_dir`` (see the module docstring)."""
+    import torch
+    from stable_baselines3 import DDPG
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    files.check_writable_target(out, "out")
+    log = files.ensure_folder(log_dir, "log dir")
+    torch.set_num_threads(1)
+    cfg = settings
+    env = ReachEnv(robot, cfg.env)
+    eval_env = ReachEnv(robot, cfg.env)
+    eval_seed = cfg.seed + EVAL_SEED_OFFSET
+    n = robot.n_dof
+    model = DDPG(
+        "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
+        learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau,
+        gamma=cfg.gamma, train_freq=cfg.train_freq, gradient_steps=1,
+        action_noise=NormalActionNoise(np.zeros(n), cfg.noise_sigma * np.ones(n)),
+        policy_kwargs={"net_arch": {"pi": list(cfg.actor_hidden), "qf": list(cfg.critic_hidden)}},
+        seed=cfg.seed, verbose=0, device="cpu",
+    )
+    t_start = time.perf_counter()
+    curve: list[dict[str, float]] = []
+    state: dict[str, Any] = {"best": None, "stale": 0, "stopped_by": "timesteps"}
+
+    class Curve(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__(verbose=0)
+            self._ret = 0.0
+            self._eps: list[tuple[float, bool, bool]] = []
+
+        def _on_step(self) -> bool:
+            self._ret += float(self.locals["rewards"][0])
+            if self.locals["dones"][0]:
+                info = self.locals["infos"][0]
+                self._eps.append((self._ret, bool(info.get("is_success")),
+                                  bool(info.get("collided"))))
+                self._ret = 0.0
+            if self.num_timesteps % cfg.eval_every:
+                return True
+            weights = actor_state_dict(self.model)
+            actor = NumpyActor(weights, StateEncoding.of_robot(robot))
+            ret, succ, coll = evaluate_actor(actor, eval_env, cfg.eval_episodes, eval_seed)
+            eps = self._eps
+            row = {
+                "timesteps": self.num_timesteps, "wall_s": time.perf_counter() - t_start,
+                "train_episodes": len(eps),
+                "train_return": float(np.mean([e[0] for e in eps])) if eps else math.nan,
+                "train_success": float(np.mean([e[1] for e in eps])) if eps else math.nan,
+                "train_collision": float(np.mean([e[2] for e in eps])) if eps else math.nan,
+                "eval_return": ret, "eval_success": succ, "eval_collision": coll,
+            }
+            self._eps = []
+            curve.append(row)
+            _write_curve(log, curve)
+            best = state["best"]
+            if best is None or (succ, -coll) > (best["eval_success"], -best["eval_collision"]):
+                state["best"], state["weights"] = row, weights
+                save_actor(out, weights, robot=robot, settings_dict=cfg.to_dict(),
+                           train_info={"best": row})
+            improved = best is None or succ >= best["eval_success"] + cfg.min_delta
+            state["stale"] = 0 if improved else state["stale"] + 1
+            if state["stale"] >= cfg.patience and self.num_timesteps >= cfg.min_timesteps:
+                state["stopped_by"] = "plateau"
+                return False
+            if row["wall_s"] >= 60.0 * cfg.max_minutes:
+                state["stopped_by"] = "time_budget"
+                return False
+            return True
+
+    model.learn(total_timesteps=cfg.timesteps, callback=Curve(), progress_bar=False)
+    wall = time.perf_counter() - t_start
+    if state["best"] is None:
+        raise InvalidInputError(f"timesteps: must reach one evaluation (eval_every = "
+                                f"{cfg.eval_every}), got {cfg.timesteps}")
+    # the final record: how it stopped, with the best weights
+    save_actor(out, state["weights"], robot=robot, settings_dict=cfg.to_dict(), train_info={
+        "best": state["best"], "timesteps": int(model.num_timesteps), "wall_s": wall,
+        "stopped_by": state["stopped_by"], "evaluations": len(curve),
+        "torch": torch.__version__})
+    _plot_curve(log, curve, robot.name)
+    return RlTrainResult(Path(out), int(model.num_timesteps), wall, state["stopped_by"],
+                         state["best"], curve)
+
+
+def _write_curve(log: Path, curve: list[dict[str, float]]) -> None:
+    with files.atomic_output(log / "curve.csv", text=True, name="curve") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
+        writer.writeheader()
+        writer.writerows(curve)
+
+
+def _plot_curve(log: Path, curve: list[dict[str, float]], robot: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [r["timesteps"] for r in curve]
+    fig, (ax_r, ax_s) = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax_r.plot(steps, [r["train_return"] for r in curve], label="training episodes")
+    ax_r.plot(steps, [r["eval_return"] for r in curve], label="evaluation")
+    ax_r.set_xlabel("environment steps")
+    ax_r.set_ylabel("episode return")
+    ax_r.legend()
+    for key, label in (("eval_success", "success (eval)"), ("eval_collision", "collision (eval)"),
+                       ("train_success", "success (train)"),
+                       ("train_collision", "collision (train)")):
+        ax_s.plot(steps, [r[key] for r in curve], label=label,
+                  linestyle="-" if key.startswith("eval") else ":")
+    ax_s.set_xlabel("environment steps")
+    ax_s.set_ylabel("rate")
+    ax_s.set_ylim(0, 1)
+    ax_s.legend(fontsize=8)
+    fig.suptitle(f"sRL (DDPG) learning curve, {robot}")
+    fig.tight_layout()
+    files.save_figure(fig, log / "curve.png")
+    plt.close(fig)
