@@ -39,7 +39,7 @@ def _ddpg(env: ReachEnv, hidden=(16, 16)):
 
 def _constant_actor(robot, level: float) -> NumpyActor:
     """An actor whose action is ``level`` on every joint, whatever it observes."""
-    n, m = robot.n_dof, 3 * robot.n_dof + 1
+    n, m = robot.n_dof, 4 * robot.n_dof + 1
     return NumpyActor({"linears.0.weight": np.zeros((4, m)), "linears.0.bias": np.zeros(4),
                        "linears.1.weight": np.zeros((n, 4)),
                        "linears.1.bias": np.full(n, math.atanh(level))},
@@ -54,7 +54,7 @@ class _Obs:
 def test_env_passes_the_gymnasium_checker(robot):
     env = ReachEnv(robot)
     check_env(env, skip_render_check=True)
-    assert env.observation_space.shape == (3 * robot.n_dof + 1,)
+    assert env.observation_space.shape == (4 * robot.n_dof + 1,)
     assert env.action_space.shape == (robot.n_dof,)
 
 
@@ -125,7 +125,7 @@ def test_checkpoint_round_trip_and_refusals(tmp_path, magician_robot, panda_robo
                       settings_dict={"s": 1}, train_info={"t": 2})
     loaded = load_actor(path, magician_robot)
     assert loaded.meta["format"] == "cbfinc.rlactor" and loaded.meta["train"] == {"t": 2}
-    x = np.random.default_rng(0).uniform(-1, 1, (5, 13))
+    x = np.random.default_rng(0).uniform(-1, 1, (5, 17))
     assert np.allclose(loaded.actor.forward(x),
                        NumpyActor(weights, env.encoding).forward(x), atol=1e-12)
     with pytest.raises(InvalidInputError, match="trained for robot 'magician'"):
@@ -146,7 +146,7 @@ def test_checkpoint_round_trip_and_refusals(tmp_path, magician_robot, panda_robo
     with pytest.raises(FileFormatError, match="must hold 'state_dict' and a JSON 'meta'"):
         load_actor(tmp_path / "bad.pt", magician_robot)
     with pytest.raises(InvalidInputError, match="last layer must have 4 outputs"):
-        NumpyActor({"linears.0.weight": np.zeros((3, 13)), "linears.0.bias": np.zeros(3),
+        NumpyActor({"linears.0.weight": np.zeros((3, 17)), "linears.0.bias": np.zeros(3),
                     "linears.1.weight": np.zeros((2, 3)), "linears.1.bias": np.zeros(2)},
                    env.encoding)
 

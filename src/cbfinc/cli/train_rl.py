@@ -31,6 +31,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--eval-episodes", type=integer, default=100)
     t.add_argument("--patience", type=integer, default=5,
                    help="evaluations without a 2-point success gain before stopping (default 5)")
+    t.add_argument("--lr", type=_float_arg, default=None,
+                   help="Adam step of actor and critic (default 3e-4)")
+    t.add_argument("--noise-sigma", type=_float_arg, default=None,
+                   help="std of the Gaussian exploration noise on a in [-1, 1] (default 0.1)")
     t.add_argument("--seed", type=integer, default=0)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=_cmd_train_rl)
@@ -45,9 +49,12 @@ def _cmd_train_rl(args: argparse.Namespace) -> int:
     from cbfinc.robots import load_robot
 
     robot = load_robot(args.robot)
+    optional = {k: v for k, v in (("learning_rate", args.lr),
+                                  ("noise_sigma", args.noise_sigma)) if v is not None}
     settings = RlTrainSettings(timesteps=args.timesteps, seed=args.seed,
                                max_minutes=args.max_minutes, eval_every=args.eval_every,
-                               eval_episodes=args.eval_episodes, patience=args.patience)
+                               eval_episodes=args.eval_episodes, patience=args.patience,
+                               **optional)
     result = train_ddpg(robot, settings, args.out, args.log_dir)
     if not args.quiet:
         print(json.dumps({"checkpoint": str(result.checkpoint), "timesteps": result.timesteps,

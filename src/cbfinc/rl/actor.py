@@ -11,7 +11,7 @@ a stable-baselines3 ``.zip`` is pickled and never shipped)::
 ``meta`` = ``{"format": "cbfinc.rlactor", "version": 1, "robot": str, "n_dof": int,
 "hidden": [int, ...], "q_lower": [rad], "q_upper": [rad], "reach": [m/rad],
 "distance_scale": m, "tensors_sha256": str, "settings": {...}, "train": {...},
-"meta_sha256": str}``. The network maps the (3n + 1,) input of
+"meta_sha256": str}``. The network maps the (4n + 1,) input of
 :class:`~cbfinc.rl.observation.StateEncoding` (rebuilt from ``q_lower``, ``q_upper``,
 ``reach``) through ReLU layers to tanh outputs a ∈ [-1, 1]ⁿ; the command is u = a·u_max.
 Checksums as in :mod:`cbfinc.cbf.checkpoint`.
@@ -94,7 +94,7 @@ class NumpyActor:
         return self.encoding.n
 
     def forward(self, x: np.ndarray) -> np.ndarray:
-        """(n,) action in [-1, 1] for the (3n + 1,) encoded input ``x``; (N, n) for (N, 3n + 1)."""
+        """(n,) action in [-1, 1] for the (4n + 1,) encoded input ``x``; (N, n) for (N, 4n + 1)."""
         a = x
         for w, b in self._layers[:-1]:
             a = a @ w.T + b

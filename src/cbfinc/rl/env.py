@@ -13,7 +13,7 @@ One episode (all randomness from the environment's seeded ``np_random``):
 * **dynamics**: q̇ = u, the action a ∈ [-1, 1]ⁿ scaled to u = a·u_max, held for one control
   step (1/30 s) and integrated at the sim step (1/120 s), as the planner's steer rolls out a
   controller; the joints stop at their limits (clipped);
-* **observation**: [q, q_goal, d, ∂d/∂q], scaled into [-1, 1] by
+* **observation**: [q, q_goal, q_goal − q, d, ∂d/∂q], scaled into [-1, 1] by
   :class:`~cbfinc.rl.observation.StateEncoding` (d and ∂d/∂q: the exact clearance);
 * **reward** per control step: the goal progress (‖q_k − g‖ − ‖q_{k+1} − g‖) / (‖u_max‖·Δt),
   in [-1, 1] (1 = the fastest possible approach); plus ``reach_bonus`` when ‖q − g‖ <=

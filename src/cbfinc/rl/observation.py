@@ -1,14 +1,18 @@
 """The state observation of the RL baselines, as the actor's input vector.
 
 The policy sees [q, q_goal, d, ∂d/∂q] (the issue's state observation; the same exact clearance
-the sCBF consumes), each entry scaled into [-1, 1]:
+the sCBF consumes) and, as a redundant feature, q_goal − q, each entry scaled into [-1, 1]:
 
 * q and q_goal: ``(q − centre) / half_range`` of the joint limits (as the CBF MLP normalises q);
+* q_goal − q: divided by the joint ranges (upper − lower);
 * d: ``tanh(d / DISTANCE_SCALE)``, steep near the obstacles and bounded far from them;
 * ∂d/∂q: divided joint by joint by ``robot.reach`` (a bound on |∂d/∂q_i| [m/rad]).
 
-The vector has 3n + 1 entries in the order q (n), q_goal (n), d (1), ∂d/∂q (n). No torch or
-gymnasium here: the planner's controllers use it in the inner loop.
+q_goal − q is a function of the other inputs; given explicitly, the direction to the goal is
+linear in the input, which DDPG learned from far fewer samples than from q and q_goal alone
+(without it no actor reached the goal in 50k steps; docs/models.md). The vector has 4n + 1
+entries in the order q (n), q_goal (n), q_goal − q (n), d (1), ∂d/∂q (n). No torch or gymnasium
+here: the planner's controllers use it in the inner loop.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ DISTANCE_SCALE = 0.2
 
 
 class StateEncoding:
-    """Maps (q, q_goal, d, ∂d/∂q) to the actor's (3n + 1,) input.
+    """Maps (q, q_goal, d, ∂d/∂q) to the actor's (4n + 1,) input.
 
     Args:
         lower, upper: (n,) joint limits [rad], upper > lower.
@@ -44,8 +48,9 @@ class StateEncoding:
         self.n = n
         self._centre = 0.5 * (upper + lower)
         self._inv_half = 2.0 / (upper - lower)
+        self._inv_range = 1.0 / (upper - lower)
         self._inv_reach = 1.0 / reach
-        self._x = np.empty(3 * n + 1)
+        self._x = np.empty(4 * n + 1)
 
     @classmethod
     def of_robot(cls, robot) -> StateEncoding:
@@ -54,12 +59,12 @@ class StateEncoding:
 
     @property
     def size(self) -> int:
-        """Length of the encoded vector, 3n + 1."""
-        return 3 * self.n + 1
+        """Length of the encoded vector, 4n + 1."""
+        return 4 * self.n + 1
 
     def encode(self, q: np.ndarray, q_goal: np.ndarray, d: float, d_grad: np.ndarray
                ) -> np.ndarray:
-        """The (3n + 1,) float64 input, clipped to [-1, 1] (a view of a reused buffer: copy it
+        """The (4n + 1,) float64 input, clipped to [-1, 1] (a view of a reused buffer: copy it
         to keep it).
 
         Args:
@@ -73,8 +78,9 @@ class StateEncoding:
                                     f"{q.shape}, {q_goal.shape}, {np.shape(d_grad)}")
         np.multiply(q - self._centre, self._inv_half, out=x[:n])
         np.multiply(q_goal - self._centre, self._inv_half, out=x[n:2 * n])
-        x[2 * n] = math.tanh(float(d) / DISTANCE_SCALE)
-        np.multiply(d_grad, self._inv_reach, out=x[2 * n + 1:])
+        np.multiply(q_goal - q, self._inv_range, out=x[2 * n:3 * n])
+        x[3 * n] = math.tanh(float(d) / DISTANCE_SCALE)
+        np.multiply(d_grad, self._inv_reach, out=x[3 * n + 1:])
         np.clip(x, -1.0, 1.0, out=x)
         if not np.all(np.isfinite(x)):
             raise InvalidInputError("observation: q, q_goal, d and ∂d/∂q must be finite")
