@@ -46,7 +46,8 @@ class ReachEnvSettings:
 
     Attributes:
         horizon: control steps per episode (60 = 2 s: a joint at u_max crosses its range).
-        goal_tolerance: distance to the goal that counts as reached [rad].
+        goal_tolerance: distance to the goal that counts as reached [rad] (0.2: the planner's
+            goal radius).
         reach_bonus: reward on reaching the goal.
         collision_penalty: reward subtracted on collision (> 0).
         near_goal_prob: probability that the goal is drawn near the start, in [0, 1].
@@ -55,7 +56,7 @@ class ReachEnvSettings:
     """
 
     horizon: int = 60
-    goal_tolerance: float = 0.1
+    goal_tolerance: float = 0.2
     reach_bonus: float = 10.0
     collision_penalty: float = 10.0
     near_goal_prob: float = 0.5

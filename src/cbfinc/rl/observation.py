@@ -9,8 +9,8 @@ the sCBF consumes) and, as a redundant feature, q_goal − q, each entry scaled 
 * ∂d/∂q: divided joint by joint by ``robot.reach`` (a bound on |∂d/∂q_i| [m/rad]).
 
 q_goal − q is a function of the other inputs; given explicitly, the direction to the goal is
-linear in the input, which DDPG learned from far fewer samples than from q and q_goal alone
-(without it no actor reached the goal in 50k steps; docs/models.md). The vector has 4n + 1
+linear in the input (added after DDPG runs on q and q_goal alone learned no reaching; it did
+not fix that within the budget: docs/models.md). The vector has 4n + 1
 entries in the order q (n), q_goal (n), q_goal − q (n), d (1), ∂d/∂q (n). No torch or gymnasium
 here: the planner's controllers use it in the inner loop.
 """

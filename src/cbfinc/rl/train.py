@@ -73,11 +73,11 @@ class RlTrainSettings:
     learning_rate: float = 3e-4
     buffer_size: int = 300_000
     batch_size: int = 128
-    gamma: float = 0.98
+    gamma: float = 0.95
     tau: float = 0.005
     noise_sigma: float = 0.1
     learning_starts: int = 2000
-    train_freq: int = 2
+    train_freq: int = 1
     eval_every: int = 5000
     eval_episodes: int = 100
     patience: int = 5
