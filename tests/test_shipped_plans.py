@@ -14,7 +14,6 @@ from cbfinc.methods import METHODS, get_method, load_artefacts
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.robots import load_robot
 
-
 #: Methods whose shipped models do not (yet) reach goals: the sRL actor trained within the
 #: 30-minute budget learned no goal-reaching (docs/models.md, "sRL"), so its steers solve
 #: (almost) none of these problems; what they do solve must still pass every check below.
