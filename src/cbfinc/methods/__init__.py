@@ -10,6 +10,8 @@ name                what it is
 ``ocbf-rrt-lidar``  oCBF-INC-RRT seeing the scene through two arm LiDARs
 ``hcbf-rrt``        RRT steered by the hand-crafted CBF of the baselines (Panda)
 ``sil-rrt``         sIL-steer: RRT steered by a policy cloned from BIT* paths
+``srl-rrt``         RRT steered by the DDPG actor (sRL)
+``sopt-rrt``        RRT steered by the actor projected onto h = -d (sOpt, OptLayer)
 ``bitstar``         the BIT* expert (OMPL), for reference
 ==================  ======================================================================
 
