@@ -47,6 +47,14 @@ PAPER_TABLE1: dict[tuple[str, str, str], tuple[float, float, float]] = {
     ("magician", "hard", "sil-rrt"): (58.2, 99.6, 80.1),
     ("panda", "easy", "sil-rrt"): (39.1, 324.9, 459.0),
     ("panda", "hard", "sil-rrt"): (25.3, 400.5, 547.2),
+    ("magician", "easy", "srl-rrt"): (90.3, 40.4, 51.5),
+    ("magician", "hard", "srl-rrt"): (60.8, 94.0, 73.4),
+    ("panda", "easy", "srl-rrt"): (83.9, 124.9, 235.9),
+    ("panda", "hard", "srl-rrt"): (60.1, 266.7, 395.3),
+    ("magician", "easy", "sopt-rrt"): (84.6, 51.2, 65.7),
+    ("magician", "hard", "sopt-rrt"): (64.5, 93.2, 70.6),
+    ("panda", "easy", "sopt-rrt"): (26.5, 155.3, 902.8),
+    ("panda", "hard", "sopt-rrt"): (16.4, 174.9, 942.3),
 }
 
 
