@@ -97,6 +97,12 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       _ocbf_settings("lidar", False), scene_settings=("moving",),
                       note="as ocbf-lidar without the velocity term (moving scenes only: "
                            "in a static scene the term is zero)"),
+    # --- the learned baselines (state observation: the exact clearance d and ∂d/∂q) -------
+    ControllerVariant("sil", "sil-rrt", "sIL", note="the policy behaviour-cloned from BIT* "
+                      "paths; no safety filter"),
+    ControllerVariant("srl", "srl-rrt", "sRL", note="the DDPG actor; no safety filter"),
+    ControllerVariant("sopt", "sopt-rrt", "sOpt", note="the DDPG actor behind the exact "
+                      "projection QP on h = -d (OptLayer)"),
 )
 VARIANT_NAMES: tuple[str, ...] = tuple(v.name for v in VARIANTS)
 _BY_NAME = {v.name: v for v in VARIANTS}
