@@ -21,6 +21,7 @@ the methods that build networks or batches.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 
@@ -34,6 +35,7 @@ if TYPE_CHECKING:
     from cbfinc.geometry.link_frames import LinkCloudSettings
     from cbfinc.geometry.world import CollisionWorld
     from cbfinc.robots.robot import Robot
+    from cbfinc.scene import Scene
 
 #: Observation models a point-cloud barrier can run on.
 CLOUD_OBSERVATIONS = ("full", "lidar")
@@ -240,31 +242,46 @@ class CloudInputs:
         Raises:
             InvalidInputError: the dataset does not record its scenes.
         """
-        from tqdm import tqdm
-
-        from cbfinc.geometry.point_cloud import FullCloudObservation
-
-        scenes = data.scenes
-        if scenes is None:
+        if data.scenes is None:
             raise InvalidInputError(
                 "dataset: must record its scenes (meta 'scenes') to rebuild point clouds; "
                 "collect it again with `cbfinc collect`"
             )
+        return self.cloud_features(data.scenes, data.q, data.scene_id, robot, progress=progress)
+
+    def cloud_features(self, scenes: Mapping[int, Scene], q: np.ndarray, scene_id: np.ndarray,
+                       robot: Robot, *, progress: bool = False
+                       ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The full observation of each (scene, q) sample (what :meth:`features` returns).
+
+        Args:
+            scenes: every scene id of ``scene_id`` → its scene (with a floor).
+            q: (N, n) configurations [rad].
+            scene_id: (N,) the scene of each sample; scene ``s`` draws its surface samples
+                from :meth:`scene_seed` ``(s)``.
+        Returns:
+            features (N, L, K + 1, 6) float32, LOCAL joint Jacobians (N, L, 6, n) float32, and
+            whether the last point of every link is the floor point.
+        """
+        from tqdm import tqdm
+
+        from cbfinc.geometry.point_cloud import FullCloudObservation
+
         L, n = robot.model.njoints - 1, robot.n_dof
         M = self.points_per_link + 1
-        feats = np.empty((len(data), L, M, 6), dtype=np.float32)
-        jac = np.empty((len(data), L, 6, n), dtype=np.float32)
+        feats = np.empty((len(q), L, M, 6), dtype=np.float32)
+        jac = np.empty((len(q), L, 6, n), dtype=np.float32)
         floor = None
-        ids = np.unique(data.scene_id)
+        ids = np.unique(scene_id)
         for sid in tqdm(ids, desc="point clouds", unit="scene", disable=not progress):
-            rows = np.flatnonzero(data.scene_id == sid)
+            rows = np.flatnonzero(scene_id == sid)
             obs = FullCloudObservation(robot, scenes[int(sid)], n_points=self.n_points,
                                        seed=self.scene_seed(int(sid)),
                                        link_settings=self.link_settings())
             if obs.spec.shape[1] != M:
                 raise InvalidInputError(f"scene {int(sid)}: must have a floor (the training "
                                         "scenes do), got a scene without one")
-            batch = obs.observe_batch(data.q[rows].astype(np.float64))
+            batch = obs.observe_batch(q[rows].astype(np.float64))
             feats[rows] = batch.features
             jac[rows] = batch.jacobians
             floor = batch.floor_slot

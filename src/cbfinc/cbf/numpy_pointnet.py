@@ -49,8 +49,10 @@ def _dleaky(g: np.ndarray, a: np.ndarray, coef: tuple) -> np.ndarray:
     return g
 
 
-def _parse(state_dict: Mapping[str, Any]) -> tuple[dict[str, list], dict[str, np.ndarray]]:
-    """Split a state dict into the four layer stacks and the other arrays, checking keys."""
+def _parse(state_dict: Mapping[str, Any], extra_keys: tuple[str, ...] = ()
+           ) -> tuple[dict[str, list], dict[str, np.ndarray]]:
+    """Split a state dict into the four layer stacks and the other arrays, checking keys
+    (``extra_keys``: arrays allowed besides :data:`_OTHER_KEYS`)."""
     arrays = state_dict_arrays(state_dict)
     found: dict[str, dict[int, dict[str, np.ndarray]]] = {p: {} for p in _PARTS}
     other = {}
@@ -58,12 +60,12 @@ def _parse(state_dict: Mapping[str, Any]) -> tuple[dict[str, list], dict[str, np
         match = _LINEAR_KEY.match(key)
         if match is not None:
             found[match.group(1)].setdefault(int(match.group(2)), {})[match.group(3)] = arr
-        elif key in _OTHER_KEYS:
+        elif key in _OTHER_KEYS or key in extra_keys:
             other[key] = arr
         else:
             raise InvalidInputError(
                 "state_dict: must hold only point/link/combine/head.N.weight/bias and "
-                f"{', '.join(_OTHER_KEYS)}, got unexpected key '{key}'"
+                f"{', '.join((*_OTHER_KEYS, *extra_keys))}, got unexpected key '{key}'"
             )
     stacks: dict[str, list] = {}
     for part, layers in found.items():
@@ -81,24 +83,24 @@ def _parse(state_dict: Mapping[str, Any]) -> tuple[dict[str, list], dict[str, np
     return stacks, other
 
 
-class NumpyPointCloudCbf:
-    """h(q, local), ∂h/∂q and ∂h/∂local of a :class:`PointCloudCbfNet`, from plain arrays.
+class NumpyPointNetEncoder:
+    """The per-link PointNet of :class:`~cbfinc.cbf.pointnet.PointNetEncoder` in NumPy: the
+    scene feature (D,) of link-frame points, shared by the oCBF barrier
+    (:class:`NumpyPointCloudCbf`) and the oIL policy
+    (:class:`~cbfinc.imitation.cloud_policy.NumpyCloudPolicy`), which add their heads.
 
-    Args:
-        state_dict: ``PointCloudCbfNet.state_dict()`` with values convertible to NumPy arrays
-            (torch CPU tensors are).
-        dtype: ``"float64"`` (default; equal to the torch model in float64 to ~1e-12) or
-            ``"float32"`` (the planner's: 1.3–2.9× faster here, relative error of h and dh/dq
-            ≤ 1e-6 measured; docs/performance.md); outputs are float64 either way.
-
-    The joint-limit normalisation is folded into the head's first layer and the one-hot link
-    columns into a per-link bias of the per-point MLP's first layer. Thread-safe (no state is
-    written after construction).
+    The one-hot link columns are folded into a per-link bias of the per-point MLP's first
+    layer. Thread-safe (no state is written after construction).
     """
 
-    def __init__(self, state_dict: Mapping[str, Any], *, dtype: str = "float64") -> None:
+    def _build_encoder(self, stacks: dict[str, list], other: dict[str, np.ndarray],
+                       dtype: str) -> int:
+        """Set up the per-point, link and combine MLPs from :func:`_parse`'s output.
+
+        Returns:
+            D, the feature width (the head's input is [its own inputs, feature]).
+        """
         dt = np.dtype(_checks.choice(dtype, "dtype", DTYPES))
-        stacks, other = _parse(state_dict)
         w0 = stacks["point"][0][0]
         if w0.ndim != 2 or w0.shape[1] <= POINT_DIM:
             raise InvalidInputError(
@@ -109,15 +111,6 @@ class NumpyPointCloudCbf:
         C = _check_chain(stacks["point"], POINT_DIM + L, "point")
         F = _check_chain(stacks["link"], C, "link")
         D = _check_chain(stacks["combine"], L * F, "combine")
-        head_in = stacks["head"][0][0].shape[1] if stacks["head"][0][0].ndim == 2 else 0
-        n = head_in - D
-        if n < 1:
-            raise InvalidInputError(
-                f"state_dict['head.0.weight']: must have n_dof + {D} inputs (n_dof >= 1), got "
-                f"{head_in}"
-            )
-        if _check_chain(stacks["head"], n + D, "head") != 1:
-            raise InvalidInputError("state_dict: the last head layer must have one output (h)")
         empty = other["empty_feature"]
         if empty.shape != (C,):
             raise InvalidInputError(
@@ -128,34 +121,41 @@ class NumpyPointCloudCbf:
             raise InvalidInputError(
                 f"state_dict['negative_slope']: must be a scalar in (0, 1], got {slope!r}"
             )
-        lower, upper = state_dict_limits(other, n)
-        self._n, self._L, self._C = n, L, C
+        self._L, self._C = L, C
         self._slope = float(slope)
         self._dslope = (dt.type(1.0 - float(slope)), dt.type(float(slope)))
         self._dtype = dt
         self._sizes = {part: tuple(w.shape[0] for w, _ in stacks[part]) for part in _PARTS}
         self._sizes["head"] = self._sizes["head"][:-1]
 
-        def cast(a: np.ndarray) -> np.ndarray:
-            return np.ascontiguousarray(a, dtype=dt)
-
         point = stacks["point"]
-        self._w_geo = cast(point[0][0][:, :POINT_DIM])  # (H1, 6)
-        self._link_bias = cast((point[0][0][:, POINT_DIM:] + point[0][1][:, None])[:, :, None])
-        self._point = tuple((cast(w), cast(b[:, None])) for w, b in point[1:])
+        self._w_geo = self._cast(point[0][0][:, :POINT_DIM])  # (H1, 6)
+        self._link_bias = self._cast(
+            (point[0][0][:, POINT_DIM:] + point[0][1][:, None])[:, :, None])
+        self._point = tuple((self._cast(w), self._cast(b[:, None])) for w, b in point[1:])
         # Backward: W_geoᵀ, then W2ᵀ … W_lastᵀ.
-        self._point_t = (cast(self._w_geo.T), *(cast(w.T) for w, _ in point[1:]))
-        self._empty = cast(empty)
+        self._point_t = (self._cast(self._w_geo.T), *(self._cast(w.T) for w, _ in point[1:]))
+        self._empty = self._cast(empty)
         # Row-major stacks (x @ Wᵀ + b) for the link, combine and head MLPs.
-        self._link = tuple((cast(w.T), cast(b)) for w, b in stacks["link"])
-        self._combine = tuple((cast(w.T), cast(b)) for w, b in stacks["combine"])
-        # Fold x_q = (q − centre) / half into head layer 1: W_q x_q + b = (W_q / half) q + b'.
+        self._link = tuple((self._cast(w.T), self._cast(b)) for w, b in stacks["link"])
+        self._combine = tuple((self._cast(w.T), self._cast(b)) for w, b in stacks["combine"])
+        return D
+
+    def _cast(self, a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(a, dtype=self._dtype)
+
+    def _head_stack(self, head: list, n_q: int, n: int, lower: np.ndarray,
+                    upper: np.ndarray) -> tuple:
+        """The head's row-major stack with x_q = (q − centre) / half folded into its first
+        layer for each of the ``n_q`` leading blocks of n joint inputs."""
         centre, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
-        w1, b1 = stacks["head"][0]
-        w1 = w1.copy()
-        w1[:, :n] /= half
-        b1 = b1 - w1[:, :n] @ centre
-        self._head = tuple((cast(w.T), cast(b)) for w, b in [(w1, b1), *stacks["head"][1:]])
+        w1, b1 = head[0]
+        w1, b1 = w1.copy(), b1.copy()
+        for block in range(n_q):
+            part = slice(block * n, (block + 1) * n)
+            w1[:, part] /= half
+            b1 -= w1[:, part] @ centre
+        return tuple((self._cast(w.T), self._cast(b)) for w, b in [(w1, b1), *head[1:]])
 
     @property
     def n_dof(self) -> int:
@@ -243,13 +243,48 @@ class NumpyPointCloudCbf:
                 keep.append(x)
         return x
 
+    def _features(self, pooled: np.ndarray, keep: list | None) -> np.ndarray:
+        """Link MLP, concatenation and combine MLP: (B, L, C) pooled → (B, D) feature."""
+        s, B = self._slope, pooled.shape[0]
+        x = self._mlp(pooled.reshape(B * self._L, -1), self._link, s, keep)
+        return self._mlp(x.reshape(B, -1), self._combine, s, keep)
+
+
+class NumpyPointCloudCbf(NumpyPointNetEncoder):
+    """h(q, local), ∂h/∂q and ∂h/∂local of a :class:`PointCloudCbfNet`, from plain arrays.
+
+    Args:
+        state_dict: ``PointCloudCbfNet.state_dict()`` with values convertible to NumPy arrays
+            (torch CPU tensors are).
+        dtype: ``"float64"`` (default; equal to the torch model in float64 to ~1e-12) or
+            ``"float32"`` (the planner's: 1.3–2.9× faster here, relative error of h and dh/dq
+            ≤ 1e-6 measured; docs/performance.md); outputs are float64 either way.
+
+    The joint-limit normalisation is folded into the head's first layer and the one-hot link
+    columns into a per-link bias of the per-point MLP's first layer. Thread-safe (no state is
+    written after construction).
+    """
+
+    def __init__(self, state_dict: Mapping[str, Any], *, dtype: str = "float64") -> None:
+        stacks, other = _parse(state_dict)
+        D = self._build_encoder(stacks, other, dtype)
+        head_in = stacks["head"][0][0].shape[1] if stacks["head"][0][0].ndim == 2 else 0
+        n = head_in - D
+        if n < 1:
+            raise InvalidInputError(
+                f"state_dict['head.0.weight']: must have n_dof + {D} inputs (n_dof >= 1), got "
+                f"{head_in}"
+            )
+        if _check_chain(stacks["head"], n + D, "head") != 1:
+            raise InvalidInputError("state_dict: the last head layer must have one output (h)")
+        lower, upper = state_dict_limits(other, n)
+        self._n = n
+        self._head = self._head_stack(stacks["head"], 1, n, lower, upper)
+
     def _rest(self, q: np.ndarray, pooled: np.ndarray, keep: list | None) -> np.ndarray:
         """Link MLP, concatenation, combine MLP and head: (B, n), (B, L, C) → (B,) h."""
-        s, B = self._slope, q.shape[0]
-        x = self._mlp(pooled.reshape(B * self._L, -1), self._link, s, keep)
-        x = self._mlp(x.reshape(B, -1), self._combine, s, keep)
-        x = np.concatenate((q.astype(self._dtype), x), axis=1)
-        return self._mlp(x, self._head, s, keep, last_linear=True)[:, 0]
+        x = np.concatenate((q.astype(self._dtype), self._features(pooled, keep)), axis=1)
+        return self._mlp(x, self._head, self._slope, keep, last_linear=True)[:, 0]
 
     def value_batch(self, Q: Any, local: Any, mask: Any = None) -> np.ndarray:
         """h for a batch.

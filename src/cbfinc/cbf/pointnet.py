@@ -62,26 +62,21 @@ def _mlp(widths: Sequence[int]) -> nn.ModuleList:
     return nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:], strict=True))
 
 
-class PointCloudCbfNet(nn.Module):
-    """h(q, local): the oCBF-INF PointNet barrier (module docstring for the architecture).
+class PointNetEncoder(nn.Module):
+    """The per-link PointNet with a head on [inputs, feature] (module docstring).
+
+    The shared half of :class:`PointCloudCbfNet` (head: [normalised q, feature] → h) and of the
+    oIL policy (:class:`~cbfinc.imitation.network.CloudPolicyNet`: [normalised q, normalised
+    q_goal, feature] → u). The state dict keys are ``point.i``, ``link.i``, ``combine.i``,
+    ``head.i``, ``empty_feature`` and the buffers ``q_lower``, ``q_upper``, ``negative_slope``.
 
     Args:
         n_dof: number of joints n.
-        n_links: number of link frames L (every revolute joint's link: 7 Panda, 4 Magician).
-        point_hidden: widths of the shared per-point MLP; the last is the pooled channel count C.
-        link_hidden: widths of the shared per-link MLP; the last is the link feature F.
-        combine_hidden: widths of the MLP on the concatenated link features; the last is D.
-        head_hidden: hidden widths of the head on [normalised q, feature].
-        negative_slope: LeakyReLU slope (> 0 keeps every unit's gradient alive, which the
-            descent term of the loss and the QP both need).
-        q_lower, q_upper: (n,) joint limits [rad] for the q normalisation; default ±1.
-        seed: if an int, the weights are initialised from ``torch.manual_seed(seed)`` inside a
-            forked RNG (the global torch RNG is untouched); None uses the global RNG.
-
-    State dict: ``point.i``, ``link.i``, ``combine.i``, ``head.i`` (``.weight`` (out, in),
-    ``.bias`` (out,)), ``empty_feature`` (C,), and buffers ``q_lower``, ``q_upper`` (n,),
-    ``negative_slope`` () — everything :class:`~cbfinc.cbf.numpy_pointnet.NumpyPointCloudCbf`
-    needs. ``empty_feature`` starts at 0 and is learned only from data with empty links.
+        n_links: number of link frames L.
+        head_inputs: inputs of the head besides the feature D.
+        head_outputs: outputs of the head.
+        point_hidden, link_hidden, combine_hidden, head_hidden, negative_slope, q_lower,
+            q_upper, seed: as in :class:`PointCloudCbfNet`.
     """
 
     def __init__(
@@ -89,6 +84,8 @@ class PointCloudCbfNet(nn.Module):
         n_dof: int,
         n_links: int,
         *,
+        head_inputs: int,
+        head_outputs: int,
         point_hidden: Sequence[int] = DEFAULT_POINT_HIDDEN,
         link_hidden: Sequence[int] = DEFAULT_LINK_HIDDEN,
         combine_hidden: Sequence[int] = DEFAULT_COMBINE_HIDDEN,
@@ -125,7 +122,7 @@ class PointCloudCbfNet(nn.Module):
             self.point = _mlp((POINT_DIM + n_links, *ph))
             self.link = _mlp((ph[-1], *lh))
             self.combine = _mlp((n_links * lh[-1], *ch))
-            self.head = _mlp((n_dof + ch[-1], *hh, 1))
+            self.head = _mlp((head_inputs + ch[-1], *hh, head_outputs))
         self.empty_feature = nn.Parameter(torch.zeros(ph[-1]))
 
     def _act(self, x: torch.Tensor) -> torch.Tensor:
@@ -149,20 +146,15 @@ class PointCloudCbfNet(nn.Module):
                 f"{mask.dtype} {tuple(mask.shape)}"
             )
 
-    def forward(self, q: torch.Tensor, local: torch.Tensor,
-                mask: torch.Tensor | None = None) -> torch.Tensor:
-        """h for a batch.
+    def normalise_q(self, q: torch.Tensor) -> torch.Tensor:
+        """(B, n) configurations [rad] mapped to [-1, 1] by the joint limits."""
+        centre = 0.5 * (self.q_upper + self.q_lower)
+        half_range = 0.5 * (self.q_upper - self.q_lower)
+        return (q - centre.to(q.dtype)) / half_range.to(q.dtype)
 
-        Args:
-            q: (B, n) configurations [rad].
-            local: (B, L, K, 6) points (p' [m], n') in each link's frame.
-            mask: optional (B, L, K) bool, True for real points, False for padding. A link
-                with no real point gets ``empty_feature`` as its pooled feature (finite, and no
-                gradient flows to its points).
-        Returns:
-            (B,) barrier values h.
-        """
-        self._check(q, local, mask)
+    def encode(self, local: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, D) scene features of (B, L, K, 6) link-frame points (``mask`` as in
+        :meth:`PointCloudCbfNet.forward`); the caller checks the shapes."""
         first = self.point[0]
         w_geo = first.weight[:, :POINT_DIM]
         # The one-hot columns of the first layer plus its bias: one bias row per link (L, H1).
@@ -183,12 +175,74 @@ class PointCloudCbfNet(nn.Module):
         x = x.flatten(1)  # concatenation over links, link-major
         for layer in self.combine:
             x = self._act(layer(x))
-        centre = 0.5 * (self.q_upper + self.q_lower)
-        half_range = 0.5 * (self.q_upper - self.q_lower)
-        x = torch.cat(((q - centre.to(q.dtype)) / half_range.to(q.dtype), x), dim=1)
+        return x
+
+    def run_head(self, x: torch.Tensor) -> torch.Tensor:
+        """The head's output (B, head_outputs), linear, on its (B, head_inputs + D) input."""
         for layer in self.head[:-1]:
             x = self._act(layer(x))
-        return self.head[-1](x).squeeze(1)
+        return self.head[-1](x)
+
+
+class PointCloudCbfNet(PointNetEncoder):
+    """h(q, local): the oCBF-INF PointNet barrier (module docstring for the architecture).
+
+    Args:
+        n_dof: number of joints n.
+        n_links: number of link frames L (every revolute joint's link: 7 Panda, 4 Magician).
+        point_hidden: widths of the shared per-point MLP; the last is the pooled channel count C.
+        link_hidden: widths of the shared per-link MLP; the last is the link feature F.
+        combine_hidden: widths of the MLP on the concatenated link features; the last is D.
+        head_hidden: hidden widths of the head on [normalised q, feature].
+        negative_slope: LeakyReLU slope (> 0 keeps every unit's gradient alive, which the
+            descent term of the loss and the QP both need).
+        q_lower, q_upper: (n,) joint limits [rad] for the q normalisation; default ±1.
+        seed: if an int, the weights are initialised from ``torch.manual_seed(seed)`` inside a
+            forked RNG (the global torch RNG is untouched); None uses the global RNG.
+
+    State dict: ``point.i``, ``link.i``, ``combine.i``, ``head.i`` (``.weight`` (out, in),
+    ``.bias`` (out,)), ``empty_feature`` (C,), and buffers ``q_lower``, ``q_upper`` (n,),
+    ``negative_slope`` () — everything :class:`~cbfinc.cbf.numpy_pointnet.NumpyPointCloudCbf`
+    needs. ``empty_feature`` starts at 0 and is learned only from data with empty links.
+    """
+
+    def __init__(
+        self,
+        n_dof: int,
+        n_links: int,
+        *,
+        point_hidden: Sequence[int] = DEFAULT_POINT_HIDDEN,
+        link_hidden: Sequence[int] = DEFAULT_LINK_HIDDEN,
+        combine_hidden: Sequence[int] = DEFAULT_COMBINE_HIDDEN,
+        head_hidden: Sequence[int] = DEFAULT_HEAD_HIDDEN,
+        negative_slope: float = 0.1,
+        q_lower: Sequence[float] | np.ndarray | None = None,
+        q_upper: Sequence[float] | np.ndarray | None = None,
+        seed: int | None = None,
+    ) -> None:
+        n_dof = _checks.count(n_dof, "n_dof")
+        super().__init__(n_dof, n_links, head_inputs=n_dof, head_outputs=1,
+                         point_hidden=point_hidden, link_hidden=link_hidden,
+                         combine_hidden=combine_hidden, head_hidden=head_hidden,
+                         negative_slope=negative_slope, q_lower=q_lower, q_upper=q_upper,
+                         seed=seed)
+
+    def forward(self, q: torch.Tensor, local: torch.Tensor,
+                mask: torch.Tensor | None = None) -> torch.Tensor:
+        """h for a batch.
+
+        Args:
+            q: (B, n) configurations [rad].
+            local: (B, L, K, 6) points (p' [m], n') in each link's frame.
+            mask: optional (B, L, K) bool, True for real points, False for padding. A link
+                with no real point gets ``empty_feature`` as its pooled feature (finite, and no
+                gradient flows to its points).
+        Returns:
+            (B,) barrier values h.
+        """
+        self._check(q, local, mask)
+        x = torch.cat((self.normalise_q(q), self.encode(local, mask)), dim=1)
+        return self.run_head(x).squeeze(1)
 
     def value_and_grads(
         self, q: torch.Tensor, local: torch.Tensor, mask: torch.Tensor | None = None, *,

@@ -125,8 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "makes the result depend on the machine")
     pl.add_argument("--validator", default="certified", help="certified (default) or discrete")
     pl.add_argument("--observation", default=None, choices=("full", "lidar"),
-                    help="ocbf-rrt: what the controller sees, the full point cloud (default) or "
-                         "the two arm LiDARs")
+                    help="ocbf-rrt, oil-rrt: what the controller sees, the full point cloud "
+                         "(default) or the two arm LiDARs")
     with_model = ", ".join(m.name for m in METHODS.values() if len(m.artefacts) == 1)
     pl.add_argument("--model", default=None, type=_path_arg,
                     help=f"the model file of {with_model} (default: the shipped one)")

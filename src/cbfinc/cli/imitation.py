@@ -1,4 +1,5 @@
-"""``cbfinc il demos`` and ``cbfinc il train``: the sIL baseline's demonstration set and policy."""
+"""``cbfinc il demos`` and ``cbfinc il train``: the sIL and oIL baselines' demonstration set and
+policies (one demonstration set serves both: oIL rebuilds the point clouds from its scenes)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ from cbfinc.files import check_writable_target, ensure_folder
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Register ``il demos`` and ``il train`` under the top-level subparsers ``sub``."""
     integer = _int_arg()
-    il = sub.add_parser("il", help="sIL baseline: BIT* demonstrations and behaviour cloning")
+    il = sub.add_parser("il", help="sIL/oIL baselines: BIT* demonstrations and behaviour "
+                        "cloning")
     isub = il.add_subparsers(dest="il_command", metavar="ACTION")
     isub.required = True
 
@@ -41,9 +43,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     t = isub.add_parser("train", help="behaviour-clone a policy on a demonstration set")
     t.add_argument("--robot", required=True)
     t.add_argument("--data", required=True, type=_path_arg, help="dataset from `il demos`")
+    t.add_argument("--observation", choices=("state", "pointcloud"), default="state",
+                   help="state: sIL on [q, q_goal, d, dd/dq]; pointcloud: oIL on [q, q_goal, "
+                        "link point clouds] with the oCBF's PointNet (default state)")
     t.add_argument("--out", default=None, type=_path_arg,
-                   help="checkpoint (default runs/train_il/ROBOT/ROBOT_sil.pt; the shipped "
-                        "model is replaced only when named here)")
+                   help="checkpoint (default runs/train_il/ROBOT/ROBOT_sil.pt, or ROBOT_oil.pt "
+                        "for the point cloud; the shipped model is replaced only when named "
+                        "here)")
     t.add_argument("--log-dir", default=None, type=_path_arg,
                    help="where history.csv + learning_curves.png go (default: the --out "
                         "folder)")
@@ -87,9 +93,10 @@ def _cmd_train_il(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     settings = IlTrainSettings(max_epochs=args.max_epochs, patience=args.patience,
                                batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                               num_threads=args.threads)
+                               num_threads=args.threads, observation=args.observation)
+    tag = "oil" if args.observation == "pointcloud" else "sil"
     out = (Path(args.out) if args.out is not None
-           else Path("runs") / "train_il" / robot.name / f"{robot.name}_sil.pt")
+           else Path("runs") / "train_il" / robot.name / f"{robot.name}_{tag}.pt")
     log_dir = Path(args.log_dir) if args.log_dir is not None else out.parent
     check_writable_target(out, "--out")  # refused before the training, not after it
     ds = DemoDataset.load(args.data)
@@ -102,7 +109,7 @@ def _cmd_train_il(args: argparse.Namespace) -> int:
                                          ("command", "n_problems", "n_solved", "n_samples",
                                           "wall_time")}}
     save_policy(out, result.model, robot_name=robot.name, settings_dict=settings_dict(settings),
-                train_info=info)
+                train_info=info, inputs=result.inputs)
     s = result.summary()
     print(f"wrote {out} (best epoch {s['best_epoch']} of {s['epochs']}, stopped by "
           f"{s['stop_reason']}, {s['wall_time']:.0f} s); validation MSE of u/u_max "

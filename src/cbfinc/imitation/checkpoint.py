@@ -1,4 +1,4 @@
-"""Checkpoints of a trained sIL policy: ``cbfinc.ilpolicy`` version 1.
+"""Checkpoints of a trained sIL or oIL policy: ``cbfinc.ilpolicy`` version 1.
 
 The same container as the CBF checkpoints (:mod:`cbfinc.cbf.checkpoint`): a torch file of
 tensors and plain types only, read with ``torch.load(weights_only=True)``::
@@ -6,11 +6,15 @@ tensors and plain types only, read with ``torch.load(weights_only=True)``::
     {"state_dict": {name: tensor, ...},   # PolicyNet.state_dict()
      "meta": "<JSON>"}
 
-``meta`` = ``{"format": "cbfinc.ilpolicy", "version": 1, "kind": "state", "robot": str,
-"n_dof": int, "hidden": [int, ...], "q_lower": [rad, ...], "q_upper": [rad, ...],
+``meta`` = ``{"format": "cbfinc.ilpolicy", "version": 1, "kind": "state" | "pointcloud",
+"robot": str, "n_dof": int, "hidden": [int, ...], "q_lower": [rad, ...], "q_upper": [rad, ...],
 "u_max": [rad/s, ...], "tensors_sha256": str, "settings": {...}, "train": {...},
 "meta_sha256": str}``; the two digests are :func:`~cbfinc.cbf.checkpoint.tensors_sha256` and
-:func:`~cbfinc.cbf.checkpoint.meta_sha256`, so a damaged or edited file is refused.
+:func:`~cbfinc.cbf.checkpoint.meta_sha256`, so a damaged or edited file is refused. Kind
+``"state"`` is the sIL :class:`PolicyNet` (``hidden``: its MLP widths); kind ``"pointcloud"``
+is the oIL :class:`CloudPolicyNet` (``hidden``: its head's widths) and adds ``"n_links": int``
+and ``"inputs"``: the :class:`~cbfinc.cbf.inputs.CloudInputs` of its observation (cloud size,
+per-link selection, K, cloud seed, PointNet widths), as the oCBF checkpoints do.
 """
 
 from __future__ import annotations
@@ -34,13 +38,16 @@ from cbfinc.cbf.checkpoint import (
     meta_sha256,
     tensors_sha256,
 )
+from cbfinc.cbf.inputs import CloudInputs
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.imitation.network import PolicyNet
+from cbfinc.imitation.cloud_policy import NumpyCloudPolicy
+from cbfinc.imitation.network import CloudPolicyNet, PolicyNet
 from cbfinc.imitation.policy import NumpyPolicy
 
 FORMAT = "cbfinc.ilpolicy"
 VERSION = 1
-KIND = "state"
+#: The checkpoint kinds: sIL's state observation, oIL's point clouds.
+KINDS = ("state", "pointcloud")
 _META_TYPES: tuple[tuple[str, type], ...] = (
     ("robot", str), ("n_dof", int), ("hidden", list), ("q_lower", list), ("q_upper", list),
     ("u_max", list), ("tensors_sha256", str), ("meta_sha256", str),
@@ -53,35 +60,51 @@ class LoadedPolicy:
 
     Attributes:
         meta: the metadata (module docstring).
-        torch_model: the :class:`PolicyNet` in eval mode.
-        numpy_model: the same weights as a :class:`NumpyPolicy` (the planner's path).
+        torch_model: the :class:`PolicyNet` or :class:`CloudPolicyNet` in eval mode.
+        numpy_model: the same weights as a :class:`NumpyPolicy` or :class:`NumpyCloudPolicy`
+            (float32; the planner's path).
+        inputs: the point-cloud observation's settings (None for kind ``"state"``).
     """
 
     meta: dict[str, Any]
-    torch_model: PolicyNet
-    numpy_model: NumpyPolicy
+    torch_model: PolicyNet | CloudPolicyNet
+    numpy_model: NumpyPolicy | NumpyCloudPolicy
+    inputs: CloudInputs | None = None
 
 
-def save_policy(path: str | os.PathLike[str], model: PolicyNet, *, robot_name: str,
-                settings_dict: Mapping[str, Any], train_info: Mapping[str, Any]) -> Path:
+def save_policy(path: str | os.PathLike[str], model: PolicyNet | CloudPolicyNet, *,
+                robot_name: str, settings_dict: Mapping[str, Any],
+                train_info: Mapping[str, Any], inputs: CloudInputs | None = None) -> Path:
     """Write ``model`` and its metadata to ``path`` atomically; return the path.
 
+    Args:
+        inputs: the observation settings of a :class:`CloudPolicyNet` (required for one, and
+            its widths must be the model's; None for a :class:`PolicyNet`).
     Raises:
-        InvalidInputError: not a :class:`PolicyNet`, an empty robot name, or metadata that is
-            not plain JSON.
+        InvalidInputError: not a policy network, ``inputs`` missing or not the model's, an
+            empty robot name, or metadata that is not plain JSON.
     """
-    if not isinstance(model, PolicyNet):
-        raise InvalidInputError(f"model: must be a PolicyNet, got {type(model).__name__}")
+    cloud = isinstance(model, CloudPolicyNet)
+    if not cloud and not isinstance(model, PolicyNet):
+        raise InvalidInputError(f"model: must be a PolicyNet or CloudPolicyNet, got "
+                                f"{type(model).__name__}")
+    if cloud != (inputs is not None) or (
+            inputs is not None and inputs.sizes != getattr(model, "sizes", None)):
+        raise InvalidInputError("inputs: must be given for a CloudPolicyNet (with its widths) "
+                                "and only for one")
     if not isinstance(robot_name, str) or not robot_name:
         raise InvalidInputError(f"robot_name: must be a non-empty string, got {robot_name!r}")
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-    meta = {
-        "format": FORMAT, "version": VERSION, "kind": KIND, "robot": robot_name,
-        "n_dof": model.n_dof, "hidden": list(model.hidden),
+    hidden = model.sizes["head_hidden"] if isinstance(model, CloudPolicyNet) else model.hidden
+    meta: dict[str, Any] = {
+        "format": FORMAT, "version": VERSION, "kind": KINDS[cloud], "robot": robot_name,
+        "n_dof": model.n_dof, "hidden": list(hidden),
         "q_lower": model.q_lower.tolist(), "q_upper": model.q_upper.tolist(),
         "u_max": model.u_max.tolist(), "tensors_sha256": tensors_sha256(state),
         "settings": dict(settings_dict), "train": dict(train_info),
     }
+    if isinstance(model, CloudPolicyNet) and inputs is not None:
+        meta.update(n_links=model.n_links, inputs=inputs.to_meta())
     try:
         meta["meta_sha256"] = meta_sha256(meta)
         meta_json = json.dumps(meta, sort_keys=True, allow_nan=True)
@@ -92,17 +115,19 @@ def save_policy(path: str | os.PathLike[str], model: PolicyNet, *, robot_name: s
     return Path(path)
 
 
-def load_policy(path: str | os.PathLike[str], *, robot: Any = None) -> LoadedPolicy:
+def load_policy(path: str | os.PathLike[str], *, robot: Any = None,
+                kind: str | None = None) -> LoadedPolicy:
     """Read a checkpoint written by :func:`save_policy`, verifying both checksums.
 
     Args:
         path: the checkpoint file.
         robot: if given, the :class:`~cbfinc.robots.robot.Robot` it will drive: its name,
             joint count, joint limits and velocity bounds must be the checkpoint's.
+        kind: if given, the kind it must be (one of :data:`KINDS`).
     Raises:
         FileFormatError: unreadable, not a ``cbfinc.ilpolicy`` v1 file, pickled objects, or
             weights or metadata that do not match their checksums or the described network.
-        InvalidInputError: it was trained for another robot.
+        InvalidInputError: it was trained for another robot, or is of another kind.
     """
     path = Path(path)
     payload = _torch_load(files.read_bytes(path, "checkpoint", max_bytes=MAX_CHECKPOINT_BYTES),
@@ -111,6 +136,9 @@ def load_policy(path: str | os.PathLike[str], *, robot: Any = None) -> LoadedPol
         raise FileFormatError(f"checkpoint {path} is not a cbfinc checkpoint (expected keys "
                               "'state_dict', 'meta')")
     meta = _parse_meta(payload["meta"], path)
+    if kind is not None and meta["kind"] != kind:
+        raise InvalidInputError(f"checkpoint {path}: must be a {kind!r} policy, got kind "
+                                f"{meta['kind']!r}")
     state = payload["state_dict"]
     if not isinstance(state, dict) or not all(
             isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()):
@@ -122,9 +150,19 @@ def load_policy(path: str | os.PathLike[str], *, robot: Any = None) -> LoadedPol
     if digest != meta["tensors_sha256"]:
         raise FileFormatError(f"checkpoint {path}: the tensors do not match their checksum (a "
                               "damaged or edited file)")
+    inputs = None
     try:
-        model = PolicyNet(meta["n_dof"], meta["hidden"], q_lower=meta["q_lower"],
-                          q_upper=meta["q_upper"], u_max=meta["u_max"])
+        model: PolicyNet | CloudPolicyNet
+        if meta["kind"] == "pointcloud":
+            inputs = CloudInputs.from_meta(meta)
+            if list(inputs.sizes["head_hidden"]) != meta["hidden"]:
+                raise InvalidInputError("inputs: head_hidden must be meta 'hidden'")
+            model = CloudPolicyNet(meta["n_dof"], meta["n_links"], inputs.sizes,
+                                   q_lower=meta["q_lower"], q_upper=meta["q_upper"],
+                                   u_max=meta["u_max"])
+        else:
+            model = PolicyNet(meta["n_dof"], meta["hidden"], q_lower=meta["q_lower"],
+                              q_upper=meta["q_upper"], u_max=meta["u_max"])
         model.load_state_dict(state, strict=True)
     except (InvalidInputError, RuntimeError, TypeError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -136,8 +174,10 @@ def load_policy(path: str | os.PathLike[str], *, robot: Any = None) -> LoadedPol
     if robot is not None:
         _check_robot(meta, robot, path)
     model.eval()
-    numpy_model = NumpyPolicy({k: v.numpy() for k, v in model.state_dict().items()})
-    return LoadedPolicy(meta=meta, torch_model=model, numpy_model=numpy_model)
+    arrays = {k: v.numpy() for k, v in model.state_dict().items()}
+    numpy_model = (NumpyPolicy(arrays) if inputs is None
+                   else NumpyCloudPolicy(arrays, dtype="float32"))
+    return LoadedPolicy(meta=meta, torch_model=model, numpy_model=numpy_model, inputs=inputs)
 
 
 def _check_robot(meta: dict[str, Any], robot: Any, path: Path) -> None:
@@ -164,9 +204,12 @@ def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
     if not isinstance(meta, dict):
         raise FileFormatError(f"{where}: must be a JSON object, got {type(meta).__name__}")
     files.check_format(meta, where=where, fmt=FORMAT, version=VERSION)
-    if meta.get("kind") != KIND:
-        raise FileFormatError(f"{where}: 'kind' must be {KIND!r}, got {meta.get('kind')!r}")
-    for key, kind in _META_TYPES:
+    if meta.get("kind") not in KINDS:
+        raise FileFormatError(f"{where}: 'kind' must be one of {', '.join(KINDS)}, got "
+                              f"{meta.get('kind')!r}")
+    types = _META_TYPES + ((("n_links", int), ("inputs", dict)) if meta["kind"] == "pointcloud"
+                           else ())
+    for key, kind in types:
         if not isinstance(meta.get(key), kind) or isinstance(meta.get(key), bool):
             raise FileFormatError(f"{where}: '{key}' missing or not a {kind.__name__}")
     for key in ("tensors_sha256", "meta_sha256"):

@@ -21,7 +21,9 @@ within the limits and collision-free) labelled with the velocity toward the same
 ahead, ``(p((k + 1) dt) − q̃) / dt`` scaled down into the box (direction kept): a correction back
 onto the path (as in DART-style noise injection).
 
-Every sample stores q, q_goal, d(q), ∂d/∂q (the state observation of sCBF-INF) and u. Problems run
+Every sample stores q, q_goal, d(q), ∂d/∂q (the state observation of sCBF-INF) and u. The scenes
+are not stored: scene i is the first draw of problem i's generator, so :func:`demo_scene` rebuilds
+it from the set's seed (the oIL baseline rebuilds its point clouds from them). Problems run
 on the executor (:mod:`cbfinc.experiments.executor`), one task per problem; the result does not
 depend on the backend or the worker count.
 """
@@ -48,7 +50,7 @@ from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
 from cbfinc.planning.trajectory import timed_polyline
 from cbfinc.robots import load_robot
 from cbfinc.robots.robot import Robot
-from cbfinc.scene import training_scene
+from cbfinc.scene import Scene, training_scene
 
 FORMAT = "cbfinc.ildata"
 VERSION = 1
@@ -147,6 +149,14 @@ class DemoDataset:
     def __len__(self) -> int:
         return len(self.q)
 
+    def scenes(self) -> dict[int, Scene]:
+        """Every sample's training scene by ``scene_id`` (:func:`demo_scene` of the set's
+        seed)."""
+        seed = self.meta.get("settings", {}).get("seed")
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise InvalidInputError("meta: must record settings.seed to rebuild the scenes")
+        return {int(i): demo_scene(seed, int(i)) for i in np.unique(self.scene_id)}
+
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the dataset to ``path`` atomically (a partial file is never left)."""
         arrays = {name: getattr(self, name) for name in ARRAYS}
@@ -218,6 +228,12 @@ def _free_configuration(robot: Robot, world: CollisionWorld, rng: np.random.Gene
     return None
 
 
+def demo_scene(seed: int, index: int) -> Scene:
+    """The training scene of problem ``index`` of a set drawn with ``seed`` (the first draw of
+    ``np.random.default_rng([seed, index])``, as in :func:`demo_problem`)."""
+    return training_scene(np.random.default_rng([seed, index]))
+
+
 def demo_problem(robot: Robot, index: int, settings: DemoSettings) -> dict[str, Any]:
     """Problem ``index``'s samples (module docstring).
 
@@ -225,7 +241,7 @@ def demo_problem(robot: Robot, index: int, settings: DemoSettings) -> dict[str, 
         ``{"status": "solved" | "unsolved" | "skipped", "arrays": {name: array} | None}``.
     """
     rng = np.random.default_rng([settings.seed, index])
-    world = CollisionWorld(robot, training_scene(rng))
+    world = CollisionWorld(robot, training_scene(rng))  # = demo_scene(settings.seed, index)
     start = _free_configuration(robot, world, rng, settings.max_draws)
     goal = None if start is None else _free_configuration(robot, world, rng, settings.max_draws)
     if start is None or goal is None:

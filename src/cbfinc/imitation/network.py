@@ -1,9 +1,11 @@
-"""The torch form of the sIL policy (:class:`PolicyNet`), trained by :mod:`cbfinc.imitation.train`;
-:class:`~cbfinc.imitation.policy.NumpyPolicy` evaluates the same weights without torch."""
+"""The torch forms of the behaviour-cloned policies, trained by :mod:`cbfinc.imitation.train`:
+:class:`PolicyNet` (sIL, state observation; NumPy twin
+:class:`~cbfinc.imitation.policy.NumpyPolicy`) and :class:`CloudPolicyNet` (oIL, point-cloud
+observation; NumPy twin :class:`~cbfinc.imitation.cloud_policy.NumpyCloudPolicy`)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -11,7 +13,9 @@ import torch
 from torch import nn
 
 from cbfinc._checks import bounds, count
+from cbfinc.cbf.inputs import DEFAULT_CLOUD_SIZES
 from cbfinc.cbf.networks import DEFAULT_HIDDEN, joint_limits
+from cbfinc.cbf.pointnet import PointNetEncoder
 from cbfinc.errors import InvalidInputError
 
 
@@ -67,3 +71,47 @@ class PolicyNet(nn.Module):
                 d_grad: torch.Tensor) -> torch.Tensor:
         """(B, n) commands u [rad/s] (see :meth:`normalised` for the shapes)."""
         return self.u_max * self.normalised(q, q_goal, d, d_grad)
+
+
+class CloudPolicyNet(PointNetEncoder):
+    """u(q, q_goal, local) = u_max ⊙ tanh(head([(q − c)/r, (q_goal − c)/r, PointNet(local)])):
+    the oIL policy, the oCBF-INF's per-link PointNet encoder
+    (:class:`~cbfinc.cbf.pointnet.PointNetEncoder`, same widths by default) with a head of n
+    outputs on both normalised configurations and the scene feature.
+
+    Args:
+        n_dof: joints n.
+        n_links: link frames L.
+        sizes: the PointNet's widths (``point_hidden``, ``link_hidden``, ``combine_hidden``,
+            ``head_hidden``; default :data:`~cbfinc.cbf.inputs.DEFAULT_CLOUD_SIZES`).
+        q_lower, q_upper: (n,) joint limits [rad] (default ±1: no normalisation).
+        u_max: (n,) velocity bounds [rad/s] (default 1), a buffer.
+        seed: seeds the initialisation in a forked RNG (None: the global torch RNG).
+    """
+
+    def __init__(self, n_dof: int, n_links: int, sizes: Mapping[str, Sequence[int]] | None = None,
+                 *, q_lower: Any = None, q_upper: Any = None, u_max: Any = None,
+                 seed: int | None = None) -> None:
+        n_dof = count(n_dof, "n_dof")
+        super().__init__(n_dof, n_links, head_inputs=2 * n_dof, head_outputs=n_dof,
+                         q_lower=q_lower, q_upper=q_upper, seed=seed,
+                         **dict(sizes if sizes is not None else DEFAULT_CLOUD_SIZES))
+        bound = np.ones(n_dof) if u_max is None else bounds(u_max, "u_max", n_dof)
+        self.register_buffer("u_max", torch.as_tensor(bound, dtype=torch.float32))
+
+    def normalised(self, q: torch.Tensor, q_goal: torch.Tensor, local: torch.Tensor,
+                   mask: torch.Tensor | None = None) -> torch.Tensor:
+        """u / u_max for a batch: (B, n) q, q_goal [rad], (B, L, K, 6) link-frame points
+        (p' [m], n'), optional (B, L, K) bool mask of real points."""
+        self._check(q, local, mask)
+        if q_goal.shape != q.shape:
+            raise InvalidInputError(f"q_goal: must have shape {tuple(q.shape)}, got "
+                                    f"{tuple(q_goal.shape)}")
+        x = torch.cat((self.normalise_q(q), self.normalise_q(q_goal), self.encode(local, mask)),
+                      dim=1)
+        return torch.tanh(self.run_head(x))
+
+    def forward(self, q: torch.Tensor, q_goal: torch.Tensor, local: torch.Tensor,
+                mask: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, n) commands u [rad/s] (see :meth:`normalised` for the shapes)."""
+        return self.u_max * self.normalised(q, q_goal, local, mask)

@@ -31,6 +31,19 @@ _LINEAR_KEY = re.compile(r"^linears\.(\d+)\.(weight|bias)$")
 _BUFFERS = ("q_lower", "q_upper", "u_max")
 
 
+def check_u_max(u_max: np.ndarray | None, n: int) -> np.ndarray:
+    """A read-only float64 copy of a state dict's ``u_max`` buffer: (n,) bounds > 0 [rad/s].
+
+    Raises:
+        InvalidInputError: missing, of another shape, or not positive.
+    """
+    if u_max is None or u_max.shape != (n,) or not np.all(u_max > 0):
+        raise InvalidInputError(f"state_dict['u_max']: must be ({n},) bounds > 0")
+    out = np.array(u_max, dtype=np.float64)
+    out.flags.writeable = False
+    return out
+
+
 class NumpyPolicy:
     """The policy's forward pass in NumPy (float64), from a :class:`PolicyNet` state dict.
 
@@ -63,9 +76,7 @@ class NumpyPolicy:
         if check_chain(chain, 3 * n + 1, "linears") != n:
             raise InvalidInputError(f"state_dict: the last layer must have n = {n} outputs")
         lower, upper = state_dict_limits(arrays, n)
-        u_max = arrays.get("u_max")
-        if u_max is None or u_max.shape != (n,) or not np.all(u_max > 0):
-            raise InvalidInputError(f"state_dict['u_max']: must be ({n},) bounds > 0")
+        u_max = check_u_max(arrays.get("u_max"), n)
         # fold the normalisation of q and q_goal into the first layer
         centre, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
         w1, b1 = chain[0][0].copy(), chain[0][1].copy()
@@ -76,8 +87,7 @@ class NumpyPolicy:
         self._hidden = tuple(w.shape[0] for w, _ in chain[:-1])
         self._layers_t = tuple((np.ascontiguousarray(w.T), b.copy())
                                for w, b in [(w1, b1), *chain[1:]])
-        self._u_max = u_max.copy()
-        self._u_max.flags.writeable = False
+        self._u_max = u_max
 
     @property
     def n_dof(self) -> int:

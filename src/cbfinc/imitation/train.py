@@ -1,4 +1,10 @@
-"""Behaviour cloning of the BIT* demonstrations: the sIL policy's training loop.
+"""Behaviour cloning of the BIT* demonstrations: the training loop of the sIL and oIL policies.
+
+``observation="state"`` (sIL) trains a :class:`PolicyNet` on [q, q_goal, d, ∂d/∂q];
+``observation="pointcloud"`` (oIL) a :class:`CloudPolicyNet` on [q, q_goal, link clouds], the
+clouds rebuilt from each sample's scene (:meth:`DemoDataset.scenes`) and q as the oCBF's training
+does (:meth:`CloudInputs.cloud_features`: the full observation of N = 1024 surface points, K = 16
+nearest points per link plus its floor point), once before the first epoch.
 
 Loss: the mean squared error of the normalised command, ``mean((π(o)/u_max − u/u_max)²)`` over
 the batch and the joints (every joint weighs the same whatever its bound). Adam, mini-batches,
@@ -19,25 +25,28 @@ import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from cbfinc._checks import count, in_range
+from cbfinc._checks import choice, count, in_range
 from cbfinc._checks import seed as check_seed
+from cbfinc.cbf.inputs import DEFAULT_CLOUD_SIZES, CloudInputs
 from cbfinc.cbf.networks import DEFAULT_HIDDEN
 from cbfinc.errors import InvalidInputError
 from cbfinc.files import atomic_output
 from cbfinc.imitation.demos import DemoDataset
-from cbfinc.imitation.network import PolicyNet
+from cbfinc.imitation.network import CloudPolicyNet, PolicyNet
 
 if TYPE_CHECKING:
     from cbfinc.robots.robot import Robot
 
 #: The reasons a training run ends.
 STOP_REASONS = ("patience", "max_epochs")
+#: The observations a policy can be cloned on.
+OBSERVATIONS = ("state", "pointcloud")
 
 
 @dataclass(frozen=True)
@@ -51,10 +60,13 @@ class IlTrainSettings:
         batch_size: samples per Adam step.
         lr: Adam learning rate, in [1e-8, 1].
         val_fraction: fraction of the scenes held out, in (0, 1).
-        hidden: hidden layer widths (the sCBF-INF's by default).
+        hidden: hidden layer widths (the sCBF-INF's by default): of the MLP (state) or of the
+            head after the PointNet (point cloud).
         seed: seeds the initialisation, the split and the shuffling.
         num_threads: torch CPU threads during training (one: see docs/design.md, "Behaviour
             cloning (sIL)").
+        observation: ``"state"`` (sIL) or ``"pointcloud"`` (oIL; the PointNet's other widths
+            are the oCBF's, :data:`~cbfinc.cbf.inputs.DEFAULT_CLOUD_SIZES`).
     """
 
     max_epochs: int = 200
@@ -66,8 +78,10 @@ class IlTrainSettings:
     hidden: tuple[int, ...] = DEFAULT_HIDDEN
     seed: int = 0
     num_threads: int = 1
+    observation: Literal["state", "pointcloud"] = "state"
 
     def __post_init__(self) -> None:
+        choice(self.observation, "observation", OBSERVATIONS)
         for name in ("max_epochs", "patience", "batch_size", "num_threads"):
             count(getattr(self, name), name)
         in_range(self.min_delta, "min_delta", 0.0, 1.0)
@@ -89,9 +103,10 @@ class IlTrainResult:
         stop_reason: one of :data:`STOP_REASONS`.
         wall_time: training time [s].
         n_train, n_val: samples in each split; ``n_val_scenes`` scenes held out.
+        inputs: the point-cloud observation's settings (None for the state observation).
     """
 
-    model: PolicyNet
+    model: PolicyNet | CloudPolicyNet
     history: list[dict[str, float]]
     best_epoch: int
     stop_reason: str
@@ -99,6 +114,7 @@ class IlTrainResult:
     n_train: int
     n_val: int
     n_val_scenes: int
+    inputs: CloudInputs | None = None
 
     def summary(self) -> dict[str, Any]:
         """Plain-JSON facts of the run (stored in the checkpoint)."""
@@ -109,20 +125,42 @@ class IlTrainResult:
                 "n_train": self.n_train, "n_val": self.n_val, "n_val_scenes": self.n_val_scenes}
 
 
-def _tensors(ds: DemoDataset, rows: np.ndarray) -> tuple[torch.Tensor, ...]:
-    return tuple(torch.as_tensor(getattr(ds, k)[rows], dtype=torch.float32)
-                 for k in ("q", "q_goal", "obs", "obs_grad", "u"))
+def cloud_inputs(settings: IlTrainSettings) -> CloudInputs:
+    """The oIL observation: the oCBF's defaults with the head widths ``settings.hidden``."""
+    return CloudInputs(sizes={**DEFAULT_CLOUD_SIZES, "head_hidden": tuple(settings.hidden)})
 
 
-def _loss(model: PolicyNet, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
-    q, q_goal, d, d_grad, u = batch
-    return torch.mean((model.normalised(q, q_goal, d, d_grad) - u / model.u_max) ** 2)
+def _observations(ds: DemoDataset, robot: Robot, inputs: CloudInputs | None,
+                  progress: bool) -> list[np.ndarray]:
+    """The network's inputs of every sample, then the target u: [q, q_goal, d, ∂d/∂q, u]
+    (state) or [q, q_goal, link clouds (N, L, K + 1, 6), u] (point cloud)."""
+    if inputs is None:
+        return [getattr(ds, k) for k in ("q", "q_goal", "obs", "obs_grad", "u")]
+    features, _, _ = inputs.cloud_features(ds.scenes(), ds.q, ds.scene_id, robot,
+                                           progress=progress)
+    return [ds.q, ds.q_goal, features, ds.u]
+
+
+def _loss(model: PolicyNet | CloudPolicyNet, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
+    """MSE of u / u_max; ``batch`` = (the network's inputs..., u)."""
+    *obs, u = batch
+    return torch.mean((model.normalised(*obs) - u / model.u_max) ** 2)
+
+
+def _mean_loss(model: PolicyNet | CloudPolicyNet, data: tuple[torch.Tensor, ...],
+               batch_size: int) -> float:
+    """The loss over all of ``data``, evaluated ``batch_size`` samples at a time."""
+    total = 0.0
+    for start in range(0, len(data[0]), batch_size):
+        part = tuple(t[start:start + batch_size] for t in data)
+        total += _loss(model, part).item() * len(part[0])
+    return total / len(data[0])
 
 
 def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings | None = None,
                  *, log_dir: str | os.PathLike[str] | None = None,
                  progress: bool = True) -> IlTrainResult:
-    """Fit a :class:`PolicyNet` to ``dataset`` (module docstring).
+    """Fit a :class:`PolicyNet` or :class:`CloudPolicyNet` to ``dataset`` (module docstring).
 
     Raises:
         InvalidInputError: the dataset is another robot's, or has too few scenes to split.
@@ -139,8 +177,10 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
                                 f"{len(scenes)}")
     val_scenes = rng.choice(scenes, n_val, replace=False)
     is_val = np.isin(dataset.scene_id, val_scenes)
-    train = _tensors(dataset, np.flatnonzero(~is_val))
-    val = _tensors(dataset, np.flatnonzero(is_val))
+    inputs = cloud_inputs(settings) if settings.observation == "pointcloud" else None
+    arrays = _observations(dataset, robot, inputs, progress)
+    train, val = (tuple(torch.as_tensor(a[rows], dtype=torch.float32) for a in arrays)
+                  for rows in (np.flatnonzero(~is_val), np.flatnonzero(is_val)))
     log_path = None if log_dir is None else Path(log_dir)
     if log_path is not None:
         log_path.mkdir(parents=True, exist_ok=True)
@@ -150,8 +190,14 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
     try:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(settings.seed)
-            model = PolicyNet(robot.n_dof, settings.hidden, q_lower=robot.lower,
-                              q_upper=robot.upper, u_max=robot.u_max)
+            model: PolicyNet | CloudPolicyNet
+            if inputs is None:
+                model = PolicyNet(robot.n_dof, settings.hidden, q_lower=robot.lower,
+                                  q_upper=robot.upper, u_max=robot.u_max)
+            else:
+                model = CloudPolicyNet(robot.n_dof, train[2].shape[1], inputs.sizes,
+                                       q_lower=robot.lower, q_upper=robot.upper,
+                                       u_max=robot.u_max)
         optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr)
         history: list[dict[str, float]] = []
         best_loss, best_epoch, stale = math.inf, 0, 0
@@ -173,7 +219,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
                 total += loss.item() * len(index)
             model.eval()
             with torch.no_grad():
-                val_loss = _loss(model, val).item()
+                val_loss = _mean_loss(model, val, settings.batch_size)
             history.append({"epoch": epoch, "train_loss": total / len(train[0]),
                             "val_loss": val_loss, "seconds": time.perf_counter() - t0})
             if val_loss < best_loss * (1.0 - settings.min_delta):
@@ -198,7 +244,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
         _plot_learning_curves(log_path / "learning_curves.png", history, best_epoch)
     return IlTrainResult(model=model, history=history, best_epoch=best_epoch,
                          stop_reason=stop_reason, wall_time=wall_time, n_train=len(train[0]),
-                         n_val=len(val[0]), n_val_scenes=n_val)
+                         n_val=len(val[0]), n_val_scenes=n_val, inputs=inputs)
 
 
 def settings_dict(settings: IlTrainSettings) -> dict[str, Any]:

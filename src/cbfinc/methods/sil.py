@@ -23,7 +23,7 @@ def load_sil_model(robot: Robot, model_path: str | os.PathLike) -> NumpyPolicy:
     """The NumPy form of a trained sIL policy for ``robot`` (torch reads the checkpoint)."""
     from cbfinc.imitation.checkpoint import load_policy
 
-    return load_policy(Path(model_path), robot=robot).numpy_model
+    return load_policy(Path(model_path), robot=robot, kind="state").numpy_model
 
 
 SIL_MODEL = Artefact(
