@@ -204,7 +204,6 @@ def test_shipped_policy_plans_a_shipped_problem(robot_name, request):
     p = shipped_problem_set(robot_name, "easy")[0]
     world = CollisionWorld(robot, p.scene)
     res = plan(robot, world, p.start, p.goal, method="oil-rrt", seed=0, artefacts=artefacts)
-    if res.success:
-        assert np.max(np.abs(res.path.states[-1] - p.goal)) <= 1e-9
-        assert dense_recheck(world, res.path.states, res.path.times, step=0.005)
-    assert res.stop_reason in ("solved", "max_explored", "time_limit")
+    assert res.success and res.stop_reason == "solved"
+    assert np.max(np.abs(res.path.states[-1] - p.goal)) <= 1e-9
+    assert dense_recheck(world, res.path.states, res.path.times, step=0.005)
