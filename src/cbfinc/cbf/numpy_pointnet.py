@@ -14,6 +14,8 @@ The per-point MLP runs in the transposed layout (channels × points), so that th
 argmax is over contiguous memory (3–7× faster than along a strided axis on this machine).
 
 The barrier that combines the two is :class:`~cbfinc.cbf.pointcloud_barrier.PointCloudCbfBarrier`.
+The encoder half (:class:`NumpyPointNetEncoder`: everything up to the scene feature) is shared
+with the oIL policy's NumPy twin (:mod:`cbfinc.imitation.cloud_policy`).
 """
 
 from __future__ import annotations
@@ -49,8 +51,8 @@ def _dleaky(g: np.ndarray, a: np.ndarray, coef: tuple) -> np.ndarray:
     return g
 
 
-def _parse(state_dict: Mapping[str, Any], extra_keys: tuple[str, ...] = ()
-           ) -> tuple[dict[str, list], dict[str, np.ndarray]]:
+def parse_state_dict(state_dict: Mapping[str, Any], extra_keys: tuple[str, ...] = ()
+                     ) -> tuple[dict[str, list], dict[str, np.ndarray]]:
     """Split a state dict into the four layer stacks and the other arrays, checking keys
     (``extra_keys``: arrays allowed besides :data:`_OTHER_KEYS`)."""
     arrays = state_dict_arrays(state_dict)
@@ -95,7 +97,7 @@ class NumpyPointNetEncoder:
 
     def _build_encoder(self, stacks: dict[str, list], other: dict[str, np.ndarray],
                        dtype: str) -> int:
-        """Set up the per-point, link and combine MLPs from :func:`_parse`'s output.
+        """Set up the per-point, link and combine MLPs from :func:`parse_state_dict`'s output.
 
         Returns:
             D, the feature width (the head's input is [its own inputs, feature]).
@@ -266,7 +268,7 @@ class NumpyPointCloudCbf(NumpyPointNetEncoder):
     """
 
     def __init__(self, state_dict: Mapping[str, Any], *, dtype: str = "float64") -> None:
-        stacks, other = _parse(state_dict)
+        stacks, other = parse_state_dict(state_dict)
         D = self._build_encoder(stacks, other, dtype)
         head_in = stacks["head"][0][0].shape[1] if stacks["head"][0][0].ndim == 2 else 0
         n = head_in - D

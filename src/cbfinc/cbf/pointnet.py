@@ -20,7 +20,9 @@ tensor. Max-pooling is over pre-activations and the activation is monotone, so p
 after it is the same function (the NumPy copy uses this).
 
 h < 0 is safe, h > 0 unsafe. The planner evaluates the same weights in NumPy
-(:mod:`cbfinc.cbf.numpy_pointnet`); this module is the training-side model.
+(:mod:`cbfinc.cbf.numpy_pointnet`); this module is the training-side model. Everything before the
+head is :class:`PointNetEncoder`, which the oIL policy
+(:class:`~cbfinc.imitation.network.CloudPolicyNet`) shares with a head of its own.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ import numpy as np
 
 from cbfinc import _checks
 from cbfinc.cbf.numpy_mlp import check_chain, state_dict_limits
-from cbfinc.cbf.numpy_pointnet import NumpyPointNetEncoder, _parse
+from cbfinc.cbf.numpy_pointnet import NumpyPointNetEncoder, parse_state_dict
 from cbfinc.control.controller import ControlStep
 from cbfinc.errors import InvalidInputError
 from cbfinc.imitation.policy import check_u_max
@@ -43,7 +43,7 @@ class NumpyCloudPolicy(NumpyPointNetEncoder):
     """
 
     def __init__(self, state_dict: Mapping[str, Any], *, dtype: str = "float32") -> None:
-        stacks, other = _parse(state_dict, extra_keys=("u_max",))
+        stacks, other = parse_state_dict(state_dict, extra_keys=("u_max",))
         D = self._build_encoder(stacks, other, dtype)
         w1 = stacks["head"][0][0]
         head_in = w1.shape[1] if w1.ndim == 2 else 0
