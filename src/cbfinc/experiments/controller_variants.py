@@ -103,6 +103,8 @@ VARIANTS: tuple[ControllerVariant, ...] = (
     ControllerVariant("srl", "srl-rrt", "sRL", note="the DDPG actor; no safety filter"),
     ControllerVariant("sopt", "sopt-rrt", "sOpt", note="the DDPG actor behind the exact "
                       "projection QP on h = -d (OptLayer)"),
+    ControllerVariant("oil", "oil-rrt", "oIL (full)", note="the policy behaviour-cloned from "
+                      "BIT* paths on the full point cloud; no safety filter"),
 )
 VARIANT_NAMES: tuple[str, ...] = tuple(v.name for v in VARIANTS)
 _BY_NAME = {v.name: v for v in VARIANTS}
