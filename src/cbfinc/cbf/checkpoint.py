@@ -151,13 +151,25 @@ def save_checkpoint(
         "settings": dict(settings_dict),
         "train": dict(train_info),
     }
+    return write_checkpoint_file(path, state, meta, "checkpoint")
+
+
+def write_checkpoint_file(path: str | os.PathLike[str], state: Mapping[str, torch.Tensor],
+                          meta: dict[str, Any], name: str) -> Path:
+    """Write ``{"state_dict": state, "meta": JSON}`` atomically, sealing ``meta`` with its
+    ``meta_sha256`` (the caller puts ``tensors_sha256`` in it): the one writer of every cbfinc
+    torch file (CBF, policy and actor checkpoints), so all load with ``weights_only=True``.
+
+    Raises:
+        InvalidInputError: ``meta`` (its settings or training facts) is not plain JSON.
+    """
     try:
         meta["meta_sha256"] = meta_sha256(meta)
         meta_json = json.dumps(meta, sort_keys=True, allow_nan=True)
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(f"settings_dict/train_info: not plain JSON ({exc})") from exc
-    with files.atomic_output(path, name="checkpoint") as fh:
-        torch.save({"state_dict": state, "meta": meta_json}, fh)
+    with files.atomic_output(path, name=name) as fh:
+        torch.save({"state_dict": dict(state), "meta": meta_json}, fh)
     return Path(path)
 
 

@@ -19,7 +19,6 @@ per-link selection, K, cloud seed, PointNet widths), as the oCBF checkpoints do.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 from collections.abc import Mapping
@@ -37,6 +36,7 @@ from cbfinc.cbf.checkpoint import (
     _torch_load,
     meta_sha256,
     tensors_sha256,
+    write_checkpoint_file,
 )
 from cbfinc.cbf.inputs import CloudInputs
 from cbfinc.errors import FileFormatError, InvalidInputError
@@ -105,14 +105,7 @@ def save_policy(path: str | os.PathLike[str], model: PolicyNet | CloudPolicyNet,
     }
     if isinstance(model, CloudPolicyNet) and inputs is not None:
         meta.update(n_links=model.n_links, inputs=inputs.to_meta())
-    try:
-        meta["meta_sha256"] = meta_sha256(meta)
-        meta_json = json.dumps(meta, sort_keys=True, allow_nan=True)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"settings_dict/train_info: not plain JSON ({exc})") from exc
-    with files.atomic_output(path, name="checkpoint") as fh:
-        torch.save({"state_dict": state, "meta": meta_json}, fh)
-    return Path(path)
+    return write_checkpoint_file(path, state, meta, "checkpoint")
 
 
 def load_policy(path: str | os.PathLike[str], *, robot: Any = None,

@@ -28,7 +28,7 @@ from cbfinc.cbf.numpy_mlp import check_chain, state_dict_limits
 from cbfinc.cbf.numpy_pointnet import NumpyPointNetEncoder, parse_state_dict
 from cbfinc.control.controller import ControlStep
 from cbfinc.errors import InvalidInputError
-from cbfinc.imitation.policy import check_u_max
+from cbfinc.imitation.policy import BoundedPolicyController, check_u_max
 
 
 class NumpyCloudPolicy(NumpyPointNetEncoder):
@@ -91,7 +91,7 @@ class NumpyCloudPolicy(NumpyPointNetEncoder):
                                   None if mask is None else np.asarray(mask)[None])[0]
 
 
-class CloudPolicyController:
+class CloudPolicyController(BoundedPolicyController):
     """The oIL policy as a :class:`~cbfinc.control.Controller`: ``step(q, clouds, q_goal)``.
 
     The observation is a :class:`~cbfinc.geometry.link_frames.LinkClouds` (what
@@ -104,22 +104,7 @@ class CloudPolicyController:
         u_max: (n,) the robot's velocity bounds [rad/s]; must equal the policy's.
     """
 
-    def __init__(self, policy: NumpyCloudPolicy, u_max: Any) -> None:
-        if not isinstance(policy, NumpyCloudPolicy):
-            raise InvalidInputError(f"policy: must be a NumpyCloudPolicy, got "
-                                    f"{type(policy).__name__}")
-        bound = np.asarray(u_max, dtype=np.float64)
-        if bound.shape != policy.u_max.shape or not np.allclose(bound, policy.u_max,
-                                                                rtol=1e-6, atol=0.0):
-            raise InvalidInputError(f"u_max: must be the policy's {policy.u_max.tolist()}, got "
-                                    f"{bound.tolist()}")
-        self.policy = policy
-        self._u_max = bound.copy()
-
-    @property
-    def u_max(self) -> np.ndarray:
-        """(n,) velocity bounds [rad/s]."""
-        return self._u_max
+    policy_type = NumpyCloudPolicy
 
     def step(self, q: np.ndarray, obs: Any, q_goal: np.ndarray, t: float = 0.0) -> ControlStep:
         """The policy's command at (n,) q toward (n,) q_goal [rad]; ``t`` is ignored.

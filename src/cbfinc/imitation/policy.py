@@ -138,22 +138,22 @@ class NumpyPolicy:
                                   np.array([d]), np.asarray(d_grad)[None])[0]
 
 
-class PolicyController:
-    """The policy as a :class:`~cbfinc.control.Controller`: ``step(q, clearance, q_goal)``.
+class BoundedPolicyController:
+    """What every cloned-policy controller shares: the policy and the velocity box it obeys.
 
-    The observation is a :class:`~cbfinc.geometry.world.Clearance` (d and ∂d/∂q, what
-    :class:`~cbfinc.geometry.observation.SignedDistanceObservation` returns). The command is
-    the network's, clipped to the box once more (tanh already keeps it inside; the clip makes
-    |u_i| <= u_max_i exact in floating point). There is no barrier (h = nan) and no filter.
+    Subclasses set :attr:`policy_type` and implement ``step``.
 
     Args:
-        policy: the network.
+        policy: the network (a :attr:`policy_type`).
         u_max: (n,) the robot's velocity bounds [rad/s]; must equal the policy's.
     """
 
-    def __init__(self, policy: NumpyPolicy, u_max: Any) -> None:
-        if not isinstance(policy, NumpyPolicy):
-            raise InvalidInputError(f"policy: must be a NumpyPolicy, got {type(policy).__name__}")
+    policy_type: type
+
+    def __init__(self, policy: Any, u_max: Any) -> None:
+        if not isinstance(policy, self.policy_type):
+            raise InvalidInputError(f"policy: must be a {self.policy_type.__name__}, got "
+                                    f"{type(policy).__name__}")
         bound = np.asarray(u_max, dtype=np.float64)
         if bound.shape != policy.u_max.shape or not np.allclose(bound, policy.u_max,
                                                                 rtol=1e-6, atol=0.0):
@@ -166,6 +166,19 @@ class PolicyController:
     def u_max(self) -> np.ndarray:
         """(n,) velocity bounds [rad/s]."""
         return self._u_max
+
+
+class PolicyController(BoundedPolicyController):
+    """The policy as a :class:`~cbfinc.control.Controller`: ``step(q, clearance, q_goal)``.
+
+    The observation is a :class:`~cbfinc.geometry.world.Clearance` (d and ∂d/∂q, what
+    :class:`~cbfinc.geometry.observation.SignedDistanceObservation` returns). The command is
+    the network's, clipped to the box once more (tanh already keeps it inside; the clip makes
+    |u_i| <= u_max_i exact in floating point). There is no barrier (h = nan) and no filter.
+    Constructed as :class:`BoundedPolicyController`.
+    """
+
+    policy_type = NumpyPolicy
 
     def step(self, q: np.ndarray, obs: Any, q_goal: np.ndarray, t: float = 0.0) -> ControlStep:
         """The policy's command at (n,) q toward (n,) q_goal [rad]; ``t`` is ignored.

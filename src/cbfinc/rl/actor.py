@@ -19,7 +19,6 @@ Checksums as in :mod:`cbfinc.cbf.checkpoint`.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -123,7 +122,7 @@ def save_actor(path: str | os.PathLike[str], state_dict: Mapping[str, Any], *, r
     """
     import torch
 
-    from cbfinc.cbf.checkpoint import meta_sha256, tensors_sha256
+    from cbfinc.cbf.checkpoint import tensors_sha256, write_checkpoint_file
 
     state = {k: torch.as_tensor(np.asarray(v, dtype=np.float32)) for k, v in state_dict.items()}
     actor = NumpyActor(state, StateEncoding.of_robot(robot))
@@ -134,14 +133,7 @@ def save_actor(path: str | os.PathLike[str], state_dict: Mapping[str, Any], *, r
         "distance_scale": DISTANCE_SCALE, "tensors_sha256": tensors_sha256(state),
         "settings": dict(settings_dict), "train": dict(train_info),
     }
-    try:
-        meta["meta_sha256"] = meta_sha256(meta)
-        text = json.dumps(meta, sort_keys=True, allow_nan=True)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"settings_dict/train_info: not plain JSON ({exc})") from exc
-    with files.atomic_output(path, name="actor checkpoint") as fh:
-        torch.save({"state_dict": state, "meta": text}, fh)
-    return Path(path)
+    return write_checkpoint_file(path, state, meta, "actor checkpoint")
 
 
 @dataclass(frozen=True)
