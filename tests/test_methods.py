@@ -32,12 +32,15 @@ from cbfinc.scene import Box, Scene
 
 def test_names_labels_and_table1_come_from_the_records():
     assert list(METHODS) == ["rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
-                             "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt", "bitstar"]
+                             "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
+                             "oil-rrt-lidar", "bitstar"]
     assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
-                              "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt")
+                              "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
+                              "oil-rrt-lidar")
     assert [get_method(n).label for n in METHODS] == [
         "RRT", "RRT (line)", "sCBF-INC-RRT", "oCBF-INC-RRT", "oCBF-INC-RRT (LiDAR)",
-        "hCBF-steer", "sIL-steer", "sRL", "sOpt", "oIL-steer", "BIT*"]
+        "hCBF-steer", "sIL-steer", "sRL", "sOpt", "oIL-steer",
+        "oIL-steer (LiDAR)", "BIT*"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
     assert get_method("sil-rrt").artefact_names == ("sil_model",)
     assert get_method("ocbf-rrt-lidar").artefact_names == ("ocbf_model",)
@@ -51,7 +54,7 @@ def test_unknown_method_lists_the_valid_ones():
     with pytest.raises(InvalidInputError,
                        match="method: must be one of rrt, rrt-line, scbf-rrt, ocbf-rrt, "
                              "ocbf-rrt-lidar, hcbf-rrt, sil-rrt, srl-rrt, sopt-rrt, oil-rrt, "
-                             "bitstar, got 'x'"):
+                             "oil-rrt-lidar, bitstar, got 'x'"):
         get_method("x")
 
 

@@ -12,7 +12,8 @@ name                what it is
 ``sil-rrt``         sIL-steer: RRT steered by a policy cloned from BIT* paths
 ``srl-rrt``         RRT steered by the DDPG actor (sRL)
 ``sopt-rrt``        RRT steered by the actor projected onto h = -d (sOpt, OptLayer)
-``oil-rrt``         oIL-steer: the cloned policy on the oCBF's point clouds (full or LiDAR)
+``oil-rrt``         oIL-steer: the cloned policy on the oCBF's point clouds (full observation)
+``oil-rrt-lidar``   oIL-steer seeing the scene through two arm LiDARs
 ``bitstar``         the BIT* expert (OMPL), for reference
 ==================  ======================================================================
 

@@ -83,11 +83,30 @@ def _steer(robot, world, artefacts, settings, observation):
     return ControllerSteer(_controller(robot, artefacts, settings), observe=obs.observe)
 
 
+def _with_observation(kind: str):
+    """The method's functions with ``kind`` as the default observation."""
+
+    def settings_or_default(settings):
+        return settings if settings is not None else OilSteerSettings(observation=kind)
+
+    return {
+        "build_steer": lambda r, w, a, s, o: _steer(r, w, a, settings_or_default(s), o),
+        "build_controller": _controller,
+        "observation": lambda w, s=None: _observation(w, settings_or_default(s)),
+    }
+
+
 OIL_RRT = Method(
     name="oil-rrt", label="oIL-steer", kind="rrt-steer",
     summary="oIL-steer: RRT with a policy cloned from BIT* paths (point-cloud observation, "
             "full; `--observation lidar` for the arm's LiDARs)",
-    build_steer=_steer, build_controller=_controller,
-    observation=lambda world, settings=None: _observation(world, settings),
     artefacts=(OIL_MODEL,), settings_type=OilSteerSettings, in_table1=True,
+    **_with_observation("full"),
+)
+#: The same policy seeing the scene through the two arm LiDARs, for result rows of its own.
+OIL_RRT_LIDAR = Method(
+    name="oil-rrt-lidar", label="oIL-steer (LiDAR)", kind="rrt-steer",
+    summary="oIL-steer with the partial observation of two arm LiDARs",
+    artefacts=(OIL_MODEL,), settings_type=OilSteerSettings, in_table1=True,
+    **_with_observation("lidar"),
 )
