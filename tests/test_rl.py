@@ -17,6 +17,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 from cbfinc.errors import FileFormatError, InvalidInputError  # noqa: E402
 from cbfinc.geometry import CollisionWorld  # noqa: E402
 from cbfinc.methods import get_profile, make_controller, make_steer  # noqa: E402
+from cbfinc.rl.action import goal_limited_command  # noqa: E402
 from cbfinc.rl.actor import (  # noqa: E402
     ActorController,
     NumpyActor,
@@ -114,8 +115,29 @@ def test_numpy_actor_equals_the_torch_actor(panda_robot):
     c = env.world.clearance(env.q)
     u = ActorController(actor, panda_robot.u_max).step(env.q, c, env.q_goal).u
     with torch.no_grad():
-        ref_u = model.actor(torch.as_tensor(obs[-1:])).numpy()[0] * panda_robot.u_max
+        ref_a = model.actor(torch.as_tensor(obs[-1:])).numpy()[0]
+    ref_u = goal_limited_command(ref_a, env.q, env.q_goal, panda_robot.u_max, 1 / 30)
     assert np.allclose(u, ref_u, atol=1e-5)
+
+
+def test_goal_limited_command_never_passes_the_goal(panda_robot):
+    u_max, dt = panda_robot.u_max, 1 / 30
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        q = panda_robot.sample_uniform(rng)
+        goal = q + rng.normal(0, 0.1, 7)
+        a = rng.uniform(-1.5, 1.5, 7)
+        u = goal_limited_command(a, q, goal, u_max, dt)
+        assert np.all(np.abs(u) <= u_max + 1e-12)
+        assert np.all(np.abs(u) * dt <= np.abs(goal - q) + 1e-12)
+        far = np.abs(goal - q) >= u_max * dt
+        assert np.allclose(u[far], np.clip(a, -1, 1)[far] * u_max[far])
+    # full speed toward the goal lands on it: the joint with the largest offset sets the time
+    q = np.zeros(7)
+    goal = np.array([0.3, -0.1, 0.0, 0.05, -0.2, 0.1, 0.0])
+    for _ in range(10):
+        q = q + dt * goal_limited_command(np.sign(goal - q), q, goal, u_max, dt)
+    assert np.allclose(q, goal, atol=1e-12)
 
 
 def test_checkpoint_round_trip_and_refusals(tmp_path, magician_robot, panda_robot):

@@ -32,9 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--patience", type=integer, default=5,
                    help="evaluations without a 2-point success gain before stopping (default 5)")
     t.add_argument("--lr", type=_float_arg, default=None,
-                   help="Adam step of actor and critic (default 3e-4)")
+                   help="Adam step of actor and critic (default 1e-4)")
     t.add_argument("--noise-sigma", type=_float_arg, default=None,
-                   help="std of the Gaussian exploration noise on a in [-1, 1] (default 0.1)")
+                   help="std of the Gaussian exploration noise on a in [-1, 1] (default 0.2)")
     t.add_argument("--seed", type=integer, default=0)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=_cmd_train_rl)

@@ -105,6 +105,8 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       "projection QP on h = -d (OptLayer)"),
     ControllerVariant("oil", "oil-rrt", "oIL (full)", note="the policy behaviour-cloned from "
                       "BIT* paths on the full point cloud; no safety filter"),
+    ControllerVariant("oil-lidar", "oil-rrt-lidar", "oIL (LiDAR)", note="the same policy on "
+                      "the two arm LiDARs' points; no safety filter"),
 )
 VARIANT_NAMES: tuple[str, ...] = tuple(v.name for v in VARIANTS)
 _BY_NAME = {v.name: v for v in VARIANTS}

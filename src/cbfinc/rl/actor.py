@@ -10,10 +10,12 @@ a stable-baselines3 ``.zip`` is pickled and never shipped)::
 
 ``meta`` = ``{"format": "cbfinc.rlactor", "version": 1, "robot": str, "n_dof": int,
 "hidden": [int, ...], "q_lower": [rad], "q_upper": [rad], "reach": [m/rad],
-"distance_scale": m, "tensors_sha256": str, "settings": {...}, "train": {...},
+"distance_scale": m, "delta_scale": rad, "tensors_sha256": str, "settings": {...}, "train": {...},
 "meta_sha256": str}``. The network maps the (4n + 1,) input of
 :class:`~cbfinc.rl.observation.StateEncoding` (rebuilt from ``q_lower``, ``q_upper``,
-``reach``) through ReLU layers to tanh outputs a ∈ [-1, 1]ⁿ; the command is u = a·u_max.
+``reach``) through ReLU layers to tanh outputs a ∈ [-1, 1]ⁿ; the command is u = a·u_max with
+no joint driven past its goal within a control step (:mod:`cbfinc.rl.action`). Version 1 files
+(goal offset scaled by the joint range, no goal limit) are refused: retrain them.
 Checksums as in :mod:`cbfinc.cbf.checkpoint`.
 """
 
@@ -31,16 +33,18 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
-from cbfinc._checks import array, bounds
+from cbfinc._checks import array, bounds, positive
 from cbfinc.control.cbf_constraint import CbfConstraint
 from cbfinc.control.controller import ControlStep
+from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.control.qp_solver import solve_cbf_qp_unchecked
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.rl.observation import DISTANCE_SCALE, StateEncoding
+from cbfinc.rl.action import goal_limited_command
+from cbfinc.rl.observation import DELTA_SCALE, DISTANCE_SCALE, StateEncoding
 from cbfinc.rl.settings import SoptSettings
 
 FORMAT = "cbfinc.rlactor"
-VERSION = 1
+VERSION = 2
 #: Largest actor checkpoint read [bytes].
 MAX_ACTOR_BYTES = 16 * 2**20
 #: Largest difference [rad, m/rad] between a checkpoint's float32-rounded limits and the robot's.
@@ -130,7 +134,8 @@ def save_actor(path: str | os.PathLike[str], state_dict: Mapping[str, Any], *, r
         "format": FORMAT, "version": VERSION, "robot": robot.name, "n_dof": robot.n_dof,
         "hidden": list(actor.hidden), "q_lower": robot.lower.tolist(),
         "q_upper": robot.upper.tolist(), "reach": robot.reach.tolist(),
-        "distance_scale": DISTANCE_SCALE, "tensors_sha256": tensors_sha256(state),
+        "distance_scale": DISTANCE_SCALE, "delta_scale": DELTA_SCALE,
+        "tensors_sha256": tensors_sha256(state),
         "settings": dict(settings_dict), "train": dict(train_info),
     }
     return write_checkpoint_file(path, state, meta, "actor checkpoint")
@@ -153,7 +158,7 @@ def load_actor(path: str | os.PathLike[str], robot) -> LoadedActor:
     """Read an actor checkpoint for ``robot`` and verify its checksums.
 
     Raises:
-        FileFormatError: not a readable ``cbfinc.rlactor`` version 1 file, damaged, or
+        FileFormatError: not a readable ``cbfinc.rlactor`` version 2 file, damaged, or
             pickling anything but tensors and plain types.
         InvalidInputError: trained for another robot, joint count, joint limits or reach.
     """
@@ -192,9 +197,10 @@ def load_actor(path: str | os.PathLike[str], robot) -> LoadedActor:
         if stored.shape != value.shape or np.any(np.abs(stored - value) > TOLERANCE):
             raise InvalidInputError(f"actor checkpoint {path}: {key}: must be robot "
                                     f"'{robot.name}''s, got {stored.tolist()}")
-    if meta.get("distance_scale") != DISTANCE_SCALE:
-        raise FileFormatError(f"actor checkpoint {path}: distance_scale: must be "
-                              f"{DISTANCE_SCALE}, got {meta.get('distance_scale')!r}")
+    for key, expected in (("distance_scale", DISTANCE_SCALE), ("delta_scale", DELTA_SCALE)):
+        if meta.get(key) != expected:
+            raise FileFormatError(f"actor checkpoint {path}: {key}: must be {expected}, got "
+                                  f"{meta.get(key)!r}")
     try:
         actor = NumpyActor({k: v.numpy() for k, v in state.items()},
                            StateEncoding.of_robot(robot))
@@ -214,12 +220,14 @@ def _clearance(obs: Any) -> tuple[float, np.ndarray]:
 
 
 class _ActorBase:
-    def __init__(self, actor: NumpyActor, u_max: Any) -> None:
+    def __init__(self, actor: NumpyActor, u_max: Any, control_dt: float | None = None) -> None:
         if not isinstance(actor, NumpyActor):
             raise InvalidInputError(f"actor: must be a NumpyActor, got {type(actor).__name__}")
         self.actor = actor
         self.u_max = bounds(u_max, "u_max", actor.n_dof).copy()
         self._neg_u_max = -self.u_max
+        self.control_dt = (SimulationSettings().control_dt if control_dt is None
+                           else positive(control_dt, "control_dt"))
 
     def _inputs(self, q: Any, q_goal: Any) -> tuple[np.ndarray, np.ndarray]:
         n = self.actor.n_dof
@@ -227,20 +235,22 @@ class _ActorBase:
 
     def _command(self, q: np.ndarray, obs: Any, q_goal: np.ndarray
                  ) -> tuple[float, np.ndarray, np.ndarray]:
-        """(d, ∂d/∂q, u_RL) at q: the actor's action scaled to u_max [rad/s]."""
+        """(d, ∂d/∂q, u_RL) at q: the actor's action as a goal-limited command [rad/s]."""
         d, g = _clearance(obs)
         a = self.actor.action(q, q_goal, d, g)
-        return d, g, np.minimum(np.maximum(a * self.u_max, self._neg_u_max), self.u_max)
+        return d, g, goal_limited_command(a, q, q_goal, self.u_max, self.control_dt)
 
 
 class ActorController(_ActorBase):
-    """sRL: the actor's command u = a·u_max, |u_i| <= u_max_i; a
+    """sRL: the actor's command u = a·u_max, no joint past its goal within a control step
+    (:func:`~cbfinc.rl.action.goal_limited_command`), |u_i| <= u_max_i; a
     :class:`~cbfinc.control.controller.Controller` whose ``obs`` is a
     :class:`~cbfinc.geometry.world.Clearance`.
 
     Args:
         actor: the NumPy actor.
         u_max: (n,) joint velocity bounds [rad/s].
+        control_dt: the control period the command is held for [s] (None: 1/30 s).
     """
 
     def step(self, q: Any, obs: Any, q_goal: Any, t: float = 0.0) -> ControlStep:
@@ -261,11 +271,12 @@ class SoptController(_ActorBase):
         actor: the NumPy actor.
         u_max: (n,) joint velocity bounds [rad/s].
         settings: α, p and the margin (None: the defaults).
+        control_dt: the control period the command is held for [s] (None: 1/30 s).
     """
 
-    def __init__(self, actor: NumpyActor, u_max: Any, settings: SoptSettings | None = None
-                 ) -> None:
-        super().__init__(actor, u_max)
+    def __init__(self, actor: NumpyActor, u_max: Any, settings: SoptSettings | None = None,
+                 control_dt: float | None = None) -> None:
+        super().__init__(actor, u_max, control_dt)
         if settings is not None and not isinstance(settings, SoptSettings):
             raise InvalidInputError(
                 f"settings: must be a SoptSettings, got {type(settings).__name__}")

@@ -10,7 +10,8 @@ One episode (all randomness from the environment's seeded ``np_random``):
   steer: uniform in the joint limits (RRT's random samples) with probability
   ``1 − near_goal_prob``, else uniform within ``near_radius`` rad per joint of the start
   (the nearest tree node is usually close to the sample once the tree has grown);
-* **dynamics**: q̇ = u, the action a ∈ [-1, 1]ⁿ scaled to u = a·u_max, held for one control
+* **dynamics**: q̇ = u, the action a ∈ [-1, 1]ⁿ scaled to u = a·u_max with no joint driven
+  past its goal (:func:`~cbfinc.rl.action.goal_limited_command`), held for one control
   step (1/30 s) and integrated at the sim step (1/120 s), as the planner's steer rolls out a
   controller; the joints stop at their limits (clipped);
 * **observation**: [q, q_goal, q_goal − q, d, ∂d/∂q], scaled into [-1, 1] by
@@ -35,6 +36,7 @@ from cbfinc._checks import count, in_range, positive
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.world import CollisionWorld
+from cbfinc.rl.action import goal_limited_command
 from cbfinc.rl.observation import StateEncoding
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import training_scene
@@ -151,7 +153,7 @@ class ReachEnv(gym.Env):
         return self._observe(), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """Hold u = clip(action, −1, 1)·u_max for one control step.
+        """Hold the goal-limited command of ``action`` for one control step.
 
         Returns:
             (observation, reward, terminated, truncated, info) with ``info["is_success"]``
@@ -163,7 +165,7 @@ class ReachEnv(gym.Env):
         if a.shape != (self.robot.n_dof,) or not np.all(np.isfinite(a)):
             raise InvalidInputError(
                 f"action: must be {self.robot.n_dof} finite numbers, got {np.shape(action)}")
-        u = np.clip(a, -1.0, 1.0) * self.robot.u_max
+        u = goal_limited_command(a, self.q, self.q_goal, self.robot.u_max, self.sim.control_dt)
         cfg = self.settings
         e0 = float(np.linalg.norm(self.q - self.q_goal))
         states = np.clip(self.q + self._offsets * u, self.robot.lower, self.robot.upper)

@@ -4,13 +4,15 @@ The policy sees [q, q_goal, d, ∂d/∂q] (the issue's state observation; the sa
 the sCBF consumes) and, as a redundant feature, q_goal − q, each entry scaled into [-1, 1]:
 
 * q and q_goal: ``(q − centre) / half_range`` of the joint limits (as the CBF MLP normalises q);
-* q_goal − q: divided by the joint ranges (upper − lower);
+* q_goal − q: ``tanh((q_goal − q) / DELTA_SCALE)``, steep within a few tenths of a radian of
+  the goal, where the actor needs resolution (range-scaled, as in ``cbfinc.rlactor`` v1, a
+  0.07 rad step was a change of 0.01 in the input);
 * d: ``tanh(d / DISTANCE_SCALE)``, steep near the obstacles and bounded far from them;
 * ∂d/∂q: divided joint by joint by ``robot.reach`` (a bound on |∂d/∂q_i| [m/rad]).
 
 q_goal − q is a function of the other inputs; given explicitly, the direction to the goal is
-linear in the input (added after DDPG runs on q and q_goal alone learned no reaching; it did
-not fix that within the budget: docs/models.md). The vector has 4n + 1
+almost linear in the input (added after DDPG runs on q and q_goal alone learned no reaching:
+docs/models.md). The vector has 4n + 1
 entries in the order q (n), q_goal (n), q_goal − q (n), d (1), ∂d/∂q (n). No torch or gymnasium
 here: the planner's controllers use it in the inner loop.
 """
@@ -25,6 +27,8 @@ from cbfinc.errors import InvalidInputError
 
 #: d [m] at which tanh(d / DISTANCE_SCALE) reaches tanh(1) ≈ 0.76.
 DISTANCE_SCALE = 0.2
+#: Goal offset [rad] at which tanh(Δq / DELTA_SCALE) reaches tanh(1) ≈ 0.76.
+DELTA_SCALE = 0.5
 
 
 class StateEncoding:
@@ -48,7 +52,6 @@ class StateEncoding:
         self.n = n
         self._centre = 0.5 * (upper + lower)
         self._inv_half = 2.0 / (upper - lower)
-        self._inv_range = 1.0 / (upper - lower)
         self._inv_reach = 1.0 / reach
         self._x = np.empty(4 * n + 1)
 
@@ -78,7 +81,7 @@ class StateEncoding:
                                     f"{q.shape}, {q_goal.shape}, {np.shape(d_grad)}")
         np.multiply(q - self._centre, self._inv_half, out=x[:n])
         np.multiply(q_goal - self._centre, self._inv_half, out=x[n:2 * n])
-        np.multiply(q_goal - q, self._inv_range, out=x[2 * n:3 * n])
+        np.tanh((q_goal - q) * (1.0 / DELTA_SCALE), out=x[2 * n:3 * n])
         x[3 * n] = math.tanh(float(d) / DISTANCE_SCALE)
         np.multiply(d_grad, self._inv_reach, out=x[3 * n + 1:])
         np.clip(x, -1.0, 1.0, out=x)

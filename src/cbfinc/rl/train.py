@@ -70,12 +70,12 @@ class RlTrainSettings:
     seed: int = 0
     actor_hidden: tuple[int, ...] = (64, 64, 64)
     critic_hidden: tuple[int, ...] = (256, 256)
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-4
     buffer_size: int = 300_000
-    batch_size: int = 128
+    batch_size: int = 256
     gamma: float = 0.95
     tau: float = 0.005
-    noise_sigma: float = 0.1
+    noise_sigma: float = 0.2
     learning_starts: int = 2000
     train_freq: int = 1
     eval_every: int = 5000
