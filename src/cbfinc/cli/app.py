@@ -130,6 +130,11 @@ def build_parser() -> argparse.ArgumentParser:
     with_model = ", ".join(m.name for m in METHODS.values() if len(m.artefacts) == 1)
     pl.add_argument("--model", default=None, type=_path_arg,
                     help=f"the model file of {with_model} (default: the shipped one)")
+    pl.add_argument("--no-figures", action="store_true",
+                    help="do not draw path.png and clearance.png (they are drawn after the "
+                         "answer is printed)")
+    pl.add_argument("--no-replay", action="store_true",
+                    help="do not write replay.html (the self-contained 3-D replay)")
     pl.set_defaults(func=plan._cmd_plan)
 
     de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")

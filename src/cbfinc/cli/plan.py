@@ -12,7 +12,7 @@ from cbfinc.errors import InvalidInputError
 
 def _resolve_problem(args: argparse.Namespace):
     """(robot, scene, start, goal, label) from --problem or --scene/--start/--goal."""
-    from cbfinc.planning.problem import DIFFICULTIES, shipped_problem_set
+    from cbfinc.planning.problem import DIFFICULTIES, shipped_problem, shipped_problem_set_path
     from cbfinc.robots import load_robot
     from cbfinc.scene import load_scene
 
@@ -29,13 +29,14 @@ def _resolve_problem(args: argparse.Namespace):
                 f"digits), got {_shown(args.problem)}"
             )
         diff, i = m.group(1), int(m.group(2))
-        ps = shipped_problem_set(robot.name, diff)
-        if i >= len(ps):
+        try:
+            pr = shipped_problem(robot.name, diff, i)
+        except InvalidInputError:
+            n = _shipped_count(shipped_problem_set_path(robot.name, diff))
             raise InvalidInputError(
                 f"--problem: index {i} out of range: the {robot.name} {diff} set has "
-                f"{len(ps)} problems (0..{len(ps) - 1})"
-            )
-        pr = ps[i]
+                f"{n} problems (0..{n - 1})"
+            ) from None
         return robot, pr.scene, pr.start, pr.goal, pr.problem_id
     if not all(given):
         raise InvalidInputError("give --problem easy:N|hard:N, or all of --scene, --start, --goal")
@@ -43,6 +44,16 @@ def _resolve_problem(args: argparse.Namespace):
     start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
     goal = robot.check_configuration(_parse_q(args.goal, "--goal"), "--goal")
     return robot, scene, start, goal, Path(args.scene).stem
+
+
+def _shipped_count(ref) -> int:
+    """Number of problems in a shipped set (for the message of an index out of range)."""
+    from importlib import resources
+
+    from cbfinc import files
+
+    with resources.as_file(ref) as p:
+        return len(files.read_npz(p, "problem set")["problem_id"])
 
 
 #: Upper bound of --max-nodes. A roll-out exploration keeps up to 180 simulated states in the
@@ -54,7 +65,7 @@ MAX_NODES = 100_000
 def _plan(method: str, robot, scene, start, goal, **options):
     """Plan with :func:`cbfinc.plan` to the exact goal; ``options`` are its keywords.
 
-    Returns (summary dict, Trajectory | None, world); the summary is
+    Returns (summary dict, Trajectory | None, world, PlanResult); the summary is
     :meth:`PlanResult.summary` with ``success`` false for an expert's path that fails its
     dense re-check (such a path is not a solution, and no trajectory is returned for it).
     """
@@ -66,7 +77,7 @@ def _plan(method: str, robot, scene, start, goal, **options):
     summary = res.summary()
     ok = res.success and res.dense_valid is not False
     summary["success"] = ok
-    return summary, res.path if ok else None, world
+    return summary, res.path if ok else None, world, res
 
 
 def _check_limits(args: argparse.Namespace) -> None:
@@ -79,7 +90,12 @@ def _check_limits(args: argparse.Namespace) -> None:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from cbfinc.experiments.plan_report import prepare_out_dir, summary_line, write_plan_outputs
+    from cbfinc.experiments.plan_report import (
+        finish_plan,
+        prepare_out_dir,
+        summary_line,
+        write_plan_files,
+    )
     from cbfinc.files import replaced_folder
     from cbfinc.methods import METHODS
 
@@ -106,19 +122,24 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     robot, scene, start, goal, label = _resolve_problem(args)
     settings = (None if args.observation is None
                 else method.settings_type(observation=args.observation))
-    summary, traj, world = _plan(args.planner, robot, scene, start, goal, seed=args.seed,
-                                 max_explored=args.max_nodes, time_limit=args.time_limit,
-                                 validator=args.validator, model_path=args.model,
-                                 settings=settings)
-    summary = {"method": args.planner, "problem": label,
+    summary, traj, world, res = _plan(args.planner, robot, scene, start, goal, seed=args.seed,
+                                      max_explored=args.max_nodes, time_limit=args.time_limit,
+                                      validator=args.validator, model_path=args.model,
+                                      settings=settings)
+    summary = {"method": args.planner, "problem": label, "robot": robot.name,
+               "seed": args.seed,
                **({} if args.observation is None else {"observation": args.observation}),
                **summary}
+    outcome = finish_plan(world, traj, summary, res)
+    # the answer first; the files (replay and pictures: most of the time left) after it
+    print(summary_line(args.planner, outcome.summary), flush=True)
     with replaced_folder(out) as tmp:
-        summary = write_plan_outputs(tmp, robot, scene, world, traj, summary,
-                                     f"{robot.name} {label}: {args.planner}")
-    print(summary_line(args.planner, summary))
-    print(f"outputs in {out}/" + (" (no path: nothing but summary.json)" if traj is None else ""))
-    return 0 if summary["success"] else 1
+        write_plan_files(tmp, robot, scene, world, outcome,
+                         f"{robot.name} {label}: {args.planner}",
+                         figures=not args.no_figures, replay=not args.no_replay)
+    print(f"outputs in {out}/" + (" (no path: summary.json and scene.json only)"
+                                  if traj is None else ""))
+    return 0 if outcome.summary["success"] else 1
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -139,9 +160,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     fig = plt.figure(figsize=(12, 5.5))
     with replaced_folder(out) as tmp:
         for k, method in enumerate(methods):
-            summary, traj, world = _plan(method, robot, scene, start, goal, seed=args.seed)
-            summary = write_plan_outputs(tmp / method, robot, scene, world, traj, summary,
-                                         f"{robot.name} {label}: {method}")
+            summary, traj, world, res = _plan(method, robot, scene, start, goal,
+                                              seed=args.seed)
+            summary = write_plan_outputs(tmp / method, robot, scene, world, traj,
+                                         {"method": method, "problem": label,
+                                          "robot": robot.name, "seed": args.seed, **summary},
+                                         f"{robot.name} {label}: {method}", result=res)
             print(summary_line(method, summary))
             ax = fig.add_subplot(1, 2, k + 1, projection="3d")
             if traj is not None:

@@ -3,8 +3,10 @@
 The folder is written through :func:`cbfinc.files.replaced_folder` (a temporary sibling swapped
 in whole, so a kill leaves the old folder or the new one complete, never a mix).
 
-* :func:`write_plan_outputs` - trajectory.csv/.json (30 Hz plus corners), path.png,
-  clearance.png and summary.json of one plan.
+* :func:`finish_plan` - the summary with the path's clearance (the printed answer), then
+  :func:`write_plan_files` - trajectory.csv/.json (30 Hz plus corners), joint_trajectory.json,
+  scene.json, view.npz, replay.html, path.png, clearance.png and summary.json of one plan
+  (:func:`write_plan_outputs`: both).
 * :func:`summary_line` - the one line the commands print per plan.
 
 Clearance keys of summary.json: ``min_clearance_waypoints_m`` is the minimum scene distance over
@@ -16,6 +18,7 @@ the true minimum is at most 0.1 mm above it).
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,39 +47,96 @@ def prepare_out_dir(out_dir: Path) -> None:
                                 f"{parent} is not writable")
 
 
+@dataclass(frozen=True)
+class PlanOutcome:
+    """A plan ready to be reported: its summary and what the files are written from.
+
+    Attributes:
+        summary: the JSON-compatible numbers (clearance and duration added when solved).
+        traj30: the trajectory at 30 Hz plus every corner (the validated path), or None.
+        clearance: (T,) signed distance at ``traj30``'s states [m], or None.
+        result: the planner's :class:`~cbfinc.planning.PlanResult` (tree, read-outs), or None.
+    """
+
+    summary: dict[str, Any]
+    traj30: Any = None
+    clearance: np.ndarray | None = None
+    result: Any = None
+
+
+def finish_plan(world, traj, summary: dict[str, Any], result=None) -> PlanOutcome:
+    """The summary with the trajectory's certified clearance and duration added (the answer
+    ``cbfinc plan`` prints), before any file is written. ``traj`` None: nothing added."""
+    from cbfinc.geometry import path_clearance
+
+    if traj is None:
+        return PlanOutcome(summary, result=result)
+    # the control rate plus every corner of the validated path: exactly the checked path
+    traj30 = traj.resample(1 / 30, keep_corners=True)
+    clear = path_clearance(world, traj30.states, traj30.times, tol=CLEARANCE_TOL)
+    d = np.array([world.distance(q, t) for q, t in zip(traj30.states, traj30.times,
+                                                      strict=True)])
+    summary = {**summary, "min_clearance_waypoints_m": clear.at_states,
+               "min_clearance_lower_bound_m": clear.lower_bound,
+               "duration_s": float(traj30.duration)}
+    return PlanOutcome(summary, traj30, d, result)
+
+
+def write_plan_files(out_dir: Path, robot, scene, world, outcome: PlanOutcome, title: str, *,
+                     figures: bool = True, replay: bool = True) -> None:
+    """Write one plan's files into the folder ``out_dir`` (created): summary.json and
+    scene.json; with a trajectory also trajectory.csv/.json, joint_trajectory.json (the ROS 2
+    JointTrajectory shape), view.npz (what ``cbfinc view`` shows), replay.html (``replay``)
+    and path.png/clearance.png (``figures``)."""
+    from cbfinc.scene import save_scene
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_scene(scene, out_dir / "scene.json")
+    traj30 = outcome.traj30
+    if traj30 is not None:
+        from cbfinc.planning.joint_trajectory import write_joint_trajectory
+        from cbfinc.view.recording import record_plan, save_recording
+
+        traj30.to_csv(out_dir / "trajectory.csv")
+        traj30.to_json(out_dir / "trajectory.json")
+        write_joint_trajectory(out_dir / "joint_trajectory.json", traj30, robot.joint_names)
+        res = outcome.result
+        rec = record_plan(robot, world, traj30, title=title, clearance=outcome.clearance,
+                          path=None if res is None else res.path,
+                          path_h=None if res is None else res.path_h,
+                          path_correction=None if res is None else res.path_correction,
+                          tree=None if res is None else res.tree)
+        save_recording(out_dir / "view.npz", rec)
+        if replay:
+            from cbfinc.view.replay import write_replay
+
+            write_replay(out_dir / "replay.html", robot, scene, rec)
+        if figures:
+            from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+
+            save_figure(plot_path(robot, scene, traj30.states, title=title),
+                        out_dir / "path.png")
+            save_figure(plot_clearance(traj30.times, {"path": outcome.clearance}, title=title),
+                        out_dir / "clearance.png")
+    files.write_json(out_dir / "summary.json", outcome.summary, indent=2)
+
+
 def write_plan_outputs(out_dir: Path, robot, scene, world, traj, summary: dict[str, Any],
-                       title: str) -> dict[str, Any]:
-    """Write one plan's files into the folder ``out_dir`` (created) and return the summary
-    with the trajectory's clearance and duration added.
+                       title: str, result=None) -> dict[str, Any]:
+    """:func:`finish_plan` then :func:`write_plan_files`; returns the finished summary.
 
     Args:
         out_dir: the folder (normally a fresh one from :func:`cbfinc.files.replaced_folder`).
         robot, scene, world: the problem (world = the robot in the scene).
-        traj: the planned :class:`~cbfinc.planning.Trajectory`, or None (only summary.json is
-            written).
+        traj: the planned :class:`~cbfinc.planning.Trajectory`, or None (only summary.json
+            and scene.json are written).
         summary: the JSON-compatible numbers of the plan.
         title: the figures' title.
+        result: the planner's result (for the viewer's tree and read-outs), or None.
     """
-    from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
-    from cbfinc.geometry import path_clearance
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if traj is not None:
-        # the control rate plus every corner of the validated path: exactly the checked path
-        traj30 = traj.resample(1 / 30, keep_corners=True)
-        traj30.to_csv(out_dir / "trajectory.csv")
-        traj30.to_json(out_dir / "trajectory.json")
-        clear = path_clearance(world, traj30.states, traj30.times, tol=CLEARANCE_TOL)
-        d = np.array([world.distance(q, t) for q, t in zip(traj30.states, traj30.times,
-                                                          strict=True)])
-        summary = {**summary, "min_clearance_waypoints_m": clear.at_states,
-                   "min_clearance_lower_bound_m": clear.lower_bound,
-                   "duration_s": float(traj30.duration)}
-        save_figure(plot_path(robot, scene, traj30.states, title=title), out_dir / "path.png")
-        save_figure(plot_clearance(traj30.times, {"path": d}, title=title),
-                    out_dir / "clearance.png")
-    files.write_json(out_dir / "summary.json", summary, indent=2)
-    return summary
+    outcome = finish_plan(world, traj, summary, result)
+    write_plan_files(out_dir, robot, scene, world, outcome, title)
+    return outcome.summary
 
 
 def summary_line(method: str, s: dict[str, Any]) -> str:

@@ -307,7 +307,10 @@ def _parse_meta(path: Any, raw: np.ndarray) -> dict[str, Any]:
     return meta
 
 
-def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray]) -> ProblemSet:
+def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray],
+                 only: int | None = None) -> ProblemSet:
+    """Validate the arrays of a file and build its problems (``only``: just that index, the
+    rest of the file validated all the same; building all 1000 scenes takes ~1 s)."""
     missing = [name for name in ARRAYS if name not in arrays]
     if missing:
         raise _fail(path, f"array '{missing[0]}'", "is missing")
@@ -339,7 +342,10 @@ def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray]) -> ProblemSet:
 
     robot, difficulty, floor = meta["robot"], meta["difficulty"], meta["floor"]
     problems = []
-    for i in range(dims["P"]):
+    if only is not None and not 0 <= only < dims["P"]:
+        raise InvalidInputError(f"index: {path} holds {dims['P']} problems (0..{dims['P'] - 1}), "
+                                f"got {only}")
+    for i in range(dims["P"]) if only is None else (only,):
         boxes = tuple(
             Box.from_quat(arrays["box_center"][i, k], arrays["box_half"][i, k],
                           arrays["box_quat_wxyz"][i, k], arrays["box_velocity"][i, k])
@@ -413,3 +419,18 @@ def shipped_problem_set(robot: str, difficulty: str) -> ProblemSet:
         )
     with resources.as_file(ref) as p:
         return load_problem_set(p)
+
+
+def shipped_problem(robot: str, difficulty: str, index: int) -> Problem:
+    """Problem ``index`` of the shipped set of ``robot`` and ``difficulty``: the whole file is
+    validated as by :func:`shipped_problem_set`, but only that one problem is built.
+
+    Raises:
+        InvalidInputError: an unknown difficulty, or ``index`` outside the set.
+        FileFormatError: no such set is shipped, or it is malformed.
+    """
+    ref = shipped_problem_set_path(robot, difficulty)
+    if not ref.is_file():
+        shipped_problem_set(robot, difficulty)  # raises the message naming the generator
+    with resources.as_file(ref) as p:
+        return _from_arrays(p, files.read_npz(p, "problem set"), only=index).problems[0]

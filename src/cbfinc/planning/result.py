@@ -16,7 +16,9 @@ BIT* always ends exactly at the goal (its goal is a single state).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from cbfinc._checks import choice as _choice
 from cbfinc.planning.trajectory import Trajectory
@@ -32,6 +34,21 @@ STOP_REASONS = ("solved", "max_explored", "time_limit", "check_budget", "exhaust
 
 #: Values of :attr:`PlanResult.goal_criterion` (see the module docstring).
 GOAL_CRITERIA = ("exact", "region")
+
+
+@dataclass(frozen=True)
+class SearchTree:
+    """The nodes of an RRT search, for drawing (node 0 the root).
+
+    Attributes:
+        states: (N, n) node configurations [rad].
+        parent: (N,) index of each node's parent (−1 for the root).
+        times: (N,) scene time of each node [s].
+    """
+
+    states: np.ndarray
+    parent: np.ndarray
+    times: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -66,6 +83,11 @@ class PlanResult:
         dense_valid: the dense re-check verdict of the path (BIT*, whose edges are checked at a
             resolution only); None where none was run (RRT paths pass the same validator as
             every edge).
+        tree: the RRT's nodes and parents (None for BIT*).
+        path_h: (T,) along ``path.states``: the barrier value h of the control step that led
+            to each state (nan where no controller chose it: the start, straight segments,
+            the goal join), or None when the steer records none (straight lines, BIT*).
+        path_correction: (T,) |u − u_nom| [rad/s] of that control step, or None likewise.
     """
 
     success: bool
@@ -82,6 +104,9 @@ class PlanResult:
     region_reached: bool
     join_attempts: int
     dense_valid: bool | None = None
+    tree: SearchTree | None = field(default=None, repr=False, compare=False)
+    path_h: np.ndarray | None = field(default=None, repr=False, compare=False)
+    path_correction: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         _choice(self.stop_reason, "stop_reason", STOP_REASONS)

@@ -45,7 +45,7 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionValidator
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.planning.endpoints import check_endpoint
-from cbfinc.planning.result import GOAL_CRITERIA, PlanResult
+from cbfinc.planning.result import GOAL_CRITERIA, PlanResult, SearchTree
 from cbfinc.planning.steer import Edge, Steer
 from cbfinc.planning.trajectory import Trajectory, segment_duration
 from cbfinc.robots.robot import Robot
@@ -118,11 +118,14 @@ class _Tree:
         self.time = np.empty(capacity)
         self.piece_states: list[np.ndarray] = []
         self.piece_times: list[np.ndarray] = []
+        # per piece state: (h, |u - u_nom|) of the control step that led to it, or None
+        self.piece_readout: list[tuple[np.ndarray, np.ndarray] | None] = []
         self.size = 0
         self.add(root, t, -1, np.empty((0, n)), np.empty(0))
 
     def add(self, q: np.ndarray, t: float, parent: int, piece_states: np.ndarray,
-            piece_times: np.ndarray) -> int:
+            piece_times: np.ndarray,
+            readout: tuple[np.ndarray, np.ndarray] | None = None) -> int:
         if self.size == len(self.states):
             # double the capacity: amortised O(1) per node, and the arrays stay contiguous
             grow = len(self.states)
@@ -135,6 +138,7 @@ class _Tree:
         self.time[i] = t
         self.piece_states.append(piece_states)
         self.piece_times.append(piece_times)
+        self.piece_readout.append(readout)
         self.size += 1
         return i
 
@@ -157,6 +161,29 @@ class _Tree:
             states.append(self.piece_states[j])
             times.append(self.piece_times[j])
         return Trajectory(np.concatenate(times), np.concatenate(states))
+
+    def readout_to(self, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(h, |u − u_nom|) along :meth:`path_to` ``i`` (nan where no controller chose the
+        step: the root, straight segments, the goal join), or None if no piece has any."""
+        chain = []
+        while i >= 0:
+            chain.append(i)
+            i = int(self.parent[i])
+        chain.reverse()
+        if all(self.piece_readout[j] is None for j in chain):
+            return None
+        hs, cs = [np.full(1, np.nan)], [np.full(1, np.nan)]
+        for j in chain[1:]:
+            r = self.piece_readout[j]
+            m = len(self.piece_times[j])
+            hs.append(np.full(m, np.nan) if r is None else r[0])
+            cs.append(np.full(m, np.nan) if r is None else r[1])
+        return np.concatenate(hs), np.concatenate(cs)
+
+    def search_tree(self) -> SearchTree:
+        """The nodes and parents (copies) as a :class:`SearchTree`."""
+        return SearchTree(self.states[: self.size].copy(), self.parent[: self.size].copy(),
+                          self.time[: self.size].copy())
 
 
 def plan_rrt(
@@ -278,8 +305,10 @@ def plan_rrt(
         parent, prev = near, 0
         for b in cuts:
             q_b, t_b = edge.states[b], float(edge.times[b])
+            readout = (None if edge.h is None or edge.correction is None
+                       else (edge.h[prev:b], edge.correction[prev:b]))
             parent = tree.add(q_b, t_b, parent, edge.states[prev + 1 : b + 1],
-                              edge.times[prev + 1 : b + 1])
+                              edge.times[prev + 1 : b + 1], readout)
             prev = b
             goal_node = finish(parent)
             if goal_node >= 0:
@@ -288,6 +317,7 @@ def plan_rrt(
 
     solved = goal_node >= 0
     path = tree.path_to(goal_node) if solved else None
+    readout = tree.readout_to(goal_node) if solved else None
     if solved:
         goal_distance = float(np.linalg.norm(tree.states[goal_node] - q_goal))
     else:
@@ -307,4 +337,7 @@ def plan_rrt(
         goal_criterion=settings.goal_criterion,
         region_reached=region_reached,
         join_attempts=join_attempts,
+        tree=tree.search_tree(),
+        path_h=None if readout is None else readout[0],
+        path_correction=None if readout is None else readout[1],
     )

@@ -72,6 +72,11 @@ class Edge:
         stuck: the roll-out ended because it stopped moving (see :class:`ControllerSteer`).
         breaks: indices into ``states`` where segments end, increasing, the last one T − 1
             (empty when T == 1). A planner may put a tree node at each of them.
+        h: (T − 1,) the controller's barrier value of the control step that chose
+            ``controls[k]`` (nan where none was evaluated), or None (a steer without a
+            controller). For the viewer's read-out; no planning decision uses it.
+        correction: (T − 1,) |u − u_nom| [rad/s] of that control step (the safety filter's
+            change of the nominal command), or None.
     """
 
     states: np.ndarray
@@ -83,6 +88,8 @@ class Edge:
     steps: int = 0
     stuck: bool = False
     breaks: tuple[int, ...] | None = None
+    h: np.ndarray | None = None
+    correction: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         states = np.asarray(self.states, dtype=np.float64)
@@ -110,6 +117,15 @@ class Edge:
             )
         if T == 1 and breaks:
             raise InvalidInputError(f"Edge.breaks: must be empty when T == 1, got {breaks}")
+        for name in ("h", "correction"):
+            value = getattr(self, name)
+            if value is not None:
+                value = np.asarray(value, dtype=np.float64)
+                if value.shape != (T - 1,):
+                    raise InvalidInputError(
+                        f"Edge.{name}: must have shape ({T - 1},), got {value.shape}")
+                value.flags.writeable = False
+                object.__setattr__(self, name, value)
         for name, arr in (("states", states), ("controls", controls), ("times", times)):
             arr = arr.copy() if arr.flags.writeable else arr
             arr.flags.writeable = False
@@ -347,6 +363,7 @@ class ControllerSteer:
         rollout = ZohRollout(q0, self.sim, total, t0=t0, limits=(robot.lower, robot.upper),
                              at_limit="stop")
         states, controls, times = rollout.states, rollout.controls, rollout.times
+        h_steps, corr_steps = np.full(total, np.nan), np.full(total, np.nan)
         online = 0.0
         k = 0
         collided = stuck = False
@@ -360,6 +377,8 @@ class ControllerSteer:
             # derivative, nominal, QP and their bookkeeping), as the paper defines it
             online += c2 - c0
             _, m, last = rollout.hold(cs.u)
+            h_steps[k : k + m] = cs.h
+            corr_steps[k : k + m] = float(np.linalg.norm(np.asarray(cs.u) - cs.u_nominal))
             piece, ptimes = states[k : k + m + 1], times[k : k + m + 1]
 
             # last safe index in the piece: joint limits first (``last``), then the validator
@@ -416,4 +435,6 @@ class ControllerSteer:
             steps=k,
             stuck=stuck,
             breaks=tuple(breaks),
+            h=h_steps[: T - 1],
+            correction=corr_steps[: T - 1],
         )

@@ -155,6 +155,10 @@ class Robot:
         u_max: np.ndarray,
     ) -> None:
         self.name = name
+        #: the URDF text and ``package://`` folders (set by :meth:`from_urdf`), for the
+        #: visual meshes of :mod:`cbfinc.view.meshes`; None for a robot built otherwise
+        self.urdf_xml: str | None = None
+        self.package_dirs: tuple[str, ...] = ()
         self.model = model
         self.data = model.createData()
         self.n_dof = model.nq
@@ -258,9 +262,9 @@ class Robot:
             raise RobotModelError(f"URDF file not found: {urdf_path}")
         dirs = [str(p) for p in package_dirs] + _package_share_dirs() + [str(urdf_path.parent)]
         try:
-            model, cmodel, _ = pin.buildModelsFromUrdf(
-                str(urdf_path), package_dirs=dirs, geometry_types=[pin.COLLISION, pin.VISUAL]
-            )
+            model, cmodel = pin.buildModelsFromUrdf(
+                str(urdf_path), package_dirs=dirs, geometry_types=[pin.COLLISION]
+            )  # visual meshes (the Panda's: 10 MB of COLLADA, 0.5 s) only where drawn
         except Exception as exc:  # pinocchio raises plain RuntimeError/ValueError
             raise RobotModelError(f"could not load URDF {urdf_path}: {exc}") from None
         locked = dict(locked_joints or {})
@@ -284,7 +288,7 @@ class Robot:
             u_max_arr = np.array(model.velocityLimit, dtype=float)
         else:
             u_max_arr = np.asarray(u_max, dtype=float)
-        return cls(
+        robot = cls(
             name=name or model.name,
             model=model,
             collision_model=cmodel,
@@ -292,6 +296,10 @@ class Robot:
             floor_exempt_links=floor_exempt_links,
             u_max=u_max_arr,
         )
+        # for drawing: the visual geometry is loaded from these only where it is drawn
+        robot.urdf_xml = urdf_path.read_text()
+        robot.package_dirs = tuple(dirs)
+        return robot
 
     @classmethod
     def from_urdf_string(cls, urdf_text: str, srdf_text: str | None = None, **kwargs) -> Robot:
