@@ -89,6 +89,30 @@ def _check_limits(args: argparse.Namespace) -> None:
         raise InvalidInputError(f"--time-limit: must be a number of seconds > 0, got {tl}")
 
 
+#: Planners whose one query makes so few collision checks that numba's start-up (~0.9 s)
+#: costs more than it saves: their process uses the bit-identical NumPy kernels.
+_NUMPY_KERNEL_PLANNERS = frozenset({"rrt-line"})
+
+
+def _choose_kernels(planner: str) -> None:
+    """Select the NumPy geometry kernels for a short planner (see :mod:`cbfinc._numba`),
+    unless ``CBFINC_KERNELS`` is set or the geometry is already imported. The variable is set
+    only while :mod:`cbfinc.geometry` is imported (the kernels are chosen then), so that it
+    leaks neither to child processes nor to later imports."""
+    import os
+    import sys
+
+    from cbfinc._numba import ENV
+
+    if (planner in _NUMPY_KERNEL_PLANNERS and ENV not in os.environ
+            and "cbfinc.geometry._kernels" not in sys.modules):
+        os.environ[ENV] = "numpy"
+        try:
+            import cbfinc.methods.planner  # noqa: F401  (geometry, planning, control)
+        finally:
+            del os.environ[ENV]
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
     from cbfinc.experiments.plan_report import (
         finish_plan,
@@ -119,6 +143,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         )
     out = Path(args.out_dir)
     prepare_out_dir(out)
+    _choose_kernels(args.planner)
     robot, scene, start, goal, label = _resolve_problem(args)
     settings = (None if args.observation is None
                 else method.settings_type(observation=args.observation))

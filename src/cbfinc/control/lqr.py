@@ -12,7 +12,6 @@ import time
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from cbfinc._checks import array, bounds, count, positive
 from cbfinc.control.controller import ControlStep
@@ -37,6 +36,8 @@ def lqr_gain(dt: float, q_weight: float = 1.0, r_weight: float = 1.0, n: int = 1
     dim = count(n, "n")
     eye = np.eye(dim)
     A, B, Q, R = eye, step * eye, qw * eye, rw * eye
+    import scipy.linalg  # imported where solved: not on a straight-line planner's start-up
+
     P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     # K = (R + B^T P B)^{-1} B^T P A; solve rather than invert for conditioning.
     return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)

@@ -49,13 +49,13 @@ from typing import Any
 
 import numpy as np
 
-try:
-    from numba import njit
+from cbfinc._numba import numba_enabled
 
-    #: True when the numba kernels are in use; False: the pure-NumPy fallbacks.
-    USE_NUMBA = True
-except ImportError:  # pragma: no cover - numba is a dependency; the fallback is for odd installs
-    USE_NUMBA = False
+#: True when the numba kernels are in use; False: the pure-NumPy fallbacks
+#: (numba not installed, or CBFINC_KERNELS=numpy: see :mod:`cbfinc._numba`).
+USE_NUMBA = numba_enabled()
+if USE_NUMBA:
+    from numba import njit
 
 INF = math.inf
 

@@ -42,15 +42,13 @@ import math
 
 import numpy as np
 
+from cbfinc._numba import numba_enabled
 from cbfinc.geometry.clearance import FLOOR
 
-try:
+#: True when the numba kernels are in use; False: the NumPy versions. (see :mod:`cbfinc._numba`)
+USE_NUMBA = numba_enabled()
+if USE_NUMBA:
     from numba import njit
-
-    #: True when the numba kernels are in use; False: the NumPy versions.
-    USE_NUMBA = True
-except ImportError:  # pragma: no cover - numba is a dependency; the fallback is for odd installs
-    USE_NUMBA = False
 
 #: Obstacle index of a ray that hit nothing within range, and of a sentinel point.
 NO_OBSTACLE = -2

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial import ConvexHull
 
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.scaling import all_scalings, ellipsoid_volume, fit_ellipsoid
@@ -101,6 +100,8 @@ def fit_link_ellipsoids(robot: Robot, groups: Mapping[str, Sequence[str]] | None
                 f"groups[{name!r}]: links must move with one joint, got joints {sorted(joints)}"
             )
         pts = np.concatenate([b.points for b in bodies])
+        from scipy.spatial import ConvexHull  # 0.25 s to import: only where fitted
+
         hull = ConvexHull(pts)
         A, c = fit_ellipsoid(pts[hull.vertices])
         for a in (A, c):

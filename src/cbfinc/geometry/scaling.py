@@ -37,15 +37,14 @@ import math
 
 import numpy as np
 
+from cbfinc._numba import numba_enabled
 from cbfinc.errors import InvalidInputError
 
-try:
+#: True when the numba kernels are in use; False: the same functions, interpreted
+#: (numba not installed, or CBFINC_KERNELS=numpy: see :mod:`cbfinc._numba`).
+USE_NUMBA = numba_enabled()
+if USE_NUMBA:
     from numba import njit
-
-    #: True when the numba kernels are in use; False: the same functions, interpreted.
-    USE_NUMBA = True
-except ImportError:  # pragma: no cover - numba is a dependency; the fallback is for odd installs
-    USE_NUMBA = False
 
 
 def _jit(func):

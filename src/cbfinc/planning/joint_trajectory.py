@@ -26,6 +26,7 @@ from cbfinc import files
 from cbfinc.errors import FileFormatError
 from cbfinc.planning.trajectory import Trajectory
 
+
 def _duration(t: float) -> dict[str, int]:
     """``builtin_interfaces/Duration`` of ``t`` >= 0 seconds (nanoseconds rounded)."""
     ns = round(t * 1e9)

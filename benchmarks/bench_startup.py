@@ -1,0 +1,165 @@
+"""Start-up benchmark: wall time of ``cbfinc plan`` on a problem it solves in ~0.02 s.
+
+The command ``cbfinc plan --robot panda --problem easy:0 --planner rrt-line`` is run as a fresh
+process (``python -m cbfinc.cli ...``, so the console script's own start-up is included) ``-n``
+times after one untimed warm-up run (warm disk cache: numba's kernel cache, the mesh cache, the
+OS file cache). Two times are taken per run: until the answer line (the first line on stdout)
+is printed, and until the process exits (all files written: trajectory, replay.html, figures).
+
+Compared: the code at git revision ``--baseline`` (extracted with ``git archive`` into a
+temporary folder) and the working tree, both with the same interpreter; the working tree also
+with ``--no-figures --no-replay``. A second part times the stages inside one process of the
+working tree (imports, robot, problem, collision world with numba's cached kernels, plan,
+clearance, replay, figures) and reports whether torch and matplotlib were imported before the
+answer.
+
+Run: ``.venv/bin/python benchmarks/bench_startup.py [--baseline REV] [-n 5]`` (about a minute
+on 2 cores). Writes ``benchmarks/results/startup.csv`` and ``docs/figures/startup.png`` and
+prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMAND = ["plan", "--robot", "panda", "--problem", "easy:0", "--planner", "rrt-line"]
+
+_STAGES = r"""
+import json, sys, time
+t0 = time.perf_counter()
+out = {}
+def mark(name):
+    global t0
+    t = time.perf_counter(); out[name] = t - t0; t0 = t
+import cbfinc.cli, cbfinc.methods.planner
+mark("imports")
+from cbfinc.robots import load_robot
+robot = load_robot("panda"); mark("robot")
+from cbfinc.planning.problem import shipped_problem
+pr = shipped_problem("panda", "easy", 0); mark("problem")
+from cbfinc.geometry import CollisionWorld
+world = CollisionWorld(robot, pr.scene); mark("world (numba cache)")
+from cbfinc.methods.planner import plan
+res = plan(robot, world, pr.start, pr.goal, method="rrt-line", seed=0); mark("plan")
+from cbfinc.experiments.plan_report import finish_plan
+outcome = finish_plan(world, res.path, res.summary(), res); mark("clearance")
+out["torch imported before the answer"] = "torch" in sys.modules
+out["matplotlib imported before the answer"] = "matplotlib" in sys.modules
+from pathlib import Path
+import tempfile
+from cbfinc.view.recording import record_plan
+from cbfinc.view.replay import write_replay
+d = Path(tempfile.mkdtemp())
+rec = record_plan(robot, world, outcome.traj30, title="t", clearance=outcome.clearance,
+                  path=res.path, tree=res.tree)
+write_replay(d / "replay.html", robot, pr.scene, rec); mark("replay.html")
+from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+save_figure(plot_path(robot, pr.scene, outcome.traj30.states), d / "path.png")
+save_figure(plot_clearance(outcome.traj30.times, {"path": outcome.clearance}), d / "c.png")
+mark("figures (matplotlib import + 2 PNG)")
+print(json.dumps(out))
+"""
+
+
+def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float]:
+    """(seconds to the first stdout line, seconds to exit) of one ``cbfinc plan`` process."""
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    cmd = [sys.executable, "-m", "cbfinc.cli", *COMMAND, "--out-dir", str(out_dir), *extra]
+    t0 = time.perf_counter()
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    assert p.stdout is not None
+    first = p.stdout.readline()
+    t_answer = time.perf_counter() - t0
+    rest, err = p.communicate()
+    t_exit = time.perf_counter() - t0
+    if p.returncode != 0 or "solved" not in first:
+        raise RuntimeError(f"{cmd} failed ({p.returncode}): {first}{rest}{err}")
+    return t_answer, t_exit
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--baseline", default=None, help="git revision to compare (e.g. main)")
+    ap.add_argument("-n", type=int, default=5, help="timed runs per variant")
+    ap.add_argument("--csv", default=str(ROOT / "benchmarks" / "results" / "startup.csv"))
+    ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "startup.png"))
+    args = ap.parse_args()
+
+    tmp = Path(tempfile.mkdtemp(prefix="cbfinc-startup-"))
+    variants: list[tuple[str, Path, list[str]]] = []
+    if args.baseline:
+        base = tmp / "base"
+        base.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.baseline, "src"],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(base)], input=archive, check=True)
+        variants.append((f"before ({args.baseline})", base / "src", []))
+    variants.append(("after", ROOT / "src", []))
+    variants.append(("after, --no-figures --no-replay", ROOT / "src",
+                     ["--no-figures", "--no-replay"]))
+
+    rows = []
+    for name, src, extra in variants:
+        _run(src, extra, tmp / "out")  # warm-up: disk caches
+        runs = [_run(src, extra, tmp / "out") for _ in range(args.n)]
+        ans, ext = [r[0] for r in runs], [r[1] for r in runs]
+        rows.append({"variant": name, "runs": args.n,
+                     "answer_median_s": statistics.median(ans), "answer_max_s": max(ans),
+                     "exit_median_s": statistics.median(ext), "exit_max_s": max(ext)})
+        print(f"{name}: answer {statistics.median(ans):.2f} s, exit {statistics.median(ext):.2f} s",
+              file=sys.stderr)
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    stages = json.loads(subprocess.run([sys.executable, "-c", _STAGES], env=env, check=True,
+                                       capture_output=True, text=True).stdout.strip()
+                        .splitlines()[-1])
+
+    Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
+    with open(args.csv, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+    print(f"`cbfinc {' '.join(COMMAND)}`, {args.n} runs after a warm-up, medians (max):\n")
+    print("| variant | answer printed [s] | process exit [s] |\n|---|---:|---:|")
+    for r in rows:
+        print(f"| {r['variant']} | {r['answer_median_s']:.2f} ({r['answer_max_s']:.2f}) | "
+              f"{r['exit_median_s']:.2f} ({r['exit_max_s']:.2f}) |")
+    print("\nStages in one process (working tree):\n\n| stage | s |\n|---|---:|")
+    for k, v in stages.items():
+        print(f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |")
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.0, 2.6))
+    y = range(len(rows))
+    ax.barh([i + 0.2 for i in y], [r["exit_median_s"] for r in rows], height=0.4,
+            color="tab:gray", label="process exit (all files written)")
+    ax.barh([i - 0.2 for i in y], [r["answer_median_s"] for r in rows], height=0.4,
+            color="tab:blue", label="answer printed")
+    ax.axvline(1.5, color="tab:red", ls="--", lw=1, label="1.5 s target")
+    ax.set_yticks(list(y), [r["variant"] for r in rows])
+    ax.invert_yaxis()
+    ax.set_xlabel("wall time [s] (median)")
+    ax.set_title(f"cbfinc {' '.join(COMMAND)}", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.figure, dpi=120)
+
+
+if __name__ == "__main__":
+    main()

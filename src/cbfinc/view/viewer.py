@@ -1,0 +1,242 @@
+"""The interactive 3-D viewer: a :mod:`viser` server showing one :class:`Recording`.
+
+viser serves its own browser client from the installed package (nothing is fetched from the
+network). The scene: the robot's visual meshes (:mod:`cbfinc.view.meshes`) on one frame per
+link, the boxes (moving ones moving), the floor grid, the tool-tip trace, the search tree as
+tool-tip segments and node points (toggled in the panel), start and goal markers. The panel:
+play/pause, a time slider, the playback speed, and the read-outs at the current time: clearance
+[mm], and where the method has them h and |u − u_nom| [rad/s] ("–" where it has none).
+
+:class:`PlanViewer` runs the playback in a thread of its own at :data:`STREAM_HZ`; the caller
+keeps the process alive (``cbfinc view`` waits for Ctrl-C) and calls :meth:`PlanViewer.close`.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+
+from cbfinc.robots.robot import Robot
+from cbfinc.view.meshes import LinkMesh, frame_poses, visual_meshes
+from cbfinc.view.recording import Recording
+from cbfinc.view.replay import tool_tip, tree_segments
+
+#: Rate at which a playing viewer sends poses to the browser [Hz].
+STREAM_HZ = 30.0
+
+
+def _wxyz(R: np.ndarray) -> np.ndarray:
+    """(4,) unit quaternion (w, x, y, z) of a (3, 3) rotation."""
+    import pinocchio as pin
+
+    q = pin.Quaternion(np.asarray(R, dtype=float))  # coeffs (x, y, z, w)
+    x, y, z, w = q.coeffs()
+    return np.array([w, x, y, z])
+
+
+def _rgb(color: np.ndarray) -> tuple[int, int, int]:
+    return tuple(int(round(255 * float(np.clip(c, 0, 1)))) for c in color[:3])  # type: ignore
+
+
+def _fmt(x: float, scale: float, digits: int, unit: str = "") -> str:
+    return "–" if not math.isfinite(x) else f"{x * scale:.{digits}f}{unit}"
+
+
+class PlanViewer:
+    """A running viser server that shows ``rec`` of ``robot`` in ``scene``.
+
+    Args:
+        robot: the robot of the recording.
+        scene: the :class:`~cbfinc.scene.Scene` (boxes drawn at the frame's time).
+        rec: what to show.
+        host, port: where the server listens (port 0: a free one; see :attr:`port`).
+        meshes: the robot's visual meshes (default: :func:`visual_meshes`).
+        autoplay: start playing at once.
+    """
+
+    def __init__(self, robot: Robot, scene, rec: Recording, *, host: str = "127.0.0.1",
+                 port: int = 8080, meshes: list[LinkMesh] | None = None,
+                 autoplay: bool = True) -> None:
+        import viser
+
+        self.robot, self.scene, self.rec = robot, scene, rec
+        self.meshes = visual_meshes(robot) if meshes is None else meshes
+        self.frames = list(dict.fromkeys(m.frame for m in self.meshes))
+        self._poses = frame_poses(robot, rec.states, self.frames)        # (T, F, 4, 4)
+        self._t0 = float(rec.times[0])
+        self.duration = rec.duration
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.port = int(self.server.get_port())
+        self.host = host
+        self._lock = threading.Lock()
+        self._playing = autoplay and len(rec.times) > 1
+        self._t = 0.0
+        self._frame = -1
+        self._stop = threading.Event()
+        self.frames_sent = 0
+        self._build_scene()
+        self._build_gui()
+        self._show(0.0)
+        self._thread = threading.Thread(target=self._run, name="cbfinc-viewer", daemon=True)
+        self._thread.start()
+
+    @property
+    def url(self) -> str:
+        """The page to open."""
+        host = "localhost" if self.host in ("0.0.0.0", "127.0.0.1", "::") else self.host
+        return f"http://{host}:{self.port}"
+
+    # ------------------------------------------------------------------ scene
+    def _build_scene(self) -> None:
+        sc, rec = self.server.scene, self.rec
+        sc.set_up_direction("+z")
+        sc.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1, plane="xy",
+                    position=(0.0, 0.0, 0.0))
+        self._link = {}
+        for name in self.frames:
+            self._link[name] = sc.add_frame(f"/robot/{name}", show_axes=False)
+        for i, m in enumerate(self.meshes):
+            P = m.placement
+            sc.add_mesh_simple(f"/robot/{m.frame}/visual_{i}", vertices=m.vertices,
+                               faces=m.faces, color=_rgb(m.color), position=tuple(P[:3, 3]),
+                               wxyz=tuple(_wxyz(P[:3, :3])))
+        self._boxes = []
+        for k, b in enumerate(self.scene.boxes):
+            self._boxes.append(sc.add_box(
+                f"/boxes/{k}", dimensions=tuple(2 * b.half_extents), color=(217, 89, 64),
+                opacity=0.45, wxyz=tuple(b.quat_wxyz), position=tuple(b.center)))
+        tips = tool_tip(self.robot, rec.states)
+        if len(tips) > 1:
+            seg = np.stack([tips[:-1], tips[1:]], axis=1)
+            self._trace = sc.add_line_segments("/trace", points=seg, colors=(26, 89, 217),
+                                               line_width=2.0)
+        self._tip = sc.add_icosphere("/tip", radius=0.012, color=(26, 89, 217),
+                                     position=tuple(tips[0]))
+        tree = tree_segments(self.robot, rec)
+        self._tree = []
+        if len(tree):
+            self._tree.append(sc.add_line_segments("/tree/edges", points=tree,
+                                                   colors=(51, 166, 77), line_width=1.0))
+            nodes = tool_tip(self.robot, rec.tree_states)
+            self._tree.append(sc.add_point_cloud("/tree/nodes", points=nodes.astype(np.float32),
+                                                 colors=(51, 166, 77), point_size=0.008))
+            for h in self._tree:
+                h.visible = False
+
+    # ------------------------------------------------------------------ panel
+    def _build_gui(self) -> None:
+        gui, rec = self.server.gui, self.rec
+        gui.add_markdown(f"**{rec.title}**")
+        self._play = gui.add_button("Pause" if self._playing else "Play")
+        self._slider = gui.add_slider("time [s]", min=0.0, max=max(self.duration, 1e-3),
+                                      step=1 / STREAM_HZ / 2, initial_value=0.0)
+        self._speed = gui.add_slider("speed", min=0.1, max=4.0, step=0.1, initial_value=1.0)
+        self._clear = gui.add_text("clearance [mm]", initial_value="–", disabled=True)
+        self._h = gui.add_text("h", initial_value="–", disabled=True)
+        self._corr = gui.add_text("|u − u_nom| [rad/s]", initial_value="–", disabled=True)
+        self._show_tree = gui.add_checkbox("search tree", initial_value=False,
+                                           disabled=not self._tree)
+        self._show_trace = gui.add_checkbox("tool-tip trace", initial_value=True)
+
+        @self._play.on_click
+        def _(_event) -> None:
+            with self._lock:
+                self._playing = not self._playing
+                if self._playing and self._t >= self.duration:
+                    self._t = 0.0
+            self._play.label = "Pause" if self._playing else "Play"
+
+        @self._slider.on_update
+        def _(event) -> None:
+            if self._setting_slider or event.client is None:  # our own playback's update
+                return
+            with self._lock:
+                self._playing = False
+                self._t = float(self._slider.value)
+            self._play.label = "Play"
+            self._show(self._t)
+
+        @self._show_tree.on_update
+        def _(_event) -> None:
+            for h in self._tree:
+                h.visible = bool(self._show_tree.value)
+
+        @self._show_trace.on_update
+        def _(_event) -> None:
+            if hasattr(self, "_trace"):
+                self._trace.visible = bool(self._show_trace.value)
+
+    _setting_slider = False
+
+    # ------------------------------------------------------------------ playback
+    def frame_at(self, t: float) -> int:
+        """Index of the last frame at or before ``t`` [s from the start]."""
+        i = int(np.searchsorted(self.rec.times, self._t0 + t, side="right")) - 1
+        return min(max(i, 0), len(self.rec.times) - 1)
+
+    def _show(self, t: float) -> None:
+        """Send the poses, boxes and read-outs of time ``t`` [s from the start]."""
+        k = self.frame_at(t)
+        with self.server.atomic():
+            if k != self._frame:
+                for j, name in enumerate(self.frames):
+                    H = self._poses[k, j]
+                    handle = self._link[name]
+                    handle.position = tuple(H[:3, 3])
+                    handle.wxyz = tuple(_wxyz(H[:3, :3]))
+                tip = tool_tip(self.robot, self.rec.states[k : k + 1])[0]
+                self._tip.position = tuple(tip)
+                time_k = float(self.rec.times[k])
+                for box, handle in zip(self.scene.boxes, self._boxes, strict=True):
+                    if box.is_moving:
+                        handle.position = tuple(box.center + box.velocity * time_k)
+                self._clear.value = _fmt(float(self.rec.clearance[k]), 1000, 1)
+                self._h.value = _fmt(float(self.rec.h[k]), 1, 4)
+                self._corr.value = _fmt(float(self.rec.correction[k]), 1, 4)
+                self._frame = k
+                self.frames_sent += 1
+            self._setting_slider = True
+            try:
+                self._slider.value = round(t, 4)
+            finally:
+                self._setting_slider = False
+
+    def set_time(self, t: float) -> None:
+        """Pause and show time ``t`` [s from the start]."""
+        with self._lock:
+            self._playing = False
+            self._t = min(max(float(t), 0.0), self.duration)
+        self._show(self._t)
+
+    def play(self) -> None:
+        """Play from the current time (from the start when at the end)."""
+        with self._lock:
+            if self._t >= self.duration:
+                self._t = 0.0
+            self._playing = True
+
+    def _run(self) -> None:
+        period = 1.0 / STREAM_HZ
+        last = time.perf_counter()
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            dt, last = now - last, now
+            with self._lock:
+                playing = self._playing
+                if playing:
+                    self._t += dt * float(self._speed.value)
+                    if self._t > self.duration:
+                        self._t = 0.0  # loop
+                t = self._t
+            if playing:
+                self._show(t)
+            self._stop.wait(max(0.0, period - (time.perf_counter() - now)))
+
+    def close(self) -> None:
+        """Stop the playback thread and the server."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.server.stop()
