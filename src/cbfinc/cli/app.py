@@ -9,7 +9,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from cbfinc.cli import imitation, plan, problems, runs, slices, train_rl
+from cbfinc.cli import imitation, plan, problems, runs, slices, train_rl, view
 from cbfinc.cli._args import (
     _MAX_MESSAGE,
     _MAX_WORKERS,
@@ -140,6 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")
     add_problem_args(de)
     de.set_defaults(func=plan._cmd_demo, problem="hard:0", out_dir="out/demo")
+
+    view.add_parser(sub)
 
     pr = sub.add_parser("problems", help="generate, grade or show problem sets")
     psub = pr.add_subparsers(dest="problems_command", metavar="ACTION")

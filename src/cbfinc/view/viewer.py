@@ -93,6 +93,9 @@ class PlanViewer:
     def _build_scene(self) -> None:
         sc, rec = self.server.scene, self.rec
         sc.set_up_direction("+z")
+        target = (0.0, 0.0, 0.4) if self.robot.name != "magician" else (0.15, 0.0, 0.3)
+        self.server.initial_camera.look_at = target
+        self.server.initial_camera.position = (1.5, 1.25, 1.25)
         sc.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1, plane="xy",
                     position=(0.0, 0.0, 0.0))
         self._link = {}
@@ -112,14 +115,15 @@ class PlanViewer:
         if len(tips) > 1:
             seg = np.stack([tips[:-1], tips[1:]], axis=1)
             self._trace = sc.add_line_segments("/trace", points=seg, colors=(26, 89, 217),
-                                               line_width=2.0)
+                                               thickness=2.0, thickness_units="screen")
         self._tip = sc.add_icosphere("/tip", radius=0.012, color=(26, 89, 217),
                                      position=tuple(tips[0]))
         tree = tree_segments(self.robot, rec)
         self._tree = []
         if len(tree):
             self._tree.append(sc.add_line_segments("/tree/edges", points=tree,
-                                                   colors=(51, 166, 77), line_width=1.0))
+                                                   colors=(51, 166, 77), thickness=1.0,
+                                                   thickness_units="screen"))
             nodes = tool_tip(self.robot, rec.tree_states)
             self._tree.append(sc.add_point_cloud("/tree/nodes", points=nodes.astype(np.float32),
                                                  colors=(51, 166, 77), point_size=0.008))

@@ -1,0 +1,194 @@
+"""``cbfinc view``: the interactive 3-D viewer of a run folder, a problem, or a Table I row.
+
+Three sources (exactly one):
+
+* ``RUN_DIR`` - a folder ``cbfinc plan`` wrote (its view.npz, scene.json and summary.json);
+* ``--robot R --problem easy:N|hard:N`` - a shipped problem: its start and goal, or with
+  ``--planner M [--seed S]`` a plan of it (made now, deterministic per seed);
+* ``--row FILE:LINE`` - line LINE (1-based) of a Table I row file (``.jsonl`` or
+  ``.jsonl.gz``): its (robot, difficulty, index, method, seed) planned again the way Table I
+  plans it (``rng_seed``, the row's validator, the paper's goal-region criterion).
+
+The viewer runs until Ctrl-C (or ``--duration`` seconds) and opens the system browser unless
+``--no-browser``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import time
+from pathlib import Path
+
+from cbfinc.cli._args import _PROBLEM_RE, _check_seed, _shown
+from cbfinc.errors import FileFormatError, InvalidInputError
+
+
+def _shipped(robot_name: str, spec: str):
+    from cbfinc.planning.problem import DIFFICULTIES, shipped_problem
+
+    m = _PROBLEM_RE.fullmatch(spec)
+    if m is None or m.group(1) not in DIFFICULTIES:
+        raise InvalidInputError(f"--problem: must be easy:N or hard:N, got {_shown(spec)}")
+    return shipped_problem(robot_name, m.group(1), int(m.group(2)))
+
+
+def _planned(robot, problem, method: str, *, title: str, seed, validator: str = "certified",
+             goal_criterion: str = "exact"):
+    """(scene, Recording, PlanResult) of a plan of ``problem`` made now."""
+    from cbfinc.experiments.plan_report import finish_plan
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.methods.planner import plan
+    from cbfinc.view.recording import record_plan, record_still
+
+    world = CollisionWorld(robot, problem.scene)
+    res = plan(robot, world, problem.start, problem.goal, method=method, seed=seed,
+               validator=validator, goal_criterion=goal_criterion)
+    if res.path is None:
+        rec = record_still(robot, world, [problem.start, problem.goal],
+                           title=f"{title}: not solved (start, then goal)")
+        return problem.scene, rec, res
+    out = finish_plan(world, res.path, res.summary(), res)
+    rec = record_plan(robot, world, out.traj30, title=title, clearance=out.clearance,
+                      path=res.path, path_h=res.path_h, path_correction=res.path_correction,
+                      tree=res.tree, goal=problem.goal)
+    return problem.scene, rec, res
+
+
+def _from_run_dir(folder: Path):
+    from cbfinc import files
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import load_scene
+    from cbfinc.view.recording import load_recording
+
+    if not folder.is_dir():
+        raise InvalidInputError(f"RUN_DIR: {folder} is not a folder")
+    summary = files.read_json(folder / "summary.json", "summary")
+    if not (folder / "view.npz").is_file():
+        raise InvalidInputError(
+            f"RUN_DIR: {folder} holds no view.npz (no path was found, or it was written by an "
+            "older cbfinc: plan again)")
+    rec = load_recording(folder / "view.npz")
+    robot = load_robot(summary.get("robot", rec.robot))
+    return robot, load_scene(folder / "scene.json"), rec
+
+
+def _read_row(spec: str) -> dict:
+    path, sep, line = spec.rpartition(":")
+    if not sep or not line.isdigit() or int(line) < 1:
+        raise InvalidInputError(f"--row: must be FILE:LINE (LINE from 1), got {_shown(spec)}")
+    n = int(line)
+    opener = gzip.open if path.endswith(".gz") else open
+    count = 0
+    try:
+        with opener(path, "rt", encoding="utf-8") as f:
+            for count, text in enumerate(f, start=1):
+                if count == n:
+                    row = json.loads(text)
+                    break
+            else:
+                raise InvalidInputError(f"--row: {path} has {count} lines, fewer than {n}")
+    except (OSError, json.JSONDecodeError, EOFError) as exc:
+        raise FileFormatError(f"--row: cannot read line {n} of {path}: {exc}") from None
+    if row.get("format") != "cbfinc.table1_row":
+        raise FileFormatError(f"--row: line {n} of {path} is not a Table I row")
+    return row
+
+
+def _from_row(spec: str):
+    from cbfinc.robots import load_robot
+
+    row = _read_row(spec)
+    robot = load_robot(row["robot"])
+    problem = _shipped(robot.name, f"{row['difficulty']}:{row['index']}")
+    if problem.problem_id != row["problem_id"]:
+        raise InvalidInputError(f"--row: the row's problem {row['problem_id']} is not the "
+                                f"shipped {row['difficulty']}:{row['index']} "
+                                f"({problem.problem_id})")
+    title = (f"{row['problem_id']}: {row['method']}, seed {row['seed']} (Table I row: "
+             f"{'solved' if row['success'] else 'failed'}, {row['explored_nodes']} explored)")
+    scene, rec, res = _planned(robot, problem, row["method"], title=title,
+                               seed=row["rng_seed"], validator=row.get("validator", "discrete"),
+                               goal_criterion="region")
+    print(f"re-planned: {'solved' if res.success else 'failed'}, {res.explored_nodes} explored "
+          f"(the row: {'solved' if row['success'] else 'failed'}, {row['explored_nodes']})")
+    return robot, scene, rec
+
+
+def resolve_view(args: argparse.Namespace):
+    """(robot, scene, Recording) of the command's one source."""
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.robots import load_robot
+    from cbfinc.view.recording import record_still
+
+    given = [args.run_dir is not None, args.problem is not None, args.row is not None]
+    if sum(given) != 1:
+        raise InvalidInputError("give one of RUN_DIR, --problem (with --robot) or --row")
+    if args.planner is not None and args.problem is None:
+        raise InvalidInputError("--planner goes with --problem")
+    if args.run_dir is not None:
+        return _from_run_dir(Path(args.run_dir))
+    if args.row is not None:
+        return _from_row(args.row)
+    robot = load_robot(args.robot)
+    problem = _shipped(robot.name, args.problem)
+    if args.planner is None:
+        world = CollisionWorld(robot, problem.scene)
+        rec = record_still(robot, world, [problem.start, problem.goal],
+                           title=f"{problem.problem_id}: start, then goal")
+        return robot, problem.scene, rec
+    from cbfinc.methods import METHODS
+
+    if args.planner not in METHODS:
+        raise InvalidInputError(f"--planner: must be one of {', '.join(METHODS)}, got "
+                                f"{_shown(args.planner)}")
+    _check_seed(args.seed)
+    scene, rec, _ = _planned(robot, problem, args.planner, seed=args.seed,
+                             title=f"{problem.problem_id}: {args.planner}, seed {args.seed}")
+    return robot, scene, rec
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from cbfinc.view.viewer import PlanViewer
+
+    robot, scene, rec = resolve_view(args)
+    viewer = PlanViewer(robot, scene, rec, host=args.host, port=args.port)
+    print(f"viewer at {viewer.url} (Ctrl-C to stop)", flush=True)
+    if not args.no_browser:
+        import webbrowser
+
+        webbrowser.open(viewer.url)
+    try:
+        if args.duration is not None:
+            time.sleep(args.duration)
+        else:
+            while True:
+                time.sleep(3600)
+    except KeyboardInterrupt:
+        print("viewer stopped")
+    finally:
+        viewer.close()
+    return 0
+
+
+def add_parser(sub) -> None:
+    """The ``view`` subcommand."""
+    from cbfinc.cli._args import _float_arg
+
+    v = sub.add_parser("view", help="interactive 3-D viewer (browser) of a run folder, a "
+                       "problem or a Table I row")
+    v.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
+                   help="a folder written by cbfinc plan")
+    v.add_argument("--robot", default="panda", help="panda (default) or magician")
+    v.add_argument("--problem", default=None, help="a shipped problem: easy:N or hard:N")
+    v.add_argument("--planner", default=None, help="plan --problem with this method first")
+    v.add_argument("--seed", type=int, default=0, help="the planner's seed (default 0)")
+    v.add_argument("--row", default=None, metavar="FILE:LINE",
+                   help="re-plan and show a Table I row, e.g. docs/table1_rows.jsonl.gz:12")
+    v.add_argument("--host", default="127.0.0.1", help="address to listen on (default local)")
+    v.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free)")
+    v.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    v.add_argument("--duration", type=_float_arg, default=None, metavar="SECONDS",
+                   help="stop after this many seconds (default: run until Ctrl-C)")
+    v.set_defaults(func=_cmd_view)
