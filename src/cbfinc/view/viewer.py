@@ -65,7 +65,13 @@ class PlanViewer:
         self.robot, self.scene, self.rec = robot, scene, rec
         self.meshes = visual_meshes(robot) if meshes is None else meshes
         self.frames = list(dict.fromkeys(m.frame for m in self.meshes))
-        self._poses = frame_poses(robot, rec.states, self.frames)        # (T, F, 4, 4)
+        # everything a frame sends, computed once: positions, quaternions, tip, read-outs
+        poses = frame_poses(robot, rec.states, self.frames)                # (T, F, 4, 4)
+        self._pos = poses[:, :, :3, 3].copy()
+        self._quat = np.array([[_wxyz(H[:3, :3]) for H in row] for row in poses])
+        self._tips = tool_tip(robot, rec.states)
+        self._text = [(_fmt(float(c), 1000, 1), _fmt(float(h), 1, 4), _fmt(float(u), 1, 4))
+                      for c, h, u in zip(rec.clearance, rec.h, rec.correction, strict=True)]
         self._t0 = float(rec.times[0])
         self.duration = rec.duration
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -93,6 +99,11 @@ class PlanViewer:
     def _build_scene(self) -> None:
         sc, rec = self.server.scene, self.rec
         sc.set_up_direction("+z")
+        # no environment map and no shadows: with software WebGL (a machine without a GPU,
+        # headless Chromium) the environment map alone takes the page from ~55 frames/s to ~1
+        # (benchmarks/bench_viewer.py); the default lights shade the meshes well enough
+        sc.configure_environment_map(None)
+        sc.configure_default_lights(cast_shadow=False)
         target = (0.0, 0.0, 0.4) if self.robot.name != "magician" else (0.15, 0.0, 0.3)
         self.server.initial_camera.look_at = target
         self.server.initial_camera.position = (1.5, 1.25, 1.25)
@@ -105,12 +116,14 @@ class PlanViewer:
             P = m.placement
             sc.add_mesh_simple(f"/robot/{m.frame}/visual_{i}", vertices=m.vertices,
                                faces=m.faces, color=_rgb(m.color), position=tuple(P[:3, 3]),
-                               wxyz=tuple(_wxyz(P[:3, :3])))
+                               wxyz=tuple(_wxyz(P[:3, :3])), cast_shadow=False,
+                               receive_shadow=False)
         self._boxes = []
         for k, b in enumerate(self.scene.boxes):
             self._boxes.append(sc.add_box(
                 f"/boxes/{k}", dimensions=tuple(2 * b.half_extents), color=(217, 89, 64),
-                opacity=0.45, wxyz=tuple(b.quat_wxyz), position=tuple(b.center)))
+                opacity=0.45, wxyz=tuple(b.quat_wxyz), position=tuple(b.center),
+                cast_shadow=False, receive_shadow=False))
         tips = tool_tip(self.robot, rec.states)
         if len(tips) > 1:
             seg = np.stack([tips[:-1], tips[1:]], axis=1)
@@ -187,19 +200,15 @@ class PlanViewer:
         with self.server.atomic():
             if k != self._frame:
                 for j, name in enumerate(self.frames):
-                    H = self._poses[k, j]
                     handle = self._link[name]
-                    handle.position = tuple(H[:3, 3])
-                    handle.wxyz = tuple(_wxyz(H[:3, :3]))
-                tip = tool_tip(self.robot, self.rec.states[k : k + 1])[0]
-                self._tip.position = tuple(tip)
+                    handle.position = self._pos[k, j]
+                    handle.wxyz = self._quat[k, j]
+                self._tip.position = self._tips[k]
                 time_k = float(self.rec.times[k])
                 for box, handle in zip(self.scene.boxes, self._boxes, strict=True):
                     if box.is_moving:
                         handle.position = tuple(box.center + box.velocity * time_k)
-                self._clear.value = _fmt(float(self.rec.clearance[k]), 1000, 1)
-                self._h.value = _fmt(float(self.rec.h[k]), 1, 4)
-                self._corr.value = _fmt(float(self.rec.correction[k]), 1, 4)
+                self._clear.value, self._h.value, self._corr.value = self._text[k]
                 self._frame = k
                 self.frames_sent += 1
             self._setting_slider = True
@@ -224,7 +233,7 @@ class PlanViewer:
 
     def _run(self) -> None:
         period = 1.0 / STREAM_HZ
-        last = time.perf_counter()
+        last = next_tick = time.perf_counter()
         while not self._stop.is_set():
             now = time.perf_counter()
             dt, last = now - last, now
@@ -237,7 +246,10 @@ class PlanViewer:
                 t = self._t
             if playing:
                 self._show(t)
-            self._stop.wait(max(0.0, period - (time.perf_counter() - now)))
+            # fixed deadlines (not a fixed sleep), so that the time a frame takes to send does
+            # not lower the rate; a late tick is not made up for
+            next_tick = max(next_tick + period, time.perf_counter())
+            self._stop.wait(max(0.0, next_tick - time.perf_counter()))
 
     def close(self) -> None:
         """Stop the playback thread and the server."""
