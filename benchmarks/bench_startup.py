@@ -10,8 +10,9 @@ Compared: the code at git revision ``--baseline`` (extracted with ``git archive`
 temporary folder) and the working tree, both with the same interpreter; the working tree also
 with ``--no-figures --no-replay``. A second part times the stages inside one process of the
 working tree (imports, robot, problem, collision world with numba's cached kernels, plan,
-clearance, replay, figures) and reports whether torch and matplotlib were imported before the
-answer.
+clearance, replay, figures), once with the NumPy geometry kernels (``CBFINC_KERNELS=numpy``,
+what ``cbfinc plan --planner rrt-line`` selects) and once with numba's, and reports whether torch
+and matplotlib were imported before the answer.
 
 Run: ``.venv/bin/python benchmarks/bench_startup.py [--baseline REV] [-n 5]`` (about a minute
 on 2 cores). Writes ``benchmarks/results/startup.csv`` and ``docs/figures/startup.png`` and
@@ -119,10 +120,12 @@ def main() -> None:
         print(f"{name}: answer {statistics.median(ans):.2f} s, exit {statistics.median(ext):.2f} s",
               file=sys.stderr)
 
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
-    stages = json.loads(subprocess.run([sys.executable, "-c", _STAGES], env=env, check=True,
-                                       capture_output=True, text=True).stdout.strip()
-                        .splitlines()[-1])
+    stages = {}
+    for kernels in ("numpy", "numba"):
+        env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "CBFINC_KERNELS": kernels}
+        stages[kernels] = json.loads(subprocess.run(
+            [sys.executable, "-c", _STAGES], env=env, check=True, capture_output=True,
+            text=True).stdout.strip().splitlines()[-1])
 
     Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
     with open(args.csv, "w", newline="") as f:
@@ -135,9 +138,13 @@ def main() -> None:
     for r in rows:
         print(f"| {r['variant']} | {r['answer_median_s']:.2f} ({r['answer_max_s']:.2f}) | "
               f"{r['exit_median_s']:.2f} ({r['exit_max_s']:.2f}) |")
-    print("\nStages in one process (working tree):\n\n| stage | s |\n|---|---:|")
-    for k, v in stages.items():
-        print(f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |")
+    print("\nStages in one process (working tree), with the NumPy kernels (what `cbfinc plan "
+          "--planner rrt-line` uses) and with numba's:\n\n"
+          "| stage | NumPy kernels [s] | numba kernels [s] |\n|---|---:|---:|")
+    for k, v in stages["numpy"].items():
+        w = stages["numba"][k]
+        print(f"| {k} | {v:.3f} | {w:.3f} |" if isinstance(v, float)
+              else f"| {k} | {v} | {w} |")
 
     import matplotlib
 

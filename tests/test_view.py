@@ -4,7 +4,8 @@ The browser tests drive Debian's ``chromium`` (``/usr/bin/chromium``, installed 
 where apt is available) with the ``playwright`` package (its own browsers are never
 downloaded); they are skipped, saying why, when either is missing. With
 ``CBFINC_SCREENSHOT_DIR`` set, the viewer test saves its screenshot there (the README's
-picture is made that way: ``CBFINC_SCREENSHOT_DIR=docs/figures pytest tests/test_view.py``).
+pictures are made that way: ``CBFINC_SCREENSHOT_DIR=docs/figures pytest tests/test_view.py``
+writes viewer.png and replay.png).
 """
 
 from __future__ import annotations
@@ -207,25 +208,31 @@ def test_replay_animates_the_arm_in_chromium(browser, tmp_path) -> None:
         page.wait_for_function(f"window.__replay.frames > {n + 2}")
         shots.append(_pixels(canvas.screenshot()))
     assert not errors, errors
+    target = os.environ.get("CBFINC_SCREENSHOT_DIR")
+    if target:
+        page.evaluate(f"window.__replay.setTime({duration / 2})")
+        page.wait_for_timeout(500)
+        page.screenshot(path=str(Path(target) / "replay.png"))
     assert all(_not_blank(s) for s in shots)
     moved = np.abs(shots[0] - shots[1]).max(axis=2) > 30
     assert moved.mean() > 0.002, "the arm did not move between the two times"
     page.close()
 
 
-def test_viewer_shows_the_plan_in_chromium(browser, magician_robot) -> None:
+def test_viewer_shows_the_plan_in_chromium(browser, panda_robot) -> None:
     pytest.importorskip("viser")
     from cbfinc.view.recording import record_plan
     from cbfinc.view.viewer import PlanViewer
 
-    pr = shipped_problem("magician", "easy", 0)
-    world = CollisionWorld(magician_robot, pr.scene)
-    res = plan(magician_robot, world, pr.start, pr.goal, method="scbf-rrt", seed=0)
+    pr = shipped_problem("panda", "hard", 0)
+    world = CollisionWorld(panda_robot, pr.scene)
+    res = plan(panda_robot, world, pr.start, pr.goal, method="scbf-rrt", seed=0)
     traj = res.path.resample(1 / 30, keep_corners=True)
-    rec = record_plan(magician_robot, world, traj, title="magician easy:0 scbf-rrt",
+    rec = record_plan(panda_robot, world, traj, title=f"{pr.problem_id}: scbf-rrt, seed 0",
                       path=res.path, path_h=res.path_h, path_correction=res.path_correction,
                       tree=res.tree)
-    viewer = PlanViewer(magician_robot, pr.scene, rec, port=0, autoplay=False)
+    assert np.isfinite(rec.h).any()  # the read-outs have values to show
+    viewer = PlanViewer(panda_robot, pr.scene, rec, port=0, autoplay=False)
     try:
         page = browser.new_page(viewport={"width": 1200, "height": 760})
         page.goto(viewer.url)
@@ -243,8 +250,11 @@ def test_viewer_shows_the_plan_in_chromium(browser, magician_robot) -> None:
         assert viewer.frames_sent >= 2
         target = os.environ.get("CBFINC_SCREENSHOT_DIR")
         if target:
-            viewer.set_time(rec.duration * 0.5)
-            page.wait_for_timeout(1200)
+            viewer.set_time(rec.duration * 0.45)
+            close = page.locator("button.mantine-Notification-closeButton")
+            if close.count():  # viser's "software WebGL" notice: not part of the picture
+                close.first.click()
+            page.wait_for_timeout(1500)
             page.screenshot(path=str(Path(target) / "viewer.png"))
         page.close()
     finally:

@@ -16,6 +16,7 @@ The viewer runs until Ctrl-C (or ``--duration`` seconds) and opens the system br
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gzip
 import json
 import time
@@ -45,9 +46,12 @@ def _planned(robot, problem, method: str, *, title: str, seed, validator: str = 
     world = CollisionWorld(robot, problem.scene)
     res = plan(robot, world, problem.start, problem.goal, method=method, seed=seed,
                validator=validator, goal_criterion=goal_criterion)
-    if res.path is None:
+    if res.path is None:  # start and goal, with the tree the search grew
         rec = record_still(robot, world, [problem.start, problem.goal],
                            title=f"{title}: not solved (start, then goal)")
+        if res.tree is not None:
+            rec = dataclasses.replace(rec, tree_states=res.tree.states,
+                                      tree_parent=res.tree.parent)
         return problem.scene, rec, res
     out = finish_plan(world, res.path, res.summary(), res)
     rec = record_plan(robot, world, out.traj30, title=title, clearance=out.clearance,
