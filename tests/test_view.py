@@ -76,6 +76,10 @@ def test_joint_trajectory_message_shape(panda_robot, tmp_path) -> None:
     np.testing.assert_allclose(p[1]["velocities"], [0.5] * 6 + [1.0])
     assert p[2]["time_from_start"] == {"sec": 1, "nanosec": 500_000_000}
     assert set(p[1]) == {"positions", "velocities", "accelerations", "effort", "time_from_start"}
+    slow = joint_trajectory_message(Trajectory(t, q), panda_robot.joint_names, time_scale=2.0)
+    assert slow["points"][2]["time_from_start"] == {"sec": 3, "nanosec": 0}
+    np.testing.assert_allclose(slow["points"][1]["velocities"], [0.25] * 6 + [0.5])
+    assert slow["points"][1]["positions"] == p[1]["positions"]
     path = tmp_path / "jt.json"
     write_joint_trajectory(path, Trajectory(t, q), panda_robot.joint_names)
     assert json.loads(path.read_text())["header"]["frame_id"] == ""

@@ -50,18 +50,23 @@ def knot_derivatives(times: np.ndarray, states: np.ndarray) -> tuple[np.ndarray,
 
 
 def joint_trajectory_message(traj: Trajectory, joint_names: tuple[str, ...] | list[str], *,
-                             frame_id: str = "") -> dict[str, Any]:
+                             frame_id: str = "", time_scale: float = 1.0) -> dict[str, Any]:
     """The JointTrajectory message of ``traj`` (times taken from its first time stamp).
 
     Knots at the same time stamp as the previous one are dropped (a message's
-    ``time_from_start`` must increase).
+    ``time_from_start`` must increase). ``time_scale`` > 1 plays the same path slower: times
+    multiplied by it, velocities divided by it, accelerations by its square (the planned
+    velocities reach the robot's bounds; a real arm's acceleration limits may need this).
 
     Raises:
-        ValueError: ``joint_names`` does not match the trajectory's joint count.
+        ValueError: ``joint_names`` does not match the trajectory's joint count, or
+            ``time_scale`` is not a finite number > 0.
     """
     if len(joint_names) != traj.n_dof:
         raise ValueError(f"joint_names: {len(joint_names)} names for {traj.n_dof} joints")
-    t = np.asarray(traj.times, dtype=float) - float(traj.times[0])
+    if not (math.isfinite(time_scale) and time_scale > 0):
+        raise ValueError(f"time_scale: must be a finite number > 0, got {time_scale}")
+    t = (np.asarray(traj.times, dtype=float) - float(traj.times[0])) * time_scale
     keep = np.concatenate([[True], np.diff(t) > 0])
     t, q = t[keep], np.asarray(traj.states, dtype=float)[keep]
     vel, acc = knot_derivatives(t, q)
@@ -73,10 +78,12 @@ def joint_trajectory_message(traj: Trajectory, joint_names: tuple[str, ...] | li
 
 
 def write_joint_trajectory(path: str | os.PathLike, traj: Trajectory,
-                           joint_names: tuple[str, ...] | list[str]) -> None:
+                           joint_names: tuple[str, ...] | list[str], *,
+                           time_scale: float = 1.0) -> None:
     """Write the message as JSON (atomically). JSON is YAML: the file is the message text
     that ``ros2 topic pub`` takes."""
-    files.write_json(path, joint_trajectory_message(traj, joint_names), indent=1)
+    files.write_json(path, joint_trajectory_message(traj, joint_names, time_scale=time_scale),
+                     indent=1)
 
 
 def read_joint_trajectory(path: str | os.PathLike) -> tuple[list[str], Trajectory]:

@@ -20,6 +20,7 @@ executable, time-stamped trajectory (and a moving scene is checked at the right 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -76,7 +77,7 @@ class Edge:
             ``controls[k]`` (nan where none was evaluated), or None (a steer without a
             controller). For the viewer's read-out; no planning decision uses it.
         correction: (T − 1,) |u − u_nom| [rad/s] of that control step (the safety filter's
-            change of the nominal command), or None.
+            change of the nominal command; nan where h is nan: no filter), or None.
     """
 
     states: np.ndarray
@@ -378,7 +379,10 @@ class ControllerSteer:
             online += c2 - c0
             _, m, last = rollout.hold(cs.u)
             h_steps[k : k + m] = cs.h
-            corr_steps[k : k + m] = float(np.linalg.norm(np.asarray(cs.u) - cs.u_nominal))
+            # a correction only where a safety filter looked at a barrier: a controller without
+            # one (LQR, a cloned policy, the bare actor) reports u_nominal = u, not a correction
+            corr_steps[k : k + m] = (float(np.linalg.norm(np.asarray(cs.u) - cs.u_nominal))
+                                     if math.isfinite(cs.h) else math.nan)
             piece, ptimes = states[k : k + m + 1], times[k : k + m + 1]
 
             # last safe index in the piece: joint limits first (``last``), then the validator
