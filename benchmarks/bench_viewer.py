@@ -12,7 +12,9 @@ frames), with that plan's tree and read-outs. Then, with headless Chromium (Debi
   seconds: (a) the websocket frames the page receives (playwright's view of the socket, which
   viser's client opens in a worker), grouped into updates (frames closer than 8 ms together
   are one update: the server sends one pose update per played frame), and (b) the page's
-  requestAnimationFrame callbacks (frames the browser drew). Both per second.
+  requestAnimationFrame callbacks (frames the browser drew). Both per second. Then (c) the
+  frames a viewer in the benchmark's own process sends per second while a page watches
+  (``PlanViewer.frames_sent``), which separates the server's rate from the browser's.
 
 Run: ``.venv/bin/python benchmarks/bench_viewer.py [--runs 3] [--seconds 10]`` (about a
 minute). Writes ``benchmarks/results/viewer.csv`` and prints a Markdown table.
@@ -124,6 +126,26 @@ def one_run(browser, run_dir: Path, seconds: float) -> dict:
             "raf_per_s": (raf1 - raf0) / span}
 
 
+def server_rate(browser, run_dir: Path, seconds: float) -> float:
+    """Frames per second a :class:`PlanViewer` in this process sends while one page watches."""
+    from cbfinc.cli.view import _from_run_dir
+    from cbfinc.view.viewer import PlanViewer
+
+    robot, scene, rec = _from_run_dir(run_dir)
+    viewer = PlanViewer(robot, scene, rec, port=0, autoplay=True)
+    try:
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(viewer.url)
+        page.get_by_text("clearance [mm]").wait_for(timeout=60_000)
+        n0, t0 = viewer.frames_sent, time.perf_counter()
+        page.wait_for_timeout(seconds * 1000)
+        rate = (viewer.frames_sent - n0) / (time.perf_counter() - t0)
+        page.close()
+    finally:
+        viewer.close()
+    return rate
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=3)
@@ -141,6 +163,7 @@ def main() -> None:
         one_run(browser, run_dir, 2.0)  # warm-up: disk caches (meshes, Python bytecode)
         for _ in range(args.runs):
             rows.append(one_run(browser, run_dir, args.seconds))
+            rows[-1]["server_frames_per_s"] = server_rate(browser, run_dir, args.seconds)
             print(rows[-1], file=sys.stderr)
         browser.close()
     Path(args.csv).parent.mkdir(parents=True, exist_ok=True)
@@ -155,6 +178,7 @@ def main() -> None:
                        ("page_shown_s", "process start to scene shown in Chromium [s]"),
                        ("updates_per_s", "pose updates received per second"),
                        ("ws_messages_per_s", "websocket messages per second"),
+                       ("server_frames_per_s", "frames the viewer sent per second (in process)"),
                        ("raf_per_s", "frames drawn per second (requestAnimationFrame)")):
         v = [r[key] for r in rows]
         print(f"| {label} | {statistics.median(v):.2f} ({min(v):.2f}-{max(v):.2f}) |")

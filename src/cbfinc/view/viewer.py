@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from cbfinc.robots.robot import Robot
-from cbfinc.view.meshes import LinkMesh, frame_poses, visual_meshes
+from cbfinc.view.meshes import LinkMesh, visual_meshes
 from cbfinc.view.recording import Recording
 from cbfinc.view.replay import tool_tip, tree_segments
 
@@ -65,19 +65,18 @@ class PlanViewer:
         self.robot, self.scene, self.rec = robot, scene, rec
         self.meshes = visual_meshes(robot) if meshes is None else meshes
         self.frames = list(dict.fromkeys(m.frame for m in self.meshes))
-        # everything a frame sends, computed once: positions, quaternions, tip, read-outs
-        poses = frame_poses(robot, rec.states, self.frames)                # (T, F, 4, 4)
-        self._pos = poses[:, :, :3, 3].copy()
-        self._quat = np.array([[_wxyz(H[:3, :3]) for H in row] for row in poses])
-        self._tips = tool_tip(robot, rec.states)
+        # the read-outs of every frame, formatted once
         self._text = [(_fmt(float(c), 1000, 1), _fmt(float(h), 1, 4), _fmt(float(u), 1, 4))
                       for c, h, u in zip(rec.clearance, rec.h, rec.correction, strict=True)]
+        self._data = robot.model.createData()
+        self._frame_ids = [robot.model.getFrameId(name) for name in self.frames]
         self._t0 = float(rec.times[0])
         self.duration = rec.duration
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = int(self.server.get_port())
         self.host = host
         self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
         self._playing = autoplay and len(rec.times) > 1
         self._t = 0.0
         self._frame = -1
@@ -194,23 +193,42 @@ class PlanViewer:
         i = int(np.searchsorted(self.rec.times, self._t0 + t, side="right")) - 1
         return min(max(i, 0), len(self.rec.times) - 1)
 
+    def state_at(self, t: float) -> np.ndarray:
+        """(n,) configuration at ``t`` [s from the start]: linear between the frames, i.e. on
+        the planned piecewise-linear path (the frames hold its corners)."""
+        times, states = self.rec.times, self.rec.states
+        i = self.frame_at(t)
+        if i + 1 >= len(times) or times[i + 1] <= times[i]:
+            return states[i]
+        a = min(max((self._t0 + t - times[i]) / (times[i + 1] - times[i]), 0.0), 1.0)
+        return states[i] + a * (states[i + 1] - states[i])
+
     def _show(self, t: float) -> None:
-        """Send the poses, boxes and read-outs of time ``t`` [s from the start]."""
+        """Send the arm at time ``t`` [s from the start] (interpolated, so every tick of the
+        playback is a new pose), the boxes, and the read-outs of the frame at or before it."""
+        import pinocchio as pin
+
         k = self.frame_at(t)
-        with self.server.atomic():
+        q = self.state_at(t)
+        model, data = self.robot.model, self._data
+        # one sender at a time (the playback thread, and set_time or the slider from others):
+        # the kinematics data are shared
+        with self._send_lock, self.server.atomic():
+            pin.forwardKinematics(model, data, q)
+            for name, fid in zip(self.frames, self._frame_ids, strict=True):
+                H = pin.updateFramePlacement(model, data, fid)
+                handle = self._link[name]
+                handle.position = np.array(H.translation)
+                handle.wxyz = _wxyz(H.rotation)
+            self._tip.position = tool_tip(self.robot, q[None])[0]
+            time_t = self._t0 + t
+            for box, handle in zip(self.scene.boxes, self._boxes, strict=True):
+                if box.is_moving:
+                    handle.position = tuple(box.center + box.velocity * time_t)
             if k != self._frame:
-                for j, name in enumerate(self.frames):
-                    handle = self._link[name]
-                    handle.position = self._pos[k, j]
-                    handle.wxyz = self._quat[k, j]
-                self._tip.position = self._tips[k]
-                time_k = float(self.rec.times[k])
-                for box, handle in zip(self.scene.boxes, self._boxes, strict=True):
-                    if box.is_moving:
-                        handle.position = tuple(box.center + box.velocity * time_k)
                 self._clear.value, self._h.value, self._corr.value = self._text[k]
                 self._frame = k
-                self.frames_sent += 1
+            self.frames_sent += 1
             self._setting_slider = True
             try:
                 self._slider.value = round(t, 4)
