@@ -263,3 +263,26 @@ def test_viewer_shows_the_plan_in_chromium(browser, panda_robot) -> None:
         page.close()
     finally:
         viewer.close()
+
+
+def test_viewer_moves_a_moving_box_and_marks_missing_readouts(magician_robot) -> None:
+    pytest.importorskip("viser")
+    from cbfinc.scene import Box, Scene
+    from cbfinc.view.recording import record_still
+    from cbfinc.view.replay import replay_data
+    from cbfinc.view.viewer import PlanViewer
+
+    box = Box(center=[0.6, 0.6, 0.3], half_extents=[0.05, 0.05, 0.05], velocity=[0.0, -0.1, 0.0])
+    scene = Scene((box,))
+    world = CollisionWorld(magician_robot, scene)
+    pr = shipped_problem("magician", "easy", 0)
+    rec = record_still(magician_robot, world, [pr.start, pr.goal], title="moving box")
+    assert replay_data(magician_robot, scene, rec)["boxes"][0]["vel"] == [0.0, -0.1, 0.0]
+    viewer = PlanViewer(magician_robot, scene, rec, port=0, autoplay=False)
+    try:
+        viewer.set_time(1.0)
+        np.testing.assert_allclose(viewer._boxes[0].position, [0.6, 0.5, 0.3])
+        assert viewer._h.value == "–" and viewer._corr.value == "–"
+        assert viewer._clear.value != "–"
+    finally:
+        viewer.close()

@@ -265,8 +265,11 @@ class PlanViewer:
             if playing:
                 self._show(t)
             # fixed deadlines (not a fixed sleep), so that the time a frame takes to send does
-            # not lower the rate; a late tick is not made up for
-            next_tick = max(next_tick + period, time.perf_counter())
+            # not lower the rate: a tick late by less than a period is made up by the next one;
+            # more than a period behind (an overloaded machine), the schedule starts again
+            next_tick += period
+            if next_tick < time.perf_counter() - period:
+                next_tick = time.perf_counter()
             self._stop.wait(max(0.0, next_tick - time.perf_counter()))
 
     def close(self) -> None:
