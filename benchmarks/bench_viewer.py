@@ -6,8 +6,10 @@ frames), with that plan's tree and read-outs. Then, with headless Chromium (Debi
 ``/usr/bin/chromium``, software WebGL: SwiftShader) already running:
 
 * open time: from starting the ``cbfinc view RUN_DIR --no-browser`` process to the page showing
-  the scene (canvas present and the panel's read-outs received over the websocket), split into
-  "server ready" (the process prints its URL) and "page shown";
+  the scene (canvas present, the panel's read-outs received over the websocket, and two more
+  frames drawn after them), split into
+  "server ready" (the process prints its URL: the server starts before the run folder is read,
+  so the page can load meanwhile) and "page shown";
 * streaming: while the viewer plays the trajectory (it starts playing), for ``--seconds``
   seconds: (a) the websocket frames the page receives (playwright's view of the socket, which
   viser's client opens in a worker), grouped into updates (frames closer than 8 ms together
@@ -106,6 +108,8 @@ def one_run(browser, run_dir: Path, seconds: float) -> dict:
         page.goto(f"http://127.0.0.1:{port}")
         page.wait_for_selector("canvas", timeout=60_000)
         page.get_by_text("clearance [mm]").wait_for(timeout=60_000)
+        n = page.evaluate("window.__bench.raf")  # and a frame drawn after the panel came
+        page.wait_for_function(f"window.__bench.raf > {n + 1}", timeout=60_000)
         t_shown = time.perf_counter() - t0
         page.wait_for_timeout(500)
         ws0, raf0 = len(arrivals), page.evaluate("window.__bench.raf")

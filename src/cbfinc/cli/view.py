@@ -120,17 +120,22 @@ def _from_row(spec: str):
     return robot, scene, rec
 
 
+def check_sources(args: argparse.Namespace) -> None:
+    """Refuse a command line without exactly one source (before anything is started)."""
+    given = [args.run_dir is not None, args.problem is not None, args.row is not None]
+    if sum(given) != 1:
+        raise InvalidInputError("give one of RUN_DIR, --problem (with --robot) or --row")
+    if args.planner is not None and args.problem is None:
+        raise InvalidInputError("--planner goes with --problem")
+
+
 def resolve_view(args: argparse.Namespace):
     """(robot, scene, Recording) of the command's one source."""
     from cbfinc.geometry import CollisionWorld
     from cbfinc.robots import load_robot
     from cbfinc.view.recording import record_still
 
-    given = [args.run_dir is not None, args.problem is not None, args.row is not None]
-    if sum(given) != 1:
-        raise InvalidInputError("give one of RUN_DIR, --problem (with --robot) or --row")
-    if args.planner is not None and args.problem is None:
-        raise InvalidInputError("--planner goes with --problem")
+    check_sources(args)
     if args.run_dir is not None:
         return _from_run_dir(Path(args.run_dir))
     if args.row is not None:
@@ -154,15 +159,24 @@ def resolve_view(args: argparse.Namespace):
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from cbfinc.view.viewer import PlanViewer
+    from cbfinc.view.viewer import PlanViewer, server_url, start_server
 
-    robot, scene, rec = resolve_view(args)
-    viewer = PlanViewer(robot, scene, rec, host=args.host, port=args.port)
-    print(f"viewer at {viewer.url} (Ctrl-C to stop)", flush=True)
-    if not args.no_browser:
-        import webbrowser
+    check_sources(args)
+    # the server first: the browser loads viser's client while the recording is read (or
+    # planned) and the scene is built; the scene appears when it is ready
+    server = start_server(args.host, args.port)
+    try:
+        url = server_url(server)
+        print(f"viewer at {url} (Ctrl-C to stop)", flush=True)
+        if not args.no_browser:
+            import webbrowser
 
-        webbrowser.open(viewer.url)
+            webbrowser.open(url)
+        robot, scene, rec = resolve_view(args)
+        viewer = PlanViewer(robot, scene, rec, server=server)
+    except BaseException:
+        server.stop()
+        raise
     try:
         if args.duration is not None:
             time.sleep(args.duration)

@@ -28,6 +28,20 @@ from cbfinc.view.replay import tool_tip, tree_segments
 STREAM_HZ = 30.0
 
 
+def start_server(host: str = "127.0.0.1", port: int = 8080):
+    """A running, empty ``viser.ViserServer`` (port 0: a free one)."""
+    import viser
+
+    return viser.ViserServer(host=host, port=port, verbose=False)
+
+
+def server_url(server) -> str:
+    """The page of a running server."""
+    host = server.get_host()
+    host = "localhost" if host in ("0.0.0.0", "127.0.0.1", "::", "localhost") else host
+    return f"http://{host}:{server.get_port()}"
+
+
 def _wxyz(R: np.ndarray) -> np.ndarray:
     """(4,) unit quaternion (w, x, y, z) of a (3, 3) rotation."""
     import pinocchio as pin
@@ -55,12 +69,14 @@ class PlanViewer:
         host, port: where the server listens (port 0: a free one; see :attr:`port`).
         meshes: the robot's visual meshes (default: :func:`visual_meshes`).
         autoplay: start playing at once.
+        server: a running ``viser.ViserServer`` to fill (``host`` and ``port`` are then
+            ignored): ``cbfinc view`` starts it first, so that the browser loads the client
+            while the recording is read.
     """
 
     def __init__(self, robot: Robot, scene, rec: Recording, *, host: str = "127.0.0.1",
                  port: int = 8080, meshes: list[LinkMesh] | None = None,
-                 autoplay: bool = True) -> None:
-        import viser
+                 autoplay: bool = True, server=None) -> None:
 
         self.robot, self.scene, self.rec = robot, scene, rec
         self.meshes = visual_meshes(robot) if meshes is None else meshes
@@ -72,9 +88,9 @@ class PlanViewer:
         self._frame_ids = [robot.model.getFrameId(name) for name in self.frames]
         self._t0 = float(rec.times[0])
         self.duration = rec.duration
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.server = start_server(host, port) if server is None else server
         self.port = int(self.server.get_port())
-        self.host = host
+        self.host = host if server is None else self.server.get_host()
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
         self._playing = autoplay and len(rec.times) > 1
@@ -91,8 +107,7 @@ class PlanViewer:
     @property
     def url(self) -> str:
         """The page to open."""
-        host = "localhost" if self.host in ("0.0.0.0", "127.0.0.1", "::") else self.host
-        return f"http://{host}:{self.port}"
+        return server_url(self.server)
 
     # ------------------------------------------------------------------ scene
     def _build_scene(self) -> None:
