@@ -133,3 +133,30 @@ class Method:
                     else f"None or a {self.settings_type.__name__}")
             raise InvalidInputError(f"settings: must be {must} for method {self.name}, got "
                                     f"{type(settings).__name__}")
+
+
+def with_default_observation(settings_type: type, kind: str, build_steer: Callable[..., Any],
+                             build_controller: Callable[..., Any],
+                             observation: Callable[..., Any]) -> dict[str, Callable[..., Any]]:
+    """A point-cloud method's ``build_steer`` / ``build_controller`` / ``observation`` with
+    ``settings_type(observation=kind)`` as the settings when none are given (how one method
+    module registers a full-cloud and a LiDAR entry).
+
+    Args:
+        settings_type: the method's settings dataclass (it has an ``observation`` field).
+        kind: the default observation (``"full"`` or ``"lidar"``).
+        build_steer, build_controller, observation: the method's functions, as
+            :class:`Method` takes them.
+
+    Returns:
+        The three functions by :class:`Method` field name, for ``Method(..., **returned)``.
+    """
+
+    def settings_or_default(settings: Any) -> Any:
+        return settings if settings is not None else settings_type(observation=kind)
+
+    return {
+        "build_steer": lambda r, w, a, s, o: build_steer(r, w, a, settings_or_default(s), o),
+        "build_controller": lambda r, a, s: build_controller(r, a, settings_or_default(s)),
+        "observation": lambda w, s=None: observation(w, settings_or_default(s)),
+    }

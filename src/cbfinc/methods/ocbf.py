@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Literal
 
 from cbfinc import _checks
 from cbfinc.errors import InvalidInputError
-from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.method import Artefact, Method, with_default_observation
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no control code at import
     from cbfinc.cbf.checkpoint import LoadedCbf
@@ -127,15 +127,7 @@ def _steer(robot, world, artefacts, settings, observation):
 
 def _with_observation(kind: str):
     """The method's functions with ``kind`` as the default observation."""
-
-    def settings_or_default(settings):
-        return settings if settings is not None else OcbfSteerSettings(observation=kind)
-
-    return {
-        "build_steer": lambda r, w, a, s, o: _steer(r, w, a, settings_or_default(s), o),
-        "build_controller": lambda r, a, s: _filter(r, a, settings_or_default(s)),
-        "observation": lambda w, s=None: _observation(w, settings_or_default(s)),
-    }
+    return with_default_observation(OcbfSteerSettings, kind, _steer, _filter, _observation)
 
 
 OCBF_RRT = Method(

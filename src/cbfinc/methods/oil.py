@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from cbfinc import _checks
-from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.method import Artefact, Method, with_default_observation
 from cbfinc.methods.ocbf import OBSERVATIONS
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no torch at import
@@ -85,15 +85,7 @@ def _steer(robot, world, artefacts, settings, observation):
 
 def _with_observation(kind: str):
     """The method's functions with ``kind`` as the default observation."""
-
-    def settings_or_default(settings):
-        return settings if settings is not None else OilSteerSettings(observation=kind)
-
-    return {
-        "build_steer": lambda r, w, a, s, o: _steer(r, w, a, settings_or_default(s), o),
-        "build_controller": _controller,
-        "observation": lambda w, s=None: _observation(w, settings_or_default(s)),
-    }
+    return with_default_observation(OilSteerSettings, kind, _steer, _controller, _observation)
 
 
 OIL_RRT = Method(
