@@ -1,4 +1,6 @@
-"""``cbfinc train-rl``: train the sRL actor (DDPG on the reaching environment) for a robot.
+"""``cbfinc train-rl``: train the sRL actor (DDPG on the reaching environment, state
+observation) or, with ``--observation pointcloud``, the oRL actor (the same DDPG on the link
+point clouds, a PointNet features extractor) for a robot.
 
 Needs the ``rl`` extra (stable-baselines3, gymnasium); the rest of the CLI does not.
 """
@@ -11,15 +13,23 @@ import json
 from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
 from cbfinc.errors import InvalidInputError
 
+#: Default minibatch of the oRL DDPG.
+POINTCLOUD_BATCH = 64
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``train-rl`` on the command subparsers."""
     integer = _int_arg()
     t = sub.add_parser("train-rl", help="train the sRL actor (DDPG, state observation) used by "
-                                        "srl-rrt and sopt-rrt")
+                                        "srl-rrt and sopt-rrt, or the oRL actor "
+                                        "(--observation pointcloud) used by orl-rrt")
     t.add_argument("--robot", required=True)
+    t.add_argument("--observation", choices=("state", "pointcloud"), default="state",
+                   help="state: [q, q_goal, d, dd/dq] (sRL, default); pointcloud: [q, q_goal] + "
+                        "every link's cloud of the full observation (oRL)")
     t.add_argument("--out", required=True, type=_path_arg,
-                   help="actor checkpoint (.pt, cbfinc.rlactor); the best evaluation is kept")
+                   help="actor checkpoint (.pt: cbfinc.rlactor, or cbfinc.orlactor for "
+                        "pointcloud); the best evaluation is kept")
     t.add_argument("--log-dir", required=True, type=_path_arg,
                    help="where curve.csv + curve.png go")
     t.add_argument("--timesteps", type=integer, default=300_000,
@@ -35,6 +45,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="Adam step of actor and critic (default 1e-4)")
     t.add_argument("--noise-sigma", type=_float_arg, default=None,
                    help="std of the Gaussian exploration noise on a in [-1, 1] (default 0.2)")
+    t.add_argument("--batch-size", type=integer, default=None,
+                   help="minibatch size (default 256 for state, 64 for pointcloud: a "
+                        "PointNet step on 256 observations costs ~4x more)")
     t.add_argument("--seed", type=integer, default=0)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=_cmd_train_rl)
@@ -50,8 +63,17 @@ def _cmd_train_rl(args: argparse.Namespace) -> int:
 
     robot = load_robot(args.robot)
     optional = {k: v for k, v in (("learning_rate", args.lr),
-                                  ("noise_sigma", args.noise_sigma)) if v is not None}
+                                  ("noise_sigma", args.noise_sigma),
+                                  ("batch_size", args.batch_size)) if v is not None}
+    if args.observation == "pointcloud":
+        from cbfinc.cbf.inputs import DEFAULT_CLOUD_SIZES
+
+        # the oIL / oCBF head widths on the PointNet feature; the smaller minibatch keeps a
+        # gradient step affordable on 2 cores (docs/models.md, "oRL actor")
+        optional = {"actor_hidden": DEFAULT_CLOUD_SIZES["head_hidden"],
+                    "batch_size": POINTCLOUD_BATCH, **optional}
     settings = RlTrainSettings(timesteps=args.timesteps, seed=args.seed,
+                               observation=args.observation,
                                max_minutes=args.max_minutes, eval_every=args.eval_every,
                                eval_episodes=args.eval_episodes, patience=args.patience,
                                **optional)

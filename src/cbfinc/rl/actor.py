@@ -154,6 +154,56 @@ class LoadedActor:
     actor: NumpyActor
 
 
+def read_actor_file(path: str | os.PathLike[str], robot, *, fmt: str, version: int,
+                    what: str, limits: tuple[str, ...]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The checked (meta, state_dict of tensors) of an actor checkpoint ``fmt`` / ``version``
+    for ``robot`` (the reader of ``cbfinc.rlactor`` and ``cbfinc.orlactor``).
+
+    Args:
+        what: the file's name in messages (``"actor checkpoint"``).
+        limits: the metadata's robot arrays that must equal ``robot``'s (``"q_lower"``,
+            ``"q_upper"``, ``"reach"``).
+    Raises:
+        FileFormatError: not a readable ``fmt`` / ``version`` file, damaged, or pickling
+            anything but tensors and plain types.
+        InvalidInputError: trained for another robot, joint count or ``limits``.
+    """
+    from cbfinc.cbf.checkpoint import _torch_load, meta_sha256, tensors_sha256
+
+    path = Path(path)
+    payload = _torch_load(files.read_bytes(path, what, max_bytes=MAX_ACTOR_BYTES), path)
+    if not isinstance(payload, dict) or set(payload) != {"state_dict", "meta"} \
+            or not isinstance(payload["meta"], str):
+        raise FileFormatError(f"{what} {path}: must hold 'state_dict' and a JSON 'meta'")
+    where = f"{what} {path}: 'meta'"
+    meta = files.loads_json(payload["meta"], where, allow_nan=True)
+    if not isinstance(meta, dict):
+        raise FileFormatError(f"{where}: must be a JSON object")
+    files.check_format(meta, where=where, fmt=fmt, version=version)
+    if meta.get("meta_sha256") != meta_sha256(meta):
+        raise FileFormatError(f"{what} {path}: the metadata does not match its "
+                              "checksum (a damaged or edited file)")
+    state = payload["state_dict"]
+    import torch
+
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise FileFormatError(f"{what} {path}: 'state_dict' must map names to tensors")
+    if tensors_sha256(state) != meta.get("tensors_sha256"):
+        raise FileFormatError(f"{what} {path}: the tensors do not match their checksum "
+                              "(a damaged or edited file)")
+    if meta.get("robot") != robot.name or meta.get("n_dof") != robot.n_dof:
+        raise InvalidInputError(f"{what} {path} was trained for robot "
+                                f"'{meta.get('robot')}' ({meta.get('n_dof')} joints), not "
+                                f"'{robot.name}' ({robot.n_dof})")
+    for key in limits:
+        value = getattr(robot, {"q_lower": "lower", "q_upper": "upper"}.get(key, key))
+        stored = np.asarray(meta.get(key, []), dtype=np.float64)
+        if stored.shape != value.shape or np.any(np.abs(stored - value) > TOLERANCE):
+            raise InvalidInputError(f"{what} {path}: {key}: must be robot "
+                                    f"'{robot.name}''s, got {stored.tolist()}")
+    return meta, state
+
+
 def load_actor(path: str | os.PathLike[str], robot) -> LoadedActor:
     """Read an actor checkpoint for ``robot`` and verify its checksums.
 
@@ -162,41 +212,10 @@ def load_actor(path: str | os.PathLike[str], robot) -> LoadedActor:
             pickling anything but tensors and plain types.
         InvalidInputError: trained for another robot, joint count, joint limits or reach.
     """
-    from cbfinc.cbf.checkpoint import _torch_load, meta_sha256, tensors_sha256
-
     path = Path(path)
-    payload = _torch_load(files.read_bytes(path, "actor checkpoint", max_bytes=MAX_ACTOR_BYTES),
-                          path)
-    if not isinstance(payload, dict) or set(payload) != {"state_dict", "meta"} \
-            or not isinstance(payload["meta"], str):
-        raise FileFormatError(f"actor checkpoint {path}: must hold 'state_dict' and a JSON "
-                              "'meta'")
-    where = f"actor checkpoint {path}: 'meta'"
-    meta = files.loads_json(payload["meta"], where, allow_nan=True)
-    if not isinstance(meta, dict):
-        raise FileFormatError(f"{where}: must be a JSON object")
-    files.check_format(meta, where=where, fmt=FORMAT, version=VERSION)
-    if meta.get("meta_sha256") != meta_sha256(meta):
-        raise FileFormatError(f"actor checkpoint {path}: the metadata does not match its "
-                              "checksum (a damaged or edited file)")
-    state = payload["state_dict"]
-    import torch
-
-    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise FileFormatError(f"actor checkpoint {path}: 'state_dict' must map names to tensors")
-    if tensors_sha256(state) != meta.get("tensors_sha256"):
-        raise FileFormatError(f"actor checkpoint {path}: the tensors do not match their checksum "
-                              "(a damaged or edited file)")
-    if meta.get("robot") != robot.name or meta.get("n_dof") != robot.n_dof:
-        raise InvalidInputError(f"actor checkpoint {path} was trained for robot "
-                                f"'{meta.get('robot')}' ({meta.get('n_dof')} joints), not "
-                                f"'{robot.name}' ({robot.n_dof})")
-    for key, value in (("q_lower", robot.lower), ("q_upper", robot.upper),
-                       ("reach", robot.reach)):
-        stored = np.asarray(meta.get(key, []), dtype=np.float64)
-        if stored.shape != value.shape or np.any(np.abs(stored - value) > TOLERANCE):
-            raise InvalidInputError(f"actor checkpoint {path}: {key}: must be robot "
-                                    f"'{robot.name}''s, got {stored.tolist()}")
+    meta, state = read_actor_file(path, robot, fmt=FORMAT, version=VERSION,
+                                  what="actor checkpoint",
+                                  limits=("q_lower", "q_upper", "reach"))
     for key, expected in (("distance_scale", DISTANCE_SCALE), ("delta_scale", DELTA_SCALE)):
         if meta.get(key) != expected:
             raise FileFormatError(f"actor checkpoint {path}: {key}: must be {expected}, got "
@@ -220,9 +239,13 @@ def _clearance(obs: Any) -> tuple[float, np.ndarray]:
 
 
 class _ActorBase:
-    def __init__(self, actor: NumpyActor, u_max: Any, control_dt: float | None = None) -> None:
-        if not isinstance(actor, NumpyActor):
-            raise InvalidInputError(f"actor: must be a NumpyActor, got {type(actor).__name__}")
+    #: The actor class the controller runs.
+    actor_type: type = NumpyActor
+
+    def __init__(self, actor: Any, u_max: Any, control_dt: float | None = None) -> None:
+        if not isinstance(actor, self.actor_type):
+            raise InvalidInputError(f"actor: must be a {self.actor_type.__name__}, got "
+                                    f"{type(actor).__name__}")
         self.actor = actor
         self.u_max = bounds(u_max, "u_max", actor.n_dof).copy()
         self._neg_u_max = -self.u_max

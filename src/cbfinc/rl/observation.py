@@ -65,6 +65,28 @@ class StateEncoding:
         """Length of the encoded vector, 4n + 1."""
         return 4 * self.n + 1
 
+    def encode_goal(self, q: np.ndarray, q_goal: np.ndarray, out: np.ndarray | None = None
+                    ) -> np.ndarray:
+        """The (3n,) part [q, q_goal, tanh((q_goal − q) / DELTA_SCALE)], scaled as in
+        :meth:`encode` (the oRL actor's state input, without the clearance), into ``out``.
+
+        Args:
+            q, q_goal: (n,) joint angles [rad].
+            out: (3n,) float64 buffer to write (None: a new array).
+        """
+        n = self.n
+        if np.shape(q) != (n,) or np.shape(q_goal) != (n,):
+            raise InvalidInputError(f"q, q_goal: must have shape ({n},), got "
+                                    f"{np.shape(q)}, {np.shape(q_goal)}")
+        x = np.empty(3 * n) if out is None else out
+        np.multiply(q - self._centre, self._inv_half, out=x[:n])
+        np.multiply(q_goal - self._centre, self._inv_half, out=x[n:2 * n])
+        np.tanh((q_goal - q) * (1.0 / DELTA_SCALE), out=x[2 * n:3 * n])
+        np.clip(x, -1.0, 1.0, out=x)
+        if not np.all(np.isfinite(x)):
+            raise InvalidInputError("observation: q and q_goal must be finite")
+        return x
+
     def encode(self, q: np.ndarray, q_goal: np.ndarray, d: float, d_grad: np.ndarray
                ) -> np.ndarray:
         """The (4n + 1,) float64 input, clipped to [-1, 1] (a view of a reused buffer: copy it
@@ -76,12 +98,9 @@ class StateEncoding:
             d_grad: (n,) ∂d/∂q [m/rad].
         """
         n, x = self.n, self._x
-        if q.shape != (n,) or q_goal.shape != (n,) or np.shape(d_grad) != (n,):
-            raise InvalidInputError(f"q, q_goal, d_grad: must have shape ({n},), got "
-                                    f"{q.shape}, {q_goal.shape}, {np.shape(d_grad)}")
-        np.multiply(q - self._centre, self._inv_half, out=x[:n])
-        np.multiply(q_goal - self._centre, self._inv_half, out=x[n:2 * n])
-        np.tanh((q_goal - q) * (1.0 / DELTA_SCALE), out=x[2 * n:3 * n])
+        if np.shape(d_grad) != (n,):
+            raise InvalidInputError(f"d_grad: must have shape ({n},), got {np.shape(d_grad)}")
+        self.encode_goal(q, q_goal, out=x[:3 * n])
         x[3 * n] = math.tanh(float(d) / DISTANCE_SCALE)
         np.multiply(d_grad, self._inv_reach, out=x[3 * n + 1:])
         np.clip(x, -1.0, 1.0, out=x)

@@ -1,4 +1,12 @@
-"""DDPG training of the sRL actor (stable-baselines3) with a learning curve and a stopping rule.
+"""DDPG training of the sRL and oRL actors (stable-baselines3) with a learning curve and a
+stopping rule.
+
+``observation="state"`` (sRL): :class:`~cbfinc.rl.env.ReachEnv`, an MLP actor
+(:mod:`cbfinc.rl.actor`); ``"pointcloud"`` (oRL): :class:`~cbfinc.rl.cloud_env.CloudReachEnv`,
+the PointNet features extractor of :mod:`cbfinc.rl.cloud_features` under the actor's and the
+critic's MLPs (:mod:`cbfinc.rl.cloud_actor`). The replay buffer stores obs and next_obs of
+every transition; for the clouds (Panda: 735 float32 each) it is capped at
+:data:`MAX_BUFFER_BYTES` (the cap is recorded in the checkpoint's ``train.buffer_size``).
 
 Stopping rule: every ``eval_every`` environment steps the current actor (its exported NumPy
 weights, exactly what ships) runs ``eval_episodes`` deterministic episodes of a fixed,
@@ -26,8 +34,9 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
-from cbfinc._checks import count, in_range, positive
+from cbfinc._checks import choice, count, in_range, positive
 from cbfinc._checks import seed as check_seed
+from cbfinc.cbf.inputs import CloudInputs
 from cbfinc.errors import InvalidInputError
 from cbfinc.rl.actor import NumpyActor, save_actor
 from cbfinc.rl.env import ReachEnv, ReachEnvSettings
@@ -36,6 +45,9 @@ from cbfinc.robots.robot import Robot
 
 CURVE_FIELDS = ("timesteps", "wall_s", "train_episodes", "train_return", "train_success",
                 "train_collision", "eval_return", "eval_success", "eval_collision")
+#: Largest replay buffer [bytes] (observation + next observation of every transition).
+MAX_BUFFER_BYTES = 3 * 2**30
+OBSERVATIONS = ("state", "pointcloud")
 #: Seed offset of the evaluation environment (disjoint from the training episodes' stream).
 EVAL_SEED_OFFSET = 1_000_003
 
@@ -64,6 +76,7 @@ class RlTrainSettings:
         min_timesteps: steps before the plateau rule may stop training.
         max_minutes: wall-time budget [min].
         env: the environment's episode and reward.
+        observation: ``"state"`` (sRL) or ``"pointcloud"`` (oRL, the CloudInputs defaults).
     """
 
     timesteps: int = 300_000
@@ -85,8 +98,10 @@ class RlTrainSettings:
     min_timesteps: int = 50_000
     max_minutes: float = 25.0
     env: ReachEnvSettings = ReachEnvSettings()
+    observation: str = "state"
 
     def __post_init__(self) -> None:
+        choice(self.observation, "observation", OBSERVATIONS)
         count(self.timesteps, "timesteps")
         check_seed(self.seed)
         for name in ("actor_hidden", "critic_hidden"):
@@ -131,7 +146,7 @@ def actor_state_dict(model: Any) -> dict[str, np.ndarray]:
     return out
 
 
-def evaluate_actor(actor: NumpyActor, env: ReachEnv, episodes: int, seed: int
+def evaluate_actor(actor: Any, env: ReachEnv, episodes: int, seed: int
                    ) -> tuple[float, float, float]:
     """(mean return, success rate, collision rate) of ``episodes`` deterministic episodes;
     episode i is ``env.reset(seed=[seed, i])``-like (seed + i), so every call sees the same
@@ -172,6 +187,38 @@ class RlTrainResult:
     curve: list[dict[str, float]]
 
 
+@dataclass(frozen=True)
+class _ObservationKind:
+    """What differs between sRL and oRL: the environment, the networks, the export and the
+    checkpoint."""
+
+    label: str
+    make_env: Any
+    policy_kwargs: Any
+    export: Any
+    numpy_actor: Any
+    save: Any
+
+    @classmethod
+    def of(cls, robot: Robot, cfg: RlTrainSettings) -> _ObservationKind:
+        arch = {"net_arch": {"pi": list(cfg.actor_hidden), "qf": list(cfg.critic_hidden)}}
+        if cfg.observation == "state":
+            return cls(
+                "sRL", lambda: ReachEnv(robot, cfg.env), lambda env: arch, actor_state_dict,
+                lambda w: NumpyActor(w, StateEncoding.of_robot(robot)),
+                lambda out, w, **kw: save_actor(out, w, robot=robot, **kw))
+        from cbfinc.rl.cloud_actor import NumpyCloudActor, save_cloud_actor
+        from cbfinc.rl.cloud_env import CloudReachEnv
+        from cbfinc.rl.cloud_features import cloud_actor_state_dict, cloud_policy_kwargs
+
+        inputs = CloudInputs()
+        return cls(
+            "oRL", lambda: CloudReachEnv(robot, cfg.env, inputs=inputs),
+            lambda env: cloud_policy_kwargs(env, cfg.actor_hidden, cfg.critic_hidden),
+            cloud_actor_state_dict, lambda w: NumpyCloudActor(w),
+            lambda out, w, **kw: save_cloud_actor(out, w, robot=robot, inputs=inputs, **kw))
+
+
 def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir: str | Path
                ) -> RlTrainResult:
     """Train the sRL actor for ``robot`` with DDPG; write the checkpoint ``out`` and the curve
@@ -185,17 +232,18 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
     log = files.ensure_folder(log_dir, "log dir")
     torch.set_num_threads(1)
     cfg = settings
-    env = ReachEnv(robot, cfg.env)
-    eval_env = ReachEnv(robot, cfg.env)
+    kind = _ObservationKind.of(robot, cfg)
+    env, eval_env = kind.make_env(), kind.make_env()
     eval_seed = cfg.seed + EVAL_SEED_OFFSET
     n = robot.n_dof
+    obs_bytes = 2 * env.observation_space.shape[0] * 4
+    buffer_size = int(min(cfg.buffer_size, MAX_BUFFER_BYTES // obs_bytes))
     model = DDPG(
-        "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
+        "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=buffer_size,
         learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau,
         gamma=cfg.gamma, train_freq=cfg.train_freq, gradient_steps=1,
         action_noise=NormalActionNoise(np.zeros(n), cfg.noise_sigma * np.ones(n)),
-        policy_kwargs={"net_arch": {"pi": list(cfg.actor_hidden), "qf": list(cfg.critic_hidden)}},
-        seed=cfg.seed, verbose=0, device="cpu",
+        policy_kwargs=kind.policy_kwargs(env), seed=cfg.seed, verbose=0, device="cpu",
     )
     t_start = time.perf_counter()
     curve: list[dict[str, float]] = []
@@ -216,8 +264,8 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
                 self._ret = 0.0
             if self.num_timesteps % cfg.eval_every:
                 return True
-            weights = actor_state_dict(self.model)
-            actor = NumpyActor(weights, StateEncoding.of_robot(robot))
+            weights = kind.export(self.model)
+            actor = kind.numpy_actor(weights)
             ret, succ, coll = evaluate_actor(actor, eval_env, cfg.eval_episodes, eval_seed)
             eps = self._eps
             row = {
@@ -234,8 +282,8 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
             best = state["best"]
             if best is None or (succ, -coll) > (best["eval_success"], -best["eval_collision"]):
                 state["best"], state["weights"] = row, weights
-                save_actor(out, weights, robot=robot, settings_dict=cfg.to_dict(),
-                           train_info={"best": row})
+                kind.save(out, weights, settings_dict=cfg.to_dict(),
+                          train_info={"best": row, "buffer_size": buffer_size})
             improved = best is None or succ >= best["eval_success"] + cfg.min_delta
             state["stale"] = 0 if improved else state["stale"] + 1
             if state["stale"] >= cfg.patience and self.num_timesteps >= cfg.min_timesteps:
@@ -252,11 +300,11 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
         raise InvalidInputError(f"timesteps: must reach one evaluation (eval_every = "
                                 f"{cfg.eval_every}), got {cfg.timesteps}")
     # the final record: how it stopped, with the best weights
-    save_actor(out, state["weights"], robot=robot, settings_dict=cfg.to_dict(), train_info={
+    kind.save(out, state["weights"], settings_dict=cfg.to_dict(), train_info={
         "best": state["best"], "timesteps": int(model.num_timesteps), "wall_s": wall,
         "stopped_by": state["stopped_by"], "evaluations": len(curve),
-        "torch": torch.__version__})
-    _plot_curve(log, curve, robot.name)
+        "buffer_size": buffer_size, "torch": torch.__version__})
+    _plot_curve(log, curve, f"{kind.label} (DDPG) learning curve, {robot.name}")
     return RlTrainResult(Path(out), int(model.num_timesteps), wall, state["stopped_by"],
                          state["best"], curve)
 
@@ -268,7 +316,7 @@ def _write_curve(log: Path, curve: list[dict[str, float]]) -> None:
         writer.writerows(curve)
 
 
-def _plot_curve(log: Path, curve: list[dict[str, float]], robot: str) -> None:
+def _plot_curve(log: Path, curve: list[dict[str, float]], title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -290,7 +338,7 @@ def _plot_curve(log: Path, curve: list[dict[str, float]], robot: str) -> None:
     ax_s.set_ylabel("rate")
     ax_s.set_ylim(0, 1)
     ax_s.legend(fontsize=8)
-    fig.suptitle(f"sRL (DDPG) learning curve, {robot}")
+    fig.suptitle(title)
     fig.tight_layout()
     files.save_figure(fig, log / "curve.png")
     plt.close(fig)
