@@ -148,7 +148,7 @@ def test_variants_and_their_settings():
     assert {"ocbf-full", "ocbf-lidar", "ocbf-lidar-novel"} <= set(cv.VARIANT_NAMES)
     assert cv.default_variants(["magician"]) == ("lqr", "scbf", "ocbf-full", "ocbf-lidar",
                                                  "ocbf-lidar-novel", "sil", "srl", "sopt",
-                                                 "oil", "oil-lidar")
+                                                 "oil", "oil-lidar", "orl", "orl-lidar")
     assert "hcbf" in cv.default_variants(["panda"])
     with pytest.raises(InvalidInputError, match="methods: hcbf must be used with robot panda"):
         cv.check_variants(["hcbf"], ["magician"])

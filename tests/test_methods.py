@@ -33,19 +33,20 @@ from cbfinc.scene import Box, Scene
 def test_names_labels_and_table1_come_from_the_records():
     assert list(METHODS) == ["rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
                              "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
-                             "oil-rrt-lidar", "bitstar"]
+                             "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar", "bitstar"]
     assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
                               "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
-                              "oil-rrt-lidar")
+                              "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar")
     assert [get_method(n).label for n in METHODS] == [
         "RRT", "RRT (line)", "sCBF-INC-RRT", "oCBF-INC-RRT", "oCBF-INC-RRT (LiDAR)",
         "hCBF-steer", "sIL-steer", "sRL", "sOpt", "oIL-steer",
-        "oIL-steer (LiDAR)", "BIT*"]
+        "oIL-steer (LiDAR)", "oRL-steer", "oRL-steer (LiDAR)", "BIT*"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
     assert get_method("sil-rrt").artefact_names == ("sil_model",)
     assert get_method("ocbf-rrt-lidar").artefact_names == ("ocbf_model",)
     assert get_method("sopt-rrt").artefact_names == ("srl_model",)
     assert get_method("oil-rrt").artefact_names == ("oil_model",)
+    assert get_method("orl-rrt-lidar").artefact_names == ("orl_model",)
     assert all(not get_method(n).artefacts for n in ("rrt", "rrt-line", "hcbf-rrt", "bitstar"))
     assert [n for n in METHODS if not METHODS[n].supports("magician")] == ["hcbf-rrt"]
 
@@ -54,7 +55,7 @@ def test_unknown_method_lists_the_valid_ones():
     with pytest.raises(InvalidInputError,
                        match="method: must be one of rrt, rrt-line, scbf-rrt, ocbf-rrt, "
                              "ocbf-rrt-lidar, hcbf-rrt, sil-rrt, srl-rrt, sopt-rrt, oil-rrt, "
-                             "oil-rrt-lidar, bitstar, got 'x'"):
+                             "oil-rrt-lidar, orl-rrt, orl-rrt-lidar, bitstar, got 'x'"):
         get_method("x")
 
 

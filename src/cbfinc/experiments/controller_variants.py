@@ -107,6 +107,10 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       "BIT* paths on the full point cloud; no safety filter"),
     ControllerVariant("oil-lidar", "oil-rrt-lidar", "oIL (LiDAR)", note="the same policy on "
                       "the two arm LiDARs' points; no safety filter"),
+    ControllerVariant("orl", "orl-rrt", "oRL (full)", note="the DDPG actor on the full point "
+                      "cloud (PointNet features); no safety filter"),
+    ControllerVariant("orl-lidar", "orl-rrt-lidar", "oRL (LiDAR)", note="the same actor on the "
+                      "two arm LiDARs' points; no safety filter"),
 )
 VARIANT_NAMES: tuple[str, ...] = tuple(v.name for v in VARIANTS)
 _BY_NAME = {v.name: v for v in VARIANTS}

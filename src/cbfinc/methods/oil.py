@@ -28,7 +28,7 @@ if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no torch at i
 
 @dataclass(frozen=True)
 class OilSteerSettings:
-    """What the oIL policy observes.
+    """What a point-cloud policy (oIL, oRL) observes.
 
     Attributes:
         observation: ``"full"`` (N surface points, the default) or ``"lidar"`` (the arm's two
@@ -59,15 +59,30 @@ OIL_MODEL = Artefact(
 )
 
 
-def _inputs(artefacts: Any = None) -> Any:
-    from cbfinc.cbf.inputs import CloudInputs
+def cloud_method_functions(kind: str, artefact: str, build_controller) -> dict[str, Any]:
+    """The ``build_steer``, ``build_controller`` and ``observation`` of a point-cloud policy
+    method (oIL, oRL) whose loaded artefact ``artefact`` has the ``inputs`` it was trained on,
+    with ``kind`` (``"full"`` or ``"lidar"``) as the default observation."""
 
-    return CloudInputs() if artefacts is None else artefacts[OIL_MODEL.name].inputs
+    def settings_or_default(settings):
+        return settings if settings is not None else OilSteerSettings(observation=kind)
 
+    def observation(world, settings=None, artefacts=None):
+        from cbfinc.cbf.inputs import CloudInputs
 
-def _observation(world, settings=None, artefacts=None):
-    cfg = settings or OilSteerSettings()
-    return _inputs(artefacts).observation(world.robot, world, kind=cfg.observation)
+        inputs = CloudInputs() if artefacts is None else artefacts[artefact].inputs
+        cfg = settings_or_default(settings)
+        return inputs.observation(world.robot, world, kind=cfg.observation)
+
+    def steer(robot, world, artefacts, settings, obs):
+        from cbfinc.planning import ControllerSteer
+
+        cfg = settings_or_default(settings)
+        obs = obs if obs is not None else observation(world, cfg, artefacts)
+        return ControllerSteer(build_controller(robot, artefacts, cfg), observe=obs.observe)
+
+    return {"build_steer": steer, "build_controller": build_controller,
+            "observation": lambda w, s=None: observation(w, s)}
 
 
 def _controller(robot, artefacts, settings) -> CloudPolicyController:
@@ -76,24 +91,8 @@ def _controller(robot, artefacts, settings) -> CloudPolicyController:
     return CloudPolicyController(artefacts[OIL_MODEL.name].numpy_model, robot.u_max)
 
 
-def _steer(robot, world, artefacts, settings, observation):
-    from cbfinc.planning import ControllerSteer
-
-    obs = observation if observation is not None else _observation(world, settings, artefacts)
-    return ControllerSteer(_controller(robot, artefacts, settings), observe=obs.observe)
-
-
-def _with_observation(kind: str):
-    """The method's functions with ``kind`` as the default observation."""
-
-    def settings_or_default(settings):
-        return settings if settings is not None else OilSteerSettings(observation=kind)
-
-    return {
-        "build_steer": lambda r, w, a, s, o: _steer(r, w, a, settings_or_default(s), o),
-        "build_controller": _controller,
-        "observation": lambda w, s=None: _observation(w, settings_or_default(s)),
-    }
+def _with_observation(kind: str) -> dict[str, Any]:
+    return cloud_method_functions(kind, OIL_MODEL.name, _controller)
 
 
 OIL_RRT = Method(

@@ -7,12 +7,14 @@ magician   200          (150, 3000)       3000                ``magician_scbf.pt
                                                           ``magician_ocbf.pt``,
                                                           ``magician_sil.pt``,
                                                           ``magician_srl.pt``,
-                                                          ``magician_oil.pt``
+                                                          ``magician_oil.pt``,
+                                                          ``magician_orl.pt``
 panda      500          (600, 6000)       6000                ``panda_scbf.pt``,
                                                           ``panda_ocbf.pt``,
                                                           ``panda_sil.pt``,
                                                           ``panda_srl.pt``,
-                                                          ``panda_oil.pt``
+                                                          ``panda_oil.pt``,
+                                                          ``panda_orl.pt``
 =========  ===========  ================  ==================  =========================
 
 The node limits are the authors'. E1 is about the 55th percentile of the solved candidates'
@@ -77,13 +79,15 @@ PROFILES: Mapping[str, RobotProfile] = MappingProxyType({
                                                "ocbf_model": "magician_ocbf.pt",
                                                "sil_model": "magician_sil.pt",
                                                "srl_model": "magician_srl.pt",
-                                               "oil_model": "magician_oil.pt"})),
+                                               "oil_model": "magician_oil.pt",
+                                               "orl_model": "magician_orl.pt"})),
     "panda": RobotProfile("panda", 500, (600, 6000), 6000,
                           MappingProxyType({"scbf_model": "panda_scbf.pt",
                                             "ocbf_model": "panda_ocbf.pt",
                                             "sil_model": "panda_sil.pt",
                                             "srl_model": "panda_srl.pt",
-                                            "oil_model": "panda_oil.pt"})),
+                                            "oil_model": "panda_oil.pt",
+                                            "orl_model": "panda_orl.pt"})),
 })
 
 

@@ -27,6 +27,10 @@ from cbfinc.geometry.link_frames import POINT_FEATURES
 from cbfinc.rl.env import ReachEnv, ReachEnvSettings
 from cbfinc.robots.robot import Robot
 
+#: Bound of the cloud entries in the observation space [m] (link-frame points of the
+#: training scenes lie within ~2 m; normals are unit).
+CLOUD_BOUND = 10.0
+
 
 def cloud_shape(robot: Robot, inputs: CloudInputs) -> tuple[int, int, int]:
     """(L, M, 6): the link frames, points per link (K + the floor point) and point features of
@@ -65,7 +69,7 @@ class CloudReachEnv(ReachEnv):
         self.inputs = inputs or CloudInputs()
         self.cloud_shape = cloud_shape(robot, self.inputs)
         n, size = robot.n_dof, int(np.prod(self.cloud_shape))
-        low = np.concatenate([-np.ones(3 * n), np.full(size, -np.inf)]).astype(np.float32)
+        low = np.concatenate([-np.ones(3 * n), np.full(size, -CLOUD_BOUND)]).astype(np.float32)
         self.observation_space = gym.spaces.Box(low, -low, dtype=np.float32)
         self._cloud = None
 
