@@ -143,6 +143,20 @@ class NumpyPointNetEncoder:
         self._combine = tuple((self._cast(w.T), self._cast(b)) for w, b in stacks["combine"])
         return D
 
+    @staticmethod
+    def _head_joints(head: list, D: int, blocks: int) -> int:
+        """n of a head on ``blocks`` joint vectors and the feature (blocks·n + D inputs) with n
+        outputs (a policy's head: oIL's on [q, q_goal], oRL's on [q, q_goal, q_goal − q])."""
+        w1 = head[0][0]
+        head_in = w1.shape[1] if w1.ndim == 2 else 0
+        if (head_in - D) % blocks or head_in - D < blocks:
+            raise InvalidInputError(f"state_dict['head.0.weight']: must have {blocks}n + {D} "
+                                    f"inputs (n >= 1), got {head_in}")
+        n = (head_in - D) // blocks
+        if _check_chain(head, head_in, "head") != n:
+            raise InvalidInputError(f"state_dict: the last head layer must have n = {n} outputs")
+        return n
+
     def _cast(self, a: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(a, dtype=self._dtype)
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc import _checks
-from cbfinc.cbf.numpy_mlp import check_chain, state_dict_limits
+from cbfinc.cbf.numpy_mlp import state_dict_limits
 from cbfinc.cbf.numpy_pointnet import NumpyPointNetEncoder, parse_state_dict
 from cbfinc.control.controller import ControlStep
 from cbfinc.errors import InvalidInputError
@@ -45,14 +45,7 @@ class NumpyCloudPolicy(NumpyPointNetEncoder):
     def __init__(self, state_dict: Mapping[str, Any], *, dtype: str = "float32") -> None:
         stacks, other = parse_state_dict(state_dict, extra_keys=("u_max",))
         D = self._build_encoder(stacks, other, dtype)
-        w1 = stacks["head"][0][0]
-        head_in = w1.shape[1] if w1.ndim == 2 else 0
-        if (head_in - D) % 2 or head_in - D < 2:
-            raise InvalidInputError(f"state_dict['head.0.weight']: must have 2n + {D} inputs "
-                                    f"(n >= 1), got {head_in}")
-        n = (head_in - D) // 2
-        if check_chain(stacks["head"], head_in, "head") != n:
-            raise InvalidInputError(f"state_dict: the last head layer must have n = {n} outputs")
+        n = self._head_joints(stacks["head"], D, 2)
         lower, upper = state_dict_limits(other, n)
         self._n = n
         self._u_max = check_u_max(other.get("u_max"), n)

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc.cbf.inputs import CloudInputs
-from cbfinc.cbf.numpy_mlp import check_chain, state_dict_limits
+from cbfinc.cbf.numpy_mlp import state_dict_limits
 from cbfinc.cbf.numpy_pointnet import NumpyPointNetEncoder, parse_state_dict
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.rl.action import goal_limited_command
@@ -53,14 +53,7 @@ class NumpyCloudActor(NumpyPointNetEncoder):
     def __init__(self, state_dict: Mapping[str, Any], *, dtype: str = "float32") -> None:
         stacks, other = parse_state_dict(state_dict)
         D = self._build_encoder(stacks, other, dtype)
-        w1 = stacks["head"][0][0]
-        head_in = w1.shape[1] if w1.ndim == 2 else 0
-        if (head_in - D) % 3 or head_in - D < 3:
-            raise InvalidInputError(f"state_dict['head.0.weight']: must have 3n + {D} inputs "
-                                    f"(n >= 1), got {head_in}")
-        n = (head_in - D) // 3
-        if check_chain(stacks["head"], head_in, "head") != n:
-            raise InvalidInputError(f"state_dict: the last head layer must have n = {n} outputs")
+        n = self._head_joints(stacks["head"], D, 3)
         lower, upper = state_dict_limits(other, n)
         self._n = n
         # the reach is not observed (no ∂d/∂q): ones only satisfy the constructor
