@@ -14,7 +14,8 @@ seeded evaluation environment. The best evaluation so far (highest success rate,
 lower collision rate) is kept as the output checkpoint. Training stops at the first of: past
 ``min_timesteps``, the success rate has not beaten the best by ``min_delta`` for ``patience``
 evaluations in a row (the curve has flattened), ``timesteps`` steps, or ``max_minutes`` of wall
-time (the budget).
+time (the budget: checked at every step, and the step that reaches it is evaluated first, so a
+run ends within one evaluation of its budget).
 Which one stopped it is recorded in the checkpoint (``train.stopped_by``) and the curve files.
 
 Curves (``log_dir``): ``curve.csv`` with one row per evaluation (timesteps, wall_s, the
@@ -262,7 +263,8 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
                 self._eps.append((self._ret, bool(info.get("is_success")),
                                   bool(info.get("collided"))))
                 self._ret = 0.0
-            if self.num_timesteps % cfg.eval_every:
+            over = time.perf_counter() - t_start >= 60.0 * cfg.max_minutes
+            if self.num_timesteps % cfg.eval_every and not over:
                 return True
             weights = kind.export(self.model)
             actor = kind.numpy_actor(weights)
