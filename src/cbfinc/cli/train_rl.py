@@ -46,8 +46,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--noise-sigma", type=_float_arg, default=None,
                    help="std of the Gaussian exploration noise on a in [-1, 1] (default 0.2)")
     t.add_argument("--batch-size", type=integer, default=None,
-                   help="minibatch size (default 256 for state, 64 for pointcloud: a "
-                        "PointNet step on 256 observations costs ~4x more)")
+                   help="minibatch size (default 256 for state, 64 for pointcloud: the "
+                        "PointNet gradient step grows with it)")
     t.add_argument("--seed", type=integer, default=0)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=_cmd_train_rl)
