@@ -15,9 +15,11 @@ from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.robots import load_robot
 
 #: Methods whose shipped models do not (yet) reach goals: the sRL actor trained within the
-#: 30-minute budget learned no goal-reaching (docs/models.md, "sRL"), so its steers solve
-#: (almost) none of these problems; what they do solve must still pass every check below.
-WEAK_STEERS = frozenset({"srl-rrt", "sopt-rrt"})
+#: 30-minute budget learned no goal-reaching (docs/models.md, "sRL"), and the oRL actor
+#: reaches 33 % (Magician) / 3 % (Panda) of its evaluation goals (docs/models.md, "oRL"), so
+#: their steers solve (almost) none of these problems; what they do solve must still pass every
+#: check below.
+WEAK_STEERS = frozenset({"srl-rrt", "sopt-rrt", "orl-rrt", "orl-rrt-lidar"})
 
 
 @functools.cache
