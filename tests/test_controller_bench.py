@@ -4,6 +4,7 @@ report and the command line."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -260,3 +261,20 @@ def test_cli(tmp_path, capsys):
     lines = (out / "rows.jsonl").read_text().splitlines()
     assert [(json.loads(x)["index"], json.loads(x)["seed"]) for x in lines] == [
         (0, 0), (0, 1), (1, 0), (1, 1)]  # sorted by trial: problem first
+
+
+def test_csv_summary_round_trips_and_redraws(tmp_path):
+    from cbfinc.experiments.controller_report import (
+        format_csv,
+        main,
+        read_csv_summary,
+    )
+
+    shipped = Path(__file__).resolve().parents[1] / "docs" / "controller.csv"
+    summary = read_csv_summary(shipped)
+    assert summary.cells and format_csv(summary) == shipped.read_text()
+    assert main(["--csv", str(shipped), "--png", str(tmp_path / "f.png")]) == 0
+    assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("robot,setting\npanda,static\n")
+    assert main(["--csv", str(bad), "--png", str(tmp_path / "g.png")]) == 2

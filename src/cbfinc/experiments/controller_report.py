@@ -24,14 +24,14 @@ import io
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cbfinc import files
-from cbfinc.errors import InvalidInputError
+from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.experiments.controller_bench import ControllerTrial, trial_key
 from cbfinc.experiments.controller_problems import SCENE_SETTINGS
 from cbfinc.experiments.controller_variants import VARIANT_NAMES, get_variant
@@ -305,6 +305,59 @@ def format_csv(summary: ControllerSummary) -> str:
     return buf.getvalue()
 
 
+def read_csv_summary(path: str | os.PathLike) -> ControllerSummary:
+    """The cells of a :func:`format_csv` file (no comparisons): how the figure of several
+    runs' summaries (``docs/controller.csv``) is redrawn without their rows.
+
+    Raises:
+        FileFormatError: a file whose columns are not those :func:`format_csv` writes.
+    """
+    text = files.read_bytes(Path(path), "controller summary", max_bytes=2**24).decode()
+    names = [f.name for f in fields(ControllerCell)]
+    cells = []
+    for n, row in enumerate(csv.DictReader(io.StringIO(text)), start=2):
+        try:
+            d: dict[str, Any] = {}
+            for name in names:
+                if name.endswith("_ci"):
+                    lo, hi = row[f"{name[:-3]}_lo"], row[f"{name[:-3]}_hi"]
+                    d[name] = None if lo == "" else (float(lo), float(hi))
+                elif name in ("robot", "setting", "variant"):
+                    d[name] = row[name]
+                elif name in ("n_problems", "n_seeds", "n_success"):
+                    d[name] = int(row[name])
+                else:
+                    d[name] = None if row[name] == "" else float(row[name])
+        except (KeyError, ValueError) as exc:
+            raise FileFormatError(f"controller summary {path}: line {n}: {exc}") from None
+        cells.append(ControllerCell(**d))
+    return ControllerSummary(tuple(cells), ())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m cbfinc.experiments.controller_report --csv F --png P``: redraw the figure of
+    a summary CSV (one line on bad input, exit code 2)."""
+    import argparse
+    import sys
+
+    from cbfinc.errors import CbfincError
+
+    p = argparse.ArgumentParser(prog="python -m cbfinc.experiments.controller_report")
+    p.add_argument("--csv", required=True, help="a controller.csv summary")
+    p.add_argument("--png", required=True, help="the figure to write")
+    args = p.parse_args(argv)
+    try:
+        summary = read_csv_summary(args.csv)
+        if not summary.cells:
+            raise InvalidInputError(f"--csv: {args.csv} holds no cells")
+        files.save_figure(plot_controller(summary), Path(args.png), dpi=110)
+    except CbfincError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{len(summary.cells)} cells; figure: {args.png}")
+    return 0
+
+
 def plot_controller(summary: ControllerSummary):
     """Grouped bars (robot x setting) per variant with 95 % intervals: the three rates and
     the makespan."""
@@ -367,3 +420,7 @@ def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike
     files.write_text(paths["csv"], format_csv(summary))
     files.save_figure(plot_controller(summary), paths["png"], dpi=110)
     return paths
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
