@@ -33,5 +33,11 @@ def test_cli_writes_the_report_and_refuses_a_missing_file(tmp_path, capsys):
                  "--out", str(tmp_path / "rep")]) == 0
     md = (tmp_path / "rep" / "table1.md").read_text()
     assert "hcbf-rrt vs rrt" in md and "sil-rrt vs rrt" in md
+    assert main(["--rows", f"{HCBF}", "--limit", "2", "--baseline", "scbf-rrt",
+                 "--out", str(tmp_path / "rep2")]) == 0
+    md = (tmp_path / "rep2" / "table1.md").read_text()
+    assert "hcbf-rrt vs scbf-rrt" in md and "rrt vs scbf-rrt" in md
     assert main(["--rows", str(tmp_path / "nope.jsonl"), "--out", str(tmp_path / "x")]) == 2
     assert "no such file" in capsys.readouterr().err
+    assert main(["--rows", f"{HCBF}", "--baseline", "oil-rrt", "--out", str(tmp_path / "y")]) == 2
+    assert "no rows of method 'oil-rrt'" in capsys.readouterr().err

@@ -60,6 +60,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--limit", type=int, default=None, help="first N problems of each set")
     p.add_argument("--seeds", default=None, help="comma-separated seeds (default: all)")
     p.add_argument("--methods", default=None, help="comma-separated methods (default: all)")
+    p.add_argument("--baseline", default="rrt", help="the method the others are compared with "
+                   "(default rrt)")
     p.add_argument("--out", required=True, help="folder of table1.md/.csv/.png")
     args = p.parse_args(argv)
     try:
@@ -75,7 +77,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise InvalidInputError(f"--seeds: must be integers, got {args.seeds!r}") from None
         methods = None if args.methods is None else args.methods.split(",")
         rows = combine_rows(paths, limit=args.limit, seeds=seeds, methods=methods)
-        written = write_report(rows, args.out)
+        if args.baseline not in {r["method"] for r in rows}:
+            raise InvalidInputError(f"--baseline: no rows of method {args.baseline!r}")
+        written = write_report(rows, args.out, baseline=args.baseline)
     except CbfincError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -330,16 +330,17 @@ def plot_table1(summary: Table1Summary):
     return fig
 
 
-def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike
-                 ) -> dict[str, Path]:
-    """Write ``table1.md``, ``table1.csv`` and ``table1.png`` (atomically) into ``out_dir``.
+def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike, *,
+                 baseline: str = "rrt") -> dict[str, Path]:
+    """Write ``table1.md``, ``table1.csv`` and ``table1.png`` (atomically) into ``out_dir``,
+    every other method compared with ``baseline``.
 
     Returns the paths by kind (``md``, ``csv``, ``png``).
 
     Raises:
         InvalidInputError: no problem has every method x seed finished yet.
     """
-    summary = summarise(rows)
+    summary = summarise(rows, baseline=baseline)
     if not summary.cells:
         raise InvalidInputError(
             "no problem has a row for every method x seed yet: nothing to report"
