@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from cbfinc import _checks
-from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.method import Artefact, Method, with_default_observation
 from cbfinc.methods.ocbf import OBSERVATIONS
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no torch at import
@@ -64,25 +64,19 @@ def cloud_method_functions(kind: str, artefact: str, build_controller) -> dict[s
     method (oIL, oRL) whose loaded artefact ``artefact`` has the ``inputs`` it was trained on,
     with ``kind`` (``"full"`` or ``"lidar"``) as the default observation."""
 
-    def settings_or_default(settings):
-        return settings if settings is not None else OilSteerSettings(observation=kind)
-
-    def observation(world, settings=None, artefacts=None):
+    def observation(world, settings, artefacts=None):
         from cbfinc.cbf.inputs import CloudInputs
 
         inputs = CloudInputs() if artefacts is None else artefacts[artefact].inputs
-        cfg = settings_or_default(settings)
-        return inputs.observation(world.robot, world, kind=cfg.observation)
+        return inputs.observation(world.robot, world, kind=settings.observation)
 
     def steer(robot, world, artefacts, settings, obs):
         from cbfinc.planning import ControllerSteer
 
-        cfg = settings_or_default(settings)
-        obs = obs if obs is not None else observation(world, cfg, artefacts)
-        return ControllerSteer(build_controller(robot, artefacts, cfg), observe=obs.observe)
+        obs = obs if obs is not None else observation(world, settings, artefacts)
+        return ControllerSteer(build_controller(robot, artefacts, settings), observe=obs.observe)
 
-    return {"build_steer": steer, "build_controller": build_controller,
-            "observation": lambda w, s=None: observation(w, s)}
+    return with_default_observation(OilSteerSettings, kind, steer, build_controller, observation)
 
 
 def _controller(robot, artefacts, settings) -> CloudPolicyController:
