@@ -123,6 +123,26 @@ def check_row(row: Any, where: str) -> None:
             or any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in rng_seed)):
         raise bad_field(where, "rng_seed", "a non-empty list of integers >= 0", rng_seed)
     _text(row, "finished_utc", where, optional=False)
+    _extensions(row, where)
+
+
+def _extensions(row: Mapping[str, Any], where: str) -> None:
+    """``extensions`` (absent or null in rows written before it existed): per-cause counts."""
+    ext = row.get("extensions")
+    if ext is None:
+        return
+    from cbfinc.planning.extensions import END_CAUSES
+
+    def counts(v: Any) -> bool:
+        return (isinstance(v, dict) and set(v) == set(END_CAUSES)
+                and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0
+                        for x in v.values()))
+
+    fr = ext.get("from_root") if isinstance(ext, dict) else None
+    if (not isinstance(ext, dict) or not counts(ext.get("counts")) or not counts(ext.get("steps"))
+            or isinstance(fr, bool) or not isinstance(fr, int) or fr < 0):
+        raise bad_field(where, "extensions", "null or {counts: {cause: n}, steps: {cause: n}, "
+                        "from_root: n} over the causes " + ", ".join(END_CAUSES), ext)
 
 
 def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:

@@ -215,7 +215,8 @@ def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discre
         robot, difficulty, problem_id, index, method, seed, rng_seed, success, explored_nodes,
         tree_size, planning_time, online_time, wall_time [s], collision_checks, stop_reason,
         goal_distance [rad], path_duration [s] (None on failure), max_explored, validator,
-        problem_hash, model_hash, git_rev, finished_utc.
+        problem_hash, model_hash, git_rev, finished_utc, extensions (how the extension
+        attempts ended: :meth:`cbfinc.planning.extensions.ExtensionStats.to_dict`).
     """
     rng_seed = [int(trial.seed), int(trial.index)]
     # the paper's success test (a node in the goal region), for comparability with its Table I
@@ -237,6 +238,7 @@ def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discre
         "model_hash": model_hash if get_method(trial.method).artefacts else None,
         "git_rev": git_rev,
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "extensions": None if res.extensions is None else res.extensions.to_dict(),
     }
 
 

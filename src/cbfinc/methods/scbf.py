@@ -37,16 +37,38 @@ class CbfSteerSettings:
             completeness variant uses the same α.
         complete_after: after this many extensions, switch to the paper's "completeness"
             variant (the CBF only rejects unsafe LQR actions); None: never.
+        stall_window, stall_ratio: the roll-out's stall test
+            (:class:`~cbfinc.planning.ControllerSteer`; None: off).
+        fallback: the vanilla steer of :class:`~cbfinc.planning.fallback.FallbackSteer`:
+            ``"lqr"`` (the LQR roll-out of RRT), ``"line"`` (the straight line of OMPL's RRT) or
+            None (no fallback).
+        fallback_after: failed learned extensions from a node before it extends with the
+            fallback (None: never by count).
+        vanilla_probability: probability of a fallback extension at any time.
     """
 
     cbf: CbfQpSettings = field(default_factory=_tuned_cbf)
     complete_after: int | None = None
+    stall_window: int | None = None
+    stall_ratio: float = 0.25
+    fallback: str | None = None
+    fallback_after: int | None = 2
+    vanilla_probability: float = 0.0
 
     def __post_init__(self) -> None:
         from cbfinc.control.cbf_filter import CbfQpSettings
 
         if not isinstance(self.cbf, CbfQpSettings):
             raise InvalidInputError(f"cbf: must be a CbfQpSettings, got {type(self.cbf).__name__}")
+        if self.fallback not in FALLBACKS:
+            raise InvalidInputError(f"fallback: must be one of {', '.join(map(str, FALLBACKS))}"
+                                    f", got {self.fallback!r}")
+        if self.fallback is not None and self.complete_after is not None:
+            raise InvalidInputError("give either complete_after or fallback, not both")
+
+
+#: Values of :attr:`CbfSteerSettings.fallback`.
+FALLBACKS = (None, "lqr", "line")
 
 
 def load_cbf_model(robot: Robot, model_path: str | os.PathLike | None = None):
@@ -95,15 +117,29 @@ def _observation(world, settings=None):
     return SignedDistanceObservation(world)
 
 
+def with_fallback(steer, cfg: CbfSteerSettings):
+    """``steer`` wrapped in the :class:`~cbfinc.planning.fallback.FallbackSteer` that ``cfg``
+    asks for (``steer`` itself without a fallback)."""
+    if cfg.fallback is None:
+        return steer
+    from cbfinc.planning import ControllerSteer, StraightLineSteer
+    from cbfinc.planning.fallback import FallbackSteer
+
+    vanilla = ControllerSteer() if cfg.fallback == "lqr" else StraightLineSteer()
+    return FallbackSteer(steer, vanilla, after_failures=cfg.fallback_after,
+                         vanilla_probability=cfg.vanilla_probability)
+
+
 def _steer(robot, world, artefacts, settings, observation):
     from cbfinc.planning import ControllerSteer
 
     cfg = settings or CbfSteerSettings()
     obs = observation if observation is not None else _observation(world, settings)
     qp = _filter(robot, artefacts, cfg)
-    steer = ControllerSteer(qp, observe=obs.observe)
+    steer = ControllerSteer(qp, observe=obs.observe, stall_window=cfg.stall_window,
+                            stall_ratio=cfg.stall_ratio)
     if cfg.complete_after is None:
-        return steer
+        return with_fallback(steer, cfg)
     from cbfinc.control.cbf_reject import CbfRejectController
     from cbfinc.planning.switching import SwitchingSteer
 

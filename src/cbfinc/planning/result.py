@@ -17,11 +17,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cbfinc._checks import choice as _choice
 from cbfinc.planning.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from cbfinc.planning.extensions import ExtensionStats
 
 #: Values of :attr:`PlanResult.stop_reason`:
 #:
@@ -88,6 +92,8 @@ class PlanResult:
             to each state (nan where no controller chose it: the start, straight segments,
             the goal join), or None when the steer records none (straight lines, BIT*).
         path_correction: (T,) |u − u_nom| [rad/s] of that control step, or None likewise.
+        extensions: how the extension attempts ended (RRT; None for BIT*), see
+            :mod:`cbfinc.planning.extensions`.
     """
 
     success: bool
@@ -107,6 +113,7 @@ class PlanResult:
     tree: SearchTree | None = field(default=None, repr=False, compare=False)
     path_h: np.ndarray | None = field(default=None, repr=False, compare=False)
     path_correction: np.ndarray | None = field(default=None, repr=False, compare=False)
+    extensions: ExtensionStats | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         _choice(self.stop_reason, "stop_reason", STOP_REASONS)
@@ -135,4 +142,5 @@ class PlanResult:
             "collision_checks": int(self.collision_checks),
             "planning_time": float(self.planning_time), "online_time": float(self.online_time),
             "wall_time": float(self.wall_time), "dense_valid": self.dense_valid,
+            "extensions": None if self.extensions is None else self.extensions.to_dict(),
         }

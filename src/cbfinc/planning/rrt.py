@@ -45,6 +45,7 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionValidator
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.planning.endpoints import check_endpoint
+from cbfinc.planning.extensions import ExtensionStats
 from cbfinc.planning.result import GOAL_CRITERIA, PlanResult, SearchTree
 from cbfinc.planning.steer import Edge, Steer
 from cbfinc.planning.trajectory import Trajectory, segment_duration
@@ -286,6 +287,7 @@ def plan_rrt(
 
     online = 0.0
     explored = 0
+    stats = ExtensionStats()
     goal_node = finish(0)
     reason = "solved" if goal_node >= 0 else "max_explored"
     while goal_node < 0 and explored < settings.max_explored:
@@ -299,6 +301,7 @@ def plan_rrt(
         edge: Edge = steer.extend(tree.states[near].copy(), float(tree.time[near]), target,
                                   validator, rng, is_goal)
         online += edge.online_time
+        stats.record(edge, near == 0)
         if not edge.moved:
             continue
         cuts = edge.breaks if settings.segment_nodes else (edge.breaks[-1],)
@@ -340,4 +343,5 @@ def plan_rrt(
         tree=tree.search_tree(),
         path_h=None if readout is None else readout[0],
         path_correction=None if readout is None else readout[1],
+        extensions=stats,
     )

@@ -71,6 +71,8 @@ class Edge:
         steps: simulation steps integrated and kept (T − 1 for a roll-out; 0 for a straight
             line, which is not simulated).
         stuck: the roll-out ended because it stopped moving (see :class:`ControllerSteer`).
+        stalled: the roll-out ended because it kept moving without getting closer to the
+            target (the stall test of :class:`ControllerSteer`, off by default).
         breaks: indices into ``states`` where segments end, increasing, the last one T − 1
             (empty when T == 1). A planner may put a tree node at each of them.
         h: (T − 1,) the controller's barrier value of the control step that chose
@@ -88,6 +90,7 @@ class Edge:
     online_time: float = 0.0
     steps: int = 0
     stuck: bool = False
+    stalled: bool = False
     breaks: tuple[int, ...] | None = None
     h: np.ndarray | None = None
     correction: np.ndarray | None = None
@@ -135,6 +138,7 @@ class Edge:
         object.__setattr__(self, "reached", bool(self.reached))
         object.__setattr__(self, "collided", bool(self.collided))
         object.__setattr__(self, "stuck", bool(self.stuck))
+        object.__setattr__(self, "stalled", bool(self.stalled))
         object.__setattr__(self, "online_time", float(self.online_time))
         object.__setattr__(self, "steps", int(self.steps))
 
@@ -281,6 +285,9 @@ class ControllerSteer:
         segments_random: segments when the target is a random sample.
         stuck_window: sim steps over which stuck motion is measured.
         stuck_tol: displacement below which the roll-out is stuck [rad].
+        stall_window: sim steps over which progress toward the target is measured; None: no
+            stall test (the authors' roll-out).
+        stall_ratio: the stall test's threshold: progress / path length over the window.
         goal_tolerance: distance to the target at which the roll-out has reached it [rad].
             The default (0.05) is below the planner's 0.2 rad goal radius so that a goal
             roll-out goes on through the goal region instead of stopping on its rim.
@@ -302,6 +309,8 @@ class ControllerSteer:
         segments_random: int = 4,
         stuck_window: int = 9,
         stuck_tol: float = 1e-3,
+        stall_window: int | None = None,
+        stall_ratio: float = 0.25,
         goal_tolerance: float = 0.05,
         observe: ObserveFn | None = None,
         coarse_check: bool = True,
@@ -323,6 +332,11 @@ class ControllerSteer:
         self.stuck_tol = _real(stuck_tol, "stuck_tol")
         if self.stuck_tol < 0:
             raise InvalidInputError(f"stuck_tol: must be >= 0 rad, got {self.stuck_tol}")
+        self.stall_window = None if stall_window is None else _count(stall_window,
+                                                                      "stall_window")
+        self.stall_ratio = _real(stall_ratio, "stall_ratio")
+        if not 0.0 <= self.stall_ratio <= 1.0:
+            raise InvalidInputError(f"stall_ratio: must be in [0, 1], got {self.stall_ratio}")
         self.goal_tolerance = _real(goal_tolerance, "goal_tolerance")
         if self.goal_tolerance < 0:
             raise InvalidInputError(
@@ -336,7 +350,8 @@ class ControllerSteer:
         name = "LQR" if self.controller is None else type(self.controller).__name__
         return (
             f"ControllerSteer({name}, segment_steps={self.segment_steps}, "
-            f"segments_goal={self.segments_goal}, segments_random={self.segments_random})"
+            f"segments_goal={self.segments_goal}, segments_random={self.segments_random}, "
+            f"stall_window={self.stall_window})"
         )
 
     def _controller_for(self, robot: Robot) -> Controller:
@@ -356,6 +371,7 @@ class ControllerSteer:
         n_seg = self.segments_goal if is_goal else self.segments_random
         total = n_seg * self.segment_steps
         window, stuck_tol, tol = self.stuck_window, self.stuck_tol, self.goal_tolerance
+        stall_w, stall_ratio = self.stall_window, self.stall_ratio
         coarse = self.coarse_check and validator.settings.method == "certified"
 
         if float(np.linalg.norm(q0 - goal)) <= tol:
@@ -365,9 +381,14 @@ class ControllerSteer:
                              at_limit="stop")
         states, controls, times = rollout.states, rollout.controls, rollout.times
         h_steps, corr_steps = np.full(total, np.nan), np.full(total, np.nan)
+        if stall_w is not None:
+            # distance to the target and path length travelled, per kept state
+            dist = np.empty(total + 1)
+            arc = np.empty(total + 1)
+            dist[0], arc[0] = float(np.linalg.norm(q0 - goal)), 0.0
         online = 0.0
         k = 0
-        collided = stuck = False
+        collided = stuck = stalled = False
         while not rollout.done:
             q, t = states[k], float(times[k])
             c0 = time.perf_counter()
@@ -408,11 +429,22 @@ class ControllerSteer:
                     slow[len(idx) - len(old):] = disp < stuck_tol
                 else:
                     slow = np.zeros(len(idx), dtype=bool)
-                event = np.flatnonzero(near | slow)
+                stall = np.zeros(len(idx), dtype=bool)
+                if stall_w is not None:
+                    dist[idx] = np.linalg.norm(states[idx] - goal, axis=1)
+                    arc[idx] = arc[k] + np.cumsum(
+                        np.linalg.norm(states[idx] - states[idx - 1], axis=1))
+                    old = idx[idx >= stall_w]
+                    if len(old):
+                        gain = dist[old - stall_w] - dist[old]
+                        moved = arc[old] - arc[old - stall_w]
+                        stall[len(idx) - len(old):] = gain < stall_ratio * moved
+                event = np.flatnonzero(near | slow | stall)
                 if len(event):
                     e = int(event[0])
                     end = e + 1
                     stuck = bool(slow[e] and not near[e])
+                    stalled = bool(stall[e] and not near[e] and not stuck)
                     hit = False
                     k += end
                     break
@@ -438,6 +470,7 @@ class ControllerSteer:
             online_time=online,
             steps=k,
             stuck=stuck,
+            stalled=stalled,
             breaks=tuple(breaks),
             h=h_steps[: T - 1],
             correction=corr_steps[: T - 1],

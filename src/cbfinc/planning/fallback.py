@@ -1,0 +1,93 @@
+"""A learned steer with a vanilla fallback: the robustness mechanism of CBF-INC-RRT.
+
+Where the learned roll-out is weak (a goal slot the filter will not enter, a concave pocket it
+slides along), every extension from the same tree nodes fails the same way: the filter is
+deterministic, so a node whose roll-outs stalled will stall again toward nearby samples.
+:class:`FallbackSteer` counts, per tree node, the failed extensions of its primary (learned)
+steer; from ``after_failures`` failures on, extensions from that node use the vanilla steer
+instead. Independently, each extension uses the vanilla steer with probability
+``vanilla_probability``.
+
+Completeness. With ``vanilla_probability = p > 0`` every extension, whatever happened before, is
+a vanilla extension with probability ≥ p, drawn from the planner's own random stream. Vanilla
+RRT's probabilistic-completeness argument only needs that each extension toward a sample near a
+solution path is a vanilla one with a probability bounded away from zero, so it carries over
+with its rate scaled by p: the planner is probabilistically complete whenever vanilla RRT is.
+Every edge, learned or vanilla, is checked by the same motion validator, so safety does not
+depend on which steer grew it. (The paper's own completeness variant, a switch to "reject only"
+after a fixed number of extensions, is :class:`cbfinc.planning.switching.SwitchingSteer`.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cbfinc._checks import count as _count
+from cbfinc._checks import real as _real
+from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.motion import MotionValidator
+from cbfinc.planning.extensions import FAILED_CAUSES, end_cause
+from cbfinc.planning.steer import Edge, Steer
+
+
+class FallbackSteer:
+    """``primary`` (the learned roll-out) with ``vanilla`` where it fails.
+
+    Args:
+        primary: the learned steer.
+        vanilla: the fallback steer (the LQR roll-out or the straight line).
+        after_failures: failed primary extensions from one tree node (ended stalled, stuck,
+            collided or blocked: :data:`~cbfinc.planning.extensions.FAILED_CAUSES`) after which
+            that node extends with ``vanilla``; None: never by count.
+        vanilla_probability: probability of a vanilla extension regardless of the counts
+            (drawn from the planner's ``rng`` only when > 0, so 0 leaves the random stream, and
+            the result, exactly that of ``primary`` alone).
+
+    The counts are per planning call: make a new steer (or call :meth:`reset`) per problem.
+    Nodes are identified by their exact joint angles (a tree node's state is copied, never
+    recomputed, so equal bytes mean the same node).
+    """
+
+    def __init__(self, primary: Steer, vanilla: Steer, *, after_failures: int | None = 2,
+                 vanilla_probability: float = 0.0) -> None:
+        for name, s in (("primary", primary), ("vanilla", vanilla)):
+            if not callable(getattr(s, "extend", None)):
+                raise InvalidInputError(f"{name}: must have an extend() method, got "
+                                        f"{type(s).__name__}")
+        self.primary, self.vanilla = primary, vanilla
+        self.after_failures = (None if after_failures is None
+                               else _count(after_failures, "after_failures"))
+        p = _real(vanilla_probability, "vanilla_probability")
+        if not 0.0 <= p <= 1.0:
+            raise InvalidInputError(f"vanilla_probability: must be in [0, 1], got {p}")
+        self.vanilla_probability = p
+        self._failures: dict[bytes, int] = {}
+        #: extensions made by each steer in this planning call (for reports)
+        self.calls = {"primary": 0, "vanilla": 0}
+
+    def __repr__(self) -> str:
+        return (f"FallbackSteer({self.primary!r}, {self.vanilla!r}, after_failures="
+                f"{self.after_failures}, vanilla_probability={self.vanilla_probability})")
+
+    def reset(self) -> None:
+        """Forget the failure counts (a new planning problem)."""
+        self._failures.clear()
+        self.calls = {"primary": 0, "vanilla": 0}
+
+    def extend(self, q_from: np.ndarray, t_from: float, target: np.ndarray,
+               validator: MotionValidator, rng: np.random.Generator, is_goal: bool = False
+               ) -> Edge:
+        """One extension with the primary steer, or the vanilla one (see the class)."""
+        key = np.asarray(q_from, dtype=np.float64).tobytes()
+        fails = self._failures.get(key, 0)
+        use_vanilla = self.after_failures is not None and fails >= self.after_failures
+        if self.vanilla_probability > 0.0 and rng.random() < self.vanilla_probability:
+            use_vanilla = True
+        if use_vanilla:
+            self.calls["vanilla"] += 1
+            return self.vanilla.extend(q_from, t_from, target, validator, rng, is_goal)
+        self.calls["primary"] += 1
+        edge = self.primary.extend(q_from, t_from, target, validator, rng, is_goal)
+        if end_cause(edge) in FAILED_CAUSES:
+            self._failures[key] = fails + 1
+        return edge
