@@ -26,6 +26,7 @@ import numpy as np
 
 from cbfinc import files
 from cbfinc.errors import InvalidInputError
+from cbfinc.experiments.failure_analysis import format_failures
 from cbfinc.experiments.table1_rows import Trial, trial_key
 from cbfinc.methods import PROFILES, TABLE1_METHODS, get_method
 from cbfinc.planning.problem import DIFFICULTIES
@@ -134,6 +135,35 @@ def _ordered(values: Iterable[str], order: Sequence[str]) -> list[str]:
     return [v for v in order if v in vals] + sorted(vals - set(order))
 
 
+def _paired_groups(rows: Iterable[Mapping[str, Any]]):
+    """Per robot x difficulty (in report order) with a complete problem: (robot, difficulty,
+    {trial: row}, methods, seeds, complete problem indices), where a problem is complete when
+    every method x seed of the group has its row."""
+    groups: dict[tuple[str, str], dict[Trial, Mapping[str, Any]]] = {}
+    for row in rows:
+        key = trial_key(row)
+        groups.setdefault((key.robot, key.difficulty), {}).setdefault(key, row)
+    for robot in _ordered({r for r, _ in groups}, tuple(PROFILES)):
+        for difficulty in _ordered({d for r, d in groups if r == robot}, DIFFICULTIES):
+            g = groups[(robot, difficulty)]
+            methods = _ordered({k.method for k in g}, TABLE1_METHODS)
+            seeds = sorted({k.seed for k in g})
+            complete = [i for i in sorted({k.index for k in g})
+                        if all(Trial(robot, difficulty, i, m, s) in g
+                               for m in methods for s in seeds)]
+            if complete:
+                yield robot, difficulty, g, methods, seeds, complete
+
+
+def paired_rows(rows: Iterable[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """The rows :func:`summarise` counts: those of the complete problems of each group."""
+    out = []
+    for robot, difficulty, g, methods, seeds, complete in _paired_groups(rows):
+        out += [g[Trial(robot, difficulty, i, m, s)] for i in complete for m in methods
+                for s in seeds]
+    return out
+
+
 def summarise(rows: Iterable[Mapping[str, Any]], *, baseline: str = "rrt",
               candidates: Sequence[str] | None = None) -> Table1Summary:
     """Per robot x difficulty x method means, as the paper averages (seeds, then problems).
@@ -143,68 +173,53 @@ def summarise(rows: Iterable[Mapping[str, Any]], *, baseline: str = "rrt",
     compared on the same problems. Each of ``candidates`` (default: every method of the rows
     but ``baseline``, in registry order) is compared with ``baseline`` where both are present.
     """
-    groups: dict[tuple[str, str], dict[Trial, Mapping[str, Any]]] = {}
-    for row in rows:
-        key = trial_key(row)
-        groups.setdefault((key.robot, key.difficulty), {}).setdefault(key, row)
     cells, comps = [], []
-    robots = _ordered({r for r, _ in groups}, tuple(PROFILES))
-    for robot in robots:
-        for difficulty in _ordered({d for r, d in groups if r == robot}, DIFFICULTIES):
-            g = groups[(robot, difficulty)]
-            methods = _ordered({k.method for k in g}, TABLE1_METHODS)
-            seeds = sorted({k.seed for k in g})
-            indices = sorted({k.index for k in g})
-            complete = [i for i in indices
-                        if all(Trial(robot, difficulty, i, m, s) in g
-                               for m in methods for s in seeds)]
-            if not complete:
+    for robot, difficulty, g, methods, seeds, complete in _paired_groups(rows):
+        by_method: dict[str, dict[str, np.ndarray]] = {}
+        for m in methods:
+            pp = {k: np.array([np.mean([float(g[Trial(robot, difficulty, i, m, s)][k])
+                                        for s in seeds]) for i in complete])
+                  for k in ("success", "explored_nodes", "planning_time", "online_time",
+                            "wall_time")}
+            by_method[m] = pp
+            durations = [g[Trial(robot, difficulty, i, m, s)]["path_duration"]
+                         for i in complete for s in seeds]
+            durations = [d for d in durations if d is not None]
+            paper = PAPER_TABLE1.get((robot, difficulty, m))
+            cells.append(Table1Cell(
+                robot=robot, difficulty=difficulty, method=m, n_problems=len(complete),
+                n_seeds=len(seeds), sr=100.0 * float(pp["success"].mean()),
+                explored_nodes=float(pp["explored_nodes"].mean()),
+                planning_time_100=100.0 * float(pp["planning_time"].mean()),
+                online_time_100=100.0 * float(pp["online_time"].mean()),
+                wall_time_100=100.0 * float(pp["wall_time"].mean()),
+                path_duration=float(np.mean(durations)) if durations else None,
+                paper_sr=paper[0] if paper else None,
+                paper_explored_nodes=paper[1] if paper else None,
+                paper_planning_time_100=paper[2] if paper else None,
+            ))
+        for candidate in (methods if candidates is None else candidates):
+            if baseline not in by_method or candidate not in by_method \
+                    or baseline == candidate:
                 continue
-            by_method: dict[str, dict[str, np.ndarray]] = {}
-            for m in methods:
-                pp = {k: np.array([np.mean([float(g[Trial(robot, difficulty, i, m, s)][k])
-                                            for s in seeds]) for i in complete])
-                      for k in ("success", "explored_nodes", "planning_time", "online_time",
-                                "wall_time")}
-                by_method[m] = pp
-                durations = [g[Trial(robot, difficulty, i, m, s)]["path_duration"]
-                             for i in complete for s in seeds]
-                durations = [d for d in durations if d is not None]
-                paper = PAPER_TABLE1.get((robot, difficulty, m))
-                cells.append(Table1Cell(
-                    robot=robot, difficulty=difficulty, method=m, n_problems=len(complete),
-                    n_seeds=len(seeds), sr=100.0 * float(pp["success"].mean()),
-                    explored_nodes=float(pp["explored_nodes"].mean()),
-                    planning_time_100=100.0 * float(pp["planning_time"].mean()),
-                    online_time_100=100.0 * float(pp["online_time"].mean()),
-                    wall_time_100=100.0 * float(pp["wall_time"].mean()),
-                    path_duration=float(np.mean(durations)) if durations else None,
-                    paper_sr=paper[0] if paper else None,
-                    paper_explored_nodes=paper[1] if paper else None,
-                    paper_planning_time_100=paper[2] if paper else None,
-                ))
-            for candidate in (methods if candidates is None else candidates):
-                if baseline not in by_method or candidate not in by_method \
-                        or baseline == candidate:
-                    continue
-                b, c = by_method[baseline], by_method[candidate]
-                d = 100.0 * (c["success"] - b["success"])
-                half = 1.96 * float(d.std(ddof=1)) / math.sqrt(len(d)) if len(d) > 1 \
-                    else math.inf
-                pb = PAPER_TABLE1.get((robot, difficulty, baseline))
-                pc = PAPER_TABLE1.get((robot, difficulty, candidate))
-                comps.append(Table1Comparison(
-                    robot=robot, difficulty=difficulty, baseline=baseline, candidate=candidate,
-                    n_problems=len(complete), sr_diff=float(d.mean()),
-                    sr_diff_ci95=(float(d.mean()) - half, float(d.mean()) + half),
-                    nodes_change_pct=_change_pct(c["explored_nodes"].mean(),
-                                                 b["explored_nodes"].mean()),
-                    planning_time_ratio=_ratio(c["planning_time"].mean(),
-                                               b["planning_time"].mean()),
-                    paper_sr_diff=round(pc[0] - pb[0], 6) if pb and pc else None,
-                    paper_nodes_change_pct=_change_pct(pc[1], pb[1]) if pb and pc else None,
-                    paper_planning_time_ratio=_ratio(pc[2], pb[2]) if pb and pc else None,
-                ))
+            b, c = by_method[baseline], by_method[candidate]
+            d = 100.0 * (c["success"] - b["success"])
+            half = 1.96 * float(d.std(ddof=1)) / math.sqrt(len(d)) if len(d) > 1 \
+                else math.inf
+            pb = PAPER_TABLE1.get((robot, difficulty, baseline))
+            pc = PAPER_TABLE1.get((robot, difficulty, candidate))
+            comps.append(Table1Comparison(
+                robot=robot, difficulty=difficulty, baseline=baseline, candidate=candidate,
+                n_problems=len(complete), sr_diff=float(d.mean()),
+                sr_diff_ci95=(float(d.mean()) - half, float(d.mean()) + half),
+                nodes_change_pct=_change_pct(c["explored_nodes"].mean(),
+                                             b["explored_nodes"].mean()),
+                planning_time_ratio=_ratio(c["planning_time"].mean(),
+                                           b["planning_time"].mean()),
+                paper_sr_diff=round(pc[0] - pb[0], 6) if pb and pc else None,
+                paper_nodes_change_pct=_change_pct(pc[1], pb[1]) if pb and pc else None,
+                paper_planning_time_ratio=_ratio(pc[2], pb[2]) if pb and pc else None,
+            ))
     return Table1Summary(tuple(cells), tuple(comps))
 
 
@@ -274,6 +289,7 @@ def format_markdown(summary: Table1Summary, rows: Sequence[Mapping[str, Any]] = 
                 f"({_fmt(k.paper_nodes_change_pct, signed=True)}) | "
                 f"{_fmt(k.planning_time_ratio, 2)} ({_fmt(k.paper_planning_time_ratio, 2)}) |"
             )
+    lines += format_failures(paired_rows(rows), label=lambda m: get_method(m).label)
     return "\n".join(lines) + "\n"
 
 
