@@ -36,7 +36,7 @@ _INT_RE = re.compile(rf"[+-]?[0-9]{{1,{_MAX_INT_DIGITS}}}")
 _FLOAT_RE = re.compile(
     r"[+-]?(?:[0-9]{1,40}(?:\.[0-9]{0,40})?|\.[0-9]{1,40})(?:[eE][+-]?[0-9]{1,4})?"
 )
-_PROBLEM_RE = re.compile(r"(easy|hard):([0-9]{1,9})")
+_PROBLEM_RE = re.compile(r"([a-z][a-z-]{0,39}):([0-9]{1,9})")
 
 
 def _shown(text: str, limit: int = 40) -> str:
@@ -106,3 +106,19 @@ def _check_seed(seed: int) -> None:
     """A planner seed: every planner (BIT* included, through OMPL) takes the same range."""
     if not 0 <= seed <= _MAX_SEED:
         raise InvalidInputError(f"--seed: must be an integer in [0, {_MAX_SEED}], got {seed}")
+
+
+def _parse_problem(text: str, what: str = "--problem") -> tuple[str, int]:
+    """(set name, index) of a shipped problem ``SET:N``: ``easy:N``, ``hard:N``, ``shelf:N``,
+    ``shelf-tune:N``... (the set names of :data:`cbfinc.planning.problem.SET_NAMES`)."""
+    from cbfinc.planning.problem import SET_NAMES
+    from cbfinc.scene.families import FAMILIES
+
+    m = _PROBLEM_RE.fullmatch(text)
+    if m is None or m.group(1) not in SET_NAMES:
+        raise InvalidInputError(
+            f"{what}: must be easy:N or hard:N, or FAMILY:N or FAMILY-tune:N with FAMILY one of "
+            f"{', '.join(FAMILIES)} (N a problem index of at most 9 ASCII digits), got "
+            f"{_shown(text)}"
+        )
+    return m.group(1), int(m.group(2))

@@ -6,13 +6,13 @@ import argparse
 import math
 from pathlib import Path
 
-from cbfinc.cli._args import _PROBLEM_RE, _check_seed, _parse_q, _shown
+from cbfinc.cli._args import _check_seed, _parse_problem, _parse_q, _shown
 from cbfinc.errors import InvalidInputError
 
 
 def _resolve_problem(args: argparse.Namespace):
     """(robot, scene, start, goal, label) from --problem or --scene/--start/--goal."""
-    from cbfinc.planning.problem import DIFFICULTIES, shipped_problem, shipped_problem_set_path
+    from cbfinc.planning.problem import shipped_problem, shipped_problem_set_path
     from cbfinc.robots import load_robot
     from cbfinc.scene import load_scene
 
@@ -22,13 +22,7 @@ def _resolve_problem(args: argparse.Namespace):
         if any(given):
             raise InvalidInputError("give either --problem or --scene/--start/--goal, not both")
         # ASCII digits only: str.isdigit() accepts '²', which int() refuses
-        m = _PROBLEM_RE.fullmatch(args.problem)
-        if m is None or m.group(1) not in DIFFICULTIES:
-            raise InvalidInputError(
-                "--problem: must be easy:N or hard:N (N a problem index of at most 9 ASCII "
-                f"digits), got {_shown(args.problem)}"
-            )
-        diff, i = m.group(1), int(m.group(2))
+        diff, i = _parse_problem(args.problem)
         try:
             pr = shipped_problem(robot.name, diff, i)
         except InvalidInputError:
@@ -39,7 +33,8 @@ def _resolve_problem(args: argparse.Namespace):
             ) from None
         return robot, pr.scene, pr.start, pr.goal, pr.problem_id
     if not all(given):
-        raise InvalidInputError("give --problem easy:N|hard:N, or all of --scene, --start, --goal")
+        raise InvalidInputError("give --problem SET:N (easy, hard or a family such as shelf), "
+                                "or all of --scene, --start, --goal")
     scene = load_scene(args.scene)
     start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
     goal = robot.check_configuration(_parse_q(args.goal, "--goal"), "--goal")

@@ -7,7 +7,7 @@ import re
 import sys
 from pathlib import Path
 
-from cbfinc.cli._args import _INT_RE, _PROBLEM_RE, _parse_q, _shown
+from cbfinc.cli._args import _INT_RE, _parse_problem, _parse_q, _shown
 from cbfinc.errors import InvalidInputError
 
 #: Default swept joints (0-based indices into q) per robot: the shoulder and elbow pitch,
@@ -36,7 +36,7 @@ def _joints(text: str | None, robot) -> tuple[int, int]:
 
 def _base(args: argparse.Namespace, robot):
     """(scene, q0, label) from --problem [--q] or --scene --q."""
-    from cbfinc.planning.problem import DIFFICULTIES, shipped_problem_set
+    from cbfinc.planning.problem import shipped_problem_set
     from cbfinc.scene import load_scene
 
     q = None if args.q is None else robot.check_configuration(_parse_q(args.q, "--q"), "--q")
@@ -47,15 +47,11 @@ def _base(args: argparse.Namespace, robot):
             raise InvalidInputError("--q: must be given with --scene (the base configuration)")
         return load_scene(args.scene), q, Path(args.scene).stem
     problem = args.problem if args.problem is not None else "hard:0"
-    m = _PROBLEM_RE.fullmatch(problem)
-    if m is None or m.group(1) not in DIFFICULTIES:
-        raise InvalidInputError("--problem: must be easy:N or hard:N (N a problem index of at "
-                                f"most 9 ASCII digits), got {_shown(problem)}")
-    ps = shipped_problem_set(robot.name, m.group(1))
-    i = int(m.group(2))
+    name, i = _parse_problem(problem)
+    ps = shipped_problem_set(robot.name, name)
     if i >= len(ps):
         raise InvalidInputError(f"--problem: index {i} out of range: the {robot.name} "
-                                f"{m.group(1)} set has {len(ps)} problems (0..{len(ps) - 1})")
+                                f"{name} set has {len(ps)} problems (0..{len(ps) - 1})")
     pr = ps[i]
     label = f"{problem} ({pr.problem_id}) " + ("start" if q is None else "--q")
     return pr.scene, (pr.start if q is None else q), label

@@ -22,17 +22,14 @@ import json
 import time
 from pathlib import Path
 
-from cbfinc.cli._args import _PROBLEM_RE, _check_seed, _shown
+from cbfinc.cli._args import _check_seed, _parse_problem, _shown
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 
 def _shipped(robot_name: str, spec: str):
-    from cbfinc.planning.problem import DIFFICULTIES, shipped_problem
+    from cbfinc.planning.problem import shipped_problem
 
-    m = _PROBLEM_RE.fullmatch(spec)
-    if m is None or m.group(1) not in DIFFICULTIES:
-        raise InvalidInputError(f"--problem: must be easy:N or hard:N, got {_shown(spec)}")
-    return shipped_problem(robot_name, m.group(1), int(m.group(2)))
+    return shipped_problem(robot_name, *_parse_problem(spec))
 
 
 def _planned(robot, problem, method: str, *, title: str, seed, validator: str = "certified",
@@ -199,7 +196,8 @@ def add_parser(sub) -> None:
     v.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
                    help="a folder written by cbfinc plan")
     v.add_argument("--robot", default="panda", help="panda (default) or magician")
-    v.add_argument("--problem", default=None, help="a shipped problem: easy:N or hard:N")
+    v.add_argument("--problem", default=None,
+                   help="a shipped problem: easy:N, hard:N or FAMILY:N (e.g. shelf:0)")
     v.add_argument("--planner", default=None, help="plan --problem with this method first")
     v.add_argument("--seed", type=int, default=0, help="the planner's seed (default 0)")
     v.add_argument("--row", default=None, metavar="FILE:LINE",

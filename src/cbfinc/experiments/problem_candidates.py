@@ -24,7 +24,9 @@ from cbfinc.errors import FileFormatError, InvalidInputError
 
 CHECKPOINT_FORMAT = "cbfinc.problem_candidates"
 CHECKPOINT_VERSION = 1
-STATUSES = ("solved", "unsolved", "dense_invalid", "no_safe_start", "no_safe_goal")
+#: ``line_free``: a family candidate whose straight joint-space segment start -> goal is already
+#: collision-free (a family problem must need a detour; see :mod:`.family_sets`).
+STATUSES = ("solved", "unsolved", "dense_invalid", "no_safe_start", "no_safe_goal", "line_free")
 WHAT = "candidate checkpoint"
 
 @dataclass(frozen=True)

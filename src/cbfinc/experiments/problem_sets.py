@@ -40,7 +40,7 @@ import os
 import shlex
 import sys
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -77,8 +77,14 @@ class GenerationSettings:
         min_separation: minimum Euclidean joint-space distance from start to goal [rad].
         max_sample_attempts: draws allowed for the start, then for the goal, before the
             candidate is dropped (``no_safe_start`` / ``no_safe_goal``).
-        n_boxes: boxes per test scene.
+        n_boxes: boxes per test scene (unused with ``family``: a family fixes its box count).
         bitstar: the grading planner's settings (its ``seed`` is replaced per candidate).
+        family: None for the random test scenes, else a scene family of
+            :mod:`cbfinc.scene.families` (the candidate is drawn by
+            :func:`cbfinc.experiments.family_sets.draw_family_endpoints`).
+        tool_draws: with ``family``: joint draws allowed per endpoint while looking for a tool
+            point in its region (each costs one forward kinematics, not a collision check;
+            ``max_sample_attempts`` still bounds the collision checks).
     """
 
     robot: str
@@ -87,6 +93,8 @@ class GenerationSettings:
     max_sample_attempts: int = 200
     n_boxes: int = 8
     bitstar: BitStarSettings = field(default_factory=BitStarSettings)
+    family: str | None = None
+    tool_draws: int = 20000
 
     def __post_init__(self) -> None:
         if not isinstance(self.robot, str) or not self.robot:
@@ -95,7 +103,11 @@ class GenerationSettings:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"{name}: must be a finite number >= 0, got {v!r}")
-        for name in ("max_sample_attempts", "n_boxes"):
+        if self.family is not None:
+            from cbfinc.scene.families import check_family
+
+            check_family(self.family)
+        for name in ("max_sample_attempts", "n_boxes", "tool_draws"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InvalidInputError(f"{name}: must be an integer >= 1, got {v!r}")
@@ -108,6 +120,12 @@ class GenerationSettings:
         """JSON-compatible form (the BIT* seed is omitted: it is the candidate's seed)."""
         d = dataclasses.asdict(self)
         d["bitstar"].pop("seed")
+        if self.family is None:
+            # the random sets' checkpoints were written before families existed: same header
+            d.pop("family")
+            d.pop("tool_draws")
+        else:
+            d.pop("n_boxes")
         return d
 
 
@@ -145,34 +163,36 @@ def grade_candidate(robot, settings: GenerationSettings, index: int, base_seed: 
     t0 = time.perf_counter()
     seed = int(base_seed) + int(index)
     rng = np.random.default_rng(seed)
-    scene = test_scene(rng, n_boxes=settings.n_boxes)
-    world = CollisionWorld(robot, scene)
-    rec: dict[str, Any] = {
-        "index": int(index), "seed": seed, "status": None, "effort": None, "checks": 0,
-        "stopped_by": None, "path_length": None, "waypoints": None, "bitstar_time_s": None,
-        "start": None, "goal": None, "scene": scene_to_dict(scene),
-    }
-    start = _sample_safe(robot, world, rng, settings.clearance, settings.max_sample_attempts)
-    if start is None:
-        rec["status"] = "no_safe_start"
+    if settings.family is None:
+        scene = test_scene(rng, n_boxes=settings.n_boxes)
+        world = CollisionWorld(robot, scene)
+        start = _sample_safe(robot, world, rng, settings.clearance, settings.max_sample_attempts)
+        goal = None if start is None else _sample_safe(
+            robot, world, rng, settings.clearance, settings.max_sample_attempts, start,
+            settings.min_separation)
+        failure = "no_safe_start" if start is None else ("no_safe_goal" if goal is None
+                                                          else None)
     else:
-        rec["start"] = start.tolist()
-        goal = _sample_safe(robot, world, rng, settings.clearance, settings.max_sample_attempts,
-                            start, settings.min_separation)
-        if goal is None:
-            rec["status"] = "no_safe_goal"
+        from cbfinc.experiments.family_sets import draw_family_endpoints
+
+        scene, world, start, goal, failure = draw_family_endpoints(robot, settings, rng)
+    rec: dict[str, Any] = {
+        "index": int(index), "seed": seed, "status": failure, "effort": None, "checks": 0,
+        "stopped_by": None, "path_length": None, "waypoints": None, "bitstar_time_s": None,
+        "start": None if start is None else start.tolist(),
+        "goal": None if goal is None else goal.tolist(), "scene": scene_to_dict(scene),
+    }
+    if failure is None:
+        bs = dataclasses.replace(settings.bitstar, seed=seed % (2**31 - 2))
+        res = solve_bitstar(robot, world, start, goal, bs)
+        rec.update(checks=res.collision_checks, stopped_by=res.stop_reason,
+                   bitstar_time_s=round(res.wall_time, 6))
+        if not res.success:
+            rec["status"] = "unsolved"
         else:
-            rec["goal"] = goal.tolist()
-            bs = dataclasses.replace(settings.bitstar, seed=seed % (2**31 - 2))
-            res = solve_bitstar(robot, world, start, goal, bs)
-            rec.update(checks=res.collision_checks, stopped_by=res.stop_reason,
-                       bitstar_time_s=round(res.wall_time, 6))
-            if not res.success:
-                rec["status"] = "unsolved"
-            else:
-                rec.update(path_length=res.path.length, waypoints=len(res.path))
-                rec["status"] = "solved" if res.dense_valid else "dense_invalid"
-                rec["effort"] = res.collision_checks
+            rec.update(path_length=res.path.length, waypoints=len(res.path))
+            rec["status"] = "solved" if res.dense_valid else "dense_invalid"
+            rec["effort"] = res.collision_checks
     rec["time_s"] = round(time.perf_counter() - t0, 6)
     return rec
 
@@ -193,13 +213,15 @@ def _grade_in_worker(index: int) -> dict[str, Any]:
 class _Prefix:
     """Classes of the contiguous prefix of graded indices, extended as records arrive.
 
-    ``cutoff`` is the smallest m such that indices [0, m) are all graded and hold n_easy easy
-    and n_hard hard candidates (None until reached); ``by_class`` lists the indices below it.
-    Extending is incremental, so checking the quotas after every record costs O(1) on average.
+    ``classify`` maps a record to its class; ``quotas`` gives how many of each class are
+    wanted. ``cutoff`` is the smallest m such that indices [0, m) are all graded and hold every
+    quota (None until reached); ``by_class`` lists the indices below it. Extending is
+    incremental, so checking the quotas after every record costs O(1) on average.
     """
 
-    def __init__(self, thresholds: Thresholds, n_easy: int, n_hard: int) -> None:
-        self.thresholds, self.n_easy, self.n_hard = thresholds, n_easy, n_hard
+    def __init__(self, classify: Callable[[dict[str, Any]], str],
+                 quotas: dict[str, int]) -> None:
+        self.classify, self.quotas = classify, dict(quotas)
         self.next = 0
         self.cutoff: int | None = None
         self.by_class: dict[str, list[int]] = {}
@@ -207,17 +229,16 @@ class _Prefix:
     def extend(self, records: dict[int, dict[str, Any]]) -> bool:
         """Take in the newly contiguous records; return whether the quotas are reached."""
         while self.cutoff is None and self.next in records:
-            c = self.thresholds.classify(records[self.next])
+            c = self.classify(records[self.next])
             self.by_class.setdefault(c, []).append(self.next)
             self.next += 1
-            if (len(self.by_class.get("easy", [])) >= self.n_easy
-                    and len(self.by_class.get("hard", [])) >= self.n_hard):
+            if all(len(self.by_class.get(k, [])) >= n for k, n in self.quotas.items()):
                 self.cutoff = self.next
         return self.cutoff is not None
 
     def counts(self) -> dict[str, int]:
-        """Easy and hard candidates found so far (for the progress bar)."""
-        return {k: len(self.by_class.get(k, [])) for k in ("easy", "hard")}
+        """Candidates of each wanted class found so far (for the progress bar)."""
+        return {k: len(self.by_class.get(k, [])) for k in self.quotas}
 
 
 def _to_problem(rec: dict[str, Any], robot: str, difficulty: str) -> Problem:
@@ -362,7 +383,7 @@ def _generate(robot: str, n_easy: int, n_hard: int, out_dir: str | os.PathLike[s
               ) -> dict[str, ProblemSet]:
     """:func:`generate_problem_sets` once its arguments are checked and the checkpoint locked."""
     t0 = time.perf_counter()
-    prefix = _Prefix(thresholds, n_easy, n_hard)
+    prefix = _Prefix(thresholds.classify, {"easy": n_easy, "hard": n_hard})
     records = read_checkpoint(ckpt, settings.to_dict(), seed)
     if not prefix.extend(records):
         records = _grade(settings, range(max_candidates), seed, ckpt, executor, progress,

@@ -28,7 +28,7 @@ from cbfinc import files
 from cbfinc.errors import InvalidInputError
 from cbfinc.experiments.table1_rows import Trial, trial_key
 from cbfinc.methods import PROFILES, TABLE1_METHODS, get_method
-from cbfinc.planning.problem import DIFFICULTIES
+from cbfinc.planning.problem import SET_NAMES
 
 #: The paper's Table I, state-based: (robot, difficulty, method) -> (SR %, explored nodes,
 #: planning time summed over 100 cases [s]).
@@ -150,7 +150,7 @@ def summarise(rows: Iterable[Mapping[str, Any]], *, baseline: str = "rrt",
     cells, comps = [], []
     robots = _ordered({r for r, _ in groups}, tuple(PROFILES))
     for robot in robots:
-        for difficulty in _ordered({d for r, d in groups if r == robot}, DIFFICULTIES):
+        for difficulty in _ordered({d for r, d in groups if r == robot}, SET_NAMES):
             g = groups[(robot, difficulty)]
             methods = _ordered({k.method for k in g}, TABLE1_METHODS)
             seeds = sorted({k.seed for k in g})

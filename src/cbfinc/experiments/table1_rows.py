@@ -20,7 +20,7 @@ from cbfinc import files
 from cbfinc.errors import FileFormatError
 from cbfinc.experiments.row_files import bad_field, check_row_header, checked_rows
 from cbfinc.methods import TABLE1_METHODS
-from cbfinc.planning.problem import DIFFICULTIES
+from cbfinc.planning.problem import SET_NAMES
 from cbfinc.planning.result import STOP_REASONS
 
 VALIDATORS = ("discrete", "certified")
@@ -92,7 +92,7 @@ def check_row(row: Any, where: str) -> None:
 
     check_row_header(row, where, ROW_FORMAT, ROW_VERSION)
     _choice(row, "robot", where, ROBOT_NAMES)
-    _choice(row, "difficulty", where, DIFFICULTIES)
+    _choice(row, "difficulty", where, SET_NAMES)
     _int(row, "index", where, 0)
     _choice(row, "method", where, TABLE1_METHODS)
     _int(row, "seed", where, 0)

@@ -59,7 +59,7 @@ from cbfinc.methods import (
     load_artefacts,
 )
 from cbfinc.methods.planner import plan
-from cbfinc.planning.problem import DIFFICULTIES, Problem, ProblemSet
+from cbfinc.planning.problem import SET_NAMES, Problem, ProblemSet
 
 
 # ---------------------------------------------------------------------------------- settings
@@ -69,7 +69,9 @@ class Table1Settings:
 
     Attributes:
         robots: robot names (``"magician"``, ``"panda"``).
-        difficulties: ``"easy"`` and/or ``"hard"``.
+        difficulties: problem sets: ``"easy"``, ``"hard"``, structured families (``"shelf"``,
+            ``"wall"``...) or their tuning sets (``"shelf-tune"``); any of
+            :data:`cbfinc.planning.problem.SET_NAMES`.
         methods: names from :data:`TABLE1_METHODS`.
         seeds: planner seeds (integers >= 0); the paper averages over 3.
         limit: only the first ``limit`` problems of each set (None: all).
@@ -105,7 +107,7 @@ class Table1Settings:
             return items
 
         object.__setattr__(self, "robots", names("robots", ROBOT_NAMES))
-        object.__setattr__(self, "difficulties", names("difficulties", DIFFICULTIES))
+        object.__setattr__(self, "difficulties", names("difficulties", SET_NAMES))
         object.__setattr__(self, "methods", names("methods", TABLE1_METHODS))
         for m in self.methods:
             for r in self.robots:

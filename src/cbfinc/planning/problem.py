@@ -27,11 +27,27 @@ from cbfinc import files
 from cbfinc._checks import is_integer
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.scene.box import MAX_COORDINATE, MAX_HALF_EXTENT, MAX_SPEED, Box
+from cbfinc.scene.families import FAMILIES
 from cbfinc.scene.scene import MAX_BOXES, Scene
 
 FORMAT = "cbfinc.problems"
 VERSION = 1
+#: The random sets, split by BIT* effort.
 DIFFICULTIES = ("easy", "hard")
+#: Every set name a problem (its ``difficulty`` field), a file and the command line accept: the
+#: random sets, then per structured family (:mod:`cbfinc.scene.families`) its test set and its
+#: tuning set ``<family>-tune``. The one list every command validates set names against.
+SET_NAMES = DIFFICULTIES + tuple(n for f in FAMILIES for n in (f, f"{f}-tune"))
+
+
+def check_set_name(name: object, what: str = "difficulty") -> str:
+    """``name`` if it is one of :data:`SET_NAMES`, else one clear :class:`InvalidInputError`."""
+    if not isinstance(name, str) or name not in SET_NAMES:
+        raise InvalidInputError(
+            f"{what}: must be a problem set: easy, hard, a family ({', '.join(FAMILIES)}) or "
+            f"a family's tuning set (<family>-tune), got {name!r}"
+        )
+    return name
 
 #: Arrays of a v1 file: name -> (dtype kind, shape with "P", "n", "K" symbols).
 ARRAYS: dict[str, tuple[str, tuple[str | int, ...]]] = {
@@ -69,9 +85,10 @@ class Problem:
             :func:`cbfinc.robots.load_robot`.
         scene: the static scene.
         start, goal: (n,) configurations [rad], read-only.
-        problem_id: unique name within a set (e.g. ``panda-hard-000123``).
+        problem_id: unique name within a set (e.g. ``panda-hard-000123``, ``panda-shelf-000007``).
         effort: BIT* validity checks until its first solution (>= 0).
-        difficulty: ``"easy"`` or ``"hard"``.
+        difficulty: the set: ``"easy"``, ``"hard"``, a family (``"shelf"``...) or its tuning
+            set (``"shelf-tune"``); one of :data:`SET_NAMES`.
         seed: the seed every random draw of this problem came from.
     """
 
@@ -106,10 +123,7 @@ class Problem:
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 0:
                 raise InvalidInputError(f"{name}: must be an integer >= 0, got {v!r}")
             object.__setattr__(self, name, int(v))
-        if self.difficulty not in DIFFICULTIES:
-            raise InvalidInputError(
-                f"difficulty: must be one of {', '.join(DIFFICULTIES)}, got {self.difficulty!r}"
-            )
+        check_set_name(self.difficulty)
 
     @property
     def n_dof(self) -> int:
@@ -299,9 +313,9 @@ def _parse_meta(path: Any, raw: np.ndarray) -> dict[str, Any]:
                                  version=VERSION)
     if not isinstance(meta.get("robot"), str) or not meta["robot"]:
         raise _fail(path, "meta.robot", f"must be a non-empty string, got {meta.get('robot')!r}")
-    if meta.get("difficulty") not in DIFFICULTIES:
+    if meta.get("difficulty") not in SET_NAMES:
         raise _fail(path, "meta.difficulty",
-                    f"must be one of {', '.join(DIFFICULTIES)}, got {meta.get('difficulty')!r}")
+                    f"must be one of {', '.join(SET_NAMES)}, got {meta.get('difficulty')!r}")
     if not isinstance(meta.get("floor"), bool):
         raise _fail(path, "meta.floor", f"must be true or false, got {meta.get('floor')!r}")
     return meta
@@ -393,10 +407,7 @@ def load_problem_set(path: str | os.PathLike[str]) -> ProblemSet:
 
 def shipped_problem_set_path(robot: str, difficulty: str) -> resources.abc.Traversable:
     """Where the shipped set of ``robot`` and ``difficulty`` lives in the package data."""
-    if difficulty not in DIFFICULTIES:
-        raise InvalidInputError(
-            f"difficulty: must be one of {', '.join(DIFFICULTIES)}, got {difficulty!r}"
-        )
+    check_set_name(difficulty)
     if not isinstance(robot, str) or not robot.isidentifier():
         raise InvalidInputError(f"robot: must be a robot name, got {robot!r}")
     return resources.files("cbfinc") / "data" / "problems" / f"{robot}_{difficulty}.npz"
