@@ -103,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     def add_problem_args(sp):
         sp.add_argument("--robot", default="panda", help="panda (default) or magician")
         sp.add_argument("--problem", default=None,
-                        help="a shipped problem: easy:N or hard:N")
+                        help="a shipped problem: easy:N, hard:N, FAMILY:N or FAMILY-tune:N "
+                             "(e.g. shelf:0; `cbfinc problems families` lists the families)")
         sp.add_argument("--seed", type=integer, default=0)
         sp.add_argument("--out-dir", default="out/plan", type=_path_arg)
 
@@ -146,10 +147,17 @@ def build_parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("problems", help="generate, grade or show problem sets")
     psub = pr.add_subparsers(dest="problems_command", metavar="ACTION")
     psub.required = True
-    g = psub.add_parser("generate", help="generate and grade the easy/hard sets of a robot")
+    g = psub.add_parser("generate", help="generate and grade the easy/hard sets of a robot, "
+                        "or with --family a structured family's set")
     g.add_argument("--robot", required=True)
     g.add_argument("--n-easy", type=integer, default=1000)
     g.add_argument("--n-hard", type=integer, default=1000)
+    g.add_argument("--family", default=None,
+                   help="a structured scene family (see `cbfinc problems families`): generate "
+                        "its test set (or with --tune its tuning set) instead of easy/hard")
+    g.add_argument("--tune", action="store_true", help="with --family: the tuning set")
+    g.add_argument("--n", type=integer, default=None,
+                   help="with --family: problems in the set (default 200, tuning 100)")
     runs._add_executor_args(g)
     g.add_argument("--out", default="runs/problems", type=_path_arg,
                    help="output folder (default runs/problems; the shipped sets are "
@@ -158,13 +166,21 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=problems._cmd_problems_generate)
     sh = psub.add_parser("show", help="summarise a problem set, or print one problem")
     sh.add_argument("--robot", default="panda")
-    sh.add_argument("--difficulty", default="hard", choices=("easy", "hard"))
+    sh.add_argument("--difficulty", default="hard",
+                    help="the set: easy, hard (default), a family or FAMILY-tune")
+    sh.add_argument("--family", default=None,
+                    help="a structured family's test set (shelf, cage, table, wall, pile); "
+                         "with --tune its tuning set; `problems families` lists them")
+    sh.add_argument("--tune", action="store_true", help="with --family: the tuning set")
     sh.add_argument("--file", default=None, type=_path_arg,
                     help="a problem-set .npz instead of a shipped one")
     sh.add_argument("--index", type=integer, default=None)
     sh.add_argument("--scene-out", default=None, type=_path_arg,
                     help="write the problem's scene JSON here")
     sh.set_defaults(func=problems._cmd_problems_show)
+    fa = psub.add_parser("families", help="list the structured scene families and their "
+                         "shipped sets")
+    fa.set_defaults(func=problems._cmd_problems_families)
     gr = psub.add_parser("grade", help="grade a problem by BIT* effort")
     gr.add_argument("--robot", required=True)
     gr.add_argument("--scene", required=True, type=_path_arg)
@@ -182,7 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     t1 = bsub.add_parser("table1", help="Table I: RRT vs sCBF-INC-RRT on the easy/hard sets "
                          "(parallel, resumable; rows.jsonl + table1.md/.csv/.png)")
     t1.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
-    t1.add_argument("--difficulties", default="easy,hard", help="comma-separated: easy,hard")
+    t1.add_argument("--difficulties", default="easy,hard",
+                    help="comma-separated problem sets: easy, hard, structured families "
+                         "(shelf, cage, table, wall, pile) or FAMILY-tune (default easy,hard)")
     t1.add_argument("--methods", default="rrt,scbf-rrt",
                     help=f"comma-separated: {', '.join(TABLE1_METHODS)}")
     t1.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
@@ -191,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     t1.add_argument("--validator", default="discrete", help="discrete (default) or certified")
     runs._add_executor_args(t1)
     t1.add_argument("--problem-dir", default=None, type=_path_arg,
-                    help="folder of {robot}_{difficulty}.npz sets (default: the shipped ones)")
+                    help="folder of {robot}_{set}.npz sets (default: the shipped ones)")
     t1.add_argument("--out", default="runs/table1", type=_path_arg,
                     help="folder of rows.jsonl and the report")
     t1.add_argument("--report-only", action="store_true",

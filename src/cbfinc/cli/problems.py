@@ -11,6 +11,20 @@ from cbfinc.errors import InvalidInputError
 def _cmd_problems_generate(args: argparse.Namespace) -> int:
     from cbfinc.experiments import problem_sets
 
+    if args.family is not None:
+        from cbfinc.experiments import family_sets
+        from cbfinc.scene.families import check_family
+
+        check_family(args.family, "--family")
+        argv = ["--robot", args.robot, "--family", args.family, "--workers", str(args.workers),
+                "--executor", args.executor, "--out", args.out]
+        argv += (["--tune"] if args.tune else []) + ([] if args.n is None else
+                                                     ["--n", str(args.n)])
+        if args.address is not None:
+            argv += ["--address", args.address]
+        return int(family_sets.main(argv) or 0)
+    if args.tune or args.n is not None:
+        raise InvalidInputError("--tune and --n go with --family")
     argv = ["--robot", args.robot, "--n-easy", str(args.n_easy), "--n-hard", str(args.n_hard),
             "--workers", str(args.workers), "--executor", args.executor, "--out", args.out,
             "--seed", str(args.seed)]
@@ -22,16 +36,24 @@ def _cmd_problems_generate(args: argparse.Namespace) -> int:
 def _cmd_problems_show(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from cbfinc.planning.problem import load_problem_set, shipped_problem_set
+    from cbfinc.planning.problem import check_set_name, load_problem_set, shipped_problem_set
 
-    ps = load_problem_set(args.file) if args.file else shipped_problem_set(args.robot,
-                                                                           args.difficulty)
+    name = _set_from_args(args)
+    if args.file and (args.family is not None or args.difficulty != "hard"):
+        raise InvalidInputError("--file: give either a file or --difficulty/--family, not both")
+    ps = load_problem_set(args.file) if args.file else shipped_problem_set(
+        args.robot, check_set_name(name, "--difficulty"))
     if args.index is None:
         eff = np.array([p.effort for p in ps])
         meta = ps.meta
         print(f"{len(ps)} {ps.robot} {ps.difficulty} problems; BIT* effort (validity checks to "
               f"first solution): median {np.median(eff):.0f}, range {eff.min()}..{eff.max()}; "
               f"thresholds {meta.get('effort_thresholds')}; made by: {meta.get('command')}")
+        if meta.get("family"):
+            seeds = np.array([p.seed for p in ps])
+            print(f"family {meta['family']} ({'tuning' if meta.get('tuning') else 'test'} set): "
+                  f"base seed {meta.get('base_seed')}, problem seeds {seeds.min()}..{seeds.max()}"
+                  f"; candidates {meta.get('candidates')}")
         return 0
     if not 0 <= args.index < len(ps):
         raise InvalidInputError(f"--index: must be in 0..{len(ps) - 1}, got {args.index}")
@@ -78,4 +100,47 @@ def _cmd_problems_grade(args: argparse.Namespace) -> int:
     kind = "easy" if e1 is not None and res.collision_checks < e1 else (
         "hard" if e2 is not None and res.collision_checks <= e2 else "beyond the hard band")
     print(f"effort {res.collision_checks} BIT* checks -> {kind} (easy < {e1} <= hard <= {e2})")
+    return 0
+
+
+def _set_from_args(args: argparse.Namespace) -> str:
+    """The set named by ``--family [--tune]`` or else ``--difficulty``."""
+    if args.family is None:
+        if args.tune:
+            raise InvalidInputError("--tune goes with --family")
+        return args.difficulty
+    from cbfinc.scene.families import check_family
+
+    if args.difficulty != "hard":
+        raise InvalidInputError("give either --family or --difficulty, not both")
+    return check_family(args.family, "--family").name + ("-tune" if args.tune else "")
+
+
+def _cmd_problems_families(args: argparse.Namespace) -> int:
+    """One line per structured family: what it is, and its shipped sets per robot."""
+    from importlib import resources
+
+    from cbfinc import files
+    from cbfinc.experiments.family_sets import family_seed
+    from cbfinc.scene.families import FAMILIES, FAMILY_PARAMS, NOT_FITTING
+
+    for fam in FAMILIES.values():
+        print(f"{fam.name}: {fam.summary}")
+        for robot in ("panda", "magician"):
+            if robot not in FAMILY_PARAMS[fam.name]:
+                why = NOT_FITTING.get((fam.name, robot), "no parameters")
+                print(f"  {robot}: not made ({why})")
+                continue
+            counts = []
+            for tune in (False, True):
+                name = fam.name + ("-tune" if tune else "")
+                ref = resources.files("cbfinc") / "data" / "problems" / f"{robot}_{name}.npz"
+                n = "not generated"
+                if ref.is_file():
+                    with resources.as_file(ref) as p:
+                        n = f"{len(files.read_npz(p, 'problem set')['problem_id'])} problems"
+                counts.append(f"{name} {n} (seeds {family_seed(fam.name, tune)}+)")
+            print(f"  {robot}: " + ", ".join(counts))
+    print("plan one with: cbfinc plan --robot panda --problem shelf:0; summarise a set with: "
+          "cbfinc problems show --family shelf [--tune]")
     return 0

@@ -423,10 +423,24 @@ def shipped_problem_set(robot: str, difficulty: str) -> ProblemSet:
     """
     ref = shipped_problem_set_path(robot, difficulty)
     if not ref.is_file():
+        if difficulty in DIFFICULTIES:
+            raise FileFormatError(
+                f"no shipped problem set for robot {robot!r}, difficulty {difficulty!r} "
+                f"({ref}); generate it with: python -m cbfinc.experiments.problem_sets "
+                f"--robot {robot} --out src/cbfinc/data/problems"
+            )
+        from cbfinc.scene.families import FAMILY_PARAMS, NOT_FITTING
+
+        family, tune = difficulty.removesuffix("-tune"), difficulty.endswith("-tune")
+        if robot not in FAMILY_PARAMS[family]:
+            why = NOT_FITTING.get((family, robot))
+            raise FileFormatError(
+                f"no {family} problems for robot {robot!r}: the family is made for "
+                f"{', '.join(FAMILY_PARAMS[family])}" + (f" ({why})" if why else ""))
         raise FileFormatError(
-            f"no shipped problem set for robot {robot!r}, difficulty {difficulty!r} "
-            f"({ref}); generate it with: python -m cbfinc.experiments.problem_sets "
-            f"--robot {robot} --out src/cbfinc/data/problems"
+            f"no shipped problem set {difficulty!r} for robot {robot!r} ({ref}); generate it "
+            f"with: python -m cbfinc.experiments.family_sets --robot {robot} --family {family}"
+            + (" --tune" if tune else "") + " --out src/cbfinc/data/problems"
         )
     with resources.as_file(ref) as p:
         return load_problem_set(p)

@@ -389,7 +389,7 @@ class Family:
 
 
 FAMILIES: Mapping[str, Family] = MappingProxyType({f.name: f for f in (
-    Family("shelf", "bookshelf of 3 (Magician: 2) slots, goal with the tool inside a slot",
+    Family("shelf", "bookshelf of 3 slots, goal with the tool inside a slot (Panda only)",
            _shelf, 0),
     Family("cage", "open-top bin on a pedestal with a bar across, goal inside the bin", _cage, 1),
     Family("table", "table with clutter on it, goal over the clutter or under the top",
