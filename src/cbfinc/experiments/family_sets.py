@@ -279,13 +279,71 @@ def generate_family_set(robot: str, family: str, n: int, *, tune: bool = False,
     return ps
 
 
+# ------------------------------------------------------------------------------------ report
+_DROPS = ("line_free", "no_safe_start", "no_safe_goal", "unsolved", "dense_invalid", "too_hard")
+
+
+def family_report(folder: str | os.PathLike[str] = "src/cbfinc/data/problems") -> str:
+    """Markdown table of the family sets in ``folder``: counts, drops by reason, effort of the
+    kept problems, times and file sizes (read from each file's metadata)."""
+    from cbfinc.planning.problem import load_problem_set
+
+    head = ("| robot | set | problems | candidates | " + " | ".join(_DROPS)
+            + " | effort min / median / max | generation wall s | file kB |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for robot in ("panda", "magician"):
+        for fam in FAMILIES:
+            for tune in (False, True):
+                path = Path(folder) / f"{robot}_{set_name(fam, tune)}.npz"
+                if not path.is_file():
+                    continue
+                ps = load_problem_set(path)
+                c = ps.meta["candidates"]
+                eff = np.array([p.effort for p in ps])
+                lines.append(
+                    f"| {robot} | {ps.difficulty} | {len(ps)} | {c['graded']} | "
+                    + " | ".join(str(c.get(k, 0)) for k in _DROPS)
+                    + f" | {eff.min()} / {np.median(eff):.0f} / {eff.max()} | "
+                    f"{ps.meta['wall_time_s']:.0f} | {path.stat().st_size / 1000:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_family_scenes(robot_name: str, path: str | os.PathLike[str],
+                       folder: str | os.PathLike[str] = "src/cbfinc/data/problems") -> Path:
+    """One 3-D panel per shipped family of ``robot_name``: problem 0's scene, start (green)
+    and goal (red), written to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cbfinc import files
+    from cbfinc.experiments.viz import plot_path
+    from cbfinc.planning.problem import load_problem_set
+    from cbfinc.robots import load_robot
+
+    robot = load_robot(robot_name)
+    shown = [f for f in FAMILIES if (Path(folder) / f"{robot_name}_{f}.npz").is_file()]
+    fig = plt.figure(figsize=(4.2 * max(1, len(shown)), 4.4))
+    for k, fam in enumerate(shown):
+        p = load_problem_set(Path(folder) / f"{robot_name}_{fam}.npz")[0]
+        ax = fig.add_subplot(1, len(shown), k + 1, projection="3d")
+        plot_path(robot, p.scene, np.array([p.start, p.goal]), n_ghosts=2, ax=ax,
+                  title=f"{fam}:0 (effort {p.effort})")
+    fig.tight_layout()
+    return files.save_figure(fig, path, dpi=90)
+
+
 # ---------------------------------------------------------------------------------------- CLI
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m cbfinc.experiments.family_sets",
         description="Generate and grade the problem sets of a structured scene family.")
-    p.add_argument("--robot", required=True, help="robot name (panda, magician)")
-    p.add_argument("--family", required=True, help=f"one of {', '.join(FAMILIES)}")
+    p.add_argument("--robot", default=None, help="robot name (panda, magician)")
+    p.add_argument("--family", default=None, help=f"one of {', '.join(FAMILIES)}")
+    p.add_argument("--report", action="store_true",
+                   help="print the table of the sets in --out (and with --robot draw "
+                        "docs/figures/family_scenes_{robot}.png) instead of generating")
     p.add_argument("--n", type=int, default=None,
                    help=f"problems in the set (default {N_TEST}, with --tune {N_TUNE})")
     p.add_argument("--tune", action="store_true", help="the tuning set (its own seeds)")
@@ -307,6 +365,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the exit status (2 on bad input)."""
     args = _parser().parse_args(argv)
     try:
+        if args.report:
+            print(family_report(args.out), end="")
+            if args.robot:
+                fig = args.figure or f"docs/figures/family_scenes_{args.robot}.png"
+                print(f"figure: {plot_family_scenes(args.robot, fig, args.out)}")
+            return 0
+        if args.robot is None:
+            raise InvalidInputError("--robot: required (unless --report)")
         check_family(args.family, "--family")
         executor = ExecutorSettings(backend=args.executor, workers=args.workers,
                                     address=args.address)

@@ -366,8 +366,8 @@ NOT_FITTING: Mapping[tuple[str, str], str] = MappingProxyType({
     ("shelf", "magician"): (
         "the Magician (serial model, x2) cannot put its tool tip inside a lower slot with "
         "0.05 m clearance: with the tip in the slot its elbow stays above the slot's top board "
-        "(in 20,000 draws per scene the best clearance was 0.03-0.04 m); a one-slot shelf "
-        "would be the table family"),
+        "(best clearance 0.024-0.038 m in 6 diagnostic scenes of 20,000 draws); a one-slot "
+        "shelf would be the table family"),
 })
 
 
