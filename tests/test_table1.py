@@ -287,7 +287,8 @@ def _good_row() -> dict:
     ('"success": "yes"', "line 2: success: must be true or false, got 'yes'"),
     (None, "line 2: success: must be true or false, got None"),
     ('"robot": 5', "line 2: robot: must be one of magician, panda, got 5"),
-    ('"difficulty": "medium"', "line 2: difficulty: must be one of easy, hard, got 'medium'"),
+    ('"difficulty": "medium"', "line 2: difficulty: must be one of easy, hard, shelf, shelf-tune, "
+     "cage, cage-tune, table, table-tune, wall, wall-tune, pile, pile-tune, got 'medium'"),
     ('"method": "bitstar"', "line 2: method: must be one of rrt, rrt-line, scbf-rrt"),
     ('"planning_time": NaN', "line 2: not valid JSON (NaN is not allowed)"),
     ('"planning_time": 1e400', "line 2: planning_time: must be a finite number >= 0, got inf"),
