@@ -29,7 +29,7 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.experiments.failure_analysis import format_failures
 from cbfinc.experiments.table1_rows import Trial, trial_key
 from cbfinc.methods import PROFILES, TABLE1_METHODS, get_method
-from cbfinc.planning.problem import DIFFICULTIES
+from cbfinc.planning.problem import SET_NAMES
 
 #: The paper's Table I, state-based: (robot, difficulty, method) -> (SR %, explored nodes,
 #: planning time summed over 100 cases [s]).
@@ -144,7 +144,7 @@ def _paired_groups(rows: Iterable[Mapping[str, Any]]):
         key = trial_key(row)
         groups.setdefault((key.robot, key.difficulty), {}).setdefault(key, row)
     for robot in _ordered({r for r, _ in groups}, tuple(PROFILES)):
-        for difficulty in _ordered({d for r, d in groups if r == robot}, DIFFICULTIES):
+        for difficulty in _ordered({d for r, d in groups if r == robot}, SET_NAMES):
             g = groups[(robot, difficulty)]
             methods = _ordered({k.method for k in g}, TABLE1_METHODS)
             seeds = sorted({k.seed for k in g})
