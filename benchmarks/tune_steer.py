@@ -51,6 +51,7 @@ def _run(job: tuple) -> dict:
     return {"variant": name, "spec": spec, "index": index, "seed": seed,
             "problem_id": p.problem_id, "success": bool(res.success),
             "explored_nodes": int(res.explored_nodes), "wall_time": time.perf_counter() - t0,
+            "goal_distance": float(res.goal_distance),
             "extensions": res.extensions.to_dict()}
 
 

@@ -197,3 +197,31 @@ def test_table1_row_extensions_are_validated():
     for bad in ({**good, "from_root": -1}, {**good, "counts": {"reached": 1}}, "x"):
         with pytest.raises(FileFormatError, match="extensions"):
             _extensions({"extensions": bad}, "row")
+
+
+def test_line_first_keeps_a_free_line_and_rescues_a_blocked_one(panda_robot):
+    from cbfinc.planning.fallback import LineFirstSteer
+
+    world = CollisionWorld(panda_robot, Scene((Box([0.55, 0.0, 0.5], [0.06, 0.06, 0.3]),)))
+    v, rng = MotionValidator(world), np.random.default_rng(0)
+    rescue = _Counting(ControllerSteer(_Straight()))
+    s = LineFirstSteer(StraightLineSteer(range=10.0), rescue)
+    free_edge = s.extend(A, 0.0, A + 0.3, v, rng)
+    assert free_edge.reached and rescue.n == 0 and len(free_edge.states) == 2
+    blocked = s.extend(A, 0.0, B, v, rng)  # the box is on the straight line
+    assert rescue.n == 1 and s.calls == {"line": 2, "rescue": 1}
+    assert blocked.steps > 0  # the roll-out's motion, not the line's empty edge
+    s.reset()
+    assert s.calls == {"line": 0, "rescue": 0}
+    with pytest.raises(InvalidInputError):
+        LineFirstSteer(object(), rescue)
+
+
+def test_cbf_steer_settings_line_first(panda_robot):
+    from cbfinc.methods import make_steer
+    from cbfinc.methods.scbf import CbfSteerSettings
+    from cbfinc.planning.fallback import LineFirstSteer
+
+    world = CollisionWorld(panda_robot, Scene(()))
+    s = make_steer("scbf-rrt", panda_robot, world, settings=CbfSteerSettings(line_first=True))
+    assert isinstance(s, LineFirstSteer) and isinstance(s.rescue, ControllerSteer)

@@ -45,6 +45,8 @@ class CbfSteerSettings:
         fallback_after: failed learned extensions from a node before it extends with the
             fallback (None: never by count).
         vanilla_probability: probability of a fallback extension at any time.
+        line_first: try the straight line first and roll the filter out only where it is
+            blocked (:class:`~cbfinc.planning.fallback.LineFirstSteer`).
     """
 
     cbf: CbfQpSettings = field(default_factory=_tuned_cbf)
@@ -54,6 +56,7 @@ class CbfSteerSettings:
     fallback: str | None = None
     fallback_after: int | None = 2
     vanilla_probability: float = 0.0
+    line_first: bool = False
 
     def __post_init__(self) -> None:
         from cbfinc.control.cbf_filter import CbfQpSettings
@@ -120,10 +123,13 @@ def _observation(world, settings=None):
 def with_fallback(steer, cfg: CbfSteerSettings):
     """``steer`` wrapped in the :class:`~cbfinc.planning.fallback.FallbackSteer` that ``cfg``
     asks for (``steer`` itself without a fallback)."""
+    from cbfinc.planning import ControllerSteer, StraightLineSteer
+    from cbfinc.planning.fallback import FallbackSteer, LineFirstSteer
+
+    if cfg.line_first:
+        steer = LineFirstSteer(StraightLineSteer(), steer)
     if cfg.fallback is None:
         return steer
-    from cbfinc.planning import ControllerSteer, StraightLineSteer
-    from cbfinc.planning.fallback import FallbackSteer
 
     vanilla = ControllerSteer() if cfg.fallback == "lqr" else StraightLineSteer()
     return FallbackSteer(steer, vanilla, after_failures=cfg.fallback_after,

@@ -91,3 +91,52 @@ class FallbackSteer:
         if end_cause(edge) in FAILED_CAUSES:
             self._failures[key] = fails + 1
         return edge
+
+
+class LineFirstSteer:
+    """Try the straight line first; roll the learned controller out only where it is blocked.
+
+    The paper's motivation for a learned steer is that vanilla RRT discards a whole edge when
+    any part of it collides, "even though a slight detour may save the edge". This steer takes
+    that literally: each extension is first the vanilla straight-line extension
+    (:class:`~cbfinc.planning.StraightLineSteer`, kept whole or not at all, one motion check);
+    only when that segment is blocked does the ``rescue`` steer (the CBF-INC roll-out) try to
+    detour toward the same target. In open space and through slots the straight line reaches
+    farther for less; near obstacles the filter saves extensions the line would lose.
+
+    Completeness: every extension whose straight segment is valid is exactly vanilla RRT's, so
+    the tree never loses an extension the straight-line RRT would have made from the same node
+    toward the same sample; the rescue only adds edges. Every edge, line or roll-out, is checked
+    by the same motion validator.
+
+    Args:
+        line: the straight-line steer (its range is vanilla RRT's).
+        rescue: the steer used where the line is blocked.
+    """
+
+    def __init__(self, line: Steer, rescue: Steer) -> None:
+        for name, s in (("line", line), ("rescue", rescue)):
+            if not callable(getattr(s, "extend", None)):
+                raise InvalidInputError(f"{name}: must have an extend() method, got "
+                                        f"{type(s).__name__}")
+        self.line, self.rescue = line, rescue
+        #: extensions made by each steer in this planning call (for reports)
+        self.calls = {"line": 0, "rescue": 0}
+
+    def __repr__(self) -> str:
+        return f"LineFirstSteer({self.line!r}, {self.rescue!r})"
+
+    def reset(self) -> None:
+        """Zero the call counts (a new planning problem)."""
+        self.calls = {"line": 0, "rescue": 0}
+
+    def extend(self, q_from: np.ndarray, t_from: float, target: np.ndarray,
+               validator: MotionValidator, rng: np.random.Generator, is_goal: bool = False
+               ) -> Edge:
+        """The straight-line edge, or where it is blocked the rescue's (see the class)."""
+        self.calls["line"] += 1
+        edge = self.line.extend(q_from, t_from, target, validator, rng, is_goal)
+        if edge.moved or not edge.collided:
+            return edge
+        self.calls["rescue"] += 1
+        return self.rescue.extend(q_from, t_from, target, validator, rng, is_goal)
