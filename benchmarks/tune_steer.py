@@ -26,7 +26,7 @@ from collections import defaultdict
 
 import numpy as np
 
-VANILLA = ("rrt", "rrt-line")
+VANILLA = ("rrt", "rrt-line", "rrt-scale")
 
 
 def _settings(spec: dict):
@@ -42,12 +42,28 @@ def _run(job: tuple) -> dict:
 
     ps = load_problem_set(problems_path)
     p = ps[index]
-    method = name if name in VANILLA else "scbf-rrt"
-    settings = None if name in VANILLA else _settings(spec)
     t0 = time.perf_counter()
-    res = plan(p.robot, p.scene, p.start, p.goal,
-               method=method, seed=[seed, index], validator="discrete",
-               goal_criterion="region", settings=settings)
+    if name == "rrt-scale":  # vanilla RRT with the direction-keeping LQR
+        import numpy as np
+
+        from cbfinc.control import LqrController
+        from cbfinc.geometry import CollisionWorld
+        from cbfinc.methods.planner import make_validator
+        from cbfinc.planning import ControllerSteer, RrtSettings, plan_rrt
+        from cbfinc.robots import load_robot
+
+        robot = load_robot(p.robot)
+        world = CollisionWorld(robot, p.scene)
+        res = plan_rrt(robot, make_validator(world, "discrete"), p.start, p.goal,
+                       ControllerSteer(LqrController(robot.u_max, saturation="scale")),
+                       RrtSettings.for_robot(robot, goal_criterion="region"),
+                       np.random.default_rng([seed, index]))
+    else:
+        method = name if name in VANILLA else "scbf-rrt"
+        settings = None if name in VANILLA else _settings(spec)
+        res = plan(p.robot, p.scene, p.start, p.goal,
+                   method=method, seed=[seed, index], validator="discrete",
+                   goal_criterion="region", settings=settings)
     return {"variant": name, "spec": spec, "index": index, "seed": seed,
             "problem_id": p.problem_id, "success": bool(res.success),
             "explored_nodes": int(res.explored_nodes), "wall_time": time.perf_counter() - t0,

@@ -440,3 +440,26 @@ def test_closed_loop_point_robot_avoids_sphere() -> None:
         assert dist.min() > radius + margin - 1e-3  # and keeps the margin up to ZOH error
     assert np.linalg.norm(states[-1] - goal) < 0.05  # slides around and still reaches the goal
 
+
+
+def test_lqr_scale_saturation_keeps_the_direction():
+    """saturation="scale": the command is the unsaturated LQR command shrunk by one factor, so
+    it points at the goal; "clip" (the default, the authors') saturates each joint alone."""
+    from cbfinc.control import LqrController
+
+    u_max = np.array([1.0, 2.0, 0.5])
+    scale = LqrController(u_max, saturation="scale")
+    clip = LqrController(u_max)
+    q, goal = np.zeros(3), np.array([4.0, 1.0, -0.2])
+    u = scale.command(q, goal)
+    raw = (goal - q) @ scale.gain.T
+    assert np.max(np.abs(u) / u_max) == pytest.approx(1.0)
+    np.testing.assert_allclose(u / np.linalg.norm(u), raw / np.linalg.norm(raw), rtol=1e-12)
+    assert not np.allclose(clip.command(q, goal) / np.linalg.norm(clip.command(q, goal)),
+                           raw / np.linalg.norm(raw))
+    near = np.array([0.1, -0.1, 0.05])  # inside the box: both leave the command as it is
+    np.testing.assert_allclose(scale.command(q, near), clip.command(q, near))
+    np.testing.assert_allclose(scale.command_batch(np.zeros((2, 3)), np.stack([goal, near])),
+                               np.stack([u, clip.command(q, near)]))
+    with pytest.raises(InvalidInputError, match="saturation"):
+        LqrController(u_max, saturation="tanh")

@@ -3,6 +3,13 @@
 With the zero-order hold the discrete model is q_{k+1} = q_k + dt u_k, i.e. A = I, B = dt I.
 For Q = q_weight I and R = r_weight I the Riccati solution is a multiple of I, so the gain is
 K = k I (k ≈ 0.98 at dt = 1/30 s, Q = R = I); the command is u = clip(-K (q - q_goal)).
+
+Saturation. The authors clip each joint at its bound (``saturation="clip"``): a far target then
+drives every saturated joint at full speed, so the motion leaves the straight joint-space line
+toward the target (it moves diagonally first). ``saturation="scale"`` shrinks the whole
+command by one factor instead, so that the most saturated joint is at its bound: the direction
+is kept and the closed-loop motion runs along the straight line to the target, as vanilla RRT's
+straight-line steer does (through a slot or a window, leaving the line is what collides).
 """
 
 from __future__ import annotations
@@ -43,6 +50,10 @@ def lqr_gain(dt: float, q_weight: float = 1.0, r_weight: float = 1.0, n: int = 1
     return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
 
 
+#: Values of ``LqrController(saturation=...)``.
+SATURATIONS = ("clip", "scale")
+
+
 class LqrController:
     """Saturated LQR toward a goal configuration; a :class:`Controller` and a :class:`Nominal`.
 
@@ -51,6 +62,8 @@ class LqrController:
         control_dt: control step [s] used to discretise the dynamics.
         q_weight: state cost weight (> 0).
         r_weight: control cost weight (> 0).
+        saturation: ``"clip"`` (each joint at its bound: the authors') or ``"scale"`` (the
+            whole command shrunk to the box, direction kept); see the module docstring.
     """
 
     def __init__(
@@ -59,7 +72,13 @@ class LqrController:
         control_dt: float = 1.0 / 30.0,
         q_weight: float = 1.0,
         r_weight: float = 1.0,
+        saturation: str = "clip",
     ) -> None:
+        if saturation not in SATURATIONS:
+            raise InvalidInputError(f"saturation: must be one of {', '.join(SATURATIONS)}, got "
+                                    f"{saturation!r}")
+        self.saturation = saturation
+        self._scale = saturation == "scale"
         bound = bounds(u_max, "u_max").copy()
         bound.flags.writeable = False
         self._u_max = bound
@@ -90,7 +109,14 @@ class LqrController:
         # Unchecked: q and q_goal are finite float64 arrays of matching shapes. Row-vector form
         # so the same expression serves (n,) and (N, n) inputs.
         u = (q_goal - q) @ self._gain.T
+        if self._scale:
+            return self._scaled(u)
         return np.minimum(np.maximum(u, self._neg_u_max), self._u_max)
+
+    def _scaled(self, u: np.ndarray) -> np.ndarray:
+        """(n,) or (N, n) ``u`` shrunk (per row) so that max_i |u_i| / u_max_i <= 1."""
+        ratio = np.max(np.abs(u) / self._u_max, axis=-1, keepdims=True)
+        return u / np.maximum(ratio, 1.0)
 
     def command(self, q: Any, q_goal: Any) -> np.ndarray:
         """Saturated LQR command.
@@ -110,6 +136,8 @@ class LqrController:
             d = q_goal - q
             if math.isfinite(float(d @ d)):
                 u = d @ self._gain.T
+                if self._scale:
+                    return self._scaled(u)
                 return np.minimum(np.maximum(u, self._neg_u_max), self._u_max)
         q_arr = array(q, "q", 1, n)
         goal = array(q_goal, "q_goal", 1, n)

@@ -45,6 +45,8 @@ class CbfSteerSettings:
         fallback_after: failed learned extensions from a node before it extends with the
             fallback (None: never by count).
         vanilla_probability: probability of a fallback extension at any time.
+        saturation: how the nominal LQR saturates: ``"clip"`` (per joint, the authors') or
+            ``"scale"`` (direction kept; :class:`~cbfinc.control.LqrController`).
         line_first: try the straight line first and roll the filter out only where it is
             blocked (:class:`~cbfinc.planning.fallback.LineFirstSteer`).
     """
@@ -56,6 +58,7 @@ class CbfSteerSettings:
     fallback: str | None = None
     fallback_after: int | None = 2
     vanilla_probability: float = 0.0
+    saturation: str = "clip"
     line_first: bool = False
 
     def __post_init__(self) -> None:
@@ -110,8 +113,8 @@ def _filter(robot, artefacts, settings):
     from cbfinc.control import CbfQpFilter, LqrController
 
     cfg = settings or CbfSteerSettings()
-    return CbfQpFilter(StateCbfBarrier(_model(robot, artefacts)), LqrController(robot.u_max),
-                       cfg.cbf)
+    return CbfQpFilter(StateCbfBarrier(_model(robot, artefacts)),
+                       LqrController(robot.u_max, saturation=cfg.saturation), cfg.cbf)
 
 
 def _observation(world, settings=None):
