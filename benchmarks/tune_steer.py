@@ -36,34 +36,37 @@ def _settings(spec: dict):
 
 
 def _run(job: tuple) -> dict:
+    """Plan one (problem, seed) with one variant: ``rrt`` / ``rrt-line`` / ``rrt-scale`` (the
+    LQR, straight-line, direction-keeping LQR steers) or any other name (the sCBF steer with the
+    spec's CbfSteerSettings fields); the spec's ``retire`` is RrtSettings.goal_retire_after."""
     problems_path, index, seed, name, spec = job
-    from cbfinc import plan
+    import numpy as np
+
+    from cbfinc.control import LqrController
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.methods import make_steer
+    from cbfinc.methods.planner import make_validator
+    from cbfinc.planning import ControllerSteer, RrtSettings, plan_rrt
     from cbfinc.planning.problem import load_problem_set
+    from cbfinc.robots import load_robot
 
-    ps = load_problem_set(problems_path)
-    p = ps[index]
+    p = load_problem_set(problems_path)[index]
+    spec = dict(spec)
+    retire = spec.pop("retire", None)
+    robot = load_robot(p.robot)
+    world = CollisionWorld(robot, p.scene)
     t0 = time.perf_counter()
-    if name == "rrt-scale":  # vanilla RRT with the direction-keeping LQR
-        import numpy as np
-
-        from cbfinc.control import LqrController
-        from cbfinc.geometry import CollisionWorld
-        from cbfinc.methods.planner import make_validator
-        from cbfinc.planning import ControllerSteer, RrtSettings, plan_rrt
-        from cbfinc.robots import load_robot
-
-        robot = load_robot(p.robot)
-        world = CollisionWorld(robot, p.scene)
-        res = plan_rrt(robot, make_validator(world, "discrete"), p.start, p.goal,
-                       ControllerSteer(LqrController(robot.u_max, saturation="scale")),
-                       RrtSettings.for_robot(robot, goal_criterion="region"),
-                       np.random.default_rng([seed, index]))
+    base = name.split("+")[0]  # "rrt+r2": the rrt steer with the spec's planner settings
+    if base == "rrt-scale":
+        steer = ControllerSteer(LqrController(robot.u_max, saturation="scale"))
+    elif base in VANILLA:
+        steer = make_steer(base, robot, world)
     else:
-        method = name if name in VANILLA else "scbf-rrt"
-        settings = None if name in VANILLA else _settings(spec)
-        res = plan(p.robot, p.scene, p.start, p.goal,
-                   method=method, seed=[seed, index], validator="discrete",
-                   goal_criterion="region", settings=settings)
+        steer = make_steer("scbf-rrt", robot, world, settings=_settings(spec))
+    res = plan_rrt(robot, make_validator(world, "discrete"), p.start, p.goal, steer,
+                   RrtSettings.for_robot(robot, goal_criterion="region",
+                                         goal_retire_after=retire),
+                   np.random.default_rng([seed, index]))
     return {"variant": name, "spec": spec, "index": index, "seed": seed,
             "problem_id": p.problem_id, "success": bool(res.success),
             "explored_nodes": int(res.explored_nodes), "wall_time": time.perf_counter() - t0,
@@ -111,8 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     for v in a.variants:
         name, _, spec = v.partition("=")
         variants.append((name, json.loads(spec) if spec else {}))
-        if name not in VANILLA:
-            _settings(variants[-1][1])  # fail early on a bad field
+        if name.split("+")[0] not in VANILLA:  # fail early on a bad field
+            _settings({k: v for k, v in variants[-1][1].items() if k != "retire"})
     done = set()
     if os.path.exists(a.out):
         with open(a.out) as f:

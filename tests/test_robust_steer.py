@@ -79,7 +79,7 @@ def test_stall_test_leaves_progressing_and_stuck_rollouts_alone(free):
     tested = ControllerSteer(_Straight(), stall_window=12).extend(A, 0.0, B, free, rng)
     assert not tested.stalled and tested.steps == plain.steps
     still = ControllerSteer(_Still(), stall_window=12).extend(A, 0.0, B, free, rng)
-    assert not still.moved and end_cause(still) == "empty"
+    assert not still.moved and end_cause(still) == "stuck"
 
 
 @pytest.mark.parametrize("bad", [{"stall_window": 0}, {"stall_ratio": 1.5},

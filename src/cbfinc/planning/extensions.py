@@ -6,12 +6,11 @@ Every extension attempt ends in exactly one of :data:`END_CAUSES` (:func:`end_ca
 * ``horizon`` - it used its whole length (all roll-out segments, or the straight-line range)
   without reaching the target: the normal end of an extension toward a far sample;
 * ``stalled`` - the roll-out kept moving without getting closer (the steer's stall test);
-* ``stuck`` - the roll-out stopped moving (a filter holding the arm against an obstacle);
+* ``stuck`` - the roll-out stopped moving (a filter holding the arm against an obstacle), or
+  kept no motion at all without a collision (a filter that vetoed the first command);
 * ``collided`` - the motion was cut by a collision or a joint limit after some safe motion;
 * ``blocked`` - no motion was kept because the first step (or the whole straight segment) was
-  rejected;
-* ``empty`` - no motion was kept for another reason (the target was the start, a vetoed
-  command).
+  rejected.
 
 :class:`ExtensionStats` counts the attempts and the simulation steps kept per cause, and how many
 attempts grew from the root. The costs a stall test or a fallback should cut are the steps spent
@@ -26,22 +25,18 @@ from typing import Any
 from cbfinc.planning.steer import Edge
 
 #: The ways an extension can end (see the module docstring), in report order.
-END_CAUSES = ("reached", "horizon", "stalled", "stuck", "collided", "blocked", "empty")
+END_CAUSES = ("reached", "horizon", "stalled", "stuck", "collided", "blocked")
 #: The causes of a *failed* extension: it ended early without reaching its target.
 FAILED_CAUSES = ("stalled", "stuck", "collided", "blocked")
 
 
 def end_cause(edge: Edge) -> str:
     """The one of :data:`END_CAUSES` that ended ``edge``."""
-    if not edge.moved:
-        if edge.reached:
-            return "empty"
-        return "blocked" if edge.collided else "empty"
     if edge.reached:
         return "reached"
     if edge.collided:
-        return "collided"
-    if edge.stuck:
+        return "collided" if edge.moved else "blocked"
+    if edge.stuck or not edge.moved:
         return "stuck"
     if edge.stalled:
         return "stalled"
@@ -63,12 +58,13 @@ class ExtensionStats:
     steps: dict[str, int] = field(default_factory=lambda: dict.fromkeys(END_CAUSES, 0))
     from_root: int = 0
 
-    def record(self, edge: Edge, from_root: bool) -> None:
-        """Count ``edge`` (grown from the root when ``from_root``)."""
+    def record(self, edge: Edge, from_root: bool) -> str:
+        """Count ``edge`` (grown from the root when ``from_root``); return its cause."""
         cause = end_cause(edge)
         self.counts[cause] += 1
         self.steps[cause] += int(edge.steps)
         self.from_root += int(bool(from_root))
+        return cause
 
     @property
     def attempts(self) -> int:

@@ -45,7 +45,7 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionValidator
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.planning.endpoints import check_endpoint
-from cbfinc.planning.extensions import ExtensionStats
+from cbfinc.planning.extensions import FAILED_CAUSES, ExtensionStats
 from cbfinc.planning.result import GOAL_CRITERIA, PlanResult, SearchTree
 from cbfinc.planning.steer import Edge, Steer
 from cbfinc.planning.trajectory import Trajectory, segment_duration
@@ -69,6 +69,15 @@ class RrtSettings:
         goal_criterion: ``"exact"`` (finish with a validated join to the goal) or ``"region"``
             (the paper's benchmark test: stop at the first goal-region node); see
             :mod:`cbfinc.planning.result`.
+        goal_retire_after: failed goal extensions from one node after which goal samples no
+            longer extend from it (they use the nearest node not yet retired; the node stays in
+            the tree and random samples still extend from it); None: never (the authors'
+            RRT). A failed goal extension is one that ended stalled, stuck, cut by a collision
+            or blocked (:data:`cbfinc.planning.extensions.FAILED_CAUSES`). Why: a roll-out cut
+            by a collision keeps its motion up to the last safe state, so the tree's node
+            closest to the goal is often one pressed against the obstacle in the way; every
+            goal sample then extends from it and fails the same way, and the goal bias is spent
+            on one node (see docs/design.md, "Robustness of the learned steer").
     """
 
     goal_bias: float = 0.2
@@ -78,6 +87,7 @@ class RrtSettings:
     time_limit: float | None = None
     segment_nodes: bool = True
     goal_criterion: str = "exact"
+    goal_retire_after: int | None = None
 
     def __post_init__(self) -> None:
         gb = _real(self.goal_bias, "goal_bias")
@@ -92,6 +102,9 @@ class RrtSettings:
         if not isinstance(self.segment_nodes, bool):
             raise InvalidInputError(f"segment_nodes: must be a bool, got {self.segment_nodes!r}")
         _choice(self.goal_criterion, "goal_criterion", GOAL_CRITERIA)
+        if self.goal_retire_after is not None:
+            object.__setattr__(self, "goal_retire_after",
+                               _count(self.goal_retire_after, "goal_retire_after"))
 
     @classmethod
     def for_robot(cls, robot: Robot | str, **overrides) -> RrtSettings:
@@ -146,6 +159,14 @@ class _Tree:
     def nearest(self, q: np.ndarray) -> int:
         d = self.states[: self.size] - q
         return int(np.argmin(np.einsum("ij,ij->i", d, d)))
+
+    def nearest_active(self, q: np.ndarray, retired: set[int]) -> int:
+        """The nearest node not in ``retired`` (the nearest of all when every node is)."""
+        d = self.states[: self.size] - q
+        d2 = np.einsum("ij,ij->i", d, d)
+        if retired and len(retired) < self.size:
+            d2[list(retired)] = np.inf
+        return int(np.argmin(d2))
 
     def distances(self, q: np.ndarray) -> np.ndarray:
         return np.linalg.norm(self.states[: self.size] - q, axis=1)
@@ -288,6 +309,9 @@ def plan_rrt(
     online = 0.0
     explored = 0
     stats = ExtensionStats()
+    retire_after = settings.goal_retire_after
+    goal_failures: dict[int, int] = {}  # node -> failed goal extensions from it
+    retired: set[int] = set()
     goal_node = finish(0)
     reason = "solved" if goal_node >= 0 else "max_explored"
     while goal_node < 0 and explored < settings.max_explored:
@@ -297,11 +321,16 @@ def plan_rrt(
         explored += 1
         is_goal = bool(rng.random() < settings.goal_bias)
         target = q_goal if is_goal else rng.uniform(lower, upper)
-        near = tree.nearest(target)
+        near = (tree.nearest_active(target, retired) if is_goal and retire_after is not None
+                else tree.nearest(target))
         edge: Edge = steer.extend(tree.states[near].copy(), float(tree.time[near]), target,
                                   validator, rng, is_goal)
         online += edge.online_time
-        stats.record(edge, near == 0)
+        cause = stats.record(edge, near == 0)
+        if is_goal and retire_after is not None and cause in FAILED_CAUSES:
+            goal_failures[near] = goal_failures.get(near, 0) + 1
+            if goal_failures[near] >= retire_after:
+                retired.add(near)
         if not edge.moved:
             continue
         cuts = edge.breaks if settings.segment_nodes else (edge.breaks[-1],)
