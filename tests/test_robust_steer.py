@@ -225,3 +225,53 @@ def test_cbf_steer_settings_line_first(panda_robot):
     world = CollisionWorld(panda_robot, Scene(()))
     s = make_steer("scbf-rrt", panda_robot, world, settings=CbfSteerSettings(line_first=True))
     assert isinstance(s, LineFirstSteer) and isinstance(s.rescue, ControllerSteer)
+
+
+class _GoalBlocked:
+    """Extends toward random samples by a short straight step; every goal extension is
+    blocked. Records the start node of each goal extension."""
+
+    def __init__(self):
+        self.goal_from: list[bytes] = []
+
+    def extend(self, q_from, t_from, target, validator, rng, is_goal=False):
+        from cbfinc.planning import Edge
+
+        if is_goal:
+            self.goal_from.append(np.asarray(q_from).tobytes())
+            return Edge.stay(q_from, t_from, collided=True)
+        return StraightLineSteer(range=0.3).extend(q_from, t_from, target, validator, rng)
+
+
+@pytest.mark.parametrize("retire", [None, 1, 3])
+def test_goal_retirement_spreads_goal_extensions_over_nodes(free, panda_robot, retire):
+    steer = _GoalBlocked()
+    res = plan_rrt(panda_robot, free, A, B, steer,
+                   RrtSettings(max_explored=150, goal_retire_after=retire),
+                   np.random.default_rng(4))
+    assert not res.success
+    uses = {k: steer.goal_from.count(k) for k in set(steer.goal_from)}
+    if retire is None:
+        assert max(uses.values()) > 3  # the nearest node keeps taking the goal samples
+    else:
+        assert max(uses.values()) <= retire
+    # a retired node stays in the tree: random samples still grow from it
+    assert res.tree_size > 1
+
+
+def test_goal_retirement_setting_refused():
+    with pytest.raises(InvalidInputError, match="goal_retire_after"):
+        RrtSettings(goal_retire_after=0)
+
+
+def test_fallback_goal_radius(free):
+    primary = _Counting(ControllerSteer(_Circle()))
+    vanilla = _Counting(ControllerSteer(_Straight()))
+    fb = FallbackSteer(primary, vanilla, after_failures=None, goal_radius=1.0)
+    rng = np.random.default_rng(0)
+    fb.extend(A, 0.0, A + 0.3, free, rng, is_goal=True)   # 0.79 rad from the goal: vanilla
+    fb.extend(A, 0.0, A + 0.5, free, rng, is_goal=False)  # a random sample: learned
+    fb.extend(A, 0.0, B, free, rng, is_goal=True)         # far from the goal: learned
+    assert vanilla.n == 1 and primary.n == 2
+    with pytest.raises(InvalidInputError, match="goal_radius"):
+        FallbackSteer(primary, vanilla, goal_radius=-1.0)

@@ -45,6 +45,8 @@ class CbfSteerSettings:
         fallback_after: failed learned extensions from a node before it extends with the
             fallback (None: never by count).
         vanilla_probability: probability of a fallback extension at any time.
+        goal_radius: goal extensions from within this distance of the goal [rad] use the
+            fallback (None: never).
         saturation: how the nominal LQR saturates: ``"clip"`` (per joint, the authors') or
             ``"scale"`` (direction kept; :class:`~cbfinc.control.LqrController`).
         line_first: try the straight line first and roll the filter out only where it is
@@ -58,6 +60,7 @@ class CbfSteerSettings:
     fallback: str | None = None
     fallback_after: int | None = 2
     vanilla_probability: float = 0.0
+    goal_radius: float | None = None
     saturation: str = "clip"
     line_first: bool = False
 
@@ -136,7 +139,8 @@ def with_fallback(steer, cfg: CbfSteerSettings):
 
     vanilla = ControllerSteer() if cfg.fallback == "lqr" else StraightLineSteer()
     return FallbackSteer(steer, vanilla, after_failures=cfg.fallback_after,
-                         vanilla_probability=cfg.vanilla_probability)
+                         vanilla_probability=cfg.vanilla_probability,
+                         goal_radius=cfg.goal_radius)
 
 
 def _steer(robot, world, artefacts, settings, observation):

@@ -42,6 +42,10 @@ class FallbackSteer:
         vanilla_probability: probability of a vanilla extension regardless of the counts
             (drawn from the planner's ``rng`` only when > 0, so 0 leaves the random stream, and
             the result, exactly that of ``primary`` alone).
+        goal_radius: goal extensions from nodes within this joint-space distance of the goal
+            [rad] use ``vanilla`` (None: never). The learned barrier's safe set is smaller than
+            the free space (it keeps a margin band), so a goal in a slot or a pocket can lie
+            where the filter will not go, while the validated vanilla motion can.
 
     The counts are per planning call: make a new steer (or call :meth:`reset`) per problem.
     Nodes are identified by their exact joint angles (a tree node's state is copied, never
@@ -49,7 +53,7 @@ class FallbackSteer:
     """
 
     def __init__(self, primary: Steer, vanilla: Steer, *, after_failures: int | None = 2,
-                 vanilla_probability: float = 0.0) -> None:
+                 vanilla_probability: float = 0.0, goal_radius: float | None = None) -> None:
         for name, s in (("primary", primary), ("vanilla", vanilla)):
             if not callable(getattr(s, "extend", None)):
                 raise InvalidInputError(f"{name}: must have an extend() method, got "
@@ -61,13 +65,17 @@ class FallbackSteer:
         if not 0.0 <= p <= 1.0:
             raise InvalidInputError(f"vanilla_probability: must be in [0, 1], got {p}")
         self.vanilla_probability = p
+        if goal_radius is not None and _real(goal_radius, "goal_radius") < 0:
+            raise InvalidInputError(f"goal_radius: must be None or >= 0 rad, got {goal_radius}")
+        self.goal_radius = None if goal_radius is None else float(goal_radius)
         self._failures: dict[bytes, int] = {}
         #: extensions made by each steer in this planning call (for reports)
         self.calls = {"primary": 0, "vanilla": 0}
 
     def __repr__(self) -> str:
         return (f"FallbackSteer({self.primary!r}, {self.vanilla!r}, after_failures="
-                f"{self.after_failures}, vanilla_probability={self.vanilla_probability})")
+                f"{self.after_failures}, vanilla_probability={self.vanilla_probability}, "
+                f"goal_radius={self.goal_radius})")
 
     def reset(self) -> None:
         """Forget the failure counts (a new planning problem)."""
@@ -81,6 +89,9 @@ class FallbackSteer:
         key = np.asarray(q_from, dtype=np.float64).tobytes()
         fails = self._failures.get(key, 0)
         use_vanilla = self.after_failures is not None and fails >= self.after_failures
+        if (is_goal and self.goal_radius is not None
+                and float(np.linalg.norm(np.asarray(target) - q_from)) <= self.goal_radius):
+            use_vanilla = True
         if self.vanilla_probability > 0.0 and rng.random() < self.vanilla_probability:
             use_vanilla = True
         if use_vanilla:
