@@ -79,7 +79,8 @@ def test_plan_writes_trajectory_picture_and_clearance(scene_file, tmp_path, caps
         (["plan", "--robot", "panda", "--scene", "/nonexistent.json", "--start", PANDA_START,
           "--goal", PANDA_GOAL], "/nonexistent.json"),
         (["plan", "--robot", "panda", "--problem", "easy:0", "--planner", "magic"],
-         "--planner: must be one of rrt, rrt-line, scbf-rrt, ocbf-rrt, ocbf-rrt-lidar, hcbf-rrt, "
+         "--planner: must be one of rrt, rrt-line, scbf-rrt, scbf-rrt-robust, ocbf-rrt, "
+         "ocbf-rrt-lidar, hcbf-rrt, "
          "sil-rrt, srl-rrt, sopt-rrt, oil-rrt, oil-rrt-lidar, orl-rrt, orl-rrt-lidar, bitstar, "
          "got 'magic'"),
         (["plan", "--robot", "panda", "--problem", "easy:0", "--max-nodes", "100001"],

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -31,17 +32,21 @@ from cbfinc.scene import Box, Scene
 
 
 def test_names_labels_and_table1_come_from_the_records():
-    assert list(METHODS) == ["rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
+    assert list(METHODS) == ["rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt",
+                             "ocbf-rrt-lidar",
                              "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
                              "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar", "bitstar"]
-    assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
+    assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt",
+                              "ocbf-rrt-lidar",
                               "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
                               "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar")
     assert [get_method(n).label for n in METHODS] == [
-        "RRT", "RRT (line)", "sCBF-INC-RRT", "oCBF-INC-RRT", "oCBF-INC-RRT (LiDAR)",
+        "RRT", "RRT (line)", "sCBF-INC-RRT", "sCBF-INC-RRT (robust)", "oCBF-INC-RRT",
+        "oCBF-INC-RRT (LiDAR)",
         "hCBF-steer", "sIL-steer", "sRL", "sOpt", "oIL-steer",
         "oIL-steer (LiDAR)", "oRL-steer", "oRL-steer (LiDAR)", "BIT*"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
+    assert get_method("scbf-rrt-robust").artefact_names == ("scbf_model",)
     assert get_method("sil-rrt").artefact_names == ("sil_model",)
     assert get_method("ocbf-rrt-lidar").artefact_names == ("ocbf_model",)
     assert get_method("sopt-rrt").artefact_names == ("srl_model",)
@@ -53,7 +58,8 @@ def test_names_labels_and_table1_come_from_the_records():
 
 def test_unknown_method_lists_the_valid_ones():
     with pytest.raises(InvalidInputError,
-                       match="method: must be one of rrt, rrt-line, scbf-rrt, ocbf-rrt, "
+                       match="method: must be one of rrt, rrt-line, scbf-rrt, scbf-rrt-robust, "
+                             "ocbf-rrt, "
                              "ocbf-rrt-lidar, hcbf-rrt, sil-rrt, srl-rrt, sopt-rrt, oil-rrt, "
                              "oil-rrt-lidar, orl-rrt, orl-rrt-lidar, bitstar, got 'x'"):
         get_method("x")
@@ -122,7 +128,8 @@ def test_plan_refuses_what_a_method_would_ignore(magician_robot):
 
 def test_cli_help_lists_the_registry(capsys):
     assert main(["plan", "--help"]) == 0
-    text = " ".join(capsys.readouterr().out.split())
+    # argparse may wrap a line after a hyphen ("sCBF-" / "INC-RRT"): undo that
+    text = re.sub(r"(\w)- (\w)", r"\1-\2", " ".join(capsys.readouterr().out.split()))
     for m in METHODS.values():
         assert f"{m.name}: {m.summary}" in text
 

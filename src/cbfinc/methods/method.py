@@ -81,6 +81,9 @@ class Method:
         settings_type: the type of its settings object, or None (it takes none).
         in_table1: whether ``cbfinc bench table1`` runs it (``"rrt-steer"`` methods only).
         robots: the robots it is defined for (None: any robot).
+        planner_overrides: ``planner_overrides(settings) -> {field: value}``, the
+            :class:`~cbfinc.planning.RrtSettings` fields the method sets for its planner
+            (settings: its settings object or None), or None (RRT's defaults).
     """
 
     name: str
@@ -95,6 +98,7 @@ class Method:
     settings_type: type | None = None
     in_table1: bool = False
     robots: tuple[str, ...] | None = None
+    planner_overrides: Callable[[Any], Mapping[str, Any]] | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in METHOD_KINDS:
@@ -106,6 +110,10 @@ class Method:
                                     "and no solve, an expert solve and no build_steer")
         if self.in_table1 and not rrt:
             raise InvalidInputError(f"in_table1: must be False for expert {self.name}, got True")
+
+    def rrt_overrides(self, settings: Any) -> dict[str, Any]:
+        """The RrtSettings fields this method sets for ``settings`` (None: its defaults)."""
+        return {} if self.planner_overrides is None else dict(self.planner_overrides(settings))
 
     @property
     def artefact_names(self) -> tuple[str, ...]:

@@ -71,7 +71,8 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
         if max_explored is not None:
             raise InvalidInputError(f"max_explored: must be None for {m.name}, got {max_explored}")
         return m.solve(robot, world, start, goal, seed, time_limit)
-    overrides: dict[str, Any] = {"goal_criterion": goal_criterion, "time_limit": time_limit}
+    overrides: dict[str, Any] = {**m.rrt_overrides(settings), "goal_criterion": goal_criterion,
+                                 "time_limit": time_limit}
     if max_explored is not None:
         overrides["max_explored"] = max_explored
     rrt_settings = RrtSettings.for_robot(robot, **overrides)

@@ -22,7 +22,7 @@ from cbfinc.methods.oil import OIL_RRT, OIL_RRT_LIDAR
 from cbfinc.methods.orl import ORL_RRT, ORL_RRT_LIDAR
 from cbfinc.methods.profiles import get_profile
 from cbfinc.methods.rrt import RRT, RRT_LINE
-from cbfinc.methods.scbf import SCBF_RRT
+from cbfinc.methods.scbf import SCBF_RRT, SCBF_RRT_ROBUST
 from cbfinc.methods.sil import SIL_RRT
 from cbfinc.methods.srl import SOPT_RRT, SRL_RRT
 
@@ -35,9 +35,9 @@ if TYPE_CHECKING:
 
 #: Every method by name, in the order commands list them.
 METHODS: Mapping[str, Method] = MappingProxyType(
-    {m.name: m for m in (RRT, RRT_LINE, SCBF_RRT, OCBF_RRT, OCBF_RRT_LIDAR, HCBF_RRT, SIL_RRT,
-                             SRL_RRT, SOPT_RRT, OIL_RRT, OIL_RRT_LIDAR, ORL_RRT, ORL_RRT_LIDAR,
-                             BITSTAR)})
+    {m.name: m for m in (RRT, RRT_LINE, SCBF_RRT, SCBF_RRT_ROBUST, OCBF_RRT, OCBF_RRT_LIDAR,
+                             HCBF_RRT, SIL_RRT, SRL_RRT, SOPT_RRT, OIL_RRT, OIL_RRT_LIDAR,
+                             ORL_RRT, ORL_RRT_LIDAR, BITSTAR)})
 #: The methods of ``cbfinc bench table1`` (also the ``method`` values a Table I row may hold).
 TABLE1_METHODS: tuple[str, ...] = tuple(n for n, m in METHODS.items() if m.in_table1)
 

@@ -5,6 +5,7 @@ a proof of safety)."""
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -49,6 +50,8 @@ class CbfSteerSettings:
             fallback (None: never).
         saturation: how the nominal LQR saturates: ``"clip"`` (per joint, the authors') or
             ``"scale"`` (direction kept; :class:`~cbfinc.control.LqrController`).
+        goal_retire_after: the planner's :attr:`~cbfinc.planning.RrtSettings.goal_retire_after`
+            (None: RRT's default, never).
         line_first: try the straight line first and roll the filter out only where it is
             blocked (:class:`~cbfinc.planning.fallback.LineFirstSteer`).
     """
@@ -62,6 +65,7 @@ class CbfSteerSettings:
     vanilla_probability: float = 0.0
     goal_radius: float | None = None
     saturation: str = "clip"
+    goal_retire_after: int | None = None
     line_first: bool = False
 
     def __post_init__(self) -> None:
@@ -161,9 +165,41 @@ def _steer(robot, world, artefacts, settings, observation):
     return SwitchingSteer(steer, reject, switch_after=cfg.complete_after)
 
 
+def _planner_overrides(cfg: CbfSteerSettings) -> dict[str, int]:
+    return {} if cfg.goal_retire_after is None else {"goal_retire_after": cfg.goal_retire_after}
+
+
+def _with_default(default: Callable[[], CbfSteerSettings]) -> dict:
+    """The builders of a method whose settings default to ``default()`` (a function: the
+    settings import control code, which the registry must not import at start-up)."""
+    return {
+        "build_steer": lambda robot, world, artefacts, settings, observation: _steer(
+            robot, world, artefacts, settings or default(), observation),
+        "build_controller": lambda robot, artefacts, settings: _filter(
+            robot, artefacts, settings or default()),
+        "planner_overrides": lambda settings: _planner_overrides(settings or default()),
+    }
+
+
+def robust_settings() -> CbfSteerSettings:
+    """The defaults of ``scbf-rrt-robust``, chosen on the structured families' tuning sets
+    (docs/results.md, "Structured scene families"; docs/design.md, "Robustness of the learned
+    steer"): goal extensions within 1 rad of the goal use the plain LQR roll-out, goal samples
+    stop extending from a node after 2 failed goal extensions from it, and 5 % of the
+    extensions are the plain LQR roll-out (the completeness guarantee)."""
+    return CbfSteerSettings(fallback="lqr", fallback_after=None, goal_radius=1.0,
+                            goal_retire_after=2, vanilla_probability=0.05)
+
 SCBF_RRT = Method(
     name="scbf-rrt", label="sCBF-INC-RRT", kind="rrt-steer",
     summary="sCBF-INC-RRT: the LQR filtered by the learned sCBF-INF CBF-QP",
-    build_steer=_steer, build_controller=_filter, observation=_observation,
-    artefacts=(SCBF_MODEL,), settings_type=CbfSteerSettings, in_table1=True,
+    observation=_observation, artefacts=(SCBF_MODEL,), settings_type=CbfSteerSettings,
+    in_table1=True, **_with_default(CbfSteerSettings),
+)
+
+SCBF_RRT_ROBUST = Method(
+    name="scbf-rrt-robust", label="sCBF-INC-RRT (robust)", kind="rrt-steer",
+    summary="the sCBF steer made robust: plain LQR near the goal, failing goal nodes retired",
+    observation=_observation, artefacts=(SCBF_MODEL,), settings_type=CbfSteerSettings,
+    in_table1=True, **_with_default(robust_settings),
 )
