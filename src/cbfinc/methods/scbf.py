@@ -48,6 +48,8 @@ class CbfSteerSettings:
         vanilla_probability: probability of a fallback extension at any time.
         goal_radius: goal extensions from within this distance of the goal [rad] use the
             fallback (None: never).
+        goal_fallback_after: with ``goal_radius``: use the fallback only from nodes whose own
+            learned goal extensions failed this often (None: at once).
         saturation: how the nominal LQR saturates: ``"clip"`` (per joint, the authors') or
             ``"scale"`` (direction kept; :class:`~cbfinc.control.LqrController`).
         goal_retire_after: the planner's :attr:`~cbfinc.planning.RrtSettings.goal_retire_after`
@@ -64,6 +66,7 @@ class CbfSteerSettings:
     fallback_after: int | None = 2
     vanilla_probability: float = 0.0
     goal_radius: float | None = None
+    goal_fallback_after: int | None = None
     saturation: str = "clip"
     goal_retire_after: int | None = None
     line_first: bool = False
@@ -144,7 +147,8 @@ def with_fallback(steer, cfg: CbfSteerSettings):
     vanilla = ControllerSteer() if cfg.fallback == "lqr" else StraightLineSteer()
     return FallbackSteer(steer, vanilla, after_failures=cfg.fallback_after,
                          vanilla_probability=cfg.vanilla_probability,
-                         goal_radius=cfg.goal_radius)
+                         goal_radius=cfg.goal_radius,
+                         goal_after_failures=cfg.goal_fallback_after)
 
 
 def _steer(robot, world, artefacts, settings, observation):

@@ -43,9 +43,14 @@ class FallbackSteer:
             (drawn from the planner's ``rng`` only when > 0, so 0 leaves the random stream, and
             the result, exactly that of ``primary`` alone).
         goal_radius: goal extensions from nodes within this joint-space distance of the goal
-            [rad] use ``vanilla`` (None: never). The learned barrier's safe set is smaller than
-            the free space (it keeps a margin band), so a goal in a slot or a pocket can lie
-            where the filter will not go, while the validated vanilla motion can.
+            [rad] use ``vanilla`` (None: never); with ``goal_after_failures`` only from nodes
+            whose own goal extensions failed that often. The learned barrier's safe set is
+            smaller than the free space (it keeps a margin band), so a goal in a slot or a
+            pocket can lie where the filter will not go, while the validated vanilla motion
+            can.
+        goal_after_failures: failed primary goal extensions from a node (within
+            ``goal_radius``) after which that node's goal extensions use ``vanilla``; None:
+            at once.
 
     The counts are per planning call: make a new steer (or call :meth:`reset`) per problem.
     Nodes are identified by their exact joint angles (a tree node's state is copied, never
@@ -53,7 +58,8 @@ class FallbackSteer:
     """
 
     def __init__(self, primary: Steer, vanilla: Steer, *, after_failures: int | None = 2,
-                 vanilla_probability: float = 0.0, goal_radius: float | None = None) -> None:
+                 vanilla_probability: float = 0.0, goal_radius: float | None = None,
+                 goal_after_failures: int | None = None) -> None:
         for name, s in (("primary", primary), ("vanilla", vanilla)):
             if not callable(getattr(s, "extend", None)):
                 raise InvalidInputError(f"{name}: must have an extend() method, got "
@@ -68,6 +74,9 @@ class FallbackSteer:
         if goal_radius is not None and _real(goal_radius, "goal_radius") < 0:
             raise InvalidInputError(f"goal_radius: must be None or >= 0 rad, got {goal_radius}")
         self.goal_radius = None if goal_radius is None else float(goal_radius)
+        self.goal_after_failures = (None if goal_after_failures is None
+                                    else _count(goal_after_failures, "goal_after_failures"))
+        self._goal_failures: dict[bytes, int] = {}
         self._failures: dict[bytes, int] = {}
         #: extensions made by each steer in this planning call (for reports)
         self.calls = {"primary": 0, "vanilla": 0}
@@ -80,6 +89,7 @@ class FallbackSteer:
     def reset(self) -> None:
         """Forget the failure counts (a new planning problem)."""
         self._failures.clear()
+        self._goal_failures.clear()
         self.calls = {"primary": 0, "vanilla": 0}
 
     def extend(self, q_from: np.ndarray, t_from: float, target: np.ndarray,
@@ -89,8 +99,9 @@ class FallbackSteer:
         key = np.asarray(q_from, dtype=np.float64).tobytes()
         fails = self._failures.get(key, 0)
         use_vanilla = self.after_failures is not None and fails >= self.after_failures
-        if (is_goal and self.goal_radius is not None
-                and float(np.linalg.norm(np.asarray(target) - q_from)) <= self.goal_radius):
+        near_goal = (is_goal and self.goal_radius is not None
+                     and float(np.linalg.norm(np.asarray(target) - q_from)) <= self.goal_radius)
+        if near_goal and self._goal_failures.get(key, 0) >= (self.goal_after_failures or 0):
             use_vanilla = True
         if self.vanilla_probability > 0.0 and rng.random() < self.vanilla_probability:
             use_vanilla = True
@@ -101,6 +112,8 @@ class FallbackSteer:
         edge = self.primary.extend(q_from, t_from, target, validator, rng, is_goal)
         if end_cause(edge) in FAILED_CAUSES:
             self._failures[key] = fails + 1
+            if near_goal:
+                self._goal_failures[key] = self._goal_failures.get(key, 0) + 1
         return edge
 
 
