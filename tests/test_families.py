@@ -217,3 +217,19 @@ def test_bench_table1_runs_a_family(tmp_path, capsys) -> None:
     trials = [r for r in rows if "method" in r]
     assert len(trials) == 1 and trials[0]["difficulty"] == "table"
     assert "| magician | table | RRT |" in (out / "table1.md").read_text()
+
+
+def test_cli_generate_reproduces_the_first_shipped_problems(tmp_path, capsys) -> None:
+    """`problems generate --family` (one in-process worker) writes the shipped set's first
+    problems again: same seeds, scenes, endpoints and effort."""
+    out = tmp_path / "sets"
+    assert main(["problems", "generate", "--robot", "magician", "--family", "table", "--n", "2",
+                 "--workers", "1", "--out", str(out)]) == 0
+    from cbfinc.planning.problem import load_problem_set
+
+    made = load_problem_set(out / "magician_table.npz")
+    shipped = shipped_problem_set("magician", "table")
+    assert len(made) == 2
+    for a, b in zip(made, shipped, strict=False):
+        assert a == b
+    assert made.meta["candidates"]["graded"] <= shipped.meta["candidates"]["graded"]
