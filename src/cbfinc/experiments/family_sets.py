@@ -285,11 +285,12 @@ _DROPS = ("line_free", "no_safe_start", "no_safe_goal", "unsolved", "dense_inval
 
 def family_report(folder: str | os.PathLike[str] = "src/cbfinc/data/problems") -> str:
     """Markdown table of the family sets in ``folder``: counts, drops by reason, effort of the
-    kept problems, times and file sizes (read from each file's metadata)."""
+    kept problems (and the share at or above the random sets' easy / hard cut E1: Panda 600,
+    Magician 150), times and file sizes (read from each file's metadata)."""
     from cbfinc.planning.problem import load_problem_set
 
     head = ("| robot | set | problems | candidates | " + " | ".join(_DROPS)
-            + " | effort min / median / max | generation wall s | file kB |")
+            + " | effort min / p10 / median / p90 / max | % >= E1 | generation wall s | file kB |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for robot in ("panda", "magician"):
         for fam in FAMILIES:
@@ -300,11 +301,14 @@ def family_report(folder: str | os.PathLike[str] = "src/cbfinc/data/problems") -
                 ps = load_problem_set(path)
                 c = ps.meta["candidates"]
                 eff = np.array([p.effort for p in ps])
+                e1 = PROFILES[robot].effort_thresholds[0]
+                q10, q50, q90 = np.quantile(eff, (0.1, 0.5, 0.9))
                 lines.append(
                     f"| {robot} | {ps.difficulty} | {len(ps)} | {c['graded']} | "
                     + " | ".join(str(c.get(k, 0)) for k in _DROPS)
-                    + f" | {eff.min()} / {np.median(eff):.0f} / {eff.max()} | "
-                    f"{ps.meta['wall_time_s']:.0f} | {path.stat().st_size / 1000:.0f} |")
+                    + f" | {eff.min()} / {q10:.0f} / {q50:.0f} / {q90:.0f} / {eff.max()} | "
+                    f"{100 * np.mean(eff >= e1):.0f} | {ps.meta['wall_time_s']:.0f} | "
+                    f"{path.stat().st_size / 1000:.0f} |")
     return "\n".join(lines) + "\n"
 
 
