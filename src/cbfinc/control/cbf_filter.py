@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 
 from cbfinc._checks import array, bounds, positive, real
+from cbfinc.control._cbf_qp_kernel import OK, fused_step_for
 from cbfinc.control.barrier import Barrier
 from cbfinc.control.cbf_constraint import CbfConstraint
-from cbfinc.control.controller import ControlStep, Nominal
+from cbfinc.control.controller import ControlStep, Nominal, control_step
 from cbfinc.control.qp_solver import solve_cbf_qp_unchecked
 from cbfinc.errors import InvalidInputError
 
@@ -93,6 +94,10 @@ class CbfQpFilter:
         # Resolved once: getattr per step would cost ~0.1 µs for nothing.
         self._lie_f = getattr(barrier, "lie_f", None)
         self._neg_u_max = -self._u_max
+        # the learned state CBF over the LQR: one compiled kernel per step (same operations,
+        # round-off apart; see control/_cbf_qp_kernel.py); None: the NumPy path below
+        self._fused = fused_step_for(barrier, nominal, self.settings.alpha,
+                                     self.settings.penalty, self._u_max)
 
     def step(self, q: Any, obs: Any, q_goal: Any, t: float = 0.0) -> ControlStep:
         """Filtered command at state q.
@@ -118,6 +123,21 @@ class CbfQpFilter:
             q_arr = array(q, "q", 1, n)
             goal = array(q_goal, "q_goal", 1, n)
             time_s = real(t, "t")
+
+        fused = self._fused
+        # the barrier reads obs.distance and obs.grad_q (a Clearance); anything else, or an
+        # unusual type, takes the NumPy path, whose checks name the problem
+        grad, dist = getattr(obs, "grad_q", None), getattr(obs, "distance", None)
+        if (fused is not None and type(dist) is float and type(grad) is np.ndarray
+            and grad.dtype == np.float64 and grad.shape == (n,)):
+            t0 = time.perf_counter()
+            status, h, slack, _, active, u, u_nom = fused(q_arr, dist, grad, goal)
+            t1 = time.perf_counter()
+            if status == OK:
+                # one kernel: its whole time is under "barrier"
+                return control_step(u, u_nom, h, slack, active,
+                                    {"barrier": t1 - t0, "nominal": 0.0, "qp": 0.0})
+            # a non-finite barrier or nominal: the NumPy path below raises its error
 
         t0 = time.perf_counter()
         h_raw, grad_raw = self.barrier.value_and_grad(q_arr, obs)

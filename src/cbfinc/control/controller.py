@@ -35,6 +35,21 @@ class ControlStep:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+_new_object = object.__new__
+_set_attribute = object.__setattr__
+
+
+def control_step(u: np.ndarray, u_nominal: np.ndarray, h: float, slack: float, active: bool,
+                 timings: dict[str, float]) -> ControlStep:
+    """``ControlStep(...)`` for the roll-out's inner loop, in ~0.5 µs instead of ~2 µs: the
+    frozen dataclass's ``__init__`` sets its fields one ``object.__setattr__`` at a time; this
+    sets the instance dictionary at once (as ``geometry.clearance._clearance``)."""
+    c = _new_object(ControlStep)
+    _set_attribute(c, "__dict__", {"u": u, "u_nominal": u_nominal, "h": h, "slack": slack,
+                                   "active": active, "timings": timings})
+    return c
+
+
 @runtime_checkable
 class Controller(Protocol):
     """Anything that maps (state, observation, goal, time) to a :class:`ControlStep`."""

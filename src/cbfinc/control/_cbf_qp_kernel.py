@@ -1,0 +1,286 @@
+"""One CBF-QP filter step of the learned state CBF, fused into one compiled kernel.
+
+The planner's learned steer filters the nominal LQR with the sCBF-INF barrier at every control
+step: a ReLU MLP h(q, d) with its hand-written backward pass (cbf/numpy_mlp.py), the chain rule
+dh/dq = ∂h/∂q + ∂h/∂d · ∂d/∂q, the saturated LQR (control/lqr.py), the constraint a·u + b <= r
+(control/cbf_constraint.py) and the exact one-constraint QP (control/qp_solver.py). Written
+with NumPy that is ~40 small calls whose fixed cost (~1 µs each) dominates at this size (a
+3×48 MLP is ~10 k flops). Here it is one ``numba`` kernel on the same weights, doing the same
+operations; :class:`FusedStateCbfStep` packs the weights once and calls it.
+
+Exactness: the QP walk, the LQR (a diagonal gain) and the integration are the same IEEE
+operations as the NumPy path. The MLP's matrix-vector products are plain sequential sums here,
+while NumPy's go through BLAS (blocked, vectorised sums), so h and dh/dq agree to round-off
+(~1e-15 relative; tests/test_fast_rollout.py checks 1e-12), not bit for bit. With
+``CBFINC_KERNELS=numpy`` (:mod:`cbfinc._numba`) there is no kernel: the filter runs the NumPy
+classes themselves.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cbfinc._numba import numba_enabled
+
+#: True when the fused kernel is compiled; False: the filter keeps its NumPy path.
+USE_NUMBA = numba_enabled()
+
+#: Status codes of the kernel.
+OK, BAD_BARRIER, BAD_NOMINAL = 0, 1, 2
+
+
+def pack_mlp(model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """The hidden layers of a :class:`~cbfinc.cbf.numpy_mlp.NumpyStateCbf` as flat arrays.
+
+    Returns:
+        ``(weights, weights_t, biases, dims, w_out, b_out)``: ``weights`` every hidden layer's
+        (out, in) matrix, row-major, concatenated; ``weights_t`` the same transposed (the
+        forward pass reads columns); ``biases`` their biases concatenated; ``dims`` (L, 2)
+        int64 of (out, in) per hidden layer (the joint-limit normalisation is already folded
+        into the first, as the NumPy model does); ``w_out`` (H_L,) and ``b_out`` the output
+        layer.
+    """
+    layers = model._layers
+    weights = np.concatenate([np.ascontiguousarray(w).ravel() for w, _ in layers])
+    weights_t = np.concatenate([np.ascontiguousarray(w.T).ravel() for w, _ in layers])
+    biases = np.concatenate([b for _, b in layers])
+    dims = np.array([w.shape for w, _ in layers], dtype=np.int64)
+    return (weights, weights_t, biases, dims, np.ascontiguousarray(model._w_out),
+            float(model._b_out))
+
+
+if USE_NUMBA:
+    from numba import njit
+
+    def _jit(f):
+        """``njit``, cached on disk (as the geometry kernels)."""
+        try:
+            return njit(cache=True, nogil=True)(f)
+        except RuntimeError:  # pragma: no cover - no writable cache location
+            return njit(nogil=True)(f)
+
+    @_jit
+    def _root_walk(u_nom, a, u_max, g0, p):
+        """Root of g on (0, p], or -1.0 when g(p) > 0: qp_solver._root_walk, same operations.
+
+        Events are sorted by (λ, Δslope) as Python sorts the tuples (insertion sort).
+        """
+        n = u_nom.shape[0]
+        ev_x = np.empty(2 * n)
+        ev_w = np.empty(2 * n)
+        m = 0
+        slope = 0.0
+        for i in range(n):
+            a_i = a[i]
+            if a_i == 0.0:
+                continue
+            un_i, um_i = u_nom[i], u_max[i]
+            half = 0.5 * a_i
+            w = a_i * half
+            if a_i > 0.0:
+                lo, hi = (un_i - um_i) / half, (un_i + um_i) / half
+            else:
+                lo, hi = (un_i + um_i) / half, (un_i - um_i) / half
+            if hi <= 0.0 or lo >= p:
+                continue
+            if lo <= 0.0:
+                slope += w
+            else:
+                ev_x[m], ev_w[m] = lo, w
+                m += 1
+            if hi < p:
+                ev_x[m], ev_w[m] = hi, -w
+                m += 1
+        for s in range(1, m):  # stable insertion sort by (x, w)
+            x, w = ev_x[s], ev_w[s]
+            r = s
+            while r > 0 and (ev_x[r - 1] > x or (ev_x[r - 1] == x and ev_w[r - 1] > w)):
+                ev_x[r], ev_w[r] = ev_x[r - 1], ev_w[r - 1]
+                r -= 1
+            ev_x[r], ev_w[r] = x, w
+        lam, g = 0.0, g0
+        for s in range(m):
+            x = ev_x[s]
+            g_next = g - slope * (x - lam)
+            if g_next <= 0.0:
+                return min(lam + g / slope, x)
+            lam, g = x, g_next
+            slope += ev_w[s]
+        g_end = g - slope * (p - lam)
+        if g_end > 0.0:
+            return -1.0
+        return min(lam + g / slope, p)
+
+    @_jit
+    def _clip_step(u_nom, a, lam, u_max, u):
+        """u = clip(u_nom − (λ/2)·a, −u_max, u_max), as ``np.minimum(np.maximum(...))``."""
+        half = 0.5 * lam
+        for i in range(u.shape[0]):
+            u[i] = min(max(u_nom[i] - half * a[i], -u_max[i]), u_max[i])
+
+    @_jit
+    def _dot(x, y):
+        s = 0.0
+        for i in range(x.shape[0]):
+            s += x[i] * y[i]
+        return s
+
+    @_jit
+    def cbf_qp_step(q, d, d_grad, goal, weights, weights_t, biases, dims, w_out, b_out, gain, u_max,
+                    alpha, penalty, u, u_nom):
+        """One filter step; fills (n,) ``u`` and ``u_nom``; returns (status, h, slack, λ).
+
+        Args: q (n,) [rad], d [m] and d_grad (n,) [m/rad] (the observed clearance), goal (n,)
+        [rad], the packed MLP (:func:`pack_mlp`), gain (n, n) LQR gain [1/s], u_max (n,)
+        [rad/s], α [1/s], slack price p.
+
+        Returns:
+            (status, h, slack r, λ, active): status :data:`OK`, or :data:`BAD_BARRIER` /
+            :data:`BAD_NOMINAL` when h, its gradient or the nominal command is not finite (the
+            caller then raises the NumPy path's error); active: λ > 0 and u != u_nom.
+        """
+        n = q.shape[0]
+        L = dims.shape[0]
+        width = 0
+        for layer in range(L):
+            width = max(width, dims[layer, 0])
+        acts = np.empty((L + 1, max(width, n + 1)))  # layer inputs; row 0 = x = [q, d]
+        masks = np.zeros((L, width), dtype=np.bool_)
+        for i in range(n):
+            acts[0, i] = q[i]
+        acts[0, n] = d
+        # forward: z = W a + b, keep the ReLU mask. Accumulated column by column from the
+        # transposed weights (each z_r is still the sum over c in order), so that the inner
+        # loop runs over contiguous rows and vectorises
+        wo = 0
+        bo = 0
+        z = np.empty(max(width, n + 1))
+        for layer in range(L):
+            rows, cols = dims[layer, 0], dims[layer, 1]
+            for r in range(rows):
+                z[r] = 0.0
+            for c in range(cols):
+                x = acts[layer, c]
+                base = wo + c * rows
+                for r in range(rows):
+                    z[r] += weights_t[base + r] * x
+            for r in range(rows):
+                zr = z[r] + biases[bo + r]
+                on = zr > 0.0
+                masks[layer, r] = on
+                acts[layer + 1, r] = zr if on else 0.0
+            wo += rows * cols
+            bo += rows
+        last = dims[L - 1, 0]
+        h = 0.0
+        for r in range(last):
+            h += w_out[r] * acts[L, r]
+        h += b_out
+        # backward: g ← (g ⊙ mask) W, from the output to the input
+        g = np.empty(max(width, n + 1))
+        for r in range(last):
+            g[r] = w_out[r]
+        for layer in range(L - 1, -1, -1):
+            rows, cols = dims[layer, 0], dims[layer, 1]
+            wo -= rows * cols
+            nxt = np.zeros(cols)
+            for r in range(rows):
+                if masks[layer, r]:
+                    gr = g[r]
+                    base = wo + r * cols
+                    for c in range(cols):
+                        nxt[c] += gr * weights[base + c]
+            for c in range(cols):
+                g[c] = nxt[c]
+        a = np.empty(n)
+        for i in range(n):
+            a[i] = g[i] + g[n] * d_grad[i]
+        # the constraint a·u + b <= r, b = α h (no L_f h: a static barrier)
+        check = h + 0.0
+        for i in range(n):
+            check += a[i]
+        if not math.isfinite(check):
+            return BAD_BARRIER, h, 0.0, 0.0, False
+        b = 0.0 + alpha * h
+        # the saturated LQR
+        dd = 0.0
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += (goal[j] - q[j]) * gain[i, j]
+            u_nom[i] = min(max(s, -u_max[i]), u_max[i])
+            dd += u_nom[i] * u_nom[i]
+        if not math.isfinite(dd):
+            return BAD_NOMINAL, h, 0.0, 0.0, False
+        # the exact QP (qp_solver.solve_cbf_qp_unchecked)
+        _clip_step(u_nom, a, 0.0, u_max, u)
+        g0 = _dot(a, u) + b
+        if g0 <= 0.0:
+            return OK, h, 0.0, 0.0, False
+        lam = _root_walk(u_nom, a, u_max, g0, penalty)
+        slack = 0.0
+        if lam < 0.0:
+            lam = penalty
+            _clip_step(u_nom, a, penalty, u_max, u)
+            slack = max(_dot(a, u) + b, 0.0)
+        else:
+            _clip_step(u_nom, a, lam, u_max, u)
+        # as CbfQpFilter: λ > 0 can leave u unchanged when the joints it uses are saturated
+        changed = False
+        for i in range(n):
+            if u[i] != u_nom[i]:
+                changed = True
+        return OK, h, slack, lam, changed
+else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
+    cbf_qp_step = None
+
+
+def fused_step_for(barrier, nominal, alpha: float, penalty: float, u_max: np.ndarray
+                   ) -> FusedStateCbfStep | None:
+    """The fused step of a CBF-QP filter over ``barrier`` and ``nominal``, or None where the
+    kernel does not apply: numba off, a barrier other than the exact-mode
+    :class:`~cbfinc.cbf.barrier.StateCbfBarrier` (no L_f h), a nominal other than the LQR."""
+    if not USE_NUMBA:
+        return None
+    from cbfinc.cbf.barrier import StateCbfBarrier
+    from cbfinc.cbf.numpy_mlp import NumpyStateCbf
+    from cbfinc.control.lqr import LqrController
+
+    if (type(barrier) is not StateCbfBarrier or barrier.lie_mode != "exact"
+            or type(barrier.model) is not NumpyStateCbf or type(nominal) is not LqrController
+            or nominal.n != barrier.model.n_dof):
+        return None
+    return FusedStateCbfStep(barrier.model, nominal.gain, u_max, alpha, penalty)
+
+
+class FusedStateCbfStep:
+    """The packed parts of one learned filter, for :func:`cbf_qp_step`.
+
+    Args:
+        model: the :class:`~cbfinc.cbf.numpy_mlp.NumpyStateCbf` of the barrier.
+        gain: (n, n) LQR gain [1/s].
+        u_max: (n,) box [rad/s].
+        alpha, penalty: the filter's α [1/s] and slack price.
+    """
+
+    def __init__(self, model, gain: np.ndarray, u_max: np.ndarray, alpha: float,
+                 penalty: float) -> None:
+        (self.weights, self.weights_t, self.biases, self.dims, self.w_out,
+         self.b_out) = pack_mlp(model)
+        self.gain = np.ascontiguousarray(gain, dtype=np.float64)
+        self.u_max = np.ascontiguousarray(u_max, dtype=np.float64)
+        self.alpha, self.penalty = float(alpha), float(penalty)
+        self.n = int(self.u_max.shape[0])
+
+    def __call__(self, q: np.ndarray, d: float, d_grad: np.ndarray, goal: np.ndarray
+                 ) -> tuple[int, float, float, float, bool, np.ndarray, np.ndarray]:
+        """(status, h, slack, λ, active, u, u_nom) at (n,) q toward (n,) goal with clearance
+        (d [m], d_grad (n,) [m/rad]); see :func:`cbf_qp_step`."""
+        u = np.empty(self.n)
+        u_nom = np.empty(self.n)
+        status, h, slack, lam, active = cbf_qp_step(
+            q, d, d_grad, goal, self.weights, self.weights_t, self.biases, self.dims,
+            self.w_out, self.b_out, self.gain, self.u_max, self.alpha, self.penalty, u, u_nom)
+        return status, h, slack, lam, active, u, u_nom
