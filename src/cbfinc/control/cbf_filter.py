@@ -129,7 +129,7 @@ class CbfQpFilter:
         # unusual type, takes the NumPy path, whose checks name the problem
         grad, dist = getattr(obs, "grad_q", None), getattr(obs, "distance", None)
         if (fused is not None and type(dist) is float and type(grad) is np.ndarray
-            and grad.dtype == np.float64 and grad.shape == (n,)):
+                and grad.dtype == np.float64 and grad.shape == (n,)):
             t0 = time.perf_counter()
             status, h, slack, _, active, u, u_nom = fused(q_arr, dist, grad, goal)
             t1 = time.perf_counter()
