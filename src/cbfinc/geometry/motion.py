@@ -68,7 +68,10 @@ class MotionValidator:
         settings: the method and its tolerances.
 
     Attributes:
-        checks: number of state checks performed so far (a machine-independent effort count).
+        checks: number of state checks performed so far (a machine-independent effort count):
+            every state the method examines, whether queried or proved free by a certificate
+            (:meth:`piece_valid`), so it does not depend on how the verdict was obtained.
+        certified: of those, the states proved free without any query (:meth:`piece_valid`).
     """
 
     def __init__(self, world: CollisionWorld, settings: MotionCheckSettings | None = None):
@@ -77,6 +80,7 @@ class MotionValidator:
         self._reach = world.robot.reach
         self._v_max = float(world.scene.max_speed) if len(world.scene.boxes) else 0.0
         self.checks = 0
+        self.certified = 0
 
     def state_valid(self, q: np.ndarray, t: float | None = None) -> bool:
         """Whether (n,) q is collision-free (scene margin included) and self-collision-free."""
@@ -95,11 +99,19 @@ class MotionValidator:
             return self._segment_discrete(q0, q1, t0, t1)
         return self._segment_certified(q0, q1, t0, t1)
 
-    def _segment_discrete(self, q0, q1, t0, t1) -> bool:
+    def _segment_discrete(self, q0, q1, t0, t1, free=None) -> bool:
+        """The discrete check of q0 → q1; ``free(q, t)``: the state test (None: a full
+        :meth:`CollisionWorld.in_collision` query; a :class:`_PieceCertificate` may prove it)."""
         dq = q1 - q0
         n = max(1, math.ceil(float(np.linalg.norm(dq)) / self.settings.resolution))
+        if free is None:
+            in_collision, margin = self.world.in_collision, self.settings.margin
+
+            def free(q, t):
+                return not in_collision(q, t, margin=margin)
         # the end state first: most failures are found there (as OMPL does)
-        if not self.state_valid(q1, t1):
+        self.checks += 1
+        if not free(q1, t1):
             return False
         if n == 1:
             return True
@@ -108,10 +120,9 @@ class MotionValidator:
         s = _bisection_order(n)
         states = q0 + s[:, None] * dq
         times = (t0 + s * (t1 - t0)).tolist()
-        in_collision, margin = self.world.in_collision, self.settings.margin
         for k in range(len(times)):
             self.checks += 1
-            if in_collision(states[k], times[k], margin=margin):
+            if not free(states[k], times[k]):
                 return False
         return True
 
@@ -153,22 +164,106 @@ class MotionValidator:
         states = np.asarray(states, dtype=float)
         if times is None:
             times = np.zeros(len(states))
+        return self._path(states, times, None)
+
+    def _path(self, states: np.ndarray, times: np.ndarray, free) -> int:
+        """:meth:`path_valid` with the state test ``free(q, t)`` (None: a full query)."""
         if self.settings.method == "discrete" and len(states) > 1:
             # simulation steps are shorter than the resolution: each is one state check, and
             # doing them directly saves the per-segment bookkeeping (the planner's inner loop)
             steps = np.abs(np.diff(states, axis=0)).max(axis=1)
             if steps.max() * math.sqrt(states.shape[1]) <= self.settings.resolution:
-                in_collision, margin = self.world.in_collision, self.settings.margin
+                if free is None:
+                    in_collision, margin = self.world.in_collision, self.settings.margin
+
+                    def free(q, t):
+                        return not in_collision(q, t, margin=margin)
                 for k in range(1, len(states)):
                     self.checks += 1
-                    if in_collision(states[k], float(times[k]), margin=margin):
+                    if not free(states[k], float(times[k])):
                         return k - 1
                 return len(states) - 1
         for k in range(1, len(states)):
-            if not self.segment_valid(states[k - 1], states[k], float(times[k - 1]),
-                                      float(times[k])):
+            t0, t1 = float(times[k - 1]), float(times[k])
+            if free is None:
+                ok = self.segment_valid(states[k - 1], states[k], t0, t1)
+            else:
+                ok = self._segment_discrete(states[k - 1], states[k], t0, t1, free)
+            if not ok:
                 return k - 1
         return len(states) - 1
+
+    def piece_valid(self, states: np.ndarray, times: np.ndarray, *, coarse: bool = True) -> int:
+        """:meth:`path_valid` of one zero-order-hold piece of a roll-out: (T, n) states on one
+        straight joint-space line (the command held), times (T,) [s]; ``states[0]`` valid.
+
+        Returns the same index as :meth:`path_valid`, with less work:
+
+        * certified, ``coarse``: the whole piece is first checked as one segment (exact, and
+          usually one query far from obstacles), step by step only when that fails;
+        * discrete: the same states as :meth:`path_valid` in the same order, each counted in
+          :attr:`checks`, but where the clearance already known at ``states[0]`` (the
+          observation of a learned controller, :meth:`CollisionWorld.recalled_scene_distance`)
+          minus the reach bound of the motion proves a state free of the scene, or the self
+          distance at ``states[0]`` proves it free of self-contact, that part is not queried
+          (see :class:`_PieceCertificate`). The verdicts are those of the full queries.
+        """
+        last = len(states) - 1
+        if last < 1:
+            return 0
+        if self.settings.method == "certified":
+            if coarse and self.segment_valid(states[0], states[last], float(times[0]),
+                                             float(times[last])):
+                return last
+            return self._path(states, times, None)
+        scene_d = self.world.recalled_scene_distance(states[0], float(times[0]))
+        if scene_d is None:
+            return self._path(states, times, None)
+        return self._path(states, times, _PieceCertificate(self, states[0], float(times[0]),
+                                                           scene_d))
+
+
+class _PieceCertificate:
+    """What the clearance at the first state of a straight motion proves about its other states.
+
+    Between q0 and any state q of the line no robot point moves more than reach·|q − q0|
+    (``Robot.reach``) and no box more than v_max·(t − t0), so the scene distance at q is at
+    least d0 − sweep, and the self distance at least s0 − sweep (the relative motion of two
+    bodies comes from the joints between them only, each bounded by the same reach). A state
+    is therefore free of the scene (with the margin) when d0 − sweep >= margin + tolerance, and
+    free of self-contact when s0 − sweep >= tolerance; the tolerance (``contact_tolerance``,
+    1 mm) keeps the proof far from where coal's distance and collision tests could disagree.
+    What is not proved is queried exactly as :meth:`CollisionWorld.in_collision` does, so the
+    verdict of every state is the full query's. s0 costs one self-distance query: it is made
+    only once a state's scene part is proved (otherwise the state's query is made anyway, and
+    its self pairs come with it almost for free).
+
+    Called as ``free(q, t)``; counts the states proved without any query in the validator's
+    :attr:`MotionValidator.certified`.
+    """
+
+    def __init__(self, validator: MotionValidator, q0: np.ndarray, t0: float, scene_d: float):
+        self.validator = validator
+        self.q0, self.t0 = q0, t0
+        settings = validator.settings
+        self.scene_free = scene_d - settings.margin - settings.contact_tolerance
+        self.tol = settings.contact_tolerance
+        self.self_free: float | None = None  # s0 − tolerance, once computed
+
+    def __call__(self, q: np.ndarray, t: float) -> bool:
+        v = self.validator
+        sweep = float(v._reach @ np.abs(q - self.q0)) + v._v_max * (t - self.t0)
+        scene = sweep > self.scene_free  # True: not proved, query the scene
+        check_self = True
+        if not scene:
+            if self.self_free is None:
+                self.self_free = v.world.self_distance(self.q0) - self.tol
+            check_self = sweep > self.self_free
+            if not check_self:
+                v.certified += 1
+                return True
+        return not v.world.in_collision(q, t, margin=v.settings.margin, scene=scene,
+                                        self_collision=check_self)
 
 
 @functools.lru_cache(maxsize=256)

@@ -317,7 +317,10 @@ class CollisionWorld:
         observed (the usual order in a roll-out) then needs only the self distance."""
         self._memo = (q.tobytes(), self._t, d)
 
-    def _recalled_scene_distance(self, q: np.ndarray, t: float | None) -> float | None:
+    def recalled_scene_distance(self, q: np.ndarray, t: float | None = None) -> float | None:
+        """The scene distance [m] of the last :meth:`distance` or :meth:`clearance` query if it
+        was at (n,) ``q`` (bit for bit) and time ``t`` (None: any), else None. A roll-out's
+        motion check uses it as the certificate its observation already computed."""
         memo = self._memo
         if memo is not None and (t is None or t == memo[1]) and memo[1] == self._t \
                 and memo[0] == q.tobytes():
@@ -398,7 +401,7 @@ class CollisionWorld:
     def min_distance(self, q: np.ndarray, t: float | None = None) -> float:
         """min(scene distance, self distance) [m]: the clearance that certifies motion."""
         q = self._checked_q(q)
-        recalled = self._recalled_scene_distance(q, t)
+        recalled = self.recalled_scene_distance(q, t)
         P = self._place(q, t, False)
         best = _INF
         if recalled is not None:
@@ -441,14 +444,17 @@ class CollisionWorld:
         return any(collide(gm, gd, pid) for pid in pids[n:])
 
     def in_collision(self, q: np.ndarray, t: float | None = None, *, margin: float = 0.0,
-                     self_collision: bool = True) -> bool:
+                     self_collision: bool = True, scene: bool = True) -> bool:
         """Whether the robot at (n,) q is closer than ``margin`` [m] to the scene or self-collides.
 
         ``margin`` applies to the scene only; self-collision means actual contact.
+        ``scene=False`` / ``self_collision=False`` leave out the scene / the self pairs (for a
+        caller that has proved them free otherwise).
         """
         q = self._checked_q(q)
         P = self._place(q, t, False, geometry=False)
-        return self._any_hit(P, float(margin), self._n_cols > 0, bool(self_collision))
+        return self._any_hit(P, float(margin), bool(scene) and self._n_cols > 0,
+                             bool(self_collision))
 
     def in_self_collision(self, q: np.ndarray) -> bool:
         """Whether two robot bodies that may collide are in contact at (n,) q."""

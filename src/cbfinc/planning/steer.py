@@ -372,7 +372,7 @@ class ControllerSteer:
         total = n_seg * self.segment_steps
         window, stuck_tol, tol = self.stuck_window, self.stuck_tol, self.goal_tolerance
         stall_w, stall_ratio = self.stall_window, self.stall_ratio
-        coarse = self.coarse_check and validator.settings.method == "certified"
+        coarse = self.coarse_check
 
         if float(np.linalg.norm(q0 - goal)) <= tol:
             return Edge.stay(q0, t0, collided=False, reached=True)
@@ -407,14 +407,7 @@ class ControllerSteer:
             piece, ptimes = states[k : k + m + 1], times[k : k + m + 1]
 
             # last safe index in the piece: joint limits first (``last``), then the validator
-            if last > 0:
-                if coarse and validator.segment_valid(piece[0], piece[last], float(ptimes[0]),
-                                                      float(ptimes[last])):
-                    safe = last
-                else:
-                    safe = validator.path_valid(piece[: last + 1], ptimes[: last + 1])
-            else:
-                safe = 0
+            safe = validator.piece_valid(piece[: last + 1], ptimes[: last + 1], coarse=coarse)
             hit = safe < m
 
             # the first reached / stuck step among the safe ones ends the roll-out there
