@@ -20,6 +20,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from cbfinc._checks import array, count, instance, real, vector
+from cbfinc.control._rollout_kernels import hold_piece as _hold_piece
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.errors import InvalidInputError
 
@@ -87,7 +88,9 @@ class ZohRollout:
                     f"limits: must have lower <= upper, got {lower.tolist()} > {upper.tolist()}"
                 )
             self._limits = (lower, upper)
-        self._clip = at_limit == "clip"
+        # the kernel's limit mode: 0 none, 1 clip, 2 stop
+        self._limit_mode = 0 if self._limits is None else 1 if at_limit == "clip" else 2
+        self._lower, self._upper = self._limits if self._limits is not None else (q, q)
         self._n = n
         self._max = total
         self._sub = sim.substeps
@@ -133,17 +136,8 @@ class ZohRollout:
                 f"got a call at step {k}"
             )
         m = min(self._sub, self._max - k)
-        piece = self.states[k + 1 : k + m + 1]
-        np.add(self.states[k], self._offsets[:m] * u_arr, out=piece)
-        self.controls[k : k + m] = u_arr
-        inside = m
-        if self._limits is not None:
-            lower, upper = self._limits
-            if self._clip:
-                np.clip(piece, lower, upper, out=piece)
-            else:
-                out = np.flatnonzero(np.any((piece < lower) | (piece > upper), axis=1))
-                if len(out):
-                    inside = int(out[0])
+        # one compiled kernel (control/_rollout_kernels.py): integration and limit test
+        inside = _hold_piece(self.states, self.controls, k, m, u_arr, self._offsets,
+                             self._lower, self._upper, self._limit_mode)
         self.steps = k + inside
         return ZohPiece(k, m, inside)

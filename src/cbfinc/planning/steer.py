@@ -33,6 +33,7 @@ from cbfinc._checks import instance
 from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
 from cbfinc._checks import vector as _vector
+from cbfinc.control._rollout_kernels import NO_EVENT, STALLED, STUCK, first_event
 from cbfinc.control.controller import Controller
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.control.lqr import LqrController
@@ -380,69 +381,45 @@ class ControllerSteer:
         rollout = ZohRollout(q0, self.sim, total, t0=t0, limits=(robot.lower, robot.upper),
                              at_limit="stop")
         states, controls, times = rollout.states, rollout.controls, rollout.times
+        tl = times.tolist()  # Python floats for the controller and the observation
         h_steps, corr_steps = np.full(total, np.nan), np.full(total, np.nan)
-        if stall_w is not None:
-            # distance to the target and path length travelled, per kept state
-            dist = np.empty(total + 1)
-            arc = np.empty(total + 1)
-            dist[0], arc[0] = float(np.linalg.norm(q0 - goal)), 0.0
+        # distance to the target and path length travelled, per kept state (stall test only)
+        dist, arc = np.empty(total + 1), np.empty(total + 1)
+        dist[0], arc[0] = float(np.linalg.norm(q0 - goal)), 0.0
+        stall_w = 0 if stall_w is None else stall_w
+        step, hold, piece_valid = controller.step, rollout.hold, validator.piece_valid
+        clock = time.perf_counter
         online = 0.0
         k = 0
         collided = stuck = stalled = False
-        while not rollout.done:
-            q, t = states[k], float(times[k])
-            c0 = time.perf_counter()
+        while k < total:
+            q, t = states[k], tl[k]
+            c0 = clock()
             obs = observe(q, t) if observe is not None else None
-            cs = controller.step(q, obs, goal, t)
-            c2 = time.perf_counter()
+            cs = step(q, obs, goal, t)
             # online time = the whole observation and controller calls (network, Lie
             # derivative, nominal, QP and their bookkeeping), as the paper defines it
-            online += c2 - c0
-            _, m, last = rollout.hold(cs.u)
-            h_steps[k : k + m] = cs.h
+            online += clock() - c0
+            _, m, last = hold(cs.u)
+            h = cs.h
+            h_steps[k : k + m] = h
             # a correction only where a safety filter looked at a barrier: a controller without
             # one (LQR, a cloned policy, the bare actor) reports u_nominal = u, not a correction
-            corr_steps[k : k + m] = (float(np.linalg.norm(np.asarray(cs.u) - cs.u_nominal))
-                                     if math.isfinite(cs.h) else math.nan)
-            piece, ptimes = states[k : k + m + 1], times[k : k + m + 1]
+            if math.isfinite(h):
+                du = np.asarray(cs.u) - cs.u_nominal
+                corr_steps[k : k + m] = math.sqrt(float(du @ du))  # = np.linalg.norm(du)
 
             # last safe index in the piece: joint limits first (``last``), then the validator
-            safe = validator.piece_valid(piece[: last + 1], ptimes[: last + 1], coarse=coarse)
-            hit = safe < m
-
-            # the first reached / stuck step among the safe ones ends the roll-out there
-            end = safe
-            idx = np.arange(k + 1, k + safe + 1)
-            if len(idx):
-                near = np.linalg.norm(states[idx] - goal, axis=1) <= tol
-                old = idx[idx >= window]
-                if len(old):
-                    disp = np.linalg.norm(states[old] - states[old - window], axis=1)
-                    slow = np.zeros(len(idx), dtype=bool)
-                    slow[len(idx) - len(old):] = disp < stuck_tol
-                else:
-                    slow = np.zeros(len(idx), dtype=bool)
-                stall = np.zeros(len(idx), dtype=bool)
-                if stall_w is not None:
-                    dist[idx] = np.linalg.norm(states[idx] - goal, axis=1)
-                    arc[idx] = arc[k] + np.cumsum(
-                        np.linalg.norm(states[idx] - states[idx - 1], axis=1))
-                    old = idx[idx >= stall_w]
-                    if len(old):
-                        gain = dist[old - stall_w] - dist[old]
-                        moved = arc[old] - arc[old - stall_w]
-                        stall[len(idx) - len(old):] = gain < stall_ratio * moved
-                event = np.flatnonzero(near | slow | stall)
-                if len(event):
-                    e = int(event[0])
-                    end = e + 1
-                    stuck = bool(slow[e] and not near[e])
-                    stalled = bool(stall[e] and not near[e] and not stuck)
-                    hit = False
-                    k += end
-                    break
+            safe = piece_valid(states[k : k + last + 1], times[k : k + last + 1],
+                               coarse=coarse) if last > 0 else 0
+            # the first reached / stuck / stalled step among the safe ones ends the roll-out
+            end, event = first_event(states, k, safe, goal, tol, window, stuck_tol, stall_w,
+                                     stall_ratio, dist, arc)
             k += end
-            if hit:
+            if event != NO_EVENT:
+                stuck, stalled = event == STUCK, event == STALLED
+                break
+            if safe < m:
                 collided = True
                 break
 
