@@ -99,19 +99,11 @@ class MotionValidator:
             return self._segment_discrete(q0, q1, t0, t1)
         return self._segment_certified(q0, q1, t0, t1)
 
-    def _segment_discrete(self, q0, q1, t0, t1, free=None) -> bool:
-        """The discrete check of q0 → q1; ``free(q, t)``: the state test (None: a full
-        :meth:`CollisionWorld.in_collision` query; a :class:`_PieceCertificate` may prove it)."""
+    def _segment_discrete(self, q0, q1, t0, t1) -> bool:
         dq = q1 - q0
         n = max(1, math.ceil(float(np.linalg.norm(dq)) / self.settings.resolution))
-        if free is None:
-            in_collision, margin = self.world.in_collision, self.settings.margin
-
-            def free(q, t):
-                return not in_collision(q, t, margin=margin)
         # the end state first: most failures are found there (as OMPL does)
-        self.checks += 1
-        if not free(q1, t1):
+        if not self.state_valid(q1, t1):
             return False
         if n == 1:
             return True
@@ -120,9 +112,10 @@ class MotionValidator:
         s = _bisection_order(n)
         states = q0 + s[:, None] * dq
         times = (t0 + s * (t1 - t0)).tolist()
+        in_collision, margin = self.world.in_collision, self.settings.margin
         for k in range(len(times)):
             self.checks += 1
-            if not free(states[k], times[k]):
+            if in_collision(states[k], times[k], margin=margin):
                 return False
         return True
 
@@ -164,32 +157,19 @@ class MotionValidator:
         states = np.asarray(states, dtype=float)
         if times is None:
             times = np.zeros(len(states))
-        return self._path(states, times, None)
-
-    def _path(self, states: np.ndarray, times: np.ndarray, free) -> int:
-        """:meth:`path_valid` with the state test ``free(q, t)`` (None: a full query)."""
-        if self.settings.method == "discrete" and len(states) > 1:
+        if (self.settings.method == "discrete" and len(states) > 1
+                and _one_state_per_step(states, self.settings.resolution)):
             # simulation steps are shorter than the resolution: each is one state check, and
             # doing them directly saves the per-segment bookkeeping (the planner's inner loop)
-            steps = np.abs(np.diff(states, axis=0)).max(axis=1)
-            if steps.max() * math.sqrt(states.shape[1]) <= self.settings.resolution:
-                if free is None:
-                    in_collision, margin = self.world.in_collision, self.settings.margin
-
-                    def free(q, t):
-                        return not in_collision(q, t, margin=margin)
-                for k in range(1, len(states)):
-                    self.checks += 1
-                    if not free(states[k], float(times[k])):
-                        return k - 1
-                return len(states) - 1
+            in_collision, margin = self.world.in_collision, self.settings.margin
+            for k in range(1, len(states)):
+                self.checks += 1
+                if in_collision(states[k], float(times[k]), margin=margin):
+                    return k - 1
+            return len(states) - 1
         for k in range(1, len(states)):
-            t0, t1 = float(times[k - 1]), float(times[k])
-            if free is None:
-                ok = self.segment_valid(states[k - 1], states[k], t0, t1)
-            else:
-                ok = self._segment_discrete(states[k - 1], states[k], t0, t1, free)
-            if not ok:
+            if not self.segment_valid(states[k - 1], states[k], float(times[k - 1]),
+                                      float(times[k])):
                 return k - 1
         return len(states) - 1
 
@@ -201,12 +181,13 @@ class MotionValidator:
 
         * certified, ``coarse``: the whole piece is first checked as one segment (exact, and
           usually one query far from obstacles), step by step only when that fails;
-        * discrete: the same states as :meth:`path_valid` in the same order, each counted in
-          :attr:`checks`, but where the clearance already known at ``states[0]`` (the
-          observation of a learned controller, :meth:`CollisionWorld.recalled_scene_distance`)
-          minus the reach bound of the motion proves a state free of the scene, or the self
-          distance at ``states[0]`` proves it free of self-contact, that part is not queried
-          (see :class:`_PieceCertificate`). The verdicts are those of the full queries.
+        * discrete: the same states as :meth:`path_valid`, in the same order, each counted in
+          :attr:`checks`; but where the scene clearance already known at ``states[0]`` (the
+          observation of a learned controller: :meth:`CollisionWorld.recalled_scene_distance`)
+          minus the reach bound of the motion proves a state free of the scene, that part of
+          its query is not made, nor the self-contact part where the self distance at
+          ``states[0]`` proves it (see :meth:`_piece_discrete`). Every verdict is the full
+          query's.
         """
         last = len(states) - 1
         if last < 1:
@@ -215,55 +196,82 @@ class MotionValidator:
             if coarse and self.segment_valid(states[0], states[last], float(times[0]),
                                              float(times[last])):
                 return last
-            return self._path(states, times, None)
-        scene_d = self.world.recalled_scene_distance(states[0], float(times[0]))
+            return self.path_valid(states, times)
+        return self._piece_discrete(states, times)
+
+    def _piece_discrete(self, states: np.ndarray, times: np.ndarray) -> int:
+        """The discrete :meth:`piece_valid`, with the certificate of the piece's first state.
+
+        Between q0 = ``states[0]`` and any state q of the piece's line no robot point moves
+        more than reach·|q − q0| (``Robot.reach``) and no box more than v_max·(t − t0), so the
+        scene distance at q is at least d0 − sweep and the self distance at least s0 − sweep
+        (the relative motion of two bodies comes from the joints between them only, each
+        bounded by the same reach). A state is free of the scene (with the margin) when
+        d0 − sweep >= margin + tolerance, and free of self-contact when s0 − sweep >=
+        tolerance; the tolerance (``contact_tolerance``, 1 mm) keeps the proof far from where
+        coal's distance and collision tests could disagree. What is not proved is queried as
+        :meth:`CollisionWorld.in_collision` does. d0 is the observation's (no certificate
+        without one); s0 costs one self-distance query, made only when some state's scene part
+        is proved (otherwise every state is queried anyway, its self pairs with it).
+        """
+        world, settings = self.world, self.settings
+        margin, tol = settings.margin, settings.contact_tolerance
+        q0, t0 = states[0], float(times[0])
+        X, tx, step_of = _examined_states(states, times, settings.resolution)
+        scene_d = world.recalled_scene_distance(q0, t0)
         if scene_d is None:
-            return self._path(states, times, None)
-        return self._path(states, times, _PieceCertificate(self, states[0], float(times[0]),
-                                                           scene_d))
+            need_scene = np.ones(len(tx), dtype=bool)
+            need_self = need_scene
+        else:
+            sweep = np.abs(X - q0) @ self._reach + self._v_max * (tx - t0)
+            need_scene = sweep > scene_d - margin - tol
+            need_self = need_scene
+            if not need_scene.all():
+                need_self = sweep > world.self_distance(q0) - tol
+        in_collision = world.in_collision
+        txl = tx.tolist()
+        for i in np.flatnonzero(need_scene | need_self).tolist():
+            if in_collision(X[i], txl[i], margin=margin, scene=bool(need_scene[i]),
+                            self_collision=bool(need_self[i])):
+                self.checks += i + 1
+                self.certified += i - int(np.count_nonzero((need_scene | need_self)[:i]))
+                return int(step_of[i]) - 1
+        queried = int(np.count_nonzero(need_scene | need_self))
+        self.checks += len(txl)
+        self.certified += len(txl) - queried
+        return len(states) - 1
 
 
-class _PieceCertificate:
-    """What the clearance at the first state of a straight motion proves about its other states.
+def _one_state_per_step(states: np.ndarray, resolution: float) -> bool:
+    """Whether every step of the (T, n) polyline is surely shorter than ``resolution`` (its
+    largest joint move × √n), so that the discrete check examines its end state only."""
+    steps = np.abs(np.diff(states, axis=0)).max(axis=1)
+    return bool(steps.max() * math.sqrt(states.shape[1]) <= resolution)
 
-    Between q0 and any state q of the line no robot point moves more than reach·|q − q0|
-    (``Robot.reach``) and no box more than v_max·(t − t0), so the scene distance at q is at
-    least d0 − sweep, and the self distance at least s0 − sweep (the relative motion of two
-    bodies comes from the joints between them only, each bounded by the same reach). A state
-    is therefore free of the scene (with the margin) when d0 − sweep >= margin + tolerance, and
-    free of self-contact when s0 − sweep >= tolerance; the tolerance (``contact_tolerance``,
-    1 mm) keeps the proof far from where coal's distance and collision tests could disagree.
-    What is not proved is queried exactly as :meth:`CollisionWorld.in_collision` does, so the
-    verdict of every state is the full query's. s0 costs one self-distance query: it is made
-    only once a state's scene part is proved (otherwise the state's query is made anyway, and
-    its self pairs come with it almost for free).
 
-    Called as ``free(q, t)``; counts the states proved without any query in the validator's
-    :attr:`MotionValidator.certified`.
-    """
-
-    def __init__(self, validator: MotionValidator, q0: np.ndarray, t0: float, scene_d: float):
-        self.validator = validator
-        self.q0, self.t0 = q0, t0
-        settings = validator.settings
-        self.scene_free = scene_d - settings.margin - settings.contact_tolerance
-        self.tol = settings.contact_tolerance
-        self.self_free: float | None = None  # s0 − tolerance, once computed
-
-    def __call__(self, q: np.ndarray, t: float) -> bool:
-        v = self.validator
-        sweep = float(v._reach @ np.abs(q - self.q0)) + v._v_max * (t - self.t0)
-        scene = sweep > self.scene_free  # True: not proved, query the scene
-        check_self = True
-        if not scene:
-            if self.self_free is None:
-                self.self_free = v.world.self_distance(self.q0) - self.tol
-            check_self = sweep > self.self_free
-            if not check_self:
-                v.certified += 1
-                return True
-        return not v.world.in_collision(q, t, margin=v.settings.margin, scene=scene,
-                                        self_collision=check_self)
+def _examined_states(states: np.ndarray, times: np.ndarray, resolution: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The states the discrete :meth:`MotionValidator.path_valid` examines along a (T, n)
+    polyline, in its order, computed as it computes them: (M, n) states, (M,) times [s] and
+    (M,) the index k of the step q_{k−1} → q_k each belongs to. Per step: its end state, then
+    (when the step may be longer than the resolution) its inner states in bisection order."""
+    T = len(states)
+    if _one_state_per_step(states, resolution):
+        return states[1:], np.asarray(times[1:], dtype=float), np.arange(1, T)
+    parts, tparts, steps = [], [], []
+    for k in range(1, T):
+        q_a, q_b = states[k - 1], states[k]
+        t_a, t_b = float(times[k - 1]), float(times[k])
+        dq = q_b - q_a
+        n = max(1, math.ceil(float(np.linalg.norm(dq)) / resolution))
+        parts.append(q_b[None, :])
+        tparts.append(np.array([t_b]))
+        if n > 1:
+            s = _bisection_order(n)
+            parts.append(q_a + s[:, None] * dq)
+            tparts.append(t_a + s * (t_b - t_a))
+        steps.append(np.full(n, k))
+    return np.concatenate(parts), np.concatenate(tparts), np.concatenate(steps)
 
 
 @functools.lru_cache(maxsize=256)
