@@ -19,8 +19,6 @@ are checked, the end state included. It can miss thin obstacles between two chec
 
 from __future__ import annotations
 
-import collections
-import functools
 import math
 from dataclasses import dataclass
 
@@ -28,6 +26,7 @@ import numpy as np
 
 from cbfinc._checks import positive, real
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry._piece_kernels import bisection_order, examined_states, one_state_per_step
 from cbfinc.geometry.world import CollisionWorld
 
 METHODS = ("certified", "discrete")
@@ -109,7 +108,7 @@ class MotionValidator:
             return True
         # then the inner states in OMPL's bisection order (midpoint of the largest unchecked
         # interval first): the same states and verdict as in order, found with fewer checks
-        s = _bisection_order(n)
+        s = bisection_order(n)
         states = q0 + s[:, None] * dq
         times = (t0 + s * (t1 - t0)).tolist()
         in_collision, margin = self.world.in_collision, self.settings.margin
@@ -158,7 +157,7 @@ class MotionValidator:
         if times is None:
             times = np.zeros(len(states))
         if (self.settings.method == "discrete" and len(states) > 1
-                and _one_state_per_step(states, self.settings.resolution)):
+                and one_state_per_step(states, self.settings.resolution)):
             # simulation steps are shorter than the resolution: each is one state check, and
             # doing them directly saves the per-segment bookkeeping (the planner's inner loop)
             in_collision, margin = self.world.in_collision, self.settings.margin
@@ -217,13 +216,13 @@ class MotionValidator:
         world, settings = self.world, self.settings
         margin, tol = settings.margin, settings.contact_tolerance
         q0, t0 = states[0], float(times[0])
-        X, tx, step_of = _examined_states(states, times, settings.resolution)
+        X, tx, step_of, sweep = examined_states(states, times, settings.resolution,
+                                                self._reach, self._v_max)
         scene_d = world.recalled_scene_distance(q0, t0)
         if scene_d is None:
             need_scene = np.ones(len(tx), dtype=bool)
             need_self = need_scene
         else:
-            sweep = np.abs(X - q0) @ self._reach + self._v_max * (tx - t0)
             need_scene = sweep > scene_d - margin - tol
             need_self = need_scene
             if not need_scene.all():
@@ -240,56 +239,6 @@ class MotionValidator:
         self.checks += len(txl)
         self.certified += len(txl) - queried
         return len(states) - 1
-
-
-def _one_state_per_step(states: np.ndarray, resolution: float) -> bool:
-    """Whether every step of the (T, n) polyline is surely shorter than ``resolution`` (its
-    largest joint move × √n), so that the discrete check examines its end state only."""
-    steps = np.abs(np.diff(states, axis=0)).max(axis=1)
-    return bool(steps.max() * math.sqrt(states.shape[1]) <= resolution)
-
-
-def _examined_states(states: np.ndarray, times: np.ndarray, resolution: float
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The states the discrete :meth:`MotionValidator.path_valid` examines along a (T, n)
-    polyline, in its order, computed as it computes them: (M, n) states, (M,) times [s] and
-    (M,) the index k of the step q_{k−1} → q_k each belongs to. Per step: its end state, then
-    (when the step may be longer than the resolution) its inner states in bisection order."""
-    T = len(states)
-    if _one_state_per_step(states, resolution):
-        return states[1:], np.asarray(times[1:], dtype=float), np.arange(1, T)
-    parts, tparts, steps = [], [], []
-    for k in range(1, T):
-        q_a, q_b = states[k - 1], states[k]
-        t_a, t_b = float(times[k - 1]), float(times[k])
-        dq = q_b - q_a
-        n = max(1, math.ceil(float(np.linalg.norm(dq)) / resolution))
-        parts.append(q_b[None, :])
-        tparts.append(np.array([t_b]))
-        if n > 1:
-            s = _bisection_order(n)
-            parts.append(q_a + s[:, None] * dq)
-            tparts.append(t_a + s * (t_b - t_a))
-        steps.append(np.full(n, k))
-    return np.concatenate(parts), np.concatenate(tparts), np.concatenate(steps)
-
-
-@functools.lru_cache(maxsize=256)
-def _bisection_order(n: int) -> np.ndarray:
-    """Fractions k/n, k = 1..n-1, in OMPL's DiscreteMotionValidator order (breadth-first
-    midpoints), as a read-only array."""
-    order, queue = [], collections.deque([(1, n - 1)])
-    while queue:
-        a, b = queue.popleft()
-        mid = (a + b) // 2
-        order.append(mid)
-        if a < mid:
-            queue.append((a, mid - 1))
-        if mid < b:
-            queue.append((mid + 1, b))
-    out = np.array(order, dtype=float) / n
-    out.flags.writeable = False
-    return out
 
 
 def dense_recheck(world: CollisionWorld, states: np.ndarray, times: np.ndarray | None = None,
