@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc._checks import array, bounds, count, positive
-from cbfinc.control.controller import ControlStep
+from cbfinc.control.controller import ControlStep, control_step
 from cbfinc.errors import InvalidInputError
 
 
@@ -149,11 +149,5 @@ class LqrController:
         start = time.perf_counter()
         u = self.command(q, q_goal)
         elapsed = time.perf_counter() - start
-        return ControlStep(
-            u=u,
-            u_nominal=u.copy(),
-            h=float("nan"),
-            slack=0.0,
-            active=False,
-            timings={"barrier": 0.0, "nominal": elapsed, "qp": 0.0},
-        )
+        return control_step(u, u.copy(), math.nan, 0.0, False,
+                            {"barrier": 0.0, "nominal": elapsed, "qp": 0.0})

@@ -210,8 +210,9 @@ class MotionValidator:
         tolerance; the tolerance (``contact_tolerance``, 1 mm) keeps the proof far from where
         coal's distance and collision tests could disagree. What is not proved is queried as
         :meth:`CollisionWorld.in_collision` does. d0 is the observation's (no certificate
-        without one); s0 costs one self-distance query, made only when some state's scene part
-        is proved (otherwise every state is queried anyway, its self pairs with it).
+        without one); s0 costs one self-distance query, made when the first state whose scene
+        part is proved comes up (before that, a state is queried anyway, its self pairs with
+        it).
         """
         world, settings = self.world, self.settings
         margin, tol = settings.margin, settings.contact_tolerance
@@ -219,25 +220,28 @@ class MotionValidator:
         X, tx, step_of, sweep = examined_states(states, times, settings.resolution,
                                                 self._reach, self._v_max)
         scene_d = world.recalled_scene_distance(q0, t0)
-        if scene_d is None:
-            need_scene = np.ones(len(tx), dtype=bool)
-            need_self = need_scene
-        else:
-            need_scene = sweep > scene_d - margin - tol
-            need_self = need_scene
-            if not need_scene.all():
-                need_self = sweep > world.self_distance(q0) - tol
+        # a state's scene part is proved where its sweep is <= scene_free, its self part
+        # where it is <= self_free (computed when first needed); M is a handful: Python lists
+        scene_free = -math.inf if scene_d is None else scene_d - margin - tol
+        self_free = None
         in_collision = world.in_collision
-        txl = tx.tolist()
-        for i in np.flatnonzero(need_scene | need_self).tolist():
-            if in_collision(X[i], txl[i], margin=margin, scene=bool(need_scene[i]),
-                            self_collision=bool(need_self[i])):
+        proved = 0
+        for i, (sw, t) in enumerate(zip(sweep.tolist(), tx.tolist(), strict=True)):
+            scene = sw > scene_free
+            check_self = True
+            if not scene:
+                if self_free is None:
+                    self_free = world.self_distance(q0) - tol
+                check_self = sw > self_free
+                if not check_self:
+                    proved += 1
+                    continue
+            if in_collision(X[i], t, margin=margin, scene=scene, self_collision=check_self):
                 self.checks += i + 1
-                self.certified += i - int(np.count_nonzero((need_scene | need_self)[:i]))
+                self.certified += proved
                 return int(step_of[i]) - 1
-        queried = int(np.count_nonzero(need_scene | need_self))
-        self.checks += len(txl)
-        self.certified += len(txl) - queried
+        self.checks += len(sweep)
+        self.certified += proved
         return len(states) - 1
 
 
