@@ -39,8 +39,13 @@ def hold_piece_numpy(states: np.ndarray, controls: np.ndarray, k: int, m: int, u
     ``controls[k : k+m]``.
 
     ``limits``: 0 none, 1 clip the states at [lower, upper], 2 stop: return the number of
-    leading sim steps inside the limits (m when all are). Returns that number (m unless 2).
+    leading sim steps inside the limits (m when all are). Returns that number (m unless 2), or
+    −1, writing nothing, when ``u`` is not finite.
     """
+    # u·u is finite iff every entry is (only entries > 1e154 overflow, and those are no joint
+    # velocity either)
+    if not math.isfinite(float(u @ u)):
+        return -1
     piece = states[k + 1 : k + m + 1]
     np.add(states[k], offsets[:m] * u, out=piece)
     controls[k : k + m] = u
@@ -112,6 +117,9 @@ if USE_NUMBA:
     def hold_piece_numba(states, controls, k, m, u, offsets, lower, upper, limits):
         """As :func:`hold_piece_numpy` (the same operations: bit-identical states)."""
         n = u.shape[0]
+        for j in range(n):
+            if not math.isfinite(u[j]):
+                return -1
         inside = m
         for i in range(m):
             off = offsets[i, 0]

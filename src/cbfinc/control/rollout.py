@@ -14,7 +14,6 @@ stop; data collection) or reported (the steer ends its edge before them).
 
 from __future__ import annotations
 
-import math
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
@@ -122,13 +121,10 @@ class ZohRollout:
         Returns:
             The :class:`ZohPiece`; :attr:`steps` grows by its ``inside``.
         """
-        u_arr = np.asarray(u, dtype=np.float64)
+        u_arr = u if type(u) is np.ndarray and u.dtype == np.float64 else np.asarray(
+            u, dtype=np.float64)
         if u_arr.shape != (self._n,):
             raise InvalidInputError(f"u: must have shape ({self._n},), got shape {u_arr.shape}")
-        # u·u is finite iff every entry is (only entries > 1e154 overflow, and those are no
-        # joint velocity either)
-        if not math.isfinite(float(u_arr @ u_arr)):
-            raise InvalidInputError(f"u: must be finite, got {u_arr.tolist()}")
         k = self.steps
         if k >= self._max:
             raise InvalidInputError(
@@ -136,8 +132,11 @@ class ZohRollout:
                 f"got a call at step {k}"
             )
         m = min(self._sub, self._max - k)
-        # one compiled kernel (control/_rollout_kernels.py): integration and limit test
+        # one compiled kernel (control/_rollout_kernels.py): finiteness test, integration and
+        # limit test
         inside = _hold_piece(self.states, self.controls, k, m, u_arr, self._offsets,
                              self._lower, self._upper, self._limit_mode)
+        if inside < 0:
+            raise InvalidInputError(f"u: must be finite, got {u_arr.tolist()}")
         self.steps = k + inside
         return ZohPiece(k, m, inside)
