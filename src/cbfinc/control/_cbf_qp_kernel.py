@@ -170,7 +170,8 @@ if USE_NUMBA:
                 zr = z[r] + biases[bo + r]
                 on = zr > 0.0
                 masks[layer, r] = on
-                acts[layer + 1, r] = zr if on else 0.0
+                # z·mask as NumPy does: a nan input stays nan (and h then fails its check)
+                acts[layer + 1, r] = zr * (1.0 if on else 0.0)
             wo += rows * cols
             bo += rows
         last = dims[L - 1, 0]
