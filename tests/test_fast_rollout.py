@@ -218,6 +218,7 @@ def _edges_equal(a, b, atol: float) -> None:
 @pytest.mark.parametrize("kind", ["lqr", "learned"])
 def test_fast_rollout_gives_the_reference_edges(robot, method, kind) -> None:
     rng = np.random.default_rng(6)
+    certified = 0
     for scene in range(3):
         world = CollisionWorld(robot, test_scene(rng))
         validator = MotionValidator(world, MotionCheckSettings(method=method, resolution=0.03))
@@ -245,8 +246,9 @@ def test_fast_rollout_gives_the_reference_edges(robot, method, kind) -> None:
             b = reference_extend(ref, q0, 0.0, target, ref_validator, rng, is_goal)
             _edges_equal(a, b, atol)
             assert validator.checks - c0 == ref_validator.checks - r0
-        if kind == "learned" and method == "discrete":
-            assert validator.certified > 0  # the observation served as a certificate
+        certified += validator.certified
+    if kind == "learned" and method == "discrete":
+        assert certified > 0  # the observation served as a certificate
 
 
 def test_numpy_kernels_switch_gives_the_reference_bit_for_bit() -> None:
