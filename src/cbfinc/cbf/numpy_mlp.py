@@ -3,7 +3,10 @@
 A CBF-QP step needs h and dh/dq for one configuration. At batch 1 a 3×48 MLP (7 DoF) costs
 about 15 µs as NumPy matmuls with a hand-written backward pass, against 110–250 µs for a torch
 forward + autograd (measured on this project's 2-core machine), so the planner evaluates the
-trained weights here and torch is only needed to train them.
+trained weights here and torch is only needed to train them. With numba, the planner's CBF-QP
+filter runs the same network fused with the LQR and the QP in one compiled kernel
+(control/_cbf_qp_kernel.py, ~7 µs for the whole filter step); this class is its reference and
+the path without numba.
 """
 
 from __future__ import annotations

@@ -15,6 +15,11 @@ at once: far from obstacles a whole segment costs one query.
 ``"discrete"`` — the classical resolution check (what the paper and OMPL's
 ``DiscreteMotionValidator`` do): states every ``resolution`` radians (Euclidean in joint space)
 are checked, the end state included. It can miss thin obstacles between two checked states.
+
+A roll-out's pieces go through :meth:`MotionValidator.piece_valid`: the same verdicts (and
+``checks`` count) as :meth:`MotionValidator.path_valid`, but a discrete check does not repeat
+what the scene clearance observed at the piece's start already proves (a certificate, with the
+reach bound above).
 """
 
 from __future__ import annotations

@@ -269,13 +269,19 @@ class ControllerSteer:
       the same target, so a deterministic controller would stay stuck: the roll-out stops;
     * when reached: the state is within ``goal_tolerance`` rad of the target.
 
-    Every simulation step is checked: each zero-order-hold piece (one control step, motion
-    exactly linear in q and t) is first validated as one segment, and only when that fails are
-    its simulation steps checked one by one (``validator.path_valid``) to find the last safe
-    one. With the certified validator this is exact and about 4× cheaper than checking each
-    step; with the discrete validator (which can miss what lies between its checked states) the
-    pieces are always checked step by step, so every simulated state is checked. Set
-    ``coarse_check=False`` to check step by step always.
+    Every simulation step is checked, one zero-order-hold piece (one control step, motion
+    exactly linear in q and t) at a time, by ``validator.piece_valid``. With the certified
+    validator the piece is first validated as one segment, and only when that fails are its
+    simulation steps checked one by one to find the last safe one (exact, and about 4× cheaper
+    than checking each step). With the discrete validator (which can miss what lies between
+    its checked states) every simulated state is checked, as ``path_valid`` does; where the
+    observation just computed the exact scene clearance at the piece's start (a learned
+    controller's), that clearance proves the scene part of the checks near it, which are then
+    not repeated (see :meth:`~cbfinc.geometry.motion.MotionValidator.piece_valid`): same
+    verdicts, less work. Set ``coarse_check=False`` to check step by step always.
+
+    The per-step bookkeeping (integration, joint limits, goal / stuck / stall tests) runs in
+    compiled kernels (``control/_rollout_kernels.py``), the same for every controller.
 
     Args:
         controller: any :class:`~cbfinc.control.Controller`; None: the nominal LQR for the
