@@ -274,6 +274,9 @@ class FusedStateCbfStep:
         self.u_max = np.ascontiguousarray(u_max, dtype=np.float64)
         self.alpha, self.penalty = float(alpha), float(penalty)
         self.n = int(self.u_max.shape[0])
+        # compile (or load from the disk cache) now, not in the first timed control step
+        zeros = np.zeros(self.n)
+        self(zeros, 1.0, zeros, zeros)
 
     def __call__(self, q: np.ndarray, d: float, d_grad: np.ndarray, goal: np.ndarray
                  ) -> tuple[int, float, float, float, bool, np.ndarray, np.ndarray]:

@@ -184,3 +184,17 @@ else:  # pragma: no cover
 
 #: (hold_piece, first_event) as used by the roll-out.
 hold_piece, first_event = NUMBA if USE_NUMBA else NUMPY
+
+_WARM = {"done": False}
+
+
+def warm_up_once() -> None:
+    """Compile (or load from numba's disk cache) both kernels once per process, before any
+    timed roll-out: the first call would otherwise pay 0.1-3 s of JIT work."""
+    if _WARM["done"] or not USE_NUMBA:
+        return
+    _WARM["done"] = True
+    states, controls = np.zeros((5, 1)), np.zeros((4, 1))
+    one = np.ones(1)
+    hold_piece(states, controls, 0, 4, one, np.ones((4, 1)), -one, one, 2)
+    first_event(states, 0, 4, one, 0.05, 9, 1e-3, 2, 0.25, np.zeros(5), np.zeros(5))

@@ -179,3 +179,16 @@ if USE_NUMBA:
         return X, tx, step_of, sweep
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
     examined_states = examined_states_numpy
+
+
+_WARM = {"done": False}
+
+
+def warm_up_once() -> None:
+    """Compile (or load from numba's disk cache) the kernel once per process, before any timed
+    motion check."""
+    if _WARM["done"] or not USE_NUMBA:
+        return
+    _WARM["done"] = True
+    states = np.array([[0.0], [0.1]])
+    examined_states(states, np.zeros(2), 0.03, np.ones(1), 0.0)

@@ -34,11 +34,13 @@ from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
 from cbfinc._checks import vector as _vector
 from cbfinc.control._rollout_kernels import NO_EVENT, STALLED, STUCK, first_event
+from cbfinc.control._rollout_kernels import warm_up_once as warm_rollout_kernels
 from cbfinc.control.controller import Controller
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.control.lqr import LqrController
 from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry._piece_kernels import warm_up_once as warm_piece_kernels
 from cbfinc.geometry.motion import MotionValidator
 from cbfinc.planning.trajectory import segment_duration
 from cbfinc.robots.robot import Robot
@@ -352,6 +354,9 @@ class ControllerSteer:
         self.observe = observe
         self.coarse_check = bool(coarse_check)
         self._lqr: tuple[Robot, LqrController] | None = None
+        # the roll-out's compiled kernels, loaded before the first timed extension
+        warm_rollout_kernels()
+        warm_piece_kernels()
 
     def __repr__(self) -> str:
         name = "LQR" if self.controller is None else type(self.controller).__name__
