@@ -14,12 +14,12 @@ stop; data collection) or reported (the steer ends its edge before them).
 
 from __future__ import annotations
 
-import math
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
 from cbfinc._checks import array, count, instance, real, vector
+from cbfinc.control._rollout_kernels import hold_piece as _hold_piece
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.errors import InvalidInputError
 
@@ -87,7 +87,9 @@ class ZohRollout:
                     f"limits: must have lower <= upper, got {lower.tolist()} > {upper.tolist()}"
                 )
             self._limits = (lower, upper)
-        self._clip = at_limit == "clip"
+        # the kernel's limit mode: 0 none, 1 clip, 2 stop
+        self._limit_mode = 0 if self._limits is None else 1 if at_limit == "clip" else 2
+        self._lower, self._upper = self._limits if self._limits is not None else (q, q)
         self._n = n
         self._max = total
         self._sub = sim.substeps
@@ -119,13 +121,10 @@ class ZohRollout:
         Returns:
             The :class:`ZohPiece`; :attr:`steps` grows by its ``inside``.
         """
-        u_arr = np.asarray(u, dtype=np.float64)
+        u_arr = u if type(u) is np.ndarray and u.dtype == np.float64 else np.asarray(
+            u, dtype=np.float64)
         if u_arr.shape != (self._n,):
             raise InvalidInputError(f"u: must have shape ({self._n},), got shape {u_arr.shape}")
-        # u·u is finite iff every entry is (only entries > 1e154 overflow, and those are no
-        # joint velocity either)
-        if not math.isfinite(float(u_arr @ u_arr)):
-            raise InvalidInputError(f"u: must be finite, got {u_arr.tolist()}")
         k = self.steps
         if k >= self._max:
             raise InvalidInputError(
@@ -133,17 +132,11 @@ class ZohRollout:
                 f"got a call at step {k}"
             )
         m = min(self._sub, self._max - k)
-        piece = self.states[k + 1 : k + m + 1]
-        np.add(self.states[k], self._offsets[:m] * u_arr, out=piece)
-        self.controls[k : k + m] = u_arr
-        inside = m
-        if self._limits is not None:
-            lower, upper = self._limits
-            if self._clip:
-                np.clip(piece, lower, upper, out=piece)
-            else:
-                out = np.flatnonzero(np.any((piece < lower) | (piece > upper), axis=1))
-                if len(out):
-                    inside = int(out[0])
+        # one compiled kernel (control/_rollout_kernels.py): finiteness test, integration and
+        # limit test
+        inside = _hold_piece(self.states, self.controls, k, m, u_arr, self._offsets,
+                             self._lower, self._upper, self._limit_mode)
+        if inside < 0:
+            raise InvalidInputError(f"u: must be finite, got {u_arr.tolist()}")
         self.steps = k + inside
         return ZohPiece(k, m, inside)

@@ -15,12 +15,15 @@ at once: far from obstacles a whole segment costs one query.
 ``"discrete"`` — the classical resolution check (what the paper and OMPL's
 ``DiscreteMotionValidator`` do): states every ``resolution`` radians (Euclidean in joint space)
 are checked, the end state included. It can miss thin obstacles between two checked states.
+
+A roll-out's pieces go through :meth:`MotionValidator.piece_valid`: the same verdicts (and
+``checks`` count) as :meth:`MotionValidator.path_valid`, but a discrete check does not repeat
+what the scene clearance observed at the piece's start already proves (a certificate, with the
+reach bound above).
 """
 
 from __future__ import annotations
 
-import collections
-import functools
 import math
 from dataclasses import dataclass
 
@@ -28,6 +31,7 @@ import numpy as np
 
 from cbfinc._checks import positive, real
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry._piece_kernels import bisection_order, examined_states, one_state_per_step
 from cbfinc.geometry.world import CollisionWorld
 
 METHODS = ("certified", "discrete")
@@ -68,7 +72,10 @@ class MotionValidator:
         settings: the method and its tolerances.
 
     Attributes:
-        checks: number of state checks performed so far (a machine-independent effort count).
+        checks: number of state checks performed so far (a machine-independent effort count):
+            every state the method examines, whether queried or proved free by a certificate
+            (:meth:`piece_valid`), so it does not depend on how the verdict was obtained.
+        certified: of those, the states proved free without any query (:meth:`piece_valid`).
     """
 
     def __init__(self, world: CollisionWorld, settings: MotionCheckSettings | None = None):
@@ -77,6 +84,7 @@ class MotionValidator:
         self._reach = world.robot.reach
         self._v_max = float(world.scene.max_speed) if len(world.scene.boxes) else 0.0
         self.checks = 0
+        self.certified = 0
 
     def state_valid(self, q: np.ndarray, t: float | None = None) -> bool:
         """Whether (n,) q is collision-free (scene margin included) and self-collision-free."""
@@ -105,7 +113,7 @@ class MotionValidator:
             return True
         # then the inner states in OMPL's bisection order (midpoint of the largest unchecked
         # interval first): the same states and verdict as in order, found with fewer checks
-        s = _bisection_order(n)
+        s = bisection_order(n)
         states = q0 + s[:, None] * dq
         times = (t0 + s * (t1 - t0)).tolist()
         in_collision, margin = self.world.in_collision, self.settings.margin
@@ -153,40 +161,93 @@ class MotionValidator:
         states = np.asarray(states, dtype=float)
         if times is None:
             times = np.zeros(len(states))
-        if self.settings.method == "discrete" and len(states) > 1:
+        if (self.settings.method == "discrete" and len(states) > 1
+                and one_state_per_step(states, self.settings.resolution)):
             # simulation steps are shorter than the resolution: each is one state check, and
             # doing them directly saves the per-segment bookkeeping (the planner's inner loop)
-            steps = np.abs(np.diff(states, axis=0)).max(axis=1)
-            if steps.max() * math.sqrt(states.shape[1]) <= self.settings.resolution:
-                in_collision, margin = self.world.in_collision, self.settings.margin
-                for k in range(1, len(states)):
-                    self.checks += 1
-                    if in_collision(states[k], float(times[k]), margin=margin):
-                        return k - 1
-                return len(states) - 1
+            in_collision, margin = self.world.in_collision, self.settings.margin
+            for k in range(1, len(states)):
+                self.checks += 1
+                if in_collision(states[k], float(times[k]), margin=margin):
+                    return k - 1
+            return len(states) - 1
         for k in range(1, len(states)):
             if not self.segment_valid(states[k - 1], states[k], float(times[k - 1]),
                                       float(times[k])):
                 return k - 1
         return len(states) - 1
 
+    def piece_valid(self, states: np.ndarray, times: np.ndarray, *, coarse: bool = True) -> int:
+        """:meth:`path_valid` of one zero-order-hold piece of a roll-out: (T, n) states on one
+        straight joint-space line (the command held), times (T,) [s]; ``states[0]`` valid.
 
-@functools.lru_cache(maxsize=256)
-def _bisection_order(n: int) -> np.ndarray:
-    """Fractions k/n, k = 1..n-1, in OMPL's DiscreteMotionValidator order (breadth-first
-    midpoints), as a read-only array."""
-    order, queue = [], collections.deque([(1, n - 1)])
-    while queue:
-        a, b = queue.popleft()
-        mid = (a + b) // 2
-        order.append(mid)
-        if a < mid:
-            queue.append((a, mid - 1))
-        if mid < b:
-            queue.append((mid + 1, b))
-    out = np.array(order, dtype=float) / n
-    out.flags.writeable = False
-    return out
+        Returns the same index as :meth:`path_valid`, with less work:
+
+        * certified, ``coarse``: the whole piece is first checked as one segment (exact, and
+          usually one query far from obstacles), step by step only when that fails;
+        * discrete: the same states as :meth:`path_valid`, in the same order, each counted in
+          :attr:`checks`; but where the scene clearance already known at ``states[0]`` (the
+          observation of a learned controller: :meth:`CollisionWorld.recalled_scene_distance`)
+          minus the reach bound of the motion proves a state free of the scene, that part of
+          its query is not made, nor the self-contact part where the self distance at
+          ``states[0]`` proves it (see :meth:`_piece_discrete`). Every verdict is the full
+          query's.
+        """
+        last = len(states) - 1
+        if last < 1:
+            return 0
+        if self.settings.method == "certified":
+            if coarse and self.segment_valid(states[0], states[last], float(times[0]),
+                                             float(times[last])):
+                return last
+            return self.path_valid(states, times)
+        return self._piece_discrete(states, times)
+
+    def _piece_discrete(self, states: np.ndarray, times: np.ndarray) -> int:
+        """The discrete :meth:`piece_valid`, with the certificate of the piece's first state.
+
+        Between q0 = ``states[0]`` and any state q of the piece's line no robot point moves
+        more than reach·|q − q0| (``Robot.reach``) and no box more than v_max·(t − t0), so the
+        scene distance at q is at least d0 − sweep and the self distance at least s0 − sweep
+        (the relative motion of two bodies comes from the joints between them only, each
+        bounded by the same reach). A state is free of the scene (with the margin) when
+        d0 − sweep >= margin + tolerance, and free of self-contact when s0 − sweep >=
+        tolerance; the tolerance (``contact_tolerance``, 1 mm) keeps the proof far from where
+        coal's distance and collision tests could disagree. What is not proved is queried as
+        :meth:`CollisionWorld.in_collision` does. d0 is the observation's (no certificate
+        without one); s0 costs one self-distance query, made when the first state whose scene
+        part is proved comes up (before that, a state is queried anyway, its self pairs with
+        it).
+        """
+        world, settings = self.world, self.settings
+        margin, tol = settings.margin, settings.contact_tolerance
+        q0, t0 = states[0], float(times[0])
+        X, tx, step_of, sweep = examined_states(states, times, settings.resolution,
+                                                self._reach, self._v_max)
+        scene_d = world.recalled_scene_distance(q0, t0)
+        # a state's scene part is proved where its sweep is <= scene_free, its self part
+        # where it is <= self_free (computed when first needed); M is a handful: Python lists
+        scene_free = -math.inf if scene_d is None else scene_d - margin - tol
+        self_free = None
+        in_collision = world.in_collision
+        proved = 0
+        for i, (sw, t) in enumerate(zip(sweep.tolist(), tx.tolist(), strict=True)):
+            scene = sw > scene_free
+            check_self = True
+            if not scene:
+                if self_free is None:
+                    self_free = world.self_distance(q0) - tol
+                check_self = sw > self_free
+                if not check_self:
+                    proved += 1
+                    continue
+            if in_collision(X[i], t, margin=margin, scene=scene, self_collision=check_self):
+                self.checks += i + 1
+                self.certified += proved
+                return int(step_of[i]) - 1
+        self.checks += len(sweep)
+        self.certified += proved
+        return len(states) - 1
 
 
 def dense_recheck(world: CollisionWorld, states: np.ndarray, times: np.ndarray | None = None,
