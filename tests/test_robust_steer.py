@@ -275,3 +275,24 @@ def test_fallback_goal_radius(free):
     assert vanilla.n == 1 and primary.n == 2
     with pytest.raises(InvalidInputError, match="goal_radius"):
         FallbackSteer(primary, vanilla, goal_radius=-1.0)
+
+
+def test_scale_saturated_filter_takes_the_numpy_path(panda_robot):
+    """The fused kernel clips per joint: a filter over a direction-keeping LQR must not use it."""
+    from cbfinc.control import CbfQpFilter, LqrController
+    from cbfinc.methods import get_method, load_artefacts
+    from cbfinc.methods.scbf import CbfSteerSettings, _filter
+
+    art = load_artefacts(get_method("scbf-rrt"), panda_robot)
+    clip = _filter(panda_robot, art, CbfSteerSettings())
+    scale = _filter(panda_robot, art, CbfSteerSettings(saturation="scale"))
+    assert isinstance(scale, CbfQpFilter) and scale._fused is None
+    assert isinstance(scale.nominal, LqrController) and scale.nominal.saturation == "scale"
+    q = np.array([0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.5])
+    goal = q + np.array([3.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0])  # far: the LQR saturates
+    obs = CollisionWorld(panda_robot, Scene(())).clearance(q)
+    u_clip = clip.step(q, obs, goal).u_nominal
+    u_scale = scale.step(q, obs, goal).u_nominal
+    d = goal - q
+    assert not np.allclose(u_clip / np.linalg.norm(u_clip), d / np.linalg.norm(d))
+    np.testing.assert_allclose(u_scale / np.linalg.norm(u_scale), d / np.linalg.norm(d))

@@ -242,7 +242,8 @@ def fused_step_for(barrier, nominal, alpha: float, penalty: float, u_max: np.nda
                    ) -> FusedStateCbfStep | None:
     """The fused step of a CBF-QP filter over ``barrier`` and ``nominal``, or None where the
     kernel does not apply: numba off, a barrier other than the exact-mode
-    :class:`~cbfinc.cbf.barrier.StateCbfBarrier` (no L_f h), a nominal other than the LQR."""
+    :class:`~cbfinc.cbf.barrier.StateCbfBarrier` (no L_f h), a nominal other than the LQR with
+    per-joint clipping (the kernel clips; ``saturation="scale"`` takes the NumPy path)."""
     if not USE_NUMBA:
         return None
     from cbfinc.cbf.barrier import StateCbfBarrier
@@ -251,7 +252,7 @@ def fused_step_for(barrier, nominal, alpha: float, penalty: float, u_max: np.nda
 
     if (type(barrier) is not StateCbfBarrier or barrier.lie_mode != "exact"
             or type(barrier.model) is not NumpyStateCbf or type(nominal) is not LqrController
-            or nominal.n != barrier.model.n_dof):
+            or nominal.saturation != "clip" or nominal.n != barrier.model.n_dof):
         return None
     return FusedStateCbfStep(barrier.model, nominal.gain, u_max, alpha, penalty)
 
