@@ -48,8 +48,8 @@ class CbfSteerSettings:
         vanilla_probability: probability of a fallback extension at any time.
         goal_radius: goal extensions from within this distance of the goal [rad] use the
             fallback (None: never).
-        goal_fallback_after: with ``goal_radius``: use the fallback only from nodes whose own
-            learned goal extensions failed this often (None: at once).
+        goal_fallback_after: with ``goal_radius``: use the fallback only once this many
+            learned goal extensions near the goal have failed (None: at once).
         saturation: how the nominal LQR saturates: ``"clip"`` (per joint, the authors') or
             ``"scale"`` (direction kept; :class:`~cbfinc.control.LqrController`).
         goal_retire_after: the planner's :attr:`~cbfinc.planning.RrtSettings.goal_retire_after`

@@ -43,14 +43,16 @@ class FallbackSteer:
             (drawn from the planner's ``rng`` only when > 0, so 0 leaves the random stream, and
             the result, exactly that of ``primary`` alone).
         goal_radius: goal extensions from nodes within this joint-space distance of the goal
-            [rad] use ``vanilla`` (None: never); with ``goal_after_failures`` only from nodes
-            whose own goal extensions failed that often. The learned barrier's safe set is
-            smaller than the free space (it keeps a margin band), so a goal in a slot or a
-            pocket can lie where the filter will not go, while the validated vanilla motion
+            [rad] use ``vanilla`` (None: never); with ``goal_after_failures`` only once that
+            many learned goal extensions near the goal have failed. The learned barrier's safe
+            set is smaller than the free space (it keeps a margin band), so a goal in a slot or
+            a pocket can lie where the filter will not go, while the validated vanilla motion
             can.
-        goal_after_failures: failed primary goal extensions from a node (within
-            ``goal_radius``) after which that node's goal extensions use ``vanilla``; None:
-            at once.
+        goal_after_failures: failed primary goal extensions within ``goal_radius`` (over the
+            whole planning call, from any node) after which goal extensions there use
+            ``vanilla``; None: at once. Counted over the call rather than per node because a
+            failed roll-out usually keeps some motion, so the next goal extension starts from
+            a new node.
 
     The counts are per planning call: make a new steer (or call :meth:`reset`) per problem.
     Nodes are identified by their exact joint angles (a tree node's state is copied, never
@@ -76,7 +78,7 @@ class FallbackSteer:
         self.goal_radius = None if goal_radius is None else float(goal_radius)
         self.goal_after_failures = (None if goal_after_failures is None
                                     else _count(goal_after_failures, "goal_after_failures"))
-        self._goal_failures: dict[bytes, int] = {}
+        self._goal_failures = 0
         self._failures: dict[bytes, int] = {}
         #: extensions made by each steer in this planning call (for reports)
         self.calls = {"primary": 0, "vanilla": 0}
@@ -89,7 +91,7 @@ class FallbackSteer:
     def reset(self) -> None:
         """Forget the failure counts (a new planning problem)."""
         self._failures.clear()
-        self._goal_failures.clear()
+        self._goal_failures = 0
         self.calls = {"primary": 0, "vanilla": 0}
 
     def extend(self, q_from: np.ndarray, t_from: float, target: np.ndarray,
@@ -101,7 +103,7 @@ class FallbackSteer:
         use_vanilla = self.after_failures is not None and fails >= self.after_failures
         near_goal = (is_goal and self.goal_radius is not None
                      and float(np.linalg.norm(np.asarray(target) - q_from)) <= self.goal_radius)
-        if near_goal and self._goal_failures.get(key, 0) >= (self.goal_after_failures or 0):
+        if near_goal and self._goal_failures >= (self.goal_after_failures or 0):
             use_vanilla = True
         if self.vanilla_probability > 0.0 and rng.random() < self.vanilla_probability:
             use_vanilla = True
@@ -113,7 +115,7 @@ class FallbackSteer:
         if end_cause(edge) in FAILED_CAUSES:
             self._failures[key] = fails + 1
             if near_goal:
-                self._goal_failures[key] = self._goal_failures.get(key, 0) + 1
+                self._goal_failures += 1
         return edge
 
 
