@@ -29,6 +29,11 @@ if TYPE_CHECKING:
 MethodKind = Literal["rrt-steer", "expert"]
 METHOD_KINDS: tuple[str, ...] = ("rrt-steer", "expert")
 
+#: The tree planner of an ``"rrt-steer"`` method: ``"rrt"`` (:func:`cbfinc.planning.plan_rrt`,
+#: the paper's) or ``"rrt-connect"`` (:func:`cbfinc.planning.plan_rrt_connect`, bidirectional,
+#: static scenes only). The steer is the same either way.
+TREE_PLANNERS: tuple[str, ...] = ("rrt", "rrt-connect")
+
 #: ``build_steer(robot, world, artefacts, settings, observation) -> Steer``: artefacts are the
 #: loaded artefacts by name, settings the method's settings object (None: its defaults),
 #: observation the observation model (None: the method's own, :attr:`Method.observation`).
@@ -81,6 +86,7 @@ class Method:
         settings_type: the type of its settings object, or None (it takes none).
         in_table1: whether ``cbfinc bench table1`` runs it (``"rrt-steer"`` methods only).
         robots: the robots it is defined for (None: any robot).
+        planner: the tree planner of an ``"rrt-steer"`` method (see :data:`TREE_PLANNERS`).
     """
 
     name: str
@@ -95,6 +101,7 @@ class Method:
     settings_type: type | None = None
     in_table1: bool = False
     robots: tuple[str, ...] | None = None
+    planner: str = "rrt"
 
     def __post_init__(self) -> None:
         if self.kind not in METHOD_KINDS:
@@ -104,6 +111,9 @@ class Method:
         if (self.build_steer is None) == rrt or (self.solve is None) != rrt:
             raise InvalidInputError(f"method {self.name}: an rrt-steer method needs build_steer "
                                     "and no solve, an expert solve and no build_steer")
+        if self.planner not in TREE_PLANNERS:
+            raise InvalidInputError(f"planner: must be one of {', '.join(TREE_PLANNERS)}, got "
+                                    f"{self.planner!r}")
         if self.in_table1 and not rrt:
             raise InvalidInputError(f"in_table1: must be False for expert {self.name}, got True")
 

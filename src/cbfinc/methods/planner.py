@@ -12,6 +12,7 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.methods.registry import get_method, load_artefacts, make_steer
+from cbfinc.planning.connect import ConnectSettings, check_static_scene, plan_rrt_connect
 from cbfinc.planning.result import PlanResult
 from cbfinc.planning.rrt import RrtSettings, plan_rrt
 from cbfinc.robots import load_robot
@@ -41,21 +42,23 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
         robot: a :class:`~cbfinc.robots.Robot` or a robot name.
         scene_or_world: the scene, or the robot's :class:`CollisionWorld` in it.
         method: a name of :data:`cbfinc.methods.METHODS` (``rrt``, ``rrt-line``,
-            ``scbf-rrt``, ``bitstar``).
+            ``scbf-rrt``, the RRT-Connect ``rrtc``, ``rrtc-line``, ``scbf-rrtc`` (static
+            scenes only), ``bitstar``...).
         seed: RRT's random stream (``numpy.random.default_rng(seed)``: an integer or a list of
             them) or BIT*'s seed (an integer).
         max_explored: RRT's exploration limit (None: the robot profile's); None for experts.
         time_limit: wall-clock limit [s] (None: RRT has none, BIT* its 10 s safety limit).
         validator: ``"certified"`` or ``"discrete"`` motion checks (RRT methods).
         model_path: the file of the method's one artefact instead of the shipped one.
-        goal_criterion: ``"exact"`` or ``"region"`` (RRT; an expert always ends at the goal).
+        goal_criterion: ``"exact"`` or ``"region"`` (RRT; an expert and RRT-Connect always end
+            at the goal, and RRT-Connect refuses ``"region"``).
         artefacts: the method's artefacts, already loaded, by name (to load them once for many
             plans); None: load them (see :func:`cbfinc.methods.load_artefacts`).
         settings: the method's settings object (e.g. a ``CbfSteerSettings``); None: defaults.
 
     Raises:
-        InvalidInputError: an unknown method, arguments the method does not take, an expert in
-            a moving scene.
+        InvalidInputError: an unknown method, arguments the method does not take, an expert or
+            an RRT-Connect method in a moving scene.
         PlanningError: start or goal outside the limits or in collision.
     """
     m = get_method(method)
@@ -71,13 +74,22 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
         if max_explored is not None:
             raise InvalidInputError(f"max_explored: must be None for {m.name}, got {max_explored}")
         return m.solve(robot, world, start, goal, seed, time_limit)
-    overrides: dict[str, Any] = {"goal_criterion": goal_criterion, "time_limit": time_limit}
+    connect = m.planner == "rrt-connect"
+    if connect and goal_criterion != "exact":
+        raise InvalidInputError(f"goal_criterion: must be 'exact' for {m.name} (RRT-Connect "
+                                f"always ends at the goal), got {goal_criterion!r}")
+    overrides: dict[str, Any] = {"time_limit": time_limit}
+    if not connect:
+        overrides["goal_criterion"] = goal_criterion
     if max_explored is not None:
         overrides["max_explored"] = max_explored
-    rrt_settings = RrtSettings.for_robot(robot, **overrides)
+    tree_settings = (ConnectSettings if connect else RrtSettings).for_robot(robot, **overrides)
+    if connect:
+        check_static_scene(world)  # before a model is loaded for nothing
     if artefacts is None:
         paths = {} if model_path is None else {m.artefact_names[0]: model_path}
         artefacts = load_artefacts(m, robot, paths)
     steer = make_steer(m.name, robot, world, artefacts=artefacts, settings=settings)
-    return plan_rrt(robot, make_validator(world, validator), start, goal, steer, rrt_settings,
-                    np.random.default_rng(seed))
+    planner = plan_rrt_connect if connect else plan_rrt
+    return planner(robot, make_validator(world, validator), start, goal, steer, tree_settings,
+                   np.random.default_rng(seed))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from cbfinc.robots.magician_description import (
+    ACCELERATION_LIMIT,
     DEFAULT_SCALE,
     JOINT_NAMES,
     VELOCITY_LIMIT,
@@ -18,7 +19,9 @@ def magician(scale: float = DEFAULT_SCALE) -> Robot:
     """The 4-DoF serial Magician model, every length multiplied by ``scale``.
 
     The floor is not checked against the base (``magician_base``) and the yaw body
-    (``magician_link1``), which sit on it. Every joint's velocity bound is 3.15 rad/s.
+    (``magician_link1``), which sit on it. Every joint's velocity bound is 3.15 rad/s, its
+    acceleration bound 10 rad/s² (our choice, see
+    :data:`~cbfinc.robots.magician_description.ACCELERATION_LIMIT`).
 
     Args:
         scale: uniform scale factor (finite, > 0); 2.0, the default, matches the CBF-INC-RRT
@@ -33,4 +36,5 @@ def magician(scale: float = DEFAULT_SCALE) -> Robot:
         name="magician",
         floor_exempt_links=("magician_base", "magician_link1"),
         u_max=(VELOCITY_LIMIT,) * len(JOINT_NAMES),
+        a_max=(ACCELERATION_LIMIT,) * len(JOINT_NAMES),
     )

@@ -54,6 +54,7 @@ __all__ = [
     "JOINT_NAMES",
     "LINK_NAMES",
     "VELOCITY_LIMIT",
+    "ACCELERATION_LIMIT",
     "magician_srdf",
     "magician_urdf",
     "write_default_files",
@@ -64,6 +65,16 @@ DEFAULT_SCALE: float = 2.0
 
 VELOCITY_LIMIT: float = 3.15
 """Velocity bound of every joint, rad/s."""
+
+ACCELERATION_LIMIT: float = 10.0
+"""Acceleration bound of every joint, rad/s² (our choice; no datasheet gives one).
+
+Dobot publishes no joint acceleration limit for the Magician: its communication protocol takes
+the point-to-point joint accelerations as user settings (``SetPTPJointParams``, in °/s²). We
+take the ratio a_max / u_max of the Panda's slowest-accelerating joint (7.5 / 2.175 ≈ 3.4 s⁻¹,
+i.e. full speed reached in about 0.3 s) and round 3.4 × 3.15 ≈ 10.8 rad/s² down to 10 rad/s².
+Only the post-processing's time-optimal parameterisation uses it.
+"""
 
 _EFFORT_LIMIT: float = 10.0  # N m, arbitrary (planning does not use it)
 

@@ -10,6 +10,15 @@ from cbfinc.robots.robot import Robot, _package_share_dirs
 #: Finger opening held fixed during planning [m per finger] (fully open).
 PANDA_FINGER_OPENING = 0.04
 
+#: Joint velocity bounds [rad/s] (Franka Emika datasheet, "Robot and interface
+#: specifications": q̇_max 2.1750 rad/s for joints 1-4, 2.6100 rad/s for joints 5-7).
+PANDA_VELOCITY_LIMITS = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+
+#: Joint acceleration bounds [rad/s²] (the same Franka Emika datasheet, q̈_max: 15, 7.5, 10,
+#: 12.5, 15, 20, 20). Used by the time-optimal parameterisation of
+#: :mod:`cbfinc.planning.postprocess`; planning itself (q̇ = u) has no acceleration bound.
+PANDA_ACCELERATION_LIMITS = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
+
 
 def panda_description_dir() -> str:
     """Folder ``.../example-robot-data/robots/panda_description`` inside the installed package.
@@ -28,7 +37,8 @@ def panda_description_dir() -> str:
 
 
 def panda() -> Robot:
-    """The 7-DoF Panda with its fingers locked open, URDF limits and datasheet velocity bounds.
+    """The 7-DoF Panda with its fingers locked open, URDF limits, datasheet velocity
+    and acceleration bounds.
 
     The floor is not checked against the base (``panda_link0``) and the first moving link
     (``panda_link1``), which sit on it.
@@ -43,5 +53,6 @@ def panda() -> Robot:
             "panda_finger_joint2": PANDA_FINGER_OPENING,
         },
         floor_exempt_links=("panda_link0", "panda_link1"),
-        u_max=(2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
+        u_max=PANDA_VELOCITY_LIMITS,
+        a_max=PANDA_ACCELERATION_LIMITS,
     )

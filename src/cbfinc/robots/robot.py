@@ -135,6 +135,9 @@ class Robot:
         joint_names: the n joint names, in configuration order.
         lower, upper: (n,) joint limits [rad or m].
         u_max: (n,) joint velocity bounds [rad/s or m/s].
+        a_max: (n,) joint acceleration bounds [rad/s² or m/s²], or None when the robot data
+            give none (then a trajectory can only be timed at the velocity bounds; the
+            post-processing of :mod:`cbfinc.planning.postprocess` needs them).
         bodies: the collision bodies (convex), in pinocchio geometry order.
         floor_exempt: indices of bodies that are never checked against the floor (the base and
             the first moving link sit on or next to it).
@@ -153,6 +156,7 @@ class Robot:
         disabled_link_pairs: set[frozenset[str]],
         floor_exempt_links: Iterable[str],
         u_max: np.ndarray,
+        a_max: np.ndarray | None = None,
     ) -> None:
         self.name = name
         #: the URDF text and ``package://`` folders (set by :meth:`from_urdf`), for the
@@ -185,6 +189,16 @@ class Robot:
                 f"robot '{name}': velocity bounds must be {self.n_dof} positive numbers, "
                 f"got {self.u_max.tolist()}"
             )
+        self.a_max: np.ndarray | None = None
+        if a_max is not None:
+            a = np.asarray(a_max, dtype=float)
+            if a.shape != (self.n_dof,) or not np.all(np.isfinite(a)) or not np.all(a > 0):
+                raise RobotModelError(
+                    f"robot '{name}': acceleration bounds must be {self.n_dof} finite positive "
+                    f"numbers, got {np.ravel(a).tolist()}"
+                )
+            a.flags.writeable = False
+            self.a_max = a
 
         bodies = []
         for go in collision_model.geometryObjects:
@@ -243,6 +257,7 @@ class Robot:
         locked_joints: Mapping[str, float] | None = None,
         floor_exempt_links: Iterable[str] = (),
         u_max: Sequence[float] | None = None,
+        a_max: Sequence[float] | None = None,
     ) -> Robot:
         """Load a robot from a URDF file (and optionally an SRDF of pairs that never collide).
 
@@ -256,6 +271,7 @@ class Robot:
                 removed from the configuration.
             floor_exempt_links: links never checked against the floor.
             u_max: (n,) velocity bounds; default: the URDF's ``<limit velocity>``.
+            a_max: (n,) acceleration bounds [rad/s²]; default None (URDF has no field for them).
         """
         urdf_path = Path(urdf)
         if not urdf_path.is_file():
@@ -295,6 +311,7 @@ class Robot:
             disabled_link_pairs=disabled,
             floor_exempt_links=floor_exempt_links,
             u_max=u_max_arr,
+            a_max=None if a_max is None else np.asarray(a_max, dtype=float),
         )
         # for drawing: the visual geometry is loaded from these only where it is drawn
         robot.urdf_xml = urdf_path.read_text()

@@ -1,0 +1,34 @@
+"""RRT-Connect methods (beyond the paper): the steers of ``rrt``, ``rrt-line`` and ``scbf-rrt``
+in the bidirectional planner :func:`cbfinc.planning.plan_rrt_connect` (static scenes only).
+
+* ``rrtc`` - the nominal LQR rolled out toward the sample and, in the connect step, toward the
+  other tree's newest node;
+* ``rrtc-line`` - OMPL's RRTConnect: straight-line extension of at most ``range`` rad;
+* ``scbf-rrtc`` - CBF-INC-RRT-Connect: the LQR filtered by the learned sCBF-INF CBF-QP.
+
+Each is the RRT method with another name and ``planner="rrt-connect"``: the steer builders,
+artefacts and settings are shared, so a change to a steer reaches both planners.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from cbfinc.methods.method import Method
+from cbfinc.methods.rrt import RRT, RRT_LINE
+from cbfinc.methods.scbf import SCBF_RRT
+
+
+def _connect(method: Method, name: str, label: str, summary: str) -> Method:
+    return dataclasses.replace(method, name=name, label=label, summary=summary,
+                               in_table1=False, planner="rrt-connect")
+
+
+RRTC = _connect(RRT, "rrtc", "RRT-Connect",
+                "RRT-Connect: the nominal LQR rolled out toward the sample and the other tree "
+                "(static scenes)")
+RRTC_LINE = _connect(RRT_LINE, "rrtc-line", "RRT-Connect (line)",
+                     "OMPL-style RRT-Connect: straight-line extension (static scenes)")
+SCBF_RRTC = _connect(SCBF_RRT, "scbf-rrtc", "sCBF-INC-RRT-Connect",
+                     "sCBF-INC-RRT-Connect: RRT-Connect with the learned sCBF-INF CBF-QP steer "
+                     "(static scenes)")
