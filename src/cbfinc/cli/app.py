@@ -135,6 +135,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "answer is printed)")
     pl.add_argument("--no-replay", action="store_true",
                     help="do not write replay.html (the self-contained 3-D replay)")
+    pl.add_argument("--no-postprocess", action="store_true",
+                    help="write the planner's raw path instead of the executable trajectory "
+                         "(default: shortcut with the same motion validator, then time-optimal "
+                         "under the joint velocity and acceleration bounds with toppra, at "
+                         "30 Hz; static scenes)")
     pl.set_defaults(func=plan._cmd_plan)
 
     de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")

@@ -62,22 +62,46 @@ def _shipped_count(ref) -> int:
 MAX_NODES = 100_000
 
 
-def _plan(method: str, robot, scene, start, goal, **options):
+def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
+          post_seed: int = 0, **options):
     """Plan with :func:`cbfinc.plan` to the exact goal; ``options`` are its keywords.
+
+    With ``postprocess`` (the default) a solved path is made executable by
+    :func:`cbfinc.planning.postprocess.postprocess` (shortcuts validated by the same motion
+    validator, toppra under the velocity and acceleration bounds, the control rate), seeded
+    with ``post_seed``; the summary gets a ``postprocess`` entry with the length and duration
+    before and after (or why it was skipped: a moving scene). The planner's per-state
+    read-outs (h, correction) belong to the raw path and are dropped from the returned result.
 
     Returns (summary dict, Trajectory | None, world, PlanResult); the summary is
     :meth:`PlanResult.summary` with ``success`` false for an expert's path that fails its
     dense re-check (such a path is not a solution, and no trajectory is returned for it).
     """
+    import dataclasses
+
     from cbfinc.geometry import CollisionWorld
-    from cbfinc.methods.planner import plan
+    from cbfinc.methods.planner import make_validator, plan
 
     world = CollisionWorld(robot, scene)
     res = plan(robot, world, start, goal, method=method, **options)
     summary = res.summary()
     ok = res.success and res.dense_valid is not False
     summary["success"] = ok
-    return summary, res.path if ok else None, world, res
+    traj = res.path if ok else None
+    if traj is not None and postprocess:
+        if not scene.is_static:
+            summary["postprocess"] = {"skipped": "moving scene (the raw path is written)"}
+        else:
+            import numpy as np
+
+            from cbfinc.planning.postprocess import postprocess as run_postprocess
+
+            validator = make_validator(world, options.get("validator", "certified"))
+            post = run_postprocess(robot, validator, traj, rng=np.random.default_rng(post_seed))
+            summary["postprocess"] = post.summary()
+            traj = post.trajectory
+            res = dataclasses.replace(res, path=traj, path_h=None, path_correction=None)
+    return summary, traj, world, res
 
 
 def _check_limits(args: argparse.Namespace) -> None:
@@ -150,7 +174,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     summary, traj, world, res = _plan(args.planner, robot, scene, start, goal, seed=args.seed,
                                       max_explored=args.max_nodes, time_limit=args.time_limit,
                                       validator=args.validator, model_path=args.model,
-                                      settings=settings)
+                                      settings=settings, postprocess=not args.no_postprocess,
+                                      post_seed=args.seed)
     summary = {"method": args.planner, "problem": label, "robot": robot.name,
                "seed": args.seed,
                **({} if args.observation is None else {"observation": args.observation}),

@@ -148,6 +148,10 @@ def summary_line(method: str, s: dict[str, Any]) -> str:
     if "min_clearance_lower_bound_m" in s:
         line += (f", min clearance >= {s['min_clearance_lower_bound_m'] * 1000:.1f} mm "
                  f"({s['min_clearance_waypoints_m'] * 1000:.1f} mm at the waypoints)")
+    post = s.get("postprocess")
+    if isinstance(post, dict) and "duration_s" in post:
+        line += (f", executable {post['duration_s']:.2f} s (raw path "
+                 f"{post['raw_duration_s']:.2f} s)")
     if not s["success"]:
         why = s.get("stop_reason", "")
         if s.get("dense_valid") is False:
