@@ -56,6 +56,31 @@ LIMIT_SLACK = 1e-6
 DENSE_STEP = 0.005
 
 
+#: Spacing of the collision probes that reject a blocked shortcut before the validator [rad].
+PROBE_STEP = 0.1
+
+
+def _probe_blocked(validator: MotionValidator, a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether a state every ``PROBE_STEP`` rad along a → b (bisection order) is in collision.
+
+    Sound for both validators (a state in collision fails the certified walk and the discrete
+    check alike), so the verdicts are the same with or without it; but a shortcut through an
+    obstacle is refused after a few cheap collision tests, where the certified walk would
+    approach the obstacle in ever shorter steps (most random shortcuts are blocked).
+    """
+    from cbfinc.geometry.motion import _bisection_order
+
+    n = math.ceil(float(np.linalg.norm(b - a)) / PROBE_STEP)
+    if n < 2:
+        return False
+    world, margin = validator.world, validator.settings.margin
+    for s in _bisection_order(n):
+        validator.checks += 1
+        if world.in_collision(a + s * (b - a), margin=margin):
+            return True
+    return False
+
+
 def _segment_ok(validator: MotionValidator, a: np.ndarray, b: np.ndarray) -> bool:
     """Whether the straight segment a → b (n,) is free under ``validator``.
 
@@ -64,7 +89,7 @@ def _segment_ok(validator: MotionValidator, a: np.ndarray, b: np.ndarray) -> boo
     obstacle between them: there the dense re-check must agree too, so that the written
     trajectory always passes it.
     """
-    if not validator.segment_valid(a, b):
+    if _probe_blocked(validator, a, b) or not validator.segment_valid(a, b):
         return False
     return (validator.settings.method == "certified"
             or dense_recheck(validator.world, np.stack([a, b]), step=DENSE_STEP))
