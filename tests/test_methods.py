@@ -33,21 +33,25 @@ from cbfinc.scene import Box, Scene
 def test_names_labels_and_table1_come_from_the_records():
     assert list(METHODS) == ["rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
                              "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
-                             "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar", "bitstar"]
+                             "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar", "rrtc", "rrtc-line",
+                             "scbf-rrtc", "bitstar"]
     assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "ocbf-rrt", "ocbf-rrt-lidar",
                               "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
                               "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar")
     assert [get_method(n).label for n in METHODS] == [
         "RRT", "RRT (line)", "sCBF-INC-RRT", "oCBF-INC-RRT", "oCBF-INC-RRT (LiDAR)",
         "hCBF-steer", "sIL-steer", "sRL", "sOpt", "oIL-steer",
-        "oIL-steer (LiDAR)", "oRL-steer", "oRL-steer (LiDAR)", "BIT*"]
+        "oIL-steer (LiDAR)", "oRL-steer", "oRL-steer (LiDAR)", "RRT-Connect",
+        "RRT-Connect (line)", "sCBF-INC-RRT-Connect", "BIT*"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
     assert get_method("sil-rrt").artefact_names == ("sil_model",)
     assert get_method("ocbf-rrt-lidar").artefact_names == ("ocbf_model",)
     assert get_method("sopt-rrt").artefact_names == ("srl_model",)
     assert get_method("oil-rrt").artefact_names == ("oil_model",)
     assert get_method("orl-rrt-lidar").artefact_names == ("orl_model",)
-    assert all(not get_method(n).artefacts for n in ("rrt", "rrt-line", "hcbf-rrt", "bitstar"))
+    assert all(not get_method(n).artefacts for n in ("rrt", "rrt-line", "hcbf-rrt", "bitstar",
+                                                    "rrtc", "rrtc-line"))
+    assert get_method("scbf-rrtc").artefact_names == ("scbf_model",)
     assert [n for n in METHODS if not METHODS[n].supports("magician")] == ["hcbf-rrt"]
 
 
@@ -55,7 +59,8 @@ def test_unknown_method_lists_the_valid_ones():
     with pytest.raises(InvalidInputError,
                        match="method: must be one of rrt, rrt-line, scbf-rrt, ocbf-rrt, "
                              "ocbf-rrt-lidar, hcbf-rrt, sil-rrt, srl-rrt, sopt-rrt, oil-rrt, "
-                             "oil-rrt-lidar, orl-rrt, orl-rrt-lidar, bitstar, got 'x'"):
+                             "oil-rrt-lidar, orl-rrt, orl-rrt-lidar, rrtc, rrtc-line, "
+                             "scbf-rrtc, bitstar, got 'x'"):
         get_method("x")
 
 
@@ -122,9 +127,10 @@ def test_plan_refuses_what_a_method_would_ignore(magician_robot):
 
 def test_cli_help_lists_the_registry(capsys):
     assert main(["plan", "--help"]) == 0
-    text = " ".join(capsys.readouterr().out.split())
+    # without any white space: argparse wraps lines at spaces and after hyphens ("RRT-Connect")
+    text = "".join(capsys.readouterr().out.split())
     for m in METHODS.values():
-        assert f"{m.name}: {m.summary}" in text
+        assert "".join(f"{m.name}: {m.summary}".split()) in text
 
 
 def test_the_registry_imports_no_planning_code():
