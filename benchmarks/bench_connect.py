@@ -17,7 +17,14 @@ time, so a loaded machine can only lower the success rate).
 settings, seed 0), the result checked by :func:`cbfinc.geometry.dense_recheck` and for its
 limits; one line per path in runs/connect_bench/{robot}_post.jsonl.
 
-``report``: the tables of docs/results.md from both files.
+``rerun``: the failed plans of some methods again with a longer wall-clock limit
+(``--time-limit``, default 12 s), recording the process time at the end, in
+runs/connect_bench/{robot}_rerun.jsonl: the search is the same as in ``plan`` up to its limit
+(deterministic per seed), so a rerun solved within 5 s of process time would have been solved
+within 5 s on an unloaded core. The report counts it as "solved within 5 s CPU"; a rerun that
+stopped on its wall limit before 5 s of process time counts as a failure (conservative).
+
+``report``: the tables of docs/results.md from the files.
 """
 
 from __future__ import annotations
@@ -76,6 +83,41 @@ def cmd_plan(args: argparse.Namespace) -> None:
                       f"{res.wall_time:.2f} s", flush=True)
 
 
+def cmd_rerun(args: argparse.Namespace) -> None:
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.methods import get_method, load_artefacts
+    from cbfinc.methods.planner import plan
+    from cbfinc.planning.problem import shipped_problem
+    from cbfinc.robots import load_robot
+
+    robot = load_robot(args.robot)
+    src = OUT / f"{args.robot}_plans.jsonl"
+    path = OUT / f"{args.robot}_rerun.jsonl"
+    done = _done(path, ("method", "problem"))
+    rows = [json.loads(line) for line in src.read_text().splitlines() if line.strip()]
+    failed = [r for r in rows if not r["success"] and r["method"] in args.methods
+              and (r["method"], r["problem"]) not in done]
+    artefacts = {m: load_artefacts(get_method(m), robot) for m in args.methods}
+    with path.open("a") as f:
+        for r in failed:
+            pr = shipped_problem(args.robot, "hard", r["problem"])
+            world = CollisionWorld(robot, pr.scene)
+            c0 = time.process_time()
+            res = plan(robot, world, pr.start, pr.goal, method=r["method"], seed=0,
+                       time_limit=args.time_limit, max_explored=1_000_000,
+                       artefacts=artefacts[r["method"]])
+            cpu = time.process_time() - c0
+            f.write(json.dumps({"robot": args.robot, "method": r["method"],
+                                "problem": r["problem"], "success": bool(res.success),
+                                "wall_s": res.wall_time, "cpu_s": cpu,
+                                "explored": res.explored_nodes,
+                                "stop_reason": res.stop_reason}) + "\n")
+            f.flush()
+            print(f"{args.robot} hard:{r['problem']} {r['method']:10s} "
+                  f"{'ok' if res.success else 'FAIL'} wall {res.wall_time:.2f} s, "
+                  f"cpu {cpu:.2f} s", flush=True)
+
+
 def cmd_post(args: argparse.Namespace) -> None:
     from cbfinc.geometry import CollisionWorld, dense_recheck
     from cbfinc.geometry.motion import MotionValidator
@@ -118,17 +160,26 @@ def cmd_report(args: argparse.Namespace) -> None:
         if not src.exists():
             continue
         rows = [json.loads(line) for line in src.read_text().splitlines() if line.strip()]
+        rerun_file = OUT / f"{robot}_rerun.jsonl"
+        reruns = {} if not rerun_file.exists() else {
+            (r["method"], r["problem"]): r for r in map(json.loads, rerun_file.read_text(
+            ).splitlines())}
         print(f"\n{robot}: success within {args.time_limit:g} s (wall), seed 0")
-        print("| method | problems | solved | SR | mean wall s | mean cpu s |")
-        print("|---|---|---|---|---|---|")
+        print("| method | problems | solved in 5 s wall | SR | mean wall s | mean cpu s | "
+              "solved in 5 s CPU (reruns) |")
+        print("|---|---|---|---|---|---|---|")
         for m in METHODS:
             g = [r for r in rows if r["method"] == m]
             if not g:
                 continue
             ok = [r for r in g if r["success"]]
+            rr = [reruns[(m, r["problem"])] for r in g if (m, r["problem"]) in reruns]
+            cpu_ok = len(ok) + sum(r["success"] and r["cpu_s"] <= 5.0 for r in rr)
+            cpu_col = (f"{cpu_ok} ({100 * cpu_ok / len(g):.1f} %; {len(rr)} reruns)" if rr
+                       else "-")
             print(f"| {m} | {len(g)} | {len(ok)} | {100 * len(ok) / len(g):.1f} % | "
                   f"{np.mean([r['wall_s'] for r in g]):.2f} | "
-                  f"{np.mean([r['cpu_s'] for r in g]):.2f} |")
+                  f"{np.mean([r['cpu_s'] for r in g]):.2f} | {cpu_col} |")
         post = OUT / f"{robot}_post.jsonl"
         if not post.exists():
             continue
@@ -160,6 +211,11 @@ def main() -> None:
     p.add_argument("--time-limit", type=float, default=5.0)
     p.add_argument("--methods", type=lambda s: s.split(","), default=list(METHODS))
     p.set_defaults(func=cmd_plan)
+    rr = sub.add_parser("rerun")
+    rr.add_argument("--robot", default="panda")
+    rr.add_argument("--time-limit", type=float, default=12.0)
+    rr.add_argument("--methods", type=lambda s: s.split(","), default=["rrtc", "scbf-rrtc"])
+    rr.set_defaults(func=cmd_rerun)
     q = sub.add_parser("post")
     q.add_argument("--robot", default="panda")
     q.set_defaults(func=cmd_post)
