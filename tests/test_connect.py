@@ -167,3 +167,22 @@ def test_cli_plan_with_a_connect_planner(tmp_path, capsys, mag_box) -> None:
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "static scenes only" in err[0]
+
+
+def test_cli_keeps_the_raw_path_when_postprocessing_fails(tmp_path, capsys, mag_box,
+                                                          monkeypatch) -> None:
+    import cbfinc.planning.postprocess as pp
+
+    def fail(*args, **kwargs):
+        raise PlanningError("post-processing: test failure")
+
+    monkeypatch.setattr(pp, "postprocess", fail)
+    scene = tmp_path / "scene.json"
+    save_scene(mag_box.scene, scene)
+    out = tmp_path / "plan"
+    assert main(["plan", "--robot", "magician", "--scene", str(scene),
+                 "--start", ",".join(map(repr, MAG_A.tolist())),
+                 "--goal", ",".join(map(repr, MAG_B.tolist())), "--planner", "rrtc-line",
+                 "--out-dir", str(out), "--no-figures", "--no-replay"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert "test failure" in summary["postprocess"]["skipped"] and summary["success"]

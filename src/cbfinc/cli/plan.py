@@ -70,7 +70,8 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
     :func:`cbfinc.planning.postprocess.postprocess` (shortcuts validated by the same motion
     validator, toppra under the velocity and acceleration bounds, the control rate), seeded
     with ``post_seed``; the summary gets a ``postprocess`` entry with the length and duration
-    before and after (or why it was skipped: a moving scene). The planner's per-state
+    before and after (or why it was skipped: a moving scene, a path that the validator
+    rejects once post-processed). The planner's per-state
     read-outs (h, correction) belong to the raw path and are dropped from the returned result.
 
     Returns (summary dict, Trajectory | None, world, PlanResult); the summary is
@@ -94,13 +95,21 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
         else:
             import numpy as np
 
+            from cbfinc.errors import PlanningError
             from cbfinc.planning.postprocess import postprocess as run_postprocess
 
             validator = make_validator(world, options.get("validator", "certified"))
-            post = run_postprocess(robot, validator, traj, rng=np.random.default_rng(post_seed))
-            summary["postprocess"] = post.summary()
-            traj = post.trajectory
-            res = dataclasses.replace(res, path=traj, path_h=None, path_correction=None)
+            try:
+                post = run_postprocess(robot, validator, traj,
+                                       rng=np.random.default_rng(post_seed))
+            except PlanningError as exc:
+                # a path the validator never checked (BIT*'s resolution-checked edges) can
+                # fail the written-trajectory check: keep the planner's path, say why
+                summary["postprocess"] = {"skipped": f"{exc} (the raw path is written)"}
+            else:
+                summary["postprocess"] = post.summary()
+                traj = post.trajectory
+                res = dataclasses.replace(res, path=traj, path_h=None, path_correction=None)
     return summary, traj, world, res
 
 
