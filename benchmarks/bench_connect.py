@@ -17,12 +17,11 @@ time, so a loaded machine can only lower the success rate).
 settings, seed 0), the result checked by :func:`cbfinc.geometry.dense_recheck` and for its
 limits; one line per path in runs/connect_bench/{robot}_post.jsonl.
 
-``rerun``: the failed plans of some methods again with a longer wall-clock limit
-(``--time-limit``, default 12 s), recording the process time at the end, in
+``rerun``: the failed plans of some methods again without a wall-clock limit (up to
+``--max-explored`` explorations, default 3000), recording the process time at the end, in
 runs/connect_bench/{robot}_rerun.jsonl: the search is the same as in ``plan`` up to its limit
 (deterministic per seed), so a rerun solved within 5 s of process time would have been solved
-within 5 s on an unloaded core. The report counts it as "solved within 5 s CPU"; a rerun that
-stopped on its wall limit before 5 s of process time counts as a failure (conservative).
+within 5 s on an unloaded core. The report counts it as "solved within 5 s CPU".
 
 ``report``: the tables of docs/results.md from the files.
 """
@@ -104,8 +103,7 @@ def cmd_rerun(args: argparse.Namespace) -> None:
             world = CollisionWorld(robot, pr.scene)
             c0 = time.process_time()
             res = plan(robot, world, pr.start, pr.goal, method=r["method"], seed=0,
-                       time_limit=args.time_limit, max_explored=1_000_000,
-                       artefacts=artefacts[r["method"]])
+                       max_explored=args.max_explored, artefacts=artefacts[r["method"]])
             cpu = time.process_time() - c0
             f.write(json.dumps({"robot": args.robot, "method": r["method"],
                                 "problem": r["problem"], "success": bool(res.success),
@@ -213,7 +211,7 @@ def main() -> None:
     p.set_defaults(func=cmd_plan)
     rr = sub.add_parser("rerun")
     rr.add_argument("--robot", default="panda")
-    rr.add_argument("--time-limit", type=float, default=12.0)
+    rr.add_argument("--max-explored", type=int, default=3000)
     rr.add_argument("--methods", type=lambda s: s.split(","), default=["rrtc", "scbf-rrtc"])
     rr.set_defaults(func=cmd_rerun)
     q = sub.add_parser("post")
