@@ -72,6 +72,7 @@ def test_shortcut_never_returns_an_invalid_path(mag_box, mag_paths, method) -> N
             assert _polyline_valid(mag_box, w), (name, seed)
 
 
+@pytest.mark.slow
 def test_shortcut_in_random_test_scenes(panda_robot) -> None:
     # a random 8-box test scene and a planner path through it; the shortcuts of several seeds
     solved = 0
