@@ -170,3 +170,20 @@ def test_postprocess_refuses_bad_input(mag_box, mag_paths, magician_robot) -> No
     with pytest.raises(InvalidInputError, match="acceleration bounds"):
         postprocess(bare, MotionValidator(CollisionWorld(bare, mag_box.scene)),
                     Trajectory([0.0, 1.0], np.stack([MAG_A, MAG_A + 0.1])))
+
+
+def test_fallback_follows_a_path_that_grazes_the_contact_tolerance(magician_robot) -> None:
+    # magician-hard-000077 with rrt (seed 0): no spline through the shortcut validates, and the
+    # rest-to-rest samples' chords start inside validated segments at < 1 mm clearance, which
+    # the certified check of a chord refuses; the fallback is audited by the exact re-check
+    from cbfinc.planning.problem import shipped_problem
+
+    p = shipped_problem("magician", "hard", 77)
+    world = CollisionWorld(magician_robot, p.scene)
+    res = plan(magician_robot, world, p.start, p.goal, method="rrt", seed=0)
+    assert res.success
+    out = postprocess(magician_robot, MotionValidator(world), res.path)
+    traj = out.trajectory
+    assert out.timing == "rest-to-rest" and out.duration < out.raw_duration
+    assert dense_recheck(world, traj.states, traj.times) and limits_ok(traj, magician_robot)
+    np.testing.assert_array_equal(traj.states[-1], p.goal)

@@ -26,7 +26,8 @@ also assume an infinite acceleration (q̇ = u jumps). :func:`postprocess` makes 
    ``max_refinements`` times. Then the fallback, exact by construction: each straight segment
    is timed rest to rest (the time-optimal trapezoid of its slowest joint, rounded up to whole
    control steps so that every corner is a sample), which follows the validated polyline
-   exactly.
+   exactly (audited with the exact dense re-check: the certified check of a chord that starts
+   inside a validated segment can refuse it for coming within its 1 mm contact tolerance).
 
 The result records length and duration before and after (:meth:`PostprocessResult.summary`).
 toppra is imported here only, on first use.
@@ -453,7 +454,13 @@ def postprocess(robot: Robot, validator: MotionValidator, path: Trajectory,
             if ratio <= 1.0:
                 break
             stretch *= ratio * (1.0 + 1e-6)
-        if not _written_ok(validator, robot, q):
+        # the samples lie on the validated segments and every corner is a sample, so the
+        # chords are pieces of those segments: free. The certified validator cannot say so
+        # itself (a chord may start inside a segment at less than its 1 mm contact tolerance,
+        # which the segment's check allowed between its checked states), so the exact dense
+        # re-check is the audit here
+        if (np.any(q < robot.lower) or np.any(q > robot.upper)
+                or not dense_recheck(validator.world, q, step=DENSE_STEP)):
             raise PlanningError("post-processing: the rest-to-rest trajectory along the "
                                 "shortcut path failed its validation")
     q[0], q[-1] = path.states[0], path.states[-1]
