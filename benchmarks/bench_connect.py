@@ -184,8 +184,8 @@ def cmd_report(args: argparse.Namespace) -> None:
         prow = [json.loads(line) for line in post.read_text().splitlines() if line.strip()]
         print(f"\n{robot}: post-processing of the solved paths (means)")
         print("| method | paths | length rad before | after | change | duration s before | "
-              "after | change | dense re-check | mean cpu s |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
+              "shortcut at velocity bounds only | after | change | dense re-check | rest-to-rest | mean cpu s |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for m in METHODS:
             g = [r for r in prow if r["method"] == m]
             if not g:
@@ -194,9 +194,12 @@ def cmd_report(args: argparse.Namespace) -> None:
             la = np.mean([r["length_rad"] for r in g])
             db = np.mean([r["raw_duration_s"] for r in g])
             da = np.mean([r["duration_s"] for r in g])
+            ds = np.mean([r["shortcut_duration_s"] for r in g])
             dense = sum(r["dense_valid"] for r in g)
+            fallback = sum(r["timing"] == "rest-to-rest" for r in g)
             print(f"| {m} | {len(g)} | {lb:.2f} | {la:.2f} | {100 * (la / lb - 1):+.1f} % | "
-                  f"{db:.2f} | {da:.2f} | {100 * (da / db - 1):+.1f} % | {dense}/{len(g)} | "
+                  f"{db:.2f} | {ds:.2f} | {da:.2f} | {100 * (da / db - 1):+.1f} % | {dense}/{len(g)} | "
+                  f"{fallback} | "
                   f"{np.mean([r['cpu_s'] for r in g]):.2f} |")
 
 
