@@ -184,7 +184,8 @@ def cmd_report(args: argparse.Namespace) -> None:
         prow = [json.loads(line) for line in post.read_text().splitlines() if line.strip()]
         print(f"\n{robot}: post-processing of the solved paths (means)")
         print("| method | paths | length rad before | after | change | duration s before | "
-              "shortcut at velocity bounds only | after | change | dense re-check | rest-to-rest | mean cpu s |")
+              "shortcut at velocity bounds only | after | change | dense re-check | "
+              "rest-to-rest | mean cpu s |")
         print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for m in METHODS:
             g = [r for r in prow if r["method"] == m]
@@ -198,8 +199,8 @@ def cmd_report(args: argparse.Namespace) -> None:
             dense = sum(r["dense_valid"] for r in g)
             fallback = sum(r["timing"] == "rest-to-rest" for r in g)
             print(f"| {m} | {len(g)} | {lb:.2f} | {la:.2f} | {100 * (la / lb - 1):+.1f} % | "
-                  f"{db:.2f} | {ds:.2f} | {da:.2f} | {100 * (da / db - 1):+.1f} % | {dense}/{len(g)} | "
-                  f"{fallback} | "
+                  f"{db:.2f} | {ds:.2f} | {da:.2f} | {100 * (da / db - 1):+.1f} % | "
+                  f"{dense}/{len(g)} | {fallback} | "
                   f"{np.mean([r['cpu_s'] for r in g]):.2f} |")
 
 
