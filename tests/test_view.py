@@ -143,10 +143,11 @@ def test_view_refuses_two_sources_and_a_bad_row(capsys, tmp_path) -> None:
 
 
 def test_straight_line_plan_imports_no_torch_numba_or_matplotlib(tmp_path) -> None:
+    # without post-processing: toppra, which it imports, brings matplotlib and scipy with it
     code = ("import sys; from cbfinc.cli import main; "
             "main(['plan', '--robot', 'magician', '--problem', 'easy:0', '--planner', "
             f"'rrt-line', '--out-dir', {str(tmp_path / 'o')!r}, '--no-figures', "
-            "'--no-replay']); "
+            "'--no-replay', '--no-postprocess']); "
             "print(sorted(m for m in ('torch', 'numba', 'matplotlib', 'scipy.spatial') "
             "if m in sys.modules))")
     env = {k: v for k, v in os.environ.items() if k != "CBFINC_KERNELS"}
