@@ -69,13 +69,13 @@ def _probe_blocked(validator: MotionValidator, a: np.ndarray, b: np.ndarray) -> 
     obstacle is refused after a few cheap collision tests, where the certified walk would
     approach the obstacle in ever shorter steps (most random shortcuts are blocked).
     """
-    from cbfinc.geometry.motion import _bisection_order
+    from cbfinc.geometry._piece_kernels import bisection_order
 
     n = math.ceil(float(np.linalg.norm(b - a)) / PROBE_STEP)
     if n < 2:
         return False
     world, margin = validator.world, validator.settings.margin
-    for s in _bisection_order(n):
+    for s in bisection_order(n):
         validator.checks += 1
         if world.in_collision(a + s * (b - a), margin=margin):
             return True
