@@ -48,6 +48,7 @@ class CbfSteerSettings:
         vanilla_probability: probability of a fallback extension at any time.
         goal_radius: goal extensions from within this distance of the goal [rad] use the
             fallback (None: never).
+        goal_probability: with ``goal_radius``: the probability of the fallback there.
         goal_fallback_after: with ``goal_radius``: use the fallback only once this many
             learned goal extensions near the goal have failed (None: at once).
         saturation: how the nominal LQR saturates: ``"clip"`` (per joint, the authors') or
@@ -66,6 +67,7 @@ class CbfSteerSettings:
     fallback_after: int | None = 2
     vanilla_probability: float = 0.0
     goal_radius: float | None = None
+    goal_probability: float = 1.0
     goal_fallback_after: int | None = None
     saturation: str = "clip"
     goal_retire_after: int | None = None
@@ -148,6 +150,7 @@ def with_fallback(steer, cfg: CbfSteerSettings):
     return FallbackSteer(steer, vanilla, after_failures=cfg.fallback_after,
                          vanilla_probability=cfg.vanilla_probability,
                          goal_radius=cfg.goal_radius,
+                         goal_probability=cfg.goal_probability,
                          goal_after_failures=cfg.goal_fallback_after)
 
 

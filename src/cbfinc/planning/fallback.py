@@ -48,6 +48,8 @@ class FallbackSteer:
             set is smaller than the free space (it keeps a margin band), so a goal in a slot or
             a pocket can lie where the filter will not go, while the validated vanilla motion
             can.
+        goal_probability: with ``goal_radius``: the probability that a goal extension there
+            uses ``vanilla`` (drawn from the planner's ``rng``; 1: always).
         goal_after_failures: failed primary goal extensions within ``goal_radius`` (over the
             whole planning call, from any node) after which goal extensions there use
             ``vanilla``; None: at once. Counted over the call rather than per node because a
@@ -61,7 +63,7 @@ class FallbackSteer:
 
     def __init__(self, primary: Steer, vanilla: Steer, *, after_failures: int | None = 2,
                  vanilla_probability: float = 0.0, goal_radius: float | None = None,
-                 goal_after_failures: int | None = None) -> None:
+                 goal_probability: float = 1.0, goal_after_failures: int | None = None) -> None:
         for name, s in (("primary", primary), ("vanilla", vanilla)):
             if not callable(getattr(s, "extend", None)):
                 raise InvalidInputError(f"{name}: must have an extend() method, got "
@@ -76,6 +78,10 @@ class FallbackSteer:
         if goal_radius is not None and _real(goal_radius, "goal_radius") < 0:
             raise InvalidInputError(f"goal_radius: must be None or >= 0 rad, got {goal_radius}")
         self.goal_radius = None if goal_radius is None else float(goal_radius)
+        gp = _real(goal_probability, "goal_probability")
+        if not 0.0 <= gp <= 1.0:
+            raise InvalidInputError(f"goal_probability: must be in [0, 1], got {gp}")
+        self.goal_probability = gp
         self.goal_after_failures = (None if goal_after_failures is None
                                     else _count(goal_after_failures, "goal_after_failures"))
         self._goal_failures = 0
@@ -103,7 +109,8 @@ class FallbackSteer:
         use_vanilla = self.after_failures is not None and fails >= self.after_failures
         near_goal = (is_goal and self.goal_radius is not None
                      and float(np.linalg.norm(np.asarray(target) - q_from)) <= self.goal_radius)
-        if near_goal and self._goal_failures >= (self.goal_after_failures or 0):
+        if (near_goal and self._goal_failures >= (self.goal_after_failures or 0)
+                and (self.goal_probability >= 1.0 or rng.random() < self.goal_probability)):
             use_vanilla = True
         if self.vanilla_probability > 0.0 and rng.random() < self.vanilla_probability:
             use_vanilla = True
