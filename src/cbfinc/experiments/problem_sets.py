@@ -1,5 +1,7 @@
 """Generate and grade the easy / hard planning problem sets (``cbfinc.problems`` v1 files).
 
+The structured families' sets (:mod:`.family_sets`) reuse this machinery with another draw.
+
 A *candidate* with index i is drawn entirely from ``numpy.random.default_rng(base_seed + i)``:
 a :func:`cbfinc.scene.test_scene`, then a start and a goal uniform within the joint limits, each
 safe (scene clearance >= ``clearance`` m, no self-collision), at least ``min_separation`` rad
@@ -153,6 +155,10 @@ def _sample_safe(robot, world: CollisionWorld, rng: np.random.Generator, clearan
 def grade_candidate(robot, settings: GenerationSettings, index: int, base_seed: int
                     ) -> dict[str, Any]:
     """Draw and grade candidate ``index``; return its JSON-compatible record.
+
+    The scene, start and goal come from the test-scene distribution, or with
+    ``settings.family`` from :func:`cbfinc.experiments.family_sets.draw_family_endpoints`
+    (which may also drop the candidate as ``line_free``); the BIT* grading is the same.
 
     Record keys: ``index``, ``seed``, ``status`` (one of
     :data:`.problem_candidates.STATUSES`), ``effort`` (BIT* checks to the first solution, None
