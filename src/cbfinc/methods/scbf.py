@@ -191,11 +191,12 @@ def _with_default(default: Callable[[], CbfSteerSettings]) -> dict:
 def robust_settings() -> CbfSteerSettings:
     """The defaults of ``scbf-rrt-robust``, chosen on the structured families' tuning sets
     (docs/results.md, "Structured scene families"; docs/design.md, "Robustness of the learned
-    steer"): goal extensions within 1 rad of the goal use the plain LQR roll-out, goal samples
-    stop extending from a node after 2 failed goal extensions from it, and 5 % of the
-    extensions are the plain LQR roll-out (the completeness guarantee)."""
+    steer"): goal extensions from within 1 rad of the goal use the plain LQR roll-out, and goal
+    samples stop extending from a node after 2 failed goal extensions from it. Set
+    ``vanilla_probability > 0`` for the completeness guarantee (docs/design.md)."""
     return CbfSteerSettings(fallback="lqr", fallback_after=None, goal_radius=1.0,
-                            goal_retire_after=2, vanilla_probability=0.05)
+                            goal_retire_after=2)
+
 
 SCBF_RRT = Method(
     name="scbf-rrt", label="sCBF-INC-RRT", kind="rrt-steer",
