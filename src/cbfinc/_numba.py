@@ -23,3 +23,15 @@ def numba_enabled() -> bool:
     if os.environ.get(ENV, "numba").strip().lower() == "numpy":
         return False
     return importlib.util.find_spec("numba") is not None
+
+
+def cached_njit(f):
+    """``numba.njit(f)``, cached on disk (compiling all kernels takes seconds, loading them a
+    fraction of one); compiled per process where no cache location is writable. Call only when
+    :func:`numba_enabled`."""
+    from numba import njit
+
+    try:
+        return njit(cache=True, nogil=True)(f)
+    except RuntimeError:  # pragma: no cover - no writable cache location
+        return njit(nogil=True)(f)

@@ -52,14 +52,8 @@ def pack_mlp(model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.
 
 
 if USE_NUMBA:
-    from numba import njit
 
-    def _jit(f):
-        """``njit``, cached on disk (as the geometry kernels)."""
-        try:
-            return njit(cache=True, nogil=True)(f)
-        except RuntimeError:  # pragma: no cover - no writable cache location
-            return njit(nogil=True)(f)
+    from cbfinc._numba import cached_njit as _jit
 
     @_jit
     def _root_walk(u_nom, a, u_max, g0, p):

@@ -104,14 +104,8 @@ NUMPY = (hold_piece_numpy, first_event_numpy)
 
 # ----------------------------------------------------------------------------- numba versions
 if USE_NUMBA:
-    from numba import njit
 
-    def _jit(f):
-        """``njit``, cached on disk (as the geometry kernels)."""
-        try:
-            return njit(cache=True, nogil=True)(f)
-        except RuntimeError:  # pragma: no cover - no writable cache location
-            return njit(nogil=True)(f)
+    from cbfinc._numba import cached_njit as _jit
 
     @_jit
     def hold_piece_numba(states, controls, k, m, u, offsets, lower, upper, limits):

@@ -55,7 +55,7 @@ from cbfinc._numba import numba_enabled
 #: (numba not installed, or CBFINC_KERNELS=numpy: see :mod:`cbfinc._numba`).
 USE_NUMBA = numba_enabled()
 if USE_NUMBA:
-    from numba import njit
+    pass
 
 INF = math.inf
 
@@ -164,12 +164,7 @@ NUMPY = SimpleNamespace(
 
 if USE_NUMBA:
 
-    def _jit(f):
-        """``njit``, cached on disk (compiling all kernels takes 2-4 s, loading them ~0.3 s)."""
-        try:
-            return njit(cache=True, nogil=True)(f)
-        except RuntimeError:  # pragma: no cover - no writable cache location: compile per process
-            return njit(nogil=True)(f)
+    from cbfinc._numba import cached_njit as _jit
 
     @_jit
     def centres_numba(P, body_f, body_joint):

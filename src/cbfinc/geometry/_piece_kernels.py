@@ -86,14 +86,8 @@ def examined_states_numpy(states: np.ndarray, times: np.ndarray, resolution: flo
 
 
 if USE_NUMBA:
-    from numba import njit
 
-    def _jit(f):
-        """``njit``, cached on disk (as the geometry kernels)."""
-        try:
-            return njit(cache=True, nogil=True)(f)
-        except RuntimeError:  # pragma: no cover - no writable cache location
-            return njit(nogil=True)(f)
+    from cbfinc._numba import cached_njit as _jit
 
     @_jit
     def _bisection_into(n, out):
