@@ -35,7 +35,7 @@ def test_names_labels_and_table1_come_from_the_records():
                              "ocbf-rrt-lidar",
                              "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
                              "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar", "rrtc", "rrtc-line",
-                             "scbf-rrtc", "bitstar"]
+                             "scbf-rrtc", "bitstar", "ompl-rrtc"]
     assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt",
                               "ocbf-rrt-lidar",
                               "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
@@ -65,7 +65,7 @@ def test_unknown_method_lists_the_valid_ones():
                              "ocbf-rrt, "
                              "ocbf-rrt-lidar, hcbf-rrt, sil-rrt, srl-rrt, sopt-rrt, oil-rrt, "
                              "oil-rrt-lidar, orl-rrt, orl-rrt-lidar, rrtc, rrtc-line, "
-                             "scbf-rrtc, bitstar, got 'x'"):
+                             "scbf-rrtc, bitstar, ompl-rrtc, got 'x'"):
         get_method("x")
 
 

@@ -25,6 +25,11 @@ from cbfinc.errors import CbfincError
 from cbfinc.experiments.controller_variants import VARIANT_NAMES
 from cbfinc.methods import METHODS, PROFILES, TABLE1_METHODS
 
+#: ``bench arena``'s default methods (:data:`cbfinc.experiments.arena.ARENA_DEFAULT_METHODS`,
+#: repeated here so that ``--help`` does not import the experiments).
+_ARENA_METHODS = ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "rrtc", "rrtc-line",
+                  "scbf-rrtc", "bitstar", "ompl-rrtc")
+
 
 class _Parser(argparse.ArgumentParser):
     """argparse, with a usage error as one line like every other bad input (exit status 2)."""
@@ -221,6 +226,30 @@ def build_parser() -> argparse.ArgumentParser:
                     help="only rebuild the report from OUT/rows.jsonl")
     t1.add_argument("--quiet", action="store_true", help="no progress bar")
     t1.set_defaults(func=runs._cmd_bench_table1)
+    ar = bsub.add_parser("arena", help="planner arena: success rate against wall-clock "
+                         "budget for every planner (parallel, resumable; rows.jsonl + "
+                         "arena.md/.csv/.png)")
+    ar.add_argument("--robots", default="panda,magician", help="comma-separated robot names")
+    ar.add_argument("--methods", default=",".join(_ARENA_METHODS),
+                    help=f"comma-separated: {', '.join(METHODS)} "
+                         f"(default {','.join(_ARENA_METHODS)})")
+    ar.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
+    ar.add_argument("--budgets", default="0.05:20:12",
+                    help="wall-clock budgets [s]: LOW:HIGH:N log-spaced, or a comma list; "
+                         "each run's time limit is the largest (default 0.05:20:12)")
+    ar.add_argument("--limit", type=integer, default=None,
+                    help="only the first N problems of each robot's set (default: all)")
+    ar.add_argument("--set", dest="difficulty", default="hard",
+                    help="the shipped problem set (default hard)")
+    ar.add_argument("--validator", default="discrete",
+                    help="RRT methods' edge validator: discrete (default) or certified")
+    runs._add_executor_args(ar)
+    ar.add_argument("--out", default="runs/arena", type=_path_arg,
+                    help="folder of rows.jsonl and the report")
+    ar.add_argument("--report-only", action="store_true",
+                    help="only rebuild the report from OUT/rows.jsonl")
+    ar.add_argument("--quiet", action="store_true", help="no progress bar")
+    ar.set_defaults(func=runs._cmd_bench_arena)
     sl = bsub.add_parser("slices", help="barrier slices (Fig. 5 left): h over two joints "
                          "beside the true zero set of d (PNG + .npz + .json)")
     sl.add_argument("--robot", default="panda", help="panda (default) or magician")

@@ -15,6 +15,7 @@ name                what it is
 ``oil-rrt``         oIL-steer: the cloned policy on the oCBF's point clouds (full observation)
 ``oil-rrt-lidar``   oIL-steer seeing the scene through two arm LiDARs
 ``bitstar``         the BIT* expert (OMPL), for reference
+``ompl-rrtc``       OMPL's RRTConnect with our validity checker, for reference
 ==================  ======================================================================
 
 * :data:`METHODS`, :func:`get_method`, :data:`TABLE1_METHODS`, :func:`load_artefacts`,

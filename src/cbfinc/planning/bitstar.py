@@ -99,6 +99,32 @@ def solve_bitstar(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: 
                   settings: BitStarSettings | None = None) -> PlanResult:
     """Plan from ``start`` to ``goal`` with BIT*, stopping at the first solution.
 
+    See :func:`_solve_ompl` for the arguments, result and errors.
+    """
+
+    def make(og, si, settings):
+        planner = og.BITstar(si)
+        planner.setSamplesPerBatch(int(settings.samples_per_batch))
+        planner.setStopOnSolnImprovement(True)
+        return planner
+
+    return _solve_ompl(robot, world, start, goal, settings, make)
+
+
+def solve_rrtconnect(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np.ndarray,
+                     settings: BitStarSettings | None = None) -> PlanResult:
+    """Plan from ``start`` to ``goal`` with OMPL's RRTConnect (its default range), stopping at
+    the first solution; the same validity checker, edge resolution, budgets and result as
+    :func:`solve_bitstar` (``settings.samples_per_batch`` is not used)."""
+    return _solve_ompl(robot, world, start, goal, settings,
+                       lambda og, si, settings: og.RRTConnect(si))
+
+
+def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np.ndarray,
+                settings: BitStarSettings | None, make_planner) -> PlanResult:
+    """Plan from ``start`` to ``goal`` with the OMPL planner ``make_planner(og, si, settings)``
+    builds, stopping at the first solution.
+
     Args:
         robot: the robot (limits, number of joints).
         world: the robot in its scene; validity is ``not world.in_collision(q)`` within limits.
@@ -157,9 +183,7 @@ def solve_bitstar(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: 
     g[0:n] = [float(v) for v in q_goal]
     pdef.setStartAndGoalStates(s, g)
 
-    planner = og.BITstar(si)
-    planner.setSamplesPerBatch(int(settings.samples_per_batch))
-    planner.setStopOnSolnImprovement(True)
+    planner = make_planner(og, si, settings)
     planner.setProblemDefinition(pdef)
     planner.setup()
 
