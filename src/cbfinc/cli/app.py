@@ -27,7 +27,8 @@ from cbfinc.methods import METHODS, PROFILES, TABLE1_METHODS
 
 #: ``bench arena``'s default methods (:data:`cbfinc.experiments.arena.ARENA_DEFAULT_METHODS`,
 #: repeated here so that ``--help`` does not import the experiments).
-_ARENA_METHODS = ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "rrtc", "rrtc-line",
+_ARENA_METHODS = ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt", "rrtc",
+                  "rrtc-line",
                   "scbf-rrtc", "bitstar", "ompl-rrtc")
 
 

@@ -58,7 +58,8 @@ ROW_VERSION = 1
 #: RRT's exploration limit in the arena: large enough that the time budget ends a run.
 ARENA_MAX_EXPLORED = 100_000
 #: The methods of ``cbfinc bench arena`` by default.
-ARENA_DEFAULT_METHODS = ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "rrtc", "rrtc-line",
+ARENA_DEFAULT_METHODS = ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt", "rrtc",
+                         "rrtc-line",
                          "scbf-rrtc", "bitstar", "ompl-rrtc")
 
 
