@@ -45,7 +45,7 @@ def test_names_labels_and_table1_come_from_the_records():
         "oCBF-INC-RRT (LiDAR)",
         "hCBF-steer", "sIL-steer", "sRL", "sOpt", "oIL-steer",
         "oIL-steer (LiDAR)", "oRL-steer", "oRL-steer (LiDAR)", "RRT-Connect",
-        "RRT-Connect (line)", "sCBF-INC-RRT-Connect", "BIT*"]
+        "RRT-Connect (line)", "sCBF-INC-RRT-Connect", "BIT*", "OMPL RRTConnect"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
     assert get_method("scbf-rrt-robust").artefact_names == ("scbf_model",)
     assert get_method("sil-rrt").artefact_names == ("sil_model",)
