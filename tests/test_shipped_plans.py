@@ -49,8 +49,8 @@ def test_solved_plans_end_at_the_goal_and_are_collision_free(robot_name, method)
             assert res.goal_distance <= 1e-9 and res.exact_goal_reached
             assert np.array_equal(states[0], p.start)
             dense = dense_recheck(world, states, res.path.times, step=0.005)
-            if method == "bitstar":
-                # BIT* checks its edges at a 0.03 rad resolution and reports the re-check's
+            if method in ("bitstar", "ompl-rrtc"):
+                # the OMPL experts check edges at a 0.03 rad resolution and report the
                 # verdict; a path that fails it is no solution (`cbfinc plan` says FAILED)
                 assert res.dense_valid == dense, p.problem_id
                 if not dense:
