@@ -108,8 +108,15 @@ def test_row_validation_refuses_a_bad_row(arena_run, tmp_path):
         with pytest.raises(FileFormatError, match=match):
             read_rows(p)
     # a solved row without its time to solution
-    p.write_text(json.dumps(dict(good, success=True, time_to_solution=None)) + "\n")
+    p.write_text(json.dumps(dict(good, success=True, time_to_solution=None, dense_valid=None))
+                 + "\n")
     with pytest.raises(FileFormatError, match="time_to_solution"):
+        read_rows(p)
+    # a solved row whose path failed the dense re-check
+    solved = dict(good, success=True, time_to_solution=0.1, path_length=1.0,
+                  path_duration=1.0, dense_valid=False)
+    p.write_text(json.dumps(solved) + "\n")
+    with pytest.raises(FileFormatError, match="success: must be false when dense_valid"):
         read_rows(p)
 
 

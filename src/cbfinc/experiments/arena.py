@@ -10,6 +10,9 @@ and RRT-Connect's do). The OMPL experts (``bitstar``, ``ompl-rrtc``) use our val
 through OMPL's discrete motion validator (0.03 rad) and, here, no validity-check budget (BIT*'s
 grading budget of 20 000 checks is lifted): the time limit alone ends them too.
 
+A path of an OMPL expert that fails the dense re-check (its edges are checked at a resolution
+only; ``dense_valid``) counts as unsolved.
+
 Before its first timed trial of a (robot, method), a worker plans one problem untimed (numba
 compilation, model loading and OMPL's import are not charged to the first trial).
 
@@ -240,6 +243,11 @@ def check_row(row: Any, where: str) -> None:
     _int(row, "explored_nodes", where, optional=True)
     if not isinstance(row.get("success"), bool):
         raise bad_field(where, "success", "true or false", row.get("success"))
+    if row.get("dense_valid") not in (None, True, False):
+        raise bad_field(where, "dense_valid", "absent, null, true or false",
+                        row.get("dense_valid"))
+    if row.get("dense_valid") is False and row["success"]:
+        raise bad_field(where, "success", "false when dense_valid is false", True)
     if not files.finite_number(row.get("time_limit")) or row["time_limit"] <= 0:
         raise bad_field(where, "time_limit", "a finite number > 0", row.get("time_limit"))
     b = row.get("budgets")
@@ -319,7 +327,9 @@ def run_trial(trial: ArenaTrial, problem: Problem, robot, *, difficulty: str,
     c0 = time.process_time()
     res = _plan(trial.method, robot, problem, seed, float(budgets[-1]), validator, artefacts)
     cpu = time.process_time() - c0
-    ok = bool(res.success)
+    # an OMPL path checks its edges at a resolution only: one that fails the dense re-check
+    # is no solution (as `cbfinc plan` reports it)
+    ok = bool(res.success) and res.dense_valid is not False
     return {
         "format": ROW_FORMAT, "version": ROW_VERSION,
         "robot": trial.robot, "difficulty": difficulty, "problem_id": problem.problem_id,
@@ -331,7 +341,8 @@ def run_trial(trial: ArenaTrial, problem: Problem, robot, *, difficulty: str,
         "path_duration": float(res.path.duration) if ok and res.path is not None else None,
         "explored_nodes": None if res.explored_nodes is None else int(res.explored_nodes),
         "collision_checks": int(res.collision_checks), "stop_reason": res.stop_reason,
-        "validator": validator, "problem_hash": problem_digest or problem_hash(problem),
+        "dense_valid": res.dense_valid, "validator": validator,
+        "problem_hash": problem_digest or problem_hash(problem),
         "model_hash": model_hash, "git_rev": git_rev, "load_avg_1m": float(load),
         "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }
