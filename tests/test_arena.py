@@ -144,3 +144,12 @@ def test_budgets_and_settings():
     assert ArenaSettings(budgets=b).time_limit == b[-1]
     with pytest.raises(InvalidInputError, match="seeds"):
         ArenaSettings(seeds=(-1,))
+
+
+def test_wilson_interval():
+    from cbfinc.experiments.arena_report import wilson
+
+    lo, hi = wilson(1.0, 8)
+    assert hi == 1.0 and 0.6 < lo < 0.7  # 8/8: about 67.6 % to 100 %
+    lo, hi = wilson(0.5, 100)
+    assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)

@@ -3,8 +3,10 @@
 A run (problem x seed) is solved within budget ``b`` when it succeeded with
 ``time_to_solution <= b``. Only *complete* problems count: those with a row for every method x
 seed of their robot, so that every method of a panel faces the same problems. The 95 % band
-of a success rate is a bootstrap over problems (a problem is resampled with all its seeds;
-2000 resamples, percentile interval, fixed seed: the report is reproducible from the rows).
+of a success rate is the Wilson score interval with the number of *problems* as the sample size
+(the rate is the mean over problems of each problem's solved fraction over its seeds; seeds of
+one problem are not independent samples, so they do not narrow the band). Unlike a bootstrap,
+it does not collapse to a point at 0 % or 100 %.
 
 Wall-clock budgets depend on the machine and its load: the report prints the range of the
 1-minute load average the rows recorded at their start.
@@ -25,12 +27,23 @@ import numpy as np
 from cbfinc import files
 from cbfinc.errors import InvalidInputError
 
-N_BOOTSTRAP = 2000
+#: The normal quantile of a two-sided 95 % interval.
+Z95 = 1.959963984540054
+
+
+def wilson(rate: float, n: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of a proportion ``rate`` observed on ``n`` samples."""
+    if n <= 0:
+        return 0.0, 1.0
+    d = 1 + z * z / n
+    centre = (rate + z * z / (2 * n)) / d
+    half = z * np.sqrt(rate * (1 - rate) / n + z * z / (4 * n * n)) / d
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
 
 
 @dataclass(frozen=True)
 class CurvePoint:
-    """Success within one budget: rate and its 95 % bootstrap band (fractions), over
+    """Success within one budget: rate and its 95 % Wilson band (fractions), over
     ``n_runs`` runs of ``n_problems`` problems."""
 
     robot: str
@@ -117,18 +130,14 @@ def summarise(rows: Iterable[Mapping[str, Any]]) -> ArenaSummary:
     rows = list(rows)
     budgets = sorted({float(b) for r in rows for b in r["budgets"]})
     points, methods = [], []
-    rng = np.random.default_rng(0)
     for robot, ms, seeds, complete, g in complete_groups(rows):
         n_p = len(complete)
-        boot = rng.integers(0, n_p, size=(N_BOOTSTRAP, n_p))
         for m in ms:
             t = _times(g, complete, m, seeds)
             for b in budgets:
-                per_problem = (t <= b).mean(axis=1)
-                rates = per_problem[boot].mean(axis=1)
-                points.append(CurvePoint(
-                    robot, m, b, n_p, t.size, int((t <= b).sum()), float(per_problem.mean()),
-                    float(np.percentile(rates, 2.5)), float(np.percentile(rates, 97.5))))
+                rate = float((t <= b).mean(axis=1).mean())
+                points.append(CurvePoint(robot, m, b, n_p, t.size, int((t <= b).sum()), rate,
+                                         *wilson(rate, n_p)))
             runs = [g[(i, m, s)] for i in complete for s in seeds]
             solved = [r for r in runs if r["success"]]
             limit = max(r["time_limit"] for r in runs)
@@ -241,7 +250,7 @@ def plot_arena(summary: ArenaSummary):
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(5, len(labels)), fontsize=8)
     lo, hi = summary.load_range
-    fig.suptitle(f"Planner arena: success vs time budget (95 % bootstrap bands over problems; "
+    fig.suptitle(f"Planner arena: success vs time budget (95 % Wilson bands over problems; "
                  f"load avg {lo:.1f}–{hi:.1f})", fontsize=10)
     fig.tight_layout(rect=(0, 0.06 + 0.035 * ((len(labels) - 1) // 5), 1, 1))
     return fig
