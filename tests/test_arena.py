@@ -153,3 +153,10 @@ def test_wilson_interval():
     assert hi == 1.0 and 0.6 < lo < 0.7  # 8/8: about 67.6 % to 100 %
     lo, hi = wilson(0.5, 100)
     assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
+
+
+def test_cli_default_methods_are_the_arena_defaults():
+    from cbfinc.cli import app
+    from cbfinc.experiments.arena import ARENA_DEFAULT_METHODS
+
+    assert app._ARENA_METHODS == ARENA_DEFAULT_METHODS
