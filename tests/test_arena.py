@@ -160,3 +160,18 @@ def test_cli_default_methods_are_the_arena_defaults():
     from cbfinc.experiments.arena import ARENA_DEFAULT_METHODS
 
     assert app._ARENA_METHODS == ARENA_DEFAULT_METHODS
+
+
+def test_ompl_rrtconnect_is_seeded_and_ends_at_the_goal(magician_robot):
+    import cbfinc
+    from cbfinc.planning.problem import shipped_problem_set
+
+    p = shipped_problem_set("magician", "hard")[1]
+    a, b = (cbfinc.plan(magician_robot, p.scene, p.start, p.goal, method="ompl-rrtc", seed=4,
+                        time_limit=5.0) for _ in range(2))
+    assert a.success and a.collision_checks == b.collision_checks
+    np.testing.assert_array_equal(a.path.states, b.path.states)
+    np.testing.assert_allclose(a.path.states[-1], p.goal, atol=1e-12)
+    with pytest.raises(InvalidInputError, match="max_explored: must be None for ompl-rrtc"):
+        cbfinc.plan(magician_robot, p.scene, p.start, p.goal, method="ompl-rrtc",
+                    max_explored=10)
