@@ -35,7 +35,7 @@ def test_names_labels_and_table1_come_from_the_records():
                              "ocbf-rrt-lidar",
                              "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
                              "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar", "rrtc", "rrtc-line",
-                             "scbf-rrtc", "bitstar"]
+                             "scbf-rrtc", "bitstar", "ompl-rrtc"]
     assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt",
                               "ocbf-rrt-lidar",
                               "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
@@ -45,7 +45,7 @@ def test_names_labels_and_table1_come_from_the_records():
         "oCBF-INC-RRT (LiDAR)",
         "hCBF-steer", "sIL-steer", "sRL", "sOpt", "oIL-steer",
         "oIL-steer (LiDAR)", "oRL-steer", "oRL-steer (LiDAR)", "RRT-Connect",
-        "RRT-Connect (line)", "sCBF-INC-RRT-Connect", "BIT*"]
+        "RRT-Connect (line)", "sCBF-INC-RRT-Connect", "BIT*", "OMPL RRTConnect"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
     assert get_method("scbf-rrt-robust").artefact_names == ("scbf_model",)
     assert get_method("sil-rrt").artefact_names == ("sil_model",)
@@ -65,7 +65,7 @@ def test_unknown_method_lists_the_valid_ones():
                              "ocbf-rrt, "
                              "ocbf-rrt-lidar, hcbf-rrt, sil-rrt, srl-rrt, sopt-rrt, oil-rrt, "
                              "oil-rrt-lidar, orl-rrt, orl-rrt-lidar, rrtc, rrtc-line, "
-                             "scbf-rrtc, bitstar, got 'x'"):
+                             "scbf-rrtc, bitstar, ompl-rrtc, got 'x'"):
         get_method("x")
 
 
