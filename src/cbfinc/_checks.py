@@ -8,6 +8,7 @@ The validators raise :class:`~cbfinc.errors.InvalidInputError` with a message of
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -197,3 +198,22 @@ def optional_count(value: Any, name: str) -> int | None:
     if value is not None and (not is_integer(value) or value < 1):
         raise InvalidInputError(f"{name}: must be None or an integer >= 1, got {value!r}")
     return None if value is None else int(value)
+
+
+def name_list(value: Any, name: str, choices: Sequence[str]) -> tuple[str, ...]:
+    """``value`` (one name, or a sequence of them) as a tuple of distinct names of ``choices``.
+
+    Raises:
+        InvalidInputError: ``name: give at least one``, ``name: unknown value 'x'; choose
+            from …`` or ``name: values must be unique, got […]``.
+    """
+    items = (value,) if isinstance(value, str) else tuple(value)
+    if not items:
+        raise InvalidInputError(f"{name}: give at least one")
+    for item in items:
+        if item not in choices:
+            raise InvalidInputError(
+                f"{name}: unknown value {item!r}; choose from {', '.join(choices)}")
+    if len(set(items)) != len(items):
+        raise InvalidInputError(f"{name}: values must be unique, got {list(items)}")
+    return items

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
-from cbfinc._checks import optional_count, seed_list
+from cbfinc._checks import name_list, optional_count, seed_list
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.experiments.executor import ExecutorSettings, Job
 from cbfinc.experiments.provenance import artefacts_hash, git_revision
@@ -93,18 +93,7 @@ class Table1Settings:
         from cbfinc.robots import ROBOT_NAMES
 
         def names(field_name: str, choices: Sequence[str]) -> tuple[str, ...]:
-            value = getattr(self, field_name)
-            items = (value,) if isinstance(value, str) else tuple(value)
-            if not items:
-                raise InvalidInputError(f"{field_name}: give at least one")
-            for item in items:
-                if item not in choices:
-                    raise InvalidInputError(
-                        f"{field_name}: unknown value {item!r}; choose from {', '.join(choices)}"
-                    )
-            if len(set(items)) != len(items):
-                raise InvalidInputError(f"{field_name}: values must be unique, got {list(items)}")
-            return items
+            return name_list(getattr(self, field_name), field_name, choices)
 
         object.__setattr__(self, "robots", names("robots", ROBOT_NAMES))
         object.__setattr__(self, "difficulties", names("difficulties", SET_NAMES))
