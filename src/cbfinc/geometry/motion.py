@@ -267,3 +267,28 @@ def dense_recheck(world: CollisionWorld, states: np.ndarray, times: np.ndarray |
             if world.in_collision(states[k - 1] + s * dq, t):
                 return False
     return True
+
+
+def validator_for(robot, world_or_validator: CollisionWorld | MotionValidator) -> MotionValidator:
+    """The planners' validator: ``world_or_validator`` itself, or a default (certified)
+    :class:`MotionValidator` of a :class:`CollisionWorld`; its world's robot must be ``robot``.
+
+    Raises:
+        InvalidInputError: another type, or a world of another robot.
+    """
+    if isinstance(world_or_validator, MotionValidator):
+        validator = world_or_validator
+    elif isinstance(world_or_validator, CollisionWorld):
+        validator = MotionValidator(world_or_validator)
+    else:
+        raise InvalidInputError(
+            "world_or_validator: must be a CollisionWorld or a MotionValidator, got "
+            f"{type(world_or_validator).__name__}"
+        )
+    wr = validator.world.robot
+    if wr is not robot and (wr.name != robot.name or wr.n_dof != robot.n_dof):
+        raise InvalidInputError(
+            f"robot: '{robot.name}' ({robot.n_dof} joints) is not the world's robot "
+            f"'{wr.name}' ({wr.n_dof} joints)"
+        )
+    return validator

@@ -44,7 +44,7 @@ from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
 from cbfinc._checks import rng as check_rng
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry.motion import MotionValidator
+from cbfinc.geometry.motion import MotionValidator, validator_for
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.planning.endpoints import check_endpoint
 from cbfinc.planning.result import PlanResult, SearchTree
@@ -104,26 +104,6 @@ def check_static_scene(world: CollisionWorld) -> None:
             "times); use an RRT method (rrt, scbf-rrt, ...) for a moving scene")
 
 
-def _validator_of(robot: Robot, world_or_validator: CollisionWorld | MotionValidator
-                  ) -> MotionValidator:
-    if isinstance(world_or_validator, MotionValidator):
-        validator = world_or_validator
-    elif isinstance(world_or_validator, CollisionWorld):
-        validator = MotionValidator(world_or_validator)
-    else:
-        raise InvalidInputError(
-            "world_or_validator: must be a CollisionWorld or a MotionValidator, got "
-            f"{type(world_or_validator).__name__}"
-        )
-    wr = validator.world.robot
-    if wr is not robot and (wr.name != robot.name or wr.n_dof != robot.n_dof):
-        raise InvalidInputError(
-            f"robot: '{robot.name}' ({robot.n_dof} joints) is not the world's robot "
-            f"'{wr.name}' ({wr.n_dof} joints)"
-        )
-    return validator
-
-
 def plan_rrt_connect(
     robot: Robot,
     world_or_validator: CollisionWorld | MotionValidator,
@@ -165,7 +145,7 @@ def plan_rrt_connect(
     check_rng(rng)
     if not callable(getattr(steer, "extend", None)):
         raise InvalidInputError(f"steer: must have an extend() method, got {type(steer).__name__}")
-    validator = _validator_of(robot, world_or_validator)
+    validator = validator_for(robot, world_or_validator)
     world = validator.world
     check_static_scene(world)
     t0 = _real(t_start, "t_start", " [s]")

@@ -42,7 +42,7 @@ from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
 from cbfinc._checks import rng as check_rng
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry.motion import MotionValidator
+from cbfinc.geometry.motion import MotionValidator, validator_for
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.planning.endpoints import check_endpoint
 from cbfinc.planning.extensions import FAILED_CAUSES, ExtensionStats
@@ -255,22 +255,8 @@ def plan_rrt(
     check_rng(rng)
     if not callable(getattr(steer, "extend", None)):
         raise InvalidInputError(f"steer: must have an extend() method, got {type(steer).__name__}")
-    if isinstance(world_or_validator, MotionValidator):
-        validator = world_or_validator
-    elif isinstance(world_or_validator, CollisionWorld):
-        validator = MotionValidator(world_or_validator)
-    else:
-        raise InvalidInputError(
-            "world_or_validator: must be a CollisionWorld or a MotionValidator, got "
-            f"{type(world_or_validator).__name__}"
-        )
+    validator = validator_for(robot, world_or_validator)
     world = validator.world
-    if world.robot is not robot and (world.robot.name != robot.name
-                                     or world.robot.n_dof != robot.n_dof):
-        raise InvalidInputError(
-            f"robot: '{robot.name}' ({robot.n_dof} joints) is not the world's robot "
-            f"'{world.robot.name}' ({world.robot.n_dof} joints)"
-        )
     t0 = _real(t_start, "t_start", " [s]")
     margin = validator.settings.margin
     q_start = check_endpoint(robot, world, start, "start", t=t0, margin=margin)
