@@ -43,7 +43,9 @@ def ray_instance():
 
     # Ray workers cannot import the test folder's modules: send the helper jobs by value
     cloudpickle.register_pickle_by_value(jobs)
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    # log_to_driver=False: Ray's own processes (gcs_server, workers) must not print into the
+    # captured stderr of the CLI tests that run while this module-scoped instance lives
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING", log_to_driver=False)
     yield ExecutorSettings(backend="ray", workers=2)
     ray.shutdown()
     cloudpickle.unregister_pickle_by_value(jobs)
@@ -115,8 +117,11 @@ def test_ray_missing_is_one_line(monkeypatch, tmp_path, problem_dir, capsys):  #
             "rrt-line", "--seeds", "0", "--limit", "1", "--problem-dir", str(problem_dir),
             "--out", str(tmp_path / "t"), "--executor", "ray", "--quiet"]
     assert cli.main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "pip install 'cbfinc[ray]'" in err
+    # cbfinc's own output: a Ray instance still alive from an earlier test may add its log lines
+    ours = [line for line in capsys.readouterr().err.strip().splitlines()
+            if not line.startswith(("\x1b[36m(", "(pid="))]
+    err = "\n".join(ours)
+    assert len(ours) == 1 and "pip install 'cbfinc[ray]'" in err
     assert not (tmp_path / "t" / "rows.jsonl").exists()
 
 
@@ -200,8 +205,11 @@ def test_cli_second_run_exits_2(tmp_path, problem_dir, capsys):  # noqa: F811
             "rrt-line", "--seeds", "0", "--limit", "1", "--workers", "1", "--problem-dir",
             str(problem_dir), "--out", str(out), "--quiet"]
     assert cli.main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and f"in use by another run (pid {os.getppid()}" in err
+    # cbfinc's own output: a Ray instance still alive from an earlier test may add its log lines
+    ours = [line for line in capsys.readouterr().err.strip().splitlines()
+            if not line.startswith(("\x1b[36m(", "(pid="))]
+    err = "\n".join(ours)
+    assert len(ours) == 1 and f"in use by another run (pid {os.getppid()}" in err
     assert "delete" in err and not (out / "rows.jsonl").exists()
     for cmd in (["collect", "--robot", "magician", "--out", str(out / "d.npz"), "--scenes", "1",
                  "--workers", "1", "--quiet"],):
