@@ -227,6 +227,23 @@ def test_cbf_steer_settings_line_first(panda_robot):
     assert isinstance(s, LineFirstSteer) and isinstance(s.rescue, ControllerSteer)
 
 
+def test_robust_defaults_are_per_robot(panda_robot, magician_robot):
+    """scbf-rrt-robust: the Panda's near-goal LQR fallback, the Magician's straight line first
+    (each chosen on that robot's tuning sets); both retire failing goal nodes after 2."""
+    from cbfinc.methods import get_method, make_steer
+    from cbfinc.planning.fallback import LineFirstSteer
+
+    m = get_method("scbf-rrt-robust")
+    panda = make_steer("scbf-rrt-robust", panda_robot, CollisionWorld(panda_robot, Scene(())))
+    magician = make_steer("scbf-rrt-robust", magician_robot,
+                          CollisionWorld(magician_robot, Scene(())))
+    assert isinstance(panda, FallbackSteer) and panda.goal_radius == 1.0
+    assert isinstance(magician, LineFirstSteer)
+    assert m.rrt_overrides("panda", None) == m.rrt_overrides("magician", None) == {
+        "goal_retire_after": 2}
+    assert get_method("scbf-rrt").rrt_overrides("magician", None) == {}
+
+
 class _GoalBlocked:
     """Extends toward random samples by a short straight step; every goal extension is
     blocked. Records the start node of each goal extension."""

@@ -86,9 +86,9 @@ class Method:
         settings_type: the type of its settings object, or None (it takes none).
         in_table1: whether ``cbfinc bench table1`` runs it (``"rrt-steer"`` methods only).
         robots: the robots it is defined for (None: any robot).
-        planner_overrides: ``planner_overrides(settings) -> {field: value}``, the
-            :class:`~cbfinc.planning.RrtSettings` fields the method sets for its planner
-            (settings: its settings object or None), or None (RRT's defaults).
+        planner_overrides: ``planner_overrides(robot_name, settings) -> {field: value}``, the
+            :class:`~cbfinc.planning.RrtSettings` fields the method sets for its planner on
+            that robot (settings: its settings object or None), or None (RRT's defaults).
         planner: the tree planner of an ``"rrt-steer"`` method (see :data:`TREE_PLANNERS`).
     """
 
@@ -104,7 +104,7 @@ class Method:
     settings_type: type | None = None
     in_table1: bool = False
     robots: tuple[str, ...] | None = None
-    planner_overrides: Callable[[Any], Mapping[str, Any]] | None = None
+    planner_overrides: Callable[[str, Any], Mapping[str, Any]] | None = None
     planner: str = "rrt"
 
     def __post_init__(self) -> None:
@@ -121,9 +121,11 @@ class Method:
         if self.in_table1 and not rrt:
             raise InvalidInputError(f"in_table1: must be False for expert {self.name}, got True")
 
-    def rrt_overrides(self, settings: Any) -> dict[str, Any]:
-        """The RrtSettings fields this method sets for ``settings`` (None: its defaults)."""
-        return {} if self.planner_overrides is None else dict(self.planner_overrides(settings))
+    def rrt_overrides(self, robot_name: str, settings: Any) -> dict[str, Any]:
+        """The RrtSettings fields this method sets on the robot called ``robot_name`` for
+        ``settings`` (None: its defaults)."""
+        return ({} if self.planner_overrides is None
+                else dict(self.planner_overrides(robot_name, settings)))
 
     @property
     def artefact_names(self) -> tuple[str, ...]:

@@ -80,7 +80,7 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
                                 f"always ends at the goal), got {goal_criterion!r}")
     overrides: dict[str, Any] = {"time_limit": time_limit}
     if not connect:
-        overrides.update(m.rrt_overrides(settings), goal_criterion=goal_criterion)
+        overrides.update(m.rrt_overrides(robot.name, settings), goal_criterion=goal_criterion)
     if max_explored is not None:
         overrides["max_explored"] = max_explored
     tree_settings = (ConnectSettings if connect else RrtSettings).for_robot(robot, **overrides)

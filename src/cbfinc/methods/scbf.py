@@ -176,24 +176,39 @@ def _planner_overrides(cfg: CbfSteerSettings) -> dict[str, int]:
     return {} if cfg.goal_retire_after is None else {"goal_retire_after": cfg.goal_retire_after}
 
 
-def _with_default(default: Callable[[], CbfSteerSettings]) -> dict:
-    """The builders of a method whose settings default to ``default()`` (a function: the
-    settings import control code, which the registry must not import at start-up)."""
+def _with_default(default: Callable[[str], CbfSteerSettings]) -> dict:
+    """The builders of a method whose settings default to ``default(robot_name)`` (a function:
+    the settings import control code, which the registry must not import at start-up)."""
     return {
         "build_steer": lambda robot, world, artefacts, settings, observation: _steer(
-            robot, world, artefacts, settings or default(), observation),
+            robot, world, artefacts, settings or default(robot.name), observation),
         "build_controller": lambda robot, artefacts, settings: _filter(
-            robot, artefacts, settings or default()),
-        "planner_overrides": lambda settings: _planner_overrides(settings or default()),
+            robot, artefacts, settings or default(robot.name)),
+        "planner_overrides": lambda robot_name, settings: _planner_overrides(
+            settings or default(robot_name)),
     }
 
 
-def robust_settings() -> CbfSteerSettings:
-    """The defaults of ``scbf-rrt-robust``, chosen on the structured families' tuning sets
-    (docs/results.md, "Structured scene families"; docs/design.md, "Robustness of the learned
-    steer"): goal extensions from within 1 rad of the goal use the plain LQR roll-out, and goal
-    samples stop extending from a node after 2 failed goal extensions from it. Set
-    ``vanilla_probability > 0`` for the completeness guarantee (docs/design.md)."""
+def paper_settings(robot_name: str) -> CbfSteerSettings:
+    """The defaults of ``scbf-rrt`` (the paper's steer; the same for every robot)."""
+    return CbfSteerSettings()
+
+
+def robust_settings(robot_name: str) -> CbfSteerSettings:
+    """The defaults of ``scbf-rrt-robust`` on the robot called ``robot_name``, chosen per robot
+    on the structured families' tuning sets only (docs/results.md, "Structured scene
+    families"; docs/design.md, "Robustness of the learned steer"):
+
+    * Panda (and any robot without its own entry): goal extensions from within 1 rad of the
+      goal use the plain LQR roll-out, and goal samples stop extending from a node after 2
+      failed goal extensions from it;
+    * Magician: the straight line first, the CBF-INC roll-out only where it is blocked
+      (:class:`~cbfinc.planning.fallback.LineFirstSteer`), with the same goal retirement; the
+      Panda's near-goal LQR cost the Magician 5 points on its tuning sets.
+
+    Set ``vanilla_probability > 0`` for the completeness guarantee (docs/design.md)."""
+    if robot_name == "magician":
+        return CbfSteerSettings(line_first=True, goal_retire_after=2)
     return CbfSteerSettings(fallback="lqr", fallback_after=None, goal_radius=1.0,
                             goal_retire_after=2)
 
@@ -202,12 +217,13 @@ SCBF_RRT = Method(
     name="scbf-rrt", label="sCBF-INC-RRT", kind="rrt-steer",
     summary="sCBF-INC-RRT: the LQR filtered by the learned sCBF-INF CBF-QP",
     observation=_observation, artefacts=(SCBF_MODEL,), settings_type=CbfSteerSettings,
-    in_table1=True, **_with_default(CbfSteerSettings),
+    in_table1=True, **_with_default(paper_settings),
 )
 
 SCBF_RRT_ROBUST = Method(
     name="scbf-rrt-robust", label="sCBF-INC-RRT (robust)", kind="rrt-steer",
-    summary="the sCBF steer made robust: plain LQR near the goal, failing goal nodes retired",
+    summary="the sCBF steer made robust (per robot: plain LQR near the goal or the straight "
+            "line first; failing goal nodes retired)",
     observation=_observation, artefacts=(SCBF_MODEL,), settings_type=CbfSteerSettings,
     in_table1=True, **_with_default(robust_settings),
 )
