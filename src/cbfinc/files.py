@@ -361,6 +361,23 @@ def check_format(meta: dict[str, Any], *, where: str, fmt: str, version: int) ->
         )
 
 
+def checkpoint_meta(raw: object, path: PathLike, *, fmt: str, version: int) -> dict[str, Any]:
+    """The ``meta`` entry of a checkpoint (a JSON string) as a dict, its format and version
+    checked. NaN is allowed: a training summary may hold a NaN loss, and the writers keep it.
+
+    Raises:
+        FileFormatError: not a JSON string, not a JSON object, or another format / version.
+    """
+    if not isinstance(raw, str):
+        raise FileFormatError(f"checkpoint {path}: 'meta' must be a JSON string")
+    where = f"checkpoint {path}: 'meta'"
+    meta = loads_json(raw, where, allow_nan=True)
+    if not isinstance(meta, dict):
+        raise FileFormatError(f"{where}: must be a JSON object, got {type(meta).__name__}")
+    check_format(meta, where=where, fmt=fmt, version=version)
+    return meta
+
+
 def finite_number(value: Any) -> bool:
     """Whether a decoded JSON value is a finite int or float (bool excluded)."""
     if isinstance(value, bool) or not isinstance(value, int | float):

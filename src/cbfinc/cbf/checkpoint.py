@@ -317,14 +317,7 @@ def _check_robot(meta: dict[str, Any], robot: Any, path: Path) -> None:
 
 
 def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
-    if not isinstance(raw, str):
-        raise FileFormatError(f"checkpoint {path}: 'meta' must be a JSON string")
-    where = f"checkpoint {path}: 'meta'"
-    # NaN is allowed: the training summary may hold a NaN loss, and save writes it as such
-    meta = files.loads_json(raw, where, allow_nan=True)
-    if not isinstance(meta, dict):
-        raise FileFormatError(f"{where}: must be a JSON object, got {type(meta).__name__}")
-    files.check_format(meta, where=where, fmt=FORMAT, version=VERSION)
+    meta = files.checkpoint_meta(raw, path, fmt=FORMAT, version=VERSION)
     if not isinstance(meta.get("kind"), str) or meta["kind"] not in INPUT_KINDS:
         raise FileFormatError(
             f"checkpoint {path}: meta 'kind' is {meta.get('kind')!r}, must be one of "

@@ -190,13 +190,8 @@ def _check_robot(meta: dict[str, Any], robot: Any, path: Path) -> None:
 
 
 def _parse_meta(raw: object, path: Path) -> dict[str, Any]:
-    if not isinstance(raw, str):
-        raise FileFormatError(f"checkpoint {path}: 'meta' must be a JSON string")
+    meta = files.checkpoint_meta(raw, path, fmt=FORMAT, version=VERSION)
     where = f"checkpoint {path}: 'meta'"
-    meta = files.loads_json(raw, where, allow_nan=True)
-    if not isinstance(meta, dict):
-        raise FileFormatError(f"{where}: must be a JSON object, got {type(meta).__name__}")
-    files.check_format(meta, where=where, fmt=FORMAT, version=VERSION)
     if meta.get("kind") not in KINDS:
         raise FileFormatError(f"{where}: 'kind' must be one of {', '.join(KINDS)}, got "
                               f"{meta.get('kind')!r}")
