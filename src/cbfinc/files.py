@@ -21,6 +21,9 @@ before writing, so a resumed run neither loses nor duplicates a record.
 
 from __future__ import annotations
 
+import csv
+import dataclasses
+import io
 import json
 import math
 import os
@@ -29,7 +32,7 @@ import shutil
 import stat
 import zipfile
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -359,6 +362,17 @@ def check_format(meta: dict[str, Any], *, where: str, fmt: str, version: int) ->
             f"{where}: version: must be the integer {version} (this cbfinc reads version "
             f"{version}), got {v!r}"
         )
+
+
+def dataclass_csv(items: Iterable[Any], cls: type) -> str:
+    """CSV text of dataclass instances of type ``cls``: a header of its fields, one line per
+    item (None as an empty cell)."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(cls.__dataclass_fields__), lineterminator="\n")
+    w.writeheader()
+    for item in items:
+        w.writerow(dataclasses.asdict(item))
+    return buf.getvalue()
 
 
 def checkpoint_meta(raw: object, path: PathLike, *, fmt: str, version: int) -> dict[str, Any]:

@@ -46,6 +46,7 @@ from cbfinc.experiments.resumable import (
     ResumableRun,
     RowsFile,
     WorkerCache,
+    check_model_hash,
     run_resumable,
     trial_errors,
 )
@@ -396,10 +397,7 @@ def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]], settings: Arena
             if row["problem_id"] != p.problem_id or row["problem_hash"] != problem_hash(p):
                 raise FileFormatError(f"{what} is of another problem ({row['problem_id']}) "
                                       f"than this run's {p.problem_id}{hint}")
-        now = model_hashes.get((row["robot"], row["method"]))
-        if now is not None and row.get("model_hash") != now:
-            raise FileFormatError(f"{what} used another model (hash {row.get('model_hash')}, "
-                                  f"now {now}){hint}")
+        check_model_hash(row, model_hashes.get((row["robot"], row["method"])), what, hint)
 
 
 def run_arena(settings: ArenaSettings, out_dir: str | os.PathLike, progress: bool = True,

@@ -14,11 +14,9 @@ Wall-clock budgets depend on the machine and its load: the report prints the ran
 
 from __future__ import annotations
 
-import csv
-import io
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -195,24 +193,12 @@ def format_markdown(summary: ArenaSummary, rows: Sequence[Mapping[str, Any]] = (
 
 def format_csv(summary: ArenaSummary) -> str:
     """The curves: one line per robot x method x budget."""
-    buf = io.StringIO()
-    names = list(CurvePoint.__dataclass_fields__)
-    w = csv.DictWriter(buf, fieldnames=names, lineterminator="\n")
-    w.writeheader()
-    for p in summary.points:
-        w.writerow(asdict(p))
-    return buf.getvalue()
+    return files.dataclass_csv(summary.points, CurvePoint)
 
 
 def format_summary_csv(summary: ArenaSummary) -> str:
     """The per-method numbers: one line per robot x method."""
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(MethodSummary.__dataclass_fields__),
-                       lineterminator="\n")
-    w.writeheader()
-    for m in summary.methods:
-        w.writerow({k: ("" if v is None else v) for k, v in asdict(m).items()})
-    return buf.getvalue()
+    return files.dataclass_csv(summary.methods, MethodSummary)
 
 
 def plot_arena(summary: ArenaSummary):

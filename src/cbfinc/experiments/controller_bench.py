@@ -70,6 +70,7 @@ from cbfinc.experiments.resumable import (
     RowsFile,
     WorkerCache,
     absolute_folder,
+    check_model_hash,
     run_resumable,
     trial_errors,
 )
@@ -559,10 +560,7 @@ def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]],
                 digests[key] = problem_hash(ps[row["index"]])
             if row["problem_hash"] != digests[key]:
                 raise FileFormatError(f"{what} is of another problem set{hint}")
-        now = hashes.get((row["robot"], row["variant"]))
-        if now is not None and row.get("model_hash") != now:
-            raise FileFormatError(f"{what} used another model (hash {row.get('model_hash')}, "
-                                  f"now {now}){hint}")
+        check_model_hash(row, hashes.get((row["robot"], row["variant"])), what, hint)
 
 
 # ---------------------------------------------------------------------------------- the run

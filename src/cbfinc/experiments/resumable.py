@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 from cbfinc import files
-from cbfinc.errors import CbfincError
+from cbfinc.errors import CbfincError, FileFormatError
 from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
 from cbfinc.experiments.output_lock import folder_lock
 
@@ -86,6 +86,18 @@ def rows_text(rows: Sequence[Mapping[str, Any]]) -> str:
     """``rows`` as JSONL text: one strict, compact JSON object per line (as the appender
     writes them)."""
     return "".join(json.dumps(r, allow_nan=False, separators=(",", ":")) + "\n" for r in rows)
+
+
+def check_model_hash(row: Mapping[str, Any], now: str | None, what: str, hint: str) -> None:
+    """Refuse a stored row made with another trained model than this run's (``now``: the
+    model's hash in this run, None when the method uses none).
+
+    Raises:
+        FileFormatError: the row's ``model_hash`` differs from ``now``.
+    """
+    if now is not None and row.get("model_hash") != now:
+        raise FileFormatError(f"{what} used another model (hash {row.get('model_hash')}, "
+                              f"now {now}){hint}")
 
 
 def absolute_folder(path: str | os.PathLike | None) -> str | None:

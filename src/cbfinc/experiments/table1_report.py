@@ -13,12 +13,10 @@ limit [%]; explored nodes = extension attempts, successful or not, averaged over
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -295,13 +293,7 @@ def format_markdown(summary: Table1Summary, rows: Sequence[Mapping[str, Any]] = 
 
 def format_csv(summary: Table1Summary) -> str:
     """One CSV line per cell (the :class:`Table1Cell` fields)."""
-    buf = io.StringIO()
-    names = list(Table1Cell.__dataclass_fields__)
-    w = csv.DictWriter(buf, fieldnames=names, lineterminator="\n")
-    w.writeheader()
-    for c in summary.cells:
-        w.writerow({k: ("" if v is None else v) for k, v in asdict(c).items()})
-    return buf.getvalue()
+    return files.dataclass_csv(summary.cells, Table1Cell)
 
 
 def plot_table1(summary: Table1Summary):

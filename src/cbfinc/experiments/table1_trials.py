@@ -39,6 +39,7 @@ from cbfinc.experiments.resumable import (
     RowsFile,
     WorkerCache,
     absolute_folder,
+    check_model_hash,
     run_resumable,
     trial_errors,
 )
@@ -284,10 +285,7 @@ def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]], settings: Table
             if row.get("problem_id") != p.problem_id or row.get("problem_hash") != digests[dkey]:
                 raise FileFormatError(f"{what} is of another problem ({row.get('problem_id')}) "
                                       f"than this run's {p.problem_id}{hint}")
-        now = model_hashes.get((row["robot"], row["method"]))
-        if now is not None and row.get("model_hash") != now:
-            raise FileFormatError(f"{what} used another model (hash {row.get('model_hash')}, "
-                                  f"now {now}){hint}")
+        check_model_hash(row, model_hashes.get((row["robot"], row["method"])), what, hint)
 
 
 @dataclass(frozen=True)
