@@ -372,3 +372,23 @@ def test_barrier_in_the_cbf_qp_filter(magician_robot) -> None:
                     np.zeros(7)))):
         with pytest.raises(InvalidInputError):
             bad()
+
+
+def test_a_new_observation_with_a_reused_id_is_not_the_last_one(magician_robot,
+                                                                monkeypatch) -> None:
+    """The barrier remembers its last observation for lie_f; a freed observation's id() is
+    reused by the next allocation, so an id-keyed memory took a new cloud for the old one (a
+    flaky stale drift in the full test run). Every id made equal: the new cloud must still be
+    used."""
+    import cbfinc.cbf.pointcloud_barrier as module
+
+    robot = magician_robot
+    obs, model = _observation(robot), numpy_of(make_net(4, 4, seed=23))
+    monkeypatch.setattr(module, "id", lambda _: 7, raising=False)
+    barrier, fresh = PointCloudCbfBarrier(model, velocity_term=True), \
+        PointCloudCbfBarrier(model, velocity_term=True)
+    rng = np.random.default_rng(10)
+    q0, q1 = robot.sample_uniform(rng), robot.sample_uniform(rng)
+    barrier.value_and_grad(q0, obs.observe(q0, 0.5))
+    o1 = obs.observe(q1, 0.5)
+    assert barrier.lie_f(q1, o1, 0.5) == fresh.lie_f(q1, o1, 0.5)

@@ -79,8 +79,10 @@ class PointCloudCbfBarrier:
         self.links = links
         self.fd_step = _checks.positive(fd_step, "fd_step")
         self.velocity_term = velocity_term
-        # (id(obs), h, dh/dq, ∂h/∂features) of the last value_and_grad, for lie_f
-        self._last: tuple[int, float, np.ndarray, np.ndarray] | None = None
+        # (obs, h, dh/dq, ∂h/∂features) of the last value_and_grad, for lie_f;
+        # the last observation itself, not its id(): a freed observation's id is reused by the
+        # next one CPython allocates, which then passed for it (a flaky stale drift)
+        self._last: tuple[LinkClouds, float, np.ndarray, np.ndarray] | None = None
         # (t, q, h) of the previous lie_f call, for the estimated drift of a LiDAR cloud
         self._previous: tuple[float, np.ndarray, float] | None = None
 
@@ -104,7 +106,7 @@ class PointCloudCbfBarrier:
             Q = np.asarray(q, dtype=float) + step * np.eye(len(dq))
             feats = np.stack([self.links.build(qi, obs.cloud).features for qi in Q])
             grad = (self.model.value_batch(Q, feats) - h) / step
-        self._last = (id(obs), h, grad, dfeat)
+        self._last = (obs, h, grad, dfeat)
         return h, grad
 
     def lie_f(self, q: np.ndarray, obs: LinkClouds, t: float) -> float:
@@ -113,7 +115,7 @@ class PointCloudCbfBarrier:
         obs = self._check(obs)
         if not self.velocity_term:
             return 0.0
-        if self._last is None or self._last[0] != id(obs):
+        if self._last is None or self._last[0] is not obs:
             self.value_and_grad(q, obs)
         _, h, grad, dfeat = self._last  # type: ignore[misc]
         velocity = obs.cloud.velocities

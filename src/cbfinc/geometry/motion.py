@@ -19,7 +19,9 @@ are checked, the end state included. It can miss thin obstacles between two chec
 A roll-out's pieces go through :meth:`MotionValidator.piece_valid`: the same verdicts (and
 ``checks`` count) as :meth:`MotionValidator.path_valid`, but a discrete check does not repeat
 what the scene clearance observed at the piece's start already proves (a certificate, with the
-reach bound above).
+reach bound above). Every discrete check of several states (a piece, a segment's inner states,
+a roll-out's sim steps) asks :meth:`CollisionWorld.first_collision` about all of them at once:
+one compiled call decides the pairs that bounds separate, coal the rest.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import numpy as np
 
 from cbfinc._checks import positive, real
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry._piece_kernels import bisection_order, examined_states, one_state_per_step
+from cbfinc.geometry._piece_kernels import bisection_order, one_state_per_step
 from cbfinc.geometry.world import CollisionWorld
 
 METHODS = ("certified", "discrete")
@@ -75,7 +77,8 @@ class MotionValidator:
         checks: number of state checks performed so far (a machine-independent effort count):
             every state the method examines, whether queried or proved free by a certificate
             (:meth:`piece_valid`), so it does not depend on how the verdict was obtained.
-        certified: of those, the states proved free without any query (:meth:`piece_valid`).
+        certified: of those, the states whose scene part the observed clearance proved free
+            (:meth:`piece_valid`, discrete).
     """
 
     def __init__(self, world: CollisionWorld, settings: MotionCheckSettings | None = None):
@@ -115,13 +118,9 @@ class MotionValidator:
         # interval first): the same states and verdict as in order, found with fewer checks
         s = bisection_order(n)
         states = q0 + s[:, None] * dq
-        times = (t0 + s * (t1 - t0)).tolist()
-        in_collision, margin = self.world.in_collision, self.settings.margin
-        for k in range(len(times)):
-            self.checks += 1
-            if in_collision(states[k], times[k], margin=margin):
-                return False
-        return True
+        i = self.world.first_collision(states, t0 + s * (t1 - t0), margin=self.settings.margin)
+        self.checks += i + 1 if i < len(s) else i
+        return i == len(s)
 
     def _segment_certified(self, q0, q1, t0, t1) -> bool:
         dq = q1 - q0
@@ -165,12 +164,10 @@ class MotionValidator:
                 and one_state_per_step(states, self.settings.resolution)):
             # simulation steps are shorter than the resolution: each is one state check, and
             # doing them directly saves the per-segment bookkeeping (the planner's inner loop)
-            in_collision, margin = self.world.in_collision, self.settings.margin
-            for k in range(1, len(states)):
-                self.checks += 1
-                if in_collision(states[k], float(times[k]), margin=margin):
-                    return k - 1
-            return len(states) - 1
+            i = self.world.first_collision(states[1:], np.asarray(times[1:], dtype=float),
+                                           margin=self.settings.margin)
+            self.checks += i + 1 if i < len(states) - 1 else i
+            return i
         for k in range(1, len(states)):
             if not self.segment_valid(states[k - 1], states[k], float(times[k - 1]),
                                       float(times[k])):
@@ -208,46 +205,27 @@ class MotionValidator:
 
         Between q0 = ``states[0]`` and any state q of the piece's line no robot point moves
         more than reach·|q − q0| (``Robot.reach``) and no box more than v_max·(t − t0), so the
-        scene distance at q is at least d0 − sweep and the self distance at least s0 − sweep
-        (the relative motion of two bodies comes from the joints between them only, each
-        bounded by the same reach). A state is free of the scene (with the margin) when
-        d0 − sweep >= margin + tolerance, and free of self-contact when s0 − sweep >=
-        tolerance; the tolerance (``contact_tolerance``, 1 mm) keeps the proof far from where
-        coal's distance and collision tests could disagree. What is not proved is queried as
-        :meth:`CollisionWorld.in_collision` does. d0 is the observation's (no certificate
-        without one); s0 costs one self-distance query, made when the first state whose scene
-        part is proved comes up (before that, a state is queried anyway, its self pairs with
-        it).
+        scene distance at q is at least d0 − sweep. A state is free of the scene (with the
+        margin) when d0 − sweep >= margin + tolerance; the tolerance (``contact_tolerance``,
+        1 mm) keeps the proof far from where coal's distance and collision tests could
+        disagree. d0 is the observation's (no certificate without one). The states are then
+        checked in order by :meth:`CollisionWorld.first_collision` (one compiled call for all
+        of them), the scene part of the proved ones left out; every verdict is the full
+        query's.
         """
         world, settings = self.world, self.settings
         margin, tol = settings.margin, settings.contact_tolerance
-        q0, t0 = states[0], float(times[0])
-        X, tx, step_of, sweep = examined_states(states, times, settings.resolution,
-                                                self._reach, self._v_max)
-        scene_d = world.recalled_scene_distance(q0, t0)
-        # a state's scene part is proved where its sweep is <= scene_free, its self part
-        # where it is <= self_free (computed when first needed); M is a handful: Python lists
+        scene_d = world.recalled_scene_distance(states[0], float(times[0]))
         scene_free = -math.inf if scene_d is None else scene_d - margin - tol
-        self_free = None
-        in_collision = world.in_collision
-        proved = 0
-        for i, (sw, t) in enumerate(zip(sweep.tolist(), tx.tolist(), strict=True)):
-            scene = sw > scene_free
-            check_self = True
-            if not scene:
-                if self_free is None:
-                    self_free = world.self_distance(q0) - tol
-                check_self = sw > self_free
-                if not check_self:
-                    proved += 1
-                    continue
-            if in_collision(X[i], t, margin=margin, scene=scene, self_collision=check_self):
-                self.checks += i + 1
-                self.certified += proved
-                return int(step_of[i]) - 1
-        self.checks += len(sweep)
-        self.certified += proved
-        return len(states) - 1
+        _, step_of, sweep, i = world.piece_first_collision(
+            states, times, settings.resolution, self._reach, self._v_max, margin=margin,
+            scene_free=scene_free)
+        M = len(sweep)
+        examined = M if i == M else i + 1
+        self.checks += examined
+        if scene_d is not None:
+            self.certified += int(np.count_nonzero(sweep[:examined] <= scene_free))
+        return len(states) - 1 if i == M else int(step_of[i]) - 1
 
 
 def dense_recheck(world: CollisionWorld, states: np.ndarray, times: np.ndarray | None = None,

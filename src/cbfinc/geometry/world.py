@@ -13,6 +13,9 @@ answer is therefore identical to the all-pairs minimum (tests check this on rand
 
 Centres, bounds and ordered candidate pairs come from one fused kernel (:mod:`._kernels`) that
 reads the joint poses in place (:mod:`._poses`); only kinematics and coal calls cross the bindings.
+Collision checks of many states (:meth:`CollisionWorld.first_collision`, the motion checks) go
+further: one kernel runs the kinematics of all of them and separates pairs with spheres and
+oriented boxes, so that coal sees only the pairs no bound decides (:mod:`._state_kernels`).
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ import numpy as np
 import pinocchio as pin
 
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry import _kernels
+from cbfinc.geometry import _kernels, _state_kernels
+from cbfinc.geometry._piece_kernels import examined_states
 from cbfinc.geometry._poses import joint_pose_view
 from cbfinc.geometry.clearance import FLOOR, Clearance, ClearanceBatch, _clearance
 from cbfinc.robots.robot import Robot
@@ -156,6 +160,7 @@ class CollisionWorld:
         self._links = [b.link for b in robot.bodies]
         self._n_dof = robot.n_dof
         self._use_kernels(_kernels.KERNELS)
+        self._batch = self._batch_constants()
         self._P = self._checked_pose_view()
         self._t = None
         self._memo: tuple[bytes, float | None, float] | None = None
@@ -169,6 +174,23 @@ class CollisionWorld:
         self._k_scene = kernels.scene_candidates
         self._k_self = kernels.self_candidates
         self._k_hit = kernels.hit_candidates
+
+    def _batch_constants(self) -> tuple | None:
+        """The constant arguments of :func:`._state_kernels.pairs_to_decide_numba`, or None
+        where that kernel is not used (numba off, or a joint or shape it does not model): then
+        every state is checked on its own."""
+        if not _state_kernels.USE_NUMBA:
+            return None
+        chain = _state_kernels.chain_constants(self._model)
+        if chain is None or not all(_state_kernels.shape_is_supported(b.shape)
+                                    for b in self.robot.bodies):
+            return None
+        boxes = _state_kernels.body_boxes([b.points for b in self.robot.bodies],
+                                          _state_kernels.geometry_frames(self.robot))
+        return _state_kernels.pack_constants(
+            chain, self._body_f, self._body_joint, boxes, self._box_c0, self._box_vel,
+            self._box_rot, self._box_half, self._scene_pid, self._self_ab, self._self_pid,
+            self._self_rsum)
 
     def _checked_pose_view(self) -> np.ndarray | None:
         """:func:`joint_pose_view` of this world's data, if it matches the copied poses after
@@ -428,9 +450,19 @@ class CollisionWorld:
                                self._self_rsum, self._self_pid, self_pairs, self._hit_pid)
         if n_all == 0:
             return False  # no bound is small enough: the geometry need not even be placed
+        pin.updateGeometryPlacements(self._model, self._data, self._gm, self._gd)
+        return self._coal_hit(n, n_all, margin)
+
+    def _coal_hit(self, n: int, n_all: int, margin: float) -> bool:
+        """coal's verdict on the pairs ``_hit_pid[:n_all]``, the first ``n`` of them scene
+        pairs, with the geometry placed (see :meth:`_coal_verdict`)."""
+        return self._coal_verdict(self._hit_pid[:n_all].tolist(), n, margin)
+
+    def _coal_verdict(self, pids: list[int], n: int, margin: float) -> bool:
+        """Whether one of the pairs ``pids`` hits, with the geometry placed: the first ``n``
+        are scene pairs (distance < margin; contact for margin 0), the rest self pairs
+        (contact)."""
         gm, gd = self._gm, self._gd
-        pin.updateGeometryPlacements(self._model, self._data, gm, gd)
-        pids = self._hit_pid[:n_all].tolist()
         collide = pin.computeCollision
         if margin == 0.0:
             for pid in pids[:n]:
@@ -452,9 +484,85 @@ class CollisionWorld:
         caller that has proved them free otherwise).
         """
         q = self._checked_q(q)
+        # one state: pinocchio's kinematics and the sphere bounds are cheaper than a call of
+        # the many-state kernel of first_collision (same verdict either way)
         P = self._place(q, t, False, geometry=False)
         return self._any_hit(P, float(margin), bool(scene) and self._n_cols > 0,
                              bool(self_collision))
+
+    def first_collision(self, states: np.ndarray, times: np.ndarray, *, margin: float = 0.0,
+                        sweep: np.ndarray | None = None, scene_free: float = -_INF,
+                        scene: bool = True, self_collision: bool = True) -> int:
+        """Index of the first of (M, n) ``states`` (times (M,) [s]) that :meth:`in_collision`
+        reports, M if none: the verdicts of M calls, stopping at the first collision.
+
+        ``sweep`` (M,) and ``scene_free`` [m]: a caller's certificate — where ``sweep[i] <=
+        scene_free`` the scene part of state i is taken as proved free and not examined.
+
+        With numba, one compiled call finds, for every state, the pairs that no bound
+        separates (see :mod:`._state_kernels`), and coal is asked about those only, state
+        after state; else the states are checked one by one. The verdicts are the same.
+        """
+        M = len(states)
+        margin = float(margin)
+        scene = bool(scene) and self._n_cols > 0
+        self_collision = bool(self_collision) and len(self._self_pid) > 0
+        proved = np.zeros(M, dtype=bool) if sweep is None else sweep <= scene_free
+        if self._batch is None:
+            for i in range(M):
+                if self.in_collision(states[i], float(times[i]), margin=margin,
+                                     scene=scene and not proved[i],
+                                     self_collision=self_collision):
+                    return i
+            return M
+        counts, pids = _state_kernels.pairs_to_decide_numba(
+            states, times, proved, scene, self_collision, margin, *self._batch)
+        return self._decide(states, times, counts, pids, margin)
+
+    def _decide(self, states: np.ndarray, times: np.ndarray, counts: np.ndarray,
+                pids: np.ndarray, margin: float) -> int:
+        """coal's verdicts, state after state, on the pairs a kernel left undecided (``counts``
+        (M, 2), ``pids``: see :func:`._state_kernels.pairs_to_decide_numba`); the index of the
+        first state that hits, M if none."""
+        M = len(counts)
+        if not len(pids):
+            return M  # every pair of every state separated by a bound
+        ends = np.cumsum(counts[:, 0]).tolist()
+        n_scene = counts[:, 1].tolist()
+        pid_list = pids.tolist()
+        start = 0
+        for i, end in enumerate(ends):
+            if end > start:
+                # coal decides, on pinocchio's kinematics of state i
+                self._place(states[i], float(times[i]), False)
+                if self._coal_verdict(pid_list[start:end], n_scene[i], margin):
+                    return i
+            start = end
+        return M
+
+    def piece_first_collision(self, states: np.ndarray, times: np.ndarray, resolution: float,
+                              reach: np.ndarray, v_max: float, *, margin: float = 0.0,
+                              scene_free: float = -_INF
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """The discrete check of one straight roll-out piece ((T, n) ``states``, times (T,)):
+        the states it examines (:func:`._piece_kernels.examined_states` with ``resolution``
+        [rad], ``reach`` (n,) [m/rad], ``v_max`` [m/s]) and the first of them in collision.
+
+        Returns (X (M, n), step_of (M,), sweep (M,), i): the examined states, the sim step
+        each belongs to, their sweeps [m], and the index of the first colliding one (M if
+        none), as :meth:`first_collision` of X with ``scene_free`` would give; with numba
+        both in one compiled call.
+        """
+        margin = float(margin)
+        if self._batch is not None:
+            ok, X, tx, step_of, sweep, counts, pids = _state_kernels.piece_pairs_numba(
+                states, times, resolution, reach, v_max, scene_free, self._n_cols > 0,
+                len(self._self_pid) > 0, margin, *self._batch)
+            if ok:
+                return X, step_of, sweep, self._decide(X, tx, counts, pids, margin)
+        X, tx, step_of, sweep = examined_states(states, times, resolution, reach, v_max)
+        i = self.first_collision(X, tx, margin=margin, sweep=sweep, scene_free=scene_free)
+        return X, step_of, sweep, i
 
     def in_self_collision(self, q: np.ndarray) -> bool:
         """Whether two robot bodies that may collide are in contact at (n,) q."""

@@ -1,0 +1,396 @@
+"""Collision verdicts of many robot states in one compiled call; coal only where bounds fail.
+
+A motion check examines a handful of states per roll-out step, each with
+:meth:`~cbfinc.geometry.world.CollisionWorld.in_collision`: pinocchio kinematics, the sphere
+bounds, and coal's exact test on every pair that the spheres do not separate, at ~10 µs of
+Python per state. Near obstacles (where a learned roll-out spends its time) the spheres
+separate too little. Here one ``numba`` kernel takes all the states of a check and, per state:
+
+1. runs the forward kinematics of the (revolute or prismatic) chain: the joint poses in
+   pinocchio's layout (see :mod:`._kernels`), equal to pinocchio's to round-off (~1e-15 m;
+   tests compare them);
+2. tests every pair with the body's bounding sphere (the bound of :mod:`._kernels`), then,
+   where that cannot separate it, with an oriented box enclosing the body's hull
+   (:func:`body_boxes`) by the separating-axis test against the obstacle box grown by the
+   margin (a box around the margin's rounded box), against the floor by the box's lowest
+   corner, and against another body's box for the self pairs;
+3. stops at the first state with a pair that no bound separates by more than :data:`SLACK`
+   and returns that state and those pairs. The caller asks coal about exactly those pairs,
+   after pinocchio's kinematics of that state, as ``in_collision`` does.
+
+Exactness: a pair is skipped only where a bound proves its distance >= margin + SLACK (scene)
+or > SLACK (self), i.e. where coal's test could only say "free"; every other pair gets coal's
+test. So each state's verdict is ``in_collision``'s (tests check this on states near contact).
+SLACK (1 µm) covers the round-off between these kinematics and pinocchio's and the containment
+of the hull's vertices in its box.
+"""
+
+from __future__ import annotations
+
+import math
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from cbfinc._numba import numba_enabled
+
+#: True when the kernel is compiled (numba installed and not disabled by ``CBFINC_KERNELS``).
+USE_NUMBA = numba_enabled()
+
+#: Distance [m] by which a bound must separate a pair before the pair is skipped.
+SLACK = 1e-6
+
+#: Joint kinds of :func:`chain_constants`.
+REVOLUTE, PRISMATIC = 0, 1
+
+
+def chain_constants(model: pin.Model) -> tuple[np.ndarray, ...] | None:
+    """The kinematic chain as arrays for the kernel, or None where a joint is neither a
+    1-DoF revolute nor a prismatic joint (then the caller keeps the per-state path).
+
+    Returns ``parent`` (J,), ``idx_q`` (J,), ``kind`` (J,), ``axis`` (J, 3) in the joint frame,
+    ``placement`` (J, 12) in pinocchio's pose layout; joint 0 is the world.
+    """
+    J = model.njoints
+    parent = np.zeros(J, dtype=np.int64)
+    idx_q = np.zeros(J, dtype=np.int64)
+    kind = np.zeros(J, dtype=np.int64)
+    axis = np.zeros((J, 3))
+    placement = np.zeros((J, 12))
+    placement[0, [0, 4, 8]] = 1.0
+    data = model.createData()
+    q0 = pin.neutral(model)
+    pin.computeJointJacobians(model, data, q0)
+    for j in range(1, J):
+        joint = model.joints[j]
+        if joint.nq != 1 or joint.nv != 1:
+            return None
+        # the joint's motion in its own frame: [v; ω] for a unit joint velocity
+        col = pin.getJointJacobian(model, data, j, pin.LOCAL)[:, joint.idx_v]
+        v, w = col[:3], col[3:]
+        if np.allclose(v, 0.0, atol=1e-12) and abs(np.linalg.norm(w) - 1.0) < 1e-12:
+            kind[j], axis[j] = REVOLUTE, w
+        elif np.allclose(w, 0.0, atol=1e-12) and abs(np.linalg.norm(v) - 1.0) < 1e-12:
+            kind[j], axis[j] = PRISMATIC, v
+        else:
+            return None
+        parent[j], idx_q[j] = model.parents[j], joint.idx_q
+        M = model.jointPlacements[j]
+        placement[j, :9] = M.rotation.T.ravel()  # column by column
+        placement[j, 9:] = M.translation
+    return parent, idx_q, kind, axis, placement
+
+
+def body_boxes(points: list[np.ndarray], frames: list[np.ndarray]) -> np.ndarray:
+    """Per body, an oriented box enclosing its hull, in its joint's frame: (B, 15) rows of the
+    centre (3), the axes' rotation column by column (9) and the half extents (3) [m].
+
+    ``points[b]`` (P, 3): the hull's points in the joint frame; ``frames[b]`` (3, 3): the
+    geometry frame's rotation in the joint frame (a box or cylinder's own axes). Of two
+    candidate frames, the geometry frame and the principal axes of the points, the one with the
+    smaller box is kept; the box contains every point, hence the hull.
+    """
+    out = np.zeros((len(points), 15))
+    for b, (P, frame) in enumerate(zip(points, frames, strict=True)):
+        P = np.asarray(P, dtype=float)
+        centred = P - P.mean(axis=0)
+        _, vecs = np.linalg.eigh(centred.T @ centred)
+        best = None
+        for R in (np.asarray(frame, dtype=float), vecs):
+            local = P @ R  # coordinates along the candidate axes
+            lo, hi = local.min(axis=0), local.max(axis=0)
+            half = 0.5 * (hi - lo)
+            volume = float(np.prod(2.0 * half + 1e-9))
+            if best is None or volume < best[0]:
+                best = (volume, R @ (0.5 * (hi + lo)), R, half)
+        _, centre, R, half = best
+        out[b, 0:3] = centre
+        out[b, 3:12] = R.T.ravel()
+        out[b, 12:15] = half
+    return out
+
+
+def geometry_frames(robot) -> list[np.ndarray]:
+    """(3, 3) rotation of each body's geometry frame in its joint frame."""
+    return [np.asarray(b.placement, dtype=float)[:3, :3] for b in robot.bodies]
+
+
+def shape_is_supported(shape: coal.CollisionGeometry) -> bool:
+    """Whether the body's points bound the shape (true of every shape ``Robot`` accepts)."""
+    return isinstance(shape, (coal.ConvexBase, coal.Box, coal.Sphere, coal.Cylinder,
+                              coal.Capsule))
+
+
+def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint: np.ndarray,
+                   boxes: np.ndarray, box_c0: np.ndarray, box_vel: np.ndarray,
+                   box_rot: np.ndarray, box_half: np.ndarray, scene_pid: np.ndarray,
+                   self_ab: np.ndarray, self_pid: np.ndarray, self_rsum: np.ndarray
+                   ) -> tuple[np.ndarray, ...]:
+    """The constant arguments of :func:`pairs_to_decide_numba`, in its order (fewer, larger
+    arrays: numba's call overhead grows with the number of arguments).
+
+    ``chain``: :func:`chain_constants`; ``body_f`` (B, 5) and ``body_joint`` (B,): the sphere
+    constants of :mod:`._kernels`; ``boxes`` (B, 15): :func:`body_boxes`; the scene boxes'
+    centres at t = 0 (K, 3), velocities (K, 3), rotations (K, 3, 3) and half extents (K, 3);
+    the pair ids of the scene slots (B * n_cols,), the self pairs' bodies (S, 2), ids (S,) and
+    radius sums (S,).
+    """
+    parent, idx_q, kind, axis, placement = chain
+    K = len(box_c0)
+    box_f = np.zeros((K, 18))
+    box_f[:, 0:3], box_f[:, 3:6], box_f[:, 15:18] = box_c0, box_vel, box_half
+    box_f[:, 6:15] = np.transpose(box_rot, (0, 2, 1)).reshape(K, 9)  # column by column
+    return (np.ascontiguousarray(np.stack([parent, idx_q, kind]), dtype=np.int64),
+            np.ascontiguousarray(np.column_stack([axis, placement])),
+            np.ascontiguousarray(body_joint, dtype=np.int64),
+            np.ascontiguousarray(np.column_stack([body_f, boxes])),
+            box_f,
+            np.ascontiguousarray(scene_pid, dtype=np.int64),
+            np.ascontiguousarray(np.column_stack([self_ab, self_pid]), dtype=np.int64
+                                 ).reshape(-1, 3),
+            np.ascontiguousarray(self_rsum, dtype=float))
+
+
+if USE_NUMBA:
+
+    from cbfinc._numba import cached_njit as _jit
+
+    @_jit
+    def joint_poses_numba(q, parent, idx_q, kind, axis, placement, P):
+        """Fills ``P`` (J, 12) with the joint poses at (n,) ``q`` (pinocchio's layout)."""
+        _joint_poses(q, parent, idx_q, kind, axis, placement, P, np.empty((3, 3)),
+                     np.empty(3), np.empty((3, 3)))
+
+    @_jit
+    def _joint_poses(q, parent, idx_q, kind, axis, placement, P, R, t, A):
+        """:func:`joint_poses_numba` with scratch arrays ``R``, ``A`` (3, 3) and ``t`` (3,)
+        (allocations inside the loop would cost more than the arithmetic)."""
+        for a in range(12):
+            P[0, a] = placement[0, a]
+        for j in range(1, parent.shape[0]):
+            p = parent[j]
+            # M = M_parent * placement_j: R = R_p R_l, t = t_p + R_p t_l
+            for r in range(3):
+                for c in range(3):
+                    R[r, c] = (P[p, r] * placement[j, 3 * c] + P[p, 3 + r] * placement[j, 3 * c + 1]
+                               + P[p, 6 + r] * placement[j, 3 * c + 2])
+            for r in range(3):
+                t[r] = (P[p, 9 + r] + P[p, r] * placement[j, 9] + P[p, 3 + r] * placement[j, 10]
+                        + P[p, 6 + r] * placement[j, 11])
+            x = q[idx_q[j]]
+            ax, ay, az = axis[j, 0], axis[j, 1], axis[j, 2]
+            if kind[j] == 0:
+                # then the rotation about the axis (Rodrigues): R <- R (cI + s[a]x + (1-c)aaT)
+                c, s = math.cos(x), math.sin(x)
+                v = 1.0 - c
+                A[0, 0], A[0, 1], A[0, 2] = (c + v * ax * ax, v * ax * ay - s * az,
+                                             v * ax * az + s * ay)
+                A[1, 0], A[1, 1], A[1, 2] = (v * ay * ax + s * az, c + v * ay * ay,
+                                             v * ay * az - s * ax)
+                A[2, 0], A[2, 1], A[2, 2] = (v * az * ax - s * ay, v * az * ay + s * ax,
+                                             c + v * az * az)
+                for r in range(3):
+                    r0, r1, r2 = R[r, 0], R[r, 1], R[r, 2]
+                    for cc in range(3):
+                        P[j, 3 * cc + r] = r0 * A[0, cc] + r1 * A[1, cc] + r2 * A[2, cc]
+                    P[j, 9 + r] = t[r]
+            else:
+                # or the translation along it: t <- t + R a x
+                for r in range(3):
+                    for cc in range(3):
+                        P[j, 3 * cc + r] = R[r, cc]
+                    P[j, 9 + r] = t[r] + (R[r, 0] * ax + R[r, 1] * ay + R[r, 2] * az) * x
+
+    @_jit
+    def _body_box_world(P, j, box_l, out):
+        """World centre (out[0:3]) and axes (out[3:12], column by column) of a body's box."""
+        for r in range(3):
+            out[r] = (P[j, r] * box_l[0] + P[j, 3 + r] * box_l[1] + P[j, 6 + r] * box_l[2]
+                      + P[j, 9 + r])
+            for c in range(3):
+                out[3 + 3 * c + r] = (P[j, r] * box_l[3 + 3 * c] + P[j, 3 + r] * box_l[4 + 3 * c]
+                                      + P[j, 6 + r] * box_l[5 + 3 * c])
+
+    @_jit
+    def _boxes_separated(ca, Ua, ea, cb, Ub, eb, gap, R, AR, t):
+        """Whether two oriented boxes are apart by more than ``gap`` along one of the 15 axes
+        of the separating-axis test (centres c, axes U[:, i], half extents e); ``R``, ``AR``
+        (3, 3) and ``t`` (3,): scratch."""
+        for i in range(3):
+            for k in range(3):
+                R[i, k] = Ua[0, i] * Ub[0, k] + Ua[1, i] * Ub[1, k] + Ua[2, i] * Ub[2, k]
+                # the epsilon keeps the cross axes of near-parallel edges conservative
+                AR[i, k] = abs(R[i, k]) + 1e-9
+        d0, d1, d2 = cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]
+        for i in range(3):
+            t[i] = d0 * Ua[0, i] + d1 * Ua[1, i] + d2 * Ua[2, i]
+        for i in range(3):
+            if abs(t[i]) > ea[i] + eb[0] * AR[i, 0] + eb[1] * AR[i, 1] + eb[2] * AR[i, 2] + gap:
+                return True
+        for k in range(3):
+            if abs(t[0] * R[0, k] + t[1] * R[1, k] + t[2] * R[2, k]) > (
+                    ea[0] * AR[0, k] + ea[1] * AR[1, k] + ea[2] * AR[2, k] + eb[k] + gap):
+                return True
+        for i in range(3):
+            i1, i2 = (i + 1) % 3, (i + 2) % 3
+            for k in range(3):
+                k1, k2 = (k + 1) % 3, (k + 2) % 3
+                ra = ea[i1] * AR[i2, k] + ea[i2] * AR[i1, k]
+                rb = eb[k1] * AR[i, k2] + eb[k2] * AR[i, k1]
+                if abs(t[i2] * R[i1, k] - t[i1] * R[i2, k]) > ra + rb + gap:
+                    return True
+        return False
+
+    @_jit
+    def _state_pairs(q, t, do_scene, do_self, margin, chain_i, chain_f, body_joint, body_f,
+                     box_f, scene_pid, self_i, self_rsum, P, C, W, have, out, at, R3, A3, v3,
+                     bc, grown):
+        """The pairs of the state (q, t) that no bound separates, into ``out[at:]``, scene
+        pairs first; returns (their number, the scene pairs' number). ``P``, ``C``, ``W``,
+        ``have``: scratch for the joint poses, sphere centres, body boxes and which boxes are
+        made; ``R3``, ``A3`` (3, 3), ``v3``, ``bc``, ``grown`` (3,): scratch (see
+        :func:`pairs_to_decide_numba` for the constants)."""
+        B = body_joint.shape[0]
+        K = box_f.shape[0]
+        n_cols = scene_pid.shape[0] // B if B else 0
+        gap_scene = margin + SLACK
+        _joint_poses(q, chain_i[0], chain_i[1], chain_i[2], chain_f[:, 0:3], chain_f[:, 3:15],
+                     P, R3, v3, A3)
+        for b in range(B):
+            j = body_joint[b]
+            have[b] = False
+            for a in range(3):
+                C[b, a] = (P[j, a] * body_f[b, 0] + P[j, 3 + a] * body_f[b, 1]
+                           + P[j, 6 + a] * body_f[b, 2] + P[j, 9 + a])
+        n = at
+        if do_scene:
+            for k in range(K):
+                for a in range(3):
+                    bc[a] = box_f[k, a] + box_f[k, 3 + a] * t
+                    grown[a] = box_f[k, 15 + a] + margin
+                Ub = box_f[k, 6:15].reshape(3, 3).T
+                # the box's world-aligned bounding box: a first test without square roots
+                hx = (abs(Ub[0, 0]) * box_f[k, 15] + abs(Ub[0, 1]) * box_f[k, 16]
+                      + abs(Ub[0, 2]) * box_f[k, 17] + gap_scene)
+                hy = (abs(Ub[1, 0]) * box_f[k, 15] + abs(Ub[1, 1]) * box_f[k, 16]
+                      + abs(Ub[1, 2]) * box_f[k, 17] + gap_scene)
+                hz = (abs(Ub[2, 0]) * box_f[k, 15] + abs(Ub[2, 1]) * box_f[k, 16]
+                      + abs(Ub[2, 2]) * box_f[k, 17] + gap_scene)
+                for b in range(B):
+                    pid = scene_pid[b * n_cols + k]
+                    r = body_f[b, 3]
+                    if (pid < 0 or abs(C[b, 0] - bc[0]) >= hx + r
+                            or abs(C[b, 1] - bc[1]) >= hy + r or abs(C[b, 2] - bc[2]) >= hz + r):
+                        continue
+                    # sphere bound: centre in the box frame, point-to-box signed distance
+                    dx, dy, dz = C[b, 0] - bc[0], C[b, 1] - bc[1], C[b, 2] - bc[2]
+                    ex = abs(dx * Ub[0, 0] + dy * Ub[1, 0] + dz * Ub[2, 0]) - box_f[k, 15]
+                    ey = abs(dx * Ub[0, 1] + dy * Ub[1, 1] + dz * Ub[2, 1]) - box_f[k, 16]
+                    ez = abs(dx * Ub[0, 2] + dy * Ub[1, 2] + dz * Ub[2, 2]) - box_f[k, 17]
+                    px, py, pz = max(ex, 0.0), max(ey, 0.0), max(ez, 0.0)
+                    lb = (math.sqrt(px * px + py * py + pz * pz)
+                          + min(max(max(ex, ey), ez), 0.0) - body_f[b, 3])
+                    if lb >= gap_scene:
+                        continue
+                    if not have[b]:
+                        _body_box_world(P, body_joint[b], body_f[b, 5:17], W[b])
+                        have[b] = True
+                    if _boxes_separated(W[b, 0:3], W[b, 3:12].reshape(3, 3).T,
+                                        body_f[b, 17:20], bc, Ub, grown, SLACK, R3, A3, v3):
+                        continue
+                    out[n] = pid
+                    n += 1
+            if n_cols > K:
+                for b in range(B):
+                    pid = scene_pid[b * n_cols + K]
+                    if pid < 0 or C[b, 2] - body_f[b, 3] >= gap_scene:
+                        continue
+                    if not have[b]:
+                        _body_box_world(P, body_joint[b], body_f[b, 5:17], W[b])
+                        have[b] = True
+                    low = W[b, 2]  # the box's lowest corner
+                    for c in range(3):
+                        low -= abs(W[b, 3 + 3 * c + 2]) * body_f[b, 17 + c]
+                    if low >= gap_scene:
+                        continue
+                    out[n] = pid
+                    n += 1
+        n_scene = n - at
+        if do_self:
+            for m in range(self_i.shape[0]):
+                a, b = self_i[m, 0], self_i[m, 1]
+                dx = C[a, 0] - C[b, 0]
+                dy = C[a, 1] - C[b, 1]
+                dz = C[a, 2] - C[b, 2]
+                if math.sqrt(dx * dx + dy * dy + dz * dz) - self_rsum[m] > SLACK:
+                    continue
+                for e in (a, b):
+                    if not have[e]:
+                        _body_box_world(P, body_joint[e], body_f[e, 5:17], W[e])
+                        have[e] = True
+                if _boxes_separated(W[a, 0:3], W[a, 3:12].reshape(3, 3).T, body_f[a, 17:20],
+                                    W[b, 0:3], W[b, 3:12].reshape(3, 3).T, body_f[b, 17:20],
+                                    SLACK, R3, A3, v3):
+                    continue
+                out[n] = self_i[m, 2]
+                n += 1
+        return n - at, n_scene
+
+    @_jit
+    def pairs_to_decide_numba(X, tx, skip_scene, do_scene, do_self, margin, chain_i, chain_f,
+                              body_joint, body_f, box_f, scene_pid, self_i, self_rsum):
+        """For each of the (M, n) states ``X`` (times ``tx`` [s]), the pairs no bound
+        separates: returns ``counts`` (M, 2) — per state the number of its pairs and of its
+        scene pairs — and their ids, state after state (scene pairs first), in ``pids``.
+
+        ``skip_scene`` (M,): states whose scene part the caller has proved (left out);
+        ``do_scene`` / ``do_self``: whether scene / self pairs are examined at all; margin [m]:
+        the scene clearance required. Constants (laid out by :func:`pack_constants`):
+        ``chain_i`` (3, J) parent, q index, kind; ``chain_f`` (J, 15) axis, placement;
+        ``body_joint`` (B,); ``body_f`` (B, 20) sphere centre, radius, floor flag, box (15);
+        ``box_f`` (K, 18) centre at t = 0, velocity, rotation (column by column), half extents;
+        ``scene_pid`` (B * n_cols,); ``self_i`` (S, 3) bodies, pair id; ``self_rsum`` (S,).
+        """
+        M = X.shape[0]
+        B = body_joint.shape[0]
+        P = np.empty((chain_i.shape[1], 12))
+        C = np.empty((B, 3))
+        W = np.empty((B, 12))
+        have = np.zeros(B, dtype=np.bool_)
+        per_state = scene_pid.shape[0] + self_i.shape[0]
+        pids = np.empty(M * per_state, dtype=np.int64)
+        counts = np.zeros((M, 2), dtype=np.int64)
+        R3, A3 = np.empty((3, 3)), np.empty((3, 3))
+        v3, bc, grown = np.empty(3), np.empty(3), np.empty(3)
+        at = 0
+        for i in range(M):
+            n, n_scene = _state_pairs(X[i], tx[i], do_scene and not skip_scene[i], do_self,
+                                      margin, chain_i, chain_f, body_joint, body_f, box_f,
+                                      scene_pid, self_i, self_rsum, P, C, W, have, pids, at,
+                                      R3, A3, v3, bc, grown)
+            counts[i, 0], counts[i, 1] = n, n_scene
+            at += n
+        return counts, pids[:at]
+
+    from cbfinc.geometry._piece_kernels import examined_states_numba
+
+    @_jit
+    def piece_pairs_numba(states, times, resolution, reach, v_max, scene_free, do_scene,
+                          do_self, margin, chain_i, chain_f, body_joint, body_f, box_f,
+                          scene_pid, self_i, self_rsum):
+        """The states a discrete check examines along one roll-out piece (see
+        :func:`._piece_kernels.examined_states_numba`) and, in the same call, their pairs that
+        no bound separates (:func:`pairs_to_decide_numba`; the scene part left out where the
+        sweep is <= ``scene_free``). Returns (ok, X, tx, step_of, sweep, counts, pids); ok is
+        False (and the rest empty) where the examined states need the NumPy version."""
+        ok, X, tx, step_of, sweep = examined_states_numba(states, times, resolution, reach,
+                                                          v_max)
+        if not ok:
+            return (ok, X, tx, step_of, sweep, np.zeros((0, 2), dtype=np.int64),
+                    np.zeros(0, dtype=np.int64))
+        skip = sweep <= scene_free
+        counts, pids = pairs_to_decide_numba(X, tx, skip, do_scene, do_self, margin, chain_i,
+                                             chain_f, body_joint, body_f, box_f, scene_pid,
+                                             self_i, self_rsum)
+        return ok, X, tx, step_of, sweep, counts, pids
