@@ -445,6 +445,31 @@ def test_distance_is_a_function_of_q() -> None:
     assert max(values) - min(values) < 1e-9
 
 
+# Magician, hard problem 217: its link 4 (a cylinder) 4.05 µm inside box 4. With GJK warm-started
+# from the pair's previous query, one history in 300 made coal's collision test answer "free"
+# (and changed one Table I trial); every query now starts from the default guess.
+_PENETRATING_Q = [-1.9541762049428781, 0.9765702725724782, 1.2574050519944056,
+                  -1.487579558312714]
+
+
+def test_collision_verdict_does_not_depend_on_earlier_queries() -> None:
+    from cbfinc.experiments.table1_trials import load_table1_problem_set
+    from cbfinc.robots import load_robot
+
+    robot = load_robot("magician")
+    world = CollisionWorld(robot, load_table1_problem_set("magician", "hard").problems[217].scene)
+    q = np.array(_PENETRATING_Q)
+    assert world.distance(q) == pytest.approx(-4.05e-6, abs=1e-7)
+    rng = np.random.default_rng(0)
+    verdicts, distances = set(), set()
+    for before in robot.sample_uniform(rng, 300):
+        world.in_collision(before)
+        world.distance(before)
+        verdicts.add(world.in_collision(q))
+        distances.add(world.distance(q))
+    assert verdicts == {True} and len(distances) == 1
+
+
 # ----------------------------------------------------------------------------- boolean checks
 
 

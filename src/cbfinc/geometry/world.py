@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import math
+import warnings
 
 import coal
 import numpy as np
@@ -105,12 +106,19 @@ class CollisionWorld:
         self._gd = pin.GeometryData(gm)
         # A tight GJK tolerance: with coal's default (1e-6 relative) and pinocchio's warm start
         # from the previous query, distances depended on call history by ~1e-6 m and one
-        # stale guess hid a 4 mm self-overlap; 1e-9 fixes both at no measurable cost.
+        # stale guess hid a 4 mm self-overlap; 1e-9 fixes both at no measurable cost. And no
+        # warm start at all: even at 1e-9 a cached guess from an earlier query changed the
+        # verdict on a 4 µm penetration (tests/test_geometry.py), so an answer depended on
+        # which queries came before it; from the default guess every query is a function of
+        # its own configuration only (measured: no noticeable cost).
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # the flag's deprecation note
+            for req in [*self._gd.distanceRequests, *self._gd.collisionRequests]:
+                req.gjk_tolerance = 1e-9
+                req.enable_cached_gjk_guess = False
+                req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
         for req in self._gd.distanceRequests:
             req.enable_signed_distance = True
-            req.gjk_tolerance = 1e-9
-        for req in self._gd.collisionRequests:
-            req.gjk_tolerance = 1e-9
         self._body_joint = np.array([b.joint for b in robot.bodies], dtype=np.int64)
         self._body_joint_list = self._body_joint.tolist()
         self._body_center = np.array([b.sphere_center for b in robot.bodies], dtype=float)
