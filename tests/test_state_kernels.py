@@ -192,3 +192,30 @@ def test_far_from_obstacles_no_pair_reaches_coal(robot) -> None:
         np.ascontiguousarray(far), np.zeros(len(far)), np.zeros(len(far), dtype=bool), True,
         True, 0.0, *world._batch)
     assert counts.sum() == 0 and len(pids) == 0
+
+
+@needs_numba
+def test_compiled_gradient_equals_pinocchios(robot) -> None:
+    """clearance / self_clearance with the compiled nᵀJ equal the pinocchio-Jacobian path."""
+    rng = np.random.default_rng(7)
+    world = CollisionWorld(robot, test_scene(rng))
+    reference = CollisionWorld(robot, world.scene)
+    reference._batch = None  # pinocchio's Jacobians
+    for q in robot.sample_uniform(rng, 100):
+        a, b = world.clearance(q), reference.clearance(q)
+        assert a.distance == b.distance and a.body == b.body
+        np.testing.assert_allclose(a.grad_q, b.grad_q, rtol=0, atol=1e-12)
+        sa, sb = world.self_clearance(q), reference.self_clearance(q)
+        if sa is not None:
+            np.testing.assert_allclose(sa.grad_q, sb.grad_q, rtol=0, atol=1e-12)
+
+
+@needs_numba
+def test_compiled_gradient_of_a_prismatic_chain() -> None:
+    r = Robot.from_urdf_string(_REVOLUTE_PRISMATIC_URDF)
+    scene = Scene((Box((0.4, 0.3, 0.3), (0.05, 0.05, 0.05)),), floor=False)
+    world, reference = CollisionWorld(r, scene), CollisionWorld(r, scene)
+    reference._batch = None
+    for q in r.sample_uniform(np.random.default_rng(8), 50):
+        np.testing.assert_allclose(world.clearance(q).grad_q, reference.clearance(q).grad_q,
+                                   rtol=0, atol=1e-12)

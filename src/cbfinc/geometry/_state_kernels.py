@@ -394,3 +394,26 @@ if USE_NUMBA:
                                              chain_f, body_joint, body_f, box_f, scene_pid,
                                              self_i, self_rsum)
         return ok, X, tx, step_of, sweep, counts, pids
+
+    @_jit
+    def normal_gradient_numba(P, chain_i, chain_f, joint, point, normal, n_dof):
+        """nᵀ J_p (n_dof,): the rate of n·p per joint velocity for a point ``point`` (3,) [m]
+        on joint ``joint``'s body, from the joint poses ``P`` (J, 12) — per ancestor joint i
+        (world axis a_i, origin o_i): n·(a_i × (p − o_i)) if revolute, n·a_i if prismatic.
+        The same numbers as pinocchio's world-aligned Jacobian product, to round-off."""
+        out = np.zeros(n_dof)
+        nx, ny, nz = normal[0], normal[1], normal[2]
+        i = joint
+        while i > 0:
+            lx, ly, lz = chain_f[i, 0], chain_f[i, 1], chain_f[i, 2]
+            ax = P[i, 0] * lx + P[i, 3] * ly + P[i, 6] * lz
+            ay = P[i, 1] * lx + P[i, 4] * ly + P[i, 7] * lz
+            az = P[i, 2] * lx + P[i, 5] * ly + P[i, 8] * lz
+            if chain_i[2, i] == 0:
+                rx, ry, rz = point[0] - P[i, 9], point[1] - P[i, 10], point[2] - P[i, 11]
+                out[chain_i[1, i]] = (nx * (ay * rz - az * ry) + ny * (az * rx - ax * rz)
+                                      + nz * (ax * ry - ay * rx))
+            else:
+                out[chain_i[1, i]] = nx * ax + ny * ay + nz * az
+            i = chain_i[0, i]
+        return out

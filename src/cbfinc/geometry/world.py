@@ -363,7 +363,8 @@ class CollisionWorld:
         q = self._checked_q(q)
         if self._n_cols == 0:
             raise InvalidInputError("the scene has no obstacles and no floor: no clearance")
-        P = self._place(q, t, gradient)
+        # with the compiled gradient the kinematics suffice; pinocchio's Jacobians otherwise
+        P = self._place(q, t, gradient and self._batch is None)
         n, T = self._k_scene(P, self._body_f, self._body_joint, self._box_f, self._scene_pid,
                              self._lb, self._cand_pid, self._cand_lb)
         d, pid, res = self._search(n, T, self._lb, self._scene_pid, self._cand_pid,
@@ -384,14 +385,18 @@ class CollisionWorld:
 
     def _normal_gradient(self, joint: int, point: np.ndarray, normal: np.ndarray,
                          P: np.ndarray) -> np.ndarray:
-        """nᵀ J_p (n,) for a point on ``joint`` after ``computeJointJacobians`` ran; ``P``: the
-        (J, 12) joint poses.
+        """nᵀ J_p (n,) for a point on ``joint``; ``P``: the (J, 12) joint poses. Compiled from
+        the poses where the chain kernel is in use, else from pinocchio's Jacobian (after
+        ``computeJointJacobians`` ran).
 
         With v_p = v_j + ω × r (r = p − o_j): n·v_p = n·v_j + (r × n)·ω, so the gradient is
         one product of the 6-vector [n; r × n] with the joint's 6×n world-aligned Jacobian.
         """
         if joint == 0:
             return np.zeros(self._n_dof)
+        if self._batch is not None:  # compiled (see _state_kernels.normal_gradient_numba)
+            return _state_kernels.normal_gradient_numba(P, self._batch[0], self._batch[1],
+                                                        joint, point, normal, self._n_dof)
         J = pin.getJointJacobian(self._model, self._data, joint, pin.LOCAL_WORLD_ALIGNED)
         p0, p1, p2 = point.tolist()
         o0, o1, o2 = P[joint, 9:12].tolist()
@@ -415,7 +420,7 @@ class CollisionWorld:
         q = self._checked_q(q)
         if len(self._self_pid) == 0:
             return None
-        P = self._place(q, None, gradient)
+        P = self._place(q, None, gradient and self._batch is None)
         n, T = self._self_candidates(P)
         d, pid, res = self._search(n, T, self._self_lb, self._self_pid, self._self_cand_pid,
                                    self._self_cand_lb)
