@@ -231,7 +231,9 @@ class MotionValidator:
 def dense_recheck(world: CollisionWorld, states: np.ndarray, times: np.ndarray | None = None,
                   step: float = 0.005) -> bool:
     """Independent re-check of a path: every state and interpolated states ≤ ``step`` rad apart
-    must be free (exact coal collision test, scene and self). Used to audit planner output."""
+    must be free (exact coal collision test, scene and self). Used to audit planner output:
+    deliberately state by state through :meth:`CollisionWorld.in_collision`, so that the audit
+    does not share the many-state kernel of the validators it audits."""
     states = np.asarray(states, dtype=float)
     times = np.zeros(len(states)) if times is None else np.asarray(times, dtype=float)
     if world.in_collision(states[0], float(times[0])):
