@@ -309,7 +309,8 @@ def npz_variants(path: Path, checked_meta: set[str] | None, rng: random.Random,
         if name == "meta":
             continue
         vary(f"array {name!r} dropped", must_refuse=name in required, **{name: None})
-        vary(f"array {name!r} as text", **{name: arr.astype(str)})
+        if arr.dtype.kind not in "US":  # a text array as text is the array itself
+            vary(f"array {name!r} as text", **{name: arr.astype(str)})
         vary(f"array {name!r} as Python objects (pickle)",
              **{name: np.array(list(arr.reshape(-1)) + [None], dtype=object)})
         vary(f"array {name!r} with one more axis", **{name: arr[..., None]})

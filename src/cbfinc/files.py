@@ -285,6 +285,15 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _finite_float(text: str) -> float:
+    """A JSON number as a float, refusing one that overflows to infinity (``1e400``): a value
+    that json.dumps could never have written."""
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"number {text[:30]} is out of a float's range")
+    return value
+
+
 def _depth_ok(obj: Any, limit: int) -> bool:
     """Whether ``obj`` nests at most ``limit`` containers deep (iterative: no recursion)."""
     stack = [(obj, 1)]
@@ -317,6 +326,7 @@ def loads_json(text: str | bytes, where: str, *, allow_nan: bool = False,
             text,
             object_pairs_hook=_no_duplicates,
             parse_constant=None if allow_nan else _reject_constant,
+            parse_float=None if allow_nan else _finite_float,
         )
     except RecursionError:
         raise FileFormatError(f"{where}: JSON nested too deeply") from None

@@ -279,7 +279,8 @@ def _check_manifest(shard_dir: Path, robot_name: str, settings: CollectSettings)
     want = {"robot": robot_name, "settings": asdict(settings)}
     if manifest.exists():
         have = files.read_json(manifest, "collect manifest")
-        if have != json.loads(json.dumps(want)):
+        # compared as canonical JSON text: Python's == takes true for 1 and 1.0 for 1
+        if json.dumps(have, sort_keys=True) != json.dumps(want, sort_keys=True):
             robot = have.get("robot") if isinstance(have, dict) else None
             settings_had = have.get("settings") if isinstance(have, dict) else have
             raise InvalidInputError(
@@ -317,10 +318,13 @@ def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | 
 
     Raises:
         OutputLockedError: another live run is writing into the shard folder.
-        InvalidInputError: the shard folder holds another collection.
+        InvalidInputError: the shard folder holds another collection, or ``out_path`` is a
+            folder or a device.
     """
     robot = load_robot(robot_name)
-    out_path = files.as_path(out_path, "out")
+    # refused before anything is made: a device or folder at --out would fail the final
+    # write only after every scene was collected into the shard folder
+    out_path = files.check_writable_target(out_path, "out")
     shard_dir = out_path.with_name(out_path.name + ".shards")
     shard_dir.mkdir(parents=True, exist_ok=True)
     with folder_lock(shard_dir):

@@ -280,6 +280,9 @@ def _check_array(path: Any, name: str, arr: np.ndarray, dims: dict[str, tuple[in
     kind, shape = ARRAYS[name]
     if kind == "i":
         ok = arr.dtype.kind in "iu"
+        # unsigned only where every value fits int64, the format's integer type
+        if arr.dtype.kind == "u" and arr.size and int(arr.max()) > np.iinfo(np.int64).max:
+            raise _fail(path, f"array '{name}'", f"holds {int(arr.max())}, above 2**63 - 1")
     elif kind == "f":
         ok = arr.dtype.kind == "f"
     else:
@@ -347,7 +350,8 @@ def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray],
     if np.any(arrays["box_half"] <= 0):
         raise _fail(path, "array 'box_half'", "holds a half-extent <= 0")
     _check_scene_limits(path, arrays, dims["K"])
-    qn = np.linalg.norm(arrays["box_quat_wxyz"], axis=-1)
+    with np.errstate(over="ignore"):  # an overflowing norm (inf) is refused below
+        qn = np.linalg.norm(arrays["box_quat_wxyz"], axis=-1)
     if np.any(np.abs(qn - 1.0) > _QUAT_TOL):
         raise _fail(path, "array 'box_quat_wxyz'", "holds a quaternion that is not of unit norm")
     ids = arrays["problem_id"].tolist()

@@ -170,7 +170,8 @@ def _box_from_dict(obj: Any, field: str) -> Box:
         if not h > 0.0:
             raise _fail(f"{field}.half_extents[{i}]", f"must be > 0, got {h!r}")
     quat = _vector(obj["quat_wxyz"], f"{field}.quat_wxyz", 4)
-    norm = float(np.linalg.norm(quat))
+    with np.errstate(over="ignore"):  # an overflowing norm (inf) is refused below
+        norm = float(np.linalg.norm(quat))
     if norm == 0.0:
         raise _fail(f"{field}.quat_wxyz", "must be a unit quaternion, got the zero quaternion")
     if abs(norm - 1.0) > ROTATION_TOLERANCE:
