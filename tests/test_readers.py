@@ -213,7 +213,7 @@ def test_trajectory_csv_rejects_hostile_content(content, match, tmp_path):
          + HUGE_INT.encode() + b"]]}", "digit"),
         (DEEP.encode(), "nested"),
         (b'{"format": "cbfinc.trajectory", "version": 1, "times": [0.0], "states": [[1e999]]}',
-         "finite"),
+         "out of a float's range"),
     ],
 )
 def test_trajectory_json_rejects_hostile_content(content, match, tmp_path):
