@@ -464,11 +464,6 @@ class CollisionWorld:
         if n_all == 0:
             return False  # no bound is small enough: the geometry need not even be placed
         pin.updateGeometryPlacements(self._model, self._data, self._gm, self._gd)
-        return self._coal_hit(n, n_all, margin)
-
-    def _coal_hit(self, n: int, n_all: int, margin: float) -> bool:
-        """coal's verdict on the pairs ``_hit_pid[:n_all]``, the first ``n`` of them scene
-        pairs, with the geometry placed (see :meth:`_coal_verdict`)."""
         return self._coal_verdict(self._hit_pid[:n_all].tolist(), n, margin)
 
     def _coal_verdict(self, pids: list[int], n: int, margin: float) -> bool:
