@@ -37,7 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 class _Counting:
-    """A controller that counts its steps (the same thin wrapper in every measured tree)."""
+    """A controller that counts its steps: the control-step count of a tree whose steer has no
+    ``control_steps`` counter (a wrapper keeps a steer off the compiled roll-out loop, so it
+    is used only where that loop does not exist)."""
 
     def __init__(self, inner) -> None:
         self.inner, self.calls = inner, 0
@@ -68,22 +70,26 @@ def measure(robot_name: str, scenes: int, tasks: int) -> dict:
             validator = make_validator(world, "discrete", 0.03)  # Table I's validator
             if kind == "learned":
                 learned = make_steer("scbf-rrt", robot, world, artefacts=art)
-                counter = _Counting(learned.controller)
-                steer = ControllerSteer(counter, observe=learned.observe)
+                controller, observe = learned.controller, learned.observe
             else:
-                counter = _Counting(LqrController(robot.u_max))
-                steer = ControllerSteer(counter)
+                controller, observe = LqrController(robot.u_max), None
+            steer = ControllerSteer(controller, observe=observe)
+            if not hasattr(steer, "control_steps"):  # a tree from before the counter
+                counter = _Counting(controller)
+                steer = ControllerSteer(counter, observe=observe)
+            count = (lambda s=steer: s.control_steps) if hasattr(steer, "control_steps") \
+                else (lambda c=counter: c.calls)
             rng = np.random.default_rng([index, 7])
             starts = [q for q in robot.sample_uniform(rng, 4 * tasks)
                       if not world.in_collision(q)][:tasks]
             targets = robot.sample_uniform(rng, len(starts))
             steer.extend(starts[0], 0.0, targets[0], validator, rng)  # warm-up, not timed
             for q0, target in zip(starts, targets, strict=True):
-                calls = counter.calls
+                calls = count()
                 c0, w0 = time.process_time(), time.perf_counter()
                 edge = steer.extend(q0, 0.0, target, validator, rng)
                 w1, c1 = time.perf_counter(), time.process_time()
-                n = counter.calls - calls
+                n = count() - calls
                 wall.append((w1 - w0) / n)
                 cpu.append((c1 - c0) / n)
                 steps.append(n)

@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from cbfinc._numba import numba_enabled
+from cbfinc.geometry import _gjk
 
 #: True when the kernel is compiled (numba installed and not disabled by ``CBFINC_KERNELS``).
 USE_NUMBA = numba_enabled()
@@ -122,11 +123,31 @@ def shape_is_supported(shape: coal.CollisionGeometry) -> bool:
                               coal.Capsule))
 
 
+def pack_geometry(bodies) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The robot bodies' shapes for :func:`._scene_search.scene_clearance_numba` and the GJK
+    certificates of :func:`pairs_to_decide_numba`, or None where one is not modelled:
+    ``(geo_i, geo_f, verts, adj)``: ``geo_i`` (B, 9) int64 the kind, vertex span and axis
+    start vertices, ``geo_f`` (B, 15) the parameters and the geometry frame's placement in the
+    joint frame (rotation column by column, translation); see :func:`._gjk.pack_shapes`."""
+    packed = _gjk.pack_shapes([b.shape for b in bodies])
+    if packed is None:
+        return None
+    kinds, params, spans, verts, adj = packed
+    geo_i = np.ascontiguousarray(np.column_stack([kinds, spans]), dtype=np.int64)
+    geo_f = np.zeros((len(bodies), 15))
+    geo_f[:, 0:3] = params
+    for b, body in enumerate(bodies):
+        M = np.asarray(body.placement, dtype=float)
+        geo_f[b, 3:12] = M[:3, :3].T.ravel()  # column by column
+        geo_f[b, 12:15] = M[:3, 3]
+    return geo_i, geo_f, verts, adj
+
+
 def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint: np.ndarray,
                    boxes: np.ndarray, box_c0: np.ndarray, box_vel: np.ndarray,
                    box_rot: np.ndarray, box_half: np.ndarray, scene_pid: np.ndarray,
-                   self_ab: np.ndarray, self_pid: np.ndarray, self_rsum: np.ndarray
-                   ) -> tuple[np.ndarray, ...]:
+                   self_ab: np.ndarray, self_pid: np.ndarray, self_rsum: np.ndarray,
+                   geometry: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
     """The constant arguments of :func:`pairs_to_decide_numba`, in its order (fewer, larger
     arrays: numba's call overhead grows with the number of arguments).
 
@@ -134,7 +155,7 @@ def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint
     constants of :mod:`._kernels`; ``boxes`` (B, 15): :func:`body_boxes`; the scene boxes'
     centres at t = 0 (K, 3), velocities (K, 3), rotations (K, 3, 3) and half extents (K, 3);
     the pair ids of the scene slots (B * n_cols,), the self pairs' bodies (S, 2), ids (S,) and
-    radius sums (S,).
+    radius sums (S,); ``geometry``: :func:`pack_geometry`.
     """
     parent, idx_q, kind, axis, placement = chain
     K = len(box_c0)
@@ -149,12 +170,14 @@ def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint
             np.ascontiguousarray(scene_pid, dtype=np.int64),
             np.ascontiguousarray(np.column_stack([self_ab, self_pid]), dtype=np.int64
                                  ).reshape(-1, 3),
-            np.ascontiguousarray(self_rsum, dtype=float))
+            np.ascontiguousarray(self_rsum, dtype=float),
+            *geometry)
 
 
 if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
+    from cbfinc.geometry._gjk import FLOAT_ROWS, INT_SIZE, gjk_distance, set_body, set_box, support
 
     @_jit
     def joint_poses_numba(q, parent, idx_q, kind, axis, placement, P):
@@ -244,13 +267,14 @@ if USE_NUMBA:
 
     @_jit
     def _state_pairs(q, t, do_scene, do_self, margin, chain_i, chain_f, body_joint, body_f,
-                     box_f, scene_pid, self_i, self_rsum, P, C, W, have, out, at, R3, A3, v3,
-                     bc, grown):
+                     box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj, P, C, W,
+                     have, out, at, R3, A3, v3, bc, grown, F, I):
         """The pairs of the state (q, t) that no bound separates, into ``out[at:]``, scene
         pairs first; returns (their number, the scene pairs' number). ``P``, ``C``, ``W``,
         ``have``: scratch for the joint poses, sphere centres, body boxes and which boxes are
-        made; ``R3``, ``A3`` (3, 3), ``v3``, ``bc``, ``grown`` (3,): scratch (see
-        :func:`pairs_to_decide_numba` for the constants)."""
+        made; ``R3``, ``A3`` (3, 3), ``v3``, ``bc``, ``grown`` (3,): scratch; ``F``, ``I``:
+        GJK's work arrays (:func:`._gjk.scratch`; see :func:`pairs_to_decide_numba` for the
+        constants)."""
         B = body_joint.shape[0]
         K = box_f.shape[0]
         n_cols = scene_pid.shape[0] // B if B else 0
@@ -299,6 +323,12 @@ if USE_NUMBA:
                     if _boxes_separated(W[b, 0:3], W[b, 3:12].reshape(3, 3).T,
                                         body_f[b, 17:20], bc, Ub, grown, SLACK, R3, A3, v3):
                         continue
+                    # GJK's separating plane: a certified lower bound on the exact distance
+                    set_body(F, I, 0, geo_i, geo_f, b, P, body_joint[b])
+                    set_box(F, I, 1, box_f, k, t)
+                    _, _, lower = gjk_distance(F, I, verts, adj)
+                    if lower >= gap_scene:
+                        continue
                     out[n] = pid
                     n += 1
             if n_cols > K:
@@ -312,6 +342,11 @@ if USE_NUMBA:
                     low = W[b, 2]  # the box's lowest corner
                     for c in range(3):
                         low -= abs(W[b, 3 + 3 * c + 2]) * body_f[b, 17 + c]
+                    if low >= gap_scene:
+                        continue
+                    # the body's lowest point, exactly
+                    set_body(F, I, 0, geo_i, geo_f, b, P, body_joint[b])
+                    _, _, low, _ = support(F, I, 0, verts, adj, 0.0, 0.0, -1.0, -1)
                     if low >= gap_scene:
                         continue
                     out[n] = pid
@@ -333,13 +368,19 @@ if USE_NUMBA:
                                     W[b, 0:3], W[b, 3:12].reshape(3, 3).T, body_f[b, 17:20],
                                     SLACK, R3, A3, v3):
                     continue
+                set_body(F, I, 0, geo_i, geo_f, a, P, body_joint[a])
+                set_body(F, I, 1, geo_i, geo_f, b, P, body_joint[b])
+                _, _, lower = gjk_distance(F, I, verts, adj)
+                if lower > SLACK:
+                    continue
                 out[n] = self_i[m, 2]
                 n += 1
         return n - at, n_scene
 
     @_jit
     def pairs_to_decide_numba(X, tx, skip_scene, do_scene, do_self, margin, chain_i, chain_f,
-                              body_joint, body_f, box_f, scene_pid, self_i, self_rsum):
+                              body_joint, body_f, box_f, scene_pid, self_i, self_rsum, geo_i,
+                              geo_f, verts, adj):
         """For each of the (M, n) states ``X`` (times ``tx`` [s]), the pairs no bound
         separates: returns ``counts`` (M, 2) — per state the number of its pairs and of its
         scene pairs — and their ids, state after state (scene pairs first), in ``pids``.
@@ -350,7 +391,8 @@ if USE_NUMBA:
         ``chain_i`` (3, J) parent, q index, kind; ``chain_f`` (J, 15) axis, placement;
         ``body_joint`` (B,); ``body_f`` (B, 20) sphere centre, radius, floor flag, box (15);
         ``box_f`` (K, 18) centre at t = 0, velocity, rotation (column by column), half extents;
-        ``scene_pid`` (B * n_cols,); ``self_i`` (S, 3) bodies, pair id; ``self_rsum`` (S,).
+        ``scene_pid`` (B * n_cols,); ``self_i`` (S, 3) bodies, pair id; ``self_rsum`` (S,);
+        the bodies' shapes ``geo_i``, ``geo_f``, ``verts``, ``adj`` (:func:`pack_geometry`).
         """
         M = X.shape[0]
         B = body_joint.shape[0]
@@ -363,12 +405,14 @@ if USE_NUMBA:
         counts = np.zeros((M, 2), dtype=np.int64)
         R3, A3 = np.empty((3, 3)), np.empty((3, 3))
         v3, bc, grown = np.empty(3), np.empty(3), np.empty(3)
+        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
         at = 0
         for i in range(M):
-            n, n_scene = _state_pairs(X[i], tx[i], do_scene and not skip_scene[i], do_self,
+            scene_i = do_scene and not skip_scene[i]  # (numba: no control flow in a call)
+            n, n_scene = _state_pairs(X[i], tx[i], scene_i, do_self,
                                       margin, chain_i, chain_f, body_joint, body_f, box_f,
-                                      scene_pid, self_i, self_rsum, P, C, W, have, pids, at,
-                                      R3, A3, v3, bc, grown)
+                                      scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj,
+                                      P, C, W, have, pids, at, R3, A3, v3, bc, grown, F, I)
             counts[i, 0], counts[i, 1] = n, n_scene
             at += n
         return counts, pids[:at]
@@ -378,7 +422,7 @@ if USE_NUMBA:
     @_jit
     def piece_pairs_numba(states, times, resolution, reach, v_max, scene_free, do_scene,
                           do_self, margin, chain_i, chain_f, body_joint, body_f, box_f,
-                          scene_pid, self_i, self_rsum):
+                          scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj):
         """The states a discrete check examines along one roll-out piece (see
         :func:`._piece_kernels.examined_states_numba`) and, in the same call, their pairs that
         no bound separates (:func:`pairs_to_decide_numba`; the scene part left out where the
@@ -392,7 +436,7 @@ if USE_NUMBA:
         skip = sweep <= scene_free
         counts, pids = pairs_to_decide_numba(X, tx, skip, do_scene, do_self, margin, chain_i,
                                              chain_f, body_joint, body_f, box_f, scene_pid,
-                                             self_i, self_rsum)
+                                             self_i, self_rsum, geo_i, geo_f, verts, adj)
         return ok, X, tx, step_of, sweep, counts, pids
 
     @_jit

@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry import _kernels, _state_kernels
+from cbfinc.geometry import _kernels, _scene_search, _state_kernels
 from cbfinc.geometry._piece_kernels import examined_states
 from cbfinc.geometry._poses import joint_pose_view
 from cbfinc.geometry.clearance import FLOOR, Clearance, ClearanceBatch, _clearance
@@ -169,6 +169,7 @@ class CollisionWorld:
         self._n_dof = robot.n_dof
         self._use_kernels(_kernels.KERNELS)
         self._batch = self._batch_constants()
+        self._search_constants = self._scene_search_constants()
         self._P = self._checked_pose_view()
         self._t = None
         self._memo: tuple[bytes, float | None, float] | None = None
@@ -193,12 +194,22 @@ class CollisionWorld:
         if chain is None or not all(_state_kernels.shape_is_supported(b.shape)
                                     for b in self.robot.bodies):
             return None
+        geometry = _state_kernels.pack_geometry(self.robot.bodies)
+        if geometry is None:
+            return None
         boxes = _state_kernels.body_boxes([b.points for b in self.robot.bodies],
                                           _state_kernels.geometry_frames(self.robot))
         return _state_kernels.pack_constants(
             chain, self._body_f, self._body_joint, boxes, self._box_c0, self._box_vel,
             self._box_rot, self._box_half, self._scene_pid, self._self_ab, self._self_pid,
-            self._self_rsum)
+            self._self_rsum, geometry)
+
+    def _scene_search_constants(self) -> tuple | None:
+        """The constant arguments of :func:`._scene_search.scene_clearance_numba` after q and
+        t, or None where :meth:`clearance` keeps coal's search (no compiled kinematics)."""
+        if self._batch is None or not _scene_search.USE_NUMBA:
+            return None
+        return (*self._batch[:6], *self._batch[8:12])
 
     def _checked_pose_view(self) -> np.ndarray | None:
         """:func:`joint_pose_view` of this world's data, if it matches the copied poses after
@@ -359,10 +370,27 @@ class CollisionWorld:
 
     def clearance(self, q: np.ndarray, t: float | None = None, *, gradient: bool = True
                   ) -> Clearance:
-        """The closest robot-scene pair at (n,) q, with witness points, normal and ∂d/∂q."""
+        """The closest robot-scene pair at (n,) q, with witness points, normal and ∂d/∂q.
+
+        Searched in one compiled call (GJK, :mod:`._scene_search`) where the kernels apply and
+        every pair it visits is apart; with coal otherwise (contact, penetration). Both give
+        the same answer to GJK's tolerance (~1e-9 m).
+        """
         q = self._checked_q(q)
         if self._n_cols == 0:
             raise InvalidInputError("the scene has no obstacles and no floor: no clearance")
+        consts = self._search_constants
+        if consts is not None:
+            if t is not None and t != self._t:
+                self.set_time(t)
+            out = np.empty(10 + self._n_dof)
+            status, pid, body, _ = _scene_search.scene_clearance_numba(q, self._t, *consts, out)
+            if status == _scene_search.FOUND:
+                d = float(out[0])
+                self._remember_scene_distance(q, d)
+                return _clearance(d, body, self._links[body], self._pid_other[pid], False,
+                                  out[1:4], out[4:7], out[7:10],
+                                  out[10:] if gradient else None)
         # with the compiled gradient the kinematics suffice; pinocchio's Jacobians otherwise
         P = self._place(q, t, gradient and self._batch is None)
         n, T = self._k_scene(P, self._body_f, self._body_joint, self._box_f, self._scene_pid,

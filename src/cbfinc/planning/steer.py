@@ -42,6 +42,7 @@ from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry._piece_kernels import warm_up_once as warm_piece_kernels
 from cbfinc.geometry.motion import MotionValidator
+from cbfinc.planning._fused_rollout import ASK_PYTHON, COLLIDED, FusedRollout
 from cbfinc.planning.trajectory import segment_duration
 from cbfinc.robots.robot import Robot
 
@@ -283,7 +284,11 @@ class ControllerSteer:
     verdicts, less work. Set ``coarse_check=False`` to check step by step always.
 
     The per-step bookkeeping (integration, joint limits, goal / stuck / stall tests) runs in
-    compiled kernels (``control/_rollout_kernels.py``), the same for every controller.
+    compiled kernels (``control/_rollout_kernels.py``), the same for every controller. For the
+    two steers Table I times (the nominal LQR, and the learned CBF-QP filter on the signed
+    distance observation) with the discrete validator, whole runs of control steps go through
+    one compiled loop (``planning/_fused_rollout.py``) that calls the same kernels, handing
+    back to the step-by-step code wherever coal must decide: the same edges and counts.
 
     Args:
         controller: any :class:`~cbfinc.control.Controller`; None: the nominal LQR for the
@@ -306,6 +311,10 @@ class ControllerSteer:
 
     Online time: the wall time of the observation and controller calls (network, Lie
     derivative, nominal, QP and their bookkeeping), as the paper defines it.
+
+    Attributes:
+        control_steps: control steps run by :meth:`extend` so far (every call of the
+            controller, or its compiled equivalent).
     """
 
     def __init__(
@@ -354,6 +363,8 @@ class ControllerSteer:
         self.observe = observe
         self.coarse_check = bool(coarse_check)
         self._lqr: tuple[Robot, LqrController] | None = None
+        self._fused: tuple[tuple, FusedRollout | None] | None = None
+        self.control_steps = 0
         # the roll-out's compiled kernels, loaded before the first timed extension
         warm_rollout_kernels()
         warm_piece_kernels()
@@ -373,12 +384,25 @@ class ControllerSteer:
             self._lqr = (robot, LqrController(robot.u_max, control_dt=self.sim.control_dt))
         return self._lqr[1]
 
+    def _fused_loop(self, robot: Robot, validator: MotionValidator) -> FusedRollout | None:
+        """The compiled loop for this steer with ``validator`` (None where it does not apply),
+        kept while the controller, hook, validator and world stay the same objects."""
+        key = (self.controller, self.observe, validator, validator.world, robot,
+               validator.settings)
+        if self._fused is None or any(a is not b for a, b in zip(self._fused[0], key,
+                                                                  strict=True)):
+            lqr = self._controller_for(robot) if self.controller is None else None
+            self._fused = (key, FusedRollout.for_steer(self.controller, self.observe, validator,
+                                                       lqr))
+        return self._fused[1]
+
     def extend(self, q_from: np.ndarray, t_from: float, target: np.ndarray,
                validator: MotionValidator, rng: np.random.Generator, is_goal: bool = False
                ) -> Edge:
         """Roll the controller out from ``q_from`` toward ``target``; see :class:`Steer`."""
         robot, q0, goal, t0 = _extension_inputs(validator, q_from, t_from, target)
         controller = self._controller_for(robot)
+        fused = self._fused_loop(robot, validator)
         observe = self.observe
         n_seg = self.segments_goal if is_goal else self.segments_random
         total = n_seg * self.segment_steps
@@ -403,11 +427,26 @@ class ControllerSteer:
         online = 0.0
         k = 0
         collided = stuck = stalled = False
+        if fused is not None:
+            ev_f = np.array([tol, stuck_tol, stall_ratio])
+            ev_i = np.array([window, stall_w], dtype=np.int64)
         while k < total:
+            if fused is not None:
+                # compiled control steps until the roll-out ends or a step needs coal
+                k, code, spent, decided = fused.run(k, total, self.sim.substeps, rollout,
+                                                    h_steps, corr_steps, dist, arc, goal, ev_f,
+                                                    ev_i)
+                online += spent
+                self.control_steps += decided
+                if code != ASK_PYTHON:
+                    collided = code == COLLIDED
+                    stuck, stalled = code == STUCK, code == STALLED
+                    break
             q, t = states[k], tl[k]
             c0 = clock()
             obs = observe(q, t) if observe is not None else None
             cs = step(q, obs, goal, t)
+            self.control_steps += 1
             # online time = the whole observation and controller calls (network, Lie
             # derivative, nominal, QP and their bookkeeping), as the paper defines it
             online += clock() - c0

@@ -1,0 +1,167 @@
+"""The closest robot-scene pair of one configuration in one compiled call (a learned steer's
+observation).
+
+:meth:`~cbfinc.geometry.world.CollisionWorld.clearance` with coal costs pinocchio's kinematics
+and geometry placements, a bound kernel, and ~5 coal distance calls with their result objects:
+~30-40 µs of a Panda control step, most of it crossing the bindings. Here one ``numba`` kernel
+does the same search: the compiled kinematics (:mod:`._state_kernels`), the sphere bound of
+every (body, obstacle) pair, exact distances by GJK (:mod:`._gjk`) visited in increasing order
+of bound until the next bound exceeds the best distance (the search of ``CollisionWorld``),
+the floor exactly (the body's lowest point), and the gradient nᵀJ of the winning pair.
+
+It answers only where every pair it visits is separated by more than :data:`._gjk.CONTACT`;
+otherwise (contact or penetration: EPA's depth is coal's) the caller runs coal's search. The
+answer equals coal's to GJK's tolerance (~1e-9 m; tests/test_scene_search.py): the same pair,
+unless two pairs are that close to a tie, and the same gradient where the witness point is
+unique (for parallel faces any point of the touching patch is a witness; coal and this kernel
+may pick different ones).
+
+This kernel serves the observation only, a controller's input: no collision verdict of the
+validators depends on it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cbfinc.geometry import _gjk, _state_kernels
+
+#: True when the kernel is compiled.
+USE_NUMBA = _state_kernels.USE_NUMBA and _gjk.USE_NUMBA
+
+#: Statuses of :func:`scene_clearance_numba`.
+FOUND, ASK_COAL, NO_PAIR = 0, 1, 2
+
+
+if USE_NUMBA:
+
+    from cbfinc._numba import cached_njit as _jit
+    from cbfinc.geometry._gjk import (
+        FLOAT_ROWS,
+        INT_SIZE,
+        OVERLAP,
+        WITNESS_A,
+        WITNESS_B,
+        gjk_distance,
+        set_body,
+        set_box,
+        support,
+    )
+    from cbfinc.geometry._state_kernels import _joint_poses
+
+    @_jit
+    def scene_clearance_numba(q, t, chain_i, chain_f, body_joint, body_f, box_f, scene_pid,
+                              geo_i, geo_f, verts, adj, out):
+        """The closest (body, obstacle) pair at (n,) ``q``, boxes at time ``t`` [s].
+
+        Constants: the first six of :func:`._state_kernels.pairs_to_decide_numba` and its
+        geometry (:func:`._state_kernels.pack_geometry`). Fills ``out`` (10 + n,) with
+        [distance, p_robot (3), p_other (3), normal (3, from the obstacle toward the robot),
+        ∂d/∂q (n)] and returns (status, pair id, body, obstacle column): status :data:`FOUND`,
+        :data:`ASK_COAL` (a visited pair is in contact or penetrating: ``out`` is not filled)
+        or :data:`NO_PAIR`.
+        """
+        B = body_joint.shape[0]
+        K = box_f.shape[0]
+        n_cols = scene_pid.shape[0] // B if B else 0
+        n = q.shape[0]
+        P = np.empty((chain_i.shape[1], 12))
+        R3, A3, v3 = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+        _joint_poses(q, chain_i[0], chain_i[1], chain_i[2], chain_f[:, 0:3], chain_f[:, 3:15],
+                     P, R3, v3, A3)
+        C = np.empty((B, 3))
+        for b in range(B):
+            j = body_joint[b]
+            for a in range(3):
+                C[b, a] = (P[j, a] * body_f[b, 0] + P[j, 3 + a] * body_f[b, 1]
+                           + P[j, 6 + a] * body_f[b, 2] + P[j, 9 + a])
+        # every pair's sphere bound (the bound of ._kernels), slot order b * n_cols + k
+        slots = B * n_cols
+        lb = np.full(slots, math.inf)
+        bc = np.empty((max(K, 1), 3))
+        for k in range(K):
+            for a in range(3):
+                bc[k, a] = box_f[k, a] + box_f[k, 3 + a] * t
+        for b in range(B):
+            r = body_f[b, 3]
+            for k in range(n_cols):
+                if scene_pid[b * n_cols + k] < 0:
+                    continue
+                if k == K:  # the floor
+                    lb[b * n_cols + k] = C[b, 2] - r
+                    continue
+                dx, dy, dz = C[b, 0] - bc[k, 0], C[b, 1] - bc[k, 1], C[b, 2] - bc[k, 2]
+                f = box_f[k]
+                ex = abs(dx * f[6] + dy * f[7] + dz * f[8]) - f[15]
+                ey = abs(dx * f[9] + dy * f[10] + dz * f[11]) - f[16]
+                ez = abs(dx * f[12] + dy * f[13] + dz * f[14]) - f[17]
+                px, py, pz = max(ex, 0.0), max(ey, 0.0), max(ez, 0.0)
+                lb[b * n_cols + k] = (math.sqrt(px * px + py * py + pz * pz)
+                                      + min(max(max(ex, ey), ez), 0.0) - r)
+        # exact distances in increasing bound order (ties: lower slot), until bound >= best
+        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
+        pa, pb = np.empty(3), np.empty(3)
+        best_pa, best_pb = np.empty(3), np.empty(3)
+        best = math.inf
+        best_slot = -1
+        done = np.zeros(slots, dtype=np.bool_)
+        for _ in range(slots):
+            slot = -1
+            low = math.inf
+            for s in range(slots):
+                if not done[s] and lb[s] < low:
+                    low, slot = lb[s], s
+            if slot < 0 or low >= best:
+                break
+            done[slot] = True
+            b, k = slot // n_cols, slot % n_cols
+            set_body(F, I, 0, geo_i, geo_f, b, P, body_joint[b])
+            if k == K:  # the floor: the body's lowest point, exactly (negative if below)
+                pa[0], pa[1], pa[2], _ = support(F, I, 0, verts, adj, 0.0, 0.0, -1.0, -1)
+                d = pa[2]
+                pb[0], pb[1], pb[2] = pa[0], pa[1], 0.0
+            else:
+                set_box(F, I, 1, box_f, k, t)
+                status, d, _ = gjk_distance(F, I, verts, adj)
+                if status == OVERLAP:
+                    return ASK_COAL, -1, -1, -1
+                for r in range(3):
+                    pa[r], pb[r] = F[WITNESS_A, r], F[WITNESS_B, r]
+            if d < best:
+                best, best_slot = d, slot
+                for r in range(3):
+                    best_pa[r], best_pb[r] = pa[r], pb[r]
+        if best_slot < 0:
+            return NO_PAIR, -1, -1, -1
+        b, k = best_slot // n_cols, best_slot % n_cols
+        out[0] = best
+        for r in range(3):
+            out[1 + r], out[4 + r] = best_pa[r], best_pb[r]
+        if k == K:
+            out[7], out[8], out[9] = 0.0, 0.0, 1.0
+        else:
+            for r in range(3):
+                out[7 + r] = (best_pa[r] - best_pb[r]) / best
+        # ∂d/∂q = nᵀ J(p_robot): per ancestor joint i, n·(a_i × (p − o_i)), or n·a_i if
+        # prismatic (as _state_kernels.normal_gradient_numba)
+        for i in range(n):
+            out[10 + i] = 0.0
+        nx, ny, nz = out[7], out[8], out[9]
+        i = body_joint[b]
+        while i > 0:
+            lx, ly, lz = chain_f[i, 0], chain_f[i, 1], chain_f[i, 2]
+            ax = P[i, 0] * lx + P[i, 3] * ly + P[i, 6] * lz
+            ay = P[i, 1] * lx + P[i, 4] * ly + P[i, 7] * lz
+            az = P[i, 2] * lx + P[i, 5] * ly + P[i, 8] * lz
+            if chain_i[2, i] == 0:
+                rx, ry, rz = best_pa[0] - P[i, 9], best_pa[1] - P[i, 10], best_pa[2] - P[i, 11]
+                out[10 + chain_i[1, i]] = (nx * (ay * rz - az * ry) + ny * (az * rx - ax * rz)
+                                           + nz * (ax * ry - ay * rx))
+            else:
+                out[10 + chain_i[1, i]] = nx * ax + ny * ay + nz * az
+            i = chain_i[0, i]
+        return FOUND, scene_pid[best_slot], b, k
+else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
+    scene_clearance_numba = None

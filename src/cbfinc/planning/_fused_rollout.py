@@ -1,0 +1,304 @@
+"""A roll-out's control steps in one compiled loop: the planner's inner loop without Python.
+
+:meth:`ControllerSteer.extend <cbfinc.planning.steer.ControllerSteer.extend>` runs, per control
+step, an observation, a controller, the integration of the held command, the motion check of
+its sim steps and the goal / stuck / stall tests. Each is a compiled kernel already, but
+between them sit ~15 Python calls (arguments, result objects, returned arrays), which cost
+more than the kernels. Here the same kernels run in one ``numba`` loop over the control steps,
+for the two steers Table I times:
+
+* the learned steer (sCBF-INC): the scene clearance of :mod:`cbfinc.geometry._scene_search`,
+  the fused CBF-QP filter of :mod:`cbfinc.control._cbf_qp_kernel`;
+* the nominal LQR (vanilla RRT's roll-out): the saturated LQR command, the same operations.
+
+Both with the discrete validator (Table I's): the examined states of
+:mod:`cbfinc.geometry._piece_kernels`, their pairs decided by the bounds and GJK certificates
+of :mod:`cbfinc.geometry._state_kernels`, the observed clearance as the certificate of the
+scene part (:meth:`MotionValidator._piece_discrete
+<cbfinc.geometry.motion.MotionValidator._piece_discrete>`), and the roll-out kernels of
+:mod:`cbfinc.control._rollout_kernels`.
+
+The loop hands a control step back to Python (:data:`ASK_PYTHON`) wherever coal must answer
+(a visited pair in contact during the observation, a pair no bound separates in the motion
+check: every collision ends this way) or an error must be raised (a non-finite barrier): the
+caller then runs that step exactly as before and calls the loop again for the next one. So
+every edge, state count and ``checks`` count is the one the step-by-step path gives
+(tests/test_fused_rollout.py compares them), and coal still decides every collision.
+
+Online time (the paper's, observation + controller) is read from ``time.perf_counter`` around
+those two parts of each step, in object mode (~0.7 µs per read).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from cbfinc._numba import numba_enabled
+
+#: True when the loop is compiled.
+USE_NUMBA = numba_enabled()
+
+#: Outcomes of :func:`rollout_numba`: the horizon is used up; an event (reached, stuck,
+#: stalled: the codes of control/_rollout_kernels.py, 1-3); a collision (or joint limit) cut
+#: the last piece; the control step at k must be run by Python.
+DONE, COLLIDED, ASK_PYTHON = 0, 4, 5
+
+#: Entries of the float results array: online time [s], examined states, states whose scene
+#: part the observation proved, control steps decided, the last observed scene distance [m]
+#: and the sim step of that observation (-1: none).
+ONLINE, CHECKS, CERTIFIED, STEPS, LAST_DISTANCE, LAST_OBSERVED = 0, 1, 2, 3, 4, 5
+
+
+def clock() -> float:
+    """``time.perf_counter()`` (called from the compiled loop in object mode)."""
+    return time.perf_counter()
+
+
+if USE_NUMBA:
+
+    from numba import njit, objmode
+
+    from cbfinc._numba import cached_njit as _jit
+    from cbfinc.control._cbf_qp_kernel import OK as _FILTER_OK
+    from cbfinc.control._cbf_qp_kernel import cbf_qp_step
+    from cbfinc.control._rollout_kernels import NO_EVENT, first_event_numba, hold_piece_numba
+    from cbfinc.geometry._gjk import FLOAT_ROWS, INT_SIZE
+    from cbfinc.geometry._piece_kernels import examined_states_numba
+    from cbfinc.geometry._scene_search import FOUND, scene_clearance_numba
+    from cbfinc.geometry._state_kernels import _state_pairs
+
+    @njit(cache=True)  # not nogil: object mode holds the GIL (numba warns otherwise)
+    def _now():
+        """``time.perf_counter()`` from compiled code [s]."""
+        with objmode(t="float64"):
+            t = clock()
+        return t
+
+    @_jit
+    def rollout_numba(k, total, sub, learned, states, controls, times, h_steps, corr, dist,
+                      arc, offsets, lower, upper, goal, ev_f, ev_i, val_f, reach, chain_i,
+                      chain_f, body_joint, body_f, box_f, scene_pid, self_i, self_rsum, geo_i,
+                      geo_f, verts, adj, do_scene, do_self, weights, weights_t, biases, dims,
+                      w_out, b_out, gain, u_max, alpha, penalty, out):
+        """Control steps from sim step ``k`` until the roll-out ends or Python must step.
+
+        ``states`` / ``controls`` / ``times`` (the :class:`~cbfinc.control.rollout.ZohRollout`
+        arrays), ``h_steps``, ``corr``, ``dist``, ``arc``: the steer's per-step buffers, filled
+        as :meth:`ControllerSteer.extend` fills them; ``total`` sim steps, ``sub`` per control
+        step, ``offsets`` (sub, 1) their i·dt, joint limits ``lower``/``upper`` (stop mode);
+        ``learned``: the CBF-QP filter (else the plain LQR); ``ev_f`` = (goal tolerance, stuck
+        tolerance, stall ratio), ``ev_i`` = (stuck window, stall window); ``val_f`` =
+        (resolution [rad], v_max [m/s], margin [m], contact tolerance [m]), ``reach`` (n,): the
+        discrete validator's; then the world's constants (:mod:`._state_kernels`,
+        :mod:`._scene_search`) and the filter's (:class:`FusedStateCbfStep
+        <cbfinc.control._cbf_qp_kernel.FusedStateCbfStep>`; the LQR gain and ``u_max`` serve
+        both steers). ``out`` (6,): see :data:`ONLINE` ... (added to; the last observation set).
+
+        Returns (k, code): the sim steps kept, and :data:`DONE`, an event code, :data:`COLLIDED`
+        or :data:`ASK_PYTHON` (k: the control step to run in Python).
+        """
+        n = states.shape[1]
+        tol, stuck_tol, stall_ratio = ev_f[0], ev_f[1], ev_f[2]
+        window, stall_w = ev_i[0], ev_i[1]
+        resolution, v_max, margin, contact_tol = val_f[0], val_f[1], val_f[2], val_f[3]
+        u = np.empty(n)
+        u_nom = np.empty(n)
+        clear = np.empty(10 + n)
+        B = body_joint.shape[0]
+        P = np.empty((chain_i.shape[1], 12))
+        C = np.empty((B, 3))
+        W = np.empty((B, 12))
+        have = np.zeros(B, dtype=np.bool_)
+        pids = np.empty(scene_pid.shape[0] + self_i.shape[0], dtype=np.int64)
+        R3, A3 = np.empty((3, 3)), np.empty((3, 3))
+        v3, bc, grown = np.empty(3), np.empty(3), np.empty(3)
+        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
+        while k < total:
+            t = times[k]
+            c0 = _now()
+            h = math.nan
+            scene_free = -math.inf
+            if learned:
+                status, _, _, _ = scene_clearance_numba(
+                    states[k], t, chain_i, chain_f, body_joint, body_f, box_f, scene_pid,
+                    geo_i, geo_f, verts, adj, clear)
+                if status != FOUND:
+                    return k, ASK_PYTHON  # coal answers (contact), or raises (no pair)
+                d = clear[0]
+                fstatus, h, _, _, _ = cbf_qp_step(
+                    states[k], d, clear[10:], goal, weights, weights_t, biases, dims, w_out,
+                    b_out, gain, u_max, alpha, penalty, u, u_nom)
+                if fstatus != _FILTER_OK:
+                    return k, ASK_PYTHON  # the NumPy path raises its error
+                scene_free = d - margin - contact_tol
+            else:
+                for i in range(n):
+                    s = 0.0
+                    for j in range(n):
+                        s += (goal[j] - states[k, j]) * gain[i, j]
+                    u[i] = min(max(s, -u_max[i]), u_max[i])
+            online = _now() - c0
+            m = min(sub, total - k)
+            last = hold_piece_numba(states, controls, k, m, u, offsets, lower, upper, 2)
+            if last < 0:
+                return k, ASK_PYTHON  # a non-finite command: Python raises
+            # the discrete check of the piece states[k : k + last + 1]
+            safe = 0
+            examined = 0
+            certified = 0
+            if last > 0:
+                ok, X, tx, step_of, sweep = examined_states_numba(
+                    states[k:k + last + 1], times[k:k + last + 1], resolution, reach, v_max)
+                if not ok:
+                    return k, ASK_PYTHON  # a near tie: the NumPy version decides the states
+                M = X.shape[0]
+                hit = M
+                for i in range(M):
+                    skip = sweep[i] <= scene_free
+                    scene_i = do_scene and not skip
+                    n_pairs, _ = _state_pairs(X[i], tx[i], scene_i, do_self, margin, chain_i,
+                                              chain_f, body_joint, body_f, box_f, scene_pid,
+                                              self_i, self_rsum, geo_i, geo_f, verts, adj, P,
+                                              C, W, have, pids, 0, R3, A3, v3, bc, grown, F,
+                                              I)
+                    if n_pairs > 0:
+                        hit = i  # a pair for coal: maybe a collision
+                        break
+                    if skip:
+                        certified += 1
+                if hit < M:
+                    return k, ASK_PYTHON
+                examined = M
+                safe = last
+            # the step is decided: commit it
+            for i in range(m):
+                h_steps[k + i] = h
+            if learned:
+                s = 0.0
+                for i in range(n):
+                    s += (u[i] - u_nom[i]) * (u[i] - u_nom[i])
+                for i in range(m):
+                    corr[k + i] = math.sqrt(s)
+                out[LAST_DISTANCE] = clear[0]
+                out[LAST_OBSERVED] = k
+            out[ONLINE] += online
+            out[CHECKS] += examined
+            out[CERTIFIED] += certified
+            out[STEPS] += 1
+            end, event = first_event_numba(states, k, safe, goal, tol, window, stuck_tol,
+                                           stall_w, stall_ratio, dist, arc)
+            k += end
+            if event != NO_EVENT:
+                return k, event
+            if safe < m:
+                return k, COLLIDED
+        return k, DONE
+else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
+    rollout_numba = None
+
+
+class FusedRollout:
+    """The packed constants of :func:`rollout_numba` for one steer, world and validator.
+
+    Build it with :meth:`for_steer`, which returns None where the loop does not apply (then
+    every control step runs in Python, as before).
+    """
+
+    def __init__(self, learned: bool, validator, gain: np.ndarray, u_max: np.ndarray,
+                 mlp: tuple, alpha: float, penalty: float) -> None:
+        world = validator.world
+        settings = validator.settings
+        self.learned = learned
+        self.validator = validator
+        self.world = world
+        batch = world._batch
+        self._world_args = (*batch[:12], world._n_cols > 0, len(world._self_pid) > 0)
+        self._val_f = np.array([settings.resolution, validator._v_max, settings.margin,
+                                settings.contact_tolerance])
+        self._reach = np.ascontiguousarray(validator._reach, dtype=np.float64)
+        self._filter_args = (*mlp, np.ascontiguousarray(gain, dtype=np.float64),
+                             np.ascontiguousarray(u_max, dtype=np.float64), float(alpha),
+                             float(penalty))
+        self._out = np.zeros(6)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's disk cache) the loop now, not in a timed roll-out: a
+        run over an empty horizon, which returns at once."""
+        from cbfinc.control.dynamics import SimulationSettings
+        from cbfinc.control.rollout import ZohRollout
+
+        n = len(self._reach)
+        rollout = ZohRollout(np.zeros(n), SimulationSettings(), 1)
+        buffers = np.zeros(2)
+        self.run(1, 1, 1, rollout, buffers, buffers, buffers, buffers, np.zeros(n),
+                 np.zeros(3), np.zeros(2, dtype=np.int64))
+
+    @classmethod
+    def for_steer(cls, controller, observe, validator, lqr) -> FusedRollout | None:
+        """The loop for a :class:`~cbfinc.planning.steer.ControllerSteer`'s ``controller``
+        (None: its ``lqr``) and ``observe`` hook with ``validator``, or None where it does not
+        apply: numba off; a validator other than the discrete :class:`MotionValidator
+        <cbfinc.geometry.motion.MotionValidator>`; a world without compiled constants; a
+        controller other than the clipped LQR without observation, or the fused CBF-QP filter
+        over it with the :class:`SignedDistanceObservation
+        <cbfinc.geometry.observation.SignedDistanceObservation>` of the validator's world."""
+        if not USE_NUMBA:
+            return None
+        from cbfinc.control.cbf_filter import CbfQpFilter
+        from cbfinc.control.lqr import LqrController
+        from cbfinc.geometry.motion import MotionValidator
+        from cbfinc.geometry.observation import SignedDistanceObservation
+
+        if type(validator) is not MotionValidator or validator.settings.method != "discrete":
+            return None
+        world = validator.world
+        if world._batch is None:
+            return None
+        nominal = lqr if controller is None else controller
+        if type(nominal) is LqrController and observe is None:
+            if nominal.saturation != "clip":
+                return None
+            none = (np.zeros(1), np.zeros(1), np.zeros(1), np.zeros((1, 2), dtype=np.int64),
+                    np.zeros(1), 0.0)
+            return cls(False, validator, nominal.gain, nominal.u_max, none, 0.0, 0.0)
+        if type(controller) is not CbfQpFilter or controller._fused is None:
+            return None
+        source = getattr(observe, "__self__", None)
+        if (type(source) is not SignedDistanceObservation
+                or getattr(observe, "__func__", None) is not SignedDistanceObservation.observe
+                or source.world is not world or world._search_constants is None):
+            return None
+        f = controller._fused
+        return cls(True, validator, f.gain, f.u_max,
+                   (f.weights, f.weights_t, f.biases, f.dims, f.w_out, f.b_out), f.alpha,
+                   f.penalty)
+
+    def run(self, k: int, total: int, sub: int, rollout, h_steps: np.ndarray,
+            corr: np.ndarray, dist: np.ndarray, arc: np.ndarray, goal: np.ndarray,
+            ev_f: np.ndarray, ev_i: np.ndarray) -> tuple[int, int, float, int]:
+        """:func:`rollout_numba` from sim step ``k`` on ``rollout``'s arrays; adds to the
+        validator's ``checks`` and ``certified``, and leaves the world as the last observation
+        would have (its time, its remembered distance). Returns (k, code, online time [s],
+        control steps decided)."""
+        out = self._out
+        out[:] = 0.0
+        out[LAST_OBSERVED] = -1.0
+        k_end, code = rollout_numba(
+            k, total, sub, self.learned, rollout.states, rollout.controls, rollout.times,
+            h_steps, corr, dist, arc, rollout._offsets, rollout._lower, rollout._upper, goal,
+            ev_f, ev_i, self._val_f, self._reach, *self._world_args, *self._filter_args, out)
+        validator = self.validator
+        validator.checks += int(out[CHECKS])
+        validator.certified += int(out[CERTIFIED])
+        rollout.steps = k_end
+        observed = int(out[LAST_OBSERVED])
+        if observed >= 0:
+            t = float(rollout.times[observed])
+            self.world.set_time(t)
+            self.world._remember_scene_distance(rollout.states[observed],
+                                                float(out[LAST_DISTANCE]))
+        return k_end, code, float(out[ONLINE]), int(out[STEPS])

@@ -1,0 +1,118 @@
+"""The compiled roll-out loop (planning/_fused_rollout.py) gives the step-by-step roll-out's
+edges and counts, and is used exactly where it applies."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from cbfinc.control import LqrController
+from cbfinc.geometry import CollisionWorld, MotionCheckSettings, MotionValidator
+from cbfinc.geometry.observation import SignedDistanceObservation
+from cbfinc.methods import get_method, get_profile, load_artefacts, make_steer
+from cbfinc.planning import ControllerSteer, _fused_rollout
+from cbfinc.robots import load_robot
+from cbfinc.scene import Box, Scene
+
+needs_numba = pytest.mark.skipif(not _fused_rollout.USE_NUMBA, reason="numba kernels disabled")
+
+
+def _steer(kind: str, robot, world, stall: int | None) -> ControllerSteer:
+    if kind == "lqr":
+        return ControllerSteer(LqrController(robot.u_max), stall_window=stall)
+    learned = make_steer("scbf-rrt", robot, world,
+                         artefacts=load_artefacts(get_method("scbf-rrt"), robot, {}))
+    return ControllerSteer(learned.controller, observe=learned.observe, stall_window=stall)
+
+
+def _step_by_step(steer: ControllerSteer) -> ControllerSteer:
+    """The same steer with the compiled loop switched off."""
+    steer._fused_loop = lambda robot, validator: None
+    return steer
+
+
+def _same_edges(a, b) -> None:
+    assert np.array_equal(a.states, b.states)
+    assert np.array_equal(a.controls, b.controls) and np.array_equal(a.times, b.times)
+    for name in ("reached", "collided", "stuck", "stalled", "steps", "breaks"):
+        assert getattr(a, name) == getattr(b, name), name
+    if a.h is None:
+        assert b.h is None
+    else:
+        np.testing.assert_array_equal(a.h, b.h)
+        # |u − u_nom| is summed in another order than NumPy's dot (a read-out, no decision)
+        np.testing.assert_allclose(a.correction, b.correction, rtol=1e-12, atol=1e-15)
+
+
+@needs_numba
+@pytest.mark.parametrize("name", ["panda", "magician"])
+@pytest.mark.parametrize("kind", ["lqr", "learned"])
+def test_loop_gives_the_step_by_step_edges_and_counts(name: str, kind: str) -> None:
+    """Shipped hard scenes (and one with moving boxes), random and goal extensions, with and
+    without the stall test: bit-identical edges, the same checks, certificates and control
+    steps; collisions (which always go back to coal) happen."""
+    robot = load_robot(name)
+    problems = list(get_profile(robot).problem_set("hard").problems[:3])
+    moving = Scene((Box((0.45, 0.1, 0.35), (0.08, 0.08, 0.08), velocity=(-0.3, 0.0, 0.0)),
+                    Box((0.1, 0.45, 0.3), (0.06, 0.1, 0.06), velocity=(0.0, -0.2, 0.1))))
+    scenes = [p.scene for p in problems] + [moving]
+    collided = 0
+    for index, scene in enumerate(scenes):
+        world = CollisionWorld(robot, scene)
+        world_ref = copy.deepcopy(world)
+        validator = MotionValidator(world, MotionCheckSettings(method="discrete"))
+        reference = MotionValidator(world_ref, validator.settings)
+        stall = 12 if index == 1 else None
+        fast = _steer(kind, robot, world, stall)
+        slow = _step_by_step(_steer(kind, robot, world_ref, stall))
+        assert fast._fused_loop(robot, validator) is not None
+        rng = np.random.default_rng([index, 3])
+        starts = [q for q in robot.sample_uniform(rng, 120) if not world.in_collision(q)][:12]
+        for i, q0 in enumerate(starts):
+            target = robot.sample_uniform(rng)
+            t0 = 0.5 * i if scene is moving else 0.0
+            a = fast.extend(q0, t0, target, validator, rng, is_goal=i % 3 == 0)
+            b = slow.extend(q0, t0, target, reference, rng, is_goal=i % 3 == 0)
+            _same_edges(a, b)
+            collided += a.collided
+            if kind == "learned" and a.moved:
+                assert a.online_time > 0.0
+        assert (validator.checks, validator.certified) == (reference.checks,
+                                                           reference.certified)
+        assert fast.control_steps == slow.control_steps > 0
+    assert collided > 5
+
+
+@needs_numba
+def test_loop_applies_only_where_documented() -> None:
+    """The certified validator, a wrapped controller, an observation of another world, or the
+    scaled LQR keep the step-by-step roll-out."""
+    robot = load_robot("panda")
+    scene = get_profile(robot).problem_set("hard").problems[0].scene
+    world = CollisionWorld(robot, scene)
+    discrete = MotionValidator(world, MotionCheckSettings(method="discrete"))
+    certified = MotionValidator(world, MotionCheckSettings(method="certified"))
+    lqr = ControllerSteer()
+    assert lqr._fused_loop(robot, discrete) is not None
+    assert lqr._fused_loop(robot, certified) is None
+    assert ControllerSteer(LqrController(robot.u_max, saturation="scale"))._fused_loop(
+        robot, discrete) is None
+    learned = _steer("learned", robot, world, None)
+    assert learned._fused_loop(robot, discrete) is not None
+
+    class Wrapped:
+        def __init__(self, inner) -> None:
+            self.inner = inner
+
+        def step(self, q, obs, q_goal, t=0.0):
+            return self.inner.step(q, obs, q_goal, t)
+
+    wrapped = ControllerSteer(Wrapped(learned.controller), observe=learned.observe)
+    assert wrapped._fused_loop(robot, discrete) is None
+    other = ControllerSteer(learned.controller,
+                            observe=SignedDistanceObservation(CollisionWorld(robot, scene)).observe)
+    assert other._fused_loop(robot, discrete) is None
+    # and the loop is rebuilt when the validator changes
+    assert learned._fused_loop(robot, MotionValidator(world, discrete.settings)) is not None
