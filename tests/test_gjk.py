@@ -141,3 +141,16 @@ def test_every_robot_shape_is_modelled() -> None:
     for shapes in ROBOT_SHAPES.values():
         assert _gjk.pack_shapes(shapes) is not None
     assert _gjk.shape_constants(coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0)) is None
+
+
+@needs_numba
+def test_triangle_with_a_repeated_vertex() -> None:
+    """A simplex with a repeated vertex (found by a Table I run: numba raised
+    ZeroDivisionError on 0 / 0 in an edge region): the closest point of the remaining edge."""
+    F, _ = _gjk.scratch()
+    F[0], F[1], F[2] = (1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
+    weights = np.array(_gjk._closest_on_triangle(F, 0, 1, 2))
+    assert np.all(np.isfinite(weights)) and weights.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(weights @ F[0:3], [0.5, 0.5, 0.0], atol=1e-15)
+    F[2] = F[0]  # all three the same point
+    assert _gjk._closest_on_triangle(F, 0, 1, 2) == (1.0, 0.0, 0.0)

@@ -36,15 +36,3 @@ def cached_njit(f):
     except RuntimeError:  # pragma: no cover - no writable cache location
         return njit(nogil=True)(f)
 
-
-def cached_njit_inline(f):
-    """:func:`cached_njit` with ``inline="always"``: numba inlines the function into its
-    compiled callers. For small helpers that take arrays: a call between compiled functions
-    updates the reference count of every array argument, which measured ~2x the work of a
-    GJK query (tests/test_gjk.py's kernels, box against box: 0.5 µs called, 0.2 inlined)."""
-    from numba import njit
-
-    try:
-        return njit(cache=True, nogil=True, inline="always")(f)
-    except RuntimeError:  # pragma: no cover - no writable cache location
-        return njit(nogil=True, inline="always")(f)

@@ -254,8 +254,10 @@ if USE_NUMBA:
         d4 = -(acx * S[b, 0] + acy * S[b, 1] + acz * S[b, 2])
         if d3 >= 0.0 and d4 <= d3:
             return 0.0, 1.0, 0.0
+        # each edge region only where the edge has a length (a repeated vertex makes d1 = d3 =
+        # 0 and 0 / 0 here; numba raises on a division by zero)
         vc = d1 * d4 - d3 * d2
-        if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0 and d1 - d3 > 0.0:
             v = d1 / (d1 - d3)
             return 1.0 - v, v, 0.0
         d5 = -(abx * S[c, 0] + aby * S[c, 1] + abz * S[c, 2])
@@ -263,11 +265,11 @@ if USE_NUMBA:
         if d6 >= 0.0 and d5 <= d6:
             return 0.0, 0.0, 1.0
         vb = d5 * d2 - d1 * d6
-        if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0 and d2 - d6 > 0.0:
             w = d2 / (d2 - d6)
             return 1.0 - w, 0.0, w
         va = d3 * d6 - d5 * d4
-        if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0 and (d4 - d3) + (d5 - d6) > 0.0:
             w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
             return 0.0, 1.0 - w, w
         den = va + vb + vc
