@@ -116,3 +116,26 @@ def test_loop_applies_only_where_documented() -> None:
     assert other._fused_loop(robot, discrete) is None
     # and the loop is rebuilt when the validator changes
     assert learned._fused_loop(robot, MotionValidator(world, discrete.settings)) is not None
+
+
+def test_edge_from_rollout_equals_the_checked_constructor() -> None:
+    """The unchecked edge a roll-out builds has the fields the checked constructor gives."""
+    from cbfinc.planning.steer import Edge
+
+    rng = np.random.default_rng(4)
+    T, n = 31, 7
+    args = (rng.normal(size=(T, n)), rng.normal(size=(T - 1, n)), np.arange(T) / 120.0, True,
+            False, 0.25, T - 1, False, True, (10, 20, T - 1), rng.normal(size=T - 1),
+            rng.normal(size=T - 1))
+    fast = Edge._from_rollout(*args)
+    checked = Edge(*args)
+    inputs = {"states": args[0], "controls": args[1], "times": args[2], "h": args[10],
+              "correction": args[11]}
+    for name, given in inputs.items():
+        a, b = getattr(fast, name), getattr(checked, name)
+        assert np.array_equal(a, b) and a.dtype == np.float64 and not a.flags.writeable
+        assert not np.shares_memory(a, given)  # a copy: the roll-out reuses no buffer, but
+        # the edge must not change if one did
+    for name in ("reached", "collided", "online_time", "steps", "stuck", "stalled", "breaks"):
+        assert getattr(fast, name) == getattr(checked, name)
+        assert type(getattr(fast, name)) is type(getattr(checked, name))

@@ -65,6 +65,11 @@ def count(value: Any, name: str, minimum: int = 1) -> int:
 
 def vector(value: Any, name: str, n: int) -> np.ndarray:
     """Return ``value`` as a finite (n,) float64 array (not copied if it already is one)."""
+    # fast path for the planner's own arrays: v·v is finite iff every entry is, unless an
+    # entry beyond ~1e154 overflows it, which then takes the full check below
+    if (type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,)
+            and math.isfinite(float(value @ value))):
+        return value
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):

@@ -14,6 +14,7 @@ stop; data collection) or reported (the steer ends its edge before them).
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
@@ -27,6 +28,15 @@ from cbfinc.errors import InvalidInputError
 #: limits (a joint stop); ``"stop"`` leaves the states alone and keeps only the sim steps of a
 #: piece before the first one outside the limits.
 AtLimit = Literal["clip", "stop"]
+
+
+@functools.lru_cache(maxsize=64)
+def _offsets(count: int, dt: float, first: int = 1) -> np.ndarray:
+    """(count, 1) read-only i·dt for i = first, first + 1, ... [s] (kept: a roll-out is built
+    per extension, and these are the same every time)."""
+    out = (dt * np.arange(first, first + count, dtype=np.float64))[:, None]
+    out.flags.writeable = False
+    return out
 
 
 class ZohPiece(NamedTuple):
@@ -95,10 +105,10 @@ class ZohRollout:
         self._sub = sim.substeps
         dt = sim.sim_dt
         # the offsets i·dt of one piece, (substeps, 1); the same products for every piece
-        self._offsets = (dt * np.arange(1, self._sub + 1, dtype=np.float64))[:, None]
+        self._offsets = _offsets(self._sub, dt)
         self.states = np.empty((total + 1, n))
         self.controls = np.empty((total, n))
-        self.times = start_time + dt * np.arange(total + 1)
+        self.times = start_time + _offsets(total + 1, dt, first=0)[:, 0]
         self.states[0] = q
         self.steps = 0
 

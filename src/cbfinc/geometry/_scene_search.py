@@ -49,7 +49,7 @@ if USE_NUMBA:
         set_box,
         support,
     )
-    from cbfinc.geometry._state_kernels import _joint_poses
+    from cbfinc.geometry._state_kernels import _body_box_world, _joint_poses, boxes_gap
 
     @_jit
     def scene_clearance_numba(q, t, chain_i, chain_f, body_joint, body_f, box_f, scene_pid,
@@ -107,7 +107,14 @@ if USE_NUMBA:
         best = math.inf
         best_slot = -1
         done = np.zeros(slots, dtype=np.bool_)
-        for _ in range(slots):
+        # the sphere bound is tightened lazily, pair by pair as the search reaches it, by the
+        # gap between the body's oriented box and the obstacle (another lower bound): a pair
+        # whose box gap puts it behind another goes back into the queue without a GJK call
+        tight = np.zeros(slots, dtype=np.bool_)
+        W = np.empty((B, 12))
+        have = np.zeros(B, dtype=np.bool_)
+        Ub = np.empty((3, 3))
+        while True:
             slot = -1
             low = math.inf
             for s in range(slots):
@@ -115,8 +122,21 @@ if USE_NUMBA:
                     low, slot = lb[s], s
             if slot < 0 or low >= best:
                 break
-            done[slot] = True
             b, k = slot // n_cols, slot % n_cols
+            if k < K and not tight[slot]:
+                tight[slot] = True
+                if not have[b]:
+                    _body_box_world(P, body_joint[b], body_f[b, 5:17], W[b])
+                    have[b] = True
+                for r in range(3):
+                    for c in range(3):
+                        Ub[r, c] = box_f[k, 6 + 3 * c + r]
+                gap = boxes_gap(W[b, 0:3], W[b, 3:12].reshape(3, 3).T, body_f[b, 17:20],
+                                bc[k], Ub, box_f[k, 15:18])
+                if gap > low:
+                    lb[slot] = gap
+                    continue  # back into the queue at its tighter bound
+            done[slot] = True
             set_body(F, I, 0, geo_i, geo_f, b, P, body_joint[b])
             if k == K:  # the floor: the body's lowest point, exactly (negative if below)
                 pa[0], pa[1], pa[2], _ = support(F, I, 0, verts, adj, 0.0, 0.0, -1.0, -1)

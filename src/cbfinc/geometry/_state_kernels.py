@@ -266,6 +266,43 @@ if USE_NUMBA:
         return False
 
     @_jit
+    def boxes_gap(ca, Ua, ea, cb, Ub, eb):
+        """A lower bound on the distance between two oriented boxes (centres c, axes U[:, i],
+        half extents e) [m]: the largest gap between their projections on the 15 axes of the
+        separating-axis test, each over the axis' length (negative when no axis separates)."""
+        R = np.empty((3, 3))
+        AR = np.empty((3, 3))
+        for i in range(3):
+            for k in range(3):
+                R[i, k] = Ua[0, i] * Ub[0, k] + Ua[1, i] * Ub[1, k] + Ua[2, i] * Ub[2, k]
+                AR[i, k] = abs(R[i, k]) + 1e-9  # conservative for near-parallel edges
+        d0, d1, d2 = cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]
+        t0 = d0 * Ua[0, 0] + d1 * Ua[1, 0] + d2 * Ua[2, 0]
+        t1 = d0 * Ua[0, 1] + d1 * Ua[1, 1] + d2 * Ua[2, 1]
+        t2 = d0 * Ua[0, 2] + d1 * Ua[1, 2] + d2 * Ua[2, 2]
+        t = (t0, t1, t2)
+        best = -math.inf
+        for i in range(3):
+            gap = abs(t[i]) - (ea[i] + eb[0] * AR[i, 0] + eb[1] * AR[i, 1] + eb[2] * AR[i, 2])
+            best = max(best, gap)
+        for k in range(3):
+            gap = abs(t0 * R[0, k] + t1 * R[1, k] + t2 * R[2, k]) - (
+                ea[0] * AR[0, k] + ea[1] * AR[1, k] + ea[2] * AR[2, k] + eb[k])
+            best = max(best, gap)
+        for i in range(3):
+            i1, i2 = (i + 1) % 3, (i + 2) % 3
+            for k in range(3):
+                length2 = 1.0 - R[i, k] * R[i, k]
+                if length2 < 1e-12:
+                    continue  # (near-)parallel edges: their cross axis is not defined
+                k1, k2 = (k + 1) % 3, (k + 2) % 3
+                ra = ea[i1] * AR[i2, k] + ea[i2] * AR[i1, k]
+                rb = eb[k1] * AR[i, k2] + eb[k2] * AR[i, k1]
+                gap = abs(t[i2] * R[i1, k] - t[i1] * R[i2, k]) - (ra + rb)
+                best = max(best, gap / math.sqrt(length2))
+        return best
+
+    @_jit
     def _state_pairs(q, t, do_scene, do_self, margin, chain_i, chain_f, body_joint, body_f,
                      box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj, P, C, W,
                      have, out, at, R3, A3, v3, bc, grown, F, I):

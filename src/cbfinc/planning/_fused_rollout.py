@@ -25,8 +25,10 @@ caller then runs that step exactly as before and calls the loop again for the ne
 every edge, state count and ``checks`` count is the one the step-by-step path gives
 (tests/test_fused_rollout.py compares them), and coal still decides every collision.
 
-Online time (the paper's, observation + controller) is read from ``time.perf_counter`` around
-those two parts of each step, in object mode (~0.7 µs per read).
+Online time (the paper's, observation + controller) is read from the monotonic clock around
+those two parts of each step: ``clock_gettime(CLOCK_MONOTONIC)`` called from the compiled code
+(the clock of ``time.perf_counter`` on Linux; ~40 ns per read), or, where the platform has no
+such clock, ``time.perf_counter`` itself in object mode (~0.7 µs per read).
 """
 
 from __future__ import annotations
@@ -57,9 +59,16 @@ def clock() -> float:
     return time.perf_counter()
 
 
+#: The clock id of ``clock_gettime`` read from compiled code, or None (no such clock here).
+MONOTONIC = getattr(time, "CLOCK_MONOTONIC", None)
+
+
 if USE_NUMBA:
 
-    from numba import njit, objmode
+    from llvmlite import ir
+    from numba import njit, objmode, types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
 
     from cbfinc._numba import cached_njit as _jit
     from cbfinc.control._cbf_qp_kernel import OK as _FILTER_OK
@@ -70,12 +79,36 @@ if USE_NUMBA:
     from cbfinc.geometry._scene_search import FOUND, scene_clearance_numba
     from cbfinc.geometry._state_kernels import _state_pairs
 
-    @njit(cache=True)  # not nogil: object mode holds the GIL (numba warns otherwise)
-    def _now():
-        """``time.perf_counter()`` from compiled code [s]."""
-        with objmode(t="float64"):
-            t = clock()
-        return t
+    if MONOTONIC is not None:
+
+        @intrinsic
+        def _monotonic_ns(typingctx):
+            """``clock_gettime(CLOCK_MONOTONIC)`` in ns, a call into the C library by name (so
+            that the kernel stays cacheable, which a ctypes pointer would not)."""
+            def codegen(context, builder, signature, args):
+                i64 = ir.IntType(64)
+                timespec = ir.LiteralStructType([i64, i64])  # tv_sec, tv_nsec (LP64)
+                fnty = ir.FunctionType(ir.IntType(32), [ir.IntType(32), timespec.as_pointer()])
+                fn = cgutils.get_or_insert_function(builder.module, fnty, "clock_gettime")
+                ts = cgutils.alloca_once(builder, timespec)
+                builder.call(fn, [ir.Constant(ir.IntType(32), MONOTONIC), ts])
+                sec = builder.load(cgutils.gep_inbounds(builder, ts, 0, 0))
+                nsec = builder.load(cgutils.gep_inbounds(builder, ts, 0, 1))
+                return builder.add(builder.mul(sec, ir.Constant(i64, 1_000_000_000)), nsec)
+            return types.int64(), codegen
+
+        @_jit
+        def _now():
+            """The monotonic clock from compiled code [s]."""
+            return _monotonic_ns() * 1e-9
+    else:  # pragma: no cover - a platform without clock_gettime (Windows)
+
+        @njit(cache=True)  # not nogil: object mode holds the GIL (numba warns otherwise)
+        def _now():
+            """``time.perf_counter()`` from compiled code [s]."""
+            with objmode(t="float64"):
+                t = clock()
+            return t
 
     @_jit
     def rollout_numba(k, total, sub, learned, states, controls, times, h_steps, corr, dist,

@@ -146,6 +146,28 @@ class Edge:
         object.__setattr__(self, "online_time", float(self.online_time))
         object.__setattr__(self, "steps", int(self.steps))
 
+    @classmethod
+    def _from_rollout(cls, states: np.ndarray, controls: np.ndarray, times: np.ndarray,
+                      reached: bool, collided: bool, online_time: float, steps: int,
+                      stuck: bool, stalled: bool, breaks: tuple[int, ...], h: np.ndarray,
+                      correction: np.ndarray) -> Edge:
+        """The edge of a roll-out, built by :class:`ControllerSteer` from its own buffers,
+        whose shapes and breaks are right by construction: the fields are set as
+        ``__post_init__`` would set them (read-only float64 copies, plain types) without its
+        checks, which cost more than the rest of a short extension's bookkeeping."""
+        edge = object.__new__(cls)
+        for name, value in (("states", states), ("controls", controls), ("times", times),
+                            ("h", h), ("correction", correction)):
+            arr = np.array(value, dtype=np.float64)  # a copy
+            arr.flags.writeable = False
+            object.__setattr__(edge, name, arr)
+        for name, value in (("reached", bool(reached)), ("collided", bool(collided)),
+                            ("online_time", float(online_time)), ("steps", int(steps)),
+                            ("stuck", bool(stuck)), ("stalled", bool(stalled)),
+                            ("breaks", breaks)):
+            object.__setattr__(edge, name, value)
+        return edge
+
     @property
     def moved(self) -> bool:
         """Whether the edge kept any motion (T > 1)."""
@@ -364,6 +386,7 @@ class ControllerSteer:
         self.coarse_check = bool(coarse_check)
         self._lqr: tuple[Robot, LqrController] | None = None
         self._fused: tuple[tuple, FusedRollout | None] | None = None
+        self._events: tuple[tuple, np.ndarray, np.ndarray] | None = None
         self.control_steps = 0
         # the roll-out's compiled kernels, loaded before the first timed extension
         warm_rollout_kernels()
@@ -383,6 +406,13 @@ class ControllerSteer:
         if self._lqr is None or self._lqr[0] is not robot:
             self._lqr = (robot, LqrController(robot.u_max, control_dt=self.sim.control_dt))
         return self._lqr[1]
+
+    def _event_constants(self, stall_w: int) -> tuple[np.ndarray, np.ndarray]:
+        """The goal / stuck / stall settings as the compiled loop takes them (made once)."""
+        key = (self.goal_tolerance, self.stuck_tol, self.stall_ratio, self.stuck_window, stall_w)
+        if self._events is None or self._events[0] != key:
+            self._events = (key, np.array(key[:3]), np.array(key[3:], dtype=np.int64))
+        return self._events[1], self._events[2]
 
     def _fused_loop(self, robot: Robot, validator: MotionValidator) -> FusedRollout | None:
         """The compiled loop for this steer with ``validator`` (None where it does not apply),
@@ -410,17 +440,17 @@ class ControllerSteer:
         stall_w, stall_ratio = self.stall_window, self.stall_ratio
         coarse = self.coarse_check
 
-        if float(np.linalg.norm(q0 - goal)) <= tol:
+        to_goal = float(np.linalg.norm(q0 - goal))
+        if to_goal <= tol:
             return Edge.stay(q0, t0, collided=False, reached=True)
         # q̇ = u under zero-order hold; a piece keeps only its steps inside the joint limits
         rollout = ZohRollout(q0, self.sim, total, t0=t0, limits=(robot.lower, robot.upper),
                              at_limit="stop")
         states, controls, times = rollout.states, rollout.controls, rollout.times
-        tl = times.tolist()  # Python floats for the controller and the observation
         h_steps, corr_steps = np.full(total, np.nan), np.full(total, np.nan)
         # distance to the target and path length travelled, per kept state (stall test only)
         dist, arc = np.empty(total + 1), np.empty(total + 1)
-        dist[0], arc[0] = float(np.linalg.norm(q0 - goal)), 0.0
+        dist[0], arc[0] = to_goal, 0.0
         stall_w = 0 if stall_w is None else stall_w
         step, hold, piece_valid = controller.step, rollout.hold, validator.piece_valid
         clock = time.perf_counter
@@ -428,8 +458,7 @@ class ControllerSteer:
         k = 0
         collided = stuck = stalled = False
         if fused is not None:
-            ev_f = np.array([tol, stuck_tol, stall_ratio])
-            ev_i = np.array([window, stall_w], dtype=np.int64)
+            ev_f, ev_i = self._event_constants(stall_w)
         while k < total:
             if fused is not None:
                 # compiled control steps until the roll-out ends or a step needs coal
@@ -442,7 +471,7 @@ class ControllerSteer:
                     collided = code == COLLIDED
                     stuck, stalled = code == STUCK, code == STALLED
                     break
-            q, t = states[k], tl[k]
+            q, t = states[k], float(times[k])  # a Python float for the controller
             c0 = clock()
             obs = observe(q, t) if observe is not None else None
             cs = step(q, obs, goal, t)
@@ -481,17 +510,7 @@ class ControllerSteer:
             return Edge.stay(q0, t0, collided=collided, online_time=online)
         breaks = [s * self.segment_steps for s in range(1, n_seg + 1) if s * self.segment_steps < k]
         breaks.append(k)
-        return Edge(
-            states=states[:T],
-            controls=controls[: T - 1],
-            times=times[:T],
-            reached=float(np.linalg.norm(final - goal)) <= tol,
-            collided=collided,
-            online_time=online,
-            steps=k,
-            stuck=stuck,
-            stalled=stalled,
-            breaks=tuple(breaks),
-            h=h_steps[: T - 1],
-            correction=corr_steps[: T - 1],
-        )
+        return Edge._from_rollout(
+            states[:T], controls[: T - 1], times[:T],
+            float(np.linalg.norm(final - goal)) <= tol, collided, online, k, stuck, stalled,
+            tuple(breaks), h_steps[: T - 1], corr_steps[: T - 1])
