@@ -58,7 +58,7 @@ def test_loop_gives_the_step_by_step_edges_and_counts(name: str, kind: str) -> N
     moving = Scene((Box((0.45, 0.1, 0.35), (0.08, 0.08, 0.08), velocity=(-0.3, 0.0, 0.0)),
                     Box((0.1, 0.45, 0.3), (0.06, 0.1, 0.06), velocity=(0.0, -0.2, 0.1))))
     scenes = [p.scene for p in problems] + [moving]
-    collided = 0
+    collided = decided = handed = 0
     for index, scene in enumerate(scenes):
         world = CollisionWorld(robot, scene)
         world_ref = copy.deepcopy(world)
@@ -82,7 +82,15 @@ def test_loop_gives_the_step_by_step_edges_and_counts(name: str, kind: str) -> N
         assert (validator.checks, validator.certified) == (reference.checks,
                                                            reference.certified)
         assert fast.control_steps == slow.control_steps > 0
+        loop = fast._fused_loop(robot, validator)
+        decided += loop.collisions
+        handed += loop.handed_back
     assert collided > 5
+    # most collisions were decided in the loop (GJK's certified depth); the learned roll-outs,
+    # which graze obstacles, also hand steps back to coal (both paths gave the same edges)
+    assert decided > 0
+    if kind == "learned":
+        assert handed > 0
 
 
 @needs_numba

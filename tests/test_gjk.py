@@ -69,7 +69,7 @@ def test_distance_to_a_box_equals_coals(name: str) -> None:
     shapes = ROBOT_SHAPES.get(name, EXTRA_SHAPES)
     packed = _Shapes([*shapes, coal.Box(1.0, 1.0, 1.0)])  # the last one is re-sized below
     rng = np.random.default_rng(0)
-    separated = overlapping = 0
+    separated = overlapping = deep = 0
     for i, shape in enumerate(shapes):
         for _ in range(120):
             Ra, ta = _rotation(rng), rng.normal(size=3) * 0.1
@@ -85,6 +85,9 @@ def test_distance_to_a_box_equals_coals(name: str) -> None:
             if status == _gjk.OVERLAP:
                 overlapping += 1
                 assert d_coal < 1e-6
+                # minus a certified depth: coal's EPA finds at least that much penetration
+                assert d <= 0.0 and d_coal <= d + 1e-8
+                deep += d < -1e-6
                 continue
             separated += 1
             assert d_coal > 0.0
@@ -92,7 +95,7 @@ def test_distance_to_a_box_equals_coals(name: str) -> None:
             assert d - lower < 1e-8
             assert abs(np.linalg.norm(pa - pb) - d) < 1e-9
             assert _contains(shape, Ra, ta, pa) and _contains(box, Rb, tb, pb)
-    assert separated > 100 and overlapping > 20  # both branches were exercised
+    assert separated > 100 and overlapping > 20 and deep > 10  # every branch was exercised
 
 
 @needs_numba

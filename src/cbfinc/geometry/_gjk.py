@@ -359,14 +359,34 @@ if USE_NUMBA:
         return n, False
 
     @_jit
+    def _depth_in_tetrahedron(F):
+        """The distance from the origin to the nearest face plane of the simplex tetrahedron
+        (rows 0-3 of ``F``) that contains it [m]: the tetrahedron lies in the Minkowski
+        difference, so the shapes must move at least this far apart (0 if it is flat)."""
+        depth = math.inf
+        for f in range(4):
+            a, b, c = (f + 1) % 4, (f + 2) % 4, (f + 3) % 4
+            ux, uy, uz = F[b, 0] - F[a, 0], F[b, 1] - F[a, 1], F[b, 2] - F[a, 2]
+            vx, vy, vz = F[c, 0] - F[a, 0], F[c, 1] - F[a, 1], F[c, 2] - F[a, 2]
+            nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+            norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+            if not norm > 0.0:
+                return 0.0
+            depth = min(depth, abs(nx * F[a, 0] + ny * F[a, 1] + nz * F[a, 2]) / norm)
+        return depth
+
+    @_jit
     def gjk_distance(F, I, verts, adj):
         """Distance between the shapes loaded as a and b (:func:`set_body`, :func:`set_box`;
         ``verts`` and ``adj``: the vertices and vertex graph of :func:`pack_shapes`).
 
         Returns (status, distance, lower bound) [m]: status :data:`SEPARATED` with the witness
         points in rows WITNESS_A (on a) and WITNESS_B (on b) of ``F``, or :data:`OVERLAP`
-        (touching or penetrating, within :data:`CONTACT`: ask coal). The lower bound is
-        certified (the gap of a separating plane, 0 when none was found) for either status.
+        (touching or penetrating, within :data:`CONTACT`: ask coal for the depth). The lower
+        bound is certified (the gap of a separating plane, 0 when none was found) for either
+        status. With :data:`OVERLAP` the distance is <= 0: minus a certified lower bound on
+        the penetration depth (the origin's distance to the nearest face of a tetrahedron of
+        the Minkowski difference that holds it; 0 when GJK stopped at contact).
         Each support search starts from the previous one's vertex (the first from an axis
         start vertex), so that a query depends on its own arguments only.
         """
@@ -403,7 +423,7 @@ if USE_NUMBA:
             m += 1
             m, inside = _reduce(F, I, m)
             if inside:
-                return OVERLAP, 0.0, lower
+                return OVERLAP, -_depth_in_tetrahedron(F), lower
             nx = ny = nz = 0.0
             for i in range(m):
                 nx += F[WEIGHTS, i] * F[i, 0]

@@ -177,7 +177,16 @@ def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint
 if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
-    from cbfinc.geometry._gjk import FLOAT_ROWS, INT_SIZE, gjk_distance, set_body, set_box, support
+    from cbfinc.geometry._gjk import (
+        FLOAT_ROWS,
+        INT_SIZE,
+        OVERLAP,
+        SEPARATED,
+        gjk_distance,
+        set_body,
+        set_box,
+        support,
+    )
 
     @_jit
     def joint_poses_numba(q, parent, idx_q, kind, axis, placement, P):
@@ -307,7 +316,10 @@ if USE_NUMBA:
                      box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj, P, C, W,
                      have, out, at, R3, A3, v3, bc, grown, F, I):
         """The pairs of the state (q, t) that no bound separates, into ``out[at:]``, scene
-        pairs first; returns (their number, the scene pairs' number). ``P``, ``C``, ``W``,
+        pairs first; returns (their number, the scene pairs' number, hit): hit means one of
+        them certainly collides (GJK's certified depth >= :data:`SLACK`, or a distance below
+        margin − SLACK: coal could only agree), which the compiled roll-out decides without
+        coal. ``P``, ``C``, ``W``,
         ``have``: scratch for the joint poses, sphere centres, body boxes and which boxes are
         made; ``R3``, ``A3`` (3, 3), ``v3``, ``bc``, ``grown`` (3,): scratch; ``F``, ``I``:
         GJK's work arrays (:func:`._gjk.scratch`; see :func:`pairs_to_decide_numba` for the
@@ -325,6 +337,7 @@ if USE_NUMBA:
                 C[b, a] = (P[j, a] * body_f[b, 0] + P[j, 3 + a] * body_f[b, 1]
                            + P[j, 6 + a] * body_f[b, 2] + P[j, 9 + a])
         n = at
+        hit = False
         if do_scene:
             for k in range(K):
                 for a in range(3):
@@ -363,9 +376,13 @@ if USE_NUMBA:
                     # GJK's separating plane: a certified lower bound on the exact distance
                     set_body(F, I, 0, geo_i, geo_f, b, P, body_joint[b])
                     set_box(F, I, 1, box_f, k, t)
-                    _, _, lower = gjk_distance(F, I, verts, adj)
+                    status, d, lower = gjk_distance(F, I, verts, adj)
                     if lower >= gap_scene:
                         continue
+                    # and a certain violation: a certified depth, or a distance below margin
+                    if ((status == OVERLAP and d <= -SLACK)
+                            or (status == SEPARATED and d < margin - SLACK)):
+                        hit = True
                     out[n] = pid
                     n += 1
             if n_cols > K:
@@ -386,6 +403,8 @@ if USE_NUMBA:
                     _, _, low, _ = support(F, I, 0, verts, adj, 0.0, 0.0, -1.0, -1)
                     if low >= gap_scene:
                         continue
+                    if low < margin - SLACK:
+                        hit = True
                     out[n] = pid
                     n += 1
         n_scene = n - at
@@ -407,12 +426,14 @@ if USE_NUMBA:
                     continue
                 set_body(F, I, 0, geo_i, geo_f, a, P, body_joint[a])
                 set_body(F, I, 1, geo_i, geo_f, b, P, body_joint[b])
-                _, _, lower = gjk_distance(F, I, verts, adj)
+                status, d, lower = gjk_distance(F, I, verts, adj)
                 if lower > SLACK:
                     continue
+                if status == OVERLAP and d <= -SLACK:
+                    hit = True
                 out[n] = self_i[m, 2]
                 n += 1
-        return n - at, n_scene
+        return n - at, n_scene, hit
 
     @_jit
     def pairs_to_decide_numba(X, tx, skip_scene, do_scene, do_self, margin, chain_i, chain_f,
@@ -446,7 +467,7 @@ if USE_NUMBA:
         at = 0
         for i in range(M):
             scene_i = do_scene and not skip_scene[i]  # (numba: no control flow in a call)
-            n, n_scene = _state_pairs(X[i], tx[i], scene_i, do_self,
+            n, n_scene, _ = _state_pairs(X[i], tx[i], scene_i, do_self,
                                       margin, chain_i, chain_f, body_joint, body_f, box_f,
                                       scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj,
                                       P, C, W, have, pids, at, R3, A3, v3, bc, grown, F, I)

@@ -19,11 +19,12 @@ scene part (:meth:`MotionValidator._piece_discrete
 :mod:`cbfinc.control._rollout_kernels`.
 
 The loop hands a control step back to Python (:data:`ASK_PYTHON`) wherever coal must answer
-(a visited pair in contact during the observation, a pair no bound separates in the motion
-check: every collision ends this way) or an error must be raised (a non-finite barrier): the
-caller then runs that step exactly as before and calls the loop again for the next one. So
-every edge, state count and ``checks`` count is the one the step-by-step path gives
-(tests/test_fused_rollout.py compares them), and coal still decides every collision.
+(a visited pair in contact during the observation; in the motion check a pair that neither a
+bound nor GJK proves free, nor GJK proves colliding by >= 1 µm of certified depth) or an error
+must be raised (a non-finite barrier): the caller then runs that step exactly as before and
+calls the loop again for the next one. So every edge, state count and ``checks`` count is the
+one the step-by-step path gives (tests/test_fused_rollout.py compares them): where the loop
+calls a collision itself, GJK has proven a penetration coal's exact test could only confirm.
 
 Online time (the paper's, observation + controller) is read from the monotonic clock around
 those two parts of each step: ``clock_gettime(CLOCK_MONOTONIC)`` called from the compiled code
@@ -188,24 +189,23 @@ if USE_NUMBA:
                 if not ok:
                     return k, ASK_PYTHON  # a near tie: the NumPy version decides the states
                 M = X.shape[0]
-                hit = M
+                examined = M
+                safe = last
                 for i in range(M):
                     skip = sweep[i] <= scene_free
                     scene_i = do_scene and not skip
-                    n_pairs, _ = _state_pairs(X[i], tx[i], scene_i, do_self, margin, chain_i,
-                                              chain_f, body_joint, body_f, box_f, scene_pid,
-                                              self_i, self_rsum, geo_i, geo_f, verts, adj, P,
-                                              C, W, have, pids, 0, R3, A3, v3, bc, grown, F,
-                                              I)
-                    if n_pairs > 0:
-                        hit = i  # a pair for coal: maybe a collision
-                        break
+                    n_pairs, _, hit = _state_pairs(
+                        X[i], tx[i], scene_i, do_self, margin, chain_i, chain_f, body_joint,
+                        body_f, box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj,
+                        P, C, W, have, pids, 0, R3, A3, v3, bc, grown, F, I)
                     if skip:
                         certified += 1
-                if hit < M:
-                    return k, ASK_PYTHON
-                examined = M
-                safe = last
+                    if hit:  # a certain collision: the first colliding state
+                        examined = i + 1
+                        safe = step_of[i] - 1
+                        break
+                    if n_pairs > 0:
+                        return k, ASK_PYTHON  # pairs only coal can decide
             # the step is decided: commit it
             for i in range(m):
                 h_steps[k + i] = h
@@ -256,6 +256,10 @@ class FusedRollout:
                              np.ascontiguousarray(u_max, dtype=np.float64), float(alpha),
                              float(penalty))
         self._out = np.zeros(6)
+        #: control steps handed back to the step-by-step code, and collisions the loop
+        #: decided itself (read-outs for tests and benchmarks)
+        self.handed_back = 0
+        self.collisions = 0
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -324,6 +328,10 @@ class FusedRollout:
             k, total, sub, self.learned, rollout.states, rollout.controls, rollout.times,
             h_steps, corr, dist, arc, rollout._offsets, rollout._lower, rollout._upper, goal,
             ev_f, ev_i, self._val_f, self._reach, *self._world_args, *self._filter_args, out)
+        if code == ASK_PYTHON:
+            self.handed_back += 1
+        elif code == COLLIDED:
+            self.collisions += 1
         validator = self.validator
         validator.checks += int(out[CHECKS])
         validator.certified += int(out[CERTIFIED])
