@@ -690,3 +690,24 @@ def test_floor_exemption(robot: Robot) -> None:
         c = world.clearance(q)
         if c.obstacle == FLOOR:
             assert c.body not in exempt
+
+
+def test_shallow_penetration_is_a_collision() -> None:
+    """Found by the re-timed Table I (panda-hard-000178, seed 2): the Panda's link 2 50 µm
+    inside a box, coal's signed distance -5e-5 m, but coal's boolean test with contacts
+    disabled (pinocchio's default request) said "free"; the compiled roll-out, whose GJK
+    proves the depth, said "collision". The world's collision requests now ask for contacts,
+    and the verdict agrees with the distance."""
+    from cbfinc.methods import get_profile
+    from cbfinc.robots import load_robot
+
+    robot = load_robot("panda")
+    problem = next(p for p in get_profile(robot).problem_set("hard").problems
+                   if p.problem_id == "panda-hard-000178")
+    world = CollisionWorld(robot, problem.scene)
+    q = np.array([-1.3047819377578, 0.08642392086065692, -1.412398014600999,
+                  -0.6014886313091568, 1.8789529298910477, 0.8504296947329556,
+                  0.11363226922111219])
+    assert world.distance(q) < -1e-5
+    assert world.in_collision(q)
+    assert world.first_collision(q[None, :].copy(), np.zeros(1)) == 0

@@ -49,7 +49,12 @@ if USE_NUMBA:
         set_box,
         support,
     )
-    from cbfinc.geometry._state_kernels import _body_box_world, _joint_poses, boxes_gap
+    from cbfinc.geometry._state_kernels import (
+        _body_box_world,
+        _joint_poses,
+        boxes_gap,
+        normal_gradient_into,
+    )
 
     @_jit
     def scene_clearance_numba(q, t, chain_i, chain_f, body_joint, body_f, box_f, scene_pid,
@@ -164,24 +169,11 @@ if USE_NUMBA:
         else:
             for r in range(3):
                 out[7 + r] = (best_pa[r] - best_pb[r]) / best
-        # ∂d/∂q = nᵀ J(p_robot): per ancestor joint i, n·(a_i × (p − o_i)), or n·a_i if
-        # prismatic (as _state_kernels.normal_gradient_numba)
+        # ∂d/∂q = nᵀ J(p_robot)
         for i in range(n):
             out[10 + i] = 0.0
-        nx, ny, nz = out[7], out[8], out[9]
-        i = body_joint[b]
-        while i > 0:
-            lx, ly, lz = chain_f[i, 0], chain_f[i, 1], chain_f[i, 2]
-            ax = P[i, 0] * lx + P[i, 3] * ly + P[i, 6] * lz
-            ay = P[i, 1] * lx + P[i, 4] * ly + P[i, 7] * lz
-            az = P[i, 2] * lx + P[i, 5] * ly + P[i, 8] * lz
-            if chain_i[2, i] == 0:
-                rx, ry, rz = best_pa[0] - P[i, 9], best_pa[1] - P[i, 10], best_pa[2] - P[i, 11]
-                out[10 + chain_i[1, i]] = (nx * (ay * rz - az * ry) + ny * (az * rx - ax * rz)
-                                           + nz * (ax * ry - ay * rx))
-            else:
-                out[10 + chain_i[1, i]] = nx * ax + ny * ay + nz * az
-            i = chain_i[0, i]
+        normal_gradient_into(P, chain_i, chain_f, body_joint[b], best_pa[0], best_pa[1],
+                             best_pa[2], out[7], out[8], out[9], out, 10)
         return FOUND, scene_pid[best_slot], b, k
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
     scene_clearance_numba = None

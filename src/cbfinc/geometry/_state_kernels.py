@@ -498,13 +498,11 @@ if USE_NUMBA:
         return ok, X, tx, step_of, sweep, counts, pids
 
     @_jit
-    def normal_gradient_numba(P, chain_i, chain_f, joint, point, normal, n_dof):
-        """nᵀ J_p (n_dof,): the rate of n·p per joint velocity for a point ``point`` (3,) [m]
-        on joint ``joint``'s body, from the joint poses ``P`` (J, 12) — per ancestor joint i
-        (world axis a_i, origin o_i): n·(a_i × (p − o_i)) if revolute, n·a_i if prismatic.
-        The same numbers as pinocchio's world-aligned Jacobian product, to round-off."""
-        out = np.zeros(n_dof)
-        nx, ny, nz = normal[0], normal[1], normal[2]
+    def normal_gradient_into(P, chain_i, chain_f, joint, px, py, pz, nx, ny, nz, out, at):
+        """Writes nᵀ J_p into ``out[at:at + n_dof]`` for the point (px, py, pz) [m] on joint
+        ``joint``'s body and the unit vector (nx, ny, nz), from the joint poses ``P`` (J, 12):
+        per ancestor joint i (world axis a_i, origin o_i), n·(a_i × (p − o_i)) if revolute,
+        n·a_i if prismatic; the other entries are left alone (zero them first)."""
         i = joint
         while i > 0:
             lx, ly, lz = chain_f[i, 0], chain_f[i, 1], chain_f[i, 2]
@@ -512,10 +510,20 @@ if USE_NUMBA:
             ay = P[i, 1] * lx + P[i, 4] * ly + P[i, 7] * lz
             az = P[i, 2] * lx + P[i, 5] * ly + P[i, 8] * lz
             if chain_i[2, i] == 0:
-                rx, ry, rz = point[0] - P[i, 9], point[1] - P[i, 10], point[2] - P[i, 11]
-                out[chain_i[1, i]] = (nx * (ay * rz - az * ry) + ny * (az * rx - ax * rz)
-                                      + nz * (ax * ry - ay * rx))
+                rx, ry, rz = px - P[i, 9], py - P[i, 10], pz - P[i, 11]
+                out[at + chain_i[1, i]] = (nx * (ay * rz - az * ry) + ny * (az * rx - ax * rz)
+                                           + nz * (ax * ry - ay * rx))
             else:
-                out[chain_i[1, i]] = nx * ax + ny * ay + nz * az
+                out[at + chain_i[1, i]] = nx * ax + ny * ay + nz * az
             i = chain_i[0, i]
+
+    @_jit
+    def normal_gradient_numba(P, chain_i, chain_f, joint, point, normal, n_dof):
+        """nᵀ J_p (n_dof,): the rate of n·p per joint velocity for a point ``point`` (3,) [m]
+        on joint ``joint``'s body, from the joint poses ``P`` (J, 12)
+        (:func:`normal_gradient_into`). The same numbers as pinocchio's world-aligned
+        Jacobian product, to round-off."""
+        out = np.zeros(n_dof)
+        normal_gradient_into(P, chain_i, chain_f, joint, point[0], point[1], point[2],
+                             normal[0], normal[1], normal[2], out, 0)
         return out

@@ -119,6 +119,13 @@ class CollisionWorld:
                 req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
         for req in self._gd.distanceRequests:
             req.enable_signed_distance = True
+        # Contacts on: with them off (pinocchio's default request) coal's boolean test stops at
+        # GJK's "touching within tolerance" and called a 50 µm penetration free (Panda link 2
+        # in a box, panda-hard-000178; tests/test_geometry.py); with them on, an overlap goes
+        # through EPA and the verdict agrees with the signed distance. EPA runs only on
+        # overlapping pairs, so free queries cost the same.
+        for req in self._gd.collisionRequests:
+            req.enable_contact = True
         self._body_joint = np.array([b.joint for b in robot.bodies], dtype=np.int64)
         self._body_joint_list = self._body_joint.tolist()
         self._body_center = np.array([b.sphere_center for b in robot.bodies], dtype=float)
