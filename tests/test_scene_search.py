@@ -51,16 +51,16 @@ def test_clearance_equals_coals_search(name: str) -> None:
 
 @needs_numba
 def test_panda_polytopes_agree_to_round_off() -> None:
-    """The Panda is made of polytopes, where our GJK ends exactly: distances agree with coal's
-    to coal's own relative tolerance (1e-9 of ~1 cm: a fresh-clone CI run measured 1.6e-12 m),
-    far inside the 1e-8 m of the general test, and so do the gradients."""
+    """The Panda is made of polytopes: distances agree with coal's within the two GJKs' own
+    tolerances (ours 1e-10 m absolute, coal's 1e-9 relative; fresh-clone CI runs measured up
+    to 2.3e-11 m), far inside the 1e-8 m of the general test, and so do the gradients."""
     robot = load_robot("panda")
     rng = np.random.default_rng(1)
     world = CollisionWorld(robot, get_profile(robot).problem_set("hard").problems[0].scene)
     free = [q for q in robot.sample_uniform(rng, 300) if world.distance(q) > 1e-3][:100]
     for q in free:
         fast, ref = world.clearance(q), _coal_clearance(world, q)
-        assert abs(fast.distance - ref.distance) <= 1e-9 * abs(ref.distance) + 1e-12
+        assert abs(fast.distance - ref.distance) <= 1e-10 + 1e-9 * abs(ref.distance)
         if (fast.body, fast.obstacle) == (ref.body, ref.obstacle) and np.linalg.norm(
                 fast.p_robot - ref.p_robot) < 1e-9:
             np.testing.assert_allclose(fast.grad_q, ref.grad_q, atol=1e-9)
