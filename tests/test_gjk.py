@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import coal
 import numpy as np
 import pytest
@@ -33,7 +35,7 @@ class _Shapes:
         self.F[_gjk.ROT + 4 * s + 3] = t
 
     def distance(self) -> tuple[int, float, float, np.ndarray, np.ndarray]:
-        status, d, lower = _gjk.gjk_distance(self.F, self.I, self.verts, self.adj)
+        status, d, lower = _gjk.gjk_distance(self.F, self.I, self.verts, self.adj, math.inf)
         return (status, d, lower, self.F[_gjk.WITNESS_A].copy(), self.F[_gjk.WITNESS_B].copy())
 
 
@@ -117,6 +119,37 @@ def test_distance_between_robot_bodies_equals_coals() -> None:
                 assert abs(d - d_coal) < 1e-8
             else:
                 assert d_coal < 1e-6
+
+
+@needs_numba
+def test_stop_above_answers_the_threshold_question_as_the_full_distance() -> None:
+    """With ``stop_above`` = x, GJK stops at a separating plane of gap >= x (status ABOVE) only
+    where the full distance is >= x, and otherwise returns exactly the full call's answer:
+    the callers' tests (``lower >= x`` to skip a pair; ``d < best`` to take one) decide alike."""
+    shapes = [*ROBOT_SHAPES["panda"], *ROBOT_SHAPES["magician"]]
+    packed = _Shapes([*shapes, coal.Box(1.0, 1.0, 1.0)])
+    rng = np.random.default_rng(3)
+    stopped = full = 0
+    for _ in range(600):
+        i = int(rng.integers(len(shapes)))
+        Ra, ta = _rotation(rng), rng.normal(size=3) * 0.1
+        Rb, tb = _rotation(rng), rng.normal(size=3) * 0.15
+        half = rng.uniform(0.02, 0.2, size=3)
+        packed.load(0, i, Ra, ta)
+        packed.load(1, len(shapes), Rb, tb)
+        packed.F[_gjk.PRM + 1] = half
+        status, d, lower, _, _ = packed.distance()
+        x = float(rng.uniform(-0.01, 0.1))
+        cut = _gjk.gjk_distance(packed.F, packed.I, packed.verts, packed.adj, x)
+        if cut[0] == _gjk.ABOVE:
+            stopped += 1
+            assert status == _gjk.SEPARATED and x <= cut[2] <= d + 1e-12 and cut[2] > 0.0
+            assert cut[1] >= d - 1e-12  # GJK's upper bound at the stop
+        else:
+            full += 1
+            assert cut == (status, d, lower)
+            assert not (status == _gjk.SEPARATED and lower >= x and lower > 0.0)
+    assert stopped > 50 and full > 50
 
 
 @needs_numba

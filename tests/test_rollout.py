@@ -81,3 +81,20 @@ def test_hold_rejects_bad_commands() -> None:
     with pytest.raises(InvalidInputError, match="u: must be finite"):
         rollout.hold([np.inf, 0.0])
     assert rollout.steps == 0
+
+
+def test_checked_inputs_roll_out_as_the_checked_constructor() -> None:
+    """The steer's unchecked constructor builds the same roll-out as ``__init__`` with
+    ``at_limit="stop"``: same buffers after the same pieces, the limit stop included."""
+    sim = SimulationSettings()
+    q0 = np.array([0.1, -0.2, 0.3])
+    lower, upper = np.full(3, -0.5), np.full(3, 0.5)
+    a = ZohRollout(q0, sim, 12, t0=0.25, limits=(lower, upper), at_limit="stop")
+    b = ZohRollout._checked_inputs(q0, sim, 12, 0.25, lower, upper)
+    for u in ([1.0, 0.5, -0.5], [12.0, 0.0, 0.0]):
+        assert a.hold(np.array(u)) == b.hold(np.array(u))
+    assert a.steps == b.steps < 8  # the limit stopped both
+    k = a.steps
+    np.testing.assert_array_equal(a.states[: k + 1], b.states[: k + 1])
+    np.testing.assert_array_equal(a.controls[:k], b.controls[:k])
+    np.testing.assert_array_equal(a.times, b.times)

@@ -32,20 +32,29 @@ OK, BAD_BARRIER, BAD_NOMINAL = 0, 1, 2
 
 
 def pack_mlp(model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-    """The hidden layers of a :class:`~cbfinc.cbf.numpy_mlp.NumpyStateCbf` as flat arrays.
+    """The hidden layers of a :class:`~cbfinc.cbf.numpy_mlp.NumpyStateCbf` as padded arrays.
 
     Returns:
-        ``(weights, weights_t, biases, dims, w_out, b_out)``: ``weights`` every hidden layer's
-        (out, in) matrix, row-major, concatenated; ``weights_t`` the same transposed (the
-        forward pass reads columns); ``biases`` their biases concatenated; ``dims`` (L, 2)
-        int64 of (out, in) per hidden layer (the joint-limit normalisation is already folded
-        into the first, as the NumPy model does); ``w_out`` (H_L,) and ``b_out`` the output
-        layer.
+        ``(weights, weights_t, biases, dims, w_out, b_out)``: ``weights`` (L, W, W) every
+        hidden layer's (out, in) matrix in the top-left corner of a zero (W, W) block, W the
+        widest layer side (input n + 1 included); ``weights_t`` the same transposed (the
+        forward pass reads columns); ``biases`` (L, W); ``dims`` (L, 2) int64 of (out, in)
+        per hidden layer (the joint-limit normalisation is already folded into the first, as
+        the NumPy model does); ``w_out`` (H_L,) and ``b_out`` the output layer. Per-layer
+        blocks rather than one flat vector: the kernel's loops then index ``[layer, c, r]``,
+        which LLVM vectorises (a flat ``base + r`` index did not: the MLP cost 5.2 µs instead
+        of 1.7 µs on the Panda's 3×48 network).
     """
     layers = model._layers
-    weights = np.concatenate([np.ascontiguousarray(w).ravel() for w, _ in layers])
-    weights_t = np.concatenate([np.ascontiguousarray(w.T).ravel() for w, _ in layers])
-    biases = np.concatenate([b for _, b in layers])
+    width = max(max(w.shape) for w, _ in layers)
+    weights = np.zeros((len(layers), width, width))
+    weights_t = np.zeros((len(layers), width, width))
+    biases = np.zeros((len(layers), width))
+    for layer, (w, b) in enumerate(layers):
+        rows, cols = w.shape
+        weights[layer, :rows, :cols] = w
+        weights_t[layer, :cols, :rows] = w.T
+        biases[layer, :rows] = b
     dims = np.array([w.shape for w, _ in layers], dtype=np.int64)
     return (weights, weights_t, biases, dims, np.ascontiguousarray(model._w_out),
             float(model._b_out))
@@ -137,56 +146,49 @@ if USE_NUMBA:
         """
         n = q.shape[0]
         L = dims.shape[0]
-        width = 0
-        for layer in range(L):
-            width = max(width, dims[layer, 0])
-        acts = np.empty((L + 1, max(width, n + 1)))  # layer inputs; row 0 = x = [q, d]
-        masks = np.zeros((L, width), dtype=np.bool_)
+        # rows 0..L: the layers' inputs (row 0 = x = [q, d]) and the last one's output; row
+        # L + 1: the backward gradient g; row L + 2: the next g being accumulated
+        buf = np.empty((L + 3, weights.shape[1]))
+        masks = np.empty((L, weights.shape[1]), dtype=np.bool_)
         for i in range(n):
-            acts[0, i] = q[i]
-        acts[0, n] = d
+            buf[0, i] = q[i]
+        buf[0, n] = d
         # forward: z = W a + b, keep the ReLU mask. Accumulated column by column from the
         # transposed weights (each z_r is still the sum over c in order), so that the inner
         # loop runs over contiguous rows and vectorises
-        wo = 0
-        bo = 0
-        z = np.empty(max(width, n + 1))
         for layer in range(L):
             rows, cols = dims[layer, 0], dims[layer, 1]
+            z = buf[layer + 1]
             for r in range(rows):
                 z[r] = 0.0
             for c in range(cols):
-                x = acts[layer, c]
-                base = wo + c * rows
+                x = buf[layer, c]
                 for r in range(rows):
-                    z[r] += weights_t[base + r] * x
+                    z[r] += weights_t[layer, c, r] * x
             for r in range(rows):
-                zr = z[r] + biases[bo + r]
+                zr = z[r] + biases[layer, r]
                 on = zr > 0.0
                 masks[layer, r] = on
                 # z·mask as NumPy does: a nan input stays nan (and h then fails its check)
-                acts[layer + 1, r] = zr * (1.0 if on else 0.0)
-            wo += rows * cols
-            bo += rows
+                z[r] = zr * (1.0 if on else 0.0)
         last = dims[L - 1, 0]
         h = 0.0
         for r in range(last):
-            h += w_out[r] * acts[L, r]
+            h += w_out[r] * buf[L, r]
         h += b_out
         # backward: g ← (g ⊙ mask) W, from the output to the input
-        g = np.empty(max(width, n + 1))
+        g, nxt = buf[L + 1], buf[L + 2]
         for r in range(last):
             g[r] = w_out[r]
         for layer in range(L - 1, -1, -1):
             rows, cols = dims[layer, 0], dims[layer, 1]
-            wo -= rows * cols
-            nxt = np.zeros(cols)
+            for c in range(cols):
+                nxt[c] = 0.0
             for r in range(rows):
                 if masks[layer, r]:
                     gr = g[r]
-                    base = wo + r * cols
                     for c in range(cols):
-                        nxt[c] += gr * weights[base + c]
+                        nxt[c] += gr * weights[layer, r, c]
             for c in range(cols):
                 g[c] = nxt[c]
         a = np.empty(n)

@@ -112,6 +112,30 @@ class ZohRollout:
         self.states[0] = q
         self.steps = 0
 
+    @classmethod
+    def _checked_inputs(cls, q0: np.ndarray, sim: SimulationSettings, max_steps: int,
+                        t0: float, lower: np.ndarray, upper: np.ndarray) -> ZohRollout:
+        """The ``at_limit="stop"`` roll-out of arguments the caller has already checked:
+        (n,) float64 ``q0``, ``max_steps`` >= 1, a real ``t0``, (n,) float64 limits with
+        lower <= upper (a robot's). The planner's steer builds one per extension, and the
+        checks of :meth:`__init__` cost ~20 µs, as much as a control step."""
+        self = cls.__new__(cls)
+        n = q0.shape[0]
+        self._limits = (lower, upper)
+        self._limit_mode = 2
+        self._lower, self._upper = lower, upper
+        self._n = n
+        self._max = max_steps
+        self._sub = sim.substeps
+        dt = sim.sim_dt
+        self._offsets = _offsets(self._sub, dt)
+        self.states = np.empty((max_steps + 1, n))
+        self.controls = np.empty((max_steps, n))
+        self.times = t0 + _offsets(max_steps + 1, dt, first=0)[:, 0]
+        self.states[0] = q0
+        self.steps = 0
+        return self
+
     @property
     def state(self) -> np.ndarray:
         """(n,) the last kept state [rad] (a view into :attr:`states`)."""

@@ -38,8 +38,9 @@ USE_NUMBA = numba_enabled()
 #: Shape kinds (see :func:`shape_constants`).
 POINTS, CYLINDER, SPHERE, CAPSULE, BOX = 0, 1, 2, 3, 4
 
-#: Result status of :func:`gjk_distance`.
-SEPARATED, OVERLAP = 0, 1
+#: Result status of :func:`gjk_distance`: separated (distance to :data:`TOLERANCE`); touching
+#: or overlapping; separated by at least the caller's ``stop_above`` (no distance computed).
+SEPARATED, OVERLAP, ABOVE = 0, 1, 2
 
 #: Absolute tolerance on the distance [m]: GJK stops when its upper bound (the distance to the
 #: current simplex) and its lower bound (the separating plane) are this close.
@@ -376,9 +377,10 @@ if USE_NUMBA:
         return depth
 
     @_jit
-    def gjk_distance(F, I, verts, adj):
+    def gjk_distance(F, I, verts, adj, stop_above):
         """Distance between the shapes loaded as a and b (:func:`set_body`, :func:`set_box`;
-        ``verts`` and ``adj``: the vertices and vertex graph of :func:`pack_shapes`).
+        ``verts`` and ``adj``: the vertices and vertex graph of :func:`pack_shapes`), or the
+        proof that it is at least ``stop_above`` [m] (``math.inf``: always the distance).
 
         Returns (status, distance, lower bound) [m]: status :data:`SEPARATED` with the witness
         points in rows WITNESS_A (on a) and WITNESS_B (on b) of ``F``, or :data:`OVERLAP`
@@ -387,6 +389,11 @@ if USE_NUMBA:
         status. With :data:`OVERLAP` the distance is <= 0: minus a certified lower bound on
         the penetration depth (the origin's distance to the nearest face of a tetrahedron of
         the Minkowski difference that holds it; 0 when GJK stopped at contact).
+        Status :data:`ABOVE`: a separating plane with a positive gap >= ``stop_above`` was
+        found (the lower bound returned; distance: GJK's current upper bound, no witness
+        points), so the search stopped there. A caller that only needs "is it farther than
+        x?" (a certificate, or a closest-pair search that already holds a pair at x) gets the
+        same answer as from the full distance, in fewer iterations.
         Each support search starts from the previous one's vertex (the first from an axis
         start vertex), so that a query depends on its own arguments only.
         """
@@ -415,6 +422,8 @@ if USE_NUMBA:
             norm = math.sqrt(vv)
             if vw > 0.0:
                 lower = max(lower, vw / norm)
+                if lower >= stop_above:
+                    return ABOVE, norm, lower
             if vv - vw <= TOLERANCE * norm:
                 break  # the upper and lower bounds along v meet
             F[ON_A + m, 0], F[ON_A + m, 1], F[ON_A + m, 2] = ax, ay, az

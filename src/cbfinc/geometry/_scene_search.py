@@ -39,6 +39,7 @@ if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
     from cbfinc.geometry._gjk import (
+        ABOVE,
         FLOAT_ROWS,
         INT_SIZE,
         OVERLAP,
@@ -149,9 +150,12 @@ if USE_NUMBA:
                 pb[0], pb[1], pb[2] = pa[0], pa[1], 0.0
             else:
                 set_box(F, I, 1, box_f, k, t)
-                status, d, _ = gjk_distance(F, I, verts, adj)
+                # a pair whose separating plane puts it at >= best cannot win: stop there
+                status, d, _ = gjk_distance(F, I, verts, adj, best)
                 if status == OVERLAP:
                     return ASK_COAL, -1, -1, -1
+                if status == ABOVE:
+                    continue
                 for r in range(3):
                     pa[r], pb[r] = F[WITNESS_A, r], F[WITNESS_B, r]
             if d < best:

@@ -42,6 +42,9 @@ USE_NUMBA = numba_enabled()
 #: Distance [m] by which a bound must separate a pair before the pair is skipped.
 SLACK = 1e-6
 
+#: The smallest float above SLACK: GJK's ``stop_above`` for the test ``lower > SLACK``.
+ABOVE_SLACK = float(np.nextafter(SLACK, np.inf))
+
 #: Joint kinds of :func:`chain_constants`.
 REVOLUTE, PRISMATIC = 0, 1
 
@@ -376,7 +379,7 @@ if USE_NUMBA:
                     # GJK's separating plane: a certified lower bound on the exact distance
                     set_body(F, I, 0, geo_i, geo_f, b, P, body_joint[b])
                     set_box(F, I, 1, box_f, k, t)
-                    status, d, lower = gjk_distance(F, I, verts, adj)
+                    status, d, lower = gjk_distance(F, I, verts, adj, gap_scene)
                     if lower >= gap_scene:
                         continue
                     # and a certain violation: a certified depth, or a distance below margin
@@ -426,7 +429,7 @@ if USE_NUMBA:
                     continue
                 set_body(F, I, 0, geo_i, geo_f, a, P, body_joint[a])
                 set_body(F, I, 1, geo_i, geo_f, b, P, body_joint[b])
-                status, d, lower = gjk_distance(F, I, verts, adj)
+                status, d, lower = gjk_distance(F, I, verts, adj, ABOVE_SLACK)
                 if lower > SLACK:
                     continue
                 if status == OVERLAP and d <= -SLACK:

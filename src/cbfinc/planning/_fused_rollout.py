@@ -299,8 +299,10 @@ class FusedRollout:
         if type(nominal) is LqrController and observe is None:
             if nominal.saturation != "clip":
                 return None
-            none = (np.zeros(1), np.zeros(1), np.zeros(1), np.zeros((1, 2), dtype=np.int64),
-                    np.zeros(1), 0.0)
+            # an unused MLP of the packed types (pack_mlp), so that both steers share one
+            # compiled specialisation of the loop
+            none = (np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1)),
+                    np.zeros((1, 2), dtype=np.int64), np.zeros(1), 0.0)
             return cls(False, validator, nominal.gain, nominal.u_max, none, 0.0, 0.0)
         if type(controller) is not CbfQpFilter or controller._fused is None:
             return None

@@ -444,8 +444,8 @@ class ControllerSteer:
         if to_goal <= tol:
             return Edge.stay(q0, t0, collided=False, reached=True)
         # q̇ = u under zero-order hold; a piece keeps only its steps inside the joint limits
-        rollout = ZohRollout(q0, self.sim, total, t0=t0, limits=(robot.lower, robot.upper),
-                             at_limit="stop")
+        # (arguments checked by _extension_inputs and the steer's own settings)
+        rollout = ZohRollout._checked_inputs(q0, self.sim, total, t0, robot.lower, robot.upper)
         states, controls, times = rollout.states, rollout.controls, rollout.times
         h_steps, corr_steps = np.full(total, np.nan), np.full(total, np.nan)
         # distance to the target and path length travelled, per kept state (stall test only)
