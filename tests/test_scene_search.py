@@ -96,3 +96,44 @@ def test_observation_never_decides_a_collision_verdict() -> None:
     fast, ref = world.clearance(q), _coal_clearance(world, q)
     assert fast.distance == ref.distance
     assert world.in_collision(q) == (ref.distance < 0)
+
+
+def _coal_distances(world: CollisionWorld, q, t=None) -> tuple[float, float, float]:
+    """(distance, self_distance, min_distance) with coal's searches (compiled ones off)."""
+    consts, world._search_constants = world._search_constants, None
+    world._memo = None
+    try:
+        return world.distance(q, t), world.self_distance(q), world.min_distance(q, t)
+    finally:
+        world._search_constants = consts
+        world._memo = None
+
+
+@needs_numba
+@pytest.mark.parametrize("name", ["panda", "magician"])
+def test_distances_equal_coals_searches(name: str) -> None:
+    """distance, self_distance and min_distance (the certified validator's clearance) from the
+    compiled searches equal coal's (1e-8 m; the Panda's polytopes to the GJKs' tolerances), in
+    contact and penetration too (there coal answers), and min_distance with the observation's
+    remembered scene distance equals it without."""
+    robot = load_robot(name)
+    rng = np.random.default_rng(4)
+    checked = self_close = penetrating = 0
+    tol = 1e-8 if name == "magician" else 1e-9
+    for problem in get_profile(robot).problem_set("hard").problems[:4]:
+        world = CollisionWorld(robot, problem.scene)
+        for q in robot.sample_uniform(rng, 150):
+            world._memo = None
+            fast = world.distance(q), world.self_distance(q), world.min_distance(q)
+            world._memo = None
+            alone = world.min_distance(q)  # nothing remembered: both searches compiled
+            ref = _coal_distances(world, q)
+            np.testing.assert_allclose(fast, ref, rtol=0.0, atol=tol)
+            if min(ref) > 1e-6:  # both compiled: bit for bit
+                assert alone == fast[2]
+            else:  # coal answered (contact): its EPA's warm start moves the last bits
+                assert alone == pytest.approx(fast[2], abs=1e-12)
+            checked += 1
+            self_close += ref[1] < 0.05
+            penetrating += ref[0] < 0.0
+    assert checked == 600 and self_close > 5 and penetrating > 10

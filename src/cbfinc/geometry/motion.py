@@ -33,6 +33,7 @@ import numpy as np
 
 from cbfinc._checks import positive, real
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry import _certified_kernels
 from cbfinc.geometry._piece_kernels import bisection_order, one_state_per_step
 from cbfinc.geometry.world import CollisionWorld
 
@@ -123,9 +124,31 @@ class MotionValidator:
         return i == len(s)
 
     def _segment_certified(self, q0, q1, t0, t1) -> bool:
+        world, settings = self.world, self.settings
+        consts = world._world_constants
+        if consts is not None and _certified_kernels.applies(settings.contact_tolerance):
+            # the loop below in one compiled call (same operations, same clearances)
+            margin = settings.margin
+            recalled = world.recalled_scene_distance(q0, t0) if margin == 0.0 else None
+            verdict, checks = _certified_kernels.certified_segment_numba(
+                np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64),
+                float(t0), float(t1), self._reach, self._v_max,
+                settings.contact_tolerance, margin, recalled is not None,
+                0.0 if recalled is None else recalled, *consts)
+            self.checks += checks
+            return verdict == _certified_kernels.FREE
+        return self._segment_certified_python(q0, q1, t0, t1)
+
+    def _segment_certified_python(self, q0, q1, t0, t1) -> bool:
+        """The certified segment check step by step, each clearance a query of the world
+        (:mod:`._certified_kernels` is the same loop compiled)."""
         dq = q1 - q0
         # bound on how far any robot point moves, plus how far any box moves, per unit s ∈ [0,1]
-        sweep = float(self._reach @ np.abs(dq)) + self._v_max * abs(t1 - t0)
+        # (summed joint by joint, the compiled loop's order)
+        sweep = 0.0
+        for r, a in zip(self._reach.tolist(), np.abs(dq).tolist(), strict=True):
+            sweep += r * a
+        sweep += self._v_max * abs(t1 - t0)
         tol = self.settings.contact_tolerance
         margin = self.settings.margin
         s = 0.0

@@ -177,6 +177,10 @@ class CollisionWorld:
         self._use_kernels(_kernels.KERNELS)
         self._batch = self._batch_constants()
         self._search_constants = self._scene_search_constants()
+        #: the constants of the compiled distance searches
+        #: (:func:`._scene_search.min_clearance_numba`, :mod:`._certified_kernels`), or None
+        #: where coal searches
+        self._world_constants = None if self._search_constants is None else self._batch[:12]
         self._P = self._checked_pose_view()
         self._t = None
         self._memo: tuple[bytes, float | None, float] | None = None
@@ -353,12 +357,31 @@ class CollisionWorld:
         q = self._checked_q(q)
         if self._n_cols == 0:
             return _INF
-        P = self._place(q, t, False)
-        n, T = self._k_scene(P, self._body_f, self._body_joint, self._box_f, self._scene_pid,
-                             self._lb, self._cand_pid, self._cand_lb)
-        d = self._search(n, T, self._lb, self._scene_pid, self._cand_pid, self._cand_lb)[0]
+        d = self._compiled_clearance(q, t, True, False)
+        if d is None:
+            P = self._place(q, t, False)
+            n, T = self._k_scene(P, self._body_f, self._body_joint, self._box_f,
+                                 self._scene_pid, self._lb, self._cand_pid, self._cand_lb)
+            d = self._search(n, T, self._lb, self._scene_pid, self._cand_pid, self._cand_lb)[0]
         self._remember_scene_distance(q, d)
         return d
+
+    def _compiled_clearance(self, q: np.ndarray, t: float | None, scene: bool,
+                            self_pairs: bool) -> float | None:
+        """The least distance [m] at (n,) q over the scene pairs (if ``scene``) and the self
+        pairs (if ``self_pairs``), inf if none, from one compiled search
+        (:func:`._scene_search.min_clearance_numba`: GJK on the same shapes); None where coal
+        must answer (no compiled kernels, or a visited pair in contact or penetrating: EPA's
+        depth is coal's)."""
+        consts = self._world_constants
+        if consts is None:
+            return None
+        if t is not None and t != self._t:
+            self.set_time(t)
+        status, d = _scene_search.min_clearance_numba(
+            q, self._t, scene and self._n_cols > 0, self_pairs and len(self._self_pid) > 0,
+            0.0, *consts)
+        return d if status == _scene_search.FOUND else None
 
     def _remember_scene_distance(self, q: np.ndarray, d: float) -> None:
         """Keep the last scene distance: a motion check of the state a controller has just
@@ -445,6 +468,9 @@ class CollisionWorld:
         q = self._checked_q(q)
         if len(self._self_pid) == 0:
             return _INF
+        compiled = self._compiled_clearance(q, None, False, True)
+        if compiled is not None:
+            return compiled
         P = self._place(q, None, False)
         n, T = self._self_candidates(P)
         return self._search(n, T, self._self_lb, self._self_pid, self._self_cand_pid,
@@ -472,6 +498,11 @@ class CollisionWorld:
         """min(scene distance, self distance) [m]: the clearance that certifies motion."""
         q = self._checked_q(q)
         recalled = self.recalled_scene_distance(q, t)
+        # one search over the scene and self pairs: it does not leave the scene distance
+        # itself, so nothing new is remembered
+        compiled = self._compiled_clearance(q, t, recalled is None, True)
+        if compiled is not None:
+            return compiled if recalled is None else min(recalled, compiled)
         P = self._place(q, t, False)
         best = _INF
         if recalled is not None:
