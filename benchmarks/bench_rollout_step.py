@@ -1,10 +1,12 @@
 """Cost of one roll-out control step, as the planner pays it: learned (sCBF-INC) and LQR (RRT).
 
 Run: .venv/bin/python benchmarks/bench_rollout_step.py [--robot panda] [--before robust]
+[--validator discrete|certified]
 
 One control step = observation + barrier + QP (learned) or LQR + integration of the held
 command + the motion check of its sim steps, with the validator Table I uses (discrete, 0.03
-rad) + the roll-out's goal / stuck / stall tests: everything ``ControllerSteer.extend`` does,
+rad; ``--validator certified``: ``cbfinc plan``'s default) + the roll-out's goal / stuck /
+stall tests: everything ``ControllerSteer.extend`` does,
 measured around whole extensions and divided by the control steps they took (so the
 per-extension set-up is included). Extensions: from a collision-free uniform sample toward a
 uniform sample (a random-sample extension, 4 segments), ``--tasks`` per scene in the first
@@ -49,7 +51,7 @@ class _Counting:
         return self.inner.step(q, obs, q_goal, t)
 
 
-def measure(robot_name: str, scenes: int, tasks: int) -> dict:
+def measure(robot_name: str, scenes: int, tasks: int, method: str = "discrete") -> dict:
     """In this process's code tree: per-extension wall and CPU time per control step."""
     from cbfinc.control import LqrController
     from cbfinc.geometry import CollisionWorld
@@ -67,7 +69,7 @@ def measure(robot_name: str, scenes: int, tasks: int) -> dict:
         digest, rounded = hashlib.sha1(), hashlib.sha1()
         for index, problem in enumerate(problems):
             world = CollisionWorld(robot, problem.scene)
-            validator = make_validator(world, "discrete", 0.03)  # Table I's validator
+            validator = make_validator(world, method, 0.03)  # discrete: Table I's
             if kind == "learned":
                 learned = make_steer("scbf-rrt", robot, world, artefacts=art)
                 controller, observe = learned.controller, learned.observe
@@ -105,7 +107,7 @@ def _run_tree(src: Path, args) -> dict:
     """:func:`measure` in a subprocess on the code tree ``src``."""
     env = dict(os.environ, PYTHONPATH=str(src))
     cmd = [sys.executable, __file__, "--child", "--robot", args.robot, "--scenes",
-           str(args.scenes), "--tasks", str(args.tasks)]
+           str(args.scenes), "--tasks", str(args.tasks), "--validator", args.validator]
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -116,11 +118,12 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=10)
     ap.add_argument("--tasks", type=int, default=30, help="extensions per scene")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--validator", choices=("discrete", "certified"), default="discrete")
     ap.add_argument("--before", default=None, help="git revision to measure as 'before'")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(measure(args.robot, args.scenes, args.tasks)))
+        print(json.dumps(measure(args.robot, args.scenes, args.tasks, args.validator)))
         return
     rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                          text=True, cwd=ROOT).stdout.strip()
@@ -144,8 +147,9 @@ def main() -> None:
                 digests.setdefault(("bitwise", kind), set()).add(r[kind]["digest"])
                 digests.setdefault(("1e-9", kind), set()).add(r[kind]["rounded"])
     rows = []
-    print(f"| {args.robot} | tree | steer | median wall µs/step | median CPU µs/step | "
-          f"control steps | mean steps/extension |\n|---|---|---|---:|---:|---:|---:|")
+    print(f"| {args.robot}, {args.validator} | tree | steer | median wall µs/step | "
+          f"median CPU µs/step | control steps | mean steps/extension |\n"
+          f"|---|---|---|---:|---:|---:|---:|")
     for name in trees:
         for kind in ("learned", "lqr"):
             runs = results[name][kind]
@@ -167,14 +171,24 @@ def main() -> None:
           f"{time.perf_counter() - w_start:.0f} s wall, this process "
           f"{time.process_time() - c_start:.1f} s CPU")
     os.makedirs(ROOT / "benchmarks/results", exist_ok=True)
+    # one file of rows, a run's rows replacing the earlier ones of its robot and validator
     path = ROOT / "benchmarks/results/rollout_step.csv"
+    header = ["robot", "validator", "tree", "steer", "median_wall_us", "median_cpu_us", "steps",
+              "steps_per_extension", "round_median_cpu_us", "git", "before", "load_avg",
+              "edges_identical"]
+    kept = []
+    if path.exists():
+        with open(path, newline="") as fh:
+            old = list(csv.DictReader(fh))
+        kept = [[r.get(h, "discrete" if h == "validator" else "") for h in header] for r in old
+                if (r["robot"], r.get("validator", "discrete")) != (args.robot, args.validator)]
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["robot", "tree", "steer", "median_wall_us", "median_cpu_us", "steps",
-                    "steps_per_extension", "round_median_cpu_us", "git", "before", "load_avg",
-                    "edges_identical"])
+        w.writerow(header)
+        w.writerows(kept)
         for row in rows:
-            w.writerow(row + [rev, args.before or "", load, same[row[2]]])
+            w.writerow([row[0], args.validator, *row[1:], rev, args.before or "", load,
+                        same[row[2]]])
     print(f"rows in {path}")
     if tmp is not None:
         tmp.cleanup()

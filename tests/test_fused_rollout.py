@@ -49,10 +49,14 @@ def _same_edges(a, b) -> None:
 @needs_numba
 @pytest.mark.parametrize("name", ["panda", "magician"])
 @pytest.mark.parametrize("kind", ["lqr", "learned"])
-def test_loop_gives_the_step_by_step_edges_and_counts(name: str, kind: str) -> None:
+@pytest.mark.parametrize(("method", "coarse"), [("discrete", True), ("certified", True),
+                                                ("certified", False)])
+def test_loop_gives_the_step_by_step_edges_and_counts(name: str, kind: str, method: str,
+                                                      coarse: bool) -> None:
     """Shipped hard scenes (and one with moving boxes), random and goal extensions, with and
-    without the stall test: bit-identical edges, the same checks, certificates and control
-    steps; collisions (which always go back to coal) happen."""
+    without the stall test, both validators (certified: with and without the whole-piece
+    first try): bit-identical edges, the same checks, certificates and control steps;
+    collisions happen, and the loop decides them itself."""
     robot = load_robot(name)
     problems = list(get_profile(robot).problem_set("hard").problems[:3])
     moving = Scene((Box((0.45, 0.1, 0.35), (0.08, 0.08, 0.08), velocity=(-0.3, 0.0, 0.0)),
@@ -62,11 +66,12 @@ def test_loop_gives_the_step_by_step_edges_and_counts(name: str, kind: str) -> N
     for index, scene in enumerate(scenes):
         world = CollisionWorld(robot, scene)
         world_ref = copy.deepcopy(world)
-        validator = MotionValidator(world, MotionCheckSettings(method="discrete"))
+        validator = MotionValidator(world, MotionCheckSettings(method=method))
         reference = MotionValidator(world_ref, validator.settings)
         stall = 12 if index == 1 else None
         fast = _steer(kind, robot, world, stall)
         slow = _step_by_step(_steer(kind, robot, world_ref, stall))
+        fast.coarse_check = slow.coarse_check = coarse
         assert fast._fused_loop(robot, validator) is not None
         rng = np.random.default_rng([index, 3])
         starts = [q for q in robot.sample_uniform(rng, 120) if not world.in_collision(q)][:12]
@@ -89,22 +94,26 @@ def test_loop_gives_the_step_by_step_edges_and_counts(name: str, kind: str) -> N
     # most collisions were decided in the loop (GJK's certified depth); the learned roll-outs,
     # which graze obstacles, also hand steps back to coal (both paths gave the same edges)
     assert decided > 0
-    if kind == "learned":
+    if kind == "learned" and method == "discrete":
         assert handed > 0
 
 
 @needs_numba
 def test_loop_applies_only_where_documented() -> None:
-    """The certified validator, a wrapped controller, an observation of another world, or the
-    scaled LQR keep the step-by-step roll-out."""
+    """A certified validator whose contact tolerance is not above GJK's contact distance, a
+    wrapped controller, an observation of another world, or the scaled LQR keep the
+    step-by-step roll-out."""
     robot = load_robot("panda")
     scene = get_profile(robot).problem_set("hard").problems[0].scene
     world = CollisionWorld(robot, scene)
     discrete = MotionValidator(world, MotionCheckSettings(method="discrete"))
     certified = MotionValidator(world, MotionCheckSettings(method="certified"))
+    too_fine = MotionValidator(world, MotionCheckSettings(method="certified",
+                                                          contact_tolerance=1e-8))
     lqr = ControllerSteer()
     assert lqr._fused_loop(robot, discrete) is not None
-    assert lqr._fused_loop(robot, certified) is None
+    assert lqr._fused_loop(robot, certified) is not None
+    assert lqr._fused_loop(robot, too_fine) is None
     assert ControllerSteer(LqrController(robot.u_max, saturation="scale"))._fused_loop(
         robot, discrete) is None
     learned = _steer("learned", robot, world, None)

@@ -11,16 +11,23 @@ for the two steers Table I times:
   the fused CBF-QP filter of :mod:`cbfinc.control._cbf_qp_kernel`;
 * the nominal LQR (vanilla RRT's roll-out): the saturated LQR command, the same operations.
 
-Both with the discrete validator (Table I's): the examined states of
-:mod:`cbfinc.geometry._piece_kernels`, their pairs decided by the bounds and GJK certificates
-of :mod:`cbfinc.geometry._state_kernels`, the observed clearance as the certificate of the
-scene part (:meth:`MotionValidator._piece_discrete
-<cbfinc.geometry.motion.MotionValidator._piece_discrete>`), and the roll-out kernels of
-:mod:`cbfinc.control._rollout_kernels`.
+Both with either validator:
+
+* discrete (Table I's): the examined states of :mod:`cbfinc.geometry._piece_kernels`, their
+  pairs decided by the bounds and GJK certificates of :mod:`cbfinc.geometry._state_kernels`,
+  the observed clearance as the certificate of the scene part
+  (:meth:`MotionValidator._piece_discrete
+  <cbfinc.geometry.motion.MotionValidator._piece_discrete>`);
+* certified (``cbfinc plan``'s default): the piece as one segment, then sim step by sim step,
+  each by the compiled conservative advancement of :mod:`cbfinc.geometry._certified_kernels`
+  (the observed scene distance serving the segments that start at the observed state);
+
+and the roll-out kernels of :mod:`cbfinc.control._rollout_kernels`.
 
 The loop hands a control step back to Python (:data:`ASK_PYTHON`) wherever coal must answer
-(a visited pair in contact during the observation; in the motion check a pair that neither a
-bound nor GJK proves free, nor GJK proves colliding by >= 1 µm of certified depth) or an error
+(a visited pair in contact during the observation; in the discrete check a pair that neither a
+bound nor GJK proves free, nor GJK proves colliding by >= 1 µm of certified depth; the
+certified check never needs coal, see its module) or an error
 must be raised (a non-finite barrier): the caller then runs that step exactly as before and
 calls the loop again for the next one. So every edge, state count and ``checks`` count is the
 one the step-by-step path gives (tests/test_fused_rollout.py compares them): where the loop
@@ -75,6 +82,7 @@ if USE_NUMBA:
     from cbfinc.control._cbf_qp_kernel import OK as _FILTER_OK
     from cbfinc.control._cbf_qp_kernel import cbf_qp_step
     from cbfinc.control._rollout_kernels import NO_EVENT, first_event_numba, hold_piece_numba
+    from cbfinc.geometry._certified_kernels import FREE, certified_segment_numba
     from cbfinc.geometry._gjk import FLOAT_ROWS, INT_SIZE
     from cbfinc.geometry._piece_kernels import examined_states_numba
     from cbfinc.geometry._scene_search import FOUND, scene_clearance_numba
@@ -113,7 +121,8 @@ if USE_NUMBA:
 
     @_jit
     def rollout_numba(k, total, sub, learned, states, controls, times, h_steps, corr, dist,
-                      arc, offsets, lower, upper, goal, ev_f, ev_i, val_f, reach, chain_i,
+                      arc, offsets, lower, upper, goal, ev_f, ev_i, certified, coarse, val_f,
+                      reach, chain_i,
                       chain_f, body_joint, body_f, box_f, scene_pid, self_i, self_rsum, geo_i,
                       geo_f, verts, adj, do_scene, do_self, weights, weights_t, biases, dims,
                       w_out, b_out, gain, u_max, alpha, penalty, out):
@@ -124,10 +133,13 @@ if USE_NUMBA:
         as :meth:`ControllerSteer.extend` fills them; ``total`` sim steps, ``sub`` per control
         step, ``offsets`` (sub, 1) their i·dt, joint limits ``lower``/``upper`` (stop mode);
         ``learned``: the CBF-QP filter (else the plain LQR); ``ev_f`` = (goal tolerance, stuck
-        tolerance, stall ratio), ``ev_i`` = (stuck window, stall window); ``val_f`` =
-        (resolution [rad], v_max [m/s], margin [m], contact tolerance [m]), ``reach`` (n,): the
-        discrete validator's; then the world's constants (:mod:`._state_kernels`,
-        :mod:`._scene_search`) and the filter's (:class:`FusedStateCbfStep
+        tolerance, stall ratio), ``ev_i`` = (stuck window, stall window); ``certified``: the
+        validator's method (else discrete), ``coarse``: the certified piece check tries the
+        whole piece first (:meth:`MotionValidator.piece_valid
+        <cbfinc.geometry.motion.MotionValidator.piece_valid>`); ``val_f`` = (resolution [rad],
+        v_max [m/s], margin [m], contact tolerance [m]), ``reach`` (n,): the validator's; then
+        the world's constants (:mod:`._state_kernels`, :mod:`._scene_search`) and the
+        filter's (:class:`FusedStateCbfStep
         <cbfinc.control._cbf_qp_kernel.FusedStateCbfStep>`; the LQR gain and ``u_max`` serve
         both steers). ``out`` (6,): see :data:`ONLINE` ... (added to; the last observation set).
 
@@ -179,11 +191,38 @@ if USE_NUMBA:
             last = hold_piece_numba(states, controls, k, m, u, offsets, lower, upper, 2)
             if last < 0:
                 return k, ASK_PYTHON  # a non-finite command: Python raises
-            # the discrete check of the piece states[k : k + last + 1]
             safe = 0
             examined = 0
-            certified = 0
-            if last > 0:
+            proved = 0
+            if last > 0 and certified:
+                # the certified check of the piece states[k : k + last + 1], as piece_valid:
+                # the whole piece as one segment, then (if that fails) sim step by sim step;
+                # the observed scene distance serves the segments that start at states[k]
+                known = learned and margin == 0.0
+                d0 = clear[0] if learned else 0.0
+                safe = -1
+                if coarse:
+                    verdict, queries = certified_segment_numba(
+                        states[k], states[k + last], times[k], times[k + last], reach, v_max,
+                        contact_tol, margin, known, d0, chain_i, chain_f, body_joint, body_f,
+                        box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj)
+                    examined += queries
+                    if verdict == FREE:
+                        safe = last
+                if safe < 0:
+                    safe = last
+                    for i in range(1, last + 1):
+                        verdict, queries = certified_segment_numba(
+                            states[k + i - 1], states[k + i], times[k + i - 1], times[k + i],
+                            reach, v_max, contact_tol, margin, known and i == 1, d0, chain_i,
+                            chain_f, body_joint, body_f, box_f, scene_pid, self_i, self_rsum,
+                            geo_i, geo_f, verts, adj)
+                        examined += queries
+                        if verdict != FREE:
+                            safe = i - 1
+                            break
+            elif last > 0:
+                # the discrete check of the piece states[k : k + last + 1]
                 ok, X, tx, step_of, sweep = examined_states_numba(
                     states[k:k + last + 1], times[k:k + last + 1], resolution, reach, v_max)
                 if not ok:
@@ -199,7 +238,7 @@ if USE_NUMBA:
                         body_f, box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj,
                         P, C, W, have, pids, 0, R3, A3, v3, bc, grown, F, I)
                     if skip:
-                        certified += 1
+                        proved += 1
                     if hit:  # a certain collision: the first colliding state
                         examined = i + 1
                         safe = step_of[i] - 1
@@ -219,7 +258,7 @@ if USE_NUMBA:
                 out[LAST_OBSERVED] = k
             out[ONLINE] += online
             out[CHECKS] += examined
-            out[CERTIFIED] += certified
+            out[CERTIFIED] += proved
             out[STEPS] += 1
             end, event = first_event_numba(states, k, safe, goal, tol, window, stuck_tol,
                                            stall_w, stall_ratio, dist, arc)
@@ -247,8 +286,9 @@ class FusedRollout:
         self.learned = learned
         self.validator = validator
         self.world = world
-        batch = world._batch
-        self._world_args = (*batch[:12], world._n_cols > 0, len(world._self_pid) > 0)
+        self._world_args = (*world._world_constants, world._n_cols > 0,
+                            len(world._self_pid) > 0)
+        self._certified = settings.method == "certified"
         self._val_f = np.array([settings.resolution, validator._v_max, settings.margin,
                                 settings.contact_tolerance])
         self._reach = np.ascontiguousarray(validator._reach, dtype=np.float64)
@@ -278,22 +318,27 @@ class FusedRollout:
     def for_steer(cls, controller, observe, validator, lqr) -> FusedRollout | None:
         """The loop for a :class:`~cbfinc.planning.steer.ControllerSteer`'s ``controller``
         (None: its ``lqr``) and ``observe`` hook with ``validator``, or None where it does not
-        apply: numba off; a validator other than the discrete :class:`MotionValidator
-        <cbfinc.geometry.motion.MotionValidator>`; a world without compiled constants; a
-        controller other than the clipped LQR without observation, or the fused CBF-QP filter
-        over it with the :class:`SignedDistanceObservation
+        apply: numba off; a validator other than :class:`MotionValidator
+        <cbfinc.geometry.motion.MotionValidator>`, or a certified one whose contact tolerance
+        is not above GJK's contact distance (:func:`._certified_kernels.applies`); a world
+        without compiled constants; a controller other than the clipped LQR without
+        observation, or the fused CBF-QP filter over it with the :class:`SignedDistanceObservation
         <cbfinc.geometry.observation.SignedDistanceObservation>` of the validator's world."""
         if not USE_NUMBA:
             return None
         from cbfinc.control.cbf_filter import CbfQpFilter
         from cbfinc.control.lqr import LqrController
+        from cbfinc.geometry import _certified_kernels
         from cbfinc.geometry.motion import MotionValidator
         from cbfinc.geometry.observation import SignedDistanceObservation
 
-        if type(validator) is not MotionValidator or validator.settings.method != "discrete":
+        if type(validator) is not MotionValidator:
+            return None
+        if (validator.settings.method == "certified"
+                and not _certified_kernels.applies(validator.settings.contact_tolerance)):
             return None
         world = validator.world
-        if world._batch is None:
+        if world._world_constants is None:
             return None
         nominal = lqr if controller is None else controller
         if type(nominal) is LqrController and observe is None:
@@ -318,8 +363,10 @@ class FusedRollout:
 
     def run(self, k: int, total: int, sub: int, rollout, h_steps: np.ndarray,
             corr: np.ndarray, dist: np.ndarray, arc: np.ndarray, goal: np.ndarray,
-            ev_f: np.ndarray, ev_i: np.ndarray) -> tuple[int, int, float, int]:
-        """:func:`rollout_numba` from sim step ``k`` on ``rollout``'s arrays; adds to the
+            ev_f: np.ndarray, ev_i: np.ndarray, coarse: bool = True
+            ) -> tuple[int, int, float, int]:
+        """:func:`rollout_numba` from sim step ``k`` on ``rollout``'s arrays (``coarse``: the
+        steer's ``coarse_check``, used by a certified validator); adds to the
         validator's ``checks`` and ``certified``, and leaves the world as the last observation
         would have (its time, its remembered distance). Returns (k, code, online time [s],
         control steps decided)."""
@@ -329,7 +376,8 @@ class FusedRollout:
         k_end, code = rollout_numba(
             k, total, sub, self.learned, rollout.states, rollout.controls, rollout.times,
             h_steps, corr, dist, arc, rollout._offsets, rollout._lower, rollout._upper, goal,
-            ev_f, ev_i, self._val_f, self._reach, *self._world_args, *self._filter_args, out)
+            ev_f, ev_i, self._certified, bool(coarse), self._val_f, self._reach,
+            *self._world_args, *self._filter_args, out)
         if code == ASK_PYTHON:
             self.handed_back += 1
         elif code == COLLIDED:

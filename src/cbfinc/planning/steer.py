@@ -464,7 +464,7 @@ class ControllerSteer:
                 # compiled control steps until the roll-out ends or a step needs coal
                 k, code, spent, decided = fused.run(k, total, self.sim.substeps, rollout,
                                                     h_steps, corr_steps, dist, arc, goal, ev_f,
-                                                    ev_i)
+                                                    ev_i, coarse)
                 online += spent
                 self.control_steps += decided
                 if code != ASK_PYTHON:
