@@ -98,8 +98,15 @@ class ZohRollout:
                 )
             self._limits = (lower, upper)
         # the kernel's limit mode: 0 none, 1 clip, 2 stop
-        self._limit_mode = 0 if self._limits is None else 1 if at_limit == "clip" else 2
-        self._lower, self._upper = self._limits if self._limits is not None else (q, q)
+        mode = 0 if self._limits is None else 1 if at_limit == "clip" else 2
+        self._set_up(q, sim, total, start_time, self._limits or (q, q), mode)
+
+    def _set_up(self, q: np.ndarray, sim: SimulationSettings, total: int, start_time: float,
+                limits: tuple[np.ndarray, np.ndarray], mode: int) -> None:
+        """The buffers and constants of checked arguments (``mode``: 0 none, 1 clip, 2 stop)."""
+        n = q.shape[0]
+        self._limit_mode = mode
+        self._lower, self._upper = limits
         self._n = n
         self._max = total
         self._sub = sim.substeps
@@ -120,20 +127,8 @@ class ZohRollout:
         lower <= upper (a robot's). The planner's steer builds one per extension, and the
         checks of :meth:`__init__` cost ~20 µs, as much as a control step."""
         self = cls.__new__(cls)
-        n = q0.shape[0]
         self._limits = (lower, upper)
-        self._limit_mode = 2
-        self._lower, self._upper = lower, upper
-        self._n = n
-        self._max = max_steps
-        self._sub = sim.substeps
-        dt = sim.sim_dt
-        self._offsets = _offsets(self._sub, dt)
-        self.states = np.empty((max_steps + 1, n))
-        self.controls = np.empty((max_steps, n))
-        self.times = t0 + _offsets(max_steps + 1, dt, first=0)[:, 0]
-        self.states[0] = q0
-        self.steps = 0
+        self._set_up(q0, sim, max_steps, t0, self._limits, 2)
         return self
 
     @property

@@ -76,8 +76,7 @@ if USE_NUMBA:
 
     @_jit
     def _closest_pair(P, C, t, do_scene, do_self, margin, body_joint, body_f, box_f, scene_pid,
-                      self_i, self_rsum, geo_i, geo_f, verts, adj, F, I, W, have, best_pa,
-                      best_pb):
+                      self_i, self_rsum, geo_i, geo_f, verts, adj, best_pa, best_pb):
         """The pair of least clearance after the kinematics (P, C of
         :func:`_poses_and_centres`), among the (body, obstacle) pairs if ``do_scene`` (their
         clearance: distance − ``margin`` [m]) and the pairs of robot bodies that may collide
@@ -88,10 +87,12 @@ if USE_NUMBA:
         first, tightened lazily by the gap of the bodies' oriented boxes, GJK until the next
         bound exceeds the best clearance. Returns (status, clearance [m], slot): slot
         b * n_cols + k for a scene pair, B * n_cols + m for self pair m; ``best_pa`` /
-        ``best_pb`` (3,) get a scene pair's witness points. ``F``, ``I``: GJK's work arrays;
-        ``W`` (B, 12), ``have`` (B,): the bodies' boxes, made as needed.
+        ``best_pb`` (3,) get a scene pair's witness points.
         """
         B = body_joint.shape[0]
+        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)  # GJK's
+        W = np.empty((B, 12))  # the bodies' oriented boxes in the world, made as needed
+        have = np.zeros(B, dtype=np.bool_)
         K = box_f.shape[0]
         n_cols = scene_pid.shape[0] // B if B else 0
         n_scene = B * n_cols if do_scene else 0
@@ -222,14 +223,11 @@ if USE_NUMBA:
         n_cols = scene_pid.shape[0] // B if B else 0
         n = q.shape[0]
         P, C = _poses_and_centres(q, chain_i, chain_f, body_joint, body_f)
-        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
-        W = np.empty((B, 12))
-        have = np.zeros(B, dtype=np.bool_)
         best_pa, best_pb = np.empty(3), np.empty(3)
         status, best, best_slot = _closest_pair(P, C, t, True, False, 0.0, body_joint, body_f,
                                                 box_f, scene_pid, np.empty((0, 3), dtype=np.int64),
-                                                np.empty(0), geo_i, geo_f, verts, adj, F, I,
-                                                W, have, best_pa, best_pb)
+                                                np.empty(0), geo_i, geo_f, verts, adj, best_pa,
+                                                best_pb)
         if status != FOUND:
             return status, -1, -1, -1
         b, k = best_slot // n_cols, best_slot % n_cols
@@ -259,15 +257,11 @@ if USE_NUMBA:
         :data:`FOUND` (:data:`NO_PAIR` is reported as FOUND with inf). Constants: the first
         twelve of :func:`._state_kernels.pack_constants`.
         """
-        B = body_joint.shape[0]
         P, C = _poses_and_centres(q, chain_i, chain_f, body_joint, body_f)
-        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
-        W = np.empty((B, 12))
-        have = np.zeros(B, dtype=np.bool_)
         pa, pb = np.empty(3), np.empty(3)
         status, best, _ = _closest_pair(P, C, t, do_scene, do_self, margin, body_joint, body_f,
                                         box_f, scene_pid, self_i, self_rsum, geo_i, geo_f,
-                                        verts, adj, F, I, W, have, pa, pb)
+                                        verts, adj, pa, pb)
         if status == ASK_COAL:
             return ASK_COAL, math.nan
         return FOUND, best
