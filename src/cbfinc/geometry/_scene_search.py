@@ -1,23 +1,24 @@
-"""The closest robot-scene pair of one configuration in one compiled call (a learned steer's
-observation).
+"""Closest pairs of one configuration in one compiled call: the learned steer's observation and
+the certified validator's clearance.
 
 :meth:`~cbfinc.geometry.world.CollisionWorld.clearance` with coal costs pinocchio's kinematics
 and geometry placements, a bound kernel, and ~5 coal distance calls with their result objects:
 ~30-40 µs of a Panda control step, most of it crossing the bindings. Here one ``numba`` kernel
 does the same search: the compiled kinematics (:mod:`._state_kernels`), the sphere bound of
-every (body, obstacle) pair, exact distances by GJK (:mod:`._gjk`) visited in increasing order
-of bound until the next bound exceeds the best distance (the search of ``CollisionWorld``),
-the floor exactly (the body's lowest point), and the gradient nᵀJ of the winning pair.
+every pair, exact distances by GJK (:mod:`._gjk`) visited in increasing order of bound until
+the next bound exceeds the best distance (the search of ``CollisionWorld``), the floor exactly
+(the body's lowest point), and, for the observation, the gradient nᵀJ of the winning pair.
+The same best-first search runs over the self pairs and over scene and self pairs together
+(:func:`min_clearance_numba`: ``distance``, ``self_distance`` and ``min_distance``, the
+clearances of the certified validator, :mod:`._certified_kernels`).
 
 It answers only where every pair it visits is separated by more than :data:`._gjk.CONTACT`;
 otherwise (contact or penetration: EPA's depth is coal's) the caller runs coal's search. The
 answer equals coal's to GJK's tolerance (~1e-9 m; tests/test_scene_search.py): the same pair,
 unless two pairs are that close to a tie, and the same gradient where the witness point is
 unique (for parallel faces any point of the touching patch is a witness; coal and this kernel
-may pick different ones).
-
-This kernel serves the observation only, a controller's input: no collision verdict of the
-validators depends on it.
+may pick different ones). A certified check needs no more: a state is a collision when its
+clearance is below the contact tolerance (1 mm), far above that agreement.
 """
 
 from __future__ import annotations

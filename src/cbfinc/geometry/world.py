@@ -16,6 +16,10 @@ reads the joint poses in place (:mod:`._poses`); only kinematics and coal calls 
 Collision checks of many states (:meth:`CollisionWorld.first_collision`, the motion checks) go
 further: one kernel runs the kinematics of all of them and separates pairs with spheres and
 oriented boxes, so that coal sees only the pairs no bound decides (:mod:`._state_kernels`).
+Where the compiled kinematics apply, the distance queries (:meth:`CollisionWorld.distance`,
+``self_distance``, ``min_distance``, ``clearance``) run the same search in one numba call with
+our own GJK on the same shapes (:mod:`._scene_search`), and coal answers only pairs in contact
+or penetrating (EPA's depth).
 """
 
 from __future__ import annotations
