@@ -100,12 +100,13 @@ def test_observation_never_decides_a_collision_verdict() -> None:
 
 def _coal_distances(world: CollisionWorld, q, t=None) -> tuple[float, float, float]:
     """(distance, self_distance, min_distance) with coal's searches (compiled ones off)."""
-    consts, world._search_constants = world._search_constants, None
+    saved = world._search_constants, world._world_constants
+    world._search_constants = world._world_constants = None
     world._memo = None
     try:
         return world.distance(q, t), world.self_distance(q), world.min_distance(q, t)
     finally:
-        world._search_constants = consts
+        world._search_constants, world._world_constants = saved
         world._memo = None
 
 
@@ -118,7 +119,7 @@ def test_distances_equal_coals_searches(name: str) -> None:
     remembered scene distance equals it without."""
     robot = load_robot(name)
     rng = np.random.default_rng(4)
-    checked = self_close = penetrating = 0
+    checked = self_close = penetrating = differ = 0
     tol = 1e-8 if name == "magician" else 1e-9
     for problem in get_profile(robot).problem_set("hard").problems[:4]:
         world = CollisionWorld(robot, problem.scene)
@@ -129,6 +130,7 @@ def test_distances_equal_coals_searches(name: str) -> None:
             alone = world.min_distance(q)  # nothing remembered: both searches compiled
             ref = _coal_distances(world, q)
             np.testing.assert_allclose(fast, ref, rtol=0.0, atol=tol)
+            differ += fast != ref  # two searches, not one answer twice
             if min(ref) > 1e-6:  # both compiled: bit for bit
                 assert alone == fast[2]
             else:  # coal answered (contact): its EPA's warm start moves the last bits
@@ -137,3 +139,4 @@ def test_distances_equal_coals_searches(name: str) -> None:
             self_close += ref[1] < 0.05
             penetrating += ref[0] < 0.0
     assert checked == 600 and self_close > 5 and penetrating > 10
+    assert differ > 0  # GJK and coal agree to their tolerances, not bit for bit

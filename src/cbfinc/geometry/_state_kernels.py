@@ -28,6 +28,7 @@ of the hull's vertices in its box.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import coal
 import numpy as np
@@ -146,11 +147,47 @@ def pack_geometry(bodies) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarra
     return geo_i, geo_f, verts, adj
 
 
+class WorldConstants(NamedTuple):
+    """A world's constants as the compiled kernels take them (:func:`pack_constants`), in the
+    order of :func:`pairs_to_decide_numba`'s arguments: pass them as ``*constants``.
+
+    Attributes:
+        chain_i: (3, J) int: each joint's parent, q index and kind.
+        chain_f: (J, 15): each joint's axis and placement.
+        body_joint: (B,) int: the joint each body hangs on.
+        body_f: (B, 20): sphere centre, radius, floor flag, oriented box (15).
+        box_f: (K, 18): scene boxes' centre at t = 0, velocity, rotation (column by column),
+            half extents.
+        scene_pid: (B * n_cols,) int: the pair id of each (body, obstacle) slot, -1: none.
+        self_i: (S, 3) int: self pairs' bodies and pair id.
+        self_rsum: (S,): their bounding spheres' radii summed [m].
+        geo_i, geo_f, verts, adj: the bodies' shapes (:func:`pack_geometry`).
+    """
+
+    chain_i: np.ndarray
+    chain_f: np.ndarray
+    body_joint: np.ndarray
+    body_f: np.ndarray
+    box_f: np.ndarray
+    scene_pid: np.ndarray
+    self_i: np.ndarray
+    self_rsum: np.ndarray
+    geo_i: np.ndarray
+    geo_f: np.ndarray
+    verts: np.ndarray
+    adj: np.ndarray
+
+    def scene_search(self) -> tuple[np.ndarray, ...]:
+        """The constants of :func:`._scene_search.scene_clearance_numba` (no self pairs)."""
+        return (self.chain_i, self.chain_f, self.body_joint, self.body_f, self.box_f,
+                self.scene_pid, self.geo_i, self.geo_f, self.verts, self.adj)
+
+
 def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint: np.ndarray,
                    boxes: np.ndarray, box_c0: np.ndarray, box_vel: np.ndarray,
                    box_rot: np.ndarray, box_half: np.ndarray, scene_pid: np.ndarray,
                    self_ab: np.ndarray, self_pid: np.ndarray, self_rsum: np.ndarray,
-                   geometry: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+                   geometry: tuple[np.ndarray, ...]) -> WorldConstants:
     """The constant arguments of :func:`pairs_to_decide_numba`, in its order (fewer, larger
     arrays: numba's call overhead grows with the number of arguments).
 
@@ -165,16 +202,16 @@ def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint
     box_f = np.zeros((K, 18))
     box_f[:, 0:3], box_f[:, 3:6], box_f[:, 15:18] = box_c0, box_vel, box_half
     box_f[:, 6:15] = np.transpose(box_rot, (0, 2, 1)).reshape(K, 9)  # column by column
-    return (np.ascontiguousarray(np.stack([parent, idx_q, kind]), dtype=np.int64),
-            np.ascontiguousarray(np.column_stack([axis, placement])),
-            np.ascontiguousarray(body_joint, dtype=np.int64),
-            np.ascontiguousarray(np.column_stack([body_f, boxes])),
-            box_f,
-            np.ascontiguousarray(scene_pid, dtype=np.int64),
-            np.ascontiguousarray(np.column_stack([self_ab, self_pid]), dtype=np.int64
-                                 ).reshape(-1, 3),
-            np.ascontiguousarray(self_rsum, dtype=float),
-            *geometry)
+    return WorldConstants(
+        np.ascontiguousarray(np.stack([parent, idx_q, kind]), dtype=np.int64),
+        np.ascontiguousarray(np.column_stack([axis, placement])),
+        np.ascontiguousarray(body_joint, dtype=np.int64),
+        np.ascontiguousarray(np.column_stack([body_f, boxes])),
+        box_f,
+        np.ascontiguousarray(scene_pid, dtype=np.int64),
+        np.ascontiguousarray(np.column_stack([self_ab, self_pid]), dtype=np.int64).reshape(-1, 3),
+        np.ascontiguousarray(self_rsum, dtype=float),
+        *geometry)
 
 
 if USE_NUMBA:

@@ -184,7 +184,7 @@ class CollisionWorld:
         #: the constants of the compiled distance searches
         #: (:func:`._scene_search.min_clearance_numba`, :mod:`._certified_kernels`), or None
         #: where coal searches
-        self._world_constants = None if self._search_constants is None else self._batch[:12]
+        self._world_constants = None if self._search_constants is None else self._batch
         self._P = self._checked_pose_view()
         self._t = None
         self._memo: tuple[bytes, float | None, float] | None = None
@@ -199,7 +199,7 @@ class CollisionWorld:
         self._k_self = kernels.self_candidates
         self._k_hit = kernels.hit_candidates
 
-    def _batch_constants(self) -> tuple | None:
+    def _batch_constants(self) -> _state_kernels.WorldConstants | None:
         """The constant arguments of :func:`._state_kernels.pairs_to_decide_numba`, or None
         where that kernel is not used (numba off, or a joint or shape it does not model): then
         every state is checked on its own."""
@@ -224,7 +224,7 @@ class CollisionWorld:
         t, or None where :meth:`clearance` keeps coal's search (no compiled kinematics)."""
         if self._batch is None or not _scene_search.USE_NUMBA:
             return None
-        return (*self._batch[:6], *self._batch[8:12])
+        return self._batch.scene_search()
 
     def _checked_pose_view(self) -> np.ndarray | None:
         """:func:`joint_pose_view` of this world's data, if it matches the copied poses after
@@ -457,7 +457,8 @@ class CollisionWorld:
         if joint == 0:
             return np.zeros(self._n_dof)
         if self._batch is not None:  # compiled (see _state_kernels.normal_gradient_numba)
-            return _state_kernels.normal_gradient_numba(P, self._batch[0], self._batch[1],
+            return _state_kernels.normal_gradient_numba(P, self._batch.chain_i,
+                                                        self._batch.chain_f,
                                                         joint, point, normal, self._n_dof)
         J = pin.getJointJacobian(self._model, self._data, joint, pin.LOCAL_WORLD_ALIGNED)
         p0, p1, p2 = point.tolist()
