@@ -34,6 +34,17 @@ class _Shapes:
         self.F[_gjk.ROT + 4 * s: _gjk.ROT + 4 * s + 3] = R
         self.F[_gjk.ROT + 4 * s + 3] = t
 
+    def load_against_random_box(self, i: int, rng: np.random.Generator) -> tuple:
+        """Load shape ``i`` and the last shape (a box, re-sized) at random poses near the
+        origin; returns ((Ra, ta), (Rb, tb), half extents) for the reference query."""
+        Ra, ta = _rotation(rng), rng.normal(size=3) * 0.1
+        Rb, tb = _rotation(rng), rng.normal(size=3) * 0.15
+        half = rng.uniform(0.02, 0.2, size=3)
+        self.load(0, i, Ra, ta)
+        self.load(1, len(self.shapes) - 1, Rb, tb)
+        self.F[_gjk.PRM + 1] = half
+        return (Ra, ta), (Rb, tb), half
+
     def distance(self) -> tuple[int, float, float, np.ndarray, np.ndarray]:
         status, d, lower = _gjk.gjk_distance(self.F, self.I, self.verts, self.adj, math.inf)
         return (status, d, lower, self.F[_gjk.WITNESS_A].copy(), self.F[_gjk.WITNESS_B].copy())
@@ -74,12 +85,7 @@ def test_distance_to_a_box_equals_coals(name: str) -> None:
     separated = overlapping = deep = 0
     for i, shape in enumerate(shapes):
         for _ in range(120):
-            Ra, ta = _rotation(rng), rng.normal(size=3) * 0.1
-            Rb, tb = _rotation(rng), rng.normal(size=3) * 0.15
-            half = rng.uniform(0.02, 0.2, size=3)
-            packed.load(0, i, Ra, ta)
-            packed.load(1, len(shapes), Rb, tb)
-            packed.F[_gjk.PRM + 1] = half
+            (Ra, ta), (Rb, tb), half = packed.load_against_random_box(i, rng)
             status, d, lower, pa, pb = packed.distance()
             box = coal.Box(*(2.0 * half))
             d_coal = _coal_distance(shape, (Ra, ta), box, (Rb, tb))
@@ -132,12 +138,7 @@ def test_stop_above_answers_the_threshold_question_as_the_full_distance() -> Non
     stopped = full = 0
     for _ in range(600):
         i = int(rng.integers(len(shapes)))
-        Ra, ta = _rotation(rng), rng.normal(size=3) * 0.1
-        Rb, tb = _rotation(rng), rng.normal(size=3) * 0.15
-        half = rng.uniform(0.02, 0.2, size=3)
-        packed.load(0, i, Ra, ta)
-        packed.load(1, len(shapes), Rb, tb)
-        packed.F[_gjk.PRM + 1] = half
+        packed.load_against_random_box(i, rng)
         status, d, lower, _, _ = packed.distance()
         x = float(rng.uniform(-0.01, 0.1))
         cut = _gjk.gjk_distance(packed.F, packed.I, packed.verts, packed.adj, x)
