@@ -223,7 +223,7 @@ def test_demo_ends_at_the_goal_and_replaces_its_folder(tmp_path, capsys) -> None
 def _tiny_dataset(path: Path) -> Path:
     """Magician samples from two scenes: enough for `cbfinc train --epochs 1`."""
     from cbfinc.cbf.collect import CollectSettings, collect_dataset
-    from cbfinc.experiments.executor import ExecutorSettings
+    from cbfinc.infra.executor import ExecutorSettings
 
     collect_dataset("magician", CollectSettings(n_scenes=2, samples_per_scene=6,
                                                 rollouts_per_scene=0), path,

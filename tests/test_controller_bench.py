@@ -30,8 +30,8 @@ from cbfinc.experiments.controller_problems import (
     save_controller_problems,
 )
 from cbfinc.experiments.controller_report import summarise, write_report
-from cbfinc.experiments.executor import ExecutorSettings
 from cbfinc.geometry.world import CollisionWorld
+from cbfinc.infra.executor import ExecutorSettings
 from cbfinc.scene import Box, Scene, controller_scene
 
 SERIAL = ExecutorSettings(workers=1)

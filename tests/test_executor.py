@@ -24,11 +24,11 @@ from cbfinc import cli, files
 from cbfinc.cbf import collect
 from cbfinc.cbf.collect import CollectSettings, collect_dataset
 from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
-from cbfinc.experiments.output_lock import OutputLock, OutputLockedError, folder_lock
 from cbfinc.experiments.problem_candidates import Thresholds, read_checkpoint
 from cbfinc.experiments.problem_sets import GenerationSettings, generate_problem_sets
 from cbfinc.experiments.table1 import TIMING_FIELDS, Table1Settings, read_rows, run_table1
+from cbfinc.infra.executor import ExecutorSettings, Job, run_job
+from cbfinc.infra.output_lock import OutputLock, OutputLockedError, folder_lock
 from cbfinc.planning.bitstar import BitStarSettings
 
 SERIAL = ExecutorSettings(workers=1)
@@ -126,7 +126,7 @@ def test_ray_missing_is_one_line(monkeypatch, tmp_path, problem_dir, capsys):  #
 
 
 def test_default_path_never_imports_ray():
-    code = ("import sys; from cbfinc.experiments.executor import ExecutorSettings, Job, run_job;"
+    code = ("import sys; from cbfinc.infra.executor import ExecutorSettings, Job, run_job;"
             "import cbfinc.experiments.table1, cbfinc.experiments.problem_sets, cbfinc.cli;"
             "import cbfinc.cbf.collect;"
             "got = [];"

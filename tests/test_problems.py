@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from cbfinc.errors import FileFormatError, InvalidInputError, PlanningError
-from cbfinc.experiments.executor import ExecutorSettings
 from cbfinc.experiments.problem_sets import (
     GenerationSettings,
     Thresholds,
@@ -18,6 +17,7 @@ from cbfinc.experiments.problem_sets import (
     read_checkpoint,
 )
 from cbfinc.geometry import CollisionWorld, dense_recheck
+from cbfinc.infra.executor import ExecutorSettings
 from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
 from cbfinc.planning.problem import (
     Problem,

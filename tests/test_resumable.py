@@ -1,5 +1,5 @@
-"""The resumable run shared by the benchmarks (:mod:`cbfinc.experiments.resumable`), the row
-helpers (:mod:`cbfinc.experiments.row_files`) and the shared ``bench`` command flow, on a toy
+"""The resumable run shared by the benchmarks (:mod:`cbfinc.infra.resumable`), the row
+helpers (:mod:`cbfinc.infra.row_files`) and the shared ``bench`` command flow, on a toy
 job (in-process: no worker start-up)."""
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import pytest
 
 from cbfinc import cli, files
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings, Job
-from cbfinc.experiments.resumable import ResumableRun, RowsFile, rows_text, run_resumable
-from cbfinc.experiments.row_files import check_row_header, checked_rows
+from cbfinc.infra.executor import ExecutorSettings, Job
+from cbfinc.infra.resumable import ResumableRun, RowsFile, rows_text, run_resumable
+from cbfinc.infra.row_files import check_row_header, checked_rows
 
 FMT = "test.row"
 

@@ -12,7 +12,6 @@ import torch
 
 from cbfinc.cli import main
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings
 from cbfinc.imitation.checkpoint import load_policy, save_policy
 from cbfinc.imitation.demos import (
     SOURCE_PATH,
@@ -26,6 +25,7 @@ from cbfinc.imitation.demos import (
 from cbfinc.imitation.network import PolicyNet
 from cbfinc.imitation.policy import NumpyPolicy, PolicyController
 from cbfinc.imitation.train import IlTrainSettings, train_policy
+from cbfinc.infra.executor import ExecutorSettings
 from cbfinc.methods import get_method, get_profile, make_controller, make_steer
 from cbfinc.planning import ControllerSteer
 from cbfinc.scene import Scene

@@ -12,7 +12,6 @@ import pytest
 from cbfinc import cli
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.experiments import table1
-from cbfinc.experiments.executor import ExecutorSettings
 from cbfinc.experiments.table1 import (
     ROW_FORMAT,
     Table1Settings,
@@ -24,6 +23,7 @@ from cbfinc.experiments.table1 import (
     write_report,
 )
 from cbfinc.geometry import CollisionWorld
+from cbfinc.infra.executor import ExecutorSettings
 from cbfinc.methods import profiles
 from cbfinc.planning.problem import Problem, ProblemSet, save_problem_set
 from cbfinc.robots import load_robot

@@ -17,7 +17,7 @@ Each sample carries q, the observation d(q) (minimum signed distance to the scen
 its exact gradient ∂d/∂q = nᵀJ, and the label: UNSAFE for penetration or self-collision, SAFE
 for no self-collision and d ≥ ``safe_clearance`` (r_thres), BOUNDARY otherwise.
 
-Collection runs on the executor (:mod:`cbfinc.experiments.executor`: a local spawn pool or Ray),
+Collection runs on the executor (:mod:`cbfinc.infra.executor`: a local spawn pool or Ray),
 one task per scene, and is resumable: every scene is written to its own shard file as soon as it
 is done, and a rerun skips finished shards. Scene i's randomness comes from
 ``np.random.default_rng([seed, i])`` only, so the result does not depend on the backend, the
@@ -50,9 +50,9 @@ from cbfinc.control.dynamics import SimulationSettings, clip_control
 from cbfinc.control.lqr import LqrController
 from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
-from cbfinc.experiments.output_lock import folder_lock
 from cbfinc.geometry.world import CollisionWorld
+from cbfinc.infra.executor import ExecutorSettings, Job, run_job
+from cbfinc.infra.output_lock import folder_lock
 from cbfinc.robots import load_robot
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Scene, test_scene, training_scene

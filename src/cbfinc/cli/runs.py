@@ -14,7 +14,7 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.files import check_writable_target, ensure_folder
 
 if TYPE_CHECKING:
-    from cbfinc.experiments.resumable import RowsFile
+    from cbfinc.infra.resumable import RowsFile
 
 
 def _add_executor_args(sp: argparse.ArgumentParser) -> None:
@@ -29,7 +29,7 @@ def _add_executor_args(sp: argparse.ArgumentParser) -> None:
 
 
 def _executor_settings(args: argparse.Namespace):
-    from cbfinc.experiments.executor import ExecutorSettings
+    from cbfinc.infra.executor import ExecutorSettings
 
     return ExecutorSettings(backend=args.executor, workers=args.workers, address=args.address)
 

@@ -40,9 +40,11 @@ import numpy as np
 from cbfinc import files
 from cbfinc._checks import name_list, optional_count, seed_list
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings, Job
-from cbfinc.experiments.provenance import git_revision
-from cbfinc.experiments.resumable import (
+from cbfinc.experiments.table1_rows import VALIDATORS
+from cbfinc.experiments.table1_trials import check_models, load_table1_problem_set, problem_hash
+from cbfinc.infra.executor import ExecutorSettings, Job
+from cbfinc.infra.provenance import git_revision
+from cbfinc.infra.resumable import (
     ResumableRun,
     RowsFile,
     WorkerCache,
@@ -50,9 +52,7 @@ from cbfinc.experiments.resumable import (
     run_resumable,
     trial_errors,
 )
-from cbfinc.experiments.row_files import bad_field, check_row_header, checked_rows
-from cbfinc.experiments.table1_rows import VALIDATORS
-from cbfinc.experiments.table1_trials import check_models, load_table1_problem_set, problem_hash
+from cbfinc.infra.row_files import bad_field, check_row_header, checked_rows
 from cbfinc.planning.problem import SET_NAMES, Problem
 from cbfinc.planning.result import STOP_REASONS
 

@@ -63,9 +63,9 @@ from cbfinc.experiments.controller_variants import (
     default_variants,
     get_variant,
 )
-from cbfinc.experiments.executor import ExecutorSettings, Job
-from cbfinc.experiments.provenance import artefacts_hash, git_revision
-from cbfinc.experiments.resumable import (
+from cbfinc.infra.executor import ExecutorSettings, Job
+from cbfinc.infra.provenance import files_hash, git_revision
+from cbfinc.infra.resumable import (
     ResumableRun,
     RowsFile,
     WorkerCache,
@@ -74,7 +74,7 @@ from cbfinc.experiments.resumable import (
     run_resumable,
     trial_errors,
 )
-from cbfinc.experiments.row_files import bad_field, check_row_header, checked_rows
+from cbfinc.infra.row_files import bad_field, check_row_header, checked_rows
 
 ROWS_FILE = "rows.jsonl"
 ROW_FORMAT = "cbfinc.controller_row"
@@ -372,7 +372,7 @@ def model_hashes(settings: ControllerBenchSettings) -> dict[tuple[str, str], str
     Raises:
         InvalidInputError: a shipped file is missing.
     """
-    from cbfinc.methods import get_method
+    from cbfinc.methods import get_method, shipped_artefact
 
     out = {}
     for name in settings.variants:
@@ -380,7 +380,8 @@ def model_hashes(settings: ControllerBenchSettings) -> dict[tuple[str, str], str
         method = get_method(v.method)
         for robot in settings.robots:
             if method.artefacts and v.supports(robot):
-                out[(robot, name)] = artefacts_hash(method, robot)
+                out[(robot, name)] = files_hash(shipped_artefact(method, a, robot)
+                                                for a in method.artefacts)
     return out
 
 

@@ -44,10 +44,10 @@ from typing import Any
 import numpy as np
 
 from cbfinc.errors import CbfincError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings
 from cbfinc.experiments.problem_candidates import effort_summary, plot_effort, read_checkpoint
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
 from cbfinc.geometry.world import CollisionWorld
+from cbfinc.infra.executor import ExecutorSettings
 from cbfinc.methods.profiles import PROFILES
 from cbfinc.planning.bitstar import BitStarSettings
 from cbfinc.planning.problem import ProblemSet, save_problem_set

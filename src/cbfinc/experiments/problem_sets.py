@@ -52,8 +52,6 @@ import numpy as np
 
 from cbfinc import files
 from cbfinc.errors import CbfincError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
-from cbfinc.experiments.output_lock import OutputLock
 from cbfinc.experiments.problem_candidates import (
     WHAT,
     Thresholds,
@@ -63,6 +61,8 @@ from cbfinc.experiments.problem_candidates import (
     read_checkpoint,
 )
 from cbfinc.geometry.world import CollisionWorld
+from cbfinc.infra.executor import ExecutorSettings, Job, run_job
+from cbfinc.infra.output_lock import OutputLock
 from cbfinc.methods.profiles import PROFILES
 from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
 from cbfinc.planning.problem import Problem, ProblemSet, save_problem_set

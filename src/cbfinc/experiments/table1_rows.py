@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 
 from cbfinc import files
 from cbfinc.errors import FileFormatError
-from cbfinc.experiments.row_files import bad_field, check_row_header, checked_rows
+from cbfinc.infra.row_files import bad_field, check_row_header, checked_rows
 from cbfinc.methods import TABLE1_METHODS
 from cbfinc.planning.problem import SET_NAMES
 from cbfinc.planning.result import STOP_REASONS

@@ -1,7 +1,7 @@
 """Table I trials: settings, the trial list, one trial, and the resumable run (rows.jsonl).
 
 A *trial* is one (robot, difficulty, problem index, method, seed). :func:`run_table1` runs every
-trial of a :class:`Table1Settings` on the executor (:mod:`cbfinc.experiments.executor`: a local
+trial of a :class:`Table1Settings` on the executor (:mod:`cbfinc.infra.executor`: a local
 spawn pool or Ray) and appends each finished trial as one fsynced JSON line to
 ``<out>/rows.jsonl``. A rerun skips the trials already in the file and cuts a torn last line, so
 an interrupted run resumes without losing or duplicating a row; at the end the file is rewritten
@@ -32,17 +32,6 @@ import numpy as np
 from cbfinc import files
 from cbfinc._checks import name_list, optional_count, seed_list
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings, Job
-from cbfinc.experiments.provenance import artefacts_hash, git_revision
-from cbfinc.experiments.resumable import (
-    ResumableRun,
-    RowsFile,
-    WorkerCache,
-    absolute_folder,
-    check_model_hash,
-    run_resumable,
-    trial_errors,
-)
 from cbfinc.experiments.table1_rows import (
     ROW_FORMAT,
     ROW_VERSION,
@@ -53,11 +42,23 @@ from cbfinc.experiments.table1_rows import (
     row_order,
     trial_key,
 )
+from cbfinc.infra.executor import ExecutorSettings, Job
+from cbfinc.infra.provenance import files_hash, git_revision
+from cbfinc.infra.resumable import (
+    ResumableRun,
+    RowsFile,
+    WorkerCache,
+    absolute_folder,
+    check_model_hash,
+    run_resumable,
+    trial_errors,
+)
 from cbfinc.methods import (
     TABLE1_METHODS,
     get_method,
     get_profile,
     load_artefacts,
+    shipped_artefact,
 )
 from cbfinc.methods.planner import plan
 from cbfinc.planning.problem import SET_NAMES, Problem, ProblemSet
@@ -174,8 +175,8 @@ def problem_hash(problem: Problem) -> str:
 
 def check_models(settings: Table1Settings) -> dict[tuple[str, str], str]:
     """The model hashes of the run by (robot, method), for the methods that need trained
-    artefacts (:func:`~.provenance.artefacts_hash`: each file's hash, joined by ``+`` when a
-    method needs several).
+    artefacts (:func:`~cbfinc.infra.provenance.files_hash` of its shipped artefacts: each file's
+    hash, joined by ``+`` when a method needs several).
 
     Raises:
         InvalidInputError: a robot's shipped artefact file is missing.
@@ -184,7 +185,8 @@ def check_models(settings: Table1Settings) -> dict[tuple[str, str], str]:
     for name in settings.methods:
         method = get_method(name)
         for robot in settings.robots if method.artefacts else ():
-            hashes[(robot, name)] = artefacts_hash(method, robot)
+            hashes[(robot, name)] = files_hash(shipped_artefact(method, a, robot)
+                                               for a in method.artefacts)
     return hashes
 
 

@@ -24,7 +24,7 @@ onto the path (as in DART-style noise injection).
 Every sample stores q, q_goal, d(q), ∂d/∂q (the state observation of sCBF-INF) and u. The scenes
 are not stored: scene i is the first draw of problem i's generator, so :func:`demo_scene` rebuilds
 it from the set's seed (the oIL baseline rebuilds its point clouds from them). Problems run
-on the executor (:mod:`cbfinc.experiments.executor`), one task per problem; the result does not
+on the executor (:mod:`cbfinc.infra.executor`), one task per problem; the result does not
 depend on the backend or the worker count.
 """
 
@@ -44,8 +44,8 @@ from cbfinc._checks import count, in_range
 from cbfinc._checks import seed as check_seed
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.errors import FileFormatError, InvalidInputError
-from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
 from cbfinc.geometry.world import CollisionWorld
+from cbfinc.infra.executor import ExecutorSettings, Job, run_job
 from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
 from cbfinc.planning.trajectory import timed_polyline
 from cbfinc.robots import load_robot

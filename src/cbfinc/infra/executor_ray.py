@@ -1,4 +1,4 @@
-"""The Ray backend of :mod:`cbfinc.experiments.executor` (imported only when it is chosen).
+"""The Ray backend of :mod:`cbfinc.infra.executor` (imported only when it is chosen).
 
 ``workers`` actors (one CPU each) are created per job; each runs the job's initialiser once and
 then one task at a time, handed to it when it is idle. Records come back to the driver, which
@@ -16,7 +16,7 @@ import logging
 from typing import Any
 
 from cbfinc.errors import InvalidInputError
-from cbfinc.experiments.executor import Job, call_task, init_worker
+from cbfinc.infra.jobs import Job, call_task, init_worker
 
 INSTALL_HINT = "pip install 'cbfinc[ray]'"
 

@@ -1,11 +1,12 @@
 """Reading and validating a benchmark's rows file: the pieces every row format shares.
 
-A benchmark (Table I, :mod:`.table1_rows`; the controller-only run, :mod:`.controller_bench`)
-stores one JSON object per finished trial, one per line of ``rows.jsonl``. Each format has its
-own fields and its own ``check_row``; what they share is here, so that every format refuses a
-bad row with the same one-line message (``<where>: <field>: must be …, got …``) and reads a file
-the same way (a torn last line ignored, a repeated trial keeping its first row, rows sorted by
-trial so that nothing depends on the order the trials finished in).
+A benchmark (Table I, :mod:`cbfinc.experiments.table1_rows`; the controller-only run,
+:mod:`cbfinc.experiments.controller_bench`) stores one JSON object per finished trial, one per
+line of ``rows.jsonl``. Each format has its own fields and its own ``check_row``; what they
+share is here, so that every format refuses a bad row with the same one-line message
+(``<where>: <field>: must be …, got …``) and reads a file the same way (a torn last line
+ignored, a repeated trial keeping its first row, rows sorted by trial so that nothing depends on
+the order the trials finished in).
 """
 
 from __future__ import annotations

@@ -11,11 +11,8 @@ from __future__ import annotations
 import hashlib
 import os
 import subprocess
+from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from cbfinc.methods.method import Method
 
 
 def file_hash(path: str | os.PathLike) -> str:
@@ -41,13 +38,7 @@ def git_revision() -> str | None:
     return rev + ("+dirty" if dirty else "") if rev else None
 
 
-def artefacts_hash(method: Method, robot: str) -> str:
-    """The model hash of ``method`` (one with trained artefacts)
-    on ``robot``: the :func:`file_hash` of each shipped artefact file, joined by ``+``.
-
-    Raises:
-        InvalidInputError: a shipped artefact file is missing.
-    """
-    from cbfinc.methods import shipped_artefact
-
-    return "+".join(file_hash(shipped_artefact(method, a, robot)) for a in method.artefacts)
+def files_hash(paths: Iterable[str | os.PathLike]) -> str:
+    """The model hash of a method's trained files (its shipped artefacts on one robot, in the
+    method's order): the :func:`file_hash` of each, joined by ``+``."""
+    return "+".join(file_hash(p) for p in paths)

@@ -31,7 +31,8 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from cbfinc.errors import CbfincError, InvalidInputError
+from cbfinc.errors import InvalidInputError
+from cbfinc.infra.jobs import Job, call_task, init_worker
 
 BACKENDS = ("local", "ray")
 #: Tasks in flight per worker: enough to keep every worker busy while the sink writes.
@@ -71,57 +72,9 @@ class ExecutorSettings:
                 raise InvalidInputError(
                     f"address: must be a Ray cluster address, got {self.address!r}")
         if self.backend == "ray":
-            from cbfinc.experiments.executor_ray import check_ray
+            from cbfinc.infra.executor_ray import check_ray
 
             check_ray()
-
-
-@dataclass(frozen=True)
-class Job:
-    """What to run.
-
-    Attributes:
-        fn: top-level function ``key -> record`` (picklable by reference; pure: its result
-            depends on the key and the initialiser's arguments only).
-        init: top-level function called once per worker with ``init_args`` before its first
-            task (None: nothing to set up).
-        init_args: picklable arguments of ``init``.
-        desc: label of the progress bar.
-    """
-
-    fn: Callable[[Any], Any]
-    init: Callable[..., None] | None = None
-    init_args: tuple = ()
-    desc: str = "tasks"
-
-
-# ------------------------------------------------------------------------ worker side
-# A CbfincError raised by the initialiser is kept here and returned by every task of the worker:
-# a failed initialiser would otherwise kill the worker (an opaque BrokenProcessPool /
-# RayActorError) instead of reporting the user's mistake.
-_INIT_ERROR: list[CbfincError] = []
-
-
-def init_worker(init: Callable[..., None] | None, init_args: tuple) -> None:
-    """Run a job's initialiser in this worker, keeping a CbfincError for the first task."""
-    _INIT_ERROR.clear()
-    if init is None:
-        return
-    try:
-        init(*init_args)
-    except CbfincError as exc:
-        _INIT_ERROR.append(exc)
-
-
-def call_task(fn: Callable[[Any], Any], key: Any) -> tuple[bool, Any]:
-    """``(True, fn(key))``, or ``(False, error)`` for a CbfincError (returned, not raised, so
-    that every backend hands back the same exception with its one-line message)."""
-    if _INIT_ERROR:
-        return False, _INIT_ERROR[0]
-    try:
-        return True, fn(key)
-    except CbfincError as exc:
-        return False, exc
 
 
 # ------------------------------------------------------------------------ backends
@@ -208,7 +161,7 @@ def make_backend(job: Job, settings: ExecutorSettings, n_tasks: int | None) -> B
     """The backend of ``settings`` for ``job`` (never more workers than tasks, if known)."""
     workers = settings.workers if n_tasks is None else max(1, min(settings.workers, n_tasks))
     if settings.backend == "ray":
-        from cbfinc.experiments.executor_ray import RayActors
+        from cbfinc.infra.executor_ray import RayActors
 
         return RayActors(job, workers, settings.address)
     if workers == 1:

@@ -1,8 +1,8 @@
 """Run a benchmark's trials resumably into a sorted JSONL rows file.
 
-What Table I (:mod:`.table1_trials`) and the controller-only benchmark
-(:mod:`.controller_bench`) share: the trials run on the executor
-(:func:`cbfinc.experiments.executor.run_job`: a local spawn pool or Ray) and each finished
+What Table I (:mod:`cbfinc.experiments.table1_trials`) and the controller-only benchmark
+(:mod:`cbfinc.experiments.controller_bench`) share: the trials run on the executor
+(:func:`cbfinc.infra.executor.run_job`: a local spawn pool or Ray) and each finished
 trial is appended at once as one fsynced JSON line of ``<out>/rows.jsonl``
 (:class:`cbfinc.files.JsonlAppender`). A rerun skips the trials the file already holds and
 cuts a torn last line, so an interrupted run resumes without losing or duplicating a row. At
@@ -12,7 +12,7 @@ The folder is locked (``<out>/cbfinc.lock``, :func:`.output_lock.folder_lock`) w
 writes there.
 
 Each benchmark brings what is its own: the trial key and its order, the row reader and
-validator (:class:`RowsFile`), the job (:class:`~cbfinc.experiments.executor.Job`), and the
+validator (:class:`RowsFile`), the job (:class:`~cbfinc.infra.executor.Job`), and the
 check that the rows already in the file were made by the same protocol, problems and models.
 On the worker side, :class:`WorkerCache` keeps what a worker loads once for all its trials and
 :func:`trial_errors` names the trial in an error it raises.
@@ -31,8 +31,8 @@ from typing import Any, Generic, TypeVar
 
 from cbfinc import files
 from cbfinc.errors import CbfincError, FileFormatError
-from cbfinc.experiments.executor import ExecutorSettings, Job, run_job
-from cbfinc.experiments.output_lock import folder_lock
+from cbfinc.infra.executor import ExecutorSettings, Job, run_job
+from cbfinc.infra.output_lock import folder_lock
 
 #: How the rows file is named in messages.
 ROWS_WHAT = "rows file"
