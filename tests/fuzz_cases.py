@@ -54,7 +54,7 @@ def build_seeds(root: Path) -> dict[str, Path]:
     from cbfinc.cbf.collect import CollectSettings, collect_dataset
     from cbfinc.cbf.networks import StateCbfNet
     from cbfinc.cbf.train import TrainSettings
-    from cbfinc.experiments.problem_sets import GenerationSettings, grade_range
+    from cbfinc.experiments.grading import GenerationSettings, grade_range
     from cbfinc.infra.executor import ExecutorSettings
     from cbfinc.planning import Trajectory
     from cbfinc.planning.problem import ProblemSet, save_problem_set, shipped_problem_set

@@ -31,7 +31,7 @@ def _readers() -> dict[str, Any]:
     from cbfinc.cbf.checkpoint import load_checkpoint
     from cbfinc.cbf.collect import CollectSettings, collect_dataset
     from cbfinc.cbf.dataset import CbfDataset
-    from cbfinc.experiments.problem_sets import read_checkpoint
+    from cbfinc.experiments.problem_candidates import read_checkpoint
     from cbfinc.experiments.table1 import read_rows
     from cbfinc.infra.executor import ExecutorSettings
     from cbfinc.planning.problem import load_problem_set

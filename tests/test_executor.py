@@ -24,8 +24,9 @@ from cbfinc import cli, files
 from cbfinc.cbf import collect
 from cbfinc.cbf.collect import CollectSettings, collect_dataset
 from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
+from cbfinc.experiments.grading import GenerationSettings
 from cbfinc.experiments.problem_candidates import Thresholds, read_checkpoint
-from cbfinc.experiments.problem_sets import GenerationSettings, generate_problem_sets
+from cbfinc.experiments.problem_sets import generate_problem_sets
 from cbfinc.experiments.table1 import TIMING_FIELDS, Table1Settings, read_rows, run_table1
 from cbfinc.infra.executor import ExecutorSettings, Job, run_job
 from cbfinc.infra.output_lock import OutputLock, OutputLockedError, folder_lock

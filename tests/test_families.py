@@ -9,18 +9,16 @@ import pytest
 
 from cbfinc.cli import main
 from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.experiments.family_draw import ToolPoint, line_blocked, sample_in_region
 from cbfinc.experiments.family_sets import (
     N_TEST,
     N_TUNE,
     SEED_STRIDE,
-    ToolPoint,
     family_budget,
     family_seed,
     family_settings,
-    line_blocked,
-    sample_in_region,
 )
-from cbfinc.experiments.problem_sets import GenerationSettings, grade_candidate
+from cbfinc.experiments.grading import GenerationSettings, grade_candidate
 from cbfinc.geometry import CollisionWorld
 from cbfinc.planning.problem import (
     SET_NAMES,

@@ -9,13 +9,9 @@ import numpy as np
 import pytest
 
 from cbfinc.errors import FileFormatError, InvalidInputError, PlanningError
-from cbfinc.experiments.problem_sets import (
-    GenerationSettings,
-    Thresholds,
-    generate_problem_sets,
-    grade_range,
-    read_checkpoint,
-)
+from cbfinc.experiments.grading import GenerationSettings, grade_range
+from cbfinc.experiments.problem_candidates import Thresholds, read_checkpoint
+from cbfinc.experiments.problem_sets import generate_problem_sets
 from cbfinc.geometry import CollisionWorld, dense_recheck
 from cbfinc.infra.executor import ExecutorSettings
 from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar

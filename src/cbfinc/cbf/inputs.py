@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 import numpy as np
 
 from cbfinc import _checks
+from cbfinc.cbf.pointnet_sizes import DEFAULT_CLOUD_SIZES
 from cbfinc.errors import InvalidInputError
 
 if TYPE_CHECKING:
@@ -123,17 +124,6 @@ class StateInputs:
         from cbfinc.geometry.observation import SignedDistanceObservation
 
         return SignedDistanceObservation(world)
-
-
-#: The PointNet's default widths, chosen by speed on the 2-core machine (docs/performance.md,
-#: "oCBF network"): the per-point MLP runs on every one of the L·K points and dominates both
-#: inference and training, so it is kept narrow; the later MLPs run L times or once.
-DEFAULT_CLOUD_SIZES: dict[str, tuple[int, ...]] = {
-    "point_hidden": (32, 32, 64),
-    "link_hidden": (64, 32),
-    "combine_hidden": (128, 32),
-    "head_hidden": (48, 48, 48),
-}
 
 
 def _default_sizes() -> dict[str, tuple[int, ...]]:

@@ -34,12 +34,12 @@ import torch
 from torch import nn
 
 from cbfinc import _checks
-from cbfinc.cbf.inputs import DEFAULT_CLOUD_SIZES
 from cbfinc.cbf.networks import joint_limits
+from cbfinc.cbf.pointnet_sizes import DEFAULT_CLOUD_SIZES
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.link_frames import POINT_FEATURES as POINT_DIM
 
-#: Defaults: :data:`cbfinc.cbf.inputs.DEFAULT_CLOUD_SIZES` (why these, there).
+#: Defaults: :data:`cbfinc.cbf.pointnet_sizes.DEFAULT_CLOUD_SIZES` (why these, there).
 DEFAULT_POINT_HIDDEN = DEFAULT_CLOUD_SIZES["point_hidden"]
 DEFAULT_LINK_HIDDEN = DEFAULT_CLOUD_SIZES["link_hidden"]
 DEFAULT_COMBINE_HIDDEN = DEFAULT_CLOUD_SIZES["combine_hidden"]

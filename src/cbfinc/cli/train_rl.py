@@ -66,7 +66,7 @@ def _cmd_train_rl(args: argparse.Namespace) -> int:
                                   ("noise_sigma", args.noise_sigma),
                                   ("batch_size", args.batch_size)) if v is not None}
     if args.observation == "pointcloud":
-        from cbfinc.cbf.inputs import DEFAULT_CLOUD_SIZES
+        from cbfinc.cbf.pointnet_sizes import DEFAULT_CLOUD_SIZES
 
         # the oIL / oCBF head widths on the PointNet feature; the smaller minibatch keeps a
         # gradient step affordable on 2 cores (docs/models.md, "oRL actor")

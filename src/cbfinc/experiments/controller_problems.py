@@ -169,7 +169,7 @@ def draw_problem(robot, settings: ControllerProblemSettings, index: int) -> Cont
     Raises:
         InvalidInputError: no valid start and goal in ``settings.max_scene_draws`` scenes.
     """
-    from cbfinc.experiments.problem_sets import _sample_safe  # the planning sets' sampler
+    from cbfinc.experiments.grading import sample_safe  # the planning sets' sampler
     from cbfinc.geometry.world import CollisionWorld
     from cbfinc.scene import controller_scene
 
@@ -178,11 +178,11 @@ def draw_problem(robot, settings: ControllerProblemSettings, index: int) -> Cont
         scene = controller_scene(rng, moving=False, n_boxes=settings.n_boxes,
                                  speed=settings.speed)
         world = CollisionWorld(robot, scene)
-        start = _sample_safe(robot, world, rng, settings.clearance,
+        start = sample_safe(robot, world, rng, settings.clearance,
                              settings.max_sample_attempts)
         if start is None:
             continue
-        goal = _sample_safe(robot, world, rng, settings.clearance,
+        goal = sample_safe(robot, world, rng, settings.clearance,
                             settings.max_sample_attempts, start, settings.min_separation)
         if goal is None:
             continue

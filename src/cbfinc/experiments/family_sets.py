@@ -1,9 +1,9 @@
 """Generate the problem sets of the structured scene families (:mod:`cbfinc.scene.families`).
 
-A family set reuses the easy / hard machinery of :mod:`.problem_sets` (the per-index seeds, the
-JSONL checkpoint, the executor, the BIT* grading and dense re-check, the first-by-index
-selection); only the candidate draw differs. Candidate i of a set is drawn from
-``numpy.random.default_rng(base_seed + i)``:
+A family set reuses the grading of the easy / hard sets (:mod:`.grading`: the per-index seeds,
+the JSONL checkpoint, the executor, the BIT* grading and dense re-check, the first-by-index
+selection); only the candidate draw differs (:mod:`.family_draw`). Candidate i of a set is drawn
+from ``numpy.random.default_rng(base_seed + i)``:
 
 1. the family's scene (:func:`cbfinc.scene.families.family_scene`);
 2. a start whose tool point lies in the family's start region, then a goal whose tool point
@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import shlex
 import sys
@@ -44,14 +43,20 @@ from typing import Any
 import numpy as np
 
 from cbfinc.errors import CbfincError, InvalidInputError
+from cbfinc.experiments.grading import (
+    GenerationSettings,
+    QuotaPrefix,
+    checkpoint_lock,
+    grade_candidates,
+    grade_range,
+    to_problem,
+)
 from cbfinc.experiments.problem_candidates import effort_summary, plot_effort, read_checkpoint
-from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
-from cbfinc.geometry.world import CollisionWorld
 from cbfinc.infra.executor import ExecutorSettings
 from cbfinc.methods.profiles import PROFILES
 from cbfinc.planning.bitstar import BitStarSettings
 from cbfinc.planning.problem import ProblemSet, save_problem_set
-from cbfinc.scene.families import FAMILIES, TOOL_FRAMES, Region, check_family, family_scene
+from cbfinc.scene.families import FAMILIES, check_family
 
 #: Base seeds of the test and tuning sets of the family with index k: TEST + STRIDE * k.
 TEST_SEED_BASE = 20_000_000
@@ -74,102 +79,6 @@ def set_name(family: str, tune: bool = False) -> str:
     return check_family(family).name + (TUNE_SUFFIX if tune else "")
 
 
-# ---------------------------------------------------------------------------------- sampling
-class ToolPoint:
-    """Forward kinematics of a robot's tool point (:data:`TOOL_FRAMES`)."""
-
-    def __init__(self, robot) -> None:
-        import pinocchio as pin
-
-        tool = TOOL_FRAMES.get(robot.name)
-        if tool is None:
-            raise InvalidInputError(f"robot: families know the tool point of "
-                                    f"{', '.join(TOOL_FRAMES)}, not {robot.name!r}")
-        self._pin, self._robot = pin, robot
-        self._data = robot.model.createData()
-        self._fid = robot.model.getFrameId(tool[0])
-        self._offset = np.array(tool[1], dtype=float)
-
-    def __call__(self, q: np.ndarray) -> np.ndarray:
-        """(3,) world position [m] of the tool point at (n,) q."""
-        self._pin.framesForwardKinematics(self._robot.model, self._data, q)
-        M = self._data.oMf[self._fid]
-        return M.translation + M.rotation @ self._offset
-
-
-def sample_in_region(robot, world: CollisionWorld, tool: ToolPoint, region: Region | None,
-                     rng: np.random.Generator, clearance: float, draws: int, checks: int,
-                     away_from: np.ndarray | None = None, min_separation: float = 0.0
-                     ) -> np.ndarray | None:
-    """A safe configuration whose tool point lies in ``region``, or None.
-
-    Each draw takes q uniform in the joint limits and a target point uniform in the region,
-    then turns the base joint (joint 1, a yaw about the world z axis through the base, for
-    both robots) so that the tool point's azimuth is the target's; a draw whose base angle
-    leaves the limits, or whose tool point still misses the region (radius or height), is
-    redrawn. This is rejection sampling on the tool point with a proposal that aims the
-    azimuth: tens of times fewer draws than plain rejection for a small region. Up to
-    ``draws`` draws [forward kinematics] and ``checks`` collision checks (with ``clearance`` [m]
-    and no self-collision) are made; a configuration closer than ``min_separation`` [rad] to
-    ``away_from`` is refused. ``region`` None: plain uniform sampling.
-    """
-    lo0, hi0 = float(robot.lower[0]), float(robot.upper[0])
-    n_checks = 0
-    for _ in range(draws):
-        q = robot.sample_uniform(rng)
-        if region is not None:
-            target = region.sample(rng)
-            p = tool(q)
-            turn = math.atan2(target[1], target[0]) - math.atan2(p[1], p[0])
-            a = (q[0] + turn + math.pi) % (2 * math.pi) - math.pi
-            if not lo0 <= a <= hi0:
-                continue
-            c, s = math.cos(a - q[0]), math.sin(a - q[0])
-            q[0] = a
-            if not region.contains(np.array([c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]])):
-                continue
-        if away_from is not None and float(np.linalg.norm(q - away_from)) < min_separation:
-            continue
-        n_checks += 1
-        if not world.in_collision(q, margin=clearance):
-            return q
-        if n_checks >= checks:
-            return None
-    return None
-
-
-def line_blocked(world: CollisionWorld, start: np.ndarray, goal: np.ndarray,
-                 step: float) -> bool:
-    """Whether a state of the straight joint-space segment start -> goal, checked every
-    ``step`` [rad], is in collision (scene contact or self-collision)."""
-    mv = MotionValidator(world, MotionCheckSettings(method="discrete", resolution=step))
-    return not mv.segment_valid(start, goal)
-
-
-def draw_family_endpoints(robot, settings, rng: np.random.Generator):
-    """Scene, world, start, goal and failure status (None, ``no_safe_start``,
-    ``no_safe_goal``, ``line_free``) of one family candidate; see the module docstring.
-
-    ``settings`` is a :class:`.problem_sets.GenerationSettings` with ``family`` set. Draw
-    order: scene, start draws, goal draws.
-    """
-    fs = family_scene(settings.family, robot.name, rng)
-    world = CollisionWorld(robot, fs.scene)
-    tool = ToolPoint(robot)
-    start = sample_in_region(robot, world, tool, fs.start_region, rng, settings.clearance,
-                             settings.tool_draws, settings.max_sample_attempts)
-    if start is None:
-        return fs.scene, world, None, None, "no_safe_start"
-    goal = sample_in_region(robot, world, tool, fs.goal_region, rng, settings.clearance,
-                            settings.tool_draws, settings.max_sample_attempts, start,
-                            settings.min_separation)
-    if goal is None:
-        return fs.scene, world, start, None, "no_safe_goal"
-    if not line_blocked(world, start, goal, settings.bitstar.dense_step):
-        return fs.scene, world, start, goal, "line_free"
-    return fs.scene, world, start, goal, None
-
-
 # -------------------------------------------------------------------------------- generation
 #: A family set's BIT* check budget, and its effort cut, is this many times the random sets'
 #: E2 of the robot (Panda 24000, Magician 12000): at the random sets' budget a pilot of 10 Panda
@@ -185,11 +94,9 @@ def family_budget(robot: str) -> int:
     return FAMILY_BUDGET_FACTOR * PROFILES[robot].effort_thresholds[1]
 
 
-def family_settings(robot: str, family: str, time_limit: float = 30.0):
-    """The :class:`.problem_sets.GenerationSettings` of a family set: the family's BIT* check
-    budget (:func:`family_budget`) and the shared endpoint rules."""
-    from cbfinc.experiments.problem_sets import GenerationSettings
-
+def family_settings(robot: str, family: str, time_limit: float = 30.0) -> GenerationSettings:
+    """The :class:`~cbfinc.experiments.grading.GenerationSettings` of a family set: the family's
+    BIT* check budget (:func:`family_budget`) and the shared endpoint rules."""
     check_family(family)
     return GenerationSettings(robot, family=family, bitstar=BitStarSettings(
         max_checks=family_budget(robot), time_limit=time_limit))
@@ -219,8 +126,6 @@ def generate_family_set(robot: str, family: str, n: int, *, tune: bool = False,
         progress: show a progress bar.
         command: the command line recorded in the metadata.
     """
-    from cbfinc.experiments.problem_sets import _checkpoint_lock, _grade, _Prefix, _to_problem
-
     name = set_name(family, tune)
     seed = family_seed(family, tune)
     settings = family_settings(robot, family, time_limit)
@@ -237,12 +142,12 @@ def generate_family_set(robot: str, family: str, n: int, *, tune: bool = False,
         return "accepted" if rec["effort"] <= hard_max else "too_hard"
 
     t0 = time.perf_counter()
-    with _checkpoint_lock(ckpt):
-        prefix = _Prefix(classify, {"accepted": n})
+    with checkpoint_lock(ckpt):
+        prefix = QuotaPrefix(classify, {"accepted": n})
         records = read_checkpoint(ckpt, settings.to_dict(), seed)
         if not prefix.extend(records):
-            records = _grade(settings, range(max_candidates), seed, ckpt, executor, progress,
-                             f"{robot} {name}", prefix)
+            records = grade_candidates(settings, range(max_candidates), seed, ckpt, executor,
+                                       progress, f"{robot} {name}", prefix)
             prefix.extend(records)
     if prefix.cutoff is None:
         raise InvalidInputError(f"max_candidates: {max_candidates} candidates did not give "
@@ -250,7 +155,7 @@ def generate_family_set(robot: str, family: str, n: int, *, tune: bool = False,
     graded = [records[i] for i in range(prefix.cutoff)]
     counts = {k: len(v) for k, v in sorted(prefix.by_class.items())}
     summary = effort_summary(graded)
-    problems = tuple(_to_problem(records[i], robot, name) for i in prefix.by_class["accepted"])
+    problems = tuple(to_problem(records[i], robot, name) for i in prefix.by_class["accepted"])
     meta = {
         "effort": "BIT* validity-checker calls until its first solution (machine-independent)",
         "effort_thresholds": {"hard_max": hard_max},
@@ -382,8 +287,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                                     address=args.address)
         name = set_name(args.family, args.tune)
         if args.pilot:
-            from cbfinc.experiments.problem_sets import grade_range
-
             ckpt = Path(args.checkpoint or f"runs/problems/{args.robot}_{name}_candidates.jsonl")
             t0 = time.perf_counter()
             settings = family_settings(args.robot, args.family)

@@ -3,7 +3,7 @@
 
 The checkpoint's first line is a header (``format``, ``version`` 1, ``base_seed``, the
 generation ``settings``); every further line is one graded candidate (see
-:func:`cbfinc.experiments.problem_sets.grade_candidate`). :func:`read_checkpoint` checks every
+:func:`cbfinc.experiments.grading.grade_candidate`). :func:`read_checkpoint` checks every
 field the selection and the problem files use and refuses a bad complete line with
 ``<file>: line N: <field>: must be …, got …``; a torn last line (a write cut short) is ignored.
 """

@@ -14,10 +14,10 @@
 
 from cbfinc.geometry.collision_report import PathClearance, describe_collision, path_clearance
 from cbfinc.geometry.lidar import LidarObservation, LidarSettings
-from cbfinc.geometry.link_frames import LinkCloudBatch, LinkClouds, LinkCloudSettings
+from cbfinc.geometry.link_frames import LinkCloudBatch, LinkClouds, LinkCloudSettings, PointCloud
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator, dense_recheck
 from cbfinc.geometry.observation import Observation, ObservationSpec, SignedDistanceObservation
-from cbfinc.geometry.point_cloud import FullCloudObservation, PointCloud, sample_surfaces
+from cbfinc.geometry.point_cloud import FullCloudObservation, sample_surfaces
 from cbfinc.geometry.world import FLOOR, Clearance, ClearanceBatch, CollisionWorld
 
 __all__ = [

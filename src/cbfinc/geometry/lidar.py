@@ -27,9 +27,9 @@ import numpy as np
 from cbfinc._checks import count, positive, real
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import _obs_kernels
-from cbfinc.geometry.link_frames import LinkCloudBuilder, LinkClouds, LinkCloudSettings
+from cbfinc.geometry.link_frames import LinkCloudBuilder, LinkClouds, LinkCloudSettings, PointCloud
 from cbfinc.geometry.observation import ObservationSpec
-from cbfinc.geometry.point_cloud import PointCloud, fibonacci_sphere
+from cbfinc.geometry.point_cloud import fibonacci_sphere
 from cbfinc.robots.robot import Robot
 from cbfinc.scene.scene import Scene
 

@@ -1,5 +1,9 @@
 """Every link's view of a point cloud: p' = Rᵀ(p − o), n' = Rᵀn, and its exact derivative in q.
 
+The world cloud every observation hands over (:class:`PointCloud`: the boxes' surface samples of
+:mod:`cbfinc.geometry.point_cloud`, the LiDAR's hits of :mod:`cbfinc.geometry.lidar`) is defined
+here, below both of them.
+
 The links are the frames of the robot's actuated joints (pinocchio joints 1..n: 7 for the Panda,
 4 for the Magician, as the authors' "every revolute joint's link"); a body fixed to the last joint
 (the Panda's hand and fingers) belongs to the last link. R, o are the joint frame's world rotation
@@ -28,7 +32,7 @@ are samples of surfaces that do not move with q; docs/design.md, "Observations")
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 import pinocchio as pin
@@ -38,14 +42,47 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import _obs_kernels
 from cbfinc.robots.robot import Robot
 
-if TYPE_CHECKING:
-    from cbfinc.geometry.point_cloud import PointCloud
-
 #: Per-link selection rules (see the module docstring).
 SELECTIONS = ("all", "uniform", "nearest")
 
 #: Features per point: p' (3) then n' (3).
 POINT_FEATURES = 6
+
+
+@dataclass(frozen=True)
+class PointCloud:
+    """A fixed-size set of surface points with outward normals, in the world frame.
+
+    Attributes:
+        points: (N, 3) positions [m].
+        normals: (N, 3) outward unit normals of the surface at each point.
+        valid: (N,) True where the slot holds a real surface point. Slots that are False hold a
+            copy of a real one (LiDAR padding: ``obstacle`` >= -1) or, when nothing was seen at
+            all, a sentinel far point (``obstacle`` = -2); see docs/design.md, "Observations".
+        obstacle: (N,) index of the box the point lies on, -1 for the floor, -2 for a sentinel.
+        velocities: (N, 3) world velocity of each point [m/s] when the observation knows it (the
+            full observation of a scene with moving boxes), else None (static, or not observed:
+            a LiDAR sees positions only).
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    valid: np.ndarray
+    obstacle: np.ndarray
+    velocities: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_valid(self) -> int:
+        """Number of real surface points (LiDAR: rays that hit something)."""
+        return int(np.count_nonzero(self.valid))
+
+    @property
+    def is_empty(self) -> bool:
+        """True when nothing was seen: every slot is a sentinel."""
+        return not bool(np.any(self.valid))
 
 
 @dataclass(frozen=True)

@@ -25,46 +25,11 @@ from cbfinc.geometry.link_frames import (
     LinkCloudBuilder,
     LinkClouds,
     LinkCloudSettings,
+    PointCloud,
 )
 from cbfinc.geometry.observation import ObservationSpec
 from cbfinc.robots.robot import Robot
 from cbfinc.scene.scene import Scene
-
-
-@dataclass(frozen=True)
-class PointCloud:
-    """A fixed-size set of surface points with outward normals, in the world frame.
-
-    Attributes:
-        points: (N, 3) positions [m].
-        normals: (N, 3) outward unit normals of the surface at each point.
-        valid: (N,) True where the slot holds a real surface point. Slots that are False hold a
-            copy of a real one (LiDAR padding: ``obstacle`` >= -1) or, when nothing was seen at
-            all, a sentinel far point (``obstacle`` = -2); see docs/design.md, "Observations".
-        obstacle: (N,) index of the box the point lies on, -1 for the floor, -2 for a sentinel.
-        velocities: (N, 3) world velocity of each point [m/s] when the observation knows it (the
-            full observation of a scene with moving boxes), else None (static, or not observed:
-            a LiDAR sees positions only).
-    """
-
-    points: np.ndarray
-    normals: np.ndarray
-    valid: np.ndarray
-    obstacle: np.ndarray
-    velocities: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.points)
-
-    @property
-    def n_valid(self) -> int:
-        """Number of real surface points (LiDAR: rays that hit something)."""
-        return int(np.count_nonzero(self.valid))
-
-    @property
-    def is_empty(self) -> bool:
-        """True when nothing was seen: every slot is a sentinel."""
-        return not bool(np.any(self.valid))
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:

@@ -13,9 +13,9 @@ import torch
 from torch import nn
 
 from cbfinc._checks import bounds, count
-from cbfinc.cbf.inputs import DEFAULT_CLOUD_SIZES
 from cbfinc.cbf.networks import DEFAULT_HIDDEN, joint_limits
 from cbfinc.cbf.pointnet import PointNetEncoder
+from cbfinc.cbf.pointnet_sizes import DEFAULT_CLOUD_SIZES
 from cbfinc.errors import InvalidInputError
 
 
@@ -83,7 +83,7 @@ class CloudPolicyNet(PointNetEncoder):
         n_dof: joints n.
         n_links: link frames L.
         sizes: the PointNet's widths (``point_hidden``, ``link_hidden``, ``combine_hidden``,
-            ``head_hidden``; default :data:`~cbfinc.cbf.inputs.DEFAULT_CLOUD_SIZES`).
+            ``head_hidden``; default :data:`~cbfinc.cbf.pointnet_sizes.DEFAULT_CLOUD_SIZES`).
         q_lower, q_upper: (n,) joint limits [rad] (default ±1: no normalisation).
         u_max: (n,) velocity bounds [rad/s] (default 1), a buffer.
         seed: seeds the initialisation in a forked RNG (None: the global torch RNG).

@@ -33,8 +33,9 @@ from tqdm import tqdm
 
 from cbfinc._checks import choice, count, in_range
 from cbfinc._checks import seed as check_seed
-from cbfinc.cbf.inputs import DEFAULT_CLOUD_SIZES, CloudInputs
+from cbfinc.cbf.inputs import CloudInputs
 from cbfinc.cbf.networks import DEFAULT_HIDDEN
+from cbfinc.cbf.pointnet_sizes import DEFAULT_CLOUD_SIZES
 from cbfinc.errors import InvalidInputError
 from cbfinc.files import atomic_output
 from cbfinc.imitation.demos import DemoDataset
@@ -66,7 +67,7 @@ class IlTrainSettings:
         num_threads: torch CPU threads during training (one: see docs/design.md, "Behaviour
             cloning (sIL)").
         observation: ``"state"`` (sIL) or ``"pointcloud"`` (oIL; the PointNet's other widths
-            are the oCBF's, :data:`~cbfinc.cbf.inputs.DEFAULT_CLOUD_SIZES`).
+            are the oCBF's, :data:`~cbfinc.cbf.pointnet_sizes.DEFAULT_CLOUD_SIZES`).
     """
 
     max_epochs: int = 200

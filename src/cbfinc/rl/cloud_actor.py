@@ -2,7 +2,7 @@
 version 1), its NumPy forward pass and its controller.
 
 The network is the oCBF/oIL per-link PointNet encoder (:class:`~cbfinc.cbf.pointnet.
-PointNetEncoder`, the :data:`~cbfinc.cbf.inputs.DEFAULT_CLOUD_SIZES` widths) whose head is
+PointNetEncoder`, the :data:`~cbfinc.cbf.pointnet_sizes.DEFAULT_CLOUD_SIZES` widths) whose head is
 DDPG's actor MLP (48-48-48, LeakyReLU 0.1, tanh output) on
 ``[(q − c)/r, (q_goal − c)/r, tanh((q_goal − q)/0.5), feature]`` (3n + D inputs; the first
 3n are :meth:`~cbfinc.rl.observation.StateEncoding.encode_goal`): a ∈ [-1, 1]ⁿ, and the command
