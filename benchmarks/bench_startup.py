@@ -52,7 +52,7 @@ from cbfinc.geometry import CollisionWorld
 world = CollisionWorld(robot, pr.scene); mark("world (numba cache)")
 from cbfinc.methods.planner import plan
 res = plan(robot, world, pr.start, pr.goal, method="rrt-line", seed=0); mark("plan")
-from cbfinc.experiments.plan_report import finish_plan
+from cbfinc.view.plan_report import finish_plan
 outcome = finish_plan(world, res.path, res.summary(), res); mark("clearance")
 out["torch imported before the answer"] = "torch" in sys.modules
 out["matplotlib imported before the answer"] = "matplotlib" in sys.modules
@@ -64,7 +64,7 @@ d = Path(tempfile.mkdtemp())
 rec = record_plan(robot, world, outcome.traj30, title="t", clearance=outcome.clearance,
                   path=res.path, tree=res.tree)
 write_replay(d / "replay.html", robot, pr.scene, rec); mark("replay.html")
-from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+from cbfinc.view.figures import plot_clearance, plot_path, save_figure
 save_figure(plot_path(robot, pr.scene, outcome.traj30.states), d / "path.png")
 save_figure(plot_clearance(outcome.traj30.times, {"path": outcome.clearance}), d / "c.png")
 mark("figures (matplotlib import + 2 PNG)")

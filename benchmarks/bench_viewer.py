@@ -52,13 +52,13 @@ _COUNTER = """
 def make_run_dir(folder: Path, seconds: float = 10.0) -> Path:
     """Write a run folder with a ``seconds``-long Panda trajectory (see the module docstring)."""
     from cbfinc import files
-    from cbfinc.experiments.plan_report import finish_plan
     from cbfinc.geometry import CollisionWorld
     from cbfinc.methods.planner import plan
     from cbfinc.planning.problem import shipped_problem
     from cbfinc.planning.trajectory import Trajectory
     from cbfinc.robots import load_robot
     from cbfinc.scene import save_scene
+    from cbfinc.view.plan_report import finish_plan
     from cbfinc.view.recording import record_plan, save_recording
 
     robot = load_robot("panda")

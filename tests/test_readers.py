@@ -288,7 +288,7 @@ def test_broken_npz_archives_are_refused(kind, damage, tmp_path):
 def _writers(tmp_path: Path) -> dict[str, Callable[[Path], Any]]:
     from cbfinc.cbf.checkpoint import save_checkpoint
     from cbfinc.cbf.networks import StateCbfNet
-    from cbfinc.experiments.viz import plot_clearance, save_figure
+    from cbfinc.view.figures import plot_clearance, save_figure
 
     traj = Trajectory([0.0, 1.0], [[0.0], [1.0]])
     return {

@@ -142,14 +142,14 @@ def _choose_kernels(planner: str) -> None:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from cbfinc.experiments.plan_report import (
+    from cbfinc.files import replaced_folder
+    from cbfinc.methods import METHODS
+    from cbfinc.view.plan_report import (
         finish_plan,
         prepare_out_dir,
         summary_line,
         write_plan_files,
     )
-    from cbfinc.files import replaced_folder
-    from cbfinc.methods import METHODS
 
     _check_seed(args.seed)
     _check_limits(args)
@@ -200,9 +200,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from cbfinc.experiments.plan_report import prepare_out_dir, summary_line, write_plan_outputs
-    from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
     from cbfinc.files import replaced_folder
+    from cbfinc.view.figures import plot_clearance, plot_path, save_figure
+    from cbfinc.view.plan_report import prepare_out_dir, summary_line, write_plan_outputs
 
     _check_seed(args.seed)
     args.scene = args.start = args.goal = None

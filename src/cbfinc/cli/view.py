@@ -35,9 +35,9 @@ def _shipped(robot_name: str, spec: str):
 def _planned(robot, problem, method: str, *, title: str, seed, validator: str = "certified",
              goal_criterion: str = "exact"):
     """(scene, Recording, PlanResult) of a plan of ``problem`` made now."""
-    from cbfinc.experiments.plan_report import finish_plan
     from cbfinc.geometry import CollisionWorld
     from cbfinc.methods.planner import plan
+    from cbfinc.view.plan_report import finish_plan
     from cbfinc.view.recording import record_plan, record_still
 
     world = CollisionWorld(robot, problem.scene)

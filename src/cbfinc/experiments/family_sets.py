@@ -227,9 +227,9 @@ def plot_family_scenes(robot_name: str, path: str | os.PathLike[str],
     import matplotlib.pyplot as plt
 
     from cbfinc import files
-    from cbfinc.experiments.viz import plot_path
     from cbfinc.planning.problem import load_problem_set
     from cbfinc.robots import load_robot
+    from cbfinc.view.figures import plot_path
 
     robot = load_robot(robot_name)
     shown = [f for f in FAMILIES if (Path(folder) / f"{robot_name}_{f}.npz").is_file()]

@@ -112,7 +112,7 @@ def write_plan_files(out_dir: Path, robot, scene, world, outcome: PlanOutcome, t
 
             write_replay(out_dir / "replay.html", robot, scene, rec)
         if figures:
-            from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+            from cbfinc.view.figures import plot_clearance, plot_path, save_figure
 
             save_figure(plot_path(robot, scene, traj30.states, title=title),
                         out_dir / "path.png")
