@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cbfinc.cli import main
 from cbfinc.errors import FileFormatError, InvalidInputError, PlanningError
 from cbfinc.experiments.grading import GenerationSettings, grade_range
 from cbfinc.experiments.problem_candidates import Thresholds, read_checkpoint
@@ -304,3 +305,31 @@ def test_checkpoint_reader_refuses_a_bad_field(graded, tmp_path, field, value, m
     # a torn last line is an interrupted write: ignored
     ck.write_text(ck.read_text()[:-1])
     assert read_checkpoint(ck) == recs
+
+
+# ------------------------------------------------------------------------------------- the CLI
+def test_cli_generate_reproduces_the_first_shipped_easy_problems(tmp_path, monkeypatch, capsys):
+    """`problems generate` (one in-process worker, the robot profile's thresholds and budget)
+    writes the shipped easy set's first problems again and prints its one-line summary."""
+    monkeypatch.chdir(tmp_path)  # the default checkpoint and effort figure land here
+    assert main(["problems", "generate", "--robot", "magician", "--n-easy", "2", "--n-hard", "0",
+                 "--workers", "1", "--out", "sets"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert (summary["robot"], summary["easy"], summary["hard"]) == ("magician", 2, 0)
+    made = load_problem_set(tmp_path / "sets" / "magician_easy.npz")
+    assert list(made) == list(shipped_problem_set("magician", "easy"))[:2]
+    assert made.meta["command"].startswith("cbfinc ")
+    assert not (tmp_path / "sets" / "magician_hard.npz").exists()  # an empty set is not written
+
+
+def test_cli_generate_for_a_robot_without_thresholds_is_one_cbfinc_error_line(tmp_path,
+                                                                              monkeypatch,
+                                                                              capsys):
+    """The issue's reproducer: `problems generate --robot ur5` printed `error: ...` without the
+    `cbfinc:` prefix (the experiment module's own main caught the error)."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["problems", "generate", "--robot", "ur5", "--out", "sets"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("cbfinc: error: --robot: "), err
+    assert "ur5" in err[0] and "magician, panda" in err[0]
+    assert list(tmp_path.iterdir()) == []  # refused before anything was written

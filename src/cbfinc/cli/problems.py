@@ -9,28 +9,44 @@ from cbfinc.errors import InvalidInputError
 
 
 def _cmd_problems_generate(args: argparse.Namespace) -> int:
-    from cbfinc.experiments import problem_sets
+    import json
+    import shlex
+    import sys
 
+    from cbfinc.cli.runs import _executor_settings
+
+    command = shlex.join(["cbfinc", *sys.argv[1:]])  # recorded in the sets' metadata
     if args.family is not None:
-        from cbfinc.experiments import family_sets
+        from cbfinc.experiments.family_sets import generate_family_set, set_summary
         from cbfinc.scene.families import check_family
 
         check_family(args.family, "--family")
-        argv = ["--robot", args.robot, "--family", args.family, "--workers", str(args.workers),
-                "--executor", args.executor, "--out", args.out]
-        argv += (["--tune"] if args.tune else []) + ([] if args.n is None else
-                                                     ["--n", str(args.n)])
-        if args.address is not None:
-            argv += ["--address", args.address]
-        return int(family_sets.main(argv) or 0)
+        _check_profiled_robot(args.robot)
+        ps = generate_family_set(args.robot, args.family, args.n, tune=args.tune,
+                                 out_dir=args.out, executor=_executor_settings(args),
+                                 command=command)
+        print(json.dumps(set_summary(ps)))
+        return 0
     if args.tune or args.n is not None:
         raise InvalidInputError("--tune and --n go with --family")
-    argv = ["--robot", args.robot, "--n-easy", str(args.n_easy), "--n-hard", str(args.n_hard),
-            "--workers", str(args.workers), "--executor", args.executor, "--out", args.out,
-            "--seed", str(args.seed)]
-    if args.address is not None:
-        argv += ["--address", args.address]
-    return int(problem_sets.main(argv) or 0)
+    from cbfinc.experiments.problem_sets import generate_problem_sets, sets_summary
+
+    _check_profiled_robot(args.robot)
+    sets = generate_problem_sets(args.robot, args.n_easy, args.n_hard, out_dir=args.out,
+                                 seed=args.seed, executor=_executor_settings(args),
+                                 command=command)
+    print(json.dumps(sets_summary(args.robot, sets)))
+    return 0
+
+
+def _check_profiled_robot(robot: str) -> None:
+    """Refuse a robot without a profile: its effort thresholds and BIT* budget grade the sets
+    (the library takes them as arguments; the command has no flags for them)."""
+    from cbfinc.methods.profiles import PROFILES
+
+    if robot not in PROFILES:
+        raise InvalidInputError(f"--robot: no effort thresholds for {robot!r}; choose from "
+                                f"{', '.join(sorted(PROFILES))}")
 
 
 def _cmd_problems_show(args: argparse.Namespace) -> int:

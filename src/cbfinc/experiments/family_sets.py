@@ -102,7 +102,7 @@ def family_settings(robot: str, family: str, time_limit: float = 30.0) -> Genera
         max_checks=family_budget(robot), time_limit=time_limit))
 
 
-def generate_family_set(robot: str, family: str, n: int, *, tune: bool = False,
+def generate_family_set(robot: str, family: str, n: int | None = None, *, tune: bool = False,
                         out_dir: str | os.PathLike[str] = "src/cbfinc/data/problems",
                         executor: ExecutorSettings | None = None,
                         checkpoint: str | os.PathLike[str] | None = None,
@@ -114,7 +114,8 @@ def generate_family_set(robot: str, family: str, n: int, *, tune: bool = False,
     Args:
         robot: ``"panda"`` or ``"magician"``.
         family: a name of :data:`cbfinc.scene.families.FAMILIES`.
-        n: problems wanted (the first ``n`` accepted candidates by index).
+        n: problems wanted (the first ``n`` accepted candidates by index; None: :data:`N_TEST`,
+            with ``tune`` :data:`N_TUNE`).
         tune: the tuning set (other seeds) instead of the test set.
         out_dir: output folder.
         executor: grading backend and workers (default: a local pool of 2).
@@ -130,6 +131,8 @@ def generate_family_set(robot: str, family: str, n: int, *, tune: bool = False,
     seed = family_seed(family, tune)
     settings = family_settings(robot, family, time_limit)
     hard_max = family_budget(robot)
+    if n is None:
+        n = N_TUNE if tune else N_TEST
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise InvalidInputError(f"n: must be an integer >= 1, got {n!r}")
     executor = executor or ExecutorSettings()
@@ -243,6 +246,13 @@ def plot_family_scenes(robot_name: str, path: str | os.PathLike[str],
     return files.save_figure(fig, path, dpi=90)
 
 
+def set_summary(ps: ProblemSet) -> dict[str, Any]:
+    """What the command lines print of a generated family set (one JSON line): its robot, name
+    and size, the candidates graded by class and the wall time [s]."""
+    return {"robot": ps.meta["robot"], "set": ps.meta["difficulty"], "problems": len(ps),
+            "candidates": ps.meta["candidates"], "wall_time_s": ps.meta["wall_time_s"]}
+
+
 # ---------------------------------------------------------------------------------------- CLI
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -297,16 +307,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             summary["wall_time_s"] = round(time.perf_counter() - t0, 2)
             print(json.dumps(summary, indent=2))
             return 0
-        n = args.n if args.n is not None else (N_TUNE if args.tune else N_TEST)
         command = "python -m cbfinc.experiments.family_sets " + shlex.join(
             sys.argv[1:] if argv is None else list(argv))
-        ps = generate_family_set(args.robot, args.family, n, tune=args.tune, out_dir=args.out,
-                                 executor=executor, checkpoint=args.checkpoint,
+        ps = generate_family_set(args.robot, args.family, args.n, tune=args.tune,
+                                 out_dir=args.out, executor=executor, checkpoint=args.checkpoint,
                                  max_candidates=args.max_candidates, figure=args.figure,
                                  progress=not args.no_progress, command=command)
-        print(json.dumps({"robot": args.robot, "set": name, "problems": len(ps),
-                          "candidates": ps.meta["candidates"],
-                          "wall_time_s": ps.meta["wall_time_s"]}))
+        print(json.dumps(set_summary(ps)))
         return 0
     except CbfincError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -38,6 +38,7 @@ import time
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 from cbfinc.errors import CbfincError, InvalidInputError
 from cbfinc.experiments.grading import (
@@ -191,6 +192,14 @@ def _generate(robot: str, n_easy: int, n_hard: int, out_dir: str | os.PathLike[s
     return out
 
 
+def sets_summary(robot: str, sets: dict[str, ProblemSet]) -> dict[str, Any]:
+    """What the command lines print of a generation (one JSON line): the set sizes, the
+    candidates graded by class and the wall time [s]."""
+    meta = sets["easy"].meta
+    return {"robot": robot, "easy": len(sets["easy"]), "hard": len(sets["hard"]),
+            "candidates": meta["candidates"], "wall_time_s": meta["wall_time_s"]}
+
+
 # ---------------------------------------------------------------------------------------- CLI
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
@@ -263,9 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             executor=executor, thresholds=thresholds, settings=settings, checkpoint=ckpt,
             figure=args.figure, progress=not args.no_progress, command=command,
         )
-        meta = sets["easy"].meta
-        print(json.dumps({"robot": robot, "easy": len(sets["easy"]), "hard": len(sets["hard"]),
-                          "candidates": meta["candidates"], "wall_time_s": meta["wall_time_s"]}))
+        print(json.dumps(sets_summary(robot, sets)))
         return 0
     except CbfincError as exc:
         print(f"error: {exc}", file=sys.stderr)
