@@ -32,6 +32,7 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 from cbfinc.errors import InvalidInputError
+from cbfinc.robots.limits import MAX_EXPLORED
 
 if TYPE_CHECKING:
     from cbfinc.planning.problem import ProblemSet
@@ -46,7 +47,8 @@ class RobotProfile:
 
     Attributes:
         robot: the robot name.
-        max_explored: RRT's exploration limit (the paper's node limit).
+        max_explored: RRT's exploration limit (the paper's node limit,
+            :data:`cbfinc.robots.limits.MAX_EXPLORED`).
         effort_thresholds: (E1, E2) of the easy / hard split by BIT* effort [collision
             checks]: easy = effort < E1, hard = E1 <= effort <= E2.
         bitstar_max_checks: BIT*'s check budget when grading candidates (>= E2).
@@ -74,14 +76,14 @@ class RobotProfile:
 
 
 PROFILES: Mapping[str, RobotProfile] = MappingProxyType({
-    "magician": RobotProfile("magician", 200, (150, 3000), 3000,
+    "magician": RobotProfile("magician", MAX_EXPLORED["magician"], (150, 3000), 3000,
                              MappingProxyType({"scbf_model": "magician_scbf.pt",
                                                "ocbf_model": "magician_ocbf.pt",
                                                "sil_model": "magician_sil.pt",
                                                "srl_model": "magician_srl.pt",
                                                "oil_model": "magician_oil.pt",
                                                "orl_model": "magician_orl.pt"})),
-    "panda": RobotProfile("panda", 500, (600, 6000), 6000,
+    "panda": RobotProfile("panda", MAX_EXPLORED["panda"], (600, 6000), 6000,
                           MappingProxyType({"scbf_model": "panda_scbf.pt",
                                             "ocbf_model": "panda_ocbf.pt",
                                             "sil_model": "panda_sil.pt",

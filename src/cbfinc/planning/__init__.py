@@ -3,7 +3,8 @@
 * :class:`Steer` (protocol), :class:`Edge`, :class:`StraightLineSteer` (OMPL-style vanilla RRT
   step), :class:`ControllerSteer` (the paper's controller roll-out, LQR by default).
 * :func:`plan_rrt`, :class:`RrtSettings`; :func:`plan_rrt_connect`, :class:`ConnectSettings`
-  (bidirectional, static scenes); BIT* in :mod:`cbfinc.planning.bitstar` (imports
+  (bidirectional, static scenes); both on the shared tree core of :mod:`cbfinc.planning.tree`
+  (:class:`Tree`, :class:`TreeSettings`); BIT* in :mod:`cbfinc.planning.bitstar` (imports
   OMPL).
 * :class:`PlanResult` (every planner's result), :data:`STOP_REASONS`, :data:`GOAL_CRITERIA`.
 * :func:`check_endpoint` - the start/goal check every planner and the CLI use.
@@ -25,6 +26,7 @@ from cbfinc.planning.steer import (
     default_range,
 )
 from cbfinc.planning.trajectory import Trajectory, segment_duration, timed_polyline
+from cbfinc.planning.tree import Tree, TreeSettings
 
 __all__ = [
     "GOAL_CRITERIA",
@@ -37,6 +39,8 @@ __all__ = [
     "Steer",
     "StraightLineSteer",
     "Trajectory",
+    "Tree",
+    "TreeSettings",
     "check_endpoint",
     "default_range",
     "plan_rrt",

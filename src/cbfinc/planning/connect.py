@@ -34,66 +34,46 @@ The search is deterministic per ``rng`` without a time limit.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from cbfinc._checks import count as _count
-from cbfinc._checks import positive as _positive
-from cbfinc._checks import real as _real
-from cbfinc._checks import rng as check_rng
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry.motion import MotionValidator, validator_for
+from cbfinc.geometry.motion import MotionValidator
 from cbfinc.geometry.world import CollisionWorld
-from cbfinc.planning.endpoints import check_endpoint
 from cbfinc.planning.result import PlanResult, SearchTree
-from cbfinc.planning.rrt import _Tree
-from cbfinc.planning.steer import Edge, Steer
+from cbfinc.planning.steer import Steer
 from cbfinc.planning.trajectory import Trajectory, segment_duration
+from cbfinc.planning.tree import Query, Tree, TreeSettings, settings_of, start_query
 from cbfinc.robots.robot import Robot
 
 
-@dataclass(frozen=True)
-class ConnectSettings:
+@dataclass(frozen=True, kw_only=True)
+class ConnectSettings(TreeSettings):
     """Settings of :func:`plan_rrt_connect`.
 
+    Besides those of :class:`~cbfinc.planning.tree.TreeSettings` (``max_explored``: steer
+    calls allowed, extend and connect calls together; ``goal_tolerance``: an edge of the
+    connect step that ends within this distance of the other tree's node is followed by a join
+    attempt [rad], the paper's r_goal as for :class:`~cbfinc.planning.rrt.RrtSettings`;
+    ``time_limit``; ``segment_nodes``):
+
     Attributes:
-        max_explored: steer calls allowed (extend and connect calls together).
-        goal_tolerance: an edge of the connect step that ends within this distance of the
-            other tree's node (Euclidean in joint space) is followed by a join attempt [rad]
-            (the paper's r_goal, as for :class:`~cbfinc.planning.rrt.RrtSettings`).
         connect_steps: most steer calls of one connect step.
-        time_limit: wall-clock limit [s], or None (the result then depends on the machine).
-        segment_nodes: add a tree node at every segment end of an edge (True) or only at its
-            last state.
+        goal_criterion: ``"exact"`` only: the goal is tree B's root, so a solution always
+            ends exactly at it.
     """
 
-    max_explored: int = 500
-    goal_tolerance: float = 0.2
     connect_steps: int = 8
-    time_limit: float | None = None
-    segment_nodes: bool = True
+    goal_criterion: str = "exact"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "max_explored", _count(self.max_explored, "max_explored"))
-        _positive(self.goal_tolerance, "goal_tolerance")
+        super().__post_init__()
         object.__setattr__(self, "connect_steps", _count(self.connect_steps, "connect_steps"))
-        if self.time_limit is not None:
-            _positive(self.time_limit, "time_limit")
-        if not isinstance(self.segment_nodes, bool):
-            raise InvalidInputError(f"segment_nodes: must be a bool, got {self.segment_nodes!r}")
-
-    @classmethod
-    def for_robot(cls, robot: Robot | str, **overrides) -> ConnectSettings:
-        """Defaults with the exploration limit of ``robot``'s profile (as
-        :meth:`RrtSettings.for_robot`); ``overrides`` are passed to the constructor."""
-        from cbfinc.methods.profiles import PROFILES
-
-        profile = PROFILES.get(robot if isinstance(robot, str) else robot.name)
-        overrides.setdefault("max_explored",
-                             cls.max_explored if profile is None else profile.max_explored)
-        return cls(**overrides)
+        if self.goal_criterion != "exact":
+            raise InvalidInputError("goal_criterion: must be 'exact' (RRT-Connect always ends "
+                                    f"at the goal), got {self.goal_criterion!r}")
 
 
 def check_static_scene(world: CollisionWorld) -> None:
@@ -102,6 +82,93 @@ def check_static_scene(world: CollisionWorld) -> None:
         raise InvalidInputError(
             "scene: RRT-Connect plans in static scenes only (its goal tree has no known "
             "times); use an RRT method (rrt, scbf-rrt, ...) for a moving scene")
+
+
+class _ConnectSearch:
+    """One RRT-Connect search: the two trees, the joins tried, the connection found."""
+
+    def __init__(self, robot: Robot, query: Query, steer: Steer, settings: ConnectSettings,
+                 rng: np.random.Generator) -> None:
+        self.robot, self.query, self.steer, self.settings, self.rng = (
+            robot, query, steer, settings, rng)
+        # times in a static scene only order the states; tree B's are "time since the goal"
+        self.trees = (Tree(query.q_start, query.t0), Tree(query.q_goal, 0.0))
+        self.join_attempts = 0
+        self.connection: tuple[int, int] | None = None  # (node of tree A, node of tree B)
+
+    def grow(self, tree: Tree, near: int, target: np.ndarray, is_goal: bool
+             ) -> tuple[int, bool]:
+        """One steer call from ``near`` toward ``target``: (the new last node or -1, whether
+        the edge was cut by a collision or got stuck)."""
+        edge = self.query.extend(self.steer, tree, near, target, self.rng, is_goal)
+        if not edge.moved:
+            return -1, edge.collided or edge.stuck
+        return tree.add_edge(near, edge, self.settings.segment_nodes), edge.collided or edge.stuck
+
+    def join(self, a: Tree, i: int, b: Tree, j: int) -> bool:
+        """Whether the straight segment between node i of a and node j of b is free."""
+        self.join_attempts += 1
+        qa, qb = a.states[i], b.states[j]
+        if np.array_equal(qa, qb):
+            return True
+        return self.query.validator.segment_valid(qa, qb, 0.0, 0.0)
+
+    def connect(self, ta: Tree, new: int, tb: Tree) -> int:
+        """The connect step from ``tb`` toward node ``new`` of ``ta``: the node of ``tb``
+        joined to it, or -1 (a blocked join, trapped, or out of steps or limits)."""
+        q_new = ta.states[new].copy()
+        node, steps, s, tol = tb.nearest(q_new), 0, self.settings, self.settings.goal_tolerance
+        while True:
+            if float(np.linalg.norm(tb.states[node] - q_new)) <= tol:
+                # a blocked join: the trees try again from other nodes later
+                return node if self.join(ta, new, tb, node) else -1
+            if (steps >= s.connect_steps or self.query.explored >= s.max_explored
+                    or self.query.out_of_time()):
+                return -1
+            last, trapped = self.grow(tb, node, q_new, True)
+            steps += 1
+            if last < 0:
+                return -1  # trapped: no motion kept
+            node = last
+            if trapped and float(np.linalg.norm(tb.states[node] - q_new)) > tol:
+                return -1  # trapped: the next call would start from the same blocked spot
+
+    def run(self) -> str:
+        """Search until connected or a limit; the stop reason."""
+        q, trees, lower, upper = self.query, self.trees, self.robot.lower, self.robot.upper
+        # the straight start-goal segment first: free, it is the shortest solution
+        if (float(np.linalg.norm(q.q_goal - q.q_start)) <= self.settings.goal_tolerance
+                and self.join(trees[0], 0, trees[1], 0)):
+            self.connection = (0, 0)
+            return "solved"
+        active = 0
+        while True:
+            if q.explored >= self.settings.max_explored:
+                return "max_explored"
+            if q.out_of_time():
+                return "time_limit"
+            ta, tb = trees[active], trees[1 - active]
+            target = self.rng.uniform(lower, upper)
+            new, _ = self.grow(ta, ta.nearest(target), target, False)
+            if new >= 0 and (node := self.connect(ta, new, tb)) >= 0:
+                self.connection = (new, node) if active == 0 else (node, new)
+                return "solved"
+            active = 1 - active
+
+    def result(self, reason: str) -> PlanResult:
+        """The query's :class:`PlanResult`."""
+        path = readout = None
+        if self.connection is not None:
+            path, readout = _solution(self.trees, self.connection, self.robot.u_max)
+            goal_distance = 0.0
+        else:
+            goal_distance = float(np.min(self.trees[0].distances(self.query.q_goal)))
+        return self.query.result(
+            success=self.connection is not None, path=path, readout=readout,
+            tree_size=self.trees[0].size + self.trees[1].size, stop_reason=reason,
+            goal_distance=goal_distance, goal_criterion=self.settings.goal_criterion,
+            region_reached=self.join_attempts > 0, join_attempts=self.join_attempts,
+            tree=_both_trees(self.trees))
 
 
 def plan_rrt_connect(
@@ -137,132 +204,14 @@ def plan_rrt_connect(
         InvalidInputError: bad arguments, or a moving scene.
         PlanningError: start or goal outside the joint limits or in collision.
     """
-    wall0 = time.perf_counter()
-    settings = ConnectSettings() if settings is None else settings
-    if not isinstance(settings, ConnectSettings):
-        raise InvalidInputError(
-            f"settings: must be ConnectSettings, got {type(settings).__name__}")
-    check_rng(rng)
-    if not callable(getattr(steer, "extend", None)):
-        raise InvalidInputError(f"steer: must have an extend() method, got {type(steer).__name__}")
-    validator = validator_for(robot, world_or_validator)
-    world = validator.world
-    check_static_scene(world)
-    t0 = _real(t_start, "t_start", " [s]")
-    margin = validator.settings.margin
-    q_start = check_endpoint(robot, world, start, "start", t=t0, margin=margin)
-    q_goal = check_endpoint(robot, world, goal, "goal", t=t0, margin=margin)
-
-    checks0 = validator.checks
-    tol = settings.goal_tolerance
-    lower, upper, u_max = robot.lower, robot.upper, robot.u_max
-    # times in a static scene only order the states; tree B's are "time since the goal"
-    trees = (_Tree(q_start, t0), _Tree(q_goal, 0.0))
-    explored = 0
-    join_attempts = 0
-    online = 0.0
-    reason = "max_explored"
-    connection: tuple[int, int] | None = None  # (node of tree A, node of tree B)
-
-    def out_of_time() -> bool:
-        return (settings.time_limit is not None
-                and time.perf_counter() - wall0 >= settings.time_limit)
-
-    def grow(tree: _Tree, near: int, target: np.ndarray, is_goal: bool) -> tuple[int, Edge]:
-        """One steer call from ``near`` toward ``target``; the new last node (or -1)."""
-        nonlocal explored, online
-        explored += 1
-        edge = steer.extend(tree.states[near].copy(), float(tree.time[near]), target,
-                            validator, rng, is_goal)
-        online += edge.online_time
-        if not edge.moved:
-            return -1, edge
-        cuts = edge.breaks if settings.segment_nodes else (edge.breaks[-1],)
-        parent, prev = near, 0
-        for b in cuts:
-            readout = (None if edge.h is None or edge.correction is None
-                       else (edge.h[prev:b], edge.correction[prev:b]))
-            parent = tree.add(edge.states[b], float(edge.times[b]), parent,
-                              edge.states[prev + 1 : b + 1], edge.times[prev + 1 : b + 1],
-                              readout)
-            prev = b
-        return parent, edge
-
-    def join(a: _Tree, i: int, b: _Tree, j: int) -> bool:
-        """Whether the straight segment between node i of a and node j of b is free."""
-        nonlocal join_attempts
-        join_attempts += 1
-        qa, qb = a.states[i], b.states[j]
-        if np.array_equal(qa, qb):
-            return True
-        return validator.segment_valid(qa, qb, 0.0, 0.0)
-
-    # the straight start-goal segment first: free, it is the shortest solution
-    if float(np.linalg.norm(q_goal - q_start)) <= tol and join(trees[0], 0, trees[1], 0):
-        connection = (0, 0)
-    active = 0
-    while connection is None:
-        if explored >= settings.max_explored:
-            reason = "max_explored"
-            break
-        if out_of_time():
-            reason = "time_limit"
-            break
-        ta, tb = trees[active], trees[1 - active]
-        target = rng.uniform(lower, upper)
-        new, _ = grow(ta, ta.nearest(target), target, False)
-        if new >= 0:
-            q_new = ta.states[new].copy()
-            node = tb.nearest(q_new)
-            steps = 0
-            while True:
-                if float(np.linalg.norm(tb.states[node] - q_new)) <= tol:
-                    if join(ta, new, tb, node):
-                        connection = (new, node) if active == 0 else (node, new)
-                    break  # a blocked join: the trees try again from other nodes later
-                if (steps >= settings.connect_steps or explored >= settings.max_explored
-                        or out_of_time()):
-                    break
-                last, edge = grow(tb, node, q_new, True)
-                steps += 1
-                if last < 0:
-                    break  # trapped: no motion kept
-                node = last
-                if (edge.collided or edge.stuck) and float(
-                        np.linalg.norm(tb.states[node] - q_new)) > tol:
-                    break  # trapped: the next call would start from the same blocked spot
-        active = 1 - active
-
-    solved = connection is not None
-    path = readout = None
-    if solved:
-        path, readout = _solution(trees, connection, u_max)
-        reason = "solved"
-        goal_distance = 0.0
-    else:
-        goal_distance = float(np.min(trees[0].distances(q_goal)))
-    wall = time.perf_counter() - wall0
-    return PlanResult(
-        success=solved,
-        path=path,
-        explored_nodes=explored,
-        tree_size=trees[0].size + trees[1].size,
-        planning_time=wall - online,
-        online_time=online,
-        wall_time=wall,
-        collision_checks=validator.checks - checks0,
-        stop_reason=reason,
-        goal_distance=goal_distance,
-        goal_criterion="exact",
-        region_reached=join_attempts > 0,
-        join_attempts=join_attempts,
-        tree=_both_trees(trees),
-        path_h=None if readout is None else readout[0],
-        path_correction=None if readout is None else readout[1],
-    )
+    settings = settings_of(settings, ConnectSettings)
+    query = start_query(robot, world_or_validator, start, goal, steer, settings, rng, t_start,
+                        check_world=check_static_scene)
+    search = _ConnectSearch(robot, query, steer, settings, rng)
+    return search.result(search.run())
 
 
-def _solution(trees: tuple[_Tree, _Tree], connection: tuple[int, int], u_max: np.ndarray
+def _solution(trees: tuple[Tree, Tree], connection: tuple[int, int], u_max: np.ndarray
               ) -> tuple[Trajectory, tuple[np.ndarray, np.ndarray] | None]:
     """The start → goal trajectory through ``connection`` and its (h, correction) read-out."""
     a, b = trees
@@ -293,7 +242,7 @@ def _solution(trees: tuple[_Tree, _Tree], connection: tuple[int, int], u_max: np
     return path, (h, c)
 
 
-def _both_trees(trees: tuple[_Tree, _Tree]) -> SearchTree:
+def _both_trees(trees: tuple[Tree, Tree]) -> SearchTree:
     """Both trees as one :class:`SearchTree` (tree B's indices shifted; its root's parent −1)."""
     a, b = trees[0].search_tree(), trees[1].search_tree()
     parent_b = np.where(b.parent >= 0, b.parent + len(a.states), -1)
