@@ -48,13 +48,9 @@ def test_solved_plans_end_at_the_goal_and_are_collision_free(robot_name, method)
             assert np.max(np.abs(states[-1] - p.goal)) <= 1e-9, p.problem_id
             assert res.goal_distance <= 1e-9 and res.exact_goal_reached
             assert np.array_equal(states[0], p.start)
-            dense = dense_recheck(world, states, res.path.times, step=0.005)
-            if method in ("bitstar", "ompl-rrtc"):
-                # the OMPL experts check edges at a 0.03 rad resolution and report the
-                # verdict; a path that fails it is no solution (`cbfinc plan` says FAILED)
-                assert res.dense_valid == dense, p.problem_id
-                if not dense:
-                    continue
-            assert dense, p.problem_id
+            # success means a valid path for every planner: an OMPL expert's (edges checked
+            # at 0.03 rad) has passed its own dense re-check too
+            assert res.dense_valid is not False, p.problem_id
+            assert dense_recheck(world, states, res.path.times, step=0.005), p.problem_id
             solved += 1
     assert solved >= (0 if method in WEAK_STEERS else 2)

@@ -81,9 +81,7 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
     world = CollisionWorld(robot, scene)
     res = plan(robot, world, start, goal, method=method, **options)
     summary = res.summary()
-    ok = res.success and res.dense_valid is not False
-    summary["success"] = ok
-    traj = res.path if ok else None
+    traj = res.path if res.success else None  # success: a valid path, for every planner
     if traj is not None and postprocess:
         if not scene.is_static:
             summary["postprocess"] = {"skipped": "moving scene (the raw path is written)"}

@@ -90,7 +90,7 @@ def _cmd_problems_grade(args: argparse.Namespace) -> int:
     res = solve_bitstar(robot, world, np.asarray(start), np.asarray(goal),
                         BitStarSettings(seed=args.seed, **budget))
     e1, e2 = (None, None) if profile is None else profile.effort_thresholds
-    if not res.success:
+    if res.path is None:
         print(f"BIT* found no solution within {res.collision_checks} checks: not a valid problem")
         return 1
     if not res.dense_valid:

@@ -318,9 +318,7 @@ def run_trial(trial: ArenaTrial, problem: Problem, robot, *, difficulty: str,
     c0 = time.process_time()
     res = _plan(trial.method, robot, problem, seed, float(budgets[-1]), validator, artefacts)
     cpu = time.process_time() - c0
-    # an OMPL path checks its edges at a resolution only: one that fails the dense re-check
-    # is no solution (as `cbfinc plan` reports it)
-    ok = bool(res.success) and res.dense_valid is not False
+    ok = bool(res.success)  # a valid path (an expert's passed its dense re-check)
     return {
         "format": ROW_FORMAT, "version": ROW_VERSION,
         "robot": trial.robot, "difficulty": difficulty, "problem_id": problem.problem_id,

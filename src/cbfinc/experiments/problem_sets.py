@@ -193,7 +193,7 @@ def grade_candidate(robot, settings: GenerationSettings, index: int, base_seed: 
         res = solve_bitstar(robot, world, start, goal, bs)
         rec.update(checks=res.collision_checks, stopped_by=res.stop_reason,
                    bitstar_time_s=round(res.wall_time, 6))
-        if not res.success:
+        if res.path is None:  # a path that fails the dense re-check is graded below
             rec["status"] = "unsolved"
         else:
             rec.update(path_length=res.path.length, waypoints=len(res.path))

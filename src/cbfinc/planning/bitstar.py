@@ -22,7 +22,8 @@ Edges are checked by OMPL's discrete motion validator every ``resolution`` radia
 this as a fraction of the space's maximum extent; the conversion is done here). A discrete check
 can miss a thin obstacle between two checked states, so every returned path is re-checked
 densely (:func:`cbfinc.geometry.dense_recheck`, ``dense_step`` rad) and the verdict is reported
-as ``PlanResult.dense_valid``; it is never hidden.
+as ``PlanResult.dense_valid``; a path that fails it is no success (``success=False``, the path
+kept for inspection; :mod:`cbfinc.planning.result`).
 """
 
 from __future__ import annotations
@@ -133,8 +134,10 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
 
     Returns:
         The :class:`PlanResult`; ``success`` is False (not an exception) when the budget ends
-        the solve first. ``explored_nodes`` is None, ``tree_size`` the planner data's vertices,
-        ``goal_distance`` 0.0 on success and nan otherwise.
+        the solve first, or when the path found fails the dense re-check (``dense_valid``
+        False, ``stop_reason`` ``"solved"``, the path kept). ``explored_nodes`` is None,
+        ``tree_size`` the planner data's vertices, ``goal_distance`` 0.0 when a path was
+        found and nan otherwise.
 
     Raises:
         InvalidInputError: a malformed start or goal.
@@ -220,7 +223,7 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
         traj = timed_polyline(path, robot.u_max)
         dense = bool(dense_recheck(world, path, step=settings.dense_step))
     return PlanResult(
-        success=found, path=traj, explored_nodes=None, tree_size=vertices,
+        success=found and bool(dense), path=traj, explored_nodes=None, tree_size=vertices,
         planning_time=wall, online_time=0.0, wall_time=wall, collision_checks=checks,
         stop_reason="solved" if found else reason[0],
         goal_distance=float(np.linalg.norm(traj.states[-1] - q_goal)) if found else math.nan,

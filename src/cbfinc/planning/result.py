@@ -11,6 +11,13 @@ Goal criteria (:data:`GOAL_CRITERIA`), chosen per RRT query with ``RrtSettings.g
   that node, up to 0.2 rad from the goal.
 
 BIT* always ends exactly at the goal (its goal is a single state).
+
+``success`` means a valid path, for every planner: a tree planner's path is made of edges the
+motion validator accepted; an OMPL expert's path (edges checked at a resolution only) must also
+pass the dense re-check, and one that fails it is *not repaired but reported as no success*
+(``success=False``, ``dense_valid=False``, ``stop_reason="solved"``: the expert stopped at what
+it took for a solution; the path is kept for inspection). :class:`PlanResult` refuses
+``success=True`` with ``dense_valid=False``, so no caller needs its own test.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cbfinc._checks import choice as _choice
+from cbfinc.errors import InvalidInputError
 from cbfinc.planning.trajectory import Trajectory
 
 if TYPE_CHECKING:
@@ -29,7 +37,8 @@ if TYPE_CHECKING:
 
 #: Values of :attr:`PlanResult.stop_reason`:
 #:
-#: * ``"solved"`` - a solution under the query's goal criterion was found;
+#: * ``"solved"`` - the planner found a solution under the query's goal criterion (an expert's
+#:   may still fail the dense re-check: then ``success`` is False);
 #: * ``"max_explored"`` - RRT's exploration limit was used up;
 #: * ``"time_limit"`` - the wall-clock limit passed (the result then depends on the machine);
 #: * ``"check_budget"`` - BIT*'s validity-check budget was used up;
@@ -60,11 +69,13 @@ class PlanResult:
     """Outcome of one planning query, for every planner.
 
     Attributes:
-        success: a solution under ``goal_criterion`` was found (BIT*: a path, whatever its
-            dense re-check says; see ``dense_valid``).
+        success: a valid solution under ``goal_criterion`` was found: a path every check
+            accepted (an expert's must pass the dense re-check too: ``dense_valid`` is never
+            False on success; see the module docstring).
         path: the time-stamped trajectory from the start (RRT: the concatenation of the tree
             edges, then the goal join; BIT*: its waypoints timed at the velocity bounds), or
-            None without a solution.
+            None without a solution; an expert's path that failed the dense re-check is kept
+            (with ``success=False``) for inspection: test ``success``, not ``path``.
         explored_nodes: RRT's extension attempts, successful or not; None for BIT*.
         tree_size: nodes in the tree at the end, root (and goal node) included; BIT*: the
             vertices of its planner data.
@@ -85,8 +96,8 @@ class PlanResult:
             ``"region"``); more than 1 on success means the first joins were blocked and the
             search went on.
         dense_valid: the dense re-check verdict of the path (BIT*, whose edges are checked at a
-            resolution only); None where none was run (RRT paths pass the same validator as
-            every edge).
+            resolution only; False makes ``success`` False); None where none was run (RRT
+            paths pass the same validator as every edge).
         tree: the RRT's nodes and parents (None for BIT*).
         path_h: (T,) along ``path.states``: the barrier value h of the control step that led
             to each state (nan where no controller chose it: the start, straight segments,
@@ -118,12 +129,15 @@ class PlanResult:
     def __post_init__(self) -> None:
         _choice(self.stop_reason, "stop_reason", STOP_REASONS)
         _choice(self.goal_criterion, "goal_criterion", GOAL_CRITERIA)
+        if self.success and self.dense_valid is False:
+            raise InvalidInputError("success: must be False when dense_valid is False (a path "
+                                    "that fails the dense re-check is no solution), got True")
 
     @property
     def exact_goal_reached(self) -> bool:
-        """Whether the path ends exactly at the requested goal (always so for a finished
+        """Whether a solved plan ends exactly at the requested goal (always so for a finished
         ``"exact"`` plan; under ``"region"`` only when the reaching node is the goal itself)."""
-        return self.path is not None and self.goal_distance == 0.0
+        return self.success and self.path is not None and self.goal_distance == 0.0
 
     def summary(self) -> dict[str, object]:
         """The JSON-compatible numbers of the result (no path; nan written as None)."""
