@@ -156,10 +156,15 @@ def test_wilson_interval():
 
 
 def test_cli_default_methods_are_the_arena_defaults():
-    from cbfinc.cli import app
+    from cbfinc.cli.app import build_parser
     from cbfinc.experiments.arena import ARENA_DEFAULT_METHODS
+    from cbfinc.methods import ARENA_METHODS, METHODS
 
-    assert app._ARENA_METHODS == ARENA_DEFAULT_METHODS
+    # one list, from the registry's records: the CLI asks the registry, as the arena does
+    assert ARENA_DEFAULT_METHODS == ARENA_METHODS == tuple(
+        n for n, m in METHODS.items() if m.in_arena)
+    args = build_parser().parse_args(["bench", "arena", "--out", "x"])
+    assert args.methods == ",".join(ARENA_METHODS)
 
 
 def test_ompl_rrtconnect_is_seeded_and_ends_at_the_goal(magician_robot):

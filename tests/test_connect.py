@@ -133,7 +133,7 @@ def test_registry_has_the_connect_methods(mag_box) -> None:
         m = get_method(name)
         assert m.planner == "rrt-connect" and get_method(base).planner == "rrt"
         assert m.kind == "rrt-steer" and name not in TABLE1_METHODS
-        assert m.build_steer is get_method(base).build_steer
+        assert m.steer is get_method(base).steer and m.in_arena
     assert {"rrtc", "rrtc-line", "scbf-rrtc"} <= set(METHODS)
     # the learned steer, through the library entry point
     res = plan("magician", mag_box, MAG_A, MAG_B, method="scbf-rrtc", seed=0)

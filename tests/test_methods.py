@@ -14,18 +14,25 @@ from cbfinc.control import CbfQpFilter, LqrController
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.methods import (
+    ARENA_METHODS,
     METHODS,
+    PLANNERS,
     PROFILES,
+    STEERS,
     TABLE1_METHODS,
     CbfSteerSettings,
+    ExpertSettings,
     Method,
+    SteerRecipe,
     get_method,
+    get_planner,
     get_profile,
     load_artefacts,
     make_controller,
     make_observation,
     make_steer,
 )
+from cbfinc.methods.planners import PlanQuery, TreePlanner
 from cbfinc.planning import RrtSettings
 from cbfinc.scene import Box, Scene
 
@@ -69,15 +76,65 @@ def test_unknown_method_lists_the_valid_ones():
         get_method("x")
 
 
+_LINE = SteerRecipe(name="l", build_steer=lambda *a: None)
+
+
 @pytest.mark.parametrize("kw, match", [
-    ({"kind": "expert", "build_steer": lambda *a: None}, "an rrt-steer method needs"),
-    ({"kind": "rrt-steer"}, "an rrt-steer method needs"),
-    ({"kind": "expert", "solve": lambda *a: None, "in_table1": True}, "in_table1: must be False"),
-    ({"kind": "planner", "solve": lambda *a: None}, "kind: must be one of rrt-steer, expert"),
+    ({"planner": "bitstar", "steer": _LINE}, "planner 'bitstar' takes no steer"),
+    ({"planner": "rrt"}, "planner 'rrt' needs steer"),
+    ({"planner": "bitstar", "in_table1": True}, "in_table1: must be False"),
+    ({"planner": "prm", "steer": _LINE}, "planner: must be one of rrt, rrt-connect, bitstar, "
+                                         "ompl-rrtc, got 'prm'"),
 ])
 def test_inconsistent_records_are_refused(kw, match):
     with pytest.raises(InvalidInputError, match=match):
         Method(name="m", label="M", summary="s", **kw)
+
+
+def test_a_method_is_a_planner_a_steer_and_settings_defaults(magician_robot):
+    # the robust preset, the paper's and the RRT-Connect method share one steer recipe
+    scbf = get_method("scbf-rrt").steer
+    assert get_method("scbf-rrt-robust").steer is scbf is get_method("scbf-rrtc").steer
+    assert STEERS["scbf"] is scbf and STEERS["ocbf"] is get_method("ocbf-rrt-lidar").steer
+    assert get_method("scbf-rrt-robust").settings_for("magician", None).line_first
+    assert get_method("ocbf-rrt-lidar").settings_for("panda", None).observation == "lidar"
+    given = CbfSteerSettings(goal_retire_after=3)
+    assert get_method("scbf-rrt-robust").settings_for("panda", given) is given
+    # every method's planner is a registry entry; experts have typed settings of their own
+    assert {m.planner for m in METHODS.values()} == set(PLANNERS)
+    assert get_method("bitstar").settings_type is ExpertSettings
+    assert [n for n, m in METHODS.items() if m.kind == "expert"] == ["bitstar", "ompl-rrtc"]
+    assert ARENA_METHODS == ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt",
+                             "rrtc", "rrtc-line", "scbf-rrtc", "bitstar", "ompl-rrtc")
+    with pytest.raises(InvalidInputError, match="planner: must be one of"):
+        get_planner("prm")
+
+
+def test_an_experts_settings_reach_it(magician_robot):
+    p = get_profile("magician").problem_set("hard")[0]
+    res = cbfinc.plan(magician_robot, p.scene, p.start, p.goal, method="bitstar",
+                      settings=ExpertSettings(max_checks=5))
+    assert not res.success and res.stop_reason == "check_budget"
+    with pytest.raises(InvalidInputError, match="max_checks"):
+        ExpertSettings(max_checks=0)
+    with pytest.raises(InvalidInputError, match="settings: must be None or a ExpertSettings"):
+        cbfinc.plan(magician_robot, p.scene, p.start, p.goal, method="bitstar",
+                    settings=CbfSteerSettings())
+
+
+def test_a_tree_planner_entry_is_a_module_name(magician_robot):
+    """A planner entry needs nothing but its module's PLANNER: one built here plans exactly as
+    the registry's ``rrt`` entry does through ``cbfinc.plan``."""
+    p = get_profile("magician").problem_set("easy")[2]
+    world = CollisionWorld(magician_robot, p.scene)
+    query = PlanQuery(method=get_method("rrt-line"), robot=magician_robot, world=world,
+                      start=p.start, goal=p.goal, seed=5, max_explored=None, time_limit=None,
+                      validator="certified", goal_criterion="exact", artefacts=None,
+                      artefact_paths={}, settings=None)
+    mine = TreePlanner("my-rrt", "cbfinc.planning.rrt").solve(query)
+    ref = cbfinc.plan(magician_robot, world, p.start, p.goal, method="rrt-line", seed=5)
+    assert mine.success == ref.success and mine.explored_nodes == ref.explored_nodes
+    np.testing.assert_array_equal(mine.tree.states, ref.tree.states)
 
 
 def test_profiles_hold_the_robot_numbers():
@@ -122,8 +179,8 @@ def test_plan_refuses_what_a_method_would_ignore(magician_robot):
     p = get_profile("magician").problem_set("easy")[0]
     with pytest.raises(InvalidInputError, match="model_path: must be None for method rrt"):
         cbfinc.plan(magician_robot, p.scene, p.start, p.goal, model_path="m.pt")
-    with pytest.raises(InvalidInputError, match="settings: must be None for method bitstar"):
-        cbfinc.plan(magician_robot, p.scene, p.start, p.goal, method="bitstar",
+    with pytest.raises(InvalidInputError, match="settings: must be None for method rrt-line"):
+        cbfinc.plan(magician_robot, p.scene, p.start, p.goal, method="rrt-line",
                     settings=CbfSteerSettings())
     res = cbfinc.plan("magician", p.scene, p.start, p.goal, method="rrt-line", seed=[0, 1],
                       max_explored=50)

@@ -23,13 +23,7 @@ from cbfinc.cli._args import (
 )
 from cbfinc.errors import CbfincError
 from cbfinc.experiments.controller_variants import VARIANT_NAMES
-from cbfinc.methods import METHODS, PROFILES, TABLE1_METHODS
-
-#: ``bench arena``'s default methods (:data:`cbfinc.experiments.arena.ARENA_DEFAULT_METHODS`,
-#: repeated here so that ``--help`` does not import the experiments).
-_ARENA_METHODS = ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt", "rrtc",
-                  "rrtc-line",
-                  "scbf-rrtc", "bitstar", "ompl-rrtc")
+from cbfinc.methods import ARENA_METHODS, METHODS, PROFILES, TABLE1_METHODS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -231,9 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "budget for every planner (parallel, resumable; rows.jsonl + "
                          "arena.md/.csv/.png)")
     ar.add_argument("--robots", default="panda,magician", help="comma-separated robot names")
-    ar.add_argument("--methods", default=",".join(_ARENA_METHODS),
+    ar.add_argument("--methods", default=",".join(ARENA_METHODS),
                     help=f"comma-separated: {', '.join(METHODS)} "
-                         f"(default {','.join(_ARENA_METHODS)})")
+                         f"(default {','.join(ARENA_METHODS)})")
     ar.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
     ar.add_argument("--budgets", default="0.05:20:12",
                     help="wall-clock budgets [s]: LOW:HIGH:N log-spaced, or a comma list; "

@@ -53,6 +53,7 @@ from cbfinc.experiments.resumable import (
 from cbfinc.experiments.row_files import bad_field, check_row_header, checked_rows
 from cbfinc.experiments.table1_rows import VALIDATORS
 from cbfinc.experiments.table1_trials import check_models, load_table1_problem_set, problem_hash
+from cbfinc.methods.registry import ARENA_METHODS
 from cbfinc.planning.problem import SET_NAMES, Problem
 from cbfinc.planning.result import STOP_REASONS
 
@@ -61,10 +62,8 @@ ROW_FORMAT = "cbfinc.arena_row"
 ROW_VERSION = 1
 #: RRT's exploration limit in the arena: large enough that the time budget ends a run.
 ARENA_MAX_EXPLORED = 100_000
-#: The methods of ``cbfinc bench arena`` by default.
-ARENA_DEFAULT_METHODS = ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt", "rrtc",
-                         "rrtc-line",
-                         "scbf-rrtc", "bitstar", "ompl-rrtc")
+#: The methods of ``cbfinc bench arena`` by default: the registry's ``in_arena`` methods.
+ARENA_DEFAULT_METHODS = ARENA_METHODS
 
 
 def arena_methods() -> tuple[str, ...]:
@@ -281,25 +280,19 @@ def path_length(states: np.ndarray) -> float:
 
 def _plan(method: str, robot, problem: Problem, seed: Sequence[int] | int, time_limit: float,
           validator: str, artefacts: Mapping[str, Any] | None):
-    from cbfinc.methods import get_method
+    from cbfinc.methods import ExpertSettings, get_method, get_planner
     from cbfinc.methods.planner import plan
+    from cbfinc.methods.planners import OMPL_RRTC_MAX_CHECKS
 
-    m = get_method(method)
-    if method == "bitstar":  # without its grading check budget (as ompl-rrtc)
-        from cbfinc.geometry.world import CollisionWorld
-        from cbfinc.methods.bitstar import OMPL_RRTC_MAX_CHECKS
-        from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
-
-        return solve_bitstar(robot, CollisionWorld(robot, problem.scene), problem.start,
-                             problem.goal, BitStarSettings(
-                                 seed=int(seed[0]) * 100_003 + int(seed[1]),
-                                 time_limit=time_limit, max_checks=OMPL_RRTC_MAX_CHECKS))
-    if m.kind == "expert":  # BIT*'s / OMPL's seed: one integer
-        return plan(robot, problem.scene, problem.start, problem.goal, method=method,
-                    seed=int(seed[0]) * 100_003 + int(seed[1]), time_limit=time_limit)
-    return plan(robot, problem.scene, problem.start, problem.goal, method=method, seed=seed,
-                time_limit=time_limit, max_explored=ARENA_MAX_EXPLORED, validator=validator,
-                goal_criterion="exact", artefacts=artefacts)
+    if get_planner(get_method(method).planner).steered:  # a tree planner: a seed stream
+        options: dict[str, Any] = dict(
+            seed=seed, max_explored=ARENA_MAX_EXPLORED, validator=validator,
+            goal_criterion="exact", artefacts=artefacts)
+    else:  # an expert: one integer seed, and no validity-check budget
+        options = dict(seed=int(seed[0]) * 100_003 + int(seed[1]),
+                       settings=ExpertSettings(max_checks=OMPL_RRTC_MAX_CHECKS))
+    return plan(robot, problem.scene, problem.start, problem.goal, method=method,
+                time_limit=time_limit, **options)
 
 
 def run_trial(trial: ArenaTrial, problem: Problem, robot, *, difficulty: str,
@@ -357,8 +350,7 @@ def _run_cached(trial: ArenaTrial) -> dict[str, Any]:
                          lambda: load_table1_problem_set(trial.robot, v["difficulty"]))
         key = (trial.robot, trial.method)
         m = get_method(trial.method)
-        artefacts = c.get("artefacts", key,
-                          lambda: load_artefacts(m, robot) if m.kind != "expert" else None)
+        artefacts = c.get("artefacts", key, lambda: load_artefacts(m, robot))
         problem = problems[trial.index]
 
         def warm_up() -> bool:  # compile and load before the first timed run

@@ -18,20 +18,26 @@ name                what it is
 ``ompl-rrtc``       OMPL's RRTConnect with our validity checker, for reference
 ==================  ======================================================================
 
-* :data:`METHODS`, :func:`get_method`, :data:`TABLE1_METHODS`, :func:`load_artefacts`,
-  :func:`shipped_artefact`, :func:`make_steer`, :func:`make_controller`, :func:`make_observation`;
-  :class:`Method`, :class:`Artefact` (:mod:`.method`);
+* :data:`METHODS`, :func:`get_method`, :data:`TABLE1_METHODS`, :data:`ARENA_METHODS`,
+  :data:`STEERS`, :func:`load_artefacts`, :func:`shipped_artefact`, :func:`make_steer`,
+  :func:`make_controller`, :func:`make_observation`; :class:`Method`, :class:`SteerRecipe`,
+  :class:`Artefact` (:mod:`.method`);
+* :data:`PLANNERS`, :func:`get_planner`, :class:`ExpertSettings` (:mod:`.planners`): the tree
+  planners and experts behind one ``solve(PlanQuery)``;
 * :data:`PROFILES`, :func:`get_profile`, :class:`RobotProfile` (:mod:`.profiles`);
 * ``cbfinc.plan`` and :func:`~.planner.make_validator` in :mod:`.planner` (not imported here:
   the registry alone is cheap to import, for the CLI's ``--help``);
 * :class:`CbfSteerSettings`, :func:`load_cbf_model` (:mod:`.scbf`).
 """
 
-from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.method import Artefact, Method, SteerRecipe
 from cbfinc.methods.ocbf import OcbfSteerSettings, load_ocbf_model
+from cbfinc.methods.planners import PLANNERS, ExpertSettings, get_planner
 from cbfinc.methods.profiles import PROFILES, RobotProfile, get_profile
 from cbfinc.methods.registry import (
+    ARENA_METHODS,
     METHODS,
+    STEERS,
     TABLE1_METHODS,
     get_method,
     load_artefacts,
@@ -43,8 +49,9 @@ from cbfinc.methods.registry import (
 from cbfinc.methods.scbf import CbfSteerSettings, load_cbf_model
 
 __all__ = [
-    "METHODS", "PROFILES", "TABLE1_METHODS", "Artefact", "CbfSteerSettings", "Method",
-    "OcbfSteerSettings", "load_ocbf_model",
-    "RobotProfile", "get_method", "get_profile", "load_artefacts", "load_cbf_model",
-    "make_controller", "make_observation", "make_steer", "shipped_artefact",
+    "ARENA_METHODS", "METHODS", "PLANNERS", "PROFILES", "STEERS", "TABLE1_METHODS", "Artefact",
+    "CbfSteerSettings", "ExpertSettings", "Method", "OcbfSteerSettings", "RobotProfile",
+    "SteerRecipe", "get_method", "get_planner", "get_profile", "load_artefacts",
+    "load_cbf_model", "load_ocbf_model", "make_controller", "make_observation", "make_steer",
+    "shipped_artefact",
 ]

@@ -6,8 +6,8 @@ in the bidirectional planner :func:`cbfinc.planning.plan_rrt_connect` (static sc
 * ``rrtc-line`` - OMPL's RRTConnect: straight-line extension of at most ``range`` rad;
 * ``scbf-rrtc`` - CBF-INC-RRT-Connect: the LQR filtered by the learned sCBF-INF CBF-QP.
 
-Each is the RRT method with another name and ``planner="rrt-connect"``: the steer builders,
-artefacts and settings are shared, so a change to a steer reaches both planners.
+Each is the RRT method with another name and ``planner="rrt-connect"``: the steer recipe,
+its artefacts and settings defaults are shared, so a change to a steer reaches both planners.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from cbfinc.methods.scbf import SCBF_RRT
 
 def _connect(method: Method, name: str, label: str, summary: str) -> Method:
     return dataclasses.replace(method, name=name, label=label, summary=summary,
-                               in_table1=False, planner="rrt-connect")
+                               in_table1=False, in_arena=True, planner="rrt-connect")
 
 
 RRTC = _connect(RRT, "rrtc", "RRT-Connect",

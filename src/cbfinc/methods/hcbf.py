@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from cbfinc.methods.method import Method
+from cbfinc.methods.method import Method, SteerRecipe
 
 #: The robots whose link ellipsoids are defined (the paper has hCBF for the Panda only; the
 #: default link groups of :func:`~cbfinc.geometry.link_ellipsoids.fit_link_ellipsoids`).
@@ -56,9 +56,11 @@ def _steer(robot, world, artefacts, settings, observation):
                            observe=obs.observe)
 
 
+HCBF_STEER = SteerRecipe(name="hcbf", build_steer=_steer, build_controller=_controller,
+                         observation=_observation, settings_type=HcbfSteerSettings,
+                         robots=HCBF_ROBOTS)
 HCBF_RRT = Method(
-    name="hcbf-rrt", label="hCBF-steer", kind="rrt-steer",
+    name="hcbf-rrt", label="hCBF-steer",
     summary="RRT with the hand-crafted CBF (link ellipsoids, min. scaling; Panda only)",
-    build_steer=_steer, build_controller=_controller, observation=_observation,
-    settings_type=HcbfSteerSettings, in_table1=True, robots=HCBF_ROBOTS,
+    steer=HCBF_STEER, in_table1=True,
 )

@@ -1,8 +1,12 @@
-"""The record of a planning method (:class:`Method`) and of a trained file it needs
-(:class:`Artefact`).
+"""The records of a planning method: :class:`Method` = (planner, steer, settings defaults), the
+:class:`SteerRecipe` of its steer, and the :class:`Artefact` (a trained file) a steer needs.
 
-A method is data: its name, its label in tables, and the functions that build its steer (RRT
-methods) or solve a problem outright (experts). :mod:`cbfinc.methods.registry` lists them.
+A method is a preset of parts: the planner of :data:`cbfinc.methods.planners.PLANNERS` that
+searches (``"rrt"``, ``"rrt-connect"``, an expert), the steer recipe that builds its steer, its
+controller and its observation model (None for an expert), and the settings the steer gets
+when a call gives none (e.g. ``scbf-rrt-robust`` is the ``scbf`` steer with per-robot robust
+settings, ``ocbf-rrt-lidar`` the ``ocbf`` steer seeing through the arm's LiDARs).
+:mod:`cbfinc.methods.registry` lists the methods (and so the steers).
 """
 
 from __future__ import annotations
@@ -13,38 +17,31 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from cbfinc.errors import InvalidInputError
+from cbfinc.methods.planners import get_planner
 
 if TYPE_CHECKING:
-    import numpy as np
-
     from cbfinc.control.controller import Controller
     from cbfinc.geometry.observation import Observation
     from cbfinc.geometry.world import CollisionWorld
-    from cbfinc.planning.result import PlanResult
     from cbfinc.planning.steer import Steer
     from cbfinc.robots.robot import Robot
 
-#: ``"rrt-steer"``: plans with :func:`cbfinc.planning.plan_rrt` and the method's steer;
-#: ``"expert"``: solves a problem by itself (BIT*), with no exploration count.
+#: :attr:`Method.kind`: ``"rrt-steer"``, a steered tree planner; ``"expert"``, a planner that
+#: solves a problem by itself (BIT*), with no exploration count.
 MethodKind = Literal["rrt-steer", "expert"]
-METHOD_KINDS: tuple[str, ...] = ("rrt-steer", "expert")
-
-#: The tree planner of an ``"rrt-steer"`` method: ``"rrt"`` (:func:`cbfinc.planning.plan_rrt`,
-#: the paper's) or ``"rrt-connect"`` (:func:`cbfinc.planning.plan_rrt_connect`, bidirectional,
-#: static scenes only). The steer is the same either way.
-TREE_PLANNERS: tuple[str, ...] = ("rrt", "rrt-connect")
 
 #: ``build_steer(robot, world, artefacts, settings, observation) -> Steer``: artefacts are the
-#: loaded artefacts by name, settings the method's settings object (None: its defaults),
-#: observation the observation model (None: the method's own, :attr:`Method.observation`).
+#: loaded artefacts by name, settings the settings object (the method's defaults already
+#: applied; None only for a steer that takes none or keeps its own defaults), observation the
+#: observation model (None: the recipe's own, :attr:`SteerRecipe.observation`).
 SteerBuilder = Callable[["Robot", "CollisionWorld", Mapping[str, Any], Any,
                          "Observation | None"], "Steer"]
 #: ``build_controller(robot, artefacts, settings) -> Controller``: the stand-alone controller
 #: the steer rolls out (it takes the observation at every step, so it needs no world).
 ControllerBuilder = Callable[["Robot", Mapping[str, Any], Any], "Controller"]
-#: ``solve(robot, world, start, goal, seed, time_limit) -> PlanResult`` of an expert.
-ExpertSolver = Callable[["Robot", "CollisionWorld", "np.ndarray", "np.ndarray", int,
-                         "float | None"], "PlanResult"]
+#: ``observation(world, settings) -> Observation``: the observation model the controller
+#: expects.
+ObservationBuilder = Callable[["CollisionWorld", Any], "Observation"]
 
 
 @dataclass(frozen=True)
@@ -66,71 +63,128 @@ class Artefact:
 
 
 @dataclass(frozen=True)
+class SteerRecipe:
+    """How to build one steer, its stand-alone controller and its observation model.
+
+    Attributes:
+        name: its name (``"scbf"``; :data:`cbfinc.methods.STEERS`).
+        build_steer: see :data:`SteerBuilder`.
+        build_controller: its stand-alone controller (see :data:`ControllerBuilder`), or None
+            (a straight-line steer).
+        observation: the observation model the controller expects (see
+            :data:`ObservationBuilder`), or None (it observes nothing).
+        artefacts: trained files it needs, loaded for it by
+            :func:`cbfinc.methods.load_artefacts`.
+        settings_type: the type of its settings object, or None (it takes none).
+        robots: the robots it is defined for (None: any robot).
+        planner_overrides: ``planner_overrides(settings) -> {field: value}``, the tree
+            planner's settings fields the steer sets (settings: the settings object, the
+            method's defaults applied), or None (the planner's defaults).
+    """
+
+    name: str
+    build_steer: SteerBuilder
+    build_controller: ControllerBuilder | None = None
+    observation: ObservationBuilder | None = None
+    artefacts: tuple[Artefact, ...] = ()
+    settings_type: type | None = None
+    robots: tuple[str, ...] | None = None
+    planner_overrides: Callable[[Any], Mapping[str, Any]] | None = None
+
+
+@dataclass(frozen=True)
 class Method:
-    """One planning method.
+    """One planning method: a planner, a steer (None for an expert) and settings defaults.
 
     Attributes:
         name: its name on the command line and in result rows (``"scbf-rrt"``).
         label: its name in tables and plots (``"sCBF-INC-RRT"``).
-        kind: see :data:`MethodKind`.
         summary: one line for ``--help``.
-        build_steer: the steer of an ``"rrt-steer"`` method (see :data:`SteerBuilder`).
-        build_controller: its stand-alone controller (see :data:`ControllerBuilder`), or None
-            (a straight-line steer, an expert).
-        observation: ``observation(world, settings) -> Observation``, the observation model
-            the controller expects (settings: the method's settings object or None), or None
-            (it observes nothing).
-        solve: the solver of an ``"expert"`` (see :data:`ExpertSolver`).
-        artefacts: trained files it needs, loaded for it by
-            :func:`cbfinc.methods.load_artefacts`.
-        settings_type: the type of its settings object, or None (it takes none).
-        in_table1: whether ``cbfinc bench table1`` runs it (``"rrt-steer"`` methods only).
-        robots: the robots it is defined for (None: any robot).
-        planner_overrides: ``planner_overrides(robot_name, settings) -> {field: value}``, the
-            :class:`~cbfinc.planning.RrtSettings` fields the method sets for its planner on
-            that robot (settings: its settings object or None), or None (RRT's defaults).
-        planner: the tree planner of an ``"rrt-steer"`` method (see :data:`TREE_PLANNERS`).
+        planner: the planner that searches, a name of :data:`cbfinc.methods.planners.PLANNERS`
+            (``"rrt"``, ``"rrt-connect"``, ``"bitstar"``, ``"ompl-rrtc"``).
+        steer: the steer of a steered planner (None for an expert).
+        defaults: ``defaults(robot_name) -> settings``: the settings object the steer gets when
+            a call gives none, or None (the steer's own defaults).
+        in_table1: whether ``cbfinc bench table1`` runs it (steered methods only).
+        in_arena: whether ``cbfinc bench arena`` runs it by default.
     """
 
     name: str
     label: str
-    kind: MethodKind
     summary: str
-    build_steer: SteerBuilder | None = None
-    build_controller: ControllerBuilder | None = None
-    observation: Callable[[CollisionWorld, Any], Observation] | None = None
-    solve: ExpertSolver | None = None
-    artefacts: tuple[Artefact, ...] = ()
-    settings_type: type | None = None
-    in_table1: bool = False
-    robots: tuple[str, ...] | None = None
-    planner_overrides: Callable[[str, Any], Mapping[str, Any]] | None = None
     planner: str = "rrt"
+    steer: SteerRecipe | None = None
+    defaults: Callable[[str], Any] | None = None
+    in_table1: bool = False
+    in_arena: bool = False
 
     def __post_init__(self) -> None:
-        if self.kind not in METHOD_KINDS:
-            raise InvalidInputError(
-                f"kind: must be one of {', '.join(METHOD_KINDS)}, got {self.kind!r}")
-        rrt = self.kind == "rrt-steer"
-        if (self.build_steer is None) == rrt or (self.solve is None) != rrt:
-            raise InvalidInputError(f"method {self.name}: an rrt-steer method needs build_steer "
-                                    "and no solve, an expert solve and no build_steer")
-        if self.planner not in TREE_PLANNERS:
-            raise InvalidInputError(f"planner: must be one of {', '.join(TREE_PLANNERS)}, got "
-                                    f"{self.planner!r}")
-        if self.in_table1 and not rrt:
+        steered = get_planner(self.planner).steered
+        if (self.steer is not None) != steered:
+            raise InvalidInputError(f"method {self.name}: planner {self.planner!r} "
+                                    f"{'needs' if steered else 'takes no'} steer")
+        if self.in_table1 and not steered:
             raise InvalidInputError(f"in_table1: must be False for expert {self.name}, got True")
 
-    def rrt_overrides(self, robot_name: str, settings: Any) -> dict[str, Any]:
-        """The RrtSettings fields this method sets on the robot called ``robot_name`` for
-        ``settings`` (None: its defaults)."""
-        return ({} if self.planner_overrides is None
-                else dict(self.planner_overrides(robot_name, settings)))
+    @property
+    def kind(self) -> MethodKind:
+        """``"rrt-steer"`` (a steered tree planner) or ``"expert"``."""
+        return "rrt-steer" if self.steer is not None else "expert"
+
+    @property
+    def artefacts(self) -> tuple[Artefact, ...]:
+        """The trained files its steer needs."""
+        return () if self.steer is None else self.steer.artefacts
 
     @property
     def artefact_names(self) -> tuple[str, ...]:
         """The names of :attr:`artefacts`."""
         return tuple(a.name for a in self.artefacts)
+
+    @property
+    def settings_type(self) -> type | None:
+        """The type of its settings object (its steer's, or an expert's), or None."""
+        return (get_planner(self.planner).settings_type if self.steer is None
+                else self.steer.settings_type)
+
+    @property
+    def robots(self) -> tuple[str, ...] | None:
+        """The robots it is defined for (None: any robot)."""
+        return None if self.steer is None else self.steer.robots
+
+    @property
+    def build_steer(self) -> SteerBuilder | None:
+        """Its steer's builder (None for an expert); see :func:`cbfinc.methods.make_steer`,
+        which applies the method's defaults."""
+        return None if self.steer is None else self.steer.build_steer
+
+    @property
+    def build_controller(self) -> ControllerBuilder | None:
+        """Its steer's controller builder, or None."""
+        return None if self.steer is None else self.steer.build_controller
+
+    @property
+    def observation(self) -> ObservationBuilder | None:
+        """``observation(world, settings=None) -> Observation`` with the method's defaults
+        applied, or None (it observes nothing)."""
+        if self.steer is None or self.steer.observation is None:
+            return None
+        build = self.steer.observation
+        return lambda world, settings=None: build(world, self.settings_for(world.robot.name,
+                                                                           settings))
+
+    def settings_for(self, robot_name: str, settings: Any) -> Any:
+        """``settings``, or the method's defaults on the robot called ``robot_name`` for None."""
+        if settings is not None or self.defaults is None:
+            return settings
+        return self.defaults(robot_name)
+
+    def rrt_overrides(self, robot_name: str, settings: Any) -> dict[str, Any]:
+        """The tree planner's settings fields this method sets on the robot called
+        ``robot_name`` for ``settings`` (None: its defaults)."""
+        if self.steer is None or self.steer.planner_overrides is None:
+            return {}
+        return dict(self.steer.planner_overrides(self.settings_for(robot_name, settings)))
 
     def supports(self, robot_name: str) -> bool:
         """Whether the method is defined for the robot called ``robot_name``."""
@@ -155,28 +209,7 @@ class Method:
                                     f"{type(settings).__name__}")
 
 
-def with_default_observation(settings_type: type, kind: str, build_steer: Callable[..., Any],
-                             build_controller: Callable[..., Any],
-                             observation: Callable[..., Any]) -> dict[str, Callable[..., Any]]:
-    """A point-cloud method's ``build_steer`` / ``build_controller`` / ``observation`` with
-    ``settings_type(observation=kind)`` as the settings when none are given (how one method
-    module registers a full-cloud and a LiDAR entry).
-
-    Args:
-        settings_type: the method's settings dataclass (it has an ``observation`` field).
-        kind: the default observation (``"full"`` or ``"lidar"``).
-        build_steer, build_controller, observation: the method's functions, as
-            :class:`Method` takes them.
-
-    Returns:
-        The three functions by :class:`Method` field name, for ``Method(..., **returned)``.
-    """
-
-    def settings_or_default(settings: Any) -> Any:
-        return settings if settings is not None else settings_type(observation=kind)
-
-    return {
-        "build_steer": lambda r, w, a, s, o: build_steer(r, w, a, settings_or_default(s), o),
-        "build_controller": lambda r, a, s: build_controller(r, a, settings_or_default(s)),
-        "observation": lambda w, s=None: observation(w, settings_or_default(s)),
-    }
+def observing(settings_type: type, kind: str) -> Callable[[str], Any]:
+    """The :attr:`Method.defaults` of a point-cloud method: ``settings_type(observation=kind)``
+    on every robot (how one steer gives a full-cloud and a LiDAR method)."""
+    return lambda robot_name: settings_type(observation=kind)

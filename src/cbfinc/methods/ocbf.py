@@ -16,7 +16,8 @@ from typing import TYPE_CHECKING, Literal
 
 from cbfinc import _checks
 from cbfinc.errors import InvalidInputError
-from cbfinc.methods.method import Artefact, Method, with_default_observation
+from cbfinc.methods.method import Artefact, Method, SteerRecipe, observing
+from cbfinc.methods.scbf import tuned_cbf
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no control code at import
     from cbfinc.cbf.checkpoint import LoadedCbf
@@ -26,18 +27,13 @@ if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no control co
 OBSERVATIONS = ("full", "lidar")
 
 
-def _tuned_cbf() -> CbfQpSettings:
-    from cbfinc.control.cbf_filter import CbfQpSettings
-
-    return CbfQpSettings(alpha=1.0, penalty=5000.0)
-
-
 @dataclass(frozen=True)
 class OcbfSteerSettings:
     """The CBF controller of oCBF-INC-RRT.
 
     Attributes:
-        cbf: α and the slack price p of the CBF-QP (sCBF-INC-RRT's tuned α = 1.0, p = 5000).
+        cbf: α and the slack price p of the CBF-QP (sCBF-INC-RRT's tuned α = 1.0, p = 5000:
+            :func:`~cbfinc.methods.scbf.tuned_cbf`).
         observation: ``"full"`` (N area-weighted box-surface points, default) or ``"lidar"``
             (two simulated LiDARs on the arm: a partial observation).
         velocity_term: add the drift ∂h/∂o·ȯ of moving boxes to the CBF condition: exact from
@@ -47,7 +43,7 @@ class OcbfSteerSettings:
         lie_mode: ``"exact"`` (default) or the paper's one-sided difference ``"numeric"``.
     """
 
-    cbf: CbfQpSettings = field(default_factory=_tuned_cbf)
+    cbf: CbfQpSettings = field(default_factory=tuned_cbf)
     observation: Literal["full", "lidar"] = "full"
     velocity_term: bool = False
     lie_mode: Literal["exact", "numeric"] = "exact"
@@ -125,22 +121,19 @@ def _steer(robot, world, artefacts, settings, observation):
     return ControllerSteer(_filter(robot, artefacts, settings, obs), observe=obs.observe)
 
 
-def _with_observation(kind: str):
-    """The method's functions with ``kind`` as the default observation."""
-    return with_default_observation(OcbfSteerSettings, kind, _steer, _filter, _observation)
-
-
+OCBF_STEER = SteerRecipe(name="ocbf", build_steer=_steer, build_controller=_filter,
+                         observation=_observation, artefacts=(OCBF_MODEL,),
+                         settings_type=OcbfSteerSettings)
 OCBF_RRT = Method(
-    name="ocbf-rrt", label="oCBF-INC-RRT", kind="rrt-steer",
+    name="ocbf-rrt", label="oCBF-INC-RRT",
     summary="oCBF-INC-RRT: the LQR filtered by the learned point-cloud oCBF-INF CBF-QP (full "
             "observation; `--observation lidar` for the arm's LiDARs)",
-    artefacts=(OCBF_MODEL,), settings_type=OcbfSteerSettings, in_table1=True,
-    **_with_observation("full"),
+    steer=OCBF_STEER, defaults=observing(OcbfSteerSettings, "full"), in_table1=True,
+    in_arena=True,
 )
 #: The same method seeing the scene through the two arm LiDARs, for result rows of its own.
 OCBF_RRT_LIDAR = Method(
-    name="ocbf-rrt-lidar", label="oCBF-INC-RRT (LiDAR)", kind="rrt-steer",
+    name="ocbf-rrt-lidar", label="oCBF-INC-RRT (LiDAR)",
     summary="oCBF-INC-RRT with the partial observation of two arm LiDARs",
-    artefacts=(OCBF_MODEL,), settings_type=OcbfSteerSettings, in_table1=True,
-    **_with_observation("lidar"),
+    steer=OCBF_STEER, defaults=observing(OcbfSteerSettings, "lidar"), in_table1=True,
 )

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from cbfinc import _checks
-from cbfinc.methods.method import Artefact, Method, with_default_observation
+from cbfinc.methods.method import Artefact, Method, SteerRecipe, observing
 from cbfinc.methods.ocbf import OBSERVATIONS
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no torch at import
@@ -59,16 +59,17 @@ OIL_MODEL = Artefact(
 )
 
 
-def cloud_method_functions(kind: str, artefact: str, build_controller) -> dict[str, Any]:
-    """The ``build_steer``, ``build_controller`` and ``observation`` of a point-cloud policy
-    method (oIL, oRL) whose loaded artefact ``artefact`` has the ``inputs`` it was trained on,
-    with ``kind`` (``"full"`` or ``"lidar"``) as the default observation."""
+def cloud_steer(name: str, artefact: Artefact, build_controller: Any) -> SteerRecipe:
+    """The steer recipe of a point-cloud policy (oIL, oRL) whose loaded ``artefact`` has the
+    ``inputs`` it was trained on; its settings are :class:`OilSteerSettings` (None: the full
+    observation)."""
 
     def observation(world, settings, artefacts=None):
         from cbfinc.cbf.inputs import CloudInputs
 
-        inputs = CloudInputs() if artefacts is None else artefacts[artefact].inputs
-        return inputs.observation(world.robot, world, kind=settings.observation)
+        cfg = settings or OilSteerSettings()
+        inputs = CloudInputs() if artefacts is None else artefacts[artefact.name].inputs
+        return inputs.observation(world.robot, world, kind=cfg.observation)
 
     def steer(robot, world, artefacts, settings, obs):
         from cbfinc.planning import ControllerSteer
@@ -76,7 +77,9 @@ def cloud_method_functions(kind: str, artefact: str, build_controller) -> dict[s
         obs = obs if obs is not None else observation(world, settings, artefacts)
         return ControllerSteer(build_controller(robot, artefacts, settings), observe=obs.observe)
 
-    return with_default_observation(OilSteerSettings, kind, steer, build_controller, observation)
+    return SteerRecipe(name=name, build_steer=steer, build_controller=build_controller,
+                       observation=observation, artefacts=(artefact,),
+                       settings_type=OilSteerSettings)
 
 
 def _controller(robot, artefacts, settings) -> CloudPolicyController:
@@ -85,21 +88,16 @@ def _controller(robot, artefacts, settings) -> CloudPolicyController:
     return CloudPolicyController(artefacts[OIL_MODEL.name].numpy_model, robot.u_max)
 
 
-def _with_observation(kind: str) -> dict[str, Any]:
-    return cloud_method_functions(kind, OIL_MODEL.name, _controller)
-
-
+OIL_STEER = cloud_steer("oil", OIL_MODEL, _controller)
 OIL_RRT = Method(
-    name="oil-rrt", label="oIL-steer", kind="rrt-steer",
+    name="oil-rrt", label="oIL-steer",
     summary="oIL-steer: RRT with a policy cloned from BIT* paths (point-cloud observation, "
             "full; `--observation lidar` for the arm's LiDARs)",
-    artefacts=(OIL_MODEL,), settings_type=OilSteerSettings, in_table1=True,
-    **_with_observation("full"),
+    steer=OIL_STEER, defaults=observing(OilSteerSettings, "full"), in_table1=True,
 )
 #: The same policy seeing the scene through the two arm LiDARs, for result rows of its own.
 OIL_RRT_LIDAR = Method(
-    name="oil-rrt-lidar", label="oIL-steer (LiDAR)", kind="rrt-steer",
+    name="oil-rrt-lidar", label="oIL-steer (LiDAR)",
     summary="oIL-steer with the partial observation of two arm LiDARs",
-    artefacts=(OIL_MODEL,), settings_type=OilSteerSettings, in_table1=True,
-    **_with_observation("lidar"),
+    steer=OIL_STEER, defaults=observing(OilSteerSettings, "lidar"), in_table1=True,
 )

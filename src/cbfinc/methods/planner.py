@@ -1,4 +1,9 @@
-"""``cbfinc.plan``: the one way to plan a problem with a method of the registry."""
+"""``cbfinc.plan``: the one way to plan a problem with a method of the registry.
+
+:func:`plan` checks what every method shares (robot, world, settings type, model path) and
+hands a :class:`~cbfinc.methods.planners.PlanQuery` to the method's planner of
+:data:`~cbfinc.methods.planners.PLANNERS`: it knows no planner by name.
+"""
 
 from __future__ import annotations
 
@@ -11,10 +16,9 @@ import numpy as np
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
 from cbfinc.geometry.world import CollisionWorld
-from cbfinc.methods.registry import get_method, load_artefacts, make_steer
-from cbfinc.planning.connect import ConnectSettings, check_static_scene, plan_rrt_connect
+from cbfinc.methods.planners import PlanQuery, get_planner
+from cbfinc.methods.registry import get_method
 from cbfinc.planning.result import PlanResult
-from cbfinc.planning.rrt import RrtSettings, plan_rrt
 from cbfinc.robots import load_robot
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Scene
@@ -54,7 +58,8 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
             at the goal, and RRT-Connect refuses ``"region"``).
         artefacts: the method's artefacts, already loaded, by name (to load them once for many
             plans); None: load them (see :func:`cbfinc.methods.load_artefacts`).
-        settings: the method's settings object (e.g. a ``CbfSteerSettings``); None: defaults.
+        settings: the method's settings object (e.g. a ``CbfSteerSettings``, an expert's
+            :class:`~cbfinc.methods.planners.ExpertSettings`); None: the method's defaults.
 
     Raises:
         InvalidInputError: an unknown method, arguments the method does not take, an expert or
@@ -66,30 +71,13 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
     m.check_robot(robot.name)
     world = (scene_or_world if isinstance(scene_or_world, CollisionWorld)
              else CollisionWorld(robot, scene_or_world))
-    m.check_settings(settings)  # an expert takes none: refuse rather than ignore them
+    m.check_settings(settings)  # of the method's type: refused rather than ignored
     if model_path is not None and len(m.artefacts) != 1:
         raise InvalidInputError(f"model_path: must be None for method {m.name} (it uses "
                                 f"{len(m.artefacts)} model files), got {str(model_path)!r}")
-    if m.kind == "expert":
-        if max_explored is not None:
-            raise InvalidInputError(f"max_explored: must be None for {m.name}, got {max_explored}")
-        return m.solve(robot, world, start, goal, seed, time_limit)
-    connect = m.planner == "rrt-connect"
-    if connect and goal_criterion != "exact":
-        raise InvalidInputError(f"goal_criterion: must be 'exact' for {m.name} (RRT-Connect "
-                                f"always ends at the goal), got {goal_criterion!r}")
-    overrides: dict[str, Any] = {"time_limit": time_limit}
-    if not connect:
-        overrides.update(m.rrt_overrides(robot.name, settings), goal_criterion=goal_criterion)
-    if max_explored is not None:
-        overrides["max_explored"] = max_explored
-    tree_settings = (ConnectSettings if connect else RrtSettings).for_robot(robot, **overrides)
-    if connect:
-        check_static_scene(world)  # before a model is loaded for nothing
-    if artefacts is None:
-        paths = {} if model_path is None else {m.artefact_names[0]: model_path}
-        artefacts = load_artefacts(m, robot, paths)
-    steer = make_steer(m.name, robot, world, artefacts=artefacts, settings=settings)
-    planner = plan_rrt_connect if connect else plan_rrt
-    return planner(robot, make_validator(world, validator), start, goal, steer, tree_settings,
-                   np.random.default_rng(seed))
+    paths = {} if model_path is None else {m.artefact_names[0]: model_path}
+    query = PlanQuery(method=m, robot=robot, world=world, start=start, goal=goal, seed=seed,
+                      max_explored=max_explored, time_limit=time_limit, validator=validator,
+                      goal_criterion=goal_criterion, artefacts=artefacts,
+                      artefact_paths=paths, settings=settings)
+    return get_planner(m.planner).solve(query)

@@ -1,7 +1,9 @@
 """The registry of planning methods: every command lists and builds methods only through it.
 
 A new method is one module (its :class:`~cbfinc.methods.method.Method`) plus one entry in
-:data:`METHODS`; ``in_table1=True`` puts it in ``cbfinc bench table1``.
+:data:`METHODS`; ``in_table1=True`` puts it in ``cbfinc bench table1``, ``in_arena=True`` in
+``cbfinc bench arena``'s defaults. The steers (:data:`STEERS`) are those of the methods; the
+planners are :data:`cbfinc.methods.planners.PLANNERS`.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.methods.bitstar import BITSTAR, OMPL_RRTC
 from cbfinc.methods.connect import RRTC, RRTC_LINE, SCBF_RRTC
 from cbfinc.methods.hcbf import HCBF_RRT
-from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.method import Artefact, Method, SteerRecipe
 from cbfinc.methods.ocbf import OCBF_RRT, OCBF_RRT_LIDAR
 from cbfinc.methods.oil import OIL_RRT, OIL_RRT_LIDAR
 from cbfinc.methods.orl import ORL_RRT, ORL_RRT_LIDAR
@@ -42,6 +44,12 @@ METHODS: Mapping[str, Method] = MappingProxyType(
                              OMPL_RRTC)})
 #: The methods of ``cbfinc bench table1`` (also the ``method`` values a Table I row may hold).
 TABLE1_METHODS: tuple[str, ...] = tuple(n for n, m in METHODS.items() if m.in_table1)
+#: The default methods of ``cbfinc bench arena``.
+ARENA_METHODS: tuple[str, ...] = tuple(n for n, m in METHODS.items() if m.in_arena)
+#: Every steer recipe of the methods, by name (methods share one: ``scbf-rrt``, its robust
+#: preset and ``scbf-rrtc`` all use ``scbf``).
+STEERS: Mapping[str, SteerRecipe] = MappingProxyType(
+    {m.steer.name: m.steer for m in METHODS.values() if m.steer is not None})
 
 
 def get_method(name: str) -> Method:
@@ -106,7 +114,8 @@ def make_steer(name: str, robot: Robot, world: CollisionWorld, *,
     method.check_settings(settings)
     if artefacts is None:
         artefacts = load_artefacts(method, robot)
-    return method.build_steer(robot, world, artefacts, settings, observation)
+    return method.steer.build_steer(robot, world, artefacts,
+                                    method.settings_for(robot.name, settings), observation)
 
 
 def make_controller(name: str, robot: Robot, *, artefacts: Mapping[str, Any] | None = None,
@@ -119,7 +128,8 @@ def make_controller(name: str, robot: Robot, *, artefacts: Mapping[str, Any] | N
     method = _rrt_method_with(name, "build_controller", "one with a controller", settings)
     if artefacts is None:
         artefacts = load_artefacts(method, robot)
-    return method.build_controller(robot, artefacts, settings)
+    return method.steer.build_controller(robot, artefacts,
+                                         method.settings_for(robot.name, settings))
 
 
 def make_observation(name: str, world: CollisionWorld, *, settings: Any = None) -> Observation:

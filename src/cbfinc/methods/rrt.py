@@ -3,7 +3,7 @@ ran it) and ``rrt-line`` (OMPL-style straight-line extension of at most ``range`
 
 from __future__ import annotations
 
-from cbfinc.methods.method import Method
+from cbfinc.methods.method import Method, SteerRecipe
 
 
 def _lqr_steer(robot, world, artefacts, settings, observation):
@@ -24,13 +24,18 @@ def _line_steer(robot, world, artefacts, settings, observation):
     return StraightLineSteer()
 
 
+#: The nominal LQR rolled out toward the target (the authors' vanilla steer).
+LQR_STEER = SteerRecipe(name="lqr", build_steer=_lqr_steer, build_controller=_lqr)
+#: OMPL's straight-line extension of at most ``range`` rad.
+LINE_STEER = SteerRecipe(name="line", build_steer=_line_steer)
+
 RRT = Method(
-    name="rrt", label="RRT", kind="rrt-steer",
+    name="rrt", label="RRT",
     summary="vanilla RRT: the nominal LQR rolled out toward the sample",
-    build_steer=_lqr_steer, build_controller=_lqr, in_table1=True,
+    steer=LQR_STEER, in_table1=True, in_arena=True,
 )
 RRT_LINE = Method(
-    name="rrt-line", label="RRT (line)", kind="rrt-steer",
+    name="rrt-line", label="RRT (line)",
     summary="OMPL-style RRT: straight-line extension",
-    build_steer=_line_steer, in_table1=True,
+    steer=LINE_STEER, in_table1=True, in_arena=True,
 )

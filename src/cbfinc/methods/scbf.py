@@ -5,20 +5,21 @@ a proof of safety)."""
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cbfinc.errors import InvalidInputError
-from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.method import Artefact, Method, SteerRecipe
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no control code at import
     from cbfinc.control.cbf_filter import CbfQpSettings
     from cbfinc.robots.robot import Robot
 
 
-def _tuned_cbf() -> CbfQpSettings:
+def tuned_cbf() -> CbfQpSettings:
+    """The CBF-QP settings of the learned-CBF steers (sCBF, oCBF): α = 1.0, p = 5000 (see
+    :class:`CbfSteerSettings`)."""
     from cbfinc.control.cbf_filter import CbfQpSettings
 
     return CbfQpSettings(alpha=1.0, penalty=5000.0)
@@ -59,7 +60,7 @@ class CbfSteerSettings:
             blocked (:class:`~cbfinc.planning.fallback.LineFirstSteer`).
     """
 
-    cbf: CbfQpSettings = field(default_factory=_tuned_cbf)
+    cbf: CbfQpSettings = field(default_factory=tuned_cbf)
     complete_after: int | None = None
     stall_window: int | None = None
     stall_ratio: float = 0.25
@@ -172,21 +173,9 @@ def _steer(robot, world, artefacts, settings, observation):
     return SwitchingSteer(steer, reject, switch_after=cfg.complete_after)
 
 
-def _planner_overrides(cfg: CbfSteerSettings) -> dict[str, int]:
+def _planner_overrides(settings: CbfSteerSettings | None) -> dict[str, int]:
+    cfg = settings or CbfSteerSettings()
     return {} if cfg.goal_retire_after is None else {"goal_retire_after": cfg.goal_retire_after}
-
-
-def _with_default(default: Callable[[str], CbfSteerSettings]) -> dict:
-    """The builders of a method whose settings default to ``default(robot_name)`` (a function:
-    the settings import control code, which the registry must not import at start-up)."""
-    return {
-        "build_steer": lambda robot, world, artefacts, settings, observation: _steer(
-            robot, world, artefacts, settings or default(robot.name), observation),
-        "build_controller": lambda robot, artefacts, settings: _filter(
-            robot, artefacts, settings or default(robot.name)),
-        "planner_overrides": lambda robot_name, settings: _planner_overrides(
-            settings or default(robot_name)),
-    }
 
 
 def paper_settings(robot_name: str) -> CbfSteerSettings:
@@ -213,17 +202,21 @@ def robust_settings(robot_name: str) -> CbfSteerSettings:
                             goal_retire_after=2)
 
 
+#: The learned sCBF-INF CBF-QP over the LQR; its settings (a function per robot: they import
+#: control code, which the registry must not import at start-up) are the method's defaults.
+SCBF_STEER = SteerRecipe(name="scbf", build_steer=_steer, build_controller=_filter,
+                         observation=_observation, artefacts=(SCBF_MODEL,),
+                         settings_type=CbfSteerSettings, planner_overrides=_planner_overrides)
+
 SCBF_RRT = Method(
-    name="scbf-rrt", label="sCBF-INC-RRT", kind="rrt-steer",
+    name="scbf-rrt", label="sCBF-INC-RRT",
     summary="sCBF-INC-RRT: the LQR filtered by the learned sCBF-INF CBF-QP",
-    observation=_observation, artefacts=(SCBF_MODEL,), settings_type=CbfSteerSettings,
-    in_table1=True, **_with_default(paper_settings),
+    steer=SCBF_STEER, defaults=paper_settings, in_table1=True, in_arena=True,
 )
 
 SCBF_RRT_ROBUST = Method(
-    name="scbf-rrt-robust", label="sCBF-INC-RRT (robust)", kind="rrt-steer",
+    name="scbf-rrt-robust", label="sCBF-INC-RRT (robust)",
     summary="the sCBF steer made robust (per robot: plain LQR near the goal or the straight "
             "line first; failing goal nodes retired)",
-    observation=_observation, artefacts=(SCBF_MODEL,), settings_type=CbfSteerSettings,
-    in_table1=True, **_with_default(robust_settings),
+    steer=SCBF_STEER, defaults=robust_settings, in_table1=True, in_arena=True,
 )

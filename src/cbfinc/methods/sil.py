@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.method import Artefact, Method, SteerRecipe
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no torch at import
     from cbfinc.imitation.policy import NumpyPolicy, PolicyController
@@ -52,9 +52,10 @@ def _steer(robot, world, artefacts, settings, observation):
     return ControllerSteer(_controller(robot, artefacts, settings), observe=obs.observe)
 
 
+SIL_STEER = SteerRecipe(name="sil", build_steer=_steer, build_controller=_controller,
+                        observation=_observation, artefacts=(SIL_MODEL,))
 SIL_RRT = Method(
-    name="sil-rrt", label="sIL-steer", kind="rrt-steer",
+    name="sil-rrt", label="sIL-steer",
     summary="sIL-steer: RRT with a policy cloned from BIT* paths (state observation)",
-    build_steer=_steer, build_controller=_controller, observation=_observation,
-    artefacts=(SIL_MODEL,), in_table1=True,
+    steer=SIL_STEER, in_table1=True,
 )

@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 from typing import TYPE_CHECKING
 
-from cbfinc.methods.method import Artefact, Method
+from cbfinc.methods.method import Artefact, Method, SteerRecipe
 from cbfinc.rl.settings import SoptSettings
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no control code at import
@@ -61,16 +61,19 @@ def _steer_of(build):
     return steer
 
 
+SRL_STEER = SteerRecipe(name="srl", build_steer=_steer_of(_actor), build_controller=_actor,
+                        observation=_observation, artefacts=(SRL_MODEL,))
+SOPT_STEER = SteerRecipe(name="sopt", build_steer=_steer_of(_sopt), build_controller=_sopt,
+                         observation=_observation, artefacts=(SRL_MODEL,),
+                         settings_type=SoptSettings)
 SRL_RRT = Method(
-    name="srl-rrt", label="sRL", kind="rrt-steer",
+    name="srl-rrt", label="sRL",
     summary="sRL-steer: RRT steered by the DDPG actor on [q, q_goal, d, dd/dq]",
-    build_steer=_steer_of(_actor), build_controller=_actor, observation=_observation,
-    artefacts=(SRL_MODEL,), in_table1=True,
+    steer=SRL_STEER, in_table1=True,
 )
 SOPT_RRT = Method(
-    name="sopt-rrt", label="sOpt", kind="rrt-steer",
+    name="sopt-rrt", label="sOpt",
     summary="sOpt-steer (OptLayer): the sRL actor projected by the CBF-QP with h = -d, the "
             "exact signed distance",
-    build_steer=_steer_of(_sopt), build_controller=_sopt, observation=_observation,
-    artefacts=(SRL_MODEL,), settings_type=SoptSettings, in_table1=True,
+    steer=SOPT_STEER, in_table1=True,
 )

@@ -45,7 +45,14 @@ from cbfinc.geometry.world import CollisionWorld
 from cbfinc.planning.result import PlanResult, SearchTree
 from cbfinc.planning.steer import Steer
 from cbfinc.planning.trajectory import Trajectory, segment_duration
-from cbfinc.planning.tree import Query, Tree, TreeSettings, settings_of, start_query
+from cbfinc.planning.tree import (
+    Query,
+    Tree,
+    TreePlannerSpec,
+    TreeSettings,
+    settings_of,
+    start_query,
+)
 from cbfinc.robots.robot import Robot
 
 
@@ -249,3 +256,7 @@ def _both_trees(trees: tuple[Tree, Tree]) -> SearchTree:
     return SearchTree(np.concatenate([a.states, b.states]),
                       np.concatenate([a.parent, parent_b]),
                       np.concatenate([a.times, b.times]))
+
+
+#: RRT-Connect for the planner registry (:mod:`cbfinc.methods.planners`).
+PLANNER = TreePlannerSpec(plan_rrt_connect, ConnectSettings, check_world=check_static_scene)

@@ -44,7 +44,14 @@ from cbfinc.planning.extensions import FAILED_CAUSES, ExtensionStats
 from cbfinc.planning.result import GOAL_CRITERIA, PlanResult
 from cbfinc.planning.steer import Steer
 from cbfinc.planning.trajectory import segment_duration
-from cbfinc.planning.tree import Query, Tree, TreeSettings, settings_of, start_query
+from cbfinc.planning.tree import (
+    Query,
+    Tree,
+    TreePlannerSpec,
+    TreeSettings,
+    settings_of,
+    start_query,
+)
 from cbfinc.robots.robot import Robot
 
 
@@ -217,3 +224,7 @@ def plan_rrt(
     query = start_query(robot, world_or_validator, start, goal, steer, settings, rng, t_start)
     search = _RrtSearch(robot, query, steer, settings, rng)
     return search.result(*search.run())
+
+
+#: RRT for the planner registry (:mod:`cbfinc.methods.planners`).
+PLANNER = TreePlannerSpec(plan_rrt, RrtSettings)

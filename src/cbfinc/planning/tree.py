@@ -5,13 +5,17 @@
 * :class:`Tree` - the nodes in growable arrays, nearest-neighbour queries, edge insertion
   (:meth:`Tree.edge_nodes`, :meth:`Tree.add_edge`) and the path and read-out back to the root;
 * :func:`start_query` - the argument checks of a query (settings, rng, steer, validator, start,
-  goal) and its :class:`Query`, which keeps the clock and builds the :class:`PlanResult`.
+  goal) and its :class:`Query`, which keeps the clock and builds the :class:`PlanResult`;
+* :class:`TreePlannerSpec` - what a planner module exports as ``PLANNER`` for the planner
+  registry (:mod:`cbfinc.methods.planners`).
 
-A new tree planner is a settings subclass and a search loop over these (see
-:func:`~cbfinc.planning.rrt.plan_rrt`). The tree lives in preallocated NumPy arrays (states,
-parent, time) that double when full, so the nearest-neighbour query is one vectorised argmin.
-Each node also keeps the states of the edge piece that leads to it, so a solution is the
-concatenation of those pieces: a time-stamped trajectory at the roll-out's simulation rate.
+A new tree planner is a module with a settings subclass, a search loop over these (see
+:func:`~cbfinc.planning.rrt.plan_rrt`) and its ``PLANNER``.
+
+The tree lives in preallocated NumPy arrays (states, parent, time) that double when full, so
+the nearest-neighbour query is one vectorised argmin. Each node also keeps the states of the
+edge piece that leads to it, so a solution is the concatenation of those pieces: a
+time-stamped trajectory at the roll-out's simulation rate.
 """
 
 from __future__ import annotations
@@ -313,3 +317,19 @@ def settings_of(settings: S | None, settings_type: type[S]) -> S:
         raise InvalidInputError(
             f"settings: must be {settings_type.__name__}, got {type(settings).__name__}")
     return settings
+
+
+@dataclass(frozen=True)
+class TreePlannerSpec:
+    """A tree planner as the planner registry uses it (a planner module's ``PLANNER``).
+
+    Attributes:
+        plan: ``plan(robot, validator, start, goal, steer, settings, rng) -> PlanResult``
+            (:func:`~cbfinc.planning.rrt.plan_rrt`'s signature).
+        settings_type: its :class:`TreeSettings` subclass.
+        check_world: refuses a world it cannot plan in (InvalidInputError), or None.
+    """
+
+    plan: Callable[..., PlanResult]
+    settings_type: type[TreeSettings]
+    check_world: Callable[[CollisionWorld], None] | None = None
