@@ -209,7 +209,18 @@ class Method:
                                     f"{type(settings).__name__}")
 
 
-def observing(settings_type: type, kind: str) -> Callable[[str], Any]:
-    """The :attr:`Method.defaults` of a point-cloud method: ``settings_type(observation=kind)``
-    on every robot (how one steer gives a full-cloud and a LiDAR method)."""
-    return lambda robot_name: settings_type(observation=kind)
+def full_and_lidar(name: str, label: str, summary: str, steer: SteerRecipe,
+                   **full: Any) -> tuple[Method, Method]:
+    """A point-cloud steer's two Table I methods: ``name`` with the full observation (its
+    settings default to ``observation="full"``; ``full``: more :class:`Method` fields) and
+    ``name-lidar``, seeing the scene through the two arm LiDARs, for result rows of its own
+    (its steer's settings type has an ``observation`` field)."""
+
+    def observing(kind: str) -> Callable[[str], Any]:
+        return lambda robot_name: steer.settings_type(observation=kind)
+
+    return (Method(name=name, label=label, summary=summary, steer=steer,
+                   defaults=observing("full"), in_table1=True, **full),
+            Method(name=f"{name}-lidar", label=f"{label} (LiDAR)",
+                   summary=f"{label} with the partial observation of two arm LiDARs",
+                   steer=steer, defaults=observing("lidar"), in_table1=True))

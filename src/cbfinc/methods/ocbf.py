@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Literal
 
 from cbfinc import _checks
 from cbfinc.errors import InvalidInputError
-from cbfinc.methods.method import Artefact, Method, SteerRecipe, observing
+from cbfinc.methods.method import Artefact, SteerRecipe, full_and_lidar
 from cbfinc.methods.scbf import tuned_cbf
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no control code at import
@@ -124,16 +124,8 @@ def _steer(robot, world, artefacts, settings, observation):
 OCBF_STEER = SteerRecipe(name="ocbf", build_steer=_steer, build_controller=_filter,
                          observation=_observation, artefacts=(OCBF_MODEL,),
                          settings_type=OcbfSteerSettings)
-OCBF_RRT = Method(
-    name="ocbf-rrt", label="oCBF-INC-RRT",
-    summary="oCBF-INC-RRT: the LQR filtered by the learned point-cloud oCBF-INF CBF-QP (full "
-            "observation; `--observation lidar` for the arm's LiDARs)",
-    steer=OCBF_STEER, defaults=observing(OcbfSteerSettings, "full"), in_table1=True,
-    in_arena=True,
-)
-#: The same method seeing the scene through the two arm LiDARs, for result rows of its own.
-OCBF_RRT_LIDAR = Method(
-    name="ocbf-rrt-lidar", label="oCBF-INC-RRT (LiDAR)",
-    summary="oCBF-INC-RRT with the partial observation of two arm LiDARs",
-    steer=OCBF_STEER, defaults=observing(OcbfSteerSettings, "lidar"), in_table1=True,
-)
+#: ``ocbf-rrt`` and the same seeing the scene through the two arm LiDARs, ``ocbf-rrt-lidar``.
+OCBF_RRT, OCBF_RRT_LIDAR = full_and_lidar(
+    "ocbf-rrt", "oCBF-INC-RRT",
+    "oCBF-INC-RRT: the LQR filtered by the learned point-cloud oCBF-INF CBF-QP (full "
+    "observation; `--observation lidar` for the arm's LiDARs)", OCBF_STEER, in_arena=True)

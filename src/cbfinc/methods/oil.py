@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from cbfinc import _checks
-from cbfinc.methods.method import Artefact, Method, SteerRecipe, observing
+from cbfinc.methods.method import Artefact, SteerRecipe, full_and_lidar
 from cbfinc.methods.ocbf import OBSERVATIONS
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no torch at import
@@ -89,15 +89,8 @@ def _controller(robot, artefacts, settings) -> CloudPolicyController:
 
 
 OIL_STEER = cloud_steer("oil", OIL_MODEL, _controller)
-OIL_RRT = Method(
-    name="oil-rrt", label="oIL-steer",
-    summary="oIL-steer: RRT with a policy cloned from BIT* paths (point-cloud observation, "
-            "full; `--observation lidar` for the arm's LiDARs)",
-    steer=OIL_STEER, defaults=observing(OilSteerSettings, "full"), in_table1=True,
-)
-#: The same policy seeing the scene through the two arm LiDARs, for result rows of its own.
-OIL_RRT_LIDAR = Method(
-    name="oil-rrt-lidar", label="oIL-steer (LiDAR)",
-    summary="oIL-steer with the partial observation of two arm LiDARs",
-    steer=OIL_STEER, defaults=observing(OilSteerSettings, "lidar"), in_table1=True,
-)
+#: ``oil-rrt`` and the same policy seeing the scene through the arm's LiDARs, ``oil-rrt-lidar``.
+OIL_RRT, OIL_RRT_LIDAR = full_and_lidar(
+    "oil-rrt", "oIL-steer",
+    "oIL-steer: RRT with a policy cloned from BIT* paths (point-cloud observation, full; "
+    "`--observation lidar` for the arm's LiDARs)", OIL_STEER)

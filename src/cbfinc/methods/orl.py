@@ -13,8 +13,8 @@ from __future__ import annotations
 import os
 from typing import TYPE_CHECKING
 
-from cbfinc.methods.method import Artefact, Method, observing
-from cbfinc.methods.oil import OilSteerSettings, cloud_steer
+from cbfinc.methods.method import Artefact, full_and_lidar
+from cbfinc.methods.oil import cloud_steer
 
 if TYPE_CHECKING:  # the registry is imported by the CLI's --help: no control code at import
     from cbfinc.rl.cloud_actor import CloudActorController, LoadedCloudActor
@@ -41,15 +41,8 @@ def _controller(robot, artefacts, settings) -> CloudActorController:
 
 
 ORL_STEER = cloud_steer("orl", ORL_MODEL, _controller)
-ORL_RRT = Method(
-    name="orl-rrt", label="oRL-steer",
-    summary="oRL-steer: RRT steered by the DDPG actor on [q, q_goal, link point clouds] "
-            "(full observation; `--observation lidar` for the arm's LiDARs)",
-    steer=ORL_STEER, defaults=observing(OilSteerSettings, "full"), in_table1=True,
-)
-#: The same actor seeing the scene through the two arm LiDARs, for result rows of its own.
-ORL_RRT_LIDAR = Method(
-    name="orl-rrt-lidar", label="oRL-steer (LiDAR)",
-    summary="oRL-steer with the partial observation of two arm LiDARs",
-    steer=ORL_STEER, defaults=observing(OilSteerSettings, "lidar"), in_table1=True,
-)
+#: ``orl-rrt`` and the same actor seeing the scene through the arm's LiDARs, ``orl-rrt-lidar``.
+ORL_RRT, ORL_RRT_LIDAR = full_and_lidar(
+    "orl-rrt", "oRL-steer",
+    "oRL-steer: RRT steered by the DDPG actor on [q, q_goal, link point clouds] (full "
+    "observation; `--observation lidar` for the arm's LiDARs)", ORL_STEER)

@@ -45,14 +45,7 @@ from cbfinc.geometry.world import CollisionWorld
 from cbfinc.planning.result import PlanResult, SearchTree
 from cbfinc.planning.steer import Steer
 from cbfinc.planning.trajectory import Trajectory, segment_duration
-from cbfinc.planning.tree import (
-    Query,
-    Tree,
-    TreePlannerSpec,
-    TreeSettings,
-    settings_of,
-    start_query,
-)
+from cbfinc.planning.tree import Query, Tree, TreePlannerSpec, TreeSettings, start_query
 from cbfinc.robots.robot import Robot
 
 
@@ -211,9 +204,8 @@ def plan_rrt_connect(
         InvalidInputError: bad arguments, or a moving scene.
         PlanningError: start or goal outside the joint limits or in collision.
     """
-    settings = settings_of(settings, ConnectSettings)
-    query = start_query(robot, world_or_validator, start, goal, steer, settings, rng, t_start,
-                        check_world=check_static_scene)
+    query, settings = start_query(robot, world_or_validator, start, goal, steer, settings,
+                                  ConnectSettings, rng, t_start, check_world=check_static_scene)
     search = _ConnectSearch(robot, query, steer, settings, rng)
     return search.result(search.run())
 

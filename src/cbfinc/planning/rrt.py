@@ -44,14 +44,7 @@ from cbfinc.planning.extensions import FAILED_CAUSES, ExtensionStats
 from cbfinc.planning.result import GOAL_CRITERIA, PlanResult
 from cbfinc.planning.steer import Steer
 from cbfinc.planning.trajectory import segment_duration
-from cbfinc.planning.tree import (
-    Query,
-    Tree,
-    TreePlannerSpec,
-    TreeSettings,
-    settings_of,
-    start_query,
-)
+from cbfinc.planning.tree import Query, Tree, TreePlannerSpec, TreeSettings, start_query
 from cbfinc.robots.robot import Robot
 
 
@@ -220,8 +213,8 @@ def plan_rrt(
             checked for collision only in a static scene, since in a moving one it may be
             free later).
     """
-    settings = settings_of(settings, RrtSettings)
-    query = start_query(robot, world_or_validator, start, goal, steer, settings, rng, t_start)
+    query, settings = start_query(robot, world_or_validator, start, goal, steer, settings,
+                                  RrtSettings, rng, t_start)
     search = _RrtSearch(robot, query, steer, settings, rng)
     return search.result(*search.run())
 

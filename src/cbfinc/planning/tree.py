@@ -273,23 +273,34 @@ class Query:
 
 
 def start_query(robot: Robot, world_or_validator: CollisionWorld | MotionValidator,
-                start: np.ndarray, goal: np.ndarray, steer: Steer, settings: TreeSettings,
-                rng: np.random.Generator, t_start: float, *,
-                check_world: Callable[[CollisionWorld], None] | None = None) -> Query:
+                start: np.ndarray, goal: np.ndarray, steer: Steer, settings: S | None,
+                settings_type: type[S], rng: np.random.Generator, t_start: float, *,
+                check_world: Callable[[CollisionWorld], None] | None = None
+                ) -> tuple[Query, S]:
     """Check a tree planner's arguments and start its :class:`Query` (the clock starts now).
 
     Args:
         robot, world_or_validator, start, goal, steer, rng, t_start: the planner's arguments
             (see :func:`~cbfinc.planning.rrt.plan_rrt`).
-        settings: the planner's settings, already of its type (see :func:`settings_of`).
+        settings: the planner's settings, or None for the defaults of ``settings_type``.
+        settings_type: the planner's :class:`TreeSettings` subclass.
         check_world: refuses a world the planner cannot plan in (RRT-Connect: a moving scene).
 
+    Returns:
+        (the query, the settings).
+
     Raises:
-        InvalidInputError: a bad rng, steer, validator, time or endpoint shape.
+        InvalidInputError: settings of another type; a bad rng, steer, validator, time or
+            endpoint shape.
         PlanningError: start or goal outside the joint limits or in collision (the goal is
             checked for collision only in a static scene: in a moving one it may be free later).
     """
     wall0 = time.perf_counter()
+    if settings is None:
+        settings = settings_type()
+    elif not isinstance(settings, settings_type):
+        raise InvalidInputError(
+            f"settings: must be {settings_type.__name__}, got {type(settings).__name__}")
     check_rng(rng)
     if not callable(getattr(steer, "extend", None)):
         raise InvalidInputError(f"steer: must have an extend() method, got {type(steer).__name__}")
@@ -302,21 +313,8 @@ def start_query(robot: Robot, world_or_validator: CollisionWorld | MotionValidat
     q_start = check_endpoint(robot, world, start, "start", t=t0, margin=margin)
     q_goal = check_endpoint(robot, world, goal, "goal", t=t0, margin=margin,
                             check_collision=world.scene.is_static)
-    return Query(validator, q_start, q_goal, t0, wall0, settings.time_limit, validator.checks)
-
-
-def settings_of(settings: S | None, settings_type: type[S]) -> S:
-    """``settings``, or the defaults of ``settings_type`` for None.
-
-    Raises:
-        InvalidInputError: settings of another type.
-    """
-    if settings is None:
-        return settings_type()
-    if not isinstance(settings, settings_type):
-        raise InvalidInputError(
-            f"settings: must be {settings_type.__name__}, got {type(settings).__name__}")
-    return settings
+    return (Query(validator, q_start, q_goal, t0, wall0, settings.time_limit, validator.checks),
+            settings)
 
 
 @dataclass(frozen=True)
