@@ -157,28 +157,8 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
     ou.RNG.setSeed(int(settings.seed) + 1)
     ou.setLogLevel(level)
 
-    space = ob.RealVectorStateSpace(n)
-    bounds = ob.RealVectorBounds(n)
-    for i in range(n):
-        bounds.setLow(i, float(robot.lower[i]))
-        bounds.setHigh(i, float(robot.upper[i]))
-    space.setBounds(bounds)
-    si = ob.SpaceInformation(space)
-
-    lower, upper = robot.lower, robot.upper
     counter = [0]
-
-    def is_valid(state) -> bool:
-        counter[0] += 1
-        q = np.fromiter((state[i] for i in range(n)), dtype=float, count=n)
-        if np.any(q < lower) or np.any(q > upper):
-            return False
-        return not world.in_collision(q)
-
-    si.setStateValidityChecker(is_valid)
-    si.setStateValidityCheckingResolution(settings.resolution / si.getMaximumExtent())
-    si.setup()
-
+    space, si = _space_information(ob, robot, world, settings, counter)  # both kept alive
     pdef = ob.ProblemDefinition(si)
     s = si.allocState()
     s[0:n] = [float(v) for v in q_start]
@@ -189,23 +169,7 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
     planner = make_planner(og, si, settings)
     planner.setProblemDefinition(pdef)
     planner.setup()
-
-    t0 = time.perf_counter()
-    deadline = t0 + settings.time_limit
-    reason = ["exhausted"]
-
-    def should_stop() -> bool:
-        if counter[0] >= settings.max_checks:
-            reason[0] = "check_budget"
-            return True
-        if time.perf_counter() > deadline:
-            reason[0] = "time_limit"
-            return True
-        return False
-
-    ptc = ob.PlannerTerminationCondition(should_stop)
-    planner.solve(ptc)
-    wall = time.perf_counter() - t0
+    wall, reason = _solve_within(ob, planner, settings, counter)
     checks = counter[0]
 
     pd = ob.PlannerData(si)
@@ -225,7 +189,59 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
     return PlanResult(
         success=found and bool(dense), path=traj, explored_nodes=None, tree_size=vertices,
         planning_time=wall, online_time=0.0, wall_time=wall, collision_checks=checks,
-        stop_reason="solved" if found else reason[0],
+        stop_reason="solved" if found else reason,
         goal_distance=float(np.linalg.norm(traj.states[-1] - q_goal)) if found else math.nan,
         goal_criterion="exact", region_reached=found, join_attempts=0, dense_valid=dense,
     )
+
+
+def _space_information(ob, robot: Robot, world: CollisionWorld, settings: BitStarSettings,
+                       counter: list[int]):
+    """OMPL's joint space of ``robot`` and its space information, set up with the validity
+    checker (joint limits + exact collision test; each call counted in ``counter[0]``) and the
+    edge resolution. Returns (space, si): the caller keeps both alive."""
+    n = robot.n_dof
+    space = ob.RealVectorStateSpace(n)
+    bounds = ob.RealVectorBounds(n)
+    for i in range(n):
+        bounds.setLow(i, float(robot.lower[i]))
+        bounds.setHigh(i, float(robot.upper[i]))
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+
+    lower, upper = robot.lower, robot.upper
+
+    def is_valid(state) -> bool:
+        counter[0] += 1
+        q = np.fromiter((state[i] for i in range(n)), dtype=float, count=n)
+        if np.any(q < lower) or np.any(q > upper):
+            return False
+        return not world.in_collision(q)
+
+    si.setStateValidityChecker(is_valid)
+    si.setStateValidityCheckingResolution(settings.resolution / si.getMaximumExtent())
+    si.setup()
+    return space, si
+
+
+def _solve_within(ob, planner, settings: BitStarSettings, counter: list[int]
+                  ) -> tuple[float, str]:
+    """Run ``planner`` until its first solution, ``settings.max_checks`` validity checks
+    (``counter[0]``) or ``settings.time_limit`` seconds; (wall time [s], the reason it would
+    stop without a solution: ``"exhausted"``, ``"check_budget"`` or ``"time_limit"``)."""
+    t0 = time.perf_counter()
+    deadline = t0 + settings.time_limit
+    reason = ["exhausted"]
+
+    def should_stop() -> bool:
+        if counter[0] >= settings.max_checks:
+            reason[0] = "check_budget"
+            return True
+        if time.perf_counter() > deadline:
+            reason[0] = "time_limit"
+            return True
+        return False
+
+    ptc = ob.PlannerTerminationCondition(should_stop)
+    planner.solve(ptc)
+    return time.perf_counter() - t0, reason[0]
