@@ -52,9 +52,6 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 #: Upward imports still present that other branches remove: (importer, imported) -> who.
 #: Each must still exist (a stale entry fails the test, so the list only shrinks).
 KNOWN_UPWARD: dict[tuple[str, str], str] = {
-    # the RRT planners read the robot profiles of the methods layer: engineer "core" fixes it
-    ("cbfinc.planning.rrt", "cbfinc.methods.profiles"): "core",
-    ("cbfinc.planning.connect", "cbfinc.methods.profiles"): "core",
     # the compiled CBF-QP kernel reads the state barrier and its network: engineer "fast" fixes it
     ("cbfinc.control._cbf_qp_kernel", "cbfinc.cbf.barrier"): "fast",
     ("cbfinc.control._cbf_qp_kernel", "cbfinc.cbf.numpy_mlp"): "fast",

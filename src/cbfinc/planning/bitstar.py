@@ -22,7 +22,8 @@ Edges are checked by OMPL's discrete motion validator every ``resolution`` radia
 this as a fraction of the space's maximum extent; the conversion is done here). A discrete check
 can miss a thin obstacle between two checked states, so every returned path is re-checked
 densely (:func:`cbfinc.geometry.dense_recheck`, ``dense_step`` rad) and the verdict is reported
-as ``PlanResult.dense_valid``; it is never hidden.
+as ``PlanResult.dense_valid``; a path that fails it is no success (``success=False``, the path
+kept for inspection; :mod:`cbfinc.planning.result`).
 """
 
 from __future__ import annotations
@@ -133,8 +134,10 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
 
     Returns:
         The :class:`PlanResult`; ``success`` is False (not an exception) when the budget ends
-        the solve first. ``explored_nodes`` is None, ``tree_size`` the planner data's vertices,
-        ``goal_distance`` 0.0 on success and nan otherwise.
+        the solve first, or when the path found fails the dense re-check (``dense_valid``
+        False, ``stop_reason`` ``"solved"``, the path kept). ``explored_nodes`` is None,
+        ``tree_size`` the planner data's vertices, ``goal_distance`` 0.0 when a path was
+        found and nan otherwise.
 
     Raises:
         InvalidInputError: a malformed start or goal.
@@ -154,28 +157,8 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
     ou.RNG.setSeed(int(settings.seed) + 1)
     ou.setLogLevel(level)
 
-    space = ob.RealVectorStateSpace(n)
-    bounds = ob.RealVectorBounds(n)
-    for i in range(n):
-        bounds.setLow(i, float(robot.lower[i]))
-        bounds.setHigh(i, float(robot.upper[i]))
-    space.setBounds(bounds)
-    si = ob.SpaceInformation(space)
-
-    lower, upper = robot.lower, robot.upper
     counter = [0]
-
-    def is_valid(state) -> bool:
-        counter[0] += 1
-        q = np.fromiter((state[i] for i in range(n)), dtype=float, count=n)
-        if np.any(q < lower) or np.any(q > upper):
-            return False
-        return not world.in_collision(q)
-
-    si.setStateValidityChecker(is_valid)
-    si.setStateValidityCheckingResolution(settings.resolution / si.getMaximumExtent())
-    si.setup()
-
+    space, si = _space_information(ob, robot, world, settings, counter)  # both kept alive
     pdef = ob.ProblemDefinition(si)
     s = si.allocState()
     s[0:n] = [float(v) for v in q_start]
@@ -186,23 +169,7 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
     planner = make_planner(og, si, settings)
     planner.setProblemDefinition(pdef)
     planner.setup()
-
-    t0 = time.perf_counter()
-    deadline = t0 + settings.time_limit
-    reason = ["exhausted"]
-
-    def should_stop() -> bool:
-        if counter[0] >= settings.max_checks:
-            reason[0] = "check_budget"
-            return True
-        if time.perf_counter() > deadline:
-            reason[0] = "time_limit"
-            return True
-        return False
-
-    ptc = ob.PlannerTerminationCondition(should_stop)
-    planner.solve(ptc)
-    wall = time.perf_counter() - t0
+    wall, reason = _solve_within(ob, planner, settings, counter)
     checks = counter[0]
 
     pd = ob.PlannerData(si)
@@ -220,9 +187,61 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
         traj = timed_polyline(path, robot.u_max)
         dense = bool(dense_recheck(world, path, step=settings.dense_step))
     return PlanResult(
-        success=found, path=traj, explored_nodes=None, tree_size=vertices,
+        success=found and bool(dense), path=traj, explored_nodes=None, tree_size=vertices,
         planning_time=wall, online_time=0.0, wall_time=wall, collision_checks=checks,
-        stop_reason="solved" if found else reason[0],
+        stop_reason="solved" if found else reason,
         goal_distance=float(np.linalg.norm(traj.states[-1] - q_goal)) if found else math.nan,
         goal_criterion="exact", region_reached=found, join_attempts=0, dense_valid=dense,
     )
+
+
+def _space_information(ob, robot: Robot, world: CollisionWorld, settings: BitStarSettings,
+                       counter: list[int]):
+    """OMPL's joint space of ``robot`` and its space information, set up with the validity
+    checker (joint limits + exact collision test; each call counted in ``counter[0]``) and the
+    edge resolution. Returns (space, si): the caller keeps both alive."""
+    n = robot.n_dof
+    space = ob.RealVectorStateSpace(n)
+    bounds = ob.RealVectorBounds(n)
+    for i in range(n):
+        bounds.setLow(i, float(robot.lower[i]))
+        bounds.setHigh(i, float(robot.upper[i]))
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+
+    lower, upper = robot.lower, robot.upper
+
+    def is_valid(state) -> bool:
+        counter[0] += 1
+        q = np.fromiter((state[i] for i in range(n)), dtype=float, count=n)
+        if np.any(q < lower) or np.any(q > upper):
+            return False
+        return not world.in_collision(q)
+
+    si.setStateValidityChecker(is_valid)
+    si.setStateValidityCheckingResolution(settings.resolution / si.getMaximumExtent())
+    si.setup()
+    return space, si
+
+
+def _solve_within(ob, planner, settings: BitStarSettings, counter: list[int]
+                  ) -> tuple[float, str]:
+    """Run ``planner`` until its first solution, ``settings.max_checks`` validity checks
+    (``counter[0]``) or ``settings.time_limit`` seconds; (wall time [s], the reason it would
+    stop without a solution: ``"exhausted"``, ``"check_budget"`` or ``"time_limit"``)."""
+    t0 = time.perf_counter()
+    deadline = t0 + settings.time_limit
+    reason = ["exhausted"]
+
+    def should_stop() -> bool:
+        if counter[0] >= settings.max_checks:
+            reason[0] = "check_budget"
+            return True
+        if time.perf_counter() > deadline:
+            reason[0] = "time_limit"
+            return True
+        return False
+
+    ptc = ob.PlannerTerminationCondition(should_stop)
+    planner.solve(ptc)
+    return time.perf_counter() - t0, reason[0]
