@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from cbfinc.cli._args import _check_seed, _parse_problem, _parse_q, _shown
@@ -51,6 +55,33 @@ def _shipped_count(ref) -> int:
         return len(files.read_npz(p, "problem set")["problem_id"])
 
 
+@contextlib.contextmanager
+def locked_outputs(*folders: Path) -> Iterator[None]:
+    """Hold the output lock (:func:`cbfinc.experiments.output_lock.folder_lock`,
+    ``<folder>/cbfinc.lock``, the lock of every run that writes a folder) of each of
+    ``folders`` while the block runs, so that a second run into the same folder (a second
+    ``plan``, a ``train`` whose model or logs go there, a ``bench``) stops at once with
+    :class:`~cbfinc.experiments.output_lock.OutputLockedError` (exit status 2, one line).
+
+    A folder that :func:`cbfinc.files.replaced_folder` swaps keeps its lock in the old folder
+    until the swap, when the run's writing is done. A folder that the lock had to create and
+    that is still empty afterwards (the run failed before writing) is removed again.
+    """
+    from cbfinc.experiments.output_lock import folder_lock
+
+    unique = list(dict.fromkeys(Path(os.path.abspath(f)) for f in folders))
+    created = [f for f in unique if not f.exists()]
+    try:
+        with contextlib.ExitStack() as stack:
+            for folder in unique:
+                stack.enter_context(folder_lock(folder))
+            yield
+    finally:
+        for folder in created:
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # only if empty
+
+
 #: Upper bound of --max-nodes. A roll-out exploration keeps up to 180 simulated states in the
 #: tree (about 10 kB for the Panda), so 10^5 explorations stay near 1 GB; the Python API
 #: (``RrtSettings.max_explored``) has no such bound.
@@ -66,8 +97,13 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
     validator, toppra under the velocity and acceleration bounds, the control rate), seeded
     with ``post_seed``; the summary gets a ``postprocess`` entry with the length and duration
     before and after (or why it was skipped: a moving scene, a path that the validator
-    rejects once post-processed). The planner's per-state
-    read-outs (h, correction) belong to the raw path and are dropped from the returned result.
+    rejects once post-processed). The planner's per-state read-outs (h, correction) belong to
+    the raw path: for the post-processed one they are evaluated again with the same controller
+    and observation (:func:`cbfinc.planning.postprocess.barrier_readouts`).
+
+    Compilation of numba kernels during the timed plan (one that :func:`cbfinc.warmup.warm_up`
+    did not reach) is measured and reported apart as ``compile_time_s`` (it stays inside
+    ``planning_time``, which is what the clock saw).
 
     Returns (summary dict, Trajectory | None, world, PlanResult); the summary is
     :meth:`PlanResult.summary` with ``success`` false for an expert's path that fails its
@@ -77,10 +113,14 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
 
     from cbfinc.geometry import CollisionWorld
     from cbfinc.methods.planner import make_validator, plan
+    from cbfinc.warmup import CompileWatch
 
     world = CollisionWorld(robot, scene)
-    res = plan(robot, world, start, goal, method=method, **options)
+    with CompileWatch(sys.stderr) as watch:
+        res = plan(robot, world, start, goal, method=method, **options)
     summary = res.summary()
+    if watch.compiled:
+        summary["compile_time_s"] = watch.seconds
     ok = res.success and res.dense_valid is not False
     summary["success"] = ok
     traj = res.path if ok else None
@@ -104,8 +144,33 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
             else:
                 summary["postprocess"] = post.summary()
                 traj = post.trajectory
-                res = dataclasses.replace(res, path=traj, path_h=None, path_correction=None)
+                h = corr = None
+                if res.path_h is not None:  # the steer has a barrier: evaluate it again
+                    h, corr = _readouts(method, robot, world, traj, goal, options)
+                res = dataclasses.replace(res, path=traj, path_h=h, path_correction=corr)
     return summary, traj, world, res
+
+
+def _readouts(method: str, robot, world, traj, goal, options):
+    """(T,) h and |u − u_nom| along the post-processed ``traj`` with the controller and
+    observation of ``method``'s steer, built from the same model file and settings as the plan
+    (:func:`cbfinc.planning.postprocess.barrier_readouts`)."""
+    from cbfinc.methods.registry import (
+        get_method,
+        load_artefacts,
+        make_controller,
+        make_observation,
+    )
+    from cbfinc.planning.postprocess import barrier_readouts
+
+    m = get_method(method)
+    model_path, settings = options.get("model_path"), options.get("settings")
+    artefacts = options.get("artefacts") or load_artefacts(
+        m, robot, {} if model_path is None else {m.artefact_names[0]: model_path})
+    controller = make_controller(method, robot, artefacts=artefacts, settings=settings)
+    observation = (None if m.observation is None
+                   else make_observation(method, world, settings=settings))
+    return barrier_readouts(controller, observation, traj, goal)
 
 
 def _check_limits(args: argparse.Namespace) -> None:
@@ -142,13 +207,7 @@ def _choose_kernels(planner: str) -> None:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from cbfinc.experiments.plan_report import (
-        finish_plan,
-        prepare_out_dir,
-        summary_line,
-        write_plan_files,
-    )
-    from cbfinc.files import replaced_folder
+    from cbfinc.experiments.plan_report import prepare_out_dir
     from cbfinc.methods import METHODS
 
     _check_seed(args.seed)
@@ -171,15 +230,27 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         )
     out = Path(args.out_dir)
     prepare_out_dir(out)
+    with locked_outputs(out):
+        return _plan_into(args, method, out)
+
+
+def _plan_into(args: argparse.Namespace, method, out: Path) -> int:
+    """The body of ``cbfinc plan`` once its arguments are checked and ``out`` is locked."""
+    from cbfinc.experiments.plan_report import finish_plan, summary_line, write_plan_files
+    from cbfinc.files import replaced_folder
+    from cbfinc.warmup import warm_up
+
     _choose_kernels(args.planner)
     robot, scene, start, goal, label = _resolve_problem(args)
     settings = (None if args.observation is None
                 else method.settings_type(observation=args.observation))
-    summary, traj, world, res = _plan(args.planner, robot, scene, start, goal, seed=args.seed,
+    options = {"seed": args.seed, "validator": args.validator, "model_path": args.model,
+               "settings": settings}
+    warm_up(robot, scene, start, goal, [args.planner], **options)
+    summary, traj, world, res = _plan(args.planner, robot, scene, start, goal,
                                       max_explored=args.max_nodes, time_limit=args.time_limit,
-                                      validator=args.validator, model_path=args.model,
-                                      settings=settings, postprocess=not args.no_postprocess,
-                                      post_seed=args.seed)
+                                      postprocess=not args.no_postprocess,
+                                      post_seed=args.seed, **options)
     summary = {"method": args.planner, "problem": label, "robot": robot.name,
                "seed": args.seed,
                **({} if args.observation is None else {"observation": args.observation}),
@@ -197,19 +268,30 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from cbfinc.experiments.plan_report import prepare_out_dir, summary_line, write_plan_outputs
-    from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
-    from cbfinc.files import replaced_folder
+    from cbfinc.experiments.plan_report import prepare_out_dir
 
     _check_seed(args.seed)
     args.scene = args.start = args.goal = None
     out = Path(args.out_dir)
     prepare_out_dir(out)
+    with locked_outputs(out):
+        return _demo_into(args, out)
+
+
+def _demo_into(args: argparse.Namespace, out: Path) -> int:
+    """The body of ``cbfinc demo`` once ``out`` is locked."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from cbfinc.experiments.plan_report import summary_line, write_plan_outputs
+    from cbfinc.experiments.viz import plot_clearance, plot_path, save_figure
+    from cbfinc.files import replaced_folder
+    from cbfinc.warmup import warm_up
+
     robot, scene, start, goal, label = _resolve_problem(args)
     methods = ["rrt", "scbf-rrt"]
+    # compiled before either clock starts: the first planner's time would hold it otherwise
+    warm_up(robot, scene, start, goal, methods, seed=args.seed)
     trajs, clear = {}, {}
     fig = plt.figure(figsize=(12, 5.5))
     with replaced_folder(out) as tmp:

@@ -62,6 +62,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from cbfinc.cbf.dataset import CbfDataset
     from cbfinc.cbf.inputs import CloudInputs, StateInputs
     from cbfinc.cbf.train import TrainSettings, train_cbf
+    from cbfinc.cli.plan import locked_outputs
     from cbfinc.robots import load_robot
 
     robot = load_robot(args.robot)
@@ -89,10 +90,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
             f"not '{robot.name}'"
         )
     ensure_folder(log_dir, "--log-dir")  # created only once the input is known to be good
-    result = train_cbf(ds, robot, inputs, settings, log_dir=log_dir, progress=not args.quiet)
-    save_checkpoint(out, result.model, robot_name=robot.name, n_dof=robot.n_dof,
-                    settings_dict=settings.to_dict(), train_info=result.summary(),
-                    inputs=result.inputs)
+    with locked_outputs(log_dir, out.parent):  # a second run into either stops at once
+        result = train_cbf(ds, robot, inputs, settings, log_dir=log_dir,
+                           progress=not args.quiet)
+        save_checkpoint(out, result.model, robot_name=robot.name, n_dof=robot.n_dof,
+                        settings_dict=settings.to_dict(), train_info=result.summary(),
+                        inputs=result.inputs)
     best = result.history[result.best_epoch - 1] if result.history else {}
     rates = ", ".join(f"{k} {100 * v:.2f} %" for k, v in best.items() if k.startswith("val_sat_")
                       and not k.endswith("_margin"))

@@ -143,8 +143,10 @@ def summary_line(method: str, s: dict[str, Any]) -> str:
     """One line: verdict, effort, times, the clearance bound, and why an unsolved plan ended."""
     nodes = "-" if s.get("explored_nodes") is None else s["explored_nodes"]
     line = (f"{method:9s} {'solved' if s['success'] else 'FAILED':6s}  explored {nodes}, "
-            f"{s['collision_checks']} checks, planning {s['planning_time']:.2f} s, "
-            f"online {s['online_time'] * 1000:.1f} ms")
+            f"{s['collision_checks']} checks, planning {s['planning_time']:.2f} s"
+            + (f" (of which {s['compile_time_s']:.2f} s compiling numba kernels, first run "
+               "only)" if s.get("compile_time_s") else "")
+            + f", online {s['online_time'] * 1000:.1f} ms")
     if "min_clearance_lower_bound_m" in s:
         line += (f", min clearance >= {s['min_clearance_lower_bound_m'] * 1000:.1f} mm "
                  f"({s['min_clearance_waypoints_m'] * 1000:.1f} mm at the waypoints)")

@@ -478,3 +478,44 @@ def _refine(w: np.ndarray) -> np.ndarray:
     out = np.empty((2 * len(w) - 1, w.shape[1]))
     out[0::2], out[1::2] = w, mid
     return out
+
+
+# ---------------------------------------------------------------------------- read-outs
+def barrier_readouts(controller, observation, traj: Trajectory, goal: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The barrier's read-outs along a post-processed trajectory: (T,) h and (T,) |u − u_nom|.
+
+    A planner's read-outs (``PlanResult.path_h``, ``path_correction``) belong to its raw
+    path: the states its controller chose. Shortcuts and the spline replace those states, so
+    the raw values cannot be carried over (an interpolation by time or arc length would put
+    the barrier's value of one state at another, possibly far from it). They are evaluated
+    again instead, with the *same* controller and observation as the steer's: at each state
+    ``q_k`` of ``traj``, one ``controller.step(q_k, observation.observe(q_k, t_k), goal,
+    t_k)``, whose ``h`` is the barrier's value there (exactly what the barrier says about the
+    executed state) and whose |u − u_nom| is the safety filter's correction of its nominal
+    command toward ``goal`` from there (0 where the filter leaves the nominal alone, large
+    where the barrier pushes back). As in the roll-out, a correction is recorded only where a
+    barrier was evaluated (a finite h; nan elsewhere).
+
+    Args:
+        controller: the steer's :class:`~cbfinc.control.controller.Controller`.
+        observation: its :class:`~cbfinc.geometry.observation.Observation`, or None (the
+            controller takes no observation).
+        traj: the trajectory (T states).
+        goal: (n,) the plan's goal [rad] (the nominal's target).
+
+    Returns:
+        ((T,) h, (T,) |u − u_nom| [rad/s]); nan where the controller evaluates no barrier.
+    """
+    goal = np.asarray(goal, dtype=np.float64)
+    h = np.full(len(traj.states), np.nan)
+    corr = np.full(len(traj.states), np.nan)
+    for k, (q, t) in enumerate(zip(traj.states, traj.times, strict=True)):
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        t = float(t)
+        obs = None if observation is None else observation.observe(q, t)
+        cs = controller.step(q, obs, goal, t)
+        h[k] = cs.h
+        if math.isfinite(cs.h):
+            corr[k] = float(np.linalg.norm(np.asarray(cs.u) - cs.u_nominal))
+    return h, corr

@@ -1,0 +1,161 @@
+"""Compile numba's kernels before anything is timed, and say so when it takes a while.
+
+numba compiles a kernel on its first call in a process and keeps the machine code in its disk
+cache (``cache=True``, :func:`cbfinc._numba.cached_njit`), so only the first run after an
+install (or after the sources change) compiles; later runs load the cached code. Both happen
+lazily, on a kernel's first call: without a warm-up, the first planner of a fresh install
+counted ~35 s of compilation in its planning time (``cbfinc demo``: RRT "36.92 s" against
+sCBF-INC-RRT "0.03 s"), and every later run still ~0.5 s of cache loading.
+
+:func:`warm_up` drives the public entry points on the problem about to be planned (a plan of
+the same method, robot, scene and settings on a budget of :data:`WARM_EXPLORATIONS`
+explorations, then the clearance and motion checks that post-processing and the written
+trajectory's clearance use), so every kernel and every argument-type specialisation the real
+plan needs is compiled (or loaded) before its clock starts. It knows no kernel by name: a
+kernel added to, or refactored in, the fast path is warmed as long as the planner calls it.
+
+:class:`CompileWatch` listens to numba's own ``numba:compile`` events (fired on a compilation,
+not on a cache load): the progress line is printed only when compiling starts, with its total
+time at the end, and any compilation left in a timed plan (a kernel the short warm-up did not
+reach) is reported apart by the summary (``compile_time_s``) instead of hidden in it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+from typing import IO, Any
+
+#: Explorations of the warm-up plan: enough to reach the steer's roll-out, its collision
+#: and certified segment checks and the goal join; a few ms once the kernels are cached.
+WARM_EXPLORATIONS = 20
+
+#: The progress line printed when numba starts compiling (to stderr: stdout keeps the answer).
+MESSAGE = "cbfinc: compiling the numba kernels (first run only; later runs load them from " \
+          "numba's cache)..."
+
+
+class CompileWatch:
+    """Time spent compiling numba kernels while it is active (a context manager).
+
+    Attributes:
+        seconds: total wall time of top-level compilations so far [s] (a kernel that compiles
+            the kernels it calls counts once).
+        compiled: top-level compilations so far.
+        stream: where the progress line goes when a compilation starts (None: silent).
+    """
+
+    def __init__(self, stream: IO[str] | None = None) -> None:
+        self.seconds = 0.0
+        self.compiled = 0
+        self.stream = stream
+        self.announced = False
+        self._depth = 0
+        self._t0 = 0.0
+        self._listener: Any = None
+
+    def __enter__(self) -> CompileWatch:
+        # numba not imported: nothing can compile (the NumPy kernels were chosen, or nothing
+        # compiled is used), and importing it would cost ~0.2 s for nothing
+        if "numba" not in sys.modules:
+            return self
+        from numba.core import event
+
+        watch = self
+
+        class _Listener(event.Listener):
+            def on_start(self, ev) -> None:
+                watch._started()
+
+            def on_end(self, ev) -> None:
+                watch._ended()
+
+        self._listener = _Listener()
+        event.register("numba:compile", self._listener)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._listener is not None:
+            from numba.core import event
+
+            event.unregister("numba:compile", self._listener)
+            self._listener = None
+
+    def _started(self) -> None:
+        if self._depth == 0:
+            self._t0 = time.perf_counter()
+            if self.stream is not None and not self.announced:
+                print(MESSAGE, file=self.stream, flush=True)
+                self.announced = True
+        self._depth += 1
+
+    def _ended(self) -> None:
+        self._depth -= 1
+        if self._depth == 0:
+            self.seconds += time.perf_counter() - self._t0
+            self.compiled += 1
+
+
+def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | None = sys.stderr,
+            **options) -> float:
+    """Compile (or load) every numba kernel that planning ``methods`` on this problem uses.
+
+    Plans the problem with each method on :data:`WARM_EXPLORATIONS` explorations (an expert:
+    no plan, only the checks), then runs the world's clearance, collision and path-clearance
+    queries and the motion validator on start and goal, all on a world of its own (the plans
+    that follow see no trace of it: same trees, same numbers). Errors are left to the real
+    plan (a start in collision fails there with its own message). Without numba it does
+    nothing (and costs nothing).
+
+    Args:
+        robot, scene: the problem's :class:`~cbfinc.robots.Robot` and scene.
+        start, goal: (n,) configurations [rad].
+        methods: names of :data:`cbfinc.methods.METHODS`.
+        stream: where the progress line goes if anything compiles (None: silent).
+        options: the keywords of :func:`cbfinc.plan` the real plan uses (``validator``,
+            ``model_path``, ``settings``, ``artefacts``...; ``max_explored`` and
+            ``time_limit`` are replaced).
+
+    Returns:
+        The time spent compiling [s] (0 when everything was cached).
+    """
+    import cbfinc.methods.planner  # noqa: F401  (the geometry: numba, if its kernels use it)
+
+    if "numba" not in sys.modules:  # the NumPy kernels (or numba is not installed)
+        return 0.0
+    t0 = time.perf_counter()
+    with CompileWatch(stream) as watch:
+        _exercise(robot, scene, start, goal, methods, options)
+    if watch.announced:
+        print(f"cbfinc: kernels compiled in {watch.seconds:.1f} s (warm-up "
+              f"{time.perf_counter() - t0:.1f} s in all)", file=stream, flush=True)
+    return watch.seconds
+
+
+def _exercise(robot, scene, start, goal, methods, options: dict[str, Any]) -> None:
+    """The warm-up's work (see :func:`warm_up`)."""
+    import numpy as np
+
+    from cbfinc.errors import CbfincError
+    from cbfinc.geometry import CollisionWorld, path_clearance
+    from cbfinc.methods import METHODS
+    from cbfinc.methods.planner import make_validator, plan
+
+    options = {k: v for k, v in options.items() if k not in ("max_explored", "time_limit")}
+    world = CollisionWorld(robot, scene)
+    # errors are the real plan's to report (a start in collision, a missing model...)
+    for name in methods:
+        if METHODS[name].kind == "expert":
+            continue  # no exploration budget; its collision checks are the world's below
+        with contextlib.suppress(CbfincError):
+            plan(robot, CollisionWorld(robot, scene), start, goal, method=name,
+                 max_explored=WARM_EXPLORATIONS, **options)
+    q = np.stack([np.asarray(start, dtype=float), np.asarray(goal, dtype=float)])
+    with contextlib.suppress(CbfincError):
+        for x in q:
+            world.distance(x, 0.0)
+            world.in_collision(x)
+        path_clearance(world, q, np.array([0.0, 1.0]), tol=1e-4)
+        for method in ("certified", "discrete"):
+            make_validator(world, method).segment_valid(q[0], q[1])

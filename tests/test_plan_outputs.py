@@ -1,0 +1,128 @@
+"""What `cbfinc plan` and `cbfinc demo` write beyond the path: the barrier's read-outs of a
+post-processed plan, the compile-time report, and the output lock."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from cbfinc.cli import main
+
+
+@pytest.fixture(autouse=True)
+def _in_scratch_folder(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+
+
+def test_a_post_processed_cbf_plan_keeps_the_barriers_readouts(tmp_path) -> None:
+    # the replay and the viewer showed h and |u - u_nom| as "-" (all nan) once the raw path
+    # was post-processed: the read-outs belonged to the raw path and were dropped with it
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.methods.registry import make_controller, make_observation
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import load_scene
+    from cbfinc.view.recording import load_recording
+
+    out = tmp_path / "p"
+    assert main(["plan", "--robot", "magician", "--problem", "easy:0", "--planner", "scbf-rrt",
+                 "--out-dir", str(out), "--no-figures"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert "duration_s" in summary["postprocess"]  # the path was post-processed
+    rec = load_recording(out / "view.npz")
+    assert np.isfinite(rec.h).all() and np.isfinite(rec.correction).all()
+    assert np.all(rec.correction >= 0)
+    # h is the barrier's own value at each shown state (evaluated again, not carried over)
+    robot = load_robot("magician")
+    world = CollisionWorld(robot, load_scene(out / "scene.json"))
+    barrier = make_controller("scbf-rrt", robot).barrier
+    observe = make_observation("scbf-rrt", world).observe
+    for k in (0, len(rec.times) // 2, len(rec.times) - 1):
+        h, _ = barrier.value_and_grad(rec.states[k], observe(rec.states[k], rec.times[k]))
+        assert rec.h[k] == pytest.approx(h, rel=1e-9, abs=1e-12)
+    # the replay page carries them too (null only where nan)
+    html = (out / "replay.html").read_text()
+    for key in ("h", "correction"):
+        shown = re.search(rf'"{key}":\[([^\]]*)\]', html)
+        assert shown is not None and "null" not in shown.group(1), key
+
+
+def test_a_plan_without_a_barrier_still_shows_none(tmp_path) -> None:
+    from cbfinc.view.recording import load_recording
+
+    out = tmp_path / "p"
+    assert main(["plan", "--robot", "magician", "--problem", "easy:0", "--planner", "rrt-line",
+                 "--out-dir", str(out), "--no-figures", "--no-replay"]) == 0
+    rec = load_recording(out / "view.npz")
+    assert np.isnan(rec.h).all() and np.isnan(rec.correction).all()
+
+
+# ---------------------------------------------------------------------------- output locks
+def _refused(capsys, code: int, folder) -> None:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith("cbfinc: error: ") and "in use by another run" in err[0]
+    assert str(folder) in err[0]
+
+
+def test_plan_and_demo_refuse_an_output_folder_in_use(tmp_path, capsys) -> None:
+    # `plan` into a folder that another live run writes: both used to exit 0, writing at once
+    from cbfinc.experiments.output_lock import folder_lock
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "mine.txt").write_text("the other run's file")
+    plan = ["plan", "--robot", "magician", "--problem", "easy:0", "--planner", "rrt-line",
+            "--out-dir", str(out), "--no-figures", "--no-replay"]
+    with folder_lock(out):  # held by this (live) process, as another run would
+        _refused(capsys, main(plan), out)
+        _refused(capsys, main(["demo", "--robot", "magician", "--problem", "easy:0",
+                               "--out-dir", str(out)]), out)
+        assert (out / "mine.txt").read_text() == "the other run's file"
+    # free again: the plan runs, replaces the folder and leaves no lock behind
+    assert main(plan) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["busy"]
+    assert not (out / "cbfinc.lock").exists() and (out / "summary.json").is_file()
+
+
+def test_a_failed_plan_leaves_no_folder_the_lock_created(tmp_path, capsys) -> None:
+    out = tmp_path / "new"
+    # the start in collision is found after the lock is taken (it needs the world)
+    assert main(["plan", "--robot", "panda", "--scene", str(_wall(tmp_path)), "--start",
+                 "0,0,0,-1.5,0,1.5,0", "--goal", "0,0,0,-1.5,0,1.5,0.5", "--planner",
+                 "rrt-line", "--out-dir", str(out)]) == 2
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["wall.json"]
+
+
+def _wall(folder):
+    """A scene with a box through the whole workspace around the Panda's base."""
+    from cbfinc.scene import Box, Scene, save_scene
+
+    path = folder / "wall.json"
+    save_scene(Scene((Box([0.0, 0.0, 0.5], [0.6, 0.6, 0.3]),)), path)
+    return path
+
+
+def test_train_refuses_an_output_in_use(tmp_path, capsys) -> None:
+    from cbfinc.cbf.collect import CollectSettings, collect_dataset
+    from cbfinc.experiments.executor import ExecutorSettings
+    from cbfinc.experiments.output_lock import folder_lock
+
+    data = tmp_path / "d.npz"
+    collect_dataset("magician", CollectSettings(n_scenes=2, samples_per_scene=6,
+                                                rollouts_per_scene=0), data,
+                    executor=ExecutorSettings(workers=1), progress=False)
+    out = tmp_path / "shared"
+    train = ["train", "--robot", "magician", "--data", str(data), "--epochs", "1", "--quiet"]
+    with folder_lock(out):  # e.g. a `plan --out-dir shared` still writing
+        # the model into the folder in use, then the logs
+        _refused(capsys, main([*train, "--out", str(out / "m.pt"), "--log-dir",
+                               str(tmp_path / "logs")]), out)
+        _refused(capsys, main([*train, "--out", str(tmp_path / "m.pt"), "--log-dir",
+                               str(out)]), out)
+    assert not (out / "m.pt").exists() and not (tmp_path / "m.pt").exists()
+    assert main([*train, "--out", str(out / "m.pt"), "--log-dir", str(tmp_path / "logs")]) == 0
+    assert (out / "m.pt").is_file() and not (out / "cbfinc.lock").exists()
