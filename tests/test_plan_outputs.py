@@ -126,3 +126,75 @@ def test_train_refuses_an_output_in_use(tmp_path, capsys) -> None:
     assert not (out / "m.pt").exists() and not (tmp_path / "m.pt").exists()
     assert main([*train, "--out", str(out / "m.pt"), "--log-dir", str(tmp_path / "logs")]) == 0
     assert (out / "m.pt").is_file() and not (out / "cbfinc.lock").exists()
+
+
+# ---------------------------------------------------------------------------- warm-up
+_AFTER_WARM_UP = r"""
+import gc, json, sys
+import numba
+from numba.core.dispatcher import Dispatcher
+from cbfinc.cli.plan import _plan, _warm_readouts
+from cbfinc.experiments.plan_report import finish_plan
+from cbfinc.planning.problem import shipped_problem
+from cbfinc.robots import load_robot
+from cbfinc.warmup import warm_up
+
+robot_name, problem, methods = sys.argv[1], sys.argv[2], sys.argv[3].split(",")
+robot = load_robot(robot_name)
+pr = shipped_problem(robot.name, *problem.split(":")[:1], int(problem.split(":")[1]))
+warm_up(robot, pr.scene, pr.start, pr.goal, methods, seed=0,
+        extra=_warm_readouts(methods, robot, pr.start, pr.goal, {}))
+
+def overloads():
+    return {o.py_func.__qualname__ + "@" + o.py_func.__module__: len(o.overloads)
+            for o in gc.get_objects() if isinstance(o, Dispatcher)}
+
+before = overloads()
+for m in methods:  # what `cbfinc demo` / `cbfinc plan` run after the warm-up
+    summary, traj, world, res = _plan(m, robot, pr.scene, pr.start, pr.goal, seed=0)
+    finish_plan(world, traj, summary, res)
+after = overloads()
+print(json.dumps({k: v for k, v in after.items() if v != before.get(k, 0)}))
+"""
+
+
+@pytest.mark.parametrize(("robot", "problem"), [("magician", "easy:0"), ("panda", "hard:0")])
+def test_after_the_warm_up_planning_compiles_and_loads_nothing(robot, problem) -> None:
+    # the first planner's time held ~35 s of compilation (and, cached, ~0.5 s of loading):
+    # after warm_up no numba kernel gains a specialisation (compiled or loaded from the disk
+    # cache) in the timed plans, the post-processing or the read-outs. A fresh process, so that
+    # no earlier test has loaded anything.
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+    env.pop("CBFINC_KERNELS", None)
+    out = subprocess.run([sys.executable, "-c", _AFTER_WARM_UP, robot, problem,
+                          "rrt,scbf-rrt"], capture_output=True, text=True, env=env,
+                         timeout=1200)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {}
+
+
+def test_the_compile_watch_counts_a_compilation_and_says_so() -> None:
+    import io
+
+    from numba import njit
+
+    from cbfinc.warmup import MESSAGE, CompileWatch
+
+    @njit  # no disk cache: compiled in this process on its first call
+    def twice(x):
+        return 2.0 * x
+
+    stream = io.StringIO()
+    with CompileWatch(stream) as watch:
+        assert twice(1.5) == 3.0
+        assert watch.compiled == 1 and watch.seconds > 0
+        twice(2.5)  # compiled already: nothing more
+        assert watch.compiled == 1
+    assert stream.getvalue() == MESSAGE + "\n"
+    twice(1)  # an int64 specialisation, compiled after the watch ended: not counted
+    assert watch.compiled == 1

@@ -23,8 +23,10 @@ reach) is reported apart by the summary (``compile_time_s``) instead of hidden i
 from __future__ import annotations
 
 import contextlib
+import itertools
 import sys
 import time
+from collections.abc import Callable
 from typing import IO, Any
 
 #: Explorations of the warm-up plan: enough to reach the steer's roll-out, its collision
@@ -98,21 +100,25 @@ class CompileWatch:
 
 
 def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | None = sys.stderr,
-            **options) -> float:
+            extra: Callable[[Any], object] | None = None, **options) -> float:
     """Compile (or load) every numba kernel that planning ``methods`` on this problem uses.
 
     Plans the problem with each method on :data:`WARM_EXPLORATIONS` explorations (an expert:
-    no plan, only the checks), then runs the world's clearance, collision and path-clearance
-    queries and the motion validator on start and goal, all on a world of its own (the plans
-    that follow see no trace of it: same trees, same numbers). Errors are left to the real
-    plan (a start in collision fails there with its own message). Without numba it does
-    nothing (and costs nothing).
+    no plan, only the checks), then runs the world's distance, clearance, collision and
+    path-clearance queries and both motion validators on start and goal, on writable arrays
+    and on the read-only ones a :class:`~cbfinc.planning.Trajectory` holds (numba compiles
+    one specialisation per argument type), all on worlds of its own: the plans that follow
+    see no trace of it (same trees, same numbers). Errors are left to the real plan (a start
+    in collision fails there with its own message). Without numba it does nothing (and costs
+    nothing).
 
     Args:
         robot, scene: the problem's :class:`~cbfinc.robots.Robot` and scene.
         start, goal: (n,) configurations [rad].
         methods: names of :data:`cbfinc.methods.METHODS`.
         stream: where the progress line goes if anything compiles (None: silent).
+        extra: ``extra(world)``, whatever else the command runs untimed afterwards (e.g. the
+            read-outs of a post-processed path), run last in the warm-up's world.
         options: the keywords of :func:`cbfinc.plan` the real plan uses (``validator``,
             ``model_path``, ``settings``, ``artefacts``...; ``max_explored`` and
             ``time_limit`` are replaced).
@@ -126,14 +132,14 @@ def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | None = sys.
         return 0.0
     t0 = time.perf_counter()
     with CompileWatch(stream) as watch:
-        _exercise(robot, scene, start, goal, methods, options)
+        _exercise(robot, scene, start, goal, methods, extra, options)
     if watch.announced:
         print(f"cbfinc: kernels compiled in {watch.seconds:.1f} s (warm-up "
               f"{time.perf_counter() - t0:.1f} s in all)", file=stream, flush=True)
     return watch.seconds
 
 
-def _exercise(robot, scene, start, goal, methods, options: dict[str, Any]) -> None:
+def _exercise(robot, scene, start, goal, methods, extra, options: dict[str, Any]) -> None:
     """The warm-up's work (see :func:`warm_up`)."""
     import numpy as np
 
@@ -141,6 +147,7 @@ def _exercise(robot, scene, start, goal, methods, options: dict[str, Any]) -> No
     from cbfinc.geometry import CollisionWorld, path_clearance
     from cbfinc.methods import METHODS
     from cbfinc.methods.planner import make_validator, plan
+    from cbfinc.planning import Trajectory
 
     options = {k: v for k, v in options.items() if k not in ("max_explored", "time_limit")}
     world = CollisionWorld(robot, scene)
@@ -152,10 +159,19 @@ def _exercise(robot, scene, start, goal, methods, options: dict[str, Any]) -> No
             plan(robot, CollisionWorld(robot, scene), start, goal, method=name,
                  max_explored=WARM_EXPLORATIONS, **options)
     q = np.stack([np.asarray(start, dtype=float), np.asarray(goal, dtype=float)])
+    traj = Trajectory(np.array([0.0, 1.0 / 30.0]), q)  # read-only arrays
     with contextlib.suppress(CbfincError):
-        for x in q:
-            world.distance(x, 0.0)
-            world.in_collision(x)
-        path_clearance(world, q, np.array([0.0, 1.0]), tol=1e-4)
-        for method in ("certified", "discrete"):
-            make_validator(world, method).segment_valid(q[0], q[1])
+        for Q in (q, traj.states):
+            for x in Q:
+                for t in (0.0, None):
+                    world.distance(x, t)
+                    world.min_distance(x, t)
+                    world.clearance(x, t)
+                    world.in_collision(x, t)
+            path_clearance(world, Q, traj.times, tol=1e-4)
+        # a tree node (writable) to a state of a read-only path, and every other mix
+        for a, b in itertools.product((q[0], traj.states[0]), (q[1], traj.states[1])):
+            for method in ("certified", "discrete"):
+                make_validator(world, method).segment_valid(a, b)
+        if extra is not None:
+            extra(world)

@@ -378,11 +378,19 @@ def main(argv: Sequence[str] | None = None) -> int:
 def console_main() -> None:
     """Entry point of the ``cbfinc`` script.
 
-    OMPL's nanobind bindings print a long "leaked instances" report at interpreter exit (harmless);
-    when OMPL was used, exit right after flushing so users see only cbfinc's own output.
+    The interpreter's own shutdown (tearing down every module: ~0.3 s after ``cbfinc plan``)
+    does nothing a user needs, and OMPL's nanobind bindings print a long "leaked instances"
+    report during it: once no other non-daemon thread is running, the exit handlers run (what
+    a normal exit runs first: logging's flush, ray's shutdown), the streams are flushed and
+    the process ends at once.
     """
+    import atexit
+    import threading
+
     code = main()
-    if "ompl" in sys.modules:
+    if "ompl" in sys.modules or all(t.daemon or t is threading.main_thread()
+                                    for t in threading.enumerate()):
+        atexit._run_exitfuncs()
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

@@ -173,6 +173,24 @@ def _readouts(method: str, robot, world, traj, goal, options):
     return barrier_readouts(controller, observation, traj, goal)
 
 
+def _warm_readouts(methods, robot, start, goal, options):
+    """``extra`` of :func:`cbfinc.warmup.warm_up`: the read-outs of a post-processed path
+    (:func:`_readouts`) for each of ``methods`` with a controller, on the segment start → goal
+    (their observation and filter run outside the compiled roll-out: kernels of their own)."""
+    from cbfinc.methods import METHODS
+    from cbfinc.planning import Trajectory
+
+    def run(world) -> None:
+        import numpy as np
+
+        traj = Trajectory(np.array([0.0, 1.0 / 30.0]), np.stack([start, goal]))
+        for name in methods:
+            if METHODS[name].build_controller is not None:
+                _readouts(name, robot, world, traj, goal, options)
+
+    return run
+
+
 def _check_limits(args: argparse.Namespace) -> None:
     n = args.max_nodes
     if n is not None and not 1 <= n <= MAX_NODES:
@@ -246,7 +264,10 @@ def _plan_into(args: argparse.Namespace, method, out: Path) -> int:
                 else method.settings_type(observation=args.observation))
     options = {"seed": args.seed, "validator": args.validator, "model_path": args.model,
                "settings": settings}
-    warm_up(robot, scene, start, goal, [args.planner], **options)
+    warm_up(robot, scene, start, goal, [args.planner],
+            extra=None if args.no_postprocess else _warm_readouts([args.planner], robot, start,
+                                                                  goal, options),
+            **options)
     summary, traj, world, res = _plan(args.planner, robot, scene, start, goal,
                                       max_explored=args.max_nodes, time_limit=args.time_limit,
                                       postprocess=not args.no_postprocess,
@@ -291,7 +312,8 @@ def _demo_into(args: argparse.Namespace, out: Path) -> int:
     robot, scene, start, goal, label = _resolve_problem(args)
     methods = ["rrt", "scbf-rrt"]
     # compiled before either clock starts: the first planner's time would hold it otherwise
-    warm_up(robot, scene, start, goal, methods, seed=args.seed)
+    warm_up(robot, scene, start, goal, methods, seed=args.seed,
+            extra=_warm_readouts(methods, robot, start, goal, {}))
     trajs, clear = {}, {}
     fig = plt.figure(figsize=(12, 5.5))
     with replaced_folder(out) as tmp:

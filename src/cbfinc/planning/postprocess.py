@@ -4,16 +4,21 @@ Every planner's raw path is jagged: a random tree's corners, or a 30 Hz controll
 approaches each target exponentially (the LQR's time constant is about 1 s). Its time stamps
 also assume an infinite acceleration (q̇ = u jumps). :func:`postprocess` makes it executable:
 
-1. **Shortcutting** (seeded): pick two points at random along the path (by arc length, so a
-   point may lie inside a segment), and replace the path between them by the straight segment
-   when the *same* :class:`~cbfinc.geometry.motion.MotionValidator` that checked the planner's
-   edges accepts it (a discrete validator, which can miss a thin obstacle between its checked
-   states, is backed by the 0.005 rad dense re-check); ``shortcut_attempts`` tries, then one
-   greedy pass that drops every waypoint whose two neighbours see each other. A point inside a
-   validated segment is itself free, so the path stays valid after every accepted shortcut.
+1. **Shortcutting** (seeded): the straight segment from start to end when it is free (the
+   shortest path; one check, and toppra is not needed: see 2); else pick two points at random
+   along the path (by arc length, so a point may lie inside a segment), and replace the path
+   between them by the straight segment when the *same*
+   :class:`~cbfinc.geometry.motion.MotionValidator` that checked the planner's edges accepts it
+   (a discrete validator, which can miss a thin obstacle between its checked states, is backed
+   by the 0.005 rad dense re-check); ``shortcut_attempts`` tries, then one greedy pass that
+   drops every waypoint whose two neighbours see each other. A point inside a validated segment
+   is itself free, so the path stays valid after every accepted shortcut.
 2. **Time-optimal parameterisation** with toppra (TOPP-RA, Pham & Pham 2018) under the robot's
    joint velocity (``Robot.u_max``) and acceleration (``Robot.a_max``) bounds, from rest to
-   rest, on a cubic spline through the waypoints (parameterised by arc length).
+   rest, on a cubic spline through the waypoints (parameterised by arc length). A single
+   straight segment goes straight to the rest-to-rest timing of step 4's fallback: its
+   trapezoid is the exact time optimum along a straight line (toppra's grid only approaches
+   it), and the ~0.6 s import of toppra (scipy, matplotlib) is saved.
 3. **Resampling at the control rate** (``control_dt``, 1/30 s): the duration is stretched to a
    whole number of control steps (a slower trajectory keeps every bound) and the spline is
    sampled there. The written trajectory is that polyline.
@@ -207,11 +212,12 @@ def shortcut(validator: MotionValidator, states: np.ndarray, rng: np.random.Gene
              attempts: int = 200, greedy: bool = True) -> tuple[np.ndarray, int]:
     """Shorten the valid polyline ``states`` (K, n) [rad] by validated straight shortcuts.
 
-    The polyline must be valid under ``validator`` (it is what a planner returns); the result
-    then is too: every new segment was accepted by ``validator.segment_valid`` and joins two
-    points of validated segments (with a discrete validator, a new segment must also pass the
-    dense re-check, which the discrete check alone could miss). The first and last states are
-    kept exactly.
+    When the straight segment from the first state to the last is free, that segment is the
+    result (one accepted shortcut, ``rng`` untouched). Otherwise the polyline must be valid
+    under ``validator`` (it is what a planner returns); the result then is too: every new
+    segment was accepted by ``validator.segment_valid`` and joins two points of validated
+    segments (with a discrete validator, a new segment must also pass the dense re-check, which
+    the discrete check alone could miss). The first and last states are kept exactly.
 
     Args:
         validator: the motion validator (the one that checked the planner's edges).
@@ -225,6 +231,10 @@ def shortcut(validator: MotionValidator, states: np.ndarray, rng: np.random.Gene
     """
     check_rng(rng)
     w = _dedupe(np.asarray(states, dtype=float))
+    # the straight line first: where it is free it is the shortest path there is, and one
+    # check replaces the random tries (an easy problem's path is often one detour)
+    if len(w) >= 3 and _segment_ok(validator, w[0], w[-1]):
+        return w[[0, -1]], 1
     accepted = 0
     for _ in range(attempts):
         if len(w) < 3:
@@ -438,7 +448,9 @@ def postprocess(robot: Robot, validator: MotionValidator, path: Trajectory,
 
     timing, refinements, q = "rest-to-rest", 0, None
     ws = w
-    for r in range(settings.max_refinements + 1):
+    # one straight segment: its rest-to-rest trapezoid is the time-optimal motion along it
+    # (exactly, where toppra's grid only approaches it), so no spline (nor toppra) is needed
+    for r in range(settings.max_refinements + 1 if len(w) > 2 else 0):
         cand = _spline_samples(ws, v_max, a_max, dt, settings.gridpoints_per_waypoint)
         if cand is not None and _written_ok(validator, robot, cand):
             q, timing, refinements = cand, "spline", r
