@@ -198,3 +198,27 @@ def test_the_compile_watch_counts_a_compilation_and_says_so() -> None:
     assert stream.getvalue() == MESSAGE + "\n"
     twice(1)  # an int64 specialisation, compiled after the watch ended: not counted
     assert watch.compiled == 1
+
+
+def test_the_start_up_command_imports_no_toppra_scipy_or_matplotlib(tmp_path) -> None:
+    # `cbfinc plan --robot panda --problem easy:0 --planner rrt-line`, post-processed (the
+    # default): its path shortcuts to one straight segment, which needs no spline; toppra
+    # (with scipy.interpolate and matplotlib) cost ~0.6 s of its start-up
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import json, sys; from cbfinc.cli import main; "
+            "main(['plan', '--robot', 'panda', '--problem', 'easy:0', '--planner', "
+            f"'rrt-line', '--out-dir', {str(tmp_path / 'o')!r}, '--no-figures', "
+            "'--no-replay']); "
+            "print(json.dumps(sorted(m for m in ('toppra', 'scipy.interpolate', 'matplotlib',"
+            " 'numba', 'torch') if m in sys.modules)))")
+    env = {k: v for k, v in os.environ.items() if k != "CBFINC_KERNELS"}
+    env["PYTHONPATH"] = str(Path(__file__).parents[1] / "src")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=True, timeout=300).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == []
+    post = json.loads((tmp_path / "o" / "summary.json").read_text())["postprocess"]
+    assert post["timing"] == "rest-to-rest" and post["waypoints"] == 2

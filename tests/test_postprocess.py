@@ -187,3 +187,38 @@ def test_fallback_follows_a_path_that_grazes_the_contact_tolerance(magician_robo
     assert out.timing == "rest-to-rest" and out.duration < out.raw_duration
     assert dense_recheck(world, traj.states, traj.times) and limits_ok(traj, magician_robot)
     np.testing.assert_array_equal(traj.states[-1], p.goal)
+
+
+def test_a_free_straight_line_is_the_shortcut_and_needs_no_spline(magician_robot) -> None:
+    # a detour through a free space: the straight line start -> end is the whole shortcut
+    # (one check, no random tries), timed by its exact rest-to-rest trapezoid without toppra
+    world = CollisionWorld(magician_robot, Scene((Box([0.45, 0.0, 1.1], [0.05, 0.05, 0.05]),)))
+    validator = MotionValidator(world, MotionCheckSettings())
+    detour = np.array([MAG_A, [0.0, 0.3, 0.3, 0.0], MAG_B])
+    assert validator.path_valid(detour) == 2 and validator.segment_valid(MAG_A, MAG_B)
+    rng = np.random.default_rng(5)
+    w, accepted = shortcut(validator, detour, rng)
+    np.testing.assert_array_equal(w, [MAG_A, MAG_B])
+    assert accepted == 1
+    assert rng.bit_generator.state == np.random.default_rng(5).bit_generator.state
+    out = postprocess(magician_robot, validator, Trajectory(np.arange(3.0), detour))
+    assert out.timing == "rest-to-rest" and out.waypoints == 2 and out.refinements == 0
+    assert limits_ok(out.trajectory, magician_robot)
+    np.testing.assert_array_equal(out.trajectory.states[[0, -1]], [MAG_A, MAG_B])
+    # the samples lie on the segment: the fastest rest-to-rest motion along it, rounded up to
+    # whole control steps (no faster trajectory meets the bounds)
+    fastest = _rest_to_rest_samples(np.array([MAG_A, MAG_B]), magician_robot.u_max,
+                                    np.asarray(magician_robot.a_max), DT)
+    np.testing.assert_allclose(out.trajectory.states, fastest, rtol=0, atol=1e-12)
+
+
+def test_a_blocked_straight_line_leaves_the_random_shortcuts_as_they_were(mag_box,
+                                                                          mag_paths) -> None:
+    # the first check fails: the random tries draw the same numbers as without it
+    validator = MotionValidator(mag_box, MotionCheckSettings())
+    path = mag_paths["rrt"].states
+    assert not validator.segment_valid(path[0], path[-1])
+    a = shortcut(validator, path, np.random.default_rng(1))
+    b = shortcut(validator, path, np.random.default_rng(1))
+    np.testing.assert_array_equal(a[0], b[0])
+    assert len(a[0]) > 2
