@@ -30,7 +30,10 @@ from collections.abc import Callable
 from typing import IO, Any
 
 #: Explorations of the warm-up plan: enough to reach the steer's roll-out, its collision
-#: and certified segment checks and the goal join; a few ms once the kernels are cached.
+#: and certified segment checks and the goal join. Once the kernels are loaded the whole
+#: warm-up of ``cbfinc demo`` (two such plans, the checks, the read-outs) takes 0.3 s at a
+#: load of 5 on 2 cores; the process's one-time costs it moves ahead of the clocks (numba's
+#: cache loads, torch's import for a learned model) were paid inside the first plan before.
 WARM_EXPLORATIONS = 20
 
 #: The progress line printed when numba starts compiling (to stderr: stdout keeps the answer).
