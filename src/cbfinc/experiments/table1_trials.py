@@ -246,6 +246,7 @@ def _init_worker(problem_dir: str | None, validator: str, git_rev: str | None,
 
 def _run_cached(trial: Trial) -> dict[str, Any]:
     from cbfinc.robots import load_robot
+    from cbfinc.warmup import warm_up
 
     c, v = _CACHE, _CACHE.values
     with trial_errors(f"{trial.robot}/{trial.difficulty}#{trial.index} {trial.method} "
@@ -258,6 +259,10 @@ def _run_cached(trial: Trial) -> dict[str, Any]:
         artefacts = c.get("artefacts", art_key,
                           lambda: load_artefacts(get_method(trial.method), robot))
         problem = problems[trial.index]
+        # numba's kernels compiled (or loaded) before a worker's first timed trial per method
+        c.get("warm", art_key, lambda: warm_up(robot, problem.scene, problem.start, problem.goal,
+                                               [trial.method], stream=None,
+                                               validator=v["validator"], artefacts=artefacts))
         digest = c.get("digests", (*set_key, trial.index), lambda: problem_hash(problem))
         return run_trial(trial, problem, robot, validator=v["validator"], artefacts=artefacts,
                          model_hash=v["model_hashes"].get(art_key), git_rev=v["git_rev"],
