@@ -154,7 +154,8 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
 def _readouts(method: str, robot, world, traj, goal, options):
     """(T,) h and |u − u_nom| along the post-processed ``traj`` with the controller and
     observation of ``method``'s steer, built from the same model file and settings as the plan
-    (:func:`cbfinc.planning.postprocess.barrier_readouts`)."""
+    (:func:`cbfinc.planning.postprocess.barrier_readouts`); (None, None) for a method without
+    a controller."""
     from cbfinc.methods.registry import (
         get_method,
         load_artefacts,
@@ -164,6 +165,8 @@ def _readouts(method: str, robot, world, traj, goal, options):
     from cbfinc.planning.postprocess import barrier_readouts
 
     m = get_method(method)
+    if m.build_controller is None:  # a steer without a controller records no read-outs
+        return None, None
     model_path, settings = options.get("model_path"), options.get("settings")
     artefacts = options.get("artefacts") or load_artefacts(
         m, robot, {} if model_path is None else {m.artefact_names[0]: model_path})
@@ -175,9 +178,8 @@ def _readouts(method: str, robot, world, traj, goal, options):
 
 def _warm_readouts(methods, robot, start, goal, options):
     """``extra`` of :func:`cbfinc.warmup.warm_up`: the read-outs of a post-processed path
-    (:func:`_readouts`) for each of ``methods`` with a controller, on the segment start → goal
-    (their observation and filter run outside the compiled roll-out: kernels of their own)."""
-    from cbfinc.methods import METHODS
+    (:func:`_readouts`) for each of ``methods``, on the segment start → goal (their
+    observation and filter run outside the compiled roll-out: kernels of their own)."""
     from cbfinc.planning import Trajectory
 
     def run(world) -> None:
@@ -185,8 +187,7 @@ def _warm_readouts(methods, robot, start, goal, options):
 
         traj = Trajectory(np.array([0.0, 1.0 / 30.0]), np.stack([start, goal]))
         for name in methods:
-            if METHODS[name].build_controller is not None:
-                _readouts(name, robot, world, traj, goal, options)
+            _readouts(name, robot, world, traj, goal, options)
 
     return run
 
