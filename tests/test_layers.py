@@ -43,7 +43,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("cbf",),                        # data collection, networks, training, NumPy inference
     ("planning",),                   # steers, RRT, RRT-Connect, BIT*, trajectories, problems
     ("rl", "imitation"),             # the learned baselines (DDPG actors, imitation policies)
-    ("methods", ""),                 # the method registry, plan() and the cbfinc.plan facade
+    ("methods", "", "warmup"),       # the method registry, plan(), the cbfinc.plan facade, and
+                                     # the warm-up that compiles the kernels through plan()
     ("view",),                       # recordings, the replay page, the viewer
     ("experiments",),                # problem sets, Table I, the arena, the controller bench
     ("cli",),                        # `cbfinc ...`
