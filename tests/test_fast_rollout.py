@@ -107,6 +107,12 @@ def test_fused_step_is_used_only_where_it_applies(robot) -> None:
     world = CollisionWorld(robot, test_scene(rng))
     numeric = StateCbfBarrier(model, lie_mode="numeric", world=world)
     assert CbfQpFilter(numeric, lqr)._fused is None
+    # and the filter says which part has no compiled form
+    assert CbfQpFilter(StateCbfBarrier(model), lqr).compiled_spec().barrier.n_dof == robot.n_dof
+    refused = CbfQpFilter(numeric, lqr).compiled_spec()
+    assert refused.part == "barrier" and "numeric" in refused.reason
+    scaled = CbfQpFilter(StateCbfBarrier(model), LqrController(robot.u_max, saturation="scale"))
+    assert scaled._fused is None and scaled.compiled_spec().part == "nominal"
     # a non-finite observation takes the NumPy path, which names the problem
     qp = CbfQpFilter(StateCbfBarrier(model), lqr)
     bad = _clearance(float("nan"), 0, "x", 0, False, None, None, None, np.zeros(robot.n_dof))

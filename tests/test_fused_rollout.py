@@ -111,11 +111,14 @@ def test_loop_applies_only_where_documented() -> None:
     too_fine = MotionValidator(world, MotionCheckSettings(method="certified",
                                                           contact_tolerance=1e-8))
     lqr = ControllerSteer()
-    assert lqr._fused_loop(robot, discrete) is not None
+    assert lqr._fused_loop(robot, discrete) is not None and lqr.fallback_reason is None
     assert lqr._fused_loop(robot, certified) is not None
     assert lqr._fused_loop(robot, too_fine) is None
-    assert ControllerSteer(LqrController(robot.u_max, saturation="scale"))._fused_loop(
-        robot, discrete) is None
+    assert lqr.fallback_reason.startswith("validator: ")
+    assert "contact tolerance" in lqr.fallback_reason
+    scaled = ControllerSteer(LqrController(robot.u_max, saturation="scale"))
+    assert scaled._fused_loop(robot, discrete) is None
+    assert scaled.fallback_reason.startswith("nominal: ") and "scale" in scaled.fallback_reason
     learned = _steer("learned", robot, world, None)
     assert learned._fused_loop(robot, discrete) is not None
 
@@ -128,11 +131,105 @@ def test_loop_applies_only_where_documented() -> None:
 
     wrapped = ControllerSteer(Wrapped(learned.controller), observe=learned.observe)
     assert wrapped._fused_loop(robot, discrete) is None
+    assert wrapped.fallback_reason.startswith("controller: Wrapped has no compiled form")
     other = ControllerSteer(learned.controller,
                             observe=SignedDistanceObservation(CollisionWorld(robot, scene)).observe)
     assert other._fused_loop(robot, discrete) is None
+    assert other.fallback_reason.startswith("observation: ") and "another world" in \
+        other.fallback_reason
     # and the loop is rebuilt when the validator changes
     assert learned._fused_loop(robot, MotionValidator(world, discrete.settings)) is not None
+
+
+@needs_numba
+def test_a_steer_whose_observation_has_no_compiled_form_falls_back_and_says_why() -> None:
+    """The learned filter with an observe hook that is not an observation model's ``observe``
+    (the same clearance, through a lambda), a subclass that redefines ``observe``, or an
+    observation without ``compiled_spec``: the step-by-step roll-out (the same edges), and
+    ``fallback_reason`` names the observation."""
+    robot = load_robot("panda")
+    scene = get_profile(robot).problem_set("hard").problems[0].scene
+    world = CollisionWorld(robot, scene)
+    validator = MotionValidator(world, MotionCheckSettings(method="discrete"))
+    learned = _steer("learned", robot, world, None)
+
+    class Shifted(SignedDistanceObservation):
+        def observe(self, q, t=0.0):
+            return self.world.clearance(q, t)
+
+    class Plain:  # an observation model of its own, without a compiled form
+        def __init__(self, world) -> None:
+            self.world = world
+
+        def observe(self, q, t=0.0):
+            return self.world.clearance(q, t)
+
+    hooks = {"lambda": lambda q, t: world.clearance(q, t),
+             "Shifted redefines observe": Shifted(world).observe,
+             "Plain has no compiled form": Plain(world).observe}
+    rng = np.random.default_rng(5)
+    starts = [q for q in robot.sample_uniform(rng, 40) if not world.in_collision(q)][:4]
+    targets = robot.sample_uniform(rng, len(starts))
+    for words, hook in hooks.items():
+        steer = ControllerSteer(learned.controller, observe=hook)
+        assert steer.compiled_loop(validator).part == "observation"
+        assert steer.fallback_reason.startswith("observation: ")
+        assert words in steer.fallback_reason, steer.fallback_reason
+        fast = ControllerSteer(learned.controller, observe=learned.observe)
+        for q0, target in zip(starts, targets, strict=True):
+            a = steer.extend(q0, 0.0, target, validator, rng)
+            b = fast.extend(q0, 0.0, target, copy.copy(validator), rng)
+            np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-9)
+            assert (a.collided, a.reached, a.steps) == (b.collided, b.reached, b.steps)
+        assert fast.fallback_reason is None
+
+
+@needs_numba
+def test_a_new_controller_with_a_compiled_spec_joins_the_loop() -> None:
+    """The loop is picked by the parts' specs, not by their types: a controller class of its
+    own that declares the LQR's spec runs compiled, with the step-by-step edges."""
+    robot = load_robot("magician")
+    world = CollisionWorld(robot, get_profile(robot).problem_set("hard").problems[1].scene)
+    validator = MotionValidator(world, MotionCheckSettings(method="discrete"))
+    reference = MotionValidator(copy.deepcopy(world), validator.settings)
+
+    class MyLqr:
+        def __init__(self) -> None:
+            self.inner = LqrController(robot.u_max)
+
+        def step(self, q, obs, q_goal, t=0.0):
+            return self.inner.step(q, obs, q_goal, t)
+
+        def compiled_spec(self):
+            return self.inner.compiled_spec()
+
+    fast = ControllerSteer(MyLqr())
+    slow = _step_by_step(ControllerSteer(MyLqr()))
+    assert fast.compiled_loop(validator) is not None and fast.fallback_reason is None
+    rng = np.random.default_rng(8)
+    starts = [q for q in robot.sample_uniform(rng, 60) if not world.in_collision(q)][:8]
+    for q0 in starts:
+        target = robot.sample_uniform(rng)
+        _same_edges(fast.extend(q0, 0.0, target, validator, rng),
+                    slow.extend(q0, 0.0, target, reference, rng))
+    assert validator.checks == reference.checks > 0
+    assert fast.control_steps == slow.control_steps > 0
+
+
+def test_control_does_not_import_cbf() -> None:
+    """The CBF-QP kernel takes the barrier's packed network from the barrier's own
+    ``compiled_spec()``: no module of cbfinc.control imports cbfinc.cbf (a layer above)."""
+    import ast
+    from pathlib import Path
+
+    import cbfinc.control
+
+    for path in Path(cbfinc.control.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n == "cbfinc.cbf" or n.startswith("cbfinc.cbf.") for n in names), \
+                (path.name, names)
 
 
 def test_edge_from_rollout_equals_the_checked_constructor() -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from cbfinc.cbf.numpy_mlp import NumpyStateCbf
+from cbfinc.compiled import NotCompiled, StateMlpSpec, not_overridden, spec_of
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.world import Clearance, CollisionWorld
 
@@ -41,6 +42,19 @@ class StateCbfBarrier:
         self.world = world
         self.fd_step = fd_step
         self._zeros = np.zeros(model.n_dof)
+
+    def compiled_spec(self) -> StateMlpSpec | NotCompiled:
+        """The network packed for the fused CBF-QP kernel (the exact chain rule, on a
+        :class:`Clearance` observation), or a :class:`NotCompiled` naming the barrier: the
+        numeric Lie mode (it queries the world), a subclass that redefines the evaluation, or
+        a model without a compiled form."""
+        if self.lie_mode != "exact":
+            return NotCompiled("barrier", f"StateCbfBarrier(lie_mode={self.lie_mode!r}) "
+                                          "observes the world at perturbed states")
+        refused = not_overridden(self, StateCbfBarrier, "barrier")
+        if refused is not None:
+            return refused
+        return spec_of(self.model, "barrier")
 
     def value_and_grad(self, q: np.ndarray, obs: Clearance) -> tuple[float, np.ndarray]:
         """(h, dh/dq) at (n,) q with observation ``obs`` (h < 0 safe)."""

@@ -6,7 +6,8 @@ dh/dq = ∂h/∂q + ∂h/∂d · ∂d/∂q, the saturated LQR (control/lqr.py), 
 (control/cbf_constraint.py) and the exact one-constraint QP (control/qp_solver.py). Written
 with NumPy that is ~40 small calls whose fixed cost (~1 µs each) dominates at this size (a
 3×48 MLP is ~10 k flops). Here it is one ``numba`` kernel on the same weights, doing the same
-operations; :class:`FusedStateCbfStep` packs the weights once and calls it.
+operations; :class:`FusedStateCbfStep` holds the filter's packed parts (its
+:class:`~cbfinc.compiled.CbfQpSpec`: the barrier packs its own network) and calls it.
 
 Exactness: the QP walk, the LQR (a diagonal gain) and the integration are the same IEEE
 operations as the NumPy path. The MLP's matrix-vector products are plain sequential sums here,
@@ -23,41 +24,13 @@ import math
 import numpy as np
 
 from cbfinc._numba import numba_enabled
+from cbfinc.compiled import CbfQpSpec
 
 #: True when the fused kernel is compiled; False: the filter keeps its NumPy path.
 USE_NUMBA = numba_enabled()
 
 #: Status codes of the kernel.
 OK, BAD_BARRIER, BAD_NOMINAL = 0, 1, 2
-
-
-def pack_mlp(model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-    """The hidden layers of a :class:`~cbfinc.cbf.numpy_mlp.NumpyStateCbf` as padded arrays.
-
-    Returns:
-        ``(weights, weights_t, biases, dims, w_out, b_out)``: ``weights`` (L, W, W) every
-        hidden layer's (out, in) matrix in the top-left corner of a zero (W, W) block, W the
-        widest layer side (input n + 1 included); ``weights_t`` the same transposed (the
-        forward pass reads columns); ``biases`` (L, W); ``dims`` (L, 2) int64 of (out, in)
-        per hidden layer (the joint-limit normalisation is already folded into the first, as
-        the NumPy model does); ``w_out`` (H_L,) and ``b_out`` the output layer. Per-layer
-        blocks rather than one flat vector: the kernel's loops then index ``[layer, c, r]``,
-        which LLVM vectorises (a flat ``base + r`` index did not: the MLP cost 5.2 µs instead
-        of 1.7 µs on the Panda's 3×48 network).
-    """
-    layers = model._layers
-    width = max(max(w.shape) for w, _ in layers)
-    weights = np.zeros((len(layers), width, width))
-    weights_t = np.zeros((len(layers), width, width))
-    biases = np.zeros((len(layers), width))
-    for layer, (w, b) in enumerate(layers):
-        rows, cols = w.shape
-        weights[layer, :rows, :cols] = w
-        weights_t[layer, :cols, :rows] = w.T
-        biases[layer, :rows] = b
-    dims = np.array([w.shape for w, _ in layers], dtype=np.int64)
-    return (weights, weights_t, biases, dims, np.ascontiguousarray(model._w_out),
-            float(model._b_out))
 
 
 if USE_NUMBA:
@@ -136,8 +109,8 @@ if USE_NUMBA:
         """One filter step; fills (n,) ``u`` and ``u_nom``; returns (status, h, slack, λ).
 
         Args: q (n,) [rad], d [m] and d_grad (n,) [m/rad] (the observed clearance), goal (n,)
-        [rad], the packed MLP (:func:`pack_mlp`), gain (n, n) LQR gain [1/s], u_max (n,)
-        [rad/s], α [1/s], slack price p.
+        [rad], the packed MLP (:class:`~cbfinc.compiled.StateMlpSpec`), gain (n, n) LQR gain
+        [1/s], u_max (n,) [rad/s], α [1/s], slack price p.
 
         Returns:
             (status, h, slack r, λ, active): status :data:`OK`, or :data:`BAD_BARRIER` /
@@ -234,42 +207,21 @@ else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
     cbf_qp_step = None
 
 
-def fused_step_for(barrier, nominal, alpha: float, penalty: float, u_max: np.ndarray
-                   ) -> FusedStateCbfStep | None:
-    """The fused step of a CBF-QP filter over ``barrier`` and ``nominal``, or None where the
-    kernel does not apply: numba off, a barrier other than the exact-mode
-    :class:`~cbfinc.cbf.barrier.StateCbfBarrier` (no L_f h), a nominal other than the LQR with
-    per-joint clipping (the kernel clips; ``saturation="scale"`` takes the NumPy path)."""
-    if not USE_NUMBA:
-        return None
-    from cbfinc.cbf.barrier import StateCbfBarrier
-    from cbfinc.cbf.numpy_mlp import NumpyStateCbf
-    from cbfinc.control.lqr import LqrController
-
-    if (type(barrier) is not StateCbfBarrier or barrier.lie_mode != "exact"
-            or type(barrier.model) is not NumpyStateCbf or type(nominal) is not LqrController
-            or nominal.saturation != "clip" or nominal.n != barrier.model.n_dof):
-        return None
-    return FusedStateCbfStep(barrier.model, nominal.gain, u_max, alpha, penalty)
-
-
 class FusedStateCbfStep:
-    """The packed parts of one learned filter, for :func:`cbf_qp_step`.
+    """The packed parts of one learned filter (a :class:`~cbfinc.compiled.CbfQpSpec`: see
+    :meth:`CbfQpFilter.compiled_spec <cbfinc.control.cbf_filter.CbfQpFilter.compiled_spec>`),
+    for :func:`cbf_qp_step`. Build only when :data:`USE_NUMBA`.
 
     Args:
-        model: the :class:`~cbfinc.cbf.numpy_mlp.NumpyStateCbf` of the barrier.
-        gain: (n, n) LQR gain [1/s].
-        u_max: (n,) box [rad/s].
-        alpha, penalty: the filter's α [1/s] and slack price.
+        spec: the filter's spec (the barrier's packed network, the LQR, α, slack price).
     """
 
-    def __init__(self, model, gain: np.ndarray, u_max: np.ndarray, alpha: float,
-                 penalty: float) -> None:
+    def __init__(self, spec: CbfQpSpec) -> None:
+        self.spec = spec
         (self.weights, self.weights_t, self.biases, self.dims, self.w_out,
-         self.b_out) = pack_mlp(model)
-        self.gain = np.ascontiguousarray(gain, dtype=np.float64)
-        self.u_max = np.ascontiguousarray(u_max, dtype=np.float64)
-        self.alpha, self.penalty = float(alpha), float(penalty)
+         self.b_out) = spec.barrier
+        self.gain, self.u_max = spec.nominal
+        self.alpha, self.penalty = spec.alpha, spec.penalty
         self.n = int(self.u_max.shape[0])
         # compile (or load from the disk cache) now, not in the first timed control step
         zeros = np.zeros(self.n)

@@ -31,6 +31,10 @@ NO_EVENT, REACHED, STUCK, STALLED = 0, 1, 2, 3
 
 
 # ----------------------------------------------------------------------------- NumPy versions
+#: The ``limits`` codes of the hold kernels: no limits, clip the states at them, stop at them.
+LIMITS_NONE, LIMITS_CLIP, LIMITS_STOP = 0, 1, 2
+
+
 def hold_piece_numpy(states: np.ndarray, controls: np.ndarray, k: int, m: int, u: np.ndarray,
                      offsets: np.ndarray, lower: np.ndarray, upper: np.ndarray, limits: int
                      ) -> int:

@@ -15,7 +15,9 @@ from typing import Any
 import numpy as np
 
 from cbfinc._checks import array, bounds, positive, real
-from cbfinc.control._cbf_qp_kernel import OK, fused_step_for
+from cbfinc.compiled import CbfQpSpec, LqrSpec, NotCompiled, StateMlpSpec, not_overridden, spec_of
+from cbfinc.control import _cbf_qp_kernel
+from cbfinc.control._cbf_qp_kernel import OK, FusedStateCbfStep
 from cbfinc.control.barrier import Barrier
 from cbfinc.control.cbf_constraint import CbfConstraint
 from cbfinc.control.controller import ControlStep, Nominal, control_step
@@ -96,8 +98,50 @@ class CbfQpFilter:
         self._neg_u_max = -self._u_max
         # the learned state CBF over the LQR: one compiled kernel per step (same operations,
         # round-off apart; see control/_cbf_qp_kernel.py); None: the NumPy path below
-        self._fused = fused_step_for(barrier, nominal, self.settings.alpha,
-                                     self.settings.penalty, self._u_max)
+        self._parts = self._compiled_parts()
+        self._fused = (FusedStateCbfStep(self._parts) if isinstance(self._parts, CbfQpSpec)
+                       else None)
+
+    def _compiled_parts(self) -> CbfQpSpec | NotCompiled:
+        """The spec of :func:`~cbfinc.control._cbf_qp_kernel.cbf_qp_step` from the barrier's
+        and the nominal's own specs, or why there is none."""
+        if not _cbf_qp_kernel.USE_NUMBA:
+            return NotCompiled("kernels", "numba is off (CBFINC_KERNELS=numpy)")
+        if self._lie_f is not None:
+            return NotCompiled("barrier", f"{type(self.barrier).__name__} has a drift term "
+                                          "(lie_f), which the kernel does not evaluate")
+        barrier = spec_of(self.barrier, "barrier")
+        if not isinstance(barrier, StateMlpSpec):
+            return barrier if isinstance(barrier, NotCompiled) else NotCompiled(
+                "barrier", f"{type(self.barrier).__name__}'s compiled form is not a state CBF")
+        nominal = spec_of(self.nominal, "nominal")
+        if not isinstance(nominal, LqrSpec):
+            return nominal if isinstance(nominal, NotCompiled) else NotCompiled(
+                "nominal", f"{type(self.nominal).__name__}'s compiled form is not the LQR")
+        if nominal.gain.shape[0] != barrier.n_dof:
+            return NotCompiled("filter", f"the nominal has {nominal.gain.shape[0]} joints, "
+                                         f"the barrier {barrier.n_dof}")
+        # the filter's own box (the nominal's, checked) serves the LQR's clip and the QP
+        return CbfQpSpec(barrier, LqrSpec(nominal.gain, np.ascontiguousarray(
+            self._u_max, dtype=np.float64)), float(self.settings.alpha),
+            float(self.settings.penalty))
+
+    def compiled_spec(self) -> CbfQpSpec | NotCompiled:
+        """The filter's compiled form (what :meth:`step` computes, as one kernel), or a
+        :class:`NotCompiled` naming the part without one: numba off, a barrier other than an
+        exact-mode state CBF (:meth:`StateCbfBarrier.compiled_spec
+        <cbfinc.cbf.barrier.StateCbfBarrier.compiled_spec>`) or with a drift term, a nominal
+        other than the clipped LQR (:meth:`LqrController.compiled_spec
+        <cbfinc.control.lqr.LqrController.compiled_spec>`), or a subclass that redefines
+        :meth:`step`."""
+        refused = not_overridden(self, CbfQpFilter, "filter")
+        if refused is not None:
+            return refused
+        if self._fused is None:
+            parts = self._parts
+            return parts if isinstance(parts, NotCompiled) else NotCompiled(
+                "filter", "its compiled step is switched off")
+        return self._fused.spec
 
     def step(self, q: Any, obs: Any, q_goal: Any, t: float = 0.0) -> ControlStep:
         """Filtered command at state q.

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc._checks import array, bounds, count, positive
+from cbfinc.compiled import LqrSpec, NotCompiled, not_overridden
 from cbfinc.control.controller import ControlStep, control_step
 from cbfinc.errors import InvalidInputError
 
@@ -104,6 +105,19 @@ class LqrController:
     def gain(self) -> np.ndarray:
         """(n, n) LQR gain K [1/s] (read-only)."""
         return self._gain
+
+    def compiled_spec(self) -> LqrSpec | NotCompiled:
+        """The gain and box for the compiled roll-out and CBF-QP kernels, which clip joint by
+        joint; a :class:`NotCompiled` for ``saturation="scale"`` or a subclass that redefines
+        the command."""
+        if self._scale:
+            return NotCompiled("nominal", "LqrController(saturation='scale'): the kernels "
+                                          "clip each joint")
+        refused = not_overridden(self, LqrController, "nominal")
+        if refused is not None:
+            return refused
+        return LqrSpec(np.ascontiguousarray(self._gain, dtype=np.float64),
+                       np.ascontiguousarray(self._u_max, dtype=np.float64))
 
     def _command(self, q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
         # Unchecked: q and q_goal are finite float64 arrays of matching shapes. Row-vector form

@@ -20,6 +20,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from cbfinc._checks import array, count, instance, real, vector
+from cbfinc.compiled import RolloutSpec
 from cbfinc.control._rollout_kernels import hold_piece as _hold_piece
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.errors import InvalidInputError
@@ -118,6 +119,7 @@ class ZohRollout:
         self.times = start_time + _offsets(total + 1, dt, first=0)[:, 0]
         self.states[0] = q
         self.steps = 0
+        self._spec: RolloutSpec | None = None
 
     @classmethod
     def _checked_inputs(cls, q0: np.ndarray, sim: SimulationSettings, max_steps: int,
@@ -130,6 +132,14 @@ class ZohRollout:
         self._limits = (lower, upper)
         self._set_up(q0, sim, max_steps, t0, self._limits, 2)
         return self
+
+    def compiled_spec(self) -> RolloutSpec:
+        """The constant arrays of the hold kernel (:func:`~cbfinc.control._rollout_kernels.
+        hold_piece_numba`) for a compiled loop that integrates into :attr:`states` /
+        :attr:`controls` itself (it then sets :attr:`steps`). Made once per roll-out."""
+        if self._spec is None:
+            self._spec = RolloutSpec(self._offsets, self._lower, self._upper, self._limit_mode)
+        return self._spec
 
     @property
     def state(self) -> np.ndarray:

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbfinc._checks import positive, real
+from cbfinc.compiled import NotCompiled, ValidatorSpec, not_overridden
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import _certified_kernels
 from cbfinc.geometry._piece_kernels import bisection_order, one_state_per_step
@@ -90,6 +91,29 @@ class MotionValidator:
         self.checks = 0
         self.certified = 0
 
+    def compiled_spec(self) -> ValidatorSpec | NotCompiled:
+        """The method, tolerances and reach bound with the world's
+        :meth:`~cbfinc.geometry.world.CollisionWorld.compiled_spec`, for a compiled loop that
+        checks roll-out pieces itself as :meth:`piece_valid` does (adding to :attr:`checks`
+        and :attr:`certified`); a :class:`NotCompiled` where it has none: the world has none,
+        a certified check whose contact tolerance is not above GJK's contact distance
+        (:func:`._certified_kernels.applies`), or a subclass that redefines a check."""
+        refused = not_overridden(self, MotionValidator, "validator")
+        if refused is not None:
+            return refused
+        world = self.world.compiled_spec()
+        if isinstance(world, NotCompiled):
+            return world
+        settings = self.settings
+        certified = settings.method == "certified"
+        if certified and not _certified_kernels.applies(settings.contact_tolerance):
+            return NotCompiled("validator", f"the certified check's contact tolerance "
+                                            f"{settings.contact_tolerance!r} m is not above "
+                                            "GJK's contact distance")
+        return ValidatorSpec(certified, settings.resolution, self._v_max, settings.margin,
+                             settings.contact_tolerance,
+                             np.ascontiguousarray(self._reach, dtype=np.float64), world)
+
     def state_valid(self, q: np.ndarray, t: float | None = None) -> bool:
         """Whether (n,) q is collision-free (scene margin included) and self-collision-free."""
         self.checks += 1
@@ -125,8 +149,9 @@ class MotionValidator:
 
     def _segment_certified(self, q0, q1, t0, t1) -> bool:
         world, settings = self.world, self.settings
-        consts = world._world_constants
-        if consts is not None and _certified_kernels.applies(settings.contact_tolerance):
+        spec = world.compiled_spec()
+        if (not isinstance(spec, NotCompiled)
+                and _certified_kernels.applies(settings.contact_tolerance)):
             # the loop below in one compiled call (same operations, same clearances)
             margin = settings.margin
             recalled = world.recalled_scene_distance(q0, t0) if margin == 0.0 else None
@@ -134,7 +159,7 @@ class MotionValidator:
                 np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64),
                 float(t0), float(t1), self._reach, self._v_max,
                 settings.contact_tolerance, margin, recalled is not None,
-                0.0 if recalled is None else recalled, *consts)
+                0.0 if recalled is None else recalled, *spec.constants)
             self.checks += checks
             return verdict == _certified_kernels.FREE
         return self._segment_certified_python(q0, q1, t0, t1)

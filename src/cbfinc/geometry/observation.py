@@ -16,6 +16,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from cbfinc.compiled import NotCompiled, SceneClearanceSpec, not_overridden
 from cbfinc.geometry.world import Clearance, CollisionWorld
 
 #: The kinds of observation, with the type ``observe`` returns for each.
@@ -62,6 +63,18 @@ class SignedDistanceObservation(_WorldObservation):
 
     def observe(self, q: np.ndarray, t: float = 0.0) -> Clearance:
         return self.world.clearance(q, t)
+
+    def compiled_spec(self) -> SceneClearanceSpec | NotCompiled:
+        """The compiled form of :meth:`observe`: the world's compiled scene search (where the
+        world has one: :meth:`CollisionWorld.compiled_spec`); a :class:`NotCompiled` for a
+        subclass that redefines :meth:`observe`, or a world without compiled searches."""
+        refused = not_overridden(self, SignedDistanceObservation, "observation")
+        if refused is not None:
+            return refused
+        world = self.world.compiled_spec()
+        if isinstance(world, NotCompiled):
+            return world
+        return SceneClearanceSpec(self.world)
 
 
 class SceneObservation(_WorldObservation):

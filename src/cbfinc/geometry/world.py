@@ -32,6 +32,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from cbfinc.compiled import NotCompiled, WorldSpec
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import _kernels, _scene_search, _state_kernels
 from cbfinc.geometry._piece_kernels import examined_states
@@ -185,6 +186,7 @@ class CollisionWorld:
         #: (:func:`._scene_search.min_clearance_numba`, :mod:`._certified_kernels`), or None
         #: where coal searches
         self._world_constants = None if self._search_constants is None else self._batch
+        self._spec: WorldSpec | None = None  # compiled_spec's, made on first use
         self._P = self._checked_pose_view()
         self._t = None
         self._memo: tuple[bytes, float | None, float] | None = None
@@ -225,6 +227,36 @@ class CollisionWorld:
         if self._batch is None or not _scene_search.USE_NUMBA:
             return None
         return self._batch.scene_search()
+
+    def compiled_spec(self) -> WorldSpec | NotCompiled:
+        """The world's constants as the compiled searches and checks take them
+        (:mod:`._state_kernels`, :mod:`._scene_search`, :mod:`._certified_kernels`), or a
+        :class:`NotCompiled` saying why there are none (numba off, or a joint or body shape
+        the compiled kinematics and GJK do not model): then coal answers every query."""
+        consts = self._world_constants
+        if consts is None:
+            return NotCompiled("world", self._not_compiled_reason())
+        spec = self._spec
+        if spec is None or spec.constants is not consts:
+            spec = self._spec = WorldSpec(consts, self._n_cols > 0, len(self._self_pid) > 0)
+        return spec
+
+    def _not_compiled_reason(self) -> str:
+        """Why :attr:`_world_constants` is None (see :meth:`_batch_constants`)."""
+        if not (_state_kernels.USE_NUMBA and _scene_search.USE_NUMBA):
+            return "numba is off (CBFINC_KERNELS=numpy)"
+        if self._batch is not None:
+            return "its compiled searches are switched off"
+        if _state_kernels.chain_constants(self._model) is None:
+            return f"robot '{self.robot.name}' has a joint the compiled kinematics do not model"
+        return f"robot '{self.robot.name}' has a body shape the compiled GJK does not model"
+
+    def note_scene_distance(self, q: np.ndarray, t: float, d: float) -> None:
+        """Leave the world as a scene query at (n,) q and time t [s] that found the distance
+        d [m] would: boxes placed at t, d remembered (:meth:`recalled_scene_distance`). For
+        compiled code that ran the search itself (the fused roll-out's observations)."""
+        self.set_time(t)
+        self._remember_scene_distance(q, d)
 
     def _checked_pose_view(self) -> np.ndarray | None:
         """:func:`joint_pose_view` of this world's data, if it matches the copied poses after

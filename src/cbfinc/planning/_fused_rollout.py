@@ -47,6 +47,16 @@ import time
 import numpy as np
 
 from cbfinc._numba import numba_enabled
+from cbfinc.compiled import (
+    CbfQpSpec,
+    LqrSpec,
+    NotCompiled,
+    SceneClearanceSpec,
+    ValidatorSpec,
+    spec_of,
+)
+from cbfinc.control._rollout_kernels import LIMITS_STOP
+from cbfinc.errors import InvalidInputError
 
 #: True when the loop is compiled.
 USE_NUMBA = numba_enabled()
@@ -272,29 +282,56 @@ else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
     rollout_numba = None
 
 
-class FusedRollout:
-    """The packed constants of :func:`rollout_numba` for one steer, world and validator.
+#: An unused MLP of the packed types (:class:`~cbfinc.compiled.StateMlpSpec`) for the LQR
+#: roll-out, so that both steers share one compiled specialisation of the loop.
+_NO_MLP = (np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1)),
+           np.zeros((1, 2), dtype=np.int64), np.zeros(1), 0.0)
 
-    Build it with :meth:`for_steer`, which returns None where the loop does not apply (then
-    every control step runs in Python, as before).
+
+def _observation_spec(observe) -> SceneClearanceSpec | NotCompiled:
+    """The compiled spec of an ``observe(q, t)`` hook: that of the observation model whose
+    ``observe`` method the hook is (its :meth:`compiled_spec`), or why there is none."""
+    if observe is None:
+        return NotCompiled("observation", "the learned filter needs an observe hook, the "
+                                          "steer has none")
+    source = getattr(observe, "__self__", None)
+    if source is None or getattr(source, "observe", None) != observe:
+        name = getattr(observe, "__qualname__", type(observe).__name__)
+        return NotCompiled("observation", f"the observe hook {name} is not the observe "
+                                          "method of an observation model")
+    return spec_of(source, "observation")
+
+
+class FusedRollout:
+    """The packed constants of :func:`rollout_numba` for one steer, world and validator,
+    composed from the parts' compiled specs (:mod:`cbfinc.compiled`).
+
+    Build it with :meth:`for_steer`, which says why the loop does not apply where it does not
+    (then every control step runs in Python, as before).
+
+    Args:
+        validator: the validator (its ``checks`` / ``certified`` are added to after a run).
+        spec: its :class:`~cbfinc.compiled.ValidatorSpec` (the world's constants included).
+        nominal: the LQR (the roll-out's controller, or the filter's nominal and box).
+        filter_spec: the learned CBF-QP filter over it, or None (the plain LQR roll-out).
     """
 
-    def __init__(self, learned: bool, validator, gain: np.ndarray, u_max: np.ndarray,
-                 mlp: tuple, alpha: float, penalty: float) -> None:
-        world = validator.world
-        settings = validator.settings
-        self.learned = learned
+    def __init__(self, validator, spec: ValidatorSpec, nominal: LqrSpec,
+                 filter_spec: CbfQpSpec | None = None) -> None:
+        world = spec.world
+        self.learned = filter_spec is not None
         self.validator = validator
-        self.world = world
-        self._world_args = (*world._world_constants, world._n_cols > 0,
-                            len(world._self_pid) > 0)
-        self._certified = settings.method == "certified"
-        self._val_f = np.array([settings.resolution, validator._v_max, settings.margin,
-                                settings.contact_tolerance])
-        self._reach = np.ascontiguousarray(validator._reach, dtype=np.float64)
-        self._filter_args = (*mlp, np.ascontiguousarray(gain, dtype=np.float64),
-                             np.ascontiguousarray(u_max, dtype=np.float64), float(alpha),
-                             float(penalty))
+        self.world = validator.world
+        self._world_args = (*world.constants, world.scene, world.self_pairs)
+        self._certified = spec.certified
+        self._val_f = np.array([spec.resolution, spec.v_max, spec.margin,
+                                spec.contact_tolerance])
+        self._reach = spec.reach
+        if filter_spec is None:
+            mlp, alpha, penalty = _NO_MLP, 0.0, 0.0
+        else:
+            mlp, alpha, penalty = filter_spec.barrier, filter_spec.alpha, filter_spec.penalty
+        self._filter_args = (*mlp, nominal.gain, nominal.u_max, float(alpha), float(penalty))
         self._out = np.zeros(6)
         #: control steps handed back to the step-by-step code, and collisions the loop
         #: decided itself (read-outs for tests and benchmarks)
@@ -309,73 +346,75 @@ class FusedRollout:
         from cbfinc.control.rollout import ZohRollout
 
         n = len(self._reach)
-        rollout = ZohRollout(np.zeros(n), SimulationSettings(), 1)
+        rollout = ZohRollout(np.zeros(n), SimulationSettings(), 1,
+                             limits=(np.full(n, -1.0), np.ones(n)))
         buffers = np.zeros(2)
         self.run(1, 1, 1, rollout, buffers, buffers, buffers, buffers, np.zeros(n),
                  np.zeros(3), np.zeros(2, dtype=np.int64))
 
     @classmethod
-    def for_steer(cls, controller, observe, validator, lqr) -> FusedRollout | None:
+    def for_steer(cls, controller, observe, validator) -> FusedRollout | NotCompiled:
         """The loop for a :class:`~cbfinc.planning.steer.ControllerSteer`'s ``controller``
-        (None: its ``lqr``) and ``observe`` hook with ``validator``, or None where it does not
-        apply: numba off; a validator other than :class:`MotionValidator
-        <cbfinc.geometry.motion.MotionValidator>`, or a certified one whose contact tolerance
-        is not above GJK's contact distance (:func:`._certified_kernels.applies`); a world
-        without compiled constants; a controller other than the clipped LQR without
-        observation, or the fused CBF-QP filter over it with the :class:`SignedDistanceObservation
-        <cbfinc.geometry.observation.SignedDistanceObservation>` of the validator's world."""
-        if not USE_NUMBA:
-            return None
-        from cbfinc.control.cbf_filter import CbfQpFilter
-        from cbfinc.control.lqr import LqrController
-        from cbfinc.geometry import _certified_kernels
-        from cbfinc.geometry.motion import MotionValidator
-        from cbfinc.geometry.observation import SignedDistanceObservation
+        (its nominal LQR where it has none) and ``observe`` hook with ``validator``, or a
+        :class:`~cbfinc.compiled.NotCompiled` that names the part without a compiled form:
 
-        if type(validator) is not MotionValidator:
-            return None
-        if (validator.settings.method == "certified"
-                and not _certified_kernels.applies(validator.settings.contact_tolerance)):
-            return None
-        world = validator.world
-        if world._world_constants is None:
-            return None
-        nominal = lqr if controller is None else controller
-        if type(nominal) is LqrController and observe is None:
-            if nominal.saturation != "clip":
-                return None
-            # an unused MLP of the packed types (pack_mlp), so that both steers share one
-            # compiled specialisation of the loop
-            none = (np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1)),
-                    np.zeros((1, 2), dtype=np.int64), np.zeros(1), 0.0)
-            return cls(False, validator, nominal.gain, nominal.u_max, none, 0.0, 0.0)
-        if type(controller) is not CbfQpFilter or controller._fused is None:
-            return None
-        source = getattr(observe, "__self__", None)
-        if (type(source) is not SignedDistanceObservation
-                or getattr(observe, "__func__", None) is not SignedDistanceObservation.observe
-                or source.world is not world or world._search_constants is None):
-            return None
-        f = controller._fused
-        return cls(True, validator, f.gain, f.u_max,
-                   (f.weights, f.weights_t, f.biases, f.dims, f.w_out, f.b_out), f.alpha,
-                   f.penalty)
+        * numba off;
+        * the validator (:meth:`MotionValidator.compiled_spec
+          <cbfinc.geometry.motion.MotionValidator.compiled_spec>`: a world without compiled
+          constants, a certified contact tolerance not above GJK's contact distance, ...);
+        * the controller: it must be the clipped LQR without an observation
+          (:class:`~cbfinc.compiled.LqrSpec`) or a CBF-QP filter of a state CBF over it
+          (:class:`~cbfinc.compiled.CbfQpSpec`), whose hook is the observation of the scene
+          clearance (:class:`~cbfinc.compiled.SceneClearanceSpec`) of the validator's world.
+        """
+        if not USE_NUMBA:
+            return NotCompiled("kernels", "numba is off (CBFINC_KERNELS=numpy)")
+        checks = spec_of(validator, "validator")
+        if isinstance(checks, NotCompiled):
+            return checks
+        control = spec_of(controller, "controller")
+        if isinstance(control, NotCompiled):
+            return control
+        if isinstance(control, LqrSpec):
+            if observe is not None:
+                return NotCompiled("observation", "the compiled LQR roll-out observes "
+                                                  "nothing, but the steer has an observe hook")
+            return cls(validator, checks, control)
+        if not isinstance(control, CbfQpSpec):
+            return NotCompiled("controller", f"{type(controller).__name__}'s compiled form "
+                                             f"({type(control).__name__}) is not one the "
+                                             "roll-out loop runs")
+        seen = _observation_spec(observe)
+        if isinstance(seen, NotCompiled):
+            return seen
+        if not isinstance(seen, SceneClearanceSpec):
+            return NotCompiled("observation", f"its compiled form ({type(seen).__name__}) is "
+                                              "not the scene clearance the state CBF takes")
+        if seen.world is not validator.world:
+            return NotCompiled("observation", "it observes another world than the "
+                                              "validator's")
+        return cls(validator, checks, control.nominal, control)
 
     def run(self, k: int, total: int, sub: int, rollout, h_steps: np.ndarray,
             corr: np.ndarray, dist: np.ndarray, arc: np.ndarray, goal: np.ndarray,
             ev_f: np.ndarray, ev_i: np.ndarray, coarse: bool = True
             ) -> tuple[int, int, float, int]:
-        """:func:`rollout_numba` from sim step ``k`` on ``rollout``'s arrays (``coarse``: the
-        steer's ``coarse_check``, used by a certified validator); adds to the
+        """:func:`rollout_numba` from sim step ``k`` on ``rollout``'s arrays (a
+        :class:`~cbfinc.control.rollout.ZohRollout` that stops at the joint limits;
+        ``coarse``: the steer's ``coarse_check``, used by a certified validator); adds to the
         validator's ``checks`` and ``certified``, and leaves the world as the last observation
         would have (its time, its remembered distance). Returns (k, code, online time [s],
         control steps decided)."""
+        held = rollout.compiled_spec()
+        if held.limit_mode != LIMITS_STOP:
+            raise InvalidInputError("rollout: the compiled loop needs a roll-out that stops "
+                                    "at the joint limits")
         out = self._out
         out[:] = 0.0
         out[LAST_OBSERVED] = -1.0
         k_end, code = rollout_numba(
             k, total, sub, self.learned, rollout.states, rollout.controls, rollout.times,
-            h_steps, corr, dist, arc, rollout._offsets, rollout._lower, rollout._upper, goal,
+            h_steps, corr, dist, arc, held.offsets, held.lower, held.upper, goal,
             ev_f, ev_i, self._certified, bool(coarse), self._val_f, self._reach,
             *self._world_args, *self._filter_args, out)
         if code == ASK_PYTHON:
@@ -388,8 +427,7 @@ class FusedRollout:
         rollout.steps = k_end
         observed = int(out[LAST_OBSERVED])
         if observed >= 0:
-            t = float(rollout.times[observed])
-            self.world.set_time(t)
-            self.world._remember_scene_distance(rollout.states[observed],
-                                                float(out[LAST_DISTANCE]))
+            self.world.note_scene_distance(rollout.states[observed],
+                                           float(rollout.times[observed]),
+                                           float(out[LAST_DISTANCE]))
         return k_end, code, float(out[ONLINE]), int(out[STEPS])

@@ -33,6 +33,7 @@ from cbfinc._checks import instance
 from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
 from cbfinc._checks import vector as _vector
+from cbfinc.compiled import NotCompiled
 from cbfinc.control._rollout_kernels import NO_EVENT, STALLED, STUCK, first_event
 from cbfinc.control._rollout_kernels import warm_up_once as warm_rollout_kernels
 from cbfinc.control.controller import Controller
@@ -306,11 +307,13 @@ class ControllerSteer:
     verdicts, less work. Set ``coarse_check=False`` to check step by step always.
 
     The per-step bookkeeping (integration, joint limits, goal / stuck / stall tests) runs in
-    compiled kernels (``control/_rollout_kernels.py``), the same for every controller. For the
-    two steers Table I times (the nominal LQR, and the learned CBF-QP filter on the signed
-    distance observation) with the discrete validator, whole runs of control steps go through
-    one compiled loop (``planning/_fused_rollout.py``) that calls the same kernels, handing
-    back to the step-by-step code wherever coal must decide: the same edges and counts.
+    compiled kernels (``control/_rollout_kernels.py``), the same for every controller. Where
+    the controller, its observation and the validator each have a compiled form (their
+    ``compiled_spec()``: the nominal LQR, or the learned CBF-QP filter on the signed distance
+    observation, with either validator), whole runs of control steps go through one compiled
+    loop (``planning/_fused_rollout.py``) that calls the same kernels, handing back to the
+    step-by-step code wherever coal must decide: the same edges and counts. Elsewhere
+    :attr:`fallback_reason` names the part that keeps the steer off it.
 
     Args:
         controller: any :class:`~cbfinc.control.Controller`; None: the nominal LQR for the
@@ -385,7 +388,8 @@ class ControllerSteer:
         self.observe = observe
         self.coarse_check = bool(coarse_check)
         self._lqr: tuple[Robot, LqrController] | None = None
-        self._fused: tuple[tuple, FusedRollout | None] | None = None
+        # (key, the loop or why there is none, the loop or None): see compiled_loop
+        self._fused: tuple[tuple, FusedRollout | NotCompiled, FusedRollout | None] | None = None
         self._events: tuple[tuple, np.ndarray, np.ndarray] | None = None
         self.control_steps = 0
         # the roll-out's compiled kernels, loaded before the first timed extension
@@ -414,17 +418,36 @@ class ControllerSteer:
             self._events = (key, np.array(key[:3]), np.array(key[3:], dtype=np.int64))
         return self._events[1], self._events[2]
 
+    def compiled_loop(self, validator: MotionValidator) -> FusedRollout | NotCompiled:
+        """The compiled roll-out loop this steer runs with ``validator``
+        (:class:`~cbfinc.planning._fused_rollout.FusedRollout`, composed from the controller's,
+        the observation's and the validator's ``compiled_spec()``), or a
+        :class:`~cbfinc.compiled.NotCompiled` naming the part without a compiled form (then
+        every control step runs in Python). Kept while the controller, hook, validator, world,
+        robot and settings stay the same objects."""
+        self._fused_loop(validator.world.robot, validator)
+        return self._fused[1]
+
+    @property
+    def fallback_reason(self) -> str | None:
+        """Why the last validator this steer extended with (see :meth:`compiled_loop`) keeps
+        its control steps off the compiled loop, e.g. ``"observation: ..."``; None where the
+        loop runs (or before the first extension)."""
+        if self._fused is None or self._fused[2] is not None:
+            return None
+        return str(self._fused[1])
+
     def _fused_loop(self, robot: Robot, validator: MotionValidator) -> FusedRollout | None:
-        """The compiled loop for this steer with ``validator`` (None where it does not apply),
-        kept while the controller, hook, validator and world stay the same objects."""
+        """The compiled loop for this steer with ``validator``, None where it does not apply
+        (the reason: :attr:`fallback_reason`)."""
         key = (self.controller, self.observe, validator, validator.world, robot,
                validator.settings)
         if self._fused is None or any(a is not b for a, b in zip(self._fused[0], key,
                                                                   strict=True)):
-            lqr = self._controller_for(robot) if self.controller is None else None
-            self._fused = (key, FusedRollout.for_steer(self.controller, self.observe, validator,
-                                                       lqr))
-        return self._fused[1]
+            found = FusedRollout.for_steer(self._controller_for(robot), self.observe,
+                                           validator)
+            self._fused = (key, found, None if isinstance(found, NotCompiled) else found)
+        return self._fused[2]
 
     def extend(self, q_from: np.ndarray, t_from: float, target: np.ndarray,
                validator: MotionValidator, rng: np.random.Generator, is_goal: bool = False

@@ -1,0 +1,29 @@
+"""The compiled fast path's interface (see :mod:`cbfinc.compiled.specs`)."""
+
+from cbfinc.compiled.specs import (
+    CbfQpSpec,
+    LqrSpec,
+    NotCompiled,
+    RolloutSpec,
+    SceneClearanceSpec,
+    StateMlpSpec,
+    ValidatorSpec,
+    WorldSpec,
+    not_overridden,
+    overridden,
+    spec_of,
+)
+
+__all__ = [
+    "CbfQpSpec",
+    "LqrSpec",
+    "NotCompiled",
+    "RolloutSpec",
+    "SceneClearanceSpec",
+    "StateMlpSpec",
+    "ValidatorSpec",
+    "WorldSpec",
+    "not_overridden",
+    "overridden",
+    "spec_of",
+]

@@ -1,0 +1,205 @@
+"""The compiled fast path's interface: what each part hands the compiled kernels.
+
+A part that can run compiled (the world, the motion validator, the observation, the barrier,
+the nominal LQR, the CBF-QP filter, the roll-out buffers) says so through a public
+``compiled_spec()`` method. It returns a small typed spec of the arrays and constants the
+kernels need, or a :class:`NotCompiled` that names the part and says why it has no compiled
+form (numba off, a setting the kernels do not model, a subclass that overrides what the
+kernels replace, ...). Consumers (the CBF-QP filter's fused step, the fused roll-out of
+:mod:`cbfinc.planning._fused_rollout`) compose only these specs: no private attribute of a part
+is read, and no exact type test picks the path, so a new part joins the fast path by
+implementing ``compiled_spec()``, and a part that misses it is told why
+(``ControllerSteer.fallback_reason``).
+
+This module is the lowest layer of the fast path: it imports NumPy only, so that every layer
+(geometry, control, cbf, planning) can build and read specs without importing another.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class NotCompiled:
+    """Why a part (or a composition of parts) has no compiled form.
+
+    Attributes:
+        part: the part at fault, as a role: ``"kernels"``, ``"world"``, ``"validator"``,
+            ``"observation"``, ``"barrier"``, ``"nominal"``, ``"filter"``, ``"controller"``.
+        reason: one line, naming the class and the setting that keeps it off the kernels.
+    """
+
+    part: str
+    reason: str
+
+    def __str__(self) -> str:
+        return f"{self.part}: {self.reason}"
+
+
+def spec_of(obj: Any, part: str) -> Any:
+    """``obj.compiled_spec()``, or a :class:`NotCompiled` for ``part`` when ``obj`` has no such
+    method (any class that does not declare a compiled form)."""
+    method = getattr(obj, "compiled_spec", None)
+    if not callable(method):
+        return NotCompiled(part, f"{type(obj).__name__} has no compiled form "
+                                 "(no compiled_spec method)")
+    return method()
+
+
+def overridden(obj: Any, base: type) -> list[str]:
+    """The methods and properties of ``base`` (dunders and ``compiled_spec`` apart) that
+    ``type(obj)`` redefines.
+
+    A part's spec describes what ``base``'s own methods compute; a subclass that redefines one
+    of them computes something else, so its inherited ``compiled_spec`` must not stand for it
+    (it declares its own compiled form, or none)."""
+    cls = type(obj)
+    if cls is base:
+        return []
+    names = []
+    for name, value in vars(base).items():
+        if name.startswith("__") or name == "compiled_spec" or not (callable(value) or isinstance(
+                value, (property, staticmethod, classmethod))):
+            continue
+        # the first class of the MRO that defines the name: base itself, or a redefinition
+        owner = next(k for k in cls.__mro__ if name in vars(k))
+        if owner is not base:
+            names.append(name)
+    return names
+
+
+def not_overridden(obj: Any, base: type, part: str) -> NotCompiled | None:
+    """A :class:`NotCompiled` for ``part`` when ``type(obj)`` redefines a method of ``base``
+    (see :func:`overridden`), else None."""
+    names = overridden(obj, base)
+    if not names:
+        return None
+    return NotCompiled(part, f"{type(obj).__name__} redefines {', '.join(names)} of "
+                             f"{base.__name__}, which the kernels replace")
+
+
+# ----------------------------------------------------------------------------- geometry
+class WorldSpec(NamedTuple):
+    """A :class:`~cbfinc.geometry.world.CollisionWorld`'s compiled form.
+
+    Attributes:
+        constants: the :class:`~cbfinc.geometry._state_kernels.WorldConstants` (12 arrays, in
+            the order the kernels take them: pass as ``*constants``).
+        scene: whether any (body, obstacle) pair is checked (boxes or a floor).
+        self_pairs: whether any pair of robot bodies is checked.
+    """
+
+    constants: tuple
+    scene: bool
+    self_pairs: bool
+
+
+class ValidatorSpec(NamedTuple):
+    """A :class:`~cbfinc.geometry.motion.MotionValidator`'s compiled form.
+
+    Attributes:
+        certified: the certified method (else the discrete one).
+        resolution: the discrete check's step [rad].
+        v_max: the fastest box's speed [m/s] (0 without boxes).
+        margin: the scene margin [m].
+        contact_tolerance: the certified check's contact tolerance [m].
+        reach: (n,) float64 the robot's reach bound per joint [m/rad].
+        world: the world's :class:`WorldSpec`.
+    """
+
+    certified: bool
+    resolution: float
+    v_max: float
+    margin: float
+    contact_tolerance: float
+    reach: np.ndarray
+    world: WorldSpec
+
+
+class SceneClearanceSpec(NamedTuple):
+    """An observation whose ``observe(q, t)`` is ``world.clearance(q, t)``: the closest
+    robot-scene pair with ∂d/∂q (the state CBF's input), searched by the compiled scene search
+    of ``world``.
+
+    Attributes:
+        world: the :class:`~cbfinc.geometry.world.CollisionWorld` observed (a consumer that
+            runs the search itself leaves it as the query would:
+            :meth:`~cbfinc.geometry.world.CollisionWorld.note_scene_distance`).
+    """
+
+    world: Any
+
+
+# ----------------------------------------------------------------------------- control
+class StateMlpSpec(NamedTuple):
+    """A ReLU MLP h(q, d) (the state CBF) packed for the fused CBF-QP kernel.
+
+    Attributes:
+        weights: (L, W, W) every hidden layer's (out, in) matrix in the top-left corner of a
+            zero (W, W) block, W the widest layer side (input n + 1 included).
+        weights_t: the same transposed (the forward pass reads columns).
+        biases: (L, W).
+        dims: (L, 2) int64 (out, in) per hidden layer (the joint-limit normalisation folded
+            into the first).
+        w_out: (H_L,) the output layer's weights.
+        b_out: its bias.
+    """
+
+    weights: np.ndarray
+    weights_t: np.ndarray
+    biases: np.ndarray
+    dims: np.ndarray
+    w_out: np.ndarray
+    b_out: float
+
+    @property
+    def n_dof(self) -> int:
+        """Number of joints n (the first layer takes [q, d])."""
+        return int(self.dims[0, 1]) - 1
+
+
+class LqrSpec(NamedTuple):
+    """The per-joint clipped LQR u = clip(K (q_goal − q), −u_max, u_max).
+
+    Attributes:
+        gain: (n, n) float64 K [1/s].
+        u_max: (n,) float64 the box [rad/s].
+    """
+
+    gain: np.ndarray
+    u_max: np.ndarray
+
+
+class CbfQpSpec(NamedTuple):
+    """The CBF-QP filter of a state CBF over the clipped LQR (no L_f h: a static barrier).
+
+    Attributes:
+        barrier: the packed network.
+        nominal: the LQR (its ``u_max``: the filter's box).
+        alpha: α [1/s].
+        penalty: the slack price.
+    """
+
+    barrier: StateMlpSpec
+    nominal: LqrSpec
+    alpha: float
+    penalty: float
+
+
+class RolloutSpec(NamedTuple):
+    """A :class:`~cbfinc.control.rollout.ZohRollout`'s constant arrays for the hold kernel.
+
+    Attributes:
+        offsets: (substeps, 1) i·sim_dt [s].
+        lower, upper: (n,) joint limits [rad].
+        limit_mode: 0 none, 1 clip, 2 stop (the kernel's codes).
+    """
+
+    offsets: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    limit_mode: int
