@@ -60,6 +60,29 @@ class CollisionWorld:
         self.scene = scene
         self._model = robot.model
         self._data = robot.model.createData()
+        self._gm = self._geometry_model(robot, scene)
+        self._gd = pin.GeometryData(self._gm)
+        self._set_requests()
+        self._pack_bodies(robot)
+        self._allocate_outputs()
+        self._index_pairs()
+        self._links = [b.link for b in robot.bodies]
+        self._n_dof = robot.n_dof
+        self._use_kernels(_kernels.KERNELS)
+        self._set_compiled_constants()
+        self._P = self._checked_pose_view()
+        self._t = None
+        self._memo: tuple[bytes, float | None, float] | None = None
+        self._box_c = self._box_c0.copy()
+        self._update_box_offsets()
+        self.set_time(t)
+        _kernels.warm_up_once(self)
+
+    def _geometry_model(self, robot: Robot, scene) -> pin.GeometryModel:
+        """The robot's bodies, the scene's boxes and floor and the pairs to check, as one
+        pinocchio ``GeometryModel``; sets the box arrays, ``_scene_pair`` (B, n_cols) (the
+        pair id of each (body, obstacle column), -1: none; column n_boxes is the floor) and
+        ``_self_pair_index`` (S,)."""
         n_bodies = len(robot.bodies)
         gm = pin.GeometryModel()
         for b in robot.bodies:
@@ -107,8 +130,12 @@ class CollisionWorld:
         )
         for a, b in robot.self_pairs:
             gm.addCollisionPair(pin.CollisionPair(int(a), int(b)))
-        self._gm = gm
-        self._gd = pin.GeometryData(gm)
+        self._n_cols = n_cols
+        return gm
+
+    def _set_requests(self) -> None:
+        """coal's distance and collision requests, set for answers that depend on the query
+        only."""
         # A tight GJK tolerance: with coal's default (1e-6 relative) and pinocchio's warm start
         # from the previous query, distances depended on call history by ~1e-6 m and one
         # stale guess hid a 4 mm self-overlap; 1e-9 fixes both at no measurable cost. And no
@@ -131,6 +158,11 @@ class CollisionWorld:
         # overlapping pairs, so free queries cost the same.
         for req in self._gd.collisionRequests:
             req.enable_contact = True
+
+    def _pack_bodies(self, robot: Robot) -> None:
+        """The bodies' joints, bounding spheres and self pairs, and the boxes' constants, as
+        the kernels of :mod:`._kernels` take them."""
+        n_bodies = len(robot.bodies)
         self._body_joint = np.array([b.joint for b in robot.bodies], dtype=np.int64)
         self._body_joint_list = self._body_joint.tolist()
         self._body_center = np.array([b.sphere_center for b in robot.bodies], dtype=float)
@@ -148,14 +180,15 @@ class CollisionWorld:
         self._pairs_flat = self._scene_pair.ravel()
         self._scene_pid = self._pairs_flat.astype(np.int64)
         self._no_pid = np.empty(0, dtype=np.int64)
-        self._n_cols = n_cols
         # per box: rotation (row by row), centre in the box frame (set by _update_box_offsets),
         # half extents
         self._box_f = np.zeros((self._n_boxes, 15))
         self._box_f[:, 0:9] = self._box_rot.reshape(-1, 9)
         self._box_f[:, 12:15] = self._box_half
-        # preallocated kernel outputs
-        n_slots = n_bodies * n_cols
+
+    def _allocate_outputs(self) -> None:
+        """The preallocated outputs of the bound-and-candidate kernels."""
+        n_slots = len(self._body_joint) * self._n_cols
         self._lb = np.empty(n_slots)
         self._cand_pid = np.empty(n_slots, dtype=np.int64)
         self._cand_lb = np.empty(n_slots)
@@ -164,12 +197,14 @@ class CollisionWorld:
         self._self_cand_pid = np.empty(n_self, dtype=np.int64)
         self._self_cand_lb = np.empty(n_self)
         self._hit_pid = np.empty(n_slots + n_self, dtype=np.int64)
-        # pair id -> (robot body, obstacle or other body) of the Clearance it would give
-        n_pairs = len(gm.collisionPairs)
+
+    def _index_pairs(self) -> None:
+        """pair id -> (robot body, obstacle or other body) of the Clearance it would give."""
+        n_pairs = len(self._gm.collisionPairs)
         self._pid_body = [0] * n_pairs
         self._pid_other = [0] * n_pairs
-        for i in range(n_bodies):
-            for k in range(n_cols):
+        for i in range(len(self._body_joint)):
+            for k in range(self._n_cols):
                 pid = int(self._scene_pair[i, k])
                 if pid >= 0:
                     self._pid_body[pid] = i
@@ -177,9 +212,9 @@ class CollisionWorld:
         for pid, a, b in zip(self._self_pid.tolist(), self._self_a.tolist(),
                              self._self_b.tolist(), strict=True):
             self._pid_body[pid], self._pid_other[pid] = a, b
-        self._links = [b.link for b in robot.bodies]
-        self._n_dof = robot.n_dof
-        self._use_kernels(_kernels.KERNELS)
+
+    def _set_compiled_constants(self) -> None:
+        """The constants of the compiled kernels (see :meth:`compiled_spec`)."""
         self._batch = self._batch_constants()
         self._search_constants = self._scene_search_constants()
         #: the constants of the compiled distance searches
@@ -187,13 +222,6 @@ class CollisionWorld:
         #: where coal searches
         self._world_constants = None if self._search_constants is None else self._batch
         self._spec: WorldSpec | None = None  # compiled_spec's, made on first use
-        self._P = self._checked_pose_view()
-        self._t = None
-        self._memo: tuple[bytes, float | None, float] | None = None
-        self._box_c = self._box_c0.copy()
-        self._update_box_offsets()
-        self.set_time(t)
-        _kernels.warm_up_once(self)
 
     def _use_kernels(self, kernels) -> None:
         """Bind the bound-and-candidate kernels (``_kernels.NUMBA`` or ``_kernels.NUMPY``)."""
