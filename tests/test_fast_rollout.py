@@ -293,6 +293,8 @@ for _ in range(10):
     assert np.array_equal(a.states, b.states) and a.collided == b.collided, "differs"
     n += a.steps
 assert v1.checks == v2.checks
+assert fast.fallback_reason.startswith("kernels: numba is off"), fast.fallback_reason
+assert qp.compiled_spec().part == "kernels" and "numba is off" in str(world.compiled_spec())
 print("ok", n)
 """
     here = Path(__file__).parent

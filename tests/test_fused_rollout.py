@@ -216,6 +216,50 @@ def test_a_new_controller_with_a_compiled_spec_joins_the_loop() -> None:
     assert fast.control_steps == slow.control_steps > 0
 
 
+@needs_numba
+def test_each_part_declares_its_compiled_form() -> None:
+    """The public specs: the world's constants and pair flags, the validator's settings over
+    them, the observation of that world, the filter over the barrier's network and the LQR;
+    a subclass that redefines a check, or settings the kernels do not model, get a
+    NotCompiled naming the part."""
+    from cbfinc.compiled import CbfQpSpec, NotCompiled, SceneClearanceSpec, overridden
+
+    robot = load_robot("panda")
+    scene = get_profile(robot).problem_set("hard").problems[0].scene
+    world = CollisionWorld(robot, scene)
+    spec = world.compiled_spec()
+    assert spec.scene and spec.self_pairs and len(spec.constants) == 12
+    assert world.compiled_spec() is spec  # made once
+    settings = MotionCheckSettings(method="discrete", resolution=0.02, margin=0.01)
+    checks = MotionValidator(world, settings).compiled_spec()
+    assert (checks.certified, checks.resolution, checks.margin) == (False, 0.02, 0.01)
+    assert checks.world is spec and np.array_equal(checks.reach, robot.reach)
+    assert MotionValidator(world).compiled_spec().certified
+    observed = SignedDistanceObservation(world).compiled_spec()
+    assert isinstance(observed, SceneClearanceSpec) and observed.world is world
+    learned = _steer("learned", robot, world, None)
+    filt = learned.controller.compiled_spec()
+    assert isinstance(filt, CbfQpSpec) and filt.barrier.n_dof == robot.n_dof
+    assert np.array_equal(filt.nominal.u_max, robot.u_max)
+
+    class Blocking(MotionValidator):
+        def segment_valid(self, q0, q1, t0=0.0, t1=None):
+            return False
+
+    assert overridden(Blocking(world), MotionValidator) == ["segment_valid"]
+    refused = Blocking(world).compiled_spec()
+    assert isinstance(refused, NotCompiled) and refused.part == "validator"
+    assert "segment_valid" in refused.reason
+    steer = ControllerSteer()
+    assert steer.compiled_loop(Blocking(world)).part == "validator"
+    assert "Blocking redefines segment_valid" in steer.fallback_reason
+    # the world's compiled searches switched off (as tests/test_scene_search.py does)
+    off = CollisionWorld(robot, scene)
+    off._search_constants = off._world_constants = None
+    assert off.compiled_spec().part == "world"
+    assert steer.compiled_loop(MotionValidator(off)).part == "world"
+
+
 def test_control_does_not_import_cbf() -> None:
     """The CBF-QP kernel takes the barrier's packed network from the barrier's own
     ``compiled_spec()``: no module of cbfinc.control imports cbfinc.cbf (a layer above)."""
