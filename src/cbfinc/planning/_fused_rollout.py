@@ -24,6 +24,13 @@ Both with either validator:
 
 and the roll-out kernels of :mod:`cbfinc.control._rollout_kernels`.
 
+The loop is composed from the parts' public ``compiled_spec()`` (:mod:`cbfinc.compiled`): the
+validator's (with the world's constants), the controller's (the LQR's, or the CBF-QP filter's
+over the barrier's packed network) and the observation's; no private attribute of a part is
+read and no exact type test picks the path. Where a part has no compiled form,
+:meth:`FusedRollout.for_steer` returns its :class:`~cbfinc.compiled.NotCompiled` and the steer
+reports it (``ControllerSteer.fallback_reason``).
+
 The loop hands a control step back to Python (:data:`ASK_PYTHON`) wherever coal must answer
 (a visited pair in contact during the observation; in the discrete check a pair that neither a
 bound nor GJK proves free, nor GJK proves colliding by >= 1 µm of certified depth; the
