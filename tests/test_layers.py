@@ -34,7 +34,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "cbfinc"
 #: facade over :mod:`cbfinc.methods`).
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),                     # the project's exception types
-    ("_checks", "files", "_numba"),  # argument checks, atomic file writes, the numba switch
+    ("_checks", "files", "_numba", "compiled"),  # argument checks, atomic file writes, the
+                                     # numba switch, the compiled parts' spec types
     ("infra",),                      # run infrastructure: executor, locks, resumable rows
     ("robots",),                     # kinematics and collision bodies
     ("scene",),                      # boxes, scenes, generators, the scene format
@@ -50,13 +51,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("cli",),                        # `cbfinc ...`
 )
 
-#: Upward imports still present that other branches remove: (importer, imported) -> who.
-#: Each must still exist (a stale entry fails the test, so the list only shrinks).
-KNOWN_UPWARD: dict[tuple[str, str], str] = {
-    # the compiled CBF-QP kernel reads the state barrier and its network: engineer "fast" fixes it
-    ("cbfinc.control._cbf_qp_kernel", "cbfinc.cbf.barrier"): "fast",
-    ("cbfinc.control._cbf_qp_kernel", "cbfinc.cbf.numpy_mlp"): "fast",
-}
+#: Upward imports tolerated for now: (importer, imported) -> why. Empty: the layers only call
+#: down. Each entry must still exist (a stale entry fails the test, so the list only shrinks).
+KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 
 
 # ------------------------------------------------------------------ the graph
