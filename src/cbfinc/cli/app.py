@@ -9,7 +9,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from cbfinc.cli import imitation, plan, problems, runs, slices, train_rl, view
+from cbfinc.cli import docs, imitation, plan, problems, runs, slices, train_rl, view
 from cbfinc.cli._args import (
     _MAX_MESSAGE,
     _MAX_WORKERS,
@@ -316,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     bc.add_argument("--quiet", action="store_true", help="no progress bar")
     bc.set_defaults(func=runs._cmd_bench_controller)
     imitation.add_parsers(sub)
+    docs.add_parser(sub)
     return p
 
 

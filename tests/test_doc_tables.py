@@ -1,0 +1,65 @@
+"""The generated tables of the docs equal what their shipped rows give (cbfinc docs tables)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from cbfinc.cli import main
+from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.experiments import doc_tables
+from cbfinc.experiments.doc_tables import TABLES, check_docs, marker, rebuild, used_tables
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_generated_table_equals_its_rows():
+    """The check that keeps every figure of a generated table equal to its rows."""
+    assert check_docs(ROOT) == []
+
+
+def test_every_generator_is_used_and_its_sources_are_shipped():
+    assert used_tables(ROOT) == set(TABLES)
+    for table in TABLES.values():
+        for source in table.sources:
+            assert (ROOT / source).is_file(), (table.name, source)
+
+
+def _doc(name: str, body: str) -> str:
+    return f"# x\n\ntext\n{marker(name)}\n{body}\n{doc_tables._END}\nmore text\n"
+
+
+def test_a_changed_figure_is_rebuilt_and_the_text_around_it_kept():
+    good = TABLES["control_step"].render(ROOT)
+    assert "| **" in good  # the total line, from benchmarks/results/control_step.csv
+    wrong = good.replace(good.splitlines()[2].split("|")[2], " 1.0 ", 1)
+    assert wrong != good
+    assert rebuild(_doc("control_step", wrong), ROOT) == _doc("control_step", good)
+
+
+def test_bad_markers_are_refused():
+    with pytest.raises(InvalidInputError, match="unknown table"):
+        rebuild("<!-- table: nope source=x -->\n|a|\n<!-- end table -->", ROOT)
+    with pytest.raises(InvalidInputError, match="source must be"):
+        rebuild("<!-- table: control_step source=other.csv -->\n|a|\n<!-- end table -->",
+                ROOT)
+    with pytest.raises(FileFormatError, match="has no"):
+        rebuild(f"{marker('control_step')}\n|a|\n", ROOT)
+    with pytest.raises(FileFormatError, match="must read"):
+        rebuild("<!-- table: control_step -->\n|a|\n<!-- end table -->", ROOT)
+
+
+def test_the_command_checks_and_rewrites(tmp_path, capsys):
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "benchmarks/results").mkdir(parents=True)
+    shutil.copy(ROOT / "benchmarks/results/control_step.csv", tmp_path / "benchmarks/results")
+    doc = tmp_path / "docs/page.md"
+    doc.write_text(_doc("control_step", "| stale |"))
+    assert main(["docs", "tables", "--check", "--root", str(tmp_path)]) == 1
+    assert "docs/page.md" in capsys.readouterr().out
+    assert main(["docs", "tables", "--root", str(tmp_path)]) == 0
+    assert doc.read_text() == _doc("control_step", TABLES["control_step"].render(ROOT))
+    assert main(["docs", "tables", "--check", "--root", str(tmp_path)]) == 0
+    assert main(["docs", "tables", "--root", str(tmp_path / "nowhere")]) == 2
