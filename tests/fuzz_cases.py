@@ -93,7 +93,7 @@ def build_seeds(root: Path) -> dict[str, Path]:
                       np.linspace([0, 0.3, 0.2, 0], [1.5, 0.6, 0.4, 0], 4))
     traj.to_csv(s["traj_csv"])
     traj.to_json(s["traj_json"])
-    with gzip.open(REPO / "docs" / "table1_rows.jsonl.gz", "rt") as fh:
+    with gzip.open(REPO / "data" / "table1_rows.jsonl.gz", "rt") as fh:
         rows = [line for line in fh if '"difficulty": "easy"' in line
                 and '"robot": "magician"' in line and '"index": 0,' in line]
     s["rows"].write_text("".join(rows))  # one problem, every method x seed: a full report

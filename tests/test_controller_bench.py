@@ -270,7 +270,7 @@ def test_csv_summary_round_trips_and_redraws(tmp_path):
         read_csv_summary,
     )
 
-    shipped = Path(__file__).resolve().parents[1] / "docs" / "controller.csv"
+    shipped = Path(__file__).resolve().parents[1] / "data" / "controller.csv"
     summary = read_csv_summary(shipped)
     assert summary.cells and format_csv(summary) == shipped.read_text()
     assert main(["--csv", str(shipped), "--png", str(tmp_path / "f.png")]) == 0

@@ -63,3 +63,45 @@ def test_the_command_checks_and_rewrites(tmp_path, capsys):
     assert doc.read_text() == _doc("control_step", TABLES["control_step"].render(ROOT))
     assert main(["docs", "tables", "--check", "--root", str(tmp_path)]) == 0
     assert main(["docs", "tables", "--root", str(tmp_path / "nowhere")]) == 2
+
+
+def _count(path: Path) -> int:
+    """JSON lines of a .jsonl.gz, data lines of a .csv."""
+    import gzip
+
+    if path.suffix == ".gz":
+        with gzip.open(path, "rt") as f:
+            return sum(1 for line in f if line.strip())
+    return sum(1 for line in path.read_text().splitlines() if line.strip()) - 1
+
+
+def test_the_data_manifest_lists_every_file_with_its_row_count():
+    import fnmatch
+    import re
+
+    data = ROOT / "data"
+    entries = {}
+    for line in (data / "MANIFEST.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if line.startswith("| ") and len(cells) == 4 and cells[0] not in ("file",):
+            entries[cells[0].replace("&lt;robot&gt;", "{robot}")] = cells[3]
+    on_disk = sorted(str(p.relative_to(data)) for p in data.rglob("*")
+                     if p.is_file() and p.name != "MANIFEST.md")
+    for name in on_disk:
+        assert any(fnmatch.fnmatch(name, e.replace("{robot}", "*")) for e in entries), name
+    checked = 0
+    for entry, count in entries.items():
+        if count == "–":
+            continue
+        if "{robot}" not in entry:
+            assert _count(data / entry) == int(count), entry
+            checked += 1
+            continue
+        per_robot = {r: int(n) for n, r in re.findall(r"(\d+) \((\w+)\)", count)}
+        if count.endswith("per robot"):
+            per_robot = dict.fromkeys(("panda", "magician"), int(count.split()[0]))
+        assert per_robot, entry
+        for robot, n in per_robot.items():
+            assert _count(data / entry.format(robot=robot)) == n, (entry, robot)
+            checked += 1
+    assert checked >= 25

@@ -326,12 +326,12 @@ def test_read_rows_refuses_a_bad_field(tmp_path, text, match):
 
 
 def test_shipped_rows_reproduce_the_shipped_report(tmp_path):
-    docs = Path(__file__).parents[1] / "docs"
-    rows = read_rows(docs / "table1_rows.jsonl.gz")
+    data = Path(__file__).parents[1] / "data"
+    rows = read_rows(data / "table1_rows.jsonl.gz")
     assert len(rows) == 24000
     paths = write_report(rows, tmp_path)
-    assert paths["md"].read_text() == (docs / "table1.md").read_text()
-    assert paths["csv"].read_text() == (docs / "table1.csv").read_text()
+    assert paths["md"].read_text() == (data / "table1.md").read_text()
+    assert paths["csv"].read_text() == (data / "table1.csv").read_text()
 
 
 @pytest.mark.parametrize(("value", "match"), [

@@ -7,8 +7,8 @@ from pathlib import Path
 from cbfinc.experiments.table1_combine import combine_rows, main
 from cbfinc.experiments.table1_rows import read_rows
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
-HCBF, SIL = DOCS / "table1_hcbf_rows.jsonl.gz", DOCS / "table1_sil_rows.jsonl.gz"
+DATA = Path(__file__).resolve().parents[1] / "data"
+HCBF, SIL = DATA / "table1_hcbf_rows.jsonl.gz", DATA / "table1_sil_rows.jsonl.gz"
 
 
 def test_combine_keeps_the_first_row_of_a_trial_and_filters():

@@ -124,7 +124,7 @@ def test_view_sources_problem_and_table1_row(magician_robot, tmp_path) -> None:
     _, _, still = resolve_view(argparse.Namespace(**parser_args))
     assert len(still.times) == 2  # start and goal
     # the first Table I row: magician easy index 0, rrt, seed 0; planned again the same way
-    with gzip.open(ROOT / "docs" / "table1_rows.jsonl.gz", "rt") as f:
+    with gzip.open(ROOT / "data" / "table1_rows.jsonl.gz", "rt") as f:
         row = json.loads(f.readline())
     rows = tmp_path / "rows.jsonl"
     rows.write_text(json.dumps(row) + "\n")

@@ -201,7 +201,7 @@ def add_parser(sub) -> None:
     v.add_argument("--planner", default=None, help="plan --problem with this method first")
     v.add_argument("--seed", type=int, default=0, help="the planner's seed (default 0)")
     v.add_argument("--row", default=None, metavar="FILE:LINE",
-                   help="re-plan and show a Table I row, e.g. docs/table1_rows.jsonl.gz:12")
+                   help="re-plan and show a Table I row, e.g. data/table1_rows.jsonl.gz:12")
     v.add_argument("--host", default="127.0.0.1", help="address to listen on (default local)")
     v.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free)")
     v.add_argument("--no-browser", action="store_true", help="do not open a browser")

@@ -307,7 +307,7 @@ def format_csv(summary: ControllerSummary) -> str:
 
 def read_csv_summary(path: str | os.PathLike) -> ControllerSummary:
     """The cells of a :func:`format_csv` file (no comparisons): how the figure of several
-    runs' summaries (``docs/controller.csv``) is redrawn without their rows.
+    runs' summaries (``data/controller.csv``) is redrawn without their rows.
 
     Raises:
         FileFormatError: a file whose columns are not those :func:`format_csv` writes.

@@ -31,7 +31,7 @@ from cbfinc import files
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 #: Where the shipped rows and run logs live, relative to the repository root.
-DATA = "docs"
+DATA = "data"
 
 _BEGIN = re.compile(r"^<!-- table: (?P<name>[a-z0-9_]+) source=(?P<source>\S+) -->$")
 _END = "<!-- end table -->"

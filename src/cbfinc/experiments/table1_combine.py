@@ -1,6 +1,6 @@
 """One Table I report from the rows of several runs: ``python -m …table1_combine``.
 
-Each method's Table I rows come from the run that made them (``docs/table1_*rows.jsonl.gz``),
+Each method's Table I rows come from the run that made them (``data/table1_*rows.jsonl.gz``),
 and every run plans the same shipped problems with the same seeds and random streams, so rows
 of different runs pair up by trial (robot, difficulty, problem index, method, seed). This
 module reads several rows files, keeps the first row of each trial, restricts them to the
@@ -12,7 +12,7 @@ the hash of the model its rows were made with, checked when that run was resumed
 Example (the complete Table I of docs/results.md)::
 
     python -m cbfinc.experiments.table1_combine --limit 400 --seeds 0,1,2 \\
-        --rows docs/table1_rows.jsonl.gz,docs/table1_sil_rows.jsonl.gz,... --out runs/t1_all
+        --rows data/table1_rows.jsonl.gz,data/table1_sil_rows.jsonl.gz,... --out runs/t1_all
 """
 
 from __future__ import annotations
