@@ -20,11 +20,15 @@ def test_every_generated_table_equals_its_rows():
     assert check_docs(ROOT) == []
 
 
+def test_the_user_guide_fits_its_budget():
+    assert (ROOT / "docs" / "guide.md").stat().st_size <= 60_000
+
+
 def test_every_generator_is_used_and_its_sources_are_shipped():
     assert used_tables(ROOT) == set(TABLES)
     for table in TABLES.values():
         for source in table.sources:
-            assert (ROOT / source).is_file(), (table.name, source)
+            assert (ROOT / source).exists(), (table.name, source)
 
 
 def _doc(name: str, body: str) -> str:
@@ -105,3 +109,33 @@ def test_the_data_manifest_lists_every_file_with_its_row_count():
             assert _count(data / entry.format(robot=robot)) == n, (entry, robot)
             checked += 1
     assert checked >= 25
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading."""
+    import re
+
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_the_docs_links_resolve():
+    """Every relative link of README.md and docs/ names a file that exists and, with a
+    ``#anchor``, a heading of that file (the moves of data/ and history/ broke none)."""
+    import re
+
+    link = re.compile(r"\]\(([^)\s]+)\)")
+    bad = []
+    for doc in doc_tables.doc_files(ROOT) + [ROOT / "data" / "MANIFEST.md"]:
+        text = re.sub(r"```.*?```", "", doc.read_text(), flags=re.S)
+        for target in link.findall(text):
+            if re.match(r"[a-z]+:", target):
+                continue
+            path, _, anchor = target.partition("#")
+            dest = (doc.parent / path).resolve() if path else doc
+            if not dest.exists():
+                bad.append(f"{doc.relative_to(ROOT)}: {target}")
+            elif anchor and dest.suffix == ".md":
+                heads = {_slug(h) for h in re.findall(r"^#+ (.*)$", dest.read_text(), re.M)}
+                if anchor not in heads:
+                    bad.append(f"{doc.relative_to(ROOT)}: {target}")
+    assert bad == []

@@ -29,6 +29,7 @@ import numpy as np
 
 from cbfinc import files
 from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.experiments.doc_reference import api_reference, cli_reference
 
 #: Where the shipped rows and run logs live, relative to the repository root.
 DATA = "data"
@@ -39,8 +40,9 @@ _END = "<!-- end table -->"
 
 @dataclass(frozen=True)
 class DocTable:
-    """One generated table: its ``name`` (the marker's), the files it reads (relative to the
-    repository root) and ``render(root) -> Markdown`` (the block's text, without markers)."""
+    """One generated table: its ``name`` (the marker's), the files (or, for the code's own
+    references, the source folders) it reads, relative to the repository root, and
+    ``render(root) -> Markdown`` (the block's text, without markers)."""
 
     name: str
     sources: tuple[str, ...]
@@ -308,9 +310,7 @@ _STAGES = {
 
 def _control_step(root: Path) -> str:
     """benchmarks/results/control_step.csv as the stage table (medians and means, µs)."""
-    path = root / "benchmarks/results/control_step.csv"
-    text = files.read_bytes(path, "benchmark rows", max_bytes=2**20).decode()
-    rows = list(csv.DictReader(text.splitlines()))
+    rows = _csv_rows(root / "benchmarks/results/control_step.csv")
     n = {r["n"] for r in rows}
     lines = [f"| stage ({', '.join(sorted({r['robot'] for r in rows}))}, "
              f"{', '.join(sorted(n))} steps) | median µs | mean µs |", "|---|---:|---:|"]
@@ -323,12 +323,26 @@ def _control_step(root: Path) -> str:
     return "\n".join(lines)
 
 
+def _startup(root: Path) -> str:
+    """benchmarks/results/startup.csv: median (max) seconds to the answer and to the exit."""
+    rows = _csv_rows(root / "benchmarks/results/startup.csv")
+    lines = ["| variant | runs | answer printed [s] | process exit [s] |", "|---|---:|---:|---:|"]
+    for r in rows:
+        variant = r["variant"].replace("--no-figures --no-replay", "`--no-figures --no-replay`")
+        lines.append(f"| {variant} | {r['runs']} | {float(r['answer_median_s']):.2f} "
+                     f"({float(r['answer_max_s']):.2f}) | {float(r['exit_median_s']):.2f} "
+                     f"({float(r['exit_max_s']):.2f}) |")
+    return "\n".join(lines)
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    text = files.read_bytes(path, "benchmark rows", max_bytes=2**22).decode()
+    return list(csv.DictReader(text.splitlines()))
+
+
 def _goal_join(root: Path) -> str:
     """benchmarks/results/goal_join.csv: how often the exact-goal join was blocked."""
-    path = root / "benchmarks/results/goal_join.csv"
-    text = files.read_bytes(path, "benchmark rows", max_bytes=2**22).decode()
-    rows = list(csv.DictReader(text.splitlines()))
-    return _goal_join_table(rows)
+    return _goal_join_table(_csv_rows(root / "benchmarks/results/goal_join.csv"))
 
 
 def _goal_join_table(rows: Sequence[Mapping[str, str]]) -> str:
@@ -373,6 +387,8 @@ def _tables() -> dict[str, DocTable]:
                  _arena_budgets("arena_100")),
         DocTable("arena_100_summary", (f"{DATA}/arena/arena_100_rows.jsonl.gz",),
                  _arena_summary("arena_100")),
+        DocTable("arena_small_summary", (f"{DATA}/arena/arena_small_rows.jsonl.gz",),
+                 _arena_summary("arena_small")),
         DocTable("families", (_t1("table1_families"),), _families),
         DocTable("families_ocbf", (_t1("table1_families"), _t1("table1_families_ocbf")),
                  _families_ocbf),
@@ -395,6 +411,9 @@ def _tables() -> dict[str, DocTable]:
                          difficulties=("hard",))),
         DocTable("control_step", ("benchmarks/results/control_step.csv",), _control_step),
         DocTable("goal_join", ("benchmarks/results/goal_join.csv",), _goal_join),
+        DocTable("startup", ("benchmarks/results/startup.csv",), _startup),
+        DocTable("api_reference", ("src/cbfinc",), api_reference),
+        DocTable("cli_reference", ("src/cbfinc/cli",), cli_reference),
     ]
     return {x.name: x for x in t}
 
