@@ -298,6 +298,58 @@ def _controller(root: Path) -> str:
     return "\n".join(_table_lines(text)[0])
 
 
+# ---------------------------------------------------------------------------------- training
+def _cbf_rates(runs: Sequence[tuple[str, str]], *, epochs: bool) -> Callable[[Path], str]:
+    """The validation satisfaction rates of the best epoch (lowest validation loss) of each
+    training log ``data/training/<run>/history.csv``, labelled ``label``; with ``epochs``,
+    also the epochs (best) and the summed epoch times."""
+
+    def render(root: Path) -> str:
+        head = "| robot | safe | unsafe | descent |" + (
+            " epochs (best) | training time (sum of the epochs) |" if epochs else "")
+        lines = [head + " paper |", "|---|---:|---:|---:|" + ("---|---:|" if epochs else "")
+                 + "---|"]
+        for run, label in runs:
+            rows = _csv_rows(root / f"{DATA}/training/{run}/history.csv")
+            best = min(rows, key=lambda r: float(r["val_total"]))
+            rates = " | ".join(f"{100 * float(best[f'val_sat_{k}']):.2f} %"
+                               for k in ("safe", "unsafe", "descent"))
+            extra = (f" {len(rows)} ({best['epoch']}) | "
+                     f"{sum(float(r['seconds']) for r in rows):.0f} s |") if epochs else ""
+            lines.append(f"| {label} | {rates} |{extra} {'> 97 %' if epochs else '> 99 %'} |")
+        return "\n".join(lines)
+
+    return render
+
+
+_BARRIERS = {"scbf-rrt": "sCBF-INF", "ocbf-rrt": "oCBF-INF (full cloud)",
+             "hcbf-rrt": "hCBF (1 − min α)"}
+
+
+def _slices(root: Path) -> str:
+    """The agreement of sign(h) with the truth labels of the shipped barrier slices
+    (``docs/figures/slices_<robot>.json``): UNSAFE cells called unsafe, SAFE cells called safe,
+    and UNSAFE cells called safe as a share of all cells."""
+    lines = ["| slice | barrier | unsafe → h ≥ 0 | safe → h < 0 | false safe (of all cells) |",
+             "|---|---|---:|---:|---:|"]
+    for robot in ("panda", "magician"):
+        path = root / f"docs/figures/slices_{robot}.json"
+        s = files.loads_json(files.read_bytes(path, "slices summary", max_bytes=2**20),
+                             f"slices summary {path}")
+        cells = s["resolution"][0] * s["resolution"][1]
+        where = f"{robot.capitalize()} {s['scene'].split()[0]}, joints " \
+                f"{','.join(str(j) for j in s['joints'])}"
+        for method, m in s["methods"].items():
+            c = m["confusion"]
+            unsafe = c["unsafe"]["pred_safe"] + c["unsafe"]["pred_unsafe"]
+            safe = c["safe"]["pred_safe"] + c["safe"]["pred_unsafe"]
+            lines.append(f"| {where} | {_BARRIERS.get(method, m['label'])} | "
+                         f"{100 * c['unsafe']['pred_unsafe'] / unsafe:.2f} % | "
+                         f"{100 * c['safe']['pred_safe'] / safe:.2f} % | "
+                         f"{100 * c['unsafe']['pred_safe'] / cells:.2f} % |")
+    return "\n".join(lines)
+
+
 # ---------------------------------------------------------------------------------- benchmarks
 _STAGES = {
     "observe": "observation: exact clearance d, ∂d/∂q",
@@ -409,6 +461,16 @@ def _tables() -> dict[str, DocTable]:
                  _table1(_LIDAR_SOURCES, tables=(1,), baseline="ocbf-rrt", limit=200,
                          seeds=(0, 1, 2), methods=_LIDAR_METHODS[1:],
                          difficulties=("hard",))),
+        DocTable("scbf_rates", tuple(f"{DATA}/training/{r}/history.csv"
+                                     for r in ("panda", "magician")),
+                 _cbf_rates((("panda", "Panda"), ("magician", "Magician")), epochs=False)),
+        DocTable("ocbf_rates", tuple(f"{DATA}/training/{r}/history.csv"
+                                     for r in ("panda_ocbf", "magician_ocbf")),
+                 _cbf_rates((("panda_ocbf", "Panda"),
+                             ("magician_ocbf", "Magician (2 cm unsafe band, shipped)")),
+                            epochs=True)),
+        DocTable("slices", ("docs/figures/slices_panda.json", "docs/figures/slices_magician.json"),
+                 _slices),
         DocTable("control_step", ("benchmarks/results/control_step.csv",), _control_step),
         DocTable("goal_join", ("benchmarks/results/goal_join.csv",), _goal_join),
         DocTable("startup", ("benchmarks/results/startup.csv",), _startup),
