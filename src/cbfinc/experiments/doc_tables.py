@@ -387,6 +387,25 @@ def _startup(root: Path) -> str:
     return "\n".join(lines)
 
 
+def _rollout_step(root: Path) -> str:
+    """benchmarks/results/rollout_step.csv: median wall µs per control step, before and after,
+    per robot x steer x validator, and the speed-up."""
+    rows = _csv_rows(root / "benchmarks/results/rollout_step.csv")
+    us = {(r["robot"], r["steer"], r["validator"], r["tree"]): float(r["median_wall_us"])
+          for r in rows}
+    before, after = rows[0]["before"], rows[0]["git"]
+    lines = [f"| per control step, wall µs | before ({before}) | after ({after}) | speed-up |",
+             "|---|---:|---:|---:|"]
+    for validator in dict.fromkeys(r["validator"] for r in rows):
+        for robot in dict.fromkeys(r["robot"] for r in rows):
+            for steer in dict.fromkeys(r["steer"] for r in rows):
+                b, a = (us[(robot, steer, validator, k)] for k in ("before", "after"))
+                name = "LQR" if steer == "lqr" else steer
+                lines.append(f"| {robot.capitalize()}, {name}, {validator} | {b:.1f} | "
+                             f"**{a:.1f}** | {b / a:.{2 if b / a < 2 else 1}f}× |")
+    return "\n".join(lines)
+
+
 def _csv_rows(path: Path) -> list[dict[str, str]]:
     text = files.read_bytes(path, "benchmark rows", max_bytes=2**22).decode()
     return list(csv.DictReader(text.splitlines()))
@@ -474,6 +493,7 @@ def _tables() -> dict[str, DocTable]:
         DocTable("control_step", ("benchmarks/results/control_step.csv",), _control_step),
         DocTable("goal_join", ("benchmarks/results/goal_join.csv",), _goal_join),
         DocTable("startup", ("benchmarks/results/startup.csv",), _startup),
+        DocTable("rollout_step", ("benchmarks/results/rollout_step.csv",), _rollout_step),
         DocTable("api_reference", ("src/cbfinc",), api_reference),
         DocTable("cli_reference", ("src/cbfinc/cli",), cli_reference),
     ]
