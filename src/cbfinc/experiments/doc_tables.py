@@ -110,6 +110,32 @@ def _table1(sources: Sequence[str], *, tables: Sequence[int] = (0, 1), baseline:
     return render
 
 
+def _table1_targets(root: Path) -> str:
+    """Table I's hard sets against the issue's targets: SR gain, node saving, time ratio."""
+    from cbfinc.experiments.table1_report import summarise
+
+    comps = {k.robot: k for k in summarise(_table1_rows(root, [_t1("table1")])).comparisons
+             if k.difficulty == "hard" and k.candidate == "scbf-rrt"}
+    robots = ("magician", "panda")
+
+    def met(ok: bool) -> str:
+        return "met" if ok else "**missed**"
+
+    sr, nodes, time = [], [], []
+    for r in robots:
+        k = comps[r]
+        lo, hi = k.sr_diff_ci95
+        sr.append(f"**{_fmt(k.sr_diff, signed=True)}** (95 % CI {_fmt(lo, signed=True)} … "
+                  f"{_fmt(hi, signed=True)}): {met(lo >= 10.0)}")
+        nodes.append(f"**{_fmt(k.nodes_change_pct, signed=True)} %**: "
+                     f"{met(k.nodes_change_pct <= -25.0)}")
+        time.append(f"**{k.planning_time_ratio:.2f}×**: {met(k.planning_time_ratio <= 1.2)}")
+    return "\n".join(["| target | Magician | Panda |", "|---|---|---|",
+                      "| SR ≥ RRT's + 10 points | " + " | ".join(sr) + " |",
+                      "| explored nodes ≥ 25 % fewer | " + " | ".join(nodes) + " |",
+                      "| planning time ≤ 1.2× RRT's (same run) | " + " | ".join(time) + " |"])
+
+
 def _retimed(root: Path) -> str:
     """The re-timed Table I trials: totals per robot x set x method, then the time ratios."""
     from cbfinc.experiments.table1_report import summarise
@@ -451,6 +477,7 @@ _COMPLETE = (_t1("table1_rl"), _t1("table1"), _t1("table1_sil"), _t1("table1_hcb
 def _tables() -> dict[str, DocTable]:
     t = [
         DocTable("table1", (_t1("table1"),), _table1((_t1("table1"),))),
+        DocTable("table1_targets", (_t1("table1"),), _table1_targets),
         DocTable("table1_complete", _COMPLETE,
                  _table1(_COMPLETE, limit=400, seeds=(0, 1, 2))),
         DocTable("table1_retimed", (_t1("table1_retimed"),), _retimed),
