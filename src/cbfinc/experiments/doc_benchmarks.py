@@ -1,0 +1,150 @@
+"""The doc tables made from benchmark CSVs and training logs (benchmarks/results/, data/training/,
+the slice summaries of docs/figures/): see :data:`.doc_tables.TABLES`."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+from cbfinc import files
+from cbfinc.experiments.doc_rows import DATA
+
+
+# ---------------------------------------------------------------------------------- training
+def cbf_rates(runs: Sequence[tuple[str, str]], *, epochs: bool) -> Callable[[Path], str]:
+    """The validation satisfaction rates of the best epoch (lowest validation loss) of each
+    training log ``data/training/<run>/history.csv``, labelled ``label``; with ``epochs``,
+    also the epochs (best) and the summed epoch times."""
+
+    def render(root: Path) -> str:
+        head = "| robot | safe | unsafe | descent |" + (
+            " epochs (best) | training time (sum of the epochs) |" if epochs else "")
+        lines = [head + " paper |", "|---|---:|---:|---:|" + ("---|---:|" if epochs else "")
+                 + "---|"]
+        for run, label in runs:
+            rows = _csv_rows(root / f"{DATA}/training/{run}/history.csv")
+            best = min(rows, key=lambda r: float(r["val_total"]))
+            rates = " | ".join(f"{100 * float(best[f'val_sat_{k}']):.2f} %"
+                               for k in ("safe", "unsafe", "descent"))
+            extra = (f" {len(rows)} ({best['epoch']}) | "
+                     f"{sum(float(r['seconds']) for r in rows):.0f} s |") if epochs else ""
+            lines.append(f"| {label} | {rates} |{extra} {'> 97 %' if epochs else '> 99 %'} |")
+        return "\n".join(lines)
+
+    return render
+
+
+_BARRIERS = {"scbf-rrt": "sCBF-INF", "ocbf-rrt": "oCBF-INF (full cloud)",
+             "hcbf-rrt": "hCBF (1 − min α)"}
+
+
+def slice_agreement(root: Path) -> str:
+    """The agreement of sign(h) with the truth labels of the shipped barrier slices
+    (``docs/figures/slices_<robot>.json``): UNSAFE cells called unsafe, SAFE cells called safe,
+    and UNSAFE cells called safe as a share of all cells."""
+    lines = ["| slice | barrier | unsafe → h ≥ 0 | safe → h < 0 | false safe (of all cells) |",
+             "|---|---|---:|---:|---:|"]
+    for robot in ("panda", "magician"):
+        path = root / f"docs/figures/slices_{robot}.json"
+        s = files.loads_json(files.read_bytes(path, "slices summary", max_bytes=2**20),
+                             f"slices summary {path}")
+        cells = s["resolution"][0] * s["resolution"][1]
+        where = f"{robot.capitalize()} {s['scene'].split()[0]}, joints " \
+                f"{','.join(str(j) for j in s['joints'])}"
+        for method, m in s["methods"].items():
+            c = m["confusion"]
+            unsafe = c["unsafe"]["pred_safe"] + c["unsafe"]["pred_unsafe"]
+            safe = c["safe"]["pred_safe"] + c["safe"]["pred_unsafe"]
+            lines.append(f"| {where} | {_BARRIERS.get(method, m['label'])} | "
+                         f"{100 * c['unsafe']['pred_unsafe'] / unsafe:.2f} % | "
+                         f"{100 * c['safe']['pred_safe'] / safe:.2f} % | "
+                         f"{100 * c['unsafe']['pred_safe'] / cells:.2f} % |")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------- benchmarks
+_STAGES = {
+    "observe": "observation: exact clearance d, ∂d/∂q",
+    "network": "network h and dh/dq (NumPy, chain rule; the compiled kernel's reference)",
+    "filter_step": "filter step: one compiled kernel (network + Lie derivative + LQR + exact QP)",
+    "total": "**one control step (observation + filter step)**",
+    "torch_network": "reference: the same network in torch (forward + autograd, batch 1)",
+}
+
+
+def control_step(root: Path) -> str:
+    """benchmarks/results/control_step.csv as the stage table (medians and means, µs)."""
+    rows = _csv_rows(root / "benchmarks/results/control_step.csv")
+    n = {r["n"] for r in rows}
+    lines = [f"| stage ({', '.join(sorted({r['robot'] for r in rows}))}, "
+             f"{', '.join(sorted(n))} steps) | median µs | mean µs |", "|---|---:|---:|"]
+    for r in rows:
+        label = _STAGES.get(r["stage"], r["stage"])
+        med, mean = r["median_us"], r["mean_us"]
+        if r["stage"] == "total":
+            med, mean = f"**{med}**", f"**{mean}**"
+        lines.append(f"| {label} | {med} | {mean} |")
+    return "\n".join(lines)
+
+
+def startup(root: Path) -> str:
+    """benchmarks/results/startup.csv: median (max) seconds to the answer and to the exit."""
+    rows = _csv_rows(root / "benchmarks/results/startup.csv")
+    lines = ["| variant | runs | answer printed [s] | process exit [s] |", "|---|---:|---:|---:|"]
+    for r in rows:
+        variant = r["variant"].replace("--no-figures --no-replay", "`--no-figures --no-replay`")
+        lines.append(f"| {variant} | {r['runs']} | {float(r['answer_median_s']):.2f} "
+                     f"({float(r['answer_max_s']):.2f}) | {float(r['exit_median_s']):.2f} "
+                     f"({float(r['exit_max_s']):.2f}) |")
+    return "\n".join(lines)
+
+
+def rollout_step(root: Path) -> str:
+    """benchmarks/results/rollout_step.csv: median wall µs per control step, before and after,
+    per robot x steer x validator, and the speed-up."""
+    rows = _csv_rows(root / "benchmarks/results/rollout_step.csv")
+    us = {(r["robot"], r["steer"], r["validator"], r["tree"]): float(r["median_wall_us"])
+          for r in rows}
+    before, after = rows[0]["before"], rows[0]["git"]
+    lines = [f"| per control step, wall µs | before ({before}) | after ({after}) | speed-up |",
+             "|---|---:|---:|---:|"]
+    for validator in dict.fromkeys(r["validator"] for r in rows):
+        for robot in dict.fromkeys(r["robot"] for r in rows):
+            for steer in dict.fromkeys(r["steer"] for r in rows):
+                b, a = (us[(robot, steer, validator, k)] for k in ("before", "after"))
+                name = "LQR" if steer == "lqr" else steer
+                lines.append(f"| {robot.capitalize()}, {name}, {validator} | {b:.1f} | "
+                             f"**{a:.1f}** | {b / a:.{2 if b / a < 2 else 1}f}× |")
+    return "\n".join(lines)
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    text = files.read_bytes(path, "benchmark rows", max_bytes=2**22).decode()
+    return list(csv.DictReader(text.splitlines()))
+
+
+def goal_join(root: Path) -> str:
+    """benchmarks/results/goal_join.csv: how often the exact-goal join was blocked."""
+    return _goal_join_table(_csv_rows(root / "benchmarks/results/goal_join.csv"))
+
+
+def _goal_join_table(rows: Sequence[Mapping[str, str]]) -> str:
+    def flag(r: Mapping[str, str], name: str) -> bool:
+        return r[name].strip().lower() in ("1", "true", "yes")
+
+    groups: dict[tuple[str, str], list[Mapping[str, str]]] = {}
+    for r in rows:
+        groups.setdefault((r["robot"], r["method"]), []).append(r)
+    lines = ["| robot | planner | plans | reached the goal region (the paper's success) | "
+             "finished at the exact goal | finished, but the first join was blocked (share of "
+             "finished) | reached the region, every join blocked until the limit |",
+             "|---|---|---|---|---|---|---|"]
+    for (robot, planner), rs in sorted(groups.items()):
+        region = sum(flag(r, "region_reached") for r in rs)
+        done = [r for r in rs if flag(r, "success")]
+        blocked = sum(int(r["join_attempts"]) > 1 for r in done)
+        share = 100.0 * blocked / len(done) if done else 0.0
+        lines.append(f"| {robot} | {planner} | {len(rs)} | {region} | {len(done)} | "
+                     f"{blocked} ({share:.1f} %) | {region - len(done)} |")
+    return "\n".join(lines)
