@@ -183,29 +183,31 @@ def marker(name: str) -> str:
     return f"<!-- table: {name} source={','.join(TABLES[name].sources)} -->"
 
 
-def check_docs(root: str | Path = ".") -> list[str]:
-    """The docs whose generated tables differ from their rows: one line per file ("" none)."""
-    root = Path(root)
+def _stale_docs(root: Path) -> list[tuple[Path, str]]:
+    """(doc, its text with every generated table rebuilt) of each doc that would change."""
     cache: dict[str, str] = {}
-    drift = []
-    for p in doc_files(root):
-        text = p.read_text(encoding="utf-8")
-        if rebuild(text, root, str(p.relative_to(root)), cache) != text:
-            drift.append(f"{p.relative_to(root)}: a generated table differs from its rows")
-    return drift
-
-
-def update_docs(root: str | Path = ".") -> list[Path]:
-    """Rewrite the generated tables of every doc in place; returns the files changed."""
-    root = Path(root)
-    cache: dict[str, str] = {}
-    changed = []
+    out = []
     for p in doc_files(root):
         text = p.read_text(encoding="utf-8")
         new = rebuild(text, root, str(p.relative_to(root)), cache)
         if new != text:
-            files.write_text(p, new)
-            changed.append(p)
+            out.append((p, new))
+    return out
+
+
+def check_docs(root: str | Path = ".") -> list[str]:
+    """The docs whose generated tables differ from their rows: one line per file (none: [])."""
+    root = Path(root)
+    return [f"{p.relative_to(root)}: a generated table differs from its rows"
+            for p, _ in _stale_docs(root)]
+
+
+def update_docs(root: str | Path = ".") -> list[Path]:
+    """Rewrite the generated tables of every doc in place; returns the files changed."""
+    changed = []
+    for p, new in _stale_docs(Path(root)):
+        files.write_text(p, new)
+        changed.append(p)
     return changed
 
 
