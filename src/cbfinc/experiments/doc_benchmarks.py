@@ -148,3 +148,45 @@ def _goal_join_table(rows: Sequence[Mapping[str, str]]) -> str:
         lines.append(f"| {robot} | {planner} | {len(rs)} | {region} | {len(done)} | "
                      f"{blocked} ({share:.1f} %) | {region - len(done)} |")
     return "\n".join(lines)
+
+
+#: benchmarks/results/observation.csv's stages (the robot's dimensions in brackets
+#: normalised), in the doc's order, with the doc's labels.
+_OBSERVATION_STAGES = (
+    ("lidar: frames", "link frames: kinematics + L LOCAL Jacobians"),
+    ("lidar: cast (1024 rays, 8 boxes + floor)",
+     "LiDAR cast: 1024 rays (rotated into the world) × 8 boxes + floor"),
+    ("lidar: pad", "LiDAR padding to 1024 slots"),
+    ("lidar: transform", "per-link transform, all slots (L × 1025 points with the floor point)"),
+    ("lidar: nearest selection (K = 256)", "\"nearest\" selection, K = 256 per link"),
+    ("lidar: observe, all slots per link",
+     "**LiDAR `observe`** (frames + cast + pad + transform), all slots"),
+    ("lidar: observe, 256 nearest per link", "LiDAR `observe`, 256 nearest per link"),
+    ("full: observe, all 1024 points per link",
+     "**full cloud `observe`** (frames + transform), 1024 points, all per link"),
+    ("full: observe, 256 nearest per link", "full cloud `observe`, 256 nearest per link"),
+    ("derivative: pullback dh/dq", "`pullback`: ∂h/∂q from the (L, 1025, 6) feature gradient"),
+    ("derivative: dense feature_jacobian (every 10th)",
+     "dense `feature_jacobian` (L, 1025, 6, n), for reference"),
+    ("lidar: cast, NumPy fallback (every 10th)",
+     "LiDAR cast, NumPy fallback (every 10th configuration)"),
+)
+
+
+def observation_stages(root: Path) -> str:
+    """benchmarks/results/observation.csv: the median µs of each stage, per robot."""
+    rows = _csv_rows(root / "benchmarks/results/observation.csv")
+    robots = list(dict.fromkeys(r["robot"] for r in rows))
+
+    def stage(text: str) -> str:  # "lidar: transform (7 x 1025 points)" -> "lidar: transform"
+        for key, _ in _OBSERVATION_STAGES:
+            if text == key or text.startswith(key + " ("):
+                return key
+        return text
+
+    med = {(r["robot"], stage(r["stage"])): r["median_us"] for r in rows}
+    lines = ["| stage | " + " | ".join(r.capitalize() for r in robots) + " |",
+             "|---|" + "---:|" * len(robots)]
+    for key, label in _OBSERVATION_STAGES:
+        lines.append(f"| {label} | " + " | ".join(med.get((r, key), "–") for r in robots) + " |")
+    return "\n".join(lines)

@@ -28,6 +28,7 @@ from cbfinc.experiments.doc_benchmarks import (
     cbf_rates,
     control_step,
     goal_join,
+    observation_stages,
     rollout_step,
     slice_agreement,
     startup,
@@ -116,6 +117,7 @@ def _tables() -> dict[str, DocTable]:
         DocTable("goal_join", ("benchmarks/results/goal_join.csv",), goal_join),
         DocTable("startup", ("benchmarks/results/startup.csv",), startup),
         DocTable("rollout_step", ("benchmarks/results/rollout_step.csv",), rollout_step),
+        DocTable("observation", ("benchmarks/results/observation.csv",), observation_stages),
         DocTable("api_reference", ("src/cbfinc",), api_reference),
         DocTable("cli_reference", ("src/cbfinc/cli",), cli_reference),
     ]
