@@ -190,3 +190,58 @@ def observation_stages(root: Path) -> str:
     for key, label in _OBSERVATION_STAGES:
         lines.append(f"| {label} | " + " | ".join(med.get((r, key), "–") for r in robots) + " |")
     return "\n".join(lines)
+
+
+#: hcbf.csv's quantities: (label, target in µs or None).
+_HCBF = {"pair": ("one link–box α + ∂α/∂q (exact kernel + 6-vector × joint Jacobian)", 50.0),
+         "all_pairs": ("all 6 ellipsoids × (8 boxes + floor), kinematics + Jacobians included",
+                       None),
+         "step": ("one hCBF control step (all pairs, selection, DAQP QP)", 2000.0),
+         "qp": ("the QP part of the step", None)}
+
+
+def hcbf_costs(root: Path) -> str:
+    """benchmarks/results/hcbf.csv: the hCBF's costs [µs] against their targets."""
+    def us(v: float) -> str:
+        return f"{v:.1f} µs" if v < 100 else f"{v:.0f} µs"
+
+    def limit(v: float) -> str:
+        return f"{v / 1000:g} ms" if v >= 1000 else f"{v:g} µs"
+
+    lines = ["| quantity | median | mean | target |", "|---|---|---|---|"]
+    for r in _csv_rows(root / "benchmarks/results/hcbf.csv"):
+        if r["quantity"] not in _HCBF or r["unit"] != "us":
+            continue
+        label, target = _HCBF[r["quantity"]]
+        med = float(r["median"])
+        goal = "" if target is None else \
+            f"≤ {limit(target)}: {'met' if med <= target else 'missed'}"
+        lines.append(f"| {label} | {us(med)} | {us(float(r['mean']))} | {goal} |")
+    return "\n".join(lines)
+
+
+#: viewer.csv's columns: (label, unit).
+_VIEWER = (
+    ("server_ready_s", "process start to server ready (URL printed; the server starts before "
+                       "the folder is read)", " s"),
+    ("page_shown_s", "process start to scene shown in Chromium (canvas, panel received, 2 "
+                     "frames drawn after it)", " s"),
+    ("server_frames_per_s", "frames the viewer sends per second while playing (in process, "
+                            "`PlanViewer.frames_sent`)", ""),
+    ("ws_messages_per_s", "websocket messages the page receives per second while playing", ""),
+    ("raf_per_s", "frames Chromium draws per second (`requestAnimationFrame`)", ""),
+)
+
+
+def viewer_costs(root: Path) -> str:
+    """benchmarks/results/viewer.csv: median (min–max) over its runs of each measure."""
+    import statistics
+
+    rows = _csv_rows(root / "benchmarks/results/viewer.csv")
+    lines = ["| measure | value |", "|---|---:|"]
+    for column, label, unit in _VIEWER:
+        v = [float(r[column]) for r in rows]
+        digits = 2 if unit else 1
+        lines.append(f"| {label} | {statistics.median(v):.{digits}f}{unit} "
+                     f"({min(v):.{digits}f}–{max(v):.{digits}f}) |")
+    return "\n".join(lines)

@@ -28,10 +28,12 @@ from cbfinc.experiments.doc_benchmarks import (
     cbf_rates,
     control_step,
     goal_join,
+    hcbf_costs,
     observation_stages,
     rollout_step,
     slice_agreement,
     startup,
+    viewer_costs,
 )
 from cbfinc.experiments.doc_reference import api_reference, cli_reference
 from cbfinc.experiments.doc_rows import (
@@ -118,6 +120,8 @@ def _tables() -> dict[str, DocTable]:
         DocTable("startup", ("benchmarks/results/startup.csv",), startup),
         DocTable("rollout_step", ("benchmarks/results/rollout_step.csv",), rollout_step),
         DocTable("observation", ("benchmarks/results/observation.csv",), observation_stages),
+        DocTable("hcbf", ("benchmarks/results/hcbf.csv",), hcbf_costs),
+        DocTable("viewer", ("benchmarks/results/viewer.csv",), viewer_costs),
         DocTable("api_reference", ("src/cbfinc",), api_reference),
         DocTable("cli_reference", ("src/cbfinc/cli",), cli_reference),
     ]
