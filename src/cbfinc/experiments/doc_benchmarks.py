@@ -245,3 +245,54 @@ def viewer_costs(root: Path) -> str:
         lines.append(f"| {label} | {statistics.median(v):.{digits}f}{unit} "
                      f"({min(v):.{digits}f}–{max(v):.{digits}f}) |")
     return "\n".join(lines)
+
+
+#: geometry.csv's benchmark names and the doc's labels (others are shown as they are).
+_GEOMETRY_LABELS = {
+    "clearance": "clearance (witness + gradient)",
+    "min_distance": "min_distance (scene + self)",
+    "distance_all_pairs": "distance_all_pairs (Python reference)",
+    "pin.computeDistances (scene pairs, C++)": "pin.computeDistances, scene pairs (C++)",
+    "pin.computeDistances (scene+self pairs, C++)":
+        "pin.computeDistances, scene + self pairs (C++)",
+    "pin.computeCollisions (scene+self, stop at first, C++)":
+        "pin.computeCollisions, scene + self, stop at first (C++)",
+    "distance [gjk_tolerance 1e-9]": "distance, GJK tolerance 1e-9 (settings change)",
+    "clearance [gjk_tolerance 1e-9]": "clearance, GJK tolerance 1e-9 (settings change)",
+    "in_collision [no GJK warm start]": "in_collision, no GJK warm start (settings change)",
+    "pybullet getClosestPoints (all link/box pairs)":
+        "pybullet getClosestPoints, all link/box pairs",
+}
+
+
+def _calls(text: str) -> str:
+    if not text:
+        return "-"
+    v = float(text)
+    return f"{v:.0f}" if v == int(v) and v >= 10 else f"{v:.2f}"
+
+
+def geometry_queries(robot: str) -> Callable[[Path], str]:
+    """benchmarks/results/geometry.csv, one robot: each query's median, mean and CPU median
+    [µs] over collision-free ("free") and uniform configurations, and its coal calls."""
+
+    def render(root: Path) -> str:
+        rows = [r for r in _csv_rows(root / "benchmarks/results/geometry.csv")
+                if r["robot"] == robot]
+        by = {(r["benchmark"], r["configs"]): r for r in rows}
+        sets = list(dict.fromkeys(r["configs"] for r in rows))
+        lines = ["| benchmark | " + " | ".join(f"{s}: {q}" for s in sets for q in (
+            "median µs", "mean µs", "CPU median µs")) + f" | n ({'/'.join(sets)}) | coal "
+            f"calls/query ({'/'.join(sets)}) |", "|---|" + "---:|" * (3 * len(sets) + 2)]
+        for name in dict.fromkeys(r["benchmark"] for r in rows):
+            rs = [by[(name, s)] for s in sets]
+            label = _GEOMETRY_LABELS.get(name, name.replace(" (per config; median over "
+                                                                "scenes)", " (per config)"))
+            nums = " | ".join(f"{float(r[k]):.1f}" for r in rs
+                              for k in ("median_us", "mean_us", "cpu_median_us"))
+            calls = [_calls(r["coal_calls_per_query"]) for r in rs]
+            lines.append(f"| {label} | {nums} | {'/'.join(r['n'] for r in rs)} | "
+                         + ("-" if "-" in calls else "/".join(calls)) + " |")
+        return "\n".join(lines)
+
+    return render

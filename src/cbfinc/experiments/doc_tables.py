@@ -27,6 +27,7 @@ from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.experiments.doc_benchmarks import (
     cbf_rates,
     control_step,
+    geometry_queries,
     goal_join,
     hcbf_costs,
     observation_stages,
@@ -121,6 +122,10 @@ def _tables() -> dict[str, DocTable]:
         DocTable("rollout_step", ("benchmarks/results/rollout_step.csv",), rollout_step),
         DocTable("observation", ("benchmarks/results/observation.csv",), observation_stages),
         DocTable("hcbf", ("benchmarks/results/hcbf.csv",), hcbf_costs),
+        DocTable("geometry_panda", ("benchmarks/results/geometry.csv",),
+                 geometry_queries("panda")),
+        DocTable("geometry_magician", ("benchmarks/results/geometry.csv",),
+                 geometry_queries("magician")),
         DocTable("viewer", ("benchmarks/results/viewer.csv",), viewer_costs),
         DocTable("api_reference", ("src/cbfinc",), api_reference),
         DocTable("cli_reference", ("src/cbfinc/cli",), cli_reference),
