@@ -113,6 +113,29 @@ def table1_targets(root: Path) -> str:
                       "| planning time ≤ 1.2× RRT's (same run) | " + " | ".join(time) + " |"])
 
 
+def oil_pilot(root: Path) -> str:
+    """The oIL pilot of docs/models.md: seed 0, the first 100 (Magician) / 50 (Panda) problems
+    of each set, success % of RRT, sIL and oIL, and oIL − RRT [95 % CI]."""
+    from cbfinc.experiments.table1_report import summarise
+
+    sources = [rows_file("table1"), rows_file("table1_sil"), rows_file("table1_oil")]
+    methods = ("rrt", "sil-rrt", "oil-rrt")
+    lines = ["| robot | difficulty | problems | RRT | sIL-steer | oIL-steer | oIL − RRT, 95 % CI |",
+             "|---|---|---|---|---|---|---|"]
+    for robot, limit in (("magician", 100), ("panda", 50)):
+        rows = [r for r in _table1_rows(root, sources, limit=limit, seeds=[0], methods=methods)
+                if r["robot"] == robot]
+        s = summarise(rows, candidates=["oil-rrt"])
+        for k in s.comparisons:
+            sr = [s.cell(robot, k.difficulty, m).sr for m in methods]
+            lo, hi = k.sr_diff_ci95
+            lines.append(f"| {robot} | {k.difficulty} | {k.n_problems} | "
+                         + " | ".join(_fmt(v) for v in sr)
+                         + f" | {_fmt(k.sr_diff, signed=True)} [{_fmt(lo, signed=True)}, "
+                         f"{_fmt(hi, signed=True)}] |")
+    return "\n".join(lines)
+
+
 def table1_retimed(root: Path) -> str:
     """The re-timed Table I trials: totals per robot x set x method, then the time ratios."""
     from cbfinc.experiments.table1_report import summarise

@@ -8,11 +8,12 @@ markers that name its generator and the files it is made from::
     <!-- end table -->
 
 :func:`update_docs` rewrites every such block from its rows, with the report functions of the
-experiments (:mod:`.table1_report`, :mod:`.arena_report`, :mod:`.controller_report`), so a
-figure in a table cannot drift from its rows; :func:`check_docs` reports the blocks that differ
-(``cbfinc docs tables --check``, run by tests/test_doc_tables.py). A block's ``source=`` must
-name exactly the files its generator reads (:data:`TABLES`), so the reader of a doc sees where
-each table comes from.
+experiments (:mod:`.table1_report`, :mod:`.arena_report`, :mod:`.controller_report`; the
+generators are in :mod:`.doc_rows`, :mod:`.doc_benchmarks` and, for the guide's references to
+the code, :mod:`.doc_reference`), so a figure in a table cannot drift from its rows.
+:func:`check_docs` reports the blocks that differ (``cbfinc docs tables --check``, run by
+tests/test_doc_tables.py). A block's ``source=`` must name exactly the files its generator
+reads (:data:`TABLES`), so the reader of a doc sees where each table comes from.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from cbfinc.experiments.doc_rows import (
     families,
     families_failures,
     families_ocbf,
+    oil_pilot,
     table1_retimed,
     table1_tables,
     table1_targets,
@@ -99,6 +101,7 @@ def _tables() -> dict[str, DocTable]:
         DocTable("table1_oil", (_t1("table1"), _t1("table1_oil")),
                  table1_tables((_t1("table1"), _t1("table1_oil")), limit=400,
                          methods=("rrt", "oil-rrt"))),
+        DocTable("oil_pilot", (_t1("table1"), _t1("table1_sil"), _t1("table1_oil")), oil_pilot),
         DocTable("table1_lidar", _LIDAR_SOURCES,
                  table1_tables(_LIDAR_SOURCES, limit=200, seeds=(0, 1, 2), methods=_LIDAR_METHODS,
                          difficulties=("hard",))),
