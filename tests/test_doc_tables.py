@@ -139,3 +139,35 @@ def test_the_docs_links_resolve():
                 if anchor not in heads:
                     bad.append(f"{doc.relative_to(ROOT)}: {target}")
     assert bad == []
+
+
+def test_the_readme_figures_equal_the_rows():
+    """The README's prose figures, rebuilt from the rows they come from (the arena's
+    success-vs-budget rows, the start-up and roll-out-step benchmarks)."""
+    import csv
+
+    from cbfinc.experiments.arena_report import summarise
+    from cbfinc.experiments.doc_rows import arena_rows
+
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    s = summarise(arena_rows(ROOT, "arena_100"))
+    n = {(p.robot, p.method, p.budget): p.n_solved for p in s.points}
+    b = s.budgets
+    ahead = [x for x in b if n[("panda", "scbf-rrt", x)] >= n[("panda", "rrt", x)]]
+    last, after = max(ahead), min(x for x in b if x > max(ahead))
+    assert all(x <= last for x in ahead)  # ahead at every budget up to `last`, then behind
+    assert (f"on the Panda up to {last:.2g} s: {n[('panda', 'scbf-rrt', last)]} vs "
+            f"{n[('panda', 'rrt', last)]} problems of 100; at {after:.2g} s RRT is ahead, "
+            f"{n[('panda', 'rrt', after)]} vs {n[('panda', 'scbf-rrt', after)]}") in readme
+    full = min(x for x in b if n[("panda", "scbf-rrtc", x)] == 100)
+    assert f"100 of 100 hard problems by {full:.2g} s" in readme
+    with open(ROOT / "benchmarks/results/startup.csv") as f:
+        after_row = next(r for r in csv.DictReader(f) if r["variant"] == "after")
+    assert f"{float(after_row['answer_median_s']):.2f} s (median of {after_row['runs']})" \
+        in readme
+    with open(ROOT / "benchmarks/results/rollout_step.csv") as f:
+        us = {(r["robot"], r["steer"], r["validator"]): float(r["median_wall_us"])
+              for r in csv.DictReader(f) if r["tree"] == "after"}
+    ratios = [us[(r, st, "certified")] / us[(r, st, "discrete")]
+              for r in ("panda", "magician") for st in ("learned", "lqr")]
+    assert f"is {min(ratios):.1f}-{max(ratios):.1f}× faster per control step" in readme

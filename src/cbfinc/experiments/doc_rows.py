@@ -254,7 +254,8 @@ def families_failures(root: Path) -> str:
 
 
 # ---------------------------------------------------------------------------------- arena
-def _arena_rows(root: Path, name: str) -> list[dict[str, Any]]:
+def arena_rows(root: Path, name: str) -> list[dict[str, Any]]:
+    """The rows of the shipped arena ``name`` (``arena_100``, ``arena_small``)."""
     from cbfinc.experiments import arena
 
     return _read_rows(root / f"{DATA}/arena/{name}_rows.jsonl.gz", arena)
@@ -271,7 +272,7 @@ def arena_budgets(name: str) -> Callable[[Path], str]:
         from cbfinc.experiments.arena_report import summarise
         from cbfinc.methods import get_method
 
-        s = summarise(_arena_rows(root, name))
+        s = summarise(arena_rows(root, name))
         solved = {(p.robot, p.method, p.budget): p.n_solved for p in s.points}
         lines = ["| robot | method | " + " | ".join(f"{b:.2g} s" for b in s.budgets) + " |",
                  "|---|---|" + "---:|" * len(s.budgets)]
@@ -296,7 +297,7 @@ def arena_summary(name: str) -> Callable[[Path], str]:
     def render(root: Path) -> str:
         from cbfinc.experiments.arena_report import format_markdown, summarise
 
-        text = format_markdown(summarise(_arena_rows(root, name)))
+        text = format_markdown(summarise(arena_rows(root, name)))
         body = text[text.index("\n## "):].strip("\n")
         return body.replace("## ", "### ")
 
