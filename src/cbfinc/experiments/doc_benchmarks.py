@@ -296,3 +296,67 @@ def geometry_queries(robot: str) -> Callable[[Path], str]:
         return "\n".join(lines)
 
     return render
+
+
+_FAMILIES = ("shelf", "cage", "table", "wall", "pile")
+_DROPS = ("line_free", "no_safe_start", "no_safe_goal", "unsolved", "dense_invalid", "too_hard")
+
+
+def family_sets(root: Path) -> str:
+    """The shipped family problem sets (src/cbfinc/data/problems): size, the graded candidates
+    and why they were dropped, the BIT* effort of the kept problems, the share at or above the
+    robot's random hard threshold E1, generation wall time and file size."""
+    import numpy as np
+
+    from cbfinc.planning.problem import load_problem_set
+
+    folder = root / "src/cbfinc/data/problems"
+    lines = ["| robot | set | problems | candidates | " + " | ".join(_DROPS)
+             + " | effort min / p10 / median / p90 / max | % >= E1 | generation wall s | file kB |",
+             "|---|---|---|---|" + "---|" * len(_DROPS) + "---|---|---|---|"]
+    for robot in ("panda", "magician"):
+        e1 = load_problem_set(folder / f"{robot}_hard.npz").meta["effort_thresholds"]["hard_min"]
+        for family in _FAMILIES:
+            for name in (family, f"{family}-tune"):
+                path = folder / f"{robot}_{name}.npz"
+                if not path.is_file():
+                    continue
+                ps = load_problem_set(path)
+                c = ps.meta["candidates"]
+                e = np.array([p.effort for p in ps.problems], dtype=float)
+                q = " / ".join(f"{v:.0f}" for v in (e.min(), *np.percentile(e, [10, 50, 90]),
+                                                     e.max()))
+                lines.append(
+                    f"| {robot} | {name} | {len(ps.problems)} | {c['graded']} | "
+                    + " | ".join(str(c.get(k, 0)) for k in _DROPS)
+                    + f" | {q} | {100 * float((e >= e1).mean()):.0f} | "
+                    f"{ps.meta['wall_time_s']:.0f} | {path.stat().st_size / 1000:.0f} |")
+    return "\n".join(lines)
+
+
+def random_sets(root: Path) -> str:
+    """The shipped random easy/hard sets: the graded candidates of each robot's generation
+    (from the hard set's record), then each set's effort range and file size."""
+    import numpy as np
+
+    from cbfinc.planning.problem import load_problem_set
+
+    folder = root / "src/cbfinc/data/problems"
+    lines = ["| robot | candidates graded | easy (kept) | hard (kept) | above E2 | unsolved | "
+             "dense-invalid | no safe start | no safe goal | wall time |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    sizes = ["| set | effort min / median / max | file size |", "|---|---|---:|"]
+    for robot in ("panda", "magician"):
+        sets = {d: load_problem_set(folder / f"{robot}_{d}.npz") for d in ("easy", "hard")}
+        m = sets["hard"].meta
+        c = m["candidates"]
+        lines.append(f"| {robot} | {c['graded']} | {c['easy']} ({len(sets['easy'].problems)}) | "
+                     f"{c['hard']} ({len(sets['hard'].problems)}) | {c['too_hard']} | "
+                     f"{c['unsolved']} | {c['dense_invalid']} | {c['no_safe_start']} | "
+                     f"{c['no_safe_goal']} | {m['wall_time_s']:.0f} s |")
+        for d, ps in sets.items():
+            e = np.array([p.effort for p in ps.problems])
+            size = (folder / f"{robot}_{d}.npz").stat().st_size / 1000
+            sizes.append(f"| {robot} {d} | {e.min():.0f} / {np.median(e):.0f} / {e.max():.0f} | "
+                         f"{size:.0f} kB |")
+    return "\n".join(lines + [""] + sizes)
