@@ -15,7 +15,7 @@ re-exports its modules a cycle), and imports by a computed name (``importlib.imp
 the one such use, ``cbfinc.cbf``'s lazy attributes, names the same modules under
 ``TYPE_CHECKING``, so its edges are counted there).
 
-:data:`LAYERS` is the layer table, lowest first (the architecture in docs/design.md): a module
+:data:`LAYERS` is the layer table, lowest first (the architecture in docs/architecture.md): a module
 may import modules of its own layer or of a lower one, never of a higher one; modules of one
 layer may import each other as long as no cycle forms.
 """

@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 
 from cbfinc import plan
-from cbfinc.experiments.provenance import artefacts_hash
 from cbfinc.experiments.table1_rows import read_rows, trial_key
 from cbfinc.experiments.table1_trials import load_table1_problem_set, run_trial
 from cbfinc.geometry import CollisionWorld, dense_recheck
+from cbfinc.infra.provenance import files_hash
 from cbfinc.methods import METHODS, get_method, load_artefacts
+from cbfinc.methods.registry import shipped_artefact
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.robots import load_robot
 
@@ -86,7 +87,7 @@ def test_weak_steers_reproduce_their_shipped_rows(robot_name, method) -> None:
     rows = [r for r in _shipped_rows(WEAK_STEER_ROWS[method])
             if r["robot"] == robot_name and r["method"] == method]
     # rows of another model than the shipped one would not be reproducible: say so
-    assert {r["model_hash"] for r in rows} == {artefacts_hash(get_method(method), robot_name)}
+    assert {r["model_hash"] for r in rows} == {_shipped_hash(method, robot_name)}
     robot = load_robot(robot_name)
     artefacts = _artefacts(robot_name, method)
     picked = [next(r for r in rows if r["success"]), next(r for r in rows if not r["success"])]
@@ -97,3 +98,9 @@ def test_weak_steers_reproduce_their_shipped_rows(robot_name, method) -> None:
                         artefacts=artefacts)
         for name in ("success", "explored_nodes", "stop_reason"):
             assert new[name] == row[name], (row["problem_id"], row["seed"], name)
+
+
+def _shipped_hash(method: str, robot_name: str) -> str:
+    """The model hash Table I rows record for ``method``'s shipped files on the robot."""
+    m = get_method(method)
+    return files_hash(shipped_artefact(m, a, robot_name) for a in m.artefacts)

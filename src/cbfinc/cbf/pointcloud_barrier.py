@@ -7,8 +7,8 @@ frame, the LOCAL joint Jacobians, the world cloud they came from). Its total der
     dh/dq = ∂h/∂q + ``LinkClouds.pullback``(∂h/∂features),
 
 exact for the full cloud, the floor point included (it slides with the link); LiDAR hits are held
-fixed in the world (docs/design.md, "Observations"). The paper's one-sided finite difference is
-``lie_mode="numeric"``: it rebuilds the link clouds of the same world cloud at q + δe_i (the
+fixed in the world (docs/architecture.md, "Observations"). The paper's one-sided finite difference
+is ``lie_mode="numeric"``: it rebuilds the link clouds of the same world cloud at q + δe_i (the
 world points held fixed, as the authors), so it needs the observation's
 :class:`~cbfinc.geometry.link_frames.LinkCloudBuilder`.
 
@@ -26,7 +26,7 @@ consecutive observations (when ``velocity_term`` is on): over the last control p
     ∂h/∂t ≈ [h_k − h_{k−1} − (dh/dq)_k · (q_k − q_{k−1})] / (t_k − t_{k−1}),
 
 from what the controller saw (h, q, t of the previous call); the first call of a roll-out (t not
-after the previous t) gives 0 (docs/design.md, "Moving obstacles").
+after the previous t) gives 0 (docs/architecture.md, "Moving obstacles").
 """
 
 from __future__ import annotations

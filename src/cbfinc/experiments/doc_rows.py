@@ -30,7 +30,7 @@ def rows_file(name: str) -> str:
 def _read_rows(path: Path, module) -> list[dict[str, Any]]:
     """The validated rows of a ``.jsonl.gz`` rows file of ``module``'s format (its
     ``check_row``, ``trial_key`` and ``row_order``)."""
-    from cbfinc.experiments.row_files import checked_rows
+    from cbfinc.infra.row_files import checked_rows
 
     try:
         raw = gzip.decompress(files.read_bytes(path, "rows file",

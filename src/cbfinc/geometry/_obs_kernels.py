@@ -14,7 +14,7 @@ world-from-box, ``box_center`` (K, 3), ``box_half`` (K, 3) [m]), and against the
 z <= 0 when ``floor``; the nearest surface crossing at a distance t in [0, ``max_range``] is kept
 (ties: the lower box index, boxes before the floor). The numba version skips, per group, the boxes
 farther than the range from the origin, and per ray the boxes whose circumscribed sphere it misses
-(both exact: such a ray cannot hit the box). Conventions (docs/design.md, "Observations"):
+(both exact: such a ray cannot hit the box). Conventions (docs/architecture.md, "Observations"):
 
 * Boxes and the floor are closed solids: a ray that touches an edge or runs along a face hits it.
   On a tie between two axes' slabs the lower axis gives the normal.

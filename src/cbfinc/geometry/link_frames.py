@@ -26,7 +26,7 @@ both in the link frame), a point fixed in the world has
 and the floor point, which slides with the link along the floor, has ∂p'/∂q_j = −ω_j × p' −
 n'(n'·v_j) (only the origin's motion normal to the floor moves it). Cloud points are held fixed
 in the world: exact for the full cloud; for LiDAR hits it is the authors' convention (the hits
-are samples of surfaces that do not move with q; docs/design.md, "Observations").
+are samples of surfaces that do not move with q; docs/architecture.md, "Observations").
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ class PointCloud:
         normals: (N, 3) outward unit normals of the surface at each point.
         valid: (N,) True where the slot holds a real surface point. Slots that are False hold a
             copy of a real one (LiDAR padding: ``obstacle`` >= -1) or, when nothing was seen at
-            all, a sentinel far point (``obstacle`` = -2); see docs/design.md, "Observations".
+            all, a sentinel far point (``obstacle`` = -2); see docs/architecture.md, "Observations".
         obstacle: (N,) index of the box the point lies on, -1 for the floor, -2 for a sentinel.
         velocities: (N, 3) world velocity of each point [m/s] when the observation knows it (the
             full observation of a scene with moving boxes), else None (static, or not observed:

@@ -8,7 +8,7 @@ at time t are the box pose at t applied to them (boxes translate, never spin).
 The floor is not sampled here: it is infinite, so no finite sample of it is faithful, and at the
 boxes' density a patch under the arm would take most of the budget. Instead every link gets the
 floor point nearest to its frame origin, with normal +z, in :mod:`cbfinc.geometry.link_frames`:
-one point and its normal determine the plane exactly (docs/design.md, "Observations").
+one point and its normal determine the plane exactly (docs/architecture.md, "Observations").
 """
 
 from __future__ import annotations

@@ -64,7 +64,7 @@ class IlTrainSettings:
         hidden: hidden layer widths (the sCBF-INF's by default): of the MLP (state) or of the
             head after the PointNet (point cloud).
         seed: seeds the initialisation, the split and the shuffling.
-        num_threads: torch CPU threads during training (one: see docs/design.md, "Behaviour
+        num_threads: torch CPU threads during training (one: see docs/architecture.md, "Behaviour
             cloning (sIL)").
         observation: ``"state"`` (sIL) or ``"pointcloud"`` (oIL; the PointNet's other widths
             are the oCBF's, :data:`~cbfinc.cbf.pointnet_sizes.DEFAULT_CLOUD_SIZES`).

@@ -186,7 +186,7 @@ def paper_settings(robot_name: str) -> CbfSteerSettings:
 def robust_settings(robot_name: str) -> CbfSteerSettings:
     """The defaults of ``scbf-rrt-robust`` on the robot called ``robot_name``, chosen per robot
     on the structured families' tuning sets only (docs/results.md, "Structured scene
-    families"; docs/design.md, "Robustness of the learned steer"):
+    families"; docs/architecture.md, "Robustness of the learned steer"):
 
     * Panda (and any robot without its own entry): goal extensions from within 1 rad of the
       goal use the plain LQR roll-out, and goal samples stop extending from a node after 2
@@ -195,7 +195,7 @@ def robust_settings(robot_name: str) -> CbfSteerSettings:
       (:class:`~cbfinc.planning.fallback.LineFirstSteer`), with the same goal retirement; the
       Panda's near-goal LQR cost the Magician 5 points on its tuning sets.
 
-    Set ``vanilla_probability > 0`` for the completeness guarantee (docs/design.md)."""
+    Set ``vanilla_probability > 0`` for the completeness guarantee (docs/architecture.md)."""
     if robot_name == "magician":
         return CbfSteerSettings(line_first=True, goal_retire_after=2)
     return CbfSteerSettings(fallback="lqr", fallback_after=None, goal_radius=1.0,

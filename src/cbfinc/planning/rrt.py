@@ -70,7 +70,7 @@ class RrtSettings(TreeSettings):
             by a collision keeps its motion up to the last safe state, so the tree's node
             closest to the goal is often one pressed against the obstacle in the way; every
             goal sample then extends from it and fails the same way, and the goal bias is spent
-            on one node (see docs/design.md, "Robustness of the learned steer").
+            on one node (see docs/architecture.md, "Robustness of the learned steer").
     """
 
     goal_bias: float = 0.2
