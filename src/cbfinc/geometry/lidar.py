@@ -8,15 +8,14 @@ deterministic Fibonacci-sphere set of directions, the rays split evenly between 
 first takes any remainder; the authors split at random per call). Range 1 m. Rays see boxes and the
 floor, not the robot itself. Ray casting is exact (:mod:`cbfinc.geometry._obs_kernels`).
 
-Fixed size (docs/architecture.md, "Observations"): the cloud has one slot per ray, in ray order.
-A ray that hit gives its hit point and the outward normal of the face hit (``valid`` True). A
-ray that missed takes a copy of a hit, cyclically: the k-th missed slot copies the (k mod H)-th hit of the H
-hits in ray order (``valid`` False). Copies leave a max-pooled PointNet feature unchanged (a set
-with duplicates has the same maximum); the authors copied each sensor's first hit, which crashed
-when a sensor saw nothing. When no ray hits anything, every slot holds its ray's
-end point at full range with the normal facing the sensor (a virtual surface meaning "free up to
-the range"; ``valid`` False, obstacle -2); ``PointCloud.is_empty`` is the explicit flag.
-"""
+Fixed size (docs/architecture.md, "Observations"): the cloud has one slot per ray, in ray order. A
+ray that hit gives its hit point and the outward normal of the face hit (``valid`` True). A ray
+that missed takes a copy of a hit, cyclically: the k-th missed slot copies the (k mod H)-th hit of
+the H hits in ray order (``valid`` False). Copies leave a max-pooled PointNet feature unchanged (a
+set with duplicates has the same maximum); the authors copied each sensor's first hit, which
+crashed when a sensor saw nothing. When no ray hits anything, every slot holds its ray's end point
+at full range with the normal facing the sensor (a virtual surface meaning "free up to the range";
+``valid`` False, obstacle -2); ``PointCloud.is_empty`` is the explicit flag. """
 
 from __future__ import annotations
 
