@@ -15,7 +15,7 @@ the H hits in ray order (``valid`` False). Copies leave a max-pooled PointNet fe
 set with duplicates has the same maximum); the authors copied each sensor's first hit, which
 crashed when a sensor saw nothing. When no ray hits anything, every slot holds its ray's end point
 at full range with the normal facing the sensor (a virtual surface meaning "free up to the range";
-``valid`` False, obstacle -2); ``PointCloud.is_empty`` is the explicit flag. """
+``valid`` False, obstacle -2); ``PointCloud.is_empty`` is the explicit flag."""
 
 from __future__ import annotations
 
