@@ -9,7 +9,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from cbfinc.cli import imitation, plan, problems, runs, slices, train_rl, view
+from cbfinc.cli import collect, imitation, plan, problems, runs, slices, train_rl, view
 from cbfinc.cli._args import (
     _MAX_MESSAGE,
     _MAX_WORKERS,
@@ -49,24 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     integer = _int_arg()  # ranges are checked by the settings each value goes to
     n_workers = _int_arg(1, _MAX_WORKERS)  # used before any settings class sees it
 
-    c = sub.add_parser("collect", help="collect sCBF-INF training data (uniform + LQR roll-outs)")
-    c.add_argument("--robot", required=True, help="panda or magician")
-    c.add_argument("--out", required=True, type=_path_arg,
-                   help="output dataset (.npz, cbfinc.cbfdata v1)")
-    c.add_argument("--scenes", type=integer, default=100)
-    c.add_argument("--samples-per-scene", type=integer, default=750)
-    c.add_argument("--rollouts-per-scene", type=integer, default=8)
-    c.add_argument("--rollout-steps", type=integer, default=60)
-    c.add_argument("--action-noise", type=_float_arg, default=0.3, help="fraction of u_max")
-    c.add_argument("--fd-step", type=_float_arg, default=None,
-                   help="also store d(q + δe_i) for the numeric Lie derivative [rad]")
-    c.add_argument("--seed", type=integer, default=0)
-    c.add_argument("--scene-family", choices=("training", "mixed"), default="training",
-                   help="training: the paper's 4 fixed-size boxes (default); mixed: every other "
-                        "scene drawn like the test scenes (6 boxes of random sizes)")
-    runs._add_executor_args(c)
-    c.add_argument("--quiet", action="store_true")
-    c.set_defaults(func=runs._cmd_collect)
+    collect.register(sub)
 
     t = sub.add_parser("train", help="train sCBF-INF (state) or oCBF-INF (point cloud) on a "
                                      "collected dataset")

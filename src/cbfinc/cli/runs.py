@@ -35,28 +35,6 @@ def _executor_settings(args: argparse.Namespace):
 
 
 # ---------------------------------------------------------------------------- collect / train
-def _cmd_collect(args: argparse.Namespace) -> int:
-    from cbfinc.cbf.collect import CollectSettings, collect_dataset
-
-    settings = CollectSettings(
-        n_scenes=args.scenes,
-        samples_per_scene=args.samples_per_scene,
-        rollouts_per_scene=args.rollouts_per_scene,
-        rollout_steps=args.rollout_steps,
-        action_noise=args.action_noise,
-        fd_step=args.fd_step,
-        seed=args.seed,
-        scene_family=args.scene_family,
-    )
-    ds = collect_dataset(args.robot, settings, args.out, executor=_executor_settings(args),
-                         progress=not args.quiet)
-    counts = ds.class_counts()
-    total = sum(counts.values())
-    share = ", ".join(f"{k} {v} ({100 * v / total:.1f} %)" for k, v in counts.items())
-    print(f"wrote {args.out}: {total} samples from {args.scenes} scenes: {share}")
-    return 0
-
-
 def _cmd_train(args: argparse.Namespace) -> int:
     from cbfinc.cbf.checkpoint import save_checkpoint
     from cbfinc.cbf.dataset import CbfDataset
