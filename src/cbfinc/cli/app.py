@@ -9,10 +9,19 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from cbfinc.cli import collect, imitation, plan, problems, runs, slices, train_rl, view
+from cbfinc.cli import (
+    collect,
+    imitation,
+    plan,
+    problems,
+    runs,
+    slices,
+    train,
+    train_rl,
+    view,
+)
 from cbfinc.cli._args import (
     _MAX_MESSAGE,
-    _MAX_WORKERS,
     EXIT_BAD_INPUT,
     EXIT_INTERNAL,
     EXIT_INTERRUPTED,
@@ -47,40 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     integer = _int_arg()  # ranges are checked by the settings each value goes to
-    n_workers = _int_arg(1, _MAX_WORKERS)  # used before any settings class sees it
 
     collect.register(sub)
 
-    t = sub.add_parser("train", help="train sCBF-INF (state) or oCBF-INF (point cloud) on a "
-                                     "collected dataset")
-    t.add_argument("--robot", required=True)
-    t.add_argument("--data", required=True, type=_path_arg,
-                   help="dataset .npz from `cbfinc collect`")
-    t.add_argument("--out", default=None, type=_path_arg,
-                   help="checkpoint path (default: runs/train/ROBOT/ROBOT_scbf.pt, or "
-                        "_ocbf.pt for point clouds; the shipped model is replaced only when "
-                        "named here)")
-    t.add_argument("--observation", choices=("state", "pointcloud"), default="state",
-                   help="state: sCBF-INF on d(q) (default); pointcloud: oCBF-INF on every "
-                        "link's point cloud, rebuilt from the dataset's scenes")
-    t.add_argument("--points-per-link", type=integer, default=None,
-                   help="pointcloud: K points per link (default 16)")
-    t.add_argument("--selection", choices=("nearest", "uniform"), default=None,
-                   help="pointcloud: the K points nearest each link (default) or uniform draws")
-    t.add_argument("--log-dir", default=None, type=_path_arg,
-                   help="where history.csv + learning_curves.png go (default runs/train/ROBOT)")
-    t.add_argument("--epochs", type=integer, default=100)
-    t.add_argument("--batch-size", type=integer, default=256)
-    t.add_argument("--lr", type=_float_arg, default=5e-4)
-    t.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
-                   help="constant (default) or cosine decay to lr/50 over the epochs")
-    t.add_argument("--unsafe-clearance", type=_float_arg, default=0.0,
-                   help="label samples closer than this to the scene [m] unsafe (default 0: "
-                        "the paper's labels, penetration only)")
-    t.add_argument("--seed", type=integer, default=0)
-    t.add_argument("--threads", type=n_workers, default=2)
-    t.add_argument("--quiet", action="store_true")
-    t.set_defaults(func=runs._cmd_train)
+    train.register(sub)
     train_rl.add_parser(sub)
 
     def add_problem_args(sp):

@@ -1,5 +1,6 @@
-"""The long runs: ``cbfinc collect``, ``cbfinc train``, ``cbfinc bench table1`` and
-``cbfinc bench controller``."""
+"""The long runs: the executor options shared by every command that runs on the executor
+(``collect``, ``problems generate``, ``bench``, ``il demos``), and ``cbfinc bench table1``,
+``bench arena`` and ``bench controller``."""
 
 from __future__ import annotations
 
@@ -11,7 +12,6 @@ from typing import TYPE_CHECKING, Any
 
 from cbfinc.cli._args import _MAX_WORKERS, _int_arg, _nonempty_arg
 from cbfinc.errors import InvalidInputError
-from cbfinc.files import check_writable_target, ensure_folder
 
 if TYPE_CHECKING:
     from cbfinc.infra.resumable import RowsFile
@@ -32,51 +32,6 @@ def _executor_settings(args: argparse.Namespace):
     from cbfinc.infra.executor import ExecutorSettings
 
     return ExecutorSettings(backend=args.executor, workers=args.workers, address=args.address)
-
-
-# ---------------------------------------------------------------------------- collect / train
-def _cmd_train(args: argparse.Namespace) -> int:
-    from cbfinc.cbf.checkpoint import save_checkpoint
-    from cbfinc.cbf.dataset import CbfDataset
-    from cbfinc.cbf.inputs import CloudInputs, StateInputs
-    from cbfinc.cbf.train import TrainSettings, train_cbf
-    from cbfinc.robots import load_robot
-
-    robot = load_robot(args.robot)
-    settings = TrainSettings(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                             seed=args.seed, num_threads=args.threads,
-                             lr_schedule=args.lr_schedule,
-                             unsafe_clearance=args.unsafe_clearance)
-    cloud = args.observation == "pointcloud"
-    if not cloud and (args.points_per_link is not None or args.selection is not None):
-        raise InvalidInputError("--points-per-link/--selection: must be used with "
-                                "--observation pointcloud, got --observation state")
-    chosen = {k: v for k, v in (("points_per_link", args.points_per_link),
-                                 ("selection", args.selection)) if v is not None}
-    inputs = CloudInputs(**chosen) if cloud else StateInputs(settings.hidden)
-    # Defaults stay under runs/: the shipped model is replaced only by naming it in --out.
-    default_dir = Path("runs") / "train" / robot.name
-    name = f"{robot.name}_{'ocbf' if cloud else 'scbf'}.pt"
-    out = Path(args.out) if args.out is not None else default_dir / name
-    log_dir = Path(args.log_dir) if args.log_dir is not None else default_dir
-    check_writable_target(out, "--out")  # refused before the training, not after it
-    ds = CbfDataset.load(args.data)
-    if ds.meta.get("robot") != robot.name:
-        raise InvalidInputError(
-            f"dataset {args.data} was collected for robot '{ds.meta.get('robot')}', "
-            f"not '{robot.name}'"
-        )
-    ensure_folder(log_dir, "--log-dir")  # created only once the input is known to be good
-    result = train_cbf(ds, robot, inputs, settings, log_dir=log_dir, progress=not args.quiet)
-    save_checkpoint(out, result.model, robot_name=robot.name, n_dof=robot.n_dof,
-                    settings_dict=settings.to_dict(), train_info=result.summary(),
-                    inputs=result.inputs)
-    best = result.history[result.best_epoch - 1] if result.history else {}
-    rates = ", ".join(f"{k} {100 * v:.2f} %" for k, v in best.items() if k.startswith("val_sat_")
-                      and not k.endswith("_margin"))
-    print(f"wrote {out} (best epoch {result.best_epoch}, {result.wall_time:.0f} s); "
-          f"validation satisfaction: {rates}; logs in {log_dir}")
-    return 0
 
 
 # ---------------------------------------------------------------------------- bench
