@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     collect.register(sub)
 
     train.register(sub)
-    train_rl.add_parser(sub)
+    train_rl.register(sub)
 
     def add_problem_args(sp):
         sp.add_argument("--robot", default="panda", help="panda (default) or magician")
@@ -271,7 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="only rebuild the report from OUT/rows.jsonl")
     bc.add_argument("--quiet", action="store_true", help="no progress bar")
     bc.set_defaults(func=runs._cmd_bench_controller)
-    imitation.add_parsers(sub)
+    imitation.register(sub)
     return p
 
 

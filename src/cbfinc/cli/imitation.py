@@ -14,7 +14,7 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.files import check_writable_target, ensure_folder
 
 
-def add_parsers(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     """Register ``il demos`` and ``il train`` under the top-level subparsers ``sub``."""
     integer = _int_arg()
     il = sub.add_parser("il", help="sIL/oIL baselines: BIT* demonstrations and behaviour "

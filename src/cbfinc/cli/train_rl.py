@@ -17,7 +17,7 @@ from cbfinc.errors import InvalidInputError
 POINTCLOUD_BATCH = 64
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     """Register ``train-rl`` on the command subparsers."""
     integer = _int_arg()
     t = sub.add_parser("train-rl", help="train the sRL actor (DDPG, state observation) used by "
