@@ -239,3 +239,58 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                         tmp / "clearance.png")
     print(f"outputs in {out}/ (comparison.png, clearance.png, one folder per method)")
     return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Register ``plan`` and ``demo`` (which share the problem options) on the command
+    subparsers ``sub``."""
+    from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
+    from cbfinc.methods import METHODS, PROFILES
+
+    integer = _int_arg()  # ranges are checked by the settings each value goes to
+    def add_problem_args(sp):
+        sp.add_argument("--robot", default="panda", help="panda (default) or magician")
+        sp.add_argument("--problem", default=None,
+                        help="a shipped problem: easy:N, hard:N, FAMILY:N or FAMILY-tune:N "
+                             "(e.g. shelf:0; `cbfinc problems families` lists the families)")
+        sp.add_argument("--seed", type=integer, default=0)
+        sp.add_argument("--out-dir", default="out/plan", type=_path_arg)
+
+    pl = sub.add_parser("plan", help="plan one problem to its exact goal; write trajectory, "
+                        "picture, clearance")
+    add_problem_args(pl)
+    pl.add_argument("--scene", default=None, type=_path_arg,
+                    help="scene JSON file (cbfinc.scene v1)")
+    pl.add_argument("--start", default=None, help="start joint values, comma-separated [rad]")
+    pl.add_argument("--goal", default=None, help="goal joint values, comma-separated [rad]")
+    pl.add_argument("--planner", default="rrt",
+                    help="; ".join(f"{m.name}: {m.summary}" for m in METHODS.values())
+                    + " (default rrt)")
+    limits = ", ".join(f"{p.max_explored} {p.robot}" for p in PROFILES.values())
+    pl.add_argument("--max-nodes", type=integer, default=None,
+                    help=f"exploration limit, at most {MAX_NODES} (default: {limits})")
+    pl.add_argument("--time-limit", type=_float_arg, default=None, metavar="SECONDS",
+                    help="wall-clock limit of the search (default: none; BIT* 10 s); a limit "
+                         "makes the result depend on the machine")
+    pl.add_argument("--validator", default="certified", help="certified (default) or discrete")
+    pl.add_argument("--observation", default=None, choices=("full", "lidar"),
+                    help="ocbf-rrt, oil-rrt: what the controller sees, the full point cloud "
+                         "(default) or the two arm LiDARs")
+    with_model = ", ".join(m.name for m in METHODS.values() if len(m.artefacts) == 1)
+    pl.add_argument("--model", default=None, type=_path_arg,
+                    help=f"the model file of {with_model} (default: the shipped one)")
+    pl.add_argument("--no-figures", action="store_true",
+                    help="do not draw path.png and clearance.png (they are drawn after the "
+                         "answer is printed)")
+    pl.add_argument("--no-replay", action="store_true",
+                    help="do not write replay.html (the self-contained 3-D replay)")
+    pl.add_argument("--no-postprocess", action="store_true",
+                    help="write the planner's raw path instead of the executable trajectory "
+                         "(default: shortcut with the same motion validator, then time-optimal "
+                         "under the joint velocity and acceleration bounds with toppra, at "
+                         "30 Hz; static scenes)")
+    pl.set_defaults(func=_cmd_plan)
+
+    de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")
+    add_problem_args(de)
+    de.set_defaults(func=_cmd_demo, problem="hard:0", out_dir="out/demo")
