@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from cbfinc.cli._args import _check_seed, _parse_q
+from cbfinc.cli import runs
+from cbfinc.cli._args import _check_seed, _int_arg, _parse_q, _path_arg
 from cbfinc.errors import InvalidInputError
 
 
@@ -160,3 +161,55 @@ def _cmd_problems_families(args: argparse.Namespace) -> int:
     print("plan one with: cbfinc plan --robot panda --problem shelf:0; summarise a set with: "
           "cbfinc problems show --family shelf [--tune]")
     return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Register ``problems`` and its actions (generate, show, families, grade) on the command
+    subparsers ``sub``."""
+    integer = _int_arg()  # ranges are checked by the settings each value goes to
+    pr = sub.add_parser("problems", help="generate, grade or show problem sets")
+    psub = pr.add_subparsers(dest="problems_command", metavar="ACTION")
+    psub.required = True
+    g = psub.add_parser("generate", help="generate and grade the easy/hard sets of a robot, "
+                        "or with --family a structured family's set")
+    g.add_argument("--robot", required=True)
+    g.add_argument("--n-easy", type=integer, default=1000)
+    g.add_argument("--n-hard", type=integer, default=1000)
+    g.add_argument("--family", default=None,
+                   help="a structured scene family (see `cbfinc problems families`): generate "
+                        "its test set (or with --tune its tuning set) instead of easy/hard")
+    g.add_argument("--tune", action="store_true", help="with --family: the tuning set")
+    g.add_argument("--n", type=integer, default=None,
+                   help="with --family: problems in the set (default 200, tuning 100)")
+    runs._add_executor_args(g)
+    g.add_argument("--out", default="runs/problems", type=_path_arg,
+                   help="output folder (default runs/problems; the shipped sets are "
+                        "replaced only when named here: src/cbfinc/data/problems)")
+    g.add_argument("--seed", type=integer, default=0)
+    g.set_defaults(func=_cmd_problems_generate)
+    sh = psub.add_parser("show", help="summarise a problem set, or print one problem")
+    sh.add_argument("--robot", default="panda")
+    sh.add_argument("--difficulty", default="hard",
+                    help="the set: easy, hard (default), a family or FAMILY-tune")
+    sh.add_argument("--family", default=None,
+                    help="a structured family's test set (shelf, cage, table, wall, pile); "
+                         "with --tune its tuning set; `problems families` lists them")
+    sh.add_argument("--tune", action="store_true", help="with --family: the tuning set")
+    sh.add_argument("--file", default=None, type=_path_arg,
+                    help="a problem-set .npz instead of a shipped one")
+    sh.add_argument("--index", type=integer, default=None)
+    sh.add_argument("--scene-out", default=None, type=_path_arg,
+                    help="write the problem's scene JSON here")
+    sh.set_defaults(func=_cmd_problems_show)
+    fa = psub.add_parser("families", help="list the structured scene families and their "
+                         "shipped sets")
+    fa.set_defaults(func=_cmd_problems_families)
+    gr = psub.add_parser("grade", help="grade a problem by BIT* effort")
+    gr.add_argument("--robot", required=True)
+    gr.add_argument("--scene", required=True, type=_path_arg)
+    gr.add_argument("--start", required=True)
+    gr.add_argument("--goal", required=True)
+    gr.add_argument("--seed", type=integer, default=0,
+                    help="BIT*'s seed; a shipped problem's effort is reproduced with the seed "
+                         "`problems show --index N` prints")
+    gr.set_defaults(func=_cmd_problems_grade)
