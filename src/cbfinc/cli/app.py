@@ -10,12 +10,12 @@ import traceback
 from collections.abc import Sequence
 
 from cbfinc.cli import (
+    bench_slices,
     collect,
     imitation,
     plan,
     problems,
     runs,
-    slices,
     train,
     train_rl,
     view,
@@ -116,33 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="only rebuild the report from OUT/rows.jsonl")
     ar.add_argument("--quiet", action="store_true", help="no progress bar")
     ar.set_defaults(func=runs._cmd_bench_arena)
-    sl = bsub.add_parser("slices", help="barrier slices (Fig. 5 left): h over two joints "
-                         "beside the true zero set of d (PNG + .npz + .json)")
-    sl.add_argument("--robot", default="panda", help="panda (default) or magician")
-    sl.add_argument("--problem", default=None,
-                    help="a shipped problem easy:N or hard:N whose scene and start are used "
-                         "(default hard:0)")
-    sl.add_argument("--scene", default=None, type=_path_arg,
-                    help="scene JSON file (cbfinc.scene v1) instead of --problem; needs --q")
-    sl.add_argument("--q", default=None,
-                    help="base configuration, comma-separated [rad] (default: the problem's "
-                         "start)")
-    sl.add_argument("--joints", default=None,
-                    help="the two swept joints I,J: 0-based indices into q or joint names "
-                         "(default: " + "; ".join(f"{r} {i},{j}" for r, (i, j)
-                                                 in slices.DEFAULT_JOINTS.items()) + ")")
-    sl.add_argument("--methods", default="scbf-rrt",
-                    help="comma-separated methods whose barrier h to slice, e.g. "
-                         "scbf-rrt,hcbf-rrt (default scbf-rrt)")
-    sl.add_argument("--resolution", type=integer, default=101,
-                    help="grid points per joint over its limits (default 101)")
-    sl.add_argument("--r-thres", type=_float_arg, default=0.05,
-                    help="distance [m] from which a cell counts as safe (default 0.05)")
-    sl.add_argument("--out", default="runs/slices", type=_path_arg,
-                    help="folder of NAME.png, NAME.npz and NAME.json (default runs/slices)")
-    sl.add_argument("--name", default=None, help="file stem (default slices_ROBOT)")
-    sl.add_argument("--quiet", action="store_true", help="no progress bar")
-    sl.set_defaults(func=slices._cmd_bench_slices)
+    bench_slices.register(bsub)
     bc = bsub.add_parser("controller", help="Fig. 6: controllers alone, no planner, static and "
                          "moving scenes (parallel, resumable; rows.jsonl + controller.md/.csv/"
                          ".png)")

@@ -7,7 +7,15 @@ import re
 import sys
 from pathlib import Path
 
-from cbfinc.cli._args import _INT_RE, _parse_problem, _parse_q, _shown
+from cbfinc.cli._args import (
+    _INT_RE,
+    _float_arg,
+    _int_arg,
+    _parse_problem,
+    _parse_q,
+    _path_arg,
+    _shown,
+)
 from cbfinc.errors import InvalidInputError
 
 #: Default swept joints (0-based indices into q) per robot: the shoulder and elbow pitch,
@@ -108,3 +116,35 @@ def _cmd_bench_slices(args: argparse.Namespace) -> int:
               f"{100 * ag['false_safe']:.2f} % of cells ({sl.seconds[key]:.1f} s)")
     print(f"wrote {paths['png']}, {paths['npz']}, {paths['json']}")
     return 0
+
+
+def register(bsub: argparse._SubParsersAction) -> None:
+    """Register ``bench slices`` on the bench subparsers ``bsub``."""
+    integer = _int_arg()  # ranges are checked by the settings each value goes to
+    sl = bsub.add_parser("slices", help="barrier slices (Fig. 5 left): h over two joints "
+                         "beside the true zero set of d (PNG + .npz + .json)")
+    sl.add_argument("--robot", default="panda", help="panda (default) or magician")
+    sl.add_argument("--problem", default=None,
+                    help="a shipped problem easy:N or hard:N whose scene and start are used "
+                         "(default hard:0)")
+    sl.add_argument("--scene", default=None, type=_path_arg,
+                    help="scene JSON file (cbfinc.scene v1) instead of --problem; needs --q")
+    sl.add_argument("--q", default=None,
+                    help="base configuration, comma-separated [rad] (default: the problem's "
+                         "start)")
+    sl.add_argument("--joints", default=None,
+                    help="the two swept joints I,J: 0-based indices into q or joint names "
+                         "(default: " + "; ".join(f"{r} {i},{j}" for r, (i, j)
+                                                 in DEFAULT_JOINTS.items()) + ")")
+    sl.add_argument("--methods", default="scbf-rrt",
+                    help="comma-separated methods whose barrier h to slice, e.g. "
+                         "scbf-rrt,hcbf-rrt (default scbf-rrt)")
+    sl.add_argument("--resolution", type=integer, default=101,
+                    help="grid points per joint over its limits (default 101)")
+    sl.add_argument("--r-thres", type=_float_arg, default=0.05,
+                    help="distance [m] from which a cell counts as safe (default 0.05)")
+    sl.add_argument("--out", default="runs/slices", type=_path_arg,
+                    help="folder of NAME.png, NAME.npz and NAME.json (default runs/slices)")
+    sl.add_argument("--name", default=None, help="file stem (default slices_ROBOT)")
+    sl.add_argument("--quiet", action="store_true", help="no progress bar")
+    sl.set_defaults(func=_cmd_bench_slices)
