@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 from cbfinc.cli import (
     bench_slices,
+    bench_table1,
     collect,
     imitation,
     plan,
@@ -32,7 +33,7 @@ from cbfinc.cli._args import (
 )
 from cbfinc.errors import CbfincError
 from cbfinc.experiments.controller_variants import VARIANT_NAMES
-from cbfinc.methods import ARENA_METHODS, METHODS, TABLE1_METHODS
+from cbfinc.methods import ARENA_METHODS, METHODS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,27 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
                                       "Fig. 6 controllers)")
     bsub = be.add_subparsers(dest="bench_command", metavar="BENCH")
     bsub.required = True
-    t1 = bsub.add_parser("table1", help="Table I: RRT vs sCBF-INC-RRT on the easy/hard sets "
-                         "(parallel, resumable; rows.jsonl + table1.md/.csv/.png)")
-    t1.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
-    t1.add_argument("--difficulties", default="easy,hard",
-                    help="comma-separated problem sets: easy, hard, structured families "
-                         "(shelf, cage, table, wall, pile) or FAMILY-tune (default easy,hard)")
-    t1.add_argument("--methods", default="rrt,scbf-rrt",
-                    help=f"comma-separated: {', '.join(TABLE1_METHODS)}")
-    t1.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
-    t1.add_argument("--limit", type=integer, default=None,
-                    help="only the first N problems of each set (default: all)")
-    t1.add_argument("--validator", default="discrete", help="discrete (default) or certified")
-    runs._add_executor_args(t1)
-    t1.add_argument("--problem-dir", default=None, type=_path_arg,
-                    help="folder of {robot}_{set}.npz sets (default: the shipped ones)")
-    t1.add_argument("--out", default="runs/table1", type=_path_arg,
-                    help="folder of rows.jsonl and the report")
-    t1.add_argument("--report-only", action="store_true",
-                    help="only rebuild the report from OUT/rows.jsonl")
-    t1.add_argument("--quiet", action="store_true", help="no progress bar")
-    t1.set_defaults(func=runs._cmd_bench_table1)
+    bench_table1.register(bsub)
     ar = bsub.add_parser("arena", help="planner arena: success rate against wall-clock "
                          "budget for every planner (parallel, resumable; rows.jsonl + "
                          "arena.md/.csv/.png)")

@@ -84,25 +84,6 @@ def _bench(args: argparse.Namespace, run: Callable[[Path], list[dict[str, Any]]]
     return 0
 
 
-def _cmd_bench_table1(args: argparse.Namespace) -> int:
-    from cbfinc.experiments import table1
-    from cbfinc.experiments.table1_trials import TABLE1_ROWS
-
-    def run_bench(out: Path) -> list[dict[str, Any]]:
-        settings = table1.Table1Settings(
-            robots=_names(args.robots), difficulties=_names(args.difficulties),
-            methods=_names(args.methods), seeds=_ints(args.seeds, "--seeds"), limit=args.limit,
-            validator=args.validator, problem_dir=args.problem_dir,
-        )
-        executor = _executor_settings(args)
-        run = table1.run_table1(settings, out, progress=not args.quiet, executor=executor)
-        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
-              f"(problems per set: {run.set_sizes}); rows in {run.path}")
-        return run.rows
-
-    return _bench(args, run_bench, TABLE1_ROWS, "--report-only: no rows in {}", table1)
-
-
 def _cmd_bench_arena(args: argparse.Namespace) -> int:
     from cbfinc.experiments import arena_report
     from cbfinc.experiments.arena import ARENA_ROWS, ArenaSettings, parse_budgets, run_arena
