@@ -10,6 +10,7 @@ import traceback
 from collections.abc import Sequence
 
 from cbfinc.cli import (
+    bench_arena,
     bench_slices,
     bench_table1,
     collect,
@@ -33,7 +34,6 @@ from cbfinc.cli._args import (
 )
 from cbfinc.errors import CbfincError
 from cbfinc.experiments.controller_variants import VARIANT_NAMES
-from cbfinc.methods import ARENA_METHODS, METHODS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -73,30 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     bsub = be.add_subparsers(dest="bench_command", metavar="BENCH")
     bsub.required = True
     bench_table1.register(bsub)
-    ar = bsub.add_parser("arena", help="planner arena: success rate against wall-clock "
-                         "budget for every planner (parallel, resumable; rows.jsonl + "
-                         "arena.md/.csv/.png)")
-    ar.add_argument("--robots", default="panda,magician", help="comma-separated robot names")
-    ar.add_argument("--methods", default=",".join(ARENA_METHODS),
-                    help=f"comma-separated: {', '.join(METHODS)} "
-                         f"(default {','.join(ARENA_METHODS)})")
-    ar.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
-    ar.add_argument("--budgets", default="0.05:20:12",
-                    help="wall-clock budgets [s]: LOW:HIGH:N log-spaced, or a comma list; "
-                         "each run's time limit is the largest (default 0.05:20:12)")
-    ar.add_argument("--limit", type=integer, default=None,
-                    help="only the first N problems of each robot's set (default: all)")
-    ar.add_argument("--set", dest="difficulty", default="hard",
-                    help="the shipped problem set (default hard)")
-    ar.add_argument("--validator", default="discrete",
-                    help="RRT methods' edge validator: discrete (default) or certified")
-    runs._add_executor_args(ar)
-    ar.add_argument("--out", default="runs/arena", type=_path_arg,
-                    help="folder of rows.jsonl and the report")
-    ar.add_argument("--report-only", action="store_true",
-                    help="only rebuild the report from OUT/rows.jsonl")
-    ar.add_argument("--quiet", action="store_true", help="no progress bar")
-    ar.set_defaults(func=runs._cmd_bench_arena)
+    bench_arena.register(bsub)
     bench_slices.register(bsub)
     bc = bsub.add_parser("controller", help="Fig. 6: controllers alone, no planner, static and "
                          "moving scenes (parallel, resumable; rows.jsonl + controller.md/.csv/"

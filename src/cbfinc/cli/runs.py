@@ -84,24 +84,6 @@ def _bench(args: argparse.Namespace, run: Callable[[Path], list[dict[str, Any]]]
     return 0
 
 
-def _cmd_bench_arena(args: argparse.Namespace) -> int:
-    from cbfinc.experiments import arena_report
-    from cbfinc.experiments.arena import ARENA_ROWS, ArenaSettings, parse_budgets, run_arena
-
-    def run_bench(out: Path) -> list[dict[str, Any]]:
-        settings = ArenaSettings(
-            robots=_names(args.robots), methods=_names(args.methods),
-            seeds=_ints(args.seeds, "--seeds"), budgets=parse_budgets(args.budgets),
-            limit=args.limit, difficulty=args.difficulty, validator=args.validator)
-        run = run_arena(settings, out, progress=not args.quiet,
-                        executor=_executor_settings(args))
-        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
-              f"(problems per set: {run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
-        return run.rows
-
-    return _bench(args, run_bench, ARENA_ROWS, "--report-only: no rows in {}", arena_report)
-
-
 def _cmd_bench_controller(args: argparse.Namespace) -> int:
     from cbfinc.experiments import controller_report
     from cbfinc.experiments.controller_bench import (

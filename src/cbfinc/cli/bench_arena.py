@@ -1,0 +1,60 @@
+"""``cbfinc bench arena``: the planner arena, success rate against wall-clock budget for every
+planner (parallel, resumable)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from cbfinc.cli import runs
+from cbfinc.cli._args import _int_arg, _path_arg
+from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
+from cbfinc.methods import ARENA_METHODS, METHODS
+
+
+def register(bsub: argparse._SubParsersAction) -> None:
+    """Register ``bench arena`` on the bench subparsers ``bsub``."""
+    integer = _int_arg()  # ranges are checked by the settings each value goes to
+    ar = bsub.add_parser("arena", help="planner arena: success rate against wall-clock "
+                         "budget for every planner (parallel, resumable; rows.jsonl + "
+                         "arena.md/.csv/.png)")
+    ar.add_argument("--robots", default="panda,magician", help="comma-separated robot names")
+    ar.add_argument("--methods", default=",".join(ARENA_METHODS),
+                    help=f"comma-separated: {', '.join(METHODS)} "
+                         f"(default {','.join(ARENA_METHODS)})")
+    ar.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
+    ar.add_argument("--budgets", default="0.05:20:12",
+                    help="wall-clock budgets [s]: LOW:HIGH:N log-spaced, or a comma list; "
+                         "each run's time limit is the largest (default 0.05:20:12)")
+    ar.add_argument("--limit", type=integer, default=None,
+                    help="only the first N problems of each robot's set (default: all)")
+    ar.add_argument("--set", dest="difficulty", default="hard",
+                    help="the shipped problem set (default hard)")
+    ar.add_argument("--validator", default="discrete",
+                    help="RRT methods' edge validator: discrete (default) or certified")
+    runs._add_executor_args(ar)
+    ar.add_argument("--out", default="runs/arena", type=_path_arg,
+                    help="folder of rows.jsonl and the report")
+    ar.add_argument("--report-only", action="store_true",
+                    help="only rebuild the report from OUT/rows.jsonl")
+    ar.add_argument("--quiet", action="store_true", help="no progress bar")
+    ar.set_defaults(func=_cmd_bench_arena)
+
+
+def _cmd_bench_arena(args: argparse.Namespace) -> int:
+    from cbfinc.experiments import arena_report
+    from cbfinc.experiments.arena import ARENA_ROWS, ArenaSettings, parse_budgets, run_arena
+
+    def run_bench(out: Path) -> list[dict[str, Any]]:
+        settings = ArenaSettings(
+            robots=_names(args.robots), methods=_names(args.methods),
+            seeds=_ints(args.seeds, "--seeds"), budgets=parse_budgets(args.budgets),
+            limit=args.limit, difficulty=args.difficulty, validator=args.validator)
+        run = run_arena(settings, out, progress=not args.quiet,
+                        executor=_executor_settings(args))
+        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
+              f"(problems per set: {run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
+        return run.rows
+
+    return _bench(args, run_bench, ARENA_ROWS, "--report-only: no rows in {}", arena_report)
