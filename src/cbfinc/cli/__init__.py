@@ -5,8 +5,13 @@ Exit status (docs/formats.md, "Exit codes"): 0 success, 1 a plan or grading that
 error (one line; the traceback only with ``--debug``), 130 interrupted. Heavy imports (torch,
 OMPL, matplotlib) happen inside the subcommands that need them, so ``cbfinc --help`` is instant.
 
-Modules: :mod:`.app` (parser, entry point), :mod:`.plan` (plan, demo), :mod:`.problems`,
-:mod:`.runs` (collect, train, bench), :mod:`._args` (exit statuses, typed arguments).
+Modules: :mod:`.app` (the top-level parser, the list of commands, dispatch, errors to exit
+statuses); one module per command, each with ``register(sub)`` adding its parser(s) and setting
+its handler: :mod:`.collect`, :mod:`.train`, :mod:`.train_rl`, :mod:`.plan` (plan, demo),
+:mod:`.view`, :mod:`.problems`, :mod:`.bench` (the group: :mod:`.bench_table1`,
+:mod:`.bench_arena`, :mod:`.bench_slices`, :mod:`.bench_controller`), :mod:`.imitation` (il);
+shared: :mod:`.runs` (executor options, the rows-then-report flow of a benchmark) and
+:mod:`._args` (exit statuses, typed arguments).
 """
 
 from cbfinc.cli._args import (

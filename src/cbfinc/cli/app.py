@@ -7,17 +7,14 @@ import argparse
 import os
 import sys
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from cbfinc.cli import (
-    bench_arena,
-    bench_slices,
-    bench_table1,
+    bench,
     collect,
     imitation,
     plan,
     problems,
-    runs,
     train,
     train_rl,
     view,
@@ -28,12 +25,16 @@ from cbfinc.cli._args import (
     EXIT_INTERNAL,
     EXIT_INTERRUPTED,
     EXIT_OK,
-    _float_arg,
-    _int_arg,
-    _path_arg,
 )
 from cbfinc.errors import CbfincError
-from cbfinc.experiments.controller_variants import VARIANT_NAMES
+
+#: The commands in the order ``cbfinc --help`` lists them: each one's module adds its parser(s)
+#: to the command subparsers and sets its handler (``func``, called with the parsed arguments,
+#: returning the exit status). ``plan.register`` adds ``plan`` and ``demo``.
+COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
+    collect.register, train.register, train_rl.register, plan.register, view.add_parser,
+    problems.register, bench.register, imitation.register,
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -56,63 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="on an internal error, print its traceback")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    integer = _int_arg()  # ranges are checked by the settings each value goes to
-
-    collect.register(sub)
-
-    train.register(sub)
-    train_rl.register(sub)
-
-    plan.register(sub)
-    view.add_parser(sub)
-
-    problems.register(sub)
-
-    be = sub.add_parser("bench", help="benchmarks of the paper (Table I, Fig. 5 left slices, "
-                                      "Fig. 6 controllers)")
-    bsub = be.add_subparsers(dest="bench_command", metavar="BENCH")
-    bsub.required = True
-    bench_table1.register(bsub)
-    bench_arena.register(bsub)
-    bench_slices.register(bsub)
-    bc = bsub.add_parser("controller", help="Fig. 6: controllers alone, no planner, static and "
-                         "moving scenes (parallel, resumable; rows.jsonl + controller.md/.csv/"
-                         ".png)")
-    bc.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
-    bc.add_argument("--settings", default="static,moving",
-                    help="comma-separated: static (full observation), moving (boxes at "
-                         "0.03 m/s; oCBF with LiDAR)")
-    bc.add_argument("--methods", default=None,
-                    help="comma-separated controller variants: "
-                         f"{', '.join(VARIANT_NAMES)} (default: all this build can run, per "
-                         "robot)")
-    bc.add_argument("--seeds", default="0,1,2",
-                    help="comma-separated seeds (each perturbs the start; default 0,1,2)")
-    bc.add_argument("--limit", type=integer, default=None,
-                    help="only the first N problems of each robot's set (default: all 1000)")
-    bc.add_argument("--horizon", type=integer, default=600, help="control steps (default 600)")
-    bc.add_argument("--goal-tolerance", type=_float_arg, default=0.2,
-                    help="goal reached at ||q - goal||_2 <= this [rad] (default 0.2)")
-    bc.add_argument("--margin", type=_float_arg, default=0.0,
-                    help="a state is unsafe below this scene distance [m] (default 0: contact)")
-    bc.add_argument("--start-noise", type=_float_arg, default=0.02,
-                    help="per-joint uniform start perturbation drawn from the seed [rad] "
-                         "(default 0.02)")
-    bc.add_argument("--action-noise", type=_float_arg, default=0.0,
-                    help="per-joint uniform action noise, fraction of u_max (default 0)")
-    bc.add_argument("--stop-at-collision", action="store_true",
-                    help="end an episode at its first unsafe state (default: go on, for the "
-                         "per-state safety rate)")
-    runs._add_executor_args(bc)
-    bc.add_argument("--problem-dir", default=None, type=_path_arg,
-                    help="folder of {robot}.npz controller sets (default: the shipped ones)")
-    bc.add_argument("--out", default="runs/bench_controller", type=_path_arg,
-                    help="folder of rows.jsonl and the report (default runs/bench_controller)")
-    bc.add_argument("--report-only", action="store_true",
-                    help="only rebuild the report from OUT/rows.jsonl")
-    bc.add_argument("--quiet", action="store_true", help="no progress bar")
-    bc.set_defaults(func=runs._cmd_bench_controller)
-    imitation.register(sub)
+    for register in COMMANDS:
+        register(sub)
     return p
 
 

@@ -1,6 +1,6 @@
-"""The long runs: the executor options shared by every command that runs on the executor
-(``collect``, ``problems generate``, ``bench``, ``il demos``), and ``cbfinc bench table1``,
-``bench arena`` and ``bench controller``."""
+"""What the long runs share: the executor options of every command that runs on the executor
+(``collect``, ``problems generate``, ``bench``, ``il demos``), the comma lists and the
+rows-then-report flow of ``bench table1``, ``bench arena`` and ``bench controller``."""
 
 from __future__ import annotations
 
@@ -34,7 +34,6 @@ def _executor_settings(args: argparse.Namespace):
     return ExecutorSettings(backend=args.executor, workers=args.workers, address=args.address)
 
 
-# ---------------------------------------------------------------------------- bench
 def _names(text: str) -> tuple[str, ...]:
     """A comma list (``"rrt, scbf-rrt"``) as its non-blank items, stripped."""
     return tuple(x.strip() for x in text.split(",") if x.strip())
@@ -82,34 +81,3 @@ def _bench(args: argparse.Namespace, run: Callable[[Path], list[dict[str, Any]]]
     print(f"report: {paths['md']}, {paths['csv']}, {paths['png']} "
           f"({time.perf_counter() - t0:.1f} s)")
     return 0
-
-
-def _cmd_bench_controller(args: argparse.Namespace) -> int:
-    from cbfinc.experiments import controller_report
-    from cbfinc.experiments.controller_bench import (
-        CONTROLLER_ROWS,
-        ControllerBenchSettings,
-        EpisodeProtocol,
-        run_controller_bench,
-    )
-
-    def run_bench(out: Path) -> list[dict[str, Any]]:
-        seeds = _ints(args.seeds, "--seeds")
-        protocol = EpisodeProtocol(horizon=args.horizon, goal_tolerance=args.goal_tolerance,
-                                   collision_margin=args.margin, start_noise=args.start_noise,
-                                   action_noise=args.action_noise,
-                                   stop_at_collision=args.stop_at_collision)
-        settings = ControllerBenchSettings(
-            robots=_names(args.robots), scenes=_names(args.settings),
-            variants=None if args.methods is None else _names(args.methods), seeds=seeds,
-            limit=args.limit, protocol=protocol, problem_dir=args.problem_dir,
-        )
-        run = run_controller_bench(settings, out, progress=not args.quiet,
-                                   executor=_executor_settings(args))
-        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
-              f"(variants {', '.join(settings.variants)}; problems per robot: "
-              f"{run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
-        return run.rows
-
-    return _bench(args, run_bench, CONTROLLER_ROWS,
-                  "--report-only: must find rows in {}, got none", controller_report)

@@ -1,0 +1,86 @@
+"""``cbfinc bench controller``: Fig. 6, the controllers alone (no planner) in static and moving
+scenes (parallel, resumable)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from cbfinc.cli import runs
+from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
+from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
+from cbfinc.experiments.controller_variants import VARIANT_NAMES
+
+
+def register(bsub: argparse._SubParsersAction) -> None:
+    """Register ``bench controller`` on the bench subparsers ``bsub``."""
+    integer = _int_arg()  # ranges are checked by the settings each value goes to
+    bc = bsub.add_parser("controller", help="Fig. 6: controllers alone, no planner, static and "
+                         "moving scenes (parallel, resumable; rows.jsonl + controller.md/.csv/"
+                         ".png)")
+    bc.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
+    bc.add_argument("--settings", default="static,moving",
+                    help="comma-separated: static (full observation), moving (boxes at "
+                         "0.03 m/s; oCBF with LiDAR)")
+    bc.add_argument("--methods", default=None,
+                    help="comma-separated controller variants: "
+                         f"{', '.join(VARIANT_NAMES)} (default: all this build can run, per "
+                         "robot)")
+    bc.add_argument("--seeds", default="0,1,2",
+                    help="comma-separated seeds (each perturbs the start; default 0,1,2)")
+    bc.add_argument("--limit", type=integer, default=None,
+                    help="only the first N problems of each robot's set (default: all 1000)")
+    bc.add_argument("--horizon", type=integer, default=600, help="control steps (default 600)")
+    bc.add_argument("--goal-tolerance", type=_float_arg, default=0.2,
+                    help="goal reached at ||q - goal||_2 <= this [rad] (default 0.2)")
+    bc.add_argument("--margin", type=_float_arg, default=0.0,
+                    help="a state is unsafe below this scene distance [m] (default 0: contact)")
+    bc.add_argument("--start-noise", type=_float_arg, default=0.02,
+                    help="per-joint uniform start perturbation drawn from the seed [rad] "
+                         "(default 0.02)")
+    bc.add_argument("--action-noise", type=_float_arg, default=0.0,
+                    help="per-joint uniform action noise, fraction of u_max (default 0)")
+    bc.add_argument("--stop-at-collision", action="store_true",
+                    help="end an episode at its first unsafe state (default: go on, for the "
+                         "per-state safety rate)")
+    runs._add_executor_args(bc)
+    bc.add_argument("--problem-dir", default=None, type=_path_arg,
+                    help="folder of {robot}.npz controller sets (default: the shipped ones)")
+    bc.add_argument("--out", default="runs/bench_controller", type=_path_arg,
+                    help="folder of rows.jsonl and the report (default runs/bench_controller)")
+    bc.add_argument("--report-only", action="store_true",
+                    help="only rebuild the report from OUT/rows.jsonl")
+    bc.add_argument("--quiet", action="store_true", help="no progress bar")
+    bc.set_defaults(func=_cmd_bench_controller)
+
+
+def _cmd_bench_controller(args: argparse.Namespace) -> int:
+    from cbfinc.experiments import controller_report
+    from cbfinc.experiments.controller_bench import (
+        CONTROLLER_ROWS,
+        ControllerBenchSettings,
+        EpisodeProtocol,
+        run_controller_bench,
+    )
+
+    def run_bench(out: Path) -> list[dict[str, Any]]:
+        seeds = _ints(args.seeds, "--seeds")
+        protocol = EpisodeProtocol(horizon=args.horizon, goal_tolerance=args.goal_tolerance,
+                                   collision_margin=args.margin, start_noise=args.start_noise,
+                                   action_noise=args.action_noise,
+                                   stop_at_collision=args.stop_at_collision)
+        settings = ControllerBenchSettings(
+            robots=_names(args.robots), scenes=_names(args.settings),
+            variants=None if args.methods is None else _names(args.methods), seeds=seeds,
+            limit=args.limit, protocol=protocol, problem_dir=args.problem_dir,
+        )
+        run = run_controller_bench(settings, out, progress=not args.quiet,
+                                   executor=_executor_settings(args))
+        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
+              f"(variants {', '.join(settings.variants)}; problems per robot: "
+              f"{run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
+        return run.rows
+
+    return _bench(args, run_bench, CONTROLLER_ROWS,
+                  "--report-only: must find rows in {}, got none", controller_report)
