@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cbfinc.experiments.table1_combine import combine_rows, main
+from cbfinc.cli import main
+from cbfinc.experiments.table1_combine import combine_rows
 from cbfinc.experiments.table1_rows import read_rows
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -29,15 +30,18 @@ def test_combine_keeps_the_first_row_of_a_trial_and_filters():
 
 
 def test_cli_writes_the_report_and_refuses_a_missing_file(tmp_path, capsys):
-    assert main(["--rows", f"{HCBF},{SIL}", "--limit", "2", "--seeds", "0",
+    assert main(["bench", "combine", "--rows", f"{HCBF},{SIL}", "--limit", "2", "--seeds", "0",
                  "--out", str(tmp_path / "rep")]) == 0
     md = (tmp_path / "rep" / "table1.md").read_text()
     assert "hcbf-rrt vs rrt" in md and "sil-rrt vs rrt" in md
-    assert main(["--rows", f"{HCBF}", "--limit", "2", "--baseline", "scbf-rrt",
+    assert main(["bench", "combine", "--rows", f"{HCBF}", "--limit", "2", "--baseline",
+                 "scbf-rrt",
                  "--out", str(tmp_path / "rep2")]) == 0
     md = (tmp_path / "rep2" / "table1.md").read_text()
     assert "hcbf-rrt vs scbf-rrt" in md and "rrt vs scbf-rrt" in md
-    assert main(["--rows", str(tmp_path / "nope.jsonl"), "--out", str(tmp_path / "x")]) == 2
+    assert main(["bench", "combine", "--rows", str(tmp_path / "nope.jsonl"),
+                 "--out", str(tmp_path / "x")]) == 2
     assert "no such file" in capsys.readouterr().err
-    assert main(["--rows", f"{HCBF}", "--baseline", "oil-rrt", "--out", str(tmp_path / "y")]) == 2
+    assert main(["bench", "combine", "--rows", f"{HCBF}", "--baseline", "oil-rrt",
+                 "--out", str(tmp_path / "y")]) == 2
     assert "no rows of method 'oil-rrt'" in capsys.readouterr().err

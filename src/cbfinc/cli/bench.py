@@ -1,15 +1,24 @@
-"""``cbfinc bench``: the paper's benchmarks, one module each (:mod:`.bench_table1`,
-:mod:`.bench_arena`, :mod:`.bench_slices`, :mod:`.bench_controller`)."""
+"""``cbfinc bench``: the paper's benchmarks and their reports, one module each
+(:mod:`.bench_table1`, :mod:`.bench_arena`, :mod:`.bench_slices`, :mod:`.bench_controller`,
+:mod:`.bench_combine`, :mod:`.bench_fig6`)."""
 
 from __future__ import annotations
 
 import argparse
 
-from cbfinc.cli import bench_arena, bench_controller, bench_slices, bench_table1
+from cbfinc.cli import (
+    bench_arena,
+    bench_combine,
+    bench_controller,
+    bench_fig6,
+    bench_slices,
+    bench_table1,
+)
 
 #: The benchmarks in the order ``cbfinc bench --help`` lists them; each ``register(bsub)`` adds
 #: its parser to the bench subparsers and sets its handler.
-BENCHMARKS = (bench_table1, bench_arena, bench_slices, bench_controller)
+BENCHMARKS = (bench_table1, bench_arena, bench_slices, bench_controller, bench_combine,
+              bench_fig6)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -334,28 +334,20 @@ def read_csv_summary(path: str | os.PathLike) -> ControllerSummary:
     return ControllerSummary(tuple(cells), ())
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m cbfinc.experiments.controller_report --csv F --png P``: redraw the figure of
-    a summary CSV (one line on bad input, exit code 2)."""
-    import argparse
-    import sys
+def redraw_figure(csv_path: str | os.PathLike, png_path: str | os.PathLike
+                  ) -> ControllerSummary:
+    """Redraw the figure (:func:`plot_controller`) of a summary CSV (``controller.csv``, which
+    may summarise several runs) into ``png_path``; return the summary read.
 
-    from cbfinc.errors import CbfincError
-
-    p = argparse.ArgumentParser(prog="python -m cbfinc.experiments.controller_report")
-    p.add_argument("--csv", required=True, help="a controller.csv summary")
-    p.add_argument("--png", required=True, help="the figure to write")
-    args = p.parse_args(argv)
-    try:
-        summary = read_csv_summary(args.csv)
-        if not summary.cells:
-            raise InvalidInputError(f"--csv: {args.csv} holds no cells")
-        files.save_figure(plot_controller(summary), Path(args.png), dpi=110)
-    except CbfincError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"{len(summary.cells)} cells; figure: {args.png}")
-    return 0
+    Raises:
+        InvalidInputError: the CSV holds no cells.
+        FileFormatError: the CSV is not a controller summary.
+    """
+    summary = read_csv_summary(csv_path)
+    if not summary.cells:
+        raise InvalidInputError(f"--csv: {csv_path} holds no cells")
+    files.save_figure(plot_controller(summary), Path(png_path), dpi=110)
+    return summary
 
 
 def plot_controller(summary: ControllerSummary):
@@ -420,7 +412,3 @@ def write_report(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike
     files.write_text(paths["csv"], format_csv(summary))
     files.save_figure(plot_controller(summary), paths["png"], dpi=110)
     return paths
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

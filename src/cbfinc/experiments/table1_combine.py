@@ -1,4 +1,4 @@
-"""One Table I report from the rows of several runs: ``python -m …table1_combine``.
+"""One Table I report from the rows of several runs (``cbfinc bench table1-combine``).
 
 Each method's Table I rows come from the run that made them (``docs/table1_*rows.jsonl.gz``),
 and every run plans the same shipped problems with the same seeds and random streams, so rows
@@ -11,20 +11,18 @@ the hash of the model its rows were made with, checked when that run was resumed
 
 Example (the complete Table I of docs/results.md)::
 
-    python -m cbfinc.experiments.table1_combine --limit 400 --seeds 0,1,2 \\
+    cbfinc bench table1-combine --limit 400 --seeds 0,1,2 \\
         --rows docs/table1_rows.jsonl.gz,docs/table1_sil_rows.jsonl.gz,... --out runs/t1_all
 """
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from cbfinc.errors import CbfincError, InvalidInputError
+from cbfinc.errors import InvalidInputError
 from cbfinc.experiments.table1_report import write_report
 from cbfinc.experiments.table1_rows import read_rows, trial_key
 
@@ -52,40 +50,25 @@ def combine_rows(paths: Iterable[str | os.PathLike], *, limit: int | None = None
     return out
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """The command line (module docstring); exit code 2 with one line on bad input."""
-    p = argparse.ArgumentParser(prog="python -m cbfinc.experiments.table1_combine",
-                                description=__doc__.splitlines()[0])
-    p.add_argument("--rows", required=True, help="comma-separated rows files (.jsonl[.gz])")
-    p.add_argument("--limit", type=int, default=None, help="first N problems of each set")
-    p.add_argument("--seeds", default=None, help="comma-separated seeds (default: all)")
-    p.add_argument("--methods", default=None, help="comma-separated methods (default: all)")
-    p.add_argument("--baseline", default="rrt", help="the method the others are compared with "
-                   "(default rrt)")
-    p.add_argument("--out", required=True, help="folder of table1.md/.csv/.png")
-    args = p.parse_args(argv)
-    try:
-        paths = [Path(x) for x in args.rows.split(",") if x]
-        missing = [str(x) for x in paths if not x.is_file()]
-        if missing:
-            raise InvalidInputError(f"--rows: no such file {', '.join(missing)}")
-        if args.limit is not None and args.limit < 1:
-            raise InvalidInputError(f"--limit: must be >= 1, got {args.limit}")
-        try:
-            seeds = None if args.seeds is None else [int(s) for s in args.seeds.split(",")]
-        except ValueError:
-            raise InvalidInputError(f"--seeds: must be integers, got {args.seeds!r}") from None
-        methods = None if args.methods is None else args.methods.split(",")
-        rows = combine_rows(paths, limit=args.limit, seeds=seeds, methods=methods)
-        if args.baseline not in {r["method"] for r in rows}:
-            raise InvalidInputError(f"--baseline: no rows of method {args.baseline!r}")
-        written = write_report(rows, args.out, baseline=args.baseline)
-    except CbfincError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"{len(rows)} rows; report: {', '.join(str(v) for v in written.values())}")
-    return 0
+def combine_report(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike, *,
+                   limit: int | None = None, seeds: Sequence[int] | None = None,
+                   methods: Sequence[str] | None = None, baseline: str = "rrt",
+                   ) -> tuple[list[dict[str, Any]], dict[str, Path]]:
+    """The combined rows of ``paths`` (:func:`combine_rows`) and their report in ``out_dir``
+    (``table1.md``, ``.csv``, ``.png``; each method compared with ``baseline``).
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    Returns:
+        (the combined rows, the written report's paths by kind).
+    Raises:
+        InvalidInputError: a file that does not exist, ``limit`` < 1, or no row of ``baseline``.
+        FileFormatError: a file that is not a valid rows file.
+    """
+    missing = [str(x) for x in paths if not Path(x).is_file()]
+    if missing:
+        raise InvalidInputError(f"--rows: no such file {', '.join(missing)}")
+    if limit is not None and limit < 1:
+        raise InvalidInputError(f"--limit: must be >= 1, got {limit}")
+    rows = combine_rows(paths, limit=limit, seeds=seeds, methods=methods)
+    if baseline not in {r["method"] for r in rows}:
+        raise InvalidInputError(f"--baseline: no rows of method {baseline!r}")
+    return rows, write_report(rows, out_dir, baseline=baseline)
