@@ -8,8 +8,7 @@ model; the plain LQR, i.e. RRT when planning). The tuning sets are drawn from se
 every shipped test set (the shipped sets use base seed 0), and must be made first:
 
     cbfinc problems generate --robot R --n-easy 0 --n-hard 100 --seed 10000000 --out runs/tuning/R
-    python -m cbfinc.experiments.controller_problems --robot R --n 100 --seed 10000000 \
-        --out runs/tuning/ctrl
+    cbfinc problems controller --robot R --n 100 --seed 10000000 --out runs/tuning/ctrl
 
 Controller: static scenes, full observation, the benchmark's EpisodeProtocol defaults (600
 steps, goal within 0.2 rad), start noise from seed [0, i]; prints the goal-reaching rate

@@ -263,18 +263,36 @@ def test_cli(tmp_path, capsys):
         (0, 0), (0, 1), (1, 0), (1, 1)]  # sorted by trial: problem first
 
 
-def test_csv_summary_round_trips_and_redraws(tmp_path):
-    from cbfinc.experiments.controller_report import (
-        format_csv,
-        main,
-        read_csv_summary,
-    )
+
+def test_cli_problems_controller_writes_the_library_set(tmp_path, capsys):
+    out = tmp_path / "sets"
+    assert cli.main(["problems", "controller", "--robot", "magician", "--n", "2", "--seed", "7",
+                     "--out", str(out), "--quiet"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    ps = load_controller_problems(out / "magician.npz")
+    assert summary["problems"] == len(ps) == 2 and summary["path"] == str(out / "magician.npz")
+    assert ps.meta["command"].startswith("cbfinc ")  # the process's argv (here pytest's)
+    ref = generate_controller_problems(ControllerProblemSettings("magician", base_seed=7), 2,
+                                       progress=False)
+    for a, b in zip(ps.problems, ref.problems, strict=True):
+        assert np.array_equal(a.start, b.start) and np.array_equal(a.goal, b.goal)
+    assert cli.main(["problems", "controller", "--robot", "ur5", "--n", "1",
+                     "--out", str(tmp_path / "no")]) == 2
+    assert capsys.readouterr().err.startswith("cbfinc: error: ")
+    assert not (tmp_path / "no").exists()
+
+def test_csv_summary_round_trips_and_redraws(tmp_path, capsys):
+    from cbfinc.experiments.controller_report import format_csv, read_csv_summary
 
     shipped = Path(__file__).resolve().parents[1] / "docs" / "controller.csv"
     summary = read_csv_summary(shipped)
     assert summary.cells and format_csv(summary) == shipped.read_text()
-    assert main(["--csv", str(shipped), "--png", str(tmp_path / "f.png")]) == 0
+    assert cli.main(["bench", "fig6", "--csv", str(shipped), "--png",
+                     str(tmp_path / "f.png")]) == 0
+    assert f"{len(summary.cells)} cells; figure: " in capsys.readouterr().out
     assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"
     bad = tmp_path / "bad.csv"
     bad.write_text("robot,setting\npanda,static\n")
-    assert main(["--csv", str(bad), "--png", str(tmp_path / "g.png")]) == 2
+    assert cli.main(["bench", "fig6", "--csv", str(bad), "--png", str(tmp_path / "g.png")]) == 2
+    assert capsys.readouterr().err.startswith("cbfinc: error: ")
+    assert not (tmp_path / "g.png").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -231,3 +232,14 @@ def test_cli_generate_reproduces_the_first_shipped_problems(tmp_path, capsys) ->
     for a, b in zip(made, shipped, strict=False):
         assert a == b
     assert made.meta["candidates"]["graded"] <= shipped.meta["candidates"]["graded"]
+
+
+def test_cli_problems_report_prints_the_family_table(tmp_path, capsys):
+    from cbfinc.experiments.family_sets import family_report
+
+    shipped = Path(__file__).resolve().parents[1] / "src" / "cbfinc" / "data" / "problems"
+    assert main(["problems", "report", "--dir", str(shipped)]) == 0
+    out = capsys.readouterr().out
+    assert out == family_report(shipped) and "| panda | shelf |" in out
+    assert main(["problems", "report", "--figure", str(tmp_path / "f.png")]) == 2
+    assert "--figure: goes with --robot" in capsys.readouterr().err

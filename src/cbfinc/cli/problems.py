@@ -1,10 +1,11 @@
-"""``cbfinc problems generate|show|grade``: the shipped problem sets and the user's own."""
+"""``cbfinc problems generate|show|families|grade``: the shipped problem sets and the user's own;
+``controller`` and ``report`` in their own modules."""
 
 from __future__ import annotations
 
 import argparse
 
-from cbfinc.cli import runs
+from cbfinc.cli import problems_controller, problems_report, runs
 from cbfinc.cli._args import _check_seed, _int_arg, _parse_q, _path_arg
 from cbfinc.errors import InvalidInputError
 
@@ -213,3 +214,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="BIT*'s seed; a shipped problem's effort is reproduced with the seed "
                          "`problems show --index N` prints")
     gr.set_defaults(func=_cmd_problems_grade)
+    problems_controller.register(psub)
+    problems_report.register(psub)

@@ -25,20 +25,16 @@ extra for the velocities).
 
 Command line (docs/formats.md, docs/results.md)::
 
-    python -m cbfinc.experiments.controller_problems --robot panda \\
-        --out src/cbfinc/data/controller_problems
+    cbfinc problems controller --robot panda --out src/cbfinc/data/controller_problems
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import shlex
-import sys
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from importlib import resources
@@ -49,7 +45,7 @@ import numpy as np
 
 from cbfinc import files
 from cbfinc._checks import count, is_integer
-from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
+from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.scene import Box, Scene
 
 FORMAT = "cbfinc.controller_problems"
@@ -231,7 +227,7 @@ def generate_controller_problems(settings: ControllerProblemSettings, n: int = 1
     meta = {
         "generator": {"scene": "cbfinc.scene.controller_scene", **settings.to_dict()},
         "wall_time_s": round(time.perf_counter() - t0, 3),
-        "command": command or "python -m cbfinc.experiments.controller_problems " + shlex.join(
+        "command": command or "cbfinc problems controller " + shlex.join(
             ["--robot", settings.robot, "--n", str(n), "--seed", str(settings.base_seed)]),
         "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
@@ -376,7 +372,7 @@ def load_shipped_controller_problems(robot: str, problem_dir: str | os.PathLike 
         if not ref.is_file():
             raise FileFormatError(
                 f"no shipped controller problem set for robot {robot!r} ({ref}); generate it "
-                f"with: python -m cbfinc.experiments.controller_problems --robot {robot} "
+                f"with: cbfinc problems controller --robot {robot} "
                 f"--out src/cbfinc/data/controller_problems")
         with resources.as_file(ref) as p:
             ps = load_controller_problems(p)
@@ -389,37 +385,11 @@ def load_shipped_controller_problems(robot: str, problem_dir: str | os.PathLike 
     return ps
 
 
-# ---------------------------------------------------------------------------------------- CLI
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on bad input, one line)."""
-    p = argparse.ArgumentParser(
-        prog="python -m cbfinc.experiments.controller_problems",
-        description="Generate the controller-only (Fig. 6) problem set of a robot.")
-    p.add_argument("--robot", required=True, help="panda or magician")
-    p.add_argument("--n", type=int, default=1000, help="problems (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="base seed: problem i uses [seed, i]")
-    p.add_argument("--out", default="runs/controller_problems",
-                   help="output folder of {robot}.npz (the shipped sets are replaced only "
-                        "when it is named: src/cbfinc/data/controller_problems)")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    args = p.parse_args(argv)
-    try:
-        settings = ControllerProblemSettings(args.robot, base_seed=args.seed)
-        command = "python -m cbfinc.experiments.controller_problems " + shlex.join(
-            sys.argv[1:] if argv is None else list(argv))
-        ps = generate_controller_problems(settings, args.n, progress=not args.no_progress,
-                                          command=command)
-        path = save_controller_problems(ps, Path(args.out) / f"{args.robot}.npz")
-        draws = [q.scene_draws for q in ps.problems]
-        print(json.dumps({"robot": args.robot, "problems": len(ps), "path": str(path),
-                          "bytes": path.stat().st_size, "wall_time_s": ps.meta["wall_time_s"],
-                          "scene_draws_mean": round(float(np.mean(draws)), 3),
-                          "scene_draws_max": int(max(draws))}))
-        return 0
-    except CbfincError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def controller_set_summary(ps: ControllerProblemSet, path: Path) -> dict[str, Any]:
+    """What ``cbfinc problems controller`` prints of a generated set written to ``path`` (one
+    JSON line): robot, size, file, wall time [s] and the scenes drawn per problem."""
+    draws = [q.scene_draws for q in ps.problems]
+    return {"robot": ps.robot, "problems": len(ps), "path": str(path),
+            "bytes": path.stat().st_size, "wall_time_s": ps.meta["wall_time_s"],
+            "scene_draws_mean": round(float(np.mean(draws)), 3),
+            "scene_draws_max": int(max(draws))}

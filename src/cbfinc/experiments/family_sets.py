@@ -23,32 +23,28 @@ other families' and from the random sets (0 and 10_000_000) for up to 10^6 candi
 
 Command line (see docs/problems.md)::
 
-    python -m cbfinc.experiments.family_sets --robot panda --family shelf --workers 1 \\
+    cbfinc problems generate --robot panda --family shelf --workers 1 \\
         --out src/cbfinc/data/problems
+    cbfinc problems report --robot panda     # the table of the sets, the figure
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import shlex
-import sys
 import time
-from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cbfinc.errors import CbfincError, InvalidInputError
+from cbfinc.errors import InvalidInputError
 from cbfinc.experiments.grading import (
     GenerationSettings,
     QuotaPrefix,
     checkpoint_lock,
     grade_candidates,
-    grade_range,
     to_problem,
 )
 from cbfinc.experiments.problem_candidates import effort_summary, plot_effort, read_checkpoint
@@ -171,7 +167,7 @@ def generate_family_set(robot: str, family: str, n: int | None = None, *, tune: 
         "wall_time_s": round(time.perf_counter() - t0, 3),
         "candidate_time_s": round(float(sum(r["time_s"] for r in graded)), 3),
         "workers": executor.workers, "executor": executor.backend,
-        "command": command or "python -m cbfinc.experiments.family_sets " + shlex.join(
+        "command": command or "cbfinc problems generate " + shlex.join(
             ["--robot", robot, "--family", family, "--n", str(n)]
             + (["--tune"] if tune else [])),
         "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
@@ -251,77 +247,3 @@ def set_summary(ps: ProblemSet) -> dict[str, Any]:
     and size, the candidates graded by class and the wall time [s]."""
     return {"robot": ps.meta["robot"], "set": ps.meta["difficulty"], "problems": len(ps),
             "candidates": ps.meta["candidates"], "wall_time_s": ps.meta["wall_time_s"]}
-
-
-# ---------------------------------------------------------------------------------------- CLI
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m cbfinc.experiments.family_sets",
-        description="Generate and grade the problem sets of a structured scene family.")
-    p.add_argument("--robot", default=None, help="robot name (panda, magician)")
-    p.add_argument("--family", default=None, help=f"one of {', '.join(FAMILIES)}")
-    p.add_argument("--report", action="store_true",
-                   help="print the table of the sets in --out (and with --robot draw "
-                        "docs/figures/family_scenes_{robot}.png) instead of generating")
-    p.add_argument("--n", type=int, default=None,
-                   help=f"problems in the set (default {N_TEST}, with --tune {N_TUNE})")
-    p.add_argument("--tune", action="store_true", help="the tuning set (its own seeds)")
-    p.add_argument("--workers", type=int, default=2, help="grading processes (default 2)")
-    p.add_argument("--executor", default="local", choices=("local", "ray"))
-    p.add_argument("--address", default=None, help="Ray cluster (with --executor ray)")
-    p.add_argument("--out", default="src/cbfinc/data/problems", help="output folder")
-    p.add_argument("--checkpoint", default=None, help="JSONL checkpoint (default "
-                   "runs/problems/{robot}_{set}_candidates.jsonl)")
-    p.add_argument("--max-candidates", type=int, default=100_000)
-    p.add_argument("--figure", default=None, help="effort histogram ('' for none)")
-    p.add_argument("--pilot", type=int, default=0, metavar="N",
-                   help="only grade the first N candidates and print their statistics")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status (2 on bad input)."""
-    args = _parser().parse_args(argv)
-    try:
-        if args.report:
-            print(family_report(args.out), end="")
-            if args.robot:
-                fig = args.figure or f"docs/figures/family_scenes_{args.robot}.png"
-                print(f"figure: {plot_family_scenes(args.robot, fig, args.out)}")
-            return 0
-        if args.robot is None:
-            raise InvalidInputError("--robot: required (unless --report)")
-        check_family(args.family, "--family")
-        executor = ExecutorSettings(backend=args.executor, workers=args.workers,
-                                    address=args.address)
-        name = set_name(args.family, args.tune)
-        if args.pilot:
-            ckpt = Path(args.checkpoint or f"runs/problems/{args.robot}_{name}_candidates.jsonl")
-            t0 = time.perf_counter()
-            settings = family_settings(args.robot, args.family)
-            records = grade_range(settings, range(args.pilot),
-                                  family_seed(args.family, args.tune), ckpt, executor,
-                                  not args.no_progress, desc=f"{args.robot} {name} pilot")
-            summary = effort_summary([records[i] for i in range(args.pilot)])
-            summary["wall_time_s"] = round(time.perf_counter() - t0, 2)
-            print(json.dumps(summary, indent=2))
-            return 0
-        command = "python -m cbfinc.experiments.family_sets " + shlex.join(
-            sys.argv[1:] if argv is None else list(argv))
-        ps = generate_family_set(args.robot, args.family, args.n, tune=args.tune,
-                                 out_dir=args.out, executor=executor, checkpoint=args.checkpoint,
-                                 max_candidates=args.max_candidates, figure=args.figure,
-                                 progress=not args.no_progress, command=command)
-        print(json.dumps(set_summary(ps)))
-        return 0
-    except CbfincError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)  # skip interpreter teardown (nanobind's "leaked instances" report)

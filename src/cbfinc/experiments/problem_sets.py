@@ -23,35 +23,28 @@ the result does not depend on timing or on the number of workers.
 
 Command line (see docs/problems.md)::
 
-    python -m cbfinc.experiments.problem_sets --robot panda --workers 1 \\
-        --out src/cbfinc/data/problems
+    cbfinc problems generate --robot panda --workers 1 --out src/cbfinc/data/problems
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import shlex
-import sys
 import time
-from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from cbfinc.errors import CbfincError, InvalidInputError
+from cbfinc.errors import InvalidInputError
 from cbfinc.experiments.grading import (
     GenerationSettings,
     QuotaPrefix,
     checkpoint_lock,
     grade_candidates,
-    grade_range,
     to_problem,
 )
 from cbfinc.experiments.problem_candidates import (
     Thresholds,
-    effort_summary,
     plot_effort,
     read_checkpoint,
 )
@@ -171,7 +164,7 @@ def _generate(robot: str, n_easy: int, n_hard: int, out_dir: str | os.PathLike[s
         "candidate_time_s": round(float(sum(r["time_s"] for r in graded)), 3),
         "workers": executor.workers,
         "executor": executor.backend,
-        "command": command or "python -m cbfinc.experiments.problem_sets " + shlex.join(
+        "command": command or "cbfinc problems generate " + shlex.join(
             ["--robot", robot, "--seed", str(seed), "--n-easy", str(n_easy),
              "--n-hard", str(n_hard)]),
         "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
@@ -198,91 +191,3 @@ def sets_summary(robot: str, sets: dict[str, ProblemSet]) -> dict[str, Any]:
     meta = sets["easy"].meta
     return {"robot": robot, "easy": len(sets["easy"]), "hard": len(sets["hard"]),
             "candidates": meta["candidates"], "wall_time_s": meta["wall_time_s"]}
-
-
-# ---------------------------------------------------------------------------------------- CLI
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m cbfinc.experiments.problem_sets",
-        description="Generate and grade the easy/hard planning problem sets of a robot.",
-    )
-    p.add_argument("--robot", required=True, help="robot name (panda, magician)")
-    p.add_argument("--n-easy", type=int, default=1000, help="easy problems (default 1000)")
-    p.add_argument("--n-hard", type=int, default=1000, help="hard problems (default 1000)")
-    p.add_argument("--workers", type=int, default=2,
-                   help="grading processes or Ray actors (default 2)")
-    p.add_argument("--executor", default="local", choices=("local", "ray"),
-                   help="local process pool (default) or Ray (pip install 'cbfinc[ray]')")
-    p.add_argument("--address", default=None,
-                   help="Ray cluster to join (with --executor ray; default: a local one)")
-    p.add_argument("--out", default="src/cbfinc/data/problems", help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="base seed; candidate i uses seed + i")
-    p.add_argument("--easy-below", type=int, default=None, help="E1 (default: per robot)")
-    p.add_argument("--hard-max", type=int, default=None, help="E2 (default: per robot)")
-    p.add_argument("--max-checks", type=int, default=None,
-                   help="BIT* check budget (default: per robot)")
-    p.add_argument("--time-limit", type=float, default=10.0, help="BIT* time limit [s]")
-    p.add_argument("--checkpoint", default=None,
-                   help="JSONL checkpoint (default runs/problems/{robot}_candidates.jsonl)")
-    p.add_argument("--figure", default=None,
-                   help="effort histogram (default docs/figures/problem_effort_{robot}.png)")
-    p.add_argument("--pilot", type=int, default=0, metavar="N",
-                   help="only grade the first N candidates and print the effort distribution")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command-line entry point; returns the exit status."""
-    args = _parser().parse_args(argv)
-    try:
-        robot = args.robot
-        e1d, e2d = PROFILES[robot].effort_thresholds if robot in PROFILES else (None, None)
-        e1 = args.easy_below if args.easy_below is not None else e1d
-        e2 = args.hard_max if args.hard_max is not None else e2d
-        if e1 is None or e2 is None:
-            raise InvalidInputError(f"--easy-below/--hard-max: no defaults for robot {robot!r}")
-        thresholds = Thresholds(e1, e2)
-        mc = args.max_checks or _max_checks(robot)
-        settings = GenerationSettings(
-            robot, bitstar=BitStarSettings(max_checks=mc, time_limit=args.time_limit))
-        ckpt = Path(args.checkpoint) if args.checkpoint else _default_checkpoint(robot)
-        executor = ExecutorSettings(backend=args.executor, workers=args.workers,
-                                    address=args.address)
-        if args.pilot:
-            t0 = time.perf_counter()
-            records = grade_range(settings, range(args.pilot), args.seed, ckpt, executor,
-                                  not args.no_progress, desc=f"{robot} pilot")
-            recs = [records[i] for i in range(args.pilot)]
-            summary = effort_summary(recs)
-            summary["wall_time_s"] = round(time.perf_counter() - t0, 2)
-            summary["classes"] = {}
-            for r in recs:
-                c = thresholds.classify(r)
-                summary["classes"][c] = summary["classes"].get(c, 0) + 1
-            print(json.dumps(summary, indent=2))
-            if args.figure != "":
-                fig = args.figure or f"docs/figures/problem_effort_{robot}_pilot.png"
-                plot_effort(recs, thresholds.easy_below, thresholds.hard_max, robot, fig)
-            return 0
-        command = "python -m cbfinc.experiments.problem_sets " + shlex.join(
-            sys.argv[1:] if argv is None else list(argv))
-        sets = generate_problem_sets(
-            robot, args.n_easy, args.n_hard, out_dir=args.out, seed=args.seed,
-            executor=executor, thresholds=thresholds, settings=settings, checkpoint=ckpt,
-            figure=args.figure, progress=not args.no_progress, command=command,
-        )
-        print(json.dumps(sets_summary(robot, sets)))
-        return 0
-    except CbfincError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # skip interpreter teardown: nanobind (OMPL's bindings) would print a harmless
-    # "leaked instances" report at exit
-    os._exit(code)

@@ -430,7 +430,7 @@ def shipped_problem_set(robot: str, difficulty: str) -> ProblemSet:
         if difficulty in DIFFICULTIES:
             raise FileFormatError(
                 f"no shipped problem set for robot {robot!r}, difficulty {difficulty!r} "
-                f"({ref}); generate it with: python -m cbfinc.experiments.problem_sets "
+                f"({ref}); generate it with: cbfinc problems generate "
                 f"--robot {robot} --out src/cbfinc/data/problems"
             )
         from cbfinc.scene.families import FAMILY_PARAMS, NOT_FITTING
@@ -443,7 +443,7 @@ def shipped_problem_set(robot: str, difficulty: str) -> ProblemSet:
                 f"{', '.join(FAMILY_PARAMS[family])}" + (f" ({why})" if why else ""))
         raise FileFormatError(
             f"no shipped problem set {difficulty!r} for robot {robot!r} ({ref}); generate it "
-            f"with: python -m cbfinc.experiments.family_sets --robot {robot} --family {family}"
+            f"with: cbfinc problems generate --robot {robot} --family {family}"
             + (" --tune" if tune else "") + " --out src/cbfinc/data/problems"
         )
     with resources.as_file(ref) as p:
