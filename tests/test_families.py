@@ -243,3 +243,7 @@ def test_cli_problems_report_prints_the_family_table(tmp_path, capsys):
     assert out == family_report(shipped) and "| panda | shelf |" in out
     assert main(["problems", "report", "--figure", str(tmp_path / "f.png")]) == 2
     assert "--figure: goes with --robot" in capsys.readouterr().err
+    assert main(["problems", "report", "--dir", str(tmp_path)]) == 2  # no set: no empty table
+    assert "--dir: holds no family set" in capsys.readouterr().err
+    assert main(["problems", "report", "--dir", str(tmp_path / "nope")]) == 2
+    assert "--dir: must be a folder" in capsys.readouterr().err

@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from cbfinc.cli._args import _path_arg
 from cbfinc.errors import InvalidInputError
@@ -29,7 +30,12 @@ def _cmd_problems_report(args: argparse.Namespace) -> int:
 
     if args.figure is not None and args.robot is None:
         raise InvalidInputError("--figure: goes with --robot")
-    print(family_report(args.dir), end="")
+    if not Path(args.dir).is_dir():
+        raise InvalidInputError(f"--dir: must be a folder, got {args.dir!r}")
+    table = family_report(args.dir)
+    if len(table.splitlines()) <= 2:  # the header and its rule: no family set in the folder
+        raise InvalidInputError(f"--dir: holds no family set (ROBOT_FAMILY.npz), got {args.dir!r}")
+    print(table, end="")
     if args.robot is not None:
         fig = args.figure or f"docs/figures/family_scenes_{args.robot}.png"
         print(f"figure: {plot_family_scenes(args.robot, fig, args.dir)}")
