@@ -8,8 +8,10 @@ OMPL, matplotlib) happen inside the subcommands that need them, so ``cbfinc --he
 Modules: :mod:`.app` (the top-level parser, the list of commands, dispatch, errors to exit
 statuses); one module per command, each with ``register(sub)`` adding its parser(s) and setting
 its handler: :mod:`.collect`, :mod:`.train`, :mod:`.train_rl`, :mod:`.plan` (plan, demo),
-:mod:`.view`, :mod:`.problems`, :mod:`.bench` (the group: :mod:`.bench_table1`,
-:mod:`.bench_arena`, :mod:`.bench_slices`, :mod:`.bench_controller`), :mod:`.imitation` (il);
+:mod:`.view` (its ``add_parser``), :mod:`.problems` (with :mod:`.problems_controller`,
+:mod:`.problems_report`),
+:mod:`.bench` (the group: :mod:`.bench_table1`, :mod:`.bench_arena`, :mod:`.bench_slices`,
+:mod:`.bench_controller`, :mod:`.bench_combine`, :mod:`.bench_fig6`), :mod:`.imitation` (il);
 shared: :mod:`.runs` (executor options, the rows-then-report flow of a benchmark) and
 :mod:`._args` (exit statuses, typed arguments).
 """
