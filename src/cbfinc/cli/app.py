@@ -7,23 +7,35 @@ import argparse
 import os
 import sys
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
-from cbfinc.cli import docs, imitation, plan, problems, runs, slices, train_rl, view
+from cbfinc.cli import (
+    bench,
+    collect,
+    docs,
+    imitation,
+    plan,
+    problems,
+    train,
+    train_rl,
+    view,
+)
 from cbfinc.cli._args import (
     _MAX_MESSAGE,
-    _MAX_WORKERS,
     EXIT_BAD_INPUT,
     EXIT_INTERNAL,
     EXIT_INTERRUPTED,
     EXIT_OK,
-    _float_arg,
-    _int_arg,
-    _path_arg,
 )
 from cbfinc.errors import CbfincError
-from cbfinc.experiments.controller_variants import VARIANT_NAMES
-from cbfinc.methods import ARENA_METHODS, METHODS, PROFILES, TABLE1_METHODS
+
+#: The commands in the order ``cbfinc --help`` lists them: each one's module adds its parser(s)
+#: to the command subparsers and sets its handler (``func``, called with the parsed arguments,
+#: returning the exit status). ``plan.register`` adds ``plan`` and ``demo``.
+COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
+    collect.register, train.register, train_rl.register, plan.register, view.add_parser,
+    problems.register, bench.register, imitation.register, docs.register,
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -46,271 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="on an internal error, print its traceback")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    integer = _int_arg()  # ranges are checked by the settings each value goes to
-    n_workers = _int_arg(1, _MAX_WORKERS)  # used before any settings class sees it
-
-    c = sub.add_parser("collect", help="collect sCBF-INF training data (uniform + LQR roll-outs)")
-    c.add_argument("--robot", required=True, help="panda or magician")
-    c.add_argument("--out", required=True, type=_path_arg,
-                   help="output dataset (.npz, cbfinc.cbfdata v1)")
-    c.add_argument("--scenes", type=integer, default=100)
-    c.add_argument("--samples-per-scene", type=integer, default=750)
-    c.add_argument("--rollouts-per-scene", type=integer, default=8)
-    c.add_argument("--rollout-steps", type=integer, default=60)
-    c.add_argument("--action-noise", type=_float_arg, default=0.3, help="fraction of u_max")
-    c.add_argument("--fd-step", type=_float_arg, default=None,
-                   help="also store d(q + δe_i) for the numeric Lie derivative [rad]")
-    c.add_argument("--seed", type=integer, default=0)
-    c.add_argument("--scene-family", choices=("training", "mixed"), default="training",
-                   help="training: the paper's 4 fixed-size boxes (default); mixed: every other "
-                        "scene drawn like the test scenes (6 boxes of random sizes)")
-    runs._add_executor_args(c)
-    c.add_argument("--quiet", action="store_true")
-    c.set_defaults(func=runs._cmd_collect)
-
-    t = sub.add_parser("train", help="train sCBF-INF (state) or oCBF-INF (point cloud) on a "
-                                     "collected dataset")
-    t.add_argument("--robot", required=True)
-    t.add_argument("--data", required=True, type=_path_arg,
-                   help="dataset .npz from `cbfinc collect`")
-    t.add_argument("--out", default=None, type=_path_arg,
-                   help="checkpoint path (default: runs/train/ROBOT/ROBOT_scbf.pt, or "
-                        "_ocbf.pt for point clouds; the shipped model is replaced only when "
-                        "named here)")
-    t.add_argument("--observation", choices=("state", "pointcloud"), default="state",
-                   help="state: sCBF-INF on d(q) (default); pointcloud: oCBF-INF on every "
-                        "link's point cloud, rebuilt from the dataset's scenes")
-    t.add_argument("--points-per-link", type=integer, default=None,
-                   help="pointcloud: K points per link (default 16)")
-    t.add_argument("--selection", choices=("nearest", "uniform"), default=None,
-                   help="pointcloud: the K points nearest each link (default) or uniform draws")
-    t.add_argument("--log-dir", default=None, type=_path_arg,
-                   help="where history.csv + learning_curves.png go (default runs/train/ROBOT)")
-    t.add_argument("--epochs", type=integer, default=100)
-    t.add_argument("--batch-size", type=integer, default=256)
-    t.add_argument("--lr", type=_float_arg, default=5e-4)
-    t.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
-                   help="constant (default) or cosine decay to lr/50 over the epochs")
-    t.add_argument("--unsafe-clearance", type=_float_arg, default=0.0,
-                   help="label samples closer than this to the scene [m] unsafe (default 0: "
-                        "the paper's labels, penetration only)")
-    t.add_argument("--seed", type=integer, default=0)
-    t.add_argument("--threads", type=n_workers, default=2)
-    t.add_argument("--quiet", action="store_true")
-    t.set_defaults(func=runs._cmd_train)
-    train_rl.add_parser(sub)
-
-    def add_problem_args(sp):
-        sp.add_argument("--robot", default="panda", help="panda (default) or magician")
-        sp.add_argument("--problem", default=None,
-                        help="a shipped problem: easy:N, hard:N, FAMILY:N or FAMILY-tune:N "
-                             "(e.g. shelf:0; `cbfinc problems families` lists the families)")
-        sp.add_argument("--seed", type=integer, default=0)
-        sp.add_argument("--out-dir", default="out/plan", type=_path_arg)
-
-    pl = sub.add_parser("plan", help="plan one problem to its exact goal; write trajectory, "
-                        "picture, clearance")
-    add_problem_args(pl)
-    pl.add_argument("--scene", default=None, type=_path_arg,
-                    help="scene JSON file (cbfinc.scene v1)")
-    pl.add_argument("--start", default=None, help="start joint values, comma-separated [rad]")
-    pl.add_argument("--goal", default=None, help="goal joint values, comma-separated [rad]")
-    pl.add_argument("--planner", default="rrt",
-                    help="; ".join(f"{m.name}: {m.summary}" for m in METHODS.values())
-                    + " (default rrt)")
-    limits = ", ".join(f"{p.max_explored} {p.robot}" for p in PROFILES.values())
-    pl.add_argument("--max-nodes", type=integer, default=None,
-                    help=f"exploration limit, at most {plan.MAX_NODES} (default: {limits})")
-    pl.add_argument("--time-limit", type=_float_arg, default=None, metavar="SECONDS",
-                    help="wall-clock limit of the search (default: none; BIT* 10 s); a limit "
-                         "makes the result depend on the machine")
-    pl.add_argument("--validator", default="certified", help="certified (default) or discrete")
-    pl.add_argument("--observation", default=None, choices=("full", "lidar"),
-                    help="ocbf-rrt, oil-rrt: what the controller sees, the full point cloud "
-                         "(default) or the two arm LiDARs")
-    with_model = ", ".join(m.name for m in METHODS.values() if len(m.artefacts) == 1)
-    pl.add_argument("--model", default=None, type=_path_arg,
-                    help=f"the model file of {with_model} (default: the shipped one)")
-    pl.add_argument("--no-figures", action="store_true",
-                    help="do not draw path.png and clearance.png (they are drawn after the "
-                         "answer is printed)")
-    pl.add_argument("--no-replay", action="store_true",
-                    help="do not write replay.html (the self-contained 3-D replay)")
-    pl.add_argument("--no-postprocess", action="store_true",
-                    help="write the planner's raw path instead of the executable trajectory "
-                         "(default: shortcut with the same motion validator, then time-optimal "
-                         "under the joint velocity and acceleration bounds with toppra, at "
-                         "30 Hz; static scenes)")
-    pl.set_defaults(func=plan._cmd_plan)
-
-    de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")
-    add_problem_args(de)
-    de.set_defaults(func=plan._cmd_demo, problem="hard:0", out_dir="out/demo")
-
-    view.add_parser(sub)
-
-    pr = sub.add_parser("problems", help="generate, grade or show problem sets")
-    psub = pr.add_subparsers(dest="problems_command", metavar="ACTION")
-    psub.required = True
-    g = psub.add_parser("generate", help="generate and grade the easy/hard sets of a robot, "
-                        "or with --family a structured family's set")
-    g.add_argument("--robot", required=True)
-    g.add_argument("--n-easy", type=integer, default=1000)
-    g.add_argument("--n-hard", type=integer, default=1000)
-    g.add_argument("--family", default=None,
-                   help="a structured scene family (see `cbfinc problems families`): generate "
-                        "its test set (or with --tune its tuning set) instead of easy/hard")
-    g.add_argument("--tune", action="store_true", help="with --family: the tuning set")
-    g.add_argument("--n", type=integer, default=None,
-                   help="with --family: problems in the set (default 200, tuning 100)")
-    runs._add_executor_args(g)
-    g.add_argument("--out", default="runs/problems", type=_path_arg,
-                   help="output folder (default runs/problems; the shipped sets are "
-                        "replaced only when named here: src/cbfinc/data/problems)")
-    g.add_argument("--seed", type=integer, default=0)
-    g.set_defaults(func=problems._cmd_problems_generate)
-    sh = psub.add_parser("show", help="summarise a problem set, or print one problem")
-    sh.add_argument("--robot", default="panda")
-    sh.add_argument("--difficulty", default="hard",
-                    help="the set: easy, hard (default), a family or FAMILY-tune")
-    sh.add_argument("--family", default=None,
-                    help="a structured family's test set (shelf, cage, table, wall, pile); "
-                         "with --tune its tuning set; `problems families` lists them")
-    sh.add_argument("--tune", action="store_true", help="with --family: the tuning set")
-    sh.add_argument("--file", default=None, type=_path_arg,
-                    help="a problem-set .npz instead of a shipped one")
-    sh.add_argument("--index", type=integer, default=None)
-    sh.add_argument("--scene-out", default=None, type=_path_arg,
-                    help="write the problem's scene JSON here")
-    sh.set_defaults(func=problems._cmd_problems_show)
-    fa = psub.add_parser("families", help="list the structured scene families and their "
-                         "shipped sets")
-    fa.set_defaults(func=problems._cmd_problems_families)
-    gr = psub.add_parser("grade", help="grade a problem by BIT* effort")
-    gr.add_argument("--robot", required=True)
-    gr.add_argument("--scene", required=True, type=_path_arg)
-    gr.add_argument("--start", required=True)
-    gr.add_argument("--goal", required=True)
-    gr.add_argument("--seed", type=integer, default=0,
-                    help="BIT*'s seed; a shipped problem's effort is reproduced with the seed "
-                         "`problems show --index N` prints")
-    gr.set_defaults(func=problems._cmd_problems_grade)
-
-    be = sub.add_parser("bench", help="benchmarks of the paper (Table I, Fig. 5 left slices, "
-                                      "Fig. 6 controllers)")
-    bsub = be.add_subparsers(dest="bench_command", metavar="BENCH")
-    bsub.required = True
-    t1 = bsub.add_parser("table1", help="Table I: RRT vs sCBF-INC-RRT on the easy/hard sets "
-                         "(parallel, resumable; rows.jsonl + table1.md/.csv/.png)")
-    t1.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
-    t1.add_argument("--difficulties", default="easy,hard",
-                    help="comma-separated problem sets: easy, hard, structured families "
-                         "(shelf, cage, table, wall, pile) or FAMILY-tune (default easy,hard)")
-    t1.add_argument("--methods", default="rrt,scbf-rrt",
-                    help=f"comma-separated: {', '.join(TABLE1_METHODS)}")
-    t1.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
-    t1.add_argument("--limit", type=integer, default=None,
-                    help="only the first N problems of each set (default: all)")
-    t1.add_argument("--validator", default="discrete", help="discrete (default) or certified")
-    runs._add_executor_args(t1)
-    t1.add_argument("--problem-dir", default=None, type=_path_arg,
-                    help="folder of {robot}_{set}.npz sets (default: the shipped ones)")
-    t1.add_argument("--out", default="runs/table1", type=_path_arg,
-                    help="folder of rows.jsonl and the report")
-    t1.add_argument("--report-only", action="store_true",
-                    help="only rebuild the report from OUT/rows.jsonl")
-    t1.add_argument("--quiet", action="store_true", help="no progress bar")
-    t1.set_defaults(func=runs._cmd_bench_table1)
-    ar = bsub.add_parser("arena", help="planner arena: success rate against wall-clock "
-                         "budget for every planner (parallel, resumable; rows.jsonl + "
-                         "arena.md/.csv/.png)")
-    ar.add_argument("--robots", default="panda,magician", help="comma-separated robot names")
-    ar.add_argument("--methods", default=",".join(ARENA_METHODS),
-                    help=f"comma-separated: {', '.join(METHODS)} "
-                         f"(default {','.join(ARENA_METHODS)})")
-    ar.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
-    ar.add_argument("--budgets", default="0.05:20:12",
-                    help="wall-clock budgets [s]: LOW:HIGH:N log-spaced, or a comma list; "
-                         "each run's time limit is the largest (default 0.05:20:12)")
-    ar.add_argument("--limit", type=integer, default=None,
-                    help="only the first N problems of each robot's set (default: all)")
-    ar.add_argument("--set", dest="difficulty", default="hard",
-                    help="the shipped problem set (default hard)")
-    ar.add_argument("--validator", default="discrete",
-                    help="RRT methods' edge validator: discrete (default) or certified")
-    runs._add_executor_args(ar)
-    ar.add_argument("--out", default="runs/arena", type=_path_arg,
-                    help="folder of rows.jsonl and the report")
-    ar.add_argument("--report-only", action="store_true",
-                    help="only rebuild the report from OUT/rows.jsonl")
-    ar.add_argument("--quiet", action="store_true", help="no progress bar")
-    ar.set_defaults(func=runs._cmd_bench_arena)
-    sl = bsub.add_parser("slices", help="barrier slices (Fig. 5 left): h over two joints "
-                         "beside the true zero set of d (PNG + .npz + .json)")
-    sl.add_argument("--robot", default="panda", help="panda (default) or magician")
-    sl.add_argument("--problem", default=None,
-                    help="a shipped problem easy:N or hard:N whose scene and start are used "
-                         "(default hard:0)")
-    sl.add_argument("--scene", default=None, type=_path_arg,
-                    help="scene JSON file (cbfinc.scene v1) instead of --problem; needs --q")
-    sl.add_argument("--q", default=None,
-                    help="base configuration, comma-separated [rad] (default: the problem's "
-                         "start)")
-    sl.add_argument("--joints", default=None,
-                    help="the two swept joints I,J: 0-based indices into q or joint names "
-                         "(default: " + "; ".join(f"{r} {i},{j}" for r, (i, j)
-                                                 in slices.DEFAULT_JOINTS.items()) + ")")
-    sl.add_argument("--methods", default="scbf-rrt",
-                    help="comma-separated methods whose barrier h to slice, e.g. "
-                         "scbf-rrt,hcbf-rrt (default scbf-rrt)")
-    sl.add_argument("--resolution", type=integer, default=101,
-                    help="grid points per joint over its limits (default 101)")
-    sl.add_argument("--r-thres", type=_float_arg, default=0.05,
-                    help="distance [m] from which a cell counts as safe (default 0.05)")
-    sl.add_argument("--out", default="runs/slices", type=_path_arg,
-                    help="folder of NAME.png, NAME.npz and NAME.json (default runs/slices)")
-    sl.add_argument("--name", default=None, help="file stem (default slices_ROBOT)")
-    sl.add_argument("--quiet", action="store_true", help="no progress bar")
-    sl.set_defaults(func=slices._cmd_bench_slices)
-    bc = bsub.add_parser("controller", help="Fig. 6: controllers alone, no planner, static and "
-                         "moving scenes (parallel, resumable; rows.jsonl + controller.md/.csv/"
-                         ".png)")
-    bc.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
-    bc.add_argument("--settings", default="static,moving",
-                    help="comma-separated: static (full observation), moving (boxes at "
-                         "0.03 m/s; oCBF with LiDAR)")
-    bc.add_argument("--methods", default=None,
-                    help="comma-separated controller variants: "
-                         f"{', '.join(VARIANT_NAMES)} (default: all this build can run, per "
-                         "robot)")
-    bc.add_argument("--seeds", default="0,1,2",
-                    help="comma-separated seeds (each perturbs the start; default 0,1,2)")
-    bc.add_argument("--limit", type=integer, default=None,
-                    help="only the first N problems of each robot's set (default: all 1000)")
-    bc.add_argument("--horizon", type=integer, default=600, help="control steps (default 600)")
-    bc.add_argument("--goal-tolerance", type=_float_arg, default=0.2,
-                    help="goal reached at ||q - goal||_2 <= this [rad] (default 0.2)")
-    bc.add_argument("--margin", type=_float_arg, default=0.0,
-                    help="a state is unsafe below this scene distance [m] (default 0: contact)")
-    bc.add_argument("--start-noise", type=_float_arg, default=0.02,
-                    help="per-joint uniform start perturbation drawn from the seed [rad] "
-                         "(default 0.02)")
-    bc.add_argument("--action-noise", type=_float_arg, default=0.0,
-                    help="per-joint uniform action noise, fraction of u_max (default 0)")
-    bc.add_argument("--stop-at-collision", action="store_true",
-                    help="end an episode at its first unsafe state (default: go on, for the "
-                         "per-state safety rate)")
-    runs._add_executor_args(bc)
-    bc.add_argument("--problem-dir", default=None, type=_path_arg,
-                    help="folder of {robot}.npz controller sets (default: the shipped ones)")
-    bc.add_argument("--out", default="runs/bench_controller", type=_path_arg,
-                    help="folder of rows.jsonl and the report (default runs/bench_controller)")
-    bc.add_argument("--report-only", action="store_true",
-                    help="only rebuild the report from OUT/rows.jsonl")
-    bc.add_argument("--quiet", action="store_true", help="no progress bar")
-    bc.set_defaults(func=runs._cmd_bench_controller)
-    imitation.add_parsers(sub)
-    docs.add_parser(sub)
+    for register in COMMANDS:
+        register(sub)
     return p
 
 

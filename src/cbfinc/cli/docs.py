@@ -13,7 +13,7 @@ from cbfinc.errors import InvalidInputError
 EXIT_DRIFT = 1
 
 
-def add_parser(sub) -> None:
+def register(sub) -> None:
     """Register ``docs`` and its ``tables`` subcommand on the top-level subparsers."""
     d = sub.add_parser("docs", help="the docs' generated tables (rebuilt from the shipped rows)")
     dsub = d.add_subparsers(dest="docs_command", metavar="SUBCOMMAND")
