@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from cbfinc.cli import main
+from cbfinc.cli import build_parser, main
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.experiments import doc_tables
 from cbfinc.experiments.doc_tables import TABLES, check_docs, marker, rebuild, used_tables
@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_every_generated_table_equals_its_rows():
     """The check that keeps every figure of a generated table equal to its rows."""
-    assert check_docs(ROOT) == []
+    assert check_docs(ROOT, build_parser()) == []
 
 
 def test_the_user_guide_fits_its_budget():

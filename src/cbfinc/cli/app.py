@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for register in COMMANDS:
         register(sub)
+    # the parser itself, for a command that documents the CLI (`docs tables`): it reads it
+    # from its arguments instead of importing this module (which imports it)
+    p.set_defaults(cbfinc_parser=p)
     return p
 
 

@@ -36,7 +36,7 @@ def _cmd_docs_tables(args: argparse.Namespace) -> int:
         raise InvalidInputError(f"--root: {root} has no docs/ folder (run from the repository "
                                 "root, or name it)")
     if args.check:
-        drift = check_docs(root)
+        drift = check_docs(root, args.cbfinc_parser)
         for line in drift:
             print(f"cbfinc: {line}")
         if drift:
@@ -44,7 +44,7 @@ def _cmd_docs_tables(args: argparse.Namespace) -> int:
             return EXIT_DRIFT
         print("every generated table equals its rows")
         return EXIT_OK
-    changed = update_docs(root)
+    changed = update_docs(root, args.cbfinc_parser)
     print(f"rebuilt the generated tables; changed: "
           f"{', '.join(str(p) for p in changed) or 'nothing'}")
     return EXIT_OK

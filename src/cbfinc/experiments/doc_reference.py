@@ -3,7 +3,7 @@
 Both are tables of :mod:`.doc_tables` (``cbfinc docs tables`` rewrites them, its ``--check``
 fails when a public name or a command changed without the guide), made from the code itself:
 the ``__all__`` of :mod:`cbfinc` and of its main subpackages with each name's first docstring
-line, and the subcommands of :func:`cbfinc.cli.build_parser` with their help.
+line, and the subcommands of :func:`cbfinc.cli.build_parser` (handed in) with their help.
 """
 
 from __future__ import annotations
@@ -74,11 +74,11 @@ def _commands(parser: argparse.ArgumentParser, prefix: str):
             yield from _commands(sub, path)
 
 
-def cli_reference(root: Path) -> str:
-    """The table of every ``cbfinc`` command and subcommand with its one-line help."""
-    from cbfinc.cli import build_parser
-
+def cli_reference(root: Path, parser: argparse.ArgumentParser) -> str:
+    """The table of every ``cbfinc`` command and subcommand of ``parser`` (the CLI's
+    :func:`cbfinc.cli.build_parser`, handed in by the caller: the CLI sits above this module)
+    with its one-line help."""
     lines = ["| command | what it does |", "|---|---|"]
-    for path, text in _commands(build_parser(), "cbfinc"):
+    for path, text in _commands(parser, "cbfinc"):
         lines.append(f"| `{path}` | {' '.join(str(text).split()).replace('|', '/')} |")
     return "\n".join(lines)

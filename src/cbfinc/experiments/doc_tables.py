@@ -18,6 +18,7 @@ reads (:data:`TABLES`), so the reader of a doc sees where each table comes from.
 
 from __future__ import annotations
 
+import argparse
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -67,7 +68,10 @@ class DocTable:
 
     name: str
     sources: tuple[str, ...]
-    render: Callable[[Path], str]
+    render: Callable[..., str]
+    #: ``render(root, parser)`` instead: the table documents the ``cbfinc`` parser, which the
+    #: caller (the CLI, a level above) hands in, so that nothing here imports the CLI.
+    reads_parser: bool = False
 
 
 # ---------------------------------------------------------------------------------- registry
@@ -135,7 +139,7 @@ def _tables() -> dict[str, DocTable]:
                  geometry_queries("magician")),
         DocTable("viewer", ("benchmarks/results/viewer.csv",), viewer_costs),
         DocTable("api_reference", ("src/cbfinc",), api_reference),
-        DocTable("cli_reference", ("src/cbfinc/cli",), cli_reference),
+        DocTable("cli_reference", ("src/cbfinc/cli",), cli_reference, reads_parser=True),
     ]
     return {x.name: x for x in t}
 
@@ -173,12 +177,17 @@ def _blocks(text: str, where: str) -> list[tuple[int, int, str, str]]:
 
 
 def rebuild(text: str, root: Path, where: str = "doc",
-            cache: dict[str, str] | None = None) -> str:
+            cache: dict[str, str] | None = None,
+            parser: argparse.ArgumentParser | None = None) -> str:
     """``text`` with every generated block rewritten from its rows.
+
+    Args:
+        parser: the ``cbfinc`` parser (:func:`cbfinc.cli.build_parser`), for the CLI
+            reference; None refuses a doc that holds that table.
 
     Raises:
         InvalidInputError: a block naming an unknown generator, or sources other than its
-            generator's.
+            generator's, or the CLI reference without a parser.
     """
     cache = {} if cache is None else cache
     lines = text.split("\n")
@@ -191,7 +200,11 @@ def rebuild(text: str, root: Path, where: str = "doc",
             raise InvalidInputError(f"{where}: line {first + 1}: table {name!r}: source must "
                                     f"be {','.join(table.sources)}, got {source}")
         if name not in cache:
-            cache[name] = table.render(root)
+            if table.reads_parser and parser is None:
+                raise InvalidInputError(f"{where}: line {first + 1}: table {name!r} needs the "
+                                        "cbfinc parser (run `cbfinc docs tables`)")
+            cache[name] = (table.render(root, parser) if table.reads_parser
+                           else table.render(root))
         lines[first + 1:end] = cache[name].split("\n")
     return "\n".join(lines)
 
@@ -201,29 +214,34 @@ def marker(name: str) -> str:
     return f"<!-- table: {name} source={','.join(TABLES[name].sources)} -->"
 
 
-def _stale_docs(root: Path) -> list[tuple[Path, str]]:
+def _stale_docs(root: Path,
+                parser: argparse.ArgumentParser | None) -> list[tuple[Path, str]]:
     """(doc, its text with every generated table rebuilt) of each doc that would change."""
     cache: dict[str, str] = {}
     out = []
     for p in doc_files(root):
         text = p.read_text(encoding="utf-8")
-        new = rebuild(text, root, str(p.relative_to(root)), cache)
+        new = rebuild(text, root, str(p.relative_to(root)), cache, parser)
         if new != text:
             out.append((p, new))
     return out
 
 
-def check_docs(root: str | Path = ".") -> list[str]:
-    """The docs whose generated tables differ from their rows: one line per file (none: [])."""
+def check_docs(root: str | Path = ".",
+               parser: argparse.ArgumentParser | None = None) -> list[str]:
+    """The docs whose generated tables differ from their rows: one line per file (none: []).
+    ``parser``: the ``cbfinc`` parser, for the CLI reference (see :func:`rebuild`)."""
     root = Path(root)
     return [f"{p.relative_to(root)}: a generated table differs from its rows"
-            for p, _ in _stale_docs(root)]
+            for p, _ in _stale_docs(root, parser)]
 
 
-def update_docs(root: str | Path = ".") -> list[Path]:
-    """Rewrite the generated tables of every doc in place; returns the files changed."""
+def update_docs(root: str | Path = ".",
+                parser: argparse.ArgumentParser | None = None) -> list[Path]:
+    """Rewrite the generated tables of every doc in place; returns the files changed.
+    ``parser``: the ``cbfinc`` parser, for the CLI reference (see :func:`rebuild`)."""
     changed = []
-    for p, new in _stale_docs(Path(root)):
+    for p, new in _stale_docs(Path(root), parser):
         files.write_text(p, new)
         changed.append(p)
     return changed
