@@ -61,6 +61,27 @@ def _int_arg(lo: int | None = None, hi: int | None = None) -> Callable[[str], in
     return parse
 
 
+#: The TCP ports a server may listen on (0: a free one chosen by the system).
+_port_arg = _int_arg(0, 65535)
+#: A planner seed on the command line (every planner, BIT* through OMPL included, takes it).
+_seed_arg = _int_arg(0, _MAX_SEED)
+
+
+def _int_list(text: str, what: str, lo: int = 0, hi: int = _MAX_SEED) -> tuple[int, ...]:
+    """A comma list of plain ASCII integers in [lo, hi] (``"0,1,2"``), else one line naming
+    ``what`` (``int()`` alone takes ``"٣"`` and ``"1_0"``)."""
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items or len(items) > 10_000:
+        raise InvalidInputError(f"{what}: must be integers separated by commas (1 to 10000 of "
+                                f"them), got {_shown(text)}")
+    parse = _int_arg(lo, hi)
+    try:
+        return tuple(parse(x) for x in items)
+    except argparse.ArgumentTypeError as exc:
+        raise InvalidInputError(f"{what}: must be integers separated by commas; one {exc}"
+                                ) from None
+
+
 def _float_arg(text: str) -> float:
     """An argparse ``type=``: a finite decimal number; ``nan``, ``inf`` and ``1e999`` refused."""
     value = float(text) if _FLOAT_RE.fullmatch(text) else math.nan

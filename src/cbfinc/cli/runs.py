@@ -9,7 +9,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
-from cbfinc.cli._args import _MAX_WORKERS, _int_arg, _nonempty_arg
+from cbfinc.cli._args import _MAX_WORKERS, _int_arg, _int_list, _nonempty_arg
 from cbfinc.errors import InvalidInputError
 from cbfinc.files import check_writable_target, ensure_folder
 
@@ -108,13 +108,8 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def _ints(text: str, what: str) -> tuple[int, ...]:
-    """A comma list of integers (``"0,1,2"``); ``what`` names the option in the error."""
-    try:
-        return tuple(int(x) for x in _names(text))
-    except ValueError:
-        raise InvalidInputError(
-            f"{what}: must be integers separated by commas, got {text!r}"
-        ) from None
+    """A comma list of seeds (``"0,1,2"``); ``what`` names the option in the error."""
+    return _int_list(text, what)
 
 
 def _bench(args: argparse.Namespace, run: Callable[[Path], list[dict[str, Any]]],

@@ -17,8 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import gzip
-import json
+import re
 import time
 from pathlib import Path
 
@@ -59,48 +58,52 @@ def _planned(robot, problem, method: str, *, title: str, seed, validator: str = 
 
 def _from_run_dir(folder: Path):
     from cbfinc import files
-    from cbfinc.robots import load_robot
+    from cbfinc.robots import ROBOT_NAMES, load_robot
     from cbfinc.scene import load_scene
     from cbfinc.view.recording import load_recording
 
     if not folder.is_dir():
         raise InvalidInputError(f"RUN_DIR: {folder} is not a folder")
     summary = files.read_json(folder / "summary.json", "summary")
+    if not isinstance(summary, dict):
+        raise FileFormatError(f"summary {folder / 'summary.json'}: must be a JSON object, got "
+                              f"{type(summary).__name__}")
     if not (folder / "view.npz").is_file():
         raise InvalidInputError(
             f"RUN_DIR: {folder} holds no view.npz (no path was found, or it was written by an "
             "older cbfinc: plan again)")
     rec = load_recording(folder / "view.npz")
-    robot = load_robot(summary.get("robot", rec.robot))
+    name = summary.get("robot", rec.robot)
+    if name not in ROBOT_NAMES or name != rec.robot:
+        raise FileFormatError(f"summary {folder / 'summary.json'}: robot: must be the "
+                              f"recording's {rec.robot!r}, got {_shown(str(name))}")
+    robot = load_robot(name)
+    if rec.states.shape[1] != robot.n_dof or rec.tree_states.shape[1] != robot.n_dof:
+        raise FileFormatError(f"recording {folder / 'view.npz'}: states must have "
+                              f"{robot.n_dof} joints for {name}, got {rec.states.shape[1]}")
     return robot, load_scene(folder / "scene.json"), rec
 
 
+#: ``--row``'s ``FILE:LINE``: LINE of at most 9 ASCII digits ("²".isdigit() is true too).
+_ROW_RE = re.compile(r"(.+):([0-9]{1,9})", re.DOTALL)
+
+
 def _read_row(spec: str) -> dict:
-    path, sep, line = spec.rpartition(":")
-    if not sep or not line.isdigit() or int(line) < 1:
-        raise InvalidInputError(f"--row: must be FILE:LINE (LINE from 1), got {_shown(spec)}")
-    n = int(line)
-    opener = gzip.open if path.endswith(".gz") else open
-    count = 0
-    try:
-        with opener(path, "rt", encoding="utf-8") as f:
-            for count, text in enumerate(f, start=1):
-                if count == n:
-                    row = json.loads(text)
-                    break
-            else:
-                raise InvalidInputError(f"--row: {path} has {count} lines, fewer than {n}")
-    except (OSError, json.JSONDecodeError, EOFError) as exc:
-        raise FileFormatError(f"--row: cannot read line {n} of {path}: {exc}") from None
-    if row.get("format") != "cbfinc.table1_row":
-        raise FileFormatError(f"--row: line {n} of {path} is not a Table I row")
-    return row
+    """Line LINE of ``--row FILE:LINE``, read and validated by the reader of ``bench table1``
+    (:func:`~cbfinc.experiments.table1_rows.read_row_at`)."""
+    from cbfinc.experiments.table1_rows import read_row_at
+
+    m = _ROW_RE.fullmatch(spec)
+    if m is None or int(m.group(2)) < 1:
+        raise InvalidInputError(f"--row: must be FILE:LINE (LINE from 1, at most 9 ASCII "
+                                f"digits), got {_shown(spec)}")
+    return read_row_at(m.group(1), int(m.group(2)))
 
 
-def _from_row(spec: str):
+def _from_row(spec: str | dict):
     from cbfinc.robots import load_robot
 
-    row = _read_row(spec)
+    row = _read_row(spec) if isinstance(spec, str) else spec
     robot = load_robot(row["robot"])
     problem = _shipped(robot.name, f"{row['difficulty']}:{row['index']}")
     if problem.problem_id != row["problem_id"]:
@@ -126,8 +129,9 @@ def check_sources(args: argparse.Namespace) -> None:
         raise InvalidInputError("--planner goes with --problem")
 
 
-def resolve_view(args: argparse.Namespace):
-    """(robot, scene, Recording) of the command's one source."""
+def resolve_view(args: argparse.Namespace, row: dict | None = None):
+    """(robot, scene, Recording) of the command's one source (``row``: the ``--row`` line,
+    if already read)."""
     from cbfinc.geometry import CollisionWorld
     from cbfinc.robots import load_robot
     from cbfinc.view.recording import record_still
@@ -136,7 +140,7 @@ def resolve_view(args: argparse.Namespace):
     if args.run_dir is not None:
         return _from_run_dir(Path(args.run_dir))
     if args.row is not None:
-        return _from_row(args.row)
+        return _from_row(args.row if row is None else row)
     robot = load_robot(args.robot)
     problem = _shipped(robot.name, args.problem)
     if args.planner is None:
@@ -159,7 +163,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
     from cbfinc.view.viewer import PlanViewer, server_url, start_server
 
     check_sources(args)
-    # the server first: the browser loads viser's client while the recording is read (or
+    # a bad row is refused before any thread starts (it is one line of a file: quick to read)
+    row = _read_row(args.row) if args.row is not None else None
+    # then the server: the browser loads viser's client while the recording is read (or
     # planned) and the scene is built; the scene appears when it is ready
     server = start_server(args.host, args.port)
     try:
@@ -169,7 +175,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
             import webbrowser
 
             webbrowser.open(url)
-        robot, scene, rec = resolve_view(args)
+        robot, scene, rec = resolve_view(args, row)
         viewer = PlanViewer(robot, scene, rec, server=server)
     except BaseException:
         server.stop()
@@ -187,9 +193,24 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Longest ``--duration`` [s] (a year): time.sleep overflows far beyond it.
+_MAX_DURATION = 365 * 86400.0
+
+
+def _duration_arg(text: str) -> float:
+    """An argparse ``type=``: seconds in [0, :data:`_MAX_DURATION`]."""
+    from cbfinc.cli._args import _float_arg
+
+    value = _float_arg(text)
+    if not 0.0 <= value <= _MAX_DURATION:
+        raise argparse.ArgumentTypeError(f"must be seconds in [0, {_MAX_DURATION:g}], got "
+                                         f"{_shown(text)}")
+    return value
+
+
 def add_parser(sub) -> None:
     """The ``view`` subcommand."""
-    from cbfinc.cli._args import _float_arg
+    from cbfinc.cli._args import _nonempty_arg, _port_arg, _seed_arg
 
     v = sub.add_parser("view", help="interactive 3-D viewer (browser) of a run folder, a "
                        "problem or a Table I row")
@@ -199,12 +220,14 @@ def add_parser(sub) -> None:
     v.add_argument("--problem", default=None,
                    help="a shipped problem: easy:N, hard:N or FAMILY:N (e.g. shelf:0)")
     v.add_argument("--planner", default=None, help="plan --problem with this method first")
-    v.add_argument("--seed", type=int, default=0, help="the planner's seed (default 0)")
+    v.add_argument("--seed", type=_seed_arg, default=0, help="the planner's seed (default 0)")
     v.add_argument("--row", default=None, metavar="FILE:LINE",
                    help="re-plan and show a Table I row, e.g. docs/table1_rows.jsonl.gz:12")
-    v.add_argument("--host", default="127.0.0.1", help="address to listen on (default local)")
-    v.add_argument("--port", type=int, default=8080, help="port (default 8080; 0: any free)")
+    v.add_argument("--host", type=_nonempty_arg, default="127.0.0.1",
+                   help="address to listen on (default local; 0.0.0.0: every interface)")
+    v.add_argument("--port", type=_port_arg, default=8080,
+                   help="port (default 8080; 0: any free)")
     v.add_argument("--no-browser", action="store_true", help="do not open a browser")
-    v.add_argument("--duration", type=_float_arg, default=None, metavar="SECONDS",
+    v.add_argument("--duration", type=_duration_arg, default=None, metavar="SECONDS",
                    help="stop after this many seconds (default: run until Ctrl-C)")
     v.set_defaults(func=_cmd_view)

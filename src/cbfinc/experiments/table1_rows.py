@@ -10,6 +10,7 @@ on the order its trials finished in.
 from __future__ import annotations
 
 import gzip
+import io
 import os
 import zlib
 from collections.abc import Iterable, Mapping
@@ -145,6 +146,23 @@ def _extensions(row: Mapping[str, Any], where: str) -> None:
                         "from_root: n} over the causes " + ", ".join(END_CAUSES), ext)
 
 
+def _raw_lines(p: Path, what: str) -> list[bytes]:
+    """The complete lines of a rows file (``.gz``: decompressed), the piece after the last
+    newline (a write cut short) left out. Both the file and its decompressed text are capped at
+    :data:`cbfinc.files.MAX_JSONL_BYTES` (a small gzip bomb would otherwise fill the memory)."""
+    data = files.read_bytes(p, what, max_bytes=files.MAX_JSONL_BYTES)
+    if p.suffix == ".gz":
+        try:
+            with gzip.GzipFile(fileobj=io.BytesIO(data)) as gz:
+                data = gz.read(files.MAX_JSONL_BYTES + 1)
+        except (OSError, EOFError, zlib.error) as exc:
+            raise FileFormatError(f"{what} {p}: not a readable gzip file ({exc})") from None
+        if len(data) > files.MAX_JSONL_BYTES:
+            raise FileFormatError(f"{what} {p}: decompresses to over "
+                                  f"{files.MAX_JSONL_BYTES} bytes")
+    return data.split(b"\n")[:-1]
+
+
 def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
     """The validated rows of a ``rows.jsonl`` file (or ``.jsonl.gz``), sorted by trial.
 
@@ -155,17 +173,29 @@ def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
         FileFormatError: a complete line is not valid JSON or not a valid row
             (``<path>: line N: <field>: must be …, got …``).
     """
-    p = Path(path)
+    p = files.as_path(path, "rows file")
     what = "rows file"
-    if p.suffix == ".gz":
-        data = files.read_bytes(p, what, max_bytes=files.MAX_JSONL_BYTES)
-        try:
-            raw = gzip.decompress(data)
-        except (OSError, EOFError, zlib.error) as exc:
-            raise FileFormatError(f"{what} {p}: not a readable gzip file ({exc})") from None
-        lines = [(n, files.loads_json(x, f"{what} {p}: line {n}"))
-                 for n, x in enumerate(raw.split(b"\n")[:-1], start=1) if x.strip()]
-    else:
-        lines = files.read_jsonl(p, what)
+    if p.suffix != ".gz" and not os.path.lexists(p):  # a run that has not written a row yet
+        return []
+    lines = [(n, files.loads_json(x, f"{what} {p}: line {n}"))
+             for n, x in enumerate(_raw_lines(p, what), start=1) if x.strip()]
     return checked_rows(lines, f"{what} {p}", check_row, trial_key, row_order)
 
+
+def read_row_at(path: str | os.PathLike, line: int) -> dict[str, Any]:
+    """Line ``line`` (1-based) of a rows file, decoded and validated as :func:`read_rows`
+    validates every line (``cbfinc view --row FILE:LINE`` reads a row through this).
+
+    Raises:
+        FileFormatError: the file is missing, not a regular file, too large, has fewer complete
+            lines, or that line is not a valid row.
+    """
+    p = files.as_path(path, "rows file")
+    what = "rows file"
+    lines = _raw_lines(p, what)
+    if not 1 <= line <= len(lines):
+        raise FileFormatError(f"{what} {p}: has {len(lines)} complete lines, no line {line}")
+    where = f"{what} {p}: line {line}"
+    row = files.loads_json(lines[line - 1], where)
+    check_row(row, where)
+    return row

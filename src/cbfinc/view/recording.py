@@ -132,22 +132,67 @@ def save_recording(path: Path, rec: Recording) -> None:
     files.write_bytes(path, buf.getvalue(), name="recording")
 
 
+#: The arrays of a recording file (``goal`` optional).
+_ARRAYS = ("meta", "times", "states", "clearance", "h", "correction", "tree_states",
+           "tree_parent")
+
+
 def load_recording(path: Path) -> Recording:
-    """Read a file of :func:`save_recording`.
+    """Read a file of :func:`save_recording`, every array checked against the others.
 
     Raises:
-        FileFormatError: missing, unreadable or not a ``cbfinc.view`` v1 file.
+        FileFormatError: missing, unreadable, not a ``cbfinc.view`` v1 file, an array missing,
+            extra, of the wrong shape or type, or not finite where the format needs a value
+            (times, states, clearance, the tree, the goal; h and the correction may be nan).
     """
     from cbfinc.errors import FileFormatError
 
     z = files.read_npz(path, "recording")
-    try:
-        meta = files.parse_json_meta(str(z["meta"][()]), where=f"{path}: array 'meta'",
-                                     fmt=FORMAT, version=VERSION)
-        T = len(z["times"])
-        rec = Recording(str(meta["robot"]), str(meta.get("title", "")), z["times"],
-                        z["states"].reshape(T, -1), z["clearance"], z["h"], z["correction"],
-                        z["tree_states"], z["tree_parent"], z.get("goal"))
-    except KeyError as exc:
-        raise FileFormatError(f"{path}: not a recording (missing {exc})") from None
-    return rec
+    where = f"recording {path}"
+    missing = [k for k in _ARRAYS if k not in z]
+    extra = sorted(set(z) - {*_ARRAYS, "goal"})
+    if missing or extra:
+        raise FileFormatError(f"{where}: must hold the arrays {', '.join(_ARRAYS)} (and goal), "
+                              + (f"missing {', '.join(missing)}" if missing
+                                 else f"got also {', '.join(extra)[:200]}"))
+    if z["meta"].shape != () or z["meta"].dtype.kind != "U":
+        raise FileFormatError(f"{where}: array 'meta' must be one JSON string")
+    meta = files.parse_json_meta(str(z["meta"][()]), where=f"{where}: array 'meta'",
+                                 fmt=FORMAT, version=VERSION)
+    if not isinstance(meta.get("robot"), str) or not isinstance(meta.get("title", ""), str):
+        raise FileFormatError(f"{where}: meta: robot and title must be strings")
+
+    def real(name: str, ndim: int, *, finite: bool = True) -> np.ndarray:
+        arr = z[name]
+        if arr.dtype.kind not in "fiu" or arr.ndim != ndim:
+            raise FileFormatError(f"{where}: array {name!r} must be {ndim}-D numbers, got "
+                                  f"{arr.dtype} of shape {arr.shape}")
+        arr = arr.astype(np.float64)
+        if finite and not np.isfinite(arr).all():
+            raise FileFormatError(f"{where}: array {name!r} must be finite")
+        return arr
+
+    times, states = real("times", 1), real("states", 2)
+    T = len(times)
+    if T == 0 or np.any(np.diff(times) < 0):
+        raise FileFormatError(f"{where}: array 'times' must be non-empty and non-decreasing")
+    for name, arr in (("states", states), *((k, real(k, 1, finite=k == "clearance"))
+                                            for k in ("clearance", "h", "correction"))):
+        if len(arr) != T:
+            raise FileFormatError(f"{where}: array {name!r} must have one entry per time "
+                                  f"({T}), got {len(arr)}")
+    n = states.shape[1]
+    tree_states, parent = real("tree_states", 2), z["tree_parent"]
+    if (tree_states.shape[1] != n or parent.dtype.kind not in "iu" or parent.shape
+            != (len(tree_states),) or np.any(parent < -1) or np.any(parent >= len(parent))):
+        raise FileFormatError(f"{where}: the tree must be (N, {n}) states and N parent "
+                              "indices in [-1, N)")
+    goal = None
+    if "goal" in z:
+        goal = real("goal", 1)
+        if goal.shape != (n,):
+            raise FileFormatError(f"{where}: array 'goal' must have {n} entries")
+    return Recording(meta["robot"], meta.get("title", ""), times, states,
+                     real("clearance", 1), real("h", 1, finite=False),
+                     real("correction", 1, finite=False), tree_states,
+                     parent.astype(np.int64), goal)

@@ -13,12 +13,15 @@ keeps the process alive (``cbfinc view`` waits for Ctrl-C) and calls :meth:`Plan
 
 from __future__ import annotations
 
+import errno
 import math
 import threading
 import time
+from typing import Any
 
 import numpy as np
 
+from cbfinc.errors import InvalidInputError
 from cbfinc.robots.robot import Robot
 from cbfinc.view.meshes import LinkMesh, visual_meshes
 from cbfinc.view.recording import Recording
@@ -28,8 +31,69 @@ from cbfinc.view.replay import tool_tip, tree_segments
 STREAM_HZ = 30.0
 
 
+#: Longest wait for the name of ``--host`` to resolve [s]: an unreachable name server must not
+#: hang the viewer.
+RESOLVE_TIMEOUT = 5.0
+
+
+def _resolve(host: str, port: int) -> list[tuple]:
+    """``socket.getaddrinfo`` of a listening address, given up after :data:`RESOLVE_TIMEOUT`."""
+    import socket
+
+    found: list = []
+
+    def lookup() -> None:
+        try:
+            found.append(socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
+                                            flags=socket.AI_PASSIVE))
+        except (OSError, UnicodeError) as exc:  # gaierror, or a label IDNA refuses
+            found.append(exc)
+
+    worker = threading.Thread(target=lookup, name="cbfinc-resolve", daemon=True)
+    worker.start()
+    worker.join(RESOLVE_TIMEOUT)
+    if not found:
+        raise InvalidInputError(f"--host: {host!r} did not resolve within "
+                                f"{RESOLVE_TIMEOUT:g} s")
+    if isinstance(found[0], BaseException):
+        raise InvalidInputError(f"--host: cannot resolve {host!r} ({found[0]})")
+    return found[0]
+
+
+def check_address(host: Any, port: Any) -> None:
+    """Refuse an address the server could not listen on, before any thread is started.
+
+    viser binds in a thread of its own: a port out of range kills that thread and leaves the
+    caller waiting for ever, a host that is not this machine's makes it try 1000 ports in turn,
+    and a port in use silently moves it to the next one. So the address is tried here first: it
+    must resolve (an empty host would mean every interface and is refused), and each of its
+    addresses must be free to bind on this machine.
+
+    Raises:
+        InvalidInputError: ``--host: ...`` or ``--port: ...`` on one line.
+    """
+    import socket
+
+    if not isinstance(host, str) or not host.strip() or "\x00" in host or len(host) > 253:
+        raise InvalidInputError(f"--host: must be an address or a host name of this machine "
+                                f"(an empty one would listen on every interface), got {host!r}")
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise InvalidInputError(f"--port: must be an integer in [0, 65535], got {port!r}")
+    for family, kind, proto, _, addr in _resolve(host, port):
+        with socket.socket(family, kind, proto) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio binds
+            try:
+                sock.bind(addr)
+            except OSError as exc:
+                what = "--port" if exc.errno == errno.EADDRINUSE else "--host"
+                raise InvalidInputError(f"{what}: cannot listen on {addr[0]} port {port} "
+                                        f"({exc.strerror or exc})") from None
+
+
 def start_server(host: str = "127.0.0.1", port: int = 8080):
-    """A running, empty ``viser.ViserServer`` (port 0: a free one)."""
+    """A running, empty ``viser.ViserServer`` (port 0: a free one); the address is checked
+    first (:func:`check_address`)."""
+    check_address(host, port)
     import viser
 
     return viser.ViserServer(host=host, port=port, verbose=False)

@@ -1,0 +1,205 @@
+"""The bad inputs of issue 22, each reproduced, each answered the documented way.
+
+A command answers a bad input with exit status 2 and exactly one stderr line starting
+``cbfinc: error:`` (docs/formats.md, "Exit codes"); a library call raises one of the project's
+own errors (:mod:`cbfinc.errors`) with a one-line message. Nothing may hang: the viewer's
+commands run in a thread that must finish within :data:`TIMEOUT`.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import socket
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cbfinc.cli import main
+from cbfinc.errors import FileFormatError, InvalidInputError
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Longest a refused command may take [s] (a hang is a failure, not a stuck test run).
+TIMEOUT = 60.0
+VIEW = ["view", "--robot", "magician", "--problem", "easy:0", "--no-browser", "--duration", "0"]
+
+
+def _cli(argv: list[str], capsys) -> tuple[int, list[str]]:
+    """(exit status, stderr lines) of ``cbfinc ARGV``, run in a thread given :data:`TIMEOUT`."""
+    result: list[int] = []
+    worker = threading.Thread(target=lambda: result.append(main(argv)), daemon=True)
+    worker.start()
+    worker.join(TIMEOUT)
+    assert result, f"cbfinc {argv} did not finish within {TIMEOUT:g} s"
+    return result[0], capsys.readouterr().err.strip().splitlines()
+
+
+def _refused(argv: list[str], capsys, *, match: str = "") -> str:
+    """The one error line of a refused command (exit status 2)."""
+    code, err = _cli(argv, capsys)
+    assert code == 2 and len(err) == 1 and err[0].startswith("cbfinc: error: "), (code, err)
+    assert match in err[0], err[0]
+    return err[0]
+
+
+# ---------------------------------------------------------------------------- the viewer
+@pytest.mark.parametrize("option, value", [
+    ("--port", "99999"), ("--port", "-1"), ("--port", "٣"), ("--port", "1_0"),
+    ("--port", "65536"), ("--seed", "٣"), ("--seed", "1_0"), ("--seed", "-1"),
+    ("--host", ""), ("--host", " "), ("--duration", "-1"), ("--duration", "1e300"),
+])
+def test_view_refuses_a_bad_option_value_before_any_thread(option, value, capsys) -> None:
+    before = threading.active_count()
+    _refused([*VIEW, option, value], capsys, match=option)
+    assert threading.active_count() == before  # no server thread was started (nor left)
+
+
+@pytest.mark.parametrize("host", ["bogus.invalid", "8.8.8.8", "", "x" * 300, "a\x00b"])
+def test_view_address_that_is_not_this_machine_is_refused(host) -> None:
+    from cbfinc.view.viewer import check_address
+
+    with pytest.raises(InvalidInputError, match="--host"):
+        check_address(host, 0)
+
+
+def test_view_port_in_use_is_refused_not_moved(capsys) -> None:
+    from cbfinc.view.viewer import check_address
+
+    check_address("127.0.0.1", 0)  # a free port of this machine is fine
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(InvalidInputError, match="--port"):
+            check_address("127.0.0.1", port)
+
+
+@pytest.mark.parametrize("host", ["bogus.invalid", "8.8.8.8"])
+def test_view_command_with_a_foreign_host_exits_2_without_hanging(host, capsys) -> None:
+    _refused([*VIEW, "--host", host, "--port", "0"], capsys, match="--host")
+
+
+def _first_row() -> dict:
+    with gzip.open(ROOT / "docs" / "table1_rows.jsonl.gz", "rt") as f:
+        return json.loads(f.readline())
+
+
+def _row_line(change: dict) -> str:
+    return json.dumps({**_first_row(), **change})
+
+
+#: Lines that neither ``view --row`` nor ``bench table1 --report-only`` may take.
+BAD_ROW_LINES = {
+    "a list": "[1,2]",
+    "nested 100000 deep": "[" * 100000 + "]" * 100000,
+    "success 'yes'": _row_line({"success": "yes"}),
+    "version 2": _row_line({"version": 2}),
+    "planning_time NaN": _row_line({"planning_time": 1.0}).replace(
+        '"planning_time": 1.0', '"planning_time": NaN'),
+    "a robot of no such name": _row_line({"robot": "ur5"}),
+}
+
+
+@pytest.mark.parametrize("what", [*BAD_ROW_LINES, "invalid UTF-8"])
+def test_view_row_uses_the_table1_reader(what, tmp_path, capsys) -> None:
+    from cbfinc.experiments.table1_rows import read_rows
+
+    rows = tmp_path / "rows.jsonl"
+    if what == "invalid UTF-8":
+        rows.write_bytes(b'{"format": "cbfinc.table1_row", "x": "\xff\xfe"}\n')
+    else:
+        rows.write_text(BAD_ROW_LINES[what] + "\n")
+    with pytest.raises(FileFormatError):
+        read_rows(rows)
+    _refused(["view", "--row", f"{rows}:1", "--no-browser", "--duration", "0"], capsys,
+             match=f"{rows}: line 1")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "/dev/zero", "folder", "missing", "gzip bomb"])
+def test_view_row_file_that_is_not_a_regular_file_is_refused(kind, tmp_path, capsys) -> None:
+    path = tmp_path / ("rows.jsonl.gz" if kind == "gzip bomb" else "rows.jsonl")
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "/dev/zero":
+        path.symlink_to("/dev/zero")
+    elif kind == "folder":
+        path.mkdir()
+    elif kind == "gzip bomb":  # 1 MB on disk, over the 1 GiB cap once decompressed
+        import zlib
+
+        comp = zlib.compressobj(9, zlib.DEFLATED, 31)
+        chunk = b"\n" * 2**24
+        path.write_bytes(b"".join(comp.compress(chunk) for _ in range(65)) + comp.flush())
+    _refused(["view", "--row", f"{path}:1", "--no-browser", "--duration", "0"], capsys,
+             match="rows file")
+
+
+@pytest.mark.parametrize("spec", ["{f}:²", "{f}:" + "9" * 5000, "{f}:0", "{f}:-1", "{f}",
+                                  "{f}:3"])
+def test_view_row_line_number_is_checked(spec, tmp_path, capsys) -> None:
+    rows = tmp_path / "rows.jsonl"
+    rows.write_text(json.dumps(_first_row()) + "\n")
+    _refused(["view", "--row", spec.format(f=rows), "--no-browser", "--duration", "0"], capsys,
+             match="--row" if spec != "{f}:3" else "no line 3")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    """A magician easy:0 rrt-line run folder written by ``cbfinc plan``."""
+    out = tmp_path_factory.mktemp("run") / "magician"
+    assert main(["plan", "--robot", "magician", "--problem", "easy:0", "--planner", "rrt-line",
+                 "--out-dir", str(out), "--no-figures", "--no-postprocess"]) == 0
+    return out
+
+
+@pytest.mark.parametrize("summary, match", [
+    ([1], "must be a JSON object"), ({"robot": "panda"}, "robot"), ({"robot": 3}, "robot"),
+    ({"robot": "ur5"}, "robot")])
+def test_view_run_dir_with_a_bad_summary_is_refused(summary, match, run_dir, tmp_path,
+                                                    capsys) -> None:
+    import shutil
+
+    folder = tmp_path / "run"
+    shutil.copytree(run_dir, folder)
+    (folder / "summary.json").write_text(json.dumps(summary))
+    _refused(["view", str(folder), "--no-browser", "--duration", "0"], capsys, match=match)
+
+
+def _recording_arrays(run_dir: Path) -> dict[str, np.ndarray]:
+    with np.load(run_dir / "view.npz") as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.mark.parametrize("damage", ["inf state", "nan clearance", "extra array",
+                                    "short times", "times as text", "parent out of range",
+                                    "meta as numbers", "goal with one joint less"])
+def test_load_recording_checks_every_array(damage, run_dir, tmp_path) -> None:
+    from cbfinc.view.recording import load_recording
+
+    arrays = _recording_arrays(run_dir)
+    load_recording(run_dir / "view.npz")  # the undamaged file reads
+    if damage == "inf state":
+        arrays["states"][1, 0] = np.inf
+    elif damage == "nan clearance":
+        arrays["clearance"][0] = np.nan
+    elif damage == "extra array":
+        arrays["x"] = np.zeros(3)
+    elif damage == "short times":
+        arrays["times"] = arrays["times"][:-1]
+    elif damage == "times as text":
+        arrays["times"] = arrays["times"].astype(str)
+    elif damage == "parent out of range":
+        arrays["tree_states"] = np.zeros((2, 4))
+        arrays["tree_parent"] = np.array([-1, 7])
+    elif damage == "meta as numbers":
+        arrays["meta"] = np.arange(3)
+    else:
+        arrays["goal"] = np.zeros(3)
+    bad = tmp_path / "view.npz"
+    np.savez(bad, **arrays)
+    with pytest.raises(FileFormatError) as err:
+        load_recording(bad)
+    assert "\n" not in str(err.value)
