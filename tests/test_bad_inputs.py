@@ -203,3 +203,64 @@ def test_load_recording_checks_every_array(damage, run_dir, tmp_path) -> None:
     with pytest.raises(FileFormatError) as err:
         load_recording(bad)
     assert "\n" not in str(err.value)
+
+
+# ---------------------------------------------------------------------------- integers, seeds
+@pytest.mark.parametrize("value", ["٣", "1_0", "²", "0,٣", "x", "-1", "9" * 5000, ""])
+def test_bench_seeds_are_plain_ascii_integers(value, tmp_path, capsys) -> None:
+    _refused(["bench", "table1", "--seeds", value, "--limit", "1", "--out", str(tmp_path / "t")],
+             capsys, match="--seeds")
+    assert not (tmp_path / "t" / "rows.jsonl").exists()
+
+
+def test_train_rl_seed_beyond_numpy_range_exits_2(tmp_path, capsys) -> None:
+    pytest.importorskip("stable_baselines3")
+    _refused(["train-rl", "--robot", "magician", "--seed", "999999999999999999", "--timesteps",
+              "10", "--out", str(tmp_path / "rl.pt"), "--log-dir", str(tmp_path / "logs")],
+             capsys, match="seed: must be an integer in [0, 4294967295]")
+    assert not (tmp_path / "rl.pt").exists()
+
+
+def test_bench_controller_huge_horizon_exits_2(tmp_path, capsys) -> None:
+    _refused(["bench", "controller", "--horizon", "999999999999999999", "--out",
+              str(tmp_path / "bc")], capsys, match="horizon: must be an integer in [1, 1000000]")
+
+
+def test_problems_generate_unknown_robot_has_the_prefix(tmp_path, capsys) -> None:
+    _refused(["problems", "generate", "--robot", "ur5", "--out", str(tmp_path / "p")], capsys,
+             match="ur5")
+
+
+@pytest.mark.parametrize("target", ["null-link", "afile", "afile/sub"])
+def test_problems_generate_checks_out_before_any_grading(target, tmp_path, monkeypatch,
+                                                         capsys) -> None:
+    (tmp_path / "null-link").symlink_to("/dev/null")
+    (tmp_path / "afile").write_text("x")
+    monkeypatch.chdir(tmp_path)
+    _refused(["problems", "generate", "--robot", "magician", "--n-easy", "1", "--n-hard", "1",
+              "--workers", "1", "--out", str(tmp_path / target)], capsys, match="--out")
+    assert not (tmp_path / "runs").exists()  # no candidates file left behind
+    assert os.readlink(tmp_path / "null-link") == "/dev/null"
+
+
+def _demo_arrays(u_max) -> dict[str, np.ndarray]:
+    n, k = 4, 3
+    meta = {"format": "cbfinc.ildata", "version": 1, "robot": "magician", "n_dof": n,
+            "u_max": u_max, "settings": {"seed": 0}}
+    return {"q": np.zeros((k, n)), "q_goal": np.zeros((k, n)), "obs": np.full(k, 0.1),
+            "obs_grad": np.zeros((k, n)), "u": np.zeros((k, n)),
+            "scene_id": np.zeros(k, np.int32), "source": np.zeros(k, np.int8),
+            "meta": np.array(json.dumps(meta))}
+
+
+@pytest.mark.parametrize("u_max", ["abc", None, [1.0, "x", 1.0, 1.0], {"a": 1}, 1.0])
+def test_il_train_demos_with_a_bad_u_max_exit_2(u_max, tmp_path, capsys) -> None:
+    from cbfinc.imitation.demos import DemoDataset
+
+    data = tmp_path / "demos.npz"
+    np.savez(data, **_demo_arrays(u_max))
+    with pytest.raises(FileFormatError, match="u_max"):
+        DemoDataset.load(data)
+    _refused(["il", "train", "--robot", "magician", "--data", str(data), "--out",
+              str(tmp_path / "il.pt"), "--max-epochs", "1", "--quiet"], capsys, match="u_max")
+    assert not (tmp_path / "il.pt").exists()

@@ -54,12 +54,16 @@ def positive(value: Any, name: str) -> float:
     return out
 
 
-def count(value: Any, name: str, minimum: int = 1) -> int:
-    """Return ``value`` as an int >= ``minimum``, else raise naming ``name``."""
+def count(value: Any, name: str, minimum: int = 1, maximum: int | None = None) -> int:
+    """Return ``value`` as an int in [``minimum``, ``maximum``] (no upper bound if None), else
+    raise naming ``name``."""
     if not is_integer(value):
         raise InvalidInputError(f"{name}: must be an integer, got {value!r}")
     if value < minimum:
         raise InvalidInputError(f"{name}: must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise InvalidInputError(f"{name}: must be an integer in [{minimum}, {maximum}], got "
+                                f"{value}")
     return int(value)
 
 
@@ -87,10 +91,12 @@ def vector(value: Any, name: str, n: int) -> np.ndarray:
 MAX_SEED = 2**63 - 1
 
 
-def seed(value: Any, name: str = "seed") -> int:
-    """Return ``value`` as an int in [0, :data:`MAX_SEED`], else raise naming ``name``."""
-    if not is_integer(value) or not 0 <= value <= MAX_SEED:
-        raise InvalidInputError(f"{name}: must be an integer in [0, 2**63 - 1], got {value!r}")
+def seed(value: Any, name: str = "seed", maximum: int = MAX_SEED) -> int:
+    """Return ``value`` as an int in [0, ``maximum``] (default :data:`MAX_SEED`), else raise
+    naming ``name``."""
+    if not is_integer(value) or not 0 <= value <= maximum:
+        shown = "2**63 - 1" if maximum == MAX_SEED else str(maximum)
+        raise InvalidInputError(f"{name}: must be an integer in [0, {shown}], got {value!r}")
     return int(value)
 
 

@@ -103,6 +103,36 @@ def check_writable_target(path: PathLike, name: str = "output") -> Path:
     return p
 
 
+def check_output_folder(path: PathLike, name: str = "output folder") -> Path:
+    """Return ``path`` if it is a writable folder or could be made one; create nothing.
+
+    For a command to call before any work, so that a long run does not end on an output it
+    cannot write (a symlink to ``/dev/null``, a file, a folder under a file, a read-only place).
+
+    Raises:
+        InvalidInputError: ``<name>: must be a folder ...`` on one line.
+    """
+    p = as_path(path, name)
+    probe = p
+    while True:
+        try:
+            mode = os.stat(probe).st_mode
+            break
+        except FileNotFoundError:
+            if probe.parent == probe:
+                raise InvalidInputError(f"{name}: no existing folder above {p}") from None
+            probe = probe.parent
+        except OSError as exc:
+            raise InvalidInputError(f"{name}: cannot inspect {probe} ({exc.strerror})") from None
+    if not stat.S_ISDIR(mode):
+        where = "" if probe == p else f" (it would be made under {probe})"
+        raise InvalidInputError(f"{name}: must be a folder, got {p}{where}, and {probe} is "
+                                f"{_kind(mode) if not stat.S_ISREG(mode) else 'a file'}")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise InvalidInputError(f"{name}: must be writable, got {p} ({probe} is not)")
+    return p
+
+
 def ensure_folder(path: PathLike, name: str = "output folder") -> Path:
     """Create the folder ``path`` (and its parents) if needed; one-line error if impossible."""
     p = as_path(path, name)

@@ -10,6 +10,9 @@ from cbfinc.errors import InvalidInputError
 
 def _cmd_problems_generate(args: argparse.Namespace) -> int:
     from cbfinc.experiments import problem_sets
+    from cbfinc.files import check_output_folder
+
+    check_output_folder(args.out, "--out")  # before any grading, so nothing is left behind
 
     if args.family is not None:
         from cbfinc.experiments import family_sets

@@ -108,7 +108,7 @@ class EpisodeProtocol:
     control_dt: float = 1.0 / 30.0
 
     def __post_init__(self) -> None:
-        count(self.horizon, "horizon")
+        count(self.horizon, "horizon", maximum=10**6)  # 9 h at 30 Hz: arrays stay small
         for name in ("goal_tolerance", "collision_margin", "start_noise", "action_noise"):
             object.__setattr__(self, name, nonnegative(getattr(self, name), name))
         if not isinstance(self.stop_at_collision, bool):

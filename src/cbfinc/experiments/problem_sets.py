@@ -514,7 +514,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                           "candidates": meta["candidates"], "wall_time_s": meta["wall_time_s"]}))
         return 0
     except CbfincError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"cbfinc: error: {exc}", file=sys.stderr)
         return 2
 
 

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
-from cbfinc._checks import count, in_range
+from cbfinc._checks import array, count, in_range
 from cbfinc._checks import seed as check_seed
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.errors import FileFormatError, InvalidInputError
@@ -142,7 +142,7 @@ class DemoDataset:
                                         f"{arr.shape}")
         if not isinstance(self.meta.get("robot"), str) or self.meta.get("n_dof") != n:
             raise InvalidInputError(f"meta: must name the robot and n_dof = {n}")
-        u_max = np.asarray(self.meta.get("u_max", ()), dtype=float)
+        u_max = array(self.meta.get("u_max", ()), "meta['u_max']", 1)  # a text is refused
         if u_max.shape != (n,) or np.any(np.abs(self.u) > u_max * (1 + 1e-9)):
             raise InvalidInputError("u: must be within meta['u_max'] joint by joint")
 

@@ -51,6 +51,8 @@ MAX_BUFFER_BYTES = 3 * 2**30
 OBSERVATIONS = ("state", "pointcloud")
 #: Seed offset of the evaluation environment (disjoint from the training episodes' stream).
 EVAL_SEED_OFFSET = 1_000_003
+#: Largest training seed: stable-baselines3 passes it to numpy.random.seed, which takes < 2**32.
+MAX_RL_SEED = 2**32 - 1
 
 
 @dataclass(frozen=True)
@@ -104,7 +106,7 @@ class RlTrainSettings:
     def __post_init__(self) -> None:
         choice(self.observation, "observation", OBSERVATIONS)
         count(self.timesteps, "timesteps")
-        check_seed(self.seed)
+        check_seed(self.seed, maximum=MAX_RL_SEED)
         for name in ("actor_hidden", "critic_hidden"):
             widths = tuple(getattr(self, name))
             if not widths or not all(isinstance(w, int) and w >= 1 for w in widths):
