@@ -264,3 +264,115 @@ def test_il_train_demos_with_a_bad_u_max_exit_2(u_max, tmp_path, capsys) -> None
     _refused(["il", "train", "--robot", "magician", "--data", str(data), "--out",
               str(tmp_path / "il.pt"), "--max-epochs", "1", "--quiet"], capsys, match="u_max")
     assert not (tmp_path / "il.pt").exists()
+
+
+# ---------------------------------------------------------------------------- checkpoints
+MODELS = ROOT / "src" / "cbfinc" / "models"
+#: planner -> the shipped magician checkpoint it reads.
+PLANNER_MODELS = {"scbf-rrt": "magician_scbf.pt", "ocbf-rrt": "magician_ocbf.pt",
+                  "sil-rrt": "magician_sil.pt", "oil-rrt": "magician_oil.pt",
+                  "srl-rrt": "magician_srl.pt", "orl-rrt": "magician_orl.pt"}
+
+
+def _resealed(src: Path, out: Path, *, meta_change=None, state_change=None) -> Path:
+    """``src`` with its meta and/or tensors edited, both checksums recomputed: a file whose
+    digests are right and whose content is hostile."""
+    import torch
+
+    from cbfinc.cbf.checkpoint import meta_sha256, tensors_sha256
+
+    payload = torch.load(src, weights_only=True)
+    meta, state = json.loads(payload["meta"]), dict(payload["state_dict"])
+    if state_change is not None:
+        state = state_change(state)
+    if meta_change is not None:
+        meta_change(meta)
+    meta["tensors_sha256"] = tensors_sha256(state)
+    meta["meta_sha256"] = meta_sha256(meta)
+    torch.save({"state_dict": state, "meta": json.dumps(meta, allow_nan=True)}, out)
+    return out
+
+
+def _load(planner: str, path: Path):
+    from cbfinc.robots import load_robot
+
+    robot = load_robot("magician")
+    if planner in ("scbf-rrt", "ocbf-rrt"):
+        from cbfinc.cbf.checkpoint import load_checkpoint
+
+        return load_checkpoint(path, robot=robot)
+    if planner in ("sil-rrt", "oil-rrt"):
+        from cbfinc.imitation.checkpoint import load_policy
+
+        return load_policy(path, robot=robot)
+    if planner == "srl-rrt":
+        from cbfinc.rl.actor import load_actor
+
+        return load_actor(path, robot)
+    from cbfinc.rl.cloud_actor import load_cloud_actor
+
+    return load_cloud_actor(path, robot)
+
+
+def _set(key: str, value):
+    def change(meta: dict) -> None:
+        meta[key] = value
+    return change
+
+
+def _set_points(meta: dict) -> None:
+    meta["inputs"]["n_points"] = 10**9
+
+
+def _as_int32(state: dict) -> dict:
+    return {k: v.to(dtype=__import__("torch").int32) for k, v in state.items()}
+
+
+DAMAGES = {  # name -> (planners it applies to, meta change, state change)
+    "q_lower = [nan]*4": (tuple(PLANNER_MODELS), _set("q_lower", [float("nan")] * 4), None),
+    "int32 tensors": (tuple(PLANNER_MODELS), None, _as_int32),
+    "n_dof = 10**9": (tuple(PLANNER_MODELS), _set("n_dof", 10**9), None),
+    "inputs.n_points = 10**9": (("ocbf-rrt", "oil-rrt", "orl-rrt"), _set_points, None),
+    "hidden = [10**9]": (("scbf-rrt", "sil-rrt", "srl-rrt"), _set("hidden", [10**9]), None),
+}
+CHECKPOINT_CASES = [(p, d) for d, (planners, _, _) in DAMAGES.items() for p in planners]
+
+
+@pytest.mark.parametrize("planner, damage", CHECKPOINT_CASES)
+def test_every_checkpoint_reader_refuses_a_resealed_hostile_file(planner, damage,
+                                                                 tmp_path) -> None:
+    _, meta_change, state_change = DAMAGES[damage]
+    src = MODELS / PLANNER_MODELS[planner]
+    _load(planner, src)  # the shipped file reads
+    bad = _resealed(src, tmp_path / "m.pt", meta_change=meta_change, state_change=state_change)
+    with pytest.raises(FileFormatError) as err:
+        _load(planner, bad)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("planner", ["ocbf-rrt", "oil-rrt", "orl-rrt", "srl-rrt"])
+def test_plan_with_a_resealed_hostile_model_exits_2(planner, tmp_path, capsys) -> None:
+    damage = "q_lower = [nan]*4" if planner == "srl-rrt" else "inputs.n_points = 10**9"
+    _, meta_change, _ = DAMAGES[damage]
+    bad = _resealed(MODELS / PLANNER_MODELS[planner], tmp_path / "m.pt", meta_change=meta_change)
+    _refused(["plan", "--robot", "magician", "--problem", "easy:0", "--planner", planner,
+              "--model", str(bad), "--max-nodes", "5", "--out-dir", str(tmp_path / "out")],
+             capsys, match=str(bad))
+
+
+def test_a_raw_pickle_as_model_gives_one_stderr_line(tmp_path) -> None:
+    # in a fresh process: pytest records warnings instead of printing them, and torch's
+    # warning about the pickle protocol is what once added two lines
+    import pickle
+    import subprocess
+    import sys
+
+    raw = tmp_path / "raw.pt"
+    raw.write_bytes(pickle.dumps({"state_dict": {}, "meta": "{}"}, protocol=4))
+    argv = ["plan", "--robot", "magician", "--problem", "easy:0", "--planner", "scbf-rrt",
+            "--model", str(raw), "--max-nodes", "5", "--out-dir", str(tmp_path / "out")]
+    proc = subprocess.run([sys.executable, "-c", "import sys; from cbfinc.cli import main; "
+                           f"sys.exit(main({argv!r}))"], capture_output=True, text=True,
+                          timeout=TIMEOUT, env={**os.environ, "PYTHONWARNINGS": "default"})
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(err) == 1 and err[0].startswith("cbfinc: error: "), err

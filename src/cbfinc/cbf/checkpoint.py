@@ -29,7 +29,8 @@ import json
 import os
 import pickle
 import re
-from collections.abc import Mapping
+import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,13 @@ import numpy as np
 import torch
 
 from cbfinc import files
-from cbfinc.cbf.inputs import INPUT_KINDS, CloudInputs, StateInputs, inputs_from_meta
+from cbfinc.cbf.inputs import (
+    INPUT_KINDS,
+    MAX_WIDTH,
+    CloudInputs,
+    StateInputs,
+    inputs_from_meta,
+)
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 FORMAT = "cbfinc.cbfmodel"
@@ -48,6 +55,10 @@ MAX_CHECKPOINT_BYTES = 64 * 2**20
 #: Largest difference [rad] between a checkpoint's joint limits (stored in float32) and the
 #: robot's; float32 rounding of a limit below 2^5 rad is under 1e-6.
 LIMIT_TOLERANCE = 1e-6
+#: Most joints a checkpoint may declare (the networks are sized by it before any weight loads).
+MAX_DOF = 64
+#: Most hidden layers of a checkpoint's network.
+MAX_LAYERS = 16
 
 
 def meta_sha256(meta: Mapping[str, Any]) -> str:
@@ -216,31 +227,10 @@ def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = N
                 f"expected_robot: must match robot.name {robot.name!r}, got {expected_robot!r}"
             )
         expected_robot = robot.name
-    data = files.read_bytes(path, "checkpoint", max_bytes=MAX_CHECKPOINT_BYTES)
-    payload = _torch_load(data, path)
-    if not isinstance(payload, dict) or set(payload) != {"state_dict", "meta"}:
-        raise FileFormatError(
-            f"checkpoint {path} is not a cbfinc checkpoint (expected keys 'state_dict', 'meta')"
-        )
-    meta = _parse_meta(payload["meta"], path)
+    meta, state = read_checkpoint_file(path, parse_meta=_parse_meta)
     if expected_robot is not None and meta["robot"] != expected_robot:
         raise InvalidInputError(
             f"checkpoint {path} was trained for robot '{meta['robot']}', not '{expected_robot}'"
-        )
-    state = payload["state_dict"]
-    if not isinstance(state, dict) or not all(
-        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
-    ):
-        raise FileFormatError(f"checkpoint {path}: 'state_dict' must map names to tensors")
-    try:
-        digest = tensors_sha256(state)
-    except (TypeError, RuntimeError) as exc:  # a dtype NumPy cannot view: not one we write
-        raise FileFormatError(f"checkpoint {path}: unsupported tensor ({exc})") from None
-    if digest != meta["tensors_sha256"]:
-        raise FileFormatError(
-            f"checkpoint {path}: the tensors do not match their checksum (a damaged or edited "
-            f"file): tensors_sha256 is {meta['tensors_sha256'][:12]}..., the tensors hash to "
-            f"{digest[:12]}..."
         )
     try:
         inputs = inputs_from_meta(meta)
@@ -264,12 +254,95 @@ def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = N
     return LoadedCbf(meta=meta, inputs=inputs, torch_model=model, numpy_model=numpy_model)
 
 
+def read_checkpoint_file(path: str | os.PathLike[str], *,
+                         parse_meta: Callable[[object, Path], dict[str, Any]],
+                         what: str = "checkpoint", max_bytes: int = MAX_CHECKPOINT_BYTES
+                         ) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """The checked (meta, state dict) of a cbfinc torch file: the one reader of every kind
+    (CBF, policy and actor checkpoints), so that each refuses what the others refuse.
+
+    Checks, in order: a regular file of at most ``max_bytes``; a torch file of tensors and plain
+    types only (nothing is run); exactly ``{"state_dict", "meta"}``; ``parse_meta(raw, path)``
+    (the kind's format, version, field types and ``meta_sha256``); names mapped to tensors that
+    match ``tensors_sha256``; then the same ranges for every kind, since a file whose checksums
+    were recomputed passes both digests: ``robot`` a non-empty name, ``n_dof`` in [1,
+    :data:`MAX_DOF`], ``q_lower`` < ``q_upper`` finite lists of ``n_dof`` numbers [rad], every
+    tensor float32 and finite; ``hidden`` (where the kind has it) 1 to :data:`MAX_LAYERS`
+    widths of at most :data:`~cbfinc.cbf.inputs.MAX_WIDTH`.
+
+    Raises:
+        FileFormatError: the first check that fails, on one line naming the file.
+    """
+    path = Path(path)
+    payload = _torch_load(files.read_bytes(path, what, max_bytes=max_bytes), path)
+    if not isinstance(payload, dict) or set(payload) != {"state_dict", "meta"}:
+        raise FileFormatError(
+            f"{what} {path} is not a cbfinc checkpoint (expected keys 'state_dict', 'meta')"
+        )
+    meta = parse_meta(payload["meta"], path)
+    state = payload["state_dict"]
+    if not isinstance(state, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+    ):
+        raise FileFormatError(f"{what} {path}: 'state_dict' must map names to tensors")
+    try:
+        digest = tensors_sha256(state)
+    except (TypeError, RuntimeError) as exc:  # a dtype NumPy cannot view: not one we write
+        raise FileFormatError(f"{what} {path}: unsupported tensor ({exc})") from None
+    if digest != meta.get("tensors_sha256"):
+        raise FileFormatError(
+            f"{what} {path}: the tensors do not match their checksum (a damaged or edited "
+            f"file): tensors_sha256 is {str(meta.get('tensors_sha256'))[:12]}..., the tensors "
+            f"hash to {digest[:12]}..."
+        )
+    _check_ranges(meta, state, f"{what} {path}")
+    return meta, state
+
+
+def _check_ranges(meta: dict[str, Any], state: Mapping[str, torch.Tensor], where: str) -> None:
+    """The ranges :func:`read_checkpoint_file` checks for every kind (its docstring)."""
+    robot, n = meta.get("robot"), meta.get("n_dof")
+    if not isinstance(robot, str) or not robot:
+        raise FileFormatError(f"{where}: meta 'robot': must be a robot name, got {robot!r}")
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_DOF:
+        raise FileFormatError(f"{where}: meta 'n_dof': must be an integer in [1, {MAX_DOF}], "
+                              f"got {n!r}")
+    limits = []
+    for key in ("q_lower", "q_upper"):
+        v = meta.get(key)
+        if (not isinstance(v, list) or len(v) != n
+                or not all(files.finite_number(x) for x in v)):
+            raise FileFormatError(f"{where}: meta '{key}': must be {n} finite numbers [rad], "
+                                  f"got {str(v)[:80]}")
+        limits.append(np.asarray(v, dtype=np.float64))
+    if not np.all(limits[0] < limits[1]):
+        raise FileFormatError(f"{where}: meta 'q_upper': must exceed q_lower joint by joint")
+    hidden = meta.get("hidden", [1])  # sizes the network before its weights are loaded
+    if (not isinstance(hidden, list) or not 1 <= len(hidden) <= MAX_LAYERS
+            or not all(type(w) is int and 1 <= w <= MAX_WIDTH for w in hidden)):
+        raise FileFormatError(f"{where}: meta 'hidden': must be 1 to {MAX_LAYERS} layer widths "
+                              f"in [1, {MAX_WIDTH}], got {str(hidden)[:80]}")
+    for name, t in state.items():
+        if t.dtype != torch.float32:
+            raise FileFormatError(f"{where}: tensor {name!r}: must be float32, got "
+                                  f"{str(t.dtype).removeprefix('torch.')}")
+        if not bool(torch.isfinite(t).all()):
+            raise FileFormatError(f"{where}: tensor {name!r}: must be finite")
+
+
 def _torch_load(data: bytes, path: Path) -> Any:
     """``torch.load`` of ``data`` with ``weights_only=True``; every failure is one clean line.
 
     torch's own message for a file that pickles objects advises loading it with
-    ``weights_only=False``, i.e. running the file's code; that advice is never passed on.
+    ``weights_only=False``, i.e. running the file's code; that advice is never passed on. Its
+    warnings (e.g. on a raw pickle's protocol) are silenced: the error is the one line.
     """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return _torch_load_loud(data, path)
+
+
+def _torch_load_loud(data: bytes, path: Path) -> Any:
     try:
         return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:

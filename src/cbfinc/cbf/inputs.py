@@ -39,6 +39,10 @@ if TYPE_CHECKING:
 
 #: Observation models a point-cloud barrier can run on.
 CLOUD_OBSERVATIONS = ("full", "lidar")
+#: Most surface points of a full cloud observation (the shipped models use 1024).
+MAX_CLOUD_POINTS = 65536
+#: Widest layer of a network the inputs describe (the shipped ones are at most 128 wide).
+MAX_WIDTH = 4096
 
 
 class BarrierInputs(Protocol):
@@ -86,7 +90,7 @@ class StateInputs:
 
     def __post_init__(self) -> None:
         hidden = tuple(self.hidden) if isinstance(self.hidden, list | tuple) else ()
-        if not hidden or not all(_checks.is_integer(w) and w >= 1 for w in hidden):
+        if not hidden or not all(_checks.is_integer(w) and 1 <= w <= MAX_WIDTH for w in hidden):
             raise InvalidInputError(f"hidden: must be positive layer widths, got {self.hidden!r}")
         object.__setattr__(self, "hidden", tuple(int(w) for w in hidden))
 
@@ -168,9 +172,10 @@ class CloudInputs:
     sizes: dict[str, tuple[int, ...]] = field(default_factory=_default_sizes)
 
     def __post_init__(self) -> None:
-        _checks.count(self.n_points, "n_points")
+        # bounded: a checkpoint's inputs size every cloud before a point is drawn
+        _checks.count(self.n_points, "n_points", maximum=MAX_CLOUD_POINTS)
         _checks.choice(self.selection, "selection", ("nearest", "uniform"))
-        _checks.count(self.points_per_link, "points_per_link")
+        _checks.count(self.points_per_link, "points_per_link", maximum=self.n_points)
         _checks.seed(self.cloud_seed, "cloud_seed")
         want = ("point_hidden", "link_hidden", "combine_hidden", "head_hidden")
         if not isinstance(self.sizes, dict) or sorted(self.sizes) != sorted(want):
@@ -180,7 +185,8 @@ class CloudInputs:
         for key in want:
             widths = self.sizes[key]
             widths = tuple(widths) if isinstance(widths, list | tuple) else ()
-            if not widths or not all(_checks.is_integer(w) and w >= 1 for w in widths):
+            if not widths or not all(_checks.is_integer(w) and 1 <= w <= MAX_WIDTH
+                                     for w in widths):
                 raise InvalidInputError(f"sizes.{key}: must be positive layer widths, got "
                                         f"{self.sizes[key]!r}")
             sizes[key] = tuple(int(w) for w in widths)

@@ -27,14 +27,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from cbfinc import files
 from cbfinc.cbf.checkpoint import (
     LIMIT_TOLERANCE,
-    MAX_CHECKPOINT_BYTES,
-    _torch_load,
     meta_sha256,
+    read_checkpoint_file,
     tensors_sha256,
     write_checkpoint_file,
 )
@@ -123,26 +121,10 @@ def load_policy(path: str | os.PathLike[str], *, robot: Any = None,
         InvalidInputError: it was trained for another robot, or is of another kind.
     """
     path = Path(path)
-    payload = _torch_load(files.read_bytes(path, "checkpoint", max_bytes=MAX_CHECKPOINT_BYTES),
-                          path)
-    if not isinstance(payload, dict) or set(payload) != {"state_dict", "meta"}:
-        raise FileFormatError(f"checkpoint {path} is not a cbfinc checkpoint (expected keys "
-                              "'state_dict', 'meta')")
-    meta = _parse_meta(payload["meta"], path)
+    meta, state = read_checkpoint_file(path, parse_meta=_parse_meta)
     if kind is not None and meta["kind"] != kind:
         raise InvalidInputError(f"checkpoint {path}: must be a {kind!r} policy, got kind "
                                 f"{meta['kind']!r}")
-    state = payload["state_dict"]
-    if not isinstance(state, dict) or not all(
-            isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()):
-        raise FileFormatError(f"checkpoint {path}: 'state_dict' must map names to tensors")
-    try:
-        digest = tensors_sha256(state)
-    except (TypeError, RuntimeError) as exc:
-        raise FileFormatError(f"checkpoint {path}: unsupported tensor ({exc})") from None
-    if digest != meta["tensors_sha256"]:
-        raise FileFormatError(f"checkpoint {path}: the tensors do not match their checksum (a "
-                              "damaged or edited file)")
     inputs = None
     try:
         model: PolicyNet | CloudPolicyNet

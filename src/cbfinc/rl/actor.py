@@ -168,29 +168,24 @@ def read_actor_file(path: str | os.PathLike[str], robot, *, fmt: str, version: i
             anything but tensors and plain types.
         InvalidInputError: trained for another robot, joint count or ``limits``.
     """
-    from cbfinc.cbf.checkpoint import _torch_load, meta_sha256, tensors_sha256
+    from cbfinc.cbf.checkpoint import meta_sha256, read_checkpoint_file
+
+    def parse_meta(raw: object, path: Path) -> dict[str, Any]:
+        if not isinstance(raw, str):
+            raise FileFormatError(f"{what} {path}: must hold 'state_dict' and a JSON 'meta'")
+        where = f"{what} {path}: 'meta'"
+        meta = files.loads_json(raw, where, allow_nan=True)
+        if not isinstance(meta, dict):
+            raise FileFormatError(f"{where}: must be a JSON object")
+        files.check_format(meta, where=where, fmt=fmt, version=version)
+        if meta.get("meta_sha256") != meta_sha256(meta):
+            raise FileFormatError(f"{what} {path}: the metadata does not match its "
+                                  "checksum (a damaged or edited file)")
+        return meta
 
     path = Path(path)
-    payload = _torch_load(files.read_bytes(path, what, max_bytes=MAX_ACTOR_BYTES), path)
-    if not isinstance(payload, dict) or set(payload) != {"state_dict", "meta"} \
-            or not isinstance(payload["meta"], str):
-        raise FileFormatError(f"{what} {path}: must hold 'state_dict' and a JSON 'meta'")
-    where = f"{what} {path}: 'meta'"
-    meta = files.loads_json(payload["meta"], where, allow_nan=True)
-    if not isinstance(meta, dict):
-        raise FileFormatError(f"{where}: must be a JSON object")
-    files.check_format(meta, where=where, fmt=fmt, version=version)
-    if meta.get("meta_sha256") != meta_sha256(meta):
-        raise FileFormatError(f"{what} {path}: the metadata does not match its "
-                              "checksum (a damaged or edited file)")
-    state = payload["state_dict"]
-    import torch
-
-    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise FileFormatError(f"{what} {path}: 'state_dict' must map names to tensors")
-    if tensors_sha256(state) != meta.get("tensors_sha256"):
-        raise FileFormatError(f"{what} {path}: the tensors do not match their checksum "
-                              "(a damaged or edited file)")
+    meta, state = read_checkpoint_file(path, parse_meta=parse_meta, what=what,
+                                       max_bytes=MAX_ACTOR_BYTES)
     if meta.get("robot") != robot.name or meta.get("n_dof") != robot.n_dof:
         raise InvalidInputError(f"{what} {path} was trained for robot "
                                 f"'{meta.get('robot')}' ({meta.get('n_dof')} joints), not "
@@ -198,7 +193,8 @@ def read_actor_file(path: str | os.PathLike[str], robot, *, fmt: str, version: i
     for key in limits:
         value = getattr(robot, {"q_lower": "lower", "q_upper": "upper"}.get(key, key))
         stored = np.asarray(meta.get(key, []), dtype=np.float64)
-        if stored.shape != value.shape or np.any(np.abs(stored - value) > TOLERANCE):
+        # "not <=": a nan entry (whose difference compares false) is refused too
+        if stored.shape != value.shape or not np.all(np.abs(stored - value) <= TOLERANCE):
             raise InvalidInputError(f"{what} {path}: {key}: must be robot "
                                     f"'{robot.name}''s, got {stored.tolist()}")
     return meta, state
