@@ -376,3 +376,105 @@ def test_a_raw_pickle_as_model_gives_one_stderr_line(tmp_path) -> None:
                           timeout=TIMEOUT, env={**os.environ, "PYTHONWARNINGS": "default"})
     err = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(err) == 1 and err[0].startswith("cbfinc: error: "), err
+
+
+# ---------------------------------------------------------------------------- library calls
+@pytest.fixture(scope="module")
+def magician_problem():
+    from cbfinc.planning.problem import shipped_problem
+
+    return shipped_problem("magician", "easy", 0)
+
+
+def _one_line_error(call, error=InvalidInputError) -> str:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a warning instead of the error is a failure
+        with pytest.raises(error) as err:
+            call()
+    assert str(err.value) and "\n" not in str(err.value), str(err.value)
+    return str(err.value)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 1e308])
+@pytest.mark.parametrize("query", ["clearance", "distance", "in_collision"])
+def test_world_queries_refuse_non_finite_joint_values(bad, query, magician_robot,
+                                                      magician_problem) -> None:
+    from cbfinc.geometry import CollisionWorld
+
+    world = CollisionWorld(magician_robot, magician_problem.scene)
+    getattr(world, query)(np.zeros(4))  # a fine q answers
+    _one_line_error(lambda: getattr(world, query)(np.full(4, bad)))
+    q = np.zeros(4)
+    q[2] = bad
+    _one_line_error(lambda: getattr(world, query)(list(q)))  # the slow path too
+
+
+@pytest.mark.parametrize("robot, scene", [("ur5", "scene"), ("magician", "scene"),
+                                          ("robot", None), ("robot", 3), (None, "scene")])
+def test_collision_world_refuses_wrong_argument_types(robot, scene, magician_robot,
+                                                      magician_problem) -> None:
+    from cbfinc.geometry import CollisionWorld
+
+    r = magician_robot if robot == "robot" else robot
+    s = magician_problem.scene if scene == "scene" else scene
+    _one_line_error(lambda: CollisionWorld(r, s))
+
+
+def _start_variants(start: np.ndarray) -> dict:
+    return {"complex": start + 1j, "object array of dicts": np.array([{}, 1, 2, 3],
+                                                                     dtype=object),
+            "nan": np.full(4, np.nan), "text array": start.astype(str),
+            "a 100000-entry object array": np.array([{}] * 100000, dtype=object)}
+
+
+@pytest.mark.parametrize("what", ["complex", "object array of dicts", "nan", "text array",
+                                  "a 100000-entry object array"])
+def test_plan_refuses_a_bad_start_on_one_line(what, magician_robot, magician_problem) -> None:
+    from cbfinc import plan
+
+    p = magician_problem
+    start = _start_variants(np.asarray(p.start, float))[what]
+    message = _one_line_error(lambda: plan(magician_robot, p.scene, start, p.goal,
+                                           method="rrt-line", max_explored=5))
+    assert len(message) < 2000
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"seed": -1}, {"seed": 2**64}, {"seed": 1.5}, {"seed": []}, {"seed": [0, -1]},
+    {"seed": True}, {"seed": None}, {"scene": None}, {"scene": "scene.json"},
+    {"artefacts": {"x": 1}}, {"artefacts": [1]}, {"robot": 3},
+    {"method": "scbf-rrt", "artefacts": {}}, {"world of": "panda"},
+])
+def test_plan_refuses_bad_argument_types(kwargs, magician_robot, magician_problem,
+                                         panda_robot) -> None:
+    from cbfinc import plan
+    from cbfinc.geometry import CollisionWorld
+
+    p = magician_problem
+    kw = dict(kwargs)
+    scene = kw.pop("scene", p.scene)
+    robot = kw.pop("robot", magician_robot)
+    if kw.pop("world of", None):
+        from cbfinc.planning.problem import shipped_problem
+
+        scene = CollisionWorld(panda_robot, shipped_problem("panda", "easy", 0).scene)
+    kw.setdefault("method", "rrt-line")
+    _one_line_error(lambda: plan(robot, scene, p.start, p.goal, max_explored=5, **kw))
+
+
+def test_resample_refuses_a_tiny_step_before_allocating() -> None:
+    from cbfinc.planning.trajectory import Trajectory
+
+    traj = Trajectory(np.array([0.0, 1.0]), np.zeros((2, 4)))
+    assert len(traj.resample(0.25).times) == 5
+    _one_line_error(lambda: traj.resample(1e-12))
+
+
+@pytest.mark.parametrize("target", ["/proc/self/status", "/proc/self/new.csv"])
+def test_trajectory_to_csv_into_an_unwritable_place_is_one_line(target) -> None:
+    from cbfinc.planning.trajectory import Trajectory
+
+    traj = Trajectory(np.array([0.0, 1.0]), np.zeros((2, 4)))
+    _one_line_error(lambda: traj.to_csv(target))

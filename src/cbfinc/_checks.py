@@ -67,6 +67,28 @@ def count(value: Any, name: str, minimum: int = 1, maximum: int | None = None) -
     return int(value)
 
 
+def shown(value: Any, limit: int = 80) -> str:
+    """A one-line ``repr`` of ``value`` of at most ``limit`` characters (an object array's
+    repr spans many lines)."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def as_real_array(value: Any, name: str) -> np.ndarray:
+    """``value`` as a float64 array; complex numbers and text arrays refused, and an object
+    array that does not convert, on one line (numpy would drop an imaginary part with only a
+    warning, and its message for an object array quotes the array over many lines)."""
+    if np.iscomplexobj(value):
+        raise InvalidInputError(f"{name}: must be real numbers, got complex {shown(value)}")
+    if isinstance(value, np.ndarray) and value.dtype.kind not in "biufO":
+        raise InvalidInputError(f"{name}: must be a numeric array, got dtype {value.dtype} "
+                                f"{shown(value)}")
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: must be numbers, got {shown(value)}") from None
+
+
 def vector(value: Any, name: str, n: int) -> np.ndarray:
     """Return ``value`` as a finite (n,) float64 array (not copied if it already is one)."""
     # fast path for the planner's own arrays: v·v is finite iff every entry is, unless an
@@ -74,10 +96,7 @@ def vector(value: Any, name: str, n: int) -> np.ndarray:
     if (type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,)
             and math.isfinite(float(value @ value))):
         return value
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: must be {n} numbers, got {value!r}") from None
+    arr = as_real_array(value, name)
     if arr.shape != (n,):
         raise InvalidInputError(f"{name}: must have shape ({n},), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -228,3 +247,65 @@ def name_list(value: Any, name: str, choices: Sequence[str]) -> tuple[str, ...]:
     if len(set(items)) != len(items):
         raise InvalidInputError(f"{name}: values must be unique, got {list(items)}")
     return items
+
+
+# ---------------------------------------------------------------------------- library entries
+def world_args(robot: Any, scene: Any) -> None:
+    """The arguments of :class:`~cbfinc.geometry.CollisionWorld`: a Robot (not its name) and a
+    Scene, else one line (they once failed deep inside with an AttributeError)."""
+    from cbfinc.robots.robot import Robot
+    from cbfinc.scene import Scene
+
+    if not isinstance(robot, Robot):
+        hint = " (load it with cbfinc.robots.load_robot)" if isinstance(robot, str) else ""
+        raise InvalidInputError(f"robot: must be a Robot{hint}, got {shown(robot)}")
+    if not isinstance(scene, Scene):
+        raise InvalidInputError(f"scene: must be a cbfinc.scene.Scene, got "
+                                f"{type(scene).__name__}")
+
+
+def plan_args(robot: Any, scene_or_world: Any, method: Any, seed_value: Any,
+              artefacts: Any) -> None:
+    """The argument types of :func:`cbfinc.plan` that it would otherwise trip over late
+    (numpy's error for a negative seed, an AttributeError for a missing scene, a KeyError for
+    artefacts of another method). Ranges and shapes are checked where they are used.
+
+    Raises:
+        InvalidInputError: the first bad argument, on one line.
+    """
+    from collections.abc import Mapping
+
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.robots.robot import Robot
+    from cbfinc.scene import Scene
+
+    if not isinstance(robot, Robot | str):
+        raise InvalidInputError(f"robot: must be a Robot or a robot name, got {shown(robot)}")
+    if not isinstance(scene_or_world, Scene | CollisionWorld):
+        raise InvalidInputError(f"scene_or_world: must be a Scene or a CollisionWorld, got "
+                                f"{type(scene_or_world).__name__}")
+    name = robot if isinstance(robot, str) else robot.name
+    if isinstance(scene_or_world, CollisionWorld) and scene_or_world.robot.name != name:
+        raise InvalidInputError(f"scene_or_world: must be a world of robot {name!r}, got one "
+                                f"of {scene_or_world.robot.name!r}")
+    if is_integer(seed_value):
+        seed(seed_value, "seed")
+    elif isinstance(seed_value, list | tuple):
+        if not seed_value:
+            raise InvalidInputError("seed: must be an integer >= 0 or a non-empty list of them")
+        for s in seed_value:
+            seed(s, "seed")
+    else:
+        raise InvalidInputError(f"seed: must be an integer >= 0 or a list of them, got "
+                                f"{shown(seed_value)}")
+    if artefacts is not None:
+        from cbfinc.methods import get_method
+
+        names = getattr(get_method(method), "artefact_names", None)
+        if not isinstance(artefacts, Mapping) or (
+                names is not None and set(artefacts) != set(names)):
+            want = ", ".join(names) if names else "none"
+            got = (", ".join(map(str, artefacts)) if isinstance(artefacts, Mapping)
+                   else type(artefacts).__name__)
+            raise InvalidInputError(f"artefacts: must map the names of method {method!r}'s "
+                                    f"artefacts ({want}) to them, got {shown(got)}")

@@ -159,13 +159,18 @@ def atomic_output(path: PathLike, *, text: bool = False, name: str = "output"
         name: how the target is named in error messages.
 
     Raises:
-        InvalidInputError: ``path`` exists and is not a regular file, or is empty.
+        InvalidInputError: ``path`` exists and is not a regular file, is empty, or its folder
+            cannot hold a new file.
     """
     target = check_writable_target(path, name)
-    target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    # O_EXCL on a fresh random name: never follows or clobbers anything already there
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        # O_EXCL on a fresh random name: never follows or clobbers anything already there
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except OSError as exc:  # a read-only place, a folder under a file, /proc...
+        raise InvalidInputError(f"{name}: cannot write {target} ({exc.strerror or exc})"
+                                ) from None
     try:
         with (os.fdopen(fd, "w", encoding="utf-8", newline="") if text
               else os.fdopen(fd, "wb")) as fh:

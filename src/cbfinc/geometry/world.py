@@ -32,12 +32,17 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from cbfinc._checks import as_real_array, world_args
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import _kernels, _scene_search, _state_kernels
 from cbfinc.geometry._piece_kernels import examined_states
 from cbfinc.geometry._poses import joint_pose_view
 from cbfinc.geometry.clearance import FLOOR, Clearance, ClearanceBatch, _clearance
 from cbfinc.robots.robot import Robot
+
+#: Largest norm of a configuration a query takes [rad]: no joint turns a million radians, and
+#: beyond it (or at nan or inf) the kinematics are garbage that would still give a distance.
+_MAX_Q_NORM = 1e6
 
 _INF = math.inf
 
@@ -55,6 +60,7 @@ class CollisionWorld:
     """
 
     def __init__(self, robot: Robot, scene, t: float = 0.0) -> None:
+        world_args(robot, scene)
         self.robot = robot
         self.scene = scene
         self._model = robot.model
@@ -280,19 +286,22 @@ class CollisionWorld:
             self._gm.geometryObjects[gid].placement = pin.SE3(self._box_rot[k], self._box_c[k])
 
     def _checked_q(self, q) -> np.ndarray:
-        """q as a float64 (n,) array (a no-op for the planner's own arrays), else one clear
-        InvalidInputError: pinocchio's own error would be a C++ message."""
-        if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self._n_dof,):
+        """q as a finite float64 (n,) array (a no-op for the planner's own arrays), else one
+        clear InvalidInputError: pinocchio's own error would be a C++ message, and a nan or
+        huge angle would give a distance of garbage kinematics."""
+        # one cheap test, without numpy's overflow warning: false for nan, inf and huge angles
+        if (type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self._n_dof,)
+                and math.hypot(*q.tolist()) <= _MAX_Q_NORM):
             return q
-        try:
-            arr = np.asarray(q, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"q: must be {self._n_dof} numbers, got {q!r}") from None
+        arr = as_real_array(q, "q")
         if arr.shape != (self._n_dof,):
             raise InvalidInputError(
                 f"q: robot '{self.robot.name}' needs {self._n_dof} joint values, got shape "
                 f"{arr.shape}"
             )
+        if not math.hypot(*arr.tolist()) <= _MAX_Q_NORM:
+            raise InvalidInputError(f"q: must be finite joint values [rad] of norm at most "
+                                    f"{_MAX_Q_NORM:g}, got {arr.tolist()}")
         return arr
 
     def _place(self, q: np.ndarray, t: float | None, jacobians: bool,

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from cbfinc._checks import plan_args
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
 from cbfinc.geometry.world import CollisionWorld
@@ -61,6 +62,7 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
             an RRT-Connect method in a moving scene.
         PlanningError: start or goal outside the limits or in collision.
     """
+    plan_args(robot, scene_or_world, method, seed, artefacts)
     m = get_method(method)
     robot = load_robot(robot) if isinstance(robot, str) else robot
     m.check_robot(robot.name)

@@ -35,6 +35,11 @@ FORMAT_VERSION = 1
 MAX_NUMBER_CHARS = 64
 
 
+#: Most samples :meth:`Trajectory.resample` makes (over 90 hours at 30 Hz): a tiny ``dt``
+#: would otherwise exhaust the memory.
+MAX_SAMPLES = 10_000_000
+
+
 @dataclass(frozen=True, eq=False)
 class Trajectory:
     """A time-stamped joint-space path.
@@ -153,6 +158,9 @@ class Trajectory:
             raise InvalidInputError(f"dt: must be finite and > 0 s, got {dt!r}")
         t0, t1 = float(self.times[0]), float(self.times[-1])
         count = int(math.floor((t1 - t0) / dt + 1e-9)) + 1
+        if count > MAX_SAMPLES:  # refused before the grid is allocated
+            raise InvalidInputError(f"dt: {dt!r} s gives {count} samples over {t1 - t0:g} s, "
+                                    f"more than {MAX_SAMPLES}")
         grid = t0 + dt * np.arange(count)
         grid = grid[grid <= t1]
         if t1 - grid[-1] > 1e-9 * max(1.0, abs(t1)):

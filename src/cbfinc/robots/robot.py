@@ -23,6 +23,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from cbfinc._checks import as_real_array
 from cbfinc.errors import InvalidInputError, RobotModelError
 
 
@@ -376,7 +377,7 @@ class Robot:
     # ------------------------------------------------------------------ queries
     def check_configuration(self, q: Sequence[float] | np.ndarray, what: str = "q") -> np.ndarray:
         """Return ``q`` as a float (n,) array, or raise InvalidInputError naming ``what``."""
-        arr = np.asarray(q, dtype=float)
+        arr = as_real_array(q, what)  # complex and unconvertible values: one line
         if arr.shape != (self.n_dof,):
             raise InvalidInputError(
                 f"{what}: robot '{self.name}' needs {self.n_dof} joint values, got shape "
