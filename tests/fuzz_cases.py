@@ -14,6 +14,7 @@ import gzip
 import io
 import json
 import random
+import re
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -99,7 +100,43 @@ def build_seeds(root: Path) -> dict[str, Path]:
     s["rows"].write_text("".join(rows))  # one problem, every method x seed: a full report
     grade_range(GenerationSettings(robot="magician"), [0, 1], 0, s["candidates"],
                 executor=ExecutorSettings(workers=1), progress=False)
+    _more_seeds(root, s, robot)
     return s
+
+
+#: Shipped magician models copied as seeds of the policy and actor readers.
+SHIPPED_SEEDS = {"policy": "magician_sil.pt", "cloud_policy": "magician_oil.pt",
+                 "actor": "magician_srl.pt", "cloud_actor": "magician_orl.pt"}
+
+
+def _more_seeds(root: Path, s: dict[str, Path], robot: Any) -> None:
+    """The seeds of the readers the first fuzz suite missed: a demonstration set, a viewer
+    recording, the shipped policy and actor checkpoints."""
+    import shutil
+
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.imitation.demos import DemoDataset
+    from cbfinc.planning.problem import shipped_problem
+    from cbfinc.view.recording import record_still, save_recording
+
+    rng = np.random.default_rng(0)
+    n, k = robot.n_dof, 8
+    DemoDataset(q=rng.uniform(robot.lower, robot.upper, (k, n)),
+                q_goal=rng.uniform(robot.lower, robot.upper, (k, n)), obs=np.full(k, 0.1),
+                obs_grad=np.zeros((k, n)), u=np.zeros((k, n)),
+                scene_id=np.repeat(np.arange(2, dtype=np.int32), k // 2),
+                source=np.zeros(k, np.int8),
+                meta={"format": "cbfinc.ildata", "version": 1, "robot": "magician", "n_dof": n,
+                      "u_max": robot.u_max.tolist(), "settings": {"seed": 0}}
+                ).save(root / "demos.npz")
+    s["demos"] = root / "demos.npz"
+    p = shipped_problem("magician", "easy", 0)
+    rec = record_still(robot, CollisionWorld(robot, p.scene), [p.start, p.goal], title="t")
+    save_recording(root / "view.npz", rec)
+    s["recording"] = root / "view.npz"
+    for name, file in SHIPPED_SEEDS.items():
+        s[name] = root / file
+        shutil.copyfile(REPO / "src" / "cbfinc" / "models" / file, s[name])
 
 
 # ---------------------------------------------------------------------------- hostile values
@@ -294,9 +331,10 @@ def _npy_claiming(shape: tuple[int, ...]) -> bytes:
 
 
 def npz_variants(path: Path, checked_meta: set[str] | None, rng: random.Random,
-                 *, required: set[str]) -> list[Variant]:
+                 *, required: set[str], nan_ok: frozenset[str] = frozenset()) -> list[Variant]:
     """Array-level variants of a .npz (each array dropped, retyped, reshaped, given NaN...),
-    then field-level variants of its JSON ``meta`` array."""
+    then field-level variants of its JSON ``meta`` array. ``nan_ok``: arrays in which the
+    format allows nan (a recording's h where the method has none)."""
     with np.load(path, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     out = []
@@ -318,10 +356,11 @@ def npz_variants(path: Path, checked_meta: set[str] | None, rng: random.Random,
         vary(f"array {name!r} one row short", must_refuse=len(arr) > 0 and name in required,
              **{name: arr[:-1]})
         if arr.dtype.kind == "f":
-            for bad in (np.nan, np.inf, -np.inf):
+            for bad in (np.nan, np.inf, -np.inf) if arr.size else ():
                 new = arr.copy()
                 new.reshape(-1)[rng.randrange(new.size)] = bad
-                vary(f"array {name!r} with {bad} at one entry", **{name: new})
+                vary(f"array {name!r} with {bad} at one entry",
+                     must_refuse=name not in nan_ok or not np.isnan(bad), **{name: new})
             vary(f"array {name!r} as float32", must_refuse=False, **{name: arr.astype(np.float32)})
         if arr.dtype.kind in "iu":
             vary(f"array {name!r} as float", **{name: arr.astype(float) + 0.5})
@@ -429,3 +468,97 @@ def jsonl_variants(data: bytes, checked: set[str], rng: random.Random, *,
                                must_refuse=v.must_refuse))
     rng.shuffle(out)
     return out
+
+
+# ---------------------------------------------------------------------------- resealed checkpoints
+def _reseal(payload: dict[str, Any], meta: Any, state: dict[str, Any] | None = None) -> bytes:
+    """A torch file of ``state`` (default the payload's) and ``meta`` with both checksums
+    recomputed: what a reader sees from someone who edits a checkpoint on purpose."""
+    import torch
+
+    from cbfinc.cbf.checkpoint import meta_sha256, tensors_sha256
+
+    state = dict(payload["state_dict"]) if state is None else state
+    if isinstance(meta, dict):
+        meta = dict(meta)
+        meta["tensors_sha256"] = tensors_sha256(state)
+        meta["meta_sha256"] = meta_sha256(meta)
+    buf = io.BytesIO()
+    torch.save({"state_dict": state, "meta": json.dumps(meta, allow_nan=True)}, buf)
+    return buf.getvalue()
+
+
+def resealed_checkpoint_variants(path: Path, rng: random.Random, checked: set[str],
+                                 optional: frozenset[str] = frozenset()) -> list[Variant]:
+    """Meta-field and tensor variants of a checkpoint whose checksums are recomputed, so that
+    only the reader's range and type checks stand between them and a planner. ``checked``:
+    the top-level meta fields whose type the reader must check."""
+    import torch
+
+    payload = torch.load(path, weights_only=True)
+    meta = json.loads(payload["meta"])
+    out = []
+    for v in json_variants(meta, checked, rng, optional=optional):
+        try:  # NaN and 1e400 decode (the digest takes them); the digit limit and deep nesting
+            doc = json.loads(v.content)  # cannot be resealed: the plain variants cover them
+        except (ValueError, RecursionError):
+            continue
+        if not isinstance(doc, dict):
+            continue
+        if any(k in v.what for k in ("'tensors_sha256'", "'meta_sha256'")):
+            continue  # resealing rewrites them
+        # resealed, only a checked field must be refused (a NaN loss in "train" is fine)
+        top = re.match(r"\['([^']*)'\]", v.what)
+        out.append(Variant(f"resealed: meta{v.what.removeprefix('the document')}",
+                           _reseal(payload, doc),
+                           must_refuse=v.must_refuse and top is not None
+                           and top.group(1) in checked))
+    if "inputs" in meta:
+        for key, value in (("n_points", 10**9), ("points_per_link", 10**9),
+                           ("n_points", 0), ("cloud_seed", -1)):
+            doc = json.loads(payload["meta"])
+            doc["inputs"][key] = value
+            out.append(Variant(f"resealed: meta inputs.{key} = {value}", _reseal(payload, doc)))
+    n = meta["n_dof"]
+    for key, value in (("q_lower", [float("nan")] * n), ("q_upper", [float("inf")] * n),
+                       ("q_lower", [5.0] * n), ("n_dof", 10**9), ("hidden", [10**9])):
+        if key in meta:
+            out.append(Variant(f"resealed: meta {key} = {str(value)[:30]}",
+                               _reseal(payload, {**meta, key: value})))
+    sd = dict(payload["state_dict"])
+    name, t = next(iter(sd.items()))
+    for what, new in (("as int32", t.to(torch.int32)), ("as float64", t.double()),
+                      ("full of NaN", torch.full_like(t, float("nan"))),
+                      ("with one more row", torch.cat([t, t[:1]]) if t.ndim else t[None]),
+                      ("of 10**7 zeros", torch.zeros(10**7))):
+        out.append(Variant(f"resealed: tensor {name!r} {what}",
+                           _reseal(payload, meta, {**sd, name: new})))
+    out.append(Variant("resealed: every tensor as int32", _reseal(
+        payload, meta, {k: v.to(torch.int32) for k, v in sd.items()})))
+    rng.shuffle(out)
+    return out
+
+
+# ---------------------------------------------------------------------------- library arguments
+#: Hostile values of a joint vector (4 joints: the magician), in the worker's JSON encoding
+#: (``{"$complex": [re, im]}``, ``{"$object": [...]}``, ``{"$array": [...], "dtype": ...}``).
+#: Every one must be refused.
+Q_ARGS: list[tuple[str, Any]] = [
+    ("nan", [float("nan")] * 4), ("inf", [float("inf"), 0, 0, 0]),
+    ("-inf", [0, 0, float("-inf"), 0]),
+    ("1e308", [1e308, 0, 0, 0]), ("1e200", [0, 1e200, 0, 0]), ("3 joints", [0, 0, 0]),
+    ("5 joints", [0] * 5), ("empty", []), ("a string", "0,0,0,0"), ("None", None),
+    ("a dict", {"q": 1}), ("nested", [[0, 0, 0, 0]]),
+    ("complex", {"$complex": [[0, 0.3, 0.2, 0], [1, 0, 0, 0]]}),
+    ("object array of dicts", {"$object": [{}, 1, 2, 3]}),
+    ("text array", {"$array": ["0", "0.3", "0.2", "0"], "dtype": "U"}),
+    ("bool array", {"$array": [True, False, True, False], "dtype": "bool"}),
+    ("a 10**6-entry list", [0.0] * 10**6),
+]
+#: Hostile values of a scalar argument (a seed, a time step, a count).
+SCALAR_ARGS: list[tuple[str, Any]] = [
+    ("nan", float("nan")), ("inf", float("inf")), ("-1", -1), ("0", 0), ("1e-12", 1e-12),
+    ("1e-300", 1e-300), ("2**64", 2**64), ("-2**63", -2**63), ("1.5", 1.5), ("true", True),
+    ("None", None), ('"1"', "1"), ("[]", []), ("[-1]", [-1]), ("{}", {}),
+    ("complex", {"$complex": [1, 1]}),
+]

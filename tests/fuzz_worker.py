@@ -43,7 +43,23 @@ def _readers() -> dict[str, Any]:
         collect_dataset("magician", CollectSettings(**settings), out,
                         executor=ExecutorSettings(workers=1), progress=False)
 
+    from cbfinc.imitation.checkpoint import load_policy
+    from cbfinc.imitation.demos import DemoDataset
+    from cbfinc.rl.actor import load_actor
+    from cbfinc.rl.cloud_actor import load_cloud_actor
+    from cbfinc.robots import load_robot
+    from cbfinc.view.recording import load_recording
+
+    magician = load_robot("magician")
     return {
+        "DemoDataset.load": DemoDataset.load,
+        "load_recording": load_recording,
+        "load_checkpoint (resealed)": lambda p: load_checkpoint(p, robot=magician),
+        "load_checkpoint (point cloud, resealed)": lambda p: load_checkpoint(p, robot=magician),
+        "load_policy (resealed)": lambda p: load_policy(p, robot=magician),
+        "load_policy (point cloud, resealed)": lambda p: load_policy(p, robot=magician),
+        "load_actor (resealed)": lambda p: load_actor(p, magician),
+        "load_cloud_actor (resealed)": lambda p: load_cloud_actor(p, magician),
         "load_scene": load_scene,
         "load_problem_set": load_problem_set,
         "CbfDataset.load": CbfDataset.load,
@@ -58,6 +74,60 @@ def _readers() -> dict[str, Any]:
         "_sleep": time.sleep,
         "_exit": os._exit,
     }
+
+
+def _decode(value: Any) -> Any:
+    """A library argument from its JSON form: ``{"$complex": [re, im]}``, ``{"$object": [...]}``
+    and ``{"$array": [...], "dtype": d}`` become NumPy arrays; the rest is as decoded."""
+    import numpy as np
+
+    if isinstance(value, dict) and "$complex" in value:
+        re_, im = value["$complex"]
+        return np.asarray(re_, dtype=float) + 1j * np.asarray(im, dtype=float)
+    if isinstance(value, dict) and "$object" in value:
+        out = np.empty(len(value["$object"]), dtype=object)
+        out[:] = value["$object"]
+        return out
+    if isinstance(value, dict) and "$array" in value:
+        return np.asarray(value["$array"], dtype=value["dtype"])
+    return value
+
+
+_LIBRARY: dict[str, Any] = {}
+
+
+def _library(name: str, args: dict[str, Any]) -> Any:
+    """Run library call ``name`` of the magician's easy:0 problem with hostile ``args``."""
+    import numpy as np
+
+    from cbfinc import plan
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.planning.problem import shipped_problem
+    from cbfinc.planning.trajectory import Trajectory
+    from cbfinc.robots import load_robot
+
+    if not _LIBRARY:
+        robot = load_robot("magician")
+        p = shipped_problem("magician", "easy", 0)
+        _LIBRARY.update(robot=robot, problem=p, world=CollisionWorld(robot, p.scene),
+                        traj=Trajectory(np.array([0.0, 1.0]), np.stack([p.start, p.goal])))
+    robot, p, world, traj = (_LIBRARY[k] for k in ("robot", "problem", "world", "traj"))
+    a = {k: _decode(v) for k, v in args.items()}
+    if name in ("world.clearance", "world.distance", "world.in_collision"):
+        return getattr(world, name.split(".")[1])(a["q"])
+    if name == "CollisionWorld":
+        return CollisionWorld(a.get("robot", robot), a.get("scene", p.scene))
+    if name == "plan":
+        kw = {"method": "rrt-line", "max_explored": 20, "seed": 0, **a}
+        return plan(kw.pop("robot", robot), kw.pop("scene", p.scene), kw.pop("start", p.start),
+                    kw.pop("goal", p.goal), **kw)
+    if name == "Trajectory.resample":
+        return traj.resample(a["dt"])
+    if name == "Trajectory":
+        return Trajectory(a.get("times", [0.0, 1.0]), a.get("states", np.zeros((2, 4))))
+    if name == "Trajectory.to_csv":
+        return traj.to_csv(a["path"])
+    raise KeyError(name)
 
 
 def _first_line(exc: BaseException) -> str:
@@ -91,6 +161,13 @@ def run_case(case: dict[str, Any], readers: dict[str, Any]) -> dict[str, Any]:
             if case["kind"] == "cli":
                 os.chdir(case["cwd"])
                 out.update(status="exit", code=main(case["argv"]))
+            elif case["kind"] == "library":
+                import warnings
+
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error")  # a warning in place of an error counts
+                    _library(case["call"], case["args"])
+                out["status"] = "ok"
             else:
                 readers[case["reader"]](*case["args"])
                 out["status"] = "ok"

@@ -33,7 +33,7 @@ import stat
 import subprocess
 import sys
 import time
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -135,7 +135,6 @@ CLI_BASES = {  # name -> (argv, input files {name: seed}, outputs, exit codes of
                      {"t1/rows.jsonl": "rows"},
                      ["t1/table1.md", "t1/table1.csv", "t1/table1.png"], (0,)),
 }
-SEED_READER = {seed: reader for reader, (seed, _, _) in READERS.items()}
 
 _BIG = "9" * 5000
 # (value, must be refused): a value that is a well-formed number may be in or out of range
@@ -181,10 +180,146 @@ OPTION_VALUES = {
 }
 
 
-def reader_cases(seeds: dict[str, Path], rng: random.Random) -> dict[str, list[Case]]:
-    """Every variant of every reader's seed file, plus a path that is empty or holds NUL."""
+# ---------------------------------------------------------------------------- the classes added
+# (issue 22): the viewer, train-rl, il, bench controller / arena, the policy, actor, demo and
+# recording readers, checkpoints whose checksums were recomputed, and library argument types
+#: Options a variant never leaves out: without --duration the viewer serves until Ctrl-C.
+KEEP = {"--duration"}
+_CBF_META = {"format", "version", "kind", "robot", "n_dof", "q_lower", "q_upper"}
+_POLICY_META = _CBF_META | {"hidden", "u_max"}
+_ACTOR_META = {"format", "version", "robot", "n_dof", "q_lower", "q_upper", "delta_scale"}
+NEW_READERS = {  # as READERS
+    "DemoDataset.load": ("demos", "demos.npz", lambda p, r: fc.npz_variants(
+        p, {"format", "version", "robot", "n_dof", "u_max"}, r,
+        required={"q", "q_goal", "obs", "obs_grad", "u", "scene_id", "source"})
+        + fc.byte_variants(p.read_bytes(), r, 40, text=False) + fc.special_variants()),
+    "load_recording": ("recording", "view.npz", lambda p, r: fc.npz_variants(
+        p, {"format", "version", "robot", "title"}, r,
+        required={"times", "states", "clearance", "h", "correction", "tree_states",
+                  "tree_parent"}, nan_ok=frozenset({"h", "correction"}))
+        + fc.byte_variants(p.read_bytes(), r, 40, text=False) + fc.special_variants()),
+    "load_checkpoint (resealed)": ("checkpoint", "model.pt", lambda p, r:
+                                   fc.resealed_checkpoint_variants(p, r, _CBF_META | {"hidden"})),
+    "load_checkpoint (point cloud, resealed)": (
+        "cloud_checkpoint", "cloud.pt", lambda p, r: fc.resealed_checkpoint_variants(
+            p, r, _CBF_META | {"n_links", "inputs"})),
+    "load_policy (resealed)": ("policy", "sil.pt", lambda p, r: fc.resealed_checkpoint_variants(
+        p, r, _POLICY_META) + fc.checkpoint_variants(p, r) + fc.special_variants()),
+    "load_policy (point cloud, resealed)": (
+        "cloud_policy", "oil.pt", lambda p, r: fc.resealed_checkpoint_variants(
+            p, r, _POLICY_META | {"n_links", "inputs"})),
+    "load_actor (resealed)": ("actor", "srl.pt", lambda p, r: fc.resealed_checkpoint_variants(
+        p, r, _ACTOR_META | {"reach", "distance_scale"}) + fc.special_variants()),
+    "load_cloud_actor (resealed)": (
+        "cloud_actor", "orl.pt", lambda p, r: fc.resealed_checkpoint_variants(
+            p, r, _ACTOR_META | {"inputs"})),
+}
+_VIEW = ["--no-browser", "--duration", "0", "--port", "0"]
+NEW_CLI_BASES = {  # as CLI_BASES
+    "view-problem": (["view", "--robot", "magician", "--problem", "easy:0", "--planner",
+                      "rrt-line", "--seed", "0", "--host", "127.0.0.1", *_VIEW], {}, [], (0,)),
+    "view-row": (["view", "--row", "{d}/rows.jsonl:1", *_VIEW], {"rows.jsonl": "rows"}, [],
+                 (0,)),
+    "il-train": (["il", "train", "--robot", "magician", "--data", "{d}/demos.npz",
+                  "--max-epochs", "1", "--patience", "1", "--batch-size", "4", "--lr", "0.001",
+                  "--seed", "0", "--threads", "1", "--out", "{d}/il.pt", "--log-dir",
+                  "{d}/il", "--quiet"], {"demos.npz": "demos"}, ["il.pt", "il"], (0,)),
+    "train-rl": (["train-rl", "--robot", "magician", "--timesteps", "20", "--eval-every", "10",
+                  "--eval-episodes", "1", "--max-minutes", "0.2", "--seed", "0", "--out",
+                  "{d}/rl.pt", "--log-dir", "{d}/rl", "--quiet"], {}, ["rl.pt", "rl"], (0,)),
+    "bench-controller": (["bench", "controller", "--robots", "magician", "--settings",
+                          "static", "--methods", "lqr", "--seeds", "0", "--limit", "1",
+                          "--horizon", "5", "--goal-tolerance", "0.2", "--margin", "0",
+                          "--workers", "1", "--out", "{d}/bc", "--quiet"], {}, ["bc"], (0,)),
+    "bench-arena": (["bench", "arena", "--robots", "magician", "--methods", "rrt-line",
+                     "--seeds", "0", "--budgets", "0.05", "--limit", "1", "--workers", "1",
+                     "--out", "{d}/ar", "--quiet"], {}, ["ar"], (0,)),
+}
+# work-size options: in-range huge values are legitimate long runs, not hostile input
+_WORK_VALUES = [(v, r) for v, r in INT_VALUES if v not in (str(2**31), str(10**18 - 1))]
+_SEEDS_VALUES = [(v, True) for v in ("", ",", "٣", "1_0", "-1", "x", "0,٣", _BIG, "0x1",
+                                     "1.5", str(2**64))] + [("0,1", False), ("3", False)]
+NEW_OPTION_VALUES = {
+    **OPTION_VALUES,
+    "--port": [*INT_VALUES, ("99999", True), ("65536", True), ("-1", True)],
+    "--host": [(v, True) for v in ("", " ", "bogus.invalid", "8.8.8.8", "x" * 300, "a b",
+                                   "999.1.1.1")] + [("localhost", False), ("::1", False)],
+    "--duration": [(v, r or v == "-1") for v, r in FLOAT_VALUES if v not in ("1e308",)]
+    + [("1e308", True), ("-0.5", True)],
+    "--row": [(v, True) for v in ("{d}/rows.jsonl:²", "{d}/rows.jsonl:0", "{d}/rows.jsonl",
+                                  "{d}/rows.jsonl:" + _BIG, "{d}/rows.jsonl:-1",
+                                  "{d}/rows.jsonl:999999", "{d}/fifo:1", "/dev/zero:1",
+                                  "{d}/afolder:1", "{d}/null-link:1", ":1", "")],
+    **dict.fromkeys(("--timesteps", "--eval-every", "--eval-episodes", "--limit",
+                     "--max-epochs", "--patience", "--horizon"), _WORK_VALUES),
+    "--seeds": _SEEDS_VALUES,
+    **dict.fromkeys(("--max-minutes", "--goal-tolerance", "--margin"), FLOAT_VALUES),
+    "--budgets": [(v, True) for v in ("", "nan", "inf", "x", "1e400", "0.05:nan:3",
+                                      "0.05:20:" + _BIG)] + [("0.05,0.1", False)],
+    **dict.fromkeys(("--robots", "--methods", "--settings"), [
+        ("", True), ("ur5", True), ("x" * 10000, True), (",", True), ("magician,magician",
+                                                                       False)]),
+}
+
+#: Library calls: (call, argument, values, must_refuse(value label)).
+_Q_CALLS = ("world.clearance", "world.distance", "world.in_collision")
+LIBRARY = [
+    *((call, "q", fc.Q_ARGS, lambda label: True) for call in _Q_CALLS),
+    ("plan", "start", fc.Q_ARGS, lambda label: True),
+    ("plan", "goal", fc.Q_ARGS, lambda label: True),
+    ("plan", "seed", fc.SCALAR_ARGS, lambda label: label != "0"),
+    ("plan", "max_explored", fc.SCALAR_ARGS,
+     lambda label: label not in ("0", "-1", "2**64", "-2**63", "None")),
+    ("plan", "time_limit", fc.SCALAR_ARGS,
+     lambda label: label not in ("0", "-1", "2**64", "-2**63", "None", "1e-12", "1e-300",
+                                 "1.5", "inf")),
+    ("plan", "method", [("''", ""), ("'RRT'", "RRT"), ("None", None), ("3", 3),
+                        ("a 10000-letter name", "x" * 10000)], lambda label: True),
+    ("plan", "validator", [("''", ""), ("None", None), ("3", 3), ("'x'", "x")],
+     lambda label: True),
+    ("plan", "goal_criterion", [("''", ""), ("None", None), ("3", 3)], lambda label: True),
+    ("plan", "robot", [("'ur5'", "ur5"), ("None", None), ("3", 3), ("''", "")],
+     lambda label: True),
+    ("plan", "scene", [("None", None), ("3", 3), ("'scene.json'", "scene.json"), ("{}", {})],
+     lambda label: True),
+    ("plan", "artefacts", [("{'x': 1}", {"x": 1}), ("[1]", [1]), ("3", 3), ("'x'", "x")],
+     lambda label: True),
+    ("plan", "settings", [("3", 3), ("'x'", "x"), ("{}", {})], lambda label: True),
+    ("plan", "model_path", [("''", ""), ("a missing file", "{d}/missing.pt"), ("3", 3)],
+     lambda label: True),
+    ("CollisionWorld", "robot", [("'ur5'", "ur5"), ("'magician'", "magician"), ("None", None),
+                                 ("3", 3)], lambda label: True),
+    ("CollisionWorld", "scene", [("None", None), ("3", 3), ("'x'", "x"), ("{}", {})],
+     lambda label: True),
+    ("Trajectory.resample", "dt", fc.SCALAR_ARGS, lambda label: label not in ("1.5", "2**64")),
+    ("Trajectory", "times", [("nan", [float("nan"), 1.0]), ("decreasing", [1.0, 0.0]),
+                             ("one", [0.0]), ("'x'", "x"), ("None", None),
+                             ("inf", [0.0, float("inf")])], lambda label: True),
+    ("Trajectory", "states", fc.Q_ARGS, lambda label: True),
+    ("Trajectory.to_csv", "path", [(v, v) for v in (
+        "/proc/self/status", "/proc/self/new.csv", "", " ", "{d}/fifo", "{d}/null-link",
+        "{d}/afolder", "{d}/afile/sub", "{d}/x\x00y", "/dev/zero")], lambda label: True),
+]
+
+
+def library_cases() -> dict[str, list[Case]]:
+    """Every hostile value of every library argument, one case each (all run: they are quick)."""
+    out: dict[str, list[Case]] = defaultdict(list)
+    for call, arg, values, refuse in LIBRARY:
+        for label, value in values:
+            out[f"library {call}"].append(Case(
+                f"library {call}", f"{arg} = {label}", dict(SPECIALS),
+                {"kind": "library", "call": call, "args": {arg: value}}, [],
+                must_refuse=refuse(label), always=True))
+    return dict(out)
+
+
+def reader_cases(seeds: dict[str, Path], rng: random.Random,
+                 readers: dict[str, tuple] | None = None) -> dict[str, list[Case]]:
+    """Every variant of every reader's seed file (``readers``, default :data:`READERS`), plus
+    a path that is empty or holds NUL."""
     out = {}
-    for reader, (seed, name, variants) in READERS.items():
+    for reader, (seed, name, variants) in (READERS if readers is None else readers).items():
         args = (lambda p: [p, fc.COLLECT]) if reader == "collect_manifest" else (lambda p: [p])
         path = "{d}/d.npz" if reader == "collect_manifest" else "{d}/" + name
         outputs = ["d.npz", "d.npz.shards"] if reader == "collect_manifest" else []
@@ -200,12 +335,19 @@ def reader_cases(seeds: dict[str, Path], rng: random.Random) -> dict[str, list[C
     return out
 
 
-def cli_cases(seeds: dict[str, Path], files: dict[str, list[Case]], rng: random.Random
-              ) -> dict[str, list[Case]]:
-    """For each base command: hostile values of each option, options dropped, repeated or
-    unknown, and the reader variants of its input files."""
+def cli_cases(seeds: dict[str, Path], files: dict[str, list[Case]], rng: random.Random,
+              bases: dict[str, tuple] | None = None, readers: dict[str, tuple] | None = None,
+              options: dict[str, list] | None = None) -> dict[str, list[Case]]:
+    """For each base command (default :data:`CLI_BASES`): hostile values of each option,
+    options dropped, repeated or unknown, and the reader variants (of ``readers``, default
+    :data:`READERS`) of its input files; option values from ``options`` (default
+    :data:`OPTION_VALUES`)."""
+    bases = CLI_BASES if bases is None else bases
+    options = OPTION_VALUES if options is None else options
+    readers = READERS if readers is None else readers
+    seed_reader = {seed: reader for reader, (seed, _, _) in readers.items()}
     out = {}
-    for base, (argv, inputs, outputs, ok) in CLI_BASES.items():
+    for base, (argv, inputs, outputs, ok) in bases.items():
         seed_files = {n: fc.Variant("seed", seeds[s].read_bytes()) for n, s in inputs.items()}
         proto = Case(f"cli {base}", "", {**seed_files, **SPECIALS}, {
             "kind": "cli", "argv": argv, "cwd": "{d}/cwd"}, [*outputs, "cwd/out", "cwd/runs"],
@@ -215,14 +357,16 @@ def cli_cases(seeds: dict[str, Path], files: dict[str, list[Case]], rng: random.
                     ("an option without its value", [*argv, "--seed"], True, {}, False)]
         for i, opt in enumerate(argv):
             if opt.startswith("--") and i + 1 < len(argv) and not argv[i + 1].startswith("--"):
-                variants.append((f"{opt} left out", argv[:i] + argv[i + 2:], False, {}, False))
+                if opt not in KEEP:  # left out, the viewer would serve until Ctrl-C
+                    variants.append((f"{opt} left out", argv[:i] + argv[i + 2:], False, {},
+                                     False))
                 variants.append((f"{opt} given twice", argv[:i + 2] + argv[i:], False, {}, False))
                 variants += [(f"{opt} {value[:40]!r}", [*argv[:i + 1], value, *argv[i + 2:]],
-                              refuse, {}, False) for value, refuse in OPTION_VALUES.get(opt, [])]
+                              refuse, {}, False) for value, refuse in options.get(opt, [])]
         for name, seed in inputs.items():
-            reader = SEED_READER[seed]
+            reader = seed_reader[seed]
             for c in files[reader]:
-                v = c.files.get(READERS[reader][1])
+                v = c.files.get(readers[reader][1])
                 if v is not None:
                     variants.append((f"{name}: {c.what}", argv, c.must_refuse, {name: v},
                                      c.always))
@@ -371,7 +515,7 @@ def judge(case: Case, res: dict[str, Any]) -> str | None:
         return f"worker crashed (exit {res['code']})"
     if status == "exception":
         return f"{res['type']}: {res['message']} [{res['where']}]"
-    if case.call["kind"] == "reader":
+    if case.call["kind"] in ("reader", "library"):
         if status == "cbfinc_error":
             msg = res["message"].strip()
             return None if msg and "\n" not in msg else f"{res['type']} message not one line"
@@ -398,15 +542,39 @@ def _fill(obj: Any, d: Path) -> Any:
     return obj
 
 
-def run_all(cases: list[Case], root: Path) -> tuple[list[tuple[Case, str, Path]], float]:
-    """Run ``cases``; return the failures (case, why, kept folder) and the wall time."""
+def outcome(case: Case, res: dict[str, Any], why: str | None) -> str:
+    """The class of a case's outcome, for the campaign's counts."""
+    status = res["status"]
+    if status in ("hang", "crash"):
+        return status
+    if status == "exception":
+        return "traceback (an exception not cbfinc's)"
+    if case.call["kind"] != "cli":
+        if status == "cbfinc_error":
+            return "clean error" if why is None else "error not on one line"
+        return "silent acceptance" if case.must_refuse else "accepted (valid or lenient)"
+    code = res["code"]
+    if code == 2:
+        return "clean error" if why is None else "exit 2 without one cbfinc: line"
+    if code == 3:
+        return "internal error (exit 3)"
+    if code in case.ok_codes and "Traceback" not in res["stderr"]:
+        return "silent acceptance" if case.must_refuse else "accepted (valid or lenient)"
+    return "traceback or other exit"
+
+
+def run_all(cases: list[Case], root: Path, tally: Counter | None = None, prefix: str = "case"
+            ) -> tuple[list[tuple[Case, str, Path]], float]:
+    """Run ``cases``; return the failures (case, why, kept folder) and the wall time.
+    ``tally``, if given, counts the outcome classes (:func:`outcome`) and cases that changed
+    files they must not."""
     t0 = time.perf_counter()
     worker = Worker(root / "worker.log")
     failures = []
     watched = [*PACKAGE_DIRS, root / "seeds"]
     try:
         for i, case in enumerate(cases):
-            d = root / f"case{i:05d}"
+            d = root / f"{prefix}{i:05d}"
             (d / "cwd").mkdir(parents=True)
             for name, v in case.files.items():
                 _lay_down(d / name, v)
@@ -415,6 +583,9 @@ def run_all(cases: list[Case], root: Path) -> tuple[list[tuple[Case, str, Path]]
             why = judge(case, res)
             changed = changes(before, snapshot([d, *watched]),
                               [str(d / o) for o in case.outputs])
+            if tally is not None:
+                tally[outcome(case, res, why)] += 1
+                tally["files changed (data loss or stray files)"] += bool(changed)
             if changed:
                 why = (why + "; " if why else "") + "files changed: " + ", ".join(changed[:3])
             if why is None:
@@ -468,6 +639,34 @@ def test_fuzz_readers_and_commands(seeds) -> None:
 def test_fuzz_readers_and_commands_long(seeds) -> None:
     """Over 2000 cases."""
     _fuzz(seeds, per_reader=170, per_command=70)
+
+
+def _fuzz_new(seeds, per_reader: int, per_command: int) -> None:
+    """The classes the first campaign missed; prints the count of each outcome class."""
+    root, files = seeds
+    rng = random.Random(20261225)
+    readers = reader_cases(files, rng, NEW_READERS)
+    old_readers = {"read_rows": reader_cases(files, rng)["read_rows"]}  # view --row's input
+    commands = cli_cases(files, {**readers, **old_readers}, rng, NEW_CLI_BASES,
+                         {**NEW_READERS, "read_rows": READERS["read_rows"]}, NEW_OPTION_VALUES)
+    cases = (sample(readers, per_reader, rng) + sample(commands, per_command, rng)
+             + [c for group in library_cases().values() for c in group])
+    tally: Counter = Counter()
+    failures, seconds = run_all(cases, root, tally, prefix="new")
+    print(f"{len(cases)} fuzz cases in {seconds:.1f} s: " + json.dumps(dict(tally)))
+    assert not failures, report(failures, len(cases), seconds)
+
+
+def test_fuzz_viewer_training_benches_library_and_resealed_checkpoints(seeds) -> None:
+    """The viewer, il, the new readers, resealed checkpoints and every library case; a small
+    sample of each (train-rl and the benches take seconds a case: a few of them)."""
+    _fuzz_new(seeds, per_reader=12, per_command=5)
+
+
+@pytest.mark.slow
+def test_fuzz_viewer_training_benches_library_and_resealed_checkpoints_long(seeds) -> None:
+    """Over 1000 cases of the classes the first campaign missed."""
+    _fuzz_new(seeds, per_reader=110, per_command=45)
 
 
 def test_the_harness_sees_each_kind_of_failure(seeds, tmp_path) -> None:

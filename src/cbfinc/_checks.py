@@ -75,12 +75,12 @@ def shown(value: Any, limit: int = 80) -> str:
 
 
 def as_real_array(value: Any, name: str) -> np.ndarray:
-    """``value`` as a float64 array; complex numbers and text arrays refused, and an object
+    """``value`` as a float64 array; complex numbers, bool and text arrays refused, and an object
     array that does not convert, on one line (numpy would drop an imaginary part with only a
     warning, and its message for an object array quotes the array over many lines)."""
     if np.iscomplexobj(value):
         raise InvalidInputError(f"{name}: must be real numbers, got complex {shown(value)}")
-    if isinstance(value, np.ndarray) and value.dtype.kind not in "biufO":
+    if isinstance(value, np.ndarray) and value.dtype.kind not in "iufO":
         raise InvalidInputError(f"{name}: must be a numeric array, got dtype {value.dtype} "
                                 f"{shown(value)}")
     try:

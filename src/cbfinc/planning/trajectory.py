@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
+from cbfinc._checks import as_real_array
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 FORMAT_NAME = "cbfinc.trajectory"
@@ -56,12 +57,9 @@ class Trajectory:
     states: np.ndarray
 
     def __post_init__(self) -> None:
-        try:
-            times = np.array(self.times, dtype=np.float64, copy=True)
-            states = np.array(self.states, dtype=np.float64, copy=True)
-        except (TypeError, ValueError) as exc:
-            raise InvalidInputError(f"trajectory: times and states must be numbers: {exc}"
-                                    ) from None
+        # copies: the caller's arrays may change later; complex and text refused on one line
+        times = np.array(as_real_array(self.times, "times"), copy=True)
+        states = np.array(as_real_array(self.states, "states"), copy=True)
         if times.ndim != 1 or len(times) < 1:
             raise InvalidInputError(
                 f"times: must have shape (T,) with T >= 1, got shape {times.shape}"
@@ -156,6 +154,7 @@ class Trajectory:
             raise InvalidInputError(f"dt: must be a real number, got {type(dt).__name__}")
         if not (math.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"dt: must be finite and > 0 s, got {dt!r}")
+        dt = float(dt)  # an int beyond int64 (2**64) would overflow the grid's arithmetic
         t0, t1 = float(self.times[0]), float(self.times[-1])
         count = int(math.floor((t1 - t0) / dt + 1e-9)) + 1
         if count > MAX_SAMPLES:  # refused before the grid is allocated

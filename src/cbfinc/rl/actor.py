@@ -192,7 +192,10 @@ def read_actor_file(path: str | os.PathLike[str], robot, *, fmt: str, version: i
                                 f"'{robot.name}' ({robot.n_dof})")
     for key in limits:
         value = getattr(robot, {"q_lower": "lower", "q_upper": "upper"}.get(key, key))
-        stored = np.asarray(meta.get(key, []), dtype=np.float64)
+        try:
+            stored = np.asarray(meta.get(key, []), dtype=np.float64)
+        except (TypeError, ValueError):  # a text or an object where numbers belong
+            stored = np.zeros(0)
         # "not <=": a nan entry (whose difference compares false) is refused too
         if stored.shape != value.shape or not np.all(np.abs(stored - value) <= TOLERANCE):
             raise InvalidInputError(f"{what} {path}: {key}: must be robot "

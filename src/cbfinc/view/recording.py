@@ -168,8 +168,9 @@ def load_recording(path: Path) -> Recording:
             raise FileFormatError(f"{where}: array {name!r} must be {ndim}-D numbers, got "
                                   f"{arr.dtype} of shape {arr.shape}")
         arr = arr.astype(np.float64)
-        if finite and not np.isfinite(arr).all():
-            raise FileFormatError(f"{where}: array {name!r} must be finite")
+        if not (np.isfinite(arr) | (not finite and np.isnan(arr))).all():
+            raise FileFormatError(f"{where}: array {name!r} must be finite"
+                                  + ("" if finite else " or nan"))
         return arr
 
     times, states = real("times", 1), real("states", 2)
@@ -183,7 +184,7 @@ def load_recording(path: Path) -> Recording:
                                   f"({T}), got {len(arr)}")
     n = states.shape[1]
     tree_states, parent = real("tree_states", 2), z["tree_parent"]
-    if (tree_states.shape[1] != n or parent.dtype.kind not in "iu" or parent.shape
+    if (tree_states.shape[1] != n or parent.dtype != np.int64 or parent.shape
             != (len(tree_states),) or np.any(parent < -1) or np.any(parent >= len(parent))):
         raise FileFormatError(f"{where}: the tree must be (N, {n}) states and N parent "
                               "indices in [-1, N)")
