@@ -175,7 +175,8 @@ def _recording_arrays(run_dir: Path) -> dict[str, np.ndarray]:
 
 @pytest.mark.parametrize("damage", ["inf state", "nan clearance", "extra array",
                                     "short times", "times as text", "parent out of range",
-                                    "meta as numbers", "goal with one joint less"])
+                                    "meta as numbers", "goal with one joint less",
+                                    "no title", "inf h"])
 def test_load_recording_checks_every_array(damage, run_dir, tmp_path) -> None:
     from cbfinc.view.recording import load_recording
 
@@ -196,6 +197,12 @@ def test_load_recording_checks_every_array(damage, run_dir, tmp_path) -> None:
         arrays["tree_parent"] = np.array([-1, 7])
     elif damage == "meta as numbers":
         arrays["meta"] = np.arange(3)
+    elif damage == "no title":
+        meta = json.loads(str(arrays["meta"]))
+        del meta["title"]
+        arrays["meta"] = np.array(json.dumps(meta))
+    elif damage == "inf h":  # nan is "no value" there; inf is damage
+        arrays["h"][0] = np.inf
     else:
         arrays["goal"] = np.zeros(3)
     bad = tmp_path / "view.npz"
@@ -253,7 +260,8 @@ def _demo_arrays(u_max) -> dict[str, np.ndarray]:
             "meta": np.array(json.dumps(meta))}
 
 
-@pytest.mark.parametrize("u_max", ["abc", None, [1.0, "x", 1.0, 1.0], {"a": 1}, 1.0])
+@pytest.mark.parametrize("u_max", ["abc", None, [1.0, "x", 1.0, 1.0], {"a": 1}, 1.0,
+                                   [1.0, "1", 1.0, 1.0], [1.0, False, 1.0, 1.0]])
 def test_il_train_demos_with_a_bad_u_max_exit_2(u_max, tmp_path, capsys) -> None:
     from cbfinc.imitation.demos import DemoDataset
 

@@ -641,6 +641,16 @@ def test_fuzz_readers_and_commands_long(seeds) -> None:
     _fuzz(seeds, per_reader=170, per_command=70)
 
 
+def _only_line_1(case: Case) -> Case:
+    """``view --row FILE:1`` reads line 1 alone: damage to another line of FILE (which
+    ``read_rows`` must refuse) may be accepted."""
+    import re
+
+    line = re.search(r"line (\d+):", case.what)
+    elsewhere = (line is not None and line.group(1) != "1") or "a line that is" in case.what
+    return dataclasses.replace(case, must_refuse=case.must_refuse and not elsewhere)
+
+
 def _fuzz_new(seeds, per_reader: int, per_command: int) -> None:
     """The classes the first campaign missed; prints the count of each outcome class."""
     root, files = seeds
@@ -649,6 +659,7 @@ def _fuzz_new(seeds, per_reader: int, per_command: int) -> None:
     old_readers = {"read_rows": reader_cases(files, rng)["read_rows"]}  # view --row's input
     commands = cli_cases(files, {**readers, **old_readers}, rng, NEW_CLI_BASES,
                          {**NEW_READERS, "read_rows": READERS["read_rows"]}, NEW_OPTION_VALUES)
+    commands["view-row"] = [_only_line_1(c) for c in commands["view-row"]]
     cases = (sample(readers, per_reader, rng) + sample(commands, per_command, rng)
              + [c for group in library_cases().values() for c in group])
     tally: Counter = Counter()

@@ -75,16 +75,24 @@ def shown(value: Any, limit: int = 80) -> str:
 
 
 def as_real_array(value: Any, name: str) -> np.ndarray:
-    """``value`` as a float64 array; complex numbers, bool and text arrays refused, and an object
-    array that does not convert, on one line (numpy would drop an imaginary part with only a
-    warning, and its message for an object array quotes the array over many lines)."""
-    if np.iscomplexobj(value):
+    """``value`` as a float64 array; complex numbers, bools and text (``"1"`` among numbers
+    too) refused, and an object array that does not convert, on one line (numpy would drop an
+    imaginary part with only a warning, parse a numeric string, and quote an object array over
+    many lines in its message)."""
+    if isinstance(value, list | tuple) and any(isinstance(x, bool) for x in value):
+        # numpy would take [1.5, false] as [1.5, 0.0]
+        raise InvalidInputError(f"{name}: must be numbers, got a bool in {shown(value)}")
+    try:
+        probe = value if isinstance(value, np.ndarray) else np.asarray(value)
+    except (TypeError, ValueError):  # a ragged nesting
+        raise InvalidInputError(f"{name}: must be numbers, got {shown(value)}") from None
+    if probe.dtype.kind == "c":
         raise InvalidInputError(f"{name}: must be real numbers, got complex {shown(value)}")
-    if isinstance(value, np.ndarray) and value.dtype.kind not in "iufO":
-        raise InvalidInputError(f"{name}: must be a numeric array, got dtype {value.dtype} "
+    if probe.dtype.kind not in "iufO":
+        raise InvalidInputError(f"{name}: must be numbers, got {probe.dtype.name} values "
                                 f"{shown(value)}")
     try:
-        return np.asarray(value, dtype=np.float64)
+        return np.asarray(probe, dtype=np.float64)
     except (TypeError, ValueError):
         raise InvalidInputError(f"{name}: must be numbers, got {shown(value)}") from None
 
@@ -142,10 +150,7 @@ def array(value: Any, name: str, ndim: int, n: int | None = None) -> np.ndarray:
     Not copied if it already is one. Finiteness is tested by one sum (~2x cheaper than
     ``isfinite().all()``; nan/inf propagate), re-checked exactly only when the sum overflows.
     """
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: must be a numeric array, got {value!r}") from None
+    arr = as_real_array(value, name)
     if arr.ndim != ndim:
         raise InvalidInputError(f"{name}: must have {ndim} dimension(s), got shape {arr.shape}")
     if n is not None and arr.shape[-1] != n:

@@ -105,7 +105,7 @@ def _cmd_train_il(args: argparse.Namespace) -> int:
                                 f"not '{robot.name}'")
     ensure_folder(log_dir, "--log-dir")
     result = train_policy(ds, robot, settings, log_dir=log_dir, progress=not args.quiet)
-    info = {**result.summary(), "data": {k: ds.meta[k] for k in
+    info = {**result.summary(), "data": {k: ds.meta.get(k) for k in  # the loader needs none
                                          ("command", "n_problems", "n_solved", "n_samples",
                                           "wall_time")}}
     save_policy(out, result.model, robot_name=robot.name, settings_dict=settings_dict(settings),

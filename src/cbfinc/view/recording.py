@@ -159,7 +159,7 @@ def load_recording(path: Path) -> Recording:
         raise FileFormatError(f"{where}: array 'meta' must be one JSON string")
     meta = files.parse_json_meta(str(z["meta"][()]), where=f"{where}: array 'meta'",
                                  fmt=FORMAT, version=VERSION)
-    if not isinstance(meta.get("robot"), str) or not isinstance(meta.get("title", ""), str):
+    if not isinstance(meta.get("robot"), str) or not isinstance(meta.get("title"), str):
         raise FileFormatError(f"{where}: meta: robot and title must be strings")
 
     def real(name: str, ndim: int, *, finite: bool = True) -> np.ndarray:
@@ -193,7 +193,7 @@ def load_recording(path: Path) -> Recording:
         goal = real("goal", 1)
         if goal.shape != (n,):
             raise FileFormatError(f"{where}: array 'goal' must have {n} entries")
-    return Recording(meta["robot"], meta.get("title", ""), times, states,
+    return Recording(meta["robot"], meta["title"], times, states,
                      real("clearance", 1), real("h", 1, finite=False),
                      real("correction", 1, finite=False), tree_states,
                      parent.astype(np.int64), goal)
