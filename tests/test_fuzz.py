@@ -625,8 +625,9 @@ def _fuzz(seeds, per_reader: int, per_command: int) -> None:
     readers = reader_cases(files, rng)
     cases = sample(readers, per_reader, rng) + sample(cli_cases(files, readers, rng),
                                                       per_command, rng)
-    failures, seconds = run_all(cases, root)
-    print(f"{len(cases)} fuzz cases in {seconds:.1f} s")
+    tally: Counter = Counter()
+    failures, seconds = run_all(cases, root, tally)
+    print(f"{len(cases)} fuzz cases in {seconds:.1f} s: " + json.dumps(dict(tally)))
     assert not failures, report(failures, len(cases), seconds)
 
 
