@@ -54,13 +54,47 @@ def positive(value: Any, name: str) -> float:
     return out
 
 
-def count(value: Any, name: str, minimum: int = 1) -> int:
-    """Return ``value`` as an int >= ``minimum``, else raise naming ``name``."""
+def count(value: Any, name: str, minimum: int = 1, maximum: int | None = None) -> int:
+    """Return ``value`` as an int in [``minimum``, ``maximum``] (no upper bound if None), else
+    raise naming ``name``."""
     if not is_integer(value):
         raise InvalidInputError(f"{name}: must be an integer, got {value!r}")
     if value < minimum:
         raise InvalidInputError(f"{name}: must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise InvalidInputError(f"{name}: must be an integer in [{minimum}, {maximum}], got "
+                                f"{value}")
     return int(value)
+
+
+def shown(value: Any, limit: int = 80) -> str:
+    """A one-line ``repr`` of ``value`` of at most ``limit`` characters (an object array's
+    repr spans many lines)."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def as_real_array(value: Any, name: str) -> np.ndarray:
+    """``value`` as a float64 array; complex numbers, bools and text (``"1"`` among numbers
+    too) refused, and an object array that does not convert, on one line (numpy would drop an
+    imaginary part with only a warning, parse a numeric string, and quote an object array over
+    many lines in its message)."""
+    if isinstance(value, list | tuple) and any(isinstance(x, bool) for x in value):
+        # numpy would take [1.5, false] as [1.5, 0.0]
+        raise InvalidInputError(f"{name}: must be numbers, got a bool in {shown(value)}")
+    try:
+        probe = value if isinstance(value, np.ndarray) else np.asarray(value)
+    except (TypeError, ValueError):  # a ragged nesting
+        raise InvalidInputError(f"{name}: must be numbers, got {shown(value)}") from None
+    if probe.dtype.kind == "c":
+        raise InvalidInputError(f"{name}: must be real numbers, got complex {shown(value)}")
+    if probe.dtype.kind not in "iufO":
+        raise InvalidInputError(f"{name}: must be numbers, got {probe.dtype.name} values "
+                                f"{shown(value)}")
+    try:
+        return np.asarray(probe, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}: must be numbers, got {shown(value)}") from None
 
 
 def vector(value: Any, name: str, n: int) -> np.ndarray:
@@ -70,10 +104,7 @@ def vector(value: Any, name: str, n: int) -> np.ndarray:
     if (type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,)
             and math.isfinite(float(value @ value))):
         return value
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: must be {n} numbers, got {value!r}") from None
+    arr = as_real_array(value, name)
     if arr.shape != (n,):
         raise InvalidInputError(f"{name}: must have shape ({n},), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -87,10 +118,12 @@ def vector(value: Any, name: str, n: int) -> np.ndarray:
 MAX_SEED = 2**63 - 1
 
 
-def seed(value: Any, name: str = "seed") -> int:
-    """Return ``value`` as an int in [0, :data:`MAX_SEED`], else raise naming ``name``."""
-    if not is_integer(value) or not 0 <= value <= MAX_SEED:
-        raise InvalidInputError(f"{name}: must be an integer in [0, 2**63 - 1], got {value!r}")
+def seed(value: Any, name: str = "seed", maximum: int = MAX_SEED) -> int:
+    """Return ``value`` as an int in [0, ``maximum``] (default :data:`MAX_SEED`), else raise
+    naming ``name``."""
+    if not is_integer(value) or not 0 <= value <= maximum:
+        shown = "2**63 - 1" if maximum == MAX_SEED else str(maximum)
+        raise InvalidInputError(f"{name}: must be an integer in [0, {shown}], got {value!r}")
     return int(value)
 
 
@@ -117,10 +150,7 @@ def array(value: Any, name: str, ndim: int, n: int | None = None) -> np.ndarray:
     Not copied if it already is one. Finiteness is tested by one sum (~2x cheaper than
     ``isfinite().all()``; nan/inf propagate), re-checked exactly only when the sum overflows.
     """
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}: must be a numeric array, got {value!r}") from None
+    arr = as_real_array(value, name)
     if arr.ndim != ndim:
         raise InvalidInputError(f"{name}: must have {ndim} dimension(s), got shape {arr.shape}")
     if n is not None and arr.shape[-1] != n:
@@ -222,3 +252,65 @@ def name_list(value: Any, name: str, choices: Sequence[str]) -> tuple[str, ...]:
     if len(set(items)) != len(items):
         raise InvalidInputError(f"{name}: values must be unique, got {list(items)}")
     return items
+
+
+# ---------------------------------------------------------------------------- library entries
+def world_args(robot: Any, scene: Any) -> None:
+    """The arguments of :class:`~cbfinc.geometry.CollisionWorld`: a Robot (not its name) and a
+    Scene, else one line (they once failed deep inside with an AttributeError)."""
+    from cbfinc.robots.robot import Robot
+    from cbfinc.scene import Scene
+
+    if not isinstance(robot, Robot):
+        hint = " (load it with cbfinc.robots.load_robot)" if isinstance(robot, str) else ""
+        raise InvalidInputError(f"robot: must be a Robot{hint}, got {shown(robot)}")
+    if not isinstance(scene, Scene):
+        raise InvalidInputError(f"scene: must be a cbfinc.scene.Scene, got "
+                                f"{type(scene).__name__}")
+
+
+def plan_args(robot: Any, scene_or_world: Any, method: Any, seed_value: Any,
+              artefacts: Any) -> None:
+    """The argument types of :func:`cbfinc.plan` that it would otherwise trip over late
+    (numpy's error for a negative seed, an AttributeError for a missing scene, a KeyError for
+    artefacts of another method). Ranges and shapes are checked where they are used.
+
+    Raises:
+        InvalidInputError: the first bad argument, on one line.
+    """
+    from collections.abc import Mapping
+
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.robots.robot import Robot
+    from cbfinc.scene import Scene
+
+    if not isinstance(robot, Robot | str):
+        raise InvalidInputError(f"robot: must be a Robot or a robot name, got {shown(robot)}")
+    if not isinstance(scene_or_world, Scene | CollisionWorld):
+        raise InvalidInputError(f"scene_or_world: must be a Scene or a CollisionWorld, got "
+                                f"{type(scene_or_world).__name__}")
+    name = robot if isinstance(robot, str) else robot.name
+    if isinstance(scene_or_world, CollisionWorld) and scene_or_world.robot.name != name:
+        raise InvalidInputError(f"scene_or_world: must be a world of robot {name!r}, got one "
+                                f"of {scene_or_world.robot.name!r}")
+    if is_integer(seed_value):
+        seed(seed_value, "seed")
+    elif isinstance(seed_value, list | tuple):
+        if not seed_value:
+            raise InvalidInputError("seed: must be an integer >= 0 or a non-empty list of them")
+        for s in seed_value:
+            seed(s, "seed")
+    else:
+        raise InvalidInputError(f"seed: must be an integer >= 0 or a list of them, got "
+                                f"{shown(seed_value)}")
+    if artefacts is not None:
+        from cbfinc.methods import get_method
+
+        names = getattr(get_method(method), "artefact_names", None)
+        if not isinstance(artefacts, Mapping) or (
+                names is not None and set(artefacts) != set(names)):
+            want = ", ".join(names) if names else "none"
+            got = (", ".join(map(str, artefacts)) if isinstance(artefacts, Mapping)
+                   else type(artefacts).__name__)
+            raise InvalidInputError(f"artefacts: must map the names of method {method!r}'s "
+                                    f"artefacts ({want}) to them, got {shown(got)}")

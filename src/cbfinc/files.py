@@ -103,6 +103,36 @@ def check_writable_target(path: PathLike, name: str = "output") -> Path:
     return p
 
 
+def check_output_folder(path: PathLike, name: str = "output folder") -> Path:
+    """Return ``path`` if it is a writable folder or could be made one; create nothing.
+
+    For a command to call before any work, so that a long run does not end on an output it
+    cannot write (a symlink to ``/dev/null``, a file, a folder under a file, a read-only place).
+
+    Raises:
+        InvalidInputError: ``<name>: must be a folder ...`` on one line.
+    """
+    p = as_path(path, name)
+    probe = p
+    while True:
+        try:
+            mode = os.stat(probe).st_mode
+            break
+        except FileNotFoundError:
+            if probe.parent == probe:
+                raise InvalidInputError(f"{name}: no existing folder above {p}") from None
+            probe = probe.parent
+        except OSError as exc:
+            raise InvalidInputError(f"{name}: cannot inspect {probe} ({exc.strerror})") from None
+    if not stat.S_ISDIR(mode):
+        where = "" if probe == p else f" (it would be made under {probe})"
+        raise InvalidInputError(f"{name}: must be a folder, got {p}{where}, and {probe} is "
+                                f"{_kind(mode) if not stat.S_ISREG(mode) else 'a file'}")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise InvalidInputError(f"{name}: must be writable, got {p} ({probe} is not)")
+    return p
+
+
 def ensure_folder(path: PathLike, name: str = "output folder") -> Path:
     """Create the folder ``path`` (and its parents) if needed; one-line error if impossible."""
     p = as_path(path, name)
@@ -129,13 +159,18 @@ def atomic_output(path: PathLike, *, text: bool = False, name: str = "output"
         name: how the target is named in error messages.
 
     Raises:
-        InvalidInputError: ``path`` exists and is not a regular file, or is empty.
+        InvalidInputError: ``path`` exists and is not a regular file, is empty, or its folder
+            cannot hold a new file.
     """
     target = check_writable_target(path, name)
-    target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    # O_EXCL on a fresh random name: never follows or clobbers anything already there
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        # O_EXCL on a fresh random name: never follows or clobbers anything already there
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except OSError as exc:  # a read-only place, a folder under a file, /proc...
+        raise InvalidInputError(f"{name}: cannot write {target} ({exc.strerror or exc})"
+                                ) from None
     try:
         with (os.fdopen(fd, "w", encoding="utf-8", newline="") if text
               else os.fdopen(fd, "wb")) as fh:

@@ -33,7 +33,7 @@ from cbfinc.errors import CbfincError
 #: to the command subparsers and sets its handler (``func``, called with the parsed arguments,
 #: returning the exit status). ``plan.register`` adds ``plan`` and ``demo``.
 COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    collect.register, train.register, train_rl.register, plan.register, view.add_parser,
+    collect.register, train.register, train_rl.register, plan.register, view.register,
     problems.register, bench.register, imitation.register, docs.register,
 )
 

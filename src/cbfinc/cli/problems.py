@@ -16,6 +16,9 @@ def _cmd_problems_generate(args: argparse.Namespace) -> int:
     import sys
 
     from cbfinc.cli.runs import _executor_settings
+    from cbfinc.files import check_output_folder
+
+    check_output_folder(args.out, "--out")  # before any grading, so nothing is left behind
 
     command = shlex.join(["cbfinc", *sys.argv[1:]])  # recorded in the sets' metadata
     if args.family is not None:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
+from cbfinc._checks import as_real_array
 from cbfinc.errors import FileFormatError, InvalidInputError
 
 FORMAT_NAME = "cbfinc.trajectory"
@@ -33,6 +34,11 @@ FORMAT_VERSION = 1
 
 #: Longest number accepted in a CSV field [characters]; ``repr`` of a double is at most 24.
 MAX_NUMBER_CHARS = 64
+
+
+#: Most samples :meth:`Trajectory.resample` makes (over 90 hours at 30 Hz): a tiny ``dt``
+#: would otherwise exhaust the memory.
+MAX_SAMPLES = 10_000_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,12 +57,9 @@ class Trajectory:
     states: np.ndarray
 
     def __post_init__(self) -> None:
-        try:
-            times = np.array(self.times, dtype=np.float64, copy=True)
-            states = np.array(self.states, dtype=np.float64, copy=True)
-        except (TypeError, ValueError) as exc:
-            raise InvalidInputError(f"trajectory: times and states must be numbers: {exc}"
-                                    ) from None
+        # copies: the caller's arrays may change later; complex and text refused on one line
+        times = np.array(as_real_array(self.times, "times"), copy=True)
+        states = np.array(as_real_array(self.states, "states"), copy=True)
         if times.ndim != 1 or len(times) < 1:
             raise InvalidInputError(
                 f"times: must have shape (T,) with T >= 1, got shape {times.shape}"
@@ -151,8 +154,12 @@ class Trajectory:
             raise InvalidInputError(f"dt: must be a real number, got {type(dt).__name__}")
         if not (math.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"dt: must be finite and > 0 s, got {dt!r}")
+        dt = float(dt)  # an int beyond int64 (2**64) would overflow the grid's arithmetic
         t0, t1 = float(self.times[0]), float(self.times[-1])
         count = int(math.floor((t1 - t0) / dt + 1e-9)) + 1
+        if count > MAX_SAMPLES:  # refused before the grid is allocated
+            raise InvalidInputError(f"dt: {dt!r} s gives {count} samples over {t1 - t0:g} s, "
+                                    f"more than {MAX_SAMPLES}")
         grid = t0 + dt * np.arange(count)
         grid = grid[grid <= t1]
         if t1 - grid[-1] > 1e-9 * max(1.0, abs(t1)):
