@@ -83,7 +83,7 @@ def test_view_command_with_a_foreign_host_exits_2_without_hanging(host, capsys) 
 
 
 def _first_row() -> dict:
-    with gzip.open(ROOT / "docs" / "table1_rows.jsonl.gz", "rt") as f:
+    with gzip.open(ROOT / "data" / "table1_rows.jsonl.gz", "rt") as f:
         return json.loads(f.readline())
 
 

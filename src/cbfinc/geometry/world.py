@@ -27,12 +27,13 @@ from __future__ import annotations
 import copy
 import math
 import warnings
+from typing import Any
 
 import coal
 import numpy as np
 import pinocchio as pin
 
-from cbfinc._checks import as_real_array, world_args
+from cbfinc._checks import as_real_array, shown
 from cbfinc.compiled import NotCompiled, WorldSpec
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import _kernels, _scene_search, _state_kernels
@@ -40,6 +41,7 @@ from cbfinc.geometry._piece_kernels import examined_states
 from cbfinc.geometry._poses import joint_pose_view
 from cbfinc.geometry.clearance import FLOOR, Clearance, ClearanceBatch, _clearance
 from cbfinc.robots.robot import Robot
+from cbfinc.scene import Scene
 
 #: Largest norm of a configuration a query takes [rad]: no joint turns a million radians, and
 #: beyond it (or at nan or inf) the kinematics are garbage that would still give a distance.
@@ -61,7 +63,7 @@ class CollisionWorld:
     """
 
     def __init__(self, robot: Robot, scene, t: float = 0.0) -> None:
-        world_args(robot, scene)
+        _check_world_args(robot, scene)
         self.robot = robot
         self.scene = scene
         self._model = robot.model
@@ -760,3 +762,14 @@ class CollisionWorld:
              for p in self._self_pair_index),
             default=np.inf,
         )
+
+
+def _check_world_args(robot: Any, scene: Any) -> None:
+    """The arguments of :class:`~cbfinc.geometry.CollisionWorld`: a Robot (not its name) and a
+    Scene, else one line (they once failed deep inside with an AttributeError)."""
+    if not isinstance(robot, Robot):
+        hint = " (load it with cbfinc.robots.load_robot)" if isinstance(robot, str) else ""
+        raise InvalidInputError(f"robot: must be a Robot{hint}, got {shown(robot)}")
+    if not isinstance(scene, Scene):
+        raise InvalidInputError(f"scene: must be a cbfinc.scene.Scene, got "
+                                f"{type(scene).__name__}")

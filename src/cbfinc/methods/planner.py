@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from cbfinc._checks import plan_args
+from cbfinc._checks import is_integer, shown
+from cbfinc._checks import seed as _checked_seed
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.methods.planners import PlanQuery, get_planner, make_validator
@@ -61,7 +62,7 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
             an RRT-Connect method in a moving scene.
         PlanningError: start or goal outside the limits or in collision.
     """
-    plan_args(robot, scene_or_world, method, seed, artefacts)
+    _check_plan_args(robot, scene_or_world, method, seed, artefacts)
     m = get_method(method)
     robot = load_robot(robot) if isinstance(robot, str) else robot
     m.check_robot(robot.name)
@@ -82,3 +83,42 @@ def plan(robot: Robot | str, scene_or_world: Scene | CollisionWorld, start: np.n
                       goal_criterion=goal_criterion, build_steer=build_steer,
                       settings=settings)
     return get_planner(m.planner).solve(query)
+
+
+def _check_plan_args(robot: Any, scene_or_world: Any, method: Any, seed_value: Any,
+              artefacts: Any) -> None:
+    """The argument types of :func:`cbfinc.plan` that it would otherwise trip over late
+    (numpy's error for a negative seed, an AttributeError for a missing scene, a KeyError for
+    artefacts of another method). Ranges and shapes are checked where they are used.
+
+    Raises:
+        InvalidInputError: the first bad argument, on one line.
+    """
+    if not isinstance(robot, Robot | str):
+        raise InvalidInputError(f"robot: must be a Robot or a robot name, got {shown(robot)}")
+    if not isinstance(scene_or_world, Scene | CollisionWorld):
+        raise InvalidInputError(f"scene_or_world: must be a Scene or a CollisionWorld, got "
+                                f"{type(scene_or_world).__name__}")
+    name = robot if isinstance(robot, str) else robot.name
+    if isinstance(scene_or_world, CollisionWorld) and scene_or_world.robot.name != name:
+        raise InvalidInputError(f"scene_or_world: must be a world of robot {name!r}, got one "
+                                f"of {scene_or_world.robot.name!r}")
+    if is_integer(seed_value):
+        _checked_seed(seed_value, "seed")
+    elif isinstance(seed_value, list | tuple):
+        if not seed_value:
+            raise InvalidInputError("seed: must be an integer >= 0 or a non-empty list of them")
+        for s in seed_value:
+            _checked_seed(s, "seed")
+    else:
+        raise InvalidInputError(f"seed: must be an integer >= 0 or a list of them, got "
+                                f"{shown(seed_value)}")
+    if artefacts is not None:
+        names = getattr(get_method(method), "artefact_names", None)
+        if not isinstance(artefacts, Mapping) or (
+                names is not None and set(artefacts) != set(names)):
+            want = ", ".join(names) if names else "none"
+            got = (", ".join(map(str, artefacts)) if isinstance(artefacts, Mapping)
+                   else type(artefacts).__name__)
+            raise InvalidInputError(f"artefacts: must map the names of method {method!r}'s "
+                                    f"artefacts ({want}) to them, got {shown(got)}")
