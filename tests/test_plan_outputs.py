@@ -222,3 +222,34 @@ def test_the_start_up_command_imports_no_toppra_scipy_or_matplotlib(tmp_path) ->
     assert json.loads(out.strip().splitlines()[-1]) == []
     post = json.loads((tmp_path / "o" / "summary.json").read_text())["postprocess"]
     assert post["timing"] == "rest-to-rest" and post["waypoints"] == 2
+
+
+def test_the_warm_up_writes_to_the_stderr_of_the_moment(monkeypatch) -> None:
+    # a default bound at import kept the sys.stderr of that moment: once a test's capture had
+    # replaced and closed it, a warm-up that compiled something raised "I/O operation on
+    # closed file" (exit 3 in the full test run)
+    import io
+    import sys
+
+    import cbfinc.warmup as warmup
+
+    seen = []
+
+    class _Watch:
+        def __init__(self, stream):
+            seen.append(stream)
+            self.announced, self.seconds = False, 0.0
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    now = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", now)
+    monkeypatch.setattr(warmup, "CompileWatch", _Watch)
+    monkeypatch.setattr(warmup, "_exercise", lambda *a: None)
+    pytest.importorskip("numba")  # the warm-up does nothing without it
+    warmup.warm_up(None, None, None, None, [])
+    assert seen == [now]

@@ -102,7 +102,12 @@ class CompileWatch:
             self.compiled += 1
 
 
-def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | None = sys.stderr,
+#: ``warm_up``'s default stream: the ``sys.stderr`` of the moment of the call (a default bound
+#: at import would keep a stream that was replaced since, e.g. by a test's capture, and closed).
+STDERR = "stderr"
+
+
+def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | str | None = STDERR,
             extra: Callable[[Any], object] | None = None, **options) -> float:
     """Compile (or load) every numba kernel that planning ``methods`` on this problem uses.
 
@@ -119,7 +124,8 @@ def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | None = sys.
         robot, scene: the problem's :class:`~cbfinc.robots.Robot` and scene.
         start, goal: (n,) configurations [rad].
         methods: names of :data:`cbfinc.methods.METHODS`.
-        stream: where the progress line goes if anything compiles (None: silent).
+        stream: where the progress line goes if anything compiles (None: silent;
+            :data:`STDERR`: the current ``sys.stderr``).
         extra: ``extra(world)``, whatever else the command runs untimed afterwards (e.g. the
             read-outs of a post-processed path), run last in the warm-up's world.
         options: the keywords of :func:`cbfinc.plan` the real plan uses (``validator``,
@@ -133,6 +139,8 @@ def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | None = sys.
 
     if "numba" not in sys.modules:  # the NumPy kernels (or numba is not installed)
         return 0.0
+    if stream == STDERR:
+        stream = sys.stderr
     t0 = time.perf_counter()
     with CompileWatch(stream) as watch:
         _exercise(robot, scene, start, goal, methods, extra, options)
