@@ -160,5 +160,6 @@ def test_bench_seeds_must_be_integers(command, tmp_path, capsys):
     out = tmp_path / "out"
     assert cli.main(["bench", command, "--seeds", "0,a", "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "--seeds: must be integers separated by commas, got '0,a'" in err, err
+    assert err.count("\n") == 0 and "--seeds: must be integers separated by commas" in err, err
+    assert "got 'a'" in err, err  # the value at fault
     assert not out.exists()
