@@ -109,6 +109,23 @@ def test_main_exits_1_on_a_doctored_file_and_0_on_the_shipped_rows(retimed, tmp_
     assert "1 differing" in out and f"tree_size: {n + 3} -> {n}" in out
 
 
+def test_only_the_ledgers_rows_may_differ():
+    def result(line, diffs=(), inputs=()):
+        return rr.RowResult(f"f:{line}", line, "t", inputs=inputs, diffs=diffs)
+
+    diff = (("tree_size", 1, 2),)
+    rep = rr.FileReport("f", "table1", 3, 3, [result(1), result(2, diff)], known=frozenset({2}),
+                        known_why="a documented change")
+    assert rep.ok and rep.known_differing == [rep.results[1]] and rep.differing == []
+    assert "1 known to differ" in rep.text()
+    rep.results.append(result(3, diff))  # a difference the ledger does not list
+    assert not rep.ok and rep.differing == [rep.results[2]]
+    rep.results[2] = result(3, inputs=("model_hash: changed",))  # changed inputs always fail
+    assert not rep.ok
+    rep = rr.FileReport("f", "table1", 3, 3, [result(1), result(2)], known=frozenset({2}))
+    assert rep.ok and "known to differ but equal now: lines 2" in rep.text()
+
+
 # ------------------------------------------------------------------------- sampling
 def _check_sample(f: rr.ShippedFile) -> None:
     """The sample of a shipped file is fixed, has >= 100 distinct rows, covers every stratum
@@ -127,6 +144,9 @@ def _check_sample(f: rr.ShippedFile) -> None:
     assert {(*k.stratum(r.row), str(r.row.get("git_rev"))) for r in a} == strata, f.path
     if len({r.row["seed"] for r in eligible}) > 1:  # several seeds, not only the first
         assert len({r.row["seed"] for r in a}) > 1, f.path
+    # the ledger of known differences names rows of the sample (else it is stale)
+    assert set(f.known) <= {r.line for r in a}, f.path
+    assert bool(f.known) == bool(f.known_why), f.path
 
 
 # the three smallest files here; every file in the slow test (reading them all takes ~10 s)

@@ -31,7 +31,7 @@ Compared fields (:data:`KINDS`; never a clock reading):
   limit*: a run the clock stopped has a tree whose size depends on the machine and its load,
   so only rows whose outcome the clock did not decide are eligible: ``stop_reason == "solved"``
   (the planner returned a first solution, dense-valid or not) with ``wall_time <=``
-  :data:`ARENA_TIME_FRACTION` x ``time_limit``, a 10x margin against a slower or busier
+  :data:`~.row_sample.ARENA_TIME_FRACTION` x ``time_limit``, a 10x margin against a slower or busier
   machine. Until that solution, nothing in a planner reads the clock but its stop test, so the
   tree, the checks and the path are the seed's. A re-run that nevertheless hits the limit is
   reported as a difference (with the cause), never dropped.
@@ -61,9 +61,13 @@ few rows gives its share to the others); within a stratum the rows are ordered b
 index) and taken at evenly spaced positions. The sample depends only on the file's rows and
 the count, never on a random stream or the clock.
 
-Which shipped rows reproduce on today's code is measured, not assumed: see
-:data:`SHIPPED_FILES`, which names each shipped file and what is known about it, and the
-report of ``python -m cbfinc.experiments.row_regression``.
+Which shipped rows reproduce on today's code is measured, not assumed: :data:`SHIPPED_FILES`
+names each shipped file, and for a file written before a documented change, the *ledger* of
+its sampled rows that differ on today's code (``known``, measured by ``--strict``, with the
+change that explains them in ``known_why``). A listed row is reported as *known to differ*
+and does not fail the check; any other differing row does, and so does a listed row's
+file if it has changed inputs. The ledger is small and each entry is a row of the fixed
+sample (a test checks it), so a refactor that changes any other sampled row is caught.
 
 Usage::
 
@@ -76,24 +80,27 @@ seconds it took; exit status 1 if any row differs or has changed inputs, 0 other
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 import math
 import sys
 import time
-import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 from typing import Any
 
-from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
+from cbfinc.errors import CbfincError, InvalidInputError
+from cbfinc.experiments.row_rerun import rerun
+from cbfinc.experiments.row_sample import (
+    KINDS,
+    ShippedRow,
+    read_shipped,
+    sample_rows,
+)
 
 #: The repository's root (the shipped row files are under ``docs/``).
 REPO_ROOT = Path(__file__).resolve().parents[3]
-#: Arena rows eligible for the check: solved within this fraction of the time limit.
-ARENA_TIME_FRACTION = 0.1
 #: Rows per file of the full check (the issue's target: >= 100 trials per shipped file).
 DEFAULT_SAMPLE = 100
 #: The last commit that moved a compared float (the world's distances by our GJK), its time.
@@ -103,63 +110,6 @@ FLOAT_BOUNDARY_UTC = "2026-12-24T00:39:49+00:00"
 FLOAT_TOLERANCE = 1e-6
 
 
-# ---------------------------------------------------------------------------------- kinds
-@dataclass(frozen=True)
-class RowKind:
-    """How rows of one format are read, sampled, re-run and compared.
-
-    Attributes:
-        format: the rows' ``format`` field.
-        fields: the outcome fields compared (exactly).
-        optional_fields: compared only where the shipped row holds a non-null value (fields
-            added to the format after some rows were written).
-        float_fields: the fields computed in floating point from the geometry (may be *close*
-            on a row older than :data:`FLOAT_BOUNDARY`).
-        stratum: the sampling stratum of a row (without git_rev, which is always added).
-        eligible: whether a row's outcome is deterministic (its seed alone decides it).
-    """
-
-    format: str
-    fields: tuple[str, ...]
-    optional_fields: tuple[str, ...]
-    float_fields: tuple[str, ...]
-    stratum: Callable[[Mapping[str, Any]], tuple]
-    eligible: Callable[[Mapping[str, Any]], bool] = lambda row: True
-
-
-def _arena_eligible(row: Mapping[str, Any]) -> bool:
-    """The clock did not decide the row: a first solution well inside the time limit."""
-    return (row["stop_reason"] == "solved"
-            and row["wall_time"] <= ARENA_TIME_FRACTION * row["time_limit"])
-
-
-KINDS: dict[str, RowKind] = {
-    "table1": RowKind(
-        "cbfinc.table1_row",
-        ("problem_id", "rng_seed", "success", "explored_nodes", "tree_size",
-         "collision_checks", "stop_reason", "goal_distance", "path_duration", "max_explored"),
-        ("extensions",),
-        ("goal_distance", "path_duration"),
-        lambda r: (r["robot"], r["difficulty"], r["method"])),
-    "arena": RowKind(
-        "cbfinc.arena_row",
-        ("problem_id", "success", "explored_nodes", "collision_checks", "stop_reason",
-         "path_length", "path_duration"),
-        ("dense_valid",),
-        ("path_length", "path_duration"),
-        lambda r: (r["robot"], r["method"]), _arena_eligible),
-    "controller": RowKind(
-        "cbfinc.controller_row",
-        ("problem_id", "method", "rng_seed", "protocol", "success", "reached", "collided",
-         "first_collision_step", "steps", "sim_steps", "n_states", "n_unsafe",
-         "safe_fraction", "makespan_steps", "makespan", "min_clearance",
-         "final_goal_distance", "start_offset", "active_fraction"),
-        (),
-        ("safe_fraction", "makespan", "min_clearance", "final_goal_distance", "start_offset",
-         "active_fraction"),
-        lambda r: (r["robot"], r["setting"], r["variant"])),
-}
-_KIND_OF_FORMAT = {k.format: name for name, k in KINDS.items()}
 
 
 @dataclass(frozen=True)
@@ -173,12 +123,18 @@ class ShippedFile:
         superseded: why the file is left out of the default check (empty: it is checked): a
             newer shipped file holds the same trials, and this one's cannot be re-run as
             they were (e.g. planned with models retrained since).
+        known: lines of sampled rows measured to differ on today's code for a documented
+            earlier change (``known_why``): reported as *known*, not failing the check
+            (``--strict`` fails them too). Every other sampled row must be equal.
+        known_why: the documented change behind ``known``.
     """
 
     path: str
     kind: str
     note: str = ""
     superseded: str = ""
+    known: tuple[int, ...] = ()
+    known_why: str = ""
 
 
 #: Every shipped rows file. The notes say what was measured on the code of this commit.
@@ -207,259 +163,7 @@ SHIPPED_FILES: tuple[ShippedFile, ...] = (
 )
 
 
-# ---------------------------------------------------------------------------------- reading
-@dataclass(frozen=True)
-class ShippedRow:
-    """One row of a rows file and where it is (``line``: 1-based, as ``cbfinc view --row``)."""
-
-    path: str
-    line: int
-    row: dict[str, Any]
-
-    @property
-    def where(self) -> str:
-        return f"{self.path}:{self.line}"
-
-
-def _checker(kind: str) -> tuple[Callable[[Any, str], None], Callable, Callable]:
-    """(check_row, trial_key, row_order) of a kind: the benchmark's own row validator."""
-    if kind == "table1":
-        from cbfinc.experiments import table1_rows as m
-    elif kind == "arena":
-        from cbfinc.experiments import arena as m  # type: ignore[no-redef]
-    else:
-        from cbfinc.experiments import controller_bench as m  # type: ignore[no-redef]
-    return m.check_row, m.trial_key, m.row_order
-
-
-def read_shipped(path: str | Path) -> tuple[str, list[ShippedRow]]:
-    """The kind and the validated rows of a rows file (``.jsonl`` or ``.jsonl.gz``), in the
-    file's line order.
-
-    Every row is checked by its benchmark's own validator; the kind is that of the first row's
-    ``format``, and every row must share it.
-
-    Raises:
-        FileFormatError: unreadable file, invalid JSON, a bad row, mixed formats, or a
-            repeated trial.
-    """
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-        raw = gzip.decompress(data) if p.suffix == ".gz" else data
-    except (OSError, EOFError, zlib.error) as exc:
-        raise FileFormatError(f"rows file {p}: cannot read it ({exc})") from None
-    decoded = []
-    for n, text in enumerate(raw.split(b"\n"), start=1):
-        if text.strip():
-            try:
-                decoded.append((n, json.loads(text)))
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise FileFormatError(f"rows file {p}: line {n}: not JSON ({exc})") from None
-    if not decoded:
-        raise FileFormatError(f"rows file {p}: holds no rows")
-    first = decoded[0][1]
-    fmt = first.get("format") if isinstance(first, dict) else None
-    if fmt not in _KIND_OF_FORMAT:
-        raise FileFormatError(f"rows file {p}: line {decoded[0][0]}: format: must be one of "
-                              f"{', '.join(_KIND_OF_FORMAT)}, got {fmt!r}")
-    kind = _KIND_OF_FORMAT[fmt]
-    check_row, trial_key, _ = _checker(kind)
-    seen: dict[Any, int] = {}
-    out = []
-    for n, row in decoded:
-        check_row(row, f"rows file {p}: line {n}")
-        key = trial_key(row)
-        if key in seen:
-            raise FileFormatError(f"rows file {p}: line {n}: repeats the trial of line "
-                                  f"{seen[key]}")
-        seen[key] = n
-        out.append(ShippedRow(str(path), n, row))
-    return kind, out
-
-
-# ---------------------------------------------------------------------------------- sampling
-def _shares(sizes: Sequence[int], n: int) -> list[int]:
-    """``n`` shared out over strata of ``sizes`` (>= 1) rows as evenly as they allow (a full
-    stratum's leftover share goes to the others, in stratum order); fewer than one per
-    stratum: one each to evenly spaced strata."""
-    take = [0] * len(sizes)
-    left = min(n, sum(sizes))
-    if left < len(sizes):
-        for j in range(left):
-            take[int((j + 0.5) * len(sizes) / left)] = 1
-        return take
-    while left > 0:
-        open_ = [i for i, s in enumerate(sizes) if take[i] < s]
-        each, extra = divmod(left, len(open_))
-        for j, i in enumerate(open_):
-            add = min(each + (1 if j < extra else 0), sizes[i] - take[i])
-            take[i] += add
-            left -= add
-    return take
-
-
-def sample_rows(kind: str, rows: Sequence[ShippedRow], n: int, *, cover: bool = True
-                ) -> list[ShippedRow]:
-    """The fixed sample of ``n`` rows (all eligible rows if fewer), in file order.
-
-    Strata: the kind's stratum plus ``git_rev``; within one, rows ordered by (seed, index)
-    and taken at evenly spaced positions (the middle of ``m`` equal slices). ``cover``: at
-    least one row of every stratum (the sample grows to the number of strata if needed).
-    """
-    k = KINDS[kind]
-    strata: dict[tuple, list[ShippedRow]] = {}
-    for r in rows:
-        if k.eligible(r.row):
-            key = (*k.stratum(r.row), str(r.row.get("git_rev")))
-            strata.setdefault(key, []).append(r)
-    keys = sorted(strata)
-    groups = [sorted(strata[s], key=lambda r: (r.row["seed"], r.row["index"])) for s in keys]
-    n = max(n, len(groups)) if cover else n
-    picked = []
-    for group, m in zip(groups, _shares([len(g) for g in groups], n), strict=True):
-        picked += [group[int((j + 0.5) * len(group) / m)] for j in range(m)]
-    return sorted(picked, key=lambda r: r.line)
-
-
-# ---------------------------------------------------------------------------------- re-running
-# Per-process caches (one worker re-runs many rows of the same robots, sets and models).
-@cache
-def _robot(name: str):
-    from cbfinc.robots import load_robot
-
-    return load_robot(name)
-
-
-@cache
-def _table1_set(robot: str, difficulty: str):
-    from cbfinc.experiments.table1_trials import load_table1_problem_set
-
-    return load_table1_problem_set(robot, difficulty)
-
-
-@cache
-def _controller_set(robot: str):
-    from cbfinc.experiments.controller_problems import load_shipped_controller_problems
-
-    return load_shipped_controller_problems(robot)
-
-
-@cache
-def _artefacts(method: str, robot: str) -> dict[str, Any] | None:
-    from cbfinc.methods import get_method, load_artefacts
-
-    m = get_method(method)
-    return load_artefacts(m, _robot(robot)) if m.artefacts else None
-
-
-@cache
-def _planner_model_hash(method: str, robot: str) -> str | None:
-    """Today's model hash of a Table I / arena method (the benchmarks' own function)."""
-    from types import SimpleNamespace
-
-    from cbfinc.experiments.table1_trials import check_models
-
-    return check_models(SimpleNamespace(methods=(method,), robots=(robot,))).get((robot, method))
-
-
-@cache
-def _controller_model_hash(variant: str, robot: str) -> str | None:
-    from cbfinc.experiments.controller_bench import ControllerBenchSettings, model_hashes
-
-    settings = ControllerBenchSettings(robots=(robot,), variants=(variant,), seeds=(0,))
-    return model_hashes(settings).get((robot, variant))
-
-
-@cache
-def _arena_warm(robot: str, method: str, difficulty: str, validator: str) -> bool:
-    """One untimed plan per (robot, method) before the first timed one (as the arena's
-    workers do): compilation and model loading are not charged to a re-run's clock."""
-    from cbfinc.experiments.arena import ArenaTrial, run_trial
-
-    run_trial(ArenaTrial(robot, 0, method, 0), _table1_set(robot, difficulty)[0], _robot(robot),
-              difficulty=difficulty, budgets=(0.2,), validator=validator,
-              artefacts=_artefacts(method, robot))
-    return True
-
-
-def _inputs_table1(row: Mapping[str, Any], problem) -> list[str]:
-    from cbfinc.experiments.table1_trials import problem_hash
-
-    out = []
-    if problem.problem_id != row["problem_id"] or problem_hash(problem) != row["problem_hash"]:
-        out.append(f"problem: the row's {row['problem_id']} ({row['problem_hash']}) is not "
-                   f"today's {problem.problem_id} ({problem_hash(problem)})")
-    now = _planner_model_hash(row["method"], row["robot"])
-    if now != row.get("model_hash"):
-        out.append(f"model_hash: the row's {row.get('model_hash')} is not today's {now}")
-    return out
-
-
-def _rerun_table1(row: Mapping[str, Any]) -> tuple[list[str], dict[str, Any] | None]:
-    from cbfinc.experiments.table1_rows import Trial
-    from cbfinc.experiments.table1_trials import run_trial
-
-    ps = _table1_set(row["robot"], row["difficulty"])
-    if row["index"] >= len(ps):
-        return [f"problem: index {row['index']} beyond today's set of {len(ps)}"], None
-    problem = ps[row["index"]]
-    bad = _inputs_table1(row, problem)
-    if bad:
-        return bad, None
-    trial = Trial(row["robot"], row["difficulty"], row["index"], row["method"], row["seed"])
-    return [], run_trial(trial, problem, _robot(row["robot"]), validator=row["validator"],
-                         artefacts=_artefacts(row["method"], row["robot"]),
-                         model_hash=row.get("model_hash"))
-
-
-def _rerun_arena(row: Mapping[str, Any]) -> tuple[list[str], dict[str, Any] | None]:
-    from cbfinc.experiments.arena import ArenaTrial, run_trial
-
-    ps = _table1_set(row["robot"], row["difficulty"])
-    if row["index"] >= len(ps):
-        return [f"problem: index {row['index']} beyond today's set of {len(ps)}"], None
-    problem = ps[row["index"]]
-    bad = _inputs_table1(row, problem)
-    if bad:
-        return bad, None
-    _arena_warm(row["robot"], row["method"], row["difficulty"], row["validator"])
-    trial = ArenaTrial(row["robot"], row["index"], row["method"], row["seed"])
-    return [], run_trial(trial, problem, _robot(row["robot"]), difficulty=row["difficulty"],
-                         budgets=row["budgets"], validator=row["validator"],
-                         artefacts=_artefacts(row["method"], row["robot"]))
-
-
-def _rerun_controller(row: Mapping[str, Any]) -> tuple[list[str], dict[str, Any] | None]:
-    from cbfinc.experiments.controller_bench import (
-        ControllerTrial,
-        EpisodeProtocol,
-        problem_hash,
-        run_trial,
-    )
-
-    ps = _controller_set(row["robot"])
-    if row["index"] >= len(ps):
-        return [f"problem: index {row['index']} beyond today's set of {len(ps)}"], None
-    problem = ps[row["index"]]
-    bad = []
-    if problem.problem_id != row["problem_id"] or problem_hash(problem) != row["problem_hash"]:
-        bad.append(f"problem: the row's {row['problem_id']} ({row['problem_hash']}) is not "
-                   f"today's {problem.problem_id} ({problem_hash(problem)})")
-    now = _controller_model_hash(row["variant"], row["robot"])
-    if now != row.get("model_hash"):
-        bad.append(f"model_hash: the row's {row.get('model_hash')} is not today's {now}")
-    if bad:
-        return bad, None
-    trial = ControllerTrial(row["robot"], row["setting"], row["index"], row["variant"],
-                            row["seed"])
-    return [], run_trial(trial, problem, _robot(row["robot"]), EpisodeProtocol(**row["protocol"]),
-                         artefacts=_artefacts(row["method"], row["robot"]))
-
-
-_RERUN = {"table1": _rerun_table1, "arena": _rerun_arena, "controller": _rerun_controller}
-
-
+# ---------------------------------------------------------------------------------- comparing
 def _same(a: Any, b: Any) -> bool:
     """Exact equality; NaN equals NaN; a bool equals only a bool (``True == 1`` in Python);
     ints and floats by value (JSON decodes 5.0 as a float, a fresh row may hold the int 5)."""
@@ -519,7 +223,7 @@ class RowResult:
     """What re-running one shipped row gave.
 
     Attributes:
-        where: ``FILE:LINE`` of the row.
+        where: ``FILE:LINE`` of the row; line: its line (from 1).
         label: the trial, in words.
         inputs: why its inputs no longer match (empty: they match and it was re-run).
         diffs: ``(field, shipped, new)`` of the outcome fields that differ.
@@ -529,6 +233,7 @@ class RowResult:
     """
 
     where: str
+    line: int
     label: str
     inputs: tuple[str, ...] = ()
     diffs: tuple[tuple[str, Any, Any], ...] = ()
@@ -556,14 +261,15 @@ def _label(row: Mapping[str, Any]) -> str:
 def rerun_row(kind: str, item: ShippedRow) -> RowResult:
     """Re-run one shipped row through the code path that wrote it and compare it."""
     t0 = time.perf_counter()
-    inputs, new = _RERUN[kind](item.row)
+    inputs, new = rerun(kind, item.row)
     diffs, close = compare(kind, item.row, new) if new is not None else ([], [])
     note = ""
     if diffs and kind == "arena" and new is not None and new["stop_reason"] == "time_limit":
         note = (f"the re-run hit the {new['time_limit']} s limit (a slow or busy machine?); "
                 f"the shipped row solved in {item.row['wall_time']:.3f} s")
-    return RowResult(item.where, _label(item.row), tuple(inputs), tuple(diffs), tuple(close),
-                     note, time.perf_counter() - t0)
+    return RowResult(item.where, item.line, _label(item.row), tuple(inputs), tuple(diffs),
+                     tuple(close),
+                     note=note, seconds=time.perf_counter() - t0)
 
 
 def _task(key: tuple[str, ShippedRow]) -> RowResult:
@@ -575,7 +281,8 @@ def _task(key: tuple[str, ShippedRow]) -> RowResult:
 # ---------------------------------------------------------------------------------- a file
 @dataclass
 class FileReport:
-    """The outcome of checking one file's sample."""
+    """The outcome of checking one file's sample (``known``: the lines of
+    :attr:`ShippedFile.known`, ``known_why`` their reason)."""
 
     path: str
     kind: str
@@ -583,10 +290,18 @@ class FileReport:
     eligible: int
     results: list[RowResult] = field(default_factory=list)
     seconds: float = 0.0
+    known: frozenset[int] = frozenset()
+    known_why: str = ""
 
     @property
     def differing(self) -> list[RowResult]:
-        return [r for r in self.results if r.diffs]
+        """Rows with a differing outcome field that the file's ledger does not list."""
+        return [r for r in self.results if r.diffs and r.line not in self.known]
+
+    @property
+    def known_differing(self) -> list[RowResult]:
+        """Rows with a differing outcome field that the ledger lists (a documented change)."""
+        return [r for r in self.results if r.diffs and r.line in self.known]
 
     @property
     def input_mismatch(self) -> list[RowResult]:
@@ -598,7 +313,8 @@ class FileReport:
 
     @property
     def ok(self) -> bool:
-        return bool(self.results) and all(r.equal for r in self.results)
+        """Rows were re-run, and none differs (but as listed) or has changed inputs."""
+        return bool(self.results) and not self.differing and not self.input_mismatch
 
     def text(self, show: int = 5) -> str:
         """The report's lines for this file (the first ``show`` bad rows in detail)."""
@@ -606,23 +322,41 @@ class FileReport:
         lines = [f"{self.path} ({self.kind}): {self.rows} rows, {self.eligible} eligible, "
                  f"{len(self.results)} re-run: {self.equal} equal ({exact} bit-identical, "
                  f"{self.equal - exact} close), {len(self.differing)} differing, "
+                 f"{len(self.known_differing)} known to differ, "
                  f"{len(self.input_mismatch)} with changed inputs; {self.seconds:.1f} s"]
+        if self.known_differing:
+            lines.append(f"  known to differ ({self.known_why}): lines "
+                         + ", ".join(str(r.line) for r in self.known_differing))
+        gone = sorted((self.known & {r.line for r in self.results})
+                      - {r.line for r in self.known_differing})
+        if gone:  # the ledger is stale: those rows reproduce now
+            lines.append("  listed as known to differ but equal now: lines "
+                         + ", ".join(map(str, gone)))
         if self.equal > exact:
             worst = max(abs(a - b) for r in self.results for _, a, b in r.close)
             lines.append(f"  close: float fields of rows older than {FLOAT_BOUNDARY}, largest "
                          f"difference {worst:.1e} (<= {FLOAT_TOLERANCE:g})")
-        bad = [r for r in self.results if not r.equal]
+        bad = [r for r in self.results if r.inputs or r in self.differing]
         for r in bad[:show]:
             what = "; ".join(r.inputs) if r.inputs else ", ".join(
                 f"{f}: {a!r} -> {b!r}" for f, a, b in r.diffs)
             lines.append(f"  {r.where} {r.label}: {what}" + (f" ({r.note})" if r.note else ""))
         if len(bad) > show:
             lines.append(f"  ... and {len(bad) - show} more")
+        if self.differing:  # what a ledger entry (ShippedFile.known) would list
+            lines.append("  differing lines: " + ", ".join(str(r.line) for r in self.differing))
         return "\n".join(lines)
 
 
+def shipped_entry(path: str | Path) -> ShippedFile | None:
+    """The :data:`SHIPPED_FILES` entry of ``path`` (None: not a shipped file)."""
+    p = Path(path).resolve()
+    return next((f for f in SHIPPED_FILES if (REPO_ROOT / f.path).resolve() == p), None)
+
+
 def check_file(path: str | Path, n: int = DEFAULT_SAMPLE, *, workers: int = 1,
-               progress: bool = False, cover: bool = True) -> FileReport:
+               progress: bool = False, cover: bool = True, strict: bool = False
+               ) -> FileReport:
     """Re-run the fixed sample of ``n`` rows of a rows file and compare them.
 
     Args:
@@ -631,14 +365,18 @@ def check_file(path: str | Path, n: int = DEFAULT_SAMPLE, *, workers: int = 1,
         workers: processes (1: in this process).
         progress: show a progress bar.
         cover: at least one row of every stratum (see :func:`sample_rows`).
+        strict: ignore the file's ledger of known differences (:attr:`ShippedFile.known`).
     """
     from cbfinc.infra.executor import ExecutorSettings, Job, run_job
 
     t0 = time.perf_counter()
     kind, rows = read_shipped(path)
     sample = sample_rows(kind, rows, n, cover=cover)
+    entry = None if strict else shipped_entry(path)
     report = FileReport(str(path), kind, len(rows),
-                        sum(KINDS[kind].eligible(r.row) for r in rows))
+                        sum(KINDS[kind].eligible(r.row) for r in rows),
+                        known=frozenset(entry.known if entry else ()),
+                        known_why=entry.known_why if entry else "")
     got: dict[str, RowResult] = {}
 
     def sink(key: tuple[str, ShippedRow], result: RowResult) -> None:
@@ -668,6 +406,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="processes (default 2; 1: in this process)")
     p.add_argument("--show", type=int, default=5, metavar="K",
                    help="differing rows shown per file (default 5)")
+    p.add_argument("--strict", action="store_true",
+                   help="a row of a file's ledger of known differences fails too")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -691,7 +431,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         for path in paths:
             rep = check_file(path, args.sample, workers=args.workers,
-                             progress=not args.no_progress)
+                             progress=not args.no_progress, strict=args.strict)
             print(rep.text(args.show), flush=True)
             reports.append(rep)
     except (CbfincError, InvalidInputError) as exc:
