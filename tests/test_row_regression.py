@@ -93,6 +93,9 @@ def test_changed_inputs_are_reported_not_skipped(retimed):
         row = dict(item.row, **{name: value})
         res = rr.rerun_row("table1", rr.ShippedRow(item.path, item.line, row))
         assert not res.equal and res.inputs and name.split("_")[0] in res.inputs[0]
+    row = dict(item.row, index=10**6)  # no such problem today
+    res = rr.rerun_row("table1", rr.ShippedRow(item.path, item.line, row))
+    assert not res.equal and "beyond today's set" in res.inputs[0]
 
 
 def test_main_exits_1_on_a_doctored_file_and_0_on_the_shipped_rows(retimed, tmp_path, capsys):

@@ -225,7 +225,8 @@ class RowResult:
     Attributes:
         where: ``FILE:LINE`` of the row; line: its line (from 1).
         label: the trial, in words.
-        inputs: why its inputs no longer match (empty: they match and it was re-run).
+        inputs: why it was not re-run: its inputs no longer match, or the re-run failed
+            (empty: it was re-run).
         diffs: ``(field, shipped, new)`` of the outcome fields that differ.
         close: ``(field, shipped, new)`` of float fields only *close* (see :func:`compare`).
         note: a hint on a difference (e.g. an arena re-run the clock stopped).
@@ -261,15 +262,17 @@ def _label(row: Mapping[str, Any]) -> str:
 def rerun_row(kind: str, item: ShippedRow) -> RowResult:
     """Re-run one shipped row through the code path that wrote it and compare it."""
     t0 = time.perf_counter()
-    inputs, new = rerun(kind, item.row)
+    try:
+        inputs, new = rerun(kind, item.row)
+    except CbfincError as exc:  # e.g. a shipped model missing: reported, the check goes on
+        inputs, new = [f"the re-run failed: {exc}"], None
     diffs, close = compare(kind, item.row, new) if new is not None else ([], [])
     note = ""
     if diffs and kind == "arena" and new is not None and new["stop_reason"] == "time_limit":
         note = (f"the re-run hit the {new['time_limit']} s limit (a slow or busy machine?); "
                 f"the shipped row solved in {item.row['wall_time']:.3f} s")
     return RowResult(item.where, item.line, _label(item.row), tuple(inputs), tuple(diffs),
-                     tuple(close),
-                     note=note, seconds=time.perf_counter() - t0)
+                     tuple(close), note=note, seconds=time.perf_counter() - t0)
 
 
 def _task(key: tuple[str, ShippedRow]) -> RowResult:
@@ -323,7 +326,8 @@ class FileReport:
                  f"{len(self.results)} re-run: {self.equal} equal ({exact} bit-identical, "
                  f"{self.equal - exact} close), {len(self.differing)} differing, "
                  f"{len(self.known_differing)} known to differ, "
-                 f"{len(self.input_mismatch)} with changed inputs; {self.seconds:.1f} s"]
+                 f"{len(self.input_mismatch)} not re-run (changed inputs or an error); "
+                 f"{self.seconds:.1f} s"]
         if self.known_differing:
             lines.append(f"  known to differ ({self.known_why}): lines "
                          + ", ".join(str(r.line) for r in self.known_differing))
