@@ -137,7 +137,18 @@ class ShippedFile:
     known_why: str = ""
 
 
-#: Every shipped rows file. The notes say what was measured on the code of this commit.
+#: Why the ledgers' rows differ (measured: see the entries).
+LEARNED_DRIFT = (
+    "learned-steer trials of a revision before 2026-12-23 whose tree later changes of the "
+    "roll-out and the geometry moved (a few collision checks or tree nodes, a goal distance or "
+    "path duration beyond 1e-6; no success flips). Measured: re-run on the tree of eacda96 "
+    "(2026-12-23 22:05) every listed row of rl, robust, ocbf and families tried already gives "
+    "today's values (none is due to today's refactors); on 38ec885 (2026-12-22 16:43, before "
+    "the GJK observation 62d2268) ocbf:112 and families:4783 give today's values, rl:117, "
+    "rl:118 and robust:108 a third one: the 2026-12-22 compiled motion checks and the "
+    "2026-12-23 GJK observation both moved them (not bisected further)")
+#: Every shipped rows file, with the ledger measured on the code of this commit by
+#: ``python -m cbfinc.experiments.row_regression --strict --show 1000``.
 SHIPPED_FILES: tuple[ShippedFile, ...] = (
     ShippedFile("docs/table1_retimed_rows.jsonl.gz", "table1",
                 "rrt + scbf-rrt, the newest Table I rows (b1061dd)"),
@@ -149,10 +160,15 @@ SHIPPED_FILES: tuple[ShippedFile, ...] = (
                 "docs/table1_retimed_rows.jsonl.gz"),
     ShippedFile("docs/table1_hcbf_rows.jsonl.gz", "table1", "hcbf-rrt (+ rrt, scbf-rrt)"),
     ShippedFile("docs/table1_lidar_rows.jsonl.gz", "table1", "oil-rrt-lidar, orl-rrt(-lidar)"),
-    ShippedFile("docs/table1_ocbf_rows.jsonl.gz", "table1", "ocbf-rrt(-lidar) (+ rrt, scbf-rrt)"),
+    ShippedFile("docs/table1_ocbf_rows.jsonl.gz", "table1", "ocbf-rrt(-lidar) (+ rrt, scbf-rrt)",
+                known=(112, 805, 1795, 1806, 2428, 2888, 3718, 4038, 4112),
+                known_why=LEARNED_DRIFT),
     ShippedFile("docs/table1_oil_rows.jsonl.gz", "table1", "oil-rrt"),
-    ShippedFile("docs/table1_rl_rows.jsonl.gz", "table1", "srl-rrt, sopt-rrt"),
-    ShippedFile("docs/table1_robust_rows.jsonl.gz", "table1", "scbf-rrt-robust"),
+    ShippedFile("docs/table1_rl_rows.jsonl.gz", "table1", "srl-rrt, sopt-rrt",
+                known=(117, 118, 787, 788, 3081, 3082, 4231, 6198, 7520),
+                known_why=LEARNED_DRIFT),
+    ShippedFile("docs/table1_robust_rows.jsonl.gz", "table1", "scbf-rrt-robust",
+                known=(108, 152, 180, 186, 200), known_why=LEARNED_DRIFT),
     ShippedFile("docs/table1_sil_rows.jsonl.gz", "table1", "sil-rrt"),
     ShippedFile("docs/table1_families_rows.jsonl.gz", "table1", "structured families"),
     ShippedFile("docs/table1_families_ocbf_rows.jsonl.gz", "table1",
