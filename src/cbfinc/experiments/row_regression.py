@@ -175,8 +175,14 @@ SHIPPED_FILES: tuple[ShippedFile, ...] = (
     ShippedFile("docs/table1_families_ocbf_rows.jsonl.gz", "table1",
                 "structured families, ocbf-rrt"),
     ShippedFile("docs/arena/arena_100_rows.jsonl.gz", "arena", "arena, 100 hard x 10 planners"),
-    ShippedFile("docs/arena/arena_small_rows.jsonl.gz", "arena", "arena, 20 hard x 10 planners"),
-    ShippedFile("docs/controller_rows.jsonl.gz", "controller", "controller-only (Fig. 6)"),
+    ShippedFile("docs/arena/arena_small_rows.jsonl.gz", "arena", "arena, 20 hard x 10 planners",
+                known=(141, 199), known_why=LEARNED_DRIFT.split(". Measured")[0]
+                + "; today's values are those of docs/arena/arena_100_rows.jsonl.gz (2026-12-24)"),
+    ShippedFile("docs/controller_rows.jsonl.gz", "controller", "controller-only (Fig. 6)",
+                known=(599, 3023, 4202, 4207),
+                known_why="sOpt / sRL roll-outs of 2026-12-20 (626878f) that the later "
+                "geometry changes moved (final goal distance, active fraction; no success or "
+                "collision flips); the LQR and oRL / oIL roll-outs of the sample reproduce"),
 )
 
 
