@@ -87,6 +87,16 @@ def test_a_shipped_row_reproduces_and_a_doctored_one_is_reported(retimed):
     assert {d[0] for d in res.diffs} == {"collision_checks", "stop_reason"}
 
 
+@pytest.mark.parametrize(("name", "field"), [("arena/arena_100_rows.jsonl.gz", "collision_checks"),
+                                           ("controller_rows.jsonl.gz", "n_unsafe")])
+def test_a_doctored_arena_or_controller_row_is_reported(name, field):
+    kind, rows = rr.read_shipped(DOCS / name)
+    item = rr.sample_rows(kind, rows, 1, cover=False)[0]
+    doctored = dict(item.row, **{field: item.row[field] + 1})
+    res = rr.rerun_row(kind, rr.ShippedRow(item.path, item.line, doctored))
+    assert not res.equal and [d[0] for d in res.diffs] == [field]
+
+
 def test_changed_inputs_are_reported_not_skipped(retimed):
     item = _quick_row(retimed, "scbf-rrt")
     for name, value in (("problem_hash", "0123456789abcdef"), ("model_hash", "c2e477cf0a338a81")):
