@@ -39,13 +39,16 @@ Compared fields (:data:`KINDS`; never a clock reading):
 Every field is compared exactly (``==``, NaN equal to NaN): a behaviour-preserving change
 keeps them bit-identical. One measured exception: rows written by a revision older than
 :data:`FLOAT_BOUNDARY` (df528f1, 2026-12-24) carry floats of the geometry before our own GJK
-took over the clearances and distances (809a1dc: the learned steers' observation; df528f1: the
-world's distance queries), and of an earlier round-off change in the goal distance. On those
+took over the clearances and distances (62d2268: the learned steers' observation; df528f1:
+the world's distance queries), of the compiled motion checks of 2026-12-22, and of an earlier
+round-off change in the goal distance. On those
 rows a float field of the kind's ``float_fields`` may differ from today's by at most
-:data:`FLOAT_TOLERANCE` (1e-6, in the field's unit: rad, m or s; measured differences:
-<= 1e-9 for goal distances, <= 4e-7 m for a penetrating controller clearance) and is then
-counted as *close*, not equal; every other field, and every field of a newer row, must be
-bit-identical. Whether a row is older is asked of git (is :data:`FLOAT_BOUNDARY` an ancestor of
+:data:`FLOAT_TOLERANCE` (1e-6, in the field's unit: rad, m or s; the largest such difference
+measured over the full sample is 8.2e-7, round-off 1e-15 for the LQR steer's goal distances)
+and is then counted as *close*, not equal; every other field, and every field of a newer row,
+must be bit-identical. A behaviour-preserving change keeps today's values, so a close row
+stays close; the rows of the newest files (Table I re-timed, the 100-problem arena) get no
+tolerance at all. Whether a row is older is asked of git (is :data:`FLOAT_BOUNDARY` an ancestor of
 the row's ``git_rev``?); without git, a row finished before the boundary commit's time is older.
 
 The inputs of a row are checked before it is re-run: its ``problem_hash`` and ``problem_id``
@@ -65,9 +68,10 @@ Which shipped rows reproduce on today's code is measured, not assumed: :data:`SH
 names each shipped file, and for a file written before a documented change, the *ledger* of
 its sampled rows that differ on today's code (``known``, measured by ``--strict``, with the
 change that explains them in ``known_why``). A listed row is reported as *known to differ*
-and does not fail the check; any other differing row does, and so does a listed row's
-file if it has changed inputs. The ledger is small and each entry is a row of the fixed
-sample (a test checks it), so a refactor that changes any other sampled row is caught.
+and does not fail the check; any other differing row does, and so does any row whose inputs
+changed. The ledger is small (31 of the 1 332 sampled rows of the shipped files) and each
+entry is a row of the fixed sample (a test checks it), so a refactor that changes any other
+sampled row is caught.
 
 Usage::
 
@@ -464,11 +468,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (CbfincError, InvalidInputError) as exc:
         print(f"row_regression: error: {exc}", file=sys.stderr)
         return 2
-    n = sum(len(r.results) for r in reports)
-    eq = sum(r.equal for r in reports)
-    print(f"total: {len(reports)} files, {n} rows re-run, {eq} equal, {n - eq} not; "
-          f"{time.perf_counter() - t0:.1f} s")
-    return 0 if all(r.ok for r in reports) else 1
+    def total(what: str) -> int:
+        return sum(len(getattr(r, what)) for r in reports)
+
+    ok = all(r.ok for r in reports)
+    print(f"total: {len(reports)} files, {total('results')} rows re-run, "
+          f"{sum(r.equal for r in reports)} equal, {total('known_differing')} known to differ, "
+          f"{total('differing')} differing, {total('input_mismatch')} not re-run; "
+          f"{time.perf_counter() - t0:.1f} s: {'PASS' if ok else 'FAIL'}")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
