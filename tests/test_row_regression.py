@@ -112,7 +112,7 @@ def test_main_exits_1_on_a_doctored_file_and_0_on_the_shipped_rows(retimed, tmp_
     rows = [_quick_row(retimed, "rrt").row, _quick_row(retimed, "scbf-rrt").row]
     good = _write(tmp_path / "good.jsonl.gz", rows)
     assert rr.main(["--files", good, "--sample", "2", "--workers", "1", "--no-progress"]) == 0
-    assert "2 re-run: 2 equal (2 bit-identical, 0 close), 0 differing" in capsys.readouterr().out
+    assert "2 sampled: 2 equal (2 bit-identical, 0 close), 0 differing" in capsys.readouterr().out
     bad_rows = copy.deepcopy(rows)
     bad_rows[1]["tree_size"] += 3
     bad = _write(tmp_path / "bad.jsonl.gz", bad_rows)

@@ -350,7 +350,7 @@ class FileReport:
         """The report's lines for this file (the first ``show`` bad rows in detail)."""
         exact = sum(r.exact for r in self.results)
         lines = [f"{self.path} ({self.kind}): {self.rows} rows, {self.eligible} eligible, "
-                 f"{len(self.results)} re-run: {self.equal} equal ({exact} bit-identical, "
+                 f"{len(self.results)} sampled: {self.equal} equal ({exact} bit-identical, "
                  f"{self.equal - exact} close), {len(self.differing)} differing, "
                  f"{len(self.known_differing)} known to differ, "
                  f"{len(self.input_mismatch)} not re-run (changed inputs or an error); "
@@ -472,7 +472,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return sum(len(getattr(r, what)) for r in reports)
 
     ok = all(r.ok for r in reports)
-    print(f"total: {len(reports)} files, {total('results')} rows re-run, "
+    print(f"total: {len(reports)} files, {total('results')} rows sampled, "
           f"{sum(r.equal for r in reports)} equal, {total('known_differing')} known to differ, "
           f"{total('differing')} differing, {total('input_mismatch')} not re-run; "
           f"{time.perf_counter() - t0:.1f} s: {'PASS' if ok else 'FAIL'}")
