@@ -79,28 +79,37 @@ def _arena_warm(robot: str, method: str, difficulty: str, validator: str) -> boo
     return True
 
 
-def _inputs_table1(row: Mapping[str, Any], problem) -> list[str]:
+def _inputs(row: Mapping[str, Any], problem, digest: str, model_now: str | None) -> list[str]:
+    """Why a row's problem (id, ``digest``: today's problem hash) or model (``model_now``:
+    today's model hash) is not today's; empty if both are."""
+    out = []
+    if problem.problem_id != row["problem_id"] or digest != row["problem_hash"]:
+        out.append(f"problem: the row's {row['problem_id']} ({row['problem_hash']}) is not "
+                   f"today's {problem.problem_id} ({digest})")
+    if model_now != row.get("model_hash"):
+        out.append(f"model_hash: the row's {row.get('model_hash')} is not today's {model_now}")
+    return out
+
+
+def _planner_problem(row: Mapping[str, Any]) -> tuple[list[str], Any]:
+    """``(why not, problem)`` of a Table I or arena row: its problem of today's shipped set, or
+    why its inputs are not today's (then no problem)."""
+    ps = _table1_set(row["robot"], row["difficulty"])
+    if row["index"] >= len(ps):
+        return [f"problem: index {row['index']} beyond today's set of {len(ps)}"], None
+    problem = ps[row["index"]]
     from cbfinc.experiments.table1_trials import problem_hash
 
-    out = []
-    if problem.problem_id != row["problem_id"] or problem_hash(problem) != row["problem_hash"]:
-        out.append(f"problem: the row's {row['problem_id']} ({row['problem_hash']}) is not "
-                   f"today's {problem.problem_id} ({problem_hash(problem)})")
-    now = _planner_model_hash(row["method"], row["robot"])
-    if now != row.get("model_hash"):
-        out.append(f"model_hash: the row's {row.get('model_hash')} is not today's {now}")
-    return out
+    bad = _inputs(row, problem, problem_hash(problem),
+                  _planner_model_hash(row["method"], row["robot"]))
+    return bad, None if bad else problem
 
 
 def _rerun_table1(row: Mapping[str, Any]) -> tuple[list[str], dict[str, Any] | None]:
     from cbfinc.experiments.table1_rows import Trial
     from cbfinc.experiments.table1_trials import run_trial
 
-    ps = _table1_set(row["robot"], row["difficulty"])
-    if row["index"] >= len(ps):
-        return [f"problem: index {row['index']} beyond today's set of {len(ps)}"], None
-    problem = ps[row["index"]]
-    bad = _inputs_table1(row, problem)
+    bad, problem = _planner_problem(row)
     if bad:
         return bad, None
     trial = Trial(row["robot"], row["difficulty"], row["index"], row["method"], row["seed"])
@@ -112,11 +121,7 @@ def _rerun_table1(row: Mapping[str, Any]) -> tuple[list[str], dict[str, Any] | N
 def _rerun_arena(row: Mapping[str, Any]) -> tuple[list[str], dict[str, Any] | None]:
     from cbfinc.experiments.arena import ArenaTrial, run_trial
 
-    ps = _table1_set(row["robot"], row["difficulty"])
-    if row["index"] >= len(ps):
-        return [f"problem: index {row['index']} beyond today's set of {len(ps)}"], None
-    problem = ps[row["index"]]
-    bad = _inputs_table1(row, problem)
+    bad, problem = _planner_problem(row)
     if bad:
         return bad, None
     _arena_warm(row["robot"], row["method"], row["difficulty"], row["validator"])
@@ -138,13 +143,8 @@ def _rerun_controller(row: Mapping[str, Any]) -> tuple[list[str], dict[str, Any]
     if row["index"] >= len(ps):
         return [f"problem: index {row['index']} beyond today's set of {len(ps)}"], None
     problem = ps[row["index"]]
-    bad = []
-    if problem.problem_id != row["problem_id"] or problem_hash(problem) != row["problem_hash"]:
-        bad.append(f"problem: the row's {row['problem_id']} ({row['problem_hash']}) is not "
-                   f"today's {problem.problem_id} ({problem_hash(problem)})")
-    now = _controller_model_hash(row["variant"], row["robot"])
-    if now != row.get("model_hash"):
-        bad.append(f"model_hash: the row's {row.get('model_hash')} is not today's {now}")
+    bad = _inputs(row, problem, problem_hash(problem),
+                  _controller_model_hash(row["variant"], row["robot"]))
     if bad:
         return bad, None
     trial = ControllerTrial(row["robot"], row["setting"], row["index"], row["variant"],
