@@ -16,7 +16,7 @@ import pytest
 
 from cbfinc.experiments import row_regression as rr
 
-DOCS = rr.REPO_ROOT / "docs"
+DOCS = rr.REPO_ROOT / "data"  # the shipped row files
 RETIMED = DOCS / "table1_retimed_rows.jsonl.gz"
 
 
@@ -163,9 +163,9 @@ def _check_sample(f: rr.ShippedFile) -> None:
 
 
 # the three smallest files here; every file in the slow test (reading them all takes ~10 s)
-@pytest.mark.parametrize("path", ["docs/table1_robust_rows.jsonl.gz",
-                                  "docs/arena/arena_small_rows.jsonl.gz",
-                                  "docs/table1_families_ocbf_rows.jsonl.gz"])
+@pytest.mark.parametrize("path", ["data/table1_robust_rows.jsonl.gz",
+                                  "data/arena/arena_small_rows.jsonl.gz",
+                                  "data/table1_families_ocbf_rows.jsonl.gz"])
 def test_the_sample_is_fixed_spread_and_large_enough(path):
     _check_sample(next(f for f in rr.SHIPPED_FILES if f.path == path))
 

@@ -8,13 +8,13 @@ outcome fields with the shipped ones.
 
 Which code path re-runs a row (the row's ``format`` decides):
 
-* ``cbfinc.table1_row`` (docs/table1_*rows.jsonl.gz, the structured families included):
+* ``cbfinc.table1_row`` (data/table1_*rows.jsonl.gz, the structured families included):
   :func:`cbfinc.experiments.table1_trials.run_trial` on the shipped problem set, with the row's
   ``validator`` (what ``cbfinc bench table1`` and ``cbfinc view --row`` run);
-* ``cbfinc.arena_row`` (docs/arena/*_rows.jsonl.gz): :func:`cbfinc.experiments.arena.run_trial`
+* ``cbfinc.arena_row`` (data/arena/*_rows.jsonl.gz): :func:`cbfinc.experiments.arena.run_trial`
   with the row's budgets, after one untimed warm-up plan per (robot, method) in each worker,
   as ``cbfinc bench arena`` does;
-* ``cbfinc.controller_row`` (docs/controller_rows.jsonl.gz):
+* ``cbfinc.controller_row`` (data/controller_rows.jsonl.gz):
   :func:`cbfinc.experiments.controller_bench.run_trial` with the row's protocol.
 
 Compared fields (:data:`KINDS`; never a clock reading):
@@ -154,35 +154,35 @@ LEARNED_DRIFT = (
 #: Every shipped rows file, with the ledger measured on the code of this commit by
 #: ``python -m cbfinc.experiments.row_regression --strict --show 1000``.
 SHIPPED_FILES: tuple[ShippedFile, ...] = (
-    ShippedFile("docs/table1_retimed_rows.jsonl.gz", "table1",
+    ShippedFile("data/table1_retimed_rows.jsonl.gz", "table1",
                 "rrt + scbf-rrt, the newest Table I rows (b1061dd)"),
-    ShippedFile("docs/table1_rows.jsonl.gz", "table1", "rrt + scbf-rrt, the full Table I",
+    ShippedFile("data/table1_rows.jsonl.gz", "table1", "rrt + scbf-rrt, the full Table I",
                 superseded="its scbf-rrt rows were planned with the sCBF models before their "
                 "retraining (model_hash c2e477cf0a338a81 / 22ef58db86f1bb00, today "
                 "e1b30d3172dcc835 / 6f568e805c756cad): they cannot be re-run; the same rrt and "
                 "scbf-rrt trials (first 400 + 400 x 3 seeds) are re-timed on today's models in "
-                "docs/table1_retimed_rows.jsonl.gz"),
-    ShippedFile("docs/table1_hcbf_rows.jsonl.gz", "table1", "hcbf-rrt (+ rrt, scbf-rrt)"),
-    ShippedFile("docs/table1_lidar_rows.jsonl.gz", "table1", "oil-rrt-lidar, orl-rrt(-lidar)"),
-    ShippedFile("docs/table1_ocbf_rows.jsonl.gz", "table1", "ocbf-rrt(-lidar) (+ rrt, scbf-rrt)",
+                "data/table1_retimed_rows.jsonl.gz"),
+    ShippedFile("data/table1_hcbf_rows.jsonl.gz", "table1", "hcbf-rrt (+ rrt, scbf-rrt)"),
+    ShippedFile("data/table1_lidar_rows.jsonl.gz", "table1", "oil-rrt-lidar, orl-rrt(-lidar)"),
+    ShippedFile("data/table1_ocbf_rows.jsonl.gz", "table1", "ocbf-rrt(-lidar) (+ rrt, scbf-rrt)",
                 known=(112, 805, 1795, 1806, 2428, 2888, 3718, 4038, 4112),
                 known_why=LEARNED_DRIFT),
-    ShippedFile("docs/table1_oil_rows.jsonl.gz", "table1", "oil-rrt"),
-    ShippedFile("docs/table1_rl_rows.jsonl.gz", "table1", "srl-rrt, sopt-rrt",
+    ShippedFile("data/table1_oil_rows.jsonl.gz", "table1", "oil-rrt"),
+    ShippedFile("data/table1_rl_rows.jsonl.gz", "table1", "srl-rrt, sopt-rrt",
                 known=(117, 118, 787, 788, 3081, 3082, 4231, 6198, 7520),
                 known_why=LEARNED_DRIFT),
-    ShippedFile("docs/table1_robust_rows.jsonl.gz", "table1", "scbf-rrt-robust",
+    ShippedFile("data/table1_robust_rows.jsonl.gz", "table1", "scbf-rrt-robust",
                 known=(108, 152, 180, 186, 200), known_why=LEARNED_DRIFT),
-    ShippedFile("docs/table1_sil_rows.jsonl.gz", "table1", "sil-rrt"),
-    ShippedFile("docs/table1_families_rows.jsonl.gz", "table1", "structured families",
+    ShippedFile("data/table1_sil_rows.jsonl.gz", "table1", "sil-rrt"),
+    ShippedFile("data/table1_families_rows.jsonl.gz", "table1", "structured families",
                 known=(4783, 6435), known_why=LEARNED_DRIFT),
-    ShippedFile("docs/table1_families_ocbf_rows.jsonl.gz", "table1",
+    ShippedFile("data/table1_families_ocbf_rows.jsonl.gz", "table1",
                 "structured families, ocbf-rrt"),
-    ShippedFile("docs/arena/arena_100_rows.jsonl.gz", "arena", "arena, 100 hard x 10 planners"),
-    ShippedFile("docs/arena/arena_small_rows.jsonl.gz", "arena", "arena, 20 hard x 10 planners",
+    ShippedFile("data/arena/arena_100_rows.jsonl.gz", "arena", "arena, 100 hard x 10 planners"),
+    ShippedFile("data/arena/arena_small_rows.jsonl.gz", "arena", "arena, 20 hard x 10 planners",
                 known=(141, 199), known_why=LEARNED_DRIFT.split(". Measured")[0]
-                + "; today's values are those of docs/arena/arena_100_rows.jsonl.gz (2026-12-24)"),
-    ShippedFile("docs/controller_rows.jsonl.gz", "controller", "controller-only (Fig. 6)",
+                + "; today's values are those of data/arena/arena_100_rows.jsonl.gz (2026-12-24)"),
+    ShippedFile("data/controller_rows.jsonl.gz", "controller", "controller-only (Fig. 6)",
                 known=(599, 3023, 4202, 4207),
                 known_why="sOpt / sRL roll-outs of 2026-12-20 (626878f) that the later "
                 "geometry changes moved (final goal distance, active fraction; no success or "
