@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from cbfinc.cli import runs
-from cbfinc.cli._args import _int_arg, _path_arg
+from cbfinc.cli._args import _int_arg
 from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 from cbfinc.methods import ARENA_METHODS, METHODS
 
@@ -16,10 +16,9 @@ from cbfinc.methods import ARENA_METHODS, METHODS
 def register(bsub: argparse._SubParsersAction) -> None:
     """Register ``bench arena`` on the bench subparsers ``bsub``."""
     integer = _int_arg()  # ranges are checked by the settings each value goes to
-    ar = bsub.add_parser("arena", help="planner arena: success rate against wall-clock "
-                         "budget for every planner (parallel, resumable; rows.jsonl + "
-                         "arena.md/.csv/.png)")
-    ar.add_argument("--robots", default="panda,magician", help="comma-separated robot names")
+    ar = runs._bench_parser(bsub, "arena", "planner arena: success rate against wall-clock "
+                            "budget for every planner (parallel, resumable; rows.jsonl + "
+                            "arena.md/.csv/.png)", robots="panda,magician", func=_cmd_bench_arena)
     ar.add_argument("--methods", default=",".join(ARENA_METHODS),
                     help=f"comma-separated: {', '.join(METHODS)} "
                          f"(default {','.join(ARENA_METHODS)})")
@@ -33,13 +32,7 @@ def register(bsub: argparse._SubParsersAction) -> None:
                     help="the shipped problem set (default hard)")
     ar.add_argument("--validator", default="discrete",
                     help="RRT methods' edge validator: discrete (default) or certified")
-    runs._add_executor_args(ar)
-    ar.add_argument("--out", default="runs/arena", type=_path_arg,
-                    help="folder of rows.jsonl and the report")
-    ar.add_argument("--report-only", action="store_true",
-                    help="only rebuild the report from OUT/rows.jsonl")
-    ar.add_argument("--quiet", action="store_true", help="no progress bar")
-    ar.set_defaults(func=_cmd_bench_arena)
+    runs._add_bench_run_args(ar, out="runs/arena")
 
 
 def _cmd_bench_arena(args: argparse.Namespace) -> int:
@@ -53,8 +46,8 @@ def _cmd_bench_arena(args: argparse.Namespace) -> int:
             limit=args.limit, difficulty=args.difficulty, validator=args.validator)
         run = run_arena(settings, out, progress=not args.quiet,
                         executor=_executor_settings(args))
-        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
-              f"(problems per set: {run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
+        print(f"{runs._trials_done(run)}(problems per set: {run.set_sizes}; "
+              f"{run.wall_time:.1f} s); rows in {run.path}")
         return run.rows
 
     return _bench(args, run_bench, ARENA_ROWS, "--report-only: no rows in {}", arena_report)

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from cbfinc.cli import runs
-from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
+from cbfinc.cli._args import _float_arg, _int_arg
 from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 from cbfinc.experiments.controller_variants import VARIANT_NAMES
 
@@ -16,10 +16,9 @@ from cbfinc.experiments.controller_variants import VARIANT_NAMES
 def register(bsub: argparse._SubParsersAction) -> None:
     """Register ``bench controller`` on the bench subparsers ``bsub``."""
     integer = _int_arg()  # ranges are checked by the settings each value goes to
-    bc = bsub.add_parser("controller", help="Fig. 6: controllers alone, no planner, static and "
-                         "moving scenes (parallel, resumable; rows.jsonl + controller.md/.csv/"
-                         ".png)")
-    bc.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
+    bc = runs._bench_parser(bsub, "controller", "Fig. 6: controllers alone, no planner, static and "
+                            "moving scenes (parallel, resumable; rows.jsonl + controller.md/.csv/"
+                            ".png)", robots="magician,panda", func=_cmd_bench_controller)
     bc.add_argument("--settings", default="static,moving",
                     help="comma-separated: static (full observation), moving (boxes at "
                          "0.03 m/s; oCBF with LiDAR)")
@@ -44,15 +43,10 @@ def register(bsub: argparse._SubParsersAction) -> None:
     bc.add_argument("--stop-at-collision", action="store_true",
                     help="end an episode at its first unsafe state (default: go on, for the "
                          "per-state safety rate)")
-    runs._add_executor_args(bc)
-    bc.add_argument("--problem-dir", default=None, type=_path_arg,
-                    help="folder of {robot}.npz controller sets (default: the shipped ones)")
-    bc.add_argument("--out", default="runs/bench_controller", type=_path_arg,
-                    help="folder of rows.jsonl and the report (default runs/bench_controller)")
-    bc.add_argument("--report-only", action="store_true",
-                    help="only rebuild the report from OUT/rows.jsonl")
-    bc.add_argument("--quiet", action="store_true", help="no progress bar")
-    bc.set_defaults(func=_cmd_bench_controller)
+    runs._add_bench_run_args(bc, out="runs/bench_controller",
+                             out_help="folder of rows.jsonl and the report "
+                                      "(default runs/bench_controller)",
+                             problem_sets="{robot}.npz controller sets")
 
 
 def _cmd_bench_controller(args: argparse.Namespace) -> int:
@@ -77,9 +71,8 @@ def _cmd_bench_controller(args: argparse.Namespace) -> int:
         )
         run = run_controller_bench(settings, out, progress=not args.quiet,
                                    executor=_executor_settings(args))
-        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
-              f"(variants {', '.join(settings.variants)}; problems per robot: "
-              f"{run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
+        print(f"{runs._trials_done(run)}(variants {', '.join(settings.variants)}; "
+              f"problems per robot: {run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
         return run.rows
 
     return _bench(args, run_bench, CONTROLLER_ROWS,

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from cbfinc.cli import runs
-from cbfinc.cli._args import _int_arg, _path_arg
+from cbfinc.cli._args import _int_arg
 from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 from cbfinc.methods import TABLE1_METHODS
 
@@ -16,9 +16,9 @@ from cbfinc.methods import TABLE1_METHODS
 def register(bsub: argparse._SubParsersAction) -> None:
     """Register ``bench table1`` on the bench subparsers ``bsub``."""
     integer = _int_arg()  # ranges are checked by the settings each value goes to
-    t1 = bsub.add_parser("table1", help="Table I: RRT vs sCBF-INC-RRT on the easy/hard sets "
-                         "(parallel, resumable; rows.jsonl + table1.md/.csv/.png)")
-    t1.add_argument("--robots", default="magician,panda", help="comma-separated robot names")
+    t1 = runs._bench_parser(bsub, "table1", "Table I: RRT vs sCBF-INC-RRT on the easy/hard sets "
+                            "(parallel, resumable; rows.jsonl + table1.md/.csv/.png)",
+                            robots="magician,panda", func=_cmd_bench_table1)
     t1.add_argument("--difficulties", default="easy,hard",
                     help="comma-separated problem sets: easy, hard, structured families "
                          "(shelf, cage, table, wall, pile) or FAMILY-tune (default easy,hard)")
@@ -28,15 +28,7 @@ def register(bsub: argparse._SubParsersAction) -> None:
     t1.add_argument("--limit", type=integer, default=None,
                     help="only the first N problems of each set (default: all)")
     t1.add_argument("--validator", default="discrete", help="discrete (default) or certified")
-    runs._add_executor_args(t1)
-    t1.add_argument("--problem-dir", default=None, type=_path_arg,
-                    help="folder of {robot}_{set}.npz sets (default: the shipped ones)")
-    t1.add_argument("--out", default="runs/table1", type=_path_arg,
-                    help="folder of rows.jsonl and the report")
-    t1.add_argument("--report-only", action="store_true",
-                    help="only rebuild the report from OUT/rows.jsonl")
-    t1.add_argument("--quiet", action="store_true", help="no progress bar")
-    t1.set_defaults(func=_cmd_bench_table1)
+    runs._add_bench_run_args(t1, out="runs/table1", problem_sets="{robot}_{set}.npz sets")
 
 
 def _cmd_bench_table1(args: argparse.Namespace) -> int:
@@ -51,8 +43,7 @@ def _cmd_bench_table1(args: argparse.Namespace) -> int:
         )
         executor = _executor_settings(args)
         run = table1.run_table1(settings, out, progress=not args.quiet, executor=executor)
-        print(f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
-              f"(problems per set: {run.set_sizes}); rows in {run.path}")
+        print(f"{runs._trials_done(run)}(problems per set: {run.set_sizes}); rows in {run.path}")
         return run.rows
 
     return _bench(args, run_bench, TABLE1_ROWS, "--report-only: no rows in {}", table1)

@@ -10,7 +10,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
-from cbfinc.cli._args import _MAX_WORKERS, _int_arg, _int_list, _nonempty_arg
+from cbfinc.cli._args import _MAX_WORKERS, _int_arg, _int_list, _nonempty_arg, _path_arg
 from cbfinc.errors import InvalidInputError
 
 if TYPE_CHECKING:
@@ -26,6 +26,38 @@ def _add_executor_args(sp: argparse.ArgumentParser) -> None:
                     help="Ray cluster to join (with --executor ray; default: start a local one)")
     sp.add_argument("--workers", type=_int_arg(1, _MAX_WORKERS), default=2,
                     help="worker processes or Ray actors (default 2; local 1: in this process)")
+
+
+def _bench_parser(bsub: argparse._SubParsersAction, name: str, help: str, *,
+                  robots: str, func: Callable[[argparse.Namespace], int]
+                  ) -> argparse.ArgumentParser:
+    """The parser of ``bench NAME`` (``table1``, ``arena``, ``controller``), running ``func``,
+    with the first option they share: ``--robots``, a comma list (default ``robots``)."""
+    sp = bsub.add_parser(name, help=help)
+    sp.add_argument("--robots", default=robots, help="comma-separated robot names")
+    sp.set_defaults(func=func)
+    return sp
+
+
+def _add_bench_run_args(sp: argparse.ArgumentParser, *, out: str,
+                        out_help: str = "folder of rows.jsonl and the report",
+                        problem_sets: str | None = None) -> None:
+    """The options that close ``bench table1``, ``arena`` and ``controller``: the executor's,
+    ``--problem-dir`` (only where ``problem_sets`` names the files such a folder holds),
+    ``--out`` (default ``out``), ``--report-only`` and ``--quiet``."""
+    _add_executor_args(sp)
+    if problem_sets is not None:
+        sp.add_argument("--problem-dir", default=None, type=_path_arg,
+                        help=f"folder of {problem_sets} (default: the shipped ones)")
+    sp.add_argument("--out", default=out, type=_path_arg, help=out_help)
+    sp.add_argument("--report-only", action="store_true",
+                    help="only rebuild the report from OUT/rows.jsonl")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _trials_done(run: Any) -> str:
+    """The start of the line a bench prints after its run: trials run, skipped, of how many."""
+    return f"{run.n_new} trials run, {run.n_skipped} already done, of {run.n_trials} "
 
 
 def _executor_settings(args: argparse.Namespace):
