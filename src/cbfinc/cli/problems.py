@@ -167,6 +167,12 @@ def _cmd_problems_families(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_family_args(sp: argparse.ArgumentParser, family_help: str) -> None:
+    """``--family`` (help ``family_help``) and ``--tune`` of ``problems generate`` and ``show``."""
+    sp.add_argument("--family", default=None, help=family_help)
+    sp.add_argument("--tune", action="store_true", help="with --family: the tuning set")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Register ``problems`` and its actions (generate, show, families, grade) on the command
     subparsers ``sub``."""
@@ -179,10 +185,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--robot", required=True)
     g.add_argument("--n-easy", type=integer, default=1000)
     g.add_argument("--n-hard", type=integer, default=1000)
-    g.add_argument("--family", default=None,
-                   help="a structured scene family (see `cbfinc problems families`): generate "
-                        "its test set (or with --tune its tuning set) instead of easy/hard")
-    g.add_argument("--tune", action="store_true", help="with --family: the tuning set")
+    _add_family_args(g, "a structured scene family (see `cbfinc problems families`): "
+                        "generate its test set (or with --tune its tuning set) instead of "
+                        "easy/hard")
     g.add_argument("--n", type=integer, default=None,
                    help="with --family: problems in the set (default 200, tuning 100)")
     runs._add_executor_args(g)
@@ -195,10 +200,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     sh.add_argument("--robot", default="panda")
     sh.add_argument("--difficulty", default="hard",
                     help="the set: easy, hard (default), a family or FAMILY-tune")
-    sh.add_argument("--family", default=None,
-                    help="a structured family's test set (shelf, cage, table, wall, pile); "
+    _add_family_args(sh, "a structured family's test set (shelf, cage, table, wall, pile); "
                          "with --tune its tuning set; `problems families` lists them")
-    sh.add_argument("--tune", action="store_true", help="with --family: the tuning set")
     sh.add_argument("--file", default=None, type=_path_arg,
                     help="a problem-set .npz instead of a shipped one")
     sh.add_argument("--index", type=integer, default=None)
