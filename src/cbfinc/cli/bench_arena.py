@@ -8,26 +8,23 @@ from pathlib import Path
 from typing import Any
 
 from cbfinc.cli import runs
-from cbfinc.cli._args import _int_arg
 from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 from cbfinc.methods import ARENA_METHODS, METHODS
 
 
 def register(bsub: argparse._SubParsersAction) -> None:
     """Register ``bench arena`` on the bench subparsers ``bsub``."""
-    integer = _int_arg()  # ranges are checked by the settings each value goes to
     ar = runs._bench_parser(bsub, "arena", "planner arena: success rate against wall-clock "
                             "budget for every planner (parallel, resumable; rows.jsonl + "
                             "arena.md/.csv/.png)", robots="panda,magician", func=_cmd_bench_arena)
     ar.add_argument("--methods", default=",".join(ARENA_METHODS),
                     help=f"comma-separated: {', '.join(METHODS)} "
                          f"(default {','.join(ARENA_METHODS)})")
-    ar.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
+    runs._add_seeds_arg(ar)
     ar.add_argument("--budgets", default="0.05:20:12",
                     help="wall-clock budgets [s]: LOW:HIGH:N log-spaced, or a comma list; "
                          "each run's time limit is the largest (default 0.05:20:12)")
-    ar.add_argument("--limit", type=integer, default=None,
-                    help="only the first N problems of each robot's set (default: all)")
+    runs._add_limit_arg(ar, "each robot's set")
     ar.add_argument("--set", dest="difficulty", default="hard",
                     help="the shipped problem set (default hard)")
     ar.add_argument("--validator", default="discrete",

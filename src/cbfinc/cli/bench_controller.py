@@ -26,10 +26,8 @@ def register(bsub: argparse._SubParsersAction) -> None:
                     help="comma-separated controller variants: "
                          f"{', '.join(VARIANT_NAMES)} (default: all this build can run, per "
                          "robot)")
-    bc.add_argument("--seeds", default="0,1,2",
-                    help="comma-separated seeds (each perturbs the start; default 0,1,2)")
-    bc.add_argument("--limit", type=integer, default=None,
-                    help="only the first N problems of each robot's set (default: all 1000)")
+    runs._add_seeds_arg(bc, "comma-separated seeds (each perturbs the start; default 0,1,2)")
+    runs._add_limit_arg(bc, "each robot's set", "all 1000")
     bc.add_argument("--horizon", type=integer, default=600, help="control steps (default 600)")
     bc.add_argument("--goal-tolerance", type=_float_arg, default=0.2,
                     help="goal reached at ||q - goal||_2 <= this [rad] (default 0.2)")

@@ -8,14 +8,12 @@ from pathlib import Path
 from typing import Any
 
 from cbfinc.cli import runs
-from cbfinc.cli._args import _int_arg
 from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 from cbfinc.methods import TABLE1_METHODS
 
 
 def register(bsub: argparse._SubParsersAction) -> None:
     """Register ``bench table1`` on the bench subparsers ``bsub``."""
-    integer = _int_arg()  # ranges are checked by the settings each value goes to
     t1 = runs._bench_parser(bsub, "table1", "Table I: RRT vs sCBF-INC-RRT on the easy/hard sets "
                             "(parallel, resumable; rows.jsonl + table1.md/.csv/.png)",
                             robots="magician,panda", func=_cmd_bench_table1)
@@ -24,9 +22,8 @@ def register(bsub: argparse._SubParsersAction) -> None:
                          "(shelf, cage, table, wall, pile) or FAMILY-tune (default easy,hard)")
     t1.add_argument("--methods", default="rrt,scbf-rrt",
                     help=f"comma-separated: {', '.join(TABLE1_METHODS)}")
-    t1.add_argument("--seeds", default="0,1,2", help="comma-separated planner seeds")
-    t1.add_argument("--limit", type=integer, default=None,
-                    help="only the first N problems of each set (default: all)")
+    runs._add_seeds_arg(t1)
+    runs._add_limit_arg(t1, "each set")
     t1.add_argument("--validator", default="discrete", help="discrete (default) or certified")
     runs._add_bench_run_args(t1, out="runs/table1", problem_sets="{robot}_{set}.npz sets")
 

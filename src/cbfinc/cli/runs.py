@@ -39,6 +39,19 @@ def _bench_parser(bsub: argparse._SubParsersAction, name: str, help: str, *,
     return sp
 
 
+def _add_seeds_arg(sp: argparse.ArgumentParser,
+                   help: str = "comma-separated planner seeds") -> None:
+    """``--seeds`` of a bench command: a comma list, default 0,1,2."""
+    sp.add_argument("--seeds", default="0,1,2", help=help)
+
+
+def _add_limit_arg(sp: argparse.ArgumentParser, of: str, default: str = "all") -> None:
+    """``--limit`` N of a bench command: only the first N problems ``of`` each set (its range
+    is checked by the settings it goes to)."""
+    sp.add_argument("--limit", type=_int_arg(), default=None,
+                    help=f"only the first N problems of {of} (default: {default})")
+
+
 def _add_bench_run_args(sp: argparse.ArgumentParser, *, out: str,
                         out_help: str = "folder of rows.jsonl and the report",
                         problem_sets: str | None = None) -> None:
