@@ -12,11 +12,11 @@ from cbfinc.cli.runs import _ints, _names
 
 def register(bsub: argparse._SubParsersAction) -> None:
     """Register ``bench combine`` on the bench subparsers ``bsub``."""
-    integer = _int_arg()  # ranges are checked by the function each value goes to
     c = bsub.add_parser("combine", help="one Table I report from the rows files of "
                         "several runs: the first row of each trial kept (table1.md/.csv/.png)")
     c.add_argument("--rows", required=True, help="comma-separated rows files (.jsonl[.gz])")
-    c.add_argument("--limit", type=integer, default=None, help="first N problems of each set")
+    c.add_argument("--limit", type=_int_arg(), default=None,  # range checked by combine_report
+                   help="first N problems of each set")
     c.add_argument("--seeds", default=None, help="comma-separated seeds (default: all)")
     c.add_argument("--methods", default=None, help="comma-separated methods (default: all)")
     c.add_argument("--baseline", default="rrt", help="the method the others are compared with "

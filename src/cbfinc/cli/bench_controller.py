@@ -12,6 +12,16 @@ from cbfinc.cli._args import _float_arg, _int_arg
 from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 from cbfinc.experiments.controller_variants import VARIANT_NAMES
 
+#: The episode protocol's real-valued options (flag, default, help), in the order --help lists
+#: them (the handler passes them on to EpisodeProtocol).
+_PROTOCOL_FLOATS: tuple[tuple[str, float, str], ...] = (
+    ("--goal-tolerance", 0.2, "goal reached at ||q - goal||_2 <= this [rad] (default 0.2)"),
+    ("--margin", 0.0, "a state is unsafe below this scene distance [m] (default 0: contact)"),
+    ("--start-noise", 0.02, "per-joint uniform start perturbation drawn from the seed [rad] "
+                            "(default 0.02)"),
+    ("--action-noise", 0.0, "per-joint uniform action noise, fraction of u_max (default 0)"),
+)
+
 
 def register(bsub: argparse._SubParsersAction) -> None:
     """Register ``bench controller`` on the bench subparsers ``bsub``."""
@@ -29,15 +39,8 @@ def register(bsub: argparse._SubParsersAction) -> None:
     runs._add_seeds_arg(bc, "comma-separated seeds (each perturbs the start; default 0,1,2)")
     runs._add_limit_arg(bc, "each robot's set", "all 1000")
     bc.add_argument("--horizon", type=integer, default=600, help="control steps (default 600)")
-    bc.add_argument("--goal-tolerance", type=_float_arg, default=0.2,
-                    help="goal reached at ||q - goal||_2 <= this [rad] (default 0.2)")
-    bc.add_argument("--margin", type=_float_arg, default=0.0,
-                    help="a state is unsafe below this scene distance [m] (default 0: contact)")
-    bc.add_argument("--start-noise", type=_float_arg, default=0.02,
-                    help="per-joint uniform start perturbation drawn from the seed [rad] "
-                         "(default 0.02)")
-    bc.add_argument("--action-noise", type=_float_arg, default=0.0,
-                    help="per-joint uniform action noise, fraction of u_max (default 0)")
+    for flag, default, text in _PROTOCOL_FLOATS:
+        bc.add_argument(flag, type=_float_arg, default=default, help=text)
     bc.add_argument("--stop-at-collision", action="store_true",
                     help="end an episode at its first unsafe state (default: go on, for the "
                          "per-state safety rate)")
