@@ -125,6 +125,92 @@ def _srdf_disabled_pairs(srdf_text: str) -> set[frozenset[str]]:
     return pairs
 
 
+def _check_joints(model: pin.Model, name: str) -> None:
+    """Refuse a model with any joint other than revolute or prismatic (RobotModelError)."""
+    if model.nq != model.nv:
+        raise RobotModelError(
+            f"robot '{name}' has joints with nq != nv (continuous/spherical/floating); "
+            "only revolute and prismatic joints are supported"
+        )
+    for j in range(1, model.njoints):
+        shortname = model.joints[j].shortname()
+        if not (_is_revolute(shortname) or _is_prismatic(shortname)):
+            raise RobotModelError(
+                f"joint '{model.names[j]}' of robot '{name}' has type {shortname}; only "
+                "revolute and prismatic joints are supported"
+            )
+
+
+def _velocity_bounds(u_max: np.ndarray, n_dof: int, name: str) -> np.ndarray:
+    """``u_max`` as an (n_dof,) float array of positive velocity bounds [rad/s or m/s]."""
+    u = np.asarray(u_max, dtype=float)
+    if u.shape != (n_dof,) or not np.all(u > 0):
+        raise RobotModelError(
+            f"robot '{name}': velocity bounds must be {n_dof} positive numbers, "
+            f"got {u.tolist()}"
+        )
+    return u
+
+
+def _acceleration_bounds(a_max: np.ndarray | None, n_dof: int, name: str) -> np.ndarray | None:
+    """``a_max`` as a read-only (n_dof,) array of finite positive acceleration bounds
+    [rad/s^2 or m/s^2], or None where none are given."""
+    if a_max is None:
+        return None
+    a = np.asarray(a_max, dtype=float)
+    if a.shape != (n_dof,) or not np.all(np.isfinite(a)) or not np.all(a > 0):
+        raise RobotModelError(
+            f"robot '{name}': acceleration bounds must be {n_dof} finite positive "
+            f"numbers, got {np.ravel(a).tolist()}"
+        )
+    a.flags.writeable = False
+    return a
+
+
+def _collision_bodies(model: pin.Model, collision_model: pin.GeometryModel,
+                      name: str) -> tuple[CollisionBody, ...]:
+    """The convex collision bodies of ``collision_model``, in its geometry order, with their
+    points and bounding spheres in their joint's frame (RobotModelError where there are none)."""
+    bodies = []
+    for go in collision_model.geometryObjects:
+        shape = _convexify(go.geometry)
+        local_pts = _shape_points(shape)
+        M = go.placement.homogeneous
+        pts = local_pts @ M[:3, :3].T + M[:3, 3]
+        center, radius = _bounding_sphere(pts)
+        link = model.frames[go.parentFrame].name
+        bodies.append(
+            CollisionBody(
+                name=go.name,
+                link=link,
+                joint=int(go.parentJoint),
+                shape=shape,
+                placement=M.copy(),
+                sphere_center=center,
+                sphere_radius=radius,
+                points=pts,
+            )
+        )
+    if not bodies:
+        raise RobotModelError(f"robot '{name}' has no collision geometry")
+    return tuple(bodies)
+
+
+def _self_pairs(bodies: tuple[CollisionBody, ...],
+                disabled_link_pairs: set[frozenset[str]]) -> np.ndarray:
+    """(P, 2) indices of the body pairs checked for self-collision: bodies on different
+    joints whose links' pair the SRDF does not disable."""
+    pairs = []
+    for i in range(len(bodies)):
+        for k in range(i + 1, len(bodies)):
+            a, b = bodies[i], bodies[k]
+            # bodies on the same joint never move relative to each other
+            if a.joint == b.joint or frozenset((a.link, b.link)) in disabled_link_pairs:
+                continue
+            pairs.append((i, k))
+    return np.array(pairs, dtype=int).reshape(-1, 2)
+
+
 class Robot:
     """A fixed-base serial arm with joint limits, velocity bounds and convex collision bodies.
 
@@ -167,63 +253,17 @@ class Robot:
         self.model = model
         self.data = model.createData()
         self.n_dof = model.nq
-        if model.nq != model.nv:
-            raise RobotModelError(
-                f"robot '{name}' has joints with nq != nv (continuous/spherical/floating); "
-                "only revolute and prismatic joints are supported"
-            )
-        for j in range(1, model.njoints):
-            shortname = model.joints[j].shortname()
-            if not (_is_revolute(shortname) or _is_prismatic(shortname)):
-                raise RobotModelError(
-                    f"joint '{model.names[j]}' of robot '{name}' has type {shortname}; only "
-                    "revolute and prismatic joints are supported"
-                )
+        _check_joints(model, name)
         self.joint_names = tuple(model.names[j] for j in range(1, model.njoints))
         self.lower = np.array(model.lowerPositionLimit, dtype=float)
         self.upper = np.array(model.upperPositionLimit, dtype=float)
         if not (np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))):
             raise RobotModelError(f"robot '{name}' has unbounded joints; give every joint limits")
-        self.u_max = np.asarray(u_max, dtype=float)
-        if self.u_max.shape != (self.n_dof,) or not np.all(self.u_max > 0):
-            raise RobotModelError(
-                f"robot '{name}': velocity bounds must be {self.n_dof} positive numbers, "
-                f"got {self.u_max.tolist()}"
-            )
-        self.a_max: np.ndarray | None = None
-        if a_max is not None:
-            a = np.asarray(a_max, dtype=float)
-            if a.shape != (self.n_dof,) or not np.all(np.isfinite(a)) or not np.all(a > 0):
-                raise RobotModelError(
-                    f"robot '{name}': acceleration bounds must be {self.n_dof} finite positive "
-                    f"numbers, got {np.ravel(a).tolist()}"
-                )
-            a.flags.writeable = False
-            self.a_max = a
+        self.u_max = _velocity_bounds(u_max, self.n_dof, name)
+        self.a_max: np.ndarray | None = _acceleration_bounds(a_max, self.n_dof, name)
 
-        bodies = []
-        for go in collision_model.geometryObjects:
-            shape = _convexify(go.geometry)
-            local_pts = _shape_points(shape)
-            M = go.placement.homogeneous
-            pts = local_pts @ M[:3, :3].T + M[:3, 3]
-            center, radius = _bounding_sphere(pts)
-            link = model.frames[go.parentFrame].name
-            bodies.append(
-                CollisionBody(
-                    name=go.name,
-                    link=link,
-                    joint=int(go.parentJoint),
-                    shape=shape,
-                    placement=M.copy(),
-                    sphere_center=center,
-                    sphere_radius=radius,
-                    points=pts,
-                )
-            )
-        if not bodies:
-            raise RobotModelError(f"robot '{name}' has no collision geometry")
-        self.bodies: tuple[CollisionBody, ...] = tuple(bodies)
+        self.bodies: tuple[CollisionBody, ...] = _collision_bodies(model, collision_model, name)
+        bodies = self.bodies
         link_names = {b.link for b in bodies}
         exempt = set(floor_exempt_links)
         unknown = exempt - link_names
@@ -235,15 +275,7 @@ class Robot:
         self.floor_exempt = tuple(i for i, b in enumerate(bodies) if b.link in exempt)
         self.link_names = tuple(dict.fromkeys(b.link for b in bodies))
 
-        pairs = []
-        for i in range(len(bodies)):
-            for k in range(i + 1, len(bodies)):
-                a, b = bodies[i], bodies[k]
-                # bodies on the same joint never move relative to each other
-                if a.joint == b.joint or frozenset((a.link, b.link)) in disabled_link_pairs:
-                    continue
-                pairs.append((i, k))
-        self.self_pairs = np.array(pairs, dtype=int).reshape(-1, 2)
+        self.self_pairs = _self_pairs(bodies, disabled_link_pairs)
         self.reach = self._reach_bound()
 
     # ------------------------------------------------------------------ construction
