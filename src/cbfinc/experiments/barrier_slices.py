@@ -279,6 +279,65 @@ def _evaluate(source: BarrierSource, Q: np.ndarray, tick: Callable[[int], None])
     return np.where(np.isfinite(out), out, np.nan)
 
 
+def _slice_sources(robot: Robot, world: CollisionWorld, names: Sequence[str],
+                   barriers: Mapping[str, BarrierSource] | None,
+                   settings: Mapping[str, Any] | None, skip_without_barrier: bool
+                   ) -> tuple[dict[str, BarrierSource], dict[str, str]]:
+    """The barriers :func:`compute_slice` evaluates, by key: those of the methods ``names``
+    (built on ``world``), then the ``barriers`` given directly (checked to be barrier
+    sources); and the methods skipped for want of a barrier, with why."""
+    sources: dict[str, BarrierSource] = {}
+    skipped: dict[str, str] = {}
+    for name in names:
+        try:
+            sources[name] = method_barrier(name, robot, world,
+                                           settings=(settings or {}).get(name))
+        except NoBarrierError as exc:
+            if not skip_without_barrier:
+                raise
+            skipped[name] = str(exc)
+    for key, src in (barriers or {}).items():
+        if not callable(getattr(src, "observe", None)) or \
+                not callable(getattr(getattr(src, "barrier", None), "value_and_grad", None)):
+            raise InvalidInputError(f"barriers[{key!r}]: must be a BarrierSource with a "
+                                    f"barrier that has value_and_grad, got {type(src).__name__}")
+        sources[key] = src
+    if not sources:
+        raise NoBarrierError("methods: none has a barrier to slice: "
+                             + "; ".join(skipped.values()))
+    return sources, skipped
+
+
+def _sweep(world: CollisionWorld, Q: np.ndarray, sources: Mapping[str, BarrierSource],
+           progress: bool) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray],
+                                    dict[str, float]]:
+    """The truth and every barrier over the (R, R, n) grid of configurations ``Q``: scene
+    distance d (R, R) [m], self-collision (R, R) bool, h (R, R) per key, and the seconds each
+    took (``"truth"`` for d and self-collision)."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=Q.shape[0] * Q.shape[1] * (1 + len(sources)), desc="slice", unit="cell",
+               disable=not progress, leave=False)
+    try:
+        t0 = time.perf_counter()
+        dist = np.empty(Q.shape[:2])
+        selfc = np.empty(Q.shape[:2], dtype=bool)
+        for a, row in enumerate(Q):
+            dist[a] = [world.distance(q) for q in row]
+            selfc[a] = [world.in_self_collision(q) for q in row]
+            bar.update(len(row))
+        seconds = {"truth": time.perf_counter() - t0}
+        h = {}
+        for key, src in sources.items():
+            bar.set_description(f"slice {key}")
+            t0 = time.perf_counter()
+            h[key] = _evaluate(src, Q, bar.update)
+            seconds[key] = time.perf_counter() - t0
+    finally:
+        bar.close()
+    return dist, selfc, h, seconds
+
+
 def compute_slice(robot: Robot, scene: Any, q0: Any, joints: Sequence[Any], *,
                   resolution: int = DEFAULT_RESOLUTION, methods: Sequence[str] = ("scbf-rrt",),
                   barriers: Mapping[str, BarrierSource] | None = None,
@@ -324,50 +383,13 @@ def compute_slice(robot: Robot, scene: Any, q0: Any, joints: Sequence[Any], *,
     if len(set(keys)) != len(keys):
         raise InvalidInputError(f"methods: must name each barrier once, got {keys}")
     world = CollisionWorld(robot, scene)
-    sources: dict[str, BarrierSource] = {}
-    skipped: dict[str, str] = {}
-    for name in names:
-        try:
-            sources[name] = method_barrier(name, robot, world,
-                                           settings=(settings or {}).get(name))
-        except NoBarrierError as exc:
-            if not skip_without_barrier:
-                raise
-            skipped[name] = str(exc)
-    for key, src in (barriers or {}).items():
-        if not callable(getattr(src, "observe", None)) or \
-                not callable(getattr(getattr(src, "barrier", None), "value_and_grad", None)):
-            raise InvalidInputError(f"barriers[{key!r}]: must be a BarrierSource with a "
-                                    f"barrier that has value_and_grad, got {type(src).__name__}")
-        sources[key] = src
-    if not sources:
-        raise NoBarrierError("methods: none has a barrier to slice: "
-                             + "; ".join(skipped.values()))
+    sources, skipped = _slice_sources(robot, world, names, barriers, settings,
+                                      skip_without_barrier)
 
     x = np.linspace(robot.lower[i], robot.upper[i], resolution)
     y = np.linspace(robot.lower[j], robot.upper[j], resolution)
     Q = slice_configurations(q0, (i, j), x, y)
-    from tqdm import tqdm
-
-    bar = tqdm(total=Q.shape[0] * Q.shape[1] * (1 + len(sources)), desc="slice", unit="cell",
-               disable=not progress, leave=False)
-    try:
-        t0 = time.perf_counter()
-        dist = np.empty(Q.shape[:2])
-        selfc = np.empty(Q.shape[:2], dtype=bool)
-        for a, row in enumerate(Q):
-            dist[a] = [world.distance(q) for q in row]
-            selfc[a] = [world.in_self_collision(q) for q in row]
-            bar.update(len(row))
-        seconds = {"truth": time.perf_counter() - t0}
-        h = {}
-        for key, src in sources.items():
-            bar.set_description(f"slice {key}")
-            t0 = time.perf_counter()
-            h[key] = _evaluate(src, Q, bar.update)
-            seconds[key] = time.perf_counter() - t0
-    finally:
-        bar.close()
+    dist, selfc, h, seconds = _sweep(world, Q, sources, progress)
     labels = {k: (s.label or k) for k, s in sources.items()}
     return BarrierSlice(robot=robot.name, joints=(i, j),
                         joint_names=(robot.joint_names[i], robot.joint_names[j]), q0=q0,
