@@ -98,6 +98,37 @@ def family_settings(robot: str, family: str, time_limit: float = 30.0) -> Genera
         max_checks=family_budget(robot), time_limit=time_limit))
 
 
+def _grade_until(settings: GenerationSettings, seed: int, hard_max: int, n: int, ckpt: Path,
+                 executor: ExecutorSettings, max_candidates: int, progress: bool, robot: str,
+                 name: str) -> tuple[list[dict[str, Any]], QuotaPrefix]:
+    """Grade candidates (resuming the checkpoint ``ckpt``) until ``n`` are accepted, an
+    accepted one being solved by BIT* with effort <= ``hard_max`` checks.
+
+    Returns:
+        The graded records by candidate index and the prefix that holds ``n`` accepted ones
+        (its ``cutoff`` set).
+    Raises:
+        InvalidInputError: ``max_candidates`` candidates did not give ``n`` accepted ones.
+    """
+
+    def classify(rec: dict[str, Any]) -> str:
+        if rec["status"] != "solved":
+            return rec["status"]
+        return "accepted" if rec["effort"] <= hard_max else "too_hard"
+
+    with checkpoint_lock(ckpt):
+        prefix = QuotaPrefix(classify, {"accepted": n})
+        records = read_checkpoint(ckpt, settings.to_dict(), seed)
+        if not prefix.extend(records):
+            records = grade_candidates(settings, range(max_candidates), seed, ckpt, executor,
+                                       progress, f"{robot} {name}", prefix)
+            prefix.extend(records)
+    if prefix.cutoff is None:
+        raise InvalidInputError(f"max_candidates: {max_candidates} candidates did not give "
+                                f"{n} {name} problems")
+    return records, prefix
+
+
 def generate_family_set(robot: str, family: str, n: int | None = None, *, tune: bool = False,
                         out_dir: str | os.PathLike[str] = "src/cbfinc/data/problems",
                         executor: ExecutorSettings | None = None,
@@ -135,22 +166,9 @@ def generate_family_set(robot: str, family: str, n: int | None = None, *, tune: 
     ckpt = Path(checkpoint) if checkpoint else (Path("runs") / "problems"
                                                 / f"{robot}_{name}_candidates.jsonl")
 
-    def classify(rec: dict[str, Any]) -> str:
-        if rec["status"] != "solved":
-            return rec["status"]
-        return "accepted" if rec["effort"] <= hard_max else "too_hard"
-
     t0 = time.perf_counter()
-    with checkpoint_lock(ckpt):
-        prefix = QuotaPrefix(classify, {"accepted": n})
-        records = read_checkpoint(ckpt, settings.to_dict(), seed)
-        if not prefix.extend(records):
-            records = grade_candidates(settings, range(max_candidates), seed, ckpt, executor,
-                                       progress, f"{robot} {name}", prefix)
-            prefix.extend(records)
-    if prefix.cutoff is None:
-        raise InvalidInputError(f"max_candidates: {max_candidates} candidates did not give "
-                                f"{n} {name} problems")
+    records, prefix = _grade_until(settings, seed, hard_max, n, ckpt, executor,
+                                   max_candidates, progress, robot, name)
     graded = [records[i] for i in range(prefix.cutoff)]
     counts = {k: len(v) for k, v in sorted(prefix.by_class.items())}
     summary = effort_summary(graded)
