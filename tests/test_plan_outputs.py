@@ -253,3 +253,24 @@ def test_the_warm_up_writes_to_the_stderr_of_the_moment(monkeypatch) -> None:
     pytest.importorskip("numba")  # the warm-up does nothing without it
     warmup.warm_up(None, None, None, None, [])
     assert seen == [now]
+
+
+@pytest.mark.parametrize("start, message", [("0,0,0", "needs 4 joint values"),
+                                            ("9,0,0,0", "limits")])
+def test_a_bad_start_is_refused_before_the_warm_up(monkeypatch, capsys, start, message) -> None:
+    # on a fresh install the warm-up printed "compiling the numba kernels" before the one-line
+    # error of a bad start (the planner's own check came after it)
+    import cbfinc.warmup as warmup
+
+    calls = []
+    monkeypatch.setattr(warmup, "warm_up", lambda *a, **k: calls.append(a))
+    from cbfinc.methods import get_profile
+    from cbfinc.scene import save_scene
+
+    problem = get_profile("magician").problem_set("easy")[0]
+    save_scene(problem.scene, "scene.json")
+    goal = ",".join(f"{v:.6f}" for v in problem.goal)
+    assert main(["plan", "--robot", "magician", "--scene", "scene.json", "--start", start,
+                 "--goal", goal, "--planner", "rrt-line"]) == 2
+    err = capsys.readouterr().err
+    assert calls == [] and err.count("\n") == 1 and message in err, err

@@ -251,6 +251,22 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         return _plan_into(args, method, out)
 
 
+def _check_endpoints(robot, scene, start, goal) -> None:
+    """The planners' own start and goal checks (joint count, limits, collision at t = 0; the
+    goal's collision only in a static scene, where it cannot clear later), run before the
+    warm-up so that a bad start or goal is one line, not a compilation first.
+
+    Raises:
+        PlanningError, InvalidInputError: as the planner would.
+    """
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.planning import check_endpoint
+
+    world = CollisionWorld(robot, scene)
+    check_endpoint(robot, world, start, "start")
+    check_endpoint(robot, world, goal, "goal", check_collision=scene.is_static)
+
+
 def _plan_into(args: argparse.Namespace, method, out: Path) -> int:
     """The body of ``cbfinc plan`` once its arguments are checked and ``out`` is locked."""
     from cbfinc.files import replaced_folder
@@ -263,6 +279,7 @@ def _plan_into(args: argparse.Namespace, method, out: Path) -> int:
                 else method.settings_type(observation=args.observation))
     options = {"seed": args.seed, "validator": args.validator, "model_path": args.model,
                "settings": settings}
+    _check_endpoints(robot, scene, start, goal)  # bad input is refused before any compiling
     warm_up(robot, scene, start, goal, [args.planner],
             extra=None if args.no_postprocess else _warm_readouts([args.planner], robot, start,
                                                                   goal, options),
