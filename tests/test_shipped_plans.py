@@ -15,9 +15,8 @@ from cbfinc import plan
 from cbfinc.experiments.table1_rows import read_rows, trial_key
 from cbfinc.experiments.table1_trials import load_table1_problem_set, run_trial
 from cbfinc.geometry import CollisionWorld, dense_recheck
-from cbfinc.infra.provenance import files_hash
 from cbfinc.methods import METHODS, get_method, load_artefacts
-from cbfinc.methods.registry import shipped_artefact
+from cbfinc.methods.registry import shipped_model_hash
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.robots import load_robot
 
@@ -103,4 +102,4 @@ def test_weak_steers_reproduce_their_shipped_rows(robot_name, method) -> None:
 def _shipped_hash(method: str, robot_name: str) -> str:
     """The model hash Table I rows record for ``method``'s shipped files on the robot."""
     m = get_method(method)
-    return files_hash(shipped_artefact(m, a, robot_name) for a in m.artefacts)
+    return shipped_model_hash(m, robot_name)

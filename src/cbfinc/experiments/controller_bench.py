@@ -64,7 +64,7 @@ from cbfinc.experiments.controller_variants import (
     get_variant,
 )
 from cbfinc.infra.executor import ExecutorSettings, Job
-from cbfinc.infra.provenance import files_hash, git_revision
+from cbfinc.infra.provenance import git_revision
 from cbfinc.infra.resumable import (
     ResumableRun,
     RowsFile,
@@ -372,7 +372,8 @@ def model_hashes(settings: ControllerBenchSettings) -> dict[tuple[str, str], str
     Raises:
         InvalidInputError: a shipped file is missing.
     """
-    from cbfinc.methods import get_method, shipped_artefact
+    from cbfinc.methods import get_method
+    from cbfinc.methods.registry import shipped_model_hash
 
     out = {}
     for name in settings.variants:
@@ -380,8 +381,7 @@ def model_hashes(settings: ControllerBenchSettings) -> dict[tuple[str, str], str
         method = get_method(v.method)
         for robot in settings.robots:
             if method.artefacts and v.supports(robot):
-                out[(robot, name)] = files_hash(shipped_artefact(method, a, robot)
-                                                for a in method.artefacts)
+                out[(robot, name)] = shipped_model_hash(method, robot)
     return out
 
 

@@ -43,7 +43,7 @@ from cbfinc.experiments.table1_rows import (
     trial_key,
 )
 from cbfinc.infra.executor import ExecutorSettings, Job
-from cbfinc.infra.provenance import files_hash, git_revision
+from cbfinc.infra.provenance import git_revision
 from cbfinc.infra.resumable import (
     ResumableRun,
     RowsFile,
@@ -58,7 +58,7 @@ from cbfinc.methods import (
     get_method,
     get_profile,
     load_artefacts,
-    shipped_artefact,
+    shipped_model_hash,
 )
 from cbfinc.methods.planner import plan
 from cbfinc.planning.problem import SET_NAMES, Problem, ProblemSet
@@ -185,8 +185,7 @@ def check_models(settings: Table1Settings) -> dict[tuple[str, str], str]:
     for name in settings.methods:
         method = get_method(name)
         for robot in settings.robots if method.artefacts else ():
-            hashes[(robot, name)] = files_hash(shipped_artefact(method, a, robot)
-                                               for a in method.artefacts)
+            hashes[(robot, name)] = shipped_model_hash(method, robot)
     return hashes
 
 

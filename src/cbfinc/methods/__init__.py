@@ -19,7 +19,8 @@ name                what it is
 ==================  ======================================================================
 
 * :data:`METHODS`, :func:`get_method`, :data:`TABLE1_METHODS`, :data:`ARENA_METHODS`,
-  :data:`STEERS`, :func:`load_artefacts`, :func:`shipped_artefact`, :func:`make_steer`,
+  :data:`STEERS`, :func:`load_artefacts`, :func:`shipped_artefact`,
+  :func:`shipped_model_hash`, :func:`make_steer`,
   :func:`make_controller`, :func:`make_observation`; :class:`Method`, :class:`SteerRecipe`,
   :class:`Artefact` (:mod:`.method`);
 * :data:`PLANNERS`, :func:`get_planner`, :class:`ExpertSettings` (:mod:`.planners`): the tree
@@ -45,6 +46,7 @@ from cbfinc.methods.registry import (
     make_observation,
     make_steer,
     shipped_artefact,
+    shipped_model_hash,
 )
 from cbfinc.methods.scbf import CbfSteerSettings, load_cbf_model
 
@@ -54,4 +56,5 @@ __all__ = [
     "SteerRecipe", "get_method", "get_planner", "get_profile", "load_artefacts",
     "load_cbf_model", "load_ocbf_model", "make_controller", "make_observation", "make_steer",
     "shipped_artefact",
+    "shipped_model_hash",
 ]

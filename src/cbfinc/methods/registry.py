@@ -76,6 +76,18 @@ def shipped_artefact(method: Method, artefact: Artefact, robot: str) -> Path:
     return path
 
 
+def shipped_model_hash(method: Method, robot: str) -> str:
+    """The model hash a row records for ``method``'s shipped files on the robot called
+    ``robot``: :func:`cbfinc.infra.provenance.files_hash` of its artefacts, in order.
+
+    Raises:
+        InvalidInputError: the robot has no profile, or a shipped file does not exist.
+    """
+    from cbfinc.infra.provenance import files_hash
+
+    return files_hash(shipped_artefact(method, a, robot) for a in method.artefacts)
+
+
 def load_artefacts(method: Method, robot: Robot,
                    paths: Mapping[str, str | os.PathLike] | None = None) -> dict[str, Any]:
     """Load the artefacts ``method`` needs for ``robot``, by artefact name.
