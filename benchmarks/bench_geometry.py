@@ -50,7 +50,8 @@ import numpy as np
 import pinocchio as pin
 
 import cbfinc.geometry.world as world_module
-from cbfinc.geometry import CollisionWorld, _kernels
+from cbfinc.compiled import bound_kernels as _kernels
+from cbfinc.geometry import CollisionWorld
 from cbfinc.robots.panda import panda, panda_description_dir
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Scene, test_scene

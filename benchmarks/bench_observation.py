@@ -31,13 +31,13 @@ from collections import defaultdict
 
 import numpy as np
 
+from cbfinc.compiled import obs_kernels as kern
 from cbfinc.geometry import (
     CollisionWorld,
     FullCloudObservation,
     LidarObservation,
     LinkCloudSettings,
 )
-from cbfinc.geometry import _obs_kernels as kern
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.robots import load_robot
 

@@ -42,8 +42,8 @@ import torch  # noqa: E402
 from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf  # noqa: E402
 from cbfinc.cbf.pointcloud_barrier import PointCloudCbfBarrier  # noqa: E402
 from cbfinc.cbf.pointnet import AUTHORS_SIZES, PointCloudCbfNet, pullback  # noqa: E402
+from cbfinc.compiled.obs_kernels import PULLBACK  # noqa: E402
 from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController  # noqa: E402
-from cbfinc.geometry._obs_kernels import PULLBACK  # noqa: E402
 from cbfinc.robots import load_robot  # noqa: E402
 
 #: "default" = the constructor's defaults; "medium" = a wider per-point MLP; "authors" = FACTS.md.

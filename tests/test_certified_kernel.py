@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbfinc.geometry import CollisionWorld, MotionCheckSettings, MotionValidator, _certified_kernels
+from cbfinc.compiled import certified_kernels as _certified_kernels
+from cbfinc.geometry import CollisionWorld, MotionCheckSettings, MotionValidator
 from cbfinc.methods import get_profile
 from cbfinc.robots import load_robot
 from cbfinc.scene import Box, Scene

@@ -26,14 +26,11 @@ import pytest
 
 from cbfinc.cbf.barrier import StateCbfBarrier
 from cbfinc.cbf.numpy_mlp import NumpyStateCbf
-from cbfinc.control import (
-    CbfQpFilter,
-    CbfQpSettings,
-    LqrController,
-    _cbf_qp_kernel,
-    _rollout_kernels,
-)
-from cbfinc.geometry import CollisionWorld, MotionCheckSettings, MotionValidator, _piece_kernels
+from cbfinc.compiled import cbf_qp_kernel as _cbf_qp_kernel
+from cbfinc.compiled import piece_kernels as _piece_kernels
+from cbfinc.compiled import rollout_kernels as _rollout_kernels
+from cbfinc.control import CbfQpFilter, CbfQpSettings, LqrController
+from cbfinc.geometry import CollisionWorld, MotionCheckSettings, MotionValidator
 from cbfinc.geometry.clearance import _clearance
 from cbfinc.geometry.observation import SignedDistanceObservation
 from cbfinc.planning import ControllerSteer
@@ -262,8 +259,9 @@ def test_numpy_kernels_switch_gives_the_reference_bit_for_bit() -> None:
     script = r"""
 import sys, numpy as np
 sys.path.insert(0, sys.argv[1])
-from cbfinc.control import _cbf_qp_kernel, _rollout_kernels
-from cbfinc.geometry import _piece_kernels, CollisionWorld, MotionValidator, MotionCheckSettings
+from cbfinc.compiled import cbf_qp_kernel as _cbf_qp_kernel, rollout_kernels as _rollout_kernels
+from cbfinc.compiled import piece_kernels as _piece_kernels
+from cbfinc.geometry import CollisionWorld, MotionValidator, MotionCheckSettings
 from cbfinc.geometry.observation import SignedDistanceObservation
 from cbfinc.planning import ControllerSteer
 from cbfinc.robots import load_robot

@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cbfinc.geometry import _kernels
+from cbfinc.compiled import bound_kernels as _kernels
 from cbfinc.geometry.clearance import Clearance, _clearance
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.robots.panda import panda

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from cbfinc.geometry import _gjk
+from cbfinc.compiled import gjk as _gjk
 from cbfinc.robots import load_robot
 
 needs_numba = pytest.mark.skipif(not _gjk.USE_NUMBA, reason="numba kernels disabled")

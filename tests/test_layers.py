@@ -35,7 +35,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "cbfinc"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),                     # the project's exception types
     ("_checks", "files", "_numba", "compiled"),  # argument checks, atomic file writes, the
-                                     # numba switch, the compiled parts' spec types
+                                     # numba switch, the compiled parts' spec types and the
+                                     # numba kernels (see COMPILED_MAY_IMPORT)
     ("infra",),                      # run infrastructure: executor, locks, resumable rows
     ("robots",),                     # kinematics and collision bodies
     ("scene",),                      # boxes, scenes, generators, the scene format
@@ -50,6 +51,10 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("experiments",),                # problem sets, Table I, the arena, the controller bench
     ("cli",),                        # `cbfinc ...`
 )
+
+#: The only ``cbfinc`` modules the compiled package (specs and kernels) may import, besides its
+#: own: the kernels stay below every part that packs its arrays for them.
+COMPILED_MAY_IMPORT = frozenset({"cbfinc._numba"})
 
 #: Upward imports tolerated for now: (importer, imported) -> why. Empty: the layers only call
 #: down. Each entry must still exist (a stale entry fails the test, so the list only shrinks).
@@ -180,6 +185,16 @@ def test_no_upward_imports(graph):
                             + "; ".join(f"{a} -> {b}" for a, b in unexpected))
     stale = sorted(set(KNOWN_UPWARD) - set(upward))
     assert not stale, f"fixed, remove from KNOWN_UPWARD: {stale}"
+
+
+def test_compiled_imports_only_the_numba_switch_and_itself(graph):
+    """Kernels may import NumPy, numba, :mod:`cbfinc._numba` and each other: nothing of cbfinc
+    that the layer table would allow beside them (argument checks, files) or above."""
+    inside = {m for m in graph if m == "cbfinc.compiled" or m.startswith("cbfinc.compiled.")}
+    assert len(inside) > 5  # the specs and the kernels were read
+    outside = sorted((a, b) for a in inside for b in graph[a]
+                     if b not in inside and b not in COMPILED_MAY_IMPORT)
+    assert not outside, "compiled imports " + "; ".join(f"{a} -> {b}" for a, b in outside)
 
 
 # ------------------------------------------------------------------ the checker itself

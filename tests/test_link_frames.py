@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from observation_helpers import fd_features, rot, scene_with_floor, skew_stack
 
+from cbfinc.compiled import obs_kernels as kern
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import FullCloudObservation, LidarObservation, LidarSettings, LinkCloudSettings
-from cbfinc.geometry import _obs_kernels as kern
 from cbfinc.geometry.link_frames import covering_spheres
 from cbfinc.robots import load_robot
 

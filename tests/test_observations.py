@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from observation_helpers import fd_features, rot, scene_with_floor
 
+from cbfinc.compiled import obs_kernels as kern
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import (
     FLOOR,
@@ -31,7 +32,6 @@ from cbfinc.geometry import (
     SignedDistanceObservation,
     sample_surfaces,
 )
-from cbfinc.geometry import _obs_kernels as kern
 from cbfinc.geometry.point_cloud import fibonacci_sphere
 from cbfinc.robots import load_robot
 from cbfinc.scene import Box, Scene

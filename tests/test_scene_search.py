@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbfinc.geometry import CollisionWorld, _scene_search
+from cbfinc.compiled import scene_search as _scene_search
+from cbfinc.geometry import CollisionWorld
 from cbfinc.methods import get_profile
 from cbfinc.robots import load_robot
 from cbfinc.scene import Box, Scene

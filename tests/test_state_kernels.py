@@ -16,8 +16,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cbfinc.geometry import CollisionWorld, _state_kernels
-from cbfinc.geometry._piece_kernels import examined_states_numpy
+from cbfinc.compiled import state_kernels as _state_kernels
+from cbfinc.compiled.piece_kernels import examined_states_numpy
+from cbfinc.geometry import CollisionWorld
 from cbfinc.robots import load_robot
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Box, Scene, controller_scene, test_scene

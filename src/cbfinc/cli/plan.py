@@ -215,7 +215,7 @@ def _choose_kernels(planner: str) -> None:
     from cbfinc._numba import ENV
 
     if (planner in _NUMPY_KERNEL_PLANNERS and ENV not in os.environ
-            and "cbfinc.geometry._kernels" not in sys.modules):
+            and "cbfinc.compiled.bound_kernels" not in sys.modules):
         os.environ[ENV] = "numpy"
         try:
             import cbfinc.methods.planner  # noqa: F401  (geometry, planning, control)

@@ -22,6 +22,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+#: The obstacle index of the floor, in the kernels' results and in
+#: :class:`~cbfinc.geometry.clearance.Clearance` (boxes are 0, 1, ...).
+FLOOR = -1
+
 
 @dataclass(frozen=True)
 class NotCompiled:

@@ -16,8 +16,8 @@ import numpy as np
 
 from cbfinc._checks import array, bounds, positive, real
 from cbfinc.compiled import CbfQpSpec, LqrSpec, NotCompiled, StateMlpSpec, not_overridden, spec_of
-from cbfinc.control import _cbf_qp_kernel
-from cbfinc.control._cbf_qp_kernel import OK, FusedStateCbfStep
+from cbfinc.compiled import cbf_qp_kernel as _cbf_qp_kernel
+from cbfinc.compiled.cbf_qp_kernel import OK, FusedStateCbfStep
 from cbfinc.control.barrier import Barrier
 from cbfinc.control.cbf_constraint import CbfConstraint
 from cbfinc.control.controller import ControlStep, Nominal, control_step

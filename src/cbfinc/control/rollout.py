@@ -21,7 +21,7 @@ import numpy as np
 
 from cbfinc._checks import array, count, instance, real, vector
 from cbfinc.compiled import RolloutSpec
-from cbfinc.control._rollout_kernels import hold_piece as _hold_piece
+from cbfinc.compiled.rollout_kernels import hold_piece as _hold_piece
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.errors import InvalidInputError
 

@@ -6,8 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: ``Clearance.obstacle`` value for the floor.
-FLOOR = -1
+from cbfinc.compiled.specs import FLOOR as FLOOR  # Clearance.obstacle of the floor (re-exported)
 
 
 @dataclass(frozen=True)

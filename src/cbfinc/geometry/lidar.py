@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbfinc._checks import count, positive, real
+from cbfinc.compiled import obs_kernels as _obs_kernels
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry import _obs_kernels
 from cbfinc.geometry.link_frames import LinkCloudBuilder, LinkClouds, LinkCloudSettings, PointCloud
 from cbfinc.geometry.observation import ObservationSpec
 from cbfinc.geometry.point_cloud import fibonacci_sphere

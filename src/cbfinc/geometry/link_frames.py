@@ -38,8 +38,8 @@ import numpy as np
 import pinocchio as pin
 
 from cbfinc._checks import count
+from cbfinc.compiled import obs_kernels as _obs_kernels
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry import _obs_kernels
 from cbfinc.robots.robot import Robot
 
 #: Per-link selection rules (see the module docstring).

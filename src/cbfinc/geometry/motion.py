@@ -33,9 +33,9 @@ import numpy as np
 
 from cbfinc._checks import positive, real
 from cbfinc.compiled import NotCompiled, ValidatorSpec, not_overridden
+from cbfinc.compiled import certified_kernels as _certified_kernels
+from cbfinc.compiled.piece_kernels import bisection_order, one_state_per_step
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry import _certified_kernels
-from cbfinc.geometry._piece_kernels import bisection_order, one_state_per_step
 from cbfinc.geometry.world import CollisionWorld
 
 METHODS = ("certified", "discrete")

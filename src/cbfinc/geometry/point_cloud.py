@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbfinc._checks import count, positive, real
+from cbfinc.compiled.obs_kernels import NO_OBSTACLE
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry._obs_kernels import NO_OBSTACLE
 from cbfinc.geometry.link_frames import (
     LinkCloudBatch,
     LinkCloudBuilder,

@@ -35,9 +35,11 @@ import pinocchio as pin
 
 from cbfinc._checks import as_real_array, shown
 from cbfinc.compiled import NotCompiled, WorldSpec
+from cbfinc.compiled import bound_kernels as _kernels
+from cbfinc.compiled import scene_search as _scene_search
+from cbfinc.compiled import state_kernels as _state_kernels
+from cbfinc.compiled.piece_kernels import examined_states
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry import _kernels, _scene_search, _state_kernels
-from cbfinc.geometry._piece_kernels import examined_states
 from cbfinc.geometry._poses import joint_pose_view
 from cbfinc.geometry.clearance import FLOOR, Clearance, ClearanceBatch, _clearance
 from cbfinc.robots.robot import Robot

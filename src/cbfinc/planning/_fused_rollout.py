@@ -62,7 +62,7 @@ from cbfinc.compiled import (
     ValidatorSpec,
     spec_of,
 )
-from cbfinc.control._rollout_kernels import LIMITS_STOP
+from cbfinc.compiled.rollout_kernels import LIMITS_STOP
 from cbfinc.errors import InvalidInputError
 
 #: True when the loop is compiled.
@@ -96,14 +96,14 @@ if USE_NUMBA:
     from numba.extending import intrinsic
 
     from cbfinc._numba import cached_njit as _jit
-    from cbfinc.control._cbf_qp_kernel import OK as _FILTER_OK
-    from cbfinc.control._cbf_qp_kernel import cbf_qp_step
-    from cbfinc.control._rollout_kernels import NO_EVENT, first_event_numba, hold_piece_numba
-    from cbfinc.geometry._certified_kernels import FREE, certified_segment_numba
-    from cbfinc.geometry._gjk import FLOAT_ROWS, INT_SIZE
-    from cbfinc.geometry._piece_kernels import examined_states_numba
-    from cbfinc.geometry._scene_search import FOUND, scene_clearance_numba
-    from cbfinc.geometry._state_kernels import _state_pairs
+    from cbfinc.compiled.cbf_qp_kernel import OK as _FILTER_OK
+    from cbfinc.compiled.cbf_qp_kernel import cbf_qp_step
+    from cbfinc.compiled.certified_kernels import FREE, certified_segment_numba
+    from cbfinc.compiled.gjk import FLOAT_ROWS, INT_SIZE
+    from cbfinc.compiled.piece_kernels import examined_states_numba
+    from cbfinc.compiled.rollout_kernels import NO_EVENT, first_event_numba, hold_piece_numba
+    from cbfinc.compiled.scene_search import FOUND, scene_clearance_numba
+    from cbfinc.compiled.state_kernels import _state_pairs
 
     if MONOTONIC is not None:
 

@@ -74,7 +74,7 @@ def _probe_blocked(validator: MotionValidator, a: np.ndarray, b: np.ndarray) -> 
     obstacle is refused after a few cheap collision tests, where the certified walk would
     approach the obstacle in ever shorter steps (most random shortcuts are blocked).
     """
-    from cbfinc.geometry._piece_kernels import bisection_order
+    from cbfinc.compiled.piece_kernels import bisection_order
 
     n = math.ceil(float(np.linalg.norm(b - a)) / PROBE_STEP)
     if n < 2:

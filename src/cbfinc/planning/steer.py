@@ -34,14 +34,14 @@ from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
 from cbfinc._checks import vector as _vector
 from cbfinc.compiled import NotCompiled
-from cbfinc.control._rollout_kernels import NO_EVENT, STALLED, STUCK, first_event
-from cbfinc.control._rollout_kernels import warm_up_once as warm_rollout_kernels
+from cbfinc.compiled.piece_kernels import warm_up_once as warm_piece_kernels
+from cbfinc.compiled.rollout_kernels import NO_EVENT, STALLED, STUCK, first_event
+from cbfinc.compiled.rollout_kernels import warm_up_once as warm_rollout_kernels
 from cbfinc.control.controller import Controller
 from cbfinc.control.dynamics import SimulationSettings
 from cbfinc.control.lqr import LqrController
 from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry._piece_kernels import warm_up_once as warm_piece_kernels
 from cbfinc.geometry.motion import MotionValidator
 from cbfinc.planning._fused_rollout import ASK_PYTHON, COLLIDED, FusedRollout
 from cbfinc.planning.trajectory import segment_duration

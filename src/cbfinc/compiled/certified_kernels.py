@@ -24,7 +24,8 @@ import math
 
 import numpy as np
 
-from cbfinc.geometry import _gjk, _scene_search
+from cbfinc.compiled import gjk as _gjk
+from cbfinc.compiled import scene_search as _scene_search
 
 #: True when the kernel is compiled.
 USE_NUMBA = _scene_search.USE_NUMBA
@@ -36,7 +37,7 @@ COLLIDES, FREE = 0, 1
 if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
-    from cbfinc.geometry._scene_search import ASK_COAL, min_clearance_numba
+    from cbfinc.compiled.scene_search import ASK_COAL, min_clearance_numba
 
     @_jit
     def _clearance(q, t, margin, scene_known, scene_d, chain_i, chain_f, body_joint, body_f,

@@ -43,7 +43,7 @@ import math
 import numpy as np
 
 from cbfinc._numba import numba_enabled
-from cbfinc.geometry.clearance import FLOOR
+from cbfinc.compiled.specs import FLOOR
 
 #: True when the numba kernels are in use; False: the NumPy versions. (see :mod:`cbfinc._numba`)
 USE_NUMBA = numba_enabled()

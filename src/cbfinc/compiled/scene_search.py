@@ -27,7 +27,8 @@ import math
 
 import numpy as np
 
-from cbfinc.geometry import _gjk, _state_kernels
+from cbfinc.compiled import gjk as _gjk
+from cbfinc.compiled import state_kernels as _state_kernels
 
 #: True when the kernel is compiled.
 USE_NUMBA = _state_kernels.USE_NUMBA and _gjk.USE_NUMBA
@@ -39,7 +40,7 @@ FOUND, ASK_COAL, NO_PAIR = 0, 1, 2
 if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
-    from cbfinc.geometry._gjk import (
+    from cbfinc.compiled.gjk import (
         ABOVE,
         FLOAT_ROWS,
         INT_SIZE,
@@ -51,7 +52,7 @@ if USE_NUMBA:
         set_box,
         support,
     )
-    from cbfinc.geometry._state_kernels import (
+    from cbfinc.compiled.state_kernels import (
         _body_box_world,
         _joint_poses,
         boxes_gap,

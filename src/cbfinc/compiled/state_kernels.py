@@ -35,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from cbfinc._numba import numba_enabled
-from cbfinc.geometry import _gjk
+from cbfinc.compiled import gjk as _gjk
 
 #: True when the kernel is compiled (numba installed and not disabled by ``CBFINC_KERNELS``).
 USE_NUMBA = numba_enabled()
@@ -217,7 +217,7 @@ def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint
 if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
-    from cbfinc.geometry._gjk import (
+    from cbfinc.compiled.gjk import (
         FLOAT_ROWS,
         INT_SIZE,
         OVERLAP,
@@ -515,7 +515,7 @@ if USE_NUMBA:
             at += n
         return counts, pids[:at]
 
-    from cbfinc.geometry._piece_kernels import examined_states_numba
+    from cbfinc.compiled.piece_kernels import examined_states_numba
 
     @_jit
     def piece_pairs_numba(states, times, resolution, reach, v_max, scene_free, do_scene,

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from cbfinc._numba import numba_enabled
-from cbfinc.compiled import CbfQpSpec
+from cbfinc.compiled.specs import CbfQpSpec
 
 #: True when the fused kernel is compiled; False: the filter keeps its NumPy path.
 USE_NUMBA = numba_enabled()
