@@ -8,11 +8,12 @@ import copy
 import numpy as np
 import pytest
 
+from cbfinc.compiled import fused_rollout as _fused_rollout
 from cbfinc.control import LqrController
 from cbfinc.geometry import CollisionWorld, MotionCheckSettings, MotionValidator
 from cbfinc.geometry.observation import SignedDistanceObservation
 from cbfinc.methods import get_method, get_profile, load_artefacts, make_steer
-from cbfinc.planning import ControllerSteer, _fused_rollout
+from cbfinc.planning import ControllerSteer
 from cbfinc.robots import load_robot
 from cbfinc.scene import Box, Scene
 

@@ -52,9 +52,10 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("cli",),                        # `cbfinc ...`
 )
 
-#: The only ``cbfinc`` modules the compiled package (specs and kernels) may import, besides its
-#: own: the kernels stay below every part that packs its arrays for them.
-COMPILED_MAY_IMPORT = frozenset({"cbfinc._numba"})
+#: The only ``cbfinc`` modules the compiled package (specs, kernels and their packers) may
+#: import, besides its own: the numba switch and the error types. The kernels stay below every
+#: part that hands them its arrays.
+COMPILED_MAY_IMPORT = frozenset({"cbfinc._numba", "cbfinc.errors"})
 
 #: Upward imports tolerated for now: (importer, imported) -> why. Empty: the layers only call
 #: down. Each entry must still exist (a stale entry fails the test, so the list only shrinks).
@@ -188,8 +189,9 @@ def test_no_upward_imports(graph):
 
 
 def test_compiled_imports_only_the_numba_switch_and_itself(graph):
-    """Kernels may import NumPy, numba, :mod:`cbfinc._numba` and each other: nothing of cbfinc
-    that the layer table would allow beside them (argument checks, files) or above."""
+    """Kernels may import NumPy, numba, :mod:`cbfinc._numba` (and the error types) and each
+    other: nothing of cbfinc that the layer table would allow beside them (argument checks,
+    files) or above."""
     inside = {m for m in graph if m == "cbfinc.compiled" or m.startswith("cbfinc.compiled.")}
     assert len(inside) > 5  # the specs and the kernels were read
     outside = sorted((a, b) for a in inside for b in graph[a]

@@ -34,6 +34,7 @@ from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
 from cbfinc._checks import vector as _vector
 from cbfinc.compiled import NotCompiled
+from cbfinc.compiled.fused_rollout import ASK_PYTHON, COLLIDED, FusedRollout
 from cbfinc.compiled.piece_kernels import warm_up_once as warm_piece_kernels
 from cbfinc.compiled.rollout_kernels import NO_EVENT, STALLED, STUCK, first_event
 from cbfinc.compiled.rollout_kernels import warm_up_once as warm_rollout_kernels
@@ -43,7 +44,6 @@ from cbfinc.control.lqr import LqrController
 from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionValidator
-from cbfinc.planning._fused_rollout import ASK_PYTHON, COLLIDED, FusedRollout
 from cbfinc.planning.trajectory import segment_duration
 from cbfinc.robots.robot import Robot
 

@@ -54,7 +54,8 @@ import time
 import numpy as np
 
 from cbfinc._numba import numba_enabled
-from cbfinc.compiled import (
+from cbfinc.compiled.rollout_kernels import LIMITS_STOP
+from cbfinc.compiled.specs import (
     CbfQpSpec,
     LqrSpec,
     NotCompiled,
@@ -62,7 +63,6 @@ from cbfinc.compiled import (
     ValidatorSpec,
     spec_of,
 )
-from cbfinc.compiled.rollout_kernels import LIMITS_STOP
 from cbfinc.errors import InvalidInputError
 
 #: True when the loop is compiled.
@@ -348,16 +348,22 @@ class FusedRollout:
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's disk cache) the loop now, not in a timed roll-out: a
-        run over an empty horizon, which returns at once."""
-        from cbfinc.control.dynamics import SimulationSettings
-        from cbfinc.control.rollout import ZohRollout
-
+        run over an empty horizon (k == total), which returns at once. Its arrays have the
+        types of a one-step :class:`~cbfinc.control.rollout.ZohRollout`'s (writable float64
+        buffers and limits, read-only (substeps, 1) offsets), so a roll-out reuses this
+        specialisation."""
         n = len(self._reach)
-        rollout = ZohRollout(np.zeros(n), SimulationSettings(), 1,
-                             limits=(np.full(n, -1.0), np.ones(n)))
+        offsets = np.zeros((1, 1))
+        offsets.flags.writeable = False  # as ZohRollout's cached offsets
         buffers = np.zeros(2)
-        self.run(1, 1, 1, rollout, buffers, buffers, buffers, buffers, np.zeros(n),
-                 np.zeros(3), np.zeros(2, dtype=np.int64))
+        out = self._out
+        out[:] = 0.0
+        out[LAST_OBSERVED] = -1.0
+        rollout_numba(1, 1, 1, self.learned, np.zeros((2, n)), np.zeros((1, n)), np.zeros(2),
+                      buffers, buffers, buffers, buffers, offsets, np.full(n, -1.0),
+                      np.ones(n), np.zeros(n), np.zeros(3), np.zeros(2, dtype=np.int64),
+                      self._certified, True, self._val_f, self._reach, *self._world_args,
+                      *self._filter_args, out)
 
     @classmethod
     def for_steer(cls, controller, observe, validator) -> FusedRollout | NotCompiled:
