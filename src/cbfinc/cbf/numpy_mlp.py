@@ -147,31 +147,14 @@ class NumpyStateCbf:
         return self._hidden
 
     def compiled_spec(self) -> StateMlpSpec | NotCompiled:
-        """The hidden layers as padded arrays, for the fused CBF-QP kernel
-        (:func:`cbfinc.control._cbf_qp_kernel.cbf_qp_step`); a :class:`NotCompiled` for a
-        subclass that redefines the evaluation.
-
-        Per-layer blocks rather than one flat vector: the kernel's loops then index
-        ``[layer, c, r]``, which LLVM vectorises (a flat ``base + r`` index did not: the MLP
-        cost 5.2 µs instead of 1.7 µs on the Panda's 3×48 network). See
-        :class:`~cbfinc.compiled.StateMlpSpec` for the layout.
-        """
+        """The hidden layers as padded arrays (:meth:`StateMlpSpec.pack
+        <cbfinc.compiled.StateMlpSpec.pack>`), for the fused CBF-QP kernel
+        (:func:`cbfinc.compiled.cbf_qp_kernel.cbf_qp_step`); a :class:`NotCompiled` for a
+        subclass that redefines the evaluation."""
         refused = not_overridden(self, NumpyStateCbf, "barrier")
         if refused is not None:
             return refused
-        layers = self._layers
-        width = max(max(w.shape) for w, _ in layers)
-        weights = np.zeros((len(layers), width, width))
-        weights_t = np.zeros((len(layers), width, width))
-        biases = np.zeros((len(layers), width))
-        for layer, (w, b) in enumerate(layers):
-            rows, cols = w.shape
-            weights[layer, :rows, :cols] = w
-            weights_t[layer, :cols, :rows] = w.T
-            biases[layer, :rows] = b
-        dims = np.array([w.shape for w, _ in layers], dtype=np.int64)
-        return StateMlpSpec(weights, weights_t, biases, dims, np.ascontiguousarray(self._w_out),
-                            float(self._b_out))
+        return StateMlpSpec.pack(self._layers, self._w_out, self._b_out)
 
     def value_and_grad(
         self, q: np.ndarray, d: float, d_grad: np.ndarray

@@ -165,6 +165,26 @@ class StateMlpSpec(NamedTuple):
         """Number of joints n (the first layer takes [q, d])."""
         return int(self.dims[0, 1]) - 1
 
+    @classmethod
+    def pack(cls, layers: Any, w_out: np.ndarray, b_out: float) -> StateMlpSpec:
+        """The blocks of a ReLU MLP's hidden ``layers``, a sequence of ((out, in) matrix,
+        (out,) bias) pairs, with the output layer's (H_L,) ``w_out`` and ``b_out``.
+
+        Per-layer blocks rather than one flat vector: the kernel's loops then index
+        ``[layer, c, r]``, which LLVM vectorises (a flat ``base + r`` index did not: the MLP
+        cost 5.2 µs instead of 1.7 µs on the Panda's 3×48 network)."""
+        width = max(max(w.shape) for w, _ in layers)
+        weights = np.zeros((len(layers), width, width))
+        weights_t = np.zeros((len(layers), width, width))
+        biases = np.zeros((len(layers), width))
+        for layer, (w, b) in enumerate(layers):
+            rows, cols = w.shape
+            weights[layer, :rows, :cols] = w
+            weights_t[layer, :cols, :rows] = w.T
+            biases[layer, :rows] = b
+        dims = np.array([w.shape for w, _ in layers], dtype=np.int64)
+        return cls(weights, weights_t, biases, dims, np.ascontiguousarray(w_out), float(b_out))
+
 
 class LqrSpec(NamedTuple):
     """The per-joint clipped LQR u = clip(K (q_goal − q), −u_max, u_max).
