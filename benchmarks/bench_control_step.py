@@ -5,7 +5,7 @@ Run: .venv/bin/python benchmarks/bench_control_step.py [--robot panda] [--n 3000
 Configurations are the collision-free uniform samples of shipped-style test scenes; each step is
 what the planner's inner loop does at 30 Hz: observe d(q) and ∂d/∂q (exact geometry), evaluate
 h and dh/dq (NumPy MLP + chain rule), solve the CBF-QP exactly. With numba the filter step is
-one compiled kernel (control/_cbf_qp_kernel.py); the "network" stage still times the NumPy MLP,
+one compiled kernel (compiled/cbf_qp_kernel.py); the "network" stage still times the NumPy MLP,
 its reference. The whole roll-out step (motion check included) is
 benchmarks/bench_rollout_step.py. Prints medians in µs and writes
 one CSV row per stage to benchmarks/results/control_step.csv. Reference in the same run: the

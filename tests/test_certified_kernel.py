@@ -1,4 +1,4 @@
-"""The compiled certified segment check (geometry/_certified_kernels.py) against its Python loop."""
+"""The compiled certified segment check (compiled/certified_kernels.py) against its Python loop."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The compiled roll-out loop (planning/_fused_rollout.py) gives the step-by-step roll-out's
+"""The compiled roll-out loop (compiled/fused_rollout.py) gives the step-by-step roll-out's
 edges and counts, and is used exactly where it applies."""
 
 from __future__ import annotations

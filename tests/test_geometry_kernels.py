@@ -1,4 +1,4 @@
-"""Tests of cbfinc.geometry._kernels and of how CollisionWorld uses them.
+"""Tests of cbfinc.compiled.bound_kernels and of how CollisionWorld uses them.
 
 * The numba kernels and their pure-NumPy fallbacks give bit-identical bounds, thresholds and
   candidate lists on random inputs (random joint poses, bodies, boxes, with and without floor).

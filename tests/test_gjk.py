@@ -1,4 +1,4 @@
-"""The compiled GJK (cbfinc.geometry._gjk) against coal, on the robots' own shapes."""
+"""The compiled GJK (cbfinc.compiled.gjk) against coal, on the robots' own shapes."""
 
 from __future__ import annotations
 

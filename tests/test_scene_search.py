@@ -1,4 +1,4 @@
-"""CollisionWorld.clearance's compiled search (GJK, geometry/_scene_search.py) against coal's."""
+"""CollisionWorld.clearance's compiled search (GJK, compiled/scene_search.py) against coal's."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The many-state collision kernel (geometry/_state_kernels.py) gives ``in_collision``'s verdicts.
+"""The many-state collision kernel (compiled/state_kernels.py) gives ``in_collision``'s verdicts.
 
 * Its forward kinematics equals pinocchio's (both robots, a revolute + prismatic chain).
 * Each body's oriented box contains every point of the body's hull.
@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from cbfinc.compiled import chain_kinematics
 from cbfinc.compiled import state_kernels as _state_kernels
 from cbfinc.compiled.piece_kernels import examined_states_numpy
 from cbfinc.geometry import CollisionWorld
@@ -82,7 +83,7 @@ def test_kinematics_equals_pinocchio(robot) -> None:
     assert chain is not None
     P = np.empty((robot.model.njoints, 12))
     for q in robot.sample_uniform(np.random.default_rng(0), 100):
-        _state_kernels.joint_poses_numba(q, *chain, P)
+        chain_kinematics.joint_poses_numba(q, *chain, P)
         np.testing.assert_allclose(P, _pinocchio_poses(robot, q), rtol=0, atol=1e-12)
 
 
@@ -90,11 +91,11 @@ def test_kinematics_equals_pinocchio(robot) -> None:
 def test_kinematics_of_a_prismatic_and_unaligned_chain() -> None:
     r = Robot.from_urdf_string(_REVOLUTE_PRISMATIC_URDF)
     chain = _state_kernels.chain_constants(r.model)
-    assert chain is not None and list(chain[2][1:]) == [_state_kernels.REVOLUTE,
-                                                         _state_kernels.PRISMATIC]
+    assert chain is not None and list(chain[2][1:]) == [chain_kinematics.REVOLUTE,
+                                                         chain_kinematics.PRISMATIC]
     P = np.empty((r.model.njoints, 12))
     for q in r.sample_uniform(np.random.default_rng(1), 50):
-        _state_kernels.joint_poses_numba(q, *chain, P)
+        chain_kinematics.joint_poses_numba(q, *chain, P)
         np.testing.assert_allclose(P, _pinocchio_poses(r, q), rtol=0, atol=1e-12)
 
 

@@ -5,7 +5,7 @@ about 15 µs as NumPy matmuls with a hand-written backward pass, against 110–2
 forward + autograd (measured on this project's 2-core machine), so the planner evaluates the
 trained weights here and torch is only needed to train them. With numba, the planner's CBF-QP
 filter runs the same network fused with the LQR and the QP in one compiled kernel
-(control/_cbf_qp_kernel.py, ~7 µs for the whole filter step); this class is its reference and
+(compiled/cbf_qp_kernel.py, ~7 µs for the whole filter step); this class is its reference and
 the path without numba.
 """
 

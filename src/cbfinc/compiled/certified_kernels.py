@@ -6,16 +6,16 @@ distance − margin, or self distance, the smaller) the next state may be as far
 reach bound of the segment (``sweep``, m per unit of the segment parameter s). In Python each
 clearance query costs a call into the compiled searches plus ~10 µs of bookkeeping, and a
 roll-out piece needs ~5-7 of them; here the whole loop runs in ``numba`` on the searches of
-:mod:`._scene_search` (GJK on the same shapes as coal).
+:mod:`.scene_search` (GJK on the same shapes as coal).
 
 Identical to the Python loop, which it replaces wherever numba runs: the same operations in the
 same order (the sweep summed joint by joint, the states ``q0 + s·Δq``), and the clearance of
 :meth:`CollisionWorld.min_distance <cbfinc.geometry.world.CollisionWorld.min_distance>`'s
 compiled searches. One difference by design: where a visited pair touches or penetrates
-(GJK's :data:`._gjk.OVERLAP`, within 1e-7 m) the Python loop asks coal for the depth, but any
+(GJK's :data:`.gjk.OVERLAP`, within 1e-7 m) the Python loop asks coal for the depth, but any
 such state has a clearance below ``contact_tolerance`` and is a collision whatever the depth,
 so the kernel answers "collision" at once (callers hand the segment to Python when the
-tolerance is not above :data:`._gjk.CONTACT`).
+tolerance is not above :data:`.gjk.CONTACT`).
 """
 
 from __future__ import annotations
@@ -62,9 +62,9 @@ if USE_NUMBA:
         returns (:data:`FREE` or :data:`COLLIDES`, clearance queries made).
 
         ``reach`` (n,) [m/rad] and ``v_max`` [m/s]: the sweep bound; ``tol``: the contact
-        tolerance [m] (> :data:`._gjk.CONTACT`); ``margin`` [m] of the scene;
+        tolerance [m] (> :data:`.gjk.CONTACT`); ``margin`` [m] of the scene;
         ``scene_known``: ``scene_d0`` is q0's scene distance (the observation's). Then the
-        world's constants (the first twelve of :func:`._state_kernels.pack_constants`).
+        world's constants (the first twelve of :func:`.state_kernels.pack_constants`).
         """
         n = q0.shape[0]
         dq = np.empty(n)

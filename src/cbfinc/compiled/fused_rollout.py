@@ -7,22 +7,22 @@ between them sit ~15 Python calls (arguments, result objects, returned arrays), 
 more than the kernels. Here the same kernels run in one ``numba`` loop over the control steps,
 for the two steers Table I times:
 
-* the learned steer (sCBF-INC): the scene clearance of :mod:`cbfinc.geometry._scene_search`,
-  the fused CBF-QP filter of :mod:`cbfinc.control._cbf_qp_kernel`;
+* the learned steer (sCBF-INC): the scene clearance of :mod:`cbfinc.compiled.scene_search`,
+  the fused CBF-QP filter of :mod:`cbfinc.compiled.cbf_qp_kernel`;
 * the nominal LQR (vanilla RRT's roll-out): the saturated LQR command, the same operations.
 
 Both with either validator:
 
-* discrete (Table I's): the examined states of :mod:`cbfinc.geometry._piece_kernels`, their
-  pairs decided by the bounds and GJK certificates of :mod:`cbfinc.geometry._state_kernels`,
+* discrete (Table I's): the examined states of :mod:`cbfinc.compiled.piece_kernels`, their
+  pairs decided by the bounds and GJK certificates of :mod:`cbfinc.compiled.state_kernels`,
   the observed clearance as the certificate of the scene part
   (:meth:`MotionValidator._piece_discrete
   <cbfinc.geometry.motion.MotionValidator._piece_discrete>`);
 * certified (``cbfinc plan``'s default): the piece as one segment, then sim step by sim step,
-  each by the compiled conservative advancement of :mod:`cbfinc.geometry._certified_kernels`
+  each by the compiled conservative advancement of :mod:`cbfinc.compiled.certified_kernels`
   (the observed scene distance serving the segments that start at the observed state);
 
-and the roll-out kernels of :mod:`cbfinc.control._rollout_kernels`.
+and the roll-out kernels of :mod:`cbfinc.compiled.rollout_kernels`.
 
 The loop is composed from the parts' public ``compiled_spec()`` (:mod:`cbfinc.compiled`): the
 validator's (with the world's constants), the controller's (the LQR's, or the CBF-QP filter's
@@ -69,7 +69,7 @@ from cbfinc.errors import InvalidInputError
 USE_NUMBA = numba_enabled()
 
 #: Outcomes of :func:`rollout_numba`: the horizon is used up; an event (reached, stuck,
-#: stalled: the codes of control/_rollout_kernels.py, 1-3); a collision (or joint limit) cut
+#: stalled: the codes of compiled/rollout_kernels.py, 1-3); a collision (or joint limit) cut
 #: the last piece; the control step at k must be run by Python.
 DONE, COLLIDED, ASK_PYTHON = 0, 4, 5
 
@@ -155,9 +155,9 @@ if USE_NUMBA:
         whole piece first (:meth:`MotionValidator.piece_valid
         <cbfinc.geometry.motion.MotionValidator.piece_valid>`); ``val_f`` = (resolution [rad],
         v_max [m/s], margin [m], contact tolerance [m]), ``reach`` (n,): the validator's; then
-        the world's constants (:mod:`._state_kernels`, :mod:`._scene_search`) and the
+        the world's constants (:mod:`.state_kernels`, :mod:`.scene_search`) and the
         filter's (:class:`FusedStateCbfStep
-        <cbfinc.control._cbf_qp_kernel.FusedStateCbfStep>`; the LQR gain and ``u_max`` serve
+        <cbfinc.compiled.cbf_qp_kernel.FusedStateCbfStep>`; the LQR gain and ``u_max`` serve
         both steers). ``out`` (6,): see :data:`ONLINE` ... (added to; the last observation set).
 
         Returns (k, code): the sim steps kept, and :data:`DONE`, an event code, :data:`COLLIDED`

@@ -4,15 +4,15 @@ the certified validator's clearance.
 :meth:`~cbfinc.geometry.world.CollisionWorld.clearance` with coal costs pinocchio's kinematics
 and geometry placements, a bound kernel, and ~5 coal distance calls with their result objects:
 ~30-40 µs of a Panda control step, most of it crossing the bindings. Here one ``numba`` kernel
-does the same search: the compiled kinematics (:mod:`._state_kernels`), the sphere bound of
-every pair, exact distances by GJK (:mod:`._gjk`) visited in increasing order of bound until
+does the same search: the compiled kinematics (:mod:`.state_kernels`), the sphere bound of
+every pair, exact distances by GJK (:mod:`.gjk`) visited in increasing order of bound until
 the next bound exceeds the best distance (the search of ``CollisionWorld``), the floor exactly
 (the body's lowest point), and, for the observation, the gradient nᵀJ of the winning pair.
 The same best-first search runs over the self pairs and over scene and self pairs together
 (:func:`min_clearance_numba`: ``distance``, ``self_distance`` and ``min_distance``, the
-clearances of the certified validator, :mod:`._certified_kernels`).
+clearances of the certified validator, :mod:`.certified_kernels`).
 
-It answers only where every pair it visits is separated by more than :data:`._gjk.CONTACT`;
+It answers only where every pair it visits is separated by more than :data:`.gjk.CONTACT`;
 otherwise (contact or penetration: EPA's depth is coal's) the caller runs coal's search. The
 answer equals coal's to GJK's tolerance (~1e-9 m; tests/test_scene_search.py): the same pair,
 unless two pairs are that close to a tie, and the same gradient where the witness point is
@@ -40,6 +40,8 @@ FOUND, ASK_COAL, NO_PAIR = 0, 1, 2
 if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
+    from cbfinc.compiled.box_separation import _body_box_world, boxes_gap
+    from cbfinc.compiled.chain_kinematics import _joint_poses
     from cbfinc.compiled.gjk import (
         ABOVE,
         FLOAT_ROWS,
@@ -53,9 +55,6 @@ if USE_NUMBA:
         support,
     )
     from cbfinc.compiled.state_kernels import (
-        _body_box_world,
-        _joint_poses,
-        boxes_gap,
         normal_gradient_into,
     )
 
@@ -106,7 +105,7 @@ if USE_NUMBA:
         for k in range(K):
             for a in range(3):
                 bc[k, a] = box_f[k, a] + box_f[k, 3 + a] * t
-        # every scene pair's sphere bound (the bound of ._kernels), slot order b * n_cols + k
+        # every scene pair's sphere bound (the bound of .bound_kernels), slot order b * n_cols + k
         for b in range(B if n_scene else 0):
             r = body_f[b, 3] + margin
             for k in range(n_cols):
@@ -213,8 +212,8 @@ if USE_NUMBA:
                               geo_i, geo_f, verts, adj, out):
         """The closest (body, obstacle) pair at (n,) ``q``, boxes at time ``t`` [s].
 
-        Constants: the first six of :func:`._state_kernels.pairs_to_decide_numba` and its
-        geometry (:func:`._state_kernels.pack_geometry`). Fills ``out`` (10 + n,) with
+        Constants: the first six of :func:`.state_kernels.pairs_to_decide_numba` and its
+        geometry (:func:`.state_kernels.pack_geometry`). Fills ``out`` (10 + n,) with
         [distance, p_robot (3), p_other (3), normal (3, from the obstacle toward the robot),
         ∂d/∂q (n)] and returns (status, pair id, body, obstacle column): status :data:`FOUND`,
         :data:`ASK_COAL` (a visited pair is in contact or penetrating: ``out`` is not filled)
@@ -257,7 +256,7 @@ if USE_NUMBA:
         ``do_self``: returns (status, clearance [m]), inf where no pair is asked for. Status
         :data:`ASK_COAL` (a visited pair in contact or penetrating: the caller asks coal) or
         :data:`FOUND` (:data:`NO_PAIR` is reported as FOUND with inf). Constants: the first
-        twelve of :func:`._state_kernels.pack_constants`.
+        twelve of :func:`.state_kernels.pack_constants`.
         """
         P, C = _poses_and_centres(q, chain_i, chain_f, body_joint, body_f)
         pa, pb = np.empty(3), np.empty(3)

@@ -6,7 +6,7 @@ the nominal LQR, the CBF-QP filter, the roll-out buffers) says so through a publ
 kernels need, or a :class:`NotCompiled` that names the part and says why it has no compiled
 form (numba off, a setting the kernels do not model, a subclass that overrides what the
 kernels replace, ...). Consumers (the CBF-QP filter's fused step, the fused roll-out of
-:mod:`cbfinc.planning._fused_rollout`) compose only these specs: no private attribute of a part
+:mod:`cbfinc.compiled.fused_rollout`) compose only these specs: no private attribute of a part
 is read, and no exact type test picks the path, so a new part joins the fast path by
 implementing ``compiled_spec()``, and a part that misses it is told why
 (``ControllerSteer.fallback_reason``).
@@ -91,7 +91,7 @@ class WorldSpec(NamedTuple):
     """A :class:`~cbfinc.geometry.world.CollisionWorld`'s compiled form.
 
     Attributes:
-        constants: the :class:`~cbfinc.geometry._state_kernels.WorldConstants` (12 arrays, in
+        constants: the :class:`~cbfinc.compiled.state_kernels.WorldConstants` (12 arrays, in
             the order the kernels take them: pass as ``*constants``).
         scene: whether any (body, obstacle) pair is checked (boxes or a floor).
         self_pairs: whether any pair of robot bodies is checked.

@@ -6,14 +6,13 @@ bounds, and coal's exact test on every pair that the spheres do not separate, at
 Python per state. Near obstacles (where a learned roll-out spends its time) the spheres
 separate too little. Here one ``numba`` kernel takes all the states of a check and, per state:
 
-1. runs the forward kinematics of the (revolute or prismatic) chain: the joint poses in
-   pinocchio's layout (see :mod:`._kernels`), equal to pinocchio's to round-off (~1e-15 m;
-   tests compare them);
-2. tests every pair with the body's bounding sphere (the bound of :mod:`._kernels`), then,
+1. runs the forward kinematics of the (revolute or prismatic) chain (:mod:`.chain_kinematics`:
+   the joint poses in pinocchio's layout, equal to pinocchio's to round-off);
+2. tests every pair with the body's bounding sphere (the bound of :mod:`.bound_kernels`), then,
    where that cannot separate it, with an oriented box enclosing the body's hull
-   (:func:`body_boxes`) by the separating-axis test against the obstacle box grown by the
-   margin (a box around the margin's rounded box), against the floor by the box's lowest
-   corner, and against another body's box for the self pairs;
+   (:func:`body_boxes`) by the separating-axis test (:mod:`.box_separation`) against the
+   obstacle box grown by the margin (a box around the margin's rounded box), against the
+   floor by the box's lowest corner, and against another body's box for the self pairs;
 3. stops at the first state with a pair that no bound separates by more than :data:`SLACK`
    and returns that state and those pairs. The caller asks coal about exactly those pairs,
    after pinocchio's kinematics of that state, as ``in_collision`` does.
@@ -36,6 +35,7 @@ import pinocchio as pin
 
 from cbfinc._numba import numba_enabled
 from cbfinc.compiled import gjk as _gjk
+from cbfinc.compiled.chain_kinematics import PRISMATIC, REVOLUTE
 
 #: True when the kernel is compiled (numba installed and not disabled by ``CBFINC_KERNELS``).
 USE_NUMBA = numba_enabled()
@@ -46,8 +46,6 @@ SLACK = 1e-6
 #: The smallest float above SLACK: GJK's ``stop_above`` for the test ``lower > SLACK``.
 ABOVE_SLACK = float(np.nextafter(SLACK, np.inf))
 
-#: Joint kinds of :func:`chain_constants`.
-REVOLUTE, PRISMATIC = 0, 1
 
 
 def chain_constants(model: pin.Model) -> tuple[np.ndarray, ...] | None:
@@ -128,11 +126,11 @@ def shape_is_supported(shape: coal.CollisionGeometry) -> bool:
 
 
 def pack_geometry(bodies) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-    """The robot bodies' shapes for :func:`._scene_search.scene_clearance_numba` and the GJK
+    """The robot bodies' shapes for :func:`.scene_search.scene_clearance_numba` and the GJK
     certificates of :func:`pairs_to_decide_numba`, or None where one is not modelled:
     ``(geo_i, geo_f, verts, adj)``: ``geo_i`` (B, 9) int64 the kind, vertex span and axis
     start vertices, ``geo_f`` (B, 15) the parameters and the geometry frame's placement in the
-    joint frame (rotation column by column, translation); see :func:`._gjk.pack_shapes`."""
+    joint frame (rotation column by column, translation); see :func:`.gjk.pack_shapes`."""
     packed = _gjk.pack_shapes([b.shape for b in bodies])
     if packed is None:
         return None
@@ -178,7 +176,7 @@ class WorldConstants(NamedTuple):
     adj: np.ndarray
 
     def scene_search(self) -> tuple[np.ndarray, ...]:
-        """The constants of :func:`._scene_search.scene_clearance_numba` (no self pairs)."""
+        """The constants of :func:`.scene_search.scene_clearance_numba` (no self pairs)."""
         return (self.chain_i, self.chain_f, self.body_joint, self.body_f, self.box_f,
                 self.scene_pid, self.geo_i, self.geo_f, self.verts, self.adj)
 
@@ -192,7 +190,7 @@ def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint
     arrays: numba's call overhead grows with the number of arguments).
 
     ``chain``: :func:`chain_constants`; ``body_f`` (B, 5) and ``body_joint`` (B,): the sphere
-    constants of :mod:`._kernels`; ``boxes`` (B, 15): :func:`body_boxes`; the scene boxes'
+    constants of :mod:`.bound_kernels`; ``boxes`` (B, 15): :func:`body_boxes`; the scene boxes'
     centres at t = 0 (K, 3), velocities (K, 3), rotations (K, 3, 3) and half extents (K, 3);
     the pair ids of the scene slots (B * n_cols,), the self pairs' bodies (S, 2), ids (S,) and
     radius sums (S,); ``geometry``: :func:`pack_geometry`.
@@ -217,6 +215,8 @@ def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint
 if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
+    from cbfinc.compiled.box_separation import _body_box_world, _boxes_separated
+    from cbfinc.compiled.chain_kinematics import _joint_poses
     from cbfinc.compiled.gjk import (
         FLOAT_ROWS,
         INT_SIZE,
@@ -229,129 +229,6 @@ if USE_NUMBA:
     )
 
     @_jit
-    def joint_poses_numba(q, parent, idx_q, kind, axis, placement, P):
-        """Fills ``P`` (J, 12) with the joint poses at (n,) ``q`` (pinocchio's layout)."""
-        _joint_poses(q, parent, idx_q, kind, axis, placement, P, np.empty((3, 3)),
-                     np.empty(3), np.empty((3, 3)))
-
-    @_jit
-    def _joint_poses(q, parent, idx_q, kind, axis, placement, P, R, t, A):
-        """:func:`joint_poses_numba` with scratch arrays ``R``, ``A`` (3, 3) and ``t`` (3,)
-        (allocations inside the loop would cost more than the arithmetic)."""
-        for a in range(12):
-            P[0, a] = placement[0, a]
-        for j in range(1, parent.shape[0]):
-            p = parent[j]
-            # M = M_parent * placement_j: R = R_p R_l, t = t_p + R_p t_l
-            for r in range(3):
-                for c in range(3):
-                    R[r, c] = (P[p, r] * placement[j, 3 * c] + P[p, 3 + r] * placement[j, 3 * c + 1]
-                               + P[p, 6 + r] * placement[j, 3 * c + 2])
-            for r in range(3):
-                t[r] = (P[p, 9 + r] + P[p, r] * placement[j, 9] + P[p, 3 + r] * placement[j, 10]
-                        + P[p, 6 + r] * placement[j, 11])
-            x = q[idx_q[j]]
-            ax, ay, az = axis[j, 0], axis[j, 1], axis[j, 2]
-            if kind[j] == 0:
-                # then the rotation about the axis (Rodrigues): R <- R (cI + s[a]x + (1-c)aaT)
-                c, s = math.cos(x), math.sin(x)
-                v = 1.0 - c
-                A[0, 0], A[0, 1], A[0, 2] = (c + v * ax * ax, v * ax * ay - s * az,
-                                             v * ax * az + s * ay)
-                A[1, 0], A[1, 1], A[1, 2] = (v * ay * ax + s * az, c + v * ay * ay,
-                                             v * ay * az - s * ax)
-                A[2, 0], A[2, 1], A[2, 2] = (v * az * ax - s * ay, v * az * ay + s * ax,
-                                             c + v * az * az)
-                for r in range(3):
-                    r0, r1, r2 = R[r, 0], R[r, 1], R[r, 2]
-                    for cc in range(3):
-                        P[j, 3 * cc + r] = r0 * A[0, cc] + r1 * A[1, cc] + r2 * A[2, cc]
-                    P[j, 9 + r] = t[r]
-            else:
-                # or the translation along it: t <- t + R a x
-                for r in range(3):
-                    for cc in range(3):
-                        P[j, 3 * cc + r] = R[r, cc]
-                    P[j, 9 + r] = t[r] + (R[r, 0] * ax + R[r, 1] * ay + R[r, 2] * az) * x
-
-    @_jit
-    def _body_box_world(P, j, box_l, out):
-        """World centre (out[0:3]) and axes (out[3:12], column by column) of a body's box."""
-        for r in range(3):
-            out[r] = (P[j, r] * box_l[0] + P[j, 3 + r] * box_l[1] + P[j, 6 + r] * box_l[2]
-                      + P[j, 9 + r])
-            for c in range(3):
-                out[3 + 3 * c + r] = (P[j, r] * box_l[3 + 3 * c] + P[j, 3 + r] * box_l[4 + 3 * c]
-                                      + P[j, 6 + r] * box_l[5 + 3 * c])
-
-    @_jit
-    def _boxes_separated(ca, Ua, ea, cb, Ub, eb, gap, R, AR, t):
-        """Whether two oriented boxes are apart by more than ``gap`` along one of the 15 axes
-        of the separating-axis test (centres c, axes U[:, i], half extents e); ``R``, ``AR``
-        (3, 3) and ``t`` (3,): scratch."""
-        for i in range(3):
-            for k in range(3):
-                R[i, k] = Ua[0, i] * Ub[0, k] + Ua[1, i] * Ub[1, k] + Ua[2, i] * Ub[2, k]
-                # the epsilon keeps the cross axes of near-parallel edges conservative
-                AR[i, k] = abs(R[i, k]) + 1e-9
-        d0, d1, d2 = cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]
-        for i in range(3):
-            t[i] = d0 * Ua[0, i] + d1 * Ua[1, i] + d2 * Ua[2, i]
-        for i in range(3):
-            if abs(t[i]) > ea[i] + eb[0] * AR[i, 0] + eb[1] * AR[i, 1] + eb[2] * AR[i, 2] + gap:
-                return True
-        for k in range(3):
-            if abs(t[0] * R[0, k] + t[1] * R[1, k] + t[2] * R[2, k]) > (
-                    ea[0] * AR[0, k] + ea[1] * AR[1, k] + ea[2] * AR[2, k] + eb[k] + gap):
-                return True
-        for i in range(3):
-            i1, i2 = (i + 1) % 3, (i + 2) % 3
-            for k in range(3):
-                k1, k2 = (k + 1) % 3, (k + 2) % 3
-                ra = ea[i1] * AR[i2, k] + ea[i2] * AR[i1, k]
-                rb = eb[k1] * AR[i, k2] + eb[k2] * AR[i, k1]
-                if abs(t[i2] * R[i1, k] - t[i1] * R[i2, k]) > ra + rb + gap:
-                    return True
-        return False
-
-    @_jit
-    def boxes_gap(ca, Ua, ea, cb, Ub, eb):
-        """A lower bound on the distance between two oriented boxes (centres c, axes U[:, i],
-        half extents e) [m]: the largest gap between their projections on the 15 axes of the
-        separating-axis test, each over the axis' length (negative when no axis separates)."""
-        R = np.empty((3, 3))
-        AR = np.empty((3, 3))
-        for i in range(3):
-            for k in range(3):
-                R[i, k] = Ua[0, i] * Ub[0, k] + Ua[1, i] * Ub[1, k] + Ua[2, i] * Ub[2, k]
-                AR[i, k] = abs(R[i, k]) + 1e-9  # conservative for near-parallel edges
-        d0, d1, d2 = cb[0] - ca[0], cb[1] - ca[1], cb[2] - ca[2]
-        t0 = d0 * Ua[0, 0] + d1 * Ua[1, 0] + d2 * Ua[2, 0]
-        t1 = d0 * Ua[0, 1] + d1 * Ua[1, 1] + d2 * Ua[2, 1]
-        t2 = d0 * Ua[0, 2] + d1 * Ua[1, 2] + d2 * Ua[2, 2]
-        t = (t0, t1, t2)
-        best = -math.inf
-        for i in range(3):
-            gap = abs(t[i]) - (ea[i] + eb[0] * AR[i, 0] + eb[1] * AR[i, 1] + eb[2] * AR[i, 2])
-            best = max(best, gap)
-        for k in range(3):
-            gap = abs(t0 * R[0, k] + t1 * R[1, k] + t2 * R[2, k]) - (
-                ea[0] * AR[0, k] + ea[1] * AR[1, k] + ea[2] * AR[2, k] + eb[k])
-            best = max(best, gap)
-        for i in range(3):
-            i1, i2 = (i + 1) % 3, (i + 2) % 3
-            for k in range(3):
-                length2 = 1.0 - R[i, k] * R[i, k]
-                if length2 < 1e-12:
-                    continue  # (near-)parallel edges: their cross axis is not defined
-                k1, k2 = (k + 1) % 3, (k + 2) % 3
-                ra = ea[i1] * AR[i2, k] + ea[i2] * AR[i1, k]
-                rb = eb[k1] * AR[i, k2] + eb[k2] * AR[i, k1]
-                gap = abs(t[i2] * R[i1, k] - t[i1] * R[i2, k]) - (ra + rb)
-                best = max(best, gap / math.sqrt(length2))
-        return best
-
-    @_jit
     def _state_pairs(q, t, do_scene, do_self, margin, chain_i, chain_f, body_joint, body_f,
                      box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj, P, C, W,
                      have, out, at, R3, A3, v3, bc, grown, F, I):
@@ -362,7 +239,7 @@ if USE_NUMBA:
         coal. ``P``, ``C``, ``W``,
         ``have``: scratch for the joint poses, sphere centres, body boxes and which boxes are
         made; ``R3``, ``A3`` (3, 3), ``v3``, ``bc``, ``grown`` (3,): scratch; ``F``, ``I``:
-        GJK's work arrays (:func:`._gjk.scratch`; see :func:`pairs_to_decide_numba` for the
+        GJK's work arrays (:func:`.gjk.scratch`; see :func:`pairs_to_decide_numba` for the
         constants)."""
         B = body_joint.shape[0]
         K = box_f.shape[0]
@@ -522,7 +399,7 @@ if USE_NUMBA:
                           do_self, margin, chain_i, chain_f, body_joint, body_f, box_f,
                           scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj):
         """The states a discrete check examines along one roll-out piece (see
-        :func:`._piece_kernels.examined_states_numba`) and, in the same call, their pairs that
+        :func:`.piece_kernels.examined_states_numba`) and, in the same call, their pairs that
         no bound separates (:func:`pairs_to_decide_numba`; the scene part left out where the
         sweep is <= ``scene_free``). Returns (ok, X, tx, step_of, sweep, counts, pids); ok is
         False (and the rest empty) where the examined states need the NumPy version."""

@@ -97,13 +97,13 @@ class CbfQpFilter:
         self._lie_f = getattr(barrier, "lie_f", None)
         self._neg_u_max = -self._u_max
         # the learned state CBF over the LQR: one compiled kernel per step (same operations,
-        # round-off apart; see control/_cbf_qp_kernel.py); None: the NumPy path below
+        # round-off apart; see compiled/cbf_qp_kernel.py); None: the NumPy path below
         self._parts = self._compiled_parts()
         self._fused = (FusedStateCbfStep(self._parts) if isinstance(self._parts, CbfQpSpec)
                        else None)
 
     def _compiled_parts(self) -> CbfQpSpec | NotCompiled:
-        """The spec of :func:`~cbfinc.control._cbf_qp_kernel.cbf_qp_step` from the barrier's
+        """The spec of :func:`~cbfinc.compiled.cbf_qp_kernel.cbf_qp_step` from the barrier's
         and the nominal's own specs, or why there is none."""
         if not _cbf_qp_kernel.USE_NUMBA:
             return NotCompiled("kernels", "numba is off (CBFINC_KERNELS=numpy)")

@@ -134,7 +134,7 @@ class ZohRollout:
         return self
 
     def compiled_spec(self) -> RolloutSpec:
-        """The constant arrays of the hold kernel (:func:`~cbfinc.control._rollout_kernels.
+        """The constant arrays of the hold kernel (:func:`~cbfinc.compiled.rollout_kernels.
         hold_piece_numba`) for a compiled loop that integrates into :attr:`states` /
         :attr:`controls` itself (it then sets :attr:`steps`). Made once per roll-out."""
         if self._spec is None:
@@ -171,7 +171,7 @@ class ZohRollout:
                 f"got a call at step {k}"
             )
         m = min(self._sub, self._max - k)
-        # one compiled kernel (control/_rollout_kernels.py): finiteness test, integration and
+        # one compiled kernel (compiled/rollout_kernels.py): finiteness test, integration and
         # limit test
         inside = _hold_piece(self.states, self.controls, k, m, u_arr, self._offsets,
                              self._lower, self._upper, self._limit_mode)

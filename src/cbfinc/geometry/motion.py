@@ -97,7 +97,7 @@ class MotionValidator:
         checks roll-out pieces itself as :meth:`piece_valid` does (adding to :attr:`checks`
         and :attr:`certified`); a :class:`NotCompiled` where it has none: the world has none,
         a certified check whose contact tolerance is not above GJK's contact distance
-        (:func:`._certified_kernels.applies`), or a subclass that redefines a check."""
+        (:func:`~cbfinc.compiled.certified_kernels.applies`), or a subclass redefining a check."""
         refused = not_overridden(self, MotionValidator, "validator")
         if refused is not None:
             return refused
@@ -166,7 +166,7 @@ class MotionValidator:
 
     def _segment_certified_python(self, q0, q1, t0, t1) -> bool:
         """The certified segment check step by step, each clearance a query of the world
-        (:mod:`._certified_kernels` is the same loop compiled)."""
+        (:mod:`cbfinc.compiled.certified_kernels` is the same loop compiled)."""
         dq = q1 - q0
         # bound on how far any robot point moves, plus how far any box moves, per unit s ∈ [0,1]
         # (summed joint by joint, the compiled loop's order)

@@ -307,11 +307,11 @@ class ControllerSteer:
     verdicts, less work. Set ``coarse_check=False`` to check step by step always.
 
     The per-step bookkeeping (integration, joint limits, goal / stuck / stall tests) runs in
-    compiled kernels (``control/_rollout_kernels.py``), the same for every controller. Where
+    compiled kernels (``compiled/rollout_kernels.py``), the same for every controller. Where
     the controller, its observation and the validator each have a compiled form (their
     ``compiled_spec()``: the nominal LQR, or the learned CBF-QP filter on the signed distance
     observation, with either validator), whole runs of control steps go through one compiled
-    loop (``planning/_fused_rollout.py``) that calls the same kernels, handing back to the
+    loop (``compiled/fused_rollout.py``) that calls the same kernels, handing back to the
     step-by-step code wherever coal must decide: the same edges and counts. Elsewhere
     :attr:`fallback_reason` names the part that keeps the steer off it.
 
@@ -420,7 +420,7 @@ class ControllerSteer:
 
     def compiled_loop(self, validator: MotionValidator) -> FusedRollout | NotCompiled:
         """The compiled roll-out loop this steer runs with ``validator``
-        (:class:`~cbfinc.planning._fused_rollout.FusedRollout`, composed from the controller's,
+        (:class:`~cbfinc.compiled.fused_rollout.FusedRollout`, composed from the controller's,
         the observation's and the validator's ``compiled_spec()``), or a
         :class:`~cbfinc.compiled.NotCompiled` naming the part without a compiled form (then
         every control step runs in Python). Kept while the controller, hook, validator, world,
