@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from cbfinc.compiled.ellipsoid_scaling import box_scaling
 from cbfinc.control import HandCraftedCbf, HandCraftedCbfController, LqrController
-from cbfinc.geometry.scaling import box_scaling
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.robots import load_robot
 

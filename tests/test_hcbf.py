@@ -7,6 +7,7 @@ import pytest
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
+from cbfinc.compiled.ellipsoid_scaling import box_scaling, fit_ellipsoid, floor_scaling
 from cbfinc.control import (
     Controller,
     HandCraftedCbf,
@@ -18,7 +19,6 @@ from cbfinc.control import (
 )
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.link_ellipsoids import PANDA_HCBF_LINKS, fit_link_ellipsoids
-from cbfinc.geometry.scaling import box_scaling, fit_ellipsoid, floor_scaling
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.scene.box import Box
 from cbfinc.scene.scene import Scene

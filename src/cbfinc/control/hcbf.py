@@ -1,7 +1,7 @@
 """The hand-crafted CBF (hCBF) baseline, after Dai et al. 2023: one constraint per link-box pair.
 
 Each link ellipsoid e and obstacle k (boxes and the floor) has the minimum uniform scaling
-factor α_ek(q) (:mod:`cbfinc.geometry.scaling`; α > 1 separated) with its exact ∂α/∂q. The
+factor α_ek(q) (:mod:`cbfinc.compiled.ellipsoid_scaling`; α > 1 separated) with its exact ∂α/∂q. The
 controller solves
 
     min_{u, r}  ‖u − u_nom‖² + p Σ r_i

@@ -2,13 +2,13 @@
 
 The hand-crafted CBF (hCBF) baseline wraps links in ellipsoids. :func:`fit_link_ellipsoids`
 fits one per group of links, once, deterministically: the minimum-volume ellipsoid enclosing
-the hull vertices of the group's collision bodies (:func:`cbfinc.geometry.scaling.
+the hull vertices of the group's collision bodies (:func:`cbfinc.compiled.ellipsoid_scaling.
 fit_ellipsoid`), so every collision body of the group lies inside its ellipsoid. For the Panda the
 groups are the paper's: links 3, 4, 5, 6, 7 and the hand (with both fingers, which move with it).
 
 :class:`EllipsoidScalings` evaluates, at a configuration, the minimum uniform scaling factor α
 of every ellipsoid against every box and the floor, with the exact ∂α/∂q (see
-:mod:`cbfinc.geometry.scaling` for the program and the envelope-theorem gradient).
+:mod:`cbfinc.compiled.ellipsoid_scaling` for the program and the envelope-theorem gradient).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from cbfinc.compiled.ellipsoid_scaling import all_scalings, ellipsoid_volume, fit_ellipsoid
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry.scaling import all_scalings, ellipsoid_volume, fit_ellipsoid
 from cbfinc.robots.robot import Robot
 from cbfinc.scene.scene import Scene
 
