@@ -35,8 +35,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "cbfinc"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),                     # the project's exception types
     ("_checks", "files", "_numba", "compiled"),  # argument checks, atomic file writes, the
-                                     # numba switch, the compiled parts' spec types and the
-                                     # numba kernels (see COMPILED_MAY_IMPORT)
+                                     # numba switch, the compiled parts' spec types
     ("infra",),                      # run infrastructure: executor, locks, resumable rows
     ("robots",),                     # kinematics and collision bodies
     ("scene",),                      # boxes, scenes, generators, the scene format

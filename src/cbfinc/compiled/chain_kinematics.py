@@ -52,7 +52,7 @@ if USE_NUMBA:
             ax, ay, az = axis[j, 0], axis[j, 1], axis[j, 2]
             if kind[j] == 0:
                 # then the rotation about the axis (Rodrigues): R <- R (cI + s[a]x + (1-c)aaT)
-                c, s = math.cos(x), math.sin(x)
+                c, s = math.cos(x), math.sin(x)  # type: ignore[assignment]  # c: was a loop int
                 v = 1.0 - c
                 A[0, 0], A[0, 1], A[0, 2] = (c + v * ax * ax, v * ax * ay - s * az,
                                              v * ax * az + s * ay)

@@ -6,7 +6,7 @@ n // 2 + 1: the Panda's ``panda_link7`` and ``panda_link4``, the Magician's link
 fixed in each sensor's frame (the authors' were fixed in the world): each sensor casts the same
 deterministic Fibonacci-sphere set of directions, the rays split evenly between the sensors (the
 first takes any remainder; the authors split at random per call). Range 1 m. Rays see boxes and the
-floor, not the robot itself. Ray casting is exact (:mod:`cbfinc.compiled.obs_kernels`).
+floor, not the robot itself. Ray casting is exact (:mod:`cbfinc.geometry._obs_kernels`).
 
 Fixed size (docs/architecture.md, "Observations"): the cloud has one slot per ray, in ray order. A
 ray that hit gives its hit point and the outward normal of the face hit (``valid`` True). A ray
