@@ -16,7 +16,6 @@ from cbfinc.experiments import controller_variants as cv
 from cbfinc.experiments.controller_bench import (
     ControllerBenchSettings,
     EpisodeProtocol,
-    check_row,
     read_rows,
     run_controller_bench,
     run_episode,
@@ -177,7 +176,6 @@ def test_run_rows_resume_and_report(tmp_path):
     rows = read_rows(out / "rows.jsonl")
     assert len(rows) == 8 and rows == run.rows
     for r in rows:
-        check_row(r, "row")
         assert r["steps"] <= 600 and 0.0 <= r["safe_fraction"] <= 1.0
         assert r["n_states"] == r["sim_steps"] + 1 and r["start_offset"] <= 0.02
         if r["success"]:

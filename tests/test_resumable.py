@@ -1,5 +1,5 @@
 """The resumable run shared by the benchmarks (:mod:`cbfinc.infra.resumable`), the row
-helpers (:mod:`cbfinc.infra.row_files`) and the shared ``bench`` command flow, on a toy
+schema reader (:mod:`cbfinc.infra.row_schema`) and the shared ``bench`` command flow, on a toy
 job (in-process: no worker start-up)."""
 
 from __future__ import annotations
@@ -10,11 +10,11 @@ from typing import Any, NamedTuple
 
 import pytest
 
-from cbfinc import cli, files
+from cbfinc import cli
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.infra.executor import ExecutorSettings, Job
 from cbfinc.infra.resumable import ResumableRun, RowsFile, rows_text, run_resumable
-from cbfinc.infra.row_files import check_row_header, checked_rows
+from cbfinc.infra.row_schema import Field, RowSchema
 
 FMT = "test.row"
 
@@ -32,15 +32,9 @@ def toy_order(trial: ToyTrial) -> tuple:
     return (trial.index, trial.seed)
 
 
-def toy_check(row: Any, where: str) -> None:
-    check_row_header(row, where, FMT, 1)
-
-
-def toy_read(path: Path) -> list[dict[str, Any]]:
-    return checked_rows(files.read_jsonl(path, "rows file"), f"rows file {path}", toy_check,
-                        toy_key, toy_order)
-
-
+TOY_SCHEMA = RowSchema(FMT, 1, (Field("index", "int", low=0), Field("seed", "int", low=0)),
+                       toy_key, toy_order)
+toy_read = TOY_SCHEMA.read
 TOY_ROWS = RowsFile("rows.jsonl", toy_read, toy_key, toy_order)
 CALLS: list[ToyTrial] = []
 

@@ -285,7 +285,7 @@ def _good_row() -> dict:
     ('"index": -1', "line 2: index: must be an integer >= 0, got -1"),
     ('"index": 1.5', "line 2: index: must be an integer >= 0, got 1.5"),
     ('"success": "yes"', "line 2: success: must be true or false, got 'yes'"),
-    (None, "line 2: success: must be true or false, got None"),
+    (None, "line 2: success: missing (must be true or false)"),
     ('"robot": 5', "line 2: robot: must be one of magician, panda, got 5"),
     ('"difficulty": "medium"', "line 2: difficulty: must be one of easy, hard, shelf, shelf-tune, "
      "cage, cage-tune, table, table-tune, wall, wall-tune, pile, pile-tune, got 'medium'"),
@@ -295,7 +295,7 @@ def _good_row() -> dict:
     ('"planning_time": 1e400', "line 2: not valid JSON (number 1e400 is out of a float's range)"),
     ('"wall_time": -0.5', "line 2: wall_time: must be a finite number >= 0, got -0.5"),
     ('"explored_nodes": true', "line 2: explored_nodes: must be an integer >= 0, got True"),
-    ('"path_duration": null', "line 2: path_duration: must be a duration exactly when success"),
+    ('"path_duration": null', "line 2: path_duration: must be a value exactly when success"),
     ('"validator": "exact"', "line 2: validator: must be one of discrete, certified"),
     ('"version": 2', "line 2: version: must be the integer 1, got 2"),
     ('"format": "other"', "line 2: format: must be 'cbfinc.table1_row', got 'other'"),

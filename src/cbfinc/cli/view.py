@@ -90,14 +90,14 @@ _ROW_RE = re.compile(r"(.+):([0-9]{1,9})", re.DOTALL)
 
 def _read_row(spec: str) -> dict:
     """Line LINE of ``--row FILE:LINE``, read and validated by the reader of ``bench table1``
-    (:func:`~cbfinc.experiments.table1_rows.read_row_at`)."""
-    from cbfinc.experiments.table1_rows import read_row_at
+    (the Table I schema's :meth:`~cbfinc.infra.row_schema.RowSchema.read_line`)."""
+    from cbfinc.experiments.table1_rows import ROW_SCHEMA
 
     m = _ROW_RE.fullmatch(spec)
     if m is None or int(m.group(2)) < 1:
         raise InvalidInputError(f"--row: must be FILE:LINE (LINE from 1, at most 9 ASCII "
                                 f"digits), got {_shown(spec)}")
-    return read_row_at(m.group(1), int(m.group(2)))
+    return ROW_SCHEMA.read_line(m.group(1), int(m.group(2)))
 
 
 def _from_row(spec: str | dict):

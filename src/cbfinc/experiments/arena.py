@@ -52,10 +52,11 @@ from cbfinc.infra.resumable import (
     run_resumable,
     trial_errors,
 )
-from cbfinc.infra.row_files import bad_field, check_row_header, checked_rows
+from cbfinc.infra.row_schema import Field, RowSchema, Rule, exactly_when
 from cbfinc.methods.registry import ARENA_METHODS
 from cbfinc.planning.problem import SET_NAMES, Problem
 from cbfinc.planning.result import STOP_REASONS
+from cbfinc.robots import ROBOT_NAMES
 
 ROWS_FILE = "rows.jsonl"
 ROW_FORMAT = "cbfinc.arena_row"
@@ -183,88 +184,62 @@ def order_trials(settings: ArenaSettings, set_sizes: Mapping[str, int]) -> list[
 
 
 # ---------------------------------------------------------------------------------- rows
-def _number(row: Mapping[str, Any], name: str, where: str, *, optional: bool = False) -> None:
-    v = row.get(name)
-    if optional and v is None:
-        return
-    if not files.finite_number(v) or v < 0:
-        raise bad_field(where, name, "a finite number >= 0" + (" or null" if optional else ""), v)
-
-
-def _int(row: Mapping[str, Any], name: str, where: str, *, optional: bool = False) -> None:
-    v = row.get(name)
-    if optional and v is None:
-        return
-    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-        raise bad_field(where, name, "an integer >= 0" + (" or null" if optional else ""), v)
-
-
-def _text(row: Mapping[str, Any], name: str, where: str, *, optional: bool = False) -> None:
-    v = row.get(name)
-    if optional and v is None:
-        return
-    if not isinstance(v, str) or not v:
-        raise bad_field(where, name, "a non-empty string" + (" or null" if optional else ""), v)
-
-
-def check_row(row: Any, where: str) -> None:
-    """Refuse a row that is not a valid ``cbfinc.arena_row`` v1.
-
-    Raises:
-        FileFormatError: ``<where>: <field>: must be …, got …``.
-    """
-    check_row_header(row, where, ROW_FORMAT, ROW_VERSION)
-    for name in ("robot", "method", "difficulty", "problem_id", "problem_hash",
-                 "finished_utc"):
-        _text(row, name, where)
-    _text(row, "git_rev", where, optional=True)
-    _text(row, "model_hash", where, optional=True)
-    if row.get("method") not in arena_methods():
-        raise bad_field(where, "method", f"one of {', '.join(arena_methods())}",
-                        row.get("method"))
-    if row.get("validator") not in VALIDATORS:
-        raise bad_field(where, "validator", f"one of {', '.join(VALIDATORS)}",
-                        row.get("validator"))
-    if row.get("stop_reason") not in STOP_REASONS:
-        raise bad_field(where, "stop_reason", f"one of {', '.join(STOP_REASONS)}",
-                        row.get("stop_reason"))
-    for name in ("index", "seed", "collision_checks"):
-        _int(row, name, where)
-    _int(row, "explored_nodes", where, optional=True)
-    if not isinstance(row.get("success"), bool):
-        raise bad_field(where, "success", "true or false", row.get("success"))
-    if row.get("dense_valid") not in (None, True, False):
-        raise bad_field(where, "dense_valid", "absent, null, true or false",
-                        row.get("dense_valid"))
-    if row.get("dense_valid") is False and row["success"]:
-        raise bad_field(where, "success", "false when dense_valid is false", True)
-    if not files.finite_number(row.get("time_limit")) or row["time_limit"] <= 0:
-        raise bad_field(where, "time_limit", "a finite number > 0", row.get("time_limit"))
-    b = row.get("budgets")
+def _budget_list(b: Any) -> bool:
+    """``budgets``: a list of finite, positive, increasing numbers [s]."""
     try:
-        ok = (isinstance(b, list) and all(files.finite_number(x) for x in b)
-              and check_budgets(b)[-1] == row["time_limit"])
+        return isinstance(b, list) and all(files.finite_number(x) for x in b) \
+            and bool(check_budgets(b))
     except InvalidInputError:
-        ok = False
-    if not ok:
-        raise bad_field(where, "budgets", "increasing numbers > 0 ending at time_limit", b)
-    for name in ("wall_time", "cpu_time", "load_avg_1m"):
-        _number(row, name, where)
-    for name in ("time_to_solution", "path_length", "path_duration"):
-        _number(row, name, where, optional=True)
-        if (row.get(name) is not None) != row["success"]:
-            raise bad_field(where, name, "a number exactly when success is true", row.get(name))
+        return False
 
 
-def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """The validated rows of an arena ``rows.jsonl`` (a missing file has none), sorted by trial.
+#: The ``cbfinc.arena_row`` v1 schema (docs/formats.md, "Planner arena rows").
+ROW_SCHEMA: RowSchema[ArenaTrial] = RowSchema(
+    ROW_FORMAT, ROW_VERSION, (
+        Field("robot", "choice", "the robot", choices=ROBOT_NAMES),
+        Field("difficulty", "choice", "the problem set (`--set`)", choices=SET_NAMES),
+        Field("problem_id", "str", "the problem's id"),
+        Field("index", "int", "problem index in the set", low=0),
+        Field("method", "choice", "a method of the registry (`cbfinc methods`)",
+              choices=arena_methods),
+        Field("seed", "int", "trial seed", low=0),
+        Field("success", "bool", "a valid path was found (an expert's passed its dense "
+              "re-check)"),
+        Field("time_limit", "float", "the run's time limit: the largest budget [s]", low=0,
+              above=True),
+        Field("budgets", "custom", "the budgets of the run [s]", test=_budget_list,
+              must="a list of increasing finite numbers > 0"),
+        Field("time_to_solution", "float", "the planner's wall time when solved [s]", low=0,
+              nullable=True),
+        Field("wall_time", "float", "the planner's own wall time (its search) [s]", low=0),
+        Field("cpu_time", "float", "`time.process_time` over the whole `cbfinc.plan` call "
+              "(set-up included) [s]", low=0),
+        Field("path_length", "float", "joint-space length of the path [rad]", low=0,
+              nullable=True),
+        Field("path_duration", "float", "duration of the path [s]", low=0, nullable=True),
+        Field("explored_nodes", "int", "extension attempts (null: an expert)", low=0,
+              nullable=True),
+        Field("collision_checks", "int", "state checks made", low=0),
+        Field("stop_reason", "choice", "why the planner stopped", choices=STOP_REASONS),
+        Field("dense_valid", "bool", "the dense re-check verdict of an OMPL path (null: RRT "
+              "methods)", nullable=True, absent_ok=True),
+        Field("validator", "choice", "the RRT methods' edge validator (the OMPL experts "
+              "check edges with OMPL's discrete validator at 0.03 rad)", choices=VALIDATORS),
+        Field("problem_hash", "str", "fingerprint of the problem"),
+        Field("model_hash", "str", "fingerprint of the trained files", nullable=True),
+        Field("git_rev", "str", "the code's git revision", nullable=True),
+        Field("load_avg_1m", "float", "the 1-minute load average at the run's start", low=0),
+        Field("finished_utc", "str", "the finish time (ISO 8601, UTC)"),
+    ), trial_key, row_order, rules=(
+        Rule("success", "false when dense_valid is false",
+             lambda r: not (r["success"] and r.get("dense_valid") is False)),
+        Rule("budgets", "a list ending at time_limit",
+             lambda r: r["budgets"][-1] == r["time_limit"]),
+        *(exactly_when(name) for name in ("time_to_solution", "path_length", "path_duration")),
+    ))
 
-    Raises:
-        FileFormatError: a complete line that is not valid JSON or not a valid row.
-    """
-    p = Path(path)
-    lines = files.read_jsonl(p, "rows file")
-    return checked_rows(lines, f"rows file {p}", check_row, trial_key, row_order)
+#: The validated rows of an arena ``rows.jsonl`` (or ``.jsonl.gz``), sorted by trial.
+read_rows = ROW_SCHEMA.read
 
 
 #: The arena's rows file: ``<out>/rows.jsonl``, one row per trial.

@@ -74,7 +74,8 @@ from cbfinc.infra.resumable import (
     run_resumable,
     trial_errors,
 )
-from cbfinc.infra.row_files import bad_field, check_row_header, checked_rows
+from cbfinc.infra.row_schema import Field, RowSchema, Rule, exactly_when
+from cbfinc.robots import ROBOT_NAMES
 
 ROWS_FILE = "rows.jsonl"
 ROW_FORMAT = "cbfinc.controller_row"
@@ -465,80 +466,69 @@ def _run_cached(trial: ControllerTrial) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------- rows
-def check_row(row: Any, where: str) -> None:
-    """Check one decoded row: every field a report or a resume reads.
+def _fields() -> tuple[Field, ...]:
+    """The fields of a controller row, in the order they are checked and documented."""
 
-    Raises:
-        FileFormatError: ``<where>: <field>: must be …, got …`` for the first bad field.
-    """
-    from cbfinc.robots import ROBOT_NAMES
+    def count(name: str, doc: str, low: int = 0, nullable: bool = False) -> Field:
+        return Field(name, "int", doc, low=low, nullable=nullable)
 
-    check_row_header(row, where, ROW_FORMAT, ROW_VERSION)
-    for name, choices in (("robot", ROBOT_NAMES), ("setting", SCENE_SETTINGS),
-                          ("variant", VARIANT_NAMES)):
-        if row.get(name) not in choices:
-            raise bad_field(where, name, f"one of {', '.join(choices)}", row.get(name))
+    def number(name: str, doc: str, low: float | None = 0.0, nullable: bool = False) -> Field:
+        return Field(name, "float", doc, low=low, nullable=nullable)
 
-    def integer(name: str, low: int, optional: bool = False) -> None:
-        v = row.get(name)
-        if optional and v is None:
-            return
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise bad_field(where, name,
-                            f"an integer >= {low}" + (" or null" if optional else ""), v)
-
-    def number(name: str, low: float | None = 0.0, optional: bool = False) -> None:
-        v = row.get(name)
-        if optional and v is None:
-            return
-        if not files.finite_number(v) or (low is not None and v < low):
-            bound = "" if low is None else f" >= {low:g}"
-            raise bad_field(where, name,
-                            f"a finite number{bound}" + (" or null" if optional else ""), v)
-
-    for name in ("index", "seed", "steps", "sim_steps", "n_unsafe"):
-        integer(name, 0)
-    integer("n_states", 1)
-    integer("first_collision_step", 0, optional=True)
-    integer("makespan_steps", 0, optional=True)
-    for name in ("success", "reached", "collided"):
-        if not isinstance(row.get(name), bool):
-            raise bad_field(where, name, "true or false", row.get(name))
-    for name in ("safe_fraction", "final_goal_distance", "active_fraction", "online_time",
-                 "online_time_per_step", "wall_time", "start_offset"):
-        number(name)
-    number("min_clearance", None, optional=True)
-    number("makespan", optional=True)
-    if row["n_unsafe"] > row["n_states"]:
-        raise bad_field(where, "n_unsafe", f"<= n_states ({row['n_states']})", row["n_unsafe"])
-    if row["success"] != (row["reached"] and not row["collided"]):
-        raise bad_field(where, "success", "reached and not collided", row["success"])
-    if row["collided"] != (row["first_collision_step"] is not None):
-        raise bad_field(where, "first_collision_step", "set exactly when collided",
-                        row["first_collision_step"])
-    for name in ("makespan", "makespan_steps"):
-        if (row[name] is not None) != row["success"]:
-            raise bad_field(where, name, "a value exactly when success is true", row[name])
-    if not isinstance(row.get("protocol"), dict):
-        raise bad_field(where, "protocol", "an object", row.get("protocol"))
-    for name, optional in (("problem_id", False), ("problem_hash", False),
-                           ("model_hash", True), ("git_rev", True), ("finished_utc", False)):
-        v = row.get(name)
-        if not (isinstance(v, str) and v) and not (optional and v is None):
-            raise bad_field(where, name,
-                            "a non-empty string" + (" or null" if optional else ""), v)
+    return (
+        Field("robot", "choice", "the robot", choices=ROBOT_NAMES),
+        Field("setting", "choice", "the scene", choices=SCENE_SETTINGS),
+        count("index", "problem index in the set"),
+        Field("problem_id", "str", "the problem's id (`c000123`)"),
+        Field("variant", "choice", "the controller variant", choices=VARIANT_NAMES),
+        Field("method", "str", "the registered method of the variant"),
+        count("seed", "trial seed"),
+        Field("rng_seed", "int_list", "`[seed, index]`", low=0),
+        Field("success", "bool", "goal reached with no unsafe state before"),
+        Field("reached", "bool", "goal reached at all"),
+        Field("collided", "bool", "some visited state unsafe"),
+        count("first_collision_step", "sim step (1/120 s) of the first unsafe state",
+              nullable=True),
+        count("steps", "control steps run"),
+        count("sim_steps", "sim steps run"),
+        count("n_states", "sim states visited (start included, `sim_steps + 1`)", low=1),
+        count("n_unsafe", "unsafe states visited"),
+        number("safe_fraction", "`1 - n_unsafe / n_states` (per-state safety)"),
+        count("makespan_steps", "control steps to the goal", nullable=True),
+        number("makespan", "time to the goal [s]", nullable=True),
+        number("min_clearance", "smallest scene signed distance over the visited states [m] "
+               "(negative: penetration; null: no obstacle or floor)", low=None, nullable=True),
+        number("final_goal_distance", "‖q − goal‖₂ at the end [rad]"),
+        number("start_offset", "max-norm of the seed's start perturbation [rad]"),
+        number("active_fraction", "share of control steps where the filter changed the "
+               "command"),
+        number("online_time", "observation + controller time [s]"),
+        number("online_time_per_step", "the same per control step [s]"),
+        number("wall_time", "the whole trial [s]"),
+        Field("protocol", "object", "the episode's numbers: horizon, goal_tolerance, "
+              "collision_margin, start_noise, action_noise, stop_at_collision, sim_dt, "
+              "control_dt"),
+        Field("problem_hash", "str", "fingerprint of the problem"),
+        Field("model_hash", "str", "fingerprint of the trained files (null: a variant without "
+              "any)", nullable=True),
+        Field("git_rev", "str", "the code's git revision", nullable=True),
+        Field("finished_utc", "str", "the finish time (ISO 8601, UTC)"),
+    )
 
 
-def read_rows(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """The validated rows of a ``rows.jsonl`` (sorted by trial; a torn last line is ignored,
-    a repeated trial keeps its first row; a missing file has none).
+#: The ``cbfinc.controller_row`` v1 schema (docs/formats.md, "Controller-only rows").
+ROW_SCHEMA: RowSchema[ControllerTrial] = RowSchema(
+    ROW_FORMAT, ROW_VERSION, _fields(), trial_key, row_order, rules=(
+        Rule("n_unsafe", "<= n_states", lambda r: r["n_unsafe"] <= r["n_states"]),
+        Rule("success", "reached and not collided",
+             lambda r: r["success"] == (r["reached"] and not r["collided"])),
+        Rule("first_collision_step", "set exactly when collided",
+             lambda r: r["collided"] == (r["first_collision_step"] is not None)),
+        exactly_when("makespan"), exactly_when("makespan_steps"),
+    ))
 
-    Raises:
-        FileFormatError: a complete line that is not JSON or not a valid row.
-    """
-    p = Path(path)
-    return checked_rows(files.read_jsonl(p, "rows file"), f"rows file {p}", check_row,
-                        trial_key, row_order)
+#: The validated rows of a ``rows.jsonl`` (or ``.jsonl.gz``), sorted by trial.
+read_rows = ROW_SCHEMA.read
 
 
 def _check_resume(path: Path, rows: Sequence[Mapping[str, Any]],

@@ -8,15 +8,11 @@ what the benchmark's report would print for the same rows.
 
 from __future__ import annotations
 
-import gzip
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from cbfinc import files
-from cbfinc.errors import FileFormatError
 
 #: Where the shipped rows and run logs live, relative to the repository root.
 DATA = "data"
@@ -25,23 +21,6 @@ DATA = "data"
 def rows_file(name: str) -> str:
     """The shipped Table I rows file ``name`` (``table1_sil`` ...), relative to the root."""
     return f"{DATA}/{name}_rows.jsonl.gz"
-
-# ---------------------------------------------------------------------------------- reading
-def _read_rows(path: Path, module) -> list[dict[str, Any]]:
-    """The validated rows of a ``.jsonl.gz`` rows file of ``module``'s format (its
-    ``check_row``, ``trial_key`` and ``row_order``)."""
-    from cbfinc.infra.row_files import checked_rows
-
-    try:
-        raw = gzip.decompress(files.read_bytes(path, "rows file",
-                                               max_bytes=files.MAX_JSONL_BYTES))
-    except (OSError, EOFError) as exc:
-        raise FileFormatError(f"rows file {path}: not a readable gzip file ({exc})") from None
-    lines = [(n, files.loads_json(x, f"rows file {path}: line {n}"))
-             for n, x in enumerate(raw.split(b"\n")[:-1], start=1) if x.strip()]
-    return checked_rows(lines, f"rows file {path}", module.check_row, module.trial_key,
-                        module.row_order)
-
 
 def _table_lines(markdown: str) -> list[list[str]]:
     """The Markdown tables of a report, each as its lines (a table: consecutive ``|`` lines)."""
@@ -258,7 +237,7 @@ def arena_rows(root: Path, name: str) -> list[dict[str, Any]]:
     """The rows of the shipped arena ``name`` (``arena_100``, ``arena_small``)."""
     from cbfinc.experiments import arena
 
-    return _read_rows(root / f"{DATA}/arena/{name}_rows.jsonl.gz", arena)
+    return arena.read_rows(root / f"{DATA}/arena/{name}_rows.jsonl.gz")
 
 
 #: The learned RRT variants whose budget cells are bold where they are at or above RRT's.
@@ -317,7 +296,8 @@ def controller_cells(root: Path) -> str:
         summarise,
     )
 
-    fresh = summarise(_read_rows(root / f"{DATA}/controller_rows.jsonl.gz", controller_bench))
+    fresh = summarise(controller_bench.read_rows(
+        root / f"{DATA}/controller_rows.jsonl.gz"))
     by_key = {(c.robot, c.setting, c.variant): c for c in fresh.cells}
     cells = [by_key.get((c.robot, c.setting, c.variant), c)
              for c in read_csv_summary(root / f"{DATA}/controller.csv").cells]

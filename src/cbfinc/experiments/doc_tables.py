@@ -55,6 +55,7 @@ from cbfinc.experiments.doc_rows import (
     table1_targets,
 )
 from cbfinc.experiments.doc_rows import rows_file as _t1
+from cbfinc.experiments.row_formats import SCHEMA_SOURCES, schema_table
 
 _BEGIN = re.compile(r"^<!-- table: (?P<name>[a-z0-9_]+) source=(?P<source>\S+) -->$")
 _END = "<!-- end table -->"
@@ -140,6 +141,8 @@ def _tables() -> dict[str, DocTable]:
         DocTable("viewer", ("benchmarks/results/viewer.csv",), viewer_costs),
         DocTable("api_reference", ("src/cbfinc",), api_reference),
         DocTable("cli_reference", ("src/cbfinc/cli",), cli_reference, reads_parser=True),
+        *(DocTable(f"rows_{kind}", (source,), schema_table(kind))
+          for kind, source in SCHEMA_SOURCES.items()),
     ]
     return {x.name: x for x in t}
 

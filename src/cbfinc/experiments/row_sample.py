@@ -2,21 +2,22 @@
 :mod:`cbfinc.experiments.row_regression`, which documents both).
 
 A :class:`RowKind` says which outcome fields of a row format are compared and which rows are
-deterministic; :func:`read_shipped` reads a rows file through its benchmark's own row
-validator; :func:`sample_rows` picks the fixed, stratified sample.
+deterministic; :func:`read_shipped` reads a rows file through its format's schema;
+:func:`sample_rows` picks the fixed, stratified sample.
 """
 
 from __future__ import annotations
 
-import gzip
-import json
-import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cbfinc import files
 from cbfinc.errors import FileFormatError
+from cbfinc.experiments.row_formats import row_schemas
+from cbfinc.infra.row_files import decoded_lines
+from cbfinc.infra.row_schema import schema_of
 
 #: Arena rows eligible for the check: solved within this fraction of the time limit.
 ARENA_TIME_FRACTION = 0.1
@@ -96,61 +97,34 @@ class ShippedRow:
         return f"{self.path}:{self.line}"
 
 
-def _checker(kind: str) -> tuple[Callable[[Any, str], None], Callable, Callable]:
-    """(check_row, trial_key, row_order) of a kind: the benchmark's own row validator."""
-    if kind == "table1":
-        from cbfinc.experiments import table1_rows as m
-    elif kind == "arena":
-        from cbfinc.experiments import arena as m  # type: ignore[no-redef]
-    else:
-        from cbfinc.experiments import controller_bench as m  # type: ignore[no-redef]
-    return m.check_row, m.trial_key, m.row_order
-
-
 def read_shipped(path: str | Path) -> tuple[str, list[ShippedRow]]:
     """The kind and the validated rows of a rows file (``.jsonl`` or ``.jsonl.gz``), in the
     file's line order.
 
-    Every row is checked by its benchmark's own validator; the kind is that of the first row's
-    ``format``, and every row must share it.
+    Every row is checked against its format's schema (:mod:`.row_formats`); the kind is that of
+    the first row's ``format``, and every row must share it.
 
     Raises:
         FileFormatError: unreadable file, invalid JSON, a bad row, mixed formats, or a
             repeated trial.
     """
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-        raw = gzip.decompress(data) if p.suffix == ".gz" else data
-    except (OSError, EOFError, zlib.error) as exc:
-        raise FileFormatError(f"rows file {p}: cannot read it ({exc})") from None
-    decoded = []
-    for n, text in enumerate(raw.split(b"\n"), start=1):
-        if text.strip():
-            try:
-                decoded.append((n, json.loads(text)))
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise FileFormatError(f"rows file {p}: line {n}: not JSON ({exc})") from None
-    if not decoded:
+    p = files.as_path(path, "rows file")
+    lines = decoded_lines(p)
+    if not lines:
         raise FileFormatError(f"rows file {p}: holds no rows")
-    first = decoded[0][1]
-    fmt = first.get("format") if isinstance(first, dict) else None
-    if fmt not in _KIND_OF_FORMAT:
-        raise FileFormatError(f"rows file {p}: line {decoded[0][0]}: format: must be one of "
-                              f"{', '.join(_KIND_OF_FORMAT)}, got {fmt!r}")
-    kind = _KIND_OF_FORMAT[fmt]
-    check_row, trial_key, _ = _checker(kind)
+    schemas = row_schemas()
+    schema = schema_of(lines[0][1], f"rows file {p}: line {lines[0][0]}",
+                       tuple(schemas.values()))
     seen: dict[Any, int] = {}
     out = []
-    for n, row in decoded:
-        check_row(row, f"rows file {p}: line {n}")
-        key = trial_key(row)
+    for n, row in schema.checked_lines(lines, f"rows file {p}"):
+        key = schema.key(row)
         if key in seen:
             raise FileFormatError(f"rows file {p}: line {n}: repeats the trial of line "
                                   f"{seen[key]}")
         seen[key] = n
         out.append(ShippedRow(str(path), n, row))
-    return kind, out
+    return _KIND_OF_FORMAT[schema.format], out
 
 
 # ---------------------------------------------------------------------------------- sampling

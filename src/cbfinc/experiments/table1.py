@@ -20,11 +20,11 @@ from cbfinc.experiments.table1_report import (
 )
 from cbfinc.experiments.table1_rows import (
     ROW_FORMAT,
+    ROW_SCHEMA,
     ROWS_FILE,
     TIMING_FIELDS,
     VALIDATORS,
     Trial,
-    check_row,
     read_rows,
     trial_key,
 )
@@ -41,9 +41,9 @@ from cbfinc.experiments.table1_trials import (
 from cbfinc.methods import TABLE1_METHODS
 
 __all__ = [
-    "PAPER_TABLE1", "ROWS_FILE", "ROW_FORMAT", "TABLE1_METHODS", "TIMING_FIELDS", "VALIDATORS",
-    "Table1Cell", "Table1Comparison", "Table1Run", "Table1Settings", "Table1Summary", "Trial",
-    "check_models", "check_row", "format_csv", "format_markdown", "load_table1_problem_set",
+    "PAPER_TABLE1", "ROWS_FILE", "ROW_FORMAT", "ROW_SCHEMA", "TABLE1_METHODS", "TIMING_FIELDS",
+    "VALIDATORS", "Table1Cell", "Table1Comparison", "Table1Run", "Table1Settings", "Table1Summary",
+    "Trial", "check_models", "format_csv", "format_markdown", "load_table1_problem_set",
     "order_trials", "plot_table1", "problem_hash", "read_rows", "run_table1", "run_trial",
     "summarise", "trial_key", "write_report",
 ]

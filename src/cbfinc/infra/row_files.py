@@ -1,69 +1,72 @@
-"""Reading and validating a benchmark's rows file: the pieces every row format shares.
+"""Reading a benchmark's rows file, the low-level part: bytes, gzip, lines, strict JSON.
 
-A benchmark (Table I, :mod:`cbfinc.experiments.table1_rows`; the controller-only run,
-:mod:`cbfinc.experiments.controller_bench`) stores one JSON object per finished trial, one per
-line of ``rows.jsonl``. Each format has its own fields and its own ``check_row``; what they
-share is here, so that every format refuses a bad row with the same one-line message
-(``<where>: <field>: must be …, got …``) and reads a file the same way (a torn last line
-ignored, a repeated trial keeping its first row, rows sorted by trial so that nothing depends on
-the order the trials finished in).
+Every row format's reader (:class:`cbfinc.infra.row_schema.RowSchema`) reads its file through
+these, so that every format refuses the same bad files the same way: a file that is not a
+regular file (a FIFO, ``/dev/zero``, a folder), a file or a decompressed ``.gz`` larger than
+:data:`cbfinc.files.MAX_JSONL_BYTES` (a small gzip bomb would otherwise fill the memory), a
+line that is not UTF-8 or not strict JSON (NaN, Infinity, duplicate keys, deep nesting). The
+piece after the last newline is a write cut short (or nothing) and is never a line.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping
-from typing import Any, TypeVar
+import gzip
+import io
+import os
+import zlib
+from pathlib import Path
+from typing import Any
 
+from cbfinc import files
 from cbfinc.errors import FileFormatError
 
-K = TypeVar("K")
+WHAT = "rows file"
 
 
-def bad_field(where: str, name: str, must: str, value: Any) -> FileFormatError:
-    """The error of a bad row field: ``<where>: <name>: must be <must>, got <value!r>``."""
-    return FileFormatError(f"{where}: {name}: must be {must}, got {value!r}")
-
-
-def check_row_header(row: Any, where: str, fmt: str, version: int) -> None:
-    """Check that a decoded row is a JSON object of format ``fmt`` and the integer ``version``
-    (``true`` or ``1.0`` equal 1 in Python but are not versions).
+def raw_lines(p: Path) -> list[bytes]:
+    """The complete lines of the rows file ``p`` (``.gz``: decompressed), undecoded; a missing
+    ``.jsonl`` has none (a missing ``.gz`` is an error: it is never a run's live file).
 
     Raises:
-        FileFormatError: via :func:`bad_field`, for the first of ``row``, ``format``,
-            ``version`` that is wrong.
+        FileFormatError: not a regular file, too large (on disk or decompressed), or not a
+            readable gzip file.
     """
-    if not isinstance(row, dict):
-        raise bad_field(where, "row", f"a {fmt} JSON object", type(row).__name__)
-    if row.get("format") != fmt:
-        raise bad_field(where, "format", repr(fmt), row.get("format"))
-    v = row.get("version")
-    if type(v) is not int or v != version:
-        raise bad_field(where, "version", f"the integer {version}", v)
+    if p.suffix != ".gz" and not os.path.lexists(p):  # a run that has not written a row yet
+        return []
+    data = files.read_bytes(p, WHAT, max_bytes=files.MAX_JSONL_BYTES)
+    if p.suffix == ".gz":
+        try:
+            with gzip.GzipFile(fileobj=io.BytesIO(data)) as gz:
+                data = gz.read(files.MAX_JSONL_BYTES + 1)
+        except (OSError, EOFError, zlib.error) as exc:
+            raise FileFormatError(f"{WHAT} {p}: not a readable gzip file ({exc})") from None
+        if len(data) > files.MAX_JSONL_BYTES:
+            raise FileFormatError(f"{WHAT} {p}: decompresses to over "
+                                  f"{files.MAX_JSONL_BYTES} bytes")
+    return data.split(b"\n")[:-1]
 
 
-def checked_rows(lines: Iterable[tuple[int, Any]], where: str,
-                 check_row: Callable[[Any, str], None],
-                 trial_key: Callable[[Mapping[str, Any]], K],
-                 row_order: Callable[[K], Any]) -> list[dict[str, Any]]:
-    """The rows of a decoded rows file, each checked, one per trial, sorted by trial.
-
-    Args:
-        lines: ``(line number, decoded JSON value)`` of each complete line (as
-            :func:`cbfinc.files.read_jsonl` gives them).
-        where: how the file is named in messages (``"rows file <path>"``); a bad row is
-            reported as ``<where>: line <n>: …``.
-        check_row: ``check_row(row, where)`` raises FileFormatError for a bad row.
-        trial_key: the trial a checked row belongs to (hashable).
-        row_order: the sort key of a trial.
-
-    Returns:
-        The rows sorted by ``row_order(trial_key(row))``; of rows of the same trial, the first.
+def decoded_lines(p: Path) -> list[tuple[int, Any]]:
+    """``(line number, decoded JSON value)`` of every complete, non-blank line of ``p``.
 
     Raises:
-        FileFormatError: a row that ``check_row`` refuses.
+        FileFormatError: as :func:`raw_lines`, or a line that is not valid strict JSON
+            (``rows file <p>: line <n>: …``).
     """
-    rows: dict[K, dict[str, Any]] = {}
-    for lineno, row in lines:
-        check_row(row, f"{where}: line {lineno}")
-        rows.setdefault(trial_key(row), row)
-    return [rows[k] for k in sorted(rows, key=row_order)]
+    return [(n, files.loads_json(x, f"{WHAT} {p}: line {n}"))
+            for n, x in enumerate(raw_lines(p), start=1) if x.strip()]
+
+
+def decoded_line(p: Path, line: int) -> Any:
+    """Line ``line`` (1-based) of ``p``, decoded (the other lines are not decoded).
+
+    Raises:
+        FileFormatError: as :func:`raw_lines`; the file is missing or has fewer complete lines;
+            the line is not valid strict JSON.
+    """
+    if not os.path.lexists(p):
+        raise FileFormatError(f"{WHAT} {p}: no such file")
+    lines = raw_lines(p)
+    if not 1 <= line <= len(lines):
+        raise FileFormatError(f"{WHAT} {p}: has {len(lines)} complete lines, no line {line}")
+    return files.loads_json(lines[line - 1], f"{WHAT} {p}: line {line}")

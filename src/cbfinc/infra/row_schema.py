@@ -1,0 +1,277 @@
+"""Row schemas: what every field of a JSON-lines row format must be, and the one reader of them.
+
+A benchmark stores one JSON object per finished trial, one per line of ``rows.jsonl``
+(Table I, :mod:`cbfinc.experiments.table1_rows`; the arena, :mod:`cbfinc.experiments.arena`;
+the controller bench, :mod:`cbfinc.experiments.controller_bench`). Each format declares a
+:class:`RowSchema` next to its writer: the format name and version, each :class:`Field` (its
+kind, range, whether ``null`` is allowed and whether the key may be absent) and the
+:class:`Rule` s that tie fields together (``path_duration`` exactly when ``success``).
+:meth:`RowSchema.check` validates a decoded row against it; :meth:`RowSchema.read` and
+:meth:`RowSchema.read_line` read a file through the hardened file reading of
+:mod:`cbfinc.infra.row_files`. So every format refuses a bad row the same way, with one line
+``<file>: line <n>: <field>: must be …, got …``, and reads a file the same way (a torn last line
+ignored, a repeated trial keeping its first row, rows sorted by trial so that nothing depends on
+the order the trials finished in).
+
+The rules every schema shares: the row is a JSON object whose ``format`` and ``version`` (an
+integer: ``true`` and ``1.0`` equal 1 in Python but are not versions) are the schema's; every
+field is present unless it is marked ``absent_ok`` (rows written before the field existed);
+keys the schema does not name are kept as they are (a row is
+checked, not rewritten).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+from cbfinc import files
+from cbfinc.errors import FileFormatError
+from cbfinc.infra.row_files import decoded_line, decoded_lines
+
+K = TypeVar("K", bound=Hashable)
+
+#: The kinds of value a field may hold (``custom``: ``test`` decides, ``must`` describes it).
+KINDS = ("int", "float", "str", "bool", "choice", "int_list", "object", "custom")
+
+
+def bad_field(where: str, name: str, must: str, value: Any) -> FileFormatError:
+    """The error of a bad row field: ``<where>: <name>: must be <must>, got <value!r>``."""
+    return FileFormatError(f"{where}: {name}: must be {must}, got {value!r}")
+
+
+def _is_int(v: Any, low: float | None) -> bool:
+    return (isinstance(v, int) and not isinstance(v, bool)
+            and (low is None or v >= low))
+
+
+@dataclass(frozen=True)
+class Field:
+    """One field of a row format.
+
+    Attributes:
+        name: the JSON key.
+        kind: one of :data:`KINDS`.
+        doc: what the field means (units in brackets), for the format's documentation.
+        low: ``int``, ``float``, ``int_list``: the smallest value allowed (None: no bound).
+        above: ``float``: the value must be strictly above ``low`` (a time limit > 0).
+        choices: ``choice``: the allowed strings, or a function returning them (looked up
+            when a row is checked: the registries live above this layer).
+        nullable: ``null`` is allowed.
+        absent_ok: the key may be missing (rows written before the field existed; a reader
+            takes ``row.get(name)``).
+        test: ``custom``: whether a (non-null) value is valid; ``must``: its description.
+    """
+
+    name: str
+    kind: str
+    doc: str = ""
+    low: float | None = None
+    above: bool = False
+    choices: tuple[str, ...] | Callable[[], Sequence[str]] | None = None
+    nullable: bool = False
+    absent_ok: bool = False
+    test: Callable[[Any], bool] | None = None
+    must: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"Field {self.name}: kind must be one of {', '.join(KINDS)}")
+        if (self.kind == "custom") != (self.test is not None):
+            raise ValueError(f"Field {self.name}: a test goes with kind 'custom' only")
+
+    def allowed(self) -> tuple[str, ...]:
+        """The choices of a ``choice`` field (the function called, if it is one)."""
+        c = self.choices() if callable(self.choices) else self.choices
+        return tuple(c or ())
+
+    def rule(self) -> str:
+        """What a value must be, as the error message and the docs say it."""
+        low = "" if self.low is None else f" {'>' if self.above else '>='} {self.low:g}"
+        text = {
+            "int": f"an integer{low}",
+            "float": f"a finite number{low}",
+            "str": "a non-empty string",
+            "bool": "true or false",
+            "int_list": f"a non-empty list of integers{low}",
+            "object": "an object",
+        }.get(self.kind)
+        if self.kind == "choice":
+            text = f"one of {', '.join(self.allowed())}"
+        elif self.kind == "custom":
+            text = self.must
+        return str(text) + (" or null" if self.nullable else "")
+
+    def valid(self, v: Any) -> bool:
+        """Whether ``v`` (a decoded JSON value, None for null) is a valid value."""
+        if v is None:
+            return self.nullable
+        k = self.kind
+        if k == "int":
+            return _is_int(v, self.low)
+        if k == "float":
+            return files.finite_number(v) and (
+                self.low is None or (v > self.low if self.above else v >= self.low))
+        if k == "str":
+            return isinstance(v, str) and bool(v)
+        if k == "bool":
+            return isinstance(v, bool)
+        if k == "choice":
+            return isinstance(v, str) and v in self.allowed()
+        if k == "int_list":
+            return isinstance(v, list) and bool(v) and all(_is_int(x, self.low) for x in v)
+        if k == "object":
+            return isinstance(v, dict)
+        return bool(self.test(v))  # type: ignore[misc]  # custom: __post_init__ checked it
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A check across fields, run once every field is valid.
+
+    Attributes:
+        field: the field the message names.
+        must: what it must be (``"a value exactly when success is true"``).
+        holds: ``holds(row)``: whether the row keeps the rule.
+    """
+
+    field: str
+    must: str
+    holds: Callable[[Mapping[str, Any]], bool]
+
+
+def exactly_when(name: str, flag: str = "success") -> Rule:
+    """The rule "``name`` is not null exactly when the boolean ``flag`` is true"."""
+    return Rule(name, f"a value exactly when {flag} is true",
+                lambda r: (r.get(name) is not None) == bool(r[flag]))
+
+
+@dataclass(frozen=True)
+class RowSchema(Generic[K]):
+    """A row format: its name, version, fields, rules and the trial a row belongs to.
+
+    Attributes:
+        format: the rows' ``format`` field (``"cbfinc.table1_row"``).
+        version: the integer ``version`` this cbfinc reads and writes.
+        fields: every field but ``format`` and ``version``, in the order they are checked
+            (the first bad one is reported) and documented.
+        key: the trial (hashable) a valid row belongs to; a file keeps one row per trial.
+        order: the sort key of a trial (the order in which the trials run).
+        rules: the checks across fields.
+    """
+
+    format: str
+    version: int
+    fields: tuple[Field, ...]
+    key: Callable[[Mapping[str, Any]], K]
+    order: Callable[[K], Any]
+    rules: tuple[Rule, ...] = ()
+
+    def __post_init__(self) -> None:
+        names = [f.name for f in self.fields]
+        if len(set(names)) != len(names) or {"format", "version"} & set(names):
+            raise ValueError(f"{self.format}: field names must be unique and not format/version")
+
+    def check(self, row: Any, where: str) -> dict[str, Any]:
+        """``row`` (a decoded JSON value) if it is a valid row of this format.
+
+        Raises:
+            FileFormatError: ``<where>: <field>: must be …, got …`` for the first bad field
+                (``<where>: <field>: missing (must be …)`` for an absent one).
+        """
+        if not isinstance(row, dict):
+            raise bad_field(where, "row", f"a {self.format} JSON object", type(row).__name__)
+        if row.get("format") != self.format:
+            raise bad_field(where, "format", repr(self.format), row.get("format"))
+        v = row.get("version")
+        if type(v) is not int or v != self.version:
+            raise bad_field(where, "version", f"the integer {self.version}", v)
+        for f in self.fields:
+            if f.name not in row:
+                if f.absent_ok:
+                    continue
+                raise FileFormatError(f"{where}: {f.name}: missing (must be {f.rule()})")
+            if not f.valid(row[f.name]):
+                raise bad_field(where, f.name, f.rule(), row[f.name])
+        for r in self.rules:
+            if not r.holds(row):
+                raise bad_field(where, r.field, r.must, row.get(r.field))
+        return row
+
+    def checked_lines(self, lines: Iterable[tuple[int, Any]], where: str
+                      ) -> list[tuple[int, dict[str, Any]]]:
+        """``(line number, row)`` of decoded lines, each checked (``where``: the file, as
+        messages name it; a bad row is reported as ``<where>: line <n>: …``)."""
+        return [(n, self.check(row, f"{where}: line {n}")) for n, row in lines]
+
+    def read(self, path: str | os.PathLike) -> list[dict[str, Any]]:
+        """The valid rows of a rows file (``.jsonl``, or gzip'd ``.jsonl.gz``), one per trial
+        (the first row of a repeated trial), sorted by trial.
+
+        A missing ``.jsonl`` has no rows (a run that has not written one yet); a last line
+        without its newline (a write cut short) is ignored.
+
+        Raises:
+            FileFormatError: the file cannot be read (not a regular file, too large, a missing
+                or broken ``.gz``), or a complete line is not valid JSON or not a valid row.
+        """
+        p = files.as_path(path, "rows file")
+        rows: dict[K, dict[str, Any]] = {}
+        for _, row in self.checked_lines(decoded_lines(p), f"rows file {p}"):
+            rows.setdefault(self.key(row), row)
+        return [rows[k] for k in sorted(rows, key=self.order)]
+
+    def read_line(self, path: str | os.PathLike, line: int) -> dict[str, Any]:
+        """Line ``line`` (1-based) of a rows file, validated as :meth:`read` validates every
+        line (the other lines are not read as JSON).
+
+        Raises:
+            FileFormatError: the file cannot be read, has fewer complete lines, or that line
+                is not a valid row.
+        """
+        return read_row_at(path, line, (self,))
+
+    def field_table(self) -> str:
+        """The Markdown table of the format's fields (``| field | must be | meaning |``), as
+        docs/formats.md shows it."""
+        out = ["| field | must be | meaning |", "|---|---|---|",
+               f"| `format`, `version` | `\"{self.format}\"`, the integer {self.version} "
+               "| the row format |"]
+        for f in self.fields:
+            must = f.rule() + ("; may be absent" if f.absent_ok else "")
+            out.append(f"| `{f.name}` | {must.replace('|', '/')} | {f.doc} |")
+        out += [f"| (rule) `{r.field}` | {r.must} | |" for r in self.rules]
+        return "\n".join(out)
+
+
+def read_row_at(path: str | os.PathLike, line: int, schemas: Sequence[RowSchema]
+                ) -> dict[str, Any]:
+    """Line ``line`` (1-based) of a rows file of any of ``schemas`` (picked by the row's
+    ``format``), validated (``cbfinc view --row FILE:LINE`` reads a row through this).
+
+    Raises:
+        FileFormatError: the file cannot be read, has fewer complete lines, or that line is
+            not a valid row of one of ``schemas``.
+    """
+    p = files.as_path(path, "rows file")
+    where = f"rows file {p}: line {line}"
+    row = decoded_line(p, line)
+    return schema_of(row, where, schemas).check(row, where)
+
+
+def schema_of(row: Any, where: str, schemas: Sequence[RowSchema]) -> RowSchema:
+    """The schema of ``schemas`` whose format a decoded row names (the only one, when there is
+    one: it then says what is wrong with any row).
+
+    Raises:
+        FileFormatError: several schemas and the row names none of their formats.
+    """
+    if len(schemas) == 1:
+        return schemas[0]
+    fmt = row.get("format") if isinstance(row, dict) else None
+    for s in schemas:
+        if s.format == fmt:
+            return s
+    raise bad_field(where, "format", "one of " + ", ".join(s.format for s in schemas), fmt)
