@@ -231,3 +231,52 @@ def test_a_schema_is_refused_when_it_is_malformed():
         Field("a", "int", test=bool)
     with pytest.raises(ValueError, match="unique"):
         RowSchema("t", 1, (Field("a", "int"), Field("a", "str")), key=id, order=id)
+
+
+# ------------------------------------------------------------------------- CSV rows (fig6)
+def _csv_with(column: str, value: str) -> str:
+    """data/controller.csv with ``column`` of its first data line set to ``value``."""
+    lines = (DATA / "controller.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    cells = lines[1].split(",")
+    cells[header.index(column)] = value
+    return "\n".join([lines[0], ",".join(cells), *lines[2:]]) + "\n"
+
+
+@pytest.mark.parametrize("column, value, msg", [
+    ("goal_rate", "nan", "goal_rate: must be a finite number, got 'nan'"),
+    ("goal_rate", "inf", "goal_rate: must be a finite number, got 'inf'"),
+    ("goal_rate", "1e400", "goal_rate: must be a finite number, got inf"),
+    ("goal_rate", "1_0", "goal_rate: must be a finite number, got '1_0'"),
+    ("n_seeds", "٣", "n_seeds: must be an integer >= 0, got '٣'"),
+    ("n_success", "1.5", "n_success: must be an integer >= 0, got '1.5'"),
+    ("n_problems", "-1", "n_problems: must be an integer >= 0, got -1"),
+    ("robot", "", "robot: must be a non-empty string, got None"),
+    ("goal_rate_hi", "", "goal_rate_hi: must be a finite number, got None"),
+])
+def test_bench_fig6_reads_its_csv_through_the_row_checks(column, value, msg, tmp_path,
+                                                         capsys):
+    bad = tmp_path / "c.csv"
+    bad.write_text(_csv_with(column, value))
+    png = tmp_path / "f.png"
+    assert cli.main(["bench", "fig6", "--csv", str(bad), "--png", str(png)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"cbfinc: error: controller summary {bad}: line 2: {msg}"], err
+    assert not png.exists()
+
+
+def test_a_csv_interval_with_one_end_or_a_short_line_is_refused(tmp_path):
+    from cbfinc.experiments.controller_report import read_csv_summary
+
+    bad = tmp_path / "c.csv"
+    text = _csv_with("makespan_hi", "")
+    bad.write_text(text)
+    with pytest.raises(FileFormatError, match="line 2: makespan_hi: must be empty exactly when "
+                                              "makespan_lo is, got None"):
+        read_csv_summary(bad)
+    bad.write_text(text.splitlines()[0] + "\npanda,static\n")
+    with pytest.raises(FileFormatError, match="line 2: must have 22 cells"):
+        read_csv_summary(bad)
+    bad.write_text("robot,setting\npanda,static\n")
+    with pytest.raises(FileFormatError, match="line 1: variant: missing column"):
+        read_csv_summary(bad)

@@ -31,10 +31,11 @@ from typing import Any
 import numpy as np
 
 from cbfinc import files
-from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.errors import InvalidInputError
 from cbfinc.experiments.controller_bench import ControllerTrial, trial_key
 from cbfinc.experiments.controller_problems import SCENE_SETTINGS
 from cbfinc.experiments.controller_variants import VARIANT_NAMES, get_variant
+from cbfinc.infra.row_schema import Field, Rule, read_csv_rows
 
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
@@ -305,31 +306,50 @@ def format_csv(summary: ControllerSummary) -> str:
     return buf.getvalue()
 
 
+def _csv_columns() -> tuple[tuple[Field, ...], tuple[Rule, ...]]:
+    """The columns :func:`format_csv` writes, as fields (from :class:`ControllerCell`: its
+    ``*_ci`` intervals are ``*_lo``, ``*_hi`` pairs, both empty or both numbers)."""
+    columns: list[Field] = []
+    rules: list[Rule] = []
+    for f in fields(ControllerCell):
+        kind = str(f.type)
+        nullable = "None" in kind
+        if f.name.endswith("_ci"):
+            lo, hi = f"{f.name[:-3]}_lo", f"{f.name[:-3]}_hi"
+            columns += [Field(lo, "float", nullable=nullable), Field(hi, "float",
+                                                                     nullable=nullable)]
+            rules.append(Rule(hi, f"empty exactly when {lo} is",
+                              lambda r, lo=lo, hi=hi: (r[lo] is None) == (r[hi] is None)))
+        elif kind == "str":
+            columns.append(Field(f.name, "str"))
+        elif kind == "int":
+            columns.append(Field(f.name, "int", low=0))
+        else:
+            columns.append(Field(f.name, "float", nullable=nullable))
+    return tuple(columns), tuple(rules)
+
+
 def read_csv_summary(path: str | os.PathLike) -> ControllerSummary:
     """The cells of a :func:`format_csv` file (no comparisons): how the figure of several
     runs' summaries (``data/controller.csv``) is redrawn without their rows.
 
+    Every line is checked like a row (:func:`cbfinc.infra.row_schema.read_csv_rows`): the
+    counts integers >= 0, every number finite, an interval's two ends both set or both empty.
+
     Raises:
-        FileFormatError: a file whose columns are not those :func:`format_csv` writes.
+        FileFormatError: a file whose columns are not those :func:`format_csv` writes, or a
+            bad cell (``controller summary <path>: line N: <column>: must be …, got …``).
     """
-    text = files.read_bytes(Path(path), "controller summary", max_bytes=2**24).decode()
-    names = [f.name for f in fields(ControllerCell)]
+    columns, rules = _csv_columns()
     cells = []
-    for n, row in enumerate(csv.DictReader(io.StringIO(text)), start=2):
-        try:
-            d: dict[str, Any] = {}
-            for name in names:
-                if name.endswith("_ci"):
-                    lo, hi = row[f"{name[:-3]}_lo"], row[f"{name[:-3]}_hi"]
-                    d[name] = None if lo == "" else (float(lo), float(hi))
-                elif name in ("robot", "setting", "variant"):
-                    d[name] = row[name]
-                elif name in ("n_problems", "n_seeds", "n_success"):
-                    d[name] = int(row[name])
-                else:
-                    d[name] = None if row[name] == "" else float(row[name])
-        except (KeyError, ValueError) as exc:
-            raise FileFormatError(f"controller summary {path}: line {n}: {exc}") from None
+    for row in read_csv_rows(path, columns, "controller summary", rules=rules):
+        d: dict[str, Any] = {}
+        for f in fields(ControllerCell):
+            if f.name.endswith("_ci"):
+                lo, hi = row[f"{f.name[:-3]}_lo"], row[f"{f.name[:-3]}_hi"]
+                d[f.name] = None if lo is None else (lo, hi)
+            else:
+                d[f.name] = row[f.name]
         cells.append(ControllerCell(**d))
     return ControllerSummary(tuple(cells), ())
 

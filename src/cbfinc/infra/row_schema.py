@@ -18,11 +18,19 @@ integer: ``true`` and ``1.0`` equal 1 in Python but are not versions) are the sc
 field is present unless it is marked ``absent_ok`` (rows written before the field existed);
 keys the schema does not name are kept as they are (a row is
 checked, not rewritten).
+
+:func:`read_csv_rows` checks the lines of a CSV file (a summary such as ``controller.csv``,
+which has no ``format`` or ``version``) with the same fields and rules, a cell typed by its
+field (empty: null; numbers only in JSON's ASCII syntax, so ``nan``, ``1_0`` or ``٣`` are
+refused).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import os
+import re
 from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
@@ -188,16 +196,7 @@ class RowSchema(Generic[K]):
         v = row.get("version")
         if type(v) is not int or v != self.version:
             raise bad_field(where, "version", f"the integer {self.version}", v)
-        for f in self.fields:
-            if f.name not in row:
-                if f.absent_ok:
-                    continue
-                raise FileFormatError(f"{where}: {f.name}: missing (must be {f.rule()})")
-            if not f.valid(row[f.name]):
-                raise bad_field(where, f.name, f.rule(), row[f.name])
-        for r in self.rules:
-            if not r.holds(row):
-                raise bad_field(where, r.field, r.must, row.get(r.field))
+        check_fields(self.fields, self.rules, row, where)
         return row
 
     def checked_lines(self, lines: Iterable[tuple[int, Any]], where: str
@@ -246,6 +245,26 @@ class RowSchema(Generic[K]):
         return "\n".join(out)
 
 
+def check_fields(fields: Sequence[Field], rules: Sequence[Rule], row: Mapping[str, Any],
+                 where: str) -> None:
+    """Check every field of ``row`` (a mapping of decoded values), then every rule.
+
+    Raises:
+        FileFormatError: ``<where>: <field>: must be …, got …`` for the first bad field or
+            broken rule, ``<where>: <field>: missing (must be …)`` for an absent field.
+    """
+    for f in fields:
+        if f.name not in row:
+            if f.absent_ok:
+                continue
+            raise FileFormatError(f"{where}: {f.name}: missing (must be {f.rule()})")
+        if not f.valid(row[f.name]):
+            raise bad_field(where, f.name, f.rule(), row[f.name])
+    for r in rules:
+        if not r.holds(row):
+            raise bad_field(where, r.field, r.must, row.get(r.field))
+
+
 def read_row_at(path: str | os.PathLike, line: int, schemas: Sequence[RowSchema]
                 ) -> dict[str, Any]:
     """Line ``line`` (1-based) of a rows file of any of ``schemas`` (picked by the row's
@@ -275,3 +294,55 @@ def schema_of(row: Any, where: str, schemas: Sequence[RowSchema]) -> RowSchema:
         if s.format == fmt:
             return s
     raise bad_field(where, "format", "one of " + ", ".join(s.format for s in schemas), fmt)
+
+
+# ---------------------------------------------------------------------------------- CSV rows
+#: A CSV number cell: JSON's ASCII number syntax (``float`` alone would also take ``nan``,
+#: ``1_0`` and other digits than 0-9).
+_INT_CELL = re.compile(r"-?(?:0|[1-9][0-9]*)")
+_NUMBER_CELL = re.compile(r"-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?")
+
+
+def _cell(f: Field, text: str) -> Any:
+    """A CSV cell as the value of field ``f``: empty is null, a number in JSON's syntax is a
+    number; anything else stays text, for the field's check to refuse."""
+    if text == "":
+        return None
+    if f.kind == "int" and _INT_CELL.fullmatch(text):
+        return int(text)
+    if f.kind == "float" and _NUMBER_CELL.fullmatch(text):
+        return float(text)  # 1e400 is inf here, refused as not finite
+    return text
+
+
+def read_csv_rows(path: str | os.PathLike, fields: Sequence[Field], what: str, *,
+                  rules: Sequence[Rule] = (), max_bytes: int = 2**24
+                  ) -> list[dict[str, Any]]:
+    """The rows of a CSV file with a header line, each cell typed by its column's field and
+    every row checked as a JSON row is (the same kinds, ranges, rules and messages, with
+    ``<what> <path>: line <n>``); columns no field names are ignored.
+
+    Raises:
+        FileFormatError: the file cannot be read (not a regular file, larger than
+            ``max_bytes``, not UTF-8), lacks a column, has a line of another cell count, or a
+            bad cell.
+    """
+    p = files.as_path(path, what)
+    text = files.decode_text(files.read_bytes(p, what, max_bytes=max_bytes), f"{what} {p}")
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    out = []
+    try:
+        header = reader.fieldnames or []
+        for f in fields:
+            if f.name not in header:
+                raise FileFormatError(f"{what} {p}: line 1: {f.name}: missing column")
+        for row in reader:
+            where = f"{what} {p}: line {reader.line_num}"
+            if None in row or None in row.values():
+                raise FileFormatError(f"{where}: must have {len(header)} cells")
+            typed = {f.name: _cell(f, row[f.name]) for f in fields}
+            check_fields(fields, rules, typed, where)
+            out.append(typed)
+    except csv.Error as exc:
+        raise FileFormatError(f"{what} {p}: line {reader.line_num}: not CSV ({exc})") from None
+    return out
