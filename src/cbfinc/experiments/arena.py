@@ -52,7 +52,7 @@ from cbfinc.infra.resumable import (
     run_resumable,
     trial_errors,
 )
-from cbfinc.infra.row_schema import Field, RowSchema, Rule, exactly_when
+from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, Rule, exactly_when
 from cbfinc.methods.registry import ARENA_METHODS
 from cbfinc.planning.problem import SET_NAMES, Problem
 from cbfinc.planning.result import STOP_REASONS
@@ -225,11 +225,8 @@ ROW_SCHEMA: RowSchema[ArenaTrial] = RowSchema(
               "methods)", nullable=True, absent_ok=True),
         Field("validator", "choice", "the RRT methods' edge validator (the OMPL experts "
               "check edges with OMPL's discrete validator at 0.03 rad)", choices=VALIDATORS),
-        Field("problem_hash", "str", "fingerprint of the problem"),
-        Field("model_hash", "str", "fingerprint of the trained files", nullable=True),
-        Field("git_rev", "str", "the code's git revision", nullable=True),
         Field("load_avg_1m", "float", "the 1-minute load average at the run's start", low=0),
-        Field("finished_utc", "str", "the finish time (ISO 8601, UTC)"),
+        *PROVENANCE_FIELDS,
     ), trial_key, row_order, rules=(
         Rule("success", "false when dense_valid is false",
              lambda r: not (r["success"] and r.get("dense_valid") is False)),

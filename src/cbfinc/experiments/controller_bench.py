@@ -74,7 +74,7 @@ from cbfinc.infra.resumable import (
     run_resumable,
     trial_errors,
 )
-from cbfinc.infra.row_schema import Field, RowSchema, Rule, exactly_when
+from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, Rule, exactly_when
 from cbfinc.robots import ROBOT_NAMES
 
 ROWS_FILE = "rows.jsonl"
@@ -508,11 +508,7 @@ def _fields() -> tuple[Field, ...]:
         Field("protocol", "object", "the episode's numbers: horizon, goal_tolerance, "
               "collision_margin, start_noise, action_noise, stop_at_collision, sim_dt, "
               "control_dt"),
-        Field("problem_hash", "str", "fingerprint of the problem"),
-        Field("model_hash", "str", "fingerprint of the trained files (null: a variant without "
-              "any)", nullable=True),
-        Field("git_rev", "str", "the code's git revision", nullable=True),
-        Field("finished_utc", "str", "the finish time (ISO 8601, UTC)"),
+        *PROVENANCE_FIELDS,
     )
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
-from cbfinc.infra.row_schema import Field, RowSchema, exactly_when
+from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, exactly_when
 from cbfinc.methods import TABLE1_METHODS
 from cbfinc.planning.extensions import END_CAUSES
 from cbfinc.planning.problem import SET_NAMES
@@ -86,22 +86,17 @@ ROW_SCHEMA: RowSchema[Trial] = RowSchema(
         Field("max_explored", "int", "the robot's exploration limit", low=1),
         Field("validator", "choice", "the edge validator (`--validator`)", choices=VALIDATORS),
         Field("problem_id", "str", "the problem's id"),
-        Field("problem_hash", "str", "fingerprint of the problem"),
-        Field("model_hash", "str", "fingerprint of the trained files (null: a method "
-              "without any)",
-              nullable=True),
-        Field("git_rev", "str", "the code's git revision", nullable=True),
         Field("stop_reason", "choice", "why the planner stopped", choices=STOP_REASONS),
         Field("tree_size", "int", "nodes in the tree at the end, root included", low=1),
         Field("collision_checks", "int", "state checks made", low=0),
         Field("goal_distance", "float", "the final goal error (up to 0.2 on success) [rad]",
               low=0),
         Field("rng_seed", "int_list", "the planner's seed stream ([seed, index])", low=0),
-        Field("finished_utc", "str", "the finish time (ISO 8601, UTC)"),
         Field("extensions", "custom", "how the extension attempts ended, per cause (absent in "
               "rows written before it existed)", nullable=True, absent_ok=True,
               test=_extension_counts, must="{counts: {cause: n}, steps: {cause: n}, "
               "from_root: n} over the causes " + ", ".join(END_CAUSES)),
+        *PROVENANCE_FIELDS,
     ), trial_key, row_order, rules=(exactly_when("path_duration"),))
 
 #: The validated rows of a ``rows.jsonl`` (or ``.jsonl.gz``), sorted by trial

@@ -150,6 +150,17 @@ class Rule:
     holds: Callable[[Mapping[str, Any]], bool]
 
 
+#: The provenance every benchmark row records last (Table I, the arena, the controller bench):
+#: what a resume compares before it adds rows to a file.
+PROVENANCE_FIELDS = (
+    Field("problem_hash", "str", "fingerprint of the problem"),
+    Field("model_hash", "str", "fingerprint of the trained files the method loads (null: "
+          "none)", nullable=True),
+    Field("git_rev", "str", "the code's git revision (null: not known)", nullable=True),
+    Field("finished_utc", "str", "the finish time (ISO 8601, UTC)"),
+)
+
+
 def exactly_when(name: str, flag: str = "success") -> Rule:
     """The rule "``name`` is not null exactly when the boolean ``flag`` is true"."""
     return Rule(name, f"a value exactly when {flag} is true",
