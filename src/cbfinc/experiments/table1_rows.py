@@ -1,10 +1,11 @@
-"""Table I rows (``cbfinc.table1_row`` v1): the trial key, reading and validating ``rows.jsonl``.
+"""Table I rows (``cbfinc.table1_row`` v1): the trial key and the row schema.
 
-One row per finished trial, one JSON object per line (see docs/formats.md). :func:`read_rows`
-checks every field a report or a resume uses and refuses a bad complete line with
-``<file>: line N: <field>: must be …, got …``; a torn last line (a write cut short) is ignored.
-Rows are returned sorted by trial key (:func:`row_order`), so what a run leaves never depends
-on the order its trials finished in.
+One row per finished trial, one JSON object per line (see docs/formats.md, whose field table
+is generated from :data:`ROW_SCHEMA`). :func:`read_rows` is the schema's reader
+(:mod:`cbfinc.infra.row_schema`): every field checked, a bad complete line refused with
+``<file>: line N: <field>: must be …, got …``, a torn last line (a write cut short) ignored,
+rows returned sorted by trial key (:func:`row_order`), so what a run leaves never depends on
+the order its trials finished in.
 """
 
 from __future__ import annotations
