@@ -15,12 +15,12 @@
 """
 
 from cbfinc.planning.connect import ConnectSettings, plan_rrt_connect
+from cbfinc.planning.edge import Edge
 from cbfinc.planning.endpoints import check_endpoint
 from cbfinc.planning.result import GOAL_CRITERIA, STOP_REASONS, PlanResult
 from cbfinc.planning.rrt import RrtSettings, plan_rrt
 from cbfinc.planning.steer import (
     ControllerSteer,
-    Edge,
     Steer,
     StraightLineSteer,
     default_range,
