@@ -12,12 +12,11 @@ from cbfinc.methods.planner import plan
 from cbfinc.planning import Trajectory
 from cbfinc.planning.postprocess import (
     PostprocessSettings,
-    _limit_ratio,
-    _rest_to_rest_samples,
     limits_ok,
     postprocess,
     shortcut,
 )
+from cbfinc.planning.timing import limit_ratio, rest_to_rest_samples
 from cbfinc.robots import Robot
 from cbfinc.scene import Box, Scene, test_scene
 
@@ -108,7 +107,7 @@ def test_postprocess_meets_the_bounds_and_the_dense_recheck(mag_box, mag_paths,
         np.testing.assert_allclose(np.diff(traj.times), DT, rtol=1e-9)  # the control rate
         assert traj.times[0] == path.times[0]
         assert limits_ok(traj, magician_robot), name
-        assert _limit_ratio(traj.states, DT, magician_robot.u_max,
+        assert limit_ratio(traj.states, DT, magician_robot.u_max,
                             magician_robot.a_max) <= 1 + 1e-6
         assert np.all(traj.states >= magician_robot.lower)
         assert np.all(traj.states <= magician_robot.upper)
@@ -132,14 +131,14 @@ def test_postprocess_is_deterministic(mag_box, mag_paths, magician_robot) -> Non
 def test_rest_to_rest_follows_the_polyline(magician_robot) -> None:
     w = np.array([MAG_A, [0.0, 1.2, 0.3, 0.5], [0.3, 1.0, 0.2, 0.5], MAG_B])
     v, a = magician_robot.u_max, magician_robot.a_max
-    q = _rest_to_rest_samples(w, v, a, DT)
-    assert _limit_ratio(q, DT, v, a) <= 1 + 1e-9
+    q = rest_to_rest_samples(w, v, a, DT)
+    assert limit_ratio(q, DT, v, a) <= 1 + 1e-9
     # every corner is a sample, and every sample lies on its segment
     for corner in w:
         assert np.min(np.linalg.norm(q - corner, axis=1)) < 1e-12
     assert max(_distance_to_polyline(p, w) for p in q) < 1e-9
     # trapezoid time: the rest-to-rest motion of one segment is the textbook one
-    one = _rest_to_rest_samples(np.array([MAG_A, MAG_B]), v, a, DT)
+    one = rest_to_rest_samples(np.array([MAG_A, MAG_B]), v, a, DT)
     T = 2.4 / 3.15 + 3.15 / 10.0  # 2.4 rad at 3.15 rad/s, accelerating at 10 rad/s²
     assert (len(one) - 1) * DT == pytest.approx(np.ceil(T / DT - 1e-9) * DT)
 
@@ -207,7 +206,7 @@ def test_a_free_straight_line_is_the_shortcut_and_needs_no_spline(magician_robot
     np.testing.assert_array_equal(out.trajectory.states[[0, -1]], [MAG_A, MAG_B])
     # the samples lie on the segment: the fastest rest-to-rest motion along it, rounded up to
     # whole control steps (no faster trajectory meets the bounds)
-    fastest = _rest_to_rest_samples(np.array([MAG_A, MAG_B]), magician_robot.u_max,
+    fastest = rest_to_rest_samples(np.array([MAG_A, MAG_B]), magician_robot.u_max,
                                     np.asarray(magician_robot.a_max), DT)
     np.testing.assert_allclose(out.trajectory.states, fastest, rtol=0, atol=1e-12)
 

@@ -8,8 +8,9 @@
   OMPL).
 * :class:`PlanResult` (every planner's result), :data:`STOP_REASONS`, :data:`GOAL_CRITERIA`.
 * :func:`check_endpoint` - the start/goal check every planner and the CLI use.
-* :mod:`cbfinc.planning.postprocess` - shortcutting and time-optimal parameterisation
-  (toppra, imported only there) of any planner's path.
+* :mod:`cbfinc.planning.postprocess` - shortcutting (:mod:`~cbfinc.planning.shortcuts`) and
+  time-optimal parameterisation (:mod:`~cbfinc.planning.timing`, which alone imports toppra)
+  of any planner's path.
 * :class:`Trajectory` - times (T,) and states (T, n), resampling, CSV / JSON files;
   :func:`segment_duration`, :func:`timed_polyline` - straight motions at the velocity bounds.
 """

@@ -35,12 +35,13 @@ also assume an infinite acceleration (q̇ = u jumps). :func:`postprocess` makes 
    inside a validated segment can refuse it for coming within its 1 mm contact tolerance).
 
 The result records length and duration before and after (:meth:`PostprocessResult.summary`).
-toppra is imported here only, on first use.
+Step 1 lives in :mod:`cbfinc.planning.shortcuts`, the two timings of steps 2-4 in
+:mod:`cbfinc.planning.timing` (which alone imports toppra, on first use); this module runs them
+and validates what is written.
 """
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass
 
@@ -51,55 +52,13 @@ from cbfinc._checks import positive as _positive
 from cbfinc._checks import rng as check_rng
 from cbfinc.errors import InvalidInputError, PlanningError
 from cbfinc.geometry.motion import MotionValidator, dense_recheck
+from cbfinc.planning.shortcuts import DENSE_STEP, shortcut
+from cbfinc.planning.timing import limit_ratio, refine, rest_to_rest_samples, spline_samples
 from cbfinc.planning.trajectory import Trajectory, timed_polyline
 from cbfinc.robots.robot import Robot
 
 #: Relative slack of the finite-difference limit test (rounding of the samples).
 LIMIT_SLACK = 1e-6
-
-#: Step of the dense re-check that backs a discrete validator [rad] (that of
-#: :func:`~cbfinc.geometry.motion.dense_recheck`).
-DENSE_STEP = 0.005
-
-
-#: Spacing of the collision probes that reject a blocked shortcut before the validator [rad].
-PROBE_STEP = 0.1
-
-
-def _probe_blocked(validator: MotionValidator, a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether a state every ``PROBE_STEP`` rad along a → b (bisection order) is in collision.
-
-    Sound for both validators (a state in collision fails the certified walk and the discrete
-    check alike), so the verdicts are the same with or without it; but a shortcut through an
-    obstacle is refused after a few cheap collision tests, where the certified walk would
-    approach the obstacle in ever shorter steps (most random shortcuts are blocked).
-    """
-    from cbfinc.geometry._piece_kernels import bisection_order
-
-    n = math.ceil(float(np.linalg.norm(b - a)) / PROBE_STEP)
-    if n < 2:
-        return False
-    world, margin = validator.world, validator.settings.margin
-    for s in bisection_order(n):
-        validator.checks += 1
-        if world.in_collision(a + s * (b - a), margin=margin):
-            return True
-    return False
-
-
-def _segment_ok(validator: MotionValidator, a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether the straight segment a → b (n,) is free under ``validator``.
-
-    The certified check cannot miss a collision; the discrete one checks states only every
-    ``resolution`` rad, so a shortcut, which a planner never tried, could cut through a thin
-    obstacle between them: there the dense re-check must agree too, so that the written
-    trajectory always passes it.
-    """
-    if _probe_blocked(validator, a, b) or not validator.segment_valid(a, b):
-        return False
-    return (validator.settings.method == "certified"
-            or dense_recheck(validator.world, np.stack([a, b]), step=DENSE_STEP))
-
 
 @dataclass(frozen=True)
 class PostprocessSettings:
@@ -200,73 +159,7 @@ class PostprocessResult:
         }
 
 
-# ---------------------------------------------------------------------------- shortcutting
-def _dedupe(states: np.ndarray) -> np.ndarray:
-    """Drop consecutive repeated states (zero-length segments have no direction)."""
-    keep = np.ones(len(states), dtype=bool)
-    keep[1:] = np.any(np.diff(states, axis=0) != 0.0, axis=1)
-    return states[keep]
-
-
-def shortcut(validator: MotionValidator, states: np.ndarray, rng: np.random.Generator,
-             attempts: int = 200, greedy: bool = True) -> tuple[np.ndarray, int]:
-    """Shorten the valid polyline ``states`` (K, n) [rad] by validated straight shortcuts.
-
-    When the straight segment from the first state to the last is free, that segment is the
-    result (one accepted shortcut, ``rng`` untouched). Otherwise the polyline must be valid
-    under ``validator`` (it is what a planner returns); the result then is too: every new
-    segment was accepted by ``validator.segment_valid`` and joins two points of validated
-    segments (with a discrete validator, a new segment must also pass the dense re-check, which
-    the discrete check alone could miss). The first and last states are kept exactly.
-
-    Args:
-        validator: the motion validator (the one that checked the planner's edges).
-        states: (K, n) waypoints [rad], K >= 1.
-        rng: the only source of randomness.
-        attempts: random shortcut tries.
-        greedy: finish with a pass that drops every waypoint whose neighbours see each other.
-
-    Returns:
-        ((K', n) waypoints with K' <= K after removing repeats, accepted shortcuts).
-    """
-    check_rng(rng)
-    w = _dedupe(np.asarray(states, dtype=float))
-    # the straight line first: where it is free it is the shortest path there is, and one
-    # check replaces the random tries (an easy problem's path is often one detour)
-    if len(w) >= 3 and _segment_ok(validator, w[0], w[-1]):
-        return w[[0, -1]], 1
-    accepted = 0
-    for _ in range(attempts):
-        if len(w) < 3:
-            break
-        seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        a, b = np.sort(rng.uniform(0.0, cum[-1], 2))
-        i = min(int(np.searchsorted(cum, a, side="right")) - 1, len(seg) - 1)
-        j = min(int(np.searchsorted(cum, b, side="right")) - 1, len(seg) - 1)
-        if i == j:
-            continue  # both points on one straight segment: nothing to gain
-        pa = w[i] + (a - cum[i]) / seg[i] * (w[i + 1] - w[i])
-        pb = w[j] + (b - cum[j]) / seg[j] * (w[j + 1] - w[j])
-        if not _segment_ok(validator, pa, pb):
-            continue
-        # keep pa / pb only where they are not (numerically) the segment's own end points
-        head = [w[: i + 1]] + ([pa[None, :]] if not np.allclose(pa, w[i], atol=1e-12) else [])
-        tail = ([pb[None, :]] if not np.allclose(pb, w[j + 1], atol=1e-12) else []) + [w[j + 1:]]
-        w = _dedupe(np.concatenate(head + tail))
-        accepted += 1
-    if greedy:
-        k = 1
-        while k < len(w) - 1:
-            if _segment_ok(validator, w[k - 1], w[k + 1]):
-                w = np.delete(w, k, axis=0)
-                accepted += 1
-            else:
-                k += 1
-    return w, accepted
-
-
-# ---------------------------------------------------------------------------- timing
+# ---------------------------------------------------------------------------- bounds and checks
 def _limits(robot: Robot, settings: PostprocessSettings) -> tuple[np.ndarray, np.ndarray]:
     if robot.a_max is None:
         raise InvalidInputError(
@@ -274,100 +167,6 @@ def _limits(robot: Robot, settings: PostprocessSettings) -> tuple[np.ndarray, np
             "needs them; give a_max= when loading it, or turn post-processing off")
     return (robot.u_max * settings.velocity_scale,
             np.asarray(robot.a_max) * settings.acceleration_scale)
-
-
-def _spline_samples(w: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, dt: float,
-                    gridpoints_per_waypoint: int) -> np.ndarray | None:
-    """toppra on a cubic spline through (K, n) ``w``, sampled every ``dt`` s after stretching
-    the duration to whole control steps: the (M, n) samples, or None if toppra fails."""
-    import toppra
-    import toppra.algorithm
-    import toppra.constraint
-
-    logging.getLogger("toppra").setLevel(logging.ERROR)  # it logs every solve at INFO
-    ss = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(w, axis=0), axis=1))])
-    path = toppra.SplineInterpolator(ss, w)
-    constraints = [
-        toppra.constraint.JointVelocityConstraint(np.column_stack([-v_max, v_max])),
-        toppra.constraint.JointAccelerationConstraint(
-            np.column_stack([-a_max, a_max]),
-            discretization_scheme=toppra.constraint.DiscretizationType.Interpolation),
-    ]
-    n_grid = max(100, gridpoints_per_waypoint * len(w))
-    grid = np.linspace(0.0, ss[-1], n_grid)
-    algo = toppra.algorithm.TOPPRA(constraints, path, gridpoints=grid,
-                                   parametrizer="ParametrizeConstAccel")
-    traj = algo.compute_trajectory(0.0, 0.0)
-    if traj is None or not math.isfinite(float(traj.duration)) or traj.duration <= 0:
-        return None
-    T = float(traj.duration)
-    stretch = 1.0
-    for _ in range(4):
-        steps = max(1, math.ceil(T * stretch / dt - 1e-9))
-        # sampling T at steps·dt slows the motion uniformly (by steps·dt / T >= 1): velocities
-        # and accelerations only shrink, so the bounds toppra met still hold
-        q = np.asarray(traj(np.arange(steps + 1) * (T / steps)), dtype=float)
-        q[0], q[-1] = w[0], w[-1]
-        # toppra meets the bounds at its grid points; between them (and in finite differences
-        # of the samples) a little more can slip through: slow down uniformly until it fits
-        ratio = _limit_ratio(q, dt, v_max, a_max)
-        if ratio <= 1.0:
-            return q
-        stretch = steps * dt / T * ratio * (1.0 + 1e-6)
-    return None
-
-
-def _rest_to_rest_samples(w: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, dt: float,
-                          stretch: float = 1.0) -> np.ndarray:
-    """Each straight segment of (K, n) ``w`` timed rest to rest (the time-optimal trapezoid of
-    the joint that binds), its duration rounded up to whole control steps, sampled every dt.
-
-    For a segment Δq, the path parameter s ∈ [0, 1] has the bounds v_s = min_i v_i/|Δq_i| and
-    a_s = min_i a_i/|Δq_i|; the trapezoid (a triangle when v_s is not reached) is the fastest
-    rest-to-rest motion along it. Stretching (to whole steps, and by ``stretch`` >= 1) only
-    lowers speed and acceleration.
-    """
-    out = [w[:1]]
-    for q0, q1 in zip(w[:-1], w[1:], strict=True):
-        d = np.abs(q1 - q0)
-        moving = d > 0
-        vs = float(np.min(v_max[moving] / d[moving]))
-        as_ = float(np.min(a_max[moving] / d[moving]))
-        # a triangle when v_s is never reached (v_s² / a_s >= the whole s range), else a trapezoid
-        T = 2.0 * math.sqrt(1.0 / as_) if vs * vs / as_ >= 1.0 else 1.0 / vs + vs / as_
-        steps = max(1, math.ceil(T * stretch / dt - 1e-9))
-        k = T / (steps * dt)  # profile time per real time, <= 1
-        t = np.arange(1, steps + 1) * dt * k  # profile times of the samples
-        s = _trapezoid(t, vs, as_, T)
-        s[-1] = 1.0
-        out.append(q0 + s[:, None] * (q1 - q0))
-    return np.concatenate(out)
-
-
-def _trapezoid(t: np.ndarray, vs: float, as_: float, T: float) -> np.ndarray:
-    """s(t) ∈ [0, 1] of the rest-to-rest trapezoid of duration T (peak speed min(vs, ...))."""
-    v = min(vs, math.sqrt(as_))  # the triangle's peak speed for s = 1 is sqrt(a_s)
-    ta = v / as_
-    s = np.empty_like(t)
-    acc = t <= ta
-    dec = t >= T - ta
-    cruise = ~acc & ~dec
-    s[acc] = 0.5 * as_ * t[acc] ** 2
-    s[cruise] = 0.5 * as_ * ta**2 + v * (t[cruise] - ta)
-    s[dec] = 1.0 - 0.5 * as_ * (T - t[dec]) ** 2
-    return np.clip(s, 0.0, 1.0)
-
-
-def _limit_ratio(q: np.ndarray, dt: float, v_max: np.ndarray, a_max: np.ndarray) -> float:
-    """The time stretch the samples (M, n) every dt need to meet the bounds in finite
-    differences: max over steps of |Δq|/(dt v), sqrt(|Δv|/(dt a)) (from and to rest)."""
-    if len(q) < 2:
-        return 0.0
-    v = np.diff(q, axis=0) / dt
-    vr = float(np.max(np.abs(v) / v_max))
-    vel = np.concatenate([np.zeros((1, q.shape[1])), v, np.zeros((1, q.shape[1]))])
-    ar = float(np.max(np.abs(np.diff(vel, axis=0)) / dt / a_max))
-    return max(vr, math.sqrt(ar))
 
 
 def limits_ok(traj: Trajectory, robot: Robot, settings: PostprocessSettings | None = None,
@@ -382,7 +181,7 @@ def limits_ok(traj: Trajectory, robot: Robot, settings: PostprocessSettings | No
     dt = float(np.max(dts))
     if not np.allclose(dts, dt, rtol=1e-9, atol=1e-12):
         return False
-    return _limit_ratio(traj.states, dt, v_max, a_max) <= 1.0 + slack
+    return limit_ratio(traj.states, dt, v_max, a_max) <= 1.0 + slack
 
 
 def _written_ok(validator: MotionValidator, robot: Robot, q: np.ndarray) -> bool:
@@ -391,9 +190,53 @@ def _written_ok(validator: MotionValidator, robot: Robot, q: np.ndarray) -> bool
         return False
     if validator.path_valid(q) != len(q) - 1:
         return False
-    # see _segment_ok: a discrete validator is backed by the dense re-check
+    # see shortcuts._segment_ok: a discrete validator is backed by the dense re-check
     return (validator.settings.method == "certified"
             or dense_recheck(validator.world, q, step=DENSE_STEP))
+
+
+def _checked_arguments(robot: Robot, validator: MotionValidator, path: Trajectory,
+                       settings: PostprocessSettings | None) -> PostprocessSettings:
+    """The settings of :func:`postprocess` (None: the defaults), its arguments checked."""
+    settings = settings or PostprocessSettings()
+    if not isinstance(settings, PostprocessSettings):
+        raise InvalidInputError(
+            f"settings: must be PostprocessSettings, got {type(settings).__name__}")
+    if not isinstance(validator, MotionValidator):
+        raise InvalidInputError(
+            f"validator: must be a MotionValidator, got {type(validator).__name__}")
+    if not isinstance(path, Trajectory):
+        raise InvalidInputError(f"path: must be a Trajectory, got {type(path).__name__}")
+    if path.n_dof != robot.n_dof:
+        raise InvalidInputError(
+            f"path: must have {robot.n_dof} joints for robot '{robot.name}', got {path.n_dof}")
+    if not validator.world.scene.is_static:
+        raise InvalidInputError("scene: post-processing needs a static scene (a shortcut "
+                                "changes when each state is reached)")
+    return settings
+
+
+def _rest_to_rest_fallback(validator: MotionValidator, robot: Robot, w: np.ndarray,
+                           v_max: np.ndarray, a_max: np.ndarray, dt: float) -> np.ndarray:
+    """The (M, n) samples every ``dt`` s of each straight segment of the shortcut polyline
+    (K, n) ``w`` timed rest to rest, slowed down until they meet the bounds, and audited."""
+    stretch = 1.0
+    for _ in range(4):
+        q = rest_to_rest_samples(w, v_max, a_max, dt, stretch)
+        ratio = limit_ratio(q, dt, v_max, a_max)
+        if ratio <= 1.0:
+            break
+        stretch *= ratio * (1.0 + 1e-6)
+    # the samples lie on the validated segments and every corner is a sample, so the
+    # chords are pieces of those segments: free. The certified validator cannot say so
+    # itself (a chord may start inside a segment at less than its 1 mm contact tolerance,
+    # which the segment's check allowed between its checked states), so the exact dense
+    # re-check is the audit here
+    if (np.any(q < robot.lower) or np.any(q > robot.upper)
+            or not dense_recheck(validator.world, q, step=DENSE_STEP)):
+        raise PlanningError("post-processing: the rest-to-rest trajectory along the "
+                            "shortcut path failed its validation")
+    return q
 
 
 def postprocess(robot: Robot, validator: MotionValidator, path: Trajectory,
@@ -417,21 +260,7 @@ def postprocess(robot: Robot, validator: MotionValidator, path: Trajectory,
         PlanningError: the written trajectory could not be validated (not expected: the
             rest-to-rest fallback follows the validated polyline).
     """
-    settings = settings or PostprocessSettings()
-    if not isinstance(settings, PostprocessSettings):
-        raise InvalidInputError(
-            f"settings: must be PostprocessSettings, got {type(settings).__name__}")
-    if not isinstance(validator, MotionValidator):
-        raise InvalidInputError(
-            f"validator: must be a MotionValidator, got {type(validator).__name__}")
-    if not isinstance(path, Trajectory):
-        raise InvalidInputError(f"path: must be a Trajectory, got {type(path).__name__}")
-    if path.n_dof != robot.n_dof:
-        raise InvalidInputError(
-            f"path: must have {robot.n_dof} joints for robot '{robot.name}', got {path.n_dof}")
-    if not validator.world.scene.is_static:
-        raise InvalidInputError("scene: post-processing needs a static scene (a shortcut "
-                                "changes when each state is reached)")
+    settings = _checked_arguments(robot, validator, path, settings)
     rng = np.random.default_rng(0) if rng is None else check_rng(rng)
     v_max, a_max = _limits(robot, settings)
     dt = settings.control_dt
@@ -451,30 +280,15 @@ def postprocess(robot: Robot, validator: MotionValidator, path: Trajectory,
     # one straight segment: its rest-to-rest trapezoid is the time-optimal motion along it
     # (exactly, where toppra's grid only approaches it), so no spline (nor toppra) is needed
     for r in range(settings.max_refinements + 1 if len(w) > 2 else 0):
-        cand = _spline_samples(ws, v_max, a_max, dt, settings.gridpoints_per_waypoint)
+        cand = spline_samples(ws, v_max, a_max, dt, settings.gridpoints_per_waypoint)
         if cand is not None and _written_ok(validator, robot, cand):
             q, timing, refinements = cand, "spline", r
             break
         if r < settings.max_refinements:
-            ws = _refine(ws)
+            ws = refine(ws)
             refinements = r + 1
     if q is None:
-        stretch = 1.0
-        for _ in range(4):
-            q = _rest_to_rest_samples(w, v_max, a_max, dt, stretch)
-            ratio = _limit_ratio(q, dt, v_max, a_max)
-            if ratio <= 1.0:
-                break
-            stretch *= ratio * (1.0 + 1e-6)
-        # the samples lie on the validated segments and every corner is a sample, so the
-        # chords are pieces of those segments: free. The certified validator cannot say so
-        # itself (a chord may start inside a segment at less than its 1 mm contact tolerance,
-        # which the segment's check allowed between its checked states), so the exact dense
-        # re-check is the audit here
-        if (np.any(q < robot.lower) or np.any(q > robot.upper)
-                or not dense_recheck(validator.world, q, step=DENSE_STEP)):
-            raise PlanningError("post-processing: the rest-to-rest trajectory along the "
-                                "shortcut path failed its validation")
+        q = _rest_to_rest_fallback(validator, robot, w, v_max, a_max, dt)
     q[0], q[-1] = path.states[0], path.states[-1]
     traj = Trajectory(t0 + dt * np.arange(len(q)), q)
     return PostprocessResult(
@@ -482,14 +296,6 @@ def postprocess(robot: Robot, validator: MotionValidator, path: Trajectory,
         shortcut_length=short.length, shortcut_duration=short.duration, waypoints=len(w),
         shortcuts=accepted, timing=timing, refinements=refinements,
         checks=validator.checks - checks0)
-
-
-def _refine(w: np.ndarray) -> np.ndarray:
-    """(K, n) waypoints with every segment's midpoint inserted: (2K − 1, n)."""
-    mid = 0.5 * (w[:-1] + w[1:])
-    out = np.empty((2 * len(w) - 1, w.shape[1]))
-    out[0::2], out[1::2] = w, mid
-    return out
 
 
 # ---------------------------------------------------------------------------- read-outs
