@@ -270,25 +270,12 @@ def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfData
         bar = tqdm(range(1, settings.epochs + 1), desc=desc, unit="epoch", disable=not progress)
         for epoch in bar:
             t0 = time.perf_counter()
-            model.train()
-            sums = dict.fromkeys(TERMS, 0.0)
-            order = torch.from_numpy(rng.permutation(len(train_batch)))
-            for index in torch.split(order, settings.batch_size):
-                terms = cbf_loss(model, train_batch.take(index), u_max, settings.loss)
-                optimizer.zero_grad(set_to_none=True)
-                terms.total.backward()
-                optimizer.step()
-                for term in TERMS:
-                    sums[term] += getattr(terms, term).item() * len(index)
+            sums = _train_epoch(model, optimizer, train_batch, rng, u_max, settings)
             if schedule is not None:
                 schedule.step()
             model.eval()
             val_terms, rates = evaluate_cbf(model, val_batch, u_max, settings.loss)
-            row: dict[str, float] = {"epoch": epoch}
-            row.update({f"train_{t}": sums[t] / len(train_batch) for t in TERMS})
-            row.update({f"val_{t}": float(getattr(val_terms, t)) for t in TERMS})
-            row.update({f"val_sat_{k}": rates[k] for k in SATISFACTION_KEYS})
-            row["seconds"] = time.perf_counter() - t0
+            row = _history_row(epoch, sums, len(train_batch), val_terms, rates, t0)
             history.append(row)
             if row["val_total"] < best_loss:
                 best_loss = row["val_total"]
@@ -317,6 +304,36 @@ def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfData
         n_train=len(train_batch),
         n_val=len(val_batch),
     )
+
+
+def _train_epoch(model: torch.nn.Module, optimizer: torch.optim.Optimizer, train_batch: Any,
+                 rng: np.random.Generator, u_max: np.ndarray, settings: TrainSettings
+                 ) -> dict[str, float]:
+    """One pass over ``train_batch`` in an order drawn from ``rng``, one Adam step per
+    mini-batch: the sums over the samples of every loss term (see :data:`TERMS`)."""
+    model.train()
+    sums = dict.fromkeys(TERMS, 0.0)
+    order = torch.from_numpy(rng.permutation(len(train_batch)))
+    for index in torch.split(order, settings.batch_size):
+        terms = cbf_loss(model, train_batch.take(index), u_max, settings.loss)
+        optimizer.zero_grad(set_to_none=True)
+        terms.total.backward()
+        optimizer.step()
+        for term in TERMS:
+            sums[term] += getattr(terms, term).item() * len(index)
+    return sums
+
+
+def _history_row(epoch: int, sums: dict[str, float], n_train: int, val_terms: Any,
+                 rates: dict[str, float], t0: float) -> dict[str, float]:
+    """The history record of one epoch: mean training terms, validation terms and
+    satisfaction rates, and the epoch's wall time [s] since ``t0`` (``perf_counter``)."""
+    row: dict[str, float] = {"epoch": epoch}
+    row.update({f"train_{t}": sums[t] / n_train for t in TERMS})
+    row.update({f"val_{t}": float(getattr(val_terms, t)) for t in TERMS})
+    row.update({f"val_sat_{k}": rates[k] for k in SATISFACTION_KEYS})
+    row["seconds"] = time.perf_counter() - t0
+    return row
 
 
 def _write_history(path: Path, history: list[dict[str, float]]) -> None:

@@ -171,13 +171,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
         raise InvalidInputError(f"dataset: was made for robot '{dataset.meta.get('robot')}', "
                                 f"not '{robot.name}'")
     rng = np.random.default_rng(settings.seed)
-    scenes = np.unique(dataset.scene_id)
-    n_val = max(1, round(settings.val_fraction * len(scenes)))
-    if len(scenes) < 2 or n_val >= len(scenes):
-        raise InvalidInputError(f"dataset: must hold at least 2 scenes to split by scene, got "
-                                f"{len(scenes)}")
-    val_scenes = rng.choice(scenes, n_val, replace=False)
-    is_val = np.isin(dataset.scene_id, val_scenes)
+    is_val, n_val = _validation_rows(dataset, settings.val_fraction, rng)
     inputs = cloud_inputs(settings) if settings.observation == "pointcloud" else None
     arrays = _observations(dataset, robot, inputs, progress)
     train, val = (tuple(torch.as_tensor(a[rows], dtype=torch.float32) for a in arrays)
@@ -191,14 +185,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
     try:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(settings.seed)
-            model: PolicyNet | CloudPolicyNet
-            if inputs is None:
-                model = PolicyNet(robot.n_dof, settings.hidden, q_lower=robot.lower,
-                                  q_upper=robot.upper, u_max=robot.u_max)
-            else:
-                model = CloudPolicyNet(robot.n_dof, train[2].shape[1], inputs.sizes,
-                                       q_lower=robot.lower, q_upper=robot.upper,
-                                       u_max=robot.u_max)
+            model = _new_policy(robot, settings, inputs, train)
         optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr)
         history: list[dict[str, float]] = []
         best_loss, best_epoch, stale = math.inf, 0, 0
@@ -209,15 +196,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
                    unit="epoch", disable=not progress)
         for epoch in bar:
             t0 = time.perf_counter()
-            model.train()
-            total = 0.0
-            order = torch.from_numpy(rng.permutation(len(train[0])))
-            for index in torch.split(order, settings.batch_size):
-                loss = _loss(model, tuple(t[index] for t in train))
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                total += loss.item() * len(index)
+            total = _train_epoch(model, optimizer, train, rng, settings.batch_size)
             model.eval()
             with torch.no_grad():
                 val_loss = _mean_loss(model, val, settings.batch_size)
@@ -246,6 +225,47 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
     return IlTrainResult(model=model, history=history, best_epoch=best_epoch,
                          stop_reason=stop_reason, wall_time=wall_time, n_train=len(train[0]),
                          n_val=len(val[0]), n_val_scenes=n_val, inputs=inputs)
+
+
+def _validation_rows(dataset: DemoDataset, val_fraction: float, rng: np.random.Generator
+                     ) -> tuple[np.ndarray, int]:
+    """The split by scene: the (N,) mask of the samples of the validation scenes, drawn with
+    ``rng`` (``round(val_fraction · scenes)``, at least one), and how many scenes they are."""
+    scenes = np.unique(dataset.scene_id)
+    n_val = max(1, round(val_fraction * len(scenes)))
+    if len(scenes) < 2 or n_val >= len(scenes):
+        raise InvalidInputError(f"dataset: must hold at least 2 scenes to split by scene, got "
+                                f"{len(scenes)}")
+    val_scenes = rng.choice(scenes, n_val, replace=False)
+    return np.isin(dataset.scene_id, val_scenes), n_val
+
+
+def _new_policy(robot: Robot, settings: IlTrainSettings, inputs: CloudInputs | None,
+                train: tuple[torch.Tensor, ...]) -> PolicyNet | CloudPolicyNet:
+    """An untrained policy for ``robot`` (initialised from torch's global generator): the
+    state policy, or the point-cloud one where ``inputs`` (the cloud's settings) is given."""
+    if inputs is None:
+        return PolicyNet(robot.n_dof, settings.hidden, q_lower=robot.lower,
+                         q_upper=robot.upper, u_max=robot.u_max)
+    return CloudPolicyNet(robot.n_dof, train[2].shape[1], inputs.sizes,
+                          q_lower=robot.lower, q_upper=robot.upper, u_max=robot.u_max)
+
+
+def _train_epoch(model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+                 train: tuple[torch.Tensor, ...], rng: np.random.Generator, batch_size: int
+                 ) -> float:
+    """One pass over the training tensors in an order drawn from ``rng``, one Adam step per
+    mini-batch: the loss summed over the samples."""
+    model.train()
+    total = 0.0
+    order = torch.from_numpy(rng.permutation(len(train[0])))
+    for index in torch.split(order, batch_size):
+        loss = _loss(model, tuple(t[index] for t in train))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        total += loss.item() * len(index)
+    return total
 
 
 def settings_dict(settings: IlTrainSettings) -> dict[str, Any]:

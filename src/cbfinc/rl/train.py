@@ -227,9 +227,7 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
     """Train the sRL actor for ``robot`` with DDPG; write the checkpoint ``out`` and the curve
     into ``log_dir`` (see the module docstring)."""
     import torch
-    from stable_baselines3 import DDPG
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.noise import NormalActionNoise
 
     files.check_writable_target(out, "out")
     log = files.ensure_folder(log_dir, "log dir")
@@ -238,16 +236,7 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
     kind = _ObservationKind.of(robot, cfg)
     env, eval_env = kind.make_env(), kind.make_env()
     eval_seed = cfg.seed + EVAL_SEED_OFFSET
-    n = robot.n_dof
-    obs_bytes = 2 * env.observation_space.shape[0] * 4
-    buffer_size = int(min(cfg.buffer_size, MAX_BUFFER_BYTES // obs_bytes))
-    model = DDPG(
-        "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=buffer_size,
-        learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau,
-        gamma=cfg.gamma, train_freq=cfg.train_freq, gradient_steps=1,
-        action_noise=NormalActionNoise(np.zeros(n), cfg.noise_sigma * np.ones(n)),
-        policy_kwargs=kind.policy_kwargs(env), seed=cfg.seed, verbose=0, device="cpu",
-    )
+    model, buffer_size = _ddpg_model(robot, cfg, kind, env)
     t_start = time.perf_counter()
     curve: list[dict[str, float]] = []
     state: dict[str, Any] = {"best": None, "stale": 0, "stopped_by": "timesteps"}
@@ -271,15 +260,8 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
             weights = kind.export(self.model)
             actor = kind.numpy_actor(weights)
             ret, succ, coll = evaluate_actor(actor, eval_env, cfg.eval_episodes, eval_seed)
-            eps = self._eps
-            row = {
-                "timesteps": self.num_timesteps, "wall_s": time.perf_counter() - t_start,
-                "train_episodes": len(eps),
-                "train_return": float(np.mean([e[0] for e in eps])) if eps else math.nan,
-                "train_success": float(np.mean([e[1] for e in eps])) if eps else math.nan,
-                "train_collision": float(np.mean([e[2] for e in eps])) if eps else math.nan,
-                "eval_return": ret, "eval_success": succ, "eval_collision": coll,
-            }
+            row = _curve_row(self.num_timesteps, time.perf_counter() - t_start, self._eps,
+                             ret, succ, coll)
             self._eps = []
             curve.append(row)
             _write_curve(log, curve)
@@ -311,6 +293,42 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
     _plot_curve(log, curve, f"{kind.label} (DDPG) learning curve, {robot.name}")
     return RlTrainResult(Path(out), int(model.num_timesteps), wall, state["stopped_by"],
                          state["best"], curve)
+
+
+def _ddpg_model(robot: Robot, cfg: RlTrainSettings, kind: _ObservationKind, env: Any
+                ) -> tuple[Any, int]:
+    """The untrained DDPG agent on ``env`` (seeded by ``cfg.seed``) and its replay buffer's
+    size: ``cfg.buffer_size`` transitions, capped at :data:`MAX_BUFFER_BYTES` of float32
+    observations (two per transition)."""
+    from stable_baselines3 import DDPG
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    n = robot.n_dof
+    obs_bytes = 2 * env.observation_space.shape[0] * 4
+    buffer_size = int(min(cfg.buffer_size, MAX_BUFFER_BYTES // obs_bytes))
+    model = DDPG(
+        "MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=buffer_size,
+        learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau,
+        gamma=cfg.gamma, train_freq=cfg.train_freq, gradient_steps=1,
+        action_noise=NormalActionNoise(np.zeros(n), cfg.noise_sigma * np.ones(n)),
+        policy_kwargs=kind.policy_kwargs(env), seed=cfg.seed, verbose=0, device="cpu",
+    )
+    return model, buffer_size
+
+
+def _curve_row(timesteps: int, wall_s: float, eps: list[tuple[float, bool, bool]],
+               ret: float, succ: float, coll: float) -> dict[str, float]:
+    """One evaluation's row of the curve (:data:`CURVE_FIELDS`): the training episodes ended
+    since the last one (``eps``: return, success, collision each; nan means when none) and the
+    evaluation's return and success and collision rates."""
+    return {
+        "timesteps": timesteps, "wall_s": wall_s,
+        "train_episodes": len(eps),
+        "train_return": float(np.mean([e[0] for e in eps])) if eps else math.nan,
+        "train_success": float(np.mean([e[1] for e in eps])) if eps else math.nan,
+        "train_collision": float(np.mean([e[2] for e in eps])) if eps else math.nan,
+        "eval_return": ret, "eval_success": succ, "eval_collision": coll,
+    }
 
 
 def _write_curve(log: Path, curve: list[dict[str, float]]) -> None:
