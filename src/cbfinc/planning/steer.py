@@ -331,7 +331,7 @@ class ControllerSteer:
         # q̇ = u under zero-order hold; a piece keeps only its steps inside the joint limits
         # (arguments checked by _extension_inputs and the steer's own settings)
         rollout = ZohRollout._checked_inputs(q0, self.sim, total, t0, robot.lower, robot.upper)
-        states, controls, times = rollout.states, rollout.controls, rollout.times
+        states, times = rollout.states, rollout.times
         h_steps, corr_steps = np.full(total, np.nan), np.full(total, np.nan)
         # distance to the target and path length travelled, per kept state (stall test only)
         dist, arc = np.empty(total + 1), np.empty(total + 1)
@@ -387,15 +387,24 @@ class ControllerSteer:
                 collided = True
                 break
 
+        return self._edge(q0, t0, rollout, k, n_seg, goal, h_steps, corr_steps, online,
+                          collided, stuck, stalled)
+
+    def _edge(self, q0: np.ndarray, t0: float, rollout: ZohRollout, k: int, n_seg: int,
+              goal: np.ndarray, h_steps: np.ndarray, corr_steps: np.ndarray, online: float,
+              collided: bool, stuck: bool, stalled: bool) -> Edge:
+        """The edge of the roll-out from ``q0`` at ``t0`` [s] that kept its first ``k`` steps
+        (of ``n_seg`` segments toward ``goal``), with the per-step read-outs and why it ended."""
+        states, controls, times = rollout.states, rollout.controls, rollout.times
         T = k + 1
         final = states[k]
         # an edge that never left its start (a vetoed or fully blocked command) adds no node:
         # its states would only fill the tree with copies of q_from
-        if T == 1 or float(np.max(np.abs(states[1:T] - q0))) <= stuck_tol:
+        if T == 1 or float(np.max(np.abs(states[1:T] - q0))) <= self.stuck_tol:
             return Edge.stay(q0, t0, collided=collided, online_time=online)
         breaks = [s * self.segment_steps for s in range(1, n_seg + 1) if s * self.segment_steps < k]
         breaks.append(k)
         return Edge._from_rollout(
             states[:T], controls[: T - 1], times[:T],
-            float(np.linalg.norm(final - goal)) <= tol, collided, online, k, stuck, stalled,
-            tuple(breaks), h_steps[: T - 1], corr_steps[: T - 1])
+            float(np.linalg.norm(final - goal)) <= self.goal_tolerance, collided, online, k,
+            stuck, stalled, tuple(breaks), h_steps[: T - 1], corr_steps[: T - 1])
