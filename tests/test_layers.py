@@ -34,9 +34,10 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "cbfinc"
 #: facade over :mod:`cbfinc.methods`).
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors",),                     # the project's exception types
-    ("_checks", "files", "strict_json", "_numba", "compiled"),  # argument checks, atomic
-                                     # file writes, the strict JSON decoder, the numba switch,
-                                     # the compiled parts' spec types
+    ("_checks", "files", "strict_json", "npz_schema", "_numba", "compiled"),  # argument
+                                     # checks, atomic file writes, the strict JSON decoder, the
+                                     # .npz array tables, the numba switch, the compiled parts'
+                                     # spec types
     ("infra",),                      # run infrastructure: executor, locks, resumable rows
     ("robots",),                     # kinematics and collision bodies
     ("scene",),                      # boxes, scenes, generators, the scene format

@@ -46,6 +46,7 @@ import numpy as np
 from cbfinc import files
 from cbfinc._checks import count, is_integer
 from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.npz_schema import check_arrays
 from cbfinc.scene import Box, Scene
 
 FORMAT = "cbfinc.controller_problems"
@@ -297,28 +298,7 @@ def load_controller_problems(path: str | os.PathLike) -> ControllerProblemSet:
             names the file and the array or metadata field).
     """
     arrays = files.read_npz(path, "controller problem set")
-    missing = [a for a in ARRAYS if a not in arrays]
-    if missing:
-        raise _fail(path, f"array '{missing[0]}'", "is missing")
-    unknown = sorted(set(arrays) - set(ARRAYS))
-    if unknown:
-        raise _fail(path, f"array '{unknown[0]}'", "is not part of the format")
-    dims: dict[str, int] = {}
-    for name, (kind, shape) in ARRAYS.items():
-        arr = arrays[name]
-        ok = {"f": "f", "i": "iu", "U": "U"}[kind]
-        if arr.dtype.kind not in ok:
-            raise _fail(path, f"array '{name}'", f"must have dtype kind '{kind}', got {arr.dtype}")
-        if arr.ndim != len(shape):
-            raise _fail(path, f"array '{name}'", f"must have {len(shape)} dimensions, got shape "
-                                                 f"{arr.shape}")
-        for size, sym in zip(arr.shape, shape, strict=True):
-            want = sym if isinstance(sym, int) else dims.setdefault(sym, size)
-            if size != want:
-                raise _fail(path, f"array '{name}'", f"shape {arr.shape} does not match "
-                                                     f"the other arrays ({sym} = {want})")
-        if kind == "f" and not np.all(np.isfinite(arr)):
-            raise _fail(path, f"array '{name}'", "must be finite")
+    dims = check_arrays(path, arrays, ARRAYS)
     meta = files.parse_json_meta(str(arrays["meta"][()]), where=f"{path}: array 'meta'",
                                  fmt=FORMAT, version=VERSION)
     robot = meta.get("robot")

@@ -26,6 +26,7 @@ import numpy as np
 from cbfinc import files
 from cbfinc._checks import is_integer
 from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.npz_schema import check_arrays
 from cbfinc.scene.box import MAX_COORDINATE, MAX_HALF_EXTENT, MAX_SPEED, Box
 from cbfinc.scene.families import FAMILIES
 from cbfinc.scene.scene import MAX_BOXES, Scene
@@ -273,44 +274,6 @@ def _fail(path: Any, what: str, message: str) -> FileFormatError:
     return FileFormatError(f"{path}: {what}: {message}")
 
 
-def _check_array(path: Any, name: str, arr: np.ndarray, dims: dict[str, tuple[int, str]]
-                 ) -> None:
-    """Check dtype kind, shape (sizes shared through ``dims``: symbol -> (size, first array))
-    and finiteness of one array."""
-    kind, shape = ARRAYS[name]
-    if kind == "i":
-        ok = arr.dtype.kind in "iu"
-        # unsigned only where every value fits int64, the format's integer type
-        if arr.dtype.kind == "u" and arr.size and int(arr.max()) > np.iinfo(np.int64).max:
-            raise _fail(path, f"array '{name}'", f"holds {int(arr.max())}, above 2**63 - 1")
-    elif kind == "f":
-        ok = arr.dtype.kind == "f"
-    else:
-        ok = arr.dtype.kind == "U"
-    if not ok:
-        raise _fail(path, f"array '{name}'", f"wrong dtype {arr.dtype} (expected kind '{kind}')")
-    if arr.ndim != len(shape):
-        raise _fail(path, f"array '{name}'",
-                    f"shape {arr.shape} has {arr.ndim} dimensions, expected {len(shape)} "
-                    f"({', '.join(map(str, shape)) or 'a scalar'})")
-    for axis, (size, sym) in enumerate(zip(arr.shape, shape, strict=True)):
-        if isinstance(sym, int):
-            expected, source = sym, ""
-        elif sym in dims:
-            expected, other = dims[sym]
-            source = f" (as in array '{other}')"
-        else:
-            dims[sym] = (size, name)
-            continue
-        if size != expected:
-            raise _fail(path, f"array '{name}'",
-                        f"shape {arr.shape}: axis {axis} ({sym}) is {size}, expected "
-                        f"{expected}{source}")
-    if kind == "f" and not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0].tolist()
-        raise _fail(path, f"array '{name}'", f"holds a non-finite value at index {bad}")
-
-
 def _parse_meta(path: Any, raw: np.ndarray) -> dict[str, Any]:
     meta = files.parse_json_meta(str(raw[()]), where=f"{path}: array 'meta'", fmt=FORMAT,
                                  version=VERSION)
@@ -328,16 +291,7 @@ def _from_arrays(path: Any, arrays: Mapping[str, np.ndarray],
                  only: int | None = None) -> ProblemSet:
     """Validate the arrays of a file and build its problems (``only``: just that index, the
     rest of the file validated all the same; building all 1000 scenes takes ~1 s)."""
-    missing = [name for name in ARRAYS if name not in arrays]
-    if missing:
-        raise _fail(path, f"array '{missing[0]}'", "is missing")
-    unknown = sorted(set(arrays) - set(ARRAYS))
-    if unknown:
-        raise _fail(path, f"array '{unknown[0]}'", "is not part of the format")
-    shared: dict[str, tuple[int, str]] = {}
-    for name in ARRAYS:
-        _check_array(path, name, arrays[name], shared)
-    dims = {sym: size for sym, (size, _) in shared.items()}
+    dims = check_arrays(path, arrays, ARRAYS)
     meta = _parse_meta(path, arrays["meta"])
     if not is_integer(meta.get("n_dof")) or meta["n_dof"] != dims["n"]:
         raise _fail(path, "meta.n_dof", f"must be the arrays' joint count {dims['n']}, got "
