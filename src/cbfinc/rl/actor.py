@@ -25,7 +25,7 @@ import math
 import os
 import re
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -124,21 +124,40 @@ def save_actor(path: str | os.PathLike[str], state_dict: Mapping[str, Any], *, r
         robot: the :class:`~cbfinc.robots.robot.Robot` it was trained for.
         settings_dict, train_info: JSON-serialisable training settings and facts.
     """
+    return write_actor_file(
+        path, state_dict, robot, lambda state: NumpyActor(state, StateEncoding.of_robot(robot)),
+        lambda actor: {"hidden": list(actor.hidden), "q_lower": robot.lower.tolist(),
+                       "q_upper": robot.upper.tolist(), "reach": robot.reach.tolist(),
+                       "distance_scale": DISTANCE_SCALE, "delta_scale": DELTA_SCALE},
+        fmt=FORMAT, version=VERSION, what="actor checkpoint", settings_dict=settings_dict,
+        train_info=train_info)
+
+
+def write_actor_file(path: str | os.PathLike[str], state_dict: Mapping[str, Any], robot,
+                     build: Callable[[dict[str, Any]], Any],
+                     describe: Callable[[Any], dict[str, Any]], *, fmt: str, version: int,
+                     what: str, settings_dict: Mapping[str, Any],
+                     train_info: Mapping[str, Any]) -> Path:
+    """Write an actor checkpoint ``fmt`` / ``version`` for ``robot`` atomically; return the path
+    (the writer of ``cbfinc.rlactor`` and ``cbfinc.orlactor``, beside :func:`read_actor_file`).
+
+    The tensors are stored as float32, checked first by ``build(state)`` (the NumPy actor,
+    which refuses a malformed state dict); the metadata holds the format, robot and joint
+    count, then ``describe(actor)`` (the kind's own keys), the tensors' checksum, the training
+    settings and facts.
+    """
     import torch
 
     from cbfinc.cbf.checkpoint import tensors_sha256, write_checkpoint_file
 
     state = {k: torch.as_tensor(np.asarray(v, dtype=np.float32)) for k, v in state_dict.items()}
-    actor = NumpyActor(state, StateEncoding.of_robot(robot))
+    actor = build(state)
     meta = {
-        "format": FORMAT, "version": VERSION, "robot": robot.name, "n_dof": robot.n_dof,
-        "hidden": list(actor.hidden), "q_lower": robot.lower.tolist(),
-        "q_upper": robot.upper.tolist(), "reach": robot.reach.tolist(),
-        "distance_scale": DISTANCE_SCALE, "delta_scale": DELTA_SCALE,
-        "tensors_sha256": tensors_sha256(state),
+        "format": fmt, "version": version, "robot": robot.name, "n_dof": robot.n_dof,
+        **describe(actor), "tensors_sha256": tensors_sha256(state),
         "settings": dict(settings_dict), "train": dict(train_info),
     }
-    return write_checkpoint_file(path, state, meta, "actor checkpoint")
+    return write_checkpoint_file(path, state, meta, what)
 
 
 @dataclass(frozen=True)

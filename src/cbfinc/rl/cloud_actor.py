@@ -35,7 +35,7 @@ from cbfinc.cbf.numpy_mlp import state_dict_limits
 from cbfinc.cbf.numpy_pointnet import NumpyPointNetEncoder, parse_state_dict
 from cbfinc.errors import FileFormatError, InvalidInputError
 from cbfinc.rl.action import goal_limited_command
-from cbfinc.rl.actor import ActorController, read_actor_file
+from cbfinc.rl.actor import ActorController, read_actor_file, write_actor_file
 from cbfinc.rl.observation import DELTA_SCALE, StateEncoding
 
 FORMAT = "cbfinc.orlactor"
@@ -93,20 +93,13 @@ def save_cloud_actor(path: str | os.PathLike[str], state_dict: Mapping[str, Any]
                      train_info: Mapping[str, Any]) -> Path:
     """Write an oRL actor checkpoint atomically (checked by building the NumPy actor first);
     return the path."""
-    import torch
-
-    from cbfinc.cbf.checkpoint import tensors_sha256, write_checkpoint_file
-
-    state = {k: torch.as_tensor(np.asarray(v, dtype=np.float32)) for k, v in state_dict.items()}
-    actor = NumpyCloudActor(state)
-    meta = {
-        "format": FORMAT, "version": VERSION, "robot": robot.name, "n_dof": robot.n_dof,
-        "n_links": actor.n_links, "q_lower": robot.lower.tolist(),
-        "q_upper": robot.upper.tolist(), "delta_scale": DELTA_SCALE,
-        "inputs": inputs.to_meta(), "tensors_sha256": tensors_sha256(state),
-        "settings": dict(settings_dict), "train": dict(train_info),
-    }
-    return write_checkpoint_file(path, state, meta, "oRL actor checkpoint")
+    return write_actor_file(
+        path, state_dict, robot, NumpyCloudActor,
+        lambda actor: {"n_links": actor.n_links, "q_lower": robot.lower.tolist(),
+                       "q_upper": robot.upper.tolist(), "delta_scale": DELTA_SCALE,
+                       "inputs": inputs.to_meta()},
+        fmt=FORMAT, version=VERSION, what="oRL actor checkpoint", settings_dict=settings_dict,
+        train_info=train_info)
 
 
 @dataclass(frozen=True)
