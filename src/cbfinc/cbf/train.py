@@ -21,6 +21,7 @@ from tqdm import tqdm
 from cbfinc._checks import count, in_range, is_integer, real
 from cbfinc._checks import seed as check_seed
 from cbfinc.cbf.dataset import CbfDataset
+from cbfinc.cbf.epochs import train_epoch
 from cbfinc.cbf.inputs import BarrierInputs, StateInputs
 from cbfinc.cbf.loss import (
     SATISFACTION_KEYS,
@@ -311,16 +312,15 @@ def _train_epoch(model: torch.nn.Module, optimizer: torch.optim.Optimizer, train
                  ) -> dict[str, float]:
     """One pass over ``train_batch`` in an order drawn from ``rng``, one Adam step per
     mini-batch: the sums over the samples of every loss term (see :data:`TERMS`)."""
-    model.train()
     sums = dict.fromkeys(TERMS, 0.0)
-    order = torch.from_numpy(rng.permutation(len(train_batch)))
-    for index in torch.split(order, settings.batch_size):
+
+    def loss_of(index: torch.Tensor) -> torch.Tensor:
         terms = cbf_loss(model, train_batch.take(index), u_max, settings.loss)
-        optimizer.zero_grad(set_to_none=True)
-        terms.total.backward()
-        optimizer.step()
         for term in TERMS:
             sums[term] += getattr(terms, term).item() * len(index)
+        return terms.total
+
+    train_epoch(model, optimizer, len(train_batch), settings.batch_size, rng, loss_of)
     return sums
 
 

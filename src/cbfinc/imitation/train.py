@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from cbfinc._checks import choice, count, in_range
 from cbfinc._checks import seed as check_seed
+from cbfinc.cbf.epochs import train_epoch
 from cbfinc.cbf.inputs import CloudInputs
 from cbfinc.cbf.networks import DEFAULT_HIDDEN
 from cbfinc.cbf.pointnet_sizes import DEFAULT_CLOUD_SIZES
@@ -256,15 +257,15 @@ def _train_epoch(model: torch.nn.Module, optimizer: torch.optim.Optimizer,
                  ) -> float:
     """One pass over the training tensors in an order drawn from ``rng``, one Adam step per
     mini-batch: the loss summed over the samples."""
-    model.train()
     total = 0.0
-    order = torch.from_numpy(rng.permutation(len(train[0])))
-    for index in torch.split(order, batch_size):
+
+    def loss_of(index: torch.Tensor) -> torch.Tensor:
+        nonlocal total
         loss = _loss(model, tuple(t[index] for t in train))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
         total += loss.item() * len(index)
+        return loss
+
+    train_epoch(model, optimizer, len(train[0]), batch_size, rng, loss_of)
     return total
 
 
