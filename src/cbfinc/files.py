@@ -312,6 +312,19 @@ def read_json(path: PathLike, what: str, *, max_bytes: int = MAX_JSON_BYTES) -> 
     return loads_json(read_bytes(path, what, max_bytes=max_bytes), f"{what} {path}")
 
 
+def write_csv_rows(path: PathLike, rows: Iterable[dict[str, Any]],
+                   fieldnames: Iterable[str] | None = None, *, name: str = "output") -> Path:
+    """Write the dicts ``rows`` as a CSV file, atomically: a header of ``fieldnames`` (None:
+    the first row's keys), one line per row, with the csv module's ``\\r\\n`` line ends (the
+    training histories and curves)."""
+    rows = list(rows)
+    with atomic_output(path, text=True, name=name) as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0] if fieldnames is None else fieldnames))
+        writer.writeheader()
+        writer.writerows(rows)
+    return Path(path)
+
+
 def dataclass_csv(items: Iterable[Any], cls: type) -> str:
     """CSV text of dataclass instances of type ``cls``: a header of its fields, one line per
     item (None as an empty cell)."""

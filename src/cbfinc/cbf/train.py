@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 import os
@@ -32,7 +31,7 @@ from cbfinc.cbf.loss import (
 )
 from cbfinc.cbf.networks import DEFAULT_HIDDEN
 from cbfinc.errors import InvalidInputError
-from cbfinc.files import atomic_output
+from cbfinc.files import atomic_output, write_csv_rows
 
 if TYPE_CHECKING:
     from cbfinc.robots.robot import Robot
@@ -287,7 +286,7 @@ def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfData
                 sat=f"{min(rates['safe'], rates['unsafe'], rates['descent']):.3f}",
             )
             if log_path is not None:
-                _write_history(log_path / "history.csv", history)
+                write_csv_rows(log_path / "history.csv", history, name="training history")
         wall_time = time.perf_counter() - start
     finally:
         torch.set_num_threads(previous_threads)
@@ -334,13 +333,6 @@ def _history_row(epoch: int, sums: dict[str, float], n_train: int, val_terms: An
     row.update({f"val_sat_{k}": rates[k] for k in SATISFACTION_KEYS})
     row["seconds"] = time.perf_counter() - t0
     return row
-
-
-def _write_history(path: Path, history: list[dict[str, float]]) -> None:
-    with atomic_output(path, text=True, name="training history") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(history[0]))
-        writer.writeheader()
-        writer.writerows(history)
 
 
 def _plot_learning_curves(path: Path, history: list[dict[str, float]]) -> None:

@@ -19,7 +19,6 @@ are returned. ``history.csv`` (one row per epoch: train and validation loss, sec
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import time
@@ -38,7 +37,7 @@ from cbfinc.cbf.inputs import CloudInputs
 from cbfinc.cbf.networks import DEFAULT_HIDDEN
 from cbfinc.cbf.pointnet_sizes import DEFAULT_CLOUD_SIZES
 from cbfinc.errors import InvalidInputError
-from cbfinc.files import atomic_output
+from cbfinc.files import atomic_output, write_csv_rows
 from cbfinc.imitation.demos import DemoDataset
 from cbfinc.imitation.network import CloudPolicyNet, PolicyNet
 
@@ -210,7 +209,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
                 stale += 1
             bar.set_postfix(val=f"{val_loss:.4f}", best=best_epoch)
             if log_path is not None:
-                _write_history(log_path / "history.csv", history)
+                write_csv_rows(log_path / "history.csv", history, name="training history")
             if stale >= settings.patience:
                 stop_reason = "patience"
                 break
@@ -274,13 +273,6 @@ def settings_dict(settings: IlTrainSettings) -> dict[str, Any]:
     out = asdict(settings)
     out["hidden"] = list(settings.hidden)
     return out
-
-
-def _write_history(path: Path, history: list[dict[str, float]]) -> None:
-    with atomic_output(path, text=True, name="training history") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(history[0]))
-        writer.writeheader()
-        writer.writerows(history)
 
 
 def _plot_learning_curves(path: Path, history: list[dict[str, float]], best_epoch: int) -> None:

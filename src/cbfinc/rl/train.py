@@ -25,7 +25,6 @@ the evaluation: mean return, success and collision rates) and ``curve.png``.
 
 from __future__ import annotations
 
-import csv
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -264,7 +263,7 @@ def train_ddpg(robot: Robot, settings: RlTrainSettings, out: str | Path, log_dir
                              ret, succ, coll)
             self._eps = []
             curve.append(row)
-            _write_curve(log, curve)
+            files.write_csv_rows(log / "curve.csv", curve, CURVE_FIELDS, name="curve")
             best = state["best"]
             if best is None or (succ, -coll) > (best["eval_success"], -best["eval_collision"]):
                 state["best"], state["weights"] = row, weights
@@ -329,13 +328,6 @@ def _curve_row(timesteps: int, wall_s: float, eps: list[tuple[float, bool, bool]
         "train_collision": float(np.mean([e[2] for e in eps])) if eps else math.nan,
         "eval_return": ret, "eval_success": succ, "eval_collision": coll,
     }
-
-
-def _write_curve(log: Path, curve: list[dict[str, float]]) -> None:
-    with files.atomic_output(log / "curve.csv", text=True, name="curve") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
-        writer.writeheader()
-        writer.writerows(curve)
 
 
 def _plot_curve(log: Path, curve: list[dict[str, float]], title: str) -> None:
