@@ -40,6 +40,20 @@ class TrainingBatch(Protocol):
                         ) -> tuple[torch.Tensor, torch.Tensor]: ...
 
 
+def _value_and_gradients(net: Any, q: torch.Tensor, x: torch.Tensor, create_graph: bool
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """h = net(q, x) (B,) and its gradients ∂h/∂q (B, n) and ∂h/∂x (x's shape) by autograd,
+    through which the loss back-propagates where ``create_graph`` (else all three detached)."""
+    with torch.enable_grad():
+        q = q.detach().requires_grad_(True)
+        x = x.detach().requires_grad_(True)
+        h = net(q, x)
+        dh_dq, dh_dx = torch.autograd.grad(h.sum(), (q, x), create_graph=create_graph)
+    if not create_graph:
+        h, dh_dq, dh_dx = h.detach(), dh_dq.detach(), dh_dx.detach()
+    return h, dh_dq, dh_dx
+
+
 @dataclass(frozen=True)
 class CbfBatch:
     """Tensors of a set of samples, as the loss consumes them.
@@ -83,13 +97,7 @@ class CbfBatch:
                         ) -> tuple[torch.Tensor, torch.Tensor]:
         """h (B,) and dh/dq (B, n) of ``net(q, d)``: exact chain rule or the paper's difference."""
         if lie_mode == "exact":
-            with torch.enable_grad():
-                q = self.q.detach().requires_grad_(True)
-                d = self.d.detach().requires_grad_(True)
-                h = net(q, d)
-                dh_dq, dh_dd = torch.autograd.grad(h.sum(), (q, d), create_graph=create_graph)
-            if not create_graph:
-                h = h.detach()
+            h, dh_dq, dh_dd = _value_and_gradients(net, self.q, self.d, create_graph)
             return h, dh_dq + dh_dd * self.d_grad
         if self.d_perturbed is None or self.fd_step is None:
             raise InvalidInputError(
@@ -154,11 +162,5 @@ class CloudBatch:
                 f"lie_mode: must be 'exact' to train a point-cloud barrier, got {lie_mode!r} "
                 "(the numeric difference is offered by the planner's barrier)"
             )
-        with torch.enable_grad():
-            q = self.q.detach().requires_grad_(True)
-            feats = self.features.detach().requires_grad_(True)
-            h = net(q, feats)
-            dh_dq, dh_df = torch.autograd.grad(h.sum(), (q, feats), create_graph=create_graph)
-        if not create_graph:
-            h, dh_dq, dh_df = h.detach(), dh_dq.detach(), dh_df.detach()
+        h, dh_dq, dh_df = _value_and_gradients(net, self.q, self.features, create_graph)
         return h, dh_dq + pullback(self.features, dh_df, self.jacobians, self.floor_slot)
