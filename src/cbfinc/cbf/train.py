@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 import os
@@ -21,6 +20,7 @@ from tqdm import tqdm
 from cbfinc._checks import count, in_range, is_integer, real
 from cbfinc._checks import seed as check_seed
 from cbfinc.cbf.dataset import CbfDataset
+from cbfinc.cbf.epochs import train_epoch
 from cbfinc.cbf.inputs import BarrierInputs, StateInputs
 from cbfinc.cbf.loss import (
     SATISFACTION_KEYS,
@@ -31,7 +31,7 @@ from cbfinc.cbf.loss import (
 )
 from cbfinc.cbf.networks import DEFAULT_HIDDEN
 from cbfinc.errors import InvalidInputError
-from cbfinc.files import atomic_output
+from cbfinc.files import atomic_output, write_csv_rows
 
 if TYPE_CHECKING:
     from cbfinc.robots.robot import Robot
@@ -270,25 +270,12 @@ def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfData
         bar = tqdm(range(1, settings.epochs + 1), desc=desc, unit="epoch", disable=not progress)
         for epoch in bar:
             t0 = time.perf_counter()
-            model.train()
-            sums = dict.fromkeys(TERMS, 0.0)
-            order = torch.from_numpy(rng.permutation(len(train_batch)))
-            for index in torch.split(order, settings.batch_size):
-                terms = cbf_loss(model, train_batch.take(index), u_max, settings.loss)
-                optimizer.zero_grad(set_to_none=True)
-                terms.total.backward()
-                optimizer.step()
-                for term in TERMS:
-                    sums[term] += getattr(terms, term).item() * len(index)
+            sums = _train_epoch(model, optimizer, train_batch, rng, u_max, settings)
             if schedule is not None:
                 schedule.step()
             model.eval()
             val_terms, rates = evaluate_cbf(model, val_batch, u_max, settings.loss)
-            row: dict[str, float] = {"epoch": epoch}
-            row.update({f"train_{t}": sums[t] / len(train_batch) for t in TERMS})
-            row.update({f"val_{t}": float(getattr(val_terms, t)) for t in TERMS})
-            row.update({f"val_sat_{k}": rates[k] for k in SATISFACTION_KEYS})
-            row["seconds"] = time.perf_counter() - t0
+            row = _history_row(epoch, sums, len(train_batch), val_terms, rates, t0)
             history.append(row)
             if row["val_total"] < best_loss:
                 best_loss = row["val_total"]
@@ -299,7 +286,7 @@ def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfData
                 sat=f"{min(rates['safe'], rates['unsafe'], rates['descent']):.3f}",
             )
             if log_path is not None:
-                _write_history(log_path / "history.csv", history)
+                write_csv_rows(log_path / "history.csv", history, name="training history")
         wall_time = time.perf_counter() - start
     finally:
         torch.set_num_threads(previous_threads)
@@ -319,11 +306,33 @@ def _fit(dataset: CbfDataset, inputs: BarrierInputs, to_batch: Callable[[CbfData
     )
 
 
-def _write_history(path: Path, history: list[dict[str, float]]) -> None:
-    with atomic_output(path, text=True, name="training history") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(history[0]))
-        writer.writeheader()
-        writer.writerows(history)
+def _train_epoch(model: torch.nn.Module, optimizer: torch.optim.Optimizer, train_batch: Any,
+                 rng: np.random.Generator, u_max: np.ndarray, settings: TrainSettings
+                 ) -> dict[str, float]:
+    """One pass over ``train_batch`` in an order drawn from ``rng``, one Adam step per
+    mini-batch: the sums over the samples of every loss term (see :data:`TERMS`)."""
+    sums = dict.fromkeys(TERMS, 0.0)
+
+    def loss_of(index: torch.Tensor) -> torch.Tensor:
+        terms = cbf_loss(model, train_batch.take(index), u_max, settings.loss)
+        for term in TERMS:
+            sums[term] += getattr(terms, term).item() * len(index)
+        return terms.total
+
+    train_epoch(model, optimizer, len(train_batch), settings.batch_size, rng, loss_of)
+    return sums
+
+
+def _history_row(epoch: int, sums: dict[str, float], n_train: int, val_terms: Any,
+                 rates: dict[str, float], t0: float) -> dict[str, float]:
+    """The history record of one epoch: mean training terms, validation terms and
+    satisfaction rates, and the epoch's wall time [s] since ``t0`` (``perf_counter``)."""
+    row: dict[str, float] = {"epoch": epoch}
+    row.update({f"train_{t}": sums[t] / n_train for t in TERMS})
+    row.update({f"val_{t}": float(getattr(val_terms, t)) for t in TERMS})
+    row.update({f"val_sat_{k}": rates[k] for k in SATISFACTION_KEYS})
+    row["seconds"] = time.perf_counter() - t0
+    return row
 
 
 def _plot_learning_curves(path: Path, history: list[dict[str, float]]) -> None:

@@ -19,7 +19,6 @@ are returned. ``history.csv`` (one row per epoch: train and validation loss, sec
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import time
@@ -33,11 +32,12 @@ from tqdm import tqdm
 
 from cbfinc._checks import choice, count, in_range
 from cbfinc._checks import seed as check_seed
+from cbfinc.cbf.epochs import train_epoch
 from cbfinc.cbf.inputs import CloudInputs
 from cbfinc.cbf.networks import DEFAULT_HIDDEN
 from cbfinc.cbf.pointnet_sizes import DEFAULT_CLOUD_SIZES
 from cbfinc.errors import InvalidInputError
-from cbfinc.files import atomic_output
+from cbfinc.files import atomic_output, write_csv_rows
 from cbfinc.imitation.demos import DemoDataset
 from cbfinc.imitation.network import CloudPolicyNet, PolicyNet
 
@@ -171,13 +171,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
         raise InvalidInputError(f"dataset: was made for robot '{dataset.meta.get('robot')}', "
                                 f"not '{robot.name}'")
     rng = np.random.default_rng(settings.seed)
-    scenes = np.unique(dataset.scene_id)
-    n_val = max(1, round(settings.val_fraction * len(scenes)))
-    if len(scenes) < 2 or n_val >= len(scenes):
-        raise InvalidInputError(f"dataset: must hold at least 2 scenes to split by scene, got "
-                                f"{len(scenes)}")
-    val_scenes = rng.choice(scenes, n_val, replace=False)
-    is_val = np.isin(dataset.scene_id, val_scenes)
+    is_val, n_val = _validation_rows(dataset, settings.val_fraction, rng)
     inputs = cloud_inputs(settings) if settings.observation == "pointcloud" else None
     arrays = _observations(dataset, robot, inputs, progress)
     train, val = (tuple(torch.as_tensor(a[rows], dtype=torch.float32) for a in arrays)
@@ -191,14 +185,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
     try:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(settings.seed)
-            model: PolicyNet | CloudPolicyNet
-            if inputs is None:
-                model = PolicyNet(robot.n_dof, settings.hidden, q_lower=robot.lower,
-                                  q_upper=robot.upper, u_max=robot.u_max)
-            else:
-                model = CloudPolicyNet(robot.n_dof, train[2].shape[1], inputs.sizes,
-                                       q_lower=robot.lower, q_upper=robot.upper,
-                                       u_max=robot.u_max)
+            model = _new_policy(robot, settings, inputs, train)
         optimizer = torch.optim.Adam(model.parameters(), lr=settings.lr)
         history: list[dict[str, float]] = []
         best_loss, best_epoch, stale = math.inf, 0, 0
@@ -209,15 +196,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
                    unit="epoch", disable=not progress)
         for epoch in bar:
             t0 = time.perf_counter()
-            model.train()
-            total = 0.0
-            order = torch.from_numpy(rng.permutation(len(train[0])))
-            for index in torch.split(order, settings.batch_size):
-                loss = _loss(model, tuple(t[index] for t in train))
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                total += loss.item() * len(index)
+            total = _train_epoch(model, optimizer, train, rng, settings.batch_size)
             model.eval()
             with torch.no_grad():
                 val_loss = _mean_loss(model, val, settings.batch_size)
@@ -230,7 +209,7 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
                 stale += 1
             bar.set_postfix(val=f"{val_loss:.4f}", best=best_epoch)
             if log_path is not None:
-                _write_history(log_path / "history.csv", history)
+                write_csv_rows(log_path / "history.csv", history, name="training history")
             if stale >= settings.patience:
                 stop_reason = "patience"
                 break
@@ -248,18 +227,52 @@ def train_policy(dataset: DemoDataset, robot: Robot, settings: IlTrainSettings |
                          n_val=len(val[0]), n_val_scenes=n_val, inputs=inputs)
 
 
+def _validation_rows(dataset: DemoDataset, val_fraction: float, rng: np.random.Generator
+                     ) -> tuple[np.ndarray, int]:
+    """The split by scene: the (N,) mask of the samples of the validation scenes, drawn with
+    ``rng`` (``round(val_fraction · scenes)``, at least one), and how many scenes they are."""
+    scenes = np.unique(dataset.scene_id)
+    n_val = max(1, round(val_fraction * len(scenes)))
+    if len(scenes) < 2 or n_val >= len(scenes):
+        raise InvalidInputError(f"dataset: must hold at least 2 scenes to split by scene, got "
+                                f"{len(scenes)}")
+    val_scenes = rng.choice(scenes, n_val, replace=False)
+    return np.isin(dataset.scene_id, val_scenes), n_val
+
+
+def _new_policy(robot: Robot, settings: IlTrainSettings, inputs: CloudInputs | None,
+                train: tuple[torch.Tensor, ...]) -> PolicyNet | CloudPolicyNet:
+    """An untrained policy for ``robot`` (initialised from torch's global generator): the
+    state policy, or the point-cloud one where ``inputs`` (the cloud's settings) is given."""
+    if inputs is None:
+        return PolicyNet(robot.n_dof, settings.hidden, q_lower=robot.lower,
+                         q_upper=robot.upper, u_max=robot.u_max)
+    return CloudPolicyNet(robot.n_dof, train[2].shape[1], inputs.sizes,
+                          q_lower=robot.lower, q_upper=robot.upper, u_max=robot.u_max)
+
+
+def _train_epoch(model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+                 train: tuple[torch.Tensor, ...], rng: np.random.Generator, batch_size: int
+                 ) -> float:
+    """One pass over the training tensors in an order drawn from ``rng``, one Adam step per
+    mini-batch: the loss summed over the samples."""
+    total = 0.0
+
+    def loss_of(index: torch.Tensor) -> torch.Tensor:
+        nonlocal total
+        loss = _loss(model, tuple(t[index] for t in train))
+        total += loss.item() * len(index)
+        return loss
+
+    train_epoch(model, optimizer, len(train[0]), batch_size, rng, loss_of)
+    return total
+
+
 def settings_dict(settings: IlTrainSettings) -> dict[str, Any]:
     """``settings`` as plain JSON (for the checkpoint)."""
     out = asdict(settings)
     out["hidden"] = list(settings.hidden)
     return out
-
-
-def _write_history(path: Path, history: list[dict[str, float]]) -> None:
-    with atomic_output(path, text=True, name="training history") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(history[0]))
-        writer.writeheader()
-        writer.writerows(history)
 
 
 def _plot_learning_curves(path: Path, history: list[dict[str, float]], best_epoch: int) -> None:
