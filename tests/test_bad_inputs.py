@@ -486,3 +486,79 @@ def test_trajectory_to_csv_into_an_unwritable_place_is_one_line(target) -> None:
 
     traj = Trajectory(np.array([0.0, 1.0]), np.zeros((2, 4)))
     _one_line_error(lambda: traj.to_csv(target))
+
+
+# ---------------------------------------------------------------------------- scene primitives
+_CYLINDER = {"kind": "cylinder", "center": [0.4, 0.0, 0.3], "quat_wxyz": [1.0, 0.0, 0.0, 0.0],
+             "radius": 0.05, "length": 0.2, "velocity": [0.0, 0.0, 0.0]}
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"radius": -0.05}, "shapes[0].radius"), ({"radius": 0.0}, "shapes[0].radius"),
+    ({"radius": float("nan")}, "shapes[0].radius"), ({"length": float("inf")}, "shapes[0].length"),
+    ({"length": -1.0}, "shapes[0].length"), ({"radius": "0.1"}, "shapes[0].radius"),
+    ({"radius": True}, "shapes[0].radius"), ({"radius": 1e3}, "shapes[0].radius"),
+    ({"kind": "torus"}, "shapes[0].kind"), ({"kind": 3}, "shapes[0].kind"),
+    ({"kind": None}, "shapes[0].kind"), ({"center": [0.0, float("nan"), 0.0]}, "center[1]"),
+    ({"quat_wxyz": [0.0, 0.0, 0.0, 0.0]}, "quat_wxyz"), ({"colour": "red"}, "unknown key"),
+    ({"half_extents": [0.1, 0.1, 0.1]}, "unknown key"),
+])
+def test_scene_file_with_a_bad_primitive_is_refused(change, field, tmp_path) -> None:
+    from cbfinc.scene import load_scene
+
+    shape = {**_CYLINDER, **change}
+    data = {"format": "cbfinc.scene", "version": 2, "floor": True, "boxes": [],
+            "shapes": [shape]}
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(data))  # NaN and Infinity tokens: the reader names the field
+    message = _one_line_error(lambda: load_scene(path), FileFormatError)
+    assert field in message, message
+
+
+@pytest.mark.parametrize("data, field", [
+    ({"version": 1, "shapes": [_CYLINDER]}, "unknown key 'shapes'"),   # v1 has no primitives
+    ({"version": 2}, "shapes: missing required field"),
+    ({"version": 2, "shapes": {"kind": "sphere"}}, "shapes: must be an array"),
+    ({"version": 2, "shapes": [{"center": [0, 0, 0]}]}, "shapes[0].kind"),
+    ({"version": 2, "shapes": [{"kind": "sphere", "center": [0, 0, 0],
+                                "quat_wxyz": [1, 0, 0, 0]}]}, "shapes[0].radius"),
+    ({"version": 3, "shapes": []}, "unsupported version 3"),
+])
+def test_scene_file_shapes_field_is_checked(data, field, tmp_path) -> None:
+    from cbfinc.scene import load_scene
+
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps({"format": "cbfinc.scene", "floor": True, "boxes": [], **data}))
+    message = _one_line_error(lambda: load_scene(path), FileFormatError)
+    assert field in message, message
+
+
+@pytest.mark.parametrize("build", [
+    lambda p: p.Sphere([0, 0, 0], -1.0), lambda p: p.Sphere([0, 0, 0], float("nan")),
+    lambda p: p.Cylinder([0, 0, 0], 0.1, 0.0), lambda p: p.Capsule([0, 0, 0], "a", 0.1),
+    lambda p: p.Cylinder([0, 0, float("inf")], 0.1, 0.1),
+    lambda p: p.Sphere([0, 0, 0], 0.1, velocity=[1e9, 0, 0]),
+    lambda p: p.Capsule.from_quat([0, 0, 0], [1, 0, 0, 0], radius=0.1),
+    lambda p: p.Sphere.from_quat([0, 0, 0], [2, 0, 0, 0], radius=0.1),
+])
+def test_scene_primitive_constructors_refuse_bad_values(build) -> None:
+    from cbfinc.scene import primitives
+
+    _one_line_error(lambda: build(primitives))
+
+
+def test_scene_refuses_a_box_among_its_shapes() -> None:
+    from cbfinc.scene import Box, Scene, Sphere
+
+    box = Box([0.0, 0.0, 0.0], [0.1, 0.1, 0.1])
+    _one_line_error(lambda: Scene((), True, (box,)))
+    _one_line_error(lambda: Scene((), True, Sphere([0, 0, 0], 0.1)))
+
+
+def test_plan_with_a_scene_file_of_a_negative_radius_exits_2(tmp_path, capsys) -> None:
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps({"format": "cbfinc.scene", "version": 2, "floor": True,
+                                "boxes": [], "shapes": [{**_CYLINDER, "radius": -0.1}]}))
+    _refused(["plan", "--robot", "magician", "--scene", str(path), "--start", "0,0,0,0",
+              "--goal", "0.1,0.1,0.1,0", "--planner", "rrt-line"], capsys,
+             match="shapes[0].radius")

@@ -551,7 +551,8 @@ DELETE = object()
     [
         (_set("format", "cbfinc.robot"), "format: must be 'cbfinc.scene'"),
         (_set("format", DELETE), "format: missing"),
-        (_set("version", 2), "version: unsupported version 2"),
+        (_set("version", 3), "version: unsupported version 3"),
+        (_set("version", 2), "shapes: missing required field"),
         (_set("version", "1"), "version: must be an integer"),
         (_set("version", True), "version: must be an integer"),
         (_set("version", DELETE), "version: missing"),

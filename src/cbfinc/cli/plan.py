@@ -382,7 +382,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "picture, clearance")
     add_problem_args(pl)
     pl.add_argument("--scene", default=None, type=_path_arg,
-                    help="scene JSON file (cbfinc.scene v1)")
+                    help="scene JSON file (cbfinc.scene v1, or v2 with primitives)")
     pl.add_argument("--start", default=None, help="start joint values, comma-separated [rad]")
     pl.add_argument("--goal", default=None, help="goal joint values, comma-separated [rad]")
     pl.add_argument("--planner", default="rrt",

@@ -260,6 +260,9 @@ def save_controller_problems(ps: ControllerProblemSet, path: str | os.PathLike) 
     for i, p in enumerate(ps.problems):
         if p.index != i:
             raise InvalidInputError(f"problems[{i}].index: must be {i}, got {p.index}")
+        if p.scene.shapes:
+            raise InvalidInputError(f"problems[{i}].scene: a controller problem file holds "
+                                    "boxes only")
         if len(p.scene.boxes) != len(first.scene.boxes) or p.scene.floor != first.scene.floor:
             raise InvalidInputError(f"problems[{i}].scene: every scene of a file must have "
                                     f"{len(first.scene.boxes)} boxes and floor={first.scene.floor}")

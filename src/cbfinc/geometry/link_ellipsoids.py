@@ -133,6 +133,9 @@ class _SceneArrays:
     """A scene's boxes laid out for the kernel: rotations, centres, half extents, velocities."""
 
     def __init__(self, scene: Scene) -> None:
+        if scene.shapes:  # the ellipsoid-box barrier has no form for a round primitive
+            raise InvalidInputError("scene: the hCBF barrier handles boxes only, and this "
+                                    f"scene has {len(scene.shapes)} cylinders/spheres/capsules")
         K = len(scene)
         self.scene = scene
         self.R = np.ascontiguousarray(scene.rotations.reshape(K, 3, 3), dtype=np.float64)

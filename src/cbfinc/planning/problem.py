@@ -222,6 +222,10 @@ def _to_arrays(ps: ProblemSet) -> dict[str, np.ndarray]:
     K = len(ps.problems[0].scene.boxes)
     floor = ps.problems[0].scene.floor
     for i, p in enumerate(ps.problems):
+        if p.scene.shapes:  # the arrays below hold boxes; a primitive would be dropped
+            raise InvalidInputError(f"problems[{i}].scene: a problem set file holds boxes only; "
+                                    "save a scene with cylinders, spheres or capsules with "
+                                    "cbfinc.scene.save_scene")
         if len(p.scene.boxes) != K:
             raise InvalidInputError(
                 f"problems[{i}].scene: {len(p.scene.boxes)} boxes; every scene of a set file "

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from itertools import product
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -240,6 +240,9 @@ class Box:
     Equality is exact (bitwise up to the sign of zero) on all four arrays; boxes are hashable.
     """
 
+    #: the kind's name (as :attr:`cbfinc.scene.primitives.Primitive.kind`)
+    kind: ClassVar[str] = "box"
+
     center: FloatArray
     half_extents: FloatArray
     rotation: FloatArray = field(default_factory=lambda: np.eye(3))
@@ -331,6 +334,18 @@ class Box:
     def speed(self) -> float:
         """Norm of the velocity [m/s]."""
         return float(np.linalg.norm(self.velocity))
+
+    @property
+    def local_half_extents(self) -> FloatArray:
+        """(3,) half extents of the bounding box in the box's own frame: the box's own (the
+        name every obstacle kind shares, :mod:`cbfinc.scene.primitives`)."""
+        return self.half_extents
+
+    def coal_shape(self) -> Any:
+        """The exact coal shape in the box's frame."""
+        import coal
+
+        return coal.Box(*(2.0 * self.half_extents))
 
     @property
     def surface_area(self) -> float:

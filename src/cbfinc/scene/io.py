@@ -12,6 +12,15 @@ Example (version 1)::
       ]
     }
 
+Version 2 adds round primitives after the boxes (a scene with none is still written as version
+1, byte for byte as before)::
+
+      "shapes": [
+        {"kind": "cylinder", "center": [0.4, 0.0, 0.3], "quat_wxyz": [1.0, 0.0, 0.0, 0.0],
+         "radius": 0.05, "length": 0.4, "velocity": [0.0, 0.0, 0.0]},
+        {"kind": "sphere", ..., "radius": 0.1}, {"kind": "capsule", ..., "radius", "length"}
+      ]
+
 Lengths are in metres, velocities in m/s; ``quat_wxyz`` is the world-from-box rotation, scalar
 first. Floats are written with ``repr`` precision, so save -> load gives back an equal scene, bit
 for bit. Reading is strict: anything malformed, physically meaningless or beyond the scene limits
@@ -36,27 +45,48 @@ import numpy as np
 from cbfinc import files
 from cbfinc.errors import CbfincError, FileFormatError, InvalidInputError
 from cbfinc.scene.box import ROTATION_TOLERANCE, Box
+from cbfinc.scene.primitives import PRIMITIVES, Primitive
 from cbfinc.scene.scene import MAX_BOXES, Scene
 
 FORMAT_NAME = "cbfinc.scene"
+#: The version written for a scene of boxes only (every shipped file); :data:`SHAPES_VERSION`
+#: for one with primitives.
 FORMAT_VERSION = 1
-SUPPORTED_VERSIONS = (1,)
+SHAPES_VERSION = 2
+SUPPORTED_VERSIONS = (1, 2)
 
 _TOP_REQUIRED = ("format", "version", "floor", "boxes")
+_TOP_REQUIRED_V2 = (*_TOP_REQUIRED, "shapes")
 _BOX_REQUIRED = ("center", "half_extents", "quat_wxyz")
 _BOX_OPTIONAL = ("velocity",)
+_SHAPE_REQUIRED = ("kind", "center", "quat_wxyz")
 
 
 # ------------------------------------------------------------------------------------ writing
 
 
-def scene_to_dict(scene: Scene) -> dict[str, Any]:
-    """The JSON-ready ``cbfinc.scene`` v1 dictionary of ``scene`` (plain lists, floats, bools).
+def _shape_to_dict(s: Primitive) -> dict[str, Any]:
+    return {"kind": s.kind, "center": s.center.tolist(), "quat_wxyz": s.quat_wxyz.tolist(),
+            **s.dimensions(), "velocity": s.velocity.tolist()}
 
-    Every box is written with its velocity, even when zero, so files are explicit.
+
+def scene_to_dict(scene: Scene) -> dict[str, Any]:
+    """The JSON-ready ``cbfinc.scene`` dictionary of ``scene`` (plain lists, floats, bools):
+    version 1 for a scene of boxes only, version 2 (with ``shapes``) otherwise.
+
+    Every obstacle is written with its velocity, even when zero, so files are explicit.
     """
     if not isinstance(scene, Scene):
         raise InvalidInputError(f"scene: must be a Scene, got {type(scene).__name__}")
+    data = _boxes_to_dict(scene)
+    if scene.shapes:
+        data["version"] = SHAPES_VERSION
+        data["shapes"] = [_shape_to_dict(s) for s in scene.shapes]
+    return data
+
+
+def _boxes_to_dict(scene: Scene) -> dict[str, Any]:
+    """The version-1 dictionary of the scene's floor and boxes."""
     return {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
@@ -82,11 +112,16 @@ def _dumps(data: dict[str, Any]) -> str:
     head = [f"  {json.dumps(k)}: {json.dumps(data[k], allow_nan=False)}" for k in _TOP_REQUIRED[:3]]
     boxes = [f"    {json.dumps(b, allow_nan=False)}" for b in data["boxes"]]
     body = '  "boxes": [\n' + ",\n".join(boxes) + "\n  ]" if boxes else '  "boxes": []'
-    return "{\n" + ",\n".join([*head, body]) + "\n}\n"
+    parts = [*head, body]
+    if "shapes" in data:
+        shapes = [f"    {json.dumps(s, allow_nan=False)}" for s in data["shapes"]]
+        parts.append('  "shapes": [\n' + ",\n".join(shapes) + "\n  ]")
+    return "{\n" + ",\n".join(parts) + "\n}\n"
 
 
 def save_scene(scene: Scene, path: str | os.PathLike[str]) -> None:
-    """Write ``scene`` to ``path`` as a ``cbfinc.scene`` v1 JSON file, atomically.
+    """Write ``scene`` to ``path`` as a ``cbfinc.scene`` JSON file (v1 for boxes only, else v2),
+    atomically.
 
     Goes through :func:`cbfinc.files.write_text`: readers see either the old file or the
     complete new one, parent folders are created, and a target that is not a regular file (a
@@ -169,21 +204,53 @@ def _box_from_dict(obj: Any, field: str) -> Box:
     for i, h in enumerate(half):
         if not h > 0.0:
             raise _fail(f"{field}.half_extents[{i}]", f"must be > 0, got {h!r}")
-    quat = _vector(obj["quat_wxyz"], f"{field}.quat_wxyz", 4)
-    with np.errstate(over="ignore"):  # an overflowing norm (inf) is refused below
-        norm = float(np.linalg.norm(quat))
-    if norm == 0.0:
-        raise _fail(f"{field}.quat_wxyz", "must be a unit quaternion, got the zero quaternion")
-    if abs(norm - 1.0) > ROTATION_TOLERANCE:
-        raise _fail(
-            f"{field}.quat_wxyz",
-            f"must be a unit quaternion (norm within {ROTATION_TOLERANCE:g} of 1), "
-            f"got norm {norm!r}",
-        )
+    quat = _quaternion(obj["quat_wxyz"], f"{field}.quat_wxyz")
     velocity = _vector(obj["velocity"], f"{field}.velocity", 3) if "velocity" in obj else [0.0] * 3
     try:
         return Box.from_quat(center, half, quat, velocity)
     except InvalidInputError as e:  # the workspace limits; Box names the member
+        raise FileFormatError(f"{field}.{e}") from e
+
+
+def _quaternion(value: Any, field: str) -> list[float]:
+    """A (w, x, y, z) quaternion of norm within :data:`ROTATION_TOLERANCE` of 1."""
+    quat = _vector(value, field, 4)
+    with np.errstate(over="ignore"):  # an overflowing norm (inf) is refused below
+        norm = float(np.linalg.norm(quat))
+    if norm == 0.0:
+        raise _fail(field, "must be a unit quaternion, got the zero quaternion")
+    if abs(norm - 1.0) > ROTATION_TOLERANCE:
+        raise _fail(
+            field,
+            f"must be a unit quaternion (norm within {ROTATION_TOLERANCE:g} of 1), "
+            f"got norm {norm!r}",
+        )
+    return quat
+
+
+def _shape_from_dict(obj: Any, field: str) -> Primitive:
+    if not isinstance(obj, Mapping):
+        raise _fail(field, f"must be an object, got {_kind(obj)}")
+    if "kind" not in obj:
+        raise _fail(f"{field}.kind", f"missing required field (one of {', '.join(PRIMITIVES)})")
+    kind = obj["kind"]
+    cls = PRIMITIVES.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        raise _fail(f"{field}.kind", f"must be one of {', '.join(PRIMITIVES)}, got "
+                                     f"{json.dumps(kind, default=str)}")
+    _check_keys(obj, field, (*_SHAPE_REQUIRED, *cls.DIMENSIONS), _BOX_OPTIONAL)
+    center = _vector(obj["center"], f"{field}.center", 3)
+    dims = {}
+    for name in cls.DIMENSIONS:
+        x = _number(obj[name], f"{field}.{name}")
+        if not x > 0.0:
+            raise _fail(f"{field}.{name}", f"must be > 0, got {x!r}")
+        dims[name] = x
+    quat = _quaternion(obj["quat_wxyz"], f"{field}.quat_wxyz")
+    velocity = _vector(obj["velocity"], f"{field}.velocity", 3) if "velocity" in obj else [0.0] * 3
+    try:
+        return cls.from_quat(center, quat, velocity, **dims)
+    except InvalidInputError as e:  # the workspace limits; the primitive names the member
         raise FileFormatError(f"{field}.{e}") from e
 
 
@@ -211,7 +278,7 @@ def scene_from_dict(data: Any) -> Scene:
     if version not in SUPPORTED_VERSIONS:
         supported = ", ".join(map(str, SUPPORTED_VERSIONS))
         raise _fail("version", f"unsupported version {version} (supported: {supported})")
-    _check_keys(data, "<root>", _TOP_REQUIRED)
+    _check_keys(data, "<root>", _TOP_REQUIRED if version == 1 else _TOP_REQUIRED_V2)
     floor = data["floor"]
     if not isinstance(floor, bool):
         raise _fail("floor", f"must be true or false, got {_kind(floor)}")
@@ -220,7 +287,13 @@ def scene_from_dict(data: Any) -> Scene:
         raise _fail("boxes", f"must be an array, got {_kind(boxes)}")
     if len(boxes) > MAX_BOXES:  # before building any: a huge scene is refused at once
         raise _fail("boxes", f"must hold at most {MAX_BOXES} boxes, got {len(boxes)}")
-    return Scene(tuple(_box_from_dict(b, f"boxes[{i}]") for i, b in enumerate(boxes)), floor)
+    shapes = data.get("shapes", [])
+    if not isinstance(shapes, list):
+        raise _fail("shapes", f"must be an array, got {_kind(shapes)}")
+    if len(shapes) > MAX_BOXES:
+        raise _fail("shapes", f"must hold at most {MAX_BOXES} primitives, got {len(shapes)}")
+    return Scene(tuple(_box_from_dict(b, f"boxes[{i}]") for i, b in enumerate(boxes)), floor,
+                 tuple(_shape_from_dict(s, f"shapes[{i}]") for i, s in enumerate(shapes)))
 
 
 def load_scene(path: str | os.PathLike[str]) -> Scene:
