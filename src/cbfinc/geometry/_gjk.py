@@ -6,7 +6,7 @@ of them per control step. This module is the same algorithm (Gilbert-Johnson-Kee
 Minkowski difference, van den Bergen's termination) in ``numba``, so that a compiled caller
 can run the whole closest-pair search in one call. It covers what the robots are made of: a
 point set's hull (a mesh's convex hull, or a box's eight corners), cylinders, spheres and
-capsules, against an oriented box.
+capsules, against an oriented box, cylinder, sphere or capsule of the scene.
 
 What it answers, and what it leaves to coal:
 
@@ -165,16 +165,17 @@ if USE_NUMBA:
 
     @_jit
     def set_box(F, I, s, box_f, k, t):
-        """Load scene box ``k`` (a row of :func:`._state_kernels.pack_constants`'s ``box_f``:
-        centre at t = 0, velocity, rotation column by column, half extents) at time ``t`` [s]
-        as shape ``s``."""
+        """Load scene obstacle ``k`` (a row of :func:`._state_kernels.pack_constants`'s
+        ``box_f``: centre at t = 0, velocity, rotation column by column, bounding half extents,
+        kind and parameters: a box, cylinder, sphere or capsule) at time ``t`` [s] as shape
+        ``s``."""
         base = SHAPE_INTS * s
-        I[base] = BOX
+        I[base] = int(box_f[k, 18])
         for c in range(1, SHAPE_INTS):
             I[base + c] = -1
         rot = ROT + 4 * s
         for r in range(3):
-            F[PRM + s, r] = box_f[k, 15 + r]
+            F[PRM + s, r] = box_f[k, 19 + r]
             for c in range(3):
                 F[rot + r, c] = box_f[k, 6 + 3 * c + r]
             F[rot + 3, r] = box_f[k, r] + box_f[k, 3 + r] * t

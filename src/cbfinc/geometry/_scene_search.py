@@ -19,6 +19,10 @@ unless two pairs are that close to a tie, and the same gradient where the witnes
 unique (for parallel faces any point of the touching patch is a witness; coal and this kernel
 may pick different ones). A certified check needs no more: a state is a collision when its
 clearance is below the contact tolerance (1 mm), far above that agreement.
+
+Obstacles are boxes, cylinders, spheres or capsules: the sphere and box bounds use each one's
+bounding box (a lower bound on the distance to the solid), GJK its exact shape (the kind code of
+its ``box_f`` row, :func:`._gjk.set_box`).
 """
 
 from __future__ import annotations

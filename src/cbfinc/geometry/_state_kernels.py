@@ -156,8 +156,9 @@ class WorldConstants(NamedTuple):
         chain_f: (J, 15): each joint's axis and placement.
         body_joint: (B,) int: the joint each body hangs on.
         body_f: (B, 20): sphere centre, radius, floor flag, oriented box (15).
-        box_f: (K, 18): scene boxes' centre at t = 0, velocity, rotation (column by column),
-            half extents.
+        box_f: (K, 22): scene obstacles' centre at t = 0, velocity, rotation (column by
+            column), bounding-box half extents, GJK kind and parameters
+            (:func:`obstacle_shapes`).
         scene_pid: (B * n_cols,) int: the pair id of each (body, obstacle) slot, -1: none.
         self_i: (S, 3) int: self pairs' bodies and pair id.
         self_rsum: (S,): their bounding spheres' radii summed [m].
@@ -183,11 +184,24 @@ class WorldConstants(NamedTuple):
                 self.scene_pid, self.geo_i, self.geo_f, self.verts, self.adj)
 
 
+def obstacle_shapes(shapes: list) -> np.ndarray | None:
+    """(K, 4) per scene obstacle (a coal box, cylinder, sphere or capsule) its GJK kind and
+    three parameters (:func:`._gjk.shape_constants`), or None where one is not modelled."""
+    out = np.zeros((len(shapes), 4))
+    for k, shape in enumerate(shapes):
+        c = _gjk.shape_constants(shape)
+        if c is None or c[0] == _gjk.POINTS:
+            return None
+        out[k, 0], out[k, 1:4] = c[0], c[1]
+    return out
+
+
 def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint: np.ndarray,
                    boxes: np.ndarray, box_c0: np.ndarray, box_vel: np.ndarray,
                    box_rot: np.ndarray, box_half: np.ndarray, scene_pid: np.ndarray,
                    self_ab: np.ndarray, self_pid: np.ndarray, self_rsum: np.ndarray,
-                   geometry: tuple[np.ndarray, ...]) -> WorldConstants:
+                   geometry: tuple[np.ndarray, ...], obstacles: np.ndarray | None = None
+                   ) -> WorldConstants:
     """The constant arguments of :func:`pairs_to_decide_numba`, in its order (fewer, larger
     arrays: numba's call overhead grows with the number of arguments).
 
@@ -195,13 +209,18 @@ def pack_constants(chain: tuple[np.ndarray, ...], body_f: np.ndarray, body_joint
     constants of :mod:`._kernels`; ``boxes`` (B, 15): :func:`body_boxes`; the scene boxes'
     centres at t = 0 (K, 3), velocities (K, 3), rotations (K, 3, 3) and half extents (K, 3);
     the pair ids of the scene slots (B * n_cols,), the self pairs' bodies (S, 2), ids (S,) and
-    radius sums (S,); ``geometry``: :func:`pack_geometry`.
+    radius sums (S,); ``geometry``: :func:`pack_geometry`; ``obstacles`` (K, 4): the
+    obstacles' exact shapes (:func:`obstacle_shapes`; None: boxes of half extents ``box_half``).
     """
     parent, idx_q, kind, axis, placement = chain
     K = len(box_c0)
-    box_f = np.zeros((K, 18))
+    box_f = np.zeros((K, 22))
     box_f[:, 0:3], box_f[:, 3:6], box_f[:, 15:18] = box_c0, box_vel, box_half
     box_f[:, 6:15] = np.transpose(box_rot, (0, 2, 1)).reshape(K, 9)  # column by column
+    if obstacles is None:
+        box_f[:, 18], box_f[:, 19:22] = _gjk.BOX, box_half
+    else:
+        box_f[:, 18:22] = obstacles
     return WorldConstants(
         np.ascontiguousarray(np.stack([parent, idx_q, kind]), dtype=np.int64),
         np.ascontiguousarray(np.column_stack([axis, placement])),
@@ -488,7 +507,8 @@ if USE_NUMBA:
         the scene clearance required. Constants (laid out by :func:`pack_constants`):
         ``chain_i`` (3, J) parent, q index, kind; ``chain_f`` (J, 15) axis, placement;
         ``body_joint`` (B,); ``body_f`` (B, 20) sphere centre, radius, floor flag, box (15);
-        ``box_f`` (K, 18) centre at t = 0, velocity, rotation (column by column), half extents;
+        ``box_f`` (K, 22) centre at t = 0, velocity, rotation (column by column), bounding half
+        extents, GJK kind and parameters;
         ``scene_pid`` (B * n_cols,); ``self_i`` (S, 3) bodies, pair id; ``self_rsum`` (S,);
         the bodies' shapes ``geo_i``, ``geo_f``, ``verts``, ``adj`` (:func:`pack_geometry`).
         """

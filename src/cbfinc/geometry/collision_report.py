@@ -33,10 +33,11 @@ def describe_collision(world: CollisionWorld, q: np.ndarray, t: float = 0.0,
     ``"self-collision between links panda_link2 and panda_link6, distance -0.004 m"``.
     """
     scene = world.scene
-    if len(scene.boxes) or scene.floor:
+    if len(scene) or scene.floor:
         c = world.clearance(q, t, gradient=False)
         if c.distance < margin:
-            what = "the floor" if c.obstacle == FLOOR else f"box {c.obstacle}"
+            what = ("the floor" if c.obstacle == FLOOR
+                    else f"{scene.obstacles[c.obstacle].kind} {c.obstacle}")
             extra = f", below the margin {margin:g} m" if margin > 0 else ""
             return f"distance {c.distance:.3f} m between link {c.link} and {what}{extra}"
     s = world.self_clearance(q, gradient=False)
@@ -86,7 +87,7 @@ def path_clearance(world: CollisionWorld, states: np.ndarray, times: np.ndarray 
     if times.shape != (len(states),):
         raise InvalidInputError(f"times: must have shape ({len(states)},), got {times.shape}")
     reach = world.robot.reach
-    v_max = float(world.scene.max_speed) if len(world.scene.boxes) else 0.0
+    v_max = float(world.scene.max_speed) if len(world.scene) else 0.0
     d = [world.distance(q, float(t)) for q, t in zip(states, times, strict=True)]
     at_states = float(min(d))
     best = at_states  # the smallest clearance found so far: an upper bound on the minimum

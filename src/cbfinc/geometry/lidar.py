@@ -5,8 +5,9 @@ of joint ``n // 2`` counted from 0 (the authors' PyBullet link index), i.e. pino
 n // 2 + 1: the Panda's ``panda_link7`` and ``panda_link4``, the Magician's links 4 and 3. Rays are
 fixed in each sensor's frame (the authors' were fixed in the world): each sensor casts the same
 deterministic Fibonacci-sphere set of directions, the rays split evenly between the sensors (the
-first takes any remainder; the authors split at random per call). Range 1 m. Rays see boxes and the
-floor, not the robot itself. Ray casting is exact (:mod:`cbfinc.geometry._obs_kernels`).
+first takes any remainder; the authors split at random per call). Range 1 m. Rays see boxes,
+cylinders, spheres, capsules and the floor, not the robot itself. Ray casting is exact
+(:mod:`cbfinc.geometry._obs_kernels` for boxes and the floor, :func:`cast_primitives`).
 
 Fixed size (docs/architecture.md, "Observations"): the cloud has one slot per ray, in ray order. A
 ray that hit gives its hit point and the outward normal of the face hit (``valid`` True). A ray
@@ -71,6 +72,25 @@ class LidarSettings:
                 )
 
 
+def cast_primitives(ray_origins: np.ndarray, directions: np.ndarray, t_hit: np.ndarray,
+                    normals: np.ndarray, obstacle: np.ndarray, scene: Scene, t: float,
+                    max_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hits of a box-and-floor cast (``t_hit`` (R,) [m], ``normals`` (R, 3), ``obstacle``
+    (R,)) updated with the scene's cylinders, spheres and capsules at time ``t`` [s]: each ray
+    (``ray_origins``, unit ``directions`` (R, 3), world) keeps its nearest crossing, exact
+    (:meth:`~cbfinc.scene.primitives.Primitive.ray_hit`: a quadratic per curved surface, the cap
+    planes of a cylinder). Ties keep the earlier hit (a box, or the floor), as the box cast
+    keeps the lower index; obstacle ids of the primitives follow the boxes'."""
+    t_hit, normals, obstacle = t_hit.copy(), normals.copy(), obstacle.copy()
+    first = len(scene.boxes)
+    for j, shape in enumerate(scene.shapes):
+        ts, ns = (shape.at(t) if t != 0.0 else shape).ray_hit(ray_origins, directions,
+                                                               max_range)
+        closer = ts < t_hit
+        t_hit[closer], normals[closer], obstacle[closer] = ts[closer], ns[closer], first + j
+    return t_hit, normals, obstacle
+
+
 class LidarObservation:
     """Two (or more) LiDARs on the arm; ``observe(q, t)`` returns every link's view of the hits.
 
@@ -127,6 +147,10 @@ class LidarObservation:
         th, normals, obstacle, dirs = _obs_kernels.CAST(
             origins, R[self._sensor_link], self._starts, self._local_dirs, self._box_rot,
             centres, self._box_half, self.scene.floor, self.settings.max_range)
+        if self.scene.shapes:
+            th, normals, obstacle = cast_primitives(
+                np.repeat(origins, np.diff(self._starts), axis=0), dirs, th, normals, obstacle,
+                self.scene, t, self.settings.max_range)
         points, normals, valid, obstacle = _obs_kernels.PAD(
             origins, self._starts, dirs, th, normals, obstacle, self.settings.max_range)
         return PointCloud(points=points, normals=normals, valid=valid, obstacle=obstacle)

@@ -87,7 +87,7 @@ class MotionValidator:
         self.world = world
         self.settings = settings or MotionCheckSettings()
         self._reach = world.robot.reach
-        self._v_max = float(world.scene.max_speed) if len(world.scene.boxes) else 0.0
+        self._v_max = float(world.scene.max_speed) if len(world.scene) else 0.0
         self.checks = 0
         self.certified = 0
 

@@ -1,4 +1,5 @@
-"""Point clouds of a scene's boxes: area-weighted surface samples with outward normals.
+"""Point clouds of a scene's obstacles (boxes, cylinders, spheres, capsules): area-weighted surface
+samples with outward normals.
 
 The full observation of oCBF-INF (FACTS.md, "Observations") is N points drawn uniformly *by area*
 on the boxes' surfaces, each with its outward normal, (p, n) ∈ R⁶ in the world frame. The samples
@@ -60,12 +61,13 @@ def empty_cloud(n: int, center: np.ndarray, radius: float, directions: np.ndarra
 
 @dataclass(frozen=True)
 class SurfaceSamples:
-    """Points on the boxes' surfaces, in each box's own frame.
+    """Points on the obstacles' surfaces, in each obstacle's own frame.
 
     Attributes:
-        local_points: (N, 3) positions in the frame of box ``box[i]`` [m].
-        local_normals: (N, 3) outward unit normals in that frame (± a box axis).
-        box: (N,) index of the box in the scene.
+        local_points: (N, 3) positions in the frame of obstacle ``box[i]`` [m].
+        local_normals: (N, 3) outward unit normals in that frame (± a box axis on a box).
+        box: (N,) index of the obstacle in the scene (boxes first, then the primitives:
+            :attr:`~cbfinc.scene.scene.Scene.obstacles`).
     """
 
     local_points: np.ndarray
@@ -74,33 +76,50 @@ class SurfaceSamples:
 
 
 def sample_surfaces(scene: Scene, n_points: int, rng: np.random.Generator) -> SurfaceSamples:
-    """Draw ``n_points`` i.i.d. points uniformly by area on the surfaces of the scene's boxes.
+    """Draw ``n_points`` i.i.d. points uniformly by area on the surfaces of the scene's
+    obstacles: its boxes and its cylinders, spheres and capsules.
 
-    A face is drawn with probability proportional to its area (among the 6 faces of every box),
-    then a point uniformly on it. The authors drew a box, then a face, uniformly, which
-    over-samples small faces and small boxes.
+    A patch is drawn with probability proportional to its area (the 6 faces of every box, the
+    whole surface of every primitive), then a point uniformly on it (a primitive's own
+    :meth:`~cbfinc.scene.primitives.Primitive.sample_local`). The authors drew a box, then a
+    face, uniformly, which over-samples small faces and small boxes. A scene of boxes only
+    draws exactly the numbers it drew before primitives existed.
 
     Raises:
-        InvalidInputError: the scene has no boxes, or ``n_points`` < 1.
+        InvalidInputError: the scene has no obstacles, or ``n_points`` < 1.
     """
     n_points = count(n_points, "n_points")
     if not len(scene):
-        raise InvalidInputError("scene: must hold at least one box to sample, got none")
-    h = np.asarray(scene.half_extents)
+        raise InvalidInputError("scene: must hold at least one box or primitive to sample, "
+                                "got none")
+    h = np.asarray(scene.half_extents).reshape(-1, 3)
+    n_box_faces = 6 * len(h)
     # face f = 2 a + s of box k: axis a, side s (0: -, 1: +); area 4 h_b h_c over the other axes
     area_axis = 4.0 * np.column_stack([h[:, 1] * h[:, 2], h[:, 0] * h[:, 2], h[:, 0] * h[:, 1]])
-    area = np.repeat(area_axis, 2, axis=1).ravel()
-    face = rng.choice(area.size, size=n_points, p=area / area.sum())
-    box, f = np.divmod(face, 6)
+    area = np.concatenate([np.repeat(area_axis, 2, axis=1).ravel(),
+                           np.array([s.surface_area for s in scene.shapes], dtype=float)])
+    patch = rng.choice(area.size, size=n_points, p=area / area.sum())
+    on_box = patch < n_box_faces
+    box, f = np.divmod(patch[on_box], 6)
     axis, side = np.divmod(f, 2)
     hk = h[box]
-    local = rng.uniform(-1.0, 1.0, size=(n_points, 3)) * hk
-    rows = np.arange(n_points)
-    sign = 2.0 * side - 1.0
-    local[rows, axis] = sign * hk[rows, axis]
+    n_box = len(box)
+    local = np.empty((n_points, 3))
     normals = np.zeros((n_points, 3))
-    normals[rows, axis] = sign
-    return SurfaceSamples(local_points=local, local_normals=normals, box=box.astype(np.int64))
+    box_local = rng.uniform(-1.0, 1.0, size=(n_box, 3)) * hk
+    rows = np.arange(n_box)
+    sign = 2.0 * side - 1.0
+    box_local[rows, axis] = sign * hk[rows, axis]
+    box_normals = np.zeros((n_box, 3))
+    box_normals[rows, axis] = sign
+    local[on_box], normals[on_box] = box_local, box_normals
+    obstacle = np.empty(n_points, dtype=np.int64)
+    obstacle[on_box] = box
+    for j, shape in enumerate(scene.shapes):
+        where = np.flatnonzero(patch == n_box_faces + j)
+        local[where], normals[where] = shape.sample_local(len(where), rng)
+        obstacle[where] = len(h) + j
+    return SurfaceSamples(local_points=local, local_normals=normals, box=obstacle)
 
 
 class FullCloudObservation:
@@ -130,10 +149,12 @@ class FullCloudObservation:
         empty_radius = positive(empty_radius, "empty_radius")
         if len(scene):
             s = sample_surfaces(scene, self.n_points, rng)
-            R = np.asarray(scene.rotations)[s.box]
+            obstacles = scene.obstacles
+            R = np.stack([o.rotation for o in obstacles])[s.box]
             # world pose at t = 0, and each point's (constant) velocity
-            self._points0 = np.einsum("nij,nj->ni", R, s.local_points) + scene.centers[s.box]
-            self._velocity = np.asarray(scene.velocities)[s.box]
+            self._points0 = (np.einsum("nij,nj->ni", R, s.local_points)
+                             + np.stack([o.center for o in obstacles])[s.box])
+            self._velocity = np.stack([o.velocity for o in obstacles])[s.box]
             moving = bool(np.any(self._velocity != 0.0))
             normals = np.einsum("nij,nj->ni", R, s.local_normals)
             self._template = PointCloud(points=self._points0, normals=normals,

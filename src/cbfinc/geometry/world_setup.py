@@ -29,7 +29,7 @@ class WorldSetup:
     """The construction and packing part of :class:`~cbfinc.geometry.world.CollisionWorld`."""
 
     def _geometry_model(self, robot: Robot, scene) -> pin.GeometryModel:
-        """The robot's bodies, the scene's boxes and floor and the pairs to check, as one
+        """The robot's bodies, the scene's obstacles and floor and the pairs to check, as one
         pinocchio ``GeometryModel``; sets the box arrays, ``_scene_pair`` (B, n_cols) (the
         pair id of each (body, obstacle column), -1: none; column n_boxes is the floor) and
         ``_self_pair_index`` (S,)."""
@@ -39,15 +39,22 @@ class WorldSetup:
             gm.addGeometryObject(
                 pin.GeometryObject(b.name, b.joint, pin.SE3(b.placement), b.shape)
             )
-        self._n_boxes = len(scene.boxes)
-        self._box_half = np.array(scene.half_extents, dtype=float).reshape(-1, 3)
-        self._box_rot = np.array(scene.rotations, dtype=float).reshape(-1, 3, 3)
-        self._box_c0 = np.array(scene.centers, dtype=float).reshape(-1, 3)
-        self._box_vel = np.array(scene.velocities, dtype=float).reshape(-1, 3)
+        # Every obstacle, the boxes then the primitives (cylinders, spheres, capsules): the bound
+        # kernels see each through its bounding box in its own frame (``_box_half``: a box's own
+        # half extents; the distance to it is a lower bound on the distance to the solid), coal
+        # and the compiled GJK through its exact shape (``_box_shape``).
+        obstacles = scene.obstacles
+        self._n_boxes = len(obstacles)
+        self._box_half = np.array([o.local_half_extents for o in obstacles],
+                                  dtype=float).reshape(-1, 3)
+        self._box_rot = np.array([o.rotation for o in obstacles], dtype=float).reshape(-1, 3, 3)
+        self._box_c0 = np.array([o.center for o in obstacles], dtype=float).reshape(-1, 3)
+        self._box_vel = np.array([o.velocity for o in obstacles], dtype=float).reshape(-1, 3)
+        self._box_shape = [o.coal_shape() for o in obstacles]
         self._moving = bool(np.any(self._box_vel != 0.0))
         self._box_geom = []
         for k in range(self._n_boxes):
-            shape = coal.Box(*(2.0 * self._box_half[k]))
+            shape = self._box_shape[k]
             gid = gm.addGeometryObject(
                 pin.GeometryObject(
                     f"box{k}", 0, pin.SE3(self._box_rot[k], self._box_c0[k]), shape
@@ -194,10 +201,13 @@ class WorldSetup:
             return None
         boxes = _state_kernels.body_boxes([b.points for b in self.robot.bodies],
                                           _state_kernels.geometry_frames(self.robot))
+        obstacles = _state_kernels.obstacle_shapes(self._box_shape)
+        if obstacles is None:
+            return None
         return _state_kernels.pack_constants(
             chain, self._body_f, self._body_joint, boxes, self._box_c0, self._box_vel,
             self._box_rot, self._box_half, self._scene_pid, self._self_ab, self._self_pid,
-            self._self_rsum, geometry)
+            self._self_rsum, geometry, obstacles)
 
     def _scene_search_constants(self) -> tuple | None:
         """The constant arguments of :func:`._scene_search.scene_clearance_numba` after q and
