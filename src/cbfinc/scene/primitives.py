@@ -292,7 +292,37 @@ class Primitive:
             normals[hit] = self.local_normal(p) @ self.rotation.T
         return t, normals
 
+    def local_mesh(self, segments: int = 32) -> tuple[FloatArray, np.ndarray]:
+        """A triangle mesh of the surface for drawing, in the primitive's frame: (V, 3)
+        vertices [m] on the surface and (F, 3) int faces, counter-clockwise seen from outside.
+        The :meth:`profile` (ρ, z) turned about z in ``segments`` steps (the poles once)."""
+        prof = self.profile(segments)
+        theta = np.linspace(0.0, 2.0 * math.pi, segments, endpoint=False)
+        verts: list[list[float]] = []
+        ring: list[list[int]] = []
+        for rho, z in prof.tolist():
+            if rho == 0.0:  # a pole: one vertex
+                ring.append([len(verts)] * segments)
+                verts.append([0.0, 0.0, z])
+                continue
+            ring.append(list(range(len(verts), len(verts) + segments)))
+            verts.extend([rho * math.cos(a), rho * math.sin(a), z] for a in theta.tolist())
+        faces = []
+        for i in range(len(prof) - 1):
+            for j in range(segments):
+                k = (j + 1) % segments
+                a, b, c, d = ring[i][j], ring[i][k], ring[i + 1][k], ring[i + 1][j]
+                for tri in ((a, b, c), (a, c, d)):
+                    if len(set(tri)) == 3:  # not at a pole
+                        faces.append(tri)
+        return np.array(verts), np.array(faces, dtype=np.int64)
+
     # ------------------------------------------------------------------ per kind
+    def profile(self, segments: int) -> FloatArray:
+        """(P, 2) the outline (ρ, z) [m] of the solid of revolution about z, from the bottom
+        pole (ρ = 0) to the top one; ``segments``: the resolution of a curved outline."""
+        raise NotImplementedError
+
     def _set_dimensions(self, **dimensions: float) -> None:
         raise NotImplementedError
 
@@ -379,6 +409,12 @@ class Sphere(Primitive):
     def sample_local(self, n: int, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
         normals = _on_sphere(n, rng)
         return self.radius * normals, normals
+
+    def profile(self, segments: int) -> FloatArray:
+        phi = np.linspace(0.0, math.pi, max(segments // 2, 2) + 1)
+        out = np.column_stack([self.radius * np.sin(phi), -self.radius * np.cos(phi)])
+        out[[0, -1], 0] = 0.0
+        return out
 
     def coal_shape(self) -> Any:
         import coal
@@ -471,6 +507,10 @@ class Cylinder(_Axial):
         normals[~on_side] = np.column_stack([np.zeros(nc), np.zeros(nc), sign])
         return points, normals
 
+    def profile(self, segments: int) -> FloatArray:
+        r, h = self.radius, self.half_length
+        return np.array([[0.0, -h], [r, -h], [r, h], [0.0, h]])
+
     def coal_shape(self) -> Any:
         import coal
 
@@ -542,6 +582,15 @@ class Capsule(_Axial):
         p[:, 2] += np.where(u[:, 2] >= 0.0, h, -h)
         points[~on_side], normals[~on_side] = p, u
         return points, normals
+
+    def profile(self, segments: int) -> FloatArray:
+        r, h = self.radius, self.half_length
+        phi = np.linspace(0.0, 0.5 * math.pi, max(segments // 4, 1) + 1)
+        low = np.column_stack([r * np.sin(phi), -h - r * np.cos(phi)])
+        high = np.column_stack([r * np.cos(phi), h + r * np.sin(phi)])
+        out = np.concatenate([low, high])
+        out[[0, -1], 0] = 0.0
+        return out
 
     def coal_shape(self) -> Any:
         import coal

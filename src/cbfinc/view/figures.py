@@ -37,7 +37,7 @@ def _skeleton(robot: Robot, q: np.ndarray) -> np.ndarray:
 
 def plot_path(robot: Robot, scene, states: np.ndarray, *, title: str = "",
               n_ghosts: int = 6, ax=None) -> plt.Figure:
-    """3-D picture of boxes, the arm at ``n_ghosts`` poses along (T, n) ``states``, and the
+    """3-D picture of the obstacles, the arm at ``n_ghosts`` poses along (T, n) ``states``, and the
     tool-tip trace. Start pose in green, goal pose in red."""
     fig = None
     if ax is None:
@@ -49,6 +49,12 @@ def plot_path(robot: Robot, scene, states: np.ndarray, *, title: str = "",
         ax.add_collection3d(Poly3DCollection(faces, facecolor="tab:gray", edgecolor="k",
                                              linewidths=0.3, alpha=0.25))
         ax.text(*box.center, str(k), fontsize=7, color="dimgray")
+    for k, shape in enumerate(scene.shapes, start=len(scene.boxes)):
+        v, f = shape.local_mesh(24)
+        w = shape.center + v @ shape.rotation.T
+        ax.add_collection3d(Poly3DCollection(w[f], facecolor="tab:gray", edgecolor="none",
+                                             alpha=0.25))
+        ax.text(*shape.center, str(k), fontsize=7, color="dimgray")
     idx = np.unique(np.linspace(0, len(states) - 1, max(2, n_ghosts)).round().astype(int))
     for rank, i in enumerate(idx):
         sk = _skeleton(robot, states[i])

@@ -136,6 +136,9 @@
     M[12] = c[0]; M[13] = c[1]; M[14] = c[2]; M[15] = 1;
     return M;
   };
+  // cylinders, spheres, capsules: their own surface meshes, placed (and moved) as boxes are
+  const shapes = (D.shapes || []).map(s => Object.assign(
+    soup(b64(s.v, Float32Array), b64(s.f, Uint16Array)), {half: [1, 1, 1], rot: s.rot, center: s.center, vel: s.vel}));
 
   // ------------------------------------------------------------------ camera and UI
   const cam = {az: D.camera.azimuth, el: D.camera.elevation, dist: D.camera.distance, target: D.camera.target};
@@ -193,6 +196,7 @@
     for (const b of boxes) draw(cubeEdges, gl.LINES, boxM(b, time), [0.3, 0.3, 0.35, 1], false);
     gl.enable(gl.BLEND); gl.blendFunc(gl.SRC_ALPHA, gl.ONE_MINUS_SRC_ALPHA); gl.depthMask(false);
     for (const b of boxes) draw(cube, gl.TRIANGLES, boxM(b, time), [0.85, 0.35, 0.25, 0.35], true);
+    for (const s of shapes) draw(s, gl.TRIANGLES, boxM(s, time), [0.85, 0.35, 0.25, 0.35], true);
     gl.depthMask(true); gl.disable(gl.BLEND);
     if (!playing || frames % 3 === 0) {
       slider.value = String(t - t0);
@@ -207,7 +211,7 @@
     requestAnimationFrame(render);
   }
   window.__replay = {
-    ready: true, frames: 0, duration, t: 0, frame: 0,
+    ready: true, frames: 0, duration, t: 0, frame: 0, shapes: shapes.length,
     setTime: (s) => { t = t0 + Math.max(0, Math.min(duration, s)); playing = false; },
     play: () => { playing = true; last = null; }, pause: () => { playing = false; },
   };

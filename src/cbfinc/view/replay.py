@@ -79,7 +79,7 @@ def replay_data(robot: Robot, scene, rec: Recording, meshes: list[LinkMesh] | No
     boxes = [{"half": b.half_extents.tolist(), "rot": b.rotation.reshape(-1).tolist(),
               "center": b.center.tolist(), "vel": b.velocity.tolist()} for b in scene.boxes]
     seg = tree_segments(robot, rec)
-    return {
+    data = {
         "title": rec.title, "robot": rec.robot,
         "times": _b64(rec.times, "<f4"),
         "poses": _b64(poses, "<f4"), "meshes": mesh_json, "boxes": boxes,
@@ -89,6 +89,21 @@ def replay_data(robot: Robot, scene, rec: Recording, meshes: list[LinkMesh] | No
         "correction": _numbers(rec.correction),
         "camera": {"target": list(target), "distance": dist, "azimuth": 0.9, "elevation": 0.45},
     }
+    if scene.shapes:  # cylinders, spheres, capsules: a mesh each, placed as a box is
+        data["shapes"] = [_shape_json(s) for s in scene.shapes]
+    return data
+
+
+def _shape_json(shape) -> dict:
+    """A primitive as the page draws it: its surface mesh in its own frame, and its pose."""
+    v, f = shape.local_mesh(_SHAPE_SEGMENTS)
+    return {"kind": shape.kind, "v": _b64(v, "<f4"), "f": _b64(f.reshape(-1), "<u2"),
+            "rot": shape.rotation.reshape(-1).tolist(), "center": shape.center.tolist(),
+            "vel": shape.velocity.tolist()}
+
+
+#: Segments around a drawn primitive's axis.
+_SHAPE_SEGMENTS = 32
 
 
 _PAGE = """<!DOCTYPE html>

@@ -202,6 +202,13 @@ class PlanViewer:
                 f"/boxes/{k}", dimensions=tuple(2 * b.half_extents), color=(217, 89, 64),
                 opacity=0.45, wxyz=tuple(b.quat_wxyz), position=tuple(b.center),
                 cast_shadow=False, receive_shadow=False))
+        self._shapes = []
+        for j, s in enumerate(self.scene.shapes):  # cylinders, spheres, capsules: their meshes
+            v, f = s.local_mesh(32)
+            self._shapes.append(sc.add_mesh_simple(
+                f"/shapes/{j}", vertices=v.astype(np.float32), faces=f.astype(np.uint32),
+                color=(217, 89, 64), opacity=0.45, wxyz=tuple(s.quat_wxyz),
+                position=tuple(s.center), cast_shadow=False, receive_shadow=False))
         tips = tool_tip(self.robot, rec.states)
         if len(tips) > 1:
             seg = np.stack([tips[:-1], tips[1:]], axis=1)
@@ -301,7 +308,8 @@ class PlanViewer:
                 handle.wxyz = _wxyz(H.rotation)
             self._tip.position = tool_tip(self.robot, q[None])[0]
             time_t = self._t0 + t
-            for box, handle in zip(self.scene.boxes, self._boxes, strict=True):
+            for box, handle in zip(self.scene.obstacles, self._boxes + self._shapes,
+                                   strict=True):
                 if box.is_moving:
                     handle.position = tuple(box.center + box.velocity * time_t)
             if k != self._frame:
