@@ -188,3 +188,49 @@ def test_box_offers_the_shared_names() -> None:
     b = Box([0.0, 0.0, 0.0], [0.1, 0.2, 0.3])
     assert b.kind == "box" and b.local_half_extents is b.half_extents
     assert np.allclose(b.coal_shape().halfSide, [0.1, 0.2, 0.3])
+
+
+# ------------------------------------------------------------------------------ generators
+@pytest.mark.parametrize("seed", range(5))
+def test_generated_primitives_come_after_the_same_boxes(seed) -> None:
+    from cbfinc.scene import controller_scene
+
+    plain = test_scene(np.random.default_rng(seed))
+    assert plain.shapes == () and test_scene(np.random.default_rng(seed), n_primitives=0) == plain
+    mixed = test_scene(np.random.default_rng(seed), n_primitives=6)
+    assert mixed.boxes == plain.boxes and len(mixed.shapes) == 6
+    moving = controller_scene(np.random.default_rng(seed), True, n_primitives=2)
+    assert len(moving.shapes) == 2 and all(not s.is_moving for s in moving.shapes)
+    # clear of the base: no surface point below 0.3 m within 0.1 m of the z axis
+    rng = np.random.default_rng(100 + seed)
+    for s in mixed.shapes:
+        local, _ = s.sample_local(5000, rng)
+        p = s.center + local @ s.rotation.T
+        low = p[:, 2] < 0.3
+        assert np.all(np.hypot(p[low, 0], p[low, 1]) >= 0.1 - 1e-9)
+        axis = s.rotation[:, 2]
+        assert abs(axis[2]) > 1 - 1e-12 or abs(axis[2]) < 1e-12  # upright or lying
+
+
+def test_generated_scenes_draw_each_kind_and_orientation() -> None:
+    kinds, lying = set(), set()
+    for seed in range(10):
+        for s in test_scene(np.random.default_rng(seed), n_boxes=0, n_primitives=4).shapes:
+            kinds.add(s.kind)
+            lying.add(abs(s.rotation[2, 2]) < 0.5)
+    assert kinds == {"cylinder", "sphere", "capsule"} and lying == {True, False}
+
+
+@pytest.mark.parametrize("method", ["rrtc-line", "scbf-rrtc"])
+def test_plan_among_generated_primitives_passes_the_dense_recheck(method, panda_robot) -> None:
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.methods.planner import plan
+
+    rng = np.random.default_rng(4)
+    scene = test_scene(rng, n_boxes=2, n_primitives=4)
+    world = CollisionWorld(panda_robot, scene)
+    free = [q for q in panda_robot.sample_uniform(rng, 300) if world.min_distance(q) > 0.01]
+    res = plan(panda_robot, world, free[0], free[1], method=method, seed=0)
+    assert res.success and res.dense_valid is not False
+    path = res.path.resample(0.01)
+    assert min(world.min_distance(q) for q in path.states) > 0.0

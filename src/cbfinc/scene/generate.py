@@ -23,6 +23,8 @@ Distributions:
   0.1 m of the z axis (see :func:`crowds_base`).
 * :func:`controller_scene`: 6 boxes of the test distribution; with ``moving=True`` box i moves at
   0.03 m/s in the +x, +y or +z direction for i mod 3 = 0, 1, 2.
+* Optionally (``n_primitives`` of :func:`test_scene`, off by default): cylinders, spheres and
+  capsules after the boxes (:func:`sample_primitives`), upright or lying, clear of the base.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from cbfinc._checks import count, nonnegative, positive, real, vector
 from cbfinc._checks import rng as check_rng
 from cbfinc.errors import InvalidInputError
 from cbfinc.scene.box import Box, FloatArray
+from cbfinc.scene.primitives import Capsule, Cylinder, Primitive, Sphere
 from cbfinc.scene.scene import Scene
 
 DEFAULT_CENTER_LOW = (-0.5, -0.5, 0.0)
@@ -47,6 +50,8 @@ __all__ = [
     "controller_scene",
     "crowds_base",
     "footprint_distance_to_z_axis",
+    "primitive_crowds_base",
+    "sample_primitives",
     "test_scene",
     "training_scene",
 ]
@@ -236,6 +241,9 @@ def test_scene(
     base_clearance_height: float = 0.3,
     max_attempts: int = 1000,
     floor: bool = True,
+    n_primitives: int = 0,
+    primitive_radius_range: tuple[float, float] = (0.03, 0.12),
+    primitive_length_range: tuple[float, float] = (0.1, 0.5),
 ) -> Scene:
     """A random test scene of full boxes, pads and sticks, clear of the robot base.
 
@@ -250,13 +258,19 @@ def test_scene(
         base_clearance_height: see ``base_clearance`` [m].
         max_attempts: draws allowed per box before giving up.
         floor: whether the scene has the floor plane z = 0.
+        n_primitives: cylinders, spheres and capsules to add after the boxes (0 by default:
+            the shipped scenes and problem sets hold boxes only), drawn by
+            :func:`sample_primitives` from the same generator after every box.
+        primitive_radius_range, primitive_length_range: their (low, high) radius and length
+            ranges [m].
 
     Raises:
         InvalidInputError: a bad argument, or a box that could not be placed within
             ``max_attempts`` draws.
 
     Draw order per attempt: kind, 3 half-extents, the forced axis (pad) or axes (stick), centre,
-    yaw.
+    yaw; then the primitives. With ``n_primitives = 0`` nothing more is drawn, so the boxes are
+    those of before the option existed.
     """
     rng = check_rng(rng)
     n = count(n_boxes, "n_boxes", 0)
@@ -264,7 +278,94 @@ def test_scene(
         rng, n, half_extent_range, thin_half_extent, center_low, center_high,
         base_clearance, base_clearance_height, max_attempts,
     )
-    return Scene(tuple(boxes), floor=floor)
+    shapes = sample_primitives(
+        rng, count(n_primitives, "n_primitives", 0), radius_range=primitive_radius_range,
+        length_range=primitive_length_range, center_low=center_low, center_high=center_high,
+        base_clearance=base_clearance, base_clearance_height=base_clearance_height,
+        max_attempts=max_attempts)
+    return Scene(tuple(boxes), floor=floor, shapes=tuple(shapes))
+
+
+#: Directions in the xy plane at which a primitive's footprint is measured (its support
+#: function; the distance they give is a lower bound, so the base rule never lets one crowd it).
+_FOOTPRINT_DIRECTIONS = 720
+
+
+def primitive_crowds_base(shape: Primitive, *, clearance: float = 0.1, height: float = 0.3
+                          ) -> bool:
+    """:func:`crowds_base` for a cylinder, sphere or capsule: its lowest point below ``height``
+    [m] and its footprint closer than ``clearance`` [m] to the z axis. Both from its support
+    function: the lowest point exactly; the footprint's distance as the largest gap of its
+    supporting lines over :data:`_FOOTPRINT_DIRECTIONS` directions (at most the true distance)."""
+    bottom = float(shape.support(np.array([[0.0, 0.0, -1.0]]))[0, 2])
+    if bottom >= height:
+        return False
+    a = np.linspace(0.0, 2.0 * math.pi, _FOOTPRINT_DIRECTIONS, endpoint=False)
+    u = np.column_stack([np.cos(a), np.sin(a), np.zeros_like(a)])
+    reach = np.einsum("ij,ij->i", shape.support(u), u)  # h(u): the supporting line's offset
+    return max(0.0, float(np.max(-reach))) < clearance
+
+
+def sample_primitives(
+    rng: np.random.Generator,
+    n: int,
+    *,
+    radius_range: tuple[float, float] = (0.03, 0.12),
+    length_range: tuple[float, float] = (0.1, 0.5),
+    center_low: ArrayLike = DEFAULT_CENTER_LOW,
+    center_high: ArrayLike = DEFAULT_CENTER_HIGH,
+    base_clearance: float = 0.1,
+    base_clearance_height: float = 0.3,
+    max_attempts: int = 1000,
+) -> list[Primitive]:
+    """``n`` static cylinders, spheres and capsules, clear of the robot base.
+
+    Per attempt: the kind (uniform over cylinder, sphere, capsule), the radius, the length
+    (uniform in their ranges [m]; a sphere draws one too, unused, so every attempt draws the
+    same count), the centre (uniform in [center_low, center_high]), whether the axis stands
+    upright or lies flat (probability 1/2), and a yaw; redrawn while it crowds the base
+    (:func:`primitive_crowds_base`).
+    """
+    r_lo, r_hi = _check_range(radius_range, "radius_range")
+    l_lo, l_hi = _check_range(length_range, "length_range")
+    lo, hi = _check_center_range(center_low, center_high)
+    clearance = nonnegative(base_clearance, "base_clearance")
+    height = real(base_clearance_height, "base_clearance_height")
+    attempts = count(max_attempts, "max_attempts", 1)
+    kinds = (Cylinder, Sphere, Capsule)
+    out: list[Primitive] = []
+    for i in range(n):
+        for _ in range(attempts):
+            cls = kinds[int(rng.integers(3))]
+            radius, length = rng.uniform(r_lo, r_hi), rng.uniform(l_lo, l_hi)
+            center = rng.uniform(lo, hi)
+            lying = bool(rng.integers(2))
+            yaw = rng.uniform(0.0, 2.0 * math.pi)
+            # a yaw, then (lying) a quarter turn about the new x axis: the axis horizontal
+            q = _yaw_quat(yaw)
+            if lying:
+                c = math.sqrt(0.5)
+                w, x, y, z = q
+                q = np.array([c * (w - x), c * (w + x), c * (y + z), c * (z - y)])
+            dims = {"radius": radius} if cls is Sphere else {"radius": radius, "length": length}
+            shape = cls.from_quat(center, q, **dims)
+            if not primitive_crowds_base(shape, clearance=clearance, height=height):
+                out.append(shape)
+                break
+        else:
+            raise InvalidInputError(
+                f"test_scene: primitive {i} still crowded the robot base after max_attempts = "
+                f"{attempts} draws; widen center_low/center_high or reduce base_clearance")
+    return out
+
+
+def _check_range(value: Any, name: str) -> tuple[float, float]:
+    r = vector(value, name, 2)
+    if not r[0] > 0.0:
+        raise InvalidInputError(f"{name}[0]: must be > 0 [m], got {r[0]!r}")
+    if r[1] < r[0]:
+        raise InvalidInputError(f"{name}[1]: must be >= {name}[0] = {r[0]!r}, got {r[1]!r}")
+    return float(r[0]), float(r[1])
 
 
 # The name starts with "test": keep pytest from collecting it wherever it is imported.
@@ -298,4 +399,4 @@ def controller_scene(
             velocity[i % 3] = v
             moved.append(Box.from_quat(b.center, b.half_extents, b.quat_wxyz, velocity))
         boxes = moved
-    return Scene(tuple(boxes), floor=static.floor)
+    return Scene(tuple(boxes), floor=static.floor, shapes=static.shapes)
