@@ -1,5 +1,7 @@
 """The boolean checks of :class:`~cbfinc.geometry.world.CollisionWorld`: one state, many states
-of a motion (one compiled call finds the pairs coal must decide), and the batched forms.
+of a motion (one compiled call finds the pairs coal must decide), and the batch state checks
+(:meth:`WorldChecks.check_states`, :meth:`WorldChecks.min_distance_batch`: N configurations in one
+compiled call).
 """
 
 from __future__ import annotations
@@ -9,7 +11,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from cbfinc.geometry import _state_kernels
+from cbfinc.geometry import _batch_kernels, _state_kernels
 from cbfinc.geometry._piece_kernels import examined_states
 from cbfinc.geometry.clearance import ClearanceBatch
 
@@ -168,6 +170,59 @@ class WorldChecks:
 
     def in_collision_batch(self, Q: np.ndarray, t: float | None = None, *, margin: float = 0.0
                            ) -> np.ndarray:
-        """(N,) collision flags of (N, n) configurations (see :meth:`in_collision`)."""
-        Q = np.asarray(Q, dtype=float).reshape(-1, self.robot.n_dof)
-        return np.array([self.in_collision(q, t, margin=margin) for q in Q], dtype=bool)
+        """(N,) collision flags of (N, n) configurations (see :meth:`in_collision`): the
+        negation of :meth:`check_states`."""
+        return ~self.check_states(Q, t, margin=margin)
+
+    # ------------------------------------------------------------------ many states at once
+    def check_states(self, Q: np.ndarray, t: float | None = None, *, margin: float = 0.0,
+                     self_collision: bool = True, scene: bool = True) -> np.ndarray:
+        """(N,) True where each of the (N, n) configurations ``Q`` is free: the negation of
+        :meth:`in_collision`'s verdict, state by state (closer than ``margin`` [m] to the scene,
+        or self-contact), at scene time ``t`` [s] (None: the current time).
+
+        One compiled call (:func:`._batch_kernels.state_verdicts_numba`) decides every state
+        whose pairs the bounds and GJK's certified bounds settle; coal decides the pairs of the
+        others (touching within a micrometre), as :meth:`in_collision` would. Without the
+        compiled kernels, :meth:`in_collision` per state.
+        """
+        Q = self._checked_batch(Q)
+        margin = float(margin)
+        scene = bool(scene) and self._n_cols > 0
+        self_collision = bool(self_collision) and len(self._self_pid) > 0
+        if t is not None and t != self._t:
+            self.set_time(t)
+        if self._batch is None or not _batch_kernels.USE_NUMBA:
+            return np.array([not self.in_collision(q, None, margin=margin, scene=scene,
+                                                   self_collision=self_collision) for q in Q],
+                            dtype=bool)
+        tx = np.full(len(Q), float(self._t))
+        verdict, counts, pids = _batch_kernels.state_verdicts_numba(
+            Q, tx, scene, self_collision, margin, *self._batch)
+        free = verdict == _batch_kernels.FREE
+        ask = np.flatnonzero(verdict == _batch_kernels.ASK_COAL)
+        pid_list = pids.tolist()
+        start = 0
+        for i, n, n_scene in zip(ask.tolist(), counts[ask, 0].tolist(), counts[ask, 1].tolist(),
+                                 strict=True):
+            self._place(Q[i], None, False)  # coal decides, on pinocchio's kinematics of state i
+            free[i] = not self._coal_verdict(pid_list[start:start + n], n_scene, margin)
+            start += n
+        return free
+
+    def min_distance_batch(self, Q: np.ndarray, t: float | None = None) -> np.ndarray:
+        """(N,) :meth:`min_distance` [m] (scene and self) of each of the (N, n)
+        configurations ``Q`` at time ``t`` [s], from one compiled search per state
+        (:func:`._batch_kernels.min_clearances_numba`); coal answers the states where a
+        visited pair touches or penetrates."""
+        Q = self._checked_batch(Q)
+        if t is not None and t != self._t:
+            self.set_time(t)
+        consts = self._world_constants
+        if consts is None or not _batch_kernels.USE_NUMBA:
+            return np.array([self.min_distance(q) for q in Q])
+        found, d = _batch_kernels.min_clearances_numba(
+            Q, float(self._t), self._n_cols > 0, len(self._self_pid) > 0, *consts)
+        for i in np.flatnonzero(~found).tolist():
+            d[i] = self.min_distance(Q[i])
+        return d
