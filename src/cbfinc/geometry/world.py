@@ -126,20 +126,23 @@ class CollisionWorld(WorldSetup, WorldDistances, WorldChecks):
     def _checked_batch(self, Q) -> np.ndarray:
         """Q as a C-contiguous float64 (N, n) array of finite joint values (each row's norm at
         most :data:`_MAX_Q_NORM`), else one clear InvalidInputError."""
-        arr = as_real_array(Q, "Q")
+        arr = Q if type(Q) is np.ndarray and Q.dtype == np.float64 else as_real_array(Q, "Q")
         if arr.shape == (self._n_dof,):  # one configuration: a batch of one
             arr = arr[None, :]
         if arr.ndim != 2 or arr.shape[1] != self._n_dof:
             raise InvalidInputError(
                 f"Q: robot '{self.robot.name}' needs an (N, {self._n_dof}) array of "
                 f"configurations, got shape {arr.shape}")
-        with np.errstate(over="ignore", invalid="ignore"):
-            norms = np.sqrt(np.einsum("ij,ij->i", arr, arr)) if arr.size else np.zeros(0)
-        bad = np.flatnonzero(~(norms <= _MAX_Q_NORM))
-        if len(bad):
-            raise InvalidInputError(f"Q[{int(bad[0])}]: must be finite joint values [rad] of "
-                                    f"norm at most {_MAX_Q_NORM:g}, got {arr[bad[0]].tolist()}")
-        return np.ascontiguousarray(arr, dtype=np.float64)
+        # every entry finite and at most the bound (no overflow below), then the row norms;
+        # nan fails both comparisons
+        if arr.size and not (np.abs(arr).max() <= _MAX_Q_NORM
+                             and np.einsum("ij,ij->i", arr, arr).max() <= _MAX_Q_NORM ** 2):
+            with np.errstate(over="ignore", invalid="ignore"):
+                norms = np.sqrt(np.einsum("ij,ij->i", arr, arr))
+            i = int(np.flatnonzero(~(norms <= _MAX_Q_NORM))[0])
+            raise InvalidInputError(f"Q[{i}]: must be finite joint values [rad] of norm at "
+                                    f"most {_MAX_Q_NORM:g}, got {arr[i].tolist()}")
+        return np.ascontiguousarray(arr)
 
     def _place(self, q: np.ndarray, t: float | None, jacobians: bool,
                geometry: bool = True) -> np.ndarray:

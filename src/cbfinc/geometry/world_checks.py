@@ -200,6 +200,8 @@ class WorldChecks:
         verdict, counts, pids = _batch_kernels.state_verdicts_numba(
             Q, tx, scene, self_collision, margin, *self._batch)
         free = verdict == _batch_kernels.FREE
+        if not len(pids):
+            return free  # every state decided in the kernel
         ask = np.flatnonzero(verdict == _batch_kernels.ASK_COAL)
         pid_list = pids.tolist()
         start = 0
@@ -223,6 +225,7 @@ class WorldChecks:
             return np.array([self.min_distance(q) for q in Q])
         found, d = _batch_kernels.min_clearances_numba(
             Q, float(self._t), self._n_cols > 0, len(self._self_pid) > 0, *consts)
-        for i in np.flatnonzero(~found).tolist():
-            d[i] = self.min_distance(Q[i])
+        for i in np.flatnonzero(~found).tolist():  # a pair touches: coal's depth
+            q = Q[i]
+            d[i] = self._coal_min_distance(q, None, self.recalled_scene_distance(q))
         return d

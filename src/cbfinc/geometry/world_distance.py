@@ -207,6 +207,12 @@ class WorldDistances:
         compiled = self._compiled_clearance(q, t, recalled is None, True)
         if compiled is not None:
             return compiled if recalled is None else min(recalled, compiled)
+        return self._coal_min_distance(q, t, recalled)
+
+    def _coal_min_distance(self, q: np.ndarray, t: float | None, recalled: float | None
+                           ) -> float:
+        """:meth:`min_distance` by coal's search at (n,) q (``recalled``: the remembered
+        scene distance, or None: searched, and remembered)."""
         P = self._place(q, t, False)
         best = _INF
         if recalled is not None:
