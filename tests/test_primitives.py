@@ -234,3 +234,12 @@ def test_plan_among_generated_primitives_passes_the_dense_recheck(method, panda_
     assert res.success and res.dense_valid is not False
     path = res.path.resample(0.01)
     assert min(world.min_distance(q) for q in path.states) > 0.0
+
+
+def test_hcbf_barrier_refuses_a_scene_with_primitives() -> None:
+    from cbfinc.errors import InvalidInputError
+    from cbfinc.geometry.link_ellipsoids import _SceneArrays
+
+    _SceneArrays(Scene(mixed_scene(0).boxes))  # boxes only: fine
+    with pytest.raises(InvalidInputError, match="hCBF barrier handles boxes only"):
+        _SceneArrays(mixed_scene(0))

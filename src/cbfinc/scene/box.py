@@ -220,8 +220,28 @@ def _check_time(t: Any) -> float:
     return real(t, "t", unit=" [s]")
 
 
+class Moving:
+    """The rotation and motion read-outs every obstacle kind shares (a :class:`Box`, a
+    :class:`~cbfinc.scene.primitives.Primitive`): it holds ``velocity`` and ``_quat``."""
+
+    @property
+    def quat_wxyz(self) -> FloatArray:
+        """(4,) world-from-obstacle rotation as a unit quaternion (w, x, y, z), read-only."""
+        return self._quat
+
+    @property
+    def is_moving(self) -> bool:
+        """True when the velocity is not exactly zero."""
+        return bool(np.any(self.velocity != 0.0))
+
+    @property
+    def speed(self) -> float:
+        """Norm of the velocity [m/s]."""
+        return float(np.linalg.norm(self.velocity))
+
+
 @dataclass(frozen=True, eq=False)
-class Box:
+class Box(Moving):
     """A solid oriented cuboid obstacle moving at constant velocity.
 
     Attributes:
@@ -319,21 +339,6 @@ class Box:
         q = _check_quat(quat_wxyz, "quat_wxyz")
         v = _check_velocity(velocity)
         return cls._from_valid(c, half, _quat_to_matrix(q), v, q)
-
-    @property
-    def quat_wxyz(self) -> FloatArray:
-        """(4,) world-from-box rotation as a unit quaternion (w, x, y, z), read-only."""
-        return self._quat
-
-    @property
-    def is_moving(self) -> bool:
-        """True when the velocity is not exactly zero."""
-        return bool(np.any(self.velocity != 0.0))
-
-    @property
-    def speed(self) -> float:
-        """Norm of the velocity [m/s]."""
-        return float(np.linalg.norm(self.velocity))
 
     @property
     def local_half_extents(self) -> FloatArray:

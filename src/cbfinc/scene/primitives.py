@@ -36,6 +36,7 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.scene.box import (
     MAX_HALF_EXTENT,
     FloatArray,
+    Moving,
     _check_center,
     _check_points,
     _check_quat,
@@ -150,7 +151,7 @@ def _side_samples(n: int, r: float, h: float, rng: np.random.Generator
 
 
 @dataclass(frozen=True, eq=False)
-class Primitive:
+class Primitive(Moving):
     """A solid round obstacle (abstract): pose, velocity and the kind's dimensions.
 
     Attributes:
@@ -204,21 +205,6 @@ class Primitive:
         return new
 
     # ------------------------------------------------------------------ shared
-    @property
-    def quat_wxyz(self) -> FloatArray:
-        """(4,) world-from-primitive rotation as a unit quaternion (w, x, y, z), read-only."""
-        return self._quat
-
-    @property
-    def is_moving(self) -> bool:
-        """True when the velocity is not exactly zero."""
-        return bool(np.any(self.velocity != 0.0))
-
-    @property
-    def speed(self) -> float:
-        """Norm of the velocity [m/s]."""
-        return float(np.linalg.norm(self.velocity))
-
     def dimensions(self) -> dict[str, float]:
         """The dimensions [m] by name (:attr:`DIMENSIONS`)."""
         return {n: getattr(self, n) for n in self.DIMENSIONS}
