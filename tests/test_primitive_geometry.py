@@ -235,3 +235,17 @@ def test_a_thin_post_is_not_its_bounding_box(magician_robot) -> None:
             assert not world.in_collision(q) and boxed.in_collision(q)
             assert d == pytest.approx(world.distance_all_pairs(q), abs=1e-8)
     assert found > 0
+
+
+def test_collision_report_names_the_primitive(magician_robot) -> None:
+    from cbfinc.geometry.collision_report import describe_collision
+
+    robot = magician_robot
+    q = np.zeros(robot.n_dof)
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    b = robot.bodies[-1]
+    p = (data.oMi[b.joint] * pin.SE3(b.placement)).translation
+    scene = Scene((Box([5.0, 5.0, 1.0], [0.1, 0.1, 0.1]),), False, (Sphere(p, 0.03),))
+    text = describe_collision(CollisionWorld(robot, scene), q)
+    assert text is not None and "and sphere 1" in text, text

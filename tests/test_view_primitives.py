@@ -101,3 +101,28 @@ def test_replay_page_draws_the_primitives_in_chromium(browser, magician_robot,  
         page.close()
     assert all(_not_blank(s) for s in shots)
     assert (np.abs(shots[0] - shots[1]).max(axis=2) > 30).mean() > 0.002
+
+
+def test_plan_command_with_a_v2_scene_file_writes_it_back_and_draws_it(tmp_path, capsys) -> None:
+    import json
+
+    from cbfinc.cli import main
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import load_scene, save_scene
+
+    robot = load_robot("panda")
+    scene = Scene((), True, (Cylinder([0.5, 0.35, 0.4], 0.04, 0.8),
+                             Sphere([0.45, -0.35, 0.6], 0.08)))
+    save_scene(scene, tmp_path / "shapes.json")
+    world = CollisionWorld(robot, scene)
+    rng = np.random.default_rng(0)
+    free = [q for q in robot.sample_uniform(rng, 300) if world.min_distance(q) > 0.02]
+    start, goal = (",".join(f"{x:.6f}" for x in q) for q in free[:2])
+    out = tmp_path / "out"
+    assert main(["plan", "--robot", "panda", "--scene", str(tmp_path / "shapes.json"),
+                 "--start", start, "--goal", goal, "--planner", "rrtc-line", "--out-dir",
+                 str(out), "--no-figures"]) == 0, capsys.readouterr().err
+    assert load_scene(out / "scene.json") == scene
+    assert json.loads((out / "scene.json").read_text())["version"] == 2
+    page = (out / "replay.html").read_text()
+    assert '"shapes":[{"kind":"cylinder"' in page

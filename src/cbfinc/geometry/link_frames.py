@@ -59,7 +59,8 @@ class PointCloud:
         valid: (N,) True where the slot holds a real surface point. Slots that are False hold a
             copy of a real one (LiDAR padding: ``obstacle`` >= -1) or, when nothing was seen at
             all, a sentinel far point (``obstacle`` = -2); see docs/architecture.md, "Observations".
-        obstacle: (N,) index of the box the point lies on, -1 for the floor, -2 for a sentinel.
+        obstacle: (N,) index of the obstacle the point lies on (the boxes, then the primitives:
+            ``Scene.obstacles``), -1 for the floor, -2 for a sentinel.
         velocities: (N, 3) world velocity of each point [m/s] when the observation knows it (the
             full observation of a scene with moving boxes), else None (static, or not observed:
             a LiDAR sees positions only).
