@@ -243,3 +243,20 @@ def test_hcbf_barrier_refuses_a_scene_with_primitives() -> None:
     _SceneArrays(Scene(mixed_scene(0).boxes))  # boxes only: fine
     with pytest.raises(InvalidInputError, match="hCBF barrier handles boxes only"):
         _SceneArrays(mixed_scene(0))
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_drawn_meshes_are_closed_outward_and_on_the_surface(seed) -> None:
+    from collections import Counter
+
+    for p in primitives(np.random.default_rng(seed)):
+        v, f = p.local_mesh(24)
+        np.testing.assert_allclose(p.local_signed_distance(v), 0.0, atol=1e-12)
+        edges = Counter(tuple(sorted((int(t[i]), int(t[(i + 1) % 3])))) for t in f
+                        for i in range(3))
+        assert set(edges.values()) == {2}  # closed: every edge between two faces
+        a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        normal = np.cross(b - a, c - a)
+        assert np.all(np.einsum("ij,ij->i", normal, (a + b + c) / 3.0) > 0.0)  # outward
+        area = 0.5 * np.linalg.norm(normal, axis=1).sum()
+        assert 0.9 * p.surface_area < area <= p.surface_area

@@ -33,6 +33,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from cbfinc.errors import InvalidInputError
+from cbfinc.scene._round import (
+    _disc_interval,
+    _on_sphere,
+    _side_samples,
+    _slab_interval,
+    _sphere_interval,
+    _unit_rows,
+    lathe,
+)
 from cbfinc.scene.box import (
     MAX_HALF_EXTENT,
     FloatArray,
@@ -68,86 +77,6 @@ def _dimension(value: Any, name: str, limit: float) -> float:
     if x > limit:
         raise InvalidInputError(f"{name}: must be <= {limit:g} m, got {x!r}")
     return x
-
-
-def _unit_rows(d: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(N, 3) directions scaled to unit length where non-zero, and their (N,) norms."""
-    norm = np.linalg.norm(d, axis=1)
-    safe = np.where(norm > 0.0, norm, 1.0)
-    return d / safe[:, None], norm
-
-
-def _quadratic(a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The roots t1 <= t2 of a t² + b t + c (a > 0), nan where there are none."""
-    disc = b * b - 4.0 * a * c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        root = np.sqrt(disc)
-        # the numerically stable pair: q = -(b + sign(b) root) / 2, t = q / a and c / q
-        q = -0.5 * (b + np.where(b >= 0.0, root, -root))
-        t1 = q / a
-        t2 = np.where(q != 0.0, c / q, t1)
-    lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
-    none = ~(disc >= 0.0)
-    return np.where(none, np.nan, lo), np.where(none, np.nan, hi)
-
-
-def _sphere_interval(o: FloatArray, d: FloatArray, r: float) -> tuple[FloatArray, FloatArray]:
-    """(t_in, t_out) of rays o + t d (N, 3) inside the ball of radius r at the origin (t_in >
-    t_out: no intersection)."""
-    a = np.einsum("ij,ij->i", d, d)
-    b = 2.0 * np.einsum("ij,ij->i", o, d)
-    c = np.einsum("ij,ij->i", o, o) - r * r
-    lo, hi = _quadratic(a, b, c)
-    miss = np.isnan(lo)
-    return np.where(miss, _INF, lo), np.where(miss, -_INF, hi)
-
-
-def _disc_interval(o: FloatArray, d: FloatArray, r: float) -> tuple[FloatArray, FloatArray]:
-    """(t_in, t_out) of rays inside the infinite cylinder x² + y² <= r²."""
-    a = d[:, 0] ** 2 + d[:, 1] ** 2
-    b = 2.0 * (o[:, 0] * d[:, 0] + o[:, 1] * d[:, 1])
-    c = o[:, 0] ** 2 + o[:, 1] ** 2 - r * r
-    parallel = a == 0.0  # a ray along the axis: inside for every t, or for none
-    lo, hi = _quadratic(np.where(parallel, 1.0, a), b, c)
-    miss = np.isnan(lo)
-    t_in = np.where(parallel, np.where(c <= 0.0, -_INF, _INF), np.where(miss, _INF, lo))
-    t_out = np.where(parallel, np.where(c <= 0.0, _INF, -_INF), np.where(miss, -_INF, hi))
-    return t_in, t_out
-
-
-def _slab_interval(o: FloatArray, d: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
-    """(t_in, t_out) of rays inside the slab |z| <= h."""
-    oz, dz = o[:, 2], d[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (-h - oz) / dz
-        t2 = (h - oz) / dz
-    parallel = dz == 0.0
-    inside = np.abs(oz) <= h
-    t_in = np.where(parallel, np.where(inside, -_INF, _INF), np.minimum(t1, t2))
-    t_out = np.where(parallel, np.where(inside, _INF, -_INF), np.maximum(t1, t2))
-    return t_in, t_out
-
-
-def _on_sphere(n: int, rng: np.random.Generator) -> FloatArray:
-    """(n, 3) unit vectors uniform on the sphere (normalised Gaussians)."""
-    g = rng.standard_normal((n, 3))
-    norm = np.linalg.norm(g, axis=1)
-    while np.any(norm == 0.0):  # probability zero; redraw rather than divide by it
-        bad = norm == 0.0
-        g[bad] = rng.standard_normal((int(bad.sum()), 3))
-        norm = np.linalg.norm(g, axis=1)
-    return g / norm[:, None]
-
-
-def _side_samples(n: int, r: float, h: float, rng: np.random.Generator
-                  ) -> tuple[FloatArray, FloatArray]:
-    """(n, 3) points uniform on the side x² + y² = r², |z| <= h, and their radial normals."""
-    theta = rng.uniform(0.0, 2.0 * math.pi, n)
-    z = rng.uniform(-h, h, n)
-    normals = np.column_stack([np.cos(theta), np.sin(theta), np.zeros(n)])
-    points = normals * r
-    points[:, 2] = z
-    return points, normals
 
 
 @dataclass(frozen=True, eq=False)
@@ -280,28 +209,9 @@ class Primitive(Moving):
 
     def local_mesh(self, segments: int = 32) -> tuple[FloatArray, np.ndarray]:
         """A triangle mesh of the surface for drawing, in the primitive's frame: (V, 3)
-        vertices [m] on the surface and (F, 3) int faces, counter-clockwise seen from outside.
-        The :meth:`profile` (ρ, z) turned about z in ``segments`` steps (the poles once)."""
-        prof = self.profile(segments)
-        theta = np.linspace(0.0, 2.0 * math.pi, segments, endpoint=False)
-        verts: list[list[float]] = []
-        ring: list[list[int]] = []
-        for rho, z in prof.tolist():
-            if rho == 0.0:  # a pole: one vertex
-                ring.append([len(verts)] * segments)
-                verts.append([0.0, 0.0, z])
-                continue
-            ring.append(list(range(len(verts), len(verts) + segments)))
-            verts.extend([rho * math.cos(a), rho * math.sin(a), z] for a in theta.tolist())
-        faces = []
-        for i in range(len(prof) - 1):
-            for j in range(segments):
-                k = (j + 1) % segments
-                a, b, c, d = ring[i][j], ring[i][k], ring[i + 1][k], ring[i + 1][j]
-                for tri in ((a, b, c), (a, c, d)):
-                    if len(set(tri)) == 3:  # not at a pole
-                        faces.append(tri)
-        return np.array(verts), np.array(faces, dtype=np.int64)
+        vertices [m] on the surface and (F, 3) int faces, counter-clockwise seen from outside
+        (:func:`._round.lathe` of the :meth:`profile`, ``segments`` steps about the axis)."""
+        return lathe(self.profile(segments), segments)
 
     # ------------------------------------------------------------------ per kind
     def profile(self, segments: int) -> FloatArray:
