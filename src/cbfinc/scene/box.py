@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from itertools import product
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -220,8 +220,28 @@ def _check_time(t: Any) -> float:
     return real(t, "t", unit=" [s]")
 
 
+class Moving:
+    """The rotation and motion read-outs every obstacle kind shares (a :class:`Box`, a
+    :class:`~cbfinc.scene.primitives.Primitive`): it holds ``velocity`` and ``_quat``."""
+
+    @property
+    def quat_wxyz(self) -> FloatArray:
+        """(4,) world-from-obstacle rotation as a unit quaternion (w, x, y, z), read-only."""
+        return self._quat
+
+    @property
+    def is_moving(self) -> bool:
+        """True when the velocity is not exactly zero."""
+        return bool(np.any(self.velocity != 0.0))
+
+    @property
+    def speed(self) -> float:
+        """Norm of the velocity [m/s]."""
+        return float(np.linalg.norm(self.velocity))
+
+
 @dataclass(frozen=True, eq=False)
-class Box:
+class Box(Moving):
     """A solid oriented cuboid obstacle moving at constant velocity.
 
     Attributes:
@@ -239,6 +259,9 @@ class Box:
     All arrays are float64 copies of the inputs and are read-only, so a box is truly immutable.
     Equality is exact (bitwise up to the sign of zero) on all four arrays; boxes are hashable.
     """
+
+    #: the kind's name (as :attr:`cbfinc.scene.primitives.Primitive.kind`)
+    kind: ClassVar[str] = "box"
 
     center: FloatArray
     half_extents: FloatArray
@@ -318,19 +341,16 @@ class Box:
         return cls._from_valid(c, half, _quat_to_matrix(q), v, q)
 
     @property
-    def quat_wxyz(self) -> FloatArray:
-        """(4,) world-from-box rotation as a unit quaternion (w, x, y, z), read-only."""
-        return self._quat
+    def local_half_extents(self) -> FloatArray:
+        """(3,) half extents of the bounding box in the box's own frame: the box's own (the
+        name every obstacle kind shares, :mod:`cbfinc.scene.primitives`)."""
+        return self.half_extents
 
-    @property
-    def is_moving(self) -> bool:
-        """True when the velocity is not exactly zero."""
-        return bool(np.any(self.velocity != 0.0))
+    def coal_shape(self) -> Any:
+        """The exact coal shape in the box's frame."""
+        import coal
 
-    @property
-    def speed(self) -> float:
-        """Norm of the velocity [m/s]."""
-        return float(np.linalg.norm(self.velocity))
+        return coal.Box(*(2.0 * self.half_extents))
 
     @property
     def surface_area(self) -> float:
