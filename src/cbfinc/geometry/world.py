@@ -34,8 +34,8 @@ import numpy as np
 import pinocchio as pin
 
 from cbfinc._checks import as_real_array
-from cbfinc.errors import InvalidInputError
 from cbfinc.compiled import bound_kernels as _kernels
+from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.clearance import FLOOR, Clearance, ClearanceBatch
 from cbfinc.geometry.world_checks import WorldChecks
 from cbfinc.geometry.world_distance import WorldDistances

@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from cbfinc.errors import InvalidInputError
 from cbfinc.compiled import scene_search as _scene_search
 from cbfinc.compiled import state_kernels as _state_kernels
+from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.clearance import Clearance, _clearance
 
 _INF = math.inf

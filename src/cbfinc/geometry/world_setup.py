@@ -15,9 +15,9 @@ import pinocchio as pin
 
 from cbfinc._checks import shown
 from cbfinc.compiled import NotCompiled, WorldSpec
-from cbfinc.errors import InvalidInputError
 from cbfinc.compiled import scene_search as _scene_search
 from cbfinc.compiled import state_kernels as _state_kernels
+from cbfinc.errors import InvalidInputError
 from cbfinc.geometry._poses import joint_pose_view
 from cbfinc.geometry.clearance import FLOOR
 from cbfinc.robots.robot import Robot
