@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cbfinc.compiled import batch_kernels as _batch_kernels
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry import CollisionWorld, _batch_kernels
+from cbfinc.geometry import CollisionWorld
 from cbfinc.methods import get_profile
 from cbfinc.scene import Box, Scene
 

@@ -21,8 +21,6 @@ MAX_FUNCTION_LINES = 80
 #: Modules allowed over the limit for now: path under ``src/cbfinc`` -> why. Each entry must
 #: still be over the limit (a stale entry fails the test, so the list only shrinks).
 KNOWN_LONG_MODULES: dict[str, str] = {
-    "geometry/world.py": "being split in another branch",
-    "geometry/_state_kernels.py": "being split in another branch (the compiled kernels' move)",
     "experiments/controller_bench.py": "being split in another branch",
 }
 

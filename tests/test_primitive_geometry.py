@@ -15,12 +15,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from cbfinc.compiled import gjk as _gjk
+from cbfinc.compiled import scene_search as _scene_search
 from cbfinc.geometry import (
     CollisionWorld,
     MotionCheckSettings,
     MotionValidator,
-    _gjk,
-    _scene_search,
 )
 from cbfinc.robots import load_robot
 from cbfinc.scene import Box, Capsule, Cylinder, Scene, Sphere
