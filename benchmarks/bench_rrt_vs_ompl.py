@@ -115,7 +115,7 @@ def path_length(states: np.ndarray) -> float:
 def run_ours(robot, world, problem, seed, args, validator_cls=MotionValidator):
     rng = np.random.default_rng([seed, problem.seed])
     t0 = time.perf_counter()
-    validator = validator_cls(world, MotionCheckSettings(method="discrete",
+    validator = validator_cls(world, MotionCheckSettings(check="discrete",
                                                          resolution=args.resolution))
     steer = StraightLineSteer(range=args.range)
     settings = RrtSettings(goal_bias=args.goal_bias, max_explored=10**9,

@@ -22,7 +22,7 @@ def reference_extend(self, q_from, t_from, target, validator, rng=None, is_goal=
     total = n_seg * self.segment_steps
     window, stuck_tol, tol = self.stuck_window, self.stuck_tol, self.goal_tolerance
     stall_w, stall_ratio = self.stall_window, self.stall_ratio
-    coarse = self.coarse_check and validator.settings.method == "certified"
+    coarse = self.coarse_check and validator.settings.check == "certified"
 
     if float(np.linalg.norm(q0 - goal)) <= tol:
         return Edge.stay(q0, t0, collided=False, reached=True)

@@ -188,8 +188,8 @@ def test_piece_valid_equals_path_valid(robot, method) -> None:
     proved = 0
     for _ in range(6):
         world = CollisionWorld(robot, test_scene(rng))
-        fast = MotionValidator(world, MotionCheckSettings(method=method))
-        ref = MotionValidator(copy.deepcopy(world), MotionCheckSettings(method=method))
+        fast = MotionValidator(world, MotionCheckSettings(check=method))
+        ref = MotionValidator(copy.deepcopy(world), MotionCheckSettings(check=method))
         for _ in range(40):
             q0 = robot.sample_uniform(rng)
             if world.in_collision(q0):
@@ -227,7 +227,7 @@ def test_fast_rollout_gives_the_reference_edges(robot, method, kind) -> None:
     certified = 0
     for scene in range(3):
         world = CollisionWorld(robot, test_scene(rng))
-        validator = MotionValidator(world, MotionCheckSettings(method=method, resolution=0.03))
+        validator = MotionValidator(world, MotionCheckSettings(check=method, resolution=0.03))
         ref_validator = MotionValidator(copy.deepcopy(world), validator.settings)
         stall = 12 if scene == 2 else None
         if kind == "lqr":
@@ -275,7 +275,7 @@ assert _rollout_kernels.hold_piece is _rollout_kernels.hold_piece_numpy
 robot = load_robot("panda")
 rng = np.random.default_rng(7)
 world = CollisionWorld(robot, test_scene(rng))
-v1 = MotionValidator(world, MotionCheckSettings(method="discrete"))
+v1 = MotionValidator(world, MotionCheckSettings(check="discrete"))
 w2 = CollisionWorld(robot, world.scene)
 v2 = MotionValidator(w2, v1.settings)
 qp = learned_filter(robot, rng)

@@ -66,7 +66,7 @@ def test_loop_gives_the_step_by_step_edges_and_counts(name: str, kind: str, meth
     for index, scene in enumerate(scenes):
         world = CollisionWorld(robot, scene)
         world_ref = copy.deepcopy(world)
-        validator = MotionValidator(world, MotionCheckSettings(method=method))
+        validator = MotionValidator(world, MotionCheckSettings(check=method))
         reference = MotionValidator(world_ref, validator.settings)
         stall = 12 if index == 1 else None
         fast = _steer(kind, robot, world, stall)
@@ -106,9 +106,9 @@ def test_loop_applies_only_where_documented() -> None:
     robot = load_robot("panda")
     scene = get_profile(robot).problem_set("hard").problems[0].scene
     world = CollisionWorld(robot, scene)
-    discrete = MotionValidator(world, MotionCheckSettings(method="discrete"))
-    certified = MotionValidator(world, MotionCheckSettings(method="certified"))
-    too_fine = MotionValidator(world, MotionCheckSettings(method="certified",
+    discrete = MotionValidator(world, MotionCheckSettings(check="discrete"))
+    certified = MotionValidator(world, MotionCheckSettings(check="certified"))
+    too_fine = MotionValidator(world, MotionCheckSettings(check="certified",
                                                           contact_tolerance=1e-8))
     lqr = ControllerSteer()
     assert lqr._fused_loop(robot, discrete) is not None and lqr.fallback_reason is None
@@ -150,7 +150,7 @@ def test_a_steer_whose_observation_has_no_compiled_form_falls_back_and_says_why(
     robot = load_robot("panda")
     scene = get_profile(robot).problem_set("hard").problems[0].scene
     world = CollisionWorld(robot, scene)
-    validator = MotionValidator(world, MotionCheckSettings(method="discrete"))
+    validator = MotionValidator(world, MotionCheckSettings(check="discrete"))
     learned = _steer("learned", robot, world, None)
 
     class Shifted(SignedDistanceObservation):
@@ -190,7 +190,7 @@ def test_a_new_controller_with_a_compiled_spec_joins_the_loop() -> None:
     own that declares the LQR's spec runs compiled, with the step-by-step edges."""
     robot = load_robot("magician")
     world = CollisionWorld(robot, get_profile(robot).problem_set("hard").problems[1].scene)
-    validator = MotionValidator(world, MotionCheckSettings(method="discrete"))
+    validator = MotionValidator(world, MotionCheckSettings(check="discrete"))
     reference = MotionValidator(copy.deepcopy(world), validator.settings)
 
     class MyLqr:
@@ -230,7 +230,7 @@ def test_each_part_declares_its_compiled_form() -> None:
     spec = world.compiled_spec()
     assert spec.scene and spec.self_pairs and len(spec.constants) == 12
     assert world.compiled_spec() is spec  # made once
-    settings = MotionCheckSettings(method="discrete", resolution=0.02, margin=0.01)
+    settings = MotionCheckSettings(check="discrete", resolution=0.02, margin=0.01)
     checks = MotionValidator(world, settings).compiled_spec()
     assert (checks.certified, checks.resolution, checks.margin) == (False, 0.02, 0.01)
     assert checks.world is spec and np.array_equal(checks.reach, robot.reach)

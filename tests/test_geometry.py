@@ -594,7 +594,7 @@ def test_certified_with_moving_boxes(robot: Robot) -> None:
 def test_discrete_agrees_with_its_definition(robot: Robot, margin: float) -> None:
     rng = np.random.default_rng(141)
     world = CollisionWorld(robot, roomy_test_scene(robot, rng, min_free=0.15))
-    settings = MotionCheckSettings(method="discrete", resolution=0.03, margin=margin)
+    settings = MotionCheckSettings(check="discrete", resolution=0.03, margin=margin)
     validator = MotionValidator(world, settings)
     outcomes = set()
     for _ in range(40):

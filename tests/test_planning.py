@@ -66,7 +66,7 @@ def mag_box(mag_robot):
 
 
 def validator(world, method="certified"):
-    return MotionValidator(world, MotionCheckSettings(method=method))
+    return MotionValidator(world, MotionCheckSettings(check=method))
 
 
 def check_path(result: PlanResult, world, start, goal, settings: RrtSettings) -> None:

@@ -60,7 +60,7 @@ def test_robot_data_has_acceleration_bounds(panda_robot, magician_robot) -> None
 
 @pytest.mark.parametrize("method", ["certified", "discrete"])
 def test_shortcut_never_returns_an_invalid_path(mag_box, mag_paths, method) -> None:
-    validator = MotionValidator(mag_box, MotionCheckSettings(method=method))
+    validator = MotionValidator(mag_box, MotionCheckSettings(check=method))
     for name, path in mag_paths.items():
         for seed in range(4):
             w, accepted = shortcut(validator, path.states, np.random.default_rng(seed),

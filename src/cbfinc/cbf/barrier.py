@@ -59,13 +59,18 @@ class StateCbfBarrier:
     def value_and_grad(self, q: np.ndarray, obs: Clearance) -> tuple[float, np.ndarray]:
         """(h, dh/dq) at (n,) q with observation ``obs`` (h < 0 safe)."""
         if self.lie_mode == "exact":
+            if obs.grad_q is None:
+                raise InvalidInputError("obs: must carry grad_q (a clearance with gradient=True) "
+                                        "for lie_mode 'exact'")
             return self.model.value_and_grad(q, obs.distance, obs.grad_q)
+        world = self.world
+        assert world is not None  # lie_mode "numeric" requires it (__init__)
         h, _ = self.model.value_and_grad(q, obs.distance, self._zeros)
         step = self.fd_step
         grad = np.empty(len(q))
         for i in range(len(q)):
             qi = q.copy()
             qi[i] += step
-            d_i = self.world.distance(qi)
+            d_i = world.distance(qi)
             grad[i] = (self.model.value_and_grad(qi, d_i, self._zeros)[0] - h) / step
         return h, grad

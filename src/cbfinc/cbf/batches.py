@@ -29,8 +29,11 @@ LIE_MODES = ("exact", "numeric")
 class TrainingBatch(Protocol):
     """What the loss consumes (module docstring)."""
 
-    q: torch.Tensor
-    label: torch.Tensor
+    @property
+    def q(self) -> torch.Tensor: ...  # read-only: the batches are frozen dataclasses
+
+    @property
+    def label(self) -> torch.Tensor: ...
 
     def __len__(self) -> int: ...
 

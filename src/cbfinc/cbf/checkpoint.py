@@ -33,7 +33,7 @@ import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -42,6 +42,7 @@ from cbfinc import files
 from cbfinc.cbf.inputs import (
     INPUT_KINDS,
     MAX_WIDTH,
+    BarrierInputs,
     CloudInputs,
     StateInputs,
     inputs_from_meta,
@@ -115,7 +116,7 @@ def save_checkpoint(
     n_dof: int,
     settings_dict: Mapping[str, Any],
     train_info: Mapping[str, Any],
-    inputs: StateInputs | CloudInputs | None = None,
+    inputs: BarrierInputs | None = None,
 ) -> Path:
     """Write ``model`` and its metadata to ``path`` atomically; return the path.
 
@@ -156,8 +157,8 @@ def save_checkpoint(
         "robot": robot_name,
         "n_dof": model.n_dof,
         **_kind_meta(inputs, model),
-        "q_lower": model.q_lower.tolist(),
-        "q_upper": model.q_upper.tolist(),
+        "q_lower": cast(torch.Tensor, model.q_lower).tolist(),  # a buffer: a Tensor
+        "q_upper": cast(torch.Tensor, model.q_upper).tolist(),
         "tensors_sha256": tensors_sha256(state),
         "settings": dict(settings_dict),
         "train": dict(train_info),
@@ -193,11 +194,11 @@ def _same_shapes(a: torch.nn.Module, b: torch.nn.Module) -> bool:
     return sa.keys() == sb.keys() and all(sa[k].shape == sb[k].shape for k in sa)
 
 
-def _kind_meta(inputs: StateInputs | CloudInputs, model: torch.nn.Module) -> dict[str, Any]:
+def _kind_meta(inputs: BarrierInputs, model: torch.nn.Module) -> dict[str, Any]:
     """The kind-specific metadata keys (module docstring)."""
     if inputs.kind == StateInputs.kind:
         return inputs.to_meta()  # {"hidden": [...]} at the top level, as v2 always had
-    return {"n_links": int(model.n_links), "inputs": inputs.to_meta()}
+    return {"n_links": int(cast(int, model.n_links)), "inputs": inputs.to_meta()}
 
 
 def load_checkpoint(path: str | os.PathLike[str], expected_robot: str | None = None, *,

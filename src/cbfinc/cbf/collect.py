@@ -139,6 +139,7 @@ class _SceneSampler:
 
     def observe(self, q: np.ndarray) -> tuple[float, np.ndarray, int]:
         c = self.world.clearance(q)
+        assert c.grad_q is not None  # gradient=True, the default
         selfc = self.world.in_self_collision(q)
         return c.distance, c.grad_q, label_of(c.distance, selfc, self.settings.safe_clearance)
 

@@ -74,7 +74,7 @@ _LABEL_TOLERANCE = 1e-5
 
 _REQUIRED_ARRAYS = ("q", "obs", "obs_grad", "label", "scene_id", "source")
 _OPTIONAL_ARRAYS = ("obs_perturbed",)
-_DTYPES = {
+_DTYPES: dict[str, type[np.generic]] = {
     "q": np.float32,
     "obs": np.float32,
     "obs_grad": np.float32,
@@ -280,7 +280,7 @@ class CbfDataset:
         pert = (
             None
             if first.obs_perturbed is None
-            else np.concatenate([p.obs_perturbed for p in parts])  # type: ignore[misc]
+            else np.concatenate([p.obs_perturbed for p in parts])
         )
         return CbfDataset(
             q=np.concatenate([p.q for p in parts]),

@@ -21,7 +21,7 @@ the methods that build networks or batches.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 
@@ -34,7 +34,6 @@ from cbfinc.errors import InvalidInputError
 if TYPE_CHECKING:
     from cbfinc.cbf.dataset import CbfDataset
     from cbfinc.geometry.link_frames import LinkCloudSettings
-    from cbfinc.geometry.world import CollisionWorld
     from cbfinc.robots.robot import Robot
     from cbfinc.scene import Scene
 
@@ -73,8 +72,12 @@ class BarrierInputs(Protocol):
         """The :class:`~cbfinc.control.barrier.Barrier` of a trained model."""
         ...
 
-    def observation(self, robot: Robot, world: CollisionWorld, **options: Any) -> Any:
-        """The observation model the barrier consumes in ``world``."""
+    # a property of callable type, not a method: each kind takes its own keyword options
+    # (``CloudInputs``: kind, lidar, seed), which a ``**options`` signature would refuse
+    @property
+    def observation(self) -> Callable[..., Any]:
+        """``observation(robot, world, **options)``: the observation model the barrier
+        consumes in ``world``."""
         ...
 
 

@@ -59,6 +59,10 @@ class StateCbfNet(nn.Module):
     Linear layers are ``linears.0`` … ``linears.L`` in the state dict, with ReLU between them.
     """
 
+    # buffers (register_buffer): declared for the type checker, which sees Tensor | Module
+    q_lower: torch.Tensor
+    q_upper: torch.Tensor
+
     def __init__(
         self,
         n_dof: int,

@@ -173,6 +173,8 @@ class NumpyPointNetEncoder:
             b1 -= w1[:, part] @ centre
         return tuple((self._cast(w.T), self._cast(b)) for w, b in [(w1, b1), *head[1:]])
 
+    _n: int  # n, set by each subclass from its head
+
     @property
     def n_dof(self) -> int:
         """Number of joints n."""
@@ -232,10 +234,10 @@ class NumpyPointNetEncoder:
             z = w @ acts[-1]
             z += b
         z = z.reshape(-1, B, L, K)  # the last layer's pre-activations
-        empty = None
+        empty: np.ndarray | None = None
         if mask is not None:
             z[:, ~mask] = -np.inf
-            empty = ~mask.any(axis=-1)
+            empty = np.logical_not(mask.any(axis=-1))  # ~: numpy's stubs type it bool | array
         idx = z.argmax(axis=3)
         pre = np.take_along_axis(z, idx[..., None], axis=3)[..., 0]
         return acts, idx, pre, empty

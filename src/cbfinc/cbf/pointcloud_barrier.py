@@ -102,9 +102,10 @@ class PointCloudCbfBarrier:
         if self.lie_mode == "exact":
             grad = dq + obs.pullback(dfeat)
         else:
-            step = self.fd_step
+            step, links = self.fd_step, self.links
+            assert links is not None  # lie_mode "numeric" requires it (__init__)
             Q = np.asarray(q, dtype=float) + step * np.eye(len(dq))
-            feats = np.stack([self.links.build(qi, obs.cloud).features for qi in Q])
+            feats = np.stack([links.build(qi, obs.cloud).features for qi in Q])
             grad = (self.model.value_batch(Q, feats) - h) / step
         self._last = (obs, h, grad, dfeat)
         return h, grad

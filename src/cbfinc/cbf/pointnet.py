@@ -28,6 +28,7 @@ head is :class:`PointNetEncoder`, which the oIL policy
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 import torch
@@ -80,6 +81,11 @@ class PointNetEncoder(nn.Module):
         point_hidden, link_hidden, combine_hidden, head_hidden, negative_slope, q_lower,
             q_upper, seed: as in :class:`PointCloudCbfNet`.
     """
+
+    # buffers (register_buffer): declared for the type checker, which sees Tensor | Module
+    q_lower: torch.Tensor
+    q_upper: torch.Tensor
+    negative_slope: torch.Tensor
 
     def __init__(
         self,
@@ -157,7 +163,7 @@ class PointNetEncoder(nn.Module):
     def encode(self, local: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """(B, D) scene features of (B, L, K, 6) link-frame points (``mask`` as in
         :meth:`PointCloudCbfNet.forward`); the caller checks the shapes."""
-        first = self.point[0]
+        first = cast(nn.Linear, self.point[0])  # a ModuleList item types as Module
         w_geo = first.weight[:, :POINT_DIM]
         # The one-hot columns of the first layer plus its bias: one bias row per link (L, H1).
         link_bias = first.weight[:, POINT_DIM:].T + first.bias

@@ -86,7 +86,7 @@ def line_blocked(world: CollisionWorld, start: np.ndarray, goal: np.ndarray,
                  step: float) -> bool:
     """Whether a state of the straight joint-space segment start -> goal, checked every
     ``step`` [rad], is in collision (scene contact or self-collision)."""
-    mv = MotionValidator(world, MotionCheckSettings(method="discrete", resolution=step))
+    mv = MotionValidator(world, MotionCheckSettings(check="discrete", resolution=step))
     return not mv.segment_valid(start, goal)
 
 

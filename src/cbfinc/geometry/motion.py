@@ -1,6 +1,7 @@
 """Motion validation: is a joint-space segment, or a simulated roll-out, collision-free?
 
-Two methods, chosen with :class:`MotionCheckSettings.method`:
+Two checks, chosen with :attr:`MotionCheckSettings.check` (the CLI's ``--validator`` and the
+rows' ``validator`` field; named ``check``, not ``method``, which is the planner everywhere else):
 
 ``"certified"`` (default) — conservative advancement. At a state with clearance c (the smaller of
 the scene and self signed distances) no point of the arm can have moved more than
@@ -38,7 +39,7 @@ from cbfinc.geometry import _certified_kernels
 from cbfinc.geometry._piece_kernels import bisection_order, one_state_per_step
 from cbfinc.geometry.world import CollisionWorld
 
-METHODS = ("certified", "discrete")
+CHECKS = ("certified", "discrete")
 
 
 @dataclass(frozen=True)
@@ -46,21 +47,21 @@ class MotionCheckSettings:
     """How motions are validated.
 
     Attributes:
-        method: ``"certified"`` or ``"discrete"`` (see the module docstring).
+        check: ``"certified"`` or ``"discrete"`` (see the module docstring).
         resolution: joint-space step of the discrete check [rad].
         contact_tolerance: clearance below which the certified check reports a collision [m].
         margin: extra clearance required from scene obstacles [m] (0: contact is a collision).
     """
 
-    method: str = "certified"
+    check: str = "certified"
     resolution: float = 0.03
     contact_tolerance: float = 1e-3
     margin: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
+        if self.check not in CHECKS:
             raise InvalidInputError(
-                f"method: must be one of {', '.join(METHODS)}, got {self.method!r}"
+                f"check: must be one of {', '.join(CHECKS)}, got {self.check!r}"
             )
         positive(self.resolution, "resolution")
         positive(self.contact_tolerance, "contact_tolerance")
@@ -73,11 +74,11 @@ class MotionValidator:
 
     Args:
         world: the robot and scene.
-        settings: the method and its tolerances.
+        settings: the check and its tolerances.
 
     Attributes:
         checks: number of state checks performed so far (a machine-independent effort count):
-            every state the method examines, whether queried or proved free by a certificate
+            every state the check examines, whether queried or proved free by a certificate
             (:meth:`piece_valid`), so it does not depend on how the verdict was obtained.
         certified: of those, the states whose scene part the observed clearance proved free
             (:meth:`piece_valid`, discrete).
@@ -92,7 +93,7 @@ class MotionValidator:
         self.certified = 0
 
     def compiled_spec(self) -> ValidatorSpec | NotCompiled:
-        """The method, tolerances and reach bound with the world's
+        """The check, tolerances and reach bound with the world's
         :meth:`~cbfinc.geometry.world.CollisionWorld.compiled_spec`, for a compiled loop that
         checks roll-out pieces itself as :meth:`piece_valid` does (adding to :attr:`checks`
         and :attr:`certified`); a :class:`NotCompiled` where it has none: the world has none,
@@ -105,7 +106,7 @@ class MotionValidator:
         if isinstance(world, NotCompiled):
             return world
         settings = self.settings
-        certified = settings.method == "certified"
+        certified = settings.check == "certified"
         if certified and not _certified_kernels.applies(settings.contact_tolerance):
             return NotCompiled("validator", f"the certified check's contact tolerance "
                                             f"{settings.contact_tolerance!r} m is not above "
@@ -127,7 +128,7 @@ class MotionValidator:
         checked. ``t1`` defaults to ``t0`` (static motion, e.g. a planner's straight-line edge).
         """
         t1 = t0 if t1 is None else t1
-        if self.settings.method == "discrete":
+        if self.settings.check == "discrete":
             return self._segment_discrete(q0, q1, t0, t1)
         return self._segment_certified(q0, q1, t0, t1)
 
@@ -208,7 +209,7 @@ class MotionValidator:
         states = np.asarray(states, dtype=float)
         if times is None:
             times = np.zeros(len(states))
-        if (self.settings.method == "discrete" and len(states) > 1
+        if (self.settings.check == "discrete" and len(states) > 1
                 and one_state_per_step(states, self.settings.resolution)):
             # simulation steps are shorter than the resolution: each is one state check, and
             # doing them directly saves the per-segment bookkeeping (the planner's inner loop)
@@ -241,7 +242,7 @@ class MotionValidator:
         last = len(states) - 1
         if last < 1:
             return 0
-        if self.settings.method == "certified":
+        if self.settings.check == "certified":
             if coarse and self.segment_valid(states[0], states[last], float(times[0]),
                                              float(times[last])):
                 return last

@@ -162,7 +162,7 @@ class DemoDataset:
         arrays = {name: getattr(self, name) for name in ARRAYS}
         arrays["meta"] = np.array(json.dumps(self.meta, sort_keys=True))
         with files.atomic_output(path, name="demonstration set") as fh:
-            np.savez(fh, **arrays)  # type: ignore[arg-type]
+            np.savez(fh, **arrays)
         return Path(path)
 
     @classmethod
@@ -249,7 +249,7 @@ def demo_problem(robot: Robot, index: int, settings: DemoSettings) -> dict[str, 
     bit = BitStarSettings(max_checks=settings.max_checks, time_limit=settings.time_limit,
                           seed=int(rng.integers(2**31 - 1)))
     result = solve_bitstar(robot, world, start, goal, bit)
-    if not result.success or not result.dense_valid:
+    if not result.success or not result.dense_valid or result.path is None:
         return {"status": "unsolved", "arrays": None}
     Q, U, ahead = path_samples(result.path.states, robot.u_max, settings.control_dt)
     source = [np.full(len(Q), SOURCE_PATH, dtype=np.int8)]

@@ -33,6 +33,11 @@ class PolicyNet(nn.Module):
     buffers.
     """
 
+    # buffers (register_buffer): declared for the type checker, which sees Tensor | Module
+    q_lower: torch.Tensor
+    q_upper: torch.Tensor
+    u_max: torch.Tensor
+
     def __init__(self, n_dof: int, hidden: Sequence[int] = DEFAULT_HIDDEN, *,
                  q_lower: Any = None, q_upper: Any = None, u_max: Any = None) -> None:
         super().__init__()
@@ -89,13 +94,15 @@ class CloudPolicyNet(PointNetEncoder):
         seed: seeds the initialisation in a forked RNG (None: the global torch RNG).
     """
 
+    u_max: torch.Tensor  # a buffer (register_buffer), declared for the type checker
+
     def __init__(self, n_dof: int, n_links: int, sizes: Mapping[str, Sequence[int]] | None = None,
                  *, q_lower: Any = None, q_upper: Any = None, u_max: Any = None,
                  seed: int | None = None) -> None:
         n_dof = count(n_dof, "n_dof")
+        widths: dict[str, Any] = dict(sizes if sizes is not None else DEFAULT_CLOUD_SIZES)
         super().__init__(n_dof, n_links, head_inputs=2 * n_dof, head_outputs=n_dof,
-                         q_lower=q_lower, q_upper=q_upper, seed=seed,
-                         **dict(sizes if sizes is not None else DEFAULT_CLOUD_SIZES))
+                         q_lower=q_lower, q_upper=q_upper, seed=seed, **widths)
         bound = np.ones(n_dof) if u_max is None else bounds(u_max, "u_max", n_dof)
         self.register_buffer("u_max", torch.as_tensor(bound, dtype=torch.float32))
 

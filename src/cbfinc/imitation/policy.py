@@ -148,7 +148,7 @@ class BoundedPolicyController:
         u_max: (n,) the robot's velocity bounds [rad/s]; must equal the policy's.
     """
 
-    policy_type: type
+    policy_type: type[Any]  # Any: isinstance with a bare ``type`` narrows to object
 
     def __init__(self, policy: Any, u_max: Any) -> None:
         if not isinstance(policy, self.policy_type):

@@ -131,7 +131,7 @@ class _SpawnPool:
 
     def submit(self, key: Any) -> None:
         fut = self.pool.submit(call_task, self.job.fn, key)
-        fut.add_done_callback(lambda f, key=key: self.done.put((key, f)))
+        fut.add_done_callback(lambda f: self.done.put((key, f)))  # key: this call's own
 
     def next_done(self) -> tuple[Any, tuple[bool, Any]]:
         key, fut = self.done.get()

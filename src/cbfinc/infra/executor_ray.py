@@ -52,7 +52,7 @@ class RayActors:
         self.ray = ray
         self.started = False
         if not ray.is_initialized():
-            quiet = {"include_dashboard": False, "logging_level": logging.WARNING}
+            quiet: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.WARNING}
             if address is None:
                 ray.init(num_cpus=workers, **quiet)
             else:
@@ -72,7 +72,9 @@ class RayActors:
                 f"workers: must be at most the Ray cluster's {cpus:g} CPUs, got {workers}"
             )
         actor = ray.remote(num_cpus=1)(_Worker)
-        self.actors = [actor.remote(job.fn, job.init, job.init_args) for _ in range(workers)]
+        # Any: ray types an actor handle's methods as plain methods, without their ``.remote``
+        self.actors: list[Any] = [actor.remote(job.fn, job.init, job.init_args)
+                                  for _ in range(workers)]
         self.idle = list(self.actors)
         self.capacity = workers
         self.running: dict[Any, tuple[Any, Any]] = {}  # ObjectRef -> (key, actor)

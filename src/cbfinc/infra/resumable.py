@@ -111,7 +111,8 @@ def run_resumable(job: Job, trials: Sequence[K], out_dir: str | os.PathLike,
                   check_resume: Callable[[Path, list[dict[str, Any]]], None] | None = None,
                   executor: ExecutorSettings | None = None, progress: bool = True,
                   set_sizes: Mapping[str, int] | None = None, started: float | None = None,
-                  run_type: type[RunT] = ResumableRun) -> RunT:
+                  # ignore: mypy cannot type a TypeVar'd parameter's default (mypy#3737)
+                  run_type: type[RunT] = ResumableRun) -> RunT:  # type: ignore[assignment]
     """Run every trial of ``trials`` not yet in ``out_dir/<rows_file.name>``, appending its row.
 
     Under the folder lock: read the rows already there, let ``check_resume`` refuse them,

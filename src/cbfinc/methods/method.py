@@ -170,8 +170,11 @@ class Method:
         if self.steer is None or self.steer.observation is None:
             return None
         build = self.steer.observation
-        return lambda world, settings=None: build(world, self.settings_for(world.robot.name,
-                                                                           settings))
+
+        def observation(world: CollisionWorld, settings: Any = None) -> Observation:
+            return build(world, self.settings_for(world.robot.name, settings))
+
+        return observation
 
     def settings_for(self, robot_name: str, settings: Any) -> Any:
         """``settings``, or the method's defaults on the robot called ``robot_name`` for None."""
@@ -216,8 +219,13 @@ def full_and_lidar(name: str, label: str, summary: str, steer: SteerRecipe,
     ``name-lidar``, seeing the scene through the two arm LiDARs, for result rows of its own
     (its steer's settings type has an ``observation`` field)."""
 
+    settings_type = steer.settings_type
+    if settings_type is None:
+        raise InvalidInputError(f"steer {steer.name}: must have a settings type with an "
+                                "observation field for a full and a LiDAR method")
+
     def observing(kind: str) -> Callable[[str], Any]:
-        return lambda robot_name: steer.settings_type(observation=kind)
+        return lambda robot_name: settings_type(observation=kind)
 
     return (Method(name=name, label=label, summary=summary, steer=steer,
                    defaults=observing("full"), in_table1=True, **full),

@@ -24,7 +24,7 @@ import importlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, cast
 
 from cbfinc import _checks
 from cbfinc.errors import InvalidInputError
@@ -40,20 +40,23 @@ if TYPE_CHECKING:
     from cbfinc.robots.robot import Robot
 
 
-def make_validator(world: CollisionWorld, method: str = "certified",
+def make_validator(world: CollisionWorld, check: str = "certified",
                    resolution: float = 0.03) -> MotionValidator:
-    """The motion validator every method of a comparison shares (``method``: ``"certified"``
+    """The motion validator every method of a comparison shares (``check``: ``"certified"``
     or ``"discrete"``; ``resolution`` [rad] of the discrete checks)."""
     from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
 
-    return MotionValidator(world, MotionCheckSettings(method=method, resolution=resolution))
+    return MotionValidator(world, MotionCheckSettings(check=check, resolution=resolution))
 
 
 class MethodPreset(Protocol):
     """What a planner reads of a method (:class:`cbfinc.methods.method.Method` is one; typed
     by this protocol so that the planner registry needs nothing above it)."""
 
-    name: str
+    @property
+    def name(self) -> str:  # read-only: a Method is a frozen dataclass
+        """The method's name."""
+        ...
 
     def rrt_overrides(self, robot: str, settings: Any) -> dict[str, Any]:
         """The tree settings' fields the method fixes for the robot called ``robot``."""
@@ -94,14 +97,25 @@ class PlanQuery:
 
 
 class Planner(Protocol):
-    """What :data:`PLANNERS` holds."""
+    """What :data:`PLANNERS` holds (read-only properties: the planners are frozen
+    dataclasses)."""
 
-    name: str
-    #: whether the planner grows a tree with a steer (and counts explorations); False for an
-    #: expert, which solves by itself.
-    steered: bool
-    #: the type of an expert's settings (a method with a steer has its steer's), or None.
-    settings_type: type | None
+    @property
+    def name(self) -> str:
+        """Its key in :data:`PLANNERS`."""
+        ...
+
+    @property
+    def steered(self) -> bool:
+        """Whether the planner grows a tree with a steer (and counts explorations); False for
+        an expert, which solves by itself."""
+        ...
+
+    @property
+    def settings_type(self) -> type | None:
+        """The type of an expert's settings (a method with a steer has its steer's), or
+        None."""
+        ...
 
     def solve(self, query: PlanQuery) -> PlanResult:
         """Plan ``query``."""
@@ -206,7 +220,8 @@ class ExpertPlanner:
         max_checks = cfg.max_checks if cfg.max_checks is not None else self.max_checks
         if max_checks is not None:
             extra["max_checks"] = max_checks
-        settings = bitstar.BitStarSettings(seed=query.seed, **extra)
+        # one integer: BitStarSettings refuses anything else with a clear line
+        settings = bitstar.BitStarSettings(seed=cast(int, query.seed), **extra)
         return getattr(bitstar, self.solver)(query.robot, query.world, query.start, query.goal,
                                              settings)
 

@@ -126,8 +126,8 @@ def make_steer(name: str, robot: Robot, world: CollisionWorld, *,
     method.check_settings(settings)
     if artefacts is None:
         artefacts = load_artefacts(method, robot)
-    return method.steer.build_steer(robot, world, artefacts,
-                                    method.settings_for(robot.name, settings), observation)
+    return _recipe(method).build_steer(robot, world, artefacts,
+                                       method.settings_for(robot.name, settings), observation)
 
 
 def make_controller(name: str, robot: Robot, *, artefacts: Mapping[str, Any] | None = None,
@@ -138,10 +138,11 @@ def make_controller(name: str, robot: Robot, *, artefacts: Mapping[str, Any] | N
         InvalidInputError: an unknown method, one without a controller, or bad settings.
     """
     method = _rrt_method_with(name, "build_controller", "one with a controller", settings)
+    build = _recipe(method).build_controller
+    assert build is not None  # _rrt_method_with refused a method without one
     if artefacts is None:
         artefacts = load_artefacts(method, robot)
-    return method.steer.build_controller(robot, artefacts,
-                                         method.settings_for(robot.name, settings))
+    return build(robot, artefacts, method.settings_for(robot.name, settings))
 
 
 def make_observation(name: str, world: CollisionWorld, *, settings: Any = None) -> Observation:
@@ -151,7 +152,9 @@ def make_observation(name: str, world: CollisionWorld, *, settings: Any = None) 
         InvalidInputError: an unknown method, one that observes nothing, or bad settings.
     """
     method = _rrt_method_with(name, "observation", "one that observes the scene", settings)
-    return method.observation(world, settings)
+    observe = method.observation
+    assert observe is not None  # _rrt_method_with refused a method without one
+    return observe(world, settings)
 
 
 def _rrt_method_with(name: str, field: str, what: str, settings: Any) -> Method:
@@ -162,6 +165,12 @@ def _rrt_method_with(name: str, field: str, what: str, settings: Any) -> Method:
         raise InvalidInputError(f"method: must be {what} ({with_one}), got {name!r}")
     method.check_settings(settings)
     return method
+
+
+def _recipe(method: Method) -> SteerRecipe:
+    """The steer recipe of a method :func:`_rrt_method` returned (an RRT method has one)."""
+    assert method.steer is not None
+    return method.steer
 
 
 def _rrt_method(name: str) -> Method:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from cbfinc.methods.method import Artefact, Method, SteerRecipe
 
@@ -23,7 +23,8 @@ def load_sil_model(robot: Robot, model_path: str | os.PathLike) -> NumpyPolicy:
     """The NumPy form of a trained sIL policy for ``robot`` (torch reads the checkpoint)."""
     from cbfinc.imitation.checkpoint import load_policy
 
-    return load_policy(Path(model_path), robot=robot, kind="state").numpy_model
+    # kind="state": load_policy refuses a cloud policy, so this is a NumpyPolicy
+    return cast("NumpyPolicy", load_policy(Path(model_path), robot=robot, kind="state").numpy_model)
 
 
 SIL_MODEL = Artefact(

@@ -97,7 +97,7 @@ def _segment_ok(validator: MotionValidator, a: np.ndarray, b: np.ndarray) -> boo
     """
     if _probe_blocked(validator, a, b) or not validator.segment_valid(a, b):
         return False
-    return (validator.settings.method == "certified"
+    return (validator.settings.check == "certified"
             or dense_recheck(validator.world, np.stack([a, b]), step=DENSE_STEP))
 
 
@@ -392,7 +392,7 @@ def _written_ok(validator: MotionValidator, robot: Robot, q: np.ndarray) -> bool
     if validator.path_valid(q) != len(q) - 1:
         return False
     # see _segment_ok: a discrete validator is backed by the dense re-check
-    return (validator.settings.method == "certified"
+    return (validator.settings.check == "certified"
             or dense_recheck(validator.world, q, step=DENSE_STEP))
 
 

@@ -239,7 +239,7 @@ def _clearance(obs: Any) -> tuple[float, np.ndarray]:
 
 class _ActorBase:
     #: The actor class the controller runs.
-    actor_type: type = NumpyActor
+    actor_type: type[Any] = NumpyActor  # Any: a bare ``type`` narrows the actor to object
 
     def __init__(self, actor: Any, u_max: Any, control_dt: float | None = None) -> None:
         if not isinstance(actor, self.actor_type):
@@ -256,8 +256,9 @@ class _ActorBase:
         return array(q, "q", 1, n), array(q_goal, "q_goal", 1, n)
 
     def _command(self, q: np.ndarray, obs: Any, q_goal: np.ndarray
-                 ) -> tuple[float, np.ndarray, np.ndarray]:
-        """(d, ∂d/∂q, u_RL) at q: the actor's action as a goal-limited command [rad/s]."""
+                 ) -> tuple[float, np.ndarray | None, np.ndarray]:
+        """(d, ∂d/∂q, u_RL) at q: the actor's action as a goal-limited command [rad/s]
+        (∂d/∂q None where the observation has none: a cloud actor)."""
         d, g = _clearance(obs)
         a = self.actor.action(q, q_goal, d, g)
         return d, g, goal_limited_command(a, q, q_goal, self.u_max, self.control_dt)

@@ -165,7 +165,7 @@ class CloudActorController(ActorController):
     actor_type = NumpyCloudActor
 
     def _command(self, q: np.ndarray, obs: Any, q_goal: np.ndarray
-                 ) -> tuple[float, None, np.ndarray]:
+                 ) -> tuple[float, np.ndarray | None, np.ndarray]:
         features = getattr(obs, "features", None)
         if not isinstance(features, np.ndarray) or features.ndim != 3:
             raise InvalidInputError(f"obs: must be a LinkClouds (link-frame point clouds), got "

@@ -18,6 +18,8 @@ steps and one cloud rebuild (docs/models.md, "oRL actor").
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from cbfinc.cbf.inputs import CloudInputs
@@ -26,6 +28,9 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.link_frames import POINT_FEATURES
 from cbfinc.rl.env import ReachEnv, ReachEnvSettings
 from cbfinc.robots.robot import Robot
+
+if TYPE_CHECKING:
+    from cbfinc.geometry.point_cloud import FullCloudObservation
 
 #: Bound of the cloud entries in the observation space [m] (link-frame points of the
 #: training scenes lie within ~2 m; normals are unit).
@@ -71,18 +76,22 @@ class CloudReachEnv(ReachEnv):
         n, size = robot.n_dof, int(np.prod(self.cloud_shape))
         low = np.concatenate([-np.ones(3 * n), np.full(size, -CLOUD_BOUND)]).astype(np.float32)
         self.observation_space = gym.spaces.Box(low, -low, dtype=np.float32)
-        self._cloud = None
+        self._size = len(low)
+        self._cloud: FullCloudObservation | None = None
 
     def _draw_episode(self) -> None:
         super()._draw_episode()
         seed = int(self.np_random.integers(2**31))
-        self._cloud = self.inputs.observation(self.robot, self.world, kind="full", seed=seed)
-        if self._cloud.spec.shape[1] != self.cloud_shape[1]:
+        cloud = self.inputs.observation(self.robot, self.world, kind="full", seed=seed)
+        self._cloud = cloud
+        if cloud.spec.shape[1] != self.cloud_shape[1]:
             raise InvalidInputError("scene: must have a floor (the training scenes do)")
 
     def _observe(self) -> np.ndarray:
         n = self.robot.n_dof
-        out = np.empty(self.observation_space.shape[0], dtype=np.float32)
+        cloud = self._cloud
+        assert cloud is not None  # drawn with the episode, before any observation
+        out = np.empty(self._size, dtype=np.float32)
         out[:3 * n] = self.encoding.encode_goal(self.q, self.q_goal)
-        out[3 * n:] = self._cloud.observe(self.q).features.reshape(-1)
+        out[3 * n:] = cloud.observe(self.q).features.reshape(-1)
         return out

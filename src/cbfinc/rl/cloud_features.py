@@ -47,7 +47,7 @@ class CloudFeaturesExtractor(BaseFeaturesExtractor):
         encoder = PointNetEncoder(n_dof, n_links, head_inputs=3 * n_dof, head_outputs=n_dof,
                                   negative_slope=NEGATIVE_SLOPE, q_lower=q_lower,
                                   q_upper=q_upper, **sizes)
-        features = 3 * n_dof + encoder.combine[-1].out_features
+        features = 3 * n_dof + encoder.sizes["combine_hidden"][-1]  # the feature width D
         super().__init__(observation_space, features)
         encoder.head = nn.ModuleList()  # DDPG's mu (or the critic's MLP) is the head
         self.encoder = encoder

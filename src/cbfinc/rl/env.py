@@ -140,7 +140,9 @@ class ReachEnv(gym.Env):
                     return
 
     def _observe(self) -> np.ndarray:
+        assert self.world is not None  # drawn with the episode, before any observation
         c = self.world.clearance(self.q)
+        assert c.grad_q is not None  # gradient=True, the default
         return self.encoding.encode(self.q, self.q_goal, c.distance, c.grad_q).astype(np.float32)
 
     # ------------------------------------------------------------------ gymnasium API
