@@ -35,7 +35,7 @@ import zlib
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, TypeGuard
 
 import numpy as np
 
@@ -335,7 +335,7 @@ def _depth_ok(obj: Any, limit: int) -> bool:
     while stack:
         item, depth = stack.pop()
         if isinstance(item, dict):
-            children = item.values()
+            children: Iterable[Any] = item.values()
         elif isinstance(item, list):
             children = item
         else:
@@ -409,7 +409,7 @@ def check_format(meta: dict[str, Any], *, where: str, fmt: str, version: int) ->
         )
 
 
-def dataclass_csv(items: Iterable[Any], cls: type) -> str:
+def dataclass_csv(items: Iterable[Any], cls: type[Any]) -> str:
     """CSV text of dataclass instances of type ``cls``: a header of its fields, one line per
     item (None as an empty cell)."""
     buf = io.StringIO()
@@ -437,7 +437,7 @@ def checkpoint_meta(raw: object, path: PathLike, *, fmt: str, version: int) -> d
     return meta
 
 
-def finite_number(value: Any) -> bool:
+def finite_number(value: Any) -> TypeGuard[int | float]:
     """Whether a decoded JSON value is a finite int or float (bool excluded)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         return False

@@ -27,7 +27,7 @@ import itertools
 import sys
 import time
 from collections.abc import Callable
-from typing import IO, Any
+from typing import IO, Any, Final, Literal
 
 #: Explorations of the warm-up plan: enough to reach the steer's roll-out, its collision
 #: and certified segment checks and the goal join. Once the kernels are loaded the whole
@@ -104,10 +104,11 @@ class CompileWatch:
 
 #: ``warm_up``'s default stream: the ``sys.stderr`` of the moment of the call (a default bound
 #: at import would keep a stream that was replaced since, e.g. by a test's capture, and closed).
-STDERR = "stderr"
+STDERR: Final = "stderr"
+Stream = IO[str] | Literal["stderr"] | None
 
 
-def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | str | None = STDERR,
+def warm_up(robot, scene, start, goal, methods, *, stream: Stream = STDERR,
             extra: Callable[[Any], object] | None = None, **options) -> float:
     """Compile (or load) every numba kernel that planning ``methods`` on this problem uses.
 

@@ -290,7 +290,8 @@ class CloudInputs:
     def network(self, n_dof, q_lower, q_upper, n_links):
         from cbfinc.cbf.pointnet import PointCloudCbfNet
 
-        return PointCloudCbfNet(n_dof, n_links, q_lower=q_lower, q_upper=q_upper, **self.sizes)
+        widths: dict[str, Any] = self.sizes  # Any: the four width tuples (no other keyword)
+        return PointCloudCbfNet(n_dof, n_links, q_lower=q_lower, q_upper=q_upper, **widths)
 
     def batch(self, data, robot, *, progress=False):
         import torch

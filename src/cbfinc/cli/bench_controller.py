@@ -72,7 +72,7 @@ def _cmd_bench_controller(args: argparse.Namespace) -> int:
         )
         run = run_controller_bench(settings, out, progress=not args.quiet,
                                    executor=_executor_settings(args))
-        print(f"{runs._trials_done(run)}(variants {', '.join(settings.variants)}; "
+        print(f"{runs._trials_done(run)}(variants {', '.join(settings.variants or ())}; "
               f"problems per robot: {run.set_sizes}; {run.wall_time:.1f} s); rows in {run.path}")
         return run.rows
 

@@ -18,6 +18,7 @@ random roll-outs).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -176,12 +177,12 @@ if USE_NUMBA:
                 return i, STALLED
         return safe, NO_EVENT
 
-    NUMBA = (hold_piece_numba, first_event_numba)
+    NUMBA: tuple[Any, Any] | None = (hold_piece_numba, first_event_numba)
 else:  # pragma: no cover
     NUMBA = None
 
 #: (hold_piece, first_event) as used by the roll-out.
-hold_piece, first_event = NUMBA if USE_NUMBA else NUMPY
+hold_piece, first_event = NUMBA if USE_NUMBA and NUMBA is not None else NUMPY
 
 _WARM = {"done": False}
 

@@ -159,7 +159,7 @@ class ArenaTrial(NamedTuple):
     """One run of the arena; also the key of its row."""
 
     robot: str
-    index: int
+    index: int  # type: ignore[assignment]  # shadows tuple.index: the rows' own name
     method: str
     seed: int
 
@@ -278,7 +278,7 @@ def path_length(states: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(s, axis=0), axis=1).sum()) if len(s) > 1 else 0.0
 
 
-def _plan(method: str, robot, problem: Problem, seed: Sequence[int] | int, time_limit: float,
+def _plan(method: str, robot, problem: Problem, seed: Sequence[int], time_limit: float,
           validator: str, artefacts: Mapping[str, Any] | None):
     from cbfinc.methods import ExpertSettings, get_method, get_planner
     from cbfinc.methods.planner import plan

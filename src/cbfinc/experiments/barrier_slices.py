@@ -264,7 +264,7 @@ def slice_configurations(q0: np.ndarray, joints: tuple[int, int], x: np.ndarray,
     return Q
 
 
-def _evaluate(source: BarrierSource, Q: np.ndarray, tick: Callable[[int], None]) -> np.ndarray:
+def _evaluate(source: BarrierSource, Q: np.ndarray, tick: Callable[[int], object]) -> np.ndarray:
     """(R_j, R_i) h of ``source`` at the (R_j, R_i, n) configurations, a row at a time."""
     batch = _batch_values(source.barrier)
     out = np.empty(Q.shape[:2])
@@ -458,6 +458,7 @@ def plot_slice(sl: BarrierSlice, *, title: str = ""):
                       label="base configuration q0")]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
                frameon=False, bbox_to_anchor=(0.5, -0.06))
+    assert cf is not None  # one panel at least (keys)
     cb = fig.colorbar(cf, ax=axes[0].tolist(), shrink=0.9, pad=0.02,
                       ticks=np.linspace(-vlim, vlim, 5), format="%.2g")
     cb.set_label(f"h (< 0 safe; clipped to ±{vlim:.3g})")
@@ -489,7 +490,8 @@ def write_slice(sl: BarrierSlice, out_dir: Any, stem: str, *, title: str = "") -
     finally:
         plt.close(fig)
     npz = io.BytesIO()
-    np.savez_compressed(npz, **sl.arrays())
+    arrays: dict[str, Any] = sl.arrays()  # Any: numpy's stubs would bind a value to allow_pickle
+    np.savez_compressed(npz, **arrays)
     summary = sl.summary()
     write_bytes(paths["npz"], npz.getvalue(), name="out")
     write_json(paths["json"], summary, name="out")

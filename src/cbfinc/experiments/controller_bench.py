@@ -225,7 +225,7 @@ def run_episode(world, controller, observation, start: np.ndarray, goal: np.ndar
         cs = controller.step(q, obs, goal, t)
         online += time.perf_counter() - c0
         u = cs.u
-        if protocol.action_noise > 0:
+        if protocol.action_noise > 0 and rng is not None:  # rng: refused above if None
             u = clip_control(u + rng.uniform(-1.0, 1.0, len(u)) * protocol.action_noise
                              * robot.u_max, robot.u_max)
         piece = rollout.hold(u)
@@ -259,7 +259,7 @@ class ControllerTrial(NamedTuple):
 
     robot: str
     setting: str
-    index: int
+    index: int  # type: ignore[assignment]  # shadows tuple.index: the rows' own name
     variant: str
     seed: int
 
@@ -346,7 +346,7 @@ def order_trials(settings: ControllerBenchSettings, set_sizes: Mapping[str, int]
                 if index >= set_sizes.get(robot, 0):
                     continue
                 for setting in settings.scenes:
-                    for name in settings.variants:
+                    for name in settings.variants or ():  # () never: __post_init__ fills it
                         v = get_variant(name)
                         if v.supports(robot) and setting in v.scene_settings:
                             trials.append(ControllerTrial(robot, setting, index, name, seed))
@@ -376,7 +376,7 @@ def model_hashes(settings: ControllerBenchSettings) -> dict[tuple[str, str], str
     from cbfinc.methods.registry import shipped_model_hash
 
     out = {}
-    for name in settings.variants:
+    for name in settings.variants or ():  # () never: __post_init__ fills it
         v = get_variant(name)
         method = get_method(v.method)
         for robot in settings.robots:
@@ -419,7 +419,7 @@ def run_trial(trial: ControllerTrial, problem: ControllerProblem, robot, protoco
         "sim_steps": ep.sim_steps, "n_states": ep.n_states, "n_unsafe": ep.n_unsafe,
         "safe_fraction": ep.safe_fraction,
         "makespan_steps": makespan_steps,
-        "makespan": makespan_steps * protocol.control_dt if ep.success else None,
+        "makespan": makespan_steps * protocol.control_dt if makespan_steps is not None else None,
         # null without obstacles (inf is no JSON number)
         "min_clearance": ep.min_clearance if math.isfinite(ep.min_clearance) else None,
         "final_goal_distance": ep.final_goal_distance,
@@ -596,7 +596,7 @@ def run_controller_bench(settings: ControllerBenchSettings, out_dir: str | os.Pa
     trials = order_trials(settings, sizes)
     if not trials:
         raise InvalidInputError(
-            f"methods: none of {', '.join(settings.variants) or 'the variants'} runs in "
+            f"methods: none of {', '.join(settings.variants or ()) or 'the variants'} runs in "
             f"setting {', '.join(settings.scenes)} for robot {', '.join(settings.robots)}")
     job = Job(_run_cached, _init_worker,
               (absolute_folder(settings.problem_dir), settings.protocol, git_revision(),

@@ -270,7 +270,7 @@ def save_controller_problems(ps: ControllerProblemSet, path: str | os.PathLike) 
     meta.update(format=FORMAT, version=VERSION, robot=ps.robot, n_dof=int(first.start.shape[0]),
                 n_problems=len(ps.problems), floor=bool(first.scene.floor),
                 speed=float(first.speed))
-    arrays = {
+    arrays: dict[str, Any] = {  # Any: numpy's stubs would bind a value to allow_pickle
         "start": np.stack([p.start for p in ps.problems]),
         "goal": np.stack([p.goal for p in ps.problems]),
         "box_center": np.stack([p.scene.centers for p in ps.problems]),

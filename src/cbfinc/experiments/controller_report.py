@@ -369,7 +369,8 @@ def plot_controller(summary: ControllerSummary):
     x = np.arange(len(groups))
     for ax, (attr, ci_attr, label) in zip(axes, panels, strict=True):
         for j, v in enumerate(variants):
-            vals, err = [], [[], []]
+            vals: list[float] = []
+            err: list[list[float]] = [[], []]
             for r, s in groups:
                 c = summary.cell(r, s, v)
                 val = getattr(c, attr) if c is not None else None

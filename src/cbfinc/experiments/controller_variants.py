@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from cbfinc.errors import InvalidInputError
 from cbfinc.experiments.controller_problems import SCENE_SETTINGS
@@ -65,7 +65,8 @@ class ControllerVariant:
         return None if self.make_settings is None else self.make_settings()
 
 
-def _ocbf_settings(observation: str, velocity_term: bool) -> Callable[[], Any]:
+def _ocbf_settings(observation: Literal["full", "lidar"], velocity_term: bool
+                   ) -> Callable[[], Any]:
     """A factory of ``OcbfSteerSettings(observation=…, velocity_term=…)``."""
 
     def make() -> Any:

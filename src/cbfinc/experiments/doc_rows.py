@@ -56,6 +56,20 @@ def _table_lines(markdown: str) -> list[list[str]]:
     return tables
 
 
+def _cell(summary: Any, robot: str, difficulty: str, method: str) -> Any:
+    """The Table I cell of (robot, difficulty, method) that a table needs from ``summary``."""
+    c = summary.cell(robot, difficulty, method)
+    if c is None:
+        raise FileFormatError(f"rows: no {method} rows for {robot} {difficulty}")
+    return c
+
+
+def _mean(values: Sequence[float | None]) -> float | None:
+    """The mean, or None (shown as –) if a value is missing."""
+    present = [v for v in values if v is not None]
+    return float(np.mean(present)) if len(present) == len(values) else None
+
+
 def _fmt(v: float | None, digits: int = 1, signed: bool = False) -> str:
     if v is None or not np.isfinite(v):
         return "–"
@@ -95,18 +109,19 @@ def table1_targets(root: Path) -> str:
              if k.difficulty == "hard" and k.candidate == "scbf-rrt"}
     robots = ("magician", "panda")
 
-    def met(ok: bool) -> str:
-        return "met" if ok else "**missed**"
+    def met(value: float | None, ok: Callable[[float], bool]) -> str:
+        return "met" if value is not None and ok(value) else "**missed**"
 
     sr, nodes, time = [], [], []
     for r in robots:
         k = comps[r]
         lo, hi = k.sr_diff_ci95
         sr.append(f"**{_fmt(k.sr_diff, signed=True)}** (95 % CI {_fmt(lo, signed=True)} … "
-                  f"{_fmt(hi, signed=True)}): {met(lo >= 10.0)}")
+                  f"{_fmt(hi, signed=True)}): {met(lo, lambda v: v >= 10.0)}")
         nodes.append(f"**{_fmt(k.nodes_change_pct, signed=True)} %**: "
-                     f"{met(k.nodes_change_pct <= -25.0)}")
-        time.append(f"**{k.planning_time_ratio:.2f}×**: {met(k.planning_time_ratio <= 1.2)}")
+                     f"{met(k.nodes_change_pct, lambda v: v <= -25.0)}")
+        time.append(f"**{_fmt(k.planning_time_ratio, 2)}×**: "
+                    f"{met(k.planning_time_ratio, lambda v: v <= 1.2)}")
     return "\n".join(["| target | Magician | Panda |", "|---|---|---|",
                       "| SR ≥ RRT's + 10 points | " + " | ".join(sr) + " |",
                       "| explored nodes ≥ 25 % fewer | " + " | ".join(nodes) + " |",
@@ -127,7 +142,7 @@ def oil_pilot(root: Path) -> str:
                 if r["robot"] == robot]
         s = summarise(rows, candidates=["oil-rrt"])
         for k in s.comparisons:
-            sr = [s.cell(robot, k.difficulty, m).sr for m in methods]
+            sr = [_cell(s, robot, k.difficulty, m).sr for m in methods]
             lo, hi = k.sr_diff_ci95
             lines.append(f"| {robot} | {k.difficulty} | {k.n_problems} | "
                          + " | ".join(_fmt(v) for v in sr)
@@ -181,10 +196,10 @@ def families(root: Path) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for robot in sorted(dict.fromkeys(c.robot for c in s.cells), key=lambda r: r != "panda"):
         fams = list(dict.fromkeys(c.difficulty for c in s.cells if c.robot == robot))
-        sr = {m: [s.cell(robot, f, m).sr for f in fams] for m in _FAMILY_METHODS}
+        sr = {m: [_cell(s, robot, f, m).sr for f in fams] for m in _FAMILY_METHODS}
         diffs = {m: [comp[(robot, f, m)] for f in fams] for m in ("scbf-rrt", "scbf-rrt-robust")}
         for j, f in enumerate(fams):
-            c0 = s.cell(robot, f, "rrt")
+            c0 = _cell(s, robot, f, "rrt")
             cells = []
             for m in ("scbf-rrt", "scbf-rrt-robust"):
                 k = diffs[m][j]
@@ -195,7 +210,7 @@ def families(root: Path) -> str:
                          + " | ".join(_fmt(sr[m][j]) for m in _FAMILY_METHODS) + " | "
                          + " | ".join(cells) + " |")
         means = [f"**{_fmt(float(np.mean([k.sr_diff for k in diffs[m]])), signed=True)}** | "
-                 f"**{_fmt(float(np.mean([k.nodes_change_pct for k in diffs[m]])), signed=True)}"
+                 f"**{_fmt(_mean([k.nodes_change_pct for k in diffs[m]]), signed=True)}"
                  " %**" for m in ("scbf-rrt", "scbf-rrt-robust")]
         lines.append(f"| **{robot}** | **mean** | | "
                      + " | ".join(_fmt(float(np.mean(sr[m]))) for m in _FAMILY_METHODS)
@@ -229,7 +244,7 @@ def families_ocbf(root: Path) -> str:
         n = ks[0].n_problems
         lines.append(f"| {robot} | {n} x 1 | " + " | ".join(cells) + " | "
                      f"{_fmt(float(np.mean([k.sr_diff for k in ks])), signed=True)}, "
-                     f"{_fmt(float(np.mean([k.nodes_change_pct for k in ks])), signed=True)} % |")
+                     f"{_fmt(_mean([k.nodes_change_pct for k in ks]), signed=True)} % |")
     return "\n".join(lines)
 
 

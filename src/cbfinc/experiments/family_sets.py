@@ -100,7 +100,7 @@ def family_settings(robot: str, family: str, time_limit: float = 30.0) -> Genera
 
 def _grade_until(settings: GenerationSettings, seed: int, hard_max: int, n: int, ckpt: Path,
                  executor: ExecutorSettings, max_candidates: int, progress: bool, robot: str,
-                 name: str) -> tuple[list[dict[str, Any]], QuotaPrefix]:
+                 name: str) -> tuple[dict[int, dict[str, Any]], QuotaPrefix]:
     """Grade candidates (resuming the checkpoint ``ckpt``) until ``n`` are accepted, an
     accepted one being solved by BIT* with effort <= ``hard_max`` checks.
 
@@ -169,6 +169,7 @@ def generate_family_set(robot: str, family: str, n: int | None = None, *, tune: 
     t0 = time.perf_counter()
     records, prefix = _grade_until(settings, seed, hard_max, n, ckpt, executor,
                                    max_candidates, progress, robot, name)
+    assert prefix.cutoff is not None  # _grade_until refused a prefix without one
     graded = [records[i] for i in range(prefix.cutoff)]
     counts = {k: len(v) for k, v in sorted(prefix.by_class.items())}
     summary = effort_summary(graded)

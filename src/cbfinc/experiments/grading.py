@@ -163,6 +163,7 @@ def grade_candidate(robot, settings: GenerationSettings, index: int, base_seed: 
         "goal": None if goal is None else goal.tolist(), "scene": scene_to_dict(scene),
     }
     if failure is None:
+        assert start is not None and goal is not None  # no failure: both were drawn
         bs = dataclasses.replace(settings.bitstar, seed=seed % (2**31 - 2))
         res = solve_bitstar(robot, world, start, goal, bs)
         rec.update(checks=res.collision_checks, stopped_by=res.stop_reason,

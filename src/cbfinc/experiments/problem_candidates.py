@@ -15,7 +15,7 @@ import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -71,7 +71,7 @@ def _bad(where: str, name: str, must: str, value: Any) -> FileFormatError:
     return FileFormatError(f"{where}: {name}: must be {must}, got {value!r}")
 
 
-def _is_int(v: Any, low: int) -> bool:
+def _is_int(v: Any, low: int) -> TypeGuard[int]:
     return isinstance(v, int) and not isinstance(v, bool) and v >= low
 
 
@@ -206,7 +206,7 @@ def plot_effort(records: Iterable[dict[str, Any]], easy_below: int, hard_max: in
     if len(eff):
         lo, hi = np.log10(max(eff.min(), 1.0)), np.log10(eff.max())
         bins = np.linspace(lo, hi + 1e-9, 50)
-        ax.hist(np.log10(eff), bins=bins, color="0.6", edgecolor="0.3")
+        ax.hist(np.log10(eff), bins=bins.tolist(), color="0.6", edgecolor="0.3")
     ax.axvline(np.log10(easy_below), color="tab:blue", ls="--", label=f"E1 = {easy_below}")
     ax.axvline(np.log10(hard_max), color="tab:red", ls="--", label=f"E2 = {hard_max}")
     c = counts or {}

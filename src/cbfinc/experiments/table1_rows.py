@@ -38,7 +38,7 @@ class Trial(NamedTuple):
 
     robot: str
     difficulty: str
-    index: int
+    index: int  # type: ignore[assignment]  # shadows tuple.index: the rows' own name
     method: str
     seed: int
 

@@ -25,7 +25,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -173,7 +173,18 @@ def problem_hash(problem: Problem) -> str:
     return h.hexdigest()[:16]
 
 
-def check_models(settings: Table1Settings) -> dict[tuple[str, str], str]:
+class MethodsAndRobots(Protocol):
+    """What :func:`check_models` reads of a run's settings (a :class:`Table1Settings`, or the
+    arena's and the row re-run's pairs)."""
+
+    @property
+    def methods(self) -> Sequence[str]: ...
+
+    @property
+    def robots(self) -> Sequence[str]: ...
+
+
+def check_models(settings: MethodsAndRobots) -> dict[tuple[str, str], str]:
     """The model hashes of the run by (robot, method), for the methods that need trained
     artefacts (:func:`~cbfinc.infra.provenance.files_hash` of its shipped artefacts: each file's
     hash, joined by ``+`` when a method needs several).
@@ -215,6 +226,7 @@ def run_trial(trial: Trial, problem: Problem, robot, *, validator: str = "discre
     # the paper's success test (a node in the goal region), for comparability with its Table I
     res = plan(robot, problem.scene, problem.start, problem.goal, method=trial.method,
                seed=rng_seed, validator=validator, goal_criterion="region", artefacts=artefacts)
+    assert res.explored_nodes is not None  # a Table I method is steered (Method.in_table1)
     return {
         "format": ROW_FORMAT, "version": ROW_VERSION,
         "robot": trial.robot, "difficulty": trial.difficulty, "problem_id": problem.problem_id,

@@ -87,8 +87,9 @@ def pack_shapes(shapes: list) -> tuple[np.ndarray, ...] | None:
     every point set in one int64 array, CSR form with global indices: the neighbours of vertex
     v are ``adj[adj[v]:adj[v + 1]]``.
     """
-    parts = [shape_constants(s) for s in shapes]
-    if any(p is None for p in parts):
+    found = [shape_constants(s) for s in shapes]
+    parts = [p for p in found if p is not None]
+    if len(parts) < len(found):
         return None
     kinds = np.array([p[0] for p in parts], dtype=np.int64).reshape(-1)
     params = np.array([p[1] for p in parts], dtype=float).reshape(-1, 3)

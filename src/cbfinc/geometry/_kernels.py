@@ -284,7 +284,7 @@ if USE_NUMBA:
                     n_all += 1
         return n, n_all
 
-    NUMBA = SimpleNamespace(
+    NUMBA: SimpleNamespace | None = SimpleNamespace(
         scene_candidates=scene_candidates_numba,
         self_candidates=self_candidates_numba,
         hit_candidates=hit_candidates_numba,

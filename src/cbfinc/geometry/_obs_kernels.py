@@ -39,6 +39,8 @@ the floor point [−o_z R[2], R[2]] (the foot of the origin on z = 0, normal +z,
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -424,13 +426,13 @@ if USE_NUMBA:
     #: The ray caster of the LiDAR.
     CAST = cast_numba
     #: The padding of a cast into a fixed-size cloud.
-    PAD = pad_numba
+    PAD: Callable[..., Any] = pad_numba
     #: The per-link transform of the observations.
     TRANSFORM = transform_numba
     #: The point-to-link distances of the "nearest" selection.
-    LINK_DISTANCE = link_distance_numba
+    LINK_DISTANCE: Callable[..., Any] = link_distance_numba
     #: The chain rule of :meth:`~cbfinc.geometry.link_frames.LinkClouds.pullback`.
-    PULLBACK = pullback_numba
+    PULLBACK: Callable[..., Any] = pullback_numba
 else:  # pragma: no cover
     CAST = cast_numpy
     PAD = pad_numpy

@@ -109,6 +109,7 @@ def body_boxes(points: list[np.ndarray], frames: list[np.ndarray]) -> np.ndarray
             volume = float(np.prod(2.0 * half + 1e-9))
             if best is None or volume < best[0]:
                 best = (volume, R @ (0.5 * (hi + lo)), R, half)
+        assert best is not None  # two candidates were compared
         _, centre, R, half = best
         out[b, 0:3] = centre
         out[b, 3:12] = R.T.ravel()
@@ -254,7 +255,7 @@ if USE_NUMBA:
             ax, ay, az = axis[j, 0], axis[j, 1], axis[j, 2]
             if kind[j] == 0:
                 # then the rotation about the axis (Rodrigues): R <- R (cI + s[a]x + (1-c)aaT)
-                c, s = math.cos(x), math.sin(x)
+                c, s = math.cos(x), math.sin(x)  # type: ignore[assignment]  # c: was a loop int
                 v = 1.0 - c
                 A[0, 0], A[0, 1], A[0, 2] = (c + v * ax * ax, v * ax * ay - s * az,
                                              v * ax * az + s * ay)

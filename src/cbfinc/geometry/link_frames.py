@@ -260,7 +260,9 @@ class LinkCloudBuilder:
         self.joints = tuple(range(1, robot.model.njoints))
         # spheres covering each link's bodies (the frame origin for a link with none): link l
         # has spheres _sphere_start[l]:_sphere_start[l + 1]
-        centres, radii, starts = [], [], []
+        centres: list[np.ndarray] = []
+        radii: list[float] = []
+        starts: list[int] = []
         for j in self.joints:
             starts.append(len(centres))
             for b in robot.bodies:
@@ -278,6 +280,7 @@ class LinkCloudBuilder:
     def output_shape(self, n_slots: int) -> tuple[int, int, int]:
         """(L, M, 6) of the features for a cloud of ``n_slots`` slots."""
         k = n_slots if self.settings.selection == "all" else self.settings.points_per_link
+        assert k is not None  # points_per_link is required unless "all" (LinkCloudSettings)
         return (len(self.joints), k + int(self.floor), POINT_FEATURES)
 
     def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -300,6 +303,7 @@ class LinkCloudBuilder:
         if s.selection == "all":
             return None
         K = s.points_per_link
+        assert K is not None  # required unless "all" (LinkCloudSettings)
         L = len(self.joints)
         cand = np.flatnonzero(cloud.valid)
         if not len(cand):

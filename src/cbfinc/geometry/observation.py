@@ -20,7 +20,7 @@ from cbfinc.compiled import NotCompiled, SceneClearanceSpec, not_overridden
 from cbfinc.geometry.world import Clearance, CollisionWorld
 
 #: The kinds of observation, with the type ``observe`` returns for each.
-ObservationKind = Literal["signed_distance", "link_clouds"]
+ObservationKind = Literal["signed_distance", "link_clouds", "scene"]
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,8 @@ class ObservationSpec:
     Attributes:
         kind: ``"signed_distance"`` (a :class:`~cbfinc.geometry.world.Clearance`; the network
             input is the scalar d) or ``"link_clouds"`` (a
-            :class:`~cbfinc.geometry.link_frames.LinkClouds`).
+            :class:`~cbfinc.geometry.link_frames.LinkClouds`) or ``"scene"`` (the
+            :class:`~cbfinc.scene.Scene` at time t: :class:`SceneObservation`).
         shape: shape of the network's observation input: ``()`` for d; ``(L, M, 6)`` for link
             clouds (L links, M points per link including the floor point, [p', n']).
     """

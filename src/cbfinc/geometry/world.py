@@ -79,7 +79,7 @@ class CollisionWorld:
         self._use_kernels(_kernels.KERNELS)
         self._set_compiled_constants()
         self._P = self._checked_pose_view()
-        self._t = None
+        self._t = math.nan  # no time yet (equal to none): set_time below places the boxes
         self._memo: tuple[bytes, float | None, float] | None = None
         self._box_c = self._box_c0.copy()
         self._update_box_offsets()

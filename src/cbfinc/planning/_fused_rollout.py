@@ -126,7 +126,7 @@ if USE_NUMBA:
         @_jit
         def _now():
             """The monotonic clock from compiled code [s]."""
-            return _monotonic_ns() * 1e-9
+            return _monotonic_ns() * 1e-9  # type: ignore[call-arg]  # numba passes typingctx
     else:  # pragma: no cover - a platform without clock_gettime (Windows)
 
         @njit(cache=True)  # not nogil: object mode holds the GIL (numba warns otherwise)

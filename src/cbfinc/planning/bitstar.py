@@ -190,7 +190,8 @@ def _solve_ompl(robot: Robot, world: CollisionWorld, start: np.ndarray, goal: np
         success=found and bool(dense), path=traj, explored_nodes=None, tree_size=vertices,
         planning_time=wall, online_time=0.0, wall_time=wall, collision_checks=checks,
         stop_reason="solved" if found else reason,
-        goal_distance=float(np.linalg.norm(traj.states[-1] - q_goal)) if found else math.nan,
+        goal_distance=(float(np.linalg.norm(traj.states[-1] - q_goal)) if traj is not None
+                       else math.nan),
         goal_criterion="exact", region_reached=found, join_attempts=0, dense_valid=dense,
     )
 

@@ -442,7 +442,7 @@ def postprocess(robot: Robot, validator: MotionValidator, path: Trajectory,
     short = timed_polyline(w, robot.u_max)
     t0 = float(path.times[0])
     if len(w) == 1:  # start == goal: stay
-        traj = Trajectory([t0], w)
+        traj = Trajectory(np.array([t0]), w)
         return PostprocessResult(traj, path.length, path.duration, 0.0, 0.0, 1, accepted,
                                  "rest-to-rest", 0, validator.checks - checks0)
 
@@ -466,6 +466,7 @@ def postprocess(robot: Robot, validator: MotionValidator, path: Trajectory,
             if ratio <= 1.0:
                 break
             stretch *= ratio * (1.0 + 1e-6)
+        assert q is not None  # the loop ran (four tries)
         # the samples lie on the validated segments and every corner is a sample, so the
         # chords are pieces of those segments: free. The certified validator cannot say so
         # itself (a chord may start inside a segment at less than its 1 mm contact tolerance,

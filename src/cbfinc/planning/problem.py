@@ -262,7 +262,7 @@ def save_problem_set(ps: ProblemSet, path: str | os.PathLike[str]) -> Path:
     ``format``, ``version``, ``robot``, ``difficulty``, ``n_dof`` and ``floor`` are set here.
     A target that exists and is not a regular file is refused (:func:`cbfinc.files.atomic_output`).
     """
-    arrays = _to_arrays(ps)
+    arrays: dict[str, Any] = _to_arrays(ps)  # Any: numpy's stubs would bind a value to allow_pickle
     with files.atomic_output(path, name="problem set") as fh:
         np.savez_compressed(fh, **arrays)
     return Path(path)

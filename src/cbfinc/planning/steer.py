@@ -162,11 +162,11 @@ class Edge:
             arr = np.array(value, dtype=np.float64)  # a copy
             arr.flags.writeable = False
             object.__setattr__(edge, name, arr)
-        for name, value in (("reached", bool(reached)), ("collided", bool(collided)),
+        for name, plain in (("reached", bool(reached)), ("collided", bool(collided)),
                             ("online_time", float(online_time)), ("steps", int(steps)),
                             ("stuck", bool(stuck)), ("stalled", bool(stalled)),
                             ("breaks", breaks)):
-            object.__setattr__(edge, name, value)
+            object.__setattr__(edge, name, plain)
         return edge
 
     @property
@@ -426,6 +426,7 @@ class ControllerSteer:
         every control step runs in Python). Kept while the controller, hook, validator, world,
         robot and settings stay the same objects."""
         self._fused_loop(validator.world.robot, validator)
+        assert self._fused is not None  # _fused_loop set it
         return self._fused[1]
 
     @property

@@ -133,7 +133,9 @@ class Tree:
         index as it is added: one per segment end (``segment_nodes``) or only its last state.
         A caller that stops iterating adds no further nodes (RRT stops at a goal node).
         ``edge`` must have moved."""
-        cuts = edge.breaks if segment_nodes else (edge.breaks[-1],)
+        breaks = edge.breaks
+        assert breaks is not None  # Edge.__post_init__ fills it
+        cuts = breaks if segment_nodes else (breaks[-1],)
         parent, prev = near, 0
         for b in cuts:
             readout = (None if edge.h is None or edge.correction is None

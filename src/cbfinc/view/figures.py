@@ -74,7 +74,8 @@ def plot_path(robot: Robot, scene, states: np.ndarray, *, title: str = "",
     return fig if fig is not None else ax.figure
 
 
-def plot_clearance(times: np.ndarray, clearances: dict[str, np.ndarray], *,
+def plot_clearance(times: np.ndarray | dict[str, np.ndarray],
+                   clearances: dict[str, np.ndarray], *,
                    safe_margin: float = 0.02, title: str = "") -> plt.Figure:
     """Minimum signed distance along paths (the paper's Fig. 7 right): one curve per entry of
     ``clearances`` (label → (T,) distances [m]) against (T,) ``times`` [s] (or a dict of times

@@ -16,6 +16,7 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -187,7 +188,7 @@ def _build(robot: Robot, cell: float) -> list[LinkMesh]:
 def _save(path: Path, meshes: list[LinkMesh]) -> None:
     from cbfinc import files
 
-    arrays: dict[str, np.ndarray] = {"frames": np.array([m.frame for m in meshes])}
+    arrays: dict[str, Any] = {"frames": np.array([m.frame for m in meshes])}  # Any: savez's stubs
     for i, m in enumerate(meshes):
         arrays[f"p{i}"], arrays[f"v{i}"] = m.placement, m.vertices
         arrays[f"f{i}"], arrays[f"c{i}"] = m.faces, m.color

@@ -93,7 +93,7 @@ def write_plan_files(out_dir: Path, robot, scene, world, outcome: PlanOutcome, t
     out_dir.mkdir(parents=True, exist_ok=True)
     save_scene(scene, out_dir / "scene.json")
     traj30 = outcome.traj30
-    if traj30 is not None:
+    if traj30 is not None and outcome.clearance is not None:  # set together (finish_plan)
         from cbfinc.planning.joint_trajectory import write_joint_trajectory
         from cbfinc.view.recording import record_plan, save_recording
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -104,7 +105,7 @@ def record_plan(robot: Robot, world, traj30, *, title: str, path=None,
                      corr, tree_states, tree_parent.astype(np.int64), goal)
 
 
-def record_still(robot: Robot, world, states: np.ndarray, *, title: str) -> Recording:
+def record_still(robot: Robot, world, states: Any, *, title: str) -> Recording:
     """A recording without a plan: the given (K, n) configurations (e.g. start and goal) shown
     one after the other at 1 s intervals."""
     states = np.atleast_2d(np.asarray(states, dtype=float))
@@ -123,6 +124,7 @@ def save_recording(path: Path, rec: Recording) -> None:
     buf = io.BytesIO()
     meta = json.dumps({"format": FORMAT, "version": VERSION, "robot": rec.robot,
                        "title": rec.title})
+    arrays: dict[str, Any]  # Any: numpy's stubs would bind a value to allow_pickle
     arrays = {"meta": np.array(meta), "times": rec.times, "states": rec.states,
               "clearance": rec.clearance, "h": rec.h, "correction": rec.correction,
               "tree_states": rec.tree_states, "tree_parent": rec.tree_parent}
