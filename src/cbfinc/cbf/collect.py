@@ -31,6 +31,7 @@ import os
 import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -235,7 +236,7 @@ def _shard_path(shard_dir: Path, i: int) -> Path:
 
 
 # Per-worker robot and settings (set by _init_collect, read by _collect_one).
-_WORKER: dict[str, object] = {}
+_WORKER: dict[str, Any] = {}
 
 
 def _init_collect(robot_name: str, settings: CollectSettings) -> None:
@@ -244,7 +245,7 @@ def _init_collect(robot_name: str, settings: CollectSettings) -> None:
 
 def _collect_one(i: int) -> dict:
     """Scene ``i``'s arrays (run by a worker; the driver writes the shard)."""
-    return _collect_scene(_WORKER["robot"], i, _WORKER["settings"])  # type: ignore[arg-type]
+    return _collect_scene(_WORKER["robot"], i, _WORKER["settings"])
 
 
 def _save_shard(path: Path, arrays: dict) -> None:

@@ -307,7 +307,7 @@ class CbfDataset:
             arrays["obs_perturbed"] = self.obs_perturbed
         arrays["meta"] = np.array(json.dumps(self.meta, sort_keys=True))
         with files.atomic_output(path, name="dataset") as fh:
-            np.savez(fh, **arrays)  # type: ignore[arg-type]
+            np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy stubs: allow_pickle
         return path
 
     @classmethod

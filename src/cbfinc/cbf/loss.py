@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -116,8 +117,8 @@ def check_u_max(u_max: Sequence[float] | np.ndarray | torch.Tensor, n_dof: int) 
     return arr
 
 
-def _u_box(u_max: object, settings: CbfLossSettings, like: torch.Tensor) -> torch.Tensor:
-    arr = check_u_max(u_max, like.shape[1])  # type: ignore[arg-type]
+def _u_box(u_max: Any, settings: CbfLossSettings, like: torch.Tensor) -> torch.Tensor:
+    arr = check_u_max(u_max, like.shape[1])  # checks what it is
     return torch.as_tensor(settings.u_max_scale * arr, dtype=like.dtype)
 
 

@@ -118,7 +118,8 @@ class PointCloudCbfBarrier:
             return 0.0
         if self._last is None or self._last[0] is not obs:
             self.value_and_grad(q, obs)
-        _, h, grad, dfeat = self._last  # type: ignore[misc]
+        assert self._last is not None  # value_and_grad sets it
+        _, h, grad, dfeat = self._last
         velocity = obs.cloud.velocities
         if velocity is None:
             return self._estimated_drift(np.asarray(q, dtype=float), float(t), h, grad)

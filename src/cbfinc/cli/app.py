@@ -8,6 +8,7 @@ import os
 import sys
 import traceback
 from collections.abc import Callable, Sequence
+from typing import NoReturn
 
 from cbfinc.cli import (
     bench,
@@ -41,7 +42,7 @@ COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
 class _Parser(argparse.ArgumentParser):
     """argparse, with a usage error as one line like every other bad input (exit status 2)."""
 
-    def error(self, message: str) -> None:  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         text = _one_line(f"{message} (see '{self.prog} --help')")
         self.exit(EXIT_BAD_INPUT, f"cbfinc: error: {text}\n")
 

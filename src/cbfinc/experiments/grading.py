@@ -258,8 +258,9 @@ def grade_candidates(settings: GenerationSettings, indices: Iterable[int], base_
     settings_dict = settings.to_dict()
     records = read_checkpoint(checkpoint, settings_dict, base_seed)
     if prefix is None:
-        todo: Iterable[int] = [i for i in indices if i not in records]
-        total: int | None = len(todo)  # type: ignore[arg-type]
+        pending = [i for i in indices if i not in records]
+        todo: Iterable[int] = pending
+        total: int | None = len(pending)
     else:
         todo = (i for i in indices if i not in records)
         total = None

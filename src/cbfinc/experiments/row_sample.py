@@ -101,9 +101,9 @@ def _checker(kind: str) -> tuple[Callable[[Any, str], None], Callable, Callable]
     if kind == "table1":
         from cbfinc.experiments import table1_rows as m
     elif kind == "arena":
-        from cbfinc.experiments import arena as m  # type: ignore[no-redef]
+        from cbfinc.experiments import arena as m  # type: ignore[no-redef]  # one of three
     else:
-        from cbfinc.experiments import controller_bench as m  # type: ignore[no-redef]
+        from cbfinc.experiments import controller_bench as m  # type: ignore[no-redef]  # (same)
     return m.check_row, m.trial_key, m.row_order
 
 
