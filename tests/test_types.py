@@ -1,7 +1,7 @@
 """The type checker over src/cbfinc, as CI runs it: ``python -m mypy`` with the repository's
 [tool.mypy] settings (pyproject.toml). It is in the default suite so that CI (.ci/run runs the
-default suite) fails on a type error; a cold run takes about 40 s of CPU, a run with the
-cache in .mypy_cache about 2 s.
+default suite) fails on a type error; a cold run took 35 s here (a fresh clone, as in CI), a
+run with the cache in .mypy_cache (git-ignored) under 1 s.
 """
 
 from __future__ import annotations
