@@ -325,7 +325,7 @@ def write_csv_rows(path: PathLike, rows: Iterable[dict[str, Any]],
     return Path(path)
 
 
-def dataclass_csv(items: Iterable[Any], cls: type) -> str:
+def dataclass_csv(items: Iterable[Any], cls: type[Any]) -> str:
     """CSV text of dataclass instances of type ``cls``: a header of its fields, one line per
     item (None as an empty cell)."""
     buf = io.StringIO()

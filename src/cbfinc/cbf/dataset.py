@@ -242,7 +242,7 @@ class CbfDataset:
         pert = (
             None
             if first.obs_perturbed is None
-            else np.concatenate([p.obs_perturbed for p in parts])  # type: ignore[misc]
+            else np.concatenate([p.obs_perturbed for p in parts])
         )
         return CbfDataset(
             q=np.concatenate([p.q for p in parts]),
@@ -269,7 +269,7 @@ class CbfDataset:
             arrays["obs_perturbed"] = self.obs_perturbed
         arrays["meta"] = np.array(json.dumps(self.meta, sort_keys=True))
         with files.atomic_output(path, name="dataset") as fh:
-            np.savez(fh, **arrays)  # type: ignore[arg-type]
+            np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy stubs: allow_pickle
         return path
 
     @classmethod

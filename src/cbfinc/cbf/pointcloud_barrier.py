@@ -102,9 +102,10 @@ class PointCloudCbfBarrier:
         if self.lie_mode == "exact":
             grad = dq + obs.pullback(dfeat)
         else:
-            step = self.fd_step
+            step, links = self.fd_step, self.links
+            assert links is not None  # lie_mode "numeric" requires it (__init__)
             Q = np.asarray(q, dtype=float) + step * np.eye(len(dq))
-            feats = np.stack([self.links.build(qi, obs.cloud).features for qi in Q])
+            feats = np.stack([links.build(qi, obs.cloud).features for qi in Q])
             grad = (self.model.value_batch(Q, feats) - h) / step
         self._last = (obs, h, grad, dfeat)
         return h, grad
@@ -117,7 +118,8 @@ class PointCloudCbfBarrier:
             return 0.0
         if self._last is None or self._last[0] is not obs:
             self.value_and_grad(q, obs)
-        _, h, grad, dfeat = self._last  # type: ignore[misc]
+        assert self._last is not None  # value_and_grad sets it
+        _, h, grad, dfeat = self._last
         velocity = obs.cloud.velocities
         if velocity is None:
             return self._estimated_drift(np.asarray(q, dtype=float), float(t), h, grad)

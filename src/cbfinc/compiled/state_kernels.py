@@ -107,6 +107,7 @@ def body_boxes(points: list[np.ndarray], frames: list[np.ndarray]) -> np.ndarray
             volume = float(np.prod(2.0 * half + 1e-9))
             if best is None or volume < best[0]:
                 best = (volume, R @ (0.5 * (hi + lo)), R, half)
+        assert best is not None  # two candidates were compared
         _, centre, R, half = best
         out[b, 0:3] = centre
         out[b, 3:12] = R.T.ravel()

@@ -163,6 +163,7 @@ def grade_candidate(robot, settings: GenerationSettings, index: int, base_seed: 
         "goal": None if goal is None else goal.tolist(), "scene": scene_to_dict(scene),
     }
     if failure is None:
+        assert start is not None and goal is not None  # no failure: both were drawn
         bs = dataclasses.replace(settings.bitstar, seed=seed % (2**31 - 2))
         res = solve_bitstar(robot, world, start, goal, bs)
         rec.update(checks=res.collision_checks, stopped_by=res.stop_reason,
@@ -257,8 +258,9 @@ def grade_candidates(settings: GenerationSettings, indices: Iterable[int], base_
     settings_dict = settings.to_dict()
     records = read_checkpoint(checkpoint, settings_dict, base_seed)
     if prefix is None:
-        todo: Iterable[int] = [i for i in indices if i not in records]
-        total: int | None = len(todo)  # type: ignore[arg-type]
+        pending = [i for i in indices if i not in records]
+        todo: Iterable[int] = pending
+        total: int | None = len(pending)
     else:
         todo = (i for i in indices if i not in records)
         total = None

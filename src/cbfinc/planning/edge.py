@@ -120,11 +120,11 @@ class Edge:
             arr = np.array(value, dtype=np.float64)  # a copy
             arr.flags.writeable = False
             object.__setattr__(edge, name, arr)
-        for name, value in (("reached", bool(reached)), ("collided", bool(collided)),
+        for name, plain in (("reached", bool(reached)), ("collided", bool(collided)),
                             ("online_time", float(online_time)), ("steps", int(steps)),
                             ("stuck", bool(stuck)), ("stalled", bool(stalled)),
                             ("breaks", breaks)):
-            object.__setattr__(edge, name, value)
+            object.__setattr__(edge, name, plain)
         return edge
 
     @property

@@ -191,7 +191,7 @@ def _written_ok(validator: MotionValidator, robot: Robot, q: np.ndarray) -> bool
     if validator.path_valid(q) != len(q) - 1:
         return False
     # see shortcuts._segment_ok: a discrete validator is backed by the dense re-check
-    return (validator.settings.method == "certified"
+    return (validator.settings.check == "certified"
             or dense_recheck(validator.world, q, step=DENSE_STEP))
 
 
@@ -271,7 +271,7 @@ def postprocess(robot: Robot, validator: MotionValidator, path: Trajectory,
     short = timed_polyline(w, robot.u_max)
     t0 = float(path.times[0])
     if len(w) == 1:  # start == goal: stay
-        traj = Trajectory([t0], w)
+        traj = Trajectory(np.array([t0]), w)
         return PostprocessResult(traj, path.length, path.duration, 0.0, 0.0, 1, accepted,
                                  "rest-to-rest", 0, validator.checks - checks0)
 

@@ -53,7 +53,7 @@ def _segment_ok(validator: MotionValidator, a: np.ndarray, b: np.ndarray) -> boo
     """
     if _probe_blocked(validator, a, b) or not validator.segment_valid(a, b):
         return False
-    return (validator.settings.method == "certified"
+    return (validator.settings.check == "certified"
             or dense_recheck(validator.world, np.stack([a, b]), step=DENSE_STEP))
 
 

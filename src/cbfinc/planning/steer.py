@@ -288,6 +288,7 @@ class ControllerSteer:
         every control step runs in Python). Kept while the controller, hook, validator, world,
         robot and settings stay the same objects."""
         self._fused_loop(validator.world.robot, validator)
+        assert self._fused is not None  # _fused_loop set it
         return self._fused[1]
 
     @property
