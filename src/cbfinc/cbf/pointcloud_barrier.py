@@ -86,6 +86,11 @@ class PointCloudCbfBarrier:
         # (t, q, h) of the previous lie_f call, for the estimated drift of a LiDAR cloud
         self._previous: tuple[float, np.ndarray, float] | None = None
 
+    def reset(self) -> None:
+        """Forget the previous calls (a new roll-out: the estimated drift starts at 0)."""
+        self._last = None
+        self._previous = None
+
     def _check(self, obs: Any) -> LinkClouds:
         if not isinstance(obs, LinkClouds):
             raise InvalidInputError(f"obs: must be a LinkClouds, got {type(obs).__name__}")

@@ -104,18 +104,10 @@ if USE_NUMBA:
         return s
 
     @_jit
-    def cbf_qp_step(q, d, d_grad, goal, weights, weights_t, biases, dims, w_out, b_out, gain, u_max,
-                    alpha, penalty, u, u_nom):
-        """One filter step; fills (n,) ``u`` and ``u_nom``; returns (status, h, slack, λ).
+    def _state_barrier(q, d, d_grad, weights, weights_t, biases, dims, w_out, b_out, a):
+        """h of the packed MLP at [q, d]; fills (n,) ``a`` = dh/dq = ∂h/∂q + ∂h/∂d·∂d/∂q.
 
-        Args: q (n,) [rad], d [m] and d_grad (n,) [m/rad] (the observed clearance), goal (n,)
-        [rad], the packed MLP (:class:`~cbfinc.compiled.StateMlpSpec`), gain (n, n) LQR gain
-        [1/s], u_max (n,) [rad/s], α [1/s], slack price p.
-
-        Returns:
-            (status, h, slack r, λ, active): status :data:`OK`, or :data:`BAD_BARRIER` /
-            :data:`BAD_NOMINAL` when h, its gradient or the nominal command is not finite (the
-            caller then raises the NumPy path's error); active: λ > 0 and u != u_nom.
+        Returns (finite, h): finite is False when h or its gradient is not finite.
         """
         n = q.shape[0]
         L = dims.shape[0]
@@ -164,15 +156,57 @@ if USE_NUMBA:
                         nxt[c] += gr * weights[layer, r, c]
             for c in range(cols):
                 g[c] = nxt[c]
-        a = np.empty(n)
         for i in range(n):
             a[i] = g[i] + g[n] * d_grad[i]
-        # the constraint a·u + b <= r, b = α h (no L_f h: a static barrier)
         check = h + 0.0
         for i in range(n):
             check += a[i]
-        if not math.isfinite(check):
+        return math.isfinite(check), h
+
+    @_jit
+    def _relaxed_qp(u_nom, a, b, u_max, penalty, u):
+        """The exact one-constraint QP (qp_solver.solve_cbf_qp_unchecked) on a finite (n,)
+        ``u_nom``; fills (n,) ``u``. Returns (slack, λ, changed): changed is u != u_nom (λ > 0
+        can leave u unchanged when the joints it uses are saturated)."""
+        _clip_step(u_nom, a, 0.0, u_max, u)
+        g0 = _dot(a, u) + b
+        if g0 <= 0.0:
+            return 0.0, 0.0, False
+        lam = _root_walk(u_nom, a, u_max, g0, penalty)
+        slack = 0.0
+        if lam < 0.0:
+            lam = penalty
+            _clip_step(u_nom, a, penalty, u_max, u)
+            slack = max(_dot(a, u) + b, 0.0)
+        else:
+            _clip_step(u_nom, a, lam, u_max, u)
+        changed = False
+        for i in range(u.shape[0]):
+            if u[i] != u_nom[i]:
+                changed = True
+        return slack, lam, changed
+
+    @_jit
+    def cbf_qp_step(q, d, d_grad, goal, weights, weights_t, biases, dims, w_out, b_out, gain, u_max,
+                    alpha, penalty, u, u_nom):
+        """One filter step; fills (n,) ``u`` and ``u_nom``; returns (status, h, slack, λ).
+
+        Args: q (n,) [rad], d [m] and d_grad (n,) [m/rad] (the observed clearance), goal (n,)
+        [rad], the packed MLP (:class:`~cbfinc.compiled.StateMlpSpec`), gain (n, n) LQR gain
+        [1/s], u_max (n,) [rad/s], α [1/s], slack price p.
+
+        Returns:
+            (status, h, slack r, λ, active): status :data:`OK`, or :data:`BAD_BARRIER` /
+            :data:`BAD_NOMINAL` when h, its gradient or the nominal command is not finite (the
+            caller then raises the NumPy path's error); active: λ > 0 and u != u_nom.
+        """
+        n = q.shape[0]
+        a = np.empty(n)
+        finite, h = _state_barrier(q, d, d_grad, weights, weights_t, biases, dims, w_out,
+                                   b_out, a)
+        if not finite:
             return BAD_BARRIER, h, 0.0, 0.0, False
+        # the constraint a·u + b <= r, b = α h (no L_f h: a static barrier)
         b = 0.0 + alpha * h
         # the saturated LQR
         dd = 0.0
@@ -184,27 +218,28 @@ if USE_NUMBA:
             dd += u_nom[i] * u_nom[i]
         if not math.isfinite(dd):
             return BAD_NOMINAL, h, 0.0, 0.0, False
-        # the exact QP (qp_solver.solve_cbf_qp_unchecked)
-        _clip_step(u_nom, a, 0.0, u_max, u)
-        g0 = _dot(a, u) + b
-        if g0 <= 0.0:
-            return OK, h, 0.0, 0.0, False
-        lam = _root_walk(u_nom, a, u_max, g0, penalty)
-        slack = 0.0
-        if lam < 0.0:
-            lam = penalty
-            _clip_step(u_nom, a, penalty, u_max, u)
-            slack = max(_dot(a, u) + b, 0.0)
-        else:
-            _clip_step(u_nom, a, lam, u_max, u)
-        # as CbfQpFilter: λ > 0 can leave u unchanged when the joints it uses are saturated
-        changed = False
-        for i in range(n):
-            if u[i] != u_nom[i]:
-                changed = True
+        slack, lam, changed = _relaxed_qp(u_nom, a, b, u_max, penalty, u)
+        return OK, h, slack, lam, changed
+
+    @_jit
+    def cbf_filter_step(q, d, d_grad, u_nom, weights, weights_t, biases, dims, w_out, b_out,
+                        u_max, alpha, penalty, u):
+        """:func:`cbf_qp_step` on a given finite (n,) nominal command ``u_nom`` [rad/s] (the
+        public safety filter's: any nominal); fills (n,) ``u``.
+
+        Returns:
+            (status, h, slack, λ, active) as :func:`cbf_qp_step` (never :data:`BAD_NOMINAL`:
+            the caller checks ``u_nom``).
+        """
+        a = np.empty(q.shape[0])
+        finite, h = _state_barrier(q, d, d_grad, weights, weights_t, biases, dims, w_out,
+                                   b_out, a)
+        if not finite:
+            return BAD_BARRIER, h, 0.0, 0.0, False
+        slack, lam, changed = _relaxed_qp(u_nom, a, 0.0 + alpha * h, u_max, penalty, u)
         return OK, h, slack, lam, changed
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
-    cbf_qp_step = None
+    cbf_qp_step = cbf_filter_step = None
 
 
 class FusedStateCbfStep:

@@ -1,8 +1,10 @@
-"""The CBF-QP safety filter: any nominal command, minimally changed to meet the CBF condition.
+"""The CBF-QP controller: a nominal command, minimally changed to meet the CBF condition.
 
-Each control step evaluates the barrier, forms :class:`~cbfinc.control.cbf_constraint.
-CbfConstraint` and solves the relaxed QP exactly (control/qp_solver.py). :class:`CbfQpSettings`
-is the one place α and the slack price are set, for this filter and for the reject controller.
+Each control step asks the nominal for its command and filters it with
+:class:`~cbfinc.control.safety_filter.QpSafetyCore` (the barrier, the
+:class:`~cbfinc.control.cbf_constraint.CbfConstraint` and the exact relaxed QP of
+control/qp_solver.py), the one CBF-QP filter of cbfinc. :class:`CbfQpSettings` is the one place
+α and the slack price are set, for this filter and for the reject controller.
 """
 
 from __future__ import annotations
@@ -19,9 +21,8 @@ from cbfinc.compiled import CbfQpSpec, LqrSpec, NotCompiled, StateMlpSpec, not_o
 from cbfinc.control import _cbf_qp_kernel
 from cbfinc.control._cbf_qp_kernel import OK, FusedStateCbfStep
 from cbfinc.control.barrier import Barrier
-from cbfinc.control.cbf_constraint import CbfConstraint
 from cbfinc.control.controller import ControlStep, Nominal, control_step
-from cbfinc.control.qp_solver import solve_cbf_qp_unchecked
+from cbfinc.control.safety_filter import QpSafetyCore
 from cbfinc.errors import InvalidInputError
 
 
@@ -95,7 +96,9 @@ class CbfQpFilter:
         self._n = self._u_max.shape[0]
         # Resolved once: getattr per step would cost ~0.1 µs for nothing.
         self._lie_f = getattr(barrier, "lie_f", None)
-        self._neg_u_max = -self._u_max
+        # the filter itself, on the nominal's command (its own kernel is the fused one below)
+        self._core = QpSafetyCore(barrier, self._u_max, self.settings.alpha,
+                                  self.settings.penalty, compiled=False)
         # the learned state CBF over the LQR: one compiled kernel per step (same operations,
         # round-off apart; see control/_cbf_qp_kernel.py); None: the NumPy path below
         self._parts = self._compiled_parts()
@@ -184,29 +187,14 @@ class CbfQpFilter:
             # a non-finite barrier or nominal: the NumPy path below raises its error
 
         t0 = time.perf_counter()
-        h_raw, grad_raw = self.barrier.value_and_grad(q_arr, obs)
-        lie_f = 0.0 if self._lie_f is None else float(self._lie_f(q_arr, obs, time_s))
-        t1 = time.perf_counter()
         u_nom = self.nominal.command(q_arr, goal)
-        t2 = time.perf_counter()
-
-        # the unchecked solver needs a finite float64 (n,) nominal command
+        t1 = time.perf_counter()
+        # the core needs a finite float64 (n,) nominal command
         if (type(u_nom) is not np.ndarray or u_nom.dtype != np.float64 or u_nom.shape != (n,)
                 or not math.isfinite(float(u_nom @ u_nom))):
             u_nom = array(u_nom, "nominal command", 1, n)
-        con = CbfConstraint.of(h_raw, grad_raw, lie_f, self.settings.alpha, n)
-        t3 = time.perf_counter()
-        sol = solve_cbf_qp_unchecked(u_nom, con.a, con.b, self._u_max, self._neg_u_max,
-                                     self.settings.penalty)
-        t4 = time.perf_counter()
+        out = self._core.apply(q_arr, u_nom, obs, time_s)
         return ControlStep(
-            u=sol.u,
-            u_nominal=u_nom,
-            h=con.h,
-            slack=sol.slack,
-            # λ = 0 returns clip(u_nom), the nominal itself when it is inside the box (the LQR
-            # clips its output); λ > 0 can still leave u unchanged when every joint the
-            # constraint uses is saturated.
-            active=sol.active and bool(np.any(sol.u != u_nom)),
-            timings={"barrier": t1 - t0, "nominal": t2 - t1, "qp": t4 - t3},
+            u=out.u, u_nominal=u_nom, h=out.h, slack=out.slack, active=out.active,
+            timings={"barrier": out.barrier_time, "nominal": t1 - t0, "qp": out.qp_time},
         )

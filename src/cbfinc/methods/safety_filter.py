@@ -1,0 +1,490 @@
+"""``cbfinc.SafetyFilter``: the learned CBF-QP as a safety filter of any nominal command.
+
+A robot, a learned barrier and :class:`SafetyFilterSettings`; then, at every control step,
+
+    u, record = sf.filter(q, u_nominal, observation, t)
+
+returns the command closest to ``u_nominal`` that meets the CBF condition (relaxed by a priced
+slack where the box makes it unattainable) and a :class:`FilterRecord` of what happened. It is
+:class:`~cbfinc.control.safety_filter.QpSafetyCore`, the filter the planner's steer and
+``cbfinc bench controller`` run, with the checks of the user's side around it.
+
+Barriers (``barrier=``): ``"state"`` (the robot's shipped sCBF-INF: h(q, d) on the exact
+signed distance d and ∂d/∂q), ``"pointcloud"`` (the shipped oCBF-INF: h(q, cloud) on the
+points the arm sees), or the path of a checkpoint of either kind (``cbfinc train``); a loaded
+checkpoint (:class:`~cbfinc.cbf.checkpoint.LoadedCbf`) or a state model in NumPy form is taken
+as it is. A checkpoint of another robot (name, joints or limits) is refused.
+
+Observations (units: metres, seconds; world frame = the robot's base frame, in which the
+forward kinematics of q are computed):
+
+==============  =========================================================================
+barrier         ``observation``
+==============  =========================================================================
+state           the scene, a :class:`~cbfinc.scene.Scene` (boxes placed at time t), or a
+                :class:`~cbfinc.geometry.CollisionWorld` of the filter's robot
+pointcloud      a :class:`CloudObservation`: (N, 3) points and outward normals in the
+                ``"world"`` frame, optional (N,) ``valid`` mask (LiDAR padding) and (N, 3)
+                point velocities [m/s]; its ``frame`` is checked, so a cloud in a sensor or
+                link frame is refused rather than silently misread
+==============  =========================================================================
+
+:meth:`SafetyFilter.sensor` simulates the observation of a scene (the full cloud or the two arm
+LiDARs of the paper) for tests, demos and benchmarks.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from cbfinc import _checks
+from cbfinc.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from cbfinc.control.controller import ControlStep, Nominal
+    from cbfinc.geometry.link_frames import PointCloud
+    from cbfinc.robots.robot import Robot
+
+#: Names of the shipped barriers (``SafetyFilter(barrier=...)``) and their registry artefacts.
+SHIPPED_BARRIERS = {"state": "scbf_model", "pointcloud": "ocbf_model"}
+#: The frame a :class:`CloudObservation` must be in.
+WORLD_FRAME = "world"
+#: Simulated observations of :meth:`SafetyFilter.sensor`.
+SENSORS = ("full", "lidar")
+
+
+@dataclass(frozen=True)
+class SafetyFilterSettings:
+    """What the filter enforces.
+
+    Attributes:
+        alpha: class-K gain α > 0 in L_f h + L_g h·u + α h <= 0 [1/s] (default 1.0, the
+            learned steers' value chosen on tuning sets; the paper's is 0.1).
+        slack_weight: price p > 0 of the slack r of the relaxed condition (default 5000).
+        u_max: (n,) joint speed bounds [rad/s] of the command box; None: the robot's.
+        velocity_term: point-cloud barrier only: add ∂h/∂t of moving obstacles to the
+            condition, exact from the cloud's point velocities where it has them, else
+            estimated from the previous call (:mod:`cbfinc.cbf.pointcloud_barrier`). Off by
+            default: the estimate lowered the safe episodes of Fig. 6 (docs/results.md); give
+            the cloud its ``velocities`` and turn it on where they are known.
+    """
+
+    alpha: float = 1.0
+    slack_weight: float = 5000.0
+    u_max: tuple[float, ...] | None = None
+    velocity_term: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "alpha", _checks.positive(self.alpha, "alpha"))
+        object.__setattr__(self, "slack_weight",
+                           _checks.positive(self.slack_weight, "slack_weight"))
+        if self.u_max is not None:
+            object.__setattr__(self, "u_max",
+                               tuple(float(x) for x in _checks.bounds(self.u_max, "u_max")))
+        if not isinstance(self.velocity_term, bool):
+            raise InvalidInputError(f"velocity_term: must be true or false, got "
+                                    f"{self.velocity_term!r}")
+
+
+@dataclass(frozen=True)
+class FilterRecord:
+    """What one :meth:`SafetyFilter.filter` call did.
+
+    Attributes:
+        h: barrier value at (q, observation) (h < 0 safe, h > 0 predicted unsafe).
+        lie_f: ∂h/∂t, the drift of moving obstacles in the condition [1/s] (0: none).
+        active: the filter changed the command (u != u_nominal).
+        slack: relaxation r >= 0 of the condition (> 0: unattainable inside the box).
+        correction: ‖u − u_nominal‖₂ [rad/s].
+        status: the QP's outcome, ``"nominal"`` (the condition did not bind; u is u_nominal
+            clipped to the box), ``"corrected"`` (it bound and was met exactly) or
+            ``"relaxed"`` (met up to the slack).
+        u_nominal: (n,) the nominal command as given [rad/s].
+        time: wall time of the call [s].
+    """
+
+    h: float
+    lie_f: float
+    active: bool
+    slack: float
+    correction: float
+    status: str
+    u_nominal: np.ndarray
+    time: float
+
+
+def _float_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape`` (None: any size); floats only."""
+    arr = value if isinstance(value, np.ndarray) else np.asarray(value)
+    if arr.dtype.kind != "f":
+        raise InvalidInputError(f"{name}: must be floating-point numbers, got dtype "
+                                f"{arr.dtype.name}")
+    if arr.ndim != len(shape) or any(w is not None and s != w
+                                     for s, w in zip(arr.shape, shape, strict=False)):
+        want = "(" + ", ".join("N" if w is None else str(w) for w in shape) + ")"
+        raise InvalidInputError(f"{name}: must have shape {want}, got shape {arr.shape}")
+    arr = np.asarray(arr, dtype=np.float64)
+    if not np.isfinite(arr).all():
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise InvalidInputError(f"{name}: must be finite, got {bad} non-finite entries")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class CloudObservation:
+    """A point cloud for the point-cloud barrier, with the frame it is expressed in.
+
+    Attributes:
+        points: (N, 3) surface points [m] (float).
+        normals: (N, 3) outward unit normals of the surface at the points (float).
+        valid: (N,) bool, True where a slot holds a real point (False: LiDAR padding, a copy
+            of a real point or a far sentinel); None: every slot is real.
+        velocities: (N, 3) world velocity of each point [m/s]; None: unknown (a LiDAR) or a
+            static scene.
+        frame: the frame of points, normals and velocities; the filter accepts only
+            ``"world"`` (the robot's base frame).
+        floor: the scene has the floor z = 0 (each link then also sees its nearest floor
+            point, as the model was trained).
+
+    Raises:
+        InvalidInputError: a wrong shape or dtype, a non-finite value, N = 0, or a frame that
+            is not a non-empty string.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    valid: np.ndarray | None = None
+    velocities: np.ndarray | None = None
+    frame: str = WORLD_FRAME
+    floor: bool = True
+
+    def __post_init__(self) -> None:
+        pts = _float_array(self.points, "observation.points", (None, 3))
+        if not len(pts):
+            raise InvalidInputError("observation.points: must hold at least one point, got 0")
+        n = len(pts)
+        nrm = _float_array(self.normals, "observation.normals", (n, 3))
+        valid = self.valid
+        if valid is not None:
+            valid = np.asarray(valid)
+            if valid.dtype != np.bool_ or valid.shape != (n,):
+                raise InvalidInputError(f"observation.valid: must be a ({n},) bool array, got "
+                                        f"{valid.dtype.name} of shape {valid.shape}")
+        vel = (None if self.velocities is None
+               else _float_array(self.velocities, "observation.velocities", (n, 3)))
+        if not isinstance(self.frame, str) or not self.frame:
+            raise InvalidInputError(f"observation.frame: must be a frame name, got "
+                                    f"{self.frame!r}")
+        if not isinstance(self.floor, bool):
+            raise InvalidInputError(f"observation.floor: must be true or false, got "
+                                    f"{self.floor!r}")
+        for name, value in (("points", pts), ("normals", nrm), ("valid", valid),
+                            ("velocities", vel)):
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_point_cloud(cls, cloud: PointCloud, *, floor: bool = True,
+                         frame: str = WORLD_FRAME) -> CloudObservation:
+        """The observation of a world-frame :class:`~cbfinc.geometry.link_frames.PointCloud`
+        (what the simulated full cloud and LiDARs of :mod:`cbfinc.geometry` produce)."""
+        return cls(cloud.points, cloud.normals, None if bool(np.all(cloud.valid))
+                   else cloud.valid, cloud.velocities, frame, floor)
+
+    def point_cloud(self) -> PointCloud:
+        """The geometry layer's :class:`~cbfinc.geometry.link_frames.PointCloud` of it."""
+        from cbfinc.geometry.link_frames import PointCloud
+
+        n = len(self.points)
+        valid = np.ones(n, dtype=bool) if self.valid is None else self.valid
+        return PointCloud(points=self.points, normals=self.normals, valid=valid,
+                          obstacle=np.zeros(n, dtype=np.int64), velocities=self.velocities)
+
+
+class _Sensor:
+    """A simulated observation of a scene: ``observe(q, t)`` returns what the filter takes."""
+
+    def __init__(self, kind: str, model: Any) -> None:
+        self.kind = kind
+        self.model = model
+        self.floor = bool(model.scene.floor)
+
+    def observe(self, q: np.ndarray, t: float = 0.0) -> CloudObservation:
+        """The world cloud at (n,) ``q`` [rad] and time ``t`` [s]."""
+        cloud = self.model.cloud(t) if self.kind == "full" else self.model.cloud(q, t)
+        return CloudObservation.from_point_cloud(cloud, floor=self.floor)
+
+
+class _WorldSensor:
+    """The state barrier's observation: the world itself (the filter computes d and ∂d/∂q)."""
+
+    def __init__(self, world: Any) -> None:
+        self.world = world
+
+    def observe(self, q: np.ndarray, t: float = 0.0) -> Any:
+        return self.world
+
+
+class SafetyFilter:
+    """A learned CBF-QP safety filter for one robot (module docstring).
+
+    Args:
+        robot: a robot name (``"panda"``, ``"magician"``) or a :class:`~cbfinc.robots.Robot`.
+        barrier: ``"state"``, ``"pointcloud"`` (the robot's shipped models), the path of a
+            checkpoint, a :class:`~cbfinc.cbf.checkpoint.LoadedCbf`, or a state model in NumPy
+            form (:class:`~cbfinc.cbf.numpy_mlp.NumpyStateCbf`).
+        settings: α, the slack price, the box, the velocity term.
+
+    Raises:
+        InvalidInputError: an unknown robot or barrier name, a checkpoint of another robot, bad
+            settings.
+        FileFormatError: a checkpoint that cannot be read.
+    """
+
+    def __init__(self, robot: str | Robot, barrier: Any = "state",
+                 settings: SafetyFilterSettings | None = None) -> None:
+        from cbfinc.control.safety_filter import QpSafetyCore
+        from cbfinc.robots import load_robot
+        from cbfinc.robots.robot import Robot
+
+        if isinstance(robot, str):
+            robot = load_robot(robot)
+        elif not isinstance(robot, Robot):
+            raise InvalidInputError(f"robot: must be a robot name or a Robot, got "
+                                    f"{type(robot).__name__}")
+        if settings is None:
+            settings = SafetyFilterSettings()
+        elif not isinstance(settings, SafetyFilterSettings):
+            raise InvalidInputError(f"settings: must be a SafetyFilterSettings, got "
+                                    f"{type(settings).__name__}")
+        self.robot = robot
+        self.settings = settings
+        self.n = robot.n_dof
+        u_max = robot.u_max if settings.u_max is None else np.array(settings.u_max)
+        if u_max.shape != (self.n,):
+            raise InvalidInputError(f"settings.u_max: robot '{robot.name}' needs {self.n} "
+                                    f"bounds, got {u_max.shape[0]}")
+        self.kind, self._inputs, model = self._load(barrier)
+        if self.kind == "state":
+            from cbfinc.cbf.barrier import StateCbfBarrier
+
+            self.barrier = StateCbfBarrier(model)
+        else:
+            self.barrier = self._inputs.barrier(model, None,
+                                                velocity_term=settings.velocity_term)
+        self._core = QpSafetyCore(self.barrier, u_max, settings.alpha, settings.slack_weight)
+        self._builders: dict[bool, Any] = {}  # the link-cloud builder per floor flag
+        self._world: Any = None  # the last (scene, CollisionWorld) of the state barrier
+
+    # ------------------------------------------------------------------ construction
+    def _load(self, barrier: Any) -> tuple[str, Any, Any]:
+        """(kind, inputs, NumPy model) of the ``barrier`` argument."""
+        from cbfinc.cbf.checkpoint import LoadedCbf, load_checkpoint
+        from cbfinc.cbf.inputs import CloudInputs, StateInputs
+        from cbfinc.cbf.numpy_mlp import NumpyStateCbf
+
+        robot = self.robot
+        if isinstance(barrier, str) and barrier in SHIPPED_BARRIERS:
+            from cbfinc.methods.profiles import get_profile
+
+            path = get_profile(robot).model_path(SHIPPED_BARRIERS[barrier])
+            if not path.is_file():
+                raise InvalidInputError(f"barrier: robot '{robot.name}' has no shipped "
+                                        f"{barrier} model ({path})")
+            barrier = path
+        elif isinstance(barrier, str) and not barrier.endswith(".pt"):
+            raise InvalidInputError(f"barrier: must be one of {', '.join(SHIPPED_BARRIERS)} or "
+                                    f"a checkpoint path (.pt), got {barrier!r}")
+        if isinstance(barrier, str | os.PathLike):
+            barrier = load_checkpoint(Path(barrier), robot=robot)
+        if isinstance(barrier, NumpyStateCbf):
+            if barrier.n_dof != self.n:
+                raise InvalidInputError(f"barrier: the model has {barrier.n_dof} joints but "
+                                        f"robot '{robot.name}' has {self.n}")
+            return "state", StateInputs(), barrier
+        if not isinstance(barrier, LoadedCbf):
+            raise InvalidInputError(f"barrier: must be a name, a checkpoint path, a LoadedCbf "
+                                    f"or a NumpyStateCbf, got {type(barrier).__name__}")
+        model = barrier.numpy_model
+        if model.n_dof != self.n or barrier.meta.get("robot") != robot.name:
+            raise InvalidInputError(f"barrier: the model is of robot "
+                                    f"'{barrier.meta.get('robot')}' ({model.n_dof} joints), "
+                                    f"the filter's robot is '{robot.name}' ({self.n})")
+        kind = "state" if isinstance(barrier.inputs, StateInputs) else "pointcloud"
+        assert kind == "state" or isinstance(barrier.inputs, CloudInputs)
+        return kind, barrier.inputs, model
+
+    # ------------------------------------------------------------------ observations
+    def sensor(self, scene_or_world: Any, observation: str = "full") -> Any:
+        """A simulated observation of a scene for this filter: ``observe(q, t)`` returns the
+        world (state barrier) or a :class:`CloudObservation` (point-cloud barrier: the full
+        cloud of the model's N surface points, ``observation="full"``, or the two arm LiDARs,
+        ``"lidar"``)."""
+        from cbfinc.geometry.world import CollisionWorld
+        from cbfinc.scene import Scene
+
+        world = scene_or_world
+        if isinstance(world, Scene):
+            world = CollisionWorld(self.robot, world)
+        elif not isinstance(world, CollisionWorld):
+            raise InvalidInputError(f"scene_or_world: must be a Scene or a CollisionWorld, got "
+                                    f"{type(world).__name__}")
+        if self.kind == "state":
+            return _WorldSensor(world)
+        _checks.choice(observation, "observation", SENSORS)
+        return _Sensor(observation, self._inputs.observation(self.robot, world,
+                                                             kind=observation))
+
+    def _state_observation(self, observation: Any, q: np.ndarray, t: float) -> Any:
+        from cbfinc.geometry.world import CollisionWorld
+        from cbfinc.scene import Scene
+
+        if isinstance(observation, CollisionWorld):
+            if observation.robot is not self.robot and observation.robot.name != self.robot.name:
+                raise InvalidInputError(f"observation: a CollisionWorld of robot "
+                                        f"'{observation.robot.name}', the filter's robot is "
+                                        f"'{self.robot.name}'")
+            world = observation
+        elif isinstance(observation, Scene):
+            cached = self._world
+            if cached is None or cached[0] is not observation:
+                cached = self._world = (observation, CollisionWorld(self.robot, observation))
+            world = cached[1]
+        else:
+            hint = (" (a point cloud needs barrier='pointcloud')"
+                    if isinstance(observation, CloudObservation) else "")
+            raise InvalidInputError(f"observation: the state barrier needs the scene (a Scene) "
+                                    f"or a CollisionWorld, got {type(observation).__name__}"
+                                    f"{hint}")
+        return world.clearance(q, t)
+
+    def _cloud_observation(self, observation: Any, q: np.ndarray) -> Any:
+        if not isinstance(observation, CloudObservation):
+            raise InvalidInputError(f"observation: the point-cloud barrier needs a "
+                                    f"CloudObservation (world-frame points and normals), got "
+                                    f"{type(observation).__name__}")
+        if observation.frame != WORLD_FRAME:
+            raise InvalidInputError(f"observation.frame: the cloud must be in the "
+                                    f"'{WORLD_FRAME}' frame (the robot's base frame), got "
+                                    f"{observation.frame!r}; transform it first")
+        builder = self._builders.get(observation.floor)
+        if builder is None:
+            from cbfinc.geometry.link_frames import LinkCloudBuilder
+
+            builder = self._builders[observation.floor] = LinkCloudBuilder(
+                self.robot, self._inputs.link_settings(), floor=observation.floor,
+                rng=np.random.default_rng(0))
+        return builder.build(q, observation.point_cloud())
+
+    # ------------------------------------------------------------------ the filter
+    def filter(self, q: Any, u_nominal: Any, observation: Any, t: float = 0.0
+               ) -> tuple[np.ndarray, FilterRecord]:
+        """The safe command at (n,) ``q`` [rad] for the (n,) nominal command [rad/s].
+
+        Args:
+            q: joint angles [rad], (n,) real numbers.
+            u_nominal: the command to filter [rad/s], (n,) real numbers (clipped to the box
+                when the condition does not bind).
+            observation: what the barrier needs (module docstring).
+            t: time [s] (moving obstacles; the LiDAR's velocity estimate differences
+                consecutive calls: call :meth:`reset` when a new episode starts).
+
+        Returns:
+            (u, record): the (n,) command [rad/s] inside the box, and the :class:`FilterRecord`.
+
+        Raises:
+            InvalidInputError: a wrong shape, dtype or a non-finite value, an observation of
+                the wrong kind, frame or robot.
+        """
+        t0 = time.perf_counter()
+        n = self.n
+        q_arr = self.robot.check_configuration(q)
+        if not (type(u_nominal) is np.ndarray and u_nominal.dtype == np.float64
+                and u_nominal.shape == (n,) and math.isfinite(float(u_nominal @ u_nominal))):
+            u_nominal = _checks.vector(u_nominal, "u_nominal", n)
+        t_s = _checks.real(t, "t", " [s]")
+        obs = (self._state_observation(observation, q_arr, t_s) if self.kind == "state"
+               else self._cloud_observation(observation, q_arr))
+        out = self._core.apply(q_arr, u_nominal, obs, t_s)
+        diff = out.u - u_nominal
+        return out.u, FilterRecord(out.h, out.lie_f, out.active, out.slack,
+                                   float(math.sqrt(diff @ diff)), out.status,
+                                   u_nominal, time.perf_counter() - t0)
+
+    def reset(self) -> None:
+        """Forget the previous call (the LiDAR's velocity estimate starts again)."""
+        reset = getattr(self.barrier, "reset", None)
+        if reset is not None:
+            reset()
+
+    def controller(self, nominal: Nominal) -> FilteredController:
+        """A :class:`~cbfinc.control.controller.Controller` (``step(q, obs, q_goal, t)``) that
+        filters ``nominal``'s command: what ``cbfinc bench controller`` rolls out."""
+        return FilteredController(self, nominal)
+
+
+class FilteredController:
+    """``nominal.command(q, q_goal)`` through a :class:`SafetyFilter`, as a
+    :class:`~cbfinc.control.controller.Controller` (the observation is the filter's)."""
+
+    def __init__(self, safety_filter: SafetyFilter, nominal: Nominal) -> None:
+        from cbfinc.control.controller import Nominal
+
+        if not isinstance(nominal, Nominal):
+            raise InvalidInputError(f"nominal: must provide u_max and command(q, q_goal), got "
+                                    f"{type(nominal).__name__}")
+        self.filter = safety_filter
+        self.nominal = nominal
+
+    def step(self, q: np.ndarray, obs: Any, q_goal: np.ndarray, t: float = 0.0) -> ControlStep:
+        """The filtered nominal command at (n,) ``q`` toward (n,) ``q_goal`` [rad]."""
+        from cbfinc.control.controller import control_step
+
+        u_nom = self.nominal.command(q, q_goal)
+        u, rec = self.filter.filter(q, u_nom, obs, t)
+        return control_step(u, u_nom, rec.h, rec.slack, rec.active,
+                            {"barrier": rec.time, "nominal": 0.0, "qp": 0.0})
+
+
+def method_filter(method: str, robot: Robot, *, artefacts: Any = None, settings: Any = None
+                  ) -> tuple[SafetyFilter, Nominal, str] | None:
+    """The stand-alone controller of a learned-CBF method as (filter, nominal LQR, sensor kind):
+    ``scbf-rrt``-like methods (the sCBF steer) and ``ocbf-rrt``-like ones (the oCBF steer with
+    the exact Lie derivative); None for any other method (its controller is not a CBF-QP
+    filter of a learned barrier, or needs the observation model: ``lie_mode="numeric"``).
+
+    Args:
+        method: a registered method name.
+        robot: the robot.
+        artefacts: the method's loaded artefacts (None: the shipped ones).
+        settings: the method's settings object (None: its defaults for ``robot``).
+    """
+    from cbfinc.control.lqr import LqrController
+    from cbfinc.methods.ocbf import OCBF_MODEL, OCBF_STEER
+    from cbfinc.methods.registry import get_method, load_artefacts
+    from cbfinc.methods.scbf import SCBF_MODEL, SCBF_STEER
+
+    m = get_method(method)
+    if m.kind != "rrt-steer" or m.steer not in (SCBF_STEER, OCBF_STEER):
+        return None
+    m.check_settings(settings)
+    cfg = m.settings_for(robot.name, settings)
+    if m.steer is OCBF_STEER and cfg.lie_mode != "exact":
+        return None
+    if artefacts is None:
+        artefacts = load_artefacts(m, robot)
+    cbf = cfg.cbf
+    if m.steer is SCBF_STEER:
+        sf = SafetyFilter(robot, artefacts[SCBF_MODEL.name],
+                          SafetyFilterSettings(alpha=cbf.alpha, slack_weight=cbf.penalty))
+        return sf, LqrController(robot.u_max, saturation=cfg.saturation), "state"
+    sf = SafetyFilter(robot, artefacts[OCBF_MODEL.name],
+                      SafetyFilterSettings(alpha=cbf.alpha, slack_weight=cbf.penalty,
+                                           velocity_term=cfg.velocity_term))
+    return sf, LqrController(robot.u_max), cfg.observation
