@@ -100,7 +100,8 @@ class FilterRecord:
     Attributes:
         h: barrier value at (q, observation) (h < 0 safe, h > 0 predicted unsafe).
         lie_f: ∂h/∂t, the drift of moving obstacles in the condition [1/s] (0: none).
-        active: the filter changed the command (u != u_nominal).
+        active: the barrier's condition changed the command (clipping u_nominal to the
+            box alone is not counted; ``correction`` includes it).
         slack: relaxation r >= 0 of the condition (> 0: unattainable inside the box).
         correction: ‖u − u_nominal‖₂ [rad/s].
         status: the QP's outcome, ``"nominal"`` (the condition did not bind; u is u_nominal
