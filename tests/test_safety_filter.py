@@ -241,3 +241,23 @@ def test_the_example_runs():
                   out.stdout)
     assert m, out.stdout
     assert float(m.group(1)) > 0.0 and int(m.group(2)) > 0
+
+
+def test_demo_controller_writes_the_replay_of_the_filter(tmp_path, capsys):
+    """``cbfinc demo --controller``: the bare LQR collides with a moving box, the filtered one
+    does not; both replays and the summary are written."""
+    import json
+
+    from cbfinc import cli
+
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--controller", "--robot", "magician", "--out-dir",
+                     str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["lqr_replay.html", "replay.html",
+                                                     "summary.json"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["lqr"]["collided"] and not summary["filtered"]["collided"]
+    assert summary["filtered"]["active_fraction"] > 0.0
+    page = (out / "replay.html").read_text()
+    assert "through the safety filter" in page and '"vel":[0.03' in page.replace(" ", "")
+    assert "safety filter" in capsys.readouterr().out

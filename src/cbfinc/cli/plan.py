@@ -309,9 +309,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     _check_seed(args.seed)
     args.scene = args.start = args.goal = None
-    out = Path(args.out_dir)
+    out = Path(args.out_dir or ("out/demo-controller" if args.controller else "out/demo"))
     prepare_out_dir(out)
     with locked_outputs(out):
+        if args.controller:
+            from cbfinc.cli.demo_controller import run_demo_controller
+
+            return run_demo_controller(args, out)
         return _demo_into(args, out)
 
 
@@ -415,4 +419,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     de = sub.add_parser("demo", help="plan a shipped problem with RRT and sCBF-INC-RRT")
     add_problem_args(de)
-    de.set_defaults(func=_cmd_demo, problem="hard:0", out_dir="out/demo")
+    de.add_argument("--controller", action="store_true",
+                    help="instead: the safety filter alone (no planner) keeping the LQR off "
+                         "moving boxes, with replay.html (default out: out/demo-controller)")
+    de.set_defaults(func=_cmd_demo, problem="hard:0", out_dir=None)
