@@ -18,7 +18,7 @@ stage in the same pass so that load swings hit all of them alike:
 * ``state_filter``: the state barrier on the scene for comparison (exact clearance + MLP + QP,
   one compiled kernel).
 
-Writes one CSV row per stage (wall median, p90, mean and the thread's CPU-time median in µs:
+Writes one CSV row per stage (wall median, p90, mean and the thread's CPU-time median and p90 in µs:
 on a shared machine the wall p90 holds the waits for a core; calls; the ratio of the wall
 median to ``lqr_step``'s; git revision; load average) and prints them.
 """
@@ -106,6 +106,7 @@ def main() -> None:
                      "p90_us": round(float(np.percentile(a, 90)), 1),
                      "mean_us": round(float(a.mean()), 1),
                      "cpu_median_us": round(float(np.median(cpu[stage])) * 1e6, 1),
+                     "cpu_p90_us": round(float(np.percentile(cpu[stage], 90)) * 1e6, 1),
                      "calls": len(a),
                      "ratio_to_lqr": round(float(np.median(a)) / (ref * 1e6), 1),
                      "robot": "panda", "git_rev": rev, "load_avg": round(load, 2)})
