@@ -233,7 +233,7 @@ class _WorldSensor:
 
 
 class SafetyFilter:
-    """A learned CBF-QP safety filter for one robot (module docstring).
+    """A learned CBF-QP safety filter of one robot: the safe command closest to any nominal one.
 
     Args:
         robot: a robot name (``"panda"``, ``"magician"``) or a :class:`~cbfinc.robots.Robot`.
