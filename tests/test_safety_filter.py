@@ -261,3 +261,51 @@ def test_demo_controller_writes_the_replay_of_the_filter(tmp_path, capsys):
     page = (out / "replay.html").read_text()
     assert "through the safety filter" in page and '"vel":[0.03' in page.replace(" ", "")
     assert "safety filter" in capsys.readouterr().out
+
+
+def test_state_velocity_term_is_the_time_derivative_of_h(panda, scene):
+    """∂h/∂d·ḋ with ḋ = −n·v: equal to the change of h(q, d(q, t)) over a short time at fixed q
+    (the closest pair does not switch over it)."""
+    sf = cbfinc.SafetyFilter(panda, "state", cbfinc.SafetyFilterSettings(velocity_term=True))
+    world = CollisionWorld(panda, scene)
+    model = sf.barrier.model
+    rng = np.random.default_rng(3)
+    checked = 0
+    for q in panda.sample_uniform(rng, 40):
+        c0, c1 = world.clearance(q, 1.0), world.clearance(q, 1.0 + 1e-5)
+        if c0.obstacle != 0 or c1.obstacle != 0 or c0.distance < 0:
+            continue  # the moving box must be the closest obstacle at both times
+        _, rec = sf.filter(q, np.zeros(7), scene, 1.0)
+        h0 = model.value_and_grad(q, c0.distance, c0.grad_q)[0]
+        h1 = model.value_and_grad(q, c1.distance, c1.grad_q)[0]
+        assert rec.lie_f == pytest.approx((h1 - h0) / 1e-5, rel=1e-3, abs=1e-6)
+        checked += 1
+    assert checked >= 3
+
+
+def test_distance_condition_holds_over_the_control_period(panda, scene):
+    """With distance_margin the command meets ∂d/∂q·u + ḋ >= −γ_d (d − m)/Δt (no slack)."""
+    cfg = cbfinc.SafetyFilterSettings(velocity_term=True, distance_margin=0.02,
+                                      distance_gamma=0.5)
+    sf = cbfinc.SafetyFilter(panda, "state", cfg)
+    world = CollisionWorld(panda, scene)
+    lqr = LqrController(panda.u_max)
+    rng = np.random.default_rng(4)
+    bound = 0
+    for q in panda.sample_uniform(rng, 60):
+        c = world.clearance(q, 0.5)
+        if c.distance < 0 or c.is_self:
+            continue
+        u, rec = sf.filter(q, lqr.command(q, GOAL), scene, 0.5)
+        d_dot = 0.0 if c.obstacle < 0 else -float(c.normal @ scene.boxes[c.obstacle].velocity)
+        lhs = float(c.grad_q @ u) + d_dot
+        rhs = -cfg.distance_gamma * (c.distance - 0.02) / cfg.control_dt
+        if rec.slack == 0.0:
+            assert lhs >= rhs - 1e-9
+        bound += lhs <= rhs + 1e-9
+    assert bound >= 1  # the condition bound somewhere: it was tested, not idle
+    with pytest.raises(InvalidInputError, match="distance_margin: the exact distance "
+                                                "condition needs the state barrier"):
+        cbfinc.SafetyFilter(panda, "pointcloud", cfg)
+    with pytest.raises(InvalidInputError, match="distance_gamma: must be in"):
+        cbfinc.SafetyFilterSettings(distance_gamma=0.0)

@@ -17,7 +17,6 @@ fused step, which adds the LQR in front).
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any, NamedTuple
 
@@ -161,11 +160,31 @@ class QpSafetyCore:
                              _status(sol.slack, sol.multiplier), t1 - t0, t2 - t1)
 
 
-def finite_command(u: Any, name: str, n: int) -> np.ndarray:
-    """``u`` as a finite float64 (n,) command, else one :class:`InvalidInputError` line."""
-    if (type(u) is np.ndarray and u.dtype == np.float64 and u.shape == (n,)
-            and math.isfinite(float(u @ u))):
-        return u
-    from cbfinc._checks import vector
+    def apply_then(self, q: np.ndarray, u_nom: np.ndarray, obs: Any, t: float,
+                   row: np.ndarray, rhs: float) -> FilterOutcome:
+        """:meth:`apply`, then its command projected onto a second condition ``row·u <= rhs``
+        [1/s] by the same exact QP (relaxed at the same price): the second condition has the
+        last word (the safety net of ``SafetyFilterSettings.distance_margin``); the first
+        holds where the projection leaves it.
 
-    return vector(u, name, n)
+        Args:
+            row: (n,) the condition's row [1/rad]; rhs: its right-hand side [1/s].
+
+        Returns:
+            The outcome: ``slack`` the larger of the two, ``multiplier`` the second's when it
+            bound, else the first's.
+        """
+        first = self.apply(q, u_nom, obs, t)
+        t0 = time.perf_counter()
+        row = np.ascontiguousarray(row, dtype=np.float64)
+        sol = solve_cbf_qp_unchecked(first.u, row, -float(rhs), self._u_max, self._neg_u_max,
+                                     self.penalty)
+        t1 = time.perf_counter()
+        if not sol.active:
+            return first
+        clipped = np.minimum(np.maximum(u_nom, self._neg_u_max), self._u_max)
+        slack = max(first.slack, sol.slack)
+        return FilterOutcome(sol.u, first.h, first.lie_f, slack, sol.multiplier,
+                             bool(np.any(sol.u != clipped)),
+                             STATUS_RELAXED if slack > 0.0 else STATUS_CORRECTED,
+                             first.barrier_time, first.qp_time + (t1 - t0))

@@ -212,7 +212,8 @@ def run_trial(trial: ControllerTrial, problem: ControllerProblem, robot, protoco
     variant = get_variant(trial.variant)
     world = CollisionWorld(robot, problem.scene_at(trial.setting))
     controller, observation = trial_controller(variant.method, robot, world,
-                                               artefacts=artefacts, settings=variant.settings())
+                                               artefacts=artefacts, settings=variant.settings(),
+                                               filter_tweak=variant.filter_tweak)
     rng_seed = [int(trial.seed), int(trial.index)]
     rng = np.random.default_rng(rng_seed)
     start = perturbed_start(world, problem.start, protocol, rng)

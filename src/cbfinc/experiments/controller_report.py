@@ -42,6 +42,7 @@ BOOTSTRAP_SEED = 0
 COMPARISONS: tuple[tuple[str, str], ...] = (
     ("scbf", "lqr"), ("hcbf", "lqr"), ("ocbf-full", "lqr"), ("ocbf-full", "scbf"),
     ("ocbf-lidar", "lqr"), ("ocbf-lidar", "ocbf-lidar-novel"), ("ocbf-lidar-novel", "lqr"),
+    ("scbf-vel", "scbf"), ("scbf-safe", "scbf"), ("ocbf-full", "ocbf-full-novel"),
 )
 #: What the paper says of Fig. 6 in its text (the figure itself gives no numbers we can read).
 PAPER_FIG6_TEXT = (

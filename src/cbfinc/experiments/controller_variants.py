@@ -33,6 +33,9 @@ class ControllerVariant:
         make_settings: ``() -> settings object`` of the method (None: the method's defaults).
         scene_settings: the Fig. 6 settings it is run in (``"static"``, ``"moving"``).
         note: what it observes, for the report.
+        filter_tweak: for a learned-CBF method, changes its
+            :class:`~cbfinc.methods.safety_filter.SafetyFilterSettings` (None: the method's
+            filter as it is).
     """
 
     name: str
@@ -41,6 +44,7 @@ class ControllerVariant:
     make_settings: Callable[[], Any] | None = None
     scene_settings: tuple[str, ...] = SCENE_SETTINGS
     note: str = ""
+    filter_tweak: Callable[[Any], Any] | None = None
 
     def unavailable_reason(self) -> str | None:
         """Why this build cannot run the variant (one line), or None if it can."""
@@ -76,12 +80,38 @@ def _ocbf_settings(observation: str, velocity_term: bool) -> Callable[[], Any]:
     return make
 
 
+def _tweak(**changes: Any) -> Callable[[Any], Any]:
+    """``settings -> dataclasses.replace(settings, **changes)`` for a filter variant."""
+
+    def tweak(settings: Any) -> Any:
+        from dataclasses import replace
+
+        return replace(settings, **changes)
+
+    return tweak
+
+
+#: The exact-distance condition of ``scbf-safe``: margin [m] and γ_d, chosen on the controller
+#: tuning problems 20-39 (base seed 1; benchmarks/tune_filter.py; docs/results.md, "A safer
+#: filter"), with the exact look-ahead over the control period.
+SAFE_MARGIN, SAFE_GAMMA = 0.05, 0.5
+
 #: Every variant, in the order tables list them.
 VARIANTS: tuple[ControllerVariant, ...] = (
     ControllerVariant("lqr", "rrt", "LQR (no filter)",
                       note="the nominal LQR alone; observes nothing"),
     ControllerVariant("scbf", "scbf-rrt", "sCBF-INC",
                       note="LQR + learned sCBF-QP on the exact clearance d(q, t)"),
+    ControllerVariant("scbf-vel", "scbf-rrt", "sCBF-INC (exact vel.)",
+                      scene_settings=("moving",), filter_tweak=_tweak(velocity_term=True),
+                      note="as scbf with the drift ∂h/∂d·ḋ of the closest box's exact "
+                           "velocity (moving scenes only: in a static scene it is zero)"),
+    ControllerVariant("scbf-safe", "scbf-rrt", "sCBF-INC (safe)",
+                      filter_tweak=_tweak(velocity_term=True, distance_margin=SAFE_MARGIN,
+                                          distance_gamma=SAFE_GAMMA, lookahead=True),
+                      note="scbf-vel plus the exact signed distance as a second condition "
+                           "over the control period (linearised), and the command checked "
+                           "exactly at the sim states it leads to (shortened where unsafe)"),
     ControllerVariant("hcbf", "hcbf-rrt", "hCBF",
                       note="LQR + hand-crafted CBF-QP on the exact scene (Panda only)"),
     # --- oCBF-INC: the variants of Fig. 6 (they need the shipped oCBF model) --------------
@@ -89,6 +119,9 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       _ocbf_settings("full", True),
                       note="LQR + learned oCBF-QP on 1024 surface points; moving boxes: with the "
                            "exact velocity term from the points' velocities"),
+    ControllerVariant("ocbf-full-novel", OCBF_METHOD, "oCBF-INC (full, no vel.)",
+                      _ocbf_settings("full", False), scene_settings=("moving",),
+                      note="as ocbf-full without the velocity term (moving scenes only)"),
     ControllerVariant("ocbf-lidar", OCBF_METHOD, "oCBF-INC (LiDAR)",
                       _ocbf_settings("lidar", True),
                       note="LQR + learned oCBF-QP on two arm LiDARs; moving boxes: with the "

@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -69,17 +70,38 @@ class SafetyFilterSettings:
             learned steers' value chosen on tuning sets; the paper's is 0.1).
         slack_weight: price p > 0 of the slack r of the relaxed condition (default 5000).
         u_max: (n,) joint speed bounds [rad/s] of the command box; None: the robot's.
-        velocity_term: point-cloud barrier only: add ∂h/∂t of moving obstacles to the
-            condition, exact from the cloud's point velocities where it has them, else
-            estimated from the previous call (:mod:`cbfinc.cbf.pointcloud_barrier`). Off by
-            default: the estimate lowered the safe episodes of Fig. 6 (docs/results.md); give
-            the cloud its ``velocities`` and turn it on where they are known.
+        velocity_term: add ∂h/∂t of moving obstacles to the condition. State barrier: exact,
+            ∂h/∂d · ḋ with ḋ = −n·v the closest box's velocity v along the clearance normal
+            n. Point-cloud barrier: exact from the cloud's point velocities where it has them,
+            else estimated from the previous call (:mod:`cbfinc.cbf.pointcloud_barrier`). Off
+            by default: the estimate lowered the safe episodes of Fig. 6 (docs/results.md).
+        distance_margin: state barrier only: None (the paper's filter), or a margin m [m] for
+            a second condition on the exact signed distance over the control period,
+            d(q + Δt·u, t + Δt) >= m + (1 − γ_d)(d − m), linearised in u through ∂d/∂q (and
+            ḋ of a moving box): ∂d/∂q·u + ḋ >= −γ_d (d − m)/Δt. The learned filter's command
+            is projected onto it by the same exact QP (it has the last word).
+        distance_gamma: γ_d ∈ (0, 1] of that condition (1: the margin may be reached in one
+            control period).
+        control_dt: the control period Δt [s] of that condition (1/30, the roll-outs').
+        lookahead: with ``distance_margin``: check the command exactly over the control
+            period, the world's signed distance and self-collision at the ``sim_substeps``
+            states q + (i/k)·Δt·u (times t + iΔt/k) that the zero-order hold visits; where one
+            is closer than ``lookahead_margin`` or self-collides, the step is halved (up to
+            5 times, then the candidate with the largest clearance is kept, 0 included).
+        lookahead_margin: the clearance [m] the look-ahead requires.
+        sim_substeps: k, the states checked per control period (4: the 120 Hz simulation).
     """
 
     alpha: float = 1.0
     slack_weight: float = 5000.0
     u_max: tuple[float, ...] | None = None
     velocity_term: bool = False
+    distance_margin: float | None = None
+    distance_gamma: float = 1.0
+    control_dt: float = 1.0 / 30.0
+    lookahead: bool = False
+    lookahead_margin: float = 0.005
+    sim_substeps: int = 4
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "alpha", _checks.positive(self.alpha, "alpha"))
@@ -91,6 +113,21 @@ class SafetyFilterSettings:
         if not isinstance(self.velocity_term, bool):
             raise InvalidInputError(f"velocity_term: must be true or false, got "
                                     f"{self.velocity_term!r}")
+        if self.distance_margin is not None:
+            object.__setattr__(self, "distance_margin",
+                               _checks.nonnegative(self.distance_margin, "distance_margin"))
+        object.__setattr__(self, "distance_gamma", _checks.in_range(
+            self.distance_gamma, "distance_gamma", 0.0, 1.0, low_open=True))
+        object.__setattr__(self, "control_dt", _checks.positive(self.control_dt, "control_dt"))
+        if not isinstance(self.lookahead, bool):
+            raise InvalidInputError(f"lookahead: must be true or false, got {self.lookahead!r}")
+        if self.lookahead and self.distance_margin is None:
+            raise InvalidInputError("lookahead: needs distance_margin (the state barrier's "
+                                    "exact distance condition)")
+        object.__setattr__(self, "lookahead_margin",
+                           _checks.nonnegative(self.lookahead_margin, "lookahead_margin"))
+        object.__setattr__(self, "sim_substeps",
+                           _checks.count(self.sim_substeps, "sim_substeps", maximum=100))
 
 
 @dataclass(frozen=True)
@@ -208,6 +245,38 @@ class CloudObservation:
                           obstacle=np.zeros(n, dtype=np.int64), velocities=self.velocities)
 
 
+class _MovingClearance:
+    """The state barrier's observation with the rate of the distance: ``distance`` [m],
+    ``grad_q`` (n,) [m/rad] and ``d_dot`` [m/s] (−n·v of the closest box; 0 for the floor)."""
+
+    __slots__ = ("distance", "grad_q", "d_dot")
+
+    def __init__(self, distance: float, grad_q: np.ndarray, d_dot: float) -> None:
+        self.distance, self.grad_q, self.d_dot = distance, grad_q, d_dot
+
+
+class _DriftStateBarrier:
+    """The state barrier with the exact drift of moving boxes, L_f h = ∂h/∂d · ḋ."""
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        n = model.n_dof
+        self._zeros = np.zeros(n)
+        self._e0 = np.zeros(n)
+        self._e0[0] = 1.0
+
+    def value_and_grad(self, q: np.ndarray, obs: _MovingClearance) -> tuple[float, np.ndarray]:
+        return self.model.value_and_grad(q, obs.distance, obs.grad_q)
+
+    def lie_f(self, q: np.ndarray, obs: _MovingClearance, t: float) -> float:
+        if obs.d_dot == 0.0:
+            return 0.0
+        # ∂h/∂d from two passes: dh/dq with ∂d/∂q = e_0 minus dh/dq with ∂d/∂q = 0, entry 0
+        _, g0 = self.model.value_and_grad(q, obs.distance, self._zeros)
+        _, g1 = self.model.value_and_grad(q, obs.distance, self._e0)
+        return float(g1[0] - g0[0]) * obs.d_dot
+
+
 class _Sensor:
     """A simulated observation of a scene: ``observe(q, t)`` returns what the filter takes."""
 
@@ -272,16 +341,22 @@ class SafetyFilter:
             raise InvalidInputError(f"settings.u_max: robot '{robot.name}' needs {self.n} "
                                     f"bounds, got {u_max.shape[0]}")
         self.kind, self._inputs, model = self._load(barrier)
-        if self.kind == "state":
+        if self.kind == "state" and settings.velocity_term:
+            self.barrier: Any = _DriftStateBarrier(model)
+        elif self.kind == "state":
             from cbfinc.cbf.barrier import StateCbfBarrier
 
             self.barrier = StateCbfBarrier(model)
+        elif settings.distance_margin is not None:
+            raise InvalidInputError("settings.distance_margin: the exact distance condition "
+                                    "needs the state barrier (barrier='state')")
         else:
             self.barrier = self._inputs.barrier(model, None,
                                                 velocity_term=settings.velocity_term)
         self._core = QpSafetyCore(self.barrier, u_max, settings.alpha, settings.slack_weight)
         self._builders: dict[bool, Any] = {}  # the link-cloud builder per floor flag
         self._world: Any = None  # the last (scene, CollisionWorld) of the state barrier
+        self._last_world: Any = None  # the world of the last state call (the look-ahead's)
 
     # ------------------------------------------------------------------ construction
     def _load(self, barrier: Any) -> tuple[str, Any, Any]:
@@ -363,7 +438,16 @@ class SafetyFilter:
             raise InvalidInputError(f"observation: the state barrier needs the scene (a Scene) "
                                     f"or a CollisionWorld, got {type(observation).__name__}"
                                     f"{hint}")
-        return world.clearance(q, t)
+        self._last_world = world
+        c = world.clearance(q, t)
+        s = self.settings
+        if not (s.velocity_term or s.distance_margin is not None):
+            return c
+        d_dot = 0.0
+        if c.obstacle >= 0 and not c.is_self:
+            # the box moves its witness point: d changes at −n·v (n points toward the robot)
+            d_dot = -float(c.normal @ world.scene.boxes[c.obstacle].velocity)
+        return _MovingClearance(c.distance, c.grad_q, d_dot)
 
     def _cloud_observation(self, observation: Any, q: np.ndarray) -> Any:
         if not isinstance(observation, CloudObservation):
@@ -412,11 +496,60 @@ class SafetyFilter:
         t_s = _checks.real(t, "t", " [s]")
         obs = (self._state_observation(observation, q_arr, t_s) if self.kind == "state"
                else self._cloud_observation(observation, q_arr))
-        out = self._core.apply(q_arr, u_nominal, obs, t_s)
+        margin = self.settings.distance_margin
+        if margin is None:
+            out = self._core.apply(q_arr, u_nominal, obs, t_s)
+        else:
+            # −∂d/∂q·u <= γ_d (d − m)/Δt + ḋ (settings)
+            s = self.settings
+            rhs = s.distance_gamma * (obs.distance - margin) / s.control_dt + obs.d_dot
+            out = self._core.apply_then(q_arr, u_nominal, obs, t_s, -obs.grad_q, rhs)
+            if s.lookahead:
+                out = self._looked_ahead(q_arr, out, obs, t_s)
         diff = out.u - u_nominal
         return out.u, FilterRecord(out.h, out.lie_f, out.active, out.slack,
                                    float(math.sqrt(diff @ diff)), out.status,
                                    u_nominal, time.perf_counter() - t0)
+
+    def _looked_ahead(self, q: np.ndarray, out: Any, obs: Any, t: float) -> Any:
+        """``out`` with its command shortened until the exact look-ahead passes (settings)."""
+        s, world = self.settings, self._last_world
+        k, dt = s.sim_substeps, s.control_dt
+        lower, upper = self.robot.lower, self.robot.upper
+
+        def clearance(u: np.ndarray) -> float:
+            """The smallest clearance over the period (−1 for a self-collision), stopping
+            at the first state below the margin."""
+            worst = math.inf
+            for i in range(1, k + 1):
+                qi = np.clip(q + (i / k) * dt * u, lower, upper)
+                d = -1.0 if world.in_self_collision(qi) else world.distance(qi, t + i * dt / k)
+                worst = min(worst, d)
+                if worst < s.lookahead_margin:
+                    break
+            return worst
+
+        # the command, then shorter ones, standing still, and (a box may come at a standing
+        # arm) the steepest ascent of the distance at full speed
+        grad = obs.grad_q
+        peak = float(np.max(np.abs(grad) / self._core.u_max))
+        candidates = [out.u * (0.5 ** j) for j in range(6)] + [np.zeros(self.n)]
+        if peak > 0.0:
+            candidates.append(grad / peak)
+        best_u, best_d = out.u, -math.inf
+        for j, u in enumerate(candidates):
+            d = clearance(u)
+            if d >= s.lookahead_margin:
+                if j == 0:
+                    return out
+                best_u = u
+                break
+            if d > best_d:
+                best_u, best_d = u, d
+        if best_u is out.u:
+            return out
+        return out._replace(u=best_u, active=True,
+                            status=out.status if out.status != "nominal" else "corrected")
 
     def reset(self) -> None:
         """Forget the previous call (the LiDAR's velocity estimate starts again)."""
@@ -453,7 +586,8 @@ class FilteredController:
                             {"barrier": rec.time, "nominal": 0.0, "qp": 0.0})
 
 
-def method_filter(method: str, robot: Robot, *, artefacts: Any = None, settings: Any = None
+def method_filter(method: str, robot: Robot, *, artefacts: Any = None, settings: Any = None,
+                  tweak: Callable[[SafetyFilterSettings], SafetyFilterSettings] | None = None
                   ) -> tuple[SafetyFilter, Nominal, str] | None:
     """The stand-alone controller of a learned-CBF method as (filter, nominal LQR, sensor kind):
     ``scbf-rrt``-like methods (the sCBF steer) and ``ocbf-rrt``-like ones (the oCBF steer with
@@ -465,6 +599,8 @@ def method_filter(method: str, robot: Robot, *, artefacts: Any = None, settings:
         robot: the robot.
         artefacts: the method's loaded artefacts (None: the shipped ones).
         settings: the method's settings object (None: its defaults for ``robot``).
+        tweak: changes the filter's settings (from the method's α, slack price and velocity
+            term) into a variant's, e.g. ``lambda s: replace(s, distance_margin=0.02)``.
     """
     from cbfinc.control.lqr import LqrController
     from cbfinc.methods.ocbf import OCBF_MODEL, OCBF_STEER
@@ -481,11 +617,13 @@ def method_filter(method: str, robot: Robot, *, artefacts: Any = None, settings:
     if artefacts is None:
         artefacts = load_artefacts(m, robot)
     cbf = cfg.cbf
-    if m.steer is SCBF_STEER:
-        sf = SafetyFilter(robot, artefacts[SCBF_MODEL.name],
-                          SafetyFilterSettings(alpha=cbf.alpha, slack_weight=cbf.penalty))
+    state = m.steer is SCBF_STEER
+    base = SafetyFilterSettings(alpha=cbf.alpha, slack_weight=cbf.penalty,
+                                velocity_term=False if state else cfg.velocity_term)
+    if tweak is not None:
+        base = tweak(base)
+    if state:
+        sf = SafetyFilter(robot, artefacts[SCBF_MODEL.name], base)
         return sf, LqrController(robot.u_max, saturation=cfg.saturation), "state"
-    sf = SafetyFilter(robot, artefacts[OCBF_MODEL.name],
-                      SafetyFilterSettings(alpha=cbf.alpha, slack_weight=cbf.penalty,
-                                           velocity_term=cfg.velocity_term))
+    sf = SafetyFilter(robot, artefacts[OCBF_MODEL.name], base)
     return sf, LqrController(robot.u_max), cfg.observation
