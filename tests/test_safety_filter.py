@@ -309,3 +309,24 @@ def test_distance_condition_holds_over_the_control_period(panda, scene):
         cbfinc.SafetyFilter(panda, "pointcloud", cfg)
     with pytest.raises(InvalidInputError, match="distance_gamma: must be in"):
         cbfinc.SafetyFilterSettings(distance_gamma=0.0)
+
+
+def test_safe_variant_keeps_the_moving_tuning_episode_safe():
+    """``scbf-safe`` (exact distance condition + look-ahead) on the tuning episode of the
+    moving-scene test above: safe, and its look-ahead settings are checked."""
+    from cbfinc.experiments.controller_variants import get_variant
+
+    robot = load_robot("magician")
+    problem = draw_problem(robot, ControllerProblemSettings("magician", base_seed=1), 2)
+    world = CollisionWorld(robot, problem.scene_at("moving"))
+    variant = get_variant("scbf-safe")
+    controller, observation = trial_controller(variant.method, robot, world,
+                                               filter_tweak=variant.filter_tweak)
+    assert controller.filter.settings.lookahead
+    ep = run_episode(world, controller, observation, problem.start, problem.goal,
+                     EpisodeProtocol(start_noise=0.0, horizon=300))
+    assert not ep.collided and ep.min_clearance > 0.0
+    with pytest.raises(InvalidInputError, match="lookahead: needs distance_margin"):
+        cbfinc.SafetyFilterSettings(lookahead=True)
+    with pytest.raises(InvalidInputError, match="filter_tweak: method rrt has no safety"):
+        trial_controller("rrt", robot, world, filter_tweak=variant.filter_tweak)
