@@ -392,9 +392,12 @@ class SafetyFilter:
             raise InvalidInputError(f"barrier: the model is of robot "
                                     f"'{barrier.meta.get('robot')}' ({model.n_dof} joints), "
                                     f"the filter's robot is '{robot.name}' ({self.n})")
-        kind = "state" if isinstance(barrier.inputs, StateInputs) else "pointcloud"
-        assert kind == "state" or isinstance(barrier.inputs, CloudInputs)
-        return kind, barrier.inputs, model
+        if isinstance(barrier.inputs, StateInputs):
+            return "state", barrier.inputs, model
+        if not isinstance(barrier.inputs, CloudInputs):
+            raise InvalidInputError(f"barrier: a checkpoint of unknown kind "
+                                    f"{type(barrier.inputs).__name__}")
+        return "pointcloud", barrier.inputs, model
 
     # ------------------------------------------------------------------ observations
     def sensor(self, scene_or_world: Any, observation: str = "full") -> Any:
