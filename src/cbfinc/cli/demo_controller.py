@@ -3,9 +3,11 @@
 No planner: the nominal LQR drives the arm from a start straight toward a goal while the boxes
 move, once alone and once through :class:`cbfinc.SafetyFilter` (the shipped state barrier).
 The problem is one of a controller *tuning* set (``ControllerProblemSettings(base_seed=1)``;
-the shipped Fig. 6 test set is ``base_seed=0``), chosen per robot as one where the bare LQR
-runs into a moving box. Written into the output folder: ``replay.html`` (the filtered run, with
-h and |u − u_nom| per frame), ``lqr_replay.html`` (the bare LQR) and ``summary.json``.
+the shipped Fig. 6 test set is ``base_seed=0``), chosen per robot among the first 40 as one
+where the bare LQR runs into a moving box and the filtered one does not (a showcase: on most
+problems the two differ less, see docs/results.md). Written into the output folder:
+``replay.html`` (the filtered run, with h and |u − u_nom| per frame), ``lqr_replay.html`` (the
+bare LQR) and ``summary.json``.
 """
 
 from __future__ import annotations
