@@ -16,6 +16,7 @@ from cbfinc.cli import (
     imitation,
     plan,
     problems,
+    robot,
     train,
     train_rl,
     view,
@@ -34,7 +35,7 @@ from cbfinc.errors import CbfincError
 #: returning the exit status). ``plan.register`` adds ``plan`` and ``demo``.
 COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     collect.register, train.register, train_rl.register, plan.register, view.register,
-    problems.register, bench.register, imitation.register, docs.register,
+    problems.register, bench.register, imitation.register, robot.register, docs.register,
 )
 
 
