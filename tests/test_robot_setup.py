@@ -166,6 +166,53 @@ def test_meshes_are_copied_and_the_references_rewritten(tmp_path):
     Robot.from_urdf(tmp_path / "m" / "robot.urdf", tmp_path / "m" / "robot.srdf")
 
 
+def _only_pairs_checked(urdf: Path, links: list[str], keep: list[tuple[str, str]],
+                        tmp_path: Path) -> Robot:
+    """The robot of ``urdf`` with every link pair disabled but ``keep``."""
+    lines = [f'<disable_collisions link1="{a}" link2="{b}"/>'
+             for i, a in enumerate(links) for b in links[i + 1:]
+             if (a, b) not in keep and (b, a) not in keep]
+    srdf = tmp_path / "only.srdf"
+    srdf.write_text(f'<robot name="x">{"".join(lines)}</robot>')
+    return Robot.from_urdf(urdf, srdf)
+
+
+@pytest.mark.parametrize("robot_file", ["chain", "ur5"])
+def test_the_planners_collision_check_agrees_with_the_matrix(robot_file, chain_urdf, tmp_path):
+    """Over the same samples, CollisionWorld (the planners' check, pinocchio's pairs) finds no
+    contact of a Never pair and contact of an Always pair in >= 95 % of them."""
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.scene import Scene
+
+    urdf = chain_urdf if robot_file == "chain" else UR5
+    if not urdf.is_file():
+        pytest.skip("example-robot-data's UR5 is not installed")
+    n, seed = 400, 7
+    m = setup_robot(urdf, False, out=tmp_path / "f", samples=n, seed=seed).matrix
+    Q = Robot.from_urdf(urdf).sample_uniform(np.random.default_rng(seed), n)
+    for reason in ("Never", "Always"):
+        pairs = [k for k, r in m.disabled.items() if r == reason]
+        if not pairs:
+            continue
+        world = CollisionWorld(_only_pairs_checked(urdf, list(m.links), pairs, tmp_path),
+                               Scene(boxes=(), floor=False))
+        hits = sum(world.in_collision(q) for q in Q)
+        assert hits == 0 if reason == "Never" else hits >= 0.95 * n, (reason, hits)
+    # and each pair left checked does touch in one of the samples
+    for pair in m.enabled:
+        world = CollisionWorld(_only_pairs_checked(urdf, list(m.links), [pair], tmp_path),
+                               Scene(boxes=(), floor=False))
+        assert any(world.in_collision(q) for q in Q), pair
+
+
+def test_a_self_colliding_zero_configuration_is_reported(tmp_path):
+    # two boxes on links joined by a chain of two joints (not adjacent), overlapping at zero
+    text = CHAIN.replace(_box("0.05 0.05 0.05", "0 0 1.0"), _box("0.3 0.3 0.3", "0.9 0 0"))
+    (tmp_path / "z.urdf").write_text(text)
+    r = setup_robot(tmp_path / "z.urdf", out=tmp_path / "z", samples=50)
+    assert any("zero configuration self-collides (l3-post)" in note for note in r.notes)
+
+
 @pytest.mark.parametrize("case", ["missing", "not_urdf", "not_xml", "exists", "tool"])
 def test_bad_input_gives_one_line_and_exit_2(case, chain_urdf, tmp_path, capsys):
     out = tmp_path / "out"

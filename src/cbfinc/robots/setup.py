@@ -15,7 +15,8 @@ What :func:`setup_robot` chooses, and why:
 - **Floor exemptions**: the links fixed to the world (the URDF's root and every link joined to
   it by fixed joints) stand on the floor; they are never checked against it.
 - **Tool frame**: the last link of the chain (the deepest leaf of the URDF's tree, by joints
-  from the root; on a tie the one written last) unless named.
+  from the root; on a tie one fixed to its parent, a frame like ``tool0`` rather than a
+  finger, then the one written last) unless named.
 - **LiDAR mounts**: two moving links of the chain from the root to the tool frame, the ones
   whose frame origins are nearest to 50 % and 85 % of the chain's length (the sum of the joint
   origin offsets): one on the forearm, which sees the obstacles around the elbow, one on the
@@ -208,11 +209,17 @@ def adjacent_pairs(tree: UrdfTree, geometry_links: Sequence[str]) -> set[frozens
 
 
 def default_tool(tree: UrdfTree) -> str:
-    """The last link of the chain: the leaf farthest from the root in joints (on a tie, the
-    one written last in the URDF)."""
+    """The last link of the chain: the leaf farthest from the root in joints; on a tie one
+    fixed to its parent (a tool frame such as ``tool0`` rather than a moving finger), then the
+    one written last in the URDF."""
     parents = {j.parent for j in tree.joints}
     leaves = [name for name in tree.links if name not in parents]
-    return max(reversed(leaves), key=lambda name: len(tree.path_to(name)))
+
+    def rank(i: int) -> tuple[int, bool, int]:
+        j = tree.parent_joint(leaves[i])
+        return len(tree.path_to(leaves[i])), j is not None and j.type == "fixed", i
+
+    return leaves[max(range(len(leaves)), key=rank)]
 
 
 def default_mounts(tree: UrdfTree, tool: str) -> tuple[str, ...]:
@@ -281,6 +288,57 @@ def _transform(H: np.ndarray) -> coal.Transform3s:
     return coal.Transform3s(H[:3, :3].copy(), H[:3, 3].copy())
 
 
+class _PairTest:
+    """Contact of link pairs of ``robot`` at a configuration: coal's exact test on the convex
+    bodies after an exact bounding-sphere cull (convex bodies inside disjoint spheres cannot
+    touch), the same bodies and the same request settings as
+    :class:`~cbfinc.geometry.CollisionWorld`."""
+
+    def __init__(self, robot: Robot, pairs: Sequence[tuple[str, str]]) -> None:
+        self.robot = robot
+        by_link: dict[str, list[int]] = {}
+        for i, b in enumerate(robot.bodies):
+            by_link.setdefault(b.link, []).append(i)
+        self.body_pairs = [[(i, k) for i in by_link[a] for k in by_link[b]] for a, b in pairs]
+        self.shapes = [b.shape for b in robot.bodies]
+        self.placements = np.array([b.placement for b in robot.bodies])
+        self.centers = np.array([b.sphere_center for b in robot.bodies])
+        self.radii = np.array([b.sphere_radius for b in robot.bodies])
+        self.joints = np.array([b.joint for b in robot.bodies])
+        self.request = coal.CollisionRequest()
+        # as CollisionWorld: a tight tolerance and no warm start from an earlier query
+        self.request.gjk_tolerance = 1e-9
+        self.request.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
+
+    def touching(self, q: np.ndarray, which: Sequence[int]) -> list[bool]:
+        """Whether each pair ``which[m]`` (indices into the pairs) touches at (n,) ``q``."""
+        H = self.robot.joint_poses(q)[self.joints]  # (B, 4, 4) joint pose of each body
+        world_c = np.einsum("bij,bj->bi", H[:, :3, :3], self.centers) + H[:, :3, 3]
+        tfs: dict[int, coal.Transform3s] = {}
+        out = []
+        for p in which:
+            hit = False
+            for i, k in self.body_pairs[p]:
+                if np.sum((world_c[i] - world_c[k]) ** 2) > (self.radii[i] + self.radii[k]) ** 2:
+                    continue
+                for m in (i, k):
+                    if m not in tfs:
+                        tfs[m] = _transform(H[m] @ self.placements[m])
+                if coal.collide(self.shapes[i], tfs[i], self.shapes[k], tfs[k], self.request,
+                                coal.CollisionResult()):
+                    hit = True
+                    break
+            out.append(hit)
+        return out
+
+
+def colliding_pairs(robot: Robot, q: np.ndarray, pairs: Sequence[tuple[str, str]]
+                    ) -> list[tuple[str, str]]:
+    """The link pairs among ``pairs`` in contact at (n,) ``q``."""
+    hit = _PairTest(robot, pairs).touching(np.asarray(q, dtype=float), range(len(pairs)))
+    return [pair for pair, h in zip(pairs, hit, strict=True) if h]
+
+
 def collision_matrix(robot: Robot, tree: UrdfTree, srdf_pairs: dict[tuple[str, str], str],
                      *, samples: int = DEFAULT_SAMPLES, seed: int = 0,
                      always_fraction: float = ALWAYS_FRACTION, progress: bool = False
@@ -298,11 +356,7 @@ def collision_matrix(robot: Robot, tree: UrdfTree, srdf_pairs: dict[tuple[str, s
         progress: show a tqdm bar over the samples.
     """
     t0 = time.perf_counter()
-    bodies = robot.bodies
     links = robot.link_names
-    by_link: dict[str, list[int]] = {}
-    for i, b in enumerate(bodies):
-        by_link.setdefault(b.link, []).append(i)
     link_set = set(links)
     adjacent = {_key(*pair) for pair in adjacent_pairs(tree, links)}
     # the SRDF's pairs are kept; one it gives no reason for is "Adjacent" where it is, else
@@ -317,55 +371,28 @@ def collision_matrix(robot: Robot, tree: UrdfTree, srdf_pairs: dict[tuple[str, s
     hits = np.zeros(len(todo), dtype=np.int64)
     seen = np.zeros(len(todo), dtype=np.int64)  # samples decided for the pair
     active = list(range(len(todo)))
-    body_pairs = [[(i, k) for i in by_link[a] for k in by_link[b]] for a, b in todo]
+    test = _PairTest(robot, [(a, b) for a, b in todo])
     # a pair that has been both in and out of contact often enough can be neither "Always"
     # nor "Never": it is dropped, which keeps the cost on the pairs still undecided
     max_free = int(np.floor((1.0 - always_fraction) * samples))
     rng = np.random.default_rng(seed)
     Q = robot.sample_uniform(rng, samples) if samples else np.zeros((0, robot.n_dof))
-    placements = np.array([b.placement for b in bodies])
-    centers = np.array([b.sphere_center for b in bodies])
-    radii = np.array([b.sphere_radius for b in bodies])
-    joints = np.array([b.joint for b in bodies])
-    request = coal.CollisionRequest()
-    request.gjk_tolerance = 1e-9  # as CollisionWorld: no stale warm start, tight tolerance
-    request.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
     from tqdm import tqdm
 
-    bar = tqdm(total=samples, desc=f"self-collision {robot.name}", unit="sample",
-               disable=not progress or not todo)
-    for s in range(samples):
-        if not active:
-            bar.update(samples - s)
-            break
-        H = robot.joint_poses(Q[s])[joints]  # (B, 4, 4) joint pose of each body
-        world_c = np.einsum("bij,bj->bi", H[:, :3, :3], centers) + H[:, :3, 3]
-        tfs: dict[int, coal.Transform3s] = {}
-        still = []
-        for p in active:
-            hit = False
-            for i, k in body_pairs[p]:
-                # exact cull: convex bodies inside disjoint spheres cannot touch
-                if np.sum((world_c[i] - world_c[k]) ** 2) > (radii[i] + radii[k]) ** 2:
-                    continue
-                for m in (i, k):
-                    if m not in tfs:
-                        tfs[m] = _transform(H[m] @ placements[m])
-                result = coal.CollisionResult()
-                if coal.collide(bodies[i].shape, tfs[i], bodies[k].shape, tfs[k], request,
-                                result):
-                    hit = True
-                    break
-            hits[p] += hit
-            seen[p] += 1
-            if not (hits[p] > 0 and seen[p] - hits[p] > max_free):
-                still.append(p)
-        active = still
-        if s % 64 == 63:
-            bar.update(64)
-    else:
-        bar.update(samples % 64)
-    bar.close()
+    with tqdm(total=samples, desc=f"self-collision {robot.name}", unit="sample",
+              disable=not progress or not todo, mininterval=0.5) as bar:
+        for s in range(samples):
+            if not active:
+                break
+            touch = test.touching(Q[s], active)
+            still = []
+            for p, hit in zip(active, touch, strict=True):
+                hits[p] += hit
+                seen[p] += 1
+                if not (hits[p] > 0 and seen[p] - hits[p] > max_free):
+                    still.append(p)
+            active = still
+            bar.update(1)
     for p, k in enumerate(todo):
         if samples and hits[p] == 0 and seen[p] == samples:
             disabled[k] = "Never"
@@ -604,6 +631,14 @@ def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None =
         log(f"sampling {samples} configurations of {name} for the self-collision matrix")
     matrix = collision_matrix(robot, tree, srdf_pairs, samples=samples, seed=seed,
                               progress=progress)
+    # the configuration a user tries first: a collision there would make every later command
+    # refuse it, so say so now (the clipped zero: zero may lie outside the limits)
+    q0 = np.clip(np.zeros(robot.n_dof), robot.lower, robot.upper)
+    stuck = colliding_pairs(robot, q0, matrix.enabled)
+    if stuck:
+        names = ", ".join("-".join(p) for p in stuck)
+        notes.append(f"the zero configuration self-collides ({names}): check these links' "
+                     "collision geometry, or disable the pairs in an SRDF (--srdf)")
     dirs = [str(p) for p in package_dirs] + _package_share_dirs() + [str(urdf_path.parent)]
     out_dir = out_dir.absolute()
     with replaced_folder(out_dir) as tmp:
