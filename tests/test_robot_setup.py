@@ -245,6 +245,20 @@ def test_bad_input_gives_one_line_and_exit_2(case, chain_urdf, tmp_path, capsys)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out")] == []
 
 
+def test_force_never_deletes_the_input_or_a_file(chain_urdf, tmp_path, capsys):
+    """--force replaces a robot folder, not the folder that holds the URDF, nor a file."""
+    base = ["robot", "setup", str(chain_urdf), "--samples", "10", "--quiet", "--force"]
+    assert main([*base, "--out", str(chain_urdf.parent)]) == 2
+    assert "which replacing it would delete" in capsys.readouterr().err
+    assert main([*base, "--out", str(tmp_path)]) == 2  # an ancestor of the URDF
+    capsys.readouterr()
+    assert chain_urdf.is_file()
+    (tmp_path / "f").write_text("x")
+    assert main([*base, "--out", str(tmp_path / "f")]) == 2
+    assert "is not a folder" in capsys.readouterr().err
+    assert (tmp_path / "f").read_text() == "x"
+
+
 def test_the_command_reports_on_one_screen(chain_urdf, tmp_path, capsys):
     assert main(["robot", "setup", str(chain_urdf), "--out", str(tmp_path / "c"),
                  "--samples", "500", "--quiet"]) == 0

@@ -460,10 +460,11 @@ def _resolve_mesh(uri: str, urdf_dir: Path, dirs: Sequence[str]) -> tuple[Path, 
     return (p, p.name) if p.is_file() else None
 
 
-def _copy_meshes(urdf_text: str, urdf_dir: Path, dirs: Sequence[str], out: Path
-                 ) -> tuple[str, int, list[str]]:
+def _copy_meshes(urdf_text: str, urdf_dir: Path, dirs: Sequence[str], out: Path,
+                 replacing: Path) -> tuple[str, int, list[str]]:
     """Copy the meshes ``urdf_text`` references into ``out/meshes``; return the URDF text with
-    the references rewritten, the number copied and the URIs not found (kept as they were)."""
+    the references rewritten, the number copied and the URIs not found (kept as they were).
+    A mesh inside ``replacing`` (the folder ``out`` will replace) is refused."""
     root = ET.fromstring(urdf_text)
     uris = list(dict.fromkeys(el.get("filename", "") for el in root.iter("mesh")))
     missing, used, text = [], {}, urdf_text
@@ -473,6 +474,9 @@ def _copy_meshes(urdf_text: str, urdf_dir: Path, dirs: Sequence[str], out: Path
             missing.append(uri)
             continue
         src, rel = found
+        if _inside(src, replacing):
+            raise InvalidInputError(f"out: mesh {src} lies in the folder being replaced; write "
+                                    "the robot folder elsewhere")
         rel = rel.replace("\\", "/").lstrip("/")
         parts = [p for p in rel.split("/") if p not in ("", ".", "..")]
         rel = "/".join(parts)
@@ -564,6 +568,26 @@ def _check_link(name: str, tree: UrdfTree, what: str) -> str:
     return name
 
 
+def _inside(path: Path, folder: Path) -> bool:
+    """Whether ``path`` is ``folder`` or lies below it (both resolved)."""
+    return path.resolve().is_relative_to(folder.resolve())
+
+
+def _check_out(out_dir: Path, force: bool, inputs: Sequence[Path]) -> None:
+    """Refuse an output folder that exists (without ``force``), is not a folder, holds one of
+    the ``inputs`` or the current folder (``--force`` would delete them)."""
+    if out_dir.exists() or out_dir.is_symlink():
+        if not force:
+            raise InvalidInputError(f"out: {out_dir} exists; pass --force to replace it")
+        if not out_dir.is_dir() or out_dir.is_symlink():
+            raise InvalidInputError(f"out: {out_dir} exists and is not a folder; not replaced")
+        for p in [*inputs, Path.cwd()]:
+            if _inside(p, out_dir):
+                raise InvalidInputError(f"out: {out_dir} holds {p}, which replacing it would "
+                                        "delete; write the robot folder elsewhere")
+    check_output_folder(out_dir.parent if str(out_dir.parent) else Path("."), "out")
+
+
 def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None = None, *,
                 out: str | os.PathLike | None = None, tool: str | None = None,
                 mounts: Sequence[str] | None = None, samples: int = DEFAULT_SAMPLES,
@@ -613,13 +637,11 @@ def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None =
             raise InvalidInputError("mounts: name at least one link")
     else:
         mounts = default_mounts(tree, tool)
+    out_dir = as_path(out, "out") if out is not None else Path(tree.name or urdf_path.stem)
+    _check_out(out_dir, force, [urdf_path] + ([srdf_path] if srdf_path else []))
     # the robot as the planners load it, but with every pair (no SRDF): the matrix decides
     robot = Robot.from_urdf(urdf_path, package_dirs=package_dirs)
     name = robot.name
-    out_dir = as_path(out, "out") if out is not None else Path(name or urdf_path.stem)
-    if (out_dir.exists() or out_dir.is_symlink()) and not force:
-        raise InvalidInputError(f"out: {out_dir} exists; pass --force to replace it")
-    check_output_folder(out_dir.parent if str(out_dir.parent) else Path("."), "out")
     gid = rigid_groups(tree)
     geo = set(robot.link_names)
     floor_exempt = tuple(k for k in robot.link_names if gid[k] == gid[tree.root] and k in geo)
@@ -642,7 +664,8 @@ def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None =
     dirs = [str(p) for p in package_dirs] + _package_share_dirs() + [str(urdf_path.parent)]
     out_dir = out_dir.absolute()
     with replaced_folder(out_dir) as tmp:
-        text, copied, missing = _copy_meshes(urdf_text, urdf_path.parent.absolute(), dirs, tmp)
+        text, copied, missing = _copy_meshes(urdf_text, urdf_path.parent.absolute(), dirs, tmp,
+                                             out_dir)
         write_text(tmp / URDF_NAME, text, name="URDF")
         write_text(tmp / SRDF_NAME, srdf_text(tree.name or name, matrix, given), name="SRDF")
         write_json(tmp / PROFILE_NAME,
