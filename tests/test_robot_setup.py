@@ -288,3 +288,12 @@ def test_the_ur5_folder_loads_back_and_its_zero_configuration_is_free(tmp_path):
     assert not world.in_collision(np.zeros(robot.n_dof))
     prof = read_profile(out / "profile.json")
     assert [j["velocity"] for j in prof["joints"]] == [3.15, 3.15, 3.15, 3.2, 3.2, 3.2]
+
+
+def test_the_default_folder_is_named_after_the_robot(chain_urdf, tmp_path, monkeypatch, capsys):
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["robot", "setup", str(chain_urdf), "--samples", "10", "--quiet"]) == 0
+    assert (work / "chain" / "profile.json").is_file()
+    assert f"wrote {work / 'chain'}" in capsys.readouterr().out

@@ -35,7 +35,7 @@ import os
 import shutil
 import time
 import xml.etree.ElementTree as ET
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -592,8 +592,7 @@ def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None =
                 out: str | os.PathLike | None = None, tool: str | None = None,
                 mounts: Sequence[str] | None = None, samples: int = DEFAULT_SAMPLES,
                 seed: int = 0, force: bool = False, progress: bool = False,
-                package_dirs: Sequence[str | os.PathLike] = (),
-                log: Callable[[str], None] | None = None) -> SetupResult:
+                package_dirs: Sequence[str | os.PathLike] = ()) -> SetupResult:
     """Write a robot folder for ``urdf`` (module docstring).
 
     Args:
@@ -609,7 +608,6 @@ def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None =
         seed: seed of the samples.
         progress: show a progress bar.
         package_dirs: extra folders for ``package://`` URIs.
-        log: called with a line before the long step (None: silent).
 
     Raises:
         RobotModelError: the URDF or SRDF is missing, not one, or cannot be loaded.
@@ -637,7 +635,11 @@ def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None =
             raise InvalidInputError("mounts: name at least one link")
     else:
         mounts = default_mounts(tree, tool)
-    out_dir = as_path(out, "out") if out is not None else Path(tree.name or urdf_path.stem)
+    if out is None:  # ./<robot name>, or the URDF's stem where the name is no folder name
+        plain = tree.name and "/" not in tree.name and tree.name not in (".", "..")
+        out_dir = Path(tree.name if plain else urdf_path.stem)
+    else:
+        out_dir = as_path(out, "out")
     _check_out(out_dir, force, [urdf_path] + ([srdf_path] if srdf_path else []))
     # the robot as the planners load it, but with every pair (no SRDF): the matrix decides
     robot = Robot.from_urdf(urdf_path, package_dirs=package_dirs)
@@ -649,8 +651,6 @@ def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None =
     if samples < DEFAULT_SAMPLES:
         notes.append(f"{samples} samples, fewer than MoveIt's {DEFAULT_SAMPLES}: a pair marked "
                      "Never is less certain")
-    if log is not None:
-        log(f"sampling {samples} configurations of {name} for the self-collision matrix")
     matrix = collision_matrix(robot, tree, srdf_pairs, samples=samples, seed=seed,
                               progress=progress)
     # the configuration a user tries first: a collision there would make every later command
