@@ -15,11 +15,12 @@ from cbfinc.compiled import batch_kernels as _batch_kernels
 from cbfinc.compiled import state_kernels as _state_kernels
 from cbfinc.compiled.piece_kernels import examined_states
 from cbfinc.geometry.clearance import ClearanceBatch
+from cbfinc.geometry.world_state import WorldState
 
 _INF = math.inf
 
 
-class WorldChecks:
+class WorldChecks(WorldState):
     """The collision-check part of :class:`~cbfinc.geometry.world.CollisionWorld`."""
 
     # ------------------------------------------------------------------ boolean checks

@@ -14,11 +14,12 @@ from cbfinc.compiled import scene_search as _scene_search
 from cbfinc.compiled import state_kernels as _state_kernels
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.clearance import Clearance, _clearance
+from cbfinc.geometry.world_state import WorldState
 
 _INF = math.inf
 
 
-class WorldDistances:
+class WorldDistances(WorldState):
     """The distance part of :class:`~cbfinc.geometry.world.CollisionWorld`."""
 
     # ------------------------------------------------------------------ exact search

@@ -20,13 +20,14 @@ from cbfinc.compiled import state_kernels as _state_kernels
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry._poses import joint_pose_view
 from cbfinc.geometry.clearance import FLOOR
+from cbfinc.geometry.world_state import WorldState
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Scene
 
 _INF = math.inf
 
 
-class WorldSetup:
+class WorldSetup(WorldState):
     """The construction and packing part of :class:`~cbfinc.geometry.world.CollisionWorld`."""
 
     def _geometry_model(self, robot: Robot, scene) -> pin.GeometryModel:
