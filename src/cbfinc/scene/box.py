@@ -224,6 +224,13 @@ class Moving:
     """The rotation and motion read-outs every obstacle kind shares (a :class:`Box`, a
     :class:`~cbfinc.scene.primitives.Primitive`): it holds ``velocity`` and ``_quat``."""
 
+    # Every kind's pose and motion, declared for the type checker only: a plain class's
+    # annotations make no dataclass fields of its subclasses (each kind sets its own).
+    center: FloatArray  # (3,) [m]
+    rotation: FloatArray  # (3, 3) world-from-obstacle
+    velocity: FloatArray  # (3,) [m/s]
+    _quat: FloatArray  # (4,) (w, x, y, z)
+
     @property
     def quat_wxyz(self) -> FloatArray:
         """(4,) world-from-obstacle rotation as a unit quaternion (w, x, y, z), read-only."""

@@ -103,6 +103,7 @@ class Primitive(Moving):
         """Validate and store the pose (read-only arrays; quaternion and matrix an exact pair)."""
         c = _check_center(center)
         v = _check_velocity(velocity)
+        q: FloatArray | None  # a rotation's quaternion may be unknown until computed
         if quat is not None:
             q = _check_quat(quat, "quat_wxyz")
             R = _quat_to_matrix(q)
@@ -219,7 +220,9 @@ class Primitive(Moving):
         pole (ρ = 0) to the top one; ``segments``: the resolution of a curved outline."""
         raise NotImplementedError
 
-    def _set_dimensions(self, **dimensions: float) -> None:
+    # each kind takes its own keywords (DIMENSIONS, checked by from_quat): a gradual signature,
+    # which the kinds' keyword-only ones may narrow
+    def _set_dimensions(self, *args: Any, **dimensions: Any) -> None:
         raise NotImplementedError
 
     @property
