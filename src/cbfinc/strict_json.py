@@ -12,7 +12,7 @@ import json
 import math
 import os
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, TypeGuard
 
 from cbfinc.errors import FileFormatError
 
@@ -143,7 +143,7 @@ def checkpoint_meta(raw: object, path: str | os.PathLike[str], *, fmt: str, vers
     return meta
 
 
-def finite_number(value: Any) -> bool:
+def finite_number(value: Any) -> TypeGuard[int | float]:
     """Whether a decoded JSON value is a finite int or float (bool excluded)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         return False

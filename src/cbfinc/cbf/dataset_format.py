@@ -72,7 +72,7 @@ _LABEL_TOLERANCE = 1e-5
 
 REQUIRED_ARRAYS = ("q", "obs", "obs_grad", "label", "scene_id", "source")
 OPTIONAL_ARRAYS = ("obs_perturbed",)
-DTYPES = {
+DTYPES: dict[str, type[np.generic]] = {
     "q": np.float32,
     "obs": np.float32,
     "obs_grad": np.float32,

@@ -23,7 +23,7 @@ import csv
 import io
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -307,6 +307,12 @@ def format_csv(summary: ControllerSummary) -> str:
     return buf.getvalue()
 
 
+def _empty_together(lo: str, hi: str) -> Callable[[Mapping[str, Any]], bool]:
+    """A rule's ``holds``: the row's fields ``lo`` and ``hi`` are both empty or both set (a
+    function binds the names, which a typed lambda in the loop could not)."""
+    return lambda r: (r[lo] is None) == (r[hi] is None)
+
+
 def _csv_columns() -> tuple[tuple[Field, ...], tuple[Rule, ...]]:
     """The columns :func:`format_csv` writes, as fields (from :class:`ControllerCell`: its
     ``*_ci`` intervals are ``*_lo``, ``*_hi`` pairs, both empty or both numbers)."""
@@ -320,7 +326,7 @@ def _csv_columns() -> tuple[tuple[Field, ...], tuple[Rule, ...]]:
             columns += [Field(lo, "float", nullable=nullable), Field(hi, "float",
                                                                      nullable=nullable)]
             rules.append(Rule(hi, f"empty exactly when {lo} is",
-                              lambda r, lo=lo, hi=hi: (r[lo] is None) == (r[hi] is None)))
+                              _empty_together(lo, hi)))
         elif kind == "str":
             columns.append(Field(f.name, "str"))
         elif kind == "int":

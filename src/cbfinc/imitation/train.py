@@ -251,7 +251,7 @@ def _new_policy(robot: Robot, settings: IlTrainSettings, inputs: CloudInputs | N
                           q_lower=robot.lower, q_upper=robot.upper, u_max=robot.u_max)
 
 
-def _train_epoch(model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+def _train_epoch(model: PolicyNet | CloudPolicyNet, optimizer: torch.optim.Optimizer,
                  train: tuple[torch.Tensor, ...], rng: np.random.Generator, batch_size: int
                  ) -> float:
     """One pass over the training tensors in an order drawn from ``rng``, one Adam step per

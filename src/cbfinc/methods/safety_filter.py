@@ -443,6 +443,7 @@ class SafetyFilter:
                                     f"{hint}")
         self._last_world = world
         c = world.clearance(q, t)
+        assert c.grad_q is not None  # gradient=True, the default
         s = self.settings
         if not (s.velocity_term or s.distance_margin is not None):
             return c
