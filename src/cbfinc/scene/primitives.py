@@ -220,8 +220,7 @@ class Primitive(Moving):
         pole (ρ = 0) to the top one; ``segments``: the resolution of a curved outline."""
         raise NotImplementedError
 
-    # each kind takes its own keywords (DIMENSIONS, checked by from_quat): a gradual signature,
-    # which the kinds' keyword-only ones may narrow
+    # gradual: each kind narrows it to its own keywords (DIMENSIONS, checked by from_quat)
     def _set_dimensions(self, *args: Any, **dimensions: Any) -> None:
         raise NotImplementedError
 
