@@ -201,10 +201,10 @@ def adjacent_pairs(tree: UrdfTree, geometry_links: Sequence[str]) -> set[frozens
                 else:
                     stack.append(h)
         mine = [m for m in ms if m in geo]
-        for a in mine:
-            pairs.update(frozenset((a, b)) for b in mine if b != a)
+        for link in mine:
+            pairs.update(frozenset((link, other)) for other in mine if other != link)
             for h in reach:
-                pairs.update(frozenset((a, b)) for b in members[h] if b in geo)
+                pairs.update(frozenset((link, other)) for other in members[h] if other in geo)
     return pairs
 
 
@@ -467,7 +467,9 @@ def _copy_meshes(urdf_text: str, urdf_dir: Path, dirs: Sequence[str], out: Path,
     A mesh inside ``replacing`` (the folder ``out`` will replace) is refused."""
     root = ET.fromstring(urdf_text)
     uris = list(dict.fromkeys(el.get("filename", "") for el in root.iter("mesh")))
-    missing, used, text = [], {}, urdf_text
+    missing: list[str] = []
+    used: dict[str, Path] = {}
+    text = urdf_text
     for uri in uris:
         found = _resolve_mesh(uri, urdf_dir, dirs) if uri else None
         if found is None:
