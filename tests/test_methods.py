@@ -42,7 +42,7 @@ def test_names_labels_and_table1_come_from_the_records():
                              "ocbf-rrt-lidar",
                              "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
                              "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar", "rrtc", "rrtc-line",
-                             "scbf-rrtc", "bitstar", "ompl-rrtc"]
+                             "scbf-rrtc", "ocbf-rrtc", "bitstar", "ompl-rrtc"]
     assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt",
                               "ocbf-rrt-lidar",
                               "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
@@ -52,7 +52,8 @@ def test_names_labels_and_table1_come_from_the_records():
         "oCBF-INC-RRT (LiDAR)",
         "hCBF-steer", "sIL-steer", "sRL", "sOpt", "oIL-steer",
         "oIL-steer (LiDAR)", "oRL-steer", "oRL-steer (LiDAR)", "RRT-Connect",
-        "RRT-Connect (line)", "sCBF-INC-RRT-Connect", "BIT*", "OMPL RRTConnect"]
+        "RRT-Connect (line)", "sCBF-INC-RRT-Connect", "oCBF-INC-RRT-Connect", "BIT*",
+        "OMPL RRTConnect"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
     assert get_method("scbf-rrt-robust").artefact_names == ("scbf_model",)
     assert get_method("sil-rrt").artefact_names == ("sil_model",)
@@ -63,6 +64,7 @@ def test_names_labels_and_table1_come_from_the_records():
     assert all(not get_method(n).artefacts for n in ("rrt", "rrt-line", "hcbf-rrt", "bitstar",
                                                     "rrtc", "rrtc-line"))
     assert get_method("scbf-rrtc").artefact_names == ("scbf_model",)
+    assert get_method("ocbf-rrtc").artefact_names == ("ocbf_model",)
     assert [n for n in METHODS if not METHODS[n].supports("magician")] == ["hcbf-rrt"]
 
 
@@ -72,7 +74,7 @@ def test_unknown_method_lists_the_valid_ones():
                              "ocbf-rrt, "
                              "ocbf-rrt-lidar, hcbf-rrt, sil-rrt, srl-rrt, sopt-rrt, oil-rrt, "
                              "oil-rrt-lidar, orl-rrt, orl-rrt-lidar, rrtc, rrtc-line, "
-                             "scbf-rrtc, bitstar, ompl-rrtc, got 'x'"):
+                             "scbf-rrtc, ocbf-rrtc, bitstar, ompl-rrtc, got 'x'"):
         get_method("x")
 
 
@@ -105,7 +107,8 @@ def test_a_method_is_a_planner_a_steer_and_settings_defaults(magician_robot):
     assert get_method("bitstar").settings_type is ExpertSettings
     assert [n for n, m in METHODS.items() if m.kind == "expert"] == ["bitstar", "ompl-rrtc"]
     assert ARENA_METHODS == ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt",
-                             "rrtc", "rrtc-line", "scbf-rrtc", "bitstar", "ompl-rrtc")
+                             "rrtc", "rrtc-line", "scbf-rrtc", "ocbf-rrtc", "bitstar",
+                             "ompl-rrtc")
     with pytest.raises(InvalidInputError, match="planner: must be one of"):
         get_planner("prm")
 

@@ -4,7 +4,9 @@ in the bidirectional planner :func:`cbfinc.planning.plan_rrt_connect` (static sc
 * ``rrtc`` - the nominal LQR rolled out toward the sample and, in the connect step, toward the
   other tree's newest node;
 * ``rrtc-line`` - OMPL's RRTConnect: straight-line extension of at most ``range`` rad;
-* ``scbf-rrtc`` - CBF-INC-RRT-Connect: the LQR filtered by the learned sCBF-INF CBF-QP.
+* ``scbf-rrtc`` - CBF-INC-RRT-Connect: the LQR filtered by the learned sCBF-INF CBF-QP;
+* ``ocbf-rrtc`` - oCBF-INC-RRT-Connect: the LQR filtered by the learned point-cloud oCBF-INF
+  CBF-QP (the full observation by default, ``--observation lidar`` for the arm's LiDARs).
 
 Each is the RRT method with another name and ``planner="rrt-connect"``: the steer recipe,
 its artefacts and settings defaults are shared, so a change to a steer reaches both planners.
@@ -15,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 
 from cbfinc.methods.method import Method
+from cbfinc.methods.ocbf import OCBF_RRT
 from cbfinc.methods.rrt import RRT, RRT_LINE
 from cbfinc.methods.scbf import SCBF_RRT
 
@@ -32,3 +35,6 @@ RRTC_LINE = _connect(RRT_LINE, "rrtc-line", "RRT-Connect (line)",
 SCBF_RRTC = _connect(SCBF_RRT, "scbf-rrtc", "sCBF-INC-RRT-Connect",
                      "sCBF-INC-RRT-Connect: RRT-Connect with the learned sCBF-INF CBF-QP steer "
                      "(static scenes)")
+OCBF_RRTC = _connect(OCBF_RRT, "ocbf-rrtc", "oCBF-INC-RRT-Connect",
+                     "oCBF-INC-RRT-Connect: RRT-Connect with the learned point-cloud oCBF-INF "
+                     "CBF-QP steer (static scenes; `--observation lidar` for the arm's LiDARs)")
