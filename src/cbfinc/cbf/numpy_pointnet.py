@@ -29,6 +29,7 @@ import numpy as np
 from cbfinc import _checks
 from cbfinc.cbf.numpy_mlp import check_chain as _check_chain
 from cbfinc.cbf.numpy_mlp import state_dict_arrays, state_dict_limits
+from cbfinc.compiled import NotCompiled, PointNetSpec, not_overridden
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.link_frames import POINT_FEATURES as POINT_DIM
 
@@ -83,6 +84,20 @@ def parse_state_dict(state_dict: Mapping[str, Any], extra_keys: tuple[str, ...] 
     if missing:
         raise InvalidInputError(f"state_dict: must hold {', '.join(missing)}, got none")
     return stacks, other
+
+
+def _pack_stack(stack: list, width: int) -> tuple[np.ndarray, ...]:
+    """(weights (layers, W, W) float32 (in × out blocks), the same as (out × in) blocks, biases
+    (layers, W), dims (layers, 2) [out, in]) of a stack of (in × out) matrices and biases."""
+    w = np.zeros((len(stack), width, width), dtype=np.float32)
+    b = np.zeros((len(stack), width), dtype=np.float32)
+    dims = np.zeros((len(stack), 2), dtype=np.int64)
+    for i, (w_t, bias) in enumerate(stack):
+        n_in, n_out = w_t.shape
+        w[i, :n_in, :n_out] = w_t
+        b[i, :n_out] = bias
+        dims[i] = (n_out, n_in)
+    return w, np.ascontiguousarray(np.transpose(w, (0, 2, 1))), b, dims
 
 
 class NumpyPointNetEncoder:
@@ -296,6 +311,32 @@ class NumpyPointCloudCbf(NumpyPointNetEncoder):
         lower, upper = state_dict_limits(other, n)
         self._n = n
         self._head = self._head_stack(stacks["head"], 1, n, lower, upper)
+
+    def compiled_spec(self) -> PointNetSpec | NotCompiled:
+        """The network packed for the compiled kernel (:mod:`cbfinc.compiled._pointnet_kernel`:
+        the same operations in float32, sums in index order), or a :class:`NotCompiled` for
+        ``dtype="float64"`` or a subclass that redefines what the kernel computes."""
+        refused = not_overridden(self, NumpyPointCloudCbf, "barrier")
+        if refused is not None:
+            return refused
+        if self._dtype != np.float32:
+            return NotCompiled("barrier", "NumpyPointCloudCbf(dtype='float64'): the compiled "
+                                          "PointNet runs the planner's float32")
+        spec = getattr(self, "_spec", None)
+        if spec is None:
+            # (in, out) blocks: the per-point stack stores (out, in) matrices
+            stacks = [[(w.T, b[:, 0]) for w, b in self._point], list(self._link),
+                      list(self._combine), list(self._head)]
+            width = max(max(w.shape) for stack in stacks for w, _ in stack)
+            width = max(width, self._w_geo.shape[0])
+            packed = [_pack_stack(stack, width) for stack in stacks]
+            s = np.float32(self._slope)
+            on = np.float32(self._dslope[0]) + np.float32(self._dslope[1])
+            spec = self._spec = PointNetSpec(
+                np.ascontiguousarray(self._w_geo.T),
+                np.ascontiguousarray(self._link_bias[:, :, 0].T), *packed,
+                np.array([s, on, self._dslope[1]], dtype=np.float32), self._n, self._L)
+        return spec
 
     def _rest(self, q: np.ndarray, pooled: np.ndarray, keep: list | None) -> np.ndarray:
         """Link MLP, concatenation, combine MLP and head: (B, n), (B, L, C) → (B,) h."""

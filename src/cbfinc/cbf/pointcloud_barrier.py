@@ -37,6 +37,7 @@ import numpy as np
 
 from cbfinc import _checks
 from cbfinc.cbf.numpy_pointnet import NumpyPointCloudCbf
+from cbfinc.compiled import NotCompiled, PointNetSpec, not_overridden
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.link_frames import LinkCloudBuilder, LinkClouds
 
@@ -94,6 +95,23 @@ class PointCloudCbfBarrier:
                 f"obs: must have the model's {self.model.n_links} links, got {obs.n_links}"
             )
         return obs
+
+    def compiled_spec(self) -> PointNetSpec | NotCompiled:
+        """The packed network (:meth:`NumpyPointCloudCbf.compiled_spec
+        <cbfinc.cbf.numpy_pointnet.NumpyPointCloudCbf.compiled_spec>`) for the compiled
+        roll-out, which forms dh/dq = ∂h/∂q + pullback(∂h/∂features) as :meth:`value_and_grad`
+        does and takes :meth:`lie_f` as 0; a :class:`NotCompiled` for ``lie_mode="numeric"``,
+        ``velocity_term=True`` (a drift term) or a subclass that redefines a method."""
+        refused = not_overridden(self, PointCloudCbfBarrier, "barrier")
+        if refused is not None:
+            return refused
+        if self.lie_mode != "exact":
+            return NotCompiled("barrier", "PointCloudCbfBarrier(lie_mode='numeric'): the "
+                                          "compiled roll-out forms the exact Lie derivative")
+        if self.velocity_term:
+            return NotCompiled("barrier", "PointCloudCbfBarrier(velocity_term=True): the "
+                                          "compiled roll-out has no drift term")
+        return self.model.compiled_spec()
 
     def value_and_grad(self, q: np.ndarray, obs: LinkClouds) -> tuple[float, np.ndarray]:
         """(h, dh/dq) at (n,) q [rad] with observation ``obs`` (h < 0 safe); dh/dq (n,) [1/rad]."""

@@ -2,8 +2,11 @@
 
 from cbfinc.compiled.specs import (
     CbfQpSpec,
+    CloudCbfQpSpec,
+    LinkCloudSpec,
     LqrSpec,
     NotCompiled,
+    PointNetSpec,
     RolloutSpec,
     SceneClearanceSpec,
     StateMlpSpec,
@@ -16,8 +19,11 @@ from cbfinc.compiled.specs import (
 
 __all__ = [
     "CbfQpSpec",
+    "CloudCbfQpSpec",
+    "LinkCloudSpec",
     "LqrSpec",
     "NotCompiled",
+    "PointNetSpec",
     "RolloutSpec",
     "SceneClearanceSpec",
     "StateMlpSpec",

@@ -203,3 +203,94 @@ class RolloutSpec(NamedTuple):
     lower: np.ndarray
     upper: np.ndarray
     limit_mode: int
+
+
+# ----------------------------------------------------------------------------- point clouds
+class PointNetSpec(NamedTuple):
+    """The oCBF-INF PointNet (float32) packed for :mod:`cbfinc.compiled._pointnet_kernel`.
+
+    Each MLP stack is (weights (layers, W, W) transposed (in × out) in the top-left corner of a
+    zero block, the same not transposed (out × in: the backward pass), biases (layers, W), dims
+    (layers, 2) int64 [out, in]); W the widest layer.
+
+    Attributes:
+        geo_t: (6, H1) the per-point MLP's first layer on [p', n'], transposed.
+        link_bias: (L, H1) its bias plus the one-hot link column of each link.
+        point: the per-point MLP's other layers (the last one not activated: max-pooled).
+        link, combine: the per-link and combine MLPs.
+        head: the head on [q, feature] (q's normalisation folded in; last layer linear, one
+            output).
+        consts: (3,) float32 the LeakyReLU slope s, (1 − s) + s and s (its derivative).
+        n_dof: n; n_links: L.
+    """
+
+    geo_t: np.ndarray
+    link_bias: np.ndarray
+    point: tuple
+    link: tuple
+    combine: tuple
+    head: tuple
+    consts: np.ndarray
+    n_dof: int
+    n_links: int
+
+    @property
+    def arrays(self) -> tuple:
+        """The kernel's weight arguments, in its order."""
+        return (self.geo_t, self.link_bias, *self.point, *self.link, *self.combine, *self.head,
+                self.consts)
+
+    @property
+    def width(self) -> int:
+        """W, the widest layer."""
+        return int(self.point[0].shape[1])
+
+    @property
+    def depth(self) -> int:
+        """Layers of the link, combine and head stacks together."""
+        return sum(int(s[3].shape[0]) for s in (self.link, self.combine, self.head))
+
+
+class LinkCloudSpec(NamedTuple):
+    """A static cloud seen from every link with the ``"nearest"`` selection, for the compiled
+    observation (:meth:`FullCloudObservation.compiled_spec
+    <cbfinc.geometry.point_cloud.FullCloudObservation.compiled_spec>`).
+
+    Attributes:
+        points, normals: (N, 3) the world cloud [m] and its unit normals.
+        grid: the candidate slots' :class:`~cbfinc.compiled._cloud_index.CloudGrid` (built
+            once per static cloud).
+        k: K points per link.
+        floor: whether the floor point is appended to each link's cloud.
+        sphere_c, sphere_r, sphere_start: the links' covering spheres (link frame [m], radii
+            [m], link l's are ``sphere_start[l]:sphere_start[l + 1]``).
+        chain_i, chain_f: the robot's chain constants (parent, q index, joint kind; axis and
+            placement), as the world's kernels take them.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    grid: Any
+    k: int
+    floor: bool
+    sphere_c: np.ndarray
+    sphere_r: np.ndarray
+    sphere_start: np.ndarray
+    chain_i: np.ndarray
+    chain_f: np.ndarray
+
+
+class CloudCbfQpSpec(NamedTuple):
+    """The CBF-QP filter of the point-cloud CBF over the clipped LQR (static scenes: no L_f h).
+
+    Attributes:
+        barrier: the packed PointNet.
+        nominal: the LQR (its ``u_max``: the filter's box).
+        alpha: α [1/s].
+        penalty: the slack price.
+    """
+
+    barrier: PointNetSpec
+    nominal: LqrSpec
+    alpha: float
+    penalty: float

@@ -15,7 +15,16 @@ from typing import Any
 import numpy as np
 
 from cbfinc._checks import array, bounds, positive, real
-from cbfinc.compiled import CbfQpSpec, LqrSpec, NotCompiled, StateMlpSpec, not_overridden, spec_of
+from cbfinc.compiled import (
+    CbfQpSpec,
+    CloudCbfQpSpec,
+    LqrSpec,
+    NotCompiled,
+    PointNetSpec,
+    StateMlpSpec,
+    not_overridden,
+    spec_of,
+)
 from cbfinc.control import _cbf_qp_kernel
 from cbfinc.control._cbf_qp_kernel import OK, FusedStateCbfStep
 from cbfinc.control.barrier import Barrier
@@ -102,18 +111,26 @@ class CbfQpFilter:
         self._fused = (FusedStateCbfStep(self._parts) if isinstance(self._parts, CbfQpSpec)
                        else None)
 
-    def _compiled_parts(self) -> CbfQpSpec | NotCompiled:
-        """The spec of :func:`~cbfinc.control._cbf_qp_kernel.cbf_qp_step` from the barrier's
-        and the nominal's own specs, or why there is none."""
+    def _compiled_parts(self) -> CbfQpSpec | CloudCbfQpSpec | NotCompiled:
+        """The spec of :func:`~cbfinc.control._cbf_qp_kernel.cbf_qp_step` (or, for the
+        point-cloud CBF, of the compiled roll-out's cloud step: its spec says its drift term
+        is 0) from the barrier's and the nominal's own specs, or why there is none."""
         if not _cbf_qp_kernel.USE_NUMBA:
             return NotCompiled("kernels", "numba is off (CBFINC_KERNELS=numpy)")
-        if self._lie_f is not None:
+        barrier = spec_of(self.barrier, "barrier")
+        declared = callable(getattr(self.barrier, "compiled_spec", None))
+        if isinstance(barrier, PointNetSpec):
+            kind = CloudCbfQpSpec
+        elif isinstance(barrier, NotCompiled) and declared:
+            return barrier
+        elif self._lie_f is not None:
             return NotCompiled("barrier", f"{type(self.barrier).__name__} has a drift term "
                                           "(lie_f), which the kernel does not evaluate")
-        barrier = spec_of(self.barrier, "barrier")
-        if not isinstance(barrier, StateMlpSpec):
+        elif not isinstance(barrier, StateMlpSpec):
             return barrier if isinstance(barrier, NotCompiled) else NotCompiled(
                 "barrier", f"{type(self.barrier).__name__}'s compiled form is not a state CBF")
+        else:
+            kind = CbfQpSpec
         nominal = spec_of(self.nominal, "nominal")
         if not isinstance(nominal, LqrSpec):
             return nominal if isinstance(nominal, NotCompiled) else NotCompiled(
@@ -122,11 +139,11 @@ class CbfQpFilter:
             return NotCompiled("filter", f"the nominal has {nominal.gain.shape[0]} joints, "
                                          f"the barrier {barrier.n_dof}")
         # the filter's own box (the nominal's, checked) serves the LQR's clip and the QP
-        return CbfQpSpec(barrier, LqrSpec(nominal.gain, np.ascontiguousarray(
+        return kind(barrier, LqrSpec(nominal.gain, np.ascontiguousarray(
             self._u_max, dtype=np.float64)), float(self.settings.alpha),
             float(self.settings.penalty))
 
-    def compiled_spec(self) -> CbfQpSpec | NotCompiled:
+    def compiled_spec(self) -> CbfQpSpec | CloudCbfQpSpec | NotCompiled:
         """The filter's compiled form (what :meth:`step` computes, as one kernel), or a
         :class:`NotCompiled` naming the part without one: numba off, a barrier other than an
         exact-mode state CBF (:meth:`StateCbfBarrier.compiled_spec
@@ -139,6 +156,8 @@ class CbfQpFilter:
             return refused
         if self._fused is None:
             parts = self._parts
+            if isinstance(parts, CloudCbfQpSpec):
+                return parts  # the compiled roll-out runs it (no one-step kernel)
             return parts if isinstance(parts, NotCompiled) else NotCompiled(
                 "filter", "its compiled step is switched off")
         return self._fused.spec

@@ -38,6 +38,7 @@ import numpy as np
 import pinocchio as pin
 
 from cbfinc._checks import count
+from cbfinc.compiled import LinkCloudSpec, NotCompiled, not_overridden
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import _obs_kernels
 from cbfinc.robots.robot import Robot
@@ -320,6 +321,40 @@ class LinkCloudBuilder:
         """(L, M, 6) features of ``cloud`` in the frames (R, o) (module docstring)."""
         idx = _obs_kernels.EVERY if indices is None else indices
         return _obs_kernels.TRANSFORM(cloud.points, cloud.normals, idx, R, o, self.floor)
+
+    def compiled_spec(self, cloud: PointCloud) -> LinkCloudSpec | NotCompiled:
+        """What the compiled observation needs to form :meth:`build`'s features of the static
+        ``cloud`` (:class:`~cbfinc.compiled.LinkCloudSpec`; its grid index built here), or a
+        :class:`NotCompiled` (numba off, a selection other than ``"nearest"``, a chain the
+        compiled kinematics do not model, a subclass that redefines a method)."""
+        from cbfinc.compiled import _cloud_index
+        from cbfinc.geometry import _state_kernels
+
+        refused = not_overridden(self, LinkCloudBuilder, "observation")
+        if refused is not None:
+            return refused
+        if not _cloud_index.USE_NUMBA:
+            return NotCompiled("kernels", "numba is off (CBFINC_KERNELS=numpy)")
+        if self.settings.selection != "nearest":
+            return NotCompiled("observation", f"the per-link selection "
+                                              f"'{self.settings.selection}': the compiled "
+                                              "observation takes the nearest points")
+        chain = _state_kernels.chain_constants(self._model)
+        if chain is None:
+            return NotCompiled("observation", f"robot '{self.robot.name}' has a joint the "
+                                              "compiled kinematics do not model")
+        parent, idx_q, kind, axis, placement = chain
+        cand = np.flatnonzero(cloud.valid)
+        if not len(cand):
+            cand = np.arange(len(cloud))
+        points = np.ascontiguousarray(cloud.points, dtype=np.float64)
+        return LinkCloudSpec(
+            points, np.ascontiguousarray(cloud.normals, dtype=np.float64),
+            _cloud_index.build_grid(points, cand), int(self.settings.points_per_link),
+            self.floor, np.ascontiguousarray(self._sphere_c, dtype=np.float64),
+            np.ascontiguousarray(self._sphere_r, dtype=np.float64), self._sphere_start,
+            np.ascontiguousarray(np.stack([parent, idx_q, kind]), dtype=np.int64),
+            np.ascontiguousarray(np.column_stack([axis, placement]), dtype=np.float64))
 
     def build(self, q: np.ndarray, cloud: PointCloud) -> LinkClouds:
         """The :class:`LinkClouds` of ``cloud`` at (n,) configuration ``q``."""

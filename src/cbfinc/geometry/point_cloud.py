@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbfinc._checks import count, positive, real
+from cbfinc.compiled import LinkCloudSpec, NotCompiled, not_overridden
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry._obs_kernels import NO_OBSTACLE
 from cbfinc.geometry.link_frames import (
@@ -155,6 +156,23 @@ class FullCloudObservation:
                                        floor=scene.floor, rng=rng)
         self.spec = ObservationSpec(kind="link_clouds",
                                     shape=self.links.output_shape(self.n_points))
+
+    def compiled_spec(self) -> LinkCloudSpec | NotCompiled:
+        """The compiled form of :meth:`observe` (the cloud, its grid index built once, the
+        links' spheres and the robot's chain: :class:`~cbfinc.compiled.LinkCloudSpec`), or a
+        :class:`NotCompiled`: numba off, moving boxes (the index is per static cloud), a
+        per-link selection other than ``"nearest"``, a robot whose chain the compiled
+        kinematics do not model, or a subclass that redefines what the kernels replace."""
+        refused = not_overridden(self, FullCloudObservation, "observation")
+        if refused is not None:
+            return refused
+        if self._moving:
+            return NotCompiled("observation", "FullCloudObservation of moving boxes: the "
+                                              "compiled cloud index is built per static scene")
+        spec = getattr(self, "_spec", None)
+        if spec is None:
+            spec = self._spec = self.links.compiled_spec(self._template)
+        return spec
 
     def cloud(self, t: float = 0.0) -> PointCloud:
         """The world cloud at time ``t`` [s]: (N, 3) points and normals (and, in a scene with

@@ -43,6 +43,7 @@ from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry._piece_kernels import warm_up_once as warm_piece_kernels
 from cbfinc.geometry.motion import MotionValidator
+from cbfinc.planning._cloud_rollout import compiled_rollout
 from cbfinc.planning._fused_rollout import ASK_PYTHON, COLLIDED, FusedRollout
 from cbfinc.planning.trajectory import segment_duration
 from cbfinc.robots.robot import Robot
@@ -444,8 +445,7 @@ class ControllerSteer:
                validator.settings)
         if self._fused is None or any(a is not b for a, b in zip(self._fused[0], key,
                                                                   strict=True)):
-            found = FusedRollout.for_steer(self._controller_for(robot), self.observe,
-                                           validator)
+            found = compiled_rollout(self._controller_for(robot), self.observe, validator)
             self._fused = (key, found, None if isinstance(found, NotCompiled) else found)
         return self._fused[2]
 

@@ -1,0 +1,421 @@
+"""The point-cloud steer (oCBF-INC) in one compiled roll-out loop, as the state steer's.
+
+:mod:`cbfinc.planning._fused_rollout` runs the state CBF's control steps in one numba loop;
+this module is the same loop for the learned point-cloud CBF on the full observation of a
+static scene. One control step, as the step-by-step path computes it
+(:meth:`FullCloudObservation.observe <cbfinc.geometry.point_cloud.FullCloudObservation.observe>`,
+:meth:`PointCloudCbfBarrier.value_and_grad
+<cbfinc.cbf.pointcloud_barrier.PointCloudCbfBarrier.value_and_grad>`,
+:meth:`CbfQpFilter.step <cbfinc.control.cbf_filter.CbfQpFilter.step>`):
+
+1. the link frames and their LOCAL Jacobians from the compiled forward kinematics
+   (:func:`cbfinc.geometry._state_kernels.joint_poses_numba`; per ancestor joint i of link
+   frame j: v = R_jᵀ (a_i × (o_j − o_i)), ω = R_jᵀ a_i for a revolute joint, v = R_jᵀ a_i for a
+   prismatic one);
+2. each link's K nearest cloud points on the grid index built once per scene
+   (:mod:`cbfinc.compiled._cloud_index`: the brute-force set), in the link frame, plus the
+   floor point (the operations of :func:`cbfinc.geometry._obs_kernels.transform_numba`);
+3. the PointNet forward and backward pass (:mod:`cbfinc.compiled._pointnet_kernel`), then
+   dh/dq = ∂h/∂q + the pull-back through the link frames
+   (:func:`cbfinc.geometry._obs_kernels.pullback_numba` itself);
+4. the clipped LQR and the exact CBF-QP (the operations of
+   :func:`cbfinc.control._cbf_qp_kernel.cbf_qp_step`, on a = dh/dq, b = α h);
+
+then the integration, the motion check (either validator) and the goal / stuck / stall tests
+exactly as the state loop runs them, except that no scene distance is observed: the discrete
+check has no observation certificate and the certified one none at the piece's start, as on the
+step-by-step path. Where the world remembers a scene distance at the step's state (a query
+outside the roll-out), where coal must decide a pair, or where a value is not finite, the step
+is handed back to Python (:data:`~cbfinc.planning._fused_rollout.ASK_PYTHON`).
+
+Equality: the kinematics (1e-12 of pinocchio's) and the float32 network's sums (index order
+against BLAS's) make h, dh/dq and u equal to the step-by-step ones to round-off, not bit for
+bit (tests/test_compiled_cloud.py states the tolerances), and the selected point sets equal
+(ties apart). Covered: the full observation (``FullCloudObservation``) of a static scene with
+the ``"nearest"`` selection, exact Lie derivative, no velocity term, the float32 model; the
+LiDAR (its hits move with the sensors: no static index), moving boxes and the other settings
+keep the step-by-step path, and ``ControllerSteer.fallback_reason`` names the part.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cbfinc.compiled import (
+    CloudCbfQpSpec,
+    LinkCloudSpec,
+    NotCompiled,
+    ValidatorSpec,
+    _pointnet_kernel,
+    spec_of,
+)
+from cbfinc.control._rollout_kernels import LIMITS_STOP
+from cbfinc.errors import InvalidInputError
+from cbfinc.planning import _fused_rollout
+from cbfinc.planning._fused_rollout import (
+    ASK_PYTHON,
+    CERTIFIED,
+    CHECKS,
+    COLLIDED,
+    DONE,
+    ONLINE,
+    STEPS,
+)
+
+USE_NUMBA = _fused_rollout.USE_NUMBA
+
+#: Status codes of :func:`cloud_cbf_step`.
+OK, NOT_FINITE = 0, 1
+
+
+if USE_NUMBA:
+    from cbfinc._numba import cached_njit as _jit
+    from cbfinc.compiled._cloud_index import nearest_slots
+    from cbfinc.compiled._pointnet_kernel import pointnet_value_grad
+    from cbfinc.control._cbf_qp_kernel import _clip_step, _dot, _root_walk
+    from cbfinc.control._rollout_kernels import NO_EVENT, first_event_numba, hold_piece_numba
+    from cbfinc.geometry._certified_kernels import FREE, certified_segment_numba
+    from cbfinc.geometry._gjk import FLOAT_ROWS, INT_SIZE
+    from cbfinc.geometry._obs_kernels import pullback_numba
+    from cbfinc.geometry._piece_kernels import examined_states_numba
+    from cbfinc.geometry._state_kernels import _joint_poses, _state_pairs
+    from cbfinc.planning._fused_rollout import _now
+
+    @_jit
+    def link_clouds_numba(q, obs, h_cell, K, floor, scratch):
+        """The observation at (n,) q: fills scratch's link rotations R (L, 3, 3), origins o
+        (L, 3), LOCAL Jacobians J (L, 6, n), selected slots (L, K) and features (L, M, 6)
+        (see the module docstring, steps 1-2)."""
+        points, normals, lower, dims, start, order, sphere_c, sphere_r, sphere_start, \
+            chain_i, chain_f = obs
+        P, R3, t3, A3, R, o, J, centres, best_d, sel, feats = scratch[:11]
+        stamp = scratch[20]
+        _joint_poses(q, chain_i[0], chain_i[1], chain_i[2], chain_f[:, :3], chain_f[:, 3:], P,
+                     R3, t3, A3)
+        L = R.shape[0]
+        n = q.shape[0]
+        for li in range(L):
+            j = li + 1
+            for r in range(3):
+                for c in range(3):
+                    R[li, r, c] = P[j, 3 * c + r]
+                o[li, r] = P[j, 9 + r]
+            for r in range(6):
+                for c in range(n):
+                    J[li, r, c] = 0.0
+            i = j
+            while i > 0:
+                lx, ly, lz = chain_f[i, 0], chain_f[i, 1], chain_f[i, 2]
+                ax = P[i, 0] * lx + P[i, 3] * ly + P[i, 6] * lz
+                ay = P[i, 1] * lx + P[i, 4] * ly + P[i, 7] * lz
+                az = P[i, 2] * lx + P[i, 5] * ly + P[i, 8] * lz
+                col = chain_i[1, i]
+                if chain_i[2, i] == 0:  # revolute: v = a × (o_j − o_i), ω = a
+                    rx, ry, rz = o[li, 0] - P[i, 9], o[li, 1] - P[i, 10], o[li, 2] - P[i, 11]
+                    vx, vy, vz = ay * rz - az * ry, az * rx - ax * rz, ax * ry - ay * rx
+                    for r in range(3):
+                        J[li, 3 + r, col] = R[li, 0, r] * ax + R[li, 1, r] * ay + R[li, 2, r] * az
+                else:  # prismatic: v = a
+                    vx, vy, vz = ax, ay, az
+                for r in range(3):
+                    J[li, r, col] = R[li, 0, r] * vx + R[li, 1, r] * vy + R[li, 2, r] * vz
+                i = chain_i[0, i]
+            # the link's spheres in the world, as link_distance_numba places them
+            for s in range(sphere_start[li], sphere_start[li + 1]):
+                for a in range(3):
+                    centres[s, a] = (R[li, a, 0] * sphere_c[s, 0] + R[li, a, 1] * sphere_c[s, 1]
+                                     + R[li, a, 2] * sphere_c[s, 2] + o[li, a])
+            nearest_slots(points, lower, h_cell, dims, start, order, centres, sphere_r,
+                          sphere_start[li], sphere_start[li + 1], K, sel[li], best_d, stamp)
+            ox, oy, oz = o[li, 0], o[li, 1], o[li, 2]
+            for m in range(K):
+                p = sel[li, m]
+                px, py, pz = points[p, 0] - ox, points[p, 1] - oy, points[p, 2] - oz
+                nx, ny, nz = normals[p, 0], normals[p, 1], normals[p, 2]
+                for a in range(3):
+                    feats[li, m, a] = px * R[li, 0, a] + py * R[li, 1, a] + pz * R[li, 2, a]
+                    feats[li, m, 3 + a] = (nx * R[li, 0, a] + ny * R[li, 1, a]
+                                           + nz * R[li, 2, a])
+            if floor:
+                for a in range(3):
+                    feats[li, K, a] = -oz * R[li, 2, a]
+                    feats[li, K, 3 + a] = R[li, 2, a]
+
+    @_jit
+    def cloud_cbf_step(q, goal, obs, h_cell, K, floor, net, gain, u_max, alpha, penalty,
+                       scratch, grad, u, u_nom):
+        """One learned control step at (n,) q toward (n,) goal: fills ``grad`` (n,) dh/dq,
+        ``u`` and ``u_nom`` (n,); returns (status, h): :data:`OK`, or :data:`NOT_FINITE` (h,
+        its gradient or the nominal command is not finite: Python raises its error)."""
+        n = q.shape[0]
+        link_clouds_numba(q, obs, h_cell, K, floor, scratch)
+        J, feats = scratch[6], scratch[10]
+        dq, dfeat, acts, idx, pre, keep, vec, chosen, lk = scratch[11:20]
+        h = pointnet_value_grad(q, feats, net, acts, idx, pre, keep, vec, chosen, lk, dq, dfeat)
+        back = pullback_numba(feats, dfeat, J, floor)
+        check = h + 0.0
+        for i in range(n):
+            grad[i] = dq[i] + back[i]
+            check += grad[i]
+        if not math.isfinite(check):
+            return NOT_FINITE, h
+        b = 0.0 + alpha * h  # lie_f + α h with L_f h = 0 (a static scene)
+        dd = 0.0
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += (goal[j] - q[j]) * gain[i, j]
+            u_nom[i] = min(max(s, -u_max[i]), u_max[i])
+            dd += u_nom[i] * u_nom[i]
+        if not math.isfinite(dd):
+            return NOT_FINITE, h
+        # the exact QP, as cbf_qp_step solves it
+        _clip_step(u_nom, grad, 0.0, u_max, u)
+        g0 = _dot(grad, u) + b
+        if g0 > 0.0:
+            lam = _root_walk(u_nom, grad, u_max, g0, penalty)
+            _clip_step(u_nom, grad, penalty if lam < 0.0 else lam, u_max, u)
+        return OK, h
+
+    @_jit
+    def cloud_rollout_numba(k, total, sub, states, controls, times, h_steps, corr, dist, arc,
+                            offsets, lower, upper, goal, ev_f, ev_i, certified, coarse, val_f,
+                            reach, chain_i, chain_f, body_joint, body_f, box_f, scene_pid,
+                            self_i, self_rsum, geo_i, geo_f, verts, adj, do_scene, do_self,
+                            obs, h_cell, K, floor, net, gain, u_max, alpha, penalty, scratch,
+                            out):
+        """Control steps from sim step ``k`` until the roll-out ends or Python must step: the
+        arguments of :func:`~cbfinc.planning._fused_rollout.rollout_numba` with the cloud
+        observation (``obs``, ``h_cell``, ``K``, ``floor``) and network (``net``) in place of
+        the state MLP, and the :class:`CloudRollout` scratch arrays. Returns (k, code)."""
+        n = states.shape[1]
+        tol, stuck_tol, stall_ratio = ev_f[0], ev_f[1], ev_f[2]
+        window, stall_w = ev_i[0], ev_i[1]
+        resolution, v_max, margin, contact_tol = val_f[0], val_f[1], val_f[2], val_f[3]
+        u, u_nom, grad = np.empty(n), np.empty(n), np.empty(n)
+        B = body_joint.shape[0]
+        P = np.empty((chain_i.shape[1], 12))
+        C = np.empty((B, 3))
+        W = np.empty((B, 12))
+        have = np.zeros(B, dtype=np.bool_)
+        pids = np.empty(scene_pid.shape[0] + self_i.shape[0], dtype=np.int64)
+        R3, A3 = np.empty((3, 3)), np.empty((3, 3))
+        v3, bc, grown = np.empty(3), np.empty(3), np.empty(3)
+        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
+        while k < total:
+            c0 = _now()
+            status, h = cloud_cbf_step(states[k], goal, obs, h_cell, K, floor, net, gain,
+                                       u_max, alpha, penalty, scratch, grad, u, u_nom)
+            if status != OK:
+                return k, ASK_PYTHON  # the NumPy path raises its error
+            online = _now() - c0
+            m = min(sub, total - k)
+            last = hold_piece_numba(states, controls, k, m, u, offsets, lower, upper, 2)
+            if last < 0:
+                return k, ASK_PYTHON  # a non-finite command: Python raises
+            safe = 0
+            examined = 0
+            if last > 0 and certified:
+                # piece_valid's certified check, with no observed distance at states[k]
+                safe = -1
+                if coarse:
+                    verdict, queries = certified_segment_numba(
+                        states[k], states[k + last], times[k], times[k + last], reach, v_max,
+                        contact_tol, margin, False, 0.0, chain_i, chain_f, body_joint, body_f,
+                        box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj)
+                    examined += queries
+                    if verdict == FREE:
+                        safe = last
+                if safe < 0:
+                    safe = last
+                    for i in range(1, last + 1):
+                        verdict, queries = certified_segment_numba(
+                            states[k + i - 1], states[k + i], times[k + i - 1], times[k + i],
+                            reach, v_max, contact_tol, margin, False, 0.0, chain_i, chain_f,
+                            body_joint, body_f, box_f, scene_pid, self_i, self_rsum, geo_i,
+                            geo_f, verts, adj)
+                        examined += queries
+                        if verdict != FREE:
+                            safe = i - 1
+                            break
+            elif last > 0:
+                # piece_valid's discrete check, without an observation certificate
+                ok, X, tx, step_of, _ = examined_states_numba(
+                    states[k:k + last + 1], times[k:k + last + 1], resolution, reach, v_max)
+                if not ok:
+                    return k, ASK_PYTHON  # a near tie: the NumPy version decides the states
+                M = X.shape[0]
+                examined = M
+                safe = last
+                for i in range(M):
+                    n_pairs, _, hit = _state_pairs(
+                        X[i], tx[i], do_scene, do_self, margin, chain_i, chain_f, body_joint,
+                        body_f, box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj,
+                        P, C, W, have, pids, 0, R3, A3, v3, bc, grown, F, I)
+                    if hit:  # a certain collision: the first colliding state
+                        examined = i + 1
+                        safe = step_of[i] - 1
+                        break
+                    if n_pairs > 0:
+                        return k, ASK_PYTHON  # pairs only coal can decide
+            # the step is decided: commit it
+            s = 0.0
+            for i in range(n):
+                s += (u[i] - u_nom[i]) * (u[i] - u_nom[i])
+            for i in range(m):
+                h_steps[k + i] = h
+                corr[k + i] = math.sqrt(s)
+            out[ONLINE] += online
+            out[CHECKS] += examined
+            out[STEPS] += 1
+            end, event = first_event_numba(states, k, safe, goal, tol, window, stuck_tol,
+                                           stall_w, stall_ratio, dist, arc)
+            k += end
+            if event != NO_EVENT:
+                return k, event
+            if safe < m:
+                return k, COLLIDED
+        return k, DONE
+else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
+    link_clouds_numba = cloud_cbf_step = cloud_rollout_numba = None
+
+
+def cloud_scratch(obs: LinkCloudSpec, net, n: int) -> tuple:
+    """The scratch arrays of :func:`cloud_cbf_step` for observation ``obs`` and network ``net``
+    (a :class:`~cbfinc.compiled.PointNetSpec`) of a robot with n joints."""
+    L, K = net.n_links, obs.k
+    M = K + int(obs.floor)
+    J = obs.chain_i.shape[1]
+    return (np.empty((J, 12)), np.empty((3, 3)), np.empty(3), np.empty((3, 3)),
+            np.empty((L, 3, 3)), np.empty((L, 3)), np.empty((L, 6, n)),
+            np.empty((len(obs.sphere_r), 3)), np.empty(K), initial_slots(obs, L),
+            np.empty((L, M, 6)), np.empty(n), np.empty((L, M, 6)),
+            *_pointnet_kernel.workspace(L * M, L, net.width, len(net.point[3]), net.depth,
+                                        len(net.link[3])),
+            np.zeros(len(obs.points) + 1, dtype=np.int64))
+
+
+def initial_slots(obs: LinkCloudSpec, n_links: int) -> np.ndarray:
+    """(L, K) int64 the selection buffer, every link holding K distinct candidate slots (the
+    first query's warm start, :func:`~cbfinc.compiled._cloud_index.nearest_on_grid`)."""
+    order = obs.grid.order
+    first = np.resize(np.sort(order[:obs.k]), obs.k)  # distinct where C > K (else unused)
+    return np.ascontiguousarray(np.tile(first, (n_links, 1)), dtype=np.int64)
+
+
+def obs_arrays(obs: LinkCloudSpec) -> tuple:
+    """The observation's arrays as :func:`link_clouds_numba` takes them."""
+    g = obs.grid
+    return (obs.points, obs.normals, g.lower, g.dims, g.start, g.order, obs.sphere_c,
+            obs.sphere_r, obs.sphere_start, obs.chain_i, obs.chain_f)
+
+
+class CloudRollout:
+    """The packed constants of :func:`cloud_rollout_numba` for one steer, world and validator;
+    built by :meth:`FusedRollout.for_steer
+    <cbfinc.planning._fused_rollout.FusedRollout.for_steer>` for a CBF-QP filter of the
+    point-cloud CBF (:class:`~cbfinc.compiled.CloudCbfQpSpec`), with the same :meth:`run`.
+
+    Args:
+        validator: the validator (its ``checks`` are added to after a run).
+        spec: its :class:`~cbfinc.compiled.ValidatorSpec`.
+        control: the filter's spec.
+        seen: the observation's :class:`~cbfinc.compiled.LinkCloudSpec`.
+    """
+
+    def __init__(self, validator, spec: ValidatorSpec, control: CloudCbfQpSpec,
+                 seen: LinkCloudSpec) -> None:
+        world = spec.world
+        self.validator = validator
+        self.world = validator.world
+        self._world_args = (*world.constants, world.scene, world.self_pairs)
+        self._certified = spec.certified
+        self._val_f = np.array([spec.resolution, spec.v_max, spec.margin,
+                                spec.contact_tolerance])
+        self._reach = spec.reach
+        net = control.barrier
+        n = net.n_dof
+        self._obs_args = (obs_arrays(seen), float(seen.grid.cell), int(seen.k),
+                          bool(seen.floor))
+        self._net_args = (net.arrays, control.nominal.gain, control.nominal.u_max,
+                          float(control.alpha), float(control.penalty),
+                          cloud_scratch(seen, net, n))
+        self._out = np.zeros(6)
+        #: control steps handed back to the step-by-step code (read-outs for tests)
+        self.handed_back = 0
+        self.collisions = 0
+
+    @classmethod
+    def for_parts(cls, validator, checks: ValidatorSpec, control: CloudCbfQpSpec, observe
+                  ) -> CloudRollout | NotCompiled:
+        """The loop for the filter ``control`` with the ``observe`` hook, or why there is none:
+        the hook must be the observe method of an observation whose compiled form is a
+        :class:`~cbfinc.compiled.LinkCloudSpec` with the network's links."""
+        source = getattr(observe, "__self__", None)
+        if source is None or getattr(source, "observe", None) != observe:
+            return NotCompiled("observation", "the point-cloud CBF's compiled roll-out needs "
+                                              "the observe method of an observation model")
+        seen = spec_of(source, "observation")
+        if isinstance(seen, NotCompiled):
+            return seen
+        if not isinstance(seen, LinkCloudSpec):
+            return NotCompiled("observation", f"its compiled form ({type(seen).__name__}) is "
+                                              "not the link clouds the point-cloud CBF takes")
+        if seen.sphere_start.shape[0] - 1 != control.barrier.n_links:
+            return NotCompiled("observation", "it has another number of links than the "
+                                              "network")
+        if source.robot is not validator.world.robot:
+            return NotCompiled("observation", "it observes another robot than the "
+                                              "validator's")
+        if source.scene is not validator.world.scene:
+            return NotCompiled("observation", "it observes another scene than the "
+                                              "validator's")
+        return cls(validator, checks, control, seen)
+
+    def run(self, k: int, total: int, sub: int, rollout, h_steps: np.ndarray,
+            corr: np.ndarray, dist: np.ndarray, arc: np.ndarray, goal: np.ndarray,
+            ev_f: np.ndarray, ev_i: np.ndarray, coarse: bool = True
+            ) -> tuple[int, int, float, int]:
+        """As :meth:`FusedRollout.run <cbfinc.planning._fused_rollout.FusedRollout.run>`."""
+        held = rollout.compiled_spec()
+        if held.limit_mode != LIMITS_STOP:
+            raise InvalidInputError("rollout: the compiled loop needs a roll-out that stops "
+                                    "at the joint limits")
+        if self.world.recalled_scene_distance(rollout.states[k], float(rollout.times[k])) \
+                is not None:
+            # the step-by-step check would use that distance as a certificate: let it
+            self.handed_back += 1
+            return k, ASK_PYTHON, 0.0, 0
+        out = self._out
+        out[:] = 0.0
+        k_end, code = cloud_rollout_numba(
+            k, total, sub, rollout.states, rollout.controls, rollout.times, h_steps, corr,
+            dist, arc, held.offsets, held.lower, held.upper, goal, ev_f, ev_i,
+            self._certified, bool(coarse), self._val_f, self._reach, *self._world_args,
+            *self._obs_args, *self._net_args, out)
+        if code == ASK_PYTHON:
+            self.handed_back += 1
+        elif code == COLLIDED:
+            self.collisions += 1
+        validator = self.validator
+        validator.checks += int(out[CHECKS])
+        validator.certified += int(out[CERTIFIED])
+        rollout.steps = k_end
+        return k_end, code, float(out[ONLINE]), int(out[STEPS])
+
+
+def compiled_rollout(controller, observe, validator):
+    """The compiled roll-out loop of a steer's ``controller``, ``observe`` hook and
+    ``validator``: a :class:`CloudRollout` for a CBF-QP filter of the point-cloud CBF, else
+    :meth:`FusedRollout.for_steer <cbfinc.planning._fused_rollout.FusedRollout.for_steer>`
+    (either may be a :class:`~cbfinc.compiled.NotCompiled` saying why there is none)."""
+    if USE_NUMBA:
+        control = spec_of(controller, "controller")
+        if isinstance(control, CloudCbfQpSpec):
+            checks = spec_of(validator, "validator")
+            if isinstance(checks, NotCompiled):
+                return checks
+            return CloudRollout.for_parts(validator, checks, control, observe)
+    return _fused_rollout.FusedRollout.for_steer(controller, observe, validator)
