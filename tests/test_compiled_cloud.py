@@ -20,7 +20,7 @@ import pytest
 import cbfinc
 import cbfinc.planning.steer as steer_module
 from cbfinc.compiled import CloudCbfQpSpec, LinkCloudSpec, NotCompiled
-from cbfinc.compiled._cloud_index import build_grid, nearest_slots
+from cbfinc.compiled._cloud_index import build_grid, nearest_slots, nearest_tracked
 from cbfinc.geometry import CollisionWorld, MotionCheckSettings, MotionValidator
 from cbfinc.geometry._obs_kernels import LINK_DISTANCE
 from cbfinc.methods import get_method, get_profile, load_artefacts, make_steer
@@ -28,6 +28,9 @@ from cbfinc.methods.ocbf import OcbfSteerSettings
 from cbfinc.planning import ControllerSteer
 from cbfinc.planning._cloud_rollout import cloud_cbf_step, cloud_scratch, obs_arrays
 from cbfinc.scene import Box, Scene
+
+#: ocbf-rrt's steer with the compiled roll-out loop (ocbf-rrt keeps it off by default)
+COMPILED = OcbfSteerSettings(compiled_rollout=True)
 
 pytestmark = pytest.mark.skipif(build_grid is None, reason="numba is off")
 
@@ -87,6 +90,39 @@ def test_grid_index_gives_the_brute_force_sets(ocbf, name, n_points):
                 assert np.all(np.diff(best) >= 0)
 
 
+@pytest.mark.parametrize("name", ["panda", "magician"])
+def test_neighbour_lists_give_the_brute_force_sets_along_a_path(ocbf, name):
+    robot, art, p = ocbf(name)
+    world = CollisionWorld(robot, p.scene)
+    obs = art["ocbf_model"].inputs.observation(robot, world)
+    spec = obs.compiled_spec()
+    b, cloud, K = obs.links, obs.cloud(), spec.k
+    g, cand = spec.grid, np.flatnonzero(cloud.valid)
+    L = len(b.joints)
+    out = np.tile(g.order[:K], (L, 1))
+    best, stamp = np.empty(K), np.zeros(len(cloud) + 1, dtype=np.int64)
+    near = np.full((L, 513), -1, dtype=np.int64)
+    built = np.zeros((len(spec.sphere_r), 3))
+    link = np.repeat(np.arange(L), np.diff(spec.sphere_start))
+    rng = np.random.default_rng(4)
+    q0, q1 = robot.sample_uniform(rng, 2)
+    served = 0
+    for s in np.linspace(0.0, 1.0, 80):  # small steps (and a few rebuilds) along a line
+        q = q0 + s * (q1 - q0)
+        R, o, _ = b.frames(q)
+        want = _brute(cloud.points, cand, R, o, b, K)
+        centres = np.einsum("sij,sj->si", R[link], spec.sphere_c) + o[link]
+        before = built.copy()
+        for li in range(L):
+            s0, s1 = spec.sphere_start[li], spec.sphere_start[li + 1]
+            nearest_tracked(cloud.points, g.lower, g.cell, g.dims, g.start, g.order, centres,
+                            spec.sphere_r, s0, s1, K, out[li], best, stamp, near[li],
+                            built[s0:s1], 0.04)
+            assert set(out[li].tolist()) == set(want[li].tolist())
+            served += bool(np.array_equal(before[s0:s1], built[s0:s1]))
+    assert served > L * 20  # many answers came from the lists (the rest: rebuilds)
+
+
 def test_few_candidates_are_repeated_in_order_of_distance(panda_robot):
     points = np.random.default_rng(2).uniform(-1, 1, (10, 3))
     cand = np.array([1, 4, 7])
@@ -103,7 +139,7 @@ def test_few_candidates_are_repeated_in_order_of_distance(panda_robot):
 def test_compiled_step_equals_the_step_by_step_one(ocbf, name):
     robot, art, p = ocbf(name)
     world = CollisionWorld(robot, p.scene)
-    steer = make_steer("ocbf-rrt", robot, world, artefacts=art)
+    steer = make_steer("ocbf-rrt", robot, world, artefacts=art, settings=COMPILED)
     controller, observation = steer.controller, steer.observe.__self__
     spec, seen = controller.compiled_spec(), observation.compiled_spec()
     assert isinstance(spec, CloudCbfQpSpec) and isinstance(seen, LinkCloudSpec)
@@ -146,7 +182,7 @@ def test_compiled_extensions_equal_the_step_by_step_ones(ocbf, name, method, mon
     for mode in ("compiled", "python"):
         if mode == "python":
             _python_only(monkeypatch)
-        steer = make_steer("ocbf-rrt", robot, world, artefacts=art)
+        steer = make_steer("ocbf-rrt", robot, world, artefacts=art, settings=COMPILED)
         checks0 = validator.checks
         edges[mode] = [steer.extend(q, 0.0, t, validator, rng) for q, t in zip(starts, targets,
                                                                                strict=True)]
@@ -186,19 +222,22 @@ def test_uncovered_settings_keep_the_step_by_step_path(ocbf):
 
     def reason(settings=None, scene=None):
         w = world if scene is None else CollisionWorld(robot, scene)
-        s = make_steer("ocbf-rrt", robot, w, artefacts=art, settings=settings)
+        s = make_steer("ocbf-rrt", robot, w, artefacts=art, settings=settings or COMPILED)
         return str(s.compiled_loop(validator if scene is None else MotionValidator(w)))
 
-    lidar = dataclasses.replace(OcbfSteerSettings(), observation="lidar")
+    lidar = dataclasses.replace(COMPILED, observation="lidar")
     assert "LidarObservation has no compiled form" in reason(lidar)
-    drift = dataclasses.replace(OcbfSteerSettings(), velocity_term=True)
+    drift = dataclasses.replace(COMPILED, velocity_term=True)
     assert "velocity_term=True" in reason(drift)
-    numeric = dataclasses.replace(OcbfSteerSettings(), lie_mode="numeric")
+    numeric = dataclasses.replace(COMPILED, lie_mode="numeric")
     assert "lie_mode='numeric'" in reason(numeric)
+    # ocbf-rrt's default: the step-by-step path its shipped rows were made with
+    assert "compiled=False" in reason(OcbfSteerSettings())
     moving = Scene((Box([0.3, 0.0, 0.2], [0.05, 0.05, 0.05], velocity=[0.0, 0.1, 0.0]),))
     assert "moving boxes" in reason(scene=moving)
-    # the full observation of a static scene: the compiled loop runs
-    s = make_steer("ocbf-rrt", robot, world, artefacts=art)
+    # the full observation of a static scene: the compiled loop runs (ocbf-rrtc's default)
+    assert get_method("ocbf-rrtc").settings_for("magician", None).compiled_rollout
+    s = make_steer("ocbf-rrtc", robot, world, artefacts=art)
     assert not isinstance(s.compiled_loop(validator), NotCompiled)
     s.extend(q, 0.0, p.goal, validator, np.random.default_rng(0))
     assert s.fallback_reason is None

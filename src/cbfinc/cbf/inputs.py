@@ -305,12 +305,12 @@ class CloudInputs:
         return NumpyPointCloudCbf(state_dict, dtype="float32")
 
     def barrier(self, numpy_model, observation=None, *, lie_mode="exact", velocity_term=False,
-                **options):
+                compiled=False, **options):
         from cbfinc.cbf.pointcloud_barrier import PointCloudCbfBarrier
 
         links = getattr(observation, "links", None)
         return PointCloudCbfBarrier(numpy_model, lie_mode=lie_mode, links=links,
-                                    velocity_term=velocity_term, **options)
+                                    velocity_term=velocity_term, compiled=compiled, **options)
 
 
 #: The inputs class of every checkpoint kind.

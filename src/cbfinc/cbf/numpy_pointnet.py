@@ -327,9 +327,11 @@ class NumpyPointCloudCbf(NumpyPointNetEncoder):
             # (in, out) blocks: the per-point stack stores (out, in) matrices
             stacks = [[(w.T, b[:, 0]) for w, b in self._point], list(self._link),
                       list(self._combine), list(self._head)]
-            width = max(max(w.shape) for stack in stacks for w, _ in stack)
-            width = max(width, self._w_geo.shape[0])
-            packed = [_pack_stack(stack, width) for stack in stacks]
+            # each stack in blocks of its own widest layer: padding every block to the widest
+            # of all (the combine input, L·F) spread the small layers over megabytes
+            widths = [max(max(w.shape) for w, _ in stack) for stack in stacks]
+            widths[0] = max(widths[0], self._w_geo.shape[0])
+            packed = [_pack_stack(stack, w) for stack, w in zip(stacks, widths, strict=True)]
             s = np.float32(self._slope)
             on = np.float32(self._dslope[0]) + np.float32(self._dslope[1])
             spec = self._spec = PointNetSpec(

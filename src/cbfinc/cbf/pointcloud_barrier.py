@@ -59,11 +59,14 @@ class PointCloudCbfBarrier:
         velocity_term: add ∂h/∂t to the CBF condition (module docstring): exact from the points'
             velocities when the cloud has them, else estimated from consecutive observations.
             Off by default: in a static scene the exact term is 0 and the estimate only noise.
+        compiled: offer the compiled roll-out loop a compiled form (:meth:`compiled_spec`):
+            equal to this class's step-by-step values to float32 round-off, not bit for bit,
+            so off by default (the shipped oCBF-INC-RRT rows were made step by step).
     """
 
     def __init__(self, model: NumpyPointCloudCbf, *, lie_mode: str = "exact",
                  links: LinkCloudBuilder | None = None, fd_step: float = FD_STEP,
-                 velocity_term: bool = False) -> None:
+                 velocity_term: bool = False, compiled: bool = False) -> None:
         if not isinstance(model, NumpyPointCloudCbf):
             raise InvalidInputError(
                 f"model: must be a NumpyPointCloudCbf, got {type(model).__name__}"
@@ -76,6 +79,9 @@ class PointCloudCbfBarrier:
             )
         if not isinstance(velocity_term, bool):
             raise InvalidInputError(f"velocity_term: must be a bool, got {velocity_term!r}")
+        if not isinstance(compiled, bool):
+            raise InvalidInputError(f"compiled: must be a bool, got {compiled!r}")
+        self.compiled = compiled
         self.model = model
         self.links = links
         self.fd_step = _checks.positive(fd_step, "fd_step")
@@ -100,11 +106,16 @@ class PointCloudCbfBarrier:
         """The packed network (:meth:`NumpyPointCloudCbf.compiled_spec
         <cbfinc.cbf.numpy_pointnet.NumpyPointCloudCbf.compiled_spec>`) for the compiled
         roll-out, which forms dh/dq = ∂h/∂q + pullback(∂h/∂features) as :meth:`value_and_grad`
-        does and takes :meth:`lie_f` as 0; a :class:`NotCompiled` for ``lie_mode="numeric"``,
-        ``velocity_term=True`` (a drift term) or a subclass that redefines a method."""
+        does and takes :meth:`lie_f` as 0; a :class:`NotCompiled` for ``compiled=False``,
+        ``lie_mode="numeric"``, ``velocity_term=True`` (a drift term) or a subclass that
+        redefines a method."""
         refused = not_overridden(self, PointCloudCbfBarrier, "barrier")
         if refused is not None:
             return refused
+        if not self.compiled:
+            return NotCompiled("barrier", "PointCloudCbfBarrier(compiled=False): every control "
+                                          "step on the step-by-step path (bit for bit; the "
+                                          "compiled loop agrees to float32 round-off)")
         if self.lie_mode != "exact":
             return NotCompiled("barrier", "PointCloudCbfBarrier(lie_mode='numeric'): the "
                                           "compiled roll-out forms the exact Lie derivative")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import math
 import os
 import sys
@@ -275,8 +276,10 @@ def _plan_into(args: argparse.Namespace, method, out: Path) -> int:
 
     _choose_kernels(args.planner)
     robot, scene, start, goal, label = _resolve_problem(args)
-    settings = (None if args.observation is None
-                else method.settings_type(observation=args.observation))
+    # --observation replaces the method's own default (ocbf-rrtc keeps its compiled loop)
+    settings = (None if args.observation is None else dataclasses.replace(
+        method.settings_for(robot.name, None) or method.settings_type(),
+        observation=args.observation))
     options = {"seed": args.seed, "validator": args.validator, "model_path": args.model,
                "settings": settings}
     _check_endpoints(robot, scene, start, goal)  # bad input is refused before any compiling

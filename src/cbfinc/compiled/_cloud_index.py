@@ -26,6 +26,11 @@ candidates). The slots come sorted by (d, visiting order), not in ``argpartition
 which only changes the order of sums downstream (round-off). With fewer candidates than K the
 selection is all of them, repeated in order of distance, as the brute force does.
 
+A roll-out asks for the same links at nearby configurations: :func:`nearest_tracked` keeps per
+link a neighbour list (every slot within the K-th distance + 2·skin at its last rebuild) and
+answers from it alone while no sphere of the link has moved by the skin since (then no slot
+outside can have come nearer than the K it holds); the same set again.
+
 Pure NumPy + numba (no cbfinc import): the lowest layer of the compiled path.
 """
 
@@ -263,6 +268,87 @@ if USE_NUMBA:
         for m in range(K):
             out[m] = slots[rank[m % C]]
 
+    @njit(cache=True, nogil=True)
+    def _maybe_nearer(points, i, centres, radii, s0, s1, bound):
+        """Whether |p_i − c_s| − r_s < ``bound`` may hold for some sphere (squared tests, with
+        a margin rounding cannot cross: False proves d(p_i) >= bound)."""
+        for s in range(s0, s1):
+            t = bound + radii[s]
+            if t <= 0.0:
+                continue
+            dx = points[i, 0] - centres[s, 0]
+            dy = points[i, 1] - centres[s, 1]
+            dz = points[i, 2] - centres[s, 2]
+            if dx * dx + dy * dy + dz * dz < t * t * (1.0 + 1e-9):
+                return True
+        return False
+
+    @njit(cache=True, nogil=True)
+    def nearest_tracked(points, lower, h, dims, start, order, centres, radii, s0, s1, K, out,
+                        best_d, stamp, near, built, skin):
+        """:func:`nearest_slots` for a link followed from call to call, with a neighbour list
+        (a "Verlet list"): ``near`` (CAP + 1,) int64 holds its count then the slots with
+        d < T = (K-th d) + 2·skin at the last rebuild, when the link's spheres were at
+        ``built`` (S_l, 3). While no sphere has moved ``skin`` [m] since, every d changed by
+        less than skin, so a slot outside the list is still farther than the K the list held:
+        the K nearest of the list are the K nearest of the cloud. Otherwise (or with no list,
+        count -1) the grid answers and the list is rebuilt (none when it would not fit)."""
+        C = order.shape[0]
+        S = s1 - s0
+        if C > K and near[0] >= K:
+            moved = 0.0
+            for s in range(S):
+                dx = centres[s0 + s, 0] - built[s, 0]
+                dy = centres[s0 + s, 1] - built[s, 1]
+                dz = centres[s0 + s, 2] - built[s, 2]
+                moved = max(moved, dx * dx + dy * dy + dz * dz)
+            if math.sqrt(moved) < skin * (1.0 - 1e-9):
+                count = 0
+                for m in range(1, near[0] + 1):
+                    i = near[m]
+                    if count == K and not _maybe_nearer(points, i, centres, radii, s0, s1,
+                                                        best_d[K - 1]):
+                        continue
+                    count = _offer(_sphere_distance(points, i, centres, radii, s0, s1), i,
+                                   best_d, out, count, K)
+                return
+        nearest_slots(points, lower, h, dims, start, order, centres, radii, s0, s1, K, out,
+                      best_d, stamp)
+        if C <= K:
+            return
+        # rebuild: every slot with d < T, from the cells that overlap the box grown by T
+        T = max(best_d[K - 1], 0.0) + 2.0 * skin
+        cap = near.shape[0] - 1
+        lo = np.empty(3, dtype=np.int64)
+        hi = np.empty(3, dtype=np.int64)
+        for a in range(3):
+            b_lo, b_hi = np.inf, -np.inf
+            for s in range(s0, s1):
+                b_lo = min(b_lo, centres[s, a] - radii[s])
+                b_hi = max(b_hi, centres[s, a] + radii[s])
+            lo[a] = min(max(int(math.floor((b_lo - T - lower[a]) / h)), 0), dims[a] - 1)
+            hi[a] = min(max(int(math.floor((b_hi + T - lower[a]) / h)), 0), dims[a] - 1)
+        ny, nz = dims[1], dims[2]
+        n = 0
+        for ci in range(lo[0], hi[0] + 1):
+            for cj in range(lo[1], hi[1] + 1):
+                for ck in range(lo[2], hi[2] + 1):
+                    c = (ci * ny + cj) * nz + ck
+                    for m in range(start[c], start[c + 1]):
+                        i = order[m]
+                        if not _maybe_nearer(points, i, centres, radii, s0, s1, T):
+                            continue
+                        if _sphere_distance(points, i, centres, radii, s0, s1) < T:
+                            if n == cap:
+                                near[0] = -1  # too many: no list until the next rebuild
+                                return
+                            n += 1
+                            near[n] = i
+        near[0] = n
+        for s in range(S):
+            for a in range(3):
+                built[s, a] = centres[s0 + s, a]
+
     def build_grid(points: np.ndarray, cand: np.ndarray) -> CloudGrid:
         """The :class:`CloudGrid` of the candidate slots ``cand`` (C,) of (N, 3) ``points``
         [m] (C >= 1)."""
@@ -270,4 +356,4 @@ if USE_NUMBA:
                                                 np.ascontiguousarray(cand, dtype=np.int64))
         return CloudGrid(lo, float(h), dims, start, order)
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
-    build_grid = nearest_slots = nearest_on_grid = None
+    build_grid = nearest_slots = nearest_on_grid = nearest_tracked = None

@@ -33,18 +33,20 @@ USE_NUMBA = numba_enabled()
 
 
 def workspace(n_points: int, n_links: int, width: int, n_point_layers: int, depth: int,
-              n_link_layers: int) -> tuple[np.ndarray, ...]:
-    """Scratch arrays of :func:`pointnet_value_grad` for ``n_points`` = L·M points, the widest
-    layer ``width``, the per-point stack's layers after the first, the layers of the link,
-    combine and head stacks together (``depth``) and of the link stack."""
+              n_link_layers: int, max_width: int) -> tuple[np.ndarray, ...]:
+    """Scratch arrays of :func:`pointnet_value_grad` for ``n_points`` = L·M points, the
+    per-point stack's widest layer ``width`` and its layers after the first, the layers of the
+    link, combine and head stacks together (``depth``) and of the link stack, and the widest
+    layer of all."""
     f32 = np.float32
+    row = max(n_links * width, max_width) + 64  # a concatenation, or any layer (+ q)
     return (np.empty((n_point_layers + 1, n_points, width), dtype=f32),  # point activations
             np.empty((n_links, width), dtype=np.int64),                 # argmax per channel
             np.empty((n_links, width), dtype=f32),                      # pooled pre-activations
-            np.empty((depth + 1, n_links * width + 64), dtype=f32),     # other stacks' outputs
-            np.empty((3, n_links * width + 64), dtype=f32),             # forward / backward
-            np.empty(n_points, dtype=np.bool_),                          # selected points
-            np.empty((n_links, n_link_layers, width), dtype=f32))       # link stack outputs
+            np.empty((depth + 1, row), dtype=f32),                      # other stacks' outputs
+            np.empty((3, row), dtype=f32),                              # forward / backward
+            np.empty(n_points, dtype=np.bool_),                         # selected points
+            np.empty((n_links, n_link_layers, max_width), dtype=f32))   # link stack outputs
 
 
 if USE_NUMBA:

@@ -211,7 +211,7 @@ class PointNetSpec(NamedTuple):
 
     Each MLP stack is (weights (layers, W, W) transposed (in × out) in the top-left corner of a
     zero block, the same not transposed (out × in: the backward pass), biases (layers, W), dims
-    (layers, 2) int64 [out, in]); W the widest layer.
+    (layers, 2) int64 [out, in]); W the stack's widest layer.
 
     Attributes:
         geo_t: (6, H1) the per-point MLP's first layer on [p', n'], transposed.
@@ -242,8 +242,13 @@ class PointNetSpec(NamedTuple):
 
     @property
     def width(self) -> int:
-        """W, the widest layer."""
+        """The per-point stack's widest layer (the first one's included)."""
         return int(self.point[0].shape[1])
+
+    @property
+    def max_width(self) -> int:
+        """The widest layer of all stacks."""
+        return max(int(s[0].shape[1]) for s in (self.point, self.link, self.combine, self.head))
 
     @property
     def depth(self) -> int:

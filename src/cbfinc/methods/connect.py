@@ -6,7 +6,8 @@ in the bidirectional planner :func:`cbfinc.planning.plan_rrt_connect` (static sc
 * ``rrtc-line`` - OMPL's RRTConnect: straight-line extension of at most ``range`` rad;
 * ``scbf-rrtc`` - CBF-INC-RRT-Connect: the LQR filtered by the learned sCBF-INF CBF-QP;
 * ``ocbf-rrtc`` - oCBF-INC-RRT-Connect: the LQR filtered by the learned point-cloud oCBF-INF
-  CBF-QP (the full observation by default, ``--observation lidar`` for the arm's LiDARs).
+  CBF-QP on the full observation, its control steps in the compiled roll-out loop
+  (``OcbfSteerSettings.compiled_rollout``).
 
 Each is the RRT method with another name and ``planner="rrt-connect"``: the steer recipe,
 its artefacts and settings defaults are shared, so a change to a steer reaches both planners.
@@ -35,6 +36,15 @@ RRTC_LINE = _connect(RRT_LINE, "rrtc-line", "RRT-Connect (line)",
 SCBF_RRTC = _connect(SCBF_RRT, "scbf-rrtc", "sCBF-INC-RRT-Connect",
                      "sCBF-INC-RRT-Connect: RRT-Connect with the learned sCBF-INF CBF-QP steer "
                      "(static scenes)")
-OCBF_RRTC = _connect(OCBF_RRT, "ocbf-rrtc", "oCBF-INC-RRT-Connect",
-                     "oCBF-INC-RRT-Connect: RRT-Connect with the learned point-cloud oCBF-INF "
-                     "CBF-QP steer (static scenes; `--observation lidar` for the arm's LiDARs)")
+def _compiled_cloud_steer(robot_name: str):
+    from cbfinc.methods.ocbf import OcbfSteerSettings
+
+    return OcbfSteerSettings(observation="full", compiled_rollout=True)
+
+
+#: the compiled roll-out loop on (it has no shipped rows made step by step to keep)
+OCBF_RRTC = dataclasses.replace(
+    _connect(OCBF_RRT, "ocbf-rrtc", "oCBF-INC-RRT-Connect",
+             "oCBF-INC-RRT-Connect: RRT-Connect with the learned point-cloud oCBF-INF CBF-QP "
+             "steer, compiled roll-out loop (static scenes)"),
+    defaults=_compiled_cloud_steer)

@@ -41,12 +41,19 @@ class OcbfSteerSettings:
             observations with the LiDARs (:mod:`cbfinc.cbf.pointcloud_barrier`). Off by default:
             the planner's scenes are static (exact term 0, estimate only noise).
         lie_mode: ``"exact"`` (default) or the paper's one-sided difference ``"numeric"``.
+        compiled_rollout: run the control steps in the compiled roll-out loop
+            (:mod:`cbfinc.planning._cloud_rollout`; the full observation of a static scene
+            with the exact Lie derivative and no velocity term, else the step-by-step path).
+            It agrees with the step-by-step path to float32 round-off, not bit for bit, and a
+            tree can then take another branch; so ``ocbf-rrt`` (whose shipped rows were made
+            step by step) keeps it off, ``ocbf-rrtc`` turns it on.
     """
 
     cbf: CbfQpSettings = field(default_factory=tuned_cbf)
     observation: Literal["full", "lidar"] = "full"
     velocity_term: bool = False
     lie_mode: Literal["exact", "numeric"] = "exact"
+    compiled_rollout: bool = False
 
     def __post_init__(self) -> None:
         from cbfinc.control.cbf_filter import CbfQpSettings
@@ -57,6 +64,9 @@ class OcbfSteerSettings:
         _checks.choice(self.lie_mode, "lie_mode", ("exact", "numeric"))
         if not isinstance(self.velocity_term, bool):
             raise InvalidInputError(f"velocity_term: must be a bool, got {self.velocity_term!r}")
+        if not isinstance(self.compiled_rollout, bool):
+            raise InvalidInputError("compiled_rollout: must be a bool, got "
+                                    f"{self.compiled_rollout!r}")
 
 
 def load_ocbf_model(robot: Robot, model_path: str | os.PathLike | None = None) -> LoadedCbf:
@@ -110,7 +120,8 @@ def _filter(robot, artefacts, settings, observation=None):
         raise InvalidInputError("lie_mode: 'numeric' needs the observation (plan with the "
                                 "method's steer), got a stand-alone controller")
     barrier = loaded.inputs.barrier(loaded.numpy_model, observation, lie_mode=cfg.lie_mode,
-                                    velocity_term=cfg.velocity_term)
+                                    velocity_term=cfg.velocity_term,
+                                    compiled=cfg.compiled_rollout)
     return CbfQpFilter(barrier, LqrController(robot.u_max), cfg.cbf)
 
 

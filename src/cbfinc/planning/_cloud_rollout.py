@@ -69,10 +69,16 @@ USE_NUMBA = _fused_rollout.USE_NUMBA
 #: Status codes of :func:`cloud_cbf_step`.
 OK, NOT_FINITE = 0, 1
 
+#: The neighbour lists' skin [m] and most slots per link
+#: (:func:`cbfinc.compiled._cloud_index.nearest_tracked`): a list serves while no sphere of
+#: its link has moved this far since it was built.
+SKIN = 0.04
+NEAR_CAPACITY = 512
+
 
 if USE_NUMBA:
     from cbfinc._numba import cached_njit as _jit
-    from cbfinc.compiled._cloud_index import nearest_slots
+    from cbfinc.compiled._cloud_index import nearest_tracked
     from cbfinc.compiled._pointnet_kernel import pointnet_value_grad
     from cbfinc.control._cbf_qp_kernel import _clip_step, _dot, _root_walk
     from cbfinc.control._rollout_kernels import NO_EVENT, first_event_numba, hold_piece_numba
@@ -91,7 +97,7 @@ if USE_NUMBA:
         points, normals, lower, dims, start, order, sphere_c, sphere_r, sphere_start, \
             chain_i, chain_f = obs
         P, R3, t3, A3, R, o, J, centres, best_d, sel, feats = scratch[:11]
-        stamp = scratch[20]
+        stamp, near, built = scratch[20], scratch[21], scratch[22]
         _joint_poses(q, chain_i[0], chain_i[1], chain_i[2], chain_f[:, :3], chain_f[:, 3:], P,
                      R3, t3, A3)
         L = R.shape[0]
@@ -127,8 +133,9 @@ if USE_NUMBA:
                 for a in range(3):
                     centres[s, a] = (R[li, a, 0] * sphere_c[s, 0] + R[li, a, 1] * sphere_c[s, 1]
                                      + R[li, a, 2] * sphere_c[s, 2] + o[li, a])
-            nearest_slots(points, lower, h_cell, dims, start, order, centres, sphere_r,
-                          sphere_start[li], sphere_start[li + 1], K, sel[li], best_d, stamp)
+            s0, s1 = sphere_start[li], sphere_start[li + 1]
+            nearest_tracked(points, lower, h_cell, dims, start, order, centres, sphere_r, s0, s1,
+                            K, sel[li], best_d, stamp, near[li], built[s0:s1], SKIN)
             ox, oy, oz = o[li, 0], o[li, 1], o[li, 2]
             for m in range(K):
                 p = sel[li, m]
@@ -293,8 +300,9 @@ def cloud_scratch(obs: LinkCloudSpec, net, n: int) -> tuple:
             np.empty((len(obs.sphere_r), 3)), np.empty(K), initial_slots(obs, L),
             np.empty((L, M, 6)), np.empty(n), np.empty((L, M, 6)),
             *_pointnet_kernel.workspace(L * M, L, net.width, len(net.point[3]), net.depth,
-                                        len(net.link[3])),
-            np.zeros(len(obs.points) + 1, dtype=np.int64))
+                                        len(net.link[3]), net.max_width),
+            np.zeros(len(obs.points) + 1, dtype=np.int64),
+            np.full((L, NEAR_CAPACITY + 1), -1, dtype=np.int64), np.zeros((len(obs.sphere_r), 3)))
 
 
 def initial_slots(obs: LinkCloudSpec, n_links: int) -> np.ndarray:
