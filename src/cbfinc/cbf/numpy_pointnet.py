@@ -337,7 +337,11 @@ class NumpyPointCloudCbf(NumpyPointNetEncoder):
             spec = self._spec = PointNetSpec(
                 np.ascontiguousarray(self._w_geo.T),
                 np.ascontiguousarray(self._link_bias[:, :, 0].T), *packed,
-                np.array([s, on, self._dslope[1]], dtype=np.float32), self._n, self._L)
+                np.array([s, on, self._dslope[1]], dtype=np.float32), self._n, self._L,
+                tuple(np.ascontiguousarray(w_t) for w_t in self._point_t[:1])
+                + tuple(np.ascontiguousarray(w.T) for w, _ in self._point)
+                + (np.ascontiguousarray(self._w_geo),)
+                + tuple(np.ascontiguousarray(w) for w, _ in self._point))
         return spec
 
     def _rest(self, q: np.ndarray, pooled: np.ndarray, keep: list | None) -> np.ndarray:

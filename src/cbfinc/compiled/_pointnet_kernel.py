@@ -9,11 +9,14 @@ output. The backward pass gives ∂h/∂q at fixed points and ∂h/∂features, 
 max-pool's selected points (the first maximum at a tie, as ``argmax``), through the per-point
 MLP on those points only.
 
-Exactness: every product is the NumPy twin's float32 operation, but the sums of a matrix product
-run in index order here (with fused multiply-adds where the compiler contracts them), while NumPy's
-go through BLAS (blocked, vectorised): h and the gradients agree to float32 round-off
-(tests/test_compiled_cloud.py states the tolerance), not bit for bit. The max-pool's choice of
-point can differ only where two points' activations tie to round-off.
+Exactness: every product is the NumPy twin's float32 operation. The per-point MLP's products go
+through BLAS as the twin's do, but on the points in another arrangement (the twin multiplies
+(out × in) by (in × points), this kernel (points × in) by (in × out), with each link's points in
+another order), and BLAS's result for one point depends on where it sits; the other stacks' sums
+run in index order here (with fused multiply-adds where the compiler contracts them). So h and
+the gradients agree to float32 round-off (tests/test_compiled_cloud.py states the tolerance), not
+bit for bit; the max-pool's choice of point can differ only where two points' activations tie
+to round-off.
 
 The weights come packed from :meth:`NumpyPointCloudCbf.compiled_spec
 <cbfinc.cbf.numpy_pointnet.NumpyPointCloudCbf.compiled_spec>` (a
@@ -59,20 +62,6 @@ if USE_NUMBA:
     @_jit
     def _leaky(z, slope):
         return max(z, slope * z)
-
-    @_jit
-    def _dense_rows(x, n_rows, n_in, w_t, n_out, b, out, slope, activate):
-        """out[r, :n_out] = x[r, :n_in] @ w_t[:n_in, :n_out] + b (then LeakyReLU)."""
-        for r in range(n_rows):
-            for o in range(n_out):
-                out[r, o] = np.float32(0.0)
-            for i in range(n_in):
-                xi = x[r, i]
-                for o in range(n_out):
-                    out[r, o] += xi * w_t[i, o]
-            for o in range(n_out):
-                z = out[r, o] + b[o]
-                out[r, o] = _leaky(z, slope) if activate else z
 
     @_jit
     def _stack_forward(x, w, b, dims, keep, first, slope, last_linear):
@@ -126,30 +115,36 @@ if USE_NUMBA:
         :func:`workspace`.
         """
         geo_t, link_bias, pt_w, pt_wn, pt_b, pt_dims, ln_w, ln_wn, ln_b, ln_dims, cb_w, cb_wn, \
-            cb_b, cb_dims, hd_w, hd_wn, hd_b, hd_dims, consts = net
+            cb_b, cb_dims, hd_w, hd_wn, hd_b, hd_dims, consts, exact = net
         L, M = feats.shape[0], feats.shape[1]
         P = L * M
         n = q.shape[0]
         slope, d_on, d_off = consts[0], consts[1], consts[2]
         H1 = geo_t.shape[1]
         n_pt = pt_dims.shape[0]
-        # ---- per-point MLP: the first layer on [p', n'] plus the link's bias
+        # ---- per-point MLP over all L·M points at once (BLAS products: their sums run in
+        # BLAS's order, as the NumPy twin's do, though over another arrangement of points)
+        X = np.empty((P, 6), dtype=np.float32)
+        for li in range(L):
+            for m in range(M):
+                for i in range(6):
+                    X[li * M + m, i] = np.float32(feats[li, m, i])
+        Z = np.dot(X, exact[0])
         a0 = acts[0]
         for li in range(L):
             for m in range(M):
                 r = li * M + m
                 for o in range(H1):
-                    a0[r, o] = np.float32(0.0)
-                for i in range(6):
-                    xi = np.float32(feats[li, m, i])
-                    for o in range(H1):
-                        a0[r, o] += geo_t[i, o] * xi
-                for o in range(H1):
-                    a0[r, o] = _leaky(a0[r, o] + link_bias[li, o], slope)
+                    a0[r, o] = _leaky(Z[r, o] + link_bias[li, o], slope)
         for layer in range(n_pt):
             n_out, n_in = pt_dims[layer, 0], pt_dims[layer, 1]
-            _dense_rows(acts[layer], P, n_in, pt_w[layer], n_out, pt_b[layer],
-                        acts[layer + 1], slope, layer < n_pt - 1)
+            Z = np.dot(np.ascontiguousarray(acts[layer][:, :n_in]), exact[layer + 1])
+            dst = acts[layer + 1]
+            activate = layer < n_pt - 1
+            for r in range(P):
+                for o in range(n_out):
+                    z = Z[r, o] + pt_b[layer, o]
+                    dst[r, o] = _leaky(z, slope) if activate else z
         z = acts[n_pt]  # the last layer's pre-activations
         C = pt_dims[n_pt - 1, 0]
         # ---- max-pool over each link's points (the first maximum), then the activation
@@ -218,48 +213,28 @@ if USE_NUMBA:
             for m in range(M):
                 for i in range(6):
                     dfeat[li, m, i] = 0.0
-        for r in range(P):
-            if not chosen[r]:
-                continue
-            li, m = r // M, r % M
-            # the gradient at the last layer's pre-activations: the channels r is chosen for
-            # (the others are 0: leaving them out of the sums changes nothing)
-            n_out, n_in = pt_dims[n_pt - 1, 0], pt_dims[n_pt - 1, 1]
-            for i in range(n_in):
-                tmp[i] = np.float32(0.0)
+        rows = np.flatnonzero(chosen)  # the selected points, in order
+        S = rows.shape[0]
+        n_last = pt_dims[n_pt - 1, 0]
+        G = np.zeros((S, n_last), dtype=np.float32)  # ∂h/∂(last pre-activations) per point
+        for j in range(S):
+            li, m = rows[j] // M, rows[j] % M
             for c in range(C):
                 if idx[li, c] == m:
-                    gc = gpool[li, c]
-                    for i in range(n_in):
-                        tmp[i] += gc * pt_wn[n_pt - 1, c, i]
-            a = acts[n_pt - 1]
-            for i in range(n_in):
-                g[i] = tmp[i] * (d_on if a[r, i] > 0 else d_off)
-            width = n_in
-            for layer in range(n_pt - 2, -1, -1):
-                n_out, n_in = pt_dims[layer, 0], pt_dims[layer, 1]
-                for i in range(n_in):
-                    tmp[i] = np.float32(0.0)
-                for o in range(n_out):
-                    go = g[o]
-                    for i in range(n_in):
-                        tmp[i] += go * pt_wn[layer, o, i]
-                a = acts[layer]  # the layer's input activations
-                for i in range(n_in):
-                    g[i] = tmp[i] * (d_on if a[r, i] > 0 else d_off)
-                width = n_in
-            # Wᵀ g of the first layer: six sums over its outputs, in order, side by side
-            s0 = s1 = s2 = s3 = s4 = s5 = np.float32(0.0)
-            for o in range(width):
-                go = g[o]
-                s0 += geo_t[0, o] * go
-                s1 += geo_t[1, o] * go
-                s2 += geo_t[2, o] * go
-                s3 += geo_t[3, o] * go
-                s4 += geo_t[4, o] * go
-                s5 += geo_t[5, o] * go
-            dfeat[li, m, 0], dfeat[li, m, 1], dfeat[li, m, 2] = s0, s1, s2
-            dfeat[li, m, 3], dfeat[li, m, 4], dfeat[li, m, 5] = s3, s4, s5
+                    G[j, c] = gpool[li, c]
+        # back through the per-point layers, BLAS products over the selected points at once
+        for layer in range(n_pt - 1, -1, -1):
+            G = np.dot(G, exact[n_pt + 2 + layer])  # × W (out × in): the layer's input
+            a = acts[layer]
+            for j in range(S):
+                r = rows[j]
+                for i in range(G.shape[1]):
+                    G[j, i] *= d_on if a[r, i] > 0 else d_off
+        D = np.dot(G, exact[n_pt + 1])  # the first layer's (H1 × 6): ∂h/∂[p', n']
+        for j in range(S):
+            li, m = rows[j] // M, rows[j] % M
+            for i in range(6):
+                dfeat[li, m, i] = np.float64(D[j, i])
         return h
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
     pointnet_value_grad = None

@@ -222,6 +222,9 @@ class PointNetSpec(NamedTuple):
             output).
         consts: (3,) float32 the LeakyReLU slope s, (1 − s) + s and s (its derivative).
         n_dof: n; n_links: L.
+        point_exact: the per-point MLP's matrices at their own sizes for BLAS products over
+            all points at once: its layers' (in × out) matrices, the first layer's on [p', n']
+            first, then the same layers' (out × in) ones (the backward pass).
     """
 
     geo_t: np.ndarray
@@ -233,12 +236,13 @@ class PointNetSpec(NamedTuple):
     consts: np.ndarray
     n_dof: int
     n_links: int
+    point_exact: tuple = ()
 
     @property
     def arrays(self) -> tuple:
         """The kernel's weight arguments, in its order."""
         return (self.geo_t, self.link_bias, *self.point, *self.link, *self.combine, *self.head,
-                self.consts)
+                self.consts, self.point_exact)
 
     @property
     def width(self) -> int:
