@@ -314,7 +314,7 @@ if USE_NUMBA:
                 return
         nearest_slots(points, lower, h, dims, start, order, centres, radii, s0, s1, K, out,
                       best_d, stamp)
-        if C <= K:
+        if C <= K or skin <= 0.0:  # skin 0: no lists
             return
         # rebuild: every slot with d < T, from the cells that overlap the box grown by T
         T = max(best_d[K - 1], 0.0) + 2.0 * skin
