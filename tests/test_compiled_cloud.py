@@ -26,7 +26,7 @@ from cbfinc.geometry._obs_kernels import LINK_DISTANCE
 from cbfinc.methods import get_method, get_profile, load_artefacts, make_steer
 from cbfinc.methods.ocbf import OcbfSteerSettings
 from cbfinc.planning import ControllerSteer
-from cbfinc.planning._cloud_rollout import cloud_cbf_step, cloud_scratch, obs_arrays
+from cbfinc.planning._cloud_rollout import SKIN, cloud_cbf_step, cloud_scratch, obs_arrays
 from cbfinc.scene import Box, Scene
 
 #: ocbf-rrt's steer with the compiled roll-out loop (ocbf-rrt keeps it off by default)
@@ -117,7 +117,7 @@ def test_neighbour_lists_give_the_brute_force_sets_along_a_path(ocbf, name):
             s0, s1 = spec.sphere_start[li], spec.sphere_start[li + 1]
             nearest_tracked(cloud.points, g.lower, g.cell, g.dims, g.start, g.order, centres,
                             spec.sphere_r, s0, s1, K, out[li], best, stamp, near[li],
-                            built[s0:s1], 0.04)
+                            built[s0:s1], SKIN)
             assert set(out[li].tolist()) == set(want[li].tolist())
             served += bool(np.array_equal(before[s0:s1], built[s0:s1]))
     assert served > L * 20  # many answers came from the lists (the rest: rebuilds)

@@ -292,7 +292,9 @@ if USE_NUMBA:
         ``built`` (S_l, 3). While no sphere has moved ``skin`` [m] since, every d changed by
         less than skin, so a slot outside the list is still farther than the K the list held:
         the K nearest of the list are the K nearest of the cloud. Otherwise (or with no list,
-        count -1) the grid answers and the list is rebuilt (none when it would not fit)."""
+        count -1) the list is rebuilt from the grid in one pass that also finds the K nearest
+        (no list when it would not fit); ``skin`` 0: the grid query of :func:`nearest_slots`
+        alone. ``out`` holds K distinct candidate slots on entry (the link's last answer)."""
         C = order.shape[0]
         S = s1 - s0
         if C > K and near[0] >= K:
@@ -312,13 +314,35 @@ if USE_NUMBA:
                     count = _offer(_sphere_distance(points, i, centres, radii, s0, s1), i,
                                    best_d, out, count, K)
                 return
-        nearest_slots(points, lower, h, dims, start, order, centres, radii, s0, s1, K, out,
-                      best_d, stamp)
         if C <= K or skin <= 0.0:  # skin 0: no lists
+            nearest_slots(points, lower, h, dims, start, order, centres, radii, s0, s1, K, out,
+                          best_d, stamp)
             return
-        # rebuild: every slot with d < T, from the cells that overlap the box grown by T
+        # rebuild, in one pass: the K slots in ``out`` (distinct) bound the K-th d from above,
+        # by u; every slot with d < T = max(u, 0) + 2·skin lies in the cells that overlap the
+        # spheres' box grown by T, and goes into the list (a superset of the slots within the
+        # true K-th d + 2·skin, which is all the argument above needs) and is offered to the K
+        # best (the warm start's slots once: they are stamped)
+        mark = stamp[-1] + 1
+        stamp[-1] = mark
+        for m in range(K):
+            stamp[out[m]] = mark
+            best_d[m] = _sphere_distance(points, out[m], centres, radii, s0, s1)
+        for m in range(1, K):  # sort the K by d (insertion: K is small)
+            d, i = best_d[m], out[m]
+            r = m
+            while r > 0 and best_d[r - 1] > d:
+                best_d[r] = best_d[r - 1]
+                out[r] = out[r - 1]
+                r -= 1
+            best_d[r], out[r] = d, i
         T = max(best_d[K - 1], 0.0) + 2.0 * skin
         cap = near.shape[0] - 1
+        n = 0
+        for m in range(K):  # the warm start's slots with d < T (all, unless far)
+            if best_d[m] < T and n < cap:
+                n += 1
+                near[n] = out[m]
         lo = np.empty(3, dtype=np.int64)
         hi = np.empty(3, dtype=np.int64)
         for a in range(3):
@@ -329,22 +353,27 @@ if USE_NUMBA:
             lo[a] = min(max(int(math.floor((b_lo - T - lower[a]) / h)), 0), dims[a] - 1)
             hi[a] = min(max(int(math.floor((b_hi + T - lower[a]) / h)), 0), dims[a] - 1)
         ny, nz = dims[1], dims[2]
-        n = 0
+        count = K
+        fits = True
         for ci in range(lo[0], hi[0] + 1):
             for cj in range(lo[1], hi[1] + 1):
                 for ck in range(lo[2], hi[2] + 1):
                     c = (ci * ny + cj) * nz + ck
                     for m in range(start[c], start[c + 1]):
                         i = order[m]
+                        if stamp[i] == mark:
+                            continue
                         if not _maybe_nearer(points, i, centres, radii, s0, s1, T):
                             continue
-                        if _sphere_distance(points, i, centres, radii, s0, s1) < T:
-                            if n == cap:
-                                near[0] = -1  # too many: no list until the next rebuild
-                                return
-                            n += 1
-                            near[n] = i
-        near[0] = n
+                        d = _sphere_distance(points, i, centres, radii, s0, s1)
+                        if d < T:
+                            if n < cap:
+                                n += 1
+                                near[n] = i
+                            else:
+                                fits = False
+                            count = _offer(d, i, best_d, out, count, K)
+        near[0] = n if fits else -1  # too many: no list until the next rebuild
         for s in range(S):
             for a in range(3):
                 built[s, a] = centres[s0 + s, a]

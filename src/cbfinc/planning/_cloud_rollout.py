@@ -71,10 +71,11 @@ OK, NOT_FINITE = 0, 1
 
 #: The neighbour lists' skin [m] and most slots per link
 #: (:func:`cbfinc.compiled._cloud_index.nearest_tracked`): a list serves while no sphere of
-#: its link has moved this far since it was built. 8 cm: the least selection time along the
-#: Panda's roll-outs of hard problem 0 among 0 (no lists), 2, 4, 8 and 15 cm (238, 149, 111,
-#: 88 and 175 µs per control step for the 7 links, CPU, a loaded 2-core machine).
-SKIN = 0.08
+#: its link has moved this far since it was built. 2 cm: the least selection time along the
+#: Panda's roll-outs of hard problem 0 among 0 (no lists), 2, 4, 8 and 15 cm (259, 38, 52, 50
+#: and 89 µs per control step for the 7 links, CPU, a loaded 2-core machine; the brute force
+#: 233 µs).
+SKIN = 0.02
 NEAR_CAPACITY = 512
 
 
