@@ -33,6 +33,7 @@ from cbfinc._checks import positive as _positive
 from cbfinc._checks import real as _real
 from cbfinc._checks import vector as _vector
 from cbfinc.compiled import NotCompiled
+from cbfinc.compiled.cloud_rollout import compiled_rollout
 from cbfinc.compiled.fused_rollout import ASK_PYTHON, COLLIDED, FusedRollout
 from cbfinc.compiled.piece_kernels import warm_up_once as warm_piece_kernels
 from cbfinc.compiled.rollout_kernels import NO_EVENT, STALLED, STUCK, first_event
@@ -307,8 +308,7 @@ class ControllerSteer:
                validator.settings)
         if self._fused is None or any(a is not b for a, b in zip(self._fused[0], key,
                                                                   strict=True)):
-            found = FusedRollout.for_steer(self._controller_for(robot), self.observe,
-                                           validator)
+            found = compiled_rollout(self._controller_for(robot), self.observe, validator)
             self._fused = (key, found, None if isinstance(found, NotCompiled) else found)
         return self._fused[2]
 
