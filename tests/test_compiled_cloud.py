@@ -174,7 +174,7 @@ def _python_only(monkeypatch):
 def test_compiled_extensions_equal_the_step_by_step_ones(ocbf, name, method, monkeypatch):
     robot, art, p = ocbf(name)
     world = CollisionWorld(robot, p.scene)
-    validator = MotionValidator(world, MotionCheckSettings(method=method))
+    validator = MotionValidator(world, MotionCheckSettings(check=method))
     rng = np.random.default_rng(11)
     starts = [q for q in robot.sample_uniform(rng, 40) if not world.in_collision(q)][:12]
     targets = robot.sample_uniform(rng, len(starts))
