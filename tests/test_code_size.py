@@ -20,9 +20,7 @@ MAX_FUNCTION_LINES = 80
 
 #: Modules allowed over the limit for now: path under ``src/cbfinc`` -> why. Each entry must
 #: still be over the limit (a stale entry fails the test, so the list only shrinks).
-KNOWN_LONG_MODULES: dict[str, str] = {
-    "experiments/controller_bench.py": "being split in another branch",
-}
+KNOWN_LONG_MODULES: dict[str, str] = {}
 
 
 def _is_kernel(node: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:

@@ -11,12 +11,8 @@ import pytest
 from cbfinc.cli import main
 from cbfinc.errors import FileFormatError
 from cbfinc.robots import Robot
-from cbfinc.robots.setup import (
-    PROFILE_FORMAT,
-    PROFILE_VERSION,
-    read_profile,
-    setup_robot,
-)
+from cbfinc.robots.profile import PROFILE_FORMAT, PROFILE_VERSION, read_profile
+from cbfinc.robots.setup import setup_robot
 
 UR5 = (Path("/work/main/.venv/lib/python3.11/site-packages/cmeel.prefix/share/"
             "example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf"))
@@ -297,3 +293,19 @@ def test_the_default_folder_is_named_after_the_robot(chain_urdf, tmp_path, monke
     assert main(["robot", "setup", str(chain_urdf), "--samples", "10", "--quiet"]) == 0
     assert (work / "chain" / "profile.json").is_file()
     assert f"wrote {work / 'chain'}" in capsys.readouterr().out
+
+
+def test_the_setup_module_still_offers_the_names_of_its_parts():
+    """robots/setup.py was split by concept; its names stay importable from it, as the same
+    objects as in their new modules."""
+    import cbfinc.robots.setup as setup
+    from cbfinc.robots import collision_matrix, profile, robot_folder, urdf_tree
+
+    assert set(setup.__all__) >= {"setup_robot", "report", "read_profile", "collision_matrix",
+                                  "parse_urdf_tree", "srdf_text", "URDF_NAME"}
+    for name in setup.__all__:
+        assert hasattr(setup, name), name
+    assert setup.read_profile is profile.read_profile
+    assert setup.collision_matrix is collision_matrix.collision_matrix
+    assert setup.UrdfTree is urdf_tree.UrdfTree
+    assert setup.MESH_DIR == robot_folder.MESH_DIR
