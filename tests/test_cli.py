@@ -45,7 +45,7 @@ def test_plan_writes_trajectory_picture_and_clearance(scene_file, tmp_path, caps
     code = main(["plan", "--robot", "panda", "--scene", str(scene_file), "--start", PANDA_START,
                  "--goal", PANDA_GOAL, "--planner", "rrt-line", "--out-dir", str(out)])
     assert code == 0, capsys.readouterr()
-    for name in ("trajectory.csv", "trajectory.json", "path.png", "clearance.png",
+    for name in ("trajectory.csv", "trajectory.json", "path.svg", "clearance.svg",
                  "summary.json"):
         assert (out / name).stat().st_size > 0, name
     summary = json.loads((out / "summary.json").read_text())
@@ -161,7 +161,7 @@ def test_a_failed_plan_leaves_no_previous_path_behind(scene_file, tmp_path, caps
     # one exploration toward a far goal cannot reach it: the plan fails
     far = "-2.5,-0.6,0,-2.2,0,1.6,0.8"
     assert main([*ok[:8], far, *ok[9:], "--max-nodes", "1"]) == 1
-    assert not (out / "trajectory.csv").exists() and not (out / "path.png").exists()
+    assert not (out / "trajectory.csv").exists() and not (out / "path.svg").exists()
     assert json.loads((out / "summary.json").read_text())["success"] is False
     assert oct((out / "summary.json").stat().st_mode & 0o777) == "0o644"
 
@@ -209,7 +209,8 @@ def test_demo_ends_at_the_goal_and_replaces_its_folder(tmp_path, capsys) -> None
     assert main(["demo", "--robot", "magician", "--problem", "easy:0", "--out-dir",
                  str(out)]) == 0
     assert not (out / "stale.txt").exists()  # the folder was replaced whole
-    assert (out / "comparison.png").stat().st_size > 0
+    assert (out / "comparison.svg").stat().st_size > 0
+    assert (out / "clearance.svg").stat().st_size > 0
     goal = shipped_problem_set("magician", "easy")[0].goal
     for method in ("rrt", "scbf-rrt"):
         summary = json.loads((out / method / "summary.json").read_text())

@@ -44,8 +44,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("cbf",),                        # data collection, networks, training, NumPy inference
     ("planning",),                   # steers, RRT, RRT-Connect, BIT*, trajectories, problems
     ("rl", "imitation"),             # the learned baselines (DDPG actors, imitation policies)
-    ("methods", "", "warmup"),       # the method registry, plan(), the cbfinc.plan facade, and
-                                     # the warm-up that compiles the kernels through plan()
+    ("methods", "", "warmup", "warm_stamp"),  # the method registry, plan(), the cbfinc.plan
+                                     # facade, the warm-up that compiles the kernels through
+                                     # plan() and its stamp of numba's cache
     ("view",),                       # recordings, the replay page, the viewer
     ("experiments",),                # problem sets, Table I, the arena, the controller bench
     ("cli",),                        # `cbfinc ...`

@@ -134,6 +134,7 @@ import gc, json, sys
 import numba
 from numba.core.dispatcher import Dispatcher
 from cbfinc.cli.plan import _plan, _warm_readouts
+from cbfinc.geometry import CollisionWorld
 from cbfinc.view.plan_report import finish_plan
 from cbfinc.planning.problem import shipped_problem
 from cbfinc.robots import load_robot
@@ -142,7 +143,7 @@ from cbfinc.warmup import warm_up
 robot_name, problem, methods = sys.argv[1], sys.argv[2], sys.argv[3].split(",")
 robot = load_robot(robot_name)
 pr = shipped_problem(robot.name, *problem.split(":")[:1], int(problem.split(":")[1]))
-warm_up(robot, pr.scene, pr.start, pr.goal, methods, seed=0,
+warm_up(robot, pr.scene, pr.start, pr.goal, methods, seed=0, always=True,
         extra=_warm_readouts(methods, robot, pr.start, pr.goal, {}))
 
 def overloads():
@@ -150,8 +151,9 @@ def overloads():
             for o in gc.get_objects() if isinstance(o, Dispatcher)}
 
 before = overloads()
+world = CollisionWorld(robot, pr.scene)
 for m in methods:  # what `cbfinc demo` / `cbfinc plan` run after the warm-up
-    summary, traj, world, res = _plan(m, robot, pr.scene, pr.start, pr.goal, seed=0)
+    summary, traj, res = _plan(m, robot, world, pr.start, pr.goal, seed=0)
     finish_plan(world, traj, summary, res)
 after = overloads()
 print(json.dumps({k: v for k, v in after.items() if v != before.get(k, 0)}))

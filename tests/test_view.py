@@ -92,7 +92,7 @@ def test_plan_folder_holds_replay_scene_and_recording(magician_plan) -> None:
     names = {p.name for p in magician_plan.iterdir()}
     assert {"replay.html", "view.npz", "scene.json", "joint_trajectory.json",
             "summary.json"} <= names
-    assert "path.png" not in names  # --no-figures
+    assert "path.svg" not in names  # --no-figures
     rec = load_recording(magician_plan / "view.npz")
     assert rec.robot == "magician" and len(rec.times) == len(rec.clearance) > 1
     assert np.all(np.isnan(rec.h))  # a straight-line steer has no barrier

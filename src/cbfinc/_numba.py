@@ -25,6 +25,11 @@ def numba_enabled() -> bool:
     return importlib.util.find_spec("numba") is not None
 
 
+#: Every dispatcher :func:`cached_njit` made in this process (the warm-up's stamp,
+#: :mod:`cbfinc.warm_stamp`, finds numba's cache folders through them).
+KERNELS: list = []
+
+
 def cached_njit(f):
     """``numba.njit(f)``, cached on disk (compiling all kernels takes seconds, loading them a
     fraction of one); compiled per process where no cache location is writable. Call only when
@@ -32,7 +37,9 @@ def cached_njit(f):
     from numba import njit
 
     try:
-        return njit(cache=True, nogil=True)(f)
+        kernel = njit(cache=True, nogil=True)(f)
     except RuntimeError:  # pragma: no cover - no writable cache location
-        return njit(nogil=True)(f)
+        kernel = njit(nogil=True)(f)
+    KERNELS.append(kernel)
+    return kernel
 

@@ -205,6 +205,16 @@ def write_json(path: PathLike, obj: Any, *, name: str = "output", indent: int | 
     return write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n", name=name)
 
 
+def cache_dir() -> Path:
+    """Where cbfinc caches what it can rebuild (decimated meshes, the warm-up's stamps):
+    ``$CBFINC_CACHE_DIR``, else ``$XDG_CACHE_HOME/cbfinc``, else ``~/.cache/cbfinc``."""
+    env = os.environ.get("CBFINC_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "cbfinc"
+
+
 def save_figure(fig: Any, path: PathLike, *, dpi: int = 120) -> Path:
     """Write a matplotlib figure to ``path`` (PNG) atomically and close it."""
     import matplotlib.pyplot as plt  # plotting stays out of the import of this module

@@ -42,25 +42,40 @@ MESSAGE = "cbfinc: compiling the numba kernels (first run only; later runs load 
 
 
 class CompileWatch:
-    """Time spent compiling numba kernels while it is active (a context manager).
+    """Time numba spends compiling kernels, and loading them from its cache, while it is active
+    (a context manager).
+
+    Compilations are numba's ``numba:compile`` events; loading is the rest of the time numba
+    holds its compiler lock (``numba:compiler_lock``: it takes it to load a cached kernel,
+    or to compile one, on a kernel's first call with new argument types).
 
     Attributes:
         seconds: total wall time of top-level compilations so far [s] (a kernel that compiles
             the kernels it calls counts once).
         compiled: top-level compilations so far.
+        locked_seconds: total wall time inside numba's compiler lock so far [s] (compiling
+            and loading).
         stream: where the progress line goes when a compilation starts (None: silent).
     """
 
     def __init__(self, stream: IO[str] | None = None) -> None:
         self.seconds = 0.0
         self.compiled = 0
+        self.locked_seconds = 0.0
         self.stream = stream
         self.announced = False
-        self._depth = 0
-        self._t0 = 0.0
+        self.started = time.perf_counter()  # set again on entering
+        self._depth = {"numba:compile": 0, "numba:compiler_lock": 0}
+        self._t0 = {"numba:compile": 0.0, "numba:compiler_lock": 0.0}
         self._listener: Any = None
 
+    @property
+    def load_seconds(self) -> float:
+        """Time spent loading cached kernels so far [s] (in the lock, not compiling)."""
+        return max(0.0, self.locked_seconds - self.seconds)
+
     def __enter__(self) -> CompileWatch:
+        self.started = time.perf_counter()
         # numba not imported: nothing can compile (the NumPy kernels were chosen, or nothing
         # compiled is used), and importing it would cost ~0.2 s for nothing
         if "numba" not in sys.modules:
@@ -71,35 +86,42 @@ class CompileWatch:
 
         class _Listener(event.Listener):
             def on_start(self, ev) -> None:
-                watch._started()
+                watch._started(ev.kind)
 
             def on_end(self, ev) -> None:
-                watch._ended()
+                watch._ended(ev.kind)
 
         self._listener = _Listener()
-        event.register("numba:compile", self._listener)
+        for kind in self._depth:
+            event.register(kind, self._listener)
         return self
 
     def __exit__(self, *exc) -> None:
         if self._listener is not None:
             from numba.core import event
 
-            event.unregister("numba:compile", self._listener)
+            for kind in self._depth:
+                event.unregister(kind, self._listener)
             self._listener = None
 
-    def _started(self) -> None:
-        if self._depth == 0:
-            self._t0 = time.perf_counter()
-            if self.stream is not None and not self.announced:
+    def _started(self, kind: str) -> None:
+        if self._depth[kind] == 0:
+            self._t0[kind] = time.perf_counter()
+            if (kind == "numba:compile" and self.stream is not None
+                    and not self.announced):
                 print(MESSAGE, file=self.stream, flush=True)
                 self.announced = True
-        self._depth += 1
+        self._depth[kind] += 1
 
-    def _ended(self) -> None:
-        self._depth -= 1
-        if self._depth == 0:
-            self.seconds += time.perf_counter() - self._t0
-            self.compiled += 1
+    def _ended(self, kind: str) -> None:
+        self._depth[kind] -= 1
+        if self._depth[kind] == 0:
+            dt = time.perf_counter() - self._t0[kind]
+            if kind == "numba:compile":
+                self.seconds += dt
+                self.compiled += 1
+            else:
+                self.locked_seconds += dt
 
 
 #: ``warm_up``'s default stream: the ``sys.stderr`` of the moment of the call (a default bound
@@ -108,8 +130,16 @@ STDERR = "stderr"
 
 
 def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | str | None = STDERR,
-            extra: Callable[[Any], object] | None = None, **options) -> float:
+            extra: Callable[[Any], object] | None = None, always: bool = False,
+            watch: CompileWatch | None = None, **options) -> float:
     """Compile (or load) every numba kernel that planning ``methods`` on this problem uses.
+
+    Skipped when numba's cache is known to hold all of it already (:mod:`cbfinc.warm_stamp`:
+    the stamp a complete warm-up of the same case left, and neither the sources, numba nor
+    its cache files changed since), unless ``always``: the kernels then load on their first
+    call in the plan (``cbfinc plan``: one planner, ~0.3-1 s sooner done). ``cbfinc demo``
+    passes ``always``: it compares two planners' times, which must not hold the process's
+    one-time loading.
 
     Plans the problem with each method on :data:`WARM_EXPLORATIONS` explorations (an expert:
     no plan, only the checks), then runs the world's distance, clearance, collision and
@@ -128,6 +158,9 @@ def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | str | None 
             :data:`STDERR`: the current ``sys.stderr``).
         extra: ``extra(world)``, whatever else the command runs untimed afterwards (e.g. the
             read-outs of a post-processed path), run last in the warm-up's world.
+        always: warm up even when the stamp says the cache is warm.
+        watch: the caller's active :class:`CompileWatch` (its progress line and its total
+            are shared: e.g. the endpoint checks that compiled first); None: one of its own.
         options: the keywords of :func:`cbfinc.plan` the real plan uses (``validator``,
             ``model_path``, ``settings``, ``artefacts``...; ``max_explored`` and
             ``time_limit`` are replaced).
@@ -139,15 +172,23 @@ def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | str | None 
 
     if "numba" not in sys.modules:  # the NumPy kernels (or numba is not installed)
         return 0.0
+    from cbfinc import warm_stamp
+    from cbfinc._numba import KERNELS
+
+    key = warm_stamp.case_key(robot, scene, methods, options, extra is not None)
+    # a compilation already seen (the endpoint checks) means the cache was not warm
+    if not always and not (watch is not None and watch.compiled) and warm_stamp.is_fresh(key):
+        return 0.0
     if stream == STDERR:
         stream = sys.stderr
-    t0 = time.perf_counter()
-    with CompileWatch(stream) as watch:
+    before = 0.0 if watch is None else watch.seconds
+    with contextlib.nullcontext(watch) if watch is not None else CompileWatch(stream) as w:
         _exercise(robot, scene, start, goal, methods, extra, options)
-    if watch.announced:
-        print(f"cbfinc: kernels compiled in {watch.seconds:.1f} s (warm-up "
-              f"{time.perf_counter() - t0:.1f} s in all)", file=stream, flush=True)
-    return watch.seconds
+    if w.announced:
+        print(f"cbfinc: kernels compiled in {w.seconds:.1f} s (warm-up "
+              f"{time.perf_counter() - w.started:.1f} s in all)", file=stream, flush=True)
+    warm_stamp.record(key, KERNELS)
+    return w.seconds - before
 
 
 def _exercise(robot, scene, start, goal, methods, extra, options: dict[str, Any]) -> None:

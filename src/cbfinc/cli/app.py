@@ -4,6 +4,7 @@ exit statuses."""
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import sys
 import traceback
@@ -122,23 +123,41 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERNAL
 
 
-def console_main() -> None:
-    """Entry point of the ``cbfinc`` script.
+#: The status :func:`_end_process` ends the process with: set once :func:`main` returned
+#: (None until then: an exception that escaped is left to the interpreter's normal exit).
+_STATUS: list[int | None] = [None]
 
-    The interpreter's own shutdown (tearing down every module: ~0.3 s after ``cbfinc plan``)
-    does nothing a user needs, and OMPL's nanobind bindings print a long "leaked instances"
-    report during it: once no other non-daemon thread is running, the exit handlers run (what
-    a normal exit runs first: logging's flush, ray's shutdown), the streams are flushed and
-    the process ends at once.
+
+def _end_process() -> None:
+    """The last exit handler of the ``cbfinc`` script: flush the standard streams, then end
+    the process at once with the command's status.
+
+    Python's exit waits for the non-daemon threads, runs the :mod:`atexit` handlers (last
+    registered first), flushes the standard streams, and then tears down every module and
+    object: ~0.2 s after ``cbfinc plan``, ~1 s when numba's kernels were loaded (its code
+    libraries are freed one by one), with nothing written; OMPL's nanobind bindings print a
+    long "leaked instances" report during it. This handler is registered before the command
+    runs, so it runs after every handler registered while it ran (logging's flush, ray's
+    shutdown, multiprocessing's children, temporary folders): only the teardown is skipped.
+    A stream that cannot be flushed (a closed pipe) turns a status of 0 into 120, as in
+    Python's own exit.
     """
-    import atexit
-    import threading
+    code = _STATUS[0]
+    if code is None:
+        return
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):
+            code = code or 120
+    os._exit(code)
 
-    code = main()
-    if "ompl" in sys.modules or all(t.daemon or t is threading.main_thread()
-                                    for t in threading.enumerate()):
-        atexit._run_exitfuncs()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+
+def console_main() -> None:
+    """Entry point of the ``cbfinc`` script: :func:`main`, then Python's normal exit without
+    the interpreter's teardown (:func:`_end_process`, registered first so that it runs
+    last; importing :mod:`cbfinc.cli` registers no exit handler before it)."""
+    atexit.register(_end_process)
+    _STATUS[0] = main()
+    sys.exit(_STATUS[0])

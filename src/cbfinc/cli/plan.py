@@ -88,9 +88,12 @@ def locked_outputs(*folders: Path) -> Iterator[None]:
 MAX_NODES = 100_000
 
 
-def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
+def _plan(method: str, robot, world, start, goal, *, postprocess: bool = True,
           post_seed: int = 0, **options):
-    """Plan with :func:`cbfinc.plan` to the exact goal; ``options`` are its keywords.
+    """Plan with :func:`cbfinc.plan` to the exact goal in ``world`` (the command's one
+    :class:`~cbfinc.geometry.CollisionWorld`: the endpoint checks, the planner, its dense
+    re-check, post-processing and the clearance of the written trajectory all use it);
+    ``options`` are :func:`cbfinc.plan`'s keywords.
 
     With ``postprocess`` (the default) a solved path is made executable by
     :func:`cbfinc.planning.postprocess.postprocess` (shortcuts validated by the same motion
@@ -102,25 +105,27 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
     and observation (:func:`cbfinc.planning.postprocess.barrier_readouts`).
 
     Compilation of numba kernels during the timed plan (one that :func:`cbfinc.warmup.warm_up`
-    did not reach) is measured and reported apart as ``compile_time_s`` (it stays inside
-    ``planning_time``, which is what the clock saw).
+    did not reach) is measured and reported apart as ``compile_time_s``, and so is the loading
+    of cached kernels (``kernel_load_time_s``: when the warm-up was skipped because numba's
+    cache was warm); both stay inside ``planning_time``, which is what the clock saw.
 
-    Returns (summary dict, Trajectory | None, world, PlanResult); the summary is
+    Returns (summary dict, Trajectory | None, PlanResult); the summary is
     :meth:`PlanResult.summary` with ``success`` false for an expert's path that fails its
     dense re-check (such a path is not a solution, and no trajectory is returned for it).
     """
     import dataclasses
 
-    from cbfinc.geometry import CollisionWorld
     from cbfinc.methods.planner import make_validator, plan
     from cbfinc.warmup import CompileWatch
 
-    world = CollisionWorld(robot, scene)
+    scene = world.scene
     with CompileWatch(sys.stderr) as watch:
         res = plan(robot, world, start, goal, method=method, **options)
     summary = res.summary()
     if watch.compiled:
         summary["compile_time_s"] = watch.seconds
+    if watch.load_seconds >= 0.001:  # a warm cache with the warm-up skipped: loaded in the plan
+        summary["kernel_load_time_s"] = watch.load_seconds
     traj = res.path if res.success else None  # success: a valid path, for every planner
     if traj is not None and postprocess:
         if not scene.is_static:
@@ -146,7 +151,7 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
                 if res.path_h is not None:  # the steer has a barrier: evaluate it again
                     h, corr = _readouts(method, robot, world, traj, goal, options)
                 res = dataclasses.replace(res, path=traj, path_h=h, path_correction=corr)
-    return summary, traj, world, res
+    return summary, traj, res
 
 
 def _readouts(method: str, robot, world, traj, goal, options):
@@ -251,10 +256,14 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         return _plan_into(args, method, out)
 
 
-def _check_endpoints(robot, scene, start, goal) -> None:
-    """The planners' own start and goal checks (joint count, limits, collision at t = 0; the
-    goal's collision only in a static scene, where it cannot clear later), run before the
-    warm-up so that a bad start or goal is one line, not a compilation first.
+def _world_checked(robot, scene, start, goal):
+    """The command's one :class:`~cbfinc.geometry.CollisionWorld`, after the planners' own
+    start and goal checks in it (joint count, limits, collision at t = 0; the goal's
+    collision only in a static scene, where it cannot clear later). Run before the warm-up so
+    that a bad start or goal is one line, not a compilation first. Building the world and
+    these checks are the first use of the geometry kernels: run it inside the warm-up's
+    :class:`~cbfinc.warmup.CompileWatch`, so that a fresh install's compilation, which starts
+    here, is announced by the warm-up's progress line.
 
     Raises:
         PlanningError, InvalidInputError: as the planner would.
@@ -265,13 +274,14 @@ def _check_endpoints(robot, scene, start, goal) -> None:
     world = CollisionWorld(robot, scene)
     check_endpoint(robot, world, start, "start")
     check_endpoint(robot, world, goal, "goal", check_collision=scene.is_static)
+    return world
 
 
 def _plan_into(args: argparse.Namespace, method, out: Path) -> int:
     """The body of ``cbfinc plan`` once its arguments are checked and ``out`` is locked."""
     from cbfinc.files import replaced_folder
     from cbfinc.view.plan_report import finish_plan, summary_line, write_plan_files
-    from cbfinc.warmup import warm_up
+    from cbfinc.warmup import CompileWatch, warm_up
 
     _choose_kernels(args.planner)
     robot, scene, start, goal, label = _resolve_problem(args)
@@ -279,12 +289,15 @@ def _plan_into(args: argparse.Namespace, method, out: Path) -> int:
                 else method.settings_type(observation=args.observation))
     options = {"seed": args.seed, "validator": args.validator, "model_path": args.model,
                "settings": settings}
-    _check_endpoints(robot, scene, start, goal)  # bad input is refused before any compiling
-    warm_up(robot, scene, start, goal, [args.planner],
-            extra=None if args.no_postprocess else _warm_readouts([args.planner], robot, start,
-                                                                  goal, options),
-            **options)
-    summary, traj, world, res = _plan(args.planner, robot, scene, start, goal,
+    import cbfinc.methods.planner  # noqa: F401  (numba, if used, imported before the watch)
+
+    with CompileWatch(sys.stderr) as watch:
+        world = _world_checked(robot, scene, start, goal)  # bad input: refused before warm-up
+        warm_up(robot, scene, start, goal, [args.planner], watch=watch,
+                extra=None if args.no_postprocess else _warm_readouts([args.planner], robot,
+                                                                      start, goal, options),
+                **options)
+    summary, traj, res = _plan(args.planner, robot, world, start, goal,
                                       max_explored=args.max_nodes, time_limit=args.time_limit,
                                       postprocess=not args.no_postprocess,
                                       post_seed=args.seed, **options)
@@ -317,49 +330,54 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _demo_into(args: argparse.Namespace, out: Path) -> int:
     """The body of ``cbfinc demo`` once ``out`` is locked."""
-    import matplotlib.pyplot as plt
     import numpy as np
 
+    from cbfinc import files
     from cbfinc.files import replaced_folder
-    from cbfinc.view.figures import plot_clearance, plot_path, save_figure
     from cbfinc.view.plan_report import summary_line, write_plan_outputs
-    from cbfinc.warmup import warm_up
+    from cbfinc.view.svg_figures import clearance_svg, panels_svg
+    from cbfinc.warmup import CompileWatch, warm_up
 
     robot, scene, start, goal, label = _resolve_problem(args)
     methods = ["rrt", "scbf-rrt"]
-    # compiled before either clock starts: the first planner's time would hold it otherwise
-    warm_up(robot, scene, start, goal, methods, seed=args.seed,
-            extra=_warm_readouts(methods, robot, start, goal, {}))
-    trajs, clear = {}, {}
-    fig = plt.figure(figsize=(12, 5.5))
+    import cbfinc.methods.planner  # noqa: F401  (numba, if used, imported before the watch)
+
+    with CompileWatch(sys.stderr) as watch:
+        world = _world_checked(robot, scene, start, goal)
+        # compiled (or loaded) before either clock starts, even when numba's cache is warm:
+        # the first planner's time would hold the process's one-time costs otherwise
+        warm_up(robot, scene, start, goal, methods, seed=args.seed, always=True, watch=watch,
+                extra=_warm_readouts(methods, robot, start, goal, {}))
+    trajs, clear, panels = {}, {}, []
     with replaced_folder(out) as tmp:
-        for k, method in enumerate(methods):
-            summary, traj, world, res = _plan(method, robot, scene, start, goal,
-                                              seed=args.seed)
+        for method in methods:
+            summary, traj, res = _plan(method, robot, world, start, goal, seed=args.seed)
             summary = write_plan_outputs(tmp / method, robot, scene, world, traj,
                                          {"method": method, "problem": label,
                                           "robot": robot.name, "seed": args.seed, **summary},
                                          f"{robot.name} {label}: {method}", result=res)
             print(summary_line(method, summary))
-            ax = fig.add_subplot(1, 2, k + 1, projection="3d")
             if traj is not None:
                 t30 = traj.resample(1 / 30, keep_corners=True)
                 trajs[method] = t30
                 clear[method] = [world.distance(q, t) for q, t in zip(t30.states, t30.times,
                                                                       strict=True)]
-                plot_path(robot, scene, t30.states, ax=ax,
-                          title=f"{method}: solved, {summary['explored_nodes']} explored")
+                panels.append({"states": t30.states, "title": f"{method}: solved, "
+                               f"{summary['explored_nodes']} explored"})
             else:
-                plot_path(robot, scene, np.array([start, goal]), ax=ax, n_ghosts=2,
-                          title=f"{method}: not solved in {summary['explored_nodes']} "
-                                "explorations (start green, goal red)")
-        save_figure(fig, tmp / "comparison.png")
+                panels.append({"states": np.array([start, goal]), "n_ghosts": 2,
+                               "title": f"{method}: not solved in "
+                               f"{summary['explored_nodes']} explorations (start green, "
+                               "goal red)"})
+        files.write_text(tmp / "comparison.svg",
+                         panels_svg([{"robot": robot, "scene": scene, **p} for p in panels],
+                                    title=f"{robot.name} {label}"), name="figure")
         if clear:
-            save_figure(plot_clearance({m: t.times for m, t in trajs.items()},
-                                       {m: np.array(c) for m, c in clear.items()},
-                                       title=f"{robot.name} {label}"),
-                        tmp / "clearance.png")
-    print(f"outputs in {out}/ (comparison.png, clearance.png, one folder per method)")
+            files.write_text(tmp / "clearance.svg",
+                             clearance_svg({m: t.times for m, t in trajs.items()},
+                                           {m: np.array(c) for m, c in clear.items()},
+                                           title=f"{robot.name} {label}"), name="figure")
+    print(f"outputs in {out}/ (comparison.svg, clearance.svg, one folder per method)")
     return 0
 
 
@@ -402,7 +420,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     pl.add_argument("--model", default=None, type=_path_arg,
                     help=f"the model file of {with_model} (default: the shipped one)")
     pl.add_argument("--no-figures", action="store_true",
-                    help="do not draw path.png and clearance.png (they are drawn after the "
+                    help="do not draw path.svg and clearance.svg (they are drawn after the "
                          "answer is printed)")
     pl.add_argument("--no-replay", action="store_true",
                     help="do not write replay.html (the self-contained 3-D replay)")

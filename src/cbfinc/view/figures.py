@@ -1,4 +1,6 @@
-"""Pictures of plans: the arm's path among the boxes, and the clearance along the path.
+"""Pictures of plans with matplotlib (the paper-style figures of the experiments): the arm's
+path among the boxes, and the clearance along the path. ``cbfinc plan`` and ``cbfinc demo``
+draw theirs as SVG without matplotlib (:mod:`cbfinc.view.svg_figures`).
 
 matplotlib only, with the non-interactive Agg backend (no screen needed). Figures are written
 by :func:`cbfinc.files.save_figure`: atomically (temporary file, then rename), so a failed run
@@ -16,24 +18,11 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from cbfinc.files import save_figure  # noqa: E402
 from cbfinc.robots.robot import Robot  # noqa: E402
+from cbfinc.view.svg_figures import FACES, skeleton  # noqa: E402  (shared with the SVGs)
 
 #: ``save_figure`` (atomic PNG write that refuses special targets, then close) lives in
 #: :mod:`cbfinc.files`; the plotting callers import it from here with the plots.
 __all__ = ["plot_clearance", "plot_path", "save_figure"]
-
-# the six faces of a box, as indices into Box.corners() (ordered by sign pattern x, y, z)
-_FACES = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
-
-
-def _skeleton(robot: Robot, q: np.ndarray) -> np.ndarray:
-    """(J, 3) world positions of the joint origins plus the last body's far point."""
-    H = robot.joint_poses(q)
-    pts = [H[j][:3, 3] for j in range(H.shape[0])]
-    last = robot.bodies[-1]
-    tip_local = last.points[np.argmax(np.linalg.norm(last.points, axis=1))]
-    pts.append(H[last.joint][:3, :3] @ tip_local + H[last.joint][:3, 3])
-    return np.array(pts)
-
 
 def plot_path(robot: Robot, scene, states: np.ndarray, *, title: str = "",
               n_ghosts: int = 6, ax=None) -> plt.Figure:
@@ -45,19 +34,19 @@ def plot_path(robot: Robot, scene, states: np.ndarray, *, title: str = "",
         ax = fig.add_subplot(projection="3d")
     for k, box in enumerate(scene.boxes):
         c = box.corners()
-        faces = [[c[i] for i in f] for f in _FACES]
+        faces = [[c[i] for i in f] for f in FACES]
         ax.add_collection3d(Poly3DCollection(faces, facecolor="tab:gray", edgecolor="k",
                                              linewidths=0.3, alpha=0.25))
         ax.text(*box.center, str(k), fontsize=7, color="dimgray")
     idx = np.unique(np.linspace(0, len(states) - 1, max(2, n_ghosts)).round().astype(int))
     for rank, i in enumerate(idx):
-        sk = _skeleton(robot, states[i])
+        sk = skeleton(robot, states[i])
         frac = rank / max(1, len(idx) - 1)
         color = plt.cm.RdYlGn_r(frac) if 0 < rank < len(idx) - 1 else (
             "tab:green" if rank == 0 else "tab:red")
         ax.plot(sk[:, 0], sk[:, 1], sk[:, 2], "-o", color=color, lw=2.0, ms=2.5,
                 alpha=0.9 if rank in (0, len(idx) - 1) else 0.5)
-    tips = np.array([_skeleton(robot, q)[-1] for q in states])
+    tips = np.array([skeleton(robot, q)[-1] for q in states])
     ax.plot(tips[:, 0], tips[:, 1], tips[:, 2], "--", color="tab:blue", lw=1.0,
             label="tool tip")
     lim = 0.9 if robot.n_dof > 4 else 0.8

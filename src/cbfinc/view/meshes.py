@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cbfinc.files import cache_dir
 from cbfinc.robots.robot import Robot
 
 #: Bumped when the cached mesh layout changes.
@@ -45,16 +46,6 @@ class LinkMesh:
     vertices: np.ndarray
     faces: np.ndarray
     color: np.ndarray
-
-
-def cache_dir() -> Path:
-    """Where decimated meshes are cached: ``$CBFINC_CACHE_DIR``, else
-    ``$XDG_CACHE_HOME/cbfinc``, else ``~/.cache/cbfinc``."""
-    env = os.environ.get("CBFINC_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "cbfinc"
 
 
 def decimate(vertices: np.ndarray, faces: np.ndarray, cell: float

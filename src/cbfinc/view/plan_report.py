@@ -5,7 +5,7 @@ in whole, so a kill leaves the old folder or the new one complete, never a mix).
 
 * :func:`finish_plan` - the summary with the path's clearance (the printed answer), then
   :func:`write_plan_files` - trajectory.csv/.json (30 Hz plus corners), joint_trajectory.json,
-  scene.json, view.npz, replay.html, path.png, clearance.png and summary.json of one plan
+  scene.json, view.npz, replay.html, path.svg, clearance.svg and summary.json of one plan
   (:func:`write_plan_outputs`: both).
 * :func:`summary_line` - the one line the commands print per plan.
 
@@ -87,7 +87,7 @@ def write_plan_files(out_dir: Path, robot, scene, world, outcome: PlanOutcome, t
     """Write one plan's files into the folder ``out_dir`` (created): summary.json and
     scene.json; with a trajectory also trajectory.csv/.json, joint_trajectory.json (the ROS 2
     JointTrajectory shape), view.npz (what ``cbfinc view`` shows), replay.html (``replay``)
-    and path.png/clearance.png (``figures``)."""
+    and path.svg/clearance.svg (``figures``: :mod:`cbfinc.view.svg_figures`)."""
     from cbfinc.scene import save_scene
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -111,13 +111,14 @@ def write_plan_files(out_dir: Path, robot, scene, world, outcome: PlanOutcome, t
             from cbfinc.view.replay import write_replay
 
             write_replay(out_dir / "replay.html", robot, scene, rec)
-        if figures:
-            from cbfinc.view.figures import plot_clearance, plot_path, save_figure
+        if figures:  # SVG drawn directly: matplotlib's import alone took ~0.3 s
+            from cbfinc.view.svg_figures import clearance_svg, path_svg
 
-            save_figure(plot_path(robot, scene, traj30.states, title=title),
-                        out_dir / "path.png")
-            save_figure(plot_clearance(traj30.times, {"path": outcome.clearance}, title=title),
-                        out_dir / "clearance.png")
+            files.write_text(out_dir / "path.svg", path_svg(robot, scene, traj30.states,
+                                                            title=title), name="figure")
+            files.write_text(out_dir / "clearance.svg",
+                             clearance_svg(traj30.times, {"path": outcome.clearance},
+                                           title=title), name="figure")
     files.write_json(out_dir / "summary.json", outcome.summary, indent=2)
 
 
@@ -146,6 +147,8 @@ def summary_line(method: str, s: dict[str, Any]) -> str:
             f"{s['collision_checks']} checks, planning {s['planning_time']:.2f} s"
             + (f" (of which {s['compile_time_s']:.2f} s compiling numba kernels, first run "
                "only)" if s.get("compile_time_s") else "")
+            + (f" (of which {s['kernel_load_time_s']:.2f} s loading numba's cached kernels)"
+               if s.get("kernel_load_time_s") and not s.get("compile_time_s") else "")
             + f", online {s['online_time'] * 1000:.1f} ms")
     if "min_clearance_lower_bound_m" in s:
         line += (f", min clearance >= {s['min_clearance_lower_bound_m'] * 1000:.1f} mm "
