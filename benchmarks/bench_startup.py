@@ -12,7 +12,12 @@ with ``--no-figures --no-replay``. A second part times the stages inside one pro
 working tree (imports, robot, problem, collision world with numba's cached kernels, plan,
 clearance, replay, figures), once with the NumPy geometry kernels (``CBFINC_KERNELS=numpy``,
 what ``cbfinc plan --planner rrt-line`` selects) and once with numba's, and reports whether torch
-and matplotlib were imported before the answer.
+and matplotlib were imported before the answer (and matplotlib at the end).
+
+The runs of the variants are interleaved (one of each, then again), so that a change of the
+shared machine's load falls on all of them; the load average seen is written with the rows.
+Children run with bytecode caching on (``PYTHONDONTWRITEBYTECODE`` removed): the untimed first
+run of each tree writes its ``.pyc`` files, as an install has them.
 
 Run: ``.venv/bin/python benchmarks/bench_startup.py [--baseline REV] [-n 5]`` (about a minute
 on 2 cores). Writes ``benchmarks/results/startup.csv`` and ``docs/figures/startup.png`` and
@@ -64,17 +69,27 @@ d = Path(tempfile.mkdtemp())
 rec = record_plan(robot, world, outcome.traj30, title="t", clearance=outcome.clearance,
                   path=res.path, tree=res.tree)
 write_replay(d / "replay.html", robot, pr.scene, rec); mark("replay.html")
-from cbfinc.view.figures import plot_clearance, plot_path, save_figure
-save_figure(plot_path(robot, pr.scene, outcome.traj30.states), d / "path.png")
-save_figure(plot_clearance(outcome.traj30.times, {"path": outcome.clearance}), d / "c.png")
-mark("figures (matplotlib import + 2 PNG)")
+from cbfinc import files
+from cbfinc.view.svg_figures import clearance_svg, path_svg
+files.write_text(d / "path.svg", path_svg(robot, pr.scene, outcome.traj30.states))
+files.write_text(d / "c.svg", clearance_svg(outcome.traj30.times, {"path": outcome.clearance}))
+mark("figures (2 SVG)")
+out["matplotlib imported at the end"] = "matplotlib" in sys.modules
 print(json.dumps(out))
 """
 
 
+def _env(src: Path, **extra: str) -> dict[str, str]:
+    """The children's environment: ``src`` first on the path, and bytecode caching on (an
+    installed package has its ``.pyc`` files; without them every run compiles cbfinc's
+    sources again, ~0.1 s), so the untimed first run of each tree writes them."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    return {**env, "PYTHONPATH": str(src), **extra}
+
+
 def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float]:
     """(seconds to the first stdout line, seconds to exit) of one ``cbfinc plan`` process."""
-    env = {**os.environ, "PYTHONPATH": str(src)}
+    env = _env(src)
     cmd = [sys.executable, "-m", "cbfinc.cli", *COMMAND, "--out-dir", str(out_dir), *extra]
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
@@ -105,24 +120,36 @@ def main() -> None:
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(base)], input=archive, check=True)
         variants.append((f"before ({args.baseline})", base / "src", []))
+        variants.append((f"before ({args.baseline}), --no-figures --no-replay", base / "src",
+                         ["--no-figures", "--no-replay"]))
     variants.append(("after", ROOT / "src", []))
     variants.append(("after, --no-figures --no-replay", ROOT / "src",
                      ["--no-figures", "--no-replay"]))
 
+    for _, src, extra in variants:
+        _run(src, extra, tmp / "out")  # warm-up: disk caches, .pyc files
+    # the variants' runs interleaved, so that a change of the machine's load is shared by all
+    runs: dict[str, list[tuple[float, float]]] = {name: [] for name, _, _ in variants}
+    loads = []
+    for _ in range(args.n):
+        for name, src, extra in variants:
+            runs[name].append(_run(src, extra, tmp / "out"))
+        loads.append(os.getloadavg()[0])
     rows = []
-    for name, src, extra in variants:
-        _run(src, extra, tmp / "out")  # warm-up: disk caches
-        runs = [_run(src, extra, tmp / "out") for _ in range(args.n)]
-        ans, ext = [r[0] for r in runs], [r[1] for r in runs]
+    for name, _, _ in variants:
+        ans, ext = [r[0] for r in runs[name]], [r[1] for r in runs[name]]
         rows.append({"variant": name, "runs": args.n,
                      "answer_median_s": statistics.median(ans), "answer_max_s": max(ans),
-                     "exit_median_s": statistics.median(ext), "exit_max_s": max(ext)})
+                     "exit_median_s": statistics.median(ext), "exit_max_s": max(ext),
+                     "load_min": min(loads), "load_max": max(loads)})
         print(f"{name}: answer {statistics.median(ans):.2f} s, exit {statistics.median(ext):.2f} s",
               file=sys.stderr)
+    print(f"load average (1 min) during the runs: {min(loads):.1f}-{max(loads):.1f} on "
+          f"{os.cpu_count()} cores", file=sys.stderr)
 
     stages = {}
     for kernels in ("numpy", "numba"):
-        env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "CBFINC_KERNELS": kernels}
+        env = _env(ROOT / "src", CBFINC_KERNELS=kernels)
         stages[kernels] = json.loads(subprocess.run(
             [sys.executable, "-c", _STAGES], env=env, check=True, capture_output=True,
             text=True).stdout.strip().splitlines()[-1])
@@ -133,7 +160,8 @@ def main() -> None:
         w.writeheader()
         w.writerows(rows)
 
-    print(f"`cbfinc {' '.join(COMMAND)}`, {args.n} runs after a warm-up, medians (max):\n")
+    print(f"`cbfinc {' '.join(COMMAND)}`, {args.n} runs after a warm-up, medians (max), "
+          f"load average {min(loads):.1f}-{max(loads):.1f}:\n")
     print("| variant | answer printed [s] | process exit [s] |\n|---|---:|---:|")
     for r in rows:
         print(f"| {r['variant']} | {r['answer_median_s']:.2f} ({r['answer_max_s']:.2f}) | "
@@ -157,7 +185,8 @@ def main() -> None:
             color="tab:gray", label="process exit (all files written)")
     ax.barh([i - 0.2 for i in y], [r["answer_median_s"] for r in rows], height=0.4,
             color="tab:blue", label="answer printed")
-    ax.axvline(1.5, color="tab:red", ls="--", lw=1, label="1.5 s target")
+    ax.axvline(0.5, color="tab:blue", ls="--", lw=1, label="0.5 s answer target")
+    ax.axvline(1.0, color="tab:red", ls="--", lw=1, label="1.0 s exit target")
     ax.set_yticks(list(y), [r["variant"] for r in rows])
     ax.invert_yaxis()
     ax.set_xlabel("wall time [s] (median)")

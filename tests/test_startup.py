@@ -38,6 +38,7 @@ def test_the_path_picture_holds_boxes_poses_and_the_tool_tip_trace(magician_robo
     pr = shipped_problem("magician", "easy", 0)
     states = np.linspace(pr.start, pr.goal, 40)
     root = ET.fromstring(path_svg(magician_robot, pr.scene, states, title="magician easy:0"))
+    assert (root.get("width"), root.get("height")) == ("640", "560")
     boxes = [e for e in root.iter(SVG + "polygon") if e.get("class") == "box"]
     assert len(boxes) == 6 * len(pr.scene.boxes)
     assert {int(e.get("data-box")) for e in boxes} == set(range(len(pr.scene.boxes)))
@@ -57,9 +58,14 @@ def test_the_clearance_picture_draws_each_curve_and_the_margin() -> None:
 
     t = np.linspace(0.0, 2.0, 61)
     d = {"a": 0.05 + 0.03 * np.sin(t), "b <&>": 0.01 + 0.0 * t}
-    root = ET.fromstring(clearance_svg(t, d, safe_margin=0.02, title="t"))
+    root = ET.fromstring(clearance_svg({"a": t, "b <&>": t[:31]},
+                                       {"a": d["a"], "b <&>": d["b <&>"][:31]},
+                                       safe_margin=0.02, title="t"))
+    assert (root.get("width"), root.get("height")) == ("600", "300")
     curves = {e.get("data-label"): _points(e) for e in root.iter(SVG + "polyline")}
-    assert set(curves) == {"a", "b <&>"} and all(len(c) == 61 for c in curves.values())
+    assert set(curves) == {"a", "b <&>"} and [len(c) for c in curves.values()] == [61, 31]
+    assert all(np.all((c >= 0) & (c <= [600, 300])) for c in curves.values())
+    assert curves["a"][:, 0].max() > 500  # the time axis spans the plot
     a = curves["a"]
     assert np.all(np.diff(a[:, 0]) > 0)  # time to the right
     # a larger distance is drawn higher (smaller y), in proportion

@@ -188,7 +188,7 @@ def path_panel(robot, scene, states: np.ndarray, *, x0: float, y0: float, w: flo
     lim = 0.9 if robot.n_dof > 4 else 0.8  # the workspace shown [m] (as the PNGs had it)
     lo, hi = np.array([-lim, -lim, 0.0]), np.array([lim, lim, 1.2])
     top = 22.0 if title else 6.0
-    cam = _Camera(lo, hi, x0 + 28, y0 + top, w - 56, h - top - 36)
+    cam = _Camera(lo, hi, x0 + 56, y0 + top, w - 80, h - top - 36)  # room for the labels
     out = ['<g class="path-panel">'] + _axes_box(cam, lo, hi)
     # boxes: every face, farthest first (painter's order), translucent like the PNGs
     faces = []
@@ -317,8 +317,8 @@ def clearance_svg(times: np.ndarray | Mapping[str, np.ndarray],
                    'stroke-width="1.5" stroke-linejoin="round"/>')
         legend.append((label, color, None))
     legend.append((f"{safe_margin:g} m margin", TAB10[3], "4,2"))
-    width = 34 + 5.6 * max(len(e[0]) for e in legend)
-    out += _legend(left + pw - width - 6, top + 6, legend)
+    legend_width = 34 + 5.6 * max(len(e[0]) for e in legend)
+    out += _legend(left + pw - legend_width - 6, top + 6, legend)
     if title:
         out.append(_text(left + pw / 2, 15, title, size=9))
     return _document(width, height, out, title or "clearance")
