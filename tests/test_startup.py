@@ -280,3 +280,17 @@ def test_the_console_script_registers_its_exit_first() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env=_env(), check=True, timeout=120).stdout
     assert out.split() == ["0"]
+
+
+def test_the_path_clearance_keeps_each_states_distance(magician_robot) -> None:
+    # `cbfinc plan` queried every written state's distance a second time for its files
+    from cbfinc.geometry import CollisionWorld, path_clearance
+    from cbfinc.planning.problem import shipped_problem
+
+    pr = shipped_problem("magician", "easy", 0)
+    world = CollisionWorld(magician_robot, pr.scene)
+    states, times = np.linspace(pr.start, pr.goal, 12), np.linspace(0.0, 1.0, 12)
+    clear = path_clearance(world, states, times)
+    expected = [world.distance(q, t) for q, t in zip(states, times, strict=True)]
+    np.testing.assert_array_equal(clear.state_distances, expected)
+    assert clear.at_states == min(expected)

@@ -56,11 +56,14 @@ class PathClearance:
             interpolation between the states, in q and t) [m]; the true minimum lies in
             [lower_bound, lower_bound + tol].
         evaluations: distance queries made (states plus the split points).
+        state_distances: (T,) the scene distance at each given state [m] (at_states is their
+            minimum; kept so that a caller needs no second query per state).
     """
 
     at_states: float
     lower_bound: float
     evaluations: int
+    state_distances: np.ndarray | None = None
 
 
 def path_clearance(world: CollisionWorld, states: np.ndarray, times: np.ndarray | None = None,
@@ -111,4 +114,4 @@ def path_clearance(world: CollisionWorld, states: np.ndarray, times: np.ndarray 
         stack.append((qm, tm, dm, q1, t1, d1))
         stack.append((q0, t0, d0, qm, tm, dm))
     return PathClearance(at_states=at_states, lower_bound=float(min(bound, best)),
-                         evaluations=evaluations)
+                         evaluations=evaluations, state_distances=np.array(d, dtype=float))

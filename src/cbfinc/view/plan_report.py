@@ -74,8 +74,7 @@ def finish_plan(world, traj, summary: dict[str, Any], result=None) -> PlanOutcom
     # the control rate plus every corner of the validated path: exactly the checked path
     traj30 = traj.resample(1 / 30, keep_corners=True)
     clear = path_clearance(world, traj30.states, traj30.times, tol=CLEARANCE_TOL)
-    d = np.array([world.distance(q, t) for q, t in zip(traj30.states, traj30.times,
-                                                      strict=True)])
+    d = clear.state_distances  # the distance at each written state (for the files)
     summary = {**summary, "min_clearance_waypoints_m": clear.at_states,
                "min_clearance_lower_bound_m": clear.lower_bound,
                "duration_s": float(traj30.duration)}
