@@ -143,7 +143,7 @@ from cbfinc.warmup import warm_up
 robot_name, problem, methods = sys.argv[1], sys.argv[2], sys.argv[3].split(",")
 robot = load_robot(robot_name)
 pr = shipped_problem(robot.name, *problem.split(":")[:1], int(problem.split(":")[1]))
-warm_up(robot, pr.scene, pr.start, pr.goal, methods, seed=0, always=True,
+warm_up(robot, pr.scene, pr.start, pr.goal, methods, seed=0,
         extra=_warm_readouts(methods, robot, pr.start, pr.goal, {}))
 
 def overloads():

@@ -200,7 +200,7 @@ kern.twice = cached_njit(kern.twice)
 import cbfinc.warmup as warmup
 ran = []
 warmup._exercise = lambda *a: ran.append(kern.twice(1.5))
-warmup.warm_up(None, None, None, None, ["rrt"])
+warmup.warm_up(None, None, None, None, ["rrt"], skip_when_cached=sys.argv[2] == "skip")
 print("exercised" if ran else "skipped")
 """
 
@@ -215,8 +215,8 @@ def test_the_warm_up_is_skipped_on_a_warm_cache_and_runs_again_on_a_cleared_one(
     (tmp_path / "kern.py").write_text("def twice(x):\n    return 2.0 * x\n")
     env = _env(CBFINC_CACHE_DIR=str(tmp_path / "stamps"))
 
-    def run() -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-c", _WARM, str(tmp_path)], env=env,
+    def run(mode: str = "skip") -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", _WARM, str(tmp_path), mode], env=env,
                               capture_output=True, text=True, timeout=600)
 
     first = run()
@@ -226,6 +226,9 @@ def test_the_warm_up_is_skipped_on_a_warm_cache_and_runs_again_on_a_cleared_one(
     assert "kernels compiled in" in first.stderr
     second = run()
     assert (second.stdout.split(), second.stderr) == (["skipped"], "")
+    # a caller that compares planners' times (demo, bench table1) warms up whatever the cache
+    forced = run("always")
+    assert (forced.stdout.split(), forced.stderr) == (["exercised"], "")  # loaded, not compiled
     for f in (tmp_path / "__pycache__").glob("kern.*.nb*"):
         f.unlink()
     third = run()

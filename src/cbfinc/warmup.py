@@ -130,16 +130,17 @@ STDERR = "stderr"
 
 
 def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | str | None = STDERR,
-            extra: Callable[[Any], object] | None = None, always: bool = False,
+            extra: Callable[[Any], object] | None = None, skip_when_cached: bool = False,
             watch: CompileWatch | None = None, **options) -> float:
     """Compile (or load) every numba kernel that planning ``methods`` on this problem uses.
 
-    Skipped when numba's cache is known to hold all of it already (:mod:`cbfinc.warm_stamp`:
-    the stamp a complete warm-up of the same case left, and neither the sources, numba nor
-    its cache files changed since), unless ``always``: the kernels then load on their first
-    call in the plan (``cbfinc plan``: one planner, ~0.3-1 s sooner done). ``cbfinc demo``
-    passes ``always``: it compares two planners' times, which must not hold the process's
-    one-time loading.
+    With ``skip_when_cached``, nothing is done when numba's cache is known to hold all of it
+    already (:mod:`cbfinc.warm_stamp`: the stamp a complete warm-up of the same case left,
+    and neither the sources, numba nor its cache files changed since): the kernels then load
+    on their first call in the plan, which the caller measures apart
+    (:attr:`CompileWatch.load_seconds`). ``cbfinc plan`` (one planner, ~0.3-1 s sooner done)
+    asks for it; ``cbfinc demo`` and ``bench table1`` do not: they compare planners' times,
+    which must not hold a process's one-time loading.
 
     Plans the problem with each method on :data:`WARM_EXPLORATIONS` explorations (an expert:
     no plan, only the checks), then runs the world's distance, clearance, collision and
@@ -158,7 +159,7 @@ def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | str | None 
             :data:`STDERR`: the current ``sys.stderr``).
         extra: ``extra(world)``, whatever else the command runs untimed afterwards (e.g. the
             read-outs of a post-processed path), run last in the warm-up's world.
-        always: warm up even when the stamp says the cache is warm.
+        skip_when_cached: do nothing when the stamp says the cache is warm.
         watch: the caller's active :class:`CompileWatch` (its progress line and its total
             are shared: e.g. the endpoint checks that compiled first); None: one of its own.
         options: the keywords of :func:`cbfinc.plan` the real plan uses (``validator``,
@@ -177,7 +178,8 @@ def warm_up(robot, scene, start, goal, methods, *, stream: IO[str] | str | None 
 
     key = warm_stamp.case_key(robot, scene, methods, options, extra is not None)
     # a compilation already seen (the endpoint checks) means the cache was not warm
-    if not always and not (watch is not None and watch.compiled) and warm_stamp.is_fresh(key):
+    if (skip_when_cached and not (watch is not None and watch.compiled)
+            and warm_stamp.is_fresh(key)):
         return 0.0
     if stream == STDERR:
         stream = sys.stderr

@@ -293,7 +293,8 @@ def _plan_into(args: argparse.Namespace, method, out: Path) -> int:
 
     with CompileWatch(sys.stderr) as watch:
         world = _world_checked(robot, scene, start, goal)  # bad input: refused before warm-up
-        warm_up(robot, scene, start, goal, [args.planner], watch=watch,
+        # skipped on a warm numba cache: the loading in the plan is then reported apart
+        warm_up(robot, scene, start, goal, [args.planner], watch=watch, skip_when_cached=True,
                 extra=None if args.no_postprocess else _warm_readouts([args.planner], robot,
                                                                       start, goal, options),
                 **options)
@@ -346,7 +347,7 @@ def _demo_into(args: argparse.Namespace, out: Path) -> int:
         world = _world_checked(robot, scene, start, goal)
         # compiled (or loaded) before either clock starts, even when numba's cache is warm:
         # the first planner's time would hold the process's one-time costs otherwise
-        warm_up(robot, scene, start, goal, methods, seed=args.seed, always=True, watch=watch,
+        warm_up(robot, scene, start, goal, methods, seed=args.seed, watch=watch,
                 extra=_warm_readouts(methods, robot, start, goal, {}))
     trajs, clear, panels = {}, {}, []
     with replaced_folder(out) as tmp:
