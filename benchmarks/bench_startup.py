@@ -21,7 +21,8 @@ run of each tree writes its ``.pyc`` files, as an install has them.
 
 Run: ``.venv/bin/python benchmarks/bench_startup.py [--baseline REV] [-n 5]`` (about a minute
 on 2 cores). Writes ``benchmarks/results/startup.csv`` and ``docs/figures/startup.png`` and
-prints a Markdown table.
+prints a Markdown table. ``--warm-up-ab N`` instead times ``--planner rrt`` (numba's kernels)
+with the warm-up skipped on the warm cache and forced (``benchmarks/results/startup_warmup.csv``).
 """
 
 from __future__ import annotations
@@ -103,13 +104,74 @@ def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float]:
     return t_answer, t_exit
 
 
+def warm_up_ab(n: int, csv_path: str) -> None:
+    """``cbfinc plan --planner rrt`` (numba's kernels, cache warm) with the warm-up skipped
+    (its stamp fresh) and forced (the stamp file removed before the run), ``n`` runs each,
+    interleaved, in a stamp folder of its own; writes one row per variant to ``csv_path``."""
+    import shutil
+
+    stamps = Path(tempfile.mkdtemp(prefix="cbfinc-stamps-"))
+    out = stamps / "out"
+    env = _env(ROOT / "src", CBFINC_CACHE_DIR=str(stamps))
+    cmd = [sys.executable, "-m", "cbfinc.cli", *COMMAND[:-1], "rrt", "--out-dir", str(out)]
+    # the meshes of replay.html are cached in the same folder: copied in once, kept
+    sys.path.insert(0, str(ROOT / "src"))  # this tree's cbfinc
+    from cbfinc.files import cache_dir
+
+    for mesh in cache_dir().glob("meshes-*.npz"):
+        shutil.copy(mesh, stamps / mesh.name)
+
+    def one() -> tuple[float, float, float, float]:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                             text=True)
+        assert p.stdout is not None
+        first = p.stdout.readline()
+        t_answer = time.perf_counter() - t0
+        rest, err = p.communicate()
+        if p.returncode != 0:
+            raise RuntimeError(f"{cmd} failed ({p.returncode}): {first}{rest}{err}")
+        s = json.loads((out / "summary.json").read_text())
+        return (t_answer, time.perf_counter() - t0, s["planning_time"],
+                s.get("kernel_load_time_s", 0.0))
+
+    one()  # compiles what is missing, writes the stamp
+    runs: dict[str, list] = {"warm-up skipped (stamp fresh)": [], "warm-up forced": []}
+    loads = []
+    for _ in range(n):
+        runs["warm-up skipped (stamp fresh)"].append(one())
+        (stamps / "numba-warm-up.json").unlink()
+        runs["warm-up forced"].append(one())
+        loads.append(os.getloadavg()[0])
+    rows = []
+    for name, r in runs.items():
+        med = [statistics.median(x[i] for x in r) for i in range(4)]
+        rows.append({"variant": name, "runs": n, "answer_median_s": med[0],
+                     "exit_median_s": med[1], "planning_time_median_s": med[2],
+                     "kernel_load_median_s": med[3], "load_min": min(loads),
+                     "load_max": max(loads)})
+        print(f"{name}: answer {med[0]:.2f} s, exit {med[1]:.2f} s, planning {med[2]:.2f} s "
+              f"(of which loading {med[3]:.2f} s)", file=sys.stderr)
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"load average {min(loads):.1f}-{max(loads):.1f}", file=sys.stderr)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--baseline", default=None, help="git revision to compare (e.g. main)")
     ap.add_argument("-n", type=int, default=5, help="timed runs per variant")
     ap.add_argument("--csv", default=str(ROOT / "benchmarks" / "results" / "startup.csv"))
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "startup.png"))
+    ap.add_argument("--warm-up-ab", type=int, default=0, metavar="N",
+                    help="instead: N runs each of `--planner rrt` with the warm-up skipped and "
+                         "forced (writes benchmarks/results/startup_warmup.csv)")
     args = ap.parse_args()
+    if args.warm_up_ab:
+        warm_up_ab(args.warm_up_ab, str(ROOT / "benchmarks" / "results" / "startup_warmup.csv"))
+        return
 
     tmp = Path(tempfile.mkdtemp(prefix="cbfinc-startup-"))
     variants: list[tuple[str, Path, list[str]]] = []
@@ -190,7 +252,9 @@ def main() -> None:
     ax.set_yticks(list(y), [r["variant"] for r in rows])
     ax.invert_yaxis()
     ax.set_xlabel("wall time [s] (median)")
-    ax.set_title(f"cbfinc {' '.join(COMMAND)}", fontsize=9)
+    ax.set_title(f"cbfinc {' '.join(COMMAND)}\n(load average {min(loads):.1f}-"
+                 f"{max(loads):.1f} on {os.cpu_count()} cores; targets for a quiet machine)",
+                 fontsize=8)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
