@@ -200,8 +200,10 @@ kern.twice = cached_njit(kern.twice)
 import cbfinc.warmup as warmup
 ran = []
 warmup._exercise = lambda *a: ran.append(kern.twice(1.5))
-warmup.warm_up(None, None, None, None, ["rrt"], skip_when_cached=sys.argv[2] == "skip")
-print("exercised" if ran else "skipped")
+with warmup.CompileWatch(sys.stderr) as watch:  # the caller's watch, as `cbfinc plan` passes it
+    warmup.warm_up(None, None, None, None, ["rrt"], skip_when_cached=sys.argv[2] == "skip",
+                   watch=watch)
+print("exercised" if ran else "skipped", watch.compiled, watch.load_seconds > 0)
 """
 
 
@@ -221,18 +223,19 @@ def test_the_warm_up_is_skipped_on_a_warm_cache_and_runs_again_on_a_cleared_one(
 
     first = run()
     assert first.returncode == 0, first.stderr[-2000:]
-    assert first.stdout.split() == ["exercised"]
+    assert first.stdout.split()[:2] == ["exercised", "1"]  # (saving it holds the lock too)
     assert first.stderr.splitlines()[0] == MESSAGE
     assert "kernels compiled in" in first.stderr
     second = run()
-    assert (second.stdout.split(), second.stderr) == (["skipped"], "")
-    # a caller that compares planners' times (demo, bench table1) warms up whatever the cache
+    assert (second.stdout.split(), second.stderr) == (["skipped", "0", "False"], "")
+    # a caller that compares planners' times (demo, bench table1) warms up whatever the cache:
+    # the kernel is loaded from numba's cache, not compiled, and the watch times the loading
     forced = run("always")
-    assert (forced.stdout.split(), forced.stderr) == (["exercised"], "")  # loaded, not compiled
+    assert (forced.stdout.split(), forced.stderr) == (["exercised", "0", "True"], "")
     for f in (tmp_path / "__pycache__").glob("kern.*.nb*"):
         f.unlink()
     third = run()
-    assert third.stdout.split() == ["exercised"] and MESSAGE in third.stderr
+    assert third.stdout.split()[:2] == ["exercised", "1"] and MESSAGE in third.stderr
 
 
 # ---------------------------------------------------------------------------- exit

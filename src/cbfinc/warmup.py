@@ -71,7 +71,8 @@ class CompileWatch:
 
     @property
     def load_seconds(self) -> float:
-        """Time spent loading cached kernels so far [s] (in the lock, not compiling)."""
+        """Time spent loading cached kernels so far [s]: in the lock, not compiling (with a
+        compilation, also numba's cache look-up and save around it)."""
         return max(0.0, self.locked_seconds - self.seconds)
 
     def __enter__(self) -> CompileWatch:
