@@ -300,3 +300,15 @@ def test_the_path_clearance_keeps_each_states_distance(magician_robot) -> None:
     expected = [world.distance(q, t) for q, t in zip(states, times, strict=True)]
     np.testing.assert_array_equal(clear.state_distances, expected)
     assert clear.at_states == min(expected)
+
+
+def test_the_console_script_prints_no_ompl_leak_report(tmp_path) -> None:
+    # a normal interpreter exit after BIT* (OMPL's nanobind bindings) prints a long
+    # "nanobind: leaked ..." report to stderr; the console script ends before it
+    pytest.importorskip("ompl")
+    proc = subprocess.run([sys.executable, "-m", "cbfinc.cli", "plan", "--robot", "magician",
+                           "--problem", "easy:0", "--planner", "bitstar", "--out-dir",
+                           str(tmp_path / "o"), "--no-figures", "--no-replay"],
+                          capture_output=True, text=True, env=_env(), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.startswith("bitstar") and "leaked" not in proc.stderr
