@@ -195,7 +195,9 @@ def serve() -> None:
     os.environ.setdefault("MPLBACKEND", "Agg")
     proto = os.fdopen(os.dup(1), "w", buffering=1)
     readers = _readers()
-    import cbfinc.cli  # noqa: F401 - imported before "ready", not during the first case
+    from cbfinc.cli import build_parser
+
+    build_parser()  # every command module imported before "ready", not during the first case
 
     proto.write(json.dumps({"ready": True}) + "\n")
     for line in sys.stdin:

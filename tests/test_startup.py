@@ -312,3 +312,33 @@ def test_the_console_script_prints_no_ompl_leak_report(tmp_path) -> None:
                           capture_output=True, text=True, env=_env(), timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.startswith("bitstar") and "leaked" not in proc.stderr
+
+
+def test_a_command_imports_only_its_own_module() -> None:
+    # every command module (and what it imports: the experiments of `bench`, ...) was imported
+    # and registered before `cbfinc plan` parsed its arguments
+    code = ("import json, sys; import cbfinc.cli.app as app; "
+            "p = app.build_parser(['plan', '--problem', 'easy:0']); "
+            "print(json.dumps(sorted(m for m in ('cbfinc.cli.bench', 'cbfinc.cli.train', "
+            "'cbfinc.cli.view', 'cbfinc.experiments.controller_variants') if m in sys.modules)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=_env(), check=True, timeout=120).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == []
+
+
+@pytest.mark.parametrize("argv", [None, [], ["--help"], ["plna"], ["docs", "tables"],
+                                  ["--debug"]])
+def test_without_a_command_of_its_own_the_parser_has_every_command(argv) -> None:
+    from cbfinc.cli.app import COMMANDS, build_parser
+
+    sub = next(a for a in build_parser(argv)._actions if a.dest == "command")
+    assert list(sub.choices) == [n for _, names in COMMANDS for n in names]
+
+
+def test_the_parser_of_one_command_parses_as_the_whole_one() -> None:
+    from cbfinc.cli.app import build_parser
+
+    argv = ["--debug", "plan", "--robot", "magician", "--problem", "easy:0", "--seed", "3"]
+    one, every = build_parser(argv).parse_args(argv), build_parser().parse_args(argv)
+    assert {k: v for k, v in vars(one).items() if k != "cbfinc_parser"} == \
+        {k: v for k, v in vars(every).items() if k != "cbfinc_parser"}

@@ -3,7 +3,8 @@
 Exit status (docs/formats.md, "Exit codes"): 0 success, 1 a plan or grading that found no path,
 2 bad input (one line ``cbfinc: error: ...`` on stderr, usage errors included), 3 an internal
 error (one line; the traceback only with ``--debug``), 130 interrupted. Heavy imports (torch,
-OMPL, matplotlib) happen inside the subcommands that need them, so ``cbfinc --help`` is instant.
+OMPL, matplotlib) happen inside the subcommands that need them, so ``cbfinc --help`` is instant,
+and a command imports only its own module (:func:`.app.build_parser`).
 
 Modules: :mod:`.app` (the top-level parser, the list of commands, dispatch, errors to exit
 statuses); one module per command, each with ``register(sub)`` adding its parser(s) and setting
@@ -29,3 +30,13 @@ __all__ = [
     "EXIT_BAD_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "EXIT_NOT_SOLVED", "EXIT_OK",
     "build_parser", "console_main", "main",
 ]
+
+
+def __getattr__(name: str):
+    """A command module on first use (``cbfinc.cli.plan``...): :func:`main` imports only the
+    one its command needs."""
+    import importlib.util
+
+    if importlib.util.find_spec(f"{__name__}.{name}") is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return importlib.import_module(f"{__name__}.{name}")

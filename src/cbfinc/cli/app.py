@@ -5,22 +5,12 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import importlib
 import os
 import sys
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
-from cbfinc.cli import (
-    bench,
-    collect,
-    docs,
-    imitation,
-    plan,
-    problems,
-    train,
-    train_rl,
-    view,
-)
 from cbfinc.cli._args import (
     _MAX_MESSAGE,
     EXIT_BAD_INPUT,
@@ -30,13 +20,27 @@ from cbfinc.cli._args import (
 )
 from cbfinc.errors import CbfincError
 
-#: The commands in the order ``cbfinc --help`` lists them: each one's module adds its parser(s)
-#: to the command subparsers and sets its handler (``func``, called with the parsed arguments,
-#: returning the exit status). ``plan.register`` adds ``plan`` and ``demo``.
-COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
-    collect.register, train.register, train_rl.register, plan.register, view.register,
-    problems.register, bench.register, imitation.register, docs.register,
+#: The command modules of :mod:`cbfinc.cli` in the order ``cbfinc --help`` lists them, each with
+#: the command names its ``register(sub)`` adds to the command subparsers (setting the handler
+#: ``func``, called with the parsed arguments, returning the exit status).
+COMMANDS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("collect", ("collect",)), ("train", ("train",)), ("train_rl", ("train-rl",)),
+    ("plan", ("plan", "demo")), ("view", ("view",)), ("problems", ("problems",)),
+    ("bench", ("bench",)), ("imitation", ("il",)), ("docs", ("docs",)),
 )
+#: Commands that read the whole parser (``docs tables`` documents the CLI).
+_NEEDS_EVERY_COMMAND = frozenset({"docs"})
+
+
+def _named_command(argv: Sequence[str] | None) -> str | None:
+    """The module of the command ``argv`` names, or None (none named, an unknown name, or one
+    that needs every command): the first argument that is not an option (``--debug`` and
+    ``-h`` take no value)."""
+    if argv is None:
+        return None
+    name = next((a for a in argv if not a.startswith("-")), None)
+    module = next((m for m, names in COMMANDS if name in names), None)
+    return None if module in _NEEDS_EVERY_COMMAND else module
 
 
 class _Parser(argparse.ArgumentParser):
@@ -47,8 +51,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"cbfinc: error: {text}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The parser of every command (its subparsers are :class:`_Parser` too)."""
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser of every command (its subparsers are :class:`_Parser` too); with ``argv``
+    that names a command, of that command only: the other command modules (and what they
+    import: the experiments of ``bench``, ...) stay unimported, ~0.03 s of every start-up."""
     p = _Parser(
         prog="cbfinc",
         description="CBF-INC-RRT: motion planning for robot arms with a learned CBF steer.",
@@ -59,8 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="on an internal error, print its traceback")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for register in COMMANDS:
-        register(sub)
+    only = _named_command(argv)
+    for module, _names in COMMANDS:
+        if only is None or module == only:
+            importlib.import_module(f"cbfinc.cli.{module}").register(sub)
     # the parser itself, for a command that documents the CLI (`docs tables`): it reads it
     # from its arguments instead of importing this module (which imports it)
     p.set_defaults(cbfinc_parser=p)
@@ -97,9 +105,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     0 success, 1 not solved, 2 bad input (one line on stderr), 3 internal error (one line; the
     traceback with ``--debug``), 130 interrupted.
     """
-    parser = build_parser()
+    argv = _join_negative_values(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
     try:
-        args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
+        args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error, already printed as one line
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     try:
