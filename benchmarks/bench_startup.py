@@ -12,11 +12,17 @@ with ``--no-figures --no-replay``. A second part times the stages inside one pro
 working tree (imports, robot, problem, collision world with numba's cached kernels, plan,
 clearance, replay, figures), once with the NumPy geometry kernels (``CBFINC_KERNELS=numpy``,
 what ``cbfinc plan --planner rrt-line`` selects) and once with numba's, and reports whether torch
-and matplotlib were imported before the answer.
+and matplotlib were imported before the answer (and matplotlib at the end).
+
+The runs of the variants are interleaved (one of each, then again), so that a change of the
+shared machine's load falls on all of them; the load average seen is written with the rows.
+Children run with bytecode caching on (``PYTHONDONTWRITEBYTECODE`` removed): the untimed first
+run of each tree writes its ``.pyc`` files, as an install has them.
 
 Run: ``.venv/bin/python benchmarks/bench_startup.py [--baseline REV] [-n 5]`` (about a minute
 on 2 cores). Writes ``benchmarks/results/startup.csv`` and ``docs/figures/startup.png`` and
-prints a Markdown table.
+prints a Markdown table. ``--warm-up-ab N`` instead times ``--planner rrt`` (numba's kernels)
+with the warm-up skipped on the warm cache and forced (``benchmarks/results/startup_warmup.csv``).
 """
 
 from __future__ import annotations
@@ -64,17 +70,27 @@ d = Path(tempfile.mkdtemp())
 rec = record_plan(robot, world, outcome.traj30, title="t", clearance=outcome.clearance,
                   path=res.path, tree=res.tree)
 write_replay(d / "replay.html", robot, pr.scene, rec); mark("replay.html")
-from cbfinc.view.figures import plot_clearance, plot_path, save_figure
-save_figure(plot_path(robot, pr.scene, outcome.traj30.states), d / "path.png")
-save_figure(plot_clearance(outcome.traj30.times, {"path": outcome.clearance}), d / "c.png")
-mark("figures (matplotlib import + 2 PNG)")
+from cbfinc import files
+from cbfinc.view.svg_figures import clearance_svg, path_svg
+files.write_text(d / "path.svg", path_svg(robot, pr.scene, outcome.traj30.states))
+files.write_text(d / "c.svg", clearance_svg(outcome.traj30.times, {"path": outcome.clearance}))
+mark("figures (2 SVG)")
+out["matplotlib imported at the end"] = "matplotlib" in sys.modules
 print(json.dumps(out))
 """
 
 
+def _env(src: Path, **extra: str) -> dict[str, str]:
+    """The children's environment: ``src`` first on the path, and bytecode caching on (an
+    installed package has its ``.pyc`` files; without them every run compiles cbfinc's
+    sources again, ~0.1 s), so the untimed first run of each tree writes them."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    return {**env, "PYTHONPATH": str(src), **extra}
+
+
 def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float]:
     """(seconds to the first stdout line, seconds to exit) of one ``cbfinc plan`` process."""
-    env = {**os.environ, "PYTHONPATH": str(src)}
+    env = _env(src)
     cmd = [sys.executable, "-m", "cbfinc.cli", *COMMAND, "--out-dir", str(out_dir), *extra]
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
@@ -88,13 +104,74 @@ def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float]:
     return t_answer, t_exit
 
 
+def warm_up_ab(n: int, csv_path: str) -> None:
+    """``cbfinc plan --planner rrt`` (numba's kernels, cache warm) with the warm-up skipped
+    (its stamp fresh) and forced (the stamp file removed before the run), ``n`` runs each,
+    interleaved, in a stamp folder of its own; writes one row per variant to ``csv_path``."""
+    import shutil
+
+    stamps = Path(tempfile.mkdtemp(prefix="cbfinc-stamps-"))
+    out = stamps / "out"
+    env = _env(ROOT / "src", CBFINC_CACHE_DIR=str(stamps))
+    cmd = [sys.executable, "-m", "cbfinc.cli", *COMMAND[:-1], "rrt", "--out-dir", str(out)]
+    # the meshes of replay.html are cached in the same folder: copied in once, kept
+    sys.path.insert(0, str(ROOT / "src"))  # this tree's cbfinc
+    from cbfinc.files import cache_dir
+
+    for mesh in cache_dir().glob("meshes-*.npz"):
+        shutil.copy(mesh, stamps / mesh.name)
+
+    def one() -> tuple[float, float, float, float]:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                             text=True)
+        assert p.stdout is not None
+        first = p.stdout.readline()
+        t_answer = time.perf_counter() - t0
+        rest, err = p.communicate()
+        if p.returncode != 0:
+            raise RuntimeError(f"{cmd} failed ({p.returncode}): {first}{rest}{err}")
+        s = json.loads((out / "summary.json").read_text())
+        return (t_answer, time.perf_counter() - t0, s["planning_time"],
+                s.get("kernel_load_time_s", 0.0))
+
+    one()  # compiles what is missing, writes the stamp
+    runs: dict[str, list] = {"warm-up skipped (stamp fresh)": [], "warm-up forced": []}
+    loads = []
+    for _ in range(n):
+        runs["warm-up skipped (stamp fresh)"].append(one())
+        (stamps / "numba-warm-up.json").unlink()
+        runs["warm-up forced"].append(one())
+        loads.append(os.getloadavg()[0])
+    rows = []
+    for name, r in runs.items():
+        med = [statistics.median(x[i] for x in r) for i in range(4)]
+        rows.append({"variant": name, "runs": n, "answer_median_s": med[0],
+                     "exit_median_s": med[1], "planning_time_median_s": med[2],
+                     "kernel_load_median_s": med[3], "load_min": min(loads),
+                     "load_max": max(loads)})
+        print(f"{name}: answer {med[0]:.2f} s, exit {med[1]:.2f} s, planning {med[2]:.2f} s "
+              f"(of which loading {med[3]:.2f} s)", file=sys.stderr)
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"load average {min(loads):.1f}-{max(loads):.1f}", file=sys.stderr)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--baseline", default=None, help="git revision to compare (e.g. main)")
     ap.add_argument("-n", type=int, default=5, help="timed runs per variant")
     ap.add_argument("--csv", default=str(ROOT / "benchmarks" / "results" / "startup.csv"))
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "startup.png"))
+    ap.add_argument("--warm-up-ab", type=int, default=0, metavar="N",
+                    help="instead: N runs each of `--planner rrt` with the warm-up skipped and "
+                         "forced (writes benchmarks/results/startup_warmup.csv)")
     args = ap.parse_args()
+    if args.warm_up_ab:
+        warm_up_ab(args.warm_up_ab, str(ROOT / "benchmarks" / "results" / "startup_warmup.csv"))
+        return
 
     tmp = Path(tempfile.mkdtemp(prefix="cbfinc-startup-"))
     variants: list[tuple[str, Path, list[str]]] = []
@@ -105,24 +182,36 @@ def main() -> None:
                                  check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(base)], input=archive, check=True)
         variants.append((f"before ({args.baseline})", base / "src", []))
+        variants.append((f"before ({args.baseline}), --no-figures --no-replay", base / "src",
+                         ["--no-figures", "--no-replay"]))
     variants.append(("after", ROOT / "src", []))
     variants.append(("after, --no-figures --no-replay", ROOT / "src",
                      ["--no-figures", "--no-replay"]))
 
+    for _, src, extra in variants:
+        _run(src, extra, tmp / "out")  # warm-up: disk caches, .pyc files
+    # the variants' runs interleaved, so that a change of the machine's load is shared by all
+    runs: dict[str, list[tuple[float, float]]] = {name: [] for name, _, _ in variants}
+    loads = []
+    for _ in range(args.n):
+        for name, src, extra in variants:
+            runs[name].append(_run(src, extra, tmp / "out"))
+        loads.append(os.getloadavg()[0])
     rows = []
-    for name, src, extra in variants:
-        _run(src, extra, tmp / "out")  # warm-up: disk caches
-        runs = [_run(src, extra, tmp / "out") for _ in range(args.n)]
-        ans, ext = [r[0] for r in runs], [r[1] for r in runs]
+    for name, _, _ in variants:
+        ans, ext = [r[0] for r in runs[name]], [r[1] for r in runs[name]]
         rows.append({"variant": name, "runs": args.n,
                      "answer_median_s": statistics.median(ans), "answer_max_s": max(ans),
-                     "exit_median_s": statistics.median(ext), "exit_max_s": max(ext)})
+                     "exit_median_s": statistics.median(ext), "exit_max_s": max(ext),
+                     "load_min": min(loads), "load_max": max(loads)})
         print(f"{name}: answer {statistics.median(ans):.2f} s, exit {statistics.median(ext):.2f} s",
               file=sys.stderr)
+    print(f"load average (1 min) during the runs: {min(loads):.1f}-{max(loads):.1f} on "
+          f"{os.cpu_count()} cores", file=sys.stderr)
 
     stages = {}
     for kernels in ("numpy", "numba"):
-        env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "CBFINC_KERNELS": kernels}
+        env = _env(ROOT / "src", CBFINC_KERNELS=kernels)
         stages[kernels] = json.loads(subprocess.run(
             [sys.executable, "-c", _STAGES], env=env, check=True, capture_output=True,
             text=True).stdout.strip().splitlines()[-1])
@@ -133,7 +222,8 @@ def main() -> None:
         w.writeheader()
         w.writerows(rows)
 
-    print(f"`cbfinc {' '.join(COMMAND)}`, {args.n} runs after a warm-up, medians (max):\n")
+    print(f"`cbfinc {' '.join(COMMAND)}`, {args.n} runs after a warm-up, medians (max), "
+          f"load average {min(loads):.1f}-{max(loads):.1f}:\n")
     print("| variant | answer printed [s] | process exit [s] |\n|---|---:|---:|")
     for r in rows:
         print(f"| {r['variant']} | {r['answer_median_s']:.2f} ({r['answer_max_s']:.2f}) | "
@@ -157,11 +247,14 @@ def main() -> None:
             color="tab:gray", label="process exit (all files written)")
     ax.barh([i - 0.2 for i in y], [r["answer_median_s"] for r in rows], height=0.4,
             color="tab:blue", label="answer printed")
-    ax.axvline(1.5, color="tab:red", ls="--", lw=1, label="1.5 s target")
+    ax.axvline(0.5, color="tab:blue", ls="--", lw=1, label="0.5 s answer target")
+    ax.axvline(1.0, color="tab:red", ls="--", lw=1, label="1.0 s exit target")
     ax.set_yticks(list(y), [r["variant"] for r in rows])
     ax.invert_yaxis()
     ax.set_xlabel("wall time [s] (median)")
-    ax.set_title(f"cbfinc {' '.join(COMMAND)}", fontsize=9)
+    ax.set_title(f"cbfinc {' '.join(COMMAND)}\n(load average {min(loads):.1f}-"
+                 f"{max(loads):.1f} on {os.cpu_count()} cores; targets for a quiet machine)",
+                 fontsize=8)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
