@@ -69,9 +69,9 @@ class CloudGrid(NamedTuple):
 
 
 if USE_NUMBA:
-    from numba import njit
+    from cbfinc._numba import cached_njit
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def _grid_numba(points, cand):
         C = cand.shape[0]
         lo = np.full(3, np.inf)
@@ -116,7 +116,7 @@ if USE_NUMBA:
             fill[c] += 1
         return lo, h, dims, start, order
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def _sphere_distance(points, i, centres, radii, s0, s1):
         """d(p_i) = min over spheres s0..s1 of |p − c_s| − r_s [m], in the brute-force
         kernel's operations and order (see the module docstring)."""
@@ -130,7 +130,7 @@ if USE_NUMBA:
                 best = d
         return best
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def _offer(d, slot, best_d, best_i, count, K):
         """Insert (d, slot) into the ascending top-K lists holding ``count`` entries; returns
         the new count (a d not below the K-th is not kept)."""
@@ -145,7 +145,7 @@ if USE_NUMBA:
         best_i[r] = slot
         return count + 1 if count < K else K
 
-    @njit(cache=True, nogil=True, inline="always")  # a call per cell cost more than the cell
+    @cached_njit(inline="always")  # a call per cell cost more than the cell
     def _visit_cell(points, start, order, c, box, centres, radii, s0, s1, best_d, best_i,
                     count, K, stamp, mark):
         """Offer the points of cell ``c`` not offered yet that may be nearer than the K-th best
@@ -175,7 +175,7 @@ if USE_NUMBA:
             count = _offer(d, i, best_d, best_i, count, K)
         return count
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def nearest_on_grid(points, lower, h, dims, start, order, centres, radii, s0, s1, K,
                         best_d, best_i, stamp, mark):
         """The K candidate slots nearest the spheres ``s0:s1`` of (S, 3) world ``centres`` and
@@ -244,7 +244,7 @@ if USE_NUMBA:
                                                     stamp, mark)
         return count
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def nearest_slots(points, lower, h, dims, start, order, centres, radii, s0, s1, K, out,
                       best_d, stamp):
         """``out`` (K,) int64: the selection of :meth:`LinkCloudBuilder.select` for one link
@@ -268,7 +268,7 @@ if USE_NUMBA:
         for m in range(K):
             out[m] = slots[rank[m % C]]
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def _maybe_nearer(points, i, centres, radii, s0, s1, bound):
         """Whether |p_i − c_s| − r_s < ``bound`` may hold for some sphere (squared tests, with
         a margin rounding cannot cross: False proves d(p_i) >= bound)."""
@@ -283,7 +283,7 @@ if USE_NUMBA:
                 return True
         return False
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def nearest_tracked(points, lower, h, dims, start, order, centres, radii, s0, s1, K, out,
                         best_d, stamp, near, built, skin):
         """:func:`nearest_slots` for a link followed from call to call, with a neighbour list

@@ -44,12 +44,12 @@ from cbfinc.errors import InvalidInputError
 #: (numba not installed, or CBFINC_KERNELS=numpy: see :mod:`cbfinc._numba`).
 USE_NUMBA = numba_enabled()
 if USE_NUMBA:
-    from numba import njit
+    from cbfinc._numba import cached_njit
 
 
 def _jit(func):
     """Compile ``func`` with numba (cached on disk) when available, else return it as is."""
-    return njit(cache=True)(func) if USE_NUMBA else func
+    return cached_njit(func, nogil=False) if USE_NUMBA else func
 
 
 #: Relative tolerance with which a pattern's stationary point counts as inside the box; the

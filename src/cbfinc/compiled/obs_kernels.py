@@ -50,7 +50,7 @@ from cbfinc.compiled.specs import FLOOR
 #: True when the numba kernels are in use; False: the NumPy versions. (see :mod:`cbfinc._numba`)
 USE_NUMBA = numba_enabled()
 if USE_NUMBA:
-    from numba import njit
+    from cbfinc._numba import cached_njit
 
 #: Obstacle index of a ray that hit nothing within range, and of a sentinel point.
 NO_OBSTACLE = -2
@@ -186,7 +186,7 @@ def pullback_numpy(features: np.ndarray, grad: np.ndarray, J: np.ndarray, floor:
 
 if USE_NUMBA:
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def _cast_numba(origins, rotations, starts, local_dirs, box_rot, box_center, box_half,
                     floor, max_range, t_out, n_out, obst_out, d_out):
         n_boxes = box_rot.shape[0]
@@ -305,7 +305,7 @@ if USE_NUMBA:
                     bool(floor), float(max_range), t, normal, obstacle, dirs)
         return t, normal, obstacle, dirs
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def pad_numba(origins, starts, directions, t, normals, obstacle, max_range):
         """As :func:`pad_numpy`, in two passes over the rays."""
         n_rays = t.shape[0]
@@ -339,7 +339,7 @@ if USE_NUMBA:
                     obstacle_out[r] = obstacle_out[src]
         return points, normals_out, valid, obstacle_out
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def _transform_numba(points, normals, idx, R, o, floor, out):
         L = R.shape[0]
         every = idx.shape[1] == 0
@@ -368,7 +368,7 @@ if USE_NUMBA:
         _transform_numba(points, normals, idx if idx.size else EVERY, R, o, bool(floor), out)
         return out
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def link_distance_numba(points, cand, R, o, sphere_c, sphere_r, sphere_start):
         """As :func:`link_distance_numpy`."""
         L = R.shape[0]
@@ -392,7 +392,7 @@ if USE_NUMBA:
                         out[li, m] = d
         return out
 
-    @njit(cache=True, nogil=True)
+    @cached_njit
     def pullback_numba(features, grad, J, floor):
         """As :func:`pullback_numpy`: one pass over the points."""
         L, M = features.shape[0], features.shape[1]

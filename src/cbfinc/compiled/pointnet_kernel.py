@@ -53,11 +53,11 @@ def workspace(n_points: int, n_links: int, width: int, n_point_layers: int, dept
 
 
 if USE_NUMBA:
-    from numba import njit
+    from cbfinc._numba import cached_njit
 
     # contract: multiply-adds may be fused (as BLAS does); no reassociation, so each sum still
     # runs in index order and the kernel's result does not depend on the data's alignment
-    _jit = njit(cache=True, nogil=True, fastmath={"contract"})
+    _jit = cached_njit(fastmath={"contract"})
 
     @_jit
     def _leaky(z, slope):
@@ -238,4 +238,4 @@ if USE_NUMBA:
         return h
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
     # numba off: the name exists (USE_NUMBA is False) but there is nothing to call
-    pointnet_value_grad = None  # type: ignore[assignment]
+    pointnet_value_grad = None
