@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import warnings
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -39,6 +41,7 @@ from cbfinc._checks import choice, count, in_range, positive
 from cbfinc._checks import seed as check_seed
 from cbfinc.cbf.dataset import (
     BOUNDARY,
+    LABEL_NAMES,
     MAX_FD_STEP,
     SAFE,
     SOURCE_ROLLOUT,
@@ -50,16 +53,20 @@ from cbfinc.control.dynamics import SimulationSettings, clip_control
 from cbfinc.control.lqr import LqrController
 from cbfinc.control.rollout import ZohRollout
 from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.geometry.robot_checks import check_default_configuration
 from cbfinc.geometry.world import CollisionWorld
 from cbfinc.infra.executor import ExecutorSettings, Job, run_job
 from cbfinc.infra.output_lock import folder_lock
-from cbfinc.robots import load_robot
+from cbfinc.robots import is_urdf_path, load_robot
 from cbfinc.robots.robot import Robot
 from cbfinc.scene import Scene, test_scene, training_scene
 from cbfinc.scene.io import scene_to_dict
 
 #: Largest ``action_noise`` (fraction of u_max).
 MAX_ACTION_NOISE = 1.0
+#: Largest share of one label in a dataset that is written: beyond it the data cannot train a
+#: barrier (both hinge terms of the loss need samples), and collection is refused.
+MAX_LABEL_SHARE = 0.95
 
 
 @dataclass(frozen=True)
@@ -237,8 +244,9 @@ def _shard_path(shard_dir: Path, i: int) -> Path:
 _WORKER: dict[str, object] = {}
 
 
-def _init_collect(robot_name: str, settings: CollectSettings) -> None:
-    _WORKER.update(robot=load_robot(robot_name), settings=settings)
+def _init_collect(robot_name: str, settings: CollectSettings,
+                  robot_options: Mapping | None = None) -> None:
+    _WORKER.update(robot=load_robot(robot_name, **dict(robot_options or {})), settings=settings)
 
 
 def _collect_one(i: int) -> dict:
@@ -272,11 +280,14 @@ def _read_shard(path: Path, i: int, settings: CollectSettings) -> dict | None:
     return arrays
 
 
-def _check_manifest(shard_dir: Path, robot_name: str, settings: CollectSettings) -> None:
+def _check_manifest(shard_dir: Path, robot_name: str, settings: CollectSettings,
+                    robot_options: Mapping | None = None) -> None:
     """Shards are only reused by a run with the same robot and settings (resuming); any other
     run is refused, so a dataset never mixes samples of different settings."""
     manifest = shard_dir / MANIFEST
-    want = {"robot": robot_name, "settings": asdict(settings)}
+    want: dict = {"robot": robot_name, "settings": asdict(settings)}
+    if robot_options:  # a URDF's SRDF; absent for the built-in robots (manifests unchanged)
+        want["robot_options"] = dict(robot_options)
     if manifest.exists():
         have = files.read_json(manifest, "collect manifest")
         # compared as canonical JSON text: Python's == takes true for 1 and 1.0 for 1
@@ -295,9 +306,27 @@ def _check_manifest(shard_dir: Path, robot_name: str, settings: CollectSettings)
     files.write_json(manifest, want, name="collect manifest")
 
 
+def label_share_problem(label: np.ndarray) -> str | None:
+    """Why (N,) labels make a useless dataset (more than :data:`MAX_LABEL_SHARE` of them one
+    label, or none at all), as one phrase with what to check; None when they do not."""
+    n = len(label)
+    if n == 0:
+        return "no samples were collected"
+    counts = np.bincount(np.asarray(label, dtype=np.intp), minlength=3)
+    top = int(np.argmax(counts))
+    share = counts[top] / n
+    if share <= MAX_LABEL_SHARE:
+        return None
+    return (f"{100 * share:.1f} % of the {n} samples are labelled {LABEL_NAMES[top]} (at most "
+            f"{100 * MAX_LABEL_SHARE:.0f} % of one label can train a barrier); check the floor "
+            "(a link resting on it), the self-collision pairs (--srdf: adjacent links whose "
+            "hulls overlap) and the scene (boxes around the robot)")
+
+
 def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | os.PathLike,
                     *, executor: ExecutorSettings | None = None,
-                    progress: bool = True) -> CbfDataset:
+                    progress: bool = True,
+                    robot_options: Mapping | None = None) -> CbfDataset:
     """Collect, merge and save a dataset; resumable through ``<out_path>.shards/``.
 
     Every scene is one task of the executor; its arrays come back to this process, which
@@ -307,11 +336,13 @@ def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | 
     The shard folder is locked (``cbfinc.lock``) while the run writes there.
 
     Args:
-        robot_name: a registered robot (``panda``, ``magician``).
+        robot_name: a registered robot (``panda``, ``magician``) or a ``.urdf`` path.
         settings: what to collect.
         out_path: the ``.npz`` dataset file to write (format ``cbfinc.cbfdata`` v1).
         executor: backend and workers (default: a local pool of 2).
         progress: show a progress bar.
+        robot_options: keyword arguments of :func:`cbfinc.robots.load_robot` (a URDF's
+            ``srdf=``), given to every worker too.
 
     Returns:
         The merged dataset (also written to ``out_path``).
@@ -319,16 +350,22 @@ def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | 
     Raises:
         OutputLockedError: another live run is writing into the shard folder.
         InvalidInputError: the shard folder holds another collection, or ``out_path`` is a
-            folder or a device.
+            folder or a device, or the samples are degenerate (:func:`label_share_problem`):
+            then nothing is written (``out_path`` is left as it was) and the shard folder is
+            removed, so that a rerun after a fix does not reuse the useless shards.
+        RobotModelError: a URDF robot collides with itself at its default configuration.
     """
-    robot = load_robot(robot_name)
+    options = dict(robot_options or {})
+    robot = load_robot(robot_name, **options)
+    if is_urdf_path(robot_name):  # every sample would be unsafe: refused before any work
+        check_default_configuration(robot)
     # refused before anything is made: a device or folder at --out would fail the final
     # write only after every scene was collected into the shard folder
     out_path = files.check_writable_target(out_path, "out")
     shard_dir = out_path.with_name(out_path.name + ".shards")
     shard_dir.mkdir(parents=True, exist_ok=True)
     with folder_lock(shard_dir):
-        _check_manifest(shard_dir, robot_name, settings)
+        _check_manifest(shard_dir, robot_name, settings, options)
         parts: dict[int, dict] = {}
         for i in range(settings.n_scenes):
             path = _shard_path(shard_dir, i)
@@ -342,29 +379,38 @@ def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | 
             _save_shard(_shard_path(shard_dir, i), arrays)
             parts[i] = arrays
 
-        job = Job(_collect_one, _init_collect, (robot_name, settings),
+        job = Job(_collect_one, _init_collect, (robot_name, settings, options),
                   desc=f"collect {robot_name}")
         run_job(job, todo, sink, executor, progress=progress, total=settings.n_scenes,
                 initial=len(parts))
 
         ordered = [parts[i] for i in range(settings.n_scenes)]
         merged = {k: np.concatenate([p[k] for p in ordered]) for k in ordered[0]}
-        meta = {
-            "robot": robot.name,
-            "n_dof": robot.n_dof,
-            "safe_clearance": settings.safe_clearance,
-            "fd_step": settings.fd_step,
-            "seed": settings.seed,
-            "collect_settings": asdict(settings),
-            # the scenes themselves, so that observations other than d (point clouds) are
-            # rebuilt from (scene, q) at training time instead of being stored per sample
-            "scenes": {str(i): scene_to_dict(_scene_rng(i, settings)[1])
-                       for i in range(settings.n_scenes)},
-        }
-        ds = CbfDataset(
-            q=merged["q"], obs=merged["obs"], obs_grad=merged["obs_grad"], label=merged["label"],
-            scene_id=merged["scene_id"], source=merged["source"], meta=meta,
-            obs_perturbed=merged.get("obs_perturbed"),
-        )
-        ds.save(out_path)
+        # checked before the final write, so a useless dataset never replaces a good file
+        degenerate = label_share_problem(merged["label"])
+        if degenerate is None:
+            meta = {
+                "robot": robot.name,
+                "n_dof": robot.n_dof,
+                "safe_clearance": settings.safe_clearance,
+                "fd_step": settings.fd_step,
+                "seed": settings.seed,
+                "collect_settings": asdict(settings),
+                # the scenes themselves, so that observations other than d (point clouds) are
+                # rebuilt from (scene, q) at training time instead of being stored per sample
+                "scenes": {str(i): scene_to_dict(_scene_rng(i, settings)[1])
+                           for i in range(settings.n_scenes)},
+            }
+            ds = CbfDataset(
+                q=merged["q"], obs=merged["obs"], obs_grad=merged["obs_grad"],
+                label=merged["label"], scene_id=merged["scene_id"], source=merged["source"],
+                meta=meta,
+                obs_perturbed=merged.get("obs_perturbed"),
+            )
+            ds.save(out_path)
+    if degenerate is not None:
+        # the lock is released: the folder (lock file included) goes, so that a rerun after a
+        # fix (an SRDF, a scene) collects afresh instead of reusing these shards
+        shutil.rmtree(shard_dir, ignore_errors=True)
+        raise InvalidInputError(f"collect: {degenerate}; nothing was written to {out_path}")
     return ds

@@ -6,6 +6,7 @@ import argparse
 
 from cbfinc.cli import runs
 from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
+from cbfinc.cli._robot_arg import add_srdf_arg, robot_options
 from cbfinc.cli.runs import _executor_settings
 
 
@@ -13,7 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Register ``collect`` on the command subparsers ``sub``."""
     integer = _int_arg()  # ranges are checked by the settings each value goes to
     c = sub.add_parser("collect", help="collect sCBF-INF training data (uniform + LQR roll-outs)")
-    c.add_argument("--robot", required=True, help="panda or magician")
+    c.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    add_srdf_arg(c)
     c.add_argument("--out", required=True, type=_path_arg,
                    help="output dataset (.npz, cbfinc.cbfdata v1)")
     c.add_argument("--scenes", type=integer, default=100)
@@ -46,7 +48,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         scene_family=args.scene_family,
     )
     ds = collect_dataset(args.robot, settings, args.out, executor=_executor_settings(args),
-                         progress=not args.quiet)
+                         progress=not args.quiet, robot_options=robot_options(args))
     counts = ds.class_counts()
     total = sum(counts.values())
     share = ", ".join(f"{k} {v} ({100 * v / total:.1f} %)" for k, v in counts.items())

@@ -16,11 +16,11 @@ from cbfinc.errors import InvalidInputError
 
 def _resolve_problem(args: argparse.Namespace):
     """(robot, scene, start, goal, label) from --problem or --scene/--start/--goal."""
+    from cbfinc.cli._robot_arg import load_cli_robot
     from cbfinc.planning.problem import shipped_problem, shipped_problem_set_path
-    from cbfinc.robots import load_robot
     from cbfinc.scene import load_scene
 
-    robot = load_robot(args.robot)
+    robot = load_cli_robot(args)
     given = [x is not None for x in (args.scene, args.start, args.goal)]
     if args.problem is not None:  # '' is a bad id, not "no problem given"
         if any(given):
@@ -125,6 +125,9 @@ def _plan(method: str, robot, scene, start, goal, *, postprocess: bool = True,
     if traj is not None and postprocess:
         if not scene.is_static:
             summary["postprocess"] = {"skipped": "moving scene (the raw path is written)"}
+        elif robot.a_max is None:  # a URDF has no field for them: time the raw path only
+            summary["postprocess"] = {"skipped": f"robot '{robot.name}' has no acceleration "
+                                                 "bounds (the raw path is written)"}
         else:
             import numpy as np
 
@@ -367,11 +370,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Register ``plan`` and ``demo`` (which share the problem options) on the command
     subparsers ``sub``."""
     from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
+    from cbfinc.cli._robot_arg import add_srdf_arg
     from cbfinc.methods import METHODS, PROFILES
 
     integer = _int_arg()  # ranges are checked by the settings each value goes to
     def add_problem_args(sp):
-        sp.add_argument("--robot", default="panda", help="panda (default) or magician")
+        sp.add_argument("--robot", default="panda",
+                        help="panda (default), magician, or ARM.urdf (see --srdf)")
+        add_srdf_arg(sp)
         sp.add_argument("--problem", default=None,
                         help="a shipped problem: easy:N, hard:N, FAMILY:N or FAMILY-tune:N "
                              "(e.g. shelf:0; `cbfinc problems families` lists the families)")

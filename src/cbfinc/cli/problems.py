@@ -7,6 +7,7 @@ import argparse
 
 from cbfinc.cli import problems_controller, problems_report, runs
 from cbfinc.cli._args import _check_seed, _int_arg, _parse_q, _path_arg
+from cbfinc.cli._robot_arg import add_srdf_arg
 from cbfinc.errors import InvalidInputError
 
 
@@ -94,14 +95,14 @@ def _cmd_problems_show(args: argparse.Namespace) -> int:
 def _cmd_problems_grade(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from cbfinc.cli._robot_arg import load_cli_robot
     from cbfinc.geometry import CollisionWorld
     from cbfinc.methods.profiles import PROFILES
     from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
-    from cbfinc.robots import load_robot
     from cbfinc.scene import load_scene
 
     _check_seed(args.seed)
-    robot = load_robot(args.robot)
+    robot = load_cli_robot(args)
     scene = load_scene(args.scene)
     start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
     goal = robot.check_configuration(_parse_q(args.goal, "--goal"), "--goal")
@@ -212,7 +213,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                          "shipped sets")
     fa.set_defaults(func=_cmd_problems_families)
     gr = psub.add_parser("grade", help="grade a problem by BIT* effort")
-    gr.add_argument("--robot", required=True)
+    gr.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    add_srdf_arg(gr)
     gr.add_argument("--scene", required=True, type=_path_arg)
     gr.add_argument("--start", required=True)
     gr.add_argument("--goal", required=True)

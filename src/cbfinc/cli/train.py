@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from cbfinc.cli._args import _MAX_WORKERS, _float_arg, _int_arg, _path_arg
+from cbfinc.cli._robot_arg import add_srdf_arg
 from cbfinc.errors import InvalidInputError
 from cbfinc.files import check_writable_target, ensure_folder
 
@@ -17,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     n_workers = _int_arg(1, _MAX_WORKERS)  # used before any settings class sees it
     t = sub.add_parser("train", help="train sCBF-INF (state) or oCBF-INF (point cloud) on a "
                                      "collected dataset")
-    t.add_argument("--robot", required=True)
+    t.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    add_srdf_arg(t)
     t.add_argument("--data", required=True, type=_path_arg,
                    help="dataset .npz from `cbfinc collect`")
     t.add_argument("--out", default=None, type=_path_arg,
@@ -52,10 +54,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from cbfinc.cbf.dataset import CbfDataset
     from cbfinc.cbf.inputs import CloudInputs, StateInputs
     from cbfinc.cbf.train import TrainSettings, train_cbf
+    from cbfinc.cli._robot_arg import load_cli_robot
     from cbfinc.cli.plan import locked_outputs
-    from cbfinc.robots import load_robot
 
-    robot = load_robot(args.robot)
+    robot = load_cli_robot(args)
     settings = TrainSettings(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                              seed=args.seed, num_threads=args.threads,
                              lr_schedule=args.lr_schedule,

@@ -15,13 +15,22 @@ from cbfinc.errors import InvalidInputError
 from cbfinc.robots.magician import magician
 from cbfinc.robots.panda import panda
 from cbfinc.robots.robot import CollisionBody, Robot
+from cbfinc.robots.srdf_lookup import find_srdf
 
-__all__ = ["ROBOT_NAMES", "CollisionBody", "Robot", "load_robot", "magician", "panda"]
+__all__ = ["ROBOT_NAMES", "CollisionBody", "Robot", "is_urdf_path", "load_robot", "magician",
+           "panda"]
 
 _FACTORIES: dict[str, Callable[..., Robot]] = {"magician": magician, "panda": panda}
 
 ROBOT_NAMES: tuple[str, ...] = tuple(sorted(_FACTORIES))
 """Names accepted by :func:`load_robot`, sorted."""
+
+
+def is_urdf_path(name: object) -> bool:
+    """Whether :func:`load_robot` reads ``name`` as a URDF file (a path object, or a string
+    ending in ``.urdf``) rather than as a built-in robot's name."""
+    return isinstance(name, os.PathLike) or (isinstance(name, str)
+                                              and name.lower().endswith(".urdf"))
 
 
 def load_robot(name: str | os.PathLike, /, **kwargs) -> Robot:
@@ -32,16 +41,20 @@ def load_robot(name: str | os.PathLike, /, **kwargs) -> Robot:
             (positional only, so that ``name=`` can name a robot loaded from a URDF).
         **kwargs: passed to the factory (e.g. ``scale=`` for the Magician), or for a URDF path
             to :meth:`Robot.from_urdf` (``srdf=``, ``name=``, ``locked_joints=``,
-            ``floor_exempt_links=``, ``u_max=``, ``package_dirs=``).
+            ``floor_exempt_links=``, ``u_max=``, ``package_dirs=``). Without ``srdf=`` a
+            URDF's SRDF is the one :func:`~cbfinc.robots.srdf_lookup.find_srdf` finds beside
+            it (``srdf=None``: none).
 
     Raises:
         InvalidInputError: ``name`` is neither a known robot nor a ``.urdf`` path, or the
             factory rejects ``kwargs``.
         RobotModelError: the URDF (or SRDF) file is missing or cannot be loaded.
     """
-    if isinstance(name, os.PathLike) or (isinstance(name, str) and name.lower().endswith(".urdf")):
+    if is_urdf_path(name):
         kwargs = dict(kwargs)
-        srdf = kwargs.pop("srdf", None)
+        # no srdf= given: the one beside the URDF (cbfinc.robots.srdf_lookup), if any;
+        # srdf=None: none
+        srdf = kwargs.pop("srdf") if "srdf" in kwargs else find_srdf(name)
         return Robot.from_urdf(Path(name), srdf, **kwargs)
     key = name.lower() if isinstance(name, str) else None
     if key not in _FACTORIES:

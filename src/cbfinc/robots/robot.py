@@ -226,8 +226,9 @@ class Robot:
             give none (then a trajectory can only be timed at the velocity bounds; the
             post-processing of :mod:`cbfinc.planning.postprocess` needs them).
         bodies: the collision bodies (convex), in pinocchio geometry order.
-        floor_exempt: indices of bodies that are never checked against the floor (the base and
-            the first moving link sit on or next to it).
+        floor_exempt: indices of bodies that are never checked against the floor: every body
+            fixed to the world (joint 0) and those of ``floor_exempt_links`` (e.g. the first
+            moving link, which sits next to the floor).
         self_pairs: (P, 2) body index pairs checked for self-collision (all pairs of bodies on
             different links, minus those the SRDF disables and those on the same joint).
         reach: (n,) bound on how far any point of any body moves per unit motion of each joint
@@ -272,7 +273,11 @@ class Robot:
                 f"floor-exempt links {sorted(unknown)} are not links of robot '{name}' "
                 f"(links: {sorted(link_names)})"
             )
-        self.floor_exempt = tuple(i for i, b in enumerate(bodies) if b.link in exempt)
+        # bodies fixed to the world (joint 0: the root link and links joined to it by fixed
+        # joints) never move: a base that rests on the floor would otherwise refuse every
+        # configuration, and no motion can change its floor distance
+        self.floor_exempt = tuple(i for i, b in enumerate(bodies)
+                                  if b.link in exempt or b.joint == 0)
         self.link_names = tuple(dict.fromkeys(b.link for b in bodies))
 
         self.self_pairs = _self_pairs(bodies, disabled_link_pairs)
@@ -302,7 +307,8 @@ class Robot:
                 ``example-robot-data`` share folder is always added).
             locked_joints: joints held fixed at the given value (e.g. the Panda's fingers) and
                 removed from the configuration.
-            floor_exempt_links: links never checked against the floor.
+            floor_exempt_links: links never checked against the floor, besides the links
+                fixed to the world (always exempt).
             u_max: (n,) velocity bounds; default: the URDF's ``<limit velocity>``.
             a_max: (n,) acceleration bounds [rad/s²]; default None (URDF has no field for them).
         """
