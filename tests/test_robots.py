@@ -218,14 +218,16 @@ def test_load_user_urdf_path(as_path: bool, magician_robot: Robot) -> None:
     np.testing.assert_allclose(r.upper, magician_robot.upper)
     np.testing.assert_allclose(r.u_max, [3.15] * 4)
     np.testing.assert_array_equal(r.self_pairs, magician_robot.self_pairs)
-    assert r.floor_exempt == (0,)
+    assert r.floor_exempt == (0, 1)  # link1 turns about the vertical: always exempt
     q = np.array([0.3, 0.8, 0.4, 1.0])
     np.testing.assert_allclose(r.body_poses(q), magician_robot.body_poses(q), atol=1e-12)
 
 
 def test_load_user_urdf_without_srdf_checks_more_pairs(magician_robot: Robot) -> None:
-    r = load_robot(str(DEFAULT_URDF_PATH), name="my_arm")
-    assert r.name == "my_arm" and r.floor_exempt == ()
+    # srdf=None: none (without srdf= the SRDF beside the URDF would be read); the base (fixed
+    # to the world) and link1 (turning about the vertical) are exempt from the floor anyway
+    r = load_robot(str(DEFAULT_URDF_PATH), name="my_arm", srdf=None)
+    assert r.name == "my_arm" and r.floor_exempt == (0, 1)
     # every pair of bodies on different joints: 5 bodies on 5 joints
     assert len(r.self_pairs) == 10 > len(magician_robot.self_pairs)
 

@@ -108,13 +108,19 @@ def test_load_robot_reads_the_srdf_found_unless_told_none(tmp_path):
 
 
 # ------------------------------------------------------------------ the floor exemption
-def test_links_fixed_to_the_world_are_exempt_from_the_floor(tmp_path):
+def test_links_whose_height_never_changes_are_exempt_from_the_floor(tmp_path):
     from cbfinc.geometry.world import CollisionWorld
     from cbfinc.scene import Scene
 
     robot = load_robot(str(_write_robot(tmp_path, overlap=False)))
     exempt = {robot.bodies[i].link for i in robot.floor_exempt}
-    assert exempt == {"base", "plate"}  # the root and the link fixed to it; not the arm
+    # the root, the link fixed to it and link1 (j1 turns about z); not link2 (j2 about y)
+    assert exempt == {"base", "plate", "link1"}
+    tilted = tmp_path / "tilted.urdf"  # j1 about x: link1's height changes, so it is checked
+    tilted.write_text(_URDF.format(overlap=0.3).replace(
+        '<axis xyz="0 0 1"/>', '<axis xyz="1 0 0"/>'))
+    assert {load_robot(str(tilted)).bodies[i].link
+            for i in load_robot(str(tilted)).floor_exempt} == {"base", "plate"}
     world = CollisionWorld(robot, Scene((), floor=True))
     q = np.zeros(2)
     assert world.distance(q) > 0  # the base and plate dip into the floor, yet q is free
@@ -187,8 +193,9 @@ def test_cli_plan_announces_the_srdf_found(capsys, tmp_path):
 
 
 def _collect_args(urdf: Path, out: Path, *extra: str) -> list[str]:
-    return ["collect", "--robot", str(urdf), "--out", str(out), "--scenes", "1",
-            "--samples-per-scene", "20", "--rollouts-per-scene", "0", "--workers", "1",
+    # 2 x 500 drawn, 2 x 250 kept (the safe half is never filled): MIN_CHECKED_SAMPLES
+    return ["collect", "--robot", str(urdf), "--out", str(out), "--scenes", "2",
+            "--samples-per-scene", "500", "--rollouts-per-scene", "0", "--workers", "1",
             "--quiet", *extra]
 
 
@@ -202,13 +209,14 @@ def test_cli_collect_refuses_a_self_colliding_urdf_before_any_work(capsys, tmp_p
 
 
 def test_cli_collect_refuses_one_label_data_and_writes_nothing(capsys, tmp_path):
-    # link1's box reaches 9 cm below the floor whatever j1 does (j1 turns about z), so every
-    # sample is unsafe: the issue's silent all-unsafe dataset
+    # j1 at the floor, about y, with link1's box centred on it: the box reaches below the
+    # floor whatever j1 does, so every sample is unsafe (the issue's silent all-unsafe data)
     urdf = tmp_path / "urdf" / "deep.urdf"
     urdf.parent.mkdir(parents=True)
     urdf.write_text(_URDF.format(overlap=0.3).replace(
-        '<origin xyz="0 0 0.15"/>\n    <geometry><box size="0.08 0.08 0.3"/>',
-        '<origin xyz="0 0 0.0"/>\n    <geometry><box size="0.08 0.08 0.3"/>'))
+        '<origin xyz="0 0 0.15"/>', '<origin xyz="0 0 0.0"/>').replace(
+        '<origin xyz="0 0 0.06"/><axis xyz="0 0 1"/>',
+        '<origin xyz="0 0 0.0"/><axis xyz="0 1 0"/>'))
     out = tmp_path / "d.npz"
     out.write_bytes(b"previous")
     rc = main(_collect_args(urdf, out, "--srdf", str(_write_srdf(tmp_path))))
@@ -223,6 +231,12 @@ def test_cli_collect_refuses_one_label_data_and_writes_nothing(capsys, tmp_path)
 
 # ------------------------------------------------------------------ the issue's UR5
 @needs_ur5
+def test_ur5_floor_exempt_links_are_its_base_and_shoulder():
+    robot = load_robot(str(_UR5))
+    assert {robot.bodies[i].link for i in robot.floor_exempt} == {"base_link", "shoulder_link"}
+
+
+@needs_ur5
 def test_ur5_plan_of_the_issue_works_with_its_srdf(capsys, tmp_path):
     scene = tmp_path / "s.json"
     scene.write_text(json.dumps({**_SCENE, "boxes": [
@@ -234,3 +248,23 @@ def test_ur5_plan_of_the_issue_works_with_its_srdf(capsys, tmp_path):
     err = capsys.readouterr().err
     assert rc == 0, err
     assert "ur5_joint_limited_robot.srdf" in err  # found in ../srdf/ and said so
+
+
+def test_label_share_rule():
+    from cbfinc.cbf.collect import label_share_problem
+    from cbfinc.cbf.dataset import BOUNDARY, SAFE, UNSAFE
+
+    def labels(safe: int, unsafe: int, boundary: int, times: int = 10) -> np.ndarray:
+        return np.repeat([SAFE] * safe + [UNSAFE] * unsafe + [BOUNDARY] * boundary, times)
+
+    assert label_share_problem(labels(50, 30, 20)) is None
+    assert label_share_problem(labels(5, 90, 5)) is None  # 90 % one label, 5 % safe: kept
+    assert "96.0 % of the 1000 samples are labelled safe" in label_share_problem(
+        labels(96, 2, 2))
+    assert "96.0 % of the 1000 samples are labelled unsafe" in label_share_problem(
+        labels(2, 96, 2))
+    # the UR5 next to the floor: no sample clear of it by the safe clearance
+    msg = label_share_problem(labels(0, 71, 29))
+    assert msg.startswith("only 0.0 % of the 1000 samples are labelled safe") and "floor" in msg
+    assert label_share_problem(labels(0, 0, 0)) == "no samples were collected"
+    assert label_share_problem(labels(0, 71, 29, times=4)) is None  # 400 samples: unchecked

@@ -64,9 +64,15 @@ from cbfinc.scene.io import scene_to_dict
 
 #: Largest ``action_noise`` (fraction of u_max).
 MAX_ACTION_NOISE = 1.0
-#: Largest share of one label in a dataset that is written: beyond it the data cannot train a
-#: barrier (both hinge terms of the loss need samples), and collection is refused.
+#: Largest share of one label in a dataset that is written, and the smallest share of SAFE:
+#: beyond them the data cannot train a barrier (the loss's safe and unsafe hinge terms need
+#: samples; BOUNDARY ones only enter the descent rates), and collection is refused.
 MAX_LABEL_SHARE = 0.95
+MIN_SAFE_SHARE = 0.05
+#: Fewest samples whose label shares are checked: a few dozen samples of a few scenes (the
+#: tests' and smoke runs' collections) say little about the data: the Magician's first 3
+#: training scenes at 60 samples each give 0 % safe, its 100 scenes 38 %.
+MIN_CHECKED_SAMPLES = 500
 
 
 @dataclass(frozen=True)
@@ -308,19 +314,28 @@ def _check_manifest(shard_dir: Path, robot_name: str, settings: CollectSettings,
 
 def label_share_problem(label: np.ndarray) -> str | None:
     """Why (N,) labels make a useless dataset (more than :data:`MAX_LABEL_SHARE` of them one
-    label, or none at all), as one phrase with what to check; None when they do not."""
+    label, fewer than :data:`MIN_SAFE_SHARE` SAFE, or none at all), as one phrase with what to
+    check; None when they do not, or when N < :data:`MIN_CHECKED_SAMPLES`."""
     n = len(label)
     if n == 0:
         return "no samples were collected"
+    if n < MIN_CHECKED_SAMPLES:
+        return None
     counts = np.bincount(np.asarray(label, dtype=np.intp), minlength=3)
     top = int(np.argmax(counts))
     share = counts[top] / n
-    if share <= MAX_LABEL_SHARE:
+    if share > MAX_LABEL_SHARE:
+        what = (f"{100 * share:.1f} % of the {n} samples are labelled {LABEL_NAMES[top]} (at "
+                f"most {100 * MAX_LABEL_SHARE:.0f} % of one label can train a barrier)")
+    elif counts[SAFE] / n < MIN_SAFE_SHARE:
+        what = (f"only {100 * counts[SAFE] / n:.1f} % of the {n} samples are labelled safe "
+                f"(clear of everything by the safe clearance; at least "
+                f"{100 * MIN_SAFE_SHARE:.0f} % are needed to train a barrier)")
+    else:
         return None
-    return (f"{100 * share:.1f} % of the {n} samples are labelled {LABEL_NAMES[top]} (at most "
-            f"{100 * MAX_LABEL_SHARE:.0f} % of one label can train a barrier); check the floor "
-            "(a link resting on it), the self-collision pairs (--srdf: adjacent links whose "
-            "hulls overlap) and the scene (boxes around the robot)")
+    return (what + "; check the floor (a link resting on or next to it), the self-collision "
+            "pairs (--srdf: adjacent links whose hulls overlap) and the scene (boxes around "
+            "the robot)")
 
 
 def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | os.PathLike,

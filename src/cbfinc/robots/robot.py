@@ -196,6 +196,25 @@ def _collision_bodies(model: pin.Model, collision_model: pin.GeometryModel,
     return tuple(bodies)
 
 
+def _level_joints(model: pin.Model) -> set[int]:
+    """Pinocchio joint indices whose frame keeps its height in every configuration: joint 0
+    (the world: the root link and links fixed to it) and each revolute joint about a vertical
+    world axis whose parent is such a joint. Rotations about vertical axes change no point's
+    z, and a vertical axis stays vertical under them, so the axis is tested at the neutral
+    configuration (joints of another type, RevoluteUnaligned included, are never level)."""
+    data = model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    level = {0}
+    for j in range(1, model.njoints):
+        short = model.joints[j].shortname()
+        if model.parents[j] not in level or not short.endswith(("RX", "RY", "RZ")):
+            continue
+        axis = data.oMi[j].rotation[:, "XYZ".index(short[-1])]
+        if abs(abs(axis[2]) - 1.0) < 1e-9:
+            level.add(j)
+    return level
+
+
 def _self_pairs(bodies: tuple[CollisionBody, ...],
                 disabled_link_pairs: set[frozenset[str]]) -> np.ndarray:
     """(P, 2) indices of the body pairs checked for self-collision: bodies on different
@@ -227,8 +246,9 @@ class Robot:
             post-processing of :mod:`cbfinc.planning.postprocess` needs them).
         bodies: the collision bodies (convex), in pinocchio geometry order.
         floor_exempt: indices of bodies that are never checked against the floor: every body
-            fixed to the world (joint 0) and those of ``floor_exempt_links`` (e.g. the first
-            moving link, which sits next to the floor).
+            whose height no configuration changes (fixed to the world, or moved only by
+            joints about vertical axes, such as a first link turning about the base's z) and
+            those of ``floor_exempt_links``.
         self_pairs: (P, 2) body index pairs checked for self-collision (all pairs of bodies on
             different links, minus those the SRDF disables and those on the same joint).
         reach: (n,) bound on how far any point of any body moves per unit motion of each joint
@@ -273,11 +293,13 @@ class Robot:
                 f"floor-exempt links {sorted(unknown)} are not links of robot '{name}' "
                 f"(links: {sorted(link_names)})"
             )
-        # bodies fixed to the world (joint 0: the root link and links joined to it by fixed
-        # joints) never move: a base that rests on the floor would otherwise refuse every
-        # configuration, and no motion can change its floor distance
+        # bodies whose height no motion changes (fixed to the world, or moved only by joints
+        # turning about vertical axes) keep one floor distance: a base resting on the floor
+        # would refuse every configuration, a first link next to it would be BOUNDARY in every
+        # sample, and neither says anything about the motion
+        level = _level_joints(model)
         self.floor_exempt = tuple(i for i, b in enumerate(bodies)
-                                  if b.link in exempt or b.joint == 0)
+                                  if b.link in exempt or b.joint in level)
         self.link_names = tuple(dict.fromkeys(b.link for b in bodies))
 
         self.self_pairs = _self_pairs(bodies, disabled_link_pairs)
@@ -307,8 +329,9 @@ class Robot:
                 ``example-robot-data`` share folder is always added).
             locked_joints: joints held fixed at the given value (e.g. the Panda's fingers) and
                 removed from the configuration.
-            floor_exempt_links: links never checked against the floor, besides the links
-                fixed to the world (always exempt).
+            floor_exempt_links: links never checked against the floor, besides those whose
+                height no configuration changes (always exempt: fixed to the world, or moved
+                only by joints about vertical axes).
             u_max: (n,) velocity bounds; default: the URDF's ``<limit velocity>``.
             a_max: (n,) acceleration bounds [rad/s²]; default None (URDF has no field for them).
         """
