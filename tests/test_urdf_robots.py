@@ -268,3 +268,17 @@ def test_label_share_rule():
     assert msg.startswith("only 0.0 % of the 1000 samples are labelled safe") and "floor" in msg
     assert label_share_problem(labels(0, 0, 0)) == "no samples were collected"
     assert label_share_problem(labels(0, 71, 29, times=4)) is None  # 400 samples: unchecked
+
+
+@needs_ur5
+def test_ur5_collect_of_the_issue_is_refused_not_written(capsys, tmp_path):
+    # the issue: exit 0 with a useless dataset; the UR5's upper arm passes the shoulder within
+    # the 5 cm safe clearance of the floor, so no sample is safe: refused, nothing written
+    out = tmp_path / "ur5.npz"
+    rc = main(["collect", "--robot", str(_UR5), "--scenes", "2", "--out", str(out),
+               "--workers", "1", "--quiet"])
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 2 and len(err) == 2 and "SRDF" in err[0], err
+    assert re.search(r"only \d+\.\d % of the \d+ samples are labelled safe", err[1])
+    assert "check the floor" in err[1]
+    assert not out.exists() and not out.with_name("ur5.npz.shards").exists()
