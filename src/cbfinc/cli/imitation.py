@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
+from cbfinc.cli._robot_arg import add_srdf_arg
 from cbfinc.cli.runs import _add_executor_args, _executor_settings
 from cbfinc.errors import InvalidInputError
 from cbfinc.files import check_writable_target, ensure_folder
@@ -41,7 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.set_defaults(func=_cmd_demos)
 
     t = isub.add_parser("train", help="behaviour-clone a policy on a demonstration set")
-    t.add_argument("--robot", required=True)
+    t.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    add_srdf_arg(t)
     t.add_argument("--data", required=True, type=_path_arg, help="dataset from `il demos`")
     t.add_argument("--observation", choices=("state", "pointcloud"), default="state",
                    help="state: sIL on [q, q_goal, d, dd/dq]; pointcloud: oIL on [q, q_goal, "
@@ -85,12 +87,12 @@ def _cmd_demos(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_il(args: argparse.Namespace) -> int:
+    from cbfinc.cli._robot_arg import load_cli_robot
     from cbfinc.imitation.checkpoint import save_policy
     from cbfinc.imitation.demos import DemoDataset
     from cbfinc.imitation.train import IlTrainSettings, settings_dict, train_policy
-    from cbfinc.robots import load_robot
 
-    robot = load_robot(args.robot)
+    robot = load_cli_robot(args)
     settings = IlTrainSettings(max_epochs=args.max_epochs, patience=args.patience,
                                batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                                num_threads=args.threads, observation=args.observation)

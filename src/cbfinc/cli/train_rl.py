@@ -11,6 +11,7 @@ import argparse
 import json
 
 from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
+from cbfinc.cli._robot_arg import add_srdf_arg
 from cbfinc.errors import InvalidInputError
 
 #: Default minibatch of the oRL DDPG.
@@ -23,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train-rl", help="train the sRL actor (DDPG, state observation) used by "
                                         "srl-rrt and sopt-rrt, or the oRL actor "
                                         "(--observation pointcloud) used by orl-rrt")
-    t.add_argument("--robot", required=True)
+    t.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    add_srdf_arg(t)
     t.add_argument("--observation", choices=("state", "pointcloud"), default="state",
                    help="state: [q, q_goal, d, dd/dq] (sRL, default); pointcloud: [q, q_goal] + "
                         "every link's cloud of the full observation (oRL)")
@@ -59,9 +61,9 @@ def _cmd_train_rl(args: argparse.Namespace) -> int:
     except ImportError as exc:
         raise InvalidInputError(f"train-rl needs the rl extra (pip install 'cbfinc[rl]'): "
                                 f"{exc}") from None
-    from cbfinc.robots import load_robot
+    from cbfinc.cli._robot_arg import load_cli_robot
 
-    robot = load_robot(args.robot)
+    robot = load_cli_robot(args)
     optional = {k: v for k, v in (("learning_rate", args.lr),
                                   ("noise_sigma", args.noise_sigma),
                                   ("batch_size", args.batch_size)) if v is not None}
