@@ -38,5 +38,5 @@ def check_default_configuration(robot: Robot) -> None:
     raise RobotModelError(
         f"robot '{robot.name}' collides with itself at {which}: links {s.link} and {other}, "
         f"distance {s.distance:.3f} m; give the SRDF that disables such pairs (--srdf FILE, "
-        "or FILE.srdf beside the URDF or in ../srdf/)"
+        "or one named like the URDF beside it or in ../srdf/)"
     )
