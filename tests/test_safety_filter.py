@@ -241,6 +241,9 @@ def test_the_example_runs():
                   out.stdout)
     assert m, out.stdout
     assert float(m.group(1)) > 0.0 and int(m.group(2)) > 0
+    # the README quotes the printed closest approach
+    readme = re.search(r"prints `closest approach (-?[\d.]+) cm`", (ROOT / "README.md").read_text())
+    assert readme and readme.group(1) == m.group(1), (readme, m.group(1))
 
 
 def test_demo_controller_writes_the_replay_of_the_filter(tmp_path, capsys):
