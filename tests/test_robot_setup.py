@@ -105,14 +105,15 @@ def test_an_srdf_beside_the_urdf_is_found(chain_urdf, tmp_path):
 
 def test_floor_exemption_tool_and_mounts(chain_urdf, tmp_path):
     r = setup_robot(chain_urdf, out=tmp_path / "chain", samples=100)
-    assert r.floor_exempt == ("base", "post")  # the root and the link fixed to it
+    # the root, the link fixed to it, and the links turned only about vertical axes
+    assert r.floor_exempt == ("base", "l1", "l2", "post")
     assert r.tool == "tip" and not r.tool_named  # the leaf at the end of the chain
     # chain length 0 + 0 + 0.5 + 1.0 = 1.5 m: l1 and l2 lie at 0 m, l3 at 0.5 m, tip at 1.5 m;
     # 50 % (0.75 m) is nearest to l3, 85 % (1.275 m) to tip
     assert r.mounts == ("l3", "tip")
     robot = Robot.from_urdf(tmp_path / "chain" / "robot.urdf", tmp_path / "chain" / "robot.srdf",
                             floor_exempt_links=r.floor_exempt)
-    assert [robot.bodies[i].link for i in robot.floor_exempt] == ["base", "post"]
+    assert [robot.bodies[i].link for i in robot.floor_exempt] == ["base", "l1", "l2", "post"]
     named = setup_robot(chain_urdf, out=tmp_path / "n", samples=0, tool="l3",
                         mounts=["l1", "l2"])
     assert named.tool == "l3" and named.mounts == ("l1", "l2") and named.tool_named

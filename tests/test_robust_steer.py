@@ -188,15 +188,17 @@ def test_cbf_steer_settings_build_the_fallback(panda_robot):
 
 
 def test_table1_row_extensions_are_validated():
-    from cbfinc.experiments.table1_rows import _extensions
+    from cbfinc.experiments.table1_rows import ROW_SCHEMA
+    from cbfinc.infra.row_schema import check_fields
 
+    field = [f for f in ROW_SCHEMA.fields if f.name == "extensions"]
     good = {"counts": dict.fromkeys(END_CAUSES, 1), "steps": dict.fromkeys(END_CAUSES, 0),
             "from_root": 2}
-    _extensions({"extensions": good}, "row")
-    _extensions({}, "row")  # rows written before the field existed
+    check_fields(field, (), {"extensions": good}, "row")
+    check_fields(field, (), {}, "row")  # rows written before the field existed
     for bad in ({**good, "from_root": -1}, {**good, "counts": {"reached": 1}}, "x"):
         with pytest.raises(FileFormatError, match="extensions"):
-            _extensions({"extensions": bad}, "row")
+            check_fields(field, (), {"extensions": bad}, "row")
 
 
 def test_line_first_keeps_a_free_line_and_rescues_a_blocked_one(panda_robot):

@@ -340,6 +340,28 @@ def label_share_problem(label: np.ndarray) -> str | None:
             "the robot)")
 
 
+def _merged_dataset(robot: Robot, settings: CollectSettings, merged: dict) -> CbfDataset:
+    """The dataset of the scenes' concatenated arrays ``merged``, with its meta."""
+    meta = {
+        "robot": robot.name,
+        "n_dof": robot.n_dof,
+        "safe_clearance": settings.safe_clearance,
+        "fd_step": settings.fd_step,
+        "seed": settings.seed,
+        "collect_settings": asdict(settings),
+        # the scenes themselves, so that observations other than d (point clouds) are
+        # rebuilt from (scene, q) at training time instead of being stored per sample
+        "scenes": {str(i): scene_to_dict(_scene_rng(i, settings)[1])
+                   for i in range(settings.n_scenes)},
+    }
+    return CbfDataset(
+        q=merged["q"], obs=merged["obs"], obs_grad=merged["obs_grad"],
+        label=merged["label"], scene_id=merged["scene_id"], source=merged["source"],
+        meta=meta,
+        obs_perturbed=merged.get("obs_perturbed"),
+    )
+
+
 def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | os.PathLike,
                     *, executor: ExecutorSettings | None = None,
                     progress: bool = True,
@@ -406,24 +428,7 @@ def collect_dataset(robot_name: str, settings: CollectSettings, out_path: str | 
         # checked before the final write, so a useless dataset never replaces a good file
         degenerate = label_share_problem(merged["label"])
         if degenerate is None:
-            meta = {
-                "robot": robot.name,
-                "n_dof": robot.n_dof,
-                "safe_clearance": settings.safe_clearance,
-                "fd_step": settings.fd_step,
-                "seed": settings.seed,
-                "collect_settings": asdict(settings),
-                # the scenes themselves, so that observations other than d (point clouds) are
-                # rebuilt from (scene, q) at training time instead of being stored per sample
-                "scenes": {str(i): scene_to_dict(_scene_rng(i, settings)[1])
-                           for i in range(settings.n_scenes)},
-            }
-            ds = CbfDataset(
-                q=merged["q"], obs=merged["obs"], obs_grad=merged["obs_grad"],
-                label=merged["label"], scene_id=merged["scene_id"], source=merged["source"],
-                meta=meta,
-                obs_perturbed=merged.get("obs_perturbed"),
-            )
+            ds = _merged_dataset(robot, settings, merged)
             ds.save(out_path)
     if degenerate is not None:
         # the lock is released: the folder (lock file included) goes, so that a rerun after a

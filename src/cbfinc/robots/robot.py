@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ import pinocchio as pin
 
 from cbfinc._checks import as_real_array
 from cbfinc.errors import InvalidInputError, RobotModelError
+from cbfinc.robots.collision_pairs import _level_joints, _self_pairs, _srdf_disabled_pairs
 
 
 @dataclass(frozen=True)
@@ -111,20 +111,6 @@ def _is_prismatic(shortname: str) -> bool:
     return "PrismaticUnaligned" in shortname or shortname.endswith(("PX", "PY", "PZ"))
 
 
-def _srdf_disabled_pairs(srdf_text: str) -> set[frozenset[str]]:
-    """Link-name pairs listed as ``<disable_collisions>`` in an SRDF document."""
-    try:
-        root = ET.fromstring(srdf_text)
-    except ET.ParseError as exc:
-        raise RobotModelError(f"SRDF is not valid XML: {exc}") from None
-    pairs = set()
-    for el in root.iter("disable_collisions"):
-        a, b = el.get("link1"), el.get("link2")
-        if a and b:
-            pairs.add(frozenset((a, b)))
-    return pairs
-
-
 def _check_joints(model: pin.Model, name: str) -> None:
     """Refuse a model with any joint other than revolute or prismatic (RobotModelError)."""
     if model.nq != model.nv:
@@ -194,40 +180,6 @@ def _collision_bodies(model: pin.Model, collision_model: pin.GeometryModel,
     if not bodies:
         raise RobotModelError(f"robot '{name}' has no collision geometry")
     return tuple(bodies)
-
-
-def _level_joints(model: pin.Model) -> set[int]:
-    """Pinocchio joint indices whose frame keeps its height in every configuration: joint 0
-    (the world: the root link and links fixed to it) and each revolute joint about a vertical
-    world axis whose parent is such a joint. Rotations about vertical axes change no point's
-    z, and a vertical axis stays vertical under them, so the axis is tested at the neutral
-    configuration (joints of another type, RevoluteUnaligned included, are never level)."""
-    data = model.createData()
-    pin.forwardKinematics(model, data, pin.neutral(model))
-    level = {0}
-    for j in range(1, model.njoints):
-        short = model.joints[j].shortname()
-        if model.parents[j] not in level or not short.endswith(("RX", "RY", "RZ")):
-            continue
-        axis = data.oMi[j].rotation[:, "XYZ".index(short[-1])]
-        if abs(abs(axis[2]) - 1.0) < 1e-9:
-            level.add(j)
-    return level
-
-
-def _self_pairs(bodies: tuple[CollisionBody, ...],
-                disabled_link_pairs: set[frozenset[str]]) -> np.ndarray:
-    """(P, 2) indices of the body pairs checked for self-collision: bodies on different
-    joints whose links' pair the SRDF does not disable."""
-    pairs = []
-    for i in range(len(bodies)):
-        for k in range(i + 1, len(bodies)):
-            a, b = bodies[i], bodies[k]
-            # bodies on the same joint never move relative to each other
-            if a.joint == b.joint or frozenset((a.link, b.link)) in disabled_link_pairs:
-                continue
-            pairs.append((i, k))
-    return np.array(pairs, dtype=int).reshape(-1, 2)
 
 
 class Robot:

@@ -12,8 +12,9 @@ What :func:`setup_robot` chooses, and why:
   Contact is coal's exact test on the convex collision bodies that :class:`Robot` checks
   (``coal.collide``, after an exact bounding-sphere cull), so the matrix is about the same
   shapes the planners see.
-- **Floor exemptions**: the links fixed to the world (the URDF's root and every link joined to
-  it by fixed joints) stand on the floor; they are never checked against it.
+- **Floor exemptions**: the links whose height no motion changes (the URDF's root, every link
+  joined to it by fixed joints, links turned only about vertical axes), as :class:`Robot`
+  itself decides for every command: they are never checked against the floor.
 - **Tool frame**: the last link of the chain (the deepest leaf of the URDF's tree, by joints
   from the root; on a tie one fixed to its parent, a frame like ``tool0`` rather than a
   finger, then the one written last) unless named.
@@ -207,9 +208,9 @@ def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None =
     # the robot as the planners load it, but with every pair (no SRDF): the matrix decides
     robot = Robot.from_urdf(urdf_path, package_dirs=package_dirs)
     name = robot.name
-    gid = rigid_groups(tree)
-    geo = set(robot.link_names)
-    floor_exempt = tuple(k for k in robot.link_names if gid[k] == gid[tree.root] and k in geo)
+    # the loader's own rule (links whose height no motion changes), so the folder says what
+    # every command will do
+    floor_exempt = tuple(dict.fromkeys(robot.bodies[i].link for i in robot.floor_exempt))
     notes = []
     if samples < DEFAULT_SAMPLES:
         notes.append(f"{samples} samples, fewer than MoveIt's {DEFAULT_SAMPLES}: a pair marked "
@@ -247,7 +248,7 @@ def report(r: SetupResult) -> str:
         f"(in contact in >= {ALWAYS_FRACTION:.0%} of the samples), {m.count('Never')} Never "
         f"(in contact in none); {len(m.from_srdf)} from the SRDF; {len(m.enabled)} pairs "
         "still checked",
-        f"floor exemptions: {', '.join(r.floor_exempt) or 'none'} (fixed to the world)",
+        f"floor exemptions: {', '.join(r.floor_exempt) or 'none'} (their height no motion changes)",
         f"tool frame: {r.tool} ({'named' if r.tool_named else 'the last link of the chain'})",
         f"LiDAR mounts: {', '.join(r.mounts)} ("
         + ("named" if r.mounts_named else "nearest to 50 % and 85 % of the chain's length: "

@@ -1,0 +1,67 @@
+"""Which of a robot's collision bodies are checked against each other and against the floor.
+
+The SRDF's ``<disable_collisions>`` pairs (:func:`_srdf_disabled_pairs`), the self-collision
+pairs that remain (:func:`_self_pairs`), and the joints whose frames keep their height, so that
+the bodies on them are never checked against the floor (:func:`_level_joints`).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from cbfinc.errors import RobotModelError
+
+if TYPE_CHECKING:
+    from cbfinc.robots.robot import CollisionBody
+
+
+def _srdf_disabled_pairs(srdf_text: str) -> set[frozenset[str]]:
+    """Link-name pairs listed as ``<disable_collisions>`` in an SRDF document."""
+    try:
+        root = ET.fromstring(srdf_text)
+    except ET.ParseError as exc:
+        raise RobotModelError(f"SRDF is not valid XML: {exc}") from None
+    pairs = set()
+    for el in root.iter("disable_collisions"):
+        a, b = el.get("link1"), el.get("link2")
+        if a and b:
+            pairs.add(frozenset((a, b)))
+    return pairs
+
+
+def _level_joints(model: pin.Model) -> set[int]:
+    """Pinocchio joint indices whose frame keeps its height in every configuration: joint 0
+    (the world: the root link and links fixed to it) and each revolute joint about a vertical
+    world axis whose parent is such a joint. Rotations about vertical axes change no point's
+    z, and a vertical axis stays vertical under them, so the axis is tested at the neutral
+    configuration (joints of another type, RevoluteUnaligned included, are never level)."""
+    data = model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    level = {0}
+    for j in range(1, model.njoints):
+        short = model.joints[j].shortname()
+        if model.parents[j] not in level or not short.endswith(("RX", "RY", "RZ")):
+            continue
+        axis = data.oMi[j].rotation[:, "XYZ".index(short[-1])]
+        if abs(abs(axis[2]) - 1.0) < 1e-9:
+            level.add(j)
+    return level
+
+
+def _self_pairs(bodies: tuple[CollisionBody, ...],
+                disabled_link_pairs: set[frozenset[str]]) -> np.ndarray:
+    """(P, 2) indices of the body pairs checked for self-collision: bodies on different
+    joints whose links' pair the SRDF does not disable."""
+    pairs = []
+    for i in range(len(bodies)):
+        for k in range(i + 1, len(bodies)):
+            a, b = bodies[i], bodies[k]
+            # bodies on the same joint never move relative to each other
+            if a.joint == b.joint or frozenset((a.link, b.link)) in disabled_link_pairs:
+                continue
+            pairs.append((i, k))
+    return np.array(pairs, dtype=int).reshape(-1, 2)
