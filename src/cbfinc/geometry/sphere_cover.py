@@ -3,8 +3,8 @@
 Each collision body (a convex hull, a box, a cylinder, a sphere or a capsule, see
 :class:`cbfinc.robots.robot.CollisionBody`) is covered by a few spheres whose union contains it,
 so that a configuration whose spheres are free of the obstacles has free hulls too. The covers
-are built once per robot object (:func:`robot_sphere_cover`, cached in memory; about 0.1 s for the
-Panda, see docs/performance.md) and are deterministic: no random numbers enter the build.
+are built once per robot object (:func:`robot_sphere_cover`, cached in memory; build times in
+docs/performance.md) and are deterministic: the build's only sample points are a fixed, seeded set.
 
 The scheme (:func:`cover_polytope`) and why it is conservative
 -------------------------------------------------------------
@@ -25,11 +25,11 @@ piece Q_i gets the sphere centred at c_i with radius r_i = max over the vertices
 3. *Each sphere contains its piece.* A ball is convex and holds every vertex of Q_i, so it holds
    conv(vertices) = Q_i. With 1., the union of the balls contains P.
 
-Which piece to cut and where only changes the slack, never the conservativeness: the piece with
-the largest ball is cut next, through its vertices' centroid, across whichever of its three
-principal axes leaves the two children with the least total ball volume (a proxy of the union's
-volume). The centre c_i is the near-minimal enclosing ball's (Bădoiu–Clarkson iterations); r_i is
-then exact for that centre, whatever the iterations' accuracy.
+Which piece to cut and where only changes the slack, never the conservativeness: the piece whose
+ball has the most volume outside P is cut next, through the middle of its extent across whichever
+of its three principal axes leaves the two children's balls the least volume outside P (measured
+on 256 fixed points of the unit ball). The centre c_i is the near-minimal enclosing ball's
+(Bădoiu–Clarkson iterations); r_i is then exact for that centre, whatever their accuracy.
 
 Primitives: a box is its 8 corners' polytope; a cylinder is replaced by the 16-gon prism that
 circumscribes it (it contains the cylinder: its inscribed circle is the cylinder's); a sphere is
@@ -166,24 +166,56 @@ def _ball(W: np.ndarray, iterations: int = 60) -> tuple[np.ndarray, float]:
     return c, r + RADIUS_MARGIN
 
 
-def _quick_radius(W: np.ndarray) -> float:
-    """The radius of the bounding-box-centred ball holding ``W`` (to compare cuts) [m]."""
+def _quick_ball(W: np.ndarray) -> tuple[np.ndarray, float]:
+    """The bounding-box-centred ball holding ``W`` (to compare cuts): centre, radius [m]."""
     c = 0.5 * (W.min(axis=0) + W.max(axis=0))
-    return float(np.sqrt(np.max(np.einsum("ij,ij->i", W - c, W - c))))
+    return c, float(np.sqrt(np.max(np.einsum("ij,ij->i", W - c, W - c))))
 
 
-def _best_cut(W: np.ndarray, E: np.ndarray
+#: Fixed points uniform in the unit ball (seeded: the build is deterministic) that measure how
+#: much of a ball lies outside the polytope, to choose which piece to cut and where.
+_UNIT_BALL = np.random.default_rng(0).normal(size=(256, 3))
+_UNIT_BALL *= (np.random.default_rng(1).uniform(size=(256, 1)) ** (1 / 3)
+               / np.linalg.norm(_UNIT_BALL, axis=1, keepdims=True))
+
+
+class _Outside:
+    """∝ the volume of a ball outside the polytope {x : Ax + d <= 0}: r³ × the fraction of
+    :data:`_UNIT_BALL` that lands outside (a proxy of the cover's slack)."""
+
+    def __init__(self, W: np.ndarray) -> None:
+        from scipy.spatial import ConvexHull, QhullError
+
+        try:
+            eq = ConvexHull(W).equations
+        except QhullError:  # a flat polytope: every ball is all outside it
+            eq = np.zeros((1, 4))
+            eq[0, 3] = 1.0
+        self.A = np.ascontiguousarray(eq[:, :3].T)
+        self.d = eq[:, 3]
+
+    def __call__(self, c: np.ndarray, r: float) -> float:
+        # only the facets the ball reaches past can put a point of it outside
+        near = c @ self.A + self.d + r > 0.0
+        if not near.any():
+            return 0.0
+        X = c + r * _UNIT_BALL
+        return r ** 3 * float(np.mean(np.any(X @ self.A[:, near] + self.d[near] > 0.0, axis=1)))
+
+
+def _best_cut(W: np.ndarray, E: np.ndarray, outside: _Outside
               ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """Cut conv(W) through its centroid across the principal axis whose two children's
-    (bounding-box-centred) balls have the least total volume; both children as (W, E)."""
-    centroid = W.mean(axis=0)
-    _, _, axes = np.linalg.svd(W - centroid, full_matrices=False)
+    """Cut conv(W) through the middle of its extent along one of its principal axes: the axis
+    whose two children's (bounding-box-centred) balls leave the least volume outside the
+    polytope; both children as (W, E)."""
+    _, _, axes = np.linalg.svd(W - W.mean(axis=0), full_matrices=False)
     best = None
     for n in axes:
-        below, above = _cut(W, E, n, float(n @ centroid))
+        p = W @ n
+        below, above = _cut(W, E, n, float(0.5 * (p.min() + p.max())))
         if len(below[0]) == 0 or len(above[0]) == 0:
             continue
-        cost = _quick_radius(below[0]) ** 3 + _quick_radius(above[0]) ** 3
+        cost = outside(*_quick_ball(below[0])) + outside(*_quick_ball(above[0]))
         if best is None or cost < best[0]:
             best = (cost, below, above)
     if best is None:  # a single point: nothing to cut
@@ -199,7 +231,7 @@ def cover_polytope(vertices: np.ndarray, n_spheres: int) -> tuple[np.ndarray, np
         n_spheres: how many spheres (≥ 1); fewer come back only when a piece cannot be cut.
 
     Returns:
-        centers (S, 3) [m] and radii (S,) [m], largest piece's sphere first.
+        centers (S, 3) [m] and radii (S,) [m], the ball reaching farthest outside first.
     """
     V = np.asarray(vertices, dtype=float).reshape(-1, 3)
     if len(V) == 0 or not np.all(np.isfinite(V)):
@@ -207,25 +239,27 @@ def cover_polytope(vertices: np.ndarray, n_spheres: int) -> tuple[np.ndarray, np
     if n_spheres < 1:
         raise InvalidInputError(f"n_spheres: must be >= 1, got {n_spheres}")
     W, E = _hull(V)
+    outside = _Outside(W)
     c, r = _ball(W)
-    # max-heap on the radius (ties broken by insertion order: deterministic)
-    heap = [(-r, 0, c, W, E)]
+    # max-heap on the ball's volume outside the polytope (ties broken by insertion order:
+    # deterministic); each piece: (-outside, order, centre, radius, vertices, edges)
+    heap = [(-outside(c, r), 0, c, r, W, E)]
     counter = 1
-    done: list[tuple[float, int, np.ndarray, np.ndarray, np.ndarray]] = []
+    done: list[tuple] = []
     while heap and len(heap) + len(done) < n_spheres:
         piece = heapq.heappop(heap)
         try:
-            children = _best_cut(piece[3], piece[4])
+            children = _best_cut(piece[4], piece[5], outside)
         except ValueError:
             done.append(piece)
             continue
         for Wc, Ec in children:
             cc, rr = _ball(Wc)
-            heapq.heappush(heap, (-rr, counter, cc, Wc, Ec))
+            heapq.heappush(heap, (-outside(cc, rr), counter, cc, rr, Wc, Ec))
             counter += 1
     pieces = sorted(heap + done, key=lambda p: (p[0], p[1]))
     centers = np.array([p[2] for p in pieces])
-    radii = np.array([-p[0] for p in pieces])
+    radii = np.array([p[3] for p in pieces])
     return centers, radii
 
 
