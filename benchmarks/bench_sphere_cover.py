@@ -13,8 +13,9 @@ Per robot (the Panda, the Magician, and the MBM Panda where its URDF is at
   (pinocchio forward kinematics, every sphere against every box and the floor) and (b) the exact
   check ``CollisionWorld.in_collision(q, self_collision=False)`` (coal hulls, the same pairs), and
   (c) the NumPy sphere-box test alone over all configurations at once (kinematics done
-  beforehand), (d) a numba loop (the package's compiled kinematics, then sphere after sphere,
-  stopping at the first hit) called once per configuration from Python and (e) once for all.
+  beforehand), (d) a numba loop (the package's compiled kinematics; per body its cover's bound
+  first, its spheres only against the boxes the bound meets; stopping at the first hit) called
+  once per configuration from Python and (e) once for all.
   Every configuration the spheres call free must be free for the hulls (counted: must be 0); the
   configurations the spheres call in collision that the hulls call free are the cover's false
   alarms (its slack, seen by the checks).
@@ -112,32 +113,50 @@ class SphereChecker:
 
 
 @njit(cache=False, nogil=True)
-def _sphere_hits_numba(Q, parent, idx_q, kind, axis, placement, joint, c, r, floor,
-                       R, b, h, out):
+def _sphere_box_d2(x, y, z, R, b, h, k):
+    """Squared distance from point (x, y, z) to box k [m²]."""
+    dx, dy, dz = x - b[k, 0], y - b[k, 1], z - b[k, 2]
+    d2 = 0.0
+    for e in range(3):
+        le = abs(dx * R[k, 0, e] + dy * R[k, 1, e] + dz * R[k, 2, e]) - h[k, e]
+        if le > 0.0:
+            d2 += le * le
+    return d2
+
+
+@njit(cache=False, nogil=True)
+def _sphere_hits_numba(Q, parent, idx_q, kind, axis, placement, body_joint, start, bc, br,
+                       c, r, floor, R, b, h, out):
     """out[m] = whether any sphere at configuration Q[m] meets a box or the floor: the
-    compiled kinematics, then sphere after sphere, stopping at the first hit."""
+    compiled kinematics; per body its bound first, against each box and the floor, and its
+    spheres only against what the bound meets; stops at the first hit."""
     P = np.empty((parent.shape[0], 12))
     for m in range(Q.shape[0]):
         joint_poses_numba(Q[m], parent, idx_q, kind, axis, placement, P)
         hit = False
-        for i in range(c.shape[0]):
-            j = joint[i]
-            x = P[j, 0] * c[i, 0] + P[j, 3] * c[i, 1] + P[j, 6] * c[i, 2] + P[j, 9]
-            y = P[j, 1] * c[i, 0] + P[j, 4] * c[i, 1] + P[j, 7] * c[i, 2] + P[j, 10]
-            z = P[j, 2] * c[i, 0] + P[j, 5] * c[i, 1] + P[j, 8] * c[i, 2] + P[j, 11]
-            rr = r[i] * r[i]
-            if floor[i] and z < r[i]:
-                hit = True
-                break
-            for k in range(b.shape[0]):
-                dx, dy, dz = x - b[k, 0], y - b[k, 1], z - b[k, 2]
-                d2 = 0.0
-                for e in range(3):
-                    le = abs(dx * R[k, 0, e] + dy * R[k, 1, e] + dz * R[k, 2, e]) - h[k, e]
-                    if le > 0.0:
-                        d2 += le * le
-                if d2 < rr:
-                    hit = True
+        for body in range(br.shape[0]):
+            j = body_joint[body]
+            x = P[j, 0] * bc[body, 0] + P[j, 3] * bc[body, 1] + P[j, 6] * bc[body, 2] + P[j, 9]
+            y = P[j, 1] * bc[body, 0] + P[j, 4] * bc[body, 1] + P[j, 7] * bc[body, 2] + P[j, 10]
+            z = P[j, 2] * bc[body, 0] + P[j, 5] * bc[body, 1] + P[j, 8] * bc[body, 2] + P[j, 11]
+            for k in range(b.shape[0] + 1):
+                if k == b.shape[0]:
+                    if not floor[body] or z >= br[body]:
+                        continue
+                elif _sphere_box_d2(x, y, z, R, b, h, k) >= br[body] * br[body]:
+                    continue
+                for i in range(start[body], start[body + 1]):
+                    sx = P[j, 0] * c[i, 0] + P[j, 3] * c[i, 1] + P[j, 6] * c[i, 2] + P[j, 9]
+                    sy = P[j, 1] * c[i, 0] + P[j, 4] * c[i, 1] + P[j, 7] * c[i, 2] + P[j, 10]
+                    sz = P[j, 2] * c[i, 0] + P[j, 5] * c[i, 1] + P[j, 8] * c[i, 2] + P[j, 11]
+                    if k == b.shape[0]:
+                        if sz < r[i]:
+                            hit = True
+                            break
+                    elif _sphere_box_d2(sx, sy, sz, R, b, h, k) < r[i] * r[i]:
+                        hit = True
+                        break
+                if hit:
                     break
             if hit:
                 break
@@ -163,7 +182,10 @@ def _check_rows(robot: Robot, cover: RobotSphereCover, rng: np.random.Generator)
         batch = checker.hits(checker.world_centers(H))
         t_batch.append((time.perf_counter() - t0) / len(Q))
         chain = chain_constants(robot.model)
-        args = (*chain, cover.joint, cover.centers, cover.radii, checker.floor,
+        body_joint = np.array([bd.joint for bd in robot.bodies], dtype=np.int64)
+        body_floor = np.array([checker.floor[s] for s in cover.body_start[:-1]])
+        args = (*chain, body_joint, cover.body_start, cover.bound_centers, cover.bound_radii,
+                cover.centers, cover.radii, body_floor,
                 np.ascontiguousarray(checker.R), np.ascontiguousarray(checker.b),
                 np.ascontiguousarray(checker.h))
         compiled = np.empty(len(Q), dtype=np.bool_)

@@ -92,6 +92,11 @@ def test_flat_arrays_match_the_bodies(robot_and_cover):
         assert np.array_equal(cover.radii[k:k + S], bc.radii)
         assert np.all(cover.body_index[k:k + S] == i)
         assert np.all(cover.joint[k:k + S] == robot.bodies[i].joint)
+        assert (cover.body_start[i], cover.body_start[i + 1]) == (k, k + S)
+        # the body's bound holds each of its balls (the triangle inequality's margin: 1e-12 m)
+        reach = np.linalg.norm(bc.centers - cover.bound_centers[i], axis=1) + bc.radii
+        assert np.all(reach <= cover.bound_radii[i] + 1e-12)
+        assert cover.bound_radii[i] >= robot.bodies[i].sphere_radius - 1e-12
         k += S
     assert k == len(cover.radii)
 

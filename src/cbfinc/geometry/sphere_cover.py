@@ -99,6 +99,11 @@ class RobotSphereCover:
         radii: (N,) their radii [m].
         body_index: (N,) index of the body each sphere covers.
         joint: (N,) pinocchio joint index each sphere moves with.
+        body_start: (B + 1,) body i's spheres are ``centers[body_start[i]:body_start[i + 1]]``.
+        bound_centers: (B, 3) per body, the centre of a ball holding all its spheres (the body's
+            bounding-sphere centre), in its joint frame [m]: a check tests it first.
+        bound_radii: (B,) that ball's radius [m] (≥ the body's bounding sphere's: the cover's
+            balls may reach past it).
     """
 
     bodies: tuple[BodyCover, ...]
@@ -106,6 +111,9 @@ class RobotSphereCover:
     radii: np.ndarray
     body_index: np.ndarray
     joint: np.ndarray
+    body_start: np.ndarray
+    bound_centers: np.ndarray
+    bound_radii: np.ndarray
 
 
 # ------------------------------------------------------------------ one polytope
@@ -388,9 +396,14 @@ def build_robot_sphere_cover(robot: Robot, n_spheres: int | None = None) -> Robo
     index = np.concatenate([np.full(len(c.radii), i, dtype=np.int64)
                             for i, c in enumerate(covers)])
     joint = np.concatenate([np.full(len(c.radii), c.joint, dtype=np.int64) for c in covers])
-    for a in (centers, radii, index, joint):
+    start = np.concatenate([[0], np.cumsum([len(c.radii) for c in covers])]).astype(np.int64)
+    bound_c = np.array([b.sphere_center for b in robot.bodies], dtype=float)
+    bound_r = np.array([float(np.max(np.linalg.norm(c.centers - bc, axis=1) + c.radii))
+                        for c, bc in zip(covers, bound_c, strict=True)])
+    for a in (centers, radii, index, joint, start, bound_c, bound_r):
         a.flags.writeable = False
-    return RobotSphereCover(tuple(covers), centers, radii, index, joint)
+    return RobotSphereCover(tuple(covers), centers, radii, index, joint, start, bound_c,
+                            bound_r)
 
 
 def robot_sphere_cover(robot: Robot) -> RobotSphereCover:
