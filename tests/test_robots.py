@@ -52,7 +52,7 @@ def _world_points(robot: Robot, q: np.ndarray) -> list[np.ndarray]:
 
 # ---------------------------------------------------------------------------------- loading
 def test_registry_names() -> None:
-    assert ROBOT_NAMES == ("magician", "panda")
+    assert ROBOT_NAMES == ("magician", "mbm-panda", "panda")
 
 
 def test_panda_loads_with_urdf_limits_and_datasheet_velocities(panda_robot: Robot) -> None:
@@ -198,8 +198,8 @@ def test_load_robot_by_name(panda_robot: Robot) -> None:
 def test_unknown_robot_name_lists_the_valid_ones() -> None:
     with pytest.raises(
         InvalidInputError,
-        match=r"robot: must be one of magician, panda or the path of a \.urdf file, got unknown "
-        r"robot 'ur5'",
+        match=r"robot: must be one of magician, mbm-panda, panda or the path of a \.urdf file, "
+        r"got unknown robot 'ur5'",
     ):
         load_robot("ur5")
 

@@ -73,7 +73,7 @@ SAME_BAD = {
     "wall_time missing": ({"wall_time": None},
                           "wall_time: missing (must be a finite number >= 0)"),
     "success missing": ({"success": None}, "success: missing (must be true or false)"),
-    "robot ur5": ({"robot": "ur5"}, "robot: must be one of magician, panda, got 'ur5'"),
+    "robot ur5": ({"robot": "ur5"}, "robot: must be one of magician, mbm-panda, panda, got 'ur5'"),
     "index 1.5": ({"index": 1.5}, "index: must be an integer >= 0, got 1.5"),
     "index true": ({"index": True}, "index: must be an integer >= 0, got True"),
     "seed -1": ({"seed": -1}, "seed: must be an integer >= 0, got -1"),

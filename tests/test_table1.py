@@ -286,7 +286,7 @@ def _good_row() -> dict:
     ('"index": 1.5', "line 2: index: must be an integer >= 0, got 1.5"),
     ('"success": "yes"', "line 2: success: must be true or false, got 'yes'"),
     (None, "line 2: success: missing (must be true or false)"),
-    ('"robot": 5', "line 2: robot: must be one of magician, panda, got 5"),
+    ('"robot": 5', "line 2: robot: must be one of magician, mbm-panda, panda, got 5"),
     ('"difficulty": "medium"', "line 2: difficulty: must be one of easy, hard, shelf, shelf-tune, "
      "cage, cage-tune, table, table-tune, wall, wall-tune, pile, pile-tune, got 'medium'"),
     ('"method": "bitstar"', "line 2: method: must be one of rrt, rrt-line, scbf-rrt"),

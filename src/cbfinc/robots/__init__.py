@@ -1,6 +1,7 @@
-"""Robot arms: the generic URDF loader and the two benchmark robots.
+"""Robot arms: the generic URDF loader, the two benchmark robots and the MBM Panda.
 
-:func:`load_robot` picks a robot by name (``"panda"`` or ``"magician"``) or loads a user's
+:func:`load_robot` picks a robot by name (``"panda"``, ``"magician"`` or ``"mbm-panda"``, the
+MotionBenchMaker model of :mod:`.mbm_panda`) or loads a user's
 ``.urdf`` file (with an optional SRDF of pairs never checked for self-collision).
 """
 
@@ -13,12 +14,15 @@ from pathlib import Path
 
 from cbfinc.errors import InvalidInputError
 from cbfinc.robots.magician import magician
+from cbfinc.robots.mbm_panda import MBM_PANDA_NAME, mbm_panda
 from cbfinc.robots.panda import panda
 from cbfinc.robots.robot import CollisionBody, Robot
 
-__all__ = ["ROBOT_NAMES", "CollisionBody", "Robot", "load_robot", "magician", "panda"]
+__all__ = ["ROBOT_NAMES", "CollisionBody", "Robot", "load_robot", "magician", "mbm_panda",
+           "panda"]
 
-_FACTORIES: dict[str, Callable[..., Robot]] = {"magician": magician, "panda": panda}
+_FACTORIES: dict[str, Callable[..., Robot]] = {"magician": magician, "panda": panda,
+                                               MBM_PANDA_NAME: mbm_panda}
 
 ROBOT_NAMES: tuple[str, ...] = tuple(sorted(_FACTORIES))
 """Names accepted by :func:`load_robot`, sorted."""
