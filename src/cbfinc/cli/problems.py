@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from cbfinc.cli import problems_controller, problems_report, runs
+from cbfinc.cli import problems_controller, problems_import, problems_report, runs
 from cbfinc.cli._args import _check_seed, _int_arg, _parse_q, _path_arg
 from cbfinc.errors import InvalidInputError
 
@@ -222,3 +222,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     gr.set_defaults(func=_cmd_problems_grade)
     problems_controller.register(psub)
     problems_report.register(psub)
+    problems_import.register(psub)
