@@ -11,6 +11,7 @@ from cbfinc.cli import (
     bench_combine,
     bench_controller,
     bench_fig6,
+    bench_mbm,
     bench_slices,
     bench_table1,
 )
@@ -18,7 +19,7 @@ from cbfinc.cli import (
 #: The benchmarks in the order ``cbfinc bench --help`` lists them; each ``register(bsub)`` adds
 #: its parser to the bench subparsers and sets its handler.
 BENCHMARKS = (bench_table1, bench_arena, bench_slices, bench_controller, bench_combine,
-              bench_fig6)
+              bench_fig6, bench_mbm)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
