@@ -77,11 +77,3 @@ def test_methods_and_families_are_checked_before_anything_runs(tmp_path, capsys)
     assert "families: must be some of" in capsys.readouterr().err
     assert not (tmp_path / "o" / "rows.jsonl").exists()
 
-
-def test_the_documented_fields_are_the_checked_ones() -> None:
-    from pathlib import Path
-
-    from cbfinc.experiments.mbm_bench import ROW_SCHEMA
-
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text()
-    assert ROW_SCHEMA.field_table().strip() in doc

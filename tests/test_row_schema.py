@@ -21,7 +21,8 @@ SHIPPED = sorted(DATA.rglob("*.jsonl.gz"))
 #: A shipped file of each format, its first row the good row the bad ones are made from.
 FIRST = {"table1": DATA / "table1_rows.jsonl.gz",
          "arena": DATA / "arena" / "arena_100_rows.jsonl.gz",
-         "controller": DATA / "controller_rows.jsonl.gz"}
+         "controller": DATA / "controller_rows.jsonl.gz",
+         "mbm": DATA / "mbm" / "mbm_subset_rows.jsonl.gz"}
 KINDS = tuple(FIRST)
 
 
@@ -150,6 +151,7 @@ COMMANDS = {
                ["view", "--row", "{f}:1", "--no-browser", "--duration", "0"]],
     "arena": [["bench", "arena", "--report-only", "--out", "{d}"]],
     "controller": [["bench", "controller", "--report-only", "--out", "{d}"]],
+    "mbm": [["bench", "mbm", "--report-only", "--out", "{d}"]],
 }
 
 
@@ -219,8 +221,8 @@ def test_a_line_of_several_formats_is_read_with_the_schema_it_names(tmp_path):
     path.write_text(json.dumps(_first_row("arena")) + "\n" + json.dumps(_toy()) + "\n")
     assert read_row_at(path, 1, schemas) == _first_row("arena")
     with pytest.raises(FileFormatError, match="line 2: format: must be one of cbfinc.table1_row, "
-                                              "cbfinc.arena_row, cbfinc.controller_row, got "
-                                              "'toy.row'"):
+                                              "cbfinc.arena_row, cbfinc.controller_row, "
+                                              "cbfinc.mbm_row, got 'toy.row'"):
         read_row_at(path, 2, schemas)
 
 

@@ -47,6 +47,7 @@ from cbfinc.infra.provenance import git_revision
 from cbfinc.infra.resumable import ResumableRun, RowsFile, WorkerCache, run_resumable, trial_errors
 from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, Rule, exactly_when
 from cbfinc.planning.result import STOP_REASONS
+from cbfinc.robots import ROBOT_NAMES
 
 ROWS_FILE = "rows.jsonl"
 ROW_FORMAT = "cbfinc.mbm_row"
@@ -130,7 +131,8 @@ def row_order(trial: MbmTrial) -> tuple:
 #: The ``cbfinc.mbm_row`` v1 schema (docs/formats.md, "MBM benchmark rows").
 ROW_SCHEMA: RowSchema[MbmTrial] = RowSchema(
     ROW_FORMAT, ROW_VERSION, (
-        Field("robot", "str", "the robot the problems are posed for (`mbm-panda`)"),
+        Field("robot", "choice", "the robot the problems are posed for (`mbm-panda`)",
+              choices=ROBOT_NAMES),
         Field("problem_id", "str", "the problem's id (`<family>-<index>`)"),
         Field("family", "str", "the problem's family"),
         Field("index", "int", "the problem's index in its family (MBM: from 1)", low=0),
@@ -168,7 +170,9 @@ ROW_SCHEMA: RowSchema[MbmTrial] = RowSchema(
         Rule("post_length", "null unless success",
              lambda r: r["success"] or r["post_length"] is None),
         *(exactly_when(name) for name in ("time_to_solution", "path_length")),
-        *(exactly_when(name, "post_length") for name in ("post_duration", "post_time")),
+        *(Rule(name, "a value exactly when post_length has one",
+               lambda r, name=name: (r[name] is None) == (r["post_length"] is None))
+          for name in ("post_duration", "post_time")),
     ))
 
 #: The validated rows of a ``bench mbm`` ``rows.jsonl`` (or ``.jsonl.gz``), sorted by trial.

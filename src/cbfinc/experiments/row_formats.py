@@ -1,7 +1,8 @@
 """Every shipped row format's schema in one place, and their field tables for the docs.
 
 The schemas themselves are declared next to their writers (:data:`.table1_rows.ROW_SCHEMA`,
-:data:`.arena.ROW_SCHEMA`, :data:`.controller_bench.ROW_SCHEMA`); this module lists them for
+:data:`.arena.ROW_SCHEMA`, :data:`.controller_bench.ROW_SCHEMA`,
+:data:`.mbm_bench.ROW_SCHEMA`); this module lists them for
 the readers that take a rows file of any format (``cbfinc view --row``, the row regression)
 and renders each one's field table for docs/formats.md (``cbfinc docs tables``), so the
 documented rules are the checked ones.
@@ -19,6 +20,7 @@ SCHEMA_SOURCES = {
     "table1": "src/cbfinc/experiments/table1_rows.py",
     "arena": "src/cbfinc/experiments/arena.py",
     "controller": "src/cbfinc/experiments/controller_bench.py",
+    "mbm": "src/cbfinc/experiments/mbm_bench.py",
 }
 
 
@@ -27,10 +29,10 @@ def row_schemas() -> dict[str, RowSchema]:
 
     Imported when asked: the arena and the controller bench pull in their planners' modules.
     """
-    from cbfinc.experiments import arena, controller_bench, table1_rows
+    from cbfinc.experiments import arena, controller_bench, mbm_bench, table1_rows
 
     return {"table1": table1_rows.ROW_SCHEMA, "arena": arena.ROW_SCHEMA,
-            "controller": controller_bench.ROW_SCHEMA}
+            "controller": controller_bench.ROW_SCHEMA, "mbm": mbm_bench.ROW_SCHEMA}
 
 
 def schema_table(kind: str) -> Callable[[Path], str]:

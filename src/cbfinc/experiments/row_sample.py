@@ -124,6 +124,9 @@ def read_shipped(path: str | Path) -> tuple[str, list[ShippedRow]]:
                                   f"{seen[key]}")
         seen[key] = n
         out.append(ShippedRow(str(path), n, row))
+    if schema.format not in _KIND_OF_FORMAT:  # a timing benchmark's rows (cbfinc.mbm_row)
+        raise FileFormatError(f"rows file {p}: {schema.format} rows are not re-run (formats: "
+                              f"{', '.join(_KIND_OF_FORMAT)})")
     return _KIND_OF_FORMAT[schema.format], out
 
 
