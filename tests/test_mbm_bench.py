@@ -77,3 +77,23 @@ def test_methods_and_families_are_checked_before_anything_runs(tmp_path, capsys)
     assert "families: must be some of" in capsys.readouterr().err
     assert not (tmp_path / "o" / "rows.jsonl").exists()
 
+
+
+def test_bench_runs_an_imported_folder(tmp_path, capsys) -> None:
+    """`problems import` then `bench mbm --problems DIR`: the same problems as the shipped set."""
+    from cbfinc.experiments.mbm import read_mbm, shipped_mbm_path
+
+    folder = tmp_path / "imported"
+    assert main(["problems", "import", "mbm", str(shipped_mbm_path()), "--out", str(folder)]) == 0
+    out = tmp_path / "run"
+    assert main(["bench", "mbm", "--problems", str(folder), "--families", "table_under_pick",
+                 "--per-family", "1", "--methods", "rrtc-line", "--time-limit", "5",
+                 "--no-post", "--quiet", "--out", str(out)]) == 0
+    (row,) = read_rows(out / "rows.jsonl")
+    assert row["problem_id"] == "table_under_pick-1" and row["success"]
+    assert row["postprocess"] is False and row["post_length"] is None
+    from cbfinc.experiments.mbm_bench import problem_digest
+
+    shipped = next(p for p in read_mbm() if p.problem_id == "table_under_pick-1")
+    assert row["problem_hash"] == problem_digest(shipped)
+    assert "| rrtc-line | table_under_pick | 1/1 |" in capsys.readouterr().out
