@@ -130,7 +130,7 @@ def test_the_folder_and_its_profile(chain_urdf, tmp_path):
     assert prof["joints"][2] == {"name": "j3", "type": "revolute", "lower": -3.14159,
                                  "upper": 3.14159, "velocity": 2.0}
     assert prof["tool_frame"]["link"] == "tip"
-    assert prof["floor_exempt_links"] == ["base", "post"]
+    assert prof["floor_exempt_links"] == ["base", "l1", "l2", "post"]
     assert prof["lidar_mounts"]["links"] == ["l3", "tip"]
     assert prof["planner"]["tuned"] is False and prof["planner"]["cbf_alpha"] > 0
     assert prof["self_collision"]["seed"] == 5
@@ -263,7 +263,8 @@ def test_the_command_reports_on_one_screen(chain_urdf, tmp_path, capsys):
     assert len(text.splitlines()) <= 24
     for needle in ("6 links (5 with collision geometry)", "5 joints, 3 moving",
                    "10 link pairs; 5 sampled in 500", "5 Adjacent", "1 Always", "3 Never",
-                   "tool frame: tip", "LiDAR mounts: l3, tip", "floor exemptions: base, post",
+                   "tool frame: tip", "LiDAR mounts: l3, tip",
+                   "floor exemptions: base, l1, l2, post",
                    f"wrote {tmp_path / 'c'}"):
         assert needle in text, needle
 
@@ -275,7 +276,7 @@ def test_the_ur5_folder_loads_back_and_its_zero_configuration_is_free(tmp_path):
 
     out = tmp_path / "ur5"
     r = setup_robot(UR5, False, out=out, samples=1000, seed=0)
-    assert r.tool == "tool0" and r.floor_exempt == ("base_link",)
+    assert r.tool == "tool0" and r.floor_exempt == ("base_link", "shoulder_link")
     assert r.mounts == ("forearm_link", "wrist_2_link")
     assert r.meshes_copied == 14  # 7 collision STL + 7 visual DAE
     assert ("forearm_link", "wrist_1_link") in r.matrix.disabled  # adjacent

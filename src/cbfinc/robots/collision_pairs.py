@@ -8,15 +8,23 @@ the bodies on them are never checked against the floor (:func:`_level_joints`).
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 import pinocchio as pin
 
 from cbfinc.errors import RobotModelError
 
-if TYPE_CHECKING:
-    from cbfinc.robots.robot import CollisionBody
+
+class _Body(Protocol):
+    """What the pair rules read of a :class:`~cbfinc.robots.robot.CollisionBody`."""
+
+    @property
+    def joint(self) -> int: ...
+
+    @property
+    def link(self) -> str: ...
 
 
 def _srdf_disabled_pairs(srdf_text: str) -> set[frozenset[str]]:
@@ -52,7 +60,7 @@ def _level_joints(model: pin.Model) -> set[int]:
     return level
 
 
-def _self_pairs(bodies: tuple[CollisionBody, ...],
+def _self_pairs(bodies: Sequence[_Body],
                 disabled_link_pairs: set[frozenset[str]]) -> np.ndarray:
     """(P, 2) indices of the body pairs checked for self-collision: bodies on different
     joints whose links' pair the SRDF does not disable."""
