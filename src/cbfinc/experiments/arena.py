@@ -49,9 +49,11 @@ from cbfinc.infra.resumable import (
     RowsFile,
     WorkerCache,
     check_model_hash,
+    limited_sizes,
     run_resumable,
     trial_errors,
 )
+from cbfinc.infra.row_keys import row_key
 from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, Rule, exactly_when
 from cbfinc.methods.registry import ARENA_METHODS
 from cbfinc.planning.problem import SET_NAMES, Problem
@@ -165,9 +167,8 @@ class ArenaTrial(NamedTuple):
     seed: int
 
 
-def trial_key(row: Mapping[str, Any]) -> ArenaTrial:
-    """The :class:`ArenaTrial` a (validated) row belongs to."""
-    return ArenaTrial(str(row["robot"]), int(row["index"]), str(row["method"]), int(row["seed"]))
+#: The :class:`ArenaTrial` a (validated) row belongs to.
+trial_key = row_key(ArenaTrial)
 
 
 def row_order(trial: ArenaTrial) -> tuple:
@@ -378,8 +379,7 @@ def run_arena(settings: ArenaSettings, out_dir: str | os.PathLike, progress: boo
     model_hashes = check_models(SimpleNamespace(methods=settings.methods,
                                                 robots=settings.robots))
     sets = {r: load_table1_problem_set(r, settings.difficulty) for r in settings.robots}
-    sizes = {r: len(ps) if settings.limit is None else min(len(ps), settings.limit)
-             for r, ps in sets.items()}
+    sizes = limited_sizes(sets, settings.limit)
     job = Job(_run_cached, _init_worker,
               (settings.difficulty, settings.budgets, settings.validator, git_revision(),
                dict(model_hashes)), desc="arena trials")

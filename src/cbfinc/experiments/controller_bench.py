@@ -55,9 +55,11 @@ from cbfinc.infra.resumable import (
     WorkerCache,
     absolute_folder,
     check_model_hash,
+    limited_sizes,
     run_resumable,
     trial_errors,
 )
+from cbfinc.infra.row_keys import row_key
 from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, Rule, exactly_when
 from cbfinc.robots import ROBOT_NAMES
 
@@ -79,10 +81,8 @@ class ControllerTrial(NamedTuple):
     seed: int
 
 
-def trial_key(row: Mapping[str, Any]) -> ControllerTrial:
-    """The trial a (validated) row belongs to."""
-    return ControllerTrial(str(row["robot"]), str(row["setting"]), int(row["index"]),
-                           str(row["variant"]), int(row["seed"]))
+#: The trial a (validated) row belongs to.
+trial_key = row_key(ControllerTrial)
 
 
 def row_order(trial: ControllerTrial) -> tuple:
@@ -388,8 +388,7 @@ def run_controller_bench(settings: ControllerBenchSettings, out_dir: str | os.Pa
     hashes = model_hashes(settings)
     sets = {r: load_shipped_controller_problems(r, settings.problem_dir)
             for r in settings.robots}
-    sizes = {r: len(ps) if settings.limit is None else min(len(ps), int(settings.limit))
-             for r, ps in sets.items()}
+    sizes = limited_sizes(sets, settings.limit)
     trials = order_trials(settings, sizes)
     if not trials:
         raise InvalidInputError(

@@ -45,6 +45,7 @@ from cbfinc.experiments.table1_rows import VALIDATORS
 from cbfinc.infra.executor import ExecutorSettings, Job
 from cbfinc.infra.provenance import git_revision
 from cbfinc.infra.resumable import ResumableRun, RowsFile, WorkerCache, run_resumable, trial_errors
+from cbfinc.infra.row_keys import row_key
 from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, Rule, exactly_when
 from cbfinc.planning.result import STOP_REASONS
 from cbfinc.robots import ROBOT_NAMES
@@ -112,9 +113,8 @@ class MbmTrial(NamedTuple):
     seed: int
 
 
-def trial_key(row: Mapping[str, Any]) -> MbmTrial:
-    """The :class:`MbmTrial` a (validated) row belongs to."""
-    return MbmTrial(str(row["problem_id"]), str(row["method"]), int(row["seed"]))
+#: The :class:`MbmTrial` a (validated) row belongs to.
+trial_key = row_key(MbmTrial)
 
 
 def _natural(problem_id: str) -> tuple[str, int]:

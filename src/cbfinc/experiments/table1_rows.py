@@ -10,9 +10,9 @@ the order its trials finished in.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any, NamedTuple
 
+from cbfinc.infra.row_keys import row_key
 from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, exactly_when
 from cbfinc.methods import TABLE1_METHODS
 from cbfinc.planning.extensions import END_CAUSES
@@ -39,10 +39,8 @@ class Trial(NamedTuple):
     seed: int
 
 
-def trial_key(row: Mapping[str, Any]) -> Trial:
-    """The :class:`Trial` a (validated) row belongs to."""
-    return Trial(str(row["robot"]), str(row["difficulty"]), int(row["index"]),
-                 str(row["method"]), int(row["seed"]))
+#: The :class:`Trial` a (validated) row belongs to.
+trial_key = row_key(Trial)
 
 
 def row_order(trial: Trial) -> tuple:

@@ -50,6 +50,7 @@ from cbfinc.infra.resumable import (
     WorkerCache,
     absolute_folder,
     check_model_hash,
+    limited_sizes,
     run_resumable,
     trial_errors,
 )
@@ -337,8 +338,7 @@ def run_table1(settings: Table1Settings, out_dir: str | os.PathLike, progress: b
     model_hashes = check_models(settings)
     sets = {(r, d): load_table1_problem_set(r, d, settings.problem_dir)
             for r in settings.robots for d in settings.difficulties}
-    sizes = {k: len(ps) if settings.limit is None else min(len(ps), int(settings.limit))
-             for k, ps in sets.items()}
+    sizes = limited_sizes(sets, settings.limit)
     trials = order_trials(settings, sizes)
     job = Job(_run_cached, _init_worker,
               (absolute_folder(settings.problem_dir), settings.validator, git_revision(),

@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence, Sized
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,6 +104,11 @@ def absolute_folder(path: str | os.PathLike | None) -> str | None:
     """``path`` made absolute (None stays None): what workers get, since they may run in
     another folder or on another machine (Ray)."""
     return None if path is None else str(Path(path).resolve())
+
+
+def limited_sizes(sets: Mapping[Any, Sized], limit: int | None) -> dict[Any, int]:
+    """How many problems of each set a run covers: all of them, or the first ``limit``."""
+    return {k: len(ps) if limit is None else min(len(ps), int(limit)) for k, ps in sets.items()}
 
 
 def run_resumable(job: Job, trials: Sequence[K], out_dir: str | os.PathLike,
