@@ -27,10 +27,9 @@ FREE, COLLIDES, ASK_COAL = 0, 1, 2
 if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
-    from cbfinc.compiled.gjk import FLOAT_ROWS, INT_SIZE
     from cbfinc.compiled.scene_search import ASK_COAL as _SEARCH_ASKS
     from cbfinc.compiled.scene_search import min_clearance_numba
-    from cbfinc.compiled.state_kernels import _state_pairs
+    from cbfinc.compiled.state_kernels import _state_pairs, pair_workspace
 
     @_jit
     def state_verdicts_numba(X, tx, do_scene, do_self, margin, chain_i, chain_f, body_joint,
@@ -43,19 +42,12 @@ if USE_NUMBA:
         pairs) and the pair ids ``pids`` for coal (see
         :func:`._state_kernels.pairs_to_decide_numba`, whose constants these are)."""
         N = X.shape[0]
-        B = body_joint.shape[0]
-        P = np.empty((chain_i.shape[1], 12))
-        C = np.empty((B, 3))
-        W = np.empty((B, 12))
-        have = np.zeros(B, dtype=np.bool_)
         per_state = scene_pid.shape[0] + self_i.shape[0]
         # the undecided states' pairs, in a buffer that doubles as needed (rare: near contact)
-        kept = np.empty(4 * per_state + 16, dtype=np.int64)
+        P, C, W, have, kept, R3, A3, v3, bc, grown, F, I = pair_workspace(
+            chain_i, body_joint, 4 * per_state + 16)
         verdict = np.zeros(N, dtype=np.int64)
         counts = np.zeros((N, 2), dtype=np.int64)
-        R3, A3 = np.empty((3, 3)), np.empty((3, 3))
-        v3, bc, grown = np.empty(3), np.empty(3), np.empty(3)
-        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
         at = 0
         for i in range(N):
             if kept.shape[0] - at < per_state:

@@ -36,58 +36,16 @@ OK, BAD_BARRIER, BAD_NOMINAL = 0, 1, 2
 if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
+    from cbfinc.compiled.qp_walk import root_walk
+
+    _walk = _jit(root_walk)
 
     @_jit
     def _root_walk(u_nom, a, u_max, g0, p):
-        """Root of g on (0, p], or -1.0 when g(p) > 0: qp_solver._root_walk, same operations.
-
-        Events are sorted by (λ, Δslope) as Python sorts the tuples (insertion sort).
-        """
+        """Root of g on (0, p], or -1.0 when g(p) > 0 (:func:`.qp_walk.root_walk`, the
+        source the NumPy path runs too)."""
         n = u_nom.shape[0]
-        ev_x = np.empty(2 * n)
-        ev_w = np.empty(2 * n)
-        m = 0
-        slope = 0.0
-        for i in range(n):
-            a_i = a[i]
-            if a_i == 0.0:
-                continue
-            un_i, um_i = u_nom[i], u_max[i]
-            half = 0.5 * a_i
-            w = a_i * half
-            if a_i > 0.0:
-                lo, hi = (un_i - um_i) / half, (un_i + um_i) / half
-            else:
-                lo, hi = (un_i + um_i) / half, (un_i - um_i) / half
-            if hi <= 0.0 or lo >= p:
-                continue
-            if lo <= 0.0:
-                slope += w
-            else:
-                ev_x[m], ev_w[m] = lo, w
-                m += 1
-            if hi < p:
-                ev_x[m], ev_w[m] = hi, -w
-                m += 1
-        for s in range(1, m):  # stable insertion sort by (x, w)
-            x, w = ev_x[s], ev_w[s]
-            r = s
-            while r > 0 and (ev_x[r - 1] > x or (ev_x[r - 1] == x and ev_w[r - 1] > w)):
-                ev_x[r], ev_w[r] = ev_x[r - 1], ev_w[r - 1]
-                r -= 1
-            ev_x[r], ev_w[r] = x, w
-        lam, g = 0.0, g0
-        for s in range(m):
-            x = ev_x[s]
-            g_next = g - slope * (x - lam)
-            if g_next <= 0.0:
-                return min(lam + g / slope, x)
-            lam, g = x, g_next
-            slope += ev_w[s]
-        g_end = g - slope * (p - lam)
-        if g_end > 0.0:
-            return -1.0
-        return min(lam + g / slope, p)
+        return _walk(u_nom, a, u_max, g0, p, np.empty(2 * n), np.empty(2 * n))
 
     @_jit
     def _clip_step(u_nom, a, lam, u_max, u):
@@ -102,6 +60,21 @@ if USE_NUMBA:
         for i in range(x.shape[0]):
             s += x[i] * y[i]
         return s
+
+    @_jit
+    def clipped_lqr(q, goal, gain, u_max, u_nom):
+        """The saturated LQR command at (n,) q toward (n,) goal into (n,) ``u_nom``:
+        clip(K (goal − q), −u_max, u_max) (control/lqr.py's operations). Returns ‖u_nom‖²
+        (not finite where the command is not)."""
+        n = q.shape[0]
+        dd = 0.0
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += (goal[j] - q[j]) * gain[i, j]
+            u_nom[i] = min(max(s, -u_max[i]), u_max[i])
+            dd += u_nom[i] * u_nom[i]
+        return dd
 
     @_jit
     def _state_barrier(q, d, d_grad, weights, weights_t, biases, dims, w_out, b_out, a):
@@ -208,15 +181,7 @@ if USE_NUMBA:
             return BAD_BARRIER, h, 0.0, 0.0, False
         # the constraint a·u + b <= r, b = α h (no L_f h: a static barrier)
         b = 0.0 + alpha * h
-        # the saturated LQR
-        dd = 0.0
-        for i in range(n):
-            s = 0.0
-            for j in range(n):
-                s += (goal[j] - q[j]) * gain[i, j]
-            u_nom[i] = min(max(s, -u_max[i]), u_max[i])
-            dd += u_nom[i] * u_nom[i]
-        if not math.isfinite(dd):
+        if not math.isfinite(clipped_lqr(q, goal, gain, u_max, u_nom)):
             return BAD_NOMINAL, h, 0.0, 0.0, False
         slack, lam, changed = _relaxed_qp(u_nom, a, b, u_max, penalty, u)
         return OK, h, slack, lam, changed
@@ -239,7 +204,7 @@ if USE_NUMBA:
         slack, lam, changed = _relaxed_qp(u_nom, a, 0.0 + alpha * h, u_max, penalty, u)
         return OK, h, slack, lam, changed
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
-    cbf_qp_step = cbf_filter_step = None
+    cbf_qp_step = cbf_filter_step = clipped_lqr = None
 
 
 class FusedStateCbfStep:

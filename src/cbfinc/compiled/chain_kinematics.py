@@ -33,6 +33,16 @@ if USE_NUMBA:
                      np.empty(3), np.empty((3, 3)))
 
     @_jit
+    def world_axis(P, chain_f, i):
+        """Joint i's axis in the world, (ax, ay, az): its rotation in the poses ``P`` (J, 12)
+        applied to its local axis ``chain_f[i, :3]`` (the Jacobians' column direction)."""
+        lx, ly, lz = chain_f[i, 0], chain_f[i, 1], chain_f[i, 2]
+        ax = P[i, 0] * lx + P[i, 3] * ly + P[i, 6] * lz
+        ay = P[i, 1] * lx + P[i, 4] * ly + P[i, 7] * lz
+        az = P[i, 2] * lx + P[i, 5] * ly + P[i, 8] * lz
+        return ax, ay, az
+
+    @_jit
     def _joint_poses(q, parent, idx_q, kind, axis, placement, P, R, t, A):
         """:func:`joint_poses_numba` with scratch arrays ``R``, ``A`` (3, 3) and ``t`` (3,)
         (allocations inside the loop would cost more than the arithmetic)."""

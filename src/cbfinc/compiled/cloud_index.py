@@ -145,6 +145,38 @@ if USE_NUMBA:
         best_i[r] = slot
         return count + 1 if count < K else K
 
+    @cached_njit(inline="always")  # called per point
+    def _maybe_nearer(points, i, centres, radii, s0, s1, bound):
+        """Whether |p_i − c_s| − r_s < ``bound`` may hold for some sphere (squared tests, with
+        a margin rounding cannot cross: False proves d(p_i) >= bound)."""
+        for s in range(s0, s1):
+            t = bound + radii[s]
+            if t <= 0.0:
+                continue
+            dx = points[i, 0] - centres[s, 0]
+            dy = points[i, 1] - centres[s, 1]
+            dz = points[i, 2] - centres[s, 2]
+            if dx * dx + dy * dy + dz * dz < t * t * (1.0 + 1e-9):
+                return True
+        return False
+
+    @cached_njit
+    def _warm_start(points, centres, radii, s0, s1, K, best_d, best_i, stamp, mark):
+        """The warm start of a query: stamps the K distinct slots in ``best_i`` with
+        ``mark`` (offered), puts their d into ``best_d`` and sorts both by d (insertion: K
+        is small); their K-th d bounds the K-th nearest from above."""
+        for m in range(K):
+            stamp[best_i[m]] = mark
+            best_d[m] = _sphere_distance(points, best_i[m], centres, radii, s0, s1)
+        for m in range(1, K):
+            d, i = best_d[m], best_i[m]
+            r = m
+            while r > 0 and best_d[r - 1] > d:
+                best_d[r] = best_d[r - 1]
+                best_i[r] = best_i[r - 1]
+                r -= 1
+            best_d[r], best_i[r] = d, i
+
     @cached_njit(inline="always")  # a call per cell cost more than the cell
     def _visit_cell(points, start, order, c, box, centres, radii, s0, s1, best_d, best_i,
                     count, K, stamp, mark):
@@ -156,20 +188,8 @@ if USE_NUMBA:
                 continue
             stamp[i] = mark
             # d(p) < the K-th best only if |p − c_s| < K-th + r_s for some sphere: squared
-            # tests first (with a margin that rounding cannot cross), the exact d after
-            kth = best_d[K - 1]
-            near = False
-            for s in range(s0, s1):
-                t = kth + radii[s]
-                if t <= 0.0:
-                    continue
-                dx = points[i, 0] - centres[s, 0]
-                dy = points[i, 1] - centres[s, 1]
-                dz = points[i, 2] - centres[s, 2]
-                if dx * dx + dy * dy + dz * dz < t * t * (1.0 + 1e-9):
-                    near = True
-                    break
-            if not near:
+            # tests first, the exact d after
+            if not _maybe_nearer(points, i, centres, radii, s0, s1, best_d[K - 1]):
                 continue
             d = _sphere_distance(points, i, centres, radii, s0, s1)
             count = _offer(d, i, best_d, best_i, count, K)
@@ -196,20 +216,7 @@ if USE_NUMBA:
                 box[a] = min(box[a], centres[s, a] - radii[s])
                 box[3 + a] = max(box[3 + a], centres[s, a] + radii[s])
         # the warm start: the given K slots, each offered once
-        count = 0
-        for m in range(K):
-            i = best_i[m]
-            stamp[i] = mark
-        for m in range(K):
-            best_d[m] = _sphere_distance(points, best_i[m], centres, radii, s0, s1)
-        for m in range(1, K):  # sort the K by d (insertion: K is small)
-            d, i = best_d[m], best_i[m]
-            r = m
-            while r > 0 and best_d[r - 1] > d:
-                best_d[r] = best_d[r - 1]
-                best_i[r] = best_i[r - 1]
-                r -= 1
-            best_d[r], best_i[r] = d, i
+        _warm_start(points, centres, radii, s0, s1, K, best_d, best_i, stamp, mark)
         count = K
         lo = np.empty(3, dtype=np.int64)
         hi = np.empty(3, dtype=np.int64)
@@ -269,21 +276,6 @@ if USE_NUMBA:
             out[m] = slots[rank[m % C]]
 
     @cached_njit
-    def _maybe_nearer(points, i, centres, radii, s0, s1, bound):
-        """Whether |p_i − c_s| − r_s < ``bound`` may hold for some sphere (squared tests, with
-        a margin rounding cannot cross: False proves d(p_i) >= bound)."""
-        for s in range(s0, s1):
-            t = bound + radii[s]
-            if t <= 0.0:
-                continue
-            dx = points[i, 0] - centres[s, 0]
-            dy = points[i, 1] - centres[s, 1]
-            dz = points[i, 2] - centres[s, 2]
-            if dx * dx + dy * dy + dz * dz < t * t * (1.0 + 1e-9):
-                return True
-        return False
-
-    @cached_njit
     def nearest_tracked(points, lower, h, dims, start, order, centres, radii, s0, s1, K, out,
                         best_d, stamp, near, built, skin):
         """:func:`nearest_slots` for a link followed from call to call, with a neighbour list
@@ -325,17 +317,7 @@ if USE_NUMBA:
         # best (the warm start's slots once: they are stamped)
         mark = stamp[-1] + 1
         stamp[-1] = mark
-        for m in range(K):
-            stamp[out[m]] = mark
-            best_d[m] = _sphere_distance(points, out[m], centres, radii, s0, s1)
-        for m in range(1, K):  # sort the K by d (insertion: K is small)
-            d, i = best_d[m], out[m]
-            r = m
-            while r > 0 and best_d[r - 1] > d:
-                best_d[r] = best_d[r - 1]
-                out[r] = out[r - 1]
-                r -= 1
-            best_d[r], out[r] = d, i
+        _warm_start(points, centres, radii, s0, s1, K, best_d, out, stamp, mark)
         T = max(best_d[K - 1], 0.0) + 2.0 * skin
         cap = near.shape[0] - 1
         n = 0

@@ -52,12 +52,13 @@ from cbfinc.compiled import (
 )
 from cbfinc.compiled import fused_rollout as _fused_rollout
 from cbfinc.compiled import pointnet_kernel as _pointnet_kernel
-from cbfinc.compiled.fused_rollout import (
+from cbfinc.compiled.piece_checks import (
     ASK_PYTHON,
     CERTIFIED,
     CHECKS,
     COLLIDED,
     DONE,
+    GO_ON,
     ONLINE,
     STEPS,
 )
@@ -81,17 +82,14 @@ NEAR_CAPACITY = 512
 
 if USE_NUMBA:
     from cbfinc._numba import cached_njit as _jit
-    from cbfinc.compiled.cbf_qp_kernel import _clip_step, _dot, _root_walk
-    from cbfinc.compiled.certified_kernels import FREE, certified_segment_numba
-    from cbfinc.compiled.chain_kinematics import _joint_poses
+    from cbfinc.compiled.cbf_qp_kernel import _relaxed_qp, clipped_lqr
+    from cbfinc.compiled.chain_kinematics import _joint_poses, world_axis
     from cbfinc.compiled.cloud_index import nearest_tracked
     from cbfinc.compiled.fused_rollout import _now
-    from cbfinc.compiled.gjk import FLOAT_ROWS, INT_SIZE
     from cbfinc.compiled.obs_kernels import pullback_numba
-    from cbfinc.compiled.piece_kernels import examined_states_numba
+    from cbfinc.compiled.piece_checks import correction, held_step
     from cbfinc.compiled.pointnet_kernel import pointnet_value_grad
-    from cbfinc.compiled.rollout_kernels import NO_EVENT, first_event_numba, hold_piece_numba
-    from cbfinc.compiled.state_kernels import _state_pairs
+    from cbfinc.compiled.state_kernels import pair_workspace
 
     @_jit
     def link_clouds_numba(q, obs, h_cell, K, floor, scratch):
@@ -117,10 +115,7 @@ if USE_NUMBA:
                     J[li, r, c] = 0.0
             i = j
             while i > 0:
-                lx, ly, lz = chain_f[i, 0], chain_f[i, 1], chain_f[i, 2]
-                ax = P[i, 0] * lx + P[i, 3] * ly + P[i, 6] * lz
-                ay = P[i, 1] * lx + P[i, 4] * ly + P[i, 7] * lz
-                az = P[i, 2] * lx + P[i, 5] * ly + P[i, 8] * lz
+                ax, ay, az = world_axis(P, chain_f, i)
                 col = chain_i[1, i]
                 if chain_i[2, i] == 0:  # revolute: v = a × (o_j − o_i), ω = a
                     rx, ry, rz = o[li, 0] - P[i, 9], o[li, 1] - P[i, 10], o[li, 2] - P[i, 11]
@@ -172,22 +167,10 @@ if USE_NUMBA:
             check += grad[i]
         if not math.isfinite(check):
             return NOT_FINITE, h
-        b = 0.0 + alpha * h  # lie_f + α h with L_f h = 0 (a static scene)
-        dd = 0.0
-        for i in range(n):
-            s = 0.0
-            for j in range(n):
-                s += (goal[j] - q[j]) * gain[i, j]
-            u_nom[i] = min(max(s, -u_max[i]), u_max[i])
-            dd += u_nom[i] * u_nom[i]
-        if not math.isfinite(dd):
+        if not math.isfinite(clipped_lqr(q, goal, gain, u_max, u_nom)):
             return NOT_FINITE, h
-        # the exact QP, as cbf_qp_step solves it
-        _clip_step(u_nom, grad, 0.0, u_max, u)
-        g0 = _dot(grad, u) + b
-        if g0 > 0.0:
-            lam = _root_walk(u_nom, grad, u_max, g0, penalty)
-            _clip_step(u_nom, grad, penalty if lam < 0.0 else lam, u_max, u)
+        # the exact QP, as cbf_qp_step solves it; b = L_f h + α h with L_f h = 0 (static)
+        _relaxed_qp(u_nom, grad, 0.0 + alpha * h, u_max, penalty, u)
         return OK, h
 
     @_jit
@@ -202,19 +185,12 @@ if USE_NUMBA:
         observation (``obs``, ``h_cell``, ``K``, ``floor``) and network (``net``) in place of
         the state MLP, and the :class:`CloudRollout` scratch arrays. Returns (k, code)."""
         n = states.shape[1]
-        tol, stuck_tol, stall_ratio = ev_f[0], ev_f[1], ev_f[2]
-        window, stall_w = ev_i[0], ev_i[1]
-        resolution, v_max, margin, contact_tol = val_f[0], val_f[1], val_f[2], val_f[3]
         u, u_nom, grad = np.empty(n), np.empty(n), np.empty(n)
-        B = body_joint.shape[0]
-        P = np.empty((chain_i.shape[1], 12))
-        C = np.empty((B, 3))
-        W = np.empty((B, 12))
-        have = np.zeros(B, dtype=np.bool_)
-        pids = np.empty(scene_pid.shape[0] + self_i.shape[0], dtype=np.int64)
-        R3, A3 = np.empty((3, 3)), np.empty((3, 3))
-        v3, bc, grown = np.empty(3), np.empty(3), np.empty(3)
-        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
+        loop = (states, controls, times, h_steps, corr, dist, arc, total, sub, offsets, lower,
+                upper, goal, ev_f, ev_i, certified, coarse, val_f, reach)
+        world = (chain_i, chain_f, body_joint, body_f, box_f, scene_pid, self_i, self_rsum,
+                 geo_i, geo_f, verts, adj, do_scene, do_self)
+        work = pair_workspace(chain_i, body_joint, scene_pid.shape[0] + self_i.shape[0])
         while k < total:
             c0 = _now()
             status, h = cloud_cbf_step(states[k], goal, obs, h_cell, K, floor, net, gain,
@@ -222,72 +198,11 @@ if USE_NUMBA:
             if status != OK:
                 return k, ASK_PYTHON  # the NumPy path raises its error
             online = _now() - c0
-            m = min(sub, total - k)
-            last = hold_piece_numba(states, controls, k, m, u, offsets, lower, upper, 2)
-            if last < 0:
-                return k, ASK_PYTHON  # a non-finite command: Python raises
-            safe = 0
-            examined = 0
-            if last > 0 and certified:
-                # piece_valid's certified check, with no observed distance at states[k]
-                safe = -1
-                if coarse:
-                    verdict, queries = certified_segment_numba(
-                        states[k], states[k + last], times[k], times[k + last], reach, v_max,
-                        contact_tol, margin, False, 0.0, chain_i, chain_f, body_joint, body_f,
-                        box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj)
-                    examined += queries
-                    if verdict == FREE:
-                        safe = last
-                if safe < 0:
-                    safe = last
-                    for i in range(1, last + 1):
-                        verdict, queries = certified_segment_numba(
-                            states[k + i - 1], states[k + i], times[k + i - 1], times[k + i],
-                            reach, v_max, contact_tol, margin, False, 0.0, chain_i, chain_f,
-                            body_joint, body_f, box_f, scene_pid, self_i, self_rsum, geo_i,
-                            geo_f, verts, adj)
-                        examined += queries
-                        if verdict != FREE:
-                            safe = i - 1
-                            break
-            elif last > 0:
-                # piece_valid's discrete check, without an observation certificate
-                ok, X, tx, step_of, _ = examined_states_numba(
-                    states[k:k + last + 1], times[k:k + last + 1], resolution, reach, v_max)
-                if not ok:
-                    return k, ASK_PYTHON  # a near tie: the NumPy version decides the states
-                M = X.shape[0]
-                examined = M
-                safe = last
-                for i in range(M):
-                    n_pairs, _, hit = _state_pairs(
-                        X[i], tx[i], do_scene, do_self, margin, chain_i, chain_f, body_joint,
-                        body_f, box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj,
-                        P, C, W, have, pids, 0, R3, A3, v3, bc, grown, F, I)
-                    if hit:  # a certain collision: the first colliding state
-                        examined = i + 1
-                        safe = step_of[i] - 1
-                        break
-                    if n_pairs > 0:
-                        return k, ASK_PYTHON  # pairs only coal can decide
-            # the step is decided: commit it
-            s = 0.0
-            for i in range(n):
-                s += (u[i] - u_nom[i]) * (u[i] - u_nom[i])
-            for i in range(m):
-                h_steps[k + i] = h
-                corr[k + i] = math.sqrt(s)
-            out[ONLINE] += online
-            out[CHECKS] += examined
-            out[STEPS] += 1
-            end, event = first_event_numba(states, k, safe, goal, tol, window, stuck_tol,
-                                           stall_w, stall_ratio, dist, arc)
-            k += end
-            if event != NO_EVENT:
-                return k, event
-            if safe < m:
-                return k, COLLIDED
+            # no observed scene distance: neither check has a certificate
+            k, code = held_step(k, u, h, correction(u, u_nom), True, online, False, 0.0,
+                                -math.inf, loop, world, work, out)
+            if code != GO_ON:
+                return k, code
         return k, DONE
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
     link_clouds_numba = cloud_cbf_step = cloud_rollout_numba = None

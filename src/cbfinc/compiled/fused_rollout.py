@@ -54,6 +54,18 @@ import time
 import numpy as np
 
 from cbfinc._numba import numba_enabled
+from cbfinc.compiled.piece_checks import (  # outcome codes, results entries (both loops')
+    ASK_PYTHON,
+    CERTIFIED,
+    CHECKS,
+    COLLIDED,
+    DONE,
+    GO_ON,
+    LAST_DISTANCE,
+    LAST_OBSERVED,
+    ONLINE,
+    STEPS,
+)
 from cbfinc.compiled.rollout_kernels import LIMITS_STOP
 from cbfinc.compiled.specs import (
     CbfQpSpec,
@@ -68,15 +80,6 @@ from cbfinc.errors import InvalidInputError
 #: True when the loop is compiled.
 USE_NUMBA = numba_enabled()
 
-#: Outcomes of :func:`rollout_numba`: the horizon is used up; an event (reached, stuck,
-#: stalled: the codes of compiled/rollout_kernels.py, 1-3); a collision (or joint limit) cut
-#: the last piece; the control step at k must be run by Python.
-DONE, COLLIDED, ASK_PYTHON = 0, 4, 5
-
-#: Entries of the float results array: online time [s], examined states, states whose scene
-#: part the observation proved, control steps decided, the last observed scene distance [m]
-#: and the sim step of that observation (-1: none).
-ONLINE, CHECKS, CERTIFIED, STEPS, LAST_DISTANCE, LAST_OBSERVED = 0, 1, 2, 3, 4, 5
 
 
 def clock() -> float:
@@ -97,13 +100,10 @@ if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
     from cbfinc.compiled.cbf_qp_kernel import OK as _FILTER_OK
-    from cbfinc.compiled.cbf_qp_kernel import cbf_qp_step
-    from cbfinc.compiled.certified_kernels import FREE, certified_segment_numba
-    from cbfinc.compiled.gjk import FLOAT_ROWS, INT_SIZE
-    from cbfinc.compiled.piece_kernels import examined_states_numba
-    from cbfinc.compiled.rollout_kernels import NO_EVENT, first_event_numba, hold_piece_numba
+    from cbfinc.compiled.cbf_qp_kernel import cbf_qp_step, clipped_lqr
+    from cbfinc.compiled.piece_checks import correction, held_step
     from cbfinc.compiled.scene_search import FOUND, scene_clearance_numba
-    from cbfinc.compiled.state_kernels import _state_pairs
+    from cbfinc.compiled.state_kernels import pair_workspace
 
     if MONOTONIC is not None:
 
@@ -164,21 +164,15 @@ if USE_NUMBA:
         or :data:`ASK_PYTHON` (k: the control step to run in Python).
         """
         n = states.shape[1]
-        tol, stuck_tol, stall_ratio = ev_f[0], ev_f[1], ev_f[2]
-        window, stall_w = ev_i[0], ev_i[1]
-        resolution, v_max, margin, contact_tol = val_f[0], val_f[1], val_f[2], val_f[3]
+        margin, contact_tol = val_f[2], val_f[3]
         u = np.empty(n)
         u_nom = np.empty(n)
         clear = np.empty(10 + n)
-        B = body_joint.shape[0]
-        P = np.empty((chain_i.shape[1], 12))
-        C = np.empty((B, 3))
-        W = np.empty((B, 12))
-        have = np.zeros(B, dtype=np.bool_)
-        pids = np.empty(scene_pid.shape[0] + self_i.shape[0], dtype=np.int64)
-        R3, A3 = np.empty((3, 3)), np.empty((3, 3))
-        v3, bc, grown = np.empty(3), np.empty(3), np.empty(3)
-        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
+        loop = (states, controls, times, h_steps, corr, dist, arc, total, sub, offsets, lower,
+                upper, goal, ev_f, ev_i, certified, coarse, val_f, reach)
+        world = (chain_i, chain_f, body_joint, body_f, box_f, scene_pid, self_i, self_rsum,
+                 geo_i, geo_f, verts, adj, do_scene, do_self)
+        work = pair_workspace(chain_i, body_joint, scene_pid.shape[0] + self_i.shape[0])
         while k < total:
             t = times[k]
             c0 = _now()
@@ -198,92 +192,21 @@ if USE_NUMBA:
                     return k, ASK_PYTHON  # the NumPy path raises its error
                 scene_free = d - margin - contact_tol
             else:
-                for i in range(n):
-                    s = 0.0
-                    for j in range(n):
-                        s += (goal[j] - states[k, j]) * gain[i, j]
-                    u[i] = min(max(s, -u_max[i]), u_max[i])
+                clipped_lqr(states[k], goal, gain, u_max, u)
             online = _now() - c0
-            m = min(sub, total - k)
-            last = hold_piece_numba(states, controls, k, m, u, offsets, lower, upper, 2)
-            if last < 0:
-                return k, ASK_PYTHON  # a non-finite command: Python raises
-            safe = 0
-            examined = 0
-            proved = 0
-            if last > 0 and certified:
-                # the certified check of the piece states[k : k + last + 1], as piece_valid:
-                # the whole piece as one segment, then (if that fails) sim step by sim step;
-                # the observed scene distance serves the segments that start at states[k]
-                known = learned and margin == 0.0
-                d0 = clear[0] if learned else 0.0
-                safe = -1
-                if coarse:
-                    verdict, queries = certified_segment_numba(
-                        states[k], states[k + last], times[k], times[k + last], reach, v_max,
-                        contact_tol, margin, known, d0, chain_i, chain_f, body_joint, body_f,
-                        box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj)
-                    examined += queries
-                    if verdict == FREE:
-                        safe = last
-                if safe < 0:
-                    safe = last
-                    for i in range(1, last + 1):
-                        verdict, queries = certified_segment_numba(
-                            states[k + i - 1], states[k + i], times[k + i - 1], times[k + i],
-                            reach, v_max, contact_tol, margin, known and i == 1, d0, chain_i,
-                            chain_f, body_joint, body_f, box_f, scene_pid, self_i, self_rsum,
-                            geo_i, geo_f, verts, adj)
-                        examined += queries
-                        if verdict != FREE:
-                            safe = i - 1
-                            break
-            elif last > 0:
-                # the discrete check of the piece states[k : k + last + 1]
-                ok, X, tx, step_of, sweep = examined_states_numba(
-                    states[k:k + last + 1], times[k:k + last + 1], resolution, reach, v_max)
-                if not ok:
-                    return k, ASK_PYTHON  # a near tie: the NumPy version decides the states
-                M = X.shape[0]
-                examined = M
-                safe = last
-                for i in range(M):
-                    skip = sweep[i] <= scene_free
-                    scene_i = do_scene and not skip
-                    n_pairs, _, hit = _state_pairs(
-                        X[i], tx[i], scene_i, do_self, margin, chain_i, chain_f, body_joint,
-                        body_f, box_f, scene_pid, self_i, self_rsum, geo_i, geo_f, verts, adj,
-                        P, C, W, have, pids, 0, R3, A3, v3, bc, grown, F, I)
-                    if skip:
-                        proved += 1
-                    if hit:  # a certain collision: the first colliding state
-                        examined = i + 1
-                        safe = step_of[i] - 1
-                        break
-                    if n_pairs > 0:
-                        return k, ASK_PYTHON  # pairs only coal can decide
-            # the step is decided: commit it
-            for i in range(m):
-                h_steps[k + i] = h
+            # the observed scene distance serves the certified segments that start at
+            # states[k], and proves the scene part of the discrete check's states up to a sweep
+            k_step = k
+            k, code = held_step(k, u, h, correction(u, u_nom) if learned else 0.0, learned,
+                                online, learned and margin == 0.0,
+                                clear[0] if learned else 0.0, scene_free, loop, world, work, out)
+            if code == ASK_PYTHON:
+                return k, code
             if learned:
-                s = 0.0
-                for i in range(n):
-                    s += (u[i] - u_nom[i]) * (u[i] - u_nom[i])
-                for i in range(m):
-                    corr[k + i] = math.sqrt(s)
                 out[LAST_DISTANCE] = clear[0]
-                out[LAST_OBSERVED] = k
-            out[ONLINE] += online
-            out[CHECKS] += examined
-            out[CERTIFIED] += proved
-            out[STEPS] += 1
-            end, event = first_event_numba(states, k, safe, goal, tol, window, stuck_tol,
-                                           stall_w, stall_ratio, dist, arc)
-            k += end
-            if event != NO_EVENT:
-                return k, event
-            if safe < m:
-                return k, COLLIDED
+                out[LAST_OBSERVED] = k_step
+            if code != GO_ON:
+                return k, code
         return k, DONE
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
     rollout_numba = None

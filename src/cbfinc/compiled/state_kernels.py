@@ -236,7 +236,7 @@ if USE_NUMBA:
 
     from cbfinc._numba import cached_njit as _jit
     from cbfinc.compiled.box_separation import _body_box_world, _boxes_separated
-    from cbfinc.compiled.chain_kinematics import _joint_poses
+    from cbfinc.compiled.chain_kinematics import _joint_poses, world_axis
     from cbfinc.compiled.gjk import (
         FLOAT_ROWS,
         INT_SIZE,
@@ -373,6 +373,17 @@ if USE_NUMBA:
         return n - at, n_scene, hit
 
     @_jit
+    def pair_workspace(chain_i, body_joint, n_ids):
+        """The scratch arrays of :func:`_state_pairs`, in its order: (P, C, W, have, pids, R3,
+        A3, v3, bc, grown, F, I) for the chain ``chain_i`` and bodies ``body_joint`` of
+        :func:`pack_constants`, with room for ``n_ids`` pair ids in ``pids``."""
+        B = body_joint.shape[0]
+        return (np.empty((chain_i.shape[1], 12)), np.empty((B, 3)), np.empty((B, 12)),
+                np.zeros(B, dtype=np.bool_), np.empty(n_ids, dtype=np.int64),
+                np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(3),
+                np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64))
+
+    @_jit
     def pairs_to_decide_numba(X, tx, skip_scene, do_scene, do_self, margin, chain_i, chain_f,
                               body_joint, body_f, box_f, scene_pid, self_i, self_rsum, geo_i,
                               geo_f, verts, adj):
@@ -391,17 +402,10 @@ if USE_NUMBA:
         the bodies' shapes ``geo_i``, ``geo_f``, ``verts``, ``adj`` (:func:`pack_geometry`).
         """
         M = X.shape[0]
-        B = body_joint.shape[0]
-        P = np.empty((chain_i.shape[1], 12))
-        C = np.empty((B, 3))
-        W = np.empty((B, 12))
-        have = np.zeros(B, dtype=np.bool_)
         per_state = scene_pid.shape[0] + self_i.shape[0]
-        pids = np.empty(M * per_state, dtype=np.int64)
+        P, C, W, have, pids, R3, A3, v3, bc, grown, F, I = pair_workspace(
+            chain_i, body_joint, M * per_state)
         counts = np.zeros((M, 2), dtype=np.int64)
-        R3, A3 = np.empty((3, 3)), np.empty((3, 3))
-        v3, bc, grown = np.empty(3), np.empty(3), np.empty(3)
-        F, I = np.zeros((FLOAT_ROWS, 3)), np.full(INT_SIZE, -1, dtype=np.int64)
         at = 0
         for i in range(M):
             scene_i = do_scene and not skip_scene[i]  # (numba: no control flow in a call)
@@ -443,10 +447,7 @@ if USE_NUMBA:
         n·a_i if prismatic; the other entries are left alone (zero them first)."""
         i = joint
         while i > 0:
-            lx, ly, lz = chain_f[i, 0], chain_f[i, 1], chain_f[i, 2]
-            ax = P[i, 0] * lx + P[i, 3] * ly + P[i, 6] * lz
-            ay = P[i, 1] * lx + P[i, 4] * ly + P[i, 7] * lz
-            az = P[i, 2] * lx + P[i, 5] * ly + P[i, 8] * lz
+            ax, ay, az = world_axis(P, chain_f, i)
             if chain_i[2, i] == 0:
                 rx, ry, rz = px - P[i, 9], py - P[i, 10], pz - P[i, 11]
                 out[at + chain_i[1, i]] = (nx * (ay * rz - az * ry) + ny * (az * rx - ax * rz)

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from cbfinc._checks import array, bounds, positive, real
+from cbfinc.compiled.qp_walk import root_walk
 from cbfinc.errors import InvalidInputError
 
 # Batched root finding materialises a (rows, 2n + 2, n) array; chunk so memory stays bounded
@@ -98,58 +99,17 @@ def solve_cbf_qp_unchecked(
     g0 = float(a @ u0) + b
     if g0 <= 0.0:
         return QpSolution(u0, 0.0, False, 0.0)
-    lam_star = _root_walk(u_nom.tolist(), a.tolist(), u_max.tolist(), g0, penalty)
-    if lam_star is None:
+    # on Python floats: at n ~ 7 each NumPy call costs more than the whole walk
+    n = len(u_nom)
+    lam_star = root_walk(u_nom.tolist(), a.tolist(), u_max.tolist(), g0, penalty,
+                         [0.0] * (2 * n), [0.0] * (2 * n))
+    if lam_star < 0.0:
         # g(p) > 0: the slack is cheaper than meeting the constraint. Recompute g(p) from u
         # directly (not from the walk's running sum) so slack and u agree to round-off.
         up = np.minimum(np.maximum(u_nom - (0.5 * penalty) * a, neg_u_max), u_max)
         return QpSolution(up, max(float(a @ up) + b, 0.0), True, penalty)
     u = np.minimum(np.maximum(u_nom - (0.5 * lam_star) * a, neg_u_max), u_max)
     return QpSolution(u, 0.0, True, lam_star)
-
-
-def _root_walk(
-    un: list[float], al: list[float], um: list[float], g0: float, p: float
-) -> float | None:
-    """Root of g on (0, p] by walking the sorted breakpoints; None when g(p) > 0.
-
-    Written on Python floats because at n ~ 7 each NumPy call costs more than the whole loop.
-    Component i is unclipped for λ in (L_i, H_i), the two λ where u_nom_i - λ a_i / 2 = ±u_max_i,
-    and there contributes slope -a_i² / 2 to g; elsewhere it is constant. So g is tracked exactly
-    piece by piece from g(0) = g0 > 0 until it crosses zero.
-    """
-    slope = 0.0  # -dg/dλ on the current piece
-    events: list[tuple[float, float]] = []
-    for un_i, a_i, um_i in zip(un, al, um, strict=True):
-        if a_i == 0.0:
-            continue  # never moves with λ
-        half = 0.5 * a_i
-        w = a_i * half
-        if a_i > 0.0:
-            lo, hi = (un_i - um_i) / half, (un_i + um_i) / half
-        else:
-            lo, hi = (un_i + um_i) / half, (un_i - um_i) / half
-        if hi <= 0.0 or lo >= p:
-            continue  # clipped on all of (0, p)
-        if lo <= 0.0:
-            slope += w
-        else:
-            events.append((lo, w))
-        if hi < p:
-            events.append((hi, -w))
-    events.sort()
-    lam, g = 0.0, g0
-    for x, dw in events:
-        g_next = g - slope * (x - lam)
-        if g_next <= 0.0:
-            # g_next <= 0 < g implies slope > 0; min() guards round-off past the node.
-            return min(lam + g / slope, x)
-        lam, g = x, g_next
-        slope += dw
-    g_end = g - slope * (p - lam)
-    if g_end > 0.0:
-        return None
-    return min(lam + g / slope, p)
 
 
 def solve_cbf_qp(u_nom: Any, a: Any, b: float, u_max: Any, penalty: float) -> QpSolution:
