@@ -63,7 +63,24 @@ def state_dict_limits(arrays: Mapping[str, np.ndarray], n: int) -> tuple[np.ndar
     return lower, upper
 
 
-class NumpyStateCbf:
+class MlpShape:
+    """The shape of an MLP over the joints: n and the hidden widths (set by the subclass)."""
+
+    _n: int
+    _hidden: tuple[int, ...]
+
+    @property
+    def n_dof(self) -> int:
+        """Number of joints n."""
+        return self._n
+
+    @property
+    def hidden(self) -> tuple[int, ...]:
+        """Hidden layer widths."""
+        return self._hidden
+
+
+class NumpyStateCbf(MlpShape):
     """h(q, d) and its total derivative dh/dq for a ReLU MLP given as plain arrays.
 
     Built from the state dict of :class:`~cbfinc.cbf.networks.StateCbfNet` with every value
@@ -135,16 +152,6 @@ class NumpyStateCbf:
         self._b_out = float(layers[-1][1][0])
         self._layers_t = tuple((np.ascontiguousarray(w.T), b) for w, b in self._layers)
         self._x = np.empty(n + 1)
-
-    @property
-    def n_dof(self) -> int:
-        """Number of joints n."""
-        return self._n
-
-    @property
-    def hidden(self) -> tuple[int, ...]:
-        """Hidden layer widths."""
-        return self._hidden
 
     def compiled_spec(self) -> StateMlpSpec | NotCompiled:
         """The hidden layers as padded arrays (:meth:`StateMlpSpec.pack

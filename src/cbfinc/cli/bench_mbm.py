@@ -4,13 +4,12 @@
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
+from typing import Any
 
 from cbfinc.cli import runs
 from cbfinc.cli._args import _float_arg, _int_arg, _path_arg
-from cbfinc.cli.runs import _executor_settings, _ints, _names
-from cbfinc.errors import InvalidInputError
+from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 
 
 def register(bsub: argparse._SubParsersAction) -> None:
@@ -52,14 +51,7 @@ def _cmd_bench_mbm(args: argparse.Namespace) -> int:
     from cbfinc.experiments import mbm_report
     from cbfinc.experiments.mbm_bench import MBM_ROWS, MbmSettings, run_mbm
 
-    out = Path(args.out)
-    t0 = time.perf_counter()
-    if args.report_only:
-        path = out / MBM_ROWS.name
-        rows = MBM_ROWS.read(path)
-        if not rows:
-            raise InvalidInputError(f"--report-only: no rows in {path}")
-    else:
+    def run_bench(out: Path) -> list[dict[str, Any]]:
         settings = MbmSettings(
             methods=_names(args.methods), seeds=_ints(args.seeds, "--seeds"),
             time_limit=args.time_limit, per_family=args.per_family,
@@ -69,8 +61,6 @@ def _cmd_bench_mbm(args: argparse.Namespace) -> int:
                       executor=_executor_settings(args))
         print(f"{runs._trials_done(run)}(valid problems per family: {run.set_sizes}; "
               f"{run.wall_time:.1f} s); rows in {run.path}")
-        rows = run.rows
-    paths = mbm_report.write_report(rows, out)
-    print(mbm_report.format_markdown(mbm_report.summarise(rows), rows), end="")
-    print(f"report: {paths['md']}, {paths['csv']} ({time.perf_counter() - t0:.1f} s)")
-    return 0
+        return run.rows
+
+    return _bench(args, run_bench, MBM_ROWS, "--report-only: no rows in {}", mbm_report)

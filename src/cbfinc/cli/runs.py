@@ -91,7 +91,7 @@ def _ints(text: str, what: str) -> tuple[int, ...]:
 
 def _bench(args: argparse.Namespace, run: Callable[[Path], list[dict[str, Any]]],
            rows_file: RowsFile, no_rows: str, report: ModuleType) -> int:
-    """What ``bench table1`` and ``bench controller`` share: the rows (with ``--report-only``
+    """What the ``bench`` commands share: the rows (with ``--report-only``
     read from the output folder, else ``run(out)``, which runs the missing trials, prints what
     it did and returns every row), then the report, printed and written to the folder.
 
@@ -101,7 +101,8 @@ def _bench(args: argparse.Namespace, run: Callable[[Path], list[dict[str, Any]]]
         rows_file: the benchmark's rows file (its name and reader).
         no_rows: the ``--report-only`` error when the file holds no rows; ``{}`` is its path.
         report: the benchmark's report module (``summarise``, ``format_markdown``,
-            ``write_report``).
+            ``write_report``: its paths by kind, of which ``md``, ``csv`` and, where written,
+            ``png`` are printed).
     Returns:
         The exit status, 0.
     """
@@ -118,6 +119,6 @@ def _bench(args: argparse.Namespace, run: Callable[[Path], list[dict[str, Any]]]
         rows = run(out)
     paths = report.write_report(rows, out)
     print(report.format_markdown(report.summarise(rows), rows), end="")
-    print(f"report: {paths['md']}, {paths['csv']}, {paths['png']} "
-          f"({time.perf_counter() - t0:.1f} s)")
+    shown = ", ".join(str(paths[kind]) for kind in ("md", "csv", "png") if kind in paths)
+    print(f"report: {shown} ({time.perf_counter() - t0:.1f} s)")
     return 0

@@ -23,7 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from cbfinc.cbf.numpy_mlp import check_chain, state_dict_arrays, state_dict_limits
+from cbfinc.cbf.numpy_mlp import (
+    MlpShape,
+    check_chain,
+    state_dict_arrays,
+    state_dict_limits,
+)
 from cbfinc.control.controller import ControlStep
 from cbfinc.errors import InvalidInputError
 
@@ -44,7 +49,7 @@ def check_u_max(u_max: np.ndarray | None, n: int) -> np.ndarray:
     return out
 
 
-class NumpyPolicy:
+class NumpyPolicy(MlpShape):
     """The policy's forward pass in NumPy (float64), from a :class:`PolicyNet` state dict.
 
     Args:
@@ -88,16 +93,6 @@ class NumpyPolicy:
         self._layers_t = tuple((np.ascontiguousarray(w.T), b.copy())
                                for w, b in [(w1, b1), *chain[1:]])
         self._u_max = u_max
-
-    @property
-    def n_dof(self) -> int:
-        """Number of joints n."""
-        return self._n
-
-    @property
-    def hidden(self) -> tuple[int, ...]:
-        """Hidden layer widths."""
-        return self._hidden
 
     @property
     def u_max(self) -> np.ndarray:
