@@ -54,16 +54,9 @@ from cbfinc.compiled import fused_rollout as _fused_rollout
 from cbfinc.compiled import pointnet_kernel as _pointnet_kernel
 from cbfinc.compiled.piece_checks import (
     ASK_PYTHON,
-    CERTIFIED,
-    CHECKS,
-    COLLIDED,
     DONE,
     GO_ON,
-    ONLINE,
-    STEPS,
 )
-from cbfinc.compiled.rollout_kernels import LIMITS_STOP
-from cbfinc.errors import InvalidInputError
 
 USE_NUMBA = _fused_rollout.USE_NUMBA
 
@@ -239,7 +232,7 @@ def obs_arrays(obs: LinkCloudSpec) -> tuple:
             obs.sphere_r, obs.sphere_start, obs.chain_i, obs.chain_f)
 
 
-class CloudRollout:
+class CloudRollout(_fused_rollout.CompiledLoop):
     """The packed constants of :func:`cloud_rollout_numba` for one steer, world and validator;
     built by :meth:`FusedRollout.for_steer
     <cbfinc.compiled.fused_rollout.FusedRollout.for_steer>` for a CBF-QP filter of the
@@ -254,14 +247,7 @@ class CloudRollout:
 
     def __init__(self, validator, spec: ValidatorSpec, control: CloudCbfQpSpec,
                  seen: LinkCloudSpec) -> None:
-        world = spec.world
-        self.validator = validator
-        self.world = validator.world
-        self._world_args = (*world.constants, world.scene, world.self_pairs)
-        self._certified = spec.certified
-        self._val_f = np.array([spec.resolution, spec.v_max, spec.margin,
-                                spec.contact_tolerance])
-        self._reach = spec.reach
+        super().__init__(validator, spec)
         net = control.barrier
         n = net.n_dof
         self._obs_args = (obs_arrays(seen), float(seen.grid.cell), int(seen.k),
@@ -269,10 +255,6 @@ class CloudRollout:
         self._net_args = (net.arrays, control.nominal.gain, control.nominal.u_max,
                           float(control.alpha), float(control.penalty),
                           cloud_scratch(seen, net, n))
-        self._out = np.zeros(6)
-        #: control steps handed back to the step-by-step code (read-outs for tests)
-        self.handed_back = 0
-        self.collisions = 0
 
     @classmethod
     def for_parts(cls, validator, checks: ValidatorSpec, control: CloudCbfQpSpec, observe
@@ -306,31 +288,18 @@ class CloudRollout:
             ev_f: np.ndarray, ev_i: np.ndarray, coarse: bool = True
             ) -> tuple[int, int, float, int]:
         """As :meth:`FusedRollout.run <cbfinc.compiled.fused_rollout.FusedRollout.run>`."""
-        held = rollout.compiled_spec()
-        if held.limit_mode != LIMITS_STOP:
-            raise InvalidInputError("rollout: the compiled loop needs a roll-out that stops "
-                                    "at the joint limits")
+        held = self._start(rollout)
         if self.world.recalled_scene_distance(rollout.states[k], float(rollout.times[k])) \
                 is not None:
             # the step-by-step check would use that distance as a certificate: let it
             self.handed_back += 1
             return k, ASK_PYTHON, 0.0, 0
-        out = self._out
-        out[:] = 0.0
         k_end, code = cloud_rollout_numba(
             k, total, sub, rollout.states, rollout.controls, rollout.times, h_steps, corr,
             dist, arc, held.offsets, held.lower, held.upper, goal, ev_f, ev_i,
             self._certified, bool(coarse), self._val_f, self._reach, *self._world_args,
-            *self._obs_args, *self._net_args, out)
-        if code == ASK_PYTHON:
-            self.handed_back += 1
-        elif code == COLLIDED:
-            self.collisions += 1
-        validator = self.validator
-        validator.checks += int(out[CHECKS])
-        validator.certified += int(out[CERTIFIED])
-        rollout.steps = k_end
-        return k_end, code, float(out[ONLINE]), int(out[STEPS])
+            *self._obs_args, *self._net_args, self._out)
+        return self._finish(rollout, k_end, code)
 
 
 def compiled_rollout(controller, observe, validator):

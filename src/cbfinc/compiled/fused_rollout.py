@@ -71,6 +71,7 @@ from cbfinc.compiled.specs import (
     CbfQpSpec,
     LqrSpec,
     NotCompiled,
+    RolloutSpec,
     SceneClearanceSpec,
     ValidatorSpec,
     spec_of,
@@ -232,24 +233,19 @@ def _observation_spec(observe) -> SceneClearanceSpec | NotCompiled:
     return spec_of(source, "observation")
 
 
-class FusedRollout:
-    """The packed constants of :func:`rollout_numba` for one steer, world and validator,
-    composed from the parts' compiled specs (:mod:`cbfinc.compiled`).
-
-    Build it with :meth:`for_steer`, which says why the loop does not apply where it does not
-    (then every control step runs in Python, as before).
+class CompiledLoop:
+    """The Python side both compiled roll-out loops share (:class:`FusedRollout` and
+    :class:`~cbfinc.compiled.cloud_rollout.CloudRollout`): the validator's packed constants
+    (with the world's), the loop's results array, the read-outs, and the bookkeeping around a
+    run (:meth:`_start`, :meth:`_finish`).
 
     Args:
         validator: the validator (its ``checks`` / ``certified`` are added to after a run).
         spec: its :class:`~cbfinc.compiled.ValidatorSpec` (the world's constants included).
-        nominal: the LQR (the roll-out's controller, or the filter's nominal and box).
-        filter_spec: the learned CBF-QP filter over it, or None (the plain LQR roll-out).
     """
 
-    def __init__(self, validator, spec: ValidatorSpec, nominal: LqrSpec,
-                 filter_spec: CbfQpSpec | None = None) -> None:
+    def __init__(self, validator, spec: ValidatorSpec) -> None:
         world = spec.world
-        self.learned = filter_spec is not None
         self.validator = validator
         self.world = validator.world
         self._world_args = (*world.constants, world.scene, world.self_pairs)
@@ -257,16 +253,60 @@ class FusedRollout:
         self._val_f = np.array([spec.resolution, spec.v_max, spec.margin,
                                 spec.contact_tolerance])
         self._reach = spec.reach
-        if filter_spec is None:
-            mlp, alpha, penalty = _NO_MLP, 0.0, 0.0
-        else:
-            mlp, alpha, penalty = filter_spec.barrier, filter_spec.alpha, filter_spec.penalty
-        self._filter_args = (*mlp, nominal.gain, nominal.u_max, float(alpha), float(penalty))
         self._out = np.zeros(6)
         #: control steps handed back to the step-by-step code, and collisions the loop
         #: decided itself (read-outs for tests and benchmarks)
         self.handed_back = 0
         self.collisions = 0
+
+    def _start(self, rollout) -> RolloutSpec:
+        """The held roll-out's compiled spec (it must stop at the joint limits), with the
+        results array cleared for a run."""
+        held = rollout.compiled_spec()
+        if held.limit_mode != LIMITS_STOP:
+            raise InvalidInputError("rollout: the compiled loop needs a roll-out that stops "
+                                    "at the joint limits")
+        self._out[:] = 0.0
+        self._out[LAST_OBSERVED] = -1.0
+        return held
+
+    def _finish(self, rollout, k_end: int, code: int) -> tuple[int, int, float, int]:
+        """After a run that kept ``k_end`` sim steps with outcome ``code``: the read-outs,
+        the validator's ``checks`` / ``certified`` and the roll-out's ``steps`` updated.
+        Returns (k, code, online time [s], control steps decided)."""
+        out = self._out
+        if code == ASK_PYTHON:
+            self.handed_back += 1
+        elif code == COLLIDED:
+            self.collisions += 1
+        self.validator.checks += int(out[CHECKS])
+        self.validator.certified += int(out[CERTIFIED])
+        rollout.steps = k_end
+        return k_end, code, float(out[ONLINE]), int(out[STEPS])
+
+
+class FusedRollout(CompiledLoop):
+    """The packed constants of :func:`rollout_numba` for one steer, world and validator,
+    composed from the parts' compiled specs (:mod:`cbfinc.compiled`).
+
+    Build it with :meth:`for_steer`, which says why the loop does not apply where it does not
+    (then every control step runs in Python, as before).
+
+    Args:
+        validator, spec: see :class:`CompiledLoop`.
+        nominal: the LQR (the roll-out's controller, or the filter's nominal and box).
+        filter_spec: the learned CBF-QP filter over it, or None (the plain LQR roll-out).
+    """
+
+    def __init__(self, validator, spec: ValidatorSpec, nominal: LqrSpec,
+                 filter_spec: CbfQpSpec | None = None) -> None:
+        super().__init__(validator, spec)
+        self.learned = filter_spec is not None
+        if filter_spec is None:
+            mlp, alpha, penalty = _NO_MLP, 0.0, 0.0
+        else:
+            mlp, alpha, penalty = filter_spec.barrier, filter_spec.alpha, filter_spec.penalty
+        self._filter_args = (*mlp, nominal.gain, nominal.u_max, float(alpha), float(penalty))
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -341,29 +381,17 @@ class FusedRollout:
         validator's ``checks`` and ``certified``, and leaves the world as the last observation
         would have (its time, its remembered distance). Returns (k, code, online time [s],
         control steps decided)."""
-        held = rollout.compiled_spec()
-        if held.limit_mode != LIMITS_STOP:
-            raise InvalidInputError("rollout: the compiled loop needs a roll-out that stops "
-                                    "at the joint limits")
+        held = self._start(rollout)
         out = self._out
-        out[:] = 0.0
-        out[LAST_OBSERVED] = -1.0
         k_end, code = rollout_numba(
             k, total, sub, self.learned, rollout.states, rollout.controls, rollout.times,
             h_steps, corr, dist, arc, held.offsets, held.lower, held.upper, goal,
             ev_f, ev_i, self._certified, bool(coarse), self._val_f, self._reach,
             *self._world_args, *self._filter_args, out)
-        if code == ASK_PYTHON:
-            self.handed_back += 1
-        elif code == COLLIDED:
-            self.collisions += 1
-        validator = self.validator
-        validator.checks += int(out[CHECKS])
-        validator.certified += int(out[CERTIFIED])
-        rollout.steps = k_end
+        done = self._finish(rollout, k_end, code)
         observed = int(out[LAST_OBSERVED])
         if observed >= 0:
             self.world.note_scene_distance(rollout.states[observed],
                                            float(rollout.times[observed]),
                                            float(out[LAST_DISTANCE]))
-        return k_end, code, float(out[ONLINE]), int(out[STEPS])
+        return done
