@@ -56,7 +56,7 @@ ROW_VERSION = 1
 MBM_DEFAULT_METHODS = ("rrtc-line", "ompl-rrtc")
 #: The methods that plan with a robot without a benchmark profile (no learned model): the
 #: straight-line and LQR trees and the OMPL experts.
-MBM_METHODS = ("rrtc-line", "rrtc", "rrt-line", "rrt", "ompl-rrtc", "bitstar")
+MBM_METHODS = ("rrtc-line", "rrtc", "rrt-line", "rrt", "ompl-rrtc", "bitstar", "rrtc-fast")
 
 
 def problem_digest(p: SceneProblem) -> str:

@@ -5,6 +5,8 @@ in the bidirectional planner :func:`cbfinc.planning.plan_rrt_connect` (static sc
   other tree's newest node;
 * ``rrtc-line`` - OMPL's RRTConnect: straight-line extension of at most ``range`` rad;
 * ``scbf-rrtc`` - CBF-INC-RRT-Connect: the LQR filtered by the learned sCBF-INF CBF-QP;
+* ``rrtc-fast`` - ``rrtc-line``'s algorithm in one compiled loop (:mod:`cbfinc.planning.
+  fast_connect`);
 * ``ocbf-rrtc`` - oCBF-INC-RRT-Connect: the LQR filtered by the learned point-cloud oCBF-INF
   CBF-QP on the full observation, its control steps in the compiled roll-out loop
   (``OcbfSteerSettings.compiled_rollout``).
@@ -36,6 +38,14 @@ RRTC_LINE = _connect(RRT_LINE, "rrtc-line", "RRT-Connect (line)",
 SCBF_RRTC = _connect(SCBF_RRT, "scbf-rrtc", "sCBF-INC-RRT-Connect",
                      "sCBF-INC-RRT-Connect: RRT-Connect with the learned sCBF-INF CBF-QP steer "
                      "(static scenes)")
+#: the straight-line RRT-Connect with its search loop compiled (a new method: no shipped rows)
+RRTC_FAST = dataclasses.replace(
+    RRTC_LINE, name="rrtc-fast", label="RRT-Connect (line, compiled)",
+    summary="straight-line RRT-Connect, compiled: trees, nearest neighbours and the sphere-cover "
+            "motion checks in one numba loop (static scenes)",
+    in_arena=False, planner="rrtc-fast")
+
+
 def _compiled_cloud_steer(robot_name: str):
     from cbfinc.methods.ocbf import OcbfSteerSettings
 

@@ -230,6 +230,7 @@ class ExpertPlanner:
 PLANNERS: Mapping[str, Planner] = MappingProxyType({p.name: p for p in (
     TreePlanner("rrt", "cbfinc.planning.rrt"),
     TreePlanner("rrt-connect", "cbfinc.planning.connect"),
+    TreePlanner("rrtc-fast", "cbfinc.planning.fast_connect"),
     ExpertPlanner("bitstar", "solve_bitstar"),
     ExpertPlanner("ompl-rrtc", "solve_rrtconnect", max_checks=OMPL_RRTC_MAX_CHECKS),
 )})

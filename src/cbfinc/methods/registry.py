@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 from cbfinc._checks import choice as _choice
 from cbfinc.errors import InvalidInputError
 from cbfinc.methods.bitstar import BITSTAR, OMPL_RRTC
-from cbfinc.methods.connect import OCBF_RRTC, RRTC, RRTC_LINE, SCBF_RRTC
+from cbfinc.methods.connect import OCBF_RRTC, RRTC, RRTC_FAST, RRTC_LINE, SCBF_RRTC
 from cbfinc.methods.hcbf import HCBF_RRT
 from cbfinc.methods.method import Artefact, Method, SteerRecipe
 from cbfinc.methods.ocbf import OCBF_RRT, OCBF_RRT_LIDAR
@@ -41,7 +41,7 @@ METHODS: Mapping[str, Method] = MappingProxyType(
     {m.name: m for m in (RRT, RRT_LINE, SCBF_RRT, SCBF_RRT_ROBUST, OCBF_RRT, OCBF_RRT_LIDAR,
                              HCBF_RRT, SIL_RRT, SRL_RRT, SOPT_RRT, OIL_RRT, OIL_RRT_LIDAR,
                              ORL_RRT, ORL_RRT_LIDAR, RRTC, RRTC_LINE, SCBF_RRTC, OCBF_RRTC,
-                             BITSTAR, OMPL_RRTC)})
+                             BITSTAR, OMPL_RRTC, RRTC_FAST)})
 #: The methods of ``cbfinc bench table1`` (also the ``method`` values a Table I row may hold).
 TABLE1_METHODS: tuple[str, ...] = tuple(n for n, m in METHODS.items() if m.in_table1)
 #: The default methods of ``cbfinc bench arena``.
