@@ -20,8 +20,9 @@ margin, or a contact shallower than 1 µm) makes the state *undecided*: the call
 (:meth:`~cbfinc.geometry.world.CollisionWorld.in_collision`), or, in a planner, counts the
 state as a collision (conservative). Every decided verdict is the one coal gives: the proofs
 are those of :mod:`.state_kernels` plus the cover, which can only prove "free" where the body
-is free. Floor and self pairs are the many-state kernel's tests (sphere, box, exact support or
-GJK).
+is free. Floor pairs are the many-state kernel's tests (sphere, box, exact support); self pairs
+its tests too (bounding spheres, boxes, GJK), with the two covers tested ball against ball after
+the bounding spheres (two bodies whose covers are apart are apart).
 
 Verdicts: :data:`FREE`, :data:`HIT`, :data:`UNDECIDED`.
 """
@@ -131,6 +132,29 @@ if USE_NUMBA:
                 S[i, a] = P[j, a] * cx + P[j, 3 + a] * cy + P[j, 6 + a] * cz + P[j, 9 + a]
 
     @_jit
+    def _covers_apart(P, body_joint, body_f, cover_f, cover_start, C, S, have, a, b):
+        """Whether every cover ball of body ``a`` is more than :data:`SLACK` from every cover
+        ball of body ``b`` (each ball of a first against b's bounding sphere); makes the
+        world centres of both covers (``S``, flags ``have[B + body]``) if needed."""
+        B = body_joint.shape[0]
+        for e in (a, b):
+            if not have[B + e]:
+                _cover_world(P, body_joint[e], cover_f, cover_start[e], cover_start[e + 1], S)
+                have[B + e] = True
+        rb = body_f[b, 3]
+        for i in range(cover_start[a], cover_start[a + 1]):
+            dx, dy, dz = S[i, 0] - C[b, 0], S[i, 1] - C[b, 1], S[i, 2] - C[b, 2]
+            reach = cover_f[i, 3] + rb + SLACK
+            if dx * dx + dy * dy + dz * dz > reach * reach:
+                continue
+            for j in range(cover_start[b], cover_start[b + 1]):
+                dx, dy, dz = S[i, 0] - S[j, 0], S[i, 1] - S[j, 1], S[i, 2] - S[j, 2]
+                reach = cover_f[i, 3] + cover_f[j, 3] + SLACK
+                if dx * dx + dy * dy + dz * dz <= reach * reach:
+                    return False
+        return True
+
+    @_jit(inline="always")
     def state_verdict(q, t, margin, chain_i, chain_f, body_joint, body_f, box_f, scene_pid,
                       self_i, self_rsum, geo_i, geo_f, verts, adj, cover_f, cover_start, work,
                       F, I, have):
@@ -231,6 +255,9 @@ if USE_NUMBA:
             dy = C[a, 1] - C[b, 1]
             dz = C[a, 2] - C[b, 2]
             if math.sqrt(dx * dx + dy * dy + dz * dz) - self_rsum[m] > SLACK:
+                continue
+            # the covers: no ball of a meeting a ball of b proves the pair apart
+            if _covers_apart(P, body_joint, body_f, cover_f, cover_start, C, S, have, a, b):
                 continue
             for e in (a, b):
                 if not have[e]:
