@@ -42,7 +42,7 @@ def test_names_labels_and_table1_come_from_the_records():
                              "ocbf-rrt-lidar",
                              "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
                              "oil-rrt-lidar", "orl-rrt", "orl-rrt-lidar", "rrtc", "rrtc-line",
-                             "scbf-rrtc", "ocbf-rrtc", "bitstar", "ompl-rrtc"]
+                             "scbf-rrtc", "ocbf-rrtc", "bitstar", "ompl-rrtc", "rrtc-fast"]
     assert TABLE1_METHODS == ("rrt", "rrt-line", "scbf-rrt", "scbf-rrt-robust", "ocbf-rrt",
                               "ocbf-rrt-lidar",
                               "hcbf-rrt", "sil-rrt", "srl-rrt", "sopt-rrt", "oil-rrt",
@@ -53,7 +53,7 @@ def test_names_labels_and_table1_come_from_the_records():
         "hCBF-steer", "sIL-steer", "sRL", "sOpt", "oIL-steer",
         "oIL-steer (LiDAR)", "oRL-steer", "oRL-steer (LiDAR)", "RRT-Connect",
         "RRT-Connect (line)", "sCBF-INC-RRT-Connect", "oCBF-INC-RRT-Connect", "BIT*",
-        "OMPL RRTConnect"]
+        "OMPL RRTConnect", "RRT-Connect (line, compiled)"]
     assert get_method("scbf-rrt").artefact_names == ("scbf_model",)
     assert get_method("scbf-rrt-robust").artefact_names == ("scbf_model",)
     assert get_method("sil-rrt").artefact_names == ("sil_model",)
@@ -74,7 +74,7 @@ def test_unknown_method_lists_the_valid_ones():
                              "ocbf-rrt, "
                              "ocbf-rrt-lidar, hcbf-rrt, sil-rrt, srl-rrt, sopt-rrt, oil-rrt, "
                              "oil-rrt-lidar, orl-rrt, orl-rrt-lidar, rrtc, rrtc-line, "
-                             "scbf-rrtc, ocbf-rrtc, bitstar, ompl-rrtc, got 'x'"):
+                             "scbf-rrtc, ocbf-rrtc, bitstar, ompl-rrtc, rrtc-fast, got 'x'"):
         get_method("x")
 
 
@@ -85,8 +85,8 @@ _LINE = SteerRecipe(name="l", build_steer=lambda *a: None)
     ({"planner": "bitstar", "steer": _LINE}, "planner 'bitstar' takes no steer"),
     ({"planner": "rrt"}, "planner 'rrt' needs steer"),
     ({"planner": "bitstar", "in_table1": True}, "in_table1: must be False"),
-    ({"planner": "prm", "steer": _LINE}, "planner: must be one of rrt, rrt-connect, bitstar, "
-                                         "ompl-rrtc, got 'prm'"),
+    ({"planner": "prm", "steer": _LINE}, "planner: must be one of rrt, rrt-connect, rrtc-fast, "
+                                         "bitstar, ompl-rrtc, got 'prm'"),
 ])
 def test_inconsistent_records_are_refused(kw, match):
     with pytest.raises(InvalidInputError, match=match):
