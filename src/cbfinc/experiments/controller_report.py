@@ -44,6 +44,8 @@ COMPARISONS: tuple[tuple[str, str], ...] = (
     ("scbf", "lqr"), ("hcbf", "lqr"), ("ocbf-full", "lqr"), ("ocbf-full", "scbf"),
     ("ocbf-lidar", "lqr"), ("ocbf-lidar", "ocbf-lidar-novel"), ("ocbf-lidar-novel", "lqr"),
     ("scbf-vel", "scbf"), ("scbf-safe", "scbf"), ("ocbf-full", "ocbf-full-novel"),
+    ("scbf-safe", "scbf-safe-novel"), ("ocbf-lidar-track", "ocbf-lidar-novel"),
+    ("ocbf-lidar-track", "ocbf-lidar"),
 )
 #: What the paper says of Fig. 6 in its text (the figure itself gives no numbers we can read).
 PAPER_FIG6_TEXT = (

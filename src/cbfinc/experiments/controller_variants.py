@@ -113,6 +113,13 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       note="scbf-vel plus the exact signed distance as a second condition "
                            "over the control period (linearised), and the command checked "
                            "exactly at the sim states it leads to (shortened where unsafe)"),
+    ControllerVariant("scbf-safe-novel", "scbf-rrt", "sCBF-INC (safe, no vel.)",
+                      scene_settings=("moving",),
+                      filter_tweak=_tweak(distance_margin=SAFE_MARGIN, distance_gamma=SAFE_GAMMA,
+                                          lookahead=True),
+                      note="as scbf-safe without the boxes' velocities: no drift term, ḋ = 0 "
+                           "in the distance condition, the look-ahead with the boxes held "
+                           "still (moving scenes only)"),
     ControllerVariant("hcbf", "hcbf-rrt", "hCBF",
                       note="LQR + hand-crafted CBF-QP on the exact scene (Panda only)"),
     # --- oCBF-INC: the variants of Fig. 6 (they need the shipped oCBF model) --------------
@@ -127,6 +134,12 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       _ocbf_settings("lidar", True),
                       note="LQR + learned oCBF-QP on two arm LiDARs; moving boxes: with the "
                            "velocity term estimated from consecutive observations"),
+    ControllerVariant("ocbf-lidar-track", OCBF_METHOD, "oCBF-INC (LiDAR, tracked vel.)",
+                      _ocbf_settings("lidar", True), scene_settings=("moving",),
+                      filter_tweak=_tweak(velocity_estimate="tracked"),
+                      note="as ocbf-lidar with the velocity of each point's cluster, tracked "
+                           "between LiDAR frames and Kalman-filtered (control/cloud_velocity.py)"
+                           " (moving scenes only)"),
     ControllerVariant("ocbf-lidar-novel", OCBF_METHOD, "oCBF-INC (LiDAR, no vel.)",
                       _ocbf_settings("lidar", False), scene_settings=("moving",),
                       note="as ocbf-lidar without the velocity term (moving scenes only: "

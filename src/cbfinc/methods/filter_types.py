@@ -20,6 +20,8 @@ if TYPE_CHECKING:
 
 #: The frame a :class:`CloudObservation` must be in.
 WORLD_FRAME = "world"
+#: How the point-cloud barrier estimates the obstacles' motion from a cloud without velocities.
+VELOCITY_ESTIMATES = ("difference", "tracked")
 
 
 @dataclass(frozen=True)
@@ -34,13 +36,22 @@ class SafetyFilterSettings:
         velocity_term: add ∂h/∂t of moving obstacles to the condition. State barrier: exact,
             ∂h/∂d · ḋ with ḋ = −n·v the closest box's velocity v along the clearance normal
             n. Point-cloud barrier: exact from the cloud's point velocities where it has them,
-            else estimated from the previous call (:mod:`cbfinc.cbf.pointcloud_barrier`). Off
-            by default: the estimate lowered the safe episodes of Fig. 6 (docs/results.md).
+            else estimated from consecutive frames (``velocity_estimate``). With
+            ``distance_margin`` it also puts ḋ into the exact distance condition and lets the
+            look-ahead move the obstacles; without it the filter takes the scene as standing
+            still at t. Off by default: the estimate lowered the safe episodes of Fig. 6
+            (docs/results.md).
+        velocity_estimate: point-cloud barrier, cloud without velocities: ``"difference"``
+            (the residual of h between consecutive calls, h_k − h_{k−1} − dh/dq·Δq, over Δt)
+            or ``"tracked"`` (each point gets the velocity of its cluster, tracked between
+            frames and Kalman-filtered: :mod:`cbfinc.control.cloud_velocity`; then the exact
+            term of the point velocities).
         distance_margin: state barrier only: None (the paper's filter), or a margin m [m] for
             a second condition on the exact signed distance over the control period,
             d(q + Δt·u, t + Δt) >= m + (1 − γ_d)(d − m), linearised in u through ∂d/∂q (and
-            ḋ of a moving box): ∂d/∂q·u + ḋ >= −γ_d (d − m)/Δt. The learned filter's command
-            is projected onto it by the same exact QP (it has the last word).
+            ḋ of a moving box, with ``velocity_term``): ∂d/∂q·u + ḋ >= −γ_d (d − m)/Δt. The
+            learned filter's command is projected onto it by the same exact QP (it has the
+            last word).
         distance_gamma: γ_d ∈ (0, 1] of that condition (1: the margin may be reached in one
             control period).
         control_dt: the control period Δt [s] of that condition (1/30, the roll-outs').
@@ -57,6 +68,7 @@ class SafetyFilterSettings:
     slack_weight: float = 5000.0
     u_max: tuple[float, ...] | None = None
     velocity_term: bool = False
+    velocity_estimate: str = "difference"
     distance_margin: float | None = None
     distance_gamma: float = 1.0
     control_dt: float = 1.0 / 30.0
@@ -74,6 +86,7 @@ class SafetyFilterSettings:
         if not isinstance(self.velocity_term, bool):
             raise InvalidInputError(f"velocity_term: must be true or false, got "
                                     f"{self.velocity_term!r}")
+        _checks.choice(self.velocity_estimate, "velocity_estimate", VELOCITY_ESTIMATES)
         if self.distance_margin is not None:
             object.__setattr__(self, "distance_margin",
                                _checks.nonnegative(self.distance_margin, "distance_margin"))

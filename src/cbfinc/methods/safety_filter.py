@@ -39,6 +39,7 @@ import math
 import os
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -173,6 +174,16 @@ class SafetyFilter:
         else:
             self.barrier = self._inputs.barrier(model, None,
                                                 velocity_term=settings.velocity_term)
+        if self.kind == "state" and settings.velocity_estimate != "difference":
+            raise InvalidInputError("settings.velocity_estimate: the state barrier uses the "
+                                    "scene's exact velocities; an estimate needs "
+                                    "barrier='pointcloud'")
+        self._tracker: Any = None  # the velocity tracker of a cloud without velocities
+        if self.kind == "pointcloud" and settings.velocity_term \
+                and settings.velocity_estimate == "tracked":
+            from cbfinc.control.cloud_velocity import CloudVelocityTracker
+
+            self._tracker = CloudVelocityTracker()
         self._core = QpSafetyCore(self.barrier, u_max, settings.alpha, settings.slack_weight)
         self._builders: dict[bool, Any] = {}  # the link-cloud builder per floor flag
         self._world: Any = None  # the last (scene, CollisionWorld) of the state barrier
@@ -268,12 +279,13 @@ class SafetyFilter:
         if not (s.velocity_term or s.distance_margin is not None):
             return c
         d_dot = 0.0
-        if c.obstacle >= 0 and not c.is_self:
-            # the box moves its witness point: d changes at −n·v (n points toward the robot)
-            d_dot = -float(c.normal @ world.scene.boxes[c.obstacle].velocity)
+        if s.velocity_term and c.obstacle >= 0 and not c.is_self:
+            # the obstacle moves its witness point: d changes at −n·v (n points toward the
+            # robot); obstacles are numbered boxes first, then the round primitives
+            d_dot = -float(c.normal @ world.scene.obstacles[c.obstacle].velocity)
         return _MovingClearance(c.distance, c.grad_q, d_dot)
 
-    def _cloud_observation(self, observation: Any, q: np.ndarray) -> Any:
+    def _cloud_observation(self, observation: Any, q: np.ndarray, t: float) -> Any:
         if not isinstance(observation, CloudObservation):
             raise InvalidInputError(f"observation: the point-cloud barrier needs a "
                                     f"CloudObservation (world-frame points and normals), got "
@@ -289,7 +301,12 @@ class SafetyFilter:
             builder = self._builders[observation.floor] = LinkCloudBuilder(
                 self.robot, self._inputs.link_settings(), floor=observation.floor,
                 rng=np.random.default_rng(0))
-        return builder.build(q, observation.point_cloud())
+        cloud = observation.point_cloud()
+        if self._tracker is not None and cloud.velocities is None:
+            # the tracked estimate: each point its cluster's velocity, then the exact term
+            cloud = replace(cloud, velocities=self._tracker.update(
+                cloud.points, cloud.normals, t, cloud.valid))
+        return builder.build(q, cloud)
 
     # ------------------------------------------------------------------ the filter
     def filter(self, q: Any, u_nominal: Any, observation: Any, t: float = 0.0
@@ -319,7 +336,7 @@ class SafetyFilter:
             u_nominal = _checks.vector(u_nominal, "u_nominal", n)
         t_s = _checks.real(t, "t", " [s]")
         obs = (self._state_observation(observation, q_arr, t_s) if self.kind == "state"
-               else self._cloud_observation(observation, q_arr))
+               else self._cloud_observation(observation, q_arr, t_s))
         margin = self.settings.distance_margin
         if margin is None:
             out = self._core.apply(q_arr, u_nominal, obs, t_s)
@@ -340,6 +357,9 @@ class SafetyFilter:
         s, world = self.settings, self._last_world
         k, dt = s.sim_substeps, s.control_dt
         lower, upper = self.robot.lower, self.robot.upper
+        # the times of the checked states: the obstacles' motion only with the velocity term
+        # (without it the filter takes the scene as standing still at t)
+        ti = [t + i * dt / k if s.velocity_term else t for i in range(k + 1)]
 
         def clearance(u: np.ndarray) -> float:
             """The smallest clearance over the period (−1 for a self-collision), stopping
@@ -347,7 +367,7 @@ class SafetyFilter:
             worst = math.inf
             for i in range(1, k + 1):
                 qi = np.clip(q + (i / k) * dt * u, lower, upper)
-                d = -1.0 if world.in_self_collision(qi) else world.distance(qi, t + i * dt / k)
+                d = -1.0 if world.in_self_collision(qi) else world.distance(qi, ti[i])
                 worst = min(worst, d)
                 if worst < s.lookahead_margin:
                     break
@@ -380,6 +400,8 @@ class SafetyFilter:
         reset = getattr(self.barrier, "reset", None)
         if reset is not None:
             reset()
+        if self._tracker is not None:
+            self._tracker.reset()
 
     def controller(self, nominal: Nominal) -> FilteredController:
         """A :class:`~cbfinc.control.controller.Controller` (``step(q, obs, q_goal, t)``) that

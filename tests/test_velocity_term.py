@@ -1,0 +1,117 @@
+"""The obstacle (velocity) term of the CBF condition, L_f h = ∂h/∂o · ȯ, for moving boxes.
+
+Checked against a finite difference of h along the obstacles' motion (the arm held still),
+and the LiDAR's tracked estimate (control/cloud_velocity.py) against the exact term.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import cbfinc
+from cbfinc.errors import InvalidInputError
+from cbfinc.geometry import CollisionWorld
+from cbfinc.robots import load_robot
+from cbfinc.scene import Box, Scene
+
+Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
+GOAL = np.array([1.2, 0.4, 0.0, -1.6, 0.0, 2.0, 0.8])
+S = cbfinc.SafetyFilterSettings
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_robot("panda")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return Scene([Box(center=[0.45, 0.45, 0.45], half_extents=[0.08, 0.08, 0.08],
+                      velocity=[0.0, -0.05, 0.0]),
+                  Box(center=[0.55, -0.25, 0.2], half_extents=[0.1, 0.1, 0.2],
+                      velocity=[0.03, 0.0, 0.0])])
+
+
+def test_cloud_velocity_term_is_the_time_derivative_of_h(panda, scene):
+    """The exact term of the full cloud's point velocities equals the central difference of
+    h(q, cloud(t)) in t at fixed q (the boxes translate the cloud's points)."""
+    with_term = cbfinc.SafetyFilter(panda, "pointcloud", S(velocity_term=True))
+    plain = cbfinc.SafetyFilter(panda, "pointcloud")
+    sensor = plain.sensor(CollisionWorld(panda, scene), "full")
+    rng = np.random.default_rng(5)
+    t, dt = 1.0, 1e-3
+    agreed = 0
+    for _ in range(6):
+        q = Q0 + rng.uniform(-0.4, 0.4, 7)
+        _, rec = with_term.filter(q, np.zeros(7), sensor.observe(q, t), t)
+        h1 = plain.filter(q, np.zeros(7), sensor.observe(q, t + dt), t + dt)[1].h
+        h0 = plain.filter(q, np.zeros(7), sensor.observe(q, t - dt), t - dt)[1].h
+        fd = (h1 - h0) / (2 * dt)
+        agreed += abs(rec.lie_f - fd) <= 0.02 * abs(fd) + 1e-3
+        assert rec.lie_f != 0.0
+    assert agreed >= 5  # a link's nearest points may switch inside ±dt: at most one
+
+
+def _lidar_lie_f(panda, scene, frames=20):
+    """(exact, difference, tracked) L_f h along a path of the arm through the moving scene,
+    one LiDAR frame per control step (30 Hz)."""
+    filters = {k: cbfinc.SafetyFilter(panda, "pointcloud",
+                                      S(velocity_term=True, velocity_estimate=k))
+               for k in ("difference", "tracked")}
+    exact = cbfinc.SafetyFilter(panda, "pointcloud", S(velocity_term=True))
+    sensor = exact.sensor(CollisionWorld(panda, scene), "lidar")
+    speeds = np.vstack([scene.velocities, np.zeros((1, 3))])  # the floor's row last
+    out = []
+    for k in range(frames):
+        t, q = k / 30, Q0 + (GOAL - Q0) * (k / 40)
+        cloud = sensor.model.cloud(q, t)
+        obs = cbfinc.CloudObservation.from_point_cloud(cloud)
+        # the truth the LiDAR does not give: each hit's box velocity (0 for floor and padding)
+        true_v = np.where((cloud.valid & (cloud.obstacle >= 0))[:, None],
+                          speeds[cloud.obstacle], 0.0)
+        truth = cbfinc.CloudObservation(obs.points, obs.normals, obs.valid, true_v)
+        row = [exact.filter(q, np.zeros(7), truth, t)[1].lie_f]
+        row += [filters[k].filter(q, np.zeros(7), obs, t)[1].lie_f
+                for k in ("difference", "tracked")]
+        out.append(row)
+    return np.array(out)
+
+
+def test_tracked_lidar_estimate_follows_the_exact_term(panda, scene):
+    """The tracked estimate: within 10 % of the exact term (the truth) after the first frames;
+    the difference of consecutive h is an order of magnitude off on the same frames (the hit
+    set changes as the sensors move)."""
+    lie = _lidar_lie_f(panda, scene)
+    exact, diff, tracked = lie[2:, 0], lie[2:, 1], lie[2:, 2]
+    assert np.abs(exact).max() > 0.01  # the boxes were seen moving
+    assert np.all(np.abs(tracked - exact) <= 0.1 * np.abs(exact) + 2e-4)
+    assert np.median(np.abs(diff - exact)) > 5 * np.median(np.abs(tracked - exact))
+
+
+def test_velocity_estimate_is_checked(panda):
+    with pytest.raises(InvalidInputError, match="velocity_estimate: must be one of"):
+        S(velocity_estimate="kalman")
+    with pytest.raises(InvalidInputError, match="velocity_estimate: the state barrier uses"):
+        cbfinc.SafetyFilter(panda, "state", S(velocity_term=True, velocity_estimate="tracked"))
+
+
+def test_without_the_term_the_state_filter_takes_the_scene_as_still(panda, scene):
+    """velocity_term False: no drift, and the distance condition has ḋ = 0 (``scbf-safe-novel``),
+    so the command differs from the one with the term where a box approaches."""
+    base = dict(distance_margin=0.05, distance_gamma=0.5)
+    still = cbfinc.SafetyFilter(panda, "state", S(**base))
+    moving = cbfinc.SafetyFilter(panda, "state", S(velocity_term=True, **base))
+    world = CollisionWorld(panda, scene)
+    rng = np.random.default_rng(2)
+    differed = 0
+    for q in panda.sample_uniform(rng, 40):
+        c = world.clearance(q, 0.5)
+        if c.distance < 0 or c.is_self:
+            continue
+        u_nom = np.full(7, 0.5)
+        u0, r0 = still.filter(q, u_nom, scene, 0.5)
+        u1, r1 = moving.filter(q, u_nom, scene, 0.5)
+        assert r0.lie_f == 0.0
+        differed += not np.array_equal(u0, u1)
+    assert differed >= 1
