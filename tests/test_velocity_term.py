@@ -115,3 +115,28 @@ def test_without_the_term_the_state_filter_takes_the_scene_as_still(panda, scene
         assert r0.lie_f == 0.0
         differed += not np.array_equal(u0, u1)
     assert differed >= 1
+
+
+def test_state_term_reads_the_velocity_of_a_moving_primitive(panda):
+    """Obstacles are numbered boxes first, then the round primitives: a moving sphere closest
+    to the arm gives its own ḋ = −n·v (the term once read ``scene.boxes[k]``: out of range)."""
+    from cbfinc.scene.primitives import Sphere
+
+    sphere = Sphere(center=[0.45, 0.45, 0.45], radius=0.08, velocity=[0.0, -0.05, 0.0])
+    scene = Scene([Box(center=[0.55, -0.6, 0.2], half_extents=[0.05, 0.05, 0.05])],
+                  shapes=[sphere])
+    sf = cbfinc.SafetyFilter(panda, "state", S(velocity_term=True))
+    world = CollisionWorld(panda, scene)
+    model = sf.barrier.model
+    rng = np.random.default_rng(3)
+    checked = 0
+    for q in panda.sample_uniform(rng, 60):
+        c0, c1 = world.clearance(q, 1.0), world.clearance(q, 1.0 + 1e-5)
+        if c0.obstacle != 1 or c1.obstacle != 1 or c0.distance < 0:
+            continue  # the sphere must be the closest obstacle at both times
+        _, rec = sf.filter(q, np.zeros(7), scene, 1.0)
+        h0 = model.value_and_grad(q, c0.distance, c0.grad_q)[0]
+        h1 = model.value_and_grad(q, c1.distance, c1.grad_q)[0]
+        assert rec.lie_f == pytest.approx((h1 - h0) / 1e-5, rel=1e-3, abs=1e-6)
+        checked += 1
+    assert checked >= 3
