@@ -42,6 +42,10 @@ CONFIGS = {
                "lookahead": True},
     "m5g5L1": {"velocity_term": True, "distance_margin": 0.05, "distance_gamma": 0.5,
                "lookahead": True, "lookahead_margin": 0.01},
+    # the velocity preview τ [s] (docs/results.md, "The velocity term, measured")
+    "pv05": {"velocity_term": True, "velocity_preview": 0.5},
+    "pv1": {"velocity_term": True, "velocity_preview": 1.0},
+    "pv2": {"velocity_term": True, "velocity_preview": 2.0},
 }
 
 
@@ -50,6 +54,7 @@ def main() -> None:
     ap.add_argument("--problems", default="20:40", help="first:last (exclusive) indices")
     ap.add_argument("--dir", default="runs/controller_tune")
     ap.add_argument("--configs", default=",".join(CONFIGS))
+    ap.add_argument("--settings", default="static,moving", help="scene settings to run")
     args = ap.parse_args()
     lo, hi = (int(x) for x in args.problems.split(":"))
     names = args.configs.split(",")
@@ -63,7 +68,7 @@ def main() -> None:
         robot = load_robot(robot_name)
         problems = load_shipped_controller_problems(robot_name, folder)
         artefacts = load_artefacts(get_method("scbf-rrt"), robot)
-        for setting in ("static", "moving"):
+        for setting in args.settings.split(","):
             results: dict[str, list[tuple[float, ...]]] = {k: [] for k in names}
             for i in range(lo, hi):
                 p = problems[i]

@@ -140,3 +140,44 @@ def test_state_term_reads_the_velocity_of_a_moving_primitive(panda):
         assert rec.lie_f == pytest.approx((h1 - h0) / 1e-5, rel=1e-3, abs=1e-6)
         checked += 1
     assert checked >= 3
+
+
+def test_lidar_exact_sensor_gives_the_hits_their_boxes_velocities(panda, scene):
+    """The reference sensor of ``ocbf-lidar-exact``: the LiDAR's hits with their box's true
+    velocity (floor hits and padding at rest), its filter's term then non-zero."""
+    sf = cbfinc.SafetyFilter(panda, "pointcloud", S(velocity_term=True))
+    world = CollisionWorld(panda, scene)
+    obs = sf.sensor(world, "lidar-exact").observe(Q0, 0.3)
+    cloud = sf.sensor(world, "lidar").model.cloud(Q0, 0.3)
+    np.testing.assert_array_equal(obs.points, cloud.points)
+    for k, box in enumerate(scene.boxes):
+        on = cloud.valid & (cloud.obstacle == k)
+        assert on.any()
+        np.testing.assert_array_equal(obs.velocities[on], np.broadcast_to(box.velocity,
+                                                                          (on.sum(), 3)))
+    assert np.all(obs.velocities[~(cloud.valid & (cloud.obstacle >= 0))] == 0.0)
+    assert sf.filter(Q0, np.zeros(7), obs, 0.3)[1].lie_f != 0.0
+
+
+def test_velocity_preview_sees_the_box_where_it_will_be(panda, scene):
+    """velocity_preview τ: the barrier's clearance is min(d(q, t), d(q, t + τ)); the filter's
+    h rises where a box approaches the arm, and the world is left at time t."""
+    world = CollisionWorld(panda, scene)
+    now = cbfinc.SafetyFilter(panda, "state", S(velocity_term=True))
+    ahead = cbfinc.SafetyFilter(panda, "state", S(velocity_term=True, velocity_preview=1.0))
+    rng = np.random.default_rng(6)
+    rose = 0
+    for q in panda.sample_uniform(rng, 40):
+        d0, d1 = world.distance(q, 0.5), world.distance(q, 1.5)
+        h0 = now.filter(q, np.zeros(7), world, 0.5)[1].h
+        h1 = ahead.filter(q, np.zeros(7), world, 0.5)[1].h
+        assert world.distance(q, 0.5) == d0
+        if d1 >= d0:
+            assert h1 == h0  # the box does not come closer: the preview changes nothing
+        else:
+            rose += h1 > h0
+    assert rose >= 3
+    with pytest.raises(InvalidInputError, match="velocity_preview: needs velocity_term"):
+        S(velocity_preview=1.0)
+    with pytest.raises(InvalidInputError, match="velocity_preview: needs the state barrier"):
+        cbfinc.SafetyFilter(panda, "pointcloud", S(velocity_term=True, velocity_preview=1.0))

@@ -214,7 +214,8 @@ def run_trial(trial: ControllerTrial, problem: ControllerProblem, robot, protoco
     world = CollisionWorld(robot, problem.scene_at(trial.setting))
     controller, observation = trial_controller(variant.method, robot, world,
                                                artefacts=artefacts, settings=variant.settings(),
-                                               filter_tweak=variant.filter_tweak)
+                                               filter_tweak=variant.filter_tweak,
+                                               sensor=variant.sensor)
     rng_seed = [int(trial.seed), int(trial.index)]
     rng = np.random.default_rng(rng_seed)
     start = perturbed_start(world, problem.start, protocol, rng)

@@ -213,14 +213,16 @@ def run_episode(world, controller, observation, start: np.ndarray, goal: np.ndar
 
 
 def trial_controller(method: str, robot, world, *, artefacts=None, settings=None,
-                     filter_tweak=None) -> tuple[Any, Any]:
+                     filter_tweak=None, sensor=None) -> tuple[Any, Any]:
     """(controller, observation model) of ``method`` for an episode in ``world``.
 
     A learned-CBF method (sCBF, oCBF with the exact Lie derivative) is its
     :class:`~cbfinc.methods.safety_filter.SafetyFilter` over the nominal LQR, observing through
     :meth:`SafetyFilter.sensor <cbfinc.methods.safety_filter.SafetyFilter.sensor>`; any other
     method its registered stand-alone controller and observation (none for the plain LQR).
-    ``filter_tweak`` changes the filter's settings (a variant's, e.g. ``scbf-safe``).
+    ``filter_tweak`` changes the filter's settings (a variant's, e.g. ``scbf-safe``);
+    ``sensor`` its simulated observation (:data:`~cbfinc.methods.safety_filter.SENSORS`;
+    None: the method's).
     """
     from cbfinc.methods import make_controller, make_observation
     from cbfinc.methods.safety_filter import method_filter
@@ -228,10 +230,12 @@ def trial_controller(method: str, robot, world, *, artefacts=None, settings=None
     built = method_filter(method, robot, artefacts=artefacts, settings=settings,
                           tweak=filter_tweak)
     if built is not None:
-        safety_filter, nominal, sensor = built
-        return safety_filter.controller(nominal), safety_filter.sensor(world, sensor)
-    if filter_tweak is not None:
-        raise InvalidInputError(f"filter_tweak: method {method} has no safety filter")
+        safety_filter, nominal, kind = built
+        observed = safety_filter.sensor(world, sensor if sensor is not None else kind)
+        return safety_filter.controller(nominal), observed
+    if filter_tweak is not None or sensor is not None:
+        name = "filter_tweak" if filter_tweak is not None else "sensor"
+        raise InvalidInputError(f"{name}: method {method} has no safety filter")
     controller = make_controller(method, robot, artefacts=artefacts, settings=settings)
     observation = (make_observation(method, world, settings=settings)
                    if method != "rrt" else None)  # the plain LQR observes nothing

@@ -36,6 +36,7 @@ class ControllerVariant:
         filter_tweak: for a learned-CBF method, changes its
             :class:`~cbfinc.methods.safety_filter.SafetyFilterSettings` (None: the method's
             filter as it is).
+        sensor: for a learned-CBF method, its simulated observation (None: the method's).
     """
 
     name: str
@@ -45,6 +46,7 @@ class ControllerVariant:
     scene_settings: tuple[str, ...] = SCENE_SETTINGS
     note: str = ""
     filter_tweak: Callable[[Any], Any] | None = None
+    sensor: str | None = None
 
     def unavailable_reason(self) -> str | None:
         """Why this build cannot run the variant (one line), or None if it can."""
@@ -140,6 +142,11 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       note="as ocbf-lidar with the velocity of each point's cluster, tracked "
                            "between LiDAR frames and Kalman-filtered (control/cloud_velocity.py)"
                            " (moving scenes only)"),
+    ControllerVariant("ocbf-lidar-exact", OCBF_METHOD, "oCBF-INC (LiDAR, exact vel.)",
+                      _ocbf_settings("lidar", True), scene_settings=("moving",),
+                      sensor="lidar-exact",
+                      note="as ocbf-lidar with the true velocity of the box each hit lies on "
+                           "(a reference: a LiDAR does not measure it; moving scenes only)"),
     ControllerVariant("ocbf-lidar-novel", OCBF_METHOD, "oCBF-INC (LiDAR, no vel.)",
                       _ocbf_settings("lidar", False), scene_settings=("moving",),
                       note="as ocbf-lidar without the velocity term (moving scenes only: "

@@ -46,6 +46,9 @@ class SafetyFilterSettings:
             or ``"tracked"`` (each point gets the velocity of its cluster, tracked between
             frames and Kalman-filtered: :mod:`cbfinc.control.cloud_velocity`; then the exact
             term of the point velocities).
+        velocity_preview: state barrier, with ``velocity_term``: τ >= 0 [s]; the clearance
+            the barrier sees is the smaller of d(q, t) and d(q, t + τ), the obstacles advanced
+            by τ at their velocities (0: the paper's d(q, t)).
         distance_margin: state barrier only: None (the paper's filter), or a margin m [m] for
             a second condition on the exact signed distance over the control period,
             d(q + Δt·u, t + Δt) >= m + (1 − γ_d)(d − m), linearised in u through ∂d/∂q (and
@@ -69,6 +72,7 @@ class SafetyFilterSettings:
     u_max: tuple[float, ...] | None = None
     velocity_term: bool = False
     velocity_estimate: str = "difference"
+    velocity_preview: float = 0.0
     distance_margin: float | None = None
     distance_gamma: float = 1.0
     control_dt: float = 1.0 / 30.0
@@ -87,6 +91,11 @@ class SafetyFilterSettings:
             raise InvalidInputError(f"velocity_term: must be true or false, got "
                                     f"{self.velocity_term!r}")
         _checks.choice(self.velocity_estimate, "velocity_estimate", VELOCITY_ESTIMATES)
+        object.__setattr__(self, "velocity_preview",
+                           _checks.nonnegative(self.velocity_preview, "velocity_preview"))
+        if self.velocity_preview > 0.0 and not self.velocity_term:
+            raise InvalidInputError("velocity_preview: needs velocity_term (the obstacles' "
+                                    "velocities)")
         if self.distance_margin is not None:
             object.__setattr__(self, "distance_margin",
                                _checks.nonnegative(self.distance_margin, "distance_margin"))

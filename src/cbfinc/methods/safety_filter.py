@@ -60,8 +60,9 @@ if TYPE_CHECKING:
 
 #: Names of the shipped barriers (``SafetyFilter(barrier=...)``) and their registry artefacts.
 SHIPPED_BARRIERS = {"state": "scbf_model", "pointcloud": "ocbf_model"}
-#: Simulated observations of :meth:`SafetyFilter.sensor`.
-SENSORS = ("full", "lidar")
+#: Simulated observations of :meth:`SafetyFilter.sensor` (``"lidar-exact"``: the LiDAR's hits
+#: with the true velocity of the obstacle each lies on, a reference no real LiDAR gives).
+SENSORS = ("full", "lidar", "lidar-exact")
 
 
 
@@ -105,10 +106,17 @@ class _Sensor:
         self.kind = kind
         self.model = model
         self.floor = bool(model.scene.floor)
+        # "lidar-exact": every obstacle's velocity, a last row of zeros for floor and sentinel
+        self._speeds = (np.vstack([model.scene.velocities.reshape(-1, 3), np.zeros((1, 3))])
+                        if kind == "lidar-exact" else None)
 
     def observe(self, q: np.ndarray, t: float = 0.0) -> CloudObservation:
         """The world cloud at (n,) ``q`` [rad] and time ``t`` [s]."""
         cloud = self.model.cloud(t) if self.kind == "full" else self.model.cloud(q, t)
+        if self._speeds is not None:
+            hit = cloud.valid & (cloud.obstacle >= 0)
+            index = np.where(hit, cloud.obstacle, len(self._speeds) - 1)
+            cloud = replace(cloud, velocities=self._speeds[index])
         return CloudObservation.from_point_cloud(cloud, floor=self.floor)
 
 
@@ -174,6 +182,9 @@ class SafetyFilter:
         else:
             self.barrier = self._inputs.barrier(model, None,
                                                 velocity_term=settings.velocity_term)
+        if self.kind != "state" and settings.velocity_preview > 0.0:
+            raise InvalidInputError("settings.velocity_preview: needs the state barrier "
+                                    "(barrier='state')")
         if self.kind == "state" and settings.velocity_estimate != "difference":
             raise InvalidInputError("settings.velocity_estimate: the state barrier uses the "
                                     "scene's exact velocities; an estimate needs "
@@ -248,8 +259,8 @@ class SafetyFilter:
         if self.kind == "state":
             return _WorldSensor(world)
         _checks.choice(observation, "observation", SENSORS)
-        return _Sensor(observation, self._inputs.observation(self.robot, world,
-                                                             kind=observation))
+        kind = "lidar" if observation == "lidar-exact" else observation
+        return _Sensor(observation, self._inputs.observation(self.robot, world, kind=kind))
 
     def _state_observation(self, observation: Any, q: np.ndarray, t: float) -> Any:
         from cbfinc.geometry.world import CollisionWorld
@@ -273,9 +284,16 @@ class SafetyFilter:
                                     f"or a CollisionWorld, got {type(observation).__name__}"
                                     f"{hint}")
         self._last_world = world
-        c = world.clearance(q, t)
-        assert c.grad_q is not None  # gradient=True, the default
         s = self.settings
+        c = world.clearance(q, t)
+        if s.velocity_preview > 0.0:
+            # the worse of now and the obstacles advanced by the preview (the barrier sees a
+            # box where it will be, not only where it is); the world is left at time t
+            ahead = world.clearance(q, t + s.velocity_preview)
+            world.set_time(t)
+            if ahead.distance < c.distance:
+                c = ahead
+        assert c.grad_q is not None  # gradient=True, the default
         if not (s.velocity_term or s.distance_margin is not None):
             return c
         d_dot = 0.0
