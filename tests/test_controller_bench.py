@@ -147,7 +147,9 @@ def test_collisions_counted_per_state(magician_robot):
 def test_variants_and_their_settings():
     assert {"ocbf-full", "ocbf-lidar", "ocbf-lidar-novel"} <= set(cv.VARIANT_NAMES)
     assert cv.default_variants(["magician"]) == ("lqr", "scbf", "scbf-vel", "scbf-safe",
-                                                 "ocbf-full", "ocbf-full-novel", "ocbf-lidar",
+                                                 "scbf-safe-novel", "ocbf-full",
+                                                 "ocbf-full-novel", "ocbf-lidar",
+                                                 "ocbf-lidar-track", "ocbf-lidar-exact",
                                                  "ocbf-lidar-novel", "sil", "srl", "sopt",
                                                  "oil", "oil-lidar", "orl", "orl-lidar")
     assert "hcbf" in cv.default_variants(["panda"])
