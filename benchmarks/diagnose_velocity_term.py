@@ -1,7 +1,7 @@
 """Why the exact velocity term does not help sCBF-INC: what the filter does before a collision.
 
 Run: PYTHONPATH=src python benchmarks/diagnose_velocity_term.py [--problems 0:30]
-     [--dir runs/controller_tune2]
+     [--dir runs/controller_tune2] [--robots magician,panda] [--variants scbf,scbf-vel]
 
 On the moving scenes of a controller *tuning* set (``cbfinc problems controller --seed 2``),
 sCBF-INC without (``scbf``) and with (``scbf-vel``) the exact term ∂h/∂d·ḋ is rolled out from
@@ -91,6 +91,7 @@ def main() -> None:
     ap.add_argument("--problems", default="0:30", help="first:last (exclusive) indices")
     ap.add_argument("--dir", default="runs/controller_tune2")
     ap.add_argument("--robots", default="magician,panda")
+    ap.add_argument("--variants", default="scbf,scbf-vel")
     args = ap.parse_args()
     lo, hi = (int(x) for x in args.problems.split(":"))
     protocol = EpisodeProtocol()
@@ -98,7 +99,7 @@ def main() -> None:
     for robot_name in args.robots.split(","):
         robot = load_robot(robot_name)
         ps = load_shipped_controller_problems(robot_name, Path(args.dir))
-        for variant in ("scbf", "scbf-vel"):
+        for variant in args.variants.split(","):
             kinds = {"self": 0, "floor": 0, "box": 0}
             rows = []
             for i in range(lo, hi):

@@ -29,7 +29,7 @@ Units: metres, seconds; points in one fixed frame (the world frame) at every cal
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -76,23 +76,6 @@ class CloudVelocitySettings:
             self.normal_agreement, "normal_agreement", -1.0, 1.0))
 
 
-@dataclass
-class _Track:
-    """One obstacle followed over frames: its last points, normals, centroid, and the
-    velocity estimate v (3,) [m/s] with its covariance P (3, 3)."""
-
-    points: np.ndarray
-    normals: np.ndarray
-    centroid: np.ndarray
-    v: np.ndarray
-    P: np.ndarray
-    frames: int = 1
-    tree: cKDTree = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.tree = cKDTree(self.points)
-
-
 def cluster_points(points: np.ndarray, cell: float) -> np.ndarray:
     """(N,) cluster label of each of the (N, 3) ``points`` [m]: connected components of the
     occupied voxels of edge ``cell`` [m] under the 26-neighbourhood; labels 0..C−1."""
@@ -125,6 +108,8 @@ class CloudVelocityTracker:
     """Per-point velocities of a point cloud from its consecutive frames (module docstring).
 
     Call :meth:`update` once per frame, times increasing; :meth:`reset` between roll-outs.
+    The state is the previous frame's tracks: centroids (T, 3) [m], velocities (T, 3) [m/s],
+    covariances (T, 3, 3), and its points, normals and track of each point.
     """
 
     def __init__(self, settings: CloudVelocitySettings | None = None) -> None:
@@ -134,18 +119,23 @@ class CloudVelocityTracker:
             raise InvalidInputError(f"settings: must be a CloudVelocitySettings, got "
                                     f"{type(settings).__name__}")
         self.settings = settings
-        self._tracks: list[_Track] = []
-        self._t: float | None = None
+        self.reset()
 
     def reset(self) -> None:
         """Forget every track (a new roll-out)."""
-        self._tracks = []
-        self._t = None
+        self._t: float | None = None
+        self._centroids = np.zeros((0, 3))
+        self._v = np.zeros((0, 3))
+        self._P = np.zeros((0, 3, 3))
+        self._points = np.zeros((0, 3))
+        self._normals = np.zeros((0, 3))
+        self._track_of_point = np.zeros(0, dtype=np.int64)
+        self._tree: cKDTree | None = None
 
     @property
     def tracks(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """(centroid (3,) [m], velocity (3,) [m/s]) of every current track."""
-        return [(tr.centroid.copy(), tr.v.copy()) for tr in self._tracks]
+        return [(c.copy(), v.copy()) for c, v in zip(self._centroids, self._v, strict=True)]
 
     def update(self, points: np.ndarray, normals: np.ndarray, t: float,
                valid: np.ndarray | None = None) -> np.ndarray:
@@ -161,72 +151,82 @@ class CloudVelocityTracker:
         mask = np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool).copy()
         mask &= ~((points[:, 2] < s.floor_height) & (normals[:, 2] > 0.99))  # floor hits
         velocities = np.zeros((n, 3))
-        dt = None if self._t is None or not t > self._t else t - self._t
+        dt = None if self._t is None or not t > self._t else float(t) - self._t
         if dt is None:
-            self._tracks = []
+            self.reset()
         self._t = float(t)
         idx = np.nonzero(mask)[0]
-        if not len(idx):
-            self._tracks = []
-            return velocities
         pts, nrm = points[idx], normals[idx]
         labels = cluster_points(pts, s.cell)
-        n_clusters = int(labels.max()) + 1
-        members = [np.nonzero(labels == c)[0] for c in range(n_clusters)]
-        centroids = np.array([pts[m].mean(axis=0) for m in members])
-        matched = self._associate(centroids) if dt is not None else {}
-        tracks: list[_Track] = []
-        for c, m in enumerate(members):
-            old = matched.get(c)
-            if old is None:  # a new obstacle, or the association failed: start at rest
-                tr = _Track(pts[m], nrm[m], centroids[c], np.zeros(3),
-                            np.eye(3) * s.prior_speed ** 2)
-            else:
-                assert dt is not None  # associations are made only with a previous frame
-                v, P = self._filtered(old, pts[m], nrm[m], dt)
-                tr = _Track(pts[m], nrm[m], centroids[c], v, P, old.frames + 1)
-                velocities[idx[m]] = v
-            tracks.append(tr)
-        self._tracks = tracks
+        n_clusters = int(labels.max()) + 1 if len(labels) else 0
+        counts = np.bincount(labels, minlength=n_clusters).astype(np.float64)
+        centroids = np.column_stack([np.bincount(labels, pts[:, a], n_clusters)
+                                     for a in range(3)]).reshape(-1, 3) / counts[:, None] \
+            if n_clusters else np.zeros((0, 3))
+        match = (self._associate(centroids) if dt is not None
+                 else np.full(n_clusters, -1, dtype=np.int64))
+        # new tracks (no match: a new obstacle or a failed association) start at rest
+        v = np.zeros((n_clusters, 3))
+        P = np.broadcast_to(np.eye(3) * s.prior_speed ** 2, (n_clusters, 3, 3)).copy()
+        old = match >= 0
+        if old.any():
+            assert dt is not None  # matches are made only with a previous frame
+            v[old], P[old] = self._filtered(match, labels, pts, nrm, dt)
+            velocities[idx] = np.where(old[labels][:, None], v[labels], 0.0)
+        self._centroids, self._v, self._P = centroids, v, P
+        self._points, self._normals, self._track_of_point = pts, nrm, labels
+        self._tree = cKDTree(pts) if len(pts) else None
         return velocities
 
-    def _associate(self, centroids: np.ndarray) -> dict[int, _Track]:
-        """cluster index -> previous track, nearest centroid pairs first, within the gate."""
-        if not self._tracks:
-            return {}
-        old = np.array([tr.centroid for tr in self._tracks])
-        dist = np.linalg.norm(centroids[:, None, :] - old[None, :, :], axis=2)
-        out: dict[int, _Track] = {}
-        used: set[int] = set()
-        for flat in np.argsort(dist, axis=None):
-            c, k = divmod(int(flat), len(old))
-            if dist[c, k] > self.settings.gate:
-                break
-            if c in out or k in used:
-                continue
-            out[c] = self._tracks[k]
-            used.add(k)
-        return out
-
-    def _filtered(self, track: _Track, pts: np.ndarray, nrm: np.ndarray, dt: float
-                  ) -> tuple[np.ndarray, np.ndarray]:
-        """The track's (v, P) after the predict step over ``dt`` [s] and the point-to-plane
-        measurement of this frame's (M, 3) ``pts`` and ``nrm``."""
-        s = self.settings
-        P = track.P + np.eye(3) * (s.process_noise * dt)
-        dist, j = track.tree.query(pts, distance_upper_bound=s.pair_gate)
+    def _associate(self, centroids: np.ndarray) -> np.ndarray:
+        """(C,) the previous track of each cluster (−1: none): nearest centroid pairs first,
+        each track at most once, within the gate."""
+        match = np.full(len(centroids), -1, dtype=np.int64)
+        n_old = len(self._centroids)
+        if not n_old or not len(centroids):
+            return match
+        k = min(4, n_old)
+        dist, j = cKDTree(self._centroids).query(centroids, k=k,
+                                                 distance_upper_bound=self.settings.gate)
+        dist, j = dist.reshape(len(centroids), k), j.reshape(len(centroids), k)
+        c_idx = np.repeat(np.arange(len(centroids)), k)
+        dist, j = dist.ravel(), j.ravel()
         ok = np.isfinite(dist)
-        j = j[ok]
-        n_old = track.normals[j]
-        ok_normal = np.einsum("ij,ij->i", nrm[ok], n_old) > s.normal_agreement
-        n_old = n_old[ok_normal]
-        if not len(n_old):
-            return track.v.copy(), P
-        residual = np.einsum("ij,ij->i", n_old, pts[ok][ok_normal] - track.points[j[ok_normal]])
-        # information form: Λ = P⁻¹ + Σ (Δt/σ)² n nᵀ, Λ v = P⁻¹ v̂ + Σ (Δt/σ²) n r
+        used = np.zeros(n_old, dtype=bool)
+        for flat in np.nonzero(ok)[0][np.argsort(dist[ok], kind="stable")]:
+            c, tr = int(c_idx[flat]), int(j[flat])
+            if match[c] < 0 and not used[tr]:
+                match[c] = tr
+                used[tr] = True
+        return match
+
+    def _filtered(self, match: np.ndarray, labels: np.ndarray, pts: np.ndarray,
+                  nrm: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(v, P) of the matched clusters (those with ``match`` >= 0, in order): the predict
+        step over ``dt`` [s], then the point-to-plane pairs of this frame's points with the
+        previous frame's nearest point of the same track and normal."""
+        s = self.settings
+        assert self._tree is not None  # a matched track had points
+        old = np.nonzero(match >= 0)[0]
+        track = match[old]
+        P_prior = self._P[track] + np.eye(3) * (s.process_noise * dt)
+        v_prior = self._v[track]
+        dist, j = self._tree.query(pts, distance_upper_bound=s.pair_gate)
+        ok = np.isfinite(dist)
+        j = np.where(ok, j, 0)
+        n_old = self._normals[j]
+        ok &= self._track_of_point[j] == match[labels]
+        ok &= np.einsum("ij,ij->i", nrm, n_old) > s.normal_agreement
+        # per cluster: Σ n nᵀ and Σ n r over its pairs, r = n·(p_i − p_j)
+        r = np.einsum("ij,ij->i", n_old, pts - self._points[j])
+        lab, n_ok, r_ok = labels[ok], n_old[ok], r[ok]
+        info = np.zeros((len(match), 3, 3))
+        np.add.at(info, lab, n_ok[:, :, None] * n_ok[:, None, :])
+        rhs = np.zeros((len(match), 3))
+        np.add.at(rhs, lab, n_ok * r_ok[:, None])
+        # information form: Λ = P⁻¹ + (Δt²/σ²) Σ n nᵀ, Λ v = P⁻¹ v̂ + (Δt/σ²) Σ n r
         w = dt / s.point_noise ** 2
-        prior_info = np.linalg.inv(P)
-        info = prior_info + (dt * w) * (n_old.T @ n_old)
-        vec = prior_info @ track.v + w * (n_old.T @ residual)
-        P_new = np.linalg.inv(info)
-        return P_new @ vec, P_new
+        prior_info = np.linalg.inv(P_prior)
+        P_new = np.linalg.inv(prior_info + (dt * w) * info[old])
+        vec = np.einsum("kij,kj->ki", prior_info, v_prior) + w * rhs[old]
+        return np.einsum("kij,kj->ki", P_new, vec), P_new
