@@ -32,8 +32,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from cbfinc import _checks
@@ -78,30 +76,39 @@ class CloudVelocitySettings:
 
 def cluster_points(points: np.ndarray, cell: float) -> np.ndarray:
     """(N,) cluster label of each of the (N, 3) ``points`` [m]: connected components of the
-    occupied voxels of edge ``cell`` [m] under the 26-neighbourhood; labels 0..C−1."""
+    occupied voxels of edge ``cell`` [m] under the 26-neighbourhood; labels 0..C−1 in the
+    order of each cluster's smallest voxel code."""
     if not len(points):
         return np.zeros(0, dtype=np.int64)
     keys = np.floor(points / cell).astype(np.int64)
-    voxels, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    m = len(voxels)
-    # one integer per voxel (offset so that neighbours stay positive), sorted for searchsorted
-    lo = voxels.min(axis=0) - 1
-    span = voxels.max(axis=0) - lo + 2
-    code = ((voxels - lo) * np.array([span[1] * span[2], span[2], 1])).sum(axis=1)
-    order = np.argsort(code)
-    sorted_code = code[order]
-    rows, cols = [np.arange(m)], [np.arange(m)]
+    lo = keys.min(axis=0) - 1  # offset so that every neighbour's code stays positive
+    span = keys.max(axis=0) - lo + 2
+    stride = np.array([span[1] * span[2], span[2], 1])
+    codes, first, inverse = np.unique((keys - lo) @ stride, return_index=True,
+                                      return_inverse=True)
+    voxels = keys[first] - lo
+    m = len(codes)
+    rows, cols = [], []
     for off in _HALF_NEIGHBOURS:
-        target = ((voxels + off - lo) * np.array([span[1] * span[2], span[2], 1])).sum(axis=1)
-        pos = np.minimum(np.searchsorted(sorted_code, target), m - 1)
-        hit = sorted_code[pos] == target
+        target = (voxels + off) @ stride
+        pos = np.minimum(np.searchsorted(codes, target), m - 1)
+        hit = codes[pos] == target
         rows.append(np.nonzero(hit)[0])
-        cols.append(order[pos[hit]])
+        cols.append(pos[hit])
     r, c = np.concatenate(rows), np.concatenate(cols)
-    graph = coo_matrix((np.ones(len(r), dtype=np.int8), (r, c)), shape=(m, m))
-    _, voxel_label = connected_components(graph, directed=False)
-    return voxel_label[inverse].astype(np.int64)
+    # components by min-label propagation with pointer jumping (a few vectorised rounds)
+    label = np.arange(m)
+    while True:
+        low = np.minimum(label[r], label[c])
+        new = label.copy()
+        np.minimum.at(new, r, low)
+        np.minimum.at(new, c, low)
+        new = new[new]
+        if np.array_equal(new, label):
+            break
+        label = new
+    _, voxel_label = np.unique(label, return_inverse=True)
+    return voxel_label.reshape(-1)[inverse.reshape(-1)].astype(np.int64)
 
 
 class CloudVelocityTracker:
