@@ -146,7 +146,8 @@ def test_collisions_counted_per_state(magician_robot):
 # ------------------------------------------------------------------------------ variants
 def test_variants_and_their_settings():
     assert {"ocbf-full", "ocbf-lidar", "ocbf-lidar-novel"} <= set(cv.VARIANT_NAMES)
-    assert cv.default_variants(["magician"]) == ("lqr", "scbf", "scbf-vel", "scbf-safe",
+    assert cv.default_variants(["magician"]) == ("lqr", "scbf", "scbf-vel", "scbf-preview",
+                                                 "scbf-safe",
                                                  "scbf-safe-novel", "ocbf-full",
                                                  "ocbf-full-novel", "ocbf-lidar",
                                                  "ocbf-lidar-track", "ocbf-lidar-exact",

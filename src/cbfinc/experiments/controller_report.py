@@ -46,6 +46,7 @@ COMPARISONS: tuple[tuple[str, str], ...] = (
     ("scbf-vel", "scbf"), ("scbf-safe", "scbf"), ("ocbf-full", "ocbf-full-novel"),
     ("scbf-safe", "scbf-safe-novel"), ("ocbf-lidar-track", "ocbf-lidar-novel"),
     ("ocbf-lidar-track", "ocbf-lidar"), ("ocbf-lidar-exact", "ocbf-lidar-novel"),
+    ("scbf-preview", "scbf"),
 )
 #: What the paper says of Fig. 6 in its text (the figure itself gives no numbers we can read).
 PAPER_FIG6_TEXT = (

@@ -99,6 +99,11 @@ def _tweak(**changes: Any) -> Callable[[Any], Any]:
 #: filter"), with the exact look-ahead over the control period.
 SAFE_MARGIN, SAFE_GAMMA = 0.05, 0.5
 
+#: The velocity preview τ [s] of ``scbf-preview``, chosen on tuning problems 30-59 of base seed 2
+#: (benchmarks/tune_filter.py --configs vel,pv05,pv1,pv2 --settings moving; docs/results.md,
+#: "The velocity term, measured").
+PREVIEW = 2.0
+
 #: Every variant, in the order tables list them.
 VARIANTS: tuple[ControllerVariant, ...] = (
     ControllerVariant("lqr", "rrt", "LQR (no filter)",
@@ -109,6 +114,11 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       scene_settings=("moving",), filter_tweak=_tweak(velocity_term=True),
                       note="as scbf with the drift ∂h/∂d·ḋ of the closest box's exact "
                            "velocity (moving scenes only: in a static scene it is zero)"),
+    ControllerVariant("scbf-preview", "scbf-rrt", "sCBF-INC (vel. preview)",
+                      scene_settings=("moving",),
+                      filter_tweak=_tweak(velocity_term=True, velocity_preview=PREVIEW),
+                      note="as scbf-vel with the clearance the smaller of d now and d with the "
+                           "boxes advanced by the preview (moving scenes only)"),
     ControllerVariant("scbf-safe", "scbf-rrt", "sCBF-INC (safe)",
                       filter_tweak=_tweak(velocity_term=True, distance_margin=SAFE_MARGIN,
                                           distance_gamma=SAFE_GAMMA, lookahead=True),
