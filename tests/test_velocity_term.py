@@ -12,7 +12,6 @@ import pytest
 import cbfinc
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry import CollisionWorld
-from cbfinc.robots import load_robot
 from cbfinc.scene import Box, Scene
 
 Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
@@ -21,16 +20,17 @@ S = cbfinc.SafetyFilterSettings
 
 
 @pytest.fixture(scope="module")
-def panda():
-    return load_robot("panda")
+def panda(panda_robot):
+    return panda_robot
 
 
 @pytest.fixture(scope="module")
 def scene():
-    return Scene([Box(center=[0.45, 0.45, 0.45], half_extents=[0.08, 0.08, 0.08],
-                      velocity=[0.0, -0.05, 0.0]),
-                  Box(center=[0.55, -0.25, 0.2], half_extents=[0.1, 0.1, 0.2],
-                      velocity=[0.03, 0.0, 0.0])])
+    """Two boxes, both moving (the closest one to Q0 toward the arm's path)."""
+    first = Box(center=[0.45, 0.45, 0.45], half_extents=[0.08, 0.08, 0.08],
+                velocity=[0.0, -0.05, 0.0])
+    second = Box(center=[0.55, -0.25, 0.2], half_extents=[0.1, 0.1, 0.2], velocity=[0.03, 0, 0])
+    return Scene([first, second])
 
 
 def test_cloud_velocity_term_is_the_time_derivative_of_h(panda, scene):
