@@ -36,6 +36,7 @@ class ControllerVariant:
         filter_tweak: for a learned-CBF method, changes its
             :class:`~cbfinc.methods.safety_filter.SafetyFilterSettings` (None: the method's
             filter as it is).
+        sensor: for a learned-CBF method, its simulated observation (None: the method's).
     """
 
     name: str
@@ -45,6 +46,7 @@ class ControllerVariant:
     scene_settings: tuple[str, ...] = SCENE_SETTINGS
     note: str = ""
     filter_tweak: Callable[[Any], Any] | None = None
+    sensor: str | None = None
 
     def unavailable_reason(self) -> str | None:
         """Why this build cannot run the variant (one line), or None if it can."""
@@ -97,6 +99,11 @@ def _tweak(**changes: Any) -> Callable[[Any], Any]:
 #: filter"), with the exact look-ahead over the control period.
 SAFE_MARGIN, SAFE_GAMMA = 0.05, 0.5
 
+#: The velocity preview τ [s] of ``scbf-preview``, chosen on tuning problems 30-59 of base seed 2
+#: (benchmarks/tune_filter.py --configs vel,pv05,pv1,pv2 --settings moving; docs/results.md,
+#: "The velocity term, measured").
+PREVIEW = 2.0
+
 #: Every variant, in the order tables list them.
 VARIANTS: tuple[ControllerVariant, ...] = (
     ControllerVariant("lqr", "rrt", "LQR (no filter)",
@@ -107,12 +114,24 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       scene_settings=("moving",), filter_tweak=_tweak(velocity_term=True),
                       note="as scbf with the drift ∂h/∂d·ḋ of the closest box's exact "
                            "velocity (moving scenes only: in a static scene it is zero)"),
+    ControllerVariant("scbf-preview", "scbf-rrt", "sCBF-INC (vel. preview)",
+                      scene_settings=("moving",),
+                      filter_tweak=_tweak(velocity_term=True, velocity_preview=PREVIEW),
+                      note="as scbf-vel with the clearance the smaller of d now and d with the "
+                           "boxes advanced by the preview (moving scenes only)"),
     ControllerVariant("scbf-safe", "scbf-rrt", "sCBF-INC (safe)",
                       filter_tweak=_tweak(velocity_term=True, distance_margin=SAFE_MARGIN,
                                           distance_gamma=SAFE_GAMMA, lookahead=True),
                       note="scbf-vel plus the exact signed distance as a second condition "
                            "over the control period (linearised), and the command checked "
                            "exactly at the sim states it leads to (shortened where unsafe)"),
+    ControllerVariant("scbf-safe-novel", "scbf-rrt", "sCBF-INC (safe, no vel.)",
+                      scene_settings=("moving",),
+                      filter_tweak=_tweak(distance_margin=SAFE_MARGIN, distance_gamma=SAFE_GAMMA,
+                                          lookahead=True),
+                      note="as scbf-safe without the boxes' velocities: no drift term, ḋ = 0 "
+                           "in the distance condition, the look-ahead with the boxes held "
+                           "still (moving scenes only)"),
     ControllerVariant("hcbf", "hcbf-rrt", "hCBF",
                       note="LQR + hand-crafted CBF-QP on the exact scene (Panda only)"),
     # --- oCBF-INC: the variants of Fig. 6 (they need the shipped oCBF model) --------------
@@ -127,6 +146,17 @@ VARIANTS: tuple[ControllerVariant, ...] = (
                       _ocbf_settings("lidar", True),
                       note="LQR + learned oCBF-QP on two arm LiDARs; moving boxes: with the "
                            "velocity term estimated from consecutive observations"),
+    ControllerVariant("ocbf-lidar-track", OCBF_METHOD, "oCBF-INC (LiDAR, tracked vel.)",
+                      _ocbf_settings("lidar", True), scene_settings=("moving",),
+                      filter_tweak=_tweak(velocity_estimate="tracked"),
+                      note="as ocbf-lidar with the velocity of each point's cluster, tracked "
+                           "between LiDAR frames and Kalman-filtered (control/cloud_velocity.py)"
+                           " (moving scenes only)"),
+    ControllerVariant("ocbf-lidar-exact", OCBF_METHOD, "oCBF-INC (LiDAR, exact vel.)",
+                      _ocbf_settings("lidar", True), scene_settings=("moving",),
+                      sensor="lidar-exact",
+                      note="as ocbf-lidar with the true velocity of the box each hit lies on "
+                           "(a reference: a LiDAR does not measure it; moving scenes only)"),
     ControllerVariant("ocbf-lidar-novel", OCBF_METHOD, "oCBF-INC (LiDAR, no vel.)",
                       _ocbf_settings("lidar", False), scene_settings=("moving",),
                       note="as ocbf-lidar without the velocity term (moving scenes only: "

@@ -39,6 +39,7 @@ import math
 import os
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -59,8 +60,9 @@ if TYPE_CHECKING:
 
 #: Names of the shipped barriers (``SafetyFilter(barrier=...)``) and their registry artefacts.
 SHIPPED_BARRIERS = {"state": "scbf_model", "pointcloud": "ocbf_model"}
-#: Simulated observations of :meth:`SafetyFilter.sensor`.
-SENSORS = ("full", "lidar")
+#: Simulated observations of :meth:`SafetyFilter.sensor` (``"lidar-exact"``: the LiDAR's hits
+#: with the true velocity of the obstacle each lies on, a reference no real LiDAR gives).
+SENSORS = ("full", "lidar", "lidar-exact")
 
 
 
@@ -104,10 +106,17 @@ class _Sensor:
         self.kind = kind
         self.model = model
         self.floor = bool(model.scene.floor)
+        # "lidar-exact": every obstacle's velocity, a last row of zeros for floor and sentinel
+        self._speeds = (np.vstack([model.scene.velocities.reshape(-1, 3), np.zeros((1, 3))])
+                        if kind == "lidar-exact" else None)
 
     def observe(self, q: np.ndarray, t: float = 0.0) -> CloudObservation:
         """The world cloud at (n,) ``q`` [rad] and time ``t`` [s]."""
         cloud = self.model.cloud(t) if self.kind == "full" else self.model.cloud(q, t)
+        if self._speeds is not None:
+            hit = cloud.valid & (cloud.obstacle >= 0)
+            index = np.where(hit, cloud.obstacle, len(self._speeds) - 1)
+            cloud = replace(cloud, velocities=self._speeds[index])
         return CloudObservation.from_point_cloud(cloud, floor=self.floor)
 
 
@@ -173,6 +182,19 @@ class SafetyFilter:
         else:
             self.barrier = self._inputs.barrier(model, None,
                                                 velocity_term=settings.velocity_term)
+        if self.kind != "state" and settings.velocity_preview > 0.0:
+            raise InvalidInputError("settings.velocity_preview: needs the state barrier "
+                                    "(barrier='state')")
+        if self.kind == "state" and settings.velocity_estimate != "difference":
+            raise InvalidInputError("settings.velocity_estimate: the state barrier uses the "
+                                    "scene's exact velocities; an estimate needs "
+                                    "barrier='pointcloud'")
+        self._tracker: Any = None  # the velocity tracker of a cloud without velocities
+        if self.kind == "pointcloud" and settings.velocity_term \
+                and settings.velocity_estimate == "tracked":
+            from cbfinc.control.cloud_velocity import CloudVelocityTracker
+
+            self._tracker = CloudVelocityTracker()
         self._core = QpSafetyCore(self.barrier, u_max, settings.alpha, settings.slack_weight)
         self._builders: dict[bool, Any] = {}  # the link-cloud builder per floor flag
         self._world: Any = None  # the last (scene, CollisionWorld) of the state barrier
@@ -237,8 +259,8 @@ class SafetyFilter:
         if self.kind == "state":
             return _WorldSensor(world)
         _checks.choice(observation, "observation", SENSORS)
-        return _Sensor(observation, self._inputs.observation(self.robot, world,
-                                                             kind=observation))
+        kind = "lidar" if observation == "lidar-exact" else observation
+        return _Sensor(observation, self._inputs.observation(self.robot, world, kind=kind))
 
     def _state_observation(self, observation: Any, q: np.ndarray, t: float) -> Any:
         from cbfinc.geometry.world import CollisionWorld
@@ -262,18 +284,26 @@ class SafetyFilter:
                                     f"or a CollisionWorld, got {type(observation).__name__}"
                                     f"{hint}")
         self._last_world = world
-        c = world.clearance(q, t)
-        assert c.grad_q is not None  # gradient=True, the default
         s = self.settings
+        c = world.clearance(q, t)
+        if s.velocity_preview > 0.0:
+            # the worse of now and the obstacles advanced by the preview (the barrier sees a
+            # box where it will be, not only where it is); the world is left at time t
+            ahead = world.clearance(q, t + s.velocity_preview)
+            world.set_time(t)
+            if ahead.distance < c.distance:
+                c = ahead
+        assert c.grad_q is not None  # gradient=True, the default
         if not (s.velocity_term or s.distance_margin is not None):
             return c
         d_dot = 0.0
-        if c.obstacle >= 0 and not c.is_self:
-            # the box moves its witness point: d changes at −n·v (n points toward the robot)
-            d_dot = -float(c.normal @ world.scene.boxes[c.obstacle].velocity)
+        if s.velocity_term and c.obstacle >= 0 and not c.is_self:
+            # the obstacle moves its witness point: d changes at −n·v (n points toward the
+            # robot); obstacles are numbered boxes first, then the round primitives
+            d_dot = -float(c.normal @ world.scene.obstacles[c.obstacle].velocity)
         return _MovingClearance(c.distance, c.grad_q, d_dot)
 
-    def _cloud_observation(self, observation: Any, q: np.ndarray) -> Any:
+    def _cloud_observation(self, observation: Any, q: np.ndarray, t: float) -> Any:
         if not isinstance(observation, CloudObservation):
             raise InvalidInputError(f"observation: the point-cloud barrier needs a "
                                     f"CloudObservation (world-frame points and normals), got "
@@ -289,7 +319,12 @@ class SafetyFilter:
             builder = self._builders[observation.floor] = LinkCloudBuilder(
                 self.robot, self._inputs.link_settings(), floor=observation.floor,
                 rng=np.random.default_rng(0))
-        return builder.build(q, observation.point_cloud())
+        cloud = observation.point_cloud()
+        if self._tracker is not None and cloud.velocities is None:
+            # the tracked estimate: each point its cluster's velocity, then the exact term
+            cloud = replace(cloud, velocities=self._tracker.update(
+                cloud.points, cloud.normals, t, cloud.valid))
+        return builder.build(q, cloud)
 
     # ------------------------------------------------------------------ the filter
     def filter(self, q: Any, u_nominal: Any, observation: Any, t: float = 0.0
@@ -319,7 +354,7 @@ class SafetyFilter:
             u_nominal = _checks.vector(u_nominal, "u_nominal", n)
         t_s = _checks.real(t, "t", " [s]")
         obs = (self._state_observation(observation, q_arr, t_s) if self.kind == "state"
-               else self._cloud_observation(observation, q_arr))
+               else self._cloud_observation(observation, q_arr, t_s))
         margin = self.settings.distance_margin
         if margin is None:
             out = self._core.apply(q_arr, u_nominal, obs, t_s)
@@ -340,6 +375,9 @@ class SafetyFilter:
         s, world = self.settings, self._last_world
         k, dt = s.sim_substeps, s.control_dt
         lower, upper = self.robot.lower, self.robot.upper
+        # the times of the checked states: the obstacles' motion only with the velocity term
+        # (without it the filter takes the scene as standing still at t)
+        ti = [t + i * dt / k if s.velocity_term else t for i in range(k + 1)]
 
         def clearance(u: np.ndarray) -> float:
             """The smallest clearance over the period (−1 for a self-collision), stopping
@@ -347,7 +385,7 @@ class SafetyFilter:
             worst = math.inf
             for i in range(1, k + 1):
                 qi = np.clip(q + (i / k) * dt * u, lower, upper)
-                d = -1.0 if world.in_self_collision(qi) else world.distance(qi, t + i * dt / k)
+                d = -1.0 if world.in_self_collision(qi) else world.distance(qi, ti[i])
                 worst = min(worst, d)
                 if worst < s.lookahead_margin:
                     break
@@ -380,6 +418,8 @@ class SafetyFilter:
         reset = getattr(self.barrier, "reset", None)
         if reset is not None:
             reset()
+        if self._tracker is not None:
+            self._tracker.reset()
 
     def controller(self, nominal: Nominal) -> FilteredController:
         """A :class:`~cbfinc.control.controller.Controller` (``step(q, obs, q_goal, t)``) that
