@@ -18,7 +18,7 @@ from cbfinc.control import (
     solve_multi_cbf_qp,
 )
 from cbfinc.errors import InvalidInputError
-from cbfinc.geometry.link_ellipsoids import PANDA_HCBF_LINKS, fit_link_ellipsoids
+from cbfinc.geometry.link_ellipsoids import fit_link_ellipsoids
 from cbfinc.planning.problem import shipped_problem_set
 from cbfinc.scene.box import Box
 from cbfinc.scene.scene import Scene
@@ -110,7 +110,9 @@ def test_floor_scaling_is_analytic():
 
 def test_fitted_ellipsoids_enclose_every_hull_vertex(panda):
     shapes = fit_link_ellipsoids(panda)
-    assert [e.name for e in shapes] == list(PANDA_HCBF_LINKS)
+    # the paper's groups (FACTS.md, "Baselines"), from the Panda's profile
+    assert [e.name for e in shapes] == ["link3", "link4", "link5", "link6", "link7", "hand"]
+    assert shapes[-1].links == ("panda_hand", "panda_leftfinger", "panda_rightfinger")
     for e in shapes:
         pts = np.concatenate([b.points for b in panda.bodies if b.link in e.links])
         d = pts - e.center

@@ -147,7 +147,8 @@ def test_profiles_hold_the_robot_numbers():
     assert get_profile("magician").model_path("scbf_model").name == "magician_scbf.pt"
     assert RrtSettings.for_robot("panda").max_explored == 500
     assert RrtSettings.for_robot("ur5").max_explored == RrtSettings.max_explored
-    with pytest.raises(InvalidInputError, match="robot: must be one of magician, panda"):
+    with pytest.raises(InvalidInputError,
+                       match="robot: must be one of magician, mbm-panda, panda or a robot folder"):
         get_profile("ur5")
     with pytest.raises(InvalidInputError, match="artefact: must be one of scbf_model"):
         get_profile("panda").model_path("pointnet")

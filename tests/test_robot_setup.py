@@ -135,8 +135,8 @@ def test_the_folder_and_its_profile(chain_urdf, tmp_path):
     assert prof["planner"]["tuned"] is False and prof["planner"]["cbf_alpha"] > 0
     assert prof["self_collision"]["seed"] == 5
     bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps({**prof, "version": 2}))
-    with pytest.raises(FileFormatError, match="version must be 1"):
+    bad.write_text(json.dumps({**prof, "version": 3}))
+    with pytest.raises(FileFormatError, match="version must be one of 1, 2"):
         read_profile(bad)
 
 

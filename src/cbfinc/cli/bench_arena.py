@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from cbfinc.cli import runs
+from cbfinc.cli._robot_arg import robot_list
 from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 from cbfinc.methods import ARENA_METHODS, METHODS
 
@@ -38,7 +39,7 @@ def _cmd_bench_arena(args: argparse.Namespace) -> int:
 
     def run_bench(out: Path) -> list[dict[str, Any]]:
         settings = ArenaSettings(
-            robots=_names(args.robots), methods=_names(args.methods),
+            robots=robot_list(args.robots), methods=_names(args.methods),
             seeds=_ints(args.seeds, "--seeds"), budgets=parse_budgets(args.budgets),
             limit=args.limit, difficulty=args.difficulty, validator=args.validator)
         run = run_arena(settings, out, progress=not args.quiet,

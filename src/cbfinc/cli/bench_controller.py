@@ -9,6 +9,7 @@ from typing import Any
 
 from cbfinc.cli import runs
 from cbfinc.cli._args import _float_arg, _int_arg
+from cbfinc.cli._robot_arg import robot_list
 from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 from cbfinc.experiments.controller_variants import VARIANT_NAMES
 
@@ -66,7 +67,7 @@ def _cmd_bench_controller(args: argparse.Namespace) -> int:
                                    action_noise=args.action_noise,
                                    stop_at_collision=args.stop_at_collision)
         settings = ControllerBenchSettings(
-            robots=_names(args.robots), scenes=_names(args.settings),
+            robots=robot_list(args.robots), scenes=_names(args.settings),
             variants=None if args.methods is None else _names(args.methods), seeds=seeds,
             limit=args.limit, protocol=protocol, problem_dir=args.problem_dir,
         )

@@ -18,19 +18,18 @@ from cbfinc.cli._args import (
 )
 from cbfinc.errors import InvalidInputError
 
-#: Default swept joints (0-based indices into q) per robot: the shoulder and elbow pitch,
-#: which move the arm toward and away from the boxes and the floor.
-DEFAULT_JOINTS = {"panda": (1, 3), "magician": (1, 2)}
-
 
 def _joints(text: str | None, robot) -> tuple[int, int]:
     """--joints 'I,J' (0-based indices or joint names) as checked (i, j); None: the default."""
     from cbfinc.experiments.barrier_slices import check_joints
 
     if text is None:
-        if robot.name in DEFAULT_JOINTS:
-            return DEFAULT_JOINTS[robot.name]
-        return (0, 1)
+        # the profile's slice_joints: for the Panda and the Magician the shoulder and elbow
+        # pitch, which move the arm toward and away from the boxes and the floor
+        from cbfinc.robots.robot_profile import DEFAULTS, profile_of
+
+        profile = profile_of(robot)
+        return DEFAULTS["slice_joints"] if profile is None else profile.slice_joints
     tokens = [t for t in re.split(r"\s*,\s*", text.strip())]
     if len(tokens) != 2 or not all(tokens):
         raise InvalidInputError(f"--joints: must be two joints I,J (0-based indices or joint "
@@ -123,7 +122,8 @@ def register(bsub: argparse._SubParsersAction) -> None:
     integer = _int_arg()  # ranges are checked by the settings each value goes to
     sl = bsub.add_parser("slices", help="barrier slices (Fig. 5 left): h over two joints "
                          "beside the true zero set of d (PNG + .npz + .json)")
-    sl.add_argument("--robot", default="panda", help="panda (default) or magician")
+    sl.add_argument("--robot", default="panda",
+                    help="panda (default), magician or a robot folder")
     sl.add_argument("--problem", default=None,
                     help="a shipped problem easy:N or hard:N whose scene and start are used "
                          "(default hard:0)")
@@ -134,8 +134,8 @@ def register(bsub: argparse._SubParsersAction) -> None:
                          "start)")
     sl.add_argument("--joints", default=None,
                     help="the two swept joints I,J: 0-based indices into q or joint names "
-                         "(default: " + "; ".join(f"{r} {i},{j}" for r, (i, j)
-                                                 in DEFAULT_JOINTS.items()) + ")")
+                         "(default: the robot profile's slice_joints, e.g. panda 1,3; "
+                         "magician 1,2)")
     sl.add_argument("--methods", default="scbf-rrt",
                     help="comma-separated methods whose barrier h to slice, e.g. "
                          "scbf-rrt,hcbf-rrt (default scbf-rrt)")

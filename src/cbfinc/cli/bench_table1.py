@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from cbfinc.cli import runs
+from cbfinc.cli._robot_arg import robot_list
 from cbfinc.cli.runs import _bench, _executor_settings, _ints, _names
 from cbfinc.methods import TABLE1_METHODS
 
@@ -34,7 +35,7 @@ def _cmd_bench_table1(args: argparse.Namespace) -> int:
 
     def run_bench(out: Path) -> list[dict[str, Any]]:
         settings = table1.Table1Settings(
-            robots=_names(args.robots), difficulties=_names(args.difficulties),
+            robots=robot_list(args.robots), difficulties=_names(args.difficulties),
             methods=_names(args.methods), seeds=_ints(args.seeds, "--seeds"), limit=args.limit,
             validator=args.validator, problem_dir=args.problem_dir,
         )

@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Register ``collect`` on the command subparsers ``sub``."""
     integer = _int_arg()  # ranges are checked by the settings each value goes to
     c = sub.add_parser("collect", help="collect sCBF-INF training data (uniform + LQR roll-outs)")
-    c.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    c.add_argument("--robot", required=True, help="panda, magician, a robot folder, or ARM.urdf")
     add_srdf_arg(c)
     c.add_argument("--out", required=True, type=_path_arg,
                    help="output dataset (.npz, cbfinc.cbfdata v1)")

@@ -19,8 +19,6 @@ from typing import Any
 
 import numpy as np
 
-#: The tuning-set problem each robot's demo shows (index into base seed 1's set).
-DEMO_PROBLEMS = {"magician": 2, "panda": 18}
 #: Demo horizon [control steps] (10 s at 30 Hz) and goal tolerance [rad] (the bench's).
 HORIZON, GOAL_TOLERANCE = 300, 0.2
 
@@ -66,11 +64,14 @@ def run_demo_controller(args: argparse.Namespace, out: Path) -> int:
     from cbfinc.experiments.controller_problems import ControllerProblemSettings, draw_problem
     from cbfinc.geometry import CollisionWorld
     from cbfinc.robots import load_robot
+    from cbfinc.robots.robot_profile import profile_of
     from cbfinc.view.recording import Recording
     from cbfinc.view.replay import write_replay
 
     robot = load_robot(args.robot)
-    index = DEMO_PROBLEMS.get(robot.name, 0)
+    # the tuning-set problem the demo shows (index into base seed 1's set): the profile's
+    profile = profile_of(robot)
+    index = 0 if profile is None else profile.demo_problem
     problem = draw_problem(robot, ControllerProblemSettings(robot.name, base_seed=1), index)
     scene = problem.scene_at("moving")
     world = CollisionWorld(robot, scene)

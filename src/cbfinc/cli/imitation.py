@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     d = isub.add_parser("demos", help="solve random training-scene problems with BIT* and "
                         "write (observation, action) pairs (.npz, cbfinc.ildata v1)")
-    d.add_argument("--robot", required=True, help="panda or magician")
+    d.add_argument("--robot", required=True, help="panda, magician or a robot folder")
     d.add_argument("--problems", type=integer, default=2000,
                    help="problems drawn, one training scene each (default 2000)")
     d.add_argument("--max-checks", type=integer, default=None,
@@ -42,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.set_defaults(func=_cmd_demos)
 
     t = isub.add_parser("train", help="behaviour-clone a policy on a demonstration set")
-    t.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    t.add_argument("--robot", required=True, help="panda, magician, a robot folder, or ARM.urdf")
     add_srdf_arg(t)
     t.add_argument("--data", required=True, type=_path_arg, help="dataset from `il demos`")
     t.add_argument("--observation", choices=("state", "pointcloud"), default="state",
@@ -67,10 +67,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_demos(args: argparse.Namespace) -> int:
+    from cbfinc.cli._robot_arg import robot_name
     from cbfinc.imitation.demos import DemoSettings, make_demos
     from cbfinc.methods import get_profile
 
-    profile = get_profile(args.robot)
+    profile = get_profile(robot_name(args))
     settings = DemoSettings(
         n_problems=args.problems, seed=args.seed, perturbations=args.perturbations,
         perturbation_std=args.perturbation_std,

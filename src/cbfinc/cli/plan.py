@@ -308,7 +308,13 @@ def _plan_into(args: argparse.Namespace, method, out: Path) -> int:
                                       max_explored=args.max_nodes, time_limit=args.time_limit,
                                       postprocess=not args.no_postprocess,
                                       post_seed=args.seed, **options)
+    from cbfinc.robots.robot_profile import SHIPPED_ROBOTS, profile_of
+
+    # a robot folder's robot is known by name only where its folder is loaded: `cbfinc view
+    # RUN_DIR` reads the folder from here
+    profile = None if robot.name in SHIPPED_ROBOTS else profile_of(robot)
     summary = {"method": args.planner, "problem": label, "robot": robot.name,
+               **({} if profile is None else {"robot_folder": str(profile.folder)}),
                "seed": args.seed,
                **({} if args.observation is None else {"observation": args.observation}),
                **summary}
@@ -402,7 +408,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     integer = _int_arg()  # ranges are checked by the settings each value goes to
     def add_problem_args(sp):
         sp.add_argument("--robot", default="panda",
-                        help="panda (default), magician, or ARM.urdf (see --srdf)")
+                        help="panda (default), magician, a robot folder (cbfinc robot setup), "
+                             "or ARM.urdf (see --srdf)")
         add_srdf_arg(sp)
         sp.add_argument("--problem", default=None,
                         help="a shipped problem: easy:N, hard:N, FAMILY:N or FAMILY-tune:N "

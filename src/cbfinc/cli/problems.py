@@ -27,8 +27,8 @@ def _cmd_problems_generate(args: argparse.Namespace) -> int:
         from cbfinc.scene.families import check_family
 
         check_family(args.family, "--family")
-        _check_profiled_robot(args.robot)
-        ps = generate_family_set(args.robot, args.family, args.n, tune=args.tune,
+        robot = _check_profiled_robot(args)
+        ps = generate_family_set(robot, args.family, args.n, tune=args.tune,
                                  out_dir=args.out, executor=_executor_settings(args),
                                  command=command)
         print(json.dumps(set_summary(ps)))
@@ -37,22 +37,27 @@ def _cmd_problems_generate(args: argparse.Namespace) -> int:
         raise InvalidInputError("--tune and --n go with --family")
     from cbfinc.experiments.problem_sets import generate_problem_sets, sets_summary
 
-    _check_profiled_robot(args.robot)
-    sets = generate_problem_sets(args.robot, args.n_easy, args.n_hard, out_dir=args.out,
+    robot = _check_profiled_robot(args)
+    sets = generate_problem_sets(robot, args.n_easy, args.n_hard, out_dir=args.out,
                                  seed=args.seed, executor=_executor_settings(args),
                                  command=command)
-    print(json.dumps(sets_summary(args.robot, sets)))
+    print(json.dumps(sets_summary(robot, sets)))
     return 0
 
 
-def _check_profiled_robot(robot: str) -> None:
-    """Refuse a robot without a profile: its effort thresholds and BIT* budget grade the sets
-    (the library takes them as arguments; the command has no flags for them)."""
-    from cbfinc.methods.profiles import PROFILES
+def _check_profiled_robot(args: argparse.Namespace) -> str:
+    """The name of ``args.robot`` (a robot folder's registered), refused without a profile
+    with effort thresholds: they and the BIT* budget grade the sets (the library takes them as
+    arguments; the command has no flags for them)."""
+    from cbfinc.cli._robot_arg import robot_name
+    from cbfinc.methods.profiles import PROFILES, benchmark_profile
 
-    if robot not in PROFILES:
+    robot = robot_name(args)
+    if benchmark_profile(robot) is None:
         raise InvalidInputError(f"--robot: no effort thresholds for {robot!r}; choose from "
-                                f"{', '.join(sorted(PROFILES))}")
+                                f"{', '.join(sorted(PROFILES))} or a robot folder whose "
+                                "profile.json has problem_sets.effort_thresholds")
+    return robot
 
 
 def _cmd_problems_show(args: argparse.Namespace) -> int:
@@ -63,8 +68,12 @@ def _cmd_problems_show(args: argparse.Namespace) -> int:
     name = _set_from_args(args)
     if args.file and (args.family is not None or args.difficulty != "hard"):
         raise InvalidInputError("--file: give either a file or --difficulty/--family, not both")
-    ps = load_problem_set(args.file) if args.file else shipped_problem_set(
-        args.robot, check_set_name(name, "--difficulty"))
+    if args.file:
+        ps = load_problem_set(args.file)
+    else:
+        from cbfinc.cli._robot_arg import robot_name
+
+        ps = shipped_problem_set(robot_name(args), check_set_name(name, "--difficulty"))
     if args.index is None:
         eff = np.array([p.effort for p in ps])
         meta = ps.meta
@@ -97,7 +106,7 @@ def _cmd_problems_grade(args: argparse.Namespace) -> int:
 
     from cbfinc.cli._robot_arg import load_cli_robot
     from cbfinc.geometry import CollisionWorld
-    from cbfinc.methods.profiles import PROFILES
+    from cbfinc.methods.profiles import benchmark_profile
     from cbfinc.planning.bitstar import BitStarSettings, solve_bitstar
     from cbfinc.scene import load_scene
 
@@ -107,8 +116,9 @@ def _cmd_problems_grade(args: argparse.Namespace) -> int:
     start = robot.check_configuration(_parse_q(args.start, "--start"), "--start")
     goal = robot.check_configuration(_parse_q(args.goal, "--goal"), "--goal")
     world = CollisionWorld(robot, scene)
-    profile = PROFILES.get(robot.name)  # a URDF robot has none: BIT*'s default budget
-    budget = {} if profile is None else {"max_checks": profile.bitstar_max_checks}
+    profile = benchmark_profile(robot)  # a bare URDF robot has none: BIT*'s default budget
+    budget = ({} if profile is None or profile.bitstar_max_checks is None
+              else {"max_checks": profile.bitstar_max_checks})
     res = solve_bitstar(robot, world, np.asarray(start), np.asarray(goal),
                         BitStarSettings(seed=args.seed, **budget))
     e1, e2 = (None, None) if profile is None else profile.effort_thresholds
@@ -198,7 +208,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--seed", type=integer, default=0)
     g.set_defaults(func=_cmd_problems_generate)
     sh = psub.add_parser("show", help="summarise a problem set, or print one problem")
-    sh.add_argument("--robot", default="panda")
+    sh.add_argument("--robot", default="panda", help="panda (default), magician or a robot "
+                                                      "folder")
     sh.add_argument("--difficulty", default="hard",
                     help="the set: easy, hard (default), a family or FAMILY-tune")
     _add_family_args(sh, "a structured family's test set (shelf, cage, table, wall, pile); "
@@ -213,7 +224,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                          "shipped sets")
     fa.set_defaults(func=_cmd_problems_families)
     gr = psub.add_parser("grade", help="grade a problem by BIT* effort")
-    gr.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    gr.add_argument("--robot", required=True,
+                    help="panda, magician, a robot folder, or ARM.urdf")
     add_srdf_arg(gr)
     gr.add_argument("--scene", required=True, type=_path_arg)
     gr.add_argument("--start", required=True)

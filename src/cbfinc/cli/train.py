@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     n_workers = _int_arg(1, _MAX_WORKERS)  # used before any settings class sees it
     t = sub.add_parser("train", help="train sCBF-INF (state) or oCBF-INF (point cloud) on a "
                                      "collected dataset")
-    t.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    t.add_argument("--robot", required=True, help="panda, magician, a robot folder, or ARM.urdf")
     add_srdf_arg(t)
     t.add_argument("--data", required=True, type=_path_arg,
                    help="dataset .npz from `cbfinc collect`")

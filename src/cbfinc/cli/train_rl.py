@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train-rl", help="train the sRL actor (DDPG, state observation) used by "
                                         "srl-rrt and sopt-rrt, or the oRL actor "
                                         "(--observation pointcloud) used by orl-rrt")
-    t.add_argument("--robot", required=True, help="panda, magician, or ARM.urdf")
+    t.add_argument("--robot", required=True, help="panda, magician, a robot folder, or ARM.urdf")
     add_srdf_arg(t)
     t.add_argument("--observation", choices=("state", "pointcloud"), default="state",
                    help="state: [q, q_goal, d, dd/dq] (sRL, default); pointcloud: [q, q_goal] + "

@@ -58,7 +58,8 @@ def _planned(robot, problem, method: str, *, title: str, seed, validator: str = 
 
 def _from_run_dir(folder: Path):
     from cbfinc import files
-    from cbfinc.robots import ROBOT_NAMES, load_robot
+    from cbfinc.robots import load_robot, robot_names
+    from cbfinc.robots.robot_profile import load_profile, register_profile
     from cbfinc.scene import load_scene
     from cbfinc.view.recording import load_recording
 
@@ -74,7 +75,9 @@ def _from_run_dir(folder: Path):
             "older cbfinc: plan again)")
     rec = load_recording(folder / "view.npz")
     name = summary.get("robot", rec.robot)
-    if name not in ROBOT_NAMES or name != rec.robot:
+    if isinstance(summary.get("robot_folder"), str):  # planned with --robot FOLDER
+        register_profile(load_profile(summary["robot_folder"]))
+    if name not in robot_names() or name != rec.robot:
         raise FileFormatError(f"summary {folder / 'summary.json'}: robot: must be the "
                               f"recording's {rec.robot!r}, got {_shown(str(name))}")
     robot = load_robot(name)
@@ -141,7 +144,7 @@ def resolve_view(args: argparse.Namespace, row: dict | None = None):
         return _from_run_dir(Path(args.run_dir))
     if args.row is not None:
         return _from_row(args.row if row is None else row)
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot)  # a name or a robot folder
     problem = _shipped(robot.name, args.problem)
     if args.planner is None:
         world = CollisionWorld(robot, problem.scene)
@@ -216,7 +219,8 @@ def register(sub) -> None:
                        "problem or a Table I row")
     v.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
                    help="a folder written by cbfinc plan")
-    v.add_argument("--robot", default="panda", help="panda (default) or magician")
+    v.add_argument("--robot", default="panda",
+                   help="panda (default), magician or a robot folder")
     v.add_argument("--problem", default=None,
                    help="a shipped problem: easy:N, hard:N or FAMILY:N (e.g. shelf:0)")
     v.add_argument("--planner", default=None, help="plan --problem with this method first")

@@ -56,7 +56,7 @@ from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, Rule, e
 from cbfinc.methods.registry import ARENA_METHODS
 from cbfinc.planning.problem import SET_NAMES, Problem
 from cbfinc.planning.result import STOP_REASONS
-from cbfinc.robots import ROBOT_NAMES
+from cbfinc.robots import robot_names
 
 ROWS_FILE = "rows.jsonl"
 ROW_FORMAT = "cbfinc.arena_row"
@@ -130,12 +130,12 @@ class ArenaSettings:
 
     def __post_init__(self) -> None:
         from cbfinc.methods import get_method
-        from cbfinc.robots import ROBOT_NAMES
+        from cbfinc.robots import robot_names
 
         def names(field_name: str, choices: Sequence[str]) -> tuple[str, ...]:
             return name_list(getattr(self, field_name), field_name, choices)
 
-        object.__setattr__(self, "robots", names("robots", ROBOT_NAMES))
+        object.__setattr__(self, "robots", names("robots", robot_names()))
         object.__setattr__(self, "methods", names("methods", arena_methods()))
         for m in self.methods:
             for r in self.robots:
@@ -196,7 +196,7 @@ def _budget_list(b: Any) -> bool:
 #: The ``cbfinc.arena_row`` v1 schema (docs/formats.md, "Planner arena rows").
 ROW_SCHEMA: RowSchema[ArenaTrial] = RowSchema(
     ROW_FORMAT, ROW_VERSION, (
-        Field("robot", "choice", "the robot", choices=ROBOT_NAMES),
+        Field("robot", "choice", "the robot", choices=robot_names),
         Field("difficulty", "choice", "the problem set (`--set`)", choices=SET_NAMES),
         Field("problem_id", "str", "the problem's id"),
         Field("index", "int", "problem index in the set", low=0),

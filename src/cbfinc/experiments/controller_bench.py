@@ -59,7 +59,7 @@ from cbfinc.infra.resumable import (
     trial_errors,
 )
 from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, Rule, exactly_when
-from cbfinc.robots import ROBOT_NAMES
+from cbfinc.robots import robot_names
 
 ROWS_FILE = "rows.jsonl"
 ROW_FORMAT = "cbfinc.controller_row"
@@ -131,9 +131,9 @@ class ControllerBenchSettings:
     problem_dir: str | None = None
 
     def __post_init__(self) -> None:
-        from cbfinc.robots import ROBOT_NAMES
+        from cbfinc.robots import robot_names
 
-        robots = _names(self.robots, "robots", ROBOT_NAMES)
+        robots = _names(self.robots, "robots", robot_names())
         object.__setattr__(self, "robots", robots)
         object.__setattr__(self, "scenes", _names(self.scenes, "settings", SCENE_SETTINGS))
         if self.variants is None:
@@ -287,7 +287,7 @@ def _fields() -> tuple[Field, ...]:
         return Field(name, "float", doc, low=low, nullable=nullable)
 
     return (
-        Field("robot", "choice", "the robot", choices=ROBOT_NAMES),
+        Field("robot", "choice", "the robot", choices=robot_names),
         Field("setting", "choice", "the scene", choices=SCENE_SETTINGS),
         count("index", "problem index in the set"),
         Field("problem_id", "str", "the problem's id (`c000123`)"),

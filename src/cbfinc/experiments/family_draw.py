@@ -16,23 +16,27 @@ import numpy as np
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator
 from cbfinc.geometry.world import CollisionWorld
-from cbfinc.scene.families import TOOL_FRAMES, Region, family_scene
+from cbfinc.robots.robot_profile import profile_of
+from cbfinc.scene.families import Region, family_scene
 
 
 class ToolPoint:
-    """Forward kinematics of a robot's tool point (:data:`TOOL_FRAMES`)."""
+    """Forward kinematics of a robot's tool point (its profile's tool frame and offset)."""
 
     def __init__(self, robot) -> None:
         import pinocchio as pin
 
-        tool = TOOL_FRAMES.get(robot.name)
-        if tool is None:
-            raise InvalidInputError(f"robot: families know the tool point of "
-                                    f"{', '.join(TOOL_FRAMES)}, not {robot.name!r}")
+        profile = profile_of(robot)
+        if profile is None:
+            raise InvalidInputError(f"robot: {robot.name!r} has no profile, so no tool point "
+                                    "(set it up with `cbfinc robot setup ARM.urdf`)")
+        if not robot.model.existFrame(profile.tool_link):
+            raise InvalidInputError(f"robot: the tool frame {profile.tool_link!r} of its "
+                                    f"profile is not a frame of robot {robot.name!r}")
         self._pin, self._robot = pin, robot
         self._data = robot.model.createData()
-        self._fid = robot.model.getFrameId(tool[0])
-        self._offset = np.array(tool[1], dtype=float)
+        self._fid = robot.model.getFrameId(profile.tool_link)
+        self._offset = np.array(profile.tool_offset, dtype=float)
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
         """(3,) world position [m] of the tool point at (n,) q."""

@@ -49,7 +49,7 @@ from cbfinc.experiments.grading import (
 )
 from cbfinc.experiments.problem_candidates import effort_summary, plot_effort, read_checkpoint
 from cbfinc.infra.executor import ExecutorSettings
-from cbfinc.methods.profiles import PROFILES
+from cbfinc.methods.profiles import PROFILES, benchmark_profile
 from cbfinc.planning.bitstar import BitStarSettings
 from cbfinc.planning.problem import ProblemSet, save_problem_set
 from cbfinc.scene.families import FAMILIES, check_family
@@ -84,10 +84,12 @@ FAMILY_BUDGET_FACTOR = 4
 
 def family_budget(robot: str) -> int:
     """The BIT* check budget (and effort cut) of ``robot``'s family sets [validity checks]."""
-    if robot not in PROFILES:
+    profile = benchmark_profile(robot)
+    if profile is None:
         raise InvalidInputError(f"robot: no effort thresholds for {robot!r}; choose from "
-                                f"{', '.join(sorted(PROFILES))}")
-    return FAMILY_BUDGET_FACTOR * PROFILES[robot].effort_thresholds[1]
+                                f"{', '.join(sorted(PROFILES))} or a robot folder with "
+                                "problem_sets.effort_thresholds")
+    return FAMILY_BUDGET_FACTOR * profile.effort_thresholds[1]
 
 
 def family_settings(robot: str, family: str, time_limit: float = 30.0) -> GenerationSettings:
@@ -197,7 +199,7 @@ def generate_family_set(robot: str, family: str, n: int | None = None, *, tune: 
     if figure is None:
         figure = Path("docs") / "figures" / f"problem_effort_{robot}_{name}.png"
     if figure:
-        e1 = PROFILES[robot].effort_thresholds[0]
+        e1 = benchmark_profile(robot).effort_thresholds[0]
         plot_effort(graded, e1, hard_max, f"{robot} {name}", figure)
     return ps
 

@@ -47,7 +47,7 @@ from cbfinc.infra.provenance import git_revision
 from cbfinc.infra.resumable import ResumableRun, RowsFile, WorkerCache, run_resumable, trial_errors
 from cbfinc.infra.row_schema import PROVENANCE_FIELDS, Field, RowSchema, Rule, exactly_when
 from cbfinc.planning.result import STOP_REASONS
-from cbfinc.robots import ROBOT_NAMES
+from cbfinc.robots import robot_names
 
 ROWS_FILE = "rows.jsonl"
 ROW_FORMAT = "cbfinc.mbm_row"
@@ -138,7 +138,7 @@ def _null_with_post_length(name: str) -> Callable[[Mapping[str, Any]], bool]:
 ROW_SCHEMA: RowSchema[MbmTrial] = RowSchema(
     ROW_FORMAT, ROW_VERSION, (
         Field("robot", "choice", "the robot the problems are posed for (`mbm-panda`)",
-              choices=ROBOT_NAMES),
+              choices=robot_names),
         Field("problem_id", "str", "the problem's id (`<family>-<index>`)"),
         Field("family", "str", "the problem's family"),
         Field("index", "int", "the problem's index in its family (MBM: from 1)", low=0),

@@ -49,7 +49,7 @@ from cbfinc.experiments.problem_candidates import (
     read_checkpoint,
 )
 from cbfinc.infra.executor import ExecutorSettings
-from cbfinc.methods.profiles import PROFILES
+from cbfinc.methods.profiles import PROFILES, benchmark_profile
 from cbfinc.planning.bitstar import BitStarSettings
 from cbfinc.planning.problem import ProblemSet, save_problem_set
 
@@ -60,8 +60,10 @@ def _default_checkpoint(robot: str) -> Path:
 
 def _max_checks(robot: str) -> int:
     """BIT*'s check budget when grading ``robot``'s candidates (its profile's, else BIT*'s)."""
-    profile = PROFILES.get(robot)
-    return BitStarSettings().max_checks if profile is None else profile.bitstar_max_checks
+    profile = benchmark_profile(robot)
+    if profile is None or profile.bitstar_max_checks is None:
+        return BitStarSettings().max_checks
+    return profile.bitstar_max_checks
 
 
 def generate_problem_sets(
@@ -108,12 +110,14 @@ def generate_problem_sets(
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise InvalidInputError(f"{name}: must be a non-negative integer, got {v!r}")
     if thresholds is None:
-        if robot not in PROFILES:
+        profile = benchmark_profile(robot)
+        if profile is None:
             raise InvalidInputError(
                 f"thresholds: no default for robot {robot!r}; pass Thresholds(E1, E2) "
-                f"(defaults exist for {', '.join(sorted(PROFILES))})"
+                f"(defaults exist for {', '.join(sorted(PROFILES))} and robot folders whose "
+                "profile has problem_sets.effort_thresholds)"
             )
-        thresholds = Thresholds(*PROFILES[robot].effort_thresholds)
+        thresholds = Thresholds(*profile.effort_thresholds)
     if settings is None:
         settings = GenerationSettings(robot,
                                       bitstar=BitStarSettings(max_checks=_max_checks(robot)))

@@ -18,7 +18,7 @@ from cbfinc.methods import TABLE1_METHODS
 from cbfinc.planning.extensions import END_CAUSES
 from cbfinc.planning.problem import SET_NAMES
 from cbfinc.planning.result import STOP_REASONS
-from cbfinc.robots import ROBOT_NAMES
+from cbfinc.robots import robot_names
 
 VALIDATORS = ("discrete", "certified")
 ROWS_FILE = "rows.jsonl"
@@ -70,7 +70,7 @@ def _extension_counts(ext: Any) -> bool:
 #: passes unnoticed.
 ROW_SCHEMA: RowSchema[Trial] = RowSchema(
     ROW_FORMAT, ROW_VERSION, (
-        Field("robot", "choice", "the robot", choices=ROBOT_NAMES),
+        Field("robot", "choice", "the robot", choices=robot_names),
         Field("difficulty", "choice", "the problem set (easy, hard, a family, FAMILY-tune)",
               choices=SET_NAMES),
         Field("index", "int", "problem index in the set", low=0),

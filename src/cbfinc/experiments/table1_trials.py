@@ -92,12 +92,12 @@ class Table1Settings:
     problem_dir: str | None = None
 
     def __post_init__(self) -> None:
-        from cbfinc.robots import ROBOT_NAMES
+        from cbfinc.robots import robot_names
 
         def names(field_name: str, choices: Sequence[str]) -> tuple[str, ...]:
             return name_list(getattr(self, field_name), field_name, choices)
 
-        object.__setattr__(self, "robots", names("robots", ROBOT_NAMES))
+        object.__setattr__(self, "robots", names("robots", robot_names()))
         object.__setattr__(self, "difficulties", names("difficulties", SET_NAMES))
         object.__setattr__(self, "methods", names("methods", TABLE1_METHODS))
         for m in self.methods:

@@ -23,18 +23,8 @@ import pinocchio as pin
 from cbfinc.compiled.ellipsoid_scaling import all_scalings, ellipsoid_volume, fit_ellipsoid
 from cbfinc.errors import InvalidInputError
 from cbfinc.robots.robot import Robot
+from cbfinc.robots.robot_profile import profile_of
 from cbfinc.scene.scene import Scene
-
-#: The Panda's hCBF shapes (FACTS.md, "Baselines"): ellipsoid name -> links it bounds.
-PANDA_HCBF_LINKS: Mapping[str, tuple[str, ...]] = {
-    "link3": ("panda_link3",),
-    "link4": ("panda_link4",),
-    "link5": ("panda_link5",),
-    "link6": ("panda_link6",),
-    "link7": ("panda_link7",),
-    "hand": ("panda_hand", "panda_leftfinger", "panda_rightfinger"),
-}
-
 
 # The default fit per robot object: fitting takes ~2 s and every controller built for a new scene
 # needs the same shapes.
@@ -67,21 +57,36 @@ class LinkEllipsoid:
     floor: bool
 
 
+def default_link_groups(robot: Robot) -> Mapping[str, tuple[str, ...]]:
+    """The hCBF link groups of ``robot``'s profile (ellipsoid name -> links it bounds).
+
+    Raises:
+        InvalidInputError: the robot's profile defines none (or it has no profile).
+    """
+    profile = profile_of(robot)
+    if profile is None or profile.hcbf_links is None:
+        raise InvalidInputError(f"robot: {robot.name!r} has no hCBF link groups in its profile "
+                                "(hcbf_links); pass groups")
+    return profile.hcbf_links
+
+
 def fit_link_ellipsoids(robot: Robot, groups: Mapping[str, Sequence[str]] | None = None
                         ) -> tuple[LinkEllipsoid, ...]:
-    """One bounding ellipsoid per group of links (default: :data:`PANDA_HCBF_LINKS`, fitted
-    once per robot object and reused).
+    """One bounding ellipsoid per group of links (default: the ``hcbf_links`` of the robot's
+    profile, for the Panda the paper's (FACTS.md, "Baselines"); fitted once per robot object
+    and reused).
 
     Args:
         robot: the robot; its collision bodies' hull points are the data.
         groups: ellipsoid name -> links; all bodies of a group must move with one joint.
 
     Raises:
-        InvalidInputError: a link is not a collision link of ``robot``, or a group spans joints.
+        InvalidInputError: a link is not a collision link of ``robot``, or a group spans joints,
+            or no groups are given and the robot's profile has none.
     """
     if groups is None:
         if robot not in _DEFAULT_FITS:
-            _DEFAULT_FITS[robot] = fit_link_ellipsoids(robot, PANDA_HCBF_LINKS)
+            _DEFAULT_FITS[robot] = fit_link_ellipsoids(robot, default_link_groups(robot))
         return _DEFAULT_FITS[robot]
     exempt = {robot.bodies[i].link for i in robot.floor_exempt}
     out = []

@@ -12,10 +12,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from cbfinc.methods.method import Method, SteerRecipe
+from cbfinc.robots.robot_profile import SHIPPED_ROBOTS, shipped_profile
 
-#: The robots whose link ellipsoids are defined (the paper has hCBF for the Panda only; the
-#: default link groups of :func:`~cbfinc.geometry.link_ellipsoids.fit_link_ellipsoids`).
-HCBF_ROBOTS = ("panda",)
+#: The shipped robots whose profile defines the link ellipsoids (``hcbf_links``; the paper has
+#: hCBF for the Panda only; the default link groups of
+#: :func:`~cbfinc.geometry.link_ellipsoids.fit_link_ellipsoids`).
+HCBF_ROBOTS = tuple(n for n in SHIPPED_ROBOTS if shipped_profile(n).hcbf_links is not None)
 
 
 @dataclass(frozen=True)

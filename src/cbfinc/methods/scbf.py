@@ -188,15 +188,20 @@ def robust_settings(robot_name: str) -> CbfSteerSettings:
     on the structured families' tuning sets only (docs/results.md, "Structured scene
     families"; docs/architecture.md, "Robustness of the learned steer"):
 
-    * Panda (and any robot without its own entry): goal extensions from within 1 rad of the
-      goal use the plain LQR roll-out, and goal samples stop extending from a node after 2
-      failed goal extensions from it;
-    * Magician: the straight line first, the CBF-INC roll-out only where it is blocked
-      (:class:`~cbfinc.planning.fallback.LineFirstSteer`), with the same goal retirement; the
-      Panda's near-goal LQR cost the Magician 5 points on its tuning sets.
+    the ``planner.robust_steer`` of its profile:
+
+    * ``"lqr-near-goal"`` (the Panda, and any robot without a profile): goal extensions from
+      within 1 rad of the goal use the plain LQR roll-out, and goal samples stop extending
+      from a node after 2 failed goal extensions from it;
+    * ``"line-first"`` (the Magician): the straight line first, the CBF-INC roll-out only where
+      it is blocked (:class:`~cbfinc.planning.fallback.LineFirstSteer`), with the same goal
+      retirement; the Panda's near-goal LQR cost the Magician 5 points on its tuning sets.
 
     Set ``vanilla_probability > 0`` for the completeness guarantee (docs/architecture.md)."""
-    if robot_name == "magician":
+    from cbfinc.robots.robot_profile import profile_of
+
+    profile = profile_of(robot_name)
+    if profile is not None and profile.robust_steer == "line-first":
         return CbfSteerSettings(line_first=True, goal_retire_after=2)
     return CbfSteerSettings(fallback="lqr", fallback_after=None, goal_radius=1.0,
                             goal_retire_after=2)

@@ -368,8 +368,14 @@ def load_problem_set(path: str | os.PathLike[str]) -> ProblemSet:
 
 
 def shipped_problem_set_path(robot: str, difficulty: str) -> resources.abc.Traversable:
-    """Where the shipped set of ``robot`` and ``difficulty`` lives in the package data."""
+    """Where the shipped set of ``robot`` and ``difficulty`` lives: in the package data, or
+    for a robot folder loaded in this process in the problem folder its profile names."""
+    from cbfinc.robots.robot_profile import SHIPPED_ROBOTS, profile_of
+
     check_set_name(difficulty)
+    profile = profile_of(robot) if isinstance(robot, str) else None
+    if profile is not None and robot not in SHIPPED_ROBOTS and profile.problem_dir is not None:
+        return profile.problem_set_path(difficulty)
     if not isinstance(robot, str) or not robot.isidentifier():
         raise InvalidInputError(f"robot: must be a robot name, got {robot!r}")
     return resources.files("cbfinc") / "data" / "problems" / f"{robot}_{difficulty}.npz"
@@ -386,10 +392,13 @@ def shipped_problem_set(robot: str, difficulty: str) -> ProblemSet:
     ref = shipped_problem_set_path(robot, difficulty)
     if not ref.is_file():
         if difficulty in DIFFICULTIES:
+            from cbfinc.robots.robot_profile import SHIPPED_ROBOTS
+
+            out = "src/cbfinc/data/problems" if robot in SHIPPED_ROBOTS else Path(ref).parent
             raise FileFormatError(
                 f"no shipped problem set for robot {robot!r}, difficulty {difficulty!r} "
                 f"({ref}); generate it with: cbfinc problems generate "
-                f"--robot {robot} --out src/cbfinc/data/problems"
+                f"--robot {robot} --out {out}"
             )
         from cbfinc.scene.families import FAMILY_PARAMS, NOT_FITTING
 

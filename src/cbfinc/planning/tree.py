@@ -80,7 +80,7 @@ class TreeSettings:
     @classmethod
     def for_robot(cls, robot: Robot | str, **overrides: Any) -> Self:
         """Defaults with ``robot``'s exploration limit (a name or a Robot; the authors'
-        limits, :data:`cbfinc.robots.limits.MAX_EXPLORED`; other robots keep the default of
+        limits, the ``max_explored`` of its profile; robots without one keep the default of
         500); ``overrides`` are passed to the constructor."""
         overrides.setdefault("max_explored", max_explored_for(robot, cls.max_explored))
         return cls(**overrides)

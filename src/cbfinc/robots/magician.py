@@ -1,15 +1,10 @@
-"""The Dobot Magician, built from the generated serial model (:mod:`.magician_description`)."""
+"""The Dobot Magician, built from the generated serial model (:mod:`.magician_description`);
+its velocity and acceleration bounds and floor exemptions are in its robot folder,
+``cbfinc/robots/folders/magician/``."""
 
 from __future__ import annotations
 
-from cbfinc.robots.magician_description import (
-    ACCELERATION_LIMIT,
-    DEFAULT_SCALE,
-    JOINT_NAMES,
-    VELOCITY_LIMIT,
-    magician_srdf,
-    magician_urdf,
-)
+from cbfinc.robots.magician_description import DEFAULT_SCALE, magician_srdf, magician_urdf
 from cbfinc.robots.robot import Robot
 
 __all__ = ["magician"]
@@ -30,11 +25,7 @@ def magician(scale: float = DEFAULT_SCALE) -> Robot:
     Raises:
         InvalidInputError: ``scale`` is not a finite real number > 0.
     """
-    return Robot.from_urdf_string(
-        magician_urdf(scale),
-        magician_srdf(),
-        name="magician",
-        floor_exempt_links=("magician_base", "magician_link1"),
-        u_max=(VELOCITY_LIMIT,) * len(JOINT_NAMES),
-        a_max=(ACCELERATION_LIMIT,) * len(JOINT_NAMES),
-    )
+    from cbfinc.robots.robot_profile import robot_keywords, shipped_profile
+
+    return Robot.from_urdf_string(magician_urdf(scale), magician_srdf(),
+                                  **robot_keywords(shipped_profile("magician")))

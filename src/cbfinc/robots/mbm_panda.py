@@ -2,19 +2,18 @@
 
 Its files (``data/mbm_panda/``: URDF, SRDF, OBJ collision meshes) come from KavrakiLab/vamp's
 ``resources/panda/`` (Apache-2.0), which took them from robowflex_resources; see
-``data/mbm_panda/PROVENANCE.md``. It differs from the built-in :func:`~cbfinc.robots.panda`
-(``example-robot-data``): the fingers are fixed joints of the URDF (no locked joints), the joint
-limits are slightly wider than the Franka datasheet's (e.g. joint 4 up to +0.0873 rad, joint 6
-from -0.0873 to 3.8223 rad) and the collision meshes are MBM's. The learned steers, trained on
-the built-in Panda's limits, do not apply to it (:mod:`cbfinc.methods.profiles` has no profile
-for it); the straight-line planners and the OMPL experts do.
+``data/mbm_panda/PROVENANCE.md``; its profile is ``folders/mbm-panda/profile.json``. It differs
+from the built-in :func:`~cbfinc.robots.panda` (``example-robot-data``): the fingers are fixed
+joints of the URDF (no locked joints), the joint limits are slightly wider than the Franka
+datasheet's (e.g. joint 4 up to +0.0873 rad, joint 6 from -0.0873 to 3.8223 rad) and the
+collision meshes are MBM's. The learned steers, trained on the built-in Panda's limits, do not
+apply to it (its profile lists no models); the straight-line planners and the OMPL experts do.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from cbfinc.robots.panda import PANDA_ACCELERATION_LIMITS
 from cbfinc.robots.robot import Robot
 
 #: The name :func:`cbfinc.robots.load_robot` knows it by.
@@ -36,11 +35,6 @@ def mbm_panda() -> Robot:
     Raises:
         RobotModelError: the shipped files are missing (a broken install).
     """
-    return Robot.from_urdf(
-        MBM_PANDA_DIR / "panda.urdf",
-        MBM_PANDA_DIR / "panda.srdf",
-        name=MBM_PANDA_NAME,
-        package_dirs=(MBM_PANDA_DIR,),
-        floor_exempt_links=("panda_link0", "panda_link1"),
-        a_max=PANDA_ACCELERATION_LIMITS,
-    )
+    from cbfinc.robots.robot_profile import robot_from_profile, shipped_profile
+
+    return robot_from_profile(shipped_profile(MBM_PANDA_NAME), package_dirs=(MBM_PANDA_DIR,))

@@ -6,7 +6,7 @@ with the goal in a slot, an open box (cage) to reach into, a table with clutter 
 under, a wall with a window to reach through, and a dense random pile.
 
 Every generator returns a :class:`FamilyScene`: the scene plus two :class:`Region` s, oriented
-boxes in which the robot's *tool point* (:data:`TOOL_FRAMES`) must lie at the start and at the
+boxes in which the robot's *tool point* (its profile's tool frame) must lie at the start and at the
 goal (``None``: anywhere). The problem generator (:mod:`cbfinc.experiments.family_sets`) samples
 joint configurations by rejection on the tool point.
 
@@ -20,7 +20,8 @@ Conventions (shared with :mod:`cbfinc.scene.generate`):
   a deterministic function of its state, the family and the robot;
 * a family has a fixed box count per robot (a ``cbfinc.problems`` file stores one count).
 
-Parameter ranges (metres; ``U[a, b]`` uniform) are per robot, in :data:`FAMILY_PARAMS`, and are
+Parameter ranges (metres; ``U[a, b]`` uniform) are per robot, in its profile (``scene_families``;
+:data:`FAMILY_PARAMS` for the shipped robots), and are
 documented in docs/problems.md. The Magician (scaled x2) reaches a tool-point radius of about
 0.25-0.58 m at heights -0.05-0.75 m; the Panda about 0.15-0.85 m at 0-1.1 m.
 """
@@ -37,6 +38,7 @@ import numpy as np
 
 from cbfinc._checks import rng as check_rng
 from cbfinc.errors import InvalidInputError
+from cbfinc.robots.robot_profile import SHIPPED_ROBOTS, profile_of, shipped_profile
 from cbfinc.scene.box import Box, FloatArray
 from cbfinc.scene.generate import _sample_test_boxes, _yaw_quat
 from cbfinc.scene.scene import Scene
@@ -45,22 +47,12 @@ __all__ = [
     "FAMILIES",
     "FAMILY_PARAMS",
     "NOT_FITTING",
-    "TOOL_FRAMES",
     "Family",
     "FamilyScene",
     "Region",
     "family_scene",
     "check_family",
 ]
-
-#: The tool point of each robot: (frame, (3,) offset in that frame [m]). The Panda's TCP between
-#: the fingers; the Magician's end-effector tip, 0.12 m (0.06 m x scale 2) below its wrist
-#: along the wrist frame's -z (the default scale 2 only).
-TOOL_FRAMES: Mapping[str, tuple[str, tuple[float, float, float]]] = MappingProxyType({
-    "panda": ("panda_hand_tcp", (0.0, 0.0, 0.0)),
-    "magician": ("magician_link4", (0.0, 0.0, -0.12)),
-})
-
 
 def _rot_z(yaw: float) -> FloatArray:
     c, s = math.cos(yaw), math.sin(yaw)
@@ -309,66 +301,28 @@ def _pile(rng: np.random.Generator, p: Mapping[str, Any]) -> FamilyScene:
 
 
 # ----------------------------------------------------------------------------- parameters
-# Panda: tool-point reach about 0.85 m from the axis, shoulder at 0.333 m.
-_PANDA: dict[str, dict[str, Any]] = {
-    "shelf": {"distance": (0.40, 0.60), "depth": (0.25, 0.40), "width": (0.60, 1.00),
-              "bottom": (0.0, 0.30), "slots": 3, "slot_height": (0.22, 0.35), "board": 0.01,
-              "inset": 0.04, "start_in_slot": 0.5, "front": (0.15, 0.35, 0.20, 0.10, 0.90)},
-    "cage": {"distance": (0.45, 0.65), "inner_depth": (0.30, 0.45), "inner_width": (0.35, 0.55),
-             "wall_height": (0.15, 0.30), "pedestal": (0.05, 0.40), "wall": 0.01, "bars": 1,
-             "inset": 0.04, "front": (0.10, 0.40, 0.10, 0.05, 0.50)},
-    "table": {"distance": (0.30, 0.45), "depth": (0.40, 0.70), "width": (0.70, 1.20),
-              "height": (0.30, 0.55), "top": 0.015, "leg": 0.025, "clutter": 6,
-              "clutter_half": (0.02, 0.07), "clutter_height": (0.03, 0.15), "under": 0.3,
-              "over": 0.20, "inset": 0.04, "front": (0.10, 0.40, 0.05, 0.05, 0.50)},
-    "wall": {"distance": (0.35, 0.50), "thickness": (0.02, 0.05), "width": (2.00, 2.60),
-             "height": (1.20, 1.40), "window_width": (0.35, 0.55),
-             "window_height": (0.35, 0.55), "window_y": (-0.20, 0.20),
-             "window_z": (0.40, 0.80), "behind": (0.03, 0.25, 0.0),
-             "front": (0.10, 0.40, 0.20, 0.08, 0.90)},
-    "pile": {"n_boxes": 12, "half_extent": (0.05, 0.25), "thin": 0.05,
-             "center_low": (-0.5, -0.5, 0.0), "center_high": (0.5, 0.5, 1.0)},
-}
+# The parameter ranges are the robot profiles' ``scene_families`` (cbfinc/robots/folders/<name>/
+# profile.json). The Panda's: tool-point reach about 0.85 m from the axis, shoulder at 0.333 m.
+# The Magician's (x2): wrist radius about 0.25-0.58 m, heights -0.05-0.75 m, shoulder at 0.28 m,
+# a 0.4 m long link-1 body around the shoulder; every structure is smaller and closer, starts
+# are above the bin / over the table (its tool cannot reach in front of a structure it can
+# reach into). No "under" reach: its arm cannot fold below a table top in its radius band. No
+# shelf: its profile's ``not_fitting`` says why.
 
-# Magician (x2): wrist radius about 0.25-0.58 m, heights -0.05-0.75 m, shoulder at 0.28 m, a
-# 0.4 m long link-1 body around the shoulder; every structure is smaller and closer, starts are
-# above the bin / over the table (its tool cannot reach in front of a structure it can reach
-# into). No "under" reach: its arm cannot fold below a table top in its radius band. No shelf:
-# see NOT_FITTING.
-_MAGICIAN: dict[str, dict[str, Any]] = {
-    "cage": {"distance": (0.42, 0.48), "inner_depth": (0.24, 0.32), "inner_width": (0.35, 0.50),
-             "wall_height": (0.08, 0.14), "pedestal": (0.02, 0.12), "wall": 0.01, "bars": 1,
-             "inset": 0.03, "above": (0.10, 0.35)},
-    "table": {"distance": (0.30, 0.36), "depth": (0.25, 0.40), "width": (0.60, 1.00),
-              "height": (0.08, 0.25), "top": 0.015, "leg": 0.02, "clutter": 7,
-              "clutter_half": (0.02, 0.05), "clutter_height": (0.03, 0.10), "under": 0.0,
-              "over": 0.20, "inset": 0.06, "above": (0.06, 0.20)},
-    "wall": {"distance": (0.30, 0.36), "thickness": (0.02, 0.04), "width": (1.00, 1.40),
-             "height": (0.80, 1.00), "window_width": (0.30, 0.45),
-             "window_height": (0.30, 0.45), "window_y": (-0.10, 0.10),
-             "window_z": (0.25, 0.45), "behind": (0.04, 0.20, 0.0),
-             "front": (0.18, 0.30, 0.05, 0.06, 0.70)},
-    "pile": {"n_boxes": 12, "half_extent": (0.05, 0.25), "thin": 0.05,
-             "center_low": (-0.5, -0.5, 0.0), "center_high": (0.5, 0.5, 1.0)},
-}
-
-#: family -> robot -> parameter ranges (read-only; see the generators' docstrings). A robot
-#: missing under a family does not fit it (:data:`NOT_FITTING` says why).
+#: family -> shipped robot -> parameter ranges (read-only, from the shipped profiles; see the
+#: generators' docstrings). A robot missing under a family does not fit it (:data:`NOT_FITTING`
+#: says why).
 FAMILY_PARAMS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType({
-    fam: MappingProxyType({robot: MappingProxyType(table[fam])
-                           for robot, table in (("panda", _PANDA), ("magician", _MAGICIAN))
-                           if fam in table})
-    for fam in _PANDA
+    fam: MappingProxyType({robot: shipped_profile(robot).scene_families[fam]
+                           for robot in SHIPPED_ROBOTS
+                           if fam in shipped_profile(robot).scene_families})
+    for fam in ("shelf", "cage", "table", "wall", "pile")
 })
 
-#: (family, robot) pairs without parameters, and why.
+#: (family, shipped robot) pairs without parameters, and why (the profiles' ``not_fitting``).
 NOT_FITTING: Mapping[tuple[str, str], str] = MappingProxyType({
-    ("shelf", "magician"): (
-        "the Magician (serial model, x2) cannot put its tool tip inside a lower slot with "
-        "0.05 m clearance: with the tip in the slot its elbow stays above the slot's top board "
-        "(best clearance 0.024-0.038 m in 6 diagnostic scenes of 20,000 draws); a one-slot "
-        "shelf would be the table family"),
-})
+    (fam, robot): why for robot in SHIPPED_ROBOTS
+    for fam, why in shipped_profile(robot).not_fitting.items()})
 
 
 @dataclass(frozen=True)
@@ -410,15 +364,17 @@ def check_family(name: Any, what: str = "family") -> Family:
 
 
 def family_scene(family: str, robot: str, rng: np.random.Generator) -> FamilyScene:
-    """Draw one scene of ``family`` sized for ``robot`` (``"panda"`` or ``"magician"``).
+    """Draw one scene of ``family`` sized for the robot called ``robot`` (the parameters of
+    its profile: a shipped robot's or a loaded robot folder's).
 
     Raises:
         InvalidInputError: an unknown family or a robot without parameters for it.
     """
     fam = check_family(family)
-    params = FAMILY_PARAMS[fam.name].get(robot)
+    profile = profile_of(robot)
+    params = None if profile is None else profile.scene_families.get(fam.name)
     if params is None:
-        why = NOT_FITTING.get((fam.name, robot))
+        why = None if profile is None else profile.not_fitting.get(fam.name)
         raise InvalidInputError(
             f"robot: family {fam.name!r} is made for {', '.join(FAMILY_PARAMS[fam.name])}, not "
             f"{robot!r}" + (f" ({why})" if why else ""))

@@ -23,11 +23,9 @@ import numpy as np
 
 from cbfinc import files
 from cbfinc.robots.robot import Robot
+from cbfinc.robots.robot_profile import DEFAULTS, profile_of
 from cbfinc.view.meshes import LinkMesh, frame_poses, visual_meshes
 from cbfinc.view.recording import Recording
-
-#: Default views per robot: (target [m], distance [m]).
-_CAMERA = {"panda": ((0.0, 0.0, 0.45), 2.6), "magician": ((0.15, 0.0, 0.3), 2.2)}
 
 
 def _b64(a: np.ndarray, dtype) -> str:
@@ -69,7 +67,10 @@ def replay_data(robot: Robot, scene, rec: Recording, meshes: list[LinkMesh] | No
     P = np.stack([m.placement for m in meshes])                     # (L, 4, 4)
     world = F @ P[None]                                             # mesh poses
     poses = np.transpose(world, (0, 1, 3, 2)).reshape(-1)           # column-major 4x4
-    target, dist = _CAMERA.get(robot.name, ((0.0, 0.0, 0.4), 2.5))
+    # the view of the robot's profile (target [m], distance [m])
+    profile = profile_of(robot)
+    target, dist = ((DEFAULTS["replay_target"], DEFAULTS["replay_distance"]) if profile is None
+                    else (profile.replay_target, profile.replay_distance))
     mesh_json = []
     for m in meshes:
         u32 = len(m.vertices) > 65535

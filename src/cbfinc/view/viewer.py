@@ -23,6 +23,7 @@ import numpy as np
 
 from cbfinc.errors import InvalidInputError
 from cbfinc.robots.robot import Robot
+from cbfinc.robots.robot_profile import DEFAULTS, profile_of
 from cbfinc.view.meshes import LinkMesh, visual_meshes
 from cbfinc.view.recording import Recording
 from cbfinc.view.replay import tool_tip, tree_segments
@@ -182,7 +183,8 @@ class PlanViewer:
         # (benchmarks/bench_viewer.py); the default lights shade the meshes well enough
         sc.configure_environment_map(None)
         sc.configure_default_lights(cast_shadow=False)
-        target = (0.0, 0.0, 0.4) if self.robot.name != "magician" else (0.15, 0.0, 0.3)
+        profile = profile_of(self.robot)
+        target = DEFAULTS["live_target"] if profile is None else profile.live_target
         self.server.initial_camera.look_at = target
         self.server.initial_camera.position = (1.5, 1.25, 1.25)
         sc.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1, plane="xy",
