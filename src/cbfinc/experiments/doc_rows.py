@@ -15,6 +15,13 @@ from typing import Any
 import numpy as np
 
 from cbfinc.errors import FileFormatError
+from cbfinc.robots.robot_profile import SHIPPED_ROBOTS
+
+
+def _robot_order(robot: str) -> int:
+    """Sort key of the docs' robots: the shipped robots first, the Panda leading."""
+    return SHIPPED_ROBOTS.index(robot) if robot in SHIPPED_ROBOTS else len(SHIPPED_ROBOTS)
+
 
 #: Where the shipped rows and run logs live, relative to the repository root.
 DATA = "data"
@@ -175,7 +182,7 @@ def families(root: Path) -> str:
     lines = ["| robot | family | problems x seeds | RRT | RRT (line) | sCBF-INC-RRT | robust | "
              "sCBF vs RRT | sCBF nodes | robust vs RRT | robust nodes |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for robot in sorted(dict.fromkeys(c.robot for c in s.cells), key=lambda r: r != "panda"):
+    for robot in sorted(dict.fromkeys(c.robot for c in s.cells), key=_robot_order):
         fams = list(dict.fromkeys(c.difficulty for c in s.cells if c.robot == robot))
         sr = {m: [_cell(s, robot, f, m).sr for f in fams] for m in _FAMILY_METHODS}
         diffs = {m: [comp[(robot, f, m)] for f in fams] for m in ("scbf-rrt", "scbf-rrt-robust")}
@@ -240,7 +247,8 @@ def families_failures(root: Path) -> str:
     lines = ["| robot | family | failed | near goal | cut | exploring |",
              "|---|---|---|---|---|---|"]
     groups = dict.fromkeys((r, d) for r, d, _ in counts)
-    for robot, fam in sorted(groups, key=lambda k: (k[0] != "panda", _FAMILY_ORDER.index(k[1]))):
+    for robot, fam in sorted(groups,
+                             key=lambda k: (_robot_order(k[0]), _FAMILY_ORDER.index(k[1]))):
         cs = [counts[(robot, fam, m)] for m in methods]
         cols = [" / ".join(str(sum(c.values())) for c in cs)]
         cols += [" / ".join(str(c[reason]) for c in cs) for reason in ("near goal", "cut",
@@ -272,7 +280,7 @@ def arena_budgets(name: str) -> Callable[[Path], str]:
         solved = {(p.robot, p.method, p.budget): p.n_solved for p in s.points}
         lines = ["| robot | method | " + " | ".join(f"{b:.2g} s" for b in s.budgets) + " |",
                  "|---|---|" + "---:|" * len(s.budgets)]
-        robots = sorted({m.robot for m in s.methods}, key=lambda r: r != "panda")
+        robots = sorted({m.robot for m in s.methods}, key=_robot_order)
         for robot in robots:
             for m in (c.method for c in s.methods if c.robot == robot):
                 cells = []
