@@ -331,5 +331,5 @@ def test_cli_generate_for_a_robot_without_thresholds_is_one_cbfinc_error_line(tm
     assert main(["problems", "generate", "--robot", "ur5", "--out", "sets"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("cbfinc: error: --robot: "), err
-    assert "ur5" in err[0] and "magician, panda" in err[0]
+    assert "ur5" in err[0] and "magician, mbm-panda, panda or a robot folder" in err[0]
     assert list(tmp_path.iterdir()) == []  # refused before anything was written
