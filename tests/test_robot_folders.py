@@ -245,3 +245,17 @@ def test_no_table_keyed_by_robot_name_is_left():
         if lines:
             found[rel] = lines
     assert not found, f"tables keyed by robot name (move them into the profiles): {found}"
+
+
+def test_the_lidars_sit_on_the_profiles_mounts(chain_folder):
+    from cbfinc.geometry.lidar import LidarObservation
+    from cbfinc.scene import Scene
+
+    robot = load_robot(chain_folder)  # mounts l3 and tip (fixed to l3): both moved by j3
+    assert LidarObservation(robot, Scene(())).sensor_joints == (3, 3)
+    for name in ("panda", "magician"):
+        r = load_robot(name)  # the authors' joints n and n // 2 + 1
+        assert LidarObservation(r, Scene(())).sensor_joints == (r.n_dof, r.n_dof // 2 + 1)
+    _edit(chain_folder, lambda o: o["lidar_mounts"].update(links=["post", "l3"]))
+    with pytest.raises(InvalidInputError, match="fixed to the world"):
+        LidarObservation(load_robot(chain_folder), Scene(()))

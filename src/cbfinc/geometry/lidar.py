@@ -44,7 +44,8 @@ class LidarSettings:
     Attributes:
         n_rays: rays in total over the sensors (1024 as the paper), at most :data:`MAX_RAYS`.
         max_range: range [m] (1 m as the paper).
-        sensor_joints: pinocchio joint indices whose frames carry a sensor; None: the last
+        sensor_joints: pinocchio joint indices whose frames carry a sensor; None: the joints
+            of the profile's ``lidar_mounts`` links, for a robot without a profile the last
             joint's and joint n // 2 + 1 (module docstring).
     """
 
@@ -70,6 +71,33 @@ class LidarSettings:
                     f"n_rays: must be >= the number of sensors ({len(self.sensor_joints)}), "
                     f"got {self.n_rays}"
                 )
+
+
+def _profile_sensor_joints(robot: Robot) -> tuple[int, ...] | None:
+    """The joints that move the LiDAR links of ``robot``'s profile (``lidar_mounts``; the
+    Panda's and Magician's are the links of joints n and n // 2 + 1), or None without a
+    profile. A sensor sits at the origin of that joint's frame (the link's own frame where the
+    URDF puts it at the joint, as for every moving link).
+
+    Raises:
+        InvalidInputError: a mount that is not a link of the robot, or one fixed to the world.
+    """
+    from cbfinc.robots.robot_profile import profile_of
+
+    profile = profile_of(robot)
+    if profile is None:
+        return None
+    joints = []
+    for link in profile.lidar_links:
+        if not robot.model.existFrame(link):
+            raise InvalidInputError(f"lidar_mounts: {link!r} is not a link of robot "
+                                    f"'{robot.name}'")
+        j = robot.model.frames[robot.model.getFrameId(link)].parentJoint
+        if j == 0:
+            raise InvalidInputError(f"lidar_mounts: link {link!r} of robot '{robot.name}' is "
+                                    "fixed to the world; mount the LiDARs on moving links")
+        joints.append(int(j))
+    return tuple(joints)
 
 
 def cast_primitives(ray_origins: np.ndarray, directions: np.ndarray, t_hit: np.ndarray,
@@ -108,7 +136,7 @@ class LidarObservation:
         self.scene = scene
         self.settings = s = settings or LidarSettings()
         n = robot.n_dof
-        joints = s.sensor_joints or (n, n // 2 + 1)
+        joints = s.sensor_joints or _profile_sensor_joints(robot) or (n, n // 2 + 1)
         for j in joints:
             if not 1 <= j <= n:
                 raise InvalidInputError(
