@@ -2,7 +2,8 @@
 
 Sensors (as the authors): one at the frame origin of the last joint's link, one at that of the link
 of joint ``n // 2`` counted from 0 (the authors' PyBullet link index), i.e. pinocchio joints n and
-n // 2 + 1: the Panda's ``panda_link7`` and ``panda_link4``, the Magician's links 4 and 3. Rays are
+n // 2 + 1: the Panda's ``panda_link7`` and ``panda_link4``, the Magician's links 4 and 3 (the
+``lidar_mounts`` of their profiles; a robot folder's profile names its own links). Rays are
 fixed in each sensor's frame (the authors' were fixed in the world): each sensor casts the same
 deterministic Fibonacci-sphere set of directions, the rays split evenly between the sensors (the
 first takes any remainder; the authors split at random per call). Range 1 m. Rays see boxes,
