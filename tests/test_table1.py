@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -24,7 +25,7 @@ from cbfinc.experiments.table1 import (
 )
 from cbfinc.geometry import CollisionWorld
 from cbfinc.infra.executor import ExecutorSettings
-from cbfinc.methods import profiles
+from cbfinc.methods import profiles, registry
 from cbfinc.planning.problem import Problem, ProblemSet, save_problem_set
 from cbfinc.robots import load_robot
 from cbfinc.scene import test_scene
@@ -244,7 +245,12 @@ def test_settings_errors(kw, match):
 
 
 def test_missing_model(problem_dir, tmp_path, monkeypatch):
-    monkeypatch.setattr(profiles, "MODELS_DIR", tmp_path / "no-models")
+    # the Magician's profile naming model files that do not exist
+    real = profiles.get_profile("magician")
+    gone = dataclasses.replace(real, models={k: f"no-models/{Path(v).name}"
+                                             for k, v in real.models.items()})
+    monkeypatch.setattr(registry, "get_profile",
+                        lambda r: gone if r == "magician" else profiles.get_profile(r))
     with pytest.raises(InvalidInputError, match="needs the sCBF model of robot 'magician'"):
         run_table1(_settings(problem_dir, methods=("rrt", "scbf-rrt")), tmp_path / "o",
                    progress=False, executor=SERIAL)
