@@ -38,8 +38,8 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, eq=False)
 class RobotProfile(robot_profile.RobotProfile):
-    """A robot profile with a benchmark split: :class:`cbfinc.robots.robot_profile.RobotProfile`
-    and its problem sets loaded (the planning layer, above the robots')."""
+    """A robot's profile (:class:`cbfinc.robots.robot_profile.RobotProfile`) that also loads
+    its problem sets (through the planning layer, which the robots' layer sits below)."""
 
     def problem_set(self, difficulty: str) -> ProblemSet:
         """The ``"easy"`` or ``"hard"`` problem set (or a family's) of the robot: the shipped

@@ -29,9 +29,7 @@ from cbfinc.robots.robot_profile import (
 from cbfinc.robots.srdf_lookup import find_srdf
 
 __all__ = ["ROBOT_NAMES", "CollisionBody", "Robot", "is_robot_folder", "is_urdf_path",
-           "load_folder_robot", "load_robot", "magician", "robot_names",
-           "mbm_panda",
-           "panda"]
+           "load_folder_robot", "load_robot", "magician", "mbm_panda", "panda", "robot_names"]
 
 _FACTORIES: dict[str, Callable[..., Robot]] = {"magician": magician, "panda": panda,
                                                MBM_PANDA_NAME: mbm_panda}
