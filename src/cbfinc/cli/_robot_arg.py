@@ -3,7 +3,7 @@ checked.
 
 A robot folder (``cbfinc robot setup``, or a shipped one under ``cbfinc/robots/folders``) holds
 its URDF, SRDF and ``profile.json``; its profile is registered for the process
-(:func:`cbfinc.robots.robot_profile.load_folder_robot`), so the planner defaults, models and
+(:func:`cbfinc.robots.load_folder_robot`), so the planner defaults, models and
 problem sets it names are the ones every part uses. A folder without a valid profile is one
 line, exit 2.
 
@@ -101,7 +101,7 @@ def robot_name(args: argparse.Namespace) -> str:
         InvalidInputError: a bare URDF (set it up first), or an unknown name.
         FileFormatError: a folder without a valid ``profile.json``.
     """
-    from cbfinc.robots import ROBOT_NAMES, is_robot_folder, is_urdf_path
+    from cbfinc.robots import is_robot_folder, is_urdf_path, robot_names
     from cbfinc.robots.robot_profile import load_profile, register_profile
 
     value = args.robot
@@ -110,7 +110,8 @@ def robot_name(args: argparse.Namespace) -> str:
     if is_urdf_path(value):
         raise InvalidInputError(f"--robot: this command takes a robot name or a robot folder, "
                                 f"not a URDF; make a folder with: cbfinc robot setup {value}")
-    if isinstance(value, str) and value.lower() in ROBOT_NAMES:
+    names = robot_names()
+    if isinstance(value, str) and value.lower() in names:
         return value.lower()
-    raise InvalidInputError(f"--robot: must be one of {', '.join(ROBOT_NAMES)} or a robot "
+    raise InvalidInputError(f"--robot: must be one of {', '.join(names)} or a robot "
                             f"folder, got {value!r}")
