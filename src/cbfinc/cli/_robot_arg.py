@@ -111,7 +111,9 @@ def robot_name(args: argparse.Namespace) -> str:
         raise InvalidInputError(f"--robot: this command takes a robot name or a robot folder, "
                                 f"not a URDF; make a folder with: cbfinc robot setup {value}")
     names = robot_names()
-    if isinstance(value, str) and value.lower() in names:
+    if isinstance(value, str) and value in names:
+        return value
+    if isinstance(value, str) and value.lower() in names:  # built-in names: any case
         return value.lower()
     raise InvalidInputError(f"--robot: must be one of {', '.join(names)} or a robot "
                             f"folder, got {value!r}")
