@@ -562,3 +562,168 @@ SCALAR_ARGS: list[tuple[str, Any]] = [
     ("None", None), ('"1"', "1"), ("[]", []), ("[-1]", [-1]), ("{}", {}),
     ("complex", {"$complex": [1, 1]}),
 ]
+
+
+# ---------------------------------------------------------------------------- entry points added
+# (robot setup, --srdf, the MBM importer and bench, demo --controller, SafetyFilter, the batch
+# checks, scene files v2 with round primitives, the mbm-panda robot)
+def _joint(name: str, kind: str, parent: str, child: str, xyz: str, axis: str = "0 0 1") -> str:
+    limit = ('<limit lower="-3.14159" upper="3.14159" velocity="2.0" effort="1"/>'
+             if kind != "fixed" else "")
+    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/>'
+            f'<child link="{child}"/><origin xyz="{xyz}"/><axis xyz="{axis}"/>{limit}</joint>')
+
+
+def _link(name: str, size: str, xyz: str) -> str:
+    return (f'<link name="{name}"><collision><origin xyz="{xyz}"/><geometry><box size="{size}"/>'
+            "</geometry></collision></link>")
+
+
+#: A 3-joint arm (tests/test_robot_setup.py's chain without its post): a URDF seed.
+ARM_URDF = f"""<?xml version="1.0"?>
+<robot name="arm">
+  {_link("base", "0.2 0.2 0.2", "0 0 0.1")}
+  {_link("l1", "0.1 0.1 0.1", "0 0 0.1")}
+  {_link("l2", "0.05 0.05 0.05", "0 0 0.1")}
+  {_link("l3", "0.05 0.05 0.05", "0 0 0.3")}
+  <link name="tip"/>
+  {_joint("j1", "revolute", "base", "l1", "0 0 0.2")}
+  {_joint("j2", "revolute", "l1", "l2", "0 0 0.2", "0 1 0")}
+  {_joint("j3", "revolute", "l2", "l3", "0 0 0.2", "0 1 0")}
+  {_joint("tip_fix", "fixed", "l3", "tip", "0 0 0.35")}
+</robot>
+"""
+#: The arm's start and goal (collision-free, in its limits).
+ARM_START, ARM_GOAL = "0,0,0", "0.5,0.3,-0.3"
+MBM_START = "0,-0.785,0,-2.356,0,1.571,0.785"
+MBM_GOAL = "0.3,-0.5,0,-2.0,0,1.571,0.785"
+
+
+def build_entry_seeds(root: Path, s: dict[str, Path]) -> None:
+    """Add to ``s`` the seeds of the entry points added after the first two campaigns: a
+    scene v2 (a box, a cylinder, a sphere, a capsule), a URDF and the SRDF ``robot setup``
+    writes for it, a small MotionBenchMaker file, its imported folder, the rows ``bench mbm``
+    writes for it, and the shipped panda state barrier (another robot's checkpoint)."""
+    import copy
+
+    from cbfinc.experiments.mbm import shipped_mbm_path
+    from cbfinc.experiments.mbm_bench import MbmSettings, run_mbm
+    from cbfinc.infra.executor import ExecutorSettings
+    from cbfinc.robots.setup import setup_robot
+    from cbfinc.scene import Box, Capsule, Cylinder, Scene, Sphere, save_scene
+
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    save_scene(Scene((Box([-0.4, -0.4, 0.1], [0.05, 0.05, 0.1]),),
+                     shapes=(Cylinder([0.5, 0.4, 0.3], radius=0.05, length=0.3),
+                             Sphere([-0.5, 0.4, 0.3], radius=0.06, velocity=[0.0, 0.0, 0.01]),
+                             Capsule([0.4, -0.5, 0.3], radius=0.04, length=0.2,
+                                     rotation=tilt))), root / "scene2.json")
+    s["scene_v2"] = root / "scene2.json"
+    s["urdf"] = root / "arm.urdf"
+    s["urdf"].write_text(ARM_URDF)
+    setup_robot(s["urdf"], False, out=root / "arm_folder", samples=50, seed=0)
+    s["srdf"] = root / "arm.srdf"  # beside the URDF: also what --srdf left out finds
+    s["srdf"].write_bytes((root / "arm_folder" / "robot.srdf").read_bytes())
+    raw = json.loads(shipped_mbm_path().read_text())
+    small = {k: v for k, v in raw.items() if k != "problems"}
+    small["problems"] = {f: copy.deepcopy(raw["problems"][f][:1]) for f in ("box", "table_pick")}
+    s["mbm"] = root / "mbm.json"
+    s["mbm"].write_text(json.dumps(small))
+    from cbfinc.cli import main
+
+    assert main(["problems", "import", "mbm", str(s["mbm"]), "--out", str(root / "mbm_set")]) == 0
+    s["mbm_index"] = root / "mbm_set" / "problems.json"
+    scenes = sorted((root / "mbm_set" / "scenes").iterdir())
+    s["mbm_scene"] = scenes[0]
+    run_mbm(MbmSettings(methods=("rrtc-line",), time_limit=1.0, per_family=1,
+                        families=("box",), postprocess=False), root / "mbm_bench",
+            source=root / "mbm_set", progress=False, executor=ExecutorSettings(workers=1))
+    s["mbm_rows"] = root / "mbm_bench" / "rows.jsonl"
+    s["panda_scbf"] = REPO / "src" / "cbfinc" / "models" / "panda_scbf.pt"
+
+
+def xml_variants(text: str, rng: random.Random, links: tuple[str, ...], *,
+                 links_known: bool = True) -> list[Variant]:
+    """Variants of an SRDF: malformed XML, entity bombs, another root, pairs of links that do
+    not exist, attributes missing; ``links``: the robot's links; ``links_known``: the reader
+    knows them (else a pair of unknown links may be accepted)."""
+    head, _, body = text.partition("<robot")
+    bomb = ('<?xml version="1.0"?><!DOCTYPE r [<!ENTITY a "aaaaaaaaaa">'
+            + "".join(f'<!ENTITY {c} "{("&" + p + ";") * 10}">'
+                      for p, c in zip("abcdefgh", "bcdefghi", strict=True))
+            + ']><robot name="arm">&i;</robot>')
+    pair = '<disable_collisions link1="{}" link2="{}" reason="Never"/>'
+    close = text.rindex("</robot>")
+
+    def with_pair(a: str, b: str) -> str:
+        return text[:close] + pair.format(a, b) + text[close:]
+
+    out = [Variant("not XML", "this is not XML"), Variant("a tag left open", text[:close]),
+           Variant("an entity bomb (10**9 letters)", bomb),
+           Variant("an external entity", '<?xml version="1.0"?><!DOCTYPE r [<!ENTITY x SYSTEM '
+                   '"file:///etc/passwd">]><robot name="arm">&x;</robot>'),
+           Variant("root <srdf> instead of <robot>", head + "<srdf" + body.replace(
+               "</robot>", "</srdf>")),
+           Variant("a pair of a link that does not exist", with_pair(links[0], "nolink"),
+                   must_refuse=links_known),
+           Variant("a pair of two links that do not exist", with_pair("ghost1", "ghost2"),
+                   must_refuse=links_known),
+           Variant("a link paired with itself", with_pair(links[0], links[0])),
+           Variant("a pair without link2", text[:close] + f'<disable_collisions link1='
+                   f'"{links[0]}" reason="Never"/>' + text[close:]),
+           Variant("a pair with empty names", with_pair("", "")),
+           Variant("no pairs at all", '<?xml version="1.0"?><robot name="arm"/>',
+                   must_refuse=False),
+           Variant("another robot's name", text.replace('name="arm"', 'name="other"', 1),
+                   must_refuse=False),
+           Variant("a group element kept", text[:close] + '<group name="g"><chain base_link='
+                   f'"{links[0]}" tip_link="{links[-1]}"/></group>' + text[close:],
+                   must_refuse=False)]
+    rng.shuffle(out)
+    return out
+
+
+def urdf_variants(text: str, rng: random.Random) -> list[Variant]:
+    """Variants of a URDF: malformed XML, no links, a joint of a missing link, NaN and huge
+    limits and origins, a cycle, two roots, an unknown joint type, a mesh outside."""
+    def sub(old: str, new: str) -> str:
+        assert old in text, old
+        return text.replace(old, new, 1)
+
+    lim = 'lower="-3.14159" upper="3.14159"'
+    out = [Variant("not XML", "<robot"), Variant("root <srdf>", sub("<robot", "<srdf")
+                                                 .replace("</robot>", "</srdf>")),
+           Variant("no links", '<?xml version="1.0"?><robot name="arm"/>'),
+           Variant("a joint whose child does not exist", sub('child link="l3"',
+                                                             'child link="ghost"')),
+           Variant("a joint whose parent does not exist", sub('parent link="l2"',
+                                                              'parent link="ghost"')),
+           Variant("a cycle", sub('parent link="base"', 'parent link="l3"')),
+           Variant("a link twice", sub("<link name=\"tip\"/>", '<link name="tip"/><link name='
+                                       '"tip"/>')),
+           Variant("lower limit NaN", sub(lim, 'lower="nan" upper="3.14159"')),
+           Variant("upper limit inf", sub(lim, 'lower="-3.14159" upper="inf"')),
+           Variant("lower above upper", sub(lim, 'lower="1" upper="-1"')),
+           Variant("velocity limit 0", sub('velocity="2.0"', 'velocity="0"')),
+           Variant("velocity limit NaN", sub('velocity="2.0"', 'velocity="nan"')),
+           Variant("velocity limit negative", sub('velocity="2.0"', 'velocity="-2"')),
+           Variant("an origin of NaN", sub('origin xyz="0 0 0.2"', 'origin xyz="nan 0 0.2"')),
+           Variant("an origin of 1e300", sub('origin xyz="0 0 0.2"',
+                                             'origin xyz="1e300 0 0.2"')),
+           Variant("an axis of zeros", sub('axis xyz="0 0 1"', 'axis xyz="0 0 0"')),
+           Variant("a box of negative size", sub('size="0.1 0.1 0.1"', 'size="-0.1 0.1 0.1"')),
+           Variant("a box of NaN size", sub('size="0.1 0.1 0.1"', 'size="nan 0.1 0.1"')),
+           Variant("an unknown joint type", sub('type="revolute"', 'type="teleport"')),
+           Variant("a mesh that does not exist", sub('<box size="0.1 0.1 0.1"/>',
+                                                     '<mesh filename="missing.stl"/>'),
+                   must_refuse=False),
+           Variant("a mesh outside the folder", sub('<box size="0.1 0.1 0.1"/>',
+                                                    '<mesh filename="/etc/passwd"/>')),
+           Variant("no collision geometry anywhere", re.sub(r"<collision>.*?</collision>", "",
+                                                            text), must_refuse=False),
+           Variant("an entity bomb", '<?xml version="1.0"?><!DOCTYPE r [<!ENTITY a "aaaaaaaaa'
+                   'a">' + "".join(f'<!ENTITY {c} "{("&" + p + ";") * 10}">'
+                                   for p, c in zip("abcdefgh", "bcdefghi", strict=True))
+                   + ']><robot name="arm">&i;</robot>')]
+    rng.shuffle(out)
+    return out

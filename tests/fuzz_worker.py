@@ -70,6 +70,7 @@ def _readers() -> dict[str, Any]:
         "read_rows": read_rows,
         "read_checkpoint": lambda path: read_checkpoint(Path(path)),
         "collect_manifest": collect_with_manifest,
+        **_entry_readers(magician),
         # for the harness's own test: a case that hangs, and one that kills the worker
         "_sleep": time.sleep,
         "_exit": os._exit,
@@ -93,7 +94,108 @@ def _decode(value: Any) -> Any:
     return value
 
 
+def _entry_readers(magician: Any) -> dict[str, Any]:
+    """The readers of the entry points added after the first campaigns (robot setup's SRDF and
+    URDF, the MBM importer's file and folder, bench mbm's rows, SafetyFilter's checkpoint)."""
+    from cbfinc.experiments.mbm import read_mbm
+    from cbfinc.experiments.mbm_bench import MBM_ROWS
+    from cbfinc.experiments.scene_problems import load_scene_problems
+    from cbfinc.methods.safety_filter import SafetyFilter
+    from cbfinc.robots import Robot
+    from cbfinc.robots.collision_matrix import read_srdf
+    from cbfinc.scene import load_scene
+
+    return {
+        "load_scene (v2)": load_scene,
+        "read_srdf": lambda p: read_srdf(Path(p)),
+        # the planners' reader of --srdf: the URDF (first argument) with the SRDF
+        "Robot.from_urdf (srdf)": lambda urdf, srdf: Robot.from_urdf(urdf, srdf),
+        "Robot.from_urdf": lambda p: Robot.from_urdf(p),
+        "read_mbm": read_mbm,
+        "load_scene_problems": load_scene_problems,
+        "MBM_ROWS.read": lambda p: MBM_ROWS.read(Path(p)),
+        "SafetyFilter (resealed)": lambda p: SafetyFilter(magician, p),
+    }
+
+
 _LIBRARY: dict[str, Any] = {}
+
+
+def _entry_library(name: str, a: dict[str, Any]) -> Any:
+    """The library calls of the entry points added after the first campaigns: the safety
+    filter, the batch checks, the round primitives and the mbm-panda robot. A string value
+    ``"$NAME"`` stands for an object built here (another robot's world, a cloud in a sensor
+    frame...)."""
+    import numpy as np
+
+    import cbfinc
+    from cbfinc.geometry import CollisionWorld
+    from cbfinc.methods.filter_types import CloudObservation
+    from cbfinc.robots import load_robot
+    from cbfinc.scene import Box, Capsule, Cylinder, Scene, Sphere
+
+    lib = _LIBRARY
+    if "sf" not in lib:
+        robot, p = lib["robot"], lib["problem"]
+        lib["sf"] = cbfinc.SafetyFilter(robot, "state")
+        lib["sf_cloud"] = cbfinc.SafetyFilter(robot, "pointcloud")
+        lib["cloud"] = lib["sf_cloud"].sensor(p.scene).observe(p.start)
+        mbm = load_robot("mbm-panda")
+        lib["mbm_world"] = CollisionWorld(mbm, Scene(
+            (Box([0.6, 0.0, 0.3], [0.05, 0.05, 0.05]),),
+            shapes=(Cylinder([0.0, 0.6, 0.3], radius=0.05, length=0.3),), floor=False))
+        panda = load_robot("panda")
+        lib["panda_world"] = CollisionWorld(panda, p.scene)
+    cloud = lib["cloud"]
+    tokens = {
+        "$panda_world": lib["panda_world"], "$world": lib["world"], "$scene": lib["problem"].scene,
+        "$cloud": cloud, "$mbm_world": lib["mbm_world"],
+        "$cloud_in_lidar_frame": CloudObservation(cloud.points, cloud.normals, cloud.valid,
+                                                  cloud.velocities, "lidar", cloud.floor),
+        "$box_list": [Box([0.3, 0.0, 0.2], [0.05, 0.05, 0.05])],
+    }
+    a = {k: tokens.get(v, v) if isinstance(v, str) else v for k, v in a.items()}
+    robot, p, world = lib["robot"], lib["problem"], lib["world"]
+    if name in ("SafetyFilter.filter", "SafetyFilter.filter (pointcloud)"):
+        sf = lib["sf"] if name == "SafetyFilter.filter" else lib["sf_cloud"]
+        default_obs = p.scene if name == "SafetyFilter.filter" else cloud
+        return sf.filter(a.get("q", p.start), a.get("u_nominal", np.zeros(4)),
+                         a.get("observation", default_obs), a.get("t", 0.0))
+    if name == "SafetyFilter":
+        return cbfinc.SafetyFilter(a.get("robot", robot), a.get("barrier", "state"),
+                                   a.get("settings"))
+    if name == "SafetyFilterSettings":
+        return cbfinc.SafetyFilterSettings(**a)
+    if name == "SafetyFilter.sensor":
+        return lib["sf_cloud"].sensor(a.get("scene_or_world", p.scene),
+                                      a.get("observation", "full"))
+    if name == "CloudObservation":
+        return CloudObservation(a.get("points", cloud.points), a.get("normals", cloud.normals),
+                                a.get("valid"), a.get("velocities"), a.get("frame", "world"),
+                                a.get("floor", True))
+    if name == "world.check_states":
+        return world.check_states(a.get("Q", np.zeros((2, 4)) + p.start), a.get("t"),
+                                  **{k: a[k] for k in ("margin", "self_collision", "scene")
+                                     if k in a})
+    if name == "world.min_distance_batch":
+        return world.min_distance_batch(a.get("Q", np.zeros((2, 4)) + p.start), a.get("t"))
+    if name in ("world.distance (t)", "world.clearance (t)"):
+        return getattr(world, name.split(".")[1].split()[0])(p.start, a["t"])
+    if name in ("mbm world.distance", "mbm world.in_collision", "mbm world.check_states"):
+        return getattr(lib["mbm_world"], name.split(".")[1])(a["q"])
+    kinds = {"Cylinder": Cylinder, "Sphere": Sphere, "Capsule": Capsule}
+    if name in kinds:
+        dims = {"radius": 0.05, **({"length": 0.2} if name != "Sphere" else {})}
+        kw = {"center": [0.3, 0.0, 0.2], **dims, **a}
+        return kinds[name](**kw)
+    if name == "Scene (shapes)":
+        return Scene((), shapes=a["shapes"])
+    raise KeyError(name)
+
+
+_ENTRY_CALLS = ("SafetyFilter", "CloudObservation", "world.check_states",
+                "world.min_distance_batch", "world.distance (t)", "world.clearance (t)",
+                "mbm world.", "Cylinder", "Sphere", "Capsule", "Scene (shapes)")
 
 
 def _library(name: str, args: dict[str, Any]) -> Any:
@@ -113,6 +215,8 @@ def _library(name: str, args: dict[str, Any]) -> Any:
                         traj=Trajectory(np.array([0.0, 1.0]), np.stack([p.start, p.goal])))
     robot, p, world, traj = (_LIBRARY[k] for k in ("robot", "problem", "world", "traj"))
     a = {k: _decode(v) for k, v in args.items()}
+    if name.startswith(_ENTRY_CALLS):
+        return _entry_library(name, a)
     if name in ("world.clearance", "world.distance", "world.in_collision"):
         return getattr(world, name.split(".")[1])(a["q"])
     if name == "CollisionWorld":
@@ -151,6 +255,7 @@ def run_case(case: dict[str, Any], readers: dict[str, Any]) -> dict[str, Any]:
     from cbfinc.errors import CbfincError
 
     out: dict[str, Any] = {"id": case["id"]}
+    home = os.getcwd()
     with tempfile.TemporaryFile() as cap_out, tempfile.TemporaryFile() as cap_err:
         sys.stdout.flush()
         sys.stderr.flush()
@@ -177,6 +282,9 @@ def run_case(case: dict[str, Any], readers: dict[str, Any]) -> dict[str, Any]:
             out.update(status="exception", type=type(exc).__name__, message=_first_line(exc),
                        where=_where(exc))
         finally:
+            # back to the worker's own folder: the case folder (a command's cwd) is deleted
+            # after the case, and code that asks os.getcwd() later (numba's cache) would fail
+            os.chdir(home)
             sys.stdout.flush()
             sys.stderr.flush()
             os.dup2(saved[0], 1)

@@ -328,6 +328,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from cbfinc.view.plan_report import prepare_out_dir
 
     _check_seed(args.seed)
+    if args.controller:  # it shows its own problem with the shipped barrier: nothing to ignore
+        for given, option in ((args.problem is not None, "--problem"),
+                              (args.srdf is not None, "--srdf")):
+            if given:
+                raise InvalidInputError(f"{option}: demo --controller shows its own problem "
+                                        "of a built-in robot; leave it out")
+    if args.problem is None:
+        args.problem = "hard:0"
     args.scene = args.start = args.goal = None
     out = Path(args.out_dir or ("out/demo-controller" if args.controller else "out/demo"))
     prepare_out_dir(out)
@@ -450,4 +458,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     de.add_argument("--controller", action="store_true",
                     help="instead: the safety filter alone (no planner) keeping the LQR off "
                          "moving boxes, with replay.html (default out: out/demo-controller)")
-    de.set_defaults(func=_cmd_demo, problem="hard:0", out_dir=None)
+    # problem None: hard:0, or (--controller) the demo's own; _cmd_demo tells given from default
+    de.set_defaults(func=_cmd_demo, problem=None, out_dir=None)

@@ -33,7 +33,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from cbfinc._checks import as_real_array
+from cbfinc._checks import as_real_array, real
 from cbfinc.compiled import bound_kernels as _kernels
 from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.clearance import FLOOR, Clearance, ClearanceBatch
@@ -96,6 +96,10 @@ class CollisionWorld(WorldSetup, WorldDistances, WorldChecks):
         """Place moving boxes at their position at time ``t`` [s] (no-op for a static scene)."""
         if t == self._t:
             return
+        if type(t) is not float or not math.isfinite(t):
+            # a time the kinematics cannot take (nan, a list...): one clear line, here where
+            # every query that names a new time passes
+            t = real(t, "t", " [s]")
         self._t = t
         if not self._moving:
             return

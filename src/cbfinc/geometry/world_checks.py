@@ -11,9 +11,11 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from cbfinc._checks import real
 from cbfinc.compiled import batch_kernels as _batch_kernels
 from cbfinc.compiled import state_kernels as _state_kernels
 from cbfinc.compiled.piece_kernels import examined_states
+from cbfinc.errors import InvalidInputError
 from cbfinc.geometry.clearance import ClearanceBatch
 from cbfinc.geometry.world_state import WorldState
 
@@ -189,7 +191,10 @@ class WorldChecks(WorldState):
         compiled kernels, :meth:`in_collision` per state.
         """
         Q = self._checked_batch(Q)
-        margin = float(margin)
+        margin = real(margin, "margin", " [m]")
+        for flag, name in ((self_collision, "self_collision"), (scene, "scene")):
+            if not isinstance(flag, bool | np.bool_):  # bool("no") is True
+                raise InvalidInputError(f"{name}: must be true or false, got {flag!r}")
         scene = bool(scene) and self._n_cols > 0
         self_collision = bool(self_collision) and len(self._self_pid) > 0
         if t is not None and t != self._t:

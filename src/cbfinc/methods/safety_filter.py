@@ -46,6 +46,7 @@ import numpy as np
 
 from cbfinc import _checks
 from cbfinc.errors import InvalidInputError
+from cbfinc.geometry.world import _MAX_Q_NORM
 from cbfinc.methods.filter_types import (  # re-exported: the public names of the filter
     WORLD_FRAME,
     CloudObservation,
@@ -234,6 +235,10 @@ class SafetyFilter:
         elif not isinstance(world, CollisionWorld):
             raise InvalidInputError(f"scene_or_world: must be a Scene or a CollisionWorld, got "
                                     f"{type(world).__name__}")
+        elif world.robot is not self.robot and world.robot.name != self.robot.name:
+            raise InvalidInputError(f"scene_or_world: a CollisionWorld of robot "
+                                    f"'{world.robot.name}', the filter's robot is "
+                                    f"'{self.robot.name}'")
         if self.kind == "state":
             return _WorldSensor(world)
         _checks.choice(observation, "observation", SENSORS)
@@ -314,8 +319,12 @@ class SafetyFilter:
         t0 = time.perf_counter()
         n = self.n
         q_arr = self.robot.check_configuration(q)
+        if not math.hypot(*q_arr.tolist()) <= _MAX_Q_NORM:  # as the world's queries
+            raise InvalidInputError(f"q: must be joint values [rad] of norm at most "
+                                    f"{_MAX_Q_NORM:g}, got {q_arr.tolist()}")
+        # a sum of Python floats: inf or nan where an entry is, and no numpy overflow warning
         if not (type(u_nominal) is np.ndarray and u_nominal.dtype == np.float64
-                and u_nominal.shape == (n,) and math.isfinite(float(u_nominal @ u_nominal))):
+                and u_nominal.shape == (n,) and math.isfinite(sum(u_nominal.tolist()))):
             u_nominal = _checks.vector(u_nominal, "u_nominal", n)
         t_s = _checks.real(t, "t", " [s]")
         obs = (self._state_observation(observation, q_arr, t_s) if self.kind == "state"
@@ -332,7 +341,7 @@ class SafetyFilter:
                 out = self._looked_ahead(q_arr, out, obs, t_s)
         diff = out.u - u_nominal
         return out.u, FilterRecord(out.h, out.lie_f, out.active, out.slack,
-                                   float(math.sqrt(diff @ diff)), out.status,
+                                   math.hypot(*diff.tolist()), out.status,  # no overflow
                                    u_nominal, time.perf_counter() - t0)
 
     def _looked_ahead(self, q: np.ndarray, out: Any, obs: Any, t: float) -> Any:

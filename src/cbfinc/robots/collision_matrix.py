@@ -21,8 +21,8 @@ from pathlib import Path
 import coal
 import numpy as np
 
-from cbfinc.errors import RobotModelError
 from cbfinc.files import read_text
+from cbfinc.robots.collision_pairs import parse_srdf
 from cbfinc.robots.robot import Robot
 from cbfinc.robots.urdf_tree import UrdfTree, adjacent_pairs
 
@@ -205,19 +205,7 @@ def find_srdf(urdf: Path) -> Path | None:
 
 def read_srdf(path: Path) -> tuple[ET.Element, dict[tuple[str, str], str]]:
     """The SRDF's root element and its disabled pairs (key sorted) -> reason ("" if none)."""
-    text = read_text(path, "SRDF")
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise RobotModelError(f"SRDF {path}: not valid XML ({exc})") from None
-    if root.tag != "robot":
-        raise RobotModelError(f"SRDF {path}: its root element is <{root.tag}>, not <robot>")
-    pairs = {}
-    for el in root.iter("disable_collisions"):
-        a, b = el.get("link1"), el.get("link2")
-        if a and b and a != b:
-            pairs[_key(a, b)] = el.get("reason") or ""
-    return root, pairs
+    return parse_srdf(read_text(path, "SRDF"), f"SRDF {path}")
 
 
 def srdf_text(name: str, matrix: CollisionMatrix, given: ET.Element | None) -> str:

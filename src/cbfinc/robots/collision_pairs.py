@@ -8,7 +8,7 @@ the bodies on them are never checked against the floor (:func:`_level_joints`).
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Protocol
 
 import numpy as np
@@ -27,18 +27,44 @@ class _Body(Protocol):
     def link(self) -> str: ...
 
 
-def _srdf_disabled_pairs(srdf_text: str) -> set[frozenset[str]]:
-    """Link-name pairs listed as ``<disable_collisions>`` in an SRDF document."""
+def parse_srdf(srdf_text: str, where: str = "SRDF") -> tuple[ET.Element,
+                                                              dict[tuple[str, str], str]]:
+    """The SRDF document's root element and its ``<disable_collisions>`` pairs (names sorted)
+    -> reason ("" if none): the one SRDF reader of the planners and of ``robot setup``.
+
+    Raises:
+        RobotModelError: not XML, a root other than ``<robot>``, or a pair without two
+            different link names (``where`` names the file in the message).
+    """
     try:
         root = ET.fromstring(srdf_text)
     except ET.ParseError as exc:
-        raise RobotModelError(f"SRDF is not valid XML: {exc}") from None
-    pairs = set()
-    for el in root.iter("disable_collisions"):
+        raise RobotModelError(f"{where}: not valid XML ({exc})") from None
+    if root.tag != "robot":
+        raise RobotModelError(f"{where}: its root element is <{root.tag}>, not <robot>")
+    pairs = {}
+    for i, el in enumerate(root.iter("disable_collisions")):
         a, b = el.get("link1"), el.get("link2")
-        if a and b:
-            pairs.add(frozenset((a, b)))
-    return pairs
+        if not a or not b or a == b:
+            raise RobotModelError(f"{where}: <disable_collisions> #{i + 1} must name two "
+                                  f"different links (link1, link2), got {a!r} and {b!r}")
+        pairs[(a, b) if a <= b else (b, a)] = el.get("reason") or ""
+    return root, pairs
+
+
+def check_srdf_links(pairs: Iterable[Iterable[str]], links: Iterable[str], where: str) -> None:
+    """Refuse SRDF pairs that name a link the robot does not have (a typo would silently
+    leave a pair checked, or the SRDF is another robot's)."""
+    known = set(links)
+    unknown = sorted({name for pair in pairs for name in pair} - known)
+    if unknown:
+        raise RobotModelError(f"{where}: <disable_collisions> names links the robot does not "
+                              f"have: {', '.join(unknown[:5])}")
+
+
+def _srdf_disabled_pairs(srdf_text: str, where: str = "SRDF") -> set[frozenset[str]]:
+    """Link-name pairs listed as ``<disable_collisions>`` in an SRDF document."""
+    return {frozenset(pair) for pair in parse_srdf(srdf_text, where)[1]}
 
 
 def _level_joints(model: pin.Model) -> set[int]:

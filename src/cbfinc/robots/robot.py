@@ -24,7 +24,14 @@ import pinocchio as pin
 
 from cbfinc._checks import as_real_array
 from cbfinc.errors import InvalidInputError, RobotModelError
-from cbfinc.robots.collision_pairs import _level_joints, _self_pairs, _srdf_disabled_pairs
+from cbfinc.files import read_text
+from cbfinc.robots.collision_pairs import (
+    _level_joints,
+    _self_pairs,
+    _srdf_disabled_pairs,
+    check_srdf_links,
+)
+from cbfinc.robots.urdf_checks import check_urdf_axes, check_urdf_model, quiet_build
 
 
 @dataclass(frozen=True)
@@ -290,13 +297,14 @@ class Robot:
         urdf_path = Path(urdf)
         if not urdf_path.is_file():
             raise RobotModelError(f"URDF file not found: {urdf_path}")
+        # read here first: size-capped, UTF-8 (pinocchio would read a 5 GiB file to its end)
+        urdf_xml = read_text(urdf_path, "URDF")
         dirs = [str(p) for p in package_dirs] + _package_share_dirs() + [str(urdf_path.parent)]
-        try:
-            model, cmodel = pin.buildModelsFromUrdf(
-                str(urdf_path), package_dirs=dirs, geometry_types=[pin.COLLISION]
-            )  # visual meshes (the Panda's: 10 MB of COLLADA, 0.5 s) only where drawn
-        except Exception as exc:  # pinocchio raises plain RuntimeError/ValueError
-            raise RobotModelError(f"could not load URDF {urdf_path}: {exc}") from None
+        model, cmodel = quiet_build(lambda: pin.buildModelsFromUrdf(
+            str(urdf_path), package_dirs=dirs, geometry_types=[pin.COLLISION]
+        ), str(urdf_path))  # visual meshes (the Panda's: 10 MB of COLLADA, 0.5 s) only where drawn
+        check_urdf_model(model, cmodel, str(urdf_path))
+        check_urdf_axes(urdf_xml, str(urdf_path))
         locked = dict(locked_joints or {})
         if locked:
             q_ref = pin.neutral(model)
@@ -313,7 +321,9 @@ class Robot:
             srdf_path = Path(srdf)
             if not srdf_path.is_file():
                 raise RobotModelError(f"SRDF file not found: {srdf_path}")
-            disabled = _srdf_disabled_pairs(srdf_path.read_text())
+            where = f"SRDF {srdf_path}"
+            disabled = _srdf_disabled_pairs(read_text(srdf_path, "SRDF"), where)
+            check_srdf_links(disabled, (f.name for f in model.frames), where)
         if u_max is None:
             u_max_arr = np.array(model.velocityLimit, dtype=float)
         else:
@@ -328,7 +338,7 @@ class Robot:
             a_max=None if a_max is None else np.asarray(a_max, dtype=float),
         )
         # for drawing: the visual geometry is loaded from these only where it is drawn
-        robot.urdf_xml = urdf_path.read_text()
+        robot.urdf_xml = urdf_xml
         robot.package_dirs = tuple(dirs)
         return robot
 

@@ -56,6 +56,7 @@ from cbfinc.robots.collision_matrix import (
     read_srdf,
     srdf_text,
 )
+from cbfinc.robots.collision_pairs import check_srdf_links
 from cbfinc.robots.profile import (
     PLANNER_DEFAULTS,
     PROFILE_FORMAT,
@@ -201,6 +202,7 @@ def setup_robot(urdf: str | os.PathLike, srdf: str | os.PathLike | bool | None =
     tree = parse_urdf_tree(urdf_text, str(urdf_path))
     srdf_path = _srdf_input(srdf, urdf_path)
     given, srdf_pairs = read_srdf(srdf_path) if srdf_path is not None else (None, {})
+    check_srdf_links(srdf_pairs, tree.links, f"SRDF {srdf_path}")
     tool_named, mounts_named = tool is not None, mounts is not None
     tool, mount_links = _tool_and_mounts(tree, tool, mounts)
     out_dir = _out_dir(out, tree, urdf_path)

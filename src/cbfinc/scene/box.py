@@ -94,6 +94,8 @@ def _known_quat(value: Any) -> FloatArray | None:
 
 def _as_float_array(value: Any, name: str, shape: tuple[int, ...]) -> FloatArray:
     """Copy ``value`` to a finite float64 array of exactly ``shape``; raise naming ``name``."""
+    if np.iscomplexobj(value):  # numpy would drop the imaginary part with a warning
+        raise InvalidInputError(f"{name}: must be an array of real numbers, got complex values")
     try:
         a = np.array(value, dtype=np.float64, copy=True)
     except (TypeError, ValueError) as e:

@@ -9,9 +9,8 @@ z in [-L/2, L/2] (a capsule's hemispherical caps add ``radius`` beyond each end)
 Every primitive answers the same questions, so that the geometry, the observations and the
 viewer treat all kinds alike (no test of the kind outside this module):
 
-* :meth:`~Primitive.local_half_extents`: the half extents of its bounding box in its own frame
-  (the exact geometry uses it only to *cull*: a distance to the box is a lower bound on the
-  distance to the solid);
+* :meth:`~Primitive.local_half_extents`: the half extents of its bounding box in its frame (the
+  exact geometry uses it only to *cull*: a distance to the box bounds the solid's from below);
 * :meth:`~Primitive.local_support`: the support point along each of N directions;
 * :meth:`~Primitive.local_signed_distance` and :meth:`~Primitive.local_normal`;
 * :meth:`~Primitive.ray_interval`: the exact interval of a ray inside the solid;
@@ -32,6 +31,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
+from cbfinc._checks import is_real_number
 from cbfinc.errors import InvalidInputError
 from cbfinc.scene._round import (
     _disc_interval,
@@ -64,7 +64,7 @@ _INF = math.inf
 
 def _dimension(value: Any, name: str, limit: float) -> float:
     """A dimension [m] in (0, limit], else one clear line naming it."""
-    if isinstance(value, bool):
+    if not is_real_number(value):  # not a bool, a string or a complex (float() takes some)
         raise InvalidInputError(f"{name}: must be a number [m], got {value!r}")
     try:
         x = float(value)
