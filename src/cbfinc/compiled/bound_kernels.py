@@ -154,6 +154,47 @@ def hit_candidates_numpy(P, body_f, body_joint, box_f, scene_pid, margin, self_a
     return n, n_all
 
 
+
+def hit_flags_numpy(Ps: np.ndarray, body_f: np.ndarray, body_joint: np.ndarray,
+                    box_f: np.ndarray, scene_pid: np.ndarray, margin: float,
+                    self_ab: np.ndarray, self_rsum: np.ndarray, self_pid: np.ndarray,
+                    do_self: bool) -> np.ndarray:
+    """(M,) True where :func:`hit_candidates_numpy` of the joint poses ``Ps[i]`` ((M, J, 12),
+    all at one scene time) would list a pair (``n_all > 0``): the states whose collision test
+    must ask coal; False means no bound is small enough, the test's verdict is "free".
+
+    The same floating-point operations as :func:`hit_candidates_numpy`, element by element,
+    on one more leading axis, so every bound, and hence every flag, is bit-identical to the
+    per-state function's; one pass of ~20 NumPy calls for all M states instead of M passes
+    (each call's fixed cost is what a single state's test spends its time on).
+    """
+    Pj = Ps[:, body_joint]  # (M, B, 12)
+    C = (Pj[..., 0:3] * body_f[:, 0:1] + Pj[..., 3:6] * body_f[:, 1:2]
+         + Pj[..., 6:9] * body_f[:, 2:3] + Pj[..., 9:12])  # (M, B, 3)
+    M, B = C.shape[0], C.shape[1]
+    hit = np.zeros(M, dtype=bool)
+    if len(scene_pid):
+        n_cols, K = len(scene_pid) // B, len(box_f)
+        r = body_f[:, 3:4]
+        if K:
+            c = C[:, :, None, :]
+            e = np.abs(c[..., 0:1] * box_f[:, 0:3] + c[..., 1:2] * box_f[:, 3:6]
+                       + c[..., 2:3] * box_f[:, 6:9] - box_f[:, 9:12])
+            e -= box_f[:, 12:15]
+            p = np.maximum(e, 0.0)
+            p *= p
+            out = np.sqrt(p[..., 0] + p[..., 1] + p[..., 2])
+            inside = np.minimum(np.maximum(np.maximum(e[..., 0], e[..., 1]), e[..., 2]), 0.0)
+            hit |= ((out + inside) - r < margin).any(axis=(1, 2))
+        if n_cols > K:
+            z = C[..., 2:3] + body_f[:, 4:5]
+            hit |= (z - r < margin).any(axis=(1, 2))
+    if do_self and len(self_pid):
+        d = C[:, self_ab[:, 0]] - C[:, self_ab[:, 1]]
+        dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
+        hit |= (dist - self_rsum < 0.0).any(axis=1)
+    return hit
+
 NUMPY = SimpleNamespace(
     scene_candidates=scene_candidates_numpy,
     self_candidates=self_candidates_numpy,

@@ -277,25 +277,59 @@ class MotionValidator:
         return len(states) - 1 if i == M else int(step_of[i]) - 1
 
 
+#: States per pass of :func:`dense_recheck`'s bounds (a few MB of temporaries at most).
+_DENSE_CHUNK = 1024
+
+
 def dense_recheck(world: CollisionWorld, states: np.ndarray, times: np.ndarray | None = None,
                   step: float = 0.005) -> bool:
     """Independent re-check of a path: every state and interpolated states ≤ ``step`` rad apart
     must be free (exact coal collision test, scene and self). Used to audit planner output:
     deliberately state by state through :meth:`CollisionWorld.in_collision`, so that the audit
-    does not share the many-state kernel of the validators it audits."""
+    does not share the many-state kernel of the validators it audits.
+
+    In a static scene the sphere bounds of all the interpolated states are evaluated first in
+    one NumPy pass (:meth:`CollisionWorld.bounds_undecided`, bit-identical to those of
+    :meth:`~CollisionWorld.in_collision`), and only the states they leave undecided are
+    tested, one by one: the same verdict, without the per-state NumPy calls that are most of
+    a state's test where no pair is near (~0.03 s before ``cbfinc plan``'s answer).
+    """
     states = np.asarray(states, dtype=float)
     times = np.zeros(len(states)) if times is None else np.asarray(times, dtype=float)
     if world.in_collision(states[0], float(times[0])):
         return False
+    if not world.scene.is_static:  # the boxes move: each state at its own time
+        for k in range(1, len(states)):
+            dq = states[k] - states[k - 1]
+            n = max(1, math.ceil(float(np.linalg.norm(dq)) / step))
+            for j in range(1, n + 1):
+                s = j / n
+                t = float(times[k - 1] + s * (times[k] - times[k - 1]))
+                if world.in_collision(states[k - 1] + s * dq, t):
+                    return False
+        return True
+    Q, T = _dense_states(states, times, step)
+    for a in range(0, len(Q), _DENSE_CHUNK):
+        part = Q[a:a + _DENSE_CHUNK]
+        for i in np.flatnonzero(world.bounds_undecided(part)).tolist():
+            if world.in_collision(part[i], float(T[a + i])):
+                return False
+    return True
+
+
+def _dense_states(states: np.ndarray, times: np.ndarray, step: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The (M, n) interpolated states of :func:`dense_recheck` after ``states[0]``, in order,
+    and their (M,) times: per segment k, ``states[k-1] + (j/n)·dq`` for j = 1..n, the same
+    floating-point operations as the state-by-state loop."""
+    qs, ts = [states[:0]], [times[:0]]
     for k in range(1, len(states)):
         dq = states[k] - states[k - 1]
         n = max(1, math.ceil(float(np.linalg.norm(dq)) / step))
-        for j in range(1, n + 1):
-            s = j / n
-            t = float(times[k - 1] + s * (times[k] - times[k - 1]))
-            if world.in_collision(states[k - 1] + s * dq, t):
-                return False
-    return True
+        s = np.arange(1, n + 1) / n
+        qs.append(states[k - 1] + s[:, None] * dq)
+        ts.append(times[k - 1] + s * (times[k] - times[k - 1]))
+    return np.concatenate(qs), np.concatenate(ts)
 
 
 def validator_for(robot, world_or_validator: CollisionWorld | MotionValidator) -> MotionValidator:

@@ -13,6 +13,7 @@ import pinocchio as pin
 
 from cbfinc.compiled import batch_kernels as _batch_kernels
 from cbfinc.compiled import state_kernels as _state_kernels
+from cbfinc.compiled.bound_kernels import hit_flags_numpy
 from cbfinc.compiled.piece_kernels import examined_states
 from cbfinc.geometry.clearance import ClearanceBatch
 from cbfinc.geometry.world_state import WorldState
@@ -68,6 +69,24 @@ class WorldChecks(WorldState):
         P = self._place(q, t, False, geometry=False)
         return self._any_hit(P, float(margin), bool(scene) and self._n_cols > 0,
                              bool(self_collision))
+
+    def bounds_undecided(self, Q: np.ndarray) -> np.ndarray:
+        """(N,) False where the sphere bounds alone prove :meth:`in_collision` (margin 0,
+        scene and self) of the (N, n) configurations ``Q`` at the current scene time "free":
+        no pair's bound is small enough for the test to ask coal; True where it would ask.
+
+        The bounds are :meth:`in_collision`'s, bit for bit
+        (:func:`cbfinc.compiled.bound_kernels.hit_flags_numpy`: NumPy, all states in one pass
+        after pinocchio's kinematics of each), so a state flagged False is one whose
+        :meth:`in_collision` is False without a coal call.
+        """
+        Q = self._checked_batch(Q)
+        Ps = np.empty((len(Q), self._model.njoints, 12))  # (N, J, 12) joint poses
+        for i, q in enumerate(Q):
+            Ps[i] = self._place(q, None, False, geometry=False)
+        return hit_flags_numpy(Ps, self._body_f, self._body_joint, self._box_f,
+                               self._scene_pid if self._n_cols > 0 else self._no_pid, 0.0,
+                               self._self_ab, self._self_rsum, self._self_pid, True)
 
     def first_collision(self, states: np.ndarray, times: np.ndarray, *, margin: float = 0.0,
                         sweep: np.ndarray | None = None, scene_free: float = -_INF,

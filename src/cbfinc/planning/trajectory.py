@@ -41,6 +41,18 @@ MAX_NUMBER_CHARS = 64
 MAX_SAMPLES = 10_000_000
 
 
+def _sorted_union(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The sorted distinct values of the 1-D float arrays ``a`` and ``b`` (no NaN): what
+    ``np.union1d`` returns, without its import of ``numpy.ma`` (``np.unique`` asks whether
+    the array is masked), ~20 ms of ``cbfinc plan``'s time to its answer."""
+    u = np.concatenate((a, b))
+    u.sort()
+    keep = np.empty(len(u), dtype=bool)
+    keep[:1] = True
+    keep[1:] = u[1:] != u[:-1]
+    return u[keep]
+
+
 @dataclass(frozen=True, eq=False)
 class Trajectory:
     """A time-stamped joint-space path.
@@ -174,7 +186,7 @@ class Trajectory:
             vel = np.zeros_like(self.states[1:])
             vel[moving] = np.diff(self.states, axis=0)[moving] / dtimes[moving, None]
             turn = np.flatnonzero(np.any(np.abs(np.diff(vel, axis=0)) > 1e-9, axis=1)) + 1
-            grid = np.union1d(grid, self.times[turn])
+            grid = _sorted_union(grid, self.times[turn])
         states = self.at(grid)
         states[-1] = self.states[-1]
         return Trajectory(grid, states)
