@@ -5,30 +5,80 @@ Modules: ``dynamics`` (time steps, command box), ``rollout`` (the one zero-order
 ``qp_solver`` (exact CBF-QP solvers), ``cbf_filter`` (the CBF-QP controller and α's settings),
 ``cbf_reject`` (the completeness variant's veto controller), ``hcbf`` (the hand-crafted CBF
 baseline: one constraint per link-box pair), ``controller`` (the protocols).
+
+The names below are imported on first access (PEP 562), so that importing one module of the
+layer (``cbfinc.control.controller``: a planner's steer) does not import them all (the hCBF
+baseline's QP solver, the CBF-QP filters).
 """
 
-from cbfinc.control.barrier import Barrier, SphereBarrier, barrier_lie_f
-from cbfinc.control.cbf_constraint import CbfConstraint
-from cbfinc.control.cbf_filter import CbfQpFilter, CbfQpSettings
-from cbfinc.control.cbf_reject import CbfRejectController
-from cbfinc.control.controller import Controller, ControlStep, Nominal
-from cbfinc.control.dynamics import SimulationSettings, clip_control
-from cbfinc.control.hcbf import (
-    HandCraftedCbf,
-    HandCraftedCbfController,
-    HcbfSettings,
-    HcbfStepInfo,
-    hcbf_controller,
-    solve_multi_cbf_qp,
-)
-from cbfinc.control.lqr import LqrController, lqr_gain
-from cbfinc.control.qp_solver import (
-    QpBatchSolution,
-    QpSolution,
-    solve_cbf_qp,
-    solve_cbf_qp_batch,
-)
-from cbfinc.control.rollout import ZohPiece, ZohRollout
+from __future__ import annotations
+
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+#: Each public name and the module of this package that defines it.
+_LAZY = {
+    "Barrier": "barrier",
+    "SphereBarrier": "barrier",
+    "barrier_lie_f": "barrier",
+    "CbfConstraint": "cbf_constraint",
+    "CbfQpFilter": "cbf_filter",
+    "CbfQpSettings": "cbf_filter",
+    "CbfRejectController": "cbf_reject",
+    "ControlStep": "controller",
+    "Controller": "controller",
+    "Nominal": "controller",
+    "SimulationSettings": "dynamics",
+    "clip_control": "dynamics",
+    "HandCraftedCbf": "hcbf",
+    "HandCraftedCbfController": "hcbf",
+    "HcbfSettings": "hcbf",
+    "HcbfStepInfo": "hcbf",
+    "hcbf_controller": "hcbf",
+    "solve_multi_cbf_qp": "hcbf",
+    "LqrController": "lqr",
+    "lqr_gain": "lqr",
+    "QpBatchSolution": "qp_solver",
+    "QpSolution": "qp_solver",
+    "solve_cbf_qp": "qp_solver",
+    "solve_cbf_qp_batch": "qp_solver",
+    "ZohPiece": "rollout",
+    "ZohRollout": "rollout",
+}
+
+if TYPE_CHECKING:
+    from cbfinc.control.barrier import Barrier, SphereBarrier, barrier_lie_f
+    from cbfinc.control.cbf_constraint import CbfConstraint
+    from cbfinc.control.cbf_filter import CbfQpFilter, CbfQpSettings
+    from cbfinc.control.cbf_reject import CbfRejectController
+    from cbfinc.control.controller import Controller, ControlStep, Nominal
+    from cbfinc.control.dynamics import SimulationSettings, clip_control
+    from cbfinc.control.hcbf import (
+        HandCraftedCbf,
+        HandCraftedCbfController,
+        HcbfSettings,
+        HcbfStepInfo,
+        hcbf_controller,
+        solve_multi_cbf_qp,
+    )
+    from cbfinc.control.lqr import LqrController, lqr_gain
+    from cbfinc.control.qp_solver import (
+        QpBatchSolution,
+        QpSolution,
+        solve_cbf_qp,
+        solve_cbf_qp_batch,
+    )
+    from cbfinc.control.rollout import ZohPiece, ZohRollout
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'cbfinc.control' has no attribute {name!r}")
+    value = getattr(import_module(f"cbfinc.control.{module}"), name)
+    globals()[name] = value  # later lookups skip __getattr__
+    return value
+
 
 __all__ = [
     "Barrier",

@@ -12,13 +12,47 @@
   :class:`LinkClouds` (every link's cloud in its frame, with the exact derivative in q).
 """
 
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
 from cbfinc.geometry.collision_report import PathClearance, describe_collision, path_clearance
-from cbfinc.geometry.lidar import LidarObservation, LidarSettings
-from cbfinc.geometry.link_frames import LinkCloudBatch, LinkClouds, LinkCloudSettings, PointCloud
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator, dense_recheck
-from cbfinc.geometry.observation import Observation, ObservationSpec, SignedDistanceObservation
-from cbfinc.geometry.point_cloud import FullCloudObservation, sample_surfaces
 from cbfinc.geometry.world import FLOOR, Clearance, ClearanceBatch, CollisionWorld
+
+#: The observations' names, imported on first use (PEP 562): a planner without a learned
+#: steer (``cbfinc plan --planner rrt-line``) needs none of their modules before its answer.
+_LAZY = {
+    "LidarObservation": "lidar", "LidarSettings": "lidar",
+    "LinkCloudBatch": "link_frames", "LinkClouds": "link_frames",
+    "LinkCloudSettings": "link_frames", "PointCloud": "link_frames",
+    "Observation": "observation", "ObservationSpec": "observation",
+    "SignedDistanceObservation": "observation",
+    "FullCloudObservation": "point_cloud", "sample_surfaces": "point_cloud",
+}
+
+if TYPE_CHECKING:
+    from cbfinc.geometry.lidar import LidarObservation, LidarSettings
+    from cbfinc.geometry.link_frames import (
+        LinkCloudBatch,
+        LinkClouds,
+        LinkCloudSettings,
+        PointCloud,
+    )
+    from cbfinc.geometry.observation import (
+        Observation,
+        ObservationSpec,
+        SignedDistanceObservation,
+    )
+    from cbfinc.geometry.point_cloud import FullCloudObservation, sample_surfaces
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'cbfinc.geometry' has no attribute {name!r}")
+    value = getattr(import_module(f"cbfinc.geometry.{module}"), name)
+    globals()[name] = value  # later lookups skip __getattr__
+    return value
 
 __all__ = [
     "FLOOR",
