@@ -206,7 +206,9 @@ def path_panel(robot, scene, states: np.ndarray, *, x0: float, y0: float, w: flo
         p = cam(np.asarray(box.center, dtype=float))
         out.append(_text(p[0], p[1], str(k), size=7, color="#696969"))
     # the arm at poses spread evenly along the path
-    idx = np.unique(np.linspace(0, len(states) - 1, max(2, n_ghosts)).round().astype(int))
+    # (sorted distinct indices; np.unique would import numpy.ma, ~20 ms of the command's exit)
+    spread = np.linspace(0, len(states) - 1, max(2, n_ghosts)).round().astype(int)
+    idx = sorted(set(spread.tolist()))
     for rank, i in enumerate(idx):
         last = rank == len(idx) - 1
         color = (START_COLOR if rank == 0 else GOAL_COLOR if last
