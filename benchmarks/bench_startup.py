@@ -4,15 +4,18 @@ The command ``cbfinc plan --robot panda --problem easy:0 --planner rrt-line`` is
 process (``python -m cbfinc.cli ...``, so the console script's own start-up is included) ``-n``
 times after one untimed warm-up run (warm disk cache: numba's kernel cache, the mesh cache, the
 OS file cache). Two times are taken per run: until the answer line (the first line on stdout)
-is printed, and until the process exits (all files written: trajectory, replay.html, figures).
+is printed, and until the process exits (all files written: trajectory, replay.html, figures);
+and the process's CPU time (user + system, from ``getrusage``), which a loaded machine inflates
+far less than the wall times.
 
 Compared: the code at git revision ``--baseline`` (extracted with ``git archive`` into a
 temporary folder) and the working tree, both with the same interpreter; the working tree also
 with ``--no-figures --no-replay``. A second part times the stages inside one process of the
 working tree (imports, robot, problem, collision world with numba's cached kernels, plan,
-clearance, replay, figures), once with the NumPy geometry kernels (``CBFINC_KERNELS=numpy``,
-what ``cbfinc plan --planner rrt-line`` selects) and once with numba's, and reports whether torch
-and matplotlib were imported before the answer (and matplotlib at the end).
+post-processing, clearance, replay, figures), once with the NumPy geometry kernels
+(``CBFINC_KERNELS=numpy``, what ``cbfinc plan --planner rrt-line`` selects) and once with
+numba's, and reports whether torch, matplotlib and numpy.ma were imported before the answer
+(and matplotlib at the end).
 
 The runs of the variants are interleaved (one of each, then again), so that a change of the
 shared machine's load falls on all of them; the load average seen is written with the rows.
@@ -20,9 +23,10 @@ Children run with bytecode caching on (``PYTHONDONTWRITEBYTECODE`` removed): the
 run of each tree writes its ``.pyc`` files, as an install has them.
 
 Run: ``.venv/bin/python benchmarks/bench_startup.py [--baseline REV] [-n 5]`` (about a minute
-on 2 cores). Writes ``benchmarks/results/startup.csv`` and ``docs/figures/startup.png`` and
-prints a Markdown table. ``--warm-up-ab N`` instead times ``--planner rrt`` (numba's kernels)
-with the warm-up skipped on the warm cache and forced (``benchmarks/results/startup_warmup.csv``).
+on 2 cores). Writes ``benchmarks/results/startup.csv`` (the runs), ``startup_stages.csv`` (the
+stages) and ``docs/figures/startup.png`` and prints Markdown tables. ``--warm-up-ab N``
+instead times ``--planner rrt`` (numba's kernels) with the warm-up skipped on the warm cache
+and forced (``benchmarks/results/startup_warmup.csv``).
 """
 
 from __future__ import annotations
@@ -58,10 +62,17 @@ from cbfinc.geometry import CollisionWorld
 world = CollisionWorld(robot, pr.scene); mark("world (numba cache)")
 from cbfinc.methods.planner import plan
 res = plan(robot, world, pr.start, pr.goal, method="rrt-line", seed=0); mark("plan")
+import numpy as np
+from cbfinc.methods.planner import make_validator
+from cbfinc.planning.postprocess import postprocess
+post = postprocess(robot, make_validator(world, "certified"), res.path,
+                   rng=np.random.default_rng(0))
+mark("post-processing (shortcut, timing, dense re-check)")
 from cbfinc.view.plan_report import finish_plan
-outcome = finish_plan(world, res.path, res.summary(), res); mark("clearance")
+outcome = finish_plan(world, post.trajectory, res.summary(), res); mark("clearance")
 out["torch imported before the answer"] = "torch" in sys.modules
 out["matplotlib imported before the answer"] = "matplotlib" in sys.modules
+out["numpy.ma imported before the answer"] = "numpy.ma" in sys.modules
 from pathlib import Path
 import tempfile
 from cbfinc.view.recording import record_plan
@@ -88,10 +99,15 @@ def _env(src: Path, **extra: str) -> dict[str, str]:
     return {**env, "PYTHONPATH": str(src), **extra}
 
 
-def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float]:
-    """(seconds to the first stdout line, seconds to exit) of one ``cbfinc plan`` process."""
+def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float, float]:
+    """(seconds to the first stdout line, seconds to exit, CPU seconds (user + system) of the
+    whole process) of one ``cbfinc plan`` process. The CPU time depends far less on the
+    shared machine's load than the wall times do (a process waiting for a core spends none)."""
+    import resource
+
     env = _env(src)
     cmd = [sys.executable, "-m", "cbfinc.cli", *COMMAND, "--out-dir", str(out_dir), *extra]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     assert p.stdout is not None
@@ -99,9 +115,11 @@ def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float]:
     t_answer = time.perf_counter() - t0
     rest, err = p.communicate()
     t_exit = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the runs are sequential: this child's
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if p.returncode != 0 or "solved" not in first:
         raise RuntimeError(f"{cmd} failed ({p.returncode}): {first}{rest}{err}")
-    return t_answer, t_exit
+    return t_answer, t_exit, cpu
 
 
 def warm_up_ab(n: int, csv_path: str) -> None:
@@ -191,7 +209,7 @@ def main() -> None:
     for _, src, extra in variants:
         _run(src, extra, tmp / "out")  # warm-up: disk caches, .pyc files
     # the variants' runs interleaved, so that a change of the machine's load is shared by all
-    runs: dict[str, list[tuple[float, float]]] = {name: [] for name, _, _ in variants}
+    runs: dict[str, list[tuple[float, float, float]]] = {name: [] for name, _, _ in variants}
     loads = []
     for _ in range(args.n):
         for name, src, extra in variants:
@@ -199,13 +217,14 @@ def main() -> None:
         loads.append(os.getloadavg()[0])
     rows = []
     for name, _, _ in variants:
-        ans, ext = [r[0] for r in runs[name]], [r[1] for r in runs[name]]
+        ans, ext, cpu = ([r[i] for r in runs[name]] for i in range(3))
         rows.append({"variant": name, "runs": args.n,
                      "answer_median_s": statistics.median(ans), "answer_max_s": max(ans),
                      "exit_median_s": statistics.median(ext), "exit_max_s": max(ext),
+                     "cpu_median_s": statistics.median(cpu),
                      "load_min": min(loads), "load_max": max(loads)})
-        print(f"{name}: answer {statistics.median(ans):.2f} s, exit {statistics.median(ext):.2f} s",
-              file=sys.stderr)
+        print(f"{name}: answer {statistics.median(ans):.2f} s, exit {statistics.median(ext):.2f} s"
+              f", CPU {statistics.median(cpu):.2f} s", file=sys.stderr)
     print(f"load average (1 min) during the runs: {min(loads):.1f}-{max(loads):.1f} on "
           f"{os.cpu_count()} cores", file=sys.stderr)
 
@@ -221,13 +240,19 @@ def main() -> None:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
+    stages_csv = Path(args.csv).with_name(Path(args.csv).stem + "_stages.csv")
+    with open(stages_csv, "w", newline="") as f:  # docs/performance.md's stage table
+        w = csv.writer(f)
+        w.writerow(["stage", "numpy_kernels", "numba_kernels"])
+        for k, v in stages["numpy"].items():
+            w.writerow([k, v, stages["numba"][k]])
 
     print(f"`cbfinc {' '.join(COMMAND)}`, {args.n} runs after a warm-up, medians (max), "
           f"load average {min(loads):.1f}-{max(loads):.1f}:\n")
-    print("| variant | answer printed [s] | process exit [s] |\n|---|---:|---:|")
+    print("| variant | answer printed [s] | process exit [s] | CPU [s] |\n|---|---:|---:|---:|")
     for r in rows:
         print(f"| {r['variant']} | {r['answer_median_s']:.2f} ({r['answer_max_s']:.2f}) | "
-              f"{r['exit_median_s']:.2f} ({r['exit_max_s']:.2f}) |")
+              f"{r['exit_median_s']:.2f} ({r['exit_max_s']:.2f}) | {r['cpu_median_s']:.2f} |")
     print("\nStages in one process (working tree), with the NumPy kernels (what `cbfinc plan "
           "--planner rrt-line` uses) and with numba's:\n\n"
           "| stage | NumPy kernels [s] | numba kernels [s] |\n|---|---:|---:|")

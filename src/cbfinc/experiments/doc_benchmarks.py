@@ -89,16 +89,35 @@ def control_step(root: Path) -> str:
 
 
 def startup(root: Path) -> str:
-    """benchmarks/results/startup.csv: median (max) seconds to the answer and to the exit."""
+    """benchmarks/results/startup.csv: median (max) seconds to the answer and to the exit, and
+    the median CPU seconds of the process (rows that have it)."""
     rows = _csv_rows(root / "benchmarks/results/startup.csv")
-    lines = ["| variant | runs | answer printed [s] | process exit [s] |", "|---|---:|---:|---:|"]
+    cpu = all(r.get("cpu_median_s") for r in rows)
+    lines = ["| variant | runs | answer printed [s] | process exit [s] |"
+             + (" CPU [s] |" if cpu else ""), "|---|---:|---:|---:|" + ("---:|" if cpu else "")]
     for r in rows:
         variant = r["variant"].replace("--no-figures --no-replay", "`--no-figures --no-replay`")
         lines.append(f"| {variant} | {r['runs']} | {float(r['answer_median_s']):.2f} "
                      f"({float(r['answer_max_s']):.2f}) | {float(r['exit_median_s']):.2f} "
-                     f"({float(r['exit_max_s']):.2f}) |")
+                     f"({float(r['exit_max_s']):.2f}) |"
+                     + (f" {float(r['cpu_median_s']):.2f} |" if cpu else ""))
     return "\n".join(lines)
 
+
+
+def startup_stages(root: Path) -> str:
+    """benchmarks/results/startup_stages.csv: seconds of each stage of ``cbfinc plan`` inside
+    one process, with the NumPy kernels and with numba's (and what was imported by then)."""
+    rows = _csv_rows(root / "benchmarks/results/startup_stages.csv")
+    lines = ["| stage | NumPy kernels | numba kernels |", "|---|---:|---:|"]
+    for r in rows:
+        a, b = r["numpy_kernels"], r["numba_kernels"]
+        if a in ("True", "False"):  # an import check, not a time
+            a, b = ("yes" if v == "True" else "no" for v in (a, b))
+        else:
+            a, b = f"{float(a):.3f}", f"{float(b):.3f}"
+        lines.append(f"| {r['stage']} | {a} | {b} |")
+    return "\n".join(lines)
 
 def rollout_step(root: Path) -> str:
     """benchmarks/results/rollout_step.csv: median wall µs per control step, before and after,

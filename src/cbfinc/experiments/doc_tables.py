@@ -38,6 +38,7 @@ from cbfinc.experiments.doc_benchmarks import (
     rollout_step,
     slice_agreement,
     startup,
+    startup_stages,
     viewer_costs,
 )
 from cbfinc.experiments.doc_reference import api_reference, cli_reference
@@ -129,6 +130,7 @@ def _tables() -> dict[str, DocTable]:
         DocTable("control_step", ("benchmarks/results/control_step.csv",), control_step),
         DocTable("goal_join", ("benchmarks/results/goal_join.csv",), goal_join),
         DocTable("startup", ("benchmarks/results/startup.csv",), startup),
+        DocTable("startup_stages", ("benchmarks/results/startup_stages.csv",), startup_stages),
         DocTable("rollout_step", ("benchmarks/results/rollout_step.csv",), rollout_step),
         DocTable("observation", ("benchmarks/results/observation.csv",), observation_stages),
         DocTable("hcbf", ("benchmarks/results/hcbf.csv",), hcbf_costs),
