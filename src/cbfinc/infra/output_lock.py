@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 import secrets
-import socket
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
@@ -31,6 +30,18 @@ LOCK_NAME = "cbfinc.lock"
 
 class OutputLockedError(CbfincError):
     """Another live run holds the output's lock file."""
+
+
+def _host() -> str:
+    """This machine's host name: ``socket.gethostname()``, which on POSIX is the kernel's node
+    name; read from ``os.uname()`` there, since importing :mod:`socket` (its enums) costs
+    ~5-15 ms of every command's start-up."""
+    uname = getattr(os, "uname", None)
+    if uname is not None:
+        return uname().nodename
+    import socket  # Windows: no uname
+
+    return socket.gethostname()
 
 
 def _pid_alive(pid: int) -> bool:
@@ -68,7 +79,7 @@ class OutputLock:
 
     def _content(self) -> dict:
         return {"format": LOCK_FORMAT, "version": 1, "pid": os.getpid(),
-                "host": socket.gethostname(),
+                "host": _host(),
                 "started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
                 "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])}
 
@@ -86,7 +97,7 @@ class OutputLock:
                 except FileExistsError:
                     pass
                 owner = _owner(self.path)
-                host = socket.gethostname()
+                host = _host()
                 if owner is None:
                     if not self.path.exists():
                         continue  # released meanwhile: try again
@@ -115,7 +126,7 @@ class OutputLock:
         if self.held:
             owner = _owner(self.path)
             if owner is not None and owner.get("pid") == os.getpid() \
-                    and owner.get("host") == socket.gethostname():
+                    and owner.get("host") == _host():
                 self.path.unlink(missing_ok=True)
             self.held = False
 
