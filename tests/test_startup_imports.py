@@ -39,7 +39,7 @@ def test_a_straight_line_plan_answers_without_the_modules_it_does_not_use(tmp_pa
     assert report["status"] == 0
     modules = set(report["modules"])
     assert "cbfinc.geometry.world" in modules and "cbfinc.planning.rrt" in modules
-    unused = {"numpy.ma", "socket", "daqp", "torch", "numba", "matplotlib", "scipy",
+    unused = {"numpy.ma", "socket", "logging", "daqp", "torch", "numba", "matplotlib", "scipy",
               "cbfinc.control.hcbf", "cbfinc.control.cbf_filter", "cbfinc.control.qp_solver",
               "cbfinc.geometry.lidar", "cbfinc.geometry.point_cloud",
               "cbfinc.geometry.link_frames"}

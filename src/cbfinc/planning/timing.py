@@ -10,7 +10,6 @@ time stretch the samples need to meet the bounds in finite differences. Used by
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
@@ -20,6 +19,8 @@ def spline_samples(w: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, dt: floa
                     gridpoints_per_waypoint: int) -> np.ndarray | None:
     """toppra on a cubic spline through (K, n) ``w``, sampled every ``dt`` s after stretching
     the duration to whole control steps: the (M, n) samples, or None if toppra fails."""
+    import logging  # with toppra (which imports it anyway): not at every plan's start-up
+
     import toppra
     import toppra.algorithm
     import toppra.constraint
