@@ -33,7 +33,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "cbfinc"
 #: modules directly in ``cbfinc/``; ``""`` is ``cbfinc/__init__.py``, the ``cbfinc.plan``
 #: facade over :mod:`cbfinc.methods`).
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors",),                     # the project's exception types
+    ("errors", "_lazy"),             # the project's exception types; lazy package names
     ("_checks", "files", "strict_json", "npz_schema", "_numba", "compiled"),  # argument
                                      # checks, atomic file writes, the strict JSON decoder, the
                                      # .npz array tables, the numba switch, the compiled parts'

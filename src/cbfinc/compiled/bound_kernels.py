@@ -64,22 +64,26 @@ INF = math.inf
 
 
 def centres_numpy(P: np.ndarray, body_f: np.ndarray, body_joint: np.ndarray) -> np.ndarray:
-    """(B, 3) world sphere centres: R_j c + t_j, summed in the order x, y, z, then t."""
-    Pj = P[body_joint]
-    return (Pj[:, 0:3] * body_f[:, 0:1] + Pj[:, 3:6] * body_f[:, 1:2]
-            + Pj[:, 6:9] * body_f[:, 2:3] + Pj[:, 9:12])
+    """(B, 3) world sphere centres: R_j c + t_j, summed in the order x, y, z, then t. ``P``
+    may have leading axes ((..., J, 12) poses of several states: (..., B, 3) centres, each
+    element computed as for one state)."""
+    Pj = P[..., body_joint, :]
+    return (Pj[..., 0:3] * body_f[:, 0:1] + Pj[..., 3:6] * body_f[:, 1:2]
+            + Pj[..., 6:9] * body_f[:, 2:3] + Pj[..., 9:12])
 
 
 def scene_bounds_numpy(C: np.ndarray, body_f: np.ndarray, box_f: np.ndarray, n_cols: int
                        ) -> tuple[np.ndarray, float]:
-    """(B * n_cols,) lower bounds on the body-obstacle signed distances, and ``T``."""
-    B, K = len(C), len(box_f)
-    lb = np.empty((B, n_cols))
+    """(B * n_cols,) lower bounds on the body-obstacle signed distances, and ``T``. ``C`` may
+    have leading axes ((..., B, 3): (..., B * n_cols) bounds, each element computed as for one
+    state; ``T`` is then the smallest over all of them)."""
+    B, K = C.shape[-2], len(box_f)
+    lb = np.empty((*C.shape[:-2], B, n_cols))
     r = body_f[:, 3:4]
     T = INF
     if K:
         # (B, K, 3) box-frame coordinates, all axes at once: x R[0, a] + y R[1, a] + z R[2, a]
-        c = C[:, None, :]
+        c = C[..., None, :]
         e = np.abs(c[..., 0:1] * box_f[:, 0:3] + c[..., 1:2] * box_f[:, 3:6]
                    + c[..., 2:3] * box_f[:, 6:9] - box_f[:, 9:12])
         e -= box_f[:, 12:15]
@@ -87,21 +91,22 @@ def scene_bounds_numpy(C: np.ndarray, body_f: np.ndarray, box_f: np.ndarray, n_c
         p *= p
         out = np.sqrt(p[..., 0] + p[..., 1] + p[..., 2])
         inside = np.minimum(np.maximum(np.maximum(e[..., 0], e[..., 1]), e[..., 2]), 0.0)
-        lb[:, :K] = (out + inside) - r
+        lb[..., :K] = (out + inside) - r
         T = float((out + r).min())
     if n_cols > K:
-        z = C[:, 2:3] + body_f[:, 4:5]
-        lb[:, K:] = z - r
+        z = C[..., 2:3] + body_f[:, 4:5]
+        lb[..., K:] = z - r
         T = min(T, float((z + r).min()))
-    return lb.ravel(), T
+    return lb.reshape(*C.shape[:-2], B * n_cols), T
 
 
 def self_bounds_numpy(C: np.ndarray, self_ab: np.ndarray, self_rsum: np.ndarray
                       ) -> tuple[np.ndarray, float]:
-    """(S,) lower bounds on the self-pair signed distances, and ``T``."""
-    d = C[self_ab[:, 0]] - C[self_ab[:, 1]]
-    dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
-    T = float((dist + self_rsum).min()) if len(d) else INF
+    """(S,) lower bounds on the self-pair signed distances, and ``T`` (``C`` with leading axes:
+    as :func:`scene_bounds_numpy`)."""
+    d = C[..., self_ab[:, 0], :] - C[..., self_ab[:, 1], :]
+    dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
+    T = float((dist + self_rsum).min()) if len(self_ab) and dist.size else INF
     return dist - self_rsum, T
 
 
@@ -163,36 +168,20 @@ def hit_flags_numpy(Ps: np.ndarray, body_f: np.ndarray, body_joint: np.ndarray,
     all at one scene time) would list a pair (``n_all > 0``): the states whose collision test
     must ask coal; False means no bound is small enough, the test's verdict is "free".
 
-    The same floating-point operations as :func:`hit_candidates_numpy`, element by element,
-    on one more leading axis, so every bound, and hence every flag, is bit-identical to the
-    per-state function's; one pass of ~20 NumPy calls for all M states instead of M passes
-    (each call's fixed cost is what a single state's test spends its time on).
+    The same functions as :func:`hit_candidates_numpy` on one more leading axis (the same
+    floating-point operations, element by element), so every bound, and hence every flag, is
+    bit-identical to the per-state function's; one pass of ~40 NumPy calls for all M states
+    instead of M passes (each call's fixed cost is what a single state's test spends its time
+    on).
     """
-    Pj = Ps[:, body_joint]  # (M, B, 12)
-    C = (Pj[..., 0:3] * body_f[:, 0:1] + Pj[..., 3:6] * body_f[:, 1:2]
-         + Pj[..., 6:9] * body_f[:, 2:3] + Pj[..., 9:12])  # (M, B, 3)
-    M, B = C.shape[0], C.shape[1]
-    hit = np.zeros(M, dtype=bool)
+    C = centres_numpy(Ps, body_f, body_joint)  # (M, B, 3)
+    hit = np.zeros(len(Ps), dtype=bool)
     if len(scene_pid):
-        n_cols, K = len(scene_pid) // B, len(box_f)
-        r = body_f[:, 3:4]
-        if K:
-            c = C[:, :, None, :]
-            e = np.abs(c[..., 0:1] * box_f[:, 0:3] + c[..., 1:2] * box_f[:, 3:6]
-                       + c[..., 2:3] * box_f[:, 6:9] - box_f[:, 9:12])
-            e -= box_f[:, 12:15]
-            p = np.maximum(e, 0.0)
-            p *= p
-            out = np.sqrt(p[..., 0] + p[..., 1] + p[..., 2])
-            inside = np.minimum(np.maximum(np.maximum(e[..., 0], e[..., 1]), e[..., 2]), 0.0)
-            hit |= ((out + inside) - r < margin).any(axis=(1, 2))
-        if n_cols > K:
-            z = C[..., 2:3] + body_f[:, 4:5]
-            hit |= (z - r < margin).any(axis=(1, 2))
+        lb, _ = scene_bounds_numpy(C, body_f, box_f, len(scene_pid) // C.shape[1])
+        hit |= (lb < margin).any(axis=1)
     if do_self and len(self_pid):
-        d = C[:, self_ab[:, 0]] - C[:, self_ab[:, 1]]
-        dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
-        hit |= (dist - self_rsum < 0.0).any(axis=1)
+        lb, _ = self_bounds_numpy(C, self_ab, self_rsum)
+        hit |= (lb < 0.0).any(axis=1)
     return hit
 
 NUMPY = SimpleNamespace(

@@ -13,8 +13,9 @@ baseline's QP solver, the CBF-QP filters).
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from cbfinc._lazy import lazy_attributes
 
 #: Each public name and the module of this package that defines it.
 _LAZY = {
@@ -71,13 +72,7 @@ if TYPE_CHECKING:
     from cbfinc.control.rollout import ZohPiece, ZohRollout
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'cbfinc.control' has no attribute {name!r}")
-    value = getattr(import_module(f"cbfinc.control.{module}"), name)
-    globals()[name] = value  # later lookups skip __getattr__
-    return value
+__getattr__ = lazy_attributes(__name__, _LAZY, globals())
 
 
 __all__ = [

@@ -12,9 +12,9 @@
   :class:`LinkClouds` (every link's cloud in its frame, with the exact derivative in q).
 """
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from cbfinc._lazy import lazy_attributes
 from cbfinc.geometry.collision_report import PathClearance, describe_collision, path_clearance
 from cbfinc.geometry.motion import MotionCheckSettings, MotionValidator, dense_recheck
 from cbfinc.geometry.world import FLOOR, Clearance, ClearanceBatch, CollisionWorld
@@ -46,13 +46,7 @@ if TYPE_CHECKING:
     from cbfinc.geometry.point_cloud import FullCloudObservation, sample_surfaces
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'cbfinc.geometry' has no attribute {name!r}")
-    value = getattr(import_module(f"cbfinc.geometry.{module}"), name)
-    globals()[name] = value  # later lookups skip __getattr__
-    return value
+__getattr__ = lazy_attributes(__name__, _LAZY, globals())
 
 __all__ = [
     "FLOOR",
