@@ -138,6 +138,8 @@ class CloudBatch:
         jacobians: (B, L, 6, n) LOCAL joint Jacobians [v; ω] of the link frames.
         label: (B,) int64 labels.
         floor_slot: whether the last point of every link is the floor point.
+        teacher: a state barrier's targets at the same samples (training only:
+            :mod:`cbfinc.cbf.teacher`), or None.
     """
 
     q: torch.Tensor
@@ -145,6 +147,7 @@ class CloudBatch:
     jacobians: torch.Tensor
     label: torch.Tensor
     floor_slot: bool
+    teacher: Any = None
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
@@ -153,7 +156,8 @@ class CloudBatch:
         """The samples at ``index`` ((k,) int64 tensor)."""
         return CloudBatch(q=self.q[index], features=self.features[index],
                           jacobians=self.jacobians[index], label=self.label[index],
-                          floor_slot=self.floor_slot)
+                          floor_slot=self.floor_slot,
+                          teacher=None if self.teacher is None else self.teacher.take(index))
 
     def barrier_and_lie(self, net: Any, lie_mode: str, *, create_graph: bool
                         ) -> tuple[torch.Tensor, torch.Tensor]:

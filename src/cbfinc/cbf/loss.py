@@ -54,6 +54,9 @@ class CbfLossSettings:
         weights: (α1, α2, α3) of the safe, unsafe and descent terms.
         u_max_scale: factor on the robot's velocity bounds for the descent condition.
         lie_mode: ``"exact"`` or ``"numeric"`` (see the module docstring).
+        teacher_weights: (β_value, β_grad) of the distillation terms
+            (:mod:`cbfinc.cbf.teacher`), used only on batches that carry a teacher's targets;
+            (0, 0), the default, is the paper's loss.
     """
 
     margin: float = 0.1
@@ -62,6 +65,7 @@ class CbfLossSettings:
     weights: tuple[float, float, float] = (20.0, 20.0, 2.0)
     u_max_scale: float = 0.5
     lie_mode: str = "exact"
+    teacher_weights: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         for name in ("margin", "eps"):
@@ -79,6 +83,14 @@ class CbfLossSettings:
                 f"got {self.weights!r}"
             )
         object.__setattr__(self, "weights", tuple(float(w) for w in weights))
+        teacher = (tuple(self.teacher_weights) if isinstance(self.teacher_weights, Sequence)
+                   else ())
+        if len(teacher) != 2 or not all(_is_real(w) and w >= 0 for w in teacher):
+            raise InvalidInputError(
+                f"teacher_weights: must be two finite numbers >= 0 (value, gradient), "
+                f"got {self.teacher_weights!r}"
+            )
+        object.__setattr__(self, "teacher_weights", tuple(float(w) for w in teacher))
         if self.lie_mode not in LIE_MODES:
             raise InvalidInputError(
                 f"lie_mode: must be one of {', '.join(LIE_MODES)}, got {self.lie_mode!r}"
@@ -87,19 +99,22 @@ class CbfLossSettings:
 
 @dataclass(frozen=True)
 class LossTerms:
-    """The loss of a batch: ``total = safe + unsafe + descent``, each term already weighted.
+    """The loss of a batch: ``total = safe + unsafe + descent + teacher``, each term already
+    weighted (``teacher`` is 0 unless the batch carries a teacher's targets).
 
     Attributes (0-d tensors):
         total: the loss L of Eq. 2.
         safe: α1 / N_safe Σ_safe [γ + h]_+ (0 when the batch has no safe sample).
         unsafe: α2 / N_unsafe Σ_unsafe [γ − h]_+ (0 when it has no unsafe sample).
         descent: α3 / N Σ_all [ε + L_f h + inf_u L_g h · u + α_h h]_+.
+        teacher: the distillation terms (:func:`cbfinc.cbf.teacher.teacher_term`).
     """
 
     total: torch.Tensor
     safe: torch.Tensor
     unsafe: torch.Tensor
     descent: torch.Tensor
+    teacher: torch.Tensor | None = None
 
 
 def check_u_max(u_max: Sequence[float] | np.ndarray | torch.Tensor, n_dof: int) -> np.ndarray:
@@ -179,11 +194,24 @@ def cbf_loss(
         )
     u_box = _u_box(u_max, settings, batch.q)
     h, dh_dq = barrier_and_lie(net, batch, settings.lie_mode, create_graph=create_graph)
-    return _terms(h, descent_value(h, dh_dq, u_box, settings.alpha_h), batch.label, settings)
+    return _terms(h, descent_value(h, dh_dq, u_box, settings.alpha_h), batch.label, settings,
+                  _teacher(h, dh_dq, batch, settings))
+
+
+def _teacher(h: torch.Tensor, dh_dq: torch.Tensor, batch: Any, settings: CbfLossSettings
+             ) -> torch.Tensor | None:
+    """The distillation term of a batch that carries a teacher's targets, else None."""
+    targets = getattr(batch, "teacher", None)
+    if targets is None or not any(settings.teacher_weights):
+        return None
+    from cbfinc.cbf.teacher import teacher_term
+
+    return teacher_term(h, dh_dq, targets, settings.teacher_weights)
 
 
 def _terms(
-    h: torch.Tensor, descent: torch.Tensor, label: torch.Tensor, settings: CbfLossSettings
+    h: torch.Tensor, descent: torch.Tensor, label: torch.Tensor, settings: CbfLossSettings,
+    teacher: torch.Tensor | None = None,
 ) -> LossTerms:
     """The weighted loss terms from h (B,) and D = inf_u L_g h · u + α_h h (B,)."""
     a1, a2, a3 = settings.weights
@@ -194,11 +222,13 @@ def _terms(
     safe_term = a1 * torch.relu(settings.margin + h[safe]).mean() if safe.any() else zero
     unsafe_term = a2 * torch.relu(settings.margin - h[unsafe]).mean() if unsafe.any() else zero
     descent_term = a3 * torch.relu(settings.eps + descent).mean()
+    total = safe_term + unsafe_term + descent_term
     return LossTerms(
-        total=safe_term + unsafe_term + descent_term,
+        total=total if teacher is None else total + teacher,
         safe=safe_term,
         unsafe=unsafe_term,
         descent=descent_term,
+        teacher=teacher,
     )
 
 
@@ -255,11 +285,12 @@ def evaluate_cbf(
     if not (_is_real(chunk_size) and int(chunk_size) == chunk_size and chunk_size >= 1):
         raise InvalidInputError(f"chunk_size: must be an integer >= 1, got {chunk_size!r}")
     u_box = _u_box(u_max, settings, batch.q)
-    hs, ds = [], []
+    hs, ds, gs = [], [], []
     for start in range(0, len(batch), int(chunk_size)):
         index = torch.arange(start, min(start + int(chunk_size), len(batch)))
         h, dh_dq = barrier_and_lie(net, batch.take(index), settings.lie_mode, create_graph=False)
         hs.append(h)
+        gs.append(dh_dq)
         ds.append(descent_value(h, dh_dq, u_box, settings.alpha_h))
     h = torch.cat(hs)
     descent = torch.cat(ds)
@@ -277,4 +308,5 @@ def evaluate_cbf(
         "unsafe_margin": rate(h[unsafe] >= settings.margin),
         "descent_margin": rate(descent <= -settings.eps),
     }
-    return _terms(h, descent, batch.label, settings), rates
+    return _terms(h, descent, batch.label, settings,
+                  _teacher(h, torch.cat(gs), batch, settings)), rates

@@ -108,6 +108,7 @@ class TrainSettings:
         out = dataclasses.asdict(self)
         out["hidden"] = list(self.hidden)
         out["loss"]["weights"] = list(self.loss.weights)
+        out["loss"]["teacher_weights"] = list(self.loss.teacher_weights)
         return out
 
 
@@ -198,6 +199,7 @@ def train_cbf(
     settings: TrainSettings | None = None,
     log_dir: str | os.PathLike[str] | None = None,
     progress: bool = True,
+    teacher: torch.nn.Module | None = None,
 ) -> TrainResult:
     """Train the barrier network of ``inputs`` (any observation kind) on paper Eq. 2.
 
@@ -212,14 +214,28 @@ def train_cbf(
         inputs: the observation kind and network sizes (:mod:`cbfinc.cbf.inputs`);
             ``settings.hidden`` is used only by :func:`train_state_cbf`.
         settings, log_dir, progress: as :func:`train_state_cbf`.
+        teacher: a state barrier network to distil from (point clouds only;
+            :mod:`cbfinc.cbf.teacher`): its h and dh/dq at every sample are extra targets,
+            weighted by ``settings.loss.teacher_weights``.
     """
     settings = TrainSettings() if settings is None else settings
     _check_dataset(dataset, robot.name)
+    if teacher is not None and inputs.kind == StateInputs.kind:
+        raise InvalidInputError("teacher: distils into a point-cloud barrier, got state inputs")
     if dataset.n_dof != robot.n_dof:
         raise InvalidInputError(f"dataset: must have the robot's {robot.n_dof} joints, got "
                                 f"{dataset.n_dof}")
     n_links = robot.model.njoints - 1
-    return _fit(dataset, inputs, lambda data: inputs.batch(data, robot, progress=progress),
+
+    def to_batch(data: CbfDataset) -> Any:
+        batch = inputs.batch(data, robot, progress=progress)
+        if teacher is None:
+            return batch
+        from cbfinc.cbf.teacher import teacher_targets
+
+        return dataclasses.replace(batch, teacher=teacher_targets(data, teacher))
+
+    return _fit(dataset, inputs, to_batch,
                 lambda: inputs.network(robot.n_dof, robot.lower, robot.upper, n_links),
                 check_u_max(robot.u_max, robot.n_dof), settings, log_dir, progress,
                 f"train {inputs.kind} CBF")

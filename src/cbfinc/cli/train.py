@@ -33,6 +33,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="pointcloud: K points per link (default 16)")
     t.add_argument("--selection", choices=("nearest", "uniform"), default=None,
                    help="pointcloud: the K points nearest each link (default) or uniform draws")
+    t.add_argument("--cloud-points", type=integer, default=None,
+                   help="pointcloud: N surface points of the full observation (default 1024)")
+    t.add_argument("--teacher", default=None, type=_path_arg,
+                   help="pointcloud: a state (sCBF-INF) checkpoint to distil from: its h and "
+                        "dh/dq at each sample, from the exact distance, are extra targets "
+                        "(training only; see docs/models.md, oCBF2)")
+    t.add_argument("--teacher-weights", default="10,1",
+                   help="with --teacher: weights of the value and gradient terms (default 10,1)")
     t.add_argument("--log-dir", default=None, type=_path_arg,
                    help="where history.csv + learning_curves.png go (default runs/train/ROBOT)")
     t.add_argument("--epochs", type=integer, default=100)
@@ -53,21 +61,36 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from cbfinc.cbf.checkpoint import save_checkpoint
     from cbfinc.cbf.dataset import CbfDataset
     from cbfinc.cbf.inputs import CloudInputs, StateInputs
+    from cbfinc.cbf.loss import CbfLossSettings
     from cbfinc.cbf.train import TrainSettings, train_cbf
     from cbfinc.cli._robot_arg import load_cli_robot
     from cbfinc.cli.plan import locked_outputs
 
     robot = load_cli_robot(args)
+    teacher = None
+    loss = CbfLossSettings()
+    if args.teacher is not None:
+        from cbfinc.cbf.checkpoint import load_checkpoint
+
+        weights = _teacher_weights(args.teacher_weights)
+        loss = CbfLossSettings(teacher_weights=weights)
+        loaded = load_checkpoint(args.teacher, expected_robot=robot.name, robot=robot)
+        if loaded.inputs.kind != StateInputs.kind:
+            raise InvalidInputError(f"--teacher {args.teacher}: must be a state (sCBF-INF) "
+                                    f"checkpoint, got kind {loaded.inputs.kind!r}")
+        teacher = loaded.torch_model
     settings = TrainSettings(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                              seed=args.seed, num_threads=args.threads,
                              lr_schedule=args.lr_schedule,
-                             unsafe_clearance=args.unsafe_clearance)
+                             unsafe_clearance=args.unsafe_clearance, loss=loss)
     cloud = args.observation == "pointcloud"
-    if not cloud and (args.points_per_link is not None or args.selection is not None):
-        raise InvalidInputError("--points-per-link/--selection: must be used with "
-                                "--observation pointcloud, got --observation state")
+    if not cloud and (args.points_per_link is not None or args.selection is not None
+                      or args.cloud_points is not None or args.teacher is not None):
+        raise InvalidInputError("--points-per-link/--selection/--cloud-points/--teacher: must "
+                                "be used with --observation pointcloud, got --observation state")
     chosen = {k: v for k, v in (("points_per_link", args.points_per_link),
-                                 ("selection", args.selection)) if v is not None}
+                                 ("selection", args.selection),
+                                 ("n_points", args.cloud_points)) if v is not None}
     inputs = CloudInputs(**chosen) if cloud else StateInputs(settings.hidden)
     # Defaults stay under runs/: the shipped model is replaced only by naming it in --out.
     default_dir = Path("runs") / "train" / robot.name
@@ -84,9 +107,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
     ensure_folder(log_dir, "--log-dir")  # created only once the input is known to be good
     with locked_outputs(log_dir, out.parent):  # a second run into either stops at once
         result = train_cbf(ds, robot, inputs, settings, log_dir=log_dir,
-                           progress=not args.quiet)
+                           progress=not args.quiet, teacher=teacher)
+        info = result.summary()
+        if teacher is not None:
+            info["teacher"] = Path(args.teacher).name  # training only: not needed to run it
         save_checkpoint(out, result.model, robot_name=robot.name, n_dof=robot.n_dof,
-                        settings_dict=settings.to_dict(), train_info=result.summary(),
+                        settings_dict=settings.to_dict(), train_info=info,
                         inputs=result.inputs)
     best = result.history[result.best_epoch - 1] if result.history else {}
     rates = ", ".join(f"{k} {100 * v:.2f} %" for k, v in best.items() if k.startswith("val_sat_")
@@ -94,3 +120,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
     print(f"wrote {out} (best epoch {result.best_epoch}, {result.wall_time:.0f} s); "
           f"validation satisfaction: {rates}; logs in {log_dir}")
     return 0
+
+
+def _teacher_weights(text: str) -> tuple[float, float]:
+    """``--teacher-weights V,G`` as two numbers (their range is checked by the loss settings)."""
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 2:
+        raise InvalidInputError(f"--teacher-weights: must be two numbers V,G, got {text!r}")
+    return values[0], values[1]
