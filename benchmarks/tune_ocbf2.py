@@ -17,7 +17,8 @@ For every ``LABEL=CHECKPOINT`` (an oCBF-INF file, or ``scbf`` for the shipped st
   labels (safe: h ≤ 0 on safe samples, unsafe: h > 0 on unsafe ones, descent as in training);
 * near the obstacles (samples with 0 ≤ d < 5 cm), the cosine between dh/dq and −∂d/∂q (the
   exact distance's descent direction): median and the fraction above 0.5;
-* plans of the hard tuning problems with ``ocbf-rrt`` (``scbf-rrt``) on that model, seed [0, i],
+* plans of the hard tuning problems with ``ocbf-rrt`` (``scbf-rrt``) on that model, seed
+  [``--seed``, i],
   the Table I protocol (discrete validator, region goal): success, explored nodes, wall time and
   how the extensions ended. ``--rrt`` adds the plain RRT for reference.
 
@@ -71,8 +72,9 @@ def barrier_checks(loaded, data: CbfDataset, robot) -> dict[str, float]:
 
 
 def plan_checks(method: str, artefacts, robot, problems, n: int, label: str,
-                rows: JsonlAppender | None) -> dict[str, float]:
-    """Success, nodes, wall time and extension ends over the first ``n`` problems (seed 0)."""
+                rows: JsonlAppender | None, seed: int = 0) -> dict[str, float]:
+    """Success, nodes, wall time and extension ends over the first ``n`` problems, problem i
+    planned with the stream [seed, i]."""
     solved = nodes = 0
     wall = 0.0
     ends = dict.fromkeys(END_CAUSES, 0)
@@ -80,7 +82,7 @@ def plan_checks(method: str, artefacts, robot, problems, n: int, label: str,
     for i in range(n):
         pr = problems[i]
         t0 = time.perf_counter()
-        r = plan(robot, pr.scene, pr.start, pr.goal, method=method, seed=[0, i],
+        r = plan(robot, pr.scene, pr.start, pr.goal, method=method, seed=[seed, i],
                  validator="discrete", goal_criterion="region", **kw)
         dt = time.perf_counter() - t0
         solved += r.success
@@ -90,7 +92,7 @@ def plan_checks(method: str, artefacts, robot, problems, n: int, label: str,
         for c in END_CAUSES:
             ends[c] += counts.get(c, 0)
         if rows is not None:
-            rows.append({"model": label, "method": method, "problem": i, "seed": [0, i],
+            rows.append({"model": label, "method": method, "problem": i, "seed": [seed, i],
                          "success": bool(r.success), "explored_nodes": int(r.explored_nodes),
                          "wall_s": round(dt, 4), "extensions": dict(counts)})
     total = max(sum(ends.values()), 1)
@@ -106,6 +108,8 @@ def main() -> None:
     p.add_argument("--data", required=True, help="tuning dataset from `cbfinc collect`")
     p.add_argument("--model", action="append", default=[], help="LABEL=CHECKPOINT or LABEL=scbf")
     p.add_argument("--plan-problems", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0, help="plan problem i with the stream [SEED, i]")
+    p.add_argument("--no-checks", action="store_true", help="plan only (no barrier checks)")
     p.add_argument("--tuning-dir", default="runs/tuning")
     p.add_argument("--rrt", action="store_true", help="also plan with the plain RRT")
     p.add_argument("--rows", default=None, help="JSONL file of one row per plan")
@@ -134,17 +138,19 @@ def run_all(args: argparse.Namespace, robot, data: CbfDataset, problems,
             method = "scbf-rrt"
             file = get_profile(robot).model_path("scbf_model")
             loaded = load_checkpoint(file, expected_robot=robot.name, robot=robot)
-            out.update(barrier_checks(loaded, data, robot))
+            if not args.no_checks:
+                out.update(barrier_checks(loaded, data, robot))
             artefacts = load_artefacts(get_method(method), robot, {"scbf_model": str(file)})
         else:
             method = "ocbf-rrt"
             loaded = load_checkpoint(path, expected_robot=robot.name, robot=robot)
-            out.update(barrier_checks(loaded, data, robot))
+            if not args.no_checks:
+                out.update(barrier_checks(loaded, data, robot))
             artefacts = load_artefacts(get_method(method), robot, {"ocbf_model": path})
         out["checks_s"] = round(time.perf_counter() - t0, 1)
         if args.plan_problems:
             out.update(plan_checks(method, artefacts, robot, problems, args.plan_problems, label,
-                                   rows))
+                                   rows, args.seed), seed=args.seed)
         print(json.dumps(out), flush=True)
 
 

@@ -99,8 +99,10 @@ class CbfLossSettings:
 
 @dataclass(frozen=True)
 class LossTerms:
-    """The loss of a batch: ``total = safe + unsafe + descent + teacher``, each term already
-    weighted (``teacher`` is 0 unless the batch carries a teacher's targets).
+    """The loss of a batch: ``total = safe + unsafe + descent``, each term already weighted.
+
+    A batch that carries a teacher's targets, with ``teacher_weights`` not (0, 0), adds the
+    distillation term: then ``total = safe + unsafe + descent + teacher``.
 
     Attributes (0-d tensors):
         total: the loss L of Eq. 2.
