@@ -5,8 +5,9 @@ process (``python -m cbfinc.cli ...``, so the console script's own start-up is i
 times after one untimed warm-up run (warm disk cache: numba's kernel cache, the mesh cache, the
 OS file cache). Two times are taken per run: until the answer line (the first line on stdout)
 is printed, and until the process exits (all files written: trajectory, replay.html, figures);
-and the process's CPU time (user + system, from ``getrusage``), which a loaded machine inflates
-far less than the wall times.
+and the process's CPU time (user + system) until the answer (``/proc/<pid>/stat`` read when the
+line arrives) and in all (``getrusage``), which a loaded machine inflates far less than the
+wall times.
 
 Compared: the code at git revision ``--baseline`` (extracted with ``git archive`` into a
 temporary folder) and the working tree, both with the same interpreter; the working tree also
@@ -34,6 +35,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -99,10 +101,22 @@ def _env(src: Path, **extra: str) -> dict[str, str]:
     return {**env, "PYTHONPATH": str(src), **extra}
 
 
-def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float, float]:
+def _cpu_so_far(pid: int) -> float:
+    """CPU seconds (user + system) the running process ``pid`` has used so far, from
+    ``/proc/<pid>/stat`` (nan where there is no /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rpartition(")")[2].split()
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
+def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float, float, float]:
     """(seconds to the first stdout line, seconds to exit, CPU seconds (user + system) of the
-    whole process) of one ``cbfinc plan`` process. The CPU time depends far less on the
-    shared machine's load than the wall times do (a process waiting for a core spends none)."""
+    whole process, CPU seconds until the first line was read) of one ``cbfinc plan``
+    process. The CPU times depend far less on the shared machine's load than the wall times
+    do (a process waiting for a core spends none)."""
     import resource
 
     env = _env(src)
@@ -113,13 +127,14 @@ def _run(src: Path, extra: list[str], out_dir: Path) -> tuple[float, float, floa
     assert p.stdout is not None
     first = p.stdout.readline()
     t_answer = time.perf_counter() - t0
+    cpu_answer = _cpu_so_far(p.pid)  # the child is still writing its files
     rest, err = p.communicate()
     t_exit = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the runs are sequential: this child's
     cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if p.returncode != 0 or "solved" not in first:
         raise RuntimeError(f"{cmd} failed ({p.returncode}): {first}{rest}{err}")
-    return t_answer, t_exit, cpu
+    return t_answer, t_exit, cpu, cpu_answer
 
 
 def warm_up_ab(n: int, csv_path: str) -> None:
@@ -209,7 +224,7 @@ def main() -> None:
     for _, src, extra in variants:
         _run(src, extra, tmp / "out")  # warm-up: disk caches, .pyc files
     # the variants' runs interleaved, so that a change of the machine's load is shared by all
-    runs: dict[str, list[tuple[float, float, float]]] = {name: [] for name, _, _ in variants}
+    runs: dict[str, list[tuple[float, ...]]] = {name: [] for name, _, _ in variants}
     loads = []
     for _ in range(args.n):
         for name, src, extra in variants:
@@ -217,11 +232,12 @@ def main() -> None:
         loads.append(os.getloadavg()[0])
     rows = []
     for name, _, _ in variants:
-        ans, ext, cpu = ([r[i] for r in runs[name]] for i in range(3))
+        ans, ext, cpu, cpu_ans = ([r[i] for r in runs[name]] for i in range(4))
         rows.append({"variant": name, "runs": args.n,
                      "answer_median_s": statistics.median(ans), "answer_max_s": max(ans),
                      "exit_median_s": statistics.median(ext), "exit_max_s": max(ext),
                      "cpu_median_s": statistics.median(cpu),
+                     "answer_cpu_median_s": statistics.median(cpu_ans),
                      "load_min": min(loads), "load_max": max(loads)})
         print(f"{name}: answer {statistics.median(ans):.2f} s, exit {statistics.median(ext):.2f} s"
               f", CPU {statistics.median(cpu):.2f} s", file=sys.stderr)
@@ -249,10 +265,12 @@ def main() -> None:
 
     print(f"`cbfinc {' '.join(COMMAND)}`, {args.n} runs after a warm-up, medians (max), "
           f"load average {min(loads):.1f}-{max(loads):.1f}:\n")
-    print("| variant | answer printed [s] | process exit [s] | CPU [s] |\n|---|---:|---:|---:|")
+    print("| variant | answer printed [s] | process exit [s] | CPU to the answer [s] | CPU [s] |"
+          "\n|---|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['variant']} | {r['answer_median_s']:.2f} ({r['answer_max_s']:.2f}) | "
-              f"{r['exit_median_s']:.2f} ({r['exit_max_s']:.2f}) | {r['cpu_median_s']:.2f} |")
+              f"{r['exit_median_s']:.2f} ({r['exit_max_s']:.2f}) | "
+              f"{r['answer_cpu_median_s']:.2f} | {r['cpu_median_s']:.2f} |")
     print("\nStages in one process (working tree), with the NumPy kernels (what `cbfinc plan "
           "--planner rrt-line` uses) and with numba's:\n\n"
           "| stage | NumPy kernels [s] | numba kernels [s] |\n|---|---:|---:|")

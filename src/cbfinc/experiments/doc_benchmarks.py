@@ -92,15 +92,17 @@ def startup(root: Path) -> str:
     """benchmarks/results/startup.csv: median (max) seconds to the answer and to the exit, and
     the median CPU seconds of the process (rows that have it)."""
     rows = _csv_rows(root / "benchmarks/results/startup.csv")
-    cpu = all(r.get("cpu_median_s") for r in rows)
+    cpu = all(r.get("cpu_median_s") and r.get("answer_cpu_median_s") for r in rows)
     lines = ["| variant | runs | answer printed [s] | process exit [s] |"
-             + (" CPU [s] |" if cpu else ""), "|---|---:|---:|---:|" + ("---:|" if cpu else "")]
+             + (" CPU to the answer [s] | CPU in all [s] |" if cpu else ""),
+             "|---|---:|---:|---:|" + ("---:|---:|" if cpu else "")]
     for r in rows:
         variant = r["variant"].replace("--no-figures --no-replay", "`--no-figures --no-replay`")
         lines.append(f"| {variant} | {r['runs']} | {float(r['answer_median_s']):.2f} "
                      f"({float(r['answer_max_s']):.2f}) | {float(r['exit_median_s']):.2f} "
                      f"({float(r['exit_max_s']):.2f}) |"
-                     + (f" {float(r['cpu_median_s']):.2f} |" if cpu else ""))
+                     + (f" {float(r['answer_cpu_median_s']):.2f} | "
+                        f"{float(r['cpu_median_s']):.2f} |" if cpu else ""))
     return "\n".join(lines)
 
 
