@@ -80,9 +80,8 @@ if USE_NUMBA:
     from cbfinc.compiled.cloud_index import nearest_tracked
     from cbfinc.compiled.fused_rollout import _now
     from cbfinc.compiled.obs_kernels import pullback_numba
-    from cbfinc.compiled.piece_checks import correction, held_step
+    from cbfinc.compiled.piece_checks import correction, held_step, world_workspace
     from cbfinc.compiled.pointnet_kernel import pointnet_value_grad
-    from cbfinc.compiled.state_kernels import pair_workspace
 
     @_jit
     def link_clouds_numba(q, obs, h_cell, K, floor, scratch):
@@ -169,10 +168,8 @@ if USE_NUMBA:
     @_jit
     def cloud_rollout_numba(k, total, sub, states, controls, times, h_steps, corr, dist, arc,
                             offsets, lower, upper, goal, ev_f, ev_i, certified, coarse, val_f,
-                            reach, chain_i, chain_f, body_joint, body_f, box_f, scene_pid,
-                            self_i, self_rsum, geo_i, geo_f, verts, adj, do_scene, do_self,
-                            obs, h_cell, K, floor, net, gain, u_max, alpha, penalty, scratch,
-                            out):
+                            reach, world, obs, h_cell, K, floor, net, gain, u_max, alpha,
+                            penalty, scratch, out):
         """Control steps from sim step ``k`` until the roll-out ends or Python must step: the
         arguments of :func:`~cbfinc.compiled.fused_rollout.rollout_numba` with the cloud
         observation (``obs``, ``h_cell``, ``K``, ``floor``) and network (``net``) in place of
@@ -181,9 +178,7 @@ if USE_NUMBA:
         u, u_nom, grad = np.empty(n), np.empty(n), np.empty(n)
         loop = (states, controls, times, h_steps, corr, dist, arc, total, sub, offsets, lower,
                 upper, goal, ev_f, ev_i, certified, coarse, val_f, reach)
-        world = (chain_i, chain_f, body_joint, body_f, box_f, scene_pid, self_i, self_rsum,
-                 geo_i, geo_f, verts, adj, do_scene, do_self)
-        work = pair_workspace(chain_i, body_joint, scene_pid.shape[0] + self_i.shape[0])
+        work = world_workspace(world)
         while k < total:
             c0 = _now()
             status, h = cloud_cbf_step(states[k], goal, obs, h_cell, K, floor, net, gain,
@@ -297,7 +292,7 @@ class CloudRollout(_fused_rollout.CompiledLoop):
         k_end, code = cloud_rollout_numba(
             k, total, sub, rollout.states, rollout.controls, rollout.times, h_steps, corr,
             dist, arc, held.offsets, held.lower, held.upper, goal, ev_f, ev_i,
-            self._certified, bool(coarse), self._val_f, self._reach, *self._world_args,
+            self._certified, bool(coarse), self._val_f, self._reach, self._world_args,
             *self._obs_args, *self._net_args, self._out)
         return self._finish(rollout, k_end, code)
 

@@ -102,9 +102,8 @@ if USE_NUMBA:
     from cbfinc._numba import cached_njit as _jit
     from cbfinc.compiled.cbf_qp_kernel import OK as _FILTER_OK
     from cbfinc.compiled.cbf_qp_kernel import cbf_qp_step, clipped_lqr
-    from cbfinc.compiled.piece_checks import correction, held_step
+    from cbfinc.compiled.piece_checks import correction, held_step, world_workspace
     from cbfinc.compiled.scene_search import FOUND, scene_clearance_numba
-    from cbfinc.compiled.state_kernels import pair_workspace
 
     if MONOTONIC is not None:
 
@@ -140,10 +139,8 @@ if USE_NUMBA:
     @_jit
     def rollout_numba(k, total, sub, learned, states, controls, times, h_steps, corr, dist,
                       arc, offsets, lower, upper, goal, ev_f, ev_i, certified, coarse, val_f,
-                      reach, chain_i,
-                      chain_f, body_joint, body_f, box_f, scene_pid, self_i, self_rsum, geo_i,
-                      geo_f, verts, adj, do_scene, do_self, weights, weights_t, biases, dims,
-                      w_out, b_out, gain, u_max, alpha, penalty, out):
+                      reach, world, weights, weights_t, biases, dims, w_out, b_out, gain,
+                      u_max, alpha, penalty, out):
         """Control steps from sim step ``k`` until the roll-out ends or Python must step.
 
         ``states`` / ``controls`` / ``times`` (the :class:`~cbfinc.control.rollout.ZohRollout`
@@ -155,8 +152,9 @@ if USE_NUMBA:
         validator's method (else discrete), ``coarse``: the certified piece check tries the
         whole piece first (:meth:`MotionValidator.piece_valid
         <cbfinc.geometry.motion.MotionValidator.piece_valid>`); ``val_f`` = (resolution [rad],
-        v_max [m/s], margin [m], contact tolerance [m]), ``reach`` (n,): the validator's; then
-        the world's constants (:mod:`.state_kernels`, :mod:`.scene_search`) and the
+        v_max [m/s], margin [m], contact tolerance [m]), ``reach`` (n,): the validator's;
+        ``world``: the tuple of the world's constants (:mod:`.state_kernels`,
+        :mod:`.scene_search`) and whether scene / self pairs are checked; then the
         filter's (:class:`FusedStateCbfStep
         <cbfinc.compiled.cbf_qp_kernel.FusedStateCbfStep>`; the LQR gain and ``u_max`` serve
         both steers). ``out`` (6,): see :data:`ONLINE` ... (added to; the last observation set).
@@ -171,9 +169,9 @@ if USE_NUMBA:
         clear = np.empty(10 + n)
         loop = (states, controls, times, h_steps, corr, dist, arc, total, sub, offsets, lower,
                 upper, goal, ev_f, ev_i, certified, coarse, val_f, reach)
-        world = (chain_i, chain_f, body_joint, body_f, box_f, scene_pid, self_i, self_rsum,
-                 geo_i, geo_f, verts, adj, do_scene, do_self)
-        work = pair_workspace(chain_i, body_joint, scene_pid.shape[0] + self_i.shape[0])
+        (chain_i, chain_f, body_joint, body_f, box_f, scene_pid, _self_i, _self_rsum, geo_i,
+         geo_f, verts, adj, _do_scene, _do_self) = world
+        work = world_workspace(world)
         while k < total:
             t = times[k]
             c0 = _now()
@@ -248,6 +246,8 @@ class CompiledLoop:
         world = spec.world
         self.validator = validator
         self.world = validator.world
+        #: the loops' ``world`` argument: the world's constants, and whether scene / self pairs
+        #: are checked (:func:`.piece_checks.held_step`)
         self._world_args = (*world.constants, world.scene, world.self_pairs)
         self._certified = spec.certified
         self._val_f = np.array([spec.resolution, spec.v_max, spec.margin,
@@ -325,7 +325,7 @@ class FusedRollout(CompiledLoop):
         rollout_numba(1, 1, 1, self.learned, np.zeros((2, n)), np.zeros((1, n)), np.zeros(2),
                       buffers, buffers, buffers, buffers, offsets, np.full(n, -1.0),
                       np.ones(n), np.zeros(n), np.zeros(3), np.zeros(2, dtype=np.int64),
-                      self._certified, True, self._val_f, self._reach, *self._world_args,
+                      self._certified, True, self._val_f, self._reach, self._world_args,
                       *self._filter_args, out)
 
     @classmethod
@@ -387,7 +387,7 @@ class FusedRollout(CompiledLoop):
             k, total, sub, self.learned, rollout.states, rollout.controls, rollout.times,
             h_steps, corr, dist, arc, held.offsets, held.lower, held.upper, goal,
             ev_f, ev_i, self._certified, bool(coarse), self._val_f, self._reach,
-            *self._world_args, *self._filter_args, out)
+            self._world_args, *self._filter_args, out)
         done = self._finish(rollout, k_end, code)
         observed = int(out[LAST_OBSERVED])
         if observed >= 0:

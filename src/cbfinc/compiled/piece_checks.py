@@ -34,7 +34,13 @@ if numba_enabled():
     from cbfinc.compiled.certified_kernels import FREE, certified_segment_numba
     from cbfinc.compiled.piece_kernels import examined_states_numba
     from cbfinc.compiled.rollout_kernels import NO_EVENT, first_event_numba, hold_piece_numba
-    from cbfinc.compiled.state_kernels import _state_pairs
+    from cbfinc.compiled.state_kernels import _state_pairs, pair_workspace
+
+    @_jit
+    def world_workspace(world):
+        """:func:`.state_kernels.pair_workspace` for the loops' ``world`` tuple (the world's
+        constants, then ``do_scene``, ``do_self``): room for one state's pair ids."""
+        return pair_workspace(world[0], world[2], world[5].shape[0] + world[6].shape[0])
 
     @_jit
     def certified_piece(states, times, k, last, coarse, known, d0, reach, v_max, contact_tol,
@@ -175,4 +181,4 @@ if numba_enabled():
             s += (u[i] - u_nom[i]) * (u[i] - u_nom[i])
         return math.sqrt(s)
 else:  # pragma: no cover - exercised with CBFINC_KERNELS=numpy
-    certified_piece = discrete_piece = held_step = correction = None
+    certified_piece = discrete_piece = held_step = correction = world_workspace = None
