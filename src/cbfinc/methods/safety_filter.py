@@ -4,10 +4,9 @@ A robot, a learned barrier and :class:`SafetyFilterSettings`; then, at every con
 
     u, record = sf.filter(q, u_nominal, observation, t)
 
-returns the command closest to ``u_nominal`` that meets the CBF condition (relaxed by a priced
-slack where the box makes it unattainable) and a :class:`FilterRecord` of what happened. It is
-:class:`~cbfinc.control.safety_filter.QpSafetyCore`, the filter the planner's steer and
-``cbfinc bench controller`` run, with the checks of the user's side around it.
+returns the command closest to ``u_nominal`` that meets the CBF condition (a priced slack where
+unattainable) and a :class:`FilterRecord`: :class:`~cbfinc.control.safety_filter.QpSafetyCore`,
+the filter of the planner's steer and ``bench controller``, with the user-side checks around it.
 
 Barriers (``barrier=``): ``"state"`` (the robot's shipped sCBF-INF: h(q, d) on the exact
 signed distance d and ∂d/∂q), ``"pointcloud"`` (the shipped oCBF-INF: h(q, cloud) on the
@@ -29,8 +28,7 @@ pointcloud      a :class:`CloudObservation`: (N, 3) points and outward normals i
                 link frame is refused rather than silently misread
 ==============  =========================================================================
 
-:meth:`SafetyFilter.sensor` simulates the observation of a scene (the full cloud or the two arm
-LiDARs of the paper) for tests, demos and benchmarks.
+:meth:`SafetyFilter.sensor` simulates a scene's observation (full cloud or the two LiDARs).
 """
 
 from __future__ import annotations
