@@ -81,7 +81,7 @@ def test_plan_writes_trajectory_picture_and_clearance(scene_file, tmp_path, caps
         (["plan", "--robot", "panda", "--problem", "easy:0", "--planner", "magic"],
          "--planner: must be one of rrt, rrt-line, scbf-rrt, scbf-rrt-robust, ocbf-rrt, "
          "ocbf-rrt-lidar, hcbf-rrt, sil-rrt, srl-rrt, sopt-rrt, oil-rrt, oil-rrt-lidar, orl-rrt, "
-         "orl-rrt-lidar, rrtc, rrtc-line, scbf-rrtc, ocbf-rrtc, bitstar, ompl-rrtc, "
+         "orl-rrt-lidar, rrtc, rrtc-line, scbf-rrtc, ocbf-rrtc, bitstar, ompl-rrtc, rrtc-fast, "
          "got 'magic'"),
         (["plan", "--robot", "panda", "--problem", "easy:0", "--max-nodes", "100001"],
          "--max-nodes: must be an integer in 1..100000, got 100001"),
