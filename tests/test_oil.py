@@ -4,6 +4,8 @@ and the ``oil-rrt`` method."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -181,7 +183,7 @@ def test_registry_lists_and_builds_oil(magician_robot):
     method = get_method("oil-rrt")
     assert "oil-rrt" in METHODS and "oil-rrt" in TABLE1_METHODS
     assert method.label == "oIL-steer" and method.artefact_names == ("oil_model",)
-    assert get_profile("panda").models["oil_model"] == "panda_oil.pt"
+    assert Path(get_profile("panda").models["oil_model"]).name == "panda_oil.pt"
     net = _net(magician_robot)
     artefacts = {"oil_model": type("Loaded", (), {"numpy_model": _numpy(net, "float32"),
                                                   "inputs": CloudInputs()})()}

@@ -17,7 +17,9 @@ from cbfinc.infra.row_schema import Field, RowSchema, Rule, read_row_at, schema_
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"
-SHIPPED = sorted(DATA.rglob("*.jsonl.gz"))
+#: Every row file a command wrote; data/tuning/ holds the logs of benchmark scripts (one line per
+#: tuning plan or per model, docs/models.md), which no command reads back and have no row format.
+SHIPPED = sorted(p for p in DATA.rglob("*.jsonl.gz") if "tuning" not in p.relative_to(DATA).parts)
 #: A shipped file of each format, its first row the good row the bad ones are made from.
 FIRST = {"table1": DATA / "table1_rows.jsonl.gz",
          "arena": DATA / "arena" / "arena_100_rows.jsonl.gz",

@@ -195,7 +195,9 @@ class CloudVelocityTracker:
         k = min(4, n_old)
         dist, j = cKDTree(self._centroids).query(centroids, k=k,
                                                  distance_upper_bound=self.settings.gate)
-        dist, j = dist.reshape(len(centroids), k), j.reshape(len(centroids), k)
+        # k = 1 gives (C,) arrays: one shape for both cases
+        dist = np.asarray(dist).reshape(len(centroids), k)
+        j = np.asarray(j).reshape(len(centroids), k)
         c_idx = np.repeat(np.arange(len(centroids)), k)
         dist, j = dist.ravel(), j.ravel()
         ok = np.isfinite(dist)
