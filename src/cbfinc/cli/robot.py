@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 
+from cbfinc.cli import robot_train
 from cbfinc.cli._args import _int_arg, _path_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Register ``robot`` (with its ``setup`` subcommand) on the command subparsers ``sub``."""
-    r = sub.add_parser("robot", help="set up a robot folder from a URDF (robot setup)")
+    r = sub.add_parser("robot", help="set up a robot folder from a URDF (robot setup) and "
+                                     "train its learned steer (robot train)")
     rsub = r.add_subparsers(dest="robot_command", metavar="SUBCOMMAND")
     rsub.required = True
     s = rsub.add_parser(
@@ -35,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--seed", type=_int_arg(0, 2**32 - 1), default=0)
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_setup)
+    robot_train.register(rsub)
 
 
 def _cmd_setup(args: argparse.Namespace) -> int:

@@ -79,6 +79,7 @@ def generate_problem_sets(
     figure: str | os.PathLike[str] | None = None,
     progress: bool = True,
     command: str | None = None,
+    robot_name: str | None = None,
 ) -> dict[str, ProblemSet]:
     """Generate, grade and save the easy and hard sets of ``robot``.
 
@@ -98,6 +99,8 @@ def generate_problem_sets(
             pass ``""`` for none).
         progress: show a tqdm bar.
         command: the command line recorded in the metadata.
+        robot_name: the robot's name in the sets and their file names, when ``robot`` is what
+            loads it (a robot folder's path; default: ``robot``).
 
     Returns:
         ``{"easy": ProblemSet, "hard": ProblemSet}``.
@@ -126,8 +129,8 @@ def generate_problem_sets(
         )
     ckpt = Path(checkpoint) if checkpoint is not None else _default_checkpoint(robot)
     with checkpoint_lock(ckpt):
-        return _generate(robot, n_easy, n_hard, out_dir, seed, executor, thresholds, settings,
-                         ckpt, max_candidates, figure, progress, command)
+        return _generate(robot_name or robot, n_easy, n_hard, out_dir, seed, executor, thresholds,
+                         settings, ckpt, max_candidates, figure, progress, command)
 
 
 def _generate(robot: str, n_easy: int, n_hard: int, out_dir: str | os.PathLike[str],

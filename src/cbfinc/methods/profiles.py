@@ -52,7 +52,8 @@ class RobotProfile:
         effort_thresholds: (E1, E2) of the easy / hard split by BIT* effort [collision
             checks]: easy = effort < E1, hard = E1 <= effort <= E2.
         bitstar_max_checks: BIT*'s check budget when grading candidates (>= E2).
-        models: shipped artefact files by artefact name (file names in :data:`MODELS_DIR`).
+        models: shipped artefact files by artefact name (file names in ``models_dir``).
+        models_dir: where the model files are (:data:`MODELS_DIR`; a robot folder's own).
     """
 
     robot: str
@@ -60,13 +61,14 @@ class RobotProfile:
     effort_thresholds: tuple[int, int]
     bitstar_max_checks: int
     models: Mapping[str, str]
+    models_dir: Path = MODELS_DIR
 
     def model_path(self, artefact: str) -> Path:
         """The shipped file of ``artefact`` (it may not exist yet: train it)."""
         if artefact not in self.models:
             raise InvalidInputError(f"artefact: must be one of {', '.join(self.models)} for "
                                     f"robot {self.robot}, got {artefact!r}")
-        return MODELS_DIR / self.models[artefact]
+        return self.models_dir / self.models[artefact]
 
     def problem_set(self, difficulty: str) -> ProblemSet:
         """The shipped ``"easy"`` or ``"hard"`` problem set."""
@@ -101,6 +103,25 @@ def get_profile(robot: str | Robot) -> RobotProfile:
     """
     name = robot if isinstance(robot, str) else robot.name
     if name not in PROFILES:
+        folder = _folder_profile(name)
+        if folder is not None:
+            return folder
         raise InvalidInputError(f"robot: must be one of {', '.join(PROFILES)} (the robots with "
                                 f"a benchmark profile), got {name!r}")
     return PROFILES[name]
+
+
+def _folder_profile(name: str) -> RobotProfile | None:
+    """The profile of the robot folder loaded under ``name`` in this process
+    (:mod:`cbfinc.robots.folder_robot`), from its ``profile.json``; None if none was loaded."""
+    from cbfinc.robots import folder_robot as fr
+
+    found = fr.loaded_folder(name)
+    if found is None:
+        return None
+    root, prof = found
+    sets = prof.get("problem_sets") or {}
+    e1, e2 = sets.get("effort_thresholds", fr.DEFAULT_EFFORT_THRESHOLDS)
+    return RobotProfile(name, int(prof["planner"]["max_explored"]), (int(e1), int(e2)),
+                        int(sets.get("bitstar_max_checks", fr.DEFAULT_BITSTAR_MAX_CHECKS)),
+                        MappingProxyType(dict(prof.get("models") or {})), models_dir=root)

@@ -368,10 +368,16 @@ def load_problem_set(path: str | os.PathLike[str]) -> ProblemSet:
 
 
 def shipped_problem_set_path(robot: str, difficulty: str) -> resources.abc.Traversable:
-    """Where the shipped set of ``robot`` and ``difficulty`` lives in the package data."""
+    """Where the shipped set of ``robot`` and ``difficulty`` lives in the package data (for a
+    robot folder loaded under that name: the folder's set, :func:`folder_problem_set_path`)."""
     check_set_name(difficulty)
     if not isinstance(robot, str) or not robot.isidentifier():
         raise InvalidInputError(f"robot: must be a robot name, got {robot!r}")
+    from cbfinc.robots.folder_robot import folder_problem_set_path
+
+    own = folder_problem_set_path(robot, difficulty)
+    if own is not None:
+        return own
     return resources.files("cbfinc") / "data" / "problems" / f"{robot}_{difficulty}.npz"
 
 

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cbfinc.errors import InvalidInputError
+from cbfinc.robots.folder_robot import is_robot_folder, load_robot_folder
 from cbfinc.robots.magician import magician
 from cbfinc.robots.mbm_panda import MBM_PANDA_NAME, mbm_panda
 from cbfinc.robots.panda import panda
@@ -41,8 +42,9 @@ def load_robot(name: str | os.PathLike, /, **kwargs) -> Robot:
     """A robot by name, or from a user's URDF file.
 
     Args:
-        name: one of :data:`ROBOT_NAMES` (case-insensitive), or the path of a ``.urdf`` file
-            (positional only, so that ``name=`` can name a robot loaded from a URDF).
+        name: one of :data:`ROBOT_NAMES` (case-insensitive), the path of a ``.urdf`` file
+            (positional only, so that ``name=`` can name a robot loaded from a URDF), or a
+            robot folder (:mod:`cbfinc.robots.folder_robot`).
         **kwargs: passed to the factory (e.g. ``scale=`` for the Magician), or for a URDF path
             to :meth:`Robot.from_urdf` (``srdf=``, ``name=``, ``locked_joints=``,
             ``floor_exempt_links=``, ``u_max=``, ``package_dirs=``). Without ``srdf=`` a
@@ -54,6 +56,8 @@ def load_robot(name: str | os.PathLike, /, **kwargs) -> Robot:
             factory rejects ``kwargs``.
         RobotModelError: the URDF (or SRDF) file is missing or cannot be loaded.
     """
+    if is_robot_folder(name) and not (isinstance(name, str) and name.lower() in _FACTORIES):
+        return load_robot_folder(name, **kwargs)  # a `cbfinc robot setup` folder
     if is_urdf_path(name):
         kwargs = dict(kwargs)
         # no srdf= given: the one beside the URDF (cbfinc.robots.srdf_lookup), if any;
