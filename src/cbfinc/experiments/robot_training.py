@@ -130,6 +130,19 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _data_digest(path: Path) -> str:
+    """A hash of a dataset's arrays (names, dtypes, shapes, bytes) and metadata, not of the
+    file: ``np.savez`` stamps the time into the zip, so the same data collected again (a
+    folder shipped without ``work/``) is a different file but the same digest."""
+    from cbfinc.files import read_npz
+
+    h = hashlib.sha256()
+    for name, a in sorted(read_npz(path, "dataset").items()):
+        h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 class _Pipeline:
     """The stages of :func:`train_robot` on one folder (module docstring)."""
 
@@ -159,7 +172,8 @@ class _Pipeline:
         rep = StageReport(name, status, self._rel(product), summary,
                           time.perf_counter() - t0, _cpu_s() - c0)
         self.stages.append(rep)
-        verb = "already complete" if status == "skipped" else f"{rep.wall_s:.0f} s"
+        verb = ("already complete" if status == "skipped"
+                else f"{rep.wall_s:.0f} s wall, {rep.cpu_s:.0f} s CPU")
         self.say(f"[{n}/6] {name}: {summary} ({verb})")
 
     def _rel(self, p: Path) -> str:
@@ -299,7 +313,7 @@ class _Pipeline:
         meta = loaded.meta
         info = meta.get("train") or {}
         if not _same_json(meta.get("settings"), self.train_settings().to_dict()) or info.get(
-                "train_data_sha256") != _sha256(self.data_path(False)):
+                "train_data_digest") != _data_digest(self.data_path(False)):
             raise self.refuse(path, "training settings or training data")
         return self._model_summary(info)
 
@@ -318,7 +332,7 @@ class _Pipeline:
         result = train_cbf(ds, self.robot, self.inputs(), settings,
                            log_dir=self.root / "work" / f"{self.kind}_training",
                            progress=self.progress)
-        info = {**result.summary(), "train_data_sha256": _sha256(self.data_path(False))}
+        info = {**result.summary(), "train_data_digest": _data_digest(self.data_path(False))}
         save_checkpoint(self.model_path(), result.model, robot_name=self.name,
                         n_dof=self.robot.n_dof, settings_dict=settings.to_dict(),
                         train_info=info, inputs=result.inputs)
@@ -337,7 +351,7 @@ class _Pipeline:
         except FileFormatError:
             return None
         if not isinstance(rec, dict) or rec.get("model_sha256") != _sha256(self.model_path()) \
-                or rec.get("heldout_sha256") != _sha256(self.data_path(True)):
+                or rec.get("heldout_digest") != _data_digest(self.data_path(True)):
             return None  # of another model or data: evaluated again (cheap)
         return _rates_line(rec["rates"], rec["n_samples"], rec["scenes"])
 
@@ -355,7 +369,7 @@ class _Pipeline:
         rec = {"model": self._rel(self.model_path()),
                "model_sha256": _sha256(self.model_path()),
                "heldout": self._rel(self.data_path(True)),
-               "heldout_sha256": _sha256(self.data_path(True)),
+               "heldout_digest": _data_digest(self.data_path(True)),
                "scenes": self.sizes.heldout_scenes, "n_samples": len(ds), "rates": clean,
                "alpha_h": settings.loss.alpha_h, "u_max_scale": settings.loss.u_max_scale}
         write_json(self.eval_path(), rec, name="held-out evaluation")
