@@ -14,6 +14,7 @@ trials already there.
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import sys
 import time
@@ -34,21 +35,52 @@ def _done(path: Path) -> set[tuple]:
 
 
 def summary(path: Path) -> str:
-    """Success rate per method and seed, and the paired difference [points]."""
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    by = {}
+    """A markdown report: success rate per method and seed on the trials every method ran,
+    the mean over seeds, the paired difference [points] and the problems one solved and the
+    other did not, and the median planning time of the successes [s]."""
+    import statistics
+
+    text = (gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz"
+            else path.read_text())
+    rows = [json.loads(line) for line in text.splitlines() if line.strip()]
+    by: dict[tuple[str, int], dict[int, dict]] = {}
     for r in rows:
-        by.setdefault((r["method"], r["seed"]), {})[r["index"]] = r["success"]
-    methods = sorted({m for m, _ in by})
+        by.setdefault((r["method"], r["seed"]), {})[r["index"]] = r
+    methods = list(dict.fromkeys(r["method"] for r in rows))
     seeds = sorted({s for _, s in by})
-    out = []
+    lines = ["| seed | problems | " + " | ".join(f"{m} success" for m in methods) + " |",
+             "|---:|---:|" + "---:|" * len(methods)]
+    rates: dict[str, list[float]] = {m: [] for m in methods}
+    only: dict[str, int] = {m: 0 for m in methods}
+    n_trials = 0
     for s in seeds:
-        common = set.intersection(*(set(by.get((m, s), {})) for m in methods))
-        rates = {m: 100 * sum(by[(m, s)][i] for i in common) / max(1, len(common))
-                 for m in methods}
-        out.append(f"seed {s}: {len(common)} problems: "
-                   + ", ".join(f"{m} {v:.1f} %" for m, v in rates.items()))
-    return "\n".join(out)
+        common = sorted(set.intersection(*(set(by.get((m, s), {})) for m in methods)))
+        n_trials += len(common)
+        for m in methods:
+            rates[m].append(100 * sum(by[(m, s)][i]["success"] for i in common)
+                            / max(1, len(common)))
+        if len(methods) == 2:
+            a, b = methods
+            for i in common:
+                sa, sb = by[(a, s)][i]["success"], by[(b, s)][i]["success"]
+                only[a] += sa and not sb
+                only[b] += sb and not sa
+        lines.append(f"| {s} | {len(common)} | "
+                     + " | ".join(f"{rates[m][-1]:.1f} %" for m in methods) + " |")
+    lines.append("| mean | | " + " | ".join(
+        f"{statistics.mean(rates[m]):.1f} %" for m in methods) + " |")
+    out = "\n".join(lines)
+    if len(methods) == 2:
+        a, b = methods
+        diff = [y - x for x, y in zip(rates[a], rates[b], strict=True)]
+        out += (f"\n\n{b} - {a}: {statistics.mean(diff):+.1f} points (per seed "
+                f"{', '.join(f'{d:+.1f}' for d in diff)}); of the {n_trials} paired trials, "
+                f"{only[b]} solved by {b} only, {only[a]} by {a} only.")
+    times = {m: [r["planning_time"] for (mm, _), d in by.items() if mm == m
+                 for r in d.values() if r["success"]] for m in methods}
+    out += "\n\nMedian planning time of the successes: " + ", ".join(
+        f"{m} {statistics.median(t):.3f} s" for m, t in times.items() if t) + "."
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,7 +93,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--max-minutes", type=float, default=None,
                     help="stop starting trials after this many minutes")
+    ap.add_argument("--report", action="store_true", help="only print the report of --out")
     args = ap.parse_args(argv)
+    if args.report:
+        print(summary(args.out))
+        return 0
 
     from cbfinc.experiments.table1_rows import Trial
     from cbfinc.experiments.table1_trials import problem_hash, run_trial

@@ -25,6 +25,7 @@ silently mixed or replaced.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -491,8 +492,8 @@ def train_robot(folder: str | os.PathLike, *, sizes: PipelineSizes | None = None
     check_clearance_reachable(p.robot, GenerationSettings(str(root)).clearance, seed)
     p.stage("problem sets", p.problem_paths()["hard"], p.problems_complete, p.make_problems)
     for heldout, name in ((False, "training data"), (True, "held-out data")):
-        p.stage(name, p.data_path(heldout), lambda h=heldout: p.data_complete(h),
-                lambda h=heldout: p.make_data(h))
+        p.stage(name, p.data_path(heldout), functools.partial(p.data_complete, heldout),
+                functools.partial(p.make_data, heldout))
     p.stage(f"{p.kind.upper()}-INF training", p.model_path(), p.model_complete, p.make_model)
     p.stage("held-out satisfaction", p.eval_path(), p.eval_complete, p.make_eval)
     p.stage("registration", root / PROFILE_NAME, p.registration_complete, p.register)
