@@ -74,6 +74,8 @@ class RobotProfile:
             or None (no benchmark split).
         bitstar_max_checks: BIT*'s check budget when grading candidates (>= E2), or None.
         problem_dir: the folder of the robot's problem sets (``<name>_<set>.npz``), or None.
+        problem_seed: the base seed the problem sets were made with (``cbfinc robot train``
+            records it), or None.
         models: trained files by artefact name (paths relative to ``folder``).
         scene_families: scene-family name -> its parameter ranges for this arm (lists read as
             tuples).
@@ -108,6 +110,7 @@ class RobotProfile:
     effort_thresholds: tuple[int, int] | None
     bitstar_max_checks: int | None
     problem_dir: str | None
+    problem_seed: int | None = None
     models: Mapping[str, str] = field(default_factory=dict)
     scene_families: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     not_fitting: Mapping[str, str] = field(default_factory=dict)
