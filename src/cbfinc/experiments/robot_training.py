@@ -40,6 +40,7 @@ from typing import Any
 from cbfinc._checks import count
 from cbfinc._checks import seed as check_seed
 from cbfinc.errors import FileFormatError, InvalidInputError
+from cbfinc.experiments.robot_clearance import check_clearance_reachable
 from cbfinc.files import read_json, write_json
 from cbfinc.robots.folder_robot import (
     DEFAULT_BITSTAR_MAX_CHECKS,
@@ -412,50 +413,6 @@ def _rates_line(rates: dict[str, Any], n: int, scenes: int) -> str:
 
     return (f"CBF conditions on {n} held-out samples of {scenes} unseen scenes: safe "
             f"{pct('safe')}, unsafe {pct('unsafe')}, descent {pct('descent')}")
-
-
-#: Configurations drawn by :func:`check_clearance_reachable`, and the share of them that must
-#: be clear (the problem sets need safe starts and goals among ~200 draws per candidate).
-CLEARANCE_DRAWS = 500
-MIN_CLEAR_SHARE = 0.01
-
-
-def check_clearance_reachable(robot, clearance: float, seed: int = 0) -> float:
-    """The share of uniform configurations of ``robot`` at least ``clearance`` [m] from the
-    floor and from itself (an empty scene). Problems need starts and goals that clear and the
-    labels need SAFE samples, so a robot with almost none is refused before any work.
-
-    Raises:
-        InvalidInputError: under :data:`MIN_CLEAR_SHARE` of :data:`CLEARANCE_DRAWS` draws are
-            clear; the message says whether the floor or the robot itself is in the way.
-    """
-    import numpy as np
-
-    from cbfinc.geometry.world import CollisionWorld
-    from cbfinc.scene import Scene
-
-    world = CollisionWorld(robot, Scene(boxes=(), floor=True))
-    qs = robot.sample_uniform(np.random.default_rng(seed), CLEARANCE_DRAWS)
-    self_d = np.array([world.self_distance(q) for q in qs])
-    all_d = np.array([world.distance(q) for q in qs])  # the floor's and the robot's own
-    share = float(np.mean(np.minimum(self_d, all_d) >= clearance))
-    if share >= MIN_CLEAR_SHARE:
-        return share
-    why = []
-    if self_d.max() < clearance:
-        why.append(f"the robot comes within {100 * self_d.max():.1f} cm of itself in every one "
-                   "(check the SRDF: a pair of links whose hulls stay this close at a joint "
-                   "must be disabled, as a robot's shipped SRDF does; `cbfinc robot setup "
-                   "--srdf FILE`)")
-    if all_d.max() < clearance and self_d.max() >= clearance:
-        why.append(f"the floor is within {100 * all_d.max():.1f} cm in every one (a link next "
-                   "to the floor whatever the motion: mount the arm higher, the URDF's world "
-                   "joint, or list the link in profile.json's floor_exempt_links)")
-    raise InvalidInputError(
-        f"robot train: {100 * share:.1f} % of {CLEARANCE_DRAWS} uniform configurations of "
-        f"{robot.name} are {100 * clearance:.0f} cm clear of the floor and of the robot itself, "
-        f"the clearance the problems' starts and goals and the safe labels need; "
-        + ("; ".join(why) or "check the floor exemptions and the SRDF"))
 
 
 def train_robot(folder: str | os.PathLike, *, sizes: PipelineSizes | None = None,
