@@ -34,7 +34,7 @@ def chain_folder(tmp_path, monkeypatch) -> Path:
     """A folder made by ``robot setup`` from the synthetic chain of test_robot_setup (its
     registration is undone after the test)."""
     monkeypatch.setattr(rp, "_LOADED", {})
-    monkeypatch.delenv(rp.FOLDERS_ENV, raising=False)
+    monkeypatch.setenv(rp.FOLDERS_ENV, "")  # setenv: undone even where it was unset
     urdf = tmp_path / "src" / "chain.urdf"
     urdf.parent.mkdir()
     urdf.write_text(CHAIN)

@@ -68,7 +68,7 @@ def _forget_folders(mp: pytest.MonkeyPatch) -> None:
     """An empty registry of robot folders (undone by ``mp``): a test's copy of the folder
     holds the same robot name, which the registry refuses from a second folder."""
     mp.setattr(rp, "_LOADED", {})
-    mp.delenv(rp.FOLDERS_ENV, raising=False)
+    mp.setenv(rp.FOLDERS_ENV, "")  # not delenv: that undoes nothing where it was unset
 
 
 @pytest.fixture(scope="module")
