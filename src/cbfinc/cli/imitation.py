@@ -75,8 +75,8 @@ def _cmd_demos(args: argparse.Namespace) -> int:
     settings = DemoSettings(
         n_problems=args.problems, seed=args.seed, perturbations=args.perturbations,
         perturbation_std=args.perturbation_std,
-        max_checks=args.max_checks if args.max_checks is not None else
-        profile.bitstar_max_checks)
+        max_checks=next(m for m in (args.max_checks, profile.bitstar_max_checks,
+                                    DemoSettings.max_checks) if m is not None))
     command = shlex.join(["cbfinc", *sys.argv[1:]])
     ds = make_demos(args.robot, settings, args.out, executor=_executor_settings(args),
                     progress=not args.quiet, command=command)

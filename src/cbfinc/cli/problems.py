@@ -121,7 +121,8 @@ def _cmd_problems_grade(args: argparse.Namespace) -> int:
               else {"max_checks": profile.bitstar_max_checks})
     res = solve_bitstar(robot, world, np.asarray(start), np.asarray(goal),
                         BitStarSettings(seed=args.seed, **budget))
-    e1, e2 = (None, None) if profile is None else profile.effort_thresholds
+    e1, e2 = ((None, None) if profile is None or profile.effort_thresholds is None
+              else profile.effort_thresholds)
     if res.path is None:
         print(f"BIT* found no solution within {res.collision_checks} checks: not a valid problem")
         return 1

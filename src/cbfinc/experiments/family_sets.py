@@ -84,12 +84,21 @@ FAMILY_BUDGET_FACTOR = 4
 
 def family_budget(robot: str) -> int:
     """The BIT* check budget (and effort cut) of ``robot``'s family sets [validity checks]."""
+    return FAMILY_BUDGET_FACTOR * _thresholds(robot)[1]
+
+
+def _thresholds(robot: str) -> tuple[int, int]:
+    """(E1, E2) of ``robot``'s profile [validity checks].
+
+    Raises:
+        InvalidInputError: its profile has none.
+    """
     profile = benchmark_profile(robot)
-    if profile is None:
+    if profile is None or profile.effort_thresholds is None:
         raise InvalidInputError(f"robot: no effort thresholds for {robot!r}; choose from "
                                 f"{', '.join(sorted(PROFILES))} or a robot folder with "
                                 "problem_sets.effort_thresholds")
-    return FAMILY_BUDGET_FACTOR * profile.effort_thresholds[1]
+    return profile.effort_thresholds
 
 
 def family_settings(robot: str, family: str, time_limit: float = 30.0) -> GenerationSettings:
@@ -199,7 +208,7 @@ def generate_family_set(robot: str, family: str, n: int | None = None, *, tune: 
     if figure is None:
         figure = Path("docs") / "figures" / f"problem_effort_{robot}_{name}.png"
     if figure:
-        e1 = benchmark_profile(robot).effort_thresholds[0]
+        e1 = _thresholds(robot)[0]
         plot_effort(graded, e1, hard_max, f"{robot} {name}", figure)
     return ps
 
@@ -226,7 +235,7 @@ def family_report(folder: str | os.PathLike[str] = "src/cbfinc/data/problems") -
                 ps = load_problem_set(path)
                 c = ps.meta["candidates"]
                 eff = np.array([p.effort for p in ps])
-                e1 = PROFILES[robot].effort_thresholds[0]
+                e1 = _thresholds(robot)[0]
                 q10, q50, q90 = np.quantile(eff, (0.1, 0.5, 0.9))
                 lines.append(
                     f"| {robot} | {ps.difficulty} | {len(ps)} | {c['graded']} | "

@@ -111,7 +111,7 @@ def generate_problem_sets(
             raise InvalidInputError(f"{name}: must be a non-negative integer, got {v!r}")
     if thresholds is None:
         profile = benchmark_profile(robot)
-        if profile is None:
+        if profile is None or profile.effort_thresholds is None:
             raise InvalidInputError(
                 f"thresholds: no default for robot {robot!r}; pass Thresholds(E1, E2) "
                 f"(defaults exist for {', '.join(sorted(PROFILES))} and robot folders whose "

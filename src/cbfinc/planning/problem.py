@@ -394,7 +394,7 @@ def shipped_problem_set(robot: str, difficulty: str) -> ProblemSet:
         if difficulty in DIFFICULTIES:
             from cbfinc.robots.robot_profile import SHIPPED_ROBOTS
 
-            out = "src/cbfinc/data/problems" if robot in SHIPPED_ROBOTS else Path(ref).parent
+            out = "src/cbfinc/data/problems" if robot in SHIPPED_ROBOTS else Path(str(ref)).parent
             raise FileFormatError(
                 f"no shipped problem set for robot {robot!r}, difficulty {difficulty!r} "
                 f"({ref}); generate it with: cbfinc problems generate "

@@ -191,6 +191,7 @@ def parse_profile(obj: Any, folder: Path, where: Path | None = None) -> RobotPro
     tool = r.obj(obj["tool_frame"], "tool_frame")
     mounts = r.obj(obj["lidar_mounts"], "lidar_mounts")
     srdf = obj["srdf"]
+    offset = r.numbers(tool.get("offset", [0.0, 0.0, 0.0]), "tool_frame.offset", 3)
     return RobotProfile(
         name=r.string(obj["name"], "name"), folder=folder, version=v,
         urdf=r.relpath(obj["urdf"], "urdf"),
@@ -198,7 +199,7 @@ def parse_profile(obj: Any, folder: Path, where: Path | None = None) -> RobotPro
         **joints,
         floor_exempt_links=r.strings(obj["floor_exempt_links"], "floor_exempt_links"),
         tool_link=r.string(tool.get("link"), "tool_frame.link"),
-        tool_offset=r.numbers(tool.get("offset", [0.0, 0.0, 0.0]), "tool_frame.offset", 3),
+        tool_offset=(offset[0], offset[1], offset[2]),
         lidar_links=r.strings(mounts.get("links"), "lidar_mounts.links"),
         **planner_fields(r, obj), **problem_sets_fields(r, obj), **viewer_fields(r, obj),
         **extras_fields(r, obj, len(joints["joint_names"])),
