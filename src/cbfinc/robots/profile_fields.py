@@ -12,6 +12,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from cbfinc._checks import MAX_SEED
 from cbfinc.errors import FileFormatError
 
 #: The steer variants of ``scbf-rrt-robust`` (:func:`cbfinc.methods.scbf.robust_settings`).
@@ -138,7 +139,8 @@ def planner_fields(r: Reader, obj: dict[str, Any]) -> dict[str, Any]:
 
 
 def problem_sets_fields(r: Reader, obj: dict[str, Any]) -> dict[str, Any]:
-    """The ``problem_sets`` section: the split, BIT*'s budget, the folder (all optional)."""
+    """The ``problem_sets`` section: the split, BIT*'s budget, the folder, the base seed that
+    made the sets (all optional)."""
     ps = r.obj(obj.get("problem_sets", {}), "problem_sets")
     e = ps.get("effort_thresholds")
     if e is not None:
@@ -155,8 +157,11 @@ def problem_sets_fields(r: Reader, obj: dict[str, Any]) -> dict[str, Any]:
             raise r.fail("problem_sets.bitstar_max_checks", f"must be >= E2 = {e[1]}, got "
                                                             f"{budget}")
     folder = ps.get("folder")
+    seed = ps.get("seed")
     return {"effort_thresholds": e, "bitstar_max_checks": budget,
-            "problem_dir": None if folder is None else r.relpath(folder, "problem_sets.folder")}
+            "problem_dir": None if folder is None else r.relpath(folder, "problem_sets.folder"),
+            "problem_seed": None if seed is None else r.integer(seed, "problem_sets.seed", 0,
+                                                                MAX_SEED)}
 
 
 def viewer_fields(r: Reader, obj: dict[str, Any]) -> dict[str, Any]:

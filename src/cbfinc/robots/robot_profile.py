@@ -74,6 +74,8 @@ class RobotProfile:
             or None (no benchmark split).
         bitstar_max_checks: BIT*'s check budget when grading candidates (>= E2), or None.
         problem_dir: the folder of the robot's problem sets (``<name>_<set>.npz``), or None.
+        problem_seed: the base seed the problem sets were made with (``cbfinc robot train``
+            records it), or None.
         models: trained files by artefact name (paths relative to ``folder``).
         scene_families: scene-family name -> its parameter ranges for this arm (lists read as
             tuples).
@@ -108,6 +110,7 @@ class RobotProfile:
     effort_thresholds: tuple[int, int] | None
     bitstar_max_checks: int | None
     problem_dir: str | None
+    problem_seed: int | None = None
     models: Mapping[str, str] = field(default_factory=dict)
     scene_families: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     not_fitting: Mapping[str, str] = field(default_factory=dict)
@@ -188,6 +191,7 @@ def parse_profile(obj: Any, folder: Path, where: Path | None = None) -> RobotPro
     tool = r.obj(obj["tool_frame"], "tool_frame")
     mounts = r.obj(obj["lidar_mounts"], "lidar_mounts")
     srdf = obj["srdf"]
+    offset = r.numbers(tool.get("offset", [0.0, 0.0, 0.0]), "tool_frame.offset", 3)
     return RobotProfile(
         name=r.string(obj["name"], "name"), folder=folder, version=v,
         urdf=r.relpath(obj["urdf"], "urdf"),
@@ -195,7 +199,7 @@ def parse_profile(obj: Any, folder: Path, where: Path | None = None) -> RobotPro
         **joints,
         floor_exempt_links=r.strings(obj["floor_exempt_links"], "floor_exempt_links"),
         tool_link=r.string(tool.get("link"), "tool_frame.link"),
-        tool_offset=r.numbers(tool.get("offset", [0.0, 0.0, 0.0]), "tool_frame.offset", 3),
+        tool_offset=(offset[0], offset[1], offset[2]),
         lidar_links=r.strings(mounts.get("links"), "lidar_mounts.links"),
         **planner_fields(r, obj), **problem_sets_fields(r, obj), **viewer_fields(r, obj),
         **extras_fields(r, obj, len(joints["joint_names"])),
