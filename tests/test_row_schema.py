@@ -48,7 +48,14 @@ def test_every_shipped_row_file_has_a_format():
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(DATA)))
-def test_every_shipped_row_file_reads_with_its_schema(path):
+def test_every_shipped_row_file_reads_with_its_schema(path, monkeypatch):
+    if path.parent.name == "robots":  # a robot folder's rows: read as `--robot FOLDER` would
+        from cbfinc.robots import robot_profile as rp
+
+        monkeypatch.setattr(rp, "_LOADED", {})
+        monkeypatch.setenv(rp.FOLDERS_ENV, "")  # not delenv: that undoes nothing where unset
+        rp.register_profile(rp.load_profile(ROOT / "examples" / "robots" /
+                                            path.name.split("_")[0]))
     with gzip.open(path, "rt") as f:
         first = json.loads(f.readline())
     schema = schema_of(first, str(path), tuple(row_schemas().values()))
