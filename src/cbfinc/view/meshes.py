@@ -156,7 +156,8 @@ def _cache_key(robot: Robot, cell: float) -> str:
 
 
 def _build(robot: Robot, cell: float) -> list[LinkMesh]:
-    """Load the URDF's visual geometry with pinocchio and decimate it (no cache)."""
+    """Load the URDF's visual geometry (its collision geometry where it has no visual one)
+    with pinocchio and decimate it (no cache)."""
     import pinocchio as pin
 
     if robot.urdf_xml is None:
@@ -164,6 +165,9 @@ def _build(robot: Robot, cell: float) -> list[LinkMesh]:
     full = pin.buildModelFromXML(robot.urdf_xml)
     vmodel = pin.buildGeomFromUrdfString(full, robot.urdf_xml, pin.VISUAL,
                                          package_dirs=list(robot.package_dirs))
+    if not len(vmodel.geometryObjects):  # a URDF with collision geometry only: draw that
+        vmodel = pin.buildGeomFromUrdfString(full, robot.urdf_xml, pin.COLLISION,
+                                             package_dirs=list(robot.package_dirs))
     out = []
     for go in vmodel.geometryObjects:
         frame = full.frames[go.parentFrame]
@@ -208,7 +212,9 @@ def visual_meshes(robot: Robot, cell: float = DEFAULT_CELL, *, use_cache: bool =
     path = cache_dir() / f"meshes-{robot.name}-{_cache_key(robot, cell)}.npz"
     if use_cache and path.is_file():
         try:
-            return _load(path)
+            cached = _load(path)
+            if cached:  # an empty list: cached before collision geometry was drawn
+                return cached
         except (OSError, ValueError, KeyError):
             pass
     meshes = _build(robot, cell)
