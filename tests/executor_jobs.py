@@ -26,3 +26,11 @@ def set_offset(offset: int) -> None:
     if offset < 0:
         raise InvalidInputError(f"offset: must be >= 0, got {offset}")
     os.environ[OFFSET] = str(offset)
+
+
+FORWARDED = "CBFINC_TEST_FORWARDED"
+
+
+def forwarded(x: int) -> dict:
+    """``{"x", "env"}``: the value of :data:`FORWARDED` in the worker's environment."""
+    return {"x": x, "env": os.environ.get(FORWARDED)}

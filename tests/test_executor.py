@@ -165,6 +165,15 @@ def test_run_job_ray(ray_instance):
         _run(range(3), ExecutorSettings(backend="ray", workers=64))
 
 
+def test_ray_actors_see_the_projects_environment(ray_instance, monkeypatch):
+    # a robot folder registered by --robot FOLDER travels as CBFINC_ROBOT_FOLDERS: the actors
+    # of a running Ray instance must see it as the local pool's workers do
+    monkeypatch.setenv(jobs.FORWARDED, "/some/robot/folder")
+    seen: dict = {}
+    run_job(Job(jobs.forwarded), range(2), seen.__setitem__, ray_instance, progress=False)
+    assert seen == {x: {"x": x, "env": "/some/robot/folder"} for x in range(2)}
+
+
 # ---------------------------------------------------------------------- the lock
 def test_lock_refuses_a_live_owner_and_takes_over_a_stale_one(tmp_path):
     out = tmp_path / "run"

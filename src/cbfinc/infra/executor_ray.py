@@ -13,6 +13,7 @@ started and stopped at the end of the job.
 from __future__ import annotations
 
 import logging
+import os
 from typing import Any
 
 from cbfinc.errors import InvalidInputError
@@ -71,7 +72,11 @@ class RayActors:
             raise InvalidInputError(
                 f"workers: must be at most the Ray cluster's {cpus:g} CPUs, got {workers}"
             )
-        actor = ray.remote(num_cpus=1)(_Worker)
+        # the project's settings travel to the actors, e.g. the robot folders a --robot FOLDER
+        # registered (CBFINC_ROBOT_FOLDERS), as they do to the local pool's spawned workers
+        env = {k: v for k, v in os.environ.items() if k.startswith("CBFINC_") and v}
+        options: dict[str, Any] = {"runtime_env": {"env_vars": env}} if env else {}
+        actor = ray.remote(num_cpus=1, **options)(_Worker)
         # Any: ray types an actor handle's methods as plain methods, without their ``.remote``
         self.actors: list[Any] = [actor.remote(job.fn, job.init, job.init_args)
                                   for _ in range(workers)]
